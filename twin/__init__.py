@@ -1,0 +1,7 @@
+"""afm-twin: a physics-backed digital twin of a fast spiral-scanning AFM stage.
+
+Units at the Python API: lateral lengths µm, heights/deflections nm, time s, frequency Hz,
+angular frequency rad/s, voltage V. MuJoCo runs in µm / ms / µg; :mod:`twin.units` converts.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,51 @@
+"""Exceptions raised by the twin.
+
+Every check on user input raises :class:`ConfigError` (a ``ValueError``) *before* any
+simulation starts, with a message that names the parameter and the allowed range.
+Problems found while stepping (MuJoCo warnings, non-finite state, divergence) raise
+:class:`SimulationError`, which carries the partial result recorded so far.
+"""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A parameter is outside its allowed range (raised before stepping)."""
+
+
+class SimulationError(RuntimeError):
+    """The simulation became invalid mid-run.
+
+    Parameters
+    ----------
+    message : str
+        What went wrong, including the simulated time in seconds.
+    time_s : float
+        Simulated time at which the problem was detected.
+    partial : object, optional
+        The result recorded up to the failure (flagged incomplete), if any.
+    """
+
+    def __init__(self, message: str, time_s: float = float("nan"), partial=None):
+        super().__init__(message)
+        self.time_s = time_s
+        self.partial = partial
+
+
+def require(condition: bool, message: str) -> None:
+    """Raise :class:`ConfigError` with ``message`` unless ``condition`` holds."""
+    if not condition:
+        raise ConfigError(message)
+
+
+def require_finite_positive(name: str, value: float, unit: str = "") -> float:
+    """Check ``value`` is a finite number > 0; return it as float."""
+    import math
+
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number > 0{(' ' + unit) if unit else ''}, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ConfigError(f"{name} must be finite and > 0{(' ' + unit) if unit else ''}, got {value!r}")
+    return v
