@@ -164,7 +164,7 @@ class Run:
             from .recording import Recorder
 
             self._recorder = Recorder.for_run(
-                app_id=f"afm-twin/{self.scenario.name}",
+                app_id=f"afm-twin-{self.scenario.name}",
                 out_dir=self.out,
                 save=not self.args.no_record,
                 spawn=self.args.spawn,

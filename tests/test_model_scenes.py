@@ -1,0 +1,73 @@
+"""Menagerie-style model test: every scene compiles and steps bounded random input with
+no MuJoCo warning, both as raw XML and as configured by twin.stage."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from twin.parameters import StageConfig
+from twin.paths import models_dir
+from twin.stage import Stage
+
+SCENES = sorted(p.name for p in models_dir().glob("*scene.xml"))
+
+
+def _assert_no_warnings(data):
+    bad = {mujoco.mjtWarning(i).name: data.warning[i].number for i in range(len(data.warning)) if data.warning[i].number}
+    assert not bad, f"MuJoCo warnings: {bad}"
+
+
+def test_scene_list_is_complete():
+    assert SCENES == ["scanner_scene.xml", "stage_scene.xml"]
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_raw_scene_compiles_and_steps(scene):
+    m = mujoco.MjModel.from_xml_path(str(models_dir() / scene))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        d.ctrl[:] = rng.uniform(-1, 1, m.nu)
+        mujoco.mj_step(m, d, nstep=10)
+    _assert_no_warnings(d)
+    assert np.all(np.isfinite(d.qpos))
+
+
+@pytest.mark.parametrize("tier", ["scanner", "full"])
+def test_configured_stage_runs_one_second_of_random_input(tier):
+    """1 s of ±1 V random voltages (ZOH at 20 kHz): bounded, finite, no warning."""
+    stage = Stage(StageConfig(), tier=tier)
+    n = int(stage.fs_hz)  # 1 s
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-1.0, 1.0, (n, 2))
+    res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0))
+    assert res.complete and len(res.t_s) == n
+    _assert_no_warnings(stage.data)
+    assert np.all(np.isfinite(res.true_um))
+    # a random ±1 V drive through a Q ~ 100 mode stays within a few µm, far inside the range
+    assert np.max(np.abs(res.true_um)) < 20.0
+    if tier == "full":
+        # white ±1 V rings the tube at mm/s speeds: the tip is launched off pillar edges
+        # (hundreds of nm) and dents the soft contact on landing (~v * 2 µs), but it never
+        # falls through the floor (apex below floor by the preload = deflection 0)
+        assert np.all(np.isfinite(res.deflection_nm))
+        assert 0.0 < res.deflection_nm.min() and res.deflection_nm.max() < 2000.0
+
+
+def test_full_and_scanner_tiers_move_the_scanner_alike():
+    """Same voltage sequence, two tiers (RK4 @ 50 µs vs implicitfast @ 1 µs + lever): the
+    tube is not moved by nN tip forces, so the trajectories agree to well under 1 nm."""
+    fs = StageConfig().physics.fs_hz
+    t = np.arange(int(0.05 * fs)) / fs
+    u = np.column_stack([2 * np.sin(2 * np.pi * 90 * t), 2 * np.cos(2 * np.pi * 90 * t)])
+    a = Stage(StageConfig(), tier="scanner").simulate_open_loop(u, start_xy_um=(0, 0))
+    b = Stage(StageConfig(), tier="full").simulate_open_loop(u, start_xy_um=(0, 0))
+    diff_nm = np.max(np.abs(a.true_um - b.true_um)) * 1e3
+    # implicitfast responds dt/2 = 0.5 µs early to each control change (toolchain.md); the
+    # cosine starts with a 2 V step that rings the tube, so bound by max speed x 0.5 µs
+    v_max_nm_per_s = np.max(np.abs(np.diff(a.true_um, axis=0))) * fs * 1e3
+    bound_nm = 1.2 * v_max_nm_per_s * 0.5e-6 + 0.1
+    assert diff_nm < bound_nm, (diff_nm, bound_nm)
+    assert diff_nm / (np.max(np.abs(a.true_um)) * 1e3) < 2e-3

@@ -1,0 +1,99 @@
+"""TGQ1-style grating: pillar layout, MJCF generation and the true (tip-convolved) surface.
+
+Sample frame: the grating body rides on the scanner; x, y in µm, heights in nm, the floor
+at height 0 and the tops of the square pillars at ``height_nm``. A pillar is centred at
+``(offset_x_um, offset_y_um)`` and the lattice repeats every ``period_um``.
+
+Because the sample moves under a fixed tip, the sample point under the tip when the
+scanner is displaced by (x, y) is (-x, -y): :meth:`Grating.height_under_tip_nm` does that.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .parameters import GratingConfig
+
+
+@dataclass(frozen=True)
+class Grating:
+    """Pillar lattice built from a :class:`GratingConfig`."""
+
+    config: GratingConfig
+
+    @property
+    def side_um(self) -> float:
+        """Side of a square pillar (µm)."""
+        return self.config.duty * self.config.period_um
+
+    def centres_um(self) -> np.ndarray:
+        """(n, 2) centres of all pillars that lie fully inside ±extent_um."""
+        c = self.config
+        half = self.side_um / 2
+        n = int(math.ceil((c.extent_um + abs(c.offset_x_um) + abs(c.offset_y_um)) / c.period_um)) + 1
+        k = np.arange(-n, n + 1)
+        xs = c.offset_x_um + k * c.period_um
+        ys = c.offset_y_um + k * c.period_um
+        xs = xs[np.abs(xs) + half <= c.extent_um]
+        ys = ys[np.abs(ys) + half <= c.extent_um]
+        X, Y = np.meshgrid(xs, ys, indexing="xy")
+        return np.column_stack([X.ravel(), Y.ravel()])
+
+    def add_to_spec(self, body, default_class) -> int:
+        """Add the pillars as box geoms (class ``sample_surface``) to an MjSpec body.
+
+        Returns the number of pillars. Box pillars, not a height field: boxes are exact,
+        height fields facet sharp steps (toolchain.md).
+        """
+        h_um = self.config.height_nm * 1e-3
+        half = self.side_um / 2
+        count = 0
+        for i, (cx, cy) in enumerate(self.centres_um()):
+            g = body.add_geom()
+            g.name = f"pillar_{i}"
+            g.classname = default_class
+            g.type = mujoco.mjtGeom.mjGEOM_BOX
+            g.size = [half, half, h_um / 2]
+            g.pos = [cx, cy, h_um / 2]
+            count += 1
+        return count
+
+    # -- truth ---------------------------------------------------------------------------
+    def height_nm(self, x_um, y_um) -> np.ndarray:
+        """True surface height (nm) at sample-frame points (no tip convolution)."""
+        return self.tip_height_nm(x_um, y_um, tip_radius_nm=0.0)
+
+    def tip_height_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
+        """Height (nm) of the apex of a sphere tip resting on the surface at (x, y).
+
+        This is the tip-convolved truth: a sphere of radius R resting near a pillar edge at
+        horizontal distance d < R sits on the edge at apex height h - R + sqrt(R^2 - d^2).
+        """
+        c = self.config
+        x = np.asarray(x_um, dtype=float)
+        y = np.asarray(y_um, dtype=float)
+        p = c.period_um
+        half = self.side_um / 2
+        # position relative to the nearest pillar centre of the (infinite) lattice
+        dx = np.abs((x - c.offset_x_um + p / 2) % p - p / 2)
+        dy = np.abs((y - c.offset_y_um + p / 2) % p - p / 2)
+        ex = np.maximum(dx - half, 0.0)
+        ey = np.maximum(dy - half, 0.0)
+        d_nm = np.hypot(ex, ey) * 1e3
+        h = c.height_nm
+        R = float(tip_radius_nm)
+        if R <= 0:
+            z = np.where(d_nm <= 0, h, 0.0)
+        else:
+            z = np.where(d_nm < R, h - R + np.sqrt(np.maximum(R * R - d_nm * d_nm, 0.0)), 0.0)
+            z = np.maximum(z, 0.0)
+        inside = (np.abs(x) <= c.extent_um) & (np.abs(y) <= c.extent_um)
+        return np.where(inside, z, 0.0)
+
+    def height_under_tip_nm(self, scanner_x_um, scanner_y_um, tip_radius_nm: float = 0.0) -> np.ndarray:
+        """Surface (or tip-apex) height under the fixed tip for scanner displacement (x, y)."""
+        return self.tip_height_nm(-np.asarray(scanner_x_um), -np.asarray(scanner_y_um), tip_radius_nm)

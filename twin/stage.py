@@ -1,0 +1,379 @@
+"""The stage: build the MJCF model from a :class:`~twin.parameters.StageConfig` and step it.
+
+Two tiers share the same MJCF parts:
+
+``"scanner"``
+    ``scanner_scene.xml``: the tube's two lateral modes only, integrated with RK4 at
+    ``physics.scanner_substeps`` steps per controller tick (default one). toolchain.md:
+    Euler/implicitfast respond dt/2 early to a control change (3 % on a 180 Hz spiral at
+    one step per tick); RK4 with one step per tick matches an exact ZOH model to 0.01 nm.
+``"full"``
+    ``stage_scene.xml``: scanner + grating + cantilever with tip-sample contact, stepped
+    at ``physics.contact_dt_us`` (1 µs) with ``implicitfast``: stiff nm-scale contact needs
+    a ~2 µs solref time constant and MuJoCo clamps it to >= 2 dt; at 1 µs the dt/2 lead of
+    implicitfast is 0.5 µs (negligible). The ``discrete`` integrator is avoided: it adds
+    numerical damping of order wh/2 (toolchain.md).
+
+All physical values come from the configuration and are written into the model with
+MjSpec before compiling (the XML holds placeholders); :meth:`Stage.export_xml` writes
+the configured model for the MuJoCo viewer.
+
+Units at this API: µm (lateral), nm (deflection, heights), s, Hz, V.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from . import units
+from .errors import ConfigError, SimulationError
+from .grating import Grating
+from .parameters import StageConfig
+from .paths import model_path
+from .sensors import SensorChain
+
+TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
+
+
+@dataclass
+class OpenLoopResult:
+    """Signals of an open-loop run, one row per controller tick.
+
+    Attributes
+    ----------
+    t_s : (n,) tick times (s)
+    u_v : (n, 2) voltages applied from each tick to the next (V)
+    sensor_um : (n, 2) position the controller reads at each tick (µm)
+    true_um : (n, 2) true scanner displacement at each tick (µm)
+    deflection_nm : (n,) lever deflection at each tick (nm), NaN for the scanner tier
+    complete : bool
+        False when the run stopped early (see ``message``).
+    """
+
+    t_s: np.ndarray
+    u_v: np.ndarray
+    sensor_um: np.ndarray
+    true_um: np.ndarray
+    deflection_nm: np.ndarray
+    complete: bool = True
+    message: str = ""
+
+
+class Stage:
+    """The simulated AFM stage.
+
+    Parameters
+    ----------
+    config : StageConfig, optional
+        Validated on construction (errors raised before anything is stepped).
+    tier : {"scanner", "full"}
+        Which assembly to build (see module docstring).
+    scene : str, optional
+        Override the scene file (name in ``models/`` or an absolute path).
+    """
+
+    def __init__(self, config: StageConfig | None = None, tier: str = "scanner", scene: str | None = None):
+        if tier not in TIERS:
+            raise ConfigError(f"tier must be one of {', '.join(TIERS)}, got {tier!r}")
+        self.config = (config or StageConfig()).validate()
+        self.tier = tier
+        self.grating = Grating(self.config.grating)
+        self.scene_path = model_path(scene or TIERS[tier])
+        self.spec = mujoco.MjSpec.from_file(str(self.scene_path))
+        self._configure(self.spec)
+        try:
+            self.model = self.spec.compile()
+        except ValueError as exc:
+            raise ConfigError(f"MuJoCo could not compile {self.scene_path.name}: {exc}") from None
+        self.data = mujoco.MjData(self.model)
+        self._ids()
+        self.sensors = SensorChain(self.config)
+        self._check_tip_start_clear()
+        self.reset()
+
+    # -- model construction -------------------------------------------------------------
+    @property
+    def fs_hz(self) -> float:
+        return self.config.physics.fs_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per controller tick."""
+        if self.tier == "full":
+            return self.config.physics.contact_substeps
+        return self.config.physics.scanner_substeps
+
+    @property
+    def has_lever(self) -> bool:
+        return self.tier == "full"
+
+    def _configure(self, spec: mujoco.MjSpec) -> None:
+        cfg = self.config
+        sc = cfg.scanner
+        tick_ms = units.s_to_mj(1.0 / cfg.physics.fs_hz)
+        if self.tier == "full":
+            spec.option.timestep = cfg.physics.contact_dt_us * 1e-3
+            spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        else:
+            spec.option.timestep = tick_ms / cfg.physics.scanner_substeps
+            spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+
+        half_mass_ug = sc.mass_g * units.UG_PER_G / 2
+        body_x = spec.body("scanner_x")
+        body_y = spec.body("scanner_y")
+        body_x.mass = half_mass_ug
+        body_y.mass = half_mass_ug
+        # mass carried by each slide joint (orthogonal slides in series: diagonal mass matrix)
+        m_joint = {"x": 2 * half_mass_ug, "y": half_mass_ug}
+        self.joint_stiffness = {}
+        for ax, axis_cfg in (("x", sc.x), ("y", sc.y)):
+            wn = units.hz_to_rad_per_mj(axis_cfg.f_n_hz)
+            k = m_joint[ax] * wn**2
+            c = 2 * axis_cfg.zeta * m_joint[ax] * wn
+            j = spec.joint(f"scan_{ax}")
+            j.stiffness = [k, 0.0, 0.0]
+            j.damping = [c, 0.0, 0.0]
+            self.joint_stiffness[ax] = k
+        rho = 10.0 ** (sc.coupling_db / 20.0)
+        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
+        gear = {"x": kx * sc.x.gain_um_per_v, "y": ky * sc.y.gain_um_per_v}
+        # coupling: y/u_x = rho * gain_x at DC  =>  coef = rho * gain_x * ky / gear_x = rho * ky / kx
+        coef = {"x": rho * ky / kx, "y": rho * kx / ky}
+        for ax in ("x", "y"):
+            spec.actuator(f"u_{ax}").gear = [gear[ax], 0, 0, 0, 0, 0]
+        self._tendon_coef = coef
+
+        # contact softness
+        tc_ms = cfg.physics.contact_timeconst_us * 1e-3
+        spec.default.geom.solref = [tc_ms, 1.0]  # top-level default (unused classes below)
+        for cls in ("sample_surface", "tip"):
+            d = spec.find_default(cls)
+            if d is not None:
+                d.geom.solref = [tc_ms, 1.0]
+
+        # grating pillars on the sample body
+        sample = spec.body("sample")
+        sub = spec.geom("substrate")
+        ext = cfg.grating.extent_um + 1.0
+        sub.size = [ext, ext, 0.5]
+        self.n_pillars = self.grating.add_to_spec(sample, spec.find_default("sample_surface"))
+
+        if self.tier == "full":
+            lv = cfg.lever
+            k = units.n_per_m_to_mj(lv.k_n_per_m)
+            w0 = units.hz_to_rad_per_mj(lv.f0_hz)
+            m = k / w0**2
+            lever = spec.body("lever")
+            lever.mass = m
+            j = spec.joint("deflection")
+            j.stiffness = [k, 0.0, 0.0]
+            j.damping = [2 * lv.zeta * math.sqrt(k * m), 0.0, 0.0]
+            R = lv.tip_radius_nm * 1e-3
+            tip = spec.geom("tip")
+            tip.size = [R, 0, 0]
+            tip.pos = [0, 0, R]
+            # undeflected apex at -preload above the floor: the preload is the deflection
+            # over the floor at engage (constant height: the head never moves in z)
+            spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
+            self.lever_mass_ug = m
+            self.lever_stiffness = k
+
+    def _ids(self) -> None:
+        m = self.model
+        self.qadr = {ax: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
+        self.dadr = {ax: m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
+        self.act = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"u_{ax}") for ax in "xy"]
+        # set the tendon coupling coefficients (fixed-tendon wraps are compiled to wrap_prm)
+        for ax, other in (("x", "y"), ("y", "x")):
+            tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"drive_{ax}")
+            adr, num = m.tendon_adr[tid], m.tendon_num[tid]
+            for w in range(adr, adr + num):
+                jid = m.wrap_objid[w]
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid)
+                m.wrap_prm[w] = 1.0 if name == f"scan_{ax}" else self._tendon_coef[ax]
+        if self.has_lever:
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "deflection")
+            self.lever_qadr = m.jnt_qposadr[jid]
+            self.lever_dadr = m.jnt_dofadr[jid]
+            self.lever_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "lever_force")
+            self.head_z_um = float(m.body_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "head")][2])
+        self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def _check_tip_start_clear(self) -> None:
+        if self.has_lever and self.config.lever.start_gap_nm < 0:
+            raise ConfigError("lever.start_gap_nm < 0 puts the tip below the surface at start")
+
+    def export_xml(self, path) -> None:
+        """Write the configured model as MJCF (open it in the MuJoCo viewer)."""
+        from .io import atomic_write_bytes
+
+        atomic_write_bytes(path, self.spec.to_xml().encode())
+
+    # -- state ------------------------------------------------------------------------------
+    def static_voltage(self, xy_um) -> np.ndarray:
+        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included)."""
+        xy = np.asarray(xy_um, dtype=float).reshape(2)
+        sc = self.config.scanner
+        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
+        gx, gy = kx * sc.x.gain_um_per_v, ky * sc.y.gain_um_per_v
+        B = np.array([[gx, self._tendon_coef["y"] * gy], [self._tendon_coef["x"] * gx, gy]])
+        return np.linalg.solve(B, np.array([kx * xy[0], ky * xy[1]]))
+
+    def reset(self, start_xy_um=(0.0, 0.0)) -> np.ndarray:
+        """Put the scanner at rest at ``start_xy_um`` (held by the static voltage), the tip
+        resting on the surface (plus ``lever.start_gap_nm``); return the first sensor reading."""
+        start = np.asarray(start_xy_um, dtype=float).reshape(2)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.qadr["x"]] = start[0]
+        d.qpos[self.qadr["y"]] = start[1]
+        u0 = self.static_voltage(start)
+        d.ctrl[self.act[0]], d.ctrl[self.act[1]] = u0
+        if self.has_lever:
+            lim = self.config.grating.extent_um - self.config.lever.tip_radius_nm * 1e-3
+            if np.any(np.abs(start) > lim):
+                raise ConfigError(f"start position {start.tolist()} µm is outside the grating (±{lim:.3f} µm)")
+            h_nm = float(self.grating.height_under_tip_nm(start[0], start[1], self.config.lever.tip_radius_nm))
+            apex_um = (h_nm + self.config.lever.start_gap_nm) * 1e-3
+            d.qpos[self.lever_qadr] = apex_um - self.head_z_um
+        mujoco.mj_forward(m, d)
+        self.t_s = 0.0
+        self.tick_index = 0
+        self.u_hold = u0.copy()
+        self.last_reading = self.sensors.reset(start)
+        return self.last_reading
+
+    def true_position_um(self) -> np.ndarray:
+        return np.array([self.data.qpos[self.qadr["x"]], self.data.qpos[self.qadr["y"]]])
+
+    def deflection_nm(self) -> float:
+        """Lever deflection (nm), positive = bent up by the sample; NaN without a lever."""
+        if not self.has_lever:
+            return float("nan")
+        return float(self.data.qpos[self.lever_qadr]) * 1e3
+
+    def _check(self) -> None:
+        d = self.data
+        for w in range(len(d.warning)):
+            if d.warning[w].number > 0:
+                name = mujoco.mjtWarning(w).name
+                raise SimulationError(
+                    f"MuJoCo warning {name} at t = {self.t_s:.6f} s (count {d.warning[w].number})", self.t_s
+                )
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise SimulationError(f"non-finite state at t = {self.t_s:.6f} s", self.t_s)
+        lim = 10 * self.config.scanner.range_um
+        if np.any(np.abs(self.true_position_um()) > lim):
+            raise SimulationError(
+                f"scanner diverged at t = {self.t_s:.6f} s: |position| > {lim:g} µm (10x the range)", self.t_s
+            )
+
+    # -- stepping ---------------------------------------------------------------------------
+    def tick(self, u_x_v: float, u_y_v: float, check: bool = True) -> np.ndarray:
+        """Hold the voltages over one controller period; return the next sensor reading (µm)."""
+        d = self.data
+        d.ctrl[self.act[0]] = u_x_v
+        d.ctrl[self.act[1]] = u_y_v
+        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        self.tick_index += 1
+        self.t_s = self.tick_index / self.fs_hz
+        if check:
+            self._check()
+        self.last_reading = self.sensors.update(self.true_position_um())
+        return self.last_reading
+
+    def simulate_open_loop(self, u_v: np.ndarray, start_xy_um=None, block_ticks: int = 4000,
+                           progress=None) -> OpenLoopResult:
+        """Apply a voltage sequence (n, 2), one row per controller tick, from rest.
+
+        Runs in C through ``mujoco.rollout`` in blocks (bit-identical to a Python loop).
+        The scanner starts at rest at ``start_xy_um`` (default: where ``u_v[0]`` holds it).
+        A MuJoCo warning or divergence stops the run and returns the part simulated so far
+        with ``complete=False`` (and raises :class:`SimulationError` carrying it).
+        """
+        from mujoco import rollout
+
+        u = np.asarray(u_v, dtype=float)
+        if u.ndim != 2 or u.shape[1] != 2 or len(u) < 1:
+            raise ConfigError(f"u_v must have shape (n, 2) with n >= 1, got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ConfigError("u_v contains non-finite voltages")
+        n = len(u)
+        if start_xy_um is None:
+            start_xy_um = self._static_position(u[0])
+        self.reset(start_xy_um)
+        m, d = self.model, self.data
+        ns = self.substeps
+        true = np.empty((n, 2))
+        defl = np.full(n, np.nan)
+        true[0] = self.true_position_um()
+        if self.has_lever:
+            defl[0] = self.deflection_nm()
+        nstate = mujoco.mj_stateSize(m, self.state_spec)
+        state = np.empty(nstate)
+        mujoco.mj_getState(m, d, state, self.state_spec)
+        ctrl = np.zeros((1, 1, m.nu))
+        qx = 1 + self.qadr["x"]  # state layout: time, qpos, qvel, act, ...
+        qy = 1 + self.qadr["y"]
+        ql = 1 + self.lever_qadr if self.has_lever else None
+        done = 1
+        message = ""
+        complete = True
+        k = 0
+        while k < n - 1:
+            kb = min(block_ticks, n - 1 - k)
+            ctrl = np.zeros((1, kb * ns, m.nu))
+            ctrl[0, :, self.act[0]] = np.repeat(u[k : k + kb, 0], ns)
+            ctrl[0, :, self.act[1]] = np.repeat(u[k : k + kb, 1], ns)
+            st, _ = rollout.rollout(m, d, state[None, :], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+            st = st[0]
+            at_ticks = st[ns - 1 :: ns]
+            true[k + 1 : k + 1 + kb, 0] = at_ticks[:, qx]
+            true[k + 1 : k + 1 + kb, 1] = at_ticks[:, qy]
+            if ql is not None:
+                defl[k + 1 : k + 1 + kb] = at_ticks[:, ql] * 1e3
+            state = st[-1].copy()
+            bad = ~np.all(np.isfinite(at_ticks), axis=1) | np.any(
+                np.abs(at_ticks[:, [qx, qy]]) > 10 * self.config.scanner.range_um, axis=1
+            )
+            if np.any(bad):
+                first = int(np.argmax(bad))
+                done = k + 1 + first
+                complete = False
+                message = f"scanner diverged or became non-finite at t = {done / self.fs_hz:.6f} s"
+                break
+            k += kb
+            done = k + 1
+            if progress is not None:
+                progress.update(kb)
+        mujoco.mj_setState(m, d, state, self.state_spec)
+        mujoco.mj_forward(m, d)
+        self.tick_index = done - 1
+        self.t_s = self.tick_index / self.fs_hz
+        if complete:
+            self._check()
+        true = true[:done]
+        sensor = self.sensors.block(true, initial_um=true[0])
+        res = OpenLoopResult(
+            t_s=np.arange(done) / self.fs_hz,
+            u_v=u[:done],
+            sensor_um=sensor,
+            true_um=true,
+            deflection_nm=defl[:done],
+            complete=complete,
+            message=message,
+        )
+        if not complete:
+            raise SimulationError(message, done / self.fs_hz, partial=res)
+        return res
+
+    def _static_position(self, u0_v) -> np.ndarray:
+        sc = self.config.scanner
+        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
+        gx, gy = kx * sc.x.gain_um_per_v, ky * sc.y.gain_um_per_v
+        B = np.array([[gx, self._tendon_coef["y"] * gy], [self._tendon_coef["x"] * gx, gy]])
+        return np.linalg.solve(np.diag([kx, ky]), B @ np.asarray(u0_v, dtype=float))
