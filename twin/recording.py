@@ -9,26 +9,26 @@ Entity paths
 The documented paths (also in :data:`ENTITY_PATHS`, with the unit and the series label the
 viewer shows). Lateral positions are µm, heights and deflection nm, drive voltages V.
 
-=========================  ==============  =====================================================
-path                       kind            content
-=========================  ==============  =====================================================
-``scanner/reference/x|y``  scalar, µm      planned (reference) position
-``scanner/sensor/x|y``     scalar, µm      what the controller reads (sensor chain, io delay)
-``scanner/true/x|y``       scalar, µm      true scanner position at the tick
-``scanner/voltage/x|y``    scalar, V       piezo drive voltage (ZOH over the tick)
-``scanner/error/radial``   scalar, µm      ``|reference - true|`` in the x-y plane
-``scanner/error/x|y``      scalar, µm      reference - sensor per axis (optional)
-``probe/deflection``       scalar, nm      cantilever deflection
-``probe/height``           scalar, nm      sample height under the tip (optional)
-``trajectory/planned``     2-D strips, µm  planned path (static)
-``trajectory/measured``    2-D strips, µm  measured path, one segment per block at ``sim_time``
-``image/reconstructed``    depth image nm  image reconstructed so far (logged at ``sim_time``)
-``image/truth``            depth image nm  the true sample topography (static)
-``frf/<name>/bode``        image           rendered Bode plot (|G| dB and phase vs log f)
-``frf/<name>/magnitude``   scalar, dB      ``20 log10 |G|`` on the ``frequency_mhz`` timeline
-``frf/<name>/phase``       scalar, deg     phase on the ``frequency_mhz`` timeline
-``run/config``             text (JSON)     the run configuration (static)
-=========================  ==============  =====================================================
+===========================  ===============  ====================================================
+path                         kind             content
+===========================  ===============  ====================================================
+``scanner/reference/x|y``    scalar, µm       planned (reference) position
+``scanner/sensor/x|y``       scalar, µm       what the controller reads (sensor chain, io delay)
+``scanner/true/x|y``         scalar, µm       true scanner position at the tick
+``scanner/voltage/x|y``      scalar, V        piezo drive voltage (ZOH over the tick)
+``scanner/error/radial``     scalar, µm       radial tracking error (distance from the reference)
+``scanner/error/x|y``        scalar, µm       reference - sensor per axis (optional)
+``probe/deflection``         scalar, nm       cantilever deflection
+``probe/height``             scalar, nm       sample height under the tip (optional)
+``trajectory/planned``       2-D strips, µm   planned path (static)
+``trajectory/measured``      2-D strips, µm   measured path, one segment per block at ``sim_time``
+``image/reconstructed``      depth image, nm  image reconstructed so far (logged at ``sim_time``)
+``image/truth``              depth image, nm  the true sample topography (static)
+``frf/<name>/bode``          image            rendered Bode plot (|G| dB and phase vs log f)
+``frf/<name>/magnitude_db``  scalar, dB       ``20 log10 |G|`` on the ``frequency_mhz`` timeline
+``frf/<name>/phase_deg``     scalar, deg      phase on the ``frequency_mhz`` timeline
+``run/config``               text (JSON)      the run configuration (static)
+===========================  ===============  ====================================================
 
 Other paths are allowed; they get a generic view in the blueprint.
 
@@ -114,7 +114,7 @@ ENTITY_PATHS: dict[str, EntityDoc] = {
     "scanner/true/y": EntityDoc("scalar", "µm", "true y (µm)", "true y position at the tick", _TRUE),
     "scanner/voltage/x": EntityDoc("scalar", "V", "voltage x (V)", "x piezo drive voltage", _VOLT),
     "scanner/voltage/y": EntityDoc("scalar", "V", "voltage y (V)", "y piezo drive voltage", (227, 119, 194)),
-    "scanner/error/radial": EntityDoc("scalar", "µm", "radial error (µm)", "|reference - true| in the x-y plane",
+    "scanner/error/radial": EntityDoc("scalar", "µm", "radial error (µm)", "distance from the reference in the x-y plane",
                                       (214, 39, 40)),
     "scanner/error/x": EntityDoc("scalar", "µm", "error x (µm)", "reference - sensor, x", (255, 127, 14)),
     "scanner/error/y": EntityDoc("scalar", "µm", "error y (µm)", "reference - sensor, y", (188, 189, 34)),
@@ -127,8 +127,8 @@ ENTITY_PATHS: dict[str, EntityDoc] = {
                                      "image reconstructed so far (progressive)"),
     "image/truth": EntityDoc("depth_image", "nm", "true height (nm)", "true sample topography (static)"),
     "frf/<name>/bode": EntityDoc("image", "", "Bode plot", "rendered Bode plot of one FRF"),
-    "frf/<name>/magnitude": EntityDoc("scalar", "dB", "|G| (dB)", "FRF magnitude on the frequency_mhz timeline"),
-    "frf/<name>/phase": EntityDoc("scalar", "deg", "phase (deg)", "FRF phase on the frequency_mhz timeline"),
+    "frf/<name>/magnitude_db": EntityDoc("scalar", "dB", "|G| (dB)", "FRF magnitude on the frequency_mhz timeline"),
+    "frf/<name>/phase_deg": EntityDoc("scalar", "deg", "phase (deg)", "FRF phase on the frequency_mhz timeline"),
     "run/config": EntityDoc("text", "", "run configuration", "the run configuration as JSON (static)"),
 }
 
@@ -637,41 +637,53 @@ class Recorder:
         self._note(path, "depth_image", 1)
         self._maybe_flush()
 
-    def log_bode(self, name: str, f_hz: np.ndarray, response: np.ndarray, label: str | None = None,
+    def log_bode(self, name: str, f_hz: np.ndarray, response, label: str | None = None,
                  figure: bool = True) -> None:
-        """An FRF as Bode data under ``frf/<name>/``.
+        """FRF(s) as Bode data under ``frf/<name>/``.
 
-        Logs ``frf/<name>/magnitude`` (dB) and ``frf/<name>/phase`` (deg, unwrapped) on the
-        ``frequency_mhz`` timeline and, with ``figure``, a rendered Bode plot (log frequency
-        axis) at ``frf/<name>/bode`` -- the viewer's time-series view cannot use a
-        logarithmic, non-time x axis.
+        Logs ``frf/<name>/magnitude_db`` (dB) and ``frf/<name>/phase_deg`` (deg, unwrapped)
+        on the ``frequency_mhz`` timeline (one series per response) and, with ``figure``, a
+        rendered Bode plot with a logarithmic frequency axis at ``frf/<name>/bode`` (the
+        viewer's plot view cannot use a logarithmic, non-time x axis).
 
         Parameters
         ----------
+        name : str
+            FRF name, e.g. ``"x"`` (the entity is ``frf/x/...``).
         f_hz : array (n,)
             Frequencies, Hz (positive, increasing).
-        response : array (n,) complex
-            Complex frequency response.
+        response : array (n,) complex, or mapping of label to array (n,) complex
+            The complex frequency response(s), e.g. ``{"twin": H, "reference": G}``.
+        label : str, optional
+            Series label when ``response`` is a single array (default ``name``).
         """
         if not self.enabled:
             return
         import rerun as rr
 
         f_hz = np.asarray(f_hz, dtype=np.float64)
-        h = np.asarray(response, dtype=np.complex128)
-        mag_db = 20 * np.log10(np.maximum(np.abs(h), 1e-300))
-        phase_deg = np.degrees(np.unwrap(np.angle(h)))
+        if isinstance(response, Mapping):
+            labels = list(response)
+            hs = [np.asarray(response[k], dtype=np.complex128) for k in labels]
+        else:
+            labels = [label or name]
+            hs = [np.asarray(response, dtype=np.complex128)]
+        for h in hs:
+            if h.shape != f_hz.shape:
+                raise ValueError(f"log_bode({name!r}): response shape {h.shape} != frequency shape {f_hz.shape}")
+        mag_db = np.column_stack([20 * np.log10(np.maximum(np.abs(h), 1e-300)) for h in hs])
+        phase_deg = np.column_stack([np.degrees(np.unwrap(np.angle(h))) for h in hs])
         f_mhz = np.round(f_hz * 1e3).astype(np.int64)
-        label = label or name
-        for part, values, unit in (("magnitude", mag_db, "dB"), ("phase", phase_deg, "deg")):
+        for part, values, unit in (("magnitude_db", mag_db, "dB"), ("phase_deg", phase_deg, "deg")):
             path = f"frf/{name}/{part}"
-            self.rec.log(path, rr.SeriesLines(names=[f"{label} {part} ({unit})"]), static=True)
+            what = "|G|" if part == "magnitude_db" else "phase"
+            self.rec.log(path, rr.SeriesLines(names=[f"{lab} {what} ({unit})" for lab in labels]), static=True)
             self.rec.send_columns(path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)],
-                                  columns=rr.Scalars.columns(scalars=values))
+                                  columns=rr.Scalars.columns(scalars=values if len(labels) > 1 else values[:, 0]))
             self._note(path, "frequency", len(f_hz))
         if figure:
-            self.rec.log(f"frf/{name}/bode", rr.EncodedImage(contents=_bode_png(f_hz, mag_db, phase_deg, label),
-                                                            media_type="image/png"), static=True)
+            png = _bode_png(f_hz, mag_db, phase_deg, labels, title=f"frf/{name}")
+            self.rec.log(f"frf/{name}/bode", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
             self._note(f"frf/{name}/bode", "image")
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -712,7 +724,7 @@ class Recorder:
         self.close()
 
 
-def _bode_png(f_hz: np.ndarray, mag_db: np.ndarray, phase_deg: np.ndarray, label: str) -> bytes:
+def _bode_png(f_hz: np.ndarray, mag_db: np.ndarray, phase_deg: np.ndarray, labels: list[str], title: str) -> bytes:
     import io
 
     import matplotlib
@@ -721,14 +733,17 @@ def _bode_png(f_hz: np.ndarray, mag_db: np.ndarray, phase_deg: np.ndarray, label
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(6, 4.5), dpi=110)
-    a1.semilogx(f_hz, mag_db)
+    for k, lab in enumerate(labels):
+        a1.semilogx(f_hz, mag_db[:, k], label=lab)
+        a2.semilogx(f_hz, phase_deg[:, k], label=lab)
     a1.set_ylabel("|G| (dB)")
-    a1.set_title(label)
-    a2.semilogx(f_hz, phase_deg)
+    a1.set_title(title)
     a2.set_ylabel("phase (deg)")
     a2.set_xlabel("frequency (Hz)")
     for a in (a1, a2):
         a.grid(True, which="both", alpha=0.3)
+    if len(labels) > 1:
+        a1.legend()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
     plt.close(fig)
@@ -760,8 +775,8 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
                            else np.full(len(t), -1, np.int64))
         col = rb.column(scal[0])
         flat = pa.concat_arrays(col.chunks) if isinstance(col, pa.ChunkedArray) else col
-        d["values"].append(np.asarray(flat.flatten().to_numpy(zero_copy_only=False)).reshape(len(t), -1).squeeze(-1)
-                           if len(t) else np.zeros(0))
+        v = np.asarray(flat.flatten().to_numpy(zero_copy_only=False)).reshape(len(t), -1)
+        d["values"].append(v[:, 0] if v.shape[1] == 1 else v)
     res: dict[str, dict[str, np.ndarray]] = {}
     for p, d in out.items():
         t = np.concatenate(d["sim_time_s"])
