@@ -39,6 +39,24 @@ from .sensors import SensorChain
 TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
 
 
+class _AcquisitionBuffer:
+    """Growing float64 buffer of (t, x, y, deflection) rows (amortised O(1) append)."""
+
+    def __init__(self, capacity: int = 4096):
+        self.data = np.empty((capacity, 4))
+        self.n = 0
+
+    def add(self, t_s: float, xy_um, deflection_nm: float) -> None:
+        if self.n == len(self.data):
+            self.data = np.concatenate([self.data, np.empty_like(self.data)])
+        self.data[self.n] = (t_s, xy_um[0], xy_um[1], deflection_nm)
+        self.n += 1
+
+    def arrays(self):
+        a = self.data[: self.n]
+        return a[:, 0].copy(), a[:, 1:3].copy(), a[:, 3].copy()
+
+
 @dataclass
 class OpenLoopResult:
     """Signals of an open-loop run, one row per controller tick.
@@ -93,6 +111,7 @@ class Stage:
         self._ids()
         self.sensors = SensorChain(self.config)
         self._check_tip_start_clear()
+        self.set_acquisition(None)
         self.reset()
 
     # -- model construction -------------------------------------------------------------
@@ -244,8 +263,35 @@ class Stage:
         self.t_s = 0.0
         self.tick_index = 0
         self.u_hold = u0.copy()
+        self._steps_done = 0
+        self._acq = _AcquisitionBuffer()
+        self._acq.add(0.0, self.true_position_um(), self.deflection_nm())
         self.last_reading = self.sensors.reset(start)
         return self.last_reading
+
+    # -- acquisition (image data at its own rate) -------------------------------------------
+    def set_acquisition(self, sample_hz: float | None) -> None:
+        """Record true position and deflection every 1/sample_hz s during :meth:`tick`.
+
+        ``None`` or the controller rate samples once per tick. Only the ``full`` tier can
+        sample between ticks (its physics step is 1 µs); the rate must divide the physics
+        rate exactly. Call before :meth:`reset` (which clears the buffer).
+        """
+        fs = self.fs_hz
+        sample_hz = fs if sample_hz is None else float(sample_hz)
+        dt_s = units.mj_to_s(self.model.opt.timestep)
+        steps = 1.0 / (sample_hz * dt_s)
+        if not (math.isfinite(sample_hz) and sample_hz > 0) or abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+            raise ConfigError(
+                f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.tier} tier exactly "
+                f"(e.g. {fs:g}, {2 * fs:g}, {5 * fs:g}), got {sample_hz:g}"
+            )
+        self.acq_steps = int(round(steps))
+        self.sample_hz = sample_hz
+
+    def acquired(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t_s, true_um (m, 2), deflection_nm (m,))`` sampled at ``sample_hz`` so far."""
+        return self._acq.arrays()
 
     def true_position_um(self) -> np.ndarray:
         return np.array([self.data.qpos[self.qadr["x"]], self.data.qpos[self.qadr["y"]]])
@@ -278,7 +324,16 @@ class Stage:
         d = self.data
         d.ctrl[self.act[0]] = u_x_v
         d.ctrl[self.act[1]] = u_y_v
-        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        remaining = self.substeps
+        acq = self.acq_steps
+        while remaining:
+            n = min(remaining, acq - self._steps_done % acq)
+            mujoco.mj_step(self.model, d, nstep=n)
+            self._steps_done += n
+            remaining -= n
+            if self._steps_done % acq == 0:
+                self._acq.add(self._steps_done * self.model.opt.timestep * 1e-3, self.true_position_um(),
+                              self.deflection_nm())
         self.tick_index += 1
         self.t_s = self.tick_index / self.fs_hz
         if check:
