@@ -1,0 +1,58 @@
+"""Lever pass (fast tier, second pass) against the full tier stepped tick by tick."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.errors import ConfigError
+from twin.lever_pass import lever_pass
+from twin.parameters import StageConfig
+from twin.stage import Stage
+
+
+def _spiral_drive(fs, duration_s, f_hz, r_um):
+    n = int(duration_s * fs)
+    t = np.arange(n) / fs
+    r = r_um * t / duration_s
+    return np.column_stack([r * np.cos(2 * np.pi * f_hz * t), r * np.sin(2 * np.pi * f_hz * t)])
+
+
+def test_replay_equals_ticking_the_full_stage():
+    cfg = StageConfig()
+    u = _spiral_drive(cfg.physics.fs_hz, 0.02, 90.0, 2.0)
+    st = Stage(cfg, tier="full")
+    st.set_acquisition(100_000)
+    st.reset((0.0, 0.0))
+    for k in range(len(u) - 1):
+        st.tick(*u[k])
+    t, xy, defl = st.acquired()
+    lp = lever_pass(cfg, u, sample_hz=100_000)
+    assert len(lp.t_s) == len(t) == (len(u) - 1) * 5 + 1
+    np.testing.assert_allclose(lp.t_s, t, atol=1e-12)
+    # rollout is bit-identical to a Python loop of mj_step
+    assert np.max(np.abs(lp.true_um - xy)) < 1e-9
+    assert np.max(np.abs(lp.deflection_nm - defl)) < 1e-6
+
+
+def test_lever_pass_images_the_step_under_a_moving_tip():
+    """Crossing pillars along a circle: deflection shows the 20 nm steps."""
+    cfg = StageConfig()
+    fs = cfg.physics.fs_hz
+    n = int(0.04 * fs)
+    t = np.arange(n) / fs
+    # scanner drive: 3 µm circle at 25 Hz -> the tip crosses the pillars centred at (±3, 0), (0, ±3) µm
+    u = np.column_stack([3.0 * np.cos(2 * np.pi * 25 * t), 3.0 * np.sin(2 * np.pi * 25 * t)])
+    lp = lever_pass(cfg, u, start_xy_um=Stage(cfg, "scanner")._static_position(u[0]))
+    d = lp.deflection_nm[len(lp.t_s) // 2 :]
+    lo, hi = np.percentile(d, [10, 90])
+    assert abs((hi - lo) - 20.0) < 1.0, (lo, hi)
+
+
+def test_bad_sample_rate_and_input():
+    cfg = StageConfig()
+    u = np.zeros((10, 2))
+    with pytest.raises(ConfigError, match="sample_hz"):
+        lever_pass(cfg, u, sample_hz=30_001)
+    with pytest.raises(ConfigError, match="u_v"):
+        lever_pass(cfg, np.zeros((10, 3)))
