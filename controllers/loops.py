@@ -1,0 +1,88 @@
+"""The per-axis control structure of the paper's Fig. 10 and its configuration.
+
+Per axis, with r the (possibly shaped) reference and y the position sensor (µm)::
+
+    u = I(s) (r - y) + K_PPF(s) y          mode "closed": inner PPF loop (positive
+                                            feedback), outer integral tracking loop
+    u = r / G(0)                            mode "open": feed-forward only (the charge
+                                            drive makes this usable, paper Fig. 17)
+
+The damped plant seen by the integrator is T_d = G / (1 - K_PPF G); the closed loop is
+T = I T_d / (1 + I T_d).
+
+Defaults: the paper lost every controller coefficient, so the defaults below are **this
+project's design** (``python -m scenarios.controller_design``: :func:`controllers.design.design`
+on the reference models at 20 kHz, rounded). ``tests/test_ppf_design.py`` checks that they
+still agree with what the design routine gives. In scenario scripts change them with
+``--set controller.x.integrator.ki_per_s=1500`` etc.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from twin.config import param, section
+from twin.errors import require
+
+from .integral import METHODS, IntegratorConfig
+from .ppf import PPFConfig
+
+MODES = ("closed", "open")
+
+
+@dataclass
+class AxisLoopConfig:
+    """PPF + integrator of one axis (default: x of this project's design)."""
+
+    ppf: PPFConfig = section(PPFConfig)
+    integrator: IntegratorConfig = section(IntegratorConfig)
+    feedforward_v_per_um: float = param(
+        1.0, "V/µm", "1/G(0): the paper normalises the DC gain to 0 dB (used in mode 'open' only)", "sure")
+
+    def validate(self, name: str) -> None:
+        self.ppf.validate(f"{name}.ppf")
+        self.integrator.validate(f"{name}.integrator")
+        require(abs(self.feedforward_v_per_um) < 1e6,
+                f"{name}.feedforward_v_per_um must be a finite gain (|.| < 1e6 V/µm), got {self.feedforward_v_per_um}")
+
+
+def _y_axis() -> AxisLoopConfig:
+    return AxisLoopConfig(
+        ppf=PPFConfig(gamma=1.038e7, omega_f_rad_s=4550.0, zeta_f=0.627),
+        integrator=IntegratorConfig(ki_per_s=810.0),
+    )
+
+
+@dataclass
+class LoopConfig:
+    """Both axes' controllers and the run mode."""
+
+    mode: str = param("closed", "-", "'closed' = PPF + integral loop (paper Fig. 10), 'open' = feed-forward only",
+                      "choice")
+    integrator_method: str = param("backward", "-",
+                                   "discretisation of K_I/s: 'backward' (u_k uses e_k) or 'tustin'", "choice")
+    x: AxisLoopConfig = section(AxisLoopConfig)
+    y: AxisLoopConfig = section(_y_axis)
+
+    def validate(self) -> "LoopConfig":
+        require(self.mode in MODES, f"controller.mode must be one of {MODES}, got {self.mode!r}")
+        require(self.integrator_method in METHODS,
+                f"controller.integrator_method must be one of {METHODS}, got {self.integrator_method!r}")
+        self.x.validate("controller.x")
+        self.y.validate("controller.y")
+        return self
+
+    def axis(self, name: str) -> AxisLoopConfig:
+        require(name in ("x", "y"), f"axis must be 'x' or 'y', got {name!r}")
+        return getattr(self, name)
+
+
+@dataclass
+class ControllerSettings:
+    """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.scenario.Run.config_for`)."""
+
+    controller: LoopConfig = section(LoopConfig)
+
+    def validate(self) -> "ControllerSettings":
+        self.controller.validate()
+        return self
