@@ -1,0 +1,199 @@
+"""Closed-loop co-simulation of the MuJoCo stage with a discrete controller at ``fs``.
+
+Per controller tick k (the stage's timing convention)::
+
+    y_k  = sensor reading (physics up to t_k -> sensor bandwidth, noise, IO delay)
+    u_k  = controller.step(command_k, y_k)           command = the (shaped) reference
+    stage.tick(u_k)                                   u_k held (ZOH) over [t_k, t_k+1):
+                                                      MuJoCo substeps -> y_{k+1}
+
+Every signal is recorded in preallocated arrays (:class:`RunResult`): float64 for time,
+sensor and true positions (the tracking error is a nm-scale difference of µm numbers),
+float32 for references, commands, voltages and deflection (7 significant digits: < 1 pm at
+a 6 µm radius). The same :class:`controllers.discrete.DiscreteController` runs in
+:func:`twin.lti.simulate_closed_loop`, so the two can be compared tick by tick.
+
+Divergence (MuJoCo warning, non-finite state or voltage, |position| > 10x the scanner
+range) raises :class:`twin.errors.SimulationError` whose ``partial`` is the
+:class:`RunResult` up to the failure, flagged ``complete=False``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError, SimulationError, require
+from .progress import progress
+
+#: ticks between full stage checks (MuJoCo warnings); positions are checked every tick
+CHECK_EVERY = 64
+#: runs longer than this many ticks get a progress bar (it still appears only after 2 s)
+PROGRESS_MIN_TICKS = 20_000
+
+
+@dataclass
+class RunResult:
+    """All signals of a closed-loop run, one row per controller tick.
+
+    Attributes
+    ----------
+    t_s : (n,) float64, tick times k / fs (s)
+    ref_um : (n, 2) float32, desired trajectory (µm)
+    cmd_um : (n, 2) float32, command fed to the controller (the shaped input; = ref if unshaped)
+    u_v : (n, 2) float32, voltage held from tick k to k+1 (V)
+    sensor_um : (n, 2) float64, sensor reading at tick k, used to compute u_k (µm)
+    true_um : (n, 2) float64, true scanner position at t_k (µm)
+    deflection_nm : (n,) float32, lever deflection at t_k (nm; NaN in the scanner tier)
+    complete : bool, False when the run stopped early (rows beyond ``n_done`` are invalid
+        and have been cut off)
+    message : str, why it stopped
+    """
+
+    t_s: np.ndarray
+    ref_um: np.ndarray
+    cmd_um: np.ndarray
+    u_v: np.ndarray
+    sensor_um: np.ndarray
+    true_um: np.ndarray
+    deflection_nm: np.ndarray
+    fs_hz: float
+    complete: bool = True
+    message: str = ""
+    wall_s: float = math.nan
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @classmethod
+    def allocate(cls, n: int, fs_hz: float) -> "RunResult":
+        return cls(
+            t_s=np.arange(n, dtype=np.float64) / fs_hz,
+            ref_um=np.empty((n, 2), np.float32),
+            cmd_um=np.empty((n, 2), np.float32),
+            u_v=np.full((n, 2), np.nan, np.float32),
+            sensor_um=np.full((n, 2), np.nan, np.float64),
+            true_um=np.full((n, 2), np.nan, np.float64),
+            deflection_nm=np.full(n, np.nan, np.float32),
+            fs_hz=fs_hz,
+        )
+
+    def truncate(self, n: int, message: str) -> "RunResult":
+        """Keep the first ``n`` rows and flag the result incomplete."""
+        for name in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um", "deflection_nm"):
+            setattr(self, name, getattr(self, name)[:n])
+        self.complete = False
+        self.message = message
+        return self
+
+    @property
+    def nbytes(self) -> int:
+        return sum(getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um",
+                                                     "deflection_nm"))
+
+
+class Runner:
+    """Co-simulates a :class:`twin.stage.Stage` and a :class:`controllers.discrete.DiscreteController`.
+
+    Parameters
+    ----------
+    stage : Stage
+        Any tier; its ``fs_hz`` must equal the controller's.
+    controller : DiscreteController
+    show_progress : bool
+        Progress bar for long runs (shown after 2 s of work).
+    """
+
+    def __init__(self, stage, controller, show_progress: bool = True):
+        if abs(stage.fs_hz - controller.fs_hz) > 1e-9 * stage.fs_hz:
+            raise ConfigError(f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz "
+                              f"= {stage.fs_hz:g} Hz")
+        self.stage = stage
+        self.controller = controller
+        self.show_progress = show_progress
+
+    def check_stable(self, force: bool = False) -> float:
+        """Spectral radius of the LTI closed loop of this stage's configuration and controller
+        (raises :class:`ConfigError` when unstable unless ``force``)."""
+        from .lti import StagePlant, check_stable, closed_loop
+
+        if self.controller.mode != "closed":
+            return 0.0
+        plant = StagePlant.from_stage_config(self.stage.config)
+        return check_stable(closed_loop(plant, self.controller), "closed loop (LTI model of the stage)", force)
+
+    def run(self, ref_um: np.ndarray, cmd_um: np.ndarray | None = None, start_xy_um=None,
+            force: bool = False, desc: str = "closed loop") -> RunResult:
+        """Run the closed loop over a reference (n, 2) in µm, one row per tick.
+
+        Parameters
+        ----------
+        ref_um : (n, 2) desired trajectory (recorded; the tracking error is against it)
+        cmd_um : (n, 2), optional. What the controller is given (e.g. a shaped input);
+            default ``ref_um``.
+        start_xy_um : (2,), optional. Rest position at t = 0 (default ``cmd_um[0]``); the
+            controller starts at its matching steady state.
+        force : bool. Run even if the LTI model of the loop is unstable.
+
+        Raises
+        ------
+        ConfigError
+            Bad shapes or non-finite inputs; an unstable loop (unless ``force``).
+        SimulationError
+            Divergence; ``partial`` holds the :class:`RunResult` so far (``complete=False``).
+        """
+        import time
+
+        ref = np.asarray(ref_um, dtype=np.float64)
+        require(ref.ndim == 2 and ref.shape[1] == 2 and len(ref) >= 1,
+                f"ref_um must have shape (n, 2) with n >= 1, got {ref.shape}")
+        cmd = ref if cmd_um is None else np.asarray(cmd_um, dtype=np.float64)
+        require(cmd.shape == ref.shape, f"cmd_um must have the shape of ref_um {ref.shape}, got {cmd.shape}")
+        require(bool(np.all(np.isfinite(ref)) and np.all(np.isfinite(cmd))), "ref_um/cmd_um contain non-finite values")
+        self.check_stable(force)
+        stage, ctrl = self.stage, self.controller
+        n = len(ref)
+        res = RunResult.allocate(n, stage.fs_hz)
+        res.ref_um[:] = ref
+        res.cmd_um[:] = cmd
+        start = cmd[0] if start_xy_um is None else np.asarray(start_xy_um, dtype=float).reshape(2)
+        y = stage.reset(start)
+        ctrl.reset_steady(start, u_hold_v=stage.static_voltage(start))
+        limit = 10.0 * stage.config.scanner.range_um
+        lever = stage.has_lever
+        sensor, true, u_rec, defl = res.sensor_um, res.true_um, res.u_v, res.deflection_nm
+        step, tick, true_pos = ctrl.step, stage.tick, stage.true_position_um
+        t0 = time.perf_counter()
+        bar = progress(n, desc, unit="tick", enabled=self.show_progress and n >= PROGRESS_MIN_TICKS)
+        k = 0
+        try:
+            with bar:
+                chunk = 2000
+                for k in range(n):
+                    p = true_pos()
+                    sensor[k] = y
+                    true[k] = p
+                    if lever:
+                        defl[k] = stage.deflection_nm()
+                    if not (abs(p[0]) < limit and abs(p[1]) < limit and math.isfinite(y[0]) and math.isfinite(y[1])):
+                        raise SimulationError(f"scanner diverged at t = {k / stage.fs_hz:.6f} s: position "
+                                              f"{p.tolist()} µm (limit ±{limit:g} µm, 10x the range) or "
+                                              f"non-finite sensor reading", k / stage.fs_hz)
+                    u = step(cmd[k], y)
+                    if not (math.isfinite(u[0]) and math.isfinite(u[1])):
+                        raise SimulationError(f"non-finite controller voltage at t = {k / stage.fs_hz:.6f} s",
+                                              k / stage.fs_hz)
+                    u_rec[k] = u
+                    if k < n - 1:
+                        y = tick(u[0], u[1], check=(k % CHECK_EVERY == 0))
+                    if k % chunk == chunk - 1:
+                        bar.update(chunk)
+        except SimulationError as exc:
+            res.wall_s = time.perf_counter() - t0
+            res.truncate(k + 1, str(exc))
+            raise SimulationError(f"{exc} (partial result of {k + 1} ticks kept, complete=False)",
+                                  exc.time_s, partial=res) from None
+        res.wall_s = time.perf_counter() - t0
+        return res
