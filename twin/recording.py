@@ -22,8 +22,8 @@ path                         kind             content
 ``probe/height``             scalar, nm       sample height under the tip (optional)
 ``trajectory/planned``       2-D strips, µm   planned path (static)
 ``trajectory/measured``      2-D strips, µm   measured path, one segment per block at ``sim_time``
-``image/reconstructed``      depth image, nm  image reconstructed so far (logged at ``sim_time``)
-``image/truth``              depth image, nm  the true sample topography (static)
+``image/reconstructed``      tensor, nm       image reconstructed so far (logged at ``sim_time``)
+``image/truth``              tensor, nm       the true sample topography (static)
 ``frf/<name>/bode``          image            rendered Bode plot (|G| dB and phase vs log f)
 ``frf/<name>/magnitude_db``  scalar, dB       ``20 log10 |G|`` on the ``frequency_mhz`` timeline
 ``frf/<name>/phase_deg``     scalar, deg      phase on the ``frequency_mhz`` timeline
@@ -95,7 +95,7 @@ FREQUENCY = "frequency_mhz"
 class EntityDoc:
     """Documentation of one entity path: what it holds and how the viewer labels it."""
 
-    kind: str          #: "scalar", "strips2d", "depth_image", "image", "text"
+    kind: str          #: "scalar", "strips2d", "tensor", "image", "text"
     unit: str          #: physical unit ("µm", "nm", "V", "dB", "deg", "" for none)
     label: str         #: series / layer label shown in the viewer, with the unit
     description: str
@@ -123,9 +123,9 @@ ENTITY_PATHS: dict[str, EntityDoc] = {
     "trajectory/planned": EntityDoc("strips2d", "µm", "planned path (µm)", "planned x-y path (static)", _REF),
     "trajectory/measured": EntityDoc("strips2d", "µm", "measured path (µm)",
                                      "measured x-y path, one segment per block", _SENS),
-    "image/reconstructed": EntityDoc("depth_image", "nm", "reconstructed height (nm)",
+    "image/reconstructed": EntityDoc("tensor", "nm", "reconstructed height (nm)",
                                      "image reconstructed so far (progressive)"),
-    "image/truth": EntityDoc("depth_image", "nm", "true height (nm)", "true sample topography (static)"),
+    "image/truth": EntityDoc("tensor", "nm", "true height (nm)", "true sample topography (static)"),
     "frf/<name>/bode": EntityDoc("image", "", "Bode plot", "rendered Bode plot of one FRF"),
     "frf/<name>/magnitude_db": EntityDoc("scalar", "dB", "|G| (dB)", "FRF magnitude on the frequency_mhz timeline"),
     "frf/<name>/phase_deg": EntityDoc("scalar", "deg", "phase (deg)", "FRF phase on the frequency_mhz timeline"),
@@ -169,7 +169,7 @@ def default_blueprint(kinds: Mapping[str, str]):
     Parameters
     ----------
     kinds : mapping of str to str
-        Entity path -> kind ("scalar", "strips2d", "depth_image", "image", "text", or
+        Entity path -> kind ("scalar", "strips2d", "tensor", "image", "text", or
         "frequency" for scalars on the ``frequency_mhz`` timeline), as collected by
         :class:`Recorder`.
 
@@ -202,14 +202,20 @@ def default_blueprint(kinds: Mapping[str, str]):
     if present(["trajectory/**"]):
         spatial.append(rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin="trajectory",
                                          time_ranges=hist))
+    def image_view(name: str, p: str):
+        if kinds[p] == "tensor":
+            return rrb.TensorView(name=name, origin=p, scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
+                                  view_fit="FillKeepAspectRatio")
+        return rrb.Spatial2DView(name=name, origin=p)
+
     images = []
     if present(["image/reconstructed"]):
-        images.append(rrb.Spatial2DView(name="reconstructed image (nm)", origin="image/reconstructed"))
+        images.append(image_view("reconstructed image (nm)", "image/reconstructed"))
     if present(["image/truth"]):
-        images.append(rrb.Spatial2DView(name="true topography (nm)", origin="image/truth"))
+        images.append(image_view("true topography (nm)", "image/truth"))
     other_images = sorted(p for p in present(["image/**"]) if p not in ("image/reconstructed", "image/truth"))
     for p in other_images:
-        images.append(rrb.Spatial2DView(name=p, origin=p))
+        images.append(image_view(p, p))
     if images:
         spatial.append(rrb.Horizontal(*images) if len(images) > 1 else images[0])
 
@@ -217,7 +223,7 @@ def default_blueprint(kinds: Mapping[str, str]):
     frf_names = sorted({p.split("/")[1] for p in present(["frf/**"]) if len(p.split("/")) >= 2})
     for name in frf_names:
         sub = [p for p in paths if _matches(p, f"frf/{name}/**")]
-        pics = sorted(p for p in sub if kinds[p] in ("image", "depth_image", "strips2d"))
+        pics = sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d"))
         nums = sorted(p for p in sub if kinds[p] in ("frequency", "scalar"))
         for p in pics:
             extra.append(rrb.Spatial2DView(name=f"{p}", origin=p))
@@ -254,7 +260,8 @@ def default_blueprint(kinds: Mapping[str, str]):
         root = rrb.Horizontal(*columns, column_shares=[3, 2])
     only_frf = not series and not spatial and bool(frf_names)
     timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
-    return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline), auto_views=False, auto_layout=False,
+    return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline, play_state="following", state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"), auto_views=False, auto_layout=False,
                          collapse_panels=False)
 
 
@@ -584,7 +591,9 @@ class Recorder:
         if colors is None and doc is not None and doc.color is not None:
             colors = [doc.color] * len(strips)
         self.rec.log(path, rr.LineStrips2D([np.asarray(s, dtype=np.float32) for s in strips], labels=labels,
-                                           colors=colors, radii=rr.Radius.ui_points(1.0)), static=True)
+                                           colors=colors, radii=rr.Radius.ui_points(1.0),
+                                           show_labels=False if labels is not None and len(strips) == 1 else None),
+                     static=True)
         self._note(path, "strips2d")
 
     def log_trajectory(self, path: str, xy_um: np.ndarray, label: str | None = None, max_points: int = 200_000) -> None:
@@ -596,36 +605,45 @@ class Recorder:
         doc = entity_doc(path)
         self.log_line_strips2d(path, [xy[::step]], labels=[label or (doc.label if doc else path)])
 
-    def log_image(self, path: str, img: np.ndarray, t_s: float | None = None, unit_per_m: float = 1e9,
-                  sample: int | None = None, depth_range: tuple[float, float] | None = None) -> None:
-        """A height image (nm by default) at ``sim_time`` = ``t_s`` (static when ``t_s`` is None).
+    def log_image(self, path: str, img: np.ndarray, t_s: float | None = None, sample: int | None = None,
+                  value_range: tuple[float, float] | None = None) -> None:
+        """A height image (nm) at ``sim_time`` = ``t_s`` (static when ``t_s`` is None).
 
-        Call it every N blocks with the image reconstructed so far and the viewer shows it
-        filling in. Pixels not yet measured should be NaN (drawn empty). Each call stores
-        the whole image (float32): 50 snapshots of 512 x 512 cost ~50 MB.
+        Stored as a 2-D tensor (dims ``y``, ``x``) so the viewer shows the heights with a
+        colour map and reports the value under the cursor. Call it every N blocks with the
+        image reconstructed so far and the viewer shows it filling in; pixels not yet
+        measured should be NaN. Each call stores the whole image (float32): 50 snapshots of
+        512 x 512 cost ~50 MB.
 
         Parameters
         ----------
+        path : str
+            ``image/reconstructed``, ``image/truth`` or another ``image/...`` path.
         img : array (rows, cols)
-            Heights; row 0 is drawn at the top.
-        unit_per_m : float
-            Image units per metre (1e9 for nm), so the viewer reports heights correctly.
-        depth_range : (lo, hi), optional
-            Colour-map range in image units (default: the finite range of ``img``).
+            Heights, nm; row 0 is drawn at the top.
+        t_s : float, optional
+            Simulated time of this snapshot, s.
+        sample : int, optional
+            Tick index of this snapshot.
+        value_range : (lo, hi), optional
+            Colour-map range, nm (default: the finite range of ``img``). Pass the same
+            range for every snapshot of a progressive image so the colours stay fixed.
         """
         if not self.enabled:
             return
         import rerun as rr
 
         img = np.asarray(img, dtype=np.float32)
+        if img.ndim != 2:
+            raise ValueError(f"log_image({path!r}): expected a 2-D array, got shape {img.shape}")
         finite = img[np.isfinite(img)]
-        if depth_range is None and finite.size:
+        if value_range is None and finite.size:
             lo, hi = float(finite.min()), float(finite.max())
-            depth_range = (lo, hi if hi > lo else lo + 1.0)
-        arch = rr.DepthImage(img, meter=unit_per_m, colormap="viridis", depth_range=depth_range)
+            value_range = (lo, hi if hi > lo else lo + 1.0)
+        arch = rr.Tensor(img, dim_names=["y", "x"], value_range=value_range)
         if t_s is None:
             self.rec.log(path, arch, static=True)
-            self._note(path, "depth_image")
+            self._note(path, "tensor")
             return
         if self._pending:
             self._send_pending()
@@ -634,7 +652,7 @@ class Recorder:
             self.rec.set_time(SAMPLE, sequence=int(sample))
         self.rec.log(path, arch)
         self.rec.reset_time()
-        self._note(path, "depth_image", 1)
+        self._note(path, "tensor", 1)
         self._maybe_flush()
 
     def log_bode(self, name: str, f_hz: np.ndarray, response, label: str | None = None,
