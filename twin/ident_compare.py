@@ -215,21 +215,25 @@ def compare_frf(frf: FRFData, model, band_hz=None, resonance_hz=None, resonance_
     return deviation(frf.f_hz, frf.siso(), _siso_response(model, frf.f_hz), band_hz, resonance_hz, resonance_window)
 
 
-def cross_coupling_db(frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), relative: bool = True) -> float:
+def cross_coupling_db(frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), relative: bool = True,
+                      direct: int | None = None) -> float:
     """Median cross-coupling level of output ``out`` per input ``inp`` over ``band_hz`` (dB).
 
-    With ``relative=True`` the level is ``|H[out, inp]| / |H[inp, inp]|`` (the cross
-    response relative to the direct response of the same input, e.g. y/x motion for an
-    x drive); otherwise ``|H[out, inp]|`` in dB re one output unit per input unit.
+    With ``relative=True`` the level is ``|H[out, inp]| / |H[direct, inp]|`` (the cross
+    response relative to the direct response to the same input, e.g. y/x motion for an x
+    drive; ``direct`` defaults to ``inp``); otherwise ``|H[out, inp]|`` in dB re one output
+    unit per input unit.
     """
     p, m = frf.shape
-    require(0 <= out < p and 0 <= inp < m and out != inp,
-            f"cross_coupling_db needs distinct channels out in [0, {p - 1}], inp in [0, {m - 1}], got ({out}, {inp})")
+    d = inp if direct is None else direct
+    require(0 <= out < p and 0 <= inp < m,
+            f"cross_coupling_db needs out in [0, {p - 1}] and inp in [0, {m - 1}], got ({out}, {inp})")
     lo, hi = band_hz
     sel = (frf.f_hz >= lo) & (frf.f_hz <= hi) & np.isfinite(frf.H[:, out, inp])
     require(np.any(sel), f"no frequency of the data lies in band_hz {band_hz!r}")
     c = np.abs(frf.H[sel, out, inp])
     if relative:
-        require(inp < p, "relative cross-coupling needs the direct channel H[inp, inp]")
-        c = c / np.abs(frf.H[sel, inp, inp])
+        require(0 <= d < p and d != out,
+                f"relative cross-coupling needs a direct output channel different from out={out}, got direct={d}")
+        c = c / np.abs(frf.H[sel, d, inp])
     return float(np.median(20 * np.log10(c)))

@@ -36,10 +36,9 @@ converted to its real modal (residue) form,
 ``G(s) = D + Σ (R1 s + R0) / (s² + 2 ζ ω_n s + ω_n²) + Σ R / (s - p)``, and
 :func:`scipy.optimize.least_squares` minimises the weighted complex error
 ``w_k (G(jω_k) - G_k)`` (real and imaginary parts) over ``ln ω_n``, ``ζ``, the residues,
-the real poles and ``D``. The default weighting ``1 / |G_k|`` is the maximum-likelihood
-choice for a relative (multiplicative) measurement error and balances the resonance
-against the roll-off; ``"std"`` uses the estimator's own standard deviations (H1: from the
-coherence).
+the real poles and ``D``. By default the weights are 1 (the plain complex least squares of
+McKelvey et al.); ``"relative"`` (``1 / |G_k|``) and ``"std"`` (the estimator's own
+standard deviations, H1: from the coherence) are options — see :func:`fit_model`.
 """
 
 from __future__ import annotations
@@ -225,7 +224,7 @@ def subspace_fit(
     alpha_rad_s: float | None = None,
     feedthrough: bool = True,
     stable: bool = True,
-    weighting="relative",
+    weighting="none",
 ):
     """McKelvey-Akçay-Ljung frequency-domain subspace fit; returns ``(A, B, C, D, info)``.
 
@@ -485,7 +484,7 @@ def fit_model(
     *,
     band_hz: tuple[float, float] | None = None,
     refine: bool = True,
-    weighting="relative",
+    weighting="none",
     block_rows: int | None = None,
     alpha_rad_s: float | None = None,
     feedthrough: bool = True,
@@ -504,9 +503,14 @@ def fit_model(
         Frequencies to fit (Hz), within the data. Default: all finite rows.
     refine : bool
         Refine the subspace estimate by weighted nonlinear least squares.
-    weighting : {"relative", "none", "std"} or array
-        Residual weights: ``1/|G_k|`` (default), 1, ``1/H_std``, or user weights of shape
-        (nf,) or (nf, p, m) on the rows of ``frf``.
+    weighting : {"none", "relative", "std"} or array
+        Residual weights: 1 (default, as in McKelvey et al.), ``1/|G_k|``, ``1/H_std``, or
+        user weights of shape (nf,) or (nf, p, m) on the rows of ``frf``. Unweighted, the
+        large response near the resonance dominates, so ω_n and ζ are fitted where the
+        data determine them, and a low-order model's unavoidable mismatch elsewhere (the
+        delay a 2nd-order numerator can only approximate) does not bias them. ``relative``
+        is the maximum-likelihood choice for a purely multiplicative error and fits the
+        roll-off better, but on the twin it biased ζ by -10 % for x over 10 Hz-2 kHz.
     block_rows, alpha_rad_s, feedthrough, stable
         See :func:`subspace_fit`.
     max_nfev : int

@@ -105,6 +105,23 @@ class FRFData:
             H_std=self.H_std[ok],
         )
 
+    @classmethod
+    def stack_inputs(cls, frfs) -> "FRFData":
+        """Join single-input estimates (one experiment per input, same frequencies) into
+        one p x m FRF: column j comes from ``frfs[j]``."""
+        frfs = list(frfs)
+        require(len(frfs) >= 1 and all(f.shape[1] == 1 for f in frfs),
+                "stack_inputs needs single-input FRFs (one experiment per input)")
+        f0 = frfs[0].f_hz
+        require(all(f.f_hz.shape == f0.shape and np.allclose(f.f_hz, f0) for f in frfs),
+                "stack_inputs needs the same frequencies in every FRF")
+        cat = lambda name: np.concatenate([getattr(f, name) for f in frfs], axis=2)  # noqa: E731
+        return replace(
+            frfs[0], H=cat("H"), coherence=cat("coherence"), H_std=cat("H_std"),
+            multiple_coherence=np.max(cat("coherence"), axis=2),
+            n_averages=min(f.n_averages for f in frfs),
+        )
+
     def siso(self) -> np.ndarray:
         """The complex response of a 1x1 FRF as an (nf,) array."""
         require(self.shape == (1, 1), f"siso() needs a 1x1 FRF, this one is {self.shape}")
@@ -200,7 +217,9 @@ def estimate_frf(
     -------
     FRFData
         ``method = "h1-welch"``; ``H_std`` from the coherence (Bendat & Piersol:
-        ``|H| sqrt((1 - γ²) / (2 K γ²))`` with K segments).
+        ``|H| sqrt((1 - γ²) / (2 K γ²))`` with K segments). With few segments the
+        coherence reads high: ``E[1 - γ̂²] ≈ (1 - γ²)(K - 1)/K`` (one degree of freedom of
+        every segment goes into H), measured on the twin with K = 4.
 
     Raises
     ------
