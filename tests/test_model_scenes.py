@@ -65,9 +65,8 @@ def test_full_and_scanner_tiers_move_the_scanner_alike():
     a = Stage(StageConfig(), tier="scanner").simulate_open_loop(u, start_xy_um=(0, 0))
     b = Stage(StageConfig(), tier="full").simulate_open_loop(u, start_xy_um=(0, 0))
     diff_nm = np.max(np.abs(a.true_um - b.true_um)) * 1e3
-    # implicitfast responds dt/2 = 0.5 µs early to each control change (toolchain.md); the
-    # cosine starts with a 2 V step that rings the tube, so bound by max speed x 0.5 µs
-    v_max_nm_per_s = np.max(np.abs(np.diff(a.true_um, axis=0))) * fs * 1e3
-    bound_nm = 1.2 * v_max_nm_per_s * 0.5e-6 + 0.1
-    assert diff_nm < bound_nm, (diff_nm, bound_nm)
-    assert diff_nm / (np.max(np.abs(a.true_um)) * 1e3) < 2e-3
+    # implicitfast responds dt/2 = 0.5 µs early to a control change (toolchain.md): 3.9 nm
+    # here without correction. The full tier holds the mean of old and new voltage over the
+    # first substep of each tick, which brings it to ~0.5 nm (the cosine's 2 V step at
+    # t = 0 rings the tube at 2 µm amplitude; 0.5 nm is 2.5e-4 of that).
+    assert diff_nm < 1.0, diff_nm

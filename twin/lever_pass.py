@@ -8,14 +8,17 @@ motion (to the sub-nm difference between RK4 at 50 µs and implicitfast at 1 µs
 tests measure); the lever and the contact see the real scanner velocity because the
 sample moves through its joints (toolchain.md: not a mocap body).
 
-Because the run is open loop, it can be cut into time slices that start from a recorded
-scanner state; the lever's memory (~1/(zeta w0) ~ 1.2 ms in free flight, far less in
-contact) sets the warm-up overlap. :func:`lever_pass` takes the state at the start of
-the replayed segment, so slicing is a loop (or a pool) over segments.
+Because the replay is open loop it can be cut into time slices run in parallel threads
+(``mujoco.rollout`` with one ``MjData`` per thread). Each slice starts ``overlap_s``
+early from the scanner state recorded by the first pass, with the lever at rest on the
+surface; the overlap is discarded. The lever's memory is ~1/(zeta w0) = 1.2 ms in free
+flight and far shorter in contact, so a few ms of overlap make slices agree with the
+serial pass (``benchmarks/`` and the tests measure the boundary error).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -33,10 +36,11 @@ class LeverPassResult:
 
     Attributes
     ----------
-    t_s : (m,) sample times (s) from the start of the replayed segment
-    true_um : (m, 2) scanner displacement (µm)
+    t_s : (m,) sample times (s), t = 0 at the first tick of ``u_v``
+    true_um : (m, 2) scanner displacement in the replay (µm)
     deflection_nm : (m,) lever deflection (nm)
     sample_hz : acquisition rate (Hz)
+    slices : number of time slices used
     complete : False when the pass stopped on a MuJoCo problem
     """
 
@@ -44,91 +48,151 @@ class LeverPassResult:
     true_um: np.ndarray
     deflection_nm: np.ndarray
     sample_hz: float
+    slices: int = 1
     complete: bool = True
     message: str = ""
 
 
+def _slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int, int, int]]:
+    """(start_tick, first_kept_tick, end_tick) per slice; ticks [first_kept, end) are kept."""
+    edges = np.linspace(0, n_ticks - 1, slices + 1).round().astype(int)
+    plan = []
+    for k in range(slices):
+        a, b = int(edges[k]), int(edges[k + 1])
+        plan.append((max(0, a - overlap_ticks), a, b))
+    return plan
+
+
 def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
-               sample_hz: float | None = None, block_ticks: int = 2000, progress=None,
+               sample_hz: float | None = None, *, scanner_xy_um: np.ndarray | None = None,
+               scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
+               threads: int = 1, block_steps: int = 100_000, progress=None,
                stage: Stage | None = None) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
     ----------
     config : StageConfig
-        The same configuration the scanner pass used.
+        The configuration the scanner pass used.
     u_v : (n, 2) array
         Voltages held from tick k to k+1 (what the controller sent).
     start_xy_um, start_vel_um_s : (2,)
-        Scanner displacement (µm) and velocity (µm/s) at the first tick. The lever starts
-        resting on the surface there.
+        Scanner displacement (µm) and velocity (µm/s) at the first tick (serial pass).
     sample_hz : float, optional
-        Acquisition rate (default the controller rate); must divide 1 MHz.
+        Acquisition rate (default the controller rate); must divide the 1 MHz physics rate.
+    scanner_xy_um, scanner_vel_um_s : (n, 2) arrays, optional
+        Scanner state recorded at every tick by the first pass; needed for ``slices > 1``
+        (each slice starts from it).
+    slices : int
+        Number of time slices (1 = one serial replay).
+    overlap_s : float
+        Warm-up before each slice start (s), discarded.
+    threads : int
+        Threads for ``mujoco.rollout`` (slices run concurrently).
     stage : Stage, optional
         A ``full``-tier stage to reuse (saves compiling the model).
     """
     u = np.asarray(u_v, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 1 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 1, got shape {u.shape}")
+    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
+        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
+    n = len(u)
+    if not (isinstance(slices, int) and 1 <= slices <= max(1, (n - 1) // 2)):
+        raise ConfigError(f"slices must be an integer in [1, {max(1, (n - 1) // 2)}], got {slices!r}")
+    if not (isinstance(threads, int) and 1 <= threads <= 64):
+        raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
+    if not (math.isfinite(overlap_s) and overlap_s >= 0):
+        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    if slices > 1:
+        if scanner_xy_um is None or scanner_vel_um_s is None:
+            raise ConfigError("slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
+        scanner_xy_um = np.asarray(scanner_xy_um, dtype=float)
+        scanner_vel_um_s = np.asarray(scanner_vel_um_s, dtype=float)
+        if scanner_xy_um.shape != (n, 2) or scanner_vel_um_s.shape != (n, 2):
+            raise ConfigError(f"scanner_xy_um and scanner_vel_um_s must have shape ({n}, 2)")
     st = stage if stage is not None else Stage(config, tier="full")
     if st.tier != "full":
         raise ConfigError("lever_pass needs a full-tier stage")
     st.set_acquisition(sample_hz)
-    st.reset(start_xy_um)
-    m, d = st.model, st.data
-    d.qvel[st.dadr["x"]] = start_vel_um_s[0] * 1e-3  # µm/s -> µm/ms
-    d.qvel[st.dadr["y"]] = start_vel_um_s[1] * 1e-3
-    mujoco.mj_forward(m, d)
-    ns = st.substeps
-    every = st.acq_steps
+    m = st.model
+    ns, every = st.substeps, st.acq_steps
+    fs = st.fs_hz
+    overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
+    plan = _slice_plan(n, slices, overlap_ticks)
+
+    # initial state of every slice: scanner from the record (or the given start), lever resting
     spec = st.state_spec
-    state = np.empty(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, state, spec)
+    nstate = mujoco.mj_stateSize(m, spec)
+    init = np.empty((slices, nstate))
+    for k, (s0, _, _) in enumerate(plan):
+        xy = start_xy_um if s0 == 0 and scanner_xy_um is None else scanner_xy_um[s0]
+        vel = start_vel_um_s if s0 == 0 and scanner_vel_um_s is None else scanner_vel_um_s[s0]
+        st.reset(xy)
+        st.data.ctrl[st.act[0]], st.data.ctrl[st.act[1]] = u[s0]
+        st.data.qvel[st.dadr["x"]] = vel[0] * 1e-3  # µm/s -> µm/ms
+        st.data.qvel[st.dadr["y"]] = vel[1] * 1e-3
+        mujoco.mj_forward(m, st.data)
+        mujoco.mj_getState(m, st.data, init[k], spec)
+        init[k, 0] = 0.0  # each slice counts its own time
+
+    # voltage held before each tick (tick 0: the static voltage the stage was reset with)
+    st.reset(start_xy_um if scanner_xy_um is None else scanner_xy_um[0])
+    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    n_steps = [(b - s0) * ns for (s0, _, b) in plan]
+    max_steps = max(n_steps)
     qx, qy, ql = 1 + st.qadr["x"], 1 + st.qadr["y"], 1 + st.lever_qadr
-    total_steps = (len(u) - 1) * ns
-    n_samples = total_steps // every + 1
-    true = np.empty((n_samples, 2))
-    defl = np.empty(n_samples)
-    true[0] = start_xy_um
-    defl[0] = st.deflection_nm()
-    filled = 1
-    step0 = 0
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    # per-slice output at the acquisition steps (global step index multiple of `every`)
+    outs = [[] for _ in range(slices)]
+    state = init.copy()
+    done = 0
     complete, message = True, ""
-    ctrl_cols = [st.act[0], st.act[1]]
-    k = 0
-    while k < len(u) - 1:
-        kb = min(block_ticks, len(u) - 1 - k)
-        ctrl = np.zeros((1, kb * ns, m.nu))
-        ctrl[0, :, ctrl_cols[0]] = np.repeat(u[k : k + kb, 0], ns)
-        ctrl[0, :, ctrl_cols[1]] = np.repeat(u[k : k + kb, 1], ns)
-        states, _ = rollout.rollout(m, d, state[None, :], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-        states = states[0]
-        # rows whose global step index (1-based) is a multiple of `every`
-        first = (-step0 - 1) % every
-        rows = states[first::every]
-        if not np.all(np.isfinite(rows)):
-            bad = int(np.argmax(~np.all(np.isfinite(rows), axis=1)))
-            rows = rows[:bad]
-            complete, message = False, f"non-finite lever-pass state at t = {(step0 + first + bad * every) * 1e-6:.6f} s"
-        true[filled : filled + len(rows), 0] = rows[:, qx]
-        true[filled : filled + len(rows), 1] = rows[:, qy]
-        defl[filled : filled + len(rows)] = rows[:, ql] * 1e3
-        filled += len(rows)
+    while done < max_steps:
+        nb = min(block_steps, max_steps - done)
+        ctrl = np.zeros((slices, nb, m.nu))
+        for k, (s0, _, b) in enumerate(plan):
+            steps = np.arange(done, done + nb)
+            tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
+            ctrl[k, :, st.act[0]] = u[tick, 0]
+            ctrl[k, :, st.act[1]] = u[tick, 1]
+            if st.blend_first_substep:  # same ZOH correction as Stage.tick
+                first = steps % ns == 0
+                prev = u_prev[tick]
+                ctrl[k, first, st.act[0]] = 0.5 * (prev[first, 0] + u[tick[first], 0])
+                ctrl[k, first, st.act[1]] = 0.5 * (prev[first, 1] + u[tick[first], 1])
+        states, _ = rollout.rollout(m, datas if threads > 1 else datas[0], state, ctrl,
+                                    control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        for k, (s0, _, b) in enumerate(plan):
+            local = np.arange(done + 1, done + nb + 1)  # step count after each row
+            glob = local + s0 * ns
+            keep = (glob % every == 0) & (local <= n_steps[k])
+            rows = states[k, keep]
+            outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], rows[:, ql]]))
+            if not np.all(np.isfinite(rows)):
+                complete, message = False, f"non-finite lever-pass state in slice {k}"
+        state = states[:, -1].copy()
+        done += nb
+        if progress is not None:
+            progress.update(nb * slices)
         if not complete:
             break
-        state = states[-1].copy()
-        step0 += kb * ns
-        k += kb
-        if progress is not None:
-            progress.update(kb)
+
+    # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
+    first_row = np.array([[0, init[0, qx], init[0, qy], init[0, ql]]])
+    pieces = [first_row]
+    for k, (s0, a, b) in enumerate(plan):
+        rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 4))
+        sel = (rows[:, 0] > a * ns) & (rows[:, 0] <= b * ns)
+        pieces.append(rows[sel])
+    allrows = np.concatenate(pieces)
     res = LeverPassResult(
-        t_s=np.arange(filled) / st.sample_hz,
-        true_um=true[:filled],
-        deflection_nm=defl[:filled],
+        t_s=allrows[:, 0] * (1.0 / (fs * ns)),
+        true_um=allrows[:, 1:3].copy(),
+        deflection_nm=allrows[:, 3] * 1e3,
         sample_hz=st.sample_hz,
+        slices=slices,
         complete=complete,
         message=message,
     )
     if not complete:
-        raise SimulationError(message, res.t_s[-1] if filled else 0.0, partial=res)
+        raise SimulationError(message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
     return res

@@ -127,6 +127,18 @@ class Stage:
         return self.config.physics.scanner_substeps
 
     @property
+    def blend_first_substep(self) -> bool:
+        """Whether the first physics step of a tick holds the mean of old and new voltage.
+
+        True for the ``full`` tier (implicitfast with many substeps per tick): a
+        semi-implicit Euler step reacts to a control change as if it came dt/2 early;
+        averaging over the first substep makes the integration of the zero-order hold
+        second-order accurate (measured: 3.9 nm -> 0.5 nm against RK4 on a 2 µm, 90 Hz
+        drive). RK4 (``scanner`` tier) integrates the ZOH exactly and needs no blend.
+        """
+        return self.tier == "full" and self.substeps > 1
+
+    @property
     def has_lever(self) -> bool:
         return self.tier == "full"
 
@@ -322,18 +334,30 @@ class Stage:
     def tick(self, u_x_v: float, u_y_v: float, check: bool = True) -> np.ndarray:
         """Hold the voltages over one controller period; return the next sensor reading (µm)."""
         d = self.data
-        d.ctrl[self.act[0]] = u_x_v
-        d.ctrl[self.act[1]] = u_y_v
         remaining = self.substeps
         acq = self.acq_steps
+        first = self.blend_first_substep
+        if first:
+            # implicitfast responds dt/2 early to a control change; holding the mean of the
+            # old and new voltage over the first substep cancels that lead (ZOH to O(dt^2))
+            d.ctrl[self.act[0]] = 0.5 * (self.u_hold[0] + u_x_v)
+            d.ctrl[self.act[1]] = 0.5 * (self.u_hold[1] + u_y_v)
+        else:
+            d.ctrl[self.act[0]] = u_x_v
+            d.ctrl[self.act[1]] = u_y_v
         while remaining:
-            n = min(remaining, acq - self._steps_done % acq)
+            n = min(remaining, acq - self._steps_done % acq, 1 if first else remaining)
             mujoco.mj_step(self.model, d, nstep=n)
+            if first:
+                first = False
+                d.ctrl[self.act[0]] = u_x_v
+                d.ctrl[self.act[1]] = u_y_v
             self._steps_done += n
             remaining -= n
             if self._steps_done % acq == 0:
                 self._acq.add(self._steps_done * self.model.opt.timestep * 1e-3, self.true_position_um(),
                               self.deflection_nm())
+        self.u_hold[0], self.u_hold[1] = u_x_v, u_y_v
         self.tick_index += 1
         self.t_s = self.tick_index / self.fs_hz
         if check:
@@ -382,8 +406,8 @@ class Stage:
         while k < n - 1:
             kb = min(block_ticks, n - 1 - k)
             ctrl = np.zeros((1, kb * ns, m.nu))
-            ctrl[0, :, self.act[0]] = np.repeat(u[k : k + kb, 0], ns)
-            ctrl[0, :, self.act[1]] = np.repeat(u[k : k + kb, 1], ns)
+            prev = u[k - 1] if k > 0 else self.u_hold
+            ctrl[0, :, self.act] = self.substep_controls(u[k : k + kb], prev).T
             st, _ = rollout.rollout(m, d, state[None, :], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
             st = st[0]
             at_ticks = st[ns - 1 :: ns]
@@ -425,6 +449,19 @@ class Stage:
         if not complete:
             raise SimulationError(message, done / self.fs_hz, partial=res)
         return res
+
+    def substep_controls(self, u_ticks: np.ndarray, u_before) -> np.ndarray:
+        """Per-physics-step voltages (kb * substeps, 2) for ticks ``u_ticks`` (kb, 2).
+
+        Each tick's voltage is repeated over its substeps; with :attr:`blend_first_substep`
+        the first substep holds the mean of the previous and the new voltage.
+        """
+        ns = self.substeps
+        c = np.repeat(np.asarray(u_ticks, dtype=float), ns, axis=0)
+        if self.blend_first_substep:
+            prev = np.vstack([np.asarray(u_before, dtype=float).reshape(1, 2), u_ticks[:-1]])
+            c[::ns] = 0.5 * (prev + u_ticks)
+        return c
 
     def _static_position(self, u0_v) -> np.ndarray:
         sc = self.config.scanner
