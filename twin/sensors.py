@@ -53,29 +53,40 @@ class SensorChain:
     def reset(self, position_um) -> np.ndarray:
         """Steady state at ``position_um`` (2,); returns the first reading."""
         p = np.asarray(position_um, dtype=float).reshape(2)
-        zi = signal.lfilter_zi(self.b, self.a)
-        self.zi = np.outer(p, zi)  # (2, order)
-        self.buffer = np.tile(p, (self.depth, 1))  # most recent filtered sample last
+        if len(self.b) != 2 or len(self.a) != 2:
+            raise ValueError("the sensor low-pass must be first order")
+        self._b0, self._b1 = float(self.b[0]), float(self.b[1])
+        self._a1 = float(self.a[1])
+        # transposed direct form II state at steady state y = p: s = (b1 - a1) p
+        self._s = [(self._b1 - self._a1) * float(p[i]) for i in range(2)]
+        self._ring = [[float(p[i])] * self.depth for i in range(2)]  # circular buffers
+        self._head = 0  # index of the most recent filtered sample
+        self._n0 = [int(v) for v in self.n_whole]
+        self._f = [float(v) for v in self.frac]
         self.rng = np.random.default_rng(self.config.sensor.seed)
         return self._read()
 
     def _read(self) -> np.ndarray:
-        idx0 = self.depth - 1 - self.n_whole
-        cols = np.arange(2)
-        y = (1 - self.frac) * self.buffer[idx0, cols] + self.frac * self.buffer[idx0 - 1, cols]
+        d = self.depth
+        out = np.empty(2)
+        for i in range(2):
+            ring = self._ring[i]
+            k0 = (self._head - self._n0[i]) % d
+            k1 = (k0 - 1) % d
+            out[i] = (1.0 - self._f[i]) * ring[k0] + self._f[i] * ring[k1]
         if self.noise_um > 0:
-            y = y + self.rng.normal(0.0, self.noise_um, 2)
-        return y
+            out += self.rng.normal(0.0, self.noise_um, 2)
+        return out
 
     def update(self, position_um) -> np.ndarray:
         """Feed the true position at the new tick; return what the controller reads now."""
-        p = np.asarray(position_um, dtype=float).reshape(2)
-        out = np.empty(2)
+        self._head = (self._head + 1) % self.depth
+        b0, b1, a1 = self._b0, self._b1, self._a1
         for i in range(2):
-            o, self.zi[i] = signal.lfilter(self.b, self.a, p[i : i + 1], zi=self.zi[i])
-            out[i] = o[0]
-        self.buffer = np.roll(self.buffer, -1, axis=0)
-        self.buffer[-1] = out
+            p = float(position_um[i])
+            y = b0 * p + self._s[i]
+            self._s[i] = b1 * p - a1 * y
+            self._ring[i][self._head] = y
         return self._read()
 
     def block(self, positions_um: np.ndarray, initial_um=None) -> np.ndarray:

@@ -1,0 +1,324 @@
+"""One AFM imaging run: scan plan -> closed loop -> lever + contact -> images -> metrics.
+
+Data flow (one way)::
+
+    ImagingSettings + StageConfig + LoopConfig      (scenario configuration)
+      -> plan_trajectory()                         twin.scan: CAV / CLV / raster set-points
+      -> scan_commands()                           controllers.shaping / .inversion
+      -> run_scan()                                tier "full": MuJoCo stage + lever + contact
+                                                   stepped together with the controller;
+                                                   tier "fast": scanner closed loop, then the
+                                                   lever pass (twin.lever_pass) in slices
+      -> form_images()                             twin.imaging nearest-sample map from the
+                                                   planned and from the measured positions
+      -> ImagingResult (+ image_metrics vs the tip-convolved truth)
+
+The image is the cantilever deflection (nm) in constant-height contact mode, sampled by
+the acquisition at ``sample_hz`` (default the controller rate). The sample moves under a
+fixed tip, so a pixel at scanner position (x, y) shows the sample point (-x, -y); the truth
+image is computed the same way (:meth:`twin.grating.Grating.height_under_tip_nm`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import param
+from .errors import ConfigError, SimulationError, require
+from .parameters import StageConfig
+
+MODES = ("cav", "clv", "raster")
+TIER_NAMES = ("fast", "full")
+SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
+
+
+@dataclass
+class ImagingSettings:
+    """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``)."""
+
+    mode: str = param("cav", "-", "scan pattern: cav | clv | raster (paper Sec. II)", "choice")
+    freq_hz: float = param(30.0, "Hz", "CAV / raster scan frequency; paper Fig. 15: 5-180 Hz", "sure")
+    v_mm_s: float = param(0.57, "mm/s", "CLV linear speed; paper Fig. 15 (g)-(i): 0.19 / 0.57 / 1.13", "sure")
+    curves: int = param(512, "1", "number of curves N = image lines (paper: 512)", "sure")
+    radius_um: float = param(
+        6.0, "µm", "scan radius; paper Table I: 6 µm (its imaging radius '.5 µm' is 3.5 or 6.5: guess)", "likely")
+    tier: str = param("fast", "-", "fast = scanner loop then lever pass; full = all stepped together", "choice")
+    closed_loop: bool = param(True, "-", "PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17)",
+                              "sure")
+    shaping: str = param(
+        "auto", "-", "auto = phase+amplitude for CAV, inversion for CLV, none for open loop / raster", "choice")
+    sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
+    threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
+    slices: int = param(0, "1", "lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
+    overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
+    frames: int = param(24, "1", "progressive image frames in the recording", "choice")
+
+    def validate(self) -> "ImagingSettings":
+        require(self.mode in MODES, f"imaging.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        require(self.tier in TIER_NAMES, f"imaging.tier must be one of {', '.join(TIER_NAMES)}, got {self.tier!r}")
+        require(self.shaping in SHAPINGS, f"imaging.shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
+        for name in ("freq_hz", "v_mm_s", "radius_um"):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
+                    f"imaging.{name} must be finite and > 0, got {v!r}")
+        require(isinstance(self.curves, int) and self.curves >= 2, f"imaging.curves must be an integer >= 2, got "
+                f"{self.curves!r}")
+        require(math.isfinite(self.sample_hz) and self.sample_hz >= 0, f"imaging.sample_hz must be >= 0 Hz, got "
+                f"{self.sample_hz}")
+        require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
+        require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
+        require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
+        require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
+        if not self.closed_loop:
+            require(self.shaping in ("auto", "none"),
+                    f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)")
+        return self
+
+    @property
+    def resolved_shaping(self) -> str:
+        if self.shaping != "auto":
+            return self.shaping
+        if not self.closed_loop or self.mode == "raster":
+            return "none"
+        return "phase+amplitude" if self.mode == "cav" else "inversion"
+
+
+def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
+    """Errors that need both configurations (raised before any simulation)."""
+    r_lim = cfg.grating.extent_um - cfg.lever.tip_radius_nm * 1e-3
+    half = settings.radius_um if settings.mode != "raster" else settings.radius_um * 1.0
+    require(half <= r_lim, f"imaging.radius_um = {settings.radius_um:g} µm is larger than the grating "
+            f"(grating.extent_um = {cfg.grating.extent_um:g} µm minus the tip radius): must be <= {r_lim:.3f} µm")
+    require(settings.radius_um <= cfg.scanner.range_um / 2, f"imaging.radius_um must be <= half the scanner range "
+            f"({cfg.scanner.range_um / 2:g} µm)")
+
+
+def plan_trajectory(settings: ImagingSettings, fs_hz: float):
+    """The set-points at the controller rate (twin.scan)."""
+    from . import scan
+
+    s = settings
+    if s.mode == "cav":
+        return scan.cav_spiral(s.radius_um, s.curves, 2 * math.pi * s.freq_hz, fs_hz)
+    if s.mode == "clv":
+        return scan.clv_spiral(s.radius_um, s.curves, s.v_mm_s * 1e3, fs_hz, reverse=True)
+    return scan.raster(2 * s.radius_um, s.curves, s.freq_hz, fs_hz)
+
+
+def scan_commands(traj, cfg: StageConfig, controller, shaping: str):
+    """Commands for the loop so its sensor output follows ``traj`` (µm, (n, 2)), and info.
+
+    ``phase`` / ``phase+amplitude`` use the closed-loop response of the stage's LTI model at
+    the CAV frequency (paper eqs. 9-10, plus |T| correction); ``inversion`` inverts the
+    discrete closed loop per axis (paper Sec. II-C, stable for mixed zeros).
+    """
+    import control
+
+    from .lti import StagePlant, closed_loop
+
+    xy = np.column_stack([traj.x_um, traj.y_um])
+    if shaping == "none":
+        return xy, {"shaping": "none"}
+    cl = closed_loop(StagePlant.from_stage_config(cfg), controller)
+    A, B, C, D = (np.asarray(m) for m in (cl.A, cl.B, cl.C, cl.D))
+    siso = [control.ss(A, B[:, [i]], C[[i], :], D[[i], [i]].reshape(1, 1), dt=cl.dt) for i in range(2)]
+    if shaping in ("phase", "phase+amplitude"):
+        from controllers.shaping import shape_cav
+
+        require(traj.mode == "cav", f"shaping {shaping!r} needs a CAV spiral (one scan frequency)")
+        sh = shape_cav(traj, siso[0], siso[1], method=shaping)
+        return sh.xy_um, {"shaping": shaping, **{k: v for k, v in sh.info.items() if np.isscalar(v)}}
+    if shaping == "inversion":
+        from controllers.inversion import shape_clv
+
+        sh = shape_clv(traj, siso[0], siso[1])
+        return sh.xy_um, {"shaping": sh.method}
+    raise ConfigError(f"unknown shaping {shaping!r}")
+
+
+def _velocity_um_s(xy_um: np.ndarray, fs_hz: float) -> np.ndarray:
+    """4th-order central differences of tick positions (error (wT)^4/30 of the velocity)."""
+    v = np.gradient(xy_um, 1.0 / fs_hz, axis=0)
+    if len(xy_um) >= 5:
+        x = xy_um
+        v[2:-2] = (-x[4:] + 8 * x[3:-1] - 8 * x[1:-3] + x[:-4]) * (fs_hz / 12.0)
+    return v
+
+
+@dataclass
+class Acquisition:
+    """Image data at the acquisition rate.
+
+    ``planned_um`` interpolates the set-points, ``measured_um`` the sensor readings shifted
+    by the known io delay (what the instrument knows), ``true_um`` is the scanner's true
+    position; ``deflection_nm`` is the lever signal.
+    """
+
+    t_s: np.ndarray
+    deflection_nm: np.ndarray
+    planned_um: np.ndarray
+    measured_um: np.ndarray
+    true_um: np.ndarray
+    sample_hz: float
+
+
+@dataclass
+class ImagingResult:
+    settings: ImagingSettings
+    traj: object
+    run: object
+    acq: Acquisition
+    images: dict
+    rmaps: dict
+    truth_nm: np.ndarray
+    quality: dict
+    tracking: dict
+    info: dict = field(default_factory=dict)
+    complete: bool = True
+    message: str = ""
+
+
+def _interp(t_new, t, y):
+    from scipy.interpolate import make_interp_spline
+
+    if len(t) < 4:
+        return np.column_stack([np.interp(t_new, t, y[:, i]) for i in range(y.shape[1])])
+    spl = make_interp_spline(t, y, k=3, axis=0)
+    return spl(np.clip(t_new, t[0], t[-1]))
+
+
+def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz) -> Acquisition:
+    """Positions at the acquisition times from the controller-rate records."""
+    n = len(run.t_s)
+    tk = run.t_s[:n]
+    planned = _interp(t_s, traj.t_s[:n], np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
+    delay = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6
+    sens = np.asarray(run.sensor_um, dtype=np.float64)
+    measured = np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
+    return Acquisition(t_s=t_s, deflection_nm=np.asarray(deflection_nm, dtype=np.float64), planned_um=planned,
+                       measured_um=measured, true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz)
+
+
+def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_block=None):
+    """Run the scan on the chosen tier; returns (traj, RunResult, Acquisition, info).
+
+    Raises :class:`SimulationError` whose ``partial`` is ``(traj, run, acquisition)``.
+    """
+    from controllers.discrete import DiscreteController
+
+    from .lever_pass import lever_pass
+    from .progress import progress
+    from .runner import Runner
+    from .stage import Stage
+
+    settings.validate()
+    check_against_stage(settings, cfg)
+    fs = cfg.physics.fs_hz
+    sample_hz = settings.sample_hz or fs
+    traj = plan_trajectory(settings, fs)
+    loop.mode = "closed" if settings.closed_loop else "open"
+    controller = DiscreteController(loop, fs)
+    shaping = settings.resolved_shaping
+    cmd, shape_info = scan_commands(traj, cfg, controller, shaping)
+    ref = np.column_stack([traj.x_um, traj.y_um])
+    info = {"shaping": shape_info, "sample_hz": sample_hz, "n_ticks": len(traj.t_s)}
+    t0 = time.perf_counter()
+    if settings.tier == "full":
+        stage = Stage(cfg, tier="full")
+        stage.set_acquisition(sample_hz)
+        runner = Runner(stage, controller, show_progress=show_progress)
+        try:
+            run = runner.run(ref, cmd, start_xy_um=ref[0])
+        except SimulationError as exc:
+            t_a, xy_a, d_a = stage.acquired()
+            run = exc.partial
+            acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz) if run is not None else None
+            raise SimulationError(str(exc), exc.time_s, partial=(traj, run, acq)) from None
+        t_a, xy_a, d_a = stage.acquired()
+        info["scanner_wall_s"] = time.perf_counter() - t0
+    else:
+        stage = Stage(cfg, tier="scanner")
+        runner = Runner(stage, controller, show_progress=show_progress)
+        try:
+            run = runner.run(ref, cmd, start_xy_um=ref[0])
+        except SimulationError as exc:
+            raise SimulationError(str(exc), exc.time_s, partial=(traj, exc.partial, None)) from None
+        info["scanner_wall_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        n = len(run.t_s)
+        duration = n / fs
+        slices = settings.slices or (2 * settings.threads if duration > 0.5 else 1)
+        slices = max(1, min(slices, (n - 1) // 2))
+        true = np.asarray(run.true_um, dtype=np.float64)
+        u = np.asarray(run.u_v, dtype=np.float64)
+        bar = progress(n * max(1, slices), "lever + contact pass", unit="tick", enabled=show_progress)
+        with bar:
+            lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
+                            scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices, threads=settings.threads,
+                            overlap_s=settings.overlap_ms * 1e-3,
+                            progress=_TickProgress(bar, cfg, sample_hz))
+        t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
+        info["lever_wall_s"] = time.perf_counter() - t1
+        info["slices"] = slices
+    acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
+    info["wall_s"] = time.perf_counter() - t0
+    return traj, run, acq, info
+
+
+class _TickProgress:
+    """Adapts the lever pass's physics-step counts to a tick progress bar."""
+
+    def __init__(self, bar, cfg, sample_hz):
+        self.bar = bar
+        self.per_tick = cfg.physics.contact_substeps
+
+    def update(self, steps):
+        self.bar.update(steps / self.per_tick)
+
+
+def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):
+    """Images (nm) by nearest-sample mapping from the planned and the measured positions.
+
+    Returns ``(images, rmaps, truth_nm)``; ``images`` has ``planned``, ``measured`` and, with
+    ``linear``, ``linear`` (scipy linear interpolation of the samples at the pixel centres).
+    """
+    from .grating import Grating
+    from .imaging import raster_map
+
+    r, p = traj.radius_um, traj.pitch_um
+    rmaps = {
+        "planned": raster_map(acq.planned_um[:, 0], acq.planned_um[:, 1], r, p),
+        "measured": raster_map(acq.measured_um[:, 0], acq.measured_um[:, 1], r, p),
+    }
+    images = {k: m.apply(acq.deflection_nm) for k, m in rmaps.items()}
+    rm = rmaps["planned"]
+    X, Y = np.meshgrid(rm.x_um, rm.y_um)
+    truth = Grating(cfg.grating).height_under_tip_nm(X, Y, cfg.lever.tip_radius_nm)
+    truth = np.where(rm.index >= 0, truth, np.nan)
+    if linear:
+        from scipy.interpolate import LinearNDInterpolator
+
+        ok = rm.index >= 0
+        f = LinearNDInterpolator(acq.planned_um, acq.deflection_nm)
+        lin = np.full(rm.index.shape, np.nan)
+        lin[ok] = f(X[ok], Y[ok])
+        images["linear"] = lin
+    return images, rmaps, truth
+
+
+def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float) -> dict:
+    """Step height, period, rms error vs truth, PSNR/SSIM per image (twin.image_metrics)."""
+    from .image_metrics import image_quality
+
+    out = {}
+    for name, img in images.items():
+        try:
+            q = image_quality(img, pitch_um, truth_nm=truth)
+            out[name] = q.summary()
+        except ConfigError as exc:  # e.g. an image that does not split into two levels
+            out[name] = {"error": str(exc)}
+    return out
