@@ -15,7 +15,7 @@ cross-coupling level) and recording.rrd into --out.
 
 Examples:
     python scenarios/identify.py                               # 0.25 Hz resolution, 8 averages
-    python scenarios/identify.py --quick                       # 1 Hz, 4 averages (seconds)
+    python scenarios/identify.py --quick                       # 0.5 Hz, 3 averages (seconds)
     python scenarios/identify.py --set ident.excitation=multisine
     python scenarios/identify.py --set sensor.noise_nm_rms=2 --set ident.order=4
 """

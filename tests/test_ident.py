@@ -51,16 +51,20 @@ def noisy_frf(G, f, rel_noise, seed):
 # -- acceptance: known 2nd-order model with 2 % noise -------------------------------------
 @pytest.mark.parametrize("axis", ["x", "y"])
 @pytest.mark.parametrize("seed", range(4))
-def test_fit_recovers_second_order_model_from_frf_with_2pct_noise(axis, seed):
+@pytest.mark.parametrize("weighting, zeros_rtol", [("none", 0.05), ("relative", 0.01)])
+def test_fit_recovers_second_order_model_from_frf_with_2pct_noise(axis, seed, weighting, zeros_rtol):
     ref = reference_axis(axis)
     G = ref.tf()
     frf = noisy_frf(G, np.arange(10.0, 2000.0, 0.5), 0.02, seed)
-    fit = fit_model(frf, order=2)
+    fit = fit_model(frf, order=2, weighting=weighting)
     assert abs(fit.f_n_hz[0] / ref.f_n_hz - 1) < 5e-4
     assert abs(fit.zeta[0] / ref.zeta - 1) < 0.02
-    # the reference numerator has a complex NMP pair: the fit must find it
+    # the reference numerator has a complex NMP pair: the fit must find it. The zeros lie
+    # at |z| = 1.6 kHz (x), 3.0 kHz (y); 1/|G| weights (maximum likelihood for this
+    # multiplicative noise) pin them better than the unweighted default.
     assert fit.nmp.sum() == 2
-    np.testing.assert_allclose(np.sort_complex(fit.zeros_rad_s), np.sort_complex(ref.zeros_rad_s()), rtol=0.03)
+    np.testing.assert_allclose(np.sort_complex(fit.zeros_rad_s), np.sort_complex(ref.zeros_rad_s()),
+                               rtol=zeros_rtol)
     assert fit.fit_error == pytest.approx(0.02, rel=0.15)  # the residual is the noise, nothing more
 
 

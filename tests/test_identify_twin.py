@@ -156,7 +156,7 @@ def test_identify_scenario_quick(tmp_path):
     import identify
 
     out = tmp_path / "run"
-    assert identify.main(["--quick", "--out", str(out), "--no-progress"]) == 0
+    assert identify.main(["--quick", "--out", str(out), "--no-progress", "--record-s", "0.5"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True
     for ax, f_n in (("x", 570.0), ("y", 578.0)):

@@ -49,6 +49,9 @@ class IdentConfig:
     order: int = param(2, "1", "paper Sec. IV: second-order model per axis", "sure")
     refine: bool = param(True, "1", "refine the subspace fit by nonlinear least squares", "choice")
     weighting: str = param("none", "1", "NLS residual weights: none | relative | std (see twin.ident_fit)", "choice")
+    fix_dc_gain: bool = param(True, "1", "paper Sec. IV: models normalised to DC gain 0 dB (b0 = a0); here G(0) is "
+                                         "fixed to the gain measured over fit_lo_hz..2 fit_lo_hz (unconstrained, "
+                                         "the x fit's DC gain wandered by ~0.1 dB)", "choice")
     resonance_window: float = param(0.05, "1", "±5 % of f_n: the foundation's looser resonance tolerances", "choice")
     coupling_hi_hz: float = param(100.0, "Hz", "cross-coupling judged 10 Hz..this (foundation: below 100 Hz)",
                                   "choice")
@@ -81,11 +84,14 @@ class IdentConfig:
         return self
 
     def quick(self) -> "IdentConfig":
-        """A version for ``--quick``: 1 Hz resolution (leakage adds ~1.5 % damping), 4 averages."""
+        """A version for ``--quick`` (4.4 s of simulated data per axis): 0.5 Hz resolution,
+        3 averages. (1 Hz with 4 averages is as long but scatters more: the unweighted fit
+        leans on the few, leakage-smeared bins at the resonance; x's DC gain then wandered by
+        0.2 dB and ζ by up to 8 % over seeds.)"""
         import dataclasses
 
-        return dataclasses.replace(self, resolution_hz=max(self.resolution_hz, 1.0),
-                                   n_averages=min(self.n_averages, 4), settle_s=min(self.settle_s, 0.4))
+        return dataclasses.replace(self, resolution_hz=max(self.resolution_hz, 0.5),
+                                   n_averages=min(self.n_averages, 3), settle_s=min(self.settle_s, 0.4))
 
 
 @dataclass
@@ -169,6 +175,17 @@ def estimate_axis_frf(rec: AxisRecord, cfg: IdentConfig) -> FRFData:
     return estimate_frf_periodic(u, y, fs, rec.excitation.period_samples, skip_periods=0, band_hz=band)
 
 
+def low_frequency_gain(frf: FRFData, f_lo_hz: float) -> float:
+    """Static gain estimate: median of Re H over ``f_lo_hz .. 2 f_lo_hz`` (SISO FRF).
+
+    Below a 570 Hz mode the response at 20 Hz exceeds the static gain by (20/570)^2 =
+    0.12 % (0.01 dB), which is the bias of this estimate.
+    """
+    sel = (frf.f_hz >= f_lo_hz) & (frf.f_hz <= 2 * f_lo_hz)
+    require(np.any(sel), f"no data between {f_lo_hz:g} and {2 * f_lo_hz:g} Hz to estimate the DC gain")
+    return float(np.median(frf.H[sel, 0, 0].real))
+
+
 @dataclass
 class StageIdentification:
     """Result of :func:`identify_stage`."""
@@ -201,6 +218,8 @@ class StageIdentification:
             "max_mag_dev_res_db": cmp.deviation.max_mag_dev_res_db,
             "max_phase_dev_res_deg": cmp.deviation.max_phase_dev_res_deg,
             "dc_gain_db": cmp.dc_gain_db,
+            "dc_gain_measured_db": float(20 * np.log10(abs(fit.info.get("dc_gain_measured", float("nan"))))),
+            "dc_gain_fixed": bool(self.config.fix_dc_gain),
             "fit_error": fit.fit_error,
             "fit_max_mag_err_db": fit.max_mag_err_db,
             "fit_max_phase_err_deg": fit.max_phase_err_deg,
@@ -254,8 +273,13 @@ def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progres
     frf = FRFData.stack_inputs(frfs)
     fits, cmps, refs = {}, {}, {}
     band = (cfg.fit_lo_hz, cfg.fit_hi_hz)
+    dc = {}
     for j, ax in enumerate(AXES):
-        fits[ax] = fit_model(frf.channel(j, j), cfg.order, band_hz=band, refine=cfg.refine, weighting=cfg.weighting)
+        d = frf.channel(j, j)
+        dc[ax] = low_frequency_gain(d, cfg.fit_lo_hz)
+        fits[ax] = fit_model(d, cfg.order, band_hz=band, refine=cfg.refine, weighting=cfg.weighting,
+                             dc_gain=dc[ax] if cfg.fix_dc_gain else None)
+        fits[ax].info["dc_gain_measured"] = dc[ax]
         ref = refs[ax] = (references or {}).get(ax) or reference_model(ax)
         cmps[ax] = compare_models(fits[ax], ref, band_hz=band, resonance_window=cfg.resonance_window)
     cband = (cfg.fit_lo_hz, cfg.coupling_hi_hz)

@@ -225,6 +225,7 @@ def subspace_fit(
     feedthrough: bool = True,
     stable: bool = True,
     weighting="none",
+    dc_gain=None,
 ):
     """McKelvey-Akçay-Ljung frequency-domain subspace fit; returns ``(A, B, C, D, info)``.
 
@@ -248,6 +249,8 @@ def subspace_fit(
         before estimating B and D.
     weighting : str or array
         Weights of the linear B/D least-squares step (see :func:`fit_model`).
+    dc_gain : float or array (p, m), optional
+        Constrain ``G(0) = D - C A^-1 B`` to this value (D then follows from B).
 
     Returns
     -------
@@ -298,7 +301,8 @@ def subspace_fit(
     if stable:
         A = _reflect_unstable(A)
     wts = _weights(frf, ok, weighting)
-    B, D = _fit_BD(A, C, w, G, wts, feedthrough)
+    G0 = _check_dc(dc_gain, p, m, feedthrough)
+    B, D = _fit_BD(A, C, w, G, wts, feedthrough, G0)
     info = {"singular_values": sv.tolist(), "alpha_rad_s": alpha, "block_rows": int(q), "n_freqs": int(M)}
     return A, B, C, D, info
 
@@ -312,8 +316,21 @@ def _reflect_unstable(A: np.ndarray) -> np.ndarray:
     return A2
 
 
-def _fit_BD(A, C, w, G, wts, feedthrough):
-    """Real B (n, m), D (p, m) minimising sum_k |wts (D + C (jw_k - A)^-1 B - G_k)|^2."""
+def _check_dc(dc_gain, p, m, feedthrough):
+    if dc_gain is None:
+        return None
+    require(feedthrough, "dc_gain needs feedthrough=True (D follows from the DC constraint)")
+    g = np.broadcast_to(np.asarray(dc_gain, dtype=float), (p, m)).copy()
+    require(np.all(np.isfinite(g)), f"dc_gain must be finite, got {dc_gain!r}")
+    return g
+
+
+def _fit_BD(A, C, w, G, wts, feedthrough, G0=None):
+    """Real B (n, m), D (p, m) minimising sum_k |wts (D + C (jw_k - A)^-1 B - G_k)|^2.
+
+    With ``G0`` the DC gain is constrained: ``D = G0 + C A^-1 B``, so the model is
+    ``G0 + C [(jw - A)^-1 + A^-1] B`` and only B is estimated.
+    """
     n = A.shape[0]
     M, p, m = G.shape
     # K_k = C (jw_k I - A)^-1 : (M, p, n)
@@ -321,18 +338,24 @@ def _fit_BD(A, C, w, G, wts, feedthrough):
     K = np.swapaxes(np.linalg.solve(np.swapaxes(Z, 1, 2), np.broadcast_to(C.T, (M, n, p))), 1, 2)
     B = np.zeros((n, m))
     D = np.zeros((p, m))
+    if G0 is not None:
+        CAi = C @ np.linalg.inv(A)  # (p, n)
+        K = K + CAi[None]
     for j in range(m):
         wj = wts[:, :, j]  # (M, p)
         cols = [K * wj[:, :, None]]  # (M, p, n)
-        if feedthrough:
+        if feedthrough and G0 is None:
             cols.append(np.broadcast_to(np.eye(p)[None], (M, p, p)) * wj[:, :, None])
         Phi = np.concatenate(cols, axis=2).reshape(M * p, -1)
-        rhs = (G[:, :, j] * wj).reshape(M * p)
+        target = G[:, :, j] if G0 is None else G[:, :, j] - G0[None, :, j]
+        rhs = (target * wj).reshape(M * p)
         Pr = np.vstack([Phi.real, Phi.imag])
         rr = np.concatenate([rhs.real, rhs.imag])
         x = np.linalg.lstsq(Pr, rr, rcond=None)[0]
         B[:, j] = x[:n]
-        if feedthrough:
+        if G0 is not None:
+            D[:, j] = G0[:, j] + CAi @ B[:, j]
+        elif feedthrough:
             D[:, j] = x[n:]
     return B, D
 
@@ -390,6 +413,16 @@ def _ss_to_modal(A, B, C, D) -> _Modal:
                   np.array(pr), np.array(Rr) if Rr else e, D.copy())
 
 
+def _dc_feedthrough(md: _Modal, G0: np.ndarray) -> np.ndarray:
+    """D that makes G(0) = G0: G(0) = D + sum R0 / wn^2 - sum Rr / pr."""
+    D = G0.copy()
+    if md.wn.size:
+        D = D - np.sum(md.R0 / (md.wn**2)[:, None, None], axis=0)
+    if md.pr.size:
+        D = D + np.sum(md.Rr / md.pr[:, None, None], axis=0)
+    return D
+
+
 def _pack(md: _Modal, wref: float, feedthrough: bool) -> np.ndarray:
     parts = [np.log(md.wn / wref), md.zeta, (md.R1 / wref).ravel(), (md.R0 / wref**2).ravel(),
              md.pr / wref, (md.Rr / wref).ravel()]
@@ -398,7 +431,8 @@ def _pack(md: _Modal, wref: float, feedthrough: bool) -> np.ndarray:
     return np.concatenate([np.ravel(x) for x in parts])
 
 
-def _unpack(x: np.ndarray, npair: int, nreal: int, p: int, m: int, wref: float, feedthrough: bool) -> _Modal:
+def _unpack(x: np.ndarray, npair: int, nreal: int, p: int, m: int, wref: float, feedthrough: bool,
+            G0: np.ndarray | None = None) -> _Modal:
     i = 0
 
     def take(k):
@@ -413,6 +447,10 @@ def _unpack(x: np.ndarray, npair: int, nreal: int, p: int, m: int, wref: float, 
     R0 = take(npair * p * m).reshape(npair, p, m) * wref**2
     pr = take(nreal) * wref
     Rr = take(nreal * p * m).reshape(nreal, p, m) * wref
+    if G0 is not None:
+        md = _Modal(wn, ze, R1, R0, pr, Rr, np.zeros((p, m)))
+        md.D = _dc_feedthrough(md, G0)
+        return md
     D = take(p * m).reshape(p, m) if feedthrough else np.zeros((p, m))
     return _Modal(wn, ze, R1, R0, pr, Rr, D)
 
@@ -489,6 +527,7 @@ def fit_model(
     alpha_rad_s: float | None = None,
     feedthrough: bool = True,
     stable: bool = True,
+    dc_gain=None,
     max_nfev: int = 200,
 ) -> IdentifiedModel:
     """Fit a continuous-time model of order ``order`` to FRF data (subspace, then NLS).
@@ -513,6 +552,9 @@ def fit_model(
         roll-off better, but on the twin it biased ζ by -10 % for x over 10 Hz-2 kHz.
     block_rows, alpha_rad_s, feedthrough, stable
         See :func:`subspace_fit`.
+    dc_gain : float or array (p, m), optional
+        Constrain the model's static gain ``G(0)`` to this value (the paper normalised its
+        models to a DC gain of 1, b0 = a0). Needs ``feedthrough=True``.
     max_nfev : int
         Iteration limit of the refinement.
 
@@ -527,29 +569,30 @@ def fit_model(
     """
     n = _check_order(order)
     A, B, C, D, info = subspace_fit(frf, n, band_hz=band_hz, block_rows=block_rows, alpha_rad_s=alpha_rad_s,
-                                    feedthrough=feedthrough, stable=stable, weighting=weighting)
+                                    feedthrough=feedthrough, stable=stable, weighting=weighting, dc_gain=dc_gain)
     ok, band = _select(frf, band_hz)
     f = frf.f_hz[ok]
     w = 2 * np.pi * f
     G = frf.H[ok]
     wts = _weights(frf, ok, weighting)
     md = _ss_to_modal(A, B, C, D)
+    p, m = frf.shape
+    G0 = _check_dc(dc_gain, p, m, feedthrough)
     method = "subspace"
     if refine:
-        p, m = frf.shape
         npair, nreal = md.wn.size, md.pr.size
         wref = float(np.exp(np.mean(np.log(md.wn)))) if npair else 2 * np.pi * math.sqrt(band[0] * band[1] or band[1])
-        x0 = _pack(md, wref, feedthrough)
+        x0 = _pack(md, wref, feedthrough and G0 is None)
 
         def resid(x):
-            e = (_unpack(x, npair, nreal, p, m, wref, feedthrough).response(w) - G) * wts
+            e = (_unpack(x, npair, nreal, p, m, wref, feedthrough, G0).response(w) - G) * wts
             return np.concatenate([e.real.ravel(), e.imag.ravel()])
 
         sol = scipy.optimize.least_squares(resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev,
                                            xtol=1e-12, ftol=1e-12, gtol=1e-12)
         r0 = float(np.sum(resid(x0) ** 2))
         if np.all(np.isfinite(sol.x)) and sol.cost * 2 <= r0:
-            md = _unpack(sol.x, npair, nreal, p, m, wref, feedthrough)
+            md = _unpack(sol.x, npair, nreal, p, m, wref, feedthrough, G0)
             method = "subspace+nls"
         info.update(nls_success=bool(sol.success), nls_nfev=int(sol.nfev), nls_cost=float(sol.cost),
                     subspace_cost=0.5 * r0, nls_status=int(sol.status))
