@@ -105,7 +105,11 @@ def plan_trajectory(settings: ImagingSettings, fs_hz: float):
     if s.mode == "cav":
         return scan.cav_spiral(s.radius_um, s.curves, 2 * math.pi * s.freq_hz, fs_hz)
     if s.mode == "clv":
-        return scan.clv_spiral(s.radius_um, s.curves, s.v_mm_s * 1e3, fs_hz, reverse=True)
+        # the paper's 1.13 mm/s CLV at 20 kHz leaves 1.3 samples in the innermost revolution
+        # (played last); the loop cannot follow it anyway (that is Fig. 15 (i)'s hole), so
+        # imaging accepts one sample per revolution instead of twin.scan's default of two
+        return scan.clv_spiral(s.radius_um, s.curves, s.v_mm_s * 1e3, fs_hz, reverse=True,
+                               min_first_revolution_samples=1.0)
     return scan.raster(2 * s.radius_um, s.curves, s.freq_hz, fs_hz)
 
 
@@ -255,7 +259,9 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         slices = max(1, min(slices, (n - 1) // 2))
         true = np.asarray(run.true_um, dtype=np.float64)
         u = np.asarray(run.u_v, dtype=np.float64)
-        bar = progress(n * max(1, slices), "lever + contact pass", unit="tick", enabled=show_progress)
+        overlap_ticks = int(round(settings.overlap_ms * 1e-3 * fs)) if slices > 1 else 0
+        work_ticks = (math.ceil((n - 1) / slices) + overlap_ticks) * slices
+        bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
         with bar:
             lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
                             scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices, threads=settings.threads,

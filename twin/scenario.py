@@ -55,6 +55,14 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / name / stamp
 
 
+class _OneLineErrorParser(argparse.ArgumentParser):
+    """Bad command-line input: one ``error: ...`` line on stderr and exit status 2."""
+
+    def error(self, message: str):
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 class Scenario:
     """Argument parser and run context shared by all scenario scripts.
 
@@ -68,7 +76,7 @@ class Scenario:
 
     def __init__(self, name: str, description: str | None = None):
         self.name = name
-        self.parser = argparse.ArgumentParser(
+        self.parser = _OneLineErrorParser(
             prog=f"{name}.py",
             description=description,
             formatter_class=argparse.RawDescriptionHelpFormatter,

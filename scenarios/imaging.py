@@ -1,0 +1,213 @@
+"""Image the TGQ1 grating with a simulated fast spiral (or raster) scan — the main job.
+
+Constant-height contact mode: the tube scanner (MuJoCo) traces the scan under PPF +
+integral control (or open loop), the cantilever's tip rides over the 20 nm pillars
+(MuJoCo contact at 1 µs), and the image is the lever deflection (nm) mapped from spiral
+samples to a square grid (nearest sample, paper Sec. II-F), from the planned and from the
+measured sensor positions. Reports step height, grating period, rms height error against
+the tip-convolved truth, PSNR and SSIM.
+
+Outputs in --out: image.png (planned-position image, measured-position image, truth,
+error; colour bars and scale bars), image_planned.png, image.gsf and image.gwy (Gwyddion,
+metres), samples.gxyzf (raw spiral samples), summary.json, recording.rrd.
+
+Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (~1 min on 2 cores).
+The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; several minutes):
+    python scenarios/imaging.py --freq-hz 5
+Other examples:
+    python scenarios/imaging.py --mode clv --v-mm-s 1.13          # hole at the centre
+    python scenarios/imaging.py --freq-hz 90 --open-loop           # Fig. 17 (c)
+    python scenarios/imaging.py --tier full --curves 128           # everything stepped together
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+
+from controllers.loops import ControllerSettings
+from twin.config import to_dict
+from twin.errors import ConfigError, SimulationError
+from twin.imaging_run import (ImagingSettings, check_against_stage, form_images, image_quality_summary,
+                              plan_trajectory, run_scan)
+from twin.scenario import Scenario
+
+
+def add_arguments(p) -> None:
+    g = p.add_argument_group("scan")
+    g.add_argument("--mode", choices=["cav", "clv", "raster"], default=None, help="scan pattern (default cav)")
+    f = g.add_mutually_exclusive_group()
+    f.add_argument("--freq-hz", type=float, default=None, help="CAV / raster scan frequency (Hz, default 30)")
+    f.add_argument("--omega-rad-s", type=float, default=None, help="CAV angular velocity (rad/s), instead of --freq-hz")
+    g.add_argument("--v-mm-s", type=float, default=None, help="CLV linear speed (mm/s, default 0.57)")
+    g.add_argument("--curves", type=int, default=None, help="number of curves = image lines (default 512)")
+    g.add_argument("--radius-um", type=float, default=None, help="scan radius (µm, default 6)")
+    g.add_argument("--tier", default=None, help="fast (scanner loop, then lever pass) or full (default fast)")
+    g.add_argument("--open-loop", action="store_true", help="feed-forward only, no feedback (paper Fig. 17)")
+    g.add_argument("--shaping", default=None,
+                   help="auto | none | phase | phase+amplitude | inversion (default auto)")
+    g.add_argument("--fs-hz", type=float, default=None, help="controller rate (Hz, default 20000)")
+    g.add_argument("--sample-hz", type=float, default=None,
+                   help="acquisition rate of the image data (Hz, default the controller rate)")
+    g.add_argument("--threads", type=int, default=None, help="lever-pass threads (default 2)")
+    g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
+
+
+def settings_from_args(run) -> ImagingSettings:
+    a = run.args
+    s = run.config_for(_ImagingSection()).imaging
+    if a.quick:
+        s.curves, s.radius_um, s.frames = 24, 3.0, 6
+    for name in ("mode", "freq_hz", "v_mm_s", "curves", "radius_um", "tier", "shaping", "threads"):
+        v = getattr(a, name)
+        if v is not None:
+            setattr(s, name, v)
+    if a.omega_rad_s is not None:
+        s.freq_hz = a.omega_rad_s / (2 * math.pi)
+    if a.open_loop:
+        s.closed_loop = False
+    if a.sample_hz is not None:
+        s.sample_hz = a.sample_hz
+    return s.validate()
+
+
+class _ImagingSection:
+    """``--set imaging.<name>=...`` addresses ImagingSettings."""
+
+    def __init__(self):
+        self.imaging = ImagingSettings()
+
+
+def _as_dataclass_section():
+    from dataclasses import make_dataclass
+
+    from twin.config import section
+
+    return make_dataclass("ImagingSection", [("imaging", ImagingSettings, section(ImagingSettings))])
+
+
+_ImagingSection = _as_dataclass_section()  # noqa: F811  (a dataclass so config_for() can apply overrides)
+
+
+def main(argv=None) -> int:
+    sc = Scenario("imaging", __doc__)
+    add_arguments(sc.parser)
+    with sc.start(argv) as run:
+        a = run.args
+        cfg = run.stage_config()
+        loop = run.config_for(ControllerSettings()).controller
+        run.check_overrides_used(cfg, ControllerSettings(), _ImagingSection())
+        if a.fs_hz is not None:
+            from twin.config import apply_overrides
+
+            cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
+        s = settings_from_args(run)
+        check_against_stage(s, cfg)
+        traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
+        rec = run.recorder
+        rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s)})
+        run.summary.update({
+            "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
+            "closed_loop": s.closed_loop, "shaping": s.resolved_shaping, "fs_hz": cfg.physics.fs_hz,
+            "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
+            "t_total_s": traj0.t_total_s,
+        })
+        if s.mode == "clv":
+            run.summary["v_mm_s"] = s.v_mm_s
+        else:
+            run.summary["omega_rad_s"] = 2 * math.pi * s.freq_hz
+            run.summary["freq_hz"] = s.freq_hz
+        try:
+            traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled)
+        except SimulationError as exc:
+            traj, res, acq = exc.partial if isinstance(exc.partial, tuple) else (traj0, None, None)
+            if acq is not None and len(acq.t_s) > 1:
+                _outputs(run, s, cfg, traj, res, acq, {}, partial=True)
+            raise
+        _outputs(run, s, cfg, traj, res, acq, info)
+        q = run.summary["quality"]["planned"]
+        run.finish(
+            f"{s.mode} {s.tier} {'closed' if s.closed_loop else 'open'} loop, {s.curves} curves: "
+            f"step {q.get('step_height_nm', float('nan')):.2f} nm, period {q.get('period_um', float('nan')):.3f} µm, "
+            f"rms err {q.get('height_rms_error_nm', float('nan')):.2f} nm, SSIM {q.get('ssim', float('nan')):.3f}, "
+            f"{run.summary['t_total_s']:.2f} s simulated"
+        )
+    return 0
+
+
+def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
+    """Images, metrics, exports, figures and the recording (also for a partial scan)."""
+    from twin.export import write_gsf, write_gwy, write_gxyzf
+    from twin.image_plots import imaging_figure, single_image_figure
+    from twin.tracking import e_rms_nm
+
+    images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial)
+    quality = image_quality_summary(images, truth, traj.pitch_um) if not partial else {}
+    rm = rmaps["planned"]
+    extent = rm.extent_um
+    n = len(res.t_s)
+    e_rms = e_rms_nm(traj.r_um[:n], np.asarray(res.sensor_um, dtype=float))
+    run.summary.update({"quality": quality, "tracking_e_rms_nm": e_rms, "mapping_error_rms_nm": rm.error_rms_nm,
+                        "run_info": info, "samples": len(acq.t_s)})
+    q = quality.get("planned", {})
+    for k in ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim"):
+        run.summary[k] = q.get(k, float("nan"))
+    run.summary["wall_s_simulation"] = info.get("wall_s")
+    # exports (metres inside, as Gwyddion expects)
+    mask = rm.index < 0
+    meta = {"mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
+            "closed_loop": s.closed_loop, "partial": partial}
+    write_gsf(run.path("image.gsf"), images["planned"], traj.pitch_um, title="Deflection (planned positions)",
+              extra_meta=meta, mask=mask)
+    write_gwy(run.path("image.gwy"), images["planned"], traj.pitch_um, title="Deflection (planned positions)",
+              mask=mask, channels={"Deflection (measured positions)": images["measured"], "Truth (tip-convolved)": truth},
+              meta=meta)
+    write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm,
+                titles="Deflection")
+    title = (f"TGQ1, {s.mode.upper()} {'%.4g Hz' % s.freq_hz if s.mode != 'clv' else '%.3g mm/s' % s.v_mm_s}, "
+             f"{s.curves} curves, r = {s.radius_um:g} µm, {s.tier} tier, "
+             f"{'closed' if s.closed_loop else 'open'} loop{' (PARTIAL)' if partial else ''}")
+    run.save_figure(imaging_figure(images, truth, extent, title, quality), "image.png")
+    run.save_figure(single_image_figure(images["planned"], extent, title), "image_planned.png")
+    _record(run, s, traj, res, acq, rmaps, images, truth)
+
+
+def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
+    rec = run.recorder
+    if not rec.enabled:
+        return
+    n = len(res.t_s)
+    sens = np.asarray(res.sensor_um, dtype=float)
+    block = 20_000
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        r = traj.r_um[a:b]
+        rec.stream_block(res.t_s[a:b], np.arange(a, b), {
+            "scanner/reference/x": traj.x_um[a:b], "scanner/reference/y": traj.y_um[a:b],
+            "scanner/sensor/x": sens[a:b, 0], "scanner/sensor/y": sens[a:b, 1],
+            "scanner/true/x": res.true_um[a:b, 0], "scanner/true/y": res.true_um[a:b, 1],
+            "scanner/voltage/x": res.u_v[a:b, 0], "scanner/voltage/y": res.u_v[a:b, 1],
+            "scanner/error/radial": r - np.hypot(sens[a:b, 0], sens[a:b, 1]),
+        })
+    rec.log_scalars("probe/deflection", acq.t_s, acq.deflection_nm)
+    rec.log_trajectory("trajectory/planned", np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
+    rec.log_trajectory("trajectory/measured", sens)
+    rec.log_image("image/truth", truth)
+    rm = rmaps["planned"]
+    frames = max(1, s.frames)
+    m = len(acq.t_s)
+    for j in range(1, frames + 1):
+        k = int(round(m * j / frames))
+        rec.log_image("image/reconstructed", rm.apply(acq.deflection_nm[:k]), t_s=float(acq.t_s[k - 1]))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,113 @@
+"""scenarios/imaging.py: the main job, end to end (quick), exports, bad input, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "scenarios" / "imaging.py"
+
+
+def _run(*args, timeout=600):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("imaging") / "q"
+    r = _run("--quick", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_quick_run_summary_and_one_line(quick_run):
+    out, r = quick_run
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(out) in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True
+    for key in ("mode", "omega_rad_s", "curves", "radius_um", "tier", "closed_loop", "step_height_nm", "period_um",
+                "height_rms_error_nm", "psnr_db", "ssim", "t_total_s", "wall_s"):
+        assert key in s, key
+    assert s["mode"] == "cav" and s["tier"] == "fast" and s["closed_loop"] is True
+    # the grating is imaged: 20 nm steps (tolerance of issue 6: 20 +- 1 nm)
+    assert abs(s["step_height_nm"] - 20.0) < 1.0
+    assert s["ssim"] > 0.6
+
+
+def test_exports_are_readable(quick_run):
+    from twin.export import read_gsf, read_gxyzf
+
+    out, _ = quick_run
+    g = read_gsf(out / "image.gsf")
+    assert g.image_nm.shape[0] == g.image_nm.shape[1] == 24
+    assert abs(g.pixel_x_um - 6.0 / 23) < 1e-9
+    finite = g.image_nm[np.isfinite(g.image_nm)]
+    assert 15 < np.ptp(finite) < 60  # a ~20 nm step (plus ringing)
+    raw = (out / "image.gsf").read_bytes()
+    assert b"XYUnits = m" in raw and b"ZUnits = m" in raw
+    xyz = read_gxyzf(out / "samples.gxyzf")
+    assert len(xyz.x_um) > 1000
+    import gwyfile
+
+    obj = gwyfile.load(str(out / "image.gwy"))
+    assert "/0/data" in obj
+    for name in ("image.png", "image_planned.png", "recording.rrd"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_recording_has_scan_and_image(quick_run):
+    from twin.recording import entity_rows
+
+    out, _ = quick_run
+    rows = entity_rows(out / "recording.rrd")
+    for path in ("scanner/reference/x", "scanner/sensor/y", "scanner/voltage/x", "probe/deflection",
+                 "image/reconstructed"):
+        assert any(p.startswith(path) for p in rows), (path, sorted(rows))
+    s = json.loads((out / "summary.json").read_text())
+    ref = [v for p, v in rows.items() if p.startswith("scanner/reference/x")][0]
+    assert ref == s["run_info"]["n_ticks"]
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
+        (["--radius-um", "12"], "larger than the grating"),
+        (["--mode", "spiral"], "invalid choice"),
+        (["--tier", "medium"], "imaging.tier"),
+        (["--curves", "1"], "curves"),
+        (["--freq-hz", "-5"], "freq_hz"),
+    ],
+)
+def test_bad_input(tmp_path, args, fragment):
+    r = _run("--quick", "--out", str(tmp_path / "bad"), *args)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], r.stderr
+
+
+def test_ctrl_c_leaves_valid_outputs(tmp_path):
+    out = tmp_path / "int"
+    p = subprocess.Popen([sys.executable, str(SCRIPT), "--curves", "256", "--out", str(out), "--no-progress"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False
+    from twin.recording import verify
+
+    ok, msg = verify(out / "recording.rrd")
+    assert ok, msg
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))

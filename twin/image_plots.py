@@ -1,0 +1,72 @@
+"""Figures of AFM images and deflection traces (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _scale_bar(ax, extent, length_um: float | None = None):
+    x0, x1, y0, y1 = extent
+    w = x1 - x0
+    if length_um is None:
+        length_um = float(10 ** np.floor(np.log10(w / 4)))
+        for m in (5, 2):
+            if m * length_um <= w / 4:
+                length_um *= m
+                break
+    xa = x0 + 0.06 * w
+    ya = y0 + 0.06 * (y1 - y0)
+    ax.plot([xa, xa + length_um], [ya, ya], color="white", lw=3, solid_capstyle="butt")
+    ax.text(xa + length_um / 2, ya + 0.03 * (y1 - y0), f"{length_um:g} µm", color="white", ha="center",
+            va="bottom", fontsize=8)
+
+
+def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, vmax=None,
+               label: str = "deflection (nm)"):
+    """Draw one image (nm) with µm axes, a colour bar and a scale bar."""
+    import matplotlib.pyplot as plt
+
+    im = ax.imshow(img_nm, origin="lower", extent=extent, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm)")
+    cb = plt.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    cb.set_label(label)
+    _scale_bar(ax, extent)
+    return im
+
+
+def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict):
+    """Planned-position image, measured-position image, truth and error map."""
+    import matplotlib.pyplot as plt
+
+    planned = images["planned"]
+    offset = quality.get("planned", {}).get("height_offset_nm", np.nanmedian(planned - truth_nm))
+    lo, hi = np.nanpercentile(planned, [0.5, 99.5])
+    fig, axes = plt.subplots(2, 2, figsize=(11, 9.5))
+    q = quality.get("planned", {})
+    image_axes(axes[0, 0], planned, extent,
+               f"from planned positions: step {q.get('step_height_nm', float('nan')):.2f} nm, "
+               f"period {q.get('period_um', float('nan')):.3f} µm", vmin=lo, vmax=hi)
+    qm = quality.get("measured", {})
+    image_axes(axes[0, 1], images["measured"], extent,
+               f"from measured (sensor) positions: rms err {qm.get('height_rms_error_nm', float('nan')):.2f} nm",
+               vmin=lo, vmax=hi)
+    image_axes(axes[1, 0], truth_nm + offset, extent, "truth (tip-convolved grating + offset)", vmin=lo, vmax=hi)
+    err = planned - truth_nm - offset
+    e = np.nanpercentile(np.abs(err), 99) or 1.0
+    image_axes(axes[1, 1], err, extent, f"error (planned - truth): rms {q.get('height_rms_error_nm', float('nan')):.2f} nm",
+               cmap="coolwarm", vmin=-e, vmax=e, label="error (nm)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def single_image_figure(img_nm, extent, title: str):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.2, 5.4))
+    lo, hi = np.nanpercentile(img_nm, [0.5, 99.5])
+    image_axes(ax, img_nm, extent, title, vmin=lo, vmax=hi)
+    fig.tight_layout()
+    return fig
