@@ -99,6 +99,22 @@ def test_noise_free_fit_is_exact_for_any_second_order_model(f_n, zeta, b1_tau_us
     assert fit.fit_error < 1e-6
 
 
+def test_dc_gain_constraint():
+    """Fixing G(0) (the paper's b0 = a0) holds exactly, with and without refinement, and
+    does not disturb the mode; a wrong constraint costs fit quality, not the constraint."""
+    ref = reference_axis("x")
+    frf = noisy_frf(ref.tf(), np.arange(10.0, 2000.0, 0.5), 0.02, 0)
+    for refine in (False, True):
+        fit = fit_model(frf, order=2, dc_gain=1.0, refine=refine)
+        assert fit.num[-1] / fit.den[-1] == pytest.approx(1.0, abs=1e-12)
+        assert abs(fit.f_n_hz[0] / ref.f_n_hz - 1) < 5e-4 and abs(fit.zeta[0] / ref.zeta - 1) < 0.02
+    off = fit_model(frf, order=2, dc_gain=1.1)
+    assert off.num[-1] / off.den[-1] == pytest.approx(1.1, abs=1e-12)
+    assert off.fit_error > 2 * fit.fit_error
+    with pytest.raises(ConfigError, match="feedthrough"):
+        fit_model(frf, order=2, dc_gain=1.0, feedthrough=False)
+
+
 def test_fit_higher_order_and_mimo():
     w1, w2 = 2 * np.pi * 570.0, 2 * np.pi * 1500.0
     G = control.tf([1e3, w1**2], [1, 2 * 0.005 * w1, w1**2]) * control.tf([w2**2], [1, 2 * 0.02 * w2, w2**2])
@@ -139,6 +155,11 @@ def test_periodic_estimator_is_exact_and_leakage_free_where_welch_is_biased():
     np.testing.assert_allclose(frf.siso(), true, rtol=1e-5)
     fit_p = fit_model(frf, order=2)
     assert abs(fit_p.zeta[0] / zeta - 1) < 0.005
+    # with output noise, the period-to-period scatter gives the standard error per line
+    yn = y + 1e-3 * np.random.default_rng(2).standard_normal(y.size)
+    frf_n = estimate_frf_periodic(ex.u_v, yn, FS, ex.period_samples, skip_periods=2)
+    err = frf_n.siso() - true
+    assert np.std(err.real) == pytest.approx(np.sqrt(np.mean(frf_n.H_std**2)), rel=0.1)
 
     noise = random_noise(FS, 21.0, band_hz=(1.0, 5000.0), seed=1)
     yn = scipy.signal.lfilter(b, a, noise.u_v)

@@ -608,7 +608,6 @@ def fit_model(
     zeros = np.roots(np.atleast_1d(np.squeeze(tf.num[0][0])))
     if zeros.size:
         zeros = zeros[np.argsort(zeros.imag)]
-    info["wall_method"] = method
     return IdentifiedModel(
         model=tf, ss=ss, poles_rad_s=poles, f_n_hz=f_n, zeta=zeta, real_poles_rad_s=real_poles,
         zeros_rad_s=zeros, nmp=zeros.real > 0, fit_error=fit_error,
