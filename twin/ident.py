@@ -14,6 +14,9 @@ model fitting          :func:`fit_model` — subspace, then weighted nonlinear l
                        returns an :class:`IdentifiedModel` (``twin.ident_fit``)
 comparison             :func:`compare_models`, :func:`compare_frf`,
                        :func:`cross_coupling_db` (``twin.ident_compare``)
+the twin experiment    ``twin.ident_experiment.identify_stage`` (both axes of a
+                       :class:`twin.stage.Stage`, open loop; used by
+                       ``scenarios/identify.py``)
 =====================  ===============================================================
 
 Everything works on plain arrays ``u`` (n, m), ``y`` (n, p) and ``fs_hz``, so lab records
