@@ -46,3 +46,41 @@ def e_rms_by_radius(r_desired_um: np.ndarray, xy_um: np.ndarray, edges_um) -> li
         out.append({"r_lo_um": float(lo), "r_hi_um": float(hi), "samples": n,
                     "e_rms_nm": float(np.sqrt(np.mean(e[m] ** 2)) * 1e3) if n else float("nan")})
     return out
+
+
+def smoothstep(u: np.ndarray) -> np.ndarray:
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10 - 15 * u + 6 * u * u)
+
+
+def run_up(xy_um: np.ndarray, fs_hz: float, duration_s: float) -> np.ndarray:
+    """Samples (m, 2) to play *before* ``xy_um`` so that a loop at rest reaches the trajectory's
+    start with its velocity: polar extrapolation backwards from the first two samples, with the
+    angular and radial rates ramped up from zero by :func:`smoothstep` (continuous acceleration).
+
+    A spiral played from its outer end (CLV) starts with speed v; from rest that is a velocity
+    step that no controller or inverse can follow. The tracking error is then taken over the
+    scan law only, i.e. after the run-up.
+    """
+    xy = np.asarray(xy_um, dtype=np.float64)
+    require(xy.ndim == 2 and xy.shape[1] == 2 and len(xy) >= 2, f"xy_um must have shape (n >= 2, 2), got {xy.shape}")
+    require(duration_s >= 0 and np.isfinite(duration_s), f"run-up duration must be >= 0 s, got {duration_s}")
+    m = int(round(duration_s * fs_hz))
+    if m == 0:
+        return np.zeros((0, 2))
+    r0, r1 = np.hypot(*xy[0]), np.hypot(*xy[1])
+    th0, th1 = np.arctan2(xy[0, 1], xy[0, 0]), np.arctan2(xy[1, 1], xy[1, 0])
+    dth = (th1 - th0 + np.pi) % (2 * np.pi) - np.pi
+    w0, rdot0 = dth * fs_hz, (r1 - r0) * fs_hz  # rates at the start of the scan
+    T = m / fs_hz
+    t = (np.arange(m) - m) / fs_hz  # -T ... -1/fs
+    # integral of smoothstep((tau + T)/T) from t to 0, in closed form via a fine cumulative sum
+    fine = 16
+    tt = np.linspace(-T, 0.0, m * fine + 1)
+    s = smoothstep((tt + T) / T)
+    cum = np.concatenate([[0.0], np.cumsum((s[1:] + s[:-1]) / 2 * np.diff(tt))])  # int_{-T}^{t}
+    back = cum[-1] - np.interp(t, tt, cum)  # int_t^0
+    th = th0 - w0 * back
+    r = r0 - rdot0 * back
+    return np.column_stack([r * np.cos(th), r * np.sin(th)])
