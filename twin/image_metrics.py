@@ -12,7 +12,9 @@ without data, e.g. outside the spiral disc):
   valid disc, coarse FFT (2× zero-padding) to find the strongest peak in the x-like and the
   y-like sector, then a zoomed DTFT (matrix DFT, 1/16-bin grid) around each peak and a
   parabolic fit of log-power. On a 12 µm disc of 512² pixels (23.4 nm, four periods across)
-  it recovers 3 µm to better than 2 nm (tests/test_image_metrics.py).
+  it recovers 3 µm to better than 2 nm (30 random lattice phases, 1 nm noise, tilt; also
+  ≤ 2 nm at 64² pixels). It needs a few periods across the valid region: on a 6 µm disc (two
+  periods, e.g. ``--quick`` runs) the finite aperture biases it by up to ~6 %.
 * :func:`height_error` — rms of image − truth over pixels valid in both, raw and after
   removing the mean offset (constant-height deflection images carry an arbitrary offset:
   the preload).
@@ -231,6 +233,9 @@ def grating_period(
     image_nm, pixel_um: float, mask=None, period_range_um: tuple | None = None, pad: int = 2, zoom: int = 16
 ) -> GratingPeriod:
     """Grating period (µm) of a 2-D lattice image from its windowed, zoomed spectrum.
+
+    Accurate to ~0.05 % with four periods across the valid disc, ~6 % with only two (the
+    window's main lobe then overlaps the neighbouring lattice peaks); see the module docstring.
 
     Parameters
     ----------
