@@ -29,7 +29,8 @@ class IntegratorConfig:
     ki_per_s: float = param(
         750.0, "V/(µm·s)",
         "this project's design (controllers.design: highest bandwidth with GM >= 6 dB, PM >= 45 deg on the "
-        "PPF-damped reference model of each axis at 20 kHz; x default shown, y in controllers.loops); the paper lost it", "choice")
+        "PPF-damped reference model of each axis at 20 kHz; x shown, y in controllers.loops); the paper lost it",
+        "choice")
 
     def validate(self, name: str = "integrator") -> None:
         require(isinstance(self.ki_per_s, (int, float)) and math.isfinite(self.ki_per_s) and self.ki_per_s >= 0,

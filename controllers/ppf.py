@@ -35,11 +35,14 @@ class PPFConfig:
 
     gamma: float = param(
         1.214e7, "V/µm·(rad/s)^2",
-        "this project's design (controllers.design on each axis's reference model at 20 kHz; x default shown, y in controllers.loops); the paper lost it", "choice")
+        "this project's design (controllers.design on each axis' reference model at 20 kHz; x shown, "
+        "y in controllers.loops); the paper lost it", "choice")
     omega_f_rad_s: float = param(
-        4966.0, "rad/s", "this project's design (controllers.design on each axis's reference model); the paper lost it", "choice")
+        4966.0, "rad/s",
+        "this project's design (controllers.design on each axis' reference model); the paper lost it", "choice")
     zeta_f: float = param(
-        0.607, "1", "this project's design (controllers.design on each axis's reference model); the paper lost it", "choice")
+        0.607, "1",
+        "this project's design (controllers.design on each axis' reference model); the paper lost it", "choice")
 
     def validate(self, name: str = "ppf") -> None:
         for key, v in (("gamma", self.gamma), ("omega_f_rad_s", self.omega_f_rad_s), ("zeta_f", self.zeta_f)):
@@ -73,7 +76,8 @@ def ppf_discrete_coeffs(cfg: PPFConfig, fs_hz: float) -> tuple[np.ndarray, np.nd
     T = 1.0 / fs_hz
     w, z, g = cfg.omega_f_rad_s, cfg.zeta_f, cfg.gamma
     if not w * T < math.pi:
-        raise ConfigError(f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate pi*fs = {math.pi * fs_hz:g} rad/s")
+        raise ConfigError(f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate "
+                          f"pi*fs = {math.pi * fs_hz:g} rad/s")
     # s -> c (z - 1)/(z + 1) with c = w / tan(w T / 2) (pre-warp at w)
     c = w / math.tan(w * T / 2)
     a0 = c * c + 2 * z * w * c + w * w

@@ -232,7 +232,12 @@ def main(argv=None):
             # recording: decimated radial error per row, full signals for the fastest rows
             err = radial_error_um(traj.r_um, sens)
             step = max(1, len(err) // 20_000)
-            rec.log_scalars(f"tracking/{label}/error_radial_um", res.t_s[m::step], err[::step])
+            rec.log_scalars(f"tracking/{label.replace('+', '_')}/error_radial_um", res.t_s[m::step], err[::step])
+            featured = (mode == "cav" and w == max(omegas) and shaping == "phase+amplitude"
+                        and model_name == default_model)
+            if featured and hasattr(res, "log_to"):  # the documented scanner/... paths for one run
+                res.log_to(rec)
+                run.summary["recorded_run"] = label
             key = (mode, shaping, model_name)
             if mode == "cav" and w == max(omegas) or mode == "clv" and w == max(clv_w):
                 keep[key] = {"sens": sens.astype(np.float32), "ref": traj.xy_um.astype(np.float32), "label": label,
