@@ -6,7 +6,6 @@ Every test reads the .rrd back (``rerun.chunk.RrdReader`` via the helpers of
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -158,8 +157,11 @@ def test_bode_data_and_blueprint(tmp_path):
     np.testing.assert_allclose(mag[:, 0], 20 * np.log10(np.abs(G)), atol=1e-9)
     np.testing.assert_allclose(mag[:, 1] - mag[:, 0], 20 * np.log10(0.9), atol=1e-9)
     assert mag[np.argmin(abs(f - 570)), 0] > 30  # the resonance peak, 1/(2 zeta) = 50 -> 34 dB
+    names = [c.to_record_batch() for c in rrc.RrdReader(tmp_path / "r.rrd").stream()
+             if c.entity_path == "/frf/x/magnitude_db" and c.is_static]
+    assert names and names[-1].column("SeriesLines:names").to_pylist()[-1] == ["twin |G| (dB)", "reference |G| (dB)"]
     views = blueprint_views(tmp_path / "r.rrd")
-    assert {"frf/x/bode", "frf/x vs frequency (timeline frequency_mhz)"} <= {v["name"] for v in views}
+    assert {"frf/x/bode", "frf/x/magnitude_db vs frequency (mHz)", "frf/x/phase_deg vs frequency (mHz)"} <= {v["name"] for v in views}
     assert not any(v["origin"] == "trajectory" for v in views)
 
 
@@ -277,8 +279,12 @@ def _free_port() -> int:
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
-def test_connect_streams_live_and_saves(tmp_path):
-    """--connect against a headless `rerun --serve-grpc --save` sink on 127.0.0.1."""
+def test_connect_streams_live_and_saves(tmp_path, monkeypatch):
+    """--connect (and --spawn reusing a running viewer) against a headless sink on 127.0.0.1.
+
+    The sink is `rerun --serve-grpc --save live.rrd`; --spawn finds it listening on its port
+    and streams to it instead of starting a viewer (a real spawn needs a display).
+    """
     port = _free_port()
     live = tmp_path / "live.rrd"
     srv = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
@@ -289,9 +295,16 @@ def test_connect_streams_live_and_saves(tmp_path):
             assert srv.poll() is None and time.monotonic() < deadline, "rerun server did not start"
             time.sleep(0.1)
         t, ch = _signals(8000)
-        rec = Recorder.for_run("afm-twin/test", tmp_path / "run", connect=f"rerun+http://127.0.0.1:{port}/proxy")
+        rec = Recorder.for_run("afm-twin/test", tmp_path / "run", connect=f"rerun+http://127.0.0.1:{port}/proxy",
+                               recording_id="connect")
         assert rec.live
         _stream(rec, t, ch, [1000] * 8)
+        rec.close()
+        monkeypatch.setenv("DISPLAY", ":999")
+        rec = Recorder.for_run("afm-twin/test", tmp_path / "spawn", spawn=True, spawn_port=port,
+                               recording_id="spawn")
+        assert rec.live
+        rec.stream_block(t[:500], None, {"probe/deflection": ch["probe/deflection"][:500]})
         rec.close()
     finally:
         srv.send_signal(signal.SIGINT)
@@ -300,13 +313,23 @@ def test_connect_streams_live_and_saves(tmp_path):
         except subprocess.TimeoutExpired:
             srv.kill()
             srv.wait()
-    for path in (live, tmp_path / "run" / "recording.rrd"):
-        d = read_recording(path)
-        assert set(SCALARS) <= set(d), path
-        np.testing.assert_array_equal(d["probe/deflection"]["values"], ch["probe/deflection"])
+    d = read_recording(tmp_path / "run" / "recording.rrd")
+    assert set(d) == set(SCALARS)
+    np.testing.assert_array_equal(d["probe/deflection"]["values"], ch["probe/deflection"])
     import rerun.chunk as rrc
 
-    assert rrc.RrdReader(live).blueprints(), "the live viewer receives the blueprint"
+    reader = rrc.RrdReader(live)
+    stores = {s.recording_id: s for s in reader.recordings()}
+    assert set(stores) == {"connect", "spawn"}
+    rows = {}
+    for c in reader.stream(store=stores["connect"]):
+        if not c.is_static:
+            rows[c.entity_path.strip("/")] = rows.get(c.entity_path.strip("/"), 0) + c.num_rows
+    assert all(rows[p] == 8000 for p in SCALARS), rows
+    spawned = sum(c.num_rows for c in reader.stream(store=stores["spawn"])
+                  if c.entity_path == "/probe/deflection" and not c.is_static)
+    assert spawned == 500
+    assert reader.blueprints(), "the live viewer receives the blueprint"
 
 
 def test_unreachable_connect_and_headless_spawn_fall_back_to_file(tmp_path, monkeypatch, capsys):

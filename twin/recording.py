@@ -27,6 +27,7 @@ path                         kind             content
 ``frf/<name>/bode``          image            rendered Bode plot (|G| dB and phase vs log f)
 ``frf/<name>/magnitude_db``  scalar, dB       ``20 log10 |G|`` on the ``frequency_mhz`` timeline
 ``frf/<name>/phase_deg``     scalar, deg      phase on the ``frequency_mhz`` timeline
+``frf/<name>/coherence``     scalar, 1        coherence on the ``frequency_mhz`` timeline (optional)
 ``run/config``               text (JSON)      the run configuration (static)
 ===========================  ===============  ====================================================
 
@@ -57,8 +58,9 @@ Output targets
   temporary file with everything up to the last periodic flush; the viewer and
   :class:`rerun.chunk.RrdReader` read it, and :func:`repair` turns it into a valid
   ``recording.rrd`` (``python -m twin.recording repair runs/.../.recording.rrd.tmp``).
-* ``spawn=True``: start a native viewer (needs a display; without one a warning is printed
-  and only the file is written).
+* ``spawn=True``: start a native viewer on 127.0.0.1:``spawn_port`` (or reuse the one
+  already listening there); it needs a display -- without one a warning is printed and only
+  the file is written.
 * ``connect=URL``: stream live to a running viewer or ``rerun --serve-grpc`` server, e.g.
   ``rerun+http://127.0.0.1:9876/proxy``; an unreachable URL prints a warning and only the file
   is written. Spawn/connect tee into the file as well.
@@ -102,6 +104,8 @@ class EntityDoc:
     color: tuple[int, int, int] | None = None
 
 
+#: Colours for multi-series entities (matplotlib tab10).
+_PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 _REF, _SENS, _TRUE, _VOLT = (150, 150, 150), (31, 119, 180), (44, 160, 44), (148, 103, 189)
 
 #: The documented entity paths (see the module docstring).
@@ -129,6 +133,7 @@ ENTITY_PATHS: dict[str, EntityDoc] = {
     "frf/<name>/bode": EntityDoc("image", "", "Bode plot", "rendered Bode plot of one FRF"),
     "frf/<name>/magnitude_db": EntityDoc("scalar", "dB", "|G| (dB)", "FRF magnitude on the frequency_mhz timeline"),
     "frf/<name>/phase_deg": EntityDoc("scalar", "deg", "phase (deg)", "FRF phase on the frequency_mhz timeline"),
+    "frf/<name>/coherence": EntityDoc("scalar", "1", "coherence (1)", "coherence on the frequency_mhz timeline"),
     "run/config": EntityDoc("text", "", "run configuration", "the run configuration as JSON (static)"),
 }
 
@@ -224,12 +229,15 @@ def default_blueprint(kinds: Mapping[str, str]):
     for name in frf_names:
         sub = [p for p in paths if _matches(p, f"frf/{name}/**")]
         pics = sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d"))
-        nums = sorted(p for p in sub if kinds[p] in ("frequency", "scalar"))
+        order = {"magnitude_db": 0, "phase_deg": 1, "coherence": 2}
+        nums = sorted((p for p in sub if kinds[p] in ("frequency", "scalar")),
+                      key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p))
         for p in pics:
             extra.append(rrb.Spatial2DView(name=f"{p}", origin=p))
-        if nums:
-            extra.append(rrb.TimeSeriesView(name=f"frf/{name} vs frequency (timeline {FREQUENCY})",
-                                            origin="/", contents=nums))
+        for p in nums:   # one plot per quantity (dB and degrees do not share an axis)
+            whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+            extra.append(rrb.TimeSeriesView(name=f"{p} vs frequency (mHz)", origin="/", contents=[p],
+                                            axis_x=rrb.TimeAxis(view_range=whole)))
     # Anything else: a generic view per top-level group and kind.
     rest = sorted(p for p in paths - covered if p != "run/config" and kinds[p] != "text")
     groups: dict[tuple[str, str], list[str]] = {}
@@ -245,19 +253,18 @@ def default_blueprint(kinds: Mapping[str, str]):
     for p in texts:
         extra.append(rrb.TextDocumentView(name=p, origin=p))
 
-    right = spatial + ([rrb.Tabs(*extra)] if len(extra) > 1 else extra)
-    columns = []
-    if series:
-        columns.append(rrb.Vertical(*series))
-    if right:
-        columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
-                       if len(right) > 1 else right[0])
-    if not columns:
-        root = rrb.Vertical()
-    elif len(columns) == 1:
-        root = columns[0]
+    if not series and not spatial:
+        # e.g. an FRF-only recording: show every view at once
+        root = rrb.Grid(*extra) if len(extra) > 1 else (extra[0] if extra else rrb.Vertical())
     else:
-        root = rrb.Horizontal(*columns, column_shares=[3, 2])
+        right = spatial + ([rrb.Tabs(*extra)] if len(extra) > 1 else extra)
+        columns = []
+        if series:
+            columns.append(rrb.Vertical(*series))
+        if right:
+            columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
+                           if len(right) > 1 else right[0])
+        root = columns[0] if len(columns) == 1 else rrb.Horizontal(*columns, column_shares=[3, 2])
     only_frf = not series and not spatial and bool(frf_names)
     timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
     return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline, play_state="following", state="collapsed"),
@@ -281,6 +288,27 @@ def _reachable(url: str, timeout_s: float = 1.0) -> bool:
             return True
     except OSError:
         return False
+
+
+def _spawn_viewer(port: int, timeout_s: float = 15.0) -> str | None:
+    """Start a native viewer listening on 127.0.0.1:``port`` (reuse one already there).
+
+    Unlike ``rr.spawn`` (which binds 0.0.0.0 and prints the viewer's log into the run's
+    terminal) the viewer binds 127.0.0.1 only, runs in its own session (it outlives the run)
+    and its log is discarded. Returns the gRPC URL, or None when it did not come up.
+    """
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    if _reachable(url, 0.2):
+        return url
+    subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--bind", "127.0.0.1",
+                      "--expect-data-soon"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if _reachable(url, 0.2):
+            return url
+        time.sleep(0.1)
+    return None
 
 
 def _warn(msg: str) -> None:
@@ -356,6 +384,7 @@ class Recorder:
         self._last_send = self._last_flush = time.monotonic()
         self._blueprint_key: tuple | None = None
         self._last_xy: dict[str, np.ndarray] = {}
+        self._styled: set[str] = set()            # scalar paths with explicit series names
         self.rec = None
         self.enabled = bool(enabled) and (path is not None or spawn or connect is not None)
         if not self.enabled:
@@ -377,8 +406,11 @@ class Recorder:
         self.rec = rr.RecordingStream(self.app_id, recording_id=recording_id)
         sinks = []
         if spawn:
-            rr.spawn(port=spawn_port, connect=False, recording=self.rec)
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"))
+            url = _spawn_viewer(spawn_port)
+            if url is None:
+                _warn(f"--spawn: the Rerun viewer did not start on port {spawn_port}; not streaming live")
+            else:
+                sinks.append(rr.GrpcSink(url))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
         self.live = bool(sinks)
@@ -411,7 +443,8 @@ class Recorder:
             self._rows_since_flush += int(rows)
         if new:
             doc = entity_doc(path)
-            if kind in ("scalar", "frequency") and doc is not None and doc.kind == "scalar":
+            if (kind in ("scalar", "frequency") and doc is not None and doc.kind == "scalar"
+                    and path not in self._styled):
                 import rerun as rr
 
                 self.rec.log(path, rr.SeriesLines(names=[doc.label], colors=[doc.color] if doc.color else None),
@@ -579,6 +612,7 @@ class Recorder:
         import rerun as rr
 
         self.rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
+        self._styled.add(path.strip("/"))
 
     def log_line_strips2d(self, path: str, strips: list[np.ndarray], labels: list[str] | None = None,
                           colors: list | None = None) -> None:
@@ -691,18 +725,43 @@ class Recorder:
                 raise ValueError(f"log_bode({name!r}): response shape {h.shape} != frequency shape {f_hz.shape}")
         mag_db = np.column_stack([20 * np.log10(np.maximum(np.abs(h), 1e-300)) for h in hs])
         phase_deg = np.column_stack([np.degrees(np.unwrap(np.angle(h))) for h in hs])
-        f_mhz = np.round(f_hz * 1e3).astype(np.int64)
         for part, values, unit in (("magnitude_db", mag_db, "dB"), ("phase_deg", phase_deg, "deg")):
             path = f"frf/{name}/{part}"
             what = "|G|" if part == "magnitude_db" else "phase"
-            self.rec.log(path, rr.SeriesLines(names=[f"{lab} {what} ({unit})" for lab in labels]), static=True)
-            self.rec.send_columns(path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)],
-                                  columns=rr.Scalars.columns(scalars=values if len(labels) > 1 else values[:, 0]))
-            self._note(path, "frequency", len(f_hz))
+            self.log_frequency_series(path, f_hz, values if len(labels) > 1 else values[:, 0],
+                                      names=[f"{lab} {what} ({unit})" for lab in labels])
         if figure:
             png = _bode_png(f_hz, mag_db, phase_deg, labels, title=f"frf/{name}")
             self.rec.log(f"frf/{name}/bode", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
             self._note(f"frf/{name}/bode", "image")
+
+    def log_frequency_series(self, path: str, f_hz: np.ndarray, values: np.ndarray,
+                             names: list[str] | None = None) -> None:
+        """Scalars against frequency (e.g. coherence) on the ``frequency_mhz`` timeline.
+
+        Parameters
+        ----------
+        path : str
+            Entity path, e.g. ``frf/x/coherence``.
+        f_hz : array (n,)
+            Frequencies, Hz (rounded to 1 mHz on the timeline).
+        values : array (n,) or (n, k)
+            Values (unit in ``names``, e.g. ``["coherence (1)"]``).
+        """
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        f_mhz = np.round(np.asarray(f_hz, dtype=np.float64) * 1e3).astype(np.int64)
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape[0] != f_mhz.shape[0]:
+            raise ValueError(f"log_frequency_series({path!r}): {values.shape[0]} values for {f_mhz.shape[0]} frequencies")
+        if names is not None:
+            colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(names))] if len(names) > 1 else None
+            self.log_series_style(path, names, colors=colors)
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)],
+                              columns=rr.Scalars.columns(scalars=values))
+        self._note(path, "frequency", len(f_mhz))
 
     # -- lifecycle ---------------------------------------------------------------------------
     def flush(self) -> None:
