@@ -53,6 +53,7 @@ def test_ppf_raises_integral_gain_by_more_than_tenfold(designed):
     for ax in ("x", "y"):
         r = reps[ax]
         assert r.ki >= 10 * r.ki_undamped_design, (ax, r.ki, r.ki_undamped_design)
+        assert r.ki >= 10 * r.ki_limit_undamped  # even against the undamped stability limit
         assert r.ki_limit_damped >= 10 * r.ki_limit_undamped
         # the undamped design (GM >= 6 dB) is bounded by the undamped limit minus 6 dB
         assert r.ki_undamped_design <= r.ki_limit_undamped / 10 ** (6 / 20) * 1.001

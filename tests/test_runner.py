@@ -151,3 +151,13 @@ def test_rate_mismatch_and_bad_input():
         r.run(np.zeros((10, 3)))
     with pytest.raises(ConfigError):
         r.run(np.full((10, 2), np.nan))
+
+
+def test_full_tier_records_the_deflection():
+    cfg = StageConfig()
+    ref = np.zeros((300, 2))
+    ref[:, 0] = np.linspace(0.0, 0.3, 300)  # stays on the pillar at the origin
+    res = Runner(Stage(cfg, tier="full"), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
+    assert res.complete and np.all(np.isfinite(res.deflection_nm))
+    # resting on the pillar top: preload + step height
+    assert res.deflection_nm[-1] == pytest.approx(cfg.lever.preload_nm + cfg.grating.height_nm, abs=1.0)
