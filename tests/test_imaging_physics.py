@@ -1,0 +1,62 @@
+"""Imaging acceptance of issue 6, measured on the twin (MuJoCo contact, closed loop).
+
+* step height 20 +- 1 nm and period 3.00 +- 0.03 µm at 5 and 30 Hz;
+* ringing after steps at >= 90 Hz at the lever resonance (+-10 %), absent at 5 Hz;
+* the CLV centre defect at 1.13 mm/s >= 5x the one at 0.19 mm/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.loops import LoopConfig
+from twin.image_metrics import image_quality
+from twin.imaging_run import ImagingSettings, form_images, run_scan
+from twin.lever_ringing import centre_error_nm, ringing_trace
+from twin.parameters import StageConfig
+
+
+def _image(**kw):
+    cfg = StageConfig()
+    s = ImagingSettings(**kw)
+    traj, run, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False)
+    images, rmaps, truth = form_images(acq, traj, cfg)
+    return images["planned"], truth, rmaps["planned"], traj
+
+
+@pytest.mark.parametrize("freq_hz", [5.0, 30.0])
+def test_step_height_and_period_recovered(freq_hz):
+    img, truth, rm, traj = _image(mode="cav", freq_hz=freq_hz, curves=48, radius_um=6.0)
+    q = image_quality(img, traj.pitch_um, truth_nm=truth).summary()
+    assert abs(q["step_height_nm"] - 20.0) < 1.0, q
+    assert abs(q["period_um"] - 3.0) < 0.03, q
+
+
+@pytest.fixture(scope="module")
+def ringing():
+    cfg = StageConfig()
+    return {f: ringing_trace(cfg, LoopConfig(), f, 6.0, 1_000_000.0, False) for f in (5.0, 90.0, 180.0)}
+
+
+@pytest.mark.parametrize("freq_hz", [90.0, 180.0])
+def test_fast_scans_ring_at_the_lever_resonance(ringing, freq_hz):
+    tr = ringing[freq_hz]
+    assert tr["flight_fraction"] > 0.01  # the tip leaves the surface after up-steps
+    assert abs(tr["ringing_hz"] / StageConfig().lever.f0_hz - 1) < 0.10
+    assert tr["residual_rms_nm"] > 2.0  # a visible artefact
+
+
+def test_slow_scan_does_not_ring(ringing):
+    tr = ringing[5.0]
+    assert tr["flight_fraction"] == 0.0
+    assert not np.isfinite(tr["ringing_hz"])
+    assert tr["residual_rms_nm"] < 0.2  # nm: only the contact dent, far below a 20 nm step
+
+
+def test_clv_centre_defect_grows_with_speed():
+    slow = _image(mode="clv", v_mm_s=0.19, curves=32, radius_um=6.0)
+    fast = _image(mode="clv", v_mm_s=1.13, curves=32, radius_um=6.0)
+    e_slow = centre_error_nm(slow[0], slow[1], slow[2])
+    e_fast = centre_error_nm(fast[0], fast[1], fast[2])
+    assert e_fast > 5 * e_slow, (e_slow, e_fast)
