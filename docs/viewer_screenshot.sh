@@ -2,6 +2,9 @@
 # Screenshot of the native Rerun viewer on a recording, headless (Xvfb + Mesa lavapipe Vulkan).
 # Needs: apt-get install -y xvfb mesa-vulkan-drivers ; the venv with rerun-sdk.
 # Usage: docs/viewer_screenshot.sh RECORDING.rrd OUT.png
+# docs/viewer.png was made with:
+#   python scenarios/imaging.py --curves 160 --out /tmp/img160
+#   docs/viewer_screenshot.sh /tmp/img160/recording.rrd docs/viewer.png
 # (rerun --headless fails with "Failed to get render context"; the GL backend on llvmpipe lacks
 #  R32Float render targets; Vulkan on lavapipe works.)
 set -euo pipefail

@@ -165,6 +165,21 @@ def test_bode_data_and_blueprint(tmp_path):
     assert not any(v["origin"] == "trajectory" for v in views)
 
 
+def test_prefixed_runs_get_a_tab_each(tmp_path):
+    """Several runs in one recording (cav/scanner/..., clv/scanner/...) each get the full layout."""
+    t, ch = _signals(2000)
+    with Recorder("afm-twin/test", path=tmp_path / "r.rrd") as rec:
+        for prefix in ("cav/", "clv/"):
+            for p in ("scanner/reference/x", "scanner/sensor/x", "scanner/error/radial"):
+                rec.log_scalars(prefix + p, t, ch[p])
+            rec.log_trajectory(prefix + "trajectory/planned", np.c_[ch["scanner/reference/x"], ch["scanner/reference/y"]])
+        rec.log_config({"a": 1})
+    views = blueprint_views(tmp_path / "r.rrd")
+    assert [v["name"] for v in views].count("x: reference vs sensor (µm)") == 2
+    assert {v["origin"] for v in views if v["class"] == "2D"} == {"cav/trajectory", "clv/trajectory"}
+    assert entity_rows(tmp_path / "r.rrd")["clv/scanner/error/radial"] == 2000
+
+
 def test_disabled_recorder_is_a_noop(tmp_path):
     rec = Recorder.for_run("afm-twin/test", tmp_path, save=False)
     assert not rec.enabled and rec.path is None

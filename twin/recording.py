@@ -168,6 +168,77 @@ def _matches(path: str, pattern: str) -> bool:
     return path == pattern
 
 
+_RUN_GROUPS = ("scanner", "probe", "trajectory", "image")
+
+
+def _run_prefix(path: str) -> str | None:
+    """``"cav/"`` for ``cav/scanner/sensor/x``, ``""`` for ``scanner/sensor/x``, None otherwise."""
+    parts = path.split("/")
+    for i, part in enumerate(parts[:-1]):
+        if part in _RUN_GROUPS:
+            return "/".join(parts[:i]) + "/" if i else ""
+    return None
+
+
+def _run_views(kinds: Mapping[str, str], prefix: str, covered: set[str]):
+    """Time-series and spatial views of one run (entities under ``prefix``)."""
+    import rerun.blueprint as rrb
+
+    paths = [p for p in kinds if _run_prefix(p) == prefix]
+
+    def present(patterns: Iterable[str]) -> list[str]:
+        hits = [p for p in paths if any(_matches(p, prefix + pat) for pat in patterns)]
+        covered.update(hits)
+        return hits
+
+    series = []
+    for title, patterns in _TIME_SERIES_PANELS:
+        hits = [p for p in present(patterns) if kinds[p] == "scalar"]
+        if hits:
+            series.append(rrb.TimeSeriesView(name=title, origin="/", contents=sorted(hits)))
+    spatial = []
+    hist = [rrb.VisibleTimeRange(SIM_TIME, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())]
+    if present(["trajectory/**"]):
+        spatial.append(rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin=prefix + "trajectory",
+                                         time_ranges=hist))
+
+    def image_view(name: str, p: str):
+        if kinds[p] == "tensor":
+            return rrb.TensorView(name=name, origin=p, scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
+                                  view_fit="FillKeepAspectRatio")
+        return rrb.Spatial2DView(name=name, origin=p)
+
+    images = []
+    if present(["image/reconstructed"]):
+        images.append(image_view("reconstructed image (nm)", prefix + "image/reconstructed"))
+    if present(["image/truth"]):
+        images.append(image_view("true topography (nm)", prefix + "image/truth"))
+    for p in sorted(set(present(["image/**"])) - {prefix + "image/reconstructed", prefix + "image/truth"}):
+        images.append(image_view(p, p))
+    if images:
+        spatial.append(rrb.Horizontal(*images) if len(images) > 1 else images[0])
+    # other scalars of this run (e.g. scanner/cmd/x) in one more plot
+    rest = sorted(p for p in paths if p not in covered and kinds[p] == "scalar")
+    if rest:
+        covered.update(rest)
+        series.append(rrb.TimeSeriesView(name=f"{prefix}other signals", origin="/", contents=rest))
+    return series, spatial
+
+
+def _columns(series: list, spatial: list, extra: list):
+    import rerun.blueprint as rrb
+
+    right = spatial + ([rrb.Tabs(*extra)] if len(extra) > 1 else extra)
+    columns = []
+    if series:
+        columns.append(rrb.Vertical(*series))
+    if right:
+        columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
+                       if len(right) > 1 else right[0])
+    return columns[0] if len(columns) == 1 else rrb.Horizontal(*columns, column_shares=[3, 2])
+
+
 def default_blueprint(kinds: Mapping[str, str]):
     """The default viewer layout for a recording whose logged entities are ``kinds``.
 
@@ -183,93 +254,75 @@ def default_blueprint(kinds: Mapping[str, str]):
     rerun.blueprint.Blueprint
         Left column: time series (reference vs sensor per axis, error, deflection, voltage);
         right column: trajectory, reconstructed and true image, Bode plots and the
-        configuration. Views only for what is present.
+        configuration. Views only for what is present. Several runs in one recording under
+        prefixes (``cav/scanner/...``, ``clv/scanner/...``) get one tab each.
     """
     import rerun.blueprint as rrb
 
     paths = set(kinds)
     covered: set[str] = set()
-
-    def present(patterns: Iterable[str]) -> list[str]:
-        hits = [p for p in paths if any(_matches(p, pat) for pat in patterns)]
-        covered.update(hits)
-        return hits
-
-    series = []
-    for title, patterns in _TIME_SERIES_PANELS:
-        hits = [p for p in present(patterns) if kinds[p] == "scalar"]
-        if hits:
-            series.append(rrb.TimeSeriesView(name=title, origin="/", contents=sorted(hits)))
-
-    spatial = []
-    hist = [rrb.VisibleTimeRange(SIM_TIME, start=rrb.TimeRangeBoundary.infinite(),
-                                 end=rrb.TimeRangeBoundary.cursor_relative())]
-    if present(["trajectory/**"]):
-        spatial.append(rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin="trajectory",
-                                         time_ranges=hist))
-    def image_view(name: str, p: str):
-        if kinds[p] == "tensor":
-            return rrb.TensorView(name=name, origin=p, scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
-                                  view_fit="FillKeepAspectRatio")
-        return rrb.Spatial2DView(name=name, origin=p)
-
-    images = []
-    if present(["image/reconstructed"]):
-        images.append(image_view("reconstructed image (nm)", "image/reconstructed"))
-    if present(["image/truth"]):
-        images.append(image_view("true topography (nm)", "image/truth"))
-    other_images = sorted(p for p in present(["image/**"]) if p not in ("image/reconstructed", "image/truth"))
-    for p in other_images:
-        images.append(image_view(p, p))
-    if images:
-        spatial.append(rrb.Horizontal(*images) if len(images) > 1 else images[0])
+    prefixes = sorted({q for q in (_run_prefix(p) for p in paths) if q is not None})
+    runs = []
+    for prefix in prefixes:
+        series, spatial = _run_views(kinds, prefix, covered)
+        if series or spatial:
+            runs.append((prefix, series, spatial))
 
     extra = []
-    frf_names = sorted({p.split("/")[1] for p in present(["frf/**"]) if len(p.split("/")) >= 2})
+    frf = [p for p in paths if _matches(p, "frf/**") and len(p.split("/")) >= 3]
+    covered.update(frf)
+    frf_names = sorted({p.split("/")[1] for p in frf})
+    order = {"magnitude_db": 0, "phase_deg": 1, "coherence": 2}
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
     for name in frf_names:
-        sub = [p for p in paths if _matches(p, f"frf/{name}/**")]
-        pics = sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d"))
-        order = {"magnitude_db": 0, "phase_deg": 1, "coherence": 2}
-        nums = sorted((p for p in sub if kinds[p] in ("frequency", "scalar")),
-                      key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p))
-        for p in pics:
-            extra.append(rrb.Spatial2DView(name=f"{p}", origin=p))
-        for p in nums:   # one plot per quantity (dB and degrees do not share an axis)
-            whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+        sub = [p for p in frf if p.split("/")[1] == name]
+        for p in sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d")):
+            extra.append(rrb.Spatial2DView(name=p, origin=p))
+        for p in sorted((p for p in sub if kinds[p] in ("frequency", "scalar")),
+                        key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p)):
+            # one plot per quantity: dB and degrees do not share an axis
             extra.append(rrb.TimeSeriesView(name=f"{p} vs frequency (mHz)", origin="/", contents=[p],
                                             axis_x=rrb.TimeAxis(view_range=whole)))
     # Anything else: a generic view per top-level group and kind.
-    rest = sorted(p for p in paths - covered if p != "run/config" and kinds[p] != "text")
     groups: dict[tuple[str, str], list[str]] = {}
-    for p in rest:
+    for p in sorted(paths - covered):
+        if kinds[p] == "text":
+            continue
         kind = "scalar" if kinds[p] in ("scalar", "frequency") else "spatial"
         groups.setdefault((p.split("/")[0], kind), []).append(p)
+    generic_series = []
     for (group, kind), ps in sorted(groups.items()):
         if kind == "scalar":
-            series.append(rrb.TimeSeriesView(name=group, origin="/", contents=ps))
+            generic_series.append(rrb.TimeSeriesView(name=group, origin="/", contents=ps))
         else:
             extra.append(rrb.Spatial2DView(name=group, origin="/", contents=ps))
-    texts = sorted(p for p in paths if kinds[p] == "text")
-    for p in texts:
+    for p in sorted(p for p in paths if kinds[p] == "text"):
         extra.append(rrb.TextDocumentView(name=p, origin=p))
 
-    if not series and not spatial:
+    if len(runs) > 1:
+        tabs = [_named(_columns(series, spatial, []), prefix.rstrip("/") or "run") for prefix, series, spatial in runs]
+        if generic_series:
+            tabs.append(rrb.Vertical(*generic_series, name="other signals"))
+        root = rrb.Tabs(*tabs, *extra)
+    elif runs:
+        _, series, spatial = runs[0]
+        root = _columns(series + generic_series, spatial, extra)
+    elif generic_series:
+        root = _columns(generic_series, [], extra)
+    else:
         # e.g. an FRF-only recording: show every view at once
         root = rrb.Grid(*extra) if len(extra) > 1 else (extra[0] if extra else rrb.Vertical())
-    else:
-        right = spatial + ([rrb.Tabs(*extra)] if len(extra) > 1 else extra)
-        columns = []
-        if series:
-            columns.append(rrb.Vertical(*series))
-        if right:
-            columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
-                           if len(right) > 1 else right[0])
-        root = columns[0] if len(columns) == 1 else rrb.Horizontal(*columns, column_shares=[3, 2])
-    only_frf = not series and not spatial and bool(frf_names)
+    only_frf = not runs and not generic_series and bool(frf_names)
     timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
     return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline, play_state="following", state="collapsed"),
                          rrb.SelectionPanel(state="collapsed"), auto_views=False, auto_layout=False,
                          collapse_panels=False)
+
+
+def _named(container, name: str):
+    """``container`` (a view or container) with a display name (shown as the tab title)."""
+    container.name = name
+    return container
 
 
 def _has_display() -> bool:
@@ -385,6 +438,7 @@ class Recorder:
         self._blueprint_key: tuple | None = None
         self._last_xy: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()            # scalar paths with explicit series names
+        self._image_range: dict[str, tuple[float, float]] = {}
         self.rec = None
         self.enabled = bool(enabled) and (path is not None or spawn or connect is not None)
         if not self.enabled:
@@ -660,8 +714,9 @@ class Recorder:
         sample : int, optional
             Tick index of this snapshot.
         value_range : (lo, hi), optional
-            Colour-map range, nm (default: the finite range of ``img``). Pass the same
-            range for every snapshot of a progressive image so the colours stay fixed.
+            Colour-map range, nm. Default: the 0.5-99.5 percentile range of the finite
+            pixels, widened over earlier snapshots of the same path. Pass a fixed range
+            (e.g. ``(0, step_nm)``) to keep the colours fixed from the first snapshot.
         """
         if not self.enabled:
             return
@@ -672,7 +727,12 @@ class Recorder:
             raise ValueError(f"log_image({path!r}): expected a 2-D array, got shape {img.shape}")
         finite = img[np.isfinite(img)]
         if value_range is None and finite.size:
-            lo, hi = float(finite.min()), float(finite.max())
+            # robust (0.5 / 99.5 percentiles: a few outliers do not wash out the picture) and
+            # widened over the snapshots of the same path, so colours keep their meaning
+            lo, hi = (float(v) for v in np.percentile(finite, [0.5, 99.5]))
+            if path in self._image_range:
+                lo, hi = min(lo, self._image_range[path][0]), max(hi, self._image_range[path][1])
+            self._image_range[path] = (lo, hi)
             value_range = (lo, hi if hi > lo else lo + 1.0)
         arch = rr.Tensor(img, dim_names=["y", "x"], value_range=value_range)
         if t_s is None:
