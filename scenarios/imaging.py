@@ -184,22 +184,11 @@ def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
     rec = run.recorder
     if not rec.enabled:
         return
-    n = len(res.t_s)
-    sens = np.asarray(res.sensor_um, dtype=float)
-    block = 20_000
-    for a in range(0, n, block):
-        b = min(n, a + block)
-        r = traj.r_um[a:b]
-        rec.stream_block(res.t_s[a:b], np.arange(a, b), {
-            "scanner/reference/x": traj.x_um[a:b], "scanner/reference/y": traj.y_um[a:b],
-            "scanner/sensor/x": sens[a:b, 0], "scanner/sensor/y": sens[a:b, 1],
-            "scanner/true/x": res.true_um[a:b, 0], "scanner/true/y": res.true_um[a:b, 1],
-            "scanner/voltage/x": res.u_v[a:b, 0], "scanner/voltage/y": res.u_v[a:b, 1],
-            "scanner/error/radial": r - np.hypot(sens[a:b, 0], sens[a:b, 1]),
-        })
-    rec.log_scalars("probe/deflection", acq.t_s, acq.deflection_nm)
-    rec.log_trajectory("trajectory/planned", np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
-    rec.log_trajectory("trajectory/measured", sens)
+    res.log_to(rec)  # scanner/..., trajectory/..., probe/deflection at the controller rate (full tier)
+    if not np.any(np.isfinite(res.deflection_nm)):
+        rec.log_scalars("probe/deflection", acq.t_s, acq.deflection_nm)  # fast tier: the lever pass
+    elif acq.sample_hz != res.fs_hz:
+        rec.log_scalars("probe/deflection/acquisition", acq.t_s, acq.deflection_nm)
     rec.log_image("image/truth", truth)
     rm = rmaps["planned"]
     frames = max(1, s.frames)
