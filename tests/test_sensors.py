@@ -37,3 +37,15 @@ def test_noise_is_seeded_and_sized():
     b = SensorChain(cfg).block(np.zeros((20000, 2)))
     np.testing.assert_array_equal(a, b)
     assert abs(a.std() * 1e3 / 2.0 - 1) < 0.03
+
+
+def test_deflection_noise_is_applied_and_seeded():
+    from twin.sensors import deflection_reading_nm
+
+    cfg = StageConfig()
+    d = np.full(50_000, 20.0)
+    assert np.array_equal(deflection_reading_nm(d, cfg), d)  # default: ideal
+    cfg.sensor.deflection_noise_nm_rms = 0.5
+    a, b = deflection_reading_nm(d, cfg), deflection_reading_nm(d, cfg)
+    np.testing.assert_array_equal(a, b)
+    assert abs(np.std(a - d) / 0.5 - 1) < 0.02

@@ -203,7 +203,9 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
     delay = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6
     sens = np.asarray(run.sensor_um, dtype=np.float64)
     measured = np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
-    return Acquisition(t_s=t_s, deflection_nm=np.asarray(deflection_nm, dtype=np.float64), planned_um=planned,
+    from .sensors import deflection_reading_nm
+
+    return Acquisition(t_s=t_s, deflection_nm=deflection_reading_nm(deflection_nm, cfg), planned_um=planned,
                        measured_um=measured, true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz)
 
 

@@ -111,3 +111,16 @@ class SensorChain:
             rng = np.random.default_rng(self.config.sensor.seed)
             out += rng.normal(0.0, self.noise_um, out.shape)
         return out
+
+
+def deflection_reading_nm(deflection_nm: np.ndarray, config: StageConfig, stream: int = 1) -> np.ndarray:
+    """The optical-lever deflection signal (nm): the lever deflection plus white noise of
+    ``sensor.deflection_noise_nm_rms`` (seeded by ``sensor.seed``; ``stream`` separates
+    independent records). Noise-free when the rms is 0.
+    """
+    d = np.asarray(deflection_nm, dtype=np.float64)
+    rms = config.sensor.deflection_noise_nm_rms
+    if rms <= 0:
+        return d
+    rng = np.random.default_rng([config.sensor.seed, stream])
+    return d + rng.normal(0.0, rms, d.shape)
