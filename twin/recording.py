@@ -436,6 +436,8 @@ class Recorder:
         self._next_sample = 0
         self._last_send = self._last_flush = time.monotonic()
         self._blueprint_key: tuple | None = None
+        self._blueprint_dirty = False
+        self._last_blueprint = 0.0
         self._last_xy: dict[str, np.ndarray] = {}
         self._styled: set[str] = set()            # scalar paths with explicit series names
         self._image_range: dict[str, tuple[float, float]] = {}
@@ -504,13 +506,20 @@ class Recorder:
                 self.rec.log(path, rr.SeriesLines(names=[doc.label], colors=[doc.color] if doc.color else None),
                              static=True)
             if self.live:
-                self._send_blueprint()
+                # live: the first layout at once, later changes at most once a second (each
+                # send adds a blueprint store to the file), the final one at close
+                if self._blueprint_key is None or time.monotonic() - self._last_blueprint >= 1.0:
+                    self._send_blueprint()
+                else:
+                    self._blueprint_dirty = True
 
     def _send_blueprint(self) -> None:
+        self._blueprint_dirty = False
         key = tuple(sorted(self.kinds.items()))
         if key == self._blueprint_key:
             return
         self._blueprint_key = key
+        self._last_blueprint = time.monotonic()
         self.rec.send_blueprint(default_blueprint(self.kinds), make_active=True, make_default=True)
 
     def _time_columns(self, t_s: np.ndarray, sample: np.ndarray | None) -> list:
@@ -534,6 +543,8 @@ class Recorder:
 
     def _maybe_flush(self, force: bool = False) -> None:
         now = time.monotonic()
+        if self._blueprint_dirty and now - self._last_blueprint >= 1.0:
+            self._send_blueprint()
         if force or now - self._last_flush >= self.flush_interval_s or self._rows_since_flush >= self.flush_rows:
             self._last_flush = now
             self._rows_since_flush = 0
@@ -936,7 +947,7 @@ def entity_rows(path: str | os.PathLike, static: bool = False) -> dict[str, int]
 
 
 def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
-    """The views of the (last) blueprint stored in a recording: class, name and origin.
+    """The views of the latest blueprint stored in a recording: class, name and origin.
 
     Returns an empty list when the file holds no blueprint.
     """
@@ -946,8 +957,15 @@ def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
     bps = reader.blueprints()
     if not bps:
         return []
+
+    def last_log_time(store) -> int:
+        t = [max(c.to_record_batch().column("log_time").cast("int64").to_pylist() or [0])
+             for c in reader.stream(store=store) if "log_time" in c.timeline_names]
+        return max(t or [0])
+
+    store = max(bps, key=last_log_time) if len(bps) > 1 else bps[0]
     views = []
-    for ch in reader.stream(store=bps[-1]):
+    for ch in reader.stream(store=store):
         rb = ch.to_record_batch()
         names = rb.schema.names
         if "ViewBlueprint:class_identifier" in names:
