@@ -1,0 +1,181 @@
+"""Sweeps on Dask (twin.sweep, scenarios/sweep.py): grid -> run folders -> one table; failures; resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from twin import sweep as sw
+from twin.errors import ConfigError
+
+pytest.importorskip("dask.distributed")
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "scenarios"))
+
+FAKE = textwrap.dedent('''
+    """A tiny scenario for the sweep tests: y = x^2; x < 0 "diverges" (exit 3)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, {root!r})
+    from twin.errors import SimulationError
+    from twin.scenario import Scenario
+
+    def main(argv=None):
+        sc = Scenario("fake", __doc__)
+        sc.parser.add_argument("--x", type=float, default=1.0)
+        sc.parser.add_argument("--double", action="store_true")
+        with sc.start(argv) as run:
+            with open(Path(run.out).parent.parent / "calls.txt", "a") as fh:  # <sweep out>/calls.txt
+                fh.write(f"{{run.args.x}}\\n")
+            if run.args.x < 0:
+                raise SimulationError("x < 0 diverges", 0.0)
+            run.summary["y"] = run.args.x ** 2 * (2 if run.args.double else 1)
+            run.summary["label"] = "neg" if run.args.x < 0 else "pos"
+            run.finish(f"y = {{run.summary['y']}}")
+        return 0
+
+    if __name__ == "__main__":
+        raise SystemExit(main())
+''')
+
+
+@pytest.fixture()
+def fake_script(tmp_path):
+    p = tmp_path / "fake_scenario.py"
+    p.write_text(FAKE.format(root=str(ROOT)))
+    return p
+
+
+def _rows(out: Path) -> list[dict]:
+    with open(out / "sweep.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _calls(out: Path) -> list[float]:
+    p = out / "calls.txt"
+    return [float(x) for x in p.read_text().split()] if p.exists() else []
+
+
+# -- grid and argument mapping ------------------------------------------------------------------
+def test_grid_options_product_and_argument_mapping():
+    grid = sw.parse_grid_options(["freq_hz=5,15.5", "open_loop=true,false", "controller.x.integrator.ki_per_s=1500",
+                                  "mode=cav"])
+    assert grid == {"freq_hz": [5, 15.5], "open_loop": [True, False],
+                    "controller.x.integrator.ki_per_s": [1500], "mode": ["cav"]}
+    pts = sw.SweepSpec("imaging", grid).points()
+    assert len(pts) == 4 and pts[0] == {"freq_hz": 5, "open_loop": True, "controller.x.integrator.ki_per_s": 1500,
+                                        "mode": "cav"}
+    assert sw.SweepSpec("imaging", grid).varying() == ["freq_hz", "open_loop"]
+    assert sw.point_argv(pts[0]) == ["--freq-hz", "5", "--open-loop", "--set",
+                                     "controller.x.integrator.ki_per_s=1500", "--mode", "cav"]
+    assert "--open-loop" not in sw.point_argv(pts[1])
+    assert sw.run_name({"freq_hz": 5.0, "tier": "fast"}) == "freq_hz-5__tier-fast"
+    for bad in (["freq_hz"], ["freq_hz="], ["a b=1"], ["x=1", "x=2"]):
+        with pytest.raises(ConfigError):
+            sw.parse_grid_options(bad)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.dictionaries(st.from_regex(r"[a-z_][a-z0-9_]{0,20}", fullmatch=True),
+                       st.one_of(st.integers(), st.floats(allow_nan=False), st.text(max_size=30), st.booleans()),
+                       min_size=1, max_size=6))
+def test_run_names_are_safe_folder_names(point):
+    name = sw.run_name(point)
+    assert re.fullmatch(r"[A-Za-z0-9._+-]+", name) and len(name) <= 120 and name not in (".", "..")
+
+
+def test_grid_file_toml_with_explicit_runs(tmp_path):
+    f = tmp_path / "g.toml"
+    f.write_text('scenario = "imaging"\nargs = ["--curves", "64"]\n[grid]\nfreq_hz = [5, 30]\n'
+                 '"controller.x.integrator.ki_per_s" = 1500\n[[runs]]\nfreq_hz = 90\nopen_loop = true\n')
+    spec = sw.load_spec_file(f)
+    assert spec.scenario == "imaging" and spec.args == ["--curves", "64"]
+    pts = spec.points()
+    assert len(pts) == 3 and pts[-1] == {"freq_hz": 90, "open_loop": True}
+    (tmp_path / "bad.toml").write_text("scenario = 'x'\ncolumns = 3\n")
+    with pytest.raises(ConfigError, match="unknown key"):
+        sw.load_spec_file(tmp_path / "bad.toml")
+
+
+# -- the sweep scenario -----------------------------------------------------------------------
+def test_failed_run_is_reported_and_resume_skips_complete_runs(tmp_path, fake_script):
+    """LocalCluster, 2 workers: x = -1 fails, x = 1, 2 are kept; a rerun recomputes only x = -1."""
+    import sweep as sweep_scenario
+
+    out = tmp_path / "sw"
+    argv = ["--scenario", str(fake_script), "--grid", "x=1,2,-1", "--out", str(out), "--no-record",
+            "--no-progress", "--workers", "2"]
+    with pytest.raises(SystemExit) as e:
+        sweep_scenario.main(argv)
+    assert e.value.code == 3  # some runs failed: the scenario convention for a simulation failure
+    rows = {r["x"]: r for r in _rows(out)}
+    assert set(rows) == {"1", "2", "-1"}
+    assert rows["1"]["status"] == rows["2"]["status"] == "ok"
+    assert float(rows["2"]["y"]) == 4.0  # the table holds each run's summary.json values
+    assert rows["-1"]["status"] == "failed" and "x < 0 diverges" in rows["-1"]["error"]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False and s["n_ok"] == 2 and s["n_failed"] == 1
+    assert s["failed"][0]["run"] == "x--1"
+    assert (out / "sweep.png").stat().st_size > 1000
+    assert sorted(_calls(out)) == [-1.0, 1.0, 2.0]
+    for name in ("x-1", "x-2"):
+        assert json.loads((out / "runs" / name / "summary.json").read_text())["complete"] is True
+
+    with pytest.raises(SystemExit) as e:  # resume: the two complete runs are not recomputed
+        sweep_scenario.main(argv)
+    assert e.value.code == 3
+    assert sorted(_calls(out)) == [-1.0, -1.0, 1.0, 2.0]
+    rows = {r["x"]: r for r in _rows(out)}
+    assert rows["1"]["status"] == rows["2"]["status"] == "skipped" and float(rows["2"]["y"]) == 4.0
+
+    # changed arguments for the same point are not "complete": the run is redone
+    with pytest.raises(SystemExit):
+        sweep_scenario.main(argv + ["--workers", "0", "--", "--double"])
+    assert sorted(_calls(out)).count(2.0) == 2
+    assert float({r["x"]: r for r in _rows(out)}["2"]["y"]) == 8.0
+
+
+def test_bad_input_exits_2_before_running_anything(tmp_path, fake_script):
+    import sweep as sweep_scenario
+
+    out = tmp_path / "bad"
+    for extra in (["--grid", "nope=1,2"], ["--grid", "x"], []):
+        with pytest.raises(SystemExit) as e:
+            sweep_scenario.main(["--scenario", str(fake_script), "--out", str(out), "--no-record", *extra])
+        assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        sweep_scenario.main(["--scenario", "no_such_scenario", "--grid", "x=1", "--out", str(out), "--no-record"])
+    assert e.value.code == 2
+    assert not (out / "runs").exists() and _calls(out) == []
+
+
+def test_real_scenario_on_an_existing_scheduler(tmp_path):
+    """Two quick mapping runs sent to an existing scheduler (--scheduler ADDRESS): table == summaries."""
+    import sweep as sweep_scenario
+    from dask.distributed import LocalCluster
+
+    out = tmp_path / "map"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        code = sweep_scenario.main(["--scenario", "mapping", "--grid", "f_samp_khz=20,100", "--quick", "--no-record",
+                                    "--no-progress", "--out", str(out), "--scheduler", cluster.scheduler_address])
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True and s["n_ok"] == 2 and s["executor"].startswith("scheduler ")
+    for r in _rows(out):
+        run = json.loads((out / "runs" / r["run"] / "summary.json").read_text())
+        assert r["status"] == "ok" and float(r["pitch_nm"]) == pytest.approx(run["pitch_nm"], rel=1e-12)
+        assert r["all_below_pitch"] == "True"  # paper Table II: every mapping error is below the pitch
+    if (out / "sweep.parquet").exists():
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(out / "sweep.parquet")
+        assert t.num_rows == 2 and sorted(t.column("f_samp_khz").to_pylist()) == [20, 100]
