@@ -126,21 +126,9 @@ def main(argv=None) -> int:
         rec = run.recorder
         rec.log_config(to_dict(cfg))
         for axis in "xy":
-            G = reference_axis(axis).tf()
-            Gr = np.asarray(G(2j * np.pi * F.f_hz))
-            lf = np.log10(F.f_hz)
-            rec.log_line_strips2d(
-                f"frf/{axis}/magnitude_db",
-                [np.column_stack([lf, 20 * np.log10(np.abs(F.direct(axis)))]),
-                 np.column_stack([lf, 20 * np.log10(np.abs(Gr))])],
-                labels=["twin |G| (dB) vs log10 f (Hz)", "reference |G| (dB)"],
-            )
-            rec.log_line_strips2d(
-                f"frf/{axis}/phase_deg",
-                [np.column_stack([lf, np.degrees(np.unwrap(np.angle(F.direct(axis))))]),
-                 np.column_stack([lf, np.degrees(np.unwrap(np.angle(Gr)))])],
-                labels=["twin phase (deg) vs log10 f (Hz)", "reference phase (deg)"],
-            )
+            Gr = np.asarray(reference_axis(axis).tf()(2j * np.pi * F.f_hz))
+            rec.log_bode(axis, F.f_hz, {"twin": F.direct(axis), "reference": Gr})
+            rec.log_bode(f"{axis}_cross", F.f_hz, {"twin": F.cross(axis)}, figure=False)
         x, y = run.summary["x"], run.summary["y"]
         run.finish(
             f"x {x['f_n_hz']:.2f} Hz zeta {x['zeta']:.4f} GM {x['integrator_gm_db']:.1f} dB; "

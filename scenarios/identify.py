@@ -129,7 +129,7 @@ def record(rec, ident, record_s: float):
             "identified": fit.frequency_response(d.f_hz)[:, 0, 0],
             "reference": np.asarray(ref.frequency_response(2 * np.pi * d.f_hz).complex).reshape(-1),
         })
-        rec.log_scalars(f"frf/{ax}/coherence", d.f_hz, d.coherence[:, 0, 0])
+        rec.log_frequency_series(f"frf/{ax}/coherence", d.f_hz, d.coherence[:, 0, 0])
     rec.log_bode("cross", frf.f_hz, {"y per u_x": frf.H[:, 1, 0], "x per u_y": frf.H[:, 0, 1]})
 
 

@@ -111,3 +111,16 @@ def test_ctrl_c_leaves_valid_outputs(tmp_path):
     ok, msg = verify(out / "recording.rrd")
     assert ok, msg
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+
+
+def test_bad_sample_rate_is_refused_before_simulating(tmp_path):
+    r = _run("--quick", "--out", str(tmp_path / "bad"), "--sample-hz", "30001")
+    assert r.returncode == 2 and "sample" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_acquisition_faster_than_the_controller(tmp_path):
+    out = tmp_path / "fast_acq"
+    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record", "--sample-hz", "100000")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sample_hz"] == 100000 and s["samples"] == 5 * (s["run_info"]["n_ticks"] - 1) + 1

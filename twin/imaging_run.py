@@ -95,6 +95,17 @@ def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
             f"(grating.extent_um = {cfg.grating.extent_um:g} µm minus the tip radius): must be <= {r_lim:.3f} µm")
     require(settings.radius_um <= cfg.scanner.range_um / 2, f"imaging.radius_um must be <= half the scanner range "
             f"({cfg.scanner.range_um / 2:g} µm)")
+    acquisition_steps(cfg.physics.fs_hz, settings.sample_hz or cfg.physics.fs_hz, cfg.physics.contact_dt_us)
+
+
+def acquisition_steps(fs_hz: float, sample_hz: float, contact_dt_us: float) -> tuple[int, int]:
+    """(physics steps per tick, physics steps per acquisition sample) of the contact model."""
+    ns = int(round(1e6 / (fs_hz * contact_dt_us)))
+    every = 1e6 / (sample_hz * contact_dt_us)
+    require(math.isfinite(every) and abs(every - round(every)) < 1e-6 and round(every) >= 1,
+            f"--sample-hz / imaging.sample_hz = {sample_hz:g} Hz must divide the contact physics rate "
+            f"{1e6 / contact_dt_us:g} Hz exactly (e.g. {fs_hz / 2:g}, {fs_hz:g}, {2 * fs_hz:g}, {5 * fs_hz:g})")
+    return ns, int(round(every))
 
 
 def plan_trajectory(settings: ImagingSettings, fs_hz: float):
@@ -113,34 +124,35 @@ def plan_trajectory(settings: ImagingSettings, fs_hz: float):
     return scan.raster(2 * s.radius_um, s.curves, s.freq_hz, fs_hz)
 
 
-def scan_commands(traj, cfg: StageConfig, controller, shaping: str):
+def scan_commands(traj, cfg: StageConfig, loop, shaping: str):
     """Commands for the loop so its sensor output follows ``traj`` (µm, (n, 2)), and info.
 
-    ``phase`` / ``phase+amplitude`` use the closed-loop response of the stage's LTI model at
-    the CAV frequency (paper eqs. 9-10, plus |T| correction); ``inversion`` inverts the
-    discrete closed loop per axis (paper Sec. II-C, stable for mixed zeros).
+    Uses the 2x2 closed-loop model of the configured stage, coupling included
+    (:class:`controllers.closed_loop.ClosedLoopModel`, as ``scenarios/tracking.py`` does):
+    ``phase`` / ``phase+amplitude`` shape the CAV spiral with its response at the scan
+    frequency (paper eqs. 9-10, plus the |T| correction); ``inversion`` inverts it (paper
+    Sec. II-C, stable for mixed zeros). Commands are clipped to half the scanner range.
     """
-    import control
+    from controllers.closed_loop import ClosedLoopModel
+    from controllers.shaping import shape_cav
 
-    from .lti import StagePlant, closed_loop
+    from .lti import StagePlant
 
     xy = np.column_stack([traj.x_um, traj.y_um])
     if shaping == "none":
         return xy, {"shaping": "none"}
-    cl = closed_loop(StagePlant.from_stage_config(cfg), controller)
-    A, B, C, D = (np.asarray(m) for m in (cl.A, cl.B, cl.C, cl.D))
-    siso = [control.ss(A, B[:, [i]], C[[i], :], D[[i], [i]].reshape(1, 1), dt=cl.dt) for i in range(2)]
+    limit = cfg.scanner.range_um / 2
+    model = ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, cfg.physics.fs_hz)
     if shaping in ("phase", "phase+amplitude"):
-        from controllers.shaping import shape_cav
-
         require(traj.mode == "cav", f"shaping {shaping!r} needs a CAV spiral (one scan frequency)")
-        sh = shape_cav(traj, siso[0], siso[1], method=shaping)
-        return sh.xy_um, {"shaping": shaping, **{k: v for k, v in sh.info.items() if np.isscalar(v)}}
+        tx, ty = model.cav_equivalents(traj.omega_rad_s, mimo=True)
+        sh = shape_cav(traj, tx, ty, method=shaping)
+        return np.clip(sh.xy_um, -limit, limit), {"shaping": shaping, **{k: v for k, v in sh.info.items()
+                                                                          if np.isscalar(v)}}
     if shaping == "inversion":
-        from controllers.inversion import shape_clv
-
-        sh = shape_clv(traj, siso[0], siso[1])
-        return sh.xy_um, {"shaping": sh.method}
+        inv = model.invert(traj.x_um, traj.y_um, limit, mimo=True)
+        return inv.cmd_um, {"shaping": "inversion", "clipped_samples": inv.clipped,
+                            "coupling_iterations": inv.iterations}
     raise ConfigError(f"unknown shaping {shaping!r}")
 
 
@@ -209,8 +221,14 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
                        measured_um=measured, true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz)
 
 
-def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_block=None):
+def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_image=None,
+             image_every_s: float = 1.0):
     """Run the scan on the chosen tier; returns (traj, RunResult, Acquisition, info).
+
+    ``on_image(t_s, image_nm)`` is called while the lever pass runs (fast tier), at most
+    every ``image_every_s`` of wall time, with the image drawn so far (NaN = not yet
+    scanned) by the index matrix precomputed from the planned positions (paper Sec. II-F);
+    ``t_s`` is the latest simulated time reached.
 
     Raises :class:`SimulationError` whose ``partial`` is ``(traj, run, acquisition)``.
     """
@@ -229,7 +247,7 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     loop.mode = "closed" if settings.closed_loop else "open"
     controller = DiscreteController(loop, fs)
     shaping = settings.resolved_shaping
-    cmd, shape_info = scan_commands(traj, cfg, controller, shaping)
+    cmd, shape_info = scan_commands(traj, cfg, loop, shaping)
     ref = np.column_stack([traj.x_um, traj.y_um])
     info = {"shaping": shape_info, "sample_hz": sample_hz, "n_ticks": len(traj.t_s)}
     t0 = time.perf_counter()
@@ -264,17 +282,52 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         overlap_ticks = int(round(settings.overlap_ms * 1e-3 * fs)) if slices > 1 else 0
         work_ticks = (math.ceil((n - 1) / slices) + overlap_ticks) * slices
         bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
+        live = (_LiveImage(traj, n, fs, sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
+                if on_image is not None else None)
         with bar:
             lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
                             scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices, threads=settings.threads,
                             overlap_s=settings.overlap_ms * 1e-3,
-                            progress=_TickProgress(bar, cfg, sample_hz))
+                            progress=_TickProgress(bar, cfg, sample_hz), on_block=live)
+        if live is not None:
+            live.flush()
         t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
     acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
+
+
+class _LiveImage:
+    """Collects lever-pass samples and hands out the image drawn so far (see run_scan)."""
+
+    def __init__(self, traj, n_ticks, fs_hz, sample_hz, on_image, every_s, contact_dt_us):
+        from .imaging import raster_map
+
+        ns, every = acquisition_steps(fs_hz, sample_hz, contact_dt_us)
+        m = (n_ticks - 1) * ns // every + 1  # as many samples as lever_pass returns
+        self.t_s = np.arange(m) / sample_hz
+        xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
+        self.rmap = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pitch_um)
+        self.values = np.full(m, np.nan)
+        self.on_image = on_image
+        self.every_s = every_s
+        self.last = time.perf_counter()
+        self.t_max = 0.0
+
+    def __call__(self, idx, defl_nm):
+        idx = np.asarray(idx, dtype=np.int64)
+        ok = idx < len(self.values)
+        self.values[idx[ok]] = defl_nm[ok]
+        if ok.any():
+            self.t_max = max(self.t_max, float(self.t_s[idx[ok]].max()))
+        if time.perf_counter() - self.last >= self.every_s:
+            self.flush()
+
+    def flush(self):
+        self.last = time.perf_counter()
+        self.on_image(self.t_max, self.rmap.apply(self.values))
 
 
 class _TickProgress:

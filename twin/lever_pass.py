@@ -67,7 +67,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                sample_hz: float | None = None, *, scanner_xy_um: np.ndarray | None = None,
                scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
                threads: int = 1, block_steps: int = 100_000, progress=None,
-               stage: Stage | None = None) -> LeverPassResult:
+               stage: Stage | None = None, on_block=None) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
@@ -91,6 +91,10 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         Threads for ``mujoco.rollout`` (slices run concurrently).
     stage : Stage, optional
         A ``full``-tier stage to reuse (saves compiling the model).
+    on_block : callable, optional
+        ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
+        samples just computed (their indices j, at t = j / sample_hz, and values), so an
+        image can be drawn while the pass runs (slices fill in several places at once).
     """
     u = np.asarray(u_v, dtype=float)
     if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
@@ -167,6 +171,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             keep = (glob % every == 0) & (local <= n_steps[k])
             rows = states[k, keep]
             outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], rows[:, ql]]))
+            if on_block is not None and len(rows):
+                sel = (glob[keep] > plan[k][1] * ns) & (glob[keep] <= plan[k][2] * ns)
+                on_block(glob[keep][sel] // every, rows[sel, ql] * 1e3)
             if not np.all(np.isfinite(rows)):
                 complete, message = False, f"non-finite lever-pass state in slice {k}"
         state = states[:, -1].copy()

@@ -215,6 +215,15 @@ class Run:
 
     # -- context manager: error policy ------------------------------------------------------
     def __enter__(self) -> "Run":
+        import signal
+
+        def _terminate(signum, frame):  # SIGTERM (e.g. a CI timeout) ends like Ctrl-C: outputs kept valid
+            raise KeyboardInterrupt
+
+        try:
+            signal.signal(signal.SIGTERM, _terminate)
+        except ValueError:  # not in the main thread (e.g. a sweep worker): keep the default
+            pass
         if self.args.out is not None and Path(self.args.out).exists() and not Path(self.args.out).is_dir():
             self._fail(2, f"--out {self.args.out} exists and is not a folder")
         self.out.mkdir(parents=True, exist_ok=True)
