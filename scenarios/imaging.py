@@ -126,7 +126,9 @@ def main(argv=None) -> int:
             run.summary["omega_rad_s"] = 2 * math.pi * s.freq_hz
             run.summary["freq_hz"] = s.freq_hz
         try:
-            traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled)
+            live = (lambda t, img: rec.log_image("image/reconstructed", img, t_s=t)) if s.tier == "fast" else None
+            traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
+                                            image_every_s=0.5 if a.quick else 2.0)
         except SimulationError as exc:
             traj, res, acq = exc.partial if isinstance(exc.partial, tuple) else (traj0, None, None)
             if acq is not None and len(acq.t_s) > 1:
@@ -190,12 +192,13 @@ def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
     elif acq.sample_hz != res.fs_hz:
         rec.log_scalars("probe/deflection/acquisition", acq.t_s, acq.deflection_nm)
     rec.log_image("image/truth", truth)
-    rm = rmaps["planned"]
-    frames = max(1, s.frames)
-    m = len(acq.t_s)
-    for j in range(1, frames + 1):
-        k = int(round(m * j / frames))
-        rec.log_image("image/reconstructed", rm.apply(acq.deflection_nm[:k]), t_s=float(acq.t_s[k - 1]))
+    if s.tier == "full":  # the fast tier drew the image live during the lever pass
+        rm = rmaps["planned"]
+        frames = max(1, s.frames)
+        m = len(acq.t_s)
+        for j in range(1, frames + 1):
+            k = int(round(m * j / frames))
+            rec.log_image("image/reconstructed", rm.apply(acq.deflection_nm[:k]), t_s=float(acq.t_s[k - 1]))
 
 
 if __name__ == "__main__":
