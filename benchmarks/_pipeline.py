@@ -34,6 +34,13 @@ class Scan:
     cmd_um: np.ndarray  # (n, 2) shaped commands of the simulated part
     fs_hz: float
     k0: int = 0  # first tick of the simulated part within the whole scan
+    cmd_full_um: np.ndarray | None = None  # (N, 2) commands of the whole scan
+
+    def whole(self) -> "Scan":
+        """The whole scan (same plan, no truncation)."""
+        ref = np.column_stack([self.traj.x_um, self.traj.y_um])
+        return Scan(self.cfg, self.loop, self.settings, self.traj, ref, self.cmd_full_um, self.fs_hz, 0,
+                    self.cmd_full_um)
 
     @property
     def n(self) -> int:
@@ -69,13 +76,12 @@ def plan(freq_hz: float = 5.0, curves: int = 512, radius_um: float = 6.0, fs_hz:
     loop = LoopConfig()
     loop.mode = "closed" if closed_loop else "open"
     traj = plan_trajectory(s, fs_hz)
-    controller = DiscreteController(loop, fs_hz)
-    cmd, _ = scan_commands(traj, cfg, controller, s.resolved_shaping)
+    cmd, _ = scan_commands(traj, cfg, loop, s.resolved_shaping)
     ref = np.column_stack([traj.x_um, traj.y_um])
     cmd = np.asarray(cmd)
     n = len(ref) if not seconds else min(len(ref), max(3, int(round(seconds * fs_hz))))
     k0 = 0 if segment == "start" else len(ref) - n
-    return Scan(cfg, loop, s, traj, ref[k0:k0 + n].copy(), cmd[k0:k0 + n].copy(), fs_hz, k0)
+    return Scan(cfg, loop, s, traj, ref[k0:k0 + n].copy(), cmd[k0:k0 + n].copy(), fs_hz, k0, cmd)
 
 
 def scanner_runner(scan: Scan):
@@ -111,16 +117,26 @@ def lti_loop(scan: Scan, plant=None):
 
 
 def lever(scan: Scan, run, slices: int = 1, threads: int = 1, overlap_s: float = 5e-3,
-          sample_hz: float | None = None, stage=None):
-    """The lever + contact pass replaying ``run.u_v`` (twin.lever_pass); pass ``stage`` to reuse a model."""
+          sample_hz: float | None = None, stage=None, states=None):
+    """The lever + contact pass replaying ``run.u_v`` (twin.lever_pass); pass ``stage`` to reuse a model.
+
+    Slices start from the first pass's record (as twin.imaging_run does), or from ``states`` =
+    (xy_um, vel_um_s) at every tick (e.g. :func:`_proposals.replay_scanner_states`).
+    """
     from twin.lever_pass import lever_pass
 
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.u_v, dtype=np.float64)
+    vel = _velocity_um_s(true, scan.fs_hz)
+    xy_s, vel_s = (true, vel) if states is None else states
     slices = max(1, min(slices, (len(u) - 1) // 2))
-    return lever_pass(scan.cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
-                      scanner_vel_um_s=_velocity_um_s(true, scan.fs_hz), slices=slices, threads=threads,
+    return lever_pass(scan.cfg, u, start_xy_um=true[0], start_vel_um_s=vel[0], sample_hz=sample_hz,
+                      scanner_xy_um=xy_s, scanner_vel_um_s=vel_s, slices=slices, threads=threads,
                       overlap_s=overlap_s, stage=stage)
+
+
+def velocity_um_s(scan: Scan, xy_um: np.ndarray) -> np.ndarray:
+    return _velocity_um_s(np.asarray(xy_um, dtype=np.float64), scan.fs_hz)
 
 
 def full_stage(scan: Scan):
@@ -145,6 +161,15 @@ def image(scan: Scan, run, t_s, true_um, deflection_nm, sample_hz: float | None 
     img = rm.apply(acq.deflection_nm)
     ok = rm.inside & (rm.error_nm < scan.traj.pitch_um * 1e3)
     return img, ok
+
+
+def whole_image_mask(scan: Scan) -> np.ndarray:
+    """Pixels inside the disc of the whole scan's image (the grid of radius r_end, pitch P)."""
+    from twin.imaging import pixel_grid
+
+    g = pixel_grid(scan.traj.radius_um, scan.traj.pitch_um)
+    gx, gy = np.meshgrid(g, g)
+    return np.hypot(gx, gy) <= scan.traj.radius_um * (1 + 1e-9)
 
 
 class _Segment:

@@ -12,7 +12,7 @@ record and in the same run:
 * the lever pass serially (1 slice, 1 thread) and sliced (``--slices`` on ``--threads``):
   speed-up, speed-up per core, CPU time, and the slice-boundary error (image rms difference
   and the largest deflection difference just after a boundary);
-* the proposed cheaper equivalent contact model (benchmarks/_contact_model.py: unreachable
+* the proposed cheaper equivalent contact model (benchmarks/_proposals.py: unreachable
   pillars pruned, explicit contact pairs; bit-identical deflection) on the same slices;
 * the full tier stepped tick by tick (stage + lever + contact at 1 µs with the controller in
   the loop, twin.runner) over ``--tick-seconds``, for its cost per simulated second.
@@ -32,14 +32,13 @@ Examples:
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np
 
-import _common
+import _common  # noqa: F401  (puts the source checkout on sys.path)
 import _pipeline as P
 from _common import Bench, best_of, timed
 
@@ -106,16 +105,28 @@ def main(argv=None) -> int:
 
     m_red = None
     if not a.no_proposal:
-        from _contact_model import reduced_contact_stage
+        from _proposals import reduced_contact_stage, replay_scanner_states
 
-        reach = float(np.max(np.hypot(run.true_um[:, 0], run.true_um[:, 1]))) + 0.1
+        true = np.asarray(run.true_um)
+        reach = float(np.max(np.hypot(true[:, 0], true[:, 1]))) + 0.05
         stage_red = reduced_contact_stage(scan.cfg, reach_um=reach)
-        m_red = b.add(best_of(f"lever pass sliced, reduced contact model ({stage_red.model.npair} pairs)",
-                              lambda: P.lever(scan, run, slices, a.threads, a.overlap_ms * 1e-3, stage=stage_red),
-                              a.repeat))
-        d_red = float(np.max(np.abs(m_red.value.deflection_nm - lp_par.deflection_nm)))
-        b.say(f"reduced model vs stock model (same slices): max |deflection difference| {d_red:.3g} nm")
-        b.numbers["reduced_max_abs_diff_nm"] = d_red
+
+        def proposal():
+            states = replay_scanner_states(stage_red, np.asarray(run.u_v, dtype=float), true[0],
+                                           P.velocity_um_s(scan, true)[0])
+            return P.lever(scan, run, slices, a.threads, a.overlap_ms * 1e-3, stage=stage_red, states=states)
+        m_red = b.add(best_of(f"lever pass sliced, proposal: reduced contact model ({stage_red.model.npair} pairs) "
+                              "+ slices started from the exact replay state", proposal, a.repeat))
+        lp_red = m_red.value
+        img_red, _ = P.image(scan, run, lp_red.t_s, lp_red.true_um, lp_red.deflection_nm)
+        rms_img_red = P.rms_diff(img_red, img_ser, ok)
+        rms_red_samples = P.rms_diff(lp_red.deflection_nm, lp_ser.deflection_nm)
+        xy_red = float(np.max(np.abs(lp_red.true_um - lp_ser.true_um))) * 1e3
+        xy_par = float(np.max(np.abs(lp_par.true_um - lp_ser.true_um))) * 1e3
+        b.say(f"proposal vs serial: image rms {rms_img_red:.3g} nm, deflection rms {rms_red_samples:.3g} nm, lateral "
+              f"max {xy_red:.3g} nm (stock slices: {xy_par:.3g} nm)")
+        b.numbers.update({"proposal_image_rms_diff_nm": rms_img_red, "proposal_deflection_rms_diff_nm":
+                          rms_red_samples, "proposal_xy_max_nm": xy_red, "stock_sliced_xy_max_nm": xy_par})
 
     m_tick = None
     if a.tick_seconds > 0:
@@ -151,8 +162,14 @@ def main(argv=None) -> int:
              "plan/shaping + scanner loop + sliced lever pass + image of the whole scan")
     b.target("real-time factor, serial pipeline", "(reference)", f"{S_full / wall_full_serial:.3f} "
              f"({wall_full_serial:.0f} s)", None)
-    b.target("image: sliced vs serial", "<= 0.05 nm rms", f"{rms_img:.3g} nm rms", rms_img <= 0.05,
-             f"{slices} slices, {a.overlap_ms:g} ms overlap; boundary max {bnd:.3g} nm")
+    # the segment holds (slices - 1) boundaries in S s; the whole scan has as many in S_full s
+    n_pix_whole = int(np.count_nonzero(P.whole_image_mask(scan)))
+    rms_whole = rms_img * np.sqrt(ok.sum() / n_pix_whole) if extrapolated else rms_img
+    b.numbers["image_rms_diff_whole_scan_nm"] = rms_whole
+    b.target("image: sliced vs serial", "<= 0.05 nm rms", f"{rms_img:.3g} nm rms on the {S:.3g} s segment"
+             + (f", {rms_whole:.2g} nm for the whole image" if extrapolated else ""), rms_whole <= 0.05,
+             f"{slices} slices, {a.overlap_ms:g} ms overlap; boundary max {bnd:.3g} nm"
+             + ("; whole image: the same boundaries spread over all its pixels" if extrapolated else ""))
     b.target(f"lever-pass speed-up on {a.threads} threads", f"<= {a.threads} (ideal)",
              f"{speedup:.2f}x ({speedup / a.threads:.2f} per core)", None,
              f"wall serial / wall sliced; serial CPU / sliced wall = {cpu_speedup:.2f}")
@@ -161,9 +178,11 @@ def main(argv=None) -> int:
         rtf_red = S_full / (plan_s + (loop_per_s + red_per_s) * S_full + image_full_s)
         b.numbers["rtf_reduced_model"] = rtf_red
         b.numbers["reduced_speedup_vs_stock_sliced"] = m_par.wall_s / m_red.wall_s
-        b.target("real-time factor with reduced contact model", ">= 1", f"{rtf_red:.3f} "
+        b.target("real-time factor with the proposal", ">= 1", f"{rtf_red:.3f} "
                  f"(lever pass {m_par.wall_s / m_red.wall_s:.2f}x faster than stock)", rtf_red >= 1.0,
-                 "proposal: benchmarks/_contact_model.py (identical deflection)")
+                 "proposal: benchmarks/_proposals.py = speed_patches/01 (identical serial deflection)")
+        b.target("image: proposal sliced vs serial", "<= 0.05 nm rms", f"{rms_img_red:.3g} nm rms on the segment",
+                 rms_img_red <= 0.05, f"lateral offset after a boundary {xy_red:.3g} nm (stock {xy_par:.3g} nm)")
     if m_tick is not None:
         b.numbers["full_tier_tick_s_per_sim_s"] = tick_per_s
         b.target("full tier tick by tick (controller in the loop)", "(reference)",

@@ -36,9 +36,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-import _common
+import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, load1
-from _contact_model import reduced_contact_stage
+from _proposals import reduced_contact_stage
 from twin.config import apply_overrides
 from twin.parameters import StageConfig
 from twin.stage import Stage

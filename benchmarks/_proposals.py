@@ -1,4 +1,10 @@
-"""A cheaper but equivalent full-tier MuJoCo model for the lever pass (a speed-up proposal).
+"""Proposals for twin/lever_pass.py, measured by the benchmarks (patch: /work/briefs/speed_patches/).
+
+1. :func:`reduced_contact_stage` - a cheaper but equivalent full-tier MuJoCo model;
+2. :func:`replay_scanner_states` - exact scanner states of the serial replay at every tick,
+   so time slices start where the serial pass would be (no lateral offset at boundaries).
+
+A cheaper but equivalent full-tier MuJoCo model for the lever pass:
 
 Profiling the full stage (``benchmarks/bench_step_cost.py``) shows that with one active
 contact about a third of ``mj_step`` goes to collision detection of the 49 box pillars, most
@@ -90,3 +96,58 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None = None, pa
     st.set_acquisition(None)
     st.reset()
     return st
+
+
+def _scanner_step_map(st: Stage):
+    """(Phi, Gamma) of one physics step of the scanner DOFs: x' = Phi x + Gamma u (exact, linear).
+
+    x = [q_x, q_y, v_x, v_y] (µm, µm/ms), u = [u_x, u_y] (V); finite differences of mj_step on a
+    contact-free copy of the model (the tip's nN forces move the 1 g tube by < 1e-3 nm).
+    """
+    m = st.spec.compile()
+    m.wrap_prm[:] = st.model.wrap_prm
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    d = mujoco.MjData(m)
+    iq = [st.qadr["x"], st.qadr["y"]]
+    iv = [st.dadr["x"], st.dadr["y"]]
+
+    def step(x, u):
+        mujoco.mj_resetData(m, d)
+        d.qpos[iq], d.qvel[iv] = x[:2], x[2:]
+        d.ctrl[st.act[0]], d.ctrl[st.act[1]] = u
+        mujoco.mj_step(m, d)
+        return np.concatenate([d.qpos[iq], d.qvel[iv]])
+
+    f0 = step(np.zeros(4), np.zeros(2))
+    phi = np.column_stack([step(e, np.zeros(2)) - f0 for e in np.eye(4)])
+    gam = np.column_stack([step(np.zeros(4), e) - f0 for e in np.eye(2)])
+    return phi, gam
+
+
+def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_s):
+    """Scanner displacement (µm) and velocity (µm/s) at every tick of the serial lever-pass replay.
+
+    The exact tick map (``substeps`` physics steps, the first holding the mean of the previous
+    and the new voltage as Stage.tick does) run as a lifted linear recursion (twin.lti.simulate).
+    """
+    from types import SimpleNamespace
+
+    from twin.lti import simulate
+
+    u = np.asarray(u_v, dtype=float)
+    phi, gam = _scanner_step_map(st)
+    ns = st.substeps
+    a_tick = np.linalg.matrix_power(phi, ns)
+    if st.blend_first_substep:
+        g_first = np.linalg.matrix_power(phi, ns - 1) @ gam
+        g_rest = sum((np.linalg.matrix_power(phi, j) for j in range(ns - 1)), np.zeros((4, 4))) @ gam
+        b = np.hstack([0.5 * g_first, 0.5 * g_first + g_rest])  # inputs [u_prev, u]
+    else:
+        g_all = sum((np.linalg.matrix_power(phi, j) for j in range(ns)), np.zeros((4, 4))) @ gam
+        b = np.hstack([np.zeros((4, 2)), g_all])
+    st.reset(np.asarray(start_xy_um, dtype=float))
+    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    sys_ = SimpleNamespace(A=a_tick, B=b, C=np.eye(4), D=np.zeros((4, 4)))
+    x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
+    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0)
+    return y[:, :2].copy(), y[:, 2:] * 1e3
