@@ -49,3 +49,16 @@ def require_finite_positive(name: str, value: float, unit: str = "") -> float:
     if not math.isfinite(v) or v <= 0:
         raise ConfigError(f"{name} must be finite and > 0{(' ' + unit) if unit else ''}, got {value!r}")
     return v
+
+
+def require_image(name: str, image_nm):
+    """``image_nm`` as a non-empty 2-D float64 array (nm), or :class:`ConfigError` naming ``name``."""
+    import numpy as np
+
+    try:
+        a = np.asarray(image_nm, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a 2-D array of numbers (nm)") from None
+    if a.ndim != 2 or a.size == 0:
+        raise ConfigError(f"{name} must be a non-empty 2-D array (rows, columns), got shape {a.shape}")
+    return a

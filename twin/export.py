@@ -35,7 +35,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigError, require_finite_positive
+from .errors import ConfigError, require_finite_positive, require_image
 from .io import atomic_write_bytes
 
 GSF_MAGIC = b"Gwyddion Simple Field 1.0\n"
@@ -53,12 +53,7 @@ _NM = 1e-9  # metres per nm
 # validation helpers
 # --------------------------------------------------------------------------------------------
 def _image(name: str, image_nm) -> np.ndarray:
-    try:
-        a = np.asarray(image_nm, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a 2-D array of numbers (nm)") from None
-    if a.ndim != 2 or a.size == 0:
-        raise ConfigError(f"{name} must be a non-empty 2-D array (rows, columns), got shape {a.shape}")
+    a = require_image(name, image_nm)
     if not np.isfinite(a).any():
         raise ConfigError(f"{name} has no finite pixel: nothing to export")
     return np.where(np.isfinite(a), a, np.nan)

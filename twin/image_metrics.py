@@ -38,20 +38,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .errors import ConfigError, require_finite_positive
+from .errors import ConfigError, require_finite_positive, require_image
 
 
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
 def _image(name: str, image_nm) -> np.ndarray:
-    try:
-        a = np.asarray(image_nm, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a 2-D array of numbers (nm)") from None
-    if a.ndim != 2 or a.size == 0:
-        raise ConfigError(f"{name} must be a non-empty 2-D array, got shape {a.shape}")
-    return a
+    return require_image(name, image_nm)
 
 
 def _valid(img: np.ndarray, mask, min_pixels: int, what: str) -> np.ndarray:
