@@ -179,3 +179,32 @@ def test_real_scenario_on_an_existing_scheduler(tmp_path):
 
         t = pq.read_table(out / "sweep.parquet")
         assert t.num_rows == 2 and sorted(t.column("f_samp_khz").to_pylist()) == [20, 100]
+
+
+def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
+    """The long scan's time slices as Dask tasks give the threaded lever pass's numbers exactly."""
+    import numpy as np
+    from dask.distributed import Client, LocalCluster
+
+    from twin.imaging_run import _velocity_um_s
+    from twin.lever_pass import lever_pass
+    from twin.parameters import StageConfig
+    from twin.stage import Stage
+
+    cfg = StageConfig()
+    fs = cfg.physics.fs_hz
+    t = np.arange(int(0.03 * fs)) / fs
+    u = np.column_stack([3 * np.cos(2 * np.pi * 30 * t), 3 * np.sin(2 * np.pi * 30 * t)])  # crosses pillars
+    start = Stage(cfg, "scanner")._static_position(u[0])
+    xy = lever_pass(cfg, u, start_xy_um=start).true_um  # a scanner record at every tick
+    vel = _velocity_um_s(xy, fs)
+    threaded = lever_pass(cfg, u, start_xy_um=start, scanner_xy_um=xy, scanner_vel_um_s=vel, slices=3,
+                          overlap_s=2e-3, sample_hz=100_000)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        dist = sw.lever_pass_distributed(client, cfg, u, xy, vel, sample_hz=100_000, slices=3, overlap_s=2e-3)
+    assert dist.slices == 3 and len(dist.t_s) == len(threaded.t_s) == (len(u) - 1) * 5 + 1
+    np.testing.assert_array_equal(dist.t_s, threaded.t_s)
+    np.testing.assert_array_equal(dist.deflection_nm, threaded.deflection_nm)
+    np.testing.assert_array_equal(dist.true_um, threaded.true_um)
+    assert np.ptp(dist.deflection_nm) > 15  # the 20 nm pillar steps are in the replay

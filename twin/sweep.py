@@ -618,3 +618,90 @@ def write_results(results: Sequence[dict], out_dir: str | os.PathLike, spec: Swe
                                            "args": spec.args, "results": list(results)})
     paths["json"] = "sweep.json"
     return {"paths": paths, "rows": rows}
+
+
+# -- time slices of one long lever pass on the same engine ---------------------------------------
+def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v):
+    """One slice on a worker: a serial lever pass from the recorded scanner state at its first tick.
+
+    ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
+    holds the mean of it and ``u_v[0]``, as in the serial pass (:attr:`Stage.blend_first_substep`).
+    """
+    import numpy as np
+
+    from .lever_pass import lever_pass
+    from .stage import Stage
+
+    class _Held(Stage):  # a stage whose "voltage held before t = 0" is u_before_v, not the static one
+        def reset(self, start_xy_um=(0.0, 0.0)):
+            y = super().reset(start_xy_um)
+            if u_before_v is not None:
+                self.u_hold = np.asarray(u_before_v, dtype=float).copy()
+            return y
+
+    lp = lever_pass(config, u_v, start_xy_um=xy_um, start_vel_um_s=vel_um_s, sample_hz=sample_hz,
+                    stage=_Held(config, tier="full"))
+    return lp.t_s, lp.true_um, lp.deflection_nm, lp.sample_hz
+
+
+def lever_pass_distributed(client, config, u_v, scanner_xy_um, scanner_vel_um_s, sample_hz: float | None = None,
+                           slices: int | None = None, overlap_s: float = 5e-3):
+    """:func:`twin.lever_pass.lever_pass` with its time slices run as Dask tasks on ``client``.
+
+    The same cut as the threaded version (``twin.lever_pass._slice_plan``): slice k replays
+    ticks [s0, b) from the first pass's recorded scanner state at s0 with the lever at rest on
+    the surface, the warm-up [s0, a) is discarded; each task compiles its own model. The result
+    equals the threaded ``lever_pass(..., slices=slices)`` on the same record.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client
+    config : StageConfig
+    u_v, scanner_xy_um, scanner_vel_um_s : (n, 2) arrays
+        Drive voltages and the scanner state (µm, µm/s) at every tick (the first pass's record).
+    sample_hz : float, optional
+        Acquisition rate (default the controller rate).
+    slices : int, optional
+        Default: two per worker.
+    overlap_s : float
+        Warm-up per slice (s).
+
+    Returns
+    -------
+    twin.lever_pass.LeverPassResult
+    """
+    import numpy as np
+
+    from .lever_pass import LeverPassResult, _slice_plan
+
+    u = np.asarray(u_v, dtype=float)
+    xy = np.asarray(scanner_xy_um, dtype=float)
+    vel = np.asarray(scanner_vel_um_s, dtype=float)
+    n = len(u)
+    if u.ndim != 2 or u.shape[1] != 2 or n < 3 or xy.shape != u.shape or vel.shape != u.shape:
+        raise ConfigError(f"u_v, scanner_xy_um and scanner_vel_um_s must be (n, 2) arrays with n >= 3, got "
+                          f"{u.shape}, {xy.shape}, {vel.shape}")
+    if slices is None:
+        slices = 2 * max(1, len(client.scheduler_info().get("workers", {})))
+    if not (isinstance(slices, int) and 1 <= slices <= (n - 1) // 2):
+        raise ConfigError(f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}")
+    if not (math.isfinite(overlap_s) and overlap_s >= 0):
+        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    fs = config.physics.fs_hz
+    ns = config.physics.contact_substeps
+    plan = _slice_plan(n, slices, int(round(overlap_s * fs)) if slices > 1 else 0)
+    futures = [client.submit(_lever_slice, config, u[s0:b + 1], xy[s0], vel[s0], sample_hz,
+                             u[s0 - 1] if s0 > 0 else None, pure=False) for (s0, _, b) in plan]
+    parts = client.gather(futures)
+    t_all, xy_all, d_all = [], [], []
+    sample_rate = parts[0][3]
+    for k, ((s0, a, b), (t, pxy, d, _)) in enumerate(zip(plan, parts)):
+        step = np.round(t * (fs * ns)).astype(np.int64) + s0 * ns  # global physics-step index
+        keep = (step > a * ns) & (step <= b * ns)
+        if k == 0:
+            keep |= step == 0  # the first sample, at t = 0
+        t_all.append(step[keep] * (1.0 / (fs * ns)))  # as twin.lever_pass computes its times
+        xy_all.append(pxy[keep])
+        d_all.append(d[keep])
+    return LeverPassResult(np.concatenate(t_all), np.concatenate(xy_all), np.concatenate(d_all), sample_rate,
+                           slices=slices)
