@@ -47,8 +47,28 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _cpu_jiffies() -> tuple[int, int] | None:
+    """(busy, total) jiffies of all CPUs from /proc/stat."""
+    try:
+        f = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    except (OSError, ValueError, IndexError):
+        return None
+    idle = f[3] + (f[4] if len(f) > 4 else 0)
+    return sum(f) - idle, sum(f)
+
+
+def others_busy_pct(seconds: float = 1.0) -> float:
+    """Percent of all CPUs busy during ``seconds`` while this process sleeps (other work)."""
+    a = _cpu_jiffies()
+    time.sleep(seconds)
+    b = _cpu_jiffies()
+    if a is None or b is None or b[1] == a[1]:
+        return float("nan")
+    return 100.0 * (b[0] - a[0]) / (b[1] - a[1])
+
+
 def machine() -> dict[str, Any]:
-    """nproc, usable CPUs, CPU model, load averages at start, versions."""
+    """nproc, usable CPUs, CPU model, load averages at start, CPU use by others, versions."""
     import mujoco
     import numpy
 
@@ -60,7 +80,13 @@ def machine() -> dict[str, Any]:
         la = [round(x, 2) for x in os.getloadavg()]
     except OSError:
         la = []
+    try:
+        autogroup = Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        autogroup = False
     return {
+        "others_busy_pct": round(others_busy_pct(), 1),
+        "sched_autogroup": autogroup,
         "nproc": os.cpu_count(),
         "usable_cpus": usable,
         "cpu_model": cpu_model(),
@@ -74,8 +100,14 @@ def machine() -> dict[str, Any]:
 
 def machine_line(m: dict[str, Any]) -> str:
     la = "/".join(f"{x:.2f}" for x in m["loadavg_start"])
-    return (f"machine: {m['nproc']} CPUs ({m['usable_cpus']} usable), {m['cpu_model']}, load average at start "
-            f"{la} (1/5/15 min); Python {m['python']}, MuJoCo {m['mujoco']}, NumPy {m['numpy']}")
+    line = (f"machine: {m['nproc']} CPUs ({m['usable_cpus']} usable), {m['cpu_model']}, load average at start "
+            f"{la} (1/5/15 min), other work used {m['others_busy_pct']:.0f} % of the CPUs in the second before; "
+            f"Python {m['python']}, MuJoCo {m['mujoco']}, NumPy {m['numpy']}")
+    if m["others_busy_pct"] > 20:
+        line += ("\n  WARNING: the machine is busy; wall times are inflated and parallel speed-ups understated"
+                 + (" (kernel autogroup scheduling shares the CPUs per session: while another session is busy this "
+                    "one gets about one CPU, whatever its thread count)" if m["sched_autogroup"] else ""))
+    return line
 
 
 # -- timing ---------------------------------------------------------------------------------

@@ -120,7 +120,8 @@ def markdown(rows, mach, a, slices) -> str:
     how = (f"extrapolated from the last {a.seconds:g} s of each scan" if any(r["extrapolated"] for r in rows)
            else "whole scans")
     lines = [
-        f"Machine: {mach['nproc']} CPUs, {mach['cpu_model']}, load average at start {la} (shared machine); "
+        f"Machine: {mach['nproc']} CPUs, {mach['cpu_model']}, load average at start {la}, other work using "
+        f"{mach['others_busy_pct']:.0f} % of the CPUs (shared machine); "
         f"MuJoCo {mach['mujoco']}. CAV {a.freq_hz:g} Hz, r = {a.radius_um:g} µm; wall times {how}; "
         f"fast tier lever pass {slices} slices on {a.threads} threads; best of {a.repeat}.",
         "",
