@@ -56,3 +56,38 @@ def test_bad_sample_rate_and_input():
         lever_pass(cfg, u, sample_hz=30_001)
     with pytest.raises(ConfigError, match="u_v"):
         lever_pass(cfg, np.zeros((10, 3)))
+
+def test_reduced_contact_model_is_bit_identical_to_the_stock_stage():
+    """Pruned pillars + explicit contact pairs (default contact="reduced") change no number."""
+    cfg = StageConfig()
+    fs = cfg.physics.fs_hz
+    n = int(0.05 * fs)
+    t = np.arange(n) / fs
+    r = 3.0 * (0.3 + 0.7 * t / t[-1])  # 0.9 -> 3 µm: crosses pillar edges
+    u = np.column_stack([r * np.cos(2 * np.pi * 90 * t), r * np.sin(2 * np.pi * 90 * t)])
+    start = Stage(cfg, "scanner")._static_position(u[0])
+    stock = lever_pass(cfg, u, start_xy_um=start, contact="stock")
+    reduced = lever_pass(cfg, u, start_xy_um=start)
+    assert np.array_equal(stock.deflection_nm, reduced.deflection_nm)
+    assert np.array_equal(stock.true_um, reduced.true_um)
+
+
+def test_replay_scanner_states_equal_the_serial_replay():
+    from twin.lever_pass import replay_scanner_states
+
+    cfg = StageConfig()
+    fs = cfg.physics.fs_hz
+    u = _spiral_drive(fs, 0.03, 90.0, 2.0)
+    lp = lever_pass(cfg, u, contact="stock")  # sample_hz = fs: one sample per tick
+    xy, _ = replay_scanner_states(Stage(cfg, tier="full"), u, (0.0, 0.0), (0.0, 0.0))
+    assert np.max(np.abs(xy - lp.true_um)) * 1e3 < 0.01  # nm: the linear step map is exact to rounding
+
+
+def test_slices_start_from_the_serial_replay_state():
+    """Slice boundaries leave no lateral offset (the tube's ~60 ms ringing would carry one)."""
+    cfg = StageConfig()
+    fs = cfg.physics.fs_hz
+    u = _spiral_drive(fs, 0.1, 30.0, 3.0)
+    serial = lever_pass(cfg, u)
+    sliced = lever_pass(cfg, u, slices=4, threads=2)
+    assert np.max(np.abs(sliced.true_um - serial.true_um)) * 1e3 < 0.01

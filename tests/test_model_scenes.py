@@ -70,3 +70,15 @@ def test_full_and_scanner_tiers_move_the_scanner_alike():
     # first substep of each tick, which brings it to ~0.5 nm (the cosine's 2 V step at
     # t = 0 rings the tube at 2 µm amplitude; 0.5 nm is 2.5e-4 of that).
     assert diff_nm < 1.0, diff_nm
+
+
+def test_generated_pillars_carry_the_surface_class():
+    """The pillars generated in code get the sample_surface class (frictionless condim 1,
+    the contact time constant, collision bits) exactly like the substrate from the XML."""
+    m = Stage(StageConfig(), tier="full").model
+    sub = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "substrate")
+    for g in range(m.ngeom):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+        if name.startswith("pillar_"):
+            for attr in ("geom_condim", "geom_contype", "geom_conaffinity", "geom_solref", "geom_friction"):
+                np.testing.assert_array_equal(getattr(m, attr)[g], getattr(m, attr)[sub], err_msg=f"{name} {attr}")

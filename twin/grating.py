@@ -53,9 +53,10 @@ class Grating:
         half = self.side_um / 2
         count = 0
         for i, (cx, cy) in enumerate(self.centres_um()):
-            g = body.add_geom()
+            # the class must be given at creation: MjSpec copies a default's values only then
+            # (assigning .classname later leaves MuJoCo's global defaults, e.g. condim 3)
+            g = body.add_geom(default=default_class)
             g.name = f"pillar_{i}"
-            g.classname = default_class
             g.type = mujoco.mjtGeom.mjGEOM_BOX
             g.size = [half, half, h_um / 2]
             g.pos = [cx, cy, h_um / 2]

@@ -14,6 +14,16 @@ early from the scanner state recorded by the first pass, with the lever at rest 
 surface; the overlap is discarded. The lever's memory is ~1/(zeta w0) = 1.2 ms in free
 flight and far shorter in contact, so a few ms of overlap make slices agree with the
 serial pass (``benchmarks/`` and the tests measure the boundary error).
+
+The scanner's memory is much longer (the tube mode rings for 1/(zeta wn) ~ 60 ms), so a
+slice must start from the scanner state the *serial replay* has at that tick, not from the
+first pass's record (RK4 at the controller rate differs from implicitfast at 1 µs by up to
+~0.4 nm, and a slice started from the record rings with that offset for ~100 ms):
+:func:`replay_scanner_states` computes those states exactly and cheaply from the replay's
+linear scanner step map (the tube does not feel the tip). With the default
+``contact="reduced"`` the replay model keeps only the pillars the tip can reach and uses
+explicit tip-surface contact pairs instead of the broad phase: identical contacts, ~1.3-1.8x
+fewer µs per step (``benchmarks/bench_step_cost.py``).
 """
 
 from __future__ import annotations
@@ -28,6 +38,9 @@ from mujoco import rollout
 from .errors import ConfigError, SimulationError
 from .parameters import StageConfig
 from .stage import Stage
+
+#: margin added to the largest replayed scanner displacement when pruning pillars (µm)
+REACH_MARGIN_UM = 0.05
 
 
 @dataclass
@@ -63,11 +76,124 @@ def _slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int
     return plan
 
 
+def _scanner_step_map(st: Stage):
+    """(Phi, Gamma) of one physics step of the scanner DOFs: x' = Phi x + Gamma u.
+
+    x = [q_x, q_y, v_x, v_y] (µm, µm/ms), u = [u_x, u_y] (V). The scanner part of the full
+    model is linear (springs, dampers, tendons; implicitfast with a constant mass matrix),
+    so finite differences of ``mj_step`` on a contact-free copy give the map exactly (to
+    rounding); the tip's nN forces move the 1 g tube by < 1e-3 nm and are left out.
+    """
+    m = st.spec.compile()
+    m.wrap_prm[:] = st.model.wrap_prm
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    d = mujoco.MjData(m)
+    iq = [st.qadr["x"], st.qadr["y"]]
+    iv = [st.dadr["x"], st.dadr["y"]]
+
+    def step(x, u):
+        mujoco.mj_resetData(m, d)
+        d.qpos[iq], d.qvel[iv] = x[:2], x[2:]
+        d.ctrl[st.act[0]], d.ctrl[st.act[1]] = u
+        mujoco.mj_step(m, d)
+        return np.concatenate([d.qpos[iq], d.qvel[iv]])
+
+    f0 = step(np.zeros(4), np.zeros(2))
+    phi = np.column_stack([step(e, np.zeros(2)) - f0 for e in np.eye(4)])
+    gam = np.column_stack([step(np.zeros(4), e) - f0 for e in np.eye(2)])
+    return phi, gam
+
+
+def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_s):
+    """Scanner displacement (µm) and velocity (µm/s) at every tick of the serial replay.
+
+    The exact tick-to-tick map of the replay (``substeps`` physics steps, the first holding
+    the mean of the previous and the new voltage, as :meth:`Stage.tick`), run as a lifted
+    linear recursion (:func:`twin.lti.simulate`): ~0.1 s for a million ticks.
+    """
+    from types import SimpleNamespace
+
+    from .lti import simulate
+
+    u = np.asarray(u_v, dtype=float)
+    phi, gam = _scanner_step_map(st)
+    ns = st.substeps
+    a_tick = np.linalg.matrix_power(phi, ns)
+    if st.blend_first_substep:
+        g_first = np.linalg.matrix_power(phi, ns - 1) @ gam
+        g_rest = sum((np.linalg.matrix_power(phi, j) for j in range(ns - 1)), np.zeros((4, 4))) @ gam
+        b = np.hstack([0.5 * g_first, 0.5 * g_first + g_rest])  # inputs [u_prev, u]
+    else:
+        g_all = sum((np.linalg.matrix_power(phi, j) for j in range(ns)), np.zeros((4, 4))) @ gam
+        b = np.hstack([np.zeros((4, 2)), g_all])
+    st.reset(np.asarray(start_xy_um, dtype=float))
+    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    sys_ = SimpleNamespace(A=a_tick, B=b, C=np.eye(4), D=np.zeros((4, 4)))
+    x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
+    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0)
+    return y[:, :2].copy(), y[:, 2:] * 1e3
+
+
+def _mixed_contact(m: mujoco.MjModel, g1: int, g2: int) -> dict:
+    """Contact parameters MuJoCo's mixing rules give the geom pair (g1, g2)."""
+    if m.geom_priority[g1] != m.geom_priority[g2]:
+        hi = g1 if m.geom_priority[g1] > m.geom_priority[g2] else g2
+        return {"condim": int(m.geom_condim[hi]), "friction": m.geom_friction[hi].copy(),
+                "solref": m.geom_solref[hi].copy(), "solimp": m.geom_solimp[hi].copy(),
+                "margin": max(m.geom_margin[g1], m.geom_margin[g2]), "gap": max(m.geom_gap[g1], m.geom_gap[g2])}
+    s1, s2 = m.geom_solmix[g1], m.geom_solmix[g2]
+    mix = 0.5 if (s1 + s2) == 0 else s1 / (s1 + s2)
+    return {"condim": int(max(m.geom_condim[g1], m.geom_condim[g2])),
+            "friction": np.maximum(m.geom_friction[g1], m.geom_friction[g2]),
+            "solref": mix * m.geom_solref[g1] + (1 - mix) * m.geom_solref[g2],
+            "solimp": mix * m.geom_solimp[g1] + (1 - mix) * m.geom_solimp[g2],
+            "margin": max(m.geom_margin[g1], m.geom_margin[g2]), "gap": max(m.geom_gap[g1], m.geom_gap[g2])}
+
+
+def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
+    """Full-tier stage whose model collides the tip only with the surfaces it can reach.
+
+    Pillars whose box is farther than ``reach_um`` + tip radius from the sample origin are
+    removed (never touched while |scanner displacement| <= reach_um; ``None`` keeps all) and
+    the broad phase is replaced by explicit tip <-> surface contact pairs carrying the
+    parameters of the geom pair: the same contacts, bit-identical trajectories.
+    """
+    st = Stage(config, tier="full")
+    m0 = st.model
+    spec = st.spec.copy()
+    tip_r_um = config.lever.tip_radius_nm * 1e-3
+    half = st.grating.side_um / 2
+    if reach_um is not None:
+        for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
+            ex, ey = max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)
+            if math.hypot(ex, ey) > reach_um + tip_r_um:
+                spec.delete(g)
+    tip = mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_GEOM, "tip")
+    for name in [g.name for g in spec.geoms if g.name == "substrate" or g.name.startswith("pillar_")]:
+        p = _mixed_contact(m0, tip, mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_GEOM, name))
+        pr = spec.add_pair()
+        pr.geomname1, pr.geomname2 = "tip", name
+        pr.condim = p["condim"]
+        pr.friction = [p["friction"][0], p["friction"][0], p["friction"][1], p["friction"][2], p["friction"][2]]
+        pr.solref, pr.solimp = list(p["solref"]), list(p["solimp"])
+        pr.margin, pr.gap = float(p["margin"]), float(p["gap"])
+    for g in spec.geoms:
+        g.contype, g.conaffinity = 0, 0
+    st.spec = spec
+    st.model = spec.compile()
+    st.data = mujoco.MjData(st.model)
+    st._ids()
+    st.set_acquisition(None)
+    st.reset()
+    return st
+
+
 def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
                sample_hz: float | None = None, *, scanner_xy_um: np.ndarray | None = None,
                scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
                threads: int = 1, block_steps: int = 100_000, progress=None,
-               stage: Stage | None = None, on_block=None) -> LeverPassResult:
+               stage: Stage | None = None, on_block=None, starts: str = "replay",
+               contact: str = "reduced") -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
@@ -81,8 +207,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     sample_hz : float, optional
         Acquisition rate (default the controller rate); must divide the 1 MHz physics rate.
     scanner_xy_um, scanner_vel_um_s : (n, 2) arrays, optional
-        Scanner state recorded at every tick by the first pass; needed for ``slices > 1``
-        (each slice starts from it).
+        Scanner state recorded at every tick by the first pass. With ``starts="replay"``
+        only their first rows are used (as the start); ``starts="record"`` starts every
+        slice from them (the previous behaviour).
     slices : int
         Number of time slices (1 = one serial replay).
     overlap_s : float
@@ -91,6 +218,12 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         Threads for ``mujoco.rollout`` (slices run concurrently).
     stage : Stage, optional
         A ``full``-tier stage to reuse (saves compiling the model).
+    starts : {"replay", "record"}
+        Scanner state of each slice: the exact state of the serial replay at its start tick
+        (:func:`replay_scanner_states`, default) or the first pass's record.
+    contact : {"reduced", "stock"}
+        Model built when ``stage`` is not given: :func:`reduced_contact_stage` (default;
+        pillars pruned to the replayed reach, explicit contact pairs) or the stock stage.
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
         samples just computed (their indices j, at t = j / sample_hz, and values), so an
@@ -106,16 +239,32 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
     if not (math.isfinite(overlap_s) and overlap_s >= 0):
         raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
-    if slices > 1:
-        if scanner_xy_um is None or scanner_vel_um_s is None:
-            raise ConfigError("slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
+    if starts not in ("replay", "record"):
+        raise ConfigError(f"starts must be 'replay' or 'record', got {starts!r}")
+    if contact not in ("reduced", "stock"):
+        raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
+    if slices > 1 and starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
+        raise ConfigError("starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at "
+                          "every tick")
+    for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
+        if arr is not None and np.asarray(arr).shape != (n, 2):
+            raise ConfigError(f"{name} must have shape ({n}, 2)")
+    if scanner_xy_um is not None:
         scanner_xy_um = np.asarray(scanner_xy_um, dtype=float)
+        start_xy_um = scanner_xy_um[0]
+    if scanner_vel_um_s is not None:
         scanner_vel_um_s = np.asarray(scanner_vel_um_s, dtype=float)
-        if scanner_xy_um.shape != (n, 2) or scanner_vel_um_s.shape != (n, 2):
-            raise ConfigError(f"scanner_xy_um and scanner_vel_um_s must have shape ({n}, 2)")
+        start_vel_um_s = scanner_vel_um_s[0]
     st = stage if stage is not None else Stage(config, tier="full")
     if st.tier != "full":
         raise ConfigError("lever_pass needs a full-tier stage")
+    if starts == "replay" and (slices > 1 or (stage is None and contact == "reduced")):
+        scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
+    if stage is None and contact == "reduced":
+        reach = None
+        if scanner_xy_um is not None:
+            reach = float(np.max(np.hypot(scanner_xy_um[:, 0], scanner_xy_um[:, 1]))) + REACH_MARGIN_UM
+        st = reduced_contact_stage(config, reach)
     st.set_acquisition(sample_hz)
     m = st.model
     ns, every = st.substeps, st.acq_steps
@@ -123,13 +272,13 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
     plan = _slice_plan(n, slices, overlap_ticks)
 
-    # initial state of every slice: scanner from the record (or the given start), lever resting
+    # initial state of every slice: scanner from the replay states (or the record), lever resting
     spec = st.state_spec
     nstate = mujoco.mj_stateSize(m, spec)
     init = np.empty((slices, nstate))
     for k, (s0, _, _) in enumerate(plan):
-        xy = start_xy_um if s0 == 0 and scanner_xy_um is None else scanner_xy_um[s0]
-        vel = start_vel_um_s if s0 == 0 and scanner_vel_um_s is None else scanner_vel_um_s[s0]
+        xy = start_xy_um if s0 == 0 or scanner_xy_um is None else scanner_xy_um[s0]
+        vel = start_vel_um_s if s0 == 0 or scanner_vel_um_s is None else scanner_vel_um_s[s0]
         st.reset(xy)
         st.data.ctrl[st.act[0]], st.data.ctrl[st.act[1]] = u[s0]
         st.data.qvel[st.dadr["x"]] = vel[0] * 1e-3  # µm/s -> µm/ms
@@ -139,7 +288,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         init[k, 0] = 0.0  # each slice counts its own time
 
     # voltage held before each tick (tick 0: the static voltage the stage was reset with)
-    st.reset(start_xy_um if scanner_xy_um is None else scanner_xy_um[0])
+    st.reset(start_xy_um)
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
