@@ -144,6 +144,20 @@ def test_failed_run_is_reported_and_resume_skips_complete_runs(tmp_path, fake_sc
     assert float({r["x"]: r for r in _rows(out)}["2"]["y"]) == 8.0
 
 
+def test_in_process_runs_record_their_own_arguments_and_resume(tmp_path, fake_script):
+    """--in-process calls main(argv) in the worker; the run's summary.json must carry its argv."""
+    import sweep as sweep_scenario
+
+    out = tmp_path / "inproc"
+    argv = ["--scenario", str(fake_script), "--grid", "x=3", "--out", str(out), "--no-record", "--no-progress",
+            "--workers", "0", "--in-process"]
+    assert sweep_scenario.main(argv) == 0
+    s = json.loads((out / "runs" / "x-3" / "summary.json").read_text())
+    assert s["complete"] is True and s["y"] == 9.0 and "--x" in s["argv"]
+    assert sweep_scenario.main(argv) == 0  # resume: nothing recomputed
+    assert _calls(out) == [3.0] and _rows(out)[0]["status"] == "skipped"
+
+
 def test_bad_input_exits_2_before_running_anything(tmp_path, fake_script):
     import sweep as sweep_scenario
 

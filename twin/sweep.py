@@ -377,10 +377,13 @@ def _run_in_process(task: Task) -> tuple[int, str, str]:
     mod = importlib.util.module_from_spec(spec)
     out, err = io.StringIO(), io.StringIO()
     code = 0
+    argv = [*task.argv, "--out", task.out]
+    saved_argv = sys.argv
+    sys.argv = [task.script, *argv]  # twin.scenario records sys.argv[1:] in summary.json (resume compares it)
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             spec.loader.exec_module(mod)
-            code = int(mod.main([*task.argv, "--out", task.out]) or 0)
+            code = int(mod.main(argv) or 0)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
         except BaseException as exc:  # noqa: BLE001  (report it as the task's failure)
@@ -390,6 +393,8 @@ def _run_in_process(task: Task) -> tuple[int, str, str]:
             code = 1
             if isinstance(exc, KeyboardInterrupt):
                 raise
+        finally:
+            sys.argv = saved_argv
     return code, out.getvalue(), err.getvalue()
 
 
