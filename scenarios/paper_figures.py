@@ -145,7 +145,8 @@ def main(argv=None) -> int:
                 tr = traces[f]
                 t, d, outer = tr["t_s"], tr["defl_nm"], tr["outer"]
                 # a window around the last step-up crossing in the outer revolution
-                jumps = np.nonzero(np.diff(tr["topo_nm"]) > 5.0)[0]
+                half = cfg.grating.height_nm / 2  # up-steps: the topography crosses half the step height
+                jumps = np.nonzero((tr["topo_nm"][:-1] < half) & (tr["topo_nm"][1:] >= half))[0]
                 jumps = jumps[outer[jumps]]
                 k = int(jumps[-1]) if len(jumps) else int(np.argmax(outer))
                 w = int(round(sample_hz * (0.6e-3 if f > 20 else 6e-3)))
@@ -160,6 +161,8 @@ def main(argv=None) -> int:
                     f"free-flight ringing {tr['ringing_hz']/1e3:.2f} kHz, tip off the surface {100 * tr['flight_fraction']:.0f} %"
                 ax.set_title(f"CAV {f:g} Hz, outer edge ({tr['edge_speed_mm_s']:.2f} mm/s): {ring}; "
                              f"residual {tr['residual_rms_nm']:.2f} nm rms", fontsize=9)
+                lo, hi = np.min(d[sl]), np.max(d[sl])
+                ax.set_ylim(min(lo, 15.0) - 2, max(hi, 45.0) + 2)
                 ax.set_xlabel("time from the step (ms)")
                 ax.set_ylabel("deflection (nm)")
                 ax.legend(fontsize=8)
