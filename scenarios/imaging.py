@@ -36,8 +36,8 @@ import numpy as np
 from controllers.loops import ControllerSettings
 from twin.config import to_dict
 from twin.errors import ConfigError, SimulationError
-from twin.imaging_run import (ImagingSettings, check_against_stage, form_images, image_quality_summary,
-                              plan_trajectory, run_scan)
+from twin.imaging_run import (ImagingSection, ImagingSettings, check_against_stage, form_images,
+                              image_quality_summary, plan_trajectory, run_scan)
 from twin.scenario import Scenario
 
 
@@ -63,7 +63,7 @@ def add_arguments(p) -> None:
 
 def settings_from_args(run) -> ImagingSettings:
     a = run.args
-    s = run.config_for(_ImagingSection()).imaging
+    s = run.config_for(ImagingSection()).imaging
     if a.quick:
         s.curves, s.radius_um, s.frames = 24, 3.0, 6
     for name in ("mode", "freq_hz", "v_mm_s", "curves", "radius_um", "tier", "shaping", "threads"):
@@ -79,24 +79,6 @@ def settings_from_args(run) -> ImagingSettings:
     return s.validate()
 
 
-class _ImagingSection:
-    """``--set imaging.<name>=...`` addresses ImagingSettings."""
-
-    def __init__(self):
-        self.imaging = ImagingSettings()
-
-
-def _as_dataclass_section():
-    from dataclasses import make_dataclass
-
-    from twin.config import section
-
-    return make_dataclass("ImagingSection", [("imaging", ImagingSettings, section(ImagingSettings))])
-
-
-_ImagingSection = _as_dataclass_section()  # noqa: F811  (a dataclass so config_for() can apply overrides)
-
-
 def main(argv=None) -> int:
     sc = Scenario("imaging", __doc__)
     add_arguments(sc.parser)
@@ -104,7 +86,7 @@ def main(argv=None) -> int:
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), _ImagingSection())
+        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection())
         if a.fs_hz is not None:
             from twin.config import apply_overrides
 

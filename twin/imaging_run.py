@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import param
+from .config import param, section
 from .errors import ConfigError, SimulationError, require
 from .parameters import StageConfig
 
@@ -85,6 +85,17 @@ class ImagingSettings:
         if not self.closed_loop or self.mode == "raster":
             return "none"
         return "phase+amplitude" if self.mode == "cav" else "inversion"
+
+
+@dataclass
+class ImagingSection:
+    """Wrapper so scenario overrides read ``imaging.<name>`` (see :meth:`twin.scenario.Run.config_for`)."""
+
+    imaging: ImagingSettings = section(ImagingSettings)
+
+    def validate(self) -> "ImagingSection":
+        self.imaging.validate()
+        return self
 
 
 def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
