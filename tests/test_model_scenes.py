@@ -82,3 +82,12 @@ def test_generated_pillars_carry_the_surface_class():
         if name.startswith("pillar_"):
             for attr in ("geom_condim", "geom_contype", "geom_conaffinity", "geom_solref", "geom_friction"):
                 np.testing.assert_array_equal(getattr(m, attr)[g], getattr(m, attr)[sub], err_msg=f"{name} {attr}")
+
+
+def test_contact_time_constant_reaches_every_contacting_geom():
+    cfg = StageConfig()
+    cfg.physics.contact_timeconst_us = 4.0
+    m = Stage(cfg, tier="full").model
+    touching = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+    assert len(touching) > 10
+    np.testing.assert_allclose(m.geom_solref[touching, 0], 0.004)

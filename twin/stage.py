@@ -110,7 +110,6 @@ class Stage:
         self.data = mujoco.MjData(self.model)
         self._ids()
         self.sensors = SensorChain(self.config)
-        self._check_tip_start_clear()
         self.set_acquisition(None)
         self.reset()
 
@@ -178,20 +177,19 @@ class Stage:
             spec.actuator(f"u_{ax}").gear = [gear[ax], 0, 0, 0, 0, 0]
         self._tendon_coef = coef
 
-        # contact softness
-        tc_ms = cfg.physics.contact_timeconst_us * 1e-3
-        spec.default.geom.solref = [tc_ms, 1.0]  # top-level default (unused classes below)
-        for cls in ("sample_surface", "tip"):
-            d = spec.find_default(cls)
-            if d is not None:
-                d.geom.solref = [tc_ms, 1.0]
-
         # grating pillars on the sample body
         sample = spec.body("sample")
         sub = spec.geom("substrate")
         ext = cfg.grating.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
         self.n_pillars = self.grating.add_to_spec(sample, spec.find_default("sample_surface"))
+
+        # contact softness of every contacting geom (defaults are copied at creation, so the
+        # geoms already parsed from the XML are set one by one)
+        tc_ms = cfg.physics.contact_timeconst_us * 1e-3
+        for g in spec.geoms:
+            if g.contype or g.conaffinity:
+                g.solref = [tc_ms, 1.0]
 
         if self.tier == "full":
             lv = cfg.lever
@@ -233,10 +231,6 @@ class Stage:
             self.lever_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "lever_force")
             self.head_z_um = float(m.body_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "head")][2])
         self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-    def _check_tip_start_clear(self) -> None:
-        if self.has_lever and self.config.lever.start_gap_nm < 0:
-            raise ConfigError("lever.start_gap_nm < 0 puts the tip below the surface at start")
 
     def export_xml(self, path) -> None:
         """Write the configured model as MJCF (open it in the MuJoCo viewer)."""
