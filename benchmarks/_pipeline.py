@@ -117,22 +117,21 @@ def lti_loop(scan: Scan, plant=None):
 
 
 def lever(scan: Scan, run, slices: int = 1, threads: int = 1, overlap_s: float = 5e-3,
-          sample_hz: float | None = None, stage=None, states=None):
-    """The lever + contact pass replaying ``run.u_v`` (twin.lever_pass); pass ``stage`` to reuse a model.
+          sample_hz: float | None = None, stage=None, **kw):
+    """The lever + contact pass replaying ``run.u_v`` as twin.imaging_run calls it (twin.lever_pass).
 
-    Slices start from the first pass's record (as twin.imaging_run does), or from ``states`` =
-    (xy_um, vel_um_s) at every tick (e.g. :func:`_proposals.replay_scanner_states`).
+    ``stage=None`` builds the model the way the imaging run does (the default reduced contact
+    model); ``kw`` are further lever_pass options (``starts``, ``contact``).
     """
     from twin.lever_pass import lever_pass
 
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.u_v, dtype=np.float64)
     vel = _velocity_um_s(true, scan.fs_hz)
-    xy_s, vel_s = (true, vel) if states is None else states
     slices = max(1, min(slices, (len(u) - 1) // 2))
     return lever_pass(scan.cfg, u, start_xy_um=true[0], start_vel_um_s=vel[0], sample_hz=sample_hz,
-                      scanner_xy_um=xy_s, scanner_vel_um_s=vel_s, slices=slices, threads=threads,
-                      overlap_s=overlap_s, stage=stage)
+                      scanner_xy_um=true, scanner_vel_um_s=vel, slices=slices, threads=threads,
+                      overlap_s=overlap_s, stage=stage, **kw)
 
 
 def velocity_um_s(scan: Scan, xy_um: np.ndarray) -> np.ndarray:

@@ -11,8 +11,8 @@ Measured here on the same commands (best of ``--repeat``, load average recorded)
 * scanner closed loop in MuJoCo (twin.runner.Runner, scanner tier: RK4 at 20 kHz, Python per
   tick) - and the same with contact detection switched off in the scanner model (it carries
   the 49 grating pillars but has no tip: a proposal for twin/stage.py, identical results);
-* the lever pass (contact at 1 µs, ``--slices`` on ``--threads``), stock and with the
-  reduced contact model (benchmarks/_proposals.py, identical results);
+* the lever pass (contact at 1 µs, ``--slices`` on ``--threads``) as the imaging run calls it
+  (reduced contact model), and with ``contact="stock"`` for reference (identical results);
 * the image of the whole scan (spiral -> 512 x 512 map + apply).
 
 The real-time factor is simulated time / wall time of plan + loop + lever pass + image,
@@ -80,17 +80,12 @@ def main(argv=None) -> int:
     b.say(f"MuJoCo loop vs LTI loop: max |true position difference| {d_lti:.3g} nm; contact-off model vs stock "
           f"{d_nc:.3g} nm")
 
-    stage = P.full_stage(scan)
     lever_reps = max(1, min(a.repeat, 2))
     m_lev = b.add(best_of(f"lever pass ({slices} slices, {a.threads} threads)",
-                          lambda: P.lever(scan, run, slices, a.threads, stage=stage), lever_reps))
-    from _proposals import reduced_contact_stage
-
-    reach = float(np.max(np.hypot(run.true_um[:, 0], run.true_um[:, 1]))) + 0.1
-    red = reduced_contact_stage(scan.cfg, reach_um=reach)
-    m_lev_red = b.add(best_of("  same, reduced contact model (proposal)",
-                              lambda: P.lever(scan, run, slices, a.threads, stage=red), lever_reps))
-    d_red = float(np.max(np.abs(m_lev_red.value.deflection_nm - m_lev.value.deflection_nm)))
+                          lambda: P.lever(scan, run, slices, a.threads), lever_reps))
+    m_lev_stock = b.add(best_of("  reference: same with contact='stock'",
+                                lambda: P.lever(scan, run, slices, a.threads, contact="stock"), 1))
+    d_red = float(np.max(np.abs(m_lev_stock.value.deflection_nm - m_lev.value.deflection_nm)))
     b.say(f"reduced vs stock contact model: max |deflection difference| {d_red:.3g} nm")
 
     from twin.imaging import raster_map
@@ -101,7 +96,7 @@ def main(argv=None) -> int:
         f"{len(tr.x_um)} samples")
 
     per = {k: m.wall_s / S for k, m in (("lti", m_lti), ("loop", m_loop), ("loop_nc", m_loop_nc),
-                                         ("lever", m_lev), ("lever_red", m_lev_red))}
+                                         ("lever", m_lev), ("lever_stock", m_lev_stock))}
     lti_whole_s = m_lti_whole.wall_s  # measured on the whole scan (its fixed set-up cost does not scale)
     img_s = m_img.wall_s if extrapolated else 0.0  # a whole-scan run maps its own samples: counted as measured
 
@@ -109,15 +104,17 @@ def main(argv=None) -> int:
         return plan_s + (per[loop_key] + per[lever_key]) * S_full + img_s
 
     w_fast = wall("loop", "lever")
-    w_best = wall("loop_nc", "lever_red")
-    w_hybrid = plan_s + lti_whole_s + per["lever_red"] * S_full + img_s
+    w_best = wall("loop_nc", "lever")
+    w_stock = wall("loop", "lever_stock")
+    w_hybrid = plan_s + lti_whole_s + per["lever"] * S_full + img_s
     rtf = S_full / w_fast
     loop_ratio = m_loop.wall_s / m_lti.wall_s
     loop_ratio_nc = m_loop_nc.wall_s / m_lti.wall_s
     budget_s = S_full / 20  # wall allowed for the whole scan at RTF 20
     b.numbers.update({
         "simulated_s": S, "scan_s": S_full, "extrapolated": extrapolated, "plan_s": plan_s, "image_whole_scan_s": img_s,
-        "s_per_sim_s": per, "rtf_fast": rtf, "rtf_with_proposals": S_full / w_best, "rtf_lti_loop_plus_lever": S_full /
+        "s_per_sim_s": per, "rtf_fast": rtf, "rtf_contact_off_scanner": S_full / w_best,
+        "rtf_stock_contact": S_full / w_stock, "rtf_lti_loop_plus_lever": S_full /
         w_hybrid, "rtf_scanner_loop_only": 1 / per["loop"], "rtf_lti_only": S_full / lti_whole_s, "lti_whole_scan_s": lti_whole_s,
         "loop_vs_lti": loop_ratio, "loop_vs_lti_whole_scan": per["loop"] * S_full / lti_whole_s,
         "loop_vs_lti_contact_off": loop_ratio_nc, "fast_tier_vs_lti": (w_fast - plan_s) / lti_whole_s,
@@ -127,10 +124,11 @@ def main(argv=None) -> int:
     how = f"extrapolated from {S:.3g} s" if extrapolated else "measured"
     b.target("real-time factor, fast tier", ">= 20", f"{rtf:.3f} ({w_fast:.0f} s for {S_full:.1f} s, {how})",
              rtf >= 20)
-    b.target("  with both proposals (contact-off scanner, reduced contact model)", ">= 20",
+    b.target("  with contact detection off in the scanner model (proposal)", ">= 20",
              f"{S_full / w_best:.3f}", S_full / w_best >= 20)
-    b.target("  LTI loop + reduced lever pass (no MuJoCo scanner)", ">= 20", f"{S_full / w_hybrid:.3f}",
+    b.target("  LTI loop + lever pass (no MuJoCo scanner)", ">= 20", f"{S_full / w_hybrid:.3f}",
              S_full / w_hybrid >= 20)
+    b.target("  with contact='stock' (before the reduced model)", "(reference)", f"{S_full / w_stock:.3f}", None)
     b.target(f"scanner loop alone: MuJoCo / LTI, same {S:.3g} s", "<= 3x", f"{loop_ratio:.2f}x (RTF "
              f"{1 / per['loop']:.2f} vs {1 / per['lti']:.2f})", loop_ratio <= 3)
     b.target("  same, contact detection off in the scanner model", "<= 3x", f"{loop_ratio_nc:.2f}x",

@@ -9,11 +9,13 @@ run in parallel threads (``mujoco.rollout``). This script measures, on the same 
 record and in the same run:
 
 * the scanner closed loop (MuJoCo scanner tier + discrete controller, Python per tick);
-* the lever pass serially (1 slice, 1 thread) and sliced (``--slices`` on ``--threads``):
-  speed-up, speed-up per core, CPU time, and the slice-boundary error (image rms difference
-  and the largest deflection difference just after a boundary);
-* the proposed cheaper equivalent contact model (benchmarks/_proposals.py: unreachable
-  pillars pruned, explicit contact pairs; bit-identical deflection) on the same slices;
+* the lever pass as the imaging run calls it (reduced contact model, slices started from the
+  exact serial-replay scanner state), serially (1 slice, 1 thread) and sliced (``--slices`` on
+  ``--threads``): speed-up, speed-up per core, CPU time, and the slice-boundary error (image
+  rms difference and the largest deflection difference just after a boundary);
+* for reference, the sliced pass with ``contact="stock"`` (all 49 pillars through MuJoCo's broad
+  phase: what the reduced model saves, same numbers) and with ``starts="record"`` (slices
+  started from the first pass's RK4 record: the previous behaviour's boundary error);
 * the full tier stepped tick by tick (stage + lever + contact at 1 µs with the controller in
   the loop, twin.runner) over ``--tick-seconds``, for its cost per simulated second.
 
@@ -59,7 +61,8 @@ def main(argv=None) -> int:
     p.add_argument("--segment", choices=["end", "start"], default="end",
                    help="which part of the scan --seconds simulates: end = the outermost curves (most pillar-edge "
                         "crossings per second: the costliest part, default), start = the centre")
-    p.add_argument("--no-proposal", action="store_true", help="skip the reduced contact model")
+    p.add_argument("--no-reference", action="store_true",
+                   help="skip the reference variants (contact='stock', starts='record')")
     a = b.parse(argv)
     slices = a.slices or 2 * a.threads
 
@@ -77,11 +80,10 @@ def main(argv=None) -> int:
     m_loop = b.add(best_of("scanner closed loop (MuJoCo RK4 + controller)", lambda: P.run_loop(scan, runner), a.repeat),
                    f"{S:.3g} s simulated")
     run = m_loop.value
-    stage = P.full_stage(scan)
-    m_ser = b.add(best_of("lever pass serial (1 slice, 1 thread)", lambda: P.lever(scan, run, 1, 1, stage=stage),
-                          a.repeat))
+    ov = a.overlap_ms * 1e-3
+    m_ser = b.add(best_of("lever pass serial (1 slice, 1 thread)", lambda: P.lever(scan, run, 1, 1), a.repeat))
     m_par = b.add(best_of(f"lever pass sliced ({slices} slices, {a.threads} threads)",
-                          lambda: P.lever(scan, run, slices, a.threads, a.overlap_ms * 1e-3, stage=stage), a.repeat))
+                          lambda: P.lever(scan, run, slices, a.threads, ov), a.repeat))
     lp_ser, lp_par = m_ser.value, m_par.value
     m_img = b.add(best_of("image (spiral -> 512x512 map + apply)",
                           lambda: P.image(scan, run, lp_ser.t_s, lp_ser.true_um, lp_ser.deflection_nm), a.repeat))
@@ -103,30 +105,23 @@ def main(argv=None) -> int:
     b.say(f"slice-boundary error: image rms {rms_img:.3g} nm over {int(ok.sum())} mapped pixels; deflection rms "
           f"{rms_samples:.3g} nm over all samples; max {bnd:.3g} nm within 5 ms after a boundary")
 
-    m_red = None
-    if not a.no_proposal:
-        from _proposals import reduced_contact_stage, replay_scanner_states
-
-        true = np.asarray(run.true_um)
-        reach = float(np.max(np.hypot(true[:, 0], true[:, 1]))) + 0.05
-        stage_red = reduced_contact_stage(scan.cfg, reach_um=reach)
-
-        def proposal():
-            states = replay_scanner_states(stage_red, np.asarray(run.u_v, dtype=float), true[0],
-                                           P.velocity_um_s(scan, true)[0])
-            return P.lever(scan, run, slices, a.threads, a.overlap_ms * 1e-3, stage=stage_red, states=states)
-        m_red = b.add(best_of(f"lever pass sliced, proposal: reduced contact model ({stage_red.model.npair} pairs) "
-                              "+ slices started from the exact replay state", proposal, a.repeat))
-        lp_red = m_red.value
-        img_red, _ = P.image(scan, run, lp_red.t_s, lp_red.true_um, lp_red.deflection_nm)
-        rms_img_red = P.rms_diff(img_red, img_ser, ok)
-        rms_red_samples = P.rms_diff(lp_red.deflection_nm, lp_ser.deflection_nm)
-        xy_red = float(np.max(np.abs(lp_red.true_um - lp_ser.true_um))) * 1e3
+    m_stock = m_rec = None
+    if not a.no_reference:
+        m_stock = b.add(best_of("  reference: same slices, contact='stock' (49 pillars, broad phase)",
+                                lambda: P.lever(scan, run, slices, a.threads, ov, contact="stock"), a.repeat))
+        d_stock = float(np.max(np.abs(m_stock.value.deflection_nm - lp_par.deflection_nm)))
+        m_rec = b.add(best_of("  reference: same slices, starts='record' (slices from the RK4 record)",
+                              lambda: P.lever(scan, run, slices, a.threads, ov, starts="record"), 1))
+        lp_rec = m_rec.value
+        img_rec, _ = P.image(scan, run, lp_rec.t_s, lp_rec.true_um, lp_rec.deflection_nm)
+        rms_img_rec = P.rms_diff(img_rec, img_ser, ok)
+        xy_rec = float(np.max(np.abs(lp_rec.true_um - lp_ser.true_um))) * 1e3
         xy_par = float(np.max(np.abs(lp_par.true_um - lp_ser.true_um))) * 1e3
-        b.say(f"proposal vs serial: image rms {rms_img_red:.3g} nm, deflection rms {rms_red_samples:.3g} nm, lateral "
-              f"max {xy_red:.3g} nm (stock slices: {xy_par:.3g} nm)")
-        b.numbers.update({"proposal_image_rms_diff_nm": rms_img_red, "proposal_deflection_rms_diff_nm":
-                          rms_red_samples, "proposal_xy_max_nm": xy_red, "stock_sliced_xy_max_nm": xy_par})
+        b.say(f"reduced vs stock contact model: max |deflection difference| {d_stock:.3g} nm; slices from the record: "
+              f"image rms {rms_img_rec:.3g} nm, lateral max {xy_rec:.3g} nm (replay starts: {xy_par:.3g} nm)")
+        b.numbers.update({"stock_vs_reduced_max_nm": d_stock, "record_starts_image_rms_diff_nm": rms_img_rec,
+                          "record_starts_xy_max_nm": xy_rec, "replay_starts_xy_max_nm": xy_par,
+                          "reduced_speedup_vs_stock_sliced": m_stock.wall_s / m_par.wall_s})
 
     m_tick = None
     if a.tick_seconds > 0:
@@ -173,16 +168,14 @@ def main(argv=None) -> int:
     b.target(f"lever-pass speed-up on {a.threads} threads", f"<= {a.threads} (ideal)",
              f"{speedup:.2f}x ({speedup / a.threads:.2f} per core)", None,
              f"wall serial / wall sliced; serial CPU / sliced wall = {cpu_speedup:.2f}")
-    if m_red is not None:
-        red_per_s = m_red.wall_s / S
-        rtf_red = S_full / (plan_s + (loop_per_s + red_per_s) * S_full + image_full_s)
-        b.numbers["rtf_reduced_model"] = rtf_red
-        b.numbers["reduced_speedup_vs_stock_sliced"] = m_par.wall_s / m_red.wall_s
-        b.target("real-time factor with the proposal", ">= 1", f"{rtf_red:.3f} "
-                 f"(lever pass {m_par.wall_s / m_red.wall_s:.2f}x faster than stock)", rtf_red >= 1.0,
-                 "proposal: benchmarks/_proposals.py = speed_patches/01 (identical serial deflection)")
-        b.target("image: proposal sliced vs serial", "<= 0.05 nm rms", f"{rms_img_red:.3g} nm rms on the segment",
-                 rms_img_red <= 0.05, f"lateral offset after a boundary {xy_red:.3g} nm (stock {xy_par:.3g} nm)")
+    if m_stock is not None:
+        b.target("  reduced contact model vs contact='stock'", "same numbers, faster",
+                 f"{m_stock.wall_s / m_par.wall_s:.2f}x faster, max diff {b.numbers['stock_vs_reduced_max_nm']:.3g} nm",
+                 None)
+        b.target("  image with slices from the record (previous)", "(reference)",
+                 f"{b.numbers['record_starts_image_rms_diff_nm']:.3g} nm rms on the segment, lateral offset "
+                 f"{b.numbers['record_starts_xy_max_nm']:.3g} nm (replay starts: {b.numbers['replay_starts_xy_max_nm']:.3g})",
+                 None)
     if m_tick is not None:
         b.numbers["full_tier_tick_s_per_sim_s"] = tick_per_s
         b.target("full tier tick by tick (controller in the loop)", "(reference)",

@@ -8,7 +8,8 @@ in a fresh Python process; its peak RSS is ``resource.getrusage(RUSAGE_SELF).ru_
 at exit. By default the scan is shortened by running fewer curves at the same 5 Hz
 (``--curves 16,32``: 1.6 and 3.2 s simulated, under a minute each on 2 cores); peak RSS is fitted
 as a + b * (simulated seconds) and EXTRAPOLATED to the paper-size scan. ``--curves 512`` measures
-the paper-size run itself (several minutes).
+the paper-size run itself (~6 min on this machine; measured 718 MiB, where the default 16/32-curve
+fit extrapolates 660 MiB: the fit is ~10 % low).
 
 Examples:
     python benchmarks/bench_memory.py

@@ -73,11 +73,9 @@ def main(argv=None) -> int:
             for tier in tiers:
                 if tier == "fast":
                     runner = P.scanner_runner(scan)
-                    stage = P.full_stage(scan)
-
                     def work():
                         run = P.run_loop(scan, runner)
-                        return P.lever(scan, run, slices, a.threads, stage=stage)
+                        return P.lever(scan, run, slices, a.threads)
                     reps = a.repeat
                 else:
                     runner = P.full_runner(scan)

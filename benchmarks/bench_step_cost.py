@@ -5,9 +5,9 @@ sets every contact-physics real-time factor. This script measures, in one run, r
 (best of ``--repeat`` bursts so a load change hits every variant alike):
 
 1. ``mj_step`` of model variants: a trivial one-joint model; the full stage as built; contact
-   or all constraints disabled (the floor); the pillars made frictionless (see the note on
-   condim below); unreachable pillars pruned; explicit contact pairs instead of the broad
-   phase; other solvers and disable flags; the scanner tier (RK4) with and without the
+   or all constraints disabled (the floor); unreachable pillars pruned; explicit contact
+   pairs instead of the broad phase (both together = the model twin.lever_pass builds by
+   default, twin.lever_pass.reduced_contact_stage); other solvers and disable flags; the scanner tier (RK4) with and without the
    contact-less pillars it carries;
 2. the breakdown of one step by MuJoCo's internal timers (needs a C compiler for a clock
    callback; skipped otherwise);
@@ -38,13 +38,28 @@ from mujoco import rollout
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, load1
-from _proposals import reduced_contact_stage
+from twin.lever_pass import reduced_contact_stage
 from twin.config import apply_overrides
 from twin.parameters import StageConfig
 from twin.stage import Stage
 
 D = mujoco.mjtDisableBit
 POS_UM = (1.0, 0.5)  # tip over the floor next to the centre pillar: one contact
+
+
+def _pruned_stage(cfg: StageConfig, reach_um: float) -> Stage:
+    """The stock full stage without the pillars the tip cannot reach (broad phase kept)."""
+    st = Stage(cfg, tier="full")
+    spec = st.spec.copy()
+    half, tip_r = st.grating.side_um / 2, cfg.lever.tip_radius_nm * 1e-3
+    for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
+        if np.hypot(max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)) > reach_um + tip_r:
+            spec.delete(g)
+    st.spec, st.model = spec, spec.compile()
+    st.data = mujoco.MjData(st.model)
+    st._ids()
+    st.reset()
+    return st
 
 
 def _variant(stage: Stage, tweak=None, model=None):
@@ -68,13 +83,6 @@ def _flags(*bits):
     return f
 
 
-def _frictionless_pillars(m):
-    for i in range(m.ngeom):
-        if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or "").startswith("pillar_"):
-            m.geom_condim[i] = 1
-            m.geom_conaffinity[i] = 2
-
-
 def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     cfg = StageConfig()
     st = Stage(cfg, tier="full")
@@ -83,7 +91,7 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     red.reset(POS_UM)
     pairs = reduced_contact_stage(cfg, reach_um=None)
     pairs.reset(POS_UM)
-    pruned = reduced_contact_stage(cfg, reach_um=6.1, pairs=False)
+    pruned = _pruned_stage(cfg, reach_um=6.1)
     pruned.reset(POS_UM)
     sc = Stage(cfg, tier="scanner")
     sc.reset(POS_UM)
@@ -100,10 +108,9 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
         "full stage as built (reference)": _variant(st, model=st.model),
         "  contact disabled (DSBL_CONTACT)": _variant(st, _flags(D.mjDSBL_CONTACT)),
         "  all constraints disabled": _variant(st, _flags(D.mjDSBL_CONSTRAINT)),
-        "  frictionless pillars (condim 1, intended)": _variant(st, _frictionless_pillars),
         "  pillars pruned to r = 6 µm reach (22 of 49)": _variant(pruned, model=pruned.model),
         "  explicit contact pairs (all pillars)": _variant(pairs, model=pairs.model),
-        "  pruned + explicit pairs (proposal)": _variant(red, model=red.model),
+        "  pruned + explicit pairs (lever_pass default)": _variant(red, model=red.model),
         "  solver PGS": _variant(st, lambda m: setattr(m.opt, "solver", mujoco.mjtSolver.mjSOL_PGS)),
         "  solver CG": _variant(st, lambda m: setattr(m.opt, "solver", mujoco.mjtSolver.mjSOL_CG)),
         "  DSBL_WARMSTART": _variant(st, _flags(D.mjDSBL_WARMSTART)),
@@ -115,7 +122,7 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     }
     red2 = reduced_contact_stage(cfg, reach_um=6.1)  # its own model: the flag must not touch `red`
     red2.reset(POS_UM)
-    V["  proposal + DSBL_ISLAND"] = _variant(red2, _flags(D.mjDSBL_ISLAND), model=red2.model)
+    V["  lever_pass default + DSBL_ISLAND"] = _variant(red2, _flags(D.mjDSBL_ISLAND), model=red2.model)
     best = {k: np.inf for k in V}
     loads = []
     for _ in range(repeat):
@@ -160,7 +167,7 @@ def timer_breakdown(b: Bench, n: int = 20000) -> dict:
     try:
         cfg = StageConfig()
         for label, st in (("full stage as built", Stage(cfg, tier="full")),
-                          ("proposal (pruned + pairs)", reduced_contact_stage(cfg, reach_um=6.1))):
+                          ("lever_pass default model (pruned + pairs)", reduced_contact_stage(cfg, reach_um=6.1))):
             st.reset(POS_UM)
             m, d = st.model, st.data
             mujoco.mj_step(m, d, nstep=2000)
@@ -269,14 +276,14 @@ def main(argv=None) -> int:
         b.numbers["dt_study"] = dt_study(b)
     us = sv["us_per_step"]
     ref = us["full stage as built (reference)"]
-    prop = us["  pruned + explicit pairs (proposal)"]
+    prop = us["  pruned + explicit pairs (lever_pass default)"]
     floor = us["  contact disabled (DSBL_CONTACT)"]
     need = 1.0 / 20 * 1.0  # RTF 20 at 1 µs per step: 0.05 µs of wall per step (all cores)
     b.target("full-stage step (1 contact)", "(measured)", f"{ref:.2f} µs", None)
-    b.target("proposal: pruned pillars + explicit pairs", "identical physics", f"{prop:.2f} µs ({ref / prop:.2f}x "
+    b.target("reduced model (lever_pass default)", "identical physics", f"{prop:.2f} µs ({ref / prop:.2f}x "
              "faster)", None)
     b.target("floor without contact", "(measured)", f"{floor:.2f} µs", None)
-    b.target("per-step wall for RTF >= 1 on 2 cores", "<= 2 µs per core", f"{prop:.2f} µs (proposal)", prop <= 2.0)
+    b.target("per-step wall for RTF >= 1 on 2 cores", "<= 2 µs per core", f"{prop:.2f} µs (reduced model)", prop <= 2.0)
     b.target("per-step wall for RTF >= 20 on 2 cores", f"<= {need * 2:.2f} µs per core", f"{prop:.2f} µs",
              prop <= need * 2, "no MuJoCo step is this cheap: trivial model measured at "
              f"{us['trivial 1-joint model']:.2f} µs")

@@ -212,13 +212,14 @@ def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
     start = Stage(cfg, "scanner")._static_position(u[0])
     xy = lever_pass(cfg, u, start_xy_um=start).true_um  # a scanner record at every tick
     vel = _velocity_um_s(xy, fs)
-    threaded = lever_pass(cfg, u, start_xy_um=start, scanner_xy_um=xy, scanner_vel_um_s=vel, slices=3,
-                          overlap_s=2e-3, sample_hz=100_000)
+    kw = dict(scanner_xy_um=xy, scanner_vel_um_s=vel, slices=3, overlap_s=2e-3, sample_hz=100_000)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
             Client(cl) as client:
-        dist = sw.lever_pass_distributed(client, cfg, u, xy, vel, sample_hz=100_000, slices=3, overlap_s=2e-3)
-    assert dist.slices == 3 and len(dist.t_s) == len(threaded.t_s) == (len(u) - 1) * 5 + 1
-    np.testing.assert_array_equal(dist.t_s, threaded.t_s)
-    np.testing.assert_array_equal(dist.deflection_nm, threaded.deflection_nm)
-    np.testing.assert_array_equal(dist.true_um, threaded.true_um)
+        for starts in ("replay", "record"):
+            threaded = lever_pass(cfg, u, starts=starts, **kw)
+            dist = sw.lever_pass_distributed(client, cfg, u, starts=starts, **kw)
+            assert dist.slices == 3 and len(dist.t_s) == len(threaded.t_s) == (len(u) - 1) * 5 + 1
+            np.testing.assert_array_equal(dist.t_s, threaded.t_s)
+            np.testing.assert_array_equal(dist.deflection_nm, threaded.deflection_nm)
+            np.testing.assert_array_equal(dist.true_um, threaded.true_um)
     assert np.ptp(dist.deflection_nm) > 15  # the 20 nm pillar steps are in the replay
