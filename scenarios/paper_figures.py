@@ -1,10 +1,12 @@
 """Regenerate the paper's imaging results (Figs. 15-17) on the twin and measure them.
 
-* Fig. 15 (a)-(f): CAV at 5, 15, 30, 90, 120, 180 Hz, closed loop: the grating is imaged at
+* Fig. 15 (a)-(f): CAV at 5, 15, 30, 90, 120, 180 Hz, closed loop with phase + amplitude
+  shaping (the twin's closed loop gains 12-16 % at 180 Hz): the grating is imaged at
   every speed; from ~90 Hz a wave-like artefact near the outer edge from the lever ringing
   after each step.
-* Fig. 15 (g)-(i): CLV at 0.19, 0.57, 1.13 mm/s, closed loop with inversion: good at the
-  slowest; a hole / skew at the centre at the faster ones (omega = v/r exceeds the bandwidth).
+* Fig. 15 (g)-(i): CLV at 0.19, 0.57, 1.13 mm/s, closed loop, unshaped as in the paper: good
+  at the slowest; a hole / skew at the centre at the faster ones (omega = v/r exceeds the
+  bandwidth).
 * Fig. 16: deflection across steps near the outer edge, slow (5 Hz) vs fast (120 Hz),
   sampled at 1 MHz (the lever's ~13 kHz ringing resolved) and as the 20 kHz acquisition
   sees it (13 kHz aliases to |13 - 20| = 7 kHz).
@@ -121,7 +123,10 @@ def main(argv=None) -> int:
         if "fig15" in wanted:
             specs = [(chr(ord("a") + i), ImagingSettings(mode="cav", freq_hz=f, **base))
                      for i, f in enumerate(FIG15_CAV_HZ)]
-            specs += [(chr(ord("g") + i), ImagingSettings(mode="clv", v_mm_s=v, **base))
+            # the paper's CLV images show the centre defect of lost tracking, i.e. they were not
+            # corrected by an (effective) inversion: reproduce them unshaped (the twin's
+            # inversion removes the defect; see scenarios/tracking.py)
+            specs += [(chr(ord("g") + i), ImagingSettings(mode="clv", v_mm_s=v, shaping="none", **base))
                       for i, v in enumerate(FIG15_CLV_MM_S)]
             panels(specs, "fig15", f"Fig. 15: TGQ1, closed loop, {curves} curves, r = {a.radius_um:g} µm")
         if "fig17" in wanted:

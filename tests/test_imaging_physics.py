@@ -55,8 +55,9 @@ def test_slow_scan_does_not_ring(ringing):
 
 
 def test_clv_centre_defect_grows_with_speed():
-    slow = _image(mode="clv", v_mm_s=0.19, curves=32, radius_um=6.0)
-    fast = _image(mode="clv", v_mm_s=1.13, curves=32, radius_um=6.0)
+    """Unshaped, as in the paper's Fig. 15 (g)-(i) (inversion removes the defect)."""
+    slow = _image(mode="clv", v_mm_s=0.19, curves=32, radius_um=6.0, shaping="none")
+    fast = _image(mode="clv", v_mm_s=1.13, curves=32, radius_um=6.0, shaping="none")
     e_slow = centre_error_nm(slow[0], slow[1], slow[2])
     e_fast = centre_error_nm(fast[0], fast[1], fast[2])
     assert e_fast > 5 * e_slow, (e_slow, e_fast)
