@@ -118,10 +118,11 @@ def main(argv=None) -> int:
             raise
         _outputs(run, s, cfg, traj, res, acq, info)
         q = run.summary["quality"]["planned"]
+        num = lambda k: float("nan") if q.get(k) is None else q[k]  # noqa: E731 (None = not measurable)
         run.finish(
             f"{s.mode} {s.tier} {'closed' if s.closed_loop else 'open'} loop, {s.curves} curves: "
-            f"step {q.get('step_height_nm', float('nan')):.2f} nm, period {q.get('period_um', float('nan')):.3f} µm, "
-            f"rms err {q.get('height_rms_error_nm', float('nan')):.2f} nm, SSIM {q.get('ssim', float('nan')):.3f}, "
+            f"step {num('step_height_nm'):.2f} nm, period {num('period_um'):.3f} µm, "
+            f"rms err {num('height_rms_error_nm'):.2f} nm, SSIM {num('ssim'):.3f}, "
             f"{run.summary['t_total_s']:.2f} s simulated"
         )
     return 0

@@ -44,7 +44,7 @@ from twin.config import to_dict
 from twin.image_metrics import alias_frequency_hz
 from twin.image_plots import image_axes
 from twin.imaging_run import ImagingSettings, form_images, image_quality_summary, run_scan
-from twin.lever_ringing import centre_error_nm, ringing_trace
+from twin.lever_ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.scenario import Scenario
 
 FIG15_CAV_HZ = (5.0, 15.0, 30.0, 90.0, 120.0, 180.0)
@@ -65,6 +65,7 @@ def image_panel(cfg, loop, s: ImagingSettings, show_progress: bool):
         "step_height_nm": q.get("step_height_nm"), "period_um": q.get("period_um"),
         "height_rms_error_nm": q.get("height_rms_error_nm"), "psnr_db": q.get("psnr_db"), "ssim": q.get("ssim"),
         "centre_error_nm": centre_error_nm(images["planned"], truth, rmaps["planned"]),
+        "centre_position_error_nm": centre_position_error_nm(acq),
         "t_total_s": traj.t_total_s, "wall_s": info["wall_s"],
     }
     return row, images["planned"], truth, rmaps["planned"]
@@ -192,13 +193,14 @@ def metrics_table(rows, ringing, cfg) -> str:
     def f(v, fmt):
         return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
-    lines = ["| figure | scan | loop | step height (nm) | period (µm) | rms error (nm) | centre error (nm) | SSIM | "
-             "t_total (s) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| figure | scan | loop | step height (nm) | period (µm) | rms error (nm) | centre error (nm) | "
+             "centre position error (nm) | SSIM | t_total (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         scan = f"CAV {r['freq_hz']:g} Hz" if r["mode"] == "cav" else f"CLV {r['v_mm_s']:g} mm/s"
         lines.append(f"| {r['figure'][3:]} ({r['panel']}) | {scan} | {'closed' if r['closed_loop'] else 'open'} | "
                      f"{f(r['step_height_nm'], '.2f')} | {f(r['period_um'], '.3f')} | {f(r['height_rms_error_nm'], '.2f')} | "
-                     f"{f(r['centre_error_nm'], '.2f')} | {f(r['ssim'], '.3f')} | {f(r['t_total_s'], '.2f')} |")
+                     f"{f(r['centre_error_nm'], '.2f')} | {f(r.get('centre_position_error_nm'), '.1f')} | "
+                     f"{f(r['ssim'], '.3f')} | {f(r['t_total_s'], '.2f')} |")
     if ringing:
         lines += ["", f"| CAV speed | outer-edge speed (mm/s) | tip off surface | free-flight ringing (kHz) | "
                   f"vs f0 = {cfg.lever.f0_hz/1e3:g} kHz | spectral peak of residual (kHz) | residual (nm rms) |",

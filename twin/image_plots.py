@@ -36,26 +36,34 @@ def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, 
     return im
 
 
+def _num(q: dict, key: str) -> float:
+    """A metric from a quality summary, NaN when missing or not measurable (None)."""
+    v = q.get(key)
+    return float("nan") if v is None else float(v)
+
+
 def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict):
     """Planned-position image, measured-position image, truth and error map."""
     import matplotlib.pyplot as plt
 
     planned = images["planned"]
-    offset = quality.get("planned", {}).get("height_offset_nm", np.nanmedian(planned - truth_nm))
+    offset = quality.get("planned", {}).get("height_offset_nm")
+    if offset is None:
+        offset = float(np.nanmedian(planned - truth_nm))
     lo, hi = np.nanpercentile(planned, [0.5, 99.5])
     fig, axes = plt.subplots(2, 2, figsize=(11, 9.5))
     q = quality.get("planned", {})
     image_axes(axes[0, 0], planned, extent,
-               f"from planned positions: step {q.get('step_height_nm', float('nan')):.2f} nm, "
-               f"period {q.get('period_um', float('nan')):.3f} µm", vmin=lo, vmax=hi)
+               f"from planned positions: step {_num(q, 'step_height_nm'):.2f} nm, "
+               f"period {_num(q, 'period_um'):.3f} µm", vmin=lo, vmax=hi)
     qm = quality.get("measured", {})
     image_axes(axes[0, 1], images["measured"], extent,
-               f"from measured (sensor) positions: rms err {qm.get('height_rms_error_nm', float('nan')):.2f} nm",
+               f"from measured (sensor) positions: rms err {_num(qm, 'height_rms_error_nm'):.2f} nm",
                vmin=lo, vmax=hi)
     image_axes(axes[1, 0], truth_nm + offset, extent, "truth (tip-convolved grating + offset)", vmin=lo, vmax=hi)
     err = planned - truth_nm - offset
     e = np.nanpercentile(np.abs(err), 99) or 1.0
-    image_axes(axes[1, 1], err, extent, f"error (planned - truth): rms {q.get('height_rms_error_nm', float('nan')):.2f} nm",
+    image_axes(axes[1, 1], err, extent, f"error (planned - truth): rms {_num(q, 'height_rms_error_nm'):.2f} nm",
                cmap="coolwarm", vmin=-e, vmax=e, label="error (nm)")
     fig.suptitle(title)
     fig.tight_layout()

@@ -23,6 +23,17 @@ def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
     return float(np.sqrt(np.mean((d - off) ** 2))) if sel.any() else float("nan")
 
 
+def centre_position_error_nm(acq, r_um: float = 1.0) -> float:
+    """Rms distance (nm) between true and planned positions of the samples planned within
+    r_um of the centre: the lost tracking behind the CLV centre defect."""
+    r = np.hypot(acq.planned_um[:, 0], acq.planned_um[:, 1])
+    sel = r <= r_um
+    if not sel.any():
+        return float("nan")
+    d = acq.true_um[sel] - acq.planned_um[sel]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))) * 1e3)
+
+
 def free_flight_frequency_hz(defl_nm, topo_nm, preload_nm: float, sample_hz: float, gap_nm: float = 1.0):
     """Oscillation frequency of the lever while the tip is off the surface, and the flight share.
 

@@ -98,7 +98,9 @@ class Scenario:
 
     def start(self, argv: list[str] | None = None) -> "Run":
         args = self.parser.parse_args(argv)
-        return Run(self, args)
+        run = Run(self, args)
+        run.argv = list(sys.argv[1:] if argv is None else argv)
+        return run
 
 
 class Run:
@@ -229,7 +231,7 @@ class Run:
         self.out.mkdir(parents=True, exist_ok=True)
         self.summary["seed"] = self.args.seed
         self.summary["quick"] = bool(self.args.quick)
-        self.summary["argv"] = sys.argv[1:]
+        self.summary["argv"] = getattr(self, "argv", sys.argv[1:])
         return self
 
     def _close_partial(self, reason: str) -> None:
