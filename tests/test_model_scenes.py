@@ -91,3 +91,13 @@ def test_contact_time_constant_reaches_every_contacting_geom():
     touching = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
     assert len(touching) > 10
     np.testing.assert_allclose(m.geom_solref[touching, 0], 0.004)
+
+
+def test_exported_xml_is_the_configured_model(tmp_path):
+    """Stage.export_xml writes the configured model (stiffness, coupling, pillars, lever)."""
+    st = Stage(StageConfig(), tier="full")
+    path = tmp_path / "configured.xml"
+    st.export_xml(path)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    for attr in ("jnt_stiffness", "dof_damping", "wrap_prm", "actuator_gear", "geom_size", "body_mass"):
+        np.testing.assert_allclose(getattr(m, attr), getattr(st.model, attr), rtol=1e-9, err_msg=attr)

@@ -175,6 +175,12 @@ class Stage:
         coef = {"x": rho * ky / kx, "y": rho * kx / ky}
         for ax in ("x", "y"):
             spec.actuator(f"u_{ax}").gear = [gear[ax], 0, 0, 0, 0, 0]
+            # the fixed tendon's wrap coefficients are read-only in MjSpec: rebuild it
+            other = "y" if ax == "x" else "x"
+            spec.delete(spec.tendon(f"drive_{ax}"))
+            t = spec.add_tendon(name=f"drive_{ax}")
+            t.wrap_joint(f"scan_{ax}", 1.0)
+            t.wrap_joint(f"scan_{other}", coef[ax])
         self._tendon_coef = coef
 
         # grating pillars on the sample body
@@ -216,14 +222,6 @@ class Stage:
         self.qadr = {ax: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
         self.dadr = {ax: m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
         self.act = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"u_{ax}") for ax in "xy"]
-        # set the tendon coupling coefficients (fixed-tendon wraps are compiled to wrap_prm)
-        for ax, other in (("x", "y"), ("y", "x")):
-            tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"drive_{ax}")
-            adr, num = m.tendon_adr[tid], m.tendon_num[tid]
-            for w in range(adr, adr + num):
-                jid = m.wrap_objid[w]
-                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid)
-                m.wrap_prm[w] = 1.0 if name == f"scan_{ax}" else self._tendon_coef[ax]
         if self.has_lever:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "deflection")
             self.lever_qadr = m.jnt_qposadr[jid]
