@@ -94,10 +94,11 @@ def test_contact_time_constant_reaches_every_contacting_geom():
 
 
 def test_exported_xml_is_the_configured_model(tmp_path):
-    """Stage.export_xml writes the configured model (stiffness, coupling, pillars, lever)."""
+    """Stage.export_xml writes the configured model (stiffness, coupling, pillars, lever), to
+    the 6 significant digits MuJoCo's XML writer keeps (a 570 Hz mode moves by < 0.01 Hz)."""
     st = Stage(StageConfig(), tier="full")
     path = tmp_path / "configured.xml"
     st.export_xml(path)
     m = mujoco.MjModel.from_xml_path(str(path))
     for attr in ("jnt_stiffness", "dof_damping", "wrap_prm", "actuator_gear", "geom_size", "body_mass"):
-        np.testing.assert_allclose(getattr(m, attr), getattr(st.model, attr), rtol=1e-9, err_msg=attr)
+        np.testing.assert_allclose(getattr(m, attr), getattr(st.model, attr), rtol=1e-5, atol=1e-12, err_msg=attr)

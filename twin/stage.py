@@ -231,7 +231,8 @@ class Stage:
         self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
     def export_xml(self, path) -> None:
-        """Write the configured model as MJCF (open it in the MuJoCo viewer)."""
+        """Write the configured model as MJCF (open it in the MuJoCo viewer); MuJoCo's XML
+        writer keeps 6 significant digits."""
         from .io import atomic_write_bytes
 
         atomic_write_bytes(path, self.spec.to_xml().encode())
