@@ -59,6 +59,9 @@ def add_arguments(p) -> None:
                    help="acquisition rate of the image data (Hz, default the controller rate)")
     g.add_argument("--threads", type=int, default=None, help="lever-pass threads (default 2)")
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the lever pass's time slices as tasks on this Dask scheduler (fast tier), "
+                        "e.g. tcp://host:8786; needs dask[distributed]")
 
 
 def settings_from_args(run) -> ImagingSettings:
@@ -109,8 +112,13 @@ def main(argv=None) -> int:
             run.summary["freq_hz"] = s.freq_hz
         try:
             live = (lambda t, img: rec.log_image("image/reconstructed", img, t_s=t)) if s.tier == "fast" else None
-            traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
-                                            image_every_s=0.5 if a.quick else 2.0)
+            client = _dask_client(a.scheduler) if a.scheduler else None
+            try:
+                traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
+                                                image_every_s=0.5 if a.quick else 2.0, client=client)
+            finally:
+                if client is not None:
+                    client.close()
         except SimulationError as exc:
             traj, res, acq = exc.partial if isinstance(exc.partial, tuple) else (traj0, None, None)
             if acq is not None and len(acq.t_s) > 1:
@@ -126,6 +134,18 @@ def main(argv=None) -> int:
             f"{run.summary['t_total_s']:.2f} s simulated"
         )
     return 0
+
+
+def _dask_client(address: str):
+    """A client of a running Dask scheduler (clear error when dask or the scheduler is missing)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs dask[distributed]: pip install \".[sweep]\"") from None
+    try:
+        return Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
 def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
@@ -175,7 +195,7 @@ def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
     elif acq.sample_hz != res.fs_hz:
         rec.log_scalars("probe/deflection/acquisition", acq.t_s, acq.deflection_nm)
     rec.log_image("image/truth", truth)
-    if s.tier == "full":  # the fast tier drew the image live during the lever pass
+    if s.tier == "full" or run.args.scheduler:  # otherwise the image was drawn live during the lever pass
         rm = rmaps["planned"]
         frames = max(1, s.frames)
         m = len(acq.t_s)

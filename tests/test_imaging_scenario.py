@@ -124,3 +124,24 @@ def test_acquisition_faster_than_the_controller(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["sample_hz"] == 100000 and s["samples"] == 5 * (s["run_info"]["n_ticks"] - 1) + 1
+
+
+def test_lever_pass_slices_on_a_dask_scheduler_give_the_same_image(tmp_path):
+    """--scheduler: the fast tier's time slices as Dask tasks equal the threaded slices."""
+    distributed = pytest.importorskip("distributed")
+    from twin.export import read_gsf
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  protocol="tcp://", host="127.0.0.1") as cluster:
+        args = ["--quick", "--no-progress", "--no-record", "--set", "imaging.slices=2"]
+        a = _run(*args, "--out", str(tmp_path / "threads"))
+        b = _run(*args, "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address)
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    ia, ib = read_gsf(tmp_path / "threads" / "image.gsf"), read_gsf(tmp_path / "dask" / "image.gsf")
+    np.testing.assert_array_equal(ia.image_nm, ib.image_nm)
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path):
+    pytest.importorskip("distributed")
+    r = _run("--quick", "--no-record", "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and "--scheduler" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -233,13 +233,15 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
 
 
 def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_image=None,
-             image_every_s: float = 1.0):
+             image_every_s: float = 1.0, client=None):
     """Run the scan on the chosen tier; returns (traj, RunResult, Acquisition, info).
 
     ``on_image(t_s, image_nm)`` is called while the lever pass runs (fast tier), at most
     every ``image_every_s`` of wall time, with the image drawn so far (NaN = not yet
     scanned) by the index matrix precomputed from the planned positions (paper Sec. II-F);
-    ``t_s`` is the latest simulated time reached.
+    ``t_s`` is the latest simulated time reached. With a Dask ``client`` the fast tier's
+    lever-pass slices run as Dask tasks (:func:`twin.sweep.lever_pass_distributed`, the same
+    result as the threaded slices) instead of threads; no live image then.
 
     Raises :class:`SimulationError` whose ``partial`` is ``(traj, run, acquisition)``.
     """
@@ -295,13 +297,21 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
         live = (_LiveImage(traj, n, fs, sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
                 if on_image is not None else None)
-        with bar:
-            lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
-                            scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices, threads=settings.threads,
-                            overlap_s=settings.overlap_ms * 1e-3,
-                            progress=_TickProgress(bar, cfg, sample_hz), on_block=live)
-        if live is not None:
-            live.flush()
+        if client is not None:
+            from .sweep import lever_pass_distributed
+
+            lp = lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=sample_hz,
+                                        scanner_xy_um=true, scanner_vel_um_s=_velocity_um_s(true, fs),
+                                        slices=settings.slices or None, overlap_s=settings.overlap_ms * 1e-3)
+            slices = lp.slices
+        else:
+            with bar:
+                lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
+                                scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices,
+                                threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
+                                progress=_TickProgress(bar, cfg, sample_hz), on_block=live)
+            if live is not None:
+                live.flush()
         t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
