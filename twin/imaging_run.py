@@ -4,14 +4,14 @@ Data flow (one way)::
 
     ImagingSettings + StageConfig + LoopConfig      (scenario configuration)
       -> plan_trajectory()                         twin.scan: CAV / CLV / raster set-points
-      -> scan_commands()                           controllers.shaping / .inversion
+      -> scan_commands()                           controllers.closed_loop + shaping / inversion
       -> run_scan()                                tier "full": MuJoCo stage + lever + contact
                                                    stepped together with the controller;
                                                    tier "fast": scanner closed loop, then the
                                                    lever pass (twin.lever_pass) in slices
       -> form_images()                             twin.imaging nearest-sample map from the
                                                    planned and from the measured positions
-      -> ImagingResult (+ image_metrics vs the tip-convolved truth)
+      -> image_quality_summary()                   twin.image_metrics vs the tip-convolved truth
 
 The image is the cantilever deflection (nm) in constant-height contact mode, sampled by
 the acquisition at ``sample_hz`` (default the controller rate). The sample moves under a
@@ -21,6 +21,7 @@ image is computed the same way (:meth:`twin.grating.Grating.height_under_tip_nm`
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -193,22 +194,6 @@ class Acquisition:
     sample_hz: float
 
 
-@dataclass
-class ImagingResult:
-    settings: ImagingSettings
-    traj: object
-    run: object
-    acq: Acquisition
-    images: dict
-    rmaps: dict
-    truth_nm: np.ndarray
-    quality: dict
-    tracking: dict
-    info: dict = field(default_factory=dict)
-    complete: bool = True
-    message: str = ""
-
-
 def _interp(t_new, t, y):
     from scipy.interpolate import make_interp_spline
 
@@ -257,6 +242,7 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     fs = cfg.physics.fs_hz
     sample_hz = settings.sample_hz or fs
     traj = plan_trajectory(settings, fs)
+    loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
     controller = DiscreteController(loop, fs)
     shaping = settings.resolved_shaping
