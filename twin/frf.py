@@ -2,9 +2,10 @@
 
 This is the measurement behind the twin-vs-identified-model tests and ``scenarios/frf.py``:
 a periodic multisine with lines on exact FFT bins drives one axis in open loop; after the
-lightly damped modes have settled, the FFT of one whole period of input and sensor output
-gives the FRF at the excited lines without leakage. (Noise-based H1 estimation and model
-fitting for lab-style identification live in :mod:`twin.ident`.)
+lightly damped modes have settled, one whole period of input and sensor output gives the
+FRF at the excited lines without leakage. The signal and the estimator are those of
+:mod:`twin.ident` (which also has noise-based H1 estimation and model fitting); this module
+adds the stage experiment, the modal fit and the integrator gain margin.
 """
 
 from __future__ import annotations
@@ -16,59 +17,6 @@ import numpy as np
 from scipy import optimize
 
 from .errors import ConfigError
-
-
-@dataclass
-class Multisine:
-    """One period of a Schroeder-phased multisine on exact FFT bins.
-
-    Attributes
-    ----------
-    u : (m,) one period of the signal (V)
-    f_hz : (k,) excited line frequencies (Hz)
-    bins : (k,) FFT bin indices of the lines
-    fs_hz, period_s : sampling rate and period
-    """
-
-    u: np.ndarray
-    f_hz: np.ndarray
-    bins: np.ndarray
-    fs_hz: float
-    period_s: float
-
-
-def multisine(fs_hz: float, period_s: float, f_lo_hz: float, f_hi_hz: float, rms_v: float = 0.1) -> Multisine:
-    """Schroeder-phased multisine exciting every bin in [f_lo_hz, f_hi_hz].
-
-    The frequency resolution is 1 / period_s (Hz); ``rms_v`` is the rms of the signal.
-    """
-    m = int(round(fs_hz * period_s))
-    if m < 8:
-        raise ConfigError(f"period_s * fs_hz must give >= 8 samples, got {m}")
-    df = fs_hz / m
-    if not (0 < f_lo_hz < f_hi_hz < fs_hz / 2):
-        raise ConfigError(f"need 0 < f_lo_hz < f_hi_hz < fs/2 = {fs_hz / 2:g} Hz, got {f_lo_hz}, {f_hi_hz}")
-    bins = np.arange(int(math.ceil(f_lo_hz / df)), int(math.floor(f_hi_hz / df)) + 1)
-    k = len(bins)
-    if k < 1:
-        raise ConfigError("no FFT bin inside the requested band; increase period_s")
-    phases = -np.pi * np.arange(k) * (np.arange(k) + 1) / k  # Schroeder
-    spec = np.zeros(m // 2 + 1, dtype=complex)
-    spec[bins] = np.exp(1j * phases)
-    u = np.fft.irfft(spec, n=m)
-    u *= rms_v / np.sqrt(np.mean(u**2))
-    return Multisine(u=u, f_hz=bins * df, bins=bins, fs_hz=fs_hz, period_s=m / fs_hz)
-
-
-def periodic_frf(u: np.ndarray, y: np.ndarray, ms: Multisine) -> np.ndarray:
-    """FRF Y/U at the multisine lines from the last whole period of ``u`` and ``y``.
-
-    ``u`` (n,), ``y`` (n,) or (n, p) in steady state at the end. Returns (k,) or (k, p).
-    """
-    m = len(ms.u)
-    U = np.fft.rfft(np.asarray(u)[-m:])[ms.bins]
-    Y = np.fft.rfft(np.asarray(y)[-m:], axis=0)[ms.bins]
-    return Y / (U if Y.ndim == 1 else U[:, None])
 
 
 @dataclass
@@ -91,23 +39,32 @@ class StageFRF:
 
 
 def measure_stage_frf(stage, f_lo_hz: float = 10.0, f_hi_hz: float = 2000.0, period_s: float = 1.0,
-                      settle_s: float = 1.0, rms_v: float = 0.1, progress=None) -> StageFRF:
+                      settle_s: float = 1.0, amplitude_vpk: float = 0.2, progress=None) -> StageFRF:
     """Measure the open-loop 2x2 FRF of a :class:`~twin.stage.Stage` with multisines.
 
-    Each axis is excited in turn (the other held at 0 V); ``settle_s`` must be long enough
-    for the lightly damped modes to reach steady state (time constant 1/(zeta wn) ~ 60 ms).
+    Each axis is excited in turn (the other held at 0 V) by the Schroeder multisine of
+    :func:`twin.ident_excitation.multisine`; the periods within ``settle_s`` are dropped
+    (the lightly damped modes need ~10 / (zeta wn) ~ 0.6 s to reach steady state) and the
+    last period gives the FRF on its lines (:func:`twin.ident_frf.estimate_frf_periodic`).
     """
+    from .ident_excitation import multisine
+    from .ident_frf import estimate_frf_periodic
+
     fs = stage.fs_hz
-    ms = multisine(fs, period_s, f_lo_hz, f_hi_hz, rms_v)
-    reps = int(math.ceil(settle_s / ms.period_s)) + 1
-    u1 = np.tile(ms.u, reps)
-    H = np.empty((len(ms.f_hz), 2, 2), dtype=complex)
+    settle_periods = int(math.ceil(settle_s / period_s))
+    ex = multisine(fs, period_s, (f_lo_hz, f_hi_hz), amplitude_vpk=amplitude_vpk, n_periods=settle_periods + 1)
+    H = None
     for j in range(2):
-        u = np.zeros((len(u1), 2))
-        u[:, j] = u1
+        u = np.zeros((len(ex.u_v), 2))
+        u[:, j] = ex.u_v
         res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0), progress=progress)
-        H[:, :, j] = periodic_frf(u[:, j], res.sensor_um, ms)
-    return StageFRF(f_hz=ms.f_hz, H=H, fs_hz=fs, meta={"period_s": ms.period_s, "settle_s": settle_s})
+        d = estimate_frf_periodic(ex.u_v, res.sensor_um, fs, ex.period_samples, skip_periods=settle_periods,
+                                  lines=ex.lines)
+        if H is None:
+            f_hz = d.f_hz
+            H = np.empty((len(f_hz), 2, 2), dtype=complex)
+        H[:, :, j] = d.H[:, :, 0]
+    return StageFRF(f_hz=f_hz, H=H, fs_hz=fs, meta={"period_s": ex.period_samples / fs, "settle_s": settle_s})
 
 
 @dataclass
