@@ -267,12 +267,3 @@ class Run:
         self._close_partial(f"{exc_type.__name__}: {exc}")
         traceback.print_exception(exc_type, exc, tb)
         raise SystemExit(1)
-
-
-def main_guard(main) -> int:
-    """Run ``main()`` turning :class:`ConfigError` raised during argument parsing into exit 2."""
-    try:
-        return main() or 0
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2

@@ -388,7 +388,6 @@ class Stage:
         nstate = mujoco.mj_stateSize(m, self.state_spec)
         state = np.empty(nstate)
         mujoco.mj_getState(m, d, state, self.state_spec)
-        ctrl = np.zeros((1, 1, m.nu))
         qx = 1 + self.qadr["x"]  # state layout: time, qpos, qvel, act, ...
         qy = 1 + self.qadr["y"]
         ql = 1 + self.lever_qadr if self.has_lever else None
