@@ -238,14 +238,19 @@ class Stage:
         atomic_write_bytes(path, self.spec.to_xml().encode())
 
     # -- state ------------------------------------------------------------------------------
-    def static_voltage(self, xy_um) -> np.ndarray:
-        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included)."""
-        xy = np.asarray(xy_um, dtype=float).reshape(2)
+    def _static_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K, B) of the static balance K q = B u: joint stiffness (nN/µm) and the force per
+        volt of each actuator on each joint, coupling included."""
         sc = self.config.scanner
         kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
         gx, gy = kx * sc.x.gain_um_per_v, ky * sc.y.gain_um_per_v
         B = np.array([[gx, self._tendon_coef["y"] * gy], [self._tendon_coef["x"] * gx, gy]])
-        return np.linalg.solve(B, np.array([kx * xy[0], ky * xy[1]]))
+        return np.diag([kx, ky]), B
+
+    def static_voltage(self, xy_um) -> np.ndarray:
+        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included)."""
+        K, B = self._static_map()
+        return np.linalg.solve(B, K @ np.asarray(xy_um, dtype=float).reshape(2))
 
     def reset(self, start_xy_um=(0.0, 0.0)) -> np.ndarray:
         """Put the scanner at rest at ``start_xy_um`` (held by the static voltage), the tip
@@ -456,8 +461,6 @@ class Stage:
         return c
 
     def _static_position(self, u0_v) -> np.ndarray:
-        sc = self.config.scanner
-        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
-        gx, gy = kx * sc.x.gain_um_per_v, ky * sc.y.gain_um_per_v
-        B = np.array([[gx, self._tendon_coef["y"] * gy], [self._tendon_coef["x"] * gx, gy]])
-        return np.linalg.solve(np.diag([kx, ky]), B @ np.asarray(u0_v, dtype=float))
+        """Where constant voltages ``u0_v`` hold the scanner (µm)."""
+        K, B = self._static_map()
+        return np.linalg.solve(K, B @ np.asarray(u0_v, dtype=float))
