@@ -95,6 +95,28 @@ class Grating:
         inside = (np.abs(x) <= c.extent_um) & (np.abs(y) <= c.extent_um)
         return np.where(inside, z, 0.0)
 
+    def footprint_distance_um(self, x_um, y_um) -> np.ndarray:
+        """Signed horizontal distance (µm) from sample-frame points to the nearest pillar's
+        footprint boundary: > 0 outside (over the floor), < 0 inside (over a pillar top).
+
+        Points whose nearest lattice pillar lies outside ``±extent_um`` (no pillar there)
+        get +inf (the floor, no edge near).
+        """
+        c = self.config
+        x = np.asarray(x_um, dtype=float)
+        y = np.asarray(y_um, dtype=float)
+        p = c.period_um
+        half = self.side_um / 2
+        rx = (x - c.offset_x_um + p / 2) % p - p / 2  # position relative to the nearest lattice centre
+        ry = (y - c.offset_y_um + p / 2) % p - p / 2
+        dx, dy = np.abs(rx), np.abs(ry)
+        outside = np.hypot(np.maximum(dx - half, 0.0), np.maximum(dy - half, 0.0))
+        inside = np.maximum(dx - half, dy - half)  # <= 0 inside the footprint
+        d = np.where((dx <= half) & (dy <= half), inside, outside)
+        cx, cy = x - rx, y - ry  # that pillar's centre
+        exists = (np.abs(cx) + half <= c.extent_um + 1e-9) & (np.abs(cy) + half <= c.extent_um + 1e-9)
+        return np.where(exists, d, np.inf)
+
     def height_under_tip_nm(self, scanner_x_um, scanner_y_um, tip_radius_nm: float = 0.0) -> np.ndarray:
         """Surface (or tip-apex) height under the fixed tip for scanner displacement (x, y)."""
         return self.tip_height_nm(-np.asarray(scanner_x_um), -np.asarray(scanner_y_um), tip_radius_nm)

@@ -53,8 +53,9 @@ class LeverPassResult:
     true_um : (m, 2) scanner displacement in the replay (µm)
     deflection_nm : (m,) lever deflection (nm)
     sample_hz : acquisition rate (Hz)
-    slices : number of time slices used
+    slices : number of time slices used (windows with ``stepping="events"``)
     complete : False when the pass stopped on a MuJoCo problem
+    events : :class:`twin.lever_events.EventPlan` of an event-driven pass (None when dense)
     """
 
     t_s: np.ndarray
@@ -64,6 +65,7 @@ class LeverPassResult:
     slices: int = 1
     complete: bool = True
     message: str = ""
+    events: object = None
 
 
 def _slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int, int, int]]:
@@ -150,6 +152,25 @@ def _mixed_contact(m: mujoco.MjModel, g1: int, g2: int) -> dict:
             "margin": max(m.geom_margin[g1], m.geom_margin[g2]), "gap": max(m.geom_gap[g1], m.geom_gap[g2])}
 
 
+def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm):
+    """The event-driven pass (:func:`twin.lever_events.event_lever_pass`) as a LeverPassResult."""
+    from .lever_events import event_lever_pass
+
+    try:
+        g, true, defl, plan = event_lever_pass(st, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
+                                               margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
+                                               on_block=on_block)
+    except SimulationError as exc:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
+                           slices=len(plan.windows), events=plan)
+
+
+def units_dt_s(st: Stage) -> float:
+    """Physics step of the stage (s)."""
+    return 1.0 / (st.fs_hz * st.substeps)
+
+
 def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
     """Full-tier stage whose model collides the tip only with the surfaces it can reach.
 
@@ -193,7 +214,8 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
                threads: int = 1, block_steps: int = 100_000, progress=None,
                stage: Stage | None = None, on_block=None, starts: str = "replay",
-               contact: str = "reduced") -> LeverPassResult:
+               contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4,
+               event_margin_nm: float = 5.0) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
@@ -228,6 +250,14 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
         samples just computed (their indices j, at t = j / sample_hz, and values), so an
         image can be drawn while the pass runs (slices fill in several places at once).
+    stepping : {"dense", "events"}
+        ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
+        windows around pillar edges until the lever is back at rest
+        (:mod:`twin.lever_events`; ``slices``, ``overlap_s`` and ``starts`` do not apply:
+        every window starts from the serial replay's scanner state).
+    settle_nm, event_margin_nm : float
+        ``stepping="events"`` only: rest tolerance (nm) that ends a window, and the
+        distance beyond the tip radius at which a window opens (nm).
     """
     u = np.asarray(u_v, dtype=float)
     if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
@@ -243,6 +273,14 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         raise ConfigError(f"starts must be 'replay' or 'record', got {starts!r}")
     if contact not in ("reduced", "stock"):
         raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
+    if stepping not in ("dense", "events"):
+        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
+    if stepping == "events":
+        if not (math.isfinite(settle_nm) and settle_nm > 0):
+            raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+        if not (math.isfinite(event_margin_nm) and 0 <= event_margin_nm <= 1000):
+            raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {event_margin_nm}")
+        slices, starts = 1, "replay"
     if slices > 1 and starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
         raise ConfigError("starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at "
                           "every tick")
@@ -258,7 +296,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     st = stage if stage is not None else Stage(config, tier="full")
     if st.tier != "full":
         raise ConfigError("lever_pass needs a full-tier stage")
-    if starts == "replay" and (slices > 1 or (stage is None and contact == "reduced")):
+    if starts == "replay" and (slices > 1 or stepping == "events" or (stage is None and contact == "reduced")):
         scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
     if stage is None and contact == "reduced":
         reach = None
@@ -290,6 +328,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     # voltage held before each tick (tick 0: the static voltage the stage was reset with)
     st.reset(start_xy_um)
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    if stepping == "events":
+        return _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                       settle_nm, event_margin_nm)
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
     qx, qy, ql = 1 + st.qadr["x"], 1 + st.qadr["y"], 1 + st.lever_qadr

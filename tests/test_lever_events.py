@@ -1,0 +1,110 @@
+"""Event-driven lever pass (twin.lever_events) against the dense 1 µs pass."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twin.errors import ConfigError
+from twin.grating import Grating
+from twin.lever_events import FLOOR, TOP, active_ticks, plan_windows, rest_states
+from twin.lever_pass import lever_pass, reduced_contact_stage
+from twin.parameters import StageConfig
+from twin.stage import Stage
+
+CFG = StageConfig()
+FS = CFG.physics.fs_hz
+
+
+def _drive(duration_s, f_hz, r0_um, r1_um):
+    n = int(duration_s * FS)
+    t = np.arange(n) / FS
+    r = r0_um + (r1_um - r0_um) * t / t[-1]
+    return np.column_stack([r * np.cos(2 * np.pi * f_hz * t), r * np.sin(2 * np.pi * f_hz * t)])
+
+
+def _pair(u, **kw):
+    start = Stage(CFG, "scanner")._static_position(u[0])
+    dense = lever_pass(CFG, u, start_xy_um=start)
+    events = lever_pass(CFG, u, start_xy_um=start, stepping="events", **kw)
+    return dense, events
+
+
+def test_footprint_distance_of_known_points():
+    g = Grating(CFG.grating)
+    half = g.side_um / 2  # 0.75 µm
+    p = CFG.grating.period_um
+    d = g.footprint_distance_um(np.array([0.0, 0.7, 0.8, p / 2, 0.8, 3.0]), np.array([0.0, 0.0, 0.0, p / 2, 0.8, 0.1]))
+    np.testing.assert_allclose(d, [-half, -0.05, 0.05, math.hypot(p / 2 - half, p / 2 - half), math.hypot(0.05, 0.05),
+                                   -(half - 0.1)], atol=1e-12)
+    # beyond the patterned extent there is no pillar: the floor, no edge
+    assert np.isinf(g.footprint_distance_um(np.array([CFG.grating.extent_um + 1.0]), np.array([0.0])))[0]
+
+
+def test_rest_states_are_the_preload_and_the_step():
+    st = reduced_contact_stage(CFG, 1.0)
+    rest, drift = rest_states(st)
+    floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
+    # resting deflection = preload (20 nm) minus the contact penetration (< 0.1 nm at 4 nN)
+    assert abs(floor_nm - CFG.lever.preload_nm) < 0.1
+    assert abs((top_nm - floor_nm) - CFG.grating.height_nm) < 0.1
+    assert drift < 1e-6 and abs(rest[FLOOR][1]) < 1e-9 and abs(rest[TOP][1]) < 1e-9
+
+
+def test_a_parked_tip_needs_only_the_landing_window():
+    st = reduced_contact_stage(CFG, 1.0)
+    xy = np.zeros((400, 2))  # tip over the centre of the central pillar, 0.75 µm from any edge
+    active, level = active_ticks(st, xy, 5.0)
+    assert not active.any() and np.all(level == TOP)
+    assert plan_windows(active, 1, 2, 4) == [[0, 3]]
+    # reach sqrt(30^2 - 10^2) = 28.3 nm + 5 nm margin outside an edge, 5 nm inside
+    for d_um, expect in ((0.033, True), (0.034, False), (-0.004, True), (-0.006, False)):
+        xy_edge = -np.array([[0.75 + d_um, 0.0]] * 2)  # parked (no motion within the tick)
+        assert active_ticks(st, xy_edge, 5.0)[0].tolist() == [expect] * 2, d_um
+
+
+@pytest.mark.parametrize("f_hz", [30.0, 90.0])
+def test_events_equal_the_dense_pass(f_hz):
+    """Windows + rest states reproduce every sample of the dense 1 µs pass."""
+    u = _drive(0.1, f_hz, 0.9, 3.0)
+    dense, ev = _pair(u, threads=2)
+    plan = ev.events
+    d = np.abs(ev.deflection_nm - dense.deflection_nm)
+    print(f"\n{f_hz:g} Hz: {len(plan.windows)} windows, {plan.stepped_fraction * 100:.1f} % of the steps stepped, "
+          f"max |deflection diff| {d.max():.2g} nm, rms {np.sqrt(np.mean(d**2)):.2g} nm")
+    assert len(ev.t_s) == len(dense.t_s) and np.array_equal(ev.t_s, dense.t_s)
+    assert plan.stepped_fraction < 0.3
+    assert d.max() < 0.005 and np.sqrt(np.mean(d**2)) < 1e-4
+    # the scanner: tip forces (~nN) move the 1 g tube by < 1e-3 nm in the dense pass
+    assert np.max(np.abs(ev.true_um - dense.true_um)) * 1e3 < 0.005
+    # and the deflection does show the grating (not a flat trace)
+    assert np.ptp(ev.deflection_nm) > 19.0
+
+
+def test_fast_crossings_with_lift_off_extend_windows():
+    """At 3.4 mm/s the tip flies after up-steps; windows run until the lever rests again."""
+    n = int(0.03 * FS)
+    t = np.arange(n) / FS
+    u = 3.0 * np.column_stack([np.cos(2 * np.pi * 180 * t), np.sin(2 * np.pi * 180 * t)])
+    dense, ev = _pair(u, threads=1, settle_nm=1e-4)
+    assert dense.deflection_nm.max() > CFG.lever.preload_nm + CFG.grating.height_nm + 20  # it flies
+    d = np.abs(ev.deflection_nm - dense.deflection_nm)
+    # impacts on the sidewall amplify the < 1e-3 nm lateral difference; the trace agrees to 0.1 nm
+    assert d.max() < 0.1 and np.sqrt(np.mean(d**2)) < 0.01
+    # a window is extended until the lever is at rest (forced with a tight settle tolerance)
+    start = Stage(CFG, "scanner")._static_position(u[0])
+    tight = lever_pass(CFG, u, start_xy_um=start, stepping="events", settle_nm=1e-9)
+    assert tight.events.extensions > 0
+    assert np.max(np.abs(tight.deflection_nm - dense.deflection_nm)) < 0.1
+
+
+def test_event_options_are_checked_before_running():
+    u = np.zeros((10, 2))
+    with pytest.raises(ConfigError, match="stepping"):
+        lever_pass(CFG, u, stepping="sparse")
+    with pytest.raises(ConfigError, match="settle_nm"):
+        lever_pass(CFG, u, stepping="events", settle_nm=0.0)
+    with pytest.raises(ConfigError, match="event_margin_nm"):
+        lever_pass(CFG, u, stepping="events", event_margin_nm=-1.0)

@@ -1,0 +1,369 @@
+"""Event-driven lever pass: MuJoCo steps the contact at 1 µs only where it can change.
+
+In constant-height contact mode the tip rests on flat, frictionless faces (the floor or a
+pillar top) for most of a scan. There the sphere touches one horizontal face only; the
+face's lateral motion exerts no vertical force (``condim = 1``: normal force only), so the
+lever sits at its static equilibrium on that face and 1 µs steps only reproduce that rest
+state. The contact can change only
+
+* within ``sqrt(R^2 - (R - h)^2) + margin`` of a pillar footprint (height h) *outside* it:
+  the sphere (radius R) meets the sidewall or rolls over the top edge (on a top face, a centre inside the footprint
+  touches the face alone: the edge line lies at distance >= R from the centre), and
+* while the lever still moves after such a crossing (after an up-step at high speed the
+  tip flies; the lever rings in free flight at f0).
+
+This module finds those *windows* from the replayed scanner motion and the grating
+geometry, steps every window through the full MJCF stage with ``mujoco.rollout`` (all
+windows are independent, so they run in batches on threads, like time slices) and extends a
+window until the lever is back at rest to ``settle_nm``; outside the windows the samples are
+the rest states, computed once by MuJoCo itself (a settled tip on the floor and on a top),
+with the scanner position from the replay's exact linear step map. The windows start at
+rest on a face: what a dense (every-step) replay has there to ``settle_nm``.
+
+``benchmarks/bench_full_tier.py`` and the tests measure the event-driven image against the
+dense serial pass (every step at 1 µs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from .errors import ConfigError, SimulationError
+
+#: levels of the rest states
+FLOOR, TOP = 0, 1
+
+
+@dataclass
+class EventPlan:
+    """Windows (ticks) in which the contact is stepped, and what was done.
+
+    Attributes
+    ----------
+    windows : list of [a, b] tick ranges, steps a*ns .. b*ns stepped (after extensions/merges)
+    planned_steps : physics steps of the windows as first planned
+    stepped_steps : physics steps actually taken (padding of batched rollouts excluded)
+    total_steps : physics steps of the whole pass (what a dense pass takes)
+    extensions : windows extended because the lever was not yet at rest
+    merges : windows absorbed by an extended neighbour
+    settle_residual_nm : largest |deflection - rest| at a window end that was accepted
+    rest_nm : rest deflection on the floor and on a top (nm)
+    """
+
+    windows: list = field(default_factory=list)
+    planned_steps: int = 0
+    stepped_steps: int = 0
+    total_steps: int = 0
+    extensions: int = 0
+    merges: int = 0
+    settle_residual_nm: float = 0.0
+    rest_nm: tuple = (math.nan, math.nan)
+
+    @property
+    def stepped_fraction(self) -> float:
+        """Fraction of the dense pass's physics steps that were stepped."""
+        return self.stepped_steps / self.total_steps if self.total_steps else 0.0
+
+
+def active_ticks(stage, xy_um: np.ndarray, margin_nm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(active (n,) bool, level (n,) int) per tick from the scanner displacement (µm).
+
+    Tick k is active when, during [t_k, t_k+1], the tip centre can come within
+    :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within ``margin`` of
+    its edge from inside; ``level`` is :data:`TOP` over a footprint and :data:`FLOOR` elsewhere.
+    """
+    xy = np.asarray(xy_um, dtype=float)
+    sd_nm = stage.grating.footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
+    step_nm = np.zeros(len(xy))
+    if len(xy) > 1:
+        mv = np.hypot(*np.diff(xy, axis=0).T) * 1e3
+        step_nm[:-1] = mv
+        step_nm[1:] = np.maximum(step_nm[1:], mv)  # the tick before and after each move
+    r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+    active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(margin_nm + step_nm))
+    level = np.where(sd_nm < 0, TOP, FLOOR)
+    return active, level
+
+
+def reach_nm(config) -> float:
+    """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
+    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R."""
+    R, h = config.lever.tip_radius_nm, config.grating.height_nm
+    return math.sqrt(R * R - (R - h) ** 2) if h < R else R
+
+
+def contact_margin_nm(m: mujoco.MjModel) -> float:
+    """Largest contact margin of the model's geoms and pairs (nm)."""
+    vals = [0.0]
+    if m.ngeom:
+        vals.append(float(np.max(m.geom_margin)))
+    if m.npair:
+        vals.append(float(np.max(m.pair_margin)))
+    return max(vals) * 1e3
+
+
+def plan_windows(active: np.ndarray, pre_ticks: int, post_ticks: int, merge_gap_ticks: int) -> list[list[int]]:
+    """Tick ranges [a, b] around the active ticks (tick 0 always opens a window: the tip lands)."""
+    n = len(active)
+    act = np.asarray(active, dtype=bool).copy()
+    act[0] = True
+    idx = np.flatnonzero(act)
+    windows: list[list[int]] = []
+    for k in idx:
+        a, b = max(0, int(k) - pre_ticks), min(n - 1, int(k) + 1 + post_ticks)
+        if windows and a <= windows[-1][1] + merge_gap_ticks:
+            windows[-1][1] = max(windows[-1][1], b)
+        else:
+            windows.append([a, b])
+    return [w for w in windows if w[1] > w[0]] or [[0, min(1, n - 1)]]
+
+
+def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
+    """Lever rest state (q, v) on the floor and on a top, from MuJoCo itself.
+
+    The tip is set down on a flat face far from any edge with the scanner held still and
+    the full model stepped ``settle_ms``; returns ``({FLOOR: (q, v), TOP: (q, v)}, drift)``
+    in MuJoCo units (µm, µm/ms) and the deflection change over the last 10 % (nm), which
+    must be ~0 for a rest state.
+    """
+    g = stage.grating
+    centres = g.centres_um()
+    c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
+    p = g.config.period_um
+    points = {TOP: c, FLOOR: c + np.array([p / 2, p / 2])}
+    m = stage.model
+    spec = stage.state_spec
+    nstep = int(round(settle_ms / m.opt.timestep))
+    out, drift = {}, 0.0
+    d = mujoco.MjData(m)
+    ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
+    for level, pt in points.items():
+        stage.reset(-pt)  # scanner displacement that puts the tip over pt
+        s0 = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, stage.data, s0, spec)
+        ctrl = np.tile(stage.data.ctrl, (1, nstep, 1))
+        states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        tail = states[0, -(nstep // 10):, ql]
+        drift = max(drift, float(np.ptp(tail)) * 1e3)
+        out[level] = (float(states[0, -1, ql]), float(states[0, -1, vl]))
+    return out, drift
+
+
+def _step_maps(stage, ns: int, offsets: np.ndarray):
+    """For each in-tick offset j: (Phi^j, M_prev_j, M_new_j) giving the scanner state j physics
+    steps after a tick from the state at the tick and the (previous, new) voltages."""
+    from .lever_pass import _scanner_step_map
+
+    phi, gam = _scanner_step_map(stage)
+    maps = {}
+    for j in np.unique(offsets):
+        j = int(j)
+        if j == 0:
+            maps[j] = (np.eye(4), np.zeros((4, 2)), np.zeros((4, 2)))
+            continue
+        pj = np.linalg.matrix_power(phi, j)
+        if stage.blend_first_substep:
+            g1 = np.linalg.matrix_power(phi, j - 1) @ gam
+            rest = sum((np.linalg.matrix_power(phi, i) for i in range(j - 1)), np.zeros((4, 4))) @ gam
+            maps[j] = (pj, 0.5 * g1, 0.5 * g1 + rest)
+        else:
+            allg = sum((np.linalg.matrix_power(phi, i) for i in range(j)), np.zeros((4, 4))) @ gam
+            maps[j] = (pj, np.zeros((4, 2)), allg)
+    return maps
+
+
+def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
+                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 5.0, pre_ticks: int = 0,
+                     post_ticks: int = 1, merge_gap_ticks: int = 2, settle_nm: float = 1e-4,
+                     extend_ticks: int = 2, chunk_steps: int = 200_000, batch: int | None = None,
+                     progress=None, on_block=None):
+    """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage (normally the reduced contact model) with the acquisition set.
+    u, u_prev : (n, 2)
+        Voltage of every tick and the voltage held before it (V).
+    xy_um, vel_um_s : (n, 2)
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    first_state : (nstate,)
+        MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    margin_nm : float
+        Distance beyond the tip radius (and the contact margin) at which a window opens.
+    pre_ticks, post_ticks, merge_gap_ticks : int
+        Ticks added before / after the active ticks; windows closer than this are merged.
+    settle_nm : float
+        A window ends only once |deflection - rest| and |velocity| / (2 pi f0) are below it.
+    extend_ticks : int
+        Ticks added to a window whose lever is not yet at rest.
+    chunk_steps : int
+        Largest number of physics steps per window per rollout call (bounds memory).
+    batch : int, optional
+        Windows per rollout call (default 8 per thread).
+    """
+    m = stage.model
+    n = len(u)
+    ns, every = stage.substeps, stage.acq_steps
+    if not (math.isfinite(settle_nm) and settle_nm > 0):
+        raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+    if not (math.isfinite(margin_nm) and margin_nm >= 0):
+        raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
+    for name, v in (("pre_ticks", pre_ticks), ("post_ticks", post_ticks), ("merge_gap_ticks", merge_gap_ticks),
+                    ("extend_ticks", extend_ticks)):
+        if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_ticks" else 0)):
+            raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_ticks' else 0}, got {v!r}")
+    batch = batch or 8 * threads
+    rest, drift_nm = rest_states(stage)
+    if drift_nm > settle_nm:
+        raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
+                              f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
+    w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
+    active, level = active_ticks(stage, xy_um, margin_nm)
+    wins = plan_windows(active, pre_ticks, post_ticks, merge_gap_ticks)
+    plan = EventPlan(total_steps=(n - 1) * ns, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
+    plan.planned_steps = sum((b - a) * ns for a, b in wins)
+
+    spec = stage.state_spec
+    nstate = mujoco.mj_stateSize(m, spec)
+    qx, qy = 1 + stage.qadr["x"], 1 + stage.qadr["y"]
+    ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
+    vx, vy = 1 + m.nq + stage.dadr["x"], 1 + m.nq + stage.dadr["y"]
+    ax_, ay_ = stage.act
+
+    def start_state(a: int) -> np.ndarray:
+        if a == 0:
+            return np.array(first_state, dtype=float)
+        s = np.array(first_state, dtype=float)
+        s[0] = a * ns * m.opt.timestep
+        s[qx], s[qy] = xy_um[a]
+        s[vx], s[vy] = vel_um_s[a] * 1e-3
+        q, v = rest[int(level[a])]
+        s[ql], s[vl] = q, v
+        return s
+
+    # segment bookkeeping: one per window, in time order
+    seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True}
+           for a, b in wins]
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    pool = rollout.Rollout(nthread=threads) if threads > 1 else None
+    cspec = mujoco.mjtState.mjSTATE_CTRL.value
+    try:
+        pending = list(range(len(seg)))
+        while pending:
+            runs = []
+            for i in pending:
+                s = seg[i]
+                left = (s["b"] - s["a"]) * ns - s["done"]
+                runs.append((min(left, chunk_steps), i))
+            runs.sort()
+            for j0 in range(0, len(runs), batch):
+                group = runs[j0:j0 + batch]
+                L = max(r for r, _ in group)
+                ctrl = np.empty((len(group), L, m.nu))
+                init = np.empty((len(group), nstate))
+                for gi, (r, i) in enumerate(group):
+                    s = seg[i]
+                    steps = s["a"] * ns + s["done"] + np.arange(L)  # global step index of each row's step
+                    tick = np.minimum(steps // ns, s["b"] - 1)
+                    cx, cy = u[tick, 0].copy(), u[tick, 1].copy()
+                    if stage.blend_first_substep:
+                        first = steps % ns == 0
+                        cx[first] = 0.5 * (u_prev[tick[first], 0] + u[tick[first], 0])
+                        cy[first] = 0.5 * (u_prev[tick[first], 1] + u[tick[first], 1])
+                    ctrl[gi, :, :] = 0.0
+                    ctrl[gi, :, ax_], ctrl[gi, :, ay_] = cx, cy
+                    init[gi] = s["state"]
+                if pool is not None:
+                    states, _ = pool.rollout([m] * len(group), datas, init, ctrl, control_spec=cspec)
+                else:
+                    states, _ = rollout.rollout(m, datas[0], init, ctrl, control_spec=cspec)
+                for gi, (r, i) in enumerate(group):
+                    s = seg[i]
+                    g = s["a"] * ns + s["done"] + 1 + np.arange(r)  # global step after each row
+                    rows = states[gi, :r]
+                    if not np.all(np.isfinite(rows)):
+                        raise SimulationError(f"non-finite lever-pass state in the window starting at "
+                                              f"t = {s['a'] / stage.fs_hz:.6f} s", s["a"] / stage.fs_hz)
+                    keep = g % every == 0
+                    s["rows"].append(np.column_stack([g[keep], rows[keep][:, [qx, qy, ql]]]))
+                    s["state"] = rows[-1].copy()
+                    s["done"] += r
+                    plan.stepped_steps += r
+                    if on_block is not None and keep.any():
+                        on_block(g[keep] // every, rows[keep][:, ql] * 1e3)
+                if progress is not None:
+                    progress.update(sum(r for r, _ in group))
+            pending = []
+            for i in range(len(seg)):
+                s = seg[i]
+                if not s["alive"] or s["done"] < (s["b"] - s["a"]) * ns:
+                    if s["alive"]:
+                        pending.append(i)
+                    continue
+                if s.get("settled"):
+                    continue
+                b = s["b"]
+                q_rest, v_rest = rest[int(level[b])]
+                dq = abs(s["state"][ql] - q_rest) * 1e3
+                dv = abs(s["state"][vl] - v_rest) * 1e3 / w0
+                if (dq <= settle_nm and dv <= settle_nm) or b >= n - 1:
+                    s["settled"] = True
+                    if b < n - 1:
+                        plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
+                    continue
+                # not at rest yet: extend, absorbing the next window if it is reached
+                plan.extensions += 1
+                new_b = min(n - 1, b + extend_ticks)
+                nxt = next((k for k in range(i + 1, len(seg)) if seg[k]["alive"]), None)
+                if nxt is not None and new_b >= seg[nxt]["a"] - merge_gap_ticks:
+                    new_b = max(new_b, seg[nxt]["b"])
+                    seg[nxt]["alive"] = False
+                    plan.merges += 1
+                    if nxt in pending:
+                        pending.remove(nxt)
+                s["b"] = new_b
+                pending.append(i)
+            pending.sort()
+    finally:
+        if pool is not None:
+            pool.close()
+
+    # -- assemble all acquisition samples -------------------------------------------------
+    m_samples = (n - 1) * ns // every + 1
+    gsteps = np.arange(m_samples) * every
+    true = np.empty((m_samples, 2))
+    defl = np.empty(m_samples)
+    covered = np.zeros(m_samples, dtype=bool)
+    live = [s for s in seg if s["alive"]]
+    for s in live:
+        rows = np.concatenate(s["rows"]) if s["rows"] else np.empty((0, 4))
+        j = (rows[:, 0] // every).astype(np.int64)
+        true[j] = rows[:, 1:3]
+        defl[j] = rows[:, 3] * 1e3
+        covered[j] = True
+        plan.windows.append([s["a"], s["b"]])
+    true[0] = first_state[[qx, qy]]
+    defl[0] = first_state[ql] * 1e3
+    covered[0] = True
+    quiet = np.flatnonzero(~covered)
+    if len(quiet):
+        k = gsteps[quiet] // ns
+        off = gsteps[quiet] % ns
+        X = np.column_stack([xy_um[k], vel_um_s[k] * 1e-3])
+        xq = np.empty((len(quiet), 4))
+        for j, (pj, mp, mn) in _step_maps(stage, ns, off).items():
+            sel = off == j
+            xq[sel] = X[sel] @ pj.T + u_prev[k[sel]] @ mp.T + u[k[sel]] @ mn.T
+        true[quiet] = xq[:, :2]
+        sd = stage.grating.footprint_distance_um(-xq[:, 0], -xq[:, 1])
+        lv = np.where(sd < 0, TOP, FLOOR)
+        defl[quiet] = np.where(lv == TOP, rest[TOP][0], rest[FLOOR][0]) * 1e3
+        if on_block is not None:
+            on_block(quiet, defl[quiet])
+    return gsteps, true, defl, plan
