@@ -222,4 +222,15 @@ def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
             np.testing.assert_array_equal(dist.t_s, threaded.t_s)
             np.testing.assert_array_equal(dist.deflection_nm, threaded.deflection_nm)
             np.testing.assert_array_equal(dist.true_um, threaded.true_um)
+            if starts == "replay":
+                dense = threaded
+        # event-driven slices (each an event pass over its ticks): the threaded event pass and
+        # the dense pass to their rest tolerance, at 100 kHz (samples between ticks)
+        ev = lever_pass(cfg, u, stepping="events", threads=2, scanner_xy_um=xy, scanner_vel_um_s=vel,
+                        sample_hz=100_000)
+        dist_ev = sw.lever_pass_distributed(client, cfg, u, stepping="events", **kw)
+        np.testing.assert_array_equal(dist_ev.t_s, dense.t_s)
+        assert np.max(np.abs(dist_ev.deflection_nm - ev.deflection_nm)) < 1e-3
+        assert np.max(np.abs(ev.deflection_nm - dense.deflection_nm)) < 5e-3
+        assert np.max(np.abs(dist_ev.true_um - dense.true_um)) * 1e3 < 5e-3
     assert np.ptp(dist.deflection_nm) > 15  # the 20 nm pillar steps are in the replay

@@ -35,6 +35,7 @@ from .parameters import StageConfig
 MODES = ("cav", "clv", "raster")
 TIER_NAMES = ("fast", "full")
 SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
+LEVER_STEPPINGS = ("events", "dense")
 
 
 @dataclass
@@ -54,7 +55,11 @@ class ImagingSettings:
         "auto", "-", "auto = phase+amplitude for CAV, inversion for CLV, none for open loop / raster", "choice")
     sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
     threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
-    slices: int = param(0, "1", "lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
+    lever_stepping: str = param(
+        "events", "-", "lever pass: events = contact stepped at 1 µs only near pillar edges, rest states on the "
+        "flat faces (twin.lever_events); dense = every 1 µs step, sliced", "choice")
+    settle_nm: float = param(1e-4, "nm", "events: a window ends when the lever is this close to rest", "choice")
+    slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
     overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
     frames: int = param(24, "1", "progressive image frames in the recording", "choice")
 
@@ -72,6 +77,10 @@ class ImagingSettings:
                 f"{self.sample_hz}")
         require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
         require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
+        require(self.lever_stepping in LEVER_STEPPINGS, f"imaging.lever_stepping must be one of "
+                f"{', '.join(LEVER_STEPPINGS)}, got {self.lever_stepping!r}")
+        require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
+                f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}")
         require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
         require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
         if not self.closed_loop:
@@ -283,24 +292,35 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
         live = (_LiveImage(traj, n, fs, sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
                 if on_image is not None else None)
+        events = settings.lever_stepping == "events"
+        if events:
+            slices = 1
         if client is not None:
             from .sweep import lever_pass_distributed
 
             lp = lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=sample_hz,
                                         scanner_xy_um=true, scanner_vel_um_s=_velocity_um_s(true, fs),
-                                        slices=settings.slices or None, overlap_s=settings.overlap_ms * 1e-3)
+                                        slices=settings.slices or None, overlap_s=settings.overlap_ms * 1e-3,
+                                        stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
             slices = lp.slices
         else:
             with bar:
                 lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
                                 scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices,
                                 threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
-                                progress=_TickProgress(bar, cfg, sample_hz), on_block=live)
+                                progress=_TickProgress(bar, cfg, sample_hz), on_block=live,
+                                stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
             if live is not None:
                 live.flush()
         t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
+        info["lever_stepping"] = settings.lever_stepping
+        if lp.events is not None:
+            ev = lp.events
+            info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,
+                                    "extensions": ev.extensions, "merges": ev.merges,
+                                    "settle_residual_nm": ev.settle_residual_nm, "rest_nm": list(ev.rest_nm)}
     acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
@@ -346,6 +366,11 @@ class _TickProgress:
 
     def update(self, steps):
         self.bar.update(steps / self.per_tick)
+
+    def set_total(self, steps):
+        """The event-driven pass knows its work (the windows' steps) only once planned."""
+        self.bar.total = steps / self.per_tick
+        self.bar.refresh()
 
 
 def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):

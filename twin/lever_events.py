@@ -228,6 +228,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     wins = plan_windows(active, pre_ticks, post_ticks, merge_gap_ticks)
     plan = EventPlan(total_steps=(n - 1) * ns, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
     plan.planned_steps = sum((b - a) * ns for a, b in wins)
+    if progress is not None and hasattr(progress, "set_total"):
+        progress.set_total(plan.planned_steps)
 
     spec = stage.state_spec
     nstate = mujoco.mj_stateSize(m, spec)

@@ -626,7 +626,8 @@ def write_results(results: Sequence[dict], out_dir: str | os.PathLike, spec: Swe
 
 
 # -- time slices of one long lever pass on the same engine ---------------------------------------
-def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, contact: str):
+def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, contact: str,
+                 stepping: str = "dense", settle_nm: float = 1e-4):
     """One slice on a worker: a serial lever pass from the scanner state at its first tick.
 
     ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
@@ -647,14 +648,15 @@ def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, 
             return y
 
         st.reset = reset
-    lp = lever_pass(config, u_v, start_xy_um=xy_um, start_vel_um_s=vel_um_s, sample_hz=sample_hz, stage=st)
+    lp = lever_pass(config, u_v, start_xy_um=xy_um, start_vel_um_s=vel_um_s, sample_hz=sample_hz, stage=st,
+                    stepping=stepping, settle_nm=settle_nm)
     return lp.t_s, lp.true_um, lp.deflection_nm, lp.sample_hz
 
 
 def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
                            sample_hz: float | None = None, *, scanner_xy_um=None, scanner_vel_um_s=None,
                            slices: int | None = None, overlap_s: float = 5e-3, starts: str = "replay",
-                           contact: str = "reduced"):
+                           contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4):
     """:func:`twin.lever_pass.lever_pass` with its time slices run as Dask tasks on ``client``.
 
     The same cut and the same slice starts as the threaded version, so the result is the same
@@ -665,7 +667,9 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     pillars pruned to the replayed reach, explicit contact pairs).
 
     Parameters are those of :func:`twin.lever_pass.lever_pass` (``slices`` default: two per
-    worker); returns a :class:`twin.lever_pass.LeverPassResult`.
+    worker); returns a :class:`twin.lever_pass.LeverPassResult`. With ``stepping="events"``
+    every slice is an event-driven pass over its ticks (its warm-up holds the tip's landing
+    window); the result equals the threaded event-driven pass to its rest tolerance.
     """
     import numpy as np
 
@@ -676,6 +680,8 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     n = len(u)
     if u.ndim != 2 or u.shape[1] != 2 or n < 3 or not np.all(np.isfinite(u)):
         raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}")
+    if stepping not in ("dense", "events"):
+        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
     if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
         raise ConfigError(f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, "
                           f"{contact!r}")
@@ -703,7 +709,7 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     plan = _slice_plan(n, slices, int(round(overlap_s * fs)) if slices > 1 else 0)
     futures = [client.submit(_lever_slice, config, u[s0:b + 1], start_xy if s0 == 0 else xy[s0],
                              start_vel if s0 == 0 else vel[s0], sample_hz, u[s0 - 1] if s0 > 0 else None, reach,
-                             contact, pure=False) for (s0, _, b) in plan]
+                             contact, stepping, settle_nm, pure=False) for (s0, _, b) in plan]
     parts = client.gather(futures)
     t_all, xy_all, d_all = [], [], []
     for k, ((s0, a, b), (t, pxy, d, _)) in enumerate(zip(plan, parts)):
