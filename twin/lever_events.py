@@ -20,6 +20,13 @@ the rest states, computed once by MuJoCo itself (a settled tip on the floor and 
 with the scanner position from the replay's exact linear step map. The windows start at
 rest on a face: what a dense (every-step) replay has there to ``settle_nm``.
 
+Measured on the paper's 5 Hz, 512-curve scan (51.1 s): 1.4 M of the 51 M physics steps are
+stepped (2.7 %), the image equals the dense serial pass to 2e-4 nm rms. Single samples can
+differ by up to ~0.1 nm where the tip lands on the floor after rolling off an edge: a contact
+that starts within a 1 µs step is detected at the next step, so the landing "kick" depends on
+where in the step the floor is reached, which a pm of lateral difference shifts (the dense
+pass has the same discretisation effect, at a different phase).
+
 ``benchmarks/bench_full_tier.py`` and the tests measure the event-driven image against the
 dense serial pass (every step at 1 µs).
 """
@@ -52,6 +59,7 @@ class EventPlan:
     extensions : windows extended because the lever was not yet at rest
     merges : windows absorbed by an extended neighbour
     settle_residual_nm : largest |deflection - rest| at a window end that was accepted
+    padded_steps : steps MuJoCo computed, including the padding of batched rollouts
     rest_nm : rest deflection on the floor and on a top (nm)
     """
 
@@ -63,6 +71,7 @@ class EventPlan:
     merges: int = 0
     settle_residual_nm: float = 0.0
     rest_nm: tuple = (math.nan, math.nan)
+    padded_steps: int = 0
 
     @property
     def stepped_fraction(self) -> float:
@@ -178,8 +187,8 @@ def _step_maps(stage, ns: int, offsets: np.ndarray):
 
 
 def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
-                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 5.0, pre_ticks: int = 0,
-                     post_ticks: int = 1, merge_gap_ticks: int = 2, settle_nm: float = 1e-4,
+                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, pre_ticks: int = 0,
+                     post_ticks: int = 0, merge_gap_ticks: int = 2, settle_nm: float = 1e-4,
                      extend_ticks: int = 2, chunk_steps: int = 200_000, batch: int | None = None,
                      progress=None, on_block=None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
@@ -267,6 +276,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
             for j0 in range(0, len(runs), batch):
                 group = runs[j0:j0 + batch]
                 L = max(r for r, _ in group)
+                plan.padded_steps += L * len(group)
                 ctrl = np.empty((len(group), L, m.nu))
                 init = np.empty((len(group), nstate))
                 for gi, (r, i) in enumerate(group):

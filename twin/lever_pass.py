@@ -215,7 +215,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                threads: int = 1, block_steps: int = 100_000, progress=None,
                stage: Stage | None = None, on_block=None, starts: str = "replay",
                contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4,
-               event_margin_nm: float = 5.0) -> LeverPassResult:
+               event_margin_nm: float = 2.0) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
