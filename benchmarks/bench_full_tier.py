@@ -1,33 +1,36 @@
 """Benchmark 1: the paper-size contact-physics image (CAV 5 Hz, 512 curves, r = 6 µm).
 
-Target (issue 8): real-time factor >= 1 on 2 cores (wall <= simulated time, 51.2 s for this
+Target (issue 8): real-time factor >= 1 on 2 cores (wall <= simulated time, 51.1 s for this
 scan), with the image equal to the serial run within 0.05 nm rms.
 
 The contact-physics image is made by the scanner closed loop followed by the lever + contact
-pass at 1 µs (twin.lever_pass), which is open loop and can be cut into overlapping time slices
-run in parallel threads (``mujoco.rollout``). This script measures, on the same closed-loop
+pass at 1 µs (twin.lever_pass), which is open loop. The imaging run's default is the
+event-driven pass (``stepping="events"``, twin.lever_events): MuJoCo steps the contact at 1 µs
+only in windows around pillar edges (run as independent batches on ``--threads``, like time
+slices), the lever's rest states elsewhere. This script measures, on the same closed-loop
 record and in the same run:
 
-* the scanner closed loop (MuJoCo scanner tier + discrete controller, Python per tick);
-* the lever pass as the imaging run calls it (reduced contact model, slices started from the
-  exact serial-replay scanner state), serially (1 slice, 1 thread) and sliced (``--slices`` on
-  ``--threads``): speed-up, speed-up per core, CPU time, and the slice-boundary error (image
-  rms difference and the largest deflection difference just after a boundary);
-* for reference, the sliced pass with ``contact="stock"`` (all 49 pillars through MuJoCo's broad
-  phase: what the reduced model saves, same numbers) and with ``starts="record"`` (slices
-  started from the first pass's RK4 record: the previous behaviour's boundary error);
-* the full tier stepped tick by tick (stage + lever + contact at 1 µs with the controller in
-  the loop, twin.runner) over ``--tick-seconds``, for its cost per simulated second.
+* the scanner closed loop (MuJoCo scanner tier + discrete controller, ``--loop``: ``auto``
+  = what the imaging run uses, ``tick`` = Python per tick);
+* the event-driven lever pass on ``--threads`` and on 1 thread (speed-up per core);
+* THE SERIAL RUN: the dense lever pass, every 1 µs step, 1 slice, 1 thread (the reference the
+  image must equal within 0.05 nm rms);
+* the dense pass cut into ``--slices`` overlapping time slices on ``--threads`` (the
+  previous default): speed-up per core and slice-boundary error;
+* for reference, the sliced pass with ``contact="stock"`` (all pillars through MuJoCo's broad
+  phase) and the full tier stepped tick by tick (controller in the loop at 1 µs).
 
-By default only the first ``--seconds 1`` of the 51.2 s scan is simulated (a few minutes on 2
-cores) and the wall time of the whole scan is EXTRAPOLATED from the cost per simulated second
-(the scan law, planning and shaping are the paper-size ones); ``--seconds 0`` runs the whole
-scan (about 5-10 min serial + parallel on 2 idle cores). Every timing is the best of
-``--repeat`` with the load average recorded (the machine may be shared).
+By default the pipeline runs the whole 51.1 s scan (measured, not extrapolated; ~1-2 min)
+and the dense references and the accuracy check run on its last ``--reference-seconds 2``
+(the outermost curves: the most pillar-edge crossings per second; the dense pass costs
+~4 s per simulated second); ``--reference-seconds 0`` compares against the serial run of the
+whole scan (~4 min more). ``--seconds S`` runs the pipeline on the last S s only and
+extrapolates. Every timing is the best of ``--repeat`` with the load average recorded (the
+machine may be shared).
 
 Examples:
-    python benchmarks/bench_full_tier.py                       # 1 s of the scan, extrapolated
-    python benchmarks/bench_full_tier.py --seconds 0 --repeat 1   # the whole 51.2 s scan
+    python benchmarks/bench_full_tier.py                              # whole scan, 2 s reference
+    python benchmarks/bench_full_tier.py --reference-seconds 0 --repeat 1   # against the whole serial run
     python benchmarks/bench_full_tier.py --seconds 2 --threads 2 --slices 8 --json full.json
 """
 
@@ -51,20 +54,26 @@ def main(argv=None) -> int:
     p.add_argument("--freq-hz", type=float, default=5.0, help="CAV scan frequency (Hz, default 5)")
     p.add_argument("--curves", type=int, default=512, help="curves (default 512)")
     p.add_argument("--radius-um", type=float, default=6.0, help="scan radius (µm, default 6)")
-    p.add_argument("--seconds", type=float, default=1.0,
-                   help="simulate only the first S s of the scan and extrapolate (default 1; 0 = whole scan)")
+    p.add_argument("--seconds", type=float, default=0.0,
+                   help="run the pipeline on only the last S s of the scan and extrapolate (default 0 = whole scan)")
+    p.add_argument("--reference-seconds", type=float, default=2.0,
+                   help="segment for the dense serial reference and the accuracy check (default 2; 0 = the "
+                        "pipeline's whole run, ~4 min for the whole scan)")
     p.add_argument("--threads", type=int, default=2, help="lever-pass threads (default 2)")
-    p.add_argument("--slices", type=int, default=0, help="time slices (default 2 per thread)")
-    p.add_argument("--overlap-ms", type=float, default=5.0, help="warm-up per slice (ms, default 5)")
+    p.add_argument("--slices", type=int, default=0, help="dense-pass time slices (default 2 per thread)")
+    p.add_argument("--overlap-ms", type=float, default=5.0, help="warm-up per dense slice (ms, default 5)")
+    p.add_argument("--loop", choices=P.LOOP_METHODS, default="auto",
+                   help="scanner closed-loop method (default auto: what the imaging run uses)")
     p.add_argument("--tick-seconds", type=float, default=0.05,
                    help="simulated seconds of the tick-by-tick full tier (default 0.05; 0 skips it)")
     p.add_argument("--segment", choices=["end", "start"], default="end",
                    help="which part of the scan --seconds simulates: end = the outermost curves (most pillar-edge "
                         "crossings per second: the costliest part, default), start = the centre")
     p.add_argument("--no-reference", action="store_true",
-                   help="skip the reference variants (contact='stock', starts='record')")
+                   help="skip the reference variants (contact='stock', tick-by-tick full tier)")
     a = b.parse(argv)
     slices = a.slices or 2 * a.threads
+    ov = a.overlap_ms * 1e-3
 
     t, scan = timed(lambda: P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.seconds or None,
                                        segment=a.segment))
@@ -72,22 +81,28 @@ def main(argv=None) -> int:
     S, S_full = scan.seconds, scan.full_seconds
     extrapolated = S < S_full - 1e-9
     b.say(f"scan: CAV {a.freq_hz:g} Hz, {a.curves} curves, r = {a.radius_um:g} µm: {S_full:.2f} s simulated in full; "
-          f"running {S:.3f} s ({scan.n} ticks, {a.segment if extrapolated else 'whole scan'})"
-          f"{' and extrapolating' if extrapolated else ''}; "
-          f"plan + shaping {plan_s:.2f} s (load {t.load1:.2f})")
+          f"pipeline on {S:.3f} s ({scan.n} ticks, {a.segment if extrapolated else 'whole scan'})"
+          f"{' and extrapolating' if extrapolated else ''}; plan + shaping {plan_s:.2f} s (load {t.load1:.2f})")
 
-    runner = P.scanner_runner(scan)
-    m_loop = b.add(best_of("scanner closed loop (MuJoCo RK4 + controller)", lambda: P.run_loop(scan, runner), a.repeat),
-                   f"{S:.3g} s simulated")
+    # -- the pipeline the imaging run uses: scanner loop + event-driven lever pass + image ------------
+    runner = P.scanner_runner(scan, method=a.loop)
+    loop_reps = 1 if S > 10 else a.repeat
+    m_loop = b.add(best_of(f"scanner closed loop (MuJoCo scanner tier, {a.loop})", lambda: P.run_loop(scan, runner),
+                           loop_reps), f"{S:.3g} s simulated")
     run = m_loop.value
-    ov = a.overlap_ms * 1e-3
-    m_ser = b.add(best_of("lever pass serial (1 slice, 1 thread)", lambda: P.lever(scan, run, 1, 1), a.repeat))
-    m_par = b.add(best_of(f"lever pass sliced ({slices} slices, {a.threads} threads)",
-                          lambda: P.lever(scan, run, slices, a.threads, ov), a.repeat))
-    lp_ser, lp_par = m_ser.value, m_par.value
+    b.say(f"scanner loop method: {P.loop_method(run)}")
+    ev_reps = min(a.repeat, 2) if S > 10 else a.repeat
+    m_ev = b.add(best_of(f"lever pass event-driven ({a.threads} threads)",
+                         lambda: P.lever(scan, run, 1, a.threads, stepping="events"), ev_reps))
+    m_ev1 = (b.add(best_of("lever pass event-driven (1 thread)", lambda: P.lever(scan, run, 1, 1, stepping="events"),
+                           ev_reps)) if a.threads > 1 else m_ev)
+    lp_ev = m_ev.value
+    ev = lp_ev.events
+    b.say(f"event windows: {len(ev.windows)}, {ev.stepped_steps / 1e6:.3g} M of {ev.total_steps / 1e6:.3g} M physics "
+          f"steps stepped ({ev.stepped_fraction * 100:.2f} %), {ev.padded_steps / 1e6:.3g} M with batch padding, "
+          f"{ev.extensions} extensions, {ev.merges} merges; rest {ev.rest_nm[0]:.4f} / {ev.rest_nm[1]:.4f} nm")
     m_img = b.add(best_of("image (spiral -> 512x512 map + apply)",
-                          lambda: P.image(scan, run, lp_ser.t_s, lp_ser.true_um, lp_ser.deflection_nm), a.repeat))
-    img_ser, ok = m_img.value
+                          lambda: P.image(scan, run, lp_ev.t_s, lp_ev.true_um, lp_ev.deflection_nm), a.repeat))
     if extrapolated:  # the map's cost is set by the grid and the total sample count: time the whole scan's
         from twin.imaging import raster_map
 
@@ -98,89 +113,100 @@ def main(argv=None) -> int:
         image_full_s = m_img_full.wall_s
     else:
         image_full_s = m_img.wall_s
-    img_par, _ = P.image(scan, run, lp_par.t_s, lp_par.true_um, lp_par.deflection_nm)
+
+    # -- accuracy and the dense references on a segment (the serial run of the whole scan: ~4 min) ----
+    if a.reference_seconds and a.reference_seconds < S - 1e-9:
+        seg = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.reference_seconds, segment=a.segment)
+        seg_run = P.run_loop(seg, P.scanner_runner(seg, method=a.loop))
+        seg_ev = P.lever(seg, seg_run, 1, a.threads, stepping="events")
+    else:
+        seg, seg_run, seg_ev = scan, run, lp_ev
+    Sr = seg.seconds
+    b.say(f"reference segment: {Sr:.3g} s ({'the whole scan' if seg is scan else a.segment + ' of the scan'})")
+    ser_reps = 1 if Sr > 10 else min(a.repeat, 2)
+    m_ser = b.add(best_of("THE SERIAL RUN: dense lever pass (every 1 µs step, 1 slice, 1 thread)",
+                          lambda: P.lever(seg, seg_run, 1, 1), ser_reps), f"{Sr:.3g} s simulated")
+    m_par = b.add(best_of(f"dense lever pass sliced ({slices} slices, {a.threads} threads)",
+                          lambda: P.lever(seg, seg_run, slices, a.threads, ov), ser_reps), f"{Sr:.3g} s simulated")
+    lp_ser, lp_par = m_ser.value, m_par.value
+    img_ser, ok = P.image(seg, seg_run, lp_ser.t_s, lp_ser.true_um, lp_ser.deflection_nm)
+    img_ev, _ = P.image(seg, seg_run, seg_ev.t_s, seg_ev.true_um, seg_ev.deflection_nm)
+    img_par, _ = P.image(seg, seg_run, lp_par.t_s, lp_par.true_um, lp_par.deflection_nm)
+    rms_ev = P.rms_diff(img_ev, img_ser, ok)
+    d_ev = np.abs(seg_ev.deflection_nm - lp_ser.deflection_nm)
     rms_img = P.rms_diff(img_par, img_ser, ok)
     rms_samples = P.rms_diff(lp_par.deflection_nm, lp_ser.deflection_nm)
-    bnd = P.boundary_error_nm(lp_ser, lp_par, scan.n, slices)
-    b.say(f"slice-boundary error: image rms {rms_img:.3g} nm over {int(ok.sum())} mapped pixels; deflection rms "
-          f"{rms_samples:.3g} nm over all samples; max {bnd:.3g} nm within 5 ms after a boundary")
-
-    m_stock = m_rec = None
+    bnd = P.boundary_error_nm(lp_ser, lp_par, seg.n, slices)
+    b.say(f"event-driven vs serial: image rms {rms_ev:.3g} nm over {int(ok.sum())} mapped pixels; samples rms "
+          f"{float(np.sqrt(np.mean(d_ev ** 2))):.3g} nm, max {float(d_ev.max()):.3g} nm "
+          f"({int(np.count_nonzero(d_ev > 0.01))} samples > 0.01 nm: floor landings after an edge)")
+    b.say(f"dense sliced vs serial: image rms {rms_img:.3g} nm; deflection rms {rms_samples:.3g} nm over all samples; "
+          f"max {bnd:.3g} nm within 5 ms after a boundary")
+    m_stock = m_tick = None
     if not a.no_reference:
-        m_stock = b.add(best_of("  reference: same slices, contact='stock' (49 pillars, broad phase)",
-                                lambda: P.lever(scan, run, slices, a.threads, ov, contact="stock"), a.repeat))
-        d_stock = float(np.max(np.abs(m_stock.value.deflection_nm - lp_par.deflection_nm)))
-        m_rec = b.add(best_of("  reference: same slices, starts='record' (slices from the RK4 record)",
-                              lambda: P.lever(scan, run, slices, a.threads, ov, starts="record"), 1))
-        lp_rec = m_rec.value
-        img_rec, _ = P.image(scan, run, lp_rec.t_s, lp_rec.true_um, lp_rec.deflection_nm)
-        rms_img_rec = P.rms_diff(img_rec, img_ser, ok)
-        xy_rec = float(np.max(np.abs(lp_rec.true_um - lp_ser.true_um))) * 1e3
-        xy_par = float(np.max(np.abs(lp_par.true_um - lp_ser.true_um))) * 1e3
-        b.say(f"reduced vs stock contact model: max |deflection difference| {d_stock:.3g} nm; slices from the record: "
-              f"image rms {rms_img_rec:.3g} nm, lateral max {xy_rec:.3g} nm (replay starts: {xy_par:.3g} nm)")
-        b.numbers.update({"stock_vs_reduced_max_nm": d_stock, "record_starts_image_rms_diff_nm": rms_img_rec,
-                          "record_starts_xy_max_nm": xy_rec, "replay_starts_xy_max_nm": xy_par,
-                          "reduced_speedup_vs_stock_sliced": m_stock.wall_s / m_par.wall_s})
-
-    m_tick = None
-    if a.tick_seconds > 0:
-        short = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, segment=a.segment)
-        full_runner = P.full_runner(short)
-        m_tick = b.add(best_of("full tier tick by tick (stage+lever+contact with the controller)",
-                               lambda: P.run_loop(short, full_runner), 1), f"{short.seconds:.3f} s simulated")
-        tick_per_s = m_tick.wall_s / short.seconds
+        m_stock = b.add(best_of("  reference: dense sliced, contact='stock' (all pillars, broad phase)",
+                                lambda: P.lever(seg, seg_run, slices, a.threads, ov, contact="stock"), 1))
+        b.numbers["stock_vs_reduced_max_nm"] = float(np.max(np.abs(m_stock.value.deflection_nm - lp_par.deflection_nm)))
+        if a.tick_seconds > 0:
+            short = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, segment=a.segment)
+            full_runner = P.full_runner(short)
+            m_tick = b.add(best_of("  reference: full tier tick by tick (stage+lever+contact, controller in the loop)",
+                                   lambda: P.run_loop(short, full_runner), 1), f"{short.seconds:.3f} s simulated")
+            b.numbers["full_tier_tick_s_per_sim_s"] = m_tick.wall_s / short.seconds
 
     # -- ratios -----------------------------------------------------------------------------
-    loop_per_s = m_loop.wall_s / S
-    ser_per_s, par_per_s = m_ser.wall_s / S, m_par.wall_s / S
-    speedup = m_ser.wall_s / m_par.wall_s
-    cpu_speedup = m_ser.cpu_s / m_par.wall_s
-    wall_full = plan_s + (loop_per_s + par_per_s) * S_full + image_full_s
-    wall_full_serial = plan_s + (loop_per_s + ser_per_s) * S_full + image_full_s
-    rtf = S_full / wall_full
-    b.numbers.update({
-        "simulated_s": S, "scan_s": S_full, "extrapolated": extrapolated, "plan_s": plan_s,
-        "scanner_loop_s_per_sim_s": loop_per_s, "lever_serial_s_per_sim_s": ser_per_s,
-        "lever_sliced_s_per_sim_s": par_per_s, "image_whole_scan_s": image_full_s, "slices": slices,
-        "threads": a.threads, "speedup": speedup, "speedup_per_core": speedup / a.threads,
-        "lever_serial_us_per_step": m_ser.wall_s / (scan.n * scan.cfg.physics.contact_substeps) * 1e6,
-        "lever_serial_cpu_us_per_step": m_ser.cpu_s / (scan.n * scan.cfg.physics.contact_substeps) * 1e6,
-        "image_rms_diff_nm": rms_img, "deflection_rms_diff_nm": rms_samples, "boundary_max_nm": bnd,
-        "wall_full_scan_s": wall_full, "wall_full_scan_serial_s": wall_full_serial, "rtf": rtf,
-    })
-    b.say(f"lever pass serial: {b.numbers['lever_serial_us_per_step']:.2f} µs wall "
-          f"({b.numbers['lever_serial_cpu_us_per_step']:.2f} µs CPU) per 1 µs physics step")
-    how = "extrapolated from " + f"{S:.3g} s" if extrapolated else "measured"
-    b.target("real-time factor, sliced pipeline", ">= 1", f"{rtf:.3f} ({wall_full:.0f} s wall for {S_full:.1f} s, "
-             f"{how})", rtf >= 1.0,
-             "plan/shaping + scanner loop + sliced lever pass + image of the whole scan")
-    b.target("real-time factor, serial pipeline", "(reference)", f"{S_full / wall_full_serial:.3f} "
-             f"({wall_full_serial:.0f} s)", None)
-    # the segment holds (slices - 1) boundaries in S s; the whole scan has as many in S_full s
+    per = {"loop": m_loop.wall_s / S, "events": m_ev.wall_s / S, "events_1": m_ev1.wall_s / S,
+           "serial": m_ser.wall_s / Sr, "sliced": m_par.wall_s / Sr}
+
+    def wall(lever_key):
+        return plan_s + (per["loop"] + per[lever_key]) * S_full + image_full_s
+
+    w_ev, w_ser, w_par = wall("events"), wall("serial"), wall("sliced")
+    rtf = S_full / w_ev
     n_pix_whole = int(np.count_nonzero(P.whole_image_mask(scan)))
-    rms_whole = rms_img * np.sqrt(ok.sum() / n_pix_whole) if extrapolated else rms_img
-    b.numbers["image_rms_diff_whole_scan_nm"] = rms_whole
-    b.target("image: sliced vs serial", "<= 0.05 nm rms", f"{rms_img:.3g} nm rms on the {S:.3g} s segment"
-             + (f", {rms_whole:.2g} nm for the whole image" if extrapolated else ""), rms_whole <= 0.05,
-             f"{slices} slices, {a.overlap_ms:g} ms overlap; boundary max {bnd:.3g} nm"
-             + ("; whole image: the same boundaries spread over all its pixels" if extrapolated else ""))
-    b.target(f"lever-pass speed-up on {a.threads} threads", f"<= {a.threads} (ideal)",
-             f"{speedup:.2f}x ({speedup / a.threads:.2f} per core)", None,
-             f"wall serial / wall sliced; serial CPU / sliced wall = {cpu_speedup:.2f}")
+    scale = np.sqrt(ok.sum() / n_pix_whole) if seg is not scan or extrapolated else 1.0
+    b.numbers.update({
+        "simulated_s": S, "scan_s": S_full, "extrapolated": extrapolated, "plan_s": plan_s, "loop_method":
+        P.loop_method(run), "s_per_sim_s": per, "image_whole_scan_s": image_full_s, "slices": slices,
+        "threads": a.threads, "events_windows": len(ev.windows), "events_stepped_fraction": ev.stepped_fraction,
+        "events_stepped_steps": ev.stepped_steps, "events_padded_steps": ev.padded_steps,
+        "events_extensions": ev.extensions, "events_image_rms_diff_nm": rms_ev,
+        "events_samples_max_diff_nm": float(d_ev.max()), "events_speedup_threads": m_ev1.wall_s / m_ev.wall_s,
+        "events_vs_serial_speedup": m_ser.wall_s / m_ev.wall_s,
+        "dense_speedup": m_ser.wall_s / m_par.wall_s, "dense_image_rms_diff_nm": rms_img,
+        "dense_boundary_max_nm": bnd, "wall_full_scan_s": w_ev, "wall_full_scan_dense_sliced_s": w_par,
+        "wall_full_scan_serial_s": w_ser, "rtf": rtf, "rtf_dense_sliced": S_full / w_par,
+        "rtf_serial": S_full / w_ser,
+        "reference_s": Sr, "lever_serial_us_per_step": m_ser.wall_s / (seg.n * seg.cfg.physics.contact_substeps) * 1e6,
+        "events_us_per_stepped_step_1thread": m_ev1.wall_s / max(ev.stepped_steps, 1) * 1e6,
+    })
+    how = f"extrapolated from {S:.3g} s" if extrapolated else "measured"
+    b.target("real-time factor (event-driven lever pass)", ">= 1",
+             f"{rtf:.2f} ({w_ev:.0f} s wall for {S_full:.1f} s, {how})", rtf >= 1.0,
+             f"plan/shaping {plan_s:.1f} s + scanner loop {per['loop'] * S_full:.1f} s + lever pass "
+             f"{per['events'] * S_full:.1f} s + image {image_full_s:.1f} s")
+    b.target("image: event-driven vs the serial run", "<= 0.05 nm rms", f"{rms_ev:.2g} nm rms on the {Sr:.3g} s "
+             f"segment" + (f" ({rms_ev * scale:.2g} nm spread over the whole image)" if scale != 1.0 else ""),
+             rms_ev <= 0.05, f"{ev.stepped_fraction * 100:.2f} % of the 1 µs steps taken; sample max {d_ev.max():.2g} nm")
+    b.target(f"event-driven speed-up on {a.threads} threads", f"<= {a.threads} (ideal)",
+             f"{m_ev1.wall_s / m_ev.wall_s:.2f}x ({m_ev1.wall_s / m_ev.wall_s / a.threads:.2f} per core); "
+             f"{per['serial'] / per['events']:.0f}x faster than the serial run per simulated s", None)
+    how_ref = "measured" if seg is scan and not extrapolated else f"lever pass extrapolated from {Sr:.3g} s"
+    b.target("  real-time factor, dense sliced pass", "(reference)", f"{S_full / w_par:.3f} ({w_par:.0f} s, {how_ref})",
+             None)
+    b.target("  real-time factor, serial run", "(reference)", f"{S_full / w_ser:.3f} ({w_ser:.0f} s, {how_ref})", None)
+    b.target("  image: dense sliced vs the serial run", "<= 0.05 nm rms", f"{rms_img:.3g} nm rms", rms_img <= 0.05,
+             f"{slices} slices, {a.overlap_ms:g} ms overlap; boundary max {bnd:.3g} nm")
+    b.target(f"  dense sliced speed-up on {a.threads} threads", f"<= {a.threads} (ideal)",
+             f"{m_ser.wall_s / m_par.wall_s:.2f}x ({m_ser.wall_s / m_par.wall_s / a.threads:.2f} per core)", None)
     if m_stock is not None:
         b.target("  reduced contact model vs contact='stock'", "same numbers, faster",
                  f"{m_stock.wall_s / m_par.wall_s:.2f}x faster, max diff {b.numbers['stock_vs_reduced_max_nm']:.3g} nm",
                  None)
-        b.target("  image with slices from the record (previous)", "(reference)",
-                 f"{b.numbers['record_starts_image_rms_diff_nm']:.3g} nm rms on the segment, lateral offset "
-                 f"{b.numbers['record_starts_xy_max_nm']:.3g} nm (replay starts: {b.numbers['replay_starts_xy_max_nm']:.3g})",
-                 None)
     if m_tick is not None:
-        b.numbers["full_tier_tick_s_per_sim_s"] = tick_per_s
-        b.target("full tier tick by tick (controller in the loop)", "(reference)",
-                 f"{tick_per_s:.2f} s wall per simulated s (RTF {1 / tick_per_s:.3f}; "
-                 f"{tick_per_s * S_full:.0f} s for the scan, serial only)", None)
+        tps = b.numbers["full_tier_tick_s_per_sim_s"]
+        b.target("  full tier tick by tick (controller in the loop)", "(reference)",
+                 f"{tps:.2f} s wall per simulated s (RTF {1 / tps:.3f}; {tps * S_full:.0f} s for the scan)", None)
     b.note(f"load average during the timings: {min(r.load1 for m in b.measurements for r in m.runs):.2f}-"
            f"{max(r.load1 for m in b.measurements for r in m.runs):.2f} on {b.machine['nproc']} CPUs")
     return b.finish()
