@@ -7,6 +7,8 @@ Two tiers share the same MJCF parts:
     ``physics.scanner_substeps`` steps per controller tick (default one). toolchain.md:
     Euler/implicitfast respond dt/2 early to a control change (3 % on a 180 Hz spiral at
     one step per tick); RK4 with one step per tick matches an exact ZOH model to 0.01 nm.
+    Contact detection is off (the scene has no tip; the pillars are only drawn). The model
+    is linear, so :mod:`twin.loop_solve` can solve its closed loop through its tick map.
 ``"full"``
     ``stage_scene.xml``: scanner + grating + cantilever with tip-sample contact, stepped
     at ``physics.contact_dt_us`` (1 µs) with ``implicitfast``: stiff nm-scale contact needs
@@ -151,6 +153,9 @@ class Stage:
         else:
             spec.option.timestep = tick_ms / cfg.physics.scanner_substeps
             spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+            # no tip in this scene: the 49 pillar geoms can touch nothing, but the collision
+            # pipeline still costs ~1.3 µs per RK4 step (same trajectory, bit for bit)
+            spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
         half_mass_ug = sc.mass_g * units.UG_PER_G / 2
         body_x = spec.body("scanner_x")
