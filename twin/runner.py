@@ -16,11 +16,27 @@ a 6 µm radius). The same :class:`controllers.discrete.DiscreteController` runs 
 Divergence (MuJoCo warning, non-finite state or voltage, |position| > 10x the scanner
 range) raises :class:`twin.errors.SimulationError` whose ``partial`` is the
 :class:`RunResult` up to the failure, flagged ``complete=False``.
+
+Two ways to run the same loop (``method``):
+
+``"tick"``
+    The loop above in Python, one ``Stage.tick`` per controller tick (~24 µs per tick).
+    Any tier.
+``"linear"``
+    Scanner tier only: the loop solved exactly through MuJoCo's own one-tick map and then
+    replayed through the stage's model in C (:mod:`twin.loop_solve`); the result carries
+    the replayed (MuJoCo) positions and the residuals of that check. ~15-25x faster.
+``"auto"`` (default)
+    ``"linear"`` where it applies (scanner tier, model verified linear), else ``"tick"``;
+    a failed linearity or replay check falls back to ``"tick"`` with a warning and the
+    reason in :attr:`RunResult.method_note`.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +48,8 @@ from .progress import progress
 CHECK_EVERY = 64
 #: runs longer than this many ticks get a progress bar (it still appears only after 2 s)
 PROGRESS_MIN_TICKS = 20_000
+#: loop methods of :meth:`Runner.run`
+METHODS = ("auto", "tick", "linear")
 
 
 @dataclass
@@ -50,6 +68,13 @@ class RunResult:
     complete : bool, False when the run stopped early (rows beyond ``n_done`` are invalid
         and have been cut off)
     message : str, why it stopped
+    method : str, the loop that ran: "tick" (Stage.tick per tick) or "linear"
+        (:mod:`twin.loop_solve`: solved through MuJoCo's tick map, replayed in MuJoCo)
+    residual_v : float, "linear": max |voltage recomputed by the controller from the replayed
+        sensor - solved voltage| (V); 0 for "tick" (its voltages are the controller's)
+    replay_diff_nm : float, "linear": max |replayed - solved true position| (nm); 0 for "tick"
+        (its positions are MuJoCo's stepped state)
+    method_note : str, why "auto" fell back to "tick" (empty otherwise)
     """
 
     t_s: np.ndarray
@@ -63,6 +88,10 @@ class RunResult:
     complete: bool = True
     message: str = ""
     wall_s: float = math.nan
+    method: str = "tick"
+    residual_v: float = 0.0
+    replay_diff_nm: float = 0.0
+    method_note: str = ""
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -124,15 +153,38 @@ class Runner:
     controller : DiscreteController
     show_progress : bool
         Progress bar for long runs (shown after 2 s of work).
+    method : {"auto", "tick", "linear"}
+        How the loop is run (module docstring); ``"linear"`` needs a scanner-tier stage
+        whose model is linear, ``"auto"`` picks it when it applies.
+    threads : int, optional
+        Threads of the ``"linear"`` method's MuJoCo replay (default: CPUs, at most 4).
     """
 
-    def __init__(self, stage, controller, show_progress: bool = True):
+    def __init__(self, stage, controller, show_progress: bool = True, method: str = "auto",
+                 threads: int | None = None):
         if abs(stage.fs_hz - controller.fs_hz) > 1e-9 * stage.fs_hz:
             raise ConfigError(f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz "
                               f"= {stage.fs_hz:g} Hz")
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        threads = min(4, os.cpu_count() or 1) if threads is None else threads
+        if not (isinstance(threads, int) and 1 <= threads <= 64):
+            raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
         self.stage = stage
         self.controller = controller
         self.show_progress = show_progress
+        self.method = method
+        self.threads = threads
+        self._tick_map = None
+
+    def tick_map(self):
+        """The stage's one-tick MuJoCo map and its linearity verdict (:func:`twin.loop_solve.scanner_tick_map`,
+        computed once per runner)."""
+        from .loop_solve import scanner_tick_map
+
+        if self._tick_map is None:
+            self._tick_map = scanner_tick_map(self.stage)
+        return self._tick_map
 
     def check_stable(self, force: bool = False) -> float:
         """Spectral radius of the LTI closed loop of this stage's configuration and controller
@@ -145,7 +197,7 @@ class Runner:
         return check_stable(closed_loop(plant, self.controller), "closed loop (LTI model of the stage)", force)
 
     def run(self, ref_um: np.ndarray, cmd_um: np.ndarray | None = None, start_xy_um=None,
-            force: bool = False, desc: str = "closed loop") -> RunResult:
+            force: bool = False, desc: str = "closed loop", method: str | None = None) -> RunResult:
         """Run the closed loop over a reference (n, 2) in µm, one row per tick.
 
         Parameters
@@ -156,16 +208,19 @@ class Runner:
         start_xy_um : (2,), optional. Rest position at t = 0 (default ``cmd_um[0]``); the
             controller starts at its matching steady state.
         force : bool. Run even if the LTI model of the loop is unstable.
+        desc : str. Progress-bar label.
+        method : {"auto", "tick", "linear"}, optional. Overrides the runner's ``method``.
 
         Raises
         ------
         ConfigError
-            Bad shapes or non-finite inputs; an unstable loop (unless ``force``).
+            Bad shapes or non-finite inputs; an unstable loop (unless ``force``);
+            ``method="linear"`` on a stage where it does not apply.
         SimulationError
             Divergence; ``partial`` holds the :class:`RunResult` so far (``complete=False``).
+            With ``method="linear"`` also a failed replay check (``partial`` cut before the
+            first tick that disagrees).
         """
-        import time
-
         ref = np.asarray(ref_um, dtype=np.float64)
         require(ref.ndim == 2 and ref.shape[1] == 2 and len(ref) >= 1,
                 f"ref_um must have shape (n, 2) with n >= 1, got {ref.shape}")
@@ -173,12 +228,89 @@ class Runner:
         require(cmd.shape == ref.shape, f"cmd_um must have the shape of ref_um {ref.shape}, got {cmd.shape}")
         require(bool(np.all(np.isfinite(ref)) and np.all(np.isfinite(cmd))), "ref_um/cmd_um contain non-finite values")
         self.check_stable(force)
+        method = self.method if method is None else method
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        start = cmd[0] if start_xy_um is None else np.asarray(start_xy_um, dtype=float).reshape(2)
+        note = ""
+        if method != "tick":
+            tm = self.tick_map()
+            if tm.linear:
+                from .loop_solve import VerificationError
+
+                try:
+                    return self._run_linear(ref, cmd, start, force, desc, tm)
+                except VerificationError as exc:
+                    if method == "linear":
+                        raise self._verification_failure(exc, ref, cmd) from None
+                    note = f"linear solve rejected, ran tick by tick: {exc}"
+                    warnings.warn(note, RuntimeWarning, stacklevel=2)
+            elif method == "linear":
+                raise ConfigError(f"method='linear' does not apply to this stage: {tm.reason}")
+            elif self.stage.tier == "scanner":  # a scanner model that should have been linear
+                note = f"linear solve not applicable, ran tick by tick: {tm.reason}"
+                warnings.warn(note, RuntimeWarning, stacklevel=2)
+        try:
+            res = self._run_tick(ref, cmd, start, desc)
+        except SimulationError as exc:
+            if exc.partial is not None:
+                exc.partial.method_note = note
+            raise
+        res.method_note = note
+        return res
+
+    # -- "linear": solved through MuJoCo's tick map, verified by a MuJoCo replay ---------------
+    def _result_from_solution(self, sol, ref, cmd, n_rows: int) -> RunResult:
+        res = RunResult.allocate(len(ref), self.stage.fs_hz)
+        res.ref_um[:] = ref
+        res.cmd_um[:] = cmd
+        k = min(n_rows, sol.n_done)
+        res.u_v[:k] = sol.u_v[:k]
+        res.sensor_um[:k] = sol.sensor_um[:k]
+        res.true_um[:k] = sol.true_um[:k]
+        res.method = "linear"
+        res.residual_v = sol.residual_v
+        res.replay_diff_nm = sol.replay_diff_nm
+        return res
+
+    def _run_linear(self, ref, cmd, start, force, desc, tick_map) -> RunResult:
+        import time
+
+        from .loop_solve import solve_closed_loop
+
+        n = len(ref)
+        t0 = time.perf_counter()
+        bar = progress(n - 1, f"{desc} (MuJoCo replay)", unit="tick",
+                       enabled=self.show_progress and n >= PROGRESS_MIN_TICKS)
+        with bar:
+            sol = solve_closed_loop(self.stage, self.controller, cmd, start, tick_map=tick_map,
+                                    threads=self.threads, force=force, progress=bar)
+        res = self._result_from_solution(sol, ref, cmd, n)
+        res.wall_s = time.perf_counter() - t0
+        if sol.message:
+            k = sol.n_done - 1
+            res.truncate(sol.n_done, sol.message)
+            raise SimulationError(f"{sol.message} (partial result of {sol.n_done} ticks kept, complete=False)",
+                                  k / self.stage.fs_hz, partial=res)
+        return res
+
+    def _verification_failure(self, exc, ref, cmd) -> SimulationError:
+        sol = exc.partial
+        k = max(1, exc.first_bad_tick)
+        res = self._result_from_solution(sol, ref, cmd, k)
+        res.truncate(k, str(exc))
+        return SimulationError(f"{exc} (partial result of {k} ticks kept, complete=False)",
+                               exc.first_bad_tick / self.stage.fs_hz, partial=res)
+
+    # -- "tick": the stage stepped once per controller tick ---------------------------------------
+    def _run_tick(self, ref, cmd, start, desc) -> RunResult:
+        import time
+
         stage, ctrl = self.stage, self.controller
         n = len(ref)
         res = RunResult.allocate(n, stage.fs_hz)
         res.ref_um[:] = ref
         res.cmd_um[:] = cmd
-        start = cmd[0] if start_xy_um is None else np.asarray(start_xy_um, dtype=float).reshape(2)
         y = stage.reset(start)
         ctrl.reset_steady(start, u_hold_v=stage.static_voltage(start))
         limit = 10.0 * stage.config.scanner.range_um
