@@ -58,6 +58,12 @@ VOLTAGE_TOL_V = 1e-9
 BLOCK_TICKS = 64
 #: ticks per rollout call and segment (bounds the replay's memory to ~ segments x 20 MB)
 REPLAY_BLOCK_TICKS = 100_000
+#: verification modes: replay every tick, or a sample of segments
+VERIFY_MODES = ("full", "sample")
+#: ``verify="sample"``: number of replayed segments and their length (ticks; 0.1 s at 20 kHz,
+#: longer than the tube's 1/(zeta wn) ~ 60 ms memory)
+SAMPLE_SEGMENTS = 8
+SAMPLE_TICKS = 2000
 
 
 class VerificationError(RuntimeError):
@@ -272,6 +278,15 @@ def _segments(n: int, count: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
+def _sample_segments(n: int, count: int = SAMPLE_SEGMENTS, length: int = SAMPLE_TICKS) -> list[tuple[int, int]]:
+    """``count`` replay segments of ``length`` ticks spread evenly over ticks 0..n-1 (the
+    first from tick 0, the last ending at tick n-1); the whole run when that is shorter."""
+    if count * length >= n - 1:
+        return _segments(n, count)
+    starts = np.linspace(0, n - 1 - length, count).round().astype(int)
+    return [(int(a), int(a) + length) for a in starts]
+
+
 def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int, int]], threads: int = 2,
            progress=None) -> tuple[np.ndarray, bool]:
     """True positions (n, 2) from replaying ``u_v`` through the stage's MuJoCo model.
@@ -320,16 +335,18 @@ def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int,
                 ctrl[s, :, stage.act[i]] = np.repeat(u_v[ticks, i], ns)
         st, _ = rollout.rollout(m, datas if len(datas) > 1 else datas[0], state, ctrl,
                                 control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        advanced = 0
         for s, (a, b) in enumerate(segments):
             k = min(kb, b - a - done)
             if k > 0:
                 rows = st[s, ns - 1::ns][:k]
                 out[a + done + 1:a + done + 1 + k, 0] = rows[:, qx]
                 out[a + done + 1:a + done + 1 + k, 1] = rows[:, qy]
+                advanced += k
         state = st[:, -1].copy()
         done += kb
         if progress is not None:
-            progress.update(kb * len(segments))
+            progress.update(advanced)
     warned = any(d.warning[w].number > 0 for d in datas for w in range(len(d.warning)))
     return out, warned
 
@@ -351,6 +368,7 @@ class LinearSolution:
     residual_v, replay_diff_nm : float, verification residuals (max abs)
     spectral_radius : float, of the solved closed loop
     wall_solve_s, wall_verify_s : float
+    replay_fraction : float, fraction of the tick transitions replayed in MuJoCo (1 = all)
     """
 
     u_v: np.ndarray
@@ -365,11 +383,12 @@ class LinearSolution:
     spectral_radius: float
     wall_solve_s: float
     wall_verify_s: float
+    replay_fraction: float = 1.0
 
 
 def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_map: TickMap | None = None,
-                      threads: int = 2, force: bool = False, progress=None, block: int = BLOCK_TICKS
-                      ) -> LinearSolution:
+                      threads: int = 2, force: bool = False, progress=None, block: int = BLOCK_TICKS,
+                      verify: str = "full") -> LinearSolution:
     """Solve the closed loop of :meth:`twin.runner.Runner.run` on a scanner-tier stage, and
     verify it against a MuJoCo replay.
 
@@ -386,6 +405,12 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     force : bool, solve an unstable loop anyway (it diverges)
     progress : tqdm-like, optional; advanced by replayed ticks
     block : int, lifted block length
+    verify : {"full", "sample"}
+        ``"full"``: replay every tick in MuJoCo and return the replayed positions.
+        ``"sample"``: replay :data:`SAMPLE_SEGMENTS` segments of :data:`SAMPLE_TICKS`
+        ticks spread over the run (a few % of the ticks, ~20x cheaper on a paper-size
+        scan) and return the solved positions; the sensor and controller recomputation
+        still covers every tick.
 
     Raises
     ------
@@ -397,6 +422,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     """
     from .lti import simulate
 
+    if verify not in VERIFY_MODES:
+        raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
     tm = scanner_tick_map(stage) if tick_map is None else tick_map
     if not tm.linear:
         raise ConfigError(f"the linear loop solver does not apply: {tm.reason}")
@@ -444,25 +471,41 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
 
     # verification: replay through MuJoCo, recompute the sensor and the controller
     t1 = time.perf_counter()
-    segs = _segments(n_done, max(1, threads)) if n_done > 1 else []
+    if n_done <= 1:
+        segs = []
+    elif verify == "full":
+        segs = _segments(n_done, max(1, threads))
+    else:
+        segs = _sample_segments(n_done)
     # segment (a, b) needs the voltages u[a..b-1]: all valid (b <= n_done - 1 <= n_u)
     true_rep, warned = replay(stage, u_s[:n_done], qv_s[:n_done], segs, threads, progress)
     true_rep[0] = start  # the reset state (exactly what the tick loop records at tick 0)
-    sensor_rep = stage.sensors.block(true_rep, initial_um=start)
+    covered = np.zeros(n_done, bool)
+    covered[0] = True
+    for a, b in segs:
+        covered[a + 1:b + 1] = True
+    replayed = sum(b - a for a, b in segs)
+    if verify == "full":
+        true_out = true_rep
+    else:
+        true_out = qv_s[:n_done, :2].copy()
+        true_out[0] = start
+    sensor_rep = stage.sensors.block(true_out, initial_um=start)
     controller.reset_steady(start, u_hold_v=u_hold)
     u_chk = controller.simulate(cmd[:n_u], sensor_rep[:n_u]) if n_u > 0 else np.empty((0, 2))
     wall_verify = time.perf_counter() - t1
-    d_um = np.abs(true_rep - qv_s[:n_done, :2]).max(axis=1)
+    d_um = np.where(covered, np.abs(true_rep - qv_s[:n_done, :2]).max(axis=1), 0.0)
     d_v = np.abs(u_chk - u_s[:n_u]).max(axis=1) if n_u else np.zeros(0)
-    peak_um = max(1.0, float(np.nanmax(np.abs(true_rep)))) if n_done else 1.0
+    peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
     peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
     tol_um = REPLAY_TOL_NM * 1e-3 * peak_um
     tol_v = VOLTAGE_TOL_V * peak_v
     sol = LinearSolution(
-        u_v=u_s, sensor_um=sensor_rep, true_um=true_rep, true_solved_um=qv_s[:, :2], u_check_v=u_chk,
+        u_v=u_s, sensor_um=sensor_rep, true_um=true_out, true_solved_um=qv_s[:, :2], u_check_v=u_chk,
         n_done=n_done, message=message,
-        residual_v=float(d_v.max()) if n_u else 0.0, replay_diff_nm=float(np.nanmax(d_um)) * 1e3 if n_done else 0.0,
-        spectral_radius=rho, wall_solve_s=wall_solve, wall_verify_s=wall_verify)
+        residual_v=float(d_v.max()) if n_u else 0.0, replay_diff_nm=float(np.max(np.nan_to_num(d_um, nan=np.inf))) * 1e3 if n_done else 0.0,
+        spectral_radius=rho, wall_solve_s=wall_solve, wall_verify_s=wall_verify,
+        replay_fraction=replayed / (n_done - 1) if n_done > 1 else 1.0)
     bad = ~(d_um <= tol_um)  # NaN counts as bad
     bad_v = ~(d_v <= tol_v)
     if warned or bad.any() or bad_v.any():

@@ -74,6 +74,8 @@ class RunResult:
         sensor - solved voltage| (V); 0 for "tick" (its voltages are the controller's)
     replay_diff_nm : float, "linear": max |replayed - solved true position| (nm); 0 for "tick"
         (its positions are MuJoCo's stepped state)
+    replay_fraction : float, "linear": fraction of the ticks replayed in MuJoCo (1 with
+        ``verify="full"``); 1 for "tick"
     method_note : str, why "auto" fell back to "tick" (empty otherwise)
     """
 
@@ -91,6 +93,7 @@ class RunResult:
     method: str = "tick"
     residual_v: float = 0.0
     replay_diff_nm: float = 0.0
+    replay_fraction: float = 1.0
     method_note: str = ""
 
     def __len__(self) -> int:
@@ -158,10 +161,16 @@ class Runner:
         whose model is linear, ``"auto"`` picks it when it applies.
     threads : int, optional
         Threads of the ``"linear"`` method's MuJoCo replay (default: CPUs, at most 4).
+    verify : {"full", "sample"}
+        ``"linear"`` method: replay every tick through MuJoCo (default; the result holds the
+        replayed positions) or only a sample of segments (a few % of the ticks, for speed;
+        the result holds the solved positions). :func:`twin.loop_solve.solve_closed_loop`.
     """
 
     def __init__(self, stage, controller, show_progress: bool = True, method: str = "auto",
-                 threads: int | None = None):
+                 threads: int | None = None, verify: str = "full"):
+        from .loop_solve import VERIFY_MODES
+
         if abs(stage.fs_hz - controller.fs_hz) > 1e-9 * stage.fs_hz:
             raise ConfigError(f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz "
                               f"= {stage.fs_hz:g} Hz")
@@ -170,6 +179,9 @@ class Runner:
         threads = min(4, os.cpu_count() or 1) if threads is None else threads
         if not (isinstance(threads, int) and 1 <= threads <= 64):
             raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
+        if verify not in VERIFY_MODES:
+            raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
+        self.verify = verify
         self.stage = stage
         self.controller = controller
         self.show_progress = show_progress
@@ -271,20 +283,22 @@ class Runner:
         res.method = "linear"
         res.residual_v = sol.residual_v
         res.replay_diff_nm = sol.replay_diff_nm
+        res.replay_fraction = sol.replay_fraction
         return res
 
     def _run_linear(self, ref, cmd, start, force, desc, tick_map) -> RunResult:
         import time
 
-        from .loop_solve import solve_closed_loop
+        from .loop_solve import SAMPLE_SEGMENTS, SAMPLE_TICKS, solve_closed_loop
 
         n = len(ref)
         t0 = time.perf_counter()
-        bar = progress(n - 1, f"{desc} (MuJoCo replay)", unit="tick",
+        total = n - 1 if self.verify == "full" else min(n - 1, SAMPLE_SEGMENTS * SAMPLE_TICKS)
+        bar = progress(total, f"{desc} (MuJoCo replay)", unit="tick",
                        enabled=self.show_progress and n >= PROGRESS_MIN_TICKS)
         with bar:
             sol = solve_closed_loop(self.stage, self.controller, cmd, start, tick_map=tick_map,
-                                    threads=self.threads, force=force, progress=bar)
+                                    threads=self.threads, force=force, progress=bar, verify=self.verify)
         res = self._result_from_solution(sol, ref, cmd, n)
         res.wall_s = time.perf_counter() - t0
         if sol.message:
