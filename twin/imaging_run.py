@@ -301,6 +301,8 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
+    info["loop"] = {"method": run.method, "residual_v": run.residual_v, "replay_diff_nm": run.replay_diff_nm,
+                    "replay_fraction": run.replay_fraction, "note": run.method_note}  # twin.runner: tick | linear
     acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
