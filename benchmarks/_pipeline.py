@@ -84,12 +84,18 @@ def plan(freq_hz: float = 5.0, curves: int = 512, radius_um: float = 6.0, fs_hz:
     return Scan(cfg, loop, s, traj, ref[k0:k0 + n].copy(), cmd[k0:k0 + n].copy(), fs_hz, k0, cmd)
 
 
-def scanner_runner(scan: Scan):
-    """A ready :class:`twin.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs)."""
+def scanner_runner(scan: Scan, method: str = "auto", verify: str = "full", threads: int | None = None):
+    """A ready :class:`twin.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs).
+
+    ``method`` as :class:`twin.runner.Runner`: ``"auto"`` (what the imaging run uses: the loop
+    solved through MuJoCo's tick map and replayed, twin.loop_solve), ``"tick"`` (Python per
+    tick), ``"linear"``; ``verify`` and ``threads`` for the linear method.
+    """
     from twin.runner import Runner
     from twin.stage import Stage
 
-    return Runner(Stage(scan.cfg, tier="scanner"), DiscreteController(scan.loop, scan.fs_hz), show_progress=False)
+    return Runner(Stage(scan.cfg, tier="scanner"), DiscreteController(scan.loop, scan.fs_hz), show_progress=False,
+                  method=method, verify=verify, threads=threads)
 
 
 def full_runner(scan: Scan, sample_hz: float | None = None):

@@ -9,8 +9,13 @@ Measured here on the same commands (best of ``--repeat``, load average recorded)
 
 * LTI closed loop (exactly discretised plant + the same DiscreteController, lifted, numpy);
 * scanner closed loop in MuJoCo (twin.runner.Runner, scanner tier: RK4 at 20 kHz, Python per
-  tick) - and the same with contact detection switched off in the scanner model (it carries
-  the 49 grating pillars but has no tip: a proposal for twin/stage.py, identical results);
+  tick, ``method="tick"``) - and the same with contact detection switched off in the scanner
+  model (it carries the 49 grating pillars but has no tip; twin/stage.py now does this itself,
+  so the two rows measure the same model);
+* the same loop solved through MuJoCo's own tick map (twin.loop_solve, ``method="linear"``, what
+  the imaging run uses): on the segment and on the whole scan, with the full MuJoCo replay
+  (every tick re-stepped in C on ``--threads`` threads; the result is the replayed trajectory)
+  and with the sampled replay (``verify="sample"``), plus its residuals;
 * the lever pass (contact at 1 µs, ``--slices`` on ``--threads``) as the imaging run calls it
   (reduced contact model), and with ``contact="stock"`` for reference (identical results);
 * the image of the whole scan (spiral -> 512 x 512 map + apply).
@@ -68,9 +73,10 @@ def main(argv=None) -> int:
     whole = scan.whole() if extrapolated else scan
     m_lti_whole = b.add(best_of("LTI closed loop, whole scan", lambda: P.lti_loop(whole, plant), a.repeat),
                         f"{whole.seconds:.2f} s simulated") if extrapolated else m_lti
-    runner = P.scanner_runner(scan)
-    m_loop = b.add(best_of("MuJoCo scanner closed loop (twin.runner)", lambda: P.run_loop(scan, runner), a.repeat))
-    runner_nc = P.scanner_runner(scan)
+    runner = P.scanner_runner(scan, method="tick")
+    m_loop = b.add(best_of("MuJoCo scanner closed loop (twin.runner, tick by tick)",
+                           lambda: P.run_loop(scan, runner), a.repeat))
+    runner_nc = P.scanner_runner(scan, method="tick")
     runner_nc.stage.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     m_loop_nc = b.add(best_of("  same, scanner model with contact detection off (proposal)",
                               lambda: P.run_loop(scan, runner_nc), a.repeat))
@@ -79,6 +85,23 @@ def main(argv=None) -> int:
     d_nc = float(np.max(np.abs(np.asarray(m_loop_nc.value.true_um) - np.asarray(run.true_um)))) * 1e3
     b.say(f"MuJoCo loop vs LTI loop: max |true position difference| {d_lti:.3g} nm; contact-off model vs stock "
           f"{d_nc:.3g} nm")
+
+    # the loop solved through MuJoCo's tick map (twin.loop_solve), verified by a MuJoCo replay
+    lin_runner = P.scanner_runner(scan, method="linear", threads=a.threads)
+    m_lin = b.add(best_of(f"MuJoCo scanner loop, linear solve + full replay ({a.threads} threads)",
+                          lambda: P.run_loop(scan, lin_runner), a.repeat))
+    lin = m_lin.value
+    d_lin_tick = float(np.max(np.abs(np.asarray(lin.true_um) - np.asarray(run.true_um)))) * 1e3
+    lin_whole_runner = P.scanner_runner(whole, method="linear", threads=a.threads)
+    m_lin_whole = b.add(best_of("  same, whole scan", lambda: P.run_loop(whole, lin_whole_runner), a.repeat),
+                        f"{whole.seconds:.2f} s simulated, {whole.n} ticks") if extrapolated else m_lin
+    lin_s_runner = P.scanner_runner(whole, method="linear", verify="sample", threads=a.threads)
+    m_lin_s = b.add(best_of("  same, whole scan, sampled replay (verify='sample')",
+                            lambda: P.run_loop(whole, lin_s_runner), a.repeat))
+    lw, ls = m_lin_whole.value, m_lin_s.value
+    b.say(f"linear solve vs tick loop (segment): max |true position difference| {d_lin_tick:.3g} nm; whole-scan "
+          f"residuals: full replay {lw.replay_diff_nm:.3g} nm / {lw.residual_v:.3g} V, sampled replay "
+          f"({100 * ls.replay_fraction:.1f} % of the ticks) {ls.replay_diff_nm:.3g} nm / {ls.residual_v:.3g} V")
 
     lever_reps = max(1, min(a.repeat, 2))
     m_lev = b.add(best_of(f"lever pass ({slices} slices, {a.threads} threads)",
@@ -120,6 +143,15 @@ def main(argv=None) -> int:
         "loop_vs_lti_contact_off": loop_ratio_nc, "fast_tier_vs_lti": (w_fast - plan_s) / lti_whole_s,
         "mujoco_vs_lti_max_nm": d_lti, "reduced_max_abs_diff_nm": d_red,
         "lever_us_per_step_wall": per["lever"] / scan.cfg.physics.contact_substeps / scan.fs_hz * 1e6,
+        "linear_loop_s": m_lin.wall_s, "linear_loop_whole_scan_s": m_lin_whole.wall_s,
+        "linear_loop_sampled_whole_scan_s": m_lin_s.wall_s,
+        "linear_vs_lti_whole_scan": m_lin_whole.wall_s / lti_whole_s,
+        "linear_sampled_vs_lti_whole_scan": m_lin_s.wall_s / lti_whole_s,
+        "linear_vs_tick_max_nm": d_lin_tick, "linear_replay_diff_nm": lw.replay_diff_nm,
+        "linear_residual_v": lw.residual_v, "linear_sampled_replay_diff_nm": ls.replay_diff_nm,
+        "linear_sampled_residual_v": ls.residual_v, "linear_sampled_replay_fraction": ls.replay_fraction,
+        "rtf_linear_loop": S_full / m_lin_whole.wall_s, "rtf_linear_loop_sampled": S_full / m_lin_s.wall_s,
+        "rtf_fast_linear": S_full / (plan_s + m_lin_whole.wall_s + per["lever"] * S_full + img_s),
     })
     how = f"extrapolated from {S:.3g} s" if extrapolated else "measured"
     b.target("real-time factor, fast tier", ">= 20", f"{rtf:.3f} ({w_fast:.0f} s for {S_full:.1f} s, {how})",
@@ -133,6 +165,17 @@ def main(argv=None) -> int:
              f"{1 / per['loop']:.2f} vs {1 / per['lti']:.2f})", loop_ratio <= 3)
     b.target("  same, contact detection off in the scanner model", "<= 3x", f"{loop_ratio_nc:.2f}x",
              loop_ratio_nc <= 3)
+    r_lin = b.numbers["linear_vs_lti_whole_scan"]
+    b.target("scanner loop, linear solve + full MuJoCo replay / LTI, whole scan", "<= 3x",
+             f"{r_lin:.2f}x ({m_lin_whole.wall_s:.2f} s vs {lti_whole_s:.2f} s; RTF {S_full / m_lin_whole.wall_s:.1f})",
+             r_lin <= 3, "the replay re-steps every tick in MuJoCo (RK4: 4 forward passes, ~6.5 µs per tick per core)")
+    r_lin_s = b.numbers["linear_sampled_vs_lti_whole_scan"]
+    b.target("  same, sampled replay", "<= 3x", f"{r_lin_s:.2f}x ({m_lin_s.wall_s:.2f} s; RTF "
+             f"{S_full / m_lin_s.wall_s:.1f})", r_lin_s <= 3)
+    b.target("  linear solve vs tick loop, max |true position difference|", "<= 1e-6 nm", f"{d_lin_tick:.2g} nm",
+             d_lin_tick <= 1e-6)
+    b.target("real-time factor, fast tier with the linear loop", ">= 20",
+             f"{b.numbers['rtf_fast_linear']:.3f} ({how} lever pass)", b.numbers["rtf_fast_linear"] >= 20)
     r_whole = b.numbers["loop_vs_lti_whole_scan"]
     b.target("scanner loop alone: MuJoCo / LTI, whole scan", "<= 3x", f"{r_whole:.1f}x (LTI {lti_whole_s:.2f} s "
              f"measured, MuJoCo {per['loop'] * S_full:.0f} s {how})", r_whole <= 3,
