@@ -271,6 +271,11 @@ def spectral_radius(system: SimpleNamespace) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
+def _row_max_abs(a: np.ndarray) -> np.ndarray:
+    """max(|a[:, 0]|, |a[:, 1]|) per row (NaN propagates); faster than ``max(axis=1)`` on (n, 2)."""
+    return np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1]))
+
+
 def _segments(n: int, count: int) -> list[tuple[int, int]]:
     """(start_tick, end_tick) of ``count`` contiguous replay segments covering ticks 0..n-1."""
     count = max(1, min(count, n - 1))
@@ -448,10 +453,14 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
     # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
     limit = 10.0 * stage.config.scanner.range_um
-    bad_p = ~(np.all(np.abs(qv_s[:, :2]) < limit, axis=1) & np.all(np.isfinite(y_s), axis=1))
-    bad_u = ~np.all(np.isfinite(u_s), axis=1)
-    kp = int(np.argmax(bad_p)) if bad_p.any() else n
-    ku = int(np.argmax(bad_u)) if bad_u.any() else n
+    if float(np.abs(qv_s[:, :2]).max()) < limit and np.isfinite(y_s).all() and np.isfinite(u_s).all():
+        kp = ku = n  # (NaN fails the first test)
+    else:
+        bad_p = ~((np.abs(qv_s[:, 0]) < limit) & (np.abs(qv_s[:, 1]) < limit)
+                  & np.isfinite(y_s[:, 0]) & np.isfinite(y_s[:, 1]))
+        bad_u = ~(np.isfinite(u_s[:, 0]) & np.isfinite(u_s[:, 1]))
+        kp = int(np.argmax(bad_p)) if bad_p.any() else n
+        ku = int(np.argmax(bad_u)) if bad_u.any() else n
     message = ""
     fs = controller.fs_hz
     if kp < n and kp <= ku:
@@ -465,8 +474,9 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     else:
         n_done = n
     n_u = n_done if not message else n_done - 1  # the bad tick has no voltage
-    u_s = u_s.copy()
-    u_s[n_u:] = np.nan
+    if n_u < n:
+        u_s = u_s.copy()
+        u_s[n_u:] = np.nan
     wall_solve = time.perf_counter() - t0
 
     # verification: replay through MuJoCo, recompute the sensor and the controller
@@ -494,8 +504,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     controller.reset_steady(start, u_hold_v=u_hold)
     u_chk = controller.simulate(cmd[:n_u], sensor_rep[:n_u]) if n_u > 0 else np.empty((0, 2))
     wall_verify = time.perf_counter() - t1
-    d_um = np.where(covered, np.abs(true_rep - qv_s[:n_done, :2]).max(axis=1), 0.0)
-    d_v = np.abs(u_chk - u_s[:n_u]).max(axis=1) if n_u else np.zeros(0)
+    d_um = np.where(covered, _row_max_abs(true_rep - qv_s[:n_done, :2]), 0.0)
+    d_v = _row_max_abs(u_chk - u_s[:n_u])
     peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
     peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
     tol_um = REPLAY_TOL_NM * 1e-3 * peak_um
