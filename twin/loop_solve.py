@@ -28,9 +28,16 @@ readings are recomputed from the replayed positions by :meth:`SensorChain.block`
 voltages by :meth:`DiscreteController.simulate`. The result carries the replayed
 positions (MuJoCo's trajectory) and the solved voltages, and the two residuals
 ``replay_diff_nm`` = max |true replayed - true solved| and ``residual_v`` = max |u
-recomputed - u solved|. Both are rounding-level (~1e-11 nm, ~1e-13 V measured); above
-the tolerances (:data:`REPLAY_TOL_NM`, :data:`VOLTAGE_TOL_V`, scaled with the signal
-size) the solve is rejected with :class:`VerificationError`.
+recomputed - u solved|. Both are rounding-level (~3e-11 nm, ~1e-13 V measured on the
+paper-size scan); above the tolerances (:data:`REPLAY_TOL_NM`, :data:`VOLTAGE_TOL_V`,
+scaled with the signal size) the solve is rejected with :class:`VerificationError`
+(a 1e-9 relative error in one entry of the map is caught, tests/test_loop_solve.py).
+
+Cost on this 2-core machine, paper-size scan (1.02 M ticks): the solve ~0.3 s; the full
+replay ~7 µs per tick per core (RK4 = four forward passes of MuJoCo, the floor for any
+model here is ~1.3 µs per pass), i.e. ~4.5-6 s on 2 threads, against ~20 s for the
+Python tick loop. ``verify="sample"`` replays 8 segments of 0.1 s (1.6 % of the ticks)
+and keeps the solved positions: ~0.5-0.7 s in all, 1.7-2.7x the pure LTI loop.
 """
 
 from __future__ import annotations
@@ -54,7 +61,8 @@ LINEARITY_RTOL = 1e-9
 REPLAY_TOL_NM = 1e-6
 #: voltage tolerance (V) per V of peak voltage (at least 1 V): |u recomputed - u solved|
 VOLTAGE_TOL_V = 1e-9
-#: lifted block length for :func:`twin.lti.simulate` (measured fastest on 1 M ticks: 50-100)
+#: lifted block length for :func:`twin.lti.simulate` (1 M ticks of this 16-state loop: 0.07 s
+#: at 64, 0.10 s at 200, 0.17 s at 400)
 BLOCK_TICKS = 64
 #: ticks per rollout call and segment (bounds the replay's memory to ~ segments x 20 MB)
 REPLAY_BLOCK_TICKS = 100_000
