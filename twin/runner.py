@@ -27,7 +27,9 @@ Two ways to run the same loop (``method``):
     replayed through the stage's model in C (:mod:`twin.loop_solve`); the result carries
     the replayed (MuJoCo) positions and the residuals of that check. Measured on the
     paper-size scan (1.02 M ticks, 2 cores): 6 s instead of 21 s, the MuJoCo replay being
-    most of it (RK4 costs ~7 µs per tick per core); 0.7 s with ``verify="sample"``.
+    most of it (RK4 costs ~7 µs per tick per core); 0.6 s with ``verify="sample"``.
+    The stage object itself is only reset, not stepped (its data stays at the start); the
+    controller ends in its state after the run, as with ``"tick"``.
 ``"auto"`` (default)
     ``"linear"`` where it applies (scanner tier, model verified linear), else ``"tick"``;
     a failed linearity or replay check falls back to ``"tick"`` with a warning and the
