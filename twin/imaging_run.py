@@ -321,6 +321,8 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
             info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,
                                     "extensions": ev.extensions, "merges": ev.merges,
                                     "settle_residual_nm": ev.settle_residual_nm, "rest_nm": list(ev.rest_nm)}
+    info["loop"] = {"method": run.method, "residual_v": run.residual_v, "replay_diff_nm": run.replay_diff_nm,
+                    "replay_fraction": run.replay_fraction, "note": run.method_note}  # twin.runner: tick | linear
     acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
