@@ -84,6 +84,18 @@ def plan(freq_hz: float = 5.0, curves: int = 512, radius_um: float = 6.0, fs_hz:
     return Scan(cfg, loop, s, traj, ref[k0:k0 + n].copy(), cmd[k0:k0 + n].copy(), fs_hz, k0, cmd)
 
 
+#: scanner closed-loop methods (twin.runner.Runner's ``method``)
+LOOP_METHODS = ("auto", "tick", "linear")
+
+
+def loop_method(run) -> str:
+    """Which method produced a RunResult (and, for the linear one, its replay fraction)."""
+    m = str(getattr(run, "method", "tick"))
+    if m == "linear":
+        m += f" (replayed {getattr(run, 'replay_fraction', 1.0) * 100:.1f} % of the ticks)"
+    return m
+
+
 def scanner_runner(scan: Scan, method: str = "auto", verify: str = "full", threads: int | None = None):
     """A ready :class:`twin.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs).
 

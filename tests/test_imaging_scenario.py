@@ -97,7 +97,9 @@ def test_bad_input(tmp_path, args, fragment):
 
 def test_ctrl_c_leaves_valid_outputs(tmp_path):
     out = tmp_path / "int"
-    p = subprocess.Popen([sys.executable, str(SCRIPT), "--curves", "256", "--out", str(out), "--no-progress"],
+    # the dense lever pass keeps this run busy for ~30 s (the default event-driven one ends in a few)
+    p = subprocess.Popen([sys.executable, str(SCRIPT), "--curves", "256", "--out", str(out), "--no-progress",
+                          "--set", "imaging.lever_stepping=dense"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(8.0)
     p.send_signal(signal.SIGINT)

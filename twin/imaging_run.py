@@ -55,6 +55,9 @@ class ImagingSettings:
         "auto", "-", "auto = phase+amplitude for CAV, inversion for CLV, none for open loop / raster", "choice")
     sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
     threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
+    loop_verify: str = param(
+        "sample", "-", "fast tier: the scanner loop is solved through MuJoCo's verified-linear tick map "
+        "(twin.loop_solve); sample = replay ~2 % of the ticks through MuJoCo as a check, full = replay all", "choice")
     lever_stepping: str = param(
         "events", "-", "lever pass: events = contact stepped at 1 µs only near pillar edges, rest states on the "
         "flat faces (twin.lever_events); dense = every 1 µs step, sliced", "choice")
@@ -77,6 +80,8 @@ class ImagingSettings:
                 f"{self.sample_hz}")
         require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
         require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
+        require(self.loop_verify in ("sample", "full"), f"imaging.loop_verify must be sample or full, got "
+                f"{self.loop_verify!r}")
         require(self.lever_stepping in LEVER_STEPPINGS, f"imaging.lever_stepping must be one of "
                 f"{', '.join(LEVER_STEPPINGS)}, got {self.lever_stepping!r}")
         require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
@@ -274,7 +279,8 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         info["scanner_wall_s"] = time.perf_counter() - t0
     else:
         stage = Stage(cfg, tier="scanner")
-        runner = Runner(stage, controller, show_progress=show_progress)
+        runner = Runner(stage, controller, show_progress=show_progress, verify=settings.loop_verify,
+                        threads=settings.threads)
         try:
             run = runner.run(ref, cmd, start_xy_um=ref[0])
         except SimulationError as exc:
