@@ -108,3 +108,27 @@ def test_event_options_are_checked_before_running():
         lever_pass(CFG, u, stepping="events", settle_nm=0.0)
     with pytest.raises(ConfigError, match="event_margin_nm"):
         lever_pass(CFG, u, stepping="events", event_margin_nm=-1.0)
+
+
+def test_plan_windows_matches_a_plain_loop():
+    """The vectorised window plan equals the obvious sequential merge (random masks)."""
+
+    def plain(active, pre, post, gap, limit):
+        act = np.asarray(active, bool).copy()
+        act[0] = True
+        out = []
+        for k in np.flatnonzero(act):
+            a, b = max(0, int(k) - pre), min(limit, int(k) + 1 + post)
+            if out and a <= out[-1][1] + gap:
+                out[-1][1] = max(out[-1][1], b)
+            else:
+                out.append([a, b])
+        return [w for w in out if w[1] > w[0]] or [[0, min(1, limit)]]
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = int(rng.integers(2, 60))
+        act = rng.random(n) < rng.random()
+        pre, post, gap = (int(v) for v in rng.integers(0, 3, 3))
+        limit = n if rng.random() < 0.5 else n - 1
+        assert plan_windows(act, pre, post, gap, limit) == plain(act, pre, post, gap, limit)

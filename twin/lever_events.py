@@ -20,8 +20,11 @@ the rest states, computed once by MuJoCo itself (a settled tip on the floor and 
 with the scanner position from the replay's exact linear step map. The windows start at
 rest on a face: what a dense (every-step) replay has there to ``settle_nm``.
 
-Measured on the paper's 5 Hz, 512-curve scan (51.1 s): 1.4 M of the 51 M physics steps are
-stepped (2.7 %), the image equals the dense serial pass to 2e-4 nm rms. Single samples can
+Windows open and close inside ticks (at ``cell_steps`` = 10 physics steps); a window's scanner
+state there comes from the replay's exact step map. Measured on the paper's 5 Hz, 512-curve
+scan (51.1 s): 1.17 M of the 51 M physics steps are stepped (2.3 %; the band where the sphere
+can touch an edge is 2.1 % of the scan), the image equals the dense serial pass to ~2e-4 nm
+rms. Single samples can
 differ by up to ~0.1 nm where the tip lands on the floor after rolling off an edge: a contact
 that starts within a 1 µs step is detected at the next step, so the landing "kick" depends on
 where in the step the floor is reached, which a pm of lateral difference shifts (the dense
@@ -52,7 +55,8 @@ class EventPlan:
 
     Attributes
     ----------
-    windows : list of [a, b] tick ranges, steps a*ns .. b*ns stepped (after extensions/merges)
+    windows : list of [a, b] ranges in ticks (fractional: windows start and end inside ticks, at
+        ``cell_steps`` resolution), stepped after extensions and merges
     planned_steps : physics steps of the windows as first planned
     stepped_steps : physics steps actually taken (padding of batched rollouts excluded)
     total_steps : physics steps of the whole pass (what a dense pass takes)
@@ -116,20 +120,22 @@ def contact_margin_nm(m: mujoco.MjModel) -> float:
     return max(vals) * 1e3
 
 
-def plan_windows(active: np.ndarray, pre_ticks: int, post_ticks: int, merge_gap_ticks: int) -> list[list[int]]:
-    """Tick ranges [a, b] around the active ticks (tick 0 always opens a window: the tip lands)."""
+def plan_windows(active: np.ndarray, pre: int, post: int, merge_gap: int, limit: int | None = None) -> list[list[int]]:
+    """Ranges [a, b] around the active units (ticks or cells; unit 0 always opens a window:
+    the tip lands), ``pre`` / ``post`` units added, ranges closer than ``merge_gap`` merged,
+    ends capped at ``limit`` (default ``len(active) - 1``)."""
     n = len(active)
+    limit = n - 1 if limit is None else int(limit)
     act = np.asarray(active, dtype=bool).copy()
     act[0] = True
     idx = np.flatnonzero(act)
-    windows: list[list[int]] = []
-    for k in idx:
-        a, b = max(0, int(k) - pre_ticks), min(n - 1, int(k) + 1 + post_ticks)
-        if windows and a <= windows[-1][1] + merge_gap_ticks:
-            windows[-1][1] = max(windows[-1][1], b)
-        else:
-            windows.append([a, b])
-    return [w for w in windows if w[1] > w[0]] or [[0, min(1, n - 1)]]
+    a = np.maximum(0, idx - pre)
+    b = np.minimum(limit, idx + 1 + post)  # non-decreasing with idx
+    new = np.flatnonzero(a[1:] > b[:-1] + merge_gap) + 1
+    first = np.concatenate([[0], new])
+    last = np.concatenate([new - 1, [len(idx) - 1]])
+    windows = [[int(a[i]), int(b[j])] for i, j in zip(first, last) if b[j] > a[i]]
+    return windows or [[0, min(1, limit)]]
 
 
 def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
@@ -186,11 +192,46 @@ def _step_maps(stage, ns: int, offsets: np.ndarray):
     return maps
 
 
+def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(active, level) per *cell* of ``cell_steps`` physics steps (``ns / cell_steps`` per tick).
+
+    The ticks :func:`active_ticks` flags are refined: the tip position at every cell boundary
+    of such a tick is interpolated linearly between the tick's two positions (the chord of a
+    ~9 nm arc at r = 6 µm is off by < 0.01 nm, inside the margin) and a cell is active when
+    either end is within the band widened by the motion over one cell. ``level`` (per cell
+    boundary, ``n_cells + 1``) is :data:`TOP` over a footprint.
+    """
+    xy = np.asarray(xy_um, dtype=float)
+    n = len(xy)
+    ns = stage.substeps
+    c = ns // cell_steps
+    coarse, level_t = active_ticks(stage, xy, margin_nm)
+    coarse = coarse[: n - 1] | coarse[1:n]  # tick k's cells span [k, k+1]
+    n_cells = (n - 1) * c
+    active = np.zeros(n_cells, dtype=bool)
+    level = np.repeat(level_t[: n - 1], c)
+    level = np.append(level, level_t[n - 1])
+    k = np.flatnonzero(coarse)
+    if len(k):
+        f = np.arange(c + 1) / c
+        p0, p1 = xy[k], xy[k + 1]
+        pts = p0[:, None, :] + (p1 - p0)[:, None, :] * f[None, :, None]  # (nk, c+1, 2)
+        sd = stage.grating.footprint_distance_um(-pts[..., 0], -pts[..., 1]) * 1e3
+        cell_nm = np.hypot(*(p1 - p0).T) * 1e3 / c
+        r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+        near = (sd < r_nm + margin_nm + cell_nm[:, None]) & (sd > -(margin_nm + cell_nm[:, None]))
+        act = near[:, :-1] | near[:, 1:]  # (nk, c)
+        idx = (k[:, None] * c + np.arange(c)[None, :]).ravel()
+        active[idx] = act.ravel()
+        lv = np.where(sd < 0, TOP, FLOOR)
+        level[(k[:, None] * c + np.arange(c)[None, :]).ravel()] = lv[:, :-1].ravel()
+    return active, level
+
+
 def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
-                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, pre_ticks: int = 0,
-                     post_ticks: int = 0, merge_gap_ticks: int = 2, settle_nm: float = 1e-4,
-                     extend_ticks: int = 2, chunk_steps: int = 200_000, batch: int | None = None,
-                     progress=None, on_block=None):
+                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
+                     merge_gap_cells: int = 5, settle_nm: float = 1e-4, extend_cells: int = 5,
+                     chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
     Parameters
@@ -204,17 +245,21 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     first_state : (nstate,)
         MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
     margin_nm : float
-        Distance beyond the tip radius (and the contact margin) at which a window opens.
-    pre_ticks, post_ticks, merge_gap_ticks : int
-        Ticks added before / after the active ticks; windows closer than this are merged.
+        Distance beyond the edge-contact reach (and the contact margin) at which a window opens.
+    cell_steps : int
+        Resolution of the window boundaries (physics steps; must divide the steps per tick).
+        A window may start inside a tick: its scanner state there comes from the replay's
+        exact step map.
+    merge_gap_cells : int
+        Windows closer than this many cells are merged.
     settle_nm : float
         A window ends only once |deflection - rest| and |velocity| / (2 pi f0) are below it.
-    extend_ticks : int
-        Ticks added to a window whose lever is not yet at rest.
+    extend_cells : int
+        Cells added to a window whose lever is not yet at rest.
     chunk_steps : int
         Largest number of physics steps per window per rollout call (bounds memory).
     batch : int, optional
-        Windows per rollout call (default 8 per thread).
+        Windows per rollout call (default 4 per thread: less padding of unequal windows).
     """
     m = stage.model
     n = len(u)
@@ -223,20 +268,23 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
     if not (math.isfinite(margin_nm) and margin_nm >= 0):
         raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
-    for name, v in (("pre_ticks", pre_ticks), ("post_ticks", post_ticks), ("merge_gap_ticks", merge_gap_ticks),
-                    ("extend_ticks", extend_ticks)):
-        if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_ticks" else 0)):
-            raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_ticks' else 0}, got {v!r}")
-    batch = batch or 8 * threads
+    if not (isinstance(cell_steps, (int, np.integer)) and cell_steps >= 1 and ns % cell_steps == 0):
+        raise ConfigError(f"cell_steps must be an integer dividing the {ns} physics steps per tick, got {cell_steps!r}")
+    for name, v in (("merge_gap_cells", merge_gap_cells), ("extend_cells", extend_cells)):
+        if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_cells" else 0)):
+            raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_cells' else 0}, got {v!r}")
+    batch = batch or 4 * threads
+    cs = int(cell_steps)
+    end_step = (n - 1) * ns
     rest, drift_nm = rest_states(stage)
     if drift_nm > settle_nm:
         raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
                               f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
     w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
-    active, level = active_ticks(stage, xy_um, margin_nm)
-    wins = plan_windows(active, pre_ticks, post_ticks, merge_gap_ticks)
-    plan = EventPlan(total_steps=(n - 1) * ns, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
-    plan.planned_steps = sum((b - a) * ns for a, b in wins)
+    active, level = active_cells(stage, xy_um, margin_nm, cs)
+    wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
+    plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
+    plan.planned_steps = sum(b - a for a, b in wins)
     if progress is not None and hasattr(progress, "set_total"):
         progress.set_total(plan.planned_steps)
 
@@ -246,120 +294,122 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
     vx, vy = 1 + m.nq + stage.dadr["x"], 1 + m.nq + stage.dadr["y"]
     ax_, ay_ = stage.act
+    maps = _step_maps(stage, ns, np.arange(0, ns, cs))
+
+    def scanner_at(step: int) -> np.ndarray:
+        """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step."""
+        k, j = divmod(int(step), ns)
+        pj, mp, mn = maps[j]
+        x = np.concatenate([xy_um[k], vel_um_s[k] * 1e-3])
+        return pj @ x + mp @ u_prev[k] + mn @ u[k]
 
     def start_state(a: int) -> np.ndarray:
-        if a == 0:
-            return np.array(first_state, dtype=float)
         s = np.array(first_state, dtype=float)
-        s[0] = a * ns * m.opt.timestep
-        s[qx], s[qy] = xy_um[a]
-        s[vx], s[vy] = vel_um_s[a] * 1e-3
-        q, v = rest[int(level[a])]
-        s[ql], s[vl] = q, v
+        if a == 0:
+            return s
+        s[0] = a * m.opt.timestep
+        x = scanner_at(a)
+        s[qx], s[qy], s[vx], s[vy] = x
+        s[ql], s[vl] = rest[int(level[a // cs])]
         return s
 
-    # segment bookkeeping: one per window, in time order
-    seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True}
-           for a, b in wins]
+    # segment bookkeeping: one per window, in time order (a, b: global physics steps)
+    seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True} for a, b in wins]
     datas = [mujoco.MjData(m) for _ in range(threads)]
     pool = rollout.Rollout(nthread=threads) if threads > 1 else None
     cspec = mujoco.mjtState.mjSTATE_CTRL.value
+    blend = stage.blend_first_substep
     try:
         pending = list(range(len(seg)))
         while pending:
-            runs = []
-            for i in pending:
-                s = seg[i]
-                left = (s["b"] - s["a"]) * ns - s["done"]
-                runs.append((min(left, chunk_steps), i))
-            runs.sort()
+            runs = sorted((min(seg[i]["b"] - seg[i]["a"] - seg[i]["done"], chunk_steps), i) for i in pending)
             for j0 in range(0, len(runs), batch):
                 group = runs[j0:j0 + batch]
                 L = max(r for r, _ in group)
                 plan.padded_steps += L * len(group)
-                ctrl = np.empty((len(group), L, m.nu))
-                init = np.empty((len(group), nstate))
-                for gi, (r, i) in enumerate(group):
-                    s = seg[i]
-                    steps = s["a"] * ns + s["done"] + np.arange(L)  # global step index of each row's step
-                    tick = np.minimum(steps // ns, s["b"] - 1)
-                    cx, cy = u[tick, 0].copy(), u[tick, 1].copy()
-                    if stage.blend_first_substep:
-                        first = steps % ns == 0
-                        cx[first] = 0.5 * (u_prev[tick[first], 0] + u[tick[first], 0])
-                        cy[first] = 0.5 * (u_prev[tick[first], 1] + u[tick[first], 1])
-                    ctrl[gi, :, :] = 0.0
-                    ctrl[gi, :, ax_], ctrl[gi, :, ay_] = cx, cy
-                    init[gi] = s["state"]
+                g0 = np.array([seg[i]["a"] + seg[i]["done"] for _, i in group])
+                steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
+                last = np.array([seg[i]["b"] - 1 for _, i in group])
+                tick = np.minimum(steps, last[:, None]) // ns
+                ctrl = np.zeros((len(group), L, m.nu))
+                ctrl[:, :, ax_], ctrl[:, :, ay_] = u[tick, 0], u[tick, 1]
+                if blend:
+                    first = (steps % ns == 0) & (steps <= last[:, None])
+                    tf = tick[first]
+                    ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
+                    ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
+                init = np.stack([seg[i]["state"] for _, i in group])
                 if pool is not None:
-                    states, _ = pool.rollout([m] * len(group), datas, init, ctrl, control_spec=cspec)
+                    states, _ = pool.rollout(m, datas, init, ctrl, control_spec=cspec)
                 else:
                     states, _ = rollout.rollout(m, datas[0], init, ctrl, control_spec=cspec)
+                if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
+                    bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
+                    raise SimulationError(f"non-finite lever-pass state in the window starting at "
+                                          f"t = {seg[bad]['a'] / (stage.fs_hz * ns):.6f} s",
+                                          seg[bad]["a"] / (stage.fs_hz * ns))
                 for gi, (r, i) in enumerate(group):
                     s = seg[i]
-                    g = s["a"] * ns + s["done"] + 1 + np.arange(r)  # global step after each row
-                    rows = states[gi, :r]
-                    if not np.all(np.isfinite(rows)):
-                        raise SimulationError(f"non-finite lever-pass state in the window starting at "
-                                              f"t = {s['a'] / stage.fs_hz:.6f} s", s["a"] / stage.fs_hz)
-                    keep = g % every == 0
-                    s["rows"].append(np.column_stack([g[keep], rows[keep][:, [qx, qy, ql]]]))
-                    s["state"] = rows[-1].copy()
+                    first_g = s["a"] + s["done"] + 1  # global step after the first row
+                    off = (-first_g) % every  # rows whose step count is a multiple of `every`
+                    keep = np.arange(off, r, every)
+                    if len(keep):
+                        g = first_g + keep
+                        vals = states[gi, keep][:, [qx, qy, ql]]
+                        s["rows"].append(np.column_stack([g, vals]))
+                        if on_block is not None:
+                            on_block(g // every, vals[:, 2] * 1e3)
+                    s["state"] = states[gi, r - 1].copy()
                     s["done"] += r
                     plan.stepped_steps += r
-                    if on_block is not None and keep.any():
-                        on_block(g[keep] // every, rows[keep][:, ql] * 1e3)
                 if progress is not None:
                     progress.update(sum(r for r, _ in group))
             pending = []
             for i in range(len(seg)):
                 s = seg[i]
-                if not s["alive"] or s["done"] < (s["b"] - s["a"]) * ns:
-                    if s["alive"]:
-                        pending.append(i)
+                if not s["alive"] or s.get("settled"):
                     continue
-                if s.get("settled"):
+                if s["done"] < s["b"] - s["a"]:
+                    pending.append(i)
                     continue
                 b = s["b"]
-                q_rest, v_rest = rest[int(level[b])]
+                q_rest, v_rest = rest[int(level[b // cs])]
                 dq = abs(s["state"][ql] - q_rest) * 1e3
                 dv = abs(s["state"][vl] - v_rest) * 1e3 / w0
-                if (dq <= settle_nm and dv <= settle_nm) or b >= n - 1:
+                if (dq <= settle_nm and dv <= settle_nm) or b >= end_step:
                     s["settled"] = True
-                    if b < n - 1:
+                    if b < end_step:
                         plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
                     continue
                 # not at rest yet: extend, absorbing the next window if it is reached
                 plan.extensions += 1
-                new_b = min(n - 1, b + extend_ticks)
+                new_b = min(end_step, b + extend_cells * cs)
                 nxt = next((k for k in range(i + 1, len(seg)) if seg[k]["alive"]), None)
-                if nxt is not None and new_b >= seg[nxt]["a"] - merge_gap_ticks:
+                if nxt is not None and new_b >= seg[nxt]["a"] - merge_gap_cells * cs:
                     new_b = max(new_b, seg[nxt]["b"])
                     seg[nxt]["alive"] = False
                     plan.merges += 1
-                    if nxt in pending:
-                        pending.remove(nxt)
                 s["b"] = new_b
                 pending.append(i)
-            pending.sort()
     finally:
         if pool is not None:
             pool.close()
 
     # -- assemble all acquisition samples -------------------------------------------------
-    m_samples = (n - 1) * ns // every + 1
+    m_samples = end_step // every + 1
     gsteps = np.arange(m_samples) * every
     true = np.empty((m_samples, 2))
     defl = np.empty(m_samples)
     covered = np.zeros(m_samples, dtype=bool)
-    live = [s for s in seg if s["alive"]]
-    for s in live:
+    for s in seg:
+        if not s["alive"]:
+            continue
         rows = np.concatenate(s["rows"]) if s["rows"] else np.empty((0, 4))
         j = (rows[:, 0] // every).astype(np.int64)
         true[j] = rows[:, 1:3]
         defl[j] = rows[:, 3] * 1e3
         covered[j] = True
-        plan.windows.append([s["a"], s["b"]])
+        plan.windows.append([s["a"] / ns, s["b"] / ns])
     true[0] = first_state[[qx, qy]]
     defl[0] = first_state[ql] * 1e3
     covered[0] = True
@@ -374,8 +424,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
             xq[sel] = X[sel] @ pj.T + u_prev[k[sel]] @ mp.T + u[k[sel]] @ mn.T
         true[quiet] = xq[:, :2]
         sd = stage.grating.footprint_distance_um(-xq[:, 0], -xq[:, 1])
-        lv = np.where(sd < 0, TOP, FLOOR)
-        defl[quiet] = np.where(lv == TOP, rest[TOP][0], rest[FLOOR][0]) * 1e3
+        defl[quiet] = np.where(sd < 0, rest[TOP][0], rest[FLOOR][0]) * 1e3
         if on_block is not None:
             on_block(quiet, defl[quiet])
     return gsteps, true, defl, plan
