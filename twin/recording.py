@@ -314,9 +314,24 @@ def default_blueprint(kinds: Mapping[str, str]):
         root = rrb.Grid(*extra) if len(extra) > 1 else (extra[0] if extra else rrb.Vertical())
     only_frf = not runs and not generic_series and bool(frf_names)
     timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
-    return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline, play_state="following", state="collapsed"),
-                         rrb.SelectionPanel(state="collapsed"), auto_views=False, auto_layout=False,
-                         collapse_panels=False)
+    return rrb.Blueprint(root, _time_panel(timeline), rrb.SelectionPanel(state="collapsed"), auto_views=False,
+                         auto_layout=False, collapse_panels=False)
+
+
+def _time_panel(timeline: str):
+    """The time panel on ``timeline``, collapsed, following live data where the SDK allows it.
+
+    rerun-sdk 0.41 takes ``play_state="following"``; 0.46 has no such argument (the play state is
+    then the viewer's default), so it is passed only where the signature has it.
+    """
+    import inspect
+
+    import rerun.blueprint as rrb
+
+    kw = {"timeline": timeline, "state": "collapsed"}
+    if "play_state" in inspect.signature(rrb.TimePanel.__init__).parameters:
+        kw["play_state"] = "following"
+    return rrb.TimePanel(**kw)
 
 
 def _named(container, name: str):
