@@ -96,16 +96,18 @@ def loop_method(run) -> str:
     return m
 
 
-def scanner_runner(scan: Scan, method: str = "auto", verify: str = "full", threads: int | None = None):
+def scanner_runner(scan: Scan, method: str = "auto", verify: str | None = None, threads: int | None = None):
     """A ready :class:`twin.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs).
 
     ``method`` as :class:`twin.runner.Runner`: ``"auto"`` (what the imaging run uses: the loop
     solved through MuJoCo's tick map and replayed, twin.loop_solve), ``"tick"`` (Python per
-    tick), ``"linear"``; ``verify`` and ``threads`` for the linear method.
+    tick), ``"linear"``; ``verify`` (default: the imaging run's ``imaging.loop_verify``) and
+    ``threads`` for the linear method.
     """
     from twin.runner import Runner
     from twin.stage import Stage
 
+    verify = verify or scan.settings.loop_verify
     return Runner(Stage(scan.cfg, tier="scanner"), DiscreteController(scan.loop, scan.fs_hz), show_progress=False,
                   method=method, verify=verify, threads=threads)
 

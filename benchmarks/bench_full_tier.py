@@ -85,7 +85,7 @@ def main(argv=None) -> int:
           f"{' and extrapolating' if extrapolated else ''}; plan + shaping {plan_s:.2f} s (load {t.load1:.2f})")
 
     # -- the pipeline the imaging run uses: scanner loop + event-driven lever pass + image ------------
-    runner = P.scanner_runner(scan, method=a.loop)
+    runner = P.scanner_runner(scan, method=a.loop, threads=a.threads)
     loop_reps = 1 if S > 10 else a.repeat
     m_loop = b.add(best_of(f"scanner closed loop (MuJoCo scanner tier, {a.loop})", lambda: P.run_loop(scan, runner),
                            loop_reps), f"{S:.3g} s simulated")
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     # -- accuracy and the dense references on a segment (the serial run of the whole scan: ~4 min) ----
     if a.reference_seconds and a.reference_seconds < S - 1e-9:
         seg = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.reference_seconds, segment=a.segment)
-        seg_run = P.run_loop(seg, P.scanner_runner(seg, method=a.loop))
+        seg_run = P.run_loop(seg, P.scanner_runner(seg, method=a.loop, threads=a.threads))
         seg_ev = P.lever(seg, seg_run, 1, a.threads, stepping="events")
     else:
         seg, seg_run, seg_ev = scan, run, lp_ev
