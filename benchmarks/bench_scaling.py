@@ -4,16 +4,18 @@ Target (issue 8): a table of wall time vs curves (128, 256, 512) and vs controll
 kHz) for both tiers, with the machine stated.
 
 Scan: CAV, r = 6 µm, ``--freq-hz`` (default 5 Hz, the paper's Fig. 15 (a): 512 curves = 51.1 s
-simulated). For every (tier, rate, curves) the script plans the whole scan, simulates the
-last ``--seconds`` of it (default 0.2 s: the outermost curves, the costliest per second) and
-extrapolates the wall time of the whole scan as plan + (cost per simulated second) x duration +
-image (the spiral -> raster map of all samples, measured on the whole scan). ``--seconds 0``
-runs every scan completely (hours for the full tier at 512 curves).
+simulated). For every (tier, rate, curves) the script plans the whole scan and times:
 
-Tiers:
-  fast  scanner closed loop (MuJoCo RK4 at the controller rate) + lever pass with contact at
-        1 µs, ``--slices`` on ``--threads``;
-  full  stage + lever + contact at 1 µs stepped together with the controller (twin.runner).
+  fast  what ``scenarios/imaging.py`` runs by default: the scanner closed loop in MuJoCo (RK4 at
+        the controller rate, solved through MuJoCo's tick map, sampled replay) + the
+        event-driven lever pass (contact stepped by MuJoCo at 1 µs near pillar edges, on
+        ``--threads``) + the image. Whole scans, measured (``--fast-seconds S`` simulates
+        the last S s and extrapolates);
+  full  stage + lever + contact at 1 µs stepped together with the controller, tick by tick
+        (twin.runner): the last ``--seconds`` of the scan (default 0.2 s: the outermost curves,
+        the costliest per second), extrapolated as plan + (cost per simulated second) x duration
+        + image (the spiral -> raster map of all samples, measured on the whole scan).
+        ``--seconds 0`` runs every scan completely (~5 min for 512 curves at 20 kHz).
 
 Prints a Markdown table (and writes it with --markdown FILE) headed by the machine: nproc, CPU
 model, load average at start, and the load average of each row's timing.
@@ -46,9 +48,11 @@ def main(argv=None) -> int:
     p.add_argument("--tiers", default="fast,full", help="tiers (default fast,full)")
     p.add_argument("--freq-hz", type=float, default=5.0, help="CAV frequency (Hz, default 5)")
     p.add_argument("--radius-um", type=float, default=6.0, help="radius (µm, default 6)")
-    p.add_argument("--seconds", type=float, default=0.2, help="simulated seconds per row (default 0.2; 0 = whole)")
-    p.add_argument("--threads", type=int, default=2, help="lever-pass threads, fast tier (default 2)")
-    p.add_argument("--slices", type=int, default=0, help="lever-pass slices (default 2 per thread)")
+    p.add_argument("--seconds", type=float, default=0.2,
+                   help="simulated seconds per full-tier row (default 0.2; 0 = whole scan)")
+    p.add_argument("--fast-seconds", type=float, default=0.0,
+                   help="simulated seconds per fast-tier row (default 0 = whole scan)")
+    p.add_argument("--threads", type=int, default=2, help="lever-pass and replay threads, fast tier (default 2)")
     p.add_argument("--markdown", metavar="FILE", type=Path, default=None, help="also write the Markdown table")
     b.parser.set_defaults(repeat=2)
     a = b.parse(argv)
@@ -58,24 +62,32 @@ def main(argv=None) -> int:
     bad = set(tiers) - {"fast", "full"}
     if bad:
         b.parser.error(f"unknown tier(s) {', '.join(sorted(bad))}")
-    slices = a.slices or 2 * a.threads
+    if a.seconds < 0 or a.fast_seconds < 0:
+        b.parser.error("--seconds and --fast-seconds must be >= 0")
     from twin.imaging import raster_map
 
     rows = []
     for fs in rates:
         for c in curves:
-            t_plan, scan = timed(lambda: P.plan(a.freq_hz, c, a.radius_um, fs, a.seconds or None, "end"))
-            tr = scan.traj
-            m_img = best_of(f"image {c} curves {fs / 1e3:g} kHz", lambda: raster_map(
-                tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))), a.repeat)
-            b.measurements.append(m_img)
-            S, S_full = scan.seconds, scan.full_seconds
+            m_img = None
             for tier in tiers:
+                seconds = a.fast_seconds if tier == "fast" else a.seconds
+                t_plan, scan = timed(lambda: P.plan(a.freq_hz, c, a.radius_um, fs, seconds or None, "end"))
+                S, S_full = scan.seconds, scan.full_seconds
+                if S < S_full and m_img is None:  # the image of the whole scan, timed once per (rate, curves)
+                    tr = scan.traj
+                    m_img = best_of(f"image {c} curves {fs / 1e3:g} kHz", lambda: raster_map(
+                        tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))), a.repeat)
+                    b.measurements.append(m_img)
                 if tier == "fast":
-                    runner = P.scanner_runner(scan)
+                    runner = P.scanner_runner(scan, threads=a.threads)
+
                     def work():
                         run = P.run_loop(scan, runner)
-                        return P.lever(scan, run, slices, a.threads)
+                        lp = P.lever(scan, run, 1, a.threads, stepping="events")
+                        if S >= S_full:  # a whole scan maps its own samples
+                            P.image(scan, run, lp.t_s, lp.true_um, lp.deflection_nm)
+                        return lp
                     reps = a.repeat
                 else:
                     runner = P.full_runner(scan)
@@ -89,14 +101,14 @@ def main(argv=None) -> int:
                 wall = t_plan.wall_s + per_s * S_full + (m_img.wall_s if S < S_full else 0.0)
                 row = {"tier": tier, "fs_hz": fs, "curves": c, "scan_s": S_full, "simulated_s": S,
                        "wall_s": wall, "rtf": S_full / wall, "s_per_sim_s": per_s, "load1": m.best.load1,
-                       "cpu_s_per_sim_s": m.cpu_s / S, "extrapolated": S < S_full - 1e-9, "image_s": m_img.wall_s,
-                       "plan_s": t_plan.wall_s}
+                       "cpu_s_per_sim_s": m.cpu_s / S, "extrapolated": S < S_full - 1e-9,
+                       "image_s": m_img.wall_s if S < S_full else None, "plan_s": t_plan.wall_s}
                 rows.append(row)
                 b.say(f"{tier:4s} {fs / 1e3:4.0f} kHz {c:4d} curves: {per_s:6.2f} s wall per simulated s (CPU "
                       f"{row['cpu_s_per_sim_s']:.2f}) -> {wall:7.1f} s for {S_full:.1f} s, RTF {row['rtf']:.3f} "
                       f"(load {m.best.load1:.2f})")
     b.numbers["rows"] = rows
-    md = markdown(rows, b.machine, a, slices)
+    md = markdown(rows, b.machine, a)
     print()
     print(md)
     if a.markdown is not None:
@@ -113,23 +125,25 @@ def main(argv=None) -> int:
     return b.finish()
 
 
-def markdown(rows, mach, a, slices) -> str:
+def markdown(rows, mach, a) -> str:
     la = "/".join(f"{x:.2f}" for x in mach["loadavg_start"])
-    how = (f"extrapolated from the last {a.seconds:g} s of each scan" if any(r["extrapolated"] for r in rows)
-           else "whole scans")
+    ext = sorted({r["tier"] for r in rows if r["extrapolated"]})
+    secs = {"fast": a.fast_seconds, "full": a.seconds}
+    parts = [f"{t} tier extrapolated from the last {secs[t]:g} s of each scan" for t in ext]
+    how = "; ".join(parts + (["the rest whole scans"] if len(ext) < len({r["tier"] for r in rows}) else []))
     lines = [
         f"Machine: {mach['nproc']} CPUs, {mach['cpu_model']}, load average at start {la}, other work using "
         f"{mach['others_busy_pct']:.0f} % of the CPUs (shared machine); "
         f"MuJoCo {mach['mujoco']}. CAV {a.freq_hz:g} Hz, r = {a.radius_um:g} µm; wall times {how}; "
-        f"fast tier lever pass {slices} slices on {a.threads} threads; best of {a.repeat}.",
+        f"fast tier: linear-solved loop + event-driven lever pass on {a.threads} threads; best of {a.repeat}.",
         "",
         "| tier | controller rate | curves | simulated | wall | real-time factor | wall per simulated s | load |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['tier']} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | {r['scan_s']:.1f} s | "
-                     f"{r['wall_s']:.0f} s{'*' if r['extrapolated'] else ''} | {r['rtf']:.3f} | "
-                     f"{r['s_per_sim_s']:.2f} s | {r['load1']:.1f} |")
+                     f"{r['wall_s']:.3g} s{'*' if r['extrapolated'] else ''} | {r['rtf']:.3g} | "
+                     f"{r['s_per_sim_s']:.3g} s | {r['load1']:.1f} |")
     if any(r["extrapolated"] for r in rows):
         lines.append("")
         lines.append("\\* extrapolated: plan + (wall per simulated second, measured on the outermost part of the "
