@@ -5,16 +5,16 @@ simulated, contact physics) <= 2 GiB.
 
 Each run is the real imaging scenario (scenarios/imaging.py, recording on unless --no-record)
 in a fresh Python process; its peak RSS is ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` read
-at exit. By default the scan is shortened by running fewer curves at the same 5 Hz
-(``--curves 16,32``: 1.6 and 3.2 s simulated, under a minute each on 2 cores); peak RSS is fitted
-as a + b * (simulated seconds) and EXTRAPOLATED to the paper-size scan. ``--curves 512`` measures
-the paper-size run itself (~6 min on this machine; measured 718 MiB, where the default 16/32-curve
-fit extrapolates 660 MiB: the fit is ~10 % low).
+at exit. By default it is the paper-size run itself (``--curves 512``, 51.1 s simulated; the
+fast tier takes ~10-15 s end to end on 2 cores, the full tier, ``--tier full``, stepped tick by tick with the
+controller, ~5 min). With several shorter runs (``--curves 16,32``: 1.6 and 3.2 s simulated) peak
+RSS is fitted as a + b * (simulated seconds) and EXTRAPOLATED to the paper-size scan (the fit
+was ~10 % low against the measured paper-size run).
 
 Examples:
-    python benchmarks/bench_memory.py
-    python benchmarks/bench_memory.py --curves 16,32,64 --tier full
-    python benchmarks/bench_memory.py --curves 512 --repeat 1        # measured, not extrapolated
+    python benchmarks/bench_memory.py                        # the paper-size fast-tier run, measured
+    python benchmarks/bench_memory.py --tier full            # the paper-size full-tier run (~5 min)
+    python benchmarks/bench_memory.py --curves 16,32,64      # shortened runs, extrapolated
 """
 
 from __future__ import annotations
@@ -74,8 +74,8 @@ def run_once(curves: int, a, tmp: Path) -> dict:
 def main(argv=None) -> int:
     b = Bench("bench_memory", __doc__)
     p = b.parser
-    p.add_argument("--curves", default="16,32", help="comma-separated curve counts at the same frequency "
-                                                     "(default 16,32; 512 = the paper-size run)")
+    p.add_argument("--curves", default="512", help="comma-separated curve counts at the same frequency "
+                                                   "(default 512 = the paper-size run)")
     p.add_argument("--freq-hz", type=float, default=5.0, help="CAV frequency (Hz, default 5)")
     p.add_argument("--radius-um", type=float, default=6.0, help="radius (µm, default 6)")
     p.add_argument("--tier", choices=["fast", "full"], default="fast", help="imaging tier (default fast)")
