@@ -10,9 +10,9 @@ samples. Measured (best of ``--repeat``, load average recorded):
 * ``RasterMap.apply`` on the whole stream (one channel, and 4 channels at once): samples of the
   stream per second of apply;
 * streaming: the image refreshed after every block of ``--block`` samples while the scan runs,
-  (a) by ``apply`` on the growing prefix (what the imaging scenario does for its progressive
-  frames) and (b) incrementally, writing only the pixels whose sample arrived in the block
-  (index sorted once; a proposal for twin/imaging.py), with the two final images compared.
+  (a) by ``apply`` on the growing prefix and (b) by :class:`twin.imaging.StreamImage`
+  (``RasterMap.stream()``: writes only the pixels whose sample arrived in the block; what the
+  imaging run's progressive image uses), with the two final images compared.
 
 Examples:
     python benchmarks/bench_mapping.py
@@ -31,30 +31,6 @@ import numpy as np
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, best_of
-
-
-class IncrementalImage:
-    """Image updated block by block: only the pixels whose nearest sample is in the new block."""
-
-    def __init__(self, rmap):
-        idx = rmap.index.ravel()
-        inside = np.flatnonzero(idx >= 0)
-        order = np.argsort(idx[inside], kind="stable")
-        self.pixels = inside[order]  # flat pixel numbers sorted by their sample index
-        self.sample_of_pixel = idx[self.pixels]
-        self.image = np.full(rmap.index.size, np.nan)
-        self.shape = rmap.index.shape
-        self.n = 0
-
-    def add(self, block: np.ndarray) -> None:
-        a, b = self.n, self.n + len(block)
-        i0, i1 = np.searchsorted(self.sample_of_pixel, [a, b])
-        px = self.pixels[i0:i1]
-        self.image[px] = block[self.sample_of_pixel[i0:i1] - a]
-        self.n = b
-
-    def view(self) -> np.ndarray:
-        return self.image.reshape(self.shape)
 
 
 def main(argv=None) -> int:
@@ -91,14 +67,14 @@ def main(argv=None) -> int:
         return img
 
     def incremental_stream():
-        inc = IncrementalImage(rm)
+        st = rm.stream()
         for lo, hi in blocks:
-            inc.add(samples[lo:hi])
-        return inc.view()
+            st.extend(samples[lo:hi])
+        return st.image
 
     m_pre = b.add(best_of(f"streaming, apply on the prefix after each of {len(blocks)} blocks", prefix_stream,
                           max(1, a.repeat // 2)))
-    m_inc = b.add(best_of("streaming, incremental update per block (proposal)", incremental_stream, a.repeat))
+    m_inc = b.add(best_of("streaming, StreamImage.extend per block", incremental_stream, a.repeat))
     same = np.array_equal(np.nan_to_num(m_pre.value, nan=-1e300), np.nan_to_num(m_inc.value, nan=-1e300))
     b.say(f"incremental image == prefix-apply image: {same}; mapped pixels {rm.n_pixels_inside}; "
           f"E_maprms {rm.error_rms_nm:.1f} nm (pitch {traj.pitch_um * 1e3:.1f} nm)")
@@ -115,10 +91,11 @@ def main(argv=None) -> int:
     b.target("apply to the stream (1 channel)", ">= 50 M samples/s", f"{thr / 1e6:.0f} M samples/s "
              f"({m_apply.wall_s * 1e3:.2f} ms)", thr >= 50e6)
     b.target("apply to the stream (4 channels)", ">= 50 M samples/s", f"{thr4 / 1e6:.0f} M samples/s", thr4 >= 50e6)
-    b.target(f"streaming, prefix apply per {a.block} samples", ">= 50 M samples/s", f"{thr_pre / 1e6:.1f} M samples/s",
-             thr_pre >= 50e6, "image refreshed after every block")
-    b.target("streaming, incremental per block (proposal)", ">= 50 M samples/s", f"{thr_inc / 1e6:.0f} M samples/s",
-             thr_inc >= 50e6, "same final image" if same else "IMAGES DIFFER")
+    b.target(f"streaming: image refreshed after every {a.block} samples (StreamImage)", ">= 50 M samples/s",
+             f"{thr_inc / 1e6:.0f} M samples/s", thr_inc >= 50e6 and same,
+             "same final image as apply" if same else "IMAGES DIFFER from apply")
+    b.target("  same by apply on the growing prefix", "(reference)", f"{thr_pre / 1e6:.1f} M samples/s", None,
+             "every pixel redrawn after every block")
     b.note(f"load average during the timings: {min(r.load1 for m in b.measurements for r in m.runs):.2f}-"
            f"{max(r.load1 for m in b.measurements for r in m.runs):.2f} on {b.machine['nproc']} CPUs")
     return b.finish()

@@ -125,6 +125,11 @@ def main(argv=None) -> int:
     return b.finish()
 
 
+def _num(x: float) -> str:
+    """Three significant digits, without switching to exponent notation (12.7, 1.30, 0.166, 307)."""
+    return f"{x:.0f}" if x >= 100 else f"{x:.3g}" if x >= 10 else f"{x:.2f}" if x >= 1 else f"{x:.3f}"
+
+
 def markdown(rows, mach, a) -> str:
     la = "/".join(f"{x:.2f}" for x in mach["loadavg_start"])
     ext = sorted({r["tier"] for r in rows if r["extrapolated"]})
@@ -142,8 +147,8 @@ def markdown(rows, mach, a) -> str:
     ]
     for r in rows:
         lines.append(f"| {r['tier']} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | {r['scan_s']:.1f} s | "
-                     f"{r['wall_s']:.3g} s{'*' if r['extrapolated'] else ''} | {r['rtf']:.3g} | "
-                     f"{r['s_per_sim_s']:.3g} s | {r['load1']:.1f} |")
+                     f"{_num(r['wall_s'])} s{'*' if r['extrapolated'] else ''} | {_num(r['rtf'])} | "
+                     f"{_num(r['s_per_sim_s'])} s | {r['load1']:.1f} |")
     if any(r["extrapolated"] for r in rows):
         lines.append("")
         lines.append("\\* extrapolated: plan + (wall per simulated second, measured on the outermost part of the "

@@ -61,3 +61,24 @@ def test_clv_centre_defect_grows_with_speed():
     e_slow = centre_error_nm(slow[0], slow[1], slow[2])
     e_fast = centre_error_nm(fast[0], fast[1], fast[2])
     assert e_fast > 5 * e_slow, (e_slow, e_fast)
+
+
+@pytest.mark.parametrize("stepping", ["events", "dense"])
+def test_live_image_ends_as_the_planned_image(stepping):
+    """The progressive image handed out during the lever pass (event windows arrive out of time
+    order, quiet stretches last) ends equal to the planned-position image of the run."""
+    frames = []
+    cfg = StageConfig()
+    s = ImagingSettings(mode="cav", freq_hz=30.0, curves=24, radius_um=3.0, lever_stepping=stepping)
+    traj, run, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False,
+                                    on_image=lambda t, img: frames.append((t, img)), image_every_s=0.0)
+    images, rmaps, truth = form_images(acq, traj, cfg)
+    assert len(frames) >= 2
+    t_last, last = frames[-1]
+    assert t_last == pytest.approx(acq.t_s[-1])
+    planned = images["planned"]
+    np.testing.assert_array_equal(np.isnan(last), np.isnan(planned))
+    np.testing.assert_allclose(last[~np.isnan(last)], planned[~np.isnan(planned)], rtol=0, atol=1e-9)
+    # frames fill in: never fewer mapped pixels than the frame before
+    counts = [int(np.count_nonzero(np.isfinite(img))) for _, img in frames]
+    assert counts == sorted(counts) and counts[0] < counts[-1]

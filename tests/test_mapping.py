@@ -136,6 +136,49 @@ def test_bad_input(kwargs, match):
         raster_map(**base)
 
 
+def test_stream_image_equals_apply_in_order_and_out_of_order():
+    tr = cav_spiral(1.0, 32, 2 * math.pi * 50, 10_000.0)
+    m = trajectory_map(tr)
+    values = np.cos(tr.x_um * 5) - tr.y_um
+    n = len(tr)
+    # in stream order, uneven blocks: after each block the same image as apply on the prefix
+    st = m.stream()
+    edges = [0, 1, 7, n // 5, n // 2, n // 2, m.complete_after, n]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        img = st.extend(values[lo:hi])
+        np.testing.assert_array_equal(np.nan_to_num(img, nan=-9.0), np.nan_to_num(m.apply(values[:hi]), nan=-9.0))
+    assert st.n == n
+    # any order (event windows first, quiet stretches later), with repeats: the same final image
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(n)
+    su = m.stream()
+    for part in np.array_split(perm, 9):
+        su.update(part, values[part])
+    su.update(perm[:50], values[perm[:50]])
+    np.testing.assert_array_equal(np.nan_to_num(su.image, nan=-9.0), np.nan_to_num(m.apply(values), nan=-9.0))
+    # a sample nearest to several pixels writes all of them (sparse spiral, dense grid)
+    sparse = raster_map(tr.x_um[::40], tr.y_um[::40], 1.0, 1.0 / 31)
+    assert np.bincount(sparse.index[sparse.inside]).max() > 1
+    ss = sparse.stream(fill=0.0)
+    k = np.arange(sparse.n_samples)
+    ss.update(k[::-1], 1.0 + k[::-1])
+    np.testing.assert_array_equal(ss.image[sparse.inside], 1.0 + sparse.index[sparse.inside])
+    assert np.all(ss.image[~sparse.inside] == 0.0)
+
+
+def test_stream_image_bad_input():
+    m = raster_map([0.0, 0.1], [0.0, 0.1], 1.0, 0.5)
+    st = m.stream()
+    with pytest.raises(ConfigError, match="built from 2"):
+        st.extend(np.zeros(3))
+    with pytest.raises(ConfigError, match="1-D"):
+        st.extend(np.zeros((1, 2)))
+    with pytest.raises(ConfigError, match=r"in \[0, 2\)"):
+        st.update([2], [1.0])
+    with pytest.raises(ConfigError, match="same length"):
+        st.update([0, 1], [1.0])
+
+
 def test_apply_bad_input():
     m = raster_map([0.0, 0.1], [0.0, 0.1], 1.0, 0.5)
     with pytest.raises(ConfigError, match="built from 2"):

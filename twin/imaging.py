@@ -6,7 +6,8 @@ pixel centres exactly at ±r_end). Every pixel whose centre lies inside the disc
 takes the value of its **nearest** sample; the index matrix is computed before the scan
 (:func:`raster_map`), so :meth:`RasterMap.apply` can draw the image while scanning from a
 growing prefix of the samples. The mapping error of a pixel is the distance from its centre
-to its sample; ``error_rms_nm`` is E_maprms of Table II.
+to its sample; ``error_rms_nm`` is E_maprms of Table II. :meth:`RasterMap.stream` gives a
+:class:`StreamImage` that updates only the pixels whose sample arrived (O(block) per refresh).
 
 Positions may be the planned set-points or *measured* sensor positions (anything with one
 x, y per sample). The nearest-sample search uses ``scipy.spatial.cKDTree``: a 512-curve
@@ -116,6 +117,75 @@ class RasterMap:
         out = np.full(self.index.shape + s.shape[1:], fill, dtype=np.float64)
         out[ok] = s[self.index[ok]]
         return out
+
+
+    def stream(self, fill: float = math.nan) -> "StreamImage":
+        """An image that is updated as samples arrive (see :class:`StreamImage`)."""
+        return StreamImage(self, fill)
+
+
+class StreamImage:
+    """The image of a sample stream, updated block by block: only the pixels whose sample arrived.
+
+    ``RasterMap.apply`` on a growing prefix redraws every pixel each time; this writes only the
+    pixels whose nearest sample is in the new block (pixel numbers are sorted by their sample
+    index once), so refreshing after every block costs O(block), not O(image). Both give the
+    same image.
+
+    Parameters
+    ----------
+    rmap : RasterMap
+    fill : float
+        Value of the pixels not yet reached (and outside the disc); NaN by default.
+    """
+
+    def __init__(self, rmap: RasterMap, fill: float = math.nan):
+        idx = rmap.index.ravel()
+        inside = np.flatnonzero(idx >= 0)
+        order = np.argsort(idx[inside], kind="stable")
+        self._pixels = inside[order]  # flat pixel numbers, sorted by their sample index
+        self._sample = idx[self._pixels]  # the sample index of each of those pixels (ascending)
+        self._image = np.full(rmap.index.size, fill, dtype=np.float64)
+        self._shape = rmap.index.shape
+        self.n_samples = rmap.n_samples
+        #: samples taken in order so far (by :meth:`extend`)
+        self.n = 0
+
+    def extend(self, block) -> np.ndarray:
+        """Append the next ``block`` of samples (in stream order); returns the image so far (a view)."""
+        v = np.asarray(block, dtype=np.float64)
+        if v.ndim != 1:
+            raise ConfigError(f"block must be 1-D (one channel), got shape {v.shape}")
+        a, b = self.n, self.n + len(v)
+        if b > self.n_samples:
+            raise ConfigError(f"the stream would hold {b} samples but the map was built from {self.n_samples} positions")
+        i0, i1 = np.searchsorted(self._sample, [a, b])
+        self._image[self._pixels[i0:i1]] = v[self._sample[i0:i1] - a]
+        self.n = b
+        return self.image
+
+    def update(self, sample_index, values) -> np.ndarray:
+        """Set the samples ``sample_index`` (any order, e.g. event windows) to ``values``; returns the image."""
+        k = np.asarray(sample_index, dtype=np.int64).ravel()
+        v = np.asarray(values, dtype=np.float64).ravel()
+        if k.shape != v.shape:
+            raise ConfigError(f"sample_index and values must have the same length, got {k.shape} and {v.shape}")
+        if k.size and (k.min() < 0 or k.max() >= self.n_samples):
+            raise ConfigError(f"sample_index must be in [0, {self.n_samples}), got {k.min()}..{k.max()}")
+        lo = np.searchsorted(self._sample, k, side="left")
+        hi = np.searchsorted(self._sample, k, side="right")
+        cnt = hi - lo  # pixels whose nearest sample is k (mostly 0, sometimes several)
+        hit = np.flatnonzero(cnt)
+        if hit.size:
+            c = cnt[hit]
+            starts = np.repeat(lo[hit] - np.cumsum(c) + c, c) + np.arange(int(c.sum()))
+            self._image[self._pixels[starts]] = np.repeat(v[hit], c)
+        return self.image
+
+    @property
+    def image(self) -> np.ndarray:
+        """The image so far, ``(lines, lines)`` (a view: copy it to keep a snapshot)."""
+        return self._image.reshape(self._shape)
 
 
 def pixel_grid(radius_um: float, pitch_um: float) -> np.ndarray:

@@ -345,7 +345,8 @@ class _LiveImage:
         self.t_s = np.arange(m) / sample_hz
         xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
         self.rmap = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pitch_um)
-        self.values = np.full(m, np.nan)
+        self.stream = self.rmap.stream()  # only the pixels whose sample arrives are written
+        self.n_values = m
         self.on_image = on_image
         self.every_s = every_s
         self.last = time.perf_counter()
@@ -353,8 +354,8 @@ class _LiveImage:
 
     def __call__(self, idx, defl_nm):
         idx = np.asarray(idx, dtype=np.int64)
-        ok = idx < len(self.values)
-        self.values[idx[ok]] = defl_nm[ok]
+        ok = idx < self.n_values
+        self.stream.update(idx[ok], np.asarray(defl_nm)[ok])
         if ok.any():
             self.t_max = max(self.t_max, float(self.t_s[idx[ok]].max()))
         if time.perf_counter() - self.last >= self.every_s:
@@ -362,7 +363,7 @@ class _LiveImage:
 
     def flush(self):
         self.last = time.perf_counter()
-        self.on_image(self.t_max, self.rmap.apply(self.values))
+        self.on_image(self.t_max, self.stream.image.copy())
 
 
 class _TickProgress:
