@@ -83,6 +83,26 @@ def test_events_equal_the_dense_pass(f_hz):
     assert np.ptp(ev.deflection_nm) > 19.0
 
 
+def test_threads_and_batching_do_not_change_the_result(monkeypatch):
+    """Every window is stepped alone: 1 or 3 threads, any batch size, the same samples bit for bit."""
+    import functools
+
+    import twin.lever_events as le
+
+    u = _drive(0.05, 90.0, 1.2, 2.5)
+    start = Stage(CFG, "scanner")._static_position(u[0])
+    out, orig = [], le.event_lever_pass
+    for threads, batch in ((1, 4), (3, 1), (2, 7)):
+        monkeypatch.setattr(le, "event_lever_pass", functools.partial(orig, batch=batch))
+        out.append(lever_pass(CFG, u, start_xy_um=start, stepping="events", threads=threads))
+    assert len(out[0].events.windows) > 5
+    assert out[1].events.padded_steps == out[1].events.stepped_steps < out[2].events.padded_steps  # batch applied
+    for r in out[1:]:
+        assert np.array_equal(r.t_s, out[0].t_s) and np.array_equal(r.true_um, out[0].true_um)
+        assert np.array_equal(r.deflection_nm, out[0].deflection_nm)
+        assert r.events.stepped_steps == out[0].events.stepped_steps and r.events.windows == out[0].events.windows
+
+
 def test_fast_crossings_with_lift_off_extend_windows():
     """At 3.4 mm/s the tip flies after up-steps; windows run until the lever rests again."""
     n = int(0.03 * FS)

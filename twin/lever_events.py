@@ -37,6 +37,9 @@ dense serial pass (every step at 1 µs).
 from __future__ import annotations
 
 import math
+import threading
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -259,7 +262,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     chunk_steps : int
         Largest number of physics steps per window per rollout call (bounds memory).
     batch : int, optional
-        Windows per rollout call (default 4 per thread: less padding of unequal windows).
+        Windows per rollout task (default 4: windows of similar length, little padding).
     """
     m = stage.model
     n = len(u)
@@ -273,7 +276,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     for name, v in (("merge_gap_cells", merge_gap_cells), ("extend_cells", extend_cells)):
         if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_cells" else 0)):
             raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_cells' else 0}, got {v!r}")
-    batch = batch or 4 * threads
+    batch = batch or 4
     cs = int(cell_steps)
     end_step = (n - 1) * ns
     rest, drift_nm = rest_states(stage)
@@ -315,55 +318,84 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
 
     # segment bookkeeping: one per window, in time order (a, b: global physics steps)
     seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True} for a, b in wins]
-    datas = [mujoco.MjData(m) for _ in range(threads)]
-    pool = rollout.Rollout(nthread=threads) if threads > 1 else None
     cspec = mujoco.mjtState.mjSTATE_CTRL.value
     blend = stage.blend_first_substep
+    local = threading.local()
+
+    def prepare(group):
+        """Initial states and controls of one batch (main thread)."""
+        L = max(r for r, _ in group)
+        g0 = np.array([seg[i]["a"] + seg[i]["done"] for _, i in group])
+        steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
+        last = np.array([seg[i]["b"] - 1 for _, i in group])
+        tick = np.minimum(steps, last[:, None]) // ns
+        ctrl = np.zeros((len(group), L, m.nu))
+        ctrl[:, :, ax_], ctrl[:, :, ay_] = u[tick, 0], u[tick, 1]
+        if blend:
+            first = (steps % ns == 0) & (steps <= last[:, None])
+            tf = tick[first]
+            ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
+            ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
+        init = np.stack([seg[i]["state"] for _, i in group])
+        return init, ctrl
+
+    def step_batch(init, ctrl):
+        """One batch through MuJoCo (worker thread; rollout releases the GIL)."""
+        d = getattr(local, "data", None)
+        if d is None:
+            d = local.data = mujoco.MjData(m)
+        states, _ = rollout.rollout(m, d, init, ctrl, control_spec=cspec)
+        return states
+
+    def collect(group, states):
+        """Keep the acquisition rows of a finished batch (main thread, in submission order)."""
+        if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
+            bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
+            raise SimulationError(f"non-finite lever-pass state in the window starting at "
+                                  f"t = {seg[bad]['a'] / (stage.fs_hz * ns):.6f} s",
+                                  seg[bad]["a"] / (stage.fs_hz * ns))
+        for gi, (r, i) in enumerate(group):
+            s = seg[i]
+            first_g = s["a"] + s["done"] + 1  # global step after the first row
+            off = (-first_g) % every  # rows whose step count is a multiple of `every`
+            keep = np.arange(off, r, every)
+            if len(keep):
+                g = first_g + keep
+                vals = states[gi, keep][:, [qx, qy, ql]]
+                s["rows"].append(np.column_stack([g, vals]))
+                if on_block is not None:
+                    on_block(g // every, vals[:, 2] * 1e3)
+            s["state"] = states[gi, r - 1].copy()
+            s["done"] += r
+            plan.stepped_steps += r
+        if progress is not None:
+            progress.update(sum(r for r, _ in group))
+
+    # batches run as tasks on `threads` worker threads, each with its own MjData; the main
+    # thread prepares the next batches and collects finished ones meanwhile (its Python work
+    # overlaps the C stepping). Every window is stepped alone, so the result does not depend on
+    # the batching or the number of threads.
+    pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lever-events") if threads > 1 else None
+    in_flight = 2 * threads
     try:
         pending = list(range(len(seg)))
         while pending:
             runs = sorted((min(seg[i]["b"] - seg[i]["a"] - seg[i]["done"], chunk_steps), i) for i in pending)
+            queue = deque()
             for j0 in range(0, len(runs), batch):
                 group = runs[j0:j0 + batch]
-                L = max(r for r, _ in group)
-                plan.padded_steps += L * len(group)
-                g0 = np.array([seg[i]["a"] + seg[i]["done"] for _, i in group])
-                steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
-                last = np.array([seg[i]["b"] - 1 for _, i in group])
-                tick = np.minimum(steps, last[:, None]) // ns
-                ctrl = np.zeros((len(group), L, m.nu))
-                ctrl[:, :, ax_], ctrl[:, :, ay_] = u[tick, 0], u[tick, 1]
-                if blend:
-                    first = (steps % ns == 0) & (steps <= last[:, None])
-                    tf = tick[first]
-                    ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
-                    ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
-                init = np.stack([seg[i]["state"] for _, i in group])
-                if pool is not None:
-                    states, _ = pool.rollout(m, datas, init, ctrl, control_spec=cspec)
-                else:
-                    states, _ = rollout.rollout(m, datas[0], init, ctrl, control_spec=cspec)
-                if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
-                    bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
-                    raise SimulationError(f"non-finite lever-pass state in the window starting at "
-                                          f"t = {seg[bad]['a'] / (stage.fs_hz * ns):.6f} s",
-                                          seg[bad]["a"] / (stage.fs_hz * ns))
-                for gi, (r, i) in enumerate(group):
-                    s = seg[i]
-                    first_g = s["a"] + s["done"] + 1  # global step after the first row
-                    off = (-first_g) % every  # rows whose step count is a multiple of `every`
-                    keep = np.arange(off, r, every)
-                    if len(keep):
-                        g = first_g + keep
-                        vals = states[gi, keep][:, [qx, qy, ql]]
-                        s["rows"].append(np.column_stack([g, vals]))
-                        if on_block is not None:
-                            on_block(g // every, vals[:, 2] * 1e3)
-                    s["state"] = states[gi, r - 1].copy()
-                    s["done"] += r
-                    plan.stepped_steps += r
-                if progress is not None:
-                    progress.update(sum(r for r, _ in group))
+                plan.padded_steps += max(r for r, _ in group) * len(group)
+                init, ctrl = prepare(group)
+                if pool is None:
+                    collect(group, step_batch(init, ctrl))
+                    continue
+                queue.append((group, pool.submit(step_batch, init, ctrl)))
+                while len(queue) >= in_flight:
+                    g, fut = queue.popleft()
+                    collect(g, fut.result())
+            while queue:
+                g, fut = queue.popleft()
+                collect(g, fut.result())
             pending = []
             for i in range(len(seg)):
                 s = seg[i]
@@ -393,7 +425,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
                 pending.append(i)
     finally:
         if pool is not None:
-            pool.close()
+            pool.shutdown(wait=True, cancel_futures=True)
 
     # -- assemble all acquisition samples -------------------------------------------------
     m_samples = end_step // every + 1
