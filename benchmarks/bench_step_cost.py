@@ -283,11 +283,31 @@ def main(argv=None) -> int:
     b.target("reduced model (lever_pass default)", "identical physics", f"{prop:.2f} µs ({ref / prop:.2f}x "
              "faster)", None)
     b.target("floor without contact", "(measured)", f"{floor:.2f} µs", None)
-    b.target("per-step wall for RTF >= 1 on 2 cores", "<= 2 µs per core", f"{prop:.2f} µs (reduced model)", prop <= 2.0)
-    b.target("per-step wall for RTF >= 20 on 2 cores", f"<= {need * 2:.2f} µs per core", f"{prop:.2f} µs",
+    # what an every-step (dense) pass would need; the event-driven pass steps only the cells near
+    # pillar edges (~2 % of the paper's 5 Hz scan), so its budget per step is ~1/fraction larger
+    frac = _event_fraction(reduced_contact_stage(StageConfig(), reach_um=6.1))
+    b.numbers["event_band_fraction_paper_scan"] = frac
+    b.target("dense pass: per-step wall for RTF >= 1 on 2 cores", "<= 2 µs per core", f"{prop:.2f} µs (reduced model)",
+             prop <= 2.0)
+    b.target("dense pass: per-step wall for RTF >= 20 on 2 cores", f"<= {need * 2:.2f} µs per core", f"{prop:.2f} µs",
              prop <= need * 2, "no MuJoCo step is this cheap: trivial model measured at "
              f"{us['trivial 1-joint model']:.2f} µs")
+    b.target(f"event-driven pass ({frac * 100:.1f} % of the steps): per-step wall for RTF >= 20 on 2 cores",
+             f"<= {need * 2 / frac:.2f} µs per core", f"{prop:.2f} µs", prop <= need * 2 / frac,
+             "lever pass alone, with nothing else in the budget")
     return b.finish()
+
+
+def _event_fraction(stage) -> float:
+    """Fraction of the physics steps of the paper's 5 Hz scan (512 curves, r = 6 µm) that the
+    event-driven lever pass must step: the cells near pillar edges along the planned path
+    (twin.lever_events.active_cells; the run itself adds a few % for windows still ringing)."""
+    import _pipeline as P
+    from twin.lever_events import active_cells
+
+    tr = P.plan(5.0, 512, 6.0).traj
+    active, _ = active_cells(stage, np.column_stack([tr.x_um, tr.y_um]), 2.0, 10)
+    return float(np.mean(active))
 
 
 if __name__ == "__main__":
