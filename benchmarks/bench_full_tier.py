@@ -172,7 +172,7 @@ def main(argv=None) -> int:
         "events_stepped_steps": ev.stepped_steps, "events_padded_steps": ev.padded_steps,
         "events_extensions": ev.extensions, "events_image_rms_diff_nm": rms_ev,
         "events_samples_max_diff_nm": float(d_ev.max()), "events_speedup_threads": m_ev1.wall_s / m_ev.wall_s,
-        "events_vs_serial_speedup": m_ser.wall_s / m_ev.wall_s,
+        "events_vs_serial_speedup_per_sim_s": per["serial"] / per["events"],
         "dense_speedup": m_ser.wall_s / m_par.wall_s, "dense_image_rms_diff_nm": rms_img,
         "dense_boundary_max_nm": bnd, "wall_full_scan_s": w_ev, "wall_full_scan_dense_sliced_s": w_par,
         "wall_full_scan_serial_s": w_ser, "rtf": rtf, "rtf_dense_sliced": S_full / w_par,

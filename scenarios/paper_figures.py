@@ -19,9 +19,9 @@ ringing, not the pitch), after removing the tip-convolved topography under the t
 Writes fig15.png, fig16.png, fig17.png, metrics.md (the table for the README),
 one .gsf per panel, summary.json and recording.rrd into --out.
 
-Paper size (512 curves, r = 6 µm, ~180 s simulated; ~15 min on 2 cores):
+Paper size (512 curves, r = 6 µm, ~180 s simulated; ~35 s on 2 cores):
     python scenarios/paper_figures.py
-A small version (32 curves, ~1-2 min):
+A small version (32 curves, ~10 s):
     python scenarios/paper_figures.py --quick
 """
 

@@ -22,7 +22,7 @@ only. Shaped commands are clipped to +-scanner.range_um/2 (the tube's reach).
 ``--quick``: 32 curves, CAV at 188.5, 565.5, 1131 rad/s and CLV at 1.13 mm/s.
 ``--engine lti`` runs the LTI closed loop instead of MuJoCo (seconds for the whole table).
 
-    python -m scenarios.tracking --out runs/tracking          # ~10 min on 2 cores
+    python -m scenarios.tracking --out runs/tracking          # ~35 s on 2 cores
 """
 
 from __future__ import annotations
