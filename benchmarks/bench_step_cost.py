@@ -110,7 +110,7 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
         "  all constraints disabled": _variant(st, _flags(D.mjDSBL_CONSTRAINT)),
         "  pillars pruned to r = 6 µm reach (22 of 49)": _variant(pruned, model=pruned.model),
         "  explicit contact pairs (all pillars)": _variant(pairs, model=pairs.model),
-        "  pruned + explicit pairs (lever_pass default)": _variant(red, model=red.model),
+        "  pruned + pairs + DSBL_ISLAND (lever_pass default)": _variant(red, model=red.model),
         "  solver PGS": _variant(st, lambda m: setattr(m.opt, "solver", mujoco.mjtSolver.mjSOL_PGS)),
         "  solver CG": _variant(st, lambda m: setattr(m.opt, "solver", mujoco.mjtSolver.mjSOL_CG)),
         "  DSBL_WARMSTART": _variant(st, _flags(D.mjDSBL_WARMSTART)),
@@ -122,7 +122,8 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     }
     red2 = reduced_contact_stage(cfg, reach_um=6.1)  # its own model: the flag must not touch `red`
     red2.reset(POS_UM)
-    V["  lever_pass default + DSBL_ISLAND"] = _variant(red2, _flags(D.mjDSBL_ISLAND), model=red2.model)
+    red2.model.opt.disableflags &= ~int(D.mjDSBL_ISLAND)
+    V["  same with constraint islands on"] = _variant(red2, model=red2.model)
     best = {k: np.inf for k in V}
     loads = []
     for _ in range(repeat):
@@ -276,7 +277,7 @@ def main(argv=None) -> int:
         b.numbers["dt_study"] = dt_study(b)
     us = sv["us_per_step"]
     ref = us["full stage as built (reference)"]
-    prop = us["  pruned + explicit pairs (lever_pass default)"]
+    prop = us["  pruned + pairs + DSBL_ISLAND (lever_pass default)"]
     floor = us["  contact disabled (DSBL_CONTACT)"]
     need = 1.0 / 20 * 1.0  # RTF 20 at 1 µs per step: 0.05 µs of wall per step (all cores)
     b.target("full-stage step (1 contact)", "(measured)", f"{ref:.2f} µs", None)

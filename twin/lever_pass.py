@@ -177,7 +177,8 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
     Pillars whose box is farther than ``reach_um`` + tip radius from the sample origin are
     removed (never touched while |scanner displacement| <= reach_um; ``None`` keeps all) and
     the broad phase is replaced by explicit tip <-> surface contact pairs carrying the
-    parameters of the geom pair: the same contacts, bit-identical trajectories.
+    parameters of the geom pair, and constraint islands are off: the same contacts,
+    bit-identical trajectories.
     """
     st = Stage(config, tier="full")
     m0 = st.model
@@ -202,6 +203,9 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
         g.contype, g.conaffinity = 0, 0
     st.spec = spec
     st.model = spec.compile()
+    # one tip, at most a few contacts: constraint islands only cost their discovery (~0.3 µs of
+    # the ~3.2 µs step); the single-island solve gives the same numbers (tested bit-identical)
+    st.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     st.data = mujoco.MjData(st.model)
     st._ids()
     st.set_acquisition(None)
