@@ -82,3 +82,35 @@ def test_live_image_ends_as_the_planned_image(stepping):
     # frames fill in: never fewer mapped pixels than the frame before
     counts = [int(np.count_nonzero(np.isfinite(img))) for _, img in frames]
     assert counts == sorted(counts) and counts[0] < counts[-1]
+
+
+@pytest.mark.parametrize("prefix", [True, False])
+def test_lever_pass_failure_keeps_the_scanner_run_and_a_prefix(monkeypatch, prefix):
+    """A lever pass that stops (non-finite MuJoCo state) raises SimulationError whose partial holds
+    the trajectory, the scanner run and, when what was computed is a prefix of the scan, its
+    acquisition (scattered pieces of sliced or event-driven passes are not kept)."""
+    import dataclasses
+
+    import twin.lever_pass as lp_mod
+    from twin.errors import SimulationError
+
+    real = lp_mod.lever_pass
+
+    def failing(*a, **kw):
+        res = real(*a, **kw)
+        k = len(res.t_s) // 3
+        t = res.t_s[:k] if prefix else res.t_s[::2][:k]
+        part = dataclasses.replace(res, t_s=t, true_um=res.true_um[:k], deflection_nm=res.deflection_nm[:k],
+                                   complete=False, message="non-finite lever-pass state in slice 0")
+        raise SimulationError(part.message, float(t[-1]), partial=part)
+
+    monkeypatch.setattr(lp_mod, "lever_pass", failing)
+    s = ImagingSettings(mode="cav", freq_hz=90.0, curves=16, radius_um=2.0, lever_stepping="dense")
+    with pytest.raises(SimulationError, match="lever \\+ contact pass: non-finite") as ei:
+        run_scan(StageConfig(), LoopConfig(), s, show_progress=False)
+    traj, run, acq = ei.value.partial
+    assert run is not None and len(run.t_s) == len(traj.t_s)
+    if prefix:
+        assert acq is not None and 1 < len(acq.t_s) < len(traj.t_s) and np.all(np.isfinite(acq.deflection_nm))
+    else:
+        assert acq is None

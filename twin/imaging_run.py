@@ -301,23 +301,28 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         events = settings.lever_stepping == "events"
         if events:
             slices = 1
-        if client is not None:
-            from .sweep import lever_pass_distributed
+        try:
+            if client is not None:
+                from .sweep import lever_pass_distributed
 
-            lp = lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=sample_hz,
-                                        scanner_xy_um=true, scanner_vel_um_s=_velocity_um_s(true, fs),
-                                        slices=settings.slices or None, overlap_s=settings.overlap_ms * 1e-3,
-                                        stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
-            slices = lp.slices
-        else:
-            with bar:
-                lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
-                                scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices,
-                                threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
-                                progress=_TickProgress(bar, cfg, sample_hz), on_block=live,
-                                stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
-            if live is not None:
-                live.flush()
+                lp = lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=sample_hz,
+                                            scanner_xy_um=true, scanner_vel_um_s=_velocity_um_s(true, fs),
+                                            slices=settings.slices or None, overlap_s=settings.overlap_ms * 1e-3,
+                                            stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
+                slices = lp.slices
+            else:
+                with bar:
+                    lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
+                                    scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices,
+                                    threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
+                                    progress=_TickProgress(bar, cfg, sample_hz), on_block=live,
+                                    stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
+                if live is not None:
+                    live.flush()
+        except SimulationError as exc:
+            raise SimulationError(f"lever + contact pass: {exc}", exc.time_s,
+                                  partial=(traj, run, _partial_acquisition(run, traj, cfg, exc.partial,
+                                                                           sample_hz))) from None
         t_a, xy_a, d_a = lp.t_s, lp.true_um, lp.deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
@@ -332,6 +337,20 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     acq = acquisition_from_run(run, traj, cfg, t_a, xy_a, d_a, sample_hz)
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
+
+
+def _partial_acquisition(run, traj, cfg: StageConfig, lp, sample_hz: float):
+    """The acquisition of a lever pass that stopped, when what it computed is a prefix of the scan.
+
+    A serial dense pass that stops leaves its first samples; sliced or event-driven passes
+    leave pieces scattered over the scan, which are not kept (None).
+    """
+    if lp is None or len(getattr(lp, "t_s", ())) < 2:
+        return None
+    t = np.asarray(lp.t_s)
+    if not np.allclose(t, np.arange(len(t)) / sample_hz, rtol=0, atol=0.25 / sample_hz):
+        return None
+    return acquisition_from_run(run, traj, cfg, t, lp.true_um, lp.deflection_nm, sample_hz)
 
 
 class _LiveImage:
