@@ -114,3 +114,22 @@ def test_lever_pass_failure_keeps_the_scanner_run_and_a_prefix(monkeypatch, pref
         assert acq is not None and 1 < len(acq.t_s) < len(traj.t_s) and np.all(np.isfinite(acq.deflection_nm))
     else:
         assert acq is None
+
+
+@pytest.mark.parametrize("kw", [dict(mode="raster", freq_hz=30.0, curves=24, radius_um=2.0),
+                                dict(mode="clv", v_mm_s=1.13, curves=32, radius_um=2.0),
+                                dict(mode="cav", freq_hz=90.0, curves=32, radius_um=2.0, closed_loop=False)],
+                         ids=["raster", "clv", "cav-open-loop"])
+def test_event_driven_pass_equals_the_dense_pass_in_every_scan_mode(kw):
+    """Raster turnarounds, CLV's slow centre, feed-forward drive: same samples as every-step stepping."""
+    cfg = StageConfig()
+    res = {}
+    for stepping in ("dense", "events"):
+        traj, run, acq, info = run_scan(cfg, LoopConfig(), ImagingSettings(lever_stepping=stepping, **kw),
+                                        show_progress=False)
+        res[stepping] = acq.deflection_nm, form_images(acq, traj, cfg)[0]["planned"], info
+    d = np.abs(res["dense"][0] - res["events"][0])
+    img = res["dense"][1] - res["events"][1]
+    assert res["events"][2]["lever_events"]["stepped_fraction"] < 0.2
+    assert d.max() < 0.05 and np.sqrt(np.mean(d ** 2)) < 1e-3
+    assert np.sqrt(np.nanmean(img ** 2)) < 1e-3
