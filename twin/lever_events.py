@@ -291,8 +291,6 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if progress is not None and hasattr(progress, "set_total"):
         progress.set_total(plan.planned_steps)
 
-    spec = stage.state_spec
-    nstate = mujoco.mj_stateSize(m, spec)
     qx, qy = 1 + stage.qadr["x"], 1 + stage.qadr["y"]
     ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
     vx, vy = 1 + m.nq + stage.dadr["x"], 1 + m.nq + stage.dadr["y"]
