@@ -148,8 +148,7 @@ def main(argv=None) -> int:
              f"sampled replay: {100 * run.replay_fraction:.1f} % of the ticks re-stepped in MuJoCo")
     b.target("  same with the full replay", "<= 3x", f"{loop_full_s / lti_s:.2f}x ({loop_full_s:.2f} s)",
              loop_full_s / lti_s <= 3, "every tick re-stepped in MuJoCo (RK4: 4 forward passes per tick)")
-    b.target("  tick-by-tick Python loop / LTI (reference)", "<= 3x", f"{tick_s / lti_s:.0f}x (extrapolated)",
-             tick_s / lti_s <= 3)
+    b.target("  tick-by-tick Python loop / LTI", "(reference)", f"{tick_s / lti_s:.0f}x (extrapolated)", None)
     b.target("fast tier (loop + lever pass) / LTI loop", "<= 3x", f"{sim_s / lti_s:.1f}x", sim_s / lti_s <= 3,
              "the LTI model has no lever or contact: this ratio is the lever pass's cost")
     b.target("linear solve vs tick loop, max |true position difference|", "<= 1e-6 nm", f"{d_lin_tick:.2g} nm",
