@@ -118,7 +118,6 @@ class RasterMap:
         out[ok] = s[self.index[ok]]
         return out
 
-
     def stream(self, fill: float = math.nan) -> "StreamImage":
         """An image that is updated as samples arrive (see :class:`StreamImage`)."""
         return StreamImage(self, fill)

@@ -365,7 +365,6 @@ class _LiveImage:
         xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
         self.rmap = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pitch_um)
         self.stream = self.rmap.stream()  # only the pixels whose sample arrives are written
-        self.n_values = m
         self.on_image = on_image
         self.every_s = every_s
         self.last = time.perf_counter()
@@ -373,7 +372,7 @@ class _LiveImage:
 
     def __call__(self, idx, defl_nm):
         idx = np.asarray(idx, dtype=np.int64)
-        ok = idx < self.n_values
+        ok = idx < self.stream.n_samples
         self.stream.update(idx[ok], np.asarray(defl_nm)[ok])
         if ok.any():
             self.t_max = max(self.t_max, float(self.t_s[idx[ok]].max()))
