@@ -32,7 +32,7 @@ Executors:
 
 Examples:
     python scenarios/sweep.py --scenario imaging --grid freq_hz=5,15,30 --grid tier=fast
-    python scenarios/sweep.py --scenario tracking --grid mode=cav,clv --quick --out runs/sw1
+    python scenarios/sweep.py --scenario tracking --grid modes=cav,clv --quick --out runs/sw1
     python scenarios/sweep.py --grid-file table1.toml --out runs/table1    # rerun to resume
     python scenarios/sweep.py --scenario imaging --grid freq_hz=5,30 -- --curves 128
     python scenarios/sweep.py --scenario frf --grid scanner.x.zeta=0.003,0.0045,0.006 --workers 0
