@@ -233,7 +233,7 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
     inside = np.hypot(gx, gy) <= float(radius_um) * (1 + 1e-9)
     # unbalanced, non-compact tree: same answers, ~3x faster to build for millions of points
     tree = cKDTree(np.column_stack([x, y]), leafsize=16, balanced_tree=False, compact_nodes=False)
-    dist, idx = tree.query(np.column_stack([gx[inside], gy[inside]]), k=1)
+    dist, idx = tree.query(np.column_stack([gx[inside], gy[inside]]), k=1, workers=-1)  # same answers on any cores
     index = np.full(gx.shape, -1, dtype=np.int64)
     index[inside] = idx
     err = np.full(gx.shape, np.nan)

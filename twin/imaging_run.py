@@ -209,8 +209,13 @@ class Acquisition:
 
 
 def _interp(t_new, t, y):
+    """``y`` (rows at times ``t``) at times ``t_new``: a cubic spline, or the rows themselves when
+    ``t_new`` are the knots (acquisition at the controller rate)."""
     from scipy.interpolate import make_interp_spline
 
+    t_new = np.asarray(t_new, dtype=float)
+    if len(t_new) == len(t) and len(t) > 1 and np.allclose(t_new, t, rtol=0, atol=1e-9 * (t[1] - t[0])):
+        return np.array(y, dtype=float)
     if len(t) < 4:
         return np.column_stack([np.interp(t_new, t, y[:, i]) for i in range(y.shape[1])])
     spl = make_interp_spline(t, y, k=3, axis=0)

@@ -68,6 +68,7 @@ class EventPlan:
     settle_residual_nm : largest |deflection - rest| at a window end that was accepted
     padded_steps : steps MuJoCo computed, including the padding of batched rollouts
     rest_nm : rest deflection on the floor and on a top (nm)
+    covered : (m,) bool per acquisition sample: computed by MuJoCo in a window (None until assembled)
     """
 
     windows: list = field(default_factory=list)
@@ -79,6 +80,7 @@ class EventPlan:
     settle_residual_nm: float = 0.0
     rest_nm: tuple = (math.nan, math.nan)
     padded_steps: int = 0
+    covered: np.ndarray | None = None
 
     @property
     def stepped_fraction(self) -> float:
@@ -234,7 +236,8 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int) ->
 def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
                      first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
                      merge_gap_cells: int = 5, settle_nm: float = 1e-4, extend_cells: int = 5,
-                     chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None):
+                     chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
+                     window_models: bool = True, window_filter=None, fill=None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
     Parameters
@@ -263,6 +266,18 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         Largest number of physics steps per window per rollout call (bounds memory).
     batch : int, optional
         Windows per rollout task (default 4: windows of similar length, little padding).
+    window_models : bool
+        Step each window on a copy of the model that keeps only the pillars it can touch
+        (:class:`twin.window_models.WindowModels`: ~10 % cheaper steps, bit-identical);
+        False steps every window on ``stage.model``.
+    window_filter : callable, optional
+        ``window_filter(windows)`` with the planned windows (list of [a, b] in physics steps)
+        returns the indices of the windows to step; the others are left to ``fill``.
+    fill : callable, optional
+        ``fill(true_um (k, 2), sd_nm (k,))`` gives the deflection (nm) of the samples outside
+        the stepped windows from the scanner displacement and the signed distance of the tip
+        from the nearest pillar footprint (:mod:`twin.lever_quasistatic`); default: the rest
+        state of the face under the tip.
     """
     m = stage.model
     n = len(u)
@@ -286,6 +301,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
     active, level = active_cells(stage, xy_um, margin_nm, cs)
     wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
+    if window_filter is not None:
+        wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
     plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
     plan.planned_steps = sum(b - a for a, b in wins)
     if progress is not None and hasattr(progress, "set_total"):
@@ -296,6 +313,15 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     vx, vy = 1 + m.nq + stage.dadr["x"], 1 + m.nq + stage.dadr["y"]
     ax_, ay_ = stage.act
     maps = _step_maps(stage, ns, np.arange(0, ns, cs))
+    wm = None
+    if window_models:
+        from .window_models import WindowModels
+
+        tick_nm = float(np.max(np.hypot(*np.diff(xy_um, axis=0).T))) * 1e3 if n > 1 else 0.0
+        band = reach_nm(stage.config) + contact_margin_nm(m) + margin_nm + tick_nm
+        wm = WindowModels(stage, band)
+        if not (wm.applies and wm.n_pillars):
+            wm = None
 
     def scanner_at(step: int) -> np.ndarray:
         """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step."""
@@ -335,14 +361,24 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
             ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
             ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
         init = np.stack([seg[i]["state"] for _, i in group])
-        return init, ctrl
+        if wm is None:
+            return init, ctrl, m
+        # the pillars each row can touch: the nearest pillar at both ends of every tick it spans
+        sets = [wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns:min(n - 1, (s1 - 1) // ns + 1) + 1]))
+                for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))]
+        k = max(1, max(len(p) for p in sets))
+        return init, ctrl, [wm.model(p, k) for p in sets]
 
-    def step_batch(init, ctrl):
+    def step_batch(init, ctrl, models):
         """One batch through MuJoCo (worker thread; rollout releases the GIL)."""
-        d = getattr(local, "data", None)
-        if d is None:
-            d = local.data = mujoco.MjData(m)
-        states, _ = rollout.rollout(m, d, init, ctrl, control_spec=cspec)
+        mm = models if isinstance(models, mujoco.MjModel) else models[0]
+        datas = getattr(local, "datas", None)
+        if datas is None:
+            datas = local.datas = {}
+        key = (mm.ngeom, mm.npair)  # one MjData per size signature
+        if key not in datas:
+            datas[key] = mujoco.MjData(mm)
+        states, _ = rollout.rollout(models, datas[key], init, ctrl, control_spec=cspec)
         return states
 
     def collect(group, states):
@@ -383,11 +419,11 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
             for j0 in range(0, len(runs), batch):
                 group = runs[j0:j0 + batch]
                 plan.padded_steps += max(r for r, _ in group) * len(group)
-                init, ctrl = prepare(group)
+                init, ctrl, models = prepare(group)
                 if pool is None:
-                    collect(group, step_batch(init, ctrl))
+                    collect(group, step_batch(init, ctrl, models))
                     continue
-                queue.append((group, pool.submit(step_batch, init, ctrl)))
+                queue.append((group, pool.submit(step_batch, init, ctrl, models)))
                 while len(queue) >= in_flight:
                     g, fut = queue.popleft()
                     collect(g, fut.result())
@@ -443,18 +479,46 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     true[0] = first_state[[qx, qy]]
     defl[0] = first_state[ql] * 1e3
     covered[0] = True
+    plan.covered = covered
     quiet = np.flatnonzero(~covered)
     if len(quiet):
-        k = gsteps[quiet] // ns
-        off = gsteps[quiet] % ns
-        X = np.column_stack([xy_um[k], vel_um_s[k] * 1e-3])
-        xq = np.empty((len(quiet), 4))
-        for j, (pj, mp, mn) in _step_maps(stage, ns, off).items():
-            sel = off == j
-            xq[sel] = X[sel] @ pj.T + u_prev[k[sel]] @ mp.T + u[k[sel]] @ mn.T
-        true[quiet] = xq[:, :2]
-        sd = stage.grating.footprint_distance_um(-xq[:, 0], -xq[:, 1])
-        defl[quiet] = np.where(sd < 0, rest[TOP][0], rest[FLOOR][0]) * 1e3
+        true[quiet] = replay_positions(stage, gsteps[quiet], xy_um, vel_um_s, u, u_prev)
+        if fill is not None:
+            sd_nm = stage.grating.footprint_distance_um(-true[quiet, 0], -true[quiet, 1]) * 1e3
+            defl[quiet] = fill(true[quiet], sd_nm)
+        else:
+            rest_nm = np.array([rest[FLOOR][0], rest[TOP][0]]) * 1e3
+            k, off = np.divmod(gsteps[quiet], ns)
+            at_tick = off == 0  # on a tick: the level planned there
+            defl[quiet[at_tick]] = rest_nm[level[k[at_tick] * (ns // cs)]]
+            mid = quiet[~at_tick]
+            if len(mid):
+                sd = stage.grating.footprint_distance_um(-true[mid, 0], -true[mid, 1])
+                defl[mid] = np.where(sd < 0, rest_nm[TOP], rest_nm[FLOOR])
         if on_block is not None:
             on_block(quiet, defl[quiet])
     return gsteps, true, defl, plan
+
+
+def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray, u: np.ndarray,
+                     u_prev: np.ndarray) -> np.ndarray:
+    """Scanner displacement (µm, (k, 2)) of the serial replay at global physics steps ``gsteps``.
+
+    On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps
+    (:func:`_step_maps`) from the tick's state and voltages.
+    """
+    ns = stage.substeps
+    k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
+    out = np.empty((len(k), 2))
+    at_tick = off == 0
+    out[at_tick] = xy_um[k[at_tick]]
+    mid = np.flatnonzero(~at_tick)
+    if len(mid):
+        km, om = k[mid], off[mid]
+        X = np.column_stack([xy_um[km], vel_um_s[km] * 1e-3])
+        xq = np.empty((len(mid), 4))
+        for j, (pj, mp, mn) in _step_maps(stage, ns, om).items():
+            sel = om == j
+            xq[sel] = X[sel] @ pj.T + u_prev[km[sel]] @ mp.T + u[km[sel]] @ mn.T
+        out[mid] = xq[:, :2]
+    return out

@@ -41,6 +41,8 @@ from .stage import Stage
 
 #: margin added to the largest replayed scanner displacement when pruning pillars (µm)
 REACH_MARGIN_UM = 0.05
+#: how the lever pass computes the samples (see :func:`lever_pass`)
+STEPPINGS = ("dense", "events", "quasi-static")
 
 
 @dataclass
@@ -56,6 +58,9 @@ class LeverPassResult:
     slices : number of time slices used (windows with ``stepping="events"``)
     complete : False when the pass stopped on a MuJoCo problem
     events : :class:`twin.lever_events.EventPlan` of an event-driven pass (None when dense)
+    quasi_static : :class:`twin.lever_quasistatic.QuasiStaticCheck` of a quasi-static pass
+        (also kept when the check refused the table and the pass fell back to events)
+    stepping : how the samples were computed ("dense", "events" or "quasi-static")
     """
 
     t_s: np.ndarray
@@ -66,6 +71,8 @@ class LeverPassResult:
     complete: bool = True
     message: str = ""
     events: object = None
+    quasi_static: object = None
+    stepping: str = "dense"
 
 
 def _slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int, int, int]]:
@@ -132,7 +139,7 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
     sys_ = SimpleNamespace(A=a_tick, B=b, C=np.eye(4), D=np.zeros((4, 4)))
     x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
-    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0)
+    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0, block=64)  # 64: fastest lifting for 4 states
     return y[:, :2].copy(), y[:, 2:] * 1e3
 
 
@@ -163,7 +170,32 @@ def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_b
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                           slices=len(plan.windows), events=plan)
+                           slices=len(plan.windows), events=plan, stepping="events")
+
+
+def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
+                  rms_tol_nm, max_tol_nm):
+    """The quasi-static pass (:mod:`twin.lever_quasistatic`), or the event pass if its check fails."""
+    import warnings
+
+    from .lever_quasistatic import quasi_static_pass
+
+    try:
+        g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
+                                                       threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
+                                                       rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
+                                                       progress=progress, on_block=on_block)
+    except SimulationError as exc:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    if not check.accepted:
+        warnings.warn(f"{check.describe()}: the lever does not follow the surface quasi-statically here; "
+                      "stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
+                      stacklevel=3)
+        res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
+        res.quasi_static = check
+        return res
+    return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
+                           slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static")
 
 
 def units_dt_s(st: Stage) -> float:
@@ -219,7 +251,8 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                threads: int = 1, block_steps: int = 100_000, progress=None,
                stage: Stage | None = None, on_block=None, starts: str = "replay",
                contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4,
-               event_margin_nm: float = 2.0) -> LeverPassResult:
+               event_margin_nm: float = 2.0, quasi_static_rms_nm: float = 0.05,
+               quasi_static_max_nm: float = 1.0) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
@@ -254,14 +287,20 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
         samples just computed (their indices j, at t = j / sample_hz, and values), so an
         image can be drawn while the pass runs (slices fill in several places at once).
-    stepping : {"dense", "events"}
+    stepping : {"dense", "events", "quasi-static"}
         ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
         windows around pillar edges until the lever is back at rest
         (:mod:`twin.lever_events`; ``slices``, ``overlap_s`` and ``starts`` do not apply:
-        every window starts from the serial replay's scanner state).
+        every window starts from the serial replay's scanner state); ``"quasi-static"``
+        takes the deflection from MuJoCo's static contact equilibrium and steps only a sample
+        of the windows, to check it (:mod:`twin.lever_quasistatic`); if the check fails it
+        warns and runs ``"events"``.
     settle_nm, event_margin_nm : float
-        ``stepping="events"`` only: rest tolerance (nm) that ends a window, and the
-        distance beyond the tip radius at which a window opens (nm).
+        ``stepping="events"`` / ``"quasi-static"``: rest tolerance (nm) that ends a window, and
+        the distance beyond the tip radius at which a window opens (nm).
+    quasi_static_rms_nm, quasi_static_max_nm : float
+        ``stepping="quasi-static"``: the largest scan rms and single-sample deviation (nm) of
+        the table from the stepped windows that the check accepts.
     """
     u = np.asarray(u_v, dtype=float)
     if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
@@ -277,9 +316,13 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         raise ConfigError(f"starts must be 'replay' or 'record', got {starts!r}")
     if contact not in ("reduced", "stock"):
         raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
-    if stepping not in ("dense", "events"):
-        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
-    if stepping == "events":
+    if stepping not in STEPPINGS:
+        raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
+    if stepping == "quasi-static":
+        for name, v in (("quasi_static_rms_nm", quasi_static_rms_nm), ("quasi_static_max_nm", quasi_static_max_nm)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be > 0 nm, got {v!r}")
+    if stepping in ("events", "quasi-static"):
         if not (math.isfinite(settle_nm) and settle_nm > 0):
             raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
         if not (math.isfinite(event_margin_nm) and 0 <= event_margin_nm <= 1000):
@@ -300,7 +343,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     st = stage if stage is not None else Stage(config, tier="full")
     if st.tier != "full":
         raise ConfigError("lever_pass needs a full-tier stage")
-    if starts == "replay" and (slices > 1 or stepping == "events" or (stage is None and contact == "reduced")):
+    if starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced")):
         scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
     if stage is None and contact == "reduced":
         reach = None
@@ -335,6 +378,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     if stepping == "events":
         return _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
                        settle_nm, event_margin_nm)
+    if stepping == "quasi-static":
+        return _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                             settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
     qx, qy, ql = 1 + st.qadr["x"], 1 + st.qadr["y"], 1 + st.lever_qadr
