@@ -12,9 +12,15 @@ scan (measured, not extrapolated; ``--seconds S`` runs the last S s and extrapol
 2. the scanner closed loop in MuJoCo, solved through MuJoCo's own tick map and verified by a
    sampled MuJoCo replay (twin.loop_solve; ``imaging.loop_verify = "sample"``), and for
    reference with the full replay (every tick re-stepped in MuJoCo, ``loop_verify = "full"``);
-3. the event-driven lever pass (twin.lever_events; ``imaging.lever_stepping = "events"``):
-   the contact stepped by MuJoCo at 1 µs in windows around pillar edges, on ``--threads``;
+3. the lever pass, both ways:
+   - event-driven (twin.lever_events; ``imaging.lever_stepping = "events"``, the default): the
+     contact stepped by MuJoCo at 1 µs in windows around pillar edges, on ``--threads``;
+   - quasi-static (twin.lever_quasistatic; ``imaging.lever_stepping = "quasi-static"``): MuJoCo's
+     static contact equilibrium at every sample, checked against ~5 % of the windows stepped at 1 µs;
 4. the image (spiral -> 512 x 512 map + apply).
+
+The real-time factor is reported for both lever passes; the quasi-static image is compared with
+the event-driven one on the whole scan (and both with the dense pass on the reference segment).
 
 In the same run, for the ratios: the LTI closed loop on the whole scan, and on a
 ``--reference-seconds`` segment at the end of the scan (extrapolated): the scanner loop tick by
@@ -86,10 +92,20 @@ def main(argv=None) -> int:
                           lambda: P.lever(scan, run, 1, a.threads, stepping="events"), lev_reps))
     lp = m_lev.value
     ev = lp.events
+    m_qs = b.add(best_of(f"lever pass, quasi-static, checked on stepped windows ({a.threads} threads)",
+                         lambda: P.lever(scan, run, 1, a.threads, stepping="quasi-static"), a.repeat))
+    lq = m_qs.value
+    chk = lq.quasi_static
+    b.say(f"quasi-static check: {chk.describe()}; used: {lq.stepping}")
     b.say(f"event windows: {len(ev.windows)}, {ev.stepped_steps / 1e6:.3g} M of {ev.total_steps / 1e6:.3g} M "
           f"physics steps stepped ({ev.stepped_fraction * 100:.2f} %), {ev.extensions} extensions")
     m_img = b.add(best_of("image (spiral -> 512 x 512 map + apply)",
                           lambda: P.image(scan, run, lp.t_s, lp.true_um, lp.deflection_nm), a.repeat))
+    img_ev, ok = m_img.value
+    img_qs, _ = P.image(scan, run, lq.t_s, lq.true_um, lq.deflection_nm)
+    d_img = np.abs(img_qs - img_ev)[ok & np.isfinite(img_qs) & np.isfinite(img_ev)]
+    qs_img_rms, qs_img_max = float(np.sqrt(np.mean(d_img ** 2))), float(d_img.max())
+    b.say(f"quasi-static vs event-driven image (whole scan): rms {qs_img_rms:.2g} nm, max {qs_img_max:.2g} nm")
     if extrapolated:  # the map's cost is set by the grid and the sample count: time the whole scan's
         from twin.imaging import raster_map
 
@@ -111,15 +127,22 @@ def main(argv=None) -> int:
                     f"{Sr:.3g} s simulated")
     seg_ev = P.lever(seg, m_tick.value, 1, a.threads, stepping="events")
     d_ev = np.abs(seg_ev.deflection_nm - m_dense.value.deflection_nm)
+    seg_qs = P.lever(seg, m_tick.value, 1, a.threads, stepping="quasi-static")
+    d_qs = np.abs(seg_qs.deflection_nm - m_dense.value.deflection_nm)
     b.say(f"segment checks: linear vs tick loop max {d_lin_tick:.2g} nm; event-driven vs dense lever pass: rms "
-          f"{float(np.sqrt(np.mean(d_ev ** 2))):.2g} nm, max {float(d_ev.max()):.2g} nm")
+          f"{float(np.sqrt(np.mean(d_ev ** 2))):.2g} nm, max {float(d_ev.max()):.2g} nm; quasi-static ({seg_qs.stepping}) "
+          f"vs dense: rms {float(np.sqrt(np.mean(d_qs ** 2))):.2g} nm, max {float(d_qs.max()):.2g} nm")
 
     # -- ratios ---------------------------------------------------------------------------------
     k = S_full / S  # per-simulated-second costs scale by this to the whole scan
     loop_s, loop_full_s, lever_s = m_loop.wall_s * k, m_loop_full.wall_s * k, m_lev.wall_s * k
+    qs_s = m_qs.wall_s * k
     lti_s, img_s = m_lti.wall_s, m_img.wall_s
     sim_s = loop_s + lever_s
     wall = plan_s + sim_s + img_s
+    sim_qs = loop_s + qs_s
+    wall_qs = plan_s + sim_qs + img_s
+    rtf_qs = S_full / wall_qs
     tick_s, dense_s = m_tick.wall_s * S_full / Sr, m_dense.wall_s * S_full / Sr
     rtf, rtf_sim = S_full / wall, S_full / sim_s
     b.numbers.update({
@@ -135,11 +158,23 @@ def main(argv=None) -> int:
         "events_stepped_fraction": ev.stepped_fraction, "events_stepped_steps": ev.stepped_steps,
         "events_vs_dense_max_nm": float(d_ev.max()), "events_vs_dense_rms_nm": float(np.sqrt(np.mean(d_ev ** 2))),
         "lever_us_per_stepped_step_wall": m_lev.wall_s / max(ev.stepped_steps, 1) * 1e6,
+        "quasi_static_lever_s": qs_s, "quasi_static_wall_s": wall_qs, "quasi_static_rtf": rtf_qs,
+        "quasi_static_used": lq.stepping, "quasi_static_check": chk.summary(),
+        "quasi_static_vs_events_image_rms_nm": qs_img_rms, "quasi_static_vs_events_image_max_nm": qs_img_max,
+        "quasi_static_vs_dense_segment_max_nm": float(d_qs.max()),
+        "quasi_static_vs_dense_segment_rms_nm": float(np.sqrt(np.mean(d_qs ** 2))),
+        "fast_tier_quasi_static_vs_lti": sim_qs / lti_s,
     })
     parts = (f"plan/shaping {plan_s:.2f} + loop {loop_s:.2f} + lever pass {lever_s:.2f} + image {img_s:.2f} s")
-    b.target("real-time factor, fast tier end to end", ">= 20",
+    parts_qs = (f"plan/shaping {plan_s:.2f} + loop {loop_s:.2f} + lever pass {qs_s:.2f} + image {img_s:.2f} s; "
+                f"{chk.describe()}; image vs the event-driven one: rms {qs_img_rms:.2g} nm, max {qs_img_max:.2g} nm")
+    b.target("real-time factor, fast tier, quasi-static lever (checked)", ">= 20",
+             f"{rtf_qs:.1f} ({wall_qs:.2f} s for {S_full:.1f} s, {how}; {lq.stepping} used)",
+             rtf_qs >= 20 and lq.stepping == "quasi-static", parts_qs)
+    b.target("real-time factor, fast tier, contact stepped at 1 µs near edges (default)", ">= 20",
              f"{rtf:.1f} ({wall:.2f} s for {S_full:.1f} s, {how})", rtf >= 20, parts)
-    b.target("  real-time factor, loop + lever pass only", ">= 20", f"{rtf_sim:.1f} ({sim_s:.2f} s)", rtf_sim >= 20)
+    b.target("  real-time factor, loop + event-driven lever pass only", ">= 20", f"{rtf_sim:.1f} ({sim_s:.2f} s)",
+             rtf_sim >= 20)
     b.target("  before issue 8's event pass and loop solve (tick loop + dense pass)", "(reference)",
              f"{b.numbers['rtf_before']:.2f} (tick loop {tick_s:.0f} s + dense pass {dense_s:.0f} s, extrapolated "
              f"from {Sr:.3g} s)", None)
@@ -149,12 +184,17 @@ def main(argv=None) -> int:
     b.target("  same with the full replay", "<= 3x", f"{loop_full_s / lti_s:.2f}x ({loop_full_s:.2f} s)",
              loop_full_s / lti_s <= 3, "every tick re-stepped in MuJoCo (RK4: 4 forward passes per tick)")
     b.target("  tick-by-tick Python loop / LTI", "(reference)", f"{tick_s / lti_s:.0f}x (extrapolated)", None)
-    b.target("fast tier (loop + lever pass) / LTI loop", "<= 3x", f"{sim_s / lti_s:.1f}x", sim_s / lti_s <= 3,
-             "the LTI model has no lever or contact: this ratio is the lever pass's cost")
+    b.target("fast tier, quasi-static lever (loop + lever pass) / LTI loop", "<= 3x", f"{sim_qs / lti_s:.1f}x",
+             sim_qs / lti_s <= 3, "the LTI model has no lever or contact")
+    b.target("fast tier, event-driven lever (loop + lever pass) / LTI loop", "<= 3x", f"{sim_s / lti_s:.1f}x",
+             sim_s / lti_s <= 3, "the LTI model has no lever or contact: this ratio is the contact pass's cost")
     b.target("linear solve vs tick loop, max |true position difference|", "<= 1e-6 nm", f"{d_lin_tick:.2g} nm",
              d_lin_tick <= 1e-6)
     b.target("event-driven vs dense lever pass, max |deflection difference|", "(accuracy)",
              f"{d_ev.max():.2g} nm (rms {b.numbers['events_vs_dense_rms_nm']:.2g} nm)", None)
+    b.target("quasi-static vs event-driven image, whole scan", "<= 0.05 nm rms",
+             f"{qs_img_rms:.2g} nm rms (max {qs_img_max:.2g} nm)", qs_img_rms <= 0.05,
+             "the issue's bar for an image equal to the serial run (target 1)")
     budget = S_full / 20
     b.note(f"RTF 20 allows {budget:.2f} s of wall for the {S_full:.1f} s scan; the lever pass steps "
            f"{ev.stepped_steps / 1e6:.2f} M MuJoCo steps at {b.numbers['lever_us_per_stepped_step_wall']:.2f} µs of "

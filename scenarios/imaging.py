@@ -127,8 +127,10 @@ def main(argv=None) -> int:
         _outputs(run, s, cfg, traj, res, acq, info)
         q = run.summary["quality"]["planned"]
         num = lambda k: float("nan") if q.get(k) is None else q[k]  # noqa: E731 (None = not measurable)
+        lever = info.get("lever_stepping_used")
         run.finish(
-            f"{s.mode} {s.tier} {'closed' if s.closed_loop else 'open'} loop, {s.curves} curves: "
+            f"{s.mode} {s.tier}{f' ({lever} lever)' if lever else ''} {'closed' if s.closed_loop else 'open'} loop, "
+            f"{s.curves} curves: "
             f"step {num('step_height_nm'):.2f} nm, period {num('period_um'):.3f} µm, "
             f"rms err {num('height_rms_error_nm'):.2f} nm, SSIM {num('ssim'):.3f}, "
             f"{run.summary['t_total_s']:.2f} s simulated"

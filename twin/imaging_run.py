@@ -35,7 +35,7 @@ from .parameters import StageConfig
 MODES = ("cav", "clv", "raster")
 TIER_NAMES = ("fast", "full")
 SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
-LEVER_STEPPINGS = ("events", "dense")
+LEVER_STEPPINGS = ("events", "dense", "quasi-static")
 
 
 @dataclass
@@ -60,8 +60,15 @@ class ImagingSettings:
         "(twin.loop_solve); sample = replay ~2 % of the ticks through MuJoCo as a check, full = replay all", "choice")
     lever_stepping: str = param(
         "events", "-", "lever pass: events = contact stepped at 1 µs only near pillar edges, rest states on the "
-        "flat faces (twin.lever_events); dense = every 1 µs step, sliced", "choice")
+        "flat faces (twin.lever_events); dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact "
+        "equilibrium at every sample, checked on ~5 % of the edge windows stepped at 1 µs, falling back to events "
+        "when the lever does not follow (twin.lever_quasistatic)", "choice")
     settle_nm: float = param(1e-4, "nm", "events: a window ends when the lever is this close to rest", "choice")
+    quasi_static_rms_nm: float = param(
+        0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted (issue 8's bar for "
+        "an image equal to the serial run)", "choice")
+    quasi_static_max_nm: float = param(
+        1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice")
     slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
     overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
     frames: int = param(24, "1", "progressive image frames in the recording", "choice")
@@ -86,6 +93,10 @@ class ImagingSettings:
                 f"{', '.join(LEVER_STEPPINGS)}, got {self.lever_stepping!r}")
         require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
                 f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}")
+        for name in ("quasi_static_rms_nm", "quasi_static_max_nm"):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 100,
+                    f"imaging.{name} must be in (0, 100] nm, got {v!r}")
         require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
         require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
         if not self.closed_loop:
@@ -303,11 +314,10 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
         live = (_LiveImage(traj, n, fs, sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
                 if on_image is not None else None)
-        events = settings.lever_stepping == "events"
-        if events:
+        if settings.lever_stepping != "dense":
             slices = 1
         try:
-            if client is not None:
+            if client is not None and settings.lever_stepping != "quasi-static":  # ~1 s: no need to distribute
                 from .sweep import lever_pass_distributed
 
                 lp = lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=sample_hz,
@@ -321,7 +331,9 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
                                     scanner_vel_um_s=_velocity_um_s(true, fs), slices=slices,
                                     threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
                                     progress=_TickProgress(bar, cfg, sample_hz), on_block=live,
-                                    stepping=settings.lever_stepping, settle_nm=settings.settle_nm)
+                                    stepping=settings.lever_stepping, settle_nm=settings.settle_nm,
+                                    quasi_static_rms_nm=settings.quasi_static_rms_nm,
+                                    quasi_static_max_nm=settings.quasi_static_max_nm)
                 if live is not None:
                     live.flush()
         except SimulationError as exc:
@@ -332,6 +344,9 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         info["lever_wall_s"] = time.perf_counter() - t1
         info["slices"] = slices
         info["lever_stepping"] = settings.lever_stepping
+        info["lever_stepping_used"] = lp.stepping  # quasi-static falls back to events when its check fails
+        if lp.quasi_static is not None:
+            info["quasi_static"] = lp.quasi_static.summary()
         if lp.events is not None:
             ev = lp.events
             info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,

@@ -88,15 +88,18 @@ class EventPlan:
         return self.stepped_steps / self.total_steps if self.total_steps else 0.0
 
 
-def active_ticks(stage, xy_um: np.ndarray, margin_nm: float) -> tuple[np.ndarray, np.ndarray]:
+def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(active (n,) bool, level (n,) int) per tick from the scanner displacement (µm).
 
     Tick k is active when, during [t_k, t_k+1], the tip centre can come within
     :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within ``margin`` of
     its edge from inside; ``level`` is :data:`TOP` over a footprint and :data:`FLOOR` elsewhere.
+    ``sd_nm`` (n,), if given, is the tip's signed footprint distance (nm) at the ticks.
     """
     xy = np.asarray(xy_um, dtype=float)
-    sd_nm = stage.grating.footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
+    if sd_nm is None:
+        sd_nm = tick_footprint_distance_nm(stage, xy)
     step_nm = np.zeros(len(xy))
     if len(xy) > 1:
         mv = np.hypot(*np.diff(xy, axis=0).T) * 1e3
@@ -106,6 +109,13 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float) -> tuple[np.ndarray
     active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(margin_nm + step_nm))
     level = np.where(sd_nm < 0, TOP, FLOOR)
     return active, level
+
+
+def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
+    """Signed distance (nm) of the tip from the nearest pillar footprint for scanner
+    displacements ``xy_um`` (n, 2) µm: > 0 over the floor, < 0 over a top."""
+    xy = np.asarray(xy_um, dtype=float)
+    return stage.grating.footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
 
 
 def reach_nm(config) -> float:
@@ -197,7 +207,8 @@ def _step_maps(stage, ns: int, offsets: np.ndarray):
     return maps
 
 
-def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int) -> tuple[np.ndarray, np.ndarray]:
+def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(active, level) per *cell* of ``cell_steps`` physics steps (``ns / cell_steps`` per tick).
 
     The ticks :func:`active_ticks` flags are refined: the tip position at every cell boundary
@@ -210,7 +221,7 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int) ->
     n = len(xy)
     ns = stage.substeps
     c = ns // cell_steps
-    coarse, level_t = active_ticks(stage, xy, margin_nm)
+    coarse, level_t = active_ticks(stage, xy, margin_nm, sd_nm)
     coarse = coarse[: n - 1] | coarse[1:n]  # tick k's cells span [k, k+1]
     n_cells = (n - 1) * c
     active = np.zeros(n_cells, dtype=bool)
@@ -299,7 +310,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
                               f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
     w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
-    active, level = active_cells(stage, xy_um, margin_nm, cs)
+    sd_tick_nm = tick_footprint_distance_nm(stage, xy_um)
+    active, level = active_cells(stage, xy_um, margin_nm, cs, sd_tick_nm)
     wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
     if window_filter is not None:
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
@@ -484,7 +496,11 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if len(quiet):
         true[quiet] = replay_positions(stage, gsteps[quiet], xy_um, vel_um_s, u, u_prev)
         if fill is not None:
-            sd_nm = stage.grating.footprint_distance_um(-true[quiet, 0], -true[quiet, 1]) * 1e3
+            k, off = np.divmod(gsteps[quiet], ns)
+            sd_nm = sd_tick_nm[k]  # on a tick: computed for the plan
+            mid = np.flatnonzero(off != 0)
+            if len(mid):
+                sd_nm[mid] = tick_footprint_distance_nm(stage, true[quiet[mid]])
             defl[quiet] = fill(true[quiet], sd_nm)
         else:
             rest_nm = np.array([rest[FLOOR][0], rest[TOP][0]]) * 1e3
@@ -509,6 +525,8 @@ def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.
     """
     ns = stage.substeps
     k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
+    if not off.any():
+        return xy_um[k]
     out = np.empty((len(k), 2))
     at_tick = off == 0
     out[at_tick] = xy_um[k[at_tick]]

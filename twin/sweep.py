@@ -721,4 +721,4 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
         xy_all.append(pxy[keep])
         d_all.append(d[keep])
     return LeverPassResult(np.concatenate(t_all), np.concatenate(xy_all), np.concatenate(d_all), parts[0][3],
-                           slices=slices)
+                           slices=slices, stepping=stepping)
