@@ -147,3 +147,17 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
     pytest.importorskip("distributed")
     r = _run("--quick", "--no-record", "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9")
     assert r.returncode == 2 and "--scheduler" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_quasi_static_lever_is_reported(tmp_path):
+    out = tmp_path / "qs"
+    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record", "--set", "imaging.lever_stepping=quasi-static")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    info = s["run_info"]
+    assert info["lever_stepping"] == "quasi-static" and info["lever_stepping_used"] in ("quasi-static", "events")
+    chk = info["quasi_static"]
+    assert chk["accepted"] == (info["lever_stepping_used"] == "quasi-static")
+    assert chk["windows_checked"] >= 1 and chk["max_nm"] >= 0 and chk["rms_tol_nm"] == 0.05
+    assert f"({info['lever_stepping_used']} lever)" in r.stdout
+    assert abs(s["step_height_nm"] - 20.0) < 1.0

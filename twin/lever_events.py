@@ -225,8 +225,9 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
     coarse = coarse[: n - 1] | coarse[1:n]  # tick k's cells span [k, k+1]
     n_cells = (n - 1) * c
     active = np.zeros(n_cells, dtype=bool)
-    level = np.repeat(level_t[: n - 1], c)
-    level = np.append(level, level_t[n - 1])
+    level = np.empty(n_cells + 1, dtype=np.int8)
+    level[:-1] = np.repeat(level_t[: n - 1].astype(np.int8), c)
+    level[-1] = level_t[n - 1]
     k = np.flatnonzero(coarse)
     if len(k):
         f = np.arange(c + 1) / c
@@ -329,7 +330,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if window_models:
         from .window_models import WindowModels
 
-        tick_nm = float(np.max(np.hypot(*np.diff(xy_um, axis=0).T))) * 1e3 if n > 1 else 0.0
+        # motion over one tick, bounded from the ticks' speeds (|vx| + |vy|, +25 %: the speed
+        # changes little within a 50 µs tick)
+        tick_nm = 1.25 * float(np.max(np.abs(vel_um_s[:, 0]) + np.abs(vel_um_s[:, 1]))) / stage.fs_hz * 1e3
         band = reach_nm(stage.config) + contact_margin_nm(m) + margin_nm + tick_nm
         wm = WindowModels(stage, band)
         if not (wm.applies and wm.n_pillars):

@@ -139,7 +139,7 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
     sys_ = SimpleNamespace(A=a_tick, B=b, C=np.eye(4), D=np.zeros((4, 4)))
     x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
-    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0, block=64)  # 64: fastest lifting for 4 states
+    y, _ = simulate(sys_, np.hstack([u_prev, u]), x0, block=16)  # 16: fastest lifting for 4 states
     return y[:, :2].copy(), y[:, 2:] * 1e3
 
 

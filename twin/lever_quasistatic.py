@@ -40,8 +40,9 @@ from .errors import ConfigError
 
 #: distances (nm) inside the footprint where the table is evaluated (the top face)
 _INSIDE_NM = (-5.0, -1.0)
-#: distances (nm) beyond the reach where the table is evaluated (the floor)
-_OUTSIDE_NM = (0.5, 2.0)
+#: distances (nm) beyond the reach where the table is evaluated: the tip, sunk into the floor by
+#: its preload (~0.06 nm), still touches the edge a little beyond the reach of a rigid sphere
+_OUTSIDE_NM = tuple(np.geomspace(0.005, 2.0, 12))
 
 
 @dataclass
@@ -105,21 +106,25 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     reach = reach_nm(stage.config) + contact_margin_nm(m)
     th = np.linspace(0.0, math.pi / 2, int(points))
     d_nm = np.unique(np.concatenate([_INSIDE_NM, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)]))
-    d = mujoco.MjData(m)
     iq, iv = stage.lever_qadr, stage.lever_dadr
-    q_span_um = (stage.config.grating.height_nm + 10.0) * 1e-3
+    ix, iy = stage.qadr["x"], stage.qadr["y"]
+    stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
+    q0 = float(stage.data.qpos[iq])
+    span = (stage.config.grating.height_nm + 10.0) * 1e-3  # µm
+
+    def qacc(q):
+        d.qpos[iq] = q
+        mujoco.mj_forward(m, d)
+        return d.qacc[iv]
+
     out = np.empty(len(d_nm))
     for i, dn in enumerate(d_nm):
-        stage.reset(-(c + np.array([half + dn * 1e-3, 0.0])))  # scanner held: tip at d from the edge
-        d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
-
-        def qacc(q):
-            d.qpos[iq] = q
-            mujoco.mj_forward(m, d)
-            return d.qacc[iv]
-
-        q0 = float(stage.data.qpos[iq])  # the tip set down on the surface under it
-        out[i] = brentq(qacc, q0 - 0.01, q0 + q_span_um, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        xy = -(c + np.array([half + dn * 1e-3, 0.0]))  # scanner held still with the tip at d from the edge
+        d.qpos[ix], d.qpos[iy] = xy
+        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
+        out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
     return d_nm, out * 1e3
 
 

@@ -401,13 +401,20 @@ def _lifted(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, N: int):
     return Apow[N], GN, O, H
 
 
+#: above this many blocks, :func:`simulate` lifts the block-start recursion too, in blocks of
+#: ``_NESTED_BLOCK`` (a Python loop over 1e4 blocks costs more than the matrix products)
+_NESTED_BLOCKS = 1024
+_NESTED_BLOCK = 32
+
+
 def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = None, block: int = 200
              ) -> tuple[np.ndarray, np.ndarray]:
     """Outputs (n, p) and final state of a discrete system for inputs ``u`` (n, m).
 
     Vectorised by lifting: blocks of ``block`` steps become one matrix product over all
-    blocks, with only the block-start states computed sequentially. Exact to rounding
-    (same result as the step-by-step recursion).
+    blocks, with only the block-start states computed sequentially, themselves by the same
+    lifting when there are many blocks (the block-start recursion is an LTI system too).
+    Exact to rounding (same result as the step-by-step recursion).
     """
     A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
     u = np.asarray(u, dtype=float)
@@ -419,11 +426,17 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     pad = nb * N - n_steps
     U = np.vstack([u, np.zeros((pad, m))]).reshape(nb, N * m)  # one row per block
     AN, GN, O, H = _lifted(A, B, C, D, N)
-    X = np.empty((nb, nx))
     forced_end = U @ GN.T  # (nb, nx)
-    for b in range(nb):
-        X[b] = x
-        x = AN @ x + forced_end[b]
+    if nb > _NESTED_BLOCKS and N > 1:  # block starts x_{b+1} = AN x_b + f_b, lifted in turn
+        from types import SimpleNamespace
+
+        outer = SimpleNamespace(A=AN, B=np.eye(nx), C=np.eye(nx), D=np.zeros((nx, nx)))
+        X, x = simulate(outer, forced_end, x, block=_NESTED_BLOCK)
+    else:
+        X = np.empty((nb, nx))
+        for b in range(nb):
+            X[b] = x
+            x = AN @ x + forced_end[b]
     Y = X @ O.T + U @ H.T  # (nb, N p)
     Y = Y.reshape(nb * N, C.shape[0])[:n_steps]
     if pad:  # the final state after exactly n_steps: step the last partial block explicitly
