@@ -103,6 +103,29 @@ def test_lifted_simulation_equals_recursion():
     np.testing.assert_allclose(xend, x, atol=1e-9)
 
 
+def test_nested_lifting_of_many_blocks_equals_recursion():
+    """Over 1024 blocks the block starts are lifted too (twin.lti._NESTED_BLOCKS); a length that
+    leaves partial blocks at both levels."""
+    import twin.lti as lti
+
+    cfg = StageConfig()
+    cl = closed_loop(StagePlant.from_stage_config(cfg), DiscreteController(fs_hz=FS))
+    A, B, C, D = (np.asarray(M) for M in (cl.A, cl.B, cl.C, cl.D))
+    rng = np.random.default_rng(2)
+    n = 4 * lti._NESTED_BLOCKS * 3 + 37
+    u = rng.normal(size=(n, 2))
+    x0 = rng.normal(size=A.shape[0])
+    Y, xend = simulate(cl, u, x0, block=4)
+    assert -(-n // 4) > lti._NESTED_BLOCKS
+    Yr = np.empty_like(Y)
+    x = x0.copy()
+    for k in range(n):
+        Yr[k] = C @ x + D @ u[k]
+        x = A @ x + B @ u[k]
+    np.testing.assert_allclose(Y, Yr, atol=1e-9 * max(1.0, np.abs(Yr).max()))
+    np.testing.assert_allclose(xend, x, atol=1e-9 * max(1.0, np.abs(x).max()))
+
+
 def test_open_loop_mode_matches_stage_open_loop():
     cfg = StageConfig()
     t = np.arange(2000) / FS
