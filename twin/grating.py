@@ -107,15 +107,22 @@ class Grating:
         y = np.asarray(y_um, dtype=float)
         p = c.period_um
         half = self.side_um / 2
-        rx = (x - c.offset_x_um + p / 2) % p - p / 2  # position relative to the nearest lattice centre
-        ry = (y - c.offset_y_um + p / 2) % p - p / 2
-        dx, dy = np.abs(rx), np.abs(ry)
-        outside = np.hypot(np.maximum(dx - half, 0.0), np.maximum(dy - half, 0.0))
-        inside = np.maximum(dx - half, dy - half)  # <= 0 inside the footprint
-        d = np.where((dx <= half) & (dy <= half), inside, outside)
-        cx, cy = x - rx, y - ry  # that pillar's centre
-        exists = (np.abs(cx) + half <= c.extent_um + 1e-9) & (np.abs(cy) + half <= c.extent_um + 1e-9)
-        return np.where(exists, d, np.inf)
+        # position relative to the nearest lattice centre (in place: ~1 M points per lever pass)
+        rx = x - c.offset_x_um
+        rx -= p * np.rint(rx / p)
+        ry = y - c.offset_y_um
+        ry -= p * np.rint(ry / p)
+        ex = np.abs(rx)
+        ex -= half
+        ey = np.abs(ry)
+        ey -= half
+        inside = np.maximum(ex, ey)  # <= 0 inside the footprint
+        d = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
+        np.copyto(d, inside, where=inside <= 0)
+        lim = c.extent_um + 1e-9 - half  # |centre| beyond it: no pillar there
+        if d.size and max(float(np.max(np.abs(x))), float(np.max(np.abs(y)))) + p / 2 > lim:
+            d[(np.abs(x - rx) > lim) | (np.abs(y - ry) > lim)] = np.inf
+        return d
 
     def height_under_tip_nm(self, scanner_x_um, scanner_y_um, tip_radius_nm: float = 0.0) -> np.ndarray:
         """Surface (or tip-apex) height under the fixed tip for scanner displacement (x, y)."""
