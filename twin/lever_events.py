@@ -479,8 +479,27 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     # -- assemble all acquisition samples -------------------------------------------------
     m_samples = end_step // every + 1
     gsteps = np.arange(m_samples) * every
-    true = np.empty((m_samples, 2))
-    defl = np.empty(m_samples)
+    # every sample first from the replay and the face under the tip (rest state, or ``fill``);
+    # the samples of the stepped windows then overwrite theirs
+    if every % ns == 0:  # acquisition on ticks (the default): the replayed states themselves
+        true = xy_um[:: every // ns][:m_samples].copy()
+    else:
+        true = replay_positions(stage, gsteps, xy_um, vel_um_s, u, u_prev)
+    k, off = np.divmod(gsteps, ns)
+    on_tick = off == 0
+    if fill is not None:
+        sd_nm = np.empty(m_samples)
+        sd_nm[on_tick] = sd_tick_nm[k[on_tick]]  # computed for the plan
+        if not on_tick.all():
+            sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true[~on_tick])
+        defl = np.asarray(fill(true, sd_nm), dtype=float)
+    else:
+        rest_nm = np.array([rest[FLOOR][0], rest[TOP][0]]) * 1e3
+        defl = np.empty(m_samples)
+        defl[on_tick] = rest_nm[level[k[on_tick] * (ns // cs)]]  # the level planned on that tick
+        if not on_tick.all():
+            sd = tick_footprint_distance_nm(stage, true[~on_tick])
+            defl[~on_tick] = np.where(sd < 0, rest_nm[TOP], rest_nm[FLOOR])
     covered = np.zeros(m_samples, dtype=bool)
     for s in seg:
         if not s["alive"]:
@@ -495,26 +514,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     defl[0] = first_state[ql] * 1e3
     covered[0] = True
     plan.covered = covered
-    quiet = np.flatnonzero(~covered)
-    if len(quiet):
-        true[quiet] = replay_positions(stage, gsteps[quiet], xy_um, vel_um_s, u, u_prev)
-        if fill is not None:
-            k, off = np.divmod(gsteps[quiet], ns)
-            sd_nm = sd_tick_nm[k]  # on a tick: computed for the plan
-            mid = np.flatnonzero(off != 0)
-            if len(mid):
-                sd_nm[mid] = tick_footprint_distance_nm(stage, true[quiet[mid]])
-            defl[quiet] = fill(true[quiet], sd_nm)
-        else:
-            rest_nm = np.array([rest[FLOOR][0], rest[TOP][0]]) * 1e3
-            k, off = np.divmod(gsteps[quiet], ns)
-            at_tick = off == 0  # on a tick: the level planned there
-            defl[quiet[at_tick]] = rest_nm[level[k[at_tick] * (ns // cs)]]
-            mid = quiet[~at_tick]
-            if len(mid):
-                sd = stage.grating.footprint_distance_um(-true[mid, 0], -true[mid, 1])
-                defl[mid] = np.where(sd < 0, rest_nm[TOP], rest_nm[FLOOR])
-        if on_block is not None:
+    if on_block is not None:
+        quiet = np.flatnonzero(~covered)
+        if len(quiet):
             on_block(quiet, defl[quiet])
     return gsteps, true, defl, plan
 

@@ -157,14 +157,14 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
         if not (isinstance(v, (int, np.integer)) and v >= lo):
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
     d_tab, q_tab = equilibrium_table(stage, table_points)
-    speed = np.hypot(vel_um_s[:, 0], vel_um_s[:, 1])
     ns = stage.substeps
     planned = {}
 
     def pick(wins):
         planned["n"] = len(wins)
         planned["steps"] = np.array([b - a for a, b in wins], dtype=float)
-        return verification_windows(wins, speed[[a // ns for a, _ in wins]], verify_every, verify_fastest)
+        v = vel_um_s[[a // ns for a, _ in wins]]
+        return verification_windows(wins, np.hypot(v[:, 0], v[:, 1]), verify_every, verify_fastest)
 
     def fill(true_um, sd_nm):
         return np.interp(sd_nm, d_tab, q_tab)

@@ -424,7 +424,7 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     N = max(1, min(block, n_steps))
     nb = -(-n_steps // N)
     pad = nb * N - n_steps
-    U = np.vstack([u, np.zeros((pad, m))]).reshape(nb, N * m)  # one row per block
+    U = (np.vstack([u, np.zeros((pad, m))]) if pad else np.ascontiguousarray(u)).reshape(nb, N * m)  # a block a row
     AN, GN, O, H = _lifted(A, B, C, D, N)
     forced_end = U @ GN.T  # (nb, nx)
     if nb > _NESTED_BLOCKS and N > 1:  # block starts x_{b+1} = AN x_b + f_b, lifted in turn
@@ -437,7 +437,8 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
         for b in range(nb):
             X[b] = x
             x = AN @ x + forced_end[b]
-    Y = X @ O.T + U @ H.T  # (nb, N p)
+    Y = U @ H.T  # (nb, N p); in place below: the arrays are ~10-100 MB
+    Y += X @ O.T
     Y = Y.reshape(nb * N, C.shape[0])[:n_steps]
     if pad:  # the final state after exactly n_steps: step the last partial block explicitly
         x = X[-1]
