@@ -11,6 +11,9 @@ simulated). For every (tier, rate, curves) the script plans the whole scan and t
         event-driven lever pass (contact stepped by MuJoCo at 1 µs near pillar edges, on
         ``--threads``) + the image. Whole scans, measured (``--fast-seconds S`` simulates
         the last S s and extrapolates);
+  fast-qs  the same with the quasi-static lever pass (``imaging.lever_stepping = "quasi-static"``:
+        MuJoCo's static contact equilibrium, checked on ~5 % of the windows stepped at 1 µs; the
+        table says which pass each row used);
   full  stage + lever + contact at 1 µs stepped together with the controller, tick by tick
         (twin.runner): the last ``--seconds`` of the scan (default 0.2 s: the outermost curves,
         the costliest per second), extrapolated as plan + (cost per simulated second) x duration
@@ -22,7 +25,7 @@ model, load average at start, and the load average of each row's timing.
 
 Examples:
     python benchmarks/bench_scaling.py
-    python benchmarks/bench_scaling.py --curves 128,256 --rates 20000 --tiers fast --seconds 1
+    python benchmarks/bench_scaling.py --curves 128,256 --rates 20000 --tiers fast,fast-qs --seconds 1
     python benchmarks/bench_scaling.py --markdown scaling.md --json scaling.json
 """
 
@@ -45,7 +48,8 @@ def main(argv=None) -> int:
     p = b.parser
     p.add_argument("--curves", default="128,256,512", help="curve counts (default 128,256,512)")
     p.add_argument("--rates", default="20000,50000", help="controller rates in Hz (default 20000,50000)")
-    p.add_argument("--tiers", default="fast,full", help="tiers (default fast,full)")
+    p.add_argument("--tiers", default="fast,fast-qs,full",
+                   help="tiers (default fast,fast-qs,full; fast-qs = fast with the quasi-static lever)")
     p.add_argument("--freq-hz", type=float, default=5.0, help="CAV frequency (Hz, default 5)")
     p.add_argument("--radius-um", type=float, default=6.0, help="radius (µm, default 6)")
     p.add_argument("--seconds", type=float, default=0.2,
@@ -59,7 +63,7 @@ def main(argv=None) -> int:
     curves = [int(x) for x in a.curves.split(",") if x.strip()]
     rates = [float(x) for x in a.rates.split(",") if x.strip()]
     tiers = [x.strip() for x in a.tiers.split(",") if x.strip()]
-    bad = set(tiers) - {"fast", "full"}
+    bad = set(tiers) - {"fast", "fast-qs", "full"}
     if bad:
         b.parser.error(f"unknown tier(s) {', '.join(sorted(bad))}")
     if a.seconds < 0 or a.fast_seconds < 0:
@@ -71,7 +75,7 @@ def main(argv=None) -> int:
         for c in curves:
             m_img = None
             for tier in tiers:
-                seconds = a.fast_seconds if tier == "fast" else a.seconds
+                seconds = a.seconds if tier == "full" else a.fast_seconds
                 t_plan, scan = timed(lambda: P.plan(a.freq_hz, c, a.radius_um, fs, seconds or None, "end"))
                 S, S_full = scan.seconds, scan.full_seconds
                 if S < S_full and m_img is None:  # the image of the whole scan, timed once per (rate, curves)
@@ -79,12 +83,14 @@ def main(argv=None) -> int:
                     m_img = best_of(f"image {c} curves {fs / 1e3:g} kHz", lambda: raster_map(
                         tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))), a.repeat)
                     b.measurements.append(m_img)
-                if tier == "fast":
+                used = "events" if tier == "fast" else "-"
+                if tier != "full":
                     runner = P.scanner_runner(scan, threads=a.threads)
+                    stepping = "events" if tier == "fast" else "quasi-static"
 
                     def work():
                         run = P.run_loop(scan, runner)
-                        lp = P.lever(scan, run, 1, a.threads, stepping="events")
+                        lp = P.lever(scan, run, 1, a.threads, stepping=stepping)
                         if S >= S_full:  # a whole scan maps its own samples
                             P.image(scan, run, lp.t_s, lp.true_um, lp.deflection_nm)
                         return lp
@@ -97,14 +103,17 @@ def main(argv=None) -> int:
                     reps = max(1, min(a.repeat, 2))
                 m = best_of(f"{tier} {c} curves {fs / 1e3:g} kHz", work, reps)
                 b.measurements.append(m)
+                if tier == "fast-qs":
+                    used = m.value.stepping  # quasi-static, or events where its check refused the table
                 per_s = m.wall_s / S
                 wall = t_plan.wall_s + per_s * S_full + (m_img.wall_s if S < S_full else 0.0)
                 row = {"tier": tier, "fs_hz": fs, "curves": c, "scan_s": S_full, "simulated_s": S,
                        "wall_s": wall, "rtf": S_full / wall, "s_per_sim_s": per_s, "load1": m.best.load1,
                        "cpu_s_per_sim_s": m.cpu_s / S, "extrapolated": S < S_full - 1e-9,
-                       "image_s": m_img.wall_s if S < S_full else None, "plan_s": t_plan.wall_s}
+                       "image_s": m_img.wall_s if S < S_full else None, "plan_s": t_plan.wall_s,
+                       "lever": used}
                 rows.append(row)
-                b.say(f"{tier:4s} {fs / 1e3:4.0f} kHz {c:4d} curves: {per_s:6.2f} s wall per simulated s (CPU "
+                b.say(f"{tier:7s} {fs / 1e3:4.0f} kHz {c:4d} curves: {per_s:6.2f} s wall per simulated s (CPU "
                       f"{row['cpu_s_per_sim_s']:.2f}) -> {wall:7.1f} s for {S_full:.1f} s, RTF {row['rtf']:.3f} "
                       f"(load {m.best.load1:.2f})")
     b.numbers["rows"] = rows
@@ -140,13 +149,16 @@ def markdown(rows, mach, a) -> str:
         f"Machine: {mach['nproc']} CPUs, {mach['cpu_model']}, load average at start {la}, other work using "
         f"{mach['others_busy_pct']:.0f} % of the CPUs (shared machine); "
         f"MuJoCo {mach['mujoco']}. CAV {a.freq_hz:g} Hz, r = {a.radius_um:g} µm; wall times {how}; "
-        f"fast tier: linear-solved loop + event-driven lever pass on {a.threads} threads; best of {a.repeat}.",
+        f"fast tier: linear-solved loop + lever pass on {a.threads} threads (events: contact stepped at 1 µs near "
+        f"pillar edges; quasi-static: static contact equilibrium, checked on stepped windows); best of {a.repeat}.",
         "",
-        "| tier | controller rate | curves | simulated | wall | real-time factor | wall per simulated s | load |",
-        "|---|---|---|---|---|---|---|---|",
+        "| tier | lever pass | controller rate | curves | simulated | wall | real-time factor | wall per simulated s "
+        "| load |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['tier']} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | {r['scan_s']:.1f} s | "
+        tier = "fast" if r["tier"] == "fast-qs" else r["tier"]
+        lines.append(f"| {tier} | {r.get('lever', '-')} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | {r['scan_s']:.1f} s | "
                      f"{_num(r['wall_s'])} s{'*' if r['extrapolated'] else ''} | {_num(r['rtf'])} | "
                      f"{_num(r['s_per_sim_s'])} s | {r['load1']:.1f} |")
     if any(r["extrapolated"] for r in rows):
