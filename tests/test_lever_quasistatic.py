@@ -104,3 +104,17 @@ def test_quasi_static_options_are_checked_before_running():
     with pytest.raises(ConfigError, match="imaging.quasi_static_max_nm"):
         ImagingSettings(lever_stepping="quasi-static", quasi_static_max_nm=-1.0).validate()
     ImagingSettings(lever_stepping="quasi-static").validate()
+
+
+def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks():
+    """At 100 kHz four of every five samples fall inside a tick: positions from the exact in-tick
+    step maps, deflections from the table, as in the event-driven pass."""
+    u = _spiral(0.06, 15.0, 1.6, 2.4)
+    start = Stage(CFG, "scanner")._static_position(u[0])
+    ev = lever_pass(CFG, u, start_xy_um=start, stepping="events", sample_hz=100_000.0, threads=2)
+    qs = lever_pass(CFG, u, start_xy_um=start, stepping="quasi-static", sample_hz=100_000.0, threads=2)
+    assert qs.stepping == "quasi-static" and len(qs.t_s) == len(ev.t_s) == 5 * (len(u) - 1) + 1
+    np.testing.assert_array_equal(qs.t_s, ev.t_s)
+    np.testing.assert_allclose(qs.true_um, ev.true_um, atol=1e-5)
+    d = np.abs(qs.deflection_nm - ev.deflection_nm)
+    assert ev.deflection_nm.max() - ev.deflection_nm.min() > 15.0 and np.sqrt(np.mean(d ** 2)) < 0.01 and d.max() < 0.5
