@@ -461,7 +461,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
     # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
     limit = 10.0 * stage.config.scanner.range_um
-    if float(np.abs(qv_s[:, :2]).max()) < limit and np.isfinite(y_s).all() and np.isfinite(u_s).all():
+    colmax = np.abs(Y).max(axis=0)  # one pass over the contiguous output; NaN / inf propagate
+    if float(colmax[2:4].max()) < limit and np.isfinite(colmax[[0, 1, 6, 7]]).all():
         kp = ku = n  # (NaN fails the first test)
     else:
         bad_p = ~((np.abs(qv_s[:, 0]) < limit) & (np.abs(qv_s[:, 1]) < limit)
@@ -514,8 +515,11 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     wall_verify = time.perf_counter() - t1
     d_um = np.where(covered, _row_max_abs(true_rep - qv_s[:n_done, :2]), 0.0)
     d_v = _row_max_abs(u_chk - u_s[:n_u])
-    peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
-    peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
+    if n_done == n and n_u == n:  # nothing diverged: the column maxima above are finite
+        peak_um, peak_v = max(1.0, float(colmax[2:4].max())), max(1.0, float(colmax[6:8].max()))
+    else:
+        peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
+        peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
     tol_um = REPLAY_TOL_NM * 1e-3 * peak_um
     tol_v = VOLTAGE_TOL_V * peak_v
     sol = LinearSolution(
