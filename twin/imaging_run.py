@@ -8,7 +8,10 @@ Data flow (one way)::
       -> run_scan()                                tier "full": MuJoCo stage + lever + contact
                                                    stepped together with the controller;
                                                    tier "fast": scanner closed loop, then the
-                                                   lever pass (twin.lever_pass) in slices
+                                                   lever pass (twin.lever_pass): contact stepped
+                                                   near edges (lever_events, default), every
+                                                   step (dense) or the checked static
+                                                   equilibrium (lever_quasistatic)
       -> form_images()                             twin.imaging nearest-sample map from the
                                                    planned and from the measured positions
       -> image_quality_summary()                   twin.image_metrics vs the tip-convolved truth
