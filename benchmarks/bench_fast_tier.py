@@ -130,7 +130,8 @@ def main(argv=None) -> int:
     seg_qs = P.lever(seg, m_tick.value, 1, a.threads, stepping="quasi-static")
     d_qs = np.abs(seg_qs.deflection_nm - m_dense.value.deflection_nm)
     b.say(f"segment checks: linear vs tick loop max {d_lin_tick:.2g} nm; event-driven vs dense lever pass: rms "
-          f"{float(np.sqrt(np.mean(d_ev ** 2))):.2g} nm, max {float(d_ev.max()):.2g} nm; quasi-static ({seg_qs.stepping}) "
+          f"{float(np.sqrt(np.mean(d_ev ** 2))):.2g} nm, max {float(d_ev.max()):.2g} nm; "
+          f"quasi-static ({seg_qs.stepping}) "
           f"vs dense: rms {float(np.sqrt(np.mean(d_qs ** 2))):.2g} nm, max {float(d_qs.max()):.2g} nm")
 
     # -- ratios ---------------------------------------------------------------------------------

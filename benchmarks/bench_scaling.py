@@ -158,7 +158,8 @@ def markdown(rows, mach, a) -> str:
     ]
     for r in rows:
         tier = "fast" if r["tier"] == "fast-qs" else r["tier"]
-        lines.append(f"| {tier} | {r.get('lever', '-')} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | {r['scan_s']:.1f} s | "
+        lines.append(f"| {tier} | {r.get('lever', '-')} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | "
+                     f"{r['scan_s']:.1f} s | "
                      f"{_num(r['wall_s'])} s{'*' if r['extrapolated'] else ''} | {_num(r['rtf'])} | "
                      f"{_num(r['s_per_sim_s'])} s | {r['load1']:.1f} |")
     if any(r["extrapolated"] for r in rows):

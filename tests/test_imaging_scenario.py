@@ -151,7 +151,8 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 def test_quasi_static_lever_is_reported(tmp_path):
     out = tmp_path / "qs"
-    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record", "--set", "imaging.lever_stepping=quasi-static")
+    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record",
+             "--set", "imaging.lever_stepping=quasi-static")
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     info = s["run_info"]

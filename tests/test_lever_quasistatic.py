@@ -118,3 +118,21 @@ def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks():
     np.testing.assert_allclose(qs.true_um, ev.true_um, atol=1e-5)
     d = np.abs(qs.deflection_nm - ev.deflection_nm)
     assert ev.deflection_nm.max() - ev.deflection_nm.min() > 15.0 and np.sqrt(np.mean(d ** 2)) < 0.01 and d.max() < 0.5
+
+
+def test_no_equilibrium_falls_back_to_events(monkeypatch):
+    """A table that cannot be built (no sign change of the lever's acceleration) warns and
+    steps every window instead."""
+    import twin.lever_quasistatic as lq
+
+    def no_table(stage, points=300):
+        raise lq.NoEquilibrium("no static lever equilibrium (test)", 0.0)
+
+    monkeypatch.setattr(lq, "equilibrium_table", no_table)
+    u = _spiral(0.02, 15.0, 1.6, 1.8)
+    start = Stage(CFG, "scanner")._static_position(u[0])
+    with pytest.warns(RuntimeWarning, match="no static lever equilibrium"):
+        qs = lever_pass(CFG, u, start_xy_um=start, stepping="quasi-static")
+    ev = lever_pass(CFG, u, start_xy_um=start, stepping="events")
+    assert qs.stepping == "events" and qs.quasi_static is None
+    assert np.array_equal(qs.deflection_nm, ev.deflection_nm)

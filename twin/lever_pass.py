@@ -178,13 +178,17 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
     """The quasi-static pass (:mod:`twin.lever_quasistatic`), or the event pass if its check fails."""
     import warnings
 
-    from .lever_quasistatic import quasi_static_pass
+    from .lever_quasistatic import NoEquilibrium, quasi_static_pass
 
     try:
         g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
                                                        threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
                                                        rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
                                                        progress=progress, on_block=on_block)
+    except NoEquilibrium as exc:
+        warnings.warn(f"quasi-static lever: {exc}; stepping every window in MuJoCo instead "
+                      "(lever_stepping='events')", RuntimeWarning, stacklevel=3)
+        return _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     if not check.accepted:

@@ -36,13 +36,17 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, SimulationError
 
 #: distances (nm) inside the footprint where the table is evaluated (the top face)
 _INSIDE_NM = (-5.0, -1.0)
 #: distances (nm) beyond the reach where the table is evaluated: the tip, sunk into the floor by
 #: its preload (~0.06 nm), still touches the edge a little beyond the reach of a rigid sphere
 _OUTSIDE_NM = tuple(np.geomspace(0.005, 2.0, 12))
+
+
+class NoEquilibrium(SimulationError):
+    """The lever has no static equilibrium on the surface somewhere in the table's range."""
 
 
 @dataclass
@@ -124,7 +128,11 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
         xy = -(c + np.array([half + dn * 1e-3, 0.0]))  # scanner held still with the tip at d from the edge
         d.qpos[ix], d.qpos[iy] = xy
         d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
-        out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        try:
+            out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        except ValueError:  # no sign change: no equilibrium within a step height of the set-down tip
+            raise NoEquilibrium(f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip at "
+                                f"{dn:.4g} nm from a pillar edge", 0.0) from None
     return d_nm, out * 1e3
 
 
@@ -146,7 +154,8 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
 
     Arguments as :func:`twin.lever_events.event_lever_pass`; returns ``(global_step, true_um,
     deflection_nm, plan, check)`` with ``check`` a :class:`QuasiStaticCheck`. The samples of
-    the stepped windows are MuJoCo's; all others come from the table.
+    the stepped windows are MuJoCo's; all others come from the table. Raises
+    :class:`NoEquilibrium` when the table cannot be built.
     """
     from .lever_events import event_lever_pass
 
