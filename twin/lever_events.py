@@ -487,19 +487,16 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         true = replay_positions(stage, gsteps, xy_um, vel_um_s, u, u_prev)
     k, off = np.divmod(gsteps, ns)
     on_tick = off == 0
-    if fill is not None:
-        sd_nm = np.empty(m_samples)
-        sd_nm[on_tick] = sd_tick_nm[k[on_tick]]  # computed for the plan
-        if not on_tick.all():
-            sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true[~on_tick])
-        defl = np.asarray(fill(true, sd_nm), dtype=float)
-    else:
-        rest_nm = np.array([rest[FLOOR][0], rest[TOP][0]]) * 1e3
-        defl = np.empty(m_samples)
-        defl[on_tick] = rest_nm[level[k[on_tick] * (ns // cs)]]  # the level planned on that tick
-        if not on_tick.all():
-            sd = tick_footprint_distance_nm(stage, true[~on_tick])
-            defl[~on_tick] = np.where(sd < 0, rest_nm[TOP], rest_nm[FLOOR])
+    sd_nm = np.empty(m_samples)
+    sd_nm[on_tick] = sd_tick_nm[k[on_tick]]  # computed for the plan
+    if not on_tick.all():
+        sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true[~on_tick])
+    if fill is None:  # the rest state of the face under the tip
+        floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
+
+        def fill(true_um, sd):
+            return np.where(sd < 0, top_nm, floor_nm)
+    defl = np.asarray(fill(true, sd_nm), dtype=float)
     covered = np.zeros(m_samples, dtype=bool)
     for s in seg:
         if not s["alive"]:
@@ -530,8 +527,6 @@ def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.
     """
     ns = stage.substeps
     k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
-    if not off.any():
-        return xy_um[k]
     out = np.empty((len(k), 2))
     at_tick = off == 0
     out[at_tick] = xy_um[k[at_tick]]
