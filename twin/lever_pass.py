@@ -186,20 +186,19 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
                                                        rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
                                                        progress=progress, on_block=on_block)
     except NoEquilibrium as exc:
-        warnings.warn(f"quasi-static lever: {exc}; stepping every window in MuJoCo instead "
-                      "(lever_stepping='events')", RuntimeWarning, stacklevel=3)
-        return _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
+        check, why = None, f"quasi-static lever: {exc}"
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
-    if not check.accepted:
-        warnings.warn(f"{check.describe()}: the lever does not follow the surface quasi-statically here; "
-                      "stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
-                      stacklevel=3)
-        res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
-        res.quasi_static = check
-        return res
-    return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                           slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static")
+    else:
+        if check.accepted:
+            return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
+                                   slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static")
+        why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
+    warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
+                  stacklevel=3)
+    res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
+    res.quasi_static = check
+    return res
 
 
 def units_dt_s(st: Stage) -> float:
@@ -323,9 +322,10 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     if stepping not in STEPPINGS:
         raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
     if stepping == "quasi-static":
-        for name, v in (("quasi_static_rms_nm", quasi_static_rms_nm), ("quasi_static_max_nm", quasi_static_max_nm)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name} must be > 0 nm, got {v!r}")
+        from .lever_quasistatic import check_tolerance_nm
+
+        check_tolerance_nm("quasi_static_rms_nm", quasi_static_rms_nm)
+        check_tolerance_nm("quasi_static_max_nm", quasi_static_max_nm)
     if stepping in ("events", "quasi-static"):
         if not (math.isfinite(settle_nm) and settle_nm > 0):
             raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")

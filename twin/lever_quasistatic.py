@@ -45,6 +45,12 @@ _INSIDE_NM = (-5.0, -1.0)
 _OUTSIDE_NM = tuple(np.geomspace(0.005, 2.0, 12))
 
 
+def check_tolerance_nm(name: str, value) -> None:
+    """Raise :class:`ConfigError` unless the check tolerance ``name`` is a finite number > 0 nm."""
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be > 0 nm, got {value!r}")
+
+
 class NoEquilibrium(SimulationError):
     """The lever has no static equilibrium on the surface somewhere in the table's range."""
 
@@ -159,9 +165,8 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     """
     from .lever_events import event_lever_pass
 
-    for name, v in (("rms_tol_nm", rms_tol_nm), ("max_tol_nm", max_tol_nm)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ConfigError(f"{name} must be > 0 nm, got {v!r}")
+    check_tolerance_nm("rms_tol_nm", rms_tol_nm)
+    check_tolerance_nm("max_tol_nm", max_tol_nm)
     for name, v, lo in (("verify_every", verify_every, 1), ("verify_fastest", verify_fastest, 0)):
         if not (isinstance(v, (int, np.integer)) and v >= lo):
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
@@ -191,9 +196,9 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     max_nm = float(np.max(np.abs(diff))) if n_chk else 0.0
     rms_w = float(np.sqrt(np.mean(diff ** 2))) if n_chk else 0.0
     # share of the scan's samples inside windows: the planned windows' steps over all steps
-    share = float(planned.get("steps", np.zeros(1)).sum()) / max(plan.total_steps, 1)
+    share = float(planned["steps"].sum()) / max(plan.total_steps, 1)
     rms_scan = rms_w * math.sqrt(min(1.0, share))
-    check = QuasiStaticCheck(windows_checked=len(plan.windows), windows_total=int(planned.get("n", 0)),
+    check = QuasiStaticCheck(windows_checked=len(plan.windows), windows_total=int(planned["n"]),
                              samples_checked=n_chk, max_nm=max_nm, rms_window_nm=rms_w, rms_scan_nm=rms_scan,
                              rms_tol_nm=float(rms_tol_nm), max_tol_nm=float(max_tol_nm),
                              accepted=bool(max_nm <= max_tol_nm and rms_scan <= rms_tol_nm),
