@@ -15,14 +15,6 @@ from twin.parameters import StageConfig
 from twin.stage import Stage
 
 CFG = StageConfig()
-FS = CFG.physics.fs_hz
-
-
-def _drive(duration_s, f_hz, r0_um, r1_um):
-    n = int(duration_s * FS)
-    t = np.arange(n) / FS
-    r = r0_um + (r1_um - r0_um) * t / t[-1]
-    return np.column_stack([r * np.cos(2 * np.pi * f_hz * t), r * np.sin(2 * np.pi * f_hz * t)])
 
 
 def _pair(u, **kw):
@@ -66,9 +58,9 @@ def test_a_parked_tip_needs_only_the_landing_window():
 
 
 @pytest.mark.parametrize("f_hz", [30.0, 90.0])
-def test_events_equal_the_dense_pass(f_hz):
+def test_events_equal_the_dense_pass(f_hz, spiral_drive):
     """Windows + rest states reproduce every sample of the dense 1 µs pass."""
-    u = _drive(0.1, f_hz, 0.9, 3.0)
+    u = spiral_drive(0.1, f_hz, 0.9, 3.0)
     dense, ev = _pair(u, threads=2)
     plan = ev.events
     d = np.abs(ev.deflection_nm - dense.deflection_nm)
@@ -83,13 +75,13 @@ def test_events_equal_the_dense_pass(f_hz):
     assert np.ptp(ev.deflection_nm) > 19.0
 
 
-def test_threads_and_batching_do_not_change_the_result(monkeypatch):
+def test_threads_and_batching_do_not_change_the_result(monkeypatch, spiral_drive):
     """Every window is stepped alone: 1 or 3 threads, any batch size, the same samples bit for bit."""
     import functools
 
     import twin.lever_events as le
 
-    u = _drive(0.05, 90.0, 1.2, 2.5)
+    u = spiral_drive(0.05, 90.0, 1.2, 2.5)
     start = Stage(CFG, "scanner")._static_position(u[0])
     out, orig = [], le.event_lever_pass
     for threads, batch in ((1, 4), (3, 1), (2, 7)):
@@ -103,11 +95,9 @@ def test_threads_and_batching_do_not_change_the_result(monkeypatch):
         assert r.events.stepped_steps == out[0].events.stepped_steps and r.events.windows == out[0].events.windows
 
 
-def test_fast_crossings_with_lift_off_extend_windows():
+def test_fast_crossings_with_lift_off_extend_windows(spiral_drive):
     """At 3.4 mm/s the tip flies after up-steps; windows run until the lever rests again."""
-    n = int(0.03 * FS)
-    t = np.arange(n) / FS
-    u = 3.0 * np.column_stack([np.cos(2 * np.pi * 180 * t), np.sin(2 * np.pi * 180 * t)])
+    u = spiral_drive(0.03, 180.0, 3.0, 3.0)  # a circle: r = 3 µm
     dense, ev = _pair(u, threads=1, settle_nm=1e-4)
     assert dense.deflection_nm.max() > CFG.lever.preload_nm + CFG.grating.height_nm + 20  # it flies
     d = np.abs(ev.deflection_nm - dense.deflection_nm)

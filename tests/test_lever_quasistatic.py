@@ -17,14 +17,6 @@ from twin.parameters import StageConfig
 from twin.stage import Stage
 
 CFG = StageConfig()
-FS = CFG.physics.fs_hz
-
-
-def _spiral(duration_s, f_hz, r0_um, r1_um):
-    n = int(duration_s * FS)
-    t = np.arange(n) / FS
-    r = r0_um + (r1_um - r0_um) * t / t[-1]
-    return np.column_stack([r * np.cos(2 * np.pi * f_hz * t), r * np.sin(2 * np.pi * f_hz * t)])
 
 
 def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_edge():
@@ -58,10 +50,10 @@ def test_verification_windows_take_the_landing_a_stride_and_the_fastest():
     assert verification_windows(wins, speed, every=100, fastest=0) == [0]
 
 
-def test_slow_scan_quasi_static_equals_the_dense_pass():
+def test_slow_scan_quasi_static_equals_the_dense_pass(spiral_drive):
     """~120 µm/s over the pillars (the paper's 5 Hz scan at r = 4 µm): the table is accepted and
     matches every 1 µs step of MuJoCo to far below the issue's 0.05 nm rms bar."""
-    u = _spiral(0.25, 15.0, 0.8, 2.8)
+    u = spiral_drive(0.25, 15.0, 0.8, 2.8)
     start = Stage(CFG, "scanner")._static_position(u[0])
     dense = lever_pass(CFG, u, start_xy_um=start, slices=4, threads=2)
     qs = lever_pass(CFG, u, start_xy_um=start, stepping="quasi-static", threads=2)
@@ -78,11 +70,9 @@ def test_slow_scan_quasi_static_equals_the_dense_pass():
     assert chk.max_nm <= d.max() + 1e-9 and chk.rms_scan_nm < 0.01
 
 
-def test_fast_scan_is_refused_and_falls_back_to_events():
+def test_fast_scan_is_refused_and_falls_back_to_events(spiral_drive):
     """At 3.4 mm/s the tip flies after up-steps: the check sees it and steps every window."""
-    n = int(0.03 * FS)
-    t = np.arange(n) / FS
-    u = 3.0 * np.column_stack([np.cos(2 * np.pi * 180 * t), np.sin(2 * np.pi * 180 * t)])
+    u = spiral_drive(0.03, 180.0, 3.0, 3.0)  # a circle: r = 3 µm
     start = Stage(CFG, "scanner")._static_position(u[0])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -93,8 +83,8 @@ def test_fast_scan_is_refused_and_falls_back_to_events():
     assert np.array_equal(qs.deflection_nm, ev.deflection_nm) and np.array_equal(qs.true_um, ev.true_um)
 
 
-def test_quasi_static_options_are_checked_before_running():
-    u = _spiral(0.01, 10.0, 1.0, 1.1)
+def test_quasi_static_options_are_checked_before_running(spiral_drive):
+    u = spiral_drive(0.01, 10.0, 1.0, 1.1)
     for kw, frag in (({"quasi_static_rms_nm": 0.0}, "quasi_static_rms_nm"),
                      ({"quasi_static_max_nm": float("nan")}, "quasi_static_max_nm")):
         with pytest.raises(ConfigError, match=frag):
@@ -106,10 +96,10 @@ def test_quasi_static_options_are_checked_before_running():
     ImagingSettings(lever_stepping="quasi-static").validate()
 
 
-def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks():
+def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks(spiral_drive):
     """At 100 kHz four of every five samples fall inside a tick: positions from the exact in-tick
     step maps, deflections from the table, as in the event-driven pass."""
-    u = _spiral(0.06, 15.0, 1.6, 2.4)
+    u = spiral_drive(0.06, 15.0, 1.6, 2.4)
     start = Stage(CFG, "scanner")._static_position(u[0])
     ev = lever_pass(CFG, u, start_xy_um=start, stepping="events", sample_hz=100_000.0, threads=2)
     qs = lever_pass(CFG, u, start_xy_um=start, stepping="quasi-static", sample_hz=100_000.0, threads=2)
@@ -120,7 +110,7 @@ def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks():
     assert ev.deflection_nm.max() - ev.deflection_nm.min() > 15.0 and np.sqrt(np.mean(d ** 2)) < 0.01 and d.max() < 0.5
 
 
-def test_no_equilibrium_falls_back_to_events(monkeypatch):
+def test_no_equilibrium_falls_back_to_events(monkeypatch, spiral_drive):
     """A table that cannot be built (no sign change of the lever's acceleration) warns and
     steps every window instead."""
     import twin.lever_quasistatic as lq
@@ -129,7 +119,7 @@ def test_no_equilibrium_falls_back_to_events(monkeypatch):
         raise lq.NoEquilibrium("no static lever equilibrium (test)", 0.0)
 
     monkeypatch.setattr(lq, "equilibrium_table", no_table)
-    u = _spiral(0.02, 15.0, 1.6, 1.8)
+    u = spiral_drive(0.02, 15.0, 1.6, 1.8)
     start = Stage(CFG, "scanner")._static_position(u[0])
     with pytest.warns(RuntimeWarning, match="no static lever equilibrium"):
         qs = lever_pass(CFG, u, start_xy_um=start, stepping="quasi-static")
