@@ -11,9 +11,11 @@ Outputs in --out: image.png (planned-position image, measured-position image, tr
 error; colour bars and scale bars), image_planned.png, image.gsf and image.gwy (Gwyddion,
 metres), samples.gxyzf (raw spiral samples), summary.json, recording.rrd.
 
-Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (~6 s on 2 cores).
-The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~11 s on 2 cores):
+Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (~7 s on 2 cores).
+The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~12 s on 2 cores; ~8 s with the
+checked quasi-static lever):
     python scenarios/imaging.py --freq-hz 5
+    python scenarios/imaging.py --freq-hz 5 --set imaging.lever_stepping=quasi-static
 Other examples:
     python scenarios/imaging.py --mode clv --v-mm-s 1.13          # hole at the centre
     python scenarios/imaging.py --freq-hz 90 --open-loop           # Fig. 17 (c)
