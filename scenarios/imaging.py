@@ -38,8 +38,8 @@ import numpy as np
 from controllers.loops import ControllerSettings
 from twin.config import to_dict
 from twin.errors import ConfigError, SimulationError
-from twin.imaging_run import (ImagingSection, ImagingSettings, check_against_stage, form_images,
-                              image_quality_summary, plan_trajectory, run_scan)
+from twin.imaging_run import (ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
+                              form_images, image_quality_summary, plan_trajectory, run_scan)
 from twin.scenario import Scenario
 
 
@@ -88,6 +88,7 @@ def main(argv=None) -> int:
     sc = Scenario("imaging", __doc__)
     add_arguments(sc.parser)
     with sc.start(argv) as run:
+        check_imaging_extras()
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller

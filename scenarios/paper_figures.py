@@ -43,7 +43,7 @@ from controllers.loops import ControllerSettings
 from twin.config import to_dict
 from twin.image_metrics import alias_frequency_hz
 from twin.image_plots import image_axes
-from twin.imaging_run import ImagingSettings, form_images, image_quality_summary, run_scan
+from twin.imaging_run import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
 from twin.lever_ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.scenario import Scenario
 
@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     sc.parser.add_argument("--radius-um", type=float, default=6.0, help="scan radius (µm, default 6)")
     sc.parser.add_argument("--tier", choices=["fast", "full"], default="fast", help="physics tier (default fast)")
     with sc.start(argv) as run:
+        check_imaging_extras(("skimage",))  # SSIM / PSNR of every image
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller

@@ -162,3 +162,17 @@ def test_quasi_static_lever_is_reported(tmp_path):
     assert chk["windows_checked"] >= 1 and chk["max_nm"] >= 0 and chk["rms_tol_nm"] == 0.05
     assert f"({info['lever_stepping_used']} lever)" in r.stdout
     assert abs(s["step_height_nm"] - 20.0) < 1.0
+
+
+def test_missing_imaging_extras_are_named_before_simulating(monkeypatch):
+    """Without scikit-image / gwyfile the imaging job stops at once and names the extra to install."""
+    import importlib.util
+
+    from twin.errors import ConfigError
+    from twin.imaging_run import check_imaging_extras
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "skimage" else real(name, *a))
+    with pytest.raises(ConfigError, match=r'scikit-image not installed .*pip install "\.\[imaging\]"'):
+        check_imaging_extras()
+    check_imaging_extras(("gwyfile",))

@@ -127,6 +127,21 @@ class ImagingSection:
         return self
 
 
+#: packages of the ``imaging`` extra (``pip install ".[imaging]"``): import name -> package name
+IMAGING_EXTRAS = {"skimage": "scikit-image", "gwyfile": "gwyfile"}
+
+
+def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
+    """Raise :class:`ConfigError` before any simulation when a package of the ``imaging`` extra
+    is missing: scikit-image (PSNR / SSIM) or gwyfile (the ``.gwy`` export)."""
+    import importlib.util
+
+    missing = [IMAGING_EXTRAS[m] for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ConfigError(f"{' and '.join(missing)} not installed (image metrics and Gwyddion export): "
+                          f"pip install \".[imaging]\"")
+
+
 def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
     """Errors that need both configurations (raised before any simulation)."""
     r_lim = cfg.grating.extent_um - cfg.lever.tip_radius_nm * 1e-3
