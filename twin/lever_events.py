@@ -171,7 +171,7 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     nstep = int(round(settle_ms / m.opt.timestep))
     out, drift = {}, 0.0
     d = mujoco.MjData(m)
-    ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
+    ql, vl = stage.state_q["lever"], stage.state_v["lever"]
     for level, pt in points.items():
         stage.reset(-pt)  # scanner displacement that puts the tip over pt
         s0 = np.empty(mujoco.mj_stateSize(m, spec))
@@ -321,9 +321,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if progress is not None and hasattr(progress, "set_total"):
         progress.set_total(plan.planned_steps)
 
-    qx, qy = 1 + stage.qadr["x"], 1 + stage.qadr["y"]
-    ql, vl = 1 + stage.lever_qadr, 1 + m.nq + stage.lever_dadr
-    vx, vy = 1 + m.nq + stage.dadr["x"], 1 + m.nq + stage.dadr["y"]
+    qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
+    vx, vy, vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
     ax_, ay_ = stage.act
     maps = _step_maps(stage, ns, np.arange(0, ns, cs))
     wm = None

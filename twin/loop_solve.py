@@ -316,7 +316,7 @@ def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int,
     """
     m = stage.model
     ns = stage.substeps
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    spec = stage.state_spec
     n = len(u_v)
     out = np.full((n, 2), np.nan)
     out[0] = states[0, :2]
@@ -334,7 +334,7 @@ def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int,
         d0.qvel[iv] = states[a, 2:4]
         d0.time = a * dt_ms
         mujoco.mj_getState(m, d0, init[s], spec)
-    qx, qy = 1 + iq[0], 1 + iq[1]  # state layout: time, qpos, qvel, ...
+    qx, qy = stage.state_q["x"], stage.state_q["y"]
     datas = [mujoco.MjData(m) for _ in range(max(1, threads))]
     lengths = [b - a for a, b in segments]
     state = init

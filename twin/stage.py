@@ -37,8 +37,11 @@ from .grating import Grating
 from .parameters import StageConfig
 from .paths import model_path
 from .sensors import SensorChain
+from .state_layout import StateLayout
 
 TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
+#: MJCF default class (models/common.xml) of explicit tip-surface contact pairs
+PAIR_CLASS = "tip_surface"
 
 
 class _AcquisitionBuffer:
@@ -196,11 +199,13 @@ class Stage:
         self.n_pillars = self.grating.add_to_spec(sample, spec.find_default("sample_surface"))
 
         # contact softness of every contacting geom (defaults are copied at creation, so the
-        # geoms already parsed from the XML are set one by one)
-        tc_ms = cfg.physics.contact_timeconst_us * 1e-3
+        # geoms already parsed from the XML are set one by one), and of the explicit pairs'
+        # default class, from which twin.lever_pass creates tip-surface pairs
+        solref = [cfg.physics.contact_timeconst_us * 1e-3, 1.0]
         for g in spec.geoms:
             if g.contype or g.conaffinity:
-                g.solref = [tc_ms, 1.0]
+                g.solref = solref
+        spec.find_default(PAIR_CLASS).pair.solref = solref
 
         if self.tier == "full":
             lv = cfg.lever
@@ -224,16 +229,23 @@ class Stage:
 
     def _ids(self) -> None:
         m = self.model
-        self.qadr = {ax: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
-        self.dadr = {ax: m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan_{ax}")] for ax in "xy"}
-        self.act = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"u_{ax}") for ax in "xy"]
+        # addresses by name (MuJoCo's named access), never counted by hand
+        self.qadr = {ax: int(m.joint(f"scan_{ax}").qposadr[0]) for ax in "xy"}
+        self.dadr = {ax: int(m.joint(f"scan_{ax}").dofadr[0]) for ax in "xy"}
+        self.act = [int(m.actuator(f"u_{ax}").id) for ax in "xy"]
+        # columns of the scanner (and lever) coordinates in rollout state rows
+        self.layout = StateLayout(m)
+        self.state_spec = self.layout.signature
+        self.state_q = {ax: self.layout.qpos(f"scan_{ax}") for ax in "xy"}
+        self.state_v = {ax: self.layout.qvel(f"scan_{ax}") for ax in "xy"}
         if self.has_lever:
-            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "deflection")
-            self.lever_qadr = m.jnt_qposadr[jid]
-            self.lever_dadr = m.jnt_dofadr[jid]
-            self.lever_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "lever_force")
-            self.head_z_um = float(m.body_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "head")][2])
-        self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+            lever = m.joint("deflection")
+            self.lever_qadr = int(lever.qposadr[0])
+            self.lever_dadr = int(lever.dofadr[0])
+            self.lever_act = int(m.actuator("lever_force").id)
+            self.head_z_um = float(m.body("head").pos[2])
+            self.state_q["lever"] = self.layout.qpos("deflection")
+            self.state_v["lever"] = self.layout.qvel("deflection")
 
     def export_xml(self, path) -> None:
         """Write the configured model as MJCF (open it in the MuJoCo viewer); MuJoCo's XML
@@ -395,12 +407,10 @@ class Stage:
         true[0] = self.true_position_um()
         if self.has_lever:
             defl[0] = self.deflection_nm()
-        nstate = mujoco.mj_stateSize(m, self.state_spec)
-        state = np.empty(nstate)
+        state = self.layout.empty()
         mujoco.mj_getState(m, d, state, self.state_spec)
-        qx = 1 + self.qadr["x"]  # state layout: time, qpos, qvel, act, ...
-        qy = 1 + self.qadr["y"]
-        ql = 1 + self.lever_qadr if self.has_lever else None
+        qx, qy = self.state_q["x"], self.state_q["y"]
+        ql = self.state_q.get("lever")
         done = 1
         message = ""
         complete = True
