@@ -35,5 +35,11 @@
     <default class="tip">
       <geom type="sphere" contype="2" conaffinity="1" condim="1" solref="0.002 1" group="2" rgba="0.9 0.3 0.2 1"/>
     </default>
+    <!-- explicit tip-surface contact pairs (the reduced contact model of twin.lever_pass): the
+         same frictionless normal contact as the two geom classes above, declared for the pair
+         itself, so MuJoCo needs no mixing rule (solref set by twin.stage as above) -->
+    <default class="tip_surface">
+      <pair condim="1" solref="0.002 1"/>
+    </default>
   </default>
 </mujoco>

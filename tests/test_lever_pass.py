@@ -10,6 +10,8 @@ from twin.lever_pass import lever_pass
 from twin.parameters import StageConfig
 from twin.stage import Stage
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 
 def _spiral_drive(fs, duration_s, f_hz, r_um):
     n = int(duration_s * fs)
@@ -91,3 +93,31 @@ def test_slices_start_from_the_serial_replay_state():
     serial = lever_pass(cfg, u)
     sliced = lever_pass(cfg, u, slices=4, threads=2)
     assert np.max(np.abs(sliced.true_um - serial.true_um)) * 1e3 < 0.01
+
+
+def test_explicit_pairs_give_the_contacts_mujoco_gives_the_geom_pair():
+    """The reduced model's tip-surface pairs (MJCF default class) carry the same contact
+    parameters as the stock model's broad-phase contacts, as MuJoCo itself computes them."""
+    import mujoco
+
+    from twin.lever_pass import reduced_contact_stage
+
+    cfg = StageConfig()
+    stock = Stage(cfg, tier="full")
+    reduced = reduced_contact_stage(cfg, reach_um=4.0)
+    assert reduced.model.npair > 0
+    assert np.allclose(reduced.model.pair_solref[:, 0], cfg.physics.contact_timeconst_us * 1e-3)
+    # the tip on a pillar top and on the floor, resting (reset puts it on the surface)
+    centres = stock.grating.centres_um()
+    c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
+    period = cfg.grating.period_um
+    for xy in (-c, -(c + period / 2)):
+        contacts = []
+        for st in (stock, reduced):
+            st.reset(xy)
+            st.data.qpos[st.lever_qadr] -= 1e-3  # 1 nm into the surface: a contact exists
+            mujoco.mj_forward(st.model, st.data)
+            assert st.data.ncon >= 1
+            contacts.append([(int(k.dim), k.solref.tolist(), k.solimp.tolist(), k.friction.tolist(),
+                              float(k.includemargin), round(float(k.dist), 15)) for k in st.data.contact])
+        assert contacts[0] == contacts[1]

@@ -37,7 +37,7 @@ from mujoco import rollout
 
 from .errors import ConfigError, SimulationError
 from .parameters import StageConfig
-from .stage import Stage
+from .stage import PAIR_CLASS, Stage
 
 #: margin added to the largest replayed scanner displacement when pruning pillars (µm)
 REACH_MARGIN_UM = 0.05
@@ -143,22 +143,6 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     return y[:, :2].copy(), y[:, 2:] * 1e3
 
 
-def _mixed_contact(m: mujoco.MjModel, g1: int, g2: int) -> dict:
-    """Contact parameters MuJoCo's mixing rules give the geom pair (g1, g2)."""
-    if m.geom_priority[g1] != m.geom_priority[g2]:
-        hi = g1 if m.geom_priority[g1] > m.geom_priority[g2] else g2
-        return {"condim": int(m.geom_condim[hi]), "friction": m.geom_friction[hi].copy(),
-                "solref": m.geom_solref[hi].copy(), "solimp": m.geom_solimp[hi].copy(),
-                "margin": max(m.geom_margin[g1], m.geom_margin[g2]), "gap": max(m.geom_gap[g1], m.geom_gap[g2])}
-    s1, s2 = m.geom_solmix[g1], m.geom_solmix[g2]
-    mix = 0.5 if (s1 + s2) == 0 else s1 / (s1 + s2)
-    return {"condim": int(max(m.geom_condim[g1], m.geom_condim[g2])),
-            "friction": np.maximum(m.geom_friction[g1], m.geom_friction[g2]),
-            "solref": mix * m.geom_solref[g1] + (1 - mix) * m.geom_solref[g2],
-            "solimp": mix * m.geom_solimp[g1] + (1 - mix) * m.geom_solimp[g2],
-            "margin": max(m.geom_margin[g1], m.geom_margin[g2]), "gap": max(m.geom_gap[g1], m.geom_gap[g2])}
-
-
 def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm):
     """The event-driven pass (:func:`twin.lever_events.event_lever_pass`) as a LeverPassResult."""
     from .lever_events import event_lever_pass
@@ -212,11 +196,11 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
     Pillars whose box is farther than ``reach_um`` + tip radius from the sample origin are
     removed (never touched while |scanner displacement| <= reach_um; ``None`` keeps all) and
     the broad phase is replaced by explicit tip <-> surface contact pairs carrying the
-    parameters of the geom pair, and constraint islands are off: the same contacts,
+    contact parameters of the geom classes (MJCF default class ``tip_surface``), and
+    constraint islands are off: the same contacts,
     bit-identical trajectories.
     """
     st = Stage(config, tier="full")
-    m0 = st.model
     spec = st.spec.copy()
     tip_r_um = config.lever.tip_radius_nm * 1e-3
     half = st.grating.side_um / 2
@@ -225,15 +209,11 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
             ex, ey = max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)
             if math.hypot(ex, ey) > reach_um + tip_r_um:
                 spec.delete(g)
-    tip = mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_GEOM, "tip")
+    # the pairs take their contact parameters from their MJCF default class (the same normal
+    # contact as the tip and surface geom classes; tests compare MuJoCo's contacts of both models)
+    pair_class = spec.find_default(PAIR_CLASS)
     for name in [g.name for g in spec.geoms if g.name == "substrate" or g.name.startswith("pillar_")]:
-        p = _mixed_contact(m0, tip, mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_GEOM, name))
-        pr = spec.add_pair()
-        pr.geomname1, pr.geomname2 = "tip", name
-        pr.condim = p["condim"]
-        pr.friction = [p["friction"][0], p["friction"][0], p["friction"][1], p["friction"][2], p["friction"][2]]
-        pr.solref, pr.solimp = list(p["solref"]), list(p["solimp"])
-        pr.margin, pr.gap = float(p["margin"]), float(p["gap"])
+        spec.add_pair(default=pair_class, geomname1="tip", geomname2=name)
     for g in spec.geoms:
         g.contype, g.conaffinity = 0, 0
     st.spec = spec
@@ -387,7 +367,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                              settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
-    qx, qy, ql = 1 + st.qadr["x"], 1 + st.qadr["y"], 1 + st.lever_qadr
+    qx, qy, ql = st.state_q["x"], st.state_q["y"], st.state_q["lever"]
     datas = [mujoco.MjData(m) for _ in range(threads)]
     # per-slice output at the acquisition steps (global step index multiple of `every`)
     outs = [[] for _ in range(slices)]
