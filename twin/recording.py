@@ -91,6 +91,8 @@ RECORDING_NAME = "recording.rrd"
 SIM_TIME = "sim_time"
 SAMPLE = "sample"
 FREQUENCY = "frequency_mhz"
+#: the timeline Rerun itself stamps every logged row with (wall-clock log time)
+LOG_TIME = "log_time"
 
 
 @dataclass(frozen=True)
@@ -319,19 +321,10 @@ def default_blueprint(kinds: Mapping[str, str]):
 
 
 def _time_panel(timeline: str):
-    """The time panel on ``timeline``, collapsed, following live data where the SDK allows it.
-
-    rerun-sdk 0.41 takes ``play_state="following"``; 0.46 has no such argument (the play state is
-    then the viewer's default), so it is passed only where the signature has it.
-    """
-    import inspect
-
+    """The time panel on ``timeline``, collapsed (the viewer follows live data by default)."""
     import rerun.blueprint as rrb
 
-    kw = {"timeline": timeline, "state": "collapsed"}
-    if "play_state" in inspect.signature(rrb.TimePanel.__init__).parameters:
-        kw["play_state"] = "following"
-    return rrb.TimePanel(**kw)
+    return rrb.TimePanel(timeline=timeline, state="collapsed")
 
 
 def _named(container, name: str):
@@ -918,25 +911,24 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     """Timeful scalar data of a recording: ``{entity path: {"sim_time_s", "sample", "values"}}``.
 
     Rows are sorted by ``sim_time``. Meant for tests and quick checks (loads everything).
+    The chunks are selected with Rerun's own stream filters (the ``Scalars`` component's
+    descriptor and the ``sim_time`` timeline), and columns are named by that descriptor.
     """
     import pyarrow as pa
+    import rerun as rr
     import rerun.chunk as rrc
 
+    scalars = rr.Scalars.descriptor_scalars()
     out: dict[str, dict[str, list]] = {}
-    for ch in rrc.RrdReader(path).stream():
-        if ch.is_static:
-            continue
+    chunks = rrc.RrdReader(path).stream().filter(is_static=False, has_timeline=SIM_TIME, components=scalars)
+    for ch in chunks:
         rb = ch.to_record_batch()
-        names = rb.schema.names
-        scal = [n for n in names if n.endswith("Scalars:scalars")]
-        if not scal or SIM_TIME not in names:
-            continue
         d = out.setdefault(ch.entity_path.strip("/"), {"sim_time_s": [], "sample": [], "values": []})
         t = rb.column(SIM_TIME).cast(pa.int64()).to_numpy(zero_copy_only=False) / _NS_PER_S
         d["sim_time_s"].append(t)
-        d["sample"].append(rb.column(SAMPLE).to_numpy(zero_copy_only=False) if SAMPLE in names
+        d["sample"].append(rb.column(SAMPLE).to_numpy(zero_copy_only=False) if SAMPLE in ch.timeline_names
                            else np.full(len(t), -1, np.int64))
-        col = rb.column(scal[0])
+        col = rb.column(scalars.component)
         flat = pa.concat_arrays(col.chunks) if isinstance(col, pa.ChunkedArray) else col
         v = np.asarray(flat.flatten().to_numpy(zero_copy_only=False)).reshape(len(t), -1)
         d["values"].append(v[:, 0] if v.shape[1] == 1 else v)
@@ -954,18 +946,19 @@ def entity_rows(path: str | os.PathLike, static: bool = False) -> dict[str, int]
     import rerun.chunk as rrc
 
     rows: dict[str, int] = {}
-    for ch in rrc.RrdReader(path).stream():
-        if ch.is_static == static:
-            p = ch.entity_path.strip("/")
-            rows[p] = rows.get(p, 0) + ch.num_rows
+    for ch in rrc.RrdReader(path).stream().filter(is_static=static):
+        p = ch.entity_path.strip("/")
+        rows[p] = rows.get(p, 0) + ch.num_rows
     return rows
 
 
 def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
     """The views of the latest blueprint stored in a recording: class, name and origin.
 
-    Returns an empty list when the file holds no blueprint.
+    Returns an empty list when the file holds no blueprint. Columns are named by the
+    ``ViewBlueprint`` archetype's component descriptors.
     """
+    import rerun.blueprint as rrb
     import rerun.chunk as rrc
 
     reader = rrc.RrdReader(path)
@@ -974,23 +967,26 @@ def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
         return []
 
     def last_log_time(store) -> int:
-        t = [max(c.to_record_batch().column("log_time").cast("int64").to_pylist() or [0])
-             for c in reader.stream(store=store) if "log_time" in c.timeline_names]
+        t = [max(c.to_record_batch().column(LOG_TIME).cast("int64").to_pylist() or [0])
+             for c in reader.stream(store=store).filter(has_timeline=LOG_TIME)]
         return max(t or [0])
 
     store = max(bps, key=last_log_time) if len(bps) > 1 else bps[0]
+    vb = rrb.archetypes.ViewBlueprint
+    fields = {"class": vb.descriptor_class_identifier(), "name": vb.descriptor_display_name(),
+              "origin": vb.descriptor_space_origin()}
     views = []
     for ch in reader.stream(store=store):
         rb = ch.to_record_batch()
         names = rb.schema.names
-        if "ViewBlueprint:class_identifier" in names:
-            def first(col):
-                v = rb.column(col).to_pylist()[-1] if col in names else None
-                return v[0] if isinstance(v, list) and v else v
+        if fields["class"].component not in names:
+            continue
 
-            views.append({"class": first("ViewBlueprint:class_identifier"),
-                          "name": first("ViewBlueprint:display_name"),
-                          "origin": first("ViewBlueprint:space_origin")})
+        def last(desc):
+            v = rb.column(desc.component).to_pylist()[-1] if desc.component in names else None
+            return v[0] if isinstance(v, list) and v else v
+
+        views.append({key: last(desc) for key, desc in fields.items()})
     return views
 
 
