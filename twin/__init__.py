@@ -5,3 +5,8 @@ angular frequency rad/s, voltage V. MuJoCo runs in µm / ms / µg; :mod:`twin.un
 """
 
 __version__ = "0.1.0"
+
+from .versions import warn_unsupported as _warn_unsupported
+
+# one warning per fast-moving dependency (MuJoCo, Rerun) installed outside its tested range
+_warn_unsupported()
