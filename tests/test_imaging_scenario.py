@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scenarios" / "imaging.py"
 

@@ -15,6 +15,8 @@ from twin.errors import ConfigError
 from twin.reference import reference_axis, reference_model
 from twin.scan import clv_spiral
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 FS = 20_000.0
 WN = 2 * math.pi * 570.0
 

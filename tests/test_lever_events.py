@@ -14,6 +14,8 @@ from twin.lever_pass import lever_pass, reduced_contact_stage
 from twin.parameters import StageConfig
 from twin.stage import Stage
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 CFG = StageConfig()
 
 

@@ -11,6 +11,8 @@ from twin.parameters import StageConfig
 from twin.paths import models_dir
 from twin.stage import Stage
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 SCENES = sorted(p.name for p in models_dir().glob("*scene.xml"))
 
 

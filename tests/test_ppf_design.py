@@ -22,6 +22,8 @@ from twin.errors import ConfigError
 from twin.lti import AxisPlant
 from twin.reference import reference_axis, reference_margins_db
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 FS = 20_000.0
 
 

@@ -21,6 +21,8 @@ import twin.recording as recording
 from twin.recording import (ENTITY_PATHS, Recorder, blueprint_views, entity_rows, read_recording, repair,
                             verify)
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 FS_HZ = 20_000.0
 SCALARS = ["scanner/reference/x", "scanner/reference/y", "scanner/sensor/x", "scanner/sensor/y",
            "scanner/true/x", "scanner/true/y", "scanner/voltage/x", "scanner/voltage/y",

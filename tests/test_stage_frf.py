@@ -12,6 +12,8 @@ import pytest
 from twin.frf import fit_mode, integrator_gain_margin_db
 from twin.reference import reference_axis
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 
 def _dev(F, axis):
     ref = reference_axis(axis)
