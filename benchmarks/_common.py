@@ -250,7 +250,7 @@ class Bench:
         for n in self.notes:
             print(f"  note: {n}")
         if self.args is not None and self.args.json is not None:
-            from twin.io import atomic_write_json
+            from twin.io.atomic import atomic_write_json
 
             atomic_write_json(self.args.json, {
                 "benchmark": self.name, "argv": sys.argv[1:], "machine": self.machine,

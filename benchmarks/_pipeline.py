@@ -1,6 +1,6 @@
 """The imaging pipeline cut into separately timed stages (for the benchmarks).
 
-Same calls as :func:`twin.imaging_run.run_scan` (plan -> shaping -> closed loop -> lever pass
+Same calls as :func:`twin.imaging.pipeline.run_scan` (plan -> shaping -> closed loop -> lever pass
 -> images), but each stage is exposed so a benchmark can time it on its own, run the lever
 pass serially and sliced on the same closed-loop record, and simulate only the first
 ``seconds`` of a long scan (the cost per simulated second is what extrapolates; the scan law
@@ -17,9 +17,9 @@ import numpy as np
 import _common  # noqa: F401  (puts the source checkout on sys.path)
 from controllers.discrete import DiscreteController
 from controllers.loops import LoopConfig
-from twin.config import apply_overrides
-from twin.imaging_run import ImagingSettings, _velocity_um_s, acquisition_from_run, plan_trajectory, scan_commands
-from twin.parameters import StageConfig
+from twin.core.config import apply_overrides
+from twin.imaging.pipeline import ImagingSettings, velocity_um_s as tick_velocity_um_s, acquisition_from_run, plan_trajectory, scan_commands
+from twin.core.parameters import StageConfig
 
 
 @dataclass
@@ -29,7 +29,7 @@ class Scan:
     cfg: StageConfig
     loop: LoopConfig
     settings: ImagingSettings
-    traj: object  # the whole twin.scan.Trajectory
+    traj: object  # the whole twin.scan.patterns.Trajectory
     ref_um: np.ndarray  # (n, 2) set-points of the simulated part
     cmd_um: np.ndarray  # (n, 2) shaped commands of the simulated part
     fs_hz: float
@@ -84,7 +84,7 @@ def plan(freq_hz: float = 5.0, curves: int = 512, radius_um: float = 6.0, fs_hz:
     return Scan(cfg, loop, s, traj, ref[k0:k0 + n].copy(), cmd[k0:k0 + n].copy(), fs_hz, k0, cmd)
 
 
-#: scanner closed-loop methods (twin.runner.Runner's ``method``)
+#: scanner closed-loop methods (twin.sim.runner.Runner's ``method``)
 LOOP_METHODS = ("auto", "tick", "linear")
 
 
@@ -97,15 +97,15 @@ def loop_method(run) -> str:
 
 
 def scanner_runner(scan: Scan, method: str = "auto", verify: str | None = None, threads: int | None = None):
-    """A ready :class:`twin.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs).
+    """A ready :class:`twin.sim.runner.Runner` on the scanner-only MuJoCo model (RK4 at fs).
 
-    ``method`` as :class:`twin.runner.Runner`: ``"auto"`` (what the imaging run uses: the loop
-    solved through MuJoCo's tick map and replayed, twin.loop_solve), ``"tick"`` (Python per
+    ``method`` as :class:`twin.sim.runner.Runner`: ``"auto"`` (what the imaging run uses: the loop
+    solved through MuJoCo's tick map and replayed, twin.sim.loop_solve), ``"tick"`` (Python per
     tick), ``"linear"``; ``verify`` (default: the imaging run's ``imaging.loop_verify``) and
     ``threads`` for the linear method.
     """
-    from twin.runner import Runner
-    from twin.stage import Stage
+    from twin.sim.runner import Runner
+    from twin.model.stage import Stage
 
     verify = verify or scan.settings.loop_verify
     return Runner(Stage(scan.cfg, tier="scanner"), DiscreteController(scan.loop, scan.fs_hz), show_progress=False,
@@ -114,8 +114,8 @@ def scanner_runner(scan: Scan, method: str = "auto", verify: str | None = None, 
 
 def full_runner(scan: Scan, sample_hz: float | None = None):
     """A ready Runner on the full stage (scanner + lever + contact at 1 µs, controller in the loop)."""
-    from twin.runner import Runner
-    from twin.stage import Stage
+    from twin.sim.runner import Runner
+    from twin.model.stage import Stage
 
     stage = Stage(scan.cfg, tier="full")
     stage.set_acquisition(sample_hz)
@@ -128,8 +128,8 @@ def run_loop(scan: Scan, runner):
 
 
 def lti_loop(scan: Scan, plant=None):
-    """The same closed loop as an exactly discretised LTI simulation (twin.lti)."""
-    from twin.lti import StagePlant, simulate_closed_loop
+    """The same closed loop as an exactly discretised LTI simulation (twin.model.lti)."""
+    from twin.model.lti import StagePlant, simulate_closed_loop
 
     plant = plant or StagePlant.from_stage_config(scan.cfg)
     return simulate_closed_loop(plant, DiscreteController(scan.loop, scan.fs_hz), scan.cmd_um,
@@ -138,16 +138,16 @@ def lti_loop(scan: Scan, plant=None):
 
 def lever(scan: Scan, run, slices: int = 1, threads: int = 1, overlap_s: float = 5e-3,
           sample_hz: float | None = None, stage=None, **kw):
-    """The lever + contact pass replaying ``run.u_v`` as twin.imaging_run calls it (twin.lever_pass).
+    """The lever + contact pass replaying ``run.u_v`` as twin.imaging.pipeline calls it (twin.sim.lever.passes).
 
     ``stage=None`` builds the model the way the imaging run does (the default reduced contact
     model); ``kw`` are further lever_pass options (``starts``, ``contact``).
     """
-    from twin.lever_pass import lever_pass
+    from twin.sim.lever import lever_pass
 
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.u_v, dtype=np.float64)
-    vel = _velocity_um_s(true, scan.fs_hz)
+    vel = tick_velocity_um_s(true, scan.fs_hz)
     slices = max(1, min(slices, (len(u) - 1) // 2))
     return lever_pass(scan.cfg, u, start_xy_um=true[0], start_vel_um_s=vel[0], sample_hz=sample_hz,
                       scanner_xy_um=true, scanner_vel_um_s=vel, slices=slices, threads=threads,
@@ -155,11 +155,11 @@ def lever(scan: Scan, run, slices: int = 1, threads: int = 1, overlap_s: float =
 
 
 def velocity_um_s(scan: Scan, xy_um: np.ndarray) -> np.ndarray:
-    return _velocity_um_s(np.asarray(xy_um, dtype=np.float64), scan.fs_hz)
+    return tick_velocity_um_s(np.asarray(xy_um, dtype=np.float64), scan.fs_hz)
 
 
 def full_stage(scan: Scan):
-    from twin.stage import Stage
+    from twin.model.stage import Stage
 
     return Stage(scan.cfg, tier="full")
 
@@ -170,7 +170,7 @@ def image(scan: Scan, run, t_s, true_um, deflection_nm, sample_hz: float | None 
     A pixel counts as mapped when its nearest sample is closer than one pitch (for a
     truncated scan the unscanned interior is masked out).
     """
-    from twin.imaging import raster_map
+    from twin.imaging.mapping import raster_map
 
     sample_hz = sample_hz or scan.fs_hz
     seg = _Segment(scan)
@@ -184,7 +184,7 @@ def image(scan: Scan, run, t_s, true_um, deflection_nm, sample_hz: float | None 
 
 def whole_image_mask(scan: Scan) -> np.ndarray:
     """Pixels inside the disc of the whole scan's image (the grid of radius r_end, pitch P)."""
-    from twin.imaging import pixel_grid
+    from twin.imaging.mapping import pixel_grid
 
     g = pixel_grid(scan.traj.radius_um, scan.traj.pitch_um)
     gx, gy = np.meshgrid(g, g)
@@ -209,7 +209,7 @@ def rms_diff(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> fl
 
 def boundary_error_nm(lp_serial, lp_sliced, n_ticks: int, slices: int, window_ticks: int = 100) -> float:
     """Max |deflection difference| within ``window_ticks`` after each interior slice boundary."""
-    from twin.lever_pass import _slice_plan
+    from twin.sim.lever import slice_plan as _slice_plan
 
     if slices <= 1:
         return 0.0

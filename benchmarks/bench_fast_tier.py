@@ -3,19 +3,19 @@
 Target (issue 8): the fast tier on the paper-size scan (CAV 5 Hz, 512 curves, r = 6 µm:
 scanner closed loop in MuJoCo + lever pass with contact at 1 µs) runs at a real-time factor
 >= 20, and within 3x of a pure LTI simulation of the same closed loop
-(twin.lti.simulate_closed_loop), measured in the same run.
+(twin.model.lti.simulate_closed_loop), measured in the same run.
 
 The fast tier as ``scenarios/imaging.py`` runs it by default, stage by stage, on the whole
 scan (measured, not extrapolated; ``--seconds S`` runs the last S s and extrapolates):
 
 1. plan + MIMO shaping of the commands;
 2. the scanner closed loop in MuJoCo, solved through MuJoCo's own tick map and verified by a
-   sampled MuJoCo replay (twin.loop_solve; ``imaging.loop_verify = "sample"``), and for
+   sampled MuJoCo replay (twin.sim.loop_solve; ``imaging.loop_verify = "sample"``), and for
    reference with the full replay (every tick re-stepped in MuJoCo, ``loop_verify = "full"``);
 3. the lever pass, both ways:
-   - event-driven (twin.lever_events; ``imaging.lever_stepping = "events"``, the default): the
+   - event-driven (twin.sim.lever.events; ``imaging.lever_stepping = "events"``, the default): the
      contact stepped by MuJoCo at 1 µs in windows around pillar edges, on ``--threads``;
-   - quasi-static (twin.lever_quasistatic; ``imaging.lever_stepping = "quasi-static"``): MuJoCo's
+   - quasi-static (twin.sim.lever.quasistatic; ``imaging.lever_stepping = "quasi-static"``): MuJoCo's
      static contact equilibrium at every sample, checked against ~5 % of the windows stepped at 1 µs;
 4. the image (spiral -> 512 x 512 map + apply).
 
@@ -73,10 +73,10 @@ def main(argv=None) -> int:
     whole = scan.whole() if extrapolated else scan
 
     # -- the pipeline ---------------------------------------------------------------------------
-    from twin.lti import StagePlant
+    from twin.model.lti import StagePlant
 
     plant = StagePlant.from_stage_config(scan.cfg)
-    m_lti = b.add(best_of("LTI closed loop (twin.lti), whole scan", lambda: P.lti_loop(whole, plant), a.repeat),
+    m_lti = b.add(best_of("LTI closed loop (twin.model.lti), whole scan", lambda: P.lti_loop(whole, plant), a.repeat),
                   f"{whole.seconds:.2f} s simulated")
     r_sample = P.scanner_runner(scan, method="linear", verify="sample", threads=a.threads)
     m_loop = b.add(best_of("scanner loop in MuJoCo: linear solve + sampled replay (the imaging default)",
@@ -107,7 +107,7 @@ def main(argv=None) -> int:
     qs_img_rms, qs_img_max = float(np.sqrt(np.mean(d_img ** 2))), float(d_img.max())
     b.say(f"quasi-static vs event-driven image (whole scan): rms {qs_img_rms:.2g} nm, max {qs_img_max:.2g} nm")
     if extrapolated:  # the map's cost is set by the grid and the sample count: time the whole scan's
-        from twin.imaging import raster_map
+        from twin.imaging.mapping import raster_map
 
         tr = scan.traj
         m_img = b.add(best_of("image of the whole scan (map + apply)", lambda: raster_map(

@@ -4,8 +4,8 @@ Target (issue 8): real-time factor >= 1 on 2 cores (wall <= simulated time, 51.1
 scan), with the image equal to the serial run within 0.05 nm rms.
 
 The contact-physics image is made by the scanner closed loop followed by the lever + contact
-pass at 1 µs (twin.lever_pass), which is open loop. The imaging run's default is the
-event-driven pass (``stepping="events"``, twin.lever_events): MuJoCo steps the contact at 1 µs
+pass at 1 µs (twin.sim.lever.passes), which is open loop. The imaging run's default is the
+event-driven pass (``stepping="events"``, twin.sim.lever.events): MuJoCo steps the contact at 1 µs
 only in windows around pillar edges (run as independent batches on ``--threads``, like time
 slices), the lever's rest states elsewhere. This script measures, on the same closed-loop
 record and in the same run:
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
     m_img = b.add(best_of("image (spiral -> 512x512 map + apply)",
                           lambda: P.image(scan, run, lp_ev.t_s, lp_ev.true_um, lp_ev.deflection_nm), a.repeat))
     if extrapolated:  # the map's cost is set by the grid and the total sample count: time the whole scan's
-        from twin.imaging import raster_map
+        from twin.imaging.mapping import raster_map
 
         tr = scan.traj
         m_img_full = b.add(best_of("image of the whole scan (map all planned samples + apply)",

@@ -1,4 +1,4 @@
-"""Benchmark 3: spiral -> raster mapping (twin.imaging).
+"""Benchmark 3: spiral -> raster mapping (twin.imaging.mapping).
 
 Targets (issue 8): a 2.5 M-sample spiral -> 512 x 512 index in <= 0.5 s; applying the index to
 a sample stream at >= 50 M samples/s.
@@ -10,7 +10,7 @@ samples. Measured (best of ``--repeat``, load average recorded):
 * ``RasterMap.apply`` on the whole stream (one channel, and 4 channels at once): samples of the
   stream per second of apply;
 * streaming: the image refreshed after every block of ``--block`` samples while the scan runs,
-  (a) by ``apply`` on the growing prefix and (b) by :class:`twin.imaging.StreamImage`
+  (a) by ``apply`` on the growing prefix and (b) by :class:`twin.imaging.mapping.StreamImage`
   (``RasterMap.stream()``: writes only the pixels whose sample arrived in the block; what the
   imaging run's progressive image uses), with the two final images compared.
 
@@ -43,8 +43,8 @@ def main(argv=None) -> int:
     b.parser.set_defaults(repeat=5)
     a = b.parse(argv)
 
-    from twin import scan
-    from twin.imaging import raster_map
+    from twin.scan import patterns as scan
+    from twin.imaging.mapping import raster_map
 
     traj = scan.cav_spiral(6.0, a.curves, 2 * math.pi * a.freq_hz, a.fs_hz)
     n = len(traj.x_um)

@@ -15,7 +15,7 @@ simulated). For every (tier, rate, curves) the script plans the whole scan and t
         MuJoCo's static contact equilibrium, checked on ~5 % of the windows stepped at 1 µs; the
         table says which pass each row used);
   full  stage + lever + contact at 1 µs stepped together with the controller, tick by tick
-        (twin.runner): the last ``--seconds`` of the scan (default 0.2 s: the outermost curves,
+        (twin.sim.runner): the last ``--seconds`` of the scan (default 0.2 s: the outermost curves,
         the costliest per second), extrapolated as plan + (cost per simulated second) x duration
         + image (the spiral -> raster map of all samples, measured on the whole scan).
         ``--seconds 0`` runs every scan completely (~5 min for 512 curves at 20 kHz).
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         b.parser.error(f"unknown tier(s) {', '.join(sorted(bad))}")
     if a.seconds < 0 or a.fast_seconds < 0:
         b.parser.error("--seconds and --fast-seconds must be >= 0")
-    from twin.imaging import raster_map
+    from twin.imaging.mapping import raster_map
 
     rows = []
     for fs in rates:
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
     print()
     print(md)
     if a.markdown is not None:
-        from twin.io import atomic_write_bytes
+        from twin.io.atomic import atomic_write_bytes
 
         atomic_write_bytes(a.markdown, (md + "\n").encode())
     b.target("scaling table (curves x rate x tier)", "in the README", f"{len(rows)} rows", True)

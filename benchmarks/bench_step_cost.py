@@ -6,8 +6,8 @@ sets every contact-physics real-time factor. This script measures, in one run, r
 
 1. ``mj_step`` of model variants: a trivial one-joint model; the full stage as built; contact
    or all constraints disabled (the floor); unreachable pillars pruned; explicit contact
-   pairs instead of the broad phase (both together = the model twin.lever_pass builds by
-   default, twin.lever_pass.reduced_contact_stage); other solvers and disable flags; the scanner tier (RK4) with and without the
+   pairs instead of the broad phase (both together = the model twin.sim.lever.passes builds by
+   default, twin.sim.lever.passes.reduced_contact_stage); other solvers and disable flags; the scanner tier (RK4) with and without the
    contact-less pillars it carries;
 2. the breakdown of one step by MuJoCo's internal timers (needs a C compiler for a clock
    callback; skipped otherwise);
@@ -38,10 +38,10 @@ from mujoco import rollout
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, load1
-from twin.lever_pass import reduced_contact_stage
-from twin.config import apply_overrides
-from twin.parameters import StageConfig
-from twin.stage import Stage
+from twin.sim.lever import reduced_contact_stage
+from twin.core.config import apply_overrides
+from twin.core.parameters import StageConfig
+from twin.model.stage import Stage
 
 D = mujoco.mjtDisableBit
 POS_UM = (1.0, 0.5)  # tip over the floor next to the centre pillar: one contact
@@ -55,10 +55,7 @@ def _pruned_stage(cfg: StageConfig, reach_um: float) -> Stage:
     for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
         if np.hypot(max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)) > reach_um + tip_r:
             spec.delete(g)
-    st.spec, st.model = spec, spec.compile()
-    st.data = mujoco.MjData(st.model)
-    st._ids()
-    st.reset()
+    st.use_model(spec)
     return st
 
 
@@ -235,7 +232,7 @@ def rollout_overheads(b: Bench, repeat: int) -> dict:
 
 def dt_study(b: Bench, seconds: float = 0.2) -> dict:
     """Lever pass at longer steps vs 1 µs on a 30 Hz spiral from 0.9 to 3 µm (crosses pillars)."""
-    from twin.lever_pass import lever_pass
+    from twin.sim.lever import lever_pass
 
     fs = 20_000.0
     n = int(seconds * fs)
@@ -302,9 +299,9 @@ def main(argv=None) -> int:
 def _event_fraction(stage) -> float:
     """Fraction of the physics steps of the paper's 5 Hz scan (512 curves, r = 6 µm) that the
     event-driven lever pass must step: the cells near pillar edges along the planned path
-    (twin.lever_events.active_cells; the run itself adds a few % for windows still ringing)."""
+    (twin.sim.lever.events.active_cells; the run itself adds a few % for windows still ringing)."""
     import _pipeline as P
-    from twin.lever_events import active_cells
+    from twin.sim.lever.events import active_cells
 
     tr = P.plan(5.0, 512, 6.0).traj
     active, _ = active_cells(stage, np.column_stack([tr.x_um, tr.y_um]), 2.0, 10)

@@ -4,7 +4,7 @@ Target (issue 8): parallel efficiency >= 80 % on 2 local workers vs serial, meas
 
 The same grid of short CPU-bound scenario runs (default: scenarios/imaging.py --quick, the
 fast tier with its lever pass, 4 scan frequencies) is run through the sweep engine
-(twin.sweep) twice per repetition, into fresh folders: serially (one run after the other, each
+(twin.app.sweep) twice per repetition, into fresh folders: serially (one run after the other, each
 a subprocess, no Dask) and on a Dask LocalCluster of ``--workers`` processes with one thread
 each. Efficiency = T_serial / (workers x T_parallel), with the cluster's start-up both
 excluded and included. Best of ``--repeat`` for each; the load average is recorded (on a
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-quick", action="store_true", help="run the scenario without --quick")
     b.parser.set_defaults(repeat=2)
     a = b.parse(argv)
-    from twin import sweep as sw
+    from twin.app import sweep as sw
 
     grid = sw.parse_grid_options(a.grid or ["freq_hz=20,25,30,35"])
     spec = sw.SweepSpec(a.scenario, grid)

@@ -1,7 +1,7 @@
 """The closed loop as a model for input shaping and inversion (2x2, coupling included).
 
 A scan is shaped from a model of the closed loop r -> y (sensor). On the twin the natural
-model is the LTI closed loop of the configured stage (:func:`twin.lti.closed_loop`), which
+model is the LTI closed loop of the configured stage (:func:`twin.model.lti.closed_loop`), which
 the MuJoCo co-simulation matches to picometres: the equivalent of identifying the closed
 loop perfectly. A plant without coupling (the paper's two SISO models) gives diagonal T.
 
@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from twin.errors import ConfigError, require
-from twin.lti import StagePlant, closed_loop, freqresp, simulate
+from twin.core.errors import ConfigError, require
+from twin.model.lti import StagePlant, closed_loop, freqresp, simulate
 
 from .discrete import DiscreteController
 from .loops import LoopConfig
@@ -69,7 +69,7 @@ class InversionResult:
 
 
 class ClosedLoopModel:
-    """Discrete closed loop of a :class:`twin.lti.StagePlant` with a loop configuration.
+    """Discrete closed loop of a :class:`twin.model.lti.StagePlant` with a loop configuration.
 
     Parameters
     ----------

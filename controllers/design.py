@@ -1,7 +1,7 @@
 """Per-axis design of the PPF damping loop and the integral tracking loop (paper Sec. V).
 
 Everything is designed in **discrete time at the controller rate** on a discrete plant
-that includes the zero-order hold and the IO delay (:meth:`twin.lti.AxisPlant.discrete`),
+that includes the zero-order hold and the IO delay (:meth:`twin.model.lti.AxisPlant.discrete`),
 with the controller filters exactly as :class:`controllers.discrete.DiscreteController`
 runs them (Tustin PPF pre-warped at omega_f, backward-Euler integrator): the margins
 reported are those of the loop that runs.
@@ -22,7 +22,7 @@ reduction (``peak_reduction_db``: the height of the resonant peak above the DC g
 loop G minus damped T_d, each over its own DC gain; ``peak_reduction_abs_db``: max|G| over
 max|T_d|), the closed-loop -3 dB bandwidth (the first crossing of -3 dB, not a later dip),
 the margins, and closed-loop stability from the eigenvalues. It raises
-:class:`twin.errors.ConfigError` for an unstable closed loop unless ``force=True``.
+:class:`twin.core.errors.ConfigError` for an unstable closed loop unless ``force=True``.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ import control
 import numpy as np
 from scipy import optimize
 
-from twin.errors import ConfigError, require
-from twin.lti import AxisPlant, freqresp
+from twin.core.errors import ConfigError, require
+from twin.model.lti import AxisPlant, freqresp
 
 from .integral import IntegratorConfig, integrator_discrete_coeffs
 from .loops import AxisLoopConfig, LoopConfig
@@ -53,7 +53,7 @@ class DesignSpec:
     ppf_dc_max: float = 0.9  # K(0) G(0) <= this (< 1: the PPF DC stability condition with a margin)
     fs_hz: float = 20_000.0
     integrator_method: str = "backward"
-    chain: str = "twin"  # plant discretisation, see twin.lti
+    chain: str = "twin"  # plant discretisation, see twin.model.lti
 
     def validate(self) -> "DesignSpec":
         require(0 <= self.gm_min_db < 60, f"gm_min_db must be in [0, 60) dB, got {self.gm_min_db}")
@@ -455,7 +455,7 @@ class AxisDesign:
 def design_axis(plant: control.StateSpace | AxisPlant, axis: str = "x", spec: DesignSpec | None = None,
                 force: bool = False) -> AxisDesign:
     """PPF then integrator for one axis; ``plant`` is a discrete model at ``spec.fs_hz`` or an
-    :class:`twin.lti.AxisPlant` (discretised here with ``spec.chain``)."""
+    :class:`twin.model.lti.AxisPlant` (discretised here with ``spec.chain``)."""
     spec = (spec or DesignSpec()).validate()
     if isinstance(plant, AxisPlant):
         plant = plant.discrete(spec.fs_hz, spec.chain)

@@ -25,7 +25,7 @@ import control
 import numpy as np
 from scipy import signal
 
-from twin.errors import ConfigError, require
+from twin.core.errors import ConfigError, require
 
 from .integral import integrator_discrete_coeffs
 from .loops import LoopConfig
@@ -128,7 +128,7 @@ class DiscreteController:
         state, which is advanced to the end (as ``n`` calls of :meth:`step`).
 
         This is the controller run "open" on recorded signals, e.g. to replay a MuJoCo run;
-        the closed LTI loop is :func:`twin.lti.simulate_closed_loop`.
+        the closed LTI loop is :func:`twin.model.lti.simulate_closed_loop`.
         """
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)

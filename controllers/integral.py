@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from twin.config import param
-from twin.errors import require
+from twin.core.config import param
+from twin.core.errors import require
 
 METHODS = ("backward", "tustin")
 

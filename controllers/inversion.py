@@ -19,7 +19,7 @@ relative degree d (the input acts d samples later).
   outside), run ``w = A / B_in · x[k + d]`` forwards (stable: the poles are the inside zeros)
   and solve ``B_out u = w / b_d`` backwards (stable: the outside zeros). The d-sample preview
   pads the desired output with its last value. A zero within ``circle_tol`` of the unit
-  circle has no stable inverse either way and raises :class:`~twin.errors.ConfigError`.
+  circle has no stable inverse either way and raises :class:`~twin.core.errors.ConfigError`.
 
 Both return ``u`` such that the model, started in the state consistent with the first m
 samples of the desired output (see :func:`simulate`), reproduces ``x`` to rounding. A
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from twin.errors import ConfigError
+from twin.core.errors import ConfigError
 
 #: default half-width of the band around |z| = 1 where a zero counts as "on the unit circle"
 #: (its inverse mode would need more than ~1/tol samples to decay)

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from twin.config import param, section
-from twin.errors import require
+from twin.core.config import param, section
+from twin.core.errors import require
 
 from .integral import METHODS, IntegratorConfig
 from .ppf import PPFConfig
@@ -79,7 +79,7 @@ class LoopConfig:
 
 @dataclass
 class ControllerSettings:
-    """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.scenario.Run.config_for`)."""
+    """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.app.scenario.Run.config_for`)."""
 
     controller: LoopConfig = section(LoopConfig)
 

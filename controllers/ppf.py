@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from twin.config import param
-from twin.errors import ConfigError, require
+from twin.core.config import param
+from twin.core.errors import ConfigError, require
 
 
 @dataclass

@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.errors import ConfigError
-from twin.scan import Trajectory
+from twin.core.errors import ConfigError
+from twin.scan.patterns import Trajectory
 
 
 @dataclass(frozen=True, eq=False)

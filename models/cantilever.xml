@@ -9,8 +9,8 @@
   apex) sits at the lever body's origin, so apex height = head height + deflection.
   A sphere of radius >= the 20 nm step climbs a vertical wall. In contact the lever is held
   by the stiff contact; after lift-off it rings freely at f0 - the ringing the paper saw.
-  Stiffness, damping, mass, tip radius and head height are set by twin.stage from
-  twin/parameters.py (lever.*).
+  Stiffness, damping, mass, tip radius and head height are set by twin.model.stage from
+  twin/core/parameters.py (lever.*).
 
   "lever_force" is a calibration input (nN), zero during scans; tests use it to measure the
   static stiffness.
@@ -33,7 +33,7 @@
   </actuator>
 
   <sensor>
-    <!-- deflection of the lever (µm); the optical-lever signal chain is in twin/sensors.py -->
+    <!-- deflection of the lever (µm); the optical-lever signal chain is in twin/model/sensors.py -->
     <jointpos name="deflection" joint="deflection"/>
   </sensor>
 </mujoco>

@@ -7,10 +7,10 @@
     mass    µg        (1 g = 1e6)
     force   nN        (= µg·µm/ms²); stiffness nN/µm (1 N/m = 1000 nN/µm)
   These units keep AFM geometry far above MuJoCo's 1e-6 snapping, ccd and mjMINVAL limits
-  (shared/reference/toolchain.md). twin/units.py is the only place that converts to SI.
+  (shared/reference/toolchain.md). twin/core/units.py is the only place that converts to SI.
 
-  Values marked "set by twin.stage" are placeholders: the physical values and their
-  provenance live in twin/parameters.py, and twin/stage.py writes them into the model
+  Values marked "set by twin.model.stage" are placeholders: the physical values and their
+  provenance live in twin/core/parameters.py, and twin/model/stage.py writes them into the model
   through MjSpec before compiling. Stage.export_xml() writes the configured model.
 -->
 <mujoco>
@@ -28,16 +28,16 @@
       <geom contype="0" conaffinity="0" group="1"/>
     </default>
     <!-- grating surfaces: frictionless normal contact (condim 1), 2 µs time constant
-         (solref set by twin.stage from physics.contact_timeconst_us) -->
+         (solref set by twin.model.stage from physics.contact_timeconst_us) -->
     <default class="sample_surface">
       <geom type="box" contype="1" conaffinity="2" condim="1" solref="0.002 1" group="2" rgba="0.55 0.6 0.75 1"/>
     </default>
     <default class="tip">
       <geom type="sphere" contype="2" conaffinity="1" condim="1" solref="0.002 1" group="2" rgba="0.9 0.3 0.2 1"/>
     </default>
-    <!-- explicit tip-surface contact pairs (the reduced contact model of twin.lever_pass): the
+    <!-- explicit tip-surface contact pairs (the reduced contact model of twin.sim.lever.passes): the
          same frictionless normal contact as the two geom classes above, declared for the pair
-         itself, so MuJoCo needs no mixing rule (solref set by twin.stage as above) -->
+         itself, so MuJoCo needs no mixing rule (solref set by twin.model.stage as above) -->
     <default class="tip_surface">
       <pair condim="1" solref="0.002 1"/>
     </default>

@@ -29,9 +29,9 @@ import numpy as np  # noqa: E402
 from controllers.design import DesignSpec, analyse_axis, design, design_grid, loop_response  # noqa: E402
 from controllers.discrete import DiscreteController  # noqa: E402
 from controllers.loops import ControllerSettings, LoopConfig  # noqa: E402
-from twin import config as tconfig  # noqa: E402
-from twin.lti import AxisPlant, StagePlant, closed_loop_frequency_response, freqresp  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
+from twin.core import config as tconfig  # noqa: E402
+from twin.model.lti import AxisPlant, StagePlant, closed_loop_frequency_response, freqresp  # noqa: E402
+from twin.app.scenario import Scenario  # noqa: E402
 
 SUMMARY_KEYS = ("gm_undamped_db", "gm_damped_db", "ki", "ppf", "peak_reduction_db", "bandwidth_hz", "gm_db", "pm_deg")
 

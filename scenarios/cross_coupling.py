@@ -24,10 +24,10 @@ import numpy as np  # noqa: E402
 
 from controllers.discrete import DiscreteController  # noqa: E402
 from controllers.loops import ControllerSettings, LoopConfig  # noqa: E402
-from twin.errors import require  # noqa: E402
-from twin.runner import Runner  # noqa: E402
-from twin.stage import Stage  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
+from twin.core.errors import require  # noqa: E402
+from twin.sim.runner import Runner  # noqa: E402
+from twin.model.stage import Stage  # noqa: E402
+from twin.app.scenario import Scenario  # noqa: E402
 
 
 def _rms(v):

@@ -2,7 +2,7 @@
 
 Drives each axis of the MuJoCo stage in turn with a periodic multisine (open loop, charge-
 amplifier voltage in V), reads the capacitive-sensor chain (µm) and compares the measured
-2x2 FRF with the identified models G_cxux, G_cyuy of the paper (twin/reference_models.toml):
+2x2 FRF with the identified models G_cxux, G_cyuy of the paper (twin/model/reference_models.toml):
 resonance, damping ratio, magnitude/phase deviation, DC gain, cross-coupling, and the gain
 margin of a unity integrator around each undamped axis (paper: 30.2 dB x, 36.1 dB y).
 
@@ -27,12 +27,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from twin.config import to_dict
-from twin.frf import fit_mode, integrator_gain_margin_db, measure_stage_frf
-from twin.progress import progress
-from twin.reference import reference_axis, reference_margins_db
-from twin.scenario import Scenario
-from twin.stage import Stage
+from twin.core.config import to_dict
+from twin.ident.stage_frf import fit_mode, integrator_gain_margin_db, measure_stage_frf
+from twin.core.progress import progress
+from twin.model.reference import reference_axis, reference_margins_db
+from twin.app.scenario import Scenario
+from twin.model.stage import Stage
 
 
 def compare_axis(F, axis: str, cfg) -> dict:

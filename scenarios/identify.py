@@ -6,7 +6,7 @@ ident.excitation=multisine), the capacitive-sensor outputs are recorded, the 2x2
 estimated (H1 with Welch averaging, plus coherence), and a second-order model is fitted per
 axis by frequency-domain subspace identification (McKelvey, Akcay & Ljung 1996) refined by
 nonlinear least squares. The identified models are compared with the paper's models
-G_cxux, G_cyuy (twin/reference_models.toml): f_n, zeta, zeros (the non-minimum-phase pair
+G_cxux, G_cyuy (twin/model/reference_models.toml): f_n, zeta, zeros (the non-minimum-phase pair
 stands for the sensor/sampling delay), magnitude/phase deviation over 10 Hz-2 kHz.
 
 Writes bode.png (data, fit, reference, coherence), cross_coupling.png, summary.json (per
@@ -33,12 +33,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from twin.config import to_dict
-from twin.errors import ConfigError
-from twin.ident_experiment import AXES, IdentScenarioConfig, identify_stage
-from twin.progress import progress
-from twin.scenario import Scenario
-from twin.stage import Stage
+from twin.core.config import to_dict
+from twin.core.errors import ConfigError
+from twin.ident.experiment import AXES, IdentScenarioConfig, identify_stage
+from twin.core.progress import progress
+from twin.app.scenario import Scenario
+from twin.model.stage import Stage
 
 # Foundation tolerances (issue 2): twin vs reference over 10 Hz-2 kHz; looser within ±5 % of f_n.
 TOL = {"mag_db": 1.0, "phase_deg": 10.0, "mag_res_db": 3.0, "phase_res_deg": 20.0}

@@ -36,11 +36,11 @@ matplotlib.use("Agg")
 import numpy as np
 
 from controllers.loops import ControllerSettings
-from twin.config import to_dict
-from twin.errors import ConfigError, SimulationError
-from twin.imaging_run import (ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
+from twin.core.config import to_dict
+from twin.core.errors import ConfigError, SimulationError
+from twin.imaging.pipeline import (ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
                               form_images, image_quality_summary, plan_trajectory, run_scan)
-from twin.scenario import Scenario
+from twin.app.scenario import Scenario
 
 
 def add_arguments(p) -> None:
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
         loop = run.config_for(ControllerSettings()).controller
         run.check_overrides_used(cfg, ControllerSettings(), ImagingSection())
         if a.fs_hz is not None:
-            from twin.config import apply_overrides
+            from twin.core.config import apply_overrides
 
             cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
         s = settings_from_args(run)
@@ -155,9 +155,9 @@ def _dask_client(address: str):
 
 def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
     """Images, metrics, exports, figures and the recording (also for a partial scan)."""
-    from twin.export import write_gsf, write_gwy, write_gxyzf
-    from twin.image_plots import imaging_figure, single_image_figure
-    from twin.tracking import e_rms_nm
+    from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
+    from twin.imaging.plots import imaging_figure, single_image_figure
+    from twin.scan.tracking import e_rms_nm
 
     images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial)
     quality = image_quality_summary(images, truth, traj.pitch_um) if not partial else {}

@@ -8,7 +8,7 @@ omega = 31.4 ... 1131 rad/s, CLV v = omega_end r_end = 0.19, 0.57, 1.13 mm/s) at
 sampling rates, and times each map (a 512-curve spiral at 50 kHz has 2.6 M samples).
 
 A CLV scan whose first revolution (pi P / v) holds fewer than 2 samples at a rate is not a
-valid trajectory there (twin.scan); such rows are listed under "skipped" with the reason.
+valid trajectory there (twin.scan.patterns); such rows are listed under "skipped" with the reason.
 
 Writes summary.json (rows {mode, omega_rad_s or v_mm_s, f_samp_khz, e_maprms_nm, pitch_nm,
 ...}), table2.png (E_maprms vs sampling rate), fig5_mapping.png (r = 0.5 µm, 8 curves, 8x8
@@ -36,11 +36,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from twin import scan
-from twin.errors import ConfigError
-from twin.imaging import trajectory_map
-from twin.progress import progress
-from twin.scenario import Scenario
+from twin.scan import patterns as scan
+from twin.core.errors import ConfigError
+from twin.imaging.mapping import trajectory_map
+from twin.core.progress import progress
+from twin.app.scenario import Scenario
 
 PAPER_CAV_OMEGAS = "31.4,94.2,188.5,565.5,754.0,1131.0"
 PAPER_CLV_OMEGA_END = "31.4,94.2,188.5"

@@ -40,12 +40,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from controllers.loops import ControllerSettings
-from twin.config import to_dict
-from twin.image_metrics import alias_frequency_hz
-from twin.image_plots import image_axes
-from twin.imaging_run import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
-from twin.lever_ringing import centre_error_nm, centre_position_error_nm, ringing_trace
-from twin.scenario import Scenario
+from twin.core.config import to_dict
+from twin.imaging.metrics import alias_frequency_hz
+from twin.imaging.plots import image_axes
+from twin.imaging.pipeline import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
+from twin.imaging.ringing import centre_error_nm, centre_position_error_nm, ringing_trace
+from twin.app.scenario import Scenario
 
 FIG15_CAV_HZ = (5.0, 15.0, 30.0, 90.0, 120.0, 180.0)
 FIG15_CLV_MM_S = (0.19, 0.57, 1.13)
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
         wanted = [f.strip() for f in a.figures.split(",") if f.strip()]
         bad = [f for f in wanted if f not in FIGURES]
         if bad:
-            from twin.errors import ConfigError
+            from twin.core.errors import ConfigError
 
             raise ConfigError(f"--figures: unknown {', '.join(bad)}; choose from {', '.join(FIGURES)}")
         curves = a.curves or (32 if a.quick else 512)
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
                 lo, hi = np.nanpercentile(img, [0.5, 99.5])
                 image_axes(ax, img, rm.extent_um, f"({panel}) {s.mode.upper()} {label}: step "
                            f"{row['step_height_nm']:.1f} nm, err {row['height_rms_error_nm']:.1f} nm", vmin=lo, vmax=hi)
-                from twin.export import write_gsf
+                from twin.io.gwyddion import write_gsf
 
                 write_gsf(run.path(f"{fig_name}_{panel}.gsf"), img, rm.pitch_um, title=f"{fig_name} ({panel})",
                           mask=rm.index < 0)
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
         run.summary["rows"] = rows
         run.summary["curves"] = curves
         run.summary["radius_um"] = a.radius_um
-        from twin.io import atomic_write_bytes
+        from twin.io.atomic import atomic_write_bytes
 
         atomic_write_bytes(run.path("metrics.md"), metrics_table(rows, ringing, cfg).encode())
         run.finish(f"{len(rows)} images, {len(ringing)} ringing traces, {curves} curves")

@@ -32,9 +32,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from twin import scan
-from twin.config import to_dict
-from twin.scenario import Scenario
+from twin.scan import patterns as scan
+from twin.core.config import to_dict
+from twin.app.scenario import Scenario
 
 
 def closed_forms(r_end: float, curves: int, f_hz: float, v_um_s: float) -> dict:
@@ -143,7 +143,7 @@ def figure(r_end: float, fig_curves: int, f_hz: float, fs_hz: float, cf: dict, s
 
 
 def _positive_arg(name: str, value: float) -> float:
-    from twin.errors import ConfigError
+    from twin.core.errors import ConfigError
 
     if not (math.isfinite(value) and value > 0):
         raise ConfigError(f"{name} must be finite and > 0, got {value}")

@@ -59,10 +59,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from twin import sweep as sw
-from twin.errors import ConfigError, SimulationError
-from twin.progress import progress
-from twin.scenario import Scenario
+from twin.app import sweep as sw
+from twin.core.errors import ConfigError, SimulationError
+from twin.core.progress import progress
+from twin.app.scenario import Scenario
 
 
 def add_arguments(p) -> None:

@@ -16,7 +16,7 @@ SISO models with the design controller (no coupling known). The default run adds
 
 CLV scans start at r_end with speed v; from rest that is a velocity step, so every CLV run
 (shaped or not) is preceded by a run-up (``--run-up-revs`` revolutions at r_end with the
-speed ramped from zero, :func:`twin.tracking.run_up`) and E_rms is taken over the scan law
+speed ramped from zero, :func:`twin.scan.tracking.run_up`) and E_rms is taken over the scan law
 only. Shaped commands are clipped to +-scanner.range_um/2 (the tube's reach).
 
 ``--quick``: 32 curves, CAV at 188.5, 565.5, 1131 rad/s and CLV at 1.13 mm/s.
@@ -40,11 +40,11 @@ from controllers.closed_loop import ClosedLoopModel  # noqa: E402
 from controllers.discrete import DiscreteController  # noqa: E402
 from controllers.loops import ControllerSettings  # noqa: E402
 from controllers.shaping import shape_cav  # noqa: E402
-from twin import scan  # noqa: E402
-from twin.errors import ConfigError, require  # noqa: E402
-from twin.lti import StagePlant, simulate_closed_loop  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
-from twin.tracking import e_rms_by_radius, e_rms_nm, radial_error_um, run_up  # noqa: E402
+from twin.scan import patterns as scan  # noqa: E402
+from twin.core.errors import ConfigError, require  # noqa: E402
+from twin.model.lti import StagePlant, simulate_closed_loop  # noqa: E402
+from twin.app.scenario import Scenario  # noqa: E402
+from twin.scan.tracking import e_rms_by_radius, e_rms_nm, radial_error_um, run_up  # noqa: E402
 
 PAPER_OMEGAS = (31.4, 94.2, 188.5, 565.5, 754.0, 1131.0)
 PAPER_CLV_OMEGA_END = (31.4, 94.2, 188.5)  # v = omega_end * r_end = 0.19, 0.57, 1.13 mm/s
@@ -81,7 +81,7 @@ class Engine:
         self.fs = cfg.physics.fs_hz
         self.show_progress = show_progress
         if kind == "mujoco":
-            from twin.stage import Stage
+            from twin.model.stage import Stage
 
             self.stage = Stage(cfg, tier="scanner")
         self.plant = StagePlant.from_stage_config(cfg)
@@ -89,7 +89,7 @@ class Engine:
     def run(self, ref_um, cmd_um, desc: str):
         ctrl = DiscreteController(self.loop, self.fs)
         if self.kind == "mujoco":
-            from twin.runner import Runner
+            from twin.sim.runner import Runner
 
             return Runner(self.stage, ctrl, show_progress=self.show_progress).run(ref_um, cmd_um,
                                                                                  start_xy_um=cmd_um[0], desc=desc)

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from twin.parameters import StageConfig
+from twin.core.parameters import StageConfig
 
 
 @pytest.fixture(scope="session")
 def scanner_stage():
-    from twin.stage import Stage
+    from twin.model.stage import Stage
 
     return Stage(StageConfig(), tier="scanner")
 
@@ -17,7 +17,7 @@ def scanner_stage():
 @pytest.fixture(scope="session")
 def scanner_frf(scanner_stage):
     """Open-loop FRF of the scanner tier, 0.5 Hz lines over 10 Hz-2 kHz."""
-    from twin.frf import measure_stage_frf
+    from twin.ident.stage_frf import measure_stage_frf
 
     return measure_stage_frf(scanner_stage, 10.0, 2000.0, period_s=2.0, settle_s=1.0)
 

@@ -1,0 +1,75 @@
+"""Bad configurations raise a clear ConfigError before anything is stepped (issue 2, test 6)."""
+
+from __future__ import annotations
+
+import pytest
+
+from twin.core.config import apply_overrides, describe, load_toml, parse_set_options
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig
+from twin.model.stage import Stage
+
+
+@pytest.mark.parametrize(
+    "override, fragment",
+    [
+        ({"scanner.x.f_n_hz": -570.0}, "scanner.x.f_n_hz"),
+        ({"scanner.y.f_n_hz": 0.0}, "scanner.y.f_n_hz"),
+        ({"scanner.x.zeta": 0.0}, "scanner.x.zeta"),
+        ({"scanner.y.zeta": -0.01}, "scanner.y.zeta"),
+        ({"lever.f0_hz": -1.0}, "lever.f0_hz"),
+        ({"lever.zeta": 0.0}, "lever.zeta"),
+        ({"lever.preload_nm": 0.0}, "lever.preload_nm"),
+        ({"lever.start_gap_nm": -1.0}, "below the surface"),
+        ({"sensor.bandwidth_hz": 0.0}, "sensor.bandwidth_hz"),
+        ({"physics.fs_hz": 2000.0}, ">= 4x the scanner's first resonance"),
+        ({"physics.fs_hz": 30000.0}, "whole multiple"),
+        ({"grating.duty": 1.5}, "grating.duty"),
+        ({"grating.extent_um": 5.0}, "grating.extent_um"),
+    ],
+)
+def test_bad_values_raise_config_error(override, fragment):
+    with pytest.raises(ConfigError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        apply_overrides(StageConfig(), override)
+
+
+def test_stage_validates_before_building():
+    cfg = StageConfig()
+    cfg.scanner.x.f_n_hz = -1.0  # bypass apply_overrides: the Stage itself must refuse
+    with pytest.raises(ConfigError, match="scanner.x.f_n_hz"):
+        Stage(cfg)
+
+
+def test_missing_model_file():
+    with pytest.raises(ConfigError, match="model file not found"):
+        Stage(StageConfig(), scene="no_such_scene.xml")
+
+
+def test_unknown_tier_and_parameter():
+    with pytest.raises(ConfigError, match="tier"):
+        Stage(StageConfig(), tier="medium")
+    with pytest.raises(ConfigError, match="unknown configuration parameter"):
+        apply_overrides(StageConfig(), {"scanner.x.bogus": 1})
+
+
+def test_toml_and_set_overrides(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[scanner.x]\nf_n_hz = 575.0\n[lever]\npreload_nm = 10\n")
+    ov = load_toml(p)
+    ov.update(parse_set_options(["scanner.y.zeta=0.009"]))
+    cfg = apply_overrides(StageConfig(), ov)
+    assert cfg.scanner.x.f_n_hz == 575.0 and cfg.lever.preload_nm == 10.0 and cfg.scanner.y.zeta == 0.009
+    assert StageConfig().scanner.x.f_n_hz == 570.0  # defaults untouched
+
+
+def test_every_parameter_has_unit_and_provenance():
+    rows = describe(StageConfig())
+    assert len(rows) > 20
+    for r in rows:
+        assert r["unit"] and r["provenance"] and r["confidence"] in ("sure", "likely", "guess", "choice"), r
+
+
+def test_start_outside_grating_is_refused():
+    st = Stage(StageConfig(), tier="full")
+    with pytest.raises(ConfigError, match="outside the grating"):
+        st.reset((50.0, 0.0))

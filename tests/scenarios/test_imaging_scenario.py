@@ -1,0 +1,180 @@
+"""scenarios/imaging.py: the main job, end to end (quick), exports, bad input, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scenarios" / "imaging.py"
+
+
+def _run(*args, timeout=600):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("imaging") / "q"
+    r = _run("--quick", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_quick_run_summary_and_one_line(quick_run):
+    out, r = quick_run
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(out) in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True
+    for key in ("mode", "omega_rad_s", "curves", "radius_um", "tier", "closed_loop", "step_height_nm", "period_um",
+                "height_rms_error_nm", "psnr_db", "ssim", "t_total_s", "wall_s"):
+        assert key in s, key
+    assert s["mode"] == "cav" and s["tier"] == "fast" and s["closed_loop"] is True
+    # the grating is imaged: 20 nm steps (tolerance of issue 6: 20 +- 1 nm)
+    assert abs(s["step_height_nm"] - 20.0) < 1.0
+    assert s["ssim"] > 0.6
+
+
+def test_exports_are_readable(quick_run):
+    from twin.io.gwyddion import read_gsf, read_gxyzf
+
+    out, _ = quick_run
+    g = read_gsf(out / "image.gsf")
+    assert g.image_nm.shape[0] == g.image_nm.shape[1] == 24
+    assert abs(g.pixel_x_um - 6.0 / 23) < 1e-9
+    finite = g.image_nm[np.isfinite(g.image_nm)]
+    assert 15 < np.ptp(finite) < 60  # a ~20 nm step (plus ringing)
+    raw = (out / "image.gsf").read_bytes()
+    assert b"XYUnits = m" in raw and b"ZUnits = m" in raw
+    xyz = read_gxyzf(out / "samples.gxyzf")
+    assert len(xyz.x_um) > 1000
+    import gwyfile
+
+    obj = gwyfile.load(str(out / "image.gwy"))
+    assert "/0/data" in obj
+    for name in ("image.png", "image_planned.png", "recording.rrd"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_recording_has_scan_and_image(quick_run):
+    from twin.io.rerun.recording import entity_rows
+
+    out, _ = quick_run
+    rows = entity_rows(out / "recording.rrd")
+    for path in ("scanner/reference/x", "scanner/sensor/y", "scanner/voltage/x", "probe/deflection",
+                 "image/reconstructed"):
+        assert any(p.startswith(path) for p in rows), (path, sorted(rows))
+    s = json.loads((out / "summary.json").read_text())
+    ref = [v for p, v in rows.items() if p.startswith("scanner/reference/x")][0]
+    assert ref == s["run_info"]["n_ticks"]
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
+        (["--radius-um", "12"], "larger than the grating"),
+        (["--mode", "spiral"], "invalid choice"),
+        (["--tier", "medium"], "imaging.tier"),
+        (["--curves", "1"], "curves"),
+        (["--freq-hz", "-5"], "freq_hz"),
+    ],
+)
+def test_bad_input(tmp_path, args, fragment):
+    r = _run("--quick", "--out", str(tmp_path / "bad"), *args)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], r.stderr
+
+
+def test_ctrl_c_leaves_valid_outputs(tmp_path):
+    out = tmp_path / "int"
+    # the dense lever pass keeps this run busy for ~30 s (the default event-driven one ends in a few)
+    p = subprocess.Popen([sys.executable, str(SCRIPT), "--curves", "256", "--out", str(out), "--no-progress",
+                          "--set", "imaging.lever_stepping=dense"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False
+    from twin.io.rerun.recording import verify
+
+    ok, msg = verify(out / "recording.rrd")
+    assert ok, msg
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+
+
+def test_bad_sample_rate_is_refused_before_simulating(tmp_path):
+    r = _run("--quick", "--out", str(tmp_path / "bad"), "--sample-hz", "30001")
+    assert r.returncode == 2 and "sample" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_acquisition_faster_than_the_controller(tmp_path):
+    out = tmp_path / "fast_acq"
+    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record", "--sample-hz", "100000")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sample_hz"] == 100000 and s["samples"] == 5 * (s["run_info"]["n_ticks"] - 1) + 1
+
+
+def test_lever_pass_slices_on_a_dask_scheduler_give_the_same_image(tmp_path):
+    """--scheduler: the fast tier's time slices as Dask tasks equal the threaded slices."""
+    distributed = pytest.importorskip("distributed")
+    from twin.io.gwyddion import read_gsf
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  protocol="tcp://", host="127.0.0.1") as cluster:
+        args = ["--quick", "--no-progress", "--no-record", "--set", "imaging.slices=2"]
+        a = _run(*args, "--out", str(tmp_path / "threads"))
+        b = _run(*args, "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address)
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    ia, ib = read_gsf(tmp_path / "threads" / "image.gsf"), read_gsf(tmp_path / "dask" / "image.gsf")
+    np.testing.assert_array_equal(ia.image_nm, ib.image_nm)
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path):
+    pytest.importorskip("distributed")
+    r = _run("--quick", "--no-record", "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and "--scheduler" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_quasi_static_lever_is_reported(tmp_path):
+    out = tmp_path / "qs"
+    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record",
+             "--set", "imaging.lever_stepping=quasi-static")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    info = s["run_info"]
+    assert info["lever_stepping"] == "quasi-static" and info["lever_stepping_used"] in ("quasi-static", "events")
+    chk = info["quasi_static"]
+    assert chk["accepted"] == (info["lever_stepping_used"] == "quasi-static")
+    assert chk["windows_checked"] >= 1 and chk["max_nm"] >= 0 and chk["rms_tol_nm"] == 0.05
+    assert f"({info['lever_stepping_used']} lever)" in r.stdout
+    assert abs(s["step_height_nm"] - 20.0) < 1.0
+
+
+def test_missing_imaging_extras_are_named_before_simulating(monkeypatch):
+    """Without scikit-image / gwyfile the imaging job stops at once and names the extra to install."""
+    import importlib.util
+
+    from twin.core.errors import ConfigError
+    from twin.imaging.pipeline import check_imaging_extras
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "skimage" else real(name, *a))
+    with pytest.raises(ConfigError, match=r'scikit-image not installed .*pip install "\.\[imaging\]"'):
+        check_imaging_extras()
+    check_imaging_extras(("gwyfile",))

@@ -1,0 +1,1 @@
+"""Applications: the scenario-script conventions and parameter sweeps."""

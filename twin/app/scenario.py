@@ -1,0 +1,269 @@
+"""Shared plumbing for every script in ``scenarios/`` — the scenario conventions.
+
+Every scenario script:
+
+* accepts ``--help``, ``--out DIR`` (default ``runs/<scenario>/<timestamp>/``), ``--quick``
+  (a reduced run that finishes in seconds; the tests use it), ``--seed``, ``--no-record``,
+  ``--spawn`` / ``--connect URL`` (live Rerun viewer), ``--config FILE.toml`` and
+  ``--set section.name=value`` (change any parameter of :mod:`twin.core.parameters` or of the
+  scenario's own configuration without editing code);
+* writes ``summary.json`` (key results, machine-readable; ``"complete": true`` only when the
+  run finished), PNG figures and a Rerun recording ``recording.rrd`` into the output folder,
+  every file written atomically (temporary file, then rename);
+* prints a one-line summary with the output path at the end;
+* exits with status 2 and a one-line ``error: ...`` (no traceback) on bad input, 3 on a
+  simulation failure (partial outputs kept, ``"complete": false``) and 130 on Ctrl-C
+  (outputs so far kept valid, ``"complete": false``).
+
+Usage in a script::
+
+    from twin.app.scenario import Scenario
+
+    def main(argv=None):
+        sc = Scenario("frf", __doc__)
+        sc.parser.add_argument("--amplitude-v", type=float, default=0.5)
+        with sc.start(argv) as run:            # parses args, makes the folder, opens the recording
+            cfg = run.stage_config()           # StageConfig with --config/--set applied
+            ...
+            run.summary["f_n_hz"] = 570.1
+            run.save_figure(fig, "bode.png")
+            run.finish(f"f_n = 570.1 Hz")      # complete = True, summary.json, one-line print
+
+    if __name__ == "__main__":
+        raise SystemExit(main())
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from twin.core import config as _config
+from twin.core.errors import ConfigError, SimulationError
+from twin.io.atomic import atomic_save_figure, atomic_write_json
+
+
+def default_out_dir(name: str) -> Path:
+    """``runs/<scenario>/<timestamp>/`` under the current directory."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+    return Path("runs") / name / stamp
+
+
+class _OneLineErrorParser(argparse.ArgumentParser):
+    """Bad command-line input: one ``error: ...`` line on stderr and exit status 2."""
+
+    def error(self, message: str):
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+class Scenario:
+    """Argument parser and run context shared by all scenario scripts.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name (used for the default output folder and the Rerun application id).
+    description : str
+        ``--help`` text, usually the script's docstring.
+    """
+
+    def __init__(self, name: str, description: str | None = None):
+        self.name = name
+        self.parser = _OneLineErrorParser(
+            prog=f"{name}.py",
+            description=description,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        g = self.parser.add_argument_group("common options (all scenarios)")
+        g.add_argument("--out", metavar="DIR", type=Path, default=None,
+                       help=f"output folder (default runs/{name}/<timestamp>/)")
+        g.add_argument("--quick", action="store_true", help="small version that finishes in seconds")
+        g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        g.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
+        g.add_argument("--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer")
+        g.add_argument("--connect", metavar="URL", default=None,
+                       help="also stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
+        g.add_argument("--config", metavar="FILE", type=Path, default=None,
+                       help="TOML file of parameter overrides, e.g. [scanner.x] f_n_hz = 575")
+        g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                       help="override one parameter, e.g. --set scanner.x.zeta=0.005 (repeatable)")
+        g.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+    def start(self, argv: list[str] | None = None) -> "Run":
+        args = self.parser.parse_args(argv)
+        run = Run(self, args)
+        run.argv = list(sys.argv[1:] if argv is None else argv)
+        return run
+
+
+class Run:
+    """One execution of a scenario: output folder, summary, recording, error handling.
+
+    Use as a context manager; see the module docstring.
+    """
+
+    def __init__(self, scenario: Scenario, args: argparse.Namespace):
+        self.scenario = scenario
+        self.args = args
+        self.out = Path(args.out) if args.out is not None else default_out_dir(scenario.name)
+        self.summary: dict[str, Any] = {"scenario": scenario.name, "complete": False}
+        self.t0 = time.perf_counter()
+        self._recorder = None
+        self._overrides: dict[str, Any] | None = None
+        self.figures: list[str] = []
+
+    # -- configuration -------------------------------------------------------------------
+    @property
+    def overrides(self) -> dict[str, Any]:
+        """Dotted parameter overrides from ``--config`` then ``--set`` (``--set`` wins)."""
+        if self._overrides is None:
+            ov: dict[str, Any] = {}
+            if self.args.config is not None:
+                ov.update(_config.load_toml(self.args.config))
+            ov.update(_config.parse_set_options(self.args.set))
+            self._overrides = ov
+        return self._overrides
+
+    def stage_config(self, base=None, prefix: str = ""):
+        """The :class:`twin.core.parameters.StageConfig` with the user's overrides applied.
+
+        Only overrides whose first name is a section of the stage configuration are taken
+        (``scanner``, ``sensor``, ``lever``, ``grating``, ``physics``); others are left
+        for the scenario's own configuration objects (see :meth:`config_for`).
+        """
+        from twin.core.parameters import StageConfig
+
+        base = StageConfig() if base is None else base
+        return self.config_for(base)
+
+    def config_for(self, base):
+        """Apply the overrides that address fields of the dataclass ``base``."""
+        import dataclasses
+
+        names = {f.name for f in dataclasses.fields(base)}
+        mine = {k: v for k, v in self.overrides.items() if k.split(".")[0] in names}
+        cfg = _config.apply_overrides(base, mine)
+        validate = getattr(cfg, "validate", None)
+        if callable(validate):
+            validate()
+        return cfg
+
+    def check_overrides_used(self, *configs) -> None:
+        """Raise :class:`ConfigError` for overrides that match none of ``configs``."""
+        import dataclasses
+
+        known = set()
+        for c in configs:
+            known |= {f.name for f in dataclasses.fields(c)}
+        unknown = [k for k in self.overrides if k.split(".")[0] not in known]
+        if unknown:
+            raise ConfigError(f"unknown parameter(s) {', '.join(unknown)}; sections are {', '.join(sorted(known))}")
+
+    # -- outputs -----------------------------------------------------------------------
+    @property
+    def recorder(self):
+        """The run's :class:`twin.io.rerun.recording.Recorder` (a no-op one with ``--no-record``)."""
+        if self._recorder is None:
+            from twin.io.rerun.recording import Recorder
+
+            self._recorder = Recorder.for_run(
+                app_id=f"afm-twin-{self.scenario.name}",
+                out_dir=self.out,
+                save=not self.args.no_record,
+                spawn=self.args.spawn,
+                connect=self.args.connect,
+            )
+        return self._recorder
+
+    @property
+    def progress_enabled(self) -> bool:
+        return not self.args.no_progress
+
+    def path(self, name: str) -> Path:
+        """Path of an output file inside the run folder."""
+        return self.out / name
+
+    def save_figure(self, fig, name: str) -> Path:
+        """Save a matplotlib figure as PNG into the run folder (atomically) and close it."""
+        import matplotlib.pyplot as plt
+
+        p = atomic_save_figure(fig, self.path(name))
+        plt.close(fig)
+        self.figures.append(name)
+        return p
+
+    def write_summary(self) -> Path:
+        self.summary["wall_s"] = round(time.perf_counter() - self.t0, 3)
+        self.summary["figures"] = list(self.figures)
+        if self._recorder is not None and self._recorder.path is not None:
+            self.summary["recording"] = self._recorder.path.name
+        return atomic_write_json(self.path("summary.json"), self.summary)
+
+    def finish(self, line: str) -> None:
+        """Mark the run complete, write ``summary.json`` and print the one-line summary."""
+        if self._recorder is not None:
+            self._recorder.close()
+        self.summary["complete"] = True
+        self.write_summary()
+        print(f"{self.scenario.name}: {line} -> {self.out}/")
+        self._finished = True
+
+    # -- context manager: error policy ------------------------------------------------------
+    def __enter__(self) -> "Run":
+        import signal
+
+        def _terminate(signum, frame):  # SIGTERM (e.g. a CI timeout) ends like Ctrl-C: outputs kept valid
+            raise KeyboardInterrupt
+
+        try:
+            signal.signal(signal.SIGTERM, _terminate)
+        except ValueError:  # not in the main thread (e.g. a sweep worker): keep the default
+            pass
+        if self.args.out is not None and Path(self.args.out).exists() and not Path(self.args.out).is_dir():
+            self._fail(2, f"--out {self.args.out} exists and is not a folder")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.summary["seed"] = self.args.seed
+        self.summary["quick"] = bool(self.args.quick)
+        self.summary["argv"] = getattr(self, "argv", sys.argv[1:])
+        return self
+
+    def _close_partial(self, reason: str) -> None:
+        self.summary["complete"] = False
+        self.summary["error"] = reason
+        try:
+            if self._recorder is not None:
+                self._recorder.close()
+        finally:
+            self.write_summary()
+
+    def _fail(self, code: int, message: str):
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(code)
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            if not getattr(self, "_finished", False):
+                self._close_partial("scenario ended without calling finish()")
+            return False
+        if exc_type is SystemExit:
+            return False
+        if issubclass(exc_type, ConfigError):
+            self._close_partial(str(exc))
+            self._fail(2, str(exc))
+        if issubclass(exc_type, SimulationError):
+            self._close_partial(str(exc))
+            self._fail(3, f"{exc} (partial outputs kept in {self.out}/)")
+        if issubclass(exc_type, KeyboardInterrupt):
+            self._close_partial("interrupted")
+            self._fail(130, f"interrupted; outputs so far are in {self.out}/ (complete: false)")
+        # An unexpected bug: keep the partial summary, show the traceback (it is our fault).
+        self._close_partial(f"{exc_type.__name__}: {exc}")
+        traceback.print_exception(exc_type, exc, tb)
+        raise SystemExit(1)

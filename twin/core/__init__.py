@@ -1,0 +1,1 @@
+"""Foundations: errors, units, configuration, the stage's parameters, progress bars, versions."""

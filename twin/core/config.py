@@ -1,0 +1,179 @@
+"""Configuration plumbing: parameters with units and provenance, TOML files, CLI overrides.
+
+Every physical or control parameter of the twin is a dataclass field declared with
+:func:`param`, which records its unit, where its default comes from, and how sure that
+default is (``sure`` / ``likely`` / ``guess``, the marks of ``shared/reference/paper.md``).
+The defaults are the paper's values; a TOML file (``--config FILE``) or ``--set
+section.name=value`` on the command line changes them without editing code.
+
+>>> from twin.core.parameters import StageConfig
+>>> cfg = apply_overrides(StageConfig(), {"scanner.x.f_n_hz": 575.0})
+>>> cfg.scanner.x.f_n_hz
+575.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any, Iterable
+
+from twin.core.errors import ConfigError
+
+
+def param(default, unit: str, provenance: str, confidence: str = "sure", doc: str = ""):
+    """Declare a configuration field with its unit and provenance.
+
+    Parameters
+    ----------
+    default : object
+        The paper's value (or the project's documented choice).
+    unit : str
+        Unit of the value, e.g. ``"Hz"``, ``"nm"``, ``"µm/V"``, ``"1"``.
+    provenance : str
+        Where the default comes from (paper section, derivation, or design choice).
+    confidence : {"sure", "likely", "guess", "choice"}
+        How sure the default is; ``choice`` marks a modelling choice of this project.
+    """
+    if confidence not in ("sure", "likely", "guess", "choice"):
+        raise ValueError(f"confidence must be sure/likely/guess/choice, got {confidence!r}")
+    meta = {"unit": unit, "provenance": provenance, "confidence": confidence, "doc": doc}
+    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
+        return dataclasses.field(default_factory=lambda d=default: _copy(d), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def section(factory):
+    """Declare a nested configuration section."""
+    return dataclasses.field(default_factory=factory, metadata={"section": True})
+
+
+def _copy(obj):
+    import copy
+
+    return copy.deepcopy(obj)
+
+
+def to_dict(cfg) -> dict:
+    """Nested plain ``dict`` of a configuration dataclass (for ``summary.json`` / Rerun)."""
+    return dataclasses.asdict(cfg)
+
+
+def describe(cfg, prefix: str = "") -> list[dict]:
+    """Flat list of ``{name, value, unit, confidence, provenance}`` rows for documentation."""
+    rows = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            rows += describe(value, name + ".")
+        else:
+            m = f.metadata
+            rows.append(
+                {
+                    "name": name,
+                    "value": value,
+                    "unit": m.get("unit", ""),
+                    "confidence": m.get("confidence", ""),
+                    "provenance": m.get("provenance", ""),
+                }
+            )
+    return rows
+
+
+def _coerce(value: Any, target_type, name: str):
+    origin = typing.get_origin(target_type)
+    if target_type is bool or target_type == "bool":
+        if isinstance(value, str):
+            if value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return bool(value)
+    if target_type in (float, "float"):
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name} must be a number, got {value!r}") from None
+    if target_type in (int, "int"):
+        try:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError
+            return int(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name} must be an integer, got {value!r}") from None
+    if target_type in (str, "str"):
+        return str(value)
+    if origin is typing.Union or str(target_type).startswith("float | None") or "None" in str(target_type):
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null", "")):
+            return None
+        return _coerce(value, float, name)
+    return value
+
+
+def apply_overrides(cfg, overrides: dict[str, Any]):
+    """Return a copy of ``cfg`` with dotted-name overrides applied (and validated).
+
+    Unknown names raise :class:`ConfigError` listing the valid ones.
+    """
+    cfg = _copy(cfg)
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        obj = cfg
+        for p in parts[:-1]:
+            if not dataclasses.is_dataclass(obj) or not hasattr(obj, p):
+                raise ConfigError(f"unknown configuration section {p!r} in {dotted!r}")
+            obj = getattr(obj, p)
+        leaf = parts[-1]
+        fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
+        if leaf not in fields:
+            valid = ", ".join(r["name"] for r in describe(cfg))
+            raise ConfigError(f"unknown configuration parameter {dotted!r}; valid names: {valid}")
+        hints = typing.get_type_hints(type(obj))
+        if isinstance(value, dict) and dataclasses.is_dataclass(getattr(obj, leaf)):
+            setattr(obj, leaf, apply_overrides(getattr(obj, leaf), value))
+        else:
+            setattr(obj, leaf, _coerce(value, hints.get(leaf, type(getattr(obj, leaf))), dotted))
+    validate = getattr(cfg, "validate", None)
+    if callable(validate):
+        validate()
+    return cfg
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file into flat dotted overrides (``{"scanner.x.f_n_hz": 575.0}``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        return _flatten(tomllib.loads(path.read_text()))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def parse_set_options(items: Iterable[str]) -> dict[str, Any]:
+    """Parse ``--set name=value`` strings (values parsed as TOML scalars when possible)."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ConfigError(f"--set expects name=value, got {item!r}")
+        name, raw = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        out[name.strip()] = value
+    return out

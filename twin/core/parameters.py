@@ -1,0 +1,214 @@
+"""The physical parameters of the stage — the one place where values and provenance live.
+
+Defaults are the values of Mahmood, Moheimani & Bhikkaji (2011) as cleaned in
+``shared/reference/paper.md``; each field states its unit and how sure the value is.
+``guess`` values are reconstructions: keep them configurable and say so in results.
+
+Units at this (Python) boundary: lateral lengths µm, heights and deflections nm, time s,
+frequency Hz, voltage V. Inside MuJoCo the model runs in µm / ms / µg (force nN);
+:mod:`twin.core.units` holds the conversions and is the only place that crosses that boundary.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from twin.core.config import param, section
+from twin.core.errors import ConfigError, require
+
+
+def _check_pos(name, v, unit):
+    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        raise ConfigError(f"{name} must be finite and > 0 {unit}, got {v!r}")
+
+
+@dataclass
+class AxisConfig:
+    """One lateral flexural mode of the tube, as seen from charge-amp voltage to sensor."""
+
+    f_n_hz: float = param(570.0, "Hz", "paper Sec. IV: x resonance ~570 Hz (570/573/576)", "likely")
+    zeta: float = param(0.0045, "1", "paper Sec. IV: x damping ratio 0.004-0.0046; GM 30.2 dB = 2*zeta*wn", "likely")
+    gain_um_per_v: float = param(
+        1.0, "µm/V", "paper Sec. IV: DC gain normalised to 0 dB (sensor output per input volt)", "sure"
+    )
+    io_delay_us: float = param(
+        98.0,
+        "µs",
+        "chosen so ZOH (T/2) + sensor pole + this delay = -b1/b0 of the reference numerator "
+        "(x: 1784/(2*pi*570)^2 = 139 µs); the paper says its NMP zeros stand for sensor/sampling delay",
+        "guess",
+    )
+
+    def validate(self, name: str) -> None:
+        _check_pos(f"{name}.f_n_hz", self.f_n_hz, "Hz")
+        _check_pos(f"{name}.zeta", self.zeta, "(damping ratio)")
+        require(self.zeta < 1.0, f"{name}.zeta must be < 1 (a lightly damped mode), got {self.zeta}")
+        require(
+            math.isfinite(self.gain_um_per_v) and self.gain_um_per_v != 0,
+            f"{name}.gain_um_per_v must be finite and non-zero µm/V, got {self.gain_um_per_v}",
+        )
+        require(
+            math.isfinite(self.io_delay_us) and 0 <= self.io_delay_us <= 10_000,
+            f"{name}.io_delay_us must be in [0, 10000] µs, got {self.io_delay_us}",
+        )
+
+
+def _y_axis() -> AxisConfig:
+    return AxisConfig(
+        f_n_hz=578.0,
+        zeta=0.0085,
+        gain_um_per_v=1.0,
+        io_delay_us=42.0,
+    )
+
+
+@dataclass
+class ScannerConfig:
+    """Piezoelectric tube scanner (NT-MDT Z50309cl) driven by charge amplifiers."""
+
+    x: AxisConfig = section(AxisConfig)
+    y: AxisConfig = section(_y_axis)
+    coupling_db: float = param(
+        -30.0, "dB", "paper Sec. IV: open-loop x<->y cross-coupling about -30 dB (DC ratio)", "guess"
+    )
+    mass_g: float = param(
+        1.0, "g", "modal mass of the tube + sample holder; toolchain.md prototype; does not change the FRF", "guess"
+    )
+    range_um: float = param(100.0, "µm", "paper Sec. III: ~100 µm lateral range; runs use ~12 %", "likely")
+
+    def validate(self) -> None:
+        self.x.validate("scanner.x")
+        self.y.validate("scanner.y")
+        require(
+            math.isfinite(self.coupling_db) and -200 <= self.coupling_db <= 0,
+            f"scanner.coupling_db must be in [-200, 0] dB, got {self.coupling_db}",
+        )
+        _check_pos("scanner.mass_g", self.mass_g, "g")
+        _check_pos("scanner.range_um", self.range_um, "µm")
+
+
+@dataclass
+class SensorConfig:
+    """Capacitive x/y position sensors and the optical-lever deflection sensor."""
+
+    bandwidth_hz: float = param(10_000.0, "Hz", "paper Sec. III: capacitive sensor bandwidth at its maximum", "guess")
+    noise_nm_rms: float = param(0.0, "nm rms", "white noise on each position sensor; 0 = ideal", "choice")
+    deflection_noise_nm_rms: float = param(0.0, "nm rms", "white noise on the deflection signal; 0 = ideal", "choice")
+    seed: int = param(0, "1", "seed of the sensor noise generators", "choice")
+
+    def validate(self) -> None:
+        _check_pos("sensor.bandwidth_hz", self.bandwidth_hz, "Hz")
+        for name in ("noise_nm_rms", "deflection_noise_nm_rms"):
+            v = getattr(self, name)
+            require(math.isfinite(v) and v >= 0, f"sensor.{name} must be >= 0 nm rms, got {v}")
+
+
+@dataclass
+class LeverConfig:
+    """Contact-mode cantilever, lumped as its first flexural mode, with a spherical tip."""
+
+    k_n_per_m: float = param(0.2, "N/m", "paper Sec. VI-B: nominal spring constant 0.2 N/m", "sure")
+    f0_hz: float = param(13_000.0, "Hz", "paper Sec. VI-B: nominal resonance 13 kHz (seen ringing at ~12 kHz)", "likely")
+    zeta: float = param(0.01, "1", "light air damping, Q = 50 (not in the paper)", "guess")
+    tip_radius_nm: float = param(
+        30.0, "nm", "sphere radius >= step height so the tip climbs the 20 nm wall (toolchain.md)", "choice"
+    )
+    preload_nm: float = param(
+        20.0, "nm", "setpoint deflection over the grating floor at engage (not in the paper; 4 nN at 0.2 N/m)", "guess"
+    )
+    start_gap_nm: float = param(0.0, "nm", "gap between tip and surface at t = 0 (0 = resting on it)", "choice")
+
+    def validate(self) -> None:
+        _check_pos("lever.k_n_per_m", self.k_n_per_m, "N/m")
+        _check_pos("lever.f0_hz", self.f0_hz, "Hz")
+        _check_pos("lever.zeta", self.zeta, "(damping ratio)")
+        _check_pos("lever.tip_radius_nm", self.tip_radius_nm, "nm")
+        _check_pos("lever.preload_nm", self.preload_nm, "nm (the tip must press on the sample)")
+        require(
+            math.isfinite(self.start_gap_nm) and self.start_gap_nm >= 0,
+            f"lever.start_gap_nm must be >= 0 nm (a negative gap puts the tip below the surface at start), "
+            f"got {self.start_gap_nm}",
+        )
+
+
+@dataclass
+class GratingConfig:
+    """TGQ1-style calibration grating: square SiO2 pillars on a flat floor."""
+
+    period_um: float = param(3.0, "µm", "paper Sec. VI-B: TGQ1 3 µm period", "sure")
+    height_nm: float = param(20.0, "nm", "paper Sec. VI-B: TGQ1 20 nm step height", "sure")
+    duty: float = param(0.5, "1", "paper Sec. III: 1.5 µm squares on a 3 µm period", "sure")
+    extent_um: float = param(10.5, "µm", "half-width of the patterned area (>= 8 µm required)", "choice")
+    offset_x_um: float = param(0.0, "µm", "x of a square centre in the sample frame", "choice")
+    offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
+
+    def validate(self) -> None:
+        _check_pos("grating.period_um", self.period_um, "µm")
+        _check_pos("grating.height_nm", self.height_nm, "nm")
+        require(0 < self.duty < 1, f"grating.duty must be in (0, 1), got {self.duty}")
+        require(
+            math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
+            f"grating.extent_um must be in [8, 200] µm, got {self.extent_um}",
+        )
+
+
+@dataclass
+class PhysicsConfig:
+    """Sampling and integration settings."""
+
+    fs_hz: float = param(20_000.0, "Hz", "paper Sec. III: dSPACE rate not recoverable; ~20 kHz fits the figures", "guess")
+    contact_dt_us: float = param(
+        1.0, "µs", "toolchain.md: nm-accurate stiff contact needs a ~2 µs time constant, so dt <= 1 µs", "choice"
+    )
+    contact_timeconst_us: float = param(2.0, "µs", "toolchain.md: contact solref time constant (>= 2 dt)", "choice")
+    scanner_substeps: int = param(
+        1, "1", "RK4 steps per controller tick in the scanner-only tier (toolchain.md: 1 matches exact ZOH)", "choice"
+    )
+
+    def validate(self, min_fs_hz: float) -> None:
+        _check_pos("physics.fs_hz", self.fs_hz, "Hz")
+        require(
+            self.fs_hz >= 4.0 * min_fs_hz,
+            f"physics.fs_hz must be >= 4x the scanner's first resonance ({4.0 * min_fs_hz:.0f} Hz), got {self.fs_hz:g}",
+        )
+        _check_pos("physics.contact_dt_us", self.contact_dt_us, "µs")
+        ratio = 1e6 / (self.fs_hz * self.contact_dt_us)
+        require(
+            abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1,
+            f"controller period 1/physics.fs_hz = {1e6 / self.fs_hz:g} µs must be a whole multiple of "
+            f"physics.contact_dt_us = {self.contact_dt_us:g} µs",
+        )
+        require(
+            self.contact_timeconst_us >= 2 * self.contact_dt_us,
+            f"physics.contact_timeconst_us must be >= 2 * contact_dt_us ({2 * self.contact_dt_us:g} µs), "
+            f"got {self.contact_timeconst_us}",
+        )
+        require(
+            isinstance(self.scanner_substeps, int) and 1 <= self.scanner_substeps <= 1000,
+            f"physics.scanner_substeps must be an integer in [1, 1000], got {self.scanner_substeps!r}",
+        )
+
+    @property
+    def contact_substeps(self) -> int:
+        """Physics steps per controller tick in the contact (full) tier."""
+        return int(round(1e6 / (self.fs_hz * self.contact_dt_us)))
+
+
+@dataclass
+class StageConfig:
+    """Everything the MJCF stage is built from."""
+
+    scanner: ScannerConfig = section(ScannerConfig)
+    sensor: SensorConfig = section(SensorConfig)
+    lever: LeverConfig = section(LeverConfig)
+    grating: GratingConfig = section(GratingConfig)
+    physics: PhysicsConfig = section(PhysicsConfig)
+
+    def validate(self) -> "StageConfig":
+        self.scanner.validate()
+        self.sensor.validate()
+        self.lever.validate()
+        self.grating.validate()
+        self.physics.validate(min(self.scanner.x.f_n_hz, self.scanner.y.f_n_hz))
+        return self

@@ -1,0 +1,97 @@
+"""The dependency versions afm-twin is tested with, and a warning when others are installed.
+
+MuJoCo and Rerun change their APIs between minor releases (MuJoCo 4.1.0 removed
+``geom_solmix``; Rerun 0.46 dropped ``TimePanel(play_state=...)``), so ``pyproject.toml``
+declares a tested range for each dependency and caps the fast-moving ones below their next
+untested minor version. That declaration is the only one: this module reads it from the
+installed package's metadata (or from ``pyproject.toml`` in a source checkout), and
+``import twin`` warns once per package of :data:`WATCHED` whose installed version is outside
+it. README "Supported versions" says how to install the tested set.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import tomllib
+import warnings
+from pathlib import Path
+
+from packaging.requirements import Requirement
+from packaging.version import InvalidVersion, Version
+
+#: the distribution name of this project
+DISTRIBUTION = "afm-twin"
+#: packages whose version is checked at import (the fast-moving ones)
+WATCHED = ("mujoco", "mujoco-core", "rerun-sdk")
+
+
+class UnsupportedVersionWarning(UserWarning):
+    """An installed dependency is outside the range afm-twin is tested with."""
+
+
+def _declared_requirements() -> list[str]:
+    """The ``dependencies`` of ``pyproject.toml`` in a source checkout, else of the installed
+    distribution's metadata; empty when neither is found."""
+    pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
+    if pyproject.is_file():
+        with open(pyproject, "rb") as f:
+            project = tomllib.load(f).get("project", {})
+        if project.get("name") == DISTRIBUTION:
+            return list(project.get("dependencies", []))
+    try:
+        return [r for r in importlib.metadata.requires(DISTRIBUTION) or [] if "extra ==" not in r]
+    except importlib.metadata.PackageNotFoundError:
+        return []
+
+
+def supported_ranges() -> dict[str, str]:
+    """``{package: specifier}`` of the declared core dependencies, e.g.
+    ``{"mujoco": ">=4.0.1,<4.2", ...}``."""
+    out = {}
+    for line in _declared_requirements():
+        req = Requirement(line)
+        out[req.name.lower()] = str(req.specifier)
+    return out
+
+
+def _installed_version(package: str) -> str | None:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
+    """``(package, installed version, supported range)`` of every package in ``packages`` that
+    is installed at a version outside the declared range (``mujoco-core`` is checked against
+    ``mujoco``'s range: it is the engine the ``mujoco`` metapackage installs)."""
+    ranges = supported_ranges()
+    out = []
+    for pkg in packages:
+        spec = ranges.get(pkg) or (ranges.get("mujoco") if pkg == "mujoco-core" else None)
+        have = _installed_version(pkg)
+        if not spec or have is None:
+            continue
+        try:
+            ok = Requirement(f"{pkg}{spec}").specifier.contains(Version(have), prereleases=True)
+        except InvalidVersion:
+            ok = False
+        if not ok:
+            out.append((pkg, have, spec))
+    return out
+
+
+def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
+    """Warn (:class:`UnsupportedVersionWarning`) once per package outside its tested range.
+
+    Returns
+    -------
+    list of (package, installed version, supported range)
+        What was warned about.
+    """
+    bad = unsupported(packages)
+    for pkg, have, spec in bad:
+        warnings.warn(f"{pkg} {have} is installed, but afm-twin is tested with {pkg}{spec}; results and APIs "
+                      f"may differ. Install the tested set with `pip install -c constraints/tested.txt .` "
+                      f"(README: Supported versions).", UnsupportedVersionWarning, stacklevel=3)
+    return bad

@@ -1,0 +1,1 @@
+"""Imaging: settings, the pipeline of one imaging run, spiral-to-raster mapping, metrics, plots."""

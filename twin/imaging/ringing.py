@@ -1,0 +1,79 @@
+"""Artefact measures of imaging runs: lever ringing after steps, the CLV centre defect.
+
+Used by ``scenarios/paper_figures.py`` (Figs. 15-16) and the imaging physics tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from twin.model.grating import Grating
+from twin.imaging.metrics import ringing_spectrum
+from twin.imaging.pipeline import ImagingSettings, run_scan
+
+
+def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
+    """Rms height error (offset removed) of the pixels within r_um of the centre."""
+    X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
+    sel = (np.hypot(X, Y) <= r_um) & np.isfinite(img) & np.isfinite(truth)
+    d = img[sel] - truth[sel]
+    off = np.nanmedian((img - truth)[np.isfinite(img) & np.isfinite(truth)])
+    return float(np.sqrt(np.mean((d - off) ** 2))) if sel.any() else float("nan")
+
+
+def centre_position_error_nm(acq, r_um: float = 1.0) -> float:
+    """Rms distance (nm) between true and planned positions of the samples planned within
+    r_um of the centre: the lost tracking behind the CLV centre defect."""
+    r = np.hypot(acq.planned_um[:, 0], acq.planned_um[:, 1])
+    sel = r <= r_um
+    if not sel.any():
+        return float("nan")
+    d = acq.true_um[sel] - acq.planned_um[sel]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))) * 1e3)
+
+
+def free_flight_frequency_hz(defl_nm, topo_nm, preload_nm: float, sample_hz: float, gap_nm: float = 1.0):
+    """Oscillation frequency of the lever while the tip is off the surface, and the flight share.
+
+    Off the surface the lever obeys q'' + 2 zeta w q' + w^2 q = 0 about its undeflected
+    position q = 0 (deflection = apex height + preload), so over the flight samples
+    w^2 = -<q'' q> / <q^2> (damping term averages out over arcs) — the lever's ringing
+    frequency as the deflection signal shows it between impacts. Samples within two of a
+    take-off or landing are dropped (the finite differences straddle the impact).
+    """
+    q = np.asarray(defl_nm, dtype=float)
+    off = q - (np.asarray(topo_nm) + preload_nm) > gap_nm
+    core = off.copy()
+    for sh in (1, 2):
+        core[sh:] &= off[:-sh]
+        core[:-sh] &= off[sh:]
+    core[:2] = core[-2:] = False
+    if core.sum() < 20:
+        return float("nan"), float(off.mean())
+    qdd = (q[2:] - 2 * q[1:-1] + q[:-2]) * sample_hz**2
+    sel = core[1:-1]
+    w2 = -np.sum(qdd[sel] * q[1:-1][sel]) / np.sum(q[1:-1][sel] ** 2)
+    return float(np.sqrt(w2) / (2 * np.pi)) if w2 > 0 else float("nan"), float(off.mean())
+
+
+def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, show_progress: bool) -> dict:
+    """1 MHz deflection of a short CAV spiral with the paper's outer-edge speed."""
+    s = ImagingSettings(mode="cav", freq_hz=f_hz, curves=8, radius_um=radius_um, sample_hz=sample_hz, slices=1)
+    traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress)
+    g = Grating(cfg.grating)
+    topo = g.height_under_tip_nm(acq.true_um[:, 0], acq.true_um[:, 1], cfg.lever.tip_radius_nm)
+    resid = acq.deflection_nm - topo
+    r = np.hypot(acq.planned_um[:, 0], acq.planned_um[:, 1])
+    outer = r >= 0.85 * radius_um
+    resid = resid - np.median(resid[outer])
+    est = ringing_spectrum(resid[outer], sample_hz, band_hz=(2_000.0, 60_000.0))
+    f_flight, off = free_flight_frequency_hz(acq.deflection_nm[outer], topo[outer], cfg.lever.preload_nm, sample_hz)
+    return {"f_hz": f_hz, "t_s": acq.t_s, "defl_nm": acq.deflection_nm, "topo_nm": topo, "outer": outer,
+            "ringing_hz": f_flight, "flight_fraction": off, "spectral_peak_hz": est.frequency_hz,
+            "peak_to_median_db": est.peak_to_median_db,
+            "residual_rms_nm": float(np.sqrt(np.mean(resid[outer] ** 2))),
+            "edge_speed_mm_s": 2 * math.pi * f_hz * radius_um * 1e-3}
+
+

@@ -1,0 +1,1 @@
+"""Rerun recordings: the recorder, the blueprint, reading back and repairing."""

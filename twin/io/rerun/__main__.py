@@ -1,0 +1,5 @@
+"""``python -m twin.io.rerun repair FILE [OUT]`` / ``python -m twin.io.rerun verify FILE``."""
+
+from twin.io.rerun.recording import main
+
+raise SystemExit(main())

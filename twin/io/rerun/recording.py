@@ -1,0 +1,1049 @@
+"""Rerun recordings of twin runs: the one place that owns entity paths, timelines and layout.
+
+Every scenario records through one :class:`Recorder` (``run.recorder`` in a scenario script).
+It writes ``recording.rrd`` into the run folder and/or streams live to a Rerun viewer, and it
+ships a default blueprint so the viewer opens on a ready layout.
+
+Entity paths
+------------
+The documented paths (also in :data:`ENTITY_PATHS`, with the unit and the series label the
+viewer shows). Lateral positions are µm, heights and deflection nm, drive voltages V.
+
+===========================  ===============  ====================================================
+path                         kind             content
+===========================  ===============  ====================================================
+``scanner/reference/x|y``    scalar, µm       planned (reference) position
+``scanner/sensor/x|y``       scalar, µm       what the controller reads (sensor chain, io delay)
+``scanner/true/x|y``         scalar, µm       true scanner position at the tick
+``scanner/voltage/x|y``      scalar, V        piezo drive voltage (ZOH over the tick)
+``scanner/error/radial``     scalar, µm       radial tracking error (distance from the reference)
+``scanner/error/x|y``        scalar, µm       reference - sensor per axis (optional)
+``probe/deflection``         scalar, nm       cantilever deflection
+``probe/height``             scalar, nm       sample height under the tip (optional)
+``trajectory/planned``       2-D strips, µm   planned path (static)
+``trajectory/measured``      2-D strips, µm   measured path, one segment per block at ``sim_time``
+``image/reconstructed``      tensor, nm       image reconstructed so far (logged at ``sim_time``)
+``image/truth``              tensor, nm       the true sample topography (static)
+``frf/<name>/bode``          image            rendered Bode plot (|G| dB and phase vs log f)
+``frf/<name>/magnitude_db``  scalar, dB       ``20 log10 |G|`` on the ``frequency_mhz`` timeline
+``frf/<name>/phase_deg``     scalar, deg      phase on the ``frequency_mhz`` timeline
+``frf/<name>/coherence``     scalar, 1        coherence on the ``frequency_mhz`` timeline (optional)
+``run/config``               text (JSON)      the run configuration (static)
+===========================  ===============  ====================================================
+
+Other paths are allowed; they get a generic view in the blueprint.
+
+Timelines
+---------
+``sim_time``
+    simulated time, a *duration* timeline (seconds in, nanoseconds stored).
+``sample``
+    controller tick index, a *sequence* timeline.
+``frequency_mhz``
+    frequency in millihertz (integer sequence), used only for numeric FRF data (the
+    time-series view plots against the timeline selected in the viewer's time panel).
+
+Bulk data goes through ``send_columns`` in chunks of at most ``chunk_rows`` rows (per-row
+``log`` is ~300x slower). Long runs call :meth:`Recorder.stream_block` once per block of
+samples: data are buffered up to ``chunk_rows`` rows (or ``live_interval_s`` of wall time)
+and then sent, and the sinks are flushed every ``flush_interval_s`` of wall time, so memory
+stays bounded and a live viewer fills in as the scan runs.
+
+Output targets
+--------------
+* a file (default): written to ``.recording.rrd.tmp`` next to the final path and renamed to
+  ``recording.rrd`` by :meth:`Recorder.close`. Recorders still open when the interpreter
+  exits (an exception, Ctrl-C, a script that forgot ``close()``) are closed by an ``atexit``
+  hook, so the file is complete and valid. A hard kill (SIGKILL, ``os._exit``) leaves the
+  temporary file with everything up to the last periodic flush; the viewer and
+  :class:`rerun.chunk.RrdReader` read it, and :func:`repair` turns it into a valid
+  ``recording.rrd`` (``python -m twin.io.rerun.recording repair runs/.../.recording.rrd.tmp``).
+* ``spawn=True``: start a native viewer on 127.0.0.1:``spawn_port`` (or reuse the one
+  already listening there); it needs a display -- without one a warning is printed and only
+  the file is written.
+* ``connect=URL``: stream live to a running viewer or ``rerun --serve-grpc`` server, e.g.
+  ``rerun+http://127.0.0.1:9876/proxy``; an unreachable URL prints a warning and only the file
+  is written. Spawn/connect tee into the file as well.
+* disabled (``--no-record``): every method is a cheap no-op.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping
+from urllib.parse import urlparse
+
+import numpy as np
+
+#: Name of the recording file inside a run folder.
+RECORDING_NAME = "recording.rrd"
+
+#: Timeline names.
+SIM_TIME = "sim_time"
+SAMPLE = "sample"
+FREQUENCY = "frequency_mhz"
+#: the timeline Rerun itself stamps every logged row with (wall-clock log time)
+LOG_TIME = "log_time"
+
+
+@dataclass(frozen=True)
+class EntityDoc:
+    """Documentation of one entity path: what it holds and how the viewer labels it."""
+
+    kind: str          #: "scalar", "strips2d", "tensor", "image", "text"
+    unit: str          #: physical unit ("µm", "nm", "V", "dB", "deg", "" for none)
+    label: str         #: series / layer label shown in the viewer, with the unit
+    description: str
+    color: tuple[int, int, int] | None = None
+
+
+#: Colours for multi-series entities (matplotlib tab10).
+_PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+_REF, _SENS, _TRUE, _VOLT = (150, 150, 150), (31, 119, 180), (44, 160, 44), (148, 103, 189)
+
+#: The documented entity paths (see the module docstring).
+ENTITY_PATHS: dict[str, EntityDoc] = {
+    "scanner/reference/x": EntityDoc("scalar", "µm", "reference x (µm)", "planned x position", _REF),
+    "scanner/reference/y": EntityDoc("scalar", "µm", "reference y (µm)", "planned y position", _REF),
+    "scanner/sensor/x": EntityDoc("scalar", "µm", "sensor x (µm)", "x position as read by the controller", _SENS),
+    "scanner/sensor/y": EntityDoc("scalar", "µm", "sensor y (µm)", "y position as read by the controller", _SENS),
+    "scanner/true/x": EntityDoc("scalar", "µm", "true x (µm)", "true x position at the tick", _TRUE),
+    "scanner/true/y": EntityDoc("scalar", "µm", "true y (µm)", "true y position at the tick", _TRUE),
+    "scanner/voltage/x": EntityDoc("scalar", "V", "voltage x (V)", "x piezo drive voltage", _VOLT),
+    "scanner/voltage/y": EntityDoc("scalar", "V", "voltage y (V)", "y piezo drive voltage", (227, 119, 194)),
+    "scanner/error/radial": EntityDoc("scalar", "µm", "radial error (µm)", "distance from the reference in the x-y plane",
+                                      (214, 39, 40)),
+    "scanner/error/x": EntityDoc("scalar", "µm", "error x (µm)", "reference - sensor, x", (255, 127, 14)),
+    "scanner/error/y": EntityDoc("scalar", "µm", "error y (µm)", "reference - sensor, y", (188, 189, 34)),
+    "probe/deflection": EntityDoc("scalar", "nm", "deflection (nm)", "cantilever deflection", (23, 190, 207)),
+    "probe/height": EntityDoc("scalar", "nm", "height (nm)", "sample height under the tip", (140, 86, 75)),
+    "trajectory/planned": EntityDoc("strips2d", "µm", "planned path (µm)", "planned x-y path (static)", _REF),
+    "trajectory/measured": EntityDoc("strips2d", "µm", "measured path (µm)",
+                                     "measured x-y path, one segment per block", _SENS),
+    "image/reconstructed": EntityDoc("tensor", "nm", "reconstructed height (nm)",
+                                     "image reconstructed so far (progressive)"),
+    "image/truth": EntityDoc("tensor", "nm", "true height (nm)", "true sample topography (static)"),
+    "frf/<name>/bode": EntityDoc("image", "", "Bode plot", "rendered Bode plot of one FRF"),
+    "frf/<name>/magnitude_db": EntityDoc("scalar", "dB", "|G| (dB)", "FRF magnitude on the frequency_mhz timeline"),
+    "frf/<name>/phase_deg": EntityDoc("scalar", "deg", "phase (deg)", "FRF phase on the frequency_mhz timeline"),
+    "frf/<name>/coherence": EntityDoc("scalar", "1", "coherence (1)", "coherence on the frequency_mhz timeline"),
+    "run/config": EntityDoc("text", "", "run configuration", "the run configuration as JSON (static)"),
+}
+
+# Time-series panels of the default blueprint: (title, entity paths or '<prefix>/**').
+_TIME_SERIES_PANELS: list[tuple[str, list[str]]] = [
+    ("x: reference vs sensor (µm)", ["scanner/reference/x", "scanner/sensor/x", "scanner/true/x"]),
+    ("y: reference vs sensor (µm)", ["scanner/reference/y", "scanner/sensor/y", "scanner/true/y"]),
+    ("tracking error (µm)", ["scanner/error/**"]),
+    ("probe deflection (nm)", ["probe/**"]),
+    ("drive voltage (V)", ["scanner/voltage/**"]),
+]
+
+# Heaviest the file gets: a warning threshold is not needed; see Recorder docs for sizes.
+_NS_PER_S = 1e9
+
+
+def entity_doc(path: str) -> EntityDoc | None:
+    """The :class:`EntityDoc` of ``path`` (``frf/<anything>/bode`` matches the FRF entries)."""
+    path = path.strip("/")
+    if path in ENTITY_PATHS:
+        return ENTITY_PATHS[path]
+    parts = path.split("/")
+    if len(parts) == 3 and parts[0] == "frf":
+        return ENTITY_PATHS.get(f"frf/<name>/{parts[2]}")
+    return None
+
+
+def _matches(path: str, pattern: str) -> bool:
+    if pattern.endswith("/**"):
+        prefix = pattern[:-3]
+        return path == prefix or path.startswith(prefix + "/")
+    return path == pattern
+
+
+_RUN_GROUPS = ("scanner", "probe", "trajectory", "image")
+
+
+def _run_prefix(path: str) -> str | None:
+    """``"cav/"`` for ``cav/scanner/sensor/x``, ``""`` for ``scanner/sensor/x``, None otherwise."""
+    parts = path.split("/")
+    for i, part in enumerate(parts[:-1]):
+        if part in _RUN_GROUPS:
+            return "/".join(parts[:i]) + "/" if i else ""
+    return None
+
+
+def _run_views(kinds: Mapping[str, str], prefix: str, covered: set[str]):
+    """Time-series and spatial views of one run (entities under ``prefix``)."""
+    import rerun.blueprint as rrb
+
+    paths = [p for p in kinds if _run_prefix(p) == prefix]
+
+    def present(patterns: Iterable[str]) -> list[str]:
+        hits = [p for p in paths if any(_matches(p, prefix + pat) for pat in patterns)]
+        covered.update(hits)
+        return hits
+
+    series = []
+    for title, patterns in _TIME_SERIES_PANELS:
+        hits = [p for p in present(patterns) if kinds[p] == "scalar"]
+        if hits:
+            series.append(rrb.TimeSeriesView(name=title, origin="/", contents=sorted(hits)))
+    spatial = []
+    hist = [rrb.VisibleTimeRange(SIM_TIME, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())]
+    if present(["trajectory/**"]):
+        spatial.append(rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin=prefix + "trajectory",
+                                         time_ranges=hist))
+
+    def image_view(name: str, p: str):
+        if kinds[p] == "tensor":
+            return rrb.TensorView(name=name, origin=p, scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
+                                  view_fit="FillKeepAspectRatio")
+        return rrb.Spatial2DView(name=name, origin=p)
+
+    images = []
+    if present(["image/reconstructed"]):
+        images.append(image_view("reconstructed image (nm)", prefix + "image/reconstructed"))
+    if present(["image/truth"]):
+        images.append(image_view("true topography (nm)", prefix + "image/truth"))
+    for p in sorted(set(present(["image/**"])) - {prefix + "image/reconstructed", prefix + "image/truth"}):
+        images.append(image_view(p, p))
+    if images:
+        spatial.append(rrb.Horizontal(*images) if len(images) > 1 else images[0])
+    # other scalars of this run (e.g. scanner/cmd/x) in one more plot
+    rest = sorted(p for p in paths if p not in covered and kinds[p] == "scalar")
+    if rest:
+        covered.update(rest)
+        series.append(rrb.TimeSeriesView(name=f"{prefix}other signals", origin="/", contents=rest))
+    return series, spatial
+
+
+def _columns(series: list, spatial: list, extra: list):
+    import rerun.blueprint as rrb
+
+    right = spatial + ([rrb.Tabs(*extra)] if len(extra) > 1 else extra)
+    columns = []
+    if series:
+        columns.append(rrb.Vertical(*series))
+    if right:
+        columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
+                       if len(right) > 1 else right[0])
+    return columns[0] if len(columns) == 1 else rrb.Horizontal(*columns, column_shares=[3, 2])
+
+
+def default_blueprint(kinds: Mapping[str, str]):
+    """The default viewer layout for a recording whose logged entities are ``kinds``.
+
+    Parameters
+    ----------
+    kinds : mapping of str to str
+        Entity path -> kind ("scalar", "strips2d", "tensor", "image", "text", or
+        "frequency" for scalars on the ``frequency_mhz`` timeline), as collected by
+        :class:`Recorder`.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+        Left column: time series (reference vs sensor per axis, error, deflection, voltage);
+        right column: trajectory, reconstructed and true image, Bode plots and the
+        configuration. Views only for what is present. Several runs in one recording under
+        prefixes (``cav/scanner/...``, ``clv/scanner/...``) get one tab each.
+    """
+    import rerun.blueprint as rrb
+
+    paths = set(kinds)
+    covered: set[str] = set()
+    prefixes = sorted({q for q in (_run_prefix(p) for p in paths) if q is not None})
+    runs = []
+    for prefix in prefixes:
+        series, spatial = _run_views(kinds, prefix, covered)
+        if series or spatial:
+            runs.append((prefix, series, spatial))
+
+    extra = []
+    frf = [p for p in paths if _matches(p, "frf/**") and len(p.split("/")) >= 3]
+    covered.update(frf)
+    frf_names = sorted({p.split("/")[1] for p in frf})
+    order = {"magnitude_db": 0, "phase_deg": 1, "coherence": 2}
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    for name in frf_names:
+        sub = [p for p in frf if p.split("/")[1] == name]
+        for p in sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d")):
+            extra.append(rrb.Spatial2DView(name=p, origin=p))
+        for p in sorted((p for p in sub if kinds[p] in ("frequency", "scalar")),
+                        key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p)):
+            # one plot per quantity: dB and degrees do not share an axis
+            extra.append(rrb.TimeSeriesView(name=f"{p} vs frequency (mHz)", origin="/", contents=[p],
+                                            axis_x=rrb.TimeAxis(view_range=whole)))
+    # Anything else: a generic view per top-level group and kind.
+    groups: dict[tuple[str, str], list[str]] = {}
+    for p in sorted(paths - covered):
+        if kinds[p] == "text":
+            continue
+        kind = "scalar" if kinds[p] in ("scalar", "frequency") else "spatial"
+        groups.setdefault((p.split("/")[0], kind), []).append(p)
+    generic_series = []
+    for (group, kind), ps in sorted(groups.items()):
+        if kind == "scalar":
+            generic_series.append(rrb.TimeSeriesView(name=group, origin="/", contents=ps))
+        else:
+            extra.append(rrb.Spatial2DView(name=group, origin="/", contents=ps))
+    for p in sorted(p for p in paths if kinds[p] == "text"):
+        extra.append(rrb.TextDocumentView(name=p, origin=p))
+
+    if len(runs) > 1:
+        tabs = [_named(_columns(series, spatial, []), prefix.rstrip("/") or "run") for prefix, series, spatial in runs]
+        if generic_series:
+            tabs.append(rrb.Vertical(*generic_series, name="other signals"))
+        root = rrb.Tabs(*tabs, *extra)
+    elif runs:
+        _, series, spatial = runs[0]
+        root = _columns(series + generic_series, spatial, extra)
+    elif generic_series:
+        root = _columns(generic_series, [], extra)
+    else:
+        # e.g. an FRF-only recording: show every view at once
+        root = rrb.Grid(*extra) if len(extra) > 1 else (extra[0] if extra else rrb.Vertical())
+    only_frf = not runs and not generic_series and bool(frf_names)
+    timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
+    return rrb.Blueprint(root, _time_panel(timeline), rrb.SelectionPanel(state="collapsed"), auto_views=False,
+                         auto_layout=False, collapse_panels=False)
+
+
+def _time_panel(timeline: str):
+    """The time panel on ``timeline``, collapsed (the viewer follows live data by default)."""
+    import rerun.blueprint as rrb
+
+    return rrb.TimePanel(timeline=timeline, state="collapsed")
+
+
+def _named(container, name: str):
+    """``container`` (a view or container) with a display name (shown as the tab title)."""
+    container.name = name
+    return container
+
+
+def _has_display() -> bool:
+    if sys.platform != "linux":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("WAYLAND_SOCKET"))
+
+
+def _reachable(url: str, timeout_s: float = 1.0) -> bool:
+    """Whether a TCP connection to the host:port of a ``rerun+http://`` URL succeeds."""
+    u = urlparse(url.replace("rerun+http", "http", 1).replace("rerun+https", "https", 1).replace("rerun://", "http://", 1))
+    host = u.hostname or "127.0.0.1"
+    port = u.port or (443 if u.scheme == "https" else 9876)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def _spawn_viewer(port: int, timeout_s: float = 15.0) -> str | None:
+    """Start a native viewer listening on 127.0.0.1:``port`` (reuse one already there).
+
+    Unlike ``rr.spawn`` (which binds 0.0.0.0 and prints the viewer's log into the run's
+    terminal) the viewer binds 127.0.0.1 only, runs in its own session (it outlives the run)
+    and its log is discarded. Returns the gRPC URL, or None when it did not come up.
+    """
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    if _reachable(url, 0.2):
+        return url
+    subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--bind", "127.0.0.1",
+                      "--expect-data-soon"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if _reachable(url, 0.2):
+            return url
+        time.sleep(0.1)
+    return None
+
+
+def _warn(msg: str) -> None:
+    print(f"warning: {msg}", file=sys.stderr)
+
+
+_OPEN: "weakref.WeakSet[Recorder]" = weakref.WeakSet()
+_ATEXIT_REGISTERED = False
+
+
+def _close_all_at_exit() -> None:
+    for r in list(_OPEN):
+        try:
+            r.close()
+        except Exception as exc:  # noqa: BLE001 - best effort at interpreter exit
+            _warn(f"closing the recording at exit failed: {exc}")
+
+
+class Recorder:
+    """Owns a Rerun recording stream; every method is a no-op when disabled.
+
+    Use :meth:`for_run` from scenario scripts.
+
+    Parameters
+    ----------
+    app_id : str
+        Rerun application id (``afm-twin/<scenario>``).
+    path : path-like or None
+        Final ``.rrd`` path; ``None`` for no file.
+    spawn : bool
+        Also stream to a newly spawned native viewer.
+    connect : str or None
+        Also stream to a running viewer / gRPC server at this URL.
+    enabled : bool
+        ``False`` makes every method a no-op.
+    recording_id : str or None
+        Rerun recording id (random when ``None``).
+    chunk_rows : int
+        Rows per ``send_columns`` chunk (streamed data are buffered up to this).
+    flush_interval_s : float
+        Wall-clock seconds between sink flushes while streaming (keeps the temporary file
+        near-complete for a hard kill).
+    flush_rows : int
+        Also flush after this many rows were sent since the last flush: the file sink writes
+        asynchronously, so this bounds the data queued in memory (~24 MB per 1e6 rows).
+    live_interval_s : float
+        Wall-clock seconds after which buffered streamed data are sent even if fewer than
+        ``chunk_rows`` rows are pending (only when streaming live).
+    spawn_port : int
+        Port of the spawned viewer.
+    """
+
+    def __init__(self, app_id: str, path: Path | None = None, spawn: bool = False,
+                 connect: str | None = None, enabled: bool = True, recording_id: str | None = None,
+                 chunk_rows: int = 16384, flush_interval_s: float = 2.0, flush_rows: int = 500_000,
+                 live_interval_s: float = 0.25, spawn_port: int = 9876):
+        global _ATEXIT_REGISTERED
+        self.app_id = app_id.replace("/", "-")   # rerun 0.41 warns about '/' in application ids
+        self.path = Path(path) if path is not None else None
+        self.chunk_rows = int(chunk_rows)
+        self.flush_interval_s = float(flush_interval_s)
+        self.flush_rows = int(flush_rows)
+        self._rows_since_flush = 0
+        self.live_interval_s = float(live_interval_s)
+        self.kinds: dict[str, str] = {}          # logged entity path -> kind (drives the blueprint)
+        self.rows: dict[str, int] = {}           # rows sent per entity path (timeful data)
+        self.live = False
+        self._closed = False
+        self._tmp: Path | None = None
+        self._pending: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+        self._pending_rows = 0
+        self._next_sample = 0
+        self._last_send = self._last_flush = time.monotonic()
+        self._blueprint_key: tuple | None = None
+        self._blueprint_dirty = False
+        self._last_blueprint = 0.0
+        self._last_xy: dict[str, np.ndarray] = {}
+        self._styled: set[str] = set()            # scalar paths with explicit series names
+        self._image_range: dict[str, tuple[float, float]] = {}
+        self.rec = None
+        self.enabled = bool(enabled) and (path is not None or spawn or connect is not None)
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        if spawn and not _has_display():
+            _warn("--spawn: no display (DISPLAY/WAYLAND_DISPLAY unset), not starting a viewer"
+                  + (f"; the recording is saved to {self.path}" if self.path else ""))
+            spawn = False
+        if connect is not None and not _reachable(connect):
+            _warn(f"--connect: nothing listens at {connect}; not streaming live"
+                  + (f"; the recording is saved to {self.path}" if self.path else ""))
+            connect = None
+        if self.path is None and not spawn and connect is None:
+            self.enabled = False
+            return
+
+        self.rec = rr.RecordingStream(self.app_id, recording_id=recording_id)
+        sinks = []
+        if spawn:
+            url = _spawn_viewer(spawn_port)
+            if url is None:
+                _warn(f"--spawn: the Rerun viewer did not start on port {spawn_port}; not streaming live")
+            else:
+                sinks.append(rr.GrpcSink(url))
+        if connect is not None:
+            sinks.append(rr.GrpcSink(connect))
+        self.live = bool(sinks)
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp = self.path.with_name(f".{self.path.name}.tmp")
+            sinks.append(rr.FileSink(str(self._tmp)))
+        self.rec.set_sinks(*sinks)
+        _OPEN.add(self)
+        if not _ATEXIT_REGISTERED:
+            # registered after `import rerun`, so it runs before rerun's own shutdown hook
+            atexit.register(_close_all_at_exit)
+            _ATEXIT_REGISTERED = True
+
+    @classmethod
+    def for_run(cls, app_id: str, out_dir: Path, save: bool = True, spawn: bool = False,
+                connect: str | None = None, **kwargs) -> "Recorder":
+        """The recorder of a scenario run: ``out_dir/recording.rrd`` unless ``save`` is false."""
+        path = Path(out_dir) / RECORDING_NAME if save else None
+        return cls(app_id, path=path, spawn=spawn, connect=connect,
+                   enabled=save or spawn or connect is not None, **kwargs)
+
+    # -- internals ---------------------------------------------------------------------------
+    def _note(self, path: str, kind: str, rows: int | None = None) -> None:
+        path = path.strip("/")
+        new = path not in self.kinds
+        self.kinds.setdefault(path, kind)
+        if rows is not None:
+            self.rows[path] = self.rows.get(path, 0) + int(rows)
+            self._rows_since_flush += int(rows)
+        if new:
+            doc = entity_doc(path)
+            if (kind in ("scalar", "frequency") and doc is not None and doc.kind == "scalar"
+                    and path not in self._styled):
+                import rerun as rr
+
+                self.rec.log(path, rr.SeriesLines(names=[doc.label], colors=[doc.color] if doc.color else None),
+                             static=True)
+            if self.live:
+                # live: the first layout at once, later changes at most once a second (each
+                # send adds a blueprint store to the file), the final one at close
+                if self._blueprint_key is None or time.monotonic() - self._last_blueprint >= 1.0:
+                    self._send_blueprint()
+                else:
+                    self._blueprint_dirty = True
+
+    def _send_blueprint(self) -> None:
+        self._blueprint_dirty = False
+        key = tuple(sorted(self.kinds.items()))
+        if key == self._blueprint_key:
+            return
+        self._blueprint_key = key
+        self._last_blueprint = time.monotonic()
+        self.rec.send_blueprint(default_blueprint(self.kinds), make_active=True, make_default=True)
+
+    def _time_columns(self, t_s: np.ndarray, sample: np.ndarray | None) -> list:
+        import rerun as rr
+
+        idx = [rr.TimeColumn(SIM_TIME, duration=np.round(np.asarray(t_s, dtype=np.float64) * _NS_PER_S)
+                             .astype("timedelta64[ns]"))]
+        if sample is not None:
+            idx.append(rr.TimeColumn(SAMPLE, sequence=np.asarray(sample, dtype=np.int64)))
+        return idx
+
+    def _send_scalars(self, path: str, t_s: np.ndarray, sample: np.ndarray | None, values: np.ndarray) -> None:
+        import rerun as rr
+
+        n = len(t_s)
+        for a in range(0, n, self.chunk_rows):
+            b = min(n, a + self.chunk_rows)
+            self.rec.send_columns(path, indexes=self._time_columns(t_s[a:b], None if sample is None else sample[a:b]),
+                                  columns=rr.Scalars.columns(scalars=values[a:b]))
+        self._note(path, "scalar", n)
+
+    def _maybe_flush(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if self._blueprint_dirty and now - self._last_blueprint >= 1.0:
+            self._send_blueprint()
+        if force or now - self._last_flush >= self.flush_interval_s or self._rows_since_flush >= self.flush_rows:
+            self._last_flush = now
+            self._rows_since_flush = 0
+            try:
+                self.rec.flush(timeout_sec=10.0 if not self.live else 2.0)
+            except Exception as exc:  # noqa: BLE001 - a slow/dead live viewer must not stop the run
+                if not getattr(self, "_flush_warned", False):
+                    _warn(f"Rerun flush: {exc}")
+                    self._flush_warned = True
+
+    def _send_pending(self) -> None:
+        for path, parts in self._pending.items():
+            t = np.concatenate([p[0] for p in parts])
+            s = np.concatenate([p[1] for p in parts])
+            v = np.concatenate([p[2] for p in parts])
+            self._send_scalars(path, t, s, v)
+        self._pending.clear()
+        self._pending_rows = 0
+        self._last_send = time.monotonic()
+
+    # -- logging -----------------------------------------------------------------------------
+    def log_config(self, config: Mapping) -> None:
+        """Static JSON of the run configuration at ``run/config`` (a markdown code block)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        text = json.dumps(config, indent=2, default=str)
+        self.rec.log("run/config", rr.TextDocument(f"```json\n{text}\n```", media_type="text/markdown"), static=True)
+        self._note("run/config", "text")
+
+    def log_scalars(self, path: str, t_s: np.ndarray, values: np.ndarray, sample: np.ndarray | None = None) -> None:
+        """A whole scalar time series at once: ``values`` (n,) or (n, k) against ``sim_time`` = ``t_s``.
+
+        Parameters
+        ----------
+        path : str
+            Entity path, preferably one of :data:`ENTITY_PATHS`.
+        t_s : array (n,)
+            Simulated time of each row, s.
+        values : array (n,) or (n, k)
+            Values in the unit of the path (µm, nm, V, ...).
+        sample : array (n,) of int, optional
+            Controller tick index of each row (``sample`` timeline).
+        """
+        if not self.enabled:
+            return
+        t_s = np.asarray(t_s, dtype=np.float64)
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape[0] != t_s.shape[0]:
+            raise ValueError(f"log_scalars({path!r}): {values.shape[0]} values for {t_s.shape[0]} times")
+        self._send_scalars(path.strip("/"), t_s, None if sample is None else np.asarray(sample, np.int64), values)
+        self._maybe_flush()
+
+    def stream_block(self, t_s: np.ndarray, sample: np.ndarray | None, channels: Mapping[str, np.ndarray],
+                     paths: Mapping[str, np.ndarray] | None = None) -> None:
+        """Record one block of a long run (call once per block; memory stays bounded).
+
+        Parameters
+        ----------
+        t_s : array (n,)
+            Simulated time of the block's samples, s.
+        sample : array (n,) of int or None
+            Tick indices; ``None`` continues a running counter.
+        channels : mapping of str to array (n,)
+            Entity path -> values, e.g. ``{"scanner/sensor/x": y[:, 0], ...}``.
+        paths : mapping of str to array (n, 2), optional
+            2-D path segments, e.g. ``{"trajectory/measured": xy_um}``; logged as one line
+            strip per block at the block's last ``sim_time`` (joined to the previous block).
+        """
+        if not self.enabled:
+            return
+        t_s = np.asarray(t_s, dtype=np.float64).ravel()
+        n = t_s.shape[0]
+        if sample is None:
+            sample = np.arange(self._next_sample, self._next_sample + n, dtype=np.int64)
+        sample = np.asarray(sample, dtype=np.int64).ravel()
+        if n:
+            self._next_sample = int(sample[-1]) + 1
+        for path, v in channels.items():
+            v = np.asarray(v, dtype=np.float64)
+            if v.shape[0] != n:
+                raise ValueError(f"stream_block: channel {path!r} has {v.shape[0]} rows for {n} times")
+            self._pending.setdefault(path.strip("/"), []).append((t_s, sample, v))
+        self._pending_rows += n
+        now = time.monotonic()
+        if self._pending_rows >= self.chunk_rows or (self.live and now - self._last_send >= self.live_interval_s):
+            self._send_pending()
+        if paths and n:
+            for path, xy in paths.items():
+                self.stream_path(path, float(t_s[-1]), xy, sample=int(sample[-1]))
+        self._maybe_flush()
+
+    def stream_path(self, path: str, t_s: float, xy: np.ndarray, sample: int | None = None,
+                    max_points: int = 2000) -> None:
+        """One segment of a growing 2-D path (µm) at ``sim_time`` = ``t_s``.
+
+        The segment starts at the previous segment's last point so the drawn path is
+        continuous; it is decimated to at most ``max_points`` points. The trajectory view of
+        the default blueprint shows all segments up to the time cursor.
+        """
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        path = path.strip("/")
+        xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+        if xy.shape[0] == 0:
+            return
+        step = max(1, int(np.ceil(xy.shape[0] / max_points)))
+        seg = xy[::step]
+        if step > 1 and not np.array_equal(seg[-1], xy[-1]):
+            seg = np.vstack([seg, xy[-1:]])
+        if path in self._last_xy:
+            seg = np.vstack([self._last_xy[path], seg])
+        self._last_xy[path] = xy[-1:].copy()
+        doc = entity_doc(path)
+        self.rec.set_time(SIM_TIME, duration=float(t_s))
+        if sample is not None:
+            self.rec.set_time(SAMPLE, sequence=int(sample))
+        self.rec.log(path, rr.LineStrips2D([seg], colors=[doc.color] if doc and doc.color else None,
+                                           radii=rr.Radius.ui_points(1.0)))
+        self.rec.reset_time()
+        self._note(path, "strips2d", 1)
+
+    def log_series_style(self, path: str, names: list[str], colors: list | None = None) -> None:
+        """Static series names (with units) and optional colours for a scalar entity."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self.rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
+        self._styled.add(path.strip("/"))
+
+    def log_line_strips2d(self, path: str, strips: list[np.ndarray], labels: list[str] | None = None,
+                          colors: list | None = None) -> None:
+        """Static 2-D line strips (e.g. a planned trajectory, µm)."""
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        doc = entity_doc(path)
+        if colors is None and doc is not None and doc.color is not None:
+            colors = [doc.color] * len(strips)
+        self.rec.log(path, rr.LineStrips2D([np.asarray(s, dtype=np.float32) for s in strips], labels=labels,
+                                           colors=colors, radii=rr.Radius.ui_points(1.0),
+                                           show_labels=False if labels is not None and len(strips) == 1 else None),
+                     static=True)
+        self._note(path, "strips2d")
+
+    def log_trajectory(self, path: str, xy_um: np.ndarray, label: str | None = None, max_points: int = 200_000) -> None:
+        """A whole static 2-D path (µm), decimated to at most ``max_points`` points."""
+        if not self.enabled:
+            return
+        xy = np.asarray(xy_um, dtype=np.float32).reshape(-1, 2)
+        step = max(1, int(np.ceil(xy.shape[0] / max_points)))
+        doc = entity_doc(path)
+        self.log_line_strips2d(path, [xy[::step]], labels=[label or (doc.label if doc else path)])
+
+    def log_image(self, path: str, img: np.ndarray, t_s: float | None = None, sample: int | None = None,
+                  value_range: tuple[float, float] | None = None) -> None:
+        """A height image (nm) at ``sim_time`` = ``t_s`` (static when ``t_s`` is None).
+
+        Stored as a 2-D tensor (dims ``y``, ``x``) so the viewer shows the heights with a
+        colour map and reports the value under the cursor. Call it every N blocks with the
+        image reconstructed so far and the viewer shows it filling in; pixels not yet
+        measured should be NaN. Each call stores the whole image (float32): 50 snapshots of
+        512 x 512 cost ~50 MB.
+
+        Parameters
+        ----------
+        path : str
+            ``image/reconstructed``, ``image/truth`` or another ``image/...`` path.
+        img : array (rows, cols)
+            Heights, nm; row 0 is drawn at the top.
+        t_s : float, optional
+            Simulated time of this snapshot, s.
+        sample : int, optional
+            Tick index of this snapshot.
+        value_range : (lo, hi), optional
+            Colour-map range, nm. Default: the 0.5-99.5 percentile range of the finite
+            pixels, widened over earlier snapshots of the same path. Pass a fixed range
+            (e.g. ``(0, step_nm)``) to keep the colours fixed from the first snapshot.
+        """
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        img = np.asarray(img, dtype=np.float32)
+        if img.ndim != 2:
+            raise ValueError(f"log_image({path!r}): expected a 2-D array, got shape {img.shape}")
+        finite = img[np.isfinite(img)]
+        if value_range is None and finite.size:
+            # robust (0.5 / 99.5 percentiles: a few outliers do not wash out the picture) and
+            # widened over the snapshots of the same path, so colours keep their meaning
+            lo, hi = (float(v) for v in np.percentile(finite, [0.5, 99.5]))
+            if path in self._image_range:
+                lo, hi = min(lo, self._image_range[path][0]), max(hi, self._image_range[path][1])
+            self._image_range[path] = (lo, hi)
+            value_range = (lo, hi if hi > lo else lo + 1.0)
+        arch = rr.Tensor(img, dim_names=["y", "x"], value_range=value_range)
+        if t_s is None:
+            self.rec.log(path, arch, static=True)
+            self._note(path, "tensor")
+            return
+        if self._pending:
+            self._send_pending()
+        self.rec.set_time(SIM_TIME, duration=float(t_s))
+        if sample is not None:
+            self.rec.set_time(SAMPLE, sequence=int(sample))
+        self.rec.log(path, arch)
+        self.rec.reset_time()
+        self._note(path, "tensor", 1)
+        self._maybe_flush()
+
+    def log_bode(self, name: str, f_hz: np.ndarray, response, label: str | None = None,
+                 figure: bool = True) -> None:
+        """FRF(s) as Bode data under ``frf/<name>/``.
+
+        Logs ``frf/<name>/magnitude_db`` (dB) and ``frf/<name>/phase_deg`` (deg, unwrapped)
+        on the ``frequency_mhz`` timeline (one series per response) and, with ``figure``, a
+        rendered Bode plot with a logarithmic frequency axis at ``frf/<name>/bode`` (the
+        viewer's plot view cannot use a logarithmic, non-time x axis).
+
+        Parameters
+        ----------
+        name : str
+            FRF name, e.g. ``"x"`` (the entity is ``frf/x/...``).
+        f_hz : array (n,)
+            Frequencies, Hz (positive, increasing).
+        response : array (n,) complex, or mapping of label to array (n,) complex
+            The complex frequency response(s), e.g. ``{"twin": H, "reference": G}``.
+        label : str, optional
+            Series label when ``response`` is a single array (default ``name``).
+        """
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        f_hz = np.asarray(f_hz, dtype=np.float64)
+        if isinstance(response, Mapping):
+            labels = list(response)
+            hs = [np.asarray(response[k], dtype=np.complex128) for k in labels]
+        else:
+            labels = [label or name]
+            hs = [np.asarray(response, dtype=np.complex128)]
+        for h in hs:
+            if h.shape != f_hz.shape:
+                raise ValueError(f"log_bode({name!r}): response shape {h.shape} != frequency shape {f_hz.shape}")
+        mag_db = np.column_stack([20 * np.log10(np.maximum(np.abs(h), 1e-300)) for h in hs])
+        phase_deg = np.column_stack([np.degrees(np.unwrap(np.angle(h))) for h in hs])
+        for part, values, unit in (("magnitude_db", mag_db, "dB"), ("phase_deg", phase_deg, "deg")):
+            path = f"frf/{name}/{part}"
+            what = "|G|" if part == "magnitude_db" else "phase"
+            self.log_frequency_series(path, f_hz, values if len(labels) > 1 else values[:, 0],
+                                      names=[f"{lab} {what} ({unit})" for lab in labels])
+        if figure:
+            png = _bode_png(f_hz, mag_db, phase_deg, labels, title=f"frf/{name}")
+            self.rec.log(f"frf/{name}/bode", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
+            self._note(f"frf/{name}/bode", "image")
+
+    def log_frequency_series(self, path: str, f_hz: np.ndarray, values: np.ndarray,
+                             names: list[str] | None = None) -> None:
+        """Scalars against frequency (e.g. coherence) on the ``frequency_mhz`` timeline.
+
+        Parameters
+        ----------
+        path : str
+            Entity path, e.g. ``frf/x/coherence``.
+        f_hz : array (n,)
+            Frequencies, Hz (rounded to 1 mHz on the timeline).
+        values : array (n,) or (n, k)
+            Values (unit in ``names``, e.g. ``["coherence (1)"]``).
+        """
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        f_mhz = np.round(np.asarray(f_hz, dtype=np.float64) * 1e3).astype(np.int64)
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape[0] != f_mhz.shape[0]:
+            raise ValueError(f"log_frequency_series({path!r}): {values.shape[0]} values for {f_mhz.shape[0]} frequencies")
+        if names is not None:
+            colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(names))] if len(names) > 1 else None
+            self.log_series_style(path, names, colors=colors)
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)],
+                              columns=rr.Scalars.columns(scalars=values))
+        self._note(path, "frequency", len(f_mhz))
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Send buffered rows and flush the sinks (blocking)."""
+        if not self.enabled or self._closed:
+            return
+        if self._pending:
+            self._send_pending()
+        self._maybe_flush(force=True)
+
+    def close(self) -> None:
+        """Send buffered data and the blueprint, flush, finalise the file (atomic rename).
+
+        Safe to call twice; called automatically at interpreter exit for open recorders.
+        """
+        if not self.enabled or self._closed:
+            return
+        self._closed = True
+        _OPEN.discard(self)
+        try:
+            if self._pending:
+                self._send_pending()
+            self._blueprint_key = None
+            self._send_blueprint()
+            self._maybe_flush(force=True)
+        finally:
+            try:
+                self.rec.disconnect()
+            finally:
+                if self.path is not None and self._tmp is not None and self._tmp.exists():
+                    os.replace(self._tmp, self.path)
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _bode_png(f_hz: np.ndarray, mag_db: np.ndarray, phase_deg: np.ndarray, labels: list[str], title: str) -> bytes:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(6, 4.5), dpi=110)
+    for k, lab in enumerate(labels):
+        a1.semilogx(f_hz, mag_db[:, k], label=lab)
+        a2.semilogx(f_hz, phase_deg[:, k], label=lab)
+    a1.set_ylabel("|G| (dB)")
+    a1.set_title(title)
+    a2.set_ylabel("phase (deg)")
+    a2.set_xlabel("frequency (Hz)")
+    for a in (a1, a2):
+        a.grid(True, which="both", alpha=0.3)
+    if len(labels) > 1:
+        a1.legend()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+# -- reading back and repairing -------------------------------------------------------------
+def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
+    """Timeful scalar data of a recording: ``{entity path: {"sim_time_s", "sample", "values"}}``.
+
+    Rows are sorted by ``sim_time``. Meant for tests and quick checks (loads everything).
+    The chunks are selected with Rerun's own stream filters (the ``Scalars`` component's
+    descriptor and the ``sim_time`` timeline), and columns are named by that descriptor.
+    """
+    import pyarrow as pa
+    import rerun as rr
+    import rerun.chunk as rrc
+
+    scalars = rr.Scalars.descriptor_scalars()
+    out: dict[str, dict[str, list]] = {}
+    chunks = rrc.RrdReader(path).stream().filter(is_static=False, has_timeline=SIM_TIME, components=scalars)
+    for ch in chunks:
+        rb = ch.to_record_batch()
+        d = out.setdefault(ch.entity_path.strip("/"), {"sim_time_s": [], "sample": [], "values": []})
+        t = rb.column(SIM_TIME).cast(pa.int64()).to_numpy(zero_copy_only=False) / _NS_PER_S
+        d["sim_time_s"].append(t)
+        d["sample"].append(rb.column(SAMPLE).to_numpy(zero_copy_only=False) if SAMPLE in ch.timeline_names
+                           else np.full(len(t), -1, np.int64))
+        col = rb.column(scalars.component)
+        flat = pa.concat_arrays(col.chunks) if isinstance(col, pa.ChunkedArray) else col
+        v = np.asarray(flat.flatten().to_numpy(zero_copy_only=False)).reshape(len(t), -1)
+        d["values"].append(v[:, 0] if v.shape[1] == 1 else v)
+    res: dict[str, dict[str, np.ndarray]] = {}
+    for p, d in out.items():
+        t = np.concatenate(d["sim_time_s"])
+        order = np.argsort(t, kind="stable")
+        res[p] = {"sim_time_s": t[order], "sample": np.concatenate(d["sample"])[order],
+                  "values": np.concatenate(d["values"])[order]}
+    return res
+
+
+def entity_rows(path: str | os.PathLike, static: bool = False) -> dict[str, int]:
+    """Rows per entity path of a recording's data store (timeful rows, or static ones)."""
+    import rerun.chunk as rrc
+
+    rows: dict[str, int] = {}
+    for ch in rrc.RrdReader(path).stream().filter(is_static=static):
+        p = ch.entity_path.strip("/")
+        rows[p] = rows.get(p, 0) + ch.num_rows
+    return rows
+
+
+def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
+    """The views of the latest blueprint stored in a recording: class, name and origin.
+
+    Returns an empty list when the file holds no blueprint. Columns are named by the
+    ``ViewBlueprint`` archetype's component descriptors.
+    """
+    import rerun.blueprint as rrb
+    import rerun.chunk as rrc
+
+    reader = rrc.RrdReader(path)
+    bps = reader.blueprints()
+    if not bps:
+        return []
+
+    def last_log_time(store) -> int:
+        t = [max(c.to_record_batch().column(LOG_TIME).cast("int64").to_pylist() or [0])
+             for c in reader.stream(store=store).filter(has_timeline=LOG_TIME)]
+        return max(t or [0])
+
+    store = max(bps, key=last_log_time) if len(bps) > 1 else bps[0]
+    vb = rrb.archetypes.ViewBlueprint
+    fields = {"class": vb.descriptor_class_identifier(), "name": vb.descriptor_display_name(),
+              "origin": vb.descriptor_space_origin()}
+    views = []
+    for ch in reader.stream(store=store):
+        rb = ch.to_record_batch()
+        names = rb.schema.names
+        if fields["class"].component not in names:
+            continue
+
+        def last(desc):
+            v = rb.column(desc.component).to_pylist()[-1] if desc.component in names else None
+            return v[0] if isinstance(v, list) and v else v
+
+        views.append({key: last(desc) for key, desc in fields.items()})
+    return views
+
+
+def verify(path: str | os.PathLike) -> tuple[bool, str]:
+    """Run ``rerun rrd verify`` on ``path``; returns (ok, output)."""
+    p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
+                       capture_output=True, text=True)
+    return p.returncode == 0, (p.stdout + p.stderr).strip()
+
+
+def repair(tmp_path: str | os.PathLike, out_path: str | os.PathLike | None = None) -> Path:
+    """Turn the temporary file of a hard-killed run into a valid recording.
+
+    ``.recording.rrd.tmp`` lacks the footer a clean close writes; ``rerun rrd optimize``
+    rewrites its chunks (recording and blueprint) into a valid file. The default output is
+    the final name (``recording.rrd`` beside it).
+    """
+    tmp_path = Path(tmp_path)
+    if out_path is None:
+        name = tmp_path.name
+        if name.startswith(".") and name.endswith(".tmp"):
+            name = name[1:-4]
+        elif not name.endswith(".rrd"):
+            name += ".rrd"
+        else:
+            name = name[:-4] + ".repaired.rrd"
+        out_path = tmp_path.with_name(name)
+    out_path = Path(out_path)
+    part = out_path.with_name(f".{out_path.name}.repair.tmp")
+    p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "optimize", str(tmp_path), "-o", str(part)],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        part.unlink(missing_ok=True)
+        raise RuntimeError(f"rerun rrd optimize failed: {p.stderr.strip()[-500:]}")
+    os.replace(part, out_path)
+    return out_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m twin.io.rerun.recording repair FILE [OUT]`` / ``... verify FILE``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m twin.io.rerun.recording", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("repair", help="make a valid recording.rrd from the .tmp file of a killed run")
+    r.add_argument("file")
+    r.add_argument("out", nargs="?")
+    v = sub.add_parser("verify", help="rerun rrd verify")
+    v.add_argument("file")
+    a = ap.parse_args(argv)
+    if a.cmd == "repair":
+        print(repair(a.file, a.out))
+        return 0
+    ok, text = verify(a.file)
+    print(text)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

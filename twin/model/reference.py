@@ -1,0 +1,82 @@
+"""The paper's identified plant models as python-control transfer functions.
+
+The coefficients and their provenance are data, in ``twin/model/reference_models.toml``; this
+module only loads them. Frequencies in the models are in rad/s; input V, output µm.
+
+>>> G = reference_model("x")
+>>> round(float(abs(G(0))), 6)
+1.0
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+
+import control
+import numpy as np
+
+from twin.core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ReferenceAxis:
+    """Coefficients of one identified axis model (s in rad/s)."""
+
+    axis: str
+    f_n_hz: float
+    zeta: float
+    b2: float
+    b1: float
+    provenance: dict
+
+    @property
+    def wn_rad_s(self) -> float:
+        return 2 * math.pi * self.f_n_hz
+
+    @property
+    def num(self) -> list[float]:
+        return [self.b2, self.b1, self.wn_rad_s**2]
+
+    @property
+    def den(self) -> list[float]:
+        return [1.0, 2 * self.zeta * self.wn_rad_s, self.wn_rad_s**2]
+
+    @property
+    def delay_s(self) -> float:
+        """Effective delay the NMP numerator stands for: tau = -b1 / b0 (s)."""
+        return -self.b1 / self.wn_rad_s**2
+
+    def tf(self) -> control.TransferFunction:
+        return control.tf(self.num, self.den)
+
+    def zeros_rad_s(self) -> np.ndarray:
+        return np.roots(self.num)
+
+
+@lru_cache(maxsize=None)
+def _table() -> dict:
+    text = resources.files("twin.model").joinpath("reference_models.toml").read_text()
+    return tomllib.loads(text)
+
+
+def reference_axis(axis: str) -> ReferenceAxis:
+    """Coefficients and provenance of the paper's model for ``axis`` ('x' or 'y')."""
+    if axis not in ("x", "y"):
+        raise ConfigError(f"axis must be 'x' or 'y', got {axis!r}")
+    row = _table()[axis]
+    return ReferenceAxis(axis, row["f_n_hz"], row["zeta"], row["b2"], row["b1"], dict(row["provenance"]))
+
+
+def reference_model(axis: str) -> control.TransferFunction:
+    """G_cxux (``'x'``) or G_cyuy (``'y'``) from the paper, as a continuous transfer function."""
+    return reference_axis(axis).tf()
+
+
+def reference_margins_db() -> dict[str, float]:
+    """Integrator gain margins the paper quotes on the undamped plant (dB)."""
+    m = _table()["margins"]
+    return {"x": m["gm_x_db"], "y": m["gm_y_db"]}

@@ -1,0 +1,502 @@
+"""The stage: build the MJCF model from a :class:`~twin.core.parameters.StageConfig` and step it.
+
+Two tiers share the same MJCF parts:
+
+``"scanner"``
+    ``scanner_scene.xml``: the tube's two lateral modes only, integrated with RK4 at
+    ``physics.scanner_substeps`` steps per controller tick (default one). toolchain.md:
+    Euler/implicitfast respond dt/2 early to a control change (3 % on a 180 Hz spiral at
+    one step per tick); RK4 with one step per tick matches an exact ZOH model to 0.01 nm.
+    Contact detection is off (the scene has no tip; the pillars are only drawn). The model
+    is linear, so :mod:`twin.sim.loop_solve` can solve its closed loop through its tick map.
+``"full"``
+    ``stage_scene.xml``: scanner + grating + cantilever with tip-sample contact, stepped
+    at ``physics.contact_dt_us`` (1 µs) with ``implicitfast``: stiff nm-scale contact needs
+    a ~2 µs solref time constant and MuJoCo clamps it to >= 2 dt; at 1 µs the dt/2 lead of
+    implicitfast is 0.5 µs (negligible). The ``discrete`` integrator is avoided: it adds
+    numerical damping of order wh/2 (toolchain.md).
+
+All physical values come from the configuration and are written into the model with
+MjSpec before compiling (the XML holds placeholders); :meth:`Stage.export_xml` writes
+the configured model for the MuJoCo viewer.
+
+Units at this API: µm (lateral), nm (deflection, heights), s, Hz, V.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.core import units
+from twin.core.errors import ConfigError, SimulationError
+from twin.model.grating import Grating
+from twin.core.parameters import StageConfig
+from twin.model.paths import model_path
+from twin.model.sensors import SensorChain
+from twin.model.state_layout import StateLayout
+
+TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
+#: MJCF default class (models/common.xml) of explicit tip-surface contact pairs
+PAIR_CLASS = "tip_surface"
+
+
+class _AcquisitionBuffer:
+    """Growing float64 buffer of (t, x, y, deflection) rows (amortised O(1) append)."""
+
+    def __init__(self, capacity: int = 4096):
+        self.data = np.empty((capacity, 4))
+        self.n = 0
+
+    def add(self, t_s: float, xy_um, deflection_nm: float) -> None:
+        if self.n == len(self.data):
+            self.data = np.concatenate([self.data, np.empty_like(self.data)])
+        self.data[self.n] = (t_s, xy_um[0], xy_um[1], deflection_nm)
+        self.n += 1
+
+    def arrays(self):
+        a = self.data[: self.n]
+        return a[:, 0].copy(), a[:, 1:3].copy(), a[:, 3].copy()
+
+
+@dataclass
+class OpenLoopResult:
+    """Signals of an open-loop run, one row per controller tick.
+
+    Attributes
+    ----------
+    t_s : (n,) tick times (s)
+    u_v : (n, 2) voltages applied from each tick to the next (V)
+    sensor_um : (n, 2) position the controller reads at each tick (µm)
+    true_um : (n, 2) true scanner displacement at each tick (µm)
+    deflection_nm : (n,) lever deflection at each tick (nm), NaN for the scanner tier
+    complete : bool
+        False when the run stopped early (see ``message``).
+    """
+
+    t_s: np.ndarray
+    u_v: np.ndarray
+    sensor_um: np.ndarray
+    true_um: np.ndarray
+    deflection_nm: np.ndarray
+    complete: bool = True
+    message: str = ""
+
+
+class Stage:
+    """The simulated AFM stage.
+
+    Parameters
+    ----------
+    config : StageConfig, optional
+        Validated on construction (errors raised before anything is stepped).
+    tier : {"scanner", "full"}
+        Which assembly to build (see module docstring).
+    scene : str, optional
+        Override the scene file (name in ``models/`` or an absolute path).
+    """
+
+    def __init__(self, config: StageConfig | None = None, tier: str = "scanner", scene: str | None = None):
+        if tier not in TIERS:
+            raise ConfigError(f"tier must be one of {', '.join(TIERS)}, got {tier!r}")
+        self.config = (config or StageConfig()).validate()
+        self.tier = tier
+        self.grating = Grating(self.config.grating)
+        self.scene_path = model_path(scene or TIERS[tier])
+        self.spec = mujoco.MjSpec.from_file(str(self.scene_path))
+        self._configure(self.spec)
+        try:
+            self.model = self.spec.compile()
+        except ValueError as exc:
+            raise ConfigError(f"MuJoCo could not compile {self.scene_path.name}: {exc}") from None
+        self.data = mujoco.MjData(self.model)
+        self._ids()
+        self.sensors = SensorChain(self.config)
+        self.set_acquisition(None)
+        self.reset()
+
+    # -- model construction -------------------------------------------------------------
+    @property
+    def fs_hz(self) -> float:
+        return self.config.physics.fs_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per controller tick."""
+        if self.tier == "full":
+            return self.config.physics.contact_substeps
+        return self.config.physics.scanner_substeps
+
+    @property
+    def blend_first_substep(self) -> bool:
+        """Whether the first physics step of a tick holds the mean of old and new voltage.
+
+        True for the ``full`` tier (implicitfast with many substeps per tick): a
+        semi-implicit Euler step reacts to a control change as if it came dt/2 early;
+        averaging over the first substep makes the integration of the zero-order hold
+        second-order accurate (measured: 3.9 nm -> 0.5 nm against RK4 on a 2 µm, 90 Hz
+        drive). RK4 (``scanner`` tier) integrates the ZOH exactly and needs no blend.
+        """
+        return self.tier == "full" and self.substeps > 1
+
+    @property
+    def has_lever(self) -> bool:
+        return self.tier == "full"
+
+    def _configure(self, spec: mujoco.MjSpec) -> None:
+        cfg = self.config
+        sc = cfg.scanner
+        tick_ms = units.s_to_mj(1.0 / cfg.physics.fs_hz)
+        if self.tier == "full":
+            spec.option.timestep = cfg.physics.contact_dt_us * 1e-3
+            spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        else:
+            spec.option.timestep = tick_ms / cfg.physics.scanner_substeps
+            spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+            # no tip in this scene: the 49 pillar geoms can touch nothing, but the collision
+            # pipeline still costs ~1.3 µs per RK4 step (same trajectory, bit for bit)
+            spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+
+        half_mass_ug = sc.mass_g * units.UG_PER_G / 2
+        body_x = spec.body("scanner_x")
+        body_y = spec.body("scanner_y")
+        body_x.mass = half_mass_ug
+        body_y.mass = half_mass_ug
+        # mass carried by each slide joint (orthogonal slides in series: diagonal mass matrix)
+        m_joint = {"x": 2 * half_mass_ug, "y": half_mass_ug}
+        self.joint_stiffness = {}
+        for ax, axis_cfg in (("x", sc.x), ("y", sc.y)):
+            wn = units.hz_to_rad_per_mj(axis_cfg.f_n_hz)
+            k = m_joint[ax] * wn**2
+            c = 2 * axis_cfg.zeta * m_joint[ax] * wn
+            j = spec.joint(f"scan_{ax}")
+            j.stiffness = [k, 0.0, 0.0]
+            j.damping = [c, 0.0, 0.0]
+            self.joint_stiffness[ax] = k
+        rho = 10.0 ** (sc.coupling_db / 20.0)
+        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
+        gear = {"x": kx * sc.x.gain_um_per_v, "y": ky * sc.y.gain_um_per_v}
+        # coupling: y/u_x = rho * gain_x at DC  =>  coef = rho * gain_x * ky / gear_x = rho * ky / kx
+        coef = {"x": rho * ky / kx, "y": rho * kx / ky}
+        for ax in ("x", "y"):
+            spec.actuator(f"u_{ax}").gear = [gear[ax], 0, 0, 0, 0, 0]
+            # the fixed tendon's wrap coefficients are read-only in MjSpec: rebuild it
+            other = "y" if ax == "x" else "x"
+            spec.delete(spec.tendon(f"drive_{ax}"))
+            t = spec.add_tendon(name=f"drive_{ax}")
+            t.wrap_joint(f"scan_{ax}", 1.0)
+            t.wrap_joint(f"scan_{other}", coef[ax])
+        self._tendon_coef = coef
+
+        # grating pillars on the sample body
+        sample = spec.body("sample")
+        sub = spec.geom("substrate")
+        ext = cfg.grating.extent_um + 1.0
+        sub.size = [ext, ext, 0.5]
+        self.n_pillars = self.grating.add_to_spec(sample, spec.find_default("sample_surface"))
+
+        # contact softness of every contacting geom (defaults are copied at creation, so the
+        # geoms already parsed from the XML are set one by one), and of the explicit pairs'
+        # default class, from which twin.sim.lever.passes creates tip-surface pairs
+        solref = [cfg.physics.contact_timeconst_us * 1e-3, 1.0]
+        for g in spec.geoms:
+            if g.contype or g.conaffinity:
+                g.solref = solref
+        spec.find_default(PAIR_CLASS).pair.solref = solref
+
+        if self.tier == "full":
+            lv = cfg.lever
+            k = units.n_per_m_to_mj(lv.k_n_per_m)
+            w0 = units.hz_to_rad_per_mj(lv.f0_hz)
+            m = k / w0**2
+            lever = spec.body("lever")
+            lever.mass = m
+            j = spec.joint("deflection")
+            j.stiffness = [k, 0.0, 0.0]
+            j.damping = [2 * lv.zeta * math.sqrt(k * m), 0.0, 0.0]
+            R = lv.tip_radius_nm * 1e-3
+            tip = spec.geom("tip")
+            tip.size = [R, 0, 0]
+            tip.pos = [0, 0, R]
+            # undeflected apex at -preload above the floor: the preload is the deflection
+            # over the floor at engage (constant height: the head never moves in z)
+            spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
+            self.lever_mass_ug = m
+            self.lever_stiffness = k
+
+    def _ids(self) -> None:
+        m = self.model
+        # addresses by name (MuJoCo's named access), never counted by hand
+        self.qadr = {ax: int(m.joint(f"scan_{ax}").qposadr[0]) for ax in "xy"}
+        self.dadr = {ax: int(m.joint(f"scan_{ax}").dofadr[0]) for ax in "xy"}
+        self.act = [int(m.actuator(f"u_{ax}").id) for ax in "xy"]
+        # columns of the scanner (and lever) coordinates in rollout state rows
+        self.layout = StateLayout(m)
+        self.state_spec = self.layout.signature
+        self.state_q = {ax: self.layout.qpos(f"scan_{ax}") for ax in "xy"}
+        self.state_v = {ax: self.layout.qvel(f"scan_{ax}") for ax in "xy"}
+        if self.has_lever:
+            lever = m.joint("deflection")
+            self.lever_qadr = int(lever.qposadr[0])
+            self.lever_dadr = int(lever.dofadr[0])
+            self.lever_act = int(m.actuator("lever_force").id)
+            self.head_z_um = float(m.body("head").pos[2])
+            self.state_q["lever"] = self.layout.qpos("deflection")
+            self.state_v["lever"] = self.layout.qvel("deflection")
+
+    def use_model(self, spec: mujoco.MjSpec, model: mujoco.MjModel | None = None) -> None:
+        """Step a variant of this stage's model from now on (same joints and actuators).
+
+        Parameters
+        ----------
+        spec : mujoco.MjSpec
+            The variant's spec (e.g. a copy of :attr:`spec` with geoms removed or pairs added).
+        model : mujoco.MjModel, optional
+            ``spec`` compiled, possibly with options changed after compiling; compiled here
+            when not given.
+
+        The addresses are looked up again by name, the acquisition is reset to the controller
+        rate and the stage is reset to rest at the origin.
+        """
+        self.spec = spec
+        self.model = spec.compile() if model is None else model
+        self.data = mujoco.MjData(self.model)
+        self._ids()
+        self.set_acquisition(None)
+        self.reset()
+
+    def export_xml(self, path) -> None:
+        """Write the configured model as MJCF (open it in the MuJoCo viewer); MuJoCo's XML
+        writer keeps 6 significant digits."""
+        from twin.io.atomic import atomic_write_bytes
+
+        atomic_write_bytes(path, self.spec.to_xml().encode())
+
+    # -- state ------------------------------------------------------------------------------
+    def _static_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K, B) of the static balance K q = B u: joint stiffness (nN/µm) and the force per
+        volt of each actuator on each joint, coupling included."""
+        sc = self.config.scanner
+        kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
+        gx, gy = kx * sc.x.gain_um_per_v, ky * sc.y.gain_um_per_v
+        B = np.array([[gx, self._tendon_coef["y"] * gy], [self._tendon_coef["x"] * gx, gy]])
+        return np.diag([kx, ky]), B
+
+    def static_voltage(self, xy_um) -> np.ndarray:
+        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included)."""
+        K, B = self._static_map()
+        return np.linalg.solve(B, K @ np.asarray(xy_um, dtype=float).reshape(2))
+
+    def reset(self, start_xy_um=(0.0, 0.0)) -> np.ndarray:
+        """Put the scanner at rest at ``start_xy_um`` (held by the static voltage), the tip
+        resting on the surface (plus ``lever.start_gap_nm``); return the first sensor reading."""
+        start = np.asarray(start_xy_um, dtype=float).reshape(2)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.qadr["x"]] = start[0]
+        d.qpos[self.qadr["y"]] = start[1]
+        u0 = self.static_voltage(start)
+        d.ctrl[self.act[0]], d.ctrl[self.act[1]] = u0
+        if self.has_lever:
+            lim = self.config.grating.extent_um - self.config.lever.tip_radius_nm * 1e-3
+            if np.any(np.abs(start) > lim):
+                raise ConfigError(f"start position {start.tolist()} µm is outside the grating (±{lim:.3f} µm)")
+            h_nm = float(self.grating.height_under_tip_nm(start[0], start[1], self.config.lever.tip_radius_nm))
+            apex_um = (h_nm + self.config.lever.start_gap_nm) * 1e-3
+            d.qpos[self.lever_qadr] = apex_um - self.head_z_um
+        mujoco.mj_forward(m, d)
+        self.t_s = 0.0
+        self.tick_index = 0
+        self.u_hold = u0.copy()
+        self._steps_done = 0
+        self._acq = _AcquisitionBuffer()
+        self._acq.add(0.0, self.true_position_um(), self.deflection_nm())
+        self.last_reading = self.sensors.reset(start)
+        return self.last_reading
+
+    # -- acquisition (image data at its own rate) -------------------------------------------
+    def set_acquisition(self, sample_hz: float | None) -> None:
+        """Record true position and deflection every 1/sample_hz s during :meth:`tick`.
+
+        ``None`` or the controller rate samples once per tick. Only the ``full`` tier can
+        sample between ticks (its physics step is 1 µs); the rate must divide the physics
+        rate exactly. Call before :meth:`reset` (which clears the buffer).
+        """
+        fs = self.fs_hz
+        sample_hz = fs if sample_hz is None else float(sample_hz)
+        dt_s = units.mj_to_s(self.model.opt.timestep)
+        steps = 1.0 / (sample_hz * dt_s)
+        if not (math.isfinite(sample_hz) and sample_hz > 0) or abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+            raise ConfigError(
+                f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.tier} tier exactly "
+                f"(e.g. {fs:g}, {2 * fs:g}, {5 * fs:g}), got {sample_hz:g}"
+            )
+        self.acq_steps = int(round(steps))
+        self.sample_hz = sample_hz
+
+    def acquired(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t_s, true_um (m, 2), deflection_nm (m,))`` sampled at ``sample_hz`` so far."""
+        return self._acq.arrays()
+
+    def true_position_um(self) -> np.ndarray:
+        return np.array([self.data.qpos[self.qadr["x"]], self.data.qpos[self.qadr["y"]]])
+
+    def deflection_nm(self) -> float:
+        """Lever deflection (nm), positive = bent up by the sample; NaN without a lever."""
+        if not self.has_lever:
+            return float("nan")
+        return float(self.data.qpos[self.lever_qadr]) * 1e3
+
+    def _check(self) -> None:
+        d = self.data
+        for w in range(len(d.warning)):
+            if d.warning[w].number > 0:
+                name = mujoco.mjtWarning(w).name
+                raise SimulationError(
+                    f"MuJoCo warning {name} at t = {self.t_s:.6f} s (count {d.warning[w].number})", self.t_s
+                )
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise SimulationError(f"non-finite state at t = {self.t_s:.6f} s", self.t_s)
+        lim = 10 * self.config.scanner.range_um
+        if np.any(np.abs(self.true_position_um()) > lim):
+            raise SimulationError(
+                f"scanner diverged at t = {self.t_s:.6f} s: |position| > {lim:g} µm (10x the range)", self.t_s
+            )
+
+    # -- stepping ---------------------------------------------------------------------------
+    def tick(self, u_x_v: float, u_y_v: float, check: bool = True) -> np.ndarray:
+        """Hold the voltages over one controller period; return the next sensor reading (µm)."""
+        d = self.data
+        remaining = self.substeps
+        acq = self.acq_steps
+        first = self.blend_first_substep
+        if first:
+            # implicitfast responds dt/2 early to a control change; holding the mean of the
+            # old and new voltage over the first substep cancels that lead (ZOH to O(dt^2))
+            d.ctrl[self.act[0]] = 0.5 * (self.u_hold[0] + u_x_v)
+            d.ctrl[self.act[1]] = 0.5 * (self.u_hold[1] + u_y_v)
+        else:
+            d.ctrl[self.act[0]] = u_x_v
+            d.ctrl[self.act[1]] = u_y_v
+        while remaining:
+            n = min(remaining, acq - self._steps_done % acq, 1 if first else remaining)
+            mujoco.mj_step(self.model, d, nstep=n)
+            if first:
+                first = False
+                d.ctrl[self.act[0]] = u_x_v
+                d.ctrl[self.act[1]] = u_y_v
+            self._steps_done += n
+            remaining -= n
+            if self._steps_done % acq == 0:
+                self._acq.add(self._steps_done * self.model.opt.timestep * 1e-3, self.true_position_um(),
+                              self.deflection_nm())
+        self.u_hold[0], self.u_hold[1] = u_x_v, u_y_v
+        self.tick_index += 1
+        self.t_s = self.tick_index / self.fs_hz
+        if check:
+            self._check()
+        self.last_reading = self.sensors.update(self.true_position_um())
+        return self.last_reading
+
+    def simulate_open_loop(self, u_v: np.ndarray, start_xy_um=None, block_ticks: int = 4000,
+                           progress=None) -> OpenLoopResult:
+        """Apply a voltage sequence (n, 2), one row per controller tick, from rest.
+
+        Runs in C through ``mujoco.rollout`` in blocks (bit-identical to a Python loop).
+        The scanner starts at rest at ``start_xy_um`` (default: where ``u_v[0]`` holds it).
+        A MuJoCo warning or divergence stops the run and returns the part simulated so far
+        with ``complete=False`` (and raises :class:`SimulationError` carrying it).
+        """
+        from mujoco import rollout
+
+        u = np.asarray(u_v, dtype=float)
+        if u.ndim != 2 or u.shape[1] != 2 or len(u) < 1:
+            raise ConfigError(f"u_v must have shape (n, 2) with n >= 1, got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ConfigError("u_v contains non-finite voltages")
+        n = len(u)
+        if start_xy_um is None:
+            start_xy_um = self._static_position(u[0])
+        self.reset(start_xy_um)
+        m, d = self.model, self.data
+        ns = self.substeps
+        true = np.empty((n, 2))
+        defl = np.full(n, np.nan)
+        true[0] = self.true_position_um()
+        if self.has_lever:
+            defl[0] = self.deflection_nm()
+        state = self.layout.empty()
+        mujoco.mj_getState(m, d, state, self.state_spec)
+        qx, qy = self.state_q["x"], self.state_q["y"]
+        ql = self.state_q.get("lever")
+        done = 1
+        message = ""
+        complete = True
+        k = 0
+        while k < n - 1:
+            kb = min(block_ticks, n - 1 - k)
+            ctrl = np.zeros((1, kb * ns, m.nu))
+            prev = u[k - 1] if k > 0 else self.u_hold
+            ctrl[0, :, self.act] = self.substep_controls(u[k : k + kb], prev).T
+            st, _ = rollout.rollout(m, d, state[None, :], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+            st = st[0]
+            at_ticks = st[ns - 1 :: ns]
+            true[k + 1 : k + 1 + kb, 0] = at_ticks[:, qx]
+            true[k + 1 : k + 1 + kb, 1] = at_ticks[:, qy]
+            if ql is not None:
+                defl[k + 1 : k + 1 + kb] = at_ticks[:, ql] * 1e3
+            state = st[-1].copy()
+            bad = ~np.all(np.isfinite(at_ticks), axis=1) | np.any(
+                np.abs(at_ticks[:, [qx, qy]]) > 10 * self.config.scanner.range_um, axis=1
+            )
+            if np.any(bad):
+                first = int(np.argmax(bad))
+                done = k + 1 + first
+                complete = False
+                message = f"scanner diverged or became non-finite at t = {done / self.fs_hz:.6f} s"
+                break
+            k += kb
+            done = k + 1
+            if progress is not None:
+                progress.update(kb)
+        mujoco.mj_setState(m, d, state, self.state_spec)
+        mujoco.mj_forward(m, d)
+        self.tick_index = done - 1
+        self.t_s = self.tick_index / self.fs_hz
+        if complete:
+            self._check()
+        true = true[:done]
+        sensor = self.sensors.block(true, initial_um=true[0])
+        res = OpenLoopResult(
+            t_s=np.arange(done) / self.fs_hz,
+            u_v=u[:done],
+            sensor_um=sensor,
+            true_um=true,
+            deflection_nm=defl[:done],
+            complete=complete,
+            message=message,
+        )
+        if not complete:
+            raise SimulationError(message, done / self.fs_hz, partial=res)
+        return res
+
+    def substep_controls(self, u_ticks: np.ndarray, u_before) -> np.ndarray:
+        """Per-physics-step voltages (kb * substeps, 2) for ticks ``u_ticks`` (kb, 2).
+
+        Each tick's voltage is repeated over its substeps; with :attr:`blend_first_substep`
+        the first substep holds the mean of the previous and the new voltage.
+        """
+        ns = self.substeps
+        c = np.repeat(np.asarray(u_ticks, dtype=float), ns, axis=0)
+        if self.blend_first_substep:
+            prev = np.vstack([np.asarray(u_before, dtype=float).reshape(1, 2), u_ticks[:-1]])
+            c[::ns] = 0.5 * (prev + u_ticks)
+        return c
+
+    def _static_position(self, u0_v) -> np.ndarray:
+        """Where constant voltages ``u0_v`` hold the scanner (µm)."""
+        K, B = self._static_map()
+        return np.linalg.solve(K, B @ np.asarray(u0_v, dtype=float))

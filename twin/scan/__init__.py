@@ -1,0 +1,1 @@
+"""Scan patterns (CAV, CLV, raster): laws, scan times, path lengths; tracking metrics."""

@@ -1,0 +1,515 @@
+"""Scan trajectories: CAV and CLV Archimedean spirals, raster, and their closed forms.
+
+Sec. II of Mahmood, Moheimani & Bhikkaji (2011), equation numbers as in the paper
+(``shared/reference/paper.md``). Lateral lengths in µm, times in s, angular velocity in
+rad/s, sampling rate in Hz.
+
+* CAV spiral, eqs. (1)–(8): ``r = P ω t / 2π``, ``θ = ω t``, pitch ``P = 2 r_end / (N − 1)``
+  (eq. 4), ``t_total = 2π r_end / (P ω)`` (eq. 6).
+* CLV spiral, eqs. (11)–(19): ``r = √(P v t / π)``, ``θ = √(4π v t / P)``,
+  ``t_total = π r_end² / (P v)`` (eq. 15) ``= π r_end / (P ω_end)`` (eq. 16). The law is
+  singular at t = 0 (ω → ∞); as in the paper the sample at t = 0 is evaluated at one sampling
+  period, and the scan is played in reverse (from r_end to the centre) by default.
+* Raster with a triangular fast axis (one line = one period, trace + retrace) and a staircase
+  or ramp slow axis, and the equal-area / equal-pitch comparison, eqs. (25)–(35).
+
+Every generator returns a :class:`Trajectory` sampled at ``t_k = k / fs`` (the controller
+ticks), ``k = 0 … ceil(t_total fs)``; the last sample is held at the end point of the law.
+A new pattern (Lissajous, cycloid, …) is one function that computes ``x_um, y_um`` at
+:func:`sample_times` and returns :func:`make_trajectory`; register it with
+:func:`register_pattern` so :func:`from_name` finds it.
+
+>>> tr = cav_spiral(6.0, 512, 31.4, 20_000.0)
+>>> round(tr.t_total_s, 1), round(tr.pitch_um, 5)
+(51.1, 0.02348)
+>>> round(scan_time_cav(6.0, tr.pitch_um, 31.4) / scan_time_clv_omega_end(6.0, tr.pitch_um, 31.4), 6)
+2.0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from twin.core.errors import ConfigError
+
+#: fewest samples per revolution (CAV; the slowest, outermost revolution of a CLV spiral)
+#: and per raster line period
+MIN_SAMPLES_PER_REVOLUTION = 8
+#: fewest samples in the first (innermost, fastest) revolution of a CLV spiral
+MIN_SAMPLES_FIRST_CLV_REVOLUTION = 2
+#: default cap on the number of samples of one trajectory (memory guard: 5 float arrays)
+DEFAULT_MAX_SAMPLES = 20_000_000
+
+
+# ---------------------------------------------------------------------------------------
+# the trajectory object
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A sampled scan trajectory (set-points for the x/y position loops).
+
+    Attributes
+    ----------
+    t_s : ndarray (n,)
+        Sample times ``k / fs_hz`` (s).
+    x_um, y_um : ndarray (n,)
+        Set-points (µm).
+    r_um, theta_rad : ndarray (n,)
+        Instantaneous radius (µm) and angle (rad) of the law at each sample (for a raster,
+        the polar coordinates of the set-point).
+    pitch_um : float
+        Distance between neighbouring curves / lines (µm).
+    t_total_s : float
+        Duration of the scan law (closed form, s).
+    curves : int
+        Number of curves N (crossings of y = 0 for a spiral; lines for a raster).
+    radius_um : float
+        End radius r_end of a spiral; half the side for a raster (µm).
+    fs_hz : float
+        Sampling rate (Hz).
+    mode : str
+        ``"cav"``, ``"clv"``, ``"raster"`` or the name of a later pattern.
+    omega_rad_s : float or None
+        CAV angular velocity; CLV ω_end = v / r_end; raster 2π f (rad/s).
+    v_um_s : float or None
+        CLV linear velocity; raster line speed 2 L f (µm/s); None for CAV.
+    f_hz : float or None
+        Scan frequency ω / 2π (CAV), ω_end / 2π (CLV) or line rate (raster) (Hz).
+    reverse : bool
+        True when the law is played from its end back to its start (CLV default).
+    params : dict
+        Pattern-specific extras (``side_um``, ``slow`` for a raster, ...).
+    """
+
+    t_s: np.ndarray
+    x_um: np.ndarray
+    y_um: np.ndarray
+    r_um: np.ndarray
+    theta_rad: np.ndarray
+    pitch_um: float
+    t_total_s: float
+    curves: int
+    radius_um: float
+    fs_hz: float
+    mode: str
+    omega_rad_s: float | None = None
+    v_um_s: float | None = None
+    f_hz: float | None = None
+    reverse: bool = False
+    params: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def n_samples(self) -> int:
+        return len(self)
+
+    @property
+    def dt_s(self) -> float:
+        """Sampling period 1 / fs (s)."""
+        return 1.0 / self.fs_hz
+
+    @property
+    def xy_um(self) -> np.ndarray:
+        """Set-points as an (n, 2) array (µm)."""
+        return np.column_stack([self.x_um, self.y_um])
+
+    def sample_speed_um_s(self) -> np.ndarray:
+        """Speed between consecutive samples, chord length × fs (µm/s), shape (n − 1,)."""
+        return np.hypot(np.diff(self.x_um), np.diff(self.y_um)) * self.fs_hz
+
+    def path_length_um(self) -> float:
+        """Length of the sampled path (sum of chords, µm)."""
+        return float(np.hypot(np.diff(self.x_um), np.diff(self.y_um)).sum())
+
+    def describe(self) -> dict:
+        """Scalar description (for ``summary.json`` and recordings)."""
+        d = {
+            "mode": self.mode,
+            "radius_um": self.radius_um,
+            "curves": self.curves,
+            "pitch_um": self.pitch_um,
+            "t_total_s": self.t_total_s,
+            "fs_hz": self.fs_hz,
+            "n_samples": self.n_samples,
+            "omega_rad_s": self.omega_rad_s,
+            "v_um_s": self.v_um_s,
+            "f_hz": self.f_hz,
+            "reverse": self.reverse,
+        }
+        d.update({k: v for k, v in self.params.items() if isinstance(v, (int, float, str, bool))})
+        return d
+
+
+# ---------------------------------------------------------------------------------------
+# validation helpers
+# ---------------------------------------------------------------------------------------
+def _positive(name: str, value, unit: str) -> float:
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    return v
+
+
+def _count(name: str, value, minimum: int = 2) -> int:
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
+    if not math.isfinite(f) or f != int(f) or f < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(f)
+
+
+def sample_times(t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times of a scan law of duration ``t_total_s`` at ``fs_hz``.
+
+    Returns
+    -------
+    t_s : ndarray
+        ``k / fs`` for ``k = 0 … ceil(t_total fs)`` (s).
+    tau_s : ndarray
+        The same times clipped to ``t_total_s``: where to evaluate the law (the last sample
+        is held at the end point).
+    """
+    n_steps = int(math.ceil(t_total_s * fs_hz * (1.0 - 1e-12)))
+    n = n_steps + 1
+    if n > max_samples:
+        raise ConfigError(
+            f"the scan would need {n} samples ({t_total_s:.4g} s at fs_hz = {fs_hz:g} Hz); allowed at most "
+            f"max_samples = {max_samples}: lower fs_hz or shorten the scan (or raise max_samples)"
+        )
+    t_s = np.arange(n, dtype=np.float64) / fs_hz
+    return t_s, np.minimum(t_s, t_total_s)
+
+
+def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: float, curves: int,
+                    radius_um: float, fs_hz: float, r_um=None, theta_rad=None, **extra) -> Trajectory:
+    """Build a :class:`Trajectory` from sampled set-points (the one call a new pattern needs).
+
+    ``r_um`` / ``theta_rad`` default to the polar coordinates of the set-points; keyword
+    extras that are not :class:`Trajectory` fields go into ``params``.
+    """
+    x_um = np.asarray(x_um, dtype=np.float64)
+    y_um = np.asarray(y_um, dtype=np.float64)
+    if r_um is None:
+        r_um = np.hypot(x_um, y_um)
+    if theta_rad is None:
+        theta_rad = np.arctan2(y_um, x_um)
+    known = {"omega_rad_s", "v_um_s", "f_hz", "reverse"}
+    kw = {k: v for k, v in extra.items() if k in known}
+    params = {k: v for k, v in extra.items() if k not in known}
+    return Trajectory(np.asarray(t_s, dtype=np.float64), x_um, y_um, np.asarray(r_um, dtype=np.float64),
+                      np.asarray(theta_rad, dtype=np.float64), float(pitch_um), float(t_total_s), int(curves),
+                      float(radius_um), float(fs_hz), mode, params=params, **kw)
+
+
+# ---------------------------------------------------------------------------------------
+# closed forms (paper equation numbers)
+# ---------------------------------------------------------------------------------------
+def pitch_um(radius_um: float, curves: int) -> float:
+    """Eq. (4): spiral pitch P = 2 r_end / (N − 1) (µm)."""
+    r = _positive("radius_um", radius_um, "µm")
+    n = _count("curves", curves)
+    return 2.0 * r / (n - 1)
+
+
+def scan_time_cav(radius_um: float, pitch_um: float, omega_rad_s: float) -> float:
+    """Eq. (6): CAV scan time t_total = 2π r_end / (P ω) (s)."""
+    return 2.0 * math.pi * radius_um / (pitch_um * omega_rad_s)
+
+
+def scan_time_cav_hz(radius_um: float, pitch_um: float, f_hz: float) -> float:
+    """Eq. (31): CAV scan time with ω = 2π f, t_total = r_end / (P f) (s)."""
+    return radius_um / (pitch_um * f_hz)
+
+
+def scan_time_clv(radius_um: float, pitch_um: float, v_um_s: float) -> float:
+    """Eq. (15): CLV scan time t_total = π r_end² / (P v) (s)."""
+    return math.pi * radius_um**2 / (pitch_um * v_um_s)
+
+
+def scan_time_clv_omega_end(radius_um: float, pitch_um: float, omega_end_rad_s: float) -> float:
+    """Eq. (16): CLV scan time with v = ω_end r_end, t_total = π r_end / (P ω_end) (s)."""
+    return math.pi * radius_um / (pitch_um * omega_end_rad_s)
+
+
+def raster_side_um(radius_um: float) -> float:
+    """Eq. (27): side L = √π r_end of the raster square with the spiral disc's area (µm)."""
+    return math.sqrt(math.pi) * radius_um
+
+
+def raster_lines(side_um: float, pitch_um: float) -> float:
+    """Eq. (28): number of raster lines L / P + 1 (not rounded)."""
+    return side_um / pitch_um + 1.0
+
+
+def scan_time_raster(radius_um: float, pitch_um: float, f_hz: float, flyback: bool = True) -> float:
+    """Eqs. (29)–(30): raster time at equal area and pitch, √π r_end / (P f) + 1/f (s).
+
+    ``flyback=False`` drops the 1/f term, as the paper does to get the √π ratio.
+    """
+    t = math.sqrt(math.pi) * radius_um / (pitch_um * f_hz)
+    return t + 1.0 / f_hz if flyback else t
+
+
+def scan_time_raster_speed(radius_um: float, pitch_um: float, v_um_s: float) -> float:
+    """Eq. (32): raster time at line speed v_r = 2 L f, 2π r_end² / (P v_r) (1/f dropped) (s)."""
+    return 2.0 * math.pi * radius_um**2 / (pitch_um * v_um_s)
+
+
+def path_length_spiral(radius_um: float, pitch_um: float) -> float:
+    """Eq. (33): spiral path length π r_end² / P (CAV and CLV alike) (µm)."""
+    return math.pi * radius_um**2 / pitch_um
+
+
+def path_length_raster_lines(side_um: float, lines: float) -> float:
+    """Eq. (34): raster path 2 L × lines (fast axis only, trace + retrace) (µm)."""
+    return 2.0 * side_um * lines
+
+
+def path_length_raster(radius_um: float, pitch_um: float) -> float:
+    """Eq. (35): raster path at equal area and pitch, 2π r_end² / P + 2√π r_end (µm)."""
+    return 2.0 * math.pi * radius_um**2 / pitch_um + 2.0 * math.sqrt(math.pi) * radius_um
+
+
+# ---------------------------------------------------------------------------------------
+# pattern registry
+# ---------------------------------------------------------------------------------------
+PATTERNS: dict[str, Callable[..., Trajectory]] = {}
+
+
+def register_pattern(name: str):
+    """Decorator: make a trajectory generator available to :func:`from_name`."""
+
+    def deco(fn):
+        PATTERNS[name] = fn
+        return fn
+
+    return deco
+
+
+def from_name(name: str, **kwargs) -> Trajectory:
+    """Generate the pattern registered as ``name`` (``"cav"``, ``"clv"``, ``"raster"``, …)."""
+    try:
+        fn = PATTERNS[name]
+    except KeyError:
+        raise ConfigError(f"unknown scan pattern {name!r}; known patterns: {', '.join(sorted(PATTERNS))}") from None
+    return fn(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------
+# generators
+# ---------------------------------------------------------------------------------------
+@register_pattern("cav")
+def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
+               max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+    """Constant-angular-velocity Archimedean spiral, eqs. (1)–(8), from the centre outwards.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end (µm), > 0.
+    curves : int
+        Number of curves N (crossings of y = 0), >= 2; pitch P = 2 r_end / (N − 1).
+    omega_rad_s : float
+        Angular velocity ω (rad/s), > 0.
+    fs_hz : float
+        Sampling rate (Hz); at least 8 samples per revolution (fs >= 8 ω / 2π).
+    max_samples : int
+        Memory guard on the number of samples.
+
+    Raises
+    ------
+    ConfigError
+        On any invalid parameter (message names it and the allowed range).
+    """
+    r_end = _positive("radius_um", radius_um, "µm")
+    n = _count("curves", curves)
+    omega = _positive("omega_rad_s", omega_rad_s, "rad/s")
+    fs = _positive("fs_hz", fs_hz, "Hz")
+    f_min = MIN_SAMPLES_PER_REVOLUTION * omega / (2 * math.pi)
+    if fs < f_min * (1 - 1e-12):
+        raise ConfigError(
+            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per revolution at "
+            f"omega_rad_s = {omega:g}), got {fs:g}"
+        )
+    p = 2.0 * r_end / (n - 1)
+    t_total = scan_time_cav(r_end, p, omega)
+    t_s, tau = sample_times(t_total, fs, max_samples)
+    theta = omega * tau
+    r = p * theta / (2 * math.pi)
+    return make_trajectory("cav", t_s, r * np.cos(theta), r * np.sin(theta), r_um=r, theta_rad=theta,
+                           pitch_um=p, t_total_s=t_total, curves=n, radius_um=r_end, fs_hz=fs,
+                           omega_rad_s=omega, v_um_s=None, f_hz=omega / (2 * math.pi), reverse=False)
+
+
+def clv_limits(radius_um: float, curves: int, fs_hz: float,
+               min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION) -> dict:
+    """Largest CLV speed a spiral sampled at ``fs_hz`` allows (µm/s).
+
+    The first (innermost) revolution takes π P / v seconds and must hold
+    ``min_first_revolution_samples`` (default 2) samples; the outermost revolution takes
+    2π r_end / v and must hold >= 8. Returns ``{"v_max_um_s", "v_first_rev_max_um_s",
+    "v_outer_rev_max_um_s"}``.
+    """
+    r_end = _positive("radius_um", radius_um, "µm")
+    n = _count("curves", curves)
+    fs = _positive("fs_hz", fs_hz, "Hz")
+    p = 2.0 * r_end / (n - 1)
+    v_first = math.pi * p * fs / min_first_revolution_samples
+    v_outer = 2 * math.pi * r_end * fs / MIN_SAMPLES_PER_REVOLUTION
+    return {"v_max_um_s": min(v_first, v_outer), "v_first_rev_max_um_s": v_first, "v_outer_rev_max_um_s": v_outer}
+
+
+@register_pattern("clv")
+def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, reverse: bool = True,
+               max_samples: int = DEFAULT_MAX_SAMPLES,
+               min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION) -> Trajectory:
+    """Constant-linear-velocity Archimedean spiral, eqs. (11)–(19).
+
+    The law is evaluated at ``τ_k = k / fs`` with τ_0 replaced by one sampling period (ω is
+    infinite at t = 0), clipped at t_total. With ``reverse=True`` (default, as in the paper)
+    the samples are played from r_end back to the centre, so the set-point at tick k is the
+    law at ``τ_{n−1−k}``; ``t_s`` stays ``k / fs``.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end (µm), > 0.
+    curves : int
+        Number of curves N, >= 2.
+    v_um_s : float
+        Linear velocity v (µm/s), > 0; v = ω_end r_end. At most π P fs / 2 (the first
+        revolution, lasting π P / v, holds >= 2 samples) and 2π r_end fs / 8 (>= 8 samples in
+        the outer revolution).
+    fs_hz : float
+        Sampling rate (Hz).
+    reverse : bool
+        Play from r_end to the centre (default) or from the centre out.
+    max_samples : int
+        Memory guard on the number of samples.
+    min_first_revolution_samples : float
+        Fewest samples in the innermost revolution (default 2). Note: the paper's fastest
+        CLV scan (v = 1.13 mm/s, r_end = 6 µm, N = 512) has only 1.3 samples there at
+        20 kHz; it needs fs >= 30.7 kHz, or this limit lowered explicitly (> 0).
+    """
+    r_end = _positive("radius_um", radius_um, "µm")
+    n = _count("curves", curves)
+    v = _positive("v_um_s", v_um_s, "µm/s")
+    fs = _positive("fs_hz", fs_hz, "Hz")
+    m1 = _positive("min_first_revolution_samples", min_first_revolution_samples, "samples")
+    p = 2.0 * r_end / (n - 1)
+    lim = clv_limits(r_end, n, fs, m1)
+    if v > lim["v_first_rev_max_um_s"] * (1 + 1e-12):
+        raise ConfigError(
+            f"v_um_s must be <= pi*P*fs/{m1:g} = {lim['v_first_rev_max_um_s']:.6g} µm/s "
+            f"(the first revolution of the CLV spiral, lasting pi*P/v = {math.pi * p / v * 1e6:.3g} µs, needs >= "
+            f"{m1:g} samples at fs_hz = {fs:g}; raise fs_hz to >= {m1 * v / (math.pi * p):.6g} Hz), got {v:g}"
+        )
+    if v > lim["v_outer_rev_max_um_s"] * (1 + 1e-12):
+        f_min = MIN_SAMPLES_PER_REVOLUTION * v / (2 * math.pi * r_end)
+        raise ConfigError(
+            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per outer revolution at "
+            f"v_um_s = {v:g}, radius_um = {r_end:g}), got {fs:g}"
+        )
+    t_total = scan_time_clv(r_end, p, v)
+    t_s, tau = sample_times(t_total, fs, max_samples)
+    tau = tau.copy()
+    tau[0] = min(1.0 / fs, t_total)  # the paper: t = 0 replaced by one sampling period
+    r = np.sqrt(p * v * tau / math.pi)
+    theta = np.sqrt(4 * math.pi * v * tau / p)
+    if reverse:
+        r = r[::-1].copy()
+        theta = theta[::-1].copy()
+    omega_end = v / r_end
+    return make_trajectory("clv", t_s, r * np.cos(theta), r * np.sin(theta), r_um=r, theta_rad=theta,
+                           pitch_um=p, t_total_s=t_total, curves=n, radius_um=r_end, fs_hz=fs,
+                           omega_rad_s=omega_end, v_um_s=v, f_hz=omega_end / (2 * math.pi), reverse=bool(reverse))
+
+
+@register_pattern("raster")
+def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "staircase",
+           max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+    """Raster scan of a square of side L centred on the origin.
+
+    Fast axis x: triangle between −L/2 and +L/2, one line = one period 1/f (trace and
+    retrace), so t_total = lines / f (eq. 29) and the line speed is v_r = 2 L f. Slow axis y:
+
+    * ``"staircase"``: line j (t in [j/f, (j+1)/f)) at y_j = −L/2 + j P, P = L / (lines − 1);
+    * ``"ramp"``: the linear interpolation of that staircase, y = −L/2 + P (f t − 1/2),
+      clipped to ±L/2 (each line's mean y is the staircase value).
+
+    Parameters
+    ----------
+    side_um : float
+        Side L (µm), > 0.
+    lines : int
+        Number of lines, >= 2.
+    f_hz : float
+        Line rate (Hz), > 0.
+    fs_hz : float
+        Sampling rate (Hz), >= 8 f.
+    slow : {"staircase", "ramp"}
+    """
+    side = _positive("side_um", side_um, "µm")
+    n = _count("lines", lines)
+    f = _positive("f_hz", f_hz, "Hz")
+    fs = _positive("fs_hz", fs_hz, "Hz")
+    if slow not in ("staircase", "ramp"):
+        raise ConfigError(f"slow must be 'staircase' or 'ramp', got {slow!r}")
+    if fs < MIN_SAMPLES_PER_REVOLUTION * f * (1 - 1e-12):
+        raise ConfigError(
+            f"fs_hz must be >= {MIN_SAMPLES_PER_REVOLUTION * f:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples "
+            f"per line period at f_hz = {f:g}), got {fs:g}"
+        )
+    p = side / (n - 1)
+    t_total = n / f
+    t_s, tau = sample_times(t_total, fs, max_samples)
+    phase = f * tau
+    frac = phase - np.floor(phase)
+    frac[tau >= t_total] = 1.0  # the end of the last period (not the start of a new one)
+    x = -side / 2 + side * (1.0 - np.abs(2.0 * frac - 1.0))
+    if slow == "staircase":
+        j = np.minimum(np.floor(phase), n - 1)
+        y = -side / 2 + j * p
+    else:
+        y = np.clip(-side / 2 + p * (phase - 0.5), -side / 2, side / 2)
+    return make_trajectory("raster", t_s, x, y, pitch_um=p, t_total_s=t_total, curves=n, radius_um=side / 2,
+                           fs_hz=fs, omega_rad_s=2 * math.pi * f, v_um_s=2 * side * f, f_hz=f, reverse=False,
+                           side_um=side, slow=slow)
+
+
+def raster_equivalent(radius_um: float, curves: int, fs_hz: float, f_hz: float | None = None,
+                      v_um_s: float | None = None, slow: str = "staircase",
+                      max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+    """Raster with the area and pitch of a spiral (r_end, N), eqs. (25)–(28).
+
+    The pitch is kept exactly equal to the spiral's P = 2 r_end / (N − 1); the number of lines
+    is ``round(√π r_end / P) + 1`` and the side ``(lines − 1) P`` (within P/2 of √π r_end).
+    Give either the line rate ``f_hz`` (equal frequency, eq. 30) or the line speed ``v_um_s``
+    (equal linear speed, eq. 32: f = v / 2L).
+    """
+    r_end = _positive("radius_um", radius_um, "µm")
+    n = _count("curves", curves)
+    if (f_hz is None) == (v_um_s is None):
+        raise ConfigError("give exactly one of f_hz (equal scan frequency) or v_um_s (equal linear speed)")
+    p = 2.0 * r_end / (n - 1)
+    lines = int(round(raster_side_um(r_end) / p)) + 1
+    side = (lines - 1) * p
+    if v_um_s is not None:
+        f_hz = _positive("v_um_s", v_um_s, "µm/s") / (2.0 * side)
+    return raster(side, lines, f_hz, fs_hz, slow=slow, max_samples=max_samples)

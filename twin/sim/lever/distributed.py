@@ -1,0 +1,104 @@
+"""The lever pass with its time slices run as Dask tasks (same cut, same result as threads).
+
+:func:`lever_pass_distributed` takes a ``dask.distributed`` client (``twin.app.sweep.open_client``
+makes one); each slice is a serial :func:`twin.sim.lever.passes.lever_pass` on a worker.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from twin.core.errors import ConfigError
+from twin.model.stage import Stage
+from twin.sim.lever.passes import LeverPassResult, lever_pass
+from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan
+
+
+def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, contact: str,
+                 stepping: str = "dense", settle_nm: float = 1e-4):
+    """One slice on a worker: a serial lever pass from the scanner state at its first tick.
+
+    ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
+    holds the mean of it and ``u_v[0]``, as in the serial pass (:attr:`Stage.blend_first_substep`).
+    """
+    st = reduced_contact_stage(config, reach_um) if contact == "reduced" else Stage(config, tier="full")
+    if u_before_v is not None:
+        plain_reset = st.reset
+
+        def reset(start_xy_um=(0.0, 0.0)):  # "voltage held before t = 0" = u_before_v, not the static one
+            y = plain_reset(start_xy_um)
+            st.u_hold = np.asarray(u_before_v, dtype=float).copy()
+            return y
+
+        st.reset = reset
+    lp = lever_pass(config, u_v, start_xy_um=xy_um, start_vel_um_s=vel_um_s, sample_hz=sample_hz, stage=st,
+                    stepping=stepping, settle_nm=settle_nm)
+    return lp.t_s, lp.true_um, lp.deflection_nm, lp.sample_hz
+
+
+def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
+                           sample_hz: float | None = None, *, scanner_xy_um=None, scanner_vel_um_s=None,
+                           slices: int | None = None, overlap_s: float = 5e-3, starts: str = "replay",
+                           contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4):
+    """:func:`twin.sim.lever.passes.lever_pass` with its time slices run as Dask tasks on ``client``.
+
+    The same cut and the same slice starts as the threaded version, so the result is the same
+    (bit-identical): slice k replays ticks [s0, b) from the scanner state of the serial replay
+    at s0 (``starts="replay"``, :func:`twin.sim.lever.passes.replay_scanner_states`, computed here) or
+    from the first pass's record (``starts="record"``), with the lever at rest on the surface;
+    the warm-up [s0, a) is discarded. Each task builds its own model (``contact="reduced"``:
+    pillars pruned to the replayed reach, explicit contact pairs).
+
+    Parameters are those of :func:`twin.sim.lever.passes.lever_pass` (``slices`` default: two per
+    worker); returns a :class:`twin.sim.lever.passes.LeverPassResult`. With ``stepping="events"``
+    every slice is an event-driven pass over its ticks (its warm-up holds the tip's landing
+    window); the result equals the threaded event-driven pass to its rest tolerance.
+    """
+    u = np.asarray(u_v, dtype=float)
+    n = len(u)
+    if u.ndim != 2 or u.shape[1] != 2 or n < 3 or not np.all(np.isfinite(u)):
+        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}")
+    if stepping not in ("dense", "events"):
+        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
+    if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
+        raise ConfigError(f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, "
+                          f"{contact!r}")
+    for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
+        if arr is not None and np.asarray(arr).shape != (n, 2):
+            raise ConfigError(f"{name} must have shape ({n}, 2)")
+    if starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
+        raise ConfigError("starts='record' needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
+    if slices is None:
+        slices = 2 * max(1, len(client.scheduler_info().get("workers", {})))
+    if not (isinstance(slices, int) and 1 <= slices <= (n - 1) // 2):
+        raise ConfigError(f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}")
+    if not (math.isfinite(overlap_s) and overlap_s >= 0):
+        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    start_xy = np.asarray(scanner_xy_um, dtype=float)[0] if scanner_xy_um is not None else np.asarray(start_xy_um)
+    start_vel = (np.asarray(scanner_vel_um_s, dtype=float)[0] if scanner_vel_um_s is not None
+                 else np.asarray(start_vel_um_s))
+    if starts == "replay":
+        xy, vel = replay_scanner_states(Stage(config, tier="full"), u, start_xy, start_vel)
+    else:
+        xy, vel = np.asarray(scanner_xy_um, dtype=float), np.asarray(scanner_vel_um_s, dtype=float)
+    reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM
+    fs = config.physics.fs_hz
+    ns = config.physics.contact_substeps
+    plan = slice_plan(n, slices, int(round(overlap_s * fs)) if slices > 1 else 0)
+    futures = [client.submit(_lever_slice, config, u[s0:b + 1], start_xy if s0 == 0 else xy[s0],
+                             start_vel if s0 == 0 else vel[s0], sample_hz, u[s0 - 1] if s0 > 0 else None, reach,
+                             contact, stepping, settle_nm, pure=False) for (s0, _, b) in plan]
+    parts = client.gather(futures)
+    t_all, xy_all, d_all = [], [], []
+    for k, ((s0, a, b), (t, pxy, d, _)) in enumerate(zip(plan, parts)):
+        step = np.round(t * (fs * ns)).astype(np.int64) + s0 * ns  # global physics-step index
+        keep = (step > a * ns) & (step <= b * ns)
+        if k == 0:
+            keep |= step == 0  # the first sample, at t = 0
+        t_all.append(step[keep] * (1.0 / (fs * ns)))  # as twin.sim.lever.passes computes its times
+        xy_all.append(pxy[keep])
+        d_all.append(d[keep])
+    return LeverPassResult(np.concatenate(t_all), np.concatenate(xy_all), np.concatenate(d_all), parts[0][3],
+                           slices=slices, stepping=stepping)

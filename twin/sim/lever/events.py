@@ -1,0 +1,540 @@
+"""Event-driven lever pass: MuJoCo steps the contact at 1 µs only where it can change.
+
+In constant-height contact mode the tip rests on flat, frictionless faces (the floor or a
+pillar top) for most of a scan. There the sphere touches one horizontal face only; the
+face's lateral motion exerts no vertical force (``condim = 1``: normal force only), so the
+lever sits at its static equilibrium on that face and 1 µs steps only reproduce that rest
+state. The contact can change only
+
+* within ``sqrt(R^2 - (R - h)^2) + margin`` of a pillar footprint (height h) *outside* it:
+  the sphere (radius R) meets the sidewall or rolls over the top edge (on a top face, a centre inside the footprint
+  touches the face alone: the edge line lies at distance >= R from the centre), and
+* while the lever still moves after such a crossing (after an up-step at high speed the
+  tip flies; the lever rings in free flight at f0).
+
+This module finds those *windows* from the replayed scanner motion and the grating
+geometry, steps every window through the full MJCF stage with ``mujoco.rollout`` (all
+windows are independent, so they run in batches on threads, like time slices) and extends a
+window until the lever is back at rest to ``settle_nm``; outside the windows the samples are
+the rest states, computed once by MuJoCo itself (a settled tip on the floor and on a top),
+with the scanner position from the replay's exact linear step map. The windows start at
+rest on a face: what a dense (every-step) replay has there to ``settle_nm``.
+
+Windows open and close inside ticks (at ``cell_steps`` = 10 physics steps); a window's scanner
+state there comes from the replay's exact step map. Measured on the paper's 5 Hz, 512-curve
+scan (51.1 s): 1.17 M of the 51 M physics steps are stepped (2.3 %; the band where the sphere
+can touch an edge is 2.1 % of the scan), the image equals the dense serial pass to ~2e-4 nm
+rms. Single samples can
+differ by up to ~0.1 nm where the tip lands on the floor after rolling off an edge: a contact
+that starts within a 1 µs step is detected at the next step, so the landing "kick" depends on
+where in the step the floor is reached, which a pm of lateral difference shifts (the dense
+pass has the same discretisation effect, at a different phase).
+
+``benchmarks/bench_full_tier.py`` and the tests measure the event-driven image against the
+dense serial pass (every step at 1 µs).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from twin.core.errors import ConfigError, SimulationError
+from twin.sim.lever.replay import scanner_step_map
+from twin.sim.lever.window_models import WindowModels
+
+#: levels of the rest states
+FLOOR, TOP = 0, 1
+
+
+@dataclass
+class EventPlan:
+    """Windows (ticks) in which the contact is stepped, and what was done.
+
+    Attributes
+    ----------
+    windows : list of [a, b] ranges in ticks (fractional: windows start and end inside ticks, at
+        ``cell_steps`` resolution), stepped after extensions and merges
+    planned_steps : physics steps of the windows as first planned
+    stepped_steps : physics steps actually taken (padding of batched rollouts excluded)
+    total_steps : physics steps of the whole pass (what a dense pass takes)
+    extensions : windows extended because the lever was not yet at rest
+    merges : windows absorbed by an extended neighbour
+    settle_residual_nm : largest |deflection - rest| at a window end that was accepted
+    padded_steps : steps MuJoCo computed, including the padding of batched rollouts
+    rest_nm : rest deflection on the floor and on a top (nm)
+    covered : (m,) bool per acquisition sample: computed by MuJoCo in a window (None until assembled)
+    """
+
+    windows: list = field(default_factory=list)
+    planned_steps: int = 0
+    stepped_steps: int = 0
+    total_steps: int = 0
+    extensions: int = 0
+    merges: int = 0
+    settle_residual_nm: float = 0.0
+    rest_nm: tuple = (math.nan, math.nan)
+    padded_steps: int = 0
+    covered: np.ndarray | None = None
+
+    @property
+    def stepped_fraction(self) -> float:
+        """Fraction of the dense pass's physics steps that were stepped."""
+        return self.stepped_steps / self.total_steps if self.total_steps else 0.0
+
+
+def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(active (n,) bool, level (n,) int) per tick from the scanner displacement (µm).
+
+    Tick k is active when, during [t_k, t_k+1], the tip centre can come within
+    :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within ``margin`` of
+    its edge from inside; ``level`` is :data:`TOP` over a footprint and :data:`FLOOR` elsewhere.
+    ``sd_nm`` (n,), if given, is the tip's signed footprint distance (nm) at the ticks.
+    """
+    xy = np.asarray(xy_um, dtype=float)
+    if sd_nm is None:
+        sd_nm = tick_footprint_distance_nm(stage, xy)
+    step_nm = np.zeros(len(xy))
+    if len(xy) > 1:
+        mv = np.hypot(*np.diff(xy, axis=0).T) * 1e3
+        step_nm[:-1] = mv
+        step_nm[1:] = np.maximum(step_nm[1:], mv)  # the tick before and after each move
+    r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+    active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(margin_nm + step_nm))
+    level = np.where(sd_nm < 0, TOP, FLOOR)
+    return active, level
+
+
+def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
+    """Signed distance (nm) of the tip from the nearest pillar footprint for scanner
+    displacements ``xy_um`` (n, 2) µm: > 0 over the floor, < 0 over a top."""
+    xy = np.asarray(xy_um, dtype=float)
+    return stage.grating.footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
+
+
+def reach_nm(config) -> float:
+    """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
+    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R."""
+    R, h = config.lever.tip_radius_nm, config.grating.height_nm
+    return math.sqrt(R * R - (R - h) ** 2) if h < R else R
+
+
+def contact_margin_nm(m: mujoco.MjModel) -> float:
+    """Largest contact margin of the model's geoms and pairs (nm)."""
+    vals = [0.0]
+    if m.ngeom:
+        vals.append(float(np.max(m.geom_margin)))
+    if m.npair:
+        vals.append(float(np.max(m.pair_margin)))
+    return max(vals) * 1e3
+
+
+def plan_windows(active: np.ndarray, pre: int, post: int, merge_gap: int, limit: int | None = None) -> list[list[int]]:
+    """Ranges [a, b] around the active units (ticks or cells; unit 0 always opens a window:
+    the tip lands), ``pre`` / ``post`` units added, ranges closer than ``merge_gap`` merged,
+    ends capped at ``limit`` (default ``len(active) - 1``)."""
+    n = len(active)
+    limit = n - 1 if limit is None else int(limit)
+    act = np.asarray(active, dtype=bool).copy()
+    act[0] = True
+    idx = np.flatnonzero(act)
+    a = np.maximum(0, idx - pre)
+    b = np.minimum(limit, idx + 1 + post)  # non-decreasing with idx
+    new = np.flatnonzero(a[1:] > b[:-1] + merge_gap) + 1
+    first = np.concatenate([[0], new])
+    last = np.concatenate([new - 1, [len(idx) - 1]])
+    windows = [[int(a[i]), int(b[j])] for i, j in zip(first, last) if b[j] > a[i]]
+    return windows or [[0, min(1, limit)]]
+
+
+def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
+    """Lever rest state (q, v) on the floor and on a top, from MuJoCo itself.
+
+    The tip is set down on a flat face far from any edge with the scanner held still and
+    the full model stepped ``settle_ms``; returns ``({FLOOR: (q, v), TOP: (q, v)}, drift)``
+    in MuJoCo units (µm, µm/ms) and the deflection change over the last 10 % (nm), which
+    must be ~0 for a rest state.
+    """
+    g = stage.grating
+    centres = g.centres_um()
+    c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
+    p = g.config.period_um
+    points = {TOP: c, FLOOR: c + np.array([p / 2, p / 2])}
+    m = stage.model
+    spec = stage.state_spec
+    nstep = int(round(settle_ms / m.opt.timestep))
+    out, drift = {}, 0.0
+    d = mujoco.MjData(m)
+    ql, vl = stage.state_q["lever"], stage.state_v["lever"]
+    for level, pt in points.items():
+        stage.reset(-pt)  # scanner displacement that puts the tip over pt
+        s0 = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, stage.data, s0, spec)
+        ctrl = np.tile(stage.data.ctrl, (1, nstep, 1))
+        states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        tail = states[0, -(nstep // 10):, ql]
+        drift = max(drift, float(np.ptp(tail)) * 1e3)
+        out[level] = (float(states[0, -1, ql]), float(states[0, -1, vl]))
+    return out, drift
+
+
+def _step_maps(stage, ns: int, offsets: np.ndarray):
+    """For each in-tick offset j: (Phi^j, M_prev_j, M_new_j) giving the scanner state j physics
+    steps after a tick from the state at the tick and the (previous, new) voltages."""
+
+    phi, gam = scanner_step_map(stage)
+    maps = {}
+    for j in np.unique(offsets):
+        j = int(j)
+        if j == 0:
+            maps[j] = (np.eye(4), np.zeros((4, 2)), np.zeros((4, 2)))
+            continue
+        pj = np.linalg.matrix_power(phi, j)
+        if stage.blend_first_substep:
+            g1 = np.linalg.matrix_power(phi, j - 1) @ gam
+            rest = sum((np.linalg.matrix_power(phi, i) for i in range(j - 1)), np.zeros((4, 4))) @ gam
+            maps[j] = (pj, 0.5 * g1, 0.5 * g1 + rest)
+        else:
+            allg = sum((np.linalg.matrix_power(phi, i) for i in range(j)), np.zeros((4, 4))) @ gam
+            maps[j] = (pj, np.zeros((4, 2)), allg)
+    return maps
+
+
+def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(active, level) per *cell* of ``cell_steps`` physics steps (``ns / cell_steps`` per tick).
+
+    The ticks :func:`active_ticks` flags are refined: the tip position at every cell boundary
+    of such a tick is interpolated linearly between the tick's two positions (the chord of a
+    ~9 nm arc at r = 6 µm is off by < 0.01 nm, inside the margin) and a cell is active when
+    either end is within the band widened by the motion over one cell. ``level`` (per cell
+    boundary, ``n_cells + 1``) is :data:`TOP` over a footprint.
+    """
+    xy = np.asarray(xy_um, dtype=float)
+    n = len(xy)
+    ns = stage.substeps
+    c = ns // cell_steps
+    coarse, level_t = active_ticks(stage, xy, margin_nm, sd_nm)
+    coarse = coarse[: n - 1] | coarse[1:n]  # tick k's cells span [k, k+1]
+    n_cells = (n - 1) * c
+    active = np.zeros(n_cells, dtype=bool)
+    level = np.empty(n_cells + 1, dtype=np.int8)
+    level[:-1] = np.repeat(level_t[: n - 1].astype(np.int8), c)
+    level[-1] = level_t[n - 1]
+    k = np.flatnonzero(coarse)
+    if len(k):
+        f = np.arange(c + 1) / c
+        p0, p1 = xy[k], xy[k + 1]
+        pts = p0[:, None, :] + (p1 - p0)[:, None, :] * f[None, :, None]  # (nk, c+1, 2)
+        sd = stage.grating.footprint_distance_um(-pts[..., 0], -pts[..., 1]) * 1e3
+        cell_nm = np.hypot(*(p1 - p0).T) * 1e3 / c
+        r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+        near = (sd < r_nm + margin_nm + cell_nm[:, None]) & (sd > -(margin_nm + cell_nm[:, None]))
+        act = near[:, :-1] | near[:, 1:]  # (nk, c)
+        idx = (k[:, None] * c + np.arange(c)[None, :]).ravel()
+        active[idx] = act.ravel()
+        lv = np.where(sd < 0, TOP, FLOOR)
+        level[(k[:, None] * c + np.arange(c)[None, :]).ravel()] = lv[:, :-1].ravel()
+    return active, level
+
+
+def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
+                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
+                     merge_gap_cells: int = 5, settle_nm: float = 1e-4, extend_cells: int = 5,
+                     chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
+                     window_models: bool = True, window_filter=None, fill=None):
+    """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage (normally the reduced contact model) with the acquisition set.
+    u, u_prev : (n, 2)
+        Voltage of every tick and the voltage held before it (V).
+    xy_um, vel_um_s : (n, 2)
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    first_state : (nstate,)
+        MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    margin_nm : float
+        Distance beyond the edge-contact reach (and the contact margin) at which a window opens.
+    cell_steps : int
+        Resolution of the window boundaries (physics steps; must divide the steps per tick).
+        A window may start inside a tick: its scanner state there comes from the replay's
+        exact step map.
+    merge_gap_cells : int
+        Windows closer than this many cells are merged.
+    settle_nm : float
+        A window ends only once |deflection - rest| and |velocity| / (2 pi f0) are below it.
+    extend_cells : int
+        Cells added to a window whose lever is not yet at rest.
+    chunk_steps : int
+        Largest number of physics steps per window per rollout call (bounds memory).
+    batch : int, optional
+        Windows per rollout task (default 4: windows of similar length, little padding).
+    window_models : bool
+        Step each window on a copy of the model that keeps only the pillars it can touch
+        (:class:`twin.sim.lever.window_models.WindowModels`: ~10 % cheaper steps, bit-identical);
+        False steps every window on ``stage.model``.
+    window_filter : callable, optional
+        ``window_filter(windows)`` with the planned windows (list of [a, b] in physics steps)
+        returns the indices of the windows to step; the others are left to ``fill``.
+    fill : callable, optional
+        ``fill(true_um (k, 2), sd_nm (k,))`` gives the deflection (nm) of the samples outside
+        the stepped windows from the scanner displacement and the signed distance of the tip
+        from the nearest pillar footprint (:mod:`twin.sim.lever.quasistatic`); default: the rest
+        state of the face under the tip.
+    """
+    m = stage.model
+    n = len(u)
+    ns, every = stage.substeps, stage.acq_steps
+    if not (math.isfinite(settle_nm) and settle_nm > 0):
+        raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+    if not (math.isfinite(margin_nm) and margin_nm >= 0):
+        raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
+    if not (isinstance(cell_steps, (int, np.integer)) and cell_steps >= 1 and ns % cell_steps == 0):
+        raise ConfigError(f"cell_steps must be an integer dividing the {ns} physics steps per tick, got {cell_steps!r}")
+    for name, v in (("merge_gap_cells", merge_gap_cells), ("extend_cells", extend_cells)):
+        if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_cells" else 0)):
+            raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_cells' else 0}, got {v!r}")
+    batch = batch or 4
+    cs = int(cell_steps)
+    end_step = (n - 1) * ns
+    rest, drift_nm = rest_states(stage)
+    if drift_nm > settle_nm:
+        raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
+                              f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
+    w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
+    sd_tick_nm = tick_footprint_distance_nm(stage, xy_um)
+    active, level = active_cells(stage, xy_um, margin_nm, cs, sd_tick_nm)
+    wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
+    if window_filter is not None:
+        wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
+    plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
+    plan.planned_steps = sum(b - a for a, b in wins)
+    if progress is not None and hasattr(progress, "set_total"):
+        progress.set_total(plan.planned_steps)
+
+    qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
+    vx, vy, vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
+    ax_, ay_ = stage.act
+    maps = _step_maps(stage, ns, np.arange(0, ns, cs))
+    wm = None
+    if window_models:
+        # motion over one tick, bounded from the ticks' speeds (|vx| + |vy|, +25 %: the speed
+        # changes little within a 50 µs tick)
+        tick_nm = 1.25 * float(np.max(np.abs(vel_um_s[:, 0]) + np.abs(vel_um_s[:, 1]))) / stage.fs_hz * 1e3
+        band = reach_nm(stage.config) + contact_margin_nm(m) + margin_nm + tick_nm
+        wm = WindowModels(stage, band)
+        if not (wm.applies and wm.n_pillars):
+            wm = None
+
+    def scanner_at(step: int) -> np.ndarray:
+        """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step."""
+        k, j = divmod(int(step), ns)
+        pj, mp, mn = maps[j]
+        x = np.concatenate([xy_um[k], vel_um_s[k] * 1e-3])
+        return pj @ x + mp @ u_prev[k] + mn @ u[k]
+
+    def start_state(a: int) -> np.ndarray:
+        s = np.array(first_state, dtype=float)
+        if a == 0:
+            return s
+        s[0] = a * m.opt.timestep
+        x = scanner_at(a)
+        s[qx], s[qy], s[vx], s[vy] = x
+        s[ql], s[vl] = rest[int(level[a // cs])]
+        return s
+
+    # segment bookkeeping: one per window, in time order (a, b: global physics steps)
+    seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True} for a, b in wins]
+    cspec = mujoco.mjtState.mjSTATE_CTRL.value
+    blend = stage.blend_first_substep
+    local = threading.local()
+
+    def prepare(group):
+        """Initial states and controls of one batch (main thread)."""
+        L = max(r for r, _ in group)
+        g0 = np.array([seg[i]["a"] + seg[i]["done"] for _, i in group])
+        steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
+        last = np.array([seg[i]["b"] - 1 for _, i in group])
+        tick = np.minimum(steps, last[:, None]) // ns
+        ctrl = np.zeros((len(group), L, m.nu))
+        ctrl[:, :, ax_], ctrl[:, :, ay_] = u[tick, 0], u[tick, 1]
+        if blend:
+            first = (steps % ns == 0) & (steps <= last[:, None])
+            tf = tick[first]
+            ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
+            ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
+        init = np.stack([seg[i]["state"] for _, i in group])
+        if wm is None:
+            return init, ctrl, m
+        # the pillars each row can touch: the nearest pillar at both ends of every tick it spans
+        sets = [wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns:min(n - 1, (s1 - 1) // ns + 1) + 1]))
+                for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))]
+        k = max(1, max(len(p) for p in sets))
+        return init, ctrl, [wm.model(p, k) for p in sets]
+
+    def step_batch(init, ctrl, models):
+        """One batch through MuJoCo (worker thread; rollout releases the GIL)."""
+        mm = models if isinstance(models, mujoco.MjModel) else models[0]
+        datas = getattr(local, "datas", None)
+        if datas is None:
+            datas = local.datas = {}
+        key = (mm.ngeom, mm.npair)  # one MjData per size signature
+        if key not in datas:
+            datas[key] = mujoco.MjData(mm)
+        states, _ = rollout.rollout(models, datas[key], init, ctrl, control_spec=cspec)
+        return states
+
+    def collect(group, states):
+        """Keep the acquisition rows of a finished batch (main thread, in submission order)."""
+        if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
+            bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
+            raise SimulationError(f"non-finite lever-pass state in the window starting at "
+                                  f"t = {seg[bad]['a'] / (stage.fs_hz * ns):.6f} s",
+                                  seg[bad]["a"] / (stage.fs_hz * ns))
+        for gi, (r, i) in enumerate(group):
+            s = seg[i]
+            first_g = s["a"] + s["done"] + 1  # global step after the first row
+            off = (-first_g) % every  # rows whose step count is a multiple of `every`
+            keep = np.arange(off, r, every)
+            if len(keep):
+                g = first_g + keep
+                vals = states[gi, keep][:, [qx, qy, ql]]
+                s["rows"].append(np.column_stack([g, vals]))
+                if on_block is not None:
+                    on_block(g // every, vals[:, 2] * 1e3)
+            s["state"] = states[gi, r - 1].copy()
+            s["done"] += r
+            plan.stepped_steps += r
+        if progress is not None:
+            progress.update(sum(r for r, _ in group))
+
+    # batches run as tasks on `threads` worker threads, each with its own MjData; the main
+    # thread prepares the next batches and collects finished ones meanwhile (its Python work
+    # overlaps the C stepping). Every window is stepped alone, so the result does not depend on
+    # the batching or the number of threads.
+    pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lever-events") if threads > 1 else None
+    in_flight = 2 * threads
+    try:
+        pending = list(range(len(seg)))
+        while pending:
+            runs = sorted((min(seg[i]["b"] - seg[i]["a"] - seg[i]["done"], chunk_steps), i) for i in pending)
+            queue = deque()
+            for j0 in range(0, len(runs), batch):
+                group = runs[j0:j0 + batch]
+                plan.padded_steps += max(r for r, _ in group) * len(group)
+                init, ctrl, models = prepare(group)
+                if pool is None:
+                    collect(group, step_batch(init, ctrl, models))
+                    continue
+                queue.append((group, pool.submit(step_batch, init, ctrl, models)))
+                while len(queue) >= in_flight:
+                    g, fut = queue.popleft()
+                    collect(g, fut.result())
+            while queue:
+                g, fut = queue.popleft()
+                collect(g, fut.result())
+            pending = []
+            for i in range(len(seg)):
+                s = seg[i]
+                if not s["alive"] or s.get("settled"):
+                    continue
+                if s["done"] < s["b"] - s["a"]:
+                    pending.append(i)
+                    continue
+                b = s["b"]
+                q_rest, v_rest = rest[int(level[b // cs])]
+                dq = abs(s["state"][ql] - q_rest) * 1e3
+                dv = abs(s["state"][vl] - v_rest) * 1e3 / w0
+                if (dq <= settle_nm and dv <= settle_nm) or b >= end_step:
+                    s["settled"] = True
+                    if b < end_step:
+                        plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
+                    continue
+                # not at rest yet: extend, absorbing the next window if it is reached
+                plan.extensions += 1
+                new_b = min(end_step, b + extend_cells * cs)
+                nxt = next((k for k in range(i + 1, len(seg)) if seg[k]["alive"]), None)
+                if nxt is not None and new_b >= seg[nxt]["a"] - merge_gap_cells * cs:
+                    new_b = max(new_b, seg[nxt]["b"])
+                    seg[nxt]["alive"] = False
+                    plan.merges += 1
+                s["b"] = new_b
+                pending.append(i)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    # -- assemble all acquisition samples -------------------------------------------------
+    m_samples = end_step // every + 1
+    gsteps = np.arange(m_samples) * every
+    # every sample first from the replay and the face under the tip (rest state, or ``fill``);
+    # the samples of the stepped windows then overwrite theirs
+    if every % ns == 0:  # acquisition on ticks (the default): the replayed states themselves
+        true = xy_um[:: every // ns][:m_samples].copy()
+    else:
+        true = replay_positions(stage, gsteps, xy_um, vel_um_s, u, u_prev)
+    k, off = np.divmod(gsteps, ns)
+    on_tick = off == 0
+    sd_nm = np.empty(m_samples)
+    sd_nm[on_tick] = sd_tick_nm[k[on_tick]]  # computed for the plan
+    if not on_tick.all():
+        sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true[~on_tick])
+    if fill is None:  # the rest state of the face under the tip
+        floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
+
+        def fill(true_um, sd):
+            return np.where(sd < 0, top_nm, floor_nm)
+    defl = np.asarray(fill(true, sd_nm), dtype=float)
+    covered = np.zeros(m_samples, dtype=bool)
+    for s in seg:
+        if not s["alive"]:
+            continue
+        rows = np.concatenate(s["rows"]) if s["rows"] else np.empty((0, 4))
+        j = (rows[:, 0] // every).astype(np.int64)
+        true[j] = rows[:, 1:3]
+        defl[j] = rows[:, 3] * 1e3
+        covered[j] = True
+        plan.windows.append([s["a"] / ns, s["b"] / ns])
+    true[0] = first_state[[qx, qy]]
+    defl[0] = first_state[ql] * 1e3
+    covered[0] = True
+    plan.covered = covered
+    if on_block is not None:
+        quiet = np.flatnonzero(~covered)
+        if len(quiet):
+            on_block(quiet, defl[quiet])
+    return gsteps, true, defl, plan
+
+
+def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray, u: np.ndarray,
+                     u_prev: np.ndarray) -> np.ndarray:
+    """Scanner displacement (µm, (k, 2)) of the serial replay at global physics steps ``gsteps``.
+
+    On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps
+    (:func:`_step_maps`) from the tick's state and voltages.
+    """
+    ns = stage.substeps
+    k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
+    out = np.empty((len(k), 2))
+    at_tick = off == 0
+    out[at_tick] = xy_um[k[at_tick]]
+    mid = np.flatnonzero(~at_tick)
+    if len(mid):
+        km, om = k[mid], off[mid]
+        X = np.column_stack([xy_um[km], vel_um_s[km] * 1e-3])
+        xq = np.empty((len(mid), 4))
+        for j, (pj, mp, mn) in _step_maps(stage, ns, om).items():
+            sel = om == j
+            xq[sel] = X[sel] @ pj.T + u_prev[km[sel]] @ mp.T + u[km[sel]] @ mn.T
+        out[mid] = xq[:, :2]
+    return out

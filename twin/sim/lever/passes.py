@@ -1,0 +1,313 @@
+"""The fast tier's second pass: lever + tip-sample contact re-stepped in MuJoCo.
+
+The fast tier runs the closed loop on the scanner-only model at the controller rate
+(cheap), then replays the recorded drive voltages through the full MJCF stage (scanner,
+grating, lever, contact at 1 µs) in C with ``mujoco.rollout`` — open loop, no Python per
+step. The tube does not feel nN tip forces, so the replayed scanner follows the recorded
+motion (to the sub-nm difference between RK4 at 50 µs and implicitfast at 1 µs, which the
+tests measure); the lever and the contact see the real scanner velocity because the
+sample moves through its joints (toolchain.md: not a mocap body).
+
+Because the replay is open loop it can be cut into time slices run in parallel threads
+(``mujoco.rollout`` with one ``MjData`` per thread). Each slice starts ``overlap_s``
+early from the scanner state recorded by the first pass, with the lever at rest on the
+surface; the overlap is discarded. The lever's memory is ~1/(zeta w0) = 1.2 ms in free
+flight and far shorter in contact, so a few ms of overlap make slices agree with the
+serial pass (``benchmarks/`` and the tests measure the boundary error).
+
+The scanner's memory is much longer (the tube mode rings for 1/(zeta wn) ~ 60 ms), so a
+slice must start from the scanner state the *serial replay* has at that tick, not from the
+first pass's record (RK4 at the controller rate differs from implicitfast at 1 µs by up to
+~0.4 nm, and a slice started from the record rings with that offset for ~100 ms):
+:func:`replay_scanner_states` computes those states exactly and cheaply from the replay's
+linear scanner step map (the tube does not feel the tip). With the default
+``contact="reduced"`` the replay model keeps only the pillars the tip can reach and uses
+explicit tip-surface contact pairs instead of the broad phase: identical contacts, ~1.3-1.8x
+fewer µs per step (``benchmarks/bench_step_cost.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from twin.core.errors import ConfigError, SimulationError
+from twin.core.parameters import StageConfig
+from twin.model.stage import Stage
+from twin.sim.lever.events import event_lever_pass
+from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, quasi_static_pass
+from twin.sim.lever.replay import (REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan,
+                                   units_dt_s)
+
+#: how the lever pass computes the samples (see :func:`lever_pass`)
+STEPPINGS = ("dense", "events", "quasi-static")
+
+
+@dataclass
+class LeverPassResult:
+    """Samples of the lever pass at ``sample_hz``.
+
+    Attributes
+    ----------
+    t_s : (m,) sample times (s), t = 0 at the first tick of ``u_v``
+    true_um : (m, 2) scanner displacement in the replay (µm)
+    deflection_nm : (m,) lever deflection (nm)
+    sample_hz : acquisition rate (Hz)
+    slices : number of time slices used (windows with ``stepping="events"``)
+    complete : False when the pass stopped on a MuJoCo problem
+    events : :class:`twin.sim.lever.events.EventPlan` of an event-driven pass (None when dense)
+    quasi_static : :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass
+        (also kept when the check refused the table and the pass fell back to events)
+    stepping : how the samples were computed ("dense", "events" or "quasi-static")
+    """
+
+    t_s: np.ndarray
+    true_um: np.ndarray
+    deflection_nm: np.ndarray
+    sample_hz: float
+    slices: int = 1
+    complete: bool = True
+    message: str = ""
+    events: object = None
+    quasi_static: object = None
+    stepping: str = "dense"
+
+
+def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm):
+    """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
+    try:
+        g, true, defl, plan = event_lever_pass(st, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
+                                               margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
+                                               on_block=on_block)
+    except SimulationError as exc:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
+                           slices=len(plan.windows), events=plan, stepping="events")
+
+
+def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
+                  rms_tol_nm, max_tol_nm):
+    """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails."""
+    try:
+        g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
+                                                       threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
+                                                       rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
+                                                       progress=progress, on_block=on_block)
+    except NoEquilibrium as exc:
+        check, why = None, f"quasi-static lever: {exc}"
+    except SimulationError as exc:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    else:
+        if check.accepted:
+            return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
+                                   slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static")
+        why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
+    warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
+                  stacklevel=3)
+    res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
+    res.quasi_static = check
+    return res
+
+
+def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
+               sample_hz: float | None = None, *, scanner_xy_um: np.ndarray | None = None,
+               scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
+               threads: int = 1, block_steps: int = 100_000, progress=None,
+               stage: Stage | None = None, on_block=None, starts: str = "replay",
+               contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4,
+               event_margin_nm: float = 2.0, quasi_static_rms_nm: float = 0.05,
+               quasi_static_max_nm: float = 1.0) -> LeverPassResult:
+    """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
+
+    Parameters
+    ----------
+    config : StageConfig
+        The configuration the scanner pass used.
+    u_v : (n, 2) array
+        Voltages held from tick k to k+1 (what the controller sent).
+    start_xy_um, start_vel_um_s : (2,)
+        Scanner displacement (µm) and velocity (µm/s) at the first tick (serial pass).
+    sample_hz : float, optional
+        Acquisition rate (default the controller rate); must divide the 1 MHz physics rate.
+    scanner_xy_um, scanner_vel_um_s : (n, 2) arrays, optional
+        Scanner state recorded at every tick by the first pass. With ``starts="replay"``
+        only their first rows are used (as the start); ``starts="record"`` starts every
+        slice from them (the previous behaviour).
+    slices : int
+        Number of time slices (1 = one serial replay).
+    overlap_s : float
+        Warm-up before each slice start (s), discarded.
+    threads : int
+        Threads for ``mujoco.rollout`` (slices run concurrently).
+    stage : Stage, optional
+        A ``full``-tier stage to reuse (saves compiling the model).
+    starts : {"replay", "record"}
+        Scanner state of each slice: the exact state of the serial replay at its start tick
+        (:func:`replay_scanner_states`, default) or the first pass's record.
+    contact : {"reduced", "stock"}
+        Model built when ``stage`` is not given: :func:`reduced_contact_stage` (default;
+        pillars pruned to the replayed reach, explicit contact pairs) or the stock stage.
+    on_block : callable, optional
+        ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
+        samples just computed (their indices j, at t = j / sample_hz, and values), so an
+        image can be drawn while the pass runs (slices fill in several places at once).
+    stepping : {"dense", "events", "quasi-static"}
+        ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
+        windows around pillar edges until the lever is back at rest
+        (:mod:`twin.sim.lever.events`; ``slices``, ``overlap_s`` and ``starts`` do not apply:
+        every window starts from the serial replay's scanner state); ``"quasi-static"``
+        takes the deflection from MuJoCo's static contact equilibrium and steps only a sample
+        of the windows, to check it (:mod:`twin.sim.lever.quasistatic`); if the check fails it
+        warns and runs ``"events"``.
+    settle_nm, event_margin_nm : float
+        ``stepping="events"`` / ``"quasi-static"``: rest tolerance (nm) that ends a window, and
+        the distance beyond the tip radius at which a window opens (nm).
+    quasi_static_rms_nm, quasi_static_max_nm : float
+        ``stepping="quasi-static"``: the largest scan rms and single-sample deviation (nm) of
+        the table from the stepped windows that the check accepts.
+    """
+    u = np.asarray(u_v, dtype=float)
+    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
+        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
+    n = len(u)
+    if not (isinstance(slices, int) and 1 <= slices <= max(1, (n - 1) // 2)):
+        raise ConfigError(f"slices must be an integer in [1, {max(1, (n - 1) // 2)}], got {slices!r}")
+    if not (isinstance(threads, int) and 1 <= threads <= 64):
+        raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
+    if not (math.isfinite(overlap_s) and overlap_s >= 0):
+        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    if starts not in ("replay", "record"):
+        raise ConfigError(f"starts must be 'replay' or 'record', got {starts!r}")
+    if contact not in ("reduced", "stock"):
+        raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
+    if stepping not in STEPPINGS:
+        raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
+    if stepping == "quasi-static":
+        check_tolerance_nm("quasi_static_rms_nm", quasi_static_rms_nm)
+        check_tolerance_nm("quasi_static_max_nm", quasi_static_max_nm)
+    if stepping in ("events", "quasi-static"):
+        if not (math.isfinite(settle_nm) and settle_nm > 0):
+            raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+        if not (math.isfinite(event_margin_nm) and 0 <= event_margin_nm <= 1000):
+            raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {event_margin_nm}")
+        slices, starts = 1, "replay"
+    if slices > 1 and starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
+        raise ConfigError("starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at "
+                          "every tick")
+    for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
+        if arr is not None and np.asarray(arr).shape != (n, 2):
+            raise ConfigError(f"{name} must have shape ({n}, 2)")
+    if scanner_xy_um is not None:
+        scanner_xy_um = np.asarray(scanner_xy_um, dtype=float)
+        start_xy_um = scanner_xy_um[0]
+    if scanner_vel_um_s is not None:
+        scanner_vel_um_s = np.asarray(scanner_vel_um_s, dtype=float)
+        start_vel_um_s = scanner_vel_um_s[0]
+    st = stage if stage is not None else Stage(config, tier="full")
+    if st.tier != "full":
+        raise ConfigError("lever_pass needs a full-tier stage")
+    if starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced")):
+        scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
+    if stage is None and contact == "reduced":
+        reach = None
+        if scanner_xy_um is not None:
+            reach = float(np.max(np.hypot(scanner_xy_um[:, 0], scanner_xy_um[:, 1]))) + REACH_MARGIN_UM
+        st = reduced_contact_stage(config, reach)
+    st.set_acquisition(sample_hz)
+    m = st.model
+    ns, every = st.substeps, st.acq_steps
+    fs = st.fs_hz
+    overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
+    plan = slice_plan(n, slices, overlap_ticks)
+
+    # initial state of every slice: scanner from the replay states (or the record), lever resting
+    spec = st.state_spec
+    nstate = mujoco.mj_stateSize(m, spec)
+    init = np.empty((slices, nstate))
+    for k, (s0, _, _) in enumerate(plan):
+        xy = start_xy_um if s0 == 0 or scanner_xy_um is None else scanner_xy_um[s0]
+        vel = start_vel_um_s if s0 == 0 or scanner_vel_um_s is None else scanner_vel_um_s[s0]
+        st.reset(xy)
+        st.data.ctrl[st.act[0]], st.data.ctrl[st.act[1]] = u[s0]
+        st.data.qvel[st.dadr["x"]] = vel[0] * 1e-3  # µm/s -> µm/ms
+        st.data.qvel[st.dadr["y"]] = vel[1] * 1e-3
+        mujoco.mj_forward(m, st.data)
+        mujoco.mj_getState(m, st.data, init[k], spec)
+        init[k, 0] = 0.0  # each slice counts its own time
+
+    # voltage held before each tick (tick 0: the static voltage the stage was reset with)
+    st.reset(start_xy_um)
+    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    if stepping == "events":
+        return _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                       settle_nm, event_margin_nm)
+    if stepping == "quasi-static":
+        return _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                             settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
+    n_steps = [(b - s0) * ns for (s0, _, b) in plan]
+    max_steps = max(n_steps)
+    qx, qy, ql = st.state_q["x"], st.state_q["y"], st.state_q["lever"]
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    # per-slice output at the acquisition steps (global step index multiple of `every`)
+    outs = [[] for _ in range(slices)]
+    state = init.copy()
+    done = 0
+    complete, message = True, ""
+    while done < max_steps:
+        nb = min(block_steps, max_steps - done)
+        ctrl = np.zeros((slices, nb, m.nu))
+        for k, (s0, _, b) in enumerate(plan):
+            steps = np.arange(done, done + nb)
+            tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
+            ctrl[k, :, st.act[0]] = u[tick, 0]
+            ctrl[k, :, st.act[1]] = u[tick, 1]
+            if st.blend_first_substep:  # same ZOH correction as Stage.tick
+                first = steps % ns == 0
+                prev = u_prev[tick]
+                ctrl[k, first, st.act[0]] = 0.5 * (prev[first, 0] + u[tick[first], 0])
+                ctrl[k, first, st.act[1]] = 0.5 * (prev[first, 1] + u[tick[first], 1])
+        states, _ = rollout.rollout(m, datas if threads > 1 else datas[0], state, ctrl,
+                                    control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        for k, (s0, _, b) in enumerate(plan):
+            local = np.arange(done + 1, done + nb + 1)  # step count after each row
+            glob = local + s0 * ns
+            keep = (glob % every == 0) & (local <= n_steps[k])
+            rows = states[k, keep]
+            outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], rows[:, ql]]))
+            if on_block is not None and len(rows):
+                sel = (glob[keep] > plan[k][1] * ns) & (glob[keep] <= plan[k][2] * ns)
+                on_block(glob[keep][sel] // every, rows[sel, ql] * 1e3)
+            if not np.all(np.isfinite(rows)):
+                complete, message = False, f"non-finite lever-pass state in slice {k}"
+        state = states[:, -1].copy()
+        done += nb
+        if progress is not None:
+            progress.update(nb * slices)
+        if not complete:
+            break
+
+    # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
+    first_row = np.array([[0, init[0, qx], init[0, qy], init[0, ql]]])
+    pieces = [first_row]
+    for k, (s0, a, b) in enumerate(plan):
+        rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 4))
+        sel = (rows[:, 0] > a * ns) & (rows[:, 0] <= b * ns)
+        pieces.append(rows[sel])
+    allrows = np.concatenate(pieces)
+    res = LeverPassResult(
+        t_s=allrows[:, 0] * (1.0 / (fs * ns)),
+        true_um=allrows[:, 1:3].copy(),
+        deflection_nm=allrows[:, 3] * 1e3,
+        sample_hz=st.sample_hz,
+        slices=slices,
+        complete=complete,
+        message=message,
+    )
+    if not complete:
+        raise SimulationError(message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
+    return res

@@ -1,0 +1,205 @@
+"""Quasi-static lever pass: MuJoCo's static contact equilibrium, checked against stepped windows.
+
+In constant-height contact mode at low scan speed the lever follows the tip-convolved surface:
+at every instant it sits at the static equilibrium of its spring and preload against the
+soft contact. For a sphere tip on a grating of square pillars that equilibrium depends only on
+the horizontal distance ``d`` of the tip centre from the nearest pillar footprint: on the
+floor beyond the reach, on an edge line or corner point (the same sphere-on-a-point geometry at
+height h) for 0 < d < reach, on the top inside. :func:`equilibrium_table` computes it with the
+full MJCF stage itself: for a set of distances it holds the scanner still and solves
+``qacc[lever] = 0`` at zero velocity (``mj_forward``, Brent's method), so the contact
+compliance, the two-contact zone where floor and edge both touch, and the soft-contact
+parameters are MuJoCo's. At both ends the table equals the rest states that
+:func:`twin.sim.lever.events.rest_states` steps out (to 1e-10 nm, tested).
+
+What the table leaves out is the lever's inertia and damping: the impact where the sphere
+meets an edge (the surface path is vertical at d = reach), the landing after an edge, lift-off
+and free ringing after up-steps at high speed. Each pass measures that, on its own scan:
+a sample of the event windows (every ``verify_every``-th, the ``verify_fastest`` crossings
+at the highest tip speed and the landing at t = 0) is stepped at 1 µs in MuJoCo
+(:mod:`twin.sim.lever.events`; those samples are kept), and the table is compared with them.
+The pass is accepted when the deviation, extrapolated to the whole scan as an rms, is below
+``rms_tol_nm`` and its largest value below ``max_tol_nm``; otherwise
+:func:`twin.sim.lever.passes.lever_pass` falls back to the event-driven pass with a warning.
+
+Measured on the paper's 512-curve scans (benchmarks/bench_fast_tier.py): at CAV 5 Hz the
+quasi-static image equals the event-driven (MuJoCo contact) image to ~0.002 nm rms (largest
+sample 0.4 nm, at edge impacts); at 15 Hz 0.011 nm rms (0.9 nm); at 30 Hz the tip starts to
+fly after up-steps (4.5 nm), and the check refuses the table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.core.errors import ConfigError, SimulationError
+from twin.sim.lever.events import contact_margin_nm, event_lever_pass, reach_nm
+
+#: distances (nm) inside the footprint where the table is evaluated (the top face)
+_INSIDE_NM = (-5.0, -1.0)
+#: distances (nm) beyond the reach where the table is evaluated: the tip, sunk into the floor by
+#: its preload (~0.06 nm), still touches the edge a little beyond the reach of a rigid sphere
+_OUTSIDE_NM = tuple(np.geomspace(0.005, 2.0, 12))
+
+
+def check_tolerance_nm(name: str, value) -> None:
+    """Raise :class:`ConfigError` unless the check tolerance ``name`` is a finite number > 0 nm."""
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be > 0 nm, got {value!r}")
+
+
+class NoEquilibrium(SimulationError):
+    """The lever has no static equilibrium on the surface somewhere in the table's range."""
+
+
+@dataclass
+class QuasiStaticCheck:
+    """How the quasi-static table compared with the MuJoCo-stepped windows of one pass.
+
+    Attributes
+    ----------
+    windows_checked, windows_total : stepped windows / windows the event plan has
+    samples_checked : acquisition samples in the stepped windows
+    max_nm : largest |table - stepped| deflection difference (nm)
+    rms_window_nm : rms of that difference over the stepped samples (nm)
+    rms_scan_nm : the rms extrapolated to the whole scan (window rms x sqrt of the share of
+        samples that lie in windows; outside windows the two agree to 1e-10 nm)
+    rms_tol_nm, max_tol_nm : the tolerances applied
+    accepted : both within tolerance
+    table_points : distances tabulated
+    """
+
+    windows_checked: int
+    windows_total: int
+    samples_checked: int
+    max_nm: float
+    rms_window_nm: float
+    rms_scan_nm: float
+    rms_tol_nm: float
+    max_tol_nm: float
+    accepted: bool
+    table_points: int
+
+    def summary(self) -> dict:
+        return dict(self.__dict__)
+
+    def describe(self) -> str:
+        return (f"quasi-static lever checked on {self.windows_checked} of {self.windows_total} windows: "
+                f"max {self.max_nm:.3g} nm (tolerance {self.max_tol_nm:g}), scan rms {self.rms_scan_nm:.3g} nm "
+                f"(tolerance {self.rms_tol_nm:g})")
+
+
+def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """Static lever deflection (nm) against the tip's signed footprint distance d (nm).
+
+    Returns ``(d_nm, deflection_nm)``, increasing in d, from inside the footprint (the top)
+    to beyond the reach (the floor); ``points`` distances are spaced evenly in the angle
+    asin(d / reach), dense where the surface path steepens. Interpolate with ``np.interp``
+    (constant beyond both ends).
+    """
+    from scipy.optimize import brentq
+
+
+    if not (isinstance(points, (int, np.integer)) and 10 <= points <= 100_000):
+        raise ConfigError(f"points must be an integer in [10, 100000], got {points!r}")
+    g = stage.grating
+    m = stage.model
+    centres = g.centres_um()
+    if not len(centres):
+        raise ConfigError("the grating has no pillar: the quasi-static table needs an edge")
+    c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
+    half = g.side_um / 2
+    reach = reach_nm(stage.config) + contact_margin_nm(m)
+    th = np.linspace(0.0, math.pi / 2, int(points))
+    d_nm = np.unique(np.concatenate([_INSIDE_NM, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)]))
+    iq, iv = stage.lever_qadr, stage.lever_dadr
+    ix, iy = stage.qadr["x"], stage.qadr["y"]
+    stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
+    q0 = float(stage.data.qpos[iq])
+    span = (stage.config.grating.height_nm + 10.0) * 1e-3  # µm
+
+    def qacc(q):
+        d.qpos[iq] = q
+        mujoco.mj_forward(m, d)
+        return d.qacc[iv]
+
+    out = np.empty(len(d_nm))
+    for i, dn in enumerate(d_nm):
+        xy = -(c + np.array([half + dn * 1e-3, 0.0]))  # scanner held still with the tip at d from the edge
+        d.qpos[ix], d.qpos[iy] = xy
+        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
+        try:
+            out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        except ValueError:  # no sign change: no equilibrium within a step height of the set-down tip
+            raise NoEquilibrium(f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip at "
+                                f"{dn:.4g} nm from a pillar edge", 0.0) from None
+    return d_nm, out * 1e3
+
+
+def verification_windows(windows, speed_um_s: np.ndarray, every: int, fastest: int) -> list[int]:
+    """Indices of the planned windows to step: the first (the landing), every ``every``-th,
+    and the ``fastest`` with the highest tip speed at their start."""
+    n = len(windows)
+    keep = {0} | set(range(0, n, max(1, int(every))))
+    if fastest > 0 and n:
+        keep |= {int(i) for i in np.argsort(-np.asarray(speed_um_s))[:fastest]}
+    return sorted(keep)
+
+
+def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads: int = 1, margin_nm: float = 2.0,
+                      settle_nm: float = 1e-4, verify_every: int = 20, verify_fastest: int = 8,
+                      rms_tol_nm: float = 0.05, max_tol_nm: float = 1.0, table_points: int = 300, progress=None,
+                      on_block=None):
+    """The lever pass from the equilibrium table, with the verification windows stepped.
+
+    Arguments as :func:`twin.sim.lever.events.event_lever_pass`; returns ``(global_step, true_um,
+    deflection_nm, plan, check)`` with ``check`` a :class:`QuasiStaticCheck`. The samples of
+    the stepped windows are MuJoCo's; all others come from the table. Raises
+    :class:`NoEquilibrium` when the table cannot be built.
+    """
+
+    check_tolerance_nm("rms_tol_nm", rms_tol_nm)
+    check_tolerance_nm("max_tol_nm", max_tol_nm)
+    for name, v, lo in (("verify_every", verify_every, 1), ("verify_fastest", verify_fastest, 0)):
+        if not (isinstance(v, (int, np.integer)) and v >= lo):
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+    d_tab, q_tab = equilibrium_table(stage, table_points)
+    ns = stage.substeps
+    planned = {}
+
+    def pick(wins):
+        planned["n"] = len(wins)
+        planned["steps"] = np.array([b - a for a, b in wins], dtype=float)
+        v = vel_um_s[[a // ns for a, _ in wins]]
+        return verification_windows(wins, np.hypot(v[:, 0], v[:, 1]), verify_every, verify_fastest)
+
+    def fill(true_um, sd_nm):
+        return np.interp(sd_nm, d_tab, q_tab)
+
+    g, true, defl, plan = event_lever_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
+                                           margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
+                                           on_block=on_block, window_filter=pick, fill=fill)
+    cov = plan.covered.copy()
+    every = stage.acq_steps
+    if plan.windows and plan.windows[0][0] == 0:  # the landing from the reset state: no equilibrium
+        cov[: int(plan.windows[0][1] * ns // every) + 1] = False
+    sd = stage.grating.footprint_distance_um(-true[cov, 0], -true[cov, 1]) * 1e3
+    diff = defl[cov] - np.interp(sd, d_tab, q_tab)
+    n_chk = int(cov.sum())
+    max_nm = float(np.max(np.abs(diff))) if n_chk else 0.0
+    rms_w = float(np.sqrt(np.mean(diff ** 2))) if n_chk else 0.0
+    # share of the scan's samples inside windows: the planned windows' steps over all steps
+    share = float(planned["steps"].sum()) / max(plan.total_steps, 1)
+    rms_scan = rms_w * math.sqrt(min(1.0, share))
+    check = QuasiStaticCheck(windows_checked=len(plan.windows), windows_total=int(planned["n"]),
+                             samples_checked=n_chk, max_nm=max_nm, rms_window_nm=rms_w, rms_scan_nm=rms_scan,
+                             rms_tol_nm=float(rms_tol_nm), max_tol_nm=float(max_tol_nm),
+                             accepted=bool(max_nm <= max_tol_nm and rms_scan <= rms_tol_nm),
+                             table_points=len(d_tab))
+    return g, true, defl, plan, check

@@ -1,0 +1,540 @@
+"""The scanner-tier closed loop solved exactly through MuJoCo's own one-tick map.
+
+The scanner-only MJCF model is linear (two slide joints, springs, dampers, fixed tendons,
+motors, no constraint), and RK4 (or any of MuJoCo's integrators) applied to a linear ODE
+is a linear map. So one controller tick of the stage (``stage.substeps`` calls of
+``mj_step`` with the voltage held) is exactly::
+
+    x_{k+1} = A x_k + B u_k,   x = [q_x, q_y, v_x, v_y] (µm, µm/ms),  u = [u_x, u_y] (V)
+
+:func:`scanner_tick_map` reads (A, B) from finite differences of ``mj_step`` on the
+stage's own compiled model and checks that the map *is* linear (two base points and
+amplitudes up to the divergence limit must agree to :data:`LINEARITY_RTOL`); a model
+with a nonlinear element (joint limit, clamped control, contact, an offset) is reported
+as not applicable and the caller falls back to the tick loop.
+
+:func:`solve_closed_loop` then closes the loop exactly as :meth:`twin.sim.runner.Runner.run`
+does tick by tick: this map, the sensor chain of :mod:`twin.model.sensors` (the same FOH
+low-pass + whole/fractional IO delay states :func:`twin.model.lti.twin_chain` builds), the
+sensor noise as an additive input (the identical random sequence), and
+:meth:`controllers.discrete.DiscreteController.ss` (same state meaning), from the same
+initial state (``stage.reset(start)`` + ``reset_steady``). The lifted recursion
+:func:`twin.model.lti.simulate` solves the whole run in a few vectorised matrix products.
+
+Verification (the trajectory is MuJoCo's, not the solver's): the solved voltages are
+replayed through the stage's model with ``mujoco.rollout`` (C, no Python per step), cut
+into segments started from the solved states and run on several threads; the sensor
+readings are recomputed from the replayed positions by :meth:`SensorChain.block` and the
+voltages by :meth:`DiscreteController.simulate`. The result carries the replayed
+positions (MuJoCo's trajectory) and the solved voltages, and the two residuals
+``replay_diff_nm`` = max |true replayed - true solved| and ``residual_v`` = max |u
+recomputed - u solved|. Both are rounding-level (~3e-11 nm, ~1e-13 V measured on the
+paper-size scan); above the tolerances (:data:`REPLAY_TOL_NM`, :data:`VOLTAGE_TOL_V`,
+scaled with the signal size) the solve is rejected with :class:`VerificationError`
+(a 1e-9 relative error in one entry of the map is caught, tests/sim/test_loop_solve.py).
+
+Cost on this 2-core machine, paper-size scan (1.02 M ticks): the solve ~0.3 s; the full
+replay ~7 µs per tick per core (RK4 = four forward passes of MuJoCo, the floor for any
+model here is ~1.3 µs per pass), i.e. ~4.5-6 s on 2 threads, against ~20 s for the
+Python tick loop. ``verify="sample"`` replays 8 segments of 0.1 s (1.6 % of the ticks)
+and keeps the solved positions: ~0.5-0.7 s in all, 1.7-2.7x the pure LTI loop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from twin.core.errors import ConfigError
+
+#: relative disagreement allowed between finite-difference estimates of the tick map
+LINEARITY_RTOL = 1e-9
+#: replay tolerance (nm) per µm of peak displacement (at least 1 µm): |true replayed - solved|.
+#: Rounding gives ~1e-11 nm on a 6 µm scan; the smallest physical effect the twin reports is
+#: ~1e-3 nm; 1e-6 nm/µm sits 1e4-1e5x above rounding and 1e3x below anything physical.
+REPLAY_TOL_NM = 1e-6
+#: voltage tolerance (V) per V of peak voltage (at least 1 V): |u recomputed - u solved|
+VOLTAGE_TOL_V = 1e-9
+#: lifted block length for :func:`twin.model.lti.simulate` (1 M ticks of this 16-state loop: 0.07 s
+#: at 64, 0.10 s at 200, 0.17 s at 400)
+BLOCK_TICKS = 64
+#: ticks per rollout call and segment (bounds the replay's memory to ~ segments x 20 MB)
+REPLAY_BLOCK_TICKS = 100_000
+#: verification modes: replay every tick, or a sample of segments
+VERIFY_MODES = ("full", "sample")
+#: ``verify="sample"``: number of replayed segments and their length (ticks; 0.1 s at 20 kHz,
+#: longer than the tube's 1/(zeta wn) ~ 60 ms memory)
+SAMPLE_SEGMENTS = 8
+SAMPLE_TICKS = 2000
+
+
+class VerificationError(RuntimeError):
+    """The MuJoCo replay of a solved loop disagrees with the solution beyond tolerance.
+
+    ``first_bad_tick`` is the first tick where it does (rows before it are good).
+    """
+
+    def __init__(self, message: str, first_bad_tick: int, partial=None):
+        super().__init__(message)
+        self.first_bad_tick = first_bad_tick
+        self.partial = partial
+
+
+@dataclass
+class TickMap:
+    """One controller tick of the scanner-tier model: x' = A x + B u.
+
+    Attributes
+    ----------
+    A : (4, 4) state map, x = [q_x, q_y, v_x, v_y] (µm, µm/ms)
+    B : (4, 2) input map (per V)
+    linear : bool, whether the model passed the linearity check
+    reason : str, why not (empty when linear)
+    nonlinearity : float, largest relative disagreement found by the check
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    linear: bool
+    reason: str = ""
+    nonlinearity: float = 0.0
+
+
+def _stepper(stage):
+    """``f(x, u)``: state after one tick from state x (4,) with u (2,) held, on a fresh
+    MjData of the stage's own model (the stage's data is not touched)."""
+    m = stage.model
+    d = mujoco.MjData(m)
+    iq = [stage.qadr["x"], stage.qadr["y"]]
+    iv = [stage.dadr["x"], stage.dadr["y"]]
+    ns = stage.substeps
+
+    def f(x, u):
+        mujoco.mj_resetData(m, d)
+        d.qpos[iq] = x[:2]
+        d.qvel[iv] = x[2:]
+        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = u
+        mujoco.mj_step(m, d, nstep=ns)
+        return np.concatenate([d.qpos[iq], d.qvel[iv]]), d
+
+    return f
+
+
+def scanner_tick_map(stage) -> TickMap:
+    """Exact one-tick map of a scanner-tier stage from finite differences of ``mj_step``.
+
+    The map is estimated at the origin with unit steps and checked: (1) no offset
+    (f(0, 0) = 0), (2) a second estimate at another base point with another step size
+    agrees, (3) random states and voltages from 1 µm up to the divergence limit
+    (10x ``scanner.range_um``) follow x' = A x + B u; each to :data:`LINEARITY_RTOL`
+    relative. MuJoCo warnings or extra degrees of freedom also make it not applicable.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+
+    Returns
+    -------
+    TickMap
+    """
+    m = stage.model
+    nan = np.full((4, 4), np.nan), np.full((4, 2), np.nan)
+    if stage.tier != "scanner":
+        return TickMap(*nan, False, f"the {stage.tier} tier has lever/contact physics (not a linear model)")
+    if stage.blend_first_substep:
+        return TickMap(*nan, False, "the stage blends the first substep's voltage (tick map not of the ZOH form)")
+    if m.nq != 2 or m.nv != 2 or m.na != 0 or m.nu != 2:
+        return TickMap(*nan, False, f"the scanner model has nq={m.nq}, nv={m.nv}, na={m.na}, nu={m.nu}; the solver "
+                                    "needs exactly the two scanner joints and two motors")
+    f = _stepper(stage)
+    z4, z2 = np.zeros(4), np.zeros(2)
+    f0, _ = f(z4, z2)
+    A = np.column_stack([f(e, z2)[0] - f0 for e in np.eye(4)])
+    B = np.column_stack([f(z4, e)[0] - f0 for e in np.eye(2)])
+    scale = max(np.abs(A).max(), np.abs(B).max())
+    worst = float(np.abs(f0).max() / scale)
+    reasons = []
+    if worst > LINEARITY_RTOL:
+        reasons.append(f"the map has an offset f(0, 0) = {f0.tolist()}")
+    # second estimate: another base point, another step
+    R = stage.config.scanner.range_um
+    wn = 2 * math.pi * stage.config.scanner.x.f_n_hz * 1e-3  # rad/ms
+    xb = np.array([0.31 * R, -0.17 * R, 0.05 * wn * R, 0.08 * wn * R])
+    ub = np.array([0.23 * R, -0.41 * R]) / stage.config.scanner.x.gain_um_per_v
+    h = 0.37 * R
+    fb, _ = f(xb, ub)
+    A2 = np.column_stack([(f(xb + h * e, ub)[0] - fb) / h for e in np.eye(4)])
+    B2 = np.column_stack([(f(xb, ub + h * e)[0] - fb) / h for e in np.eye(2)])
+    dev = max(np.abs(A2 - A).max(), np.abs(B2 - B).max()) / scale
+    worst = max(worst, float(dev))
+    if dev > LINEARITY_RTOL:
+        reasons.append(f"finite differences at two base points differ by {dev:.3g} (relative)")
+    # random points over the whole envelope the loop may visit (up to the divergence limit)
+    rng = np.random.default_rng(8)
+    warned = False
+    for amp in (1.0, 0.5 * R, 10.0 * R):
+        for _ in range(3):
+            x = amp * rng.uniform(-1, 1, 4) * np.array([1, 1, wn, wn])
+            u = amp * rng.uniform(-1, 1, 2) / stage.config.scanner.x.gain_um_per_v
+            fx, d = f(x, u)
+            warned |= any(d.warning[w].number > 0 for w in range(len(d.warning)))
+            dev = float(np.abs(fx - (A @ x + B @ u)).max() / max(np.abs(fx).max(), 1e-300))
+            worst = max(worst, dev)
+            if dev > LINEARITY_RTOL:
+                reasons.append(f"x' = A x + B u fails by {dev:.3g} (relative) at amplitude {amp:g} µm")
+                break
+        else:
+            continue
+        break
+    if warned:
+        reasons.append("MuJoCo raised warnings while probing the model")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        reasons.append("non-finite finite differences")
+    if reasons:
+        return TickMap(A, B, False, "the scanner model is not linear: " + "; ".join(reasons), worst)
+    return TickMap(A, B, True, "", worst)
+
+
+def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = False) -> SimpleNamespace:
+    """The discrete closed loop of the MuJoCo tick map, the sensor chain and the controller.
+
+    States: [q_x, q_y, v_x, v_y (MuJoCo, µm, µm/ms), sensor-chain states of x, of y
+    (:func:`twin.model.lti.twin_chain` without its mode), controller ``state.ravel()``].
+    Inputs: [cmd_x, cmd_y] (µm) and, with ``noise``, the additive sensor noise [n_x, n_y]
+    (µm). Outputs: [y_x, y_y (sensor reading incl. noise), q_x, q_y, v_x, v_y, u_x, u_y].
+
+    Returns
+    -------
+    SimpleNamespace with ``A, B, C, D`` and ``n_plant`` (number of plant states).
+    """
+    from twin.model.lti import AxisPlant, twin_chain
+
+    T = 1.0 / controller.fs_hz
+    blocks = []
+    for ax in ("x", "y"):
+        Ai, Bi, Ci = twin_chain(AxisPlant.from_stage_config(config, ax), T)
+        # the chain's sensor states (index 2 on) read only the sampled position p (index 0)
+        if np.any(Ai[2:, 1] != 0) or np.any(Bi[2:] != 0) or Ci[0, 1] != 0:
+            raise ConfigError("twin.model.lti.twin_chain changed structure: sensor states must depend on p only")
+        blocks.append((Ai[2:, 2:], Ai[2:, 0], Ci[0, 0], Ci[0, 2:]))
+    ns_x, ns_y = (len(b[1]) for b in blocks)
+    npl = 4 + ns_x + ns_y
+    Ap = np.zeros((npl, npl))
+    Bp = np.zeros((npl, 2))
+    Cy = np.zeros((2, npl))
+    Ap[:4, :4] = tick_map.A
+    Bp[:4] = tick_map.B
+    off = 4
+    for i, (S, a, c0, cs) in enumerate(blocks):
+        sl = slice(off, off + len(a))
+        Ap[sl, sl] = S
+        Ap[sl, i] = a
+        Cy[i, i] = c0
+        Cy[i, sl] = cs
+        off += len(a)
+    K = controller.ss()
+    Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))
+    nc = Ac.shape[0]
+    Bcr, Bcy, Dcr, Dcy = Bc[:, :2], Bc[:, 2:], Dc[:, :2], Dc[:, 2:]
+    A = np.block([[Ap + Bp @ Dcy @ Cy, Bp @ Cc], [Bcy @ Cy, Ac]])
+    B = np.vstack([Bp @ Dcr, Bcr])
+    Cx = np.hstack([np.eye(4), np.zeros((4, npl - 4 + nc))])  # q, v
+    C = np.vstack([np.hstack([Cy, np.zeros((2, nc))]), Cx, np.hstack([Dcy @ Cy, Cc])])
+    D = np.vstack([np.zeros((6, 2)), Dcr])
+    if noise:
+        B = np.hstack([B, np.vstack([Bp @ Dcy, Bcy])])
+        D = np.hstack([D, np.vstack([np.eye(2), np.zeros((4, 2)), Dcy])])
+    return SimpleNamespace(A=A, B=B, C=C, D=D, n_plant=npl, blocks=blocks)
+
+
+def initial_state(system: SimpleNamespace, start_xy_um, controller_state: np.ndarray) -> np.ndarray:
+    """State at rest at ``start_xy_um``: scanner at the position with zero velocity (as
+    :meth:`Stage.reset`), each sensor chain at its steady state for that position (as
+    :meth:`SensorChain.reset`), the controller state given (after ``reset_steady``)."""
+    start = np.asarray(start_xy_um, dtype=float).reshape(2)
+    parts = [start, np.zeros(2)]
+    for i, (S, a, _, _) in enumerate(system.blocks):
+        parts.append(np.linalg.solve(np.eye(len(a)) - S, a * start[i]))
+    return np.concatenate(parts + [np.asarray(controller_state, dtype=float).ravel()])
+
+
+def sensor_noise_um(stage, n: int) -> np.ndarray | None:
+    """The noise the streaming :class:`twin.model.sensors.SensorChain` adds to readings 0..n-1
+    (one ``rng.normal(0, sigma, 2)`` draw at reset and at every update, from a generator
+    seeded with ``sensor.seed`` at reset), or ``None`` without noise."""
+    sc = stage.sensors
+    if sc.noise_um <= 0:
+        return None
+    return np.random.default_rng(stage.config.sensor.seed).normal(0.0, sc.noise_um, (n, 2))
+
+
+def spectral_radius(system: SimpleNamespace) -> float:
+    A = np.asarray(system.A)
+    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+
+
+def _row_max_abs(a: np.ndarray) -> np.ndarray:
+    """max(|a[:, 0]|, |a[:, 1]|) per row (NaN propagates); faster than ``max(axis=1)`` on (n, 2)."""
+    return np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1]))
+
+
+def _segments(n: int, count: int) -> list[tuple[int, int]]:
+    """(start_tick, end_tick) of ``count`` contiguous replay segments covering ticks 0..n-1."""
+    count = max(1, min(count, n - 1))
+    edges = np.linspace(0, n - 1, count + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _sample_segments(n: int, count: int = SAMPLE_SEGMENTS, length: int = SAMPLE_TICKS) -> list[tuple[int, int]]:
+    """``count`` replay segments of ``length`` ticks spread evenly over ticks 0..n-1 (the
+    first from tick 0, the last ending at tick n-1); the whole run when that is shorter."""
+    if count * length >= n - 1:
+        return _segments(n, count)
+    starts = np.linspace(0, n - 1 - length, count).round().astype(int)
+    return [(int(a), int(a) + length) for a in starts]
+
+
+def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int, int]], threads: int = 2,
+           progress=None) -> tuple[np.ndarray, bool]:
+    """True positions (n, 2) from replaying ``u_v`` through the stage's MuJoCo model.
+
+    Segment (a, b) starts at tick a from ``states[a]`` = [q_x, q_y, v_x, v_y] (µm, µm/ms)
+    and steps ticks a -> b with ``mujoco.rollout`` (``stage.substeps`` physics steps per
+    tick, the voltage held); the segments run concurrently on ``threads`` MjData. Rows not
+    covered by a segment stay NaN; row 0 is ``states[0]``'s position.
+
+    Returns
+    -------
+    true_um : (n, 2) replayed positions
+    warned : bool, whether MuJoCo raised a warning during the replay
+    """
+    m = stage.model
+    ns = stage.substeps
+    spec = stage.state_spec
+    n = len(u_v)
+    out = np.full((n, 2), np.nan)
+    out[0] = states[0, :2]
+    if not segments:
+        return out, False
+    d0 = mujoco.MjData(m)
+    nstate = mujoco.mj_stateSize(m, spec)
+    init = np.empty((len(segments), nstate))
+    dt_ms = m.opt.timestep * ns
+    iq = [stage.qadr["x"], stage.qadr["y"]]
+    iv = [stage.dadr["x"], stage.dadr["y"]]
+    for s, (a, _) in enumerate(segments):
+        mujoco.mj_resetData(m, d0)
+        d0.qpos[iq] = states[a, :2]
+        d0.qvel[iv] = states[a, 2:4]
+        d0.time = a * dt_ms
+        mujoco.mj_getState(m, d0, init[s], spec)
+    qx, qy = stage.state_q["x"], stage.state_q["y"]
+    datas = [mujoco.MjData(m) for _ in range(max(1, threads))]
+    lengths = [b - a for a, b in segments]
+    state = init
+    done = 0
+    while done < max(lengths):
+        kb = min(REPLAY_BLOCK_TICKS, max(lengths) - done)
+        ctrl = np.zeros((len(segments), kb * ns, m.nu))
+        for s, (a, b) in enumerate(segments):
+            ticks = np.minimum(a + done + np.arange(kb), b - 1)
+            for i in range(2):
+                ctrl[s, :, stage.act[i]] = np.repeat(u_v[ticks, i], ns)
+        st, _ = rollout.rollout(m, datas if len(datas) > 1 else datas[0], state, ctrl,
+                                control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        advanced = 0
+        for s, (a, b) in enumerate(segments):
+            k = min(kb, b - a - done)
+            if k > 0:
+                rows = st[s, ns - 1::ns][:k]
+                out[a + done + 1:a + done + 1 + k, 0] = rows[:, qx]
+                out[a + done + 1:a + done + 1 + k, 1] = rows[:, qy]
+                advanced += k
+        state = st[:, -1].copy()
+        done += kb
+        if progress is not None:
+            progress.update(advanced)
+    warned = any(d.warning[w].number > 0 for d in datas for w in range(len(d.warning)))
+    return out, warned
+
+
+@dataclass
+class LinearSolution:
+    """Output of :func:`solve_closed_loop` (float64, one row per tick; rows from ``n_done``
+    on are invalid when the run diverged).
+
+    Attributes
+    ----------
+    u_v : (n, 2) solved voltages (V)
+    sensor_um : (n, 2) sensor readings recomputed from the replayed positions (µm)
+    true_um : (n, 2) replayed (MuJoCo) positions (µm)
+    true_solved_um : (n, 2) the solver's positions (µm)
+    u_check_v : (n, 2) voltages recomputed from (cmd, sensor) by the controller (V)
+    n_done : int, valid rows (n unless diverged)
+    message : str, divergence message ('' when none)
+    residual_v, replay_diff_nm : float, verification residuals (max abs)
+    spectral_radius : float, of the solved closed loop
+    wall_solve_s, wall_verify_s : float
+    replay_fraction : float, fraction of the tick transitions replayed in MuJoCo (1 = all)
+    """
+
+    u_v: np.ndarray
+    sensor_um: np.ndarray
+    true_um: np.ndarray
+    true_solved_um: np.ndarray
+    u_check_v: np.ndarray
+    n_done: int
+    message: str
+    residual_v: float
+    replay_diff_nm: float
+    spectral_radius: float
+    wall_solve_s: float
+    wall_verify_s: float
+    replay_fraction: float = 1.0
+
+
+def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_map: TickMap | None = None,
+                      threads: int = 2, force: bool = False, progress=None, block: int = BLOCK_TICKS,
+                      verify: str = "full") -> LinearSolution:
+    """Solve the closed loop of :meth:`twin.sim.runner.Runner.run` on a scanner-tier stage, and
+    verify it against a MuJoCo replay.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        Scanner tier; it is reset to ``start_xy_um`` (and not stepped).
+    controller : controllers.discrete.DiscreteController
+        Reset to its steady state at the start; left at its state after the run.
+    cmd_um : (n, 2) commands (µm)
+    start_xy_um : (2,) rest position at t = 0 (µm)
+    tick_map : TickMap, optional (default: :func:`scanner_tick_map`)
+    threads : int, threads of the verification replay
+    force : bool, solve an unstable loop anyway (it diverges)
+    progress : tqdm-like, optional; advanced by replayed ticks
+    block : int, lifted block length
+    verify : {"full", "sample"}
+        ``"full"``: replay every tick in MuJoCo and return the replayed positions.
+        ``"sample"``: replay :data:`SAMPLE_SEGMENTS` segments of :data:`SAMPLE_TICKS`
+        ticks spread over the run (a few % of the ticks, ~20x cheaper on a paper-size
+        scan) and return the solved positions; the sensor and controller recomputation
+        still covers every tick.
+
+    Raises
+    ------
+    ConfigError
+        The map is not linear, or the loop is unstable (unless ``force``).
+    VerificationError
+        The replay disagrees beyond tolerance (``partial`` = this solution, cut before
+        the first bad tick).
+    """
+    from twin.model.lti import simulate
+
+    if verify not in VERIFY_MODES:
+        raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
+    tm = scanner_tick_map(stage) if tick_map is None else tick_map
+    if not tm.linear:
+        raise ConfigError(f"the linear loop solver does not apply: {tm.reason}")
+    cmd = np.asarray(cmd_um, dtype=float)
+    n = len(cmd)
+    start = np.asarray(start_xy_um, dtype=float).reshape(2)
+    t0 = time.perf_counter()
+    stage.reset(start)
+    u_hold = stage.static_voltage(start)
+    controller.reset_steady(start, u_hold_v=u_hold)
+    xc0 = controller.state.ravel().copy() if controller.mode == "closed" else np.zeros(0)
+    noise = sensor_noise_um(stage, n)
+    sys_ = closed_loop_system(tm, stage.config, controller, noise=noise is not None)
+    rho = spectral_radius(sys_)
+    if controller.mode == "closed" and rho >= 1.0 and not force:
+        raise ConfigError(f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
+                          "fix the controller coefficients or pass force=True")
+    x0 = initial_state(sys_, start, xc0)
+    inputs = cmd if noise is None else np.hstack([cmd, noise])
+    with np.errstate(over="ignore", invalid="ignore"):
+        Y, _ = simulate(sys_, inputs, x0, block=block)
+    y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
+    # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
+    limit = 10.0 * stage.config.scanner.range_um
+    colmax = np.abs(Y).max(axis=0)  # one pass over the contiguous output; NaN / inf propagate
+    if float(colmax[2:4].max()) < limit and np.isfinite(colmax[[0, 1, 6, 7]]).all():
+        kp = ku = n  # (NaN fails the first test)
+    else:
+        bad_p = ~((np.abs(qv_s[:, 0]) < limit) & (np.abs(qv_s[:, 1]) < limit)
+                  & np.isfinite(y_s[:, 0]) & np.isfinite(y_s[:, 1]))
+        bad_u = ~(np.isfinite(u_s[:, 0]) & np.isfinite(u_s[:, 1]))
+        kp = int(np.argmax(bad_p)) if bad_p.any() else n
+        ku = int(np.argmax(bad_u)) if bad_u.any() else n
+    message = ""
+    fs = controller.fs_hz
+    if kp < n and kp <= ku:
+        n_done = kp + 1
+        p = qv_s[kp, :2]
+        message = (f"scanner diverged at t = {kp / fs:.6f} s: position {p.tolist()} µm (limit ±{limit:g} µm, "
+                   f"10x the range) or non-finite sensor reading")
+    elif ku < n:
+        n_done = ku + 1
+        message = f"non-finite controller voltage at t = {ku / fs:.6f} s"
+    else:
+        n_done = n
+    n_u = n_done if not message else n_done - 1  # the bad tick has no voltage
+    if n_u < n:
+        u_s = u_s.copy()
+        u_s[n_u:] = np.nan
+    wall_solve = time.perf_counter() - t0
+
+    # verification: replay through MuJoCo, recompute the sensor and the controller
+    t1 = time.perf_counter()
+    if n_done <= 1:
+        segs = []
+    elif verify == "full":
+        segs = _segments(n_done, max(1, threads))
+    else:
+        segs = _sample_segments(n_done)
+    # segment (a, b) needs the voltages u[a..b-1]: all valid (b <= n_done - 1 <= n_u)
+    true_rep, warned = replay(stage, u_s[:n_done], qv_s[:n_done], segs, threads, progress)
+    true_rep[0] = start  # the reset state (exactly what the tick loop records at tick 0)
+    covered = np.zeros(n_done, bool)
+    covered[0] = True
+    for a, b in segs:
+        covered[a + 1:b + 1] = True
+    replayed = sum(b - a for a, b in segs)
+    if verify == "full":
+        true_out = true_rep
+    else:
+        true_out = qv_s[:n_done, :2].copy()
+        true_out[0] = start
+    sensor_rep = stage.sensors.block(true_out, initial_um=start)
+    controller.reset_steady(start, u_hold_v=u_hold)
+    u_chk = controller.simulate(cmd[:n_u], sensor_rep[:n_u]) if n_u > 0 else np.empty((0, 2))
+    wall_verify = time.perf_counter() - t1
+    d_um = np.where(covered, _row_max_abs(true_rep - qv_s[:n_done, :2]), 0.0)
+    d_v = _row_max_abs(u_chk - u_s[:n_u])
+    if n_done == n and n_u == n:  # nothing diverged: the column maxima above are finite
+        peak_um, peak_v = max(1.0, float(colmax[2:4].max())), max(1.0, float(colmax[6:8].max()))
+    else:
+        peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
+        peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
+    tol_um = REPLAY_TOL_NM * 1e-3 * peak_um
+    tol_v = VOLTAGE_TOL_V * peak_v
+    sol = LinearSolution(
+        u_v=u_s, sensor_um=sensor_rep, true_um=true_out, true_solved_um=qv_s[:, :2], u_check_v=u_chk,
+        n_done=n_done, message=message,
+        residual_v=float(d_v.max()) if n_u else 0.0, replay_diff_nm=float(np.max(np.nan_to_num(d_um, nan=np.inf))) * 1e3 if n_done else 0.0,
+        spectral_radius=rho, wall_solve_s=wall_solve, wall_verify_s=wall_verify,
+        replay_fraction=replayed / (n_done - 1) if n_done > 1 else 1.0)
+    bad = ~(d_um <= tol_um)  # NaN counts as bad
+    bad_v = ~(d_v <= tol_v)
+    if warned or bad.any() or bad_v.any():
+        k = min(int(np.argmax(bad)) if bad.any() else n_done, int(np.argmax(bad_v)) if bad_v.any() else n_done)
+        what = "MuJoCo warnings during the replay; " if warned else ""
+        raise VerificationError(
+            f"{what}the MuJoCo replay of the solved loop disagrees: max |true replayed - solved| = "
+            f"{sol.replay_diff_nm:.3g} nm (tolerance {tol_um * 1e3:.3g} nm), max |u recomputed - solved| = "
+            f"{sol.residual_v:.3g} V (tolerance {tol_v:.3g} V); first bad tick {k} (t = {k / fs:.6f} s)", k, sol)
+    return sol
