@@ -7,7 +7,7 @@
     mass    µg        (1 g = 1e6)
     force   nN        (= µg·µm/ms²); stiffness nN/µm (1 N/m = 1000 nN/µm)
   These units keep AFM geometry far above MuJoCo's 1e-6 snapping, ccd and mjMINVAL limits
-  (shared/reference/toolchain.md). twin/core/units.py is the only place that converts to SI.
+  (docs/physics.md#units-inside-mujoco). twin/core/units.py is the only place that converts to SI.
 
   Values marked "set by twin.model.stage" are placeholders: the physical values and their
   provenance live in twin/core/parameters.py, and twin/model/stage.py writes them into the model

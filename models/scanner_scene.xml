@@ -1,7 +1,7 @@
 <!--
   Scanner only (no lever, no contact): the "fast" tier's first pass and the model used for
   identification and control design. UNITS: µm / ms / µg (force nN) - see common.xml.
-  twin.model.stage sets RK4 at one step per controller tick for this scene (toolchain.md: RK4 with
+  twin.model.stage sets RK4 at one step per controller tick for this scene (docs/physics.md#integrators: RK4 with
   one step per tick matches an exact zero-order-hold LTI model to 0.01 nm).
 -->
 <mujoco model="afm_scanner">

@@ -67,7 +67,7 @@ def test_full_and_scanner_tiers_move_the_scanner_alike():
     a = Stage(StageConfig(), tier="scanner").simulate_open_loop(u, start_xy_um=(0, 0))
     b = Stage(StageConfig(), tier="full").simulate_open_loop(u, start_xy_um=(0, 0))
     diff_nm = np.max(np.abs(a.true_um - b.true_um)) * 1e3
-    # implicitfast responds dt/2 = 0.5 µs early to a control change (toolchain.md): 3.9 nm
+    # implicitfast responds dt/2 = 0.5 µs early to a control change (docs/physics.md#integrators): 3.9 nm
     # here without correction. The full tier holds the mean of old and new voltage over the
     # first substep of each tick, which brings it to ~0.5 nm (the cosine's 2 V step at
     # t = 0 rings the tube at 2 µm amplitude; 0.5 nm is 2.5e-4 of that).

@@ -2,7 +2,7 @@
 
 Every physical or control parameter of the twin is a dataclass field declared with
 :func:`param`, which records its unit, where its default comes from, and how sure that
-default is (``sure`` / ``likely`` / ``guess``, the marks of ``shared/reference/paper.md``).
+default is (``sure`` / ``likely`` / ``guess``, the marks of ``docs/paper.md#confidence-marks``).
 The defaults are the paper's values; a TOML file (``--config FILE``) or ``--set
 section.name=value`` on the command line changes them without editing code.
 

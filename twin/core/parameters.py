@@ -1,7 +1,7 @@
 """The physical parameters of the stage — the one place where values and provenance live.
 
 Defaults are the values of Mahmood, Moheimani & Bhikkaji (2011) as cleaned in
-``shared/reference/paper.md``; each field states its unit and how sure the value is.
+``docs/paper.md``; each field states its unit and how sure the value is.
 ``guess`` values are reconstructions: keep them configurable and say so in results.
 
 Units at this (Python) boundary: lateral lengths µm, heights and deflections nm, time s,
@@ -73,7 +73,7 @@ class ScannerConfig:
         -30.0, "dB", "paper Sec. IV: open-loop x<->y cross-coupling about -30 dB (DC ratio)", "guess"
     )
     mass_g: float = param(
-        1.0, "g", "modal mass of the tube + sample holder; toolchain.md prototype; does not change the FRF", "guess"
+        1.0, "g", "modal mass of the tube + sample holder; afm-twin prototype, docs/physics.md#the-lever-and-the-scanner; does not change the FRF", "guess"
     )
     range_um: float = param(100.0, "µm", "paper Sec. III: ~100 µm lateral range; runs use ~12 %", "likely")
 
@@ -112,7 +112,7 @@ class LeverConfig:
     f0_hz: float = param(13_000.0, "Hz", "paper Sec. VI-B: nominal resonance 13 kHz (seen ringing at ~12 kHz)", "likely")
     zeta: float = param(0.01, "1", "light air damping, Q = 50 (not in the paper)", "guess")
     tip_radius_nm: float = param(
-        30.0, "nm", "sphere radius >= step height so the tip climbs the 20 nm wall (toolchain.md)", "choice"
+        30.0, "nm", "sphere radius >= step height so the tip climbs the 20 nm wall (docs/physics.md#contact-at-nm-scale)", "choice"
     )
     preload_nm: float = param(
         20.0, "nm", "setpoint deflection over the grating floor at engage (not in the paper; 4 nN at 0.2 N/m)", "guess"
@@ -159,11 +159,11 @@ class PhysicsConfig:
 
     fs_hz: float = param(20_000.0, "Hz", "paper Sec. III: dSPACE rate not recoverable; ~20 kHz fits the figures", "guess")
     contact_dt_us: float = param(
-        1.0, "µs", "toolchain.md: nm-accurate stiff contact needs a ~2 µs time constant, so dt <= 1 µs", "choice"
+        1.0, "µs", "docs/physics.md#contact-at-nm-scale: nm-accurate stiff contact needs a ~2 µs time constant, so dt <= 1 µs", "choice"
     )
-    contact_timeconst_us: float = param(2.0, "µs", "toolchain.md: contact solref time constant (>= 2 dt)", "choice")
+    contact_timeconst_us: float = param(2.0, "µs", "docs/physics.md#contact-at-nm-scale: contact solref time constant (>= 2 dt)", "choice")
     scanner_substeps: int = param(
-        1, "1", "RK4 steps per controller tick in the scanner-only tier (toolchain.md: 1 matches exact ZOH)", "choice"
+        1, "1", "RK4 steps per controller tick in the scanner-only tier (docs/physics.md#integrators: 1 matches exact ZOH)", "choice"
     )
 
     def validate(self, min_fs_hz: float) -> None:

@@ -3,7 +3,7 @@
 Python side: lateral lengths µm, heights/deflections nm, time s, frequency Hz, force N.
 MuJoCo side: length µm, time ms, mass µg, so force is nN, stiffness nN/µm (= 1e-3 N/m),
 frequency kHz and angular frequency rad/ms. These units keep AFM geometry far above
-MuJoCo's 1e-6 snapping and mjMINVAL limits (see ``shared/reference/toolchain.md``).
+MuJoCo's 1e-6 snapping and mjMINVAL limits (see ``docs/physics.md#units-inside-mujoco``).
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ class Grating:
         """Add the pillars as box geoms (class ``sample_surface``) to an MjSpec body.
 
         Returns the number of pillars. Box pillars, not a height field: boxes are exact,
-        height fields facet sharp steps (toolchain.md).
+        height fields facet sharp steps (docs/physics.md#contact-at-nm-scale).
         """
         h_um = self.config.height_nm * 1e-3
         half = self.side_um / 2

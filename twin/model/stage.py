@@ -4,7 +4,7 @@ Two tiers share the same MJCF parts:
 
 ``"scanner"``
     ``scanner_scene.xml``: the tube's two lateral modes only, integrated with RK4 at
-    ``physics.scanner_substeps`` steps per controller tick (default one). toolchain.md:
+    ``physics.scanner_substeps`` steps per controller tick (default one). docs/physics.md#integrators:
     Euler/implicitfast respond dt/2 early to a control change (3 % on a 180 Hz spiral at
     one step per tick); RK4 with one step per tick matches an exact ZOH model to 0.01 nm.
     Contact detection is off (the scene has no tip; the pillars are only drawn). The model
@@ -14,7 +14,7 @@ Two tiers share the same MJCF parts:
     at ``physics.contact_dt_us`` (1 µs) with ``implicitfast``: stiff nm-scale contact needs
     a ~2 µs solref time constant and MuJoCo clamps it to >= 2 dt; at 1 µs the dt/2 lead of
     implicitfast is 0.5 µs (negligible). The ``discrete`` integrator is avoided: it adds
-    numerical damping of order wh/2 (toolchain.md).
+    numerical damping of order wh/2 (docs/physics.md#integrators).
 
 All physical values come from the configuration and are written into the model with
 MjSpec before compiling (the XML holds placeholders); :meth:`Stage.export_xml` writes

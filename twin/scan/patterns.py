@@ -1,7 +1,7 @@
 """Scan trajectories: CAV and CLV Archimedean spirals, raster, and their closed forms.
 
 Sec. II of Mahmood, Moheimani & Bhikkaji (2011), equation numbers as in the paper
-(``shared/reference/paper.md``). Lateral lengths in µm, times in s, angular velocity in
+(``docs/paper.md#scan-laws``). Lateral lengths in µm, times in s, angular velocity in
 rad/s, sampling rate in Hz.
 
 * CAV spiral, eqs. (1)–(8): ``r = P ω t / 2π``, ``θ = ω t``, pitch ``P = 2 r_end / (N − 1)``

@@ -6,7 +6,7 @@ grating, lever, contact at 1 µs) in C with ``mujoco.rollout`` — open loop, no
 step. The tube does not feel nN tip forces, so the replayed scanner follows the recorded
 motion (to the sub-nm difference between RK4 at 50 µs and implicitfast at 1 µs, which the
 tests measure); the lever and the contact see the real scanner velocity because the
-sample moves through its joints (toolchain.md: not a mocap body).
+sample moves through its joints (docs/physics.md#contact-at-nm-scale: not a mocap body).
 
 Because the replay is open loop it can be cut into time slices run in parallel threads
 (``mujoco.rollout`` with one ``MjData`` per thread). Each slice starts ``overlap_s``
