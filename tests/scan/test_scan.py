@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -183,28 +184,87 @@ def test_raster_geometry(slow):
     np.testing.assert_allclose(np.abs(np.diff(tr.x_um[:per_line // 2])) * fs, 2 * side * f, rtol=1e-9)
 
 
-def test_registry_and_new_pattern():
-    tr = scan.from_name("cav", radius_um=1.0, curves=8, omega_rad_s=100.0, fs_hz=5_000.0)
-    np.testing.assert_array_equal(tr.x_um, scan.cav_spiral(1.0, 8, 100.0, 5_000.0).x_um)
-    assert set(scan.PATTERNS) >= {"cav", "clv", "raster"}
-    with pytest.raises(ConfigError, match="known patterns"):
-        scan.from_name("lissajous9")
+def test_builtin_patterns_come_through_the_registry():
+    from twin.scan import registry
 
-    @scan.register_pattern("_test_circle")
-    def circle(radius_um, f_hz, fs_hz):
+    tr = registry.make_pattern("cav", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=100.0 / (2 * math.pi))
+    np.testing.assert_allclose(tr.x_um, scan.cav_spiral(1.0, 8, 100.0, 5_000.0).x_um, rtol=0, atol=1e-12)
+    assert set(registry.pattern_names()) >= {"cav", "clv", "raster"}
+    assert registry.get_pattern("cav").auto_shaping == "phase+amplitude"
+    assert registry.get_pattern("clv").params == {"v_mm_s": inspect.Parameter.empty,
+                                                  "min_first_revolution_samples": 1.0}
+    with pytest.raises(ConfigError, match="unknown scan pattern 'lissajous9'; registered: cav, clv, raster"):
+        registry.get_pattern("lissajous9")
+    with pytest.raises(ConfigError, match="pattern 'cav' has no parameter turns"):
+        registry.make_pattern("cav", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=5.0, turns=3)
+    with pytest.raises(ConfigError, match="needs pattern.v_mm_s"):
+        registry.make_pattern("clv", radius_um=1.0, curves=8, fs_hz=5_000.0)
+    with pytest.raises(ConfigError, match="pattern.freq_hz must be finite and > 0 Hz"):
+        registry.make_pattern("raster", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=-1)
+
+
+def test_a_new_pattern_registers_through_the_door():
+    from twin.scan import registry
+
+    def circle(*, radius_um, curves, fs_hz, f_hz=10.0):
+        """A circle at the scan radius (a test pattern)."""
         t_s, tau = scan.sample_times(1.0 / f_hz, fs_hz)
         th = 2 * math.pi * f_hz * tau
-        return scan.make_trajectory("_test_circle", t_s, radius_um * np.cos(th), radius_um * np.sin(th),
-                                    pitch_um=radius_um, t_total_s=1.0 / f_hz, curves=2, radius_um=radius_um,
+        return scan.make_trajectory("test-circle", t_s, radius_um * np.cos(th), radius_um * np.sin(th),
+                                    pitch_um=radius_um, t_total_s=1.0 / f_hz, curves=curves, radius_um=radius_um,
                                     fs_hz=fs_hz, f_hz=f_hz, lobes=1)
 
+    entry = registry.register_pattern("test-circle", circle)
     try:
-        c = scan.from_name("_test_circle", radius_um=2.0, f_hz=10.0, fs_hz=1000.0)
-        assert c.mode == "_test_circle" and c.params == {"lobes": 1}
+        assert entry.params == {"f_hz": 10.0} and entry.description.startswith("A circle")
+        assert "test-circle" in registry.pattern_names()
+        c = registry.make_pattern("test-circle", radius_um=2.0, curves=2, fs_hz=1000.0, f_hz=20.0)
+        assert c.mode == "test-circle" and c.params == {"lobes": 1}
         np.testing.assert_allclose(c.r_um, 2.0)
         assert c.path_length_um() == pytest.approx(4 * math.pi, rel=1e-3)
+        with pytest.raises(ConfigError, match="already registered"):
+            registry.register_pattern("test-circle", lambda *, radius_um, curves, fs_hz: None)
     finally:
-        scan.PATTERNS.pop("_test_circle")
+        registry.unregister_pattern("test-circle")
+    with pytest.raises(ConfigError, match="must take the keyword arguments radius_um, curves, fs_hz"):
+        registry.register_pattern("bad", lambda radius_um: None)
+    with pytest.raises(ConfigError, match="lower-case identifier"):
+        registry.register_pattern("Bad Name", circle)
+
+
+def test_patterns_of_installed_packages_come_from_entry_points(tmp_path, monkeypatch):
+    """The entry-point group afm_twin.patterns (as a package's metadata declares it)."""
+    import importlib.metadata
+
+    from twin.scan import registry
+
+    (tmp_path / "my_patterns.py").write_text(
+        "from twin.scan.registry import raster\n"
+        "def wide_raster(*, radius_um, curves, fs_hz, freq_hz=5.0):\n"
+        "    return raster(radius_um=radius_um, curves=curves, fs_hz=fs_hz, freq_hz=freq_hz)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ep = importlib.metadata.EntryPoint("wide-raster", "my_patterns:wide_raster", registry.ENTRY_POINT_GROUP)
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(registry.importlib.metadata, "entry_points",
+                        lambda **kw: [ep] if kw.get("group") == registry.ENTRY_POINT_GROUP else real(**kw))
+    monkeypatch.setattr(registry, "_entry_points_loaded", False)
+    try:
+        assert "wide-raster" in registry.pattern_names()
+        tr = registry.make_pattern("wide-raster", radius_um=1.0, curves=4, fs_hz=2000.0)
+        assert tr.mode == "raster" and tr.f_hz == 5.0
+    finally:
+        registry.unregister_pattern("wide-raster")
+
+
+def test_a_factory_that_returns_no_trajectory_is_refused():
+    from twin.scan import registry
+
+    registry.register_pattern("test-none", lambda *, radius_um, curves, fs_hz: None)
+    try:
+        with pytest.raises(ConfigError, match="returned NoneType, not a twin.scan.Trajectory"):
+            registry.make_pattern("test-none", radius_um=1.0, curves=4, fs_hz=1000.0)
+    finally:
+        registry.unregister_pattern("test-none")
 
 
 # ---------------------------------------------------------------------------------------

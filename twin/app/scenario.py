@@ -55,6 +55,32 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / name / stamp
 
 
+def import_plugin(name: str):
+    """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
+    folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
+    cannot be imported."""
+    import importlib
+    import importlib.util
+
+    try:
+        if name.endswith(".py") or os.sep in name or "/" in name:
+            path = Path(name)
+            if not path.is_file():
+                raise ConfigError(f"--plugin {name}: file not found")
+            spec = importlib.util.spec_from_file_location(f"afm_twin_plugin_{path.stem}", path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = module
+            spec.loader.exec_module(module)
+            return module
+        if os.getcwd() not in sys.path:
+            sys.path.append(os.getcwd())
+        return importlib.import_module(name)
+    except ConfigError:
+        raise
+    except Exception as exc:  # the plug-in's own error, named
+        raise ConfigError(f"--plugin {name}: {type(exc).__name__}: {exc}") from None
+
+
 class _OneLineErrorParser(argparse.ArgumentParser):
     """Bad command-line input: one ``error: ...`` line on stderr and exit status 2."""
 
@@ -95,9 +121,18 @@ class Scenario:
         g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                        help="override one parameter, e.g. --set scanner.x.zeta=0.005 (repeatable)")
         g.add_argument("--no-progress", action="store_true", help="hide progress bars")
+        g.add_argument("--plugin", metavar="MODULE", action="append", default=[],
+                       help="import a module (dotted name, or a .py file) before the arguments are checked, e.g. "
+                            "one that registers a scan pattern (repeatable)")
 
     def start(self, argv: list[str] | None = None) -> "Run":
         args = self.parser.parse_args(argv)
+        for name in args.plugin:
+            try:
+                import_plugin(name)
+            except ConfigError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                raise SystemExit(2) from None
         run = Run(self, args)
         run.argv = list(sys.argv[1:] if argv is None else argv)
         return run
@@ -155,11 +190,18 @@ class Run:
             validate()
         return cfg
 
-    def check_overrides_used(self, *configs) -> None:
-        """Raise :class:`ConfigError` for overrides that match none of ``configs``."""
+    def section_overrides(self, name: str) -> dict[str, Any]:
+        """The overrides of a free-form section, e.g. ``pattern`` (``--set pattern.turns=3``
+        gives ``{"turns": 3}``): parameters that a plug-in declares, not this project."""
+        head = name + "."
+        return {k[len(head):]: v for k, v in self.overrides.items() if k.startswith(head)}
+
+    def check_overrides_used(self, *configs, free_sections: tuple[str, ...] = ()) -> None:
+        """Raise :class:`ConfigError` for overrides that match none of ``configs`` (nor a
+        free-form section of ``free_sections``)."""
         import dataclasses
 
-        known = set()
+        known = set(free_sections)
         for c in configs:
             known |= {f.name for f in dataclasses.fields(c)}
         unknown = [k for k in self.overrides if k.split(".")[0] not in known]

@@ -34,8 +34,8 @@ import numpy as np
 from twin.core.config import param, section
 from twin.core.errors import ConfigError, SimulationError, require
 from twin.core.parameters import StageConfig
+from twin.scan.registry import get_pattern, pattern_names
 
-MODES = ("cav", "clv", "raster")
 TIER_NAMES = ("fast", "full")
 SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
 LEVER_STEPPINGS = ("events", "dense", "quasi-static")
@@ -45,7 +45,8 @@ LEVER_STEPPINGS = ("events", "dense", "quasi-static")
 class ImagingSettings:
     """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``)."""
 
-    mode: str = param("cav", "-", "scan pattern: cav | clv | raster (paper Sec. II)", "choice")
+    mode: str = param("cav", "-", "scan pattern: a registered name; cav | clv | raster built in (paper Sec. II), more "
+                      "through twin.scan.register_pattern and --plugin", "choice")
     freq_hz: float = param(30.0, "Hz", "CAV / raster scan frequency; paper Fig. 15: 5-180 Hz", "sure")
     v_mm_s: float = param(0.57, "mm/s", "CLV linear speed; paper Fig. 15 (g)-(i): 0.19 / 0.57 / 1.13", "sure")
     curves: int = param(512, "1", "number of curves N = image lines (paper: 512)", "sure")
@@ -75,9 +76,23 @@ class ImagingSettings:
     slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
     overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
     frames: int = param(24, "1", "progressive image frames in the recording", "choice")
+    pattern_params: dict = param(
+        {}, "-", "the pattern's own parameters (--set pattern.NAME=value or a [pattern] TOML table); a pattern that "
+        "takes freq_hz or v_mm_s gets imaging.freq_hz / imaging.v_mm_s unless given here", "choice")
+
+    def pattern_kwargs(self) -> dict:
+        """Keyword parameters for the pattern factory: ``freq_hz`` / ``v_mm_s`` where it takes
+        them, then :attr:`pattern_params`."""
+        pat = get_pattern(self.mode)
+        kw = {k: getattr(self, k) for k in ("freq_hz", "v_mm_s") if k in pat.params}
+        kw.update(self.pattern_params)
+        return kw
 
     def validate(self) -> "ImagingSettings":
-        require(self.mode in MODES, f"imaging.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        require(isinstance(self.mode, str) and self.mode in pattern_names(),
+                f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}")
+        require(isinstance(self.pattern_params, dict), "imaging.pattern_params must be a table of name = value")
+        get_pattern(self.mode).check_params(self.pattern_kwargs())
         require(self.tier in TIER_NAMES, f"imaging.tier must be one of {', '.join(TIER_NAMES)}, got {self.tier!r}")
         require(self.shaping in SHAPINGS, f"imaging.shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
         for name in ("freq_hz", "v_mm_s", "radius_um"):
@@ -111,9 +126,9 @@ class ImagingSettings:
     def resolved_shaping(self) -> str:
         if self.shaping != "auto":
             return self.shaping
-        if not self.closed_loop or self.mode == "raster":
+        if not self.closed_loop:
             return "none"
-        return "phase+amplitude" if self.mode == "cav" else "inversion"
+        return get_pattern(self.mode).auto_shaping
 
 
 @dataclass
@@ -164,22 +179,13 @@ def acquisition_steps(fs_hz: float, sample_hz: float, contact_dt_us: float) -> t
 
 
 def plan_trajectory(settings: ImagingSettings, fs_hz: float):
-    """The set-points at the controller rate (twin.scan.patterns)."""
-    from twin.scan import patterns as scan
-
+    """The set-points at the controller rate: the registered pattern ``settings.mode``
+    (:mod:`twin.scan.registry`) with :meth:`ImagingSettings.pattern_kwargs`."""
     s = settings
-    if s.mode == "cav":
-        return scan.cav_spiral(s.radius_um, s.curves, 2 * math.pi * s.freq_hz, fs_hz)
-    if s.mode == "clv":
-        # the paper's 1.13 mm/s CLV at 20 kHz leaves 1.3 samples in the innermost revolution
-        # (played last); the loop cannot follow it anyway (that is Fig. 15 (i)'s hole), so
-        # imaging accepts one sample per revolution instead of twin.scan.patterns's default of two
-        return scan.clv_spiral(s.radius_um, s.curves, s.v_mm_s * 1e3, fs_hz, reverse=True,
-                               min_first_revolution_samples=1.0)
-    return scan.raster(2 * s.radius_um, s.curves, s.freq_hz, fs_hz)
+    return get_pattern(s.mode).make(radius_um=s.radius_um, curves=s.curves, fs_hz=fs_hz, **s.pattern_kwargs())
 
 
-def scan_commands(traj, cfg: StageConfig, loop, shaping: str):
+def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
     """Commands for the loop so its sensor output follows ``traj`` (µm, (n, 2)), and info.
 
     Uses the 2x2 closed-loop model of the configured stage, coupling included
@@ -197,7 +203,10 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str):
     if shaping == "none":
         return xy, {"shaping": "none"}
     limit = cfg.scanner.range_um / 2
-    model = ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, cfg.physics.fs_hz)
+    if controller is not None and not callable(getattr(controller, "ss", None)):
+        raise ConfigError(f"imaging.shaping = {shaping!r} needs a linear controller (the built-in one or a "
+                          f"StateSpace); a Python-object controller runs unshaped (imaging.shaping = \"none\")")
+    model = ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, cfg.physics.fs_hz, controller=controller)
     if shaping in ("phase", "phase+amplitude"):
         require(traj.mode == "cav", f"shaping {shaping!r} needs a CAV spiral (one scan frequency)")
         tx, ty = model.cav_equivalents(traj.omega_rad_s, mimo=True)
@@ -266,8 +275,14 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
 
 
 def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_image=None,
-             image_every_s: float = 1.0, client=None):
+             image_every_s: float = 1.0, client=None, controller=None):
     """Run the scan on the chosen tier; returns (traj, RunResult, Acquisition, info).
+
+    ``controller`` is a controller of the controller door (:mod:`controllers.custom`: a
+    discrete python-control ``StateSpace``, an object with ``reset``/``step``, or one of
+    them already wrapped) instead of the built-in PPF + integral loop of ``loop``. A linear
+    one keeps the fast loop solve and the shaping; a Python object runs tick by tick and
+    unshaped (``info["loop"]["note"]`` says so).
 
     ``on_image(t_s, image_nm)`` is called while the lever pass runs (fast tier), at most
     every ``image_every_s`` of wall time, with the image drawn so far (NaN = not yet
@@ -278,10 +293,11 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
 
     Raises :class:`SimulationError` whose ``partial`` is ``(traj, run, acquisition)``.
     """
+    from controllers.custom import as_controller
     from controllers.discrete import DiscreteController
 
     from twin.sim.lever.passes import lever_pass
-    from twin.core.progress import progress
+    from twin.core.progress import UnitProgress, progress
     from twin.sim.runner import Runner
     from twin.model.stage import Stage
 
@@ -292,11 +308,22 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     traj = plan_trajectory(settings, fs)
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
-    controller = DiscreteController(loop, fs)
     shaping = settings.resolved_shaping
-    cmd, shape_info = scan_commands(traj, cfg, loop, shaping)
+    if controller is None:
+        controller = DiscreteController(loop, fs)
+        custom = None
+    else:
+        require(settings.closed_loop, "a controller of your own (--controller) runs the closed loop: drop "
+                "--open-loop (imaging.closed_loop = false)")
+        controller = custom = as_controller(controller, fs)
+        require(abs(controller.fs_hz - fs) <= 1e-9 * fs, f"the controller runs at {controller.fs_hz:g} Hz, the stage "
+                f"at physics.fs_hz = {fs:g} Hz: they must be equal")
+        if settings.shaping == "auto" and not callable(getattr(controller, "ss", None)):
+            shaping = "none"  # nothing to shape with: the loop of a Python object is unknown
+    cmd, shape_info = scan_commands(traj, cfg, loop, shaping, controller=custom)
     ref = np.column_stack([traj.x_um, traj.y_um])
-    info = {"shaping": shape_info, "sample_hz": sample_hz, "n_ticks": len(traj.t_s)}
+    info = {"shaping": shape_info, "sample_hz": sample_hz, "n_ticks": len(traj.t_s),
+            "controller": controller.describe()}
     t0 = time.perf_counter()
     if settings.tier == "full":
         stage = Stage(cfg, tier="full")
@@ -348,7 +375,7 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
                     lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=sample_hz, scanner_xy_um=true,
                                     scanner_vel_um_s=velocity_um_s(true, fs), slices=slices,
                                     threads=settings.threads, overlap_s=settings.overlap_ms * 1e-3,
-                                    progress=_TickProgress(bar, cfg, sample_hz), on_block=live,
+                                    progress=UnitProgress(bar, cfg.physics.contact_substeps), on_block=live,
                                     stepping=settings.lever_stepping, settle_nm=settings.settle_nm,
                                     quasi_static_rms_nm=settings.quasi_static_rms_nm,
                                     quasi_static_max_nm=settings.quasi_static_max_nm)
@@ -420,22 +447,6 @@ class _LiveImage:
     def flush(self):
         self.last = time.perf_counter()
         self.on_image(self.t_max, self.stream.image.copy())
-
-
-class _TickProgress:
-    """Adapts the lever pass's physics-step counts to a tick progress bar."""
-
-    def __init__(self, bar, cfg, sample_hz):
-        self.bar = bar
-        self.per_tick = cfg.physics.contact_substeps
-
-    def update(self, steps):
-        self.bar.update(steps / self.per_tick)
-
-    def set_total(self, steps):
-        """The event-driven pass knows its work (the windows' steps) only once planned."""
-        self.bar.total = steps / self.per_tick
-        self.bar.refresh()
 
 
 def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):

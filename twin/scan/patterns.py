@@ -17,7 +17,7 @@ Every generator returns a :class:`Trajectory` sampled at ``t_k = k / fs`` (the c
 ticks), ``k = 0 … ceil(t_total fs)``; the last sample is held at the end point of the law.
 A new pattern (Lissajous, cycloid, …) is one function that computes ``x_um, y_um`` at
 :func:`sample_times` and returns :func:`make_trajectory`; register it with
-:func:`register_pattern` so :func:`from_name` finds it.
+:func:`twin.scan.registry.register_pattern` so the imaging pipeline and ``--mode`` find it.
 
 >>> tr = cav_spiral(6.0, 512, 31.4, 20_000.0)
 >>> round(tr.t_total_s, 1), round(tr.pitch_um, 5)
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -287,34 +286,8 @@ def path_length_raster(radius_um: float, pitch_um: float) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# pattern registry
-# ---------------------------------------------------------------------------------------
-PATTERNS: dict[str, Callable[..., Trajectory]] = {}
-
-
-def register_pattern(name: str):
-    """Decorator: make a trajectory generator available to :func:`from_name`."""
-
-    def deco(fn):
-        PATTERNS[name] = fn
-        return fn
-
-    return deco
-
-
-def from_name(name: str, **kwargs) -> Trajectory:
-    """Generate the pattern registered as ``name`` (``"cav"``, ``"clv"``, ``"raster"``, …)."""
-    try:
-        fn = PATTERNS[name]
-    except KeyError:
-        raise ConfigError(f"unknown scan pattern {name!r}; known patterns: {', '.join(sorted(PATTERNS))}") from None
-    return fn(**kwargs)
-
-
-# ---------------------------------------------------------------------------------------
 # generators
 # ---------------------------------------------------------------------------------------
-@register_pattern("cav")
 def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
                max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
     """Constant-angular-velocity Archimedean spiral, eqs. (1)–(8), from the centre outwards.
@@ -375,7 +348,6 @@ def clv_limits(radius_um: float, curves: int, fs_hz: float,
     return {"v_max_um_s": min(v_first, v_outer), "v_first_rev_max_um_s": v_first, "v_outer_rev_max_um_s": v_outer}
 
 
-@register_pattern("clv")
 def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, reverse: bool = True,
                max_samples: int = DEFAULT_MAX_SAMPLES,
                min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION) -> Trajectory:
@@ -441,7 +413,6 @@ def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, rever
                            omega_rad_s=omega_end, v_um_s=v, f_hz=omega_end / (2 * math.pi), reverse=bool(reverse))
 
 
-@register_pattern("raster")
 def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "staircase",
            max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
     """Raster scan of a square of side L centred on the origin.

@@ -1,0 +1,212 @@
+"""The scan-pattern door: a registry of named trajectory factories.
+
+A pattern is a factory ``(*, radius_um, curves, fs_hz, **params) -> Trajectory``: the scan
+radius (µm; half the side for a raster), the number of curves or lines N (the image's
+resolution, pitch ``2 r / (N - 1)``), the controller rate (Hz) at which the set-points are
+sampled, and its own keyword parameters with their defaults. Register it with
+:func:`register_pattern` (in a module that ``--plugin MODULE`` imports), or publish it as an
+entry point of the group ``afm_twin.patterns`` in your package's metadata::
+
+    [project.entry-points."afm_twin.patterns"]
+    my_spiral = "my_package.patterns:my_spiral"
+
+Then ``run_scan`` and ``scenarios/imaging.py --mode NAME`` accept the name, and
+``--set pattern.NAME=value`` sets the factory's own parameters. CAV, CLV and raster are
+registered here the same way (:data:`BUILTIN`). A factory builds its :class:`Trajectory`
+with :func:`twin.scan.patterns.make_trajectory` at :func:`twin.scan.patterns.sample_times`.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import inspect
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+from twin.core.errors import ConfigError, require_finite_positive
+from twin.scan import patterns as laws
+from twin.scan.patterns import Trajectory
+
+#: entry-point group searched for patterns of installed packages
+ENTRY_POINT_GROUP = "afm_twin.patterns"
+#: keyword arguments every factory receives
+COMMON_ARGS = ("radius_um", "curves", "fs_hz")
+#: shapings a pattern may ask for when ``imaging.shaping = "auto"`` (closed loop)
+AUTO_SHAPINGS = ("none", "phase+amplitude", "inversion")
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """A registered scan pattern.
+
+    Attributes
+    ----------
+    name : str
+        The name ``--mode`` takes.
+    factory : callable
+        ``(*, radius_um, curves, fs_hz, **params) -> Trajectory``.
+    params : dict
+        The factory's own keyword parameters and their defaults (``inspect.Parameter.empty``
+        for required ones), read from its signature.
+    accepts_any : bool
+        The factory takes ``**kwargs`` (any parameter name is passed on).
+    auto_shaping : str
+        What ``imaging.shaping = "auto"`` uses in closed loop: ``"phase+amplitude"`` for a
+        constant scan frequency (CAV), ``"inversion"`` (CLV), ``"none"`` (raster, and the
+        default for a new pattern; any pattern can be run with ``imaging.shaping =
+        "inversion"``).
+    description : str
+        First line of the factory's docstring.
+    """
+
+    name: str
+    factory: Callable[..., Trajectory]
+    params: dict
+    accepts_any: bool
+    auto_shaping: str
+    description: str
+
+    def check_params(self, params: dict) -> None:
+        """Raise :class:`ConfigError` for parameters the factory does not take, or required ones missing."""
+        unknown = sorted(k for k in params if k not in self.params) if not self.accepts_any else []
+        if unknown:
+            known = ", ".join(sorted(self.params)) or "none"
+            raise ConfigError(f"pattern {self.name!r} has no parameter {', '.join(unknown)} "
+                              f"(--set pattern.NAME=value); its parameters: {known}")
+        missing = sorted(k for k, v in self.params.items() if v is inspect.Parameter.empty and k not in params)
+        if missing:
+            raise ConfigError(f"pattern {self.name!r} needs {', '.join(f'pattern.{k}' for k in missing)}")
+
+    def make(self, *, radius_um: float, curves: int, fs_hz: float, **params) -> Trajectory:
+        """The trajectory (parameters checked first; the factory checks their values)."""
+        self.check_params(params)
+        traj = self.factory(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
+        if not isinstance(traj, Trajectory):
+            raise ConfigError(f"pattern {self.name!r} returned {type(traj).__name__}, not a twin.scan.Trajectory "
+                              f"(build it with twin.scan.make_trajectory)")
+        return traj
+
+
+_REGISTRY: dict[str, Pattern] = {}
+_entry_points_loaded = False
+
+
+def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shaping: str = "none",
+                     replace: bool = False) -> Pattern:
+    """Register a scan pattern under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Lower-case identifier (letters, digits, ``_``, ``-``), e.g. ``"lissajous"``.
+    factory : callable
+        ``(*, radius_um, curves, fs_hz, **params) -> Trajectory``; its keyword parameters
+        beyond the common three, with their defaults, are the pattern's parameters.
+    auto_shaping : {"none", "phase+amplitude", "inversion"}
+        Input shaping that ``imaging.shaping = "auto"`` picks for this pattern in closed loop.
+    replace : bool
+        Allow replacing a registered pattern of the same name.
+
+    Returns
+    -------
+    Pattern
+        The registered entry.
+    """
+    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()
+            and name == name.lower()):
+        raise ConfigError(f"pattern name must be a lower-case identifier, got {name!r}")
+    if auto_shaping not in AUTO_SHAPINGS:
+        raise ConfigError(f"auto_shaping must be one of {', '.join(AUTO_SHAPINGS)}, got {auto_shaping!r}")
+    if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
+        raise ConfigError(f"a scan pattern {name!r} is already registered (pass replace=True to replace it)")
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        raise ConfigError(f"pattern {name!r}: the factory must be a callable with a signature") from None
+    ps = sig.parameters
+    missing = [a for a in COMMON_ARGS if a not in ps and not any(p.kind is p.VAR_KEYWORD for p in ps.values())]
+    if missing:
+        raise ConfigError(f"pattern {name!r}: the factory must take the keyword arguments "
+                          f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})")
+    own = {k: p.default for k, p in ps.items() if k not in COMMON_ARGS
+           and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+    doc = (inspect.getdoc(factory) or "").strip().splitlines()
+    entry = Pattern(name, factory, own, any(p.kind is p.VAR_KEYWORD for p in ps.values()), auto_shaping,
+                    doc[0] if doc else "")
+    _REGISTRY[name] = entry
+    return entry
+
+
+def unregister_pattern(name: str) -> None:
+    """Remove a registered pattern (the built-in ones cannot be removed)."""
+    if name in BUILTIN:
+        raise ConfigError(f"the built-in pattern {name!r} cannot be unregistered")
+    _REGISTRY.pop(name, None)
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:
+            continue
+        try:
+            factory = ep.load()
+        except Exception as exc:  # a broken plug-in names itself, it does not break the twin
+            raise ConfigError(f"scan pattern {ep.name!r} from entry point {ep.value!r} could not be loaded: "
+                              f"{type(exc).__name__}: {exc}") from None
+        register_pattern(ep.name, factory)
+
+
+def get_pattern(name: str) -> Pattern:
+    """The registered pattern ``name`` (entry points are looked up on first use)."""
+    if name not in _REGISTRY:
+        _load_entry_points()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f"unknown scan pattern {name!r}; registered: {', '.join(pattern_names())} "
+                          f"(add one with twin.scan.register_pattern in a module given to --plugin)") from None
+
+
+def pattern_names() -> list[str]:
+    """Names of all registered patterns (built-in, ``--plugin`` modules, entry points), sorted."""
+    _load_entry_points()
+    return sorted(_REGISTRY)
+
+
+def make_pattern(name: str, *, radius_um: float, curves: int, fs_hz: float, **params) -> Trajectory:
+    """The trajectory of the registered pattern ``name`` (see :meth:`Pattern.make`)."""
+    return get_pattern(name).make(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
+
+
+# -- the built-in patterns, registered through the same door ---------------------------------
+def cav(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
+    """Constant-angular-velocity spiral at ``freq_hz`` revolutions per second (paper eqs. 1-8)."""
+    return laws.cav_spiral(radius_um, curves, 2 * math.pi * require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
+
+
+def clv(*, radius_um: float, curves: int, fs_hz: float, v_mm_s: float,
+        min_first_revolution_samples: float = 1.0) -> Trajectory:
+    """Constant-linear-velocity spiral at ``v_mm_s``, played from the outside in (eqs. 11-19).
+
+    The paper's 1.13 mm/s CLV at 20 kHz leaves 1.3 samples in the innermost revolution
+    (played last); the loop cannot follow it anyway (that is Fig. 15 (i)'s hole), so imaging
+    accepts one sample per revolution there instead of :func:`twin.scan.patterns.clv_spiral`'s two.
+    """
+    return laws.clv_spiral(radius_um, curves, require_finite_positive("pattern.v_mm_s", v_mm_s, "mm/s") * 1e3, fs_hz, reverse=True,
+                           min_first_revolution_samples=min_first_revolution_samples)
+
+
+def raster(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
+    """Raster of ``curves`` lines over the square of side 2 ``radius_um`` at ``freq_hz`` lines per second."""
+    return laws.raster(2 * radius_um, curves, require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
+
+
+#: the patterns of the paper (Sec. II), registered like any other
+BUILTIN = {"cav": register_pattern("cav", cav, auto_shaping="phase+amplitude"),
+           "clv": register_pattern("clv", clv, auto_shaping="inversion"),
+           "raster": register_pattern("raster", raster)}
