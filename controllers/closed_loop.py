@@ -77,14 +77,20 @@ class ClosedLoopModel:
     loop : LoopConfig
         Run in mode "closed" (open-loop shaping would be G^-1, not modelled here).
     fs_hz : float
+    controller : optional
+        A linear controller with ``ss()`` (e.g. :class:`controllers.custom.StateSpaceController`)
+        instead of the built-in PPF + integral loop of ``loop``.
     """
 
-    def __init__(self, plant: StagePlant, loop: LoopConfig, fs_hz: float):
+    def __init__(self, plant: StagePlant, loop: LoopConfig, fs_hz: float, controller=None):
         require(loop.mode == "closed", f"ClosedLoopModel needs controller.mode 'closed', got {loop.mode!r}")
         self.plant = plant
         self.loop = loop
         self.fs_hz = float(fs_hz)
-        cl = closed_loop(plant, DiscreteController(loop, fs_hz))
+        # a linear controller of the controller door (controllers.custom) replaces the built-in one
+        self.controller = DiscreteController(loop, fs_hz) if controller is None else controller
+        self.builtin = controller is None
+        cl = closed_loop(plant, self.controller)
         self.sys = control.ss(cl.A, cl.B, np.asarray(cl.C)[:2], np.asarray(cl.D)[:2], dt=cl.dt)  # r -> sensor
         self.coupled = plant.rho > 0
 
@@ -99,7 +105,7 @@ class ClosedLoopModel:
         from controllers.design import closed_loop_ss
 
         i = "xy".index(axis)
-        if not self.coupled:
+        if not self.coupled and self.builtin:
             s = closed_loop_ss(self.plant.axis(axis).discrete(self.fs_hz), self.loop.axis(axis), self.fs_hz)
             return control.ss(s.A, s.B, np.asarray(s.C)[:1], np.asarray(s.D)[:1], dt=s.dt)
         return self.siso(i, i)

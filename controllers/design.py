@@ -373,7 +373,7 @@ def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str
     )
     if not stable and not force:
         raise ConfigError(f"axis {axis}: the closed loop is unstable (spectral radius {rho:.6f} >= 1) with "
-                          f"ki_per_s = {rep.ki:g}, ppf = {rep.ppf}; pass force=True to run it anyway")
+                          f"ki_per_s = {rep.ki:g}, ppf = {rep.ppf}; choose gains inside the stability margins")
     return rep
 
 

@@ -46,6 +46,7 @@ class DiscreteController:
     """
 
     n_state_per_axis = 3
+    kind = "built-in"
 
     def __init__(self, loop: LoopConfig | None = None, fs_hz: float = 20_000.0):
         loop = LoopConfig() if loop is None else loop
@@ -69,6 +70,11 @@ class DiscreteController:
                       for i in range(2)]
         self.reset()
 
+    def describe(self) -> dict:
+        """Scalar description for ``summary.json``."""
+        return {"kind": self.kind, "name": "PPF + integral (paper Sec. V)" if self.mode == "closed"
+                else "feed-forward (open loop)", "states": 6 if self.mode == "closed" else 0, "fs_hz": self.fs_hz}
+
     # -- state --------------------------------------------------------------------------
     def reset(self, state: np.ndarray | None = None) -> None:
         """Zero state (or the given (2, 3) state)."""
@@ -76,9 +82,9 @@ class DiscreteController:
             self.state = np.zeros((2, self.n_state_per_axis))
         else:
             s = np.asarray(state, dtype=float)
-            if s.shape != (2, self.n_state_per_axis):
-                raise ConfigError(f"controller state must have shape (2, 3), got {s.shape}")
-            self.state = s.copy()
+            if s.size != 2 * self.n_state_per_axis or s.ndim not in (1, 2):
+                raise ConfigError(f"controller state must have shape (2, 3) or (6,), got {s.shape}")
+            self.state = s.reshape(2, self.n_state_per_axis).copy()
 
     def reset_steady(self, position_um, u_hold_v=None) -> None:
         """State of a loop resting at ``position_um`` (2,) with the reference there too.

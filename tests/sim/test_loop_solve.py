@@ -181,7 +181,7 @@ def test_unstable_loop_is_refused_before_the_run():
     with pytest.raises(ConfigError, match="unstable"):
         Runner(stage, DiscreteController(_unstable_loop(), FS), show_progress=False).run(ref, method="linear")
     # the solver's own check, on the MuJoCo tick map
-    with pytest.raises(ConfigError, match="MuJoCo tick map"):
+    with pytest.raises(ConfigError, match="MuJoCo tick map.*inside the stability margins"):
         loop_solve.solve_closed_loop(stage, DiscreteController(_unstable_loop(), FS), ref, [0.0, 0.0])
 
 

@@ -154,8 +154,10 @@ def test_unstable_loop_is_refused_then_diverges_with_partial_result():
     ref = np.zeros((20_000, 2))
     ref[:, 0] = 1.0
     runner = Runner(Stage(cfg), DiscreteController(loop, FS), show_progress=False)
-    with pytest.raises(ConfigError, match="unstable"):
+    with pytest.raises(ConfigError, match="unstable") as refused:
         runner.run(ref)
+    # what a CLI user reads names what they can change, not an API-only switch
+    assert "force" not in str(refused.value) and "controller." in str(refused.value)
     with pytest.raises(SimulationError) as info:
         runner.run(ref, force=True)
     part = info.value.partial

@@ -380,7 +380,8 @@ def check_stable(sys: control.StateSpace, what: str = "closed loop", force: bool
     rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
     if rho >= 1.0 and not force:
         raise ConfigError(f"the {what} is unstable (spectral radius {rho:.6f} >= 1); "
-                          "fix the controller coefficients or pass force=True")
+                          "choose controller gains inside the stability margins (controller.* parameters, e.g. --set "
+                          "controller.x.integrator.ki_per_s=...; scenarios/controller_design.py reports the margins)")
     return rho
 
 
@@ -473,7 +474,7 @@ def simulate_closed_loop(plant: StagePlant, controller, ref_um: np.ndarray, star
     xc0 = controller.state.ravel() if controller.mode == "closed" else np.zeros(0)
     Y, xend = simulate(cl, ref, np.concatenate([xp0, xc0]))
     if controller.mode == "closed":
-        controller.reset(xend[P.nstates:].reshape(2, -1))
+        controller.reset(xend[P.nstates:])
     t = np.arange(len(ref)) / controller.fs_hz
     return LTIResult(t, ref.copy(), Y[:, 4:6].copy(), Y[:, 0:2].copy(), Y[:, 2:4].copy())
 

@@ -453,7 +453,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     rho = spectral_radius(sys_)
     if controller.mode == "closed" and rho >= 1.0 and not force:
         raise ConfigError(f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
-                          "fix the controller coefficients or pass force=True")
+                          "choose controller gains inside the stability margins (controller.* parameters; "
+                          "scenarios/controller_design.py reports the margins)")
     x0 = initial_state(sys_, start, xc0)
     inputs = cmd if noise is None else np.hstack([cmd, noise])
     with np.errstate(over="ignore", invalid="ignore"):

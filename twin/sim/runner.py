@@ -193,6 +193,12 @@ class Runner:
         self.threads = threads
         self._tick_map = None
 
+    @property
+    def linear_controller(self) -> bool:
+        """Whether the controller is linear with a known state-space form (``ss()``): the
+        built-in one or a python-control ``StateSpace`` (:mod:`controllers.custom`)."""
+        return callable(getattr(self.controller, "ss", None))
+
     def tick_map(self):
         """The stage's one-tick MuJoCo map and its linearity verdict (:func:`twin.sim.loop_solve.scanner_tick_map`,
         computed once per runner)."""
@@ -207,7 +213,7 @@ class Runner:
         (raises :class:`ConfigError` when unstable unless ``force``)."""
         from twin.model.lti import StagePlant, check_stable, closed_loop
 
-        if self.controller.mode != "closed":
+        if self.controller.mode != "closed" or not self.linear_controller:
             return 0.0
         plant = StagePlant.from_stage_config(self.stage.config)
         return check_stable(closed_loop(plant, self.controller), "closed loop (LTI model of the stage)", force)
@@ -249,6 +255,14 @@ class Runner:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         start = cmd[0] if start_xy_um is None else np.asarray(start_xy_um, dtype=float).reshape(2)
         note = ""
+        if not self.linear_controller:
+            if method == "linear":
+                raise ConfigError("method='linear' needs a linear controller (the built-in one or a StateSpace); "
+                                  f"{getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
+                                  "object")
+            note = (f"controller {getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
+                    "object: the loop ran tick by tick through MuJoCo (no LTI fast path)")
+            method = "tick"
         if method != "tick":
             tm = self.tick_map()
             if tm.linear:

@@ -1,0 +1,256 @@
+"""The controller door: a user's own x/y position controller in the twin's loop.
+
+A controller runs at the controller rate ``fs_hz`` and maps, at every tick, the reference
+and the sensor reading (µm, two axes each) to the two drive voltages (V). It can be
+
+* a **discrete-time python-control** ``StateSpace`` with ``dt = 1 / fs_hz``, inputs
+  ``[r_x, r_y, y_x, y_y]`` (µm) and outputs ``[u_x, u_y]`` (V). It is linear, so the twin
+  solves the scanner loop through MuJoCo's tick map (:mod:`twin.sim.loop_solve`, the fast
+  path) and can shape the scan with the closed loop it forms (:class:`StateSpaceController`);
+* any **Python object** with ``reset()`` and ``step(reference_um, sensor_um) -> voltage_v``
+  (arrays of 2). The twin cannot see inside it, so the loop runs tick by tick through MuJoCo
+  (:class:`ObjectController`; ~24 µs per tick) and the run's summary says so. An optional
+  ``reset_steady(position_um, u_hold_v)`` lets it start at rest away from the centre;
+
+The built-in PPF + integral design (paper Sec. V) is :class:`controllers.discrete.DiscreteController`;
+:func:`builtin_statespace` gives it as a python-control ``StateSpace`` of the same form.
+
+Select one on the command line with ``--controller MODULE:FACTORY``: ``FACTORY(stage_config,
+fs_hz)`` returns either kind (:func:`load_controller`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import math
+
+import control
+import numpy as np
+
+from twin.core.errors import ConfigError, require
+from twin.model.lti import simulate
+
+from .discrete import DiscreteController
+from .loops import LoopConfig
+
+
+def builtin_statespace(loop: LoopConfig | None = None, fs_hz: float = 20_000.0) -> control.StateSpace:
+    """The built-in PPF + integral controller (:class:`DiscreteController`) as a discrete
+    python-control ``StateSpace``: inputs ``[r_x, r_y, y_x, y_y]`` (µm), outputs ``[u_x, u_y]`` (V),
+    ``dt = 1 / fs_hz``.
+
+    Parameters
+    ----------
+    loop : LoopConfig, optional
+        Coefficients (default :class:`LoopConfig`, the paper's structure with this project's design).
+    fs_hz : float
+        Controller rate (Hz).
+
+    Returns
+    -------
+    control.StateSpace
+        Six states (integrator and PPF filter per axis).
+    """
+    return DiscreteController(loop, fs_hz).ss()
+
+
+class StateSpaceController:
+    """A discrete python-control ``StateSpace`` as the twin's controller (linear: fast path).
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Discrete, ``dt = 1 / fs_hz``, 4 inputs ``[r_x, r_y, y_x, y_y]`` (µm), 2 outputs ``[u_x, u_y]`` (V).
+    fs_hz : float
+        Controller rate (Hz); must equal the stage's ``physics.fs_hz``.
+    name : str
+        How the run's summary names it.
+    """
+
+    mode = "closed"
+    kind = "statespace"
+
+    def __init__(self, sys: control.StateSpace, fs_hz: float, name: str = "StateSpace"):
+        require(isinstance(sys, control.StateSpace), f"the controller must be a control.StateSpace, got "
+                f"{type(sys).__name__}")
+        require(math.isfinite(fs_hz) and fs_hz > 0, f"fs_hz must be > 0 Hz, got {fs_hz!r}")
+        dt = sys.dt
+        require(dt not in (None, 0, True) and abs(float(dt) * fs_hz - 1.0) < 1e-9,
+                f"the controller StateSpace must be discrete with dt = 1/fs = {1 / fs_hz:.6g} s, got dt = {dt!r}")
+        require(sys.ninputs == 4 and sys.noutputs == 2, f"the controller StateSpace must have 4 inputs [r_x, r_y, "
+                f"y_x, y_y] (µm) and 2 outputs [u_x, u_y] (V), got {sys.ninputs} inputs and {sys.noutputs} outputs")
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+        require(all(np.all(np.isfinite(M)) for M in (A, B, C, D)), "the controller StateSpace has non-finite entries")
+        self.sys = sys
+        self.fs_hz = float(fs_hz)
+        self.dt = 1.0 / self.fs_hz
+        self.name = name
+        self._A, self._B, self._C, self._D = A, B, C, D
+        self.reset()
+
+    @property
+    def nstates(self) -> int:
+        return self._A.shape[0]
+
+    def ss(self) -> control.StateSpace:
+        """The controller as given (``state`` is its state vector)."""
+        return self.sys
+
+    def reset(self, state=None) -> None:
+        """Zero state, or the given state vector."""
+        if state is None:
+            self.state = np.zeros(self.nstates)
+            return
+        s = np.asarray(state, dtype=float).ravel()
+        require(s.shape == (self.nstates,), f"controller state must have {self.nstates} entries, got {s.shape}")
+        self.state = s.copy()
+
+    def reset_steady(self, position_um, u_hold_v=None) -> None:
+        """The state of a loop at rest at ``position_um`` with the reference there too and the
+        output ``u_hold_v`` (V): x = A x + B w, u_hold = C x + D w, w = [p, p], solved in the
+        least-squares sense (exact when such a rest exists, e.g. with an integrator per axis).
+        Without ``u_hold_v`` the state is the zero-output rest, or zero."""
+        p = np.asarray(position_um, dtype=float).reshape(2)
+        w = np.concatenate([p, p])
+        n = self.nstates
+        if n == 0:
+            self.state = np.zeros(0)
+            return
+        rhs_u = (np.zeros(2) if u_hold_v is None else np.asarray(u_hold_v, dtype=float).reshape(2)) - self._D @ w
+        M = np.vstack([np.eye(n) - self._A, self._C])
+        rhs = np.concatenate([self._B @ w, rhs_u])
+        self.state = np.linalg.lstsq(M, rhs, rcond=None)[0]
+
+    def step(self, ref, meas) -> np.ndarray:
+        """Voltages (2,) for reference ``ref`` (2,) and sensor reading ``meas`` (2,) (µm)."""
+        w = np.array([ref[0], ref[1], meas[0], meas[1]], dtype=float)
+        u = self._C @ self.state + self._D @ w
+        self.state = self._A @ self.state + self._B @ w
+        return u
+
+    def simulate(self, ref: np.ndarray, meas: np.ndarray) -> np.ndarray:
+        """Voltages (n, 2) for reference and sensor sequences (n, 2), from the current state,
+        which is advanced to the end (as ``n`` calls of :meth:`step`)."""
+        ref, meas = np.asarray(ref, dtype=float), np.asarray(meas, dtype=float)
+        require(ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
+                f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}")
+        y, self.state = simulate(self.sys, np.hstack([ref, meas]), self.state)
+        return y
+
+    def describe(self) -> dict:
+        """Scalar description for ``summary.json``."""
+        return {"kind": self.kind, "name": self.name, "states": self.nstates, "fs_hz": self.fs_hz}
+
+
+class ObjectController:
+    """A Python object with ``reset()`` and ``step(reference_um, sensor_um) -> voltage_v`` as the
+    twin's controller (not linear: the loop runs tick by tick).
+
+    Parameters
+    ----------
+    obj : object
+        The controller. ``step`` gets two arrays of 2 (µm) and returns 2 voltages (V);
+        ``reset()`` puts it in its initial state; an optional ``reset_steady(position_um,
+        u_hold_v)`` puts it at rest at a position holding the given voltages.
+    fs_hz : float
+        Controller rate (Hz); must equal the stage's ``physics.fs_hz``.
+    name : str
+        How the run's summary names it.
+    """
+
+    mode = "closed"
+    kind = "object"
+
+    def __init__(self, obj, fs_hz: float, name: str | None = None):
+        for method in ("reset", "step"):
+            require(callable(getattr(obj, method, None)), f"the controller object {type(obj).__name__} has no "
+                    f"{method}() method (it needs reset() and step(reference_um, sensor_um) -> voltage_v)")
+        require(math.isfinite(fs_hz) and fs_hz > 0, f"fs_hz must be > 0 Hz, got {fs_hz!r}")
+        self.obj = obj
+        self.fs_hz = float(fs_hz)
+        self.dt = 1.0 / self.fs_hz
+        self.name = name or type(obj).__name__
+        self.state = np.zeros(0)
+
+    def reset(self, state=None) -> None:
+        self.obj.reset()
+
+    def reset_steady(self, position_um, u_hold_v=None) -> None:
+        """``obj.reset_steady(position_um, u_hold_v)`` where the object has it, else ``obj.reset()``."""
+        fn = getattr(self.obj, "reset_steady", None)
+        if callable(fn):
+            fn(np.asarray(position_um, dtype=float).reshape(2),
+               None if u_hold_v is None else np.asarray(u_hold_v, dtype=float).reshape(2))
+        else:
+            self.obj.reset()
+
+    def step(self, ref, meas) -> np.ndarray:
+        u = np.asarray(self.obj.step(np.asarray(ref, dtype=float), np.asarray(meas, dtype=float)), dtype=float)
+        if u.shape != (2,):
+            raise ConfigError(f"controller {self.name}.step returned shape {u.shape}; it must return 2 voltages (V)")
+        return u
+
+    def describe(self) -> dict:
+        """Scalar description for ``summary.json``."""
+        return {"kind": self.kind, "name": self.name, "fs_hz": self.fs_hz}
+
+
+def as_controller(obj, fs_hz: float, name: str | None = None):
+    """Wrap what a controller factory returned: a ``StateSpace`` -> :class:`StateSpaceController`,
+    a :class:`DiscreteController` or an already wrapped one as it is, an object with
+    ``reset``/``step`` -> :class:`ObjectController`."""
+    if isinstance(obj, (DiscreteController, StateSpaceController, ObjectController)):
+        return obj
+    if isinstance(obj, control.StateSpace):
+        return StateSpaceController(obj, fs_hz, name or "StateSpace")
+    if isinstance(obj, (control.TransferFunction,)):
+        raise ConfigError("the controller factory returned a TransferFunction: return a discrete control.StateSpace "
+                          "(control.ss(tf)) with inputs [r_x, r_y, y_x, y_y] and outputs [u_x, u_y]")
+    return ObjectController(obj, fs_hz, name)
+
+
+def load_controller(spec: str, stage_config, fs_hz: float):
+    """The controller named by ``MODULE:FACTORY`` (``--controller``), built for this stage.
+
+    ``MODULE`` is a dotted module name (on ``sys.path``, or a module a ``--plugin`` loaded) or
+    a ``.py`` file; ``FACTORY(stage_config, fs_hz)`` returns a ``StateSpace`` or an object with
+    ``reset``/``step``. Errors name the spec and the reason (:class:`ConfigError`).
+    """
+    if not isinstance(spec, str) or ":" not in spec:
+        raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make), "
+                          f"got {spec!r}")
+    mod_name, _, fac_name = spec.rpartition(":")
+    try:
+        if mod_name.endswith(".py"):
+            import importlib.util
+            from pathlib import Path
+
+            path = Path(mod_name)
+            if not path.is_file():
+                raise ConfigError(f"--controller {spec}: file {path} not found")
+            s = importlib.util.spec_from_file_location(f"afm_twin_controller_{path.stem}", path)
+            module = importlib.util.module_from_spec(s)
+            s.loader.exec_module(module)
+        else:
+            module = importlib.import_module(mod_name)
+    except ConfigError:
+        raise
+    except Exception as exc:
+        raise ConfigError(f"--controller {spec}: cannot import {mod_name}: {type(exc).__name__}: {exc}") from None
+    factory = getattr(module, fac_name, None)
+    if not callable(factory):
+        raise ConfigError(f"--controller {spec}: {mod_name} has no callable {fac_name}")
+    try:
+        n_args = len(inspect.signature(factory).parameters)
+    except (TypeError, ValueError):
+        n_args = 2
+    if n_args < 2:
+        raise ConfigError(f"--controller {spec}: the factory must take (stage_config, fs_hz)")
+    try:
+        made = factory(stage_config, fs_hz)
+    except ConfigError:
+        raise
+    except Exception as exc:
+        raise ConfigError(f"--controller {spec}: the factory failed: {type(exc).__name__}: {exc}") from None
+    return as_controller(made, fs_hz, name=spec)
