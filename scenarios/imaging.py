@@ -45,7 +45,9 @@ from twin.app.scenario import Scenario
 
 def add_arguments(p) -> None:
     g = p.add_argument_group("scan")
-    g.add_argument("--mode", choices=["cav", "clv", "raster"], default=None, help="scan pattern (default cav)")
+    g.add_argument("--mode", default=None, metavar="NAME",
+                   help="scan pattern: a registered name (cav, clv, raster built in; others from --plugin modules "
+                        "or installed packages; their own options with --set pattern.NAME=value; default cav)")
     f = g.add_mutually_exclusive_group()
     f.add_argument("--freq-hz", type=float, default=None, help="CAV / raster scan frequency (Hz, default 30)")
     f.add_argument("--omega-rad-s", type=float, default=None, help="CAV angular velocity (rad/s), instead of --freq-hz")
@@ -61,6 +63,11 @@ def add_arguments(p) -> None:
                    help="acquisition rate of the image data (Hz, default the controller rate)")
     g.add_argument("--threads", type=int, default=None, help="lever-pass threads (default 2)")
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
+    g.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
+                   help="your own x/y controller instead of the built-in PPF + integral loop: FACTORY(stage_config, "
+                        "fs_hz) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
+                        "outputs u_x, u_y in V; fast loop solve) or an object with reset() and "
+                        "step(reference_um, sensor_um) -> voltage_v (tick by tick); MODULE may be a .py file")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the lever pass's time slices as tasks on this Dask scheduler (fast tier), "
                         "e.g. tcp://host:8786; needs dask[distributed]")
@@ -81,6 +88,7 @@ def settings_from_args(run) -> ImagingSettings:
         s.closed_loop = False
     if a.sample_hz is not None:
         s.sample_hz = a.sample_hz
+    s.pattern_params = {**s.pattern_params, **run.section_overrides("pattern")}
     return s.validate()
 
 
@@ -92,33 +100,45 @@ def main(argv=None) -> int:
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection())
+        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), free_sections=("pattern",))
         if a.fs_hz is not None:
             from twin.core.config import apply_overrides
 
             cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
         s = settings_from_args(run)
         check_against_stage(s, cfg)
+        controller = None
+        if a.controller:
+            from controllers.custom import load_controller
+
+            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz)
+            if not s.closed_loop:
+                raise ConfigError("--controller runs the closed loop: drop --open-loop")
         traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
         rec = run.recorder
         rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s)})
         run.summary.update({
             "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
-            "closed_loop": s.closed_loop, "shaping": s.resolved_shaping, "fs_hz": cfg.physics.fs_hz,
+            "closed_loop": s.closed_loop,
+            "shaping": s.resolved_shaping if controller is None or callable(getattr(controller, "ss", None))
+            else "none", "fs_hz": cfg.physics.fs_hz,
             "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
             "t_total_s": traj0.t_total_s,
         })
-        if s.mode == "clv":
-            run.summary["v_mm_s"] = s.v_mm_s
-        else:
-            run.summary["omega_rad_s"] = 2 * math.pi * s.freq_hz
-            run.summary["freq_hz"] = s.freq_hz
+        kw = s.pattern_kwargs()
+        run.summary["pattern_params"] = kw
+        if "v_mm_s" in kw:
+            run.summary["v_mm_s"] = kw["v_mm_s"]
+        if "freq_hz" in kw:
+            run.summary["omega_rad_s"] = 2 * math.pi * kw["freq_hz"]
+            run.summary["freq_hz"] = kw["freq_hz"]
         try:
             live = (lambda t, img: rec.log_image("image/reconstructed", img, t_s=t)) if s.tier == "fast" else None
             client = _dask_client(a.scheduler) if a.scheduler else None
             try:
                 traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
-                                                image_every_s=0.5 if a.quick else 2.0, client=client)
+                                                image_every_s=0.5 if a.quick else 2.0, client=client,
+                                                controller=controller)
             finally:
                 if client is not None:
                     client.close()
@@ -171,6 +191,9 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
     for k in ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim"):
         run.summary[k] = q.get(k, float("nan"))
     run.summary["wall_s_simulation"] = info.get("wall_s")
+    if info.get("controller"):
+        run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
+                                     "note": info.get("loop", {}).get("note", "")}
     # exports (metres inside, as Gwyddion expects)
     mask = rm.index < 0
     meta = {"mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
@@ -182,7 +205,9 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
               meta=meta)
     write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm,
                 titles="Deflection")
-    title = (f"TGQ1, {s.mode.upper()} {'%.4g Hz' % s.freq_hz if s.mode != 'clv' else '%.3g mm/s' % s.v_mm_s}, "
+    kw = s.pattern_kwargs()
+    speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
+    title = (f"TGQ1, {s.mode.upper()}{speed}, "
              f"{s.curves} curves, r = {s.radius_um:g} µm, {s.tier} tier, "
              f"{'closed' if s.closed_loop else 'open'} loop{' (PARTIAL)' if partial else ''}")
     run.save_figure(imaging_figure(images, truth, extent, title, quality), "image.png")

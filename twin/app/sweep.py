@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+from twin.app import scripts
 from twin.core.errors import ConfigError
 from twin.io.atomic import atomic_write_bytes, atomic_write_json
 
@@ -64,22 +65,10 @@ EXIT_BAD_INPUT = 2
 
 
 # -- scenario lookup --------------------------------------------------------------------------
-def scenarios_dir() -> Path:
-    """``scenarios/`` of this source checkout."""
-    return Path(__file__).resolve().parents[2] / "scenarios"
-
-
 def scenario_script(name_or_path: str) -> Path:
-    """The script of a scenario given by name (``imaging``) or by path (``my/scan.py``)."""
-    p = Path(name_or_path)
-    if p.suffix == ".py" or os.sep in name_or_path or "/" in name_or_path:
-        if not p.is_file():
-            raise ConfigError(f"scenario script not found: {p}")
-        return p.resolve()
-    s = scenarios_dir() / f"{name_or_path}.py"
-    if not s.is_file():
-        known = sorted(x.stem for x in scenarios_dir().glob("*.py") if x.stem not in ("__init__", "sweep"))
-        raise ConfigError(f"unknown scenario {name_or_path!r}; known: {', '.join(known)} (or give a script path)")
+    """The script of a scenario to sweep, by name or path (:func:`twin.app.scripts.scenario_script`);
+    the sweep scenario itself is refused."""
+    s = scripts.scenario_script(name_or_path)
     if s.stem == "sweep":
         raise ConfigError("a sweep cannot run the sweep scenario itself")
     return s

@@ -1,0 +1,57 @@
+"""The ``afm-twin`` command: ``afm-twin <scenario> [options]`` runs a scenario script.
+
+``afm-twin imaging --quick`` is ``python scenarios/imaging.py --quick``: the same script, the
+same options (``afm-twin <scenario> --help``), outputs and exit codes (0 done, 2 bad input,
+3 simulation failure, 130 interrupted). ``afm-twin`` alone, or ``afm-twin --help``, lists the
+scenarios.
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+
+from twin.app.scripts import load_scenario, scenario_names, scenario_script
+from twin.core.errors import ConfigError
+
+
+def _summary_line(name: str) -> str:
+    """First line of a scenario script's docstring (read without importing it)."""
+    try:
+        doc = ast.get_docstring(ast.parse(scenario_script(name).read_text())) or ""
+    except (OSError, SyntaxError, ConfigError):
+        doc = ""
+    return doc.strip().splitlines()[0] if doc.strip() else ""
+
+
+def usage() -> str:
+    """The command's help text: usage and the scenarios with their one-line descriptions."""
+    names = scenario_names()
+    w = max(len(n) for n in names)
+    rows = "\n".join(f"  {n.ljust(w)}  {_summary_line(n)}" for n in names)
+    return (f"usage: afm-twin <scenario> [options]   (afm-twin <scenario> --help for its options)\n\n"
+            f"scenarios:\n{rows}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``afm-twin <scenario> [options]``; returns the scenario's exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage(), end="")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    try:
+        module = load_scenario(name)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    sys.argv = [f"afm-twin {name}", *rest]
+    try:
+        code = module.main(rest)
+    except SystemExit as exc:  # scenarios exit with their status on errors
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,54 @@
+"""Where the scenario scripts are: the ``twin.scenarios`` data package (an installed wheel or
+an editable install) or ``scenarios/`` of a source checkout."""
+
+from __future__ import annotations
+
+import importlib.util
+from importlib import resources
+from pathlib import Path
+
+from twin.core.errors import ConfigError
+
+
+def scenarios_dir() -> Path:
+    """The folder of the scenario scripts (``scenarios/``)."""
+    try:
+        p = Path(str(resources.files("twin.scenarios")))
+        if (p / "imaging.py").is_file():
+            return p
+    except ModuleNotFoundError:
+        pass
+    p = Path(__file__).resolve().parents[2] / "scenarios"
+    if (p / "imaging.py").is_file():
+        return p
+    raise ConfigError("cannot find the afm-twin scenario scripts (twin.scenarios package or ./scenarios/)")
+
+
+def scenario_names() -> list[str]:
+    """Names of the scenario scripts (``imaging``, ``frf``, ...), sorted."""
+    return sorted(p.stem for p in scenarios_dir().glob("*.py") if not p.stem.startswith("_"))
+
+
+def scenario_script(name_or_path: str) -> Path:
+    """The script of a scenario given by name (``imaging``) or by path (``my/scan.py``)."""
+    p = Path(name_or_path)
+    if p.suffix == ".py" or "/" in name_or_path or "\\" in name_or_path:
+        if not p.is_file():
+            raise ConfigError(f"scenario script not found: {p}")
+        return p.resolve()
+    s = scenarios_dir() / f"{name_or_path}.py"
+    if not s.is_file() or name_or_path.startswith("_"):
+        raise ConfigError(f"unknown scenario {name_or_path!r}; known: {', '.join(scenario_names())} "
+                          f"(or give a script path)")
+    return s
+
+
+def load_scenario(name_or_path: str):
+    """Import a scenario script as a module (its ``main(argv)`` runs it)."""
+    path = scenario_script(name_or_path)
+    spec = importlib.util.spec_from_file_location(f"afm_twin_scenario_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    if not callable(getattr(module, "main", None)):
+        raise ConfigError(f"scenario script {path} has no main(argv) function")
+    return module
