@@ -84,7 +84,12 @@ def test_recording_has_scan_and_image(quick_run):
     [
         (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
         (["--radius-um", "12"], "larger than the grating"),
-        (["--mode", "spiral"], "invalid choice"),
+        (["--mode", "spiral"], "imaging.mode must be a registered scan pattern (cav, clv, raster), got 'spiral'"),
+        (["--set", "pattern.turns=3"], "pattern 'cav' has no parameter turns"),
+        (["--plugin", "no/such/plugin.py"], "--plugin no/such/plugin.py: file not found"),
+        (["--plugin", "no_such_plugin_module_xyz"], "--plugin no_such_plugin_module_xyz: ModuleNotFoundError"),
+        (["--controller", "nocolon"], "--controller expects MODULE:FACTORY"),
+        (["--controller", "examples/object_controller.py:make", "--open-loop"], "--controller runs the closed loop"),
         (["--tier", "medium"], "imaging.tier"),
         (["--curves", "1"], "curves"),
         (["--freq-hz", "-5"], "freq_hz"),

@@ -1,0 +1,133 @@
+"""The three examples of the doors run and image TGQ1: a custom pattern, a python-control
+StateSpace controller and a Python-object controller."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+
+
+def _import(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(name, tmp_path, *args):
+    out = tmp_path / name
+    p = subprocess.run([sys.executable, str(EXAMPLES / f"{name}.py"), "--quick", "--no-record", "--no-progress",
+                        "--out", str(out), *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True
+    assert abs(s["step_height_nm"] - 20.0) < 1.0  # TGQ1 imaged: the 20 nm steps
+    assert abs(s["period_um"] - 3.0) < 0.1  # quick scan: 24 lines over 6 µm
+    return s
+
+
+@pytest.fixture(scope="module")
+def pattern_module():
+    from twin.scan import registry
+
+    registry.unregister_pattern("cav-clv")  # a previous import in this process
+    mod = _import("custom_pattern")
+    yield mod
+    registry.unregister_pattern("cav-clv")
+
+
+def test_custom_pattern_follows_its_closed_form(pattern_module):
+    m = pattern_module
+    fs = 20_000.0
+    tr = m.cav_clv(radius_um=6.0, curves=64, fs_hz=fs, freq_hz=30.0, v_max_mm_s=0.5)
+    omega, v = 2 * math.pi * 30.0, 500.0
+    assert tr.params["r_switch_um"] == pytest.approx(v / omega)
+    assert tr.t_total_s == pytest.approx(m.scan_time_s(6.0, tr.pitch_um, omega, v), rel=1e-12)
+    assert len(tr) == math.ceil(tr.t_total_s * fs) + 1
+    # inside r_c: CAV (angle grows at omega); outside: the speed is v (chords, 0.5 %)
+    inner = tr.r_um[:-1] < 0.9 * tr.params["r_switch_um"]
+    outer = tr.r_um[:-1] > 1.1 * tr.params["r_switch_um"]
+    np.testing.assert_allclose(np.diff(tr.theta_rad)[inner] * fs, omega, rtol=1e-9)
+    outer[-1] = False  # the last chord ends at the held end point (a partial step)
+    np.testing.assert_allclose(tr.sample_speed_um_s()[outer], v, rtol=5e-3)
+    assert tr.r_um[-1] == pytest.approx(6.0)
+    # pure CAV when v_max is never reached: the built-in CAV's scan time (eq. 6)
+    from twin.scan.patterns import scan_time_cav
+
+    slow = m.cav_clv(radius_um=3.0, curves=24, fs_hz=fs, freq_hz=30.0)
+    assert slow.t_total_s == pytest.approx(scan_time_cav(3.0, slow.pitch_um, omega), rel=1e-12)
+
+
+def test_custom_pattern_refuses_bad_parameters(pattern_module):
+    from twin.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="pattern.v_max_mm_s must be finite and > 0"):
+        pattern_module.cav_clv(radius_um=3.0, curves=24, fs_hz=20_000.0, freq_hz=30.0, v_max_mm_s=0.0)
+    with pytest.raises(ConfigError, match="fewer than 8"):
+        pattern_module.cav_clv(radius_um=3.0, curves=24, fs_hz=20_000.0, freq_hz=3000.0, v_max_mm_s=100.0)
+
+
+def test_custom_pattern_example_images_tgq1(tmp_path, pattern_module):
+    s = _run("custom_pattern", tmp_path, "--set", "pattern.v_max_mm_s=0.3")
+    assert s["mode"] == "cav-clv" and s["pattern_params"] == {"freq_hz": 30.0, "v_max_mm_s": 0.3}
+    assert s["shaping"] == "inversion"
+    assert s["t_total_s"] == pytest.approx(pattern_module.scan_time_s(3.0, s["pitch_um"], 2 * math.pi * 30.0, 300.0), rel=1e-9)
+
+
+def test_statespace_controller_meets_its_margins_and_takes_the_fast_path(tmp_path):
+    import control
+
+    from twin.core.parameters import StageConfig
+
+    m = _import("statespace_controller")
+    k, info = m.design(StageConfig(), 20_000.0)
+    assert isinstance(k, control.StateSpace) and k.dt == pytest.approx(5e-5)
+    assert (k.ninputs, k.noutputs) == (4, 2)
+    for ax in "xy":
+        assert info[ax]["gain_margin_db"] >= 6.0 and info[ax]["phase_margin_deg"] >= 45.0, info
+    s = _run("statespace_controller", tmp_path)
+    assert s["controller"]["kind"] == "statespace" and s["controller"]["loop_method"] == "linear"
+    assert s["shaping"] == "phase+amplitude"  # a linear controller keeps the CAV shaping
+
+
+def test_object_controller_runs_tick_by_tick(tmp_path):
+    s = _run("object_controller", tmp_path)
+    assert s["controller"]["kind"] == "object" and s["controller"]["loop_method"] == "tick"
+    assert "Python object" in s["controller"]["note"] and s["shaping"] == "none"
+
+
+def test_object_controller_equals_the_builtin_loop_off_its_rails():
+    """Off its rails the rail-limited object is the built-in loop: same image as the built-in
+    controller's linear fast path (both unshaped), to the tick loop's agreement with it."""
+    from controllers.loops import ControllerSettings
+    from twin.core.parameters import StageConfig
+    from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+
+    m = _import("object_controller")
+    cfg, loop = StageConfig(), ControllerSettings().controller
+    s = ImagingSettings(curves=16, radius_um=2.0, shaping="none")
+    ref = run_scan(cfg, loop, s, show_progress=False)
+    obj = m.RailLimitedController(cfg.physics.fs_hz, rail_v=50.0)
+    got = run_scan(cfg, loop, s, show_progress=False, controller=obj)
+    assert ref[3]["loop"]["method"] == "linear" and got[3]["loop"]["method"] == "tick"
+    assert obj.clipped_ticks == 0
+    img_ref = form_images(ref[2], ref[0], cfg)[0]["planned"]
+    img_obj = form_images(got[2], got[0], cfg)[0]["planned"]
+    assert np.nanmax(np.abs(img_ref - img_obj)) < 1e-6
+    # on tight rails it clips, holds its integrators, and tracks worse
+    tight = m.RailLimitedController(cfg.physics.fs_hz, rail_v=1.5)
+    clipped = run_scan(cfg, loop, s, show_progress=False, controller=tight)
+    assert tight.clipped_ticks > 100
+    err = lambda r: float(np.sqrt(np.mean(np.sum((r[1].sensor_um - r[1].ref_um) ** 2, axis=1))))  # noqa: E731
+    assert err(clipped) > 2 * err(got)
