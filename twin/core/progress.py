@@ -29,3 +29,42 @@ def progress(total: float, desc: str, unit: str = "", enabled: bool = True, dela
         leave=False,
         dynamic_ncols=True,
     )
+
+
+class UnitProgress:
+    """A bar that counts whole units (e.g. controller ticks) while the work reports sub-units
+    (e.g. 1 µs physics steps, ``per_unit`` of them per tick).
+
+    The bar moves only by completed units and never passes its total: work that turns out
+    longer than planned (an event window extended until the lever rests) raises the total.
+
+    Parameters
+    ----------
+    bar : tqdm
+        The bar (:func:`progress`), its total in units.
+    per_unit : int
+        Sub-units per unit.
+    """
+
+    def __init__(self, bar, per_unit: int):
+        if not (isinstance(per_unit, int) and per_unit >= 1):
+            raise ValueError(f"per_unit must be an integer >= 1, got {per_unit!r}")
+        self.bar = bar
+        self.per_unit = per_unit
+        self.sub = 0
+        self.shown = 0
+
+    def update(self, n_sub: int) -> None:
+        """``n_sub`` more sub-units done."""
+        self.sub += int(n_sub)
+        whole = self.sub // self.per_unit
+        if self.bar.total is not None and whole > self.bar.total:
+            self.bar.total = whole
+        if whole > self.shown:
+            self.bar.update(whole - self.shown)
+            self.shown = whole
+
+    def set_total(self, n_sub: int) -> None:
+        """The work is ``n_sub`` sub-units in all (known only once planned): the total in whole units."""
+        self.bar.total = max(-(-int(n_sub) // self.per_unit), self.shown)
+        self.bar.refresh()
