@@ -35,7 +35,7 @@ import numpy as np
 from scipy import optimize
 
 from twin.core.errors import ConfigError, require
-from twin.model.lti import AxisPlant, freqresp
+from twin.model.lti import AxisPlant, freqresp, spectral_radius
 
 from .integral import IntegratorConfig, integrator_discrete_coeffs
 from .loops import AxisLoopConfig, LoopConfig
@@ -239,11 +239,6 @@ def close_loop(plant: control.StateSpace, ctrl: control.StateSpace, feed_r: bool
     C = np.vstack([np.hstack([Cp, np.zeros((1, nc))]), np.hstack([Dcy @ Cp, Cc])])
     D = np.vstack([np.zeros((1, 1)), Du])
     return control.ss(A, B, C, D, dt=plant.dt)
-
-
-def spectral_radius(sys: control.StateSpace) -> float:
-    A = np.asarray(sys.A)
-    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 # -- analysis of a given design --------------------------------------------------------------------

@@ -14,12 +14,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.design import (DesignSpec, analyse_axis, bandwidth_hz, closed_loop_ss, design, design_axis,
-                                margins, spectral_radius)
+                                margins)
 from controllers.integral import IntegratorConfig
 from controllers.loops import AxisLoopConfig, LoopConfig
 from controllers.ppf import PPFConfig, ppf_discrete_coeffs
 from twin.core.errors import ConfigError
-from twin.model.lti import AxisPlant
+from twin.model.lti import AxisPlant, spectral_radius
 from twin.model.reference import reference_axis, reference_margins_db
 
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)

@@ -374,10 +374,15 @@ def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.S
     return control.ss(A, B, C, D, dt=1.0 / controller.fs_hz)
 
 
+def spectral_radius(sys: control.StateSpace) -> float:
+    """Largest modulus of the eigenvalues of a discrete system's ``A`` (< 1: stable); 0 without states."""
+    A = np.asarray(sys.A, dtype=float)
+    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+
+
 def check_stable(sys: control.StateSpace, what: str = "closed loop", force: bool = False) -> float:
     """Spectral radius of ``sys``; raises :class:`ConfigError` when >= 1 unless ``force``."""
-    A = np.asarray(sys.A)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+    rho = spectral_radius(sys)
     if rho >= 1.0 and not force:
         raise ConfigError(f"the {what} is unstable (spectral radius {rho:.6f} >= 1); "
                           "choose controller gains inside the stability margins (controller.* parameters, e.g. --set "
@@ -429,9 +434,7 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     AN, GN, O, H = _lifted(A, B, C, D, N)
     forced_end = U @ GN.T  # (nb, nx)
     if nb > _NESTED_BLOCKS and N > 1:  # block starts x_{b+1} = AN x_b + f_b, lifted in turn
-        from types import SimpleNamespace
-
-        outer = SimpleNamespace(A=AN, B=np.eye(nx), C=np.eye(nx), D=np.zeros((nx, nx)))
+        outer = control.ss(AN, np.eye(nx), np.eye(nx), np.zeros((nx, nx)), dt=True)
         X, x = simulate(outer, forced_end, x, block=_NESTED_BLOCK)
     else:
         X = np.empty((nb, nx))

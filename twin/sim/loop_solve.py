@@ -45,13 +45,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import mujoco
+import control
 import numpy as np
 from mujoco import rollout
 
 from twin.core.errors import ConfigError
+from twin.model.lti import AxisPlant, simulate, spectral_radius, twin_chain
 
 #: relative disagreement allowed between finite-difference estimates of the tick map
 LINEARITY_RTOL = 1e-9
@@ -201,7 +202,27 @@ def scanner_tick_map(stage) -> TickMap:
     return TickMap(A, B, True, "", worst)
 
 
-def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = False) -> SimpleNamespace:
+@dataclass
+class ClosedLoopSystem:
+    """The discrete closed loop of :func:`closed_loop_system`.
+
+    Attributes
+    ----------
+    sys : control.StateSpace
+        Inputs ``[r_x, r_y]`` (µm; plus the two sensor-noise inputs with ``noise``), outputs
+        ``[y_x, y_y, q_x, q_y, v_x, v_y, u_x, u_y]``, ``dt = 1 / fs``.
+    n_plant : int
+        Number of plant states (scanner and sensor chains) before the controller's.
+    blocks : list
+        The sensor chains' ``(S, a, C, d)`` per axis (for the rest state).
+    """
+
+    sys: control.StateSpace
+    n_plant: int
+    blocks: list
+
+
+def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = False) -> ClosedLoopSystem:
     """The discrete closed loop of the MuJoCo tick map, the sensor chain and the controller.
 
     States: [q_x, q_y, v_x, v_y (MuJoCo, µm, µm/ms), sensor-chain states of x, of y
@@ -211,10 +232,8 @@ def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = Fals
 
     Returns
     -------
-    SimpleNamespace with ``A, B, C, D`` and ``n_plant`` (number of plant states).
+    A :class:`ClosedLoopSystem` (python-control ``StateSpace`` and the plant's state count).
     """
-    from twin.model.lti import AxisPlant, twin_chain
-
     T = 1.0 / controller.fs_hz
     blocks = []
     for ax in ("x", "y"):
@@ -250,10 +269,10 @@ def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = Fals
     if noise:
         B = np.hstack([B, np.vstack([Bp @ Dcy, Bcy])])
         D = np.hstack([D, np.vstack([np.eye(2), np.zeros((4, 2)), Dcy])])
-    return SimpleNamespace(A=A, B=B, C=C, D=D, n_plant=npl, blocks=blocks)
+    return ClosedLoopSystem(control.ss(A, B, C, D, dt=1.0 / controller.fs_hz), npl, blocks)
 
 
-def initial_state(system: SimpleNamespace, start_xy_um, controller_state: np.ndarray) -> np.ndarray:
+def initial_state(system: ClosedLoopSystem, start_xy_um, controller_state: np.ndarray) -> np.ndarray:
     """State at rest at ``start_xy_um``: scanner at the position with zero velocity (as
     :meth:`Stage.reset`), each sensor chain at its steady state for that position (as
     :meth:`SensorChain.reset`), the controller state given (after ``reset_steady``)."""
@@ -272,11 +291,6 @@ def sensor_noise_um(stage, n: int) -> np.ndarray | None:
     if sc.noise_um <= 0:
         return None
     return np.random.default_rng(stage.config.sensor.seed).normal(0.0, sc.noise_um, (n, 2))
-
-
-def spectral_radius(system: SimpleNamespace) -> float:
-    A = np.asarray(system.A)
-    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 def _row_max_abs(a: np.ndarray) -> np.ndarray:
@@ -433,8 +447,6 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
         The replay disagrees beyond tolerance (``partial`` = this solution, cut before
         the first bad tick).
     """
-    from twin.model.lti import simulate
-
     if verify not in VERIFY_MODES:
         raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
     tm = scanner_tick_map(stage) if tick_map is None else tick_map
@@ -450,7 +462,7 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     xc0 = controller.state.ravel().copy() if controller.mode == "closed" else np.zeros(0)
     noise = sensor_noise_um(stage, n)
     sys_ = closed_loop_system(tm, stage.config, controller, noise=noise is not None)
-    rho = spectral_radius(sys_)
+    rho = spectral_radius(sys_.sys)
     if controller.mode == "closed" and rho >= 1.0 and not force:
         raise ConfigError(f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
                           "choose controller gains inside the stability margins (controller.* parameters; "
@@ -458,7 +470,7 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     x0 = initial_state(sys_, start, xc0)
     inputs = cmd if noise is None else np.hstack([cmd, noise])
     with np.errstate(over="ignore", invalid="ignore"):
-        Y, _ = simulate(sys_, inputs, x0, block=block)
+        Y, _ = simulate(sys_.sys, inputs, x0, block=block)
     y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
     # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
     limit = 10.0 * stage.config.scanner.range_um

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import control
 import mujoco
 import numpy as np
 
@@ -73,8 +74,6 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     the mean of the previous and the new voltage, as :meth:`Stage.tick`), run as a lifted
     linear recursion (:func:`twin.model.lti.simulate`): ~0.1 s for a million ticks.
     """
-    from types import SimpleNamespace
-
     u = np.asarray(u_v, dtype=float)
     phi, gam = scanner_step_map(st)
     ns = st.substeps
@@ -88,7 +87,7 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
         b = np.hstack([np.zeros((4, 2)), g_all])
     st.reset(np.asarray(start_xy_um, dtype=float))
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
-    sys_ = SimpleNamespace(A=a_tick, B=b, C=np.eye(4), D=np.zeros((4, 4)))
+    sys_ = control.ss(a_tick, b, np.eye(4), np.zeros((4, 4)), dt=1.0 / st.fs_hz)
     x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
     y, _ = simulate(sys_, np.hstack([u_prev, u]), x0, block=16)  # 16: fastest lifting for 4 states
     return y[:, :2].copy(), y[:, 2:] * 1e3
