@@ -42,7 +42,7 @@ import numpy as np
 from controllers.loops import ControllerSettings
 from twin.core.config import to_dict
 from twin.imaging.metrics import alias_frequency_hz
-from twin.imaging.plots import image_axes
+from twin.imaging.plots import image_axes, truth_range_nm
 from twin.imaging.pipeline import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
 from twin.imaging.ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.app.scenario import Scenario
@@ -101,21 +101,28 @@ def main(argv=None) -> int:
         def panels(specs, fig_name, title):
             fig, axes = plt.subplots(int(math.ceil(len(specs) / 3)), 3, figsize=(14, 4.4 * math.ceil(len(specs) / 3)),
                                      squeeze=False)
-            for ax, (panel, s) in zip(axes.ravel(), specs):
+            from twin.io.gwyddion import write_gsf
+
+            done = []
+            for panel, s in specs:
                 row, img, truth, rm = image_panel(cfg, loop, s, prog)
                 row.update({"figure": fig_name, "panel": panel})
                 rows.append(row)
-                label = f"{s.freq_hz:g} Hz" if s.mode == "cav" else f"{s.v_mm_s:g} mm/s"
-                lo, hi = np.nanpercentile(img, [0.5, 99.5])
-                image_axes(ax, img, rm.extent_um, f"({panel}) {s.mode.upper()} {label}: step "
-                           f"{row['step_height_nm']:.1f} nm, err {row['height_rms_error_nm']:.1f} nm", vmin=lo, vmax=hi)
-                from twin.io.gwyddion import write_gsf
-
+                done.append((panel, s, row, img, truth, rm))
                 write_gsf(run.path(f"{fig_name}_{panel}.gsf"), img, rm.pitch_um, title=f"{fig_name} ({panel})",
                           mask=rm.index < 0)
                 rec.log_image(f"image/{fig_name}/{panel}", img)
                 run.summary["rows"] = rows
                 run.write_summary()  # progress is kept if the run is interrupted later
+            # one colour scale for every panel: the truth's range (+ the floor's rest deflection);
+            # overshoots beyond it are marked in their own colours, not rescaled away
+            offset = float(np.nanmedian([np.nanmedian(img - truth) for _, _, _, img, truth, _ in done]))
+            lo, hi = truth_range_nm(done[0][4], offset)
+            for ax, (panel, s, row, img, truth, rm) in zip(axes.ravel(), done):
+                label = f"{s.freq_hz:g} Hz" if s.mode == "cav" else f"{s.v_mm_s:g} mm/s"
+                image_axes(ax, img, rm.extent_um, f"({panel}) {s.mode.upper()} {label}: step "
+                           f"{row['step_height_nm']:.1f} nm, err {row['height_rms_error_nm']:.1f} nm", vmin=lo,
+                           vmax=hi, mark_clipped=True)
             for ax in axes.ravel()[len(specs):]:
                 ax.axis("off")
             fig.suptitle(title)

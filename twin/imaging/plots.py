@@ -21,16 +21,37 @@ def _scale_bar(ax, extent, length_um: float | None = None):
             va="bottom", fontsize=8)
 
 
+#: colours of values above / below a shared colour scale (clipped overshoots are marked, not hidden)
+OVER_COLOR, UNDER_COLOR = "cyan", "royalblue"
+
+
+def truth_range_nm(truth_nm, offset_nm: float, margin: float = 0.1) -> tuple[float, float]:
+    """A colour range for images compared with a truth: the truth's range shifted by
+    ``offset_nm`` (the lever's rest deflection on the floor), widened by ``margin`` of it on
+    both sides. Shared by every panel that compares images, so the same height has the same
+    colour in each."""
+    lo, hi = float(np.nanmin(truth_nm)), float(np.nanmax(truth_nm))
+    pad = margin * (hi - lo if hi > lo else 1.0)
+    return offset_nm + lo - pad, offset_nm + hi + pad
+
+
 def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, vmax=None,
-               label: str = "deflection (nm)"):
-    """Draw one image (nm) with µm axes, a colour bar and a scale bar."""
+               label: str = "deflection (nm)", mark_clipped: bool = False):
+    """Draw one image (nm) with µm axes, a colour bar and a scale bar.
+
+    With ``mark_clipped`` (and ``vmin``/``vmax``), values outside the range are drawn in
+    :data:`OVER_COLOR` / :data:`UNDER_COLOR` and the colour bar shows both ends as arrows.
+    """
     import matplotlib.pyplot as plt
 
-    im = ax.imshow(img_nm, origin="lower", extent=extent, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+    cm = plt.get_cmap(cmap)
+    if mark_clipped:
+        cm = cm.with_extremes(over=OVER_COLOR, under=UNDER_COLOR)
+    im = ax.imshow(img_nm, origin="lower", extent=extent, cmap=cm, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
-    cb = plt.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    cb = plt.colorbar(im, ax=ax, fraction=0.046, pad=0.04, extend="both" if mark_clipped else "neither")
     cb.set_label(label)
     _scale_bar(ax, extent)
     return im
