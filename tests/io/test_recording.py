@@ -262,6 +262,16 @@ def test_hard_killed_run_is_readable_and_repairable(tmp_path):
     assert ok, text
     np.testing.assert_array_equal(read_recording(fixed)["scanner/sensor/x"]["values"],
                                   np.sin(np.arange(10_000) / 20000.0))
+    # the same from the command line, as the README shows it
+    import subprocess
+    import sys
+
+    again = tmp_path / "again.rrd"
+    cli = subprocess.run([sys.executable, "-m", "twin.io.rerun", "repair", str(tmp), str(again)],
+                         capture_output=True, text=True)
+    assert cli.returncode == 0 and again.exists(), cli.stderr
+    cli = subprocess.run([sys.executable, "-m", "twin.io.rerun", "verify", str(again)], capture_output=True, text=True)
+    assert cli.returncode == 0, cli.stdout + cli.stderr
 
 
 def test_scenario_ctrl_c_keeps_recording_valid(tmp_path):

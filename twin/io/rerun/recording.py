@@ -57,7 +57,7 @@ Output targets
   hook, so the file is complete and valid. A hard kill (SIGKILL, ``os._exit``) leaves the
   temporary file with everything up to the last periodic flush; the viewer and
   :class:`rerun.chunk.RrdReader` read it, and :func:`repair` turns it into a valid
-  ``recording.rrd`` (``python -m twin.io.rerun.recording repair runs/.../.recording.rrd.tmp``).
+  ``recording.rrd`` (``python -m twin.io.rerun repair runs/.../.recording.rrd.tmp``).
 * ``spawn=True``: start a native viewer on 127.0.0.1:``spawn_port`` (or reuse the one
   already listening there); it needs a display -- without one a warning is printed and only
   the file is written.
@@ -1026,10 +1026,10 @@ def repair(tmp_path: str | os.PathLike, out_path: str | os.PathLike | None = Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m twin.io.rerun.recording repair FILE [OUT]`` / ``... verify FILE``."""
+    """``python -m twin.io.rerun repair FILE [OUT]`` / ``... verify FILE``."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m twin.io.rerun.recording", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m twin.io.rerun", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("repair", help="make a valid recording.rrd from the .tmp file of a killed run")
     r.add_argument("file")
