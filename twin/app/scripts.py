@@ -4,24 +4,15 @@ an editable install) or ``scenarios/`` of a source checkout."""
 from __future__ import annotations
 
 import importlib.util
-from importlib import resources
 from pathlib import Path
 
 from twin.core.errors import ConfigError
+from twin.core.resources import data_dir
 
 
 def scenarios_dir() -> Path:
     """The folder of the scenario scripts (``scenarios/``)."""
-    try:
-        p = Path(str(resources.files("twin.scenarios")))
-        if (p / "imaging.py").is_file():
-            return p
-    except ModuleNotFoundError:
-        pass
-    p = Path(__file__).resolve().parents[2] / "scenarios"
-    if (p / "imaging.py").is_file():
-        return p
-    raise ConfigError("cannot find the afm-twin scenario scripts (twin.scenarios package or ./scenarios/)")
+    return data_dir("twin.scenarios", "scenarios", "imaging.py")
 
 
 def scenario_names() -> list[str]:

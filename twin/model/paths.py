@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 from twin.core.errors import ConfigError
+from twin.core.resources import data_dir
 
 
 def models_dir() -> Path:
     """Folder holding the MJCF files, installed (``twin/models``) or in the source tree."""
-    try:
-        p = Path(str(resources.files("twin.models")))
-        if (p / "common.xml").is_file():
-            return p
-    except ModuleNotFoundError:
-        pass
-    p = Path(__file__).resolve().parents[2] / "models"
-    if (p / "common.xml").is_file():
-        return p
-    raise ConfigError("cannot find the afm-twin MJCF models (twin.models package or ./models/)")
+    return data_dir("twin.models", "models", "common.xml")
 
 
 def model_path(name: str) -> Path:
