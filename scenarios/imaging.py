@@ -36,9 +36,10 @@ matplotlib.use("Agg")
 import numpy as np
 
 from controllers.loops import ControllerSettings
-from twin.core.config import to_dict
+from twin.core.config import field_default, help_text, to_dict
+from twin.core.parameters import PhysicsConfig
 from twin.core.errors import ConfigError, SimulationError
-from twin.imaging.pipeline import (ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
+from twin.imaging.pipeline import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
                               form_images, image_quality_summary, plan_trajectory, run_scan)
 from twin.app.scenario import Scenario
 
@@ -47,21 +48,22 @@ def add_arguments(p) -> None:
     g = p.add_argument_group("scan")
     g.add_argument("--mode", default=None, metavar="NAME",
                    help="scan pattern: a registered name (cav, clv, raster built in; others from --plugin modules "
-                        "or installed packages; their own options with --set pattern.NAME=value; default cav)")
+                        "or installed packages; their own options with --set pattern.NAME=value; default "
+                        f"{field_default(ImagingSettings, 'mode')})")
     f = g.add_mutually_exclusive_group()
-    f.add_argument("--freq-hz", type=float, default=None, help="CAV / raster scan frequency (Hz, default 30)")
+    f.add_argument("--freq-hz", type=float, default=None, help=help_text(ImagingSettings, "freq_hz", "CAV / raster scan frequency"))
     f.add_argument("--omega-rad-s", type=float, default=None, help="CAV angular velocity (rad/s), instead of --freq-hz")
-    g.add_argument("--v-mm-s", type=float, default=None, help="CLV linear speed (mm/s, default 0.57)")
-    g.add_argument("--curves", type=int, default=None, help="number of curves = image lines (default 512)")
-    g.add_argument("--radius-um", type=float, default=None, help="scan radius (µm, default 6)")
-    g.add_argument("--tier", default=None, help="fast (scanner loop, then lever pass) or full (default fast)")
+    g.add_argument("--v-mm-s", type=float, default=None, help=help_text(ImagingSettings, "v_mm_s", "CLV linear speed"))
+    g.add_argument("--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "number of curves = image lines"))
+    g.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingSettings, "radius_um", "scan radius"))
+    g.add_argument("--tier", default=None, help=help_text(ImagingSettings, "tier", "fast (scanner loop, then lever pass) or full"))
     g.add_argument("--open-loop", action="store_true", help="feed-forward only, no feedback (paper Fig. 17)")
     g.add_argument("--shaping", default=None,
-                   help="auto | none | phase | phase+amplitude | inversion (default auto)")
-    g.add_argument("--fs-hz", type=float, default=None, help="controller rate (Hz, default 20000)")
+                   help=help_text(ImagingSettings, "shaping", " | ".join(SHAPINGS)))
+    g.add_argument("--fs-hz", type=float, default=None, help=help_text(PhysicsConfig, "fs_hz", "controller rate"))
     g.add_argument("--sample-hz", type=float, default=None,
                    help="acquisition rate of the image data (Hz, default the controller rate)")
-    g.add_argument("--threads", type=int, default=None, help="lever-pass threads (default 2)")
+    g.add_argument("--threads", type=int, default=None, help=help_text(ImagingSettings, "threads", "lever-pass threads"))
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
     g.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
                    help="your own x/y controller instead of the built-in PPF + integral loop: FACTORY(stage_config, "

@@ -73,3 +73,17 @@ def test_start_outside_grating_is_refused():
     st = Stage(StageConfig(), tier="full")
     with pytest.raises(ConfigError, match="outside the grating"):
         st.reset((50.0, 0.0))
+
+
+def test_cli_help_comes_from_the_param_declarations():
+    """Defaults are declared once: the imaging --help shows what ImagingSettings declares."""
+    import dataclasses
+
+    from twin.core.config import field_default, help_text
+    from twin.imaging.pipeline import ImagingSettings
+
+    changed = dataclasses.make_dataclass("Changed", [("freq_hz", float, dataclasses.field(
+        default=42.0, metadata={"unit": "Hz"}))])
+    assert help_text(changed, "freq_hz", "scan frequency") == "scan frequency (Hz, default 42)"
+    assert help_text(ImagingSettings, "curves", "curves") == f"curves (default {field_default(ImagingSettings, 'curves')})"
+    assert field_default(ImagingSettings, "pattern_params") == {}

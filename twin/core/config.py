@@ -61,6 +61,34 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
+def field_default(cls, name: str):
+    """The declared default of field ``name`` of the configuration dataclass ``cls``."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if name not in fields:
+        raise KeyError(f"{cls.__name__} has no field {name!r}")
+    f = fields[name]
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    raise KeyError(f"{cls.__name__}.{name} has no default")
+
+
+def help_text(cls, name: str, what: str) -> str:
+    """Command-line help for field ``name`` of ``cls``: ``what`` with the unit and the default
+    of its :func:`param` declaration, so the help cannot drift from the code.
+
+    >>> from twin.core.parameters import PhysicsConfig
+    >>> help_text(PhysicsConfig, "fs_hz", "controller rate")
+    'controller rate (Hz, default 20000)'
+    """
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    unit = f.metadata.get("unit", "")
+    value = field_default(cls, name)
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
+    return f"{what} ({unit + ', ' if unit not in ('', '-', '1') else ''}default {shown})"
+
+
 def describe(cfg, prefix: str = "") -> list[dict]:
     """Flat list of ``{name, value, unit, confidence, provenance}`` rows for documentation."""
     rows = []
