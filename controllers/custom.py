@@ -22,6 +22,7 @@ fs_hz)`` returns either kind (:func:`load_controller`).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
 import math
 
@@ -223,7 +224,6 @@ def load_controller(spec: str, stage_config, fs_hz: float):
     mod_name, _, fac_name = spec.rpartition(":")
     try:
         if mod_name.endswith(".py"):
-            import importlib.util
             from pathlib import Path
 
             path = Path(mod_name)

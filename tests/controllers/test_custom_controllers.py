@@ -79,12 +79,20 @@ def test_objects_are_wrapped_and_checked():
     assert isinstance(as_controller(builtin_statespace(fs_hz=FS), FS), StateSpaceController)
 
 
+def test_load_controller_by_dotted_module_name(tmp_path, monkeypatch):
+    (tmp_path / "my_dotted_controller.py").write_text(
+        "import controllers.custom as c\ndef make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert isinstance(load_controller("my_dotted_controller:make", StageConfig(), FS), StateSpaceController)
+
+
 def test_load_controller_names_what_is_wrong(tmp_path):
     cfg = StageConfig()
     with pytest.raises(ConfigError, match="MODULE:FACTORY"):
         load_controller("nocolon", cfg, FS)
-    with pytest.raises(ConfigError, match="cannot import"):
+    with pytest.raises(ConfigError, match="cannot import no_such_module_xyz: ModuleNotFoundError"):
         load_controller("no_such_module_xyz:make", cfg, FS)
+
     f = tmp_path / "mine.py"
     f.write_text("import controllers.custom as c\n"
                  "def make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n"
