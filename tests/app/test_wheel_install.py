@@ -45,3 +45,14 @@ def test_wheel_installs_and_loads_stage_outside_source_tree(tmp_path):
     r = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "site-packages" in r.stdout
+    # the scenario scripts ship as twin.scenarios, and the console script runs them
+    code = ("import twin.app.scripts as s\n"
+            f"assert str(s.scenarios_dir()).startswith({str(env_dir)!r}), s.scenarios_dir()\n"
+            "print(' '.join(s.scenario_names()))\n")
+    r = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0 and "imaging" in r.stdout.split(), r.stderr
+    out = tmp_path / "cli-run"
+    r = subprocess.run([str(env_dir / "bin" / "afm-twin"), "imaging", "--quick", "--no-record", "--no-progress",
+                        "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (out / "summary.json").is_file() and "imaging:" in r.stdout
