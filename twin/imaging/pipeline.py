@@ -56,7 +56,8 @@ class ImagingSettings:
     closed_loop: bool = param(True, "-", "PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17)",
                               "sure")
     shaping: str = param(
-        "auto", "-", "auto = phase+amplitude for CAV, inversion for CLV, none for open loop / raster", "choice")
+        "auto", "-", "auto = the pattern's own choice in closed loop (phase+amplitude for CAV, inversion for CLV, "
+        "none for raster and new patterns unless registered otherwise), none in open loop", "choice")
     sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
     threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
     loop_verify: str = param(
