@@ -35,6 +35,7 @@ from twin.core.config import param, section
 from twin.core.errors import ConfigError, SimulationError, require
 from twin.core.parameters import StageConfig
 from twin.scan.registry import get_pattern, pattern_names
+from twin.sim.lever.events import SETTLE_NM
 
 TIER_NAMES = ("fast", "full")
 SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
@@ -68,7 +69,8 @@ class ImagingSettings:
         "flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact "
         "equilibrium at every sample, checked on ~5 % of the edge windows stepped at 1 µs, falling back to events "
         "when the lever does not follow (twin.sim.lever.quasistatic)", "choice")
-    settle_nm: float = param(1e-4, "nm", "events: a window ends when the lever is this close to rest", "choice")
+    settle_nm: float = param(SETTLE_NM, "nm", "events: a window ends when the lever is this close to rest "
+                             "(twin.sim.lever.events.SETTLE_NM)", "choice")
     quasi_static_rms_nm: float = param(
         0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted (issue 8's bar for "
         "an image equal to the serial run)", "choice")

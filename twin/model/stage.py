@@ -40,8 +40,40 @@ from twin.model.sensors import SensorChain
 from twin.model.state_layout import StateLayout
 
 TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
+#: a run has diverged once the scanner is this many times its range (scanner.range_um) away
+DIVERGENCE_RANGES = 10.0
 #: MJCF default class (models/common.xml) of explicit tip-surface contact pairs
 PAIR_CLASS = "tip_surface"
+
+
+def held_voltages(u_v: np.ndarray, u_prev_v: np.ndarray, tick: np.ndarray, first: np.ndarray | None) -> np.ndarray:
+    """The drive voltage at physics steps: ``u_v[tick]``, the zero-order hold of each tick's voltage.
+
+    Where ``first`` is True (the first substep of a tick, :attr:`Stage.blend_first_substep`)
+    the step holds the mean of the previous and the new voltage, ``0.5 (u_prev_v[tick] +
+    u_v[tick])``: implicitfast responds dt/2 early to a control change, and the mean over the
+    first substep cancels that lead. ``first=None`` means no blend (RK4 integrates the hold
+    exactly).
+
+    Parameters
+    ----------
+    u_v, u_prev_v : (n, 2) arrays
+        Voltage of every tick (V) and the voltage held before it.
+    tick : int array
+        Tick of each physics step (any shape).
+    first : bool array of ``tick``'s shape, or None
+        Which steps are the first substep of their tick.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``tick.shape + (2,)`` voltages (V).
+    """
+    v = u_v[tick]
+    if first is not None:
+        tf = tick[first]
+        v[first] = 0.5 * (u_prev_v[tf] + u_v[tf])
+    return v
 
 
 class _AcquisitionBuffer:
@@ -141,6 +173,11 @@ class Stage:
         drive). RK4 (``scanner`` tier) integrates the ZOH exactly and needs no blend.
         """
         return self.tier == "full" and self.substeps > 1
+
+    @property
+    def divergence_limit_um(self) -> float:
+        """|position| (µm) beyond which a run has diverged: :data:`DIVERGENCE_RANGES` x the range."""
+        return DIVERGENCE_RANGES * self.config.scanner.range_um
 
     @property
     def has_lever(self) -> bool:
@@ -360,7 +397,7 @@ class Stage:
                 )
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise SimulationError(f"non-finite state at t = {self.t_s:.6f} s", self.t_s)
-        lim = 10 * self.config.scanner.range_um
+        lim = self.divergence_limit_um
         if np.any(np.abs(self.true_position_um()) > lim):
             raise SimulationError(
                 f"scanner diverged at t = {self.t_s:.6f} s: |position| > {lim:g} µm (10x the range)", self.t_s
@@ -450,7 +487,7 @@ class Stage:
                 defl[k + 1 : k + 1 + kb] = at_ticks[:, ql] * 1e3
             state = st[-1].copy()
             bad = ~np.all(np.isfinite(at_ticks), axis=1) | np.any(
-                np.abs(at_ticks[:, [qx, qy]]) > 10 * self.config.scanner.range_um, axis=1
+                np.abs(at_ticks[:, [qx, qy]]) > self.divergence_limit_um, axis=1
             )
             if np.any(bad):
                 first = int(np.argmax(bad))
@@ -490,11 +527,10 @@ class Stage:
         the first substep holds the mean of the previous and the new voltage.
         """
         ns = self.substeps
-        c = np.repeat(np.asarray(u_ticks, dtype=float), ns, axis=0)
-        if self.blend_first_substep:
-            prev = np.vstack([np.asarray(u_before, dtype=float).reshape(1, 2), u_ticks[:-1]])
-            c[::ns] = 0.5 * (prev + u_ticks)
-        return c
+        u_ticks = np.asarray(u_ticks, dtype=float)
+        prev = np.vstack([np.asarray(u_before, dtype=float).reshape(1, 2), u_ticks[:-1]])
+        steps = np.arange(len(u_ticks) * ns)
+        return held_voltages(u_ticks, prev, steps // ns, steps % ns == 0 if self.blend_first_substep else None)
 
     def _static_position(self, u0_v) -> np.ndarray:
         """Where constant voltages ``u0_v`` hold the scanner (µm)."""

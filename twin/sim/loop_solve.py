@@ -473,7 +473,7 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
         Y, _ = simulate(sys_.sys, inputs, x0, block=block)
     y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
     # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
-    limit = 10.0 * stage.config.scanner.range_um
+    limit = stage.divergence_limit_um
     colmax = np.abs(Y).max(axis=0)  # one pass over the contiguous output; NaN / inf propagate
     if float(colmax[2:4].max()) < limit and np.isfinite(colmax[[0, 1, 6, 7]]).all():
         kp = ku = n  # (NaN fails the first test)

@@ -345,7 +345,7 @@ class Runner:
         res.cmd_um[:] = cmd
         y = stage.reset(start)
         ctrl.reset_steady(start, u_hold_v=stage.static_voltage(start))
-        limit = 10.0 * stage.config.scanner.range_um
+        limit = stage.divergence_limit_um
         lever = stage.has_lever
         sensor, true, u_rec, defl = res.sensor_um, res.true_um, res.u_v, res.deflection_nm
         step, tick, true_pos = ctrl.step, stage.tick, stage.true_position_um

@@ -12,12 +12,13 @@ import numpy as np
 
 from twin.core.errors import ConfigError
 from twin.model.stage import Stage
+from twin.sim.lever.events import SETTLE_NM
 from twin.sim.lever.passes import LeverPassResult, lever_pass
 from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan
 
 
 def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, contact: str,
-                 stepping: str = "dense", settle_nm: float = 1e-4):
+                 stepping: str = "dense", settle_nm: float = SETTLE_NM):
     """One slice on a worker: a serial lever pass from the scanner state at its first tick.
 
     ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
@@ -41,7 +42,7 @@ def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, 
 def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
                            sample_hz: float | None = None, *, scanner_xy_um=None, scanner_vel_um_s=None,
                            slices: int | None = None, overlap_s: float = 5e-3, starts: str = "replay",
-                           contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4):
+                           contact: str = "reduced", stepping: str = "dense", settle_nm: float = SETTLE_NM):
     """:func:`twin.sim.lever.passes.lever_pass` with its time slices run as Dask tasks on ``client``.
 
     The same cut and the same slice starts as the threaded version, so the result is the same

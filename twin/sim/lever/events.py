@@ -47,11 +47,17 @@ import numpy as np
 from mujoco import rollout
 
 from twin.core.errors import ConfigError, SimulationError
+from twin.model.stage import held_voltages
 from twin.sim.lever.replay import scanner_step_map
 from twin.sim.lever.window_models import WindowModels
 
 #: levels of the rest states
 FLOOR, TOP = 0, 1
+
+
+#: a window ends when the lever is this close to its rest state, in position and in velocity
+#: divided by its angular resonance (nm); imaging.settle_nm defaults to it
+SETTLE_NM = 1e-4
 
 
 @dataclass
@@ -248,7 +254,7 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
 
 def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
                      first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
-                     merge_gap_cells: int = 5, settle_nm: float = 1e-4, extend_cells: int = 5,
+                     merge_gap_cells: int = 5, settle_nm: float = SETTLE_NM, extend_cells: int = 5,
                      chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
                      window_models: bool = True, window_filter=None, fill=None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
@@ -367,12 +373,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         last = np.array([seg[i]["b"] - 1 for _, i in group])
         tick = np.minimum(steps, last[:, None]) // ns
         ctrl = np.zeros((len(group), L, m.nu))
-        ctrl[:, :, ax_], ctrl[:, :, ay_] = u[tick, 0], u[tick, 1]
-        if blend:
-            first = (steps % ns == 0) & (steps <= last[:, None])
-            tf = tick[first]
-            ctrl[first, ax_] = 0.5 * (u_prev[tf, 0] + u[tf, 0])
-            ctrl[first, ay_] = 0.5 * (u_prev[tf, 1] + u[tf, 1])
+        v = held_voltages(u, u_prev, tick, (steps % ns == 0) & (steps <= last[:, None]) if blend else None)
+        ctrl[:, :, ax_], ctrl[:, :, ay_] = v[..., 0], v[..., 1]
         init = np.stack([seg[i]["state"] for _, i in group])
         if wm is None:
             return init, ctrl, m

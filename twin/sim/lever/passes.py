@@ -38,8 +38,8 @@ from mujoco import rollout
 
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.parameters import StageConfig
-from twin.model.stage import Stage
-from twin.sim.lever.events import event_lever_pass
+from twin.model.stage import Stage, held_voltages
+from twin.sim.lever.events import SETTLE_NM, event_lever_pass
 from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, quasi_static_pass
 from twin.sim.lever.replay import (REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan,
                                    units_dt_s)
@@ -119,7 +119,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
                threads: int = 1, block_steps: int = 100_000, progress=None,
                stage: Stage | None = None, on_block=None, starts: str = "replay",
-               contact: str = "reduced", stepping: str = "dense", settle_nm: float = 1e-4,
+               contact: str = "reduced", stepping: str = "dense", settle_nm: float = SETTLE_NM,
                event_margin_nm: float = 2.0, quasi_static_rms_nm: float = 0.05,
                quasi_static_max_nm: float = 1.0) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
@@ -264,13 +264,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         for k, (s0, _, b) in enumerate(plan):
             steps = np.arange(done, done + nb)
             tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
-            ctrl[k, :, st.act[0]] = u[tick, 0]
-            ctrl[k, :, st.act[1]] = u[tick, 1]
-            if st.blend_first_substep:  # same ZOH correction as Stage.tick
-                first = steps % ns == 0
-                prev = u_prev[tick]
-                ctrl[k, first, st.act[0]] = 0.5 * (prev[first, 0] + u[tick[first], 0])
-                ctrl[k, first, st.act[1]] = 0.5 * (prev[first, 1] + u[tick[first], 1])
+            v = held_voltages(u, u_prev, tick, steps % ns == 0 if st.blend_first_substep else None)
+            ctrl[k, :, st.act[0]] = v[:, 0]
+            ctrl[k, :, st.act[1]] = v[:, 1]
         states, _ = rollout.rollout(m, datas if threads > 1 else datas[0], state, ctrl,
                                     control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
         for k, (s0, _, b) in enumerate(plan):

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 from twin.core.errors import ConfigError, SimulationError
-from twin.sim.lever.events import contact_margin_nm, event_lever_pass, reach_nm
+from twin.sim.lever.events import SETTLE_NM, contact_margin_nm, event_lever_pass, reach_nm
 
 #: distances (nm) inside the footprint where the table is evaluated (the top face)
 _INSIDE_NM = (-5.0, -1.0)
@@ -153,7 +153,7 @@ def verification_windows(windows, speed_um_s: np.ndarray, every: int, fastest: i
 
 
 def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads: int = 1, margin_nm: float = 2.0,
-                      settle_nm: float = 1e-4, verify_every: int = 20, verify_fastest: int = 8,
+                      settle_nm: float = SETTLE_NM, verify_every: int = 20, verify_fastest: int = 8,
                       rms_tol_nm: float = 0.05, max_tol_nm: float = 1.0, table_points: int = 300, progress=None,
                       on_block=None):
     """The lever pass from the equilibrium table, with the verification windows stepped.
