@@ -39,9 +39,12 @@ def require(condition: bool, message: str) -> None:
 
 
 def require_finite_positive(name: str, value: float, unit: str = "") -> float:
-    """Check ``value`` is a finite number > 0; return it as float."""
+    """Check ``value`` is a finite number > 0 (not a bool); return it as float. The one
+    positive-number check of the project: the error names ``name``, the unit and the value."""
     import math
 
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a number > 0{(' ' + unit) if unit else ''}, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -49,6 +52,21 @@ def require_finite_positive(name: str, value: float, unit: str = "") -> float:
     if not math.isfinite(v) or v <= 0:
         raise ConfigError(f"{name} must be finite and > 0{(' ' + unit) if unit else ''}, got {value!r}")
     return v
+
+
+def require_count(name: str, value, minimum: int = 2) -> int:
+    """Check ``value`` is an integer >= ``minimum`` (a whole float counts; a bool does not); return it as int."""
+    import math
+
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
+    if not math.isfinite(f) or f != int(f) or f < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(f)
 
 
 def require_image(name: str, image_nm):

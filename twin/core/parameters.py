@@ -15,12 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from twin.core.config import param, section
-from twin.core.errors import ConfigError, require
-
-
-def _check_pos(name, v, unit):
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise ConfigError(f"{name} must be finite and > 0 {unit}, got {v!r}")
+from twin.core.errors import require, require_finite_positive
 
 
 @dataclass
@@ -41,8 +36,8 @@ class AxisConfig:
     )
 
     def validate(self, name: str) -> None:
-        _check_pos(f"{name}.f_n_hz", self.f_n_hz, "Hz")
-        _check_pos(f"{name}.zeta", self.zeta, "(damping ratio)")
+        require_finite_positive(f"{name}.f_n_hz", self.f_n_hz, "Hz")
+        require_finite_positive(f"{name}.zeta", self.zeta, "(damping ratio)")
         require(self.zeta < 1.0, f"{name}.zeta must be < 1 (a lightly damped mode), got {self.zeta}")
         require(
             math.isfinite(self.gain_um_per_v) and self.gain_um_per_v != 0,
@@ -84,8 +79,8 @@ class ScannerConfig:
             math.isfinite(self.coupling_db) and -200 <= self.coupling_db <= 0,
             f"scanner.coupling_db must be in [-200, 0] dB, got {self.coupling_db}",
         )
-        _check_pos("scanner.mass_g", self.mass_g, "g")
-        _check_pos("scanner.range_um", self.range_um, "µm")
+        require_finite_positive("scanner.mass_g", self.mass_g, "g")
+        require_finite_positive("scanner.range_um", self.range_um, "µm")
 
 
 @dataclass
@@ -98,7 +93,7 @@ class SensorConfig:
     seed: int = param(0, "1", "seed of the sensor noise generators", "choice")
 
     def validate(self) -> None:
-        _check_pos("sensor.bandwidth_hz", self.bandwidth_hz, "Hz")
+        require_finite_positive("sensor.bandwidth_hz", self.bandwidth_hz, "Hz")
         for name in ("noise_nm_rms", "deflection_noise_nm_rms"):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= 0, f"sensor.{name} must be >= 0 nm rms, got {v}")
@@ -120,11 +115,11 @@ class LeverConfig:
     start_gap_nm: float = param(0.0, "nm", "gap between tip and surface at t = 0 (0 = resting on it)", "choice")
 
     def validate(self) -> None:
-        _check_pos("lever.k_n_per_m", self.k_n_per_m, "N/m")
-        _check_pos("lever.f0_hz", self.f0_hz, "Hz")
-        _check_pos("lever.zeta", self.zeta, "(damping ratio)")
-        _check_pos("lever.tip_radius_nm", self.tip_radius_nm, "nm")
-        _check_pos("lever.preload_nm", self.preload_nm, "nm (the tip must press on the sample)")
+        require_finite_positive("lever.k_n_per_m", self.k_n_per_m, "N/m")
+        require_finite_positive("lever.f0_hz", self.f0_hz, "Hz")
+        require_finite_positive("lever.zeta", self.zeta, "(damping ratio)")
+        require_finite_positive("lever.tip_radius_nm", self.tip_radius_nm, "nm")
+        require_finite_positive("lever.preload_nm", self.preload_nm, "nm (the tip must press on the sample)")
         require(
             math.isfinite(self.start_gap_nm) and self.start_gap_nm >= 0,
             f"lever.start_gap_nm must be >= 0 nm (a negative gap puts the tip below the surface at start), "
@@ -144,8 +139,8 @@ class GratingConfig:
     offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
 
     def validate(self) -> None:
-        _check_pos("grating.period_um", self.period_um, "µm")
-        _check_pos("grating.height_nm", self.height_nm, "nm")
+        require_finite_positive("grating.period_um", self.period_um, "µm")
+        require_finite_positive("grating.height_nm", self.height_nm, "nm")
         require(0 < self.duty < 1, f"grating.duty must be in (0, 1), got {self.duty}")
         require(
             math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
@@ -167,12 +162,12 @@ class PhysicsConfig:
     )
 
     def validate(self, min_fs_hz: float) -> None:
-        _check_pos("physics.fs_hz", self.fs_hz, "Hz")
+        require_finite_positive("physics.fs_hz", self.fs_hz, "Hz")
         require(
             self.fs_hz >= 4.0 * min_fs_hz,
             f"physics.fs_hz must be >= 4x the scanner's first resonance ({4.0 * min_fs_hz:.0f} Hz), got {self.fs_hz:g}",
         )
-        _check_pos("physics.contact_dt_us", self.contact_dt_us, "µs")
+        require_finite_positive("physics.contact_dt_us", self.contact_dt_us, "µs")
         ratio = 1e6 / (self.fs_hz * self.contact_dt_us)
         require(
             abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1,

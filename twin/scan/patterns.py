@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require_count, require_finite_positive
 
 #: fewest samples per revolution (CAV; the slowest, outermost revolution of a CLV spiral)
 #: and per raster line period
@@ -146,32 +146,8 @@ class Trajectory:
 
 
 # ---------------------------------------------------------------------------------------
-# validation helpers
+# sampling
 # ---------------------------------------------------------------------------------------
-def _positive(name: str, value, unit: str) -> float:
-    if isinstance(value, bool):
-        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-    return v
-
-
-def _count(name: str, value, minimum: int = 2) -> int:
-    if isinstance(value, bool):
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
-    if not math.isfinite(f) or f != int(f) or f < minimum:
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(f)
-
-
 def sample_times(t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Sample times of a scan law of duration ``t_total_s`` at ``fs_hz``.
@@ -221,8 +197,8 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
 # ---------------------------------------------------------------------------------------
 def pitch_um(radius_um: float, curves: int) -> float:
     """Eq. (4): spiral pitch P = 2 r_end / (N − 1) (µm)."""
-    r = _positive("radius_um", radius_um, "µm")
-    n = _count("curves", curves)
+    r = require_finite_positive("radius_um", radius_um, "µm")
+    n = require_count("curves", curves)
     return 2.0 * r / (n - 1)
 
 
@@ -310,10 +286,10 @@ def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
     ConfigError
         On any invalid parameter (message names it and the allowed range).
     """
-    r_end = _positive("radius_um", radius_um, "µm")
-    n = _count("curves", curves)
-    omega = _positive("omega_rad_s", omega_rad_s, "rad/s")
-    fs = _positive("fs_hz", fs_hz, "Hz")
+    r_end = require_finite_positive("radius_um", radius_um, "µm")
+    n = require_count("curves", curves)
+    omega = require_finite_positive("omega_rad_s", omega_rad_s, "rad/s")
+    fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     f_min = MIN_SAMPLES_PER_REVOLUTION * omega / (2 * math.pi)
     if fs < f_min * (1 - 1e-12):
         raise ConfigError(
@@ -339,9 +315,9 @@ def clv_limits(radius_um: float, curves: int, fs_hz: float,
     2π r_end / v and must hold >= 8. Returns ``{"v_max_um_s", "v_first_rev_max_um_s",
     "v_outer_rev_max_um_s"}``.
     """
-    r_end = _positive("radius_um", radius_um, "µm")
-    n = _count("curves", curves)
-    fs = _positive("fs_hz", fs_hz, "Hz")
+    r_end = require_finite_positive("radius_um", radius_um, "µm")
+    n = require_count("curves", curves)
+    fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     p = 2.0 * r_end / (n - 1)
     v_first = math.pi * p * fs / min_first_revolution_samples
     v_outer = 2 * math.pi * r_end * fs / MIN_SAMPLES_PER_REVOLUTION
@@ -379,11 +355,11 @@ def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, rever
         CLV scan (v = 1.13 mm/s, r_end = 6 µm, N = 512) has only 1.3 samples there at
         20 kHz; it needs fs >= 30.7 kHz, or this limit lowered explicitly (> 0).
     """
-    r_end = _positive("radius_um", radius_um, "µm")
-    n = _count("curves", curves)
-    v = _positive("v_um_s", v_um_s, "µm/s")
-    fs = _positive("fs_hz", fs_hz, "Hz")
-    m1 = _positive("min_first_revolution_samples", min_first_revolution_samples, "samples")
+    r_end = require_finite_positive("radius_um", radius_um, "µm")
+    n = require_count("curves", curves)
+    v = require_finite_positive("v_um_s", v_um_s, "µm/s")
+    fs = require_finite_positive("fs_hz", fs_hz, "Hz")
+    m1 = require_finite_positive("min_first_revolution_samples", min_first_revolution_samples, "samples")
     p = 2.0 * r_end / (n - 1)
     lim = clv_limits(r_end, n, fs, m1)
     if v > lim["v_first_rev_max_um_s"] * (1 + 1e-12):
@@ -436,10 +412,10 @@ def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "s
         Sampling rate (Hz), >= 8 f.
     slow : {"staircase", "ramp"}
     """
-    side = _positive("side_um", side_um, "µm")
-    n = _count("lines", lines)
-    f = _positive("f_hz", f_hz, "Hz")
-    fs = _positive("fs_hz", fs_hz, "Hz")
+    side = require_finite_positive("side_um", side_um, "µm")
+    n = require_count("lines", lines)
+    f = require_finite_positive("f_hz", f_hz, "Hz")
+    fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     if slow not in ("staircase", "ramp"):
         raise ConfigError(f"slow must be 'staircase' or 'ramp', got {slow!r}")
     if fs < MIN_SAMPLES_PER_REVOLUTION * f * (1 - 1e-12):
@@ -474,13 +450,13 @@ def raster_equivalent(radius_um: float, curves: int, fs_hz: float, f_hz: float |
     Give either the line rate ``f_hz`` (equal frequency, eq. 30) or the line speed ``v_um_s``
     (equal linear speed, eq. 32: f = v / 2L).
     """
-    r_end = _positive("radius_um", radius_um, "µm")
-    n = _count("curves", curves)
+    r_end = require_finite_positive("radius_um", radius_um, "µm")
+    n = require_count("curves", curves)
     if (f_hz is None) == (v_um_s is None):
         raise ConfigError("give exactly one of f_hz (equal scan frequency) or v_um_s (equal linear speed)")
     p = 2.0 * r_end / (n - 1)
     lines = int(round(raster_side_um(r_end) / p)) + 1
     side = (lines - 1) * p
     if v_um_s is not None:
-        f_hz = _positive("v_um_s", v_um_s, "µm/s") / (2.0 * side)
+        f_hz = require_finite_positive("v_um_s", v_um_s, "µm/s") / (2.0 * side)
     return raster(side, lines, f_hz, fs_hz, slow=slow, max_samples=max_samples)
