@@ -200,7 +200,17 @@ class ObjectController:
 def as_controller(obj, fs_hz: float, name: str | None = None):
     """Wrap what a controller factory returned: a ``StateSpace`` -> :class:`StateSpaceController`,
     a :class:`DiscreteController` or an already wrapped one as it is, an object with
-    ``reset``/``step`` -> :class:`ObjectController`."""
+    ``reset``/``step`` -> :class:`ObjectController`.
+
+    Parameters
+    ----------
+    obj : object
+        What a controller factory returned.
+    fs_hz : float
+        Controller rate (Hz).
+    name : str, optional
+        How the run's summary names it.
+    """
     if isinstance(obj, (DiscreteController, StateSpaceController, ObjectController)):
         return obj
     if isinstance(obj, control.StateSpace):
@@ -217,6 +227,15 @@ def load_controller(spec: str, stage_config, fs_hz: float):
     ``MODULE`` is a dotted module name (on ``sys.path``, or a module a ``--plugin`` loaded) or
     a ``.py`` file; ``FACTORY(stage_config, fs_hz)`` returns a ``StateSpace`` or an object with
     ``reset``/``step``. Errors name the spec and the reason (:class:`ConfigError`).
+
+    Parameters
+    ----------
+    spec : str
+        ``MODULE:FACTORY``.
+    stage_config : twin.core.parameters.StageConfig
+        The stage the controller is for (the factory may design against it).
+    fs_hz : float
+        Controller rate (Hz).
     """
     if not isinstance(spec, str) or ":" not in spec:
         raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make), "

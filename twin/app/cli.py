@@ -34,7 +34,13 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``afm-twin <scenario> [options]``; returns the scenario's exit status."""
+    """Run ``afm-twin <scenario> [options]``; returns the scenario's exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``afm-twin`` (default ``sys.argv[1:]``).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(usage(), end="")

@@ -21,7 +21,13 @@ def scenario_names() -> list[str]:
 
 
 def scenario_script(name_or_path: str) -> Path:
-    """The script of a scenario given by name (``imaging``) or by path (``my/scan.py``)."""
+    """The script of a scenario given by name (``imaging``) or by path (``my/scan.py``).
+
+    Parameters
+    ----------
+    name_or_path : str
+        A scenario name (:func:`scenario_names`) or the path of a script.
+    """
     p = Path(name_or_path)
     if p.suffix == ".py" or "/" in name_or_path or "\\" in name_or_path:
         if not p.is_file():
@@ -35,7 +41,13 @@ def scenario_script(name_or_path: str) -> Path:
 
 
 def load_scenario(name_or_path: str):
-    """Import a scenario script as a module (its ``main(argv)`` runs it)."""
+    """Import a scenario script as a module (its ``main(argv)`` runs it).
+
+    Parameters
+    ----------
+    name_or_path : str
+        A scenario name or the path of a script.
+    """
     path = scenario_script(name_or_path)
     spec = importlib.util.spec_from_file_location(f"afm_twin_scenario_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)

@@ -16,6 +16,10 @@ def progress(total: float, desc: str, unit: str = "", enabled: bool = True, dela
         Amount of work (e.g. simulated seconds or samples).
     desc : str
         Label shown in front of the bar.
+    unit : str
+        What the bar counts (e.g. ``"tick"``).
+    delay_s : float
+        The bar appears only after this much wall time (s).
     enabled : bool
         ``False`` gives a silent bar (same API).
     """

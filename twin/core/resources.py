@@ -16,6 +16,15 @@ def data_dir(package: str, source_folder: str, marker: str) -> Path:
     """The folder of data package ``package`` (installed), else ``source_folder`` of the source
     checkout; the one that holds the file ``marker``.
 
+    Parameters
+    ----------
+    package : str
+        The data package, e.g. ``"twin.models"``.
+    source_folder : str
+        Its folder in the source checkout, e.g. ``"models"``.
+    marker : str
+        A file the folder must hold.
+
     Raises
     ------
     ConfigError

@@ -64,7 +64,13 @@ def _installed_version(package: str) -> str | None:
 def unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
     """``(package, installed version, supported range)`` of every package in ``packages`` that
     is installed at a version outside the declared range (``mujoco-core`` is checked against
-    ``mujoco``'s range: it is the engine the ``mujoco`` metapackage installs)."""
+    ``mujoco``'s range: it is the engine the ``mujoco`` metapackage installs).
+
+    Parameters
+    ----------
+    packages : sequence of str
+        Distribution names to check (default :data:`WATCHED`).
+    """
     ranges = supported_ranges()
     out = []
     for pkg in packages:
@@ -83,6 +89,11 @@ def unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
 
 def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
     """Warn (:class:`UnsupportedVersionWarning`) once per package outside its tested range.
+
+    Parameters
+    ----------
+    packages : sequence of str
+        Distribution names to check (default :data:`WATCHED`).
 
     Returns
     -------

@@ -139,7 +139,13 @@ def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shap
 
 
 def unregister_pattern(name: str) -> None:
-    """Remove a registered pattern (the built-in ones cannot be removed)."""
+    """Remove a registered pattern (the built-in ones cannot be removed).
+
+    Parameters
+    ----------
+    name : str
+        The registered name.
+    """
     if name in BUILTIN:
         raise ConfigError(f"the built-in pattern {name!r} cannot be unregistered")
     _REGISTRY.pop(name, None)
@@ -162,7 +168,17 @@ def _load_entry_points() -> None:
 
 
 def get_pattern(name: str) -> Pattern:
-    """The registered pattern ``name`` (entry points are looked up on first use)."""
+    """The registered pattern ``name`` (entry points are looked up on first use).
+
+    Parameters
+    ----------
+    name : str
+        A registered name (:func:`pattern_names`).
+
+    Returns
+    -------
+    Pattern
+    """
     if name not in _REGISTRY:
         _load_entry_points()
     try:
@@ -179,13 +195,43 @@ def pattern_names() -> list[str]:
 
 
 def make_pattern(name: str, *, radius_um: float, curves: int, fs_hz: float, **params) -> Trajectory:
-    """The trajectory of the registered pattern ``name`` (see :meth:`Pattern.make`)."""
+    """The trajectory of the registered pattern ``name`` (see :meth:`Pattern.make`).
+
+    Parameters
+    ----------
+    name : str
+        A registered name.
+    radius_um : float
+        Scan radius (µm; half the side for a raster).
+    curves : int
+        Number of curves or lines.
+    fs_hz : float
+        Sampling rate of the set-points (Hz).
+    **params
+        The pattern's own parameters.
+
+    Returns
+    -------
+    Trajectory
+    """
     return get_pattern(name).make(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
 
 
 # -- the built-in patterns, registered through the same door ---------------------------------
 def cav(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
-    """Constant-angular-velocity spiral at ``freq_hz`` revolutions per second (paper eqs. 1-8)."""
+    """Constant-angular-velocity spiral at ``freq_hz`` revolutions per second (paper eqs. 1-8).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius of the spiral; half the side for a raster (µm).
+    curves : int
+        Number of curves (spiral) or lines (raster), >= 2.
+    fs_hz : float
+        Sampling (controller) rate of the set-points (Hz).
+    freq_hz : float
+        Revolutions per second (Hz).
+    """
     return laws.cav_spiral(radius_um, curves, 2 * math.pi * require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
 
 
@@ -196,13 +242,38 @@ def clv(*, radius_um: float, curves: int, fs_hz: float, v_mm_s: float,
     The paper's 1.13 mm/s CLV at 20 kHz leaves 1.3 samples in the innermost revolution
     (played last); the loop cannot follow it anyway (that is Fig. 15 (i)'s hole), so imaging
     accepts one sample per revolution there instead of :func:`twin.scan.patterns.clv_spiral`'s two.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius of the spiral; half the side for a raster (µm).
+    curves : int
+        Number of curves (spiral) or lines (raster), >= 2.
+    fs_hz : float
+        Sampling (controller) rate of the set-points (Hz).
+    v_mm_s : float
+        Linear speed (mm/s).
+    min_first_revolution_samples : float
+        Fewest samples allowed in the innermost revolution.
     """
     return laws.clv_spiral(radius_um, curves, require_finite_positive("pattern.v_mm_s", v_mm_s, "mm/s") * 1e3, fs_hz, reverse=True,
                            min_first_revolution_samples=min_first_revolution_samples)
 
 
 def raster(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
-    """Raster of ``curves`` lines over the square of side 2 ``radius_um`` at ``freq_hz`` lines per second."""
+    """Raster of ``curves`` lines over the square of side 2 ``radius_um`` at ``freq_hz`` lines per second.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius of the spiral; half the side for a raster (µm).
+    curves : int
+        Number of curves (spiral) or lines (raster), >= 2.
+    fs_hz : float
+        Sampling (controller) rate of the set-points (Hz).
+    freq_hz : float
+        Line rate (Hz).
+    """
     return laws.raster(2 * radius_um, curves, require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
 
 
