@@ -21,15 +21,13 @@ fs_hz)`` returns either kind (:func:`load_controller`).
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import inspect
-import math
 
 import control
 import numpy as np
 
-from twin.core.errors import ConfigError, require
+from twin.core.errors import ConfigError, require, require_finite_positive
+from twin.core.plugins import import_module_or_file
 from twin.model.lti import simulate
 
 from .discrete import DiscreteController
@@ -75,7 +73,7 @@ class StateSpaceController:
     def __init__(self, sys: control.StateSpace, fs_hz: float, name: str = "StateSpace"):
         require(isinstance(sys, control.StateSpace), f"the controller must be a control.StateSpace, got "
                 f"{type(sys).__name__}")
-        require(math.isfinite(fs_hz) and fs_hz > 0, f"fs_hz must be > 0 Hz, got {fs_hz!r}")
+        fs_hz = require_finite_positive("fs_hz", fs_hz, "Hz")
         dt = sys.dt
         require(dt not in (None, 0, True) and abs(float(dt) * fs_hz - 1.0) < 1e-9,
                 f"the controller StateSpace must be discrete with dt = 1/fs = {1 / fs_hz:.6g} s, got dt = {dt!r}")
@@ -167,7 +165,7 @@ class ObjectController:
         for method in ("reset", "step"):
             require(callable(getattr(obj, method, None)), f"the controller object {type(obj).__name__} has no "
                     f"{method}() method (it needs reset() and step(reference_um, sensor_um) -> voltage_v)")
-        require(math.isfinite(fs_hz) and fs_hz > 0, f"fs_hz must be > 0 Hz, got {fs_hz!r}")
+        fs_hz = require_finite_positive("fs_hz", fs_hz, "Hz")
         self.obj = obj
         self.fs_hz = float(fs_hz)
         self.dt = 1.0 / self.fs_hz
@@ -241,22 +239,8 @@ def load_controller(spec: str, stage_config, fs_hz: float):
         raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make), "
                           f"got {spec!r}")
     mod_name, _, fac_name = spec.rpartition(":")
-    try:
-        if mod_name.endswith(".py"):
-            from pathlib import Path
-
-            path = Path(mod_name)
-            if not path.is_file():
-                raise ConfigError(f"--controller {spec}: file {path} not found")
-            s = importlib.util.spec_from_file_location(f"afm_twin_controller_{path.stem}", path)
-            module = importlib.util.module_from_spec(s)
-            s.loader.exec_module(module)
-        else:
-            module = importlib.import_module(mod_name)
-    except ConfigError:
-        raise
-    except Exception as exc:
-        raise ConfigError(f"--controller {spec}: cannot import {mod_name}: {type(exc).__name__}: {exc}") from None
+    module = import_module_or_file(mod_name, f"--controller {spec}: cannot import {mod_name}",
+                                   prefix="afm_twin_controller")
     factory = getattr(module, fac_name, None)
     if not callable(factory):
         raise ConfigError(f"--controller {spec}: {mod_name} has no callable {fac_name}")

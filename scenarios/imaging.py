@@ -122,8 +122,7 @@ def main(argv=None) -> int:
         run.summary.update({
             "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
             "closed_loop": s.closed_loop,
-            "shaping": s.resolved_shaping if controller is None or callable(getattr(controller, "ss", None))
-            else "none", "fs_hz": cfg.physics.fs_hz,
+            "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
             "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
             "t_total_s": traj0.t_total_s,
         })

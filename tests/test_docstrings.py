@@ -14,7 +14,7 @@ import re
 import pytest
 
 CHECKED = ["twin.scan.registry", "controllers.custom", "twin.model.state_layout", "twin.core.versions",
-           "twin.core.resources", "twin.core.progress", "twin.app.cli", "twin.app.scripts"]
+           "twin.core.resources", "twin.core.plugins", "twin.core.progress", "twin.app.cli", "twin.app.scripts"]
 
 
 def _public(module):

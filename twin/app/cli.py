@@ -51,7 +51,6 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    sys.argv = [f"afm-twin {name}", *rest]
     try:
         code = module.main(rest)
     except SystemExit as exc:  # scenarios exit with their status on errors

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import os
 import sys
 import time
 import traceback
@@ -45,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.core import config as _config
+from twin.core.plugins import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.io.atomic import atomic_save_figure, atomic_write_json
 
@@ -58,27 +58,8 @@ def default_out_dir(name: str) -> Path:
 def import_plugin(name: str):
     """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
     folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
-    cannot be imported."""
-    import importlib
-    import importlib.util
-
-    try:
-        if name.endswith(".py") or os.sep in name or "/" in name:
-            path = Path(name)
-            if not path.is_file():
-                raise ConfigError(f"--plugin {name}: file not found")
-            spec = importlib.util.spec_from_file_location(f"afm_twin_plugin_{path.stem}", path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[spec.name] = module
-            spec.loader.exec_module(module)
-            return module
-        if os.getcwd() not in sys.path:
-            sys.path.append(os.getcwd())
-        return importlib.import_module(name)
-    except ConfigError:
-        raise
-    except Exception as exc:  # the plug-in's own error, named
-        raise ConfigError(f"--plugin {name}: {type(exc).__name__}: {exc}") from None
+    cannot be imported (:func:`twin.core.plugins.import_module_or_file`)."""
+    return import_module_or_file(name, f"--plugin {name}")
 
 
 class _OneLineErrorParser(argparse.ArgumentParser):

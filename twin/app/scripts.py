@@ -3,10 +3,10 @@ an editable install) or ``scenarios/`` of a source checkout."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 from twin.core.errors import ConfigError
+from twin.core.plugins import is_file_name, load_file
 from twin.core.resources import data_dir
 
 
@@ -29,7 +29,7 @@ def scenario_script(name_or_path: str) -> Path:
         A scenario name (:func:`scenario_names`) or the path of a script.
     """
     p = Path(name_or_path)
-    if p.suffix == ".py" or "/" in name_or_path or "\\" in name_or_path:
+    if is_file_name(name_or_path):
         if not p.is_file():
             raise ConfigError(f"scenario script not found: {p}")
         return p.resolve()
@@ -49,9 +49,7 @@ def load_scenario(name_or_path: str):
         A scenario name or the path of a script.
     """
     path = scenario_script(name_or_path)
-    spec = importlib.util.spec_from_file_location(f"afm_twin_scenario_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_file(path, f"afm_twin_scenario_{path.stem}")
     if not callable(getattr(module, "main", None)):
         raise ConfigError(f"scenario script {path} has no main(argv) function")
     return module

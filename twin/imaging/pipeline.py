@@ -127,9 +127,22 @@ class ImagingSettings:
 
     @property
     def resolved_shaping(self) -> str:
+        """The shaping the run uses with the built-in controller (:meth:`shaping_for`)."""
+        return self.shaping_for(None)
+
+    def shaping_for(self, controller) -> str:
+        """The shaping the run uses: ``shaping``, or for ``"auto"`` the pattern's own choice in
+        closed loop and none in open loop, or with a controller that is not linear (a Python
+        object of the controller door: its loop is unknown, so nothing can be shaped with it).
+
+        Parameters
+        ----------
+        controller : object or None
+            The run's controller (None: the built-in one).
+        """
         if self.shaping != "auto":
             return self.shaping
-        if not self.closed_loop:
+        if not self.closed_loop or (controller is not None and not callable(getattr(controller, "ss", None))):
             return "none"
         return get_pattern(self.mode).auto_shaping
 
@@ -311,7 +324,6 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     traj = plan_trajectory(settings, fs)
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
-    shaping = settings.resolved_shaping
     if controller is None:
         controller = DiscreteController(loop, fs)
         custom = None
@@ -321,8 +333,7 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         controller = custom = as_controller(controller, fs)
         require(abs(controller.fs_hz - fs) <= 1e-9 * fs, f"the controller runs at {controller.fs_hz:g} Hz, the stage "
                 f"at physics.fs_hz = {fs:g} Hz: they must be equal")
-        if settings.shaping == "auto" and not callable(getattr(controller, "ss", None)):
-            shaping = "none"  # nothing to shape with: the loop of a Python object is unknown
+    shaping = settings.shaping_for(custom)
     cmd, shape_info = scan_commands(traj, cfg, loop, shaping, controller=custom)
     ref = np.column_stack([traj.x_um, traj.y_um])
     info = {"shaping": shape_info, "sample_hz": sample_hz, "n_ticks": len(traj.t_s),
