@@ -13,10 +13,12 @@ scan (measured, not extrapolated; ``--seconds S`` runs the last S s and extrapol
    sampled MuJoCo replay (twin.sim.loop_solve; ``imaging.loop_verify = "sample"``), and for
    reference with the full replay (every tick re-stepped in MuJoCo, ``loop_verify = "full"``);
 3. the lever pass, both ways:
-   - event-driven (twin.sim.lever.events; ``imaging.lever_stepping = "events"``, the default): the
+   - event-driven (twin.sim.lever.events; ``imaging.lever_stepping = "events"``): the
      contact stepped by MuJoCo at 1 µs in windows around pillar edges, on ``--threads``;
    - quasi-static (twin.sim.lever.quasistatic; ``imaging.lever_stepping = "quasi-static"``): MuJoCo's
      static contact equilibrium at every sample, checked against ~5 % of the windows stepped at 1 µs;
+   - and ``auto`` (the default), which picks one of the two from the scan before stepping, with
+     the table's cost in event-pass steps measured in the same run (its cost model's constant);
 4. the image (spiral -> 512 x 512 map + apply).
 
 The real-time factor is reported for both lever passes; the quasi-static image is compared with
@@ -43,7 +45,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
-import _pipeline as P
+import _measure as M
+from twin.imaging import run_lever_pass, run_scanner_loop, scanner_runner
 from _common import Bench, best_of, timed
 
 
@@ -63,7 +66,7 @@ def main(argv=None) -> int:
     if a.seconds < 0 or a.reference_seconds <= 0:
         b.parser.error("--seconds must be >= 0 and --reference-seconds > 0")
 
-    t, scan = timed(lambda: P.plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, a.seconds or None, "end"))
+    t, scan = timed(lambda: M.cav_plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, a.seconds or None, "end"))
     plan_s = t.wall_s
     S, S_full = scan.seconds, scan.full_seconds
     extrapolated = S < S_full - 1e-9
@@ -76,33 +79,62 @@ def main(argv=None) -> int:
     from twin.model.lti import StagePlant
 
     plant = StagePlant.from_stage_config(scan.cfg)
-    m_lti = b.add(best_of("LTI closed loop (twin.model.lti), whole scan", lambda: P.lti_loop(whole, plant), a.repeat),
+    m_lti = b.add(best_of("LTI closed loop (twin.model.lti), whole scan", lambda: M.lti_loop(whole, plant), a.repeat),
                   f"{whole.seconds:.2f} s simulated")
-    r_sample = P.scanner_runner(scan, method="linear", verify="sample", threads=a.threads)
+    r_sample = scanner_runner(scan, tier="fast", method="linear", verify="sample", threads=a.threads)
     m_loop = b.add(best_of("scanner loop in MuJoCo: linear solve + sampled replay (the imaging default)",
-                           lambda: P.run_loop(scan, r_sample), a.repeat), f"{S:.3g} s simulated")
-    r_full = P.scanner_runner(scan, method="linear", verify="full", threads=a.threads)
+                           lambda: run_scanner_loop(scan, r_sample), a.repeat), f"{S:.3g} s simulated")
+    r_full = scanner_runner(scan, tier="fast", method="linear", verify="full", threads=a.threads)
     m_loop_full = b.add(best_of(f"  same, full MuJoCo replay of every tick ({a.threads} threads)",
-                                lambda: P.run_loop(scan, r_full), a.repeat))
+                                lambda: run_scanner_loop(scan, r_full), a.repeat))
     run, run_full = m_loop.value, m_loop_full.value
-    b.say(f"loop: {P.loop_method(run)}; residuals {run.replay_diff_nm:.2g} nm / {run.residual_v:.2g} V (sampled), "
+    b.say(f"loop: {M.loop_method(run)}; residuals {run.replay_diff_nm:.2g} nm / {run.residual_v:.2g} V (sampled), "
           f"{run_full.replay_diff_nm:.2g} nm / {run_full.residual_v:.2g} V (full)")
     lev_reps = min(a.repeat, 3)
     m_lev = b.add(best_of(f"lever pass, event-driven ({a.threads} threads)",
-                          lambda: P.lever(scan, run, 1, a.threads, stepping="events"), lev_reps))
+                          lambda: run_lever_pass(scan, run, slices=1, threads=a.threads, stepping="events"), lev_reps))
     lp = m_lev.value
     ev = lp.events
     m_qs = b.add(best_of(f"lever pass, quasi-static, checked on stepped windows ({a.threads} threads)",
-                         lambda: P.lever(scan, run, 1, a.threads, stepping="quasi-static"), a.repeat))
+                         lambda: run_lever_pass(scan, run, slices=1, threads=a.threads, stepping="quasi-static"), a.repeat))
     lq = m_qs.value
     chk = lq.quasi_static
     b.say(f"quasi-static check: {chk.describe()}; used: {lq.stepping}")
+    m_auto = b.add(best_of(f"lever pass, auto (the default: chosen before stepping, {a.threads} threads)",
+                           lambda: run_lever_pass(scan, run, slices=1, threads=a.threads, stepping="auto"), a.repeat))
+    la = m_auto.value
+    b.say(f"auto chose {la.auto.stepping}: {la.auto.reason}")
+    # what the table costs in steps of the event pass on these threads (auto's cost model), this run
+    import mujoco
+
+    from twin.sim.lever import quasistatic as qs
+    from twin.sim.lever.replay import reduced_contact_stage
+
+    st_tab = reduced_contact_stage(scan.cfg, scan.traj.radius_um + 0.1)
+    evals = [0]
+    real_forward = mujoco.mj_forward
+
+    def counting(m, d):
+        evals[0] += 1
+        return real_forward(m, d)
+
+    qs.mujoco.mj_forward = counting
+    try:
+        qs.equilibrium_table(st_tab, 300)
+    finally:
+        qs.mujoco.mj_forward = real_forward
+    m_tab = best_of("quasi-static equilibrium table (300 distances)", lambda: qs.equilibrium_table(st_tab, 300),
+                    a.repeat)
+    per_step = m_lev.wall_s / max(ev.stepped_steps, 1)
+    ratio = m_tab.wall_s / evals[0] / per_step
+    b.say(f"table: {evals[0]} mj_forward calls in {m_tab.wall_s:.3f} s = {ratio:.2f} event-pass steps each on "
+          f"{a.threads} threads (auto assumes {qs.TABLE_EVAL_COST_STEPS * a.threads})")
     b.say(f"event windows: {len(ev.windows)}, {ev.stepped_steps / 1e6:.3g} M of {ev.total_steps / 1e6:.3g} M "
           f"physics steps stepped ({ev.stepped_fraction * 100:.2f} %), {ev.extensions} extensions")
     m_img = b.add(best_of("image (spiral -> 512 x 512 map + apply)",
-                          lambda: P.image(scan, run, lp.t_s, lp.true_um, lp.deflection_nm), a.repeat))
+                          lambda: M.image(scan, run, lp), a.repeat))
     img_ev, ok = m_img.value
-    img_qs, _ = P.image(scan, run, lq.t_s, lq.true_um, lq.deflection_nm)
+    img_qs, _ = M.image(scan, run, lq)
     d_img = np.abs(img_qs - img_ev)[ok & np.isfinite(img_qs) & np.isfinite(img_ev)]
     qs_img_rms, qs_img_max = float(np.sqrt(np.mean(d_img ** 2))), float(d_img.max())
     b.say(f"quasi-static vs event-driven image (whole scan): rms {qs_img_rms:.2g} nm, max {qs_img_max:.2g} nm")
@@ -114,20 +146,20 @@ def main(argv=None) -> int:
             tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))), a.repeat))
 
     # -- references on a segment at the end of the scan ---------------------------------------------
-    seg = P.plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, min(a.reference_seconds, S_full), "end")
+    seg = M.cav_plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, min(a.reference_seconds, S_full), "end")
     Sr = seg.seconds
-    r_tick = P.scanner_runner(seg, method="tick")
+    r_tick = scanner_runner(seg, tier="fast", method="tick")
     m_tick = b.add(best_of("reference: scanner loop tick by tick in Python (method='tick')",
-                           lambda: P.run_loop(seg, r_tick), min(a.repeat, 2)), f"{Sr:.3g} s simulated")
-    m_seg_lin = b.add(best_of("  linear solve + sampled replay on the same segment", lambda: P.run_loop(
-        seg, P.scanner_runner(seg, method="linear", verify="sample", threads=a.threads)), 1))
+                           lambda: run_scanner_loop(seg, r_tick), min(a.repeat, 2)), f"{Sr:.3g} s simulated")
+    m_seg_lin = b.add(best_of("  linear solve + sampled replay on the same segment", lambda: run_scanner_loop(
+        seg, scanner_runner(seg, tier="fast", method="linear", verify="sample", threads=a.threads)), 1))
     d_lin_tick = float(np.max(np.abs(np.asarray(m_seg_lin.value.true_um) - np.asarray(m_tick.value.true_um)))) * 1e3
     m_dense = b.add(best_of(f"reference: dense lever pass (every 1 µs step, {2 * a.threads} slices, {a.threads} "
-                            "threads)", lambda: P.lever(seg, m_tick.value, 2 * a.threads, a.threads), 1),
+                            "threads)", lambda: run_lever_pass(seg, m_tick.value, slices=2 * a.threads, threads=a.threads, stepping="dense"), 1),
                     f"{Sr:.3g} s simulated")
-    seg_ev = P.lever(seg, m_tick.value, 1, a.threads, stepping="events")
+    seg_ev = run_lever_pass(seg, m_tick.value, slices=1, threads=a.threads, stepping="events")
     d_ev = np.abs(seg_ev.deflection_nm - m_dense.value.deflection_nm)
-    seg_qs = P.lever(seg, m_tick.value, 1, a.threads, stepping="quasi-static")
+    seg_qs = run_lever_pass(seg, m_tick.value, slices=1, threads=a.threads, stepping="quasi-static")
     d_qs = np.abs(seg_qs.deflection_nm - m_dense.value.deflection_nm)
     b.say(f"segment checks: linear vs tick loop max {d_lin_tick:.2g} nm; event-driven vs dense lever pass: rms "
           f"{float(np.sqrt(np.mean(d_ev ** 2))):.2g} nm, max {float(d_ev.max()):.2g} nm; "

@@ -44,7 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
-import _pipeline as P
+import _measure as M
+from twin.imaging import run_lever_pass, run_scanner_loop, scanner_runner
 from _common import Bench, best_of, timed
 
 
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2, help="lever-pass threads (default 2)")
     p.add_argument("--slices", type=int, default=0, help="dense-pass time slices (default 2 per thread)")
     p.add_argument("--overlap-ms", type=float, default=5.0, help="warm-up per dense slice (ms, default 5)")
-    p.add_argument("--loop", choices=P.LOOP_METHODS, default="auto",
+    p.add_argument("--loop", choices=M.LOOP_METHODS, default="auto",
                    help="scanner closed-loop method (default auto: what the imaging run uses)")
     p.add_argument("--tick-seconds", type=float, default=0.05,
                    help="simulated seconds of the tick-by-tick full tier (default 0.05; 0 skips it)")
@@ -75,8 +76,8 @@ def main(argv=None) -> int:
     slices = a.slices or 2 * a.threads
     ov = a.overlap_ms * 1e-3
 
-    t, scan = timed(lambda: P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.seconds or None,
-                                       segment=a.segment))
+    t, scan = timed(lambda: M.cav_plan(a.freq_hz, a.curves, a.radius_um, seconds=a.seconds or None,
+                                       where=a.segment))
     plan_s = t.wall_s
     S, S_full = scan.seconds, scan.full_seconds
     extrapolated = S < S_full - 1e-9
@@ -85,16 +86,16 @@ def main(argv=None) -> int:
           f"{' and extrapolating' if extrapolated else ''}; plan + shaping {plan_s:.2f} s (load {t.load1:.2f})")
 
     # -- the pipeline the imaging run uses: scanner loop + event-driven lever pass + image ------------
-    runner = P.scanner_runner(scan, method=a.loop, threads=a.threads)
+    runner = scanner_runner(scan, tier="fast", method=a.loop, threads=a.threads)
     loop_reps = 1 if S > 10 else a.repeat
-    m_loop = b.add(best_of(f"scanner closed loop (MuJoCo scanner tier, {a.loop})", lambda: P.run_loop(scan, runner),
+    m_loop = b.add(best_of(f"scanner closed loop (MuJoCo scanner tier, {a.loop})", lambda: run_scanner_loop(scan, runner),
                            loop_reps), f"{S:.3g} s simulated")
     run = m_loop.value
-    b.say(f"scanner loop method: {P.loop_method(run)}")
+    b.say(f"scanner loop method: {M.loop_method(run)}")
     ev_reps = min(a.repeat, 2) if S > 10 else a.repeat
     m_ev = b.add(best_of(f"lever pass event-driven ({a.threads} threads)",
-                         lambda: P.lever(scan, run, 1, a.threads, stepping="events"), ev_reps))
-    m_ev1 = (b.add(best_of("lever pass event-driven (1 thread)", lambda: P.lever(scan, run, 1, 1, stepping="events"),
+                         lambda: run_lever_pass(scan, run, slices=1, threads=a.threads, stepping="events"), ev_reps))
+    m_ev1 = (b.add(best_of("lever pass event-driven (1 thread)", lambda: run_lever_pass(scan, run, slices=1, threads=1, stepping="events"),
                            ev_reps)) if a.threads > 1 else m_ev)
     lp_ev = m_ev.value
     ev = lp_ev.events
@@ -102,7 +103,7 @@ def main(argv=None) -> int:
           f"steps stepped ({ev.stepped_fraction * 100:.2f} %), {ev.padded_steps / 1e6:.3g} M with batch padding, "
           f"{ev.extensions} extensions, {ev.merges} merges; rest {ev.rest_nm[0]:.4f} / {ev.rest_nm[1]:.4f} nm")
     m_img = b.add(best_of("image (spiral -> 512x512 map + apply)",
-                          lambda: P.image(scan, run, lp_ev.t_s, lp_ev.true_um, lp_ev.deflection_nm), a.repeat))
+                          lambda: M.image(scan, run, lp_ev), a.repeat))
     if extrapolated:  # the map's cost is set by the grid and the total sample count: time the whole scan's
         from twin.imaging.mapping import raster_map
 
@@ -116,27 +117,27 @@ def main(argv=None) -> int:
 
     # -- accuracy and the dense references on a segment (the serial run of the whole scan: ~4 min) ----
     if a.reference_seconds and a.reference_seconds < S - 1e-9:
-        seg = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.reference_seconds, segment=a.segment)
-        seg_run = P.run_loop(seg, P.scanner_runner(seg, method=a.loop, threads=a.threads))
-        seg_ev = P.lever(seg, seg_run, 1, a.threads, stepping="events")
+        seg = M.cav_plan(a.freq_hz, a.curves, a.radius_um, seconds=a.reference_seconds, where=a.segment)
+        seg_run = run_scanner_loop(seg, scanner_runner(seg, tier="fast", method=a.loop, threads=a.threads))
+        seg_ev = run_lever_pass(seg, seg_run, slices=1, threads=a.threads, stepping="events")
     else:
         seg, seg_run, seg_ev = scan, run, lp_ev
     Sr = seg.seconds
     b.say(f"reference segment: {Sr:.3g} s ({'the whole scan' if seg is scan else a.segment + ' of the scan'})")
     ser_reps = 1 if Sr > 10 else min(a.repeat, 2)
     m_ser = b.add(best_of("THE SERIAL RUN: dense lever pass (every 1 µs step, 1 slice, 1 thread)",
-                          lambda: P.lever(seg, seg_run, 1, 1), ser_reps), f"{Sr:.3g} s simulated")
+                          lambda: run_lever_pass(seg, seg_run, slices=1, threads=1, stepping="dense"), ser_reps), f"{Sr:.3g} s simulated")
     m_par = b.add(best_of(f"dense lever pass sliced ({slices} slices, {a.threads} threads)",
-                          lambda: P.lever(seg, seg_run, slices, a.threads, ov), ser_reps), f"{Sr:.3g} s simulated")
+                          lambda: run_lever_pass(seg, seg_run, slices=slices, threads=a.threads, overlap_s=ov, stepping="dense"), ser_reps), f"{Sr:.3g} s simulated")
     lp_ser, lp_par = m_ser.value, m_par.value
-    img_ser, ok = P.image(seg, seg_run, lp_ser.t_s, lp_ser.true_um, lp_ser.deflection_nm)
-    img_ev, _ = P.image(seg, seg_run, seg_ev.t_s, seg_ev.true_um, seg_ev.deflection_nm)
-    img_par, _ = P.image(seg, seg_run, lp_par.t_s, lp_par.true_um, lp_par.deflection_nm)
-    rms_ev = P.rms_diff(img_ev, img_ser, ok)
+    img_ser, ok = M.image(seg, seg_run, lp_ser)
+    img_ev, _ = M.image(seg, seg_run, seg_ev)
+    img_par, _ = M.image(seg, seg_run, lp_par)
+    rms_ev = M.rms_diff(img_ev, img_ser, ok)
     d_ev = np.abs(seg_ev.deflection_nm - lp_ser.deflection_nm)
-    rms_img = P.rms_diff(img_par, img_ser, ok)
-    rms_samples = P.rms_diff(lp_par.deflection_nm, lp_ser.deflection_nm)
-    bnd = P.boundary_error_nm(lp_ser, lp_par, seg.n, slices)
+    rms_img = M.rms_diff(img_par, img_ser, ok)
+    rms_samples = M.rms_diff(lp_par.deflection_nm, lp_ser.deflection_nm)
+    bnd = M.boundary_error_nm(lp_ser, lp_par, seg.n, slices)
     b.say(f"event-driven vs serial: image rms {rms_ev:.3g} nm over {int(ok.sum())} mapped pixels; samples rms "
           f"{float(np.sqrt(np.mean(d_ev ** 2))):.3g} nm, max {float(d_ev.max()):.3g} nm "
           f"({int(np.count_nonzero(d_ev > 0.01))} samples > 0.01 nm: floor landings after an edge)")
@@ -145,13 +146,13 @@ def main(argv=None) -> int:
     m_stock = m_tick = None
     if not a.no_reference:
         m_stock = b.add(best_of("  reference: dense sliced, contact='stock' (all pillars, broad phase)",
-                                lambda: P.lever(seg, seg_run, slices, a.threads, ov, contact="stock"), 1))
+                                lambda: run_lever_pass(seg, seg_run, slices=slices, threads=a.threads, overlap_s=ov, contact="stock", stepping="dense"), 1))
         b.numbers["stock_vs_reduced_max_nm"] = float(np.max(np.abs(m_stock.value.deflection_nm - lp_par.deflection_nm)))
         if a.tick_seconds > 0:
-            short = P.plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, segment=a.segment)
-            full_runner = P.full_runner(short)
+            short = M.cav_plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, where=a.segment)
+            full_runner = scanner_runner(short, tier="full")
             m_tick = b.add(best_of("  reference: full tier tick by tick (stage+lever+contact, controller in the loop)",
-                                   lambda: P.run_loop(short, full_runner), 1), f"{short.seconds:.3f} s simulated")
+                                   lambda: run_scanner_loop(short, full_runner), 1), f"{short.seconds:.3f} s simulated")
             b.numbers["full_tier_tick_s_per_sim_s"] = m_tick.wall_s / short.seconds
 
     # -- ratios -----------------------------------------------------------------------------
@@ -163,11 +164,11 @@ def main(argv=None) -> int:
 
     w_ev, w_ser, w_par = wall("events"), wall("serial"), wall("sliced")
     rtf = S_full / w_ev
-    n_pix_whole = int(np.count_nonzero(P.whole_image_mask(scan)))
+    n_pix_whole = int(np.count_nonzero(M.whole_image_mask(scan)))
     scale = np.sqrt(ok.sum() / n_pix_whole) if seg is not scan or extrapolated else 1.0
     b.numbers.update({
         "simulated_s": S, "scan_s": S_full, "extrapolated": extrapolated, "plan_s": plan_s, "loop_method":
-        P.loop_method(run), "s_per_sim_s": per, "image_whole_scan_s": image_full_s, "slices": slices,
+        M.loop_method(run), "s_per_sim_s": per, "image_whole_scan_s": image_full_s, "slices": slices,
         "threads": a.threads, "events_windows": len(ev.windows), "events_stepped_fraction": ev.stepped_fraction,
         "events_stepped_steps": ev.stepped_steps, "events_padded_steps": ev.padded_steps,
         "events_extensions": ev.extensions, "events_image_rms_diff_nm": rms_ev,

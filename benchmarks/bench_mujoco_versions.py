@@ -16,7 +16,7 @@ best of ``--repeat`` rounds is kept per version and the ratios come from these. 
 1. ``mj_step`` of the lever pass's model (reduced contact, tip resting on the floor; µs/step,
    best of 3 bursts of 50 000 steps);
 2. ``mj_step`` of the scanner tier (RK4, one step per 50 µs tick; µs/step, likewise);
-3. the paper-size Fig. 15 (a) scan through the public pipeline ``twin.imaging.pipeline.run_scan``
+3. the paper-size Fig. 15 (a) scan through the public pipeline ``twin.imaging.run_scan``
    (CAV 5 Hz, 512 curves, event-driven lever pass on 2 threads): scanner loop and lever pass
    wall times. ``--quick`` uses 64 curves.
 
@@ -47,7 +47,7 @@ def child(curves: int, image_out: str) -> dict:
     import numpy as np
 
     from controllers.loops import ControllerSettings
-    from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingSettings, form_images, run_scan
     from twin.sim.lever import reduced_contact_stage
     from twin.core.parameters import StageConfig
     from twin.model.stage import Stage

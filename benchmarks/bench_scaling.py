@@ -39,7 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
 
 import _common  # noqa: F401  (puts the source checkout on sys.path)
-import _pipeline as P
+import _measure as M
+from twin.imaging import run_lever_pass, run_scanner_loop, scanner_runner
 from _common import Bench, best_of, timed
 
 
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
             m_img = None
             for tier in tiers:
                 seconds = a.seconds if tier == "full" else a.fast_seconds
-                t_plan, scan = timed(lambda: P.plan(a.freq_hz, c, a.radius_um, fs, seconds or None, "end"))
+                t_plan, scan = timed(lambda: M.cav_plan(a.freq_hz, c, a.radius_um, fs, seconds or None, "end"))
                 S, S_full = scan.seconds, scan.full_seconds
                 if S < S_full and m_img is None:  # the image of the whole scan, timed once per (rate, curves)
                     tr = scan.traj
@@ -85,21 +86,21 @@ def main(argv=None) -> int:
                     b.measurements.append(m_img)
                 used = "events" if tier == "fast" else "-"
                 if tier != "full":
-                    runner = P.scanner_runner(scan, threads=a.threads)
+                    runner = scanner_runner(scan, tier="fast", threads=a.threads)
                     stepping = "events" if tier == "fast" else "quasi-static"
 
                     def work():
-                        run = P.run_loop(scan, runner)
-                        lp = P.lever(scan, run, 1, a.threads, stepping=stepping)
+                        run = run_scanner_loop(scan, runner)
+                        lp = run_lever_pass(scan, run, slices=1, threads=a.threads, stepping=stepping)
                         if S >= S_full:  # a whole scan maps its own samples
-                            P.image(scan, run, lp.t_s, lp.true_um, lp.deflection_nm)
+                            M.image(scan, run, lp)
                         return lp
                     reps = a.repeat
                 else:
-                    runner = P.full_runner(scan)
+                    runner = scanner_runner(scan, tier="full")
 
                     def work():
-                        return P.run_loop(scan, runner)
+                        return run_scanner_loop(scan, runner)
                     reps = max(1, min(a.repeat, 2))
                 m = best_of(f"{tier} {c} curves {fs / 1e3:g} kHz", work, reps)
                 b.measurements.append(m)

@@ -51,7 +51,7 @@ def _pruned_stage(cfg: StageConfig, reach_um: float) -> Stage:
     """The stock full stage without the pillars the tip cannot reach (broad phase kept)."""
     st = Stage(cfg, tier="full")
     spec = st.spec.copy()
-    half, tip_r = st.grating.side_um / 2, cfg.lever.tip_radius_nm * 1e-3
+    half, tip_r = st.pillars.side_um / 2, cfg.lever.tip_radius_nm * 1e-3
     for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
         if np.hypot(max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)) > reach_um + tip_r:
             spec.delete(g)
@@ -300,10 +300,10 @@ def _event_fraction(stage) -> float:
     """Fraction of the physics steps of the paper's 5 Hz scan (512 curves, r = 6 µm) that the
     event-driven lever pass must step: the cells near pillar edges along the planned path
     (twin.sim.lever.events.active_cells; the run itself adds a few % for windows still ringing)."""
-    import _pipeline as P
+    import _measure as M
     from twin.sim.lever.events import active_cells
 
-    tr = P.plan(5.0, 512, 6.0).traj
+    tr = M.cav_plan(5.0, 512, 6.0).traj
     active, _ = active_cells(stage, np.column_stack([tr.x_um, tr.y_um]), 2.0, 10)
     return float(np.mean(active))
 

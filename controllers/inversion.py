@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require_finite_positive
 
 #: default half-width of the band around |z| = 1 where a zero counts as "on the unit circle"
 #: (its inverse mode would need more than ~1/tol samples to decay)
@@ -57,9 +57,7 @@ def discretise(model, fs_hz: float, method: str = "bilinear", prewarp_frequency_
     """
     import control
 
-    fs = float(fs_hz)
-    if not (math.isfinite(fs) and fs > 0):
-        raise ConfigError(f"fs_hz must be finite and > 0 Hz, got {fs_hz!r}")
+    fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     sys = control.tf(model)
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ConfigError(f"the model must be SISO, got {sys.noutputs}x{sys.ninputs}")

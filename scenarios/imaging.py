@@ -39,7 +39,7 @@ from controllers.loops import ControllerSettings
 from twin.core.config import field_default, help_text, to_dict
 from twin.core.parameters import PhysicsConfig
 from twin.core.errors import ConfigError, SimulationError
-from twin.imaging.pipeline import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
+from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
                               form_images, image_quality_summary, plan_trajectory, run_scan)
 from twin.app.scenario import Scenario
 
@@ -119,8 +119,10 @@ def main(argv=None) -> int:
         traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
         rec = run.recorder
         rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s)})
+        from twin.model.samples import sample_name
+
         run.summary.update({
-            "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
+            "sample": sample_name(cfg), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
             "closed_loop": s.closed_loop,
             "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
             "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
@@ -197,7 +199,7 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
                                      "note": info.get("loop", {}).get("note", "")}
     # exports (metres inside, as Gwyddion expects)
     mask = rm.index < 0
-    meta = {"mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
+    meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
             "closed_loop": s.closed_loop, "partial": partial}
     write_gsf(run.path("image.gsf"), images["planned"], traj.pitch_um, title="Deflection (planned positions)",
               extra_meta=meta, mask=mask)
@@ -208,7 +210,9 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
                 titles="Deflection")
     kw = s.pattern_kwargs()
     speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
-    title = (f"TGQ1, {s.mode.upper()}{speed}, "
+    from twin.model.samples import sample_name
+
+    title = (f"{sample_name(cfg).upper()}, {s.mode.upper()}{speed}, "
              f"{s.curves} curves, r = {s.radius_um:g} µm, {s.tier} tier, "
              f"{'closed' if s.closed_loop else 'open'} loop{' (PARTIAL)' if partial else ''}")
     run.save_figure(imaging_figure(images, truth, extent, title, quality), "image.png")
@@ -220,7 +224,7 @@ def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
     rec = run.recorder
     if not rec.enabled:
         return
-    res.log_to(rec)  # scanner/..., trajectory/..., probe/deflection at the controller rate (full tier)
+    rec.log_run(res)  # scanner/..., trajectory/..., probe/deflection at the controller rate (full tier)
     if not np.any(np.isfinite(res.deflection_nm)):
         rec.log_scalars("probe/deflection", acq.t_s, acq.deflection_nm)  # fast tier: the lever pass
     elif acq.sample_hz != res.fs_hz:

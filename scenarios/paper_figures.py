@@ -43,7 +43,7 @@ from controllers.loops import ControllerSettings
 from twin.core.config import to_dict
 from twin.imaging.metrics import alias_frequency_hz
 from twin.imaging.plots import image_axes, truth_range_nm
-from twin.imaging.pipeline import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
+from twin.imaging import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
 from twin.imaging.ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.app.scenario import Scenario
 
@@ -159,7 +159,7 @@ def main(argv=None) -> int:
                 tr = traces[f]
                 t, d, outer = tr["t_s"], tr["defl_nm"], tr["outer"]
                 # a window around the last step-up crossing in the outer revolution
-                half = cfg.grating.height_nm / 2  # up-steps: the topography crosses half the step height
+                half = cfg.sample.height_nm / 2  # up-steps: the topography crosses half the step height
                 jumps = np.nonzero((tr["topo_nm"][:-1] < half) & (tr["topo_nm"][1:] >= half))[0]
                 jumps = jumps[outer[jumps]]
                 k = int(jumps[-1]) if len(jumps) else int(np.argmax(outer))

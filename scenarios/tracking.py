@@ -45,6 +45,7 @@ from twin.core.errors import ConfigError, require  # noqa: E402
 from twin.model.lti import StagePlant, simulate_closed_loop  # noqa: E402
 from twin.app.scenario import Scenario  # noqa: E402
 from twin.scan.tracking import e_rms_by_radius, e_rms_nm, radial_error_um, run_up  # noqa: E402
+from twin.sim.runner import RunResult  # noqa: E402
 
 PAPER_OMEGAS = (31.4, 94.2, 188.5, 565.5, 754.0, 1131.0)
 PAPER_CLV_OMEGA_END = (31.4, 94.2, 188.5)  # v = omega_end * r_end = 0.19, 0.57, 1.13 mm/s
@@ -235,8 +236,8 @@ def main(argv=None):
             rec.log_scalars(f"tracking/{label.replace('+', '_')}/error_radial_um", res.t_s[m::step], err[::step])
             featured = (mode == "cav" and w == max(omegas) and shaping == "phase+amplitude"
                         and model_name == default_model)
-            if featured and hasattr(res, "log_to"):  # the documented scanner/... paths for one run
-                res.log_to(rec)
+            if featured and isinstance(res, RunResult):  # the documented scanner/... paths for one run
+                rec.log_run(res)
                 run.summary["recorded_run"] = label
             key = (mode, shaping, model_name)
             if mode == "cav" and w == max(omegas) or mode == "clv" and w == max(clv_w):

@@ -201,7 +201,7 @@ def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
     import numpy as np
     from dask.distributed import Client, LocalCluster
 
-    from twin.imaging.pipeline import velocity_um_s
+    from twin.imaging import velocity_um_s
     from twin.sim.lever import lever_pass
     from twin.core.parameters import StageConfig
     from twin.model.stage import Stage

@@ -108,7 +108,7 @@ def test_load_controller_names_what_is_wrong(tmp_path):
 def test_a_statespace_controller_gives_the_builtin_image():
     """The built-in design handed in through the door as a StateSpace: the same loop, the same
     image (the linear fast path both times)."""
-    from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingSettings, form_images, run_scan
 
     cfg, loop = StageConfig(), ControllerSettings().controller
     s = ImagingSettings(curves=16, radius_um=2.0)

@@ -24,8 +24,8 @@ from twin.model.stage import Stage
         ({"sensor.bandwidth_hz": 0.0}, "sensor.bandwidth_hz"),
         ({"physics.fs_hz": 2000.0}, ">= 4x the scanner's first resonance"),
         ({"physics.fs_hz": 30000.0}, "whole multiple"),
-        ({"grating.duty": 1.5}, "grating.duty"),
-        ({"grating.extent_um": 5.0}, "grating.extent_um"),
+        ({"sample.duty": 1.5}, "sample.duty"),
+        ({"sample.extent_um": 5.0}, "sample.extent_um"),
     ],
 )
 def test_bad_values_raise_config_error(override, fragment):
@@ -71,7 +71,7 @@ def test_every_parameter_has_unit_and_provenance():
 
 def test_start_outside_grating_is_refused():
     st = Stage(StageConfig(), tier="full")
-    with pytest.raises(ConfigError, match="outside the grating"):
+    with pytest.raises(ConfigError, match="outside the sample"):
         st.reset((50.0, 0.0))
 
 
@@ -80,7 +80,7 @@ def test_cli_help_comes_from_the_param_declarations():
     import dataclasses
 
     from twin.core.config import field_default, help_text
-    from twin.imaging.pipeline import ImagingSettings
+    from twin.imaging import ImagingSettings
 
     changed = dataclasses.make_dataclass("Changed", [("freq_hz", float, dataclasses.field(
         default=42.0, metadata={"unit": "Hz"}))])

@@ -112,7 +112,7 @@ def test_object_controller_equals_the_builtin_loop_off_its_rails():
     controller's linear fast path (both unshaped), to the tick loop's agreement with it."""
     from controllers.loops import ControllerSettings
     from twin.core.parameters import StageConfig
-    from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingSettings, form_images, run_scan
 
     m = _import("object_controller")
     cfg, loop = StageConfig(), ControllerSettings().controller
@@ -131,3 +131,41 @@ def test_object_controller_equals_the_builtin_loop_off_its_rails():
     assert tight.clipped_ticks > 100
     err = lambda r: float(np.sqrt(np.mean(np.sum((r[1].sensor_um - r[1].ref_um) ** 2, axis=1))))  # noqa: E731
     assert err(clipped) > 2 * err(got)
+
+
+def test_custom_sample_example_images_its_lines(tmp_path):
+    """examples/custom_sample.py: a line grating through the sample door (no box pillars, so the
+    lever pass steps every 1 µs), with its own tip-convolved truth."""
+    out = tmp_path / "lines"
+    p = subprocess.run([sys.executable, str(EXAMPLES / "custom_sample.py"), "--quick", "--no-record", "--no-progress",
+                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True and s["sample"] == "lines"
+    assert s["run_info"]["lever_stepping"] == "auto" and s["run_info"]["lever_stepping_used"] == "dense"
+    assert abs(s["step_height_nm"] - 20.0) < 1.0  # the 20 nm ridges
+    assert s["height_rms_error_nm"] < 5.0 and s["ssim"] > 0.9  # against the lines' own truth
+    import gwyfile
+
+    c = gwyfile.load(str(out / "image.gwy"))
+    k = next(i for i in range(8) if str(c.get(f"/{i}/data/title", "")).startswith("Truth"))
+    t = c[f"/{k}/data"].data
+    n = t.shape[0]
+    t = t[n // 5:-(n // 5), n // 5:-(n // 5)]  # the square inside the scanned disc (outside: a fill value)
+    gx, gy = np.mean(np.abs(np.diff(t, axis=1))), np.mean(np.abs(np.diff(t, axis=0)))
+    assert gy < 1e-3 * gx  # ridges along y: the truth changes across x only
+
+
+def test_custom_sample_is_a_plugin_of_the_imaging_scenario(tmp_path):
+    out = tmp_path / "plugin"
+    p = subprocess.run([sys.executable, "-m", "twin.app.cli", "imaging", "--plugin", "examples/custom_sample.py",
+                        "--sample", "lines", "--set", "sample.period_um=2.0", "--set", "sample.height_nm=30",
+                        "--quick", "--no-record", "--no-progress", "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sample"] == "lines" and abs(s["step_height_nm"] - 30.0) < 1.5
+    bad = subprocess.run([sys.executable, "-m", "twin.app.cli", "imaging", "--sample", "lines", "--quick",
+                          "--no-record", "--out", str(tmp_path / "bad")], capture_output=True, text=True, cwd=ROOT,
+                         timeout=120)
+    assert bad.returncode == 2 and "unknown sample 'lines'" in bad.stderr

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from twin.core.errors import ConfigError
-from twin.model.grating import Grating
+from twin.model.grating import TGQ1Grating
 from twin.imaging.metrics import (
     alias_frequency_hz,
     grating_period,
@@ -23,7 +23,7 @@ from twin.imaging.metrics import (
     staircase_nm,
     step_height,
 )
-from twin.core.parameters import GratingConfig
+from twin.core.parameters import TGQ1Config
 
 TIP_R_NM = 20.0
 
@@ -33,7 +33,7 @@ def disc_images(n=512, radius_um=6.0, period_um=3.0, height_nm=20.0, ox=0.0, oy=
     px = 2 * radius_um / n
     c = -radius_um + (np.arange(n) + 0.5) * px
     X, Y = np.meshgrid(c, c)
-    g = Grating(GratingConfig(period_um=period_um, height_nm=height_nm, offset_x_um=ox, offset_y_um=oy))
+    g = TGQ1Grating(TGQ1Config(period_um=period_um, height_nm=height_nm, offset_x_um=ox, offset_y_um=oy))
     truth = g.tip_height_nm(X, Y, TIP_R_NM)
     rng = np.random.default_rng(seed)
     img = truth + offset_nm + tilt[0] * X + tilt[1] * Y + rng.normal(0.0, noise_nm, truth.shape)

@@ -12,7 +12,7 @@ import pytest
 
 from controllers.loops import LoopConfig
 from twin.imaging.metrics import image_quality
-from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+from twin.imaging import ImagingSettings, form_images, run_scan
 from twin.imaging.ringing import centre_error_nm, ringing_trace
 from twin.core.parameters import StageConfig
 

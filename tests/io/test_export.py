@@ -22,8 +22,8 @@ from twin.io.gwyddion import (
     write_gwy,
     write_gxyzf,
 )
-from twin.model.grating import Grating
-from twin.core.parameters import GratingConfig
+from twin.model.grating import TGQ1Grating
+from twin.core.parameters import TGQ1Config
 
 GWYDDION = shutil.which("gwyddion")
 needs_gwyddion = pytest.mark.skipif(GWYDDION is None, reason="gwyddion not installed (apt-get install gwyddion)")
@@ -35,7 +35,7 @@ def disc_image(n=64, radius_um=6.0, x0_um=-6.0, y0_um=-6.0):
     x = x0_um + (np.arange(n) + 0.5) * px
     y = y0_um + (np.arange(n) + 0.5) * px
     X, Y = np.meshgrid(x, y)
-    img = Grating(GratingConfig()).tip_height_nm(X, Y, 20.0) + 0.01 * X  # a tilt makes rows distinct
+    img = TGQ1Grating(TGQ1Config()).tip_height_nm(X, Y, 20.0) + 0.01 * X  # a tilt makes rows distinct
     img[np.hypot(X - x0_um - radius_um, Y - y0_um - radius_um) > radius_um] = np.nan
     return img, px
 
@@ -146,7 +146,7 @@ def spiral(n=2000, r_um=6.0, turns=20):
     t = np.linspace(0, 2 * np.pi * turns, n)
     r = r_um * t / t[-1]
     x, y = r * np.cos(t), r * np.sin(t)
-    return x, y, Grating(GratingConfig()).height_nm(-x, -y)
+    return x, y, TGQ1Grating(TGQ1Config()).height_nm(-x, -y)
 
 
 @pytest.mark.parametrize("title", ["d" * k for k in range(1, 9)])  # all 8 header lengths mod 8

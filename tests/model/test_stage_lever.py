@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from twin.core.parameters import StageConfig
+from twin.model.samples import height_under_tip_nm
 from twin.model.stage import Stage
 
 
@@ -76,8 +77,8 @@ def _rest_deflection(xy_um):
 def test_step_height_under_parked_tip_is_20nm():
     on, st = _rest_deflection((0.0, 0.0))  # tip over the pillar centred at the origin
     off, _ = _rest_deflection((1.5, 0.0))  # tip over the floor between pillars
-    assert abs(st.grating.height_under_tip_nm(0.0, 0.0) - 20.0) < 1e-9
-    assert abs(st.grating.height_under_tip_nm(1.5, 0.0)) < 1e-9
+    assert abs(height_under_tip_nm(st.sample, 0.0, 0.0) - 20.0) < 1e-9
+    assert abs(height_under_tip_nm(st.sample, 1.5, 0.0)) < 1e-9
     assert abs((on - off) - 20.0) < 0.2, (on, off)
     # constant height: over the floor the lever bends by the preload (minus the contact dent)
     assert abs(off - st.config.lever.preload_nm) < 0.5

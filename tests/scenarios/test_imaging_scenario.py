@@ -83,7 +83,7 @@ def test_recording_has_scan_and_image(quick_run):
     "args, fragment",
     [
         (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
-        (["--radius-um", "12"], "larger than the grating"),
+        (["--radius-um", "12"], "larger than the sample"),
         (["--mode", "spiral"], "imaging.mode must be a registered scan pattern (cav, clv, raster), got 'spiral'"),
         (["--set", "pattern.turns=3"], "pattern 'cav' has no parameter turns"),
         (["--plugin", "no/such/plugin.py"], "--plugin no/such/plugin.py: file not found"),
@@ -176,7 +176,7 @@ def test_missing_imaging_extras_are_named_before_simulating(monkeypatch):
     import importlib.util
 
     from twin.core.errors import ConfigError
-    from twin.imaging.pipeline import check_imaging_extras
+    from twin.imaging import check_imaging_extras
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "skimage" else real(name, *a))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from twin.core.errors import ConfigError
-from twin.model.grating import Grating
+from twin.model.grating import TGQ1Grating
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows, rest_states
 from twin.sim.lever import lever_pass, reduced_contact_stage
 from twin.core.parameters import StageConfig
@@ -27,14 +27,14 @@ def _pair(u, **kw):
 
 
 def test_footprint_distance_of_known_points():
-    g = Grating(CFG.grating)
+    g = TGQ1Grating(CFG.sample).pillars
     half = g.side_um / 2  # 0.75 µm
-    p = CFG.grating.period_um
+    p = CFG.sample.period_um
     d = g.footprint_distance_um(np.array([0.0, 0.7, 0.8, p / 2, 0.8, 3.0]), np.array([0.0, 0.0, 0.0, p / 2, 0.8, 0.1]))
     np.testing.assert_allclose(d, [-half, -0.05, 0.05, math.hypot(p / 2 - half, p / 2 - half), math.hypot(0.05, 0.05),
                                    -(half - 0.1)], atol=1e-12)
     # beyond the patterned extent there is no pillar: the floor, no edge
-    assert np.isinf(g.footprint_distance_um(np.array([CFG.grating.extent_um + 1.0]), np.array([0.0])))[0]
+    assert np.isinf(g.footprint_distance_um(np.array([CFG.sample.extent_um + 1.0]), np.array([0.0])))[0]
 
 
 def test_rest_states_are_the_preload_and_the_step():
@@ -43,7 +43,7 @@ def test_rest_states_are_the_preload_and_the_step():
     floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
     # resting deflection = preload (20 nm) minus the contact penetration (< 0.1 nm at 4 nN)
     assert abs(floor_nm - CFG.lever.preload_nm) < 0.1
-    assert abs((top_nm - floor_nm) - CFG.grating.height_nm) < 0.1
+    assert abs((top_nm - floor_nm) - CFG.sample.height_nm) < 0.1
     assert drift < 1e-6 and abs(rest[FLOOR][1]) < 1e-9 and abs(rest[TOP][1]) < 1e-9
 
 
@@ -101,7 +101,7 @@ def test_fast_crossings_with_lift_off_extend_windows(spiral_drive):
     """At 3.4 mm/s the tip flies after up-steps; windows run until the lever rests again."""
     u = spiral_drive(0.03, 180.0, 3.0, 3.0)  # a circle: r = 3 µm
     dense, ev = _pair(u, threads=1, settle_nm=1e-4)
-    assert dense.deflection_nm.max() > CFG.lever.preload_nm + CFG.grating.height_nm + 20  # it flies
+    assert dense.deflection_nm.max() > CFG.lever.preload_nm + CFG.sample.height_nm + 20  # it flies
     d = np.abs(ev.deflection_nm - dense.deflection_nm)
     # impacts on the sidewall amplify the < 1e-3 nm lateral difference; the trace agrees to 0.1 nm
     assert d.max() < 0.1 and np.sqrt(np.mean(d**2)) < 0.01

@@ -108,9 +108,9 @@ def test_explicit_pairs_give_the_contacts_mujoco_gives_the_geom_pair():
     assert reduced.model.npair > 0
     assert np.allclose(reduced.model.pair_solref[:, 0], cfg.physics.contact_timeconst_us * 1e-3)
     # the tip on a pillar top and on the floor, resting (reset puts it on the surface)
-    centres = stock.grating.centres_um()
+    centres = stock.pillars.centres_um()
     c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
-    period = cfg.grating.period_um
+    period = cfg.sample.period_um
     for xy in (-c, -(c + period / 2)):
         contacts = []
         for st in (stock, reduced):

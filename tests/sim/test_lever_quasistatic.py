@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from twin.core.errors import ConfigError
-from twin.imaging.pipeline import ImagingSettings
+from twin.imaging import ImagingSettings
 from twin.sim.lever.events import FLOOR, TOP, contact_margin_nm, reach_nm, rest_states
 from twin.sim.lever import lever_pass, reduced_contact_stage
 from twin.sim.lever.quasistatic import equilibrium_table, verification_windows
@@ -30,13 +30,13 @@ def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_e
     # linear soft contact sinking the tip along the tilted normal (n_z = sqrt(R^2 - d^2) / R) by
     # a depth proportional to the force: q = q_rigid / (1 + c / n_z^2), c from the floor
     # (q_floor = preload / (1 + c); the stepped step height is 19.94 nm, not 20)
-    R, h, P = CFG.lever.tip_radius_nm, CFG.grating.height_nm, CFG.lever.preload_nm
+    R, h, P = CFG.lever.tip_radius_nm, CFG.sample.height_nm, CFG.lever.preload_nm
     c = P / q_nm[-1] - 1.0
     assert 1e-3 < c < 1e-2
     for d in (1.0, 5.0, 10.0, 20.0, 25.0, 27.0):  # (near the reach the floor touches as well)
         nz = math.sqrt(R * R - d * d) / R
         assert abs(np.interp(d, d_nm, q_nm) - (P + h - R + R * nz) / (1 + c / nz ** 2)) < 0.01, d
-    reach = reach_nm(CFG) + contact_margin_nm(st.model)
+    reach = reach_nm(st) + contact_margin_nm(st.model)
     assert np.interp(reach + 0.5, d_nm, q_nm) == pytest.approx(q_nm[-1], abs=1e-9)
     with pytest.raises(ConfigError, match="points"):
         equilibrium_table(st, points=3)
@@ -89,7 +89,7 @@ def test_quasi_static_options_are_checked_before_running(spiral_drive):
                      ({"quasi_static_max_nm": float("nan")}, "quasi_static_max_nm")):
         with pytest.raises(ConfigError, match=frag):
             lever_pass(CFG, u, stepping="quasi-static", **kw)
-    with pytest.raises(ConfigError, match="stepping must be one of dense, events, quasi-static"):
+    with pytest.raises(ConfigError, match="stepping must be one of auto, dense, events, quasi-static"):
         lever_pass(CFG, u, stepping="static")
     with pytest.raises(ConfigError, match="imaging.quasi_static_max_nm"):
         ImagingSettings(lever_stepping="quasi-static", quasi_static_max_nm=-1.0).validate()

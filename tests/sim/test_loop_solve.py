@@ -14,7 +14,7 @@ from controllers.loops import LoopConfig
 from twin.sim import loop_solve
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError, SimulationError
-from twin.imaging.pipeline import scan_commands
+from twin.imaging import scan_commands
 from twin.core.parameters import StageConfig
 from twin.sim.runner import Runner
 from twin.scan.patterns import cav_spiral

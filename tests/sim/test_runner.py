@@ -185,4 +185,4 @@ def test_full_tier_records_the_deflection():
     res = Runner(Stage(cfg, tier="full"), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
     assert res.complete and np.all(np.isfinite(res.deflection_nm))
     # resting on the pillar top: preload + step height
-    assert res.deflection_nm[-1] == pytest.approx(cfg.lever.preload_nm + cfg.grating.height_nm, abs=1.0)
+    assert res.deflection_nm[-1] == pytest.approx(cfg.lever.preload_nm + cfg.sample.height_nm, abs=1.0)

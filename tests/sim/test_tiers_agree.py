@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from controllers.loops import LoopConfig
-from twin.imaging.pipeline import ImagingSettings, form_images, run_scan
+from twin.imaging import ImagingSettings, form_images, run_scan
 from twin.core.parameters import StageConfig
 
 

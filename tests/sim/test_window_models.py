@@ -19,7 +19,7 @@ FS = CFG.physics.fs_hz
 
 def _models(reach_um=4.0):
     st = reduced_contact_stage(CFG, reach_um)
-    band = reach_nm(CFG) + contact_margin_nm(st.model) + 2.0 + 10.0
+    band = reach_nm(st) + contact_margin_nm(st.model) + 2.0 + 10.0
     return st, WindowModels(st, band)
 
 
@@ -29,14 +29,14 @@ def test_nearest_pillar_is_the_pillar_with_the_smallest_footprint_distance():
     rng = np.random.default_rng(1)
     xy = rng.uniform(-4.0, 4.0, size=(2000, 2))  # scanner displacement: tip at -xy on the sample
     ids = wm.nearest_pillar(xy)
-    half = st.grating.side_um / 2
+    half = st.pillars.side_um / 2
     tip = -xy
     c = wm.pillar_pos_um[:, :2]
     ex = np.maximum(np.abs(tip[:, None, 0] - c[None, :, 0]) - half, 0.0)
     ey = np.maximum(np.abs(tip[:, None, 1] - c[None, :, 1]) - half, 0.0)
     dist = np.hypot(ex, ey)  # (points, pillars) distance to each footprint (0 inside)
     best = dist.argmin(axis=1)
-    far = dist.min(axis=1) > st.grating.config.period_um / 2  # no model pillar owns that lattice cell
+    far = dist.min(axis=1) > st.pillars.period_um / 2  # no model pillar owns that lattice cell
     assert np.all(ids[~far] == best[~far])
     assert np.all(ids[far] == -1)
     assert WindowModels.pillar_set(np.array([-1, 3, 3, 5, -1])) == (3, 5)
@@ -66,9 +66,9 @@ def test_slot_models_put_the_pillars_in_place_and_park_the_rest():
 def test_a_tight_lattice_does_not_use_window_models():
     from twin.core.config import apply_overrides
 
-    cfg = apply_overrides(CFG, {"grating.duty": 0.99})
+    cfg = apply_overrides(CFG, {"sample.duty": 0.99})
     st = reduced_contact_stage(cfg, 2.0)
-    wm = WindowModels(st, reach_nm(cfg) + 12.0)
+    wm = WindowModels(st, reach_nm(st) + 12.0)
     assert not wm.applies  # 15 nm half gap < ~40 nm band: a tip could touch two pillars
 
 

@@ -104,7 +104,10 @@ class Scenario:
         g.add_argument("--no-progress", action="store_true", help="hide progress bars")
         g.add_argument("--plugin", metavar="MODULE", action="append", default=[],
                        help="import a module (dotted name, or a .py file) before the arguments are checked, e.g. "
-                            "one that registers a scan pattern (repeatable)")
+                            "one that registers a scan pattern, a sample or a controller (repeatable)")
+        g.add_argument("--sample", metavar="NAME", default=None,
+                       help="the sample: a registered name (tgq1 built in, the default; others from --plugin modules "
+                            "or installed packages); its parameters with --set sample.NAME=value")
 
     def start(self, argv: list[str] | None = None) -> "Run":
         args = self.parser.parse_args(argv)
@@ -144,6 +147,8 @@ class Run:
             if self.args.config is not None:
                 ov.update(_config.load_toml(self.args.config))
             ov.update(_config.parse_set_options(self.args.set))
+            # which sample (a [sample] name = "..." key, or --sample): chosen, not a parameter of it
+            self.sample_choice = getattr(self.args, "sample", None) or ov.pop("sample.name", None)
             self._overrides = ov
         return self._overrides
 
@@ -151,12 +156,25 @@ class Run:
         """The :class:`twin.core.parameters.StageConfig` with the user's overrides applied.
 
         Only overrides whose first name is a section of the stage configuration are taken
-        (``scanner``, ``sensor``, ``lever``, ``grating``, ``physics``); others are left
-        for the scenario's own configuration objects (see :meth:`config_for`).
+        (``scanner``, ``sensor``, ``lever``, ``sample``, ``physics``); others are left
+        for the scenario's own configuration objects (see :meth:`config_for`). ``--sample
+        NAME`` (or ``sample.name`` in the TOML file) swaps the sample for the registered one
+        (:func:`twin.model.samples.with_sample`) before ``sample.*`` is applied.
+
+        Parameters
+        ----------
+        base : StageConfig, optional
+            The configuration to start from (default ``StageConfig()``).
+        prefix : str
+            Unused (kept for the scenario scripts' calls).
         """
         from twin.core.parameters import StageConfig
+        from twin.model.samples import with_sample
 
         base = StageConfig() if base is None else base
+        _ = self.overrides  # sets sample_choice
+        if self.sample_choice:
+            base = with_sample(base, str(self.sample_choice))
         return self.config_for(base)
 
     def config_for(self, base):
@@ -183,11 +201,16 @@ class Run:
         import dataclasses
 
         known = set(free_sections)
+        renamed = {}
         for c in configs:
             known |= {f.name for f in dataclasses.fields(c)}
+            renamed.update(getattr(c, "RENAMED", {}))
         unknown = [k for k in self.overrides if k.split(".")[0] not in known]
         if unknown:
-            raise ConfigError(f"unknown parameter(s) {', '.join(unknown)}; sections are {', '.join(sorted(known))}")
+            hints = sorted({f"{old}.* is now {new}.*" for old, new in renamed.items()
+                            if any(k.split(".")[0] == old for k in unknown)})
+            raise ConfigError(f"unknown parameter(s) {', '.join(unknown)}; sections are {', '.join(sorted(known))}"
+                              + (f" ({'; '.join(hints)})" if hints else ""))
 
     # -- outputs -----------------------------------------------------------------------
     @property

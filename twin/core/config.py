@@ -153,7 +153,9 @@ def apply_overrides(cfg, overrides: dict[str, Any]):
         obj = cfg
         for p in parts[:-1]:
             if not dataclasses.is_dataclass(obj) or not hasattr(obj, p):
-                raise ConfigError(f"unknown configuration section {p!r} in {dotted!r}")
+                new = getattr(obj, "RENAMED", {}).get(p)
+                hint = f" (renamed to {new!r})" if new else ""
+                raise ConfigError(f"unknown configuration section {p!r} in {dotted!r}{hint}")
             obj = getattr(obj, p)
         leaf = parts[-1]
         fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}

@@ -38,6 +38,33 @@ def require(condition: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+def require_finite(name: str, value, unit: str = "") -> float:
+    """Check ``value`` is a finite number (not a bool); return it as float. The error names
+    ``name``, the unit and the value.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name.
+    value : float
+        Its value.
+    unit : str
+        Its unit, for the message.
+    """
+    import math
+
+    u = f" ({unit})" if unit else ""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a finite number{u}, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a finite number{u}, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} must be a finite number{u}, got {value!r}")
+    return v
+
+
 def require_finite_positive(name: str, value: float, unit: str = "") -> float:
     """Check ``value`` is a finite number > 0 (not a bool); return it as float. The one
     positive-number check of the project: the error names ``name``, the unit and the value."""

@@ -12,7 +12,8 @@ frequency Hz, voltage V. Inside MuJoCo the model runs in µm / ms / µg (force n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 
 from twin.core.config import param, section
 from twin.core.errors import require, require_finite_positive
@@ -128,8 +129,9 @@ class LeverConfig:
 
 
 @dataclass
-class GratingConfig:
-    """TGQ1-style calibration grating: square SiO2 pillars on a flat floor."""
+class TGQ1Config:
+    """TGQ1-style calibration grating: square SiO2 pillars on a flat floor (``--sample tgq1``,
+    the default sample; :class:`twin.model.grating.TGQ1Grating` builds it)."""
 
     period_um: float = param(3.0, "µm", "paper Sec. VI-B: TGQ1 3 µm period", "sure")
     height_nm: float = param(20.0, "nm", "paper Sec. VI-B: TGQ1 20 nm step height", "sure")
@@ -139,12 +141,12 @@ class GratingConfig:
     offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
 
     def validate(self) -> None:
-        require_finite_positive("grating.period_um", self.period_um, "µm")
-        require_finite_positive("grating.height_nm", self.height_nm, "nm")
-        require(0 < self.duty < 1, f"grating.duty must be in (0, 1), got {self.duty}")
+        require_finite_positive("sample.period_um", self.period_um, "µm")
+        require_finite_positive("sample.height_nm", self.height_nm, "nm")
+        require(0 < self.duty < 1, f"sample.duty must be in (0, 1), got {self.duty}")
         require(
             math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
-            f"grating.extent_um must be in [8, 200] µm, got {self.extent_um}",
+            f"sample.extent_um must be in [8, 200] µm, got {self.extent_um}",
         )
 
 
@@ -197,13 +199,18 @@ class StageConfig:
     scanner: ScannerConfig = section(ScannerConfig)
     sensor: SensorConfig = section(SensorConfig)
     lever: LeverConfig = section(LeverConfig)
-    grating: GratingConfig = section(GratingConfig)
+    #: the sample's own configuration: a dataclass of the sample door (``--sample NAME`` picks
+    #: it from :mod:`twin.model.samples`, ``--set sample.*`` changes it); TGQ1 by default
+    sample: object = section(TGQ1Config)
     physics: PhysicsConfig = section(PhysicsConfig)
+
+    #: sections that were renamed, for the error that an old name gets
+    RENAMED: typing.ClassVar[dict] = {"grating": "sample"}
 
     def validate(self) -> "StageConfig":
         self.scanner.validate()
         self.sensor.validate()
         self.lever.validate()
-        self.grating.validate()
+        self.sample.validate()
         self.physics.validate(min(self.scanner.x.f_n_hz, self.scanner.y.f_n_hz))
         return self

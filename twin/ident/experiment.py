@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.core.config import param
-from twin.core.errors import ConfigError, require
+from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.ident.compare import ModelComparison, compare_models, cross_coupling_db
 from twin.ident.excitation import Excitation, check_band, multisine, random_noise
 from twin.ident.fit import IdentifiedModel, fit_model
@@ -61,8 +61,7 @@ class IdentConfig:
                 f"ident.excitation must be 'noise' or 'multisine', got {self.excitation!r}")
         for name in ("amplitude_vpk", "resolution_hz", "band_hi_hz", "fit_hi_hz", "fit_lo_hz", "coupling_hi_hz",
                      "resonance_window"):
-            v = getattr(self, name)
-            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0, f"ident.{name} must be > 0, got {v!r}")
+            require_finite_positive(f"ident.{name}", getattr(self, name))
         require(math.isfinite(self.settle_s) and self.settle_s >= 0, f"ident.settle_s must be >= 0 s, got {self.settle_s}")
         require(0 <= self.overlap < 1, f"ident.overlap must be in [0, 1), got {self.overlap}")
         lo_avg = 2 if self.excitation == "noise" else 1

@@ -51,7 +51,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from twin.core.errors import ConfigError, require
+from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.ident.frf import FRFData
 
 
@@ -275,8 +275,7 @@ def subspace_fit(
     if alpha_rad_s is None:
         alpha = 2 * np.pi * math.sqrt(max(band[0], f.min()) * band[1])
     else:
-        alpha = float(alpha_rad_s)
-        require(math.isfinite(alpha) and alpha > 0, f"alpha_rad_s must be finite and > 0 rad/s, got {alpha_rad_s!r}")
+        alpha = require_finite_positive("alpha_rad_s", alpha_rad_s, "rad/s")
     z = (alpha + 1j * w) / (alpha - 1j * w)  # |z| = 1
     zp = z[None, :] ** np.arange(q)[:, None]  # (q, M)
     # G_q: (q p, M m), block (i, k) = z_k^i G_k ; W_q: (q m, M m), block (i, k) = z_k^i I_m

@@ -1,13 +1,19 @@
-"""Imaging: settings, the pipeline of one imaging run, spiral-to-raster mapping, metrics, plots.
+"""Imaging: one AFM imaging run from scan plan to images and metrics.
 
-Public names of the pipeline (:mod:`twin.imaging.pipeline`): :class:`ImagingSettings`,
-:func:`run_scan` (plan → commands → scanner loop → lever pass → acquisition),
-:func:`form_images`, :func:`image_quality_summary`, and the stages :func:`plan_trajectory`,
-:func:`scan_commands`, :func:`acquisition_from_run`.
+The public API: :class:`ImagingSettings`, :func:`run_scan` (the whole run), its stages
+(:func:`plan_scan` -> :class:`ScanPlan`, :func:`scanner_runner`, :func:`run_scanner_loop`,
+:func:`run_lever_pass`, :func:`acquire`; :mod:`twin.imaging.stages`), :func:`form_images` and
+:func:`image_quality_summary`.
 """
 
-from twin.imaging.pipeline import (Acquisition, ImagingSettings, acquisition_from_run, form_images,
-                                   image_quality_summary, plan_trajectory, run_scan, scan_commands)
+from twin.imaging.pipeline import form_images, image_quality_summary, run_scan
+from twin.imaging.settings import (LEVER_STEPPINGS, SHAPINGS, TIER_NAMES, ImagingSection, ImagingSettings,
+                                   check_against_stage, check_imaging_extras)
+from twin.imaging.stages import (Acquisition, ScanPlan, acquire, acquisition_from_run, lever_info, plan_scan,
+                                 plan_trajectory, run_lever_pass, run_scanner_loop, scan_commands, scanner_runner,
+                                 velocity_um_s)
 
-__all__ = ["ImagingSettings", "run_scan", "form_images", "image_quality_summary", "plan_trajectory", "scan_commands",
-           "acquisition_from_run", "Acquisition"]
+__all__ = ["ImagingSettings", "ImagingSection", "SHAPINGS", "LEVER_STEPPINGS", "TIER_NAMES", "check_against_stage",
+           "check_imaging_extras", "run_scan", "form_images", "image_quality_summary",
+           "ScanPlan", "plan_scan", "scanner_runner", "run_scanner_loop", "run_lever_pass", "lever_info", "acquire",
+           "plan_trajectory", "scan_commands", "acquisition_from_run", "velocity_um_s", "Acquisition"]

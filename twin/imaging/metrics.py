@@ -63,20 +63,21 @@ def _valid(img: np.ndarray, mask, min_pixels: int, what: str) -> np.ndarray:
 
 
 def _otsu(v: np.ndarray, bins: int = 256) -> float:
-    """Otsu threshold of the values (histogram between the 0.1 and 99.9 percentiles)."""
+    """Otsu threshold of the values (histogram between the 0.1 and 99.9 percentiles).
+
+    The split is scikit-image's (``threshold_otsu`` on the histogram); the threshold returned
+    is the upper edge of its last lower bin, not that bin's centre, so that every value of a
+    bin falls on one side.
+    """
+    from skimage.filters import threshold_otsu
+
     lo, hi = np.percentile(v, [0.1, 99.9])
     if not hi > lo:
         return float(lo)
     hist, edges = np.histogram(np.clip(v, lo, hi), bins=bins, range=(lo, hi))
-    c = 0.5 * (edges[1:] + edges[:-1])
-    w0 = np.cumsum(hist).astype(float)
-    s0 = np.cumsum(hist * c)
-    w1 = w0[-1] - w0
-    s1 = s0[-1] - s0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = w0 * w1 * (s0 / w0 - s1 / w1) ** 2
-    between = np.nan_to_num(between[:-1], nan=-1.0)
-    return float(edges[int(np.argmax(between)) + 1])
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    split = threshold_otsu(hist=(hist, centres))  # the centre of the last bin of the lower class
+    return float(edges[int(np.searchsorted(centres, split)) + 1])
 
 
 def _plane_coords(shape):

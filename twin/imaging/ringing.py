@@ -9,9 +9,10 @@ import math
 
 import numpy as np
 
-from twin.model.grating import Grating
+from twin.model.samples import build_sample, height_under_tip_nm
 from twin.imaging.metrics import ringing_spectrum
-from twin.imaging.pipeline import ImagingSettings, run_scan
+from twin.imaging.pipeline import run_scan
+from twin.imaging.settings import ImagingSettings
 
 
 def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
@@ -62,8 +63,7 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
     """1 MHz deflection of a short CAV spiral with the paper's outer-edge speed."""
     s = ImagingSettings(mode="cav", freq_hz=f_hz, curves=8, radius_um=radius_um, sample_hz=sample_hz, slices=1)
     traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress)
-    g = Grating(cfg.grating)
-    topo = g.height_under_tip_nm(acq.true_um[:, 0], acq.true_um[:, 1], cfg.lever.tip_radius_nm)
+    topo = height_under_tip_nm(build_sample(cfg), acq.true_um[:, 0], acq.true_um[:, 1], cfg.lever.tip_radius_nm)
     resid = acq.deflection_nm - topo
     r = np.hypot(acq.planned_um[:, 0], acq.planned_um[:, 1])
     outer = r >= 0.85 * radius_um

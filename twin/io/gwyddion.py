@@ -27,7 +27,6 @@ gwyddion.net user guide, "Simple Field Files" (gsf.html) and "Simple XYZ Files"
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_finite_positive, require_image
+from twin.core.errors import ConfigError, require_finite, require_finite_positive, require_image
 from twin.io.atomic import atomic_write_bytes
 
 GSF_MAGIC = b"Gwyddion Simple Field 1.0\n"
@@ -57,16 +56,6 @@ def _image(name: str, image_nm) -> np.ndarray:
     if not np.isfinite(a).any():
         raise ConfigError(f"{name} has no finite pixel: nothing to export")
     return np.where(np.isfinite(a), a, np.nan)
-
-
-def _finite(name: str, value, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a finite number ({unit}), got {value!r}") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{name} must be a finite number ({unit}), got {value!r}")
-    return v
 
 
 def _text(name: str, value) -> str:
@@ -92,8 +81,8 @@ def _meta_lines(extra_meta: Mapping | None, reserved: Sequence[str]) -> list[str
 
 def _origin(x0_um, y0_um, shape, pixel_um) -> tuple[float, float]:
     ny, nx = shape
-    x0 = -nx * pixel_um / 2 if x0_um is None else _finite("x0_um", x0_um, "µm")
-    y0 = -ny * pixel_um / 2 if y0_um is None else _finite("y0_um", y0_um, "µm")
+    x0 = -nx * pixel_um / 2 if x0_um is None else require_finite("x0_um", x0_um, "µm")
+    y0 = -ny * pixel_um / 2 if y0_um is None else require_finite("y0_um", y0_um, "µm")
     return x0, y0
 
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from twin.core import units
 from twin.core.errors import ConfigError, SimulationError
-from twin.model.grating import Grating
+from twin.model.samples import build_sample, height_under_tip_nm, pillars_of
 from twin.core.parameters import StageConfig
 from twin.model.paths import model_path
 from twin.model.sensors import SensorChain
@@ -136,7 +136,7 @@ class Stage:
             raise ConfigError(f"tier must be one of {', '.join(TIERS)}, got {tier!r}")
         self.config = (config or StageConfig()).validate()
         self.tier = tier
-        self.grating = Grating(self.config.grating)
+        self.sample = build_sample(self.config)
         self.scene_path = model_path(scene or TIERS[tier])
         self.spec = mujoco.MjSpec.from_file(str(self.scene_path))
         self._configure(self.spec)
@@ -178,6 +178,24 @@ class Stage:
     def divergence_limit_um(self) -> float:
         """|position| (µm) beyond which a run has diverged: :data:`DIVERGENCE_RANGES` x the range."""
         return DIVERGENCE_RANGES * self.config.scanner.range_um
+
+    @property
+    def pillars(self):
+        """The sample's :class:`twin.model.grating.PillarLattice` (None for a sample without one)."""
+        return pillars_of(self.sample)
+
+    def require_pillars(self, what: str):
+        """:attr:`pillars`, or :class:`ConfigError` naming ``what`` needs them and what to use instead.
+
+        Parameters
+        ----------
+        what : str
+            The method that needs a sample of box pillars, e.g. ``"the event-driven lever pass"``.
+        """
+        if self.pillars is None:
+            raise ConfigError(f"{what} needs a sample of box pillars on a flat floor (sample.pillars); sample "
+                              f"{self.sample.name!r} has none: use imaging.lever_stepping = \"dense\" (or \"auto\")")
+        return self.pillars
 
     @property
     def has_lever(self) -> bool:
@@ -228,12 +246,13 @@ class Stage:
             t.wrap_joint(f"scan_{other}", coef[ax])
         self._tendon_coef = coef
 
-        # grating pillars on the sample body
-        sample = spec.body("sample")
+        # the sample's geoms on the sample body (the sample door, twin.model.samples), over the floor
+        body = spec.body("sample")
         sub = spec.geom("substrate")
-        ext = cfg.grating.extent_um + 1.0
+        ext = self.sample.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
-        self.n_pillars = self.grating.add_to_spec(sample, spec.find_default("sample_surface"))
+        #: names of the sample's geoms (the substrate, the floor, is the stage's own)
+        self.sample_geoms = list(self.sample.add_to_spec(body, spec.find_default("sample_surface")))
 
         # contact softness of every contacting geom (defaults are copied at creation, so the
         # geoms already parsed from the XML are set one by one), and of the explicit pairs'
@@ -338,10 +357,10 @@ class Stage:
         u0 = self.static_voltage(start)
         d.ctrl[self.act[0]], d.ctrl[self.act[1]] = u0
         if self.has_lever:
-            lim = self.config.grating.extent_um - self.config.lever.tip_radius_nm * 1e-3
+            lim = self.sample.extent_um - self.config.lever.tip_radius_nm * 1e-3
             if np.any(np.abs(start) > lim):
-                raise ConfigError(f"start position {start.tolist()} µm is outside the grating (±{lim:.3f} µm)")
-            h_nm = float(self.grating.height_under_tip_nm(start[0], start[1], self.config.lever.tip_radius_nm))
+                raise ConfigError(f"start position {start.tolist()} µm is outside the sample (±{lim:.3f} µm)")
+            h_nm = float(height_under_tip_nm(self.sample, start[0], start[1], self.config.lever.tip_radius_nm))
             apex_um = (h_nm + self.config.lever.start_gap_nm) * 1e-3
             d.qpos[self.lever_qadr] = apex_um - self.head_z_um
         mujoco.mj_forward(m, d)
@@ -410,14 +429,10 @@ class Stage:
         remaining = self.substeps
         acq = self.acq_steps
         first = self.blend_first_substep
-        if first:
-            # implicitfast responds dt/2 early to a control change; holding the mean of the
-            # old and new voltage over the first substep cancels that lead (ZOH to O(dt^2))
-            d.ctrl[self.act[0]] = 0.5 * (self.u_hold[0] + u_x_v)
-            d.ctrl[self.act[1]] = 0.5 * (self.u_hold[1] + u_y_v)
-        else:
-            d.ctrl[self.act[0]] = u_x_v
-            d.ctrl[self.act[1]] = u_y_v
+        # the first substep's voltage: the ZOH blend of held_voltages (one implementation)
+        v0 = held_voltages(np.array([[u_x_v, u_y_v]], dtype=float), self.u_hold.reshape(1, 2), np.zeros(1, dtype=int),
+                           np.ones(1, dtype=bool) if first else None)[0]
+        d.ctrl[self.act[0]], d.ctrl[self.act[1]] = v0
         while remaining:
             n = min(remaining, acq - self._steps_done % acq, 1 if first else remaining)
             mujoco.mj_step(self.model, d, nstep=n)

@@ -53,6 +53,7 @@ from mujoco import rollout
 
 from twin.core.errors import ConfigError
 from twin.model.lti import AxisPlant, simulate, spectral_radius, twin_chain
+from twin.model.step_maps import finite_difference_map, scanner_stepper
 
 #: relative disagreement allowed between finite-difference estimates of the tick map
 LINEARITY_RTOL = 1e-9
@@ -107,26 +108,6 @@ class TickMap:
     nonlinearity: float = 0.0
 
 
-def _stepper(stage):
-    """``f(x, u)``: state after one tick from state x (4,) with u (2,) held, on a fresh
-    MjData of the stage's own model (the stage's data is not touched)."""
-    m = stage.model
-    d = mujoco.MjData(m)
-    iq = [stage.qadr["x"], stage.qadr["y"]]
-    iv = [stage.dadr["x"], stage.dadr["y"]]
-    ns = stage.substeps
-
-    def f(x, u):
-        mujoco.mj_resetData(m, d)
-        d.qpos[iq] = x[:2]
-        d.qvel[iv] = x[2:]
-        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = u
-        mujoco.mj_step(m, d, nstep=ns)
-        return np.concatenate([d.qpos[iq], d.qvel[iv]]), d
-
-    return f
-
-
 def scanner_tick_map(stage) -> TickMap:
     """Exact one-tick map of a scanner-tier stage from finite differences of ``mj_step``.
 
@@ -153,11 +134,8 @@ def scanner_tick_map(stage) -> TickMap:
     if m.nq != 2 or m.nv != 2 or m.na != 0 or m.nu != 2:
         return TickMap(*nan, False, f"the scanner model has nq={m.nq}, nv={m.nv}, na={m.na}, nu={m.nu}; the solver "
                                     "needs exactly the two scanner joints and two motors")
-    f = _stepper(stage)
-    z4, z2 = np.zeros(4), np.zeros(2)
-    f0, _ = f(z4, z2)
-    A = np.column_stack([f(e, z2)[0] - f0 for e in np.eye(4)])
-    B = np.column_stack([f(z4, e)[0] - f0 for e in np.eye(2)])
+    f = scanner_stepper(stage, nstep=stage.substeps)
+    A, B, f0 = finite_difference_map(f)
     scale = max(np.abs(A).max(), np.abs(B).max())
     worst = float(np.abs(f0).max() / scale)
     reasons = []
@@ -169,9 +147,7 @@ def scanner_tick_map(stage) -> TickMap:
     xb = np.array([0.31 * R, -0.17 * R, 0.05 * wn * R, 0.08 * wn * R])
     ub = np.array([0.23 * R, -0.41 * R]) / stage.config.scanner.x.gain_um_per_v
     h = 0.37 * R
-    fb, _ = f(xb, ub)
-    A2 = np.column_stack([(f(xb + h * e, ub)[0] - fb) / h for e in np.eye(4)])
-    B2 = np.column_stack([(f(xb, ub + h * e)[0] - fb) / h for e in np.eye(2)])
+    A2, B2, _ = finite_difference_map(f, xb, ub, h)
     dev = max(np.abs(A2 - A).max(), np.abs(B2 - B).max()) / scale
     worst = max(worst, float(dev))
     if dev > LINEARITY_RTOL:
@@ -179,7 +155,7 @@ def scanner_tick_map(stage) -> TickMap:
     # random points over the whole envelope the loop may visit (up to the divergence limit)
     rng = np.random.default_rng(8)
     warned = False
-    for amp in (1.0, 0.5 * R, 10.0 * R):
+    for amp in (1.0, 0.5 * R, stage.divergence_limit_um):
         for _ in range(3):
             x = amp * rng.uniform(-1, 1, 4) * np.array([1, 1, wn, wn])
             u = amp * rng.uniform(-1, 1, 2) / stage.config.scanner.x.gain_um_per_v

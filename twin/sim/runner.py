@@ -124,26 +124,6 @@ class RunResult:
         self.message = message
         return self
 
-    def log_to(self, recorder, max_rows: int = 200_000, prefix: str = "") -> None:
-        """Write the run to a :class:`twin.io.rerun.recording.Recorder` under the documented entity paths
-        (``scanner/reference|sensor|true|voltage/x|y``, ``scanner/error/radial``,
-        ``probe/deflection``, ``trajectory/planned|measured``), decimated to ``max_rows`` rows."""
-        if recorder is None or not getattr(recorder, "enabled", False) or len(self) == 0:
-            return
-        step = max(1, -(-len(self) // max_rows))
-        t = self.t_s[::step]
-        k = np.arange(0, len(self), step)
-        for name, arr in (("reference", self.ref_um), ("sensor", self.sensor_um), ("true", self.true_um),
-                          ("voltage", self.u_v)):
-            for i, ax in enumerate("xy"):
-                recorder.log_scalars(f"{prefix}scanner/{name}/{ax}", t, arr[::step, i], sample=k)
-        err = np.hypot(*(self.ref_um[::step].astype(np.float64) - self.sensor_um[::step]).T)
-        recorder.log_scalars(f"{prefix}scanner/error/radial", t, err, sample=k)
-        if np.any(np.isfinite(self.deflection_nm)):
-            recorder.log_scalars(f"{prefix}probe/deflection", t, self.deflection_nm[::step], sample=k)
-        recorder.log_trajectory(f"{prefix}trajectory/planned", self.ref_um, max_points=max_rows)
-        recorder.log_trajectory(f"{prefix}trajectory/measured", self.sensor_um, max_points=max_rows)
-
     @property
     def nbytes(self) -> int:
         return sum(getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um",

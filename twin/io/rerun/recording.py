@@ -712,6 +712,39 @@ class Recorder:
         doc = entity_doc(path)
         self.log_line_strips2d(path, [xy[::step]], labels=[label or (doc.label if doc else path)])
 
+    def log_run(self, run, max_rows: int = 200_000, prefix: str = "") -> None:
+        """Log a scanner closed-loop record (:class:`twin.sim.runner.RunResult`: plain arrays) under
+        the documented entity paths (``scanner/reference|sensor|true|voltage/x|y``,
+        ``scanner/error/radial``, ``probe/deflection``, ``trajectory/planned|measured``),
+        decimated to ``max_rows`` rows.
+
+        Parameters
+        ----------
+        run : RunResult
+            Its ``t_s`` (s), ``ref_um``, ``sensor_um``, ``true_um`` (µm), ``u_v`` (V) and
+            ``deflection_nm`` (nm; NaN on the fast tier's scanner loop) are read.
+        max_rows : int
+            Largest number of rows logged per series.
+        prefix : str
+            Prefix of every entity path (e.g. ``"run3/"``).
+        """
+        n = len(run.t_s)
+        if not self.enabled or n == 0:
+            return
+        step = max(1, -(-n // max_rows))
+        t = run.t_s[::step]
+        k = np.arange(0, n, step)
+        for name, arr in (("reference", run.ref_um), ("sensor", run.sensor_um), ("true", run.true_um),
+                          ("voltage", run.u_v)):
+            for i, ax in enumerate("xy"):
+                self.log_scalars(f"{prefix}scanner/{name}/{ax}", t, arr[::step, i], sample=k)
+        err = np.hypot(*(run.ref_um[::step].astype(np.float64) - run.sensor_um[::step]).T)
+        self.log_scalars(f"{prefix}scanner/error/radial", t, err, sample=k)
+        if np.any(np.isfinite(run.deflection_nm)):
+            self.log_scalars(f"{prefix}probe/deflection", t, run.deflection_nm[::step], sample=k)
+        self.log_trajectory(f"{prefix}trajectory/planned", run.ref_um, max_points=max_rows)
+        self.log_trajectory(f"{prefix}trajectory/measured", run.sensor_um, max_points=max_rows)
+
     def log_image(self, path: str, img: np.ndarray, t_s: float | None = None, sample: int | None = None,
                   value_range: tuple[float, float] | None = None) -> None:
         """A height image (nm) at ``sim_time`` = ``t_s`` (static when ``t_s`` is None).

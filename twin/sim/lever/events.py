@@ -46,9 +46,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_finite_positive
 from twin.model.stage import held_voltages
-from twin.sim.lever.replay import scanner_step_map
+from twin.model.step_maps import scanner_step_map, substep_map
 from twin.sim.lever.window_models import WindowModels
 
 #: levels of the rest states
@@ -113,7 +113,7 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray |
         mv = np.hypot(*np.diff(xy, axis=0).T) * 1e3
         step_nm[:-1] = mv
         step_nm[1:] = np.maximum(step_nm[1:], mv)  # the tick before and after each move
-    r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+    r_nm = reach_nm(stage) + contact_margin_nm(stage.model)
     active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(margin_nm + step_nm))
     level = np.where(sd_nm < 0, TOP, FLOOR)
     return active, level
@@ -123,13 +123,15 @@ def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
     """Signed distance (nm) of the tip from the nearest pillar footprint for scanner
     displacements ``xy_um`` (n, 2) µm: > 0 over the floor, < 0 over a top."""
     xy = np.asarray(xy_um, dtype=float)
-    return stage.grating.footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
+    return stage.require_pillars("the event-driven lever pass").footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
 
 
-def reach_nm(config) -> float:
+def reach_nm(stage) -> float:
     """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
-    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R."""
-    R, h = config.lever.tip_radius_nm, config.grating.height_nm
+    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R (the stage's tip
+    radius R and its sample's pillar height h)."""
+    R = stage.config.lever.tip_radius_nm
+    h = stage.require_pillars("the event-driven lever pass").height_nm
     return math.sqrt(R * R - (R - h) ** 2) if h < R else R
 
 
@@ -161,6 +163,35 @@ def plan_windows(active: np.ndarray, pre: int, post: int, merge_gap: int, limit:
     return windows or [[0, min(1, limit)]]
 
 
+def planned_windows(stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps: int = 10,
+                    merge_gap_cells: int = 5) -> tuple[list[list[int]], np.ndarray, np.ndarray]:
+    """The windows the event-driven pass plans from the scanner motion, before any stepping.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage with a sample of box pillars.
+    xy_um : (n, 2) array
+        Scanner displacement (µm) of the serial replay at every tick.
+    margin_nm, cell_steps, merge_gap_cells
+        As :func:`event_lever_pass`.
+
+    Returns
+    -------
+    windows : list of [a, b]
+        Physics-step ranges to step (before any extension while the lever is not yet at rest).
+    level : (n_cells + 1,) int8 array
+        :data:`TOP` or :data:`FLOOR` at every cell boundary.
+    sd_tick_nm : (n,) array
+        Signed footprint distance of the tip at every tick (nm, :func:`tick_footprint_distance_nm`).
+    """
+    cs = int(cell_steps)
+    sd_tick_nm = tick_footprint_distance_nm(stage, xy_um)
+    active, level = active_cells(stage, xy_um, margin_nm, cs, sd_tick_nm)
+    wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
+    return wins, level, sd_tick_nm
+
+
 def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     """Lever rest state (q, v) on the floor and on a top, from MuJoCo itself.
 
@@ -169,10 +200,10 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     in MuJoCo units (µm, µm/ms) and the deflection change over the last 10 % (nm), which
     must be ~0 for a rest state.
     """
-    g = stage.grating
+    g = stage.require_pillars("the event-driven lever pass")
     centres = g.centres_um()
     c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
-    p = g.config.period_um
+    p = g.period_um
     points = {TOP: c, FLOOR: c + np.array([p / 2, p / 2])}
     m = stage.model
     spec = stage.state_spec
@@ -190,28 +221,6 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
         drift = max(drift, float(np.ptp(tail)) * 1e3)
         out[level] = (float(states[0, -1, ql]), float(states[0, -1, vl]))
     return out, drift
-
-
-def _step_maps(stage, ns: int, offsets: np.ndarray):
-    """For each in-tick offset j: (Phi^j, M_prev_j, M_new_j) giving the scanner state j physics
-    steps after a tick from the state at the tick and the (previous, new) voltages."""
-
-    phi, gam = scanner_step_map(stage)
-    maps = {}
-    for j in np.unique(offsets):
-        j = int(j)
-        if j == 0:
-            maps[j] = (np.eye(4), np.zeros((4, 2)), np.zeros((4, 2)))
-            continue
-        pj = np.linalg.matrix_power(phi, j)
-        if stage.blend_first_substep:
-            g1 = np.linalg.matrix_power(phi, j - 1) @ gam
-            rest = sum((np.linalg.matrix_power(phi, i) for i in range(j - 1)), np.zeros((4, 4))) @ gam
-            maps[j] = (pj, 0.5 * g1, 0.5 * g1 + rest)
-        else:
-            allg = sum((np.linalg.matrix_power(phi, i) for i in range(j)), np.zeros((4, 4))) @ gam
-            maps[j] = (pj, np.zeros((4, 2)), allg)
-    return maps
 
 
 def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
@@ -240,9 +249,9 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
         f = np.arange(c + 1) / c
         p0, p1 = xy[k], xy[k + 1]
         pts = p0[:, None, :] + (p1 - p0)[:, None, :] * f[None, :, None]  # (nk, c+1, 2)
-        sd = stage.grating.footprint_distance_um(-pts[..., 0], -pts[..., 1]) * 1e3
+        sd = stage.pillars.footprint_distance_um(-pts[..., 0], -pts[..., 1]) * 1e3
         cell_nm = np.hypot(*(p1 - p0).T) * 1e3 / c
-        r_nm = reach_nm(stage.config) + contact_margin_nm(stage.model)
+        r_nm = reach_nm(stage) + contact_margin_nm(stage.model)
         near = (sd < r_nm + margin_nm + cell_nm[:, None]) & (sd > -(margin_nm + cell_nm[:, None]))
         act = near[:, :-1] | near[:, 1:]  # (nk, c)
         idx = (k[:, None] * c + np.arange(c)[None, :]).ravel()
@@ -301,8 +310,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     m = stage.model
     n = len(u)
     ns, every = stage.substeps, stage.acq_steps
-    if not (math.isfinite(settle_nm) and settle_nm > 0):
-        raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+    require_finite_positive("settle_nm", settle_nm, "nm")
     if not (math.isfinite(margin_nm) and margin_nm >= 0):
         raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
     if not (isinstance(cell_steps, (int, np.integer)) and cell_steps >= 1 and ns % cell_steps == 0):
@@ -318,9 +326,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
                               f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
     w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
-    sd_tick_nm = tick_footprint_distance_nm(stage, xy_um)
-    active, level = active_cells(stage, xy_um, margin_nm, cs, sd_tick_nm)
-    wins = [[a * cs, b * cs] for a, b in plan_windows(active, 0, 0, merge_gap_cells, limit=len(active))]
+    wins, level, sd_tick_nm = planned_windows(stage, xy_um, margin_nm, cs, merge_gap_cells)
     if window_filter is not None:
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
     plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
@@ -331,13 +337,14 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
     vx, vy, vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
     ax_, ay_ = stage.act
-    maps = _step_maps(stage, ns, np.arange(0, ns, cs))
+    phi, gam = scanner_step_map(stage)
+    maps = {j: substep_map(phi, gam, j, stage.blend_first_substep) for j in range(0, ns, cs)}
     wm = None
     if window_models:
         # motion over one tick, bounded from the ticks' speeds (|vx| + |vy|, +25 %: the speed
         # changes little within a 50 µs tick)
         tick_nm = 1.25 * float(np.max(np.abs(vel_um_s[:, 0]) + np.abs(vel_um_s[:, 1]))) / stage.fs_hz * 1e3
-        band = reach_nm(stage.config) + contact_margin_nm(m) + margin_nm + tick_nm
+        band = reach_nm(stage) + contact_margin_nm(m) + margin_nm + tick_nm
         wm = WindowModels(stage, band)
         if not (wm.applies and wm.n_pillars):
             wm = None
@@ -523,7 +530,7 @@ def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.
     """Scanner displacement (µm, (k, 2)) of the serial replay at global physics steps ``gsteps``.
 
     On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps
-    (:func:`_step_maps`) from the tick's state and voltages.
+    (:func:`twin.model.step_maps.substep_map`) from the tick's state and voltages.
     """
     ns = stage.substeps
     k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
@@ -535,7 +542,9 @@ def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.
         km, om = k[mid], off[mid]
         X = np.column_stack([xy_um[km], vel_um_s[km] * 1e-3])
         xq = np.empty((len(mid), 4))
-        for j, (pj, mp, mn) in _step_maps(stage, ns, om).items():
+        phi, gam = scanner_step_map(stage)
+        for j in np.unique(om):
+            pj, mp, mn = substep_map(phi, gam, int(j), stage.blend_first_substep)
             sel = om == j
             xq[sel] = X[sel] @ pj.T + u_prev[km[sel]] @ mp.T + u[km[sel]] @ mn.T
         out[mid] = xq[:, :2]

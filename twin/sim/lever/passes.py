@@ -36,16 +36,34 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_finite_positive
 from twin.core.parameters import StageConfig
 from twin.model.stage import Stage, held_voltages
 from twin.sim.lever.events import SETTLE_NM, event_lever_pass
-from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, quasi_static_pass
+from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, choose_stepping, quasi_static_pass
 from twin.sim.lever.replay import (REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan,
                                    units_dt_s)
 
 #: how the lever pass computes the samples (see :func:`lever_pass`)
-STEPPINGS = ("dense", "events", "quasi-static")
+STEPPINGS = ("auto", "dense", "events", "quasi-static")
+
+
+def resolve_stepping(config: StageConfig, stepping: str) -> str:
+    """``stepping``, except that ``"auto"`` on a sample without box pillars is ``"dense"``
+    (the event-driven and quasi-static passes need them; :mod:`twin.model.samples`).
+
+    Parameters
+    ----------
+    config : StageConfig
+        The stage configuration (its sample).
+    stepping : str
+        One of :data:`STEPPINGS`.
+    """
+    from twin.model.samples import build_sample, pillars_of
+
+    if stepping == "auto" and pillars_of(build_sample(config)) is None:
+        return "dense"
+    return stepping
 
 
 @dataclass
@@ -64,6 +82,7 @@ class LeverPassResult:
     quasi_static : :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass
         (also kept when the check refused the table and the pass fell back to events)
     stepping : how the samples were computed ("dense", "events" or "quasi-static")
+    auto : :class:`twin.sim.lever.quasistatic.AutoChoice` of a ``stepping="auto"`` pass (None otherwise)
     """
 
     t_s: np.ndarray
@@ -76,6 +95,7 @@ class LeverPassResult:
     events: object = None
     quasi_static: object = None
     stepping: str = "dense"
+    auto: object = None
 
 
 def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm):
@@ -156,8 +176,10 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
         samples just computed (their indices j, at t = j / sample_hz, and values), so an
         image can be drawn while the pass runs (slices fill in several places at once).
-    stepping : {"dense", "events", "quasi-static"}
-        ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
+    stepping : {"dense", "events", "quasi-static", "auto"}
+        ``"auto"`` chooses quasi-static or events from the scan before any stepping
+        (:func:`twin.sim.lever.quasistatic.choose_stepping`), dense for a sample without box
+        pillars; ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
         windows around pillar edges until the lever is back at rest
         (:mod:`twin.sim.lever.events`; ``slices``, ``overlap_s`` and ``starts`` do not apply:
         every window starts from the serial replay's scanner state); ``"quasi-static"``
@@ -187,12 +209,12 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
     if stepping not in STEPPINGS:
         raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
-    if stepping == "quasi-static":
+    stepping = resolve_stepping(config if stage is None else stage.config, stepping)
+    if stepping in ("quasi-static", "auto"):
         check_tolerance_nm("quasi_static_rms_nm", quasi_static_rms_nm)
         check_tolerance_nm("quasi_static_max_nm", quasi_static_max_nm)
-    if stepping in ("events", "quasi-static"):
-        if not (math.isfinite(settle_nm) and settle_nm > 0):
-            raise ConfigError(f"settle_nm must be > 0 nm, got {settle_nm}")
+    if stepping in ("events", "quasi-static", "auto"):
+        require_finite_positive("settle_nm", settle_nm, "nm")
         if not (math.isfinite(event_margin_nm) and 0 <= event_margin_nm <= 1000):
             raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {event_margin_nm}")
         slices, starts = 1, "replay"
@@ -243,12 +265,21 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     # voltage held before each tick (tick 0: the static voltage the stage was reset with)
     st.reset(start_xy_um)
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    choice = None
+    if stepping == "auto":
+        choice = choose_stepping(st, scanner_xy_um, scanner_vel_um_s, max_tol_nm=quasi_static_max_nm,
+                                 margin_nm=event_margin_nm, threads=threads)
+        stepping = choice.stepping
     if stepping == "events":
-        return _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                       settle_nm, event_margin_nm)
+        res = _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                      settle_nm, event_margin_nm)
+        res.auto = choice
+        return res
     if stepping == "quasi-static":
-        return _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                             settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
+        res = _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
+                            settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
+        res.auto = choice
+        return res
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
     qx, qy, ql = st.state_q["x"], st.state_q["y"], st.state_q["lever"]

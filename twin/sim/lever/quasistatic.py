@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_finite_positive
 from twin.sim.lever.events import SETTLE_NM, contact_margin_nm, event_lever_pass, reach_nm
 
 #: distances (nm) inside the footprint where the table is evaluated (the top face)
@@ -47,9 +47,16 @@ _OUTSIDE_NM = tuple(np.geomspace(0.005, 2.0, 12))
 
 
 def check_tolerance_nm(name: str, value) -> None:
-    """Raise :class:`ConfigError` unless the check tolerance ``name`` is a finite number > 0 nm."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"{name} must be > 0 nm, got {value!r}")
+    """Raise :class:`ConfigError` unless the check tolerance ``name`` is a finite number > 0 nm.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name.
+    value : float
+        Its value (nm).
+    """
+    require_finite_positive(name, value, "nm")
 
 
 class NoEquilibrium(SimulationError):
@@ -106,14 +113,14 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
 
     if not (isinstance(points, (int, np.integer)) and 10 <= points <= 100_000):
         raise ConfigError(f"points must be an integer in [10, 100000], got {points!r}")
-    g = stage.grating
+    g = stage.require_pillars("the quasi-static lever pass")
     m = stage.model
     centres = g.centres_um()
     if not len(centres):
-        raise ConfigError("the grating has no pillar: the quasi-static table needs an edge")
+        raise ConfigError("the sample has no pillar: the quasi-static table needs an edge")
     c = centres[np.argmin(np.hypot(centres[:, 0], centres[:, 1]))]
     half = g.side_um / 2
-    reach = reach_nm(stage.config) + contact_margin_nm(m)
+    reach = reach_nm(stage) + contact_margin_nm(m)
     th = np.linspace(0.0, math.pi / 2, int(points))
     d_nm = np.unique(np.concatenate([_INSIDE_NM, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)]))
     iq, iv = stage.lever_qadr, stage.lever_dadr
@@ -122,7 +129,7 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
     q0 = float(stage.data.qpos[iq])
-    span = (stage.config.grating.height_nm + 10.0) * 1e-3  # µm
+    span = (g.height_nm + 10.0) * 1e-3  # µm
 
     def qacc(q):
         d.qpos[iq] = q
@@ -150,6 +157,129 @@ def verification_windows(windows, speed_um_s: np.ndarray, every: int, fastest: i
     if fastest > 0 and n:
         keep |= {int(i) for i in np.argsort(-np.asarray(speed_um_s))[:fastest]}
     return sorted(keep)
+
+
+#: ``auto`` picks quasi-static only when the predicted largest deviation is at most this share of
+#: ``max_tol_nm``: the prediction is a scaling law, measured off by up to 3x at 5 Hz (see
+#: :func:`predicted_deviation_nm`), and a check that fails costs the table, the check and then
+#: the whole event pass
+AUTO_SAFETY = 0.5
+#: mj_forward calls per tabulated distance (Brent's method to xtol 1e-13 nm: 15.0 measured on the
+#: default stage, tests/sim/test_lever_quasistatic.py bounds it)
+TABLE_EVALS_PER_POINT = 16
+#: wall cost of one table evaluation (a Python callback around mj_forward, serial) in physics
+#: steps of one mujoco.rollout thread: 2.6-4.1 measured on this project's 2-core machine in one
+#: run; the upper end, rounded up, so auto errs towards events. The windows of both passes run on
+#: ``threads`` threads, so the table counts ``threads`` times this (benchmarks/bench_fast_tier.py
+#: prints the measured ratio)
+TABLE_EVAL_COST_STEPS = 5
+
+
+def predicted_deviation_nm(stage, speed_nm_s: float) -> float:
+    """Largest deviation (nm) of the quasi-static lever from the stepped one, predicted from the
+    tip speed at the edges before anything is stepped.
+
+    The tip climbs an edge of height h over the contact reach d_r (:func:`twin.sim.lever.events.reach_nm`)
+    in the time d_r / v; a lever (first mode w0 = 2 pi f0) driven that slowly lags its static
+    equilibrium by about h (v / (d_r w0))^2, the first term of a slow (quasi-static) expansion.
+    On the paper's 512-curve CAV scans the check measured 0.4, 0.9 and 4.5 nm at 5, 15 and 30 Hz
+    (module docstring) where this gives 0.13, 1.2 and 4.8 nm.
+
+    Parameters
+    ----------
+    stage : Stage
+        The lever pass's stage (a sample of box pillars).
+    speed_nm_s : float
+        The largest tip speed at an edge (nm/s).
+    """
+    h = stage.require_pillars("the quasi-static lever pass").height_nm
+    w0 = 2 * math.pi * stage.config.lever.f0_hz
+    return float(h * (speed_nm_s / (reach_nm(stage) * w0)) ** 2)
+
+
+@dataclass
+class AutoChoice:
+    """What ``lever_stepping = "auto"`` chose, and why (decided before any stepping).
+
+    Attributes
+    ----------
+    stepping : str
+        ``"quasi-static"``, ``"events"`` or ``"dense"``.
+    reason : str
+        One sentence for ``summary.json``.
+    predicted_max_nm : float
+        :func:`predicted_deviation_nm` at the fastest edge crossing (nan without pillars).
+    edge_speed_mm_s : float
+        The fastest tip speed at the start of a planned window (mm/s).
+    events_steps : int
+        Physics steps the event pass plans to step.
+    quasi_static_steps : int
+        What the quasi-static pass costs in the same unit: its checked windows plus the table.
+    """
+
+    stepping: str
+    reason: str
+    predicted_max_nm: float = float("nan")
+    edge_speed_mm_s: float = float("nan")
+    events_steps: int = 0
+    quasi_static_steps: int = 0
+
+    def summary(self) -> dict:
+        """The fields as a plain dict (for ``summary.json``)."""
+        return dict(self.__dict__)
+
+
+def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_nm: float = 1.0,
+                    margin_nm: float = 2.0, verify_every: int = 20, verify_fastest: int = 8,
+                    table_points: int = 300, threads: int = 1) -> AutoChoice:
+    """Choose between the quasi-static and the event-driven lever pass from the scan alone.
+
+    Quasi-static is chosen when the check is predicted to pass with room to spare
+    (:func:`predicted_deviation_nm` <= :data:`AUTO_SAFETY` x ``max_tol_nm`` at the fastest
+    planned window) and it costs fewer steps than the event pass (its table and checked
+    windows against all planned windows); events otherwise, so that ``auto`` is not slower than
+    ``events``. A sample without box pillars gets ``dense``.
+
+    Parameters
+    ----------
+    stage : Stage
+        The lever pass's full-tier stage.
+    xy_um, vel_um_s : (n, 2) arrays
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    max_tol_nm : float
+        The check's single-sample tolerance (nm).
+    margin_nm, verify_every, verify_fastest, table_points
+        As :func:`quasi_static_pass`.
+    threads : int
+        Threads that step the windows (the table is computed on one).
+
+    Returns
+    -------
+    AutoChoice
+    """
+    from twin.sim.lever.events import planned_windows
+
+    if stage.pillars is None:
+        return AutoChoice("dense", f"sample {stage.sample.name!r} has no box pillars: every step is stepped")
+    wins, _, _ = planned_windows(stage, xy_um, margin_nm)
+    ns = stage.substeps
+    v = np.asarray(vel_um_s, dtype=float)[[a // ns for a, _ in wins]]
+    speed = np.hypot(v[:, 0], v[:, 1])  # µm/s
+    v_max = float(speed.max()) if len(speed) else 0.0
+    pred = predicted_deviation_nm(stage, v_max * 1e3)
+    steps = np.array([b - a for a, b in wins], dtype=np.int64)
+    chk = verification_windows(wins, speed, verify_every, verify_fastest)
+    qs_steps = int(steps[chk].sum()) + int(table_points) * TABLE_EVALS_PER_POINT * TABLE_EVAL_COST_STEPS * int(threads)
+    ev_steps = int(steps.sum())
+    kw = dict(predicted_max_nm=pred, edge_speed_mm_s=v_max * 1e-3, events_steps=ev_steps, quasi_static_steps=qs_steps)
+    if pred > AUTO_SAFETY * max_tol_nm:
+        return AutoChoice("events", f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
+                          f"predicted off by {pred:.2g} nm (> {AUTO_SAFETY:g} x {max_tol_nm:g} nm)", **kw)
+    if qs_steps >= ev_steps:
+        return AutoChoice("events", f"a short scan: the quasi-static table and check ({qs_steps} step equivalents) "
+                          f"cost more than stepping every window ({ev_steps} steps)", **kw)
+    return AutoChoice("quasi-static", f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
+                      f"predicted within {pred:.2g} nm; {qs_steps} step equivalents instead of {ev_steps}", **kw)
 
 
 def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads: int = 1, margin_nm: float = 2.0,
@@ -189,7 +319,7 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     every = stage.acq_steps
     if plan.windows and plan.windows[0][0] == 0:  # the landing from the reset state: no equilibrium
         cov[: int(plan.windows[0][1] * ns // every) + 1] = False
-    sd = stage.grating.footprint_distance_um(-true[cov, 0], -true[cov, 1]) * 1e3
+    sd = stage.pillars.footprint_distance_um(-true[cov, 0], -true[cov, 1]) * 1e3
     diff = defl[cov] - np.interp(sd, d_tab, q_tab)
     n_chk = int(cov.sum())
     max_nm = float(np.max(np.abs(diff))) if n_chk else 0.0

@@ -18,7 +18,9 @@ import numpy as np
 
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
+from twin.model.grating import PILLAR_PREFIX
 from twin.model.stage import PAIR_CLASS, Stage
+from twin.model.step_maps import scanner_step_map, substep_map
 
 #: margin added to the largest replayed scanner displacement when pruning pillars (µm)
 REACH_MARGIN_UM = 0.05
@@ -39,34 +41,6 @@ def slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int,
     return plan
 
 
-def scanner_step_map(st: Stage):
-    """(Phi, Gamma) of one physics step of the scanner DOFs: x' = Phi x + Gamma u.
-
-    x = [q_x, q_y, v_x, v_y] (µm, µm/ms), u = [u_x, u_y] (V). The scanner part of the full
-    model is linear (springs, dampers, tendons; implicitfast with a constant mass matrix),
-    so finite differences of ``mj_step`` on a contact-free copy give the map exactly (to
-    rounding); the tip's nN forces move the 1 g tube by < 1e-3 nm and are left out.
-    """
-    m = st.spec.compile()
-    m.wrap_prm[:] = st.model.wrap_prm
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-    d = mujoco.MjData(m)
-    iq = [st.qadr["x"], st.qadr["y"]]
-    iv = [st.dadr["x"], st.dadr["y"]]
-
-    def step(x, u):
-        mujoco.mj_resetData(m, d)
-        d.qpos[iq], d.qvel[iv] = x[:2], x[2:]
-        d.ctrl[st.act[0]], d.ctrl[st.act[1]] = u
-        mujoco.mj_step(m, d)
-        return np.concatenate([d.qpos[iq], d.qvel[iv]])
-
-    f0 = step(np.zeros(4), np.zeros(2))
-    phi = np.column_stack([step(e, np.zeros(2)) - f0 for e in np.eye(4)])
-    gam = np.column_stack([step(np.zeros(4), e) - f0 for e in np.eye(2)])
-    return phi, gam
-
-
 def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_s):
     """Scanner displacement (µm) and velocity (µm/s) at every tick of the serial replay.
 
@@ -76,15 +50,8 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     """
     u = np.asarray(u_v, dtype=float)
     phi, gam = scanner_step_map(st)
-    ns = st.substeps
-    a_tick = np.linalg.matrix_power(phi, ns)
-    if st.blend_first_substep:
-        g_first = np.linalg.matrix_power(phi, ns - 1) @ gam
-        g_rest = sum((np.linalg.matrix_power(phi, j) for j in range(ns - 1)), np.zeros((4, 4))) @ gam
-        b = np.hstack([0.5 * g_first, 0.5 * g_first + g_rest])  # inputs [u_prev, u]
-    else:
-        g_all = sum((np.linalg.matrix_power(phi, j) for j in range(ns)), np.zeros((4, 4))) @ gam
-        b = np.hstack([np.zeros((4, 2)), g_all])
+    a_tick, m_prev, m_new = substep_map(phi, gam, st.substeps, st.blend_first_substep)
+    b = np.hstack([m_prev, m_new])  # inputs [u_prev, u]
     st.reset(np.asarray(start_xy_um, dtype=float))
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
     sys_ = control.ss(a_tick, b, np.eye(4), np.zeros((4, 4)), dt=1.0 / st.fs_hz)
@@ -106,16 +73,18 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
     st = Stage(config, tier="full")
     spec = st.spec.copy()
     tip_r_um = config.lever.tip_radius_nm * 1e-3
-    half = st.grating.side_um / 2
-    if reach_um is not None:
-        for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
+    lattice = st.pillars
+    if reach_um is not None and lattice is not None:  # other samples keep all their geoms
+        half = lattice.side_um / 2
+        for g in [g for g in spec.geoms if g.name.startswith(PILLAR_PREFIX)]:
             ex, ey = max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)
             if math.hypot(ex, ey) > reach_um + tip_r_um:
                 spec.delete(g)
     # the pairs take their contact parameters from their MJCF default class (the same normal
     # contact as the tip and surface geom classes; tests compare MuJoCo's contacts of both models)
     pair_class = spec.find_default(PAIR_CLASS)
-    for name in [g.name for g in spec.geoms if g.name == "substrate" or g.name.startswith("pillar_")]:
+    surfaces = {"substrate", *st.sample_geoms}
+    for name in [g.name for g in spec.geoms if g.name in surfaces]:
         spec.add_pair(default=pair_class, geomname1="tip", geomname2=name)
     for g in spec.geoms:
         g.contype, g.conaffinity = 0, 0

@@ -29,6 +29,8 @@ import copy
 import mujoco
 import numpy as np
 
+from twin.model.grating import PILLAR_PREFIX
+
 #: where unused pillar slots are parked: this far below the sample surface (µm)
 PARK_DEPTH_UM = 1000.0
 
@@ -51,7 +53,8 @@ class WindowModels:
         self.stage = stage
         self.band_nm = float(band_nm)
         spec = stage.spec
-        self._pillar_names = [g.name for g in spec.geoms if g.name.startswith("pillar_")]
+        lattice = stage.require_pillars("the per-window models")
+        self._pillar_names = [g.name for g in spec.geoms if g.name.startswith(PILLAR_PREFIX)]
         pairs = {(p.geomname1, p.geomname2) for p in spec.pairs}
         missing = [n for n in self._pillar_names if ("tip", n) not in pairs]
         if missing or ("tip", "substrate") not in pairs:
@@ -59,8 +62,7 @@ class WindowModels:
         m = stage.model
         ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in self._pillar_names]
         self.pillar_pos_um = m.geom_pos[ids].copy()  # (P, 3) in the sample body's frame
-        c = stage.grating.config
-        self._p, self._off = c.period_um, np.array([c.offset_x_um, c.offset_y_um])
+        self._p, self._off, self._side = lattice.period_um, lattice.offset_um, lattice.side_um
         # lattice cell (i, j) of every pillar -> its index; a table over the cells in use
         cell = np.round((self.pillar_pos_um[:, :2] - self._off) / self._p).astype(np.int64)
         self._lo = cell.min(axis=0) if len(cell) else np.zeros(2, dtype=np.int64)
@@ -80,7 +82,7 @@ class WindowModels:
     def applies(self) -> bool:
         """Whether the nearest pillar is the only one within the band of any point: the gap
         between footprints, halved, exceeds ``band_nm``."""
-        return (self._p - self.stage.grating.side_um) / 2 * 1e3 > self.band_nm
+        return (self._p - self._side) / 2 * 1e3 > self.band_nm
 
     def nearest_pillar(self, xy_um: np.ndarray) -> np.ndarray:
         """Index (model order) of the pillar whose lattice cell holds the tip, for scanner

@@ -1,0 +1,61 @@
+"""The imaging pipeline's public stages (twin.imaging.stages): run_scan is their composition,
+segments of a plan, and results as plain data."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers.loops import LoopConfig
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig
+from twin.imaging import (ImagingSettings, acquire, plan_scan, run_lever_pass, run_scan, run_scanner_loop,
+                          scanner_runner)
+
+CFG = StageConfig()
+
+
+def _settings(**kw):
+    return ImagingSettings(**{"mode": "cav", "curves": 16, "radius_um": 2.0, "freq_hz": 30.0, **kw})
+
+
+def test_run_scan_is_the_composition_of_the_stages():
+    s = _settings()
+    traj, run, acq, info = run_scan(CFG, LoopConfig(), s, show_progress=False)
+    plan = plan_scan(CFG, LoopConfig(), s)
+    run2 = run_scanner_loop(plan, scanner_runner(plan))
+    lp = run_lever_pass(plan, run2)
+    acq2 = acquire(plan, run2, lp.t_s, lp.true_um, lp.deflection_nm)
+    np.testing.assert_array_equal(run.u_v, run2.u_v)
+    for f in ("t_s", "deflection_nm", "planned_um", "measured_um", "true_um"):
+        np.testing.assert_array_equal(getattr(acq, f), getattr(acq2, f))
+    assert info["lever_stepping"] == "auto" and info["lever_stepping_used"] == lp.stepping
+    assert info["lever_auto"]["stepping"] == lp.stepping  # why auto chose it, for summary.json
+    # plain data: dataclasses of arrays and numbers, no Rerun entity paths
+    assert dataclasses.is_dataclass(acq) and not any("/" in str(v) for v in dataclasses.asdict(acq).values()
+                                                     if isinstance(v, str))
+
+
+def test_a_segment_simulates_only_part_of_the_scan():
+    plan = plan_scan(CFG, LoopConfig(), _settings())
+    end = plan.segment(0.05, "end")
+    assert end.n == round(0.05 * plan.fs_hz) and end.k0 == len(plan.traj.t_s) - end.n
+    np.testing.assert_array_equal(end.ref_um, np.column_stack([plan.traj.x_um, plan.traj.y_um])[end.k0:])
+    np.testing.assert_array_equal(end.commands_um, plan.cmd_um[end.k0:])
+    assert end.set_points().t_s[0] == 0.0 and end.whole().n == len(plan.traj.t_s)
+    run = run_scanner_loop(end, scanner_runner(end))
+    assert len(run.t_s) == end.n
+    np.testing.assert_allclose(run.sensor_um[-1], end.ref_um[-1], atol=0.05)  # it follows the end of the spiral
+    with pytest.raises(ConfigError, match="where must be"):
+        plan.segment(0.05, "middle")
+
+
+def test_plan_scan_checks_everything_before_any_simulation():
+    with pytest.raises(ConfigError, match="larger than the sample 'tgq1'"):
+        plan_scan(CFG, LoopConfig(), _settings(radius_um=12.0))
+    with pytest.raises(ConfigError, match="imaging.lever_stepping must be one of auto"):
+        plan_scan(CFG, LoopConfig(), _settings(lever_stepping="sometimes"))
+    with pytest.raises(ConfigError, match="imaging.freq_hz must be finite and > 0 Hz"):
+        plan_scan(CFG, LoopConfig(), _settings(freq_hz=-1.0))

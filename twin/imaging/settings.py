@@ -1,0 +1,171 @@
+"""What to image and how: the imaging run's own parameters (``--set imaging.*``) and the
+checks that need them together with the stage configuration (all before any simulation)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from twin.core.config import param, section
+from twin.core.errors import ConfigError, require, require_finite_positive
+from twin.core.parameters import StageConfig
+from twin.scan.registry import get_pattern, pattern_names
+from twin.sim.lever.events import SETTLE_NM
+
+TIER_NAMES = ("fast", "full")
+SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
+LEVER_STEPPINGS = ("auto", "events", "dense", "quasi-static")
+
+
+@dataclass
+class ImagingSettings:
+    """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``)."""
+
+    mode: str = param("cav", "-", "scan pattern: a registered name; cav | clv | raster built in (paper Sec. II), more "
+                      "through twin.scan.register_pattern and --plugin", "choice")
+    freq_hz: float = param(30.0, "Hz", "CAV / raster scan frequency; paper Fig. 15: 5-180 Hz", "sure")
+    v_mm_s: float = param(0.57, "mm/s", "CLV linear speed; paper Fig. 15 (g)-(i): 0.19 / 0.57 / 1.13", "sure")
+    curves: int = param(512, "1", "number of curves N = image lines (paper: 512)", "sure")
+    radius_um: float = param(
+        6.0, "µm", "scan radius; paper Table I: 6 µm (its imaging radius '.5 µm' is 3.5 or 6.5: guess)", "likely")
+    tier: str = param("fast", "-", "fast = scanner loop then lever pass; full = all stepped together", "choice")
+    closed_loop: bool = param(True, "-", "PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17)",
+                              "sure")
+    shaping: str = param(
+        "auto", "-", "auto = the pattern's own choice in closed loop (phase+amplitude for CAV, inversion for CLV, "
+        "none for raster and new patterns unless registered otherwise), none in open loop", "choice")
+    sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
+    threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
+    loop_verify: str = param(
+        "sample", "-", "fast tier: the scanner loop is solved through MuJoCo's verified-linear tick map "
+        "(twin.sim.loop_solve); sample = replay ~2 % of the ticks through MuJoCo as a check, full = replay all", "choice")
+    lever_stepping: str = param(
+        "auto", "-", "lever pass: auto = quasi-static where its check is predicted to pass and it is cheaper, events "
+        "otherwise, decided from the scan before any stepping (twin.sim.lever.quasistatic.choose_stepping; dense "
+        "for a sample without box pillars); events = contact stepped at 1 µs only near pillar edges, rest states on the "
+        "flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact "
+        "equilibrium at every sample, checked on ~5 % of the edge windows stepped at 1 µs, falling back to events "
+        "when the lever does not follow (twin.sim.lever.quasistatic)", "choice")
+    settle_nm: float = param(SETTLE_NM, "nm", "events: a window ends when the lever is this close to rest "
+                             "(twin.sim.lever.events.SETTLE_NM)", "choice")
+    quasi_static_rms_nm: float = param(
+        0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted (issue 8's bar for "
+        "an image equal to the serial run)", "choice")
+    quasi_static_max_nm: float = param(
+        1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice")
+    slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
+    overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
+    frames: int = param(24, "1", "progressive image frames in the recording", "choice")
+    pattern_params: dict = param(
+        {}, "-", "the pattern's own parameters (--set pattern.NAME=value or a [pattern] TOML table); a pattern that "
+        "takes freq_hz or v_mm_s gets imaging.freq_hz / imaging.v_mm_s unless given here", "choice")
+
+    def pattern_kwargs(self) -> dict:
+        """Keyword parameters for the pattern factory: ``freq_hz`` / ``v_mm_s`` where it takes
+        them, then :attr:`pattern_params`."""
+        pat = get_pattern(self.mode)
+        kw = {k: getattr(self, k) for k in ("freq_hz", "v_mm_s") if k in pat.params}
+        kw.update(self.pattern_params)
+        return kw
+
+    def validate(self) -> "ImagingSettings":
+        require(isinstance(self.mode, str) and self.mode in pattern_names(),
+                f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}")
+        require(isinstance(self.pattern_params, dict), "imaging.pattern_params must be a table of name = value")
+        get_pattern(self.mode).check_params(self.pattern_kwargs())
+        require(self.tier in TIER_NAMES, f"imaging.tier must be one of {', '.join(TIER_NAMES)}, got {self.tier!r}")
+        require(self.shaping in SHAPINGS, f"imaging.shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
+        for name, unit in (("freq_hz", "Hz"), ("v_mm_s", "mm/s"), ("radius_um", "µm")):
+            require_finite_positive(f"imaging.{name}", getattr(self, name), unit)
+        require(isinstance(self.curves, int) and self.curves >= 2, f"imaging.curves must be an integer >= 2, got "
+                f"{self.curves!r}")
+        require(math.isfinite(self.sample_hz) and self.sample_hz >= 0, f"imaging.sample_hz must be >= 0 Hz, got "
+                f"{self.sample_hz}")
+        require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
+        require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
+        require(self.loop_verify in ("sample", "full"), f"imaging.loop_verify must be sample or full, got "
+                f"{self.loop_verify!r}")
+        require(self.lever_stepping in LEVER_STEPPINGS, f"imaging.lever_stepping must be one of "
+                f"{', '.join(LEVER_STEPPINGS)}, got {self.lever_stepping!r}")
+        require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
+                f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}")
+        for name in ("quasi_static_rms_nm", "quasi_static_max_nm"):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 100,
+                    f"imaging.{name} must be in (0, 100] nm, got {v!r}")
+        require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
+        require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
+        if not self.closed_loop:
+            require(self.shaping in ("auto", "none"),
+                    f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)")
+        return self
+
+    @property
+    def resolved_shaping(self) -> str:
+        """The shaping the run uses with the built-in controller (:meth:`shaping_for`)."""
+        return self.shaping_for(None)
+
+    def shaping_for(self, controller) -> str:
+        """The shaping the run uses: ``shaping``, or for ``"auto"`` the pattern's own choice in
+        closed loop and none in open loop, or with a controller that is not linear (a Python
+        object of the controller door: its loop is unknown, so nothing can be shaped with it).
+
+        Parameters
+        ----------
+        controller : object or None
+            The run's controller (None: the built-in one).
+        """
+        if self.shaping != "auto":
+            return self.shaping
+        if not self.closed_loop or (controller is not None and not callable(getattr(controller, "ss", None))):
+            return "none"
+        return get_pattern(self.mode).auto_shaping
+
+
+@dataclass
+class ImagingSection:
+    """Wrapper so scenario overrides read ``imaging.<name>`` (see :meth:`twin.app.scenario.Run.config_for`)."""
+
+    imaging: ImagingSettings = section(ImagingSettings)
+
+    def validate(self) -> "ImagingSection":
+        self.imaging.validate()
+        return self
+
+
+#: packages of the ``imaging`` extra (``pip install ".[imaging]"``): import name -> package name
+IMAGING_EXTRAS = {"skimage": "scikit-image", "gwyfile": "gwyfile"}
+
+
+def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
+    """Raise :class:`ConfigError` before any simulation when a package of the ``imaging`` extra
+    is missing: scikit-image (PSNR / SSIM) or gwyfile (the ``.gwy`` export)."""
+    import importlib.util
+
+    missing = [IMAGING_EXTRAS[m] for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ConfigError(f"{' and '.join(missing)} not installed (image metrics and Gwyddion export): "
+                          f"pip install \".[imaging]\"")
+
+
+def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
+    """Errors that need both configurations (raised before any simulation)."""
+    from twin.model.samples import build_sample
+
+    sample = build_sample(cfg)
+    r_lim = sample.extent_um - cfg.lever.tip_radius_nm * 1e-3
+    require(settings.radius_um <= r_lim, f"imaging.radius_um = {settings.radius_um:g} µm is larger than the sample "
+            f"{sample.name!r} (extent {sample.extent_um:g} µm minus the tip radius): must be <= {r_lim:.3f} µm")
+    require(settings.radius_um <= cfg.scanner.range_um / 2, f"imaging.radius_um must be <= half the scanner range "
+            f"({cfg.scanner.range_um / 2:g} µm)")
+    acquisition_steps(cfg.physics.fs_hz, settings.sample_hz or cfg.physics.fs_hz, cfg.physics.contact_dt_us)
+
+
+def acquisition_steps(fs_hz: float, sample_hz: float, contact_dt_us: float) -> tuple[int, int]:
+    """(physics steps per tick, physics steps per acquisition sample) of the contact model."""
+    ns = int(round(1e6 / (fs_hz * contact_dt_us)))
+    every = 1e6 / (sample_hz * contact_dt_us)
+    require(math.isfinite(every) and abs(every - round(every)) < 1e-6 and round(every) >= 1,
+            f"--sample-hz / imaging.sample_hz = {sample_hz:g} Hz must divide the contact physics rate "
+            f"{1e6 / contact_dt_us:g} Hz exactly (e.g. {fs_hz / 2:g}, {fs_hz:g}, {2 * fs_hz:g}, {5 * fs_hz:g})")
+    return ns, int(round(every))

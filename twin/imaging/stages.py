@@ -1,0 +1,501 @@
+"""The imaging pipeline's stages, each public, in the order one run calls them.
+
+:func:`twin.imaging.pipeline.run_scan` composes them; the benchmarks call the same
+functions to time one stage at a time (``benchmarks/``), on the whole scan or on a segment
+of it (:meth:`ScanPlan.segment`)::
+
+    plan = plan_scan(cfg, loop, settings)          # set-points, shaped commands, controller
+    runner = scanner_runner(plan)                   # MuJoCo stage + controller (twin.sim.runner)
+    run = run_scanner_loop(plan, runner)            # the scanner closed loop (RunResult)
+    lp = run_lever_pass(plan, run)                  # fast tier: lever + contact (twin.sim.lever)
+    acq = acquire(plan, run, lp.t_s, lp.true_um, lp.deflection_nm)
+
+Results are plain data (numpy arrays in dataclasses); :mod:`twin.io.rerun` logs them.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from twin.core.errors import ConfigError, require
+from twin.core.parameters import StageConfig
+from twin.imaging.settings import ImagingSettings, acquisition_steps, check_against_stage
+from twin.scan.registry import get_pattern
+
+
+def plan_trajectory(settings: ImagingSettings, fs_hz: float):
+    """The set-points at the controller rate: the registered pattern ``settings.mode``
+    (:mod:`twin.scan.registry`) with :meth:`ImagingSettings.pattern_kwargs`."""
+    s = settings
+    return get_pattern(s.mode).make(radius_um=s.radius_um, curves=s.curves, fs_hz=fs_hz, **s.pattern_kwargs())
+
+
+def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
+    """Commands for the loop so its sensor output follows ``traj`` (µm, (n, 2)), and info.
+
+    Uses the 2x2 closed-loop model of the configured stage, coupling included
+    (:class:`controllers.closed_loop.ClosedLoopModel`, as ``scenarios/tracking.py`` does):
+    ``phase`` / ``phase+amplitude`` shape the CAV spiral with its response at the scan
+    frequency (paper eqs. 9-10, plus the |T| correction); ``inversion`` inverts it (paper
+    Sec. II-C, stable for mixed zeros). Commands are clipped to half the scanner range.
+    """
+    from controllers.closed_loop import ClosedLoopModel
+    from controllers.shaping import shape_cav
+
+    from twin.model.lti import StagePlant
+
+    xy = np.column_stack([traj.x_um, traj.y_um])
+    if shaping == "none":
+        return xy, {"shaping": "none"}
+    limit = cfg.scanner.range_um / 2
+    if controller is not None and not callable(getattr(controller, "ss", None)):
+        raise ConfigError(f"imaging.shaping = {shaping!r} needs a linear controller (the built-in one or a "
+                          f"StateSpace); a Python-object controller runs unshaped (imaging.shaping = \"none\")")
+    model = ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, cfg.physics.fs_hz, controller=controller)
+    if shaping in ("phase", "phase+amplitude"):
+        require(traj.mode == "cav", f"shaping {shaping!r} needs a CAV spiral (one scan frequency)")
+        tx, ty = model.cav_equivalents(traj.omega_rad_s, mimo=True)
+        sh = shape_cav(traj, tx, ty, method=shaping)
+        return np.clip(sh.xy_um, -limit, limit), {"shaping": shaping, **{k: v for k, v in sh.info.items()
+                                                                          if np.isscalar(v)}}
+    if shaping == "inversion":
+        inv = model.invert(traj.x_um, traj.y_um, limit, mimo=True)
+        return inv.cmd_um, {"shaping": "inversion", "clipped_samples": inv.clipped,
+                            "coupling_iterations": inv.iterations}
+    raise ConfigError(f"unknown shaping {shaping!r}")
+
+
+def velocity_um_s(xy_um: np.ndarray, fs_hz: float) -> np.ndarray:
+    """4th-order central differences of tick positions (error (wT)^4/30 of the velocity)."""
+    v = np.gradient(xy_um, 1.0 / fs_hz, axis=0)
+    if len(xy_um) >= 5:
+        x = xy_um
+        v[2:-2] = (-x[4:] + 8 * x[3:-1] - 8 * x[1:-3] + x[:-4]) * (fs_hz / 12.0)
+    return v
+
+
+@dataclass
+class Acquisition:
+    """Image data at the acquisition rate.
+
+    ``planned_um`` interpolates the set-points, ``measured_um`` the sensor readings shifted
+    by the known io delay (what the instrument knows), ``true_um`` is the scanner's true
+    position; ``deflection_nm`` is the lever signal.
+    """
+
+    t_s: np.ndarray
+    deflection_nm: np.ndarray
+    planned_um: np.ndarray
+    measured_um: np.ndarray
+    true_um: np.ndarray
+    sample_hz: float
+
+
+def _interp(t_new, t, y):
+    """``y`` (rows at times ``t``) at times ``t_new``: a cubic spline, or the rows themselves when
+    ``t_new`` are the knots (acquisition at the controller rate)."""
+    from scipy.interpolate import make_interp_spline
+
+    t_new = np.asarray(t_new, dtype=float)
+    if len(t_new) == len(t) and len(t) > 1 and np.allclose(t_new, t, rtol=0, atol=1e-9 * (t[1] - t[0])):
+        return np.array(y, dtype=float)
+    if len(t) < 4:
+        return np.column_stack([np.interp(t_new, t, y[:, i]) for i in range(y.shape[1])])
+    spl = make_interp_spline(t, y, k=3, axis=0)
+    return spl(np.clip(t_new, t[0], t[-1]))
+
+
+def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz) -> Acquisition:
+    """Positions at the acquisition times from the controller-rate records."""
+    n = len(run.t_s)
+    tk = run.t_s[:n]
+    planned = _interp(t_s, traj.t_s[:n], np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
+    delay = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6
+    sens = np.asarray(run.sensor_um, dtype=np.float64)
+    measured = np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
+    from twin.model.sensors import deflection_reading_nm
+
+    return Acquisition(t_s=t_s, deflection_nm=deflection_reading_nm(deflection_nm, cfg), planned_um=planned,
+                       measured_um=measured, true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz)
+
+
+def partial_acquisition(plan: "ScanPlan", run, lp):
+    """The acquisition of a lever pass that stopped, when what it computed is a prefix of the scan.
+
+    A serial dense pass that stops leaves its first samples; sliced or event-driven passes
+    leave pieces scattered over the scan, which are not kept (None).
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    run : twin.sim.runner.RunResult
+        The scanner loop's record.
+    lp : twin.sim.lever.passes.LeverPassResult or None
+        What the stopped lever pass left (``SimulationError.partial``).
+    """
+    if lp is None or len(getattr(lp, "t_s", ())) < 2:
+        return None
+    t = np.asarray(lp.t_s)
+    if not np.allclose(t, np.arange(len(t)) / plan.sample_hz, rtol=0, atol=0.25 / plan.sample_hz):
+        return None
+    return acquire(plan, run, t, lp.true_um, lp.deflection_nm)
+
+
+class _LiveImage:
+    """Collects lever-pass samples and hands out the image drawn so far (see run_scan)."""
+
+    def __init__(self, traj, n_ticks, fs_hz, sample_hz, on_image, every_s, contact_dt_us):
+        from twin.imaging.mapping import raster_map
+
+        ns, every = acquisition_steps(fs_hz, sample_hz, contact_dt_us)
+        m = (n_ticks - 1) * ns // every + 1  # as many samples as lever_pass returns
+        self.t_s = np.arange(m) / sample_hz
+        xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
+        self.rmap = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pitch_um)
+        self.stream = self.rmap.stream()  # only the pixels whose sample arrives are written
+        self.on_image = on_image
+        self.every_s = every_s
+        self.last = time.perf_counter()
+        self.t_max = 0.0
+
+    def __call__(self, idx, defl_nm):
+        idx = np.asarray(idx, dtype=np.int64)
+        ok = idx < self.stream.n_samples
+        self.stream.update(idx[ok], np.asarray(defl_nm)[ok])
+        if ok.any():
+            self.t_max = max(self.t_max, float(self.t_s[idx[ok]].max()))
+        if time.perf_counter() - self.last >= self.every_s:
+            self.flush()
+
+    def flush(self):
+        self.last = time.perf_counter()
+        self.on_image(self.t_max, self.stream.image.copy())
+
+
+@dataclass
+class ScanPlan:
+    """One imaging run before anything is stepped: the configuration, the set-points, the
+    shaped commands and the controller; or a segment of it (:meth:`segment`).
+
+    Attributes
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    loop : LoopConfig
+        The built-in loop's configuration (its ``mode`` set from ``settings.closed_loop``).
+    settings : ImagingSettings
+        The imaging settings (validated).
+    traj : twin.scan.Trajectory
+        The whole scan's set-points at the controller rate.
+    cmd_um : (N, 2) array
+        The whole scan's commands (µm): the set-points, shaped.
+    controller : object
+        The controller that runs (:class:`controllers.discrete.DiscreteController`, or one of
+        the controller door, wrapped).
+    custom : object or None
+        The controller of the door (None: the built-in one).
+    shape_info : dict
+        What the shaping did (``{"shaping": name, ...}``).
+    k0, n : int
+        The simulated part: ticks ``[k0, k0 + n)`` of the scan (the whole scan by default).
+    """
+
+    cfg: StageConfig
+    loop: object
+    settings: ImagingSettings
+    traj: object
+    cmd_um: np.ndarray
+    controller: object
+    custom: object = None
+    shape_info: dict = field(default_factory=dict)
+    k0: int = 0
+    n: int = -1
+
+    def __post_init__(self):
+        if self.n < 0:
+            self.n = len(self.traj.t_s) - self.k0
+
+    @property
+    def fs_hz(self) -> float:
+        """Controller rate (Hz)."""
+        return self.cfg.physics.fs_hz
+
+    @property
+    def sample_hz(self) -> float:
+        """Acquisition rate (Hz)."""
+        return self.settings.sample_hz or self.fs_hz
+
+    @property
+    def ref_um(self) -> np.ndarray:
+        """(n, 2) set-points of the simulated part (µm)."""
+        t = self.traj
+        return np.column_stack([t.x_um[self.k0:self.k0 + self.n], t.y_um[self.k0:self.k0 + self.n]])
+
+    @property
+    def commands_um(self) -> np.ndarray:
+        """(n, 2) commands of the simulated part (µm)."""
+        return np.asarray(self.cmd_um)[self.k0:self.k0 + self.n]
+
+    @property
+    def seconds(self) -> float:
+        """Simulated duration (s)."""
+        return self.n / self.fs_hz
+
+    @property
+    def full_seconds(self) -> float:
+        """Duration of the whole scan (s)."""
+        return len(self.traj.t_s) / self.fs_hz
+
+    def segment(self, seconds: float, where: str = "start") -> "ScanPlan":
+        """The same plan simulating only ``seconds`` of the scan: its beginning (``"start"``,
+        the centre of a spiral) or its end (``"end"``, the outermost curves, where the tip
+        crosses the most edges per second). A segment that does not start at t = 0 starts from
+        rest at its first set-point (a short transient).
+
+        Parameters
+        ----------
+        seconds : float
+            Simulated duration (s); at least 3 ticks.
+        where : {"start", "end"}
+            Which part of the scan.
+        """
+        require(where in ("start", "end"), f"where must be 'start' or 'end', got {where!r}")
+        total = len(self.traj.t_s)
+        n = min(total, max(3, int(round(seconds * self.fs_hz))))
+        return replace(self, k0=0 if where == "start" else total - n, n=n)
+
+    def whole(self) -> "ScanPlan":
+        """The whole scan (the same plan, no segment)."""
+        return replace(self, k0=0, n=len(self.traj.t_s))
+
+    def set_points(self):
+        """The simulated part's set-points with its own time origin (``t_s``, ``x_um``, ``y_um``)."""
+        sl = slice(self.k0, self.k0 + self.n)
+        t = np.asarray(self.traj.t_s[sl])
+        return _SetPoints(t - t[0], self.traj.x_um[sl], self.traj.y_um[sl], self.traj.radius_um, self.traj.pitch_um)
+
+
+@dataclass
+class _SetPoints:
+    t_s: np.ndarray
+    x_um: np.ndarray
+    y_um: np.ndarray
+    radius_um: float
+    pitch_um: float
+
+
+def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None) -> ScanPlan:
+    """Check everything and plan the run (nothing is stepped): the set-points of the
+    registered pattern, the controller and the shaped commands.
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    loop : LoopConfig
+        The built-in loop's configuration (copied; the caller's stays as it was).
+    settings : ImagingSettings
+        What to scan and how.
+    controller : object, optional
+        A controller of the controller door (:mod:`controllers.custom`) instead of the
+        built-in PPF + integral loop.
+
+    Returns
+    -------
+    ScanPlan
+    """
+    from controllers.custom import as_controller
+    from controllers.discrete import DiscreteController
+
+    settings.validate()
+    check_against_stage(settings, cfg)
+    fs = cfg.physics.fs_hz
+    traj = plan_trajectory(settings, fs)
+    loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
+    loop.mode = "closed" if settings.closed_loop else "open"
+    if controller is None:
+        running, custom = DiscreteController(loop, fs), None
+    else:
+        require(settings.closed_loop, "a controller of your own (--controller) runs the closed loop: drop "
+                "--open-loop (imaging.closed_loop = false)")
+        running = custom = as_controller(controller, fs)
+        require(abs(running.fs_hz - fs) <= 1e-9 * fs, f"the controller runs at {running.fs_hz:g} Hz, the stage "
+                f"at physics.fs_hz = {fs:g} Hz: they must be equal")
+    cmd, shape_info = scan_commands(traj, cfg, loop, settings.shaping_for(custom), controller=custom)
+    return ScanPlan(cfg, loop, settings, traj, np.asarray(cmd), running, custom, shape_info)
+
+
+def scanner_runner(plan: ScanPlan, *, tier: str | None = None, show_progress: bool = False, method: str = "auto",
+                   verify: str | None = None, threads: int | None = None):
+    """A ready :class:`twin.sim.runner.Runner` for the plan's closed loop.
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    tier : {"fast", "full"}, optional
+        ``"fast"``: the scanner-only MuJoCo model (RK4 at the controller rate; the lever
+        follows in :func:`run_lever_pass`); ``"full"``: scanner, lever and contact stepped
+        together at 1 µs, acquiring at ``plan.sample_hz``. Default ``plan.settings.tier``.
+    show_progress : bool
+        Progress bar.
+    method, verify, threads
+        As :class:`twin.sim.runner.Runner`; ``verify`` and ``threads`` default to
+        ``imaging.loop_verify`` and ``imaging.threads`` on the fast tier.
+    """
+    from twin.model.stage import Stage
+    from twin.sim.runner import Runner
+
+    tier = tier or plan.settings.tier
+    require(tier in ("fast", "full"), f"tier must be fast or full, got {tier!r}")
+    if tier == "full":
+        stage = Stage(plan.cfg, tier="full")
+        stage.set_acquisition(plan.sample_hz)
+        return Runner(stage, plan.controller, show_progress=show_progress, method=method)
+    return Runner(Stage(plan.cfg, tier="scanner"), plan.controller, show_progress=show_progress, method=method,
+                  verify=verify or plan.settings.loop_verify,
+                  threads=threads if threads is not None else plan.settings.threads)
+
+
+def run_scanner_loop(plan: ScanPlan, runner):
+    """Run the plan's closed loop (its simulated part) on ``runner``; returns the
+    :class:`twin.sim.runner.RunResult`.
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    runner : twin.sim.runner.Runner
+        From :func:`scanner_runner`.
+    """
+    ref = plan.ref_um
+    return runner.run(ref, plan.commands_um, start_xy_um=ref[0])
+
+
+def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
+    """Time slices of a dense lever pass: ``imaging.slices``, or 2 per thread for runs longer than
+    0.5 s; 1 for the event-driven and quasi-static passes (they step windows, not slices).
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    n_ticks : int
+        Ticks replayed.
+    stepping : str
+        The lever stepping, resolved (:func:`twin.sim.lever.passes.resolve_stepping`).
+    """
+    s = plan.settings
+    if stepping != "dense":
+        return 1
+    slices = s.slices or (2 * s.threads if n_ticks / plan.fs_hz > 0.5 else 1)
+    return max(1, min(slices, (n_ticks - 1) // 2))
+
+
+def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image=None, image_every_s: float = 1.0,
+                   client=None, stepping: str | None = None, slices: int | None = None, threads: int | None = None,
+                   overlap_s: float | None = None, **kw):
+    """The fast tier's lever + contact pass over the scanner loop's record
+    (:func:`twin.sim.lever.passes.lever_pass`, or its Dask version with a ``client``).
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    run : twin.sim.runner.RunResult
+        The scanner loop's record (:func:`run_scanner_loop`).
+    show_progress : bool
+        Progress bar (whole ticks).
+    on_image : callable, optional
+        ``on_image(t_s, image_nm)`` with the image drawn so far, at most every
+        ``image_every_s`` of wall time (not with a ``client``).
+    image_every_s : float
+        See ``on_image`` (s).
+    client : dask.distributed.Client, optional
+        Run the slices (dense) or windows (events) as Dask tasks.
+    stepping, slices, threads, overlap_s
+        Override ``imaging.lever_stepping``, the slice count (:func:`lever_slices`),
+        ``imaging.threads`` and ``imaging.overlap_ms`` (here in s).
+    **kw
+        Further :func:`twin.sim.lever.passes.lever_pass` options (``stage``, ``contact``, ``starts``).
+
+    Returns
+    -------
+    twin.sim.lever.passes.LeverPassResult
+        With ``slices`` the slices (or windows) used.
+    """
+    from twin.core.progress import UnitProgress, progress
+    from twin.sim.lever.passes import lever_pass, resolve_stepping
+
+    s, cfg, fs = plan.settings, plan.cfg, plan.fs_hz
+    stepping = resolve_stepping(cfg, stepping or s.lever_stepping)
+    threads = s.threads if threads is None else threads
+    overlap_s = s.overlap_ms * 1e-3 if overlap_s is None else float(overlap_s)
+    n = len(run.t_s)
+    slices = lever_slices(plan, n, stepping) if slices is None else max(1, min(int(slices), (n - 1) // 2))
+    true = np.asarray(run.true_um, dtype=np.float64)
+    u = np.asarray(run.u_v, dtype=np.float64)
+    vel = velocity_um_s(true, fs)
+    if client is not None and stepping in ("dense", "events"):  # the quasi-static pass takes ~1 s: local
+        from twin.sim.lever.distributed import lever_pass_distributed
+
+        return lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz,
+                                      scanner_xy_um=true, scanner_vel_um_s=vel, slices=s.slices or None,
+                                      overlap_s=overlap_s, stepping=stepping, settle_nm=s.settle_nm)
+    overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
+    work_ticks = (math.ceil((n - 1) / slices) + overlap_ticks) * slices
+    bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
+    live = (_LiveImage(plan.set_points(), n, fs, plan.sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
+            if on_image is not None else None)
+    with bar:
+        lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz, scanner_xy_um=true,
+                        scanner_vel_um_s=vel, slices=slices, threads=threads, overlap_s=overlap_s,
+                        progress=UnitProgress(bar, cfg.physics.contact_substeps), on_block=live,
+                        stepping=stepping, settle_nm=s.settle_nm, quasi_static_rms_nm=s.quasi_static_rms_nm,
+                        quasi_static_max_nm=s.quasi_static_max_nm, **kw)
+    if live is not None:
+        live.flush()
+    return lp
+
+
+def lever_info(lp) -> dict:
+    """What a lever pass did, as plain data for ``summary.json`` (``run_info``).
+
+    Parameters
+    ----------
+    lp : twin.sim.lever.passes.LeverPassResult
+        The lever pass's result.
+    """
+    info = {"slices": lp.slices, "lever_stepping_used": lp.stepping}
+    if getattr(lp, "auto", None) is not None:
+        info["lever_auto"] = lp.auto.summary()
+    if getattr(lp, "quasi_static", None) is not None:
+        info["quasi_static"] = lp.quasi_static.summary()
+    if getattr(lp, "events", None) is not None:
+        ev = lp.events
+        info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,
+                                "extensions": ev.extensions, "merges": ev.merges,
+                                "settle_residual_nm": ev.settle_residual_nm, "rest_nm": list(ev.rest_nm)}
+    return info
+
+
+def acquire(plan: ScanPlan, run, t_s, true_um, deflection_nm) -> "Acquisition":
+    """The acquisition of the plan's simulated part (:func:`acquisition_from_run` with its set-points).
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    run : twin.sim.runner.RunResult
+        The scanner loop's record.
+    t_s, true_um, deflection_nm : arrays
+        The lever's samples (s, µm, nm): the lever pass's, or the full tier's acquisition.
+    """
+    return acquisition_from_run(run, plan.set_points(), plan.cfg, np.asarray(t_s), np.asarray(true_um),
+                                np.asarray(deflection_nm), plan.sample_hz)

@@ -1,0 +1,321 @@
+"""The sample door: what a sample is, and a registry of named samples.
+
+A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object with
+
+``name`` : str
+    The registered name (``--sample NAME``).
+``config`` : dataclass
+    Its parameters, declared with :func:`twin.core.config.param` (unit, provenance) and
+    checked by a ``validate()`` method; ``--set sample.NAME=value`` changes them. The stage
+    configuration holds it as :attr:`twin.core.parameters.StageConfig.sample`.
+``extent_um`` : float
+    Half-width (µm) of the square that the sample covers, centred on the sample origin:
+    a scan must stay within it (minus the tip radius).
+``add_to_spec(body, default_class) -> list[str]``
+    Adds its geoms to the MjSpec ``sample`` body (which rides on the scanner) and returns
+    their names. Give them ``default_class`` (the ``sample_surface`` class of
+    ``models/common.xml``) at creation: that is where their contact parameters come from.
+    The stage's flat ``substrate`` box (the floor, at height 0) is already there.
+``tip_height_nm(x_um, y_um, tip_radius_nm) -> ndarray``
+    The tip-convolved truth: the height (nm) of the apex of a sphere tip of radius
+    ``tip_radius_nm`` resting on the surface at sample-frame points (µm).
+
+and optionally ``pillars``: a :class:`twin.model.grating.PillarLattice` when the sample is
+square box pillars of one height on a flat floor. The event-driven and quasi-static lever
+passes (:mod:`twin.sim.lever`) need it (they rest the lever on the two flat levels between
+edges); a sample without it is stepped densely (``imaging.lever_stepping = "auto"`` then
+picks ``dense``).
+
+Register a sample with :func:`register_sample` (in a module that ``--plugin MODULE``
+imports) or publish it as an entry point of the group ``afm_twin.samples``; the entry
+point's object is the sample class, whose ``name`` and ``Config`` (the configuration
+dataclass) attributes are read. TGQ1 is registered the same way (:data:`BUILTIN`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from twin.core.config import apply_overrides
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig, TGQ1Config
+from twin.model.grating import TGQ1Grating
+
+#: entry-point group searched for samples of installed packages
+ENTRY_POINT_GROUP = "afm_twin.samples"
+#: the sample of a default StageConfig
+DEFAULT_SAMPLE = "tgq1"
+
+
+@runtime_checkable
+class Sample(Protocol):
+    """What a sample provides (see the module docstring)."""
+
+    name: str
+    config: Any
+
+    @property
+    def extent_um(self) -> float:
+        """Half-width (µm) of the square the sample covers."""
+
+    def add_to_spec(self, body, default_class) -> list[str]:
+        """Add the sample's geoms to the MjSpec body; return their names.
+
+        Parameters
+        ----------
+        body : mujoco.MjsBody
+            The ``sample`` body.
+        default_class : mujoco.MjsDefault
+            The surface geoms' default class (``sample_surface``).
+        """
+
+    def tip_height_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
+        """Tip-convolved height (nm) at sample-frame points (µm).
+
+        Parameters
+        ----------
+        x_um, y_um : array_like
+            Sample-frame points (µm).
+        tip_radius_nm : float
+            Radius of the sphere tip (nm).
+        """
+
+
+@dataclass(frozen=True)
+class SampleEntry:
+    """A registered sample.
+
+    Attributes
+    ----------
+    name : str
+        The name ``--sample`` takes.
+    factory : callable
+        ``(config) -> Sample``.
+    config_class : type
+        The configuration dataclass (its defaults are the sample's defaults).
+    description : str
+        First line of the factory's docstring.
+    """
+
+    name: str
+    factory: Callable[[Any], Any]
+    config_class: type
+    description: str
+
+
+_REGISTRY: dict[str, SampleEntry] = {}
+_entry_points_loaded = False
+
+
+def register_sample(name: str, factory: Callable[[Any], Any], config_class: type, *,
+                    replace: bool = False) -> SampleEntry:
+    """Register a sample under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Lower-case identifier (letters, digits, ``_``, ``-``), e.g. ``"tgz1"``.
+    factory : callable
+        ``(config) -> Sample``: builds the sample from its configuration.
+    config_class : type
+        A dataclass whose fields (declared with :func:`twin.core.config.param`) all have
+        defaults, with a ``validate()`` method that raises :class:`ConfigError` on bad values.
+    replace : bool
+        Allow replacing a registered sample of the same name.
+
+    Returns
+    -------
+    SampleEntry
+        The registered entry.
+    """
+    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()
+            and name == name.lower()):
+        raise ConfigError(f"sample name must be a lower-case identifier, got {name!r}")
+    if not (isinstance(config_class, type) and dataclasses.is_dataclass(config_class)):
+        raise ConfigError(f"sample {name!r}: config_class must be a dataclass")
+    if not callable(getattr(config_class, "validate", None)):
+        raise ConfigError(f"sample {name!r}: {config_class.__name__} needs a validate() method")
+    try:
+        config_class()
+    except TypeError as exc:
+        raise ConfigError(f"sample {name!r}: every field of {config_class.__name__} needs a default ({exc})") from None
+    if not callable(factory):
+        raise ConfigError(f"sample {name!r}: the factory must be callable")
+    taken = [e.name for e in _REGISTRY.values() if e.config_class is config_class and e.name != name]
+    if taken:
+        raise ConfigError(f"sample {name!r}: {config_class.__name__} is already the configuration of {taken[0]!r}")
+    if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
+        raise ConfigError(f"a sample {name!r} is already registered (pass replace=True to replace it)")
+    import inspect
+
+    doc = (inspect.getdoc(factory) or "").strip().splitlines()
+    entry = SampleEntry(name, factory, config_class, doc[0] if doc else "")
+    _REGISTRY[name] = entry
+    return entry
+
+
+def unregister_sample(name: str) -> None:
+    """Remove a registered sample (the built-in ones cannot be removed).
+
+    Parameters
+    ----------
+    name : str
+        The registered name.
+    """
+    if name in BUILTIN:
+        raise ConfigError(f"the built-in sample {name!r} cannot be unregistered")
+    _REGISTRY.pop(name, None)
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:
+            continue
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a broken plug-in names itself, it does not break the twin
+            raise ConfigError(f"sample {ep.name!r} from entry point {ep.value!r} could not be loaded: "
+                              f"{type(exc).__name__}: {exc}") from None
+        config_class = getattr(cls, "Config", None)
+        if config_class is None:
+            raise ConfigError(f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute "
+                              f"(its configuration dataclass)")
+        register_sample(ep.name, cls, config_class)
+
+
+def sample_names() -> list[str]:
+    """Names of all registered samples (built-in, ``--plugin`` modules, entry points), sorted."""
+    _load_entry_points()
+    return sorted(_REGISTRY)
+
+
+def get_sample(name: str) -> SampleEntry:
+    """The registered sample ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A registered name (:func:`sample_names`).
+
+    Returns
+    -------
+    SampleEntry
+    """
+    if name not in _REGISTRY:
+        _load_entry_points()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f"unknown sample {name!r}; registered: {', '.join(sample_names())} "
+                          f"(add one with twin.model.samples.register_sample in a module given to --plugin)") from None
+
+
+def entry_for_config(config) -> SampleEntry:
+    """The registered sample whose configuration class ``config`` is an instance of.
+
+    Parameters
+    ----------
+    config : dataclass
+        A sample configuration (``StageConfig.sample``).
+    """
+    _load_entry_points()
+    for e in _REGISTRY.values():
+        if type(config) is e.config_class:
+            return e
+    raise ConfigError(f"sample configuration {type(config).__name__} belongs to no registered sample "
+                      f"(register it with twin.model.samples.register_sample)")
+
+
+def sample_name(cfg: StageConfig) -> str:
+    """The registered name of the sample of a stage configuration.
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    """
+    return entry_for_config(cfg.sample).name
+
+
+def build_sample(cfg: StageConfig):
+    """The sample of a stage configuration (its factory called with ``cfg.sample``).
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+
+    Returns
+    -------
+    Sample
+    """
+    entry = entry_for_config(cfg.sample)
+    sample = entry.factory(cfg.sample)
+    missing = [a for a in ("name", "extent_um", "add_to_spec", "tip_height_nm") if not hasattr(sample, a)]
+    if missing:
+        raise ConfigError(f"sample {entry.name!r}: its factory returned {type(sample).__name__}, which lacks "
+                          f"{', '.join(missing)} (see twin.model.samples)")
+    return sample
+
+
+def with_sample(cfg: StageConfig, name: str, overrides: dict | None = None) -> StageConfig:
+    """A copy of ``cfg`` imaging the registered sample ``name`` with its default parameters,
+    then ``overrides`` (``{"period_um": 3.0}``) applied and validated.
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    name : str
+        A registered sample name.
+    overrides : dict, optional
+        Sample parameters by field name.
+
+    Returns
+    -------
+    StageConfig
+    """
+    entry = get_sample(name)
+    out = dataclasses.replace(cfg, sample=entry.config_class())
+    return apply_overrides(out, {f"sample.{k}": v for k, v in (overrides or {}).items()})
+
+
+def pillars_of(sample):
+    """The sample's :class:`twin.model.grating.PillarLattice`, or None when it has none.
+
+    Parameters
+    ----------
+    sample : Sample
+        A sample of the door.
+    """
+    return getattr(sample, "pillars", None)
+
+
+def height_under_tip_nm(sample, scanner_x_um, scanner_y_um, tip_radius_nm: float = 0.0) -> np.ndarray:
+    """Tip-convolved height (nm) under the fixed tip for scanner displacements (x, y) µm.
+
+    The sample moves under the fixed tip, so the tip sits over sample point (-x, -y).
+
+    Parameters
+    ----------
+    sample : Sample
+        A sample of the door.
+    scanner_x_um, scanner_y_um : array_like
+        Scanner displacements (µm).
+    tip_radius_nm : float
+        Radius of the sphere tip (nm); 0 gives the bare surface.
+    """
+    return sample.tip_height_nm(-np.asarray(scanner_x_um), -np.asarray(scanner_y_um), tip_radius_nm)
+
+
+#: the paper's sample, registered like any other
+BUILTIN = {"tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config)}
