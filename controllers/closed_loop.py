@@ -43,7 +43,24 @@ SAMPLING_ZERO_BAND = 0.05
 
 def inversion_polynomials(T: control.StateSpace, band: float = SAMPLING_ZERO_BAND):
     """z^-1 polynomials ``(b, a)`` of a discrete SISO model with its near-Nyquist zeros
-    (Re z < 0, | |z| - 1 | < ``band``) replaced by their DC gain; also returns the dropped zeros."""
+    (Re z < 0, | |z| - 1 | < ``band``) replaced by their DC gain; also returns the dropped zeros.
+
+    Parameters
+    ----------
+    T : control.StateSpace
+        Discrete SISO model (e.g. one axis' closed loop r_i -> y_i, :meth:`ClosedLoopModel.diagonal`).
+    band : float
+        Half-width of the band around |z| = 1 (dimensionless, in the z-plane) in which a zero with
+        Re z < 0 is dropped (default :data:`SAMPLING_ZERO_BAND`).
+
+    Returns
+    -------
+    (b, a) : tuple of np.ndarray
+        Numerator and denominator in powers of z^-1 (same length, ``a[0] = 1``); the numerator keeps
+        the relative degree (leading zeros) and the DC gain of ``T``.
+    dropped : np.ndarray
+        The dropped zeros (complex; empty when none).
+    """
     from .inversion import polynomials
 
     p = polynomials(control.tf(T))
@@ -61,6 +78,23 @@ def inversion_polynomials(T: control.StateSpace, band: float = SAMPLING_ZERO_BAN
 
 @dataclass
 class InversionResult:
+    """Result of :meth:`ClosedLoopModel.invert`.
+
+    Attributes
+    ----------
+    cmd_um : np.ndarray
+        (n, 2) command (reference for x and y, µm), clipped to ``cmd_limit_um``.
+    clipped : int
+        Number of clipped samples (both axes counted).
+    iterations : int
+        Fixed-point iterations on the coupling that were run (0 without coupling or with ``mimo=False``).
+    coupling_residual_um : float
+        Largest change of the command in the last iteration (µm; 0 without iterations).
+    dropped_zeros : dict
+        Per axis (``"x"``, ``"y"``), the near-Nyquist zeros replaced by their DC gain, as
+        ``[real, imag]`` pairs (:func:`inversion_polynomials`).
+    """
+
     cmd_um: np.ndarray       # (n, 2) command (clipped)
     clipped: int             # number of clipped samples (both axes)
     iterations: int
@@ -74,9 +108,11 @@ class ClosedLoopModel:
     Parameters
     ----------
     plant : StagePlant
+        The stage's LTI plant (both axes; force coupling included when ``rho > 0``).
     loop : LoopConfig
         Run in mode "closed" (open-loop shaping would be G^-1, not modelled here).
     fs_hz : float
+        Controller rate (Hz).
     controller : optional
         A linear controller with ``ss()`` (e.g. :class:`controllers.custom.StateSpaceController`)
         instead of the built-in PPF + integral loop of ``loop``.

@@ -46,7 +46,25 @@ SQRT_HALF = 1.0 / math.sqrt(2.0)
 
 @dataclass
 class DesignSpec:
-    """Targets and limits of the design."""
+    """Targets and limits of the design.
+
+    Attributes
+    ----------
+    gm_min_db : float
+        Smallest gain margin of the integral loop (dB), in [0, 60).
+    pm_min_deg : float
+        Smallest phase margin of the integral loop (deg), in [0, 90).
+    ppf_dc_max : float
+        Largest PPF DC loop gain K(0) G(0) (dimensionless), in (0, 1): the PPF stability
+        condition K(0) G(0) < 1 with a margin.
+    fs_hz : float
+        Controller rate (Hz) at which the loops are designed.
+    integrator_method : {"backward", "tustin"}
+        Discretisation of the integrator (as :class:`controllers.loops.LoopConfig`).
+    chain : {"twin", "exact"}
+        Discretisation of the sensor part when an :class:`twin.model.lti.AxisPlant` is given
+        (see :mod:`twin.model.lti`).
+    """
 
     gm_min_db: float = 6.0
     pm_min_deg: float = 45.0
@@ -65,7 +83,21 @@ class DesignSpec:
 
 # -- frequency grid and responses --------------------------------------------------------------
 def design_grid(plant: control.StateSpace, n_log: int = 3000) -> np.ndarray:
-    """Frequencies (Hz) from 0.5 Hz to 0.999 Nyquist, refined around lightly damped poles."""
+    """Frequencies (Hz) from 0.5 Hz to 0.999 Nyquist, refined around lightly damped poles.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete plant; its ``dt`` (s) sets Nyquist, and 401 points are added around each pole
+        pair with damping ratio zeta < 0.2 (its damped frequency ± 12 zeta f_n).
+    n_log : int
+        Number of log-spaced points of the base grid.
+
+    Returns
+    -------
+    np.ndarray
+        Sorted, unique frequencies (Hz).
+    """
     fs = 1.0 / plant.dt
     f = list(np.logspace(math.log10(0.5), math.log10(0.4995 * fs), n_log))
     for p in np.asarray(plant.poles()):
@@ -92,7 +124,23 @@ def _tf_z(b: np.ndarray, a: np.ndarray, f_hz: np.ndarray, fs_hz: float) -> np.nd
 
 @dataclass
 class LoopResponse:
-    """Frequency responses of one axis' loops on a grid (complex arrays)."""
+    """Frequency responses of one axis' loops on a grid (complex arrays).
+
+    Attributes
+    ----------
+    f_hz : np.ndarray
+        Frequency grid (Hz).
+    G : np.ndarray
+        Plant (V -> µm, µm/V).
+    K : np.ndarray
+        Discrete PPF filter (µm -> V, V/µm).
+    I1 : np.ndarray
+        Discrete integrator with K_I = 1 V/(µm·s).
+    Td : np.ndarray
+        Damped plant G / (1 - K G) (µm/V).
+    ki : float
+        Integral gain K_I (V/(µm·s)) of the loop ``L = ki * I1 * Td``.
+    """
 
     f_hz: np.ndarray
     G: np.ndarray   # plant, V -> µm
@@ -123,7 +171,23 @@ class LoopResponse:
 
 def loop_response(G: np.ndarray, f_hz: np.ndarray, ppf: PPFConfig, ki: float, fs_hz: float,
                   integrator_method: str = "backward") -> LoopResponse:
-    """Loop responses from a plant FRF ``G`` (at ``f_hz``) and the discrete controller filters."""
+    """Loop responses from a plant FRF ``G`` (at ``f_hz``) and the discrete controller filters.
+
+    Parameters
+    ----------
+    G : np.ndarray
+        Plant response (complex, µm/V) at ``f_hz``.
+    f_hz : np.ndarray
+        Frequencies (Hz).
+    ppf : PPFConfig
+        PPF filter coefficients (discretised as at run time: Tustin pre-warped at omega_f).
+    ki : float
+        Integral gain K_I (V/(µm·s)).
+    fs_hz : float
+        Controller rate (Hz).
+    integrator_method : {"backward", "tustin"}
+        Discretisation of the integrator.
+    """
     bP, aP = ppf_discrete_coeffs(ppf, fs_hz)
     bI, aI = integrator_discrete_coeffs(1.0, fs_hz, integrator_method)
     K = _tf_z(bP, aP, f_hz, fs_hz)
@@ -151,6 +215,13 @@ def margins(L: np.ndarray, f_hz: np.ndarray) -> dict:
     axis with |L| < 1; +inf when there is none), ``f_gm_hz``, ``pm_deg`` (smallest phase
     margin over the unity-gain crossings), ``f_pm_hz``, and ``gm_lower_db`` (crossings with
     |L| > 1: how far the gain may *drop*; -inf when none).
+
+    Parameters
+    ----------
+    L : np.ndarray
+        Loop response (complex) at ``f_hz``; the grid must be dense enough to resolve the crossings.
+    f_hz : np.ndarray
+        Frequencies (Hz, increasing).
     """
     gm, f_gm, gm_low = math.inf, math.nan, -math.inf
     for i, t in _interp_crossings(L.imag, f_hz):
@@ -177,7 +248,17 @@ def margins(L: np.ndarray, f_hz: np.ndarray) -> dict:
 
 def bandwidth_hz(T: np.ndarray, f_hz: np.ndarray, ref_gain: float | None = None) -> float:
     """First frequency (Hz) where |T| falls below -3 dB of ``ref_gain`` (default |T| at the
-    lowest grid frequency); log-interpolated. ``nan`` if it never does on the grid."""
+    lowest grid frequency); log-interpolated. ``nan`` if it never does on the grid.
+
+    Parameters
+    ----------
+    T : np.ndarray
+        Closed-loop response (complex) at ``f_hz``.
+    f_hz : np.ndarray
+        Frequencies (Hz, increasing).
+    ref_gain : float, optional
+        Reference magnitude |T| (linear, not dB), e.g. 1 for a loop with an integrator.
+    """
     mag = np.abs(T)
     g0 = mag[0] if ref_gain is None else ref_gain
     below = np.nonzero(mag < SQRT_HALF * g0)[0]
@@ -192,7 +273,15 @@ def bandwidth_hz(T: np.ndarray, f_hz: np.ndarray, ref_gain: float | None = None)
 
 
 def peak_db(H: np.ndarray, relative_to_dc: bool = True) -> float:
-    """Largest |H| on the grid (dB), relative to |H| at the lowest frequency by default."""
+    """Largest |H| on the grid (dB), relative to |H| at the lowest frequency by default.
+
+    Parameters
+    ----------
+    H : np.ndarray
+        Response (complex) on a frequency grid, lowest frequency first.
+    relative_to_dc : bool
+        Divide by |H| at the lowest frequency; otherwise the absolute peak (dB re 1).
+    """
     mag = np.abs(H)
     ref = mag[0] if relative_to_dc else 1.0
     return float(20 * math.log10(mag.max() / ref))
@@ -204,6 +293,25 @@ def closed_loop_ss(plant: control.StateSpace, axis_loop: AxisLoopConfig, fs_hz: 
     """Discrete closed loop r -> y of one axis (plant in feedback with the run-time controller).
 
     With ``outer=False`` the integrator is left out (inner PPF loop only: the damped plant).
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete, strictly proper SISO plant of one axis (V -> µm) at ``fs_hz``.
+    axis_loop : AxisLoopConfig
+        PPF and integrator coefficients of the axis.
+    fs_hz : float
+        Controller rate (Hz).
+    integrator_method : {"backward", "tustin"}
+        Discretisation of the integrator.
+    outer : bool
+        Close the integral tracking loop too (r enters the controller); ``False``: the inner PPF
+        loop only, r added at the plant input (V).
+
+    Returns
+    -------
+    control.StateSpace
+        r -> [y, u] (:func:`close_loop`); states: plant then controller.
     """
     from .discrete import DiscreteController
 
@@ -222,6 +330,16 @@ def close_loop(plant: control.StateSpace, ctrl: control.StateSpace, feed_r: bool
 
     Returns r -> [y, u] (``feed_r=False``: input r enters at the plant input instead, which
     gives the damped plant when the controller has no integrator). States: plant then controller.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete, strictly proper (D = 0) SISO plant u (V) -> y (µm).
+    ctrl : control.StateSpace
+        Discrete controller with inputs ``[r, y]`` (µm) and output u (V), same ``dt`` as ``plant``.
+    feed_r : bool
+        Feed r to the controller's first input (the tracking loop); ``False``: add r to u at the plant
+        input (the controller's r input unused).
     """
     Ap, Bp, Cp = (np.asarray(M) for M in (plant.A, plant.B, plant.C))
     require(np.allclose(np.asarray(plant.D), 0), "plant must be strictly proper (D = 0)")
@@ -244,7 +362,62 @@ def close_loop(plant: control.StateSpace, ctrl: control.StateSpace, feed_r: bool
 # -- analysis of a given design --------------------------------------------------------------------
 @dataclass
 class AxisReport:
-    """What :func:`analyse_axis` reports for one axis (all margins of the discrete loop)."""
+    """What :func:`analyse_axis` reports for one axis (all margins of the discrete loop).
+
+    "Unity integrator" is the integral loop with K_I = 1 V/(µm·s); its gain margin, as a factor,
+    is the K_I at which the loop goes unstable.
+
+    Attributes
+    ----------
+    axis : str
+        ``"x"`` or ``"y"``.
+    fs_hz : float
+        Controller rate (Hz).
+    ppf : dict
+        The PPF coefficients: ``gamma`` (V/µm·(rad/s)^2), ``omega_f`` (rad/s), ``omega_f_hz`` (Hz), ``zeta_f``.
+    ki : float
+        Integral gain K_I analysed (V/(µm·s)).
+    gm_undamped_db : float
+        Gain margin (dB) of the unity integrator on the undamped plant G.
+    ki_limit_undamped : float
+        K_I (V/(µm·s)) at which the loop on the undamped plant goes unstable.
+    ki_undamped_design : float
+        Highest-bandwidth K_I (V/(µm·s)) meeting the margins on the undamped plant (no PPF).
+    bandwidth_undamped_hz : float
+        Closed-loop -3 dB bandwidth (Hz) with ``ki_undamped_design`` on the undamped plant.
+    gm_damped_db : float
+        Gain margin (dB) of the unity integrator on the PPF-damped plant T_d.
+    ki_limit_damped : float
+        K_I (V/(µm·s)) at which the loop on the damped plant goes unstable.
+    ki_gain_ratio : float
+        ``ki / ki_undamped_design``: the integral gain the PPF allows, relative to no PPF.
+    peak_open_db : float
+        Resonant peak of G over its DC gain (dB).
+    peak_damped_db : float
+        Peak of T_d over the DC gain of T_d (dB).
+    peak_reduction_db : float
+        ``peak_open_db - peak_damped_db`` (dB): the resonant peak's height removed.
+    peak_reduction_abs_db : float
+        max|G| / max|T_d| (dB); stricter, it also charges the DC rise 1 / (1 - K(0) G(0)).
+    ppf_dc_loop_gain : float
+        PPF DC loop gain K(0) G(0) (dimensionless); must be < 1.
+    bandwidth_hz : float
+        Closed-loop -3 dB bandwidth (Hz; first crossing, relative to a gain of 1).
+    peak_closed_db : float
+        Largest |T| of the closed loop (dB re 1).
+    gm_db, pm_deg : float
+        Gain margin (dB) and phase margin (deg) of the integral loop with ``ki``.
+    f_gm_hz, f_pm_hz : float
+        Frequencies (Hz) of the gain and phase margins.
+    spectral_radius : float
+        Largest pole magnitude of the full and the inner (PPF) closed loops; < 1 = stable.
+    stable : bool
+        Both closed loops are stable.
+    t_180hz_mag : float
+        |T| at 180 Hz (the fastest CAV scan), linear.
+    t_180hz_phase_deg : float
+        Phase of T at 180 Hz (deg).
+    """
 
     axis: str
     fs_hz: float
@@ -320,6 +493,27 @@ def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str
                  spec: DesignSpec | None = None, force: bool = False, f_hz: np.ndarray | None = None,
                  G: np.ndarray | None = None) -> AxisReport:
     """Margins, bandwidth and damping of one axis' loop on a discrete plant.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete SISO plant of one axis (V -> µm) at the controller rate ``1 / spec.fs_hz``.
+    axis_loop : AxisLoopConfig
+        The PPF and integrator coefficients to analyse.
+    axis : str
+        Name of the axis (``"x"`` or ``"y"``), for the report and the error messages.
+    spec : DesignSpec, optional
+        Targets and limits (default :class:`DesignSpec`).
+    force : bool
+        Return the report of an unstable closed loop instead of raising.
+    f_hz : np.ndarray, optional
+        Frequency grid (Hz, increasing; default :func:`design_grid` of ``plant``).
+    G : np.ndarray, optional
+        Plant response (complex, µm/V) at ``f_hz`` (default: computed from ``plant``).
+
+    Returns
+    -------
+    AxisReport
 
     Raises
     ------
@@ -398,7 +592,20 @@ def _mode_wn(plant: control.StateSpace) -> float:
 
 
 def design_ppf(plant: control.StateSpace, spec: DesignSpec | None = None, f_hz=None, G=None) -> PPFConfig:
-    """PPF coefficients that minimise the damped plant's peak |T_d| / |G(0)| (see module doc)."""
+    """PPF coefficients that minimise the damped plant's peak |T_d| / |G(0)| (see module doc).
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete SISO plant of one axis (V -> µm) at the controller rate ``1 / spec.fs_hz``.
+        It must have a resonant (complex) pole pair.
+    spec : DesignSpec, optional
+        Targets and limits (default :class:`DesignSpec`).
+    f_hz : np.ndarray, optional
+        Frequency grid (Hz, increasing; default :func:`design_grid` of ``plant``).
+    G : np.ndarray, optional
+        Plant response (complex, µm/V) at ``f_hz`` (default: computed from ``plant``).
+    """
     spec = (spec or DesignSpec()).validate()
     f = design_grid(plant) if f_hz is None else f_hz
     G = freqresp(plant, f) if G is None else G
@@ -432,7 +639,21 @@ def design_ppf(plant: control.StateSpace, spec: DesignSpec | None = None, f_hz=N
 
 def design_integrator(plant: control.StateSpace, ppf: PPFConfig, spec: DesignSpec | None = None,
                       f_hz=None, G=None) -> float:
-    """K_I (V/(µm s)) with the highest -3 dB bandwidth at GM >= gm_min_db, PM >= pm_min_deg."""
+    """K_I (V/(µm s)) with the highest -3 dB bandwidth at GM >= gm_min_db, PM >= pm_min_deg.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete SISO plant of one axis (V -> µm) at the controller rate ``1 / spec.fs_hz``.
+    ppf : PPFConfig
+        The PPF filter that damps the plant (the integrator is designed on the damped plant).
+    spec : DesignSpec, optional
+        Targets and limits (default :class:`DesignSpec`).
+    f_hz : np.ndarray, optional
+        Frequency grid (Hz, increasing; default :func:`design_grid` of ``plant``).
+    G : np.ndarray, optional
+        Plant response (complex, µm/V) at ``f_hz`` (default: computed from ``plant``).
+    """
     spec = (spec or DesignSpec()).validate()
     f = design_grid(plant) if f_hz is None else f_hz
     G = freqresp(plant, f) if G is None else G
@@ -443,6 +664,16 @@ def design_integrator(plant: control.StateSpace, ppf: PPFConfig, spec: DesignSpe
 
 @dataclass
 class AxisDesign:
+    """Result of :func:`design_axis`.
+
+    Attributes
+    ----------
+    loop : AxisLoopConfig
+        The designed PPF and integrator coefficients.
+    report : AxisReport
+        Their analysis (:func:`analyse_axis`).
+    """
+
     loop: AxisLoopConfig
     report: AxisReport
 
@@ -450,7 +681,19 @@ class AxisDesign:
 def design_axis(plant: control.StateSpace | AxisPlant, axis: str = "x", spec: DesignSpec | None = None,
                 force: bool = False) -> AxisDesign:
     """PPF then integrator for one axis; ``plant`` is a discrete model at ``spec.fs_hz`` or an
-    :class:`twin.model.lti.AxisPlant` (discretised here with ``spec.chain``)."""
+    :class:`twin.model.lti.AxisPlant` (discretised here with ``spec.chain``).
+
+    Parameters
+    ----------
+    plant : control.StateSpace or AxisPlant
+        The axis' plant (V -> µm): discrete at ``spec.fs_hz``, or continuous parameters to discretise.
+    axis : str
+        Name of the axis (``"x"`` or ``"y"``), for the report.
+    spec : DesignSpec, optional
+        Targets and limits (default :class:`DesignSpec`).
+    force : bool
+        Return the design even if its closed loop is unstable (instead of raising).
+    """
     spec = (spec or DesignSpec()).validate()
     if isinstance(plant, AxisPlant):
         plant = plant.discrete(spec.fs_hz, spec.chain)
@@ -465,7 +708,25 @@ def design_axis(plant: control.StateSpace | AxisPlant, axis: str = "x", spec: De
 
 def design(plants: dict | None = None, spec: DesignSpec | None = None, force: bool = False) -> tuple[LoopConfig, dict]:
     """Both axes. ``plants`` maps 'x'/'y' to discrete models or :class:`AxisPlant`; default: the
-    paper's reference models (:meth:`AxisPlant.from_reference`). Returns (LoopConfig, reports)."""
+    paper's reference models (:meth:`AxisPlant.from_reference`). Returns (LoopConfig, reports).
+
+    Parameters
+    ----------
+    plants : dict, optional
+        ``{"x": plant, "y": plant}``, each a discrete ``control.StateSpace`` (V -> µm) at
+        ``spec.fs_hz`` or an :class:`AxisPlant`.
+    spec : DesignSpec, optional
+        Targets and limits (default :class:`DesignSpec`).
+    force : bool
+        Return designs whose closed loop is unstable instead of raising.
+
+    Returns
+    -------
+    loop : LoopConfig
+        Both axes' designs, mode "closed".
+    reports : dict
+        ``{"x": AxisReport, "y": AxisReport}``.
+    """
     spec = (spec or DesignSpec()).validate()
     if plants is None:
         plants = {ax: AxisPlant.from_reference(ax, spec.fs_hz) for ax in ("x", "y")}

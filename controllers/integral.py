@@ -24,7 +24,13 @@ METHODS = ("backward", "tustin")
 
 @dataclass
 class IntegratorConfig:
-    """Integral gain of one axis (default: x axis of this project's design)."""
+    """Integral gain of one axis (default: x axis of this project's design).
+
+    Attributes
+    ----------
+    ki_per_s : float
+        Integral gain K_I (V/(µm·s)), >= 0 (0 switches the integrator off).
+    """
 
     ki_per_s: float = param(
         750.0, "V/(µm·s)",
@@ -38,7 +44,18 @@ class IntegratorConfig:
 
 
 def integrator_tf(ki_per_s: float) -> control.TransferFunction:
-    """Continuous I(s) = K_I / s."""
+    """Continuous I(s) = K_I / s.
+
+    Parameters
+    ----------
+    ki_per_s : float
+        Integral gain K_I (V/(µm·s)).
+
+    Returns
+    -------
+    control.TransferFunction
+        I(s) from tracking error (µm) to voltage (V).
+    """
     return control.tf([ki_per_s], [1.0, 0.0])
 
 
@@ -46,6 +63,20 @@ def integrator_discrete_coeffs(ki_per_s: float, fs_hz: float, method: str = "bac
     """``(b, a)`` of I(z) in powers of z^-1 (``a[0] = 1``).
 
     ``backward``: K_I T / (1 - z^-1); ``tustin``: K_I T/2 (1 + z^-1) / (1 - z^-1).
+
+    Parameters
+    ----------
+    ki_per_s : float
+        Integral gain K_I (V/(µm·s)).
+    fs_hz : float
+        Controller sample rate (Hz); T = 1 / ``fs_hz``.
+    method : {"backward", "tustin"}
+        Discretisation of K_I / s.
+
+    Returns
+    -------
+    b, a : np.ndarray
+        Numerator and denominator (length 2 each) of I(z) from tracking error (µm) to voltage (V).
     """
     require(method in METHODS, f"integrator method must be one of {METHODS}, got {method!r}")
     T = 1.0 / fs_hz

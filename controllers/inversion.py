@@ -48,6 +48,22 @@ DEFAULT_CIRCLE_TOL = 1e-4
 def discretise(model, fs_hz: float, method: str = "bilinear", prewarp_frequency_rad_s: float | None = None):
     """Discretise a continuous SISO model at ``fs_hz`` (default: the paper's bilinear transform).
 
+    Parameters
+    ----------
+    model : control.LTI
+        Continuous SISO python-control system (anything ``control.tf`` accepts).
+    fs_hz : float
+        Sampling rate (Hz); the sampling period is 1 / ``fs_hz``.
+    method : str
+        Discretisation method of ``control.sample_system`` (``"bilinear"``/``"tustin"``, ``"zoh"``, …).
+    prewarp_frequency_rad_s : float, optional
+        Frequency (rad/s) at which the bilinear transform is pre-warped (default: none).
+
+    Returns
+    -------
+    control.TransferFunction
+        The discrete model, ``dt = 1 / fs_hz``.
+
     Raises
     ------
     ConfigError
@@ -78,7 +94,17 @@ def discretise(model, fs_hz: float, method: str = "bilinear", prewarp_frequency_
 
 @dataclass(frozen=True)
 class Polynomials:
-    """A discrete SISO model in powers of z⁻¹ (both arrays of length order + 1, a[0] = 1)."""
+    """A discrete SISO model in powers of z⁻¹ (both arrays of length order + 1, a[0] = 1).
+
+    Attributes
+    ----------
+    b : np.ndarray
+        Numerator coefficients b0 … bm of z⁻⁰ … z⁻ᵐ (leading zeros: the relative degree).
+    a : np.ndarray
+        Denominator coefficients 1, a1 … am.
+    dt_s : float or None
+        Sampling period (s); None when unknown (``(num, den)`` given, or ``dt = True``).
+    """
 
     b: np.ndarray
     a: np.ndarray
@@ -103,6 +129,14 @@ def polynomials(Gz, rel_tol: float = 1e-12) -> Polynomials:
     """z⁻¹ coefficients of a discrete SISO model (python-control system or ``(num, den)`` in z).
 
     Numerator coefficients smaller than ``rel_tol`` times the largest are set to zero.
+
+    Parameters
+    ----------
+    Gz : control.LTI or (num, den)
+        Discrete SISO python-control system, or numerator and denominator coefficients in
+        descending powers of z.
+    rel_tol : float
+        Relative threshold (dimensionless) below which numerator coefficients are zeroed.
     """
     if isinstance(Gz, tuple) and len(Gz) == 2:
         num, den, dt = np.asarray(Gz[0], float), np.asarray(Gz[1], float), None
@@ -137,7 +171,17 @@ def polynomials(Gz, rel_tol: float = 1e-12) -> Polynomials:
 
 @dataclass(frozen=True)
 class ZeroLocations:
-    """Finite zeros of G(z), sorted by where they are relative to the unit circle."""
+    """Finite zeros of G(z), sorted by where they are relative to the unit circle.
+
+    Attributes
+    ----------
+    zeros : np.ndarray
+        All finite zeros (complex).
+    inside, outside, on_circle : np.ndarray
+        The zeros with |z| < 1 − ``circle_tol``, |z| > 1 + ``circle_tol``, and | |z| − 1 | <= ``circle_tol``.
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) used to sort them.
+    """
 
     zeros: np.ndarray
     inside: np.ndarray
@@ -166,7 +210,17 @@ class ZeroLocations:
 
 
 def zero_locations(Gz, circle_tol: float = DEFAULT_CIRCLE_TOL) -> ZeroLocations:
-    """Finite zeros of a discrete model and their position relative to |z| = 1."""
+    """Finite zeros of a discrete model and their position relative to |z| = 1.
+
+    Parameters
+    ----------
+    Gz : control.LTI, (num, den) or Polynomials
+        Discrete SISO model: a python-control system, coefficients ``(num, den)`` in powers of z, or
+        :func:`polynomials` of it.
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) in which a zero counts as on the unit
+        circle (default :data:`DEFAULT_CIRCLE_TOL`).
+    """
     p = Gz if isinstance(Gz, Polynomials) else polynomials(Gz)
     bz = p.b[p.relative_degree:]
     z = np.roots(bz) if bz.size > 1 else np.zeros(0, complex)
@@ -225,6 +279,21 @@ def paper_recursion(Gz, x_desired, u_end=None, check: bool = True, circle_tol: f
     for n = N−1 down to m, from end values ``u_end`` (length m; default: the DC inverse of
     the last desired sample). Implemented as a reversed-time ``scipy.signal.lfilter``.
 
+    Parameters
+    ----------
+    Gz : control.LTI, (num, den) or Polynomials
+        Discrete SISO model: a python-control system, coefficients ``(num, den)`` in powers of z, or
+        :func:`polynomials` of it.
+    x_desired : array_like (n,)
+        Desired output samples (the model's output unit, µm for the twin's closed loops).
+    u_end : array_like (m,), optional
+        End values u[N−m] … u[N−1] of the input (default: the DC inverse of ``x_desired[-1]``).
+    check : bool
+        Check first that every zero lies outside the unit circle.
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) in which a zero counts as on the unit
+        circle (default :data:`DEFAULT_CIRCLE_TOL`).
+
     Raises
     ------
     ConfigError
@@ -270,6 +339,17 @@ def stable_inversion(Gz, x_desired, circle_tol: float = DEFAULT_CIRCLE_TOL) -> n
     (from the steady state of ``x[0]``), the non-minimum-phase factor backwards (from the DC
     solution at the end), d = relative degree (the last d desired samples are held).
 
+    Parameters
+    ----------
+    Gz : control.LTI, (num, den) or Polynomials
+        Discrete SISO model: a python-control system, coefficients ``(num, den)`` in powers of z, or
+        :func:`polynomials` of it.
+    x_desired : array_like (n,)
+        Desired output samples (the model's output unit, µm for the twin's closed loops).
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) in which a zero counts as on the unit
+        circle (default :data:`DEFAULT_CIRCLE_TOL`).
+
     Raises
     ------
     ConfigError
@@ -296,7 +376,23 @@ def stable_inversion(Gz, x_desired, circle_tol: float = DEFAULT_CIRCLE_TOL) -> n
 
 @dataclass(frozen=True, eq=False)
 class Inversion:
-    """Result of :func:`invert`."""
+    """Result of :func:`invert`.
+
+    Attributes
+    ----------
+    u : np.ndarray
+        (n,) input that makes the model output ``x_desired``.
+    x_desired : np.ndarray
+        (n,) desired output samples.
+    model : Polynomials
+        The discrete model that was inverted.
+    zeros : ZeroLocations
+        Its zeros relative to the unit circle.
+    method : {"paper", "stable"}
+        The inversion used (``"auto"`` resolved).
+    preview_samples : int
+        Relative degree d of the model (samples by which the input leads the output).
+    """
 
     u: np.ndarray
     x_desired: np.ndarray
@@ -323,17 +419,20 @@ def invert(model, x_desired, fs_hz: float | None = None, method: str = "auto",
 
     Parameters
     ----------
-    model
-        A discrete SISO python-control system, or a continuous one (then discretised by the
-        bilinear transform at ``fs_hz``).
+    model : control.LTI or Polynomials
+        A discrete SISO python-control system (or its :func:`polynomials`), or a continuous one (then
+        discretised by the bilinear transform at ``fs_hz``).
     x_desired : array_like (n,)
         Desired output samples.
     fs_hz : float, optional
-        Sampling rate; required for a continuous model, checked against a discrete one.
+        Sampling rate (Hz); required for a continuous model, checked against a discrete one.
     method : {"auto", "paper", "stable"}
         ``"paper"``: eq. (22) (raises if any zero is inside the circle); ``"stable"``: the
         split inversion; ``"auto"``: the paper's recursion when every zero is outside,
         otherwise the split one.
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) in which a zero counts as on the unit
+        circle (default :data:`DEFAULT_CIRCLE_TOL`). A zero there raises :class:`ConfigError`.
     """
     import control
 
@@ -364,6 +463,21 @@ def simulate(Gz, u, y_init=None) -> np.ndarray:
     With ``y_init`` (the first L >= m outputs, e.g. desired samples) the result starts with
     ``y_init`` and continues from the state consistent with its last m samples and
     ``u[L−m:L]``. Without it the model starts at rest (zero past).
+
+    Parameters
+    ----------
+    Gz : control.LTI, (num, den) or Polynomials
+        Discrete SISO model: a python-control system, coefficients ``(num, den)`` in powers of z, or
+        :func:`polynomials` of it.
+    u : array_like (n,)
+        Input samples.
+    y_init : array_like (L,), optional
+        First L >= m output samples (L < n), returned as they are; the model continues from them.
+
+    Returns
+    -------
+    np.ndarray
+        (n,) output samples.
     """
     p = Gz if isinstance(Gz, Polynomials) else polynomials(Gz)
     u = _signal("u", u)
@@ -380,7 +494,18 @@ def simulate(Gz, u, y_init=None) -> np.ndarray:
 
 
 def reproduction_error(result: "Inversion") -> float:
-    """max |G u − x| / max |x| after the first ``result.exact_from`` samples (consistent start)."""
+    """max |G u − x| / max |x| after the first ``result.exact_from`` samples (consistent start).
+
+    Parameters
+    ----------
+    result : Inversion
+        What :func:`invert` returned.
+
+    Returns
+    -------
+    float
+        Relative error (dimensionless); 0 when ``x`` is not longer than ``exact_from``.
+    """
     x = result.x_desired
     n0 = result.exact_from
     if x.size <= n0:
@@ -396,6 +521,18 @@ def shape_clv(traj, G_x, G_y=None, method: str = "auto", circle_tol: float = DEF
     ``G_x`` / ``G_y`` are the closed-loop models per axis (continuous: bilinear at
     ``traj.fs_hz``; or discrete at that rate). Returns a
     :class:`controllers.shaping.ShapedInput` whose ``info`` has the zero locations.
+
+    Parameters
+    ----------
+    traj : twin.scan.patterns.Trajectory
+        The desired trajectory (µm, sampled at ``traj.fs_hz``).
+    G_x, G_y : control.LTI or Polynomials
+        Closed-loop model of each axis (reference -> sensor, µm/µm); ``G_y`` defaults to ``G_x``.
+    method : {"auto", "paper", "stable"}
+        Inversion method (:func:`invert`).
+    circle_tol : float
+        Half-width of the band around |z| = 1 (dimensionless) in which a zero counts as on the unit
+        circle (default :data:`DEFAULT_CIRCLE_TOL`).
     """
     from .shaping import ShapedInput
 

@@ -32,7 +32,17 @@ MODES = ("closed", "open")
 
 @dataclass
 class AxisLoopConfig:
-    """PPF + integrator of one axis (default: x of this project's design)."""
+    """PPF + integrator of one axis (default: x of this project's design).
+
+    Attributes
+    ----------
+    ppf : PPFConfig
+        The inner PPF damping filter K_PPF (positive feedback of the sensor, mode "closed").
+    integrator : IntegratorConfig
+        The outer integral tracking controller I(s) = K_I / s (mode "closed").
+    feedforward_v_per_um : float
+        Feed-forward gain 1 / G(0) (V/µm), used in mode "open" only.
+    """
 
     ppf: PPFConfig = section(PPFConfig)
     integrator: IntegratorConfig = section(IntegratorConfig)
@@ -55,7 +65,17 @@ def _y_axis() -> AxisLoopConfig:
 
 @dataclass
 class LoopConfig:
-    """Both axes' controllers and the run mode."""
+    """Both axes' controllers and the run mode.
+
+    Attributes
+    ----------
+    mode : {"closed", "open"}
+        ``"closed"``: PPF + integral loop (paper Fig. 10); ``"open"``: feed-forward only.
+    integrator_method : {"backward", "tustin"}
+        Discretisation of K_I / s (``"backward"``: u_k uses e_k).
+    x, y : AxisLoopConfig
+        Controller of each axis (defaults: this project's design for that axis).
+    """
 
     mode: str = param("closed", "-", "'closed' = PPF + integral loop (paper Fig. 10), 'open' = feed-forward only",
                       "choice")
@@ -79,7 +99,13 @@ class LoopConfig:
 
 @dataclass
 class ControllerSettings:
-    """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.app.scenario.Run.config_for`)."""
+    """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.app.scenario.Run.config_for`).
+
+    Attributes
+    ----------
+    controller : LoopConfig
+        Both axes' controllers and the run mode.
+    """
 
     controller: LoopConfig = section(LoopConfig)
 

@@ -31,7 +31,17 @@ from twin.core.errors import ConfigError, require
 
 @dataclass
 class PPFConfig:
-    """Coefficients of one PPF filter (defaults: x axis of this project's design)."""
+    """Coefficients of one PPF filter (defaults: x axis of this project's design).
+
+    Attributes
+    ----------
+    gamma : float
+        Gain Gamma of K_PPF (V/µm·(rad/s)^2), >= 0 (0 switches PPF off).
+    omega_f_rad_s : float
+        Filter frequency omega_f (rad/s), > 0.
+    zeta_f : float
+        Filter damping ratio zeta_f (dimensionless), in (0, 10).
+    """
 
     gamma: float = param(
         1.214e7, "V/µm·(rad/s)^2",
@@ -59,7 +69,13 @@ class PPFConfig:
 
 
 def ppf_tf(cfg: PPFConfig) -> control.TransferFunction:
-    """Continuous K_PPF(s) (V/µm, s in rad/s)."""
+    """Continuous K_PPF(s) (V/µm, s in rad/s).
+
+    Parameters
+    ----------
+    cfg : PPFConfig
+        The filter's coefficients.
+    """
     w, z = cfg.omega_f_rad_s, cfg.zeta_f
     return control.tf([cfg.gamma], [1.0, 2 * z * w, w * w])
 
@@ -70,6 +86,7 @@ def ppf_discrete_coeffs(cfg: PPFConfig, fs_hz: float) -> tuple[np.ndarray, np.nd
     Parameters
     ----------
     cfg : PPFConfig
+        The filter's coefficients.
     fs_hz : float
         Controller sample rate (Hz); omega_f must lie below Nyquist.
     """

@@ -70,7 +70,22 @@ class ShapedInput:
 
 
 def frequency_response_at(T, omega_rad_s: float) -> complex:
-    """T(jω) of a complex number, python-control SISO system, FRD or callable."""
+    """T(jω) of a complex number, python-control SISO system, FRD or callable.
+
+    Parameters
+    ----------
+    T : complex, python-control SISO system, FrequencyResponseData or callable
+        Closed-loop response of one axis (see the module docstring). A number is returned as it is; a
+        continuous system is evaluated at s = jω, a discrete one at z = e^{jω dt}, a callable as
+        ``T(omega_rad_s)``.
+    omega_rad_s : float
+        Angular frequency ω (rad/s).
+
+    Returns
+    -------
+    complex
+        T(jω), checked finite and non-zero (:class:`ConfigError` otherwise).
+    """
     w = float(omega_rad_s)
     if isinstance(T, numbers.Complex) and not isinstance(T, bool):
         val = complex(T)
@@ -103,6 +118,15 @@ def log_derivative_at(T, omega_rad_s: float, rel_step: float = 1e-5) -> complex:
 
     With T = |T| e^{jφ}: d ln T / ds = dφ/dω − j d ln|T| / dω, so the real part is minus the
     group delay τ_g = −dφ/dω.
+
+    Parameters
+    ----------
+    T : python-control SISO system, FrequencyResponseData or callable
+        Closed-loop response of one axis (not a bare complex number: it has no derivative).
+    omega_rad_s : float
+        Angular frequency ω (rad/s).
+    rel_step : float
+        Step of the central difference relative to ω (dimensionless; at least 1e-9 rad/s).
     """
     if isinstance(T, numbers.Complex):
         raise ConfigError("method 'envelope' needs the closed-loop response as a system or callable, not a number")
@@ -114,7 +138,15 @@ def log_derivative_at(T, omega_rad_s: float, rel_step: float = 1e-5) -> complex:
 
 
 def phase_angles(T_x, T_y, omega_rad_s: float) -> tuple[float, float]:
-    """Phase constants α_x, α_y = −angle(T(jω)) of eqs. (9)–(10) (rad)."""
+    """Phase constants α_x, α_y = −angle(T(jω)) of eqs. (9)–(10) (rad).
+
+    Parameters
+    ----------
+    T_x, T_y : complex, python-control SISO system, FrequencyResponseData or callable
+        Closed-loop response of one axis (see the module docstring).
+    omega_rad_s : float
+        Scan frequency ω (rad/s).
+    """
     return (-float(np.angle(frequency_response_at(T_x, omega_rad_s))),
             -float(np.angle(frequency_response_at(T_y, omega_rad_s))))
 
@@ -129,7 +161,7 @@ def shape_cav(traj: Trajectory, T_x, T_y=None, method: str = "phase+amplitude") 
     ----------
     traj : Trajectory
         A CAV spiral (``mode == "cav"``).
-    T_x, T_y
+    T_x, T_y : complex, python-control SISO system, FrequencyResponseData or callable
         Closed-loop response per axis (see the module docstring); ``T_y`` defaults to ``T_x``.
     method : {"phase", "phase+amplitude", "envelope"}
         ``"phase"`` is the paper's eqs. (9)–(10); the others also correct the amplitude

@@ -67,8 +67,8 @@ def main(argv=None):
                            help="design model: the paper's identified models (default) or the configured stage")
     sc.parser.add_argument("--from-config", action="store_true",
                            help="analyse the configured controller coefficients instead of designing new ones")
-    sc.parser.add_argument("--gm-min-db", type=float, default=6.0, help="gain margin target (dB, default 6)")
-    sc.parser.add_argument("--pm-min-deg", type=float, default=45.0, help="phase margin target (deg, default 45)")
+    sc.parser.add_argument("--gm-min-db", type=float, default=6.0, help="gain margin target (dB, default %(default)g)")
+    sc.parser.add_argument("--pm-min-deg", type=float, default=45.0, help="phase margin target (deg, default %(default)g)")
     sc.parser.add_argument("--force", action="store_true", help="report an unstable design instead of refusing it")
     with sc.start(argv) as run:
         cfg = run.stage_config()

@@ -37,9 +37,9 @@ def _rms(v):
 
 def main(argv=None):
     sc = Scenario("cross_coupling", __doc__)
-    sc.parser.add_argument("--f-hz", type=float, default=5.0, help="drive frequency (Hz, default 5)")
+    sc.parser.add_argument("--f-hz", type=float, default=5.0, help="drive frequency (Hz, default %(default)g)")
     sc.parser.add_argument("--range-um", type=float, default=12.0, help="peak-to-peak range of the drive (µm)")
-    sc.parser.add_argument("--periods", type=int, default=6, help="periods simulated (default 6; --quick: 2)")
+    sc.parser.add_argument("--periods", type=int, default=6, help="periods simulated (default %(default)s; --quick: 2)")
     with sc.start(argv) as run:
         cfg = run.stage_config()
         settings = run.config_for(ControllerSettings())

@@ -101,7 +101,7 @@ def bode_figure(F):
 def main(argv=None) -> int:
     sc = Scenario("frf", __doc__)
     sc.parser.add_argument("--tier", choices=["scanner", "full"], default="scanner",
-                           help="stage tier to measure (default scanner)")
+                           help="stage tier to measure (default %(default)s)")
     sc.parser.add_argument("--f-lo-hz", type=float, default=10.0, help="lowest excited line (Hz)")
     sc.parser.add_argument("--f-hi-hz", type=float, default=2000.0, help="highest excited line (Hz)")
     sc.parser.add_argument("--resolution-hz", type=float, default=0.5,

@@ -41,6 +41,8 @@ from twin.core.errors import ConfigError
 from twin.imaging.mapping import trajectory_map
 from twin.core.progress import progress
 from twin.app.scenario import Scenario
+from twin.core.config import field_default, help_text
+from twin.imaging import ImagingSettings
 
 PAPER_CAV_OMEGAS = "31.4,94.2,188.5,565.5,754.0,1131.0"
 PAPER_CLV_OMEGA_END = "31.4,94.2,188.5"
@@ -170,15 +172,17 @@ def table_figure(rows, pitch_nm: float):
 
 def main(argv=None) -> int:
     sc = Scenario("mapping", __doc__)
-    sc.parser.add_argument("--radius-um", type=float, default=6.0, help="spiral end radius (µm, paper: 6)")
-    sc.parser.add_argument("--curves", type=int, default=512, help="number of curves (paper: 512)")
+    sc.parser.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
+                           help=help_text(ImagingSettings, "radius_um", "spiral end radius"))
+    sc.parser.add_argument("--curves", type=int, default=field_default(ImagingSettings, "curves"),
+                           help=help_text(ImagingSettings, "curves", "number of curves"))
     sc.parser.add_argument("--cav-omega-rad-s", default=PAPER_CAV_OMEGAS,
                            help=f"CAV angular velocities, comma-separated (default the paper's {PAPER_CAV_OMEGAS})")
     sc.parser.add_argument("--clv-omega-end-rad-s", default=PAPER_CLV_OMEGA_END,
                            help="CLV omega_end, comma-separated; v = omega_end r_end (default 31.4,94.2,188.5)")
-    sc.parser.add_argument("--f-samp-khz", default="10,20,50", help="sampling rates (kHz, default 10,20,50)")
+    sc.parser.add_argument("--f-samp-khz", default="10,20,50", help="sampling rates (kHz, default %(default)s)")
     sc.parser.add_argument("--fig5-f-hz", type=float, default=250.0,
-                           help="scan frequency of the Fig. 5 picture (Hz; CLV omega_end alike; default 250)")
+                           help="scan frequency of the Fig. 5 picture (Hz; CLV omega_end alike; default %(default)g)")
     sc.parser.add_argument("--fig5-fs-khz", type=float, default=20.0, help="sampling rate of the Fig. 5 picture (kHz)")
     with sc.start(argv) as run:
         args = run.args

@@ -46,6 +46,7 @@ from twin.imaging.plots import image_axes, truth_range_nm
 from twin.imaging import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
 from twin.imaging.ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.app.scenario import Scenario
+from twin.core.config import field_default, help_text
 
 FIG15_CAV_HZ = (5.0, 15.0, 30.0, 90.0, 120.0, 180.0)
 FIG15_CLV_MM_S = (0.19, 0.57, 1.13)
@@ -76,8 +77,9 @@ def main(argv=None) -> int:
     sc.parser.add_argument("--figures", default=",".join(FIGURES),
                            help="comma-separated subset of fig15,fig16,fig17 (default all)")
     sc.parser.add_argument("--curves", type=int, default=None, help="curves per image (default 512; --quick 32)")
-    sc.parser.add_argument("--radius-um", type=float, default=6.0, help="scan radius (µm, default 6)")
-    sc.parser.add_argument("--tier", choices=["fast", "full"], default="fast", help="physics tier (default fast)")
+    sc.parser.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
+                           help=help_text(ImagingSettings, "radius_um", "scan radius"))
+    sc.parser.add_argument("--tier", choices=["fast", "full"], default="fast", help="physics tier (default %(default)s)")
     with sc.start(argv) as run:
         check_imaging_extras(("skimage",))  # SSIM / PSNR of every image
         a = run.args

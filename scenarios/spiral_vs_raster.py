@@ -35,6 +35,8 @@ import matplotlib.pyplot as plt
 from twin.scan import patterns as scan
 from twin.core.config import to_dict
 from twin.app.scenario import Scenario
+from twin.core.config import field_default, help_text
+from twin.imaging import ImagingSettings
 
 
 def closed_forms(r_end: float, curves: int, f_hz: float, v_um_s: float) -> dict:
@@ -152,10 +154,12 @@ def _positive_arg(name: str, value: float) -> float:
 
 def main(argv=None) -> int:
     sc = Scenario("spiral_vs_raster", __doc__)
-    sc.parser.add_argument("--radius-um", type=float, default=6.0, help="spiral end radius r_end (µm, paper: 6)")
-    sc.parser.add_argument("--curves", type=int, default=512, help="number of curves N (paper: 512)")
+    sc.parser.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
+                           help=help_text(ImagingSettings, "radius_um", "spiral end radius r_end"))
+    sc.parser.add_argument("--curves", type=int, default=field_default(ImagingSettings, "curves"),
+                           help=help_text(ImagingSettings, "curves", "number of curves N"))
     sc.parser.add_argument("--f-hz", type=float, default=30.0,
-                           help="CAV scan frequency = raster line rate (Hz, default 30; Table I: 5..180)")
+                           help="CAV scan frequency = raster line rate (Hz, default %(default)g; Table I: 5..180)")
     sc.parser.add_argument("--v-um-s", type=float, default=565.2,
                            help="CLV speed = raster line speed (µm/s, default 565.2 = 0.57 mm/s of Table I)")
     sc.parser.add_argument("--slow", choices=["staircase", "ramp"], default="staircase", help="raster slow axis")

@@ -71,8 +71,8 @@ def add_arguments(p) -> None:
     g.add_argument("--grid", metavar="NAME=V1,V2,...", action="append", default=[],
                    help="a parameter and its values (repeatable; the grid is the cartesian product)")
     g.add_argument("--grid-file", metavar="FILE", type=Path, default=None, help="TOML or JSON sweep file")
-    g.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (default 2; 0 = serial)")
-    g.add_argument("--threads-per-worker", type=int, default=1, help="threads per local worker (default 1)")
+    g.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (default %(default)s; 0 = serial)")
+    g.add_argument("--threads-per-worker", type=int, default=1, help="threads per local worker (default %(default)s)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None, help="use an existing Dask scheduler")
     g.add_argument("--in-process", action="store_true",
                    help="call the scenario's main() inside the worker instead of a subprocess")

@@ -46,6 +46,8 @@ from twin.model.lti import StagePlant, simulate_closed_loop  # noqa: E402
 from twin.app.scenario import Scenario  # noqa: E402
 from twin.scan.tracking import e_rms_by_radius, e_rms_nm, radial_error_um, run_up  # noqa: E402
 from twin.sim.runner import RunResult  # noqa: E402
+from twin.core.config import field_default, help_text  # noqa: E402
+from twin.imaging import ImagingSettings  # noqa: E402
 
 PAPER_OMEGAS = (31.4, 94.2, 188.5, 565.5, 754.0, 1131.0)
 PAPER_CLV_OMEGA_END = (31.4, 94.2, 188.5)  # v = omega_end * r_end = 0.19, 0.57, 1.13 mm/s
@@ -103,7 +105,8 @@ class Engine:
 def main(argv=None):
     sc = Scenario("tracking", __doc__)
     p = sc.parser
-    p.add_argument("--radius-um", type=float, default=6.0, help="end radius r_end (µm, default 6)")
+    p.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
+                   help=help_text(ImagingSettings, "radius_um", "end radius r_end"))
     p.add_argument("--curves", type=int, default=None, help="number of curves (default 512; --quick 32)")
     p.add_argument("--omegas", default=None, help="CAV angular velocities, rad/s, comma-separated (default: Table I)")
     p.add_argument("--clv-omega-end", default=None,
@@ -114,7 +117,7 @@ def main(argv=None):
                    help="closed-loop model the shaping uses (see above)")
     p.add_argument("--no-reference-rows", action="store_true", help="skip the extra reference-model rows")
     p.add_argument("--engine", choices=("mujoco", "lti"), default="mujoco", help="simulate on MuJoCo (default) or LTI")
-    p.add_argument("--run-up-revs", type=float, default=1.0, help="CLV run-up in revolutions at omega_end (default 1)")
+    p.add_argument("--run-up-revs", type=float, default=1.0, help="CLV run-up in revolutions at omega_end (default %(default)g)")
     with sc.start(argv) as run:
         a = run.args
         cfg = run.stage_config()

@@ -2,8 +2,8 @@
 public function and class of the checked modules has a docstring, and every parameter of its
 signature is described in its "Parameters" section (or, for a class, in the class docstring).
 
-The checked modules are the doors and the state layout; the rest of the public API follows
-(issue 14)."""
+Every module of ``twin`` and ``controllers`` is checked (the scenario scripts shipped as
+``twin.scenarios`` are scripts, not API)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,22 @@ import re
 
 import pytest
 
-CHECKED = ["twin.scan.registry", "controllers.custom", "twin.model.state_layout", "twin.core.versions",
-           "twin.core.resources", "twin.core.plugins", "twin.core.progress", "twin.app.cli", "twin.app.scripts"]
+
+
+def _all_modules() -> list[str]:
+    import pkgutil
+
+    import controllers
+    import twin
+
+    names = ["twin", "controllers"]
+    for pkg in (twin, controllers):
+        names += [m.name for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")
+                  if not (m.name.startswith("twin.scenarios") or m.name.endswith("__main__"))]
+    return sorted(names)
+
+
+CHECKED = _all_modules()
 
 
 def _public(module):
@@ -60,6 +74,12 @@ def test_public_api_is_documented(module_name):
     module = importlib.import_module(module_name)
     missing = {f"{module_name}.{name}": bad for name, obj in _public(module) if (bad := _undocumented(obj))}
     assert not missing, f"undocumented parameters: {missing}"
+
+
+def test_every_module_is_checked():
+    assert {"twin.model.samples", "twin.imaging.stages", "twin.sim.lever.events", "controllers.design",
+            "twin.io.rerun.recording"} <= set(CHECKED)
+    assert len(CHECKED) > 50
 
 
 def test_the_checker_sees_a_missing_parameter():

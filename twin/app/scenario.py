@@ -50,7 +50,13 @@ from twin.io.atomic import atomic_save_figure, atomic_write_json
 
 
 def default_out_dir(name: str) -> Path:
-    """``runs/<scenario>/<timestamp>/`` under the current directory."""
+    """``runs/<scenario>/<timestamp>/`` under the current directory.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name; the timestamp is local time to the millisecond (``YYYYmmdd-HHMMSS-mmm``).
+    """
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
     return Path("runs") / name / stamp
 
@@ -58,7 +64,13 @@ def default_out_dir(name: str) -> Path:
 def import_plugin(name: str):
     """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
     folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
-    cannot be imported (:func:`twin.core.plugins.import_module_or_file`)."""
+    cannot be imported (:func:`twin.core.plugins.import_module_or_file`).
+
+    Parameters
+    ----------
+    name : str
+        Dotted module name or path of a ``.py`` file, as given to ``--plugin``.
+    """
     return import_module_or_file(name, f"--plugin {name}")
 
 
@@ -126,6 +138,14 @@ class Run:
     """One execution of a scenario: output folder, summary, recording, error handling.
 
     Use as a context manager; see the module docstring.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario being run (its name names the default output folder).
+    args : argparse.Namespace
+        The parsed command line, with the common options of :class:`Scenario`; made by
+        :meth:`Scenario.start`.
     """
 
     def __init__(self, scenario: Scenario, args: argparse.Namespace):

@@ -67,7 +67,13 @@ EXIT_BAD_INPUT = 2
 # -- scenario lookup --------------------------------------------------------------------------
 def scenario_script(name_or_path: str) -> Path:
     """The script of a scenario to sweep, by name or path (:func:`twin.app.scripts.scenario_script`);
-    the sweep scenario itself is refused."""
+    the sweep scenario itself is refused.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A scenario name (``imaging``, ``tracking``, ...) or the path of a script.
+    """
     s = scripts.scenario_script(name_or_path)
     if s.stem == "sweep":
         raise ConfigError("a sweep cannot run the sweep scenario itself")
@@ -76,7 +82,13 @@ def scenario_script(name_or_path: str) -> Path:
 
 # -- grid -------------------------------------------------------------------------------------
 def parse_value(raw: str) -> Any:
-    """A grid value from the command line: a TOML scalar when it parses as one, else the string."""
+    """A grid value from the command line: a TOML scalar when it parses as one, else the string.
+
+    Parameters
+    ----------
+    raw : str
+        One value as typed, e.g. ``"5"``, ``"true"``, ``"fast"`` (surrounding blanks ignored).
+    """
     raw = raw.strip()
     try:
         return tomllib.loads(f"v = {raw}")["v"]
@@ -95,7 +107,14 @@ def _check_name(name: str) -> str:
 
 
 def parse_grid_options(items: Iterable[str]) -> dict[str, list]:
-    """``["freq_hz=5,15,30", "tier=fast"]`` -> ``{"freq_hz": [5, 15, 30], "tier": ["fast"]}``."""
+    """``["freq_hz=5,15,30", "tier=fast"]`` -> ``{"freq_hz": [5, 15, 30], "tier": ["fast"]}``.
+
+    Parameters
+    ----------
+    items : iterable of str or None
+        The ``--grid name=v1,v2,...`` strings; names are identifiers or dotted configuration
+        names, each given once; values are parsed by :func:`parse_value`.
+    """
     grid: dict[str, list] = {}
     for item in items or ():
         if "=" not in item:
@@ -113,7 +132,19 @@ def parse_grid_options(items: Iterable[str]) -> dict[str, list]:
 
 @dataclass
 class SweepSpec:
-    """What to run: a scenario, a grid (cartesian product) and/or explicit points, common args."""
+    """What to run: a scenario, a grid (cartesian product) and/or explicit points, common args.
+
+    Attributes
+    ----------
+    scenario : str
+        Scenario name or script path (see :func:`scenario_script`).
+    grid : dict of str to list
+        Parameter name -> values; the points are the cartesian product (first key slowest).
+    runs : list of dict
+        Explicit points (parameter name -> value), added after the grid's.
+    args : list of str
+        Command-line arguments given to every run.
+    """
 
     scenario: str
     grid: dict[str, list] = field(default_factory=dict)
@@ -159,6 +190,11 @@ def load_spec_file(path: str | os.PathLike) -> SweepSpec:
         [[runs]]                            # optional explicit points (added to the grid)
         freq_hz = 90
         open_loop = true
+
+    Parameters
+    ----------
+    path : path-like
+        The sweep file; JSON when its suffix is ``.json``, TOML otherwise.
     """
     p = Path(path)
     if not p.is_file():
@@ -191,7 +227,13 @@ def load_spec_file(path: str | os.PathLike) -> SweepSpec:
 
 
 def format_value(v: Any) -> str:
-    """A parameter value as it appears on the command line and in run names."""
+    """A parameter value as it appears on the command line and in run names.
+
+    Parameters
+    ----------
+    v : object
+        The value: a bool becomes ``true``/``false``, a whole float loses its ``.0``.
+    """
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
@@ -200,7 +242,13 @@ def format_value(v: Any) -> str:
 
 
 def point_argv(point: dict) -> list[str]:
-    """Scenario arguments for one point (see the module docstring for the mapping)."""
+    """Scenario arguments for one point (see the module docstring for the mapping).
+
+    Parameters
+    ----------
+    point : dict
+        Parameter name -> value of one run.
+    """
     argv: list[str] = []
     for k, v in point.items():
         if "." in k:
@@ -214,7 +262,13 @@ def point_argv(point: dict) -> list[str]:
 
 
 def run_name(point: dict) -> str:
-    """Folder name of a point, e.g. ``freq_hz-5__tier-fast`` (safe characters, <= 120 chars)."""
+    """Folder name of a point, e.g. ``freq_hz-5__tier-fast`` (safe characters, <= 120 chars).
+
+    Parameters
+    ----------
+    point : dict
+        Parameter name -> value of one run (``default`` for an empty point).
+    """
     if not point:
         return "default"
     parts = [f"{k}-{format_value(v)}" for k, v in point.items()]
@@ -228,7 +282,25 @@ def run_name(point: dict) -> str:
 # -- tasks ------------------------------------------------------------------------------------
 @dataclass
 class Task:
-    """One scenario run of the sweep (plain data: it travels to a Dask worker)."""
+    """One scenario run of the sweep (plain data: it travels to a Dask worker).
+
+    Attributes
+    ----------
+    name : str
+        Run name, the name of its folder (:func:`run_name`).
+    point : dict
+        Parameter name -> value of this run.
+    script : str
+        Path of the scenario script.
+    argv : list of str
+        The script's arguments, everything but ``--out``.
+    out : str
+        The run folder (given as ``--out``).
+    timeout_s : float or None
+        Wall-time limit of the subprocess, s (None: no limit; not applied with ``in_process``).
+    in_process : bool
+        Call the script's ``main(argv)`` in the worker instead of a subprocess.
+    """
 
     name: str
     point: dict
@@ -244,7 +316,21 @@ class Task:
 
 def make_tasks(spec: SweepSpec, out_dir: str | os.PathLike, common: Sequence[str] = (),
                timeout_s: float | None = None, in_process: bool = False) -> list[Task]:
-    """One :class:`Task` per point, run folders under ``<out_dir>/runs/``."""
+    """One :class:`Task` per point, run folders under ``<out_dir>/runs/``.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        What to run.
+    out_dir : path-like
+        The sweep's output folder.
+    common : sequence of str
+        Arguments given to every run after the spec's own ``args`` (e.g. ``--seed``, ``--quick``).
+    timeout_s : float, optional
+        Wall-time limit per task, s (None: no limit).
+    in_process : bool
+        Run each task in its worker's process (see :class:`Task`).
+    """
     script = str(scenario_script(spec.scenario))
     runs = Path(out_dir).resolve() / "runs"
     tasks, names = [], set()
@@ -263,6 +349,13 @@ def validate_options(tasks: Sequence[Task], help_text: str | None = None) -> Non
     """Raise :class:`ConfigError` when a task uses an option the scenario does not know.
 
     ``help_text`` is the scenario's ``--help`` output (computed once when not given).
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        The tasks, all of the same scenario script.
+    help_text : str, optional
+        The script's ``--help`` output; default: run ``python <script> --help``.
     """
     if not tasks:
         return
@@ -303,7 +396,13 @@ def _strip_out(argv: Sequence[str]) -> list[str]:
 
 
 def is_complete(task: Task) -> bool:
-    """True when the task's folder holds a complete summary made with the same arguments."""
+    """True when the task's folder holds a complete summary made with the same arguments.
+
+    Parameters
+    ----------
+    task : Task
+        The task whose ``summary.json`` is read.
+    """
     s = _read_summary(task.out)
     if not s or s.get("complete") is not True:
         return False
@@ -312,7 +411,19 @@ def is_complete(task: Task) -> bool:
 
 
 def run_task(task: Task) -> dict:
-    """Run one task (on a worker); never raises: failures come back as ``status="failed"``."""
+    """Run one task (on a worker); never raises: failures come back as ``status="failed"``.
+
+    Parameters
+    ----------
+    task : Task
+        The task; it is skipped (``status="skipped"``) when :func:`is_complete`.
+
+    Returns
+    -------
+    dict
+        ``run``, ``point``, ``out``, ``status`` (``ok``, ``skipped``, ``failed``), ``returncode``,
+        ``task_wall_s`` (s), ``error`` (last lines of the error output) and ``summary``.
+    """
     t0 = time.perf_counter()
     res = {"run": task.name, "point": dict(task.point), "out": task.out, "status": "failed", "returncode": None,
            "task_wall_s": None, "error": ""}
@@ -390,7 +501,19 @@ def _run_in_process(task: Task) -> tuple[int, str, str]:
 # -- executors --------------------------------------------------------------------------------
 def open_client(scheduler: str | None = None, workers: int = 2, threads_per_worker: int = 1,
                 processes: bool = True):
-    """A Dask client: on ``scheduler`` (address) or on a new LocalCluster; returns (client, cluster)."""
+    """A Dask client: on ``scheduler`` (address) or on a new LocalCluster; returns (client, cluster).
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running Dask scheduler (``cluster`` is then None); default: a new LocalCluster.
+    workers : int
+        Number of LocalCluster workers.
+    threads_per_worker : int
+        Threads per LocalCluster worker.
+    processes : bool
+        LocalCluster workers are processes (True) or threads of this process.
+    """
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -413,6 +536,15 @@ def run_tasks(tasks: Sequence[Task], client=None, on_result: Callable[[dict], No
 
     Tasks already complete are skipped here without being sent anywhere. A task whose worker
     fails (e.g. died) becomes a ``failed`` result; other tasks go on.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        The tasks to run.
+    client : dask.distributed.Client, optional
+        Where to run them (e.g. from :func:`open_client`); None runs them one after the other here.
+    on_result : callable, optional
+        Called with each result dict (see :func:`run_task`) as it arrives, skipped ones included.
     """
     results: dict[str, dict] = {}
     todo = []
@@ -472,7 +604,16 @@ def _scalar(v) -> bool:
 
 
 def table_rows(results: Sequence[dict], fields: Sequence[str] | None = None) -> list[dict]:
-    """One row per result: run, status, parameters, summary fields (all top-level scalars, or ``fields``)."""
+    """One row per result: run, status, parameters, summary fields (all top-level scalars, or ``fields``).
+
+    Parameters
+    ----------
+    results : sequence of dict
+        Results of :func:`run_tasks` / :func:`run_task`.
+    fields : sequence of str, optional
+        Summary fields to take (dotted names reach into nested dicts; missing ones are None).
+        Default: every top-level scalar field except :data:`SKIP_FIELDS`.
+    """
     rows = []
     for r in results:
         row: dict[str, Any] = {"run": r["run"], "status": r["status"]}
@@ -492,6 +633,13 @@ def table_rows(results: Sequence[dict], fields: Sequence[str] | None = None) -> 
 
 
 def columns(rows: Sequence[dict]) -> list[str]:
+    """Column names of a table: the keys of all rows, in order of first appearance.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The table rows (:func:`table_rows`).
+    """
     cols: list[str] = []
     for r in rows:
         for k in r:
@@ -501,6 +649,15 @@ def columns(rows: Sequence[dict]) -> list[str]:
 
 
 def write_csv(rows: Sequence[dict], path: str | os.PathLike) -> Path:
+    """Write the table as CSV, atomically (None values become empty cells).
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The table rows (:func:`table_rows`); the columns are :func:`columns` of them.
+    path : path-like
+        Output file (``sweep.csv``).
+    """
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns(rows), extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -510,7 +667,15 @@ def write_csv(rows: Sequence[dict], path: str | os.PathLike) -> Path:
 
 
 def write_parquet(rows: Sequence[dict], path: str | os.PathLike) -> Path | None:
-    """Parquet table when pyarrow is installed (None otherwise, or when a column mixes types)."""
+    """Parquet table when pyarrow is installed (None otherwise, or when a column mixes types).
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The table rows (:func:`table_rows`).
+    path : path-like
+        Output file (``sweep.parquet``), written atomically.
+    """
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -537,7 +702,20 @@ def write_parquet(rows: Sequence[dict], path: str | os.PathLike) -> Path | None:
 
 def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequence[str] | None = None,
                    title: str = ""):
-    """Metrics vs the first varying parameter, one line per combination of the others."""
+    """Metrics vs the first varying parameter, one line per combination of the others.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The table rows (:func:`table_rows`); failed runs are not plotted (listed in the title).
+    varying : sequence of str
+        Parameters that vary over the runs (:meth:`SweepSpec.varying`); the first is the x axis.
+    metrics : sequence of str, optional
+        Numeric columns to plot, one panel each; default: those of :data:`FIGURE_METRICS`
+        present (else up to 5 other varying numeric columns), plus ``wall_s``.
+    title : str
+        Figure title.
+    """
     import matplotlib.pyplot as plt
 
     ok = [r for r in rows if r["status"] in ("ok", "skipped")]
@@ -601,7 +779,25 @@ def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequen
 
 def write_results(results: Sequence[dict], out_dir: str | os.PathLike, spec: SweepSpec,
                   fields: Sequence[str] | None = None) -> dict:
-    """sweep.csv, sweep.parquet (if possible) and sweep.json in ``out_dir``; returns their paths."""
+    """sweep.csv, sweep.parquet (if possible) and sweep.json in ``out_dir``; returns their paths.
+
+    Parameters
+    ----------
+    results : sequence of dict
+        Results of :func:`run_tasks`.
+    out_dir : path-like
+        The sweep's output folder.
+    spec : SweepSpec
+        The sweep, stored in ``sweep.json`` with the results.
+    fields : sequence of str, optional
+        Summary fields of the table (see :func:`table_rows`).
+
+    Returns
+    -------
+    dict
+        ``"paths"``: the written file names by format (``csv``, ``parquet`` when written,
+        ``json``); ``"rows"``: the table rows (:func:`table_rows`).
+    """
     out = Path(out_dir)
     rows = table_rows(results, fields)
     paths = {"csv": write_csv(rows, out / "sweep.csv").name}

@@ -36,6 +36,8 @@ def param(default, unit: str, provenance: str, confidence: str = "sure", doc: st
         Where the default comes from (paper section, derivation, or design choice).
     confidence : {"sure", "likely", "guess", "choice"}
         How sure the default is; ``choice`` marks a modelling choice of this project.
+    doc : str
+        Optional free-text note on the field, kept in the field's metadata as ``"doc"``.
     """
     if confidence not in ("sure", "likely", "guess", "choice"):
         raise ValueError(f"confidence must be sure/likely/guess/choice, got {confidence!r}")
@@ -46,7 +48,14 @@ def param(default, unit: str, provenance: str, confidence: str = "sure", doc: st
 
 
 def section(factory):
-    """Declare a nested configuration section."""
+    """Declare a nested configuration section.
+
+    Parameters
+    ----------
+    factory : callable
+        Zero-argument callable (usually the section's dataclass) that builds the section's
+        default value for each new configuration.
+    """
     return dataclasses.field(default_factory=factory, metadata={"section": True})
 
 
@@ -57,12 +66,26 @@ def _copy(obj):
 
 
 def to_dict(cfg) -> dict:
-    """Nested plain ``dict`` of a configuration dataclass (for ``summary.json`` / Rerun)."""
+    """Nested plain ``dict`` of a configuration dataclass (for ``summary.json`` / Rerun).
+
+    Parameters
+    ----------
+    cfg : dataclass instance
+        The configuration, e.g. a :class:`twin.core.parameters.StageConfig`.
+    """
     return dataclasses.asdict(cfg)
 
 
 def field_default(cls, name: str):
-    """The declared default of field ``name`` of the configuration dataclass ``cls``."""
+    """The declared default of field ``name`` of the configuration dataclass ``cls``.
+
+    Parameters
+    ----------
+    cls : type
+        The configuration dataclass, e.g. :class:`twin.core.parameters.PhysicsConfig`.
+    name : str
+        Name of the field; :class:`KeyError` if ``cls`` has no such field or it has no default.
+    """
     fields = {f.name: f for f in dataclasses.fields(cls)}
     if name not in fields:
         raise KeyError(f"{cls.__name__} has no field {name!r}")
@@ -78,6 +101,17 @@ def help_text(cls, name: str, what: str) -> str:
     """Command-line help for field ``name`` of ``cls``: ``what`` with the unit and the default
     of its :func:`param` declaration, so the help cannot drift from the code.
 
+    Parameters
+    ----------
+    cls : type
+        The configuration dataclass that declares the field.
+    name : str
+        Name of the field.
+    what : str
+        Short description of the option; the unit and default are appended in parentheses.
+
+    Examples
+    --------
     >>> from twin.core.parameters import PhysicsConfig
     >>> help_text(PhysicsConfig, "fs_hz", "controller rate")
     'controller rate (Hz, default 20000)'
@@ -90,7 +124,15 @@ def help_text(cls, name: str, what: str) -> str:
 
 
 def describe(cfg, prefix: str = "") -> list[dict]:
-    """Flat list of ``{name, value, unit, confidence, provenance}`` rows for documentation."""
+    """Flat list of ``{name, value, unit, confidence, provenance}`` rows for documentation.
+
+    Parameters
+    ----------
+    cfg : dataclass instance
+        The configuration; nested sections are walked recursively.
+    prefix : str
+        Dotted prefix put before each field name (``"scanner.x."`` for a nested section).
+    """
     rows = []
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
@@ -146,6 +188,15 @@ def apply_overrides(cfg, overrides: dict[str, Any]):
     """Return a copy of ``cfg`` with dotted-name overrides applied (and validated).
 
     Unknown names raise :class:`ConfigError` listing the valid ones.
+
+    Parameters
+    ----------
+    cfg : dataclass instance
+        The configuration to start from (not modified); its ``validate()`` method, if any, is
+        called on the result.
+    overrides : dict
+        ``{"section.name": value}``, e.g. from :func:`load_toml` or :func:`parse_set_options`;
+        values are coerced to the field's type (a ``dict`` value overrides a nested section).
     """
     cfg = _copy(cfg)
     for dotted, value in overrides.items():
@@ -184,7 +235,13 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file into flat dotted overrides (``{"scanner.x.f_n_hz": 575.0}``)."""
+    """Read a TOML file into flat dotted overrides (``{"scanner.x.f_n_hz": 575.0}``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file; :class:`ConfigError` if it is missing or not valid TOML.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
@@ -195,7 +252,13 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 
 
 def parse_set_options(items: Iterable[str]) -> dict[str, Any]:
-    """Parse ``--set name=value`` strings (values parsed as TOML scalars when possible)."""
+    """Parse ``--set name=value`` strings (values parsed as TOML scalars when possible).
+
+    Parameters
+    ----------
+    items : iterable of str or None
+        The ``name=value`` strings; a value that is not a TOML scalar is kept as a string.
+    """
     out = {}
     for item in items or ():
         if "=" not in item:

@@ -33,7 +33,15 @@ class SimulationError(RuntimeError):
 
 
 def require(condition: bool, message: str) -> None:
-    """Raise :class:`ConfigError` with ``message`` unless ``condition`` holds."""
+    """Raise :class:`ConfigError` with ``message`` unless ``condition`` holds.
+
+    Parameters
+    ----------
+    condition : bool
+        The check that must hold.
+    message : str
+        The error message, naming the parameter and its allowed range.
+    """
     if not condition:
         raise ConfigError(message)
 
@@ -67,7 +75,17 @@ def require_finite(name: str, value, unit: str = "") -> float:
 
 def require_finite_positive(name: str, value: float, unit: str = "") -> float:
     """Check ``value`` is a finite number > 0 (not a bool); return it as float. The one
-    positive-number check of the project: the error names ``name``, the unit and the value."""
+    positive-number check of the project: the error names ``name``, the unit and the value.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name.
+    value : float
+        Its value.
+    unit : str
+        Its unit, for the message.
+    """
     import math
 
     if isinstance(value, bool):
@@ -82,7 +100,17 @@ def require_finite_positive(name: str, value: float, unit: str = "") -> float:
 
 
 def require_count(name: str, value, minimum: int = 2) -> int:
-    """Check ``value`` is an integer >= ``minimum`` (a whole float counts; a bool does not); return it as int."""
+    """Check ``value`` is an integer >= ``minimum`` (a whole float counts; a bool does not); return it as int.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : int or float
+        Its value.
+    minimum : int
+        Smallest allowed value.
+    """
     import math
 
     if isinstance(value, bool):
@@ -97,7 +125,15 @@ def require_count(name: str, value, minimum: int = 2) -> int:
 
 
 def require_image(name: str, image_nm):
-    """``image_nm`` as a non-empty 2-D float64 array (nm), or :class:`ConfigError` naming ``name``."""
+    """``image_nm`` as a non-empty 2-D float64 array (nm), or :class:`ConfigError` naming ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    image_nm : array_like
+        Height image (rows, columns), nm.
+    """
     import numpy as np
 
     try:

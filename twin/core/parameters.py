@@ -21,7 +21,20 @@ from twin.core.errors import require, require_finite_positive
 
 @dataclass
 class AxisConfig:
-    """One lateral flexural mode of the tube, as seen from charge-amp voltage to sensor."""
+    """One lateral flexural mode of the tube, as seen from charge-amp voltage to sensor.
+
+    Attributes
+    ----------
+    f_n_hz : float
+        Natural frequency of the mode, Hz (paper Sec. IV: x ~570 Hz; y defaults to 578 Hz).
+    zeta : float
+        Damping ratio, 1 (paper Sec. IV: x 0.004-0.0046; y defaults to 0.0085); must be < 1.
+    gain_um_per_v : float
+        DC gain from input voltage to sensor output, µm/V (normalised to 0 dB).
+    io_delay_us : float
+        Input/output delay, µs, standing for the sensor/sampling delay of the paper's
+        non-minimum-phase zeros (a reconstruction; y defaults to 42 µs).
+    """
 
     f_n_hz: float = param(570.0, "Hz", "paper Sec. IV: x resonance ~570 Hz (570/573/576)", "likely")
     zeta: float = param(0.0045, "1", "paper Sec. IV: x damping ratio 0.004-0.0046; GM 30.2 dB = 2*zeta*wn", "likely")
@@ -61,7 +74,19 @@ def _y_axis() -> AxisConfig:
 
 @dataclass
 class ScannerConfig:
-    """Piezoelectric tube scanner (NT-MDT Z50309cl) driven by charge amplifiers."""
+    """Piezoelectric tube scanner (NT-MDT Z50309cl) driven by charge amplifiers.
+
+    Attributes
+    ----------
+    x, y : AxisConfig
+        The lateral modes of the x and y axes.
+    coupling_db : float
+        Open-loop x<->y cross-coupling (DC ratio), dB (paper Sec. IV: about -30 dB).
+    mass_g : float
+        Modal mass of the tube and sample holder, g (does not change the frequency response).
+    range_um : float
+        Lateral range of the scanner, µm (paper Sec. III: ~100 µm).
+    """
 
     x: AxisConfig = section(AxisConfig)
     y: AxisConfig = section(_y_axis)
@@ -86,7 +111,19 @@ class ScannerConfig:
 
 @dataclass
 class SensorConfig:
-    """Capacitive x/y position sensors and the optical-lever deflection sensor."""
+    """Capacitive x/y position sensors and the optical-lever deflection sensor.
+
+    Attributes
+    ----------
+    bandwidth_hz : float
+        Bandwidth of the capacitive position sensors, Hz (paper Sec. III: at its maximum).
+    noise_nm_rms : float
+        White noise on each position sensor, nm rms (0 = ideal).
+    deflection_noise_nm_rms : float
+        White noise on the deflection signal, nm rms (0 = ideal).
+    seed : int
+        Seed of the sensor noise generators.
+    """
 
     bandwidth_hz: float = param(10_000.0, "Hz", "paper Sec. III: capacitive sensor bandwidth at its maximum", "guess")
     noise_nm_rms: float = param(0.0, "nm rms", "white noise on each position sensor; 0 = ideal", "choice")
@@ -102,7 +139,23 @@ class SensorConfig:
 
 @dataclass
 class LeverConfig:
-    """Contact-mode cantilever, lumped as its first flexural mode, with a spherical tip."""
+    """Contact-mode cantilever, lumped as its first flexural mode, with a spherical tip.
+
+    Attributes
+    ----------
+    k_n_per_m : float
+        Spring constant, N/m (paper Sec. VI-B: nominal 0.2 N/m).
+    f0_hz : float
+        Resonance frequency of the first flexural mode, Hz (paper Sec. VI-B: nominal 13 kHz).
+    zeta : float
+        Damping ratio, 1 (light air damping, Q = 50; not in the paper).
+    tip_radius_nm : float
+        Radius of the spherical tip, nm (>= the step height, so the tip climbs the grating wall).
+    preload_nm : float
+        Setpoint deflection over the grating floor at engage, nm (4 nN at 0.2 N/m).
+    start_gap_nm : float
+        Gap between tip and surface at t = 0, nm (0 = resting on it).
+    """
 
     k_n_per_m: float = param(0.2, "N/m", "paper Sec. VI-B: nominal spring constant 0.2 N/m", "sure")
     f0_hz: float = param(13_000.0, "Hz", "paper Sec. VI-B: nominal resonance 13 kHz (seen ringing at ~12 kHz)", "likely")
@@ -131,7 +184,21 @@ class LeverConfig:
 @dataclass
 class TGQ1Config:
     """TGQ1-style calibration grating: square SiO2 pillars on a flat floor (``--sample tgq1``,
-    the default sample; :class:`twin.model.grating.TGQ1Grating` builds it)."""
+    the default sample; :class:`twin.model.grating.TGQ1Grating` builds it).
+
+    Attributes
+    ----------
+    period_um : float
+        Grating period, µm (paper Sec. VI-B: 3 µm).
+    height_nm : float
+        Step height of the squares, nm (paper Sec. VI-B: 20 nm).
+    duty : float
+        Side of a square over the period, 1 (paper Sec. III: 1.5 µm squares on a 3 µm period).
+    extent_um : float
+        Half-width of the patterned area, µm (in [8, 200] µm).
+    offset_x_um, offset_y_um : float
+        x and y of a square's centre in the sample frame, µm.
+    """
 
     period_um: float = param(3.0, "µm", "paper Sec. VI-B: TGQ1 3 µm period", "sure")
     height_nm: float = param(20.0, "nm", "paper Sec. VI-B: TGQ1 20 nm step height", "sure")
@@ -152,7 +219,21 @@ class TGQ1Config:
 
 @dataclass
 class PhysicsConfig:
-    """Sampling and integration settings."""
+    """Sampling and integration settings.
+
+    Attributes
+    ----------
+    fs_hz : float
+        Controller (sampling) rate, Hz (the paper's dSPACE rate is not recoverable; ~20 kHz
+        fits its figures); must be >= 4x the scanner's first resonance.
+    contact_dt_us : float
+        Physics time step of the contact tier, µs (nm-accurate stiff contact needs dt <= 1 µs);
+        the controller period must be a whole multiple of it.
+    contact_timeconst_us : float
+        Time constant of the contact's solref, µs (>= 2 ``contact_dt_us``).
+    scanner_substeps : int
+        RK4 steps per controller tick in the scanner-only tier (1 matches exact ZOH).
+    """
 
     fs_hz: float = param(20_000.0, "Hz", "paper Sec. III: dSPACE rate not recoverable; ~20 kHz fits the figures", "guess")
     contact_dt_us: float = param(
@@ -194,7 +275,22 @@ class PhysicsConfig:
 
 @dataclass
 class StageConfig:
-    """Everything the MJCF stage is built from."""
+    """Everything the MJCF stage is built from.
+
+    Attributes
+    ----------
+    scanner : ScannerConfig
+        The piezoelectric tube scanner.
+    sensor : SensorConfig
+        The position and deflection sensors.
+    lever : LeverConfig
+        The cantilever and its tip.
+    sample : dataclass instance
+        The sample's own configuration, a dataclass of the sample door (``--sample NAME``
+        picks it from :mod:`twin.model.samples`); :class:`TGQ1Config` by default.
+    physics : PhysicsConfig
+        Sampling and integration settings.
+    """
 
     scanner: ScannerConfig = section(ScannerConfig)
     sensor: SensorConfig = section(SensorConfig)

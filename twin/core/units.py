@@ -19,33 +19,77 @@ NM_PER_UM = 1e3
 
 
 def s_to_mj(t_s: float) -> float:
-    """Seconds → MuJoCo time (ms)."""
+    """Seconds → MuJoCo time (ms).
+
+    Parameters
+    ----------
+    t_s : float
+        Time, s.
+    """
     return t_s / S_PER_MJ_TIME
 
 
 def mj_to_s(t_mj: float) -> float:
-    """MuJoCo time (ms) → seconds."""
+    """MuJoCo time (ms) → seconds.
+
+    Parameters
+    ----------
+    t_mj : float
+        Time in MuJoCo units, ms.
+    """
     return t_mj * S_PER_MJ_TIME
 
 
 def hz_to_rad_per_mj(f_hz: float) -> float:
-    """Frequency in Hz → angular frequency in rad/ms."""
+    """Frequency in Hz → angular frequency in rad/ms.
+
+    Parameters
+    ----------
+    f_hz : float
+        Frequency, Hz.
+    """
     return 2.0 * math.pi * f_hz * S_PER_MJ_TIME
 
 
 def n_per_m_to_mj(k_n_per_m: float) -> float:
-    """Stiffness N/m → nN/µm (1 N/m = 1e9 nN / 1e6 µm = 1e3 nN/µm)."""
+    """Stiffness N/m → nN/µm (1 N/m = 1e9 nN / 1e6 µm = 1e3 nN/µm).
+
+    Parameters
+    ----------
+    k_n_per_m : float
+        Stiffness, N/m.
+    """
     return k_n_per_m * 1e3
 
 
 def mj_to_n_per_m(k_mj: float) -> float:
-    """Stiffness nN/µm → N/m."""
+    """Stiffness nN/µm → N/m.
+
+    Parameters
+    ----------
+    k_mj : float
+        Stiffness in MuJoCo units, nN/µm.
+    """
     return k_mj * 1e-3
 
 
 def nm_to_um(v_nm: float) -> float:
+    """Length nm → µm.
+
+    Parameters
+    ----------
+    v_nm : float
+        Length, nm.
+    """
     return v_nm / NM_PER_UM
 
 
 def um_to_nm(v_um: float) -> float:
+    """Length µm → nm.
+
+    Parameters
+    ----------
+    v_um : float
+        Length, µm.
+    """
     return v_um * NM_PER_UM

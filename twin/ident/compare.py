@@ -32,7 +32,18 @@ def _poles_zeros(model):
 
 
 def modes(poles_rad_s) -> list[tuple[float, float]]:
-    """``(f_n_hz, zeta)`` of every complex pole pair (upper half-plane member), sorted."""
+    """``(f_n_hz, zeta)`` of every complex pole pair (upper half-plane member), sorted.
+
+    Parameters
+    ----------
+    poles_rad_s : array_like
+        Continuous-time poles (rad/s, complex); real poles are ignored.
+
+    Returns
+    -------
+    list of (float, float)
+        Natural frequency f_n (Hz) and damping ratio zeta of each pair, by increasing f_n.
+    """
     p = np.asarray(poles_rad_s, dtype=complex)
     p = p[p.imag > 1e-9 * np.maximum(np.abs(p), 1.0)]
     out = [(float(abs(x) / (2 * np.pi)), float(-x.real / abs(x))) for x in p]
@@ -40,7 +51,24 @@ def modes(poles_rad_s) -> list[tuple[float, float]]:
 
 
 def comparison_grid(band_hz, resonance_hz=None, resonance_window: float = 0.05, n_log: int = 1500) -> np.ndarray:
-    """Log grid over ``band_hz`` plus a fine linear grid over ``resonance ± window``."""
+    """Log grid over ``band_hz`` plus a fine linear grid over ``resonance ± window``.
+
+    Parameters
+    ----------
+    band_hz : (float, float)
+        Band ``(f_lo, f_hi)`` (Hz), ``0 < f_lo < f_hi``.
+    resonance_hz : float, optional
+        Resonance frequency (Hz) around which steps of 0.02 % of it are added (none if None).
+    resonance_window : float
+        Relative half-width of the resonance window (0.05 = ±5 % of ``resonance_hz``).
+    n_log : int
+        Number of log-spaced points over the band.
+
+    Returns
+    -------
+    np.ndarray
+        Sorted frequencies (Hz).
+    """
     lo, hi = (float(v) for v in band_hz)
     require(0 < lo < hi, f"band_hz must satisfy 0 < f_lo < f_hi (Hz), got {band_hz!r}")
     f = np.geomspace(lo, hi, n_log)
@@ -65,8 +93,11 @@ class Deviation:
     f_max_mag_hz, f_max_phase_hz : float
         Where the outside-window maxima occur.
     band_hz : (float, float)
+        Band over which the deviations were taken (Hz).
     resonance_hz : float or None
+        Centre of the resonance window (Hz).
     resonance_window : float
+        Relative half-width of the resonance window.
     """
 
     max_mag_dev_db: float
@@ -97,6 +128,20 @@ def deviation(f_hz, H_a, H_b, band_hz=None, resonance_hz=None, resonance_window:
 
     Magnitude deviation ``|20 log10 |H_a / H_b||`` (dB), phase deviation
     ``|angle(H_a / H_b)|`` wrapped to [0, 180] (deg).
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies (Hz) of the samples.
+    H_a, H_b : array_like
+        Complex responses at ``f_hz`` (same length and unit); samples where either is zero or
+        not finite are skipped.
+    band_hz : (float, float), optional
+        Band (Hz) to compare over (default: the whole of ``f_hz``).
+    resonance_hz : float, optional
+        Resonance frequency (Hz); the window around it is reported separately (none if None).
+    resonance_window : float
+        Relative half-width of the resonance window (0.05 = ±5 % of ``resonance_hz``).
     """
     f = np.asarray(f_hz, dtype=float)
     Ha = np.asarray(H_a, dtype=complex).reshape(-1)
@@ -134,7 +179,25 @@ def deviation(f_hz, H_a, H_b, band_hz=None, resonance_hz=None, resonance_window:
 
 @dataclass
 class ModelComparison:
-    """Identified vs reference model: response deviation and pole/zero locations."""
+    """Identified vs reference model: response deviation and pole/zero locations.
+
+    Attributes
+    ----------
+    deviation : Deviation
+        Response deviation of the model from the reference (resonance window at ``ref_f_n_hz``).
+    f_n_hz, zeta : float
+        Natural frequency (Hz) and damping ratio of the model's mode closest to ``ref_f_n_hz``.
+    ref_f_n_hz, ref_zeta : float
+        Natural frequency (Hz) and damping ratio of the reference's lowest mode.
+    poles_rad_s, ref_poles_rad_s : np.ndarray
+        Poles of the model and of the reference (rad/s, complex).
+    zeros_rad_s, ref_zeros_rad_s : np.ndarray
+        Zeros of the model and of the reference (rad/s, complex).
+    dc_gain_db, ref_dc_gain_db : float
+        Low-frequency gain (|H| at 1 µHz, dB) of the model and of the reference.
+    extra : dict
+        Further results a caller attaches (empty by default; not in :meth:`to_dict`).
+    """
 
     deviation: Deviation
     f_n_hz: float
@@ -186,6 +249,8 @@ def compare_models(model, reference, band_hz=(10.0, 2000.0), resonance_window: f
         Band of the response comparison (Hz).
     resonance_window : float
         Relative half-width of the resonance window (0.05 = ±5 % of the reference f_n).
+    n_log : int
+        Number of log-spaced points of the comparison grid (:func:`comparison_grid`).
 
     Returns
     -------
@@ -210,7 +275,21 @@ def compare_models(model, reference, band_hz=(10.0, 2000.0), resonance_window: f
 
 
 def compare_frf(frf: FRFData, model, band_hz=None, resonance_hz=None, resonance_window: float = 0.05) -> Deviation:
-    """Deviation of measured SISO data ``frf`` from ``model`` on the data's own frequencies."""
+    """Deviation of measured SISO data ``frf`` from ``model`` on the data's own frequencies.
+
+    Parameters
+    ----------
+    frf : FRFData
+        Measured 1x1 FRF (use ``frf.channel(i, j)`` for one channel of a MIMO one).
+    model : IdentifiedModel or control LTI
+        SISO model to compare with (``H_b`` of :func:`deviation`).
+    band_hz : (float, float), optional
+        Band (Hz) to compare over (default: all of ``frf.f_hz``).
+    resonance_hz : float, optional
+        Resonance frequency (Hz); the window around it is reported separately (none if None).
+    resonance_window : float
+        Relative half-width of the resonance window (0.05 = ±5 % of ``resonance_hz``).
+    """
     require(frf.shape == (1, 1), f"compare_frf needs a 1x1 FRF (use frf.channel(i, j)), got {frf.shape}")
     return deviation(frf.f_hz, frf.siso(), _siso_response(model, frf.f_hz), band_hz, resonance_hz, resonance_window)
 
@@ -223,6 +302,21 @@ def cross_coupling_db(frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), r
     response relative to the direct response to the same input, e.g. y/x motion for an x
     drive; ``direct`` defaults to ``inp``); otherwise ``|H[out, inp]|`` in dB re one output
     unit per input unit.
+
+    Parameters
+    ----------
+    frf : FRFData
+        Measured FRF, p outputs x m inputs.
+    out : int
+        Index of the cross (coupled) output.
+    inp : int
+        Index of the driven input.
+    band_hz : (float, float)
+        Band (Hz) over which the median is taken.
+    relative : bool
+        Relative to the direct response (see above), else absolute.
+    direct : int, optional
+        Index of the direct output for ``relative=True`` (default ``inp``); must differ from ``out``.
     """
     p, m = frf.shape
     d = inp if direct is None else direct

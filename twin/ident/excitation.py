@@ -74,6 +74,20 @@ class Excitation:
 def check_band(band_hz, fs_hz: float, name: str = "band_hz") -> tuple[float, float]:
     """Validate a frequency band ``(f_lo, f_hi)`` with ``0 <= f_lo < f_hi <= fs/2``.
 
+    Parameters
+    ----------
+    band_hz : (float, float)
+        The band ``(f_lo, f_hi)`` (Hz).
+    fs_hz : float
+        Sample rate (Hz); the band must end at or below its Nyquist frequency ``fs_hz / 2``.
+    name : str
+        How error messages name the band (e.g. the configuration key).
+
+    Returns
+    -------
+    (float, float)
+        ``(f_lo, f_hi)`` as floats (Hz).
+
     Raises
     ------
     ConfigError
@@ -152,6 +166,16 @@ def schroeder_phases(n_lines: int) -> np.ndarray:
 
     M. R. Schroeder, "Synthesis of low-peak-factor signals and binary sequences with low
     autocorrelation", IEEE Trans. Inf. Theory 16(1):85-89, 1970.
+
+    Parameters
+    ----------
+    n_lines : int
+        Number K of lines (of equal amplitude).
+
+    Returns
+    -------
+    np.ndarray
+        (K,) phases (rad).
     """
     k = np.arange(1, n_lines + 1)
     return -np.pi * k * (k - 1) / n_lines

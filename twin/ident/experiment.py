@@ -31,7 +31,42 @@ AXES = ("x", "y")
 
 @dataclass
 class IdentConfig:
-    """Settings of the identification experiment (``--set ident.<name>=value``)."""
+    """Settings of the identification experiment (``--set ident.<name>=value``).
+
+    Attributes
+    ----------
+    excitation : {"noise", "multisine"}
+        Band-limited random noise (H1 / Welch estimate) or a multisine (exact periodic estimate).
+    amplitude_vpk : float
+        Peak amplitude of the excitation (V).
+    band_lo_hz, band_hi_hz : float
+        Edges of the excitation band (Hz); it must contain the fitted band and end below Nyquist.
+    resolution_hz : float
+        Frequency resolution of the FRF (Hz): the Welch segment length (noise) or the multisine
+        line spacing, 1 / period.
+    n_averages : int
+        Welch segments (noise, >= 2) or steady-state periods (multisine, >= 1).
+    overlap : float
+        Fractional overlap of the Welch segments, in [0, 1) (noise only).
+    settle_s : float
+        Start of the record dropped as transient (s; a multisine rounds it up to whole periods).
+    fit_lo_hz, fit_hi_hz : float
+        Band (Hz) over which the model is fitted and compared with the reference.
+    order : int
+        Number of states of the fitted model per axis (>= 1).
+    refine : bool
+        Refine the subspace fit by nonlinear least squares (:func:`twin.ident.fit.fit_model`).
+    weighting : {"none", "relative", "std"}
+        Residual weights of the fit (:func:`twin.ident.fit.fit_model`).
+    fix_dc_gain : bool
+        Fix the model's G(0) to the gain measured over ``fit_lo_hz`` .. 2 ``fit_lo_hz``
+        (:func:`low_frequency_gain`).
+    resonance_window : float
+        Relative half-width of the resonance window of the comparison (0.05 = ±5 % of f_n).
+    coupling_hi_hz : float
+        Upper edge (Hz) of the band ``fit_lo_hz`` .. ``coupling_hi_hz`` over which the cross-coupling
+        is judged.
+    """
 
     excitation: str = param("noise", "1", "paper Sec. IV: band-limited random noise; 'multisine' is leakage-free",
                             "choice")
@@ -95,7 +130,13 @@ class IdentConfig:
 
 @dataclass
 class IdentScenarioConfig:
-    """Top level for :meth:`twin.app.scenario.Run.config_for` (the ``ident.`` section)."""
+    """Top level for :meth:`twin.app.scenario.Run.config_for` (the ``ident.`` section).
+
+    Attributes
+    ----------
+    ident : IdentConfig
+        The experiment's settings.
+    """
 
     ident: IdentConfig = field(default_factory=IdentConfig, metadata={"section": True})
 
@@ -107,7 +148,15 @@ class IdentScenarioConfig:
 def expected_delay_us(stage_config, axis: str) -> float:
     """Delay the twin's sampled chain adds to an axis (µs): ZOH ``T/2`` + sensor pole
     ``1 / (2π f_sensor)`` + ``io_delay_us``. A second-order fit encodes it as
-    ``-b1 / b0`` of its non-minimum-phase numerator."""
+    ``-b1 / b0`` of its non-minimum-phase numerator.
+
+    Parameters
+    ----------
+    stage_config : twin.core.parameters.StageConfig
+        The stage (its ``physics.fs_hz``, ``sensor.bandwidth_hz`` and ``scanner.<axis>.io_delay_us``).
+    axis : str
+        ``"x"`` or ``"y"``.
+    """
     fs = stage_config.physics.fs_hz
     return 0.5e6 / fs + 1e6 / (2 * math.pi * stage_config.sensor.bandwidth_hz) + getattr(
         stage_config.scanner, axis).io_delay_us
@@ -115,7 +164,27 @@ def expected_delay_us(stage_config, axis: str) -> float:
 
 @dataclass
 class AxisRecord:
-    """One open-loop experiment: input on one axis, both sensors recorded."""
+    """One open-loop experiment: input on one axis, both sensors recorded.
+
+    Attributes
+    ----------
+    axis : str
+        The excited axis, ``"x"`` or ``"y"``.
+    excitation : Excitation
+        The signal applied to it.
+    u_v : np.ndarray
+        (n, 2) voltages applied (V); the other axis' column is 0.
+    sensor_um : np.ndarray
+        (n, 2) sensor readings (µm), what the controller would read.
+    true_um : np.ndarray
+        (n, 2) true positions (µm).
+    t_s : np.ndarray
+        (n,) sample times (s).
+    skip : int
+        Samples at the start dropped as transient.
+    sim_wall_s : float
+        Wall-clock time the simulation took (s).
+    """
 
     axis: str
     excitation: Excitation
@@ -128,7 +197,15 @@ class AxisRecord:
 
 
 def record_length(cfg: IdentConfig, fs_hz: float) -> tuple[int, int]:
-    """(total samples, settle samples) of one axis experiment."""
+    """(total samples, settle samples) of one axis experiment.
+
+    Parameters
+    ----------
+    cfg : IdentConfig
+        The experiment's settings (excitation, resolution, averages, overlap, settle time).
+    fs_hz : float
+        Sample rate (Hz).
+    """
     if cfg.excitation == "noise":
         nperseg = int(math.ceil(fs_hz / cfg.resolution_hz - 1e-9))
         step = nperseg - int(math.floor(cfg.overlap * nperseg))
@@ -141,7 +218,22 @@ def record_length(cfg: IdentConfig, fs_hz: float) -> tuple[int, int]:
 
 
 def excite_axis(stage, axis: str, cfg: IdentConfig, seed: int = 0, progress=None) -> AxisRecord:
-    """Drive ``axis`` of ``stage`` open loop with the configured excitation, the other at 0 V."""
+    """Drive ``axis`` of ``stage`` open loop with the configured excitation, the other at 0 V.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        The stage, run open loop at its ``fs_hz`` from rest at the centre.
+    axis : str
+        ``"x"`` or ``"y"``.
+    cfg : IdentConfig
+        The experiment's settings (validated here against ``stage.fs_hz``).
+    seed : int
+        Seed of the excitation (axis y uses ``seed + 101``).
+    progress : optional
+        Progress bar with ``update(n_ticks)``, passed to
+        :meth:`~twin.model.stage.Stage.simulate_open_loop`; None for none.
+    """
     import time
 
     require(axis in AXES, f"axis must be 'x' or 'y', got {axis!r}")
@@ -163,7 +255,15 @@ def excite_axis(stage, axis: str, cfg: IdentConfig, seed: int = 0, progress=None
 
 
 def estimate_axis_frf(rec: AxisRecord, cfg: IdentConfig) -> FRFData:
-    """FRF (nf, 2, 1): both sensors per volt on the excited input, transient dropped."""
+    """FRF (nf, 2, 1): both sensors per volt on the excited input, transient dropped.
+
+    Parameters
+    ----------
+    rec : AxisRecord
+        The experiment (:func:`excite_axis`).
+    cfg : IdentConfig
+        The settings it was run with (estimator, resolution, overlap, excitation band).
+    """
     j = AXES.index(rec.axis)
     u = rec.u_v[rec.skip:, j]
     y = rec.sensor_um[rec.skip:]
@@ -179,6 +279,18 @@ def low_frequency_gain(frf: FRFData, f_lo_hz: float) -> float:
 
     Below a 570 Hz mode the response at 20 Hz exceeds the static gain by (20/570)^2 =
     0.12 % (0.01 dB), which is the bias of this estimate.
+
+    Parameters
+    ----------
+    frf : FRFData
+        A 1x1 (SISO) FRF; only ``H[:, 0, 0]`` is used.
+    f_lo_hz : float
+        Lower edge (Hz) of the band ``f_lo_hz`` .. 2 ``f_lo_hz``.
+
+    Returns
+    -------
+    float
+        The static gain (unit of the FRF, e.g. µm/V).
     """
     sel = (frf.f_hz >= f_lo_hz) & (frf.f_hz <= 2 * f_lo_hz)
     require(np.any(sel), f"no data between {f_lo_hz:g} and {2 * f_lo_hz:g} Hz to estimate the DC gain")
@@ -187,7 +299,25 @@ def low_frequency_gain(frf: FRFData, f_lo_hz: float) -> float:
 
 @dataclass
 class StageIdentification:
-    """Result of :func:`identify_stage`."""
+    """Result of :func:`identify_stage`.
+
+    Attributes
+    ----------
+    frf : FRFData
+        (nf, 2, 2) FRF: ``H[:, i, j]`` = sensor i (µm) per volt on input j.
+    fits : dict of str to IdentifiedModel
+        Fitted model of each axis' direct channel (``"x"``, ``"y"``).
+    comparisons : dict of str to ModelComparison
+        Each fit compared with its reference model.
+    cross_coupling_db : dict of str to float
+        Median cross-coupling (dB, relative to the direct response): ``"y_from_x"``, ``"x_from_y"``.
+    records : dict of str to AxisRecord
+        The experiment of each axis.
+    config : IdentConfig
+        The settings used.
+    references : dict
+        The reference model (python-control LTI) of each axis.
+    """
 
     frf: FRFData  # (nf, 2, 2): H[:, i, j] = sensor i per volt on input j
     fits: dict[str, IdentifiedModel]
@@ -248,7 +378,9 @@ def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progres
     Parameters
     ----------
     stage : twin.model.stage.Stage
+        The stage, run open loop at its ``fs_hz``.
     cfg : IdentConfig
+        The experiment's settings (default :class:`IdentConfig`).
     seed : int
         Seed of the excitation (axis y uses ``seed + 101``).
     progress_factory : callable, optional

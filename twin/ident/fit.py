@@ -549,8 +549,15 @@ def fit_model(
         delay a 2nd-order numerator can only approximate) does not bias them. ``relative``
         is the maximum-likelihood choice for a purely multiplicative error and fits the
         roll-off better, but on the twin it biased ζ by -10 % for x over 10 Hz-2 kHz.
-    block_rows, alpha_rad_s, feedthrough, stable
-        See :func:`subspace_fit`.
+    block_rows : int, optional
+        Block rows q of the subspace step's data matrices (see :func:`subspace_fit`).
+    alpha_rad_s : float, optional
+        Bilinear-map frequency α (rad/s) of the subspace step (see :func:`subspace_fit`).
+    feedthrough : bool
+        Estimate a direct term D (True) or fix D = 0 (see :func:`subspace_fit`).
+    stable : bool
+        Reflect right-half-plane poles of the subspace estimate to the left half-plane
+        (see :func:`subspace_fit`).
     dc_gain : float or array (p, m), optional
         Constrain the model's static gain ``G(0)`` to this value (the paper normalised its
         models to a DC gain of 1, b0 = a0). Needs ``feedthrough=True``.

@@ -129,7 +129,21 @@ class FRFData:
 
 
 def frf_of_model(sys, f_hz) -> FRFData:
-    """Sample a python-control LTI model into :class:`FRFData` (exact, coherence 1)."""
+    """Sample a python-control LTI model into :class:`FRFData` (exact, coherence 1).
+
+    Parameters
+    ----------
+    sys : control.LTI
+        The model (continuous: s in rad/s; or discrete), p outputs x m inputs.
+    f_hz : array_like, shape (nf,)
+        Frequencies (Hz) at which to sample it.
+
+    Returns
+    -------
+    FRFData
+        ``method = "model"``, ``H_std = 0``, ``fs_hz = nan``, ``n_averages = 0``; ``resolution_hz`` is
+        the smallest spacing of ``f_hz``.
+    """
     f = np.asarray(f_hz, dtype=float)
     resp = sys.frequency_response(2 * np.pi * f)
     H = np.asarray(resp.complex)
@@ -165,7 +179,22 @@ def _check_uy(u, y, fs_hz):
 
 
 def welch_segments(n: int, nperseg: int, overlap: float) -> int:
-    """Number of Welch segments of ``nperseg`` samples with fractional ``overlap`` in ``n``."""
+    """Number of Welch segments of ``nperseg`` samples with fractional ``overlap`` in ``n``.
+
+    Parameters
+    ----------
+    n : int
+        Samples in the record.
+    nperseg : int
+        Samples per segment.
+    overlap : float
+        Fractional overlap of consecutive segments, in [0, 1) (``floor(overlap * nperseg)`` samples).
+
+    Returns
+    -------
+    int
+        Number of whole segments (0 if the record is shorter than one).
+    """
     noverlap = int(math.floor(overlap * nperseg))
     step = nperseg - noverlap
     return 0 if n < nperseg else (n - nperseg) // step + 1

@@ -21,7 +21,19 @@ from twin.core.errors import ConfigError
 
 @dataclass
 class StageFRF:
-    """Measured 2x2 FRF of a stage: ``H[:, i, j]`` = sensor i per volt on input j."""
+    """Measured 2x2 FRF of a stage: ``H[:, i, j]`` = sensor i per volt on input j.
+
+    Attributes
+    ----------
+    f_hz : np.ndarray
+        (nf,) frequencies of the excited lines (Hz).
+    H : np.ndarray
+        (nf, 2, 2) complex response (µm/V); axes in the order x, y.
+    fs_hz : float
+        Sample rate of the measurement (the stage's controller rate, Hz).
+    meta : dict
+        How it was measured: ``period_s`` (multisine period, s) and ``settle_s`` (s).
+    """
 
     f_hz: np.ndarray
     H: np.ndarray
@@ -46,6 +58,22 @@ def measure_stage_frf(stage, f_lo_hz: float = 10.0, f_hi_hz: float = 2000.0, per
     :func:`twin.ident.excitation.multisine`; the periods within ``settle_s`` are dropped
     (the lightly damped modes need ~10 / (zeta wn) ~ 0.6 s to reach steady state) and the
     last period gives the FRF on its lines (:func:`twin.ident.frf.estimate_frf_periodic`).
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        The stage to measure (run open loop at its ``fs_hz``, from rest at the centre).
+    f_lo_hz, f_hi_hz : float
+        Excited band (Hz), below Nyquist.
+    period_s : float
+        Multisine period (s); the line spacing is 1 / ``period_s`` (Hz).
+    settle_s : float
+        Transient dropped before the measured period (s), rounded up to whole periods.
+    amplitude_vpk : float
+        Peak amplitude of the excitation (V).
+    progress : optional
+        Progress bar with ``update(n_ticks)`` (e.g. tqdm), passed to
+        :meth:`~twin.model.stage.Stage.simulate_open_loop` for both axes; None for none.
     """
     from twin.ident.excitation import multisine
     from twin.ident.frf import estimate_frf_periodic
@@ -69,7 +97,21 @@ def measure_stage_frf(stage, f_lo_hz: float = 10.0, f_hi_hz: float = 2000.0, per
 
 @dataclass
 class ModalFit:
-    """Second-order mode with a pure delay fitted to an FRF near its resonance."""
+    """Second-order mode with a pure delay fitted to an FRF near its resonance.
+
+    Attributes
+    ----------
+    f_n_hz : float
+        Natural frequency f_n (Hz).
+    zeta : float
+        Damping ratio (dimensionless, >= 0).
+    gain : float
+        Static gain g of the mode (unit of the FRF, e.g. µm/V).
+    delay_s : float
+        Pure delay tau (s).
+    rms_error : float
+        Rms of the relative complex residuals (real and imaginary parts; dimensionless).
+    """
 
     f_n_hz: float
     zeta: float
@@ -79,9 +121,21 @@ class ModalFit:
 
 
 def fit_mode(f_hz: np.ndarray, H: np.ndarray, f_guess_hz: float, band: float = 0.05) -> ModalFit:
-    """Fit ``g wn^2/(s^2 + 2 zeta wn s + wn^2) exp(-s tau)`` to ``H`` within ±band of the peak.
+    """Fit ``g wn^2/(s^2 + 2 zeta wn s + wn^2) exp(-s tau)`` to ``H`` within ±band of ``f_guess_hz``.
 
-    A least-squares fit of the complex FRF (relative error), started from the peak.
+    A least-squares fit of the complex FRF (relative error), started from the peak inside that band.
+
+    Parameters
+    ----------
+    f_hz : np.ndarray
+        (nf,) frequencies (Hz).
+    H : np.ndarray
+        (nf,) complex response at ``f_hz`` (e.g. µm/V).
+    f_guess_hz : float
+        Approximate resonance frequency (Hz); the fit band is centred on it.
+    band : float
+        Relative half-width of the fit band (0.05 = ±5 % of ``f_guess_hz``); it needs at least
+        5 lines.
     """
     sel = np.abs(f_hz - f_guess_hz) <= band * f_guess_hz
     if sel.sum() < 5:
@@ -112,6 +166,13 @@ def integrator_gain_margin_db(f_hz: np.ndarray, H: np.ndarray) -> tuple[float, f
 
     The loop of a unity-gain integrator around the plant; the crossover is where the
     unwrapped loop phase first falls through -180°, located by linear interpolation.
+
+    Parameters
+    ----------
+    f_hz : np.ndarray
+        (nf,) frequencies (Hz), increasing, > 0.
+    H : np.ndarray
+        (nf,) complex plant response at ``f_hz`` (µm/V); the integrator gain is 1 V/(µm·s).
     """
     L = H / (2j * np.pi * f_hz)
     ph = np.unwrap(np.angle(L))

@@ -191,6 +191,13 @@ def pixel_grid(radius_um: float, pitch_um: float) -> np.ndarray:
     """Pixel-centre coordinates along one axis: ``(j − (lines − 1)/2) P`` (µm).
 
     ``lines = floor(2 r_end / P) + 1`` (= N for the spiral pitch P = 2 r_end / (N − 1)).
+
+    Parameters
+    ----------
+    radius_um : float
+        Disc radius r_end (µm).
+    pitch_um : float
+        Pixel pitch P (µm).
     """
     lines = int(math.floor(2.0 * radius_um / pitch_um * (1 + 1e-12))) + 1
     if lines > MAX_LINES:
@@ -242,7 +249,15 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
 
 
 def trajectory_map(traj, measured_xy_um=None) -> RasterMap:
-    """:func:`raster_map` for a :class:`twin.scan.patterns.Trajectory` (planned, or measured (n, 2) positions)."""
+    """:func:`raster_map` for a :class:`twin.scan.patterns.Trajectory` (planned, or measured (n, 2) positions).
+
+    Parameters
+    ----------
+    traj : twin.scan.patterns.Trajectory
+        The scan: its planned positions, ``radius_um`` (disc) and ``pitch_um`` (pixel pitch).
+    measured_xy_um : array_like, shape (n, 2), optional
+        Measured positions (µm), one per sample, to map instead of the planned ones.
+    """
     if measured_xy_um is None:
         return raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pitch_um)
     m = np.asarray(measured_xy_um, dtype=np.float64)

@@ -195,7 +195,15 @@ def step_height(
 
 
 def step_height_nm(image_nm, mask=None, **kw) -> float:
-    """Step height (nm) of a binary grating image; see :func:`step_height`."""
+    """Step height (nm) of a binary grating image; see :func:`step_height`.
+
+    Parameters
+    ----------
+    image_nm : array (ny, nx)
+        Heights/deflections (nm); NaN pixels are ignored.
+    mask : bool array, optional
+        True excludes a pixel.
+    """
     return step_height(image_nm, mask, **kw).step_height_nm
 
 
@@ -310,7 +318,17 @@ def grating_period(
 
 
 def grating_period_um(image_nm, pixel_um: float, mask=None, **kw) -> float:
-    """Grating period (µm); see :func:`grating_period`."""
+    """Grating period (µm); see :func:`grating_period`.
+
+    Parameters
+    ----------
+    image_nm : array (ny, nx)
+        Image (nm); NaN pixels are ignored (weight 0).
+    pixel_um : float
+        Pixel pitch (µm).
+    mask : bool array, optional
+        True excludes a pixel.
+    """
     return grating_period(image_nm, pixel_um, mask, **kw).period_um
 
 
@@ -364,7 +382,15 @@ def _pair(image_nm, truth_nm, mask, min_pixels, what):
 
 
 def height_error(image_nm, truth_nm, mask=None) -> HeightError:
-    """Rms height error (nm) of an image against its truth, raw and offset-removed."""
+    """Rms height error (nm) of an image against its truth, raw and offset-removed.
+
+    Parameters
+    ----------
+    image_nm, truth_nm : arrays (ny, nx)
+        Image and truth (nm); NaN pixels in either are excluded.
+    mask : bool array, optional
+        True excludes a pixel.
+    """
     img, tru, ok = _pair(image_nm, truth_nm, mask, 1, "height_error")
     d = img[ok] - tru[ok]
     off = float(d.mean())
@@ -450,7 +476,19 @@ def psnr_ssim(image_nm, truth_nm, mask=None, remove_offset: bool = True, data_ra
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ImageQuality:
-    """All per-image numbers (see the module docstring); :meth:`summary` gives the JSON keys."""
+    """All per-image numbers (see the module docstring); :meth:`summary` gives the JSON keys.
+
+    Attributes
+    ----------
+    step : StepHeight or None
+        Two-level step height (:func:`step_height`); None when the image has no two levels.
+    period : GratingPeriod or None
+        Lattice period (:func:`grating_period`); None when it cannot be measured.
+    error : HeightError or None
+        Height error against the truth (:func:`height_error`); None without a truth.
+    similarity : Similarity or None
+        PSNR and SSIM against the truth (:func:`psnr_ssim`); None without a truth.
+    """
 
     step: StepHeight | None
     period: GratingPeriod | None
@@ -487,6 +525,18 @@ def image_quality(image_nm, pixel_um: float, truth_nm=None, mask=None, **period_
     Bad arguments (shapes, pixel size) raise :class:`ConfigError`. An image that has no
     two levels or too few valid pixels (e.g. a run interrupted early) does not: what it
     cannot measure is None (``null`` in summary.json).
+
+    Parameters
+    ----------
+    image_nm : array (ny, nx)
+        Heights/deflections (nm); NaN pixels are ignored.
+    pixel_um : float
+        Pixel pitch (µm).
+    truth_nm : array (ny, nx), optional
+        The tip-convolved truth (nm) on the same pixels; without it only the step height and
+        the period are measured.
+    mask : bool array, optional
+        True excludes a pixel.
     """
     img = _image("image_nm", image_nm)
     require_finite_positive("pixel_um", pixel_um, "µm")
@@ -561,6 +611,14 @@ def staircase_nm(deflection_nm, min_separation: float = 4.0) -> tuple[np.ndarray
     sloped edge leaves no residual. A trace
     whose classes are not separated by ``min_separation`` robust spreads is treated as
     one level (its median).
+
+    Parameters
+    ----------
+    deflection_nm : array (n,)
+        Deflection trace (nm).
+    min_separation : float
+        Smallest distance between the class medians, in pooled robust spreads (1.4826 MAD),
+        for the trace to count as two-level.
     """
     x = np.asarray(deflection_nm, dtype=np.float64)
     thr = _otsu(x)
@@ -676,7 +734,15 @@ def ringing_spectrum(
 
 
 def ringing_frequency_hz(deflection_nm, fs_hz: float, **kw) -> float:
-    """Dominant oscillation frequency (Hz) of a deflection trace; see :func:`ringing_spectrum`."""
+    """Dominant oscillation frequency (Hz) of a deflection trace; see :func:`ringing_spectrum`.
+
+    Parameters
+    ----------
+    deflection_nm : array (n,)
+        Uniformly sampled deflection (nm), finite, at least 64 samples.
+    fs_hz : float
+        Sample rate (Hz).
+    """
     return ringing_spectrum(deflection_nm, fs_hz, **kw).frequency_hz
 
 
@@ -684,6 +750,13 @@ def alias_frequency_hz(f_hz: float, fs_hz: float) -> float:
     """Apparent frequency (0..fs/2) of a tone at ``f_hz`` sampled at ``fs_hz``.
 
     E.g. 13 kHz ringing in a 20 kHz record appears at 7 kHz.
+
+    Parameters
+    ----------
+    f_hz : float
+        Frequency of the tone (Hz).
+    fs_hz : float
+        Sample rate (Hz).
     """
     f = abs(float(f_hz))
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")

@@ -132,6 +132,17 @@ def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):
 
     Returns ``(images, rmaps, truth_nm)``; ``images`` has ``planned``, ``measured`` and, with
     ``linear``, ``linear`` (scipy linear interpolation of the samples at the pixel centres).
+
+    Parameters
+    ----------
+    acq : Acquisition
+        The acquired samples: deflection (nm), planned and measured positions (µm).
+    traj : twin.scan.Trajectory
+        The scan; its ``radius_um`` and ``pitch_um`` set the pixel grid.
+    cfg : StageConfig
+        The stage configuration (the sample and ``lever.tip_radius_nm``, for the truth).
+    linear : bool
+        Also form the ``linear`` image.
     """
     from twin.model.samples import build_sample, height_under_tip_nm
     from twin.imaging.mapping import raster_map
@@ -158,7 +169,17 @@ def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):
 
 
 def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float) -> dict:
-    """Step height, period, rms error vs truth, PSNR/SSIM per image (twin.imaging.metrics)."""
+    """Step height, period, rms error vs truth, PSNR/SSIM per image (twin.imaging.metrics).
+
+    Parameters
+    ----------
+    images : dict
+        Images (nm) by name, e.g. from :func:`form_images`.
+    truth : ndarray (ny, nx)
+        The tip-convolved truth (nm) on the same pixels.
+    pitch_um : float
+        Pixel pitch (µm).
+    """
     from twin.imaging.metrics import image_quality
 
     out = {}

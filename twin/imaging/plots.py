@@ -29,7 +29,17 @@ def truth_range_nm(truth_nm, offset_nm: float, margin: float = 0.1) -> tuple[flo
     """A colour range for images compared with a truth: the truth's range shifted by
     ``offset_nm`` (the lever's rest deflection on the floor), widened by ``margin`` of it on
     both sides. Shared by every panel that compares images, so the same height has the same
-    colour in each."""
+    colour in each.
+
+    Parameters
+    ----------
+    truth_nm : array_like
+        The truth image (nm); NaN pixels are ignored.
+    offset_nm : float
+        Shift of the range (nm).
+    margin : float
+        Widening on each side, as a fraction of the truth's range (of 1 nm for a flat truth).
+    """
     lo, hi = float(np.nanmin(truth_nm)), float(np.nanmax(truth_nm))
     pad = margin * (hi - lo if hi > lo else 1.0)
     return offset_nm + lo - pad, offset_nm + hi + pad
@@ -41,6 +51,25 @@ def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, 
 
     With ``mark_clipped`` (and ``vmin``/``vmax``), values outside the range are drawn in
     :data:`OVER_COLOR` / :data:`UNDER_COLOR` and the colour bar shows both ends as arrows.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes to draw in.
+    img_nm : array (ny, nx)
+        The image (nm), ``img_nm[i, j]`` at x column j, y row i (y ascending).
+    extent : (float, float, float, float)
+        (left, right, bottom, top) pixel edges (µm), e.g. :attr:`RasterMap.extent_um`.
+    title : str
+        Axes title.
+    cmap : str
+        Matplotlib colour map name.
+    vmin, vmax : float, optional
+        Colour range (nm); default the image's range.
+    label : str
+        Colour bar label.
+    mark_clipped : bool
+        Mark values outside ``vmin``/``vmax`` (see above).
     """
     import matplotlib.pyplot as plt
 
@@ -64,7 +93,24 @@ def _num(q: dict, key: str) -> float:
 
 
 def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict):
-    """Planned-position image, measured-position image, truth and error map."""
+    """Planned-position image, measured-position image, truth and error map.
+
+    Parameters
+    ----------
+    images : dict
+        Images (nm) with the keys ``planned`` and ``measured``
+        (:func:`twin.imaging.pipeline.form_images`).
+    truth_nm : array (ny, nx)
+        The tip-convolved truth (nm) on the same pixels.
+    extent : (float, float, float, float)
+        (left, right, bottom, top) pixel edges (µm).
+    title : str
+        Figure title.
+    quality : dict
+        Quality summaries per image name (:func:`twin.imaging.pipeline.image_quality_summary`),
+        shown in the panel titles; the ``planned`` image's ``height_offset_nm`` shifts the truth
+        (default: the median image - truth difference).
+    """
     import matplotlib.pyplot as plt
 
     planned = images["planned"]
@@ -92,6 +138,17 @@ def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict):
 
 
 def single_image_figure(img_nm, extent, title: str):
+    """One image (nm) in a figure of its own, coloured over its 0.5-99.5 percentile range.
+
+    Parameters
+    ----------
+    img_nm : array (ny, nx)
+        The image (nm).
+    extent : (float, float, float, float)
+        (left, right, bottom, top) pixel edges (µm).
+    title : str
+        Axes title.
+    """
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.2, 5.4))

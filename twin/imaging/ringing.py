@@ -16,7 +16,21 @@ from twin.imaging.settings import ImagingSettings
 
 
 def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
-    """Rms height error (offset removed) of the pixels within r_um of the centre."""
+    """Rms height error (offset removed) of the pixels within r_um of the centre.
+
+    The offset is the median image - truth difference over the whole image.
+
+    Parameters
+    ----------
+    img : array (ny, nx)
+        The image (nm).
+    truth : array (ny, nx)
+        The tip-convolved truth (nm) on the same pixels.
+    rmap : twin.imaging.mapping.RasterMap
+        The map that formed the image (its pixel-centre coordinates).
+    r_um : float
+        Radius of the centre region (µm).
+    """
     X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
     sel = (np.hypot(X, Y) <= r_um) & np.isfinite(img) & np.isfinite(truth)
     d = img[sel] - truth[sel]
@@ -26,7 +40,15 @@ def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
 
 def centre_position_error_nm(acq, r_um: float = 1.0) -> float:
     """Rms distance (nm) between true and planned positions of the samples planned within
-    r_um of the centre: the lost tracking behind the CLV centre defect."""
+    r_um of the centre: the lost tracking behind the CLV centre defect.
+
+    Parameters
+    ----------
+    acq : twin.imaging.stages.Acquisition
+        The acquisition (its planned and true positions).
+    r_um : float
+        Radius of the centre region (µm).
+    """
     r = np.hypot(acq.planned_um[:, 0], acq.planned_um[:, 1])
     sel = r <= r_um
     if not sel.any():
@@ -43,6 +65,28 @@ def free_flight_frequency_hz(defl_nm, topo_nm, preload_nm: float, sample_hz: flo
     w^2 = -<q'' q> / <q^2> (damping term averages out over arcs) — the lever's ringing
     frequency as the deflection signal shows it between impacts. Samples within two of a
     take-off or landing are dropped (the finite differences straddle the impact).
+
+    Parameters
+    ----------
+    defl_nm : array (n,)
+        Deflection trace (nm), uniformly sampled.
+    topo_nm : array (n,)
+        Tip-convolved height under the tip at the same samples (nm).
+    preload_nm : float
+        Deflection of the lever in contact on the floor (nm): in contact, deflection =
+        height + preload.
+    sample_hz : float
+        Sample rate of the trace (Hz).
+    gap_nm : float
+        A sample is off the surface when its deflection exceeds height + preload by more
+        than this (nm).
+
+    Returns
+    -------
+    f_hz : float
+        The free-flight frequency (Hz); NaN with fewer than 20 usable flight samples.
+    flight_fraction : float
+        Fraction of the samples off the surface.
     """
     q = np.asarray(defl_nm, dtype=float)
     off = q - (np.asarray(topo_nm) + preload_nm) > gap_nm
@@ -60,7 +104,27 @@ def free_flight_frequency_hz(defl_nm, topo_nm, preload_nm: float, sample_hz: flo
 
 
 def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, show_progress: bool) -> dict:
-    """1 MHz deflection of a short CAV spiral with the paper's outer-edge speed."""
+    """1 MHz deflection of a short CAV spiral with the paper's outer-edge speed.
+
+    An 8-curve CAV spiral is imaged (:func:`twin.imaging.pipeline.run_scan`, one slice) and
+    the ringing is measured on its outer part (r >= 0.85 ``radius_um``): free-flight frequency
+    (:func:`free_flight_frequency_hz`) and spectral peak (:func:`twin.imaging.metrics.ringing_spectrum`).
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    loop : LoopConfig
+        The built-in loop's configuration.
+    f_hz : float
+        CAV scan frequency (Hz); the outer-edge speed is 2 pi ``f_hz`` ``radius_um``.
+    radius_um : float
+        Scan radius (µm).
+    sample_hz : float
+        Acquisition rate (Hz), e.g. 1 MHz; must divide the contact physics rate.
+    show_progress : bool
+        Progress bars.
+    """
     s = ImagingSettings(mode="cav", freq_hz=f_hz, curves=8, radius_um=radius_um, sample_hz=sample_hz, slices=1)
     traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress)
     topo = height_under_tip_nm(build_sample(cfg), acq.true_um[:, 0], acq.true_um[:, 1], cfg.lever.tip_radius_nm)

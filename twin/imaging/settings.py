@@ -19,7 +19,55 @@ LEVER_STEPPINGS = ("auto", "events", "dense", "quasi-static")
 
 @dataclass
 class ImagingSettings:
-    """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``)."""
+    """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``).
+
+    Attributes
+    ----------
+    mode : str
+        Scan pattern: a registered name (:mod:`twin.scan.registry`); ``cav``, ``clv`` and
+        ``raster`` are built in (paper Sec. II).
+    freq_hz : float
+        CAV / raster scan frequency, Hz (paper Fig. 15: 5-180 Hz).
+    v_mm_s : float
+        CLV linear speed, mm/s (paper Fig. 15 (g)-(i): 0.19 / 0.57 / 1.13).
+    curves : int
+        Number of curves N = image lines (paper: 512).
+    radius_um : float
+        Scan radius, µm (paper Table I: 6 µm).
+    tier : {"fast", "full"}
+        ``fast`` = the scanner loop, then the lever pass; ``full`` = all stepped together.
+    closed_loop : bool
+        PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17).
+    shaping : {"auto", "none", "phase", "phase+amplitude", "inversion"}
+        Input shaping of the commands; ``auto`` = the pattern's own choice in closed loop
+        (:meth:`shaping_for`), none in open loop.
+    sample_hz : float
+        Acquisition rate, Hz; 0 = the controller rate. Must divide the contact physics rate.
+    threads : int
+        Threads for the lever pass (fast tier).
+    loop_verify : {"sample", "full"}
+        Fast tier: how much of the solved scanner loop is replayed through MuJoCo as a check
+        (:mod:`twin.sim.loop_solve`): ~2 % of the ticks, or all.
+    lever_stepping : {"auto", "events", "dense", "quasi-static"}
+        How the lever pass steps the contact (:func:`twin.sim.lever.passes.lever_pass`).
+    settle_nm : float
+        Events: a window ends when the lever is this close to rest, nm
+        (:data:`twin.sim.lever.events.SETTLE_NM`).
+    quasi_static_rms_nm : float
+        Quasi-static: largest scan rms deviation from the stepped windows accepted, nm.
+    quasi_static_max_nm : float
+        Quasi-static: largest single-sample deviation accepted, nm.
+    slices : int
+        Dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s.
+    overlap_ms : float
+        Warm-up per slice, ms (> 4 lever ring-down times of 1.2 ms).
+    frames : int
+        Progressive image frames in the recording.
+    pattern_params : dict
+        The pattern's own parameters (``--set pattern.NAME=value`` or a ``[pattern]`` TOML
+        table); a pattern that takes ``freq_hz`` or ``v_mm_s`` gets :attr:`freq_hz` /
+        :attr:`v_mm_s` unless given here.
+    """
 
     mode: str = param("cav", "-", "scan pattern: a registered name; cav | clv | raster built in (paper Sec. II), more "
                       "through twin.scan.register_pattern and --plugin", "choice")
@@ -124,7 +172,13 @@ class ImagingSettings:
 
 @dataclass
 class ImagingSection:
-    """Wrapper so scenario overrides read ``imaging.<name>`` (see :meth:`twin.app.scenario.Run.config_for`)."""
+    """Wrapper so scenario overrides read ``imaging.<name>`` (see :meth:`twin.app.scenario.Run.config_for`).
+
+    Attributes
+    ----------
+    imaging : ImagingSettings
+        The imaging settings.
+    """
 
     imaging: ImagingSettings = section(ImagingSettings)
 
@@ -139,7 +193,13 @@ IMAGING_EXTRAS = {"skimage": "scikit-image", "gwyfile": "gwyfile"}
 
 def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
     """Raise :class:`ConfigError` before any simulation when a package of the ``imaging`` extra
-    is missing: scikit-image (PSNR / SSIM) or gwyfile (the ``.gwy`` export)."""
+    is missing: scikit-image (PSNR / SSIM) or gwyfile (the ``.gwy`` export).
+
+    Parameters
+    ----------
+    modules : iterable of str
+        Import names to check (keys of :data:`IMAGING_EXTRAS`); default all of them.
+    """
     import importlib.util
 
     missing = [IMAGING_EXTRAS[m] for m in modules if importlib.util.find_spec(m) is None]
@@ -149,7 +209,18 @@ def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
 
 
 def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
-    """Errors that need both configurations (raised before any simulation)."""
+    """Errors that need both configurations (raised before any simulation).
+
+    The scan radius must fit the sample (minus the tip radius) and half the scanner range,
+    and the acquisition rate must divide the contact physics rate.
+
+    Parameters
+    ----------
+    settings : ImagingSettings
+        The imaging settings.
+    cfg : StageConfig
+        The stage configuration.
+    """
     from twin.model.samples import build_sample
 
     sample = build_sample(cfg)
@@ -162,7 +233,17 @@ def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
 
 
 def acquisition_steps(fs_hz: float, sample_hz: float, contact_dt_us: float) -> tuple[int, int]:
-    """(physics steps per tick, physics steps per acquisition sample) of the contact model."""
+    """(physics steps per tick, physics steps per acquisition sample) of the contact model.
+
+    Parameters
+    ----------
+    fs_hz : float
+        Controller rate (Hz).
+    sample_hz : float
+        Acquisition rate (Hz); must divide the contact physics rate ``1e6 / contact_dt_us``.
+    contact_dt_us : float
+        Physics time step of the contact model (µs).
+    """
     ns = int(round(1e6 / (fs_hz * contact_dt_us)))
     every = 1e6 / (sample_hz * contact_dt_us)
     require(math.isfinite(every) and abs(every - round(every)) < 1e-6 and round(every) >= 1,

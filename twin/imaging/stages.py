@@ -30,7 +30,15 @@ from twin.scan.registry import get_pattern
 
 def plan_trajectory(settings: ImagingSettings, fs_hz: float):
     """The set-points at the controller rate: the registered pattern ``settings.mode``
-    (:mod:`twin.scan.registry`) with :meth:`ImagingSettings.pattern_kwargs`."""
+    (:mod:`twin.scan.registry`) with :meth:`ImagingSettings.pattern_kwargs`.
+
+    Parameters
+    ----------
+    settings : ImagingSettings
+        The pattern (``mode``), ``radius_um``, ``curves`` and the pattern's own parameters.
+    fs_hz : float
+        Controller rate (Hz): one set-point per tick.
+    """
     s = settings
     return get_pattern(s.mode).make(radius_um=s.radius_um, curves=s.curves, fs_hz=fs_hz, **s.pattern_kwargs())
 
@@ -43,6 +51,21 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
     ``phase`` / ``phase+amplitude`` shape the CAV spiral with its response at the scan
     frequency (paper eqs. 9-10, plus the |T| correction); ``inversion`` inverts it (paper
     Sec. II-C, stable for mixed zeros). Commands are clipped to half the scanner range.
+
+    Parameters
+    ----------
+    traj : twin.scan.Trajectory
+        The set-points at the controller rate.
+    cfg : StageConfig
+        The stage configuration (the plant model, ``scanner.range_um``, ``physics.fs_hz``).
+    loop : LoopConfig
+        The built-in loop's configuration (the closed-loop model when ``controller`` is None).
+    shaping : {"none", "phase", "phase+amplitude", "inversion"}
+        The shaping, resolved (:meth:`ImagingSettings.shaping_for`); ``"phase"`` and
+        ``"phase+amplitude"`` need a CAV spiral.
+    controller : object, optional
+        A linear controller of the controller door (with ``ss()``) whose loop is shaped
+        instead of the built-in one.
     """
     from controllers.closed_loop import ClosedLoopModel
     from controllers.shaping import shape_cav
@@ -71,7 +94,20 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
 
 
 def velocity_um_s(xy_um: np.ndarray, fs_hz: float) -> np.ndarray:
-    """4th-order central differences of tick positions (error (wT)^4/30 of the velocity)."""
+    """4th-order central differences of tick positions (error (wT)^4/30 of the velocity).
+
+    Parameters
+    ----------
+    xy_um : ndarray, shape (n, 2)
+        Positions at the ticks (µm).
+    fs_hz : float
+        Tick rate (Hz).
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Velocity at the ticks (µm/s).
+    """
     v = np.gradient(xy_um, 1.0 / fs_hz, axis=0)
     if len(xy_um) >= 5:
         x = xy_um
@@ -86,6 +122,21 @@ class Acquisition:
     ``planned_um`` interpolates the set-points, ``measured_um`` the sensor readings shifted
     by the known io delay (what the instrument knows), ``true_um`` is the scanner's true
     position; ``deflection_nm`` is the lever signal.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (m,)
+        Acquisition times (s), t = 0 at the first tick of the simulated part.
+    deflection_nm : ndarray, shape (m,)
+        Deflection signal (nm), with the sensor noise (:func:`twin.model.sensors.deflection_reading_nm`).
+    planned_um : ndarray, shape (m, 2)
+        Set-points interpolated at the acquisition times (µm).
+    measured_um : ndarray, shape (m, 2)
+        Sensor readings shifted by the io delay, at the acquisition times (µm).
+    true_um : ndarray, shape (m, 2)
+        True scanner position at the acquisition times (µm).
+    sample_hz : float
+        Acquisition rate (Hz).
     """
 
     t_s: np.ndarray
@@ -111,7 +162,26 @@ def _interp(t_new, t, y):
 
 
 def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz) -> Acquisition:
-    """Positions at the acquisition times from the controller-rate records."""
+    """Positions at the acquisition times from the controller-rate records.
+
+    Parameters
+    ----------
+    run : twin.sim.runner.RunResult
+        The scanner loop's record (its sensor readings).
+    traj : twin.scan.Trajectory
+        The set-points (``t_s``, ``x_um``, ``y_um``) of the ticks of ``run``, e.g.
+        :meth:`ScanPlan.set_points`.
+    cfg : StageConfig
+        The stage configuration (``scanner.{x,y}.io_delay_us``, the deflection sensor noise).
+    t_s : ndarray, shape (m,)
+        Acquisition times (s).
+    true_um : array_like, shape (m, 2)
+        True scanner position at those times (µm).
+    deflection_nm : array_like, shape (m,)
+        Lever deflection at those times (nm), before the sensor noise.
+    sample_hz : float
+        Acquisition rate (Hz).
+    """
     n = len(run.t_s)
     tk = run.t_s[:n]
     planned = _interp(t_s, traj.t_s[:n], np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
@@ -345,9 +415,12 @@ def scanner_runner(plan: ScanPlan, *, tier: str | None = None, show_progress: bo
         together at 1 µs, acquiring at ``plan.sample_hz``. Default ``plan.settings.tier``.
     show_progress : bool
         Progress bar.
-    method, verify, threads
-        As :class:`twin.sim.runner.Runner`; ``verify`` and ``threads`` default to
-        ``imaging.loop_verify`` and ``imaging.threads`` on the fast tier.
+    method : {"auto", "tick", "linear"}
+        As :class:`twin.sim.runner.Runner`.
+    verify : {"full", "sample"}, optional
+        As :class:`twin.sim.runner.Runner`; default ``imaging.loop_verify`` on the fast tier.
+    threads : int, optional
+        As :class:`twin.sim.runner.Runner`; default ``imaging.threads`` on the fast tier.
     """
     from twin.model.stage import Stage
     from twin.sim.runner import Runner
@@ -418,10 +491,16 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     image_every_s : float
         See ``on_image`` (s).
     client : dask.distributed.Client, optional
-        Run the slices (dense) or windows (events) as Dask tasks.
-    stepping, slices, threads, overlap_s
-        Override ``imaging.lever_stepping``, the slice count (:func:`lever_slices`),
-        ``imaging.threads`` and ``imaging.overlap_ms`` (here in s).
+        Run the slices (dense) or windows (events; also what ``auto`` means here) as Dask tasks;
+        a forced ``quasi-static`` pass runs locally.
+    stepping : {"auto", "dense", "events", "quasi-static"}, optional
+        Overrides ``imaging.lever_stepping``.
+    slices : int, optional
+        Overrides the slice count (:func:`lever_slices`).
+    threads : int, optional
+        Overrides ``imaging.threads``.
+    overlap_s : float, optional
+        Overrides ``imaging.overlap_ms`` (here in s).
     **kw
         Further :func:`twin.sim.lever.passes.lever_pass` options (``stage``, ``contact``, ``starts``).
 
@@ -442,7 +521,9 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.u_v, dtype=np.float64)
     vel = velocity_um_s(true, fs)
-    if client is not None and stepping in ("dense", "events"):  # the quasi-static pass takes ~1 s: local
+    if client is not None and stepping == "auto":
+        stepping = "events"  # on Dask: the windows are the tasks (the quasi-static pass, ~1 s, is not distributed)
+    if client is not None and stepping in ("dense", "events"):
         from twin.sim.lever.distributed import lever_pass_distributed
 
         return lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz,

@@ -21,7 +21,15 @@ def _umask() -> int:
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; missing parent folders are created, an existing file is replaced.
+    data : bytes
+        The file's whole content.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -65,13 +73,32 @@ def _clean(obj: Any):
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON atomically (numpy scalars/arrays allowed)."""
+    """Write ``obj`` as indented JSON atomically (numpy scalars/arrays allowed).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file (conventionally ``*.json``).
+    obj : object
+        JSON-serialisable data; numpy scalars and arrays and ``Path`` objects are converted,
+        non-finite floats are written as ``null``.
+    """
     text = json.dumps(_clean(json.loads(json.dumps(obj, default=_json_default))), indent=2, sort_keys=False)
     return atomic_write_bytes(path, (text + "\n").encode())
 
 
 def atomic_save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:
-    """Save a matplotlib figure as PNG atomically."""
+    """Save a matplotlib figure as PNG atomically.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (saved with ``bbox_inches="tight"``).
+    path : path-like
+        Output file (conventionally ``*.png``).
+    dpi : int
+        Resolution, dots per inch.
+    """
     import io
 
     buf = io.BytesIO()

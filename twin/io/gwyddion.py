@@ -111,7 +111,23 @@ def _split_header(buf: bytes, magic: bytes, align: int, path) -> tuple[dict[str,
 # .gsf
 # --------------------------------------------------------------------------------------------
 def gsf_bytes(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection", extra_meta=None, mask=None) -> bytes:
-    """The bytes of a Gwyddion Simple Field file (see :func:`write_gsf`)."""
+    """The bytes of a Gwyddion Simple Field file (see :func:`write_gsf`).
+
+    Parameters
+    ----------
+    image_nm : array (ny, nx)
+        Heights or deflections (nm), row 0 = lowest y; NaN (or ±inf) marks pixels without data.
+    pixel_um : float
+        Pixel pitch (µm), the same in x and y.
+    x0_um, y0_um : float, optional
+        Lower-left *corner* of the image (pixel edge, µm); default: image centred on 0.
+    title : str
+        Channel title.
+    extra_meta : mapping, optional
+        Extra ``Key = Value`` header lines (identifier keys, not those of :data:`GSF_RESERVED`).
+    mask : bool array (ny, nx), optional
+        True marks pixels to write as NaN (in addition to the non-finite ones).
+    """
     img = _image("image_nm", image_nm)
     px = require_finite_positive("pixel_um", pixel_um, "µm")
     if mask is not None:
@@ -169,7 +185,21 @@ def write_gsf(path, image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflectio
 
 @dataclass(frozen=True)
 class GsfImage:
-    """A .gsf read back in the twin's convention (row 0 = lowest y, nm, µm)."""
+    """A .gsf read back in the twin's convention (row 0 = lowest y, nm, µm).
+
+    Attributes
+    ----------
+    image_nm : ndarray (ny, nx)
+        Heights or deflections (nm), row 0 = lowest y; NaN where the file has no data.
+    pixel_x_um, pixel_y_um : float
+        Pixel pitch in x and y (µm).
+    x0_um, y0_um : float
+        Lower-left corner of the image (pixel edge, µm).
+    title : str
+        Channel title.
+    meta : dict
+        The header's other ``Key = Value`` lines (strings), e.g. the ``extra_meta`` written.
+    """
 
     image_nm: np.ndarray
     pixel_x_um: float
@@ -185,7 +215,18 @@ class GsfImage:
 
 
 def read_gsf(path) -> GsfImage:
-    """Read a .gsf written by :func:`write_gsf` (XYUnits and ZUnits must be ``m``)."""
+    """Read a .gsf written by :func:`write_gsf` (XYUnits and ZUnits must be ``m``).
+
+    Parameters
+    ----------
+    path : path-like
+        The .gsf file.
+
+    Returns
+    -------
+    GsfImage
+        The image in the twin's units and orientation.
+    """
     buf = Path(path).read_bytes()
     meta, start = _split_header(buf, GSF_MAGIC, 4, path)
     for key in ("XYUnits", "ZUnits"):
@@ -224,7 +265,25 @@ def _gwy_string(container, key: str, value: str) -> None:
 
 
 def gwy_container(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection", mask=None, channels=None, meta=None):
-    """Build the ``gwyfile.objects.GwyContainer`` written by :func:`write_gwy`."""
+    """Build the ``gwyfile.objects.GwyContainer`` written by :func:`write_gwy`.
+
+    Parameters
+    ----------
+    image_nm : array (ny, nx)
+        Heights or deflections (nm), row 0 = lowest y; channel 0. Non-finite pixels are masked.
+    pixel_um : float
+        Pixel pitch (µm), the same in x and y.
+    x0_um, y0_um : float, optional
+        Lower-left *corner* of the image (pixel edge, µm); default: image centred on 0.
+    title : str
+        Title of channel 0.
+    mask : bool array (ny, nx), optional
+        True marks pixels without data; stored as ``/N/mask`` for every channel.
+    channels : mapping title -> array (ny, nx) nm, optional
+        Further channels of the same geometry, stored as ``/1``, ``/2``, ….
+    meta : mapping, optional
+        Metadata stored as ``/N/meta`` (strings; identifier keys).
+    """
     from gwyfile.objects import GwyContainer, GwyDataField
 
     img = _image("image_nm", image_nm)
@@ -280,8 +339,15 @@ def write_gwy(path, image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflectio
     ----------
     path : path-like
         Output file (``*.gwy``).
-    image_nm, pixel_um, x0_um, y0_um, title
-        As for :func:`write_gsf`; this image becomes channel 0.
+    image_nm : array (ny, nx)
+        Heights or deflections (nm), row 0 = lowest y. As for :func:`write_gsf`; this image
+        becomes channel 0.
+    pixel_um : float
+        Pixel pitch (µm), the same in x and y.
+    x0_um, y0_um : float, optional
+        Lower-left *corner* of the image (pixel edge, µm); default: image centred on 0.
+    title : str
+        Title of channel 0.
     mask : bool array (ny, nx), optional
         True marks pixels without data (outside the disc); non-finite pixels are always
         masked. Stored as ``/N/mask`` (1 = masked); masked pixels of the data field hold the
@@ -305,7 +371,19 @@ def write_gwy(path, image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflectio
 # .gxyzf
 # --------------------------------------------------------------------------------------------
 def gxyzf_bytes(x_um, y_um, z_nm, titles="Deflection", extra_meta=None) -> bytes:
-    """The bytes of a Gwyddion XYZ Field file (see :func:`write_gxyzf`)."""
+    """The bytes of a Gwyddion XYZ Field file (see :func:`write_gxyzf`).
+
+    Parameters
+    ----------
+    x_um, y_um : array (n,)
+        Sample positions (µm); all values finite.
+    z_nm : array (n,) or (n, k)
+        Values (nm) of k channels (1..1024) per sample; all values finite.
+    titles : str or sequence of k str
+        Channel titles.
+    extra_meta : mapping, optional
+        Extra header lines (identifier keys).
+    """
     try:
         x = np.asarray(x_um, dtype=np.float64).ravel()
         y = np.asarray(y_um, dtype=np.float64).ravel()
@@ -368,7 +446,19 @@ def write_gxyzf(path, x_um, y_um, z_nm, titles="Deflection", extra_meta=None) ->
 
 @dataclass(frozen=True)
 class XyzData:
-    """A .gxyzf read back in the twin's units and orientation."""
+    """A .gxyzf read back in the twin's units and orientation.
+
+    Attributes
+    ----------
+    x_um, y_um : ndarray (n,)
+        Sample positions (µm), y in the twin's orientation (not negated).
+    z_nm : ndarray (n, k)
+        Values (nm) of the k channels per sample.
+    titles : list of str
+        Channel titles, one per z channel.
+    meta : dict
+        The header's other ``Key = Value`` lines (strings).
+    """
 
     x_um: np.ndarray
     y_um: np.ndarray
@@ -378,7 +468,18 @@ class XyzData:
 
 
 def read_gxyzf(path) -> XyzData:
-    """Read a .gxyzf written by :func:`write_gxyzf`."""
+    """Read a .gxyzf written by :func:`write_gxyzf`.
+
+    Parameters
+    ----------
+    path : path-like
+        The .gxyzf file (XYUnits and ZUnits must be ``m``).
+
+    Returns
+    -------
+    XyzData
+        The samples in the twin's units and orientation.
+    """
     buf = Path(path).read_bytes()
     meta, start = _split_header(buf, GXYZF_MAGIC, 8, path)
     try:

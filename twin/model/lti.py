@@ -160,14 +160,32 @@ def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray
 
 
 def sensor_filter_coeffs(bandwidth_hz: float, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """First-order low-pass a/(s+a), FOH-discretised: ``(b, a)`` of H(z) as in :mod:`twin.model.sensors`."""
+    """First-order low-pass a/(s+a), FOH-discretised: ``(b, a)`` of H(z) as in :mod:`twin.model.sensors`.
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        Bandwidth of the low-pass (Hz), ``a = 2 pi bandwidth_hz``.
+    fs_hz : float
+        Sample rate of the discretisation (Hz).
+    """
     wa = 2 * math.pi * bandwidth_hz
     num, den, _ = signal.cont2discrete(([wa], [1.0, wa]), 1.0 / fs_hz, method="foh")
     return np.atleast_1d(np.squeeze(num)).astype(float), np.asarray(den, dtype=float)
 
 
 def twin_chain(p: AxisPlant, T: float):
-    """Mode (ZOH) -> sampled p_k -> FOH low-pass -> whole + linearly interpolated delay."""
+    """Mode (ZOH) -> sampled p_k -> FOH low-pass -> whole + linearly interpolated delay.
+
+    The ``"twin"`` chain of :meth:`AxisPlant.discrete`; returns its ``(A, B, C)``.
+
+    Parameters
+    ----------
+    p : AxisPlant
+        The axis (mode, sensor bandwidth, IO delay).
+    T : float
+        Sample period (s), ``1 / fs``.
+    """
     m = p.mode_ss()
     Phi, Gam = _zoh(np.asarray(m.A), np.asarray(m.B), T)
     d = p.delay_s / T
@@ -249,6 +267,13 @@ def freqresp(sys, f_hz: np.ndarray) -> np.ndarray:
 
     Discrete systems are evaluated at z = exp(j 2 pi f T). Uses the state-space form
     (solves (zI - A) x = B per frequency), which stays accurate for high orders.
+
+    Parameters
+    ----------
+    sys : control.LTI
+        The system, continuous or discrete (anything :func:`control.ss` converts).
+    f_hz : array_like
+        Frequencies (Hz), shape (nf,).
     """
     f = np.asarray(f_hz, dtype=float)
     ss = control.ss(sys)
@@ -277,6 +302,13 @@ class StagePlant:
     each mode is driven by ``v = M u`` with ``M = [[g_x, rho g_y], [rho g_x, g_y]]`` (µm/V,
     static positions), ``rho = 10^(coupling_db/20)``: the coupled motion has the dynamics of
     the *driven* mode. Each axis chain below is built with unit gain.
+
+    Parameters
+    ----------
+    x, y : AxisPlant
+        The two axes.
+    coupling_db : float or None
+        Coupling of each axis' drive into the other (dB, e.g. -40); ``None`` for no coupling.
     """
 
     x: AxisPlant
@@ -342,7 +374,21 @@ class StagePlant:
 # -- closed loop -------------------------------------------------------------------------------------
 @dataclass
 class LTIResult:
-    """Signals of an LTI closed-loop run, one row per controller tick (as the runner's)."""
+    """Signals of an LTI closed-loop run, one row per controller tick (as the runner's).
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        Tick times (s).
+    ref_um : ndarray, shape (n, 2)
+        Reference at each tick (µm).
+    u_v : ndarray, shape (n, 2)
+        Controller output voltages, held from each tick to the next (V).
+    sensor_um : ndarray, shape (n, 2)
+        Position the controller reads at each tick (µm).
+    true_um : ndarray, shape (n, 2)
+        True scanner position at each tick (µm).
+    """
 
     t_s: np.ndarray
     ref_um: np.ndarray
@@ -357,6 +403,15 @@ def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.S
     Inputs: references [r_x, r_y] (µm). Outputs: [y_x, y_y, p_x, p_y, u_x, u_y]
     (sensor µm, true µm, voltage V). States: plant (:meth:`StagePlant.discrete`) then
     controller (``controller.state.ravel()`` in mode "closed", none in mode "open").
+
+    Parameters
+    ----------
+    plant : StagePlant
+        The two-axis plant.
+    controller : controllers.discrete.DiscreteController
+        The controller; its ``fs_hz`` is the sample rate of the loop.
+    chain : {"twin", "exact"}
+        Discretisation of the sensor part (see the module docstring).
     """
     P = plant.discrete(controller.fs_hz, chain)
     K = controller.ss()
@@ -375,13 +430,29 @@ def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.S
 
 
 def spectral_radius(sys: control.StateSpace) -> float:
-    """Largest modulus of the eigenvalues of a discrete system's ``A`` (< 1: stable); 0 without states."""
+    """Largest modulus of the eigenvalues of a discrete system's ``A`` (< 1: stable); 0 without states.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        A discrete system.
+    """
     A = np.asarray(sys.A, dtype=float)
     return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 def check_stable(sys: control.StateSpace, what: str = "closed loop", force: bool = False) -> float:
-    """Spectral radius of ``sys``; raises :class:`ConfigError` when >= 1 unless ``force``."""
+    """Spectral radius of ``sys``; raises :class:`ConfigError` when >= 1 unless ``force``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        A discrete system.
+    what : str
+        What ``sys`` is, for the error message.
+    force : bool
+        Return the spectral radius of an unstable system instead of raising.
+    """
     rho = spectral_radius(sys)
     if rho >= 1.0 and not force:
         raise ConfigError(f"the {what} is unstable (spectral radius {rho:.6f} >= 1); "
@@ -421,6 +492,17 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     blocks, with only the block-start states computed sequentially, themselves by the same
     lifting when there are many blocks (the block-start recursion is an LTI system too).
     Exact to rounding (same result as the step-by-step recursion).
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        A discrete system with m inputs and p outputs.
+    u : array_like, shape (n, m)
+        Input at each step.
+    x0 : array_like, optional
+        Initial state; default zero.
+    block : int
+        Steps per lifted block (a speed setting; the result does not depend on it).
     """
     A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
     u = np.asarray(u, dtype=float)
@@ -459,6 +541,21 @@ def simulate_closed_loop(plant: StagePlant, controller, ref_um: np.ndarray, star
     controller at its matching steady state (:meth:`DiscreteController.reset_steady`), then
     the controller's state is advanced to the end of the run (as if it had been stepped).
 
+    Parameters
+    ----------
+    plant : StagePlant
+        The two-axis plant.
+    controller : controllers.discrete.DiscreteController
+        The controller (its ``fs_hz`` is the tick rate); its state is reset and advanced.
+    ref_um : array_like, shape (n, 2)
+        Reference at each tick (µm).
+    start_xy_um : array_like, optional
+        Position (µm) where the plant starts at rest; default ``ref_um[0]``.
+    chain : {"twin", "exact"}
+        Discretisation of the sensor part (see the module docstring).
+    force : bool
+        Simulate an unstable closed loop instead of raising.
+
     Raises
     ------
     ConfigError
@@ -484,7 +581,21 @@ def simulate_closed_loop(plant: StagePlant, controller, ref_um: np.ndarray, star
 
 def closed_loop_frequency_response(plant: StagePlant, controller, f_hz: np.ndarray, chain: str = "twin",
                                    output: str = "sensor") -> np.ndarray:
-    """Complex 2x2 response (2, 2, nf) from references to ``output`` ('sensor' or 'true')."""
+    """Complex 2x2 response (2, 2, nf) from references to ``output`` ('sensor' or 'true').
+
+    Parameters
+    ----------
+    plant : StagePlant
+        The two-axis plant.
+    controller : controllers.discrete.DiscreteController
+        The controller; its ``fs_hz`` is the sample rate of the loop.
+    f_hz : array_like
+        Frequencies (Hz), shape (nf,).
+    chain : {"twin", "exact"}
+        Discretisation of the sensor part (see the module docstring).
+    output : {"sensor", "true"}
+        The sensor reading or the true position (µm per µm of reference).
+    """
     require(output in ("sensor", "true"), f"output must be 'sensor' or 'true', got {output!r}")
     cl = closed_loop(plant, controller, chain)
     rows = slice(0, 2) if output == "sensor" else slice(2, 4)

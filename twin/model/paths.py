@@ -14,7 +14,13 @@ def models_dir() -> Path:
 
 
 def model_path(name: str) -> Path:
-    """Path of a model file, e.g. ``model_path("stage_scene.xml")``; clear error if missing."""
+    """Path of a model file, e.g. ``model_path("stage_scene.xml")``; clear error if missing.
+
+    Parameters
+    ----------
+    name : str
+        File name inside :func:`models_dir`, or an absolute path (used as it is).
+    """
     path = Path(name) if Path(name).is_absolute() else models_dir() / name
     if not path.is_file():
         raise ConfigError(f"model file not found: {path}")

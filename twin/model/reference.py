@@ -24,7 +24,26 @@ from twin.core.errors import ConfigError
 
 @dataclass(frozen=True)
 class ReferenceAxis:
-    """Coefficients of one identified axis model (s in rad/s)."""
+    """Coefficients of one identified axis model (s in rad/s).
+
+    ``G(s) = (b2 s^2 + b1 s + b0) / (s^2 + 2 zeta wn s + wn^2)`` with ``b0 = wn^2`` (DC gain 1),
+    ``wn = 2 pi f_n_hz``; input V, output µm.
+
+    Attributes
+    ----------
+    axis : str
+        ``'x'`` or ``'y'``.
+    f_n_hz : float
+        Natural frequency of the resonance (Hz).
+    zeta : float
+        Damping ratio of the resonance.
+    b2 : float
+        Numerator coefficient of s^2 (dimensionless).
+    b1 : float
+        Numerator coefficient of s (rad/s); negative: the zeros are non-minimum-phase.
+    provenance : dict
+        Per coefficient, how sure its digits are (text of ``reference_models.toml``).
+    """
 
     axis: str
     f_n_hz: float
@@ -64,7 +83,13 @@ def _table() -> dict:
 
 
 def reference_axis(axis: str) -> ReferenceAxis:
-    """Coefficients and provenance of the paper's model for ``axis`` ('x' or 'y')."""
+    """Coefficients and provenance of the paper's model for ``axis`` ('x' or 'y').
+
+    Parameters
+    ----------
+    axis : str
+        ``'x'`` or ``'y'``.
+    """
     if axis not in ("x", "y"):
         raise ConfigError(f"axis must be 'x' or 'y', got {axis!r}")
     row = _table()[axis]
@@ -72,7 +97,13 @@ def reference_axis(axis: str) -> ReferenceAxis:
 
 
 def reference_model(axis: str) -> control.TransferFunction:
-    """G_cxux (``'x'``) or G_cyuy (``'y'``) from the paper, as a continuous transfer function."""
+    """G_cxux (``'x'``) or G_cyuy (``'y'``) from the paper, as a continuous transfer function.
+
+    Parameters
+    ----------
+    axis : str
+        ``'x'`` or ``'y'``.
+    """
     return reference_axis(axis).tf()
 
 

@@ -116,6 +116,15 @@ def deflection_reading_nm(deflection_nm: np.ndarray, config: StageConfig, stream
     """The optical-lever deflection signal (nm): the lever deflection plus white noise of
     ``sensor.deflection_noise_nm_rms`` (seeded by ``sensor.seed``; ``stream`` separates
     independent records). Noise-free when the rms is 0.
+
+    Parameters
+    ----------
+    deflection_nm : array_like
+        The lever deflection (nm), any shape.
+    config : StageConfig
+        Uses ``sensor.deflection_noise_nm_rms`` and ``sensor.seed``.
+    stream : int
+        Noise stream: records with different streams get independent noise.
     """
     d = np.asarray(deflection_nm, dtype=np.float64)
     rms = config.sensor.deflection_noise_nm_rms

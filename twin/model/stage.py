@@ -100,13 +100,21 @@ class OpenLoopResult:
 
     Attributes
     ----------
-    t_s : (n,) tick times (s)
-    u_v : (n, 2) voltages applied from each tick to the next (V)
-    sensor_um : (n, 2) position the controller reads at each tick (µm)
-    true_um : (n, 2) true scanner displacement at each tick (µm)
-    deflection_nm : (n,) lever deflection at each tick (nm), NaN for the scanner tier
+    t_s : ndarray, shape (n,)
+        Tick times (s).
+    u_v : ndarray, shape (n, 2)
+        Voltages applied from each tick to the next (V).
+    sensor_um : ndarray, shape (n, 2)
+        Position the controller reads at each tick (µm).
+    true_um : ndarray, shape (n, 2)
+        True scanner displacement at each tick (µm).
+    deflection_nm : ndarray, shape (n,)
+        Lever deflection at each tick (nm), NaN for the scanner tier.
     complete : bool
         False when the run stopped early (see ``message``).
+    message : str
+        Why the run stopped early (the scanner diverged or became non-finite, and when);
+        empty for a complete run.
     """
 
     t_s: np.ndarray

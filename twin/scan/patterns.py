@@ -152,6 +152,15 @@ def sample_times(t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Sample times of a scan law of duration ``t_total_s`` at ``fs_hz``.
 
+    Parameters
+    ----------
+    t_total_s : float
+        Duration of the scan law (s).
+    fs_hz : float
+        Sampling (controller) rate (Hz).
+    max_samples : int
+        Memory guard: :class:`ConfigError` if more samples would be needed.
+
     Returns
     -------
     t_s : ndarray
@@ -177,6 +186,31 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
 
     ``r_um`` / ``theta_rad`` default to the polar coordinates of the set-points; keyword
     extras that are not :class:`Trajectory` fields go into ``params``.
+
+    Parameters
+    ----------
+    mode : str
+        Name of the pattern (``"cav"``, ``"clv"``, ``"raster"`` or a registered name).
+    t_s : array (n,)
+        Sample times ``k / fs_hz`` (s), e.g. the first result of :func:`sample_times`.
+    x_um, y_um : array (n,)
+        Set-points (µm).
+    pitch_um : float
+        Distance between neighbouring curves / lines (µm).
+    t_total_s : float
+        Duration of the scan law (s).
+    curves : int
+        Number of curves / lines N.
+    radius_um : float
+        End radius of a spiral; half the side for a raster (µm).
+    fs_hz : float
+        Sampling rate (Hz).
+    r_um, theta_rad : array (n,), optional
+        Radius (µm) and angle (rad) of the law at each sample; default ``hypot(x, y)`` and
+        ``arctan2(y, x)``.
+    **extra
+        ``omega_rad_s``, ``v_um_s``, ``f_hz``, ``reverse`` set those :class:`Trajectory`
+        fields; any other keyword goes into ``params``.
     """
     x_um = np.asarray(x_um, dtype=np.float64)
     y_um = np.asarray(y_um, dtype=np.float64)
@@ -196,39 +230,101 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
 # closed forms (paper equation numbers)
 # ---------------------------------------------------------------------------------------
 def pitch_um(radius_um: float, curves: int) -> float:
-    """Eq. (4): spiral pitch P = 2 r_end / (N − 1) (µm)."""
+    """Eq. (4): spiral pitch P = 2 r_end / (N − 1) (µm).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end (µm), > 0.
+    curves : int
+        Number of curves N, >= 2.
+    """
     r = require_finite_positive("radius_um", radius_um, "µm")
     n = require_count("curves", curves)
     return 2.0 * r / (n - 1)
 
 
 def scan_time_cav(radius_um: float, pitch_um: float, omega_rad_s: float) -> float:
-    """Eq. (6): CAV scan time t_total = 2π r_end / (P ω) (s)."""
+    """Eq. (6): CAV scan time t_total = 2π r_end / (P ω) (s).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    pitch_um : float
+        Pitch P between neighbouring curves / lines (µm).
+    omega_rad_s : float
+        Angular velocity ω (rad/s).
+    """
     return 2.0 * math.pi * radius_um / (pitch_um * omega_rad_s)
 
 
 def scan_time_cav_hz(radius_um: float, pitch_um: float, f_hz: float) -> float:
-    """Eq. (31): CAV scan time with ω = 2π f, t_total = r_end / (P f) (s)."""
+    """Eq. (31): CAV scan time with ω = 2π f, t_total = r_end / (P f) (s).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    pitch_um : float
+        Pitch P between neighbouring curves / lines (µm).
+    f_hz : float
+        Scan frequency f = ω / 2π (Hz).
+    """
     return radius_um / (pitch_um * f_hz)
 
 
 def scan_time_clv(radius_um: float, pitch_um: float, v_um_s: float) -> float:
-    """Eq. (15): CLV scan time t_total = π r_end² / (P v) (s)."""
+    """Eq. (15): CLV scan time t_total = π r_end² / (P v) (s).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    pitch_um : float
+        Pitch P between neighbouring curves / lines (µm).
+    v_um_s : float
+        Linear velocity v (µm/s).
+    """
     return math.pi * radius_um**2 / (pitch_um * v_um_s)
 
 
 def scan_time_clv_omega_end(radius_um: float, pitch_um: float, omega_end_rad_s: float) -> float:
-    """Eq. (16): CLV scan time with v = ω_end r_end, t_total = π r_end / (P ω_end) (s)."""
+    """Eq. (16): CLV scan time with v = ω_end r_end, t_total = π r_end / (P ω_end) (s).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    pitch_um : float
+        Pitch P between neighbouring curves / lines (µm).
+    omega_end_rad_s : float
+        Angular velocity ω_end at the end radius (rad/s).
+    """
     return math.pi * radius_um / (pitch_um * omega_end_rad_s)
 
 
 def raster_side_um(radius_um: float) -> float:
-    """Eq. (27): side L = √π r_end of the raster square with the spiral disc's area (µm)."""
+    """Eq. (27): side L = √π r_end of the raster square with the spiral disc's area (µm).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    """
     return math.sqrt(math.pi) * radius_um
 
 
 def raster_lines(side_um: float, pitch_um: float) -> float:
-    """Eq. (28): number of raster lines L / P + 1 (not rounded)."""
+    """Eq. (28): number of raster lines L / P + 1 (not rounded).
+
+    Parameters
+    ----------
+    side_um : float
+        Side L of the raster square (µm).
+    pitch_um : float
+        Pitch P between lines (µm).
+    """
     return side_um / pitch_um + 1.0
 
 
@@ -236,28 +332,73 @@ def scan_time_raster(radius_um: float, pitch_um: float, f_hz: float, flyback: bo
     """Eqs. (29)–(30): raster time at equal area and pitch, √π r_end / (P f) + 1/f (s).
 
     ``flyback=False`` drops the 1/f term, as the paper does to get the √π ratio.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral of equal area (µm).
+    pitch_um : float
+        Pitch P between lines (µm), equal to the spiral's.
+    f_hz : float
+        Line rate f (Hz), equal to the spiral's scan frequency.
+    flyback : bool
+        Add the 1/f of the last line's retrace.
     """
     t = math.sqrt(math.pi) * radius_um / (pitch_um * f_hz)
     return t + 1.0 / f_hz if flyback else t
 
 
 def scan_time_raster_speed(radius_um: float, pitch_um: float, v_um_s: float) -> float:
-    """Eq. (32): raster time at line speed v_r = 2 L f, 2π r_end² / (P v_r) (1/f dropped) (s)."""
+    """Eq. (32): raster time at line speed v_r = 2 L f, 2π r_end² / (P v_r) (1/f dropped) (s).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral of equal area (µm).
+    pitch_um : float
+        Pitch P between lines (µm), equal to the spiral's.
+    v_um_s : float
+        Line speed v_r = 2 L f (µm/s).
+    """
     return 2.0 * math.pi * radius_um**2 / (pitch_um * v_um_s)
 
 
 def path_length_spiral(radius_um: float, pitch_um: float) -> float:
-    """Eq. (33): spiral path length π r_end² / P (CAV and CLV alike) (µm)."""
+    """Eq. (33): spiral path length π r_end² / P (CAV and CLV alike) (µm).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm).
+    pitch_um : float
+        Pitch P between neighbouring curves / lines (µm).
+    """
     return math.pi * radius_um**2 / pitch_um
 
 
 def path_length_raster_lines(side_um: float, lines: float) -> float:
-    """Eq. (34): raster path 2 L × lines (fast axis only, trace + retrace) (µm)."""
+    """Eq. (34): raster path 2 L × lines (fast axis only, trace + retrace) (µm).
+
+    Parameters
+    ----------
+    side_um : float
+        Side L of the raster square (µm).
+    lines : float
+        Number of lines (e.g. :func:`raster_lines`, not rounded).
+    """
     return 2.0 * side_um * lines
 
 
 def path_length_raster(radius_um: float, pitch_um: float) -> float:
-    """Eq. (35): raster path at equal area and pitch, 2π r_end² / P + 2√π r_end (µm)."""
+    """Eq. (35): raster path at equal area and pitch, 2π r_end² / P + 2√π r_end (µm).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral of equal area (µm).
+    pitch_um : float
+        Pitch P between lines (µm), equal to the spiral's.
+    """
     return 2.0 * math.pi * radius_um**2 / pitch_um + 2.0 * math.sqrt(math.pi) * radius_um
 
 
@@ -314,6 +455,17 @@ def clv_limits(radius_um: float, curves: int, fs_hz: float,
     ``min_first_revolution_samples`` (default 2) samples; the outermost revolution takes
     2π r_end / v and must hold >= 8. Returns ``{"v_max_um_s", "v_first_rev_max_um_s",
     "v_outer_rev_max_um_s"}``.
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end (µm), > 0.
+    curves : int
+        Number of curves N, >= 2; pitch P = 2 r_end / (N − 1).
+    fs_hz : float
+        Sampling rate (Hz), > 0.
+    min_first_revolution_samples : float
+        Fewest samples in the innermost revolution (default 2), > 0.
     """
     r_end = require_finite_positive("radius_um", radius_um, "µm")
     n = require_count("curves", curves)
@@ -411,6 +563,9 @@ def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "s
     fs_hz : float
         Sampling rate (Hz), >= 8 f.
     slow : {"staircase", "ramp"}
+        Slow-axis (y) motion: a step per line or a continuous ramp (see above).
+    max_samples : int
+        Memory guard on the number of samples.
     """
     side = require_finite_positive("side_um", side_um, "µm")
     n = require_count("lines", lines)
@@ -449,6 +604,23 @@ def raster_equivalent(radius_um: float, curves: int, fs_hz: float, f_hz: float |
     is ``round(√π r_end / P) + 1`` and the side ``(lines − 1) P`` (within P/2 of √π r_end).
     Give either the line rate ``f_hz`` (equal frequency, eq. 30) or the line speed ``v_um_s``
     (equal linear speed, eq. 32: f = v / 2L).
+
+    Parameters
+    ----------
+    radius_um : float
+        End radius r_end of the spiral (µm), > 0.
+    curves : int
+        Number of curves N of the spiral, >= 2.
+    fs_hz : float
+        Sampling rate (Hz), >= 8 f.
+    f_hz : float, optional
+        Line rate f (Hz), e.g. the spiral's scan frequency.
+    v_um_s : float, optional
+        Line speed v_r = 2 L f (µm/s), e.g. the CLV spiral's linear velocity.
+    slow : {"staircase", "ramp"}
+        Slow-axis (y) motion, as for :func:`raster`.
+    max_samples : int
+        Memory guard on the number of samples.
     """
     r_end = require_finite_positive("radius_um", radius_um, "µm")
     n = require_count("curves", curves)

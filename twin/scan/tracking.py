@@ -16,7 +16,15 @@ from twin.core.errors import require
 
 
 def radial_error_um(r_desired_um: np.ndarray, xy_um: np.ndarray) -> np.ndarray:
-    """r(t) - r_a(t) (µm) per sample."""
+    """r(t) - r_a(t) (µm) per sample.
+
+    Parameters
+    ----------
+    r_desired_um : array (n,)
+        Radius r(t) of the scan law at each sample (µm), e.g. ``Trajectory.r_um``.
+    xy_um : array (n, 2)
+        Measured (sensor) positions c_x, c_y at the same samples (µm).
+    """
     r = np.asarray(r_desired_um, dtype=np.float64)
     xy = np.asarray(xy_um, dtype=np.float64)
     require(xy.ndim == 2 and xy.shape[1] == 2 and xy.shape[0] == r.shape[0],
@@ -25,7 +33,15 @@ def radial_error_um(r_desired_um: np.ndarray, xy_um: np.ndarray) -> np.ndarray:
 
 
 def e_rms_nm(r_desired_um: np.ndarray, xy_um: np.ndarray) -> float:
-    """Eq. (46): rms radial tracking error (nm) over the whole run."""
+    """Eq. (46): rms radial tracking error (nm) over the whole run.
+
+    Parameters
+    ----------
+    r_desired_um : array (n,)
+        Radius r(t) of the scan law at each sample (µm), e.g. ``Trajectory.r_um``.
+    xy_um : array (n, 2)
+        Measured (sensor) positions c_x, c_y at the same samples (µm).
+    """
     e = radial_error_um(r_desired_um, xy_um)
     return float(np.sqrt(np.mean(e * e)) * 1e3)
 
@@ -35,6 +51,15 @@ def e_rms_by_radius(r_desired_um: np.ndarray, xy_um: np.ndarray, edges_um) -> li
 
     Returns one ``{"r_lo_um", "r_hi_um", "e_rms_nm", "samples"}`` per band (``e_rms_nm`` is
     NaN for an empty band).
+
+    Parameters
+    ----------
+    r_desired_um : array (n,)
+        Radius r(t) of the scan law at each sample (µm), e.g. ``Trajectory.r_um``.
+    xy_um : array (n, 2)
+        Measured (sensor) positions c_x, c_y at the same samples (µm).
+    edges_um : sequence of float
+        Increasing band edges (µm); band i is ``[edges_um[i], edges_um[i + 1])``.
     """
     r = np.asarray(r_desired_um, dtype=np.float64)
     e = radial_error_um(r, xy_um)
@@ -49,7 +74,13 @@ def e_rms_by_radius(r_desired_um: np.ndarray, xy_um: np.ndarray, edges_um) -> li
 
 
 def smoothstep(u: np.ndarray) -> np.ndarray:
-    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends.
+
+    Parameters
+    ----------
+    u : array_like
+        Normalised position; values outside [0, 1] are clipped.
+    """
     u = np.clip(u, 0.0, 1.0)
     return u**3 * (10 - 15 * u + 6 * u * u)
 
@@ -62,6 +93,15 @@ def run_up(xy_um: np.ndarray, fs_hz: float, duration_s: float) -> np.ndarray:
     A spiral played from its outer end (CLV) starts with speed v; from rest that is a velocity
     step that no controller or inverse can follow. The tracking error is then taken over the
     scan law only, i.e. after the run-up.
+
+    Parameters
+    ----------
+    xy_um : array (n, 2)
+        The trajectory's set-points (µm), n >= 2, sampled at ``fs_hz``.
+    fs_hz : float
+        Sampling (controller) rate (Hz).
+    duration_s : float
+        Length of the run-up (s), >= 0; ``round(duration_s * fs_hz)`` samples (none for 0).
     """
     xy = np.asarray(xy_um, dtype=np.float64)
     require(xy.ndim == 2 and xy.shape[1] == 2 and len(xy) >= 2, f"xy_um must have shape (n >= 2, 2), got {xy.shape}")

@@ -80,6 +80,15 @@ class VerificationError(RuntimeError):
     """The MuJoCo replay of a solved loop disagrees with the solution beyond tolerance.
 
     ``first_bad_tick`` is the first tick where it does (rows before it are good).
+
+    Parameters
+    ----------
+    message : str
+        What disagrees, by how much, and the tolerances.
+    first_bad_tick : int
+        First tick where the replay and the solution disagree beyond tolerance.
+    partial : LinearSolution, optional
+        The rejected solution (rows from ``first_bad_tick`` on are not to be trusted).
     """
 
     def __init__(self, message: str, first_bad_tick: int, partial=None):
@@ -206,6 +215,18 @@ def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = Fals
     Inputs: [cmd_x, cmd_y] (µm) and, with ``noise``, the additive sensor noise [n_x, n_y]
     (µm). Outputs: [y_x, y_y (sensor reading incl. noise), q_x, q_y, v_x, v_y, u_x, u_y].
 
+    Parameters
+    ----------
+    tick_map : TickMap
+        The scanner's one-tick map (:func:`scanner_tick_map`).
+    config : StageConfig
+        Its sensor chains come from ``scanner.{x,y}`` and ``sensor.bandwidth_hz``.
+    controller : controllers.discrete.DiscreteController
+        The controller (:meth:`~controllers.discrete.DiscreteController.ss`); its ``fs_hz``
+        is the tick rate.
+    noise : bool
+        Add the two sensor-noise inputs [n_x, n_y] (µm).
+
     Returns
     -------
     A :class:`ClosedLoopSystem` (python-control ``StateSpace`` and the plant's state count).
@@ -251,7 +272,18 @@ def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = Fals
 def initial_state(system: ClosedLoopSystem, start_xy_um, controller_state: np.ndarray) -> np.ndarray:
     """State at rest at ``start_xy_um``: scanner at the position with zero velocity (as
     :meth:`Stage.reset`), each sensor chain at its steady state for that position (as
-    :meth:`SensorChain.reset`), the controller state given (after ``reset_steady``)."""
+    :meth:`SensorChain.reset`), the controller state given (after ``reset_steady``).
+
+    Parameters
+    ----------
+    system : ClosedLoopSystem
+        The loop (:func:`closed_loop_system`).
+    start_xy_um : array_like, shape (2,)
+        Rest position (µm).
+    controller_state : ndarray
+        The controller's state after ``reset_steady`` (``controller.state``; empty in mode
+        "open").
+    """
     start = np.asarray(start_xy_um, dtype=float).reshape(2)
     parts = [start, np.zeros(2)]
     for i, (S, a, _, _) in enumerate(system.blocks):
@@ -262,7 +294,15 @@ def initial_state(system: ClosedLoopSystem, start_xy_um, controller_state: np.nd
 def sensor_noise_um(stage, n: int) -> np.ndarray | None:
     """The noise the streaming :class:`twin.model.sensors.SensorChain` adds to readings 0..n-1
     (one ``rng.normal(0, sigma, 2)`` draw at reset and at every update, from a generator
-    seeded with ``sensor.seed`` at reset), or ``None`` without noise."""
+    seeded with ``sensor.seed`` at reset), or ``None`` without noise.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        Uses its sensor chain's noise level and ``sensor.seed``.
+    n : int
+        Number of readings (ticks).
+    """
     sc = stage.sensors
     if sc.noise_um <= 0:
         return None
@@ -298,6 +338,22 @@ def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int,
     and steps ticks a -> b with ``mujoco.rollout`` (``stage.substeps`` physics steps per
     tick, the voltage held); the segments run concurrently on ``threads`` MjData. Rows not
     covered by a segment stay NaN; row 0 is ``states[0]``'s position.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        Scanner tier.
+    u_v : ndarray, shape (n, 2)
+        Voltage held from each tick to the next (V).
+    states : ndarray, shape (n, 4)
+        Scanner state [q_x, q_y, v_x, v_y] at each tick (µm, µm/ms); only segment starts are
+        read.
+    segments : list of (int, int)
+        ``(a, b)`` tick ranges to replay, ``a < b <= n - 1``.
+    threads : int
+        Number of threads (MjData) of the rollout.
+    progress : tqdm-like, optional
+        Advanced by the replayed ticks.
 
     Returns
     -------

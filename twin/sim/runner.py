@@ -62,25 +62,43 @@ class RunResult:
 
     Attributes
     ----------
-    t_s : (n,) float64, tick times k / fs (s)
-    ref_um : (n, 2) float32, desired trajectory (µm)
-    cmd_um : (n, 2) float32, command fed to the controller (the shaped input; = ref if unshaped)
-    u_v : (n, 2) float32, voltage held from tick k to k+1 (V)
-    sensor_um : (n, 2) float64, sensor reading at tick k, used to compute u_k (µm)
-    true_um : (n, 2) float64, true scanner position at t_k (µm)
-    deflection_nm : (n,) float32, lever deflection at t_k (nm; NaN in the scanner tier)
-    complete : bool, False when the run stopped early (rows beyond ``n_done`` are invalid
-        and have been cut off)
-    message : str, why it stopped
-    method : str, the loop that ran: "tick" (Stage.tick per tick) or "linear"
-        (:mod:`twin.sim.loop_solve`: solved through MuJoCo's tick map, replayed in MuJoCo)
-    residual_v : float, "linear": max |voltage recomputed by the controller from the replayed
-        sensor - solved voltage| (V); 0 for "tick" (its voltages are the controller's)
-    replay_diff_nm : float, "linear": max |replayed - solved true position| (nm); 0 for "tick"
-        (its positions are MuJoCo's stepped state)
-    replay_fraction : float, "linear": fraction of the ticks replayed in MuJoCo (1 with
-        ``verify="full"``); 1 for "tick"
-    method_note : str, why "auto" fell back to "tick" (empty otherwise)
+    t_s : ndarray, shape (n,)
+        float64, tick times k / fs (s).
+    ref_um : ndarray, shape (n, 2)
+        float32, desired trajectory (µm).
+    cmd_um : ndarray, shape (n, 2)
+        float32, command fed to the controller (the shaped input; = ref if unshaped) (µm).
+    u_v : ndarray, shape (n, 2)
+        float32, voltage held from tick k to k+1 (V).
+    sensor_um : ndarray, shape (n, 2)
+        float64, sensor reading at tick k, used to compute u_k (µm).
+    true_um : ndarray, shape (n, 2)
+        float64, true scanner position at t_k (µm).
+    deflection_nm : ndarray, shape (n,)
+        float32, lever deflection at t_k (nm; NaN in the scanner tier).
+    fs_hz : float
+        Controller tick rate (Hz), the stage's ``physics.fs_hz``.
+    complete : bool
+        False when the run stopped early (rows beyond ``n_done`` are invalid and have been
+        cut off).
+    message : str
+        Why it stopped.
+    wall_s : float
+        Wall-clock time of the run (s); NaN until measured.
+    method : str
+        The loop that ran: "tick" (Stage.tick per tick) or "linear" (:mod:`twin.sim.loop_solve`:
+        solved through MuJoCo's tick map, replayed in MuJoCo).
+    residual_v : float
+        "linear": max |voltage recomputed by the controller from the replayed sensor - solved
+        voltage| (V); 0 for "tick" (its voltages are the controller's).
+    replay_diff_nm : float
+        "linear": max |replayed - solved true position| (nm); 0 for "tick" (its positions are
+        MuJoCo's stepped state).
+    replay_fraction : float
+        "linear": fraction of the ticks replayed in MuJoCo (1 with ``verify="full"``); 1 for
+        "tick".
+    method_note : str
+        Why "auto" fell back to "tick" (empty otherwise).
     """
 
     t_s: np.ndarray

@@ -97,7 +97,21 @@ LOG_TIME = "log_time"
 
 @dataclass(frozen=True)
 class EntityDoc:
-    """Documentation of one entity path: what it holds and how the viewer labels it."""
+    """Documentation of one entity path: what it holds and how the viewer labels it.
+
+    Attributes
+    ----------
+    kind : str
+        ``"scalar"``, ``"strips2d"``, ``"tensor"``, ``"image"`` or ``"text"``.
+    unit : str
+        Physical unit (``"µm"``, ``"nm"``, ``"V"``, ``"dB"``, ``"deg"``, ``""`` for none).
+    label : str
+        Series / layer label shown in the viewer, with the unit.
+    description : str
+        What the entity holds (one line, as in the module docstring's table).
+    color : (int, int, int), optional
+        RGB colour (0-255) of the series in the viewer; None lets the viewer choose.
+    """
 
     kind: str          #: "scalar", "strips2d", "tensor", "image", "text"
     unit: str          #: physical unit ("µm", "nm", "V", "dB", "deg", "" for none)
@@ -153,7 +167,18 @@ _NS_PER_S = 1e9
 
 
 def entity_doc(path: str) -> EntityDoc | None:
-    """The :class:`EntityDoc` of ``path`` (``frf/<anything>/bode`` matches the FRF entries)."""
+    """The :class:`EntityDoc` of ``path`` (``frf/<anything>/bode`` matches the FRF entries).
+
+    Parameters
+    ----------
+    path : str
+        Entity path, e.g. ``"scanner/sensor/x"`` (leading and trailing ``/`` are ignored).
+
+    Returns
+    -------
+    EntityDoc or None
+        None for a path that is not documented in :data:`ENTITY_PATHS`.
+    """
     path = path.strip("/")
     if path in ENTITY_PATHS:
         return ENTITY_PATHS[path]
@@ -946,6 +971,17 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     Rows are sorted by ``sim_time``. Meant for tests and quick checks (loads everything).
     The chunks are selected with Rerun's own stream filters (the ``Scalars`` component's
     descriptor and the ``sim_time`` timeline), and columns are named by that descriptor.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.rrd`` file (a repaired or still-open ``.recording.rrd.tmp`` is read as well).
+
+    Returns
+    -------
+    dict
+        Per entity path: ``sim_time_s`` (s), ``sample`` (tick index, -1 where not logged) and
+        ``values`` (n,) or (n, k) in the entity's unit.
     """
     import pyarrow as pa
     import rerun as rr
@@ -975,7 +1011,15 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
 
 
 def entity_rows(path: str | os.PathLike, static: bool = False) -> dict[str, int]:
-    """Rows per entity path of a recording's data store (timeful rows, or static ones)."""
+    """Rows per entity path of a recording's data store (timeful rows, or static ones).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.rrd`` file.
+    static : bool
+        Count the static rows instead of the timeful ones.
+    """
     import rerun.chunk as rrc
 
     rows: dict[str, int] = {}
@@ -990,6 +1034,11 @@ def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
 
     Returns an empty list when the file holds no blueprint. Columns are named by the
     ``ViewBlueprint`` archetype's component descriptors.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.rrd`` file; with several blueprint stores, the one logged last is read.
     """
     import rerun.blueprint as rrb
     import rerun.chunk as rrc
@@ -1024,7 +1073,13 @@ def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
 
 
 def verify(path: str | os.PathLike) -> tuple[bool, str]:
-    """Run ``rerun rrd verify`` on ``path``; returns (ok, output)."""
+    """Run ``rerun rrd verify`` on ``path``; returns (ok, output).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.rrd`` file to check.
+    """
     p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
                        capture_output=True, text=True)
     return p.returncode == 0, (p.stdout + p.stderr).strip()
@@ -1036,6 +1091,19 @@ def repair(tmp_path: str | os.PathLike, out_path: str | os.PathLike | None = Non
     ``.recording.rrd.tmp`` lacks the footer a clean close writes; ``rerun rrd optimize``
     rewrites its chunks (recording and blueprint) into a valid file. The default output is
     the final name (``recording.rrd`` beside it).
+
+    Parameters
+    ----------
+    tmp_path : path-like
+        The temporary file, e.g. ``runs/.../.recording.rrd.tmp``.
+    out_path : path-like, optional
+        Output file (written atomically). Default: ``tmp_path`` without the leading ``.`` and
+        the ``.tmp`` suffix; for a ``*.rrd`` input, ``*.repaired.rrd`` beside it.
+
+    Returns
+    -------
+    Path
+        The written recording.
     """
     tmp_path = Path(tmp_path)
     if out_path is None:
@@ -1059,7 +1127,18 @@ def repair(tmp_path: str | os.PathLike, out_path: str | os.PathLike | None = Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m twin.io.rerun repair FILE [OUT]`` / ``... verify FILE``."""
+    """``python -m twin.io.rerun repair FILE [OUT]`` / ``... verify FILE``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments without the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 1 when ``verify`` finds the file invalid.
+    """
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m twin.io.rerun", description=__doc__.split("\n")[0])

@@ -56,6 +56,36 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     worker); returns a :class:`twin.sim.lever.passes.LeverPassResult`. With ``stepping="events"``
     every slice is an event-driven pass over its ticks (its warm-up holds the tip's landing
     window); the result equals the threaded event-driven pass to its rest tolerance.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client
+        Runs the slices (e.g. from ``twin.app.sweep.open_client``).
+    config : StageConfig
+        The configuration the scanner pass used.
+    u_v : (n, 2) array
+        Voltages held from tick k to k+1 (V), n >= 3.
+    start_xy_um, start_vel_um_s : (2,)
+        Scanner displacement (µm) and velocity (µm/s) at the first tick.
+    sample_hz : float, optional
+        Acquisition rate (default the controller rate); must divide the 1 MHz physics rate.
+    scanner_xy_um, scanner_vel_um_s : (n, 2) arrays, optional
+        Scanner state recorded at every tick by the first pass; their first rows are the start,
+        and ``starts="record"`` starts every slice from them.
+    slices : int, optional
+        Number of time slices; default two per worker of ``client``.
+    overlap_s : float
+        Warm-up before each slice start (s), discarded.
+    starts : {"replay", "record"}
+        Scanner state of each slice: the exact state of the serial replay at its start tick
+        (default) or the first pass's record.
+    contact : {"reduced", "stock"}
+        Model each task builds: :func:`twin.sim.lever.replay.reduced_contact_stage` (default)
+        or the stock full-tier stage.
+    stepping : {"dense", "events"}
+        How each slice is stepped (see above).
+    settle_nm : float
+        ``stepping="events"``: rest tolerance (nm) that ends a window.
     """
     u = np.asarray(u_v, dtype=float)
     n = len(u)

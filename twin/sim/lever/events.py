@@ -104,6 +104,18 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray |
     :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within ``margin`` of
     its edge from inside; ``level`` is :data:`TOP` over a footprint and :data:`FLOOR` elsewhere.
     ``sd_nm`` (n,), if given, is the tip's signed footprint distance (nm) at the ticks.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage with a sample of box pillars.
+    xy_um : (n, 2) array
+        Scanner displacement (µm) of the serial replay at every tick.
+    margin_nm : float
+        Distance beyond the edge-contact reach (and the contact margin) at which a tick is active (nm).
+    sd_nm : (n,) array, optional
+        The tip's signed footprint distance at the ticks (nm, :func:`tick_footprint_distance_nm`);
+        computed when not given.
     """
     xy = np.asarray(xy_um, dtype=float)
     if sd_nm is None:
@@ -121,7 +133,15 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray |
 
 def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
     """Signed distance (nm) of the tip from the nearest pillar footprint for scanner
-    displacements ``xy_um`` (n, 2) µm: > 0 over the floor, < 0 over a top."""
+    displacements ``xy_um`` (n, 2) µm: > 0 over the floor, < 0 over a top.
+
+    Parameters
+    ----------
+    stage : Stage
+        A stage with a sample of box pillars.
+    xy_um : (n, 2) array
+        Scanner displacements (µm); the tip is over the sample point ``-xy_um``.
+    """
     xy = np.asarray(xy_um, dtype=float)
     return stage.require_pillars("the event-driven lever pass").footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
 
@@ -129,14 +149,26 @@ def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
 def reach_nm(stage) -> float:
     """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
     the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R (the stage's tip
-    radius R and its sample's pillar height h)."""
+    radius R and its sample's pillar height h).
+
+    Parameters
+    ----------
+    stage : Stage
+        A stage with a sample of box pillars.
+    """
     R = stage.config.lever.tip_radius_nm
     h = stage.require_pillars("the event-driven lever pass").height_nm
     return math.sqrt(R * R - (R - h) ** 2) if h < R else R
 
 
 def contact_margin_nm(m: mujoco.MjModel) -> float:
-    """Largest contact margin of the model's geoms and pairs (nm)."""
+    """Largest contact margin of the model's geoms and pairs (nm).
+
+    Parameters
+    ----------
+    m : mujoco.MjModel
+        The model (lengths in µm).
+    """
     vals = [0.0]
     if m.ngeom:
         vals.append(float(np.max(m.geom_margin)))
@@ -148,7 +180,19 @@ def contact_margin_nm(m: mujoco.MjModel) -> float:
 def plan_windows(active: np.ndarray, pre: int, post: int, merge_gap: int, limit: int | None = None) -> list[list[int]]:
     """Ranges [a, b] around the active units (ticks or cells; unit 0 always opens a window:
     the tip lands), ``pre`` / ``post`` units added, ranges closer than ``merge_gap`` merged,
-    ends capped at ``limit`` (default ``len(active) - 1``)."""
+    ends capped at ``limit`` (default ``len(active) - 1``).
+
+    Parameters
+    ----------
+    active : (n,) bool array
+        Active flag per unit.
+    pre, post : int
+        Units added before and after each active unit.
+    merge_gap : int
+        Ranges separated by at most this many units are merged.
+    limit : int, optional
+        Largest range end.
+    """
     n = len(active)
     limit = n - 1 if limit is None else int(limit)
     act = np.asarray(active, dtype=bool).copy()
@@ -173,7 +217,9 @@ def planned_windows(stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps
         ``full``-tier stage with a sample of box pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
-    margin_nm, cell_steps, merge_gap_cells
+    margin_nm : float
+        As :func:`event_lever_pass`.
+    cell_steps, merge_gap_cells : int
         As :func:`event_lever_pass`.
 
     Returns
@@ -199,6 +245,13 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     the full model stepped ``settle_ms``; returns ``({FLOOR: (q, v), TOP: (q, v)}, drift)``
     in MuJoCo units (µm, µm/ms) and the deflection change over the last 10 % (nm), which
     must be ~0 for a rest state.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage with a sample of box pillars; it is reset.
+    settle_ms : float
+        Time stepped on each face (ms).
     """
     g = stage.require_pillars("the event-driven lever pass")
     centres = g.centres_um()
@@ -232,6 +285,19 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
     ~9 nm arc at r = 6 µm is off by < 0.01 nm, inside the margin) and a cell is active when
     either end is within the band widened by the motion over one cell. ``level`` (per cell
     boundary, ``n_cells + 1``) is :data:`TOP` over a footprint.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage with a sample of box pillars.
+    xy_um : (n, 2) array
+        Scanner displacement (µm) of the serial replay at every tick.
+    margin_nm : float
+        As :func:`active_ticks` (nm).
+    cell_steps : int
+        Physics steps per cell (must divide the steps per tick).
+    sd_nm : (n,) array, optional
+        As :func:`active_ticks`.
     """
     xy = np.asarray(xy_um, dtype=float)
     n = len(xy)
@@ -265,7 +331,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
                      first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
                      merge_gap_cells: int = 5, settle_nm: float = SETTLE_NM, extend_cells: int = 5,
                      chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
-                     window_models: bool = True, window_filter=None, fill=None):
+                     window_models: bool = True, window_filter=None, fill=None, planned=None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
     Parameters
@@ -278,6 +344,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
     first_state : (nstate,)
         MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    threads : int
+        Worker threads that step the batches of windows (each with its own MjData); the result
+        does not depend on it.
     margin_nm : float
         Distance beyond the edge-contact reach (and the contact margin) at which a window opens.
     cell_steps : int
@@ -294,6 +363,13 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         Largest number of physics steps per window per rollout call (bounds memory).
     batch : int, optional
         Windows per rollout task (default 4: windows of similar length, little padding).
+    progress : tqdm-like, optional
+        Advanced by the physics steps stepped; its ``set_total(steps)``, if it has one, is
+        called with the planned steps.
+    on_block : callable, optional
+        ``on_block(sample_index, deflection_nm)`` with the acquisition samples of every stepped
+        batch (their indices j, at t = j / sample_hz, and values), then once with all the
+        samples outside the windows.
     window_models : bool
         Step each window on a copy of the model that keeps only the pillars it can touch
         (:class:`twin.sim.lever.window_models.WindowModels`: ~10 % cheaper steps, bit-identical);
@@ -306,6 +382,10 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         the stepped windows from the scanner displacement and the signed distance of the tip
         from the nearest pillar footprint (:mod:`twin.sim.lever.quasistatic`); default: the rest
         state of the face under the tip.
+    planned : tuple, optional
+        What :func:`planned_windows` returned for the same stage, motion, ``margin_nm``,
+        ``cell_steps`` and ``merge_gap_cells`` (``lever_stepping = "auto"`` planned them to
+        decide), so they are not planned twice.
     """
     m = stage.model
     n = len(u)
@@ -326,7 +406,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
                               f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
     w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
-    wins, level, sd_tick_nm = planned_windows(stage, xy_um, margin_nm, cs, merge_gap_cells)
+    wins, level, sd_tick_nm = planned if planned is not None else planned_windows(stage, xy_um, margin_nm, cs,
+                                                                                  merge_gap_cells)
+    wins = [list(w) for w in wins]
     if window_filter is not None:
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
     plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
@@ -531,6 +613,17 @@ def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.
 
     On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps
     (:func:`twin.model.step_maps.substep_map`) from the tick's state and voltages.
+
+    Parameters
+    ----------
+    stage : Stage
+        The replay's stage (``substeps`` physics steps per tick, its scanner step map).
+    gsteps : (k,) int array
+        Global physics-step indices.
+    xy_um, vel_um_s : (n, 2)
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    u, u_prev : (n, 2)
+        Voltage of every tick and the voltage held before it (V).
     """
     ns = stage.substeps
     k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)

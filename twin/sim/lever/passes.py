@@ -72,17 +72,29 @@ class LeverPassResult:
 
     Attributes
     ----------
-    t_s : (m,) sample times (s), t = 0 at the first tick of ``u_v``
-    true_um : (m, 2) scanner displacement in the replay (µm)
-    deflection_nm : (m,) lever deflection (nm)
-    sample_hz : acquisition rate (Hz)
-    slices : number of time slices used (windows with ``stepping="events"``)
-    complete : False when the pass stopped on a MuJoCo problem
-    events : :class:`twin.sim.lever.events.EventPlan` of an event-driven pass (None when dense)
-    quasi_static : :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass
-        (also kept when the check refused the table and the pass fell back to events)
-    stepping : how the samples were computed ("dense", "events" or "quasi-static")
-    auto : :class:`twin.sim.lever.quasistatic.AutoChoice` of a ``stepping="auto"`` pass (None otherwise)
+    t_s : ndarray, shape (m,)
+        Sample times (s), t = 0 at the first tick of ``u_v``.
+    true_um : ndarray, shape (m, 2)
+        Scanner displacement in the replay (µm).
+    deflection_nm : ndarray, shape (m,)
+        Lever deflection (nm).
+    sample_hz : float
+        Acquisition rate (Hz).
+    slices : int
+        Number of time slices used (windows with ``stepping="events"``).
+    complete : bool
+        False when the pass stopped on a MuJoCo problem.
+    message : str
+        What the problem was (empty for a complete pass).
+    events : EventPlan or None
+        :class:`twin.sim.lever.events.EventPlan` of an event-driven pass (None when dense).
+    quasi_static : QuasiStaticCheck or None
+        :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass (also kept
+        when the check refused the table and the pass fell back to events).
+    stepping : str
+        How the samples were computed ("dense", "events" or "quasi-static").
+    auto : AutoChoice or None
+        :class:`twin.sim.lever.quasistatic.AutoChoice` of a ``stepping="auto"`` pass (None otherwise).
     """
 
     t_s: np.ndarray
@@ -98,12 +110,13 @@ class LeverPassResult:
     auto: object = None
 
 
-def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm):
+def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
+            planned=None):
     """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
     try:
         g, true, defl, plan = event_lever_pass(st, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
                                                margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
-                                               on_block=on_block)
+                                               on_block=on_block, planned=planned)
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
@@ -111,13 +124,13 @@ def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_b
 
 
 def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-                  rms_tol_nm, max_tol_nm):
+                  rms_tol_nm, max_tol_nm, planned=None):
     """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails."""
     try:
         g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
                                                        threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
                                                        rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
-                                                       progress=progress, on_block=on_block)
+                                                       progress=progress, on_block=on_block, windows_plan=planned)
     except NoEquilibrium as exc:
         check, why = None, f"quasi-static lever: {exc}"
     except SimulationError as exc:
@@ -129,7 +142,8 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
         why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
     warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
                   stacklevel=3)
-    res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm)
+    res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
+                  planned)
     res.quasi_static = check
     return res
 
@@ -164,6 +178,11 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         Warm-up before each slice start (s), discarded.
     threads : int
         Threads for ``mujoco.rollout`` (slices run concurrently).
+    block_steps : int
+        Physics steps per rollout call of the dense pass (bounds memory).
+    progress : tqdm-like, optional
+        Advanced by the physics steps stepped (all slices; see
+        :class:`twin.core.progress.UnitProgress` to count ticks).
     stage : Stage, optional
         A ``full``-tier stage to reuse (saves compiling the model).
     starts : {"replay", "record"}
@@ -270,14 +289,15 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         choice = choose_stepping(st, scanner_xy_um, scanner_vel_um_s, max_tol_nm=quasi_static_max_nm,
                                  margin_nm=event_margin_nm, threads=threads)
         stepping = choice.stepping
+    planned = choice.planned if choice is not None else None  # auto planned the windows to decide
     if stepping == "events":
         res = _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                      settle_nm, event_margin_nm)
+                      settle_nm, event_margin_nm, planned)
         res.auto = choice
         return res
     if stepping == "quasi-static":
         res = _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                            settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
+                            settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm, planned)
         res.auto = choice
         return res
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]

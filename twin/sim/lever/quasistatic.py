@@ -60,7 +60,17 @@ def check_tolerance_nm(name: str, value) -> None:
 
 
 class NoEquilibrium(SimulationError):
-    """The lever has no static equilibrium on the surface somewhere in the table's range."""
+    """The lever has no static equilibrium on the surface somewhere in the table's range.
+
+    Parameters
+    ----------
+    message : str
+        Where (distance from a pillar edge) no equilibrium was found.
+    time_s : float
+        Simulated time (s); 0: the table is built before any stepping.
+    partial : object, optional
+        Unused (no partial result), as :class:`twin.core.errors.SimulationError`.
+    """
 
 
 @dataclass
@@ -107,6 +117,14 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     to beyond the reach (the floor); ``points`` distances are spaced evenly in the angle
     asin(d / reach), dense where the surface path steepens. Interpolate with ``np.interp``
     (constant beyond both ends).
+
+    Parameters
+    ----------
+    stage : Stage
+        The lever pass's full-tier stage (a sample of box pillars); it is reset.
+    points : int
+        Distances spaced in the angle between the edge and the reach (10 to 100000); a few
+        fixed distances on the top and beyond the reach are added.
     """
     from scipy.optimize import brentq
 
@@ -151,7 +169,19 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
 
 def verification_windows(windows, speed_um_s: np.ndarray, every: int, fastest: int) -> list[int]:
     """Indices of the planned windows to step: the first (the landing), every ``every``-th,
-    and the ``fastest`` with the highest tip speed at their start."""
+    and the ``fastest`` with the highest tip speed at their start.
+
+    Parameters
+    ----------
+    windows : list of [a, b]
+        The planned windows (physics-step ranges, :func:`twin.sim.lever.events.planned_windows`).
+    speed_um_s : array_like, shape (len(windows),)
+        Tip speed at the start of each window (µm/s).
+    every : int
+        Step every ``every``-th window (values below 1 count as 1).
+    fastest : int
+        Number of fastest windows stepped besides.
+    """
     n = len(windows)
     keep = {0} | set(range(0, n, max(1, int(every))))
     if fastest > 0 and n:
@@ -215,6 +245,9 @@ class AutoChoice:
         Physics steps the event pass plans to step.
     quasi_static_steps : int
         What the quasi-static pass costs in the same unit: its checked windows plus the table.
+    planned : tuple or None
+        The planned windows (:func:`twin.sim.lever.events.planned_windows`), handed on to the
+        chosen pass so that deciding costs no second plan (not in :meth:`summary`).
     """
 
     stepping: str
@@ -223,10 +256,11 @@ class AutoChoice:
     edge_speed_mm_s: float = float("nan")
     events_steps: int = 0
     quasi_static_steps: int = 0
+    planned: object = None
 
     def summary(self) -> dict:
-        """The fields as a plain dict (for ``summary.json``)."""
-        return dict(self.__dict__)
+        """The fields as a plain dict (for ``summary.json``), without the plan."""
+        return {k: v for k, v in self.__dict__.items() if k != "planned"}
 
 
 def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_nm: float = 1.0,
@@ -248,7 +282,9 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
         Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
     max_tol_nm : float
         The check's single-sample tolerance (nm).
-    margin_nm, verify_every, verify_fastest, table_points
+    margin_nm : float
+        As :func:`quasi_static_pass`.
+    verify_every, verify_fastest, table_points : int
         As :func:`quasi_static_pass`.
     threads : int
         Threads that step the windows (the table is computed on one).
@@ -261,7 +297,8 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
 
     if stage.pillars is None:
         return AutoChoice("dense", f"sample {stage.sample.name!r} has no box pillars: every step is stepped")
-    wins, _, _ = planned_windows(stage, xy_um, margin_nm)
+    planned = planned_windows(stage, xy_um, margin_nm)
+    wins = planned[0]
     ns = stage.substeps
     v = np.asarray(vel_um_s, dtype=float)[[a // ns for a, _ in wins]]
     speed = np.hypot(v[:, 0], v[:, 1])  # µm/s
@@ -271,7 +308,8 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
     chk = verification_windows(wins, speed, verify_every, verify_fastest)
     qs_steps = int(steps[chk].sum()) + int(table_points) * TABLE_EVALS_PER_POINT * TABLE_EVAL_COST_STEPS * int(threads)
     ev_steps = int(steps.sum())
-    kw = dict(predicted_max_nm=pred, edge_speed_mm_s=v_max * 1e-3, events_steps=ev_steps, quasi_static_steps=qs_steps)
+    kw = dict(predicted_max_nm=pred, edge_speed_mm_s=v_max * 1e-3, events_steps=ev_steps, quasi_static_steps=qs_steps,
+              planned=planned)
     if pred > AUTO_SAFETY * max_tol_nm:
         return AutoChoice("events", f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
                           f"predicted off by {pred:.2g} nm (> {AUTO_SAFETY:g} x {max_tol_nm:g} nm)", **kw)
@@ -285,13 +323,50 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
 def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads: int = 1, margin_nm: float = 2.0,
                       settle_nm: float = SETTLE_NM, verify_every: int = 20, verify_fastest: int = 8,
                       rms_tol_nm: float = 0.05, max_tol_nm: float = 1.0, table_points: int = 300, progress=None,
-                      on_block=None):
+                      on_block=None, windows_plan=None):
     """The lever pass from the equilibrium table, with the verification windows stepped.
 
     Arguments as :func:`twin.sim.lever.events.event_lever_pass`; returns ``(global_step, true_um,
     deflection_nm, plan, check)`` with ``check`` a :class:`QuasiStaticCheck`. The samples of
-    the stepped windows are MuJoCo's; all others come from the table. Raises
-    :class:`NoEquilibrium` when the table cannot be built.
+    the stepped windows are MuJoCo's; all others come from the table (``windows_plan`` is the
+    event pass's ``planned``). Raises :class:`NoEquilibrium` when the table cannot be built.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage (normally the reduced contact model) with the acquisition set and a
+        sample of box pillars.
+    u, u_prev : (n, 2)
+        Voltage of every tick and the voltage held before it (V).
+    xy_um, vel_um_s : (n, 2)
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    first_state : (nstate,)
+        MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    threads : int
+        Threads that step the verification windows.
+    margin_nm : float
+        Distance beyond the edge-contact reach (and the contact margin) at which a window opens.
+    settle_nm : float
+        A stepped window ends only once |deflection - rest| and |velocity| / (2 pi f0) are below it.
+    verify_every : int
+        Every ``verify_every``-th planned window is stepped (>= 1; :func:`verification_windows`).
+    verify_fastest : int
+        The windows with the highest tip speed at their start that are stepped besides (>= 0).
+    rms_tol_nm : float
+        Largest deviation of the table from the stepped windows (nm), extrapolated to the
+        whole scan as an rms, that the check accepts.
+    max_tol_nm : float
+        Largest single-sample deviation (nm) that the check accepts.
+    table_points : int
+        Distances of the equilibrium table (:func:`equilibrium_table`).
+    progress : tqdm-like, optional
+        Advanced by the physics steps stepped (as in :func:`twin.sim.lever.events.event_lever_pass`).
+    on_block : callable, optional
+        ``on_block(sample_index, deflection_nm)`` with the samples of every stepped batch, then
+        with all the others (from the table).
+    windows_plan : tuple, optional
+        What :func:`twin.sim.lever.events.planned_windows` returned for the same stage, motion
+        and ``margin_nm``, so the windows are not planned twice.
     """
 
     check_tolerance_nm("rms_tol_nm", rms_tol_nm)
@@ -314,7 +389,7 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
 
     g, true, defl, plan = event_lever_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
                                            margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
-                                           on_block=on_block, window_filter=pick, fill=fill)
+                                           on_block=on_block, window_filter=pick, fill=fill, planned=windows_plan)
     cov = plan.covered.copy()
     every = stage.acq_steps
     if plan.windows and plan.windows[0][0] == 0:  # the landing from the reset state: no equilibrium

@@ -27,12 +27,28 @@ REACH_MARGIN_UM = 0.05
 
 
 def units_dt_s(st: Stage) -> float:
-    """Physics step of the stage (s)."""
+    """Physics step of the stage (s).
+
+    Parameters
+    ----------
+    st : Stage
+        The stage (``fs_hz`` and ``substeps`` physics steps per tick).
+    """
     return 1.0 / (st.fs_hz * st.substeps)
 
 
 def slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int, int, int]]:
-    """(start_tick, first_kept_tick, end_tick) per slice; ticks [first_kept, end) are kept."""
+    """(start_tick, first_kept_tick, end_tick) per slice; ticks [first_kept, end) are kept.
+
+    Parameters
+    ----------
+    n_ticks : int
+        Ticks of the scan.
+    slices : int
+        Number of slices (of nearly equal length).
+    overlap_ticks : int
+        Warm-up ticks before each slice's first kept tick (discarded; none before tick 0).
+    """
     edges = np.linspace(0, n_ticks - 1, slices + 1).round().astype(int)
     plan = []
     for k in range(slices):
@@ -47,6 +63,20 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
     The exact tick-to-tick map of the replay (``substeps`` physics steps, the first holding
     the mean of the previous and the new voltage, as :meth:`Stage.tick`), run as a lifted
     linear recursion (:func:`twin.model.lti.simulate`): ~0.1 s for a million ticks.
+
+    Parameters
+    ----------
+    st : Stage
+        The replay's stage (reset to ``start_xy_um``: its held voltage is the one before tick 0).
+    u_v : array_like, shape (n, 2)
+        Voltages held from tick k to k+1 (V).
+    start_xy_um, start_vel_um_s : array_like, shape (2,)
+        Scanner displacement (µm) and velocity (µm/s) at the first tick.
+
+    Returns
+    -------
+    xy_um, vel_um_s : ndarray, shape (n, 2)
+        Displacement (µm) and velocity (µm/s) at every tick.
     """
     u = np.asarray(u_v, dtype=float)
     phi, gam = scanner_step_map(st)
@@ -69,6 +99,14 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None) -> Stage:
     contact parameters of the geom classes (MJCF default class ``tip_surface``), and
     constraint islands are off: the same contacts,
     bit-identical trajectories.
+
+    Parameters
+    ----------
+    config : StageConfig
+        The stage configuration.
+    reach_um : float or None
+        Largest scanner displacement of the replay (µm, plus a margin such as
+        :data:`REACH_MARGIN_UM`); ``None`` keeps every pillar.
     """
     st = Stage(config, tier="full")
     spec = st.spec.copy()
