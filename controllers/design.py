@@ -28,14 +28,14 @@ the margins, and closed-loop stability from the eigenvalues. It raises
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import control
 import numpy as np
 from scipy import optimize
 
 from twin.core.errors import ConfigError, require
-from twin.model.lti import AxisPlant, freqresp, spectral_radius
+from twin.model.lti import AxisPlant, feedback_loop, freqresp, spectral_radius
 
 from .integral import IntegratorConfig, integrator_discrete_coeffs
 from .loops import AxisLoopConfig, LoopConfig
@@ -341,22 +341,8 @@ def close_loop(plant: control.StateSpace, ctrl: control.StateSpace, feed_r: bool
         Feed r to the controller's first input (the tracking loop); ``False``: add r to u at the plant
         input (the controller's r input unused).
     """
-    Ap, Bp, Cp = (np.asarray(M) for M in (plant.A, plant.B, plant.C))
     require(np.allclose(np.asarray(plant.D), 0), "plant must be strictly proper (D = 0)")
-    Ac, Bc, Cc, Dc = (np.asarray(M) for M in (ctrl.A, ctrl.B, ctrl.C, ctrl.D))
-    np_, nc = Ap.shape[0], Ac.shape[0]
-    Bcr, Bcy = Bc[:, :1], Bc[:, 1:2]
-    Dcr, Dcy = Dc[:, :1], Dc[:, 1:2]
-    A = np.block([[Ap + Bp @ Dcy @ Cp, Bp @ Cc], [Bcy @ Cp, Ac]])
-    if feed_r:
-        B = np.vstack([Bp @ Dcr, Bcr])
-        Du = Dcr
-    else:
-        B = np.vstack([Bp, np.zeros((nc, 1))])
-        Du = np.ones((1, 1))
-    C = np.vstack([np.hstack([Cp, np.zeros((1, nc))]), np.hstack([Dcy @ Cp, Cc])])
-    D = np.vstack([np.zeros((1, 1)), Du])
-    return control.ss(A, B, C, D, dt=plant.dt)
+    return feedback_loop(plant, ctrl, 1, reference=feed_r, plant_input=not feed_r)
 
 
 # -- analysis of a given design --------------------------------------------------------------------
@@ -526,7 +512,6 @@ def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str
     f = design_grid(plant) if f_hz is None else f_hz
     G = freqresp(plant, f) if G is None else G
     lr = loop_response(G, f, axis_loop.ppf, axis_loop.integrator.ki_per_s, spec.fs_hz, spec.integrator_method)
-    g0 = abs(G[0])
     # undamped: unity integrator on G
     L1u = lr.I1 * G
     gm_u = margins(L1u, f)["gm_db"]

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import control
 import numpy as np
-from scipy import linalg, signal
+from scipy import signal
 
 from twin.core.errors import ConfigError, require
 
@@ -150,13 +150,11 @@ class AxisPlant:
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B (exact, by one matrix exponential)."""
+    """Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B: python-control's exact ZOH discretisation
+    (``control.sample_system(..., "zoh")``, one matrix exponential)."""
     n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = linalg.expm(M * h)
-    return E[:n, :n], E[:n, n:]
+    d = control.sample_system(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
+    return np.asarray(d.A), np.asarray(d.B)
 
 
 def sensor_filter_coeffs(bandwidth_hz: float, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -265,8 +263,8 @@ def _exact_chain(p: AxisPlant, T: float):
 def freqresp(sys, f_hz: np.ndarray) -> np.ndarray:
     """Complex frequency response of a SISO (or MIMO: (ny, nu, nf)) LTI system at ``f_hz``.
 
-    Discrete systems are evaluated at z = exp(j 2 pi f T). Uses the state-space form
-    (solves (zI - A) x = B per frequency), which stays accurate for high orders.
+    python-control's ``control.frequency_response`` at ω = 2π f (discrete systems at
+    z = exp(j ω T)), in Hz and with a SISO response squeezed to (nf,).
 
     Parameters
     ----------
@@ -276,18 +274,7 @@ def freqresp(sys, f_hz: np.ndarray) -> np.ndarray:
         Frequencies (Hz), shape (nf,).
     """
     f = np.asarray(f_hz, dtype=float)
-    ss = control.ss(sys)
-    A, B, C, D = (np.asarray(M, dtype=complex) for M in (ss.A, ss.B, ss.C, ss.D))
-    if ss.isdtime(strict=True):
-        pts = np.exp(2j * math.pi * f * ss.dt)
-    else:
-        pts = 2j * math.pi * f
-    n = A.shape[0]
-    # eigen-decomposition would be faster but defective A (delay chains) break it: solve directly
-    out = np.empty((C.shape[0], B.shape[1], len(f)), dtype=complex)
-    I = np.eye(n)
-    for i, z in enumerate(pts):
-        out[:, :, i] = C @ np.linalg.solve(z * I - A, B) + D
+    out = control.frequency_response(control.ss(sys), 2 * math.pi * f, squeeze=False).complex
     if out.shape[0] == 1 and out.shape[1] == 1:
         return out[0, 0]
     return out
@@ -397,12 +384,65 @@ class LTIResult:
     true_um: np.ndarray
 
 
+def feedback_loop(plant: control.StateSpace, controller: control.StateSpace, n_sensed: int, *,
+                  sensor_noise: bool = False, reference: bool = True, plant_input: bool = False) -> control.StateSpace:
+    """A plant and a controller closed in a loop, by python-control's ``control.interconnect``.
+
+    The plant maps the drives u to outputs ``[y; z]`` (D = 0): the first ``n_sensed`` are the
+    sensed outputs y that the controller reads, the rest z are only reported. The controller
+    maps ``[r; m]`` (references and measurements, ``n_sensed`` each) to u. The loop's states
+    are the plant's, then the controller's.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete plant u -> [y; z], strictly proper.
+    controller : control.StateSpace
+        Discrete controller [r; m] -> u with the plant's ``dt``.
+    n_sensed : int
+        Number of sensed outputs y (and references r).
+    sensor_noise : bool
+        Add inputs n (``n_sensed``), the additive noise of the measurement m = y + n.
+    reference : bool
+        Keep the references r as the first inputs (False: r is held at zero).
+    plant_input : bool
+        Add inputs d (one per drive) added to u at the plant's input.
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs ``[r] + [n] + [d]`` (as selected), outputs ``[m; z; u]``: the measurement, the
+        reported outputs and the drive at the plant's input.
+    """
+    ny, nu = int(n_sensed), plant.ninputs
+    nz = plant.noutputs - ny
+    require(controller.ninputs == 2 * ny and controller.noutputs == nu,
+            f"the controller must map {2 * ny} inputs [r; m] to the plant's {nu} drives")
+    def sig(p, n):
+        return [f"{p}[{i}]" for i in range(n)]
+
+    P = control.ss(plant.A, plant.B, plant.C, plant.D, dt=plant.dt, inputs=sig("up", nu),
+                   outputs=sig("y", ny) + sig("z", nz), name="plant")
+    K = control.ss(controller.A, controller.B, controller.C, controller.D, dt=controller.dt,
+                   inputs=sig("r", ny) + sig("m", ny), outputs=sig("u", nu), name="controller")
+    parts = [P, K,
+             control.summing_junction(inputs=["y", "n"] if sensor_noise else ["y"], output="m", dimension=ny,
+                                      name="sensor"),
+             control.summing_junction(inputs=["u", "d"] if plant_input else ["u"], output="up", dimension=nu,
+                                      name="drive")]
+    inputs = ((sig("r", ny) if reference else []) + (sig("n", ny) if sensor_noise else [])
+              + (sig("d", nu) if plant_input else []))
+    return control.interconnect(parts, inplist=inputs, outlist=sig("m", ny) + sig("z", nz) + sig("up", nu),
+                                check_unused=False)
+
+
 def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.StateSpace:
     """Discrete closed loop of ``plant`` and a :class:`controllers.discrete.DiscreteController`.
 
     Inputs: references [r_x, r_y] (µm). Outputs: [y_x, y_y, p_x, p_y, u_x, u_y]
     (sensor µm, true µm, voltage V). States: plant (:meth:`StagePlant.discrete`) then
     controller (``controller.state.ravel()`` in mode "closed", none in mode "open").
+    Closed by :func:`feedback_loop`.
 
     Parameters
     ----------
@@ -413,20 +453,7 @@ def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.S
     chain : {"twin", "exact"}
         Discretisation of the sensor part (see the module docstring).
     """
-    P = plant.discrete(controller.fs_hz, chain)
-    K = controller.ss()
-    Ap, Bp, Cp = (np.asarray(M) for M in (P.A, P.B, P.C))
-    Cy, Ct = Cp[:2], Cp[2:]
-    Ac, Bc, Cc, Dc = (np.asarray(M) for M in (K.A, K.B, K.C, K.D))
-    Bcr, Bcy, Dcr, Dcy = Bc[:, :2], Bc[:, 2:], Dc[:, :2], Dc[:, 2:]
-    npl, nc = Ap.shape[0], Ac.shape[0]
-    A = np.block([[Ap + Bp @ Dcy @ Cy, Bp @ Cc], [Bcy @ Cy, Ac]])
-    B = np.vstack([Bp @ Dcr, Bcr])
-    C = np.vstack([np.hstack([Cy, np.zeros((2, nc))]),
-                   np.hstack([Ct, np.zeros((2, nc))]),
-                   np.hstack([Dcy @ Cy, Cc])])
-    D = np.vstack([np.zeros((4, 2)), Dcr])
-    return control.ss(A, B, C, D, dt=1.0 / controller.fs_hz)
+    return feedback_loop(plant.discrete(controller.fs_hz, chain), controller.ss(), 2)
 
 
 def spectral_radius(sys: control.StateSpace) -> float:

@@ -52,7 +52,7 @@ import numpy as np
 from mujoco import rollout
 
 from twin.core.errors import ConfigError
-from twin.model.lti import AxisPlant, simulate, spectral_radius, twin_chain
+from twin.model.lti import AxisPlant, feedback_loop, simulate, spectral_radius, twin_chain
 from twin.model.step_maps import finite_difference_map, scanner_stepper
 
 #: relative disagreement allowed between finite-difference estimates of the tick map
@@ -254,19 +254,11 @@ def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = Fals
         Cy[i, i] = c0
         Cy[i, sl] = cs
         off += len(a)
-    K = controller.ss()
-    Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))
-    nc = Ac.shape[0]
-    Bcr, Bcy, Dcr, Dcy = Bc[:, :2], Bc[:, 2:], Dc[:, :2], Dc[:, 2:]
-    A = np.block([[Ap + Bp @ Dcy @ Cy, Bp @ Cc], [Bcy @ Cy, Ac]])
-    B = np.vstack([Bp @ Dcr, Bcr])
-    Cx = np.hstack([np.eye(4), np.zeros((4, npl - 4 + nc))])  # q, v
-    C = np.vstack([np.hstack([Cy, np.zeros((2, nc))]), Cx, np.hstack([Dcy @ Cy, Cc])])
-    D = np.vstack([np.zeros((6, 2)), Dcr])
-    if noise:
-        B = np.hstack([B, np.vstack([Bp @ Dcy, Bcy])])
-        D = np.hstack([D, np.vstack([np.eye(2), np.zeros((4, 2)), Dcy])])
-    return ClosedLoopSystem(control.ss(A, B, C, D, dt=1.0 / controller.fs_hz), npl, blocks)
+    # outputs of the plant: the sensed y, then q and v (reported); closed by twin.model.lti.feedback_loop
+    C = np.vstack([Cy, np.hstack([np.eye(4), np.zeros((4, npl - 4))])])
+    plant = control.ss(Ap, Bp, C, np.zeros((6, 2)), dt=1.0 / controller.fs_hz)
+    loop = feedback_loop(plant, controller.ss(), 2, sensor_noise=noise)
+    return ClosedLoopSystem(loop, npl, blocks)
 
 
 def initial_state(system: ClosedLoopSystem, start_xy_um, controller_state: np.ndarray) -> np.ndarray:
