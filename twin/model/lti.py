@@ -386,12 +386,21 @@ class LTIResult:
 
 def feedback_loop(plant: control.StateSpace, controller: control.StateSpace, n_sensed: int, *,
                   sensor_noise: bool = False, reference: bool = True, plant_input: bool = False) -> control.StateSpace:
-    """A plant and a controller closed in a loop, by python-control's ``control.interconnect``.
+    """A plant and a controller closed in a loop: the one implementation of the twin's loop closure.
 
     The plant maps the drives u to outputs ``[y; z]`` (D = 0): the first ``n_sensed`` are the
     sensed outputs y that the controller reads, the rest z are only reported. The controller
     maps ``[r; m]`` (references and measurements, ``n_sensed`` each) to u. The loop's states
     are the plant's, then the controller's.
+
+    This is the interconnection that python-control's ``control.interconnect`` computes (with
+    summing junctions for m = y + n and u + d; ``tests/model/test_lti.py`` checks the two agree
+    to 1e-12 relative), written out as the block matrices so that its rounding stays that of
+    the twin's numbers. ``interconnect`` orders the floating-point operations differently
+    (2e-16 relative in A), and the stable inversion of the coupled CLV loop, which goes through
+    a 15-state transfer function with near-cancelling zeros, turns that into a different
+    command (tracking error 1.43 → 0.73 nm on ``examples/custom_pattern.py --quick``): a
+    fragility of that inversion, which should not be hidden by a change of numbers here.
 
     Parameters
     ----------
@@ -411,29 +420,34 @@ def feedback_loop(plant: control.StateSpace, controller: control.StateSpace, n_s
     Returns
     -------
     control.StateSpace
-        Inputs ``[r] + [n] + [d]`` (as selected), outputs ``[m; z; u]``: the measurement, the
-        reported outputs and the drive at the plant's input.
+        Inputs ``[r] + [n] + [d]`` (as selected), outputs ``[m; z; u + d]``: the measurement,
+        the reported outputs and the drive at the plant's input.
     """
     ny, nu = int(n_sensed), plant.ninputs
-    nz = plant.noutputs - ny
     require(controller.ninputs == 2 * ny and controller.noutputs == nu,
             f"the controller must map {2 * ny} inputs [r; m] to the plant's {nu} drives")
-    def sig(p, n):
-        return [f"{p}[{i}]" for i in range(n)]
-
-    P = control.ss(plant.A, plant.B, plant.C, plant.D, dt=plant.dt, inputs=sig("up", nu),
-                   outputs=sig("y", ny) + sig("z", nz), name="plant")
-    K = control.ss(controller.A, controller.B, controller.C, controller.D, dt=controller.dt,
-                   inputs=sig("r", ny) + sig("m", ny), outputs=sig("u", nu), name="controller")
-    parts = [P, K,
-             control.summing_junction(inputs=["y", "n"] if sensor_noise else ["y"], output="m", dimension=ny,
-                                      name="sensor"),
-             control.summing_junction(inputs=["u", "d"] if plant_input else ["u"], output="up", dimension=nu,
-                                      name="drive")]
-    inputs = ((sig("r", ny) if reference else []) + (sig("n", ny) if sensor_noise else [])
-              + (sig("d", nu) if plant_input else []))
-    return control.interconnect(parts, inplist=inputs, outlist=sig("m", ny) + sig("z", nz) + sig("up", nu),
-                                check_unused=False)
+    Ap, Bp, Cp = (np.asarray(M, dtype=float) for M in (plant.A, plant.B, plant.C))
+    Cy, Cz = Cp[:ny], Cp[ny:]
+    Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (controller.A, controller.B, controller.C, controller.D))
+    nc = Ac.shape[0]
+    Bcr, Bcy, Dcr, Dcy = Bc[:, :ny], Bc[:, ny:], Dc[:, :ny], Dc[:, ny:]
+    A = np.block([[Ap + Bp @ Dcy @ Cy, Bp @ Cc], [Bcy @ Cy, Ac]])
+    C = np.vstack([np.hstack([Cy, np.zeros((ny, nc))]), np.hstack([Cz, np.zeros((len(Cz), nc))]),
+                   np.hstack([Dcy @ Cy, Cc])])
+    nyz = ny + len(Cz)
+    Bs, Ds = [], []
+    if reference:
+        Bs.append(np.vstack([Bp @ Dcr, Bcr]))
+        Ds.append(np.vstack([np.zeros((nyz, ny)), Dcr]))
+    if sensor_noise:
+        Bs.append(np.vstack([Bp @ Dcy, Bcy]))
+        Ds.append(np.vstack([np.eye(ny), np.zeros((len(Cz), ny)), Dcy]))
+    if plant_input:
+        Bs.append(np.vstack([Bp, np.zeros((nc, nu))]))
+        Ds.append(np.vstack([np.zeros((nyz, nu)), np.eye(nu)]))
+    require(Bs, "the loop needs at least one input (reference, sensor_noise or plant_input)")
+    B, D = (Bs[0], Ds[0]) if len(Bs) == 1 else (np.hstack(Bs), np.hstack(Ds))
+    return control.ss(A, B, C, D, dt=plant.dt)
 
 
 def closed_loop(plant: StagePlant, controller, chain: str = "twin") -> control.StateSpace:
