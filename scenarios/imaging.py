@@ -11,11 +11,11 @@ Outputs in --out: image.png (planned-position image, measured-position image, tr
 error; colour bars and scale bars), image_planned.png, image.gsf and image.gwy (Gwyddion,
 metres), samples.gxyzf (raw spiral samples), summary.json, recording.rrd.
 
-Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (~7 s on 2 cores).
-The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~12 s on 2 cores; ~8 s with the
-checked quasi-static lever):
+Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (7–10 s on 2 cores).
+The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~9 s on 2 cores with the default
+auto lever pass, which takes the checked quasi-static pass here; ~12 s with every edge stepped):
     python scenarios/imaging.py --freq-hz 5
-    python scenarios/imaging.py --freq-hz 5 --set imaging.lever_stepping=quasi-static
+    python scenarios/imaging.py --freq-hz 5 --set imaging.lever_stepping=events
 Other examples:
     python scenarios/imaging.py --mode clv --v-mm-s 1.13          # hole at the centre
     python scenarios/imaging.py --freq-hz 90 --open-loop           # Fig. 17 (c)
