@@ -154,7 +154,7 @@ def test_samples_of_installed_packages_come_from_entry_points(tmp_path, monkeypa
     monkeypatch.syspath_prepend(str(tmp_path))
     ep = importlib.metadata.EntryPoint("fine", "my_samples:FineGrating", samples.ENTRY_POINT_GROUP)
     real = importlib.metadata.entry_points
-    monkeypatch.setattr(samples.importlib.metadata, "entry_points",
+    monkeypatch.setattr(importlib.metadata, "entry_points",
                         lambda **kw: [ep] if kw.get("group") == samples.ENTRY_POINT_GROUP else real(**kw))
     monkeypatch.setattr(samples, "_entry_points_loaded", False)
     try:

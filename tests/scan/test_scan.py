@@ -245,7 +245,7 @@ def test_patterns_of_installed_packages_come_from_entry_points(tmp_path, monkeyp
     monkeypatch.syspath_prepend(str(tmp_path))
     ep = importlib.metadata.EntryPoint("wide-raster", "my_patterns:wide_raster", registry.ENTRY_POINT_GROUP)
     real = importlib.metadata.entry_points
-    monkeypatch.setattr(registry.importlib.metadata, "entry_points",
+    monkeypatch.setattr(importlib.metadata, "entry_points",
                         lambda **kw: [ep] if kw.get("group") == registry.ENTRY_POINT_GROUP else real(**kw))
     monkeypatch.setattr(registry, "_entry_points_loaded", False)
     try:

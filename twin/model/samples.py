@@ -35,7 +35,6 @@ dataclass) attributes are read. TGQ1 is registered the same way (:data:`BUILTIN`
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -43,6 +42,7 @@ import numpy as np
 
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
+from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
 from twin.core.parameters import StageConfig, TGQ1Config
 from twin.model.grating import TGQ1Grating
 
@@ -133,9 +133,7 @@ def register_sample(name: str, factory: Callable[[Any], Any], config_class: type
     SampleEntry
         The registered entry.
     """
-    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()
-            and name == name.lower()):
-        raise ConfigError(f"sample name must be a lower-case identifier, got {name!r}")
+    check_plugin_name("sample", name)
     if not (isinstance(config_class, type) and dataclasses.is_dataclass(config_class)):
         raise ConfigError(f"sample {name!r}: config_class must be a dataclass")
     if not callable(getattr(config_class, "validate", None)):
@@ -151,10 +149,7 @@ def register_sample(name: str, factory: Callable[[Any], Any], config_class: type
         raise ConfigError(f"sample {name!r}: {config_class.__name__} is already the configuration of {taken[0]!r}")
     if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
         raise ConfigError(f"a sample {name!r} is already registered (pass replace=True to replace it)")
-    import inspect
-
-    doc = (inspect.getdoc(factory) or "").strip().splitlines()
-    entry = SampleEntry(name, factory, config_class, doc[0] if doc else "")
+    entry = SampleEntry(name, factory, config_class, first_doc_line(factory))
     _REGISTRY[name] = entry
     return entry
 
@@ -177,14 +172,7 @@ def _load_entry_points() -> None:
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        try:
-            cls = ep.load()
-        except Exception as exc:  # a broken plug-in names itself, it does not break the twin
-            raise ConfigError(f"sample {ep.name!r} from entry point {ep.value!r} could not be loaded: "
-                              f"{type(exc).__name__}: {exc}") from None
+    for ep, cls in entry_point_objects(ENTRY_POINT_GROUP, "sample", skip=_REGISTRY):
         config_class = getattr(cls, "Config", None)
         if config_class is None:
             raise ConfigError(f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute "

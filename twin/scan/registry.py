@@ -18,13 +18,13 @@ with :func:`twin.scan.patterns.make_trajectory` at :func:`twin.scan.patterns.sam
 
 from __future__ import annotations
 
-import importlib.metadata
 import inspect
 import math
 from dataclasses import dataclass
 from typing import Callable
 
 from twin.core.errors import ConfigError, require_finite_positive
+from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
 from twin.scan import patterns as laws
 from twin.scan.patterns import Trajectory
 
@@ -113,9 +113,7 @@ def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shap
     Pattern
         The registered entry.
     """
-    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()
-            and name == name.lower()):
-        raise ConfigError(f"pattern name must be a lower-case identifier, got {name!r}")
+    check_plugin_name("pattern", name)
     if auto_shaping not in AUTO_SHAPINGS:
         raise ConfigError(f"auto_shaping must be one of {', '.join(AUTO_SHAPINGS)}, got {auto_shaping!r}")
     if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
@@ -131,9 +129,8 @@ def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shap
                           f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})")
     own = {k: p.default for k, p in ps.items() if k not in COMMON_ARGS
            and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-    doc = (inspect.getdoc(factory) or "").strip().splitlines()
     entry = Pattern(name, factory, own, any(p.kind is p.VAR_KEYWORD for p in ps.values()), auto_shaping,
-                    doc[0] if doc else "")
+                    first_doc_line(factory))
     _REGISTRY[name] = entry
     return entry
 
@@ -156,14 +153,7 @@ def _load_entry_points() -> None:
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        try:
-            factory = ep.load()
-        except Exception as exc:  # a broken plug-in names itself, it does not break the twin
-            raise ConfigError(f"scan pattern {ep.name!r} from entry point {ep.value!r} could not be loaded: "
-                              f"{type(exc).__name__}: {exc}") from None
+    for ep, factory in entry_point_objects(ENTRY_POINT_GROUP, "scan pattern", skip=_REGISTRY):
         register_pattern(ep.name, factory)
 
 
