@@ -327,6 +327,271 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
     return active, level
 
 
+@dataclass
+class Window:
+    """One window of the event-driven pass while it is stepped.
+
+    Attributes
+    ----------
+    a, b : int
+        Its physics-step range [a, b) in the whole pass (``b`` grows when it is extended).
+    state : numpy.ndarray
+        The MuJoCo state (``mjSTATE_INTEGRATION`` layout of the stage) after ``done`` steps.
+    done : int
+        Steps taken so far.
+    rows : list of numpy.ndarray
+        Acquisition rows ``[global step, q_x, q_y, q_lever]`` (MuJoCo units) collected so far.
+    alive : bool
+        False once an extended neighbour has absorbed it.
+    settled : bool
+        True once the lever is back at rest at its end (or the pass ends).
+    """
+
+    a: int
+    b: int
+    state: np.ndarray
+    done: int = 0
+    rows: list = field(default_factory=list)
+    alive: bool = True
+    settled: bool = False
+
+
+class WindowStepper:
+    """Steps the windows of one event-driven pass in MuJoCo (:func:`event_lever_pass` builds it).
+
+    The main thread prepares batches of windows (initial states, controls, per-window models)
+    and collects them; ``mujoco.rollout`` steps them on worker threads. Each window is stepped
+    alone, so the result does not depend on the batching or the number of threads.
+
+    Parameters
+    ----------
+    stage : Stage
+        ``full``-tier stage with the acquisition set.
+    u, u_prev : (n, 2) arrays
+        Voltage of every tick and the voltage held before it (V).
+    xy_um, vel_um_s : (n, 2) arrays
+        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    first_state : (nstate,) array
+        MuJoCo state at tick 0.
+    maps : dict
+        In-tick offset j -> :func:`twin.model.step_maps.substep_map` of the scanner.
+    rest : dict
+        :data:`FLOOR` / :data:`TOP` -> lever rest state (q, v) in MuJoCo units (:func:`rest_states`).
+    level : (n_cells + 1,) array
+        Face under the tip at every cell boundary (:func:`planned_windows`).
+    cell_steps : int
+        Physics steps per cell of ``level``.
+    window_models : WindowModels or None
+        Per-window models with only the pillars a window can touch.
+    plan : EventPlan
+        Where the counts go.
+    progress : optional
+        Progress bar (``update(steps)``).
+    on_block : callable, optional
+        ``on_block(sample_index, deflection_nm)`` after every collected batch.
+    """
+
+    def __init__(self, stage, u, u_prev, xy_um, vel_um_s, first_state, maps, rest, level, cell_steps,
+                 window_models, plan, progress=None, on_block=None):
+        self.stage, self.model = stage, stage.model
+        self.u, self.u_prev, self.xy_um, self.vel_um_s = u, u_prev, xy_um, vel_um_s
+        self.first_state, self.maps, self.rest, self.level = first_state, maps, rest, level
+        self.cell_steps = int(cell_steps)
+        self.wm, self.plan, self.progress, self.on_block = window_models, plan, progress, on_block
+        self.ns, self.every = stage.substeps, stage.acq_steps
+        self.qx, self.qy, self.ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
+        self.vx, self.vy, self.vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
+        self.cspec = mujoco.mjtState.mjSTATE_CTRL.value
+        self.local = threading.local()
+
+    def scanner_at(self, step: int) -> np.ndarray:
+        """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step.
+
+        Parameters
+        ----------
+        step : int
+            Global physics step.
+        """
+        k, j = divmod(int(step), self.ns)
+        pj, mp, mn = self.maps[j]
+        x = np.concatenate([self.xy_um[k], self.vel_um_s[k] * 1e-3])
+        return pj @ x + mp @ self.u_prev[k] + mn @ self.u[k]
+
+    def start_state(self, a: int) -> np.ndarray:
+        """MuJoCo state at the start of a window: the replay's scanner state, the lever at rest.
+
+        Parameters
+        ----------
+        a : int
+            The window's first physics step (0: the reset state itself).
+        """
+        s = np.array(self.first_state, dtype=float)
+        if a == 0:
+            return s
+        s[0] = a * self.model.opt.timestep
+        s[self.qx], s[self.qy], s[self.vx], s[self.vy] = self.scanner_at(a)
+        s[self.ql], s[self.vl] = self.rest[int(self.level[a // self.cell_steps])]
+        return s
+
+    def prepare(self, seg, group):
+        """Initial states, controls and models of one batch (main thread).
+
+        Parameters
+        ----------
+        seg : list of Window
+            All windows.
+        group : list of (int, int)
+            (steps to take, window index) of the batch.
+        """
+        m, ns, u, u_prev, xy_um, wm = self.model, self.ns, self.u, self.u_prev, self.xy_um, self.wm
+        L = max(r for r, _ in group)
+        g0 = np.array([seg[i].a + seg[i].done for _, i in group])
+        steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
+        last = np.array([seg[i].b - 1 for _, i in group])
+        tick = np.minimum(steps, last[:, None]) // ns
+        ctrl = np.zeros((len(group), L, m.nu))
+        blend = self.stage.blend_first_substep
+        v = held_voltages(u, u_prev, tick, (steps % ns == 0) & (steps <= last[:, None]) if blend else None)
+        ax_, ay_ = self.stage.act
+        ctrl[:, :, ax_], ctrl[:, :, ay_] = v[..., 0], v[..., 1]
+        init = np.stack([seg[i].state for _, i in group])
+        if wm is None:
+            return init, ctrl, m
+        # the pillars each row can touch: the nearest pillar at both ends of every tick it spans
+        n = len(u)
+        sets = [wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns:min(n - 1, (s1 - 1) // ns + 1) + 1]))
+                for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))]
+        k = max(1, max(len(p) for p in sets))
+        return init, ctrl, [wm.model(p, k) for p in sets]
+
+    def step_batch(self, init, ctrl, models):
+        """One batch through MuJoCo (worker thread; rollout releases the GIL).
+
+        Parameters
+        ----------
+        init, ctrl : arrays
+            Initial states and controls (:meth:`prepare`).
+        models : mujoco.MjModel or list
+            One model, or one per window.
+        """
+        mm = models if isinstance(models, mujoco.MjModel) else models[0]
+        datas = getattr(self.local, "datas", None)
+        if datas is None:
+            datas = self.local.datas = {}
+        key = (mm.ngeom, mm.npair)  # one MjData per size signature
+        if key not in datas:
+            datas[key] = mujoco.MjData(mm)
+        states, _ = rollout.rollout(models, datas[key], init, ctrl, control_spec=self.cspec)
+        return states
+
+    def collect(self, seg, group, states):
+        """Keep the acquisition rows of a finished batch (main thread, in submission order).
+
+        Parameters
+        ----------
+        seg : list of Window
+            All windows.
+        group : list of (int, int)
+            (steps taken, window index) of the batch.
+        states : array
+            What :meth:`step_batch` returned.
+        """
+        qx, qy, ql, every = self.qx, self.qy, self.ql, self.every
+        if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
+            bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
+            t = seg[bad].a / (self.stage.fs_hz * self.ns)
+            raise SimulationError(f"non-finite lever-pass state in the window starting at t = {t:.6f} s", t)
+        for gi, (r, i) in enumerate(group):
+            w = seg[i]
+            first_g = w.a + w.done + 1  # global step after the first row
+            off = (-first_g) % every  # rows whose step count is a multiple of `every`
+            keep = np.arange(off, r, every)
+            if len(keep):
+                g = first_g + keep
+                vals = states[gi, keep][:, [qx, qy, ql]]
+                w.rows.append(np.column_stack([g, vals]))
+                if self.on_block is not None:
+                    self.on_block(g // every, vals[:, 2] * 1e3)
+            w.state = states[gi, r - 1].copy()
+            w.done += r
+            self.plan.stepped_steps += r
+        if self.progress is not None:
+            self.progress.update(sum(r for r, _ in group))
+
+    def run(self, seg, *, threads: int, batch: int, chunk_steps: int, settle_nm: float, extend_steps: int,
+            merge_gap_steps: int, end_step: int) -> None:
+        """Step every window until its lever is back at rest, extending and merging windows.
+
+        Batches run as tasks on ``threads`` worker threads, each with its own MjData; the main
+        thread prepares the next batches and collects finished ones meanwhile (its Python work
+        overlaps the C stepping).
+
+        Parameters
+        ----------
+        seg : list of Window
+            The windows, in time order (changed in place).
+        threads, batch, chunk_steps : int
+            Worker threads, windows per rollout task, most steps per window per task.
+        settle_nm : float
+            Rest tolerance (nm) of position and velocity / w0 at a window's end.
+        extend_steps, merge_gap_steps : int
+            Steps added to a window not yet at rest; neighbours closer than this are merged.
+        end_step : int
+            The last physics step of the pass.
+        """
+        plan, rest, level, ql, vl = self.plan, self.rest, self.level, self.ql, self.vl
+        w0 = 2 * math.pi * self.stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
+        pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lever-events") if threads > 1 else None
+        in_flight = 2 * threads
+        try:
+            pending = list(range(len(seg)))
+            while pending:
+                runs = sorted((min(seg[i].b - seg[i].a - seg[i].done, chunk_steps), i) for i in pending)
+                queue = deque()
+                for j0 in range(0, len(runs), batch):
+                    group = runs[j0:j0 + batch]
+                    plan.padded_steps += max(r for r, _ in group) * len(group)
+                    init, ctrl, models = self.prepare(seg, group)
+                    if pool is None:
+                        self.collect(seg, group, self.step_batch(init, ctrl, models))
+                        continue
+                    queue.append((group, pool.submit(self.step_batch, init, ctrl, models)))
+                    while len(queue) >= in_flight:
+                        g, fut = queue.popleft()
+                        self.collect(seg, g, fut.result())
+                while queue:
+                    g, fut = queue.popleft()
+                    self.collect(seg, g, fut.result())
+                pending = []
+                for i, w in enumerate(seg):
+                    if not w.alive or w.settled:
+                        continue
+                    if w.done < w.b - w.a:
+                        pending.append(i)
+                        continue
+                    q_rest, v_rest = rest[int(level[w.b // self.cell_steps])]
+                    dq = abs(w.state[ql] - q_rest) * 1e3
+                    dv = abs(w.state[vl] - v_rest) * 1e3 / w0
+                    if (dq <= settle_nm and dv <= settle_nm) or w.b >= end_step:
+                        w.settled = True
+                        if w.b < end_step:
+                            plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
+                        continue
+                    # not at rest yet: extend, absorbing the next window if it is reached
+                    plan.extensions += 1
+                    new_b = min(end_step, w.b + extend_steps)
+                    nxt = next((k for k in range(i + 1, len(seg)) if seg[k].alive), None)
+                    if nxt is not None and new_b >= seg[nxt].a - merge_gap_steps:
+                        new_b = max(new_b, seg[nxt].b)
+                        seg[nxt].alive = False
+                        plan.merges += 1
+                    w.b = new_b
+                    pending.append(i)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+
 def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
                      first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
                      merge_gap_cells: int = 5, settle_nm: float = SETTLE_NM, extend_cells: int = 5,
@@ -405,7 +670,6 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if drift_nm > settle_nm:
         raise SimulationError(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
                               f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
-    w0 = 2 * math.pi * stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
     wins, level, sd_tick_nm = planned if planned is not None else planned_windows(stage, xy_um, margin_nm, cs,
                                                                                   merge_gap_cells)
     wins = [list(w) for w in wins]
@@ -416,9 +680,6 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     if progress is not None and hasattr(progress, "set_total"):
         progress.set_total(plan.planned_steps)
 
-    qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
-    vx, vy, vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
-    ax_, ay_ = stage.act
     phi, gam = scanner_step_map(stage)
     maps = {j: substep_map(phi, gam, j, stage.blend_first_substep) for j in range(0, ns, cs)}
     wm = None
@@ -430,140 +691,12 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         wm = WindowModels(stage, band)
         if not (wm.applies and wm.n_pillars):
             wm = None
-
-    def scanner_at(step: int) -> np.ndarray:
-        """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step."""
-        k, j = divmod(int(step), ns)
-        pj, mp, mn = maps[j]
-        x = np.concatenate([xy_um[k], vel_um_s[k] * 1e-3])
-        return pj @ x + mp @ u_prev[k] + mn @ u[k]
-
-    def start_state(a: int) -> np.ndarray:
-        s = np.array(first_state, dtype=float)
-        if a == 0:
-            return s
-        s[0] = a * m.opt.timestep
-        x = scanner_at(a)
-        s[qx], s[qy], s[vx], s[vy] = x
-        s[ql], s[vl] = rest[int(level[a // cs])]
-        return s
-
-    # segment bookkeeping: one per window, in time order (a, b: global physics steps)
-    seg = [{"a": a, "b": b, "done": 0, "state": start_state(a), "rows": [], "alive": True} for a, b in wins]
-    cspec = mujoco.mjtState.mjSTATE_CTRL.value
-    blend = stage.blend_first_substep
-    local = threading.local()
-
-    def prepare(group):
-        """Initial states and controls of one batch (main thread)."""
-        L = max(r for r, _ in group)
-        g0 = np.array([seg[i]["a"] + seg[i]["done"] for _, i in group])
-        steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
-        last = np.array([seg[i]["b"] - 1 for _, i in group])
-        tick = np.minimum(steps, last[:, None]) // ns
-        ctrl = np.zeros((len(group), L, m.nu))
-        v = held_voltages(u, u_prev, tick, (steps % ns == 0) & (steps <= last[:, None]) if blend else None)
-        ctrl[:, :, ax_], ctrl[:, :, ay_] = v[..., 0], v[..., 1]
-        init = np.stack([seg[i]["state"] for _, i in group])
-        if wm is None:
-            return init, ctrl, m
-        # the pillars each row can touch: the nearest pillar at both ends of every tick it spans
-        sets = [wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns:min(n - 1, (s1 - 1) // ns + 1) + 1]))
-                for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))]
-        k = max(1, max(len(p) for p in sets))
-        return init, ctrl, [wm.model(p, k) for p in sets]
-
-    def step_batch(init, ctrl, models):
-        """One batch through MuJoCo (worker thread; rollout releases the GIL)."""
-        mm = models if isinstance(models, mujoco.MjModel) else models[0]
-        datas = getattr(local, "datas", None)
-        if datas is None:
-            datas = local.datas = {}
-        key = (mm.ngeom, mm.npair)  # one MjData per size signature
-        if key not in datas:
-            datas[key] = mujoco.MjData(mm)
-        states, _ = rollout.rollout(models, datas[key], init, ctrl, control_spec=cspec)
-        return states
-
-    def collect(group, states):
-        """Keep the acquisition rows of a finished batch (main thread, in submission order)."""
-        if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
-            bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
-            raise SimulationError(f"non-finite lever-pass state in the window starting at "
-                                  f"t = {seg[bad]['a'] / (stage.fs_hz * ns):.6f} s",
-                                  seg[bad]["a"] / (stage.fs_hz * ns))
-        for gi, (r, i) in enumerate(group):
-            s = seg[i]
-            first_g = s["a"] + s["done"] + 1  # global step after the first row
-            off = (-first_g) % every  # rows whose step count is a multiple of `every`
-            keep = np.arange(off, r, every)
-            if len(keep):
-                g = first_g + keep
-                vals = states[gi, keep][:, [qx, qy, ql]]
-                s["rows"].append(np.column_stack([g, vals]))
-                if on_block is not None:
-                    on_block(g // every, vals[:, 2] * 1e3)
-            s["state"] = states[gi, r - 1].copy()
-            s["done"] += r
-            plan.stepped_steps += r
-        if progress is not None:
-            progress.update(sum(r for r, _ in group))
-
-    # batches run as tasks on `threads` worker threads, each with its own MjData; the main
-    # thread prepares the next batches and collects finished ones meanwhile (its Python work
-    # overlaps the C stepping). Every window is stepped alone, so the result does not depend on
-    # the batching or the number of threads.
-    pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lever-events") if threads > 1 else None
-    in_flight = 2 * threads
-    try:
-        pending = list(range(len(seg)))
-        while pending:
-            runs = sorted((min(seg[i]["b"] - seg[i]["a"] - seg[i]["done"], chunk_steps), i) for i in pending)
-            queue = deque()
-            for j0 in range(0, len(runs), batch):
-                group = runs[j0:j0 + batch]
-                plan.padded_steps += max(r for r, _ in group) * len(group)
-                init, ctrl, models = prepare(group)
-                if pool is None:
-                    collect(group, step_batch(init, ctrl, models))
-                    continue
-                queue.append((group, pool.submit(step_batch, init, ctrl, models)))
-                while len(queue) >= in_flight:
-                    g, fut = queue.popleft()
-                    collect(g, fut.result())
-            while queue:
-                g, fut = queue.popleft()
-                collect(g, fut.result())
-            pending = []
-            for i in range(len(seg)):
-                s = seg[i]
-                if not s["alive"] or s.get("settled"):
-                    continue
-                if s["done"] < s["b"] - s["a"]:
-                    pending.append(i)
-                    continue
-                b = s["b"]
-                q_rest, v_rest = rest[int(level[b // cs])]
-                dq = abs(s["state"][ql] - q_rest) * 1e3
-                dv = abs(s["state"][vl] - v_rest) * 1e3 / w0
-                if (dq <= settle_nm and dv <= settle_nm) or b >= end_step:
-                    s["settled"] = True
-                    if b < end_step:
-                        plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
-                    continue
-                # not at rest yet: extend, absorbing the next window if it is reached
-                plan.extensions += 1
-                new_b = min(end_step, b + extend_cells * cs)
-                nxt = next((k for k in range(i + 1, len(seg)) if seg[k]["alive"]), None)
-                if nxt is not None and new_b >= seg[nxt]["a"] - merge_gap_cells * cs:
-                    new_b = max(new_b, seg[nxt]["b"])
-                    seg[nxt]["alive"] = False
-                    plan.merges += 1
-                s["b"] = new_b
-                pending.append(i)
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+    stepper = WindowStepper(stage, u, u_prev, xy_um, vel_um_s, first_state, maps, rest, level, cs, wm, plan,
+                            progress=progress, on_block=on_block)
+    seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
+    stepper.run(seg, threads=threads, batch=batch, chunk_steps=chunk_steps, settle_nm=settle_nm,
+                extend_steps=extend_cells * cs, merge_gap_steps=merge_gap_cells * cs, end_step=end_step)
+    qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
 
     # -- assemble all acquisition samples -------------------------------------------------
     m_samples = end_step // every + 1
@@ -587,15 +720,15 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
             return np.where(sd < 0, top_nm, floor_nm)
     defl = np.asarray(fill(true, sd_nm), dtype=float)
     covered = np.zeros(m_samples, dtype=bool)
-    for s in seg:
-        if not s["alive"]:
+    for w in seg:
+        if not w.alive:
             continue
-        rows = np.concatenate(s["rows"]) if s["rows"] else np.empty((0, 4))
+        rows = np.concatenate(w.rows) if w.rows else np.empty((0, 4))
         j = (rows[:, 0] // every).astype(np.int64)
         true[j] = rows[:, 1:3]
         defl[j] = rows[:, 3] * 1e3
         covered[j] = True
-        plan.windows.append([s["a"] / ns, s["b"] / ns])
+        plan.windows.append([w.a / ns, w.b / ns])
     true[0] = first_state[[qx, qy]]
     defl[0] = first_state[ql] * 1e3
     covered[0] = True
