@@ -212,8 +212,9 @@ def predicted_deviation_nm(stage, speed_nm_s: float) -> float:
     The tip climbs an edge of height h over the contact reach d_r (:func:`twin.sim.lever.events.reach_nm`)
     in the time d_r / v; a lever (first mode w0 = 2 pi f0) driven that slowly lags its static
     equilibrium by about h (v / (d_r w0))^2, the first term of a slow (quasi-static) expansion.
-    On the paper's 512-curve CAV scans the check measured 0.4, 0.9 and 4.5 nm at 5, 15 and 30 Hz
-    (module docstring) where this gives 0.13, 1.2 and 4.8 nm.
+    On the paper's 512-curve CAV scans the quasi-static pass's largest sample differs from the
+    event pass by 0.4, 0.9 and 4.5 nm at 5, 15 and 30 Hz (module docstring) where this gives
+    0.13, 1.2 and 4.8 nm.
 
     Parameters
     ----------
