@@ -131,13 +131,37 @@ class ClosedLoopModel:
         self.coupled = plant.rho > 0
 
     def siso(self, i: int, j: int) -> control.StateSpace:
-        """r_j -> y_i as a discrete SISO state-space model."""
+        """r_j -> y_i as a discrete SISO state-space model.
+
+        Parameters
+        ----------
+        i : int
+            Output index (0 = x, 1 = y sensor).
+        j : int
+            Input index (0 = x, 1 = y reference).
+
+        Returns
+        -------
+        control.StateSpace
+            The full-order channel (all states of the closed loop, sample time ``1 / fs_hz`` s).
+        """
         return control.ss(self.sys.A, np.asarray(self.sys.B)[:, j:j + 1], np.asarray(self.sys.C)[i:i + 1],
                           np.asarray(self.sys.D)[i:i + 1, j:j + 1], dt=self.sys.dt)
 
     def diagonal(self, axis: str) -> control.StateSpace:
         """The axis' own closed loop as a minimal SISO model (the other axis' states removed when
-        uncoupled; with coupling, the full-order r_i -> y_i)."""
+        uncoupled; with coupling, the full-order r_i -> y_i).
+
+        Parameters
+        ----------
+        axis : str
+            ``"x"`` or ``"y"``.
+
+        Returns
+        -------
+        control.StateSpace
+            Discrete SISO model r_i -> y_i (µm/µm).
+        """
         from controllers.design import closed_loop_ss
 
         i = "xy".index(axis)
@@ -147,7 +171,18 @@ class ClosedLoopModel:
         return self.siso(i, i)
 
     def frequency_response(self, f_hz) -> np.ndarray:
-        """T(e^{j w T}) as (2, 2, nf)."""
+        """T(e^{j w T}) as (2, 2, nf).
+
+        Parameters
+        ----------
+        f_hz : float or array_like
+            Frequencies (Hz); a scalar gives nf = 1.
+
+        Returns
+        -------
+        np.ndarray
+            Complex (2, 2, nf) response, ``[i, j]`` = r_j -> y_i.
+        """
         return freqresp(self.sys, np.atleast_1d(np.asarray(f_hz, dtype=float)))
 
     # -- CAV ----------------------------------------------------------------------------------
@@ -155,6 +190,19 @@ class ClosedLoopModel:
         """Per-axis complex responses for :func:`controllers.shaping.shape_cav` at the scan frequency.
 
         ``mimo=False`` gives the diagonal T_xx, T_yy (the paper's per-axis shaping).
+
+        Parameters
+        ----------
+        omega_rad_s : float
+            Scan (angular) frequency (rad/s).
+        mimo : bool
+            Include the coupling: the equivalents of the command T(j w)^-1 [1, -j] (default); with
+            ``False``, the diagonal terms only.
+
+        Returns
+        -------
+        (complex, complex)
+            Equivalent scalar responses of the x and y axes.
         """
         T = self.frequency_response(omega_rad_s / (2 * math.pi))[:, :, 0]
         if not mimo:
@@ -165,7 +213,33 @@ class ClosedLoopModel:
     # -- CLV / any trajectory --------------------------------------------------------------------
     def invert(self, x_um: np.ndarray, y_um: np.ndarray, cmd_limit_um: float = math.inf, mimo: bool = True,
                iterations: int = 4) -> InversionResult:
-        """Command (n, 2) whose closed-loop output is the desired (x, y) (see module doc)."""
+        """Command (n, 2) whose closed-loop output is the desired (x, y) (see module doc).
+
+        Parameters
+        ----------
+        x_um : np.ndarray
+            Desired x sensor output (µm), one value per controller sample (``1 / fs_hz`` s).
+        y_um : np.ndarray
+            Desired y sensor output (µm), same length as ``x_um``.
+        cmd_limit_um : float
+            Limit on the command's magnitude (µm, > 0); larger values are clipped (default: no limit).
+        mimo : bool
+            Correct for the coupling by the fixed-point iteration (only when the plant is coupled;
+            default ``True``); ``False`` inverts each axis on its own.
+        iterations : int
+            Maximum number of fixed-point iterations on the coupling (stops early when the command
+            changes by less than 1e-6 µm).
+
+        Returns
+        -------
+        InversionResult
+            The (clipped) command and the inversion's diagnostics.
+
+        Raises
+        ------
+        ConfigError
+            When ``cmd_limit_um <= 0`` or the inversion gives non-finite commands.
+        """
         from .inversion import invert
 
         require(cmd_limit_um > 0, f"cmd_limit_um must be > 0 µm, got {cmd_limit_um}")

@@ -90,6 +90,7 @@ class StateSpaceController:
 
     @property
     def nstates(self) -> int:
+        """Number of controller states (the order of ``sys``)."""
         return self._A.shape[0]
 
     def ss(self) -> control.StateSpace:
@@ -97,7 +98,18 @@ class StateSpaceController:
         return self.sys
 
     def reset(self, state=None) -> None:
-        """Zero state, or the given state vector."""
+        """Zero state, or the given state vector.
+
+        Parameters
+        ----------
+        state : array_like, optional
+            State vector of ``sys`` (:attr:`nstates` entries, flattened); ``None`` zeroes the state.
+
+        Raises
+        ------
+        ConfigError
+            When ``state`` has the wrong number of entries.
+        """
         if state is None:
             self.state = np.zeros(self.nstates)
             return
@@ -109,7 +121,15 @@ class StateSpaceController:
         """The state of a loop at rest at ``position_um`` with the reference there too and the
         output ``u_hold_v`` (V): x = A x + B w, u_hold = C x + D w, w = [p, p], solved in the
         least-squares sense (exact when such a rest exists, e.g. with an integrator per axis).
-        Without ``u_hold_v`` the state is the zero-output rest, or zero."""
+        Without ``u_hold_v`` the state is the zero-output rest, or zero.
+
+        Parameters
+        ----------
+        position_um : array_like
+            Rest position (2,) of the loop (µm), also the reference and the sensor reading.
+        u_hold_v : array_like, optional
+            Output voltages (2,) held at rest (V); default zero.
+        """
         p = np.asarray(position_um, dtype=float).reshape(2)
         w = np.concatenate([p, p])
         n = self.nstates
@@ -122,7 +142,23 @@ class StateSpaceController:
         self.state = np.linalg.lstsq(M, rhs, rcond=None)[0]
 
     def step(self, ref, meas) -> np.ndarray:
-        """Voltages (2,) for reference ``ref`` (2,) and sensor reading ``meas`` (2,) (µm)."""
+        """Voltages (2,) for reference ``ref`` (2,) and sensor reading ``meas`` (2,) (µm).
+
+        One controller tick (``1 / fs_hz`` s): the output u = C x + D w is computed from the current
+        state, then the state is advanced.
+
+        Parameters
+        ----------
+        ref : array_like
+            Reference ``[r_x, r_y]`` (µm).
+        meas : array_like
+            Sensor reading ``[y_x, y_y]`` (µm).
+
+        Returns
+        -------
+        np.ndarray
+            Drive voltages ``[u_x, u_y]`` (V).
+        """
         w = np.array([ref[0], ref[1], meas[0], meas[1]], dtype=float)
         u = self._C @ self.state + self._D @ w
         self.state = self._A @ self.state + self._B @ w
@@ -130,7 +166,20 @@ class StateSpaceController:
 
     def simulate(self, ref: np.ndarray, meas: np.ndarray) -> np.ndarray:
         """Voltages (n, 2) for reference and sensor sequences (n, 2), from the current state,
-        which is advanced to the end (as ``n`` calls of :meth:`step`)."""
+        which is advanced to the end (as ``n`` calls of :meth:`step`).
+
+        Parameters
+        ----------
+        ref : np.ndarray
+            Reference sequence (n, 2) (µm), one row per tick (``1 / fs_hz`` s).
+        meas : np.ndarray
+            Sensor sequence (n, 2) (µm), same shape as ``ref``.
+
+        Returns
+        -------
+        np.ndarray
+            Drive voltages (n, 2) (V).
+        """
         ref, meas = np.asarray(ref, dtype=float), np.asarray(meas, dtype=float)
         require(ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
                 f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}")
@@ -173,10 +222,26 @@ class ObjectController:
         self.state = np.zeros(0)
 
     def reset(self, state=None) -> None:
+        """``obj.reset()``: the object's initial state.
+
+        Parameters
+        ----------
+        state : object, optional
+            Ignored (the object's state is not visible); accepted for the interface of the other
+            controllers.
+        """
         self.obj.reset()
 
     def reset_steady(self, position_um, u_hold_v=None) -> None:
-        """``obj.reset_steady(position_um, u_hold_v)`` where the object has it, else ``obj.reset()``."""
+        """``obj.reset_steady(position_um, u_hold_v)`` where the object has it, else ``obj.reset()``.
+
+        Parameters
+        ----------
+        position_um : array_like
+            Rest position (2,) of the loop (µm), passed on as a float array.
+        u_hold_v : array_like, optional
+            Voltages (2,) held at rest (V), passed on as a float array (or ``None``).
+        """
         fn = getattr(self.obj, "reset_steady", None)
         if callable(fn):
             fn(np.asarray(position_um, dtype=float).reshape(2),
@@ -185,6 +250,25 @@ class ObjectController:
             self.obj.reset()
 
     def step(self, ref, meas) -> np.ndarray:
+        """Voltages (2,) from ``obj.step(ref, meas)`` for one controller tick (``1 / fs_hz`` s).
+
+        Parameters
+        ----------
+        ref : array_like
+            Reference ``[r_x, r_y]`` (µm), passed on as a float array.
+        meas : array_like
+            Sensor reading ``[y_x, y_y]`` (µm), passed on as a float array.
+
+        Returns
+        -------
+        np.ndarray
+            Drive voltages ``[u_x, u_y]`` (V).
+
+        Raises
+        ------
+        ConfigError
+            When the object does not return 2 voltages.
+        """
         u = np.asarray(self.obj.step(np.asarray(ref, dtype=float), np.asarray(meas, dtype=float)), dtype=float)
         if u.shape != (2,):
             raise ConfigError(f"controller {self.name}.step returned shape {u.shape}; it must return 2 voltages (V)")

@@ -74,6 +74,7 @@ class DesignSpec:
     chain: str = "twin"  # plant discretisation, see twin.model.lti
 
     def validate(self) -> "DesignSpec":
+        """Check the ranges of the attributes; returns ``self`` (raises :class:`ConfigError`)."""
         require(0 <= self.gm_min_db < 60, f"gm_min_db must be in [0, 60) dB, got {self.gm_min_db}")
         require(0 <= self.pm_min_deg < 90, f"pm_min_deg must be in [0, 90) deg, got {self.pm_min_deg}")
         require(0 < self.ppf_dc_max < 1, f"ppf_dc_max must be in (0, 1) (PPF stability K(0)G(0) < 1), got {self.ppf_dc_max}")
@@ -156,6 +157,7 @@ class LoopResponse:
 
     @property
     def L(self) -> np.ndarray:
+        """Outer (integral) loop: ki I1 Td."""
         return self.ki * self.L1
 
     @property
@@ -166,6 +168,7 @@ class LoopResponse:
 
     @property
     def S(self) -> np.ndarray:
+        """Sensitivity 1 / (1 + L)."""
         return 1 / (1 + self.L)
 
 
@@ -433,6 +436,7 @@ class AxisReport:
     t_180hz_phase_deg: float
 
     def to_dict(self) -> dict:
+        """All fields as a plain dict (for ``summary.json``)."""
         return asdict(self)
 
 

@@ -77,7 +77,19 @@ class DiscreteController:
 
     # -- state --------------------------------------------------------------------------
     def reset(self, state: np.ndarray | None = None) -> None:
-        """Zero state (or the given (2, 3) state)."""
+        """Zero state (or the given (2, 3) state).
+
+        Parameters
+        ----------
+        state : np.ndarray, optional
+            Controller state, shape (2, 3) or (6,): per axis ``[z_I, z_P1, z_P2]`` (see module doc);
+            ``None`` zeroes it.
+
+        Raises
+        ------
+        ConfigError
+            When ``state`` does not have 6 entries in shape (2, 3) or (6,).
+        """
         if state is None:
             self.state = np.zeros((2, self.n_state_per_axis))
         else:
@@ -93,6 +105,13 @@ class DiscreteController:
         rest of the voltage ``u_hold_v`` (2,) that keeps the plant there (default
         position * feedforward, i.e. position / G(0) without coupling), so a scan that starts
         away from the centre has no controller transient. No-op in mode "open".
+
+        Parameters
+        ----------
+        position_um : array_like
+            Rest position (2,) (µm), also the reference and the sensor reading.
+        u_hold_v : array_like, optional
+            Voltages (2,) that hold the plant at ``position_um`` (V); default position * feedforward.
         """
         p = np.asarray(position_um, dtype=float).reshape(2)
         u_hold = p * self.ff if u_hold_v is None else np.asarray(u_hold_v, dtype=float).reshape(2)
@@ -107,7 +126,23 @@ class DiscreteController:
 
     # -- one tick -------------------------------------------------------------------------
     def step(self, ref, meas) -> np.ndarray:
-        """Voltages (2,) for reference ``ref`` (2,) and sensor reading ``meas`` (2,) (µm)."""
+        """Voltages (2,) for reference ``ref`` (2,) and sensor reading ``meas`` (2,) (µm).
+
+        One controller tick (``1 / fs_hz`` s), the update of the module doc; in mode "open" the
+        output is ``feedforward * ref`` and the state is not advanced.
+
+        Parameters
+        ----------
+        ref : array_like
+            Reference ``[r_x, r_y]`` (µm).
+        meas : array_like
+            Sensor reading ``[y_x, y_y]`` (µm).
+
+        Returns
+        -------
+        np.ndarray
+            Drive voltages ``[u_x, u_y]`` (V).
+        """
         st = self.state
         out = np.empty(2)
         if self.mode == "open":
@@ -135,6 +170,18 @@ class DiscreteController:
 
         This is the controller run "open" on recorded signals, e.g. to replay a MuJoCo run;
         the closed LTI loop is :func:`twin.model.lti.simulate_closed_loop`.
+
+        Parameters
+        ----------
+        ref : np.ndarray
+            Reference sequence (n, 2) (µm), one row per tick (``1 / fs_hz`` s).
+        meas : np.ndarray
+            Sensor sequence (n, 2) (µm), same shape as ``ref``.
+
+        Returns
+        -------
+        np.ndarray
+            Drive voltages (n, 2) (V).
         """
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
@@ -157,6 +204,17 @@ class DiscreteController:
         """Controller of one axis as a discrete state-space model, inputs [r, y], output u.
 
         States in the same order and meaning as ``state[axis]``.
+
+        Parameters
+        ----------
+        axis : str
+            ``"x"`` or ``"y"``.
+
+        Returns
+        -------
+        control.StateSpace
+            Discrete (``dt = 1 / fs_hz`` s), inputs [r, y] (µm), output u (V); three states in mode
+            "closed", none (a pure feed-forward gain on r) in mode "open".
         """
         i = AXES.index(axis)
         if self.mode == "open":

@@ -39,6 +39,13 @@ class IntegratorConfig:
         "choice")
 
     def validate(self, name: str = "integrator") -> None:
+        """Check that ``ki_per_s`` is a finite number >= 0 V/(µm·s) (raises :class:`ConfigError`).
+
+        Parameters
+        ----------
+        name : str
+            How the error message names this configuration (e.g. ``"x.integrator"``).
+        """
         require(isinstance(self.ki_per_s, (int, float)) and math.isfinite(self.ki_per_s) and self.ki_per_s >= 0,
                 f"{name}.ki_per_s must be a finite number >= 0 V/(µm·s), got {self.ki_per_s!r}")
 

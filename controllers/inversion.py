@@ -112,6 +112,7 @@ class Polynomials:
 
     @property
     def order(self) -> int:
+        """Model order m (``len(a) - 1``)."""
         return len(self.a) - 1
 
     @property
@@ -122,6 +123,7 @@ class Polynomials:
 
     @property
     def dc_gain(self) -> float:
+        """Static gain G(1) = sum(b) / sum(a)."""
         return float(self.b.sum() / self.a.sum())
 
 
@@ -196,13 +198,16 @@ class ZeroLocations:
 
     @property
     def mixed(self) -> bool:
+        """True when there are zeros both inside and outside the unit circle."""
         return self.inside.size > 0 and self.outside.size > 0
 
     @property
     def min_distance_to_circle(self) -> float:
+        """Smallest | |z| - 1 | over the zeros (dimensionless; ``inf`` without zeros)."""
         return float(np.min(np.abs(np.abs(self.zeros) - 1.0))) if self.zeros.size else math.inf
 
     def describe(self) -> dict:
+        """Scalar description (zeros as ``[real, imag]`` pairs, counts per region) for ``summary.json``."""
         fmt = lambda z: [[float(v.real), float(v.imag)] for v in z]  # noqa: E731
         return {"zeros": fmt(self.zeros), "n_inside": int(self.inside.size), "n_outside": int(self.outside.size),
                 "n_on_circle": int(self.on_circle.size), "all_outside": self.all_outside,
@@ -409,6 +414,7 @@ class Inversion:
         return self.model.order + (self.preview_samples if self.method == "stable" else 0)
 
     def describe(self) -> dict:
+        """Scalar description for ``summary.json``: method, preview, model order and :meth:`ZeroLocations.describe`."""
         return {"method": self.method, "preview_samples": self.preview_samples, "order": self.model.order,
                 **self.zeros.describe()}
 

@@ -50,6 +50,13 @@ class AxisLoopConfig:
         1.0, "V/µm", "1/G(0): the paper normalises the DC gain to 0 dB (used in mode 'open' only)", "sure")
 
     def validate(self, name: str) -> None:
+        """Check the PPF, the integrator and the feed-forward gain (raises :class:`ConfigError`).
+
+        Parameters
+        ----------
+        name : str
+            How the error messages name this axis (e.g. ``"controller.x"``).
+        """
         self.ppf.validate(f"{name}.ppf")
         self.integrator.validate(f"{name}.integrator")
         require(abs(self.feedforward_v_per_um) < 1e6,
@@ -85,6 +92,7 @@ class LoopConfig:
     y: AxisLoopConfig = section(_y_axis)
 
     def validate(self) -> "LoopConfig":
+        """Check the mode, the integrator method and both axes; returns ``self`` (raises :class:`ConfigError`)."""
         require(self.mode in MODES, f"controller.mode must be one of {MODES}, got {self.mode!r}")
         require(self.integrator_method in METHODS,
                 f"controller.integrator_method must be one of {METHODS}, got {self.integrator_method!r}")
@@ -93,6 +101,13 @@ class LoopConfig:
         return self
 
     def axis(self, name: str) -> AxisLoopConfig:
+        """The controller of one axis.
+
+        Parameters
+        ----------
+        name : str
+            ``"x"`` or ``"y"`` (anything else raises :class:`ConfigError`).
+        """
         require(name in ("x", "y"), f"axis must be 'x' or 'y', got {name!r}")
         return getattr(self, name)
 
@@ -110,5 +125,6 @@ class ControllerSettings:
     controller: LoopConfig = section(LoopConfig)
 
     def validate(self) -> "ControllerSettings":
+        """Check the wrapped :class:`LoopConfig`; returns ``self``."""
         self.controller.validate()
         return self

@@ -55,6 +55,13 @@ class PPFConfig:
         "this project's design (controllers.design on each axis' reference model); the paper lost it", "choice")
 
     def validate(self, name: str = "ppf") -> None:
+        """Check that the coefficients are finite and in range (raises :class:`ConfigError`).
+
+        Parameters
+        ----------
+        name : str
+            How the error messages name this filter (e.g. ``"controller.x.ppf"``).
+        """
         for key, v in (("gamma", self.gamma), ("omega_f_rad_s", self.omega_f_rad_s), ("zeta_f", self.zeta_f)):
             require(isinstance(v, (int, float)) and math.isfinite(v),
                     f"{name}.{key} must be a finite number, got {v!r}")

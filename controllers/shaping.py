@@ -63,6 +63,7 @@ class ShapedInput:
 
     @property
     def xy_um(self) -> np.ndarray:
+        """The references as one (n, 2) array ``[x_um, y_um]`` (µm)."""
         return np.column_stack([self.x_um, self.y_um])
 
     def __len__(self) -> int:

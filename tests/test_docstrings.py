@@ -2,7 +2,8 @@
 public function and class of the checked modules has a docstring, and every parameter of its
 signature is described in its "Parameters" section (or, for a class, in the class docstring).
 
-Every module of ``twin`` and ``controllers`` is checked (the scenario scripts shipped as
+Public methods (properties, static and class methods included) of the public classes are checked
+the same way. Every module of ``twin`` and ``controllers`` is checked (the scenario scripts shipped as
 ``twin.scenarios`` are scripts, not API)."""
 
 from __future__ import annotations
@@ -37,6 +38,19 @@ def _public(module):
         obj = getattr(module, name)
         if (inspect.isfunction(obj) or inspect.isclass(obj)) and getattr(obj, "__module__", "") == module.__name__:
             yield name, obj
+
+
+def _public_methods(cls):
+    """Public methods, properties, static and class methods defined in the class itself."""
+    for name, member in vars(cls).items():
+        if name.startswith("_"):
+            continue
+        if isinstance(member, property):
+            member = member.fget
+        elif isinstance(member, (staticmethod, classmethod)):
+            member = member.__func__
+        if inspect.isfunction(member):
+            yield name, member
 
 
 def _documented_params(doc: str, sections=("Parameters",)) -> set[str]:
@@ -76,6 +90,14 @@ def test_public_api_is_documented(module_name):
     assert not missing, f"undocumented parameters: {missing}"
 
 
+@pytest.mark.parametrize("module_name", CHECKED)
+def test_public_methods_are_documented(module_name):
+    module = importlib.import_module(module_name)
+    missing = {f"{module_name}.{cname}.{name}": bad for cname, cls in _public(module) if inspect.isclass(cls)
+               for name, meth in _public_methods(cls) if (bad := _undocumented(meth))}
+    assert not missing, f"undocumented methods or parameters: {missing}"
+
+
 def test_every_module_is_checked():
     assert {"twin.model.samples", "twin.imaging.stages", "twin.sim.lever.events", "controllers.design",
             "twin.io.rerun.recording"} <= set(CHECKED)
@@ -93,3 +115,13 @@ def test_the_checker_sees_a_missing_parameter():
         """
 
     assert _undocumented(f) == ["b"]
+
+    class C:
+        def m(self, x):
+            """Do it."""
+
+        @property
+        def p(self):
+            return 1
+
+    assert dict((n, _undocumented(f)) for n, f in _public_methods(C)) == {"m": ["x"], "p": ["(no docstring)"]}

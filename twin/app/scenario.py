@@ -122,6 +122,15 @@ class Scenario:
                             "or installed packages); its parameters with --set sample.NAME=value")
 
     def start(self, argv: list[str] | None = None) -> "Run":
+        """Parse the command line, import the ``--plugin`` modules and return the :class:`Run`
+        (use it as a context manager). A plug-in that cannot be imported ends the process with
+        ``error: ...`` and exit status 2.
+
+        Parameters
+        ----------
+        argv : list of str, optional
+            Command-line arguments without the program name (default ``sys.argv[1:]``).
+        """
         args = self.parser.parse_args(argv)
         for name in args.plugin:
             try:
@@ -198,7 +207,20 @@ class Run:
         return self.config_for(base)
 
     def config_for(self, base):
-        """Apply the overrides that address fields of the dataclass ``base``."""
+        """Apply the overrides that address fields of the dataclass ``base``.
+
+        The result is validated (its ``validate()`` called, where it has one).
+
+        Parameters
+        ----------
+        base : dataclass instance
+            The configuration to start from; overrides whose first name is one of its fields apply.
+
+        Returns
+        -------
+        dataclass instance
+            A copy of ``base`` with those overrides applied.
+        """
         import dataclasses
 
         names = {f.name for f in dataclasses.fields(base)}
@@ -211,13 +233,26 @@ class Run:
 
     def section_overrides(self, name: str) -> dict[str, Any]:
         """The overrides of a free-form section, e.g. ``pattern`` (``--set pattern.turns=3``
-        gives ``{"turns": 3}``): parameters that a plug-in declares, not this project."""
+        gives ``{"turns": 3}``): parameters that a plug-in declares, not this project.
+
+        Parameters
+        ----------
+        name : str
+            The section's name (the first part of the dotted override names).
+        """
         head = name + "."
         return {k[len(head):]: v for k, v in self.overrides.items() if k.startswith(head)}
 
     def check_overrides_used(self, *configs, free_sections: tuple[str, ...] = ()) -> None:
         """Raise :class:`ConfigError` for overrides that match none of ``configs`` (nor a
-        free-form section of ``free_sections``)."""
+        free-form section of ``free_sections``).
+
+        Parameters
+        ----------
+        free_sections : tuple of str
+            Names of free-form sections (see :meth:`section_overrides`) whose overrides are accepted
+            without a matching configuration field.
+        """
         import dataclasses
 
         known = set(free_sections)
@@ -250,14 +285,36 @@ class Run:
 
     @property
     def progress_enabled(self) -> bool:
+        """Whether to show progress bars (not with ``--no-progress``)."""
         return not self.args.no_progress
 
     def path(self, name: str) -> Path:
-        """Path of an output file inside the run folder."""
+        """Path of an output file inside the run folder.
+
+        Parameters
+        ----------
+        name : str
+            File name, relative to the run folder.
+        """
         return self.out / name
 
     def save_figure(self, fig, name: str) -> Path:
-        """Save a matplotlib figure as PNG into the run folder (atomically) and close it."""
+        """Save a matplotlib figure as PNG into the run folder (atomically) and close it.
+
+        The name is added to the summary's list of figures.
+
+        Parameters
+        ----------
+        fig : matplotlib.figure.Figure
+            The figure to save.
+        name : str
+            File name inside the run folder, e.g. ``"bode.png"``.
+
+        Returns
+        -------
+        Path
+            Path of the written file.
+        """
         import matplotlib.pyplot as plt
 
         p = atomic_save_figure(fig, self.path(name))
@@ -266,6 +323,7 @@ class Run:
         return p
 
     def write_summary(self) -> Path:
+        """Write ``summary.json`` (atomically) with the wall time (s), the figures and the recording's name."""
         self.summary["wall_s"] = round(time.perf_counter() - self.t0, 3)
         self.summary["figures"] = list(self.figures)
         if self._recorder is not None and self._recorder.path is not None:
@@ -273,7 +331,13 @@ class Run:
         return atomic_write_json(self.path("summary.json"), self.summary)
 
     def finish(self, line: str) -> None:
-        """Mark the run complete, write ``summary.json`` and print the one-line summary."""
+        """Mark the run complete, write ``summary.json`` and print the one-line summary.
+
+        Parameters
+        ----------
+        line : str
+            The summary text, printed as ``<scenario>: <line> -> <out>/``.
+        """
         if self._recorder is not None:
             self._recorder.close()
         self.summary["complete"] = True

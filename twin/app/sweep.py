@@ -311,6 +311,7 @@ class Task:
     in_process: bool = False
 
     def command(self) -> list[str]:
+        """The subprocess command line: this Python, the script, ``argv`` and ``--out <out>``."""
         return [sys.executable, self.script, *self.argv, "--out", self.out]
 
 

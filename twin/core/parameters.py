@@ -50,6 +50,16 @@ class AxisConfig:
     )
 
     def validate(self, name: str) -> None:
+        """Raise :class:`ConfigError` when a field is out of range.
+
+        ``f_n_hz`` must be > 0 Hz, ``zeta`` in (0, 1), ``gain_um_per_v`` finite and non-zero and
+        ``io_delay_us`` in [0, 10000] µs.
+
+        Parameters
+        ----------
+        name : str
+            Section name the error messages use, e.g. ``"scanner.x"``.
+        """
         require_finite_positive(f"{name}.f_n_hz", self.f_n_hz, "Hz")
         require_finite_positive(f"{name}.zeta", self.zeta, "(damping ratio)")
         require(self.zeta < 1.0, f"{name}.zeta must be < 1 (a lightly damped mode), got {self.zeta}")
@@ -99,6 +109,7 @@ class ScannerConfig:
     range_um: float = param(100.0, "µm", "paper Sec. III: ~100 µm lateral range; runs use ~12 %", "likely")
 
     def validate(self) -> None:
+        """Raise :class:`ConfigError` when an axis, ``coupling_db``, ``mass_g`` or ``range_um`` is out of range."""
         self.x.validate("scanner.x")
         self.y.validate("scanner.y")
         require(
@@ -131,6 +142,7 @@ class SensorConfig:
     seed: int = param(0, "1", "seed of the sensor noise generators", "choice")
 
     def validate(self) -> None:
+        """Raise :class:`ConfigError` unless the bandwidth is > 0 Hz and the noise levels are >= 0 nm rms."""
         require_finite_positive("sensor.bandwidth_hz", self.bandwidth_hz, "Hz")
         for name in ("noise_nm_rms", "deflection_noise_nm_rms"):
             v = getattr(self, name)
@@ -169,6 +181,7 @@ class LeverConfig:
     start_gap_nm: float = param(0.0, "nm", "gap between tip and surface at t = 0 (0 = resting on it)", "choice")
 
     def validate(self) -> None:
+        """Raise :class:`ConfigError` when a lever field is not positive or ``start_gap_nm`` is negative."""
         require_finite_positive("lever.k_n_per_m", self.k_n_per_m, "N/m")
         require_finite_positive("lever.f0_hz", self.f0_hz, "Hz")
         require_finite_positive("lever.zeta", self.zeta, "(damping ratio)")
@@ -208,6 +221,7 @@ class TGQ1Config:
     offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
 
     def validate(self) -> None:
+        """Raise :class:`ConfigError` when the period, height, duty or extent (in [8, 200] µm) is out of range."""
         require_finite_positive("sample.period_um", self.period_um, "µm")
         require_finite_positive("sample.height_nm", self.height_nm, "nm")
         require(0 < self.duty < 1, f"sample.duty must be in (0, 1), got {self.duty}")
@@ -245,6 +259,17 @@ class PhysicsConfig:
     )
 
     def validate(self, min_fs_hz: float) -> None:
+        """Raise :class:`ConfigError` when the sampling or integration settings are inconsistent.
+
+        ``fs_hz`` must be >= 4 ``min_fs_hz``, the controller period a whole multiple of
+        ``contact_dt_us``, ``contact_timeconst_us`` >= 2 ``contact_dt_us`` and
+        ``scanner_substeps`` an integer in [1, 1000].
+
+        Parameters
+        ----------
+        min_fs_hz : float
+            The scanner's first (lowest) resonance frequency, Hz.
+        """
         require_finite_positive("physics.fs_hz", self.fs_hz, "Hz")
         require(
             self.fs_hz >= 4.0 * min_fs_hz,
@@ -304,6 +329,7 @@ class StageConfig:
     RENAMED: typing.ClassVar[dict] = {"grating": "sample"}
 
     def validate(self) -> "StageConfig":
+        """Validate every section (raises :class:`ConfigError`); returns ``self``."""
         self.scanner.validate()
         self.sensor.validate()
         self.lever.validate()

@@ -59,7 +59,13 @@ class UnitProgress:
         self.shown = 0
 
     def update(self, n_sub: int) -> None:
-        """``n_sub`` more sub-units done."""
+        """``n_sub`` more sub-units done: the bar moves by the whole units completed (its total grows if passed).
+
+        Parameters
+        ----------
+        n_sub : int
+            Number of sub-units (e.g. physics steps) completed since the last call.
+        """
         self.sub += int(n_sub)
         whole = self.sub // self.per_unit
         if self.bar.total is not None and whole > self.bar.total:
@@ -69,6 +75,14 @@ class UnitProgress:
             self.shown = whole
 
     def set_total(self, n_sub: int) -> None:
-        """The work is ``n_sub`` sub-units in all (known only once planned): the total in whole units."""
+        """The work is ``n_sub`` sub-units in all (known only once planned): the total in whole units.
+
+        The total is rounded up to whole units and never set below the units already shown.
+
+        Parameters
+        ----------
+        n_sub : int
+            Total number of sub-units of the work.
+        """
         self.bar.total = max(-(-int(n_sub) // self.per_unit), self.shown)
         self.bar.refresh()

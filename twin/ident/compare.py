@@ -112,7 +112,21 @@ class Deviation:
 
     def within(self, mag_db: float, phase_deg: float, mag_res_db: float | None = None,
                phase_res_deg: float | None = None) -> bool:
-        """True when every deviation is inside the given tolerances."""
+        """True when every deviation is inside the given tolerances.
+
+        Parameters
+        ----------
+        mag_db : float
+            Largest allowed magnitude deviation outside the resonance window (dB).
+        phase_deg : float
+            Largest allowed phase deviation outside the resonance window (deg).
+        mag_res_db : float, optional
+            Largest allowed magnitude deviation inside the window (dB; default ``mag_db``); ignored
+            without a resonance.
+        phase_res_deg : float, optional
+            Largest allowed phase deviation inside the window (deg; default ``phase_deg``); ignored
+            without a resonance.
+        """
         ok = self.max_mag_dev_db <= mag_db and self.max_phase_dev_deg <= phase_deg
         if self.resonance_hz is not None:
             ok &= self.max_mag_dev_res_db <= (mag_db if mag_res_db is None else mag_res_db)
@@ -120,6 +134,7 @@ class Deviation:
         return bool(ok)
 
     def to_dict(self) -> dict:
+        """All fields as a plain dict (numpy floats as ``float``), for ``summary.json``."""
         return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in self.__dict__.items()}
 
 
@@ -214,13 +229,17 @@ class ModelComparison:
 
     @property
     def f_n_rel_err(self) -> float:
+        """Relative error of the natural frequency, ``f_n_hz / ref_f_n_hz - 1``."""
         return self.f_n_hz / self.ref_f_n_hz - 1.0
 
     @property
     def zeta_rel_err(self) -> float:
+        """Relative error of the damping ratio, ``zeta / ref_zeta - 1``."""
         return self.zeta / self.ref_zeta - 1.0
 
     def to_dict(self) -> dict:
+        """The deviation's fields, the modes, their relative errors, the poles and zeros (as
+        ``[real, imag]`` pairs, rad/s) and the DC gains (dB) as a plain dict; ``extra`` is left out."""
         def cplx(a):
             return [[float(v.real), float(v.imag)] for v in np.asarray(a, dtype=complex)]
 

@@ -92,6 +92,15 @@ class IdentConfig:
                                   "choice")
 
     def validate(self, fs_hz: float | None = None) -> "IdentConfig":
+        """Check the settings and their consistency (the fitted band inside the excitation band, …);
+        returns ``self`` (raises :class:`ConfigError`).
+
+        Parameters
+        ----------
+        fs_hz : float, optional
+            Sample rate of the experiment (Hz); when given, the excitation band must also end at or
+            below its Nyquist frequency ``fs_hz / 2``.
+        """
         require(self.excitation in ("noise", "multisine"),
                 f"ident.excitation must be 'noise' or 'multisine', got {self.excitation!r}")
         for name in ("amplitude_vpk", "resolution_hz", "band_hi_hz", "fit_hi_hz", "fit_lo_hz", "coupling_hi_hz",
@@ -141,6 +150,7 @@ class IdentScenarioConfig:
     ident: IdentConfig = field(default_factory=IdentConfig, metadata={"section": True})
 
     def validate(self):
+        """Check the ``ident`` settings (without a sample rate); returns ``self``."""
         self.ident.validate()
         return self
 
@@ -328,7 +338,23 @@ class StageIdentification:
     references: dict = field(default_factory=dict)
 
     def axis_summary(self, axis: str, stage_config=None) -> dict:
-        """The summary.json block of one axis."""
+        """The summary.json block of one axis.
+
+        Parameters
+        ----------
+        axis : str
+            ``"x"`` or ``"y"``.
+        stage_config : twin.core.parameters.StageConfig, optional
+            The identified stage; when given, the block also holds its configured f_n (Hz) and zeta,
+            the errors of the fit against them (%) and :func:`expected_delay_us` (µs).
+
+        Returns
+        -------
+        dict
+            The fitted mode, polynomials, zeros (rad/s), the delay ``-b1 / b0`` (µs), the deviations
+            from the reference (dB, deg), the DC gains (dB), fit errors, the lowest coherence in the
+            fitted band and the simulation's wall time (s).
+        """
         fit = self.fits[axis]
         cmp = self.comparisons[axis]
         j = AXES.index(axis)

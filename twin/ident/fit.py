@@ -111,6 +111,7 @@ class IdentifiedModel:
 
     @property
     def nmp_zeros_rad_s(self) -> np.ndarray:
+        """The right-half-plane (non-minimum-phase) zeros (rad/s) of :attr:`zeros_rad_s`."""
         return self.zeros_rad_s[self.nmp]
 
     @property
@@ -120,14 +121,39 @@ class IdentifiedModel:
 
     @property
     def den(self) -> list[float]:
+        """Denominator coefficients (descending powers of s, monic) of a SISO model."""
         return [float(c) for c in np.atleast_1d(np.squeeze(self.model.den[0][0]))]
 
     def channel_zeros(self, i: int = 0, j: int = 0) -> np.ndarray:
-        """Zeros (rad/s) of channel output ``i`` / input ``j``."""
+        """Zeros (rad/s) of channel output ``i`` / input ``j``.
+
+        Parameters
+        ----------
+        i : int
+            Output index, in [0, p).
+        j : int
+            Input index, in [0, m).
+
+        Returns
+        -------
+        np.ndarray
+            The roots of that channel's numerator (complex, rad/s).
+        """
         return np.roots(np.atleast_1d(np.squeeze(self.model.num[i][j])))
 
     def frequency_response(self, f_hz) -> np.ndarray:
-        """Complex response (nf, p, m) at ``f_hz``."""
+        """Complex response (nf, p, m) at ``f_hz``.
+
+        Parameters
+        ----------
+        f_hz : array_like
+            Frequencies (Hz); the model is evaluated at s = j 2π f.
+
+        Returns
+        -------
+        np.ndarray
+            Complex response, ``[k, i, j]`` = output i per input j at ``f_hz[k]``.
+        """
         return _tf_response(self.model, np.asarray(f_hz, dtype=float))
 
     def to_summary(self) -> dict:

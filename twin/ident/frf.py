@@ -70,6 +70,7 @@ class FRFData:
 
     @property
     def omega_rad_s(self) -> np.ndarray:
+        """The frequencies as angular frequencies 2π f (rad/s)."""
         return 2 * np.pi * self.f_hz
 
     @property
@@ -78,7 +79,20 @@ class FRFData:
         return self.H.shape[1], self.H.shape[2]
 
     def channel(self, i: int = 0, j: int = 0) -> "FRFData":
-        """The SISO channel output ``i`` / input ``j`` (rows where it was not measured dropped)."""
+        """The SISO channel output ``i`` / input ``j`` (rows where it was not measured dropped).
+
+        Parameters
+        ----------
+        i : int
+            Output index, in [0, p).
+        j : int
+            Input index, in [0, m).
+
+        Returns
+        -------
+        FRFData
+            A 1x1 FRF; its multiple coherence is the channel's ordinary coherence.
+        """
         p, m = self.shape
         require(0 <= i < p and 0 <= j < m, f"channel (i, j) must be in [0, {p - 1}] x [0, {m - 1}], got ({i}, {j})")
         ok = np.isfinite(self.H[:, i, j])
@@ -93,7 +107,13 @@ class FRFData:
         )
 
     def band(self, band_hz: tuple[float, float]) -> "FRFData":
-        """Rows with ``f_lo <= f <= f_hi``."""
+        """Rows with ``f_lo <= f <= f_hi``.
+
+        Parameters
+        ----------
+        band_hz : (float, float)
+            Band ``(f_lo, f_hi)`` (Hz), both edges included.
+        """
         lo, hi = band_hz
         ok = (self.f_hz >= lo) & (self.f_hz <= hi)
         return replace(
@@ -108,7 +128,15 @@ class FRFData:
     @classmethod
     def stack_inputs(cls, frfs) -> "FRFData":
         """Join single-input estimates (one experiment per input, same frequencies) into
-        one p x m FRF: column j comes from ``frfs[j]``."""
+        one p x m FRF: column j comes from ``frfs[j]``.
+
+        Parameters
+        ----------
+        frfs : iterable of FRFData
+            One or more p x 1 FRFs on the same frequencies (Hz), in input order. The result keeps the
+            first one's other fields, the smallest ``n_averages``, and as multiple coherence the
+            largest ordinary coherence over the inputs.
+        """
         frfs = list(frfs)
         require(len(frfs) >= 1 and all(f.shape[1] == 1 for f in frfs),
                 "stack_inputs needs single-input FRFs (one experiment per input)")

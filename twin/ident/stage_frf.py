@@ -41,11 +41,29 @@ class StageFRF:
     meta: dict = field(default_factory=dict)
 
     def direct(self, axis: str) -> np.ndarray:
+        """Direct response (nf,) of ``axis`` to its own input (µm/V).
+
+        Parameters
+        ----------
+        axis : str
+            ``"x"`` or ``"y"``.
+        """
         i = "xy".index(axis)
         return self.H[:, i, i]
 
     def cross(self, to_axis: str) -> np.ndarray:
-        """Response of ``to_axis`` to the *other* axis' input."""
+        """Response of ``to_axis`` to the *other* axis' input.
+
+        Parameters
+        ----------
+        to_axis : str
+            The responding (sensor) axis, ``"x"`` or ``"y"``.
+
+        Returns
+        -------
+        np.ndarray
+            (nf,) complex cross response (µm/V).
+        """
         i = "xy".index(to_axis)
         return self.H[:, i, 1 - i]
 

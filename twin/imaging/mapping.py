@@ -58,10 +58,12 @@ class RasterMap:
 
     @property
     def lines(self) -> int:
+        """Number of grid lines (pixels per side)."""
         return int(self.x_um.size)
 
     @property
     def shape(self) -> tuple[int, int]:
+        """Image shape ``(lines, lines)``."""
         return self.index.shape
 
     @property
@@ -71,6 +73,7 @@ class RasterMap:
 
     @property
     def n_pixels_inside(self) -> int:
+        """Number of pixels inside the disc."""
         return int(np.count_nonzero(self.inside))
 
     @property
@@ -81,6 +84,7 @@ class RasterMap:
 
     @property
     def error_max_nm(self) -> float:
+        """Largest mapping error over the pixels inside the disc (nm); NaN when there are none."""
         e = self.error_nm[self.inside]
         return float(e.max()) if e.size else math.nan
 
@@ -96,7 +100,13 @@ class RasterMap:
         return int(self.index.max()) + 1 if self.n_pixels_inside else 0
 
     def available(self, n_available: int) -> np.ndarray:
-        """Mask of the pixels whose sample is among the first ``n_available``."""
+        """Mask of the pixels whose sample is among the first ``n_available``.
+
+        Parameters
+        ----------
+        n_available : int
+            Number of samples received so far (a prefix of the stream).
+        """
         return (self.index >= 0) & (self.index < int(n_available))
 
     def apply(self, samples, fill: float = math.nan) -> np.ndarray:
@@ -106,6 +116,13 @@ class RasterMap:
         pixels whose nearest sample is not yet available, and pixels outside the disc, are
         ``fill`` (NaN by default). Returns a float array of shape ``(lines, lines)`` (or
         ``(lines, lines, k)``).
+
+        Parameters
+        ----------
+        samples : array_like (n,) or (n, k)
+            Values of the first n samples (n <= ``n_samples``), in stream order (e.g. nm).
+        fill : float
+            Value of the pixels not yet reached and of those outside the disc; NaN by default.
         """
         s = np.asarray(samples)
         if s.ndim not in (1, 2):
@@ -119,7 +136,13 @@ class RasterMap:
         return out
 
     def stream(self, fill: float = math.nan) -> "StreamImage":
-        """An image that is updated as samples arrive (see :class:`StreamImage`)."""
+        """An image that is updated as samples arrive (see :class:`StreamImage`).
+
+        Parameters
+        ----------
+        fill : float
+            Value of the pixels not yet reached and of those outside the disc; NaN by default.
+        """
         return StreamImage(self, fill)
 
 
@@ -151,7 +174,14 @@ class StreamImage:
         self.n = 0
 
     def extend(self, block) -> np.ndarray:
-        """Append the next ``block`` of samples (in stream order); returns the image so far (a view)."""
+        """Append the next ``block`` of samples (in stream order); returns the image so far (a view).
+
+        Parameters
+        ----------
+        block : array_like (m,)
+            Values of the next m samples of one channel (e.g. nm); the stream may not grow past
+            ``n_samples``.
+        """
         v = np.asarray(block, dtype=np.float64)
         if v.ndim != 1:
             raise ConfigError(f"block must be 1-D (one channel), got shape {v.shape}")
@@ -164,7 +194,15 @@ class StreamImage:
         return self.image
 
     def update(self, sample_index, values) -> np.ndarray:
-        """Set the samples ``sample_index`` (any order, e.g. event windows) to ``values``; returns the image."""
+        """Set the samples ``sample_index`` (any order, e.g. event windows) to ``values``; returns the image.
+
+        Parameters
+        ----------
+        sample_index : array_like of int (m,)
+            Sample indices in [0, ``n_samples``), in any order.
+        values : array_like (m,)
+            Value of each of those samples (e.g. nm), the same length as ``sample_index``.
+        """
         k = np.asarray(sample_index, dtype=np.int64).ravel()
         v = np.asarray(values, dtype=np.float64).ravel()
         if k.shape != v.shape:

@@ -516,6 +516,7 @@ class ImageQuality:
         }
 
     def as_dict(self) -> dict:
+        """All fields as nested dicts (:func:`dataclasses.asdict`); None for a missing part."""
         return asdict(self)
 
 

@@ -117,6 +117,7 @@ class ImagingSettings:
         return kw
 
     def validate(self) -> "ImagingSettings":
+        """Raise :class:`ConfigError` for an unknown mode, tier or shaping or a value out of range; returns self."""
         require(isinstance(self.mode, str) and self.mode in pattern_names(),
                 f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}")
         require(isinstance(self.pattern_params, dict), "imaging.pattern_params must be a table of name = value")
@@ -183,6 +184,7 @@ class ImagingSection:
     imaging: ImagingSettings = section(ImagingSettings)
 
     def validate(self) -> "ImagingSection":
+        """Validate the imaging settings (:meth:`ImagingSettings.validate`); returns ``self``."""
         self.imaging.validate()
         return self
 

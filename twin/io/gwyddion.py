@@ -211,6 +211,7 @@ class GsfImage:
 
     @property
     def pixel_um(self) -> float:
+        """Pixel pitch in x (µm), the pitch of square pixels such as :func:`write_gsf` writes."""
         return self.pixel_x_um
 
 

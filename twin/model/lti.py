@@ -74,17 +74,33 @@ class AxisPlant:
 
     @property
     def wn_rad_s(self) -> float:
+        """Natural angular frequency of the mode (rad/s), ``2 pi f_n_hz``."""
         return 2 * math.pi * self.f_n_hz
 
     def effective_delay_s(self, fs_hz: float) -> float:
-        """ZOH half sample + sensor time constant + IO delay (s): what an NMP zero pair encodes."""
+        """ZOH half sample + sensor time constant + IO delay (s): what an NMP zero pair encodes.
+
+        Parameters
+        ----------
+        fs_hz : float
+            Controller sample rate (Hz); the ZOH half sample is ``0.5 / fs_hz`` (s).
+        """
         tau_s = 0.0 if self.sensor_bw_hz is None else 1.0 / (2 * math.pi * self.sensor_bw_hz)
         return 0.5 / fs_hz + tau_s + self.delay_s
 
     # -- constructors -------------------------------------------------------------------
     @classmethod
     def from_stage_config(cls, config, axis: str) -> "AxisPlant":
-        """The plant the stage is built from (``scanner.<axis>``, ``sensor.bandwidth_hz``)."""
+        """The plant the stage is built from (``scanner.<axis>``, ``sensor.bandwidth_hz``).
+
+        Parameters
+        ----------
+        config : StageConfig
+            The stage configuration: the axis' mode, gain and IO delay (µs) from ``scanner.<axis>``,
+            the sensor bandwidth (Hz) from ``sensor.bandwidth_hz``.
+        axis : {"x", "y"}
+            The axis.
+        """
         require(axis in ("x", "y"), f"axis must be 'x' or 'y', got {axis!r}")
         a = getattr(config.scanner, axis)
         return cls(a.f_n_hz, a.zeta, a.gain_um_per_v, config.sensor.bandwidth_hz, a.io_delay_us * 1e-6)
@@ -96,6 +112,21 @@ class AxisPlant:
         The numerator b2 s^2 + b1 s + b0 stands for exp(-s tau), tau = -b1/b0
         (:attr:`twin.model.reference.ReferenceAxis.delay_s`); the IO delay is what is left of
         tau after the ZOH half sample and the sensor time constant.
+
+        Parameters
+        ----------
+        axis : {"x", "y"}
+            The axis of the reference model (:func:`twin.model.reference.reference_axis`).
+        fs_hz : float
+            Controller sample rate (Hz) whose ZOH half sample is taken out of the delay.
+        sensor_bw_hz : float or None
+            Sensor first-order bandwidth (Hz) whose time constant is taken out of the delay;
+            ``None`` for an ideal sensor.
+
+        Raises
+        ------
+        ConfigError
+            The reference delay is shorter than the ZOH half sample + the sensor time constant.
         """
         from twin.model.reference import reference_axis
 
@@ -118,7 +149,13 @@ class AxisPlant:
         return control.ss([[0.0, 1.0], [-w * w, -2 * z * w]], [[0.0], [g * w * w]], [[1.0, 0.0]], [[0.0]])
 
     def continuous_tf(self, pade_order: int = 0) -> control.TransferFunction:
-        """Mode x sensor pole (x Padé of the IO delay when ``pade_order`` > 0), continuous."""
+        """Mode x sensor pole (x Padé of the IO delay when ``pade_order`` > 0), continuous.
+
+        Parameters
+        ----------
+        pade_order : int
+            Order of the Padé approximation of the IO delay; 0 leaves the delay out.
+        """
         G = control.tf(self.mode_ss())
         if self.sensor_bw_hz is not None:
             a = 2 * math.pi * self.sensor_bw_hz
@@ -128,7 +165,13 @@ class AxisPlant:
         return G
 
     def frequency_response(self, f_hz: np.ndarray) -> np.ndarray:
-        """Continuous FRF including the exact delay (no ZOH), complex, µm/V."""
+        """Continuous FRF including the exact delay (no ZOH), complex, µm/V.
+
+        Parameters
+        ----------
+        f_hz : array_like
+            Frequencies (Hz).
+        """
         s = 2j * math.pi * np.asarray(f_hz, dtype=float)
         w, z, g = self.wn_rad_s, self.zeta, self.gain_um_per_v
         G = g * w * w / (s * s + 2 * z * w * s + w * w)
@@ -142,6 +185,13 @@ class AxisPlant:
 
         State: the mode's [p, dp/dt] first (so ``C_true = [1, 0, ...]`` reads the true
         position at the tick), then the sensor and delay states.
+
+        Parameters
+        ----------
+        fs_hz : float
+            Controller sample rate (Hz); the system's ``dt`` is ``1 / fs_hz`` (s).
+        chain : {"twin", "exact"}
+            Discretisation of the sensor part (see the module docstring).
         """
         require(chain in CHAINS, f"chain must be one of {CHAINS}, got {chain!r}")
         require(fs_hz > 0 and math.isfinite(fs_hz), f"fs_hz must be > 0, got {fs_hz}")
@@ -304,22 +354,47 @@ class StagePlant:
 
     @classmethod
     def from_stage_config(cls, config) -> "StagePlant":
+        """The plant the stage is built from: both axes and ``scanner.coupling_db``.
+
+        Parameters
+        ----------
+        config : StageConfig
+            The stage configuration (see :meth:`AxisPlant.from_stage_config`).
+        """
         return cls(AxisPlant.from_stage_config(config, "x"), AxisPlant.from_stage_config(config, "y"),
                    config.scanner.coupling_db)
 
     @classmethod
     def from_reference(cls, fs_hz: float = 20_000.0, sensor_bw_hz: float | None = 10_000.0,
                        coupling_db: float | None = None) -> "StagePlant":
-        """The paper's two SISO models (no coupling unless ``coupling_db`` is given)."""
+        """The paper's two SISO models (no coupling unless ``coupling_db`` is given).
+
+        Parameters
+        ----------
+        fs_hz : float
+            Controller sample rate (Hz), see :meth:`AxisPlant.from_reference`.
+        sensor_bw_hz : float or None
+            Sensor first-order bandwidth (Hz); ``None`` for an ideal sensor.
+        coupling_db : float or None
+            Coupling of each axis' drive into the other (dB); ``None`` for no coupling.
+        """
         return cls(AxisPlant.from_reference("x", fs_hz, sensor_bw_hz), AxisPlant.from_reference("y", fs_hz, sensor_bw_hz),
                    coupling_db)
 
     def axis(self, name: str) -> AxisPlant:
+        """The plant of one axis.
+
+        Parameters
+        ----------
+        name : {"x", "y"}
+            The axis.
+        """
         require(name in ("x", "y"), f"axis must be 'x' or 'y', got {name!r}")
         return getattr(self, name)
 
     @property
     def rho(self) -> float:
+        """Linear coupling factor ``10^(coupling_db/20)``; 0 without coupling."""
         return 0.0 if self.coupling_db is None else 10.0 ** (self.coupling_db / 20.0)
 
     @property
@@ -329,13 +404,26 @@ class StagePlant:
         return np.array([[gx, r * gy], [r * gx, gy]])
 
     def static_voltage(self, xy_um) -> np.ndarray:
-        """Voltages (V) that hold the scanner at ``xy_um``."""
+        """Voltages (V) that hold the scanner at ``xy_um``.
+
+        Parameters
+        ----------
+        xy_um : array_like, shape (2,)
+            Static position (µm).
+        """
         return np.linalg.solve(self.input_matrix, np.asarray(xy_um, dtype=float).reshape(2))
 
     def discrete(self, fs_hz: float, chain: str = "twin") -> control.StateSpace:
         """Discrete plant: inputs [u_x, u_y] (V), outputs [y_x, y_y, p_x, p_y] (sensor, true; µm).
 
         States: the x chain (mode first) then the y chain.
+
+        Parameters
+        ----------
+        fs_hz : float
+            Controller sample rate (Hz); the system's ``dt`` is ``1 / fs_hz`` (s).
+        chain : {"twin", "exact"}
+            Discretisation of the sensor part (see the module docstring).
         """
         parts = [self.axis(ax).with_(gain_um_per_v=1.0).discrete(fs_hz, chain) for ax in ("x", "y")]
         nx = parts[0].nstates
@@ -352,7 +440,15 @@ class StagePlant:
         return control.ss(A, Bv @ self.input_matrix, C, np.zeros((4, 2)), dt=1.0 / fs_hz)
 
     def steady_state(self, sys: control.StateSpace, xy_um) -> np.ndarray:
-        """State of ``sys`` (from :meth:`discrete`) at rest at ``xy_um``."""
+        """State of ``sys`` (from :meth:`discrete`) at rest at ``xy_um``.
+
+        Parameters
+        ----------
+        sys : control.StateSpace
+            The discrete plant of :meth:`discrete`.
+        xy_um : array_like, shape (2,)
+            Rest position (µm), held by :meth:`static_voltage`.
+        """
         u0 = self.static_voltage(xy_um)
         A, B = np.asarray(sys.A), np.asarray(sys.B)
         return np.linalg.solve(np.eye(A.shape[0]) - A, B @ u0)

@@ -54,14 +54,17 @@ class ReferenceAxis:
 
     @property
     def wn_rad_s(self) -> float:
+        """Natural angular frequency of the resonance (rad/s), ``2 pi f_n_hz``."""
         return 2 * math.pi * self.f_n_hz
 
     @property
     def num(self) -> list[float]:
+        """Numerator coefficients ``[b2, b1, b0]`` of G(s), highest power first (s in rad/s)."""
         return [self.b2, self.b1, self.wn_rad_s**2]
 
     @property
     def den(self) -> list[float]:
+        """Denominator coefficients ``[1, 2 zeta wn, wn^2]`` of G(s), highest power first (s in rad/s)."""
         return [1.0, 2 * self.zeta * self.wn_rad_s, self.wn_rad_s**2]
 
     @property
@@ -70,9 +73,11 @@ class ReferenceAxis:
         return -self.b1 / self.wn_rad_s**2
 
     def tf(self) -> control.TransferFunction:
+        """The model as a continuous transfer function (s in rad/s; input V, output µm)."""
         return control.tf(self.num, self.den)
 
     def zeros_rad_s(self) -> np.ndarray:
+        """Zeros of G(s) (rad/s): with b1 < 0, a right-half-plane (non-minimum-phase) pair."""
         return np.roots(self.num)
 
 

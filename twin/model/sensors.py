@@ -51,7 +51,15 @@ class SensorChain:
         self.reset(np.zeros(2))
 
     def reset(self, position_um) -> np.ndarray:
-        """Steady state at ``position_um`` (2,); returns the first reading."""
+        """Steady state at ``position_um`` (2,); returns the first reading.
+
+        Also restarts the noise generator from ``sensor.seed``.
+
+        Parameters
+        ----------
+        position_um : array_like, shape (2,)
+            True position (µm) the chain has been at forever.
+        """
         p = np.asarray(position_um, dtype=float).reshape(2)
         if len(self.b) != 2 or len(self.a) != 2:
             raise ValueError("the sensor low-pass must be first order")
@@ -79,7 +87,13 @@ class SensorChain:
         return out
 
     def update(self, position_um) -> np.ndarray:
-        """Feed the true position at the new tick; return what the controller reads now."""
+        """Feed the true position at the new tick; return what the controller reads now.
+
+        Parameters
+        ----------
+        position_um : array_like, shape (2,)
+            True position at the new tick (µm).
+        """
         self._head = (self._head + 1) % self.depth
         b0, b1, a1 = self._b0, self._b1, self._a1
         for i in range(2):
@@ -92,7 +106,17 @@ class SensorChain:
     def block(self, positions_um: np.ndarray, initial_um=None) -> np.ndarray:
         """Readings for a whole block of true positions (n, 2) from steady state at
         ``initial_um`` (default: the first position). Equivalent to reset + update loop,
-        where reading k corresponds to position k."""
+        where reading k corresponds to position k.
+
+        Does not change the chain's streaming state; the noise restarts from ``sensor.seed``.
+
+        Parameters
+        ----------
+        positions_um : array_like, shape (n, 2)
+            True position at each tick (µm).
+        initial_um : array_like, shape (2,), optional
+            Position (µm) of the steady state before the block; default ``positions_um[0]``.
+        """
         p = np.asarray(positions_um, dtype=float)
         p0 = p[0] if initial_um is None else np.asarray(initial_um, dtype=float)
         zi = signal.lfilter_zi(self.b, self.a)

@@ -161,6 +161,7 @@ class Stage:
     # -- model construction -------------------------------------------------------------
     @property
     def fs_hz(self) -> float:
+        """Controller tick rate (Hz), ``physics.fs_hz``."""
         return self.config.physics.fs_hz
 
     @property
@@ -207,6 +208,7 @@ class Stage:
 
     @property
     def has_lever(self) -> bool:
+        """Whether the model has the cantilever (the ``full`` tier)."""
         return self.tier == "full"
 
     def _configure(self, spec: mujoco.MjSpec) -> None:
@@ -334,7 +336,13 @@ class Stage:
 
     def export_xml(self, path) -> None:
         """Write the configured model as MJCF (open it in the MuJoCo viewer); MuJoCo's XML
-        writer keeps 6 significant digits."""
+        writer keeps 6 significant digits.
+
+        Parameters
+        ----------
+        path : path-like
+            Output file, written atomically; missing parent folders are created.
+        """
         from twin.io.atomic import atomic_write_bytes
 
         atomic_write_bytes(path, self.spec.to_xml().encode())
@@ -350,13 +358,30 @@ class Stage:
         return np.diag([kx, ky]), B
 
     def static_voltage(self, xy_um) -> np.ndarray:
-        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included)."""
+        """Voltages (V) that hold the scanner statically at ``xy_um`` (coupling included).
+
+        Parameters
+        ----------
+        xy_um : array_like, shape (2,)
+            Static scanner position (µm).
+        """
         K, B = self._static_map()
         return np.linalg.solve(B, K @ np.asarray(xy_um, dtype=float).reshape(2))
 
     def reset(self, start_xy_um=(0.0, 0.0)) -> np.ndarray:
         """Put the scanner at rest at ``start_xy_um`` (held by the static voltage), the tip
-        resting on the surface (plus ``lever.start_gap_nm``); return the first sensor reading."""
+        resting on the surface (plus ``lever.start_gap_nm``); return the first sensor reading.
+
+        Parameters
+        ----------
+        start_xy_um : array_like, shape (2,)
+            Rest position of the scanner (µm); with a lever it must lie on the sample.
+
+        Raises
+        ------
+        ConfigError
+            With a lever, ``start_xy_um`` is outside the sample.
+        """
         start = np.asarray(start_xy_um, dtype=float).reshape(2)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
@@ -388,6 +413,16 @@ class Stage:
         ``None`` or the controller rate samples once per tick. Only the ``full`` tier can
         sample between ticks (its physics step is 1 µs); the rate must divide the physics
         rate exactly. Call before :meth:`reset` (which clears the buffer).
+
+        Parameters
+        ----------
+        sample_hz : float or None
+            Acquisition rate (Hz), dividing the physics rate; ``None`` for the controller rate.
+
+        Raises
+        ------
+        ConfigError
+            ``sample_hz`` does not divide the physics rate of the tier.
         """
         fs = self.fs_hz
         sample_hz = fs if sample_hz is None else float(sample_hz)
@@ -406,6 +441,7 @@ class Stage:
         return self._acq.arrays()
 
     def true_position_um(self) -> np.ndarray:
+        """True scanner displacement ``[x, y]`` (µm) now (the joint positions)."""
         return np.array([self.data.qpos[self.qadr["x"]], self.data.qpos[self.qadr["y"]]])
 
     def deflection_nm(self) -> float:
@@ -432,7 +468,16 @@ class Stage:
 
     # -- stepping ---------------------------------------------------------------------------
     def tick(self, u_x_v: float, u_y_v: float, check: bool = True) -> np.ndarray:
-        """Hold the voltages over one controller period; return the next sensor reading (µm)."""
+        """Hold the voltages over one controller period; return the next sensor reading (µm).
+
+        Parameters
+        ----------
+        u_x_v, u_y_v : float
+            Drive voltages of the x and y axes (V), held until the next tick.
+        check : bool
+            After the tick, raise :class:`SimulationError` on a MuJoCo warning, a non-finite
+            state or a diverged scanner (beyond :attr:`divergence_limit_um`).
+        """
         d = self.data
         remaining = self.substeps
         acq = self.acq_steps
@@ -469,6 +514,24 @@ class Stage:
         The scanner starts at rest at ``start_xy_um`` (default: where ``u_v[0]`` holds it).
         A MuJoCo warning or divergence stops the run and returns the part simulated so far
         with ``complete=False`` (and raises :class:`SimulationError` carrying it).
+
+        Parameters
+        ----------
+        u_v : array_like, shape (n, 2)
+            Voltage of each tick (V), held from that tick to the next.
+        start_xy_um : array_like, shape (2,), optional
+            Rest position of the scanner at the start (µm); default the static position of ``u_v[0]``.
+        block_ticks : int
+            Ticks per ``mujoco.rollout`` call (a speed and memory setting; the result does not depend on it).
+        progress : tqdm-like, optional
+            Progress bar with ``update(n_ticks)``, advanced after each block; None for none.
+
+        Raises
+        ------
+        ConfigError
+            ``u_v`` has a bad shape or non-finite values.
+        SimulationError
+            The run stopped early; its ``partial`` is the :class:`OpenLoopResult` so far.
         """
         from mujoco import rollout
 
@@ -548,6 +611,13 @@ class Stage:
 
         Each tick's voltage is repeated over its substeps; with :attr:`blend_first_substep`
         the first substep holds the mean of the previous and the new voltage.
+
+        Parameters
+        ----------
+        u_ticks : array_like, shape (kb, 2)
+            Voltage of each tick (V).
+        u_before : array_like, shape (2,)
+            Voltage held before the first of ``u_ticks`` (V).
         """
         ns = self.substeps
         u_ticks = np.asarray(u_ticks, dtype=float)

@@ -72,13 +72,31 @@ class StateLayout:
         self._qvel = component_columns(model, mujoco.mjtState.mjSTATE_QVEL, signature)
 
     def qpos(self, joint: str) -> int:
-        """Column of the (first) position coordinate of joint ``joint``."""
+        """Column of the (first) position coordinate of joint ``joint``.
+
+        Parameters
+        ----------
+        joint : str
+            Name of the joint in the model.
+        """
         return int(self._qpos[self.model.joint(joint).qposadr[0]])
 
     def qvel(self, joint: str) -> int:
-        """Column of the (first) velocity coordinate of joint ``joint``."""
+        """Column of the (first) velocity coordinate of joint ``joint``.
+
+        Parameters
+        ----------
+        joint : str
+            Name of the joint in the model.
+        """
         return int(self._qvel[self.model.joint(joint).dofadr[0]])
 
     def empty(self, rows: int | None = None) -> np.ndarray:
-        """An uninitialised state vector (or ``(rows, size)`` array of them)."""
+        """An uninitialised state vector (or ``(rows, size)`` array of them).
+
+        Parameters
+        ----------
+        rows : int, optional
+            Number of state vectors; ``None`` for a single vector of shape ``(size,)``.
+        """
         return np.empty(self.size if rows is None else (rows, self.size))

@@ -106,6 +106,7 @@ class Trajectory:
 
     @property
     def n_samples(self) -> int:
+        """Number of samples (set-points), ``len(self)``."""
         return len(self)
 
     @property

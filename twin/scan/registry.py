@@ -68,7 +68,13 @@ class Pattern:
     description: str
 
     def check_params(self, params: dict) -> None:
-        """Raise :class:`ConfigError` for parameters the factory does not take, or required ones missing."""
+        """Raise :class:`ConfigError` for parameters the factory does not take, or required ones missing.
+
+        Parameters
+        ----------
+        params : dict
+            The pattern's own keyword parameters (name -> value), without the common three.
+        """
         unknown = sorted(k for k in params if k not in self.params) if not self.accepts_any else []
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
@@ -79,7 +85,23 @@ class Pattern:
             raise ConfigError(f"pattern {self.name!r} needs {', '.join(f'pattern.{k}' for k in missing)}")
 
     def make(self, *, radius_um: float, curves: int, fs_hz: float, **params) -> Trajectory:
-        """The trajectory (parameters checked first; the factory checks their values)."""
+        """The trajectory (parameters checked first; the factory checks their values).
+
+        Parameters
+        ----------
+        radius_um : float
+            Scan radius (µm; half the side for a raster).
+        curves : int
+            Number of curves or lines.
+        fs_hz : float
+            Sampling rate of the set-points (Hz).
+        **params
+            The pattern's own parameters.
+
+        Returns
+        -------
+        Trajectory
+        """
         self.check_params(params)
         traj = self.factory(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
         if not isinstance(traj, Trajectory):

@@ -123,6 +123,16 @@ class RunResult:
 
     @classmethod
     def allocate(cls, n: int, fs_hz: float) -> "RunResult":
+        """A result of ``n`` rows to be filled: tick times set, the references uninitialised, the
+        voltages, positions and deflection NaN.
+
+        Parameters
+        ----------
+        n : int
+            Number of controller ticks (rows).
+        fs_hz : float
+            Controller tick rate (Hz); ``t_s = k / fs_hz``.
+        """
         return cls(
             t_s=np.arange(n, dtype=np.float64) / fs_hz,
             ref_um=np.empty((n, 2), np.float32),
@@ -135,7 +145,15 @@ class RunResult:
         )
 
     def truncate(self, n: int, message: str) -> "RunResult":
-        """Keep the first ``n`` rows and flag the result incomplete."""
+        """Keep the first ``n`` rows and flag the result incomplete (in place; returns ``self``).
+
+        Parameters
+        ----------
+        n : int
+            Number of rows (ticks) to keep.
+        message : str
+            Why the run stopped early, stored in :attr:`message`.
+        """
         for name in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um", "deflection_nm"):
             setattr(self, name, getattr(self, name)[:n])
         self.complete = False
@@ -144,6 +162,7 @@ class RunResult:
 
     @property
     def nbytes(self) -> int:
+        """Memory held by the signal arrays (bytes)."""
         return sum(getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um",
                                                      "deflection_nm"))
 
@@ -208,7 +227,16 @@ class Runner:
 
     def check_stable(self, force: bool = False) -> float:
         """Spectral radius of the LTI closed loop of this stage's configuration and controller
-        (raises :class:`ConfigError` when unstable unless ``force``)."""
+        (raises :class:`ConfigError` when unstable unless ``force``).
+
+        0 without a check: an open-loop controller, or one without a state-space form
+        (:attr:`linear_controller`).
+
+        Parameters
+        ----------
+        force : bool
+            Return the spectral radius of an unstable loop instead of raising.
+        """
         from twin.model.lti import StagePlant, check_stable, closed_loop
 
         if self.controller.mode != "closed" or not self.linear_controller:

@@ -517,7 +517,25 @@ class Recorder:
     @classmethod
     def for_run(cls, app_id: str, out_dir: Path, save: bool = True, spawn: bool = False,
                 connect: str | None = None, **kwargs) -> "Recorder":
-        """The recorder of a scenario run: ``out_dir/recording.rrd`` unless ``save`` is false."""
+        """The recorder of a scenario run: ``out_dir/recording.rrd`` unless ``save`` is false.
+
+        Disabled (every method a no-op) when nothing is saved, spawned or connected.
+
+        Parameters
+        ----------
+        app_id : str
+            Rerun application id (``afm-twin/<scenario>``).
+        out_dir : path-like
+            The run folder; the recording is written to ``out_dir/recording.rrd``.
+        save : bool
+            Write the recording file (``--no-record`` gives False).
+        spawn : bool
+            Also stream to a newly spawned native viewer.
+        connect : str or None
+            Also stream to a running viewer / gRPC server at this URL.
+        **kwargs
+            Further arguments of :class:`Recorder` (e.g. ``chunk_rows``, ``flush_interval_s``).
+        """
         path = Path(out_dir) / RECORDING_NAME if save else None
         return cls(app_id, path=path, spawn=spawn, connect=connect,
                    enabled=save or spawn or connect is not None, **kwargs)
@@ -600,7 +618,13 @@ class Recorder:
 
     # -- logging -----------------------------------------------------------------------------
     def log_config(self, config: Mapping) -> None:
-        """Static JSON of the run configuration at ``run/config`` (a markdown code block)."""
+        """Static JSON of the run configuration at ``run/config`` (a markdown code block).
+
+        Parameters
+        ----------
+        config : mapping
+            The run configuration; values JSON cannot encode are written as their ``str``.
+        """
         if not self.enabled:
             return
         import rerun as rr
@@ -678,6 +702,19 @@ class Recorder:
         The segment starts at the previous segment's last point so the drawn path is
         continuous; it is decimated to at most ``max_points`` points. The trajectory view of
         the default blueprint shows all segments up to the time cursor.
+
+        Parameters
+        ----------
+        path : str
+            Entity path, e.g. ``trajectory/measured``.
+        t_s : float
+            Simulated time of the segment, s.
+        xy : array (n, 2)
+            The segment's x, y points, µm (an empty segment logs nothing).
+        sample : int, optional
+            Tick index of the segment (``sample`` timeline).
+        max_points : int
+            Largest number of points logged for the segment (its last point is always kept).
         """
         if not self.enabled:
             return
@@ -704,7 +741,17 @@ class Recorder:
         self._note(path, "strips2d", 1)
 
     def log_series_style(self, path: str, names: list[str], colors: list | None = None) -> None:
-        """Static series names (with units) and optional colours for a scalar entity."""
+        """Static series names (with units) and optional colours for a scalar entity.
+
+        Parameters
+        ----------
+        path : str
+            Entity path of the scalar series.
+        names : list of str
+            One name per series (column), with the unit, e.g. ``["sensor x (µm)"]``.
+        colors : list of (int, int, int), optional
+            One RGB colour (0-255) per series; None lets the viewer choose.
+        """
         if not self.enabled:
             return
         import rerun as rr
@@ -714,7 +761,20 @@ class Recorder:
 
     def log_line_strips2d(self, path: str, strips: list[np.ndarray], labels: list[str] | None = None,
                           colors: list | None = None) -> None:
-        """Static 2-D line strips (e.g. a planned trajectory, µm)."""
+        """Static 2-D line strips (e.g. a planned trajectory, µm).
+
+        Parameters
+        ----------
+        path : str
+            Entity path, e.g. ``trajectory/planned``.
+        strips : list of array (n, 2)
+            The strips' x, y points, µm.
+        labels : list of str, optional
+            One label per strip (not drawn on the view for a single strip).
+        colors : list of (int, int, int), optional
+            One RGB colour (0-255) per strip; default: the colour of the path in
+            :data:`ENTITY_PATHS`, if any.
+        """
         if not self.enabled:
             return
         import rerun as rr
@@ -729,7 +789,19 @@ class Recorder:
         self._note(path, "strips2d")
 
     def log_trajectory(self, path: str, xy_um: np.ndarray, label: str | None = None, max_points: int = 200_000) -> None:
-        """A whole static 2-D path (µm), decimated to at most ``max_points`` points."""
+        """A whole static 2-D path (µm), decimated to at most ``max_points`` points.
+
+        Parameters
+        ----------
+        path : str
+            Entity path, e.g. ``trajectory/planned``.
+        xy_um : array (n, 2)
+            The path's x, y points, µm.
+        label : str, optional
+            Label of the path (default: the label in :data:`ENTITY_PATHS`, else ``path``).
+        max_points : int
+            Largest number of points logged (every k-th point is kept).
+        """
         if not self.enabled:
             return
         xy = np.asarray(xy_um, dtype=np.float32).reshape(-1, 2)
@@ -845,6 +917,8 @@ class Recorder:
             The complex frequency response(s), e.g. ``{"twin": H, "reference": G}``.
         label : str, optional
             Series label when ``response`` is a single array (default ``name``).
+        figure : bool
+            Also log the rendered Bode plot (PNG) at ``frf/<name>/bode``.
         """
         if not self.enabled:
             return
@@ -884,6 +958,8 @@ class Recorder:
             Frequencies, Hz (rounded to 1 mHz on the timeline).
         values : array (n,) or (n, k)
             Values (unit in ``names``, e.g. ``["coherence (1)"]``).
+        names : list of str, optional
+            One series name (with the unit) per column, logged as the entity's static style.
         """
         if not self.enabled:
             return

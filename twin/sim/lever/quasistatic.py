@@ -102,9 +102,11 @@ class QuasiStaticCheck:
     table_points: int
 
     def summary(self) -> dict:
+        """The attributes as a plain ``dict`` (name -> value), e.g. for a run's metadata."""
         return dict(self.__dict__)
 
     def describe(self) -> str:
+        """One line of text: windows checked, max and scan rms difference (nm) with their tolerances."""
         return (f"quasi-static lever checked on {self.windows_checked} of {self.windows_total} windows: "
                 f"max {self.max_nm:.3g} nm (tolerance {self.max_tol_nm:g}), scan rms {self.rms_scan_nm:.3g} nm "
                 f"(tolerance {self.rms_tol_nm:g})")

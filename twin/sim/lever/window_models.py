@@ -86,7 +86,13 @@ class WindowModels:
 
     def nearest_pillar(self, xy_um: np.ndarray) -> np.ndarray:
         """Index (model order) of the pillar whose lattice cell holds the tip, for scanner
-        displacements ``xy_um`` (m, 2) µm; -1 where that cell has no pillar in the model."""
+        displacements ``xy_um`` (m, 2) µm; -1 where that cell has no pillar in the model.
+
+        Parameters
+        ----------
+        xy_um : array_like, shape (m, 2)
+            Scanner displacements (µm); the tip sits at ``-xy_um`` in the sample's frame.
+        """
         pts = -np.asarray(xy_um, dtype=float).reshape(-1, 2)  # tip position in the sample frame
         cell = np.round((pts - self._off) / self._p).astype(np.int64) - self._lo
         ok = (cell >= 0).all(axis=1) & (cell < self._table.shape).all(axis=1)
@@ -96,7 +102,13 @@ class WindowModels:
 
     @staticmethod
     def pillar_set(ids: np.ndarray) -> tuple[int, ...]:
-        """The distinct pillar indices >= 0 of ``ids``, sorted."""
+        """The distinct pillar indices >= 0 of ``ids``, sorted.
+
+        Parameters
+        ----------
+        ids : numpy.ndarray of int
+            Pillar indices, e.g. of :meth:`nearest_pillar`; -1 (no pillar) is dropped.
+        """
         if not len(ids):
             return ()
         lo, hi = int(ids.min()), int(ids.max())
@@ -123,7 +135,23 @@ class WindowModels:
     def model(self, pillars: tuple[int, ...], slots: int | None = None) -> mujoco.MjModel:
         """A model whose pillar slots sit on ``pillars`` (indices of :meth:`nearest_pillar`, as
         :meth:`pillar_set` gives them); ``slots`` (>= len(pillars), default len(pillars) or 1) sets the size
-        signature, so that models of one ``mujoco.rollout`` call match."""
+        signature, so that models of one ``mujoco.rollout`` call match.
+
+        Models are cached per ``(slots, pillars)``; slots are capped at :attr:`n_pillars`.
+
+        Parameters
+        ----------
+        pillars : tuple of int
+            Indices (model order) of the pillars to place the slots on.
+        slots : int, optional
+            Number of pillar slots, >= ``len(pillars)``; unused slots are parked
+            :data:`PARK_DEPTH_UM` µm below the sample. Default ``len(pillars)`` (at least 1).
+
+        Raises
+        ------
+        ValueError
+            ``slots`` is smaller than ``len(pillars)``.
+        """
         pillars = tuple(sorted(pillars))
         k = max(1, len(pillars)) if slots is None else int(slots)
         if k < len(pillars):
