@@ -554,11 +554,11 @@ def lever_info(lp) -> dict:
         The lever pass's result.
     """
     info = {"slices": lp.slices, "lever_stepping_used": lp.stepping}
-    if getattr(lp, "auto", None) is not None:
+    if lp.auto is not None:
         info["lever_auto"] = lp.auto.summary()
-    if getattr(lp, "quasi_static", None) is not None:
+    if lp.quasi_static is not None:
         info["quasi_static"] = lp.quasi_static.summary()
-    if getattr(lp, "events", None) is not None:
+    if lp.events is not None:
         ev = lp.events
         info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,
                                 "extensions": ev.extensions, "merges": ev.merges,

@@ -72,8 +72,20 @@ def held_voltages(u_v: np.ndarray, u_prev_v: np.ndarray, tick: np.ndarray, first
     v = u_v[tick]
     if first is not None:
         tf = tick[first]
-        v[first] = 0.5 * (u_prev_v[tf] + u_v[tf])
+        v[first] = zoh_blend(u_prev_v[tf], u_v[tf])
     return v
+
+
+def zoh_blend(u_prev_v, u_v):
+    """The voltage held during the first substep of a tick: the mean of the previous and the new
+    voltage (V; scalars or arrays). :func:`held_voltages` and :meth:`Stage.tick` both use it.
+
+    Parameters
+    ----------
+    u_prev_v, u_v : float or numpy.ndarray
+        The voltage held before the tick and the tick's new voltage (V).
+    """
+    return 0.5 * (u_prev_v + u_v)
 
 
 class _AcquisitionBuffer:
@@ -482,10 +494,12 @@ class Stage:
         remaining = self.substeps
         acq = self.acq_steps
         first = self.blend_first_substep
-        # the first substep's voltage: the ZOH blend of held_voltages (one implementation)
-        v0 = held_voltages(np.array([[u_x_v, u_y_v]], dtype=float), self.u_hold.reshape(1, 2), np.zeros(1, dtype=int),
-                           np.ones(1, dtype=bool) if first else None)[0]
-        d.ctrl[self.act[0]], d.ctrl[self.act[1]] = v0
+        if first:  # the first substep holds the ZOH blend (as held_voltages), scalars: this is the tick loop
+            d.ctrl[self.act[0]] = zoh_blend(self.u_hold[0], u_x_v)
+            d.ctrl[self.act[1]] = zoh_blend(self.u_hold[1], u_y_v)
+        else:
+            d.ctrl[self.act[0]] = u_x_v
+            d.ctrl[self.act[1]] = u_y_v
         while remaining:
             n = min(remaining, acq - self._steps_done % acq, 1 if first else remaining)
             mujoco.mj_step(self.model, d, nstep=n)
