@@ -16,7 +16,10 @@ The built-in PPF + integral design (paper Sec. V) is :class:`controllers.discret
 :func:`builtin_statespace` gives it as a python-control ``StateSpace`` of the same form.
 
 Select one on the command line with ``--controller MODULE:FACTORY``: ``FACTORY(stage_config,
-fs_hz)`` returns either kind (:func:`load_controller`).
+fs_hz)`` returns either kind (:func:`load_controller`); a factory that also takes a keyword
+``trajectory`` gets the scan's :class:`twin.scan.Trajectory` (to design for its frequencies).
+Built-in names (:data:`BUILTIN_CONTROLLERS`): ``internal-model``, the resonant controller of
+:mod:`controllers.internal_model` at the pattern's frequencies (``Trajectory.reference_hz``).
 """
 
 from __future__ import annotations
@@ -303,25 +306,34 @@ def as_controller(obj, fs_hz: float, name: str | None = None):
     return ObjectController(obj, fs_hz, name)
 
 
-def load_controller(spec: str, stage_config, fs_hz: float):
-    """The controller named by ``MODULE:FACTORY`` (``--controller``), built for this stage.
+#: built-in controllers of the door, by the name ``--controller`` takes
+BUILTIN_CONTROLLERS = {"internal-model": "controllers.internal_model:make"}
+
+
+def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None):
+    """The controller named by ``MODULE:FACTORY`` or a built-in name (``--controller``), built for this stage.
 
     ``MODULE`` is a dotted module name (on ``sys.path``, or a module a ``--plugin`` loaded) or
     a ``.py`` file; ``FACTORY(stage_config, fs_hz)`` returns a ``StateSpace`` or an object with
-    ``reset``/``step``. Errors name the spec and the reason (:class:`ConfigError`).
+    ``reset``/``step``; a factory with a ``trajectory`` keyword also gets the scan. Errors name
+    the spec and the reason (:class:`ConfigError`).
 
     Parameters
     ----------
     spec : str
-        ``MODULE:FACTORY``.
+        ``MODULE:FACTORY``, or a key of :data:`BUILTIN_CONTROLLERS` (e.g. ``internal-model``).
     stage_config : twin.core.parameters.StageConfig
         The stage the controller is for (the factory may design against it).
     fs_hz : float
         Controller rate (Hz).
+    trajectory : twin.scan.Trajectory, optional
+        The scan, for factories that take it.
     """
+    name = spec
+    spec = BUILTIN_CONTROLLERS.get(spec, spec)
     if not isinstance(spec, str) or ":" not in spec:
-        raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make), "
-                          f"got {spec!r}")
+        raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make) or a "
+                          f"built-in name ({', '.join(BUILTIN_CONTROLLERS)}), got {spec!r}")
     mod_name, _, fac_name = spec.rpartition(":")
     module = import_module_or_file(mod_name, f"--controller {spec}: cannot import {mod_name}",
                                    prefix="afm_twin_controller")
@@ -335,9 +347,13 @@ def load_controller(spec: str, stage_config, fs_hz: float):
     if n_args < 2:
         raise ConfigError(f"--controller {spec}: the factory must take (stage_config, fs_hz)")
     try:
-        made = factory(stage_config, fs_hz)
+        takes_traj = "trajectory" in inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        takes_traj = False
+    try:
+        made = factory(stage_config, fs_hz, trajectory=trajectory) if takes_traj else factory(stage_config, fs_hz)
     except ConfigError:
         raise
     except Exception as exc:
         raise ConfigError(f"--controller {spec}: the factory failed: {type(exc).__name__}: {exc}") from None
-    return as_controller(made, fs_hz, name=spec)
+    return as_controller(made, fs_hz, name=name)

@@ -235,18 +235,29 @@ class DiscreteController:
 
     def ss(self) -> control.StateSpace:
         """Both axes: inputs [r_x, r_y, y_x, y_y], outputs [u_x, u_y]; state = ``state.ravel()``."""
-        sx, sy = self.axis_ss("x"), self.axis_ss("y")
-        nx = sx.nstates
-        A = np.zeros((nx + sy.nstates,) * 2)
-        B = np.zeros((nx + sy.nstates, 4))
-        C = np.zeros((2, nx + sy.nstates))
-        D = np.zeros((2, 4))
-        for k, s in enumerate((sx, sy)):
-            sl = slice(k * nx, k * nx + s.nstates)
-            A[sl, sl] = s.A
-            B[sl, k] = np.asarray(s.B)[:, 0]
-            B[sl, 2 + k] = np.asarray(s.B)[:, 1]
-            C[k, sl] = s.C
-            D[k, k] = s.D[0, 0]
-            D[k, 2 + k] = s.D[0, 1]
-        return control.ss(A, B, C, D, dt=self.dt)
+        return two_axis_ss(self.axis_ss("x"), self.axis_ss("y"))
+
+
+def two_axis_ss(sx: control.StateSpace, sy: control.StateSpace) -> control.StateSpace:
+    """Two per-axis controllers ([r, y] -> u each) as one: inputs [r_x, r_y, y_x, y_y] (µm),
+    outputs [u_x, u_y] (V), states of x then y (the controller door's form).
+
+    Parameters
+    ----------
+    sx, sy : control.StateSpace
+        Discrete controllers of the x and y axes, 2 inputs [r, y], 1 output u, the same ``dt``.
+    """
+    require(sx.dt == sy.dt, f"the axes' controllers must have the same dt, got {sx.dt} and {sy.dt}")
+    nx, ny = sx.nstates, sy.nstates
+    A = np.zeros((nx + ny,) * 2)
+    B = np.zeros((nx + ny, 4))
+    C = np.zeros((2, nx + ny))
+    D = np.zeros((2, 4))
+    for k, (s, sl) in enumerate(((sx, slice(0, nx)), (sy, slice(nx, nx + ny)))):
+        A[sl, sl] = s.A
+        B[sl, k] = np.asarray(s.B)[:, 0]
+        B[sl, 2 + k] = np.asarray(s.B)[:, 1]
+        C[k, sl] = s.C
+        D[k, k] = s.D[0, 0]
+        D[k, 2 + k] = s.D[0, 1]
+    return control.ss(A, B, C, D, dt=sx.dt)

@@ -40,7 +40,7 @@ from twin.core.config import field_default, help_text, to_dict
 from twin.core.parameters import PhysicsConfig
 from twin.core.errors import ConfigError, SimulationError
 from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
-                              form_images, image_quality_summary, plan_trajectory, run_scan)
+                              form_images, frame_samples, image_quality_summary, plan_trajectory, run_scan)
 from twin.app.scenario import Scenario
 
 
@@ -65,9 +65,12 @@ def add_arguments(p) -> None:
                    help="acquisition rate of the image data (Hz, default the controller rate)")
     g.add_argument("--threads", type=int, default=None, help=help_text(ImagingSettings, "threads", "lever-pass threads"))
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
+    g.add_argument("--reconstruction", default=None,
+                   help=help_text(ImagingSettings, "reconstruction", "nearest | linear"))
     g.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
-                   help="your own x/y controller instead of the built-in PPF + integral loop: FACTORY(stage_config, "
-                        "fs_hz) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
+                   help="internal-model (resonators at the pattern's frequencies on the PPF loop, "
+                        "controllers.internal_model), or your own x/y controller instead of the built-in PPF + integral "
+                        "loop: FACTORY(stage_config, fs_hz[, trajectory=]) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
                         "outputs u_x, u_y in V; fast loop solve) or an object with reset() and "
                         "step(reference_um, sensor_um) -> voltage_v (tick by tick); MODULE may be a .py file")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
@@ -80,7 +83,7 @@ def settings_from_args(run) -> ImagingSettings:
     s = run.config_for(ImagingSection()).imaging
     if a.quick:
         s.curves, s.radius_um, s.frames = 24, 3.0, 6
-    for name in ("mode", "freq_hz", "v_mm_s", "curves", "radius_um", "tier", "shaping", "threads"):
+    for name in ("mode", "freq_hz", "v_mm_s", "curves", "radius_um", "tier", "shaping", "threads", "reconstruction"):
         v = getattr(a, name)
         if v is not None:
             setattr(s, name, v)
@@ -109,14 +112,14 @@ def main(argv=None) -> int:
             cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
         s = settings_from_args(run)
         check_against_stage(s, cfg)
+        traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
         controller = None
         if a.controller:
             from controllers.custom import load_controller
 
-            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz)
             if not s.closed_loop:
                 raise ConfigError("--controller runs the closed loop: drop --open-loop")
-        traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
+            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz, trajectory=traj0)
         rec = run.recorder
         rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s)})
         from twin.model.samples import sample_name
@@ -126,6 +129,7 @@ def main(argv=None) -> int:
             "closed_loop": s.closed_loop,
             "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
             "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
+            "pixel_pitch_um": traj0.pixel_pitch_um, "highest_reference_hz": traj0.highest_reference_hz,
             "t_total_s": traj0.t_total_s,
         })
         kw = s.pattern_kwargs()
@@ -180,16 +184,22 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
     """Images, metrics, exports, figures and the recording (also for a partial scan)."""
     from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
     from twin.imaging.plots import imaging_figure, single_image_figure
-    from twin.scan.tracking import e_rms_nm
+    from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
 
-    images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial)
-    quality = image_quality_summary(images, truth, traj.pitch_um) if not partial else {}
+    images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial,
+                                       reconstruction=s.reconstruction)
+    pixel_um = traj.pixel_pitch_um
+    quality = image_quality_summary(images, truth, pixel_um) if not partial else {}
     rm = rmaps["planned"]
     extent = rm.extent_um
     n = len(res.t_s)
-    e_rms = e_rms_nm(traj.r_um[:n], np.asarray(res.sensor_um, dtype=float))
-    run.summary.update({"quality": quality, "tracking_e_rms_nm": e_rms, "mapping_error_rms_nm": rm.error_rms_nm,
-                        "run_info": info, "samples": len(acq.t_s)})
+    k0 = min(traj.frame_start, n)  # the lead-in is not part of the frame
+    sensor = np.asarray(res.sensor_um, dtype=float)
+    e_rms = e_rms_nm(traj.r_um[k0:n], sensor[k0:n]) if n > k0 else float("nan")
+    e_2d = tracking_error_rms_nm(traj.xy_um[k0:n], sensor[k0:n]) if n > k0 else float("nan")
+    run.summary.update({"quality": quality, "tracking_e_rms_nm": e_rms, "tracking_error_2d_rms_nm": e_2d,
+                        "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage,
+                        "reconstruction": s.reconstruction, "run_info": info, "samples": len(acq.t_s)})
     q = quality.get("planned", {})
     for k in ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim"):
         run.summary[k] = q.get(k, float("nan"))
@@ -201,9 +211,9 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
     mask = rm.index < 0
     meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
             "closed_loop": s.closed_loop, "partial": partial}
-    write_gsf(run.path("image.gsf"), images["planned"], traj.pitch_um, title="Deflection (planned positions)",
+    write_gsf(run.path("image.gsf"), images["planned"], pixel_um, title="Deflection (planned positions)",
               extra_meta=meta, mask=mask)
-    write_gwy(run.path("image.gwy"), images["planned"], traj.pitch_um, title="Deflection (planned positions)",
+    write_gwy(run.path("image.gwy"), images["planned"], pixel_um, title="Deflection (planned positions)",
               mask=mask, channels={"Deflection (measured positions)": images["measured"], "Truth (tip-convolved)": truth},
               meta=meta)
     write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm,
@@ -232,11 +242,12 @@ def _record(run, s, traj, res, acq, rmaps, images, truth) -> None:
     rec.log_image("image/truth", truth)
     if s.tier == "full" or run.args.scheduler:  # otherwise the image was drawn live during the lever pass
         rm = rmaps["planned"]
+        frame = frame_samples(acq, traj.lead_in_s)  # the samples rm was built from
         frames = max(1, s.frames)
-        m = len(acq.t_s)
+        m = len(frame.t_s)
         for j in range(1, frames + 1):
             k = int(round(m * j / frames))
-            rec.log_image("image/reconstructed", rm.apply(acq.deflection_nm[:k]), t_s=float(acq.t_s[k - 1]))
+            rec.log_image("image/reconstructed", rm.apply(frame.deflection_nm[:k]), t_s=float(frame.t_s[k - 1]))
 
 
 if __name__ == "__main__":

@@ -193,7 +193,7 @@ def test_builtin_patterns_come_through_the_registry():
     assert registry.get_pattern("cav").auto_shaping == "phase+amplitude"
     assert registry.get_pattern("clv").params == {"v_mm_s": inspect.Parameter.empty,
                                                   "min_first_revolution_samples": 1.0}
-    with pytest.raises(ConfigError, match="unknown scan pattern 'lissajous9'; registered: cav, clv, raster"):
+    with pytest.raises(ConfigError, match="unknown scan pattern 'lissajous9'; registered: cav, clv, cycloid, lissajous, raster, rosette"):
         registry.get_pattern("lissajous9")
     with pytest.raises(ConfigError, match="pattern 'cav' has no parameter turns"):
         registry.make_pattern("cav", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=5.0, turns=3)

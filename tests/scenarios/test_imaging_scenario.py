@@ -84,7 +84,7 @@ def test_recording_has_scan_and_image(quick_run):
     [
         (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
         (["--radius-um", "12"], "larger than the sample"),
-        (["--mode", "spiral"], "imaging.mode must be a registered scan pattern (cav, clv, raster), got 'spiral'"),
+        (["--mode", "spiral"], "imaging.mode must be a registered scan pattern (cav, clv, cycloid, lissajous, raster, rosette), got 'spiral'"),
         (["--set", "pattern.turns=3"], "pattern 'cav' has no parameter turns"),
         (["--plugin", "no/such/plugin.py"], "--plugin no/such/plugin.py: file not found"),
         (["--plugin", "no_such_plugin_module_xyz"], "--plugin no_such_plugin_module_xyz: ModuleNotFoundError"),

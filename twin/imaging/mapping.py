@@ -3,10 +3,16 @@
 The image is a square grid of side 2 r_end whose pixel pitch equals the spiral pitch P, so
 the number of lines equals the number of curves N (P = 2 r_end / (N − 1) puts the outer
 pixel centres exactly at ±r_end). Every pixel whose centre lies inside the disc r <= r_end
+(or, for ``region="square"``, every pixel of the grid: a raster, Lissajous or cycloid scan)
 takes the value of its **nearest** sample; the index matrix is computed before the scan
 (:func:`raster_map`), so :meth:`RasterMap.apply` can draw the image while scanning from a
 growing prefix of the samples. The mapping error of a pixel is the distance from its centre
-to its sample; ``error_rms_nm`` is E_maprms of Table II. :meth:`RasterMap.stream` gives a
+to its sample; ``error_rms_nm`` is E_maprms of Table II, and :attr:`RasterMap.coverage` the
+fraction of pixels with a sample within half a pixel pitch.
+
+:func:`linear_image` is the other reconstruction, for any pattern: linear interpolation on
+the Delaunay triangulation of the sample positions (``scipy.interpolate.LinearNDInterpolator``);
+pixels outside the samples' convex hull stay NaN. :meth:`RasterMap.stream` gives a
 :class:`StreamImage` that updates only the pixels whose sample arrived (O(block) per refresh).
 
 Positions may be the planned set-points or *measured* sensor positions (anything with one
@@ -28,6 +34,10 @@ from twin.core.errors import ConfigError
 
 #: largest grid side (pixels) accepted by :func:`raster_map` (memory guard)
 MAX_LINES = 8192
+#: the image regions (as :data:`twin.scan.patterns.REGIONS`)
+REGIONS = ("disc", "square")
+#: image reconstructions: the nearest sample (paper Sec. II-F) or Delaunay-linear
+RECONSTRUCTIONS = ("nearest", "linear")
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,15 +47,17 @@ class RasterMap:
     Attributes
     ----------
     index : ndarray (lines, lines) int64
-        Sample index of each pixel, −1 outside the disc.
+        Sample index of each pixel, −1 outside the region.
     x_um, y_um : ndarray (lines,)
         Pixel-centre coordinates of the columns and rows (µm), ascending.
     error_nm : ndarray (lines, lines)
         Distance from each pixel centre to its sample (nm), NaN outside the disc.
     radius_um, pitch_um : float
-        Disc radius r_end and pixel pitch P (µm).
+        Disc radius r_end (or half the square's side) and pixel pitch P (µm).
     n_samples : int
         Number of positions the map was built from.
+    region : {"disc", "square"}
+        The pixels mapped: inside the disc of radius ``radius_um``, or the whole square grid.
     """
 
     index: np.ndarray
@@ -55,6 +67,7 @@ class RasterMap:
     radius_um: float
     pitch_um: float
     n_samples: int
+    region: str = "disc"
 
     @property
     def lines(self) -> int:
@@ -87,6 +100,13 @@ class RasterMap:
         """Largest mapping error over the pixels inside the disc (nm); NaN when there are none."""
         e = self.error_nm[self.inside]
         return float(e.max()) if e.size else math.nan
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of the mapped pixels with a sample within half a pixel pitch (their mapping
+        error <= P/2); 1 when the path passes within P/2 of every pixel centre. NaN without pixels."""
+        e = self.error_nm[self.inside]
+        return float(np.mean(e <= self.pitch_um * 500.0 * (1 + 1e-9))) if e.size else math.nan
 
     @property
     def extent_um(self) -> tuple[float, float, float, float]:
@@ -245,8 +265,8 @@ def pixel_grid(radius_um: float, pitch_um: float) -> np.ndarray:
     return (np.arange(lines) - (lines - 1) / 2.0) * pitch_um
 
 
-def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
-    """Map every pixel inside the disc to its nearest sample position.
+def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "disc") -> RasterMap:
+    """Map every pixel inside the disc (or the square) to its nearest sample position.
 
     Parameters
     ----------
@@ -256,6 +276,9 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
         Disc radius r_end (µm) > 0; pixels with centre radius <= r_end are mapped.
     pitch_um : float
         Pixel pitch (µm) > 0, normally the spiral pitch.
+    region : {"disc", "square"}
+        Map the pixels inside the disc of radius ``radius_um`` or every pixel of the grid (the
+        square of half-side ``radius_um``).
 
     Returns
     -------
@@ -263,6 +286,8 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
     """
     from scipy.spatial import cKDTree
 
+    if region not in REGIONS:
+        raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {region!r}")
     for name, v in (("radius_um", radius_um), ("pitch_um", pitch_um)):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) \
                 or v <= 0:
@@ -275,7 +300,7 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
         raise ConfigError("x_um and y_um must be finite (drop or fill missing measured positions first)")
     g = pixel_grid(float(radius_um), float(pitch_um))
     gx, gy = np.meshgrid(g, g)  # gx[i, j] = g[j], gy[i, j] = g[i]
-    inside = np.hypot(gx, gy) <= float(radius_um) * (1 + 1e-9)
+    inside = np.hypot(gx, gy) <= float(radius_um) * (1 + 1e-9) if region == "disc" else np.ones(gx.shape, bool)
     # unbalanced, non-compact tree: same answers, ~3x faster to build for millions of points
     tree = cKDTree(np.column_stack([x, y]), leafsize=16, balanced_tree=False, compact_nodes=False)
     dist, idx = tree.query(np.column_stack([gx[inside], gy[inside]]), k=1, workers=-1)  # same answers on any cores
@@ -283,7 +308,41 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float) -> RasterMap:
     index[inside] = idx
     err = np.full(gx.shape, np.nan)
     err[inside] = dist * 1e3
-    return RasterMap(index, g.copy(), g.copy(), err, float(radius_um), float(pitch_um), int(x.size))
+    return RasterMap(index, g.copy(), g.copy(), err, float(radius_um), float(pitch_um), int(x.size), region)
+
+
+def linear_image(x_um, y_um, values, rmap: RasterMap) -> np.ndarray:
+    """Image of ``values`` at the pixels of ``rmap`` by linear interpolation on the Delaunay
+    triangulation of the sample positions (any scan pattern).
+
+    Pixels outside the region of ``rmap`` or outside the convex hull of the samples are NaN.
+
+    Parameters
+    ----------
+    x_um, y_um : array_like (n,)
+        Sample positions (µm), finite.
+    values : array_like (n,)
+        A value per sample (e.g. deflection, nm).
+    rmap : RasterMap
+        The pixel grid and region (e.g. :func:`raster_map` of the same positions).
+
+    Returns
+    -------
+    ndarray (lines, lines)
+    """
+    from scipy.interpolate import LinearNDInterpolator
+
+    x = np.asarray(x_um, dtype=np.float64)
+    y = np.asarray(y_um, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or x.shape != y.shape or v.shape != x.shape or x.size < 3:
+        raise ConfigError(f"x_um, y_um and values must be 1-D arrays of equal length >= 3, got {x.shape}, {y.shape}, "
+                          f"{v.shape}")
+    ok = rmap.inside
+    X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
+    out = np.full(rmap.index.shape, np.nan)
+    out[ok] = LinearNDInterpolator(np.column_stack([x, y]), v)(X[ok], Y[ok])  # triangulates (Delaunay, qhull)
+    return out
 
 
 def trajectory_map(traj, measured_xy_um=None) -> RasterMap:
@@ -292,13 +351,15 @@ def trajectory_map(traj, measured_xy_um=None) -> RasterMap:
     Parameters
     ----------
     traj : twin.scan.patterns.Trajectory
-        The scan: its planned positions, ``radius_um`` (disc) and ``pitch_um`` (pixel pitch).
+        The scan: its planned positions, ``radius_um`` and ``region`` (the mapped pixels) and
+        ``pixel_pitch_um``.
     measured_xy_um : array_like, shape (n, 2), optional
         Measured positions (µm), one per sample, to map instead of the planned ones.
     """
+    region = getattr(traj, "region", "disc")
     if measured_xy_um is None:
-        return raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pitch_um)
+        return raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pixel_pitch_um, region)
     m = np.asarray(measured_xy_um, dtype=np.float64)
     if m.ndim != 2 or m.shape[1] != 2:
         raise ConfigError(f"measured_xy_um must be (n, 2), got shape {m.shape}")
-    return raster_map(m[:, 0], m[:, 1], traj.radius_um, traj.pitch_um)
+    return raster_map(m[:, 0], m[:, 1], traj.radius_um, traj.pixel_pitch_um, region)

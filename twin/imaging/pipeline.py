@@ -127,44 +127,72 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     return traj, run, acq, info
 
 
-def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False):
-    """Images (nm) by nearest-sample mapping from the planned and the measured positions.
+def frame_samples(acq: Acquisition, lead_in_s: float) -> Acquisition:
+    """The acquisition without the samples of the pattern's lead-in (``t_s < lead_in_s``).
 
-    Returns ``(images, rmaps, truth_nm)``; ``images`` has ``planned``, ``measured`` and, with
-    ``linear``, ``linear`` (scipy linear interpolation of the samples at the pixel centres).
+    Parameters
+    ----------
+    acq : Acquisition
+        The acquired samples.
+    lead_in_s : float
+        The trajectory's lead-in (s; :attr:`twin.scan.Trajectory.lead_in_s`); 0 keeps everything.
+    """
+    if lead_in_s <= 0:
+        return acq
+    keep = acq.t_s >= lead_in_s - 0.5 / acq.sample_hz
+    return Acquisition(acq.t_s[keep], acq.deflection_nm[keep], acq.planned_um[keep], acq.measured_um[keep],
+                       acq.true_um[keep], acq.sample_hz)
+
+
+def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False, reconstruction: str = "nearest",
+                grid=None):
+    """Images (nm) from the planned and the measured positions of the frame's samples.
+
+    Returns ``(images, rmaps, truth_nm)``. ``images`` has ``planned`` and ``measured``, made by
+    ``reconstruction``: ``"nearest"`` (each pixel takes its nearest sample, paper Sec. II-F)
+    or ``"linear"`` (Delaunay-linear interpolation, :func:`twin.imaging.mapping.linear_image`);
+    with ``linear`` also ``linear`` (the planned positions' Delaunay-linear image, whatever
+    ``reconstruction`` is). ``rmaps`` are the nearest-sample maps (their ``coverage`` and
+    mapping errors hold for either reconstruction). The lead-in's samples are left out.
 
     Parameters
     ----------
     acq : Acquisition
         The acquired samples: deflection (nm), planned and measured positions (µm).
     traj : twin.scan.Trajectory
-        The scan; its ``radius_um`` and ``pitch_um`` set the pixel grid.
+        The scan; its ``radius_um``, ``pixel_pitch_um`` and ``region`` set the pixel grid,
+        ``lead_in_s`` the first sample of the frame.
     cfg : StageConfig
         The stage configuration (the sample and ``lever.tip_radius_nm``, for the truth).
     linear : bool
         Also form the ``linear`` image.
+    reconstruction : {"nearest", "linear"}
+        How ``planned`` and ``measured`` are made.
+    grid : tuple, optional
+        ``(half_side_um, pixel_pitch_um, region)`` instead of the trajectory's grid, e.g. the
+        common square of a comparison of patterns.
     """
     from twin.model.samples import build_sample, height_under_tip_nm
-    from twin.imaging.mapping import raster_map
+    from twin.imaging.mapping import RECONSTRUCTIONS, linear_image, raster_map
 
-    r, p = traj.radius_um, traj.pitch_um
-    rmaps = {
-        "planned": raster_map(acq.planned_um[:, 0], acq.planned_um[:, 1], r, p),
-        "measured": raster_map(acq.measured_um[:, 0], acq.measured_um[:, 1], r, p),
-    }
-    images = {k: m.apply(acq.deflection_nm) for k, m in rmaps.items()}
+    if reconstruction not in RECONSTRUCTIONS:
+        raise ConfigError(f"imaging.reconstruction must be one of {', '.join(RECONSTRUCTIONS)}, got {reconstruction!r}")
+    acq = frame_samples(acq, traj.lead_in_s)
+    r, p, region = grid if grid is not None else (traj.radius_um, traj.pixel_pitch_um, traj.region)
+    positions = {"planned": acq.planned_um, "measured": acq.measured_um}
+    rmaps = {k: raster_map(xy[:, 0], xy[:, 1], r, p, region) for k, xy in positions.items()}
+    if reconstruction == "nearest":
+        images = {k: m.apply(acq.deflection_nm) for k, m in rmaps.items()}
+    else:
+        images = {k: linear_image(positions[k][:, 0], positions[k][:, 1], acq.deflection_nm, m)
+                  for k, m in rmaps.items()}
     rm = rmaps["planned"]
     X, Y = np.meshgrid(rm.x_um, rm.y_um)
     truth = height_under_tip_nm(build_sample(cfg), X, Y, cfg.lever.tip_radius_nm)
     truth = np.where(rm.index >= 0, truth, np.nan)
     if linear:
-        from scipy.interpolate import LinearNDInterpolator
-
-        ok = rm.index >= 0
-        f = LinearNDInterpolator(acq.planned_um, acq.deflection_nm)
-        lin = np.full(rm.index.shape, np.nan)
-        lin[ok] = f(X[ok], Y[ok])
-        images["linear"] = lin
+        images["linear"] = (images["planned"] if reconstruction == "linear" else
+                            linear_image(acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm, rm))
     return images, rmaps, truth
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from twin.core.config import param, section
 from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.core.parameters import StageConfig
+from twin.imaging.mapping import RECONSTRUCTIONS
 from twin.scan.registry import get_pattern, pattern_names
 from twin.sim.lever.events import SETTLE_NM
 
@@ -61,6 +62,9 @@ class ImagingSettings:
         Dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s.
     overlap_ms : float
         Warm-up per slice, ms (> 4 lever ring-down times of 1.2 ms).
+    reconstruction : {"nearest", "linear"}
+        How the image is made from the samples: the nearest sample of each pixel (paper
+        Sec. II-F) or Delaunay-linear interpolation (:func:`twin.imaging.mapping.linear_image`).
     frames : int
         Progressive image frames in the recording.
     pattern_params : dict
@@ -103,6 +107,9 @@ class ImagingSettings:
         1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice")
     slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
     overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
+    reconstruction: str = param(
+        "nearest", "-", "image reconstruction: nearest = each pixel takes its nearest sample (paper Sec. II-F); linear = "
+        "linear interpolation on the Delaunay triangulation of the samples (scipy), for any pattern", "choice")
     frames: int = param(24, "1", "progressive image frames in the recording", "choice")
     pattern_params: dict = param(
         {}, "-", "the pattern's own parameters (--set pattern.NAME=value or a [pattern] TOML table); a pattern that "
@@ -144,6 +151,8 @@ class ImagingSettings:
                     f"imaging.{name} must be in (0, 100] nm, got {v!r}")
         require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
         require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
+        require(self.reconstruction in RECONSTRUCTIONS, f"imaging.reconstruction must be one of "
+                f"{', '.join(RECONSTRUCTIONS)}, got {self.reconstruction!r}")
         if not self.closed_loop:
             require(self.shaping in ("auto", "none"),
                     f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)")

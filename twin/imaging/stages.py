@@ -227,7 +227,9 @@ class _LiveImage:
         m = (n_ticks - 1) * ns // every + 1  # as many samples as lever_pass returns
         self.t_s = np.arange(m) / sample_hz
         xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
-        self.rmap = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pitch_um)
+        m0 = min(int(np.searchsorted(self.t_s, traj.lead_in_s - 0.5 / sample_hz)), m - 1)  # the frame's first sample
+        rmap = raster_map(xy[m0:, 0], xy[m0:, 1], traj.radius_um, traj.pixel_pitch_um, traj.region)
+        self.rmap = replace(rmap, index=np.where(rmap.index >= 0, rmap.index + m0, -1), n_samples=m)
         self.stream = self.rmap.stream()  # only the pixels whose sample arrives are written
         self.on_image = on_image
         self.every_s = every_s
@@ -345,10 +347,13 @@ class ScanPlan:
         return replace(self, k0=0, n=len(self.traj.t_s))
 
     def set_points(self):
-        """The simulated part's set-points with its own time origin (``t_s``, ``x_um``, ``y_um``)."""
+        """The simulated part's set-points with its own time origin (``t_s``, ``x_um``, ``y_um``, and
+        the image grid's ``radius_um``, ``pixel_pitch_um``, ``region``; ``lead_in_s`` from that origin)."""
         sl = slice(self.k0, self.k0 + self.n)
-        t = np.asarray(self.traj.t_s[sl])
-        return _SetPoints(t - t[0], self.traj.x_um[sl], self.traj.y_um[sl], self.traj.radius_um, self.traj.pitch_um)
+        tr = self.traj
+        t = np.asarray(tr.t_s[sl])
+        return _SetPoints(t - t[0], tr.x_um[sl], tr.y_um[sl], tr.radius_um, tr.pixel_pitch_um, tr.region,
+                          max(0.0, tr.lead_in_s - float(t[0])))
 
 
 @dataclass
@@ -357,7 +362,9 @@ class _SetPoints:
     x_um: np.ndarray
     y_um: np.ndarray
     radius_um: float
-    pitch_um: float
+    pixel_pitch_um: float
+    region: str
+    lead_in_s: float
 
 
 def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None) -> ScanPlan:
@@ -387,6 +394,10 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     check_against_stage(settings, cfg)
     fs = cfg.physics.fs_hz
     traj = plan_trajectory(settings, fs)
+    reach = float(max(np.abs(traj.x_um).max(), np.abs(traj.y_um).max()))
+    require(reach <= cfg.scanner.range_um / 2, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, "
+            f"beyond half the scanner range (scanner.range_um / 2 = {cfg.scanner.range_um / 2:g} µm): lower "
+            f"imaging.radius_um")
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
     if controller is None:

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.core.errors import ConfigError, require_count, require_finite_positive
+from twin.scan.tracking import smoothstep
 
 #: fewest samples per revolution (CAV; the slowest, outermost revolution of a CLV spiral)
 #: and per raster line period
@@ -42,6 +43,8 @@ MIN_SAMPLES_PER_REVOLUTION = 8
 MIN_SAMPLES_FIRST_CLV_REVOLUTION = 2
 #: default cap on the number of samples of one trajectory (memory guard: 5 float arrays)
 DEFAULT_MAX_SAMPLES = 20_000_000
+#: what a pattern images: the disc of radius r or the square of half-side r
+REGIONS = ("disc", "square")
 
 
 # ---------------------------------------------------------------------------------------
@@ -80,6 +83,19 @@ class Trajectory:
         Scan frequency ω / 2π (CAV), ω_end / 2π (CLV) or line rate (raster) (Hz).
     reverse : bool
         True when the law is played from its end back to its start (CLV default).
+    region : {"disc", "square"}
+        What the pattern images: the disc of radius ``radius_um`` (spirals, rosette) or the
+        square of half-side ``radius_um`` (raster, Lissajous, cycloid); the image grid keeps
+        the pixels inside it (:func:`twin.imaging.mapping.raster_map`).
+    lead_in_s : float
+        Set-points played before the frame starts (s): the loop runs them (to reach the
+        pattern's steady state, e.g. a Lissajous figure that cannot start at rest) but the
+        image and the tracking error skip them. The frame is ``t_s >= lead_in_s``.
+    reference_hz : dict or None
+        ``{"x": (f, ...), "y": (f, ...)}``: the frequencies (Hz) of the sinusoids that make up
+        each axis' set-points, for patterns built of sinusoids (CAV, Lissajous, rosette,
+        cycloid); an internal-model controller places its resonators there
+        (:mod:`controllers.internal_model`). None for patterns without such a set.
     params : dict
         Pattern-specific extras (``side_um``, ``slow`` for a raster, ...).
     """
@@ -99,6 +115,9 @@ class Trajectory:
     v_um_s: float | None = None
     f_hz: float | None = None
     reverse: bool = False
+    region: str = "disc"
+    lead_in_s: float = 0.0
+    reference_hz: dict | None = None
     params: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -113,6 +132,26 @@ class Trajectory:
     def dt_s(self) -> float:
         """Sampling period 1 / fs (s)."""
         return 1.0 / self.fs_hz
+
+    @property
+    def pixel_pitch_um(self) -> float:
+        """Pixel pitch of the pattern's image, ``2 radius_um / (curves − 1)`` (µm): ``curves``
+        image lines with the outer pixel centres at ±``radius_um``. Equal to :attr:`pitch_um`
+        for the spirals, the raster and the cycloid; the Lissajous and rosette curves' own
+        spacing differs (their modules say how)."""
+        return 2.0 * self.radius_um / (self.curves - 1)
+
+    @property
+    def frame_start(self) -> int:
+        """Index of the first sample of the frame (after the lead-in), ``round(lead_in_s fs)``."""
+        return int(round(self.lead_in_s * self.fs_hz))
+
+    @property
+    def highest_reference_hz(self) -> float | None:
+        """The highest frequency of :attr:`reference_hz` (Hz), or :attr:`f_hz` when that is None."""
+        if self.reference_hz:
+            return float(max(max(v) for v in self.reference_hz.values() if len(v)))
+        return self.f_hz
 
     @property
     def xy_um(self) -> np.ndarray:
@@ -141,6 +180,9 @@ class Trajectory:
             "v_um_s": self.v_um_s,
             "f_hz": self.f_hz,
             "reverse": self.reverse,
+            "region": self.region,
+            "lead_in_s": self.lead_in_s,
+            "highest_reference_hz": self.highest_reference_hz,
         }
         d.update({k: v for k, v in self.params.items() if isinstance(v, (int, float, str, bool))})
         return d
@@ -210,8 +252,9 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
         Radius (µm) and angle (rad) of the law at each sample; default ``hypot(x, y)`` and
         ``arctan2(y, x)``.
     **extra
-        ``omega_rad_s``, ``v_um_s``, ``f_hz``, ``reverse`` set those :class:`Trajectory`
-        fields; any other keyword goes into ``params``.
+        ``omega_rad_s``, ``v_um_s``, ``f_hz``, ``reverse``, ``region``, ``lead_in_s`` and
+        ``reference_hz`` set those :class:`Trajectory` fields; any other keyword goes into
+        ``params``.
     """
     x_um = np.asarray(x_um, dtype=np.float64)
     y_um = np.asarray(y_um, dtype=np.float64)
@@ -219,12 +262,92 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
         r_um = np.hypot(x_um, y_um)
     if theta_rad is None:
         theta_rad = np.arctan2(y_um, x_um)
-    known = {"omega_rad_s", "v_um_s", "f_hz", "reverse"}
+    known = {"omega_rad_s", "v_um_s", "f_hz", "reverse", "region", "lead_in_s", "reference_hz"}
     kw = {k: v for k, v in extra.items() if k in known}
+    if kw.get("region", "disc") not in REGIONS:
+        raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {kw['region']!r}")
     params = {k: v for k, v in extra.items() if k not in known}
     return Trajectory(np.asarray(t_s, dtype=np.float64), x_um, y_um, np.asarray(r_um, dtype=np.float64),
                       np.asarray(theta_rad, dtype=np.float64), float(pitch_um), float(t_total_s), int(curves),
                       float(radius_um), float(fs_hz), mode, params=params, **kw)
+
+
+def lead_in_envelope(tau_s: np.ndarray, lead_in_s: float) -> np.ndarray:
+    """Amplitude envelope of a lead-in: 0 -> 1 by the quintic :func:`twin.scan.tracking.smoothstep`
+    over ``[-lead_in_s, 0)``, 1 from law time 0 on (zero slope and curvature at both ends, so
+    the loop starts at rest and reaches the law without a jump).
+
+    Parameters
+    ----------
+    tau_s : ndarray
+        Law times (s); negative during the lead-in.
+    lead_in_s : float
+        Length of the lead-in (s), >= 0; 0 gives an envelope of ones.
+    """
+    tau = np.asarray(tau_s, dtype=np.float64)
+    if lead_in_s <= 0:
+        return np.ones_like(tau)
+    return smoothstep((tau + lead_in_s) / lead_in_s)
+
+
+def require_lead_in(lead_in_s: float) -> float:
+    """``lead_in_s`` checked: a finite number >= 0 s (:class:`ConfigError` naming it otherwise).
+
+    Parameters
+    ----------
+    lead_in_s : float
+        Lead-in before the frame (s).
+    """
+    if isinstance(lead_in_s, bool) or not isinstance(lead_in_s, (int, float)) or not math.isfinite(lead_in_s) \
+            or lead_in_s < 0:
+        raise ConfigError(f"pattern.lead_in_s must be a finite number >= 0 s, got {lead_in_s!r}")
+    return float(lead_in_s)
+
+
+def require_sampling(fs_hz: float, f_max_hz: float, what: str) -> None:
+    """:class:`ConfigError` unless ``fs_hz`` gives >= :data:`MIN_SAMPLES_PER_REVOLUTION` samples
+    per period of the fastest sinusoid ``f_max_hz`` of a pattern.
+
+    Parameters
+    ----------
+    fs_hz : float
+        Sampling (controller) rate (Hz).
+    f_max_hz : float
+        Highest frequency of the pattern's set-points (Hz).
+    what : str
+        How the message names that frequency (e.g. ``"f_x of the Lissajous figure"``).
+    """
+    f_min = MIN_SAMPLES_PER_REVOLUTION * f_max_hz
+    if fs_hz < f_min * (1 - 1e-12):
+        raise ConfigError(f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per period of "
+                          f"{what} = {f_max_hz:.6g} Hz), got {fs_hz:g}: lengthen pattern.frame_time_s, lower curves "
+                          f"or raise physics.fs_hz")
+
+
+def law_path_length_um(velocity_um_s, t0_s: float, t1_s: float, f_max_hz: float, points_per_period: int = 64) -> float:
+    """Path length of a scan law (µm): its speed integrated over ``[t0_s, t1_s]`` (composite Simpson).
+
+    For laws whose length has no elementary closed form (Lissajous, cycloid, rosette: elliptic
+    integrals); the quadrature error is far below the chord error of the sampled path.
+
+    Parameters
+    ----------
+    velocity_um_s : callable
+        ``velocity_um_s(t_s) -> (vx, vy)`` (µm/s), vectorised over an array of times.
+    t0_s, t1_s : float
+        Interval (s).
+    f_max_hz : float
+        Highest frequency of the law (Hz); sets the grid (``points_per_period`` per period).
+    points_per_period : int
+        Grid points per period of ``f_max_hz``.
+    """
+    from scipy.integrate import simpson
+
+    n = max(int(math.ceil((t1_s - t0_s) * f_max_hz * points_per_period)), 16)
+    n += n % 2  # an even number of intervals
+    t = np.linspace(t0_s, t1_s, n + 1)
+    vx, vy = velocity_um_s(t)
+    return float(simpson(np.hypot(vx, vy), x=t))
 
 
 # ---------------------------------------------------------------------------------------
@@ -445,7 +568,8 @@ def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
     r = p * theta / (2 * math.pi)
     return make_trajectory("cav", t_s, r * np.cos(theta), r * np.sin(theta), r_um=r, theta_rad=theta,
                            pitch_um=p, t_total_s=t_total, curves=n, radius_um=r_end, fs_hz=fs,
-                           omega_rad_s=omega, v_um_s=None, f_hz=omega / (2 * math.pi), reverse=False)
+                           omega_rad_s=omega, v_um_s=None, f_hz=omega / (2 * math.pi), reverse=False,
+                           reference_hz={"x": (omega / (2 * math.pi),), "y": (omega / (2 * math.pi),)})
 
 
 def clv_limits(radius_um: float, curves: int, fs_hz: float,
@@ -593,7 +717,7 @@ def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "s
         y = np.clip(-side / 2 + p * (phase - 0.5), -side / 2, side / 2)
     return make_trajectory("raster", t_s, x, y, pitch_um=p, t_total_s=t_total, curves=n, radius_um=side / 2,
                            fs_hz=fs, omega_rad_s=2 * math.pi * f, v_um_s=2 * side * f, f_hz=f, reverse=False,
-                           side_um=side, slow=slow)
+                           region="square", side_um=side, slow=slow)
 
 
 def raster_equivalent(radius_um: float, curves: int, fs_hz: float, f_hz: float | None = None,

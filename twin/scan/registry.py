@@ -11,8 +11,10 @@ entry point of the group ``afm_twin.patterns`` in your package's metadata::
     my_spiral = "my_package.patterns:my_spiral"
 
 Then ``run_scan`` and ``scenarios/imaging.py --mode NAME`` accept the name, and
-``--set pattern.NAME=value`` sets the factory's own parameters. CAV, CLV and raster are
-registered here the same way (:data:`BUILTIN`). A factory builds its :class:`Trajectory`
+``--set pattern.NAME=value`` sets the factory's own parameters. CAV, CLV and raster (the
+paper's), Lissajous, cycloid and rosette (the later literature, :mod:`twin.scan.lissajous`,
+:mod:`twin.scan.cycloid`, :mod:`twin.scan.rosette`) are registered here the same way
+(:data:`BUILTIN`). A factory builds its :class:`Trajectory`
 with :func:`twin.scan.patterns.make_trajectory` at :func:`twin.scan.patterns.sample_times`.
 """
 
@@ -26,7 +28,10 @@ from typing import Callable
 from twin.core.errors import ConfigError, require_finite_positive
 from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
 from twin.scan import patterns as laws
+from twin.scan.cycloid import DEFAULT_LINES, cycloid as cycloid_law
+from twin.scan.lissajous import DEFAULT_PHASE_RAD, lissajous as lissajous_law
 from twin.scan.patterns import Trajectory
+from twin.scan.rosette import rosette as rosette_law
 
 #: entry-point group searched for patterns of installed packages
 ENTRY_POINT_GROUP = "afm_twin.patterns"
@@ -289,7 +294,84 @@ def raster(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Tr
     return laws.raster(2 * radius_um, curves, require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
 
 
-#: the patterns of the paper (Sec. II), registered like any other
+#: frame time of the later patterns when none is given (s): a choice, near the paper's
+#: default CAV frame (30 Hz, 512 curves, r = 6 µm: 8.5 s)
+DEFAULT_FRAME_TIME_S = 10.0
+
+
+def lissajous(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
+              phase_rad: float = DEFAULT_PHASE_RAD, lead_in_s: float = 0.0) -> Trajectory:
+    """Lissajous figure over the square of half-side ``radius_um``, repeating every ``frame_time_s`` (Tuma 2012; Bazaei 2012).
+
+    Parameters
+    ----------
+    radius_um : float
+        Amplitude A = half the side of the square (µm).
+    curves : int
+        Image lines N over the side; f_x = n / T, f_y = (n − 1) / T with n the smallest even
+        integer >= π (N − 1) / (2 √2).
+    fs_hz : float
+        Sampling (controller) rate (Hz), >= 8 f_x.
+    frame_time_s : float
+        Frame time T (s): the figure's repeat period.
+    phase_rad : float
+        Relative phase of y (rad).
+    lead_in_s : float
+        Lead-in before the frame (s): the figure with its amplitude rising from 0.
+    """
+    return lissajous_law(radius_um, curves, frame_time_s, fs_hz, phase_rad=phase_rad, lead_in_s=lead_in_s)
+
+
+def cycloid(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
+            lines: int = DEFAULT_LINES, lead_in_s: float = 0.0) -> Trajectory:
+    """Cycloid over the square of half-side ``radius_um``: a circle moving along x in line pairs (Yong 2010).
+
+    Parameters
+    ----------
+    radius_um : float
+        Half the side of the square (µm).
+    curves : int
+        Image lines N over the side: the centre advances 2 radius / (N − 1) per revolution.
+    fs_hz : float
+        Sampling (controller) rate (Hz), >= 8 f_c.
+    frame_time_s : float
+        Frame time T (s).
+    lines : int
+        Lines of circles (even), circle radius = radius_um / lines.
+    lead_in_s : float
+        Lead-in before the frame (s): the circle's radius rising from 0.
+    """
+    return cycloid_law(radius_um, curves, frame_time_s, fs_hz, lines=lines, lead_in_s=lead_in_s)
+
+
+def rosette(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
+            lead_in_s: float = 0.0) -> Trajectory:
+    """Rosette over the disc of radius ``radius_um``: two counter-rotating circles (Nikooienejad 2019).
+
+    Parameters
+    ----------
+    radius_um : float
+        Radius of the disc (µm).
+    curves : int
+        Image lines N over the diameter; f_1 + f_2 = M / T with M the smallest odd integer
+        >= π (N − 1), f_1 − f_2 = 1 / T.
+    fs_hz : float
+        Sampling (controller) rate (Hz), >= 8 f_1.
+    frame_time_s : float
+        Frame time T (s): the figure's repeat period.
+    lead_in_s : float
+        Lead-in before the frame (s): the figure with its radius rising from 0.
+    """
+    return rosette_law(radius_um, curves, frame_time_s, fs_hz, lead_in_s=lead_in_s)
+
+
+#: the patterns of the paper (Sec. II) and of the later literature, registered like any other.
+#: Closed-loop auto shaping: phase + amplitude for CAV's one frequency, the closed loop's
+#: inverse for the others that it can follow (CLV, Lissajous, cycloid, rosette), none for
+#: the raster, whose triangle's corners an inverse turns into voltage spikes.
 BUILTIN = {"cav": register_pattern("cav", cav, auto_shaping="phase+amplitude"),
            "clv": register_pattern("clv", clv, auto_shaping="inversion"),
-           "raster": register_pattern("raster", raster)}
+           "raster": register_pattern("raster", raster),
+           "lissajous": register_pattern("lissajous", lissajous, auto_shaping="inversion"),
+           "cycloid": register_pattern("cycloid", cycloid, auto_shaping="inversion"),
+           "rosette": register_pattern("rosette", rosette, auto_shaping="inversion")}

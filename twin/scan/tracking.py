@@ -1,4 +1,4 @@
-"""Tracking-error measures of a spiral scan (paper eq. 46) and where the error sits.
+"""Tracking-error measures of a scan (paper eq. 46 for spirals; the 2-D error for any pattern).
 
     E_rms = sqrt( (1 / t_total) * integral_0^t_total (r(t) - r_a(t))^2 dt ),
     r_a = sqrt(c_x^2 + c_y^2)
@@ -44,6 +44,28 @@ def e_rms_nm(r_desired_um: np.ndarray, xy_um: np.ndarray) -> float:
     """
     e = radial_error_um(r_desired_um, xy_um)
     return float(np.sqrt(np.mean(e * e)) * 1e3)
+
+
+def tracking_error_rms_nm(reference_xy_um, measured_xy_um) -> float:
+    """Rms of the 2-D tracking error |r(t) − c(t)| (nm), for any pattern.
+
+    Eq. (46) measures only the radial part, which is what a spiral image feels; a raster or a
+    Lissajous figure feels both components, so comparisons between patterns use this (it is
+    >= eq. 46's value for a spiral).
+
+    Parameters
+    ----------
+    reference_xy_um : array (n, 2)
+        Set-points (µm).
+    measured_xy_um : array (n, 2)
+        Measured (sensor) positions at the same samples (µm).
+    """
+    r = np.asarray(reference_xy_um, dtype=np.float64)
+    c = np.asarray(measured_xy_um, dtype=np.float64)
+    require(r.ndim == 2 and r.shape[1] == 2 and c.shape == r.shape and len(r) > 0,
+            f"reference_xy_um and measured_xy_um must both have shape (n >= 1, 2), got {r.shape} and {c.shape}")
+    d = r - c
+    return float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)) * 1e3)
 
 
 def e_rms_by_radius(r_desired_um: np.ndarray, xy_um: np.ndarray, edges_um) -> list[dict]:

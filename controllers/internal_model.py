@@ -1,0 +1,393 @@
+"""Internal-model (resonant) control for periodic references, through the controller door.
+
+A loop follows a sinusoid of frequency ω_r with zero steady-state error when its controller
+contains the sinusoid's model, a pair of poles at ±jω_r (the internal model principle,
+Francis & Wonham 1976). Bazaei, Yong and Moheimani ("Combining spiral scanning and
+internal model control for sequential AFM imaging at video rate", IEEE/ASME Trans.
+Mechatronics 2016) put such resonators into a spiral scanner's loop: 0.31 % tracking error
+at 37.5 frames/s. Here, per axis, on top of this project's PPF + integral loop (the PPF
+damping is kept)::
+
+    u = (I(s) + Σ_k R_k(s)) (r − y) + K_PPF(s) y,     R_k(s) = k_k (s cos φ_k + ω_k sin φ_k) / (s² + ω_k²)
+
+With the damped plant T_d = G / (1 − K_PPF G) and the controller C_{k−1} = I + R_1 + … + R_{k−1}
+already in place, the k-th resonator sees P_k = T_d / (1 + C_{k−1} T_d). Near s = jω_k,
+R_k ≈ k_k e^{−jφ_k} / (2 (s − jω_k)), so the new closed-loop pole pair sits at
+s ≈ jω_k − (k_k / 2) |P_k(jω_k)| e^{j(∠P_k − φ_k)}: choosing φ_k = ∠P_k(jω_k) moves it straight
+into the left half-plane, with decay rate σ = k_k |P_k(jω_k)| / 2 (rad/s), the rate at which
+the tracking error at ω_k dies out. :func:`design_internal_model` places the resonators in
+turn for a common σ and takes the largest σ (and the largest fraction of the PPF + integral
+design's K_I) whose loop L = (I + Σ R_k) T_d keeps the gain and phase margins of
+:class:`controllers.design.DesignSpec` (GM >= 6 dB, PM >= 45° by default) and a stable closed
+loop; no σ that meets them -> :class:`twin.core.errors.ConfigError`.
+
+Everything is discrete at the controller rate: each R_k is sampled with Tustin pre-warped at
+ω_k (python-control ``sample_system``), which keeps its poles exactly at e^{±jω_k T}, and the
+margins are those of the discrete loop with the plant's ZOH, sensor and delay
+(:meth:`twin.model.lti.AxisPlant.discrete`), as for the PPF + integral design.
+
+A reference whose amplitude grows linearly (the CAV spiral: r = P f t) is a sinusoid times
+a ramp; one resonator leaves an error of about (dr/dt) / σ (the lag of its envelope: the
+pitch times the revolution rate over σ, 4.2 µm/s / σ at 180 Hz and 512 curves over 6 µm).
+Its exact model, (s² + ω²)², cannot be placed by a gain and a phase: from a double pole the
+root locus leaves in opposite directions, one branch into the right half-plane, so it needs
+a numerator of its own (lead terms), which is not built here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from twin.core.config import param
+from twin.core.errors import ConfigError, require
+from twin.model.lti import StagePlant, freqresp, spectral_radius
+
+from .design import DesignSpec, close_loop, design_grid, loop_response, margins
+from .discrete import two_axis_ss
+from .loops import LoopConfig
+
+#: fractions of the PPF + integral design's K_I tried (largest first)
+KI_FRACTIONS = (1.0, 0.8, 0.6, 0.45, 0.3, 0.2, 0.1)
+
+
+@dataclass
+class InternalModelConfig:
+    """Options of the internal-model design (``--set imc.*``).
+
+    Attributes
+    ----------
+    sigma_min_rad_s, sigma_max_rad_s : float
+        Range searched for the resonators' decay rate σ (rad/s).
+    """
+
+    sigma_min_rad_s: float = param(2.0, "rad/s", "smallest resonator decay rate tried (error time constant 0.5 s)",
+                                   "choice")
+    sigma_max_rad_s: float = param(3000.0, "rad/s", "largest resonator decay rate tried (about the loop's "
+                                   "bandwidth)", "choice")
+
+    def validate(self) -> "InternalModelConfig":
+        """Check the ranges; returns ``self`` (raises :class:`ConfigError`)."""
+        require(0 < self.sigma_min_rad_s < self.sigma_max_rad_s <= 1e5,
+                f"imc.sigma_min_rad_s and imc.sigma_max_rad_s must satisfy 0 < min < max <= 1e5 rad/s, got "
+                f"{self.sigma_min_rad_s} and {self.sigma_max_rad_s}")
+        return self
+
+
+@dataclass
+class AxisInternalModel:
+    """The internal-model design of one axis.
+
+    Attributes
+    ----------
+    axis : str
+        ``"x"`` or ``"y"``.
+    frequencies_hz : tuple of float
+        The resonators' frequencies (Hz).
+    ki_per_s : float
+        Integral gain kept (V/(µm·s)).
+    gains : list of float
+        Resonator gains k_k (V/µm·rad/s).
+    phases_rad : list of float
+        Resonator phases φ_k (rad).
+    sigma_design_rad_s : float
+        The decay rate σ the resonators were placed for (rad/s).
+    sigma_rad_s : list of float
+        Decay rate of the closed-loop pole nearest each resonator (rad/s), from the eigenvalues.
+    gm_db, pm_deg : float
+        Gain and phase margins of the loop (I + Σ R) T_d.
+    spectral_radius : float
+        Largest closed-loop pole magnitude (< 1: stable).
+    controller : control.StateSpace
+        The axis' controller, inputs [r, y] (µm), output u (V).
+    """
+
+    axis: str
+    frequencies_hz: tuple
+    ki_per_s: float
+    gains: list
+    phases_rad: list
+    sigma_design_rad_s: float
+    sigma_rad_s: list
+    gm_db: float
+    pm_deg: float
+    spectral_radius: float
+    controller: control.StateSpace = field(repr=False)
+
+    def summary(self) -> dict:
+        """Plain data for ``summary.json``."""
+        return {"axis": self.axis, "frequencies_hz": list(self.frequencies_hz), "ki_per_s": self.ki_per_s,
+                "gains": self.gains, "phases_rad": self.phases_rad, "sigma_design_rad_s": self.sigma_design_rad_s,
+                "sigma_rad_s": self.sigma_rad_s, "gm_db": self.gm_db, "pm_deg": self.pm_deg,
+                "spectral_radius": self.spectral_radius}
+
+
+@dataclass
+class InternalModelDesign:
+    """Both axes' internal-model controllers.
+
+    Attributes
+    ----------
+    x, y : AxisInternalModel
+        The axes.
+    ss : control.StateSpace
+        The two-axis controller for the controller door: discrete, inputs [r_x, r_y, y_x, y_y]
+        (µm), outputs [u_x, u_y] (V).
+    fs_hz : float
+        Controller rate (Hz).
+    """
+
+    x: AxisInternalModel
+    y: AxisInternalModel
+    ss: control.StateSpace = field(repr=False)
+    fs_hz: float
+
+    def summary(self) -> dict:
+        """Plain data for ``summary.json``."""
+        return {"x": self.x.summary(), "y": self.y.summary(), "fs_hz": self.fs_hz}
+
+
+def resonator(omega_rad_s: float, phase_rad: float, fs_hz: float) -> control.TransferFunction:
+    """Unit-gain discrete resonator (s cos φ + ω sin φ) / (s² + ω²), Tustin pre-warped at ω.
+
+    Parameters
+    ----------
+    omega_rad_s : float
+        Frequency ω (rad/s), below Nyquist.
+    phase_rad : float
+        Phase φ (rad).
+    fs_hz : float
+        Controller rate (Hz).
+    """
+    require(0 < omega_rad_s < math.pi * fs_hz, f"a resonator frequency must lie in (0, {fs_hz / 2:g}) Hz, got "
+            f"{omega_rad_s / (2 * math.pi):g} Hz")
+    c, s = math.cos(phase_rad), math.sin(phase_rad)
+    num = [c, omega_rad_s * s] if abs(c) > 1e-12 else [omega_rad_s * s]  # no spurious leading ~1e-17 coefficient
+    sys = control.tf(num, [1.0, 0.0, omega_rad_s**2])
+    return control.sample_system(sys, 1.0 / fs_hz, method="tustin", prewarp_frequency=omega_rad_s)
+
+
+def _axis_controller(error_parts, ppf: control.TransferFunction) -> control.StateSpace:
+    """[r, y] -> u for u = (Σ error_parts) (r − y) + K_PPF y.
+
+    Each part is realised on its own (1 state for the integrator, 2 per resonator and for the
+    PPF) and the parts are put side by side: the transfer function of their sum has clustered
+    poles near z = 1 (integrator, resonators at ω T << 1), whose single realisation would
+    amplify rounding.
+    """
+    blocks = [(control.ss(part), 0) for part in error_parts] + [(control.ss(ppf), 1)]
+    n = sum(b.nstates for b, _ in blocks)
+    A, B, C, D = np.zeros((n, n)), np.zeros((n, 2)), np.zeros((1, n)), np.zeros((1, 2))
+    i = 0
+    for b, on_y in blocks:
+        sl = slice(i, i + b.nstates)
+        A[sl, sl] = b.A
+        col = np.asarray(b.B)[:, 0]
+        if on_y:  # K_PPF y
+            B[sl, 1] = col
+            D[0, 1] += b.D[0, 0]
+        else:  # part (r - y)
+            B[sl, 0], B[sl, 1] = col, -col
+            D[0, 0] += b.D[0, 0]
+            D[0, 1] -= b.D[0, 0]
+        C[0, sl] = np.asarray(b.C)[0]
+        i += b.nstates
+    return control.ss(A, B, C, D, dt=blocks[0][0].dt)
+
+
+def _refined_grid(plant: control.StateSpace, freqs_hz) -> np.ndarray:
+    """:func:`controllers.design.design_grid` with points crowding each resonator frequency."""
+    f = [design_grid(plant)]
+    for fr in freqs_hz:
+        d = np.geomspace(1e-7, 0.3, 400) * fr
+        f += [fr - d, fr + d]
+    f = np.unique(np.concatenate(f))
+    return f[(f > 0) & (f < 0.4995 / plant.dt)]
+
+
+def _nearest_decay(cl: control.StateSpace, omega_rad_s: float, fs_hz: float) -> float:
+    """Decay rate (rad/s) of the closed-loop pole nearest e^{jω T}."""
+    z = np.asarray(cl.poles())
+    target = np.exp(1j * omega_rad_s / fs_hz)
+    p = z[np.argmin(np.abs(z - target))]
+    return float(-math.log(max(abs(p), 1e-300)) * fs_hz)
+
+
+def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis: str, frequencies_hz, fs_hz: float,
+                               cfg: InternalModelConfig | None = None, spec: DesignSpec | None = None
+                               ) -> AxisInternalModel:
+    """Resonators at ``frequencies_hz`` on one axis' PPF + integral loop (module docstring).
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Discrete SISO plant of the axis (V -> µm) at ``fs_hz``.
+    loop : LoopConfig
+        The PPF + integral loop whose PPF is kept and whose K_I is the largest tried.
+    axis : str
+        ``"x"`` or ``"y"``.
+    frequencies_hz : sequence of float
+        The reference's frequencies on this axis (Hz), e.g. ``Trajectory.reference_hz[axis]``.
+    fs_hz : float
+        Controller rate (Hz).
+    cfg : InternalModelConfig, optional
+        Options (default :class:`InternalModelConfig`).
+    spec : DesignSpec, optional
+        Margins required (default :class:`DesignSpec`: GM >= 6 dB, PM >= 45°).
+
+    Raises
+    ------
+    ConfigError
+        When no resonator gain meets the margins with a stable loop.
+    """
+    from .integral import integrator_discrete_coeffs
+    from .ppf import ppf_discrete_coeffs
+
+    cfg = (cfg or InternalModelConfig()).validate()
+    spec = (spec or DesignSpec(fs_hz=fs_hz)).validate()
+    freqs = tuple(sorted({float(f) for f in frequencies_hz}))
+    require(len(freqs) >= 1 and all(math.isfinite(f) and 0 < f < fs_hz / 2 for f in freqs),
+            f"the internal model of axis {axis} needs frequencies in (0, {fs_hz / 2:g}) Hz, got {tuple(frequencies_hz)}")
+    al = loop.axis(axis)
+    dt = 1.0 / fs_hz
+    bP, aP = ppf_discrete_coeffs(al.ppf, fs_hz)
+    ppf = control.tf(bP, aP, dt)
+    f = _refined_grid(plant, freqs)
+    G = freqresp(plant, f)
+    lr = loop_response(G, f, al.ppf, 1.0, fs_hz, loop.integrator_method)
+    Td, I1 = lr.Td, lr.I1
+    at_r = freqresp(plant, np.array(freqs))
+    lr_r = loop_response(at_r, np.array(freqs), al.ppf, 1.0, fs_hz, loop.integrator_method)
+
+    # R(φ) = cos φ R_c + sin φ R_s with R_c = s / (s² + ω²), R_s = ω / (s² + ω²), and Tustin is
+    # linear: the responses of the two unit parts, computed once, give every resonator's
+    basis = []
+    for i, fr in enumerate(freqs):
+        w = 2 * math.pi * fr
+        rc, rs = resonator(w, 0.0, fs_hz), resonator(w, math.pi / 2, fs_hz)
+        others = np.array([g if j != i else 0.5 * fr for j, g in enumerate(freqs)])  # own pole: not evaluated
+        basis.append((w, (freqresp(rc, f), freqresp(rs, f)), (freqresp(rc, others), freqresp(rs, others))))
+
+    def build(ki: float, sigma: float):
+        bI, aI = integrator_discrete_coeffs(ki, fs_hz, loop.integrator_method)
+        ce = [control.tf(bI, aI, dt)]
+        c_grid = ki * I1
+        c_r = ki * lr_r.I1
+        gains, phases = [], []
+        for i, (w, (gc, gs), (oc, os_)) in enumerate(basis):
+            p_eff = lr_r.Td[i] / (1 + c_r[i] * lr_r.Td[i])
+            phi = float(np.angle(p_eff))
+            k = 2 * sigma / abs(p_eff)
+            ce.append(k * resonator(w, phi, fs_hz))
+            c_grid = c_grid + k * (math.cos(phi) * gc + math.sin(phi) * gs)
+            c_r = c_r + k * (math.cos(phi) * oc + math.sin(phi) * os_)
+            gains.append(float(k))
+            phases.append(phi)
+        return ce, c_grid, gains, phases
+
+    def evaluate(ki: float, sigma: float):
+        ce, c_grid, gains, phases = build(ki, sigma)
+        m = margins(c_grid * Td, f)
+        ctrl = _axis_controller(ce, ppf)
+        cl = close_loop(plant, ctrl)
+        rho = spectral_radius(cl)
+        ok = rho < 1 - 1e-12 and m["gm_db"] >= spec.gm_min_db and m["pm_deg"] >= spec.pm_min_deg
+        return ok, dict(ctrl=ctrl, cl=cl, rho=rho, m=m, gains=gains, phases=phases)
+
+    best = None
+    for frac in KI_FRACTIONS:
+        ki = frac * al.integrator.ki_per_s
+        lo, hi = cfg.sigma_min_rad_s, cfg.sigma_max_rad_s
+        ok_lo, res_lo = evaluate(ki, lo)
+        if not ok_lo:
+            continue
+        ok_hi, res_hi = evaluate(ki, hi)
+        if ok_hi:
+            lo, res_lo = hi, res_hi
+        else:
+            for _ in range(14):  # bisection in log(sigma) on feasibility
+                mid = math.sqrt(lo * hi)
+                ok, res = evaluate(ki, mid)
+                if ok:
+                    lo, res_lo = mid, res
+                else:
+                    hi = mid
+        decay = [_nearest_decay(res_lo["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
+        if best is None or min(decay) > min(best[3]) * (1 + 1e-3):
+            best = (ki, lo, res_lo, decay)
+    if best is None:
+        raise ConfigError(f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
+                          f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
+                          f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
+                          f"reference frequencies or the margins required")
+    ki, sigma, res, decay = best
+    return AxisInternalModel(axis, freqs, float(ki), res["gains"], res["phases"], float(sigma), decay,
+                             float(res["m"]["gm_db"]), float(res["m"]["pm_deg"]), float(res["rho"]), res["ctrl"])
+
+
+def design_internal_model(stage: StagePlant, loop: LoopConfig, reference_hz: dict, fs_hz: float,
+                          cfg: InternalModelConfig | None = None, spec: DesignSpec | None = None,
+                          chain: str = "twin") -> InternalModelDesign:
+    """Internal-model controllers for both axes at the reference's frequencies.
+
+    Parameters
+    ----------
+    stage : StagePlant
+        The twin's plant (:meth:`StagePlant.from_stage_config` for the configured stage, or an
+        identified one); each axis is designed on its own discrete model.
+    loop : LoopConfig
+        The PPF + integral loop kept underneath (the PPF as it is, K_I up to its value).
+    reference_hz : dict
+        ``{"x": (f, ...), "y": (f, ...)}`` (Hz), e.g. :attr:`twin.scan.Trajectory.reference_hz`.
+    fs_hz : float
+        Controller rate (Hz).
+    cfg : InternalModelConfig, optional
+        Options.
+    spec : DesignSpec, optional
+        Margins required.
+    chain : {"twin", "exact"}
+        Discretisation of the sensor part (:mod:`twin.model.lti`).
+
+    Returns
+    -------
+    InternalModelDesign
+    """
+    require(isinstance(reference_hz, dict) and set(reference_hz) >= {"x", "y"},
+            "the internal model needs the reference's frequencies per axis ({'x': (...), 'y': (...)}); this pattern "
+            "declares none (Trajectory.reference_hz is None)")
+    axes = {}
+    for ax in ("x", "y"):
+        p = stage.axis(ax).discrete(fs_hz, chain)
+        axes[ax] = design_axis_internal_model(p, loop, ax, reference_hz[ax], fs_hz, cfg, spec)
+    ss = two_axis_ss(axes["x"].controller, axes["y"].controller)
+    return InternalModelDesign(axes["x"], axes["y"], ss, float(fs_hz))
+
+
+def make(stage_config, fs_hz: float, trajectory=None, loop: LoopConfig | None = None,
+         cfg: InternalModelConfig | None = None):
+    """Controller-door factory (``--controller internal-model``): the internal-model design
+    for ``trajectory``'s frequencies on the configured stage, as a python-control ``StateSpace``.
+
+    Parameters
+    ----------
+    stage_config : twin.core.parameters.StageConfig
+        The stage (its plant parameters, :meth:`StagePlant.from_stage_config`).
+    fs_hz : float
+        Controller rate (Hz).
+    trajectory : twin.scan.Trajectory
+        The scan: its ``reference_hz``.
+    loop : LoopConfig, optional
+        The PPF + integral loop underneath (default: this project's design).
+    cfg : InternalModelConfig, optional
+        Options.
+    """
+    if trajectory is None:
+        raise ConfigError("the internal-model controller needs the scan's frequencies: it is built for a trajectory "
+                          "(the imaging scenario passes it)")
+    d = design_internal_model(StagePlant.from_stage_config(stage_config), loop or LoopConfig(),
+                              trajectory.reference_hz, fs_hz, cfg)
+    return d.ss
+
