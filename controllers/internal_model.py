@@ -16,10 +16,13 @@ R_k ≈ k_k e^{−jφ_k} / (2 (s − jω_k)), so the new closed-loop pole pair s
 s ≈ jω_k − (k_k / 2) |P_k(jω_k)| e^{j(∠P_k − φ_k)}: choosing φ_k = ∠P_k(jω_k) moves it straight
 into the left half-plane, with decay rate σ = k_k |P_k(jω_k)| / 2 (rad/s), the rate at which
 the tracking error at ω_k dies out. :func:`design_internal_model` places the resonators in
-turn for a common σ and takes the largest σ (and the largest fraction of the PPF + integral
-design's K_I) whose loop L = (I + Σ R_k) T_d keeps the gain and phase margins of
-:class:`controllers.design.DesignSpec` (GM >= 6 dB, PM >= 45° by default) and a stable closed
-loop; no σ that meets them -> :class:`twin.core.errors.ConfigError`.
+turn for a common σ, for each fraction of the PPF + integral design's K_I
+(:data:`KI_FRACTIONS`) finds the largest σ whose loop L = (I + Σ R_k) T_d keeps the gain and
+phase margins of :class:`controllers.design.DesignSpec` (GM >= 6 dB, PM >= 45° by default)
+with a stable closed loop, and keeps the design whose slowest resonator pole, read from the
+closed loop's eigenvalues, decays fastest (the placement rule is first order in σ/ω, so
+at low ω the actual decay peaks below the largest feasible σ). No σ that meets the margins
+-> :class:`twin.core.errors.ConfigError`.
 
 Everything is discrete at the controller rate: each R_k is sampled with Tustin pre-warped at
 ω_k (python-control ``sample_system``), which keeps its poles exactly at e^{±jω_k T}, and the
@@ -52,6 +55,8 @@ from .loops import LoopConfig
 
 #: fractions of the PPF + integral design's K_I tried (largest first)
 KI_FRACTIONS = (1.0, 0.8, 0.6, 0.45, 0.3, 0.2, 0.1)
+#: resonator decay rates compared per K_I, log-spaced up to the largest that meets the margins
+SIGMA_CANDIDATES = 10
 
 
 @dataclass
@@ -174,11 +179,14 @@ def _axis_controller(error_parts, ppf: control.TransferFunction) -> control.Stat
     """[r, y] -> u for u = (Σ error_parts) (r − y) + K_PPF y.
 
     Each part is realised on its own (1 state for the integrator, 2 per resonator and for the
-    PPF) and the parts are put side by side: the transfer function of their sum has clustered
-    poles near z = 1 (integrator, resonators at ω T << 1), whose single realisation would
-    amplify rounding.
+    PPF; a resonator in rotation form, :func:`rotation_form`) and the parts are put side by
+    side: the transfer function of their sum has clustered poles near z = 1 (integrator,
+    resonators at ω T << 1), whose single companion-form realisation amplifies rounding
+    (measured: the loop solve's voltage check then fails by 1e-7 V).
     """
-    blocks = [(control.ss(part), 0) for part in error_parts] + [(control.ss(ppf), 1)]
+    blocks = [(rotation_form(part) if len(np.atleast_1d(np.squeeze(part.den[0][0]))) == 3 else control.ss(part), 0)
+              for part in error_parts]
+    blocks.append((control.ss(ppf), 1))
     n = sum(b.nstates for b, _ in blocks)
     A, B, C, D = np.zeros((n, n)), np.zeros((n, 2)), np.zeros((1, n)), np.zeros((1, 2))
     i = 0
@@ -198,6 +206,32 @@ def _axis_controller(error_parts, ppf: control.TransferFunction) -> control.Stat
     return control.ss(A, B, C, D, dt=blocks[0][0].dt)
 
 
+def rotation_form(tf: control.TransferFunction) -> control.StateSpace:
+    """A discrete second-order SISO ``tf`` with poles e^{±jθ} on the unit circle, realised with
+    A = [[cos θ, −sin θ], [sin θ, cos θ]] (a rotation: no growth of rounding), B = [1, 0]ᵀ.
+
+    With b(z) = b0 z² + b1 z + b2 and a(z) = z² − 2 cos θ z + 1: D = b0, and
+    C (zI − A)⁻¹ B = (g1 (z − cos θ) + g2 sin θ) / a(z) matches b(z) − b0 a(z) = c1 z + c0 for
+    g1 = c1, g2 = (c0 + c1 cos θ) / sin θ.
+
+    Parameters
+    ----------
+    tf : control.TransferFunction
+        Discrete, order 2, denominator z² + a1 z + 1 with |a1| < 2 (e.g. :func:`resonator`).
+    """
+    b = np.asarray(tf.num[0][0], dtype=float).ravel()
+    a = np.asarray(tf.den[0][0], dtype=float).ravel()
+    require(a.size == 3 and b.size <= 3, "rotation_form needs a second-order transfer function")
+    b = np.concatenate([np.zeros(3 - b.size), b]) / a[0]
+    a = a / a[0]
+    require(abs(a[2] - 1) < 1e-9 and abs(a[1]) < 2, f"rotation_form needs poles on the unit circle, got den {a}")
+    c = -a[1] / 2
+    sn = math.sqrt(max(1 - c * c, 0.0))
+    c1, c0 = b[1] - b[0] * a[1], b[2] - b[0]
+    A = np.array([[c, -sn], [sn, c]])
+    return control.ss(A, [[1.0], [0.0]], [[c1, (c0 + c1 * c) / sn]], [[b[0]]], dt=tf.dt)
+
+
 def _refined_grid(plant: control.StateSpace, freqs_hz) -> np.ndarray:
     """:func:`controllers.design.design_grid` with points crowding each resonator frequency."""
     f = [design_grid(plant)]
@@ -206,6 +240,37 @@ def _refined_grid(plant: control.StateSpace, freqs_hz) -> np.ndarray:
         f += [fr - d, fr + d]
     f = np.unique(np.concatenate(f))
     return f[(f > 0) & (f < 0.4995 / plant.dt)]
+
+
+def loop_margins(L: np.ndarray, f_hz: np.ndarray, poles_hz) -> dict:
+    """:func:`controllers.design.margins` of a loop with poles on the jω axis at ``poles_hz``.
+
+    L passes through infinity at each resonator's pole, where its imaginary part changes sign
+    without crossing the real axis; interpolating across it would report a phase crossover
+    that is not there. The grid is cut at each pole and the margins of the pieces combined
+    (the smallest gain margin, the phase margin of smallest magnitude).
+
+    Parameters
+    ----------
+    L : np.ndarray
+        Loop response (complex) at ``f_hz``.
+    f_hz : np.ndarray
+        Frequencies (Hz, increasing), none exactly at a pole.
+    poles_hz : sequence of float
+        Frequencies of the loop's poles on the jω axis (Hz).
+    """
+    cuts = np.searchsorted(f_hz, sorted(poles_hz))
+    out = {"gm_db": math.inf, "f_gm_hz": math.nan, "pm_deg": math.inf, "f_pm_hz": math.nan, "gm_lower_db": -math.inf}
+    for sl in np.split(np.arange(len(f_hz)), cuts):
+        if len(sl) < 2:
+            continue
+        m = margins(L[sl], f_hz[sl])
+        if m["gm_db"] < out["gm_db"]:
+            out["gm_db"], out["f_gm_hz"] = m["gm_db"], m["f_gm_hz"]
+        if abs(m["pm_deg"]) < abs(out["pm_deg"]):
+            out["pm_deg"], out["f_pm_hz"] = m["pm_deg"], m["f_pm_hz"]
+        out["gm_lower_db"] = max(out["gm_lower_db"], m["gm_lower_db"])
+    return out
 
 
 def _nearest_decay(cl: control.StateSpace, omega_rad_s: float, fs_hz: float) -> float:
@@ -290,41 +355,46 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
 
     def evaluate(ki: float, sigma: float):
         ce, c_grid, gains, phases = build(ki, sigma)
-        m = margins(c_grid * Td, f)
+        m = loop_margins(c_grid * Td, f, freqs)
         ctrl = _axis_controller(ce, ppf)
         cl = close_loop(plant, ctrl)
         rho = spectral_radius(cl)
         ok = rho < 1 - 1e-12 and m["gm_db"] >= spec.gm_min_db and m["pm_deg"] >= spec.pm_min_deg
         return ok, dict(ctrl=ctrl, cl=cl, rho=rho, m=m, gains=gains, phases=phases)
 
-    best = None
+    def decay(res) -> float:
+        return min(_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs)
+
+    best = None  # (slowest resonator decay, ki, sigma, result)
     for frac in KI_FRACTIONS:
         ki = frac * al.integrator.ki_per_s
         lo, hi = cfg.sigma_min_rad_s, cfg.sigma_max_rad_s
-        ok_lo, res_lo = evaluate(ki, lo)
-        if not ok_lo:
+        ok, res = evaluate(ki, lo)
+        if not ok:
             continue
-        ok_hi, res_hi = evaluate(ki, hi)
-        if ok_hi:
-            lo, res_lo = hi, res_hi
+        if evaluate(ki, hi)[0]:
+            lo = hi
         else:
-            for _ in range(14):  # bisection in log(sigma) on feasibility
+            for _ in range(14):  # the largest feasible sigma: bisection in log(sigma)
                 mid = math.sqrt(lo * hi)
-                ok, res = evaluate(ki, mid)
-                if ok:
-                    lo, res_lo = mid, res
+                if evaluate(ki, mid)[0]:
+                    lo = mid
                 else:
                     hi = mid
-        decay = [_nearest_decay(res_lo["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
-        if best is None or min(decay) > min(best[3]) * (1 + 1e-3):
-            best = (ki, lo, res_lo, decay)
+        # the placement rule is first order in sigma / omega: the fastest actual decay may lie below
+        # the largest feasible sigma, so the candidates are compared by their eigenvalues
+        for sigma in np.geomspace(cfg.sigma_min_rad_s, lo, SIGMA_CANDIDATES) if lo > cfg.sigma_min_rad_s else [lo]:
+            ok, res = evaluate(ki, float(sigma))
+            if ok and (best is None or decay(res) > best[0] * (1 + 1e-3)):
+                best = (decay(res), ki, float(sigma), res)
     if best is None:
         raise ConfigError(f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
                           f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
                           f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
                           f"reference frequencies or the margins required")
-    ki, sigma, res, decay = best
-    return AxisInternalModel(axis, freqs, float(ki), res["gains"], res["phases"], float(sigma), decay,
+    _, ki, sigma, res = best
+    decays = [_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
+    return AxisInternalModel(axis, freqs, float(ki), res["gains"], res["phases"], float(sigma), decays,
                              float(res["m"]["gm_db"]), float(res["m"]["pm_deg"]), float(res["rho"]), res["ctrl"])
 
 

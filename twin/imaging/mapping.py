@@ -315,7 +315,9 @@ def linear_image(x_um, y_um, values, rmap: RasterMap) -> np.ndarray:
     """Image of ``values`` at the pixels of ``rmap`` by linear interpolation on the Delaunay
     triangulation of the sample positions (any scan pattern).
 
-    Pixels outside the region of ``rmap`` or outside the convex hull of the samples are NaN.
+    Pixels outside the convex hull of the samples (e.g. the corners of a Lissajous square)
+    take their nearest sample's value, from ``rmap`` (so the image covers the same pixels as
+    the nearest-sample one); pixels outside the region of ``rmap`` are NaN.
 
     Parameters
     ----------
@@ -340,8 +342,12 @@ def linear_image(x_um, y_um, values, rmap: RasterMap) -> np.ndarray:
                           f"{v.shape}")
     ok = rmap.inside
     X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
+    if rmap.n_samples != x.size:
+        raise ConfigError(f"rmap was built from {rmap.n_samples} positions, got {x.size} samples")
     out = np.full(rmap.index.shape, np.nan)
     out[ok] = LinearNDInterpolator(np.column_stack([x, y]), v)(X[ok], Y[ok])  # triangulates (Delaunay, qhull)
+    hull_out = ok & ~np.isfinite(out)
+    out[hull_out] = v[rmap.index[hull_out]]
     return out
 
 

@@ -1,0 +1,111 @@
+"""The scan-method bench: matched scans, every pattern's slow-scan image of TGQ1, the
+internal model's CAV target on the MuJoCo twin, and scenarios/scan_methods.py end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.loops import LoopConfig
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig
+from twin.imaging.comparison import METHODS, ROW_KEYS, MethodBenchSettings, matched_scan, run_method
+from twin.imaging.stages import plan_trajectory
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scenarios" / "scan_methods.py"
+FS = 20_000.0
+
+
+def test_matched_scans_share_the_frame_time_and_the_common_square():
+    b = MethodBenchSettings()
+    assert b.square_side_um == pytest.approx(6 * math.sqrt(2))
+    assert b.square_lines == 362 and b.pixel_pitch_um >= 12 / 511  # no coarser than the paper's spiral pitch
+    t = b.frame_times_s()
+    assert t[0] == pytest.approx(51.1) and t[3] == pytest.approx(511 / 360)  # CAV 5 Hz and 180 Hz frames
+    for m in METHODS:
+        s = matched_scan(m, b, 2.0)
+        tr = plan_trajectory(s, 100_000.0)
+        assert tr.t_total_s == pytest.approx(2.0, rel=1e-12), m  # the closed-form scan time is the frame time
+        half = b.square_side_um / 2
+        assert tr.radius_um == pytest.approx(half if tr.region == "square" else b.radius_um), m
+        assert tr.pixel_pitch_um <= b.pixel_pitch_um * (1 + 1e-9), m  # at least the common resolution
+    with pytest.raises(ConfigError, match="bench.methods must be taken from"):
+        MethodBenchSettings(methods=["spiral"]).validate()
+
+
+@pytest.fixture(scope="module")
+def slow_rows():
+    """Every method with PPF + integral at the CAV 5 Hz frame time, 6 µm, 128 curves (12.7 s)."""
+    b = MethodBenchSettings(curves=128, cav_freqs_hz=[5.0])
+    cfg, loop = StageConfig(), LoopConfig()
+    return {m: run_method(cfg, loop, b, m, "ppf+i", b.frame_times_s()[0]).row for m in METHODS}
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_pattern_images_tgq1_at_a_slow_frame_time(slow_rows, method):
+    r = slow_rows[method]
+    assert r["status"] == "ok", r["status"]
+    assert 19.0 <= r["step_height_nm"] <= 21.0
+    assert abs(r["period_um"] - 3.00) <= 0.03
+    assert r["coverage"] >= 0.99
+    assert set(ROW_KEYS) <= set(r)
+
+
+def test_internal_model_cav_target_on_the_mujoco_twin():
+    """CAV at 1131 rad/s, r = 6 µm, 512 curves, feedback only: E_rms <= 0.3 % of 12 µm with
+    GM >= 6 dB and PM >= 45 deg (the scanner loop through MuJoCo; no lever pass needed)."""
+    from controllers.custom import StateSpaceController
+    from controllers.internal_model import design_internal_model
+    from twin.imaging import ImagingSettings, plan_scan, run_scanner_loop, scanner_runner
+    from twin.model.lti import StagePlant
+    from twin.scan.tracking import tracking_error_rms_nm
+
+    cfg, loop = StageConfig(), LoopConfig()
+    s = ImagingSettings(mode="cav", freq_hz=1131.0 / (2 * math.pi), shaping="none")
+    tr = plan_trajectory(s, FS)
+    d = design_internal_model(StagePlant.from_stage_config(cfg), loop, tr.reference_hz, FS)
+    assert min(d.x.gm_db, d.y.gm_db) >= 6.0 and min(d.x.pm_deg, d.y.pm_deg) >= 45.0
+    plan = plan_scan(cfg, loop, s, StateSpaceController(d.ss, FS, "internal-model"))
+    run = run_scanner_loop(plan, scanner_runner(plan))
+    assert run.method == "linear", run.method_note  # solved and verified through MuJoCo
+    e = tracking_error_rms_nm(np.asarray(run.ref_um, float), np.asarray(run.sensor_um, float))
+    assert e <= 0.003 * 12_000.0
+
+
+def test_scenario_quick(tmp_path):
+    out = tmp_path / "q"
+    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--methods", "cav,lissajous,raster",
+                        "--cav-freqs-hz", "5,180", "--out", str(out), "--no-progress"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    d = json.loads((out / "summary.json").read_text())
+    assert d["complete"] is True and d["square_lines"] == 45
+    rows = d["rows"]
+    assert len(rows) == 2 * (3 + 2)  # ppf+i for 3 methods, imc for cav and lissajous, at 2 frame times
+    for row in rows:
+        assert set(ROW_KEYS) <= set(row) and row["status"] == "ok", row
+    assert {(r["method"], r["controller"]) for r in rows} >= {("cav", "imc"), ("lissajous", "imc")}
+    for name in ("quality_vs_frame_time.png", "images.png", "recording.rrd"):
+        assert (out / name).stat().st_size > 1000
+    assert "best image" in r.stdout and d["best_per_frame_time"]
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--methods", "spiral"], "bench.methods must be taken from"),
+    (["--cav-freqs-hz", "5,x"], "--cav-freqs-hz must be comma-separated numbers"),
+    (["--set", "bench.lead_in_s=-1"], "bench.lead_in_s must be in [0, 5] s"),
+    (["--reconstruction", "cubic"], "bench.reconstruction must be one of nearest, linear"),
+])
+def test_bad_input(tmp_path, args, fragment):
+    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "bad"), *args],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], r.stderr
