@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from twin.core.config import param
+from twin.core.config import param, section
 from twin.core.errors import ConfigError, require
 from twin.model.lti import StagePlant, freqresp, spectral_radius
 
@@ -66,11 +66,12 @@ class InternalModelConfig:
     Attributes
     ----------
     sigma_min_rad_s, sigma_max_rad_s : float
-        Range searched for the resonators' decay rate σ (rad/s).
+        Range searched for the resonators' decay rate σ (rad/s); a design whose slowest
+        resonator pole decays slower than ``sigma_min_rad_s`` is refused.
     """
 
-    sigma_min_rad_s: float = param(2.0, "rad/s", "smallest resonator decay rate tried (error time constant 0.5 s)",
-                                   "choice")
+    sigma_min_rad_s: float = param(2.0, "rad/s", "smallest resonator decay rate tried, and accepted from the "
+                                   "closed loop's eigenvalues (error time constant 0.5 s)", "choice")
     sigma_max_rad_s: float = param(3000.0, "rad/s", "largest resonator decay rate tried (about the loop's "
                                    "bandwidth)", "choice")
 
@@ -79,6 +80,24 @@ class InternalModelConfig:
         require(0 < self.sigma_min_rad_s < self.sigma_max_rad_s <= 1e5,
                 f"imc.sigma_min_rad_s and imc.sigma_max_rad_s must satisfy 0 < min < max <= 1e5 rad/s, got "
                 f"{self.sigma_min_rad_s} and {self.sigma_max_rad_s}")
+        return self
+
+
+@dataclass
+class InternalModelSection:
+    """Wrapper so scenario overrides read ``imc.<name>`` (:meth:`twin.app.scenario.Run.config_for`).
+
+    Attributes
+    ----------
+    imc : InternalModelConfig
+        The internal-model design's options.
+    """
+
+    imc: InternalModelConfig = section(InternalModelConfig)
+
+    def validate(self) -> "InternalModelSection":
+        """Validate the options; returns ``self``."""
+        self.imc.validate()
         return self
 
 
@@ -182,7 +201,7 @@ def _axis_controller(error_parts, ppf: control.TransferFunction) -> control.Stat
     PPF; a resonator in rotation form, :func:`rotation_form`) and the parts are put side by
     side: the transfer function of their sum has clustered poles near z = 1 (integrator,
     resonators at ω T << 1), whose single companion-form realisation amplifies rounding
-    (measured: the loop solve's voltage check then fails by 1e-7 V).
+    (measured: the loop solve's replay check then fails, by 3e-7 to 3e-5 V against its 3e-9 V tolerance).
     """
     blocks = [(rotation_form(part) if len(np.atleast_1d(np.squeeze(part.den[0][0]))) == 3 else control.ss(part), 0)
               for part in error_parts]
@@ -306,7 +325,8 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
     Raises
     ------
     ConfigError
-        When no resonator gain meets the margins with a stable loop.
+        When no resonator gain meets the margins with a stable loop, or the best one leaves a
+        pole decaying slower than ``cfg.sigma_min_rad_s``.
     """
     from .integral import integrator_discrete_coeffs
     from .ppf import ppf_discrete_coeffs
@@ -392,6 +412,12 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
                           f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
                           f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
                           f"reference frequencies or the margins required")
+    if best[0] < cfg.sigma_min_rad_s:
+        raise ConfigError(f"axis {axis}: the internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz meets the "
+                          f"margins only with its slowest pole decaying at {best[0]:.3g} rad/s < imc.sigma_min_rad_s = "
+                          f"{cfg.sigma_min_rad_s:g} rad/s (an error time constant of {1 / max(best[0], 1e-9):.3g} s)"
+                          + (f": resonators {min(np.diff(freqs)):.3g} Hz apart act as one double pole, whose root "
+                             f"locus leaves into the right half-plane" if len(freqs) > 1 else ""))
     _, ki, sigma, res = best
     decays = [_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
     return AxisInternalModel(axis, freqs, float(ki), res["gains"], res["phases"], float(sigma), decays,

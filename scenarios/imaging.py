@@ -1,4 +1,4 @@
-"""Image the TGQ1 grating with a simulated fast spiral (or raster) scan — the main job.
+"""Image the TGQ1 grating with a simulated fast spiral (or raster, Lissajous, cycloid, rosette) scan — the main job.
 
 Constant-height contact mode: the tube scanner (MuJoCo) traces the scan under PPF +
 integral control (or open loop), the cantilever's tip rides over the 20 nm pillars

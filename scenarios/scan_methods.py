@@ -14,8 +14,9 @@ with a sample within half a pixel), step height and period. A pattern the stage 
 at the controller rate, or an internal model without the margins, is a row whose ``status``
 says why.
 
-Outputs in --out: summary.json (``rows``), quality_vs_frame_time.png, images.png (every
-method's image at the slowest and the fastest frame time), recording.rrd (one tab per run:
+Outputs in --out: summary.json (``rows``, ``best_per_frame_time``), quality_vs_frame_time.png,
+images.png (every method's image at the slowest, the second fastest and the fastest frame
+time), recording.rrd (one tab per run:
 trajectory, signals, live image and truth, as the imaging scenario).
 
 Examples:
@@ -39,6 +40,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from controllers.internal_model import InternalModelSection
 from controllers.loops import ControllerSettings
 from twin.app.scenario import Scenario
 from twin.core.config import help_text, to_dict
@@ -144,7 +146,7 @@ def _figures(run, rows: list, results: dict, bench: MethodBenchSettings) -> None
     times = sorted({k[2] for k in results})
     if not times:
         return
-    picks = [times[-1], times[0]] if len(times) > 1 else times
+    picks = [times[-1], times[1], times[0]] if len(times) > 2 else times[::-1]  # slowest, second fastest, fastest
     keys = sorted({(k[0], k[1]) for k in results}, key=lambda k: (METHODS.index(k[0]), k[1]))
     fig, axs = plt.subplots(len(picks), len(keys), figsize=(2.4 * len(keys), 3.0 * len(picks)), squeeze=False)
     for i, t in enumerate(picks):
@@ -172,13 +174,14 @@ def main(argv=None) -> int:
         check_imaging_extras()
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), BenchSection())
+        run.check_overrides_used(cfg, ControllerSettings(), BenchSection(), InternalModelSection())
+        imc = run.config_for(InternalModelSection()).validate().imc
         bench = bench_from_args(run)
         times = bench.frame_times_s()
         jobs = [(t, m, c) for t in times for m in bench.methods for c in bench.controllers
                 if c != "imc" or m in IMC_METHODS]
         rec = run.recorder
-        rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "bench": to_dict(bench)})
+        rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "bench": to_dict(bench), "imc": to_dict(imc)})
         run.summary.update({
             "sample": sample_name(cfg),
             "square_side_um": bench.square_side_um, "square_lines": bench.square_lines,
@@ -194,7 +197,7 @@ def main(argv=None) -> int:
         with bar:
             for t, m, c in jobs:
                 bar.set_postfix_str(f"{m} {c} T={t:.3g} s")
-                res = run_method(cfg, loop, bench, m, c, t)
+                res = run_method(cfg, loop, bench, m, c, t, imc=imc)
                 rows.append(res.row)
                 if res.image_nm is not None:
                     results[(m, c, t)] = res
@@ -220,7 +223,8 @@ def _best_per_frame_time(rows: list) -> list:
               is not None and math.isfinite(r["image_rms_error_nm"])]
         if ok:
             b = min(ok, key=lambda r: r["image_rms_error_nm"])
-            out.append({k: b[k] for k in ("frame_time_s", "method", "controller", "image_rms_error_nm", "ssim")})
+            out.append({k: b[k] for k in ("frame_time_s", "method", "controller", "image_rms_error_nm", "ssim",
+                                          "step_height_nm")})
     return out
 
 

@@ -20,6 +20,8 @@ from twin.model.lti import StagePlant, freqresp, simulate_closed_loop
 from twin.scan.patterns import cav_spiral
 from twin.scan.tracking import tracking_error_rms_nm
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 FS = 20_000.0
 
 
@@ -89,6 +91,8 @@ def test_designs_that_miss_the_margins_are_refused(plant):
         design_axis_internal_model(p, LoopConfig(), "x", (12_000.0,), FS)
     with pytest.raises(ConfigError, match="imc.sigma_min_rad_s"):
         InternalModelConfig(sigma_min_rad_s=10.0, sigma_max_rad_s=5.0).validate()
+    with pytest.raises(ConfigError, match=r"slowest pole decaying at .* resonators 0.2 Hz apart act as one double pole"):
+        design_axis_internal_model(p, LoopConfig(), "x", (30.0, 30.2), FS)  # a rosette's f_1, f_2 at a 5 s frame
     with pytest.raises(ConfigError, match="declares none"):
         design_internal_model(plant, LoopConfig(), None, FS)
 

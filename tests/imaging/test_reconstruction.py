@@ -14,6 +14,8 @@ from twin.imaging.stages import Acquisition
 from twin.scan import registry
 from twin.scan.patterns import cav_spiral
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 
 def test_square_region_maps_every_pixel_and_the_disc_only_its_inside():
     x, y = np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41))

@@ -16,6 +16,8 @@ from twin.scan.lissajous import (lissajous, lissajous_frequencies_hz, lissajous_
                                  scan_time_lissajous)
 from twin.scan.rosette import path_length_rosette, rosette, rosette_frequencies_hz, rosette_petals
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 FS = 200_000.0  # dense sampling, so the sampled path resolves the law
 
 

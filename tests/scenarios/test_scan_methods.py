@@ -95,6 +95,14 @@ def test_scenario_quick(tmp_path):
     for name in ("quality_vs_frame_time.png", "images.png", "recording.rrd"):
         assert (out / name).stat().st_size > 1000
     assert "best image" in r.stdout and d["best_per_frame_time"]
+    # one run per prefix, in the imaging scenario's layout (its own tab in the viewer)
+    from twin.io.rerun.recording import read_recording
+
+    rec = read_recording(out / "recording.rrd")
+    prefixes = {p.split("/scanner/")[0] for p in rec if "/scanner/" in p}
+    assert len(prefixes) == len(rows)
+    for pre in prefixes:
+        assert {f"{pre}/scanner/reference/x", f"{pre}/scanner/sensor/y", f"{pre}/probe/deflection"} <= set(rec)
 
 
 @pytest.mark.parametrize("args, fragment", [

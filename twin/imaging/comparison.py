@@ -233,7 +233,7 @@ def _skip(row: dict, reason: str) -> MethodResult:
 
 
 def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, controller: str,
-               frame_time_s: float, show_progress: bool = False) -> MethodResult:
+               frame_time_s: float, show_progress: bool = False, imc=None) -> MethodResult:
     """Run one method with one controller at one frame time and measure it (module docstring).
 
     Parameters
@@ -252,6 +252,8 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
         Frame time (s).
     show_progress : bool
         Progress bars of the run.
+    imc : controllers.internal_model.InternalModelConfig, optional
+        Options of the internal-model design (default its defaults).
 
     Returns
     -------
@@ -291,7 +293,7 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
                          f"frequencies)")
         s.shaping = "none"  # feedback only
         try:
-            d = design_internal_model(StagePlant.from_stage_config(cfg), loop, traj.reference_hz, fs)
+            d = design_internal_model(StagePlant.from_stage_config(cfg), loop, traj.reference_hz, fs, imc)
         except ConfigError as exc:
             return _skip(row, f"refused: {exc}")
         row["imc"] = d.summary()
