@@ -117,3 +117,13 @@ def test_bad_input(tmp_path, args, fragment):
     assert r.returncode == 2, (r.returncode, r.stderr)
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], r.stderr
+
+
+def test_a_pattern_that_leaves_the_sample_is_refused_before_it_runs():
+    """A cycloid's circle reaches r_c beyond its square: radius 8 µm reaches 12 µm, past TGQ1's
+    10.5 µm half-width (imaging.radius_um alone would pass)."""
+    from twin.imaging import ImagingSettings, plan_scan
+
+    s = ImagingSettings(mode="cycloid", radius_um=8.0, pattern_params={"frame_time_s": 10.0})
+    with pytest.raises(ConfigError, match=r"the cycloid pattern reaches 12.000 µm from the centre, beyond the sample"):
+        plan_scan(StageConfig(), LoopConfig(), s)

@@ -367,6 +367,32 @@ class _SetPoints:
     lead_in_s: float
 
 
+def require_within_reach(traj, cfg: StageConfig) -> None:
+    """:class:`ConfigError` when the set-points leave half the scanner range or the sample.
+
+    ``imaging.radius_um`` bounds a spiral, but some patterns go further (a cycloid's circle
+    reaches r_c beyond its square), so the largest |x| and |y| of the set-points are checked.
+
+    Parameters
+    ----------
+    traj : twin.scan.Trajectory
+        The set-points (µm).
+    cfg : StageConfig
+        The stage: ``scanner.range_um``, the sample's ``extent_um`` (half-width) and the tip radius.
+    """
+    from twin.model.samples import build_sample
+
+    reach = float(max(np.abs(traj.x_um).max(), np.abs(traj.y_um).max()))
+    require(reach <= cfg.scanner.range_um / 2, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, "
+            f"beyond half the scanner range (scanner.range_um / 2 = {cfg.scanner.range_um / 2:g} µm): lower "
+            f"imaging.radius_um")
+    sample = build_sample(cfg)
+    edge = sample.extent_um - cfg.lever.tip_radius_nm * 1e-3
+    require(reach <= edge, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, beyond the sample "
+            f"{sample.name!r} (half-width {sample.extent_um:g} µm minus the tip radius: {edge:.3f} µm): lower "
+            f"imaging.radius_um")
+
+
 def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None) -> ScanPlan:
     """Check everything and plan the run (nothing is stepped): the set-points of the
     registered pattern, the controller and the shaped commands.
@@ -394,10 +420,7 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     check_against_stage(settings, cfg)
     fs = cfg.physics.fs_hz
     traj = plan_trajectory(settings, fs)
-    reach = float(max(np.abs(traj.x_um).max(), np.abs(traj.y_um).max()))
-    require(reach <= cfg.scanner.range_um / 2, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, "
-            f"beyond half the scanner range (scanner.range_um / 2 = {cfg.scanner.range_um / 2:g} µm): lower "
-            f"imaging.radius_um")
+    require_within_reach(traj, cfg)
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
     if controller is None:
