@@ -17,7 +17,8 @@ The built-in PPF + integral design (paper Sec. V) is :class:`controllers.discret
 
 Select one on the command line with ``--controller MODULE:FACTORY``: ``FACTORY(stage_config,
 fs_hz)`` returns either kind (:func:`load_controller`); a factory that also takes a keyword
-``trajectory`` gets the scan's :class:`twin.scan.Trajectory` (to design for its frequencies).
+``trajectory`` gets the scan's :class:`twin.scan.Trajectory` (to design for its frequencies),
+one that takes ``loop`` the run's PPF + integral configuration.
 Built-in names (:data:`BUILTIN_CONTROLLERS`): ``internal-model``, the resonant controller of
 :mod:`controllers.internal_model` at the pattern's frequencies (``Trajectory.reference_hz``).
 """
@@ -310,7 +311,7 @@ def as_controller(obj, fs_hz: float, name: str | None = None):
 BUILTIN_CONTROLLERS = {"internal-model": "controllers.internal_model:make"}
 
 
-def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None):
+def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None, loop=None):
     """The controller named by ``MODULE:FACTORY`` or a built-in name (``--controller``), built for this stage.
 
     ``MODULE`` is a dotted module name (on ``sys.path``, or a module a ``--plugin`` loaded) or
@@ -327,7 +328,10 @@ def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None):
     fs_hz : float
         Controller rate (Hz).
     trajectory : twin.scan.Trajectory, optional
-        The scan, for factories that take it.
+        The scan, for factories that take a ``trajectory`` keyword.
+    loop : controllers.loops.LoopConfig, optional
+        The run's PPF + integral configuration (``--set controller.*``), for factories that
+        take a ``loop`` keyword (the internal model keeps its PPF).
     """
     name = spec
     spec = BUILTIN_CONTROLLERS.get(spec, spec)
@@ -347,11 +351,12 @@ def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None):
     if n_args < 2:
         raise ConfigError(f"--controller {spec}: the factory must take (stage_config, fs_hz)")
     try:
-        takes_traj = "trajectory" in inspect.signature(factory).parameters
+        accepted = inspect.signature(factory).parameters
     except (TypeError, ValueError):
-        takes_traj = False
+        accepted = {}
+    extra = {k: v for k, v in (("trajectory", trajectory), ("loop", loop)) if k in accepted and v is not None}
     try:
-        made = factory(stage_config, fs_hz, trajectory=trajectory) if takes_traj else factory(stage_config, fs_hz)
+        made = factory(stage_config, fs_hz, **extra)
     except ConfigError:
         raise
     except Exception as exc:

@@ -119,7 +119,7 @@ def main(argv=None) -> int:
 
             if not s.closed_loop:
                 raise ConfigError("--controller runs the closed loop: drop --open-loop")
-            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz, trajectory=traj0)
+            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz, trajectory=traj0, loop=loop)
         rec = run.recorder
         rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s)})
         from twin.model.samples import sample_name

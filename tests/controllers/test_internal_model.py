@@ -113,3 +113,8 @@ def test_the_door_builds_it_for_a_trajectory():
     assert isinstance(c, StateSpaceController) and c.name == "internal-model" and c.nstates == 2 * (1 + 2 + 2)
     with pytest.raises(ConfigError, match="needs the scan's frequencies"):
         load_controller("internal-model", cfg, FS)
+    # the run's PPF + integral loop is the one kept underneath: a different K_I changes the design
+    loop = LoopConfig()
+    loop.x.integrator.ki_per_s = 300.0
+    d = load_controller("internal-model", cfg, FS, trajectory=tr, loop=loop)
+    assert not np.allclose(np.asarray(d.sys.C), np.asarray(c.sys.C))  # the gains (A holds only the poles)

@@ -47,7 +47,10 @@ METHODS = ("raster", "cav", "clv", "lissajous", "cycloid", "rosette")
 CONTROLLERS = ("ppf+i", "imc")
 #: the methods the internal-model controller serves (constant reference frequencies)
 IMC_METHODS = ("cav", "lissajous", "rosette")
-#: the summary keys of a row that the issue names, in order
+#: time constants of the internal model's slowest resonator pole that a periodic pattern's
+#: lead-in lasts at least (its start transient is then exp(-5) = 0.7 % of its first error)
+LEAD_IN_TIME_CONSTANTS = 5.0
+#: the summary keys every row has, in order
 ROW_KEYS = ("method", "controller", "frame_time_s", "e_rms_nm", "image_rms_error_nm", "ssim", "coverage",
             "step_height_nm", "period_um")
 
@@ -69,7 +72,8 @@ class MethodBenchSettings:
     controllers : list of str
         Controllers compared (:data:`CONTROLLERS`).
     lead_in_s : float
-        Lead-in of the periodic patterns before the frame (s).
+        Lead-in of the periodic patterns before the frame (s); under the internal model at
+        least :data:`LEAD_IN_TIME_CONSTANTS` / σ of its slowest resonator pole.
     reconstruction : {"nearest", "linear"}
         Image reconstruction (:data:`twin.imaging.mapping.RECONSTRUCTIONS`).
     sample_hz : float
@@ -84,8 +88,9 @@ class MethodBenchSettings:
     methods: list = param(list(METHODS), "-", "methods compared", "choice")
     controllers: list = param(list(CONTROLLERS), "-", "ppf+i = PPF + integral with each pattern's shaping; imc = "
                               "internal-model control, feedback only", "choice")
-    lead_in_s: float = param(0.05, "s", "lead-in of the periodic patterns: > 5 time constants of the internal "
-                             "model's slowest resonator pole (1/sigma ~ 3 ms measured at 180 Hz)", "choice")
+    lead_in_s: float = param(0.05, "s", "lead-in of the periodic patterns (not imaged): under the internal model at "
+                             "least LEAD_IN_TIME_CONSTANTS time constants of its slowest resonator pole (1/sigma = "
+                             "1.1-37 ms measured for CAV and Lissajous)", "choice")
     reconstruction: str = param("nearest", "-", "image reconstruction: nearest (paper Sec. II-F) or linear "
                                 "(Delaunay)", "choice")
     sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz). At a frame "
@@ -298,6 +303,10 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
             return _skip(row, f"refused: {exc}")
         row["imc"] = d.summary()
         custom = StateSpaceController(d.ss, fs, "internal-model")
+        if "lead_in_s" in s.pattern_params:  # long enough for the slowest resonator pole to settle
+            slowest = min(d.x.sigma_rad_s + d.y.sigma_rad_s)
+            s.pattern_params["lead_in_s"] = max(float(bench.lead_in_s), LEAD_IN_TIME_CONSTANTS / slowest)
+            row["lead_in_s"] = s.pattern_params["lead_in_s"]
     t0 = time.perf_counter()
     try:
         traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress, controller=custom)
@@ -308,6 +317,7 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
     row["shaping"] = info["shaping"]["shaping"]
     row["wall_s"] = time.perf_counter() - t0
     row["lever_stepping_used"] = info.get("lever_stepping_used")
+    k0 = traj.frame_start
     ref = np.asarray(run.ref_um[k0:], dtype=float)
     e = tracking_error_rms_nm(ref, np.asarray(run.sensor_um[k0:], dtype=float))
     row["e_rms_nm"] = e  # what the loop sees (the paper's E_rms uses the sensor)
