@@ -16,7 +16,9 @@ How the methods are matched (:func:`matched_scan`):
   f = (curves − 1) / (2T) revolutions per second (eq. 6), CLV at v = π R² / (p T) (eq. 15),
   the raster at N / T lines per second, the others by their own closed forms. A periodic
   pattern (Lissajous, cycloid, rosette) starts with a lead-in (``lead_in_s``, not imaged)
-  from rest, as a video-rate scan would be in its steady state.
+  from rest, so that the frame is in the steady state a video-rate scan would be in; under
+  the internal model it lasts at least :data:`LEAD_IN_TIME_CONSTANTS` time constants of the
+  slowest resonator pole.
 
 Controllers: ``"ppf+i"``, this project's PPF + integral loop with the input shaping each
 pattern registered (:data:`twin.scan.registry.BUILTIN`: CAV phase + amplitude, raster none,

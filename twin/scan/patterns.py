@@ -15,9 +15,12 @@ rad/s, sampling rate in Hz.
 
 Every generator returns a :class:`Trajectory` sampled at ``t_k = k / fs`` (the controller
 ticks), ``k = 0 … ceil(t_total fs)``; the last sample is held at the end point of the law.
-A new pattern (Lissajous, cycloid, …) is one function that computes ``x_um, y_um`` at
-:func:`sample_times` and returns :func:`make_trajectory`; register it with
-:func:`twin.scan.registry.register_pattern` so the imaging pipeline and ``--mode`` find it.
+A new pattern is one function that computes ``x_um, y_um`` at :func:`sample_times` and
+returns :func:`make_trajectory`; register it with :func:`twin.scan.registry.register_pattern`
+so the imaging pipeline and ``--mode`` find it. The Lissajous, cycloid and rosette laws
+(:mod:`twin.scan.lissajous`, :mod:`twin.scan.cycloid`, :mod:`twin.scan.rosette`) are built so,
+with the helpers here: :func:`lead_in_envelope`, :func:`require_sampling` and
+:func:`law_path_length_um`.
 
 >>> tr = cav_spiral(6.0, 512, 31.4, 20_000.0)
 >>> round(tr.t_total_s, 1), round(tr.pitch_um, 5)
