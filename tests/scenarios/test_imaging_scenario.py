@@ -183,3 +183,18 @@ def test_missing_imaging_extras_are_named_before_simulating(monkeypatch):
     with pytest.raises(ConfigError, match=r'scikit-image not installed .*pip install "\.\[imaging\]"'):
         check_imaging_extras()
     check_imaging_extras(("gwyfile",))
+
+
+def test_a_later_pattern_with_linear_reconstruction(tmp_path):
+    """A Lissajous scan with a lead-in, reconstructed by Delaunay-linear interpolation: the
+    summary says so, every pixel of its square has a sample within half a pixel, and the image
+    has the grating's step."""
+    out = tmp_path / "lin"
+    r = _run("--quick", "--mode", "lissajous", "--reconstruction", "linear", "--set", "pattern.frame_time_s=1",
+             "--set", "pattern.lead_in_s=0.02", "--out", str(out), "--no-progress", "--no-record")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((out / "summary.json").read_text())
+    assert d["complete"] and d["mode"] == "lissajous" and d["reconstruction"] == "linear"
+    assert d["coverage"] == 1.0 and d["highest_reference_hz"] > 0
+    assert 19.0 <= d["step_height_nm"] <= 21.0
+    assert d["tracking_error_2d_rms_nm"] > 0 and d["pixel_pitch_um"] == pytest.approx(6.0 / 23)
