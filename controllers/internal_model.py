@@ -405,8 +405,11 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
         # the largest feasible sigma, so the candidates are compared by their eigenvalues
         for sigma in np.geomspace(cfg.sigma_min_rad_s, lo, SIGMA_CANDIDATES) if lo > cfg.sigma_min_rad_s else [lo]:
             ok, res = evaluate(ki, float(sigma))
-            if ok and (best is None or decay(res) > best[0] * (1 + 1e-3)):
-                best = (decay(res), ki, float(sigma), res)
+            if not ok:
+                continue
+            slowest = decay(res)
+            if best is None or slowest > best[0] * (1 + 1e-3):
+                best = (slowest, ki, float(sigma), res)
     if best is None:
         raise ConfigError(f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
                           f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.core.config import param, section
+from twin.core.config import field_default, param, section
 from twin.core.errors import ConfigError, SimulationError, require
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings, check_against_stage
@@ -82,8 +82,11 @@ class MethodBenchSettings:
         Acquisition rate of the image data (Hz); 0 = the controller rate (the paper's 20 kHz).
     """
 
-    radius_um: float = param(6.0, "µm", "the paper's scan radius (Table I); common square side sqrt(2) R", "likely")
-    curves: int = param(512, "1", "the paper's 512 curves: spiral pitch 2R/511 = 23.5 nm sets the resolution", "sure")
+    radius_um: float = param(field_default(ImagingSettings, "radius_um"), "µm",
+                             "imaging.radius_um's default, the paper's scan radius (Table I); common square side "
+                             "sqrt(2) R", "likely")
+    curves: int = param(field_default(ImagingSettings, "curves"), "1", "imaging.curves' default, the paper's 512 "
+                        "curves: spiral pitch 2R/511 = 23.5 nm sets the resolution", "sure")
     cav_freqs_hz: list = param([5.0, 30.0, 90.0, 180.0, 360.0], "Hz",
                                "frame times of the CAV spiral at these rates: the paper's slowest and fastest "
                                "(Fig. 15: 5-180 Hz) and one beyond", "choice")
@@ -93,9 +96,11 @@ class MethodBenchSettings:
     lead_in_s: float = param(0.05, "s", "lead-in of the periodic patterns (not imaged): under the internal model at "
                              "least LEAD_IN_TIME_CONSTANTS time constants of its slowest resonator pole (1/sigma = "
                              "1.1-37 ms measured for CAV and Lissajous)", "choice")
-    reconstruction: str = param("nearest", "-", "image reconstruction: nearest (paper Sec. II-F) or linear "
-                                "(Delaunay)", "choice")
-    sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz). At a frame "
+    reconstruction: str = param(field_default(ImagingSettings, "reconstruction"), "-", "image reconstruction "
+                                "(imaging.reconstruction's default): nearest (paper Sec. II-F) or linear (Delaunay)",
+                                "choice")
+    sample_hz: float = param(field_default(ImagingSettings, "sample_hz"), "Hz", "acquisition rate "
+                             "(imaging.sample_hz's default); 0 = the controller rate (paper ~20 kHz). At a frame "
                              "time T the samples are (path length) / (sample_hz T) apart: above the pixel pitch, "
                              "pixels go without a sample of their own (coverage < 1)", "choice")
 

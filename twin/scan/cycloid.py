@@ -31,7 +31,7 @@ import numpy as np
 
 from twin.core.errors import ConfigError, require_count, require_finite_positive
 from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                make_trajectory, require_lead_in, require_sampling, sample_times)
+                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
 from twin.scan.tracking import smoothstep
 
 #: default number of lines (one line pair; a choice, see the module docstring)
@@ -111,8 +111,7 @@ def cycloid(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, li
     r_c = a / lines
     t_line, t_turn = (n - 1) / fc, 1.0 / fc
     t_frame = float(frame_time_s)
-    t_s, tau = sample_times(t_frame + lead, fs, max_samples)
-    tau = tau - lead
+    t_s, tau = lead_in_times(t_frame, lead, fs, max_samples)
     xc, yc, _, _ = _centre(np.maximum(tau, 0.0), a, r_c, lines, t_line, t_turn)
     wc = 2 * math.pi * fc
     env = lead_in_envelope(tau, lead)

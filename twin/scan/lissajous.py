@@ -30,7 +30,7 @@ import numpy as np
 
 from twin.core.errors import ConfigError, require_count, require_finite_positive
 from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                make_trajectory, require_lead_in, require_sampling, sample_times)
+                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
 
 #: default relative phase φ of y (rad): the figure of the literature (Bazaei et al. 2012)
 DEFAULT_PHASE_RAD = math.pi / 2
@@ -124,8 +124,7 @@ def lissajous(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, 
     fx, fy = lissajous_frequencies_hz(n_lines, frame_time_s)
     require_sampling(fs, fx, "f_x of the Lissajous figure")
     t_frame = float(frame_time_s)
-    t_s, tau = sample_times(t_frame + lead, fs, max_samples)
-    tau = tau - lead
+    t_s, tau = lead_in_times(t_frame, lead, fs, max_samples)
     env = lead_in_envelope(tau, lead)
     wx, wy = 2 * math.pi * fx, 2 * math.pi * fy
     x = a * env * np.sin(wx * tau)

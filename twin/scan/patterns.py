@@ -19,8 +19,8 @@ A new pattern is one function that computes ``x_um, y_um`` at :func:`sample_time
 returns :func:`make_trajectory`; register it with :func:`twin.scan.registry.register_pattern`
 so the imaging pipeline and ``--mode`` find it. The Lissajous, cycloid and rosette laws
 (:mod:`twin.scan.lissajous`, :mod:`twin.scan.cycloid`, :mod:`twin.scan.rosette`) are built so,
-with the helpers here: :func:`lead_in_envelope`, :func:`require_sampling` and
-:func:`law_path_length_um`.
+with the helpers here: :func:`lead_in_times`, :func:`lead_in_envelope`,
+:func:`require_sampling` and :func:`law_path_length_um`.
 
 >>> tr = cav_spiral(6.0, 512, 31.4, 20_000.0)
 >>> round(tr.t_total_s, 1), round(tr.pitch_um, 5)
@@ -273,6 +273,33 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
     return Trajectory(np.asarray(t_s, dtype=np.float64), x_um, y_um, np.asarray(r_um, dtype=np.float64),
                       np.asarray(theta_rad, dtype=np.float64), float(pitch_um), float(t_total_s), int(curves),
                       float(radius_um), float(fs_hz), mode, params=params, **kw)
+
+
+def lead_in_times(frame_time_s: float, lead_in_s: float, fs_hz: float,
+                  max_samples: int = DEFAULT_MAX_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times of a frame played after a lead-in, and the law times to evaluate.
+
+    Parameters
+    ----------
+    frame_time_s : float
+        Duration of the scan law (s).
+    lead_in_s : float
+        Lead-in before it (s), >= 0.
+    fs_hz : float
+        Sampling (controller) rate (Hz).
+    max_samples : int
+        Memory guard (:func:`sample_times`).
+
+    Returns
+    -------
+    t_s : ndarray
+        ``k / fs`` over the lead-in and the frame (s).
+    tau_s : ndarray
+        Law times ``t_s − lead_in_s``, clipped to the frame's end: negative during the
+        lead-in (:func:`lead_in_envelope`), 0 at the frame's start.
+    """
+    t_s, tau = sample_times(frame_time_s + lead_in_s, fs_hz, max_samples)
+    return t_s, tau - lead_in_s
 
 
 def lead_in_envelope(tau_s: np.ndarray, lead_in_s: float) -> np.ndarray:

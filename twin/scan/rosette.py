@@ -28,7 +28,7 @@ import numpy as np
 
 from twin.core.errors import require_count, require_finite_positive
 from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                make_trajectory, require_lead_in, require_sampling, sample_times)
+                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
 
 
 def rosette_petals(curves: int) -> int:
@@ -86,8 +86,7 @@ def rosette(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, le
     m = rosette_petals(n)
     require_sampling(fs, f1, "f_1 of the rosette")
     t_frame = float(frame_time_s)
-    t_s, tau = sample_times(t_frame + lead, fs, max_samples)
-    tau = tau - lead
+    t_s, tau = lead_in_times(t_frame, lead, fs, max_samples)
     env = lead_in_envelope(tau, lead) * r / 2
     w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
     x = env * (np.cos(w1 * tau) + np.cos(w2 * tau))
