@@ -379,7 +379,8 @@ def estimate_frf(
             mcoh[rows] = np.clip(np.divide(q, d, out=np.zeros_like(q), where=d > 0), 0.0, 1.0)
     g = mcoh[:, :, None] if m > 1 else coh
     ratio = np.divide(1.0 - g, g, out=np.full(g.shape, np.inf), where=g > 0)
-    H_std = np.abs(H) * np.sqrt(ratio / (2.0 * K))
+    with np.errstate(invalid="ignore"):  # an output that never moved: H = 0, coherence 0, no spread
+        H_std = np.where(np.isinf(ratio), np.inf, np.abs(H) * np.sqrt(ratio / (2.0 * K)))
     return FRFData(f, H, coh, mcoh, np.broadcast_to(H_std, H.shape).copy(), fs, fs / nperseg, K, "h1-welch")
 
 

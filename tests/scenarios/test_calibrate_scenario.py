@@ -1,0 +1,73 @@
+"""scenarios/calibrate.py on the example record (examples/stage_record.csv), end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scenarios" / "calibrate.py"
+RECORD = ROOT / "examples" / "stage_record.csv"
+sys.path.insert(0, str(ROOT / "examples"))
+from make_stage_record import LAB_STAGE  # noqa: E402  the example's true values
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def example_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("calibrate") / "ex"
+    r = _run("--record", str(RECORD), "--set", "ident.resolution_hz=1", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_example_record_is_calibrated(example_run):
+    out, r = example_run
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "calibrated.toml" in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True and s["not_calibrated"] == []
+    cal = s["calibrated"]
+    for ax in ("x", "y"):
+        for name, tol in (("f_n_hz", 0.002), ("zeta", 0.05), ("gain_um_per_v", 0.01)):
+            key = f"scanner.{ax}.{name}"
+            assert abs(cal[key] / LAB_STAGE[key] - 1) < tol, (key, cal[key])
+            assert s["provenance"][key].startswith(f"calibrated from {RECORD}")
+        v = s[ax]["verification"]
+        assert v["max_mag_db_to_check"] < 1.5 and v["max_phase_deg_to_check"] < 10, v  # a 2.6 s record: noisy
+    assert cal["physics.fs_hz"] == 5000.0 and cal["physics.scanner_substeps"] == 3
+    assert abs(cal["scanner.coupling_db"] - LAB_STAGE["scanner.coupling_db"]) < 1.0
+    assert abs(cal["sensor.noise_nm_rms"] / LAB_STAGE["sensor.noise_nm_rms"] - 1) < 0.2
+    for f in ("bode.png", "calibrated.toml", "recording.rrd"):
+        assert (out / f).is_file(), f
+
+
+def test_calibrated_toml_runs_a_scenario(example_run, tmp_path):
+    out, _ = example_run
+    r = subprocess.run([sys.executable, str(ROOT / "scenarios" / "identify.py"), "--quick", "--no-record",
+                        "--no-progress", "--config", str(out / "calibrated.toml"), "--set", "ident.band_hi_hz=2000",
+                        "--out", str(tmp_path / "id")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "id" / "summary.json").read_text())
+    assert s["config"]["physics"]["fs_hz"] == 5000.0
+    assert abs(s["x"]["f_n_hz"] / LAB_STAGE["scanner.x.f_n_hz"] - 1) < 0.003
+
+
+def test_bad_record_is_refused_before_anything(tmp_path):
+    bad = tmp_path / "bad.csv"
+    lines = RECORD.read_text().splitlines()
+    lines[500] = ",".join(lines[500].split(",")[:3] + ["nan", "0"])
+    bad.write_text("\n".join(lines) + "\n")
+    r = _run("--record", str(bad), "--out", str(tmp_path / "o"), "--no-progress")
+    assert r.returncode == 2
+    assert f"record {bad}: sensor_x_um has 1 non-finite values (NaN or inf), the first at sample 499" in r.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["complete"] is False and not (tmp_path / "o" / "calibrated.toml").exists()
