@@ -40,6 +40,7 @@ import numpy as np
 from twin.app.scenario import Scenario
 from twin.core.config import to_dict
 from twin.core.progress import progress
+from twin.ident.plots import label_bode_column
 from twin.ident.calibrate import CalibrationSettings, calibrate, calibration_toml, fit_band, verify
 from twin.io.atomic import atomic_write_bytes
 from twin.io.records import read_record
@@ -71,12 +72,7 @@ def bode_figure(calibration, checks):
         am.set_title(f"{ax}: f_n {a.f_n_hz:.2f} Hz, ζ {a.zeta:.5f}, gain {a.gain_um_per_v:.4f} µm/V, "
                      f"IO delay {a.io_delay_us:.1f} µs\ntwin vs record up to {v.check_hi_hz:.0f} Hz: "
                      f"{v.max_mag_db_to_check:.2f} dB, {v.max_phase_deg_to_check:.1f}°", fontsize=9)
-        am.set_ylabel("magnitude (dB re 1 µm/V)")
-        ap.set_ylabel("phase (deg)")
-        ac.set_ylabel("coherence")
-        ac.set_ylim(0, 1.05)
-        ac.set_xlabel("frequency (Hz)")
-        am.legend(fontsize=8, loc="lower left")
+        label_bode_column(am, ap, ac)
     fig.suptitle("Calibration: the record, the fit and the calibrated twin (the fitted band; dotted: 1.5 f_n)", fontsize=10)
     fig.tight_layout()
     return fig

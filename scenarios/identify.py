@@ -37,6 +37,7 @@ from twin.core.config import to_dict
 from twin.core.errors import ConfigError
 from twin.ident.experiment import AXES, IdentScenarioConfig, identify_stage
 from twin.core.progress import progress
+from twin.ident.plots import label_bode_column
 from twin.app.scenario import Scenario
 from twin.model.stage import Stage
 
@@ -75,12 +76,7 @@ def bode_figure(ident, band_plot):
             a.grid(True, which="both", alpha=0.3)
         zs = ", ".join(f"{z.real:.0f}{z.imag:+.0f}j" for z in fit.zeros_rad_s)
         am.set_title(f"G_c{ax}u{ax}: f_n {fit.f_n_hz[0]:.2f} Hz, ζ {fit.zeta[0]:.5f}\nzeros {zs} rad/s", fontsize=9)
-        am.set_ylabel("magnitude (dB re 1 µm/V)")
-        ap.set_ylabel("phase (deg)")
-        ac.set_ylabel("coherence")
-        ac.set_ylim(0, 1.05)
-        ac.set_xlabel("frequency (Hz)")
-        am.legend(fontsize=8, loc="lower left")
+        label_bode_column(am, ap, ac)
     fig.suptitle("System identification of the twin (open loop, band-limited noise) vs the paper's models\n"
                  "(shaded: outside the fitted band)", fontsize=10)
     fig.tight_layout()

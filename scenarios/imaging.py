@@ -9,9 +9,10 @@ the tip-convolved truth, PSNR and SSIM.
 
 Outputs in --out: image.png (planned-position image, measured-position image, truth,
 error; colour bars and scale bars), image_planned.png, image.gsf and image.gwy (Gwyddion,
-metres), samples.gxyzf (raw spiral samples), summary.json, recording.rrd.
+metres), samples.gxyzf (raw spiral samples), image.nxs (NeXus NXafm: instrument, scan pattern,
+raw samples, images, truth; --export picks the formats), summary.json, recording.rrd.
 
-Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (7–10 s on 2 cores).
+Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (7–11 s on 2 cores).
 The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~9 s on 2 cores with the default
 auto lever pass, which takes the checked quasi-static pass here; ~12 s with every edge stepped):
     python scenarios/imaging.py --freq-hz 5
@@ -42,6 +43,7 @@ from twin.core.errors import ConfigError, SimulationError
 from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
                               form_images, frame_samples, image_quality_summary, plan_trajectory, run_scan)
 from twin.app.scenario import Scenario
+from twin.imaging.export import ExportSection, ExportSettings
 
 
 def add_arguments(p) -> None:
@@ -73,6 +75,9 @@ def add_arguments(p) -> None:
                         "loop: FACTORY(stage_config, fs_hz[, trajectory=]) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
                         "outputs u_x, u_y in V; fast loop solve) or an object with reset() and "
                         "step(reference_um, sensor_um) -> voltage_v (tick by tick); MODULE may be a .py file")
+    g.add_argument("--export", default=None, metavar="FORMATS",
+                   help=help_text(ExportSettings, "formats", "files to write: gwyddion (image.gsf, image.gwy, "
+                                  "samples.gxyzf), nexus (image.nxs, NXafm), comma separated, or none"))
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the lever pass's time slices as tasks on this Dask scheduler (fast tier), "
                         "e.g. tcp://host:8786; needs dask[distributed]")
@@ -105,7 +110,12 @@ def main(argv=None) -> int:
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), free_sections=("pattern",))
+        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), ExportSection(),
+                                 free_sections=("pattern",))
+        export = run.config_for(ExportSection()).export
+        if a.export is not None:
+            export.formats = a.export
+        export.validate()
         if a.fs_hz is not None:
             from twin.core.config import apply_overrides
 
@@ -152,9 +162,9 @@ def main(argv=None) -> int:
         except SimulationError as exc:
             traj, res, acq = exc.partial if isinstance(exc.partial, tuple) else (traj0, None, None)
             if acq is not None and len(acq.t_s) > 1:
-                _outputs(run, s, cfg, traj, res, acq, {}, partial=True)
+                _outputs(run, s, cfg, loop, export, traj, res, acq, {}, partial=True)
             raise
-        _outputs(run, s, cfg, traj, res, acq, info)
+        _outputs(run, s, cfg, loop, export, traj, res, acq, info)
         q = run.summary["quality"]["planned"]
         num = lambda k: float("nan") if q.get(k) is None else q[k]  # noqa: E731 (None = not measurable)
         lever = info.get("lever_stepping_used")
@@ -180,7 +190,7 @@ def _dask_client(address: str):
         raise ConfigError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
-def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
+def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = False) -> None:
     """Images, metrics, exports, figures and the recording (also for a partial scan)."""
     from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
     from twin.imaging.plots import imaging_figure, single_image_figure
@@ -207,17 +217,33 @@ def _outputs(run, s, cfg, traj, res, acq, info, partial: bool = False) -> None:
     if info.get("controller"):
         run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
                                      "note": info.get("loop", {}).get("note", "")}
-    # exports (metres inside, as Gwyddion expects)
-    mask = rm.index < 0
-    meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
-            "closed_loop": s.closed_loop, "partial": partial}
-    write_gsf(run.path("image.gsf"), images["planned"], pixel_um, title="Deflection (planned positions)",
-              extra_meta=meta, mask=mask)
-    write_gwy(run.path("image.gwy"), images["planned"], pixel_um, title="Deflection (planned positions)",
-              mask=mask, channels={"Deflection (measured positions)": images["measured"], "Truth (tip-convolved)": truth},
-              meta=meta)
-    write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm,
-                titles="Deflection")
+    # exports (metres inside, as Gwyddion expects; the twin's µm / nm in NeXus)
+    formats = export.selected
+    if "gwyddion" in formats:
+        mask = rm.index < 0
+        meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um,
+                "tier": s.tier, "closed_loop": s.closed_loop, "partial": partial}
+        write_gsf(run.path("image.gsf"), images["planned"], pixel_um, title="Deflection (planned positions)",
+                  extra_meta=meta, mask=mask)
+        write_gwy(run.path("image.gwy"), images["planned"], pixel_um, title="Deflection (planned positions)",
+                  mask=mask, channels={"Deflection (measured positions)": images["measured"],
+                                       "Truth (tip-convolved)": truth}, meta=meta)
+        write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.deflection_nm,
+                    titles="Deflection")
+    if "nexus" in formats:
+        import datetime
+
+        from twin.imaging.export import nexus_run, utc_now
+        from twin.io.nexus import write_nexus
+
+        end = utc_now()
+        frame = frame_samples(acq, traj.lead_in_s)
+        write_nexus(run.path("image.nxs"), nexus_run(
+            cfg, loop, s, traj, frame, rm, images, truth, identifier=str(run.out), user_name=export.user_name,
+            start_time=end - datetime.timedelta(seconds=run.elapsed_s), end_time=end, quality=quality, partial=partial),
+            gzip=export.nexus_gzip)
+    run.summary["exports"] = [name for fmt, names in (("gwyddion", ("image.gsf", "image.gwy", "samples.gxyzf")),
+                                                      ("nexus", ("image.nxs",))) if fmt in formats for name in names]
     kw = s.pattern_kwargs()
     speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
     from twin.model.samples import sample_name

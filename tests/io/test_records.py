@@ -10,6 +10,8 @@ from twin.core.errors import ConfigError
 from twin.io import records
 from twin.io.records import RECORD_COLUMNS, read_record, write_record_csv
 
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
 
 def _arrays(n=200, fs=1000.0):
     rng = np.random.default_rng(0)

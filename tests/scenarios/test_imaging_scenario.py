@@ -62,6 +62,14 @@ def test_exports_are_readable(quick_run):
 
     obj = gwyfile.load(str(out / "image.gwy"))
     assert "/0/data" in obj
+    assert not any(t == "b" for t in obj.typecodes.values())  # no booleans: AFMReader loops on them
+    from twin.io.nexus import read_nexus_image
+
+    img, x, y, units = read_nexus_image(out / "image.nxs")
+    assert units == "nm" and img.shape == (24, 24) and np.allclose(np.diff(x), 6.0 / 23)
+    assert np.allclose(img, read_gsf(out / "image.gsf").image_nm, equal_nan=True)  # the same image, row 0 at low y
+    s = json.loads((out / "summary.json").read_text())
+    assert s["exports"] == ["image.gsf", "image.gwy", "samples.gxyzf", "image.nxs"]
     for name in ("image.png", "image_planned.png", "recording.rrd"):
         assert (out / name).stat().st_size > 1000
 
@@ -93,6 +101,7 @@ def test_recording_has_scan_and_image(quick_run):
         (["--tier", "medium"], "imaging.tier"),
         (["--curves", "1"], "curves"),
         (["--freq-hz", "-5"], "freq_hz"),
+        (["--export", "gwyddion,tiff"], "--export / export.formats must be a comma-separated list of gwyddion, nexus"),
     ],
 )
 def test_bad_input(tmp_path, args, fragment):
@@ -198,3 +207,18 @@ def test_a_later_pattern_with_linear_reconstruction(tmp_path):
     assert d["coverage"] == 1.0 and d["highest_reference_hz"] > 0
     assert 19.0 <= d["step_height_nm"] <= 21.0
     assert d["tracking_error_2d_rms_nm"] > 0 and d["pixel_pitch_um"] == pytest.approx(6.0 / 23)
+
+
+def test_export_selects_the_files(tmp_path):
+    out = tmp_path / "nx"
+    r = _run("--quick", "--no-record", "--no-progress", "--export", "nexus", "--set", "export.user_name=A. Researcher",
+             "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "image.nxs").is_file()
+    assert not any((out / n).exists() for n in ("image.gsf", "image.gwy", "samples.gxyzf"))
+    import h5py
+
+    with h5py.File(out / "image.nxs", "r") as f:
+        assert f["entry/user/name"][()].decode() == "A. Researcher"
+        assert f["entry/instrument/scan_environment/spm_scan_control/scan_type"][()].decode() == "spiral"
+        assert f["entry/instrument/twin_stage/scanner/x/f_n_hz"][()] == 570.0

@@ -288,6 +288,11 @@ class Run:
         """Whether to show progress bars (not with ``--no-progress``)."""
         return not self.args.no_progress
 
+    @property
+    def elapsed_s(self) -> float:
+        """Wall-clock time since the run started (s)."""
+        return time.perf_counter() - self.t0
+
     def path(self, name: str) -> Path:
         """Path of an output file inside the run folder.
 

@@ -815,6 +815,8 @@ def calibration_toml(calibration: Calibration) -> str:
     calibration : Calibration
         The calibration.
     """
+    import json
+
     from twin.core.config import describe
 
     units = {r["name"]: r["unit"] for r in describe(calibration.config)}
@@ -822,7 +824,8 @@ def calibration_toml(calibration: Calibration) -> str:
     sections: dict[str, list[str]] = {}
     for name, v in values.items():
         sec, _, leaf = name.rpartition(".")
-        val = repr(float(v)) if isinstance(v, float) else str(v)
+        val = (("true" if v else "false") if isinstance(v, bool) else repr(float(v)) if isinstance(v, float)
+               else str(v) if isinstance(v, int) else json.dumps(str(v)))
         sections.setdefault(sec, []).append(
             f"{leaf} = {val}  # {units.get(name, '')}; {calibration.provenance[name]}")
     lines = ["# afm-twin stage calibrated from " + ", ".join(r.source for r in calibration.records),

@@ -328,8 +328,9 @@ def gwy_container(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection"
                 k, v = line.split(" = ", 1)
                 _gwy_string(mc, k, v)
             c[f"/{i}/meta"] = mc
-    c["/0/data/visible"] = True
-    c.typecodes["/0/data/visible"] = "b"
+    # No boolean component (``/0/data/visible``): TopoStats' AFMReader 0.0.7 loops forever on one, and
+    # Gwyddion needs none: when it opens a file in which no channel is marked visible it shows the
+    # first one (app/file.c, gwy_app_data_browser_reset_visibility(..., GWY_VISIBILITY_RESET_DEFAULT)).
     return c
 
 

@@ -1,0 +1,221 @@
+"""What an imaging run exports, and the NeXus content of a run (``--export``, ``--set export.*``).
+
+Formats (:data:`EXPORT_FORMATS`):
+
+* ``gwyddion``: ``image.gsf``, ``image.gwy`` and ``samples.gxyzf`` (:mod:`twin.io.gwyddion`);
+* ``nexus``: ``image.nxs``, an NXafm file (:mod:`twin.io.nexus`) with the instrument, the scan
+  pattern and its parameters, the raw samples, the images and the truth.
+
+:func:`nexus_run` turns a twin run (configuration, trajectory, acquisition, images) into the
+plain :class:`twin.io.nexus.NexusRun` that the writer takes.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from twin.core.config import param, section
+from twin.core.errors import ConfigError
+from twin.io.nexus import NexusImage, NexusRun
+
+EXPORT_FORMATS = ("gwyddion", "nexus")
+#: the NeXus scan type (NXspm_scan_control/scan_type) of each built-in pattern; others are "trajectory"
+NEXUS_SCAN_TYPES = {"cav": "spiral", "clv": "spiral", "raster": "snake"}
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """The export formats named in ``text`` (comma separated, e.g. ``"gwyddion,nexus"``; ``"none"``).
+
+    Parameters
+    ----------
+    text : str
+        The list; ``ConfigError`` names an unknown format and the allowed ones.
+    """
+    names = [t.strip().lower() for t in str(text).split(",") if t.strip()]
+    if names == ["none"]:
+        return ()
+    bad = [n for n in names if n not in EXPORT_FORMATS]
+    if bad or not names:
+        raise ConfigError(f"--export / export.formats must be a comma-separated list of {', '.join(EXPORT_FORMATS)} "
+                          f"(or none), got {text!r}")
+    return tuple(dict.fromkeys(names))
+
+
+@dataclass
+class ExportSettings:
+    """What an imaging run writes besides summary.json, the PNGs and the recording (``--set export.*``).
+
+    Attributes
+    ----------
+    formats : str
+        Comma-separated list of :data:`EXPORT_FORMATS` (``--export``), or ``none``.
+    user_name : str
+        Written as the NeXus file's ``entry/user/name`` (NXafm requires one).
+    nexus_gzip : int
+        gzip level (1-9) of the NeXus file's arrays; 0 writes them uncompressed.
+    """
+
+    formats: str = param("gwyddion,nexus", "1", "issue 18: Gwyddion files and NeXus NXafm, both by default", "choice")
+    user_name: str = param("unknown (afm-twin simulation)", "1", "NXafm requires entry/user/name: set your own",
+                           "choice")
+    nexus_gzip: int = param(0, "1", "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB in "
+                                    "0.06 s uncompressed, 26 MB in 0.9 s at level 1 (twin.io.nexus)", "choice")
+
+    def validate(self) -> "ExportSettings":
+        """Check the format list; returns ``self``."""
+        parse_formats(self.formats)
+        if not str(self.user_name).strip():
+            raise ConfigError("export.user_name must not be empty (NXafm requires a user name)")
+        if not (isinstance(self.nexus_gzip, int) and not isinstance(self.nexus_gzip, bool) and 0 <= self.nexus_gzip <= 9):
+            raise ConfigError(f"export.nexus_gzip must be an integer in 0..9 (0 = no compression), got {self.nexus_gzip!r}")
+        return self
+
+    @property
+    def selected(self) -> tuple[str, ...]:
+        """The chosen formats, in order."""
+        return parse_formats(self.formats)
+
+
+@dataclass
+class ExportSection:
+    """Wrapper so scenario overrides read ``export.<name>``.
+
+    Attributes
+    ----------
+    export : ExportSettings
+        The export settings.
+    """
+
+    export: ExportSettings = section(ExportSettings)
+
+    def validate(self) -> "ExportSection":
+        """Validate the export settings; returns ``self``."""
+        self.export.validate()
+        return self
+
+
+def software_versions() -> tuple[str, str]:
+    """(afm-twin's version, ``"afm-twin X, MuJoCo Y"``)."""
+    import importlib.metadata
+
+    import mujoco
+
+    try:
+        own = importlib.metadata.version("afm-twin")
+    except importlib.metadata.PackageNotFoundError:  # a source checkout that is not installed
+        own = "unknown (source checkout)"
+    return own, f"afm-twin {own}, MuJoCo {mujoco.__version__}"
+
+
+def _pattern_parameters(s, traj) -> dict:
+    kw = s.pattern_kwargs()
+    out = {}
+    if "freq_hz" in kw:
+        out["scan_speed_frequency"] = (float(kw["freq_hz"]), "Hz")
+        out["scan_speed_angular"] = (float(2 * np.pi * kw["freq_hz"]), "rad/s")
+    if "v_mm_s" in kw:
+        out["scan_speed_linear"] = (float(kw["v_mm_s"]), "mm/s")
+    if traj.region == "disc":
+        out["spiral_radius_outer"] = (float(traj.radius_um), "um")
+    if NEXUS_SCAN_TYPES.get(s.mode) == "snake":
+        out["scan_points_y"] = (int(traj.curves), None)
+        out["step_size_y"] = (float(traj.pitch_um), "um")
+    out["continuous_xy"] = (np.bool_(True), None)
+    out["oscillating"] = (np.bool_(False), None)
+    return out
+
+
+def _clean(d):
+    """A configuration dict with NaN as None and tuples as lists (for NXcollection groups)."""
+    if isinstance(d, dict):
+        return {str(k): _clean(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_clean(v) for v in d]
+    if isinstance(d, float) and not np.isfinite(d):
+        return None
+    return d
+
+
+def nexus_run(cfg, loop, settings, traj, acq, rmap, images: dict, truth, *, identifier: str, start_time, end_time,
+              user_name: str, quality: dict | None = None, partial: bool = False) -> NexusRun:
+    """The NeXus content (:class:`twin.io.nexus.NexusRun`) of one imaging run.
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage.
+    loop : LoopConfig
+        The x/y controller's settings.
+    settings : ImagingSettings
+        The scan.
+    traj : twin.scan.patterns.Trajectory
+        The planned trajectory.
+    acq : twin.imaging.stages.Acquisition
+        The acquired samples of the frame (lead-in dropped, :func:`twin.imaging.frame_samples`).
+    rmap : twin.imaging.mapping.RasterMap
+        The pixel grid of the images.
+    images : dict
+        The images (nm) by name (``planned``, ``measured``, maybe ``linear``).
+    truth : np.ndarray
+        The tip-convolved truth (nm).
+    identifier : str
+        An identifier of the run (its output folder).
+    start_time, end_time : datetime.datetime
+        When the run started and ended (timezone-aware).
+    user_name : str
+        ``entry/user/name``.
+    quality : dict, optional
+        The image metrics, kept in an NXcollection.
+    partial : bool
+        The run stopped early.
+    """
+    from twin.core.config import to_dict
+    from twin.model.samples import sample_name
+
+    if start_time.tzinfo is None or end_time.tzinfo is None:
+        raise ConfigError("nexus_run needs timezone-aware start and end times")
+    own, model = software_versions()
+    name = sample_name(cfg)
+    feedback = "constant height"
+    mode = settings.mode
+    desc = (f"Simulated {feedback} contact-mode AFM image of the {name} sample by afm-twin (a MuJoCo digital twin of "
+            f"a piezoelectric tube scanner): {mode} scan, {settings.curves} curves, r = {settings.radius_um:g} µm, "
+            f"{'closed' if settings.closed_loop else 'open'} loop, {settings.tier} tier. The signal is the lever "
+            f"deflection (nm); the images map the samples onto a {rmap.index.shape[1]} x {rmap.index.shape[0]} grid by "
+            f"{settings.reconstruction} reconstruction, from the planned and from the measured positions.")
+    imgs = [NexusImage("deflection", images["planned"], rmap.x_um, rmap.y_um, "nm", "Deflection (planned positions)"),
+            NexusImage("deflection_measured_positions", images["measured"], rmap.x_um, rmap.y_um, "nm",
+                       "Deflection (measured positions)"),
+            NexusImage("height_truth", truth, rmap.x_um, rmap.y_um, "nm", "Truth (tip-convolved height)")]
+    if "linear" in images:
+        imgs.append(NexusImage("deflection_linear", images["linear"], rmap.x_um, rmap.y_um, "nm",
+                               "Deflection (planned positions, linear interpolation)"))
+    ex = rmap.extent_um
+    collections = {"twin_stage": _clean(to_dict(cfg)), "twin_controller": _clean(to_dict(loop)),
+                   "twin_scan": _clean({k: v for k, v in asdict(settings).items()})}
+    if quality:
+        collections["twin_image_quality"] = _clean(quality)
+    return NexusRun(
+        title=f"afm-twin {mode} scan of {name}", identifier=identifier, start_time=start_time, end_time=end_time,
+        user_name=user_name, scan_mode="contact mode", description=desc,
+        scan_type=NEXUS_SCAN_TYPES.get(mode, "trajectory"), pattern=mode,
+        pattern_parameters=_pattern_parameters(settings, traj),
+        region_um=(ex[0], ex[1], ex[2], ex[3]), trajectory_um=np.asarray(acq.planned_um, dtype=float),
+        t_s=np.asarray(acq.t_s, dtype=float), measured_um=np.asarray(acq.measured_um, dtype=float),
+        signal=np.asarray(acq.deflection_nm, dtype=float), signal_name="deflection", images=imgs,
+        cantilever={"spring_constant_n_per_m": cfg.lever.k_n_per_m, "resonance_frequency_hz": cfg.lever.f0_hz,
+                    "tip_radius_nm": cfg.lever.tip_radius_nm},
+        sample_name=name,
+        hardware={"vendor": "afm-twin (simulated instrument)",
+                  "name": "fast AFM: piezoelectric tube scanner (NT-MDT Z50309cl model), capacitive x/y sensors, "
+                          "contact-mode lever; Mahmood, Moheimani & Bhikkaji (2011)",
+                  "model": "afm-twin digital twin"},
+        software_version=own, software_model=model, collections=collections, partial=partial)
+
+
+def utc_now() -> _dt.datetime:
+    """The current time, timezone-aware (UTC)."""
+    return _dt.datetime.now(_dt.timezone.utc)
