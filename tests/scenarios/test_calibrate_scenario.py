@@ -71,3 +71,13 @@ def test_bad_record_is_refused_before_anything(tmp_path):
     assert f"record {bad}: sensor_x_um has 1 non-finite values (NaN or inf), the first at sample 499" in r.stderr
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["complete"] is False and not (tmp_path / "o" / "calibrated.toml").exists()
+
+
+def test_recording_has_the_record_and_the_bode_data(example_run):
+    from twin.io.rerun.recording import entity_rows
+
+    out, _ = example_run
+    rows = entity_rows(out / "recording.rrd")
+    for path in ("record/drive/x", "record/sensor/y", "frf/x/magnitude_db", "frf/y/phase_deg", "frf/x/coherence"):
+        assert any(p.startswith(path) for p in rows), (path, sorted(rows))
+    assert [v for p, v in rows.items() if p.startswith("record/drive/x")][0] == 10_001  # 2 s at 5 kHz, + 1

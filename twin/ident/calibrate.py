@@ -680,7 +680,8 @@ def calibrate(records, base_config=None, settings: CalibrationSettings | None = 
                 frfs[rec.source], o, j, (ident.fit_lo_hz, ident.coupling_hi_hz), direct=i)
     if coupling:
         overrides["scanner.coupling_db"] = float(min(0.0, np.mean(list(coupling.values()))))
-        prov["scanner.coupling_db"] = (f"calibrated from {', '.join(owner.values())} (median |cross|/|direct| over "
+        prov["scanner.coupling_db"] = (f"calibrated from {', '.join(dict.fromkeys(owner.values()))} (median "
+                                       f"|cross|/|direct| over "
                                        f"{ident.fit_lo_hz:g}-{ident.coupling_hi_hz:g} Hz, "
                                        + ", ".join(f"{k} {v:.1f} dB" for k, v in coupling.items())
                                        + "; the twin's coupling is one symmetric ratio: their mean)")
