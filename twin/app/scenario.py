@@ -198,12 +198,16 @@ class Run:
             Unused (kept for the scenario scripts' calls).
         """
         from twin.core.parameters import StageConfig
-        from twin.model.samples import with_sample
+        from twin.model.samples import HEIGHT_MAP_SUFFIXES, with_sample
 
         base = StageConfig() if base is None else base
         _ = self.overrides  # sets sample_choice
         if self.sample_choice:
-            base = with_sample(base, str(self.sample_choice))
+            choice = str(self.sample_choice)
+            if Path(choice).suffix.lower() in HEIGHT_MAP_SUFFIXES:  # --sample FILE: the user's height map
+                base = with_sample(base, "heightmap", {"path": choice})
+            else:
+                base = with_sample(base, choice)
         return self.config_for(base)
 
     def config_for(self, base):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import ConfigError
+from twin.io.npy import read_npy_header
 
 #: the names of a record's arrays, in the CSV header's canonical order
 RECORD_COLUMNS = ("t_s", "drive_x_v", "drive_y_v", "sensor_x_um", "sensor_y_um")
@@ -132,9 +133,7 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
         for c in RECORD_COLUMNS:
             with zf.open(infos[c]) as fh:
                 try:
-                    major, _ = np.lib.format.read_magic(fh)
-                    read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
-                    shape, _, dtype = read(fh)
+                    shape, dtype = read_npy_header(fh)
                 except ValueError as exc:
                     _refuse(path, f"{c} is not a .npy array ({exc})")
             if dtype.hasobject:

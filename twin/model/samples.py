@@ -19,6 +19,8 @@ A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object 
 ``tip_height_nm(x_um, y_um, tip_radius_nm) -> ndarray``
     The tip-convolved truth: the height (nm) of the apex of a sphere tip of radius
     ``tip_radius_nm`` resting on the surface at sample-frame points (µm).
+``add_assets(spec)`` (optional)
+    Adds the assets its geoms use (e.g. a height field) to the MjSpec, before ``add_to_spec``.
 
 and optionally ``pillars``: a :class:`twin.model.grating.PillarLattice` when the sample is
 square box pillars of one height on a flat floor. The event-driven and quasi-static lever
@@ -305,5 +307,21 @@ def height_under_tip_nm(sample, scanner_x_um, scanner_y_um, tip_radius_nm: float
     return sample.tip_height_nm(-np.asarray(scanner_x_um), -np.asarray(scanner_y_um), tip_radius_nm)
 
 
-#: the paper's sample, registered like any other
-BUILTIN = {"tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config)}
+def _heightmap_sample(config):
+    """A height map from an AFM file (.gwy, .gsf, .npy, 16-bit .png) as a MuJoCo height field."""
+    from twin.model.heightmap import HeightMapSample
+
+    return HeightMapSample(config)
+
+
+def _heightmap_config():
+    from twin.model.heightmap import HeightMapConfig
+
+    return HeightMapConfig
+
+
+#: the built-in samples, registered like any other: the paper's grating, and any height map
+BUILTIN = {"tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config),
+           "heightmap": register_sample("heightmap", _heightmap_sample, _heightmap_config())}
+#: file types ``--sample FILE`` takes as a height map (:mod:`twin.io.heightmaps`)
+HEIGHT_MAP_SUFFIXES = (".gwy", ".gsf", ".npy", ".png")

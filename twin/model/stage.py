@@ -274,6 +274,8 @@ class Stage:
         ext = self.sample.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
         #: names of the sample's geoms (the substrate, the floor, is the stage's own)
+        if callable(getattr(self.sample, "add_assets", None)):  # e.g. a height map's hfield
+            self.sample.add_assets(spec)
         self.sample_geoms = list(self.sample.add_to_spec(body, spec.find_default("sample_surface")))
 
         # contact softness of every contacting geom (defaults are copied at creation, so the

@@ -1,0 +1,127 @@
+"""Height-map samples (twin/model/heightmap.py, twin/io/heightmaps.py): files read as data, the MuJoCo
+height field, the tip-convolved truth, bad files refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig
+from twin.io import heightmaps
+from twin.io.gwyddion import write_gsf, write_gwy
+from twin.io.heightmaps import read_height_map
+from twin.model.grating import TGQ1Grating
+from twin.model.heightmap import HeightMapSample
+from twin.model.samples import build_sample, with_sample
+
+pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
+
+PITCH_UM = 0.05
+
+
+def _tgq1_map(half_um=3.0, pitch_um=PITCH_UM):
+    x = (np.arange(int(round(2 * half_um / pitch_um))) + 0.5) * pitch_um - half_um
+    X, Y = np.meshgrid(x, x)
+    return TGQ1Grating().height_nm(X, Y), x
+
+
+def _sample(path, **kw):
+    return build_sample(with_sample(StageConfig(), "heightmap", {"path": str(path), **kw}))
+
+
+def test_every_format_gives_the_same_map(tmp_path):
+    h, x = _tgq1_map()
+    np.save(tmp_path / "m.npy", h)
+    write_gsf(tmp_path / "m.gsf", h, PITCH_UM)
+    write_gwy(tmp_path / "m.gwy", h, PITCH_UM, title="Height", channels={"Other": 2 * h})
+    from PIL import Image
+
+    Image.fromarray(np.round(h[::-1] / 20.0 * 65535).astype(np.uint16)).save(tmp_path / "m.png")  # top row first
+    samples = {"npy": _sample(tmp_path / "m.npy", size_um=6.0), "gsf": _sample(tmp_path / "m.gsf"),
+               "gwy": _sample(tmp_path / "m.gwy"), "png": _sample(tmp_path / "m.png", size_um=6.0, height_range_nm=20.0)}
+    for name, s in samples.items():
+        assert s.height.shape == h.shape, name
+        assert s.pitch_um == pytest.approx(PITCH_UM), name
+        assert s.extent_um == pytest.approx(3.0), name
+        assert np.allclose(s.height, h, atol=1e-3 if name == "png" else 1e-9), name
+        assert np.allclose(s.x_um, x), name
+    assert np.allclose(_sample(tmp_path / "m.gwy", channel="Other").height, 2 * h)
+
+
+def test_truth_is_the_tip_dilation():
+    """Away from edges the truth is the box grating's; a single spike gives the sphere's cap."""
+    h, x = _tgq1_map()
+    s = HeightMapSample.__new__(HeightMapSample)  # a sample from an array, no file
+    s.height, s.pitch_um, s.x_um, s.y_um, s.size_um = h, PITCH_UM, x, x, (6.0, 6.0)
+    s.config = None
+    g = TGQ1Grating()
+    pts = np.array([0.0, 0.3, 1.2, 2.0, -2.4])  # on pillars and floors, > 0.1 µm from any edge
+    assert np.allclose(s.tip_height_nm(pts, pts * 0.5, 30.0), g.tip_height_nm(pts, pts * 0.5, 30.0))
+    spike = np.zeros((41, 41))
+    spike[20, 20] = 100.0
+    s2 = HeightMapSample.__new__(HeightMapSample)
+    xs = (np.arange(41) - 20) * 0.005
+    s2.height, s2.pitch_um, s2.x_um, s2.y_um, s2.size_um = spike, 0.005, xs, xs, (0.205, 0.205)
+    R = 30.0
+    r_nm = np.array([0.0, 10.0, 20.0, 25.0])
+    got = s2.tip_height_nm(r_nm * 1e-3, np.zeros(4), R)
+    assert np.allclose(got, 100.0 + np.sqrt(R * R - r_nm ** 2) - R)
+
+
+def test_stage_builds_the_height_field(tmp_path):
+    from twin.model.stage import Stage
+
+    h, _ = _tgq1_map()
+    np.save(tmp_path / "m.npy", h)
+    cfg = with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0})
+    st = Stage(cfg, tier="full")
+    m = st.model
+    assert m.nhfield == 1 and m.hfield_nrow[0] == h.shape[0] and m.hfield_ncol[0] == h.shape[1]
+    assert np.allclose(m.hfield_size[0][:3], [3.0, 3.0, 0.02])  # µm: half-widths, the 20 nm range
+    assert st.sample_geoms == ["sample_hfield"] and st.pillars is None
+
+
+@pytest.mark.parametrize("make, kw, match", [
+    (lambda p: None, {}, "file not found"),
+    (lambda p: np.save(p, np.full((8, 8), np.nan)), {"size_um": 1.0}, "64 of its 64 heights are not finite.*row 0, column 0"),
+    (lambda p: np.save(p, np.zeros(10)), {"size_um": 1.0}, "must be a 2-D array of heights, got shape \\(10,\\)"),
+    (lambda p: np.save(p, np.zeros((2, 50))), {"size_um": 1.0}, "shape \\(2, 50\\): at least 4 pixels a side"),
+    (lambda p: np.save(p, np.zeros((8, 8))), {}, "the file carries no size: give sample.size_um"),
+    (lambda p: np.save(p, np.array([[object()] * 4] * 4, dtype=object), allow_pickle=True), {"size_um": 1.0},
+     "holds Python objects \\(a pickle\\).*not read"),
+])
+def test_bad_npy_files_are_refused(tmp_path, make, kw, match):
+    p = tmp_path / "m.npy"
+    make(p)
+    with pytest.raises(ConfigError, match=f"height map .*m.npy: {match}"):
+        _sample(p, **kw)
+
+
+def test_oversized_map_is_refused_unread(tmp_path, monkeypatch):
+    monkeypatch.setattr(heightmaps, "MAX_PIXELS", 100)
+    np.save(tmp_path / "m.npy", np.zeros((20, 20)))
+    with pytest.raises(ConfigError, match="20 x 20 pixels, more than the 100 .*not read"):
+        read_height_map(tmp_path / "m.npy")
+
+
+def test_other_bad_files(tmp_path):
+    (tmp_path / "m.tif").write_bytes(b"II*\x00")
+    with pytest.raises(ConfigError, match="unknown file type '.tif'"):
+        read_height_map(tmp_path / "m.tif")
+    from PIL import Image
+
+    Image.fromarray(np.zeros((8, 8), dtype=np.uint16)).save(tmp_path / "m.png")
+    with pytest.raises(ConfigError, match="give sample.height_range_nm"):
+        read_height_map(tmp_path / "m.png")
+    Image.fromarray(np.zeros((8, 8, 3), dtype=np.uint8)).save(tmp_path / "rgb.png")
+    with pytest.raises(ConfigError, match="is a RGB image; a height map needs 8- or 16-bit greyscale"):
+        read_height_map(tmp_path / "rgb.png", height_range_nm=10.0)
+    write_gwy(tmp_path / "m.gwy", np.zeros((8, 8)), 0.1, title="Height")
+    with pytest.raises(ConfigError, match="has no channel titled 'Topo'"):
+        read_height_map(tmp_path / "m.gwy", channel="Topo")
+    (tmp_path / "bad.gwy").write_bytes(b"not a gwy file")
+    with pytest.raises(ConfigError, match="not a Gwyddion file"):
+        read_height_map(tmp_path / "bad.gwy")
+    with pytest.raises(ConfigError, match="sample.path must name the height map file"):
+        with_sample(StageConfig(), "heightmap")

@@ -1,0 +1,85 @@
+"""scenarios/imaging.py with --sample FILE: TGQ1 as a 10 nm height map against the box-pillar grating, the
+twin's own image.gwy read back as a sample, a map too small for the scan refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.model.grating import TGQ1Grating
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scenarios" / "imaging.py"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-record", "--no-progress", *args],
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def box_and_map(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("heightmap")
+    pitch, half = 0.01, 4.5  # µm: TGQ1 at 10 nm pixels over ±4.5 µm (900 x 900)
+    x = (np.arange(int(round(2 * half / pitch))) + 0.5) * pitch - half
+    X, Y = np.meshgrid(x, x)
+    np.save(tmp / "tgq1.npy", TGQ1Grating().height_nm(X, Y))
+    r_box = _run("--out", str(tmp / "box"))
+    r_map = _run("--sample", str(tmp / "tgq1.npy"), "--set", f"sample.size_um={2 * half}", "--out", str(tmp / "map"))
+    assert r_box.returncode == 0, r_box.stderr
+    assert r_map.returncode == 0, r_map.stderr
+    return tmp
+
+
+def test_tgq1_height_map_images_like_the_box_grating(box_and_map):
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    from twin.io.nexus import read_nexus_image
+
+    tmp = box_and_map
+    a = read_nexus_image(tmp / "map" / "image.nxs")[0]
+    b = read_nexus_image(tmp / "box" / "image.nxs")[0]
+    truth = np.nan_to_num(read_nexus_image(tmp / "box" / "image.nxs", "height_truth")[0], nan=0.0)
+    edge = (maximum_filter(truth, 3) - minimum_filter(truth, 3)) > 1.0  # pixels next to a step
+    ok = np.isfinite(a) & np.isfinite(b)
+    faces = ok & ~edge
+    assert faces.sum() > 0.5 * ok.sum()
+    rms_faces = float(np.sqrt(np.mean((a - b)[faces] ** 2)))
+    rms_all = float(np.sqrt(np.mean((a - b)[ok] ** 2)))
+    assert rms_faces < 1.0, rms_faces  # issue 16's target; measured 0.04 nm
+    assert rms_all < 1.0, rms_all  # with the edges: 0.33 nm (edges placed to the map's 10 nm pixels)
+    s_map = json.loads((tmp / "map" / "summary.json").read_text())
+    s_box = json.loads((tmp / "box" / "summary.json").read_text())
+    assert s_map["sample"] == "heightmap" and s_map["run_info"]["lever_stepping_used"] == "dense"
+    assert abs(s_map["step_height_nm"] - s_box["step_height_nm"]) < 0.1
+    assert abs(s_map["period_um"] - s_box["period_um"]) < 0.01
+
+
+def test_the_twins_own_gwy_is_a_sample(box_and_map):
+    """Round trip: an exported image.gwy (channel 0, the deflection image) read back as a height map."""
+    from twin.core.parameters import StageConfig
+    from twin.io.gwyddion import read_gsf
+    from twin.model.samples import build_sample, with_sample
+
+    out = box_and_map / "box"
+    s = build_sample(with_sample(StageConfig(), "heightmap", {"path": str(out / "image.gwy")}))
+    img = read_gsf(out / "image.gsf")
+    assert s.height.shape == img.image_nm.shape
+    assert s.pitch_um == pytest.approx(img.pixel_x_um)
+    inside = np.isfinite(img.image_nm)  # outside the disc the .gwy holds the mean of the valid pixels
+    expect = img.image_nm - np.nanmin(np.where(inside, img.image_nm, np.nan))
+    lowest = float(np.min(np.where(inside, img.image_nm, np.nanmean(img.image_nm))))
+    assert np.allclose(s.height[inside], (img.image_nm - lowest)[inside])
+    assert np.nanmax(np.abs(expect)) > 15  # the 20 nm steps
+
+
+def test_map_too_small_for_the_scan_is_refused(tmp_path):
+    np.save(tmp_path / "small.npy", np.zeros((50, 50)))
+    r = _run("--sample", str(tmp_path / "small.npy"), "--set", "sample.size_um=4", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, r.stderr
+    assert "imaging.radius_um = 3 µm is larger than the sample 'heightmap' (extent 2 µm" in r.stderr, r.stderr

@@ -1,0 +1,196 @@
+"""A sample from a height map: the user's own AFM file as a MuJoCo height field.
+
+``--sample FILE`` (a ``.gwy``, ``.gsf``, ``.npy`` or 16-bit ``.png``, :mod:`twin.io.heightmaps`)
+or ``--sample heightmap --set sample.path=FILE`` images it. The map is centred on the sample
+origin and covers ``size_um`` (from the file, or ``--set sample.size_um``); its lowest point
+sits on the floor (z = 0).
+
+* **Geometry**: one MuJoCo ``hfield`` asset (``nrow`` x ``ncol`` = the map's pixels, MuJoCo's
+  elevation normalised to the map's height range) and one ``hfield`` geom of the surface
+  class. MuJoCo collides the sphere tip with the height field's triangular prisms, so the
+  surface between pixel centres is the bilinear-like triangulation MuJoCo uses.
+* **Truth**: the tip-convolved height is the map's grey dilation with the sphere tip
+  (``scipy.ndimage.grey_dilation`` with the structuring element sqrt(R² − r²) − R over the
+  tip's footprint), sampled bilinearly between pixel centres.
+
+A height map has no box-pillar lattice, so the lever pass steps every microsecond
+(``imaging.lever_stepping = "auto"`` picks ``dense``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from twin.core.config import param
+from twin.core.errors import ConfigError, require
+
+
+@dataclass
+class HeightMapConfig:
+    """A height-map sample (``--sample FILE`` or ``--set sample.path=FILE``).
+
+    Attributes
+    ----------
+    path : str
+        The height map file (:mod:`twin.io.heightmaps`).
+    size_um : float
+        Side of the map (µm) along x; y follows from the pixel aspect. 0 takes the file's own
+        size (``.gwy``, ``.gsf``); ``.npy`` and ``.png`` need it.
+    height_range_nm : float
+        PNG only: the height (nm) of full grey.
+    channel : str
+        ``.gwy`` only: the title of the channel to read; empty for channel 0.
+    """
+
+    path: str = param("", "1", "the user's file (--sample FILE)", "choice")
+    size_um: float = param(0.0, "µm", "0 = the file's own size (.gwy, .gsf); .npy and .png need it", "choice")
+    height_range_nm: float = param(0.0, "nm", "PNG grey levels carry no unit: the height of full grey", "choice")
+    channel: str = param("", "1", ".gwy: the channel's title; empty = channel 0", "choice")
+
+    def validate(self) -> None:
+        """Check the values that need no file (the file is read, and checked, when the sample is built)."""
+        require(isinstance(self.path, str) and self.path.strip() != "",
+                "sample.path must name the height map file (--sample FILE or --set sample.path=FILE)")
+        require(math.isfinite(self.size_um) and self.size_um >= 0,
+                f"sample.size_um must be >= 0 µm (0 = the file's own size), got {self.size_um}")
+        require(math.isfinite(self.height_range_nm) and self.height_range_nm >= 0,
+                f"sample.height_range_nm must be >= 0 nm, got {self.height_range_nm}")
+
+
+class HeightMapSample:
+    """The sample door's protocol (:mod:`twin.model.samples`) for a height map.
+
+    Parameters
+    ----------
+    config : HeightMapConfig
+        The file and its size.
+
+    Raises
+    ------
+    ConfigError
+        The file is refused (:func:`twin.io.heightmaps.read_height_map`), or it has no size.
+    """
+
+    name = "heightmap"
+    Config = HeightMapConfig
+
+    def __init__(self, config: HeightMapConfig | None = None):
+        from twin.io.heightmaps import read_height_map
+
+        self.config = config if config is not None else HeightMapConfig()
+        self.config.validate()
+        c = self.config
+        hm = read_height_map(c.path, c.height_range_nm, c.channel or None)
+        h = hm.height_nm
+        ny, nx = h.shape
+        if c.size_um > 0:
+            sx = c.size_um
+        elif hm.size_um is not None:
+            sx = hm.size_um[0]
+        else:
+            raise ConfigError(f"height map {c.path}: the file carries no size: give sample.size_um (µm)")
+        #: pixel pitch (µm), the same along x and y
+        self.pitch_um = sx / nx
+        self.height = h - float(np.min(h))  # the lowest point on the floor
+        self.size_um = (sx, ny * self.pitch_um)
+        #: pixel-centre coordinates (µm), centred on the sample origin
+        self.x_um = (np.arange(nx) + 0.5) * self.pitch_um - sx / 2
+        self.y_um = (np.arange(ny) + 0.5) * self.pitch_um - self.size_um[1] / 2
+
+    @property
+    def extent_um(self) -> float:
+        """Half-width (µm) of the square the map covers (the shorter side)."""
+        return 0.5 * min(self.size_um)
+
+    @property
+    def range_nm(self) -> float:
+        """Height range of the map (nm)."""
+        return float(np.max(self.height))
+
+    def add_assets(self, spec) -> None:
+        """Add the ``sample_hfield`` asset to the MjSpec (before :meth:`add_to_spec`).
+
+        Parameters
+        ----------
+        spec : mujoco.MjSpec
+            The stage's spec (lengths in µm).
+        """
+        ny, nx = self.height.shape
+        top_um = max(self.range_nm, 1e-3) * 1e-3
+        hf = spec.add_hfield(name="sample_hfield")
+        # MuJoCo's size: (x half-width, y half-width, elevation of 1.0, base depth) and rows along y
+        hf.size = [self.size_um[0] / 2, self.size_um[1] / 2, top_um, 0.5]
+        hf.nrow, hf.ncol = ny, nx
+        hf.userdata = (self.height / max(self.range_nm, 1e-6)).astype(np.float32).ravel().tolist()
+
+    def add_to_spec(self, body, default_class) -> list[str]:
+        """Add the height-field geom to the sample body; return its name.
+
+        Parameters
+        ----------
+        body : mujoco.MjsBody
+            The sample body.
+        default_class : mujoco.MjsDefault
+            The surface geoms' default class.
+        """
+        import mujoco
+
+        g = body.add_geom(default=default_class)
+        g.name = "sample_hfield"
+        g.type = mujoco.mjtGeom.mjGEOM_HFIELD
+        g.hfieldname = "sample_hfield"
+        g.pos = [0.0, 0.0, 0.0]
+        return [g.name]
+
+    @cached_property
+    def _dilated_nm(self) -> dict:
+        return {}
+
+    def tip_surface_nm(self, tip_radius_nm: float) -> np.ndarray:
+        """The map's grey dilation with the sphere tip (nm): the apex height of a resting tip
+        above each pixel centre.
+
+        Parameters
+        ----------
+        tip_radius_nm : float
+            Radius of the sphere tip (nm).
+        """
+        key = float(tip_radius_nm)
+        cache = self._dilated_nm
+        if key not in cache:
+            from scipy.ndimage import grey_dilation
+
+            p_nm = self.pitch_um * 1e3
+            k = int(math.floor(key / p_nm))
+            if key <= 0 or k == 0:
+                cache[key] = self.height.copy()
+            else:
+                i = np.arange(-k, k + 1) * p_nm
+                r2 = i[None, :] ** 2 + i[:, None] ** 2
+                foot = r2 <= key * key
+                s = np.where(foot, np.sqrt(np.maximum(key * key - r2, 0.0)) - key, 0.0)
+                cache[key] = grey_dilation(self.height, footprint=foot, structure=s, mode="nearest")
+        return cache[key]
+
+    def tip_height_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
+        """Tip-convolved truth (nm) at sample-frame points (µm): :meth:`tip_surface_nm`, bilinear.
+
+        Parameters
+        ----------
+        x_um, y_um : array_like
+            Sample-frame points (µm); outside the map the nearest edge pixel.
+        tip_radius_nm : float
+            Radius of the sphere tip (nm).
+        """
+        from scipy.interpolate import RegularGridInterpolator
+
+        surf = self.tip_surface_nm(tip_radius_nm)
+        interp = RegularGridInterpolator((self.y_um, self.x_um), surf, bounds_error=False, fill_value=None)
+        x = np.clip(np.asarray(x_um, dtype=float), self.x_um[0], self.x_um[-1])
+        y = np.clip(np.asarray(y_um, dtype=float), self.y_um[0], self.y_um[-1])
+        yb, xb = np.broadcast_arrays(y, x)
+        return interp(np.stack([yb.ravel(), xb.ravel()], axis=-1)).reshape(yb.shape)
