@@ -125,3 +125,24 @@ def test_other_bad_files(tmp_path):
         read_height_map(tmp_path / "bad.gwy")
     with pytest.raises(ConfigError, match="sample.path must name the height map file"):
         with_sample(StageConfig(), "heightmap")
+
+
+def test_height_field_orientation_matches_the_truth(tmp_path):
+    """An asymmetric map (one raised corner): MuJoCo's surface (a ray from above) and the truth agree."""
+    import mujoco
+
+    from twin.model.stage import Stage
+
+    h = np.zeros((40, 60))
+    h[30:, 45:] = 20.0  # rows = y (row 0 lowest), columns = x: raised at high x and high y
+    np.save(tmp_path / "quad.npy", h)
+    st = Stage(with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "quad.npy"), "size_um": 6.0}),
+               tier="full")
+    m, d = st.model, st.data
+    mujoco.mj_forward(m, d)
+    gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "sample_hfield")
+    for x, y in ((2.5, 1.5), (-2.5, 1.5), (2.5, -1.5), (-2.5, -1.5)):
+        start = d.geom_xpos[gid] + np.array([x, y, 1.0])
+        dist = mujoco.mj_ray(m, d, start, np.array([0.0, 0.0, -1.0]), None, 1, -1, np.array([-1], dtype=np.int32))
+        surface_nm = (1.0 - dist) * 1e3
+        assert surface_nm == pytest.approx(float(st.sample.tip_height_nm(x, y, 0.0)), abs=1e-6), (x, y)
