@@ -117,9 +117,11 @@ class Scenario:
         g.add_argument("--plugin", metavar="MODULE", action="append", default=[],
                        help="import a module (dotted name, or a .py file) before the arguments are checked, e.g. "
                             "one that registers a scan pattern, a sample or a controller (repeatable)")
-        g.add_argument("--sample", metavar="NAME", default=None,
+        g.add_argument("--sample", metavar="NAME|FILE", default=None,
                        help="the sample: a registered name (tgq1 built in, the default; others from --plugin modules "
-                            "or installed packages); its parameters with --set sample.NAME=value")
+                            "or installed packages), or a height-map file (.gwy, .gsf, .npy, 16-bit .png; "
+                            "--set sample.size_um=... where the file has no size); its parameters with "
+                            "--set sample.NAME=value")
 
     def start(self, argv: list[str] | None = None) -> "Run":
         """Parse the command line, import the ``--plugin`` modules and return the :class:`Run`

@@ -46,7 +46,9 @@ from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
 from twin.core.parameters import StageConfig, TGQ1Config
+from twin.io.heightmaps import SUFFIXES as HEIGHTMAP_FILE_SUFFIXES
 from twin.model.grating import TGQ1Grating
+from twin.model.heightmap import HeightMapConfig, HeightMapSample
 
 #: entry-point group searched for samples of installed packages
 ENTRY_POINT_GROUP = "afm_twin.samples"
@@ -307,21 +309,8 @@ def height_under_tip_nm(sample, scanner_x_um, scanner_y_um, tip_radius_nm: float
     return sample.tip_height_nm(-np.asarray(scanner_x_um), -np.asarray(scanner_y_um), tip_radius_nm)
 
 
-def _heightmap_sample(config):
-    """A height map from an AFM file (.gwy, .gsf, .npy, 16-bit .png) as a MuJoCo height field."""
-    from twin.model.heightmap import HeightMapSample
-
-    return HeightMapSample(config)
-
-
-def _heightmap_config():
-    from twin.model.heightmap import HeightMapConfig
-
-    return HeightMapConfig
-
-
 #: the built-in samples, registered like any other: the paper's grating, and any height map
 BUILTIN = {"tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config),
-           "heightmap": register_sample("heightmap", _heightmap_sample, _heightmap_config())}
-#: file types ``--sample FILE`` takes as a height map (:mod:`twin.io.heightmaps`)
-HEIGHT_MAP_SUFFIXES = (".gwy", ".gsf", ".npy", ".png")
+           "heightmap": register_sample("heightmap", HeightMapSample, HeightMapConfig)}
+#: file types ``--sample FILE`` takes as a height map (:data:`twin.io.heightmaps.SUFFIXES`)
+HEIGHT_MAP_SUFFIXES = HEIGHTMAP_FILE_SUFFIXES
