@@ -76,3 +76,23 @@ def test_scifireaders_reads_the_gwy(gwy):
     assert np.allclose(np.asarray(by_title["Truth"]) * 1e9, _expected_stored(2 * img))
     x = np.asarray(d.dim_0.values)
     assert x.size == 24 and x[0] == 0 and x[-1] == pytest.approx(24 * PIXEL_UM * 1e-6)  # metres: the real size
+
+
+@pytest.mark.skipif(importlib.util.find_spec("SciFiReaders") is None, reason="SciFiReaders not installed")
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="SciFiReaders 0.12.7's .gsf reader sets `units = metadata['XYUnits'],` (a tuple: the "
+                          "trailing comma) and sidpy refuses it, for every .gsf; Gwyddion's own --check accepts "
+                          "the file (tests/io/test_export.py). Strict: passes the day the reader is fixed")
+def test_scifireaders_reads_the_gsf(tmp_path):
+    import warnings
+
+    from twin.io.gwyddion import write_gsf
+
+    img = _image()
+    p = write_gsf(tmp_path / "image.gsf", img, PIXEL_UM, title="Deflection")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import SciFiReaders
+
+        d = SciFiReaders.GwyddionReader(str(p)).read()[0]
+    assert np.allclose(np.asarray(d) * 1e9, img[::-1], equal_nan=True)
