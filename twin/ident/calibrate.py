@@ -36,6 +36,7 @@ little coherence over the fitted band.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -43,10 +44,10 @@ import numpy as np
 
 from twin.core.config import param
 from twin.core.errors import ConfigError, require, require_finite_positive
-from twin.ident.compare import cross_coupling_db
-from twin.ident.experiment import AXES, IdentConfig, low_frequency_gain
+from twin.ident.compare import cross_coupling_db, deviation
+from twin.ident.experiment import AXES, IdentConfig, low_frequency_gain, record_length
 from twin.ident.fit import IdentifiedModel, fit_model
-from twin.ident.frf import FRFData, estimate_frf
+from twin.ident.frf import FRFData, estimate_frf, welch_segments
 
 
 @dataclass
@@ -182,10 +183,7 @@ def welch_layout(n_samples: int, fs_hz: float, ident: IdentConfig) -> tuple[int,
     """
     skip = int(round(ident.settle_s * fs_hz))
     nperseg = int(math.ceil(fs_hz / ident.resolution_hz - 1e-9))
-    step = nperseg - int(math.floor(ident.overlap * nperseg))
-    usable = n_samples - skip
-    segs = 0 if usable < nperseg else 1 + (usable - nperseg) // step
-    return skip, nperseg, segs
+    return skip, nperseg, welch_segments(n_samples - skip, nperseg, ident.overlap)
 
 
 def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
@@ -207,10 +205,9 @@ def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
     ident, cal = settings.ident, settings.calib
     src = record.source
     fs = record.fs_hz
-    skip, nperseg, segs = welch_layout(record.n_samples, fs, ident)
+    skip, _, segs = welch_layout(record.n_samples, fs, ident)
     if segs < cal.min_averages:
-        step = nperseg - int(math.floor(ident.overlap * nperseg))
-        need = (skip + nperseg + (cal.min_averages - 1) * step) / fs
+        need = record_length(dataclasses.replace(ident, excitation="noise", n_averages=cal.min_averages), fs)[0] / fs
         raise ConfigError(
             f"record {src}: too short: {record.duration_s:.3g} s holds {segs} Welch segments at "
             f"ident.resolution_hz = {ident.resolution_hz:g} Hz after ident.settle_s = {ident.settle_s:g} s; "
@@ -451,7 +448,7 @@ def refine_physical(d: FRFData, mask: np.ndarray, start: dict, fs_hz: float, bas
 
 def calibrate_axis(record, axis: str, frf: FRFData, inputs: tuple[str, ...], settings: CalibrationSettings,
                    base_config) -> AxisCalibration:
-    """Fit and map one axis of a checked record (:func:`check_record`, :func:`record_frf`).
+    """Fit and map one axis of a checked record (:func:`check_record`, :func:`record_frf`, :func:`check_frf`).
 
     Parameters
     ----------
@@ -472,7 +469,6 @@ def calibrate_axis(record, axis: str, frf: FRFData, inputs: tuple[str, ...], set
     ident, cal = settings.ident, settings.calib
     j, i = inputs.index(axis), AXES.index(axis)
     d = frf.channel(i, j)
-    check_frf(record, axis, d, settings)
     band = fit_band(ident, fs)
     dc = low_frequency_gain(d, ident.fit_lo_hz)
     fit = fit_model(d, ident.order, band_hz=band, refine=ident.refine, weighting=ident.weighting,
@@ -480,11 +476,10 @@ def calibrate_axis(record, axis: str, frf: FRFData, inputs: tuple[str, ...], set
     if fit.f_n_hz.size == 0:
         raise ConfigError(f"record {record.source}: the {axis} fit found no resonance in {band[0]:g}-{band[1]:g} Hz")
     k = int(np.argmax(np.abs(fit.frequency_response(fit.f_n_hz)[:, 0, 0])))  # the dominant mode
-    num = fit.num
-    delay_us = float(-num[-2] / num[-1] * 1e6) if len(num) >= 2 and num[-1] != 0 else float("nan")
-    tau_sensor_us = 1e6 / (2 * math.pi * base_config.sensor.bandwidth_hz)
+    delay_us = fit.numerator_delay_s * 1e6
+    chain_us = plant_of(fit.f_n_hz[k], fit.zeta[k], dc, 0.0, base_config).effective_delay_s(fs) * 1e6  # ZOH + sensor
     sub = {"f_n_hz": float(fit.f_n_hz[k]), "zeta": float(fit.zeta[k]), "gain_um_per_v": float(dc),
-           "io_delay_us": float(delay_us - 0.5e6 / fs - tau_sensor_us) if math.isfinite(delay_us) else 0.0}
+           "io_delay_us": float(delay_us - chain_us) if math.isfinite(delay_us) else 0.0}
     mask = coherent_mask(d, band, cal)
     chosen = dict(sub)
     if cal.refine_physical:
@@ -746,12 +741,12 @@ class AxisVerification:
                 "coherent_bins": int(np.sum(self.coherent))}
 
 
-def _max_dev(Ha, Hb, sel) -> tuple[float, float]:
+def _max_dev(f_hz, Ha, Hb, sel) -> tuple[float, float]:
+    """Largest magnitude (dB) and phase (deg) deviation over the bins ``sel`` (:func:`twin.ident.compare.deviation`)."""
     if not np.any(sel):
         return float("nan"), float("nan")
-    mag = 20 * np.log10(np.abs(Ha[sel]) / np.abs(Hb[sel]))
-    ph = np.degrees(np.angle(Ha[sel] / Hb[sel]))
-    return float(np.max(np.abs(mag))), float(np.max(np.abs(ph)))
+    dev = deviation(f_hz[sel], Ha[sel], Hb[sel])
+    return dev.max_mag_dev_db, dev.max_phase_dev_deg
 
 
 def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
@@ -801,8 +796,8 @@ def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progr
             band = fit_band(ident, rec.fs_hz)
             mask = coherent_mask(d, band, cal)
             hi = cal.check_hi_factor * calibration.axes[ax].f_n_hz
-            m, p = _max_dev(t.H[:, 0, 0], d.H[:, 0, 0], mask)
-            m2, p2 = _max_dev(t.H[:, 0, 0], d.H[:, 0, 0], mask & (d.f_hz <= hi))
+            m, p = _max_dev(d.f_hz, t.H[:, 0, 0], d.H[:, 0, 0], mask)
+            m2, p2 = _max_dev(d.f_hz, t.H[:, 0, 0], d.H[:, 0, 0], mask & (d.f_hz <= hi))
             out[ax] = AxisVerification(ax, d.f_hz, d.H[:, 0, 0], t.H[:, 0, 0], mask, m, p, m2, p2, hi)
     return out
 

@@ -367,7 +367,7 @@ class StageIdentification:
             "den": fit.den,
             "zeros_rad_s": [[float(z.real), float(z.imag)] for z in fit.zeros_rad_s],
             "nmp_zeros": [[float(z.real), float(z.imag)] for z in fit.nmp_zeros_rad_s],
-            "delay_us": float(-num[-2] / num[-1] * 1e6) if len(num) >= 2 else float("nan"),
+            "delay_us": fit.numerator_delay_s * 1e6,
             "max_mag_dev_db": cmp.deviation.max_mag_dev_db,
             "max_phase_dev_deg": cmp.deviation.max_phase_dev_deg,
             "max_mag_dev_res_db": cmp.deviation.max_mag_dev_res_db,

@@ -120,6 +120,13 @@ class IdentifiedModel:
         return [float(c) for c in np.atleast_1d(np.squeeze(self.model.num[0][0]))]
 
     @property
+    def numerator_delay_s(self) -> float:
+        """The delay (s) a SISO numerator ``... + b1 s + b0`` stands for, ``-b1 / b0`` (a non-minimum-phase
+        pair approximates ``exp(-s tau)``); NaN with fewer than two coefficients or ``b0 = 0``."""
+        num = self.num
+        return float(-num[-2] / num[-1]) if len(num) >= 2 and num[-1] != 0 else float("nan")
+
+    @property
     def den(self) -> list[float]:
         """Denominator coefficients (descending powers of s, monic) of a SISO model."""
         return [float(c) for c in np.atleast_1d(np.squeeze(self.model.den[0][0]))]
