@@ -52,17 +52,15 @@ def test_every_format_gives_the_same_map(tmp_path):
 def test_truth_is_the_tip_dilation():
     """Away from edges the truth is the box grating's; a single spike gives the sphere's cap."""
     h, x = _tgq1_map()
-    s = HeightMapSample.__new__(HeightMapSample)  # a sample from an array, no file
-    s.height, s.pitch_um, s.x_um, s.y_um, s.size_um = h, PITCH_UM, x, x, (6.0, 6.0)
-    s.config = None
+    s = HeightMapSample.from_array(h, PITCH_UM)  # a sample from an array, no file
+    assert np.allclose(s.x_um, x) and np.allclose(s.y_um, x) and s.size_um == pytest.approx((6.0, 6.0))
     g = TGQ1Grating()
     pts = np.array([0.0, 0.3, 1.2, 2.0, -2.4])  # on pillars and floors, > 0.1 µm from any edge
     assert np.allclose(s.tip_height_nm(pts, pts * 0.5, 30.0), g.tip_height_nm(pts, pts * 0.5, 30.0))
     spike = np.zeros((41, 41))
     spike[20, 20] = 100.0
-    s2 = HeightMapSample.__new__(HeightMapSample)
-    xs = (np.arange(41) - 20) * 0.005
-    s2.height, s2.pitch_um, s2.x_um, s2.y_um, s2.size_um = spike, 0.005, xs, xs, (0.205, 0.205)
+    s2 = HeightMapSample.from_array(spike, 0.005)
+    assert np.allclose(s2.x_um, (np.arange(41) - 20) * 0.005)  # pixel 20 at the origin
     R = 30.0
     r_nm = np.array([0.0, 10.0, 20.0, 25.0])
     got = s2.tip_height_nm(r_nm * 1e-3, np.zeros(4), R)

@@ -13,7 +13,7 @@ plain :class:`twin.io.nexus.NexusRun` that the writer takes.
 from __future__ import annotations
 
 import datetime as _dt
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -128,17 +128,6 @@ def _pattern_parameters(s, traj) -> dict:
     return out
 
 
-def _clean(d):
-    """A configuration dict with NaN as None and tuples as lists (for NXcollection groups)."""
-    if isinstance(d, dict):
-        return {str(k): _clean(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_clean(v) for v in d]
-    if isinstance(d, float) and not np.isfinite(d):
-        return None
-    return d
-
-
 def nexus_run(cfg, loop, settings, traj, acq, rmap, images: dict, truth, *, identifier: str, start_time, end_time,
               user_name: str, quality: dict | None = None, partial: bool = False) -> NexusRun:
     """The NeXus content (:class:`twin.io.nexus.NexusRun`) of one imaging run.
@@ -193,17 +182,15 @@ def nexus_run(cfg, loop, settings, traj, acq, rmap, images: dict, truth, *, iden
     if "linear" in images:
         imgs.append(NexusImage("deflection_linear", images["linear"], rmap.x_um, rmap.y_um, "nm",
                                "Deflection (planned positions, linear interpolation)"))
-    ex = rmap.extent_um
-    collections = {"twin_stage": _clean(to_dict(cfg)), "twin_controller": _clean(to_dict(loop)),
-                   "twin_scan": _clean({k: v for k, v in asdict(settings).items()})}
+    collections = {"twin_stage": to_dict(cfg), "twin_controller": to_dict(loop), "twin_scan": to_dict(settings)}
     if quality:
-        collections["twin_image_quality"] = _clean(quality)
+        collections["twin_image_quality"] = quality
     return NexusRun(
         title=f"afm-twin {mode} scan of {name}", identifier=identifier, start_time=start_time, end_time=end_time,
         user_name=user_name, scan_mode="contact mode", description=desc,
         scan_type=NEXUS_SCAN_TYPES.get(mode, "trajectory"), pattern=mode,
         pattern_parameters=_pattern_parameters(settings, traj),
-        region_um=(ex[0], ex[1], ex[2], ex[3]), trajectory_um=np.asarray(acq.planned_um, dtype=float),
+        region_um=tuple(rmap.extent_um), trajectory_um=np.asarray(acq.planned_um, dtype=float),
         t_s=np.asarray(acq.t_s, dtype=float), measured_um=np.asarray(acq.measured_um, dtype=float),
         signal=np.asarray(acq.deflection_nm, dtype=float), signal_name="deflection", images=imgs,
         cantilever={"spring_constant_n_per_m": cfg.lever.k_n_per_m, "resonance_frequency_hz": cfg.lever.f0_hz,

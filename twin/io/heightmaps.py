@@ -98,6 +98,7 @@ def _read_gsf(path: Path) -> HeightMap:
 def _read_gwy(path: Path, channel: str | None) -> HeightMap:
     try:
         import gwyfile
+        import gwyfile.util
     except ImportError:
         _refuse(path, "reading .gwy needs gwyfile (pip install \".[imaging]\")")
     if path.stat().st_size > 8 * MAX_PIXELS * 8:
@@ -106,17 +107,17 @@ def _read_gwy(path: Path, channel: str | None) -> HeightMap:
         obj = gwyfile.load(str(path))
     except Exception as exc:  # gwyfile raises plain exceptions on foreign files
         _refuse(path, f"not a Gwyddion file ({type(exc).__name__}: {exc})")
-    keys = sorted(k for k in obj if k.startswith("/") and k.endswith("/data") and k.count("/") == 2)
-    if not keys:
+    channels = sorted(gwyfile.util.find_datafields(obj))  # (channel number, title)
+    if not channels:
         _refuse(path, "holds no data channel (/N/data)")
     if channel is not None:
-        titled = [k for k in keys if str(obj.get(k + "/title", "")) == channel]
+        titled = [n for n, title in channels if title == channel]
         if not titled:
-            names = ", ".join(repr(str(obj.get(k + "/title", k))) for k in keys)
-            _refuse(path, f"has no channel titled {channel!r} (it has {names})")
-        key = titled[0]
+            _refuse(path, f"has no channel titled {channel!r} (it has {', '.join(repr(t) for _, t in channels)})")
+        number = titled[0]
     else:
-        key = keys[0]
+        number = channels[0][0]
+    key = f"/{number}/data"
     field = obj[key]
     data = np.asarray(field.data, dtype=float)
     _check_pixels(path, data.shape)
@@ -126,7 +127,6 @@ def _read_gwy(path: Path, channel: str | None) -> HeightMap:
         unit = str(si.get("unitstr", "")) if hasattr(si, "get") else ""
     if unit not in ("m", ""):
         _refuse(path, f"channel {key} has z unit {unit!r}; a height map needs metres")
-    ny, nx = data.shape
     return HeightMap(str(path), data[::-1] * 1e9, (float(field["xreal"]) * 1e6, float(field["yreal"]) * 1e6))
 
 

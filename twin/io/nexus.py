@@ -191,7 +191,7 @@ def _field(g, name: str, value, units: str | None = None, compress: int = 0):
 def _collection(parent, name: str, content: Mapping[str, Any]) -> None:
     g = _group(parent, name, "NXcollection")
     for k, v in content.items():
-        if v is None:
+        if v is None or (isinstance(v, float) and not np.isfinite(v)):  # unset or not measured: left out
             continue
         if isinstance(v, Mapping):
             _collection(g, k, v)

@@ -25,7 +25,6 @@ time column must increase uniformly (relative jitter below :data:`UNIFORM_TOLERA
 
 from __future__ import annotations
 
-import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -150,10 +149,8 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
 
 
 def _read_hdf5(path: Path, group: str) -> dict[str, np.ndarray]:
-    try:
-        import h5py
-    except ImportError:  # pragma: no cover - h5py is a dependency
-        _refuse(path, "reading HDF5 needs h5py (pip install h5py)")
+    import h5py
+
     try:
         fh = h5py.File(path, "r")
     except OSError as exc:
@@ -246,9 +243,6 @@ def read_record(path) -> IdentRecord:
         if peak > MAX_SENSOR_UM:
             _refuse(text, f"{c} reaches {peak:.4g}, beyond {MAX_SENSOR_UM:g} µm (ten times a tube scanner's "
                           f"range): is it in nm or m rather than µm?")
-    fs = 1.0 / med
-    if not math.isfinite(fs):  # pragma: no cover - med > 0 above
-        _refuse(text, "sample rate is not finite")
     return IdentRecord(text, cols["t_s"], np.column_stack([cols["drive_x_v"], cols["drive_y_v"]]),
                        np.column_stack([cols["sensor_x_um"], cols["sensor_y_um"]]))
 

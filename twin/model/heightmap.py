@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -86,20 +85,41 @@ class HeightMapSample:
         c = self.config
         hm = read_height_map(c.path, c.height_range_nm, c.channel or None)
         h = hm.height_nm
-        ny, nx = h.shape
+        nx = h.shape[1]
         if c.size_um > 0:
             sx = c.size_um
         elif hm.size_um is not None:
             sx = hm.size_um[0]
         else:
             raise ConfigError(f"height map {c.path}: the file carries no size: give sample.size_um (µm)")
+        self._set_map(h, sx / nx)
+
+    @classmethod
+    def from_array(cls, height_nm, pitch_um: float) -> "HeightMapSample":
+        """A sample from an array, without a file (``config`` is None).
+
+        Parameters
+        ----------
+        height_nm : array_like
+            (ny, nx) heights (nm), row 0 at the lowest y.
+        pitch_um : float
+            Pixel pitch (µm), the same along x and y.
+        """
+        sample = cls.__new__(cls)
+        sample.config = None
+        sample._set_map(np.asarray(height_nm, dtype=float), float(pitch_um))
+        return sample
+
+    def _set_map(self, h: np.ndarray, pitch_um: float) -> None:
+        ny, nx = h.shape
         #: pixel pitch (µm), the same along x and y
-        self.pitch_um = sx / nx
+        self.pitch_um = pitch_um
         self.height = h - float(np.min(h))  # the lowest point on the floor
-        self.size_um = (sx, ny * self.pitch_um)
+        self.size_um = (nx * pitch_um, ny * pitch_um)
         #: pixel-centre coordinates (µm), centred on the sample origin
-        self.x_um = (np.arange(nx) + 0.5) * self.pitch_um - sx / 2
-        self.y_um = (np.arange(ny) + 0.5) * self.pitch_um - self.size_um[1] / 2
+        self.x_um = (np.arange(nx) + 0.5) * pitch_um - self.size_um[0] / 2
+        self.y_um = (np.arange(ny) + 0.5) * pitch_um - self.size_um[1] / 2
+        self._dilated_nm: dict[float, np.ndarray] = {}  # tip radius (nm) -> tip_surface_nm
 
     @property
     def extent_um(self) -> float:
@@ -145,10 +165,6 @@ class HeightMapSample:
         g.hfieldname = "sample_hfield"
         g.pos = [0.0, 0.0, 0.0]
         return [g.name]
-
-    @cached_property
-    def _dilated_nm(self) -> dict:
-        return {}
 
     def tip_surface_nm(self, tip_radius_nm: float) -> np.ndarray:
         """The map's grey dilation with the sphere tip (nm): the apex height of a resting tip
