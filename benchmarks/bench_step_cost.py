@@ -51,7 +51,7 @@ def _pruned_stage(cfg: StageConfig, reach_um: float) -> Stage:
     """The stock full stage without the pillars the tip cannot reach (broad phase kept)."""
     st = Stage(cfg, tier="full")
     spec = st.spec.copy()
-    half, tip_r = st.pillars.side_um / 2, cfg.lever.tip_radius_nm * 1e-3
+    half, tip_r = st.pillars.base_side_um / 2, cfg.lever.tip_radius_nm * 1e-3
     for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
         if np.hypot(max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)) > reach_um + tip_r:
             spec.delete(g)
@@ -117,6 +117,18 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
         "  scanner tier, DSBL_CONTACT": _variant(sc, _flags(D.mjDSBL_CONTACT)),
         "  scanner tier without pillar geoms": _variant(sc, model=sc_nopillar),
     }
+    # sloped sidewalls: every pillar a convex mesh (MuJoCo's convex collision instead of sphere-box),
+    # over the floor as above and with the tip on an edge (the floor and the pillar both near)
+    sloped = apply_overrides(cfg, {"sample.wall_angle_deg": 70.0})
+    for name, c in (("", cfg), (", 70 deg frustum meshes", sloped)):
+        r = reduced_contact_stage(c, reach_um=6.1)
+        if name:
+            r.reset(POS_UM)
+            V[f"  lever_pass default model{name}"] = _variant(r, model=r.model)
+            r = reduced_contact_stage(c, reach_um=6.1)
+        edge = -(r.pillars.rest_points_um()[0] + np.array([r.pillars.base_side_um / 2 + 0.015, 0.0]))
+        r.reset(edge)
+        V[f"  lever_pass default model{name}, tip on an edge"] = _variant(r, model=r.model)
     red2 = reduced_contact_stage(cfg, reach_um=6.1)  # its own model: the flag must not touch `red`
     red2.reset(POS_UM)
     red2.model.opt.disableflags &= ~int(D.mjDSBL_ISLAND)

@@ -9,12 +9,13 @@ Four experiments on the MuJoCo stage (twin.model.contact, docs/physics.md#contac
    each --surface-energies value (dry N2 ~0.03 J/m^2, a water meniscus ~0.072);
 3. a single impact: the rebound ratio measured against contact.restitution, for each --restitutions value;
 4. Fig. 16 rerun: an 8-curve CAV spiral at each --freqs-hz, deflection at 1 MHz, for every
-   restitution and every surface energy: after the up-steps on the outer curves, the ringing's
-   frequency (free flight), how many arcs rise above 1 nm, their decay time, and the fraction of
-   time the tip is off the surface (twin.imaging.ringing).
+   restitution, every surface energy and every sidewall angle (--wall-angles, TGQ1's
+   sample.wall_angle_deg): after the up-steps on the outer curves, the ringing's frequency (free
+   flight), how many arcs rise above 1 nm, their decay time, and the fraction of time the tip is
+   off the surface (twin.imaging.ringing).
 
 The rest of the stage is as configured (--set contact.law=hertz runs parts 2-4 on the Hertz law).
-The sidewall slope and the lever's second mode (issue 17, items 4-5) are not in the twin yet.
+The lever's second flexural mode (issue 17, item 5) is not in the twin yet.
 
 Outputs in --out: contact.png (force-indentation against Hertz, the Fig. 16 traces),
 summary.json (hertz_exponent, pull_off_nN with pull_off_dmt_nN, restitution_measured with
@@ -23,6 +24,7 @@ restitution_parameter, and the ringing table as rows), recording.rrd (the traces
 Examples:
     python scenarios/contact.py
     python scenarios/contact.py --restitutions 0,0.3,0.6 --surface-energies 0 --freqs-hz 120
+    python scenarios/contact.py --restitutions 0 --surface-energies 0 --wall-angles 90,60,45,30
     python scenarios/contact.py --quick --out /tmp/contact
 """
 
@@ -60,8 +62,16 @@ def _list(name: str, text: str, low: float, high: float) -> list[float]:
 
 
 def with_contact(cfg, **changes):
-    """The stage configuration with ``contact.*`` changed (validated)."""
-    return replace(cfg, contact=replace(cfg.contact, **changes)).validate()
+    """The stage configuration with ``contact.*`` changed, and TGQ1's ``wall_angle_deg`` if given
+    (validated)."""
+    angle = changes.pop("wall_angle_deg", None)
+    out = replace(cfg, contact=replace(cfg.contact, **changes))
+    if angle is not None:
+        if not hasattr(cfg.sample, "wall_angle_deg"):
+            raise ConfigError("--wall-angles needs the TGQ1 sample (sample.wall_angle_deg); the configured sample "
+                              "has no sidewall angle")
+        out = replace(out, sample=replace(cfg.sample, wall_angle_deg=angle))
+    return out.validate()
 
 
 def force_indentation(cfg) -> dict:
@@ -85,6 +95,7 @@ def ringing_rows(cfg, loop, freqs, settings, sample_hz, progress) -> tuple[list,
     rows, traces = [], {}
     for label, changes in settings:
         c = with_contact(cfg, **changes)
+        changes = {**changes, "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None)}
         for f in freqs:
             # dense: an underdamped contact may never rest, which the event-driven pass needs (it refuses then)
             tr = ringing_trace(c, loop, f, 6.0, sample_hz, progress, lever_stepping="dense")
@@ -140,6 +151,10 @@ def main(argv=None) -> int:
     p.add_argument("--surface-energies", default="0,0.03,0.072",
                    help="contact.surface_energy_j_per_m2 values, J/m^2 (default %(default)s: none, dry N2, a water "
                         "meniscus)")
+    p.add_argument("--wall-angles", default="90,45,30",
+                   help="TGQ1 sidewall angles, degrees above the floor, of the Fig. 16 rerun (default %(default)s: "
+                        "the box limit, and slopes the 30 nm tip touches; each angle other than the configured one "
+                        "adds a row at e = 0, no adhesion)")
     p.add_argument("--freqs-hz", default="90,120,180", help="CAV frequencies of the Fig. 16 rerun (default %(default)s)")
     p.add_argument("--sample-hz", type=float, default=1e6, help="acquisition rate of the traces (Hz, default 1e6)")
     with sc.start(argv) as run:
@@ -150,14 +165,21 @@ def main(argv=None) -> int:
         rests = _list("--restitutions", a.restitutions, 0.0, 0.99)
         gammas = _list("--surface-energies", a.surface_energies, 0.0, 2.0)
         freqs = _list("--freqs-hz", "120" if a.quick and a.freqs_hz == "90,120,180" else a.freqs_hz, 1e-3, 1e4)
+        angles = _list("--wall-angles", a.wall_angles, 1e-3, 90.0)
+        own_angle = getattr(cfg.sample, "wall_angle_deg", None)
+        if own_angle is None and a.wall_angles == p.get_default("wall_angles"):
+            angles = []  # a sample without sidewalls: the default angles do not apply
+        angles = [w for w in angles if w != own_angle]
         if a.quick:
-            rests, gammas = rests[:2], gammas[:2]
+            rests, gammas, angles = rests[:2], gammas[:2], angles[:1]
         for e in rests:
             with_contact(cfg, restitution=e)
         for g in gammas:
             with_contact(cfg, surface_energy_j_per_m2=g)
+        for w in angles:
+            with_contact(cfg, wall_angle_deg=w)
         run.recorder.log_config({"stage": to_dict(cfg), "restitutions": rests, "surface_energies": gammas,
-                                 "freqs_hz": freqs})
+                                 "wall_angles_deg": angles, "freqs_hz": freqs})
         from twin.model.contact import measure_pull_off, measure_restitution, reduced_modulus_gpa
         from twin.model.stage import Stage
 
@@ -181,6 +203,8 @@ def main(argv=None) -> int:
                             "restitution_parameter": top_impact["restitution_parameter"]})
         settings = [(f"e = {e:g}", {"restitution": e, "surface_energy_j_per_m2": 0.0}) for e in rests]
         settings += [(f"gamma = {g:g} J/m^2", {"restitution": 0.0, "surface_energy_j_per_m2": g}) for g in gammas if g > 0]
+        settings += [(f"wall {w:g} deg", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "wall_angle_deg": w})
+                     for w in angles]
         rows, traces = ringing_rows(cfg, loop, freqs, settings, a.sample_hz, run.progress_enabled)
         run.summary["rows"] = rows
         for (label, f), tr in traces.items():

@@ -81,12 +81,28 @@ def test_tgq1_is_the_default_sample_and_registered_like_any_other():
 
 
 def test_the_stage_builds_the_samples_geometry_from_the_sample():
-    st = Stage(StageConfig(), tier="full")
-    assert st.sample_geoms and all(n.startswith("pillar_") for n in st.sample_geoms)
-    ids = [st.model.geom(n).id for n in st.sample_geoms]
-    # each pillar a box of the sample_surface class at the lattice positions, 20 nm high
-    assert np.allclose(st.model.geom_size[ids, 2], 0.010)
-    assert np.allclose(np.sort(np.unique(np.round(st.model.geom_pos[ids, 0], 9))), st.pillars.centres_um()[:7, 0])
+    # box pillars at 90 deg; square frustums (one shared convex mesh) below
+    for angle in (90.0, 70.0):
+        st = Stage(apply_overrides(StageConfig(), {"sample.wall_angle_deg": angle}), tier="full")
+        assert st.sample_geoms and all(n.startswith("pillar_") for n in st.sample_geoms)
+        ids = [st.model.geom(n).id for n in st.sample_geoms]
+        m = st.model
+        if angle == 90.0:  # each pillar a box of the sample_surface class, 20 nm high
+            assert np.all(m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_BOX) and m.nmesh == 0
+            assert np.allclose(m.geom_size[ids, 2], 0.010)
+        else:  # the mesh's vertices, in the world: footprint at z = 0, top at 20 nm, the sides MuJoCo keeps
+            assert np.all(m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_MESH) and m.nmesh == 1
+            d = mujoco.MjData(m)
+            mujoco.mj_forward(m, d)
+            g = ids[0]
+            v = m.mesh_vert[m.mesh_vertadr[0]: m.mesh_vertadr[0] + m.mesh_vertnum[0]]
+            world = v @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            local = world - world.mean(axis=0) * np.array([1, 1, 0])
+            assert np.allclose(np.sort(np.unique(np.round(local[:, 2], 9))), [0.0, 0.020], atol=1e-9)
+            bottom, top = np.abs(local[local[:, 2] < 0.01, :2]), np.abs(local[local[:, 2] > 0.01, :2])
+            assert np.allclose(bottom, st.pillars.base_side_um / 2) and np.allclose(top, st.pillars.top_side_um / 2)
+            assert st.pillars.top_side_um < 1.5 < st.pillars.base_side_um
+        assert np.allclose(np.sort(np.unique(np.round(m.geom_pos[ids, 0], 9))), st.pillars.centres_um()[:7, 0])
 
 
 def test_sample_parameters_come_from_set_sample(one_block):
@@ -173,7 +189,7 @@ def test_a_sample_without_pillars_is_stepped_densely(one_block):
     assert st.pillars is None and st.sample_geoms == ["block"]
     assert resolve_stepping(cfg, "auto") == "dense" and resolve_stepping(StageConfig(), "auto") == "auto"
     u = np.tile(st.static_voltage((-0.9, 0.0)), (40, 1))  # scanner held: the tip over the block's edge region
-    with pytest.raises(ConfigError, match="needs a sample of box pillars.*'one-block'.*dense"):
+    with pytest.raises(ConfigError, match="needs a sample of square pillars.*'one-block'.*dense"):
         lever_pass(cfg, u, start_xy_um=(-0.9, 0.0), stepping="events")
     lp = lever_pass(cfg, u, start_xy_um=(-0.9, 0.0), stepping="auto")
     assert lp.stepping == "dense" and lp.complete

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_contact_scenario(tmp_path):
     out = tmp_path / "contact"
     p = subprocess.run([sys.executable, str(ROOT / "scenarios" / "contact.py"), "--no-progress", "--no-record",
-                        "--out", str(out), "--restitutions", "0,0.5", "--surface-energies", "0.03",
+                        "--out", str(out), "--restitutions", "0,0.5", "--surface-energies", "0.03", "--wall-angles", "90,45",
                         "--freqs-hz", "5,120"], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
@@ -25,7 +25,8 @@ def test_contact_scenario(tmp_path):
     assert s["pull_off_dmt_nN"] == pytest.approx(4 * 3.14159265 * 30 * 0.03, rel=1e-6)
     assert s["restitution_measured"] == pytest.approx(s["restitution_parameter"], rel=0.05)
     rows = {(r["setting"], r["freq_hz"]): r for r in s["rows"]}
-    assert len(rows) == 6  # e = 0, e = 0.5, gamma = 0.03 at 5 and 120 Hz
+    assert len(rows) == 8  # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one) at 5 and 120 Hz
+    assert rows[("wall 45 deg", 120.0)]["wall_angle_deg"] == 45.0 and rows[("e = 0", 120.0)]["wall_angle_deg"] == 90.0
     for (label, f), r in rows.items():
         if f == 5.0:  # no ringing at 5 Hz: the tip never leaves the surface
             assert r["off_surface_fraction"] == 0.0 and r["max_cycles"] == 0, label

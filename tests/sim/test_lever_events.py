@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.model.grating import TGQ1Grating
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows, rest_states
@@ -26,11 +28,14 @@ def _pair(u, **kw):
     return dense, events
 
 
-def test_footprint_distance_of_known_points():
-    g = TGQ1Grating(CFG.sample).pillars
-    half = g.side_um / 2  # 0.75 µm
+@pytest.mark.parametrize("angle", [90.0, 70.0])
+def test_footprint_distance_of_known_points(angle):
+    g = TGQ1Grating(dataclasses.replace(CFG.sample, wall_angle_deg=angle)).pillars
+    half = g.base_side_um / 2  # 0.75 µm for boxes; + half the wall's run (20 nm / tan 70 deg = 7.28 nm) at 70 deg
+    assert half == pytest.approx(0.75 + (0.0 if angle == 90 else 0.020 / math.tan(math.radians(70)) / 2), abs=1e-12)
     p = CFG.sample.period_um
-    d = g.footprint_distance_um(np.array([0.0, 0.7, 0.8, p / 2, 0.8, 3.0]), np.array([0.0, 0.0, 0.0, p / 2, 0.8, 0.1]))
+    d = g.footprint_distance_um(np.array([0.0, half - 0.05, half + 0.05, p / 2, half + 0.05, 3.0]),
+                                np.array([0.0, 0.0, 0.0, p / 2, half + 0.05, 0.1]))
     np.testing.assert_allclose(d, [-half, -0.05, 0.05, math.hypot(p / 2 - half, p / 2 - half), math.hypot(0.05, 0.05),
                                    -(half - 0.1)], atol=1e-12)
     # beyond the patterned extent there is no pillar: the floor, no edge
@@ -47,15 +52,18 @@ def test_rest_states_are_the_preload_and_the_step():
     assert drift < 1e-6 and abs(rest[FLOOR][1]) < 1e-9 and abs(rest[TOP][1]) < 1e-9
 
 
-def test_a_parked_tip_needs_only_the_landing_window():
-    st = reduced_contact_stage(CFG, 1.0)
+@pytest.mark.parametrize("angle", [90.0, 70.0])
+def test_a_parked_tip_needs_only_the_landing_window(angle):
+    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle}), 1.0)
     xy = np.zeros((400, 2))  # tip over the centre of the central pillar, 0.75 µm from any edge
     active, level = active_ticks(st, xy, 5.0)
     assert not active.any() and np.all(level == TOP)
     assert plan_windows(active, 1, 2, 4) == [[0, 3]]
-    # reach sqrt(30^2 - 10^2) = 28.3 nm + 5 nm margin outside an edge, 5 nm inside
-    for d_um, expect in ((0.033, True), (0.034, False), (-0.004, True), (-0.006, False)):
-        xy_edge = -np.array([[0.75 + d_um, 0.0]] * 2)  # parked (no motion within the tick)
+    # reach sqrt(30^2 - 10^2) = 28.3 nm + 5 nm margin outside the footprint; inside, the wall's run
+    # (0, or 7.28 nm at 70 deg) + 5 nm
+    run_um = st.pillars.wall_run_um
+    for d_um, expect in ((0.033, True), (0.034, False), (-0.004 - run_um, True), (-0.006 - run_um, False)):
+        xy_edge = -np.array([[st.pillars.base_side_um / 2 + d_um, 0.0]] * 2)  # parked (no motion within the tick)
         assert active_ticks(st, xy_edge, 5.0)[0].tolist() == [expect] * 2, d_um
 
 

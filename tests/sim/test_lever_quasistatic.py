@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
+from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.imaging import ImagingSettings
 from twin.sim.lever.events import FLOOR, TOP, contact_margin_nm, reach_nm, rest_states
@@ -19,8 +20,9 @@ from twin.model.stage import Stage
 CFG = StageConfig()
 
 
-def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_edge():
-    st = reduced_contact_stage(CFG, 4.0)
+@pytest.mark.parametrize("angle", [90.0, 70.0])
+def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_edge(angle):
+    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle}), 4.0)
     d_nm, q_nm = equilibrium_table(st)
     rest, drift = rest_states(st)
     # static solve (mj_forward, qacc = 0) and 2 ms of stepping agree on both faces
@@ -29,13 +31,16 @@ def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_e
     # on the edge: the sphere on a line at height h, q_rigid = preload + h - R + R n_z, with MuJoCo's
     # linear soft contact sinking the tip along the tilted normal (n_z = sqrt(R^2 - d^2) / R) by
     # a depth proportional to the force: q = q_rigid / (1 + c / n_z^2), c from the floor
-    # (q_floor = preload / (1 + c); the stepped step height is 19.94 nm, not 20)
+    # (q_floor = preload / (1 + c); the stepped step height is 19.94 nm, not 20). A 70 deg wall moves
+    # that edge in by its run w and hides its face: the 30 nm sphere touches the face only above
+    # R (1 - cos 70 deg) = 19.7 nm (its top 0.3 nm); lower, it already rests on the floor
     R, h, P = CFG.lever.tip_radius_nm, CFG.sample.height_nm, CFG.lever.preload_nm
+    w = st.pillars.wall_run_um * 1e3
     c = P / q_nm[-1] - 1.0
     assert 1e-3 < c < 1e-2
     for d in (1.0, 5.0, 10.0, 20.0, 25.0, 27.0):  # (near the reach the floor touches as well)
         nz = math.sqrt(R * R - d * d) / R
-        assert abs(np.interp(d, d_nm, q_nm) - (P + h - R + R * nz) / (1 + c / nz ** 2)) < 0.01, d
+        assert abs(np.interp(d - w, d_nm, q_nm) - (P + h - R + R * nz) / (1 + c / nz ** 2)) < 0.01, d
     reach = reach_nm(st) + contact_margin_nm(st.model)
     assert np.interp(reach + 0.5, d_nm, q_nm) == pytest.approx(q_nm[-1], abs=1e-9)
     with pytest.raises(ConfigError, match="points"):

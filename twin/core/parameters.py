@@ -345,6 +345,9 @@ class TGQ1Config:
         Half-width of the patterned area, µm (in [8, 200] µm).
     offset_x_um, offset_y_um : float
         x and y of a square's centre in the sample frame, µm.
+    wall_angle_deg : float
+        Angle of the sidewalls above the floor, degrees, in (0, 90]: 90 = box pillars (the
+        vertical limit), less = square frustums whose side at half height is ``duty * period_um``.
     """
 
     period_um: float = param(3.0, "µm", "paper Sec. VI-B: TGQ1 3 µm period", "sure")
@@ -353,9 +356,16 @@ class TGQ1Config:
     extent_um: float = param(10.5, "µm", "half-width of the patterned area (>= 8 µm required)", "choice")
     offset_x_um: float = param(0.0, "µm", "x of a square centre in the sample frame", "choice")
     offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
+    wall_angle_deg: float = param(
+        90.0, "deg", "NT-MDT states no sidewall angle for TGQ1 (its TGG1 grating: 70 deg, Si {111} facets; dry-etched "
+        "SiO2 steps 70-90 deg, wet-etched ~45 deg). A 30 nm tip on a 20 nm step never touches a wall steeper than "
+        "acos(1 - h/R) = 70.5 deg (it reaches the floor first): every angle from there to 90 images as the box pillar "
+        "(edge width 16.6 nm at 70 and 90 deg, measured), which MuJoCo collides exactly (sphere-box) and 13 % faster "
+        "than the frustum mesh at an edge (benchmarks/bench_step_cost.py) (docs/physics.md#sloped-sidewalls)", "guess")
 
     def validate(self) -> None:
-        """Raise :class:`ConfigError` when the period, height, duty or extent (in [8, 200] µm) is out of range."""
+        """Raise :class:`ConfigError` when the period, height, duty, extent (in [8, 200] µm) or wall angle
+        (in (0, 90] deg, with a top left) is out of range."""
         require_finite_positive("sample.period_um", self.period_um, "µm")
         require_finite_positive("sample.height_nm", self.height_nm, "nm")
         require(0 < self.duty < 1, f"sample.duty must be in (0, 1), got {self.duty}")
@@ -363,6 +373,13 @@ class TGQ1Config:
             math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
             f"sample.extent_um must be in [8, 200] µm, got {self.extent_um}",
         )
+        a = self.wall_angle_deg
+        require(math.isfinite(a) and 0 < a <= 90, f"sample.wall_angle_deg must be in (0, 90] degrees, got {a}")
+        run_um = 0.0 if a == 90 else self.height_nm * 1e-3 / math.tan(math.radians(a))
+        lowest = math.degrees(math.atan(self.height_nm * 1e-3 / (self.duty * self.period_um)))
+        require(run_um < self.duty * self.period_um,
+                f"sample.wall_angle_deg = {a:g} lets the walls meet below the top (each runs {run_um:.4g} µm, the side "
+                f"at half height is {self.duty * self.period_um:g} µm): it must be in ({lowest:.3g}, 90] degrees")
 
 
 @dataclass

@@ -267,7 +267,7 @@ def measure_force_indentation(stage, forces_nN, settle_steps: int = 4000):
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of box pillars (the tip is set on the floor between them).
+        A full-tier stage with a sample of square pillars (the tip is set on the floor between them).
     forces_nN : array_like
         Total contact forces to apply (nN, > 0).
     settle_steps : int
@@ -332,7 +332,7 @@ def measure_restitution(stage, speed_um_s: float | None = None, max_steps: int =
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of box pillars (the tip lands between them).
+        A full-tier stage with a sample of square pillars (the tip lands between them).
     speed_um_s : float, optional
         Impact speed (µm/s); default :func:`impact_speed_um_s`.
     max_steps : int
@@ -412,7 +412,7 @@ def rest_chatter_nm(stage, settle_ms: float = 6.0) -> float:
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of box pillars.
+        A full-tier stage with a sample of square pillars.
     settle_ms : float
         Simulated time (ms).
     """
@@ -442,7 +442,7 @@ def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> fl
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of box pillars.
+        A full-tier stage with a sample of square pillars.
     ramp_ms, settle_ms : float
         The retract ramp's and the settling's durations (ms).
     """

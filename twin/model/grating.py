@@ -4,6 +4,11 @@ Sample frame: the grating body rides on the scanner; x, y in µm, heights in nm,
 at height 0 and the tops of the square pillars at ``height_nm``. A pillar is centred at
 ``(offset_x_um, offset_y_um)`` and the lattice repeats every ``period_um``.
 
+Sidewalls rise at ``wall_angle_deg`` from the floor: 90 gives box pillars (the vertical limit),
+less gives square frustums (convex meshes in MuJoCo) whose side at half height is ``side_um``,
+so the duty cycle an image measures at half height does not depend on the angle
+(docs/physics.md#sloped-sidewalls).
+
 Because the sample moves under a fixed tip, the sample point under the tip when the
 scanner is displaced by (x, y) is (-x, -y): :func:`twin.model.samples.height_under_tip_nm` does that.
 
@@ -27,24 +32,30 @@ from twin.core.parameters import TGQ1Config
 
 #: prefix of the pillar geoms' names in the MJCF model
 PILLAR_PREFIX = "pillar_"
+#: name of the mesh asset of a sloped pillar (one square frustum, shared by all pillars)
+FRUSTUM_MESH = "pillar_frustum"
 
 
 @dataclass(frozen=True)
 class PillarLattice:
-    """Square box pillars of one height on a flat floor, on a square lattice.
+    """Square pillars of one height on a flat floor, on a square lattice: boxes, or square
+    frustums when the sidewalls slope.
 
     Parameters
     ----------
     period_um : float
         Lattice period (µm).
     side_um : float
-        Side of a square pillar (µm).
+        Side of a square pillar at half its height (µm); the side of a box pillar.
     height_nm : float
         Pillar height above the floor (nm).
     extent_um : float
         Half-width of the patterned square (µm): only pillars fully inside it exist.
     offset_x_um, offset_y_um : float
         Centre of one pillar in the sample frame (µm).
+    wall_angle_deg : float
+        Angle of the sidewalls above the floor (degrees, in (0, 90]); 90 = box pillars. A wall
+        runs ``height / tan(angle)`` horizontally, which must stay below ``side_um``.
     """
 
     period_um: float
@@ -53,6 +64,36 @@ class PillarLattice:
     extent_um: float
     offset_x_um: float = 0.0
     offset_y_um: float = 0.0
+    wall_angle_deg: float = 90.0
+
+    def __post_init__(self):
+        a = self.wall_angle_deg
+        if not (math.isfinite(a) and 0 < a <= 90):
+            raise ConfigError(f"wall_angle_deg must be in (0, 90] degrees, got {a}")
+        if self.wall_run_um >= self.side_um:
+            raise ConfigError(f"sidewalls at {a:g} deg run {self.wall_run_um * 1e3:.4g} nm, not less than the "
+                              f"{self.side_um:g} µm side at half height: raise wall_angle_deg above "
+                              f"{math.degrees(math.atan(self.height_nm * 1e-3 / self.side_um)):.3g} deg")
+
+    @property
+    def sloped(self) -> bool:
+        """Whether the sidewalls slope (``wall_angle_deg`` < 90): frustum pillars."""
+        return self.wall_angle_deg < 90.0
+
+    @property
+    def wall_run_um(self) -> float:
+        """Horizontal run of a sidewall from the floor to the top (µm): height / tan(angle), 0 for boxes."""
+        return 0.0 if not self.sloped else self.height_nm * 1e-3 / math.tan(math.radians(self.wall_angle_deg))
+
+    @property
+    def base_side_um(self) -> float:
+        """Side of a pillar's footprint on the floor (µm)."""
+        return self.side_um + self.wall_run_um
+
+    @property
+    def top_side_um(self) -> float:
+        """Side of a pillar's flat top (µm)."""
+        return self.side_um - self.wall_run_um
 
     @property
     def offset_um(self) -> np.ndarray:
@@ -77,8 +118,8 @@ class PillarLattice:
         return c, c + np.array([self.period_um / 2, self.period_um / 2])
 
     def centres_um(self) -> np.ndarray:
-        """(n, 2) centres of all pillars that lie fully inside ±extent_um."""
-        half = self.side_um / 2
+        """(n, 2) centres of all pillars whose footprint lies fully inside ±extent_um."""
+        half = self.base_side_um / 2
         n = int(math.ceil((self.extent_um + abs(self.offset_x_um) + abs(self.offset_y_um)) / self.period_um)) + 1
         k = np.arange(-n, n + 1)
         xs = self.offset_x_um + k * self.period_um
@@ -88,11 +129,36 @@ class PillarLattice:
         X, Y = np.meshgrid(xs, ys, indexing="xy")
         return np.column_stack([X.ravel(), Y.ravel()])
 
-    def add_to_spec(self, body, default_class) -> list[str]:
-        """Add the pillars as box geoms named ``pillar_<i>`` to an MjSpec body.
+    def frustum_vertices_um(self) -> np.ndarray:
+        """(8, 3) vertices (µm) of a sloped pillar centred on the origin: its footprint at z = 0,
+        its top at z = height."""
+        b, t, h = self.base_side_um / 2, self.top_side_um / 2, self.height_nm * 1e-3
+        corners = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], dtype=float)
+        return np.vstack([np.column_stack([corners * b, np.zeros(4)]), np.column_stack([corners * t, np.full(4, h)])])
 
-        Box pillars, not a height field: boxes are exact, height fields facet sharp steps
-        (docs/physics.md#contact-at-nm-scale).
+    def add_assets(self, spec) -> None:
+        """Add the frustum mesh (:data:`FRUSTUM_MESH`) to the MjSpec when the walls slope (before
+        :meth:`add_to_spec`); box pillars need no asset.
+
+        Parameters
+        ----------
+        spec : mujoco.MjSpec
+            The stage's spec (lengths in µm).
+        """
+        if self.sloped:
+            mesh = spec.add_mesh()
+            mesh.name = FRUSTUM_MESH
+            mesh.uservert = self.frustum_vertices_um().ravel().tolist()
+
+    def add_to_spec(self, body, default_class) -> list[str]:
+        """Add the pillars as geoms named ``pillar_<i>`` to an MjSpec body: boxes, or the
+        frustum mesh of :meth:`add_assets` when the walls slope.
+
+        Boxes and convex meshes, not a height field: they are exact, height fields facet sharp
+        steps (docs/physics.md#contact-at-nm-scale). MuJoCo collides a sphere with a convex mesh
+        by its convex-collision algorithm; it places the mesh on its own centre of mass, so the
+        compiled ``geom_pos`` of a frustum lies a little above half its height (MuJoCo's choice;
+        the surface stays where the vertices put it, which the tests measure).
 
         Parameters
         ----------
@@ -114,17 +180,28 @@ class PillarLattice:
             # (assigning .classname later leaves MuJoCo's global defaults, e.g. condim 3)
             g = body.add_geom(default=default_class)
             g.name = f"{PILLAR_PREFIX}{i}"
-            g.type = mujoco.mjtGeom.mjGEOM_BOX
-            g.size = [half, half, h_um / 2]
-            g.pos = [cx, cy, h_um / 2]
+            if self.sloped:
+                g.type = mujoco.mjtGeom.mjGEOM_MESH
+                g.meshname = FRUSTUM_MESH
+                g.pos = [cx, cy, 0.0]
+            else:
+                g.type = mujoco.mjtGeom.mjGEOM_BOX
+                g.size = [half, half, h_um / 2]
+                g.pos = [cx, cy, h_um / 2]
             names.append(g.name)
         return names
 
     def tip_height_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
         """Height (nm) of the apex of a sphere tip resting on the surface at sample point (x, y).
 
-        This is the tip-convolved truth: a sphere of radius R resting near a pillar edge at
-        horizontal distance d < R sits on the edge at apex height h - R + sqrt(R^2 - d^2).
+        This is the tip-convolved truth. The sphere's centre rests at the highest of the heights
+        at which it touches each face, edge or vertex of the nearest pillar, or the floor
+        (the surface is the union of convex pieces, and on each piece the touching height is
+        unique): the floor (centre at R), the flat top (its edges and corners included: h +
+        sqrt(R^2 - d^2) at horizontal distance d from the top square), a sloped face (tangent:
+        the centre R along the face's normal), and the sloped corner edge (the sphere on a
+        line). For box pillars this is h - R + sqrt(R^2 - d^2) near an edge at horizontal
+        distance d < R from the footprint.
 
         Parameters
         ----------
@@ -136,26 +213,28 @@ class PillarLattice:
         x = np.asarray(x_um, dtype=float)
         y = np.asarray(y_um, dtype=float)
         p = self.period_um
-        half = self.side_um / 2
-        # position relative to the nearest pillar centre of the (infinite) lattice
-        dx = np.abs((x - self.offset_x_um + p / 2) % p - p / 2)
-        dy = np.abs((y - self.offset_y_um + p / 2) % p - p / 2)
-        ex = np.maximum(dx - half, 0.0)
-        ey = np.maximum(dy - half, 0.0)
-        d_nm = np.hypot(ex, ey) * 1e3
+        # position relative to the nearest pillar centre of the (infinite) lattice, folded into
+        # the octant u >= v >= 0 (the pillar's symmetry), nm
+        dx = np.abs((x - self.offset_x_um + p / 2) % p - p / 2) * 1e3
+        dy = np.abs((y - self.offset_y_um + p / 2) % p - p / 2) * 1e3
+        u, v = np.maximum(dx, dy), np.minimum(dx, dy)
         h = self.height_nm
+        a_b, a_t = self.base_side_um / 2 * 1e3, self.top_side_um / 2 * 1e3
         R = float(tip_radius_nm)
         if R <= 0:
-            z = np.where(d_nm <= 0, h, 0.0)
+            if self.sloped:
+                z = np.clip((a_b - u) * math.tan(math.radians(self.wall_angle_deg)), 0.0, h)
+            else:
+                z = np.where(u <= a_b, h, 0.0)
         else:
-            z = np.where(d_nm < R, h - R + np.sqrt(np.maximum(R * R - d_nm * d_nm, 0.0)), 0.0)
-            z = np.maximum(z, 0.0)
+            z = _sphere_on_frustum_nm(u, v, a_t, a_b, h, R)
         inside = (np.abs(x) <= self.extent_um) & (np.abs(y) <= self.extent_um)
         return np.where(inside, z, 0.0)
 
     def footprint_distance_um(self, x_um, y_um) -> np.ndarray:
         """Signed horizontal distance (µm) from sample-frame points to the nearest pillar's
-        footprint boundary: > 0 outside (over the floor), < 0 inside (over a pillar top).
+        footprint boundary (its base on the floor): > 0 outside (over the floor), < 0 inside
+        (over a pillar; over its flat top below -:attr:`wall_run_um`).
 
         Points whose nearest lattice pillar lies outside ``±extent_um`` (no pillar there)
         get +inf (the floor, no edge near).
@@ -168,7 +247,7 @@ class PillarLattice:
         x = np.asarray(x_um, dtype=float)
         y = np.asarray(y_um, dtype=float)
         p = self.period_um
-        half = self.side_um / 2
+        half = self.base_side_um / 2
         # position relative to the nearest lattice centre (in place: ~1 M points per lever pass)
         rx = x - self.offset_x_um
         rx -= p * np.rint(rx / p)
@@ -187,11 +266,92 @@ class PillarLattice:
         return d
 
 
+    def edge_distance_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
+        """The tip's distance (nm) from a straight pillar edge at which a sphere tip of radius
+        ``tip_radius_nm`` rests as high as it rests at sample points (x, y): the signed footprint
+        distance (:meth:`footprint_distance_um`) wherever the geometry is a straight edge's.
+
+        For box pillars it is the footprint distance itself (at a corner the sphere rests on the
+        corner point as on an edge line at the same distance). Near a sloped pillar's corner the
+        sphere rests on the sloped corner edge instead, lower than at the same distance from a
+        straight edge (up to 5.6 nm at 70 deg, R = 30 nm); there the distance returned is the one
+        at which the straight edge's profile has the same height, so that a table measured along a
+        straight edge (:func:`twin.sim.lever.quasistatic.equilibrium_table`) holds at corners too.
+
+        Parameters
+        ----------
+        x_um, y_um : array_like
+            Sample-frame points (µm).
+        tip_radius_nm : float
+            Radius of the sphere tip (nm).
+        """
+        sd = self.footprint_distance_um(x_um, y_um) * 1e3
+        if not self.sloped or tip_radius_nm <= 0:
+            return sd
+        d_tab, z_tab = self._edge_profile_nm(float(tip_radius_nm))
+        z = self.tip_height_nm(x_um, y_um, tip_radius_nm)
+        h = self.height_nm
+        out = np.asarray(sd, dtype=float).copy()
+        on_wall = (z > 0) & (z < h) & np.isfinite(sd)
+        out[on_wall] = np.interp(z[on_wall], z_tab[::-1], d_tab[::-1])
+        d_floor = float(d_tab[np.argmax(z_tab <= 0)])  # where the straight edge's profile reaches the floor
+        floor = (z <= 0) & (out < d_floor)
+        out[floor] = d_floor
+        top = z >= h
+        out[top] = np.minimum(out[top], -self.wall_run_um * 1e3)
+        return out
+
+    def _edge_profile_nm(self, tip_radius_nm: float) -> tuple[np.ndarray, np.ndarray]:
+        """(d, z) of the tip-convolved profile along a straight edge (nm), d from the top's edge to
+        beyond the reach, z strictly decreasing between h and 0; cached per tip radius."""
+        cache = self.__dict__.setdefault("_profiles", {})
+        if tip_radius_nm not in cache:
+            w = self.wall_run_um * 1e3
+            d = np.linspace(-w, tip_radius_nm + 1.0, 20001)
+            a_b = self.base_side_um / 2 * 1e3
+            z = _sphere_on_frustum_nm(a_b + d, np.zeros_like(d), a_b - w, a_b, self.height_nm, tip_radius_nm)
+            keep = np.concatenate([[True], np.diff(z) < 0])  # strictly decreasing for the inverse
+            cache[tip_radius_nm] = (d[keep], z[keep])
+        return cache[tip_radius_nm]
+
+def _sphere_on_frustum_nm(u, v, a_t: float, a_b: float, h: float, R: float) -> np.ndarray:
+    """Apex height (nm) of a sphere of radius R (nm) resting over the point (u, v) (nm, u >= v >= 0,
+    from the centre of a square pillar with top half-side a_t, base half-side a_b and height h, nm)
+    on that pillar or the floor: the highest touching centre height, minus R."""
+    zc = np.full(np.shape(u), R)  # the floor
+    # the flat top, its edges and its corner: h + sqrt(R^2 - d^2) within d < R of the top square
+    d2 = np.maximum(u - a_t, 0.0) ** 2 + np.maximum(v - a_t, 0.0) ** 2
+    top = d2 < R * R
+    zc[top] = np.maximum(zc[top], h + np.sqrt(R * R - d2[top]))
+    w = a_b - a_t
+    if w > 0:
+        s, c = h / math.hypot(h, w), w / math.hypot(h, w)  # sin, cos of the wall angle
+        # the +u face (u' sin + z cos = a_b sin): the centre R along its outward normal (sin, 0, cos)
+        zf = (a_b * s + R - u * s) / c
+        fu = u - R * s  # the foot's u; the face spans a_t <= u' <= a_b with |v'| <= u'
+        ok = (fu >= a_t) & (fu <= a_b) & (v <= fu) & (zf - R * c >= 0)
+        zc[ok] = np.maximum(zc[ok], zf[ok])
+        # the corner edge from (a_b, a_b, 0) to (a_t, a_t, h): a sphere on a line, distance R
+        L = math.sqrt(2 * w * w + h * h)
+        ex, ey, ez = -w / L, -w / L, h / L
+        A, B = u - a_b, v - a_b
+        P = A * ex + B * ey
+        k = 1.0 - ez * ez
+        disc = (P * ez) ** 2 - k * (A * A + B * B - P * P - R * R)
+        good = disc >= 0
+        zl = np.full(np.shape(u), -np.inf)
+        zl[good] = (P[good] * ez + np.sqrt(disc[good])) / k
+        t = P + zl * ez  # the foot's distance along the edge
+        ok = good & (t >= 0) & (t <= L)
+        zc[ok] = np.maximum(zc[ok], zl[ok])
+    return np.maximum(zc - R, 0.0)
+
+
 class TGQ1Grating:
     """The TGQ1 calibration grating (NT-MDT): the first sample of the sample door.
 
     Square SiO2 pillars, 20 nm high, 1.5 µm wide on a 3 µm period (paper Sec. VI-B), as
-    box geoms (:class:`PillarLattice`).
+    frustum meshes with sidewalls at ``wall_angle_deg`` (box geoms at 90 deg; :class:`PillarLattice`).
 
     Parameters
     ----------
@@ -207,7 +367,8 @@ class TGQ1Grating:
         self.config = config if config is not None else TGQ1Config()
         c = self.config
         self.pillars = PillarLattice(period_um=c.period_um, side_um=c.duty * c.period_um, height_nm=c.height_nm,
-                                     extent_um=c.extent_um, offset_x_um=c.offset_x_um, offset_y_um=c.offset_y_um)
+                                     extent_um=c.extent_um, offset_x_um=c.offset_x_um, offset_y_um=c.offset_y_um,
+                                     wall_angle_deg=c.wall_angle_deg)
 
     @property
     def extent_um(self) -> float:
@@ -218,6 +379,16 @@ class TGQ1Grating:
     def side_um(self) -> float:
         """Side of a square pillar (µm)."""
         return self.pillars.side_um
+
+    def add_assets(self, spec) -> None:
+        """Add the pillars' mesh asset when the walls slope (:meth:`PillarLattice.add_assets`).
+
+        Parameters
+        ----------
+        spec : mujoco.MjSpec
+            The stage's spec.
+        """
+        self.pillars.add_assets(spec)
 
     def add_to_spec(self, body, default_class) -> list[str]:
         """Add the pillars to the sample body (:meth:`PillarLattice.add_to_spec`).

@@ -23,7 +23,7 @@ A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object 
     Adds the assets its geoms use (e.g. a height field) to the MjSpec, before ``add_to_spec``.
 
 and optionally ``pillars``: a :class:`twin.model.grating.PillarLattice` when the sample is
-square box pillars of one height on a flat floor. The event-driven and quasi-static lever
+square pillars (boxes or sloped frustums) of one height on a flat floor. The event-driven and quasi-static lever
 passes (:mod:`twin.sim.lever`) need it (they rest the lever on the two flat levels between
 edges); a sample without it is stepped densely (``imaging.lever_stepping = "auto"`` then
 picks ``dense``).

@@ -227,10 +227,10 @@ class Stage:
         Parameters
         ----------
         what : str
-            The method that needs a sample of box pillars, e.g. ``"the event-driven lever pass"``.
+            The method that needs a sample of square pillars, e.g. ``"the event-driven lever pass"``.
         """
         if self.pillars is None:
-            raise ConfigError(f"{what} needs a sample of box pillars on a flat floor (sample.pillars); sample "
+            raise ConfigError(f"{what} needs a sample of square pillars on a flat floor (sample.pillars); sample "
                               f"{self.sample.name!r} has none: use imaging.lever_stepping = \"dense\" (or \"auto\")")
         return self.pillars
 

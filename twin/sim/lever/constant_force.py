@@ -23,7 +23,7 @@ Two ways of stepping (``stepping``):
     steps only the windows where the tip can touch an edge (the windows of
     :mod:`twin.sim.lever.events`), from the propagated state, and each window continues until
     the tip is back on a face; a linear stretch in which the tip would leave the surface
-    (the contact would pull) is cut there and stepped too. Needs a sample of box pillars, a
+    (the contact would pull) is cut there and stepped too. Needs a sample of square pillars, a
     z controller that is a ``StateSpace`` (:class:`controllers.z_loop.ZController`) and the
     acquisition at the controller rate; ``"auto"`` picks it when these hold, dense otherwise.
 
@@ -126,7 +126,7 @@ def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
     Parameters
     ----------
     st : Stage
-        A z-axis, full-tier stage with a sample of box pillars and the z loop set.
+        A z-axis, full-tier stage with a sample of square pillars and the z loop set.
     ctl : object
         Its linear z controller.
     settle_ticks : int
@@ -205,7 +205,7 @@ def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> s
         raise ConfigError(f"the constant-force stepping must be one of {', '.join(CF_STEPPINGS)}, got {stepping!r}")
     why = []
     if stage.pillars is None:
-        why.append(f"sample {stage.sample.name!r} has no box pillars")
+        why.append(f"sample {stage.sample.name!r} has no square pillars")
     if not _linear_controller(ctl):
         why.append("the z controller is a Python object (not a StateSpace)")
     if sample_hz is not None and abs(sample_hz - stage.fs_hz) > 1e-9 * stage.fs_hz:

@@ -116,14 +116,15 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray |
     """(active (n,) bool, level (n,) int) per tick from the scanner displacement (µm).
 
     Tick k is active when, during [t_k, t_k+1], the tip centre can come within
-    :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within ``margin`` of
-    its edge from inside; ``level`` is :data:`TOP` over a footprint and :data:`FLOOR` elsewhere.
+    :func:`reach_nm` ``+ margin`` of a pillar footprint from outside, or within
+    :func:`inner_band_nm` ``+ margin`` of its edge from inside; ``level`` is :data:`TOP` over a
+    footprint and :data:`FLOOR` elsewhere (inactive ticks lie on one of the two).
     ``sd_nm`` (n,), if given, is the tip's signed footprint distance (nm) at the ticks.
 
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of box pillars.
+        ``full``-tier stage with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -141,7 +142,8 @@ def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray |
         step_nm[:-1] = mv
         step_nm[1:] = np.maximum(step_nm[1:], mv)  # the tick before and after each move
     r_nm = reach_nm(stage) + contact_margin_nm(stage.model)
-    active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(margin_nm + step_nm))
+    in_nm = inner_band_nm(stage)
+    active = (sd_nm < r_nm + margin_nm + step_nm) & (sd_nm > -(in_nm + margin_nm + step_nm))
     level = np.where(sd_nm < 0, TOP, FLOOR)
     return active, level
 
@@ -153,7 +155,7 @@ def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     stage : Stage
-        A stage with a sample of box pillars.
+        A stage with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacements (µm); the tip is over the sample point ``-xy_um``.
     """
@@ -161,15 +163,29 @@ def tick_footprint_distance_nm(stage, xy_um: np.ndarray) -> np.ndarray:
     return stage.require_pillars("the event-driven lever pass").footprint_distance_um(-xy[:, 0], -xy[:, 1]) * 1e3
 
 
-def reach_nm(stage) -> float:
-    """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
-    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R (the stage's tip
-    radius R and its sample's pillar height h).
+def inner_band_nm(stage) -> float:
+    """Distance (nm) inside a pillar footprint over which the tip is on a sidewall, not the flat
+    top: the wall's horizontal run (0 for box pillars; :attr:`twin.model.grating.PillarLattice.wall_run_um`).
 
     Parameters
     ----------
     stage : Stage
-        A stage with a sample of box pillars.
+        A stage with a sample of pillars.
+    """
+    return stage.require_pillars("the event-driven lever pass").wall_run_um * 1e3
+
+
+def reach_nm(stage) -> float:
+    """Horizontal distance (nm) from a pillar footprint within which a sphere tip resting on
+    the floor touches the pillar: sqrt(R^2 - (R - h)^2) for h < R, else R (the stage's tip
+    radius R and its sample's pillar height h). For sloped walls that is an upper bound (the
+    sphere meets the face at R tan(angle / 2) and the top edge at the vertical wall's reach
+    minus the wall's run, both less; docs/physics.md#sloped-sidewalls).
+
+    Parameters
+    ----------
+    stage : Stage
+        A stage with a sample of square pillars.
     """
     R = stage.config.lever.tip_radius_nm
     h = stage.require_pillars("the event-driven lever pass").height_nm
@@ -229,7 +245,7 @@ def planned_windows(stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of box pillars.
+        ``full``-tier stage with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -264,7 +280,7 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of box pillars; it is reset.
+        ``full``-tier stage with a sample of square pillars; it is reset.
     settle_ms : float
         Time stepped on each face (ms).
     """
@@ -301,7 +317,7 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of box pillars.
+        ``full``-tier stage with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -330,7 +346,8 @@ def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd
         sd = stage.pillars.footprint_distance_um(-pts[..., 0], -pts[..., 1]) * 1e3
         cell_nm = np.hypot(*(p1 - p0).T) * 1e3 / c
         r_nm = reach_nm(stage) + contact_margin_nm(stage.model)
-        near = (sd < r_nm + margin_nm + cell_nm[:, None]) & (sd > -(margin_nm + cell_nm[:, None]))
+        in_nm = inner_band_nm(stage)
+        near = (sd < r_nm + margin_nm + cell_nm[:, None]) & (sd > -(in_nm + margin_nm + cell_nm[:, None]))
         act = near[:, :-1] | near[:, 1:]  # (nk, c)
         idx = (k[:, None] * c + np.arange(c)[None, :]).ravel()
         active[idx] = act.ravel()

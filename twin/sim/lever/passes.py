@@ -49,7 +49,7 @@ STEPPINGS = ("auto", "dense", "events", "quasi-static")
 
 
 def resolve_stepping(config: StageConfig, stepping: str) -> str:
-    """``stepping``, except that ``"auto"`` on a sample without box pillars is ``"dense"``
+    """``stepping``, except that ``"auto"`` on a sample without square pillars is ``"dense"``
     (the event-driven and quasi-static passes need them; :mod:`twin.model.samples`).
 
     Parameters

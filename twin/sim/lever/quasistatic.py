@@ -113,17 +113,20 @@ class QuasiStaticCheck:
 
 
 def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]:
-    """Static lever deflection (nm) against the tip's signed footprint distance d (nm).
+    """Static lever deflection (nm) against the tip's signed footprint distance d (nm), along a
+    straight pillar edge.
 
     Returns ``(d_nm, deflection_nm)``, increasing in d, from inside the footprint (the top)
     to beyond the reach (the floor); ``points`` distances are spaced evenly in the angle
-    asin(d / reach), dense where the surface path steepens. Interpolate with ``np.interp``
-    (constant beyond both ends).
+    asin(d / reach), dense where the surface path steepens, and ``points / 2`` evenly over a
+    sloped wall's run. Interpolate with ``np.interp`` (constant beyond both ends) at
+    :meth:`twin.model.grating.PillarLattice.edge_distance_nm`, which equals the footprint
+    distance except near a sloped pillar's corners.
 
     Parameters
     ----------
     stage : Stage
-        The lever pass's full-tier stage (a sample of box pillars); it is reset.
+        The lever pass's full-tier stage (a sample of square pillars); it is reset.
     points : int
         Distances spaced in the angle between the edge and the reach (10 to 100000); a few
         fixed distances on the top and beyond the reach are added.
@@ -138,10 +141,13 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     if not len(g.centres_um()):
         raise ConfigError("the sample has no pillar: the quasi-static table needs an edge")
     c = g.rest_points_um()[0]
-    half = g.side_um / 2
+    half = g.base_side_um / 2
     reach = reach_nm(stage) + contact_margin_nm(m)
     th = np.linspace(0.0, math.pi / 2, int(points))
-    d_nm = np.unique(np.concatenate([_INSIDE_NM, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)]))
+    run = g.wall_run_um * 1e3  # a sloped wall: the tip is on it from -run to 0
+    wall = -run * (1.0 - np.linspace(0.0, 1.0, int(points) // 2, endpoint=False)) if run > 0 else np.empty(0)
+    d_nm = np.unique(np.concatenate([np.array(_INSIDE_NM) - run, wall, reach * np.sin(th),
+                                     reach + np.array(_OUTSIDE_NM)]))
     iq, iv = stage.lever_qadr, stage.lever_dadr
     ix, iy = stage.qadr["x"], stage.qadr["y"]
     stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
@@ -220,7 +226,7 @@ def predicted_deviation_nm(stage, speed_nm_s: float) -> float:
     Parameters
     ----------
     stage : Stage
-        The lever pass's stage (a sample of box pillars).
+        The lever pass's stage (a sample of square pillars).
     speed_nm_s : float
         The largest tip speed at an edge (nm/s).
     """
@@ -274,7 +280,7 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
     (:func:`predicted_deviation_nm` <= :data:`AUTO_SAFETY` x ``max_tol_nm`` at the fastest
     planned window) and it costs fewer steps than the event pass (its table and checked
     windows against all planned windows); events otherwise, so that ``auto`` is not slower than
-    ``events``. A sample without box pillars gets ``dense``.
+    ``events``. A sample without square pillars gets ``dense``.
 
     Parameters
     ----------
@@ -298,7 +304,7 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
     from twin.sim.lever.events import planned_windows
 
     if stage.pillars is None:
-        return AutoChoice("dense", f"sample {stage.sample.name!r} has no box pillars: every step is stepped")
+        return AutoChoice("dense", f"sample {stage.sample.name!r} has no square pillars: every step is stepped")
     planned = planned_windows(stage, xy_um, margin_nm)
     wins = planned[0]
     ns = stage.substeps
@@ -337,7 +343,7 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     ----------
     stage : Stage
         ``full``-tier stage (normally the reduced contact model) with the acquisition set and a
-        sample of box pillars.
+        sample of square pillars.
     u, u_prev : (n, 2)
         Voltage of every tick and the voltage held before it (V).
     xy_um, vel_um_s : (n, 2)
@@ -386,7 +392,11 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
         v = vel_um_s[[a // ns for a, _ in wins]]
         return verification_windows(wins, np.hypot(v[:, 0], v[:, 1]), verify_every, verify_fastest)
 
+    R = stage.config.lever.tip_radius_nm
+
     def fill(true_um, sd_nm):
+        if stage.pillars.sloped:  # the table holds along straight edges: map corners onto them
+            sd_nm = stage.pillars.edge_distance_nm(-true_um[:, 0], -true_um[:, 1], R)
         return np.interp(sd_nm, d_tab, q_tab)
 
     g, true, defl, plan = event_lever_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
@@ -396,7 +406,7 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     every = stage.acq_steps
     if plan.windows and plan.windows[0][0] == 0:  # the landing from the reset state: no equilibrium
         cov[: int(plan.windows[0][1] * ns // every) + 1] = False
-    sd = stage.pillars.footprint_distance_um(-true[cov, 0], -true[cov, 1]) * 1e3
+    sd = stage.pillars.edge_distance_nm(-true[cov, 0], -true[cov, 1], R)
     diff = defl[cov] - np.interp(sd, d_tab, q_tab)
     n_chk = int(cov.sum())
     max_nm = float(np.max(np.abs(diff))) if n_chk else 0.0

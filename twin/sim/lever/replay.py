@@ -115,7 +115,7 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None, z_axis: b
     tip_r_um = config.lever.tip_radius_nm * 1e-3
     lattice = st.pillars
     if reach_um is not None and lattice is not None:  # other samples keep all their geoms
-        half = lattice.side_um / 2
+        half = lattice.base_side_um / 2
         for g in [g for g in spec.geoms if g.name.startswith(PILLAR_PREFIX)]:
             ex, ey = max(abs(g.pos[0]) - half, 0.0), max(abs(g.pos[1]) - half, 0.0)
             if math.hypot(ex, ey) > reach_um + tip_r_um:

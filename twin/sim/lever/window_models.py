@@ -62,7 +62,7 @@ class WindowModels:
         m = stage.model
         ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in self._pillar_names]
         self.pillar_pos_um = m.geom_pos[ids].copy()  # (P, 3) in the sample body's frame
-        self._p, self._off, self._side = lattice.period_um, lattice.offset_um, lattice.side_um
+        self._p, self._off, self._side = lattice.period_um, lattice.offset_um, lattice.base_side_um
         # lattice cell (i, j) of every pillar -> its index; a table over the cells in use
         cell = np.round((self.pillar_pos_um[:, :2] - self._off) / self._p).astype(np.int64)
         self._lo = cell.min(axis=0) if len(cell) else np.zeros(2, dtype=np.int64)
