@@ -129,6 +129,10 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
         edge = -(r.pillars.rest_points_um()[0] + np.array([r.pillars.base_side_um / 2 + 0.015, 0.0]))
         r.reset(edge)
         V[f"  lever_pass default model{name}, tip on an edge"] = _variant(r, model=r.model)
+    # the lever's second flexural mode: one more joint (a two-body chain)
+    two = reduced_contact_stage(apply_overrides(cfg, {"lever.second_mode": True}), reach_um=6.1)
+    two.reset(POS_UM)
+    V["  lever_pass default model, lever.second_mode"] = _variant(two, model=two.model)
     red2 = reduced_contact_stage(cfg, reach_um=6.1)  # its own model: the flag must not touch `red`
     red2.reset(POS_UM)
     red2.model.opt.disableflags &= ~int(D.mjDSBL_ISLAND)

@@ -10,7 +10,9 @@
   A sphere of radius >= the 20 nm step climbs a vertical wall. In contact the lever is held
   by the stiff contact; after lift-off it rings freely at f0 - the ringing the paper saw.
   Stiffness, damping, mass, tip radius and head height are set by twin.model.stage from
-  twin/core/parameters.py (lever.*).
+  twin/core/parameters.py (lever.*). With lever.second_mode, twin.model.stage adds the lever's
+  second flexural mode in code: a body "lever_tip" on a second slide joint "deflection2" under
+  "lever" carries the tip (twin/model/lever_modes.py).
 
   "lever_force" is a calibration input (nN), zero during scans; tests use it to measure the
   static stiffness. "tip_adhesion" pulls the tip into whatever it touches with the DMT pull-off

@@ -10,12 +10,13 @@ Four experiments on the MuJoCo stage (twin.model.contact, docs/physics.md#contac
 3. a single impact: the rebound ratio measured against contact.restitution, for each --restitutions value;
 4. Fig. 16 rerun: an 8-curve CAV spiral at each --freqs-hz, deflection at 1 MHz, for every
    restitution, every surface energy and every sidewall angle (--wall-angles, TGQ1's
-   sample.wall_angle_deg): after the up-steps on the outer curves, the ringing's frequency (free
+   sample.wall_angle_deg), and with the lever's second flexural mode (lever.second_mode; off with
+   --no-second-mode): after the up-steps on the outer curves, the ringing's frequency (free
    flight), how many arcs rise above 1 nm, their decay time, and the fraction of time the tip is
-   off the surface (twin.imaging.ringing).
+   off the surface (twin.imaging.ringing; with the second mode these are read from the optical
+   lever's slope signal, as the paper's Fig. 16 is).
 
 The rest of the stage is as configured (--set contact.law=hertz runs parts 2-4 on the Hertz law).
-The lever's second flexural mode (issue 17, item 5) is not in the twin yet.
 
 Outputs in --out: contact.png (force-indentation against Hertz, the Fig. 16 traces),
 summary.json (hertz_exponent, pull_off_nN with pull_off_dmt_nN, restitution_measured with
@@ -65,7 +66,10 @@ def with_contact(cfg, **changes):
     """The stage configuration with ``contact.*`` changed, and TGQ1's ``wall_angle_deg`` if given
     (validated)."""
     angle = changes.pop("wall_angle_deg", None)
+    second = changes.pop("second_mode", None)
     out = replace(cfg, contact=replace(cfg.contact, **changes))
+    if second is not None:
+        out = replace(out, lever=replace(cfg.lever, second_mode=bool(second)))
     if angle is not None:
         if not hasattr(cfg.sample, "wall_angle_deg"):
             raise ConfigError("--wall-angles needs the TGQ1 sample (sample.wall_angle_deg); the configured sample "
@@ -95,12 +99,13 @@ def ringing_rows(cfg, loop, freqs, settings, sample_hz, progress) -> tuple[list,
     rows, traces = [], {}
     for label, changes in settings:
         c = with_contact(cfg, **changes)
-        changes = {**changes, "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None)}
+        changes = {**changes, "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None),
+                   "second_mode": c.lever.second_mode}
         for f in freqs:
             # dense: an underdamped contact may never rest, which the event-driven pass needs (it refuses then)
             tr = ringing_trace(c, loop, f, 6.0, sample_hz, progress, lever_stepping="dense")
             o = tr["outer"]
-            after = ringing_after_up_steps(tr["defl_nm"][o], tr["topo_nm"][o], c.lever.preload_nm, sample_hz)
+            after = ringing_after_up_steps(tr["tip_nm"][o], tr["topo_nm"][o], c.lever.preload_nm, sample_hz)
             rows.append({"setting": label, **changes, "law": c.contact.law, "freq_hz": f,
                          "edge_speed_mm_s": tr["edge_speed_mm_s"], "ringing_hz": tr["ringing_hz"],
                          "spectral_peak_hz": tr["spectral_peak_hz"], "off_surface_fraction": tr["flight_fraction"],
@@ -155,6 +160,8 @@ def main(argv=None) -> int:
                    help="TGQ1 sidewall angles, degrees above the floor, of the Fig. 16 rerun (default %(default)s: "
                         "the box limit, and slopes the 30 nm tip touches; each angle other than the configured one "
                         "adds a row at e = 0, no adhesion)")
+    p.add_argument("--no-second-mode", action="store_true",
+                   help="leave out the row with the lever's second flexural mode (lever.second_mode, at e = 0)")
     p.add_argument("--freqs-hz", default="90,120,180", help="CAV frequencies of the Fig. 16 rerun (default %(default)s)")
     p.add_argument("--sample-hz", type=float, default=1e6, help="acquisition rate of the traces (Hz, default 1e6)")
     with sc.start(argv) as run:
@@ -205,6 +212,8 @@ def main(argv=None) -> int:
         settings += [(f"gamma = {g:g} J/m^2", {"restitution": 0.0, "surface_energy_j_per_m2": g}) for g in gammas if g > 0]
         settings += [(f"wall {w:g} deg", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "wall_angle_deg": w})
                      for w in angles]
+        if not (a.no_second_mode or cfg.lever.second_mode):
+            settings.append(("second mode", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "second_mode": True}))
         rows, traces = ringing_rows(cfg, loop, freqs, settings, a.sample_hz, run.progress_enabled)
         run.summary["rows"] = rows
         for (label, f), tr in traces.items():

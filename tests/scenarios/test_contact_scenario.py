@@ -25,7 +25,8 @@ def test_contact_scenario(tmp_path):
     assert s["pull_off_dmt_nN"] == pytest.approx(4 * 3.14159265 * 30 * 0.03, rel=1e-6)
     assert s["restitution_measured"] == pytest.approx(s["restitution_parameter"], rel=0.05)
     rows = {(r["setting"], r["freq_hz"]): r for r in s["rows"]}
-    assert len(rows) == 8  # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one) at 5 and 120 Hz
+    # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one), the second mode; at 5 and 120 Hz
+    assert len(rows) == 10
     assert rows[("wall 45 deg", 120.0)]["wall_angle_deg"] == 45.0 and rows[("e = 0", 120.0)]["wall_angle_deg"] == 90.0
     for (label, f), r in rows.items():
         if f == 5.0:  # no ringing at 5 Hz: the tip never leaves the surface
@@ -33,4 +34,8 @@ def test_contact_scenario(tmp_path):
     fast0, fast5 = rows[("e = 0", 120.0)], rows[("e = 0.5", 120.0)]
     assert fast0["off_surface_fraction"] > 0 and fast0["ringing_hz"] == pytest.approx(13_000, rel=0.05)
     assert fast5["cycles_above_threshold"] > fast0["cycles_above_threshold"]  # less energy lost, more arcs
+    # the second mode: the energy the lever keeps in its 58 kHz in-contact mode relaunches the tip (~4x the arcs)
+    two = rows[("second mode", 120.0)]
+    assert two["second_mode"] is True and fast0["second_mode"] is False
+    assert two["cycles_above_threshold"] > 2 * fast0["cycles_above_threshold"]
     assert (out / "contact.png").stat().st_size > 10_000

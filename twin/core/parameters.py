@@ -229,6 +229,16 @@ class LeverConfig:
         Setpoint deflection over the grating floor at engage, nm (4 nN at 0.2 N/m).
     start_gap_nm : float
         Gap between tip and surface at t = 0, nm (0 = resting on it).
+    second_mode : bool
+        Add the lever's second flexural mode (a two-body chain in MuJoCo, the optical lever reading
+        the tip's slope; :mod:`twin.model.lever_modes`). Off: the lumped first mode.
+    f2_over_f1 : float
+        The second mode's frequency over the first's, 1 (> 1).
+    k2_over_k1 : float
+        The second mode's modal stiffness at the tip over the first's, 1 (> 0); the static
+        stiffness stays ``k_n_per_m``.
+    zeta2 : float
+        The second mode's damping ratio, 1.
     """
 
     k_n_per_m: float = param(0.2, "N/m", "paper Sec. VI-B: nominal spring constant 0.2 N/m", "sure")
@@ -241,6 +251,15 @@ class LeverConfig:
         20.0, "nm", "setpoint deflection over the grating floor at engage (not in the paper; 4 nN at 0.2 N/m)", "guess"
     )
     start_gap_nm: float = param(0.0, "nm", "gap between tip and surface at t = 0 (0 = resting on it)", "choice")
+    second_mode: bool = param(False, "1", "off: the lumped first mode, with which every README number was measured. "
+                              "On, a physics step costs 1.08x, but the lever keeps ringing in contact at 58 kHz after "
+                              "every edge, so every µs is stepped: the paper's 12 images take 37x "
+                              "(docs/physics.md#the-levers-second-mode)", "choice")
+    f2_over_f1: float = param(6.2669, "1", "clamped-free Euler-Bernoulli beam: (beta2 L / beta1 L)^2 = (4.6941 / "
+                              "1.8751)^2 (e.g. Rao, Vibration of Continuous Systems, 2007, Table 11.1)", "likely")
+    k2_over_k1: float = param(39.274, "1", "the same beam, tip-normalised modal masses m/4 for every mode, so "
+                              "k2 / k1 = (f2 / f1)^2", "likely")
+    zeta2: float = param(0.01, "1", "the second mode's air damping, like the first's (not in the paper)", "guess")
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` when a lever field is not positive or ``start_gap_nm`` is negative."""
@@ -249,6 +268,12 @@ class LeverConfig:
         require_finite_positive("lever.zeta", self.zeta, "(damping ratio)")
         require_finite_positive("lever.tip_radius_nm", self.tip_radius_nm, "nm")
         require_finite_positive("lever.preload_nm", self.preload_nm, "nm (the tip must press on the sample)")
+        require(isinstance(self.second_mode, bool), f"lever.second_mode must be true or false, got {self.second_mode!r}")
+        require(math.isfinite(self.f2_over_f1) and 1.5 <= self.f2_over_f1 <= 20,
+                f"lever.f2_over_f1 must be in [1.5, 20], got {self.f2_over_f1}")
+        require(math.isfinite(self.k2_over_k1) and 1.0 <= self.k2_over_k1 <= 400,
+                f"lever.k2_over_k1 must be in [1, 400], got {self.k2_over_k1}")
+        require(math.isfinite(self.zeta2) and 0 < self.zeta2 < 1, f"lever.zeta2 must be in (0, 1), got {self.zeta2}")
         require(
             math.isfinite(self.start_gap_nm) and self.start_gap_nm >= 0,
             f"lever.start_gap_nm must be >= 0 nm (a negative gap puts the tip below the surface at start), "

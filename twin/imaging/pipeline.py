@@ -107,6 +107,7 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
             raise SimulationError(str(exc), exc.time_s, partial=(traj, run, acq)) from None
         t_a, xy_a, d_a = runner.stage.acquired()
         z_a = runner.stage.acquired_z_nm() if plan.constant_force else None
+        tip_a = None  # the full tier acquires the reading only
         info["scanner_wall_s"] = time.perf_counter() - t0
     else:
         try:
@@ -121,13 +122,13 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         except SimulationError as exc:
             raise SimulationError(f"lever + contact pass: {exc}", exc.time_s,
                                   partial=(traj, run, partial_acquisition(plan, run, exc.partial))) from None
-        t_a, xy_a, d_a, z_a = lp.t_s, lp.true_um, lp.deflection_nm, lp.z_nm
+        t_a, xy_a, d_a, z_a, tip_a = lp.t_s, lp.true_um, lp.deflection_nm, lp.z_nm, lp.tip_deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["lever_stepping"] = s.lever_stepping
         info.update(lever_info(lp))  # lever_stepping_used: auto's choice; quasi-static falls back to events
     info["loop"] = {"method": run.method, "residual_v": run.residual_v, "replay_diff_nm": run.replay_diff_nm,
                     "replay_fraction": run.replay_fraction, "note": run.method_note}  # twin.sim.runner: tick | linear
-    acq = acquire(plan, run, t_a, xy_a, d_a, z_a)
+    acq = acquire(plan, run, t_a, xy_a, d_a, z_a, tip_deflection_nm=tip_a)
     info["feedback"] = s.feedback
     if plan.constant_force:
         info["z_loop"] = {"setpoint_nm": plan.z.setpoint_nm, "controller": plan.z.controller or "built-in",

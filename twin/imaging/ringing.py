@@ -109,7 +109,8 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
 
     An 8-curve CAV spiral is imaged (:func:`twin.imaging.pipeline.run_scan`, one slice) and
     the ringing is measured on its outer part (r >= 0.85 ``radius_um``): free-flight frequency
-    (:func:`free_flight_frequency_hz`) and spectral peak (:func:`twin.imaging.metrics.ringing_spectrum`).
+    (:func:`free_flight_frequency_hz`, of the tip's own deflection ``tip_nm``) and spectral peak
+    (:func:`twin.imaging.metrics.ringing_spectrum`, of the optical lever's reading ``defl_nm``).
 
     Parameters
     ----------
@@ -137,8 +138,10 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
     outer = r >= 0.85 * radius_um
     resid = resid - np.median(resid[outer])
     est = ringing_spectrum(resid[outer], sample_hz, band_hz=(2_000.0, 60_000.0))
-    f_flight, off = free_flight_frequency_hz(acq.deflection_nm[outer], topo[outer], cfg.lever.preload_nm, sample_hz)
-    return {"f_hz": f_hz, "t_s": acq.t_s, "defl_nm": acq.deflection_nm, "topo_nm": topo, "outer": outer,
+    # the tip's own deflection for its flight (the second mode's optical reading adds the slope of the lever)
+    tip = acq.tip_deflection_nm if acq.tip_deflection_nm is not None else acq.deflection_nm
+    f_flight, off = free_flight_frequency_hz(tip[outer], topo[outer], cfg.lever.preload_nm, sample_hz)
+    return {"f_hz": f_hz, "t_s": acq.t_s, "defl_nm": acq.deflection_nm, "tip_nm": tip, "topo_nm": topo, "outer": outer,
             "ringing_hz": f_flight, "flight_fraction": off, "spectral_peak_hz": est.frequency_hz,
             "peak_to_median_db": est.peak_to_median_db,
             "residual_rms_nm": float(np.sqrt(np.mean(resid[outer] ** 2))),

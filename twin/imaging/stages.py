@@ -144,6 +144,9 @@ class Acquisition:
     error_nm : ndarray, shape (m,), or None
         Constant-force mode: the deflection signal minus ``z.setpoint_nm`` (nm), the error image's
         signal. None at constant height.
+    tip_deflection_nm : ndarray, shape (m,), or None
+        The tip's own deflection (nm, no sensor noise) where the optical lever's reading differs
+        from it (a dense lever pass with ``lever.second_mode``); None otherwise.
     """
 
     t_s: np.ndarray
@@ -154,6 +157,7 @@ class Acquisition:
     sample_hz: float
     height_nm: np.ndarray | None = None
     error_nm: np.ndarray | None = None
+    tip_deflection_nm: np.ndarray | None = None
 
     def select(self, keep) -> "Acquisition":
         """The samples ``keep`` (a mask or an index array) of every signal.
@@ -165,7 +169,8 @@ class Acquisition:
         """
         opt = lambda a: None if a is None else a[keep]  # noqa: E731
         return Acquisition(self.t_s[keep], self.deflection_nm[keep], self.planned_um[keep], self.measured_um[keep],
-                           self.true_um[keep], self.sample_hz, opt(self.height_nm), opt(self.error_nm))
+                           self.true_um[keep], self.sample_hz, opt(self.height_nm), opt(self.error_nm),
+                           opt(self.tip_deflection_nm))
 
     def signal(self, name: str) -> np.ndarray:
         """The samples of an image signal: ``"deflection"``, ``"height"`` or ``"error"`` (nm).
@@ -203,7 +208,7 @@ def _interp(t_new, t, y):
 
 
 def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz, z_nm=None,
-                         setpoint_nm: float | None = None) -> Acquisition:
+                         setpoint_nm: float | None = None, tip_deflection_nm=None) -> Acquisition:
     """Positions at the acquisition times from the controller-rate records.
 
     Parameters
@@ -227,6 +232,8 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
         Constant-force mode: the z extension at those times (nm); gives ``height_nm`` and ``error_nm``.
     setpoint_nm : float, optional
         Constant-force mode: the deflection set-point (nm), with ``z_nm``.
+    tip_deflection_nm : array_like, shape (m,), optional
+        The tip's own deflection (nm) where it differs from the lever's reading (second mode).
     """
     n = len(run.t_s)
     tk = run.t_s[:n]
@@ -243,7 +250,8 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
         error = reading - setpoint_nm
     return Acquisition(t_s=t_s, deflection_nm=reading, planned_um=planned, measured_um=measured,
                        true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz, height_nm=height,
-                       error_nm=error)
+                       error_nm=error,
+                       tip_deflection_nm=None if tip_deflection_nm is None else np.asarray(tip_deflection_nm, float))
 
 
 def partial_acquisition(plan: "ScanPlan", run, lp):
@@ -266,7 +274,7 @@ def partial_acquisition(plan: "ScanPlan", run, lp):
     t = np.asarray(lp.t_s)
     if not np.allclose(t, np.arange(len(t)) / plan.sample_hz, rtol=0, atol=0.25 / plan.sample_hz):
         return None
-    return acquire(plan, run, t, lp.true_um, lp.deflection_nm, z_nm=lp.z_nm)
+    return acquire(plan, run, t, lp.true_um, lp.deflection_nm, z_nm=lp.z_nm, tip_deflection_nm=lp.tip_deflection_nm)
 
 
 class _LiveImage:
@@ -719,7 +727,7 @@ def lever_info(lp) -> dict:
     return info
 
 
-def acquire(plan: ScanPlan, run, t_s, true_um, deflection_nm, z_nm=None) -> "Acquisition":
+def acquire(plan: ScanPlan, run, t_s, true_um, deflection_nm, z_nm=None, tip_deflection_nm=None) -> "Acquisition":
     """The acquisition of the plan's simulated part (:func:`acquisition_from_run` with its set-points).
 
     Parameters
@@ -732,7 +740,10 @@ def acquire(plan: ScanPlan, run, t_s, true_um, deflection_nm, z_nm=None) -> "Acq
         The lever's samples (s, µm, nm): the lever pass's, or the full tier's acquisition.
     z_nm : array, optional
         Constant-force mode: the z extension at the samples (nm).
+    tip_deflection_nm : array, optional
+        The tip's own deflection (nm, :attr:`Acquisition.tip_deflection_nm`).
     """
     return acquisition_from_run(run, plan.set_points(), plan.cfg, np.asarray(t_s), np.asarray(true_um),
                                 np.asarray(deflection_nm), plan.sample_hz, z_nm=z_nm,
-                                setpoint_nm=plan.z.setpoint_nm if plan.constant_force else None)
+                                setpoint_nm=plan.z.setpoint_nm if plan.constant_force else None,
+                                tip_deflection_nm=tip_deflection_nm)

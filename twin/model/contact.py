@@ -343,19 +343,18 @@ def measure_restitution(stage, speed_um_s: float | None = None, max_steps: int =
     v0 = impact_speed_um_s(stage) if speed_um_s is None else float(speed_um_s)
     stage.reset(-stage.require_pillars("the impact measurement").rest_points_um()[1])
     m, d = stage.model, stage.data
-    ql, vl = stage.lever_qadr, stage.lever_dadr
-    d.qpos[ql] += 0.0005
-    d.qvel[vl] = -v0 * 1e-3
+    stage.set_tip_deflection(d, stage.tip_deflection_um(d.qpos) + 0.0005, -v0 * 1e-3)
     mujoco.mj_forward(m, d)
-    v_in, prev_v = None, float(d.qvel[vl])
+    v_in, prev_v = None, stage.tip_velocity_um_ms(d.qvel)
     for _ in range(max_steps):
         mujoco.mj_step(m, d)
         touching = d.ncon > 0 and min(d.contact[k].dist for k in range(d.ncon)) < 0
+        v = stage.tip_velocity_um_ms(d.qvel)
         if touching and v_in is None:
             v_in = -prev_v
-        elif v_in is not None and not touching and d.qvel[vl] > 0:
-            return float(d.qvel[vl]) / v_in
-        prev_v = float(d.qvel[vl])
+        elif v_in is not None and not touching and v > 0:
+            return v / v_in
+        prev_v = v
     return 0.0
 
 
@@ -425,7 +424,7 @@ def rest_chatter_nm(stage, settle_ms: float = 6.0) -> float:
     mujoco.mj_step(stage.model, stage.data, nstep=n - tail)
     for i in range(tail):
         mujoco.mj_step(stage.model, stage.data)
-        q[i] = stage.data.qpos[stage.lever_qadr]
+        q[i] = stage.tip_deflection_um(stage.data.qpos)
     return float(np.ptp(q)) * 1e3
 
 
@@ -462,7 +461,7 @@ def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> fl
     mujoco.mj_getState(m, d, s0, stage.state_spec)
     states, _ = rollout.rollout(m, mujoco.MjData(m), s0[None], ctrl[None],
                                 control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-    q = states[0, :, stage.state_q["lever"]]
+    q = states[0][:, stage.lever_state_q].sum(axis=1)  # the tip's deflection
     off = np.flatnonzero(q[n_settle:] > stage.config.lever.preload_nm * 1e-3)
     if len(off) == 0:
         raise ConfigError(f"a {u_max:g} nN pull did not lift the tip")

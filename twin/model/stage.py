@@ -33,6 +33,7 @@ import numpy as np
 
 from twin.core import units
 from twin.core.errors import ConfigError, SimulationError
+from twin.model.lever_modes import two_mode_chain
 from twin.model.contact import contact_parameters
 from twin.model.samples import build_sample, height_under_tip_nm, pillars_of
 from twin.core.parameters import StageConfig
@@ -320,6 +321,11 @@ class Stage:
             spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
             self.lever_mass_ug = m
             self.lever_stiffness = k
+            self.lever_chain = None
+            self.lever_static_split = np.ones(1)
+            self.lever_readout = np.ones(1)
+            if lv.second_mode:
+                self._configure_second_mode(spec, k, w0)
             # DMT adhesion: the pull-off force 4 pi R gamma as the adhesion actuator's constant bias
             # (nN = 4 pi R[nm] gamma[J/m^2]); zero force without adhesion
             adh = spec.actuator("tip_adhesion")
@@ -345,6 +351,42 @@ class Stage:
         pair.solref = solref
         if solimp is not None:
             pair.solimp = solimp
+
+    def _configure_second_mode(self, spec: mujoco.MjSpec, k: float, w0: float) -> None:
+        """The lever's second flexural mode (``lever.second_mode``): the two-body chain of
+        :mod:`twin.model.lever_modes` (body ``lever_tip`` on joint ``deflection2`` carries the tip),
+        the calibration force moved to a site at the tip, and the optical lever's weights."""
+        lv = self.config.lever
+        ch = two_mode_chain(k, w0, lv.zeta, lv.f2_over_f1, lv.k2_over_k1, lv.zeta2)
+        lever = spec.body("lever")
+        lever.mass = ch.m_a
+        j = spec.joint("deflection")
+        j.stiffness = [ch.k_a, 0.0, 0.0]
+        j.damping = [ch.c_a, 0.0, 0.0]
+        tip_body = lever.add_body(name="lever_tip")
+        tip_body.mass = ch.m_b
+        tip_body.inertia = [1e-6, 1e-6, 1e-6]
+        j2 = tip_body.add_joint(name="deflection2", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])
+        j2.stiffness = [ch.k_b, 0.0, 0.0]
+        j2.damping = [ch.c_b, 0.0, 0.0]
+        old = spec.geom("tip")
+        size, pos = list(old.size), list(old.pos)
+        spec.delete(old)
+        # the class at creation (MjSpec copies a default's values only then)
+        tip = tip_body.add_geom(default=spec.find_default("tip"))
+        tip.name, tip.type, tip.size, tip.pos = "tip", mujoco.mjtGeom.mjGEOM_SPHERE, size, pos
+        tip_body.add_site(name="tip_site")
+        # a force at the tip acts on both joints: the calibration motor pushes the tip's site
+        act = spec.actuator("lever_force")
+        act.trntype = mujoco.mjtTrn.mjTRN_SITE
+        act.target = "tip_site"
+        act.gear = [0, 0, 1, 0, 0, 0]
+        spec.actuator("tip_adhesion").target = "lever_tip"
+        spec.delete(spec.sensor("deflection"))  # q1 alone is not the deflection: Stage.deflection_nm reads it
+        self.lever_chain = ch
+        self.lever_mass_ug = ch.m_b  # the mass the tip's contact holds: 1 / (J M^-1 J^T) of the chain
+        self.lever_static_split = ch.static_split
+        self.lever_readout = ch.readout
 
     def _configure_z(self, spec: mujoco.MjSpec, half_mass_ug: float) -> None:
         """The z mode (``scanner.z``) when :attr:`z_axis`; otherwise the joint, its motor and its
@@ -387,8 +429,12 @@ class Stage:
             self.lever_dadr = int(lever.dofadr[0])
             self.lever_act = int(m.actuator("lever_force").id)
             self.head_z_um = float(m.body("head").pos[2])
-            self.state_q["lever"] = self.layout.qpos("deflection")
-            self.state_v["lever"] = self.layout.qvel("deflection")
+            # every lever joint (the second mode's too): the tip's deflection is their sum
+            names = ["deflection"] + (["deflection2"] if self.lever_chain is not None else [])
+            self.lever_qadrs = np.array([int(m.joint(n).qposadr[0]) for n in names])
+            self.lever_dadrs = np.array([int(m.joint(n).dofadr[0]) for n in names])
+            self.lever_state_q = np.array([self.layout.qpos(n) for n in names])
+            self.lever_state_v = np.array([self.layout.qvel(n) for n in names])
         if self.z_axis:
             jz = m.joint("scan_z")
             self.qadr["z"] = int(jz.qposadr[0])
@@ -488,7 +534,7 @@ class Stage:
                 if self.z_loop is not None:
                     self.z_loop.reset_steady(self.u_z_hold)
                     self._z_noise = self._z_noise_rng()
-            d.qpos[self.lever_qadr] = apex_um - self.head_z_um
+            self.set_tip_deflection(d, apex_um - self.head_z_um)
         mujoco.mj_forward(m, d)
         self.t_s = 0.0
         self.tick_index = 0
@@ -588,10 +634,59 @@ class Stage:
         return np.array([self.data.qpos[self.qadr["x"]], self.data.qpos[self.qadr["y"]]])
 
     def deflection_nm(self) -> float:
-        """Lever deflection (nm), positive = bent up by the sample; NaN without a lever."""
+        """Lever deflection (nm) as the optical lever reads it, positive = bent up by the sample;
+        NaN without a lever. With one mode it is the tip's deflection; with ``lever.second_mode``
+        the calibrated slope reading (:mod:`twin.model.lever_modes`), equal to the tip's deflection
+        under a static load."""
         if not self.has_lever:
             return float("nan")
-        return float(self.data.qpos[self.lever_qadr]) * 1e3
+        return float(self.data.qpos[self.lever_qadrs] @ self.lever_readout) * 1e3
+
+    def tip_deflection_um(self, qpos: np.ndarray) -> float:
+        """The tip's deflection (µm) in a ``qpos`` vector: the sum of the lever's joints.
+
+        Parameters
+        ----------
+        qpos : ndarray
+            MuJoCo's ``qpos`` of this stage's model.
+        """
+        return float(np.sum(np.asarray(qpos)[self.lever_qadrs]))
+
+    def tip_velocity_um_ms(self, qvel: np.ndarray) -> float:
+        """The tip's vertical velocity (µm/ms) in a ``qvel`` vector: the sum over the lever's joints.
+
+        Parameters
+        ----------
+        qvel : ndarray
+            MuJoCo's ``qvel`` of this stage's model.
+        """
+        return float(np.sum(np.asarray(qvel)[self.lever_dadrs]))
+
+    def set_tip_deflection(self, data: mujoco.MjData, deflection_um: float, velocity_um_ms: float = 0.0) -> None:
+        """Put the lever at a tip deflection (µm), split over its joints as a static tip load
+        bends them, with the tip moving at ``velocity_um_ms`` (split alike).
+
+        Parameters
+        ----------
+        data : mujoco.MjData
+            Data of this stage's model.
+        deflection_um : float
+            The tip's deflection (µm).
+        velocity_um_ms : float
+            The tip's vertical velocity (µm/ms).
+        """
+        data.qpos[self.lever_qadrs] = self.lever_static_split * deflection_um
+        data.qvel[self.lever_dadrs] = self.lever_static_split * velocity_um_ms
+
+    def deflection_from_states_nm(self, states: np.ndarray) -> np.ndarray:
+        """The optical lever's reading (nm, :meth:`deflection_nm`) of rollout state rows (..., nstate).
+
+        Parameters
+        ----------
+        states : ndarray
+            Rows in this stage's state layout (:attr:`state_spec`).
+        """
+        return (np.asarray(states)[..., self.lever_state_q] @ self.lever_readout) * 1e3
 
     def check_state(self) -> None:
         """Raise :class:`SimulationError` on a MuJoCo warning, a non-finite state or a diverged scanner
@@ -717,7 +812,6 @@ class Stage:
         state = self.layout.empty()
         mujoco.mj_getState(m, d, state, self.state_spec)
         qx, qy = self.state_q["x"], self.state_q["y"]
-        ql = self.state_q.get("lever")
         done = 1
         message = ""
         complete = True
@@ -732,8 +826,8 @@ class Stage:
             at_ticks = st[ns - 1 :: ns]
             true[k + 1 : k + 1 + kb, 0] = at_ticks[:, qx]
             true[k + 1 : k + 1 + kb, 1] = at_ticks[:, qy]
-            if ql is not None:
-                defl[k + 1 : k + 1 + kb] = at_ticks[:, ql] * 1e3
+            if self.has_lever:
+                defl[k + 1 : k + 1 + kb] = self.deflection_from_states_nm(at_ticks)
             state = st[-1].copy()
             bad = ~np.all(np.isfinite(at_ticks), axis=1) | np.any(
                 np.abs(at_ticks[:, [qx, qy]]) > self.divergence_limit_um, axis=1

@@ -208,6 +208,8 @@ def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> s
         why.append(f"sample {stage.sample.name!r} has no square pillars")
     if not _linear_controller(ctl):
         why.append("the z controller is a Python object (not a StateSpace)")
+    if stage.config.lever.second_mode:
+        why.append("lever.second_mode is on (the face loops carry the lumped lever's one joint)")
     if sample_hz is not None and abs(sample_hz - stage.fs_hz) > 1e-9 * stage.fs_hz:
         why.append(f"the acquisition rate {sample_hz:g} Hz is not the controller rate")
     if stepping == "events" and why:

@@ -270,12 +270,13 @@ def planned_windows(stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps
 
 
 def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
-    """Lever rest state (q, v) on the floor and on a top, from MuJoCo itself.
+    """Lever rest state on the floor and on a top, from MuJoCo itself.
 
     The tip is set down on a flat face far from any edge with the scanner held still and
-    the full model stepped ``settle_ms``; returns ``({FLOOR: (q, v), TOP: (q, v)}, drift)``
-    in MuJoCo units (µm, µm/ms) and the deflection change over the last 10 % (nm), which
-    must be ~0 for a rest state.
+    the full model stepped ``settle_ms``; returns ``({FLOOR: RestState, TOP: RestState}, drift)``
+    (:class:`RestState`: the reading and tip velocity, ``rest[FLOOR][0]`` and ``[1]``, in MuJoCo
+    units, µm and µm/ms, and every lever joint's position and velocity) and the largest change of a
+    lever joint over the last 10 % (nm), which must be ~0 for a rest state.
 
     Parameters
     ----------
@@ -291,17 +292,42 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     nstep = int(round(settle_ms / m.opt.timestep))
     out, drift = {}, 0.0
     d = mujoco.MjData(m)
-    ql, vl = stage.state_q["lever"], stage.state_v["lever"]
+    ql, vl = stage.lever_state_q, stage.lever_state_v  # every lever joint (the second mode's too)
     for level, pt in points.items():
         stage.reset(-pt)  # scanner displacement that puts the tip over pt
         s0 = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, stage.data, s0, spec)
         ctrl = np.tile(stage.data.ctrl, (1, nstep, 1))
         states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-        tail = states[0, -(nstep // 10):, ql]
-        drift = max(drift, float(np.ptp(tail)) * 1e3)
-        out[level] = (float(states[0, -1, ql]), float(states[0, -1, vl]))
+        tail = states[0, -(nstep // 10):][:, ql]
+        drift = max(drift, float(np.max(np.ptp(tail, axis=0))) * 1e3)
+        last = states[0, -1]
+        out[level] = RestState(float(stage.deflection_from_states_nm(last)) * 1e-3,
+                               float(np.sum(last[vl])), last[ql].copy(), last[vl].copy())
     return out, drift
+
+
+@dataclass(frozen=True)
+class RestState:
+    """The lever at rest on one face (:func:`rest_states`).
+
+    Attributes
+    ----------
+    deflection_um : float
+        The optical lever's reading (µm; the tip's deflection with one mode).
+    velocity_um_ms : float
+        The tip's vertical velocity (µm/ms; ~0 at rest).
+    q, v : ndarray
+        Positions (µm) and velocities (µm/ms) of every lever joint.
+    """
+
+    deflection_um: float
+    velocity_um_ms: float
+    q: np.ndarray
+    v: np.ndarray
+
+    def __getitem__(self, i):
+        return (self.deflection_um, self.velocity_um_ms)[i]
 
 
 def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
@@ -428,8 +454,8 @@ class WindowStepper:
         self.cell_steps = int(cell_steps)
         self.wm, self.plan, self.progress, self.on_block = window_models, plan, progress, on_block
         self.ns, self.every = stage.substeps, stage.acq_steps
-        self.qx, self.qy, self.ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
-        self.vx, self.vy, self.vl = stage.state_v["x"], stage.state_v["y"], stage.state_v["lever"]
+        self.qx, self.qy, self.ql = stage.state_q["x"], stage.state_q["y"], stage.lever_state_q
+        self.vx, self.vy, self.vl = stage.state_v["x"], stage.state_v["y"], stage.lever_state_v
         self.cspec = mujoco.mjtState.mjSTATE_CTRL.value
         self.local = threading.local()
 
@@ -459,7 +485,8 @@ class WindowStepper:
             return s
         s[0] = a * self.model.opt.timestep
         s[self.qx], s[self.qy], s[self.vx], s[self.vy] = self.scanner_at(a)
-        s[self.ql], s[self.vl] = self.rest[int(self.level[a // self.cell_steps])]
+        r = self.rest[int(self.level[a // self.cell_steps])]
+        s[self.ql], s[self.vl] = r.q, r.v
         return s
 
     def prepare(self, seg, group):
@@ -526,7 +553,7 @@ class WindowStepper:
             What :meth:`step_batch` returned.
         """
         qx, qy, ql, every = self.qx, self.qy, self.ql, self.every
-        if not np.isfinite(states[:, :, [ql, qx, qy]]).all():
+        if not np.isfinite(states[:, :, [*ql, qx, qy]]).all():
             bad = next(i for gi, (r, i) in enumerate(group) if not np.isfinite(states[gi, :r]).all())
             t = seg[bad].a / (self.stage.fs_hz * self.ns)
             raise SimulationError(f"non-finite lever-pass state in the window starting at t = {t:.6f} s", t)
@@ -537,7 +564,8 @@ class WindowStepper:
             keep = np.arange(off, r, every)
             if len(keep):
                 g = first_g + keep
-                vals = states[gi, keep][:, [qx, qy, ql]]
+                kept = states[gi, keep]
+                vals = np.column_stack([kept[:, qx], kept[:, qy], self.stage.deflection_from_states_nm(kept) * 1e-3])
                 w.rows.append(np.column_stack([g, vals]))
                 if self.on_block is not None:
                     self.on_block(g // every, vals[:, 2] * 1e3)
@@ -598,9 +626,9 @@ class WindowStepper:
                     if w.done < w.b - w.a:
                         pending.append(i)
                         continue
-                    q_rest, v_rest = rest[int(level[w.b // self.cell_steps])]
-                    dq = abs(w.state[ql] - q_rest) * 1e3
-                    dv = abs(w.state[vl] - v_rest) * 1e3 / w0
+                    r = rest[int(level[w.b // self.cell_steps])]
+                    dq = float(np.max(np.abs(w.state[ql] - r.q))) * 1e3
+                    dv = float(np.max(np.abs(w.state[vl] - r.v))) * 1e3 / w0
                     if (dq <= settle_nm and dv <= settle_nm) or w.b >= end_step:
                         w.settled = True
                         if w.b < end_step:
@@ -725,7 +753,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
     stepper.run(seg, threads=threads, batch=batch, chunk_steps=chunk_steps, settle_nm=settle_nm,
                 extend_steps=extend_cells * cs, merge_gap_steps=merge_gap_cells * cs, end_step=end_step)
-    qx, qy, ql = stage.state_q["x"], stage.state_q["y"], stage.state_q["lever"]
+    qx, qy = stage.state_q["x"], stage.state_q["y"]
 
     # -- assemble all acquisition samples -------------------------------------------------
     m_samples = end_step // every + 1
@@ -759,7 +787,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         covered[j] = True
         plan.windows.append([w.a / ns, w.b / ns])
     true[0] = first_state[[qx, qy]]
-    defl[0] = first_state[ql] * 1e3
+    defl[0] = float(stage.deflection_from_states_nm(first_state))
     covered[0] = True
     plan.covered = covered
     if on_block is not None:

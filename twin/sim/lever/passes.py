@@ -96,6 +96,9 @@ class LeverPassResult:
         How the samples were computed ("dense", "events" or "quasi-static").
     auto : AutoChoice or None
         :class:`twin.sim.lever.quasistatic.AutoChoice` of a ``stepping="auto"`` pass (None otherwise).
+    tip_deflection_nm : ndarray, shape (m,), or None
+        The tip's own deflection (nm), of a dense pass with ``lever.second_mode`` (where the optical
+        lever's reading ``deflection_nm`` differs from it); None otherwise.
     z_nm : ndarray, shape (m,), or None
         The z extension at the samples (nm, + = sample lifted), of a constant-force pass
         (:mod:`twin.sim.lever.constant_force`); None at constant height.
@@ -113,6 +116,7 @@ class LeverPassResult:
     stepping: str = "dense"
     auto: object = None
     z_nm: np.ndarray | None = None
+    tip_deflection_nm: np.ndarray | None = None
 
 
 def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
@@ -317,7 +321,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         stepping = "dense"
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
-    qx, qy, ql = st.state_q["x"], st.state_q["y"], st.state_q["lever"]
+    qx, qy = st.state_q["x"], st.state_q["y"]
     datas = [mujoco.MjData(m) for _ in range(threads)]
     # per-slice output at the acquisition steps (global step index multiple of `every`)
     outs = [[] for _ in range(slices)]
@@ -340,10 +344,12 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             glob = local + s0 * ns
             keep = (glob % every == 0) & (local <= n_steps[k])
             rows = states[k, keep]
-            outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], rows[:, ql]]))
+            defl_um = st.deflection_from_states_nm(rows) * 1e-3  # the optical lever's reading
+            tip_um = rows[:, st.lever_state_q].sum(axis=1)  # the tip's own deflection
+            outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], defl_um, tip_um]))
             if on_block is not None and len(rows):
                 sel = (glob[keep] > plan[k][1] * ns) & (glob[keep] <= plan[k][2] * ns)
-                on_block(glob[keep][sel] // every, rows[sel, ql] * 1e3)
+                on_block(glob[keep][sel] // every, defl_um[sel] * 1e3)
             if not np.all(np.isfinite(rows)):
                 complete, message = False, f"non-finite lever-pass state in slice {k}"
         state = states[:, -1].copy()
@@ -354,10 +360,11 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             break
 
     # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
-    first_row = np.array([[0, init[0, qx], init[0, qy], init[0, ql]]])
+    first_row = np.array([[0, init[0, qx], init[0, qy], st.deflection_from_states_nm(init[0]) * 1e-3,
+                           init[0, st.lever_state_q].sum()]])
     pieces = [first_row]
     for k, (s0, a, b) in enumerate(plan):
-        rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 4))
+        rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 5))
         sel = (rows[:, 0] > a * ns) & (rows[:, 0] <= b * ns)
         pieces.append(rows[sel])
     allrows = np.concatenate(pieces)
@@ -369,7 +376,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         slices=slices,
         complete=complete,
         message=message,
+        tip_deflection_nm=allrows[:, 4] * 1e3 if st.lever_chain is not None else None,
     )
+    res.auto = choice  # what auto chose (dense, or events before a tip that never rested)
     if not complete:
         raise SimulationError(message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
     return res

@@ -148,18 +148,17 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     wall = -run * (1.0 - np.linspace(0.0, 1.0, int(points) // 2, endpoint=False)) if run > 0 else np.empty(0)
     d_nm = np.unique(np.concatenate([np.array(_INSIDE_NM) - run, wall, reach * np.sin(th),
                                      reach + np.array(_OUTSIDE_NM)]))
-    iq, iv = stage.lever_qadr, stage.lever_dadr
     ix, iy = stage.qadr["x"], stage.qadr["y"]
     stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
-    q0 = float(stage.data.qpos[iq])
+    q0 = stage.tip_deflection_um(stage.data.qpos)
     span = (g.height_nm + 10.0) * 1e-3  # µm
 
-    def qacc(q):
-        d.qpos[iq] = q
+    def qacc(q):  # the tip's acceleration with the lever bent to tip deflection q as a static load bends it
+        stage.set_tip_deflection(d, q)
         mujoco.mj_forward(m, d)
-        return d.qacc[iv]
+        return stage.tip_velocity_um_ms(d.qacc)
 
     out = np.empty(len(d_nm))
     for i, dn in enumerate(d_nm):
@@ -305,6 +304,10 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
 
     if stage.pillars is None:
         return AutoChoice("dense", f"sample {stage.sample.name!r} has no square pillars: every step is stepped")
+    if stage.config.lever.second_mode:
+        return AutoChoice("dense", "lever.second_mode: the lever's in-contact mode rings for ms after every edge, so "
+                                   "the event windows would not close before the next edge (docs/physics.md"
+                                   "#the-levers-second-mode): every step is stepped")
     planned = planned_windows(stage, xy_um, margin_nm)
     wins = planned[0]
     ns = stage.substeps
