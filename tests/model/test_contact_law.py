@@ -15,13 +15,15 @@ from twin.model.contact import (fitted_exponent, hertz_force_nN, hertz_indentati
 from twin.model.stage import Stage
 
 FORCES = np.geomspace(0.5, 40.0, 10)
+#: the contact law alone, without the default's ambient-air adhesion (its pull would add to the measured force)
+DRY = {"contact.surface_energy_j_per_m2": 0.0}
 
 
 @pytest.fixture(scope="module")
 def measured():
     out = {}
     for law in ("soft", "hertz"):
-        cfg = apply_overrides(StageConfig(), {"contact.law": law})
+        cfg = apply_overrides(StageConfig(), {"contact.law": law, **DRY})
         st = Stage(cfg, tier="full")
         out[law] = (cfg, st, *measure_force_indentation(st, FORCES))
     return out
@@ -102,9 +104,10 @@ def test_underdamped_contact_chatter_is_measured_and_warned():
 
     # a configuration of its own (the calibration and its warning happen once per configuration)
     with pytest.warns(RuntimeWarning, match="chatters by"):
-        st = Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101}), tier="full")
+        st = Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101, **DRY}),
+                   tier="full")
     assert rest_chatter_nm(st) > 0.1
-    assert rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3}), tier="full")) < 1e-6
+    assert rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3, **DRY}), tier="full")) < 1e-6
 
 
 def test_critically_damped_contact_does_not_rebound():
@@ -133,7 +136,7 @@ def test_pull_off_is_dmt(gamma):
 def test_no_adhesion_no_pull_off():
     from twin.model.contact import measure_pull_off
 
-    assert abs(measure_pull_off(Stage(StageConfig(), tier="full"))) < 0.05  # nN
+    assert abs(measure_pull_off(Stage(apply_overrides(StageConfig(), DRY), tier="full"))) < 0.05  # nN
 
 
 def test_impedance_reading_is_mujocos_own(measured):

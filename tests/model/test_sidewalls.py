@@ -64,7 +64,9 @@ def test_box_limit_and_validation():
 def test_mujoco_rests_the_tip_on_the_sloped_face(angle):
     """MuJoCo's static equilibrium on the face is the rigid sphere-on-plane height sunk along the
     tilted normal, q = (P + z) / (1 + c / cos^2 angle) (c from the floor, as for the box edges)."""
-    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle}), 4.0)
+    # without adhesion: the law below has the preload alone sinking the tip
+    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle,
+                                                     "contact.surface_energy_j_per_m2": 0.0}), 4.0)
     d_nm, q_nm = equilibrium_table(st)
     g, P = st.pillars, CFG.lever.preload_nm
     c = P / q_nm[-1] - 1.0

@@ -46,8 +46,10 @@ def test_rest_states_are_the_preload_and_the_step():
     st = reduced_contact_stage(CFG, 1.0)
     rest, drift = rest_states(st)
     floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
-    # resting deflection = preload (20 nm) minus the contact penetration (< 0.1 nm at 4 nN)
-    assert abs(floor_nm - CFG.lever.preload_nm) < 0.1
+    # resting deflection = preload (20 nm) minus the contact penetration: < 0.1 nm at 4 nN, ~0.4 nm with the
+    # default ambient-air adhesion's 27 nN on top (MuJoCo's soft law is nearly linear)
+    pen = CFG.lever.preload_nm - floor_nm
+    assert 0 < pen < 0.1 * (1 + st.pull_off_dmt_nN / 4.0)
     assert abs((top_nm - floor_nm) - CFG.sample.height_nm) < 0.1
     assert drift < 1e-6 and abs(rest[FLOOR][1]) < 1e-9 and abs(rest[TOP][1]) < 1e-9
 

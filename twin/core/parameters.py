@@ -326,14 +326,18 @@ class ContactConfig:
     hertz_max_nN: float = param(40.0, "nN", "highest force of the Hertz fit: above the 18 nN landings of a 90 Hz "
                                 "scan (README, constant-force rows)", "choice")
     surface_energy_j_per_m2: float = param(
-        0.0, "J/m^2", "0 = no adhesion, the calibrated contact; dry N2: SiO2 van der Waals A / (24 pi D0^2) ~ 0.03 "
-        "(11 nN at R = 30 nm); ambient air (the paper's): a water meniscus, gamma_water cos(theta) up to 0.072 (27 "
-        "nN), ~20 nN measured for R ~ 20 nm Si tips in air (Jones et al., Langmuir 18, 8045, 2002) "
+        0.0, "J/m^2", "0 = no adhesion, the contact every README number was measured with (until they are re-measured "
+        "under the physical value). Physical: ambient air, as the paper images (Sec. VI-B: contact mode in air), a "
+        "water meniscus between the hydrophilic Si tip and SiO2, gamma_water cos(theta) with gamma_water = 0.072 "
+        "J/m^2 and theta ~ 0 (27 nN at R = 30 nm); ~20 nN measured for R ~ 20 nm Si tips in air (Jones et al., "
+        "Langmuir 18, 8045, 2002: gamma ~ 0.08). Dry N2: SiO2 van der Waals A / (24 pi D0^2) ~ 0.03 (11 nN) "
         "(docs/physics.md#contact-mechanics)", "choice")
     restitution: float = param(
-        0.0, "1", "0 = critically damped, the calibrated contact; hard nano-impacts lose little (tapping mode on "
-        "Si: 0.1-50 eV per tap, Garcia et al. PRL 97, 016103, 2006; Cleveland et al. APL 72, 2613, 1998), so e "
-        "~0.95-0.99 is the physical range (docs/physics.md#contact-mechanics)", "choice")
+        0.0, "1", "0 = critically damped: a numerical stand-in, not the physical value. Hard nano-impacts lose "
+        "little (tapping mode on Si: 0.1-50 eV per tap, Garcia et al. PRL 97, 016103, 2006; Cleveland et al. APL "
+        "72, 2613, 1998, against ~500 eV of the landing lever), so e ~0.95-0.99 is the physical range; 1 us steps "
+        "reach at most 0.947 and an underdamped contact chatters at rest there, which the fast passes cannot "
+        "skip (docs/physics.md#contact-mechanics)", "choice")
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for an unknown law or a material constant out of range."""
