@@ -139,7 +139,11 @@ def figure(fi, traces, shown, cfg):
         sl = o[: min(len(o), 4000)]
         t = (tr["t_s"][sl] - tr["t_s"][sl][0]) * 1e3
         a = axes[1 + j, 0]
-        a.plot(t, tr["defl_nm"][sl], lw=0.8, label="deflection")
+        if tr["tip_nm"] is not tr["defl_nm"]:  # the second mode: the optical reading is not the tip
+            a.plot(t, tr["defl_nm"][sl], lw=0.6, color="0.6", label="optical lever reading (slope)")
+            a.plot(t, tr["tip_nm"][sl], lw=0.8, label="tip deflection")
+        else:
+            a.plot(t, tr["defl_nm"][sl], lw=0.8, label="deflection")
         a.plot(t, tr["topo_nm"][sl] + cfg.lever.preload_nm, "k--", lw=0.6, label="in contact (height + preload)")
         a.set_xlabel("t (ms, outer curve)")
         a.set_ylabel("nm")
@@ -221,6 +225,7 @@ def main(argv=None) -> int:
             run.recorder.log_scalars(f"probe/contact/{label.replace(' ', '').replace('/', '_')}/{f:g}hz/deflection",
                                      tr["t_s"][o], tr["defl_nm"][o])
         shown = [(settings[0][0], max(freqs))] + ([(f"e = {max(rests):g}", max(freqs))] if max(rests) > 0 else [])
+        shown += [("second mode", max(freqs))] if ("second mode", max(freqs)) in traces else []
         run.save_figure(figure(fi, traces, shown, cfg), "contact.png")
         for r in rows:
             print(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "
