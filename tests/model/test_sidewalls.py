@@ -58,6 +58,12 @@ def test_box_limit_and_validation():
         apply_overrides(CFG, {"sample.wall_angle_deg": 95.0})
     with pytest.raises(ConfigError, match=r"walls meet below the top .* must be in \(0.764, 90\]"):
         apply_overrides(CFG, {"sample.wall_angle_deg": 0.5})
+    # a duty near 1: the footprints would reach the neighbours' (gap 0.3 µm at half height: above 3.81 deg)
+    with pytest.raises(ConfigError, match=r"into their neighbours' .* must be in \(3.81, 90\]"):
+        apply_overrides(CFG, {"sample.duty": 0.9, "sample.wall_angle_deg": 3.0})
+    apply_overrides(CFG, {"sample.duty": 0.9, "sample.wall_angle_deg": 4.0})
+    with pytest.raises(ConfigError, match="neighbouring pillars would merge"):
+        PillarLattice(3.0, 2.7, 20.0, 10.5, wall_angle_deg=3.0)
 
 
 @pytest.mark.parametrize("angle", [45.0, 30.0])

@@ -409,6 +409,11 @@ class TGQ1Config:
         require(run_um < self.duty * self.period_um,
                 f"sample.wall_angle_deg = {a:g} lets the walls meet below the top (each runs {run_um:.4g} µm, the side "
                 f"at half height is {self.duty * self.period_um:g} µm): it must be in ({lowest:.3g}, 90] degrees")
+        gap_um = (1 - self.duty) * self.period_um  # between the pillars at half height
+        merge = math.degrees(math.atan(self.height_nm * 1e-3 / gap_um))
+        require(run_um < gap_um,
+                f"sample.wall_angle_deg = {a:g} widens the pillars' footprints into their neighbours' (each wall runs "
+                f"{run_um:.4g} µm, the gap at half height is {gap_um:.4g} µm): it must be in ({merge:.3g}, 90] degrees")
 
 
 @dataclass

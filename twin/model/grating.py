@@ -74,6 +74,10 @@ class PillarLattice:
             raise ConfigError(f"sidewalls at {a:g} deg run {self.wall_run_um * 1e3:.4g} nm, not less than the "
                               f"{self.side_um:g} µm side at half height: raise wall_angle_deg above "
                               f"{math.degrees(math.atan(self.height_nm * 1e-3 / self.side_um)):.3g} deg")
+        if self.base_side_um >= self.period_um:
+            raise ConfigError(f"sidewalls at {a:g} deg widen the {self.side_um:g} µm pillars to a "
+                              f"{self.base_side_um:.4g} µm footprint, not less than the {self.period_um:g} µm period: "
+                              f"neighbouring pillars would merge")
 
     @property
     def sloped(self) -> bool:
