@@ -39,25 +39,14 @@ import numpy as np
 
 from controllers.loops import ControllerSettings
 from controllers.z_loop import ZLoopConfig, ZLoopSection, design_z_loop
-from twin.app.scenario import Scenario
+from twin.app.scenario import Scenario, number_list
 from twin.core.config import help_text, to_dict
-from twin.core.errors import ConfigError
 from twin.imaging import (ImagingSection, ImagingSettings, form_images, frame_samples, image_quality_summary,
                           run_scan, signal_image)
 from twin.imaging.force_metrics import contact_loss, edge_rise, tip_record
 
 #: a first-order loop's 10-90 % rise time is this over its bandwidth
 RISE_PER_BANDWIDTH = math.log(9) / (2 * math.pi)
-
-
-def _float_list(name: str, text: str, low: float) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"{name} must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(not (math.isfinite(v) and v >= low) for v in vals):
-        raise ConfigError(f"{name} must be numbers >= {low:g}, got {text!r}")
-    return vals
 
 
 def one_row(cfg, loop, s: ImagingSettings, z, progress_enabled: bool) -> tuple[dict, dict]:
@@ -172,8 +161,8 @@ def main(argv=None) -> int:
             base.curves = a.curves
         if a.radius_um is not None:
             base.radius_um = a.radius_um
-        freqs = _float_list("--freqs-hz", "5,30" if a.quick and a.freqs_hz == "5,30,90" else a.freqs_hz, 1e-6)
-        bandwidths = _float_list("--z-bandwidth-hz", a.z_bandwidth_hz, 0.0)
+        freqs = number_list("--freqs-hz", "5,30" if a.quick and a.freqs_hz == "5,30,90" else a.freqs_hz, 1e-6)
+        bandwidths = number_list("--z-bandwidth-hz", a.z_bandwidth_hz, 0.0)
         designs = {}
         for bw in bandwidths:  # every design before any scan: a bandwidth the margins refuse stops here
             z = type(z0)(**{**vars(z0), "bandwidth_hz": bw})

@@ -31,7 +31,6 @@ Examples:
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -44,22 +43,12 @@ matplotlib.use("Agg")
 import numpy as np
 
 from controllers.loops import ControllerSettings
-from twin.app.scenario import Scenario
+from twin.app.scenario import Scenario, number_list
 from twin.core.config import to_dict
 from twin.core.errors import ConfigError
 
 #: forces of the force-indentation curves (nN)
 FORCES_NN = tuple(np.geomspace(0.5, 40.0, 12))
-
-
-def _list(name: str, text: str, low: float, high: float) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"{name} must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(not (math.isfinite(v) and low <= v <= high) for v in vals):
-        raise ConfigError(f"{name} must be numbers in [{low:g}, {high:g}], got {text!r}")
-    return vals
 
 
 def with_contact(cfg, **changes):
@@ -173,10 +162,10 @@ def main(argv=None) -> int:
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
         run.check_overrides_used(cfg, ControllerSettings())
-        rests = _list("--restitutions", a.restitutions, 0.0, 0.99)
-        gammas = _list("--surface-energies", a.surface_energies, 0.0, 2.0)
-        freqs = _list("--freqs-hz", "120" if a.quick and a.freqs_hz == "90,120,180" else a.freqs_hz, 1e-3, 1e4)
-        angles = _list("--wall-angles", a.wall_angles, 1e-3, 90.0)
+        rests = number_list("--restitutions", a.restitutions, 0.0, 0.99)
+        gammas = number_list("--surface-energies", a.surface_energies, 0.0, 2.0)
+        freqs = number_list("--freqs-hz", "120" if a.quick and a.freqs_hz == "90,120,180" else a.freqs_hz, 1e-3, 1e4)
+        angles = number_list("--wall-angles", a.wall_angles, 1e-3, 90.0)
         own_angle = getattr(cfg.sample, "wall_angle_deg", None)
         if own_angle is None and a.wall_angles == p.get_default("wall_angles"):
             angles = []  # a sample without sidewalls: the default angles do not apply

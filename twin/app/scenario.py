@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import math
 import sys
 import time
 import traceback
@@ -47,6 +48,33 @@ from twin.core import config as _config
 from twin.core.plugins import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.io.atomic import atomic_save_figure, atomic_write_json
+
+
+def number_list(name: str, text: str, low: float, high: float = math.inf) -> list[float]:
+    """The numbers of a comma-separated option value, each finite and in [``low``, ``high``].
+
+    Parameters
+    ----------
+    name : str
+        The option, for the error message (e.g. ``"--freqs-hz"``).
+    text : str
+        Its value, e.g. ``"5,30,90"``.
+    low, high : float
+        The allowed range (inclusive; ``high`` infinite: no upper bound).
+
+    Raises
+    ------
+    ConfigError
+        A value is not a number, none is given, or one is out of range.
+    """
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{name} must be comma-separated numbers, got {text!r}") from None
+    if not vals or any(not (math.isfinite(v) and low <= v <= high) for v in vals):
+        rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
+        raise ConfigError(f"{name} must be numbers {rng}, got {text!r}")
+    return vals
 
 
 def default_out_dir(name: str) -> Path:
