@@ -84,8 +84,8 @@ def tip_record(acq, cfg, sample=None) -> TipRecord:
     xy = acq.true_um
     h = np.asarray(height_under_tip_nm(sample, -xy[:, 0], -xy[:, 1], cfg.lever.tip_radius_nm), dtype=float)
     z = -np.asarray(acq.height_nm, dtype=float) if acq.height_nm is not None else np.zeros(len(h))
-    defl = np.asarray(acq.deflection_nm, dtype=float)
-    signal = acq.height_nm if acq.height_nm is not None else defl
+    defl = np.asarray(acq.tip_nm, dtype=float)  # the tip's own deflection (the reading's with one lever mode)
+    signal = acq.height_nm if acq.height_nm is not None else np.asarray(acq.deflection_nm, dtype=float)
     v = np.gradient(xy, acq.t_s, axis=0) if len(acq.t_s) > 1 else np.zeros_like(xy)
     return TipRecord(t_s=np.asarray(acq.t_s, dtype=float), height_nm=h, z_nm=z, apex_nm=-cfg.lever.preload_nm + defl,
                      signal_nm=np.asarray(signal, dtype=float), force_nN=cfg.lever.k_n_per_m * defl,
@@ -125,6 +125,22 @@ def contact_loss(rec: TipRecord, look_back: int = 20) -> dict:
             "lift_offs_after_down_steps": int(after_down),
             "longest_off_us": max((b - a for a, b in runs), default=0) * dt * 1e6,
             "max_gap_nm": float(np.max(gap)) if len(gap) else 0.0}
+
+
+def up_steps(height_nm) -> np.ndarray:
+    """Indices where the surface under the tip steps up: the tip-convolved height rising through
+    half its range (the first sample at or above it).
+
+    Parameters
+    ----------
+    height_nm : array_like, shape (n,)
+        The tip-convolved height under the tip (nm) along the scan.
+    """
+    h = np.asarray(height_nm, dtype=float)
+    if len(h) < 2:
+        return np.empty(0, dtype=np.int64)
+    half = np.min(h) + np.ptp(h) / 2
+    return np.flatnonzero((h[:-1] < half) & (h[1:] >= half)) + 1
 
 
 def _crossing(y: np.ndarray, level: float, start: int, stop: int) -> float:
@@ -176,7 +192,7 @@ def edge_rise(rec: TipRecord, pixel_pitch_um: float, window: int = 400, before: 
     if step <= 0 or len(h) < before + 10:
         return out
     half = np.min(h) + step / 2
-    ups = np.flatnonzero((h[:-1] < half) & (h[1:] >= half)) + 1
+    ups = up_steps(h)
     dt = float(np.median(np.diff(rec.t_s)))
     times, dists, truth, missed = [], [], [], 0
     for i in ups:

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from twin.model.samples import build_sample, height_under_tip_nm
+from twin.imaging.force_metrics import up_steps
 from twin.imaging.metrics import ringing_spectrum
 from twin.imaging.pipeline import run_scan
 from twin.imaging.settings import ImagingSettings
@@ -138,8 +139,7 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
     outer = r >= 0.85 * radius_um
     resid = resid - np.median(resid[outer])
     est = ringing_spectrum(resid[outer], sample_hz, band_hz=(2_000.0, 60_000.0))
-    # the tip's own deflection for its flight (the second mode's optical reading adds the slope of the lever)
-    tip = acq.tip_deflection_nm if acq.tip_deflection_nm is not None else acq.deflection_nm
+    tip = acq.tip_nm  # the tip's own flight (the second mode's optical reading adds the lever's slope)
     f_flight, off = free_flight_frequency_hz(tip[outer], topo[outer], cfg.lever.preload_nm, sample_hz)
     return {"f_hz": f_hz, "t_s": acq.t_s, "defl_nm": acq.deflection_nm, "tip_nm": tip, "topo_nm": topo, "outer": outer,
             "ringing_hz": f_flight, "flight_fraction": off, "spectral_peak_hz": est.frequency_hz,
@@ -188,8 +188,7 @@ def ringing_after_up_steps(defl_nm, topo_nm, preload_nm: float, sample_hz: float
     if n < 5 or np.ptp(h) <= 0:
         return {"up_steps": 0, "cycles_above_threshold": nan, "max_cycles": 0, "decay_time_us": nan,
                 "peak_gap_nm": nan}
-    half = np.min(h) + np.ptp(h) / 2
-    ups = np.flatnonzero((h[:-1] < half) & (h[1:] >= half)) + 1
+    ups = up_steps(h)
     w = max(3, int(round(window_s * sample_hz)))
     counts, decays, first = [], [], []
     for i in ups:

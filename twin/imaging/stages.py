@@ -172,6 +172,12 @@ class Acquisition:
                            self.true_um[keep], self.sample_hz, opt(self.height_nm), opt(self.error_nm),
                            opt(self.tip_deflection_nm))
 
+    @property
+    def tip_nm(self) -> np.ndarray:
+        """The tip's own deflection (nm): :attr:`tip_deflection_nm` where the optical reading differs
+        from it (the lever's second mode), else the deflection signal itself."""
+        return self.tip_deflection_nm if self.tip_deflection_nm is not None else self.deflection_nm
+
     def signal(self, name: str) -> np.ndarray:
         """The samples of an image signal: ``"deflection"``, ``"height"`` or ``"error"`` (nm).
 
