@@ -270,7 +270,7 @@ class PillarLattice:
         return d
 
 
-    def edge_distance_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
+    def edge_distance_nm(self, x_um, y_um, tip_radius_nm: float, footprint_nm=None) -> np.ndarray:
         """The tip's distance (nm) from a straight pillar edge at which a sphere tip of radius
         ``tip_radius_nm`` rests as high as it rests at sample points (x, y): the signed footprint
         distance (:meth:`footprint_distance_um`) wherever the geometry is a straight edge's.
@@ -288,8 +288,10 @@ class PillarLattice:
             Sample-frame points (µm).
         tip_radius_nm : float
             Radius of the sphere tip (nm).
+        footprint_nm : array_like, optional
+            The points' footprint distance (nm, :meth:`footprint_distance_um`) when the caller has it.
         """
-        sd = self.footprint_distance_um(x_um, y_um) * 1e3
+        sd = self.footprint_distance_um(x_um, y_um) * 1e3 if footprint_nm is None else np.asarray(footprint_nm, float)
         if not self.sloped or tip_radius_nm <= 0:
             return sd
         d_tab, z_tab = self._edge_profile_nm(float(tip_radius_nm))

@@ -399,7 +399,7 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
 
     def fill(true_um, sd_nm):
         if stage.pillars.sloped:  # the table holds along straight edges: map corners onto them
-            sd_nm = stage.pillars.edge_distance_nm(-true_um[:, 0], -true_um[:, 1], R)
+            sd_nm = stage.pillars.edge_distance_nm(-true_um[:, 0], -true_um[:, 1], R, footprint_nm=sd_nm)
         return np.interp(sd_nm, d_tab, q_tab)
 
     g, true, defl, plan = event_lever_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
