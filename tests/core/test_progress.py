@@ -18,6 +18,9 @@ class FakeBar:
     def refresh(self):
         self.refreshed += 1
 
+    def reset(self, total=None):  # tqdm.reset
+        self.n, self.total = 0, total
+
 
 def test_whole_units_and_a_total_that_grows_instead_of_overflowing():
     bar = FakeBar(10)
@@ -32,3 +35,16 @@ def test_whole_units_and_a_total_that_grows_instead_of_overflowing():
     assert bar.n == bar.total == 12
     with pytest.raises(ValueError):
         UnitProgress(bar, per_unit=0)
+
+
+def test_restart_empties_the_bar_for_the_work_that_replaces_it():
+    """A pass that gives up (event windows that would step more than the dense pass) restarts the bar for the other."""
+    bar = FakeBar(10)
+    p = UnitProgress(bar, per_unit=50)
+    p.set_total(500)
+    p.update(420)
+    assert bar.n == 8
+    p.restart(1050)  # the dense pass: 1050 steps = 21 whole ticks, from zero
+    assert (bar.n, bar.total) == (0, 21)
+    p.update(1050)
+    assert bar.n == bar.total == 21

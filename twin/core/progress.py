@@ -74,6 +74,18 @@ class UnitProgress:
             self.bar.update(whole - self.shown)
             self.shown = whole
 
+    def restart(self, n_sub: int) -> None:
+        """The work starts over, ``n_sub`` sub-units in all (a pass that gave up for another): the bar
+        is emptied and gets the new total in whole units.
+
+        Parameters
+        ----------
+        n_sub : int
+            Total number of sub-units of the new work.
+        """
+        self.sub = self.shown = 0
+        self.bar.reset(total=-(-int(n_sub) // self.per_unit))
+
     def set_total(self, n_sub: int) -> None:
         """The work is ``n_sub`` sub-units in all (known only once planned): the total in whole units.
 

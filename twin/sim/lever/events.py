@@ -576,7 +576,7 @@ class WindowStepper:
             self.progress.update(sum(r for r, _ in group))
 
     def run(self, seg, *, threads: int, batch: int, chunk_steps: int, settle_nm: float, extend_steps: int,
-            merge_gap_steps: int, end_step: int) -> None:
+            merge_gap_steps: int, end_step: int, max_stepped_steps: int | None = None) -> None:
         """Step every window until its lever is back at rest, extending and merging windows.
 
         Batches run as tasks on ``threads`` worker threads, each with its own MjData; the main
@@ -595,6 +595,8 @@ class WindowStepper:
             Steps added to a window not yet at rest; neighbours closer than this are merged.
         end_step : int
             The last physics step of the pass.
+        max_stepped_steps : int, optional
+            Raise :class:`NoRest` once the windows have stepped more physics steps than this.
         """
         plan, rest, level, ql, vl = self.plan, self.rest, self.level, self.ql, self.vl
         w0 = 2 * math.pi * self.stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
@@ -619,6 +621,12 @@ class WindowStepper:
                 while queue:
                     g, fut = queue.popleft()
                     self.collect(seg, g, fut.result())
+                if max_stepped_steps is not None and plan.stepped_steps > max_stepped_steps:
+                    reached = max(w.a + w.done for w in seg if w.alive)
+                    raise NoRest(f"the lever rests too rarely: its windows have stepped {plan.stepped_steps} physics "
+                                 f"steps ({plan.extensions} extensions, {plan.merges} merges), more than the "
+                                 f"{max_stepped_steps} of stepping every step",
+                                 reached * self.model.opt.timestep * 1e-3)  # ms -> s
                 pending = []
                 for i, w in enumerate(seg):
                     if not w.alive or w.settled:
@@ -653,7 +661,8 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
                      first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
                      merge_gap_cells: int = 5, settle_nm: float = SETTLE_NM, extend_cells: int = 5,
                      chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
-                     window_models: bool = True, window_filter=None, fill=None, planned=None):
+                     window_models: bool = True, window_filter=None, fill=None, planned=None,
+                     max_stepped_fraction: float | None = None):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
     Parameters
@@ -708,6 +717,11 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         What :func:`planned_windows` returned for the same stage, motion, ``margin_nm``,
         ``cell_steps`` and ``merge_gap_cells`` (``lever_stepping = "auto"`` planned them to
         decide), so they are not planned twice.
+    max_stepped_fraction : float, optional
+        Raise :class:`NoRest` once the windows (with their extensions, and the steps of windows
+        merged into a neighbour) have stepped more than this fraction of the pass's physics
+        steps: a lever that rests that rarely is stepped more cheaply everywhere
+        (``lever_stepping = "auto"`` passes 1). None: no limit.
     """
     m = stage.model
     n = len(u)
@@ -751,8 +765,12 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     stepper = WindowStepper(stage, u, u_prev, xy_um, vel_um_s, first_state, maps, rest, level, cs, wm, plan,
                             progress=progress, on_block=on_block)
     seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
+    if max_stepped_fraction is not None and not (math.isfinite(max_stepped_fraction) and max_stepped_fraction > 0):
+        raise ConfigError(f"max_stepped_fraction must be > 0, got {max_stepped_fraction}")
+    budget = None if max_stepped_fraction is None else int(max_stepped_fraction * end_step)
     stepper.run(seg, threads=threads, batch=batch, chunk_steps=chunk_steps, settle_nm=settle_nm,
-                extend_steps=extend_cells * cs, merge_gap_steps=merge_gap_cells * cs, end_step=end_step)
+                extend_steps=extend_cells * cs, merge_gap_steps=merge_gap_cells * cs, end_step=end_step,
+                max_stepped_steps=budget)
     qx, qy = stage.state_q["x"], stage.state_q["y"]
 
     # -- assemble all acquisition samples -------------------------------------------------

@@ -120,12 +120,13 @@ class LeverPassResult:
 
 
 def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-            planned=None):
+            planned=None, max_stepped_fraction=None):
     """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
     try:
         g, true, defl, plan = event_lever_pass(st, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
                                                margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
-                                               on_block=on_block, planned=planned)
+                                               on_block=on_block, planned=planned,
+                                               max_stepped_fraction=max_stepped_fraction)
     except NoRest:
         raise
     except SimulationError as exc:
@@ -305,8 +306,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     planned = choice.planned if choice is not None else None  # auto planned the windows to decide
     try:
         if stepping == "events":
+            # under auto, a lever that rests too rarely (windows stepping more than the whole pass) goes dense
             res = _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                          settle_nm, event_margin_nm, planned)
+                          settle_nm, event_margin_nm, planned, max_stepped_fraction=None if choice is None else 1.0)
             res.auto = choice
             return res
         if stepping == "quasi-static":
@@ -314,11 +316,15 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                                 on_block, settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm, planned)
             res.auto = choice
             return res
-    except NoRest as exc:  # an underdamped contact that never rests: auto steps every µs instead
+    except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs instead
         if choice is None:
             raise SimulationError(str(exc), exc.time_s, partial=None) from None
-        warnings.warn(f"{exc}; stepping every 1 µs instead (lever_stepping='dense')", RuntimeWarning, stacklevel=2)
+        warnings.warn(f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead "
+                      f"(lever_stepping='dense')", RuntimeWarning, stacklevel=2)
         stepping = "dense"
+        restart = getattr(progress, "restart", None)
+        if restart is not None:  # the event pass may have stepped (and shown) windows already
+            restart(max((b - s0) * ns for (s0, _, b) in plan) * slices)
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
     qx, qy = st.state_q["x"], st.state_q["y"]
