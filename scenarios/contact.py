@@ -2,19 +2,23 @@
 
 Four experiments on the MuJoCo stage (twin.model.contact, docs/physics.md#contact-mechanics):
 
-1. force-indentation: the tip pressed on the floor with 0.5-40 nN, for MuJoCo's calibrated soft
-   contact (contact.law = soft) and the Hertz-shaped one (hertz), against Hertz's
-   F = 4/3 E* sqrt(R) delta^1.5 for Si on SiO2; the fitted exponent of each;
+1. force-indentation: the tip pressed on the floor with contact.hertz_min_nN-hertz_max_nN
+   (0.5-60 nN), for MuJoCo's calibrated soft contact (contact.law = soft) and the Hertz-shaped
+   one (hertz), against Hertz's F = 4/3 E* sqrt(R) delta^1.5 for Si on SiO2; the fitted
+   exponent of each;
 2. approach-retract: the force that pulls the resting tip off, against DMT's 4 pi R gamma, for
    each --surface-energies value (dry N2 ~0.03 J/m^2, a water meniscus ~0.072);
-3. a single impact: the rebound ratio measured against contact.restitution, for each --restitutions value;
+3. a single impact: the rebound ratio measured against contact.restitution, for each --restitutions value,
+   and for --fine-restitution (default 0.95, the low end of the physical range) at --fine-dt-us
+   steps (0.25 µs), where it is reachable (1 µs steps reach at most 0.944 with air's adhesion);
 4. Fig. 16 rerun: an 8-curve CAV spiral at each --freqs-hz, deflection at 1 MHz, for every
    restitution, every surface energy and every sidewall angle (--wall-angles, TGQ1's
-   sample.wall_angle_deg), and with the lever's second flexural mode (lever.second_mode; off with
-   --no-second-mode): after the up-steps on the outer curves, the ringing's frequency (free
-   flight), how many arcs rise above 1 nm, their decay time, and the fraction of time the tip is
-   off the surface (twin.imaging.ringing; with the second mode these are read from the optical
-   lever's slope signal, as the paper's Fig. 16 is).
+   sample.wall_angle_deg), with the lever's second flexural mode (lever.second_mode; off with
+   --no-second-mode), and for --fine-restitution at its fine steps with the configured adhesion:
+   after the up-steps on the outer curves, the ringing's frequency (free flight), how many arcs
+   rise above 1 nm, their decay time, and the fraction of time the tip is off the surface
+   (twin.imaging.ringing; with the second mode these are read from the optical lever's slope
+   signal, as the paper's Fig. 16 is).
 
 The rest of the stage is as configured (--set contact.law=hertz runs parts 2-4 on the Hertz law).
 
@@ -26,11 +30,13 @@ Examples:
     python scenarios/contact.py
     python scenarios/contact.py --restitutions 0,0.3,0.6 --surface-energies 0 --freqs-hz 120
     python scenarios/contact.py --restitutions 0 --surface-energies 0 --wall-angles 90,60,45,30
+    python scenarios/contact.py --fine-restitution 0.97 --fine-dt-us 0.25 --freqs-hz 120
     python scenarios/contact.py --quick --out /tmp/contact
 """
 
 from __future__ import annotations
 
+import re
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -46,17 +52,21 @@ from controllers.loops import ControllerSettings
 from twin.app.scenario import Scenario, number_list
 from twin.core.config import to_dict
 from twin.core.errors import ConfigError
+from twin.imaging.settings import acquisition_steps
 
-#: forces of the force-indentation curves (nN)
-FORCES_NN = tuple(np.geomspace(0.5, 40.0, 12))
+#: points of the force-indentation curves, log-spaced over contact.hertz_min_nN-hertz_max_nN
+FORCE_POINTS = 12
 
 
 def with_contact(cfg, **changes):
-    """The stage configuration with ``contact.*`` changed, and TGQ1's ``wall_angle_deg`` if given
-    (validated)."""
+    """The stage configuration with ``contact.*`` changed, and TGQ1's ``wall_angle_deg``,
+    ``lever.second_mode`` and ``physics.contact_dt_us`` if given (validated)."""
     angle = changes.pop("wall_angle_deg", None)
     second = changes.pop("second_mode", None)
+    dt_us = changes.pop("contact_dt_us", None)
     out = replace(cfg, contact=replace(cfg.contact, **changes))
+    if dt_us is not None:
+        out = replace(out, physics=replace(cfg.physics, contact_dt_us=dt_us))
     if second is not None:
         out = replace(out, lever=replace(cfg.lever, second_mode=bool(second)))
     if angle is not None:
@@ -68,14 +78,15 @@ def with_contact(cfg, **changes):
 
 
 def force_indentation(cfg) -> dict:
-    """Part 1: both laws pressed on the floor, against Hertz."""
+    """Part 1: both laws pressed on the floor with forces over the Hertz fit's range, against Hertz."""
     from twin.model.contact import fitted_exponent, hertz_force_nN, measure_force_indentation
     from twin.model.stage import Stage
 
     out = {}
     for law in ("soft", "hertz"):
         c = with_contact(cfg, law=law, restitution=0.0, surface_energy_j_per_m2=0.0)
-        f, d = measure_force_indentation(Stage(c, tier="full"), FORCES_NN)
+        forces_nN = tuple(np.geomspace(c.contact.hertz_min_nN, c.contact.hertz_max_nN, FORCE_POINTS))
+        f, d = measure_force_indentation(Stage(c, tier="full"), forces_nN)
         out[law] = {"force_nN": f.tolist(), "indentation_nm": d.tolist(), "exponent": fitted_exponent(f, d),
                     "hertz_force_nN": hertz_force_nN(d, c.lever.tip_radius_nm, c.contact).tolist()}
     return out
@@ -88,8 +99,9 @@ def ringing_rows(cfg, loop, freqs, settings, sample_hz, progress) -> tuple[list,
     rows, traces = [], {}
     for label, changes in settings:
         c = with_contact(cfg, **changes)
-        changes = {**changes, "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None),
-                   "second_mode": c.lever.second_mode}
+        changes = {"restitution": c.contact.restitution, "surface_energy_j_per_m2": c.contact.surface_energy_j_per_m2,
+                   "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None), "second_mode": c.lever.second_mode,
+                   "contact_dt_us": c.physics.contact_dt_us}
         for f in freqs:
             # dense: an underdamped contact may never rest, which the event-driven pass needs (it refuses then)
             tr = ringing_trace(c, loop, f, 6.0, sample_hz, progress, lever_stepping="dense")
@@ -155,6 +167,13 @@ def main(argv=None) -> int:
                         "adds a row at e = 0, no adhesion)")
     p.add_argument("--no-second-mode", action="store_true",
                    help="leave out the row with the lever's second flexural mode (lever.second_mode, at e = 0)")
+    p.add_argument("--fine-restitution", type=float, default=0.95,
+                   help="a contact.restitution from the physical range 0.95-0.99, run at --fine-dt-us steps where "
+                        "it is reachable: one more impact and one more ringing row, with the configured adhesion "
+                        "(default %(default)s; 0 leaves them out)")
+    p.add_argument("--fine-dt-us", type=float, default=0.25,
+                   help="physics.contact_dt_us of the --fine-restitution runs (µs, default %(default)s: 4 steps per "
+                        "µs; 1 µs steps reach e = 0.944 at most)")
     p.add_argument("--freqs-hz", default="90,120,180", help="CAV frequencies of the Fig. 16 rerun (default %(default)s)")
     p.add_argument("--sample-hz", type=float, default=1e6, help="acquisition rate of the traces (Hz, default 1e6)")
     with sc.start(argv) as run:
@@ -178,6 +197,18 @@ def main(argv=None) -> int:
             with_contact(cfg, surface_energy_j_per_m2=g)
         for w in angles:
             with_contact(cfg, wall_angle_deg=w)
+        fine = {}
+        if a.fine_restitution != 0:
+            e_f = number_list("--fine-restitution", str(a.fine_restitution), 0.0, 0.99)[0]
+            dt_f = number_list("--fine-dt-us", str(a.fine_dt_us), 1e-3, cfg.physics.contact_dt_us)[0]
+            fine = {"restitution": e_f, "contact_dt_us": dt_f}
+            with_contact(cfg, **fine)
+        for dt_us in {cfg.physics.contact_dt_us, *([fine["contact_dt_us"]] if fine else [])}:
+            acquisition_steps(cfg.physics.fs_hz, a.sample_hz, dt_us)  # --sample-hz must divide every physics rate
+        from twin.model.stage import restitution_dampratio
+
+        for changes in [{"restitution": e} for e in rests] + ([fine] if fine else []):
+            restitution_dampratio(with_contact(cfg, **changes))  # refuses an unreachable e (calibrated, cached)
         run.recorder.log_config({"stage": to_dict(cfg), "restitutions": rests, "surface_energies": gammas,
                                  "wall_angles_deg": angles, "freqs_hz": freqs})
         from twin.model.contact import measure_pull_off, measure_restitution, reduced_modulus_gpa
@@ -194,7 +225,12 @@ def main(argv=None) -> int:
         impacts = []
         for e in rests:
             st = Stage(with_contact(cfg, restitution=e), tier="full")
-            impacts.append({"restitution_parameter": e, "restitution_measured": measure_restitution(st)})
+            impacts.append({"restitution_parameter": e, "restitution_measured": measure_restitution(st),
+                            "contact_dt_us": cfg.physics.contact_dt_us})
+        if fine:
+            st = Stage(with_contact(cfg, **fine), tier="full")
+            impacts.append({"restitution_parameter": fine["restitution"],
+                            "restitution_measured": measure_restitution(st), "contact_dt_us": fine["contact_dt_us"]})
         top_pull, top_impact = max(pulls, key=lambda r: r["pull_off_dmt_nN"]), max(impacts,
                                                                                     key=lambda r: r["restitution_parameter"])
         run.summary.update({"pull_off": pulls, "pull_off_nN": top_pull["pull_off_nN"],
@@ -207,14 +243,20 @@ def main(argv=None) -> int:
                      for w in angles]
         if not (a.no_second_mode or cfg.lever.second_mode):
             settings.append(("second mode", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "second_mode": True}))
+        if fine:  # the configured contact (its adhesion too) with a physical restitution
+            settings.append((f"e = {fine['restitution']:g}, gamma = {cfg.contact.surface_energy_j_per_m2:g}, "
+                             f"{fine['contact_dt_us']:g} µs steps", fine))
         rows, traces = ringing_rows(cfg, loop, freqs, settings, a.sample_hz, run.progress_enabled)
         run.summary["rows"] = rows
         for (label, f), tr in traces.items():
             o = tr["outer"]
-            run.recorder.log_scalars(f"probe/contact/{label.replace(' ', '').replace('/', '_')}/{f:g}hz/deflection",
+            # an entity path part, e.g. e=0.95_0.25_ssteps
+            slug = re.sub(r"[^A-Za-z0-9_.=-]+", "_", label.replace(" ", "")).strip("_")
+            run.recorder.log_scalars(f"probe/contact/{slug}/{f:g}hz/deflection",
                                      tr["t_s"][o], tr["defl_nm"][o])
         shown = [(settings[0][0], max(freqs))] + ([(f"e = {max(rests):g}", max(freqs))] if max(rests) > 0 else [])
         shown += [("second mode", max(freqs))] if ("second mode", max(freqs)) in traces else []
+        shown += [(settings[-1][0], max(freqs))] if fine else []
         run.save_figure(figure(fi, traces, shown, cfg), "contact.png")
         for r in rows:
             print(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "

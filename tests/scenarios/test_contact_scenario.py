@@ -25,8 +25,9 @@ def test_contact_scenario(tmp_path):
     assert s["pull_off_dmt_nN"] == pytest.approx(4 * 3.14159265 * 30 * 0.03, rel=1e-6)
     assert s["restitution_measured"] == pytest.approx(s["restitution_parameter"], rel=0.05)
     rows = {(r["setting"], r["freq_hz"]): r for r in s["rows"]}
-    # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one), the second mode; at 5 and 120 Hz
-    assert len(rows) == 10
+    # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one), the second mode, e = 0.95 at
+    # 0.25 us steps; at 5 and 120 Hz
+    assert len(rows) == 12
     assert rows[("wall 45 deg", 120.0)]["wall_angle_deg"] == 45.0 and rows[("e = 0", 120.0)]["wall_angle_deg"] == 90.0
     for (label, f), r in rows.items():
         if f == 5.0:  # no ringing at 5 Hz: the tip never leaves the surface
@@ -38,4 +39,12 @@ def test_contact_scenario(tmp_path):
     two = rows[("second mode", 120.0)]
     assert two["second_mode"] is True and fast0["second_mode"] is False
     assert two["cycles_above_threshold"] > 2 * fast0["cycles_above_threshold"]
+    # the default contact (air's adhesion) with the physical restitution 0.95, reachable at 0.25 us steps: the
+    # impact keeps it, and the lever rings on
+    fine = rows[("e = 0.95, gamma = 0.072, 0.25 µs steps", 120.0)]
+    assert fine["contact_dt_us"] == 0.25 and fast0["contact_dt_us"] == 1.0 and fine["restitution"] == 0.95
+    impact = {i["restitution_parameter"]: i for i in s["impacts"]}[0.95]
+    assert impact["contact_dt_us"] == 0.25 and impact["restitution_measured"] == pytest.approx(0.95, rel=0.05)
+    assert fine["cycles_above_threshold"] > 2 * fast5["cycles_above_threshold"]
+    assert fine["ringing_hz"] == pytest.approx(13_000, rel=0.05) and fine["off_surface_fraction"] > 0.2
     assert (out / "contact.png").stat().st_size > 10_000

@@ -323,21 +323,24 @@ class ContactConfig:
                                      "1962); thermal oxide ~66-75 GPa", "likely")
     sample_poisson: float = param(0.17, "1", "amorphous SiO2 ('about 1/6', Spinner 1962)", "likely")
     hertz_min_nN: float = param(0.5, "nN", "lowest force of the Hertz fit: an eighth of the 4 nN preload", "choice")
-    hertz_max_nN: float = param(40.0, "nN", "highest force of the Hertz fit: above the 18 nN landings of a 90 Hz "
-                                "scan (README, constant-force rows)", "choice")
+    hertz_max_nN: float = param(60.0, "nN", "highest force of the Hertz fit: above what the contact carries with "
+                                "the adhesion of air, 31 / 35 nN at rest on the floor / top (preload + 27 nN) and "
+                                "~45 nN in the landings of a 90 Hz scan (17 nN of lever force, README constant-force "
+                                "rows, + 27 nN); MuJoCo's impedance curve follows Hertz within 15 % up to 60 nN, "
+                                "not to 80", "choice")
     surface_energy_j_per_m2: float = param(
-        0.0, "J/m^2", "0 = no adhesion, the contact every README number was measured with (until they are re-measured "
-        "under the physical value). Physical: ambient air, as the paper images (Sec. VI-B: contact mode in air), a "
-        "water meniscus between the hydrophilic Si tip and SiO2, gamma_water cos(theta) with gamma_water = 0.072 "
-        "J/m^2 and theta ~ 0 (27 nN at R = 30 nm); ~20 nN measured for R ~ 20 nm Si tips in air (Jones et al., "
-        "Langmuir 18, 8045, 2002: gamma ~ 0.08). Dry N2: SiO2 van der Waals A / (24 pi D0^2) ~ 0.03 (11 nN) "
-        "(docs/physics.md#contact-mechanics)", "choice")
+        0.072, "J/m^2", "ambient air, as the paper images (Sec. VI-B: contact mode in air): a water meniscus between "
+        "the hydrophilic Si tip and SiO2, gamma_water cos(theta) with gamma_water = 0.072 J/m^2 and theta ~ 0 (27 nN "
+        "at R = 30 nm); ~20 nN measured for R ~ 20 nm Si tips in air (Jones et al., Langmuir 18, 8045, 2002: gamma "
+        "~ 0.08). Dry N2: SiO2 van der Waals A / (24 pi D0^2) ~ 0.03 (11 nN); 0 = no adhesion "
+        "(docs/physics.md#contact-mechanics)", "likely")
     restitution: float = param(
         0.0, "1", "0 = critically damped: a numerical stand-in, not the physical value. Hard nano-impacts lose "
         "little (tapping mode on Si: 0.1-50 eV per tap, Garcia et al. PRL 97, 016103, 2006; Cleveland et al. APL "
         "72, 2613, 1998, against ~500 eV of the landing lever), so e ~0.95-0.99 is the physical range; 1 us steps "
-        "reach at most 0.947 and an underdamped contact chatters at rest there, which the fast passes cannot "
-        "skip (docs/physics.md#contact-mechanics)", "choice")
+        "reach at most 0.944 (with air's adhesion), physics.contact_dt_us = 0.25 reaches 0.988, but the lever "
+        "then rings too long for the event-driven pass: the paper's 12 images ~25-40 min instead of 35 s "
+        "(docs/physics.md#contact-mechanics)", "choice")
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for an unknown law or a material constant out of range."""

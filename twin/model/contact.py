@@ -34,8 +34,8 @@ import numpy as np
 from twin.core.errors import ConfigError
 
 #: the largest relative force error the Hertz fit accepts over its range: MuJoCo's sigmoid
-#: cannot make 1 - d fall as delta^-1/2 exactly; over 0.5-40 nN it stays within ~12 % at the ends
-#: (fitted exponent 1.48)
+#: cannot make 1 - d fall as delta^-1/2 exactly; over the default 0.5-60 nN its model stays within
+#: 14.4 % (11.5 % over 0.5-40 nN; not within 15 % up to 80 nN); MuJoCo measures exponent 1.46
 MAX_FIT_ERROR = 0.15
 #: seeded random restarts of the fit
 RESTARTS = 24
