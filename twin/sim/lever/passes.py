@@ -136,8 +136,9 @@ def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_b
 
 
 def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-                  rms_tol_nm, max_tol_nm, planned=None):
-    """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails."""
+                  rms_tol_nm, max_tol_nm, planned=None, max_stepped_fraction=None):
+    """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails
+    (with ``max_stepped_fraction``, as :func:`_events`)."""
     try:
         g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
                                                        threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
@@ -157,7 +158,7 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
     warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
                   stacklevel=3)
     res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-                  planned)
+                  planned, max_stepped_fraction)
     res.quasi_static = check
     return res
 
@@ -304,16 +305,18 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
                                  margin_nm=event_margin_nm, threads=threads)
         stepping = choice.stepping
     planned = choice.planned if choice is not None else None  # auto planned the windows to decide
+    # under auto, a lever that rests too rarely (its windows stepping more than the whole pass) goes dense
+    budget = None if choice is None else 1.0
     try:
         if stepping == "events":
-            # under auto, a lever that rests too rarely (windows stepping more than the whole pass) goes dense
             res = _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                          settle_nm, event_margin_nm, planned, max_stepped_fraction=None if choice is None else 1.0)
+                          settle_nm, event_margin_nm, planned, max_stepped_fraction=budget)
             res.auto = choice
             return res
         if stepping == "quasi-static":
             res = _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress,
-                                on_block, settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm, planned)
+                                on_block, settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm, planned,
+                                budget)
             res.auto = choice
             return res
     except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs instead
@@ -321,12 +324,13 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             raise SimulationError(str(exc), exc.time_s, partial=None) from None
         warnings.warn(f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead "
                       f"(lever_stepping='dense')", RuntimeWarning, stacklevel=2)
-        stepping = "dense"
-        restart = getattr(progress, "restart", None)
-        if restart is not None:  # the event pass may have stepped (and shown) windows already
-            restart(max((b - s0) * ns for (s0, _, b) in plan) * slices)
+        stepping, fell_back = "dense", True
+    else:
+        fell_back = False
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
+    if fell_back and getattr(progress, "restart", None) is not None:
+        progress.restart(max_steps * slices)  # the given-up pass may have stepped (and shown) windows
     qx, qy = st.state_q["x"], st.state_q["y"]
     datas = [mujoco.MjData(m) for _ in range(threads)]
     # per-slice output at the acquisition steps (global step index multiple of `every`)
