@@ -123,13 +123,16 @@ def test_in_contact_the_lever_rings_at_its_pinned_mode():
 
 
 def test_the_passes_with_the_second_mode(spiral_drive):
-    """Events equal dense on a 90 Hz spiral; auto steps densely (the in-contact mode keeps every
+    """Events equal dense on a 90 Hz spiral (the reading and the tip); auto steps densely (the in-contact mode keeps every
     window open); the quasi-static table's ends are the stepped rest states."""
     u = spiral_drive(0.05, 90.0, 0.9, 3.0)
     start = Stage(CFG, "scanner")._static_position(u[0])
     dense = lever_pass(CFG, u, start_xy_um=start)
     ev = lever_pass(CFG, u, start_xy_um=start, stepping="events", threads=2)
     assert np.max(np.abs(ev.deflection_nm - dense.deflection_nm)) < 0.005
+    # the tip's own deflection too, which the optical (slope) reading is not while the lever rings
+    assert np.max(np.abs(ev.tip_deflection_nm - dense.tip_deflection_nm)) < 0.005
+    assert np.max(np.abs(ev.tip_deflection_nm - ev.deflection_nm)) > 1.0
     auto = lever_pass(CFG, u, start_xy_um=start, stepping="auto", threads=2)
     assert auto.stepping == "dense" and "second_mode" in auto.auto.reason
     assert np.array_equal(auto.deflection_nm, dense.deflection_nm)

@@ -92,6 +92,9 @@ class EventPlan:
     padded_steps : steps MuJoCo computed, including the padding of batched rollouts
     rest_nm : rest deflection on the floor and on a top (nm)
     covered : (m,) bool per acquisition sample: computed by MuJoCo in a window (None until assembled)
+    tip_nm : (m,) the tip's own deflection (nm) per acquisition sample when the lever has its second
+        mode (the optical reading, the pass's deflection, is then the slope, not the tip; at rest the
+        two agree by the reading's calibration), else None
     """
 
     windows: list = field(default_factory=list)
@@ -104,6 +107,7 @@ class EventPlan:
     rest_nm: tuple = (math.nan, math.nan)
     padded_steps: int = 0
     covered: np.ndarray | None = None
+    tip_nm: np.ndarray | None = None
 
     @property
     def stepped_fraction(self) -> float:
@@ -565,7 +569,8 @@ class WindowStepper:
             if len(keep):
                 g = first_g + keep
                 kept = states[gi, keep]
-                vals = np.column_stack([kept[:, qx], kept[:, qy], self.stage.deflection_from_states_nm(kept) * 1e-3])
+                vals = np.column_stack([kept[:, qx], kept[:, qy], self.stage.deflection_from_states_nm(kept) * 1e-3,
+                                        kept[:, ql].sum(axis=1)])  # x, y (µm), reading, tip deflection (µm)
                 w.rows.append(np.column_stack([g, vals]))
                 if self.on_block is not None:
                     self.on_block(g // every, vals[:, 2] * 1e3)
@@ -794,20 +799,24 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         def fill(true_um, sd):
             return np.where(sd < 0, top_nm, floor_nm)
     defl = np.asarray(fill(true, sd_nm), dtype=float)
+    tip = defl.copy()  # outside the windows the lever is static: the reading is the tip (its calibration)
     covered = np.zeros(m_samples, dtype=bool)
     for w in seg:
         if not w.alive:
             continue
-        rows = np.concatenate(w.rows) if w.rows else np.empty((0, 4))
+        rows = np.concatenate(w.rows) if w.rows else np.empty((0, 5))
         j = (rows[:, 0] // every).astype(np.int64)
         true[j] = rows[:, 1:3]
         defl[j] = rows[:, 3] * 1e3
+        tip[j] = rows[:, 4] * 1e3
         covered[j] = True
         plan.windows.append([w.a / ns, w.b / ns])
     true[0] = first_state[[qx, qy]]
     defl[0] = float(stage.deflection_from_states_nm(first_state))
+    tip[0] = float(first_state[stage.lever_state_q].sum()) * 1e3
     covered[0] = True
     plan.covered = covered
+    plan.tip_nm = tip if stage.lever_chain is not None else None
     if on_block is not None:
         quiet = np.flatnonzero(~covered)
         if len(quiet):

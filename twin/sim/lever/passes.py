@@ -97,8 +97,9 @@ class LeverPassResult:
     auto : AutoChoice or None
         :class:`twin.sim.lever.quasistatic.AutoChoice` of a ``stepping="auto"`` pass (None otherwise).
     tip_deflection_nm : ndarray, shape (m,), or None
-        The tip's own deflection (nm), of a dense pass with ``lever.second_mode`` (where the optical
-        lever's reading ``deflection_nm`` differs from it); None otherwise.
+        The tip's own deflection (nm), with ``lever.second_mode`` (where the optical lever's reading
+        ``deflection_nm`` differs from it), from the dense, event-driven and quasi-static passes (not
+        the Dask slices of :mod:`twin.sim.lever.distributed`); None otherwise.
     z_nm : ndarray, shape (m,), or None
         The z extension at the samples (nm, + = sample lifted), of a constant-force pass
         (:mod:`twin.sim.lever.constant_force`); None at constant height.
@@ -132,7 +133,7 @@ def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_b
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                           slices=len(plan.windows), events=plan, stepping="events")
+                           slices=len(plan.windows), events=plan, stepping="events", tip_deflection_nm=plan.tip_nm)
 
 
 def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
@@ -153,7 +154,8 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
     else:
         if check.accepted:
             return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                                   slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static")
+                                   slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static",
+                                   tip_deflection_nm=plan.tip_nm)
         why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
     warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
                   stacklevel=3)
