@@ -146,7 +146,8 @@ class Acquisition:
         signal. None at constant height.
     tip_deflection_nm : ndarray, shape (m,), or None
         The tip's own deflection (nm, no sensor noise) where the optical lever's reading differs
-        from it (a dense lever pass with ``lever.second_mode``); None otherwise.
+        from it (``lever.second_mode``, from the dense, event-driven or quasi-static lever pass; the
+        full tier acquires the reading only); None otherwise.
     """
 
     t_s: np.ndarray

@@ -461,7 +461,7 @@ def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> fl
     mujoco.mj_getState(m, d, s0, stage.state_spec)
     states, _ = rollout.rollout(m, mujoco.MjData(m), s0[None], ctrl[None],
                                 control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-    q = states[0][:, stage.lever_state_q].sum(axis=1)  # the tip's deflection
+    q = stage.tip_deflection_from_states_um(states[0])
     off = np.flatnonzero(q[n_settle:] > stage.config.lever.preload_nm * 1e-3)
     if len(off) == 0:
         raise ConfigError(f"a {u_max:g} nN pull did not lift the tip")

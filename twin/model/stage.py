@@ -688,6 +688,17 @@ class Stage:
         """
         return (np.asarray(states)[..., self.lever_state_q] @ self.lever_readout) * 1e3
 
+    def tip_deflection_from_states_um(self, states: np.ndarray) -> np.ndarray:
+        """The tip's own deflection (µm, :meth:`tip_deflection_um`) of rollout state rows (..., nstate):
+        the sum of the lever's joints, which the optical reading is not with ``lever.second_mode``.
+
+        Parameters
+        ----------
+        states : ndarray
+            Rows in this stage's state layout (:attr:`state_spec`).
+        """
+        return np.asarray(states)[..., self.lever_state_q].sum(axis=-1)
+
     def check_state(self) -> None:
         """Raise :class:`SimulationError` on a MuJoCo warning, a non-finite state or a diverged scanner
         (beyond :attr:`divergence_limit_um`), naming the time."""

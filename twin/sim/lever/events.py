@@ -570,7 +570,7 @@ class WindowStepper:
                 g = first_g + keep
                 kept = states[gi, keep]
                 vals = np.column_stack([kept[:, qx], kept[:, qy], self.stage.deflection_from_states_nm(kept) * 1e-3,
-                                        kept[:, ql].sum(axis=1)])  # x, y (µm), reading, tip deflection (µm)
+                                        self.stage.tip_deflection_from_states_um(kept)])  # x, y, reading, tip (µm)
                 w.rows.append(np.column_stack([g, vals]))
                 if self.on_block is not None:
                     self.on_block(g // every, vals[:, 2] * 1e3)
@@ -813,7 +813,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         plan.windows.append([w.a / ns, w.b / ns])
     true[0] = first_state[[qx, qy]]
     defl[0] = float(stage.deflection_from_states_nm(first_state))
-    tip[0] = float(first_state[stage.lever_state_q].sum()) * 1e3
+    tip[0] = float(stage.tip_deflection_from_states_um(first_state)) * 1e3
     covered[0] = True
     plan.covered = covered
     plan.tip_nm = tip if stage.lever_chain is not None else None

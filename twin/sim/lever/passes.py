@@ -357,7 +357,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             keep = (glob % every == 0) & (local <= n_steps[k])
             rows = states[k, keep]
             defl_um = st.deflection_from_states_nm(rows) * 1e-3  # the optical lever's reading
-            tip_um = rows[:, st.lever_state_q].sum(axis=1)  # the tip's own deflection
+            tip_um = st.tip_deflection_from_states_um(rows)
             outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], defl_um, tip_um]))
             if on_block is not None and len(rows):
                 sel = (glob[keep] > plan[k][1] * ns) & (glob[keep] <= plan[k][2] * ns)
@@ -373,7 +373,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
 
     # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
     first_row = np.array([[0, init[0, qx], init[0, qy], st.deflection_from_states_nm(init[0]) * 1e-3,
-                           init[0, st.lever_state_q].sum()]])
+                           st.tip_deflection_from_states_um(init[0])]])
     pieces = [first_row]
     for k, (s0, a, b) in enumerate(plan):
         rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 5))
