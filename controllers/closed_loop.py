@@ -28,14 +28,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require
 from twin.model.lti import StagePlant, closed_loop, freqresp, simulate
 
 from .discrete import DiscreteController
 from .loops import LoopConfig
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: zeros within this distance of |z| = 1 in the left half plane are not inverted
 SAMPLING_ZERO_BAND = 0.05

@@ -26,15 +26,17 @@ Built-in names (:data:`BUILTIN_CONTROLLERS`): ``internal-model``, the resonant c
 from __future__ import annotations
 
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.core.plugins import load_factory
 from twin.model.lti import simulate
 
 from .discrete import DiscreteController
 from .loops import LoopConfig
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 
 def builtin_statespace(loop: LoopConfig | None = None, fs_hz: float = 20_000.0) -> control.StateSpace:

@@ -30,16 +30,18 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-import control
 import numpy as np
-from scipy import optimize
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require
 from twin.model.lti import AxisPlant, feedback_loop, freqresp, spectral_radius
 
 from .integral import IntegratorConfig, integrator_discrete_coeffs
 from .loops import AxisLoopConfig, LoopConfig
 from .ppf import PPFConfig, ppf_discrete_coeffs
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
+optimize = lazy_import("scipy.optimize")  # imported at first use (twin.core.lazy)
 
 SQRT_HALF = 1.0 / math.sqrt(2.0)
 

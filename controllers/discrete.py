@@ -21,15 +21,17 @@ Deterministic: no randomness, no dependence on wall time.
 
 from __future__ import annotations
 
-import control
 import numpy as np
-from scipy import signal
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require
 
 from .integral import integrator_discrete_coeffs
 from .loops import LoopConfig
 from .ppf import ppf_discrete_coeffs
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
+signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
 AXES = ("x", "y")
 

@@ -42,9 +42,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.config import param, section
 from twin.core.errors import ConfigError, require
 from twin.model.lti import StagePlant, freqresp, spectral_radius
@@ -52,6 +52,8 @@ from twin.model.lti import StagePlant, freqresp, spectral_radius
 from .design import DesignSpec, close_loop, design_grid, loop_response, margins
 from .discrete import two_axis_ss
 from .loops import LoopConfig
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: fractions of the PPF + integral design's K_I tried (largest first)
 KI_FRACTIONS = (1.0, 0.8, 0.6, 0.45, 0.3, 0.2, 0.1)

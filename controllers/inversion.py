@@ -33,9 +33,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require_finite_positive
+
+signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
 #: default half-width of the band around |z| = 1 where a zero counts as "on the unit circle"
 #: (its inverse mode would need more than ~1/tol samples to decay)

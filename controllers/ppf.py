@@ -22,11 +22,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.config import param
 from twin.core.errors import ConfigError, require
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 
 @dataclass

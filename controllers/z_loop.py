@@ -35,14 +35,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.config import param, section
 from twin.core.errors import ConfigError, SimulationError, require, require_finite_positive
 from twin.core.plugins import load_factory
 
 from .design import bandwidth_hz, margins
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: the feedback modes (``imaging.feedback``)
 FEEDBACKS = ("constant-height", "constant-force")

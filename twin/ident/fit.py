@@ -46,13 +46,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.ident.frf import FRFData
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 
 # ---------------------------------------------------------------------------------------

@@ -14,9 +14,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError
+
+optimize = lazy_import("scipy.optimize")  # imported at first use (twin.core.lazy)
 
 
 @dataclass

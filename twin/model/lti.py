@@ -29,11 +29,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-import control
 import numpy as np
-from scipy import signal
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
+signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
 CHAINS = ("twin", "exact")
 

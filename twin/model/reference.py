@@ -16,10 +16,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
-import control
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 
 @dataclass(frozen=True)

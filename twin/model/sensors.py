@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
+from twin.core.lazy import lazy_import
 from twin.core.parameters import StageConfig
+
+signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
 
 def _lowpass_foh(bandwidth_hz: float, fs_hz: float):

@@ -36,15 +36,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import mujoco
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
 from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: ticks between the divergence checks and progress updates of the dense tick loop
 CHECK_TICKS = 2000

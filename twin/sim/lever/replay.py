@@ -12,15 +12,17 @@ from __future__ import annotations
 
 import math
 
-import control
 import mujoco
 import numpy as np
 
+from twin.core.lazy import lazy_import
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.model.grating import PILLAR_PREFIX
 from twin.model.stage import PAIR_CLASS, Stage
 from twin.model.step_maps import scanner_step_map, substep_map
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: margin added to the largest replayed scanner displacement when pruning pillars (µm)
 REACH_MARGIN_UM = 0.05
