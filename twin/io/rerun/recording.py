@@ -89,6 +89,8 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from twin.io.rerun.decimate import RECORD_RATE_HZ, envelope_indices
+
 #: Name of the recording file inside a run folder.
 RECORDING_NAME = "recording.rrd"
 
@@ -459,12 +461,16 @@ class Recorder:
         ``chunk_rows`` rows are pending (only when streaming live).
     spawn_port : int
         Port of the spawned viewer.
+    record_rate_hz : float
+        Scalar series are kept at most at this many min/max buckets per simulated second
+        (:func:`twin.io.rerun.decimate.envelope_indices`; 0: every sample). What was decimated is in
+        :attr:`decimated`.
     """
 
     def __init__(self, app_id: str, path: Path | None = None, spawn: bool = False,
                  connect: str | None = None, enabled: bool = True, recording_id: str | None = None,
                  chunk_rows: int = 16384, flush_interval_s: float = 2.0, flush_rows: int = 500_000,
-                 live_interval_s: float = 0.25, spawn_port: int = 9876):
+                 live_interval_s: float = 0.25, spawn_port: int = 9876, record_rate_hz: float = RECORD_RATE_HZ):
         global _ATEXIT_REGISTERED
         self.app_id = app_id.replace("/", "-")   # rerun 0.41 warns about '/' in application ids
         self.path = Path(path) if path is not None else None
@@ -475,6 +481,8 @@ class Recorder:
         self.live_interval_s = float(live_interval_s)
         self.kinds: dict[str, str] = {}          # logged entity path -> kind (drives the blueprint)
         self.rows: dict[str, int] = {}           # rows sent per entity path (timeful data)
+        self.record_rate_hz = float(record_rate_hz)
+        self.decimated: dict[str, list[int]] = {}  # scalar path -> [rows given, rows kept] where decimated
         self.live = False
         self._closed = False
         self._tmp: Path | None = None
@@ -599,6 +607,13 @@ class Recorder:
     def _send_scalars(self, path: str, t_s: np.ndarray, sample: np.ndarray | None, values: np.ndarray) -> None:
         import rerun as rr
 
+        keep = envelope_indices(t_s, values, self.record_rate_hz)
+        if keep is not None:
+            given = self.decimated.setdefault(path, [0, 0])
+            given[0] += len(t_s)
+            given[1] += len(keep)
+            t_s, values = t_s[keep], values[keep]
+            sample = None if sample is None else sample[keep]
         n = len(t_s)
         for a in range(0, n, self.chunk_rows):
             b = min(n, a + self.chunk_rows)
