@@ -119,61 +119,70 @@ def settings_from_args(run) -> ImagingSettings:
     return s.validate()
 
 
+def _setup(run):
+    """Every check before the scan (the configuration, the scan's plan, the controller), the run's
+    configuration logged and its description in the summary."""
+    check_imaging_extras()
+    a = run.args
+    cfg = run.stage_config()
+    loop = run.config_for(ControllerSettings()).controller
+    run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), ExportSection(), ZLoopSection(),
+                             free_sections=("pattern",))
+    z = run.config_for(ZLoopSection()).z
+    if a.z_controller:
+        z.controller = a.z_controller
+    z.validate()
+    export = run.config_for(ExportSection()).export
+    if a.export is not None:
+        export.formats = a.export
+    export.validate()
+    if a.fs_hz is not None:
+        from twin.core.config import apply_overrides
+
+        cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
+    s = settings_from_args(run)
+    check_against_stage(s, cfg)
+    traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
+    controller = None
+    if a.controller:
+        from controllers.custom import load_controller
+
+        if not s.closed_loop:
+            raise ConfigError("--controller runs the closed loop: drop --open-loop")
+        controller = load_controller(a.controller, cfg, cfg.physics.fs_hz, trajectory=traj0, loop=loop)
+    rec = run.recorder
+    force = s.feedback == "constant-force"
+    if a.z_controller and not force:
+        raise ConfigError("--z-controller runs the z loop: add --feedback constant-force")
+    rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s),
+                    **({"z": to_dict(z)} if force else {})})
+    from twin.model.samples import sample_name
+
+    run.summary.update({
+        "sample": sample_name(cfg), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
+        "closed_loop": s.closed_loop, "feedback": s.feedback,
+        "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
+        "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
+        "pixel_pitch_um": traj0.pixel_pitch_um, "highest_reference_hz": traj0.highest_reference_hz,
+        "t_total_s": traj0.t_total_s,
+    })
+    kw = s.pattern_kwargs()
+    run.summary["pattern_params"] = kw
+    if "v_mm_s" in kw:
+        run.summary["v_mm_s"] = kw["v_mm_s"]
+    if "freq_hz" in kw:
+        run.summary["omega_rad_s"] = 2 * math.pi * kw["freq_hz"]
+        run.summary["freq_hz"] = kw["freq_hz"]
+    return cfg, loop, z, export, s, traj0, controller
+
+
 def main(argv=None) -> int:
     sc = Scenario("imaging", __doc__)
     add_arguments(sc.parser)
     with sc.start(argv) as run:
-        check_imaging_extras()
-        a = run.args
-        cfg = run.stage_config()
-        loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), ExportSection(), ZLoopSection(),
-                                 free_sections=("pattern",))
-        z = run.config_for(ZLoopSection()).z
-        if a.z_controller:
-            z.controller = a.z_controller
-        z.validate()
-        export = run.config_for(ExportSection()).export
-        if a.export is not None:
-            export.formats = a.export
-        export.validate()
-        if a.fs_hz is not None:
-            from twin.core.config import apply_overrides
-
-            cfg = apply_overrides(cfg, {"physics.fs_hz": a.fs_hz})
-        s = settings_from_args(run)
-        check_against_stage(s, cfg)
-        traj0 = plan_trajectory(s, cfg.physics.fs_hz)  # validates the scan before anything runs
-        controller = None
-        if a.controller:
-            from controllers.custom import load_controller
-
-            if not s.closed_loop:
-                raise ConfigError("--controller runs the closed loop: drop --open-loop")
-            controller = load_controller(a.controller, cfg, cfg.physics.fs_hz, trajectory=traj0, loop=loop)
-        rec = run.recorder
-        force = s.feedback == "constant-force"
-        if a.z_controller and not force:
-            raise ConfigError("--z-controller runs the z loop: add --feedback constant-force")
-        rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s),
-                        **({"z": to_dict(z)} if force else {})})
-        from twin.model.samples import sample_name
-
-        run.summary.update({
-            "sample": sample_name(cfg), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
-            "closed_loop": s.closed_loop, "feedback": s.feedback,
-            "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
-            "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
-            "pixel_pitch_um": traj0.pixel_pitch_um, "highest_reference_hz": traj0.highest_reference_hz,
-            "t_total_s": traj0.t_total_s,
-        })
-        kw = s.pattern_kwargs()
-        run.summary["pattern_params"] = kw
-        if "v_mm_s" in kw:
-            run.summary["v_mm_s"] = kw["v_mm_s"]
-        if "freq_hz" in kw:
-            run.summary["omega_rad_s"] = 2 * math.pi * kw["freq_hz"]
-            run.summary["freq_hz"] = kw["freq_hz"]
+        with run.phase("checking the configuration and the scan", key="setup"):
+            cfg, loop, z, export, s, traj0, controller = _setup(run)
+        a, rec, force = run.args, run.recorder, s.feedback == "constant-force"
         try:
             live_path = "image/height" if force else "image/reconstructed"
             live = (lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" else None
@@ -191,7 +200,7 @@ def main(argv=None) -> int:
                 _outputs(run, s, cfg, loop, export, traj, res, acq, {}, partial=True)
             raise
         _outputs(run, s, cfg, loop, export, traj, res, acq, info)
-        q = run.summary["quality"]["planned"]
+        q = run.summary
         def num(k: str, spec: str) -> str:  # None: not measurable, or not what this sample has
             return "n/a" if q.get(k) is None else format(q[k], spec)
 
@@ -220,18 +229,19 @@ def _dask_client(address: str):
 
 
 def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = False) -> None:
-    """Images, metrics, exports, figures and the recording (also for a partial scan)."""
-    from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
+    """Images, metrics, exports, figures and the recording (also for a partial scan), each a phase."""
     from twin.imaging.plots import imaging_figure, single_image_figure
     from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
 
     force = s.feedback == "constant-force"
     signal = "height" if force else "deflection"
-    images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial,
-                                       reconstruction=s.reconstruction, signal=signal)
-    error_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction) if force else None
+    with run.phase("mapping the samples to images", key="mapping"):
+        images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial,
+                                           reconstruction=s.reconstruction, signal=signal)
+        error_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction) if force else None
     pixel_um = traj.pixel_pitch_um
-    quality = image_quality_summary(images, truth, pixel_um, cfg) if not partial else {}
+    with run.phase("image metrics", key="metrics"):
+        quality = image_quality_summary(images, truth, pixel_um, cfg) if not partial else {}
     rm = rmaps["planned"]
     extent = rm.extent_um
     n = len(res.t_s)
@@ -239,14 +249,15 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
     sensor = np.asarray(res.sensor_um, dtype=float)
     e_rms = e_rms_nm(traj.r_um[k0:n], sensor[k0:n]) if n > k0 else float("nan")
     e_2d = tracking_error_rms_nm(traj.xy_um[k0:n], sensor[k0:n]) if n > k0 else float("nan")
-    run.summary.update({"quality": quality, "tracking_e_rms_nm": e_rms, "tracking_error_2d_rms_nm": e_2d,
-                        "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage,
-                        "reconstruction": s.reconstruction, "run_info": info, "samples": len(acq.t_s)})
     q = quality.get("planned", {})
-    for k in ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim"):
-        run.summary[k] = q.get(k, float("nan"))
-    for k in ("step_height_reason", "period_reason"):  # why a metric is null (the sample says what applies)
-        run.summary[k] = q.get(k)
+    for k in PLANNED_AT_TOP:  # the planned image's main metrics, at the top level only
+        run.summary[k] = q.get(k, None if k.endswith("_reason") else float("nan"))
+    run.summary.update({
+        "quality": {name: {k: v for k, v in qd.items() if name != "planned" or k not in PLANNED_AT_TOP}
+                    for name, qd in quality.items()},
+        "tracking_e_rms_nm": e_rms, "tracking_error_2d_rms_nm": e_2d,
+        "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage, "reconstruction": s.reconstruction,
+        "run_info": {k: v for k, v in info.items() if k != "wall_s"}, "samples": len(acq.t_s)})
     run.summary["image_signal"] = signal
     if force:
         frame = frame_samples(acq, traj.lead_in_s)
@@ -260,22 +271,75 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
     if info.get("controller"):
         run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
                                      "note": info.get("loop", {}).get("note", "")}
-    # exports (metres inside, as Gwyddion expects; the twin's µm / nm in NeXus)
+    files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
+    if files:
+        with run.phase("exports", total=len(files), unit="file") as ph:
+            _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial, ph)
+    run.summary["exports"] = files
+    title = _title(s, cfg, traj, partial)
+    sample = title.split(",")[0]
+    with run.phase("figures", total=2, unit="figure") as ph:
+        ph.step("image.png")
+        run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
+                                       truth_label=f"tip-convolved {sample}"), "image.png")
+        ph.step("image_planned.png")
+        floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
+        run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
+                        "image_planned.png")
+    if run.recorder.enabled:
+        with run.phase("recording: logging the run", key="recording"):
+            _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
+
+
+#: the planned image's metrics that summary.json holds at its top level (not again under quality.planned);
+#: a reason says why its metric is null
+PLANNED_AT_TOP = ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim", "step_height_reason",
+                  "period_reason")
+
+#: the files of each export format, in the order they are written
+EXPORT_FILES = (("gwyddion", ("image.gsf", "image.gwy", "samples.gxyzf")), ("nexus", ("image.nxs",)))
+
+
+def _title(s, cfg, traj, partial: bool) -> str:
+    """The figures' title: the sample, the pattern and its speed, the region, tier and loop."""
+    from twin.model.samples import sample_name
+
+    kw = s.pattern_kwargs()
+    speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
+    name = sample_name(cfg)
+    sample = Path(cfg.sample.path).name if name == "heightmap" else name.upper()
+    region = (f"{s.curves} lines over a {2 * s.radius_um:g} µm square" if traj.region == "square"
+              else f"{s.curves} curves, r = {s.radius_um:g} µm")
+    force = s.feedback == "constant-force"
+    return (f"{sample}, {s.mode.upper()}{speed}, {region}, {s.tier} tier, "
+            f"{'closed' if s.closed_loop else 'open'} loop{f', {s.feedback}' if force else ''}"
+            f"{' (PARTIAL)' if partial else ''}")
+
+
+def _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial, ph):
+    """The files of ``export.formats`` (metres inside, as Gwyddion expects; the twin's µm / nm in NeXus);
+    ``ph``, the exports phase, steps at every file."""
     formats = export.selected
+    force = signal == "height"
+    pixel_um = traj.pixel_pitch_um
     if "gwyddion" in formats:
+        from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
+
         mask = rm.index < 0
         meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um,
-                "tier": s.tier, "closed_loop": s.closed_loop, "partial": partial}
+                "tier": s.tier, "closed_loop": s.closed_loop, "partial": partial, "feedback": s.feedback}
         label = signal.capitalize()
-        meta["feedback"] = s.feedback
         channels = {f"{label} (measured positions)": images["measured"]}
         if force:
             channels["Error (deflection - set-point)"] = error_img
         channels["Truth (tip-convolved)"] = truth
+        ph.step("image.gsf")
         write_gsf(run.path("image.gsf"), images["planned"], pixel_um, title=f"{label} (planned positions)",
                   extra_meta=meta, mask=mask)
+        ph.step("image.gwy")
         write_gwy(run.path("image.gwy"), images["planned"], pixel_um, title=f"{label} (planned positions)",
                   mask=mask, channels=channels, meta=meta)
+        ph.step("samples.gxyzf")
         write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.signal(signal),
                     titles=label)
     if "nexus" in formats:
@@ -284,6 +348,7 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
         from twin.imaging.export import nexus_run, utc_now
         from twin.io.nexus import write_nexus
 
+        ph.step("image.nxs")
         end = utc_now()
         frame = frame_samples(acq, traj.lead_in_s)
         write_nexus(run.path("image.nxs"), nexus_run(
@@ -291,24 +356,6 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
             start_time=end - datetime.timedelta(seconds=run.elapsed_s), end_time=end, quality=quality, partial=partial,
             error_image=error_img),
             gzip=export.nexus_gzip)
-    run.summary["exports"] = [name for fmt, names in (("gwyddion", ("image.gsf", "image.gwy", "samples.gxyzf")),
-                                                      ("nexus", ("image.nxs",))) if fmt in formats for name in names]
-    kw = s.pattern_kwargs()
-    speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
-    from twin.model.samples import sample_name
-
-    name = sample_name(cfg)
-    sample = Path(cfg.sample.path).name if name == "heightmap" else name.upper()
-    region = (f"{s.curves} lines over a {2 * s.radius_um:g} µm square" if traj.region == "square"
-              else f"{s.curves} curves, r = {s.radius_um:g} µm")
-    title = (f"{sample}, {s.mode.upper()}{speed}, {region}, {s.tier} tier, "
-             f"{'closed' if s.closed_loop else 'open'} loop{f', {s.feedback}' if force else ''}"
-             f"{' (PARTIAL)' if partial else ''}")
-    run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
-                                   truth_label=f"tip-convolved {sample}"), "image.png")
-    floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
-    run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor), "image_planned.png")
-    _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
 
 
 def _record(run, s, traj, res, acq, rmaps, images, truth, error_img) -> None:

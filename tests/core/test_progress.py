@@ -1,50 +1,98 @@
-"""Progress bars count whole units and never pass their total."""
+"""Progress through a run's phases: fixed totals, fraction-driven bars, plain lines without a terminal."""
 
 from __future__ import annotations
 
+import io
+
 import pytest
 
-from twin.core.progress import UnitProgress
+from twin.core.progress import FractionProgress, LogBar, Phase, progress
 
 
 class FakeBar:
     def __init__(self, total):
-        self.total, self.n, self.refreshed = total, 0, 0
+        self.total, self.n, self.desc = total, 0, ""
+        self.totals = [total]
 
     def update(self, k):
         assert k == int(k) and k > 0
         self.n += k
 
-    def refresh(self):
-        self.refreshed += 1
-
     def reset(self, total=None):  # tqdm.reset
-        self.n, self.total = 0, total
+        self.n = 0
+        if total is not None:
+            self.total = total
+        self.totals.append(self.total)
+
+    def set_description(self, desc):
+        self.desc = desc
 
 
-def test_whole_units_and_a_total_that_grows_instead_of_overflowing():
+def test_a_fraction_moves_the_bar_in_whole_units_never_back_never_past_its_total():
+    bar = FakeBar(1000)
+    p = FractionProgress(bar)
+    p.fraction(25, 100)
+    assert bar.n == 250
+    p.fraction(30, 150)  # an extended window: more work known, the fraction done falls; the bar holds
+    assert bar.n == 250
+    p.fraction(149, 150)
+    assert bar.n == 993
+    p.fraction(500, 150)  # beyond the whole (rounding of the work's own count): capped
+    assert bar.n == bar.total == 1000
+    p.fraction(1, 0)  # nothing known: ignored
+    assert bar.n == 1000 and bar.totals == [1000]
+
+
+def test_restart_empties_the_bar_with_the_same_total_and_a_new_label():
+    """A pass that gives up (event windows that would step more than the dense pass) restarts the bar."""
+    bar = FakeBar(21)
+    p = FractionProgress(bar)
+    p.fraction(8, 10)
+    assert bar.n == 16
+    p.restart("lever pass (dense)")
+    assert (bar.n, bar.total, bar.desc) == (0, 21, "lever pass (dense)")
+    p.fraction(10, 10)
+    assert bar.n == 21 and set(bar.totals) == {21}
+
+
+def test_without_a_terminal_a_bar_writes_plain_lines_with_percent_and_eta():
+    out = io.StringIO()
+    bar = LogBar(200, "lever + contact pass", "tick", every_s=0.0, file=out)
+    bar.update(50)
+    bar.update(50)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert "\r" not in out.getvalue()
+    assert lines[0] == "lever + contact pass: started (200 tick)"
+    assert lines[1].startswith("lever + contact pass: 25 % (50/200 tick), ETA ")
+    assert lines[2].startswith("lever + contact pass: 50 % (100/200 tick), ETA ")
+    assert lines[-1].startswith("lever + contact pass: done in ") and lines[-1].endswith(" s")
+
+
+def test_a_phase_steps_its_items_completes_at_its_end_and_reports_its_wall_time(monkeypatch):
+    out = io.StringIO()
+    monkeypatch.setattr("twin.core.progress.sys.stderr", out)
+    walls = []
+    with Phase("exports", total=3, unit="file", on_end=walls.append) as ph:
+        ph.step("image.gsf")
+        ph.step("image.gwy")  # the first is done
+        assert ph.bar.n == 1
+    assert ph.bar.n == 3 and len(walls) == 1 and walls[0] >= 0
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "exports: started (3 file)" and lines[-1].startswith("exports: done in ")
+
+
+def test_a_silent_bar_has_the_same_interface():
+    bar = progress(10, "x", "tick", enabled=False)
+    with bar:
+        bar.update(4)
+        bar.reset(total=10)
+        bar.set_description("y")
+    assert bar.n == 0 and bar.total == 10
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_a_non_finite_fraction_is_ignored(bad):
     bar = FakeBar(10)
-    p = UnitProgress(bar, per_unit=50)
-    p.set_total(199)  # 3.98 ticks of planned work -> 4 whole ticks
-    assert bar.total == 4
-    for _ in range(7):
-        p.update(30)  # 210 steps: 4 whole ticks
-        assert bar.n <= bar.total and isinstance(bar.n, int)
-    assert bar.n == 4
-    p.update(400)  # the work ran longer than planned (extended windows)
-    assert bar.n == bar.total == 12
-    with pytest.raises(ValueError):
-        UnitProgress(bar, per_unit=0)
-
-
-def test_restart_empties_the_bar_for_the_work_that_replaces_it():
-    """A pass that gives up (event windows that would step more than the dense pass) restarts the bar for the other."""
-    bar = FakeBar(10)
-    p = UnitProgress(bar, per_unit=50)
-    p.set_total(500)
-    p.update(420)
-    assert bar.n == 8
-    p.restart(1050)  # the dense pass: 1050 steps = 21 whole ticks, from zero
-    assert (bar.n, bar.total) == (0, 21)
-    p.update(1050)
-    assert bar.n == bar.total == 21
+    FractionProgress(bar).fraction(bad, 10)
+    assert bar.n == 0

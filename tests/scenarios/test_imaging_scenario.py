@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -27,9 +28,24 @@ def _run(*args, timeout=600):
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("imaging") / "q"
-    r = _run("--quick", "--out", str(out), "--no-progress")
+    r = _run("--quick", "--out", str(out))  # stderr is a pipe: the phases as plain lines
     assert r.returncode == 0, r.stderr
     return out, r
+
+
+def test_without_a_terminal_every_phase_is_a_plain_line(quick_run):
+    """Piped to a file, the progress is whole lines (no carriage returns): each phase starts and ends."""
+    _, r = quick_run
+    assert "\r" not in r.stderr
+    lines = r.stderr.splitlines()
+    for phase in ("planning the scan", "lever + contact pass (auto)", "mapping the samples to images",
+                  "image metrics", "exports", "figures", "recording: logging the run"):
+        assert any(ln.startswith(f"{phase}: started") for ln in lines), (phase, r.stderr)
+        assert any(ln.startswith(f"{phase}: done in ") for ln in lines), (phase, r.stderr)
+    started = [ln.split(": started")[0] for ln in lines if ": started" in ln]
+    assert started.index("planning the scan") < started.index("exports") < started.index("figures")
+    s = json.loads((quick_run[0] / "summary.json").read_text())
+    assert set(s["wall_s_phases"]) >= {"mapping", "metrics", "exports", "figures", "recording"}
 
 
 def test_quick_run_summary_and_one_line(quick_run):
@@ -86,7 +102,11 @@ def test_recording_has_scan_and_image(quick_run):
         assert any(p.startswith(path) for p in rows), (path, sorted(rows))
     s = json.loads((out / "summary.json").read_text())
     ref = [v for p, v in rows.items() if p.startswith("scanner/reference/x")][0]
-    assert ref == s["run_info"]["n_ticks"]
+    # every tick was given to the recording, which kept the min/max envelope at the default --record-rate
+    given, kept = s["recording_decimation"]["series"]["scanner/reference/x"]
+    assert given == s["run_info"]["n_ticks"] and ref == kept
+    rate = s["recording_decimation"]["record_rate_hz"]
+    assert kept <= 2 * math.ceil(s["t_total_s"] * rate) + 4 and kept < given / 2
 
 
 @pytest.mark.parametrize(

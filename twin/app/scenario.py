@@ -50,8 +50,13 @@ from twin.core import config as _config
 from twin.core.plugins import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.versions import run_versions
+from twin.io.rerun.decimate import RECORD_RATE_HZ
 from twin.io.atomic import atomic_save_figure, atomic_write_json
 
+
+#: the version of ``summary.json``'s layout (docs/summary.md): raised when a key is renamed,
+#: moved or removed, not when one is added
+SUMMARY_SCHEMA_VERSION = 2
 
 #: the signals that end a run as Ctrl-C (SIGINT) does, outputs kept valid: a CI or batch
 #: system's SIGTERM, a closed terminal's SIGHUP
@@ -83,6 +88,27 @@ def number_list(name: str, text: str, low: float, high: float = math.inf) -> lis
         rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
         raise ConfigError(f"{name} must be numbers {rng}, got {text!r}")
     return vals
+
+
+def sizes_text(sizes: dict[str, int], at_least_mb: float = 1.0) -> str:
+    """The outputs' sizes for the final line: the total, then every file of at least ``at_least_mb``
+    MB, e.g. ``"74 MB: recording.rrd 44, image.nxs 15, image.gwy 13, 2 more 1.2"``.
+
+    Parameters
+    ----------
+    sizes : dict
+        Bytes by file name (:meth:`Run.output_bytes`).
+    at_least_mb : float
+        Files smaller than this (MB, 10^6 bytes) are counted together.
+    """
+    def mb(b: float) -> str:
+        return f"{b / 1e6:.2g}" if b < 1e7 else f"{b / 1e6:.0f}"
+
+    big = [(k, v) for k, v in sizes.items() if v >= at_least_mb * 1e6]
+    rest = [v for v in sizes.values() if v < at_least_mb * 1e6]
+    parts = [f"{k} {mb(v)}" for k, v in big] + ([f"{len(rest)} more {mb(sum(rest))}"] if rest and big else [])
+    total = f"{len(sizes)} files, {mb(sum(sizes.values()))} MB"
+    return total + (": " + ", ".join(parts) if big else "")
 
 
 def default_out_dir(name: str) -> Path:
@@ -144,6 +170,9 @@ class Scenario:
         g.add_argument("--quick", action="store_true", help="small version that finishes in seconds")
         g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         g.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
+        g.add_argument("--record-rate", metavar="HZ", type=float, default=RECORD_RATE_HZ,
+                       help="the recording keeps each scalar series' lowest and highest sample per 1/HZ of simulated "
+                            f"time, peaks included (default {RECORD_RATE_HZ:g}; 0: every sample; bounds its size)")
         g.add_argument("--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer")
         g.add_argument("--connect", metavar="URL", default=None,
                        help="also stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/relay)")
@@ -172,6 +201,8 @@ class Scenario:
             Command-line arguments without the program name (default ``sys.argv[1:]``).
         """
         args = self.parser.parse_args(argv)
+        if not (math.isfinite(args.record_rate) and args.record_rate >= 0):
+            self.parser.error(f"--record-rate must be a finite number of Hz >= 0 (0: every sample), got {args.record_rate:g}")
         for name in args.plugin:
             try:
                 import_plugin(name)
@@ -201,13 +232,15 @@ class Run:
         self.scenario = scenario
         self.args = args
         self.out = Path(args.out) if args.out is not None else default_out_dir(scenario.name)
-        self.summary: dict[str, Any] = {"scenario": scenario.name, "complete": False}
+        self.summary: dict[str, Any] = {"schema_version": SUMMARY_SCHEMA_VERSION, "scenario": scenario.name,
+                                        "complete": False}
         self.t0 = time.perf_counter()
         self._recorder = None
         self._handlers_before: dict[str, Any] = {}
         self._overrides: dict[str, Any] | None = None
         self.origins: dict[str, str] = {}
         self.figures: list[str] = []
+        self._phase_walls: dict[str, float] = {}
 
     # -- configuration -------------------------------------------------------------------
     @property
@@ -315,6 +348,7 @@ class Run:
                 save=not self.args.no_record,
                 spawn=self.args.spawn,
                 connect=self.args.connect,
+                record_rate_hz=self.args.record_rate,
             )
         return self._recorder
 
@@ -322,6 +356,26 @@ class Run:
     def progress_enabled(self) -> bool:
         """Whether to show progress bars (not with ``--no-progress``)."""
         return not self.args.no_progress
+
+    def phase(self, desc: str, total: int = 1, unit: str = "step", key: str | None = None):
+        """A labelled phase of the run (:class:`twin.core.progress.Phase`; silent with ``--no-progress``),
+        as a context manager: shown from its start, completed and cleared at its end.
+
+        Parameters
+        ----------
+        desc : str
+            The phase's label, e.g. ``"exports"``.
+        total : int
+            Items in the phase (e.g. files to write).
+        unit : str
+            What an item is (e.g. ``"file"``).
+        key : str, optional
+            The phase's name in ``summary.json``'s ``wall_s_phases`` (default ``desc``).
+        """
+        from twin.core.progress import Phase
+
+        return Phase(desc, total, unit, enabled=self.progress_enabled,
+                     on_end=lambda wall_s: self._phase_walls.__setitem__(key or desc, round(wall_s, 3)))
 
     @property
     def elapsed_s(self) -> float:
@@ -363,12 +417,31 @@ class Run:
         return p
 
     def write_summary(self) -> Path:
-        """Write ``summary.json`` (atomically) with the wall time (s), the figures and the recording's name."""
+        """Write ``summary.json`` (atomically) with the wall time (s), each phase's (``wall_s_phases``), the
+        figures, the recording's name and the size of every output (``output_bytes``)."""
         self.summary["wall_s"] = round(time.perf_counter() - self.t0, 3)
+        if self._phase_walls:
+            self.summary["wall_s_phases"] = dict(self._phase_walls)
         self.summary["figures"] = list(self.figures)
         if self._recorder is not None and self._recorder.path is not None:
             self.summary["recording"] = self._recorder.path.name
+            self.summary["recording_decimation"] = {"record_rate_hz": self._recorder.record_rate_hz,
+                                                    "series": dict(self._recorder.decimated)}
+        self.summary["output_bytes"] = self.output_bytes()
         return atomic_write_json(self.path("summary.json"), self.summary)
+
+    def output_bytes(self) -> dict[str, int]:
+        """The size (bytes) of every file this run wrote into its folder, largest first, by name
+        relative to the folder (``summary.json`` itself left out: it is being written)."""
+        sizes = {}
+        if self.out.is_dir():
+            for p in self.out.rglob("*"):
+                try:
+                    if p.is_file() and p.name != "summary.json" and not p.name.startswith("."):
+                        sizes[p.relative_to(self.out).as_posix()] = p.stat().st_size
+                except OSError:  # removed meanwhile
+                    continue
+        return dict(sorted(sizes.items(), key=lambda kv: (-kv[1], kv[0])))
 
     def finish(self, line: str) -> None:
         """Mark the run complete, write ``summary.json`` and print the one-line summary.
@@ -378,11 +451,12 @@ class Run:
         line : str
             The summary text, printed as ``<scenario>: <line> -> <out>/``.
         """
-        if self._recorder is not None:
-            self._recorder.close()
+        if self._recorder is not None and self._recorder.enabled:
+            with self.phase("recording: writing the last data", key="recording_close"):
+                self._recorder.close()
         self.summary["complete"] = True
         self.write_summary()
-        print(f"{self.scenario.name}: {line} -> {self.out}/")
+        print(f"{self.scenario.name}: {line} -> {self.out}/ ({sizes_text(self.summary['output_bytes'])})")
         self._finished = True
 
     # -- context manager: error policy ------------------------------------------------------

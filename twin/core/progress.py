@@ -1,100 +1,284 @@
-"""Progress bars that appear only for work longer than a couple of seconds."""
+"""Progress through a run's phases: one labelled bar (or log line) at a time, on stderr.
+
+On a terminal each phase is a tqdm bar, shown from the phase's start and cleared when it ends,
+so the run's one-line summary prints on a clean line. Without a terminal (a pipe, a file, a
+CI log) each phase writes plain lines instead of carriage-return updates: one when it starts,
+one every :data:`LOG_EVERY_S` with its percentage and ETA, and one when it ends::
+
+    lever + contact pass: started (170335 tick)
+    lever + contact pass: 48 % (81763/170335 tick), ETA 1.1 s
+    lever + contact pass: done in 2.1 s
+
+A bar's total is fixed when it starts. Work whose size is not known in advance (an event
+window extended until the lever rests) reports the fraction of it done
+(:class:`FractionProgress`), which the bar shows in the unit of the whole (the scan's ticks),
+never beyond its total.
+"""
 
 from __future__ import annotations
 
+import math
 import sys
+import time
 
-from tqdm.auto import tqdm
+#: seconds between the plain progress lines written without a terminal
+LOG_EVERY_S = 5.0
 
 
-def progress(total: float, desc: str, unit: str = "", enabled: bool = True, delay_s: float = 2.0):
-    """A tqdm bar on stderr, shown only after ``delay_s`` seconds of work.
+def stderr_is_terminal() -> bool:
+    """Whether stderr is a terminal (bars) rather than a pipe or a file (plain lines)."""
+    try:
+        return bool(sys.stderr.isatty())
+    except (AttributeError, ValueError):  # replaced or closed stream
+        return False
+
+
+class LogBar:
+    """The plain-line form of a progress bar (no terminal): the subset of tqdm's interface the
+    twin uses (``update``, ``total``, ``n``, ``reset``, ``refresh``, ``set_description``, ``close``,
+    context manager).
 
     Parameters
     ----------
-    total : float
-        Amount of work (e.g. simulated seconds or samples).
+    total : float or None
+        Amount of work, in ``unit``.
     desc : str
-        Label shown in front of the bar.
+        The phase's label.
     unit : str
-        What the bar counts (e.g. ``"tick"``).
-    delay_s : float
-        The bar appears only after this much wall time (s).
-    enabled : bool
-        ``False`` gives a silent bar (same API).
+        What the bar counts.
+    every_s : float
+        Seconds between the progress lines (s).
+    file : file-like
+        Where the lines go (default stderr).
     """
-    return tqdm(
-        total=total,
-        desc=desc,
-        unit=unit,
-        disable=not enabled,
-        delay=delay_s,
-        file=sys.stderr,
-        leave=False,
-        dynamic_ncols=True,
-    )
+
+    def __init__(self, total, desc: str, unit: str = "", every_s: float = LOG_EVERY_S, file=None):
+        self.total, self.desc, self.unit, self.every_s = total, desc, unit, float(every_s)
+        self.file = sys.stderr if file is None else file
+        self.n = 0
+        self.postfix = ""
+        self.t0 = self.t_last = time.perf_counter()
+        self.closed = False
+        what = f" ({_count(total)} {unit})".rstrip() if total else ""
+        self._line(f"started{what}")
+
+    def _line(self, text: str) -> None:
+        print(f"{self.desc}: {text}", file=self.file, flush=True)
+
+    def update(self, n: float = 1) -> None:
+        """``n`` more units done; a line when :attr:`every_s` has passed since the last one."""
+        self.n += n
+        now = time.perf_counter()
+        if now - self.t_last >= self.every_s:
+            self.t_last = now
+            self._line(self.status(now))
+
+    def status(self, now: float | None = None) -> str:
+        """``"48 % (81763/170335 tick), ETA 1.1 s"`` (or the count alone without a total)."""
+        now = time.perf_counter() if now is None else now
+        note = f" [{self.postfix}]" if self.postfix else ""
+        if not self.total:
+            return f"{_count(self.n)} {self.unit}".rstrip() + note
+        frac = min(1.0, self.n / self.total)
+        elapsed = now - self.t0
+        eta = f", ETA {elapsed * (1 - frac) / frac:.1f} s" if frac > 0 else ""
+        return f"{100 * frac:.0f} % ({_count(self.n)}/{_count(self.total)} {self.unit}){eta}{note}"
+
+    def reset(self, total=None) -> None:
+        """Start the count again (tqdm's ``reset``); a new total only if given."""
+        self.n = 0
+        if total is not None:
+            self.total = total
+        self._line(f"restarted ({_count(self.total)} {self.unit})" if self.total else "restarted")
+
+    def set_description(self, desc: str) -> None:
+        """A new label (tqdm's ``set_description``)."""
+        self.desc = desc
+
+    def set_postfix_str(self, text: str) -> None:
+        """A note after the count (tqdm's ``set_postfix_str``), shown in the next progress line."""
+        self.postfix = text
+
+    def write(self, text: str, file=None, end: str = "\n", nolock: bool = False) -> None:
+        """A line of its own (tqdm's ``write``)."""
+        print(text, file=file or getattr(self, "file", None) or sys.stderr, end=end, flush=True)
+
+    def refresh(self) -> None:
+        """Nothing to redraw (tqdm's ``refresh``)."""
+
+    def close(self) -> None:
+        """The phase's last line: ``done in 2.1 s``."""
+        if not self.closed:
+            self.closed = True
+            self._line(f"done in {time.perf_counter() - self.t0:.1f} s")
+
+    def stop(self) -> None:
+        """The phase's last line when it failed or was interrupted: ``stopped after 2.1 s``."""
+        if not self.closed:
+            self.closed = True
+            self._line(f"stopped after {time.perf_counter() - self.t0:.1f} s")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop() if exc[0] is not None else self.close()
+        return False
 
 
-class UnitProgress:
-    """A bar that counts whole units (e.g. controller ticks) while the work reports sub-units
-    (e.g. 1 µs physics steps, ``per_unit`` of them per tick).
+class _SilentBar(LogBar):
+    """A bar that shows nothing (``--no-progress``): the same interface."""
 
-    The bar moves only by completed units and never passes its total: work that turns out
-    longer than planned (an event window extended until the lever rests) raises the total.
+    def __init__(self, total, desc: str = "", unit: str = ""):
+        self.total, self.desc, self.unit, self.n, self.closed, self.postfix = total, desc, unit, 0, False, ""
+
+    def update(self, n: float = 1) -> None:
+        self.n += n
+
+    def reset(self, total=None) -> None:
+        self.n = 0
+        if total is not None:
+            self.total = total
+
+    def close(self) -> None:
+        self.closed = True
+
+    stop = close
+
+
+def _count(x) -> str:
+    return f"{x:g}" if isinstance(x, float) and not float(x).is_integer() else f"{int(x)}"
+
+
+def progress(total: float | None, desc: str, unit: str = "", enabled: bool = True, delay_s: float = 0.0,
+             bar_format: str | None = None):
+    """A progress bar on stderr for one phase of a run: tqdm on a terminal, plain lines otherwise.
 
     Parameters
     ----------
-    bar : tqdm
-        The bar (:func:`progress`), its total in units.
-    per_unit : int
-        Sub-units per unit.
+    total : float or None
+        Amount of work (e.g. ticks or files); fixed for the bar's life.
+    desc : str
+        The phase's label, shown in front of the bar.
+    unit : str
+        What the bar counts (e.g. ``"tick"``, the unit of ``summary.json``).
+    enabled : bool
+        ``False`` gives a silent bar (same interface).
+    delay_s : float
+        On a terminal, the bar appears only after this much wall time (s); 0 shows it at once.
+    bar_format : str, optional
+        tqdm's ``bar_format`` on a terminal (e.g. ``"{desc} ({elapsed})"`` for a phase without a count).
+    """
+    if not enabled:
+        return _SilentBar(total, desc, unit)
+    if not stderr_is_terminal():
+        return LogBar(total, desc, unit)
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, delay=delay_s, file=sys.stderr, leave=False,
+                dynamic_ncols=True, mininterval=0.2, bar_format=bar_format)
+
+
+class Phase:
+    """One labelled phase without a count of its own (mapping, figures, exports): a bar of
+    ``total`` items shown at the phase's start and completed and cleared at its end.
+
+    Use as a context manager; ``step(label)`` marks the start of the next item (e.g. the next file).
+
+    Parameters
+    ----------
+    desc : str
+        The phase's label.
+    total : int
+        Items in the phase (e.g. files to write); at least 1.
+    unit : str
+        What an item is.
+    enabled : bool
+        ``False``: silent.
+    on_end : callable, optional
+        ``on_end(wall_s)`` with the phase's wall time (s) when it ends.
     """
 
-    def __init__(self, bar, per_unit: int):
-        if not (isinstance(per_unit, int) and per_unit >= 1):
-            raise ValueError(f"per_unit must be an integer >= 1, got {per_unit!r}")
+    def __init__(self, desc: str, total: int = 1, unit: str = "step", enabled: bool = True, on_end=None):
+        self.desc, self.total, self.unit, self.enabled = desc, max(1, int(total)), unit, enabled
+        self.on_end = on_end
+        self.bar = None
+        self.started = 0
+        self.t0 = 0.0
+
+    def __enter__(self) -> "Phase":
+        self.t0 = time.perf_counter()
+        single = self.total == 1 and self.unit == "step"  # no count to show: the label and the time
+        self.bar = progress(None if single else self.total, self.desc, self.unit, enabled=self.enabled,
+                            bar_format="{desc} ({elapsed})" if single else None)
+        return self
+
+    def step(self, label: str | None = None) -> None:
+        """The next item starts (the one before is done); ``label`` (e.g. its file name) joins the
+        phase's label."""
+        if self.started and self.bar.total and self.bar.n < self.total:
+            self.bar.update(1)
+        self.started += 1
+        if label is not None:
+            self.bar.set_description(f"{self.desc}: {label}")
+
+    def __exit__(self, *exc) -> bool:
+        if exc[0] is None and self.bar.total and self.bar.n < self.total:
+            self.bar.update(self.total - self.bar.n)
+        if self.started:  # a step's label joined the phase's: its own label for the last line
+            self.bar.set_description(self.desc)
+        stop = getattr(self.bar, "stop", None) if exc[0] is not None else None
+        (stop or self.bar.close)()
+        if self.on_end is not None:
+            self.on_end(time.perf_counter() - self.t0)
+        return False
+
+
+class FractionProgress:
+    """A bar of fixed total (whole units, e.g. the scan's ticks) for work that reports the
+    fraction of it done: the bar shows ``floor(fraction * total)`` units, never goes back and
+    never passes its total.
+
+    Work whose size grows while it runs (an event window extended until the lever rests) reports
+    ``done / (done + remaining)``, so the bar slows instead of its total changing. Work that is
+    replaced (a pass that gives up for dense stepping) starts the bar again with :meth:`restart`,
+    the same total.
+
+    Parameters
+    ----------
+    bar : tqdm-like
+        The bar (:func:`progress`), its total in units.
+    """
+
+    def __init__(self, bar):
         self.bar = bar
-        self.per_unit = per_unit
-        self.sub = 0
         self.shown = 0
+        self.total = int(bar.total)
 
-    def update(self, n_sub: int) -> None:
-        """``n_sub`` more sub-units done: the bar moves by the whole units completed (its total grows if passed).
-
-        Parameters
-        ----------
-        n_sub : int
-            Number of sub-units (e.g. physics steps) completed since the last call.
-        """
-        self.sub += int(n_sub)
-        whole = self.sub // self.per_unit
-        if self.bar.total is not None and whole > self.bar.total:
-            self.bar.total = whole
-        if whole > self.shown:
-            self.bar.update(whole - self.shown)
-            self.shown = whole
-
-    def restart(self, n_sub: int) -> None:
-        """The work starts over, ``n_sub`` sub-units in all (a pass that gave up for another): the bar
-        is emptied and gets the new total in whole units.
+    def fraction(self, done: float, of: float) -> None:
+        """``done`` of ``of`` (any unit, e.g. physics steps) is done: the bar moves to that fraction.
 
         Parameters
         ----------
-        n_sub : int
-            Total number of sub-units of the new work.
+        done, of : float
+            Work done and the whole work, as known now (``of`` > 0).
         """
-        self.sub = self.shown = 0
-        self.bar.reset(total=-(-int(n_sub) // self.per_unit))
+        if not (of > 0 and math.isfinite(done) and math.isfinite(of)):
+            return
+        target = min(self.total, int(self.total * min(1.0, max(0.0, done / of))))
+        if target > self.shown:
+            self.bar.update(target - self.shown)
+            self.shown = target
 
-    def set_total(self, n_sub: int) -> None:
-        """The work is ``n_sub`` sub-units in all (known only once planned): the total in whole units.
-
-        The total is rounded up to whole units and never set below the units already shown.
+    def restart(self, desc: str | None = None) -> None:
+        """The work starts over (a pass that gave up for another): the bar is emptied, same total.
 
         Parameters
         ----------
-        n_sub : int
-            Total number of sub-units of the work.
+        desc : str, optional
+            A new label (e.g. the pass that took over).
         """
-        self.bar.total = max(-(-int(n_sub) // self.per_unit), self.shown)
-        self.bar.refresh()
+        self.shown = 0
+        self.bar.reset(total=self.total)
+        if desc is not None:
+            self.bar.set_description(desc)

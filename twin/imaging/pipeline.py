@@ -90,12 +90,16 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     SimulationError
         With ``partial = (traj, run, acquisition)`` (what was computed; None where nothing was).
     """
-    plan = plan_scan(cfg, loop, settings, controller, z=z)
+    from twin.core.progress import Phase
+
+    with Phase("planning the scan", enabled=show_progress):
+        plan = plan_scan(cfg, loop, settings, controller, z=z)
     traj, s = plan.traj, plan.settings
     info = {"shaping": plan.shape_info, "sample_hz": plan.sample_hz, "n_ticks": len(traj.t_s),
             "controller": plan.controller.describe()}
     t0 = time.perf_counter()
-    runner = scanner_runner(plan, show_progress=show_progress)
+    with Phase("building the MuJoCo stage", enabled=show_progress):
+        runner = scanner_runner(plan, show_progress=show_progress)
     if s.tier == "full":
         try:
             run = run_scanner_loop(plan, runner)

@@ -16,7 +16,6 @@ Results are plain data (numpy arrays in dataclasses); :mod:`twin.io.rerun` logs 
 from __future__ import annotations
 
 import copy
-import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -681,7 +680,7 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     twin.sim.lever.passes.LeverPassResult
         With ``slices`` the slices (or windows) used.
     """
-    from twin.core.progress import UnitProgress, progress
+    from twin.core.progress import FractionProgress, progress
     from twin.sim.lever.passes import lever_pass, resolve_stepping
 
     s, fs = plan.settings, plan.fs_hz
@@ -705,15 +704,13 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
         return lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz,
                                       scanner_xy_um=true, scanner_vel_um_s=vel, slices=s.slices or None,
                                       overlap_s=overlap_s, stepping=stepping, settle_nm=s.settle_nm)
-    overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
-    work_ticks = (math.ceil((n - 1) / slices) + overlap_ticks) * slices
-    bar = progress(work_ticks, "lever + contact pass", unit="tick", enabled=show_progress)
+    bar = progress(n, f"lever + contact pass ({stepping})", unit="tick", enabled=show_progress)  # the scan's ticks
     live = (_LiveImage(plan.set_points(), n, fs, plan.sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
             if on_image is not None else None)
     with bar:
         lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz, scanner_xy_um=true,
                         scanner_vel_um_s=vel, slices=slices, threads=threads, overlap_s=overlap_s,
-                        progress=UnitProgress(bar, cfg.physics.contact_substeps), on_block=live,
+                        progress=FractionProgress(bar), on_block=live,
                         stepping=stepping, settle_nm=s.settle_nm, quasi_static_rms_nm=s.quasi_static_rms_nm,
                         quasi_static_max_nm=s.quasi_static_max_nm, **kw)
     if live is not None:

@@ -47,13 +47,15 @@ import time
 from dataclasses import dataclass
 
 import mujoco
-import control
 import numpy as np
 from mujoco import rollout
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, SimulationError
 from twin.model.lti import AxisPlant, feedback_loop, simulate, spectral_radius, twin_chain
 from twin.model.step_maps import finite_difference_map, scanner_stepper
+
+control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
 #: relative disagreement allowed between finite-difference estimates of the tick map
 LINEARITY_RTOL = 1e-9
@@ -488,7 +490,7 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
 
 def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_map: TickMap | None = None,
                       threads: int = 2, force: bool = False, progress=None, block: int = BLOCK_TICKS,
-                      verify: str = "full") -> LinearSolution:
+                      verify: str = "full", on_solved=None) -> LinearSolution:
     """Solve the closed loop of :meth:`twin.sim.runner.Runner.run` on a scanner-tier stage, and
     verify it against a MuJoCo replay.
 
@@ -504,6 +506,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     threads : int, threads of the verification replay
     force : bool, solve an unstable loop anyway (it diverges)
     progress : tqdm-like, optional; advanced by replayed ticks
+    on_solved : callable, optional
+        Called with no argument once the loop is solved, before the replay (a progress phase).
     block : int, lifted block length
     verify : {"full", "sample"}
         ``"full"``: replay every tick in MuJoCo and return the replayed positions.
@@ -579,6 +583,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
         u_s = u_s.copy()
         u_s[n_u:] = np.nan
     wall_solve = time.perf_counter() - t0
+    if on_solved is not None:
+        on_solved()
 
     # verification: replay through MuJoCo, recompute the sensor and the controller
     t1 = time.perf_counter()

@@ -357,12 +357,14 @@ class Runner:
 
         n = len(ref)
         t0 = time.perf_counter()
-        total = n - 1 if self.verify == "full" else min(n - 1, SAMPLE_SEGMENTS * SAMPLE_TICKS)
-        bar = progress(total, f"{desc} (MuJoCo replay)", unit="tick",
+        replayed = n - 1 if self.verify == "full" else min(n - 1, SAMPLE_SEGMENTS * SAMPLE_TICKS)
+        # one bar of ticks: the solve's n (all at once, when solved), then the replay's, tick by tick
+        bar = progress(n + replayed, f"{desc} (loop solve, then MuJoCo check)", unit="tick",
                        enabled=self.show_progress and n >= PROGRESS_MIN_TICKS)
         with bar:
             sol = solve_closed_loop(self.stage, self.controller, cmd, start, tick_map=tick_map,
-                                    threads=self.threads, force=force, progress=bar, verify=self.verify)
+                                    threads=self.threads, force=force, progress=bar, verify=self.verify,
+                                    on_solved=lambda: bar.update(n))
         res = self._result_from_solution(sol, ref, cmd, n)
         res.wall_s = time.perf_counter() - t0
         if sol.message:

@@ -444,8 +444,8 @@ class WindowStepper:
         Per-window models with only the pillars a window can touch.
     plan : EventPlan
         Where the counts go.
-    progress : optional
-        Progress bar (``update(steps)``).
+    progress : twin.core.progress.FractionProgress, optional
+        Told the fraction done after every collected batch.
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` after every collected batch.
     """
@@ -462,6 +462,7 @@ class WindowStepper:
         self.vx, self.vy, self.vl = stage.state_v["x"], stage.state_v["y"], stage.lever_state_v
         self.cspec = mujoco.mjtState.mjSTATE_CTRL.value
         self.local = threading.local()
+        self.remaining = 0  # physics steps left in the windows of the current round
 
     def scanner_at(self, step: int) -> np.ndarray:
         """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step.
@@ -577,8 +578,9 @@ class WindowStepper:
             w.state = states[gi, r - 1].copy()
             w.done += r
             self.plan.stepped_steps += r
-        if self.progress is not None:
-            self.progress.update(sum(r for r, _ in group))
+        self.remaining -= sum(r for r, _ in group)
+        if self.progress is not None:  # the fraction done of the work known now (extensions add to it)
+            self.progress.fraction(self.plan.stepped_steps, self.plan.stepped_steps + max(0, self.remaining))
 
     def run(self, seg, *, threads: int, batch: int, chunk_steps: int, settle_nm: float, extend_steps: int,
             merge_gap_steps: int, end_step: int, max_stepped_steps: int | None = None) -> None:
@@ -610,6 +612,7 @@ class WindowStepper:
         try:
             pending = list(range(len(seg)))
             while pending:
+                self.remaining = sum(seg[i].b - seg[i].a - seg[i].done for i in pending)
                 runs = sorted((min(seg[i].b - seg[i].a - seg[i].done, chunk_steps), i) for i in pending)
                 queue = deque()
                 for j0 in range(0, len(runs), batch):
@@ -699,9 +702,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         Largest number of physics steps per window per rollout call (bounds memory).
     batch : int, optional
         Windows per rollout task (default 4: windows of similar length, little padding).
-    progress : tqdm-like, optional
-        Advanced by the physics steps stepped; its ``set_total(steps)``, if it has one, is
-        called with the planned steps.
+    progress : twin.core.progress.FractionProgress, optional
+        Told the fraction of the windows' physics steps done, of those known now
+        (``fraction(done, of)``: an extended window slows the bar, its total stays).
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` with the acquisition samples of every stepped
         batch (their indices j, at t = j / sample_hz, and values), then once with all the
@@ -753,8 +756,6 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
     plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
     plan.planned_steps = sum(b - a for a, b in wins)
-    if progress is not None and hasattr(progress, "set_total"):
-        progress.set_total(plan.planned_steps)
 
     phi, gam = scanner_step_map(stage)
     maps = {j: substep_map(phi, gam, j, stage.blend_first_substep) for j in range(0, ns, cs)}

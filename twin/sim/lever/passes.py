@@ -159,6 +159,8 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
         why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
     warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
                   stacklevel=3)
+    if progress is not None:
+        progress.restart("lever + contact pass (events)")  # the check's windows were a part of the work
     res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
                   planned, max_stepped_fraction)
     res.quasi_static = check
@@ -197,9 +199,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         Threads for ``mujoco.rollout`` (slices run concurrently).
     block_steps : int
         Physics steps per rollout call of the dense pass (bounds memory).
-    progress : tqdm-like, optional
-        Advanced by the physics steps stepped (all slices; see
-        :class:`twin.core.progress.UnitProgress` to count ticks).
+    progress : twin.core.progress.FractionProgress, optional
+        Told the fraction of the pass done (``fraction(done, of)``; ``restart`` when a pass gives
+        way to dense stepping).
     stage : Stage, optional
         A ``full``-tier stage to reuse (saves compiling the model).
     starts : {"replay", "record"}
@@ -331,8 +333,8 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         fell_back = False
     n_steps = [(b - s0) * ns for (s0, _, b) in plan]
     max_steps = max(n_steps)
-    if fell_back and getattr(progress, "restart", None) is not None:
-        progress.restart(max_steps * slices)  # the given-up pass may have stepped (and shown) windows
+    if fell_back and progress is not None:
+        progress.restart("lever + contact pass (dense)")  # the given-up pass may have stepped (and shown) windows
     qx, qy = st.state_q["x"], st.state_q["y"]
     datas = [mujoco.MjData(m) for _ in range(threads)]
     # per-slice output at the acquisition steps (global step index multiple of `every`)
@@ -367,7 +369,7 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
         state = states[:, -1].copy()
         done += nb
         if progress is not None:
-            progress.update(nb * slices)
+            progress.fraction(done, max_steps)
         if not complete:
             break
 

@@ -370,8 +370,8 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
         Largest single-sample deviation (nm) that the check accepts.
     table_points : int
         Distances of the equilibrium table (:func:`equilibrium_table`).
-    progress : tqdm-like, optional
-        Advanced by the physics steps stepped (as in :func:`twin.sim.lever.events.event_lever_pass`).
+    progress : twin.core.progress.FractionProgress, optional
+        Told the fraction done (as in :func:`twin.sim.lever.events.event_lever_pass`).
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` with the samples of every stepped batch, then
         with all the others (from the table).
