@@ -12,8 +12,8 @@ Targets (every figure a ratio of the same run):
   pass);
 - the first progress line appears within 1.5 s of the command's start.
 
-The imports are the time to the first line plus python-control's own import (loaded lazily in
-the planning phase; measured here in a fresh process against an empty interpreter's start).
+The imports are the time to the first line plus the ``loading python-control`` phase (the
+heavy dependency is imported lazily, where the run first needs it).
 
     python benchmarks/bench_wait.py
     python benchmarks/bench_wait.py --repeat 1 --freq-hz 30      # the default run instead
@@ -35,6 +35,8 @@ from _common import ROOT, Bench
 SCRIPT = ROOT / "scenarios" / "imaging.py"
 #: the phases that are the simulation itself (their labels start so)
 SIMULATION = ("closed loop", "lever + contact pass")
+#: the phases that import a heavy dependency
+LOADING = ("loading ",)
 
 
 def timed_run(args: list[str]) -> dict:
@@ -63,21 +65,11 @@ def phases(lines) -> dict[str, float]:
     return walls
 
 
-def import_control_s() -> float:
-    """python-control's import in a fresh process, less an empty interpreter's start (s)."""
-    def run(code: str) -> float:
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True)
-        return time.perf_counter() - t0
-
-    return max(0.0, min(run("import control") for _ in range(2)) - min(run("pass") for _ in range(2)))
-
-
-def breakdown(run: dict, control_s: float) -> dict:
+def breakdown(run: dict) -> dict:
     walls = phases(run["lines"])
     first = run["lines"][0][0] if run["lines"] else run["total_s"]
     sim = sum(v for k, v in walls.items() if k.startswith(SIMULATION))
-    imports = first + control_s
+    imports = first + sum(v for k, v in walls.items() if k.startswith(LOADING))
     rest = run["total_s"] - imports - sim
     return {"first_line_s": first, "imports_s": imports, "simulation_s": sim, "rest_s": rest,
             "rest_over_simulation": rest / sim if sim > 0 else float("nan"), "total_s": run["total_s"],
@@ -88,15 +80,12 @@ def main(argv=None) -> int:
     b = Bench("bench_wait", __doc__)
     b.parser.add_argument("--freq-hz", type=float, default=5.0, help="CAV frequency (default 5: the paper-size job)")
     a = b.parse(argv)
-    control_s = import_control_s()
-    b.say(f"python-control import: {control_s:.2f} s")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, extra in (("no outputs", ["--export", "none", "--no-record"]), ("all outputs", [])):
             best = None
             for k in range(a.repeat):
-                r = breakdown(timed_run(["--freq-hz", f"{a.freq_hz:g}", "--out", f"{tmp}/{label[:2]}{k}", *extra]),
-                              control_s)
+                r = breakdown(timed_run(["--freq-hz", f"{a.freq_hz:g}", "--out", f"{tmp}/{label[:2]}{k}", *extra]))
                 best = r if best is None or r["total_s"] < best["total_s"] else best
             results[label] = best
             ph = ", ".join(f"{k} {v:.2f}" for k, v in best["phases_s"].items())
@@ -108,7 +97,7 @@ def main(argv=None) -> int:
                  r["rest_over_simulation"] <= 1.0)
     first = max(r["first_line_s"] for r in results.values())
     b.target("first progress line", "<= 1.5 s", f"{first:.2f} s", first <= 1.5)
-    b.numbers.update({"freq_hz": a.freq_hz, "import_control_s": control_s, "runs": results})
+    b.numbers.update({"freq_hz": a.freq_hz, "runs": results})
     return b.finish()
 
 

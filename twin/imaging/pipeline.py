@@ -92,6 +92,10 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     """
     from twin.core.progress import Phase
 
+    with Phase("loading python-control", enabled=show_progress):  # imported lazily (twin.core.lazy): here
+        import importlib
+
+        importlib.import_module("control")
     with Phase("planning the scan", enabled=show_progress):
         plan = plan_scan(cfg, loop, settings, controller, z=z)
     traj, s = plan.traj, plan.settings
