@@ -1,6 +1,6 @@
 """Benchmark: the paper-size constant-force image (CAV 5 Hz, 512 curves, r = 6 µm, 51.1 s simulated).
 
-Target (issue 16): a constant-force user runs this mode all day, so the image must take no
+Target: a constant-force user runs this mode all day, so the image must take no
 longer than the instrument: real-time factor >= 1 on 2 cores, with the image equal to the
 tick-by-tick reference (every 1 µs step through MuJoCo, the z controller at every tick).
 

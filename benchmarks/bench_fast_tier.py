@@ -1,6 +1,6 @@
 """Benchmark 2: real-time factor of the fast tier, and its ratio to a pure LTI simulation.
 
-Target (issue 8): the fast tier on the paper-size scan (CAV 5 Hz, 512 curves, r = 6 µm:
+Target: the fast tier on the paper-size scan (CAV 5 Hz, 512 curves, r = 6 µm:
 scanner closed loop in MuJoCo + lever pass with contact at 1 µs) runs at a real-time factor
 >= 20, and within 3x of a pure LTI simulation of the same closed loop
 (twin.model.lti.simulate_closed_loop), measured in the same run.
@@ -208,7 +208,7 @@ def main(argv=None) -> int:
              f"{rtf:.1f} ({wall:.2f} s for {S_full:.1f} s, {how})", rtf >= 20, parts)
     b.target("  real-time factor, loop + event-driven lever pass only", ">= 20", f"{rtf_sim:.1f} ({sim_s:.2f} s)",
              rtf_sim >= 20)
-    b.target("  before issue 8's event pass and loop solve (tick loop + dense pass)", "(reference)",
+    b.target("  before the event pass and the loop solve (tick loop + dense pass)", "(reference)",
              f"{b.numbers['rtf_before']:.2f} (tick loop {tick_s:.0f} s + dense pass {dense_s:.0f} s, extrapolated "
              f"from {Sr:.3g} s)", None)
     b.target("scanner loop in MuJoCo / LTI loop, whole scan", "<= 3x",

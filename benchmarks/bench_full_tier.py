@@ -1,6 +1,6 @@
 """Benchmark 1: the paper-size contact-physics image (CAV 5 Hz, 512 curves, r = 6 µm).
 
-Target (issue 8): real-time factor >= 1 on 2 cores (wall <= simulated time, 51.1 s for this
+Target: real-time factor >= 1 on 2 cores (wall <= simulated time, 51.1 s for this
 scan), with the image equal to the serial run within 0.05 nm rms.
 
 The contact-physics image is made by the scanner closed loop followed by the lever + contact

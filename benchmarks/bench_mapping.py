@@ -1,6 +1,6 @@
 """Benchmark 3: spiral -> raster mapping (twin.imaging.mapping).
 
-Targets (issue 8): a 2.5 M-sample spiral -> 512 x 512 index in <= 0.5 s; applying the index to
+Targets: a 2.5 M-sample spiral -> 512 x 512 index in <= 0.5 s; applying the index to
 a sample stream at >= 50 M samples/s.
 
 The spiral is the paper's CAV scan (r = 6 µm, 512 curves, 5 Hz) sampled at 50 kHz: 2.56 M

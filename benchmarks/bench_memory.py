@@ -1,6 +1,6 @@
 """Benchmark 4: peak memory (RSS) of an imaging run.
 
-Target (issue 8): peak RSS of the paper-size run (CAV 5 Hz, 512 curves, r = 6 µm: 51.1 s
+Target: peak RSS of the paper-size run (CAV 5 Hz, 512 curves, r = 6 µm: 51.1 s
 simulated, contact physics) <= 2 GiB.
 
 Each run is the real imaging scenario (scenarios/imaging.py, recording on unless --no-record)

@@ -1,6 +1,6 @@
 """Benchmark 5: wall time vs number of curves and controller rate, both tiers (README table).
 
-Target (issue 8): a table of wall time vs curves (128, 256, 512) and vs controller rate (20, 50
+Target: a table of wall time vs curves (128, 256, 512) and vs controller rate (20, 50
 kHz) for both tiers, with the machine stated.
 
 Scan: CAV, r = 6 µm, ``--freq-hz`` (default 5 Hz, the paper's Fig. 15 (a): 512 curves = 51.1 s

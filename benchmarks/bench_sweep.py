@@ -1,6 +1,6 @@
 """Benchmark: parallel efficiency of a sweep on 2 local Dask workers vs serial.
 
-Target (issue 8): parallel efficiency >= 80 % on 2 local workers vs serial, measured in one run.
+Target: parallel efficiency >= 80 % on 2 local workers vs serial, measured in one run.
 
 The same grid of short CPU-bound scenario runs (default: scenarios/imaging.py --quick, the
 fast tier with its lever pass, 4 scan frequencies) is run through the sweep engine

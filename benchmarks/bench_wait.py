@@ -21,6 +21,7 @@ heavy dependency is imported lazily, where the run first needs it).
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import tempfile
@@ -57,10 +58,13 @@ def phases(lines) -> dict[str, float]:
     """Each phase's wall time (s), from its ``started`` line to its ``done`` line, as seen from outside."""
     start, walls = {}, {}
     for t, ln in lines:
-        name, _, rest = ln.partition(": ")
-        if rest.startswith("started"):
+        m = re.match(r"^(.*?): (started|done in)", ln)  # a label may hold ": " itself ("recording: ...")
+        if m is None:
+            continue
+        name, what = m.groups()
+        if what == "started":
             start[name] = t
-        elif rest.startswith("done in") and name in start:
+        elif name in start:
             walls[name] = walls.get(name, 0.0) + t - start.pop(name)
     return walls
 

@@ -46,7 +46,6 @@ import numpy as np
 
 from twin.app.scenario import Scenario
 from twin.core.config import to_dict
-from twin.core.progress import progress
 from twin.ident.plots import label_bode_column
 from twin.ident.calibrate import CalibrationSettings, calibrate, calibration_toml, fit_band, verify, verify_loops
 from twin.io.atomic import atomic_write_bytes
@@ -141,10 +140,11 @@ def main(argv=None) -> int:
         records = [read_record(p) for p in args.record]  # refused here, before anything runs
         run.summary["records"] = [{"file": r.source, "fs_hz": r.fs_hz, "duration_s": r.duration_s,
                                    "n_samples": r.n_samples} for r in records]
+        run.stage(f"fitting the twin to {len(records)} record(s)")
         cal = calibrate(records, base, settings)
 
-        def bar(total, desc):
-            return progress(total, desc, "tick", enabled=run.progress_enabled)
+        def bar(total, desc, unit="tick"):
+            return run.progress(total, desc, unit)
 
         checks = verify(cal, tier=args.tier, seed=args.seed, progress_factory=bar)
         loops = verify_loops(cal, tier=args.tier, seed=args.seed, progress_factory=bar)
@@ -172,6 +172,7 @@ def main(argv=None) -> int:
                                       "source": a.source} for ax, a in sorted(cal.quasi_static.items())},
             "not_identified": cal.not_identified,
         })
+        run.stage("figures and recording")
         run.save_figure(bode_figure(cal, checks), "bode.png")
         if loops:
             run.save_figure(loops_figure(loops), "loops.png")

@@ -180,7 +180,8 @@ def main(argv=None) -> int:
                             "z_designs": {str(bw): d for bw, (_, d) in designs.items()}})
         run.recorder.log_config({"stage": to_dict(cfg), "z": to_dict(z0), "imaging": to_dict(base)})
         rows, shown = [], {}
-        for f, fb, bw in settings:
+        for i, (f, fb, bw) in enumerate(settings, 1):
+            run.stage(f"scan {i}/{len(settings)}: {fb}, {f:g} Hz" + (f", z bandwidth {bw:g} Hz" if bw else ""))
             s = type(base)(**{**vars(base), "freq_hz": f, "feedback": fb}).validate()
             z = designs[bw][0] if bw is not None else z0
             row, data = one_row(cfg, loop, s, z, run.progress_enabled)
@@ -201,6 +202,7 @@ def main(argv=None) -> int:
                   f"= {row['rise_pixels']:.2f} px, {row['edges_slower_than_a_pixel'] * 100:.0f} % of {row['edges']} "
                   f"slower than a pixel", flush=True)
         run.summary["rows"] = rows
+        run.stage("figures")
         title = f"TGQ1, CAV, {base.curves} curves, r = {base.radius_um:g} µm, set-point {z0.setpoint_nm:g} nm"
         fig, fig2 = figures(rows, sorted(shown.items()), title)
         run.save_figure(fig, "constant_force.png")

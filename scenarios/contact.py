@@ -214,6 +214,7 @@ def main(argv=None) -> int:
         from twin.model.contact import measure_pull_off, measure_restitution, reduced_modulus_gpa
         from twin.model.stage import Stage
 
+        run.stage("force-indentation law, pull-off and restitution (MuJoCo contact)")
         fi = force_indentation(cfg)
         run.summary.update({"reduced_modulus_gpa": reduced_modulus_gpa(cfg.contact), "force_indentation": fi,
                             "hertz_exponent": fi["hertz"]["exponent"], "soft_exponent": fi["soft"]["exponent"]})
@@ -246,6 +247,7 @@ def main(argv=None) -> int:
         if fine:  # the configured contact (its adhesion too) with a physical restitution
             settings.append((f"e = {fine['restitution']:g}, gamma = {cfg.contact.surface_energy_j_per_m2:g}, "
                              f"{fine['contact_dt_us']:g} µs steps", fine))
+        run.stage(f"ringing after the steps: {len(settings)} contacts x {len(freqs)} scan rates")
         rows, traces = ringing_rows(cfg, loop, freqs, settings, a.sample_hz, run.progress_enabled)
         run.summary["rows"] = rows
         for (label, f), tr in traces.items():
@@ -257,6 +259,7 @@ def main(argv=None) -> int:
         shown = [(settings[0][0], max(freqs))] + ([(f"e = {max(rests):g}", max(freqs))] if max(rests) > 0 else [])
         shown += [("second mode", max(freqs))] if ("second mode", max(freqs)) in traces else []
         shown += [(settings[-1][0], max(freqs))] if fine else []
+        run.stage("figures")
         run.save_figure(figure(fi, traces, shown, cfg), "contact.png")
         for r in rows:
             print(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "

@@ -81,6 +81,7 @@ def main(argv=None):
             plants = {ax: AxisPlant.from_reference(ax, fs, cfg.sensor.bandwidth_hz) for ax in ("x", "y")}
         else:
             plants = {ax: AxisPlant.from_stage_config(cfg, ax) for ax in ("x", "y")}
+        run.stage("analysing the configured loops" if run.args.from_config else "designing the PPF + integral loops")
         if run.args.from_config:
             loop = settings.controller
             loop.mode = "closed"
@@ -103,6 +104,7 @@ def main(argv=None):
             ("ppf.zeta_f", loop.axis(ax).ppf.zeta_f), ("integrator.ki_per_s", loop.axis(ax).integrator.ki_per_s))]
 
         # -- responses ------------------------------------------------------------------
+        run.stage("frequency responses and cross-coupling")
         resp = {}
         for ax in ("x", "y"):
             P = plants[ax].discrete(fs)
@@ -134,6 +136,7 @@ def main(argv=None):
         }
 
         # -- figures ----------------------------------------------------------------------
+        run.stage("figures")
         fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
         for j, ax in enumerate(("x", "y")):
             r = resp[ax]

@@ -70,6 +70,7 @@ def main(argv=None):
             ref[:, i] = drive
             row = {}
             for mode, loop in (("open", open_loop), ("closed", closed_loop)):
+                run.stage(f"{driven} driven, {mode} loop ({n} ticks)")
                 res = Runner(stage, DiscreteController(loop, fs), show_progress=run.progress_enabled).run(
                     ref, start_xy_um=[0.0, 0.0], desc=f"{driven} driven, {mode} loop")
                 results[(driven, mode)] = res
@@ -89,6 +90,7 @@ def main(argv=None):
             out[f"{driven}_driven"] = row
         run.summary.update({"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods,
                             "coupling_db": cfg.scanner.coupling_db, **out})
+        run.stage("figures")
 
         fig, axs = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
         for i, driven in enumerate(("x", "y")):

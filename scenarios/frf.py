@@ -29,7 +29,6 @@ import numpy as np
 
 from twin.core.config import to_dict
 from twin.ident.stage_frf import fit_mode, integrator_gain_margin_db, measure_stage_frf
-from twin.core.progress import progress
 from twin.model.reference import reference_axis, reference_margins_db
 from twin.app.scenario import Scenario
 from twin.model.stage import Stage
@@ -115,13 +114,14 @@ def main(argv=None) -> int:
         stage = Stage(cfg, tier=args.tier)
         period = 1.0 / resolution
         n_ticks = int(2 * (np.ceil(settle / period) + 1) * period * cfg.physics.fs_hz)
-        with progress(n_ticks, "simulating multisine", "tick", enabled=run.progress_enabled) as bar:
+        with run.progress(n_ticks, "simulating multisine", "tick") as bar:
             F = measure_stage_frf(stage, args.f_lo_hz, args.f_hi_hz, period_s=period, settle_s=settle, progress=bar)
+        run.stage("comparing the FRFs with the paper's models")
         run.summary.update({"tier": args.tier, "fs_hz": cfg.physics.fs_hz, "resolution_hz": resolution,
                             "band_hz": [args.f_lo_hz, args.f_hi_hz]})
         for axis in "xy":
             run.summary[axis] = compare_axis(F, axis, cfg)
-        run.summary["config"] = to_dict(cfg)
+        run.stage("figures and recording")
         run.save_figure(bode_figure(F), "bode.png")
         rec = run.recorder
         rec.log_config(to_dict(cfg))

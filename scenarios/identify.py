@@ -36,12 +36,11 @@ import numpy as np
 from twin.core.config import to_dict
 from twin.core.errors import ConfigError
 from twin.ident.experiment import AXES, IdentScenarioConfig, identify_stage
-from twin.core.progress import progress
 from twin.ident.plots import label_bode_column
 from twin.app.scenario import Scenario
 from twin.model.stage import Stage
 
-# Foundation tolerances (issue 2): twin vs reference over 10 Hz-2 kHz; looser within ±5 % of f_n.
+# Foundation tolerances: twin vs reference over 10 Hz-2 kHz; looser within ±5 % of f_n.
 TOL = {"mag_db": 1.0, "phase_deg": 10.0, "mag_res_db": 3.0, "phase_res_deg": 20.0}
 
 
@@ -147,8 +146,8 @@ def main(argv=None) -> int:
             raise ConfigError(f"--record-s must be >= 0 s, got {args.record_s}")
         stage = Stage(cfg, tier=args.tier)
 
-        def bar(total, desc):
-            return progress(total, desc, "tick", enabled=run.progress_enabled)
+        def bar(total, desc, unit="tick"):
+            return run.progress(total, desc, unit)
 
         ident = identify_stage(stage, icfg, seed=args.seed, progress_factory=bar)
         run.summary.update({
@@ -171,8 +170,8 @@ def main(argv=None) -> int:
         cc = ident.cross_coupling_db
         run.summary["cross_coupling_db"] = max(cc.values())
         run.summary["cross_coupling_db_by_direction"] = cc
-        run.summary["ident_config"] = to_dict(icfg)
-        run.summary["config"] = to_dict(cfg)
+        run.summary["ident_config"] = to_dict(icfg)  # the experiment as run (--quick shortens it)
+        run.stage("figures and recording")
         band_plot = (max(1.0, icfg.band_lo_hz), min(icfg.band_hi_hz, cfg.physics.fs_hz / 2))
         run.save_figure(bode_figure(ident, band_plot), "bode.png")
         run.save_figure(cross_figure(ident, band_plot), "cross_coupling.png")

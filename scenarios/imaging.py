@@ -180,12 +180,13 @@ def main(argv=None) -> int:
     sc = Scenario("imaging", __doc__)
     add_arguments(sc.parser)
     with sc.start(argv) as run:
-        with run.phase("checking the configuration and the scan", key="setup"):
-            cfg, loop, z, export, s, traj0, controller = _setup(run)
+        cfg, loop, z, export, s, traj0, controller = _setup(run)  # in the run's first stage, the checks
+        run.end_stage()  # the scan's phases from here on (twin.imaging.pipeline)
         a, rec, force = run.args, run.recorder, s.feedback == "constant-force"
         try:
             live_path = "image/height" if force else "image/reconstructed"
-            live = (lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" else None
+            live = ((lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" and rec.enabled
+                    else None)  # nothing to draw it in: no live image (its pixel map is not built)
             client = _dask_client(a.scheduler) if a.scheduler else None
             try:
                 traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
@@ -281,11 +282,11 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
     with run.phase("figures", total=2, unit="figure") as ph:
         ph.step("image.png")
         run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
-                                       truth_label=f"tip-convolved {sample}"), "image.png")
+                                       truth_label=f"tip-convolved {sample}"), "image.png", tight=False)
         ph.step("image_planned.png")
         floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
         run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
-                        "image_planned.png")
+                        "image_planned.png", tight=False)
     if run.recorder.enabled:
         with run.phase("recording: logging the run", key="recording"):
             _record(run, s, traj, res, acq, rmaps, images, truth, error_img)

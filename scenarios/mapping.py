@@ -39,7 +39,6 @@ import numpy as np
 from twin.scan import patterns as scan
 from twin.core.errors import ConfigError
 from twin.imaging.mapping import trajectory_map
-from twin.core.progress import progress
 from twin.app.scenario import Scenario
 from twin.core.config import field_default, help_text
 from twin.imaging import ImagingSettings
@@ -197,8 +196,9 @@ def main(argv=None) -> int:
             curves = min(curves, 64)
             fsk = fsk[:2]
         p = scan.pitch_um(args.radius_um, curves)  # validates radius and curves
-        with progress((len(cav) + len(clv)) * len(fsk), "mapping", "map", enabled=run.progress_enabled) as bar:
+        with run.progress((len(cav) + len(clv)) * len(fsk), "mapping", "map") as bar:
             rows, skipped, keep = table_rows(args.radius_um, curves, cav, clv, fsk, bar)
+        run.stage("Fig. 5 and Table II figures")
         fig, f5 = fig5(0.5, 8, args.fig5_f_hz, args.fig5_fs_khz * 1e3)
         run.save_figure(fig, "fig5_mapping.png")
         if rows:

@@ -107,6 +107,8 @@ def main(argv=None) -> int:
 
             done = []
             for panel, s in specs:
+                run.stage(f"{fig_name} ({panel}): {s.mode.upper()} "
+                          + (f"{s.freq_hz:g} Hz" if s.mode == "cav" else f"{s.v_mm_s:g} mm/s"))
                 row, img, truth, rm = image_panel(cfg, loop, s, prog)
                 row.update({"figure": fig_name, "panel": panel})
                 rows.append(row)
@@ -116,6 +118,7 @@ def main(argv=None) -> int:
                 rec.log_image(f"image/{fig_name}/{panel}", img)
                 run.summary["rows"] = rows
                 run.write_summary()  # progress is kept if the run is interrupted later
+            run.stage(f"figure {fig_name}.png")
             # one colour scale for every panel: the truth's range, the deflection drawn as height above
             # the floor (less the floor's rest deflection); overshoots beyond it are marked in their own
             # colours, not rescaled away

@@ -114,7 +114,7 @@ def creep_step(cfg, hold_s: float, show: bool):
         loop = ControllerSettings().controller if mode == "closed" else open_loop(c)
         res[mode] = scanner_run(c, loop, ref, f"(b) creep step, {mode} loop", show).true_um[:, 0]
     t = (np.arange(n) - 1) / fs
-    t0, t1 = 1.0, hold_s  # fit the log law between 1 s and the end
+    t0 = 1.0  # fit the log law between 1 s and the end of the hold
     k0, k1 = int(round(t0 * fs)) + 1, n - 1
     x = res["open"]
     # x(t) = x0 (1 + gamma L(t)), L = log10(t / t0): from x(t1) / x(t0) = r, gamma = (r - 1) / (L1 - r L0)
@@ -168,6 +168,7 @@ def main(argv=None) -> int:
         run.recorder.log_config({"stage": to_dict(cfg), "curves": curves, "creep_hold_s": hold_s})
         rows = []
 
+        run.stage("(a) hysteresis loops: voltage and charge drive, full range and 12 %")
         widths, traces = loops(cfg, show)
         for (drive, name), w in widths.items():
             rows.append({"experiment": "a", "drive": drive, "excursion": "full" if name == "full" else "12 %",
@@ -175,6 +176,7 @@ def main(argv=None) -> int:
         run.summary["loop_width_percent"] = {d: widths[(d, "full")] for d in ("voltage", "charge")}
         run.summary["loop_width_percent_at_12"] = {d: widths[(d, "12")] for d in ("voltage", "charge")}
 
+        run.stage(f"(b) creep after a step, held {hold_s:g} s")
         gamma_pct, open_nm, closed_nm, creep_trace = creep_step(cfg, hold_s, show)
         run.summary["creep_percent_per_decade"] = gamma_pct
         rows.append({"experiment": "b", "hold_s": hold_s, "creep_percent_per_decade": gamma_pct,
@@ -185,15 +187,18 @@ def main(argv=None) -> int:
         for f in FIG17_HZ:
             for drive, comp in (("charge", "none"), ("voltage", "none"), ("voltage", "hysteresis")):
                 c = apply_overrides(cfg, {"scanner.drive": drive})
+                run.stage(f"(c) open-loop image, {f:g} Hz, {drive} drive" + (", inverse hysteresis" if comp != "none" else ""))
                 s = ImagingSettings(mode="cav", freq_hz=f, curves=curves, closed_loop=False, compensation=comp)
                 rows.append(image_row(c, s, show, "c", drive=drive, compensation=comp))
         for closed in (False, True):
+            run.stage(f"(d) trace and retrace, {'closed' if closed else 'open'} loop")
             lin = apply_overrides(cfg, {"scanner.hysteresis": False, "scanner.creep": False})
             volt = apply_overrides(cfg, {"scanner.drive": "voltage"})
             rows.append({"experiment": "d", "closed_loop": closed,
                          "trace_retrace_offset_nm": trace_retrace_offset_nm(volt, closed, curves, show),
                          "linear_tube_offset_nm": trace_retrace_offset_nm(lin, closed, curves, show)})
         for f in FIG15_HZ:
+            run.stage(f"(e) closed-loop images, {f:g} Hz: linear tube and voltage drive")
             s = ImagingSettings(mode="cav", freq_hz=f, curves=curves)
             lin = apply_overrides(cfg, {"scanner.hysteresis": False, "scanner.creep": False})
             rows.append(image_row(lin, s, show, "e", drive="linear"))
@@ -204,9 +209,11 @@ def main(argv=None) -> int:
         s = ImagingSettings(mode="cav", freq_hz=5.0, curves=curves)
         run.summary["drift_nm_per_min"] = DRIFT_TRIED_NM_PER_MIN
         for rate in (0.0, DRIFT_TRIED_NM_PER_MIN):
+            run.stage(f"(f) a 5 Hz image, thermal drift {rate:g} nm/min")
             rows.append(image_row(apply_overrides(cfg, {"scanner.drift_nm_per_min": rate}), s, show, "f",
                                   drive=cfg.scanner.drive, drift_nm_per_min=rate))
         run.summary["rows"] = rows
+        run.stage("figures")
         run.save_figure(figure(traces, creep_trace, widths), "loops.png")
         v, ch = run.summary["loop_width_percent"]["voltage"], run.summary["loop_width_percent"]["charge"]
         run.finish(f"loop width {v:.2f} % (voltage) / {ch:.2f} % (charge) at full range, "

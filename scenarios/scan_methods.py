@@ -45,7 +45,6 @@ from controllers.loops import ControllerSettings
 from twin.app.scenario import Scenario
 from twin.core.config import help_text, to_dict
 from twin.core.errors import ConfigError
-from twin.core.progress import progress
 from twin.model.samples import sample_name
 from twin.imaging import check_imaging_extras, frame_samples
 from twin.imaging.plots import scale_bar, truth_range_nm
@@ -194,7 +193,7 @@ def main(argv=None) -> int:
                              "the disc around it",
             "row_keys": list(ROW_KEYS), "rows": []})
         rows, results = run.summary["rows"], {}
-        bar = progress(len(jobs), "scan methods", unit="run", enabled=run.progress_enabled, delay_s=0.0)
+        bar = run.progress(len(jobs), "scan methods", unit="run")
         with bar:
             for t, m, c in jobs:
                 bar.set_postfix_str(f"{m} {c} T={t:.3g} s")
@@ -206,6 +205,7 @@ def main(argv=None) -> int:
                     res.run = res.acquisition = res.rmap = None  # keep only the image for the figure
                 run.write_summary()  # a stopped bench leaves the rows so far (complete: false)
                 bar.update(1)
+        run.stage("figures")
         _figures(run, rows, results, bench)
         best = _best_per_frame_time(rows)
         run.summary["best_per_frame_time"] = best

@@ -174,6 +174,7 @@ def main(argv=None) -> int:
         f_hz = _positive_arg("--f-hz", args.f_hz)
         v = _positive_arg("--v-um-s", args.v_um_s)
         scan.pitch_um(r_end, curves)  # validates radius and curves
+        run.stage("scan times: closed forms and sampled trajectories")
         cf = closed_forms(r_end, curves, f_hz, v)
         sm, trajs = sampled(r_end, curves, f_hz, v, fs, args.slow)
         run.summary.update({
@@ -184,6 +185,7 @@ def main(argv=None) -> int:
         })
         run.recorder.log_config({"scenario": "spiral_vs_raster", "args": vars(args) | {"out": str(run.out)},
                                  "stage": to_dict(cfg)})
+        run.stage("figures")
         fig, cav_s, ras_s = figure(r_end, max(2, args.figure_curves), f_hz, fs, cf, sm)
         run.save_figure(fig, "trajectories.png")
         run.recorder.log_trajectory("trajectory/planned", trajs["cav"].xy_um, label="CAV spiral (µm)")

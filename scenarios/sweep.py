@@ -61,7 +61,6 @@ matplotlib.use("Agg")
 
 from twin.app import sweep as sw
 from twin.core.errors import ConfigError, SimulationError
-from twin.core.progress import progress
 from twin.app.scenario import Scenario
 
 
@@ -134,8 +133,7 @@ def main(argv=None) -> int:
                             "executor": executor, "varying": varying})
         run.recorder.log_config({"scenario": spec.scenario, "grid": spec.grid, "runs": spec.runs, "args": spec.args,
                                  "executor": executor})
-        show = run.progress_enabled
-        bar = progress(len(tasks), f"sweep {spec.scenario}", unit="run", enabled=show, delay_s=0.0)
+        bar = run.progress(len(tasks), f"sweep {spec.scenario}", unit="run")
         done = []
 
         def on_result(r):

@@ -175,7 +175,8 @@ def main(argv=None):
         run.summary.update({"radius_um": radius, "curves": curves, "fs_hz": fs, "engine": a.engine,
                             "shaping_model": default_model, "pitch_um": scan.pitch_um(radius, curves),
                             "cmd_limit_um": cmd_limit, "rows": rows})
-        for mode, w, shaping, model_name in jobs:
+        for i, (mode, w, shaping, model_name) in enumerate(jobs, 1):
+            run.stage(f"run {i}/{len(jobs)}: {mode.upper()} {w:g} rad/s, shaping {shaping}")
             model = models[model_name]
             if mode == "cav":
                 traj = scan.cav_spiral(radius, curves, w, fs)
@@ -258,6 +259,7 @@ def main(argv=None):
                   f"{r['e_rms_percent_of_diameter']:8.3f} {r['t_total_s']:11.2f}")
 
         # -- figures ------------------------------------------------------------------------
+        run.stage("figures")
         _figures(run, rows, keep, radius, omegas, clv_w)
         fastest = [r for r in rows if r["mode"] == "cav" and r.get("omega_rad_s") == max(omegas, default=None)
                    and r["shaping"] == "phase+amplitude" and r["model"] == default_model]

@@ -1,4 +1,4 @@
-"""PPF + integral design on the paper's reference models (issue 4 acceptance, design part)."""
+"""PPF + integral design on the paper's reference models (the design part of the tracking acceptance)."""
 
 from __future__ import annotations
 

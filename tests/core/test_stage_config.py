@@ -1,4 +1,4 @@
-"""Bad configurations raise a clear ConfigError before anything is stepped (issue 2, test 6)."""
+"""Bad configurations raise a clear ConfigError before anything is stepped."""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
-"""Identification of the MuJoCo twin, as the paper identified its scanner (issue 5).
+"""Identification of the MuJoCo twin, as the paper identified its scanner.
 
 All numbers are measured by simulating the stage and identifying it from its sensor
 record; they are compared against the twin's configuration (twin.core.parameters), the paper's
-reference models (twin.model.reference) and the foundation tolerances of issue 2.
+reference models (twin.model.reference) and the foundation tolerances (twin.ident.compare).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The constant-force slow-scan image against the grating: step, period, error image (issue 16's targets).
+"""The constant-force slow-scan image against the grating: step, period, error image.
 
 The paper-size scan (CAV 5 Hz, 512 curves, r = 6 µm, 51.1 s simulated) is ``slow`` (~40 s);
 the default suite runs the same checks on a 24-curve, 3 µm scan at 5 Hz.

@@ -1,4 +1,4 @@
-"""Imaging acceptance of issue 6, measured on the twin (MuJoCo contact, closed loop).
+"""Imaging acceptance, measured on the twin (MuJoCo contact, closed loop).
 
 * step height 20 +- 1 nm and period 3.00 +- 0.03 µm at 5 and 30 Hz;
 * ringing after steps at >= 90 Hz at the lever resonance (+-10 %), absent at 5 Hz;

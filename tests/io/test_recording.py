@@ -288,7 +288,7 @@ def test_scenario_ctrl_c_keeps_recording_valid(tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(SystemExit) as e:
-        main(["--out", str(tmp_path)])
+        main(["--out", str(tmp_path), "--record-rate", "0"])  # every sample kept, to count them
     assert e.value.code == 130
     import json
 

@@ -1,4 +1,4 @@
-"""The twin against the paper's identified transfer functions (issue 2, test 2 and 3).
+"""The twin against the paper's identified transfer functions.
 
 Everything here is measured by running the MuJoCo plant and the sensor chain with a
 multisine; nothing is read back from the XML.

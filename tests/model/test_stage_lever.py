@@ -1,4 +1,4 @@
-"""Cantilever and contact, measured in simulation (issue 2, tests 4 and 5)."""
+"""Cantilever and contact, measured in simulation."""
 
 from __future__ import annotations
 

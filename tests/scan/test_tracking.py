@@ -1,4 +1,4 @@
-"""Spiral tracking on the MuJoCo twin (issue 4 acceptance: Table I, Fig. 14)."""
+"""Spiral tracking on the MuJoCo twin (the tracking acceptance: Table I, Fig. 14)."""
 
 from __future__ import annotations
 

@@ -58,7 +58,7 @@ def test_quick_run_summary_and_one_line(quick_run):
                 "height_rms_error_nm", "psnr_db", "ssim", "t_total_s", "wall_s"):
         assert key in s, key
     assert s["mode"] == "cav" and s["tier"] == "fast" and s["closed_loop"] is True
-    # the grating is imaged: 20 nm steps (tolerance of issue 6: 20 +- 1 nm)
+    # the grating is imaged: 20 nm steps (tolerance 20 +- 1 nm)
     assert abs(s["step_height_nm"] - 20.0) < 1.0
     assert s["ssim"] > 0.6
 

@@ -1,4 +1,4 @@
-"""The lever passes under the contact-mechanics options (issue 17): the event-driven and quasi-static
+"""The lever passes under the contact-mechanics options: the event-driven and quasi-static
 passes keep their self-checks with less damping and with adhesion; auto steps a contact that never rests densely."""
 
 from __future__ import annotations

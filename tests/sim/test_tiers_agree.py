@@ -1,4 +1,4 @@
-"""The fast tier (scanner loop, then lever pass) reproduces the full tier (issue 6).
+"""The fast tier (scanner loop, then lever pass) reproduces the full tier.
 
 Full: scanner, lever and contact stepped together at 1 µs with the controller in the loop.
 Fast: the closed loop on the RK4 scanner model at 20 kHz, then the recorded voltages

@@ -241,6 +241,8 @@ class Run:
         self.origins: dict[str, str] = {}
         self.figures: list[str] = []
         self._phase_walls: dict[str, float] = {}
+        self._in_phase = 0  # phases open (a figure saved inside one is not a phase of its own)
+        self._stage = None
 
     # -- configuration -------------------------------------------------------------------
     @property
@@ -374,8 +376,65 @@ class Run:
         """
         from twin.core.progress import Phase
 
-        return Phase(desc, total, unit, enabled=self.progress_enabled,
-                     on_end=lambda wall_s: self._phase_walls.__setitem__(key or desc, round(wall_s, 3)))
+        self.end_stage()
+
+        def ended(wall_s: float) -> None:
+            self._in_phase -= 1
+            self._phase_walls[key or desc] = round(wall_s, 3)
+
+        self._in_phase += 1
+        return Phase(desc, total, unit, enabled=self.progress_enabled, on_end=ended)
+
+    def progress(self, total: float, desc: str, unit: str = "", delay_s: float = 0.0):
+        """A progress bar for a counted phase of the run (:func:`twin.core.progress.progress`; silent with
+        ``--no-progress``): the current :meth:`stage` ends where it starts.
+
+        Parameters
+        ----------
+        total : float
+            Amount of work, in ``unit``.
+        desc : str
+            The phase's label.
+        unit : str
+            What the bar counts (the unit of ``summary.json``).
+        delay_s : float
+            On a terminal, the bar shows after this long (s).
+        """
+        from twin.core.progress import progress
+
+        self.end_stage()
+        return progress(total, desc, unit, enabled=self.progress_enabled, delay_s=delay_s)
+
+    def stage(self, desc: str, key: str | None = None) -> None:
+        """The run's next stage: a labelled phase (:meth:`phase`) that lasts until the next ``stage``
+        or ``phase``, the summary or the end of the run, for a scenario's steps that have no count of
+        their own (e.g. ``run.stage("designing the loops")``). Progress bars of the work inside it
+        show below it. Every run starts in the stage ``checking the configuration``.
+
+        Parameters
+        ----------
+        desc : str
+            The stage's label.
+        key : str, optional
+            Its name in ``summary.json``'s ``wall_s_phases`` (default ``desc``).
+        """
+        self.end_stage()
+        st = self.phase(desc, key=key)
+        st.__enter__()
+        self._stage = st
+
+    def end_stage(self, failed: bool = False) -> None:
+        """End the current stage (:meth:`stage`), if there is one.
+
+        Parameters
+        ----------
+        failed : bool
+            The run stopped in it (a plain-text log says ``stopped``, not ``done``).
+        """
+        st, self._stage = getattr(self, "_stage", None), None
+        if st is not None:
+            exc = (RuntimeError, RuntimeError("stopped"), None) if failed else (None, None, None)
+            st.__exit__(*exc)
 
     @property
     def elapsed_s(self) -> float:
@@ -392,10 +451,11 @@ class Run:
         """
         return self.out / name
 
-    def save_figure(self, fig, name: str) -> Path:
+    def save_figure(self, fig, name: str, tight: bool = True) -> Path:
         """Save a matplotlib figure as PNG into the run folder (atomically) and close it.
 
-        The name is added to the summary's list of figures.
+        The name is added to the summary's list of figures. Outside a :meth:`stage` or :meth:`phase`
+        of the scenario's, saving it is a labelled phase of its own (``figure NAME``).
 
         Parameters
         ----------
@@ -403,6 +463,9 @@ class Run:
             The figure to save.
         name : str
             File name inside the run folder, e.g. ``"bode.png"``.
+        tight : bool
+            Crop to the drawn content (:func:`twin.io.atomic.atomic_save_figure`); ``False`` for a
+            figure laid out at fixed margins.
 
         Returns
         -------
@@ -411,7 +474,11 @@ class Run:
         """
         import matplotlib.pyplot as plt
 
-        p = atomic_save_figure(fig, self.path(name))
+        if getattr(self, "_stage", None) is None and not self._in_phase:
+            with self.phase(f"figure {name}", key=f"figure {name}"):
+                p = atomic_save_figure(fig, self.path(name), tight=tight)
+        else:
+            p = atomic_save_figure(fig, self.path(name), tight=tight)
         plt.close(fig)
         self.figures.append(name)
         return p
@@ -451,6 +518,7 @@ class Run:
         line : str
             The summary text, printed as ``<scenario>: <line> -> <out>/``.
         """
+        self.end_stage()
         if self._recorder is not None and self._recorder.enabled:
             with self.phase("recording: writing the last data", key="recording_close"):
                 self._recorder.close()
@@ -480,6 +548,7 @@ class Run:
         self.summary["quick"] = bool(self.args.quick)
         self.summary["versions"] = run_versions()
         self.summary["argv"] = getattr(self, "argv", sys.argv[1:])
+        self.stage("checking the configuration", key="setup")  # until the scenario's first stage or phase
         return self
 
     def _close_partial(self, reason: str, record: bool = True) -> None:
@@ -541,6 +610,7 @@ class Run:
         self._handlers_before.clear()
 
     def _end(self, exc_type, exc, tb):
+        self.end_stage(failed=exc_type is not None)
         if exc_type is None:
             if not getattr(self, "_finished", False):
                 self._close_partial("scenario ended without calling finish()")

@@ -66,7 +66,13 @@ class LogBar:
         print(f"{self.desc}: {text}", file=self.file, flush=True)
 
     def update(self, n: float = 1) -> None:
-        """``n`` more units done; a line when :attr:`every_s` has passed since the last one."""
+        """More units done; a line when :attr:`every_s` has passed since the last one.
+
+        Parameters
+        ----------
+        n : float
+            Units done since the last call.
+        """
         self.n += n
         now = time.perf_counter()
         if now - self.t_last >= self.every_s:
@@ -74,7 +80,13 @@ class LogBar:
             self._line(self.status(now))
 
     def status(self, now: float | None = None) -> str:
-        """``"48 % (81763/170335 tick), ETA 1.1 s"`` (or the count alone without a total)."""
+        """``"48 % (81763/170335 tick), ETA 1.1 s"`` (or the count alone without a total).
+
+        Parameters
+        ----------
+        now : float, optional
+            ``time.perf_counter()`` of the line (default now).
+        """
         now = time.perf_counter() if now is None else now
         note = f" [{self.postfix}]" if self.postfix else ""
         if not self.total:
@@ -85,22 +97,52 @@ class LogBar:
         return f"{100 * frac:.0f} % ({_count(self.n)}/{_count(self.total)} {self.unit}){eta}{note}"
 
     def reset(self, total=None) -> None:
-        """Start the count again (tqdm's ``reset``); a new total only if given."""
+        """Start the count again (tqdm's ``reset``).
+
+        Parameters
+        ----------
+        total : float, optional
+            A new total (default: the same).
+        """
         self.n = 0
         if total is not None:
             self.total = total
         self._line(f"restarted ({_count(self.total)} {self.unit})" if self.total else "restarted")
 
     def set_description(self, desc: str) -> None:
-        """A new label (tqdm's ``set_description``)."""
+        """A new label (tqdm's ``set_description``).
+
+        Parameters
+        ----------
+        desc : str
+            The label.
+        """
         self.desc = desc
 
     def set_postfix_str(self, text: str) -> None:
-        """A note after the count (tqdm's ``set_postfix_str``), shown in the next progress line."""
+        """A note after the count (tqdm's ``set_postfix_str``), shown in the next progress line.
+
+        Parameters
+        ----------
+        text : str
+            The note (e.g. the run in progress).
+        """
         self.postfix = text
 
     def write(self, text: str, file=None, end: str = "\n", nolock: bool = False) -> None:
-        """A line of its own (tqdm's ``write``)."""
+        """A line of its own (tqdm's ``write``).
+
+        Parameters
+        ----------
+        text : str
+            The line.
+        file : file-like, optional
+            Where it goes (default the bar's stream).
+        end : str
+            Written after it.
+        nolock : bool
+            Unused (tqdm's signature).
+        """
         print(text, file=file or getattr(self, "file", None) or sys.stderr, end=end, flush=True)
 
     def refresh(self) -> None:
@@ -214,8 +256,13 @@ class Phase:
         return self
 
     def step(self, label: str | None = None) -> None:
-        """The next item starts (the one before is done); ``label`` (e.g. its file name) joins the
-        phase's label."""
+        """The next item starts (the one before is done).
+
+        Parameters
+        ----------
+        label : str, optional
+            The item's name (e.g. its file), joined to the phase's label while it runs.
+        """
         if self.started and self.bar.total and self.bar.n < self.total:
             self.bar.update(1)
         self.started += 1

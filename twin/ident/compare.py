@@ -4,7 +4,7 @@ The deviations are computed on a frequency grid that is logarithmic over the ban
 fine linear grid (0.02 % steps) around the resonance, because a mode with ζ = 0.0045 turns
 its phase by 180° within a few Hz and a log grid alone would step over the peak.
 
-The foundation tolerances of the twin (issue 2) are judged in two parts, so both are
+The foundation tolerances of the twin are judged in two parts, so both are
 reported: outside ``±resonance_window`` (default 5 %) of the resonance, and inside it.
 """
 

@@ -79,8 +79,10 @@ class IdentConfig:
     n_averages: int = param(8, "1", "Welch segments (noise) or steady-state periods (multisine)", "choice")
     overlap: float = param(0.5, "1", "Welch segment overlap (Hann)", "choice")
     settle_s: float = param(0.5, "s", "dropped start of the record: 8 decay times 1/(zeta wn) of x", "choice")
-    fit_lo_hz: float = param(10.0, "Hz", "fitted/compared band, as the foundation test (issue 2)", "choice")
-    fit_hi_hz: float = param(2000.0, "Hz", "fitted/compared band, as the foundation test (issue 2)", "choice")
+    fit_lo_hz: float = param(10.0, "Hz", "lower edge of the fitted/compared band: 1.7 decades below the 570 Hz "
+                             "mode, where its response is flat (the DC gain)", "choice")
+    fit_hi_hz: float = param(2000.0, "Hz", "upper edge of the fitted/compared band: 3.5x the 578 Hz mode, below "
+                             "the 20 kHz controller's Nyquist band", "choice")
     order: int = param(2, "1", "paper Sec. IV: second-order model per axis", "sure")
     refine: bool = param(True, "1", "refine the subspace fit by nonlinear least squares", "choice")
     weighting: str = param("none", "1", "NLS residual weights: none | relative | std (see twin.ident.fit)", "choice")
@@ -397,6 +399,19 @@ class StageIdentification:
         return out
 
 
+def _fit_axis(frf, j: int, ax: str, cfg, band, references, fits, cmps, refs, dc) -> None:
+    """Fit axis ``ax``'s direct FRF (channel ``j``) and compare it with its reference, into the dicts given."""
+    from twin.model.reference import reference_model
+
+    d = frf.channel(j, j)
+    dc[ax] = low_frequency_gain(d, cfg.fit_lo_hz)
+    fits[ax] = fit_model(d, cfg.order, band_hz=band, refine=cfg.refine, weighting=cfg.weighting,
+                         dc_gain=dc[ax] if cfg.fix_dc_gain else None)
+    fits[ax].info["dc_gain_measured"] = dc[ax]
+    ref = refs[ax] = (references or {}).get(ax) or reference_model(ax)
+    cmps[ax] = compare_models(fits[ax], ref, band_hz=band, resonance_window=cfg.resonance_window)
+
+
 def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progress_factory=None,
                    references: dict | None = None) -> StageIdentification:
     """Run the experiment on both axes of ``stage``, estimate the 2x2 FRF, fit, compare.
@@ -410,14 +425,13 @@ def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progres
     seed : int
         Seed of the excitation (axis y uses ``seed + 101``).
     progress_factory : callable, optional
-        ``progress_factory(total_ticks, desc)`` returning a context-manager progress bar.
+        ``progress_factory(total, desc, unit="tick")`` returning a context-manager progress bar
+        (the excitation of each axis in ticks, then the fits in axes).
     references : dict, optional
         ``{"x": LTI, "y": LTI}`` to compare with; default the paper's models
         (:func:`twin.model.reference.reference_model`).
     """
     from contextlib import nullcontext
-
-    from twin.model.reference import reference_model
 
     cfg = (cfg or IdentConfig()).validate(stage.fs_hz)
     records, frfs = {}, []
@@ -431,14 +445,12 @@ def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progres
     fits, cmps, refs = {}, {}, {}
     band = (cfg.fit_lo_hz, cfg.fit_hi_hz)
     dc = {}
-    for j, ax in enumerate(AXES):
-        d = frf.channel(j, j)
-        dc[ax] = low_frequency_gain(d, cfg.fit_lo_hz)
-        fits[ax] = fit_model(d, cfg.order, band_hz=band, refine=cfg.refine, weighting=cfg.weighting,
-                             dc_gain=dc[ax] if cfg.fix_dc_gain else None)
-        fits[ax].info["dc_gain_measured"] = dc[ax]
-        ref = refs[ax] = (references or {}).get(ax) or reference_model(ax)
-        cmps[ax] = compare_models(fits[ax], ref, band_hz=band, resonance_window=cfg.resonance_window)
+    fitting = progress_factory(len(AXES), "fitting the models", "axis") if progress_factory else nullcontext(None)
+    with fitting as b:
+        for j, ax in enumerate(AXES):
+            _fit_axis(frf, j, ax, cfg, band, references, fits, cmps, refs, dc)
+            if b is not None:
+                b.update(1)
     cband = (cfg.fit_lo_hz, cfg.coupling_hi_hz)
     cross = {
         "y_from_x": cross_coupling_db(frf, 1, 0, cband),

@@ -47,14 +47,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.ident.frf import FRFData
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
+linalg = lazy_import("scipy.linalg")
+optimize = lazy_import("scipy.optimize")
 
 
 # ---------------------------------------------------------------------------------------
@@ -529,7 +529,7 @@ def _modal_to_models(md: _Modal):
             cols_B.append(b)
             rows_C.append(md.Rr[k, :, j][:, None])
     if nstate:
-        A = scipy.linalg.block_diag(*blocks_A)
+        A = linalg.block_diag(*blocks_A)
         B = np.vstack(cols_B)
         C = np.hstack(rows_C)
     else:
@@ -629,7 +629,7 @@ def fit_model(
             e = (_unpack(x, npair, nreal, p, m, wref, feedthrough, G0).response(w) - G) * wts
             return np.concatenate([e.real.ravel(), e.imag.ravel()])
 
-        sol = scipy.optimize.least_squares(resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev,
+        sol = optimize.least_squares(resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev,
                                            xtol=1e-12, ftol=1e-12, gtol=1e-12)
         r0 = float(np.sum(resid(x0) ** 2))
         if np.all(np.isfinite(sol.x)) and sol.cost * 2 <= r0:

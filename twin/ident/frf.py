@@ -23,10 +23,12 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.signal
 
+from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require, require_finite_positive
 from twin.ident.excitation import check_band
+
+signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
 
 @dataclass(frozen=True)
@@ -317,7 +319,7 @@ def estimate_frf(
     kw = dict(fs=fs, window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend)
 
     def csd(a, b):
-        f, s = scipy.signal.csd(a, b, **kw)
+        f, s = signal.csd(a, b, **kw)
         return f, s
 
     f, _ = csd(u[:, 0], u[:, 0])

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.core.config import field_default, param, section
-from twin.core.errors import ConfigError, SimulationError, require
+from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings, check_against_stage
 
@@ -123,8 +123,7 @@ class MethodBenchSettings:
                 f"{', '.join(CONTROLLERS)}, got {self.controllers!r}")
         require(isinstance(self.lead_in_s, (int, float)) and math.isfinite(self.lead_in_s) and 0 <= self.lead_in_s <= 5,
                 f"bench.lead_in_s must be in [0, 5] s, got {self.lead_in_s!r}")
-        require(self.reconstruction in RECONSTRUCTIONS, f"bench.reconstruction must be one of "
-                f"{', '.join(RECONSTRUCTIONS)}, got {self.reconstruction!r}")
+        require_choice("bench.reconstruction", self.reconstruction, RECONSTRUCTIONS)
         require(isinstance(self.sample_hz, (int, float)) and math.isfinite(self.sample_hz) and self.sample_hz >= 0,
                 f"bench.sample_hz must be >= 0 Hz (0 = the controller rate), got {self.sample_hz!r}")
         return self
@@ -185,7 +184,7 @@ def matched_scan(method: str, bench: MethodBenchSettings, frame_time_s: float) -
     ImagingSettings
         Mode, radius, curves and the pattern's parameters (other settings at their defaults).
     """
-    require(method in METHODS, f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    require_choice("method", method, METHODS)
     t = float(frame_time_s)
     half, n_sq = bench.square_side_um / 2, bench.square_lines
     r, n_sp = bench.radius_um, bench.curves
@@ -279,7 +278,7 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
     from twin.model.lti import StagePlant
     from twin.scan.tracking import tracking_error_rms_nm
 
-    require(controller in CONTROLLERS, f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    require_choice("controller", controller, CONTROLLERS)
     row = {"method": method, "controller": controller, "frame_time_s": float(frame_time_s)}
     s = matched_scan(method, bench, frame_time_s)
     s.reconstruction = bench.reconstruction

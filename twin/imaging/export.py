@@ -58,7 +58,8 @@ class ExportSettings:
         gzip level (1-9) of the NeXus file's arrays; 0 writes them uncompressed.
     """
 
-    formats: str = param("gwyddion,nexus", "1", "issue 18: Gwyddion files and NeXus NXafm, both by default", "choice")
+    formats: str = param("gwyddion,nexus", "1", "both by default: Gwyddion files for the image (the tool AFM users view it in) and NeXus NXafm "
+                        "for the whole run (instrument, scan, raw samples, images, truth)", "choice")
     user_name: str = param("unknown (afm-twin simulation)", "1", "NXafm requires entry/user/name: set your own",
                            "choice")
     nexus_gzip: int = param(0, "1", "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB in "

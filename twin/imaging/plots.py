@@ -38,6 +38,23 @@ def scale_bar(ax, extent, length_um: float | None = None):
             path_effects=[patheffects.withStroke(linewidth=2.5, foreground="black")])
 
 
+def fixed_layout(fig, rows: int, columns: int) -> None:
+    """Place a grid of image panels (each with its colour bar) at fixed margins, instead of
+    ``tight_layout``: measuring every tick label twice (the layout, then the tight bounding box at
+    save) took about half of a figure's time.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (``rows`` x ``columns`` panels from :func:`matplotlib.pyplot.subplots`).
+    rows, columns : int
+        The grid.
+    """
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.55 / w, right=1 - 1.0 / w, bottom=0.5 / h, top=1 - (0.75 if rows > 1 else 0.45) / h,
+                        wspace=1.6 * columns / w, hspace=0.85 * rows / h)
+
+
 #: colours of values above / below a shared colour scale (clipped overshoots are marked, not hidden)
 OVER_COLOR, UNDER_COLOR = "cyan", "royalblue"
 
@@ -177,7 +194,7 @@ def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict, si
     image_axes(axes[1, 1], err, extent, f"error (planned - truth): rms {_text(q, 'height_rms_error_nm', '.2f')} nm",
                cmap="coolwarm", vmin=-e, vmax=e, label="error (nm)")
     fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, 2, axes.shape[1])
     return fig
 
 
@@ -205,5 +222,5 @@ def single_image_figure(img_nm, extent, title: str, floor_offset_nm: float | Non
         label = f"height (nm; deflection - {floor_offset_nm:.2f} nm)"
     lo, hi = np.nanpercentile(img_nm, [0.5, 99.5])
     image_axes(ax, img_nm, extent, title, vmin=lo, vmax=hi, label=label)
-    fig.tight_layout()
+    fixed_layout(fig, 1, 1)
     return fig

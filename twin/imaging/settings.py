@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from controllers.z_loop import FEEDBACKS
 from twin.core.config import param, section
-from twin.core.errors import ConfigError, require, require_finite_positive
+from twin.core.errors import ConfigError, require, require_choice, require_finite_positive, suggestion
 from twin.core.parameters import StageConfig
 from twin.imaging.mapping import RECONSTRUCTIONS
 from twin.scan.registry import get_pattern, pattern_names
@@ -117,8 +117,8 @@ class ImagingSettings:
     settle_nm: float = param(SETTLE_NM, "nm", "events: a window ends when the lever is this close to rest "
                              "(twin.sim.lever.events.SETTLE_NM)", "choice")
     quasi_static_rms_nm: float = param(
-        0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted (issue 8's bar for "
-        "an image equal to the serial run)", "choice")
+        0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted: the bar of an image "
+        "equal to the serial every-step pass, 0.05 nm rms, a fortieth of the 2-3 nm rms error of the default image", "choice")
     quasi_static_max_nm: float = param(
         1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice")
     slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
@@ -142,13 +142,13 @@ class ImagingSettings:
     def validate(self) -> "ImagingSettings":
         """Raise :class:`ConfigError` for an unknown mode, tier or shaping or a value out of range; returns self."""
         require(isinstance(self.mode, str) and self.mode in pattern_names(),
-                f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}")
+                f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}"
+                + suggestion(str(self.mode), pattern_names()))
         require(isinstance(self.pattern_params, dict), "imaging.pattern_params must be a table of name = value")
         get_pattern(self.mode).check_params(self.pattern_kwargs())
-        require(self.tier in TIER_NAMES, f"imaging.tier must be one of {', '.join(TIER_NAMES)}, got {self.tier!r}")
-        require(self.shaping in SHAPINGS, f"imaging.shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
-        require(self.feedback in FEEDBACKS, f"imaging.feedback must be one of {', '.join(FEEDBACKS)}, got "
-                f"{self.feedback!r}")
+        require_choice("imaging.tier", self.tier, TIER_NAMES)
+        require_choice("imaging.shaping", self.shaping, SHAPINGS)
+        require_choice("imaging.feedback", self.feedback, FEEDBACKS)
         for name, unit in (("freq_hz", "Hz"), ("v_mm_s", "mm/s"), ("radius_um", "µm")):
             require_finite_positive(f"imaging.{name}", getattr(self, name), unit)
         require(isinstance(self.curves, int) and self.curves >= 2, f"imaging.curves must be an integer >= 2, got "
@@ -157,10 +157,8 @@ class ImagingSettings:
                 f"{self.sample_hz}")
         require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
         require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
-        require(self.loop_verify in ("sample", "full"), f"imaging.loop_verify must be sample or full, got "
-                f"{self.loop_verify!r}")
-        require(self.lever_stepping in LEVER_STEPPINGS, f"imaging.lever_stepping must be one of "
-                f"{', '.join(LEVER_STEPPINGS)}, got {self.lever_stepping!r}")
+        require_choice("imaging.loop_verify", self.loop_verify, ("sample", "full"))
+        require_choice("imaging.lever_stepping", self.lever_stepping, LEVER_STEPPINGS)
         require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
                 f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}")
         for name in ("quasi_static_rms_nm", "quasi_static_max_nm"):
@@ -169,10 +167,8 @@ class ImagingSettings:
                     f"imaging.{name} must be in (0, 100] nm, got {v!r}")
         require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
         require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
-        require(self.reconstruction in RECONSTRUCTIONS, f"imaging.reconstruction must be one of "
-                f"{', '.join(RECONSTRUCTIONS)}, got {self.reconstruction!r}")
-        require(self.compensation in COMPENSATIONS, f"imaging.compensation must be one of "
-                f"{', '.join(COMPENSATIONS)}, got {self.compensation!r}")
+        require_choice("imaging.reconstruction", self.reconstruction, RECONSTRUCTIONS)
+        require_choice("imaging.compensation", self.compensation, COMPENSATIONS)
         if not self.closed_loop:
             require(self.shaping in ("auto", "none"),
                     f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)")

@@ -95,20 +95,24 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_bytes(path, (text + "\n").encode())
 
 
-def atomic_save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:
+def atomic_save_figure(fig, path: str | os.PathLike, dpi: int = 120, tight: bool = True) -> Path:
     """Save a matplotlib figure as PNG atomically.
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
-        The figure (saved with ``bbox_inches="tight"``).
+        The figure.
     path : path-like
         Output file (conventionally ``*.png``).
     dpi : int
         Resolution, dots per inch.
+    tight : bool
+        Crop to the drawn content (``bbox_inches="tight"``, one more layout pass); ``False`` for a
+        figure laid out at fixed margins.
     """
     import io
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    # zlib level 1: a third of the default level's encoding time for ~15 % larger PNGs (lossless either way)
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight" if tight else None, pil_kwargs={"compress_level": 1})
     return atomic_write_bytes(path, buf.getvalue())

@@ -89,7 +89,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from twin.io.rerun.decimate import RECORD_RATE_HZ, envelope_indices
+from twin.io.rerun.decimate import envelope_indices
 
 #: Name of the recording file inside a run folder.
 RECORDING_NAME = "recording.rrd"
@@ -463,14 +463,15 @@ class Recorder:
         Port of the spawned viewer.
     record_rate_hz : float
         Scalar series are kept at most at this many min/max buckets per simulated second
-        (:func:`twin.io.rerun.decimate.envelope_indices`; 0: every sample). What was decimated is in
-        :attr:`decimated`.
+        (:func:`twin.io.rerun.decimate.envelope_indices`); 0 (the default) keeps every sample, as
+        given. A scenario's recording uses ``--record-rate`` (default
+        :data:`twin.io.rerun.decimate.RECORD_RATE_HZ`). What was decimated is in :attr:`decimated`.
     """
 
     def __init__(self, app_id: str, path: Path | None = None, spawn: bool = False,
                  connect: str | None = None, enabled: bool = True, recording_id: str | None = None,
                  chunk_rows: int = 16384, flush_interval_s: float = 2.0, flush_rows: int = 500_000,
-                 live_interval_s: float = 0.25, spawn_port: int = 9876, record_rate_hz: float = RECORD_RATE_HZ):
+                 live_interval_s: float = 0.25, spawn_port: int = 9876, record_rate_hz: float = 0.0):
         global _ATEXIT_REGISTERED
         self.app_id = app_id.replace("/", "-")   # rerun 0.41 warns about '/' in application ids
         self.path = Path(path) if path is not None else None
