@@ -27,6 +27,9 @@ class FakeBar:
     def set_description(self, desc):
         self.desc = desc
 
+    def refresh(self):  # tqdm.refresh
+        pass
+
 
 def test_a_fraction_moves_the_bar_in_whole_units_never_back_never_past_its_total():
     bar = FakeBar(1000)

@@ -272,6 +272,7 @@ class Phase:
     def __exit__(self, *exc) -> bool:
         if exc[0] is None and self.bar.total and self.bar.n < self.total:
             self.bar.update(self.total - self.bar.n)
+            self.bar.refresh()
         if self.started:  # a step's label joined the phase's: its own label for the last line
             self.bar.set_description(self.desc)
         stop = getattr(self.bar, "stop", None) if exc[0] is not None else None
@@ -316,6 +317,8 @@ class FractionProgress:
         if target > self.shown:
             self.bar.update(target - self.shown)
             self.shown = target
+            if target == self.total:  # the finished bar shown, not its last throttled redraw
+                self.bar.refresh()
 
     def restart(self, desc: str | None = None) -> None:
         """The work starts over (a pass that gave up for another): the bar is emptied, same total.
