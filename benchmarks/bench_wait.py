@@ -35,7 +35,7 @@ from _common import ROOT, Bench
 
 SCRIPT = ROOT / "scenarios" / "imaging.py"
 #: the phases that are the simulation itself (their labels start so)
-SIMULATION = ("closed loop", "lever + contact pass")
+SIMULATION = ("scanner closed loop", "lever + contact pass")
 #: the phases that import a heavy dependency
 LOADING = ("loading ",)
 

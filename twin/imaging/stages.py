@@ -617,7 +617,7 @@ def run_scanner_loop(plan: ScanPlan, runner):
         From :func:`scanner_runner`.
     """
     ref = plan.ref_um
-    return runner.run(ref, plan.commands_um, start_xy_um=ref[0])
+    return runner.run(ref, plan.commands_um, start_xy_um=ref[0], desc="scanner closed loop")
 
 
 def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:

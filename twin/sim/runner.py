@@ -50,7 +50,7 @@ from twin.core.progress import progress
 
 #: ticks between full stage checks (MuJoCo warnings); positions are checked every tick
 CHECK_EVERY = 64
-#: runs longer than this many ticks get a progress bar (it still appears only after 2 s)
+#: runs longer than this many ticks get a progress bar (shorter ones take well under a second)
 PROGRESS_MIN_TICKS = 20_000
 #: loop methods of :meth:`Runner.run`
 METHODS = ("auto", "tick", "linear")
@@ -181,6 +181,31 @@ class RunResult:
         extra = 0 if self.drive_v is self.u_v else self.drive_v.nbytes
         return extra + sum(getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um",
                                                              "true_um", "deflection_nm"))
+
+
+class _SolveThenCheck:
+    """The linear loop's two phases as two bars of ticks: the solve (its ``n`` ticks at once, when
+    solved), then the MuJoCo replay that checks it, tick by tick (``update``)."""
+
+    def __init__(self, n: int, replayed: int, desc: str, enabled: bool):
+        self.n, self.replayed, self.desc, self.enabled = n, replayed, desc, enabled
+        self.bar = progress(n, f"{desc}: loop solve", unit="tick", enabled=enabled)
+
+    def solved(self) -> None:
+        self.bar.update(self.n)
+        self.bar.close()
+        self.bar = progress(self.replayed, f"{self.desc}: MuJoCo check", unit="tick", enabled=self.enabled)
+
+    def update(self, k: int) -> None:
+        self.bar.update(k)
+
+    def __enter__(self) -> "_SolveThenCheck":
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        stop = getattr(self.bar, "stop", None) if exc[0] is not None else None
+        (stop or self.bar.close)()
+        return False
 
 
 class Runner:
@@ -358,13 +383,10 @@ class Runner:
         n = len(ref)
         t0 = time.perf_counter()
         replayed = n - 1 if self.verify == "full" else min(n - 1, SAMPLE_SEGMENTS * SAMPLE_TICKS)
-        # one bar of ticks: the solve's n (all at once, when solved), then the replay's, tick by tick
-        bar = progress(n + replayed, f"{desc} (loop solve, then MuJoCo check)", unit="tick",
-                       enabled=self.show_progress and n >= PROGRESS_MIN_TICKS)
-        with bar:
+        with _SolveThenCheck(n, replayed, desc, self.show_progress and n >= PROGRESS_MIN_TICKS) as bar:
             sol = solve_closed_loop(self.stage, self.controller, cmd, start, tick_map=tick_map,
                                     threads=self.threads, force=force, progress=bar, verify=self.verify,
-                                    on_solved=lambda: bar.update(n))
+                                    on_solved=bar.solved)
         res = self._result_from_solution(sol, ref, cmd, n)
         res.wall_s = time.perf_counter() - t0
         if sol.message:
