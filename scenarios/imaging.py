@@ -223,9 +223,29 @@ def _dask_client(address: str):
         from dask.distributed import Client
     except ImportError:
         raise ConfigError("--scheduler needs dask[distributed]: pip install \".[sweep]\"") from None
+    _check_reachable(address)
     try:
         return Client(address, timeout="10s")
     except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot connect ({exc})") from None
+
+
+def _check_reachable(address: str, timeout_s: float = 2.0) -> None:
+    """A ``tcp://host:port`` scheduler that refuses the connection is an error at once (Dask's client
+    would retry for its whole 10 s timeout); other addresses are left to Dask."""
+    import socket
+    from urllib.parse import urlparse
+
+    u = urlparse(address)
+    try:
+        port = u.port
+    except ValueError:  # not a port number: Dask's own message
+        return
+    if u.scheme != "tcp" or u.hostname is None or port is None:
+        return
+    try:
+        socket.create_connection((u.hostname, port), timeout=timeout_s).close()
+    except OSError as exc:
         raise ConfigError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
