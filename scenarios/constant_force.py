@@ -194,13 +194,13 @@ def main(argv=None) -> int:
             run.recorder.log_image(f"image/{prefix}/{row['image_signal']}", data["image"])
             if data["error"] is not None:
                 run.recorder.log_image(f"image/{prefix}/error", data["error"])
-            print(f"  {fb:15s} {f:6g} Hz" + (f" f_bw {row['z_bandwidth_hz']:6.0f} Hz" if bw is not None else " " * 15)
+            run.say(f"  {fb:15s} {f:6g} Hz" + (f" f_bw {row['z_bandwidth_hz']:6.0f} Hz" if bw is not None else " " * 15)
                   + f": step {row['step_height_nm']:.2f} nm, period {row['period_um']:.3f} µm, "
                   + (f"error rms {row['error_rms_nm']:.2f} nm, " if bw is not None else "")
                   + f"peak force {row['peak_force_nN']:.2f} nN, lift-offs {row['lift_offs']} "
                   f"({row['lift_offs_after_down_steps']} after down-steps), up-step rise {row['rise_distance_nm']:.0f} nm "
                   f"= {row['rise_pixels']:.2f} px, {row['edges_slower_than_a_pixel'] * 100:.0f} % of {row['edges']} "
-                  f"slower than a pixel", flush=True)
+                  f"slower than a pixel")
         run.summary["rows"] = rows
         run.stage("figures")
         title = f"TGQ1, CAV, {base.curves} curves, r = {base.radius_um:g} µm, set-point {z0.setpoint_nm:g} nm"

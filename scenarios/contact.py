@@ -262,9 +262,9 @@ def main(argv=None) -> int:
         run.stage("figures")
         run.save_figure(figure(fi, traces, shown, cfg), "contact.png")
         for r in rows:
-            print(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "
+            run.say(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "
                   f"{r['cycles_above_threshold']:.0f} arcs > 1 nm (max {r['max_cycles']}), decay "
-                  f"{r['decay_time_us']:.0f} µs, off the surface {100 * r['off_surface_fraction']:.1f} %", flush=True)
+                  f"{r['decay_time_us']:.0f} µs, off the surface {100 * r['off_surface_fraction']:.1f} %")
         run.finish(f"Hertz exponent {fi['hertz']['exponent']:.2f} (soft {fi['soft']['exponent']:.2f}); pull-off "
                    f"{top_pull['pull_off_nN']:.2f} nN vs DMT {top_pull['pull_off_dmt_nN']:.2f} nN; restitution "
                    f"{top_impact['restitution_measured']:.3f} vs {top_impact['restitution_parameter']:g}; "

@@ -216,13 +216,13 @@ def main(argv=None) -> int:
         run.recorder.log_config({"scenario": "mapping", "args": vars(args) | {"out": str(run.out)}})
         for mode, (row, m) in keep.items():
             run.recorder.log_image(f"image/mapping_error_{mode}", m.error_nm[::-1])  # row 0 drawn on top
-        print(f"{'mode':5} {'omega/v':>10} {'f_samp':>7} {'E_maprms':>9} {'pitch':>7} {'map':>7}")
+        run.say(f"{'mode':5} {'omega/v':>10} {'f_samp':>7} {'E_maprms':>9} {'pitch':>7} {'map':>7}")
         for r in rows:
             val = f"{r['omega_rad_s']:g} r/s" if r["mode"] == "cav" else f"{r['v_mm_s']:.3f} mm/s"
-            print(f"{r['mode']:5} {val:>10} {r['f_samp_khz']:>5g}kHz {r['e_maprms_nm']:>7.2f}nm "
+            run.say(f"{r['mode']:5} {val:>10} {r['f_samp_khz']:>5g}kHz {r['e_maprms_nm']:>7.2f}nm "
                   f"{r['pitch_nm']:>5.1f}nm {r['map_s']:>6.3f}s")
         for s in skipped:
-            print(f"skipped {s['mode']} {s.get('omega_rad_s', s.get('v_mm_s'))} at {s['f_samp_khz']:g} kHz: {s['reason']}")
+            run.say(f"skipped {s['mode']} {s.get('omega_rad_s', s.get('v_mm_s'))} at {s['f_samp_khz']:g} kHz: {s['reason']}")
         n_ok = sum(r["below_pitch"] for r in rows)
         run.finish(f"{n_ok}/{len(rows)} scans map below the pitch ({p * 1e3:.1f} nm); "
                    f"largest map {slowest['n_samples'] if slowest else 0} samples in "

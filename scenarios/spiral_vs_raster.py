@@ -201,7 +201,7 @@ def main(argv=None) -> int:
             f"  sampled at {fs:g} Hz: raster {sm['raster_lines']} lines, raster/CAV x{sm['ratio_raster_to_cav']:.4f}, "
             f"raster/CLV x{sm['ratio_raster_to_clv']:.4f}, path x{sm['ratio_path_raster_to_cav']:.4f}",
         ]
-        print("\n".join(lines))
+        run.say("\n".join(lines))
         run.finish(f"raster/CAV x{cf['ratio_raster_to_cav']:.3f}, raster/CLV x{cf['ratio_raster_to_clv']:.2f}, "
                    f"path x{cf['ratio_path_raster_to_spiral']:.2f}")
     return 0

@@ -232,8 +232,8 @@ def main(argv=None):
                 row["bands"] = e_rms_by_radius(traj.r_um, sens, CLV_BANDS_UM + (radius * 1.0001,))
             row.update(info)
             rows.append(row)
-            print(f"  {label:34s} E_rms {row['e_rms_nm']:9.2f} nm  ({row['e_rms_percent_of_diameter']:.3f} % of "
-                  f"2 r_end), t_total {traj.t_total_s:.2f} s, wall {row['wall_s']:.1f} s", flush=True)
+            run.say(f"  {label:34s} E_rms {row['e_rms_nm']:9.2f} nm  ({row['e_rms_percent_of_diameter']:.3f} % of "
+                  f"2 r_end), t_total {traj.t_total_s:.2f} s, wall {row['wall_s']:.1f} s")
             # recording: decimated radial error per row, full signals for the fastest rows
             err = radial_error_um(traj.r_um, sens)
             step = max(1, len(err) // 20_000)
@@ -250,12 +250,12 @@ def main(argv=None):
             run.write_summary()
 
         # -- table --------------------------------------------------------------------------
-        print(f"\nTable I (twin, {a.engine}, r_end = {radius:g} µm, {curves} curves, fs = {fs:g} Hz)")
-        print(f"  {'mode':4s} {'omega / v':>14s} {'shaping':16s} {'model':9s} {'E_rms (nm)':>10s} {'% of 2r':>8s} "
+        run.say(f"\nTable I (twin, {a.engine}, r_end = {radius:g} µm, {curves} curves, fs = {fs:g} Hz)")
+        run.say(f"  {'mode':4s} {'omega / v':>14s} {'shaping':16s} {'model':9s} {'E_rms (nm)':>10s} {'% of 2r':>8s} "
               f"{'t_total (s)':>11s}")
         for r in rows:
             sp = f"{r['omega_rad_s']:.1f} rad/s" if r["mode"] == "cav" else f"{r['v_mm_s']:.3f} mm/s"
-            print(f"  {r['mode']:4s} {sp:>14s} {r['shaping']:16s} {str(r['model'] or '-'):9s} {r['e_rms_nm']:10.2f} "
+            run.say(f"  {r['mode']:4s} {sp:>14s} {r['shaping']:16s} {str(r['model'] or '-'):9s} {r['e_rms_nm']:10.2f} "
                   f"{r['e_rms_percent_of_diameter']:8.3f} {r['t_total_s']:11.2f}")
 
         # -- figures ------------------------------------------------------------------------

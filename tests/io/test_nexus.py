@@ -30,7 +30,7 @@ def _run(n=500, scan_type="spiral", **changes) -> NexusRun:
     xy = np.column_stack([3 * t / t[-1] * np.cos(th), 3 * t / t[-1] * np.sin(th)])
     x = np.linspace(-3, 3, 16)
     img = np.sin(x)[None, :] * np.cos(x)[:, None]
-    start = dt.datetime(2026, 12, 17, 12, 0, tzinfo=dt.timezone.utc)
+    start = dt.datetime(1999, 12, 31, 12, 0, tzinfo=dt.timezone.utc)
     kw = dict(
         title="test run", identifier="runs/test", start_time=start, end_time=start + dt.timedelta(seconds=3),
         user_name="A. Researcher", scan_mode="contact mode", description="a test", scan_type=scan_type,
@@ -108,7 +108,7 @@ def test_content_and_units(tmp_path):
         e = f["entry"]
         assert e["definition"][()].decode() == "NXafm" and e["definition"].attrs["version"] == NXAFM_VERSION
         assert e["experiment_technique"][()].decode() == "AFM" and e["scan_mode"][()].decode() == "contact mode"
-        assert e["start_time"][()].decode() == "2026-12-17T12:00:00+00:00"
+        assert e["start_time"][()].decode() == "1999-12-31T12:00:00+00:00"
         cc = e["instrument/cantilever/cantilever_config"]
         assert cc["spring_constant"][()] == 0.2 and cc["spring_constant"].attrs["units"] == "N/m"
         assert cc["resonance_frequency"].attrs["units"] == "Hz" and cc["curvature_radius_tip"][()] == 30.0
@@ -139,7 +139,7 @@ def test_bad_content_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="gzip level must be an integer in 0..9"):
         write_nexus(tmp_path / "a.nxs", _run(), gzip=12)
     with pytest.raises(ConfigError, match="timezone-aware"):
-        write_nexus(tmp_path / "a.nxs", _run(end_time=dt.datetime(2026, 1, 1)))
+        write_nexus(tmp_path / "a.nxs", _run(end_time=dt.datetime(1999, 1, 1)))
     x = np.arange(3.0)
     with pytest.raises(ConfigError, match="does not match the axes"):
         write_nexus(tmp_path / "a.nxs", _run(images=[NexusImage("deflection", np.zeros((2, 2)), x, x)]))

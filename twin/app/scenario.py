@@ -10,7 +10,12 @@ Every scenario script:
 * writes ``summary.json`` (key results, machine-readable; ``"complete": true`` only when the
   run finished), PNG figures and a Rerun recording ``recording.rrd`` into the output folder,
   every file written atomically (temporary file, then rename);
-* prints a one-line summary with the output path at the end;
+* shows its progress one labelled phase at a time (a tqdm bar on a terminal, plain lines
+  otherwise; :mod:`twin.core.progress`): a run starts in the stage "checking the configuration",
+  ``run.stage(label)`` starts the next, ``run.progress(total, label, unit)`` is a counted phase,
+  ``run.say(line)`` prints a line of its own above the bars; ``--record-rate`` bounds the
+  recording (min/max envelope of long series);
+* prints a one-line summary with the output path and the outputs' sizes at the end;
 * exits with status 2 and a one-line ``error: ...`` (no traceback) on bad input, 3 on a
   simulation failure (partial outputs kept, ``"complete": false``) and 130 on Ctrl-C
   (outputs so far kept valid, ``"complete": false``). Bad input refused before the run has
@@ -26,6 +31,7 @@ Usage in a script::
         sc.parser.add_argument("--amplitude-v", type=float, default=0.5)
         with sc.start(argv) as run:            # parses args, makes the folder, opens the recording
             cfg = run.stage_config()           # StageConfig with --config/--set applied
+            run.stage("measuring the FRF")     # the next labelled step
             ...
             run.summary["f_n_hz"] = 570.1
             run.save_figure(fig, "bode.png")
@@ -404,6 +410,20 @@ class Run:
 
         self.end_stage()
         return progress(total, desc, unit, enabled=self.progress_enabled, delay_s=delay_s)
+
+    def say(self, text: str) -> None:
+        """Print a line of the run's own output (a table row) above the progress bars, which it never
+        mixes with (:func:`twin.core.progress.write_line`).
+
+        Parameters
+        ----------
+        text : str
+            The line; several lines may be joined by newlines.
+        """
+        from twin.core.progress import write_line
+
+        for line in str(text).split("\n"):
+            write_line(line)
 
     def stage(self, desc: str, key: str | None = None) -> None:
         """The run's next stage: a labelled phase (:meth:`phase`) that lasts until the next ``stage``

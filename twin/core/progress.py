@@ -33,6 +33,26 @@ def stderr_is_terminal() -> bool:
         return False
 
 
+def write_line(text: str, file=None) -> None:
+    """A line of output (e.g. a scenario's table row) above the progress bars: on a terminal the bars
+    are cleared, the line written and the bars drawn again (``tqdm.write``), so the two never mix.
+
+    Parameters
+    ----------
+    text : str
+        The line (no newline).
+    file : file-like, optional
+        Where it goes (default stdout).
+    """
+    out = sys.stdout if file is None else file
+    if stderr_is_terminal():
+        from tqdm import tqdm
+
+        tqdm.write(text, file=out)
+    else:
+        print(text, file=out, flush=True)
+
+
 class LogBar:
     """The plain-line form of a progress bar (no terminal): the subset of tqdm's interface the
     twin uses (``update``, ``total``, ``n``, ``reset``, ``refresh``, ``set_description``, ``close``,
