@@ -367,7 +367,8 @@ class Run:
 
     def phase(self, desc: str, total: int = 1, unit: str = "step", key: str | None = None):
         """A labelled phase of the run (:class:`twin.core.progress.Phase`; silent with ``--no-progress``),
-        as a context manager: shown from its start, completed and cleared at its end.
+        as a context manager: shown from its start, completed and cleared at its end. The current
+        :meth:`stage` ends where it starts.
 
         Parameters
         ----------
