@@ -22,34 +22,38 @@ ROOT = Path(__file__).resolve().parent.parent
 COLS = 110
 
 
-def run_in_terminal(script: Path, args: list[str]) -> str:
-    """The bytes a run wrote to its terminal (a pseudo-terminal of :data:`COLS` columns), decoded."""
+def run_in_terminal(script: Path, args: list[str], cols: int = COLS) -> tuple[int, list[tuple[float, str]]]:
+    """Run ``script`` with stdin, stdout and stderr on a pseudo-terminal of ``cols`` columns (as a
+    user's terminal); returns its exit status and what it wrote, as (seconds since its start, text)
+    chunks. The tests read a run's progress with it too."""
     import fcntl
     import pty
     import termios
 
     master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, COLS, 0, 0))
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, cols, 0, 0))
+    t0 = time.perf_counter()
     p = subprocess.Popen([sys.executable, str(script), *args], stdin=slave, stdout=slave, stderr=slave,
                          close_fds=True, cwd=script.parent.parent)
     os.close(slave)
-    out = []
-    while True:
-        ready, _, _ = select.select([master], [], [], 0.05)
-        if ready:
-            try:
-                data = os.read(master, 65536)
-            except OSError:
+    chunks = []
+    try:
+        while True:
+            ready, _, _ = select.select([master], [], [], 0.05)
+            if ready:
+                try:
+                    data = os.read(master, 65536)
+                except OSError:  # the child closed the terminal
+                    break
+                if not data:
+                    break
+                chunks.append((time.perf_counter() - t0, data.decode("utf-8", "replace")))
+            elif p.poll() is not None:
                 break
-            if not data:
-                break
-            out.append(data.decode("utf-8", "replace"))
-        elif p.poll() is not None:
-            break
-        time.sleep(0.001)
-    os.close(master)
-    p.wait()
-    return "".join(out)
+    finally:
+        os.close(master)
+        rc = p.wait(timeout=600)
+    return rc, chunks
 
 
 def screens(text: str) -> list[str]:
@@ -107,7 +111,8 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         args = a.args or ["--quick", "--out", f"{tmp}/run"]
-        text = run_in_terminal(a.checkout / "scenarios" / "imaging.py", args)
+        _, chunks = run_in_terminal(a.checkout / "scenarios" / "imaging.py", args)
+    text = "".join(t for _, t in chunks)
     import textwrap
 
     lines = [w for line in screens(text) for w in (textwrap.wrap(line, COLS, subsequent_indent="  ") or [""])]

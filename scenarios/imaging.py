@@ -298,11 +298,10 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
             _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial, ph)
     run.summary["exports"] = files
     title = _title(s, cfg, traj, partial)
-    sample = title.split(",")[0]
     with run.phase("figures", total=2, unit="figure") as ph:
         ph.step("image.png")
         run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
-                                       truth_label=f"tip-convolved {sample}"), "image.png", tight=False)
+                                       truth_label=f"tip-convolved {_sample_label(cfg)}"), "image.png", tight=False)
         ph.step("image_planned.png")
         floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
         run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
@@ -321,14 +320,19 @@ PLANNED_AT_TOP = ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db
 EXPORT_FILES = (("gwyddion", ("image.gsf", "image.gwy", "samples.gxyzf")), ("nexus", ("image.nxs",)))
 
 
-def _title(s, cfg, traj, partial: bool) -> str:
-    """The figures' title: the sample, the pattern and its speed, the region, tier and loop."""
+def _sample_label(cfg) -> str:
+    """The sample as the figures name it: its file's name for a height map, else its registered name."""
     from twin.model.samples import sample_name
 
+    name = sample_name(cfg)
+    return Path(cfg.sample.path).name if name == "heightmap" else name.upper()
+
+
+def _title(s, cfg, traj, partial: bool) -> str:
+    """The figures' title: the sample, the pattern and its speed, the region, tier and loop."""
     kw = s.pattern_kwargs()
     speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
-    name = sample_name(cfg)
-    sample = Path(cfg.sample.path).name if name == "heightmap" else name.upper()
+    sample = _sample_label(cfg)
     region = (f"{s.curves} lines over a {2 * s.radius_um:g} µm square" if traj.region == "square"
               else f"{s.curves} curves, r = {s.radius_um:g} µm")
     force = s.feedback == "constant-force"

@@ -3,56 +3,27 @@ bars cleared before the one-line summary."""
 
 from __future__ import annotations
 
-import os
 import re
-import select
-import struct
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("pty")
-import fcntl  # noqa: E402
-import pty  # noqa: E402
-import termios  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "imaging.py"
+sys.path.insert(0, str(ROOT / "docs"))
+from terminal_screenshot import run_in_terminal as _run_in_terminal  # noqa: E402
 
 BAR = re.compile(r"^(?P<label>.+?):\s+\d+%\|.*\|\s*(?P<n>\d+)/(?P<total>\d+) ")
 STEP = re.compile(r"^(?P<label>.+?):? \(\d\d:\d\d\)$")
 
 
 def run_in_terminal(*args, cols: int = 120) -> tuple[int, list[tuple[float, str]]]:
-    """Run the script with stdout and stderr on a pseudo-terminal of ``cols`` columns; returns its exit
+    """The main job in a pseudo-terminal of ``cols`` columns (docs/terminal_screenshot.py): its exit
     status and what it wrote, as (seconds since the start, text) chunks."""
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, cols, 0, 0))
-    t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, str(SCRIPT), *args], stdin=slave, stdout=slave, stderr=slave,
-                         close_fds=True)
-    os.close(slave)
-    chunks = []
-    try:
-        while True:
-            ready, _, _ = select.select([master], [], [], 0.05)
-            if ready:
-                try:
-                    data = os.read(master, 65536)
-                except OSError:  # the child closed the terminal
-                    break
-                if not data:
-                    break
-                chunks.append((time.perf_counter() - t0, data.decode("utf-8", "replace")))
-            elif p.poll() is not None:
-                break
-    finally:
-        os.close(master)
-        rc = p.wait(timeout=600)
-    return rc, chunks
+    return _run_in_terminal(SCRIPT, list(args), cols=cols)
 
 
 def frames(chunks) -> list[tuple[float, str]]:

@@ -392,7 +392,7 @@ class Run:
         self._in_phase += 1
         return Phase(desc, total, unit, enabled=self.progress_enabled, on_end=ended)
 
-    def progress(self, total: float, desc: str, unit: str = "", delay_s: float = 0.0):
+    def progress(self, total: float, desc: str, unit: str = ""):
         """A progress bar for a counted phase of the run (:func:`twin.core.progress.progress`; silent with
         ``--no-progress``): the current :meth:`stage` ends where it starts.
 
@@ -404,13 +404,11 @@ class Run:
             The phase's label.
         unit : str
             What the bar counts (the unit of ``summary.json``).
-        delay_s : float
-            On a terminal, the bar shows after this long (s).
         """
         from twin.core.progress import progress
 
         self.end_stage()
-        return progress(total, desc, unit, enabled=self.progress_enabled, delay_s=delay_s)
+        return progress(total, desc, unit, enabled=self.progress_enabled)
 
     def say(self, text: str) -> None:
         """Print a line of the run's own output (a table row) above the progress bars, which it never
@@ -452,10 +450,9 @@ class Run:
         failed : bool
             The run stopped in it (a plain-text log says ``stopped``, not ``done``).
         """
-        st, self._stage = getattr(self, "_stage", None), None
+        st, self._stage = self._stage, None
         if st is not None:
-            exc = (RuntimeError, RuntimeError("stopped"), None) if failed else (None, None, None)
-            st.__exit__(*exc)
+            st.close(failed=failed)
 
     @property
     def elapsed_s(self) -> float:
@@ -495,7 +492,7 @@ class Run:
         """
         import matplotlib.pyplot as plt
 
-        if getattr(self, "_stage", None) is None and not self._in_phase:
+        if not self._in_phase:  # (a stage is a phase too)
             with self.phase(f"figure {name}", key=f"figure {name}"):
                 p = atomic_save_figure(fig, self.path(name), tight=tight)
         else:

@@ -212,8 +212,7 @@ def _count(x) -> str:
     return f"{x:g}" if isinstance(x, float) and not float(x).is_integer() else f"{int(x)}"
 
 
-def progress(total: float | None, desc: str, unit: str = "", enabled: bool = True, delay_s: float = 0.0,
-             bar_format: str | None = None):
+def progress(total: float | None, desc: str, unit: str = "", enabled: bool = True, bar_format: str | None = None):
     """A progress bar on stderr for one phase of a run: tqdm on a terminal, plain lines otherwise.
 
     Parameters
@@ -226,8 +225,6 @@ def progress(total: float | None, desc: str, unit: str = "", enabled: bool = Tru
         What the bar counts (e.g. ``"tick"``, the unit of ``summary.json``).
     enabled : bool
         ``False`` gives a silent bar (same interface).
-    delay_s : float
-        On a terminal, the bar appears only after this much wall time (s); 0 shows it at once.
     bar_format : str, optional
         tqdm's ``bar_format`` on a terminal (e.g. ``"{desc} ({elapsed})"`` for a phase without a count).
     """
@@ -237,8 +234,23 @@ def progress(total: float | None, desc: str, unit: str = "", enabled: bool = Tru
         return LogBar(total, desc, unit)
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, delay=delay_s, file=sys.stderr, leave=False,
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
                 dynamic_ncols=True, mininterval=0.2, bar_format=bar_format)
+
+
+def close_bar(bar, failed: bool = False) -> None:
+    """Close a bar of :func:`progress`; one whose work failed or was stopped says so in a plain-text
+    log (``stopped after ...``, :meth:`LogBar.stop`) rather than ``done``.
+
+    Parameters
+    ----------
+    bar : tqdm or LogBar
+        The bar.
+    failed : bool
+        Its work did not finish.
+    """
+    stop = getattr(bar, "stop", None) if failed else None
+    (stop or bar.close)()
 
 
 class Phase:
@@ -290,16 +302,26 @@ class Phase:
             self.bar.set_description(f"{self.desc}: {label}")
 
     def __exit__(self, *exc) -> bool:
-        if exc[0] is None and self.bar.total and self.bar.n < self.total:
+        self.close(failed=exc[0] is not None)
+        return False
+
+    def close(self, failed: bool = False) -> None:
+        """End the phase: its bar completed (unless it failed), its own label back, the bar closed,
+        ``on_end`` told the wall time.
+
+        Parameters
+        ----------
+        failed : bool
+            The run stopped in it (:func:`close_bar`).
+        """
+        if not failed and self.bar.total and self.bar.n < self.total:
             self.bar.update(self.total - self.bar.n)
             self.bar.refresh()
         if self.started:  # a step's label joined the phase's: its own label for the last line
             self.bar.set_description(self.desc)
-        stop = getattr(self.bar, "stop", None) if exc[0] is not None else None
-        (stop or self.bar.close)()
+        close_bar(self.bar, failed)
         if self.on_end is not None:
             self.on_end(time.perf_counter() - self.t0)
-        return False
 
 
 class FractionProgress:

@@ -27,6 +27,7 @@ image is computed the same way (:func:`twin.model.samples.height_under_tip_nm`).
 
 from __future__ import annotations
 
+import importlib
 import time
 
 import numpy as np
@@ -93,8 +94,6 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     from twin.core.progress import Phase
 
     with Phase("loading python-control", enabled=show_progress):  # imported lazily (twin.core.lazy): here
-        import importlib
-
         importlib.import_module("control")
     with Phase("planning the scan", enabled=show_progress):
         plan = plan_scan(cfg, loop, settings, controller, z=z)

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.core.errors import ConfigError, SimulationError, require
-from twin.core.progress import progress
+from twin.core.progress import close_bar, progress
 
 #: ticks between full stage checks (MuJoCo warnings); positions are checked every tick
 CHECK_EVERY = 64
@@ -203,8 +203,7 @@ class _SolveThenCheck:
         return self
 
     def __exit__(self, *exc) -> bool:
-        stop = getattr(self.bar, "stop", None) if exc[0] is not None else None
-        (stop or self.bar.close)()
+        close_bar(self.bar, failed=exc[0] is not None)
         return False
 
 
