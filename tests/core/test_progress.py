@@ -99,3 +99,40 @@ def test_a_non_finite_fraction_is_ignored(bad):
     bar = FakeBar(10)
     FractionProgress(bar).fraction(bad, 10)
     assert bar.n == 0
+
+
+def test_loading_a_dependency_is_a_phase_once_and_its_first_use_inside_it(monkeypatch, tmp_path):
+    """load(): a module not imported yet is imported in a labelled phase, with its first use (``then``)
+    inside; one imported already shows nothing and is not used again."""
+    import sys
+
+    from twin.core.progress import load
+
+    (tmp_path / "afm_twin_heavy_dependency.py").write_text("USED = []\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "afm_twin_heavy_dependency", raising=False)
+    out = io.StringIO()
+    monkeypatch.setattr("twin.core.progress.sys.stderr", out)
+    walls = []
+    mod = load("afm_twin_heavy_dependency", "heavy-dependency", on_end=walls.append, then=lambda m: m.USED.append(1))
+    assert mod.USED == [1] and len(walls) == 1
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "loading heavy-dependency: started" and lines[-1].startswith("loading heavy-dependency: done in ")
+    again = load("afm_twin_heavy_dependency", "heavy-dependency", on_end=walls.append, then=lambda m: m.USED.append(2))
+    assert again is mod and mod.USED == [1] and len(walls) == 1 and out.getvalue().splitlines() == lines
+
+
+def test_the_quick_exit_freezes_the_collector_once_at_the_end(tmp_path):
+    """twin.core.quick_exit: nothing changes until the exit; there its hook (registered twice, harmless)
+    runs before the hooks registered earlier and leaves the collector's objects frozen."""
+    import subprocess
+    import sys
+
+    code = ("import atexit, gc\n"
+            "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"  # runs last: after the hook
+            "from twin.core import quick_exit\n"
+            "quick_exit.register(); quick_exit.register()\n"
+            "print('collector running', gc.get_freeze_count() == 0)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["collector", "running", "True", "frozen", "True"]

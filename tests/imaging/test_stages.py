@@ -59,3 +59,30 @@ def test_plan_scan_checks_everything_before_any_simulation():
         plan_scan(CFG, LoopConfig(), _settings(lever_stepping="sometimes"))
     with pytest.raises(ConfigError, match="imaging.freq_hz must be finite and > 0 Hz"):
         plan_scan(CFG, LoopConfig(), _settings(freq_hz=-1.0))
+
+
+def test_the_pixel_maps_made_during_the_scan_are_the_images_own():
+    """run_scan makes the frame's planned and measured pixel maps and the truth while it simulates
+    (FramePixels, from the plan and from the scanner loop alone): they are the maps and the truth that
+    form_images makes from the acquisition itself, and the images are the same with or without them."""
+    from twin.imaging import form_images
+    from twin.imaging.mapping import raster_map
+    from twin.imaging.pipeline import frame_samples
+
+    traj, run, acq, _ = run_scan(CFG, LoopConfig(), _settings(), show_progress=False)
+    px = acq.pixels
+    frame = frame_samples(acq, traj.lead_in_s)
+    for name, xy in (("planned", frame.planned_um), ("measured", frame.measured_um)):
+        made = px.map_of(name, xy)
+        assert made is not None, name
+        own = raster_map(xy[:, 0], xy[:, 1], traj.radius_um, traj.pixel_pitch_um, traj.region)
+        np.testing.assert_array_equal(made.index, own.index)
+        np.testing.assert_allclose(made.error_nm, own.error_nm, rtol=0, atol=1e-6, equal_nan=True)
+    assert px.map_of("measured", frame.measured_um + 1e-6) is None  # moved positions: made again
+    assert px.map_of("planned", frame.planned_um[1:]) is None
+    with_maps = form_images(acq, traj, CFG)
+    without = form_images(dataclasses.replace(acq, pixels=None), traj, CFG)
+    for k in ("planned", "measured"):
+        np.testing.assert_array_equal(with_maps[0][k], without[0][k])
+    np.testing.assert_array_equal(with_maps[2], without[2])  # the truth
+    assert acq.select(np.arange(1, len(acq.t_s))).pixels is None  # a selection of samples has no maps of its own

@@ -17,6 +17,7 @@ never beyond its total.
 
 from __future__ import annotations
 
+import importlib
 import math
 import sys
 import time
@@ -322,6 +323,38 @@ class Phase:
         close_bar(self.bar, failed)
         if self.on_end is not None:
             self.on_end(time.perf_counter() - self.t0)
+
+
+def load(module: str, label: str | None = None, enabled: bool = True, on_end=None, then=None):
+    """Import a heavy dependency where the run first needs it, as a labelled phase of its own
+    (``loading <label>``); nothing is shown when it is imported already.
+
+    Parameters
+    ----------
+    module : str
+        The module to import, e.g. ``"control"``.
+    label : str, optional
+        Its name in the phase's label (default ``module``), e.g. the distribution ``python-control``.
+    enabled : bool
+        ``False``: silent.
+    on_end : callable, optional
+        ``on_end(wall_s)`` when the phase ends (not called when the module was imported already).
+    then : callable, optional
+        ``then(module)``, inside the phase: a first use through the library's public API that makes
+        it import what it loads lazily (e.g. Rerun's first archetype).
+
+    Returns
+    -------
+    module
+        The imported module.
+    """
+    if module in sys.modules:
+        return sys.modules[module]
+    with Phase(f"loading {label or module}", enabled=enabled, on_end=on_end):
+        mod = importlib.import_module(module)
+        if then is not None:
+            then(mod)
+    return mod
 
 
 class FractionProgress:

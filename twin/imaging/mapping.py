@@ -265,7 +265,7 @@ def pixel_grid(radius_um: float, pitch_um: float) -> np.ndarray:
     return (np.arange(lines) - (lines - 1) / 2.0) * pitch_um
 
 
-def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "disc") -> RasterMap:
+def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "disc", workers: int = -1) -> RasterMap:
     """Map every pixel inside the disc (or the square) to its nearest sample position.
 
     Parameters
@@ -279,6 +279,9 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "dis
     region : {"disc", "square"}
         Map the pixels inside the disc of radius ``radius_um`` or every pixel of the grid (the
         square of half-side ``radius_um``).
+    workers : int
+        Threads of the nearest-sample search (:meth:`scipy.spatial.cKDTree.query`; -1: every CPU).
+        The map is the same for any number.
 
     Returns
     -------
@@ -303,7 +306,7 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "dis
     inside = np.hypot(gx, gy) <= float(radius_um) * (1 + 1e-9) if region == "disc" else np.ones(gx.shape, bool)
     # unbalanced, non-compact tree: same answers, ~3x faster to build for millions of points
     tree = cKDTree(np.column_stack([x, y]), leafsize=16, balanced_tree=False, compact_nodes=False)
-    dist, idx = tree.query(np.column_stack([gx[inside], gy[inside]]), k=1, workers=-1)  # same answers on any cores
+    dist, idx = tree.query(np.column_stack([gx[inside], gy[inside]]), k=1, workers=workers)
     index = np.full(gx.shape, -1, dtype=np.int64)
     index[inside] = idx
     err = np.full(gx.shape, np.nan)

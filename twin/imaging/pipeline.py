@@ -27,25 +27,27 @@ image is computed the same way (:func:`twin.model.samples.height_under_tip_nm`).
 
 from __future__ import annotations
 
-import importlib
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings
-from twin.imaging.stages import (Acquisition, acquire, lever_info, partial_acquisition, plan_scan, run_lever_pass,
-                                 run_scanner_loop, scanner_runner)
+from twin.imaging.stages import (Acquisition, acquire, lever_info, partial_acquisition, measured_pixels, plan_scan,
+                                 planned_pixels, run_lever_pass, run_scanner_loop, scanner_runner,
+                                 truth_on_pixels)
 
 
 def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_image=None,
-             image_every_s: float = 1.0, client=None, controller=None, z=None):
+             image_every_s: float = 1.0, client=None, controller=None, z=None, trajectory=None):
     """Run the scan on the chosen tier; returns ``(traj, RunResult, Acquisition, info)``.
 
     Composes the public stages of :mod:`twin.imaging.stages`: :func:`plan_scan`,
     :func:`scanner_runner` + :func:`run_scanner_loop`, :func:`run_lever_pass` (fast tier) and
-    :func:`acquire`.
+    :func:`acquire`; meanwhile, in a second thread, :func:`planned_pixels` (the planned positions'
+    pixel map and the truth, for the live image and :func:`form_images`).
 
     Parameters
     ----------
@@ -77,6 +79,8 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     z : controllers.z_loop.ZLoopConfig, optional
         The z loop's settings when ``settings.feedback == "constant-force"`` (default
         :class:`~controllers.z_loop.ZLoopConfig`); ignored at constant height.
+    trajectory : twin.scan.Trajectory, optional
+        The set-points, planned already (:func:`twin.imaging.stages.plan_scan`'s ``trajectory``).
 
     Returns
     -------
@@ -91,12 +95,27 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
     SimulationError
         With ``partial = (traj, run, acquisition)`` (what was computed; None where nothing was).
     """
+    from twin.core.progress import Phase, load
+
+    load("control", "python-control", enabled=show_progress)  # imported lazily (twin.core.lazy): here
+    with Phase("planning the scan", enabled=show_progress):
+        plan = plan_scan(cfg, loop, settings, controller, z=z, trajectory=trajectory)
+    with ThreadPoolExecutor(1, thread_name_prefix="afm-twin-pixels") as pool:
+        # the images' pixel maps and the truth while the scan runs, on the second CPU (the spline and
+        # the nearest-sample search release the GIL): the planned map from the plan, the measured
+        # one once the scanner loop has run
+        pixels = [pool.submit(planned_pixels, plan)]
+        traj, run, acq, info = _simulate(plan, show_progress, on_image, image_every_s, client, pixels, pool)
+        acq.pixels = pixels[-1].result()
+    return traj, run, acq, info
+
+
+def _simulate(plan, show_progress, on_image, image_every_s, client, pixels, pool):
+    """The simulation of :func:`run_scan`: the scanner loop, the lever pass (fast tier) and the
+    acquisition. ``pixels`` holds the future of the :class:`~twin.imaging.stages.FramePixels`; once
+    the scanner loop has run, the future of its measured map is added (on ``pool``)."""
     from twin.core.progress import Phase
 
-    with Phase("loading python-control", enabled=show_progress):  # imported lazily (twin.core.lazy): here
-        importlib.import_module("control")
-    with Phase("planning the scan", enabled=show_progress):
-        plan = plan_scan(cfg, loop, settings, controller, z=z)
     traj, s = plan.traj, plan.settings
     info = {"shaping": plan.shape_info, "sample_hz": plan.sample_hz, "n_ticks": len(traj.t_s),
             "controller": plan.controller.describe()}
@@ -122,10 +141,12 @@ def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: b
         except SimulationError as exc:
             raise SimulationError(str(exc), exc.time_s, partial=(traj, exc.partial, None)) from None
         info["scanner_wall_s"] = time.perf_counter() - t0
+        planned = pixels[0].result() if on_image is not None else None  # the live image's map
+        pixels.append(pool.submit(lambda: measured_pixels(plan, run, pixels[0].result())))
         t1 = time.perf_counter()
         try:
             lp = run_lever_pass(plan, run, show_progress=show_progress, on_image=on_image,
-                                image_every_s=image_every_s, client=client)
+                                image_every_s=image_every_s, client=client, pixels=planned)
         except SimulationError as exc:
             raise SimulationError(f"lever + contact pass: {exc}", exc.time_s,
                                   partial=(traj, run, partial_acquisition(plan, run, exc.partial))) from None
@@ -190,21 +211,22 @@ def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False, 
         What the images show (:meth:`twin.imaging.stages.Acquisition.signal`): the deflection
         (constant height's image), or in constant-force mode the height or the error.
     """
-    from twin.model.samples import build_sample, height_under_tip_nm
     from twin.imaging.mapping import RECONSTRUCTIONS, raster_map
 
     if reconstruction not in RECONSTRUCTIONS:
         raise ConfigError(f"imaging.reconstruction must be one of {', '.join(RECONSTRUCTIONS)}, got {reconstruction!r}")
+    made = acq.pixels if grid is None else None  # the maps and the truth made while the scan ran
     acq = frame_samples(acq, traj.lead_in_s)
     values = acq.signal(signal)
     r, p, region = grid if grid is not None else (traj.radius_um, traj.pixel_pitch_um, traj.region)
     positions = {"planned": acq.planned_um, "measured": acq.measured_um}
-    rmaps = {k: raster_map(xy[:, 0], xy[:, 1], r, p, region) for k, xy in positions.items()}
+    rmaps = {}
+    for k, xy in positions.items():
+        ready = made.map_of(k, xy) if made is not None else None
+        rmaps[k] = ready if ready is not None else raster_map(xy[:, 0], xy[:, 1], r, p, region)
     images = {k: _reconstruct(values, positions[k], m, reconstruction) for k, m in rmaps.items()}
     rm = rmaps["planned"]
-    X, Y = np.meshgrid(rm.x_um, rm.y_um)
-    truth = height_under_tip_nm(build_sample(cfg), X, Y, cfg.lever.tip_radius_nm)
-    truth = np.where(rm.index >= 0, truth, np.nan)
+    truth = made.truth_nm if made is not None and rm is made.planned else truth_on_pixels(cfg, rm)
     if linear:
         images["linear"] = (images["planned"] if reconstruction == "linear" else
                             _reconstruct(values, acq.planned_um, rm, "linear"))
@@ -243,7 +265,7 @@ def signal_image(acq: Acquisition, traj, rmap, signal: str, reconstruction: str 
     return _reconstruct(frame.signal(signal), frame.planned_um, rmap, reconstruction)
 
 
-def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, config=None) -> dict:
+def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, config=None, executor=None) -> dict:
     """Step height, period, rms error vs truth, PSNR/SSIM per image (twin.imaging.metrics).
 
     Parameters
@@ -258,16 +280,42 @@ def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, conf
         The run's configuration: its sample says which metrics apply
         (:func:`twin.model.samples.declared_metrics`: a 2-D lattice's period and a step height
         for TGQ1, a period only where the spectrum shows one for a height map). Default TGQ1's.
+    executor : object, optional
+        Something with ``submit(fn, *args)`` returning a job with ``result()`` (e.g. a run's
+        :class:`twin.app.second_process.SecondProcess`): every image but the first is measured
+        there, while this process measures the first.
     """
-    from twin.imaging.metrics import image_quality
     from twin.model.samples import build_sample, declared_metrics
 
     lattice, two_level = ("2d", True) if config is None else declared_metrics(build_sample(config))
-    out = {}
-    for name, img in images.items():
-        try:
-            q = image_quality(img, pitch_um, truth_nm=truth, lattice=lattice, two_level=two_level)
-            out[name] = q.summary()
-        except ConfigError as exc:  # e.g. an image that does not split into two levels
-            out[name] = {"error": str(exc)}
-    return out
+    names = list(images)
+    jobs = {name: executor.submit(image_summary, images[name], pitch_um, truth, lattice, two_level)
+            for name in names[1:]} if executor is not None else {}
+    return {name: jobs[name].result() if name in jobs else image_summary(images[name], pitch_um, truth, lattice,
+                                                                            two_level)
+            for name in names}
+
+
+def image_summary(image_nm, pitch_um: float, truth_nm, lattice, two_level: bool) -> dict:
+    """One image's metrics as plain data (:meth:`twin.imaging.metrics.ImageQuality.summary`), or
+    ``{"error": ...}`` for an image they do not apply to (e.g. one that does not split into two levels).
+
+    Parameters
+    ----------
+    image_nm : ndarray (ny, nx)
+        The image (nm).
+    pitch_um : float
+        Pixel pitch (µm).
+    truth_nm : ndarray (ny, nx)
+        The truth on the same pixels (nm).
+    lattice : {"2d", "1d"} or None
+        The sample's declared lattice (:func:`twin.model.samples.declared_metrics`).
+    two_level : bool
+        Whether the sample has two levels (a step height).
+    """
+    from twin.imaging.metrics import image_quality
+
+    try:
+        return image_quality(image_nm, pitch_um, truth_nm=truth_nm, lattice=lattice, two_level=two_level).summary()
+    except ConfigError as exc:
+        return {"error": str(exc)}

@@ -149,6 +149,10 @@ class Acquisition:
         The tip's own deflection (nm, no sensor noise) where the optical lever's reading differs
         from it (``lever.second_mode``, from the dense, event-driven or quasi-static lever pass; the
         full tier acquires the reading only); None otherwise.
+    pixels : FramePixels or None
+        The frame's pixel maps and truth, made while the scan ran (:class:`FramePixels`);
+        :func:`twin.imaging.pipeline.form_images` uses a map where it was made of these samples'
+        positions. A selection of samples has none.
     """
 
     t_s: np.ndarray
@@ -160,6 +164,7 @@ class Acquisition:
     height_nm: np.ndarray | None = None
     error_nm: np.ndarray | None = None
     tip_deflection_nm: np.ndarray | None = None
+    pixels: "FramePixels | None" = field(default=None, repr=False, compare=False)
 
     def select(self, keep) -> "Acquisition":
         """The samples ``keep`` (a mask or an index array) of every signal.
@@ -215,6 +220,26 @@ def _interp(t_new, t, y):
     return spl(np.clip(t_new, t[0], t[-1]))
 
 
+def measured_positions_um(run, cfg: StageConfig, t_s) -> np.ndarray:
+    """What the instrument knows of its position at the acquisition times: the sensor readings
+    shifted by the known io delay (µm, shape (m, 2)), before any unsensed drift.
+
+    Parameters
+    ----------
+    run : twin.sim.runner.RunResult
+        The scanner loop's record (its ``t_s`` and ``sensor_um``).
+    cfg : StageConfig
+        The stage configuration (``scanner.{x,y}.io_delay_us``).
+    t_s : array_like, shape (m,)
+        Acquisition times (s).
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    tk = run.t_s
+    delay = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6
+    sens = np.asarray(run.sensor_um, dtype=np.float64)
+    return np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
+
+
 def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz, z_nm=None,
                          setpoint_nm: float | None = None, tip_deflection_nm=None) -> Acquisition:
     """Positions at the acquisition times from the controller-rate records.
@@ -244,11 +269,8 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
         The tip's own deflection (nm) where it differs from the lever's reading (second mode).
     """
     n = len(run.t_s)
-    tk = run.t_s[:n]
     planned = _interp(t_s, traj.t_s[:n], np.column_stack([traj.x_um[:n], traj.y_um[:n]]))
-    delay = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6
-    sens = np.asarray(run.sensor_um, dtype=np.float64)
-    measured = np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
+    measured = measured_positions_um(run, cfg, t_s)
     from twin.model.sensors import deflection_reading_nm
 
     reading = deflection_reading_nm(deflection_nm, cfg)
@@ -305,18 +327,13 @@ def partial_acquisition(plan: "ScanPlan", run, lp):
 
 
 class _LiveImage:
-    """Collects lever-pass samples and hands out the image drawn so far (see run_scan)."""
+    """Collects lever-pass samples and hands out the image drawn so far (see run_scan), on the
+    planned positions' pixel map (:class:`FramePixels`)."""
 
-    def __init__(self, traj, n_ticks, fs_hz, sample_hz, on_image, every_s, contact_dt_us):
-        from twin.imaging.mapping import raster_map
-
-        ns, every = acquisition_steps(fs_hz, sample_hz, contact_dt_us)
-        m = (n_ticks - 1) * ns // every + 1  # as many samples as lever_pass returns
-        self.t_s = np.arange(m) / sample_hz
-        xy = _interp(self.t_s, traj.t_s[:n_ticks], np.column_stack([traj.x_um[:n_ticks], traj.y_um[:n_ticks]]))
-        m0 = min(int(np.searchsorted(self.t_s, traj.lead_in_s - 0.5 / sample_hz)), m - 1)  # the frame's first sample
-        rmap = raster_map(xy[m0:, 0], xy[m0:, 1], traj.radius_um, traj.pixel_pitch_um, traj.region)
-        self.rmap = replace(rmap, index=np.where(rmap.index >= 0, rmap.index + m0, -1), n_samples=m)
+    def __init__(self, pixels: "FramePixels", on_image, every_s):
+        self.t_s = np.arange(pixels.n_samples) / pixels.sample_hz
+        m0, rmap = pixels.first_sample, pixels.planned
+        self.rmap = replace(rmap, index=np.where(rmap.index >= 0, rmap.index + m0, -1), n_samples=pixels.n_samples)
         self.stream = self.rmap.stream()  # only the pixels whose sample arrives are written
         self.on_image = on_image
         self.every_s = every_s
@@ -339,6 +356,139 @@ class _LiveImage:
 
 #: the image signals of an acquisition (:meth:`Acquisition.signal`)
 SIGNALS = ("deflection", "height", "error")
+
+
+@dataclass
+class FramePixels:
+    """A scan frame's pixel maps (each pixel's nearest sample, paper Sec. II-F) and its truth,
+    made while the scan runs: the planned positions' map and the truth from the plan alone
+    (:func:`planned_pixels`), the measured positions' map once the scanner loop has run
+    (:func:`measured_pixels`), for the live image and :func:`twin.imaging.pipeline.form_images`.
+
+    Attributes
+    ----------
+    planned_um : ndarray, shape (m - first_sample, 2)
+        The frame's planned sample positions (µm), as :func:`acquire` interpolates them.
+    first_sample : int
+        The frame's first sample (the lead-in's samples come before it).
+    n_samples : int
+        Samples of the whole simulated part (lead-in included).
+    sample_hz : float
+        Acquisition rate (Hz).
+    planned : twin.imaging.mapping.RasterMap
+        The planned positions' map (sample indices from the frame's first).
+    truth_nm : ndarray (lines, lines)
+        The tip-convolved sample on its pixels (nm; NaN outside the region), :func:`truth_on_pixels`.
+    measured_um : ndarray, shape (m - first_sample, 2), or None
+        The frame's measured positions (µm), as :func:`acquire` takes them from the sensors.
+    measured : twin.imaging.mapping.RasterMap or None
+        Their map.
+    """
+
+    planned_um: np.ndarray
+    first_sample: int
+    n_samples: int
+    sample_hz: float
+    planned: object
+    truth_nm: np.ndarray
+    measured_um: np.ndarray | None = None
+    measured: object | None = None
+
+    def map_of(self, name: str, positions_um):
+        """The map of ``name`` (``"planned"`` or ``"measured"``) if it was made of these positions,
+        else None (e.g. positions moved by an unsensed drift). "These" is within
+        :data:`SAME_POSITION_UM`: a lever pass's sample times are computed from its own step count,
+        and differ from ``j / sample_hz`` in the last bits (measured 1.3e-12 µm of position).
+
+        Parameters
+        ----------
+        name : {"planned", "measured"}
+            Which positions.
+        positions_um : array_like, shape (k, 2)
+            A frame's positions (µm), e.g. an acquisition's after its lead-in.
+        """
+        made = getattr(self, f"{name}_um")
+        positions_um = np.asarray(positions_um)
+        same = (made is not None and made.shape == positions_um.shape
+                and bool(np.all(np.abs(made - positions_um) <= SAME_POSITION_UM)))
+        return getattr(self, name) if same else None
+
+
+#: positions (µm) that :meth:`FramePixels.map_of` takes for the same: a femtometre, a million times
+#: below any pixel pitch an image has (the nearest-sample map of either set, but for exact ties)
+SAME_POSITION_UM = 1e-9
+
+
+def truth_on_pixels(cfg: StageConfig, rmap) -> np.ndarray:
+    """The truth image (nm): the sample as the tip feels it (:func:`twin.model.samples.height_under_tip_nm`,
+    the sample's grey dilation by the tip) at the pixel centres of ``rmap``, NaN outside its region.
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration (the sample and ``lever.tip_radius_nm``).
+    rmap : twin.imaging.mapping.RasterMap
+        The pixel grid and region.
+    """
+    from twin.model.samples import build_sample, height_under_tip_nm
+
+    X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
+    truth = height_under_tip_nm(build_sample(cfg), X, Y, cfg.lever.tip_radius_nm)
+    return np.where(rmap.index >= 0, truth, np.nan)
+
+
+def _frame_samples_ahead(plan: "ScanPlan") -> tuple[np.ndarray, int]:
+    """The times (s) of the samples the lever pass will return (one per ``sample_hz`` period) and
+    the frame's first (the lead-in left out as :func:`twin.imaging.pipeline.frame_samples` leaves it)."""
+    ns, every = acquisition_steps(plan.fs_hz, plan.sample_hz, plan.cfg.physics.contact_dt_us)
+    m = (plan.n - 1) * ns // every + 1  # as many samples as the lever pass returns
+    t_s = np.arange(m) / plan.sample_hz
+    lead_in_s = plan.set_points().lead_in_s
+    return t_s, min(int(np.searchsorted(t_s, lead_in_s - 0.5 / plan.sample_hz)), m - 1)
+
+
+def planned_pixels(plan: "ScanPlan", workers: int = 1) -> FramePixels:
+    """The frame's planned pixel map and truth (:class:`FramePixels`) from the plan alone, the
+    planned positions interpolated as :func:`acquire` interpolates them.
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    workers : int
+        Threads of the nearest-sample search (1 beside a running simulation; -1 every CPU).
+    """
+    from twin.imaging.mapping import raster_map
+
+    sp, n = plan.set_points(), plan.n
+    t_s, m0 = _frame_samples_ahead(plan)
+    xy = _interp(t_s, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]]))[m0:]
+    rmap = raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
+    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(plan.cfg, rmap))
+
+
+def measured_pixels(plan: "ScanPlan", run, pixels: FramePixels, workers: int = 1) -> FramePixels:
+    """``pixels`` with the measured positions' map, once the scanner loop has run: the sensor
+    readings at the frame's samples as :func:`acquire` takes them (:func:`measured_positions_um`).
+
+    Parameters
+    ----------
+    plan : ScanPlan
+        The plan.
+    run : twin.sim.runner.RunResult
+        The scanner loop's record.
+    pixels : FramePixels
+        From :func:`planned_pixels`.
+    workers : int
+        As :func:`planned_pixels`.
+    """
+    from twin.imaging.mapping import raster_map
+
+    sp = plan.set_points()
+    t_s, m0 = _frame_samples_ahead(plan)
+    xy = measured_positions_um(run, plan.cfg, t_s)[m0:]
+    rmap = raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
+    return replace(pixels, measured_um=xy, measured=rmap)
 
 
 @dataclass
@@ -504,7 +654,7 @@ def require_within_reach(traj, cfg: StageConfig) -> None:
             f"imaging.radius_um")
 
 
-def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None, z=None) -> ScanPlan:
+def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None, z=None, trajectory=None) -> ScanPlan:
     """Check everything and plan the run (nothing is stepped): the set-points of the
     registered pattern, the controller and the shaped commands.
 
@@ -522,6 +672,9 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     z : ZLoopConfig, optional
         The z loop's settings in constant-force mode (default :class:`controllers.z_loop.ZLoopConfig`);
         its controller is designed (or loaded from the z door) here, before anything runs.
+    trajectory : twin.scan.Trajectory, optional
+        The scan's set-points, planned already by :func:`plan_trajectory` from these settings at
+        ``cfg.physics.fs_hz`` (e.g. when the configuration was checked); default planned here.
 
     Returns
     -------
@@ -533,7 +686,7 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     settings.validate()
     check_against_stage(settings, cfg)
     fs = cfg.physics.fs_hz
-    traj = plan_trajectory(settings, fs)
+    traj = plan_trajectory(settings, fs) if trajectory is None else trajectory
     require_within_reach(traj, cfg)
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
@@ -642,7 +795,7 @@ def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
 
 def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image=None, image_every_s: float = 1.0,
                    client=None, stepping: str | None = None, slices: int | None = None, threads: int | None = None,
-                   overlap_s: float | None = None, **kw):
+                   overlap_s: float | None = None, pixels: FramePixels | None = None, **kw):
     """The fast tier's lever + contact pass over the scanner loop's record
     (:func:`twin.sim.lever.passes.lever_pass`, or its Dask version with a ``client``).
 
@@ -672,6 +825,8 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
         Overrides ``imaging.threads``.
     overlap_s : float, optional
         Overrides ``imaging.overlap_ms`` (here in s).
+    pixels : FramePixels, optional
+        The live image's pixel map, made already (:func:`planned_pixels`); default made here.
     **kw
         Further :func:`twin.sim.lever.passes.lever_pass` options (``stage``, ``contact``, ``starts``).
 
@@ -687,7 +842,7 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     cfg = given_the_drive(plan.cfg)  # the passes replay run.drive_v, the chain already applied
     if plan.constant_force:  # "dense" and "events" pick the constant-force pass's own steppings; else auto
         cf = stepping if stepping in ("dense", "events") else "auto"
-        return _constant_force_pass(plan, run, show_progress, on_image, image_every_s, client, cf)
+        return _constant_force_pass(plan, run, show_progress, on_image, image_every_s, client, cf, pixels)
     stepping = resolve_stepping(cfg, stepping or s.lever_stepping)
     threads = s.threads if threads is None else threads
     overlap_s = s.overlap_ms * 1e-3 if overlap_s is None else float(overlap_s)
@@ -705,8 +860,7 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
                                       scanner_xy_um=true, scanner_vel_um_s=vel, slices=s.slices or None,
                                       overlap_s=overlap_s, stepping=stepping, settle_nm=s.settle_nm)
     bar = progress(n, f"lever + contact pass ({stepping})", unit="tick", enabled=show_progress)  # the scan's ticks
-    live = (_LiveImage(plan.set_points(), n, fs, plan.sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
-            if on_image is not None else None)
+    live = _LiveImage(pixels or planned_pixels(plan, workers=-1), on_image, image_every_s) if on_image else None
     with bar:
         lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz, scanner_xy_um=true,
                         scanner_vel_um_s=vel, slices=slices, threads=threads, overlap_s=overlap_s,
@@ -718,7 +872,7 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     return lp
 
 
-def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_every_s, client, stepping):
+def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_every_s, client, stepping, pixels):
     """The constant-force pass (:func:`twin.sim.lever.constant_force.constant_force_pass`): the lever and
     the z loop stepped together, tick by tick (a Dask ``client`` is refused: the pass is one serial loop)."""
     from twin.core.progress import progress
@@ -731,8 +885,7 @@ def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_eve
     u = np.asarray(run.drive_v, dtype=np.float64)  # what the actuator got (after the drive chain)
     vel = velocity_um_s(true, fs)
     n = len(run.t_s)
-    live = (_LiveImage(plan.set_points(), n, fs, plan.sample_hz, on_image, image_every_s, cfg.physics.contact_dt_us)
-            if on_image is not None else None)
+    live = _LiveImage(pixels or planned_pixels(plan, workers=-1), on_image, image_every_s) if on_image else None
     with progress(n - 1, "lever + contact + z loop", unit="tick", enabled=show_progress) as bar:
         lp = constant_force_pass(cfg, u, plan.z_controller(), plan.z.setpoint_nm, true[0], vel[0],
                                  plan.sample_hz, progress=bar, on_block=live, stepping=stepping)
