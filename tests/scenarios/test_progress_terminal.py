@@ -26,11 +26,16 @@ def run_in_terminal(*args, cols: int = 120) -> tuple[int, list[tuple[float, str]
     return _run_in_terminal(SCRIPT, list(args), cols=cols)
 
 
+#: a terminal's control sequence (e.g. tqdm's cursor up, ESC [ A, after a bar drawn below another)
+CSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
 def frames(chunks) -> list[tuple[float, str]]:
-    """Every redraw of the terminal line: the text between carriage returns and newlines, timed."""
+    """Every redraw of a terminal line: the text between carriage returns and newlines, without the
+    cursor movements, timed."""
     out = []
     for t, text in chunks:
-        out += [(t, part) for part in re.split(r"[\r\n]", text)]
+        out += [(t, CSI.sub("", part)) for part in re.split(r"[\r\n]", text)]
     return out
 
 
