@@ -302,10 +302,11 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
          {"signal": signal, "error_nm": error_img, "truth_label": f"tip-convolved {_sample_label(cfg)}"}),
         ("image_planned.png", single_image_figure, (images["planned"], extent, title), {"floor_offset_nm": floor}),
     ]
-    # the figures in a second process, if one was started, while the files are written (with nothing
-    # to write, the smaller figure here meanwhile); each file's wait for the disk in a thread
+    # the larger figure in the second process, if one was started, while the files are written and the
+    # run recorded, and the smaller figure drawn here after them (the two processes then end together);
+    # each file's wait for the disk in a thread
     files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
-    with run.figures_beside(figures, here=0 if files or run.recorder.enabled else 1), synced_in_background():
+    with synced_in_background(), run.figures_beside(figures, here=1):
         if files:
             with run.phase("exports", total=len(files), unit="file") as ph:
                 _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial,

@@ -123,15 +123,15 @@ def test_loading_a_dependency_is_a_phase_once_and_its_first_use_inside_it(monkey
 
 
 def test_the_quick_exit_freezes_the_collector_once_at_the_end(tmp_path):
-    """twin.core.quick_exit: nothing changes until the exit; there its hook (registered twice, harmless)
+    """twin.core.collector: nothing changes until the exit; there its hook (registered twice, harmless)
     runs before the hooks registered earlier and leaves the collector's objects frozen."""
     import subprocess
     import sys
 
     code = ("import atexit, gc\n"
             "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"  # runs last: after the hook
-            "from twin.core import quick_exit\n"
-            "quick_exit.register(); quick_exit.register()\n"
+            "from twin.core import collector\n"
+            "collector.register_quick_exit(); collector.register_quick_exit()\n"
             "print('collector running', gc.get_freeze_count() == 0)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr

@@ -31,3 +31,27 @@ def test_columns_keep_their_own_extremes_and_short_series_are_left_whole():
     assert int(np.argmax(v[:, 0])) in keep and int(np.argmin(v[:, 1])) in keep
     assert envelope_indices(t, v, rate_hz=0.0) is None  # 0: every sample
     assert envelope_indices(t[:100], v[:100], rate_hz=2000.0) is None  # as many buckets as samples
+
+
+def _by_sorting(t, v, rate_hz):
+    """The envelope by sorting each column within its buckets (independent of the module's O(n) pass):
+    a bucket's first row by value is its lowest, its last its highest (stable: the first of equal
+    lows, the last of equal highs; NaN sorts last)."""
+    bucket = np.floor(t * rate_hz).astype(np.int64)
+    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
+    ends = np.r_[starts[1:], len(t)] - 1
+    keep = {0, len(t) - 1}
+    for c in range(v.shape[1]):
+        order = np.lexsort((v[:, c], bucket))
+        keep |= set(order[starts].tolist()) | set(order[ends].tolist())
+    return np.array(sorted(keep))
+
+
+def test_the_envelope_is_that_of_sorting_each_bucket_ties_and_nans_included():
+    rng = np.random.default_rng(11)
+    t = np.sort(rng.uniform(0, 0.05, 60_000))  # uneven sampling: buckets of different sizes
+    v = np.round(rng.normal(size=(t.size, 3)), 1)  # many ties
+    v[rng.integers(0, t.size, 300), 1] = np.nan
+    v[1000:1400, 2] = np.nan  # a whole bucket of NaN, and buckets with some
+    for rate in (2000.0, 500.0):
+        np.testing.assert_array_equal(envelope_indices(t, v, rate), _by_sorting(t, v, rate))

@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.core import config as _config
-from twin.core import quick_exit
+from twin.core import collector
 from twin.core.plugins import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.versions import run_versions
@@ -636,7 +636,8 @@ class Run:
                 self._handlers_before[name] = signal.signal(getattr(signal, name), _terminate)
             except (ValueError, AttributeError):  # not in the main thread (a sweep worker), or no SIGHUP
                 pass
-        quick_exit.register()  # the process's exit without the collector's last walk (0.3 s)
+        collector.register_quick_exit()  # the process's exit without the collector's last walk (0.3 s)
+        collector.after_imports(once=True)  # the script's imports out of the collector's walks
         self._out_existed = self.out.exists()
         self._t_enter = time.time()
         self.out.mkdir(parents=True, exist_ok=True)

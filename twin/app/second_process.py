@@ -2,11 +2,12 @@
 
 Matplotlib's Agg renderer holds the GIL while it draws, and so does most of the image metrics'
 work, so a thread beside the exports gains nothing (measured on the paper-size imaging job:
-exports and recording 1.4 s with the figures in a thread, against 1.3 s with the three in turn;
-the two images' metrics 0.34 s in two threads, 0.41 s in one). A second process runs them on
-the second CPU. It is started early (:meth:`SecondProcess.start`: a ``spawn`` child that imports
-what it will need while the scan runs), is handed module-level functions and their arguments
-(pickled: images, metrics, file names) and returns their results.
+exports and recording 1.4 s with the figures in a thread, against 1.3 s with the three in turn).
+A second process runs them on the second CPU (measured there: the two images' metrics 0.29 s
+side by side against 0.35 s in turn, as they share the machine's memory bandwidth). It is
+started early (:meth:`SecondProcess.start`: a ``spawn`` child that imports what it will need
+while the scan runs), is handed module-level functions and their arguments (pickled: images,
+metrics, file names) and returns their results.
 
 Where a second process cannot help or cannot start (one CPU, a platform without ``spawn``, a
 child that dies), the work is done in the run's own process: a job's :meth:`Job.result` is its
@@ -32,10 +33,10 @@ def _prepare(modules) -> None:
     ends the child); matplotlib on Agg; ``modules`` imported (:data:`CHILD_IMPORTS`)."""
     import signal
 
-    from twin.core import quick_exit
+    from twin.core import collector
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    quick_exit.register()  # its exit, too, without the collector's last walk
+    collector.register_quick_exit()  # its exit, too, without the collector's last walk
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,6 +45,7 @@ def _prepare(modules) -> None:
         mod = importlib.import_module(module)
         if function:
             getattr(mod, function)()
+    collector.after_imports()  # the libraries' objects out of the collector's walks while it works
 
 
 def _ready() -> int:

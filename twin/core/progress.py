@@ -22,6 +22,8 @@ import math
 import sys
 import time
 
+from twin.core import collector
+
 #: seconds between the plain progress lines written without a terminal
 LOG_EVERY_S = 5.0
 
@@ -327,7 +329,8 @@ class Phase:
 
 def load(module: str, label: str | None = None, enabled: bool = True, on_end=None, then=None):
     """Import a heavy dependency where the run first needs it, as a labelled phase of its own
-    (``loading <label>``); nothing is shown when it is imported already.
+    (``loading <label>``); nothing is shown when it is imported already. Its objects are then kept
+    out of the garbage collector's walks (:func:`twin.core.collector.after_imports`).
 
     Parameters
     ----------
@@ -354,6 +357,7 @@ def load(module: str, label: str | None = None, enabled: bool = True, on_end=Non
         mod = importlib.import_module(module)
         if then is not None:
             then(mod)
+        collector.after_imports()  # its objects out of the collector's walks
     return mod
 
 

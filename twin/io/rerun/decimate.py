@@ -44,9 +44,25 @@ def envelope_indices(t_s: np.ndarray, values: np.ndarray, rate_hz: float) -> np.
     v = np.asarray(values, dtype=np.float64).reshape(n, -1)
     if 4 * v.shape[1] * len(starts) >= n:  # it would keep half of the rows or more: keep them all
         return None
-    ends = np.r_[starts[1:], n] - 1
-    keep = [np.array([0, n - 1])]
+    keep = np.zeros(n, dtype=bool)
+    keep[[0, n - 1]] = True
     for c in range(v.shape[1]):
-        order = np.lexsort((v[:, c], bucket))  # by bucket, then by value: a bucket's first = its min
-        keep += [order[starts], order[ends]]
-    return np.unique(np.concatenate(keep))
+        low, high = _bucket_extremes(v[:, c], starts)
+        keep[low] = True
+        keep[high] = True
+    return np.flatnonzero(keep)
+
+
+def _bucket_extremes(x: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per bucket (the runs that begin at ``starts``): the row of its lowest value (the first of
+    equal ones) and of its highest (the last of equal ones; a NaN counts as highest), in O(n)."""
+    n = len(x)
+    counts = np.diff(np.r_[starts, n])
+    nan = np.isnan(x)
+    low_v = np.repeat(np.fmin.reduceat(x, starts), counts)  # NaN only where a bucket is all NaN
+    high_v = np.repeat(np.maximum.reduceat(x, starts), counts)  # NaN where a bucket has one
+    rows = np.arange(n)
+    is_low = (x == low_v) | (nan & np.isnan(low_v))
+    is_high = (x == high_v) | (nan & np.isnan(high_v))
+    return (np.minimum.reduceat(np.where(is_low, rows, n), starts),
+            np.maximum.reduceat(np.where(is_high, rows, -1), starts))
