@@ -56,10 +56,19 @@ def run_in_terminal(script: Path, args: list[str], cols: int = COLS) -> tuple[in
     return rc, chunks
 
 
+#: a terminal's control sequence (e.g. tqdm's cursor up, ESC [ A, after a bar drawn below another)
+CSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def without_cursor_moves(text: str) -> str:
+    """``text`` without the terminal's control sequences (the cursor movements of nested bars)."""
+    return CSI.sub("", text)
+
+
 def screens(text: str) -> list[str]:
     """The last state of every bar (the frame before each clearing), then the lines that stayed."""
     shown, last = [], ""
-    for part in re.split(r"(\r|\n)", text):
+    for part in re.split(r"(\r|\n)", without_cursor_moves(text)):
         if part in ("\r", ""):
             continue
         if part == "\n":

@@ -13,8 +13,9 @@ metres), samples.gxyzf (raw spiral samples), image.nxs (NeXus NXafm: instrument,
 raw samples, images, truth; --export picks the formats), summary.json, recording.rrd.
 
 Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (7–11 s on 2 cores).
-The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; ~9 s on 2 cores with the default
-auto lever pass, which takes the checked quasi-static pass here; ~12 s with every edge stepped):
+The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; about 8x faster than real time on 2
+cores, outputs included, with the default auto lever pass, which takes the checked quasi-static pass
+here; about 5.5x with every edge stepped; benchmarks/bench_wait.py times each phase):
     python scenarios/imaging.py --freq-hz 5
     python scenarios/imaging.py --freq-hz 5 --set imaging.lever_stepping=events
 Constant force (a z loop holds the deflection at z.setpoint_nm; the image is the height, the

@@ -14,7 +14,7 @@ pytest.importorskip("pty")
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "imaging.py"
 sys.path.insert(0, str(ROOT / "docs"))
-from terminal_screenshot import run_in_terminal as _run_in_terminal  # noqa: E402
+from terminal_screenshot import run_in_terminal as _run_in_terminal, without_cursor_moves  # noqa: E402
 
 BAR = re.compile(r"^(?P<label>.+?):\s+\d+%\|.*\|\s*(?P<n>\d+)/(?P<total>\d+) ")
 STEP = re.compile(r"^(?P<label>.+?):? \(\d\d:\d\d\)$")
@@ -26,16 +26,12 @@ def run_in_terminal(*args, cols: int = 120) -> tuple[int, list[tuple[float, str]
     return _run_in_terminal(SCRIPT, list(args), cols=cols)
 
 
-#: a terminal's control sequence (e.g. tqdm's cursor up, ESC [ A, after a bar drawn below another)
-CSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
-
-
 def frames(chunks) -> list[tuple[float, str]]:
     """Every redraw of a terminal line: the text between carriage returns and newlines, without the
     cursor movements, timed."""
     out = []
     for t, text in chunks:
-        out += [(t, CSI.sub("", part)) for part in re.split(r"[\r\n]", text)]
+        out += [(t, without_cursor_moves(part)) for part in re.split(r"[\r\n]", text)]
     return out
 
 
