@@ -183,8 +183,6 @@ def main(argv=None) -> int:
     add_arguments(sc.parser)
     with sc.start(argv) as run:
         cfg, loop, z, export, s, traj0, controller = _setup(run)  # in the run's first stage, the checks
-        if len(traj0.t_s) >= SECOND_PROCESS_MIN_TICKS:
-            run.start_second_process()  # its imports while the scan runs
         run.end_stage()  # the scan's phases from here on (twin.imaging.pipeline)
         a, rec, force = run.args, run.recorder, s.feedback == "constant-force"
         try:
@@ -266,7 +264,7 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
         error_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction) if force else None
     pixel_um = traj.pixel_pitch_um
     with run.phase("image metrics", key="metrics"):
-        quality = image_quality_summary(images, truth, pixel_um, cfg, executor=run.second_process) if not partial else {}
+        quality = image_quality_summary(images, truth, pixel_um, cfg) if not partial else {}
     rm = rmaps["planned"]
     extent = rm.extent_um
     n = len(res.t_s)
@@ -296,34 +294,25 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
     if info.get("controller"):
         run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
                                      "note": info.get("loop", {}).get("note", "")}
-    title = _title(s, cfg, traj, partial)
-    floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
-    figures = [
-        ("image.png", imaging_figure, (images, truth, extent, title, quality),
-         {"signal": signal, "error_nm": error_img, "truth_label": f"tip-convolved {_sample_label(cfg)}"}),
-        ("image_planned.png", single_image_figure, (images["planned"], extent, title), {"floor_offset_nm": floor}),
-    ]
-    # the larger figure in the second process, if one was started, while the files are written and the
-    # run recorded, and the smaller figure drawn here after them (the two processes then end together);
-    # each file's wait for the disk in a thread
     files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
-    with synced_in_background(), run.figures_beside(figures, here=1):
+    title = _title(s, cfg, traj, partial)
+    with synced_in_background():  # each file's wait for the disk in a thread, while the figures are drawn
         if files:
             with run.phase("exports", total=len(files), unit="file") as ph:
                 _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial,
                         ph)
         run.summary["exports"] = files
-        if run.recorder.enabled:
-            with run.phase("recording: logging the run", key="recording"):
-                _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
-
-
-#: a scan of at least this many ticks gives its figures and its measured image's metrics to a second
-#: process, beside the exports, the recording and the planned image's metrics
-#: (:meth:`twin.app.scenario.Run.start_second_process`): the child's start, about a CPU-second, is
-#: then hidden by the simulation (the default 30 Hz scan has 170 335 ticks, the paper-size 5 Hz scan
-#: 1 022 001; the quick scans of the tests far fewer)
-SECOND_PROCESS_MIN_TICKS = 100_000
+        with run.phase("figures", total=2, unit="figure") as ph:
+            ph.step("image.png")
+            run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
+                                           truth_label=f"tip-convolved {_sample_label(cfg)}"), "image.png", tight=False)
+            ph.step("image_planned.png")
+            floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
+            run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
+                            "image_planned.png", tight=False)
+    if run.recorder.enabled:
+        with run.phase("recording: logging the run", key="recording"):
+            _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
 
 
 #: the planned image's metrics that summary.json holds at its top level (not again under quality.planned);

@@ -102,17 +102,3 @@ def test_a_run_records_the_versions_it_was_made_with(tmp_path):
                         "--no-progress", "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["versions"] == v
-
-
-def test_a_multiprocessing_child_leaves_the_warning_to_its_parent(monkeypatch):
-    """A run's second process (a ``multiprocessing`` child) does not warn again on the run's terminal,
-    but still reports what it found."""
-    import multiprocessing
-
-    _pretend(monkeypatch, {"mujoco": "4.3.0"})
-    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        bad = versions.warn_unsupported()
-    assert ("mujoco", "4.3.0") in [b[:2] for b in bad]
-    assert not [w for w in caught if issubclass(w.category, versions.UnsupportedVersionWarning)]

@@ -44,7 +44,6 @@ Usage in a script::
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime as _dt
 import math
 import sys
@@ -59,7 +58,6 @@ from twin.core.plugins import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.versions import run_versions
 from twin.io.rerun.decimate import RECORD_RATE_HZ
-from twin.app.second_process import SecondProcess
 from twin.io.atomic import atomic_save_figure, atomic_write_json
 
 
@@ -250,7 +248,6 @@ class Run:
         self.origins: dict[str, str] = {}
         self.figures: list[str] = []
         self._phase_walls: dict[str, float] = {}
-        self.second_process = SecondProcess()  # started by a scenario that has output work to give it
         self._in_phase = 0  # phases open (a figure saved inside one is not a phase of its own)
         self._stage = None
 
@@ -532,52 +529,6 @@ class Run:
         self.figures.append(name)
         return p
 
-    def start_second_process(self) -> bool:
-        """Start :attr:`second_process` (:class:`twin.app.second_process.SecondProcess`), which takes
-        output work (:meth:`figures_beside`, image metrics) beside the run's own; it imports what it
-        needs while the scan runs. Worth it for a long scan only: the child's start costs about a
-        CPU-second. Returns whether it runs (not on one CPU)."""
-        return self.second_process.start()
-
-    @contextlib.contextmanager
-    def figures_beside(self, figures, tight: bool = False, last: bool = True, here: int = 0):
-        """Figures drawn while the ``with`` block writes the other outputs, in :attr:`second_process`
-        if it runs (else in this process, after the block); at the block's end a ``figures`` phase
-        waits for them (or draws them). Their names go to the summary's figures.
-
-        Parameters
-        ----------
-        figures : list of (str, callable, tuple, dict)
-            ``(name, make, args, kwargs)``: the file name in the run folder and a module-level
-            function that returns the figure (:meth:`save_figure`'s ``fig``) with its arguments.
-        tight : bool
-            As :meth:`save_figure`.
-        last : bool
-            They are the second process's last work: it ends once they are drawn
-            (:meth:`twin.app.second_process.SecondProcess.no_more_jobs`), while the block runs.
-        here : int
-            The last ``here`` figures are drawn in this process, in the ``figures`` phase, while the
-            second process draws the others: for a block with little work of its own.
-        """
-        sp = self.second_process
-        beside = len(figures) - here if sp.running else 0  # how many the second process draws
-        jobs = [sp.draw(self.path(name), make, args, kw, tight=tight) for name, make, args, kw in figures[:beside]]
-        if last:
-            sp.no_more_jobs()
-        yield
-        with self.phase("figures", total=len(figures), unit="figure") as ph:
-            drawn = 0.0
-            order = list(range(beside, len(figures))) + list(range(beside))  # this process's first, then the wait
-            for k in order:
-                name, make, args, kw = figures[k]
-                ph.step(name)
-                job = jobs[k] if k < beside else sp.draw(self.path(name), make, args, kw, tight=tight)
-                wall = job.result()
-                drawn += wall if job.in_child else 0.0
-            self.figures += [name for name, *_ in figures]
-        if drawn:
-            self._phase_walls["figures (second process)"] = round(drawn, 3)
-
     def write_summary(self) -> Path:
         """Write ``summary.json`` (atomically) with the wall time (s), each phase's (``wall_s_phases``), the
         figures, the recording's name and the size of every output (``output_bytes``)."""
@@ -708,7 +659,6 @@ class Run:
 
     def _end(self, exc_type, exc, tb):
         self.end_stage(failed=exc_type is not None)
-        self.second_process.close()  # (on an error: after the job it is doing)
         if exc_type is None:
             if not getattr(self, "_finished", False):
                 self._close_partial("scenario ended without calling finish()")

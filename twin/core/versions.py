@@ -112,8 +112,7 @@ def unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
 
 def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
     """Warn once per process (one :class:`UnsupportedVersionWarning`) naming every package
-    of ``packages`` installed outside its tested range; a ``multiprocessing`` child does not warn
-    (its parent's process does).
+    of ``packages`` installed outside its tested range.
 
     The warning goes through :mod:`warnings` only, so a user can silence it before importing
     ``twin`` with ``warnings.filterwarnings("ignore", message="afm-twin is not tested")``, or
@@ -132,7 +131,7 @@ def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
     """
     global _WARNED
     bad = unsupported(packages)
-    if bad and not _WARNED and not _is_a_second_process():
+    if bad and not _WARNED:
         _WARNED = True
         names = "; ".join(f"{pkg} {have} (tested: {pkg}{spec})" for pkg, have, spec in bad)
         warnings.warn(f"afm-twin is not tested with the installed {names}; results and APIs may differ. "
@@ -144,11 +143,3 @@ def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
 #: whether this process has warned already (one warning per process)
 _WARNED = False
 
-
-def _is_a_second_process() -> bool:
-    """Whether this process is a ``multiprocessing`` child of another Python process (e.g. a run's
-    second process, :mod:`twin.app.second_process`): the warning is its parent's to give, not the
-    child's, whose stderr is the run's terminal as well."""
-    import multiprocessing
-
-    return multiprocessing.parent_process() is not None

@@ -47,22 +47,6 @@ from twin.core.errors import ConfigError, require_finite_positive, require_image
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
-def import_dependencies() -> None:
-    """Import what the metrics import where they first need it (scikit-image's metrics and Otsu
-    threshold, SciPy's ndimage and ``welch``): for a process that has not loaded them yet (a run's
-    second process, before its first image: 0.9 s there, measured), so the first image does not
-    wait for them."""
-    import scipy.ndimage
-    import scipy.signal
-    import skimage.filters
-    import skimage.metrics
-
-    # the functions themselves: scikit-image loads a submodule where its function is first asked for
-    _ = (scipy.ndimage.binary_erosion, scipy.signal.welch, skimage.filters.threshold_otsu,
-         skimage.metrics.mean_squared_error, skimage.metrics.peak_signal_noise_ratio,
-         skimage.metrics.structural_similarity)
-
-
 def _image(name: str, image_nm) -> np.ndarray:
     return require_image(name, image_nm)
 

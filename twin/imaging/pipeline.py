@@ -265,7 +265,7 @@ def signal_image(acq: Acquisition, traj, rmap, signal: str, reconstruction: str 
     return _reconstruct(frame.signal(signal), frame.planned_um, rmap, reconstruction)
 
 
-def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, config=None, executor=None) -> dict:
+def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, config=None) -> dict:
     """Step height, period, rms error vs truth, PSNR/SSIM per image (twin.imaging.metrics).
 
     Parameters
@@ -280,42 +280,16 @@ def image_quality_summary(images: dict, truth: np.ndarray, pitch_um: float, conf
         The run's configuration: its sample says which metrics apply
         (:func:`twin.model.samples.declared_metrics`: a 2-D lattice's period and a step height
         for TGQ1, a period only where the spectrum shows one for a height map). Default TGQ1's.
-    executor : object, optional
-        Something with ``submit(fn, *args)`` returning a job with ``result()`` (e.g. a run's
-        :class:`twin.app.second_process.SecondProcess`): every image but the first is measured
-        there, while this process measures the first.
     """
+    from twin.imaging.metrics import image_quality
     from twin.model.samples import build_sample, declared_metrics
 
     lattice, two_level = ("2d", True) if config is None else declared_metrics(build_sample(config))
-    names = list(images)
-    jobs = {name: executor.submit(image_summary, images[name], pitch_um, truth, lattice, two_level)
-            for name in names[1:]} if executor is not None else {}
-    return {name: jobs[name].result() if name in jobs else image_summary(images[name], pitch_um, truth, lattice,
-                                                                            two_level)
-            for name in names}
-
-
-def image_summary(image_nm, pitch_um: float, truth_nm, lattice, two_level: bool) -> dict:
-    """One image's metrics as plain data (:meth:`twin.imaging.metrics.ImageQuality.summary`), or
-    ``{"error": ...}`` for an image they do not apply to (e.g. one that does not split into two levels).
-
-    Parameters
-    ----------
-    image_nm : ndarray (ny, nx)
-        The image (nm).
-    pitch_um : float
-        Pixel pitch (µm).
-    truth_nm : ndarray (ny, nx)
-        The truth on the same pixels (nm).
-    lattice : {"2d", "1d"} or None
-        The sample's declared lattice (:func:`twin.model.samples.declared_metrics`).
-    two_level : bool
-        Whether the sample has two levels (a step height).
-    """
-    from twin.imaging.metrics import image_quality
-
-    try:
-        return image_quality(image_nm, pitch_um, truth_nm=truth_nm, lattice=lattice, two_level=two_level).summary()
-    except ConfigError as exc:
-        return {"error": str(exc)}
+    out = {}
+    for name, img in images.items():
+        try:
+            q = image_quality(img, pitch_um, truth_nm=truth, lattice=lattice, two_level=two_level)
+            out[name] = q.summary()
+        except ConfigError as exc:  # e.g. an image that does not split into two levels
+            out[name] = {"error": str(exc)}
+    return out
