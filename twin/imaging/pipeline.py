@@ -226,7 +226,8 @@ def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False, 
         rmaps[k] = ready if ready is not None else raster_map(xy[:, 0], xy[:, 1], r, p, region)
     images = {k: _reconstruct(values, positions[k], m, reconstruction) for k, m in rmaps.items()}
     rm = rmaps["planned"]
-    truth = made.truth_nm if made is not None and rm is made.planned else truth_on_pixels(cfg, rm)
+    truth = made.truth_for(cfg, rm) if made is not None else None
+    truth = truth_on_pixels(cfg, rm) if truth is None else truth
     if linear:
         images["linear"] = (images["planned"] if reconstruction == "linear" else
                             _reconstruct(values, acq.planned_um, rm, "linear"))

@@ -379,6 +379,8 @@ class FramePixels:
         The planned positions' map (sample indices from the frame's first).
     truth_nm : ndarray (lines, lines)
         The tip-convolved sample on its pixels (nm; NaN outside the region), :func:`truth_on_pixels`.
+    truth_of : tuple
+        What the truth was made of: the sample's configuration and the tip radius (nm).
     measured_um : ndarray, shape (m - first_sample, 2), or None
         The frame's measured positions (µm), as :func:`acquire` takes them from the sensors.
     measured : twin.imaging.mapping.RasterMap or None
@@ -391,8 +393,22 @@ class FramePixels:
     sample_hz: float
     planned: object
     truth_nm: np.ndarray
+    truth_of: tuple
     measured_um: np.ndarray | None = None
     measured: object | None = None
+
+    def truth_for(self, cfg: StageConfig, rmap):
+        """The truth on ``rmap``'s pixels if it was made there for ``cfg``'s sample and tip, else None.
+
+        Parameters
+        ----------
+        cfg : StageConfig
+            A configuration (its ``sample`` and ``lever.tip_radius_nm``).
+        rmap : twin.imaging.mapping.RasterMap
+            The pixel map the truth is wanted on.
+        """
+        same = rmap is self.planned and self.truth_of == (cfg.sample, cfg.lever.tip_radius_nm)
+        return self.truth_nm if same else None
 
     def map_of(self, name: str, positions_um):
         """The map of ``name`` (``"planned"`` or ``"measured"``) if it was made of these positions,
@@ -464,7 +480,9 @@ def planned_pixels(plan: "ScanPlan", workers: int = 1) -> FramePixels:
     t_s, m0 = _frame_samples_ahead(plan)
     xy = _interp(t_s, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]]))[m0:]
     rmap = raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
-    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(plan.cfg, rmap))
+    cfg = plan.cfg
+    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(cfg, rmap),
+                       (cfg.sample, cfg.lever.tip_radius_nm))
 
 
 def measured_pixels(plan: "ScanPlan", run, pixels: FramePixels, workers: int = 1) -> FramePixels:
