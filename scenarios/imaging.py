@@ -12,7 +12,8 @@ error; colour bars and scale bars), image_planned.png, image.gsf and image.gwy (
 metres), samples.gxyzf (raw spiral samples), image.nxs (NeXus NXafm: instrument, scan pattern,
 raw samples, images, truth; --export picks the formats), summary.json, recording.rrd.
 
-Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (7–11 s on 2 cores).
+Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (8.5 s simulated, in about its own time on 2
+cores, outputs included).
 The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; about 8x faster than real time on 2
 cores, outputs included, with the default auto lever pass, which takes the checked quasi-static pass
 here; about 5.5x with every edge stepped; benchmarks/bench_wait.py times each phase):
