@@ -380,7 +380,7 @@ class FramePixels:
     truth_nm : ndarray (lines, lines)
         The tip-convolved sample on its pixels (nm; NaN outside the region), :func:`truth_on_pixels`.
     truth_of : tuple
-        What the truth was made of: the sample's configuration and the tip radius (nm).
+        What the truth was made of (:func:`truth_key`).
     measured_um : ndarray, shape (m - first_sample, 2), or None
         The frame's measured positions (µm), as :func:`acquire` takes them from the sensors.
     measured : twin.imaging.mapping.RasterMap or None
@@ -407,7 +407,7 @@ class FramePixels:
         rmap : twin.imaging.mapping.RasterMap
             The pixel map the truth is wanted on.
         """
-        same = rmap is self.planned and self.truth_of == (cfg.sample, cfg.lever.tip_radius_nm)
+        same = rmap is self.planned and self.truth_of == truth_key(cfg)
         return self.truth_nm if same else None
 
     def map_of(self, name: str, positions_um):
@@ -453,14 +453,32 @@ def truth_on_pixels(cfg: StageConfig, rmap) -> np.ndarray:
     return np.where(rmap.index >= 0, truth, np.nan)
 
 
-def _frame_samples_ahead(plan: "ScanPlan") -> tuple[np.ndarray, int]:
-    """The times (s) of the samples the lever pass will return (one per ``sample_hz`` period) and
-    the frame's first (the lead-in left out as :func:`twin.imaging.pipeline.frame_samples` leaves it)."""
+def truth_key(cfg: StageConfig) -> tuple:
+    """What a truth image depends on (:func:`truth_on_pixels`, besides its pixels): the sample's
+    configuration and the tip radius (nm).
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    """
+    return cfg.sample, cfg.lever.tip_radius_nm
+
+
+def _frame_map(plan: "ScanPlan", positions_at, workers: int):
+    """The frame's positions and their pixel map, ahead of the lever pass: ``positions_at(t_s)`` (µm,
+    (m, 2)) at the times of the samples the lever pass will return (one per ``sample_hz`` period),
+    the lead-in left out as :func:`twin.imaging.pipeline.frame_samples` leaves it. Returns
+    ``(t_s, first_sample, positions_um, rmap)``."""
+    from twin.imaging.mapping import raster_map
+
+    sp = plan.set_points()
     ns, every = acquisition_steps(plan.fs_hz, plan.sample_hz, plan.cfg.physics.contact_dt_us)
     m = (plan.n - 1) * ns // every + 1  # as many samples as the lever pass returns
     t_s = np.arange(m) / plan.sample_hz
-    lead_in_s = plan.set_points().lead_in_s
-    return t_s, min(int(np.searchsorted(t_s, lead_in_s - 0.5 / plan.sample_hz)), m - 1)
+    m0 = min(int(np.searchsorted(t_s, sp.lead_in_s - 0.5 / plan.sample_hz)), m - 1)  # the frame's first sample
+    xy = positions_at(t_s)[m0:]
+    return t_s, m0, xy, raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
 
 
 def planned_pixels(plan: "ScanPlan", workers: int = 1) -> FramePixels:
@@ -474,15 +492,11 @@ def planned_pixels(plan: "ScanPlan", workers: int = 1) -> FramePixels:
     workers : int
         Threads of the nearest-sample search (1 beside a running simulation; -1 every CPU).
     """
-    from twin.imaging.mapping import raster_map
-
     sp, n = plan.set_points(), plan.n
-    t_s, m0 = _frame_samples_ahead(plan)
-    xy = _interp(t_s, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]]))[m0:]
-    rmap = raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
-    cfg = plan.cfg
-    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(cfg, rmap),
-                       (cfg.sample, cfg.lever.tip_radius_nm))
+    t_s, m0, xy, rmap = _frame_map(plan, lambda t: _interp(t, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]])),
+                                   workers)
+    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(plan.cfg, rmap),
+                       truth_key(plan.cfg))
 
 
 def measured_pixels(plan: "ScanPlan", run, pixels: FramePixels, workers: int = 1) -> FramePixels:
@@ -500,12 +514,7 @@ def measured_pixels(plan: "ScanPlan", run, pixels: FramePixels, workers: int = 1
     workers : int
         As :func:`planned_pixels`.
     """
-    from twin.imaging.mapping import raster_map
-
-    sp = plan.set_points()
-    t_s, m0 = _frame_samples_ahead(plan)
-    xy = measured_positions_um(run, plan.cfg, t_s)[m0:]
-    rmap = raster_map(xy[:, 0], xy[:, 1], sp.radius_um, sp.pixel_pitch_um, sp.region, workers=workers)
+    _, _, xy, rmap = _frame_map(plan, lambda t: measured_positions_um(run, plan.cfg, t), workers)
     return replace(pixels, measured_um=xy, measured=rmap)
 
 
