@@ -353,7 +353,7 @@ class Run:
 
             if not self.args.no_record or self.args.spawn or self.args.connect:
                 # its own phase: the import is most of a recorder's start, and the first archetype
-                # makes Rerun import pyarrow's pandas layer (0.3 s of its 0.9 s)
+                # makes Rerun import pyarrow's pandas layer
                 self.load("rerun", "rerun-sdk", then=lambda rr: rr.TextDocument(""))
             self._recorder = Recorder.for_run(
                 app_id=f"afm-twin-{self.scenario.name}",
@@ -587,7 +587,7 @@ class Run:
                 self._handlers_before[name] = signal.signal(getattr(signal, name), _terminate)
             except (ValueError, AttributeError):  # not in the main thread (a sweep worker), or no SIGHUP
                 pass
-        collector.register_quick_exit()  # the process's exit without the collector's last walk (0.3 s)
+        collector.register_quick_exit()  # the process's exit without the collector's last walk
         collector.after_imports(once=True)  # the script's imports out of the collector's walks
         self._out_existed = self.out.exists()
         self._t_enter = time.time()

@@ -3,10 +3,9 @@ its walks, and a process's exit without its last walk.
 
 A run imports large libraries (SciPy, matplotlib, MuJoCo, python-control, Rerun): hundreds of
 thousands of objects that live as long as the process. The collector's full collections walk all
-of them, during the run (measured on the paper-size imaging job: full collections of ~0.1 s each,
-one of them among the outputs) and once more at the interpreter's exit (0.34 s from a process's
-last line to its end, against 0.06 s without it). Both use :func:`gc.freeze`, the standard
-library's mechanism for objects that outlive every collection:
+of them, during the run and once more at the interpreter's exit, where that walk is most of the
+time from a process's last line to its end. Both use :func:`gc.freeze`, the standard library's
+mechanism for objects that outlive every collection:
 
 * :func:`after_imports`, once a heavy library is imported: the objects alive then are moved out of
   the collector's walks (any garbage among them is never collected: import-time leftovers);

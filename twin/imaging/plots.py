@@ -112,7 +112,7 @@ def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, 
         cm = cm.with_extremes(over=OVER_COLOR, under=UNDER_COLOR)
     im = ax.imshow(img_nm, origin="lower", extent=extent, cmap=cm, vmin=vmin, vmax=vmax, interpolation="nearest")
     # at the axes' top, as matplotlib would place it (no tick labels above): placed, not measured
-    # against the tick labels at every draw (the same pixels, 0.1 s less per figure)
+    # against the tick labels at every draw (the same pixels, drawn sooner)
     ax.set_title(title, fontsize=9, y=1.0)
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")

@@ -414,7 +414,7 @@ class FramePixels:
         """The map of ``name`` (``"planned"`` or ``"measured"``) if it was made of these positions,
         else None (e.g. positions moved by an unsensed drift). "These" is within
         :data:`SAME_POSITION_UM`: a lever pass's sample times are computed from its own step count,
-        and differ from ``j / sample_hz`` in the last bits (measured 1.3e-12 µm of position).
+        and differ from ``j / sample_hz`` in the last bits of a float.
 
         Parameters
         ----------

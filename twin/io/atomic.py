@@ -84,8 +84,7 @@ def synced_in_background():
     """Atomic writes inside the ``with`` block (of this thread) hand their wait for the disk and their
     rename to a second thread, which runs while the block goes on (the wait holds no lock of
     Python's); the block's end waits for all of them, also when it fails, and raises the first of
-    their errors. Measured on the paper-size imaging run: 0.15 s of ``fsync`` for its 95 MB of
-    exports, out of the run's way."""
+    their errors: the wait for the disk of a run's large exports, out of the run's way."""
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(1, thread_name_prefix="afm-twin-sync") as pool:
