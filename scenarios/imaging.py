@@ -14,9 +14,9 @@ raw samples, images, truth; --export picks the formats), summary.json, recording
 
 Default: CAV, 30 Hz, r = 6 µm, 512 curves, fast tier (8.5 s simulated, in about its own time on 2
 cores, outputs included).
-The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; about 8x faster than real time on 2
+The paper-size Fig. 15 (a) image (CAV 5 Hz, 51 s simulated; about 9x faster than real time on 2
 cores, outputs included, with the default auto lever pass, which takes the checked quasi-static pass
-here; about 5.5x with every edge stepped; benchmarks/bench_wait.py times each phase):
+here; about 6.5x with every edge stepped; benchmarks/bench_wait.py times each phase):
     python scenarios/imaging.py --freq-hz 5
     python scenarios/imaging.py --freq-hz 5 --set imaging.lever_stepping=events
 Constant force (a z loop holds the deflection at z.setpoint_nm; the image is the height, the
