@@ -83,6 +83,24 @@ def _otsu(v: np.ndarray, bins: int = 256) -> float:
     return float(edges[int(np.searchsorted(centres, split)) + 1])
 
 
+def least_squares(columns, z) -> np.ndarray:
+    """The coefficients ``c`` that minimise ``|sum_k c[k] columns[k] - z|`` (linear least squares),
+    by the normal equations: a k x k solve instead of a factorisation of the n x k matrix, for the
+    few well-scaled columns of the metrics' fits (a constant, the pixel coordinates scaled to
+    [-1, 1], a 0/1 class), whose Gram matrix is well conditioned.
+
+    Parameters
+    ----------
+    columns : sequence of 1-D arrays (n,)
+        The regressors (a scalar broadcasts, e.g. ``1.0`` for the constant).
+    z : array (n,)
+        The data.
+    """
+    z = np.asarray(z, dtype=float)
+    A = np.stack([np.broadcast_to(np.asarray(c, dtype=float), z.shape) for c in columns])
+    return np.linalg.solve(A @ A.T, A @ z)
+
+
 def _plane_coords(shape):
     ny, nx = shape
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
@@ -106,8 +124,7 @@ def plane_level(image_nm, mask=None) -> tuple[np.ndarray, tuple[float, float, fl
     if ok.sum() < 3:
         raise ValueError("plane_level: fewer than 3 valid pixels")
     x, y = _plane_coords(img.shape)
-    A = np.column_stack([np.ones(int(ok.sum())), x[ok], y[ok]])
-    coef = np.linalg.lstsq(A, img[ok], rcond=None)[0]
+    coef = least_squares([1.0, x[ok], y[ok]], img[ok])
     return img - (coef[0] + coef[1] * x + coef[2] * y), (float(coef[0]), float(coef[1]), float(coef[2]))
 
 
@@ -176,8 +193,7 @@ def step_height(
         if upper.all() or not upper.any():
             break
         if level:
-            A = np.column_stack([np.ones_like(z), x, y, upper.astype(float)])
-            coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+            coef = least_squares([1.0, x, y, upper], z)
             lev = z - coef[1] * x - coef[2] * y
         new = lev > _otsu(lev)
         if np.array_equal(new, upper):
@@ -201,8 +217,7 @@ def step_height(
     mu, ml = float(np.median(hi)), float(np.median(lo))
     spread = 1.4826 * np.sqrt(0.5 * (np.median(np.abs(hi - mu)) ** 2 + np.median(np.abs(lo - ml)) ** 2))
     if level:
-        A = np.column_stack([np.ones_like(z), x, y, upper.astype(float)])
-        coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+        coef = least_squares([1.0, x, y, upper], z)
     else:
         coef = np.array([0.0, 0.0, 0.0, float(hi.mean() - lo.mean())])
     s = max(img.shape) / 2.0
@@ -261,8 +276,9 @@ def _windowed_spectrum(img: np.ndarray, ok: np.ndarray, pad: int):
     spectrum: ``(f, P, KX, KY, K, R, N)`` (K in cycles per pixel, R the valid radius in pixels)."""
     ny, nx = img.shape
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
-    A = np.column_stack([np.ones(ok.sum()), xx[ok], yy[ok]])
-    c, *_ = np.linalg.lstsq(A, img[ok], rcond=None)
+    s = max(nx, ny) / 2.0  # the pixel indices scaled to about [-1, 1] for the fit
+    c = least_squares([1.0, (xx[ok] - nx / 2) / s, (yy[ok] - ny / 2) / s], img[ok])
+    c = (c[0] - c[1] * nx / (2 * s) - c[2] * ny / (2 * s), c[1] / s, c[2] / s)  # the plane in pixel indices
     z = np.where(ok, img - (c[0] + c[1] * xx + c[2] * yy), 0.0)
     cx, cy = xx[ok].mean(), yy[ok].mean()
     rr = np.hypot(xx - cx, yy - cy)
@@ -585,7 +601,7 @@ def psnr_ssim(image_nm, truth_nm, mask=None, remove_offset: bool = True, data_ra
     win_size : int
         SSIM window (odd, ≥ 3; skimage's default 7).
     """
-    from scipy.ndimage import binary_erosion
+    from scipy.ndimage import minimum_filter
     from skimage.metrics import mean_squared_error, peak_signal_noise_ratio, structural_similarity
 
     img, tru, ok = _pair(image_nm, truth_nm, mask, 4, "psnr_ssim")
@@ -604,7 +620,8 @@ def psnr_ssim(image_nm, truth_nm, mask=None, remove_offset: bool = True, data_ra
         psnr = math.inf
     else:
         psnr = float(peak_signal_noise_ratio(t, a, data_range=dr))
-    inner = binary_erosion(ok, structure=np.ones((win, win), dtype=bool), border_value=0)
+    # the pixels whose whole window is valid: the erosion of ok by the window, as a separable minimum
+    inner = minimum_filter(ok.view(np.uint8), size=win, mode="constant", cval=0).astype(bool)
     if not inner.any():
         raise ConfigError(f"psnr_ssim: no pixel has its whole {win}x{win} SSIM window valid")
     fill = float(t.mean())
