@@ -73,3 +73,22 @@ def test_a_failed_rename_is_raised_at_the_block_end_and_leaves_the_old_file(tmp_
         with synced_in_background():
             atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"complete" and [p.name for p in tmp_path.iterdir()] == ["kept.bin"]
+
+
+def test_atomic_file_written_as_made_or_not_at_all(tmp_path):
+    """atomic_file: the block's writes (read back too, as HDF5 does) become the file at its end; a block
+    that fails leaves the earlier file as it was and no temporary file."""
+    from twin.io.atomic import atomic_file
+
+    p = tmp_path / "f.bin"
+    with atomic_file(p) as fh:
+        fh.write(b"abcdef")
+        fh.seek(2)
+        assert fh.read(2) == b"cd"
+    assert p.read_bytes() == b"abcdef"
+    with pytest.raises(RuntimeError):
+        with atomic_file(p) as fh:
+            fh.write(b"half")
+            raise RuntimeError("stopped")
+    assert p.read_bytes() == b"abcdef"
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["f.bin"]

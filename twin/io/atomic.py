@@ -27,26 +27,26 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, flushed to the disk,
-    then renamed).
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike):
+    """A file written atomically, as a context manager: the block writes into the binary file object
+    it gets (a temporary file in the same folder, open for writing and reading), which is flushed to the disk and renamed to
+    ``path`` when the block ends; a block that fails leaves no file and ``path`` as it was.
 
     Inside :func:`synced_in_background` the flush and the rename happen in its thread: the file has
-    its name when the ``with`` block ends.
+    its name when the ``with`` block of :func:`synced_in_background` ends.
 
     Parameters
     ----------
     path : path-like
         Output file; missing parent folders are created, an existing file is replaced.
-    data : bytes
-        The file's whole content.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    fh = os.fdopen(fd, "wb")
+    fh = os.fdopen(fd, "w+b")  # readable too: HDF5 reads back what it writes
     try:
-        fh.write(data)
+        yield fh
         fh.flush()
     except BaseException:
         _discard(fh, tmp)
@@ -56,7 +56,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         _sync_and_rename(fh, tmp, path)
     else:
         pending[1].append(pending[0].submit(_sync_and_rename, fh, tmp, path))
-    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_file`: a temporary file in the same
+    folder, flushed to the disk, then renamed).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; missing parent folders are created, an existing file is replaced.
+    data : bytes
+        The file's whole content.
+    """
+    with atomic_file(path) as fh:
+        fh.write(data)
+    return Path(path)
 
 
 def _sync_and_rename(fh, tmp: str, path: Path) -> None:

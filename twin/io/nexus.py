@@ -35,7 +35,7 @@ kept in NXcollection groups, which NeXus leaves free.
 Arrays may be gzip-compressed (HDF5's built-in filter, readable everywhere; ``gzip`` level).
 Measured on the paper-size image (1.02 M samples): uncompressed 49 MB in 0.06 s, gzip 1 with
 shuffle 26 MB in 0.9 s, gzip 4 26 MB in 1.0 s; the default is none. The file is
-written in memory and then atomically (:func:`twin.io.atomic.atomic_write_bytes`).
+written atomically, straight into its temporary file (:func:`twin.io.atomic.atomic_file`).
 The definitions version targeted is :data:`NXAFM_VERSION`; ``tests/io/test_nexus.py``
 validates the files with pynxtools' own validator.
 """
@@ -50,7 +50,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from twin.core.errors import ConfigError
-from twin.io.atomic import atomic_write_bytes
+from twin.io.atomic import atomic_file
 
 #: the NeXus definitions release whose NXafm (contributed) the files follow, as pynxtools 0.17 bundles it
 NXAFM_VERSION = "v2024.02"
@@ -251,6 +251,13 @@ def nexus_bytes(run: NexusRun, file_name: str = "image.nxs", gzip: int = 0) -> b
     gzip : int
         gzip level (1-9) of the arrays, 0 for none.
     """
+    buf = io.BytesIO()
+    _write(buf, run, file_name, gzip)
+    return buf.getvalue()
+
+
+def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
+    """The NXafm file of ``run`` written into the binary file object ``fileobj`` (:func:`nexus_bytes`)."""
     import h5py
 
     if not (isinstance(gzip, int) and 0 <= gzip <= 9):
@@ -264,8 +271,7 @@ def nexus_bytes(run: NexusRun, file_name: str = "image.nxs", gzip: int = 0) -> b
                              ("signal", run.signal, (n,))):
         if np.shape(arr) != shape:
             raise ConfigError(f"NeXus run: {name} has shape {np.shape(arr)}, expected {shape}")
-    buf = io.BytesIO()
-    with h5py.File(buf, "w") as f:
+    with h5py.File(fileobj, "w") as f:
         f.attrs["default"] = "entry"
         f.attrs["creator"] = "afm-twin"
         f.attrs["creator_version"] = run.software_version
@@ -337,7 +343,6 @@ def nexus_bytes(run: NexusRun, file_name: str = "image.nxs", gzip: int = 0) -> b
         _field(smp, "name", run.sample_name)
 
         _images_group(e, run.images, gzip)
-    return buf.getvalue()
 
 
 def write_nexus(path, run: NexusRun, gzip: int = 0):
@@ -358,7 +363,9 @@ def write_nexus(path, run: NexusRun, gzip: int = 0):
     """
     from pathlib import Path
 
-    return atomic_write_bytes(path, nexus_bytes(run, Path(path).name, gzip))
+    with atomic_file(path) as fh:  # written into the file as it is made (no copy of it in memory)
+        _write(fh, run, Path(path).name, gzip)
+    return Path(path)
 
 
 def read_nexus_image(path, signal: str | None = None):
