@@ -436,3 +436,19 @@ def test_random_surfaces_of_many_seeds_and_scales_get_no_period():
     from twin.imaging.metrics import MIN_PEAK_CONTRAST_DB
 
     assert worst < MIN_PEAK_CONTRAST_DB - 3, worst
+
+
+def test_least_squares_by_normal_equations_equals_lstsq():
+    """The metrics' fits (a constant, the scaled pixel coordinates, a 0/1 class) by their normal
+    equations give numpy's SVD least squares to 1e-12, on a tilted two-level image with noise."""
+    from twin.imaging.metrics import least_squares
+
+    rng = np.random.default_rng(7)
+    x, y = rng.uniform(-1, 1, 200_000), rng.uniform(-1, 1, 200_000)
+    upper = (np.floor(3 * x) + np.floor(3 * y)) % 2 == 0
+    z = 4.0 + 0.7 * x - 1.3 * y + 20.0 * upper + rng.normal(0, 0.5, x.size)
+    A = np.column_stack([np.ones_like(x), x, y, upper.astype(float)])
+    ref = np.linalg.lstsq(A, z, rcond=None)[0]
+    got = least_squares([1.0, x, y, upper], z)
+    assert np.allclose(got, ref, rtol=1e-12, atol=1e-12)
+    assert abs(got[3] - 20.0) < 0.01
