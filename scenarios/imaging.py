@@ -51,6 +51,7 @@ from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_again
                               signal_image)
 from twin.app.scenario import Scenario
 from twin.imaging.export import ExportSection, ExportSettings
+from twin.app.figure_process import FigureJob, FigureProcess
 from twin.io.atomic import synced_in_background
 
 
@@ -253,21 +254,45 @@ def _check_reachable(address: str, timeout_s: float = 2.0) -> None:
 
 
 def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = False) -> None:
-    """Images, metrics, exports, figures and the recording (also for a partial scan), each a phase."""
-    from twin.imaging.plots import imaging_figure, single_image_figure
-    from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
+    """Images, metrics, exports, figures and the recording (also for a partial scan), each a phase.
 
+    The figures are drawn by a second process (:class:`twin.app.figure_process.FigureProcess`)
+    while this one writes the files and the recording."""
     force = s.feedback == "constant-force"
     signal = "height" if force else "deflection"
     with run.phase("mapping the samples to images", key="mapping"):
         images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial,
                                            reconstruction=s.reconstruction, signal=signal)
         error_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction) if force else None
-    pixel_um = traj.pixel_pitch_um
     with run.phase("image metrics", key="metrics"):
-        quality = image_quality_summary(images, truth, pixel_um, cfg) if not partial else {}
-    rm = rmaps["planned"]
-    extent = rm.extent_um
+        quality = image_quality_summary(images, truth, traj.pixel_pitch_um, cfg) if not partial else {}
+    _summarise(run, s, cfg, traj, res, acq, info, rmaps["planned"], quality, signal, error_img)
+    files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
+    if "nexus" in export.selected:
+        run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
+    jobs = _figure_jobs(images, truth, rmaps["planned"].extent_um, _title(s, cfg, traj, partial), quality, signal,
+                        error_img, cfg)
+    # the planned image alone is drawn here once the files are written: the two processes' shares
+    # are about equal so (the child's figure takes about as long as the exports and the recording)
+    with FigureProcess(jobs, run.out, fork=bool(files) or run.recorder.enabled, in_parent=1) as figures:
+        figures.start()
+        with synced_in_background():  # each file's wait for the disk in a thread, while the run is recorded
+            if files:
+                with run.phase("exports", total=len(files), unit="file") as ph:
+                    _export(run, s, cfg, loop, export, traj, acq, rmaps["planned"], images, truth, error_img, signal,
+                            quality, partial, ph)
+            run.summary["exports"] = files
+            if run.recorder.enabled:
+                with run.phase("recording: logging the run", key="recording"):
+                    _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
+        run.wait_for_figures(figures)
+
+
+def _summarise(run, s, cfg, traj, res, acq, info, rm, quality, signal, error_img) -> None:
+    """The scan's numbers into ``summary.json``: the planned image's main metrics at the top level,
+    every image's under ``quality``, the tracking and mapping errors, the run's information."""
+    from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
+
     n = len(res.t_s)
     k0 = min(traj.frame_start, n)  # the lead-in is not part of the frame
     sensor = np.asarray(res.sensor_um, dtype=float)
@@ -283,7 +308,7 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
         "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage, "reconstruction": s.reconstruction,
         "run_info": {k: v for k, v in info.items() if k != "wall_s"}, "samples": len(acq.t_s)})
     run.summary["image_signal"] = signal
-    if force:
+    if signal == "height":  # constant force
         frame = frame_samples(acq, traj.lead_in_s)
         run.summary["error_rms_nm"] = float(np.sqrt(np.nanmean(error_img**2)))  # the error image's rms
         run.summary["error_samples_rms_nm"] = float(np.sqrt(np.mean(frame.error_nm**2)))
@@ -295,25 +320,19 @@ def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = Fa
     if info.get("controller"):
         run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
                                      "note": info.get("loop", {}).get("note", "")}
-    files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
-    title = _title(s, cfg, traj, partial)
-    with synced_in_background():  # each file's wait for the disk in a thread, while the figures are drawn
-        if files:
-            with run.phase("exports", total=len(files), unit="file") as ph:
-                _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial,
-                        ph)
-        run.summary["exports"] = files
-        with run.phase("figures", total=2, unit="figure") as ph:
-            ph.step("image.png")
-            run.save_figure(imaging_figure(images, truth, extent, title, quality, signal=signal, error_nm=error_img,
-                                           truth_label=f"tip-convolved {_sample_label(cfg)}"), "image.png", tight=False)
-            ph.step("image_planned.png")
-            floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
-            run.save_figure(single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
-                            "image_planned.png", tight=False)
-    if run.recorder.enabled:
-        with run.phase("recording: logging the run", key="recording"):
-            _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
+
+
+def _figure_jobs(images, truth, extent, title, quality, signal, error_img, cfg) -> list[FigureJob]:
+    """The run's two figures: every image with the truth and the error, and the planned image alone
+    (a deflection image drawn as height above the floor)."""
+    from twin.imaging.plots import imaging_figure, single_image_figure
+
+    floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
+    truth_label = f"tip-convolved {_sample_label(cfg)}"
+    return [FigureJob("image.png", lambda: imaging_figure(images, truth, extent, title, quality, signal=signal,
+                                                          error_nm=error_img, truth_label=truth_label), tight=False),
+            FigureJob("image_planned.png", lambda: single_image_figure(images["planned"], extent, title,
+                                                                       floor_offset_nm=floor), tight=False)]
 
 
 #: the planned image's metrics that summary.json holds at its top level (not again under quality.planned);

@@ -529,6 +529,26 @@ class Run:
         self.figures.append(name)
         return p
 
+    def wait_for_figures(self, figures) -> list[str]:
+        """The phase ``figures``: wait for a :class:`twin.app.figure_process.FigureProcess` (started
+        before the run's exports, so that they are drawn meanwhile) to save each figure; its wall
+        time in ``wall_s_phases`` is this wait. The names are added to the summary's figures.
+
+        Parameters
+        ----------
+        figures : twin.app.figure_process.FigureProcess
+            The started figure process.
+
+        Returns
+        -------
+        list of str
+            The figures saved.
+        """
+        with self.phase("figures", total=len(figures.jobs), unit="figure") as ph:
+            names = figures.wait(ph.step)
+        self.figures.extend(names)
+        return names
+
     def write_summary(self) -> Path:
         """Write ``summary.json`` (atomically) with the wall time (s), each phase's (``wall_s_phases``), the
         figures, the recording's name and the size of every output (``output_bytes``)."""
