@@ -40,6 +40,7 @@ dataclass) attributes are read. TGQ1 is registered the same way (:data:`BUILTIN`
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -282,6 +283,28 @@ def with_sample(cfg: StageConfig, name: str, overrides: dict | None = None) -> S
     entry = get_sample(name)
     out = dataclasses.replace(cfg, sample=entry.config_class())
     return apply_overrides(out, {f"sample.{k}": v for k, v in (overrides or {}).items()})
+
+
+def with_sample_choice(cfg: StageConfig, choice) -> StageConfig:
+    """A copy of ``cfg`` imaging the sample a user chose by name or file, as ``--sample`` does: a
+    height-map file (:data:`HEIGHT_MAP_SUFFIXES`) becomes the ``heightmap`` sample of that file,
+    anything else is a registered sample's name (:func:`with_sample`).
+
+    Parameters
+    ----------
+    cfg : StageConfig
+        The stage configuration.
+    choice : str or path-like
+        A registered sample name (``tgq1``) or a height-map file.
+
+    Returns
+    -------
+    StageConfig
+    """
+    choice = str(choice)
+    if Path(choice).suffix.lower() in HEIGHT_MAP_SUFFIXES:
+        return with_sample(cfg, "heightmap", {"path": choice})
+    return with_sample(cfg, choice)
 
 
 def declared_metrics(sample) -> tuple[str | None, bool]:
