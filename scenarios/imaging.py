@@ -30,6 +30,7 @@ Other examples:
 
 from __future__ import annotations
 
+import datetime
 import math
 import sys
 from pathlib import Path
@@ -47,11 +48,14 @@ from twin.core.config import field_default, help_text, to_dict
 from twin.core.parameters import PhysicsConfig
 from twin.core.errors import ConfigError, SimulationError
 from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
-                              form_images, frame_samples, image_quality_summary, plan_trajectory, run_scan,
-                              signal_image)
+                          frame_samples, plan_trajectory)
 from twin.app.scenario import Scenario
-from twin.imaging.export import ExportSection, ExportSettings
-from twin.app.figure_process import FigureJob, FigureProcess
+from twin.imaging.entry import image
+from twin.imaging.export import ExportSection, ExportSettings, utc_now
+from twin.imaging.outputs import export_files, figure_jobs, record_scan, write_exports
+from twin.imaging.result import ScanResult
+from twin.imaging.settings import QUICK
+from twin.io.figure_process import FigureProcess
 from twin.io.atomic import synced_in_background
 
 
@@ -106,7 +110,8 @@ def settings_from_args(run) -> ImagingSettings:
     a = run.args
     s = run.config_for(ImagingSection()).imaging
     if a.quick:
-        s.curves, s.radius_um, s.frames = 24, 3.0, 6
+        for name, value in QUICK.items():
+            setattr(s, name, value)
     for name in ("mode", "freq_hz", "v_mm_s", "curves", "radius_um", "tier", "shaping", "threads", "reconstruction"):
         v = getattr(a, name)
         if v is not None:
@@ -192,19 +197,21 @@ def main(argv=None) -> int:
             live = ((lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" and rec.enabled
                     else None)  # nothing to draw it in: no live image (its pixel map is not built)
             client = _dask_client(a.scheduler) if a.scheduler else None
-            try:
-                traj, res, acq, info = run_scan(cfg, loop, s, show_progress=run.progress_enabled, on_image=live,
-                                                image_every_s=0.5 if a.quick else 2.0, client=client,
-                                                controller=controller, z=z, trajectory=traj0)
+            try:  # the same entry point as twin.image()
+                result = image(stage=cfg, loop=loop, settings=s, show_progress=run.progress_enabled, on_image=live,
+                               image_every_s=0.5 if a.quick else 2.0, client=client, controller=controller, z=z,
+                               trajectory=traj0)
             finally:
                 if client is not None:
                     client.close()
         except SimulationError as exc:
             traj, res, acq = exc.partial if isinstance(exc.partial, tuple) else (traj0, None, None)
             if acq is not None and len(acq.t_s) > 1:
-                _outputs(run, s, cfg, loop, export, traj, res, acq, {}, partial=True)
+                _outputs(run, ScanResult(traj, res, acq, {}, cfg, loop, s, partial=True), export)
             raise
-        _outputs(run, s, cfg, loop, export, traj, res, acq, info)
+        result.with_linear = bool(a.linear)
+        _outputs(run, result, export)
+        info = result.info
         q = run.summary
         def num(k: str, spec: str) -> str:  # None: not measurable, or not what this sample has
             return "n/a" if q.get(k) is None else format(q[k], spec)
@@ -253,46 +260,46 @@ def _check_reachable(address: str, timeout_s: float = 2.0) -> None:
         raise ConfigError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
-def _outputs(run, s, cfg, loop, export, traj, res, acq, info, partial: bool = False) -> None:
+def _outputs(run, result: ScanResult, export) -> None:
     """Images, metrics, exports, figures and the recording (also for a partial scan), each a phase.
 
-    The figures are drawn by a second process (:class:`twin.app.figure_process.FigureProcess`)
-    while this one writes the files and the recording."""
-    force = s.feedback == "constant-force"
-    signal = "height" if force else "deflection"
+    The figures are drawn by a second process (:class:`twin.io.figure_process.FigureProcess`)
+    while this one writes the files and the recording (:mod:`twin.imaging.outputs`)."""
     with run.phase("mapping the samples to images", key="mapping"):
-        images, rmaps, truth = form_images(acq, traj, cfg, linear=run.args.linear and not partial,
-                                           reconstruction=s.reconstruction, signal=signal)
-        error_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction) if force else None
+        result.images  # the images, their pixel maps, the truth (twin.imaging.result)
     with run.phase("image metrics", key="metrics"):
-        quality = image_quality_summary(images, truth, traj.pixel_pitch_um, cfg) if not partial else {}
-    _summarise(run, s, cfg, traj, res, acq, info, rmaps["planned"], quality, signal, error_img)
-    files = [name for fmt, names in EXPORT_FILES if fmt in export.selected for name in names]
+        quality = result.quality()
+    _summarise(run, result, quality)
+    files = export_files(export.selected)
     if "nexus" in export.selected:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
-    jobs = _figure_jobs(images, truth, rmaps["planned"].extent_um, _title(s, cfg, traj, partial), quality, signal,
-                        error_img, cfg)
     # the planned image alone is drawn here once the files are written: the two processes' shares
     # are about equal so (the child's figure takes about as long as the exports and the recording)
-    with FigureProcess(jobs, run.out, fork=bool(files) or run.recorder.enabled, in_parent=1) as figures:
+    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled,
+                       in_parent=1) as figures:
         figures.start()
         with synced_in_background():  # each file's wait for the disk in a thread, while the run is recorded
             if files:
                 with run.phase("exports", total=len(files), unit="file") as ph:
-                    _export(run, s, cfg, loop, export, traj, acq, rmaps["planned"], images, truth, error_img, signal,
-                            quality, partial, ph)
+                    write_exports(result, run.out, export.selected, step=ph.step, identifier=str(run.out),
+                                  user_name=export.user_name, nexus_gzip=export.nexus_gzip,
+                                  start_time=utc_now() - datetime.timedelta(seconds=run.elapsed_s))
             run.summary["exports"] = files
             if run.recorder.enabled:
                 with run.phase("recording: logging the run", key="recording"):
-                    _record(run, s, traj, res, acq, rmaps, images, truth, error_img)
+                    # the fast tier's image was drawn live during the lever pass (not on Dask)
+                    live = result.settings.tier == "fast" and not run.args.scheduler
+                    record_scan(result, run.recorder, live_drawn=live)
         run.wait_for_figures(figures)
 
 
-def _summarise(run, s, cfg, traj, res, acq, info, rm, quality, signal, error_img) -> None:
+def _summarise(run, result: ScanResult, quality: dict) -> None:
     """The scan's numbers into ``summary.json``: the planned image's main metrics at the top level,
     every image's under ``quality``, the tracking and mapping errors, the run's information."""
     from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
 
+    traj, res, acq, info, s = result.traj, result.run, result.acq, result.info, result.settings
+    rm = result.maps["planned"]
     n = len(res.t_s)
     k0 = min(traj.frame_start, n)  # the lead-in is not part of the frame
     sensor = np.asarray(res.sensor_um, dtype=float)
@@ -307,13 +314,13 @@ def _summarise(run, s, cfg, traj, res, acq, info, rm, quality, signal, error_img
         "tracking_e_rms_nm": e_rms, "tracking_error_2d_rms_nm": e_2d,
         "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage, "reconstruction": s.reconstruction,
         "run_info": {k: v for k, v in info.items() if k != "wall_s"}, "samples": len(acq.t_s)})
-    run.summary["image_signal"] = signal
-    if signal == "height":  # constant force
+    run.summary["image_signal"] = result.signal
+    if result.signal == "height":  # constant force
         frame = frame_samples(acq, traj.lead_in_s)
-        run.summary["error_rms_nm"] = float(np.sqrt(np.nanmean(error_img**2)))  # the error image's rms
+        run.summary["error_rms_nm"] = float(np.sqrt(np.nanmean(result.error_image_nm**2)))  # the error image's
         run.summary["error_samples_rms_nm"] = float(np.sqrt(np.mean(frame.error_nm**2)))
         run.summary["error_max_nm"] = float(np.max(np.abs(frame.error_nm)))
-        z_lim_nm = cfg.scanner.z.range_um * 1e3 / 2
+        z_lim_nm = result.config.scanner.z.range_um * 1e3 / 2
         run.summary["z_saturated_fraction"] = float(np.mean(np.abs(frame.height_nm) >= 0.999 * z_lim_nm))
         run.summary["z_loop"] = info.get("z_loop", {})
     run.summary["wall_s_simulation"] = info.get("wall_s")
@@ -322,119 +329,10 @@ def _summarise(run, s, cfg, traj, res, acq, info, rm, quality, signal, error_img
                                      "note": info.get("loop", {}).get("note", "")}
 
 
-def _figure_jobs(images, truth, extent, title, quality, signal, error_img, cfg) -> list[FigureJob]:
-    """The run's two figures: every image with the truth and the error, and the planned image alone
-    (a deflection image drawn as height above the floor)."""
-    from twin.imaging.plots import imaging_figure, single_image_figure
-
-    floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
-    truth_label = f"tip-convolved {_sample_label(cfg)}"
-    return [FigureJob("image.png", lambda: imaging_figure(images, truth, extent, title, quality, signal=signal,
-                                                          error_nm=error_img, truth_label=truth_label), tight=False),
-            FigureJob("image_planned.png", lambda: single_image_figure(images["planned"], extent, title,
-                                                                       floor_offset_nm=floor), tight=False)]
-
-
 #: the planned image's metrics that summary.json holds at its top level (not again under quality.planned);
 #: a reason says why its metric is null
 PLANNED_AT_TOP = ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim", "step_height_reason",
                   "period_reason")
-
-#: the files of each export format, in the order they are written
-EXPORT_FILES = (("gwyddion", ("image.gsf", "image.gwy", "samples.gxyzf")), ("nexus", ("image.nxs",)))
-
-
-def _sample_label(cfg) -> str:
-    """The sample as the figures name it: its file's name for a height map, else its registered name."""
-    from twin.model.samples import sample_name
-
-    name = sample_name(cfg)
-    return Path(cfg.sample.path).name if name == "heightmap" else name.upper()
-
-
-def _title(s, cfg, traj, partial: bool) -> str:
-    """The figures' title: the sample, the pattern and its speed, the region, tier and loop."""
-    kw = s.pattern_kwargs()
-    speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
-    sample = _sample_label(cfg)
-    region = (f"{s.curves} lines over a {2 * s.radius_um:g} µm square" if traj.region == "square"
-              else f"{s.curves} curves, r = {s.radius_um:g} µm")
-    force = s.feedback == "constant-force"
-    return (f"{sample}, {s.mode.upper()}{speed}, {region}, {s.tier} tier, "
-            f"{'closed' if s.closed_loop else 'open'} loop{f', {s.feedback}' if force else ''}"
-            f"{' (PARTIAL)' if partial else ''}")
-
-
-def _export(run, s, cfg, loop, export, traj, acq, rm, images, truth, error_img, signal, quality, partial, ph):
-    """The files of ``export.formats`` (metres inside, as Gwyddion expects; the twin's µm / nm in NeXus);
-    ``ph``, the exports phase, steps at every file."""
-    formats = export.selected
-    force = signal == "height"
-    pixel_um = traj.pixel_pitch_um
-    if "gwyddion" in formats:
-        from twin.io.gwyddion import write_gsf, write_gwy, write_gxyzf
-
-        mask = rm.index < 0
-        meta = {"sample": run.summary.get("sample", ""), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um,
-                "tier": s.tier, "closed_loop": s.closed_loop, "partial": partial, "feedback": s.feedback}
-        label = signal.capitalize()
-        channels = {f"{label} (measured positions)": images["measured"]}
-        if force:
-            channels["Error (deflection - set-point)"] = error_img
-        channels["Truth (tip-convolved)"] = truth
-        ph.step("image.gsf")
-        write_gsf(run.path("image.gsf"), images["planned"], pixel_um, title=f"{label} (planned positions)",
-                  extra_meta=meta, mask=mask)
-        ph.step("image.gwy")
-        write_gwy(run.path("image.gwy"), images["planned"], pixel_um, title=f"{label} (planned positions)",
-                  mask=mask, channels=channels, meta=meta)
-        ph.step("samples.gxyzf")
-        write_gxyzf(run.path("samples.gxyzf"), acq.planned_um[:, 0], acq.planned_um[:, 1], acq.signal(signal),
-                    titles=label)
-    if "nexus" in formats:
-        import datetime
-
-        from twin.imaging.export import nexus_run, utc_now
-        from twin.io.nexus import write_nexus
-
-        ph.step("image.nxs")
-        end = utc_now()
-        frame = frame_samples(acq, traj.lead_in_s)
-        write_nexus(run.path("image.nxs"), nexus_run(
-            cfg, loop, s, traj, frame, rm, images, truth, identifier=str(run.out), user_name=export.user_name,
-            start_time=end - datetime.timedelta(seconds=run.elapsed_s), end_time=end, quality=quality, partial=partial,
-            error_image=error_img),
-            gzip=export.nexus_gzip)
-
-
-def _record(run, s, traj, res, acq, rmaps, images, truth, error_img) -> None:
-    rec = run.recorder
-    if not rec.enabled:
-        return
-    force = s.feedback == "constant-force"
-    rec.log_run(res)  # scanner/..., trajectory/..., probe/deflection at the controller rate (full tier)
-    if not np.any(np.isfinite(res.deflection_nm)):
-        rec.log_scalars("probe/deflection", acq.t_s, acq.deflection_nm)  # fast tier: the lever pass
-    elif acq.sample_hz != res.fs_hz:
-        rec.log_scalars("probe/deflection/acquisition", acq.t_s, acq.deflection_nm)
-    if force:
-        rec.log_scalars("scanner/true/z", acq.t_s, -acq.height_nm)
-        rec.log_scalars("probe/error", acq.t_s, acq.error_nm)
-        rec.log_image("image/error", error_img)
-    rec.log_image("image/truth", truth)
-    if s.tier == "full" or run.args.scheduler:  # otherwise the image was drawn live during the lever pass
-        rm = rmaps["planned"]
-        frame = frame_samples(acq, traj.lead_in_s)  # the samples rm was built from
-        values = frame.signal("height" if force else "deflection")
-        frames = max(1, s.frames)
-        m = len(frame.t_s)
-        for j in range(1, frames + 1):
-            k = int(round(m * j / frames))
-            rec.log_image("image/height" if force else "image/reconstructed", rm.apply(values[:k]),
-                          t_s=float(frame.t_s[k - 1]))
-    if force:  # the finished height image also as a static image
-        rec.log_image("image/height", images["planned"])
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -279,16 +279,12 @@ class Run:
             Unused (kept for the scenario scripts' calls).
         """
         from twin.core.parameters import StageConfig
-        from twin.model.samples import HEIGHT_MAP_SUFFIXES, with_sample
+        from twin.model.samples import with_sample_choice
 
         base = StageConfig() if base is None else base
         _ = self.overrides  # sets sample_choice
-        if self.sample_choice:
-            choice = str(self.sample_choice)
-            if Path(choice).suffix.lower() in HEIGHT_MAP_SUFFIXES:  # --sample FILE: the user's height map
-                base = with_sample(base, "heightmap", {"path": choice})
-            else:
-                base = with_sample(base, choice)
+        if self.sample_choice:  # a name, or FILE: the user's height map
+            base = with_sample_choice(base, self.sample_choice)
         return self.config_for(base)
 
     def config_for(self, base):
@@ -530,13 +526,13 @@ class Run:
         return p
 
     def wait_for_figures(self, figures) -> list[str]:
-        """The phase ``figures``: wait for a :class:`twin.app.figure_process.FigureProcess` (started
+        """The phase ``figures``: wait for a :class:`twin.io.figure_process.FigureProcess` (started
         before the run's exports, so that they are drawn meanwhile) to save each figure; its wall
         time in ``wall_s_phases`` is this wait. The names are added to the summary's figures.
 
         Parameters
         ----------
-        figures : twin.app.figure_process.FigureProcess
+        figures : twin.io.figure_process.FigureProcess
             The started figure process.
 
         Returns

@@ -19,6 +19,9 @@ SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
 #: open-loop feed-forward compensations (:attr:`ImagingSettings.compensation`)
 COMPENSATIONS = ("none", "hysteresis")
 LEVER_STEPPINGS = ("auto", "events", "dense", "quasi-static")
+#: a quick scan (the scenarios' ``--quick``, ``twin.image(quick=True)``): fewer curves over a smaller
+#: disc, fewer recorded frames
+QUICK = {"curves": 24, "radius_um": 3.0, "frames": 6}
 
 
 @dataclass

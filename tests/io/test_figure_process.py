@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from twin.app.figure_process import FigureJob, FigureProcess, can_fork
+from twin.io.figure_process import FigureJob, FigureProcess, can_fork
 
 pytestmark = pytest.mark.skipif(not can_fork(), reason="figures are forked on Linux only")
 
