@@ -267,35 +267,30 @@ def _outputs(run, result: ScanResult, export) -> None:
     while this one writes the files and the recording (:mod:`twin.imaging.outputs`)."""
     with run.phase("mapping the samples to images", key="mapping"):
         result.images  # the images, their pixel maps, the truth (twin.imaging.result)
+    with run.phase("image metrics", key="metrics"):
+        quality = result.quality()
+    _summarise(run, result, quality)
     files = export_files(export.selected)
     if "nexus" in export.selected:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
-    gwyddion = [f for f in files if f != "image.nxs"]
-    # the second process computes the metrics (once, for both) and draws the big figure, while this
-    # one writes the Gwyddion files and the recording; the NeXus file (it holds the metrics) and
-    # the planned image alone come after: the two processes' shares are about equal so
-    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled, in_parent=1,
-                       first=result.quality) as figures:
+    # the planned image alone is drawn here once the files are written: the two processes' shares
+    # are about equal so (the child's figure takes about as long as the exports and the recording)
+    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled,
+                       in_parent=1) as figures:
         figures.start()
-        with synced_in_background():  # each file's wait for the disk in a thread, while the run goes on
-            if gwyddion:
-                with run.phase("exports", total=len(gwyddion), unit="file") as ph:
-                    write_exports(result, run.out, {"gwyddion"}, step=ph.step)
+        with synced_in_background():  # each file's wait for the disk in a thread, while the run is recorded
+            if files:
+                with run.phase("exports", total=len(files), unit="file") as ph:
+                    write_exports(result, run.out, export.selected, step=ph.step, identifier=str(run.out),
+                                  user_name=export.user_name, nexus_gzip=export.nexus_gzip,
+                                  start_time=utc_now() - datetime.timedelta(seconds=run.elapsed_s))
+            run.summary["exports"] = files
             if run.recorder.enabled:
                 with run.phase("recording: logging the run", key="recording"):
                     # the fast tier's image was drawn live during the lever pass (not on Dask)
                     live = result.settings.tier == "fast" and not run.args.scheduler
                     record_scan(result, run.recorder, live_drawn=live)
-            with run.phase("image metrics", key="metrics"):
-                result.remember_quality(figures.first_result())
-            _summarise(run, result, result.quality())
-            if "nexus" in export.selected:
-                with run.phase("NeXus export", total=1, unit="file", key="exports_nexus") as ph:
-                    write_exports(result, run.out, {"nexus"}, step=ph.step, identifier=str(run.out),
-                                  user_name=export.user_name, nexus_gzip=export.nexus_gzip,
-                                  start_time=utc_now() - datetime.timedelta(seconds=run.elapsed_s))
-            run.summary["exports"] = files
-            run.wait_for_figures(figures)  # (the last files' fsyncs meanwhile)
+        run.wait_for_figures(figures)
 
 
 def _summarise(run, result: ScanResult, quality: dict) -> None:

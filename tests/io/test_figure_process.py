@@ -104,33 +104,3 @@ def test_a_failed_run_stops_the_child_and_leaves_no_half_written_file(tmp_path):
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)  # reaped
     assert list(tmp_path.iterdir()) == []
-
-
-def test_the_childs_first_value_reaches_the_parent(tmp_path):
-    """``first`` runs in the child before its figures and its value (JSON data, NaN included)
-    reaches the parent exactly; a ``first`` that fails in the child is computed by the parent."""
-    parent = os.getpid()
-    computed_in = []
-
-    def metrics():
-        computed_in.append(os.getpid())  # seen here only when the parent computes it
-        return {"rms_nm": 1 / 3, "tilt": (np.float64(0.1), -2e-300), "none": None, "nan": float("nan")}
-
-    with FigureProcess(_jobs(**{"a.png": lambda: _figure(1)}), tmp_path, first=metrics) as figures:
-        got = figures.start().first_result()
-        assert figures.wait() == ["a.png"]
-    assert computed_in == []  # the child's
-    assert got["rms_nm"] == 1 / 3 and got["tilt"] == [0.1, -2e-300] and got["none"] is None
-    assert np.isnan(got["nan"])
-
-    def fails_in_the_child():
-        if os.getpid() != parent:
-            raise RuntimeError("child only")
-        return {"ok": True}
-
-    with FigureProcess(_jobs(**{"b.png": lambda: _figure(2)}), tmp_path, first=fails_in_the_child) as figures:
-        assert figures.start().first_result() == {"ok": True}
-        assert figures.wait() == ["b.png"]
-    assert "child only" in figures.child_error
-    with FigureProcess(_jobs(**{"c.png": lambda: _figure(3)}), tmp_path, fork=False, first=metrics) as figures:
-        assert figures.start().first_result()["rms_nm"] == 1 / 3 and computed_in == [parent]

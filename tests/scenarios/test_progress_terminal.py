@@ -37,7 +37,7 @@ def frames(chunks) -> list[tuple[float, str]]:
 
 def base(label: str) -> str:
     """A phase's own label, without the item that a step added (``exports: image.gwy`` -> ``exports``)."""
-    return label.split(": ")[0] if label.startswith(("exports", "NeXus export", "figures")) else label
+    return label.split(": ")[0] if label.startswith(("exports", "figures")) else label
 
 
 def phases_and_totals(chunks):
@@ -60,12 +60,11 @@ def test_every_phase_is_labelled_totals_fixed_bars_cleared_before_the_summary(tm
     seen, totals = phases_and_totals(chunks)
     expected = ["checking the configuration", "loading rerun-sdk", "loading python-control", "planning the scan",
                 "building the MuJoCo stage", "lever + contact pass (auto)", "mapping the samples to images",
-                "exports", "recording: logging the run", "image metrics", "NeXus export", "figures",
-                "recording: writing the last data"]
+                "image metrics", "exports", "recording: logging the run", "figures", "recording: writing the last data"]
     assert [p for p in seen if p in expected] == expected, seen
     for label, ts in totals.items():
         assert len(ts) == 1, f"{label}: its total changed: {sorted(ts)}"
-    assert totals["exports"] == {3} and totals["NeXus export"] == {1} and totals["figures"] == {2}
+    assert totals["exports"] == {4} and totals["figures"] == {2}
     text = "".join(t for _, t in chunks)
     before, line = text.rsplit("imaging: ", 1)
     tail = re.split(r"\n", before)[-1]  # what the terminal line held before the summary was printed

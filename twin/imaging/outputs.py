@@ -70,23 +70,18 @@ def figure_jobs(result) -> list[FigureJob]:
     Parameters
     ----------
     result : twin.imaging.result.ScanResult
-        The run (its images are made here if not yet; its metrics when a figure is drawn).
+        The run (its images and metrics are made here if not yet).
     """
     from twin.imaging.plots import imaging_figure, single_image_figure
 
-    images, truth, signal = result.images, result.truth_nm, result.signal
+    images, truth, quality, signal = result.images, result.truth_nm, result.quality(), result.signal
     extent, title, error = result.extent_um, figure_title(result), result.error_image_nm
+    floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
     truth_label = f"tip-convolved {sample_label(result)}"
-
-    def everything():
-        return imaging_figure(images, truth, extent, title, result.quality(), signal=signal, error_nm=error,
-                              truth_label=truth_label)
-
-    def planned_alone():
-        floor = result.quality().get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
-        return single_image_figure(images["planned"], extent, title, floor_offset_nm=floor)
-
-    return [FigureJob("image.png", everything, tight=False), FigureJob("image_planned.png", planned_alone, tight=False)]
+    return [FigureJob("image.png", lambda: imaging_figure(images, truth, extent, title, quality, signal=signal,
+                                                          error_nm=error, truth_label=truth_label), tight=False),
+            FigureJob("image_planned.png", lambda: single_image_figure(images["planned"], extent, title,
+                                                                       floor_offset_nm=floor), tight=False)]
 
 
 def write_exports(result, folder, formats, step=None, identifier: str | None = None, user_name: str = "",

@@ -125,17 +125,6 @@ class ScanResult:
                                                             self.config))
         return self._cache["quality"]
 
-    def remember_quality(self, quality: dict) -> None:
-        """Take the metrics of :meth:`quality` as computed elsewhere for this same run (the figures'
-        process computes them once for both, :class:`twin.io.figure_process.FigureProcess`).
-
-        Parameters
-        ----------
-        quality : dict
-            What :meth:`quality` returns, by image name.
-        """
-        self._cache["quality"] = quality
-
     # -- figures and files -------------------------------------------------------------
     def plot(self):
         """The run's figure: the images from the planned and the measured positions, the truth and

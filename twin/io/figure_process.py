@@ -13,7 +13,6 @@ parent draws what is missing itself: the figures are the same either way.
 from __future__ import annotations
 
 import contextvars
-import json
 import os
 import signal
 import sys
@@ -88,25 +87,16 @@ class FigureProcess:
         The last ``in_parent`` figures are drawn by the parent in :meth:`wait`, after its own
         work, to balance the two processes (a small figure, when the child's share would
         outlast the parent's work).
-    first : callable, optional
-        ``first()``, computed by the child before its figures (e.g. the metrics they show) and sent
-        to the parent, which gets it from :meth:`first_result` while it does other work meanwhile;
-        its value must be JSON data (dicts, lists, strings, numbers, NaN and infinities, None;
-        numpy scalars become floats, tuples lists). Without a child the parent computes it.
     """
 
-    def __init__(self, jobs: list[FigureJob], folder, fork: bool = True, in_parent: int = 0,
-                 first: Callable | None = None):
+    def __init__(self, jobs: list[FigureJob], folder, fork: bool = True, in_parent: int = 0):
         self.jobs = list(jobs)
         self.folder = Path(folder)
         self.fork = bool(fork) and can_fork()
         self.in_parent = min(max(0, int(in_parent)), len(self.jobs))
-        self.first = first
         self.pid: int | None = None
         self._pipe = None
         self.child_error: str | None = None
-        self._first_done = False
-        self._first_value = None
 
     def start(self) -> "FigureProcess":
         """Fork the child that draws the figures (nothing happens without ``fork``)."""
@@ -119,33 +109,10 @@ class FigureProcess:
         pid = os.fork()
         if pid == 0:  # the child: draw, report, end
             os.close(read_fd)
-            _child(in_child, self.folder, write_fd, self.first)
+            _child(in_child, self.folder, write_fd)
         os.close(write_fd)
         self.pid, self._pipe = pid, os.fdopen(read_fd, "r", encoding="utf-8")
         return self
-
-    def first_result(self):
-        """The value of ``first``: the child's (it waits for it), or computed here without a child
-        (or when the child failed before sending it).
-
-        Returns
-        -------
-        object
-            ``first()``, as JSON data when it came from the child.
-        """
-        if self.first is None:
-            return None
-        if not self._first_done:
-            line = self._pipe.readline() if self._pipe is not None else ""
-            if line.startswith("="):
-                self._first_value = json.loads(line[1:])
-            else:
-                if line.startswith("!"):
-                    self.child_error = line[1:].strip()
-                self._reap()  # no child, or it stopped: computed here
-                self._first_value = self.first()
-            self._first_done = True
-        return self._first_value
 
     def wait(self, step: Callable[[str], None] | None = None) -> list[str]:
         """Draw the parent's share of the figures, then wait for each of the child's in turn (the
@@ -161,7 +128,6 @@ class FigureProcess:
         list of str
             The figures' names, all saved, in the order of the jobs.
         """
-        self.first_result()  # (its line comes first)
         n_child = len(self.jobs) - self.in_parent
         for job in self.jobs[n_child:]:
             if step is not None:
@@ -209,45 +175,28 @@ class FigureProcess:
         return False
 
 
-def _child(jobs: list[FigureJob], folder: Path, write_fd: int, first=None) -> None:
-    """The forked child's whole life: ``first()`` reported (``=JSON``), then each figure saved and
-    reported (``name``), or the error (``!message``); then ``os._exit``, so that none of the
-    parent's exit handlers, buffers or threads' state is touched."""
+def _child(jobs: list[FigureJob], folder: Path, write_fd: int) -> None:
+    """The forked child's whole life: each figure saved and reported (``name``), or the error
+    (``!message``); then ``os._exit``, so that none of the parent's exit handlers, buffers or
+    threads' state is touched."""
     code = 1
     try:
         signal.signal(signal.SIGTERM, _exit_on_signal)  # a stopped child discards its temporary file
         signal.signal(signal.SIGINT, _exit_on_signal)
-        if first is not None:
-            _write_line(write_fd, "=" + json.dumps(first(), default=_json_scalar))
         for job in jobs:
             # a fresh context: the parent's pending background writes (its threads are not in
             # the child) are not this process's; each file is synced and renamed here
             contextvars.Context().run(save, job, folder / job.name)
-            _write_line(write_fd, job.name)
+            os.write(write_fd, f"{job.name}\n".encode())
         code = 0
     except BaseException as exc:  # noqa: BLE001  (reported to the parent, which draws the rest)
         message = " ".join("".join(traceback.format_exception_only(type(exc), exc)).split())
         try:
-            _write_line(write_fd, f"!{message}")
+            os.write(write_fd, f"!{message}\n".encode())
         except OSError:
             pass
     finally:
         os._exit(code)
-
-
-def _write_line(fd: int, text: str) -> None:
-    """One line on the pipe, whole (a long one takes several writes)."""
-    data = (text + "\n").encode()
-    while data:
-        data = data[os.write(fd, data):]
-
-
-def _json_scalar(obj):
-    if hasattr(obj, "item"):  # a numpy scalar
-        return obj.item()
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"not JSON data: {type(obj).__name__}")
 
 
 def _exit_on_signal(signum, frame):
