@@ -25,11 +25,8 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 from twin.core.errors import ConfigError, require_finite_positive  # noqa: E402
 from twin.scan import Trajectory, make_trajectory, register_pattern, sample_times  # noqa: E402

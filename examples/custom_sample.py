@@ -24,12 +24,9 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 from twin.core.config import param  # noqa: E402
 from twin.core.errors import require, require_finite_positive  # noqa: E402

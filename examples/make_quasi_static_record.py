@@ -19,9 +19,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from make_stage_record import LAB_STAGE  # noqa: E402
 
 #: the lab stage's piezo: what the calibration should recover (with LAB_STAGE's linear values)

@@ -73,7 +73,6 @@ def make(stage_config, fs_hz: float) -> RailLimitedController:
 
 
 def main(argv=None) -> int:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
     from twin.app.cli import main as afm_twin
 
     return afm_twin(["imaging", "--controller", f"{Path(__file__).resolve()}:make",

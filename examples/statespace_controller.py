@@ -76,7 +76,6 @@ def make(stage_config, fs_hz: float) -> control.StateSpace:
 
 
 def main(argv=None) -> int:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
     from twin.app.cli import main as afm_twin
 
     return afm_twin(["imaging", "--controller", f"{Path(__file__).resolve()}:make",

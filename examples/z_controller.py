@@ -67,7 +67,6 @@ def make(stage_config, z_config, fs_hz: float) -> control.StateSpace:
 
 
 def main(argv=None) -> int:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
     from twin.app.cli import main as afm_twin
 
     return afm_twin(["imaging", "--feedback", "constant-force", "--z-controller", f"{Path(__file__).resolve()}:make",

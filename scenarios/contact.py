@@ -37,11 +37,7 @@ Examples:
 from __future__ import annotations
 
 import re
-import sys
 from dataclasses import replace
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 import matplotlib
 

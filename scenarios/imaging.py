@@ -32,10 +32,6 @@ from __future__ import annotations
 
 import datetime
 import math
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 import matplotlib
 

@@ -24,11 +24,7 @@ Examples:
 from __future__ import annotations
 
 import math
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 import matplotlib
 

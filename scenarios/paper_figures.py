@@ -28,10 +28,6 @@ A small version (32 curves, ~10 s):
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
 
 import matplotlib
 

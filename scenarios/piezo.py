@@ -27,11 +27,6 @@ drift_nm_per_min, rows), loops.png (the loops and the creep step) and recording.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a source checkout
-
 import matplotlib
 
 matplotlib.use("Agg")
