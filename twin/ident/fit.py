@@ -328,9 +328,9 @@ def subspace_fit(
     Us = U[:, :n]
     Cd = Us[:p, :]
     Ad = np.linalg.lstsq(Us[:-p, :], Us[p:, :], rcond=None)[0]
-    I = np.eye(n)
-    inv = np.linalg.inv(I + Ad)
-    A = alpha * inv @ (Ad - I)
+    eye = np.eye(n)
+    inv = np.linalg.inv(eye + Ad)
+    A = alpha * inv @ (Ad - eye)
     C = Cd @ inv
     if stable:
         A = _reflect_unstable(A)

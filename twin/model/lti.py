@@ -285,25 +285,25 @@ def _exact_chain(p: AxisPlant, T: float):
         Cc = np.array([[0.0, 0.0, 1.0]])
     nc = Ac.shape[0]
     tau = p.delay_s
-    l = int(math.floor(tau / T + 1e-12))
-    delta = tau - l * T
+    k_d = int(math.floor(tau / T + 1e-12))  # d, the delay in whole ticks
+    delta = tau - k_d * T
     if delta < 1e-12 * T:
         delta = 0.0
-    Phi, Gam0 = _zoh(Ac, Bc, T - delta)  # input u_{k-l} acts over [kT + delta, (k+1)T)
+    Phi, Gam0 = _zoh(Ac, Bc, T - delta)  # input u_{k-d} acts over [kT + delta, (k+1)T)
     PhiD, GamD = _zoh(Ac, Bc, delta) if delta > 0 else (np.eye(nc), np.zeros((nc, 1)))
     Phi_full = Phi @ PhiD
-    Gam1 = Phi @ GamD  # input u_{k-l-1} acts over [kT, kT + delta)
-    # states: [x_c (nc), u_{k-1}, ..., u_{k-l-1}]  (l + 1 past inputs)
-    H = l + 1
+    Gam1 = Phi @ GamD  # input u_{k-d-1} acts over [kT, kT + delta)
+    # states: [x_c (nc), u_{k-1}, ..., u_{k-d-1}]  (d + 1 past inputs)
+    H = k_d + 1
     n = nc + H
     A = np.zeros((n, n))
     B = np.zeros((n, 1))
     A[:nc, :nc] = Phi_full
-    A[:nc, nc + H - 1] += Gam1[:, 0]  # u_{k-l-1}
-    if l == 0:
+    A[:nc, nc + H - 1] += Gam1[:, 0]  # u_{k-d-1}
+    if k_d == 0:
         B[:nc, 0] += Gam0[:, 0]
     else:
-        A[:nc, nc + l - 1] += Gam0[:, 0]  # u_{k-l}
+        A[:nc, nc + k_d - 1] += Gam0[:, 0]  # u_{k-d}
     B[nc, 0] = 1.0  # u_k becomes u_{(k+1)-1}
     for j in range(1, H):
         A[nc + j, nc + j - 1] = 1.0
@@ -601,20 +601,20 @@ def check_stable(sys: control.StateSpace, what: str = "closed loop", force: bool
 
 
 def _lifted(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, N: int):
-    """Block (lifted) matrices over N steps: x_{k+N} = AN x_k + GN u_blk, y_blk = O x_k + H u_blk."""
+    """Block (lifted) matrices over N steps: x_{k+N} = AN x_k + GN u_blk, y_blk = Ob x_k + H u_blk."""
     n, m = B.shape
     p = C.shape[0]
     Apow = [np.eye(n)]
     for _ in range(N):
         Apow.append(A @ Apow[-1])
-    O = np.vstack([C @ Apow[i] for i in range(N)])  # (N p, n)
+    Ob = np.vstack([C @ Apow[i] for i in range(N)])  # (N p, n): the block's observability matrix
     markov = [D] + [C @ Apow[i - 1] @ B for i in range(1, N)]  # h_0 = D, h_i = C A^{i-1} B
     H = np.zeros((N * p, N * m))
     for i in range(N):
         for j in range(i + 1):
             H[i * p:(i + 1) * p, j * m:(j + 1) * m] = markov[i - j]
     GN = np.hstack([Apow[N - 1 - j] @ B for j in range(N)])  # (n, N m)
-    return Apow[N], GN, O, H
+    return Apow[N], GN, Ob, H
 
 
 #: above this many blocks, :func:`simulate` lifts the block-start recursion too, in blocks of
@@ -652,7 +652,7 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     nb = -(-n_steps // N)
     pad = nb * N - n_steps
     U = (np.vstack([u, np.zeros((pad, m))]) if pad else np.ascontiguousarray(u)).reshape(nb, N * m)  # a block a row
-    AN, GN, O, H = _lifted(A, B, C, D, N)
+    AN, GN, Ob, H = _lifted(A, B, C, D, N)
     forced_end = U @ GN.T  # (nb, nx)
     if nb > _NESTED_BLOCKS and N > 1:  # block starts x_{b+1} = AN x_b + f_b, lifted in turn
         outer = control.ss(AN, np.eye(nx), np.eye(nx), np.zeros((nx, nx)), dt=True)
@@ -663,7 +663,7 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
             X[b] = x
             x = AN @ x + forced_end[b]
     Y = U @ H.T  # (nb, N p); in place below: the arrays are ~10-100 MB
-    Y += X @ O.T
+    Y += X @ Ob.T
     Y = Y.reshape(nb * N, C.shape[0])[:n_steps]
     if pad:  # the final state after exactly n_steps: step the last partial block explicitly
         x = X[-1]
