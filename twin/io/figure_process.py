@@ -166,12 +166,15 @@ class FigureProcess:
             self.pid = None
 
     def __enter__(self) -> "FigureProcess":
-        """The block in which the child may run (:meth:`start` it there): a block that fails stops it."""
+        """The block in which the child may run (:meth:`start` it there): a block that fails stops it,
+        one that ends without :meth:`wait` waits for the child to end."""
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None:
             self.stop()
+        else:
+            self._reap()
         return False
 
 
