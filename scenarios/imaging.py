@@ -264,8 +264,8 @@ def _outputs(run, result: ScanResult, export) -> None:
     with run.phase("mapping the samples to images", key="mapping"):
         result.images  # the images, their pixel maps, the truth (twin.imaging.result)
     with run.phase("image metrics", key="metrics"):
-        quality = result.quality()
-    _summarise(run, result, quality)
+        result.quality()  # the images' metrics (twin.imaging.metrics), kept by the result
+    _summarise(run, result)
     files = export_files(export.selected)
     if "nexus" in export.selected:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
@@ -289,13 +289,13 @@ def _outputs(run, result: ScanResult, export) -> None:
         run.wait_for_figures(figures)
 
 
-def _summarise(run, result: ScanResult, quality: dict) -> None:
+def _summarise(run, result: ScanResult) -> None:
     """The scan's numbers into ``summary.json``: the planned image's main metrics at the top level,
     every image's under ``quality``, the tracking and mapping errors, the run's information."""
     from twin.scan.tracking import e_rms_nm, tracking_error_rms_nm
 
     traj, res, acq, info, s = result.traj, result.run, result.acq, result.info, result.settings
-    rm = result.maps["planned"]
+    rm, quality = result.maps["planned"], result.quality()
     n = len(res.t_s)
     k0 = min(traj.frame_start, n)  # the lead-in is not part of the frame
     sensor = np.asarray(res.sensor_um, dtype=float)

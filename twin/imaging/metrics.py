@@ -276,10 +276,9 @@ def _windowed_spectrum(img: np.ndarray, ok: np.ndarray, pad: int):
     spectrum: ``(f, P, KX, KY, K, R, N)`` (K in cycles per pixel, R the valid radius in pixels)."""
     ny, nx = img.shape
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
-    s = max(nx, ny) / 2.0  # the pixel indices scaled to about [-1, 1] for the fit
-    c = least_squares([1.0, (xx[ok] - nx / 2) / s, (yy[ok] - ny / 2) / s], img[ok])
-    c = (c[0] - c[1] * nx / (2 * s) - c[2] * ny / (2 * s), c[1] / s, c[2] / s)  # the plane in pixel indices
-    z = np.where(ok, img - (c[0] + c[1] * xx + c[2] * yy), 0.0)
+    x, y = _plane_coords(img.shape)
+    c = least_squares([1.0, x[ok], y[ok]], img[ok])
+    z = np.where(ok, img - (c[0] + c[1] * x + c[2] * y), 0.0)
     cx, cy = xx[ok].mean(), yy[ok].mean()
     rr = np.hypot(xx - cx, yy - cy)
     R = float(rr[ok].max()) + 0.5

@@ -30,8 +30,9 @@ def _umask() -> int:
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike):
     """A file written atomically, as a context manager: the block writes into the binary file object
-    it gets (a temporary file in the same folder, open for writing and reading), which is flushed to the disk and renamed to
-    ``path`` when the block ends; a block that fails leaves no file and ``path`` as it was.
+    it gets (a temporary file in the same folder, open for writing and reading), which is flushed
+    to the disk and renamed to ``path`` when the block ends; a block that fails leaves no file and
+    ``path`` as it was.
 
     Inside :func:`synced_in_background` the flush and the rename happen in its thread: the file has
     its name when the ``with`` block of :func:`synced_in_background` ends.
