@@ -69,8 +69,9 @@ def run(cmd: list[str], log: Path, timeout_s: float = CHECK_TIMEOUT_S, env: dict
         f.write(f"\n$ {' '.join(cmd)}\n")
         f.flush()
         try:
-            return subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, timeout=timeout_s,
-                                  env=env).returncode
+            return subprocess.run(
+                cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, timeout=timeout_s, env=env
+            ).returncode
         except subprocess.TimeoutExpired:
             f.write(f"canary: timed out after {timeout_s:.0f} s\n")
             return 124
@@ -78,8 +79,10 @@ def run(cmd: list[str], log: Path, timeout_s: float = CHECK_TIMEOUT_S, env: dict
 
 def installed_versions(python: str) -> dict[str, str]:
     """``{normalised distribution name: version}`` in the venv of ``python``."""
-    code = ("import importlib.metadata as md, json; "
-            "print(json.dumps({d.metadata['Name']: d.version for d in md.distributions()}))")
+    code = (
+        "import importlib.metadata as md, json; "
+        "print(json.dumps({d.metadata['Name']: d.version for d in md.distributions()}))"
+    )
     import json
 
     out = subprocess.run([python, "-c", code], capture_output=True, text=True, check=True).stdout
@@ -116,8 +119,7 @@ class Checks:
 
     def imaging(self) -> bool:
         out = self.work / f"imaging-{len(os.listdir(self.work))}"
-        return run([self.python, "scenarios/imaging.py", "--quick", "--no-progress", "--out", str(out)],
-                   self.log) == 0
+        return run([self.python, "scenarios/imaging.py", "--quick", "--no-progress", "--out", str(out)], self.log) == 0
 
     def tests(self, ids: list[str] | None = None) -> list[str]:
         """Run the smoke tests (or only ``ids``); the ids of those that failed."""
@@ -149,8 +151,10 @@ def main(argv: list[str]) -> int:
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
         py = str(venv / "bin" / "python")
         run([py, "-m", "pip", "install", "--quiet", "--upgrade", "pip"], log)
-        if run([py, "-m", "pip", "install", "--quiet", *[uncapped(r) for r in reqs]], log) != 0 or \
-                run([py, "-m", "pip", "install", "--quiet", "--no-deps", "."], log) != 0:
+        if (
+            run([py, "-m", "pip", "install", "--quiet", *[uncapped(r) for r in reqs]], log) != 0
+            or run([py, "-m", "pip", "install", "--quiet", "--no-deps", "."], log) != 0
+        ):
             say("canary: could not install the uncapped set (pip's log follows)")
             lines.append(log.read_text()[-3000:])
             report_file.write_text("\n".join(lines) + "\n")
@@ -194,8 +198,14 @@ def blame(checks: Checks, beyond, imaging_ok: bool, failed: list[str], say) -> N
         if real:
             still = set(checks.tests(real))
             fixed += [t for t in real if t not in still]
-        say(f"canary: {pkg} {version}: " + (f"broke {', '.join(fixed)} (they pass with {pkg}{spec})" if fixed
-                                            else "not the cause of any failure on its own"))
+        say(
+            f"canary: {pkg} {version}: "
+            + (
+                f"broke {', '.join(fixed)} (they pass with {pkg}{spec})"
+                if fixed
+                else "not the cause of any failure on its own"
+            )
+        )
         run([checks.python, "-m", "pip", "install", "--quiet", f"{pkg}=={version}"], checks.log)
 
 

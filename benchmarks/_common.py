@@ -100,13 +100,18 @@ def machine() -> dict[str, Any]:
 
 def machine_line(m: dict[str, Any]) -> str:
     la = "/".join(f"{x:.2f}" for x in m["loadavg_start"])
-    line = (f"machine: {m['nproc']} CPUs ({m['usable_cpus']} usable), {m['cpu_model']}, load average at start "
-            f"{la} (1/5/15 min), other work used {m['others_busy_pct']:.0f} % of the CPUs in the second before; "
-            f"Python {m['python']}, MuJoCo {m['mujoco']}, NumPy {m['numpy']}")
+    line = (
+        f"machine: {m['nproc']} CPUs ({m['usable_cpus']} usable), {m['cpu_model']}, load average at start "
+        f"{la} (1/5/15 min), other work used {m['others_busy_pct']:.0f} % of the CPUs in the second before; "
+        f"Python {m['python']}, MuJoCo {m['mujoco']}, NumPy {m['numpy']}"
+    )
     if m["others_busy_pct"] > 20:
-        line += ("\n  WARNING: the machine is busy; wall times are inflated and parallel speed-ups understated"
-                 + (" (kernel autogroup scheduling shares the CPUs per session: while another session is busy this "
-                    "one gets about one CPU, whatever its thread count)" if m["sched_autogroup"] else ""))
+        line += "\n  WARNING: the machine is busy; wall times are inflated and parallel speed-ups understated" + (
+            " (kernel autogroup scheduling shares the CPUs per session: while another session is busy this "
+            "one gets about one CPU, whatever its thread count)"
+            if m["sched_autogroup"]
+            else ""
+        )
     return line
 
 
@@ -142,8 +147,13 @@ class Measurement:
 
     def as_dict(self) -> dict[str, Any]:
         b = self.best
-        return {"name": self.name, "best_wall_s": b.wall_s, "cpu_s_of_best": b.cpu_s, "load1_of_best": b.load1,
-                "runs": [asdict(r) for r in self.runs]}
+        return {
+            "name": self.name,
+            "best_wall_s": b.wall_s,
+            "cpu_s_of_best": b.cpu_s,
+            "load1_of_best": b.load1,
+            "runs": [asdict(r) for r in self.runs],
+        }
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Timing, Any]:
@@ -196,8 +206,9 @@ class Bench:
 
     def __init__(self, name: str, description: str | None):
         self.name = name
-        self.parser = argparse.ArgumentParser(prog=f"{name}.py", description=description,
-                                              formatter_class=argparse.RawDescriptionHelpFormatter)
+        self.parser = argparse.ArgumentParser(
+            prog=f"{name}.py", description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+        )
         g = self.parser.add_argument_group("common benchmark options")
         g.add_argument("--repeat", type=int, default=3, help="repetitions per timing, best kept (default 3)")
         g.add_argument("--json", metavar="FILE", type=Path, default=None, help="also write all numbers as JSON")
@@ -223,8 +234,10 @@ class Bench:
         self.measurements.append(m)
         b = m.best
         runs = ", ".join(f"{r.wall_s:.3f}" for r in m.runs)
-        self.say(f"{m.name}: best {b.wall_s:.3f} s wall ({b.cpu_s:.3f} s CPU, load {b.load1:.2f}) "
-                 f"of [{runs}] s{' - ' + what if what else ''}")
+        self.say(
+            f"{m.name}: best {b.wall_s:.3f} s wall ({b.cpu_s:.3f} s CPU, load {b.load1:.2f}) "
+            f"of [{runs}] s{' - ' + what if what else ''}"
+        )
         return m
 
     def target(self, name: str, target: str, measured: str, met: bool | None, note: str = "") -> None:
@@ -252,11 +265,19 @@ class Bench:
         if self.args is not None and self.args.json is not None:
             from twin.io.atomic import atomic_write_json
 
-            atomic_write_json(self.args.json, {
-                "benchmark": self.name, "argv": sys.argv[1:], "machine": self.machine,
-                "loadavg_end": load1(), "measurements": [m.as_dict() for m in self.measurements],
-                "numbers": self.numbers, "targets": [asdict(t) for t in self.targets], "notes": self.notes,
-            })
+            atomic_write_json(
+                self.args.json,
+                {
+                    "benchmark": self.name,
+                    "argv": sys.argv[1:],
+                    "machine": self.machine,
+                    "loadavg_end": load1(),
+                    "measurements": [m.as_dict() for m in self.measurements],
+                    "numbers": self.numbers,
+                    "targets": [asdict(t) for t in self.targets],
+                    "notes": self.notes,
+                },
+            )
             print(f"  numbers written to {self.args.json}")
         return 0
 
@@ -281,8 +302,13 @@ def two_interpreters(b: "Bench", argv, quick_help: str):
     quick_help : str
         Help text of ``--quick``.
     """
-    b.parser.add_argument("--python", action="append", required=True, metavar="EXE",
-                          help="Python of a venv (give it twice; the first is the reference)")
+    b.parser.add_argument(
+        "--python",
+        action="append",
+        required=True,
+        metavar="EXE",
+        help="Python of a venv (give it twice; the first is the reference)",
+    )
     b.parser.add_argument("--quick", action="store_true", help=quick_help)
     a = b.parse(argv)
     if len(a.python) != 2:

@@ -26,17 +26,32 @@ from twin.imaging import ImagingSettings, ScanPlan, acquire, form_images, plan_s
 LOOP_METHODS = ("auto", "tick", "linear")
 
 
-def cav_plan(freq_hz: float = 5.0, curves: int = 512, radius_um: float = 6.0, fs_hz: float = 20_000.0,
-             seconds: float | None = None, where: str = "start", closed_loop: bool = True,
-             shaping: str = "auto", feedback: str = "constant-height") -> ScanPlan:
+def cav_plan(
+    freq_hz: float = 5.0,
+    curves: int = 512,
+    radius_um: float = 6.0,
+    fs_hz: float = 20_000.0,
+    seconds: float | None = None,
+    where: str = "start",
+    closed_loop: bool = True,
+    shaping: str = "auto",
+    feedback: str = "constant-height",
+) -> ScanPlan:
     """A CAV scan (paper Fig. 15 (a) by default) with the imaging scenario's defaults, whole or
     its first / last ``seconds`` (:meth:`ScanPlan.segment`); ``feedback="constant-force"`` runs
     the z loop with its defaults."""
     cfg = StageConfig()
     if fs_hz != cfg.physics.fs_hz:
         cfg = apply_overrides(cfg, {"physics.fs_hz": fs_hz})
-    s = ImagingSettings(mode="cav", freq_hz=freq_hz, curves=curves, radius_um=radius_um, closed_loop=closed_loop,
-                        shaping=shaping, feedback=feedback)
+    s = ImagingSettings(
+        mode="cav",
+        freq_hz=freq_hz,
+        curves=curves,
+        radius_um=radius_um,
+        closed_loop=closed_loop,
+        shaping=shaping,
+        feedback=feedback,
+    )
     plan = plan_scan(cfg, LoopConfig(), s)
     return plan.segment(seconds, where) if seconds else plan
 
@@ -54,8 +69,9 @@ def lti_loop(plan: ScanPlan, plant=None):
     from twin.model.lti import StagePlant, simulate_closed_loop
 
     plant = plant or StagePlant.from_stage_config(plan.cfg)
-    return simulate_closed_loop(plant, DiscreteController(plan.loop, plan.fs_hz), plan.commands_um,
-                                start_xy_um=plan.ref_um[0])
+    return simulate_closed_loop(
+        plant, DiscreteController(plan.loop, plan.fs_hz), plan.commands_um, start_xy_um=plan.ref_um[0]
+    )
 
 
 def image(plan: ScanPlan, run, lp):

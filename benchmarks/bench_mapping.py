@@ -48,10 +48,17 @@ def main(argv=None) -> int:
 
     traj = scan.cav_spiral(6.0, a.curves, 2 * math.pi * a.freq_hz, a.fs_hz)
     n = len(traj.x_um)
-    b.say(f"CAV spiral r = 6 µm, {a.curves} curves, {a.freq_hz:g} Hz at {a.fs_hz:g} Hz: {n} samples, grid "
-          f"{a.curves} x {a.curves}")
-    m_map = b.add(best_of("raster_map (index of the grid)",
-                          lambda: raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pitch_um), a.repeat))
+    b.say(
+        f"CAV spiral r = 6 µm, {a.curves} curves, {a.freq_hz:g} Hz at {a.fs_hz:g} Hz: {n} samples, grid "
+        f"{a.curves} x {a.curves}"
+    )
+    m_map = b.add(
+        best_of(
+            "raster_map (index of the grid)",
+            lambda: raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pitch_um),
+            a.repeat,
+        )
+    )
     rm = m_map.value
     rng = np.random.default_rng(0)
     samples = rng.normal(size=n)
@@ -72,32 +79,65 @@ def main(argv=None) -> int:
             st.extend(samples[lo:hi])
         return st.image
 
-    m_pre = b.add(best_of(f"streaming, apply on the prefix after each of {len(blocks)} blocks", prefix_stream,
-                          max(1, a.repeat // 2)))
+    m_pre = b.add(
+        best_of(
+            f"streaming, apply on the prefix after each of {len(blocks)} blocks", prefix_stream, max(1, a.repeat // 2)
+        )
+    )
     m_inc = b.add(best_of("streaming, StreamImage.extend per block", incremental_stream, a.repeat))
     same = np.array_equal(np.nan_to_num(m_pre.value, nan=-1e300), np.nan_to_num(m_inc.value, nan=-1e300))
-    b.say(f"incremental image == prefix-apply image: {same}; mapped pixels {rm.n_pixels_inside}; "
-          f"E_maprms {rm.error_rms_nm:.1f} nm (pitch {traj.pitch_um * 1e3:.1f} nm)")
+    b.say(
+        f"incremental image == prefix-apply image: {same}; mapped pixels {rm.n_pixels_inside}; "
+        f"E_maprms {rm.error_rms_nm:.1f} nm (pitch {traj.pitch_um * 1e3:.1f} nm)"
+    )
     thr = n / m_apply.wall_s
     thr4 = n / m_apply4.wall_s
     thr_pre = n / m_pre.wall_s
     thr_inc = n / m_inc.wall_s
-    b.numbers.update({"n_samples": n, "index_s": m_map.wall_s, "apply_s": m_apply.wall_s,
-                      "apply_samples_per_s": thr, "apply4_samples_per_s": thr4,
-                      "stream_prefix_samples_per_s": thr_pre, "stream_incremental_samples_per_s": thr_inc,
-                      "incremental_equal": bool(same), "blocks": len(blocks)})
-    b.target(f"index of {n / 1e6:.2f} M samples -> {a.curves}x{a.curves}", "<= 0.5 s", f"{m_map.wall_s:.3f} s "
-             f"(CPU {m_map.cpu_s:.3f} s)", m_map.wall_s <= 0.5)
-    b.target("apply to the stream (1 channel)", ">= 50 M samples/s", f"{thr / 1e6:.0f} M samples/s "
-             f"({m_apply.wall_s * 1e3:.2f} ms)", thr >= 50e6)
+    b.numbers.update(
+        {
+            "n_samples": n,
+            "index_s": m_map.wall_s,
+            "apply_s": m_apply.wall_s,
+            "apply_samples_per_s": thr,
+            "apply4_samples_per_s": thr4,
+            "stream_prefix_samples_per_s": thr_pre,
+            "stream_incremental_samples_per_s": thr_inc,
+            "incremental_equal": bool(same),
+            "blocks": len(blocks),
+        }
+    )
+    b.target(
+        f"index of {n / 1e6:.2f} M samples -> {a.curves}x{a.curves}",
+        "<= 0.5 s",
+        f"{m_map.wall_s:.3f} s (CPU {m_map.cpu_s:.3f} s)",
+        m_map.wall_s <= 0.5,
+    )
+    b.target(
+        "apply to the stream (1 channel)",
+        ">= 50 M samples/s",
+        f"{thr / 1e6:.0f} M samples/s ({m_apply.wall_s * 1e3:.2f} ms)",
+        thr >= 50e6,
+    )
     b.target("apply to the stream (4 channels)", ">= 50 M samples/s", f"{thr4 / 1e6:.0f} M samples/s", thr4 >= 50e6)
-    b.target(f"streaming: image refreshed after every {a.block} samples (StreamImage)", ">= 50 M samples/s",
-             f"{thr_inc / 1e6:.0f} M samples/s", thr_inc >= 50e6 and same,
-             "same final image as apply" if same else "IMAGES DIFFER from apply")
-    b.target("  same by apply on the growing prefix", "(reference)", f"{thr_pre / 1e6:.1f} M samples/s", None,
-             "every pixel redrawn after every block")
-    b.note(f"load average during the timings: {min(r.load1 for m in b.measurements for r in m.runs):.2f}-"
-           f"{max(r.load1 for m in b.measurements for r in m.runs):.2f} on {b.machine['nproc']} CPUs")
+    b.target(
+        f"streaming: image refreshed after every {a.block} samples (StreamImage)",
+        ">= 50 M samples/s",
+        f"{thr_inc / 1e6:.0f} M samples/s",
+        thr_inc >= 50e6 and same,
+        "same final image as apply" if same else "IMAGES DIFFER from apply",
+    )
+    b.target(
+        "  same by apply on the growing prefix",
+        "(reference)",
+        f"{thr_pre / 1e6:.1f} M samples/s",
+        None,
+        "every pixel redrawn after every block",
+    )
+    b.note(
+        f"load average during the timings: {min(r.load1 for m in b.measurements for r in m.runs):.2f}-"
+        f"{max(r.load1 for m in b.measurements for r in m.runs):.2f} on {b.machine['nproc']} CPUs"
+    )
     return b.finish()
 
 

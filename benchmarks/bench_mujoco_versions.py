@@ -99,20 +99,28 @@ def main(argv=None) -> int:
                     raise SystemExit(f"bench_mujoco_versions: the child of {exe} failed")
                 res = json.loads(p.stdout.strip().splitlines()[-1])
                 runs[k].append(res)
-                b.say(f"round {r + 1}, MuJoCo {res['mujoco']} (load {res['load1']:.2f}): "
-                      + ", ".join(f"{w} {res[w]:.3g}" for w in WORKLOADS))
+                b.say(
+                    f"round {r + 1}, MuJoCo {res['mujoco']} (load {res['load1']:.2f}): "
+                    + ", ".join(f"{w} {res[w]:.3g}" for w in WORKLOADS)
+                )
         diff = np.nanmax(np.abs(np.load(images[0]) - np.load(images[1])))
     best = [{w: min(x[w] for x in rs) for w in WORKLOADS} for rs in runs]
     va, vb = runs[0][0]["mujoco"], runs[1][0]["mujoco"]
-    b.numbers = {"versions": [va, vb], "best": best, "runs": runs, "image_max_diff_nm": float(diff),
-                 "curves": curves}
+    b.numbers = {"versions": [va, vb], "best": best, "runs": runs, "image_max_diff_nm": float(diff), "curves": curves}
     for w in WORKLOADS:
         ratio = best[0][w] / best[1][w]
-        b.target(f"{w}: MuJoCo {va} / {vb}", "information", f"{best[0][w]:.4g} / {best[1][w]:.4g} = {ratio:.3f}x",
-                 None, "> 1: the second version is faster")
+        b.target(
+            f"{w}: MuJoCo {va} / {vb}",
+            "information",
+            f"{best[0][w]:.4g} / {best[1][w]:.4g} = {ratio:.3f}x",
+            None,
+            "> 1: the second version is faster",
+        )
     b.target("image difference (planned positions)", "information", f"{diff:.3g} nm", None)
-    b.note(f"{curves} curves, {runs[0][0]['simulated_s']:.1f} s simulated; best of {a.repeat} rounds, "
-           "run alternately in child processes")
+    b.note(
+        f"{curves} curves, {runs[0][0]['simulated_s']:.1f} s simulated; best of {a.repeat} rounds, "
+        "run alternately in child processes"
+    )
     return b.finish()
 
 

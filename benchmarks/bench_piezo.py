@@ -23,8 +23,12 @@ import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, interleaved
 
 #: the chain as scenarios/piezo.py switches it on, with its drift rate
-CHAIN_ON = {"scanner.hysteresis": True, "scanner.creep": True, "scanner.drive": "charge",
-            "scanner.drift_nm_per_min": 2.0}
+CHAIN_ON = {
+    "scanner.hysteresis": True,
+    "scanner.creep": True,
+    "scanner.drive": "charge",
+    "scanner.drift_nm_per_min": 2.0,
+}
 
 
 def main(argv=None) -> int:
@@ -51,11 +55,17 @@ def main(argv=None) -> int:
     traj0, _, acq0, _ = m["linear tube"].value
     img_off = form_images(acq0, traj0, cfgs["linear tube"])[0]["planned"]
     d = img_on - img_off
-    b.target("paper-size image with the drive chain / without", "<= 1.5x", f"{ratio:.2f}x", ratio <= 1.5,
-             f"{m['drive chain'].wall_s:.2f} s / {m['linear tube'].wall_s:.2f} s")
+    b.target(
+        "paper-size image with the drive chain / without",
+        "<= 1.5x",
+        f"{ratio:.2f}x",
+        ratio <= 1.5,
+        f"{m['drive chain'].wall_s:.2f} s / {m['linear tube'].wall_s:.2f} s",
+    )
     b.target("the chain's fixed point: solves of the loop", "information", str(run.drive_iterations), None)
-    b.target("image difference (planned positions), rms", "information",
-             f"{float(np.sqrt(np.nanmean(d * d))):.3g} nm", None)
+    b.target(
+        "image difference (planned positions), rms", "information", f"{float(np.sqrt(np.nanmean(d * d))):.3g} nm", None
+    )
     b.numbers = {"ratio": ratio, "solves": run.drive_iterations, "simulated_s": float(traj.t_total_s)}
     return b.finish()
 

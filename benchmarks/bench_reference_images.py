@@ -56,15 +56,22 @@ def child(curves: int, out_dir: str) -> dict:
     from twin.imaging import form_images, run_scan
 
     cfg = StageConfig()
-    res = {"versions": {p: md.version(p) for p in ("mujoco", "rerun-sdk", "numpy", "scipy", "control")},
-           "load1": load1(), "wall_s": {}}
+    res = {
+        "versions": {p: md.version(p) for p in ("mujoco", "rerun-sdk", "numpy", "scipy", "control")},
+        "load1": load1(),
+        "wall_s": {},
+    }
     for name, s in reference_scans(curves).items():
         t0 = time.perf_counter()
         traj, _, acq, _ = run_scan(cfg, ControllerSettings().controller, s, show_progress=False)
         res["wall_s"][name] = time.perf_counter() - t0
         images, _, _ = form_images(acq, traj, cfg)
-        np.savez(Path(out_dir) / f"{name}.npz", planned=images["planned"], measured=images["measured"],
-                 deflection=acq.deflection_nm)
+        np.savez(
+            Path(out_dir) / f"{name}.npz",
+            planned=images["planned"],
+            measured=images["measured"],
+            deflection=acq.deflection_nm,
+        )
     return res
 
 
@@ -102,30 +109,44 @@ def main(argv=None) -> int:
             d.mkdir()
         for r in range(a.repeat):
             for k, exe in enumerate(a.python):
-                p = subprocess.run([exe, __file__, "--child", str(curves), str(dirs[k])], capture_output=True,
-                                   text=True)
+                p = subprocess.run(
+                    [exe, __file__, "--child", str(curves), str(dirs[k])], capture_output=True, text=True
+                )
                 if p.returncode != 0:
                     print(p.stderr[-2000:], file=sys.stderr)
                     raise SystemExit(f"bench_reference_images: the child of {exe} failed")
                 res = json.loads(p.stdout.strip().splitlines()[-1])
                 runs[k].append(res)
-                b.say(f"round {r + 1}, {res['versions']} (load {res['load1']:.2f}): "
-                      f"{sum(res['wall_s'].values()):.1f} s for {len(names)} scans")
+                b.say(
+                    f"round {r + 1}, {res['versions']} (load {res['load1']:.2f}): "
+                    f"{sum(res['wall_s'].values()):.1f} s for {len(names)} scans"
+                )
         diffs = {n: largest_difference(dirs[0] / f"{n}.npz", dirs[1] / f"{n}.npz") for n in names}
     best = [{n: min(x["wall_s"][n] for x in rs) for n in names} for rs in runs]
     va, vb = runs[0][0]["versions"], runs[1][0]["versions"]
     changed = {p: f"{va[p]} -> {vb[p]}" for p in va if va[p] != vb[p]}
     for n in names:
         d = diffs[n]
-        b.target(f"{n}: largest difference (nm) planned / measured / samples", "information",
-                 " / ".join(f"{d[k]:.3g}" for k in ("planned", "measured", "deflection")), None,
-                 f"wall {best[0][n]:.2f} / {best[1][n]:.2f} s")
+        b.target(
+            f"{n}: largest difference (nm) planned / measured / samples",
+            "information",
+            " / ".join(f"{d[k]:.3g}" for k in ("planned", "measured", "deflection")),
+            None,
+            f"wall {best[0][n]:.2f} / {best[1][n]:.2f} s",
+        )
     total = [sum(x.values()) for x in best]
-    b.target("all 13 scans: wall time A / B", "information",
-             f"{total[0]:.2f} / {total[1]:.2f} s = {total[0] / total[1]:.3f}x", None, "> 1: B is faster")
+    b.target(
+        "all 13 scans: wall time A / B",
+        "information",
+        f"{total[0]:.2f} / {total[1]:.2f} s = {total[0] / total[1]:.3f}x",
+        None,
+        "> 1: B is faster",
+    )
     identical = [n for n in names if all(v == 0.0 for v in diffs[n].values())]
-    b.note(f"{', '.join(f'{p} {c}' for p, c in changed.items()) or 'same versions'}; {curves} curves; "
-           f"bit-identical: {len(identical)} of {len(names)}; best of {a.repeat} rounds, alternated")
+    b.note(
+        f"{', '.join(f'{p} {c}' for p, c in changed.items()) or 'same versions'}; {curves} curves; "
+        f"bit-identical: {len(identical)} of {len(names)}; best of {a.repeat} rounds, alternated"
+    )
     b.numbers = {"versions": [va, vb], "curves": curves, "differences_nm": diffs, "best_wall_s": best, "runs": runs}
     return b.finish()
 

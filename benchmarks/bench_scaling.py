@@ -49,14 +49,19 @@ def main(argv=None) -> int:
     p = b.parser
     p.add_argument("--curves", default="128,256,512", help="curve counts (default 128,256,512)")
     p.add_argument("--rates", default="20000,50000", help="controller rates in Hz (default 20000,50000)")
-    p.add_argument("--tiers", default="fast,fast-qs,full",
-                   help="tiers (default fast,fast-qs,full; fast-qs = fast with the quasi-static lever)")
+    p.add_argument(
+        "--tiers",
+        default="fast,fast-qs,full",
+        help="tiers (default fast,fast-qs,full; fast-qs = fast with the quasi-static lever)",
+    )
     p.add_argument("--freq-hz", type=float, default=5.0, help="CAV frequency (Hz, default 5)")
     p.add_argument("--radius-um", type=float, default=6.0, help="radius (µm, default 6)")
-    p.add_argument("--seconds", type=float, default=0.2,
-                   help="simulated seconds per full-tier row (default 0.2; 0 = whole scan)")
-    p.add_argument("--fast-seconds", type=float, default=0.0,
-                   help="simulated seconds per fast-tier row (default 0 = whole scan)")
+    p.add_argument(
+        "--seconds", type=float, default=0.2, help="simulated seconds per full-tier row (default 0.2; 0 = whole scan)"
+    )
+    p.add_argument(
+        "--fast-seconds", type=float, default=0.0, help="simulated seconds per fast-tier row (default 0 = whole scan)"
+    )
     p.add_argument("--threads", type=int, default=2, help="lever-pass and replay threads, fast tier (default 2)")
     p.add_argument("--markdown", metavar="FILE", type=Path, default=None, help="also write the Markdown table")
     b.parser.set_defaults(repeat=2)
@@ -81,8 +86,11 @@ def main(argv=None) -> int:
                 S, S_full = scan.seconds, scan.full_seconds
                 if S < S_full and m_img is None:  # the image of the whole scan, timed once per (rate, curves)
                     tr = scan.traj
-                    m_img = best_of(f"image {c} curves {fs / 1e3:g} kHz", lambda: raster_map(
-                        tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))), a.repeat)
+                    m_img = best_of(
+                        f"image {c} curves {fs / 1e3:g} kHz",
+                        lambda: raster_map(tr.x_um, tr.y_um, tr.radius_um, tr.pitch_um).apply(np.zeros(len(tr.x_um))),
+                        a.repeat,
+                    )
                     b.measurements.append(m_img)
                 used = "events" if tier == "fast" else "-"
                 if tier != "full":
@@ -95,12 +103,14 @@ def main(argv=None) -> int:
                         if S >= S_full:  # a whole scan maps its own samples
                             M.image(scan, run, lp)
                         return lp
+
                     reps = a.repeat
                 else:
                     runner = scanner_runner(scan, tier="full")
 
                     def work():
                         return run_scanner_loop(scan, runner)
+
                     reps = max(1, min(a.repeat, 2))
                 m = best_of(f"{tier} {c} curves {fs / 1e3:g} kHz", work, reps)
                 b.measurements.append(m)
@@ -108,15 +118,28 @@ def main(argv=None) -> int:
                     used = m.value.stepping  # quasi-static, or events where its check refused the table
                 per_s = m.wall_s / S
                 wall = t_plan.wall_s + per_s * S_full + (m_img.wall_s if S < S_full else 0.0)
-                row = {"tier": tier, "fs_hz": fs, "curves": c, "scan_s": S_full, "simulated_s": S,
-                       "wall_s": wall, "rtf": S_full / wall, "s_per_sim_s": per_s, "load1": m.best.load1,
-                       "cpu_s_per_sim_s": m.cpu_s / S, "extrapolated": S < S_full - 1e-9,
-                       "image_s": m_img.wall_s if S < S_full else None, "plan_s": t_plan.wall_s,
-                       "lever": used}
+                row = {
+                    "tier": tier,
+                    "fs_hz": fs,
+                    "curves": c,
+                    "scan_s": S_full,
+                    "simulated_s": S,
+                    "wall_s": wall,
+                    "rtf": S_full / wall,
+                    "s_per_sim_s": per_s,
+                    "load1": m.best.load1,
+                    "cpu_s_per_sim_s": m.cpu_s / S,
+                    "extrapolated": S < S_full - 1e-9,
+                    "image_s": m_img.wall_s if S < S_full else None,
+                    "plan_s": t_plan.wall_s,
+                    "lever": used,
+                }
                 rows.append(row)
-                b.say(f"{tier:7s} {fs / 1e3:4.0f} kHz {c:4d} curves: {per_s:6.2f} s wall per simulated s (CPU "
-                      f"{row['cpu_s_per_sim_s']:.2f}) -> {wall:7.1f} s for {S_full:.1f} s, RTF {row['rtf']:.3f} "
-                      f"(load {m.best.load1:.2f})")
+                b.say(
+                    f"{tier:7s} {fs / 1e3:4.0f} kHz {c:4d} curves: {per_s:6.2f} s wall per simulated s (CPU "
+                    f"{row['cpu_s_per_sim_s']:.2f}) -> {wall:7.1f} s for {S_full:.1f} s, RTF {row['rtf']:.3f} "
+                    f"(load {m.best.load1:.2f})"
+                )
     b.numbers["rows"] = rows
     md = markdown(rows, b.machine, a)
     print()
@@ -159,14 +182,18 @@ def markdown(rows, mach, a) -> str:
     ]
     for r in rows:
         tier = "fast" if r["tier"] == "fast-qs" else r["tier"]
-        lines.append(f"| {tier} | {r.get('lever', '-')} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | "
-                     f"{r['scan_s']:.1f} s | "
-                     f"{_num(r['wall_s'])} s{'*' if r['extrapolated'] else ''} | {_num(r['rtf'])} | "
-                     f"{_num(r['s_per_sim_s'])} s | {r['load1']:.1f} |")
+        lines.append(
+            f"| {tier} | {r.get('lever', '-')} | {r['fs_hz'] / 1e3:g} kHz | {r['curves']} | "
+            f"{r['scan_s']:.1f} s | "
+            f"{_num(r['wall_s'])} s{'*' if r['extrapolated'] else ''} | {_num(r['rtf'])} | "
+            f"{_num(r['s_per_sim_s'])} s | {r['load1']:.1f} |"
+        )
     if any(r["extrapolated"] for r in rows):
         lines.append("")
-        lines.append("\\* extrapolated: plan + (wall per simulated second, measured on the outermost part of the "
-                     "scan) x duration + image of the whole scan.")
+        lines.append(
+            "\\* extrapolated: plan + (wall per simulated second, measured on the outermost part of the "
+            "scan) x duration + image of the whole scan."
+        )
     return "\n".join(lines)
 
 

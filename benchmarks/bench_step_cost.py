@@ -77,6 +77,7 @@ def _flags(*bits):
     def f(m):
         for bit in bits:
             m.opt.disableflags |= int(bit)
+
     return f
 
 
@@ -99,7 +100,8 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     sc_nopillar.wrap_prm[:] = sc.model.wrap_prm
     trivial = mujoco.MjModel.from_xml_string(
         '<mujoco><worldbody><body><joint type="slide"/><geom size="1" mass="1" contype="0" conaffinity="0"/>'
-        '</body></worldbody></mujoco>')
+        "</body></worldbody></mujoco>"
+    )
     V = {
         "trivial 1-joint model": (trivial, mujoco.MjData(trivial)),
         "full stage as built (reference)": _variant(st, model=st.model),
@@ -148,8 +150,9 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     ref = best["full stage as built (reference)"]
     b.say(f"mj_step cost, best of {repeat} bursts of {burst} steps, load {min(loads):.2f}-{max(loads):.2f}:")
     for k, (m, d) in V.items():
-        b.say(f"  {k:46s} {best[k]:6.2f} µs/step  ({best[k] / ref:4.2f}x)  ngeom {m.ngeom:2d} ncon {d.ncon} "
-              f"nefc {d.nefc}")
+        b.say(
+            f"  {k:46s} {best[k]:6.2f} µs/step  ({best[k] / ref:4.2f}x)  ngeom {m.ngeom:2d} ncon {d.ncon} nefc {d.nefc}"
+        )
     return {"us_per_step": best, "load": [min(loads), max(loads)]}
 
 
@@ -159,10 +162,13 @@ def _clock_callback():
     if cc is None:
         return None
     tmp = Path(tempfile.mkdtemp(prefix="afm_clock_"))
-    (tmp / "c.c").write_text("#include <time.h>\ndouble afm_clock(void){struct timespec t;"
-                             "clock_gettime(CLOCK_MONOTONIC,&t);return t.tv_sec*1e3+t.tv_nsec*1e-6;}\n")
-    r = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(tmp / "libc_clock.so"), str(tmp / "c.c")],
-                       capture_output=True)
+    (tmp / "c.c").write_text(
+        "#include <time.h>\ndouble afm_clock(void){struct timespec t;"
+        "clock_gettime(CLOCK_MONOTONIC,&t);return t.tv_sec*1e3+t.tv_nsec*1e-6;}\n"
+    )
+    r = subprocess.run(
+        [cc, "-O2", "-shared", "-fPIC", "-o", str(tmp / "libc_clock.so"), str(tmp / "c.c")], capture_output=True
+    )
     if r.returncode != 0:
         return None
     lib = ctypes.CDLL(str(tmp / "libc_clock.so"))
@@ -180,8 +186,10 @@ def timer_breakdown(b: Bench, n: int = 20000) -> dict:
     out = {}
     try:
         cfg = StageConfig()
-        for label, st in (("full stage as built", Stage(cfg, tier="full")),
-                          ("lever_pass default model (pruned + pairs)", reduced_contact_stage(cfg, reach_um=6.1))):
+        for label, st in (
+            ("full stage as built", Stage(cfg, tier="full")),
+            ("lever_pass default model (pruned + pairs)", reduced_contact_stage(cfg, reach_um=6.1)),
+        ):
             st.reset(POS_UM)
             m, d = st.model, st.data
             mujoco.mj_step(m, d, nstep=2000)
@@ -193,12 +201,31 @@ def timer_breakdown(b: Bench, n: int = 20000) -> dict:
                 mujoco.mj_step(m, d, nstep=n)
                 w = (time.perf_counter() - t0) / n * 1e6
                 if best is None or w < best[0]:
-                    best = (w, {name[8:]: d.timer[getattr(mujoco.mjtTimer, name).value].duration / n * 1e3
-                                for name in dir(mujoco.mjtTimer) if name.startswith("mjTIMER_")})
+                    best = (
+                        w,
+                        {
+                            name[8:]: d.timer[getattr(mujoco.mjtTimer, name).value].duration / n * 1e3
+                            for name in dir(mujoco.mjtTimer)
+                            if name.startswith("mjTIMER_")
+                        },
+                    )
             w, tm = best
             b.say(f"MuJoCo timers, {label}: {w:.2f} µs/step with timers on (load {load1():.2f})")
-            for k in ("STEP", "FORWARD", "POSITION", "POS_KINEMATICS", "POS_COLLISION", "COL_BROAD", "COL_NARROW",
-                      "POS_MAKE", "POS_PROJECT", "CONSTRAINT", "VELOCITY", "ACTUATION", "ADVANCE"):
+            for k in (
+                "STEP",
+                "FORWARD",
+                "POSITION",
+                "POS_KINEMATICS",
+                "POS_COLLISION",
+                "COL_BROAD",
+                "COL_NARROW",
+                "POS_MAKE",
+                "POS_PROJECT",
+                "CONSTRAINT",
+                "VELOCITY",
+                "ACTUATION",
+                "ADVANCE",
+            ):
                 b.say(f"    {k:16s} {tm.get(k, 0.0):6.3f} µs")
             out[label] = tm
     finally:
@@ -226,8 +253,13 @@ def rollout_overheads(b: Bench, repeat: int) -> dict:
     prepared = {}
     for k, (nb, nstep, nthr, kw) in cases.items():
         datas = [mujoco.MjData(m) for _ in range(nthr)]
-        prepared[k] = (datas if nthr > 1 else datas[0], np.tile(s0, (nb, 1)),
-                       np.tile(st.data.ctrl, (nb, nstep, 1)), nb * nstep, kw)
+        prepared[k] = (
+            datas if nthr > 1 else datas[0],
+            np.tile(s0, (nb, 1)),
+            np.tile(st.data.ctrl, (nb, nstep, 1)),
+            nb * nstep,
+            kw,
+        )
     loads = []
     for _ in range(repeat):
         loads.append(load1())
@@ -238,8 +270,10 @@ def rollout_overheads(b: Bench, repeat: int) -> dict:
                 rollout.rollout(m, datas, init, ctrl, control_spec=cs, **kw)
             best[k] = min(best[k], (time.perf_counter() - t0) / (calls * steps) * 1e6)
     rollout.shutdown_persistent_pool()
-    b.say(f"mujoco.rollout, wall µs per physics step (all batches), best of {repeat}, "
-          f"load {min(loads):.2f}-{max(loads):.2f}:")
+    b.say(
+        f"mujoco.rollout, wall µs per physics step (all batches), best of {repeat}, "
+        f"load {min(loads):.2f}-{max(loads):.2f}:"
+    )
     for k in cases:
         b.say(f"  {k:44s} {best[k]:6.2f} µs")
         res[k] = best[k]
@@ -269,11 +303,18 @@ def dt_study(b: Bench, seconds: float = 0.2) -> dict:
             ref = lp
         d = lp.deflection_nm - ref.deflection_nm
         floor = float(np.percentile(lp.deflection_nm, 5))
-        out[dt] = {"wall_s": w, "rms_nm": float(np.sqrt(np.mean(d * d))), "max_nm": float(np.max(np.abs(d))),
-                   "floor_deflection_nm": floor, "load": load1()}
-        b.say(f"  dt {dt:3.1f} µs: {w:5.2f} s wall ({w / seconds:5.2f} s per simulated s), deflection vs 1 µs: "
-              f"rms {out[dt]['rms_nm']:.3f} nm, max {out[dt]['max_nm']:.2f} nm; penetration on the floor "
-              f"{cfg.lever.preload_nm - floor:.3f} nm (load {out[dt]['load']:.2f})")
+        out[dt] = {
+            "wall_s": w,
+            "rms_nm": float(np.sqrt(np.mean(d * d))),
+            "max_nm": float(np.max(np.abs(d))),
+            "floor_deflection_nm": floor,
+            "load": load1(),
+        }
+        b.say(
+            f"  dt {dt:3.1f} µs: {w:5.2f} s wall ({w / seconds:5.2f} s per simulated s), deflection vs 1 µs: "
+            f"rms {out[dt]['rms_nm']:.3f} nm, max {out[dt]['max_nm']:.2f} nm; penetration on the floor "
+            f"{cfg.lever.preload_nm - floor:.3f} nm (load {out[dt]['load']:.2f})"
+        )
     return out
 
 
@@ -294,21 +335,34 @@ def main(argv=None) -> int:
     floor = us["  contact disabled (DSBL_CONTACT)"]
     need = 1.0 / 20 * 1.0  # RTF 20 at 1 µs per step: 0.05 µs of wall per step (all cores)
     b.target("full-stage step (1 contact)", "(measured)", f"{ref:.2f} µs", None)
-    b.target("reduced model (lever_pass default)", "identical physics", f"{prop:.2f} µs ({ref / prop:.2f}x "
-             "faster)", None)
+    b.target(
+        "reduced model (lever_pass default)", "identical physics", f"{prop:.2f} µs ({ref / prop:.2f}x faster)", None
+    )
     b.target("floor without contact", "(measured)", f"{floor:.2f} µs", None)
     # what an every-step (dense) pass would need; the event-driven pass steps only the cells near
     # pillar edges (~2 % of the paper's 5 Hz scan), so its budget per step is ~1/fraction larger
     frac = _event_fraction(reduced_contact_stage(StageConfig(), reach_um=6.1))
     b.numbers["event_band_fraction_paper_scan"] = frac
-    b.target("dense pass: per-step wall for RTF >= 1 on 2 cores", "<= 2 µs per core", f"{prop:.2f} µs (reduced model)",
-             prop <= 2.0)
-    b.target("dense pass: per-step wall for RTF >= 20 on 2 cores", f"<= {need * 2:.2f} µs per core", f"{prop:.2f} µs",
-             prop <= need * 2, "no MuJoCo step is this cheap: trivial model measured at "
-             f"{us['trivial 1-joint model']:.2f} µs")
-    b.target(f"event-driven pass ({frac * 100:.1f} % of the steps): per-step wall for RTF >= 20 on 2 cores",
-             f"<= {need * 2 / frac:.2f} µs per core", f"{prop:.2f} µs", prop <= need * 2 / frac,
-             "lever pass alone, with nothing else in the budget")
+    b.target(
+        "dense pass: per-step wall for RTF >= 1 on 2 cores",
+        "<= 2 µs per core",
+        f"{prop:.2f} µs (reduced model)",
+        prop <= 2.0,
+    )
+    b.target(
+        "dense pass: per-step wall for RTF >= 20 on 2 cores",
+        f"<= {need * 2:.2f} µs per core",
+        f"{prop:.2f} µs",
+        prop <= need * 2,
+        f"no MuJoCo step is this cheap: trivial model measured at {us['trivial 1-joint model']:.2f} µs",
+    )
+    b.target(
+        f"event-driven pass ({frac * 100:.1f} % of the steps): per-step wall for RTF >= 20 on 2 cores",
+        f"<= {need * 2 / frac:.2f} µs per core",
+        f"{prop:.2f} µs",
+        prop <= need * 2 / frac,
+        "lever pass alone, with nothing else in the budget",
+    )
     return b.finish()
 
 

@@ -34,8 +34,9 @@ def main(argv=None) -> int:
     b = Bench("bench_sweep", __doc__)
     p = b.parser
     p.add_argument("--scenario", default="imaging", help="scenario to sweep (default imaging)")
-    p.add_argument("--grid", action="append", default=None,
-                   help="grid NAME=V1,V2 (default freq_hz=20,25,30,35 for imaging)")
+    p.add_argument(
+        "--grid", action="append", default=None, help="grid NAME=V1,V2 (default freq_hz=20,25,30,35 for imaging)"
+    )
     p.add_argument("--workers", type=int, default=2, help="local workers (default 2)")
     p.add_argument("--no-quick", action="store_true", help="run the scenario without --quick")
     b.parser.set_defaults(repeat=2)
@@ -46,8 +47,10 @@ def main(argv=None) -> int:
     spec = sw.SweepSpec(a.scenario, grid)
     common = ["--no-record", "--no-progress"] + ([] if a.no_quick else ["--quick"])
     n = len(spec.points())
-    b.say(f"grid: {a.scenario} {' '.join(f'{k}={v}' for k, v in grid.items())} -> {n} runs, "
-          f"{'' if a.no_quick else '--quick '}--no-record")
+    b.say(
+        f"grid: {a.scenario} {' '.join(f'{k}={v}' for k, v in grid.items())} -> {n} runs, "
+        f"{'' if a.no_quick else '--quick '}--no-record"
+    )
     m_ser, m_par, m_par_start = Measurement("serial"), Measurement("dask"), Measurement("dask incl. start-up")
     start_s = []
     tmp = Path(tempfile.mkdtemp(prefix="afm_bench_sweep_"))
@@ -76,30 +79,53 @@ def main(argv=None) -> int:
             m_par.runs.append(Timing(t2 - t1, float("nan"), lb))
             m_par_start.runs.append(Timing(t2 - t0, float("nan"), lb))
             _check(res, "dask")
-            b.say(f"repetition {rep + 1}: serial {m_ser.runs[-1].wall_s:.1f} s, {a.workers} workers "
-                  f"{m_par.runs[-1].wall_s:.1f} s (+ {start_s[-1]:.1f} s cluster start-up); load {lb:.2f}")
+            b.say(
+                f"repetition {rep + 1}: serial {m_ser.runs[-1].wall_s:.1f} s, {a.workers} workers "
+                f"{m_par.runs[-1].wall_s:.1f} s (+ {start_s[-1]:.1f} s cluster start-up); load {lb:.2f}"
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     for m in (m_ser, m_par, m_par_start):
         b.add(m)
     eff = m_ser.wall_s / (a.workers * m_par.wall_s)
     eff_start = m_ser.wall_s / (a.workers * m_par_start.wall_s)
-    b.numbers.update({"n_runs": n, "workers": a.workers, "serial_s": m_ser.wall_s, "parallel_s": m_par.wall_s,
-                      "parallel_incl_startup_s": m_par_start.wall_s, "startup_s": min(start_s),
-                      "efficiency": eff, "efficiency_incl_startup": eff_start,
-                      "speedup": m_ser.wall_s / m_par.wall_s})
-    b.target(f"parallel efficiency, {a.workers} local workers", ">= 80 %",
-             f"{100 * eff:.0f} % (speed-up {m_ser.wall_s / m_par.wall_s:.2f}x)", eff >= 0.8,
-             f"{n} runs: serial {m_ser.wall_s:.1f} s, parallel {m_par.wall_s:.1f} s (load {m_par.best.load1:.2f})")
-    b.target("  including the LocalCluster start-up", "(reference)", f"{100 * eff_start:.0f} % "
-             f"(start-up {min(start_s):.1f} s)", None)
+    b.numbers.update(
+        {
+            "n_runs": n,
+            "workers": a.workers,
+            "serial_s": m_ser.wall_s,
+            "parallel_s": m_par.wall_s,
+            "parallel_incl_startup_s": m_par_start.wall_s,
+            "startup_s": min(start_s),
+            "efficiency": eff,
+            "efficiency_incl_startup": eff_start,
+            "speedup": m_ser.wall_s / m_par.wall_s,
+        }
+    )
+    b.target(
+        f"parallel efficiency, {a.workers} local workers",
+        ">= 80 %",
+        f"{100 * eff:.0f} % (speed-up {m_ser.wall_s / m_par.wall_s:.2f}x)",
+        eff >= 0.8,
+        f"{n} runs: serial {m_ser.wall_s:.1f} s, parallel {m_par.wall_s:.1f} s (load {m_par.best.load1:.2f})",
+    )
+    b.target(
+        "  including the LocalCluster start-up",
+        "(reference)",
+        f"{100 * eff_start:.0f} % (start-up {min(start_s):.1f} s)",
+        None,
+    )
     share = m_ser.cpu_s / m_ser.wall_s
     b.numbers["serial_cpu_share"] = share
-    b.note(f"the serial runs used {m_ser.cpu_s:.1f} s of CPU in {m_ser.wall_s:.1f} s of wall ({100 * share:.0f} % of one "
-           f"core): ideal parallel time {m_ser.cpu_s / a.workers:.1f} s")
-    b.note(f"load average during the timings: {min(r.load1 for m in (m_ser, m_par) for r in m.runs):.2f}-"
-           f"{max(r.load1 for m in (m_ser, m_par) for r in m.runs):.2f} on {b.machine['nproc']} CPUs; "
-           "with other work on the machine the efficiency measures the share of the second core we got")
+    b.note(
+        f"the serial runs used {m_ser.cpu_s:.1f} s of CPU in {m_ser.wall_s:.1f} s of wall ({100 * share:.0f} % of one "
+        f"core): ideal parallel time {m_ser.cpu_s / a.workers:.1f} s"
+    )
+    b.note(
+        f"load average during the timings: {min(r.load1 for m in (m_ser, m_par) for r in m.runs):.2f}-"
+        f"{max(r.load1 for m in (m_ser, m_par) for r in m.runs):.2f} on {b.machine['nproc']} CPUs; "
+        "with other work on the machine the efficiency measures the share of the second core we got"
+    )
     return b.finish()
 
 

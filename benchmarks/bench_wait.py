@@ -43,8 +43,9 @@ LOADING = ("loading ",)
 def timed_run(args: list[str]) -> dict:
     """One run of the job; every stderr line with its time since the command started (s)."""
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, str(SCRIPT), *args], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     lines = [(time.perf_counter() - t0, ln.rstrip("\n")) for ln in p.stderr]
     out = p.stdout.read()
     code = p.wait()
@@ -75,9 +76,15 @@ def breakdown(run: dict) -> dict:
     sim = sum(v for k, v in walls.items() if k.startswith(SIMULATION))
     imports = first + sum(v for k, v in walls.items() if k.startswith(LOADING))
     rest = run["total_s"] - imports - sim
-    return {"first_line_s": first, "imports_s": imports, "simulation_s": sim, "rest_s": rest,
-            "rest_over_simulation": rest / sim if sim > 0 else float("nan"), "total_s": run["total_s"],
-            "phases_s": walls}
+    return {
+        "first_line_s": first,
+        "imports_s": imports,
+        "simulation_s": sim,
+        "rest_s": rest,
+        "rest_over_simulation": rest / sim if sim > 0 else float("nan"),
+        "total_s": run["total_s"],
+        "phases_s": walls,
+    }
 
 
 def main(argv=None) -> int:
@@ -93,12 +100,15 @@ def main(argv=None) -> int:
                 best = r if best is None or r["total_s"] < best["total_s"] else best
             results[label] = best
             ph = ", ".join(f"{k} {v:.2f}" for k, v in best["phases_s"].items())
-            b.say(f"{label}: total {best['total_s']:.2f} s = imports {best['imports_s']:.2f} + simulation "
-                  f"{best['simulation_s']:.2f} + the rest {best['rest_s']:.2f} s (first line at "
-                  f"{best['first_line_s']:.2f} s); phases: {ph}")
+            b.say(
+                f"{label}: total {best['total_s']:.2f} s = imports {best['imports_s']:.2f} + simulation "
+                f"{best['simulation_s']:.2f} + the rest {best['rest_s']:.2f} s (first line at "
+                f"{best['first_line_s']:.2f} s); phases: {ph}"
+            )
     for label, r in results.items():
-        b.target(f"rest / simulation ({label})", "<= 1", f"{r['rest_over_simulation']:.2f}",
-                 r["rest_over_simulation"] <= 1.0)
+        b.target(
+            f"rest / simulation ({label})", "<= 1", f"{r['rest_over_simulation']:.2f}", r["rest_over_simulation"] <= 1.0
+        )
     first = max(r["first_line_s"] for r in results.values())
     b.target("first progress line", "<= 1.5 s", f"{first:.2f} s", first <= 1.5)
     b.numbers.update({"freq_hz": a.freq_hz, "runs": results})

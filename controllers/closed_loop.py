@@ -97,8 +97,8 @@ class InversionResult:
         ``[real, imag]`` pairs (:func:`inversion_polynomials`).
     """
 
-    cmd_um: np.ndarray       # (n, 2) command (clipped)
-    clipped: int             # number of clipped samples (both axes)
+    cmd_um: np.ndarray  # (n, 2) command (clipped)
+    clipped: int  # number of clipped samples (both axes)
     iterations: int
     coupling_residual_um: float  # max change of the command in the last iteration
     dropped_zeros: dict
@@ -147,8 +147,13 @@ class ClosedLoopModel:
         control.StateSpace
             The full-order channel (all states of the closed loop, sample time ``1 / fs_hz`` s).
         """
-        return control.ss(self.sys.A, np.asarray(self.sys.B)[:, j:j + 1], np.asarray(self.sys.C)[i:i + 1],
-                          np.asarray(self.sys.D)[i:i + 1, j:j + 1], dt=self.sys.dt)
+        return control.ss(
+            self.sys.A,
+            np.asarray(self.sys.B)[:, j : j + 1],
+            np.asarray(self.sys.C)[i : i + 1],
+            np.asarray(self.sys.D)[i : i + 1, j : j + 1],
+            dt=self.sys.dt,
+        )
 
     def diagonal(self, axis: str) -> control.StateSpace:
         """The axis' own closed loop as a minimal SISO model (the other axis' states removed when
@@ -213,8 +218,9 @@ class ClosedLoopModel:
         return complex(1.0 / v[0]), complex(-1j / v[1])
 
     # -- CLV / any trajectory --------------------------------------------------------------------
-    def invert(self, x_um: np.ndarray, y_um: np.ndarray, cmd_limit_um: float = math.inf, mimo: bool = True,
-               iterations: int = 4) -> InversionResult:
+    def invert(
+        self, x_um: np.ndarray, y_um: np.ndarray, cmd_limit_um: float = math.inf, mimo: bool = True, iterations: int = 4
+    ) -> InversionResult:
         """Command (n, 2) whose closed-loop output is the desired (x, y) (see module doc).
 
         Parameters
@@ -262,7 +268,9 @@ class ClosedLoopModel:
                 # the loop starts at rest at the first point (integrators: T(1) = I, no static
                 # coupling), so the coupled motion is the response to the command's deviation
                 dc = c - c[0]
-                off = np.column_stack([simulate(T_xy, dc[:, 1:2], x0)[0][:, 0], simulate(T_yx, dc[:, 0:1], x0)[0][:, 0]])
+                off = np.column_stack(
+                    [simulate(T_xy, dc[:, 1:2], x0)[0][:, 0], simulate(T_yx, dc[:, 0:1], x0)[0][:, 0]]
+                )
                 c_new = inv(d - off)
                 change = float(np.max(np.abs(c_new - c)))
                 c = c_new

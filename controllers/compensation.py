@@ -73,6 +73,8 @@ def compensate_hysteresis(cmd_um: np.ndarray, config, loop, u0_v) -> tuple[np.nd
     limit = amplifier_limit_v(config)
     peak = float(np.max(np.abs(u)))
     if peak > limit:
-        raise ConfigError(f"the hysteresis compensation would drive {peak:.3g} V, beyond the amplifier's limit "
-                          f"±{limit:g} V (scanner.range_um / 2 / gain): scan a smaller radius")
+        raise ConfigError(
+            f"the hysteresis compensation would drive {peak:.3g} V, beyond the amplifier's limit "
+            f"±{limit:g} V (scanner.range_um / 2 / gain): scan a smaller radius"
+        )
     return u / ff, {"compensation": "hysteresis", "peak_v": peak, "limit_v": limit}

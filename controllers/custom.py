@@ -76,14 +76,21 @@ class StateSpaceController:
     kind = "statespace"
 
     def __init__(self, sys: control.StateSpace, fs_hz: float, name: str = "StateSpace"):
-        require(isinstance(sys, control.StateSpace), f"the controller must be a control.StateSpace, got "
-                f"{type(sys).__name__}")
+        require(
+            isinstance(sys, control.StateSpace),
+            f"the controller must be a control.StateSpace, got {type(sys).__name__}",
+        )
         fs_hz = require_finite_positive("fs_hz", fs_hz, "Hz")
         dt = sys.dt
-        require(dt not in (None, 0, True) and abs(float(dt) * fs_hz - 1.0) < 1e-9,
-                f"the controller StateSpace must be discrete with dt = 1/fs = {1 / fs_hz:.6g} s, got dt = {dt!r}")
-        require(sys.ninputs == 4 and sys.noutputs == 2, f"the controller StateSpace must have 4 inputs [r_x, r_y, "
-                f"y_x, y_y] (µm) and 2 outputs [u_x, u_y] (V), got {sys.ninputs} inputs and {sys.noutputs} outputs")
+        require(
+            dt not in (None, 0, True) and abs(float(dt) * fs_hz - 1.0) < 1e-9,
+            f"the controller StateSpace must be discrete with dt = 1/fs = {1 / fs_hz:.6g} s, got dt = {dt!r}",
+        )
+        require(
+            sys.ninputs == 4 and sys.noutputs == 2,
+            f"the controller StateSpace must have 4 inputs [r_x, r_y, "
+            f"y_x, y_y] (µm) and 2 outputs [u_x, u_y] (V), got {sys.ninputs} inputs and {sys.noutputs} outputs",
+        )
         A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
         require(all(np.all(np.isfinite(M)) for M in (A, B, C, D)), "the controller StateSpace has non-finite entries")
         self.sys = sys
@@ -186,8 +193,10 @@ class StateSpaceController:
             Drive voltages (n, 2) (V).
         """
         ref, meas = np.asarray(ref, dtype=float), np.asarray(meas, dtype=float)
-        require(ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
-                f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}")
+        require(
+            ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
+            f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}",
+        )
         y, self.state = simulate(self.sys, np.hstack([ref, meas]), self.state)
         return y
 
@@ -217,8 +226,11 @@ class ObjectController:
 
     def __init__(self, obj, fs_hz: float, name: str | None = None):
         for method in ("reset", "step"):
-            require(callable(getattr(obj, method, None)), f"the controller object {type(obj).__name__} has no "
-                    f"{method}() method (it needs reset() and step(reference_um, sensor_um) -> voltage_v)")
+            require(
+                callable(getattr(obj, method, None)),
+                f"the controller object {type(obj).__name__} has no "
+                f"{method}() method (it needs reset() and step(reference_um, sensor_um) -> voltage_v)",
+            )
         fs_hz = require_finite_positive("fs_hz", fs_hz, "Hz")
         self.obj = obj
         self.fs_hz = float(fs_hz)
@@ -249,8 +261,10 @@ class ObjectController:
         """
         fn = getattr(self.obj, "reset_steady", None)
         if callable(fn):
-            fn(np.asarray(position_um, dtype=float).reshape(2),
-               None if u_hold_v is None else np.asarray(u_hold_v, dtype=float).reshape(2))
+            fn(
+                np.asarray(position_um, dtype=float).reshape(2),
+                None if u_hold_v is None else np.asarray(u_hold_v, dtype=float).reshape(2),
+            )
         else:
             self.obj.reset()
 
@@ -303,8 +317,10 @@ def as_controller(obj, fs_hz: float, name: str | None = None):
     if isinstance(obj, control.StateSpace):
         return StateSpaceController(obj, fs_hz, name or "StateSpace")
     if isinstance(obj, (control.TransferFunction,)):
-        raise ConfigError("the controller factory returned a TransferFunction: return a discrete control.StateSpace "
-                          "(control.ss(tf)) with inputs [r_x, r_y, y_x, y_y] and outputs [u_x, u_y]")
+        raise ConfigError(
+            "the controller factory returned a TransferFunction: return a discrete control.StateSpace "
+            "(control.ss(tf)) with inputs [r_x, r_y, y_x, y_y] and outputs [u_x, u_y]"
+        )
     return ObjectController(obj, fs_hz, name)
 
 
@@ -337,8 +353,10 @@ def load_controller(spec: str, stage_config, fs_hz: float, trajectory=None, loop
     name = spec
     spec = BUILTIN_CONTROLLERS.get(spec, spec)
     if not isinstance(spec, str) or ":" not in spec:
-        raise ConfigError(f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make) or a "
-                          f"built-in name ({', '.join(BUILTIN_CONTROLLERS)}), got {spec!r}")
+        raise ConfigError(
+            f"--controller expects MODULE:FACTORY (e.g. examples.statespace_controller:make) or a "
+            f"built-in name ({', '.join(BUILTIN_CONTROLLERS)}), got {spec!r}"
+        )
     factory, accepted = load_factory(spec, "--controller", "afm_twin_controller", ("stage_config", "fs_hz"))
     extra = {k: v for k, v in (("trajectory", trajectory), ("loop", loop)) if k in accepted and v is not None}
     try:

@@ -79,7 +79,9 @@ class DesignSpec:
         """Check the ranges of the attributes; returns ``self`` (raises :class:`ConfigError`)."""
         require(0 <= self.gm_min_db < 60, f"gm_min_db must be in [0, 60) dB, got {self.gm_min_db}")
         require(0 <= self.pm_min_deg < 90, f"pm_min_deg must be in [0, 90) deg, got {self.pm_min_deg}")
-        require(0 < self.ppf_dc_max < 1, f"ppf_dc_max must be in (0, 1) (PPF stability K(0)G(0) < 1), got {self.ppf_dc_max}")
+        require(
+            0 < self.ppf_dc_max < 1, f"ppf_dc_max must be in (0, 1) (PPF stability K(0)G(0) < 1), got {self.ppf_dc_max}"
+        )
         require(self.fs_hz > 0, f"fs_hz must be > 0 Hz, got {self.fs_hz}")
         return self
 
@@ -146,8 +148,8 @@ class LoopResponse:
     """
 
     f_hz: np.ndarray
-    G: np.ndarray   # plant, V -> µm
-    K: np.ndarray   # PPF filter, µm -> V
+    G: np.ndarray  # plant, V -> µm
+    K: np.ndarray  # PPF filter, µm -> V
     I1: np.ndarray  # integrator with K_I = 1
     Td: np.ndarray  # damped plant G / (1 - K G)
     ki: float
@@ -174,8 +176,9 @@ class LoopResponse:
         return 1 / (1 + self.L)
 
 
-def loop_response(G: np.ndarray, f_hz: np.ndarray, ppf: PPFConfig, ki: float, fs_hz: float,
-                  integrator_method: str = "backward") -> LoopResponse:
+def loop_response(
+    G: np.ndarray, f_hz: np.ndarray, ppf: PPFConfig, ki: float, fs_hz: float, integrator_method: str = "backward"
+) -> LoopResponse:
     """Loop responses from a plant FRF ``G`` (at ``f_hz``) and the discrete controller filters.
 
     Parameters
@@ -293,8 +296,13 @@ def peak_db(H: np.ndarray, relative_to_dc: bool = True) -> float:
 
 
 # -- closed-loop stability (eigenvalues of the discrete interconnection) -----------------------
-def closed_loop_ss(plant: control.StateSpace, axis_loop: AxisLoopConfig, fs_hz: float,
-                   integrator_method: str = "backward", outer: bool = True) -> control.StateSpace:
+def closed_loop_ss(
+    plant: control.StateSpace,
+    axis_loop: AxisLoopConfig,
+    fs_hz: float,
+    integrator_method: str = "backward",
+    outer: bool = True,
+) -> control.StateSpace:
     """Discrete closed loop r -> y of one axis (plant in feedback with the run-time controller).
 
     With ``outer=False`` the integrator is left out (inner PPF loop only: the damped plant).
@@ -414,27 +422,27 @@ class AxisReport:
     fs_hz: float
     ppf: dict
     ki: float
-    gm_undamped_db: float        # unity integrator on the undamped plant
-    ki_limit_undamped: float     # K_I at which the undamped loop goes unstable
-    ki_undamped_design: float    # highest K_I with the margins on the undamped plant
+    gm_undamped_db: float  # unity integrator on the undamped plant
+    ki_limit_undamped: float  # K_I at which the undamped loop goes unstable
+    ki_undamped_design: float  # highest K_I with the margins on the undamped plant
     bandwidth_undamped_hz: float  # bandwidth with ki_undamped_design
-    gm_damped_db: float          # unity integrator on the PPF-damped plant
+    gm_damped_db: float  # unity integrator on the PPF-damped plant
     ki_limit_damped: float
-    ki_gain_ratio: float         # ki / ki_undamped_design
-    peak_open_db: float          # resonant peak of G over its DC gain
-    peak_damped_db: float        # peak of T_d over the DC gain of T_d
-    peak_reduction_db: float     # peak_open_db - peak_damped_db (the resonant peak's height removed)
+    ki_gain_ratio: float  # ki / ki_undamped_design
+    peak_open_db: float  # resonant peak of G over its DC gain
+    peak_damped_db: float  # peak of T_d over the DC gain of T_d
+    peak_reduction_db: float  # peak_open_db - peak_damped_db (the resonant peak's height removed)
     peak_reduction_abs_db: float  # max|G| / max|T_d| (stricter: also charges the DC rise 1/(1 - K(0)G(0)))
-    ppf_dc_loop_gain: float      # K(0) G(0), must be < 1
-    bandwidth_hz: float          # closed loop -3 dB (first crossing)
-    peak_closed_db: float        # largest |T| (dB)
+    ppf_dc_loop_gain: float  # K(0) G(0), must be < 1
+    bandwidth_hz: float  # closed loop -3 dB (first crossing)
+    peak_closed_db: float  # largest |T| (dB)
     gm_db: float
     f_gm_hz: float
     pm_deg: float
     f_pm_hz: float
-    spectral_radius: float       # of the closed loop; < 1 = stable
+    spectral_radius: float  # of the closed loop; < 1 = stable
     stable: bool
-    t_180hz_mag: float           # |T| at 180 Hz (the fastest CAV scan)
+    t_180hz_mag: float  # |T| at 180 Hz (the fastest CAV scan)
     t_180hz_phase_deg: float
 
     def to_dict(self) -> dict:
@@ -442,8 +450,9 @@ class AxisReport:
         return asdict(self)
 
 
-def _best_ki(L1: np.ndarray, I1: np.ndarray, Td: np.ndarray, f: np.ndarray, spec: DesignSpec,
-             plant=None, axis_loop=None) -> tuple[float, float]:
+def _best_ki(
+    L1: np.ndarray, I1: np.ndarray, Td: np.ndarray, f: np.ndarray, spec: DesignSpec, plant=None, axis_loop=None
+) -> tuple[float, float]:
     """K_I with the highest -3 dB bandwidth under the margin constraints; returns (ki, bandwidth)."""
     gm1 = margins(L1, f)["gm_db"]
     if not math.isfinite(gm1):
@@ -461,8 +470,9 @@ def _best_ki(L1: np.ndarray, I1: np.ndarray, Td: np.ndarray, f: np.ndarray, spec
     ks = np.geomspace(k_max * 1e-3, k_max, 241)
     ok = [k for k in ks if feasible(k)]
     if not ok:
-        raise ConfigError("no integrator gain meets the margins (GM >= "
-                          f"{spec.gm_min_db} dB, PM >= {spec.pm_min_deg} deg)")
+        raise ConfigError(
+            f"no integrator gain meets the margins (GM >= {spec.gm_min_db} dB, PM >= {spec.pm_min_deg} deg)"
+        )
     bws = np.array([bw(k) for k in ok])
     j = int(np.nanargmax(bws))
     k_best = ok[j]
@@ -481,9 +491,15 @@ def _best_ki(L1: np.ndarray, I1: np.ndarray, Td: np.ndarray, f: np.ndarray, spec
     return float(k_best), float(bw(k_best))
 
 
-def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str = "x",
-                 spec: DesignSpec | None = None, force: bool = False, f_hz: np.ndarray | None = None,
-                 G: np.ndarray | None = None) -> AxisReport:
+def analyse_axis(
+    plant: control.StateSpace,
+    axis_loop: AxisLoopConfig,
+    axis: str = "x",
+    spec: DesignSpec | None = None,
+    force: bool = False,
+    f_hz: np.ndarray | None = None,
+    G: np.ndarray | None = None,
+) -> AxisReport:
     """Margins, bandwidth and damping of one axis' loop on a discrete plant.
 
     Parameters
@@ -513,8 +529,10 @@ def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str
         When the closed loop (inner PPF loop or the full loop) is unstable, unless ``force``.
     """
     spec = (spec or DesignSpec()).validate()
-    require(plant.isdtime(strict=True) and abs(plant.dt - 1 / spec.fs_hz) < 1e-12,
-            f"plant must be discrete at the controller rate 1/{spec.fs_hz:g} s, got dt = {plant.dt}")
+    require(
+        plant.isdtime(strict=True) and abs(plant.dt - 1 / spec.fs_hz) < 1e-12,
+        f"plant must be discrete at the controller rate 1/{spec.fs_hz:g} s, got dt = {plant.dt}",
+    )
     f = design_grid(plant) if f_hz is None else f_hz
     G = freqresp(plant, f) if G is None else G
     lr = loop_response(G, f, axis_loop.ppf, axis_loop.integrator.ki_per_s, spec.fs_hz, spec.integrator_method)
@@ -535,25 +553,43 @@ def analyse_axis(plant: control.StateSpace, axis_loop: AxisLoopConfig, axis: str
     peak_damped = peak_db(lr.Td)
     peak_abs = float(20 * math.log10(np.abs(G).max() / np.abs(lr.Td).max()))
     rep = AxisReport(
-        axis=axis, fs_hz=spec.fs_hz,
-        ppf={"gamma": axis_loop.ppf.gamma, "omega_f": axis_loop.ppf.omega_f_rad_s,
-             "omega_f_hz": axis_loop.ppf.omega_f_rad_s / (2 * math.pi), "zeta_f": axis_loop.ppf.zeta_f},
+        axis=axis,
+        fs_hz=spec.fs_hz,
+        ppf={
+            "gamma": axis_loop.ppf.gamma,
+            "omega_f": axis_loop.ppf.omega_f_rad_s,
+            "omega_f_hz": axis_loop.ppf.omega_f_rad_s / (2 * math.pi),
+            "zeta_f": axis_loop.ppf.zeta_f,
+        },
         ki=axis_loop.integrator.ki_per_s,
-        gm_undamped_db=gm_u, ki_limit_undamped=10 ** (gm_u / 20), ki_undamped_design=ki_u,
+        gm_undamped_db=gm_u,
+        ki_limit_undamped=10 ** (gm_u / 20),
+        ki_undamped_design=ki_u,
         bandwidth_undamped_hz=bw_u,
-        gm_damped_db=gm_d, ki_limit_damped=10 ** (gm_d / 20),
+        gm_damped_db=gm_d,
+        ki_limit_damped=10 ** (gm_d / 20),
         ki_gain_ratio=axis_loop.integrator.ki_per_s / ki_u,
-        peak_open_db=peak_open, peak_damped_db=peak_damped, peak_reduction_db=peak_open - peak_damped,
+        peak_open_db=peak_open,
+        peak_damped_db=peak_damped,
+        peak_reduction_db=peak_open - peak_damped,
         peak_reduction_abs_db=peak_abs,
         ppf_dc_loop_gain=axis_loop.ppf.dc_gain_v_per_um * float(np.real(G[0])),
-        bandwidth_hz=bandwidth_hz(T, f, ref_gain=1.0), peak_closed_db=float(20 * math.log10(np.abs(T).max())),
-        gm_db=m["gm_db"], f_gm_hz=m["f_gm_hz"], pm_deg=m["pm_deg"], f_pm_hz=m["f_pm_hz"],
-        spectral_radius=rho, stable=stable,
-        t_180hz_mag=float(abs(T180)), t_180hz_phase_deg=float(np.degrees(np.angle(T180))),
+        bandwidth_hz=bandwidth_hz(T, f, ref_gain=1.0),
+        peak_closed_db=float(20 * math.log10(np.abs(T).max())),
+        gm_db=m["gm_db"],
+        f_gm_hz=m["f_gm_hz"],
+        pm_deg=m["pm_deg"],
+        f_pm_hz=m["f_pm_hz"],
+        spectral_radius=rho,
+        stable=stable,
+        t_180hz_mag=float(abs(T180)),
+        t_180hz_phase_deg=float(np.degrees(np.angle(T180))),
     )
     if not stable and not force:
-        raise ConfigError(f"axis {axis}: the closed loop is unstable (spectral radius {rho:.6f} >= 1) with "
-                          f"ki_per_s = {rep.ki:g}, ppf = {rep.ppf}; choose gains inside the stability margins")
+        raise ConfigError(
+            f"axis {axis}: the closed loop is unstable (spectral radius {rho:.6f} >= 1) with "
+            f"ki_per_s = {rep.ki:g}, ppf = {rep.ppf}; choose gains inside the stability margins"
+        )
     return rep
 
 
@@ -609,8 +645,13 @@ def design_ppf(plant: control.StateSpace, spec: DesignSpec | None = None, f_hz=N
         if ppf.omega_f_rad_s / spec.fs_hz >= 0.95 * math.pi:
             return 1e3
         lr = loop_response(G, f, ppf, 0.0, spec.fs_hz, spec.integrator_method)
-        inner = closed_loop_ss(plant, AxisLoopConfig(ppf=ppf, integrator=IntegratorConfig(0.0)), spec.fs_hz,
-                               spec.integrator_method, outer=False)
+        inner = closed_loop_ss(
+            plant,
+            AxisLoopConfig(ppf=ppf, integrator=IntegratorConfig(0.0)),
+            spec.fs_hz,
+            spec.integrator_method,
+            outer=False,
+        )
         rho = spectral_radius(inner)
         pen = 0.0 if rho < 1 else 1e3 * (rho - 1 + 1e-3)
         return float(np.log(np.abs(lr.Td).max() / abs(g0))) + pen
@@ -623,13 +664,15 @@ def design_ppf(plant: control.StateSpace, spec: DesignSpec | None = None, f_hz=N
                 c = cost(x0)
                 if best is None or c < best[0]:
                     best = (c, x0)
-    res = optimize.minimize(cost, best[1], method="Nelder-Mead", bounds=bounds,
-                            options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000})
+    res = optimize.minimize(
+        cost, best[1], method="Nelder-Mead", bounds=bounds, options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 2000}
+    )
     return _ppf_from_x(res.x, wn, g0)
 
 
-def design_integrator(plant: control.StateSpace, ppf: PPFConfig, spec: DesignSpec | None = None,
-                      f_hz=None, G=None) -> float:
+def design_integrator(
+    plant: control.StateSpace, ppf: PPFConfig, spec: DesignSpec | None = None, f_hz=None, G=None
+) -> float:
     """K_I (V/(µm s)) with the highest -3 dB bandwidth at GM >= gm_min_db, PM >= pm_min_deg.
 
     Parameters
@@ -669,8 +712,9 @@ class AxisDesign:
     report: AxisReport
 
 
-def design_axis(plant: control.StateSpace | AxisPlant, axis: str = "x", spec: DesignSpec | None = None,
-                force: bool = False) -> AxisDesign:
+def design_axis(
+    plant: control.StateSpace | AxisPlant, axis: str = "x", spec: DesignSpec | None = None, force: bool = False
+) -> AxisDesign:
     """PPF then integrator for one axis; ``plant`` is a discrete model at ``spec.fs_hz`` or an
     :class:`twin.model.lti.AxisPlant` (discretised here with ``spec.chain``).
 

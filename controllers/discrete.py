@@ -68,14 +68,20 @@ class DiscreteController:
             self.bI[i], self.aI[i] = integrator_discrete_coeffs(a.integrator.ki_per_s, fs_hz, loop.integrator_method)
             self.bP[i], self.aP[i] = ppf_discrete_coeffs(a.ppf, fs_hz)
             self.ff[i] = a.feedforward_v_per_um
-        self._coef = [tuple(float(v) for v in (*self.bI[i], self.aI[i, 1], *self.bP[i], *self.aP[i, 1:], self.ff[i]))
-                      for i in range(2)]
+        self._coef = [
+            tuple(float(v) for v in (*self.bI[i], self.aI[i, 1], *self.bP[i], *self.aP[i, 1:], self.ff[i]))
+            for i in range(2)
+        ]
         self.reset()
 
     def describe(self) -> dict:
         """Scalar description for ``summary.json``."""
-        return {"kind": self.kind, "name": "PPF + integral (paper Sec. V)" if self.mode == "closed"
-                else "feed-forward (open loop)", "states": 6 if self.mode == "closed" else 0, "fs_hz": self.fs_hz}
+        return {
+            "kind": self.kind,
+            "name": "PPF + integral (paper Sec. V)" if self.mode == "closed" else "feed-forward (open loop)",
+            "states": 6 if self.mode == "closed" else 0,
+            "fs_hz": self.fs_hz,
+        }
 
     # -- state --------------------------------------------------------------------------
     def reset(self, state: np.ndarray | None = None) -> None:
@@ -187,8 +193,10 @@ class DiscreteController:
         """
         ref = np.asarray(ref, dtype=float)
         meas = np.asarray(meas, dtype=float)
-        require(ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
-                f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}")
+        require(
+            ref.ndim == 2 and ref.shape[1] == 2 and meas.shape == ref.shape,
+            f"ref and meas must both have shape (n, 2), got {ref.shape} and {meas.shape}",
+        )
         if self.mode == "open":
             return ref * self.ff
         u = np.empty_like(ref)
@@ -220,17 +228,12 @@ class DiscreteController:
         """
         i = AXES.index(axis)
         if self.mode == "open":
-            return control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)),
-                              [[self.ff[i], 0.0]], dt=self.dt)
+            return control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), [[self.ff[i], 0.0]], dt=self.dt)
         bI0, bI1, aI1, bP0, bP1, bP2, aP1, aP2, _ = self._coef[i]
         # z_I' = bI1 e - aI1 (bI0 e + z_I) ; e = r - y
-        A = np.array([[-aI1, 0.0, 0.0],
-                      [0.0, -aP1, 1.0],
-                      [0.0, -aP2, 0.0]])
+        A = np.array([[-aI1, 0.0, 0.0], [0.0, -aP1, 1.0], [0.0, -aP2, 0.0]])
         kI = bI1 - aI1 * bI0
-        B = np.array([[kI, -kI],
-                      [0.0, bP1 - aP1 * bP0],
-                      [0.0, bP2 - aP2 * bP0]])
+        B = np.array([[kI, -kI], [0.0, bP1 - aP1 * bP0], [0.0, bP2 - aP2 * bP0]])
         C = np.array([[1.0, 1.0, 0.0]])
         D = np.array([[bI0, bP0 - bI0]])
         return control.ss(A, B, C, D, dt=self.dt)

@@ -35,10 +35,12 @@ class IntegratorConfig:
     """
 
     ki_per_s: float = param(
-        750.0, "V/(µm·s)",
+        750.0,
+        "V/(µm·s)",
         "this project's design (controllers.design: highest bandwidth with GM >= 6 dB, PM >= 45 deg on the "
         "PPF-damped reference model of the x axis at 20 kHz); the paper lost it",
-        "choice")
+        "choice",
+    )
 
     def validate(self, name: str = "integrator") -> None:
         """Check that ``ki_per_s`` is a finite number >= 0 V/(µm·s) (raises :class:`ConfigError`).
@@ -48,8 +50,10 @@ class IntegratorConfig:
         name : str
             How the error message names this configuration (e.g. ``"x.integrator"``).
         """
-        require(isinstance(self.ki_per_s, (int, float)) and math.isfinite(self.ki_per_s) and self.ki_per_s >= 0,
-                f"{name}.ki_per_s must be a finite number >= 0 V/(µm·s), got {self.ki_per_s!r}")
+        require(
+            isinstance(self.ki_per_s, (int, float)) and math.isfinite(self.ki_per_s) and self.ki_per_s >= 0,
+            f"{name}.ki_per_s must be a finite number >= 0 V/(µm·s), got {self.ki_per_s!r}",
+        )
 
 
 def integrator_tf(ki_per_s: float) -> control.TransferFunction:
@@ -68,7 +72,9 @@ def integrator_tf(ki_per_s: float) -> control.TransferFunction:
     return control.tf([ki_per_s], [1.0, 0.0])
 
 
-def integrator_discrete_coeffs(ki_per_s: float, fs_hz: float, method: str = "backward") -> tuple[np.ndarray, np.ndarray]:
+def integrator_discrete_coeffs(
+    ki_per_s: float, fs_hz: float, method: str = "backward"
+) -> tuple[np.ndarray, np.ndarray]:
     """``(b, a)`` of I(z) in powers of z^-1 (``a[0] = 1``).
 
     ``backward``: K_I T / (1 - z^-1); ``tustin``: K_I T/2 (1 + z^-1) / (1 - z^-1).

@@ -72,16 +72,24 @@ class InternalModelConfig:
         resonator pole decays slower than ``sigma_min_rad_s`` is refused.
     """
 
-    sigma_min_rad_s: float = param(2.0, "rad/s", "smallest resonator decay rate tried, and accepted from the "
-                                   "closed loop's eigenvalues (error time constant 0.5 s)", "choice")
-    sigma_max_rad_s: float = param(3000.0, "rad/s", "largest resonator decay rate tried (about the loop's "
-                                   "bandwidth)", "choice")
+    sigma_min_rad_s: float = param(
+        2.0,
+        "rad/s",
+        "smallest resonator decay rate tried, and accepted from the "
+        "closed loop's eigenvalues (error time constant 0.5 s)",
+        "choice",
+    )
+    sigma_max_rad_s: float = param(
+        3000.0, "rad/s", "largest resonator decay rate tried (about the loop's bandwidth)", "choice"
+    )
 
     def validate(self) -> "InternalModelConfig":
         """Check the ranges; returns ``self`` (raises :class:`ConfigError`)."""
-        require(0 < self.sigma_min_rad_s < self.sigma_max_rad_s <= 1e5,
-                f"imc.sigma_min_rad_s and imc.sigma_max_rad_s must satisfy 0 < min < max <= 1e5 rad/s, got "
-                f"{self.sigma_min_rad_s} and {self.sigma_max_rad_s}")
+        require(
+            0 < self.sigma_min_rad_s < self.sigma_max_rad_s <= 1e5,
+            f"imc.sigma_min_rad_s and imc.sigma_max_rad_s must satisfy 0 < min < max <= 1e5 rad/s, got "
+            f"{self.sigma_min_rad_s} and {self.sigma_max_rad_s}",
+        )
         return self
 
 
@@ -145,10 +153,18 @@ class AxisInternalModel:
 
     def summary(self) -> dict:
         """Plain data for ``summary.json``."""
-        return {"axis": self.axis, "frequencies_hz": list(self.frequencies_hz), "ki_per_s": self.ki_per_s,
-                "gains": self.gains, "phases_rad": self.phases_rad, "sigma_design_rad_s": self.sigma_design_rad_s,
-                "sigma_rad_s": self.sigma_rad_s, "gm_db": self.gm_db, "pm_deg": self.pm_deg,
-                "spectral_radius": self.spectral_radius}
+        return {
+            "axis": self.axis,
+            "frequencies_hz": list(self.frequencies_hz),
+            "ki_per_s": self.ki_per_s,
+            "gains": self.gains,
+            "phases_rad": self.phases_rad,
+            "sigma_design_rad_s": self.sigma_design_rad_s,
+            "sigma_rad_s": self.sigma_rad_s,
+            "gm_db": self.gm_db,
+            "pm_deg": self.pm_deg,
+            "spectral_radius": self.spectral_radius,
+        }
 
 
 @dataclass
@@ -188,8 +204,10 @@ def resonator(omega_rad_s: float, phase_rad: float, fs_hz: float) -> control.Tra
     fs_hz : float
         Controller rate (Hz).
     """
-    require(0 < omega_rad_s < math.pi * fs_hz, f"a resonator frequency must lie in (0, {fs_hz / 2:g}) Hz, got "
-            f"{omega_rad_s / (2 * math.pi):g} Hz")
+    require(
+        0 < omega_rad_s < math.pi * fs_hz,
+        f"a resonator frequency must lie in (0, {fs_hz / 2:g}) Hz, got {omega_rad_s / (2 * math.pi):g} Hz",
+    )
     c, s = math.cos(phase_rad), math.sin(phase_rad)
     num = [c, omega_rad_s * s] if abs(c) > 1e-12 else [omega_rad_s * s]  # no spurious leading ~1e-17 coefficient
     sys = control.tf(num, [1.0, 0.0, omega_rad_s**2])
@@ -205,8 +223,10 @@ def _axis_controller(error_parts, ppf: control.TransferFunction) -> control.Stat
     resonators at ω T << 1), whose single companion-form realisation amplifies rounding
     (measured: the loop solve's replay check then fails, by 3e-7 to 3e-5 V against its 3e-9 V tolerance).
     """
-    blocks = [(rotation_form(part) if len(np.atleast_1d(np.squeeze(part.den[0][0]))) == 3 else control.ss(part), 0)
-              for part in error_parts]
+    blocks = [
+        (rotation_form(part) if len(np.atleast_1d(np.squeeze(part.den[0][0]))) == 3 else control.ss(part), 0)
+        for part in error_parts
+    ]
     blocks.append((control.ss(ppf), 1))
     n = sum(b.nstates for b, _ in blocks)
     A, B, C, D = np.zeros((n, n)), np.zeros((n, 2)), np.zeros((1, n)), np.zeros((1, 2))
@@ -302,9 +322,15 @@ def _nearest_decay(cl: control.StateSpace, omega_rad_s: float, fs_hz: float) -> 
     return float(-math.log(max(abs(p), 1e-300)) * fs_hz)
 
 
-def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis: str, frequencies_hz, fs_hz: float,
-                               cfg: InternalModelConfig | None = None, spec: DesignSpec | None = None
-                               ) -> AxisInternalModel:
+def design_axis_internal_model(
+    plant: control.StateSpace,
+    loop: LoopConfig,
+    axis: str,
+    frequencies_hz,
+    fs_hz: float,
+    cfg: InternalModelConfig | None = None,
+    spec: DesignSpec | None = None,
+) -> AxisInternalModel:
     """Resonators at ``frequencies_hz`` on one axis' PPF + integral loop (module docstring).
 
     Parameters
@@ -336,8 +362,10 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
     cfg = (cfg or InternalModelConfig()).validate()
     spec = (spec or DesignSpec(fs_hz=fs_hz)).validate()
     freqs = tuple(sorted({float(f) for f in frequencies_hz}))
-    require(len(freqs) >= 1 and all(math.isfinite(f) and 0 < f < fs_hz / 2 for f in freqs),
-            f"the internal model of axis {axis} needs frequencies in (0, {fs_hz / 2:g}) Hz, got {tuple(frequencies_hz)}")
+    require(
+        len(freqs) >= 1 and all(math.isfinite(f) and 0 < f < fs_hz / 2 for f in freqs),
+        f"the internal model of axis {axis} needs frequencies in (0, {fs_hz / 2:g}) Hz, got {tuple(frequencies_hz)}",
+    )
     al = loop.axis(axis)
     dt = 1.0 / fs_hz
     bP, aP = ppf_discrete_coeffs(al.ppf, fs_hz)
@@ -413,25 +441,50 @@ def design_axis_internal_model(plant: control.StateSpace, loop: LoopConfig, axis
             if best is None or slowest > best[0] * (1 + 1e-3):
                 best = (slowest, ki, float(sigma), res)
     if best is None:
-        raise ConfigError(f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
-                          f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
-                          f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
-                          f"reference frequencies or the margins required")
+        raise ConfigError(
+            f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
+            f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
+            f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
+            f"reference frequencies or the margins required"
+        )
     if best[0] < cfg.sigma_min_rad_s:
-        raise ConfigError(f"axis {axis}: the internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz meets the "
-                          f"margins only with its slowest pole decaying at {best[0]:.3g} rad/s < imc.sigma_min_rad_s = "
-                          f"{cfg.sigma_min_rad_s:g} rad/s (an error time constant of {1 / max(best[0], 1e-9):.3g} s)"
-                          + (f": resonators {min(np.diff(freqs)):.3g} Hz apart act as one double pole, whose root "
-                             f"locus leaves into the right half-plane" if len(freqs) > 1 else ""))
+        raise ConfigError(
+            f"axis {axis}: the internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz meets the "
+            f"margins only with its slowest pole decaying at {best[0]:.3g} rad/s < imc.sigma_min_rad_s = "
+            f"{cfg.sigma_min_rad_s:g} rad/s (an error time constant of {1 / max(best[0], 1e-9):.3g} s)"
+            + (
+                f": resonators {min(np.diff(freqs)):.3g} Hz apart act as one double pole, whose root "
+                f"locus leaves into the right half-plane"
+                if len(freqs) > 1
+                else ""
+            )
+        )
     _, ki, sigma, res = best
     decays = [_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
-    return AxisInternalModel(axis, freqs, float(ki), res["gains"], res["phases"], float(sigma), decays,
-                             float(res["m"]["gm_db"]), float(res["m"]["pm_deg"]), float(res["rho"]), res["ctrl"])
+    return AxisInternalModel(
+        axis,
+        freqs,
+        float(ki),
+        res["gains"],
+        res["phases"],
+        float(sigma),
+        decays,
+        float(res["m"]["gm_db"]),
+        float(res["m"]["pm_deg"]),
+        float(res["rho"]),
+        res["ctrl"],
+    )
 
 
-def design_internal_model(stage: StagePlant, loop: LoopConfig, reference_hz: dict, fs_hz: float,
-                          cfg: InternalModelConfig | None = None, spec: DesignSpec | None = None,
-                          chain: str = "twin") -> InternalModelDesign:
+def design_internal_model(
+    stage: StagePlant,
+    loop: LoopConfig,
+    reference_hz: dict,
+    fs_hz: float,
+    cfg: InternalModelConfig | None = None,
+    spec: DesignSpec | None = None,
+    chain: str = "twin",
+) -> InternalModelDesign:
     """Internal-model controllers for both axes at the reference's frequencies.
 
     Parameters
@@ -456,9 +509,11 @@ def design_internal_model(stage: StagePlant, loop: LoopConfig, reference_hz: dic
     -------
     InternalModelDesign
     """
-    require(isinstance(reference_hz, dict) and set(reference_hz) >= {"x", "y"},
-            "the internal model needs the reference's frequencies per axis ({'x': (...), 'y': (...)}); this pattern "
-            "declares none (Trajectory.reference_hz is None)")
+    require(
+        isinstance(reference_hz, dict) and set(reference_hz) >= {"x", "y"},
+        "the internal model needs the reference's frequencies per axis ({'x': (...), 'y': (...)}); this pattern "
+        "declares none (Trajectory.reference_hz is None)",
+    )
     axes = {}
     for ax in ("x", "y"):
         p = stage.axis(ax).discrete(fs_hz, chain)
@@ -467,8 +522,9 @@ def design_internal_model(stage: StagePlant, loop: LoopConfig, reference_hz: dic
     return InternalModelDesign(axes["x"], axes["y"], ss, float(fs_hz))
 
 
-def make(stage_config, fs_hz: float, trajectory=None, loop: LoopConfig | None = None,
-         cfg: InternalModelConfig | None = None):
+def make(
+    stage_config, fs_hz: float, trajectory=None, loop: LoopConfig | None = None, cfg: InternalModelConfig | None = None
+):
     """Controller-door factory (``--controller internal-model``): the internal-model design
     for ``trajectory``'s frequencies on the configured stage, as a python-control ``StateSpace``.
 
@@ -486,9 +542,11 @@ def make(stage_config, fs_hz: float, trajectory=None, loop: LoopConfig | None = 
         Options.
     """
     if trajectory is None:
-        raise ConfigError("the internal-model controller needs the scan's frequencies: it is built for a trajectory "
-                          "(the imaging scenario passes it)")
-    d = design_internal_model(StagePlant.from_stage_config(stage_config), loop or LoopConfig(),
-                              trajectory.reference_hz, fs_hz, cfg)
+        raise ConfigError(
+            "the internal-model controller needs the scan's frequencies: it is built for a trajectory "
+            "(the imaging scenario passes it)"
+        )
+    d = design_internal_model(
+        StagePlant.from_stage_config(stage_config), loop or LoopConfig(), trajectory.reference_hz, fs_hz, cfg
+    )
     return d.ss
-

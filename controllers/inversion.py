@@ -211,9 +211,14 @@ class ZeroLocations:
     def describe(self) -> dict:
         """Scalar description (zeros as ``[real, imag]`` pairs, counts per region) for ``summary.json``."""
         fmt = lambda z: [[float(v.real), float(v.imag)] for v in z]  # noqa: E731
-        return {"zeros": fmt(self.zeros), "n_inside": int(self.inside.size), "n_outside": int(self.outside.size),
-                "n_on_circle": int(self.on_circle.size), "all_outside": self.all_outside,
-                "min_distance_to_circle": self.min_distance_to_circle}
+        return {
+            "zeros": fmt(self.zeros),
+            "n_inside": int(self.inside.size),
+            "n_outside": int(self.outside.size),
+            "n_on_circle": int(self.on_circle.size),
+            "all_outside": self.all_outside,
+            "min_distance_to_circle": self.min_distance_to_circle,
+        }
 
 
 def zero_locations(Gz, circle_tol: float = DEFAULT_CIRCLE_TOL) -> ZeroLocations:
@@ -229,7 +234,7 @@ def zero_locations(Gz, circle_tol: float = DEFAULT_CIRCLE_TOL) -> ZeroLocations:
         circle (default :data:`DEFAULT_CIRCLE_TOL`).
     """
     p = Gz if isinstance(Gz, Polynomials) else polynomials(Gz)
-    bz = p.b[p.relative_degree:]
+    bz = p.b[p.relative_degree :]
     z = np.roots(bz) if bz.size > 1 else np.zeros(0, complex)
     z = np.asarray(z, dtype=complex)
     m = np.abs(z)
@@ -278,8 +283,9 @@ def _backward_solve(c: np.ndarray, v: np.ndarray, u_end: np.ndarray) -> np.ndarr
 # ---------------------------------------------------------------------------------------
 # inversions
 # ---------------------------------------------------------------------------------------
-def paper_recursion(Gz, x_desired, u_end=None, check: bool = True, circle_tol: float = DEFAULT_CIRCLE_TOL
-                    ) -> np.ndarray:
+def paper_recursion(
+    Gz, x_desired, u_end=None, check: bool = True, circle_tol: float = DEFAULT_CIRCLE_TOL
+) -> np.ndarray:
     """The paper's backward recursion, eq. (22), for a desired output ``x_desired``.
 
     ``u[n−m] = (x[n] + a1 x[n−1] + … + am x[n−m] − b0 u[n] − … − b(m−1) u[n−m+1]) / bm``,
@@ -417,12 +423,17 @@ class Inversion:
 
     def describe(self) -> dict:
         """Scalar description for ``summary.json``: method, preview, model order and :meth:`ZeroLocations.describe`."""
-        return {"method": self.method, "preview_samples": self.preview_samples, "order": self.model.order,
-                **self.zeros.describe()}
+        return {
+            "method": self.method,
+            "preview_samples": self.preview_samples,
+            "order": self.model.order,
+            **self.zeros.describe(),
+        }
 
 
-def invert(model, x_desired, fs_hz: float | None = None, method: str = "auto",
-           circle_tol: float = DEFAULT_CIRCLE_TOL) -> Inversion:
+def invert(
+    model, x_desired, fs_hz: float | None = None, method: str = "auto", circle_tol: float = DEFAULT_CIRCLE_TOL
+) -> Inversion:
     """Input ``u`` that makes ``model`` output ``x_desired`` (sampled at ``fs_hz``).
 
     Parameters
@@ -496,7 +507,7 @@ def simulate(Gz, u, y_init=None) -> np.ndarray:
     n0 = y_init.size
     if n0 < m or u.size <= n0:
         raise ConfigError(f"y_init needs at least m = {m} samples and u more than len(y_init) = {n0}")
-    zi = signal.lfiltic(p.b, p.a, y=y_init[n0 - m:][::-1], x=u[n0 - m:n0][::-1])
+    zi = signal.lfiltic(p.b, p.a, y=y_init[n0 - m :][::-1], x=u[n0 - m : n0][::-1])
     tail, _ = signal.lfilter(p.b, p.a, u[n0:], zi=zi)
     return np.concatenate([y_init, tail])
 

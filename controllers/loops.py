@@ -47,7 +47,8 @@ class AxisLoopConfig:
     ppf: PPFConfig = section(PPFConfig)
     integrator: IntegratorConfig = section(IntegratorConfig)
     feedforward_v_per_um: float = param(
-        1.0, "V/µm", "1/G(0): the paper normalises the DC gain to 0 dB (used in mode 'open' only)", "sure")
+        1.0, "V/µm", "1/G(0): the paper normalises the DC gain to 0 dB (used in mode 'open' only)", "sure"
+    )
 
     def validate(self, name: str) -> None:
         """Check the PPF, the integrator and the feed-forward gain (raises :class:`ConfigError`).
@@ -59,8 +60,10 @@ class AxisLoopConfig:
         """
         self.ppf.validate(f"{name}.ppf")
         self.integrator.validate(f"{name}.integrator")
-        require(abs(self.feedforward_v_per_um) < 1e6,
-                f"{name}.feedforward_v_per_um must be a finite gain (|.| < 1e6 V/µm), got {self.feedforward_v_per_um}")
+        require(
+            abs(self.feedforward_v_per_um) < 1e6,
+            f"{name}.feedforward_v_per_um must be a finite gain (|.| < 1e6 V/µm), got {self.feedforward_v_per_um}",
+        )
 
 
 @dataclass
@@ -78,15 +81,23 @@ class YPPFConfig(PPFConfig):
     """
 
     gamma: float = param(
-        1.038e7, "V/µm·(rad/s)^2",
-        "this project's design (controllers.design on the y axis' reference model at 20 kHz); the paper "
-        "lost it", "choice")
+        1.038e7,
+        "V/µm·(rad/s)^2",
+        "this project's design (controllers.design on the y axis' reference model at 20 kHz); the paper lost it",
+        "choice",
+    )
     omega_f_rad_s: float = param(
-        4550.0, "rad/s",
-        "this project's design (controllers.design on the y axis' reference model); the paper lost it", "choice")
+        4550.0,
+        "rad/s",
+        "this project's design (controllers.design on the y axis' reference model); the paper lost it",
+        "choice",
+    )
     zeta_f: float = param(
-        0.627, "1",
-        "this project's design (controllers.design on the y axis' reference model); the paper lost it", "choice")
+        0.627,
+        "1",
+        "this project's design (controllers.design on the y axis' reference model); the paper lost it",
+        "choice",
+    )
 
 
 @dataclass
@@ -100,10 +111,12 @@ class YIntegratorConfig(IntegratorConfig):
     """
 
     ki_per_s: float = param(
-        810.0, "V/(µm·s)",
+        810.0,
+        "V/(µm·s)",
         "this project's design (controllers.design: highest bandwidth with GM >= 6 dB, PM >= 45 deg on the "
         "PPF-damped reference model of the y axis at 20 kHz); the paper lost it",
-        "choice")
+        "choice",
+    )
 
 
 @dataclass
@@ -138,18 +151,22 @@ class LoopConfig:
         Controller of each axis (defaults: this project's design for that axis).
     """
 
-    mode: str = param("closed", "-", "'closed' = PPF + integral loop (paper Fig. 10), 'open' = feed-forward only",
-                      "choice")
-    integrator_method: str = param("backward", "-",
-                                   "discretisation of K_I/s: 'backward' (u_k uses e_k) or 'tustin'", "choice")
+    mode: str = param(
+        "closed", "-", "'closed' = PPF + integral loop (paper Fig. 10), 'open' = feed-forward only", "choice"
+    )
+    integrator_method: str = param(
+        "backward", "-", "discretisation of K_I/s: 'backward' (u_k uses e_k) or 'tustin'", "choice"
+    )
     x: AxisLoopConfig = section(AxisLoopConfig)
     y: YAxisLoopConfig = section(YAxisLoopConfig)
 
     def validate(self) -> "LoopConfig":
         """Check the mode, the integrator method and both axes; returns ``self`` (raises :class:`ConfigError`)."""
         require(self.mode in MODES, f"controller.mode must be one of {MODES}, got {self.mode!r}")
-        require(self.integrator_method in METHODS,
-                f"controller.integrator_method must be one of {METHODS}, got {self.integrator_method!r}")
+        require(
+            self.integrator_method in METHODS,
+            f"controller.integrator_method must be one of {METHODS}, got {self.integrator_method!r}",
+        )
         self.x.validate("controller.x")
         self.y.validate("controller.y")
         return self

@@ -46,15 +46,23 @@ class PPFConfig:
     """
 
     gamma: float = param(
-        1.214e7, "V/µm·(rad/s)^2",
-        "this project's design (controllers.design on the x axis' reference model at 20 kHz); the paper "
-        "lost it", "choice")
+        1.214e7,
+        "V/µm·(rad/s)^2",
+        "this project's design (controllers.design on the x axis' reference model at 20 kHz); the paper lost it",
+        "choice",
+    )
     omega_f_rad_s: float = param(
-        4966.0, "rad/s",
-        "this project's design (controllers.design on the x axis' reference model); the paper lost it", "choice")
+        4966.0,
+        "rad/s",
+        "this project's design (controllers.design on the x axis' reference model); the paper lost it",
+        "choice",
+    )
     zeta_f: float = param(
-        0.607, "1",
-        "this project's design (controllers.design on the x axis' reference model); the paper lost it", "choice")
+        0.607,
+        "1",
+        "this project's design (controllers.design on the x axis' reference model); the paper lost it",
+        "choice",
+    )
 
     def validate(self, name: str = "ppf") -> None:
         """Check that the coefficients are finite and in range (raises :class:`ConfigError`).
@@ -65,8 +73,9 @@ class PPFConfig:
             How the error messages name this filter (e.g. ``"controller.x.ppf"``).
         """
         for key, v in (("gamma", self.gamma), ("omega_f_rad_s", self.omega_f_rad_s), ("zeta_f", self.zeta_f)):
-            require(isinstance(v, (int, float)) and math.isfinite(v),
-                    f"{name}.{key} must be a finite number, got {v!r}")
+            require(
+                isinstance(v, (int, float)) and math.isfinite(v), f"{name}.{key} must be a finite number, got {v!r}"
+            )
         require(self.gamma >= 0, f"{name}.gamma must be >= 0 V/µm·(rad/s)^2 (0 switches PPF off), got {self.gamma}")
         require(self.omega_f_rad_s > 0, f"{name}.omega_f_rad_s must be > 0 rad/s, got {self.omega_f_rad_s}")
         require(0 < self.zeta_f < 10, f"{name}.zeta_f must be in (0, 10), got {self.zeta_f}")
@@ -102,8 +111,9 @@ def ppf_discrete_coeffs(cfg: PPFConfig, fs_hz: float) -> tuple[np.ndarray, np.nd
     T = 1.0 / fs_hz
     w, z, g = cfg.omega_f_rad_s, cfg.zeta_f, cfg.gamma
     if not w * T < math.pi:
-        raise ConfigError(f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate "
-                          f"pi*fs = {math.pi * fs_hz:g} rad/s")
+        raise ConfigError(
+            f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate pi*fs = {math.pi * fs_hz:g} rad/s"
+        )
     # s -> c (z - 1)/(z + 1) with c = w / tan(w T / 2) (pre-warp at w)
     c = w / math.tan(w * T / 2)
     a0 = c * c + 2 * z * w * c + w * w

@@ -148,8 +148,10 @@ def phase_angles(T_x, T_y, omega_rad_s: float) -> tuple[float, float]:
     omega_rad_s : float
         Scan frequency ω (rad/s).
     """
-    return (-float(np.angle(frequency_response_at(T_x, omega_rad_s))),
-            -float(np.angle(frequency_response_at(T_y, omega_rad_s))))
+    return (
+        -float(np.angle(frequency_response_at(T_x, omega_rad_s))),
+        -float(np.angle(frequency_response_at(T_y, omega_rad_s))),
+    )
 
 
 _METHODS = ("phase", "phase+amplitude", "envelope")
@@ -182,9 +184,16 @@ def shape_cav(traj: Trajectory, T_x, T_y=None, method: str = "phase+amplitude") 
     w = traj.omega_rad_s
     tx, ty = frequency_response_at(T_x, w), frequency_response_at(T_y, w)
     ax, ay = -float(np.angle(tx)), -float(np.angle(ty))
-    info = {"omega_rad_s": w, "f_hz": w / (2 * math.pi), "alpha_x_rad": ax, "alpha_y_rad": ay,
-            "alpha_x_deg": math.degrees(ax), "alpha_y_deg": math.degrees(ay),
-            "gain_x": abs(tx), "gain_y": abs(ty)}
+    info = {
+        "omega_rad_s": w,
+        "f_hz": w / (2 * math.pi),
+        "alpha_x_rad": ax,
+        "alpha_y_rad": ay,
+        "alpha_x_deg": math.degrees(ax),
+        "alpha_y_deg": math.degrees(ay),
+        "gain_x": abs(tx),
+        "gain_y": abs(ty),
+    }
     r, th = traj.r_um, traj.theta_rad
     if method == "phase":
         x = r * np.cos(th + ax)

@@ -72,22 +72,42 @@ class ZLoopConfig:
         ``MODULE:FACTORY`` of the z door; empty for the built-in PI.
     """
 
-    setpoint_nm: float = param(20.0, "nm", "4 nN at lever.k_n_per_m = 0.2 N/m: the constant-height preload's force "
-                               "(not in the paper; contact mode on SiO2 runs at nN)", "guess")
-    bandwidth_hz: float = param(0.0, "Hz", "0 = the highest crossover with z.min_gain_margin_db and "
-                                "z.min_phase_margin_deg (the x/y integrators' rule, controllers.design)", "choice")
-    kp_v_per_nm: float = param(0.0, "V/nm", "integral action only: below the z mode the plant is flat, and a "
-                               "proportional term only adds gain at the mode", "choice")
-    notch: bool = param(True, "1", "notch at the z mode, the usual step in fast AFM z loops (Schitter et al., IEEE "
-                        "TCST 15(5) 2007; Kodera et al., RSI 76, 053708, 2005); without it the PI stays near "
-                        "zeta f_n", "choice")
-    notch_zeta: float = param(0.7, "1", "damping of the pole pair that replaces the z mode (a well-damped pair)",
-                              "choice")
-    min_gain_margin_db: float = param(6.0, "dB", "the x/y design's gain margin (control-feasibility: GM >= 6 dB)",
-                                      "choice")
+    setpoint_nm: float = param(
+        20.0,
+        "nm",
+        "4 nN at lever.k_n_per_m = 0.2 N/m: the constant-height preload's force "
+        "(not in the paper; contact mode on SiO2 runs at nN)",
+        "guess",
+    )
+    bandwidth_hz: float = param(
+        0.0,
+        "Hz",
+        "0 = the highest crossover with z.min_gain_margin_db and "
+        "z.min_phase_margin_deg (the x/y integrators' rule, controllers.design)",
+        "choice",
+    )
+    kp_v_per_nm: float = param(
+        0.0,
+        "V/nm",
+        "integral action only: below the z mode the plant is flat, and a proportional term only adds gain at the mode",
+        "choice",
+    )
+    notch: bool = param(
+        True,
+        "1",
+        "notch at the z mode, the usual step in fast AFM z loops (Schitter et al., IEEE "
+        "TCST 15(5) 2007; Kodera et al., RSI 76, 053708, 2005); without it the PI stays near "
+        "zeta f_n",
+        "choice",
+    )
+    notch_zeta: float = param(
+        0.7, "1", "damping of the pole pair that replaces the z mode (a well-damped pair)", "choice"
+    )
+    min_gain_margin_db: float = param(
+        6.0, "dB", "the x/y design's gain margin (control-feasibility: GM >= 6 dB)", "choice"
+    )
     min_phase_margin_deg: float = param(45.0, "deg", "the x/y design's phase margin (PM >= 45 deg)", "choice")
-    controller: str = param("", "", "MODULE:FACTORY of a z controller of the z door; empty = the built-in PI",
-                            "choice")
+    controller: str = param("", "", "MODULE:FACTORY of a z controller of the z door; empty = the built-in PI", "choice")
 
     def validate(self) -> "ZLoopConfig":
         """Raise :class:`ConfigError` when a field is out of range; returns ``self``.
@@ -96,19 +116,31 @@ class ZLoopConfig:
         (0, 2], ``min_gain_margin_db`` in [0, 40], ``min_phase_margin_deg`` in [0, 89].
         """
         require_finite_positive("z.setpoint_nm", self.setpoint_nm, "nm (the tip must press on the sample)")
-        require(math.isfinite(self.bandwidth_hz) and self.bandwidth_hz >= 0,
-                f"z.bandwidth_hz must be >= 0 Hz (0 = the highest the margins allow), got {self.bandwidth_hz}")
-        require(math.isfinite(self.kp_v_per_nm) and self.kp_v_per_nm >= 0,
-                f"z.kp_v_per_nm must be >= 0 V/nm, got {self.kp_v_per_nm}")
+        require(
+            math.isfinite(self.bandwidth_hz) and self.bandwidth_hz >= 0,
+            f"z.bandwidth_hz must be >= 0 Hz (0 = the highest the margins allow), got {self.bandwidth_hz}",
+        )
+        require(
+            math.isfinite(self.kp_v_per_nm) and self.kp_v_per_nm >= 0,
+            f"z.kp_v_per_nm must be >= 0 V/nm, got {self.kp_v_per_nm}",
+        )
         require(isinstance(self.notch, bool), f"z.notch must be true or false, got {self.notch!r}")
-        require(math.isfinite(self.notch_zeta) and 0 < self.notch_zeta <= 2,
-                f"z.notch_zeta must be in (0, 2], got {self.notch_zeta}")
-        require(math.isfinite(self.min_gain_margin_db) and 0 <= self.min_gain_margin_db <= 40,
-                f"z.min_gain_margin_db must be in [0, 40] dB, got {self.min_gain_margin_db}")
-        require(math.isfinite(self.min_phase_margin_deg) and 0 <= self.min_phase_margin_deg <= 89,
-                f"z.min_phase_margin_deg must be in [0, 89] deg, got {self.min_phase_margin_deg}")
-        require(isinstance(self.controller, str) and (not self.controller or ":" in self.controller),
-                f"z.controller must be MODULE:FACTORY or empty, got {self.controller!r}")
+        require(
+            math.isfinite(self.notch_zeta) and 0 < self.notch_zeta <= 2,
+            f"z.notch_zeta must be in (0, 2], got {self.notch_zeta}",
+        )
+        require(
+            math.isfinite(self.min_gain_margin_db) and 0 <= self.min_gain_margin_db <= 40,
+            f"z.min_gain_margin_db must be in [0, 40] dB, got {self.min_gain_margin_db}",
+        )
+        require(
+            math.isfinite(self.min_phase_margin_deg) and 0 <= self.min_phase_margin_deg <= 89,
+            f"z.min_phase_margin_deg must be in [0, 89] deg, got {self.min_phase_margin_deg}",
+        )
+        require(
+            isinstance(self.controller, str) and (not self.controller or ":" in self.controller),
+            f"z.controller must be MODULE:FACTORY or empty, got {self.controller!r}",
+        )
         return self
 
 
@@ -250,9 +282,16 @@ class ZLoopDesign:
 
     def summary(self) -> dict:
         """Plain data for ``summary.json``."""
-        return {"ki_v_per_nm_s": self.ki_v_per_nm_s, "kp_v_per_nm": self.kp_v_per_nm, "notch": self.notch,
-                "gm_db": self.gm_db, "pm_deg": self.pm_deg, "crossover_hz": self.crossover_hz,
-                "bandwidth_hz": self.bandwidth_hz, "max_ki_v_per_nm_s": self.max_ki_v_per_nm_s}
+        return {
+            "ki_v_per_nm_s": self.ki_v_per_nm_s,
+            "kp_v_per_nm": self.kp_v_per_nm,
+            "notch": self.notch,
+            "gm_db": self.gm_db,
+            "pm_deg": self.pm_deg,
+            "crossover_hz": self.crossover_hz,
+            "bandwidth_hz": self.bandwidth_hz,
+            "max_ki_v_per_nm_s": self.max_ki_v_per_nm_s,
+        }
 
 
 def _loop(stage_config, z: ZLoopConfig, fs_hz: float, ki: float):
@@ -300,8 +339,11 @@ def design_z_loop(stage_config, z: ZLoopConfig | None = None, fs_hz: float | Non
 
     # the largest feasible integral gain: bisection between a tiny one (feasible) and an infeasible one
     lo = 2 * math.pi * 0.1 / g
-    require(ok(lo), f"the z loop cannot meet GM >= {z.min_gain_margin_db} dB and PM >= {z.min_phase_margin_deg} deg "
-                    f"even at a 0.1 Hz crossover (z.kp_v_per_nm = {z.kp_v_per_nm} too high?)")
+    require(
+        ok(lo),
+        f"the z loop cannot meet GM >= {z.min_gain_margin_db} dB and PM >= {z.min_phase_margin_deg} deg "
+        f"even at a 0.1 Hz crossover (z.kp_v_per_nm = {z.kp_v_per_nm} too high?)",
+    )
     hi = lo
     while ok(hi) and hi < 1e9:
         lo, hi = hi, hi * 2
@@ -316,15 +358,25 @@ def design_z_loop(stage_config, z: ZLoopConfig | None = None, fs_hz: float | Non
         ki = _ki_for_crossover(stage_config, z, fs, z.bandwidth_hz, f)
         if ki > ki_max * (1 + 1e-6):
             fc_max = _evaluate(stage_config, z, fs, ki_max, f)[2]["f_pm_hz"]
-            raise ConfigError(f"z.bandwidth_hz = {z.bandwidth_hz:g} Hz breaks the z loop's margins (GM >= "
-                              f"{z.min_gain_margin_db:g} dB, PM >= {z.min_phase_margin_deg:g} deg): the largest "
-                              f"crossover allowed is {fc_max:.0f} Hz{'' if z.notch else ' without the notch (z.notch = true raises it)'}")
+            raise ConfigError(
+                f"z.bandwidth_hz = {z.bandwidth_hz:g} Hz breaks the z loop's margins (GM >= "
+                f"{z.min_gain_margin_db:g} dB, PM >= {z.min_phase_margin_deg:g} deg): the largest "
+                f"crossover allowed is {fc_max:.0f} Hz{'' if z.notch else ' without the notch (z.notch = true raises it)'}"
+            )
     c, Lf, m, _ = _evaluate(stage_config, z, fs, ki, f)
     T = Lf / (1 + Lf)
     K = -control.ss(c)
-    return ZLoopDesign(controller=K, ki_v_per_nm_s=ki, kp_v_per_nm=z.kp_v_per_nm, notch=z.notch, gm_db=m["gm_db"],
-                       pm_deg=m["pm_deg"], crossover_hz=m["f_pm_hz"], bandwidth_hz=bandwidth_hz(T, f, ref_gain=1.0),
-                       max_ki_v_per_nm_s=ki_max)
+    return ZLoopDesign(
+        controller=K,
+        ki_v_per_nm_s=ki,
+        kp_v_per_nm=z.kp_v_per_nm,
+        notch=z.notch,
+        gm_db=m["gm_db"],
+        pm_deg=m["pm_deg"],
+        crossover_hz=m["f_pm_hz"],
+        bandwidth_hz=bandwidth_hz(T, f, ref_gain=1.0),
+        max_ki_v_per_nm_s=ki_max,
+    )
 
 
 def _ki_for_crossover(stage_config, z, fs, fc_hz, f) -> float:
@@ -359,10 +411,14 @@ class ZController:
     kind = "statespace"
 
     def __init__(self, sys: control.StateSpace, fs_hz: float, name: str = "PI"):
-        require(isinstance(sys, control.StateSpace) and sys.ninputs == 1 and sys.noutputs == 1,
-                "the z controller must be a SISO control.StateSpace (error nm -> u_z V)")
-        require(sys.dt not in (0, None, True) and abs(float(sys.dt) * fs_hz - 1) < 1e-9,
-                f"the z controller must be discrete with dt = 1 / physics.fs_hz = {1 / fs_hz:g} s, got dt = {sys.dt}")
+        require(
+            isinstance(sys, control.StateSpace) and sys.ninputs == 1 and sys.noutputs == 1,
+            "the z controller must be a SISO control.StateSpace (error nm -> u_z V)",
+        )
+        require(
+            sys.dt not in (0, None, True) and abs(float(sys.dt) * fs_hz - 1) < 1e-9,
+            f"the z controller must be discrete with dt = 1 / physics.fs_hz = {1 / fs_hz:g} s, got dt = {sys.dt}",
+        )
         self.sys = sys
         self.A, self.B = np.asarray(sys.A, float), np.asarray(sys.B, float).reshape(-1)
         self.C, self.D = np.asarray(sys.C, float).reshape(-1), float(np.asarray(sys.D).reshape(-1)[0])
@@ -478,8 +534,9 @@ def load_z_controller(stage_config, z: ZLoopConfig, fs_hz: float):
     except Exception as exc:
         raise ConfigError(f"z.controller {spec}: the factory failed: {type(exc).__name__}: {exc}") from None
     if isinstance(made, control.TransferFunction):
-        raise ConfigError(f"z.controller {spec}: return a discrete control.StateSpace (control.ss(tf)), not a "
-                          "TransferFunction")
+        raise ConfigError(
+            f"z.controller {spec}: return a discrete control.StateSpace (control.ss(tf)), not a TransferFunction"
+        )
     if isinstance(made, control.StateSpace):
         return ZController(made, fs_hz, spec), None
     return ObjectZController(made, spec), None

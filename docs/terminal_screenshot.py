@@ -33,8 +33,14 @@ def run_in_terminal(script: Path, args: list[str], cols: int = COLS) -> tuple[in
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, cols, 0, 0))
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, str(script), *args], stdin=slave, stdout=slave, stderr=slave,
-                         close_fds=True, cwd=script.parent.parent)
+    p = subprocess.Popen(
+        [sys.executable, str(script), *args],
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        close_fds=True,
+        cwd=script.parent.parent,
+    )
     os.close(slave)
     chunks = []
     try:
@@ -104,8 +110,7 @@ def render(lines: list[str], path: Path, title: str) -> None:
     fig = plt.figure(figsize=(COLS * 0.085, h), facecolor="#1e1e1e")
     fig.text(0.01, 1 - 0.11 / h, title, color="#9cdcfe", family="monospace", fontsize=9, va="top")
     for i, line in enumerate(lines):
-        fig.text(0.01, 1 - (0.33 + 0.22 * i) / h, line, color="#d4d4d4", family="monospace",
-                 fontsize=9, va="top")
+        fig.text(0.01, 1 - (0.33 + 0.22 * i) / h, line, color="#d4d4d4", family="monospace", fontsize=9, va="top")
     fig.savefig(path, dpi=110, facecolor=fig.get_facecolor())
     plt.close(fig)
 

@@ -52,20 +52,37 @@ def cav_clv(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float, v_ma
     pitch = 2 * r_end / (curves - 1)
     outer_rev_s = 2 * math.pi * r_end / max(v, omega * r_end) if v < omega * r_end else 2 * math.pi / omega
     if outer_rev_s * fs_hz < MIN_SAMPLES_PER_REVOLUTION:
-        raise ConfigError(f"the outer revolution lasts {outer_rev_s * 1e3:.3g} ms: {outer_rev_s * fs_hz:.1f} samples "
-                          f"at {fs_hz:g} Hz, fewer than {MIN_SAMPLES_PER_REVOLUTION}; lower pattern.v_max_mm_s or "
-                          f"raise physics.fs_hz")
+        raise ConfigError(
+            f"the outer revolution lasts {outer_rev_s * 1e3:.3g} ms: {outer_rev_s * fs_hz:.1f} samples "
+            f"at {fs_hz:g} Hz, fewer than {MIN_SAMPLES_PER_REVOLUTION}; lower pattern.v_max_mm_s or "
+            f"raise physics.fs_hz"
+        )
     r_c = min(v / omega, r_end)
     theta_c = 2 * math.pi * r_c / pitch
     t_c = theta_c / omega
     t_total = scan_time_s(r_end, pitch, omega, v)
     t_s, tau = sample_times(t_total, fs_hz)
-    theta = np.where(tau <= t_c, omega * tau,
-                     np.sqrt(theta_c**2 + 4 * math.pi * v * np.maximum(tau - t_c, 0.0) / pitch))
+    theta = np.where(
+        tau <= t_c, omega * tau, np.sqrt(theta_c**2 + 4 * math.pi * v * np.maximum(tau - t_c, 0.0) / pitch)
+    )
     r = pitch * theta / (2 * math.pi)
-    return make_trajectory("cav-clv", t_s, r * np.cos(theta), r * np.sin(theta), pitch_um=pitch, t_total_s=t_total,
-                           curves=curves, radius_um=r_end, fs_hz=fs_hz, r_um=r, theta_rad=theta, omega_rad_s=omega,
-                           v_um_s=v, f_hz=omega / (2 * math.pi), r_switch_um=r_c)
+    return make_trajectory(
+        "cav-clv",
+        t_s,
+        r * np.cos(theta),
+        r * np.sin(theta),
+        pitch_um=pitch,
+        t_total_s=t_total,
+        curves=curves,
+        radius_um=r_end,
+        fs_hz=fs_hz,
+        r_um=r,
+        theta_rad=theta,
+        omega_rad_s=omega,
+        v_um_s=v,
+        f_hz=omega / (2 * math.pi),
+        r_switch_um=r_c,
+    )
 
 
 # one door: a varying scan frequency is shaped by inverting the closed loop (as CLV)

@@ -48,8 +48,10 @@ class LineGratingConfig:
         require_finite_positive("sample.period_um", self.period_um, "µm")
         require_finite_positive("sample.height_nm", self.height_nm, "nm")
         require(0 < self.duty < 1, f"sample.duty must be in (0, 1), got {self.duty}")
-        require(math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
-                f"sample.extent_um must be in [8, 200] µm, got {self.extent_um}")
+        require(
+            math.isfinite(self.extent_um) and 8.0 <= self.extent_um <= 200.0,
+            f"sample.extent_um must be in [8, 200] µm, got {self.extent_um}",
+        )
         require(math.isfinite(self.offset_x_um), f"sample.offset_x_um must be finite, got {self.offset_x_um}")
 
 

@@ -23,8 +23,11 @@ from make_stage_record import LAB_STAGE  # noqa: E402
 
 #: the lab stage's piezo: what the calibration should recover (with LAB_STAGE's linear values)
 LAB_PIEZO = {
-    "scanner.drive": "voltage", "scanner.hysteresis": True, "scanner.hysteresis_voltage_percent": 10.0,
-    "scanner.creep": True, "scanner.creep_gamma_per_decade": 0.015,
+    "scanner.drive": "voltage",
+    "scanner.hysteresis": True,
+    "scanner.hysteresis_voltage_percent": 10.0,
+    "scanner.creep": True,
+    "scanner.creep_gamma_per_decade": 0.015,
 }
 AMPLITUDE_V = 20.0
 CYCLES = 2

@@ -19,11 +19,19 @@ from pathlib import Path
 
 #: the made-up lab stage: what the calibration should recover
 LAB_STAGE = {
-    "physics.fs_hz": 5000.0, "physics.scanner_substeps": 4,  # RK4 true to the mode at 5 kHz (rk4_substeps)
-    "scanner.x.f_n_hz": 640.0, "scanner.x.zeta": 0.008, "scanner.x.gain_um_per_v": 1.2, "scanner.x.io_delay_us": 40.0,
-    "scanner.y.f_n_hz": 655.0, "scanner.y.zeta": 0.012, "scanner.y.gain_um_per_v": 1.05, "scanner.y.io_delay_us": 25.0,
+    "physics.fs_hz": 5000.0,
+    "physics.scanner_substeps": 4,  # RK4 true to the mode at 5 kHz (rk4_substeps)
+    "scanner.x.f_n_hz": 640.0,
+    "scanner.x.zeta": 0.008,
+    "scanner.x.gain_um_per_v": 1.2,
+    "scanner.x.io_delay_us": 40.0,
+    "scanner.y.f_n_hz": 655.0,
+    "scanner.y.zeta": 0.012,
+    "scanner.y.gain_um_per_v": 1.05,
+    "scanner.y.io_delay_us": 25.0,
     "scanner.coupling_db": -33.0,
-    "sensor.noise_nm_rms": 2.0, "sensor.seed": 11,
+    "sensor.noise_nm_rms": 2.0,
+    "sensor.seed": 11,
 }
 DURATION_S = 2.6
 OUT = Path(__file__).with_name("stage_record.csv")

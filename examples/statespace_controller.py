@@ -78,8 +78,9 @@ def make(stage_config, fs_hz: float) -> control.StateSpace:
 def main(argv=None) -> int:
     from twin.app.cli import main as afm_twin
 
-    return afm_twin(["imaging", "--controller", f"{Path(__file__).resolve()}:make",
-                     *(sys.argv[1:] if argv is None else argv)])
+    return afm_twin(
+        ["imaging", "--controller", f"{Path(__file__).resolve()}:make", *(sys.argv[1:] if argv is None else argv)]
+    )
 
 
 if __name__ == "__main__":

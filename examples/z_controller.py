@@ -42,8 +42,9 @@ def design(stage_config, fs_hz: float) -> tuple[control.StateSpace, dict]:
 
     T = 1.0 / fs_hz
     wc = 2 * math.pi * CORNER_OVER_MODE * stage_config.scanner.z.f_n_hz
-    lowpass = control.sample_system(control.tf([wc**2], [1.0, 2 * CORNER_ZETA * wc, wc**2]), T, "tustin",
-                                    prewarp_frequency=wc)
+    lowpass = control.sample_system(
+        control.tf([wc**2], [1.0, 2 * CORNER_ZETA * wc, wc**2]), T, "tustin", prewarp_frequency=wc
+    )
     integ = control.tf([T, 0.0], [1.0, -1.0], T)  # backward rectangle: T z / (z - 1)
     loop1 = integ * lowpass * z_plant(stage_config, fs_hz)  # the loop at unit integral gain
     gm1 = control.stability_margins(loop1, method="frd")[0]
@@ -54,8 +55,12 @@ def design(stage_config, fs_hz: float) -> tuple[control.StateSpace, dict]:
     k = int(np.argmax(phase <= -180.0 + MIN_PHASE_MARGIN_DEG))
     ki = min(ki, 1.0 / float(np.abs(h[k - 1])))  # ... or the phase margin's
     gm, pm, _, _, _, w_pm = control.stability_margins(ki * loop1, method="frd")
-    info = {"ki_v_per_nm_s": ki, "gain_margin_db": 20 * math.log10(gm), "phase_margin_deg": float(pm),
-            "crossover_hz": float(w_pm) / (2 * math.pi)}
+    info = {
+        "ki_v_per_nm_s": ki,
+        "gain_margin_db": 20 * math.log10(gm),
+        "phase_margin_deg": float(pm),
+        "crossover_hz": float(w_pm) / (2 * math.pi),
+    }
     if info["gain_margin_db"] < MIN_GAIN_MARGIN_DB - 0.05 or info["phase_margin_deg"] < MIN_PHASE_MARGIN_DEG - 0.5:
         raise ValueError(f"integral + low-pass design misses its margins: {info}")
     return -control.ss(ki * integ * lowpass), info
@@ -69,8 +74,16 @@ def make(stage_config, z_config, fs_hz: float) -> control.StateSpace:
 def main(argv=None) -> int:
     from twin.app.cli import main as afm_twin
 
-    return afm_twin(["imaging", "--feedback", "constant-force", "--z-controller", f"{Path(__file__).resolve()}:make",
-                     *(sys.argv[1:] if argv is None else argv)])
+    return afm_twin(
+        [
+            "imaging",
+            "--feedback",
+            "constant-force",
+            "--z-controller",
+            f"{Path(__file__).resolve()}:make",
+            *(sys.argv[1:] if argv is None else argv),
+        ]
+    )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,14 @@ from twin.io.records import read_record
 def bode_figure(calibration, checks):
     """Per axis: the record's FRF, the fit and the calibrated twin's FRF, and the coherence."""
     axes_ = sorted(calibration.axes)
-    fig, axs = plt.subplots(3, len(axes_), figsize=(6 * len(axes_), 9), squeeze=False, sharex=True,
-                            gridspec_kw={"height_ratios": [3, 3, 1.3]})
+    fig, axs = plt.subplots(
+        3,
+        len(axes_),
+        figsize=(6 * len(axes_), 9),
+        squeeze=False,
+        sharex=True,
+        gridspec_kw={"height_ratios": [3, 3, 1.3]},
+    )
     for c, ax in enumerate(axes_):
         a, v = calibration.axes[ax], checks[ax]
         d = a.frf
@@ -60,9 +66,11 @@ def bode_figure(calibration, checks):
         band = (f >= lo) & (f <= hi)
         Hfit = a.fit.frequency_response(f)[:, 0, 0]
         am, ap, ac = axs[0, c], axs[1, c], axs[2, c]
-        for H, lab, kw in ((d.H[:, 0, 0], "record (H1, Welch)", dict(color="0.55", lw=0.8)),
-                           (Hfit, f"fit, order {a.fit.order}", dict(color="C0", lw=1.3)),
-                           (v.twin_H, "calibrated twin (MuJoCo, record's drives)", dict(color="C1", lw=1.0, ls="--"))):
+        for H, lab, kw in (
+            (d.H[:, 0, 0], "record (H1, Welch)", dict(color="0.55", lw=0.8)),
+            (Hfit, f"fit, order {a.fit.order}", dict(color="C0", lw=1.3)),
+            (v.twin_H, "calibrated twin (MuJoCo, record's drives)", dict(color="C1", lw=1.0, ls="--")),
+        ):
             am.semilogx(f[band], 20 * np.log10(np.abs(H[band])), label=lab, **kw)
             ap.semilogx(f[band], np.degrees(np.unwrap(np.angle(H[band]))), **kw)
         ac.semilogx(f[band], d.coherence[band, 0, 0], color="C2", lw=0.8)
@@ -70,11 +78,16 @@ def bode_figure(calibration, checks):
         for x_ in (am, ap, ac):
             x_.axvline(v.check_hi_hz, color="k", lw=0.6, ls=":")
             x_.grid(True, which="both", alpha=0.3)
-        am.set_title(f"{ax}: f_n {a.f_n_hz:.2f} Hz, ζ {a.zeta:.5f}, gain {a.gain_um_per_v:.4f} µm/V, "
-                     f"IO delay {a.io_delay_us:.1f} µs\ntwin vs record up to {v.check_hi_hz:.0f} Hz: "
-                     f"{v.max_mag_db_to_check:.2f} dB, {v.max_phase_deg_to_check:.1f}°", fontsize=9)
+        am.set_title(
+            f"{ax}: f_n {a.f_n_hz:.2f} Hz, ζ {a.zeta:.5f}, gain {a.gain_um_per_v:.4f} µm/V, "
+            f"IO delay {a.io_delay_us:.1f} µs\ntwin vs record up to {v.check_hi_hz:.0f} Hz: "
+            f"{v.max_mag_db_to_check:.2f} dB, {v.max_phase_deg_to_check:.1f}°",
+            fontsize=9,
+        )
         label_bode_column(am, ap, ac)
-    fig.suptitle("Calibration: the record, the fit and the calibrated twin (the fitted band; dotted: 1.5 f_n)", fontsize=10)
+    fig.suptitle(
+        "Calibration: the record, the fit and the calibrated twin (the fitted band; dotted: 1.5 f_n)", fontsize=10
+    )
     fig.tight_layout()
     return fig
 
@@ -86,15 +99,20 @@ def loops_figure(loops):
     for c, ax in enumerate(axes_):
         v, a = loops[ax], axs[0, c]
         a.plot(v.drive_v, v.record_um, color="0.55", lw=0.8, label=f"record ({v.record_loop_width_percent:.2f} %)")
-        a.plot(v.drive_v, v.twin_um, color="C1", lw=1.0, ls="--",
-               label=f"calibrated twin ({v.twin_loop_width_percent:.2f} %)")
+        a.plot(
+            v.drive_v,
+            v.twin_um,
+            color="C1",
+            lw=1.0,
+            ls="--",
+            label=f"calibrated twin ({v.twin_loop_width_percent:.2f} %)",
+        )
         a.set_xlabel(f"drive {ax} (V)")
         a.set_ylabel(f"sensor {ax} (µm)")
         a.set_title(f"{ax}: {v.source}", fontsize=9)
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
-    fig.suptitle("Hysteresis: the record's loop and the calibrated twin's (MuJoCo, the record's drives)",
-                 fontsize=10)
+    fig.suptitle("Hysteresis: the record's loop and the calibrated twin's (MuJoCo, the record's drives)", fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -111,20 +129,36 @@ def record_to_rerun(rec, calibration, checks, record_s: float):
         t_off = float(t[-1]) + 1.0 / r.fs_hz
     for ax, a in calibration.axes.items():
         f = a.frf.f_hz
-        rec.log_bode(ax, f, {"record": a.frf.H[:, 0, 0], "fit": a.fit.frequency_response(f)[:, 0, 0],
-                             "calibrated twin": checks[ax].twin_H})
+        rec.log_bode(
+            ax,
+            f,
+            {
+                "record": a.frf.H[:, 0, 0],
+                "fit": a.fit.frequency_response(f)[:, 0, 0],
+                "calibrated twin": checks[ax].twin_H,
+            },
+        )
         rec.log_frequency_series(f"frf/{ax}/coherence", f, a.frf.coherence[:, 0, 0])
 
 
 def main(argv=None) -> int:
     sc = Scenario("calibrate", __doc__)
-    sc.parser.add_argument("--record", metavar="FILE", action="append", required=True,
-                           help="identification record (.csv, .npz, .h5[:/group]); give it twice for one "
-                                "record per axis")
-    sc.parser.add_argument("--tier", choices=["scanner", "full"], default="scanner",
-                           help="stage tier the calibrated twin is checked on (default scanner)")
-    sc.parser.add_argument("--record-s", type=float, default=2.0,
-                           help="seconds of each record written to the recording (default 2)")
+    sc.parser.add_argument(
+        "--record",
+        metavar="FILE",
+        action="append",
+        required=True,
+        help="identification record (.csv, .npz, .h5[:/group]); give it twice for one record per axis",
+    )
+    sc.parser.add_argument(
+        "--tier",
+        choices=["scanner", "full"],
+        default="scanner",
+        help="stage tier the calibrated twin is checked on (default scanner)",
+    )
+    sc.parser.add_argument(
+        "--record-s", type=float, default=2.0, help="seconds of each record written to the recording (default 2)"
+    )
     with sc.start(argv) as run:
         args = run.args
         base = run.stage_config()
@@ -133,8 +167,9 @@ def main(argv=None) -> int:
         if args.quick:
             settings.ident = settings.ident.quick()
         records = [read_record(p) for p in args.record]  # refused here, before anything runs
-        run.summary["records"] = [{"file": r.source, "fs_hz": r.fs_hz, "duration_s": r.duration_s,
-                                   "n_samples": r.n_samples} for r in records]
+        run.summary["records"] = [
+            {"file": r.source, "fs_hz": r.fs_hz, "duration_s": r.duration_s, "n_samples": r.n_samples} for r in records
+        ]
         run.stage(f"fitting the twin to {len(records)} record(s)")
         cal = calibrate(records, base, settings)
 
@@ -146,27 +181,43 @@ def main(argv=None) -> int:
         toml_path = run.path("calibrated.toml")
         atomic_write_bytes(toml_path, calibration_toml(cal).encode())
         for ax, a in cal.axes.items():
-            run.summary[ax] = {**a.parameters(), "from_subspace_fit": a.subspace, "delay_us": a.delay_us,
-                               "source": a.source, "coherent_fraction": a.coherent_fraction,
-                               "fit_error": a.fit.fit_error, "verification": checks[ax].to_summary()}
-        run.summary.update({
-            "tier": args.tier,
-            "calibrated": cal.values,
-            "provenance": cal.provenance,
-            "not_calibrated": [f"scanner.{ax}" for ax in ("x", "y") if ax not in cal.axes],
-            "coupling_db_by_direction": cal.coupling_db,
-            "sensor_noise_nm_rms": cal.noise_nm_rms,
-            "config_file": toml_path.name,
-            "settings": to_dict(settings),
-            "quasi_static_records": [r.source for r in cal.quasi_static_records],
-            "hysteresis_loop_width_percent": {ax: v.to_summary() for ax, v in sorted(loops.items())},
-            "creep_gamma_per_decade": {ax: a.fit.creep_gamma_per_decade for ax, a in sorted(cal.quasi_static.items())},
-            "quasi_static_fit": {ax: {"gain_um_per_v": a.fit.gain_um_per_v,
-                                      "loop_width_percent_at_full_range": a.fit.loop_width_percent,
-                                      "residual_nm_rms": a.fit.residual_nm_rms, "hold_s": a.hold_s,
-                                      "source": a.source} for ax, a in sorted(cal.quasi_static.items())},
-            "not_identified": cal.not_identified,
-        })
+            run.summary[ax] = {
+                **a.parameters(),
+                "from_subspace_fit": a.subspace,
+                "delay_us": a.delay_us,
+                "source": a.source,
+                "coherent_fraction": a.coherent_fraction,
+                "fit_error": a.fit.fit_error,
+                "verification": checks[ax].to_summary(),
+            }
+        run.summary.update(
+            {
+                "tier": args.tier,
+                "calibrated": cal.values,
+                "provenance": cal.provenance,
+                "not_calibrated": [f"scanner.{ax}" for ax in ("x", "y") if ax not in cal.axes],
+                "coupling_db_by_direction": cal.coupling_db,
+                "sensor_noise_nm_rms": cal.noise_nm_rms,
+                "config_file": toml_path.name,
+                "settings": to_dict(settings),
+                "quasi_static_records": [r.source for r in cal.quasi_static_records],
+                "hysteresis_loop_width_percent": {ax: v.to_summary() for ax, v in sorted(loops.items())},
+                "creep_gamma_per_decade": {
+                    ax: a.fit.creep_gamma_per_decade for ax, a in sorted(cal.quasi_static.items())
+                },
+                "quasi_static_fit": {
+                    ax: {
+                        "gain_um_per_v": a.fit.gain_um_per_v,
+                        "loop_width_percent_at_full_range": a.fit.loop_width_percent,
+                        "residual_nm_rms": a.fit.residual_nm_rms,
+                        "hold_s": a.hold_s,
+                        "source": a.source,
+                    }
+                    for ax, a in sorted(cal.quasi_static.items())
+                },
+                "not_identified": cal.not_identified,
+            }
+        )
         run.stage("figures and recording")
         run.save_figure(bode_figure(cal, checks), "bode.png")
         if loops:
@@ -174,13 +225,17 @@ def main(argv=None) -> int:
         rec = run.recorder
         rec.log_config({"calibrated": to_dict(cal.config), "settings": to_dict(settings)})
         record_to_rerun(rec, cal, checks, args.record_s)
-        parts = [f"{ax} {a.f_n_hz:.2f} Hz ζ {a.zeta:.5f} {a.gain_um_per_v:.4f} µm/V "
-                 f"(twin vs record ≤ {checks[ax].max_mag_db_to_check:.2f} dB / "
-                 f"{checks[ax].max_phase_deg_to_check:.1f}° to {checks[ax].check_hi_hz:.0f} Hz, static gain "
-                 f"{checks[ax].low_frequency_gain_error_percent:+.2f} %)"
-                 for ax, a in sorted(cal.axes.items())]
-        parts += [f"{ax} loop {v.record_loop_width_percent:.2f} % (twin {v.twin_loop_width_percent:.2f} %)"
-                  for ax, v in sorted(loops.items())]
+        parts = [
+            f"{ax} {a.f_n_hz:.2f} Hz ζ {a.zeta:.5f} {a.gain_um_per_v:.4f} µm/V "
+            f"(twin vs record ≤ {checks[ax].max_mag_db_to_check:.2f} dB / "
+            f"{checks[ax].max_phase_deg_to_check:.1f}° to {checks[ax].check_hi_hz:.0f} Hz, static gain "
+            f"{checks[ax].low_frequency_gain_error_percent:+.2f} %)"
+            for ax, a in sorted(cal.axes.items())
+        ]
+        parts += [
+            f"{ax} loop {v.record_loop_width_percent:.2f} % (twin {v.twin_loop_width_percent:.2f} %)"
+            for ax, v in sorted(loops.items())
+        ]
         if cal.not_identified:
             parts.append("not identified: " + ", ".join(cal.not_identified))
         run.finish("; ".join(parts) + f"; written {toml_path.name}")

@@ -37,8 +37,15 @@ from controllers.loops import ControllerSettings
 from controllers.z_loop import ZLoopConfig, ZLoopSection, design_z_loop
 from twin.app.scenario import Scenario, number_list
 from twin.core.config import help_text, to_dict
-from twin.imaging import (ImagingSection, ImagingSettings, form_images, frame_samples, image_quality_summary,
-                          run_scan, signal_image)
+from twin.imaging import (
+    ImagingSection,
+    ImagingSettings,
+    form_images,
+    frame_samples,
+    image_quality_summary,
+    run_scan,
+    signal_image,
+)
 from twin.imaging.force_metrics import contact_loss, edge_rise, tip_record
 
 #: a first-order loop's 10-90 % rise time is this over its bandwidth
@@ -54,25 +61,43 @@ def one_row(cfg, loop, s: ImagingSettings, z, progress_enabled: bool) -> tuple[d
     q = image_quality_summary(images, truth, traj.pixel_pitch_um, cfg)["planned"]
     frame = frame_samples(acq, traj.lead_in_s)
     rec = tip_record(frame, cfg)
-    row = {"feedback": s.feedback, "freq_hz": s.freq_hz, "image_signal": signal,
-           **{k: q.get(k, float("nan")) for k in ("step_height_nm", "period_um", "height_rms_error_nm", "ssim")},
-           "peak_force_nN": float(np.max(rec.force_nN)), "mean_force_nN": float(np.mean(rec.force_nN)),
-           **contact_loss(rec), **edge_rise(rec, traj.pixel_pitch_um),
-           "pixel_pitch_um": traj.pixel_pitch_um, "t_total_s": traj.t_total_s, "wall_s": info.get("wall_s"),
-           "lever_stepping_used": info.get("lever_stepping_used")}
+    row = {
+        "feedback": s.feedback,
+        "freq_hz": s.freq_hz,
+        "image_signal": signal,
+        **{k: q.get(k, float("nan")) for k in ("step_height_nm", "period_um", "height_rms_error_nm", "ssim")},
+        "peak_force_nN": float(np.max(rec.force_nN)),
+        "mean_force_nN": float(np.mean(rec.force_nN)),
+        **contact_loss(rec),
+        **edge_rise(rec, traj.pixel_pitch_um),
+        "pixel_pitch_um": traj.pixel_pitch_um,
+        "t_total_s": traj.t_total_s,
+        "wall_s": info.get("wall_s"),
+        "lever_stepping_used": info.get("lever_stepping_used"),
+    }
     err_img = None
     if force:
         err_img = signal_image(acq, traj, rmaps["planned"], "error", s.reconstruction)
         zl = info["z_loop"]
-        row.update(error_rms_nm=float(np.sqrt(np.nanmean(err_img**2))),
-                   error_samples_rms_nm=float(np.sqrt(np.mean(frame.error_nm**2))),
-                   z_bandwidth_hz=zl["bandwidth_hz"], z_crossover_hz=zl["crossover_hz"])
+        row.update(
+            error_rms_nm=float(np.sqrt(np.nanmean(err_img**2))),
+            error_samples_rms_nm=float(np.sqrt(np.mean(frame.error_nm**2))),
+            z_bandwidth_hz=zl["bandwidth_hz"],
+            z_crossover_hz=zl["crossover_hz"],
+        )
         v_star = traj.pixel_pitch_um * zl["bandwidth_hz"] / RISE_PER_BANDWIDTH  # µm/s
         row["predicted_rise_us"] = RISE_PER_BANDWIDTH / zl["bandwidth_hz"] * 1e6
         row["speed_for_one_pixel_rise_um_s"] = v_star
         row["outer_speed_um_s"] = 2 * math.pi * s.freq_hz * s.radius_um
-    return row, {"image": images["planned"], "error": err_img, "extent": rmaps["planned"].extent_um,
-                 "truth": truth, "traj": traj, "acq": acq, "res": res}
+    return row, {
+        "image": images["planned"],
+        "error": err_img,
+        "extent": rmaps["planned"].extent_um,
+        "truth": truth,
+        "traj": traj,
+        "acq": acq,
+        "res": res,
+    }
 
 
 def figures(rows, shown, title):
@@ -92,16 +117,31 @@ def figures(rows, shown, title):
                 continue
             row, data = part
             lo, hi = np.nanpercentile(data["image"], [0.5, 99.5])
-            image_axes(ax, data["image"], data["extent"], f"{freq:g} Hz: {what}\nstep {row['step_height_nm']:.2f} nm, "
-                       f"period {row['period_um']:.3f} µm", vmin=lo, vmax=hi, label="nm")
+            image_axes(
+                ax,
+                data["image"],
+                data["extent"],
+                f"{freq:g} Hz: {what}\nstep {row['step_height_nm']:.2f} nm, period {row['period_um']:.3f} µm",
+                vmin=lo,
+                vmax=hi,
+                label="nm",
+            )
         ax = axes[2, j]
         if cf is None:
             ax.axis("off")
             continue
         row, data = cf
         e = np.nanpercentile(np.abs(data["error"]), 99.5) or 1.0
-        image_axes(ax, data["error"], data["extent"], f"{freq:g} Hz: error image, rms {row['error_rms_nm']:.2f} nm",
-                   cmap="coolwarm", vmin=-e, vmax=e, label="nm")
+        image_axes(
+            ax,
+            data["error"],
+            data["extent"],
+            f"{freq:g} Hz: error image, rms {row['error_rms_nm']:.2f} nm",
+            cmap="coolwarm",
+            vmin=-e,
+            vmax=e,
+            label="nm",
+        )
     fig.suptitle(title)
     fig.tight_layout()
 
@@ -114,10 +154,18 @@ def figures(rows, shown, title):
         a2.plot(f, [100 * r["edges_slower_than_a_pixel"] for r in rs], "o-", label=f"constant force, f_bw {bw} Hz")
     ch_rows = sorted([r for r in rows if r["feedback"] == "constant-height"], key=lambda r: r["freq_hz"])
     if ch_rows:
-        a1.plot([r["freq_hz"] for r in ch_rows], [r["step_height_nm"] / 10 for r in ch_rows], "k--",
-                label="constant-height step / 10 (the target)")
-        a2.plot([r["freq_hz"] for r in ch_rows], [100 * r["edges_slower_than_a_pixel"] for r in ch_rows], "ks--",
-                label="constant height (the lever)")
+        a1.plot(
+            [r["freq_hz"] for r in ch_rows],
+            [r["step_height_nm"] / 10 for r in ch_rows],
+            "k--",
+            label="constant-height step / 10 (the target)",
+        )
+        a2.plot(
+            [r["freq_hz"] for r in ch_rows],
+            [100 * r["edges_slower_than_a_pixel"] for r in ch_rows],
+            "ks--",
+            label="constant height (the lever)",
+        )
     a1.set_xscale("log")
     a1.set_xlabel("CAV frequency (Hz)")
     a1.set_ylabel("nm")
@@ -136,9 +184,12 @@ def main(argv=None) -> int:
     sc = Scenario("constant_force", __doc__)
     p = sc.parser
     p.add_argument("--freqs-hz", default="5,30,90", help="CAV frequencies (Hz, comma separated; default %(default)s)")
-    p.add_argument("--z-bandwidth-hz", default="0,300",
-                   help="z loop crossovers to run (Hz, comma separated; 0 = the highest the margins allow; "
-                        "default %(default)s; " + help_text(ZLoopConfig, "bandwidth_hz", "--set z.bandwidth_hz alone") + ")")
+    p.add_argument(
+        "--z-bandwidth-hz",
+        default="0,300",
+        help="z loop crossovers to run (Hz, comma separated; 0 = the highest the margins allow; "
+        "default %(default)s; " + help_text(ZLoopConfig, "bandwidth_hz", "--set z.bandwidth_hz alone") + ")",
+    )
     p.add_argument("--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "curves per scan"))
     p.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingSettings, "radius_um", "scan radius"))
     p.add_argument("--no-constant-height", action="store_true", help="skip the constant-height rows")
@@ -146,8 +197,9 @@ def main(argv=None) -> int:
         a = run.args
         cfg = run.stage_config()
         loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), ZLoopSection(),
-                                 free_sections=("pattern",))
+        run.check_overrides_used(
+            cfg, ControllerSettings(), ImagingSection(), ZLoopSection(), free_sections=("pattern",)
+        )
         base = run.config_for(ImagingSection()).imaging
         z0 = run.config_for(ZLoopSection()).z.validate()
         base.mode = "cav"
@@ -171,9 +223,16 @@ def main(argv=None) -> int:
         for f, fb, _ in settings:  # every scan checked before the first runs
             s = type(base)(**{**vars(base), "freq_hz": f, "feedback": fb})
             s.validate()
-        run.summary.update({"radius_um": base.radius_um, "curves": base.curves, "freqs_hz": freqs,
-                            "z_bandwidths_hz": bandwidths, "setpoint_nm": z0.setpoint_nm,
-                            "z_designs": {str(bw): d for bw, (_, d) in designs.items()}})
+        run.summary.update(
+            {
+                "radius_um": base.radius_um,
+                "curves": base.curves,
+                "freqs_hz": freqs,
+                "z_bandwidths_hz": bandwidths,
+                "setpoint_nm": z0.setpoint_nm,
+                "z_designs": {str(bw): d for bw, (_, d) in designs.items()},
+            }
+        )
         run.recorder.log_config({"stage": to_dict(cfg), "z": to_dict(z0), "imaging": to_dict(base)})
         rows, shown = [], {}
         for i, (f, fb, bw) in enumerate(settings, 1):
@@ -190,13 +249,16 @@ def main(argv=None) -> int:
             run.recorder.log_image(f"image/{prefix}/{row['image_signal']}", data["image"])
             if data["error"] is not None:
                 run.recorder.log_image(f"image/{prefix}/error", data["error"])
-            run.say(f"  {fb:15s} {f:6g} Hz" + (f" f_bw {row['z_bandwidth_hz']:6.0f} Hz" if bw is not None else " " * 15)
-                  + f": step {row['step_height_nm']:.2f} nm, period {row['period_um']:.3f} µm, "
-                  + (f"error rms {row['error_rms_nm']:.2f} nm, " if bw is not None else "")
-                  + f"peak force {row['peak_force_nN']:.2f} nN, lift-offs {row['lift_offs']} "
-                  f"({row['lift_offs_after_down_steps']} after down-steps), up-step rise {row['rise_distance_nm']:.0f} nm "
-                  f"= {row['rise_pixels']:.2f} px, {row['edges_slower_than_a_pixel'] * 100:.0f} % of {row['edges']} "
-                  f"slower than a pixel")
+            run.say(
+                f"  {fb:15s} {f:6g} Hz"
+                + (f" f_bw {row['z_bandwidth_hz']:6.0f} Hz" if bw is not None else " " * 15)
+                + f": step {row['step_height_nm']:.2f} nm, period {row['period_um']:.3f} µm, "
+                + (f"error rms {row['error_rms_nm']:.2f} nm, " if bw is not None else "")
+                + f"peak force {row['peak_force_nN']:.2f} nN, lift-offs {row['lift_offs']} "
+                f"({row['lift_offs_after_down_steps']} after down-steps), up-step rise {row['rise_distance_nm']:.0f} nm "
+                f"= {row['rise_pixels']:.2f} px, {row['edges_slower_than_a_pixel'] * 100:.0f} % of {row['edges']} "
+                f"slower than a pixel"
+            )
         run.summary["rows"] = rows
         run.stage("figures")
         title = f"TGQ1, CAV, {base.curves} curves, r = {base.radius_um:g} µm, set-point {z0.setpoint_nm:g} nm"
@@ -205,10 +267,13 @@ def main(argv=None) -> int:
         run.save_figure(fig2, "constant_force_rows.png")
         force_rows = [r for r in rows if r["feedback"] == "constant-force"]
         slow = min(force_rows, key=lambda r: r["freq_hz"]) if force_rows else None
-        run.finish(f"{len(rows)} scans; slowest constant force ({slow['freq_hz']:g} Hz, f_bw "
-                   f"{slow['z_bandwidth_hz']:.0f} Hz): step {slow['step_height_nm']:.2f} nm, period "
-                   f"{slow['period_um']:.3f} µm, error rms {slow['error_rms_nm']:.2f} nm" if slow else
-                   f"{len(rows)} scans")
+        run.finish(
+            f"{len(rows)} scans; slowest constant force ({slow['freq_hz']:g} Hz, f_bw "
+            f"{slow['z_bandwidth_hz']:.0f} Hz): step {slow['step_height_nm']:.2f} nm, period "
+            f"{slow['period_um']:.3f} µm, error rms {slow['error_rms_nm']:.2f} nm"
+            if slow
+            else f"{len(rows)} scans"
+        )
     return 0
 
 

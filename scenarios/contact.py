@@ -67,8 +67,10 @@ def with_contact(cfg, **changes):
         out = replace(out, lever=replace(cfg.lever, second_mode=bool(second)))
     if angle is not None:
         if not hasattr(cfg.sample, "wall_angle_deg"):
-            raise ConfigError("--wall-angles needs the TGQ1 sample (sample.wall_angle_deg); the configured sample "
-                              "has no sidewall angle")
+            raise ConfigError(
+                "--wall-angles needs the TGQ1 sample (sample.wall_angle_deg); the configured sample "
+                "has no sidewall angle"
+            )
         out = replace(out, sample=replace(cfg.sample, wall_angle_deg=angle))
     return out.validate()
 
@@ -83,8 +85,12 @@ def force_indentation(cfg) -> dict:
         c = with_contact(cfg, law=law, restitution=0.0, surface_energy_j_per_m2=0.0)
         forces_nN = tuple(np.geomspace(c.contact.hertz_min_nN, c.contact.hertz_max_nN, FORCE_POINTS))
         f, d = measure_force_indentation(Stage(c, tier="full"), forces_nN)
-        out[law] = {"force_nN": f.tolist(), "indentation_nm": d.tolist(), "exponent": fitted_exponent(f, d),
-                    "hertz_force_nN": hertz_force_nN(d, c.lever.tip_radius_nm, c.contact).tolist()}
+        out[law] = {
+            "force_nN": f.tolist(),
+            "indentation_nm": d.tolist(),
+            "exponent": fitted_exponent(f, d),
+            "hertz_force_nN": hertz_force_nN(d, c.lever.tip_radius_nm, c.contact).tolist(),
+        }
     return out
 
 
@@ -95,18 +101,31 @@ def ringing_rows(cfg, loop, freqs, settings, sample_hz, progress) -> tuple[list,
     rows, traces = [], {}
     for label, changes in settings:
         c = with_contact(cfg, **changes)
-        changes = {"restitution": c.contact.restitution, "surface_energy_j_per_m2": c.contact.surface_energy_j_per_m2,
-                   "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None), "second_mode": c.lever.second_mode,
-                   "contact_dt_us": c.physics.contact_dt_us}
+        changes = {
+            "restitution": c.contact.restitution,
+            "surface_energy_j_per_m2": c.contact.surface_energy_j_per_m2,
+            "wall_angle_deg": getattr(c.sample, "wall_angle_deg", None),
+            "second_mode": c.lever.second_mode,
+            "contact_dt_us": c.physics.contact_dt_us,
+        }
         for f in freqs:
             # dense: an underdamped contact may never rest, which the event-driven pass needs (it refuses then)
             tr = ringing_trace(c, loop, f, 6.0, sample_hz, progress, lever_stepping="dense")
             o = tr["outer"]
             after = ringing_after_up_steps(tr["tip_nm"][o], tr["topo_nm"][o], c.lever.preload_nm, sample_hz)
-            rows.append({"setting": label, **changes, "law": c.contact.law, "freq_hz": f,
-                         "edge_speed_mm_s": tr["edge_speed_mm_s"], "ringing_hz": tr["ringing_hz"],
-                         "spectral_peak_hz": tr["spectral_peak_hz"], "off_surface_fraction": tr["flight_fraction"],
-                         **after})
+            rows.append(
+                {
+                    "setting": label,
+                    **changes,
+                    "law": c.contact.law,
+                    "freq_hz": f,
+                    "edge_speed_mm_s": tr["edge_speed_mm_s"],
+                    "ringing_hz": tr["ringing_hz"],
+                    "spectral_peak_hz": tr["spectral_peak_hz"],
+                    "off_surface_fraction": tr["flight_fraction"],
+                    **after,
+                }
+            )
             traces[(label, f)] = tr
     return rows, traces
 
@@ -118,14 +137,22 @@ def figure(fi, traces, shown, cfg):
     ax = axes[0, 0]
     for law, st in (("soft", "o-"), ("hertz", "s-")):
         r = fi[law]
-        ax.loglog(r["indentation_nm"], r["force_nN"], st, label=f"MuJoCo, contact.law = {law} (exponent "
-                  f"{r['exponent']:.2f})")
-    d = np.geomspace(min(fi["soft"]["indentation_nm"] + fi["hertz"]["indentation_nm"]),
-                     max(fi["soft"]["indentation_nm"] + fi["hertz"]["indentation_nm"]), 50)
+        ax.loglog(
+            r["indentation_nm"], r["force_nN"], st, label=f"MuJoCo, contact.law = {law} (exponent {r['exponent']:.2f})"
+        )
+    d = np.geomspace(
+        min(fi["soft"]["indentation_nm"] + fi["hertz"]["indentation_nm"]),
+        max(fi["soft"]["indentation_nm"] + fi["hertz"]["indentation_nm"]),
+        50,
+    )
     from twin.model.contact import hertz_force_nN, reduced_modulus_gpa
 
-    ax.loglog(d, hertz_force_nN(d, cfg.lever.tip_radius_nm, cfg.contact), "k--",
-              label=f"Hertz, E* = {reduced_modulus_gpa(cfg.contact):.1f} GPa, R = {cfg.lever.tip_radius_nm:g} nm")
+    ax.loglog(
+        d,
+        hertz_force_nN(d, cfg.lever.tip_radius_nm, cfg.contact),
+        "k--",
+        label=f"Hertz, E* = {reduced_modulus_gpa(cfg.contact):.1f} GPa, R = {cfg.lever.tip_radius_nm:g} nm",
+    )
     ax.set_xlabel("indentation (nm)")
     ax.set_ylabel("force (nN)")
     ax.set_title("force-indentation of the tip on the floor")
@@ -154,23 +181,41 @@ def main(argv=None) -> int:
     sc = Scenario("contact", __doc__)
     p = sc.parser
     p.add_argument("--restitutions", default="0,0.5,0.9", help="contact.restitution values (default %(default)s)")
-    p.add_argument("--surface-energies", default="0,0.03,0.072",
-                   help="contact.surface_energy_j_per_m2 values, J/m^2 (default %(default)s: none, dry N2, a water "
-                        "meniscus)")
-    p.add_argument("--wall-angles", default="90,45,30",
-                   help="TGQ1 sidewall angles, degrees above the floor, of the Fig. 16 rerun (default %(default)s: "
-                        "the box limit, and slopes the 30 nm tip touches; each angle other than the configured one "
-                        "adds a row at e = 0, no adhesion)")
-    p.add_argument("--no-second-mode", action="store_true",
-                   help="leave out the row with the lever's second flexural mode (lever.second_mode, at e = 0)")
-    p.add_argument("--fine-restitution", type=float, default=0.95,
-                   help="a contact.restitution from the physical range 0.95-0.99, run at --fine-dt-us steps where "
-                        "it is reachable: one more impact and one more ringing row, with the configured adhesion "
-                        "(default %(default)s; 0 leaves them out)")
-    p.add_argument("--fine-dt-us", type=float, default=0.25,
-                   help="physics.contact_dt_us of the --fine-restitution runs (µs, default %(default)s: 4 steps per "
-                        "µs; 1 µs steps reach e = 0.944 at most)")
-    p.add_argument("--freqs-hz", default="90,120,180", help="CAV frequencies of the Fig. 16 rerun (default %(default)s)")
+    p.add_argument(
+        "--surface-energies",
+        default="0,0.03,0.072",
+        help="contact.surface_energy_j_per_m2 values, J/m^2 (default %(default)s: none, dry N2, a water meniscus)",
+    )
+    p.add_argument(
+        "--wall-angles",
+        default="90,45,30",
+        help="TGQ1 sidewall angles, degrees above the floor, of the Fig. 16 rerun (default %(default)s: "
+        "the box limit, and slopes the 30 nm tip touches; each angle other than the configured one "
+        "adds a row at e = 0, no adhesion)",
+    )
+    p.add_argument(
+        "--no-second-mode",
+        action="store_true",
+        help="leave out the row with the lever's second flexural mode (lever.second_mode, at e = 0)",
+    )
+    p.add_argument(
+        "--fine-restitution",
+        type=float,
+        default=0.95,
+        help="a contact.restitution from the physical range 0.95-0.99, run at --fine-dt-us steps where "
+        "it is reachable: one more impact and one more ringing row, with the configured adhesion "
+        "(default %(default)s; 0 leaves them out)",
+    )
+    p.add_argument(
+        "--fine-dt-us",
+        type=float,
+        default=0.25,
+        help="physics.contact_dt_us of the --fine-restitution runs (µs, default %(default)s: 4 steps per "
+        "µs; 1 µs steps reach e = 0.944 at most)",
+    )
+    p.add_argument(
+        "--freqs-hz", default="90,120,180", help="CAV frequencies of the Fig. 16 rerun (default %(default)s)"
+    )
     p.add_argument("--sample-hz", type=float, default=1e6, help="acquisition rate of the traces (Hz, default 1e6)")
     with sc.start(argv) as run:
         a = run.args
@@ -205,44 +250,89 @@ def main(argv=None) -> int:
 
         for changes in [{"restitution": e} for e in rests] + ([fine] if fine else []):
             restitution_dampratio(with_contact(cfg, **changes))  # refuses an unreachable e (calibrated, cached)
-        run.recorder.log_config({"stage": to_dict(cfg), "restitutions": rests, "surface_energies": gammas,
-                                 "wall_angles_deg": angles, "freqs_hz": freqs})
+        run.recorder.log_config(
+            {
+                "stage": to_dict(cfg),
+                "restitutions": rests,
+                "surface_energies": gammas,
+                "wall_angles_deg": angles,
+                "freqs_hz": freqs,
+            }
+        )
         from twin.model.contact import measure_pull_off, measure_restitution, reduced_modulus_gpa
         from twin.model.stage import Stage
 
         run.stage("force-indentation law, pull-off and restitution (MuJoCo contact)")
         fi = force_indentation(cfg)
-        run.summary.update({"reduced_modulus_gpa": reduced_modulus_gpa(cfg.contact), "force_indentation": fi,
-                            "hertz_exponent": fi["hertz"]["exponent"], "soft_exponent": fi["soft"]["exponent"]})
+        run.summary.update(
+            {
+                "reduced_modulus_gpa": reduced_modulus_gpa(cfg.contact),
+                "force_indentation": fi,
+                "hertz_exponent": fi["hertz"]["exponent"],
+                "soft_exponent": fi["soft"]["exponent"],
+            }
+        )
         pulls = []
         for g in gammas:
             st = Stage(with_contact(cfg, surface_energy_j_per_m2=g), tier="full")
-            pulls.append({"surface_energy_j_per_m2": g, "pull_off_nN": measure_pull_off(st),
-                          "pull_off_dmt_nN": st.pull_off_dmt_nN})
+            pulls.append(
+                {
+                    "surface_energy_j_per_m2": g,
+                    "pull_off_nN": measure_pull_off(st),
+                    "pull_off_dmt_nN": st.pull_off_dmt_nN,
+                }
+            )
         impacts = []
         for e in rests:
             st = Stage(with_contact(cfg, restitution=e), tier="full")
-            impacts.append({"restitution_parameter": e, "restitution_measured": measure_restitution(st),
-                            "contact_dt_us": cfg.physics.contact_dt_us})
+            impacts.append(
+                {
+                    "restitution_parameter": e,
+                    "restitution_measured": measure_restitution(st),
+                    "contact_dt_us": cfg.physics.contact_dt_us,
+                }
+            )
         if fine:
             st = Stage(with_contact(cfg, **fine), tier="full")
-            impacts.append({"restitution_parameter": fine["restitution"],
-                            "restitution_measured": measure_restitution(st), "contact_dt_us": fine["contact_dt_us"]})
-        top_pull, top_impact = max(pulls, key=lambda r: r["pull_off_dmt_nN"]), max(impacts,
-                                                                                    key=lambda r: r["restitution_parameter"])
-        run.summary.update({"pull_off": pulls, "pull_off_nN": top_pull["pull_off_nN"],
-                            "pull_off_dmt_nN": top_pull["pull_off_dmt_nN"], "impacts": impacts,
-                            "restitution_measured": top_impact["restitution_measured"],
-                            "restitution_parameter": top_impact["restitution_parameter"]})
+            impacts.append(
+                {
+                    "restitution_parameter": fine["restitution"],
+                    "restitution_measured": measure_restitution(st),
+                    "contact_dt_us": fine["contact_dt_us"],
+                }
+            )
+        top_pull, top_impact = (
+            max(pulls, key=lambda r: r["pull_off_dmt_nN"]),
+            max(impacts, key=lambda r: r["restitution_parameter"]),
+        )
+        run.summary.update(
+            {
+                "pull_off": pulls,
+                "pull_off_nN": top_pull["pull_off_nN"],
+                "pull_off_dmt_nN": top_pull["pull_off_dmt_nN"],
+                "impacts": impacts,
+                "restitution_measured": top_impact["restitution_measured"],
+                "restitution_parameter": top_impact["restitution_parameter"],
+            }
+        )
         settings = [(f"e = {e:g}", {"restitution": e, "surface_energy_j_per_m2": 0.0}) for e in rests]
-        settings += [(f"gamma = {g:g} J/m^2", {"restitution": 0.0, "surface_energy_j_per_m2": g}) for g in gammas if g > 0]
-        settings += [(f"wall {w:g} deg", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "wall_angle_deg": w})
-                     for w in angles]
+        settings += [
+            (f"gamma = {g:g} J/m^2", {"restitution": 0.0, "surface_energy_j_per_m2": g}) for g in gammas if g > 0
+        ]
+        settings += [
+            (f"wall {w:g} deg", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "wall_angle_deg": w})
+            for w in angles
+        ]
         if not (a.no_second_mode or cfg.lever.second_mode):
             settings.append(("second mode", {"restitution": 0.0, "surface_energy_j_per_m2": 0.0, "second_mode": True}))
         if fine:  # the configured contact (its adhesion too) with a physical restitution
-            settings.append((f"e = {fine['restitution']:g}, gamma = {cfg.contact.surface_energy_j_per_m2:g}, "
-                             f"{fine['contact_dt_us']:g} µs steps", fine))
+            settings.append(
+                (
+                    f"e = {fine['restitution']:g}, gamma = {cfg.contact.surface_energy_j_per_m2:g}, "
+                    f"{fine['contact_dt_us']:g} µs steps",
+                    fine,
+                )
+            )
         run.stage(f"ringing after the steps: {len(settings)} contacts x {len(freqs)} scan rates")
         rows, traces = ringing_rows(cfg, loop, freqs, settings, a.sample_hz, run.progress_enabled)
         run.summary["rows"] = rows
@@ -250,21 +340,24 @@ def main(argv=None) -> int:
             o = tr["outer"]
             # an entity path part, e.g. e=0.95_0.25_ssteps
             slug = re.sub(r"[^A-Za-z0-9_.=-]+", "_", label.replace(" ", "")).strip("_")
-            run.recorder.log_scalars(f"probe/contact/{slug}/{f:g}hz/deflection",
-                                     tr["t_s"][o], tr["defl_nm"][o])
+            run.recorder.log_scalars(f"probe/contact/{slug}/{f:g}hz/deflection", tr["t_s"][o], tr["defl_nm"][o])
         shown = [(settings[0][0], max(freqs))] + ([(f"e = {max(rests):g}", max(freqs))] if max(rests) > 0 else [])
         shown += [("second mode", max(freqs))] if ("second mode", max(freqs)) in traces else []
         shown += [(settings[-1][0], max(freqs))] if fine else []
         run.stage("figures")
         run.save_figure(figure(fi, traces, shown, cfg), "contact.png")
         for r in rows:
-            run.say(f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "
-                  f"{r['cycles_above_threshold']:.0f} arcs > 1 nm (max {r['max_cycles']}), decay "
-                  f"{r['decay_time_us']:.0f} µs, off the surface {100 * r['off_surface_fraction']:.1f} %")
-        run.finish(f"Hertz exponent {fi['hertz']['exponent']:.2f} (soft {fi['soft']['exponent']:.2f}); pull-off "
-                   f"{top_pull['pull_off_nN']:.2f} nN vs DMT {top_pull['pull_off_dmt_nN']:.2f} nN; restitution "
-                   f"{top_impact['restitution_measured']:.3f} vs {top_impact['restitution_parameter']:g}; "
-                   f"{len(rows)} ringing rows")
+            run.say(
+                f"  {r['setting']:18s} {r['freq_hz']:5g} Hz: ringing {r['ringing_hz'] / 1e3:.2f} kHz, "
+                f"{r['cycles_above_threshold']:.0f} arcs > 1 nm (max {r['max_cycles']}), decay "
+                f"{r['decay_time_us']:.0f} µs, off the surface {100 * r['off_surface_fraction']:.1f} %"
+            )
+        run.finish(
+            f"Hertz exponent {fi['hertz']['exponent']:.2f} (soft {fi['soft']['exponent']:.2f}); pull-off "
+            f"{top_pull['pull_off_nN']:.2f} nN vs DMT {top_pull['pull_off_dmt_nN']:.2f} nN; restitution "
+            f"{top_impact['restitution_measured']:.3f} vs {top_impact['restitution_parameter']:g}; "
+            f"{len(rows)} ringing rows"
+        )
     return 0
 
 

@@ -63,20 +63,33 @@ def coupling_reduction(plant: StagePlant, loop: LoopConfig, fs_hz: float, f_hz: 
 
 def main(argv=None):
     sc = Scenario("controller_design", __doc__)
-    sc.parser.add_argument("--plant", choices=("reference", "stage"), default="reference",
-                           help="design model: the paper's identified models (default) or the configured stage")
-    sc.parser.add_argument("--from-config", action="store_true",
-                           help="analyse the configured controller coefficients instead of designing new ones")
+    sc.parser.add_argument(
+        "--plant",
+        choices=("reference", "stage"),
+        default="reference",
+        help="design model: the paper's identified models (default) or the configured stage",
+    )
+    sc.parser.add_argument(
+        "--from-config",
+        action="store_true",
+        help="analyse the configured controller coefficients instead of designing new ones",
+    )
     sc.parser.add_argument("--gm-min-db", type=float, default=6.0, help="gain margin target (dB, default %(default)g)")
-    sc.parser.add_argument("--pm-min-deg", type=float, default=45.0, help="phase margin target (deg, default %(default)g)")
+    sc.parser.add_argument(
+        "--pm-min-deg", type=float, default=45.0, help="phase margin target (deg, default %(default)g)"
+    )
     sc.parser.add_argument("--force", action="store_true", help="report an unstable design instead of refusing it")
     with sc.start(argv) as run:
         cfg = run.stage_config()
         settings = run.config_for(ControllerSettings())
         run.check_overrides_used(cfg, settings)
         fs = cfg.physics.fs_hz
-        spec = DesignSpec(gm_min_db=run.args.gm_min_db, pm_min_deg=run.args.pm_min_deg, fs_hz=fs,
-                          integrator_method=settings.controller.integrator_method).validate()
+        spec = DesignSpec(
+            gm_min_db=run.args.gm_min_db,
+            pm_min_deg=run.args.pm_min_deg,
+            fs_hz=fs,
+            integrator_method=settings.controller.integrator_method,
+        ).validate()
         if run.args.plant == "reference":
             plants = {ax: AxisPlant.from_reference(ax, fs, cfg.sensor.bandwidth_hz) for ax in ("x", "y")}
         else:
@@ -85,23 +98,42 @@ def main(argv=None):
         if run.args.from_config:
             loop = settings.controller
             loop.mode = "closed"
-            reports = {ax: analyse_axis(plants[ax].discrete(fs), loop.axis(ax), ax, spec, force=run.args.force)
-                       for ax in ("x", "y")}
+            reports = {
+                ax: analyse_axis(plants[ax].discrete(fs), loop.axis(ax), ax, spec, force=run.args.force)
+                for ax in ("x", "y")
+            }
         else:
             loop, reports = design(plants, spec, force=run.args.force)
         run.summary["plant"] = run.args.plant
         run.summary["fs_hz"] = fs
-        run.summary["spec"] = {"gm_min_db": spec.gm_min_db, "pm_min_deg": spec.pm_min_deg, "ppf_dc_max": spec.ppf_dc_max}
-        run.summary["plants"] = {ax: {"f_n_hz": p.f_n_hz, "zeta": p.zeta, "delay_us": p.delay_s * 1e6,
-                                      "sensor_bw_hz": p.sensor_bw_hz,
-                                      "effective_delay_us": p.effective_delay_s(fs) * 1e6}
-                                 for ax, p in plants.items()}
+        run.summary["spec"] = {
+            "gm_min_db": spec.gm_min_db,
+            "pm_min_deg": spec.pm_min_deg,
+            "ppf_dc_max": spec.ppf_dc_max,
+        }
+        run.summary["plants"] = {
+            ax: {
+                "f_n_hz": p.f_n_hz,
+                "zeta": p.zeta,
+                "delay_us": p.delay_s * 1e6,
+                "sensor_bw_hz": p.sensor_bw_hz,
+                "effective_delay_us": p.effective_delay_s(fs) * 1e6,
+            }
+            for ax, p in plants.items()
+        }
         for ax in ("x", "y"):
             run.summary[ax] = axis_summary(reports[ax])
         run.summary["controller"] = tconfig.to_dict(loop)
-        run.summary["set_options"] = [f"controller.{ax}.{k}={v:.6g}" for ax in ("x", "y") for k, v in (
-            ("ppf.gamma", loop.axis(ax).ppf.gamma), ("ppf.omega_f_rad_s", loop.axis(ax).ppf.omega_f_rad_s),
-            ("ppf.zeta_f", loop.axis(ax).ppf.zeta_f), ("integrator.ki_per_s", loop.axis(ax).integrator.ki_per_s))]
+        run.summary["set_options"] = [
+            f"controller.{ax}.{k}={v:.6g}"
+            for ax in ("x", "y")
+            for k, v in (
+                ("ppf.gamma", loop.axis(ax).ppf.gamma),
+                ("ppf.omega_f_rad_s", loop.axis(ax).ppf.omega_f_rad_s),
+                ("ppf.zeta_f", loop.axis(ax).ppf.zeta_f),
+                ("integrator.ki_per_s", loop.axis(ax).integrator.ki_per_s),
+            )
+        ]
 
         # -- responses ------------------------------------------------------------------
         run.stage("frequency responses and cross-coupling")
@@ -119,20 +151,28 @@ def main(argv=None):
         low = fc <= 80.0
         red_yx = _db(cc["open"][1, 0]) - _db(cc["closed"][1, 0])
         red_xy = _db(cc["open"][0, 1]) - _db(cc["closed"][0, 1])
-        f_20 = {k: float(fc[np.argmax(r < 20.0)]) if np.any(r < 20.0) else math.inf
-                for k, r in (("y_from_x", red_yx), ("x_from_y", red_xy))}
+        f_20 = {
+            k: float(fc[np.argmax(r < 20.0)]) if np.any(r < 20.0) else math.inf
+            for k, r in (("y_from_x", red_yx), ("x_from_y", red_xy))
+        }
         run.summary["cross_coupling"] = {
             "coupling_db": cfg.scanner.coupling_db,
-            "open_db_at_5hz": {"y_from_x": float(np.interp(5.0, fc, _db(cc["open"][1, 0]))),
-                               "x_from_y": float(np.interp(5.0, fc, _db(cc["open"][0, 1])))},
-            "closed_db_at_5hz": {"y_from_x": float(np.interp(5.0, fc, _db(cc["closed"][1, 0]))),
-                                 "x_from_y": float(np.interp(5.0, fc, _db(cc["closed"][0, 1])))},
+            "open_db_at_5hz": {
+                "y_from_x": float(np.interp(5.0, fc, _db(cc["open"][1, 0]))),
+                "x_from_y": float(np.interp(5.0, fc, _db(cc["open"][0, 1]))),
+            },
+            "closed_db_at_5hz": {
+                "y_from_x": float(np.interp(5.0, fc, _db(cc["closed"][1, 0]))),
+                "x_from_y": float(np.interp(5.0, fc, _db(cc["closed"][0, 1]))),
+            },
             "min_reduction_below_80hz_db": {"y_from_x": float(red_yx[low].min()), "x_from_y": float(red_xy[low].min())},
-            "reduction_at_80hz_db": {"y_from_x": float(np.interp(80.0, fc, red_yx)),
-                                     "x_from_y": float(np.interp(80.0, fc, red_xy))},
+            "reduction_at_80hz_db": {
+                "y_from_x": float(np.interp(80.0, fc, red_yx)),
+                "x_from_y": float(np.interp(80.0, fc, red_xy)),
+            },
             "f_reduction_below_20db_hz": f_20,
             "note": "below crossover the reduction is ~K_I/omega (the integrator's loop gain); 20 dB needs "
-                    "K_I >= 10 omega",
+            "K_I >= 10 omega",
         }
 
         # -- figures ----------------------------------------------------------------------
@@ -145,8 +185,9 @@ def main(argv=None):
             axs[1, j].semilogx(r["f"], _deg(r["G"]))
             axs[1, j].semilogx(r["f"], _deg(r["Td"]))
             rep = reports[ax]
-            axs[0, j].set_title(f"{ax}: peak reduced by {rep.peak_reduction_db:.1f} dB "
-                                f"(abs. {rep.peak_reduction_abs_db:.1f} dB)")
+            axs[0, j].set_title(
+                f"{ax}: peak reduced by {rep.peak_reduction_db:.1f} dB (abs. {rep.peak_reduction_abs_db:.1f} dB)"
+            )
             axs[0, j].legend(loc="lower left")
             axs[1, j].set_xlabel("frequency (Hz)")
             axs[0, j].set_ylabel("magnitude (dB)")
@@ -191,12 +232,22 @@ def main(argv=None):
             r = resp[ax]
             rec.log_bode(f"{ax}/damping", r["f"], {"open loop G": r["G"], "damped T_d": r["Td"]})
             rec.log_bode(f"{ax}/closed_loop", r["f"], {"open loop G": r["G"], "closed loop T": r["T"]})
-        rec.log_bode("cross_coupling", fc, {"open y/r_x": cc["open"][1, 0], "closed y/r_x": cc["closed"][1, 0],
-                                            "open x/r_y": cc["open"][0, 1], "closed x/r_y": cc["closed"][0, 1]})
+        rec.log_bode(
+            "cross_coupling",
+            fc,
+            {
+                "open y/r_x": cc["open"][1, 0],
+                "closed y/r_x": cc["closed"][1, 0],
+                "open x/r_y": cc["open"][0, 1],
+                "closed x/r_y": cc["closed"][0, 1],
+            },
+        )
         rx, ry = reports["x"], reports["y"]
-        run.finish(f"x: K_I {rx.ki:.0f} ({rx.ki_gain_ratio:.0f}x), bw {rx.bandwidth_hz:.0f} Hz, GM {rx.gm_db:.1f} dB, "
-                   f"PM {rx.pm_deg:.1f} deg; y: K_I {ry.ki:.0f} ({ry.ki_gain_ratio:.0f}x), bw {ry.bandwidth_hz:.0f} Hz, "
-                   f"GM {ry.gm_db:.1f} dB, PM {ry.pm_deg:.1f} deg")
+        run.finish(
+            f"x: K_I {rx.ki:.0f} ({rx.ki_gain_ratio:.0f}x), bw {rx.bandwidth_hz:.0f} Hz, GM {rx.gm_db:.1f} dB, "
+            f"PM {rx.pm_deg:.1f} deg; y: K_I {ry.ki:.0f} ({ry.ki_gain_ratio:.0f}x), bw {ry.bandwidth_hz:.0f} Hz, "
+            f"GM {ry.gm_db:.1f} dB, PM {ry.pm_deg:.1f} deg"
+        )
     return 0
 
 

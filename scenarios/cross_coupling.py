@@ -45,10 +45,14 @@ def main(argv=None):
         settings = run.config_for(ControllerSettings())
         run.check_overrides_used(cfg, settings)
         a = run.args
-        require(math.isfinite(a.f_hz) and 0 < a.f_hz <= cfg.physics.fs_hz / 20,
-                f"--f-hz must be in (0, fs/20 = {cfg.physics.fs_hz / 20:g}] Hz, got {a.f_hz}")
-        require(math.isfinite(a.range_um) and 0 < a.range_um <= cfg.scanner.range_um,
-                f"--range-um must be in (0, scanner.range_um = {cfg.scanner.range_um:g}] µm, got {a.range_um}")
+        require(
+            math.isfinite(a.f_hz) and 0 < a.f_hz <= cfg.physics.fs_hz / 20,
+            f"--f-hz must be in (0, fs/20 = {cfg.physics.fs_hz / 20:g}] Hz, got {a.f_hz}",
+        )
+        require(
+            math.isfinite(a.range_um) and 0 < a.range_um <= cfg.scanner.range_um,
+            f"--range-um must be in (0, scanner.range_um = {cfg.scanner.range_um:g}] µm, got {a.range_um}",
+        )
         periods = 2 if a.quick else a.periods
         require(2 <= periods <= 1000, f"--periods must be in [2, 1000], got {periods}")
         fs = cfg.physics.fs_hz
@@ -61,7 +65,9 @@ def main(argv=None):
         open_loop = LoopConfig(mode="open", x=closed_loop.x, y=closed_loop.y)
         stage = Stage(cfg, tier="scanner")
         rec = run.recorder
-        rec.log_config({"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods, "coupling_db": cfg.scanner.coupling_db})
+        rec.log_config(
+            {"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods, "coupling_db": cfg.scanner.coupling_db}
+        )
         results = {}
         out = {}
         for i, driven in enumerate(("x", "y")):
@@ -72,14 +78,20 @@ def main(argv=None):
             for mode, loop in (("open", open_loop), ("closed", closed_loop)):
                 run.stage(f"{driven} driven, {mode} loop ({n} ticks)")
                 res = Runner(stage, DiscreteController(loop, fs), show_progress=run.progress_enabled).run(
-                    ref, start_xy_um=[0.0, 0.0], desc=f"{driven} driven, {mode} loop")
+                    ref, start_xy_um=[0.0, 0.0], desc=f"{driven} driven, {mode} loop"
+                )
                 results[(driven, mode)] = res
                 s = res.sensor_um[skip:]
                 ratio = _rms(s[:, other]) / _rms(s[:, i])
                 ratio_true = _rms(res.true_um[skip:, other]) / _rms(res.true_um[skip:, i])
-                row[mode] = {"ratio": ratio, "ratio_percent": 100 * ratio, "ratio_db": 20 * math.log10(ratio),
-                             "ratio_true_db": 20 * math.log10(ratio_true),
-                             "driven_rms_um": _rms(s[:, i]), "other_rms_nm": 1e3 * _rms(s[:, other])}
+                row[mode] = {
+                    "ratio": ratio,
+                    "ratio_percent": 100 * ratio,
+                    "ratio_db": 20 * math.log10(ratio),
+                    "ratio_true_db": 20 * math.log10(ratio_true),
+                    "driven_rms_um": _rms(s[:, i]),
+                    "other_rms_nm": 1e3 * _rms(s[:, other]),
+                }
                 base = f"coupling/{driven}_driven/{mode}"
                 step = max(1, n // 20000)
                 rec.log_scalars(f"{base}/sensor", res.t_s[::step], res.sensor_um[::step])
@@ -88,8 +100,9 @@ def main(argv=None):
             row["reduction_db"] = row["open"]["ratio_db"] - row["closed"]["ratio_db"]
             row["estimate_ki_over_omega_db"] = 20 * math.log10(ki / (2 * math.pi * a.f_hz))
             out[f"{driven}_driven"] = row
-        run.summary.update({"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods,
-                            "coupling_db": cfg.scanner.coupling_db, **out})
+        run.summary.update(
+            {"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods, "coupling_db": cfg.scanner.coupling_db, **out}
+        )
         run.stage("figures")
 
         fig, axs = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
@@ -101,8 +114,10 @@ def main(argv=None):
                 axs[1, i].plot(res.t_s, 1e3 * res.sensor_um[:, 1 - i], color=color, label=f"{mode} loop")
             r = out[f"{driven}_driven"]
             axs[0, i].set_title(f"{driven} driven, {a.f_hz:g} Hz, {a.range_um:g} µm range")
-            axs[1, i].set_title(f"{other}: open {r['open']['ratio_percent']:.2f} %, closed "
-                                f"{r['closed']['ratio_percent']:.3f} % ({r['reduction_db']:.1f} dB less)")
+            axs[1, i].set_title(
+                f"{other}: open {r['open']['ratio_percent']:.2f} %, closed "
+                f"{r['closed']['ratio_percent']:.3f} % ({r['reduction_db']:.1f} dB less)"
+            )
             axs[0, i].set_ylabel(f"{driven} sensor (µm)")
             axs[1, i].set_ylabel(f"{other} sensor (nm)")
             axs[1, i].set_xlabel("time (s)")
@@ -112,8 +127,10 @@ def main(argv=None):
         fig.suptitle("Fig. 13: cross-coupling, open vs closed loop")
         run.save_figure(fig, "cross_coupling.png")
         xr, yr = out["x_driven"], out["y_driven"]
-        run.finish(f"y from x: open {xr['open']['ratio_db']:.1f} dB, closed {xr['closed']['ratio_db']:.1f} dB; "
-                   f"x from y: open {yr['open']['ratio_db']:.1f} dB, closed {yr['closed']['ratio_db']:.1f} dB")
+        run.finish(
+            f"y from x: open {xr['open']['ratio_db']:.1f} dB, closed {xr['closed']['ratio_db']:.1f} dB; "
+            f"x from y: open {yr['open']['ratio_db']:.1f} dB, closed {yr['closed']['ratio_db']:.1f} dB"
+        )
     return 0
 
 

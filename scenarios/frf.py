@@ -76,8 +76,7 @@ def bode_figure(F):
         am, ap = axes[0, j], axes[1, j]
         am.semilogx(f, 20 * np.log10(np.abs(H)), label="twin (MuJoCo, measured)")
         am.semilogx(f, 20 * np.log10(np.abs(Gr)), "--", label="paper model (reference)")
-        am.semilogx(f, 20 * np.log10(np.abs(F.cross(axis))), color="0.6", lw=0.8,
-                    label=f"cross-coupling into {axis}")
+        am.semilogx(f, 20 * np.log10(np.abs(F.cross(axis))), color="0.6", lw=0.8, label=f"cross-coupling into {axis}")
         ap.semilogx(f, np.degrees(np.unwrap(np.angle(H))), label="twin")
         ap.semilogx(f, np.degrees(np.unwrap(np.angle(Gr))), "--", label="reference")
         am.set_title(f"G_c{axis}u{axis}: {axis}-sensor (µm) per {axis}-input (V)")
@@ -94,12 +93,17 @@ def bode_figure(F):
 
 def main(argv=None) -> int:
     sc = Scenario("frf", __doc__)
-    sc.parser.add_argument("--tier", choices=["scanner", "full"], default="scanner",
-                           help="stage tier to measure (default %(default)s)")
+    sc.parser.add_argument(
+        "--tier", choices=["scanner", "full"], default="scanner", help="stage tier to measure (default %(default)s)"
+    )
     sc.parser.add_argument("--f-lo-hz", type=float, default=10.0, help="lowest excited line (Hz)")
     sc.parser.add_argument("--f-hi-hz", type=float, default=2000.0, help="highest excited line (Hz)")
-    sc.parser.add_argument("--resolution-hz", type=float, default=0.5,
-                           help="line spacing = 1/period (Hz); resolve the ~5 Hz half-power width")
+    sc.parser.add_argument(
+        "--resolution-hz",
+        type=float,
+        default=0.5,
+        help="line spacing = 1/period (Hz); resolve the ~5 Hz half-power width",
+    )
     with sc.start(argv) as run:
         args = run.args
         cfg = run.stage_config()
@@ -112,8 +116,14 @@ def main(argv=None) -> int:
         with run.progress(n_ticks, "simulating multisine", "tick") as bar:
             F = measure_stage_frf(stage, args.f_lo_hz, args.f_hi_hz, period_s=period, settle_s=settle, progress=bar)
         run.stage("comparing the FRFs with the paper's models")
-        run.summary.update({"tier": args.tier, "fs_hz": cfg.physics.fs_hz, "resolution_hz": resolution,
-                            "band_hz": [args.f_lo_hz, args.f_hi_hz]})
+        run.summary.update(
+            {
+                "tier": args.tier,
+                "fs_hz": cfg.physics.fs_hz,
+                "resolution_hz": resolution,
+                "band_hz": [args.f_lo_hz, args.f_hi_hz],
+            }
+        )
         for axis in "xy":
             run.summary[axis] = compare_axis(F, axis, cfg)
         run.stage("figures and recording")

@@ -71,8 +71,11 @@ def bode_figure(ident, band_plot):
         zs = ", ".join(f"{z.real:.0f}{z.imag:+.0f}j" for z in fit.zeros_rad_s)
         am.set_title(f"G_c{ax}u{ax}: f_n {fit.f_n_hz[0]:.2f} Hz, ζ {fit.zeta[0]:.5f}\nzeros {zs} rad/s", fontsize=9)
         label_bode_column(am, ap, ac)
-    fig.suptitle("System identification of the twin (open loop, band-limited noise) vs the paper's models\n"
-                 "(shaded: outside the fitted band)", fontsize=10)
+    fig.suptitle(
+        "System identification of the twin (open loop, band-limited noise) vs the paper's models\n"
+        "(shaded: outside the fitted band)",
+        fontsize=10,
+    )
     fig.tight_layout()
     return fig
 
@@ -82,12 +85,19 @@ def cross_figure(ident, band_plot):
     sel = (frf.f_hz >= band_plot[0]) & (frf.f_hz <= band_plot[1])
     f = frf.f_hz[sel]
     fig, a = plt.subplots(figsize=(8, 4.5))
-    for (i, j, lab, c) in ((0, 0, "x per u_x", "C0"), (1, 1, "y per u_y", "C1"),
-                           (1, 0, "y per u_x (cross)", "C2"), (0, 1, "x per u_y (cross)", "C3")):
+    for i, j, lab, c in (
+        (0, 0, "x per u_x", "C0"),
+        (1, 1, "y per u_y", "C1"),
+        (1, 0, "y per u_x (cross)", "C2"),
+        (0, 1, "x per u_y (cross)", "C3"),
+    ):
         a.semilogx(f, 20 * np.log10(np.abs(frf.H[sel, i, j])), color=c, lw=0.8, label=lab)
     cc = ident.cross_coupling_db
-    a.set_title(f"Open-loop cross-coupling: y/x {cc['y_from_x']:.1f} dB, x/y {cc['x_from_y']:.1f} dB "
-                f"(median {ident.config.fit_lo_hz:g}-{ident.config.coupling_hi_hz:g} Hz)", fontsize=10)
+    a.set_title(
+        f"Open-loop cross-coupling: y/x {cc['y_from_x']:.1f} dB, x/y {cc['x_from_y']:.1f} dB "
+        f"(median {ident.config.fit_lo_hz:g}-{ident.config.coupling_hi_hz:g} Hz)",
+        fontsize=10,
+    )
     a.set_xlabel("frequency (Hz)")
     a.set_ylabel("magnitude (dB re 1 µm/V)")
     a.grid(True, which="both", alpha=0.3)
@@ -114,22 +124,34 @@ def record(rec, ident, record_s: float):
         d = frf.channel(j, j)
         fit = ident.fits[ax]
         ref = ident.references[ax]
-        rec.log_bode(ax, d.f_hz, {
-            "twin data": d.siso(),
-            "identified": fit.frequency_response(d.f_hz)[:, 0, 0],
-            "reference": np.asarray(ref.frequency_response(2 * np.pi * d.f_hz).complex).reshape(-1),
-        })
+        rec.log_bode(
+            ax,
+            d.f_hz,
+            {
+                "twin data": d.siso(),
+                "identified": fit.frequency_response(d.f_hz)[:, 0, 0],
+                "reference": np.asarray(ref.frequency_response(2 * np.pi * d.f_hz).complex).reshape(-1),
+            },
+        )
         rec.log_frequency_series(f"frf/{ax}/coherence", d.f_hz, d.coherence[:, 0, 0])
     rec.log_bode("cross", frf.f_hz, {"y per u_x": frf.H[:, 1, 0], "x per u_y": frf.H[:, 0, 1]})
 
 
 def main(argv=None) -> int:
     sc = Scenario("identify", __doc__)
-    sc.parser.add_argument("--tier", choices=["scanner", "full"], default="scanner",
-                           help="stage tier to identify (default scanner; the lever does not load the tube)")
-    sc.parser.add_argument("--record-s", type=float, default=2.0,
-                           help="seconds of each axis experiment written to the recording at full rate "
-                                "(default 2; the FRFs and fits are always recorded)")
+    sc.parser.add_argument(
+        "--tier",
+        choices=["scanner", "full"],
+        default="scanner",
+        help="stage tier to identify (default scanner; the lever does not load the tube)",
+    )
+    sc.parser.add_argument(
+        "--record-s",
+        type=float,
+        default=2.0,
+        help="seconds of each axis experiment written to the recording at full rate "
+        "(default 2; the FRFs and fits are always recorded)",
+    )
     with sc.start(argv) as run:
         args = run.args
         cfg = run.stage_config()
@@ -145,22 +167,25 @@ def main(argv=None) -> int:
             return run.progress(total, desc, unit)
 
         ident = identify_stage(stage, icfg, seed=args.seed, progress_factory=bar)
-        run.summary.update({
-            "tier": args.tier,
-            "fs_hz": cfg.physics.fs_hz,
-            "excitation": icfg.excitation,
-            "amplitude_vpk": icfg.amplitude_vpk,
-            "resolution_hz": ident.frf.resolution_hz,
-            "n_averages": ident.frf.n_averages,
-            "fit_band_hz": [icfg.fit_lo_hz, icfg.fit_hi_hz],
-            "order": icfg.order,
-            "tolerances": TOL,
-        })
+        run.summary.update(
+            {
+                "tier": args.tier,
+                "fs_hz": cfg.physics.fs_hz,
+                "excitation": icfg.excitation,
+                "amplitude_vpk": icfg.amplitude_vpk,
+                "resolution_hz": ident.frf.resolution_hz,
+                "n_averages": ident.frf.n_averages,
+                "fit_band_hz": [icfg.fit_lo_hz, icfg.fit_hi_hz],
+                "order": icfg.order,
+                "tolerances": TOL,
+            }
+        )
         for ax in AXES:
             s = ident.axis_summary(ax, cfg)
             dev = ident.comparisons[ax].deviation
-            s["within_foundation_tolerances"] = dev.within(TOL["mag_db"], TOL["phase_deg"],
-                                                           TOL["mag_res_db"], TOL["phase_res_deg"])
+            s["within_foundation_tolerances"] = dev.within(
+                TOL["mag_db"], TOL["phase_deg"], TOL["mag_res_db"], TOL["phase_res_deg"]
+            )
             run.summary[ax] = s
         cc = ident.cross_coupling_db
         run.summary["cross_coupling_db"] = max(cc.values())

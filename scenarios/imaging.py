@@ -43,8 +43,15 @@ from controllers.z_loop import FEEDBACKS, ZLoopSection
 from twin.core.config import field_default, help_text, to_dict
 from twin.core.parameters import PhysicsConfig
 from twin.core.errors import ConfigError, SimulationError
-from twin.imaging import (SHAPINGS, ImagingSection, ImagingSettings, check_against_stage, check_imaging_extras,
-                          frame_samples, plan_trajectory)
+from twin.imaging import (
+    SHAPINGS,
+    ImagingSection,
+    ImagingSettings,
+    check_against_stage,
+    check_imaging_extras,
+    frame_samples,
+    plan_trajectory,
+)
 from twin.app.scenario import Scenario
 from twin.imaging.entry import image
 from twin.imaging.export import ExportSection, ExportSettings, utc_now
@@ -59,47 +66,90 @@ def add_arguments(p) -> None:
     g = p.add_argument_group("scan")
     from twin.scan.registry import pattern_names
 
-    g.add_argument("--mode", default=None, metavar="NAME",
-                   help=f"scan pattern: a registered name ({', '.join(pattern_names())}; others from --plugin "
-                        "modules or installed packages; their own options with --set pattern.NAME=value; default "
-                        f"{field_default(ImagingSettings, 'mode')})")
+    g.add_argument(
+        "--mode",
+        default=None,
+        metavar="NAME",
+        help=f"scan pattern: a registered name ({', '.join(pattern_names())}; others from --plugin "
+        "modules or installed packages; their own options with --set pattern.NAME=value; default "
+        f"{field_default(ImagingSettings, 'mode')})",
+    )
     f = g.add_mutually_exclusive_group()
-    f.add_argument("--freq-hz", type=float, default=None, help=help_text(ImagingSettings, "freq_hz", "CAV / raster scan frequency"))
+    f.add_argument(
+        "--freq-hz", type=float, default=None, help=help_text(ImagingSettings, "freq_hz", "CAV / raster scan frequency")
+    )
     f.add_argument("--omega-rad-s", type=float, default=None, help="CAV angular velocity (rad/s), instead of --freq-hz")
     g.add_argument("--v-mm-s", type=float, default=None, help=help_text(ImagingSettings, "v_mm_s", "CLV linear speed"))
-    g.add_argument("--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "number of curves = image lines"))
+    g.add_argument(
+        "--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "number of curves = image lines")
+    )
     g.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingSettings, "radius_um", "scan radius"))
-    g.add_argument("--tier", default=None, help=help_text(ImagingSettings, "tier", "fast (scanner loop, then lever pass) or full"))
+    g.add_argument(
+        "--tier", default=None, help=help_text(ImagingSettings, "tier", "fast (scanner loop, then lever pass) or full")
+    )
     g.add_argument("--open-loop", action="store_true", help="feed-forward only, no feedback (paper Fig. 17)")
-    g.add_argument("--feedback", default=None, choices=FEEDBACKS,
-                   help=help_text(ImagingSettings, "feedback", "z feedback; constant-force takes --set z.* "
-                                  "(setpoint_nm, bandwidth_hz, kp_v_per_nm, notch)"))
-    g.add_argument("--z-controller", metavar="MODULE:FACTORY", default=None,
-                   help="constant force: your own z controller instead of the built-in PI: FACTORY(stage_config, "
-                        "z_config, fs_hz) returns a discrete python-control StateSpace (input the deflection error in "
-                        "nm, output the z drive in V, sign included) or an object with reset_steady(u_hold_v) and "
-                        "step(error_nm) -> voltage_v (same as --set z.controller=...)")
-    g.add_argument("--shaping", default=None,
-                   help=help_text(ImagingSettings, "shaping", " | ".join(SHAPINGS)))
+    g.add_argument(
+        "--feedback",
+        default=None,
+        choices=FEEDBACKS,
+        help=help_text(
+            ImagingSettings,
+            "feedback",
+            "z feedback; constant-force takes --set z.* (setpoint_nm, bandwidth_hz, kp_v_per_nm, notch)",
+        ),
+    )
+    g.add_argument(
+        "--z-controller",
+        metavar="MODULE:FACTORY",
+        default=None,
+        help="constant force: your own z controller instead of the built-in PI: FACTORY(stage_config, "
+        "z_config, fs_hz) returns a discrete python-control StateSpace (input the deflection error in "
+        "nm, output the z drive in V, sign included) or an object with reset_steady(u_hold_v) and "
+        "step(error_nm) -> voltage_v (same as --set z.controller=...)",
+    )
+    g.add_argument("--shaping", default=None, help=help_text(ImagingSettings, "shaping", " | ".join(SHAPINGS)))
     g.add_argument("--fs-hz", type=float, default=None, help=help_text(PhysicsConfig, "fs_hz", "controller rate"))
-    g.add_argument("--sample-hz", type=float, default=None,
-                   help="acquisition rate of the image data (Hz, default the controller rate)")
-    g.add_argument("--threads", type=int, default=None, help=help_text(ImagingSettings, "threads", "lever-pass threads"))
+    g.add_argument(
+        "--sample-hz",
+        type=float,
+        default=None,
+        help="acquisition rate of the image data (Hz, default the controller rate)",
+    )
+    g.add_argument(
+        "--threads", type=int, default=None, help=help_text(ImagingSettings, "threads", "lever-pass threads")
+    )
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
-    g.add_argument("--reconstruction", default=None,
-                   help=help_text(ImagingSettings, "reconstruction", "nearest | linear"))
-    g.add_argument("--controller", metavar="MODULE:FACTORY", default=None,
-                   help="internal-model (resonators at the pattern's frequencies on the PPF loop, "
-                        "controllers.internal_model), or your own x/y controller instead of the built-in PPF + integral "
-                        "loop: FACTORY(stage_config, fs_hz[, trajectory=]) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
-                        "outputs u_x, u_y in V; fast loop solve) or an object with reset() and "
-                        "step(reference_um, sensor_um) -> voltage_v (tick by tick); MODULE may be a .py file")
-    g.add_argument("--export", default=None, metavar="FORMATS",
-                   help=help_text(ExportSettings, "formats", "files to write: gwyddion (image.gsf, image.gwy, "
-                                  "samples.gxyzf), nexus (image.nxs, NXafm), comma separated, or none"))
-    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run the lever pass's time slices as tasks on this Dask scheduler (fast tier), "
-                        "e.g. tcp://host:8786; needs dask[distributed]")
+    g.add_argument(
+        "--reconstruction", default=None, help=help_text(ImagingSettings, "reconstruction", "nearest | linear")
+    )
+    g.add_argument(
+        "--controller",
+        metavar="MODULE:FACTORY",
+        default=None,
+        help="internal-model (resonators at the pattern's frequencies on the PPF loop, "
+        "controllers.internal_model), or your own x/y controller instead of the built-in PPF + integral "
+        "loop: FACTORY(stage_config, fs_hz[, trajectory=]) returns a discrete python-control StateSpace (inputs r_x, r_y, y_x, y_y in µm; "
+        "outputs u_x, u_y in V; fast loop solve) or an object with reset() and "
+        "step(reference_um, sensor_um) -> voltage_v (tick by tick); MODULE may be a .py file",
+    )
+    g.add_argument(
+        "--export",
+        default=None,
+        metavar="FORMATS",
+        help=help_text(
+            ExportSettings,
+            "formats",
+            "files to write: gwyddion (image.gsf, image.gwy, "
+            "samples.gxyzf), nexus (image.nxs, NXafm), comma separated, or none",
+        ),
+    )
+    g.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run the lever pass's time slices as tasks on this Dask scheduler (fast tier), "
+        "e.g. tcp://host:8786; needs dask[distributed]",
+    )
 
 
 def settings_from_args(run) -> ImagingSettings:
@@ -131,8 +181,9 @@ def _setup(run):
     a = run.args
     cfg = run.stage_config()
     loop = run.config_for(ControllerSettings()).controller
-    run.check_overrides_used(cfg, ControllerSettings(), ImagingSection(), ExportSection(), ZLoopSection(),
-                             free_sections=("pattern",))
+    run.check_overrides_used(
+        cfg, ControllerSettings(), ImagingSection(), ExportSection(), ZLoopSection(), free_sections=("pattern",)
+    )
     z = run.config_for(ZLoopSection()).z
     if a.z_controller:
         z.controller = a.z_controller
@@ -159,18 +210,34 @@ def _setup(run):
     force = s.feedback == "constant-force"
     if a.z_controller and not force:
         raise ConfigError("--z-controller runs the z loop: add --feedback constant-force")
-    rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "imaging": to_dict(s),
-                    **({"z": to_dict(z)} if force else {})})
+    rec.log_config(
+        {
+            "stage": to_dict(cfg),
+            "controller": to_dict(loop),
+            "imaging": to_dict(s),
+            **({"z": to_dict(z)} if force else {}),
+        }
+    )
     from twin.model.samples import sample_name
 
-    run.summary.update({
-        "sample": sample_name(cfg), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um, "tier": s.tier,
-        "closed_loop": s.closed_loop, "feedback": s.feedback,
-        "shaping": s.shaping_for(controller), "fs_hz": cfg.physics.fs_hz,
-        "sample_hz": s.sample_hz or cfg.physics.fs_hz, "pitch_um": traj0.pitch_um,
-        "pixel_pitch_um": traj0.pixel_pitch_um, "highest_reference_hz": traj0.highest_reference_hz,
-        "t_total_s": traj0.t_total_s,
-    })
+    run.summary.update(
+        {
+            "sample": sample_name(cfg),
+            "mode": s.mode,
+            "curves": s.curves,
+            "radius_um": s.radius_um,
+            "tier": s.tier,
+            "closed_loop": s.closed_loop,
+            "feedback": s.feedback,
+            "shaping": s.shaping_for(controller),
+            "fs_hz": cfg.physics.fs_hz,
+            "sample_hz": s.sample_hz or cfg.physics.fs_hz,
+            "pitch_um": traj0.pitch_um,
+            "pixel_pitch_um": traj0.pixel_pitch_um,
+            "highest_reference_hz": traj0.highest_reference_hz,
+            "t_total_s": traj0.t_total_s,
+        }
+    )
     kw = s.pattern_kwargs()
     run.summary["pattern_params"] = kw
     if "v_mm_s" in kw:
@@ -190,13 +257,23 @@ def main(argv=None) -> int:
         a, rec, force = run.args, run.recorder, s.feedback == "constant-force"
         try:
             live_path = "image/height" if force else "image/reconstructed"
-            live = ((lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" and rec.enabled
-                    else None)  # nothing to draw it in: no live image (its pixel map is not built)
+            live = (
+                (lambda t, img: rec.log_image(live_path, img, t_s=t)) if s.tier == "fast" and rec.enabled else None
+            )  # nothing to draw it in: no live image (its pixel map is not built)
             client = _dask_client(a.scheduler) if a.scheduler else None
             try:  # the same entry point as twin.image()
-                result = image(stage=cfg, loop=loop, settings=s, show_progress=run.progress_enabled, on_image=live,
-                               image_every_s=0.5 if a.quick else 2.0, client=client, controller=controller, z=z,
-                               trajectory=traj0)
+                result = image(
+                    stage=cfg,
+                    loop=loop,
+                    settings=s,
+                    show_progress=run.progress_enabled,
+                    on_image=live,
+                    image_every_s=0.5 if a.quick else 2.0,
+                    client=client,
+                    controller=controller,
+                    z=z,
+                    trajectory=traj0,
+                )
             finally:
                 if client is not None:
                     client.close()
@@ -209,6 +286,7 @@ def main(argv=None) -> int:
         _outputs(run, result, export)
         info = result.info
         q = run.summary
+
         def num(k: str, spec: str) -> str:  # None: not measurable, or not what this sample has
             return "n/a" if q.get(k) is None else format(q[k], spec)
 
@@ -229,7 +307,7 @@ def _dask_client(address: str):
     try:
         from dask.distributed import Client
     except ImportError:
-        raise ConfigError("--scheduler needs dask[distributed]: pip install \".[sweep]\"") from None
+        raise ConfigError('--scheduler needs dask[distributed]: pip install ".[sweep]"') from None
     _check_reachable(address)
     try:
         return Client(address, timeout="10s")
@@ -271,15 +349,21 @@ def _outputs(run, result: ScanResult, export) -> None:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
     # the planned image alone is drawn here once the files are written: the two processes' shares
     # are about equal so (the child's figure takes about as long as the exports and the recording)
-    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled,
-                       in_parent=1) as figures:
+    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled, in_parent=1) as figures:
         figures.start()
         with synced_in_background():  # each file's wait for the disk in a thread, while the run is recorded
             if files:
                 with run.phase("exports", total=len(files), unit="file") as ph:
-                    write_exports(result, run.out, export.selected, step=ph.step, identifier=str(run.out),
-                                  user_name=export.user_name, nexus_gzip=export.nexus_gzip,
-                                  start_time=utc_now() - datetime.timedelta(seconds=run.elapsed_s))
+                    write_exports(
+                        result,
+                        run.out,
+                        export.selected,
+                        step=ph.step,
+                        identifier=str(run.out),
+                        user_name=export.user_name,
+                        nexus_gzip=export.nexus_gzip,
+                        start_time=utc_now() - datetime.timedelta(seconds=run.elapsed_s),
+                    )
             run.summary["exports"] = files
             if run.recorder.enabled:
                 with run.phase("recording: logging the run", key="recording"):
@@ -304,12 +388,21 @@ def _summarise(run, result: ScanResult) -> None:
     q = quality.get("planned", {})
     for k in PLANNED_AT_TOP:  # the planned image's main metrics, at the top level only
         run.summary[k] = q.get(k, None if k.endswith("_reason") else float("nan"))
-    run.summary.update({
-        "quality": {name: {k: v for k, v in qd.items() if name != "planned" or k not in PLANNED_AT_TOP}
-                    for name, qd in quality.items()},
-        "tracking_e_rms_nm": e_rms, "tracking_error_2d_rms_nm": e_2d,
-        "mapping_error_rms_nm": rm.error_rms_nm, "coverage": rm.coverage, "reconstruction": s.reconstruction,
-        "run_info": {k: v for k, v in info.items() if k != "wall_s"}, "samples": len(acq.t_s)})
+    run.summary.update(
+        {
+            "quality": {
+                name: {k: v for k, v in qd.items() if name != "planned" or k not in PLANNED_AT_TOP}
+                for name, qd in quality.items()
+            },
+            "tracking_e_rms_nm": e_rms,
+            "tracking_error_2d_rms_nm": e_2d,
+            "mapping_error_rms_nm": rm.error_rms_nm,
+            "coverage": rm.coverage,
+            "reconstruction": s.reconstruction,
+            "run_info": {k: v for k, v in info.items() if k != "wall_s"},
+            "samples": len(acq.t_s),
+        }
+    )
     run.summary["image_signal"] = result.signal
     if result.signal == "height":  # constant force
         frame = frame_samples(acq, traj.lead_in_s)
@@ -321,14 +414,24 @@ def _summarise(run, result: ScanResult) -> None:
         run.summary["z_loop"] = info.get("z_loop", {})
     run.summary["wall_s_simulation"] = info.get("wall_s")
     if info.get("controller"):
-        run.summary["controller"] = {**info["controller"], "loop_method": info.get("loop", {}).get("method"),
-                                     "note": info.get("loop", {}).get("note", "")}
+        run.summary["controller"] = {
+            **info["controller"],
+            "loop_method": info.get("loop", {}).get("method"),
+            "note": info.get("loop", {}).get("note", ""),
+        }
 
 
 #: the planned image's metrics that summary.json holds at its top level (not again under quality.planned);
 #: a reason says why its metric is null
-PLANNED_AT_TOP = ("step_height_nm", "period_um", "height_rms_error_nm", "psnr_db", "ssim", "step_height_reason",
-                  "period_reason")
+PLANNED_AT_TOP = (
+    "step_height_nm",
+    "period_um",
+    "height_rms_error_nm",
+    "psnr_db",
+    "ssim",
+    "step_height_reason",
+    "period_reason",
+)
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -69,7 +69,8 @@ def scanner_run(cfg, loop, ref_um, desc: str, show: bool):
     from twin.sim.runner import Runner
 
     return Runner(Stage(cfg), DiscreteController(loop, cfg.physics.fs_hz), show_progress=show).run(
-        ref_um, start_xy_um=np.zeros(2), desc=desc)
+        ref_um, start_xy_um=np.zeros(2), desc=desc
+    )
 
 
 def triangle(n_cycles: float, f_hz: float, amp: float, fs: float) -> np.ndarray:
@@ -127,10 +128,18 @@ def image_row(cfg, s: ImagingSettings, show: bool, experiment: str, **labels) ->
     traj, run, acq, info = run_scan(cfg, ControllerSettings().controller, s, show_progress=show)
     images, _, truth = form_images(acq, traj, cfg)
     q = image_quality_summary({"planned": images["planned"]}, truth, traj.pitch_um, cfg)["planned"]
-    return {"experiment": experiment, **labels, "mode": s.mode, "freq_hz": s.freq_hz, "closed_loop": s.closed_loop,
-            "height_rms_error_nm": q.get("height_rms_error_nm"), "ssim": q.get("ssim"),
-            "unlevelled_height_rms_error_nm": q.get("unlevelled_height_rms_error_nm"),
-            "loop_solves": run.drive_iterations, "t_total_s": traj.t_total_s}
+    return {
+        "experiment": experiment,
+        **labels,
+        "mode": s.mode,
+        "freq_hz": s.freq_hz,
+        "closed_loop": s.closed_loop,
+        "height_rms_error_nm": q.get("height_rms_error_nm"),
+        "ssim": q.get("ssim"),
+        "unlevelled_height_rms_error_nm": q.get("unlevelled_height_rms_error_nm"),
+        "loop_solves": run.drive_iterations,
+        "t_total_s": traj.t_total_s,
+    }
 
 
 def trace_retrace_offset_nm(cfg, closed: bool, curves: int, show: bool) -> float:
@@ -142,7 +151,7 @@ def trace_retrace_offset_nm(cfg, closed: bool, curves: int, show: bool) -> float
     plan = plan_scan(cfg, ControllerSettings().controller, s)
     ref = np.asarray(plan.cmd_um)
     res = scanner_run(cfg, plan.loop, ref, f"(d) raster, {'closed' if closed else 'open'} loop", show)
-    planned = np.column_stack([plan.traj.x_um, plan.traj.y_um])[:len(res.true_um)]
+    planned = np.column_stack([plan.traj.x_um, plan.traj.y_um])[: len(res.true_um)]
     vx = np.gradient(planned[:, 0])
     mid = np.abs(planned[:, 0]) < 0.5 * np.max(np.abs(planned[:, 0]))
     lag = res.true_um[:, 0] - planned[:, 0]
@@ -166,32 +175,52 @@ def main(argv=None) -> int:
         run.stage("(a) hysteresis loops: voltage and charge drive, full range and 12 %")
         widths, traces = loops(cfg, show)
         for (drive, name), w in widths.items():
-            rows.append({"experiment": "a", "drive": drive, "excursion": "full" if name == "full" else "12 %",
-                         "loop_width_percent": w})
+            rows.append(
+                {
+                    "experiment": "a",
+                    "drive": drive,
+                    "excursion": "full" if name == "full" else "12 %",
+                    "loop_width_percent": w,
+                }
+            )
         run.summary["loop_width_percent"] = {d: widths[(d, "full")] for d in ("voltage", "charge")}
         run.summary["loop_width_percent_at_12"] = {d: widths[(d, "12")] for d in ("voltage", "charge")}
 
         run.stage(f"(b) creep after a step, held {hold_s:g} s")
         gamma_pct, open_nm, closed_nm, creep_trace = creep_step(cfg, hold_s, show)
         run.summary["creep_percent_per_decade"] = gamma_pct
-        rows.append({"experiment": "b", "hold_s": hold_s, "creep_percent_per_decade": gamma_pct,
-                     "open_loop_creep_nm": open_nm, "closed_loop_creep_nm": closed_nm})
+        rows.append(
+            {
+                "experiment": "b",
+                "hold_s": hold_s,
+                "creep_percent_per_decade": gamma_pct,
+                "open_loop_creep_nm": open_nm,
+                "closed_loop_creep_nm": closed_nm,
+            }
+        )
         run.summary["rows"] = rows
         run.write_summary()
 
         for f in FIG17_HZ:
             for drive, comp in (("charge", "none"), ("voltage", "none"), ("voltage", "hysteresis")):
                 c = apply_overrides(cfg, {"scanner.drive": drive})
-                run.stage(f"(c) open-loop image, {f:g} Hz, {drive} drive" + (", inverse hysteresis" if comp != "none" else ""))
+                run.stage(
+                    f"(c) open-loop image, {f:g} Hz, {drive} drive" + (", inverse hysteresis" if comp != "none" else "")
+                )
                 s = ImagingSettings(mode="cav", freq_hz=f, curves=curves, closed_loop=False, compensation=comp)
                 rows.append(image_row(c, s, show, "c", drive=drive, compensation=comp))
         for closed in (False, True):
             run.stage(f"(d) trace and retrace, {'closed' if closed else 'open'} loop")
             lin = apply_overrides(cfg, {"scanner.hysteresis": False, "scanner.creep": False})
             volt = apply_overrides(cfg, {"scanner.drive": "voltage"})
-            rows.append({"experiment": "d", "closed_loop": closed,
-                         "trace_retrace_offset_nm": trace_retrace_offset_nm(volt, closed, curves, show),
-                         "linear_tube_offset_nm": trace_retrace_offset_nm(lin, closed, curves, show)})
+            rows.append(
+                {
+                    "experiment": "d",
+                    "closed_loop": closed,
+                    "trace_retrace_offset_nm": trace_retrace_offset_nm(volt, closed, curves, show),
+                    "linear_tube_offset_nm": trace_retrace_offset_nm(lin, closed, curves, show),
+                }
+            )
         for f in FIG15_HZ:
             run.stage(f"(e) closed-loop images, {f:g} Hz: linear tube and voltage drive")
             s = ImagingSettings(mode="cav", freq_hz=f, curves=curves)
@@ -205,15 +234,25 @@ def main(argv=None) -> int:
         run.summary["drift_nm_per_min"] = DRIFT_TRIED_NM_PER_MIN
         for rate in (0.0, DRIFT_TRIED_NM_PER_MIN):
             run.stage(f"(f) a 5 Hz image, thermal drift {rate:g} nm/min")
-            rows.append(image_row(apply_overrides(cfg, {"scanner.drift_nm_per_min": rate}), s, show, "f",
-                                  drive=cfg.scanner.drive, drift_nm_per_min=rate))
+            rows.append(
+                image_row(
+                    apply_overrides(cfg, {"scanner.drift_nm_per_min": rate}),
+                    s,
+                    show,
+                    "f",
+                    drive=cfg.scanner.drive,
+                    drift_nm_per_min=rate,
+                )
+            )
         run.summary["rows"] = rows
         run.stage("figures")
         run.save_figure(figure(traces, creep_trace, widths), "loops.png")
         v, ch = run.summary["loop_width_percent"]["voltage"], run.summary["loop_width_percent"]["charge"]
-        run.finish(f"loop width {v:.2f} % (voltage) / {ch:.2f} % (charge) at full range, "
-                   f"{widths[('voltage', '12')]:.2f} / {widths[('charge', '12')]:.3f} % at 12 %; creep "
-                   f"{gamma_pct:.2f} %/decade open loop, {closed_nm:.2g} nm closed loop")
+        run.finish(
+            f"loop width {v:.2f} % (voltage) / {ch:.2f} % (charge) at full range, "
+            f"{widths[('voltage', '12')]:.2f} / {widths[('charge', '12')]:.3f} % at 12 %; creep "
+            f"{gamma_pct:.2f} %/decade open loop, {closed_nm:.2g} nm closed loop"
+        )
     return 0
 
 

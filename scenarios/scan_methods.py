@@ -44,8 +44,15 @@ from twin.core.errors import ConfigError
 from twin.model.samples import sample_name
 from twin.imaging import check_imaging_extras, frame_samples
 from twin.imaging.plots import scale_bar, truth_range_nm
-from twin.imaging.comparison import (CONTROLLERS, IMC_METHODS, METHODS, BenchSection, MethodBenchSettings,
-                                     ROW_KEYS, run_method)
+from twin.imaging.comparison import (
+    CONTROLLERS,
+    IMC_METHODS,
+    METHODS,
+    BenchSection,
+    MethodBenchSettings,
+    ROW_KEYS,
+    run_method,
+)
 
 #: rows per recorded series of one run (decimated: dozens of runs share one recording)
 RECORD_ROWS = 5000
@@ -60,12 +67,15 @@ def _list(text: str, kind=str) -> list:
 def add_arguments(p) -> None:
     g = p.add_argument_group("comparison")
     g.add_argument("--methods", default=None, help=help_text(MethodBenchSettings, "methods", ", ".join(METHODS)))
-    g.add_argument("--controllers", default=None,
-                   help=help_text(MethodBenchSettings, "controllers", ", ".join(CONTROLLERS)))
-    g.add_argument("--cav-freqs-hz", default=None,
-                   help=help_text(MethodBenchSettings, "cav_freqs_hz", "comma-separated"))
-    g.add_argument("--reconstruction", default=None,
-                   help=help_text(MethodBenchSettings, "reconstruction", "nearest | linear"))
+    g.add_argument(
+        "--controllers", default=None, help=help_text(MethodBenchSettings, "controllers", ", ".join(CONTROLLERS))
+    )
+    g.add_argument(
+        "--cav-freqs-hz", default=None, help=help_text(MethodBenchSettings, "cav_freqs_hz", "comma-separated")
+    )
+    g.add_argument(
+        "--reconstruction", default=None, help=help_text(MethodBenchSettings, "reconstruction", "nearest | linear")
+    )
 
 
 def bench_from_args(run) -> MethodBenchSettings:
@@ -115,11 +125,12 @@ def _figures(run, rows: list, results: dict, bench: MethodBenchSettings) -> None
     ok = [r for r in rows if r.get("status") == "ok"]
     colors = dict(zip(METHODS, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
-    for (m, c) in sorted({(r["method"], r["controller"]) for r in ok}, key=lambda k: (METHODS.index(k[0]), k[1])):
+    for m, c in sorted({(r["method"], r["controller"]) for r in ok}, key=lambda k: (METHODS.index(k[0]), k[1])):
         sel = sorted((r for r in ok if r["method"] == m and r["controller"] == c), key=lambda r: r["frame_time_s"])
         t = [r["frame_time_s"] for r in sel]
-        style = dict(ls="-" if c == "ppf+i" else "--", marker="o" if c == "ppf+i" else "s", color=colors[m],
-                     label=f"{m}, {c}")
+        style = dict(
+            ls="-" if c == "ppf+i" else "--", marker="o" if c == "ppf+i" else "s", color=colors[m], label=f"{m}, {c}"
+        )
         for ax, key in zip(axes, ("image_rms_error_nm", "ssim", "e_rms_nm")):
             ax.plot(t, [np.nan if r[key] is None else r[key] for r in sel], **style)
     ticks = sorted({r["frame_time_s"] for r in rows})
@@ -133,9 +144,11 @@ def _figures(run, rows: list, results: dict, bench: MethodBenchSettings) -> None
     axes[0].set_yscale("log")
     axes[2].set_yscale("log")
     axes[0].legend(fontsize=7, ncol=2)
-    fig.suptitle(f"Scan methods on the twin: common square {bench.square_side_um:.2f} µm, "
-                 f"{bench.square_lines} x {bench.square_lines} pixels ({bench.pixel_pitch_um * 1e3:.1f} nm), "
-                 f"TGQ1; solid PPF + integral (+ shaping), dashed internal model")
+    fig.suptitle(
+        f"Scan methods on the twin: common square {bench.square_side_um:.2f} µm, "
+        f"{bench.square_lines} x {bench.square_lines} pixels ({bench.pixel_pitch_um * 1e3:.1f} nm), "
+        f"TGQ1; solid PPF + integral (+ shaping), dashed internal model"
+    )
     fig.tight_layout()
     run.save_figure(fig, "quality_vs_frame_time.png")
     times = sorted({k[2] for k in results})
@@ -157,8 +170,9 @@ def _figures(run, rows: list, results: dict, bench: MethodBenchSettings) -> None
             lo, hi = truth_range_nm(res.truth_nm, r.get("height_offset_nm") or 0.0)
             ax.imshow(res.image_nm, origin="lower", extent=res.extent_um, cmap="afmhot", vmin=lo, vmax=hi)
             scale_bar(ax, res.extent_um)
-            ax.set_title(f"{m} {c}, T = {t:.3g} s\nrms {r['image_rms_error_nm']:.2f} nm, SSIM {r['ssim']:.2f}",
-                         fontsize=7)
+            ax.set_title(
+                f"{m} {c}, T = {t:.3g} s\nrms {r['image_rms_error_nm']:.2f} nm, SSIM {r['ssim']:.2f}", fontsize=7
+            )
     fig.tight_layout()
     run.save_figure(fig, "images.png")
 
@@ -174,20 +188,32 @@ def main(argv=None) -> int:
         imc = run.config_for(InternalModelSection()).validate().imc
         bench = bench_from_args(run)
         times = bench.frame_times_s()
-        jobs = [(t, m, c) for t in times for m in bench.methods for c in bench.controllers
-                if c != "imc" or m in IMC_METHODS]
+        jobs = [
+            (t, m, c) for t in times for m in bench.methods for c in bench.controllers if c != "imc" or m in IMC_METHODS
+        ]
         rec = run.recorder
-        rec.log_config({"stage": to_dict(cfg), "controller": to_dict(loop), "bench": to_dict(bench), "imc": to_dict(imc)})
-        run.summary.update({
-            "sample": sample_name(cfg),
-            "square_side_um": bench.square_side_um, "square_lines": bench.square_lines,
-            "pixel_pitch_nm": bench.pixel_pitch_um * 1e3, "radius_um": bench.radius_um, "curves": bench.curves,
-            "frame_times_s": times, "reconstruction": bench.reconstruction, "fs_hz": cfg.physics.fs_hz,
-            "sample_hz": bench.sample_hz or cfg.physics.fs_hz,
-            "area_matching": "every method is measured on the common square of side sqrt(2) R inscribed in the "
-                             "spirals' disc; raster, Lissajous and cycloid scan that square, spirals and rosette "
-                             "the disc around it",
-            "row_keys": list(ROW_KEYS), "rows": []})
+        rec.log_config(
+            {"stage": to_dict(cfg), "controller": to_dict(loop), "bench": to_dict(bench), "imc": to_dict(imc)}
+        )
+        run.summary.update(
+            {
+                "sample": sample_name(cfg),
+                "square_side_um": bench.square_side_um,
+                "square_lines": bench.square_lines,
+                "pixel_pitch_nm": bench.pixel_pitch_um * 1e3,
+                "radius_um": bench.radius_um,
+                "curves": bench.curves,
+                "frame_times_s": times,
+                "reconstruction": bench.reconstruction,
+                "fs_hz": cfg.physics.fs_hz,
+                "sample_hz": bench.sample_hz or cfg.physics.fs_hz,
+                "area_matching": "every method is measured on the common square of side sqrt(2) R inscribed in the "
+                "spirals' disc; raster, Lissajous and cycloid scan that square, spirals and rosette "
+                "the disc around it",
+                "row_keys": list(ROW_KEYS),
+                "rows": [],
+            }
+        )
         rows, results = run.summary["rows"], {}
         bar = run.progress(len(jobs), "scan methods", unit="run")
         with bar:
@@ -206,8 +232,10 @@ def main(argv=None) -> int:
         best = _best_per_frame_time(rows)
         run.summary["best_per_frame_time"] = best
         done = sum(r.get("status") == "ok" for r in rows)
-        line = "; ".join(f"T = {b['frame_time_s']:.3g} s: {b['method']} {b['controller']} "
-                         f"({b['image_rms_error_nm']:.2f} nm)" for b in best)
+        line = "; ".join(
+            f"T = {b['frame_time_s']:.3g} s: {b['method']} {b['controller']} ({b['image_rms_error_nm']:.2f} nm)"
+            for b in best
+        )
         run.finish(f"{done}/{len(rows)} runs; best image: {line}")
     return 0
 
@@ -216,12 +244,22 @@ def _best_per_frame_time(rows: list) -> list:
     """The row with the lowest image rms error at each frame time."""
     out = []
     for t in sorted({r["frame_time_s"] for r in rows}, reverse=True):
-        ok = [r for r in rows if r["frame_time_s"] == t and r.get("status") == "ok" and r["image_rms_error_nm"]
-              is not None and math.isfinite(r["image_rms_error_nm"])]
+        ok = [
+            r
+            for r in rows
+            if r["frame_time_s"] == t
+            and r.get("status") == "ok"
+            and r["image_rms_error_nm"] is not None
+            and math.isfinite(r["image_rms_error_nm"])
+        ]
         if ok:
             b = min(ok, key=lambda r: r["image_rms_error_nm"])
-            out.append({k: b[k] for k in ("frame_time_s", "method", "controller", "image_rms_error_nm", "ssim",
-                                          "step_height_nm")})
+            out.append(
+                {
+                    k: b[k]
+                    for k in ("frame_time_s", "method", "controller", "image_rms_error_nm", "ssim", "step_height_nm")
+                }
+            )
     return out
 
 

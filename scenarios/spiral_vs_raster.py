@@ -40,14 +40,14 @@ def closed_forms(r_end: float, curves: int, f_hz: float, v_um_s: float) -> dict:
     p = scan.pitch_um(r_end, curves)
     w = 2 * math.pi * f_hz
     side = scan.raster_side_um(r_end)
-    t_cav = scan.scan_time_cav(r_end, p, w)                      # eq. (6) = (31)
-    t_ras = scan.scan_time_raster(r_end, p, f_hz)                # eq. (30)
+    t_cav = scan.scan_time_cav(r_end, p, w)  # eq. (6) = (31)
+    t_ras = scan.scan_time_raster(r_end, p, f_hz)  # eq. (30)
     t_ras0 = scan.scan_time_raster(r_end, p, f_hz, flyback=False)
-    t_clv = scan.scan_time_clv(r_end, p, v_um_s)                 # eq. (15)
-    t_ras_v = scan.scan_time_raster_speed(r_end, p, v_um_s)      # eq. (32)
-    t_clv_w = scan.scan_time_clv_omega_end(r_end, p, w)          # eq. (16), omega_end = omega
-    s_sp = scan.path_length_spiral(r_end, p)                     # eq. (33)
-    s_ras = scan.path_length_raster(r_end, p)                    # eq. (35)
+    t_clv = scan.scan_time_clv(r_end, p, v_um_s)  # eq. (15)
+    t_ras_v = scan.scan_time_raster_speed(r_end, p, v_um_s)  # eq. (32)
+    t_clv_w = scan.scan_time_clv_omega_end(r_end, p, w)  # eq. (16), omega_end = omega
+    s_sp = scan.path_length_spiral(r_end, p)  # eq. (33)
+    s_ras = scan.path_length_raster(r_end, p)  # eq. (35)
     return {
         "pitch_um": p,
         "raster_side_um": side,
@@ -123,8 +123,11 @@ def figure(r_end: float, fig_curves: int, f_hz: float, fs_hz: float, cf: dict, s
     a.axvline(ras.t_total_s, color="C1", ls="--", lw=0.8)
     a.set_xlabel("t (s)")
     a.set_ylabel("x set-point (µm)")
-    a.set_title(f"same f = {f_hz:g} Hz: raster/CAV = {ras.t_total_s / cav.t_total_s:.3f} "
-                f"(N = {fig_curves}; -> sqrt(pi) for large N)", fontsize=10)
+    a.set_title(
+        f"same f = {f_hz:g} Hz: raster/CAV = {ras.t_total_s / cav.t_total_s:.3f} "
+        f"(N = {fig_curves}; -> sqrt(pi) for large N)",
+        fontsize=10,
+    )
     a.legend(fontsize=8, loc="lower left")
     a = ax[1, 1]
     names = ["CAV", "raster\n(same f)", "CLV", "raster\n(same v)"]
@@ -133,9 +136,12 @@ def figure(r_end: float, fig_curves: int, f_hz: float, fs_hz: float, cf: dict, s
     for b, v in zip(bars, vals):
         a.annotate(f"{v:.3g} s", (b.get_x() + b.get_width() / 2, v), ha="center", va="bottom", fontsize=8)
     a.set_ylabel("scan time (s)")
-    a.set_title(f"N = {sm['n_curves']}: raster/CAV x{cf['ratio_raster_to_cav_no_flyback']:.3f} (x"
-                f"{cf['ratio_raster_to_cav']:.3f} with +1/f), raster/CLV x{cf['ratio_raster_to_clv']:.2f}, "
-                f"path x{cf['ratio_path_raster_to_spiral']:.2f}", fontsize=9)
+    a.set_title(
+        f"N = {sm['n_curves']}: raster/CAV x{cf['ratio_raster_to_cav_no_flyback']:.3f} (x"
+        f"{cf['ratio_raster_to_cav']:.3f} with +1/f), raster/CLV x{cf['ratio_raster_to_clv']:.2f}, "
+        f"path x{cf['ratio_path_raster_to_spiral']:.2f}",
+        fontsize=9,
+    )
     fig.tight_layout()
     return fig, cav, ras
 
@@ -150,14 +156,30 @@ def _positive_arg(name: str, value: float) -> float:
 
 def main(argv=None) -> int:
     sc = Scenario("spiral_vs_raster", __doc__)
-    sc.parser.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
-                           help=help_text(ImagingSettings, "radius_um", "spiral end radius r_end"))
-    sc.parser.add_argument("--curves", type=int, default=field_default(ImagingSettings, "curves"),
-                           help=help_text(ImagingSettings, "curves", "number of curves N"))
-    sc.parser.add_argument("--f-hz", type=float, default=30.0,
-                           help="CAV scan frequency = raster line rate (Hz, default %(default)g; Table I: 5..180)")
-    sc.parser.add_argument("--v-um-s", type=float, default=565.2,
-                           help="CLV speed = raster line speed (µm/s, default 565.2 = 0.57 mm/s of Table I)")
+    sc.parser.add_argument(
+        "--radius-um",
+        type=float,
+        default=field_default(ImagingSettings, "radius_um"),
+        help=help_text(ImagingSettings, "radius_um", "spiral end radius r_end"),
+    )
+    sc.parser.add_argument(
+        "--curves",
+        type=int,
+        default=field_default(ImagingSettings, "curves"),
+        help=help_text(ImagingSettings, "curves", "number of curves N"),
+    )
+    sc.parser.add_argument(
+        "--f-hz",
+        type=float,
+        default=30.0,
+        help="CAV scan frequency = raster line rate (Hz, default %(default)g; Table I: 5..180)",
+    )
+    sc.parser.add_argument(
+        "--v-um-s",
+        type=float,
+        default=565.2,
+        help="CLV speed = raster line speed (µm/s, default 565.2 = 0.57 mm/s of Table I)",
+    )
     sc.parser.add_argument("--slow", choices=["staircase", "ramp"], default="staircase", help="raster slow axis")
     sc.parser.add_argument("--figure-curves", type=int, default=12, help="curves of the spiral drawn in the figure")
     with sc.start(argv) as run:
@@ -173,14 +195,23 @@ def main(argv=None) -> int:
         run.stage("scan times: closed forms and sampled trajectories")
         cf = closed_forms(r_end, curves, f_hz, v)
         sm, trajs = sampled(r_end, curves, f_hz, v, fs, args.slow)
-        run.summary.update({
-            "radius_um": r_end, "curves": curves, "f_hz": f_hz, "omega_rad_s": 2 * math.pi * f_hz,
-            "v_um_s": v, "v_mm_s": v / 1000, "fs_hz": fs, "raster_slow_axis": args.slow,
-            **cf,
-            "sampled": sm,
-        })
-        run.recorder.log_config({"scenario": "spiral_vs_raster", "args": vars(args) | {"out": str(run.out)},
-                                 "stage": to_dict(cfg)})
+        run.summary.update(
+            {
+                "radius_um": r_end,
+                "curves": curves,
+                "f_hz": f_hz,
+                "omega_rad_s": 2 * math.pi * f_hz,
+                "v_um_s": v,
+                "v_mm_s": v / 1000,
+                "fs_hz": fs,
+                "raster_slow_axis": args.slow,
+                **cf,
+                "sampled": sm,
+            }
+        )
+        run.recorder.log_config(
+            {"scenario": "spiral_vs_raster", "args": vars(args) | {"out": str(run.out)}, "stage": to_dict(cfg)}
+        )
         run.stage("figures")
         fig, cav_s, ras_s = figure(r_end, max(2, args.figure_curves), f_hz, fs, cf, sm)
         run.save_figure(fig, "trajectories.png")
@@ -198,8 +229,10 @@ def main(argv=None) -> int:
             f"raster/CLV x{sm['ratio_raster_to_clv']:.4f}, path x{sm['ratio_path_raster_to_cav']:.4f}",
         ]
         run.say("\n".join(lines))
-        run.finish(f"raster/CAV x{cf['ratio_raster_to_cav']:.3f}, raster/CLV x{cf['ratio_raster_to_clv']:.2f}, "
-                   f"path x{cf['ratio_path_raster_to_spiral']:.2f}")
+        run.finish(
+            f"raster/CAV x{cf['ratio_raster_to_cav']:.3f}, raster/CLV x{cf['ratio_raster_to_clv']:.2f}, "
+            f"path x{cf['ratio_path_raster_to_spiral']:.2f}"
+        )
     return 0
 
 

@@ -65,17 +65,29 @@ from twin.app.scenario import Scenario
 def add_arguments(p) -> None:
     g = p.add_argument_group("sweep")
     g.add_argument("--scenario", default=None, help="scenario name (imaging, tracking, frf, ...) or script path")
-    g.add_argument("--grid", metavar="NAME=V1,V2,...", action="append", default=[],
-                   help="a parameter and its values (repeatable; the grid is the cartesian product)")
+    g.add_argument(
+        "--grid",
+        metavar="NAME=V1,V2,...",
+        action="append",
+        default=[],
+        help="a parameter and its values (repeatable; the grid is the cartesian product)",
+    )
     g.add_argument("--grid-file", metavar="FILE", type=Path, default=None, help="TOML or JSON sweep file")
-    g.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (default %(default)s; 0 = serial)")
+    g.add_argument(
+        "--workers", type=int, default=2, help="LocalCluster worker processes (default %(default)s; 0 = serial)"
+    )
     g.add_argument("--threads-per-worker", type=int, default=1, help="threads per local worker (default %(default)s)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None, help="use an existing Dask scheduler")
-    g.add_argument("--in-process", action="store_true",
-                   help="call the scenario's main() inside the worker instead of a subprocess")
+    g.add_argument(
+        "--in-process", action="store_true", help="call the scenario's main() inside the worker instead of a subprocess"
+    )
     g.add_argument("--task-timeout", type=float, default=None, metavar="S", help="fail a run after S seconds")
-    g.add_argument("--fields", default=None, help="comma-separated summary fields for the table (dotted names "
-                                                  "reach nested values; default: every top-level scalar)")
+    g.add_argument(
+        "--fields",
+        default=None,
+        help="comma-separated summary fields for the table (dotted names "
+        "reach nested values; default: every top-level scalar)",
+    )
     g.add_argument("--metrics", default=None, help="comma-separated fields to plot in sweep.png")
     p.add_argument("run_args", nargs="*", help="arguments after -- are given to every run")
 
@@ -85,7 +97,7 @@ def build_spec(a) -> sw.SweepSpec:
     if a.scenario:
         spec.scenario = a.scenario
     if not spec.scenario:
-        raise ConfigError("no scenario: give --scenario NAME (or scenario = \"...\" in the grid file)")
+        raise ConfigError('no scenario: give --scenario NAME (or scenario = "..." in the grid file)')
     cli = sw.parse_grid_options(a.grid)
     clash = set(cli) & set(spec.grid)
     if clash:
@@ -124,13 +136,25 @@ def main(argv=None) -> int:
         tasks = sw.make_tasks(spec, run.out, common_args(a), a.task_timeout, a.in_process)
         sw.validate_options(tasks)
         varying = spec.varying()
-        executor = ("serial" if a.workers == 0 and not a.scheduler else
-                    f"scheduler {a.scheduler}" if a.scheduler else
-                    f"LocalCluster {a.workers} workers x {a.threads_per_worker} thread(s)")
-        run.summary.update({"scenario_run": spec.scenario, "grid": spec.grid, "n_runs": len(tasks),
-                            "executor": executor, "varying": varying})
-        run.recorder.log_config({"scenario": spec.scenario, "grid": spec.grid, "runs": spec.runs, "args": spec.args,
-                                 "executor": executor})
+        executor = (
+            "serial"
+            if a.workers == 0 and not a.scheduler
+            else f"scheduler {a.scheduler}"
+            if a.scheduler
+            else f"LocalCluster {a.workers} workers x {a.threads_per_worker} thread(s)"
+        )
+        run.summary.update(
+            {
+                "scenario_run": spec.scenario,
+                "grid": spec.grid,
+                "n_runs": len(tasks),
+                "executor": executor,
+                "varying": varying,
+            }
+        )
+        run.recorder.log_config(
+            {"scenario": spec.scenario, "grid": spec.grid, "runs": spec.runs, "args": spec.args, "executor": executor}
+        )
         bar = run.progress(len(tasks), f"sweep {spec.scenario}", unit="run")
         done = []
 
@@ -138,8 +162,10 @@ def main(argv=None) -> int:
             done.append(r)
             bar.update(1)
             if r["status"] == "failed":
-                bar.write(f"sweep: run {r['run']} FAILED: {(r['error'] or '').splitlines()[-1] if r['error'] else ''}",
-                          file=sys.stderr)
+                bar.write(
+                    f"sweep: run {r['run']} FAILED: {(r['error'] or '').splitlines()[-1] if r['error'] else ''}",
+                    file=sys.stderr,
+                )
 
         client = cluster = None
         try:
@@ -158,19 +184,30 @@ def main(argv=None) -> int:
         written = sw.write_results(results, run.out, spec, _split(a.fields))
         rows = written["rows"]
         counts = {k: sum(1 for r in results if r["status"] == k) for k in ("ok", "skipped", "failed")}
-        fig = sw.summary_figure(rows, varying, _split(a.metrics),
-                                title=f"sweep of {spec.scenario}: {len(rows)} runs ({executor})")
+        fig = sw.summary_figure(
+            rows, varying, _split(a.metrics), title=f"sweep of {spec.scenario}: {len(rows)} runs ({executor})"
+        )
         run.save_figure(fig, "sweep.png")
-        run.summary.update({"n_ok": counts["ok"], "n_skipped": counts["skipped"], "n_failed": counts["failed"],
-                            "failed": [{"run": r["run"], "error": r["error"]} for r in results
-                                       if r["status"] == "failed"],
-                            "tables": written["paths"]})
+        run.summary.update(
+            {
+                "n_ok": counts["ok"],
+                "n_skipped": counts["skipped"],
+                "n_failed": counts["failed"],
+                "failed": [{"run": r["run"], "error": r["error"]} for r in results if r["status"] == "failed"],
+                "tables": written["paths"],
+            }
+        )
         if counts["failed"]:
-            raise SimulationError(f"{counts['failed']} of {len(results)} runs failed "
-                                  f"({', '.join(r['run'] for r in results if r['status'] == 'failed')[:300]}); "
-                                  "the others are in sweep.csv; rerun the same command to retry them", 0.0)
-        run.finish(f"{spec.scenario}: {counts['ok']} runs done, {counts['skipped']} already complete, "
-                   f"table {written['paths']['csv']}")
+            raise SimulationError(
+                f"{counts['failed']} of {len(results)} runs failed "
+                f"({', '.join(r['run'] for r in results if r['status'] == 'failed')[:300]}); "
+                "the others are in sweep.csv; rerun the same command to retry them",
+                0.0,
+            )
+        run.finish(
+            f"{spec.scenario}: {counts['ok']} runs done, {counts['skipped']} already complete, "
+            f"table {written['paths']['csv']}"
+        )
     return 0
 
 

@@ -94,8 +94,9 @@ class Engine:
         if self.kind == "mujoco":
             from twin.sim.runner import Runner
 
-            return Runner(self.stage, ctrl, show_progress=self.show_progress).run(ref_um, cmd_um,
-                                                                                 start_xy_um=cmd_um[0], desc=desc)
+            return Runner(self.stage, ctrl, show_progress=self.show_progress).run(
+                ref_um, cmd_um, start_xy_um=cmd_um[0], desc=desc
+            )
         t0 = time.perf_counter()
         res = simulate_closed_loop(self.plant, ctrl, cmd_um, start_xy_um=cmd_um[0])
         res.wall_s = time.perf_counter() - t0
@@ -105,19 +106,32 @@ class Engine:
 def main(argv=None):
     sc = Scenario("tracking", __doc__)
     p = sc.parser
-    p.add_argument("--radius-um", type=float, default=field_default(ImagingSettings, "radius_um"),
-                   help=help_text(ImagingSettings, "radius_um", "end radius r_end"))
+    p.add_argument(
+        "--radius-um",
+        type=float,
+        default=field_default(ImagingSettings, "radius_um"),
+        help=help_text(ImagingSettings, "radius_um", "end radius r_end"),
+    )
     p.add_argument("--curves", type=int, default=None, help="number of curves (default 512; --quick 32)")
     p.add_argument("--omegas", default=None, help="CAV angular velocities, rad/s, comma-separated (default: Table I)")
-    p.add_argument("--clv-omega-end", default=None,
-                   help="CLV omega_end = v / r_end, rad/s, comma-separated (default 31.4,94.2,188.5)")
+    p.add_argument(
+        "--clv-omega-end",
+        default=None,
+        help="CLV omega_end = v / r_end, rad/s, comma-separated (default 31.4,94.2,188.5)",
+    )
     p.add_argument("--shapings", default=None, help="subset of none,phase,phase+amplitude,inversion (default all)")
     p.add_argument("--modes", default="cav,clv", help="cav, clv or both (default)")
-    p.add_argument("--shaping-model", choices=("twin", "reference"), default="twin",
-                   help="closed-loop model the shaping uses (see above)")
+    p.add_argument(
+        "--shaping-model",
+        choices=("twin", "reference"),
+        default="twin",
+        help="closed-loop model the shaping uses (see above)",
+    )
     p.add_argument("--no-reference-rows", action="store_true", help="skip the extra reference-model rows")
     p.add_argument("--engine", choices=("mujoco", "lti"), default="mujoco", help="simulate on MuJoCo (default) or LTI")
-    p.add_argument("--run-up-revs", type=float, default=1.0, help="CLV run-up in revolutions at omega_end (default %(default)g)")
+    p.add_argument(
+        "--run-up-revs", type=float, default=1.0, help="CLV run-up in revolutions at omega_end (default %(default)g)"
+    )
     with sc.start(argv) as run:
         a = run.args
         cfg = run.stage_config()
@@ -127,8 +141,10 @@ def main(argv=None):
         loop.mode = "closed"
         fs = cfg.physics.fs_hz
         radius = a.radius_um
-        require(math.isfinite(radius) and 0 < radius <= cfg.scanner.range_um / 2,
-                f"--radius-um must be in (0, scanner.range_um/2 = {cfg.scanner.range_um / 2:g}] µm, got {radius}")
+        require(
+            math.isfinite(radius) and 0 < radius <= cfg.scanner.range_um / 2,
+            f"--radius-um must be in (0, scanner.range_um/2 = {cfg.scanner.range_um / 2:g}] µm, got {radius}",
+        )
         curves = a.curves if a.curves is not None else (32 if a.quick else 512)
         require(isinstance(curves, int) and 2 <= curves <= 100_000, f"--curves must be in [2, 100000], got {curves}")
         omegas = _floats(a.omegas) if a.omegas else ([188.5, 565.5, 1131.0] if a.quick else list(PAPER_OMEGAS))
@@ -140,17 +156,29 @@ def main(argv=None):
         require(not bad, f"--shapings: unknown {sorted(bad)}; allowed none, phase, phase+amplitude, inversion")
         for w in omegas + clv_w:
             require(math.isfinite(w) and w > 0, f"angular velocities must be > 0 rad/s, got {w}")
-        require(0 <= a.run_up_revs <= 100 and math.isfinite(a.run_up_revs),
-                f"--run-up-revs must be in [0, 100], got {a.run_up_revs}")
+        require(
+            0 <= a.run_up_revs <= 100 and math.isfinite(a.run_up_revs),
+            f"--run-up-revs must be in [0, 100], got {a.run_up_revs}",
+        )
         cmd_limit = cfg.scanner.range_um / 2
 
-        models = {"twin": ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, fs),
-                  "reference": ClosedLoopModel(StagePlant.from_reference(fs, cfg.sensor.bandwidth_hz), loop, fs)}
+        models = {
+            "twin": ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, fs),
+            "reference": ClosedLoopModel(StagePlant.from_reference(fs, cfg.sensor.bandwidth_hz), loop, fs),
+        }
         default_model = a.shaping_model
         engine = Engine(a.engine, cfg, loop, run.progress_enabled)
         rec = run.recorder
-        rec.log_config({"radius_um": radius, "curves": curves, "fs_hz": fs, "engine": a.engine,
-                        "shaping_model": default_model, "controller": loop.__class__.__name__})
+        rec.log_config(
+            {
+                "radius_um": radius,
+                "curves": curves,
+                "fs_hz": fs,
+                "engine": a.engine,
+                "shaping_model": default_model,
+                "controller": loop.__class__.__name__,
+            }
+        )
 
         # -- the list of runs ---------------------------------------------------------------
         jobs = []
@@ -172,9 +200,18 @@ def main(argv=None):
                 jobs.append(("clv", max(clv_w), "inversion", "reference"))
 
         rows, keep = [], {}
-        run.summary.update({"radius_um": radius, "curves": curves, "fs_hz": fs, "engine": a.engine,
-                            "shaping_model": default_model, "pitch_um": scan.pitch_um(radius, curves),
-                            "cmd_limit_um": cmd_limit, "rows": rows})
+        run.summary.update(
+            {
+                "radius_um": radius,
+                "curves": curves,
+                "fs_hz": fs,
+                "engine": a.engine,
+                "shaping_model": default_model,
+                "pitch_um": scan.pitch_um(radius, curves),
+                "cmd_limit_um": cmd_limit,
+                "rows": rows,
+            }
+        )
         for i, (mode, w, shaping, model_name) in enumerate(jobs, 1):
             run.stage(f"run {i}/{len(jobs)}: {mode.upper()} {w:g} rad/s, shaping {shaping}")
             model = models[model_name]
@@ -186,9 +223,12 @@ def main(argv=None):
                 lead = run_up(traj.xy_um, fs, a.run_up_revs * 2 * math.pi / w)
             m = len(lead)
             desired = np.vstack([lead, traj.xy_um])
-            row = {"mode": mode, ("omega_rad_s" if mode == "cav" else "v_mm_s"): (w if mode == "cav" else
-                                                                               round(w * radius * 1e-3, 4)),
-                   "shaping": shaping, "model": model_name if shaping != "none" else None}
+            row = {
+                "mode": mode,
+                ("omega_rad_s" if mode == "cav" else "v_mm_s"): (w if mode == "cav" else round(w * radius * 1e-3, 4)),
+                "shaping": shaping,
+                "model": model_name if shaping != "none" else None,
+            }
             if mode == "clv":
                 row["omega_end_rad_s"] = w
                 row["run_up_s"] = m / fs
@@ -202,13 +242,19 @@ def main(argv=None):
                 info = {k: sh.info[k] for k in ("alpha_x_deg", "alpha_y_deg", "gain_x", "gain_y")}
                 if shaping == "phase":
                     info["predicted_phase_only_nm"] = phase_only_prediction_nm(
-                        traj, tx, ty, sh.info["alpha_x_rad"], sh.info["alpha_y_rad"])
+                        traj, tx, ty, sh.info["alpha_x_rad"], sh.info["alpha_y_rad"]
+                    )
             else:
                 inv = model.invert(desired[:, 0], desired[:, 1], cmd_limit, mimo=True)
                 cmd = inv.cmd_um
-                info = {"clipped_samples": inv.clipped, "coupling_iterations": inv.iterations,
-                        "dropped_zeros": inv.dropped_zeros}
-            label = f"{mode}_{w:g}_{shaping}" + ("_reference" if model_name == "reference" and shaping != "none" else "")
+                info = {
+                    "clipped_samples": inv.clipped,
+                    "coupling_iterations": inv.iterations,
+                    "dropped_zeros": inv.dropped_zeros,
+                }
+            label = f"{mode}_{w:g}_{shaping}" + (
+                "_reference" if model_name == "reference" and shaping != "none" else ""
+            )
             try:
                 res = engine.run(desired, cmd, desc=label)
             except Exception:
@@ -216,14 +262,16 @@ def main(argv=None):
                 raise
             sens = res.sensor_um[m:]
             true = res.true_um[m:]
-            row.update({
-                "e_rms_nm": e_rms_nm(traj.r_um, sens),
-                "e_rms_true_nm": e_rms_nm(traj.r_um, true),
-                "t_total_s": traj.t_total_s,
-                "ticks": len(desired),
-                "wall_s": round(float(res.wall_s), 3),
-                "max_cmd_um": float(np.abs(cmd).max()),
-            })
+            row.update(
+                {
+                    "e_rms_nm": e_rms_nm(traj.r_um, sens),
+                    "e_rms_true_nm": e_rms_nm(traj.r_um, true),
+                    "t_total_s": traj.t_total_s,
+                    "ticks": len(desired),
+                    "wall_s": round(float(res.wall_s), 3),
+                    "max_cmd_um": float(np.abs(cmd).max()),
+                }
+            )
             row["e_rms_percent_of_diameter"] = 100 * row["e_rms_nm"] * 1e-3 / (2 * radius)
             if mode == "cav" and shaping == "none":
                 T = model.frequency_response(w / (2 * math.pi))[:, :, 0]
@@ -232,37 +280,55 @@ def main(argv=None):
                 row["bands"] = e_rms_by_radius(traj.r_um, sens, CLV_BANDS_UM + (radius * 1.0001,))
             row.update(info)
             rows.append(row)
-            run.say(f"  {label:34s} E_rms {row['e_rms_nm']:9.2f} nm  ({row['e_rms_percent_of_diameter']:.3f} % of "
-                  f"2 r_end), t_total {traj.t_total_s:.2f} s, wall {row['wall_s']:.1f} s")
+            run.say(
+                f"  {label:34s} E_rms {row['e_rms_nm']:9.2f} nm  ({row['e_rms_percent_of_diameter']:.3f} % of "
+                f"2 r_end), t_total {traj.t_total_s:.2f} s, wall {row['wall_s']:.1f} s"
+            )
             # recording: decimated radial error per row, full signals for the fastest rows
             err = radial_error_um(traj.r_um, sens)
             step = max(1, len(err) // 20_000)
             rec.log_scalars(f"tracking/{label.replace('+', '_')}/error_radial_um", res.t_s[m::step], err[::step])
-            featured = (mode == "cav" and w == max(omegas) and shaping == "phase+amplitude"
-                        and model_name == default_model)
+            featured = (
+                mode == "cav" and w == max(omegas) and shaping == "phase+amplitude" and model_name == default_model
+            )
             if featured and isinstance(res, RunResult):  # the documented scanner/... paths for one run
                 rec.log_run(res)
                 run.summary["recorded_run"] = label
             key = (mode, shaping, model_name)
             if mode == "cav" and w == max(omegas) or mode == "clv" and w == max(clv_w):
-                keep[key] = {"sens": sens.astype(np.float32), "ref": traj.xy_um.astype(np.float32), "label": label,
-                             "w": w, "e_rms_nm": row["e_rms_nm"]}
+                keep[key] = {
+                    "sens": sens.astype(np.float32),
+                    "ref": traj.xy_um.astype(np.float32),
+                    "label": label,
+                    "w": w,
+                    "e_rms_nm": row["e_rms_nm"],
+                }
             run.write_summary()
 
         # -- table --------------------------------------------------------------------------
         run.say(f"\nTable I (twin, {a.engine}, r_end = {radius:g} µm, {curves} curves, fs = {fs:g} Hz)")
-        run.say(f"  {'mode':4s} {'omega / v':>14s} {'shaping':16s} {'model':9s} {'E_rms (nm)':>10s} {'% of 2r':>8s} "
-              f"{'t_total (s)':>11s}")
+        run.say(
+            f"  {'mode':4s} {'omega / v':>14s} {'shaping':16s} {'model':9s} {'E_rms (nm)':>10s} {'% of 2r':>8s} "
+            f"{'t_total (s)':>11s}"
+        )
         for r in rows:
             sp = f"{r['omega_rad_s']:.1f} rad/s" if r["mode"] == "cav" else f"{r['v_mm_s']:.3f} mm/s"
-            run.say(f"  {r['mode']:4s} {sp:>14s} {r['shaping']:16s} {str(r['model'] or '-'):9s} {r['e_rms_nm']:10.2f} "
-                  f"{r['e_rms_percent_of_diameter']:8.3f} {r['t_total_s']:11.2f}")
+            run.say(
+                f"  {r['mode']:4s} {sp:>14s} {r['shaping']:16s} {str(r['model'] or '-'):9s} {r['e_rms_nm']:10.2f} "
+                f"{r['e_rms_percent_of_diameter']:8.3f} {r['t_total_s']:11.2f}"
+            )
 
         # -- figures ------------------------------------------------------------------------
         run.stage("figures")
         _figures(run, rows, keep, radius, omegas, clv_w)
-        fastest = [r for r in rows if r["mode"] == "cav" and r.get("omega_rad_s") == max(omegas, default=None)
-                   and r["shaping"] == "phase+amplitude" and r["model"] == default_model]
+        fastest = [
+            r
+            for r in rows
+            if r["mode"] == "cav"
+            and r.get("omega_rad_s") == max(omegas, default=None)
+            and r["shaping"] == "phase+amplitude"
+            and r["model"] == default_model
+        ]
         line = f"{len(rows)} rows"
         if fastest:
             line += f"; CAV {max(omegas):g} rad/s phase+amplitude E_rms {fastest[0]['e_rms_nm']:.1f} nm"
@@ -286,8 +352,10 @@ def _figures(run, rows, keep, radius, omegas, clv_w):
         ax.legend()
         run.save_figure(fig, "cav_error.png")
     default = run.args.shaping_model
-    layout = [[("cav", s, default if s != "none" else default) for s in CAV_SHAPINGS],
-              [("clv", s, default) for s in CLV_SHAPINGS]]
+    layout = [
+        [("cav", s, default if s != "none" else default) for s in CAV_SHAPINGS],
+        [("clv", s, default) for s in CLV_SHAPINGS],
+    ]
     layout = [[k for k in line if k in keep] for line in layout]
     layout = [line for line in layout if line]
     if layout:
@@ -322,8 +390,12 @@ def _figures(run, rows, keep, radius, omegas, clv_w):
                     ax.set_xlabel("x (µm)")
                     ax.set_ylabel("y (µm)")
                 e = v["e_rms_nm"]
-                ax.set_title(f"{mode.upper()} {v['w']:g} rad/s, {shaping}" + ("" if shaping == "none" else f" ({model})")
-                             + f"\nE_rms {e:.1f} nm", fontsize=9)
+                ax.set_title(
+                    f"{mode.upper()} {v['w']:g} rad/s, {shaping}"
+                    + ("" if shaping == "none" else f" ({model})")
+                    + f"\nE_rms {e:.1f} nm",
+                    fontsize=9,
+                )
         axs[0, 0].legend(loc="lower left", fontsize=7)
         fig.suptitle("Fig. 14: CAV radius at the outer edge; CLV trajectory at the centre")
         fig.tight_layout()
@@ -334,8 +406,12 @@ def _figures(run, rows, keep, radius, omegas, clv_w):
         for r in clv:
             b = r["bands"]
             mids = [0.5 * (x["r_lo_um"] + x["r_hi_um"]) for x in b]
-            ax.semilogy(mids, [x["e_rms_nm"] for x in b], "o-",
-                        label=f"{r['v_mm_s']:.2f} mm/s {r['shaping']}" + (" (ref.)" if r["model"] == "reference" else ""))
+            ax.semilogy(
+                mids,
+                [x["e_rms_nm"] for x in b],
+                "o-",
+                label=f"{r['v_mm_s']:.2f} mm/s {r['shaping']}" + (" (ref.)" if r["model"] == "reference" else ""),
+            )
         ax.set_xlabel("desired radius (µm)")
         ax.set_ylabel("E_rms in the band (nm)")
         ax.set_title("CLV: where the error is")

@@ -51,7 +51,6 @@ def the_error_line(stderr: str) -> str:
     return lines[0]
 
 
-
 # -- hygiene: no test leaves a process behind or changes the signal handlers -------------------
 _SIGNALS = ("SIGINT", "SIGTERM")
 
@@ -126,7 +125,8 @@ def _no_process_left_behind():
         except psutil.Error:
             pass
     assert not left, "processes left behind by the tests (killed now): " + "; ".join(
-        f"pid {pid} `{cmd}` (first seen after {_FIRST_SEEN.get(pid, '?')})" for pid, cmd in left.items())
+        f"pid {pid} `{cmd}` (first seen after {_FIRST_SEEN.get(pid, '?')})" for pid, cmd in left.items()
+    )
 
 
 @pytest.fixture(autouse=True)

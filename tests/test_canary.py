@@ -19,13 +19,16 @@ def canary():
     return mod
 
 
-@pytest.mark.parametrize("declared,lifted", [
-    ("mujoco>=4.0.1,<4.3", "mujoco>=4.0.1"),
-    ("dask[distributed]>=2024.8,<2027", "dask[distributed]>=2024.8"),
-    ("control~=0.10.2", "control>=0.10.2"),
-    ("numpy==2.1.0", "numpy"),
-    ("scipy>=1.16,!=1.16.1,<=2", "scipy!=1.16.1,>=1.16"),
-])
+@pytest.mark.parametrize(
+    "declared,lifted",
+    [
+        ("mujoco>=4.0.1,<4.3", "mujoco>=4.0.1"),
+        ("dask[distributed]>=2024.8,<2027", "dask[distributed]>=2024.8"),
+        ("control~=0.10.2", "control>=0.10.2"),
+        ("numpy==2.1.0", "numpy"),
+        ("scipy>=1.16,!=1.16.1,<=2", "scipy!=1.16.1,>=1.16"),
+    ],
+)
 def test_caps_are_lifted_and_floors_kept(canary, declared, lifted):
     assert Requirement(canary.uncapped(Requirement(declared))) == Requirement(lifted)
 
@@ -43,8 +46,19 @@ def test_packages_beyond_their_caps_are_named(canary):
 
 
 def test_the_report_quotes_failures_not_the_runners_count_line(canary):
-    log = "\n".join(["tests/a.py ..F", "E   AssertionError: 1 != 2", "FAILED tests/a.py::test_x - boom",
-                     "1 failed, 30 passed in 20.1s", "error: imaging.radius_um out of range", "ok line"])
+    log = "\n".join(
+        [
+            "tests/a.py ..F",
+            "E   AssertionError: 1 != 2",
+            "FAILED tests/a.py::test_x - boom",
+            "1 failed, 30 passed in 20.1s",
+            "error: imaging.radius_um out of range",
+            "ok line",
+        ]
+    )
     got = canary.failure_lines(log)
-    assert got == ["E   AssertionError: 1 != 2", "FAILED tests/a.py::test_x - boom",
-                   "error: imaging.radius_um out of range"]
+    assert got == [
+        "E   AssertionError: 1 != 2",
+        "FAILED tests/a.py::test_x - boom",
+        "error: imaging.radius_um out of range",
+    ]

@@ -15,7 +15,6 @@ import re
 import pytest
 
 
-
 def _all_modules() -> list[str]:
     import pkgutil
 
@@ -24,8 +23,11 @@ def _all_modules() -> list[str]:
 
     names = ["twin", "controllers"]
     for pkg in (twin, controllers):
-        names += [m.name for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")
-                  if not (m.name.startswith("twin.scenarios") or m.name.endswith("__main__"))]
+        names += [
+            m.name
+            for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")
+            if not (m.name.startswith("twin.scenarios") or m.name.endswith("__main__"))
+        ]
     return sorted(names)
 
 
@@ -72,8 +74,11 @@ def _undocumented(obj) -> list[str]:
         return ["(no docstring)"]
     target = obj.__init__ if inspect.isclass(obj) else obj
     try:
-        params = [p for p in inspect.signature(target).parameters.values()
-                  if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+        params = [
+            p
+            for p in inspect.signature(target).parameters.values()
+            if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
     except (TypeError, ValueError):
         return []
     if not params:
@@ -93,14 +98,24 @@ def test_public_api_is_documented(module_name):
 @pytest.mark.parametrize("module_name", CHECKED)
 def test_public_methods_are_documented(module_name):
     module = importlib.import_module(module_name)
-    missing = {f"{module_name}.{cname}.{name}": bad for cname, cls in _public(module) if inspect.isclass(cls)
-               for name, meth in _public_methods(cls) if (bad := _undocumented(meth))}
+    missing = {
+        f"{module_name}.{cname}.{name}": bad
+        for cname, cls in _public(module)
+        if inspect.isclass(cls)
+        for name, meth in _public_methods(cls)
+        if (bad := _undocumented(meth))
+    }
     assert not missing, f"undocumented methods or parameters: {missing}"
 
 
 def test_every_module_is_checked():
-    assert {"twin.model.samples", "twin.imaging.stages", "twin.sim.lever.events", "controllers.design",
-            "twin.io.rerun.recording"} <= set(CHECKED)
+    assert {
+        "twin.model.samples",
+        "twin.imaging.stages",
+        "twin.sim.lever.events",
+        "controllers.design",
+        "twin.io.rerun.recording",
+    } <= set(CHECKED)
     assert len(CHECKED) > 50
 
 

@@ -32,5 +32,12 @@ def test_the_readme_python_example_runs_as_written(tmp_path):
     assert abs(step - 20.0) < 1.0  # TGQ1's 20 nm step
     assert "'ssim'" in printed and "'height_rms_error_nm'" in printed
     saved = sorted(p.name for p in (work / "runs" / "python-example").iterdir())
-    assert saved == ["image.gsf", "image.gwy", "image.nxs", "image.png", "image_planned.png", "quality.json",
-                     "samples.gxyzf"]
+    assert saved == [
+        "image.gsf",
+        "image.gwy",
+        "image.nxs",
+        "image.png",
+        "image_planned.png",
+        "quality.json",
+        "samples.gxyzf",
+    ]

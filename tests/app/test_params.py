@@ -16,8 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _params(*args):
-    return subprocess.run([sys.executable, "-m", "twin.app.cli", "params", *args], capture_output=True, text=True,
-                          timeout=120, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "twin.app.cli", "params", *args], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
 
 
 def test_json_lists_every_parameter_with_its_keys_and_the_set_values():
@@ -29,9 +30,12 @@ def test_json_lists_every_parameter_with_its_keys_and_the_set_values():
     assert by["scanner.x.f_n_hz"]["value"] == 600.0 and by["scanner.x.f_n_hz"]["unit"] == "Hz"
     assert by["imaging.freq_hz"]["value"] == 15.0
     stage = {row["name"] for row in describe(StageConfig())}
-    assert stage <= set(by) and any(n.startswith("controller.y.ppf.") for n in by) and any(n.startswith("z.") for n in by)
-    assert all(row["confidence"] in ("sure", "likely", "guess", "choice") for row in rows), \
-        sorted({row["confidence"] for row in rows})
+    assert (
+        stage <= set(by) and any(n.startswith("controller.y.ppf.") for n in by) and any(n.startswith("z.") for n in by)
+    )
+    assert all(row["confidence"] in ("sure", "likely", "guess", "choice") for row in rows), sorted(
+        {row["confidence"] for row in rows}
+    )
 
 
 def test_toml_form_is_a_config_file_that_gives_the_same_listing(tmp_path):
@@ -41,7 +45,9 @@ def test_toml_form_is_a_config_file_that_gives_the_same_listing(tmp_path):
     f.write_text(r.stdout)
     again = _params("--format", "json", "--config", str(f))
     assert again.returncode == 0, again.stderr
-    assert json.loads(again.stdout) == json.loads(_params("--format", "json", "--set", "scanner.coupling_db=-33").stdout)
+    assert json.loads(again.stdout) == json.loads(
+        _params("--format", "json", "--set", "scanner.coupling_db=-33").stdout
+    )
 
 
 def test_a_misspelt_name_is_refused_with_the_closest():

@@ -68,16 +68,32 @@ def _calls(out: Path) -> list[float]:
 
 # -- grid and argument mapping ------------------------------------------------------------------
 def test_grid_options_product_and_argument_mapping():
-    grid = sw.parse_grid_options(["freq_hz=5,15.5", "open_loop=true,false", "controller.x.integrator.ki_per_s=1500",
-                                  "mode=cav"])
-    assert grid == {"freq_hz": [5, 15.5], "open_loop": [True, False],
-                    "controller.x.integrator.ki_per_s": [1500], "mode": ["cav"]}
+    grid = sw.parse_grid_options(
+        ["freq_hz=5,15.5", "open_loop=true,false", "controller.x.integrator.ki_per_s=1500", "mode=cav"]
+    )
+    assert grid == {
+        "freq_hz": [5, 15.5],
+        "open_loop": [True, False],
+        "controller.x.integrator.ki_per_s": [1500],
+        "mode": ["cav"],
+    }
     pts = sw.SweepSpec("imaging", grid).points()
-    assert len(pts) == 4 and pts[0] == {"freq_hz": 5, "open_loop": True, "controller.x.integrator.ki_per_s": 1500,
-                                        "mode": "cav"}
+    assert len(pts) == 4 and pts[0] == {
+        "freq_hz": 5,
+        "open_loop": True,
+        "controller.x.integrator.ki_per_s": 1500,
+        "mode": "cav",
+    }
     assert sw.SweepSpec("imaging", grid).varying() == ["freq_hz", "open_loop"]
-    assert sw.point_argv(pts[0]) == ["--freq-hz", "5", "--open-loop", "--set",
-                                     "controller.x.integrator.ki_per_s=1500", "--mode", "cav"]
+    assert sw.point_argv(pts[0]) == [
+        "--freq-hz",
+        "5",
+        "--open-loop",
+        "--set",
+        "controller.x.integrator.ki_per_s=1500",
+        "--mode",
+        "cav",
+    ]
     assert "--open-loop" not in sw.point_argv(pts[1])
     assert sw.run_name({"freq_hz": 5.0, "tier": "fast"}) == "freq_hz-5__tier-fast"
     for bad in (["freq_hz"], ["freq_hz="], ["a b=1"], ["x=1", "x=2"]):
@@ -86,9 +102,14 @@ def test_grid_options_product_and_argument_mapping():
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.dictionaries(st.from_regex(r"[a-z_][a-z0-9_]{0,20}", fullmatch=True),
-                       st.one_of(st.integers(), st.floats(allow_nan=False), st.text(max_size=30), st.booleans()),
-                       min_size=1, max_size=6))
+@given(
+    st.dictionaries(
+        st.from_regex(r"[a-z_][a-z0-9_]{0,20}", fullmatch=True),
+        st.one_of(st.integers(), st.floats(allow_nan=False), st.text(max_size=30), st.booleans()),
+        min_size=1,
+        max_size=6,
+    )
+)
 def test_run_names_are_safe_folder_names(point):
     name = sw.run_name(point)
     assert re.fullmatch(r"[A-Za-z0-9._+-]+", name) and len(name) <= 120 and name not in (".", "..")
@@ -96,8 +117,10 @@ def test_run_names_are_safe_folder_names(point):
 
 def test_grid_file_toml_with_explicit_runs(tmp_path):
     f = tmp_path / "g.toml"
-    f.write_text('scenario = "imaging"\nargs = ["--curves", "64"]\n[grid]\nfreq_hz = [5, 30]\n'
-                 '"controller.x.integrator.ki_per_s" = 1500\n[[runs]]\nfreq_hz = 90\nopen_loop = true\n')
+    f.write_text(
+        'scenario = "imaging"\nargs = ["--curves", "64"]\n[grid]\nfreq_hz = [5, 30]\n'
+        '"controller.x.integrator.ki_per_s" = 1500\n[[runs]]\nfreq_hz = 90\nopen_loop = true\n'
+    )
     spec = sw.load_spec_file(f)
     assert spec.scenario == "imaging" and spec.args == ["--curves", "64"]
     pts = spec.points()
@@ -113,8 +136,18 @@ def test_failed_run_is_reported_and_resume_skips_complete_runs(tmp_path, fake_sc
     import sweep as sweep_scenario
 
     out = tmp_path / "sw"
-    argv = ["--scenario", str(fake_script), "--grid", "x=1,2,-1", "--out", str(out), "--no-record",
-            "--no-progress", "--workers", "2"]
+    argv = [
+        "--scenario",
+        str(fake_script),
+        "--grid",
+        "x=1,2,-1",
+        "--out",
+        str(out),
+        "--no-record",
+        "--no-progress",
+        "--workers",
+        "2",
+    ]
     with pytest.raises(SystemExit) as e:
         sweep_scenario.main(argv)
     assert e.value.code == 3  # some runs failed: the scenario convention for a simulation failure
@@ -150,8 +183,19 @@ def test_in_process_runs_record_their_own_arguments_and_resume(tmp_path, fake_sc
     import sweep as sweep_scenario
 
     out = tmp_path / "inproc"
-    argv = ["--scenario", str(fake_script), "--grid", "x=3", "--out", str(out), "--no-record", "--no-progress",
-            "--workers", "0", "--in-process"]
+    argv = [
+        "--scenario",
+        str(fake_script),
+        "--grid",
+        "x=3",
+        "--out",
+        str(out),
+        "--no-record",
+        "--no-progress",
+        "--workers",
+        "0",
+        "--in-process",
+    ]
     assert sweep_scenario.main(argv) == 0
     s = json.loads((out / "runs" / "x-3" / "summary.json").read_text())
     assert s["complete"] is True and s["y"] == 9.0 and "--x" in s["argv"]
@@ -180,8 +224,21 @@ def test_real_scenario_on_an_existing_scheduler(tmp_path):
 
     out = tmp_path / "map"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        code = sweep_scenario.main(["--scenario", "mapping", "--grid", "f_samp_khz=20,100", "--quick", "--no-record",
-                                    "--no-progress", "--out", str(out), "--scheduler", cluster.scheduler_address])
+        code = sweep_scenario.main(
+            [
+                "--scenario",
+                "mapping",
+                "--grid",
+                "f_samp_khz=20,100",
+                "--quick",
+                "--no-record",
+                "--no-progress",
+                "--out",
+                str(out),
+                "--scheduler",
+                cluster.scheduler_address,
+            ]
+        )
     assert code == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True and s["n_ok"] == 2 and s["executor"].startswith("scheduler ")
@@ -214,8 +271,10 @@ def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
     xy = lever_pass(cfg, u, start_xy_um=start).true_um  # a scanner record at every tick
     vel = velocity_um_s(xy, fs)
     kw = dict(scanner_xy_um=xy, scanner_vel_um_s=vel, slices=3, overlap_s=2e-3, sample_hz=100_000)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
-            Client(cl) as client:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl,
+        Client(cl) as client,
+    ):
         for starts in ("replay", "record"):
             threaded = lever_pass(cfg, u, starts=starts, **kw)
             dist = lever_pass_distributed(client, cfg, u, starts=starts, **kw)
@@ -227,8 +286,7 @@ def test_lever_pass_time_slices_on_dask_equal_the_threaded_slices():
                 dense = threaded
         # event-driven slices (each an event pass over its ticks): the threaded event pass and
         # the dense pass to their rest tolerance, at 100 kHz (samples between ticks)
-        ev = lever_pass(cfg, u, stepping="events", threads=2, scanner_xy_um=xy, scanner_vel_um_s=vel,
-                        sample_hz=100_000)
+        ev = lever_pass(cfg, u, stepping="events", threads=2, scanner_xy_um=xy, scanner_vel_um_s=vel, sample_hz=100_000)
         dist_ev = lever_pass_distributed(client, cfg, u, stepping="events", **kw)
         np.testing.assert_array_equal(dist_ev.t_s, dense.t_s)
         assert np.max(np.abs(dist_ev.deflection_nm - ev.deflection_nm)) < 1e-3

@@ -54,5 +54,8 @@ def test_the_closed_loop_is_refused_a_feed_forward_before_anything_runs():
     from twin.imaging.stages import plan_scan
 
     with pytest.raises(ConfigError, match="feed-forward for the open loop"):
-        plan_scan(apply_overrides(StageConfig(), VOLTAGE), ControllerSettings().controller,
-                  ImagingSettings(curves=8, compensation="hysteresis"))
+        plan_scan(
+            apply_overrides(StageConfig(), VOLTAGE),
+            ControllerSettings().controller,
+            ImagingSettings(curves=8, compensation="hysteresis"),
+        )

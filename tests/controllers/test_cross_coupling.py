@@ -48,7 +48,16 @@ def test_design_scenario_reports_coupling_vs_frequency(tmp_path):
         assert cc["f_reduction_below_20db_hz"][k] == pytest.approx(ki / (20 * math.pi), rel=0.15)
     for ax in ("x", "y"):
         row = s[ax]
-        for key in ("gm_undamped_db", "gm_damped_db", "ki", "ppf", "peak_reduction_db", "bandwidth_hz", "gm_db", "pm_deg"):
+        for key in (
+            "gm_undamped_db",
+            "gm_damped_db",
+            "ki",
+            "ppf",
+            "peak_reduction_db",
+            "bandwidth_hz",
+            "gm_db",
+            "pm_deg",
+        ):
             assert key in row
         assert set(row["ppf"]) >= {"gamma", "omega_f", "zeta_f"}
     assert (tmp_path / "damping.png").exists() and (tmp_path / "closed_loop.png").exists()

@@ -6,8 +6,13 @@ import control
 import numpy as np
 import pytest
 
-from controllers.custom import (ObjectController, StateSpaceController, as_controller, builtin_statespace,
-                                load_controller)
+from controllers.custom import (
+    ObjectController,
+    StateSpaceController,
+    as_controller,
+    builtin_statespace,
+    load_controller,
+)
 from controllers.discrete import DiscreteController
 from controllers.loops import ControllerSettings
 from twin.core.errors import ConfigError
@@ -40,11 +45,14 @@ def test_builtin_design_as_a_statespace_steps_like_the_builtin_controller():
     np.testing.assert_allclose(b.state, s0, atol=1e-12)
 
 
-@pytest.mark.parametrize("sys_,match", [
-    (control.ss([[0.0]], [[1.0, 0, 0, 0]], [[1.0], [0.0]], np.zeros((2, 4))), "discrete with dt"),
-    (control.ss([[0.5]], [[1.0, 0, 0, 0]], [[1.0], [0.0]], np.zeros((2, 4)), 1e-4), "discrete with dt"),
-    (control.ss([[0.5]], [[1.0, 0]], [[1.0], [0.0]], np.zeros((2, 2)), 5e-5), "4 inputs"),
-])
+@pytest.mark.parametrize(
+    "sys_,match",
+    [
+        (control.ss([[0.0]], [[1.0, 0, 0, 0]], [[1.0], [0.0]], np.zeros((2, 4))), "discrete with dt"),
+        (control.ss([[0.5]], [[1.0, 0, 0, 0]], [[1.0], [0.0]], np.zeros((2, 4)), 1e-4), "discrete with dt"),
+        (control.ss([[0.5]], [[1.0, 0]], [[1.0], [0.0]], np.zeros((2, 2)), 5e-5), "4 inputs"),
+    ],
+)
 def test_bad_statespace_is_refused(sys_, match):
     with pytest.raises(ConfigError, match=match):
         StateSpaceController(sys_, FS)
@@ -81,7 +89,8 @@ def test_objects_are_wrapped_and_checked():
 
 def test_load_controller_by_dotted_module_name(tmp_path, monkeypatch):
     (tmp_path / "my_dotted_controller.py").write_text(
-        "import controllers.custom as c\ndef make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n")
+        "import controllers.custom as c\ndef make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     assert isinstance(load_controller("my_dotted_controller:make", StageConfig(), FS), StateSpaceController)
 
@@ -94,9 +103,11 @@ def test_load_controller_names_what_is_wrong(tmp_path):
         load_controller("no_such_module_xyz:make", cfg, FS)
 
     f = tmp_path / "mine.py"
-    f.write_text("import controllers.custom as c\n"
-                 "def make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n"
-                 "def broken(cfg, fs):\n    raise RuntimeError('boom')\n")
+    f.write_text(
+        "import controllers.custom as c\n"
+        "def make(cfg, fs):\n    return c.builtin_statespace(fs_hz=fs)\n"
+        "def broken(cfg, fs):\n    raise RuntimeError('boom')\n"
+    )
     ctrl = load_controller(f"{f}:make", cfg, FS)
     assert isinstance(ctrl, StateSpaceController)
     with pytest.raises(ConfigError, match="has no callable nope"):

@@ -29,8 +29,12 @@ def _signals(n, seed):
 
 
 @settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(1, 300), mode=st.sampled_from(["closed", "open"]),
-       method=st.sampled_from(["backward", "tustin"]))
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(1, 300),
+    mode=st.sampled_from(["closed", "open"]),
+    method=st.sampled_from(["backward", "tustin"]),
+)
 def test_step_loop_equals_block_simulate(seed, n, mode, method):
     ref, meas = _signals(n, seed)
     a = DiscreteController(LoopConfig(mode=mode, integrator_method=method), FS)
@@ -144,8 +148,9 @@ def test_bad_parameters_raise_config_error():
 
 
 def test_settings_accept_overrides_with_units_and_provenance():
-    s = tconfig.apply_overrides(ControllerSettings(), {"controller.x.integrator.ki_per_s": 500.0,
-                                                       "controller.mode": "open"})
+    s = tconfig.apply_overrides(
+        ControllerSettings(), {"controller.x.integrator.ki_per_s": 500.0, "controller.mode": "open"}
+    )
     assert s.controller.x.integrator.ki_per_s == 500.0 and s.controller.mode == "open"
     rows = {r["name"]: r for r in tconfig.describe(ControllerSettings())}
     r = rows["controller.x.ppf.gamma"]

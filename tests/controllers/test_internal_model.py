@@ -11,8 +11,14 @@ import pytest
 
 from controllers.custom import StateSpaceController, builtin_statespace, load_controller
 from controllers.design import DesignSpec, margins
-from controllers.internal_model import (InternalModelConfig, design_axis_internal_model, design_internal_model,
-                                        loop_margins, resonator, rotation_form)
+from controllers.internal_model import (
+    InternalModelConfig,
+    design_axis_internal_model,
+    design_internal_model,
+    loop_margins,
+    resonator,
+    rotation_form,
+)
 from controllers.loops import LoopConfig
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
@@ -70,12 +76,14 @@ def test_reported_margins_are_those_of_the_loop(plant):
     loop = LoopConfig()
     p = plant.axis("x").discrete(FS)
     ax = design_axis_internal_model(p, loop, "x", (180.0,), FS)
-    f = np.unique(np.concatenate([design_grid(p), 180.0 + np.geomspace(1e-6, 50, 3000),
-                                  180.0 - np.geomspace(1e-6, 50, 3000)]))
+    f = np.unique(
+        np.concatenate([design_grid(p), 180.0 + np.geomspace(1e-6, 50, 3000), 180.0 - np.geomspace(1e-6, 50, 3000)])
+    )
     G = freqresp(p, f)
     Td = loop_response(G, f, loop.x.ppf, 0.0, FS).Td
-    ce = freqresp(control.ss(ax.controller.A, ax.controller.B[:, :1], ax.controller.C, ax.controller.D[:, :1],
-                             dt=1 / FS), f)
+    ce = freqresp(
+        control.ss(ax.controller.A, ax.controller.B[:, :1], ax.controller.C, ax.controller.D[:, :1], dt=1 / FS), f
+    )
     m = loop_margins(ce * Td, f, (180.0,))
     assert m["gm_db"] == pytest.approx(ax.gm_db, abs=0.05) and m["pm_deg"] == pytest.approx(ax.pm_deg, abs=0.5)
     assert m["gm_db"] >= 6.0 and m["pm_deg"] >= 45.0
@@ -91,7 +99,9 @@ def test_designs_that_miss_the_margins_are_refused(plant):
         design_axis_internal_model(p, LoopConfig(), "x", (12_000.0,), FS)
     with pytest.raises(ConfigError, match="imc.sigma_min_rad_s"):
         InternalModelConfig(sigma_min_rad_s=10.0, sigma_max_rad_s=5.0).validate()
-    with pytest.raises(ConfigError, match=r"slowest pole decaying at .* resonators 0.2 Hz apart act as one double pole"):
+    with pytest.raises(
+        ConfigError, match=r"slowest pole decaying at .* resonators 0.2 Hz apart act as one double pole"
+    ):
         design_axis_internal_model(p, LoopConfig(), "x", (30.0, 30.2), FS)  # a rosette's f_1, f_2 at a 5 s frame
     with pytest.raises(ConfigError, match="declares none"):
         design_internal_model(plant, LoopConfig(), None, FS)

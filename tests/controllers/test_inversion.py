@@ -46,7 +46,7 @@ def _paper_loop(b, a, x, u_end):
     m = len(a) - 1
     n_tot = len(x)
     u = np.zeros(n_tot)
-    u[n_tot - m:] = u_end
+    u[n_tot - m :] = u_end
     for n in range(n_tot - 1, m - 1, -1):
         acc = sum(a[j] * x[n - j] for j in range(m + 1)) - sum(b[j] * u[n - j] for j in range(m))
         u[n - m] = acc / b[m]
@@ -100,13 +100,16 @@ def test_paper_recursion_diverges_with_an_inside_zero(clv):
     assert bad[:100].all()  # 400 steps back: grows like (1/0.52)^400
 
 
-@pytest.mark.parametrize("name, model, method, d", [
-    ("bilinear, one zero each side", _mixed_biproper, "bilinear", 0),
-    ("zoh, one zero each side", _mixed_biproper, "zoh", 0),
-    ("zoh, strictly proper, preview 1", _mixed_strictly_proper, "zoh", 1),
-    ("zoh, plain mode, sampling zero inside", lambda: control.tf([WN**2], [1, 2 * 0.0045 * WN, WN**2]), "zoh", 1),
-    ("zoh of the paper's x model, both outside", lambda: reference_model("x"), "zoh", 0),
-])
+@pytest.mark.parametrize(
+    "name, model, method, d",
+    [
+        ("bilinear, one zero each side", _mixed_biproper, "bilinear", 0),
+        ("zoh, one zero each side", _mixed_biproper, "zoh", 0),
+        ("zoh, strictly proper, preview 1", _mixed_strictly_proper, "zoh", 1),
+        ("zoh, plain mode, sampling zero inside", lambda: control.tf([WN**2], [1, 2 * 0.0045 * WN, WN**2]), "zoh", 1),
+        ("zoh of the paper's x model, both outside", lambda: reference_model("x"), "zoh", 0),
+    ],
+)
 def test_stable_inversion_any_zeros(clv, name, model, method, d):
     Gz = inv.discretise(model(), FS, method=method)
     res = inv.invert(Gz, clv.x_um, FS, method="stable")
@@ -175,8 +178,14 @@ def test_shape_clv_both_axes(clv):
 
 
 @settings(max_examples=30, deadline=None)
-@given(z1=st.floats(0.2, 5.0), z2=st.floats(-5.0, -0.2), pr=st.floats(0.3, 0.995), pa=st.floats(0.01, 3.0),
-       d=st.integers(0, 2), seed=st.integers(0, 2**16))
+@given(
+    z1=st.floats(0.2, 5.0),
+    z2=st.floats(-5.0, -0.2),
+    pr=st.floats(0.3, 0.995),
+    pa=st.floats(0.01, 3.0),
+    d=st.integers(0, 2),
+    seed=st.integers(0, 2**16),
+)
 def test_random_models_property(z1, z2, pr, pa, d, seed):
     """Any two real zeros off the circle, a stable complex pole pair, 0-2 samples of delay."""
     if abs(abs(z1) - 1) < 0.05 or abs(abs(z2) - 1) < 0.05:

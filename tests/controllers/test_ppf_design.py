@@ -13,8 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.design import (DesignSpec, analyse_axis, bandwidth_hz, closed_loop_ss, design, design_axis,
-                                margins)
+from controllers.design import DesignSpec, analyse_axis, bandwidth_hz, closed_loop_ss, design, design_axis, margins
 from controllers.integral import IntegratorConfig
 from controllers.loops import AxisLoopConfig, LoopConfig
 from controllers.ppf import PPFConfig, ppf_discrete_coeffs

@@ -36,9 +36,10 @@ def _drive_z(st, u_ticks_v):
     held[::ns] = zoh_blend(np.concatenate([[0.0], u[:-1]]), u)
     ctrl = np.tile(st.data.ctrl, (len(u) * ns, 1))
     ctrl[:, st.z_act] = held
-    states, _ = rollout.rollout(m, mujoco.MjData(m), s0[None], ctrl[None],
-                                control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-    return states[0, ns - 1::ns, st.state_q["z"]] * 1e3
+    states, _ = rollout.rollout(
+        m, mujoco.MjData(m), s0[None], ctrl[None], control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+    )
+    return states[0, ns - 1 :: ns, st.state_q["z"]] * 1e3
 
 
 def test_constant_height_model_has_no_z_axis():
@@ -123,11 +124,17 @@ def test_design_at_a_bandwidth_and_refusal():
         design_z_loop(cfg, ZLoopConfig(bandwidth_hz=500.0, notch=False))
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("setpoint_nm", 0.0, "z.setpoint_nm"), ("bandwidth_hz", -1.0, "z.bandwidth_hz"),
-    ("kp_v_per_nm", -1.0, "z.kp_v_per_nm"), ("notch_zeta", 0.0, "z.notch_zeta"),
-    ("min_phase_margin_deg", 95.0, "z.min_phase_margin_deg"), ("controller", "nocolon", "z.controller"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("setpoint_nm", 0.0, "z.setpoint_nm"),
+        ("bandwidth_hz", -1.0, "z.bandwidth_hz"),
+        ("kp_v_per_nm", -1.0, "z.kp_v_per_nm"),
+        ("notch_zeta", 0.0, "z.notch_zeta"),
+        ("min_phase_margin_deg", 95.0, "z.min_phase_margin_deg"),
+        ("controller", "nocolon", "z.controller"),
+    ],
+)
 def test_bad_z_settings_are_refused(field, value, match):
     with pytest.raises(ConfigError, match=match):
         ZLoopConfig(**{field: value}).validate()
@@ -142,8 +149,10 @@ def test_bad_z_axis_parameters_are_refused():
 
 def test_z_door_refuses_what_it_cannot_run(tmp_path):
     bad = tmp_path / "zbad.py"
-    bad.write_text("import control\ndef tf(cfg, z, fs):\n    return control.tf([1], [1, 1], 1 / fs)\n"
-                   "def few(cfg, fs):\n    return None\n")
+    bad.write_text(
+        "import control\ndef tf(cfg, z, fs):\n    return control.tf([1], [1, 1], 1 / fs)\n"
+        "def few(cfg, fs):\n    return None\n"
+    )
     cfg = StageConfig()
     with pytest.raises(ConfigError, match="not a TransferFunction"):
         load_z_controller(cfg, ZLoopConfig(controller=f"{bad}:tf"), cfg.physics.fs_hz)

@@ -117,7 +117,9 @@ def test_loading_a_dependency_is_a_phase_once_and_its_first_use_inside_it(monkey
     mod = load("afm_twin_heavy_dependency", "heavy-dependency", on_end=walls.append, then=lambda m: m.USED.append(1))
     assert mod.USED == [1] and len(walls) == 1
     lines = out.getvalue().splitlines()
-    assert lines[0] == "loading heavy-dependency: started" and lines[-1].startswith("loading heavy-dependency: done in ")
+    assert lines[0] == "loading heavy-dependency: started" and lines[-1].startswith(
+        "loading heavy-dependency: done in "
+    )
     again = load("afm_twin_heavy_dependency", "heavy-dependency", on_end=walls.append, then=lambda m: m.USED.append(2))
     assert again is mod and mod.USED == [1] and len(walls) == 1 and out.getvalue().splitlines() == lines
 
@@ -128,11 +130,13 @@ def test_the_quick_exit_freezes_the_collector_once_at_the_end(tmp_path):
     import subprocess
     import sys
 
-    code = ("import atexit, gc\n"
-            "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"  # runs last: after the hook
-            "from twin.core import collector\n"
-            "collector.register_quick_exit(); collector.register_quick_exit()\n"
-            "print('collector running', gc.get_freeze_count() == 0)\n")
+    code = (
+        "import atexit, gc\n"
+        "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"  # runs last: after the hook
+        "from twin.core import collector\n"
+        "collector.register_quick_exit(); collector.register_quick_exit()\n"
+        "print('collector running', gc.get_freeze_count() == 0)\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["collector", "running", "True", "frozen", "True"]

@@ -27,8 +27,11 @@ def test_no_two_different_values_share_a_provenance_naming_an_axis(cfg, prefix):
 
 @pytest.mark.parametrize("cfg, section", [(StageConfig(), "scanner.y."), (LoopConfig(), "controller.y.")])
 def test_the_y_axis_names_itself(cfg, section):
-    rows = [r for r in describe(cfg, "controller." if section.startswith("controller") else "")
-            if r["name"].startswith(section)]
+    rows = [
+        r
+        for r in describe(cfg, "controller." if section.startswith("controller") else "")
+        if r["name"].startswith(section)
+    ]
     assert rows
     for r in rows:
         axes = set(NAMES_AN_AXIS.findall(r["provenance"]))

@@ -82,16 +82,22 @@ def test_cli_help_comes_from_the_param_declarations():
     from twin.core.config import field_default, help_text
     from twin.imaging import ImagingSettings
 
-    changed = dataclasses.make_dataclass("Changed", [("freq_hz", float, dataclasses.field(
-        default=42.0, metadata={"unit": "Hz"}))])
+    changed = dataclasses.make_dataclass(
+        "Changed", [("freq_hz", float, dataclasses.field(default=42.0, metadata={"unit": "Hz"}))]
+    )
     assert help_text(changed, "freq_hz", "scan frequency") == "scan frequency (Hz, default 42)"
-    assert help_text(ImagingSettings, "curves", "curves") == f"curves (default {field_default(ImagingSettings, 'curves')})"
+    assert (
+        help_text(ImagingSettings, "curves", "curves") == f"curves (default {field_default(ImagingSettings, 'curves')})"
+    )
     assert field_default(ImagingSettings, "pattern_params") == {}
 
 
 def test_a_misspelt_parameter_gets_the_closest_valid_name():
-    with pytest.raises(ConfigError, match=r"unknown configuration parameter 'scanner\.x\.fn_hz' \(did you mean "
-                                          r"'scanner\.x\.f_n_hz'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=r"unknown configuration parameter 'scanner\.x\.fn_hz' \(did you mean "
+        r"'scanner\.x\.f_n_hz'\?\)",
+    ):
         apply_overrides(StageConfig(), {"scanner.x.fn_hz": 600.0})
 
 
@@ -106,8 +112,20 @@ def test_a_misspelt_name_says_where_it_came_from(tmp_path):
     toml.write_text("# my stage\n[scanner.x]\nzeta = 0.005\nfn_hz = 600.0\n")
 
     def err(*args):
-        r = subprocess.run([sys.executable, str(root / "scenarios" / "frf.py"), "--quick", "--no-record",
-                            "--out", str(tmp_path / "o"), *args], capture_output=True, text=True, timeout=300)
+        r = subprocess.run(
+            [
+                sys.executable,
+                str(root / "scenarios" / "frf.py"),
+                "--quick",
+                "--no-record",
+                "--out",
+                str(tmp_path / "o"),
+                *args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert r.returncode == 2
         return r.stderr.strip().splitlines()[-1]
 
@@ -115,7 +133,9 @@ def test_a_misspelt_name_says_where_it_came_from(tmp_path):
     assert "'scanner.x.fn_hz' (did you mean 'scanner.x.f_n_hz'?)" in line and f"(--config {toml}, line 4)" in line
     assert "the parameters of scanner.x are f_n_hz, gain_um_per_v, io_delay_us, zeta" in line
     assert err("--set", "scanner.x.fn_hz=1").endswith("(--set)")
-    assert err("--set", "scanner.y.zeta=2") == "error: scanner.y.zeta must be < 1 (a lightly damped mode), got 2.0 (--set)"
+    assert (
+        err("--set", "scanner.y.zeta=2") == "error: scanner.y.zeta must be < 1 (a lightly damped mode), got 2.0 (--set)"
+    )
     assert "scaner.x.zeta (--set) (did you mean 'scanner'?)" in err("--set", "scaner.x.zeta=0.1")
 
 
@@ -138,9 +158,24 @@ def test_a_config_run_records_the_values_used(tmp_path):
     root = Path(__file__).resolve().parents[2]
     toml = tmp_path / "stage.toml"
     toml.write_text("[scanner.x]\nf_n_hz = 600.0\n")
-    r = subprocess.run([sys.executable, str(root / "scenarios" / "frf.py"), "--quick", "--no-record", "--no-progress",
-                        "--config", str(toml), "--set", "scanner.y.zeta=0.009", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(root / "scenarios" / "frf.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--config",
+            str(toml),
+            "--set",
+            "scanner.y.zeta=0.009",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["config"]["scanner"]["x"]["f_n_hz"] == 600.0 and s["config"]["scanner"]["y"]["zeta"] == 0.009

@@ -31,8 +31,9 @@ def _pretend(monkeypatch, installed: dict[str, str]):
     monkeypatch.setattr(versions, "_WARNED", False)
 
 
-@pytest.mark.parametrize("pkg,have", [("mujoco", "4.3.0"), ("rerun-sdk", "0.48.0"), ("mujoco", "3.17.0"),
-                                      ("control", "0.11.0")])
+@pytest.mark.parametrize(
+    "pkg,have", [("mujoco", "4.3.0"), ("rerun-sdk", "0.48.0"), ("mujoco", "3.17.0"), ("control", "0.11.0")]
+)
 def test_an_untested_version_gets_one_clear_warning(monkeypatch, pkg, have):
     _pretend(monkeypatch, {pkg: have})
     with warnings.catch_warnings(record=True) as caught:
@@ -52,8 +53,9 @@ def test_one_warning_per_process_names_every_package(monkeypatch):
         again = versions.warn_unsupported()
     msgs = [str(w.message) for w in caught if issubclass(w.category, versions.UnsupportedVersionWarning)]
     assert len(msgs) == 1, msgs
-    assert all(f"{p} {v}" in msgs[0] for p, v in (("mujoco", "4.3.0"), ("mujoco-core", "4.3.0"),
-                                                  ("rerun-sdk", "0.48.0"))), msgs[0]
+    assert all(
+        f"{p} {v}" in msgs[0] for p, v in (("mujoco", "4.3.0"), ("mujoco-core", "4.3.0"), ("rerun-sdk", "0.48.0"))
+    ), msgs[0]
     assert first == again and len(first) == 3, "a second call reports the same, silently"
 
 
@@ -62,15 +64,18 @@ def test_the_warning_can_be_filtered_like_any_warning(tmp_path):
     import subprocess
     import sys
 
-    code = ("import warnings, importlib.metadata as md\n"
-            "real = md.version\n"
-            "md.version = lambda p: '4.3.0' if p == 'mujoco' else real(p)\n"
-            "import twin\n")
+    code = (
+        "import warnings, importlib.metadata as md\n"
+        "real = md.version\n"
+        "md.version = lambda p: '4.3.0' if p == 'mujoco' else real(p)\n"
+        "import twin\n"
+    )
     loud = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert loud.returncode == 0 and "UnsupportedVersionWarning" in loud.stderr and "mujoco 4.3.0" in loud.stderr
     assert len([ln for ln in loud.stderr.splitlines() if "UnsupportedVersionWarning" in ln]) == 1, loud.stderr
-    quiet = subprocess.run([sys.executable, "-W", "ignore:afm-twin is not tested",
-                            "-c", code], capture_output=True, text=True)
+    quiet = subprocess.run(
+        [sys.executable, "-W", "ignore:afm-twin is not tested", "-c", code], capture_output=True, text=True
+    )
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
 
 
@@ -79,8 +84,9 @@ def test_a_fresh_interpreter_imports_twin_without_warnings():
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", "import twin"], capture_output=True,
-                       text=True)
+    p = subprocess.run(
+        [sys.executable, "-W", "error::UserWarning", "-c", "import twin"], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr
 
 
@@ -98,7 +104,19 @@ def test_a_run_records_the_versions_it_was_made_with(tmp_path):
     assert list(v) == ["afm-twin", "python", "mujoco", "rerun-sdk", "numpy", "scipy", "control"]
     assert v["python"] == platform.python_version() and v["mujoco"] == md.version("mujoco")
     root = Path(__file__).resolve().parents[2]
-    r = subprocess.run([sys.executable, str(root / "scenarios" / "spiral_vs_raster.py"), "--quick", "--no-record",
-                        "--no-progress", "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(root / "scenarios" / "spiral_vs_raster.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["versions"] == v

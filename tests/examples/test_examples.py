@@ -27,8 +27,22 @@ def _import(name):
 
 def _run(name, tmp_path, *args):
     out = tmp_path / name
-    p = subprocess.run([sys.executable, str(EXAMPLES / f"{name}.py"), "--quick", "--no-record", "--no-progress",
-                        "--out", str(out), *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(EXAMPLES / f"{name}.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--out",
+            str(out),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True
@@ -82,7 +96,9 @@ def test_custom_pattern_example_images_tgq1(tmp_path, pattern_module):
     s = _run("custom_pattern", tmp_path, "--set", "pattern.v_max_mm_s=0.3")
     assert s["mode"] == "cav-clv" and s["pattern_params"] == {"freq_hz": 30.0, "v_max_mm_s": 0.3}
     assert s["shaping"] == "inversion"
-    assert s["t_total_s"] == pytest.approx(pattern_module.scan_time_s(3.0, s["pitch_um"], 2 * math.pi * 30.0, 300.0), rel=1e-9)
+    assert s["t_total_s"] == pytest.approx(
+        pattern_module.scan_time_s(3.0, s["pitch_um"], 2 * math.pi * 30.0, 300.0), rel=1e-9
+    )
 
 
 def test_statespace_controller_meets_its_margins_and_takes_the_fast_path(tmp_path):
@@ -137,8 +153,21 @@ def test_custom_sample_example_images_its_lines(tmp_path):
     """examples/custom_sample.py: a line grating through the sample door (no box pillars, so the
     lever pass steps every 1 µs), with its own tip-convolved truth."""
     out = tmp_path / "lines"
-    p = subprocess.run([sys.executable, str(EXAMPLES / "custom_sample.py"), "--quick", "--no-record", "--no-progress",
-                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(EXAMPLES / "custom_sample.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True and s["sample"] == "lines"
@@ -152,23 +181,59 @@ def test_custom_sample_example_images_its_lines(tmp_path):
     k = next(i for i in range(8) if str(c.get(f"/{i}/data/title", "")).startswith("Truth"))
     t = c[f"/{k}/data"].data
     n = t.shape[0]
-    t = t[n // 5:-(n // 5), n // 5:-(n // 5)]  # the square inside the scanned disc (outside: a fill value)
+    t = t[n // 5 : -(n // 5), n // 5 : -(n // 5)]  # the square inside the scanned disc (outside: a fill value)
     gx, gy = np.mean(np.abs(np.diff(t, axis=1))), np.mean(np.abs(np.diff(t, axis=0)))
     assert gy < 1e-3 * gx  # ridges along y: the truth changes across x only
 
 
 def test_custom_sample_is_a_plugin_of_the_imaging_scenario(tmp_path):
     out = tmp_path / "plugin"
-    p = subprocess.run([sys.executable, "-m", "twin.app.cli", "imaging", "--plugin", "examples/custom_sample.py",
-                        "--sample", "lines", "--set", "sample.period_um=2.0", "--set", "sample.height_nm=30",
-                        "--quick", "--no-record", "--no-progress", "--out", str(out)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twin.app.cli",
+            "imaging",
+            "--plugin",
+            "examples/custom_sample.py",
+            "--sample",
+            "lines",
+            "--set",
+            "sample.period_um=2.0",
+            "--set",
+            "sample.height_nm=30",
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["sample"] == "lines" and abs(s["step_height_nm"] - 30.0) < 1.5
-    bad = subprocess.run([sys.executable, "-m", "twin.app.cli", "imaging", "--sample", "lines", "--quick",
-                          "--no-record", "--out", str(tmp_path / "bad")], capture_output=True, text=True, cwd=ROOT,
-                         timeout=120)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twin.app.cli",
+            "imaging",
+            "--sample",
+            "lines",
+            "--quick",
+            "--no-record",
+            "--out",
+            str(tmp_path / "bad"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert bad.returncode == 2 and "unknown sample 'lines'" in bad.stderr
 
 

@@ -11,16 +11,33 @@ import pytest
 from twin.core.config import apply_overrides, load_toml
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.ident.calibrate import (CalibrationSettings, calibrate, calibration_toml, check_record, flat_top_fraction,
-                                  rk4_substeps, twin_record, verify)
+from twin.ident.calibrate import (
+    CalibrationSettings,
+    calibrate,
+    calibration_toml,
+    check_record,
+    flat_top_fraction,
+    rk4_substeps,
+    twin_record,
+    verify,
+)
 from twin.io.records import IdentRecord
 from twin.model.stage import Stage
 
 #: a "lab stage" unlike the paper's: every scanner value changed, 1 nm of sensor noise
-LAB = {"scanner.x.f_n_hz": 612.0, "scanner.x.zeta": 0.006, "scanner.x.gain_um_per_v": 1.13,
-       "scanner.x.io_delay_us": 61.0, "scanner.y.f_n_hz": 545.0, "scanner.y.zeta": 0.011,
-       "scanner.y.gain_um_per_v": 0.91, "scanner.y.io_delay_us": 30.0, "scanner.coupling_db": -36.0,
-       "sensor.noise_nm_rms": 1.0, "sensor.seed": 7}
+LAB = {
+    "scanner.x.f_n_hz": 612.0,
+    "scanner.x.zeta": 0.006,
+    "scanner.x.gain_um_per_v": 1.13,
+    "scanner.x.io_delay_us": 61.0,
+    "scanner.y.f_n_hz": 545.0,
+    "scanner.y.zeta": 0.011,
+    "scanner.y.gain_um_per_v": 0.91,
+    "scanner.y.io_delay_us": 30.0,
+    "scanner.coupling_db": -36.0,
+    "sensor.noise_nm_rms": 1.0,
+    "sensor.seed": 7,
+}
 
 
 def settings(resolution_hz=0.5):
@@ -72,8 +89,9 @@ def test_uncalibrated_twin_does_not_replay_it(single_axis):
     _, cal, _ = single_axis
     import dataclasses
 
-    wrong = dataclasses.replace(cal, config=apply_overrides(cal.config, {"scanner.x.f_n_hz": 570.0,
-                                                                         "scanner.y.f_n_hz": 578.0}))
+    wrong = dataclasses.replace(
+        cal, config=apply_overrides(cal.config, {"scanner.x.f_n_hz": 570.0, "scanner.y.f_n_hz": 578.0})
+    )
     checks = verify(wrong)
     assert all(v.max_mag_db_to_check > 10 for v in checks.values())
 
@@ -90,8 +108,9 @@ def test_toml_is_a_config_with_provenance(single_axis, tmp_path):
         for part in name.split("."):
             obj = getattr(obj, part)
         assert obj == value, name
-        line = next(ln for ln in text.splitlines() if ln.startswith(name.rpartition(".")[2] + " = ")
-                    and str(value)[:6] in ln)
+        line = next(
+            ln for ln in text.splitlines() if ln.startswith(name.rpartition(".")[2] + " = ") and str(value)[:6] in ln
+        )
         assert "calibrated from" in line or "chosen for" in line, line
     assert "calibrated from x.csv" in text and "calibrated from y.csv" in text
 
@@ -121,7 +140,7 @@ def test_rk4_substeps():
     assert rk4_substeps(570.0, 0.0045, 20_000.0) == 1  # the paper's stage: w h = 0.18 rad
     assert rk4_substeps(640.0, 0.008, 5_000.0) == 3  # w h = 0.80 rad: 0.0023 of numerical damping in one step
     theta = 2 * math.pi * 640 / 5000 / 3
-    assert theta ** 5 / 144 < 0.01 * 0.008 and theta ** 4 / 120 < 1e-4
+    assert theta**5 / 144 < 0.01 * 0.008 and theta**4 / 120 < 1e-4
 
 
 # -- bad records: refused before any fitting ------------------------------------------------------
@@ -156,8 +175,9 @@ def test_too_short_is_refused():
 def test_saturation_is_refused():
     r = _synthetic()
     top = 0.7 * np.max(np.abs(r.sensor_um[:, 0]))
-    clipped = IdentRecord(r.source, r.t_s, r.drive_v, np.column_stack([np.clip(r.sensor_um[:, 0], -top, top),
-                                                                       r.sensor_um[:, 1]]))
+    clipped = IdentRecord(
+        r.source, r.t_s, r.drive_v, np.column_stack([np.clip(r.sensor_um[:, 0], -top, top), r.sensor_um[:, 1]])
+    )
     assert flat_top_fraction(clipped.sensor_um[:, 0], 3) > 1e-3 and flat_top_fraction(r.sensor_um[:, 0], 3) == 0
     with pytest.raises(ConfigError, match="sensor_x_um is saturated"):
         calibrate([clipped], settings=settings(2.0))

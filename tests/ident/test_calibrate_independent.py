@@ -13,8 +13,13 @@ from twin.ident.calibrate import CalibrationSettings, calibrate, verify
 from twin.io.records import IdentRecord
 
 #: the stage of the records: not the paper's, not the twin's structure
-STAGE = {"f_n_hz": (600.0, 615.0), "zeta": (0.006, 0.010), "gain": (1.15, 0.95), "delay_samples": (2, 1),
-         "sensor_hz": 8000.0}
+STAGE = {
+    "f_n_hz": (600.0, 615.0),
+    "zeta": (0.006, 0.010),
+    "gain": (1.15, 0.95),
+    "delay_samples": (2, 1),
+    "sensor_hz": 8000.0,
+}
 
 
 def independent_record(fs_hz: float, duration_s: float = 8.0, seed: int = 1, noise_nm: float = 1.0) -> IdentRecord:
@@ -26,13 +31,14 @@ def independent_record(fs_hz: float, duration_s: float = 8.0, seed: int = 1, noi
     y = np.empty_like(u)
     for i in range(2):
         wn = 2 * np.pi * STAGE["f_n_hz"][i]
-        num, den, _ = signal.cont2discrete(([STAGE["gain"][i] * wn ** 2], [1, 2 * STAGE["zeta"][i] * wn, wn ** 2]),
-                                           1 / fs_hz, method="zoh")
+        num, den, _ = signal.cont2discrete(
+            ([STAGE["gain"][i] * wn**2], [1, 2 * STAGE["zeta"][i] * wn, wn**2]), 1 / fs_hz, method="zoh"
+        )
         x = signal.lfilter(np.ravel(num), den, u[:, i])
         p = np.exp(-2 * np.pi * STAGE["sensor_hz"] / fs_hz)
         x = signal.lfilter([1 - p], [1, -p], x)  # one-pole discrete sensor filter, DC gain 1
         k = STAGE["delay_samples"][i]
-        y[:, i] = np.r_[np.zeros(k), x[:n - k]] + rng.normal(0, noise_nm * 1e-3, n)
+        y[:, i] = np.r_[np.zeros(k), x[: n - k]] + rng.normal(0, noise_nm * 1e-3, n)
     return IdentRecord(f"independent {fs_hz:g} Hz", np.arange(n) / fs_hz, u, y)
 
 

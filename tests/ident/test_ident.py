@@ -63,8 +63,7 @@ def test_fit_recovers_second_order_model_from_frf_with_2pct_noise(axis, seed, we
     # at |z| = 1.6 kHz (x), 3.0 kHz (y); 1/|G| weights (maximum likelihood for this
     # multiplicative noise) pin them better than the unweighted default.
     assert fit.nmp.sum() == 2
-    np.testing.assert_allclose(np.sort_complex(fit.zeros_rad_s), np.sort_complex(ref.zeros_rad_s()),
-                               rtol=zeros_rtol)
+    np.testing.assert_allclose(np.sort_complex(fit.zeros_rad_s), np.sort_complex(ref.zeros_rad_s()), rtol=zeros_rtol)
     assert fit.fit_error == pytest.approx(0.02, rel=0.15)  # the residual is the noise, nothing more
 
 
@@ -91,7 +90,7 @@ def test_fit_from_time_data_noise_excitation_with_2pct_output_noise():
 def test_noise_free_fit_is_exact_for_any_second_order_model(f_n, zeta, b1_tau_us):
     wn = 2 * np.pi * f_n
     tau = b1_tau_us * 1e-6
-    G = control.tf([wn**2 * tau**2 / 2, -wn**2 * tau, wn**2], [1.0, 2 * zeta * wn, wn**2])
+    G = control.tf([wn**2 * tau**2 / 2, -(wn**2) * tau, wn**2], [1.0, 2 * zeta * wn, wn**2])
     frf = frf_of_model(G, np.geomspace(f_n / 20, min(f_n * 5, 9000.0), 800))
     fit = fit_model(frf, order=2)
     assert fit.f_n_hz[0] == pytest.approx(f_n, rel=1e-6)
@@ -129,8 +128,10 @@ def test_fit_higher_order_and_mimo():
     dx, dy = [1, 2 * 0.0045 * wx, wx**2], [1, 2 * 0.0085 * wy, wy**2]
     den = np.polymul(dx, dy)
     c = 10 ** (-30 / 20)
-    num = [[np.polymul([wx**2], dy), c * np.polymul([wy**2], dx)],
-           [c * np.polymul([wx**2], dy), np.polymul([wy**2], dx)]]
+    num = [
+        [np.polymul([wx**2], dy), c * np.polymul([wy**2], dx)],
+        [c * np.polymul([wx**2], dy), np.polymul([wy**2], dx)],
+    ]
     Gm = control.tf(num, [[den, den], [den, den]])
     frf = frf_of_model(Gm, np.arange(10.0, 2000.0, 0.5))
     fit = fit_model(frf, order=4)
@@ -225,7 +226,7 @@ def test_excitations():
 
     ms = multisine(FS, period_s=0.25, band_hz=(10.0, 2000.0), amplitude_vpk=0.5, n_periods=3)
     N = ms.period_samples
-    assert N == 5000 and np.allclose(ms.u_v[:N], ms.u_v[2 * N:])
+    assert N == 5000 and np.allclose(ms.u_v[:N], ms.u_v[2 * N :])
     U = np.abs(np.fft.rfft(ms.u_v[:N]))
     assert np.allclose(U[ms.lines], U[ms.lines[0]])  # flat amplitude on every line
     off = np.setdiff1d(np.arange(U.size), ms.lines)
@@ -234,7 +235,8 @@ def test_excitations():
     crest = np.max(np.abs(ms.u_v)) / np.sqrt(np.mean(ms.u_v**2))
     crest_random = [
         (lambda v: np.max(np.abs(v)) / np.sqrt(np.mean(v**2)))(
-            multisine(FS, 0.25, (10.0, 2000.0), 0.5, phases="random", seed=s).u_v)
+            multisine(FS, 0.25, (10.0, 2000.0), 0.5, phases="random", seed=s).u_v
+        )
         for s in range(3)
     ]
     assert crest < 2.0 < min(crest_random)  # Schroeder phases: low crest factor

@@ -104,7 +104,7 @@ def test_identification_with_sensor_noise(noisy_twin, axis):
     d = ident.frf.channel(j, j)
     rec = ident.records[axis]
     nper = int(round(cfg.physics.fs_hz / FAST.resolution_hz))
-    f, Suu = scipy.signal.welch(rec.u_v[rec.skip:, j], cfg.physics.fs_hz, nperseg=nper)
+    f, Suu = scipy.signal.welch(rec.u_v[rec.skip :, j], cfg.physics.fs_hz, nperseg=nper)
     sel = (d.f_hz >= 1000.0) & (d.f_hz <= 2000.0)
     Ss = np.abs(d.H[sel, 0, 0]) ** 2 * np.interp(d.f_hz[sel], f, Suu)
     Sn = 2 * (cfg.sensor.noise_nm_rms * 1e-3) ** 2 / cfg.physics.fs_hz
@@ -184,9 +184,11 @@ def test_identify_scenario_bad_input(tmp_path, capsys):
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scenarios"))
     import identify
 
-    for bad, what in ((["--set", "ident.order=0"], "ident.order"),
-                      (["--set", "ident.band_hi_hz=20000"], "Nyquist"),
-                      (["--set", "ident.fit_hi_hz=8000"], "fitted band")):
+    for bad, what in (
+        (["--set", "ident.order=0"], "ident.order"),
+        (["--set", "ident.band_hi_hz=20000"], "Nyquist"),
+        (["--set", "ident.fit_hi_hz=8000"], "fitted band"),
+    ):
         with pytest.raises(SystemExit) as e:
             identify.main(["--quick", "--out", str(tmp_path / "bad"), "--no-record", *bad])
         assert e.value.code == 2

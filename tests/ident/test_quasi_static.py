@@ -46,8 +46,9 @@ def log_creep(x: np.ndarray, fs_hz: float, g: float, t0_s: float) -> np.ndarray:
     return signal.fftconvolve(np.diff(x, prepend=x[0]), step)[: x.size] + x[0]
 
 
-def triangle_then_hold(amplitude_v: float, cycles: int = 3, hold_s: float = 5.0, fs_hz: float = FS_HZ,
-                       hold: bool = True) -> np.ndarray:
+def triangle_then_hold(
+    amplitude_v: float, cycles: int = 3, hold_s: float = 5.0, fs_hz: float = FS_HZ, hold: bool = True
+) -> np.ndarray:
     t = np.arange(int(cycles * fs_hz)) / fs_hz
     tri = amplitude_v * signal.sawtooth(2 * np.pi * t, 0.5)
     if not hold:
@@ -63,8 +64,9 @@ def quasi_static_record(amplitude_v: float, bw: tuple, hold: bool = True, seed: 
     for i in range(2):
         x = log_creep(drives[:, i] - bouc_wen(drives[:, i], *bw), FS_HZ, CREEP_GAMMA, CREEP_T0_S)
         wn = 2 * np.pi * STAGE["f_n_hz"][i]
-        num, den, _ = signal.cont2discrete(([STAGE["gain"][i] * wn ** 2], [1, 2 * STAGE["zeta"][i] * wn, wn ** 2]),
-                                           1 / FS_HZ, method="zoh")
+        num, den, _ = signal.cont2discrete(
+            ([STAGE["gain"][i] * wn**2], [1, 2 * STAGE["zeta"][i] * wn, wn**2]), 1 / FS_HZ, method="zoh"
+        )
         b = np.ravel(num)
         x = signal.lfilter(b, den, x, zi=signal.lfilter_zi(b, den) * x[0])[0]
         p = np.exp(-2 * np.pi * STAGE["sensor_hz"] / FS_HZ)  # the noise record's sensor filter and delay
@@ -162,7 +164,8 @@ def test_slow_records_and_noise_records_fall_on_either_side_of_the_threshold(noi
     cal = CalibrationConfig()
     step = np.r_[np.zeros(int(FS_HZ)), np.full(int(20 * FS_HZ), 5.0)]
     for u in (triangle_then_hold(5.0, hold=False), triangle_then_hold(5.0), step):
-        rec = IdentRecord("slow", np.arange(u.size) / FS_HZ, np.column_stack([u, np.zeros_like(u)]),
-                          np.zeros((u.size, 2)))
+        rec = IdentRecord(
+            "slow", np.arange(u.size) / FS_HZ, np.column_stack([u, np.zeros_like(u)]), np.zeros((u.size, 2))
+        )
         assert is_quasi_static_record(rec, cal)
     assert not is_quasi_static_record(noise_record, cal)

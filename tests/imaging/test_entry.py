@@ -43,10 +43,18 @@ def test_save_writes_the_scenarios_files_and_record_a_readable_recording(quick, 
     from twin.io.rerun.recording import entity_rows, read_recording, verify
 
     written = quick.save(tmp_path / "out")
-    assert sorted(p.name for p in written) == ["image.gsf", "image.gwy", "image.nxs", "image.png",
-                                               "image_planned.png", "quality.json", "samples.gxyzf"]
+    assert sorted(p.name for p in written) == [
+        "image.gsf",
+        "image.gwy",
+        "image.nxs",
+        "image.png",
+        "image_planned.png",
+        "quality.json",
+        "samples.gxyzf",
+    ]
     assert json.loads((tmp_path / "out" / "quality.json").read_text())["planned"]["ssim"] == pytest.approx(
-        quick.quality()["planned"]["ssim"], rel=1e-12)
+        quick.quality()["planned"]["ssim"], rel=1e-12
+    )
     gsf = read_gsf(tmp_path / "out" / "image.gsf")
     np.testing.assert_allclose(gsf.image_nm, quick.images["planned"], rtol=1e-6, atol=1e-6)
     rrd = quick.record(tmp_path / "run.rrd")

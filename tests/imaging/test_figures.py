@@ -45,7 +45,13 @@ def test_constant_height_images_read_as_height_above_the_floor():
     planned_ax = next(ax for ax in fig.axes if ax.get_title().startswith("height from planned"))
     lo, hi = planned_ax.get_images()[0].get_clim()
     assert -2.0 < lo < 1.0 and 19.0 < hi < 22.0, (lo, hi)  # 0-20 nm, not the 20-40 nm of the deflection
-    force = imaging_figure({"planned": truth + 5.0, "measured": truth + 5.0}, truth, extent, "t",
-                           {"planned": {"height_offset_nm": 5.0}}, signal="height")
+    force = imaging_figure(
+        {"planned": truth + 5.0, "measured": truth + 5.0},
+        truth,
+        extent,
+        "t",
+        {"planned": {"height_offset_nm": 5.0}},
+        signal="height",
+    )
     ax = next(ax for ax in force.axes if ax.get_title().startswith("height from planned"))
     assert ax.get_images()[0].get_clim()[0] > 4.0  # a height image is shown as it is

@@ -28,7 +28,18 @@ from twin.core.parameters import TGQ1Config
 TIP_R_NM = 20.0
 
 
-def disc_images(n=512, radius_um=6.0, period_um=3.0, height_nm=20.0, ox=0.0, oy=0.0, noise_nm=0.5, offset_nm=0.0, tilt=(0.0, 0.0), seed=0):
+def disc_images(
+    n=512,
+    radius_um=6.0,
+    period_um=3.0,
+    height_nm=20.0,
+    ox=0.0,
+    oy=0.0,
+    noise_nm=0.5,
+    offset_nm=0.0,
+    tilt=(0.0, 0.0),
+    seed=0,
+):
     """(image, truth, pixel_um): tip-convolved truth on an n x n grid over the disc, NaN outside."""
     px = 2 * radius_um / n
     c = -radius_um + (np.arange(n) + 0.5) * px
@@ -98,7 +109,9 @@ def test_step_height_recovers_20nm_with_tilt_offset_noise():
     seed=st.integers(0, 1000),
 )
 def test_step_height_property(height, ox, oy, offset, tx, ty, seed):
-    img, _, px = disc_images(n=160, height_nm=height, ox=ox, oy=oy, noise_nm=0.5, offset_nm=offset, tilt=(tx, ty), seed=seed)
+    img, _, px = disc_images(
+        n=160, height_nm=height, ox=ox, oy=oy, noise_nm=0.5, offset_nm=offset, tilt=(tx, ty), seed=seed
+    )
     assert step_height(img, pixel_um=px).step_height_nm == pytest.approx(height, abs=0.25)
 
 
@@ -177,7 +190,9 @@ def test_image_quality_of_an_unmeasurable_image_gives_none():
 # ------------------------------------------------------------------------------------------
 # ringing
 # ------------------------------------------------------------------------------------------
-def deflection_trace(fs_hz, t_s=0.2, edge_hz=2000.0, ring_hz=12.8e3, q=40.0, ring_nm=3.0, step_nm=20.0, noise_nm=0.3, ramp=0, seed=0):
+def deflection_trace(
+    fs_hz, t_s=0.2, edge_hz=2000.0, ring_hz=12.8e3, q=40.0, ring_nm=3.0, step_nm=20.0, noise_nm=0.3, ramp=0, seed=0
+):
     """Steps at jittered times (alternately up and down), each exciting a damped oscillation
     of ``ring_nm`` per 20 nm step; the responses superpose (a linear lever)."""
     rng = np.random.default_rng(seed)
@@ -196,7 +211,9 @@ def deflection_trace(fs_hz, t_s=0.2, edge_hz=2000.0, ring_hz=12.8e3, q=40.0, rin
     return u + np.convolve(du * ring_nm / step_nm, h)[:n] + rng.normal(0.0, noise_nm, n)
 
 
-@pytest.mark.parametrize("ring_hz, edge_hz, q, seed", [(12.8e3, 2000.0, 40.0, 0), (11.2e3, 900.0, 25.0, 1), (13.9e3, 2900.0, 80.0, 2)])
+@pytest.mark.parametrize(
+    "ring_hz, edge_hz, q, seed", [(12.8e3, 2000.0, 40.0, 0), (11.2e3, 900.0, 25.0, 1), (13.9e3, 2900.0, 80.0, 2)]
+)
 def test_ringing_frequency_after_steps(ring_hz, edge_hz, q, seed):
     x = deflection_trace(200e3, ring_hz=ring_hz, edge_hz=edge_hz, q=q, seed=seed)
     r = ringing_spectrum(x, 200e3)
@@ -295,8 +312,12 @@ def test_metrics_are_those_of_the_plane_levelled_image():
     assert tilt.unlevelled_error.rms_offset_removed_nm > 5 * flat.error.rms_offset_removed_nm
     assert tilt.tilt_nm_per_um == pytest.approx((0.8, -0.3), abs=0.01)
     s = tilt.summary()
-    assert s["height_offset_nm"] == pytest.approx(4.0 + 0.8 * np.nanmean(np.where(np.isfinite(img), xx, np.nan))
-                                                  - 0.3 * np.nanmean(np.where(np.isfinite(img), yy, np.nan)), abs=0.1)
+    assert s["height_offset_nm"] == pytest.approx(
+        4.0
+        + 0.8 * np.nanmean(np.where(np.isfinite(img), xx, np.nan))
+        - 0.3 * np.nanmean(np.where(np.isfinite(img), yy, np.nan)),
+        abs=0.1,
+    )
     levelled, plane = level_to_truth(tilted, truth)
     assert np.isnan(levelled).sum() == np.isnan(tilted).sum()
     d = (levelled - img)[np.isfinite(img)]  # what is left of the tilt: the plane of the noise alone

@@ -70,8 +70,9 @@ def test_live_image_ends_as_the_planned_image(stepping):
     frames = []
     cfg = StageConfig()
     s = ImagingSettings(mode="cav", freq_hz=30.0, curves=24, radius_um=3.0, lever_stepping=stepping)
-    traj, run, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False,
-                                    on_image=lambda t, img: frames.append((t, img)), image_every_s=0.0)
+    traj, run, acq, info = run_scan(
+        cfg, LoopConfig(), s, show_progress=False, on_image=lambda t, img: frames.append((t, img)), image_every_s=0.0
+    )
     images, rmaps, truth = form_images(acq, traj, cfg)
     assert len(frames) >= 2
     t_last, last = frames[-1]
@@ -100,8 +101,14 @@ def test_lever_pass_failure_keeps_the_scanner_run_and_a_prefix(monkeypatch, pref
         res = real(*a, **kw)
         k = len(res.t_s) // 3
         t = res.t_s[:k] if prefix else res.t_s[::2][:k]
-        part = dataclasses.replace(res, t_s=t, true_um=res.true_um[:k], deflection_nm=res.deflection_nm[:k],
-                                   complete=False, message="non-finite lever-pass state in slice 0")
+        part = dataclasses.replace(
+            res,
+            t_s=t,
+            true_um=res.true_um[:k],
+            deflection_nm=res.deflection_nm[:k],
+            complete=False,
+            message="non-finite lever-pass state in slice 0",
+        )
         raise SimulationError(part.message, float(t[-1]), partial=part)
 
     monkeypatch.setattr(lp_mod, "lever_pass", failing)
@@ -116,20 +123,26 @@ def test_lever_pass_failure_keeps_the_scanner_run_and_a_prefix(monkeypatch, pref
         assert acq is None
 
 
-@pytest.mark.parametrize("kw", [dict(mode="raster", freq_hz=30.0, curves=24, radius_um=2.0),
-                                dict(mode="clv", v_mm_s=1.13, curves=32, radius_um=2.0),
-                                dict(mode="cav", freq_hz=90.0, curves=32, radius_um=2.0, closed_loop=False)],
-                         ids=["raster", "clv", "cav-open-loop"])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(mode="raster", freq_hz=30.0, curves=24, radius_um=2.0),
+        dict(mode="clv", v_mm_s=1.13, curves=32, radius_um=2.0),
+        dict(mode="cav", freq_hz=90.0, curves=32, radius_um=2.0, closed_loop=False),
+    ],
+    ids=["raster", "clv", "cav-open-loop"],
+)
 def test_event_driven_pass_equals_the_dense_pass_in_every_scan_mode(kw):
     """Raster turnarounds, CLV's slow centre, feed-forward drive: same samples as every-step stepping."""
     cfg = StageConfig()
     res = {}
     for stepping in ("dense", "events"):
-        traj, run, acq, info = run_scan(cfg, LoopConfig(), ImagingSettings(lever_stepping=stepping, **kw),
-                                        show_progress=False)
+        traj, run, acq, info = run_scan(
+            cfg, LoopConfig(), ImagingSettings(lever_stepping=stepping, **kw), show_progress=False
+        )
         res[stepping] = acq.deflection_nm, form_images(acq, traj, cfg)[0]["planned"], info
     d = np.abs(res["dense"][0] - res["events"][0])
     img = res["dense"][1] - res["events"][1]
     assert res["events"][2]["lever_events"]["stepped_fraction"] < 0.2
-    assert d.max() < 0.05 and np.sqrt(np.mean(d ** 2)) < 1e-3
-    assert np.sqrt(np.nanmean(img ** 2)) < 1e-3
+    assert d.max() < 0.05 and np.sqrt(np.mean(d**2)) < 1e-3
+    assert np.sqrt(np.nanmean(img**2)) < 1e-3

@@ -116,15 +116,18 @@ def test_measured_positions():
     assert m.error_max_nm > 0.02 * 1e3 * 0.9
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(x_um=[0.0, np.nan]), "finite"),
-    (dict(x_um=[0.0]), "equal length"),
-    (dict(x_um=[]), "non-empty"),
-    (dict(radius_um=0.0), "radius_um"),
-    (dict(radius_um=float("nan")), "radius_um"),
-    (dict(pitch_um=-0.1), "pitch_um"),
-    (dict(pitch_um=1e-5), "at most"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(x_um=[0.0, np.nan]), "finite"),
+        (dict(x_um=[0.0]), "equal length"),
+        (dict(x_um=[]), "non-empty"),
+        (dict(radius_um=0.0), "radius_um"),
+        (dict(radius_um=float("nan")), "radius_um"),
+        (dict(pitch_um=-0.1), "pitch_um"),
+        (dict(pitch_um=1e-5), "at most"),
+    ],
+)
 def test_bad_input(kwargs, match):
     base = dict(x_um=[0.0, 0.1], y_um=[0.0, 0.1], radius_um=1.0, pitch_um=0.1)
     base.update(kwargs)

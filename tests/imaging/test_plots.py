@@ -24,8 +24,9 @@ def test_clipped_overshoots_are_marked_not_rescaled():
     a = np.full((4, 4), 30.0)
     b = a.copy()
     b[0, 0] = 110.0  # an overshoot (a landing after an up-step)
-    ims = [image_axes(ax, img, (0, 1, 0, 1), "x", vmin=18.0, vmax=42.0, mark_clipped=True)
-           for ax, img in zip(axes, (a, b))]
+    ims = [
+        image_axes(ax, img, (0, 1, 0, 1), "x", vmin=18.0, vmax=42.0, mark_clipped=True) for ax, img in zip(axes, (a, b))
+    ]
     assert all(im.get_clim() == (18.0, 42.0) for im in ims)  # the same scale in both panels
     cm = ims[1].get_cmap()
     assert tuple(cm.get_over()) == to_rgba(OVER_COLOR) and tuple(cm.get_under()) == to_rgba(UNDER_COLOR)

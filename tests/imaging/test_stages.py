@@ -11,8 +11,7 @@ import pytest
 from controllers.loops import LoopConfig
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.imaging import (ImagingSettings, acquire, plan_scan, run_lever_pass, run_scan, run_scanner_loop,
-                          scanner_runner)
+from twin.imaging import ImagingSettings, acquire, plan_scan, run_lever_pass, run_scan, run_scanner_loop, scanner_runner
 
 CFG = StageConfig()
 
@@ -34,16 +33,17 @@ def test_run_scan_is_the_composition_of_the_stages():
     assert info["lever_stepping"] == "auto" and info["lever_stepping_used"] == lp.stepping
     assert info["lever_auto"]["stepping"] == lp.stepping  # why auto chose it, for summary.json
     # plain data: dataclasses of arrays and numbers, no Rerun entity paths
-    assert dataclasses.is_dataclass(acq) and not any("/" in str(v) for v in dataclasses.asdict(acq).values()
-                                                     if isinstance(v, str))
+    assert dataclasses.is_dataclass(acq) and not any(
+        "/" in str(v) for v in dataclasses.asdict(acq).values() if isinstance(v, str)
+    )
 
 
 def test_a_segment_simulates_only_part_of_the_scan():
     plan = plan_scan(CFG, LoopConfig(), _settings())
     end = plan.segment(0.05, "end")
     assert end.n == round(0.05 * plan.fs_hz) and end.k0 == len(plan.traj.t_s) - end.n
-    np.testing.assert_array_equal(end.ref_um, np.column_stack([plan.traj.x_um, plan.traj.y_um])[end.k0:])
-    np.testing.assert_array_equal(end.commands_um, plan.cmd_um[end.k0:])
+    np.testing.assert_array_equal(end.ref_um, np.column_stack([plan.traj.x_um, plan.traj.y_um])[end.k0 :])
+    np.testing.assert_array_equal(end.commands_um, plan.cmd_um[end.k0 :])
     assert end.set_points().t_s[0] == 0.0 and end.whole().n == len(plan.traj.t_s)
     run = run_scanner_loop(end, scanner_runner(end))
     assert len(run.t_s) == end.n
@@ -86,7 +86,8 @@ def test_the_pixel_maps_made_during_the_scan_are_the_images_own():
         np.testing.assert_array_equal(with_maps[0][k], without[0][k])
     np.testing.assert_array_equal(with_maps[2], without[2])  # the truth
     other_tip = dataclasses.replace(CFG, lever=dataclasses.replace(CFG.lever, tip_radius_nm=60.0))
-    np.testing.assert_array_equal(form_images(acq, traj, other_tip)[2],
-                                  form_images(dataclasses.replace(acq, pixels=None), traj, other_tip)[2])
+    np.testing.assert_array_equal(
+        form_images(acq, traj, other_tip)[2], form_images(dataclasses.replace(acq, pixels=None), traj, other_tip)[2]
+    )
     assert px.truth_for(other_tip, px.planned) is None  # another tip's truth is made again
     assert acq.select(np.arange(1, len(acq.t_s))).pixels is None  # a selection of samples has no maps of its own

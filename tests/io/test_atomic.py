@@ -12,8 +12,16 @@ from twin.io.atomic import JSON_DIGITS, atomic_write_json
 
 
 def test_floats_lose_their_rounding_noise_and_keep_their_digits(tmp_path):
-    values = {"noise": 0.1 * 3 * 100, "six_sigfigs_of_1e-11": 1.23456e-11, "long": 1.0020627479425537,
-              "nan": float("nan"), "inf": np.inf, "array": np.array([1 / 3, 2.0]), "int": 3, "flag": True}
+    values = {
+        "noise": 0.1 * 3 * 100,
+        "six_sigfigs_of_1e-11": 1.23456e-11,
+        "long": 1.0020627479425537,
+        "nan": float("nan"),
+        "inf": np.inf,
+        "array": np.array([1 / 3, 2.0]),
+        "int": 3,
+        "flag": True,
+    }
     p = atomic_write_json(tmp_path / "s.json", values)
     s = json.loads(p.read_text())
     assert s["noise"] == 30.0 and 0.1 * 3 * 100 != 30.0  # 30.000000000000004 in float arithmetic

@@ -77,7 +77,9 @@ def test_gsf_layout_matches_spec(title):
 
 def test_gsf_round_trip_offsets_and_meta(tmp_path):
     img, px = disc_image(48, radius_um=4.0, x0_um=1.5, y0_um=-2.0)
-    p = write_gsf(tmp_path / "img.gsf", img, px, 1.5, -2.0, title="Deflection", extra_meta={"Mode": "cav", "FreqHz": 30.0})
+    p = write_gsf(
+        tmp_path / "img.gsf", img, px, 1.5, -2.0, title="Deflection", extra_meta={"Mode": "cav", "FreqHz": 30.0}
+    )
     r = read_gsf(p)
     assert r.image_nm.shape == img.shape
     np.testing.assert_array_equal(np.isnan(r.image_nm), np.isnan(img))
@@ -108,7 +110,9 @@ def test_gwy_read_back_with_gwyfile(tmp_path):
     gwyfile = pytest.importorskip("gwyfile")
     img, px = disc_image(40)
     truth = np.nan_to_num(img, nan=0.0) - 3.0
-    p = write_gwy(tmp_path / "img.gwy", img, px, -6.0, -6.0, title="Z", channels={"Truth": truth}, meta={"Mode": "cav", "R": "6"})
+    p = write_gwy(
+        tmp_path / "img.gwy", img, px, -6.0, -6.0, title="Z", channels={"Truth": truth}, meta={"Mode": "cav", "R": "6"}
+    )
     c = gwyfile.load(str(p))
     d = c["/0/data"]
     assert (d["xres"], d["yres"]) == (40, 40)
@@ -166,7 +170,14 @@ def test_gxyzf_layout_matches_spec(title):
 
 def test_gxyzf_round_trip_two_channels(tmp_path):
     x, y, z = spiral()
-    p = write_gxyzf(tmp_path / "raw.gxyzf", x, y, np.column_stack([z, z + 1]), titles=["Deflection", "Truth"], extra_meta={"FsHz": 20000})
+    p = write_gxyzf(
+        tmp_path / "raw.gxyzf",
+        x,
+        y,
+        np.column_stack([z, z + 1]),
+        titles=["Deflection", "Truth"],
+        extra_meta={"FsHz": 20000},
+    )
     d = read_gxyzf(p)
     np.testing.assert_allclose(d.x_um, x, rtol=1e-15, atol=1e-12)
     np.testing.assert_allclose(d.y_um, y, rtol=1e-15, atol=1e-12)
@@ -182,11 +193,17 @@ def test_gxyzf_round_trip_two_channels(tmp_path):
 def three_files(tmp_path):
     img, px = disc_image(64)
     x, y, z = spiral()
-    return {
-        "gsf": write_gsf(tmp_path / "img.gsf", img, px, -6.0, -6.0, title="Deflection", extra_meta={"Mode": "cav"}),
-        "gwy": write_gwy(tmp_path / "img.gwy", img, px, -6.0, -6.0, title="Deflection", channels={"Truth": np.nan_to_num(img)}),
-        "gxyzf": write_gxyzf(tmp_path / "raw.gxyzf", x, y, z),
-    }, img, (x, y, z)
+    return (
+        {
+            "gsf": write_gsf(tmp_path / "img.gsf", img, px, -6.0, -6.0, title="Deflection", extra_meta={"Mode": "cav"}),
+            "gwy": write_gwy(
+                tmp_path / "img.gwy", img, px, -6.0, -6.0, title="Deflection", channels={"Truth": np.nan_to_num(img)}
+            ),
+            "gxyzf": write_gxyzf(tmp_path / "raw.gxyzf", x, y, z),
+        },
+        img,
+        (x, y, z),
+    )
 
 
 @needs_gwyddion

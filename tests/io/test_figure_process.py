@@ -32,8 +32,9 @@ def test_the_child_draws_the_same_files_as_the_parent(tmp_path):
     forked, here = tmp_path / "forked", tmp_path / "here"
     for folder, fork in ((forked, True), (here, False)):
         folder.mkdir()
-        with FigureProcess(_jobs(**{"a.png": lambda: _figure(1), "b.png": lambda: _figure(2)}), folder,
-                           fork=fork) as figures:
+        with FigureProcess(
+            _jobs(**{"a.png": lambda: _figure(1), "b.png": lambda: _figure(2)}), folder, fork=fork
+        ) as figures:
             figures.start()
             assert (figures.pid is not None) == fork  # a child only where asked
             names = figures.wait()
@@ -50,10 +51,12 @@ def test_the_last_figures_can_be_the_parents(tmp_path):
         def draw():
             drawn_here.append(name)  # seen by this process only when it draws
             return _figure(seed)
+
         return draw
 
-    with FigureProcess(_jobs(**{"a.png": make("a", 1), "b.png": make("b", 2), "c.png": make("c", 3)}), tmp_path,
-                       in_parent=1) as figures:
+    with FigureProcess(
+        _jobs(**{"a.png": make("a", 1), "b.png": make("b", 2), "c.png": make("c", 3)}), tmp_path, in_parent=1
+    ) as figures:
         assert figures.start().wait() == ["a.png", "b.png", "c.png"]
     assert drawn_here == ["c"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png"]

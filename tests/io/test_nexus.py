@@ -20,8 +20,10 @@ h5py = pytest.importorskip("h5py")
 #: ValidationVisitor._remove_from_req_entities strips "/@units" with str.rstrip (a character set: the field
 #: "height" becomes "heigh") and then looks the field up as an attribute, so a required @units of a
 #: variadic field (DATA, AXISNAME) is never matched. test_known_false_positives_are_false checks the units.
-KNOWN_FALSE = {"The required attribute /entry/data/AXISNAME/@units hasn't been supplied.",
-               "The required attribute /entry/data/DATA/@units hasn't been supplied."}
+KNOWN_FALSE = {
+    "The required attribute /entry/data/AXISNAME/@units hasn't been supplied.",
+    "The required attribute /entry/data/DATA/@units hasn't been supplied.",
+}
 
 
 def _run(n=500, scan_type="spiral", **changes) -> NexusRun:
@@ -32,18 +34,40 @@ def _run(n=500, scan_type="spiral", **changes) -> NexusRun:
     img = np.sin(x)[None, :] * np.cos(x)[:, None]
     start = dt.datetime(1999, 12, 31, 12, 0, tzinfo=dt.timezone.utc)
     kw = dict(
-        title="test run", identifier="runs/test", start_time=start, end_time=start + dt.timedelta(seconds=3),
-        user_name="A. Researcher", scan_mode="contact mode", description="a test", scan_type=scan_type,
-        pattern="cav", pattern_parameters={"scan_speed_angular": (188.5, "rad/s"), "spiral_radius_outer": (3.0, "um")},
-        region_um=(-3.0, 3.0, -3.0, 3.0), trajectory_um=xy, t_s=t, measured_um=xy + 1e-3, signal=np.cos(th),
+        title="test run",
+        identifier="runs/test",
+        start_time=start,
+        end_time=start + dt.timedelta(seconds=3),
+        user_name="A. Researcher",
+        scan_mode="contact mode",
+        description="a test",
+        scan_type=scan_type,
+        pattern="cav",
+        pattern_parameters={"scan_speed_angular": (188.5, "rad/s"), "spiral_radius_outer": (3.0, "um")},
+        region_um=(-3.0, 3.0, -3.0, 3.0),
+        trajectory_um=xy,
+        t_s=t,
+        measured_um=xy + 1e-3,
+        signal=np.cos(th),
         signal_name="deflection",
-        images=[NexusImage("deflection", img, x, x, "nm", "planned"),
-                NexusImage("height_truth", 2 * img, x, x, "nm", "truth")],
+        images=[
+            NexusImage("deflection", img, x, x, "nm", "planned"),
+            NexusImage("height_truth", 2 * img, x, x, "nm", "truth"),
+        ],
         cantilever={"spring_constant_n_per_m": 0.2, "resonance_frequency_hz": 13_000.0, "tip_radius_nm": 30.0},
-        sample_name="tgq1", hardware={"vendor": "v", "name": "n", "model": "m"}, software_version="0.1.0",
+        sample_name="tgq1",
+        hardware={"vendor": "v", "name": "n", "model": "m"},
+        software_version="0.1.0",
         software_model="afm-twin 0.1.0, MuJoCo 4.1.0",
-        collections={"twin_stage": {"scanner": {"x": {"f_n_hz": 570.0, "zeta": 0.0045}}, "ok": True,
-                                    "list": [1.0, 2.0], "none": None}})
+        collections={
+            "twin_stage": {
+                "scanner": {"x": {"f_n_hz": 570.0, "zeta": 0.0045}},
+                "ok": True,
+                "list": [1.0, 2.0],
+                "none": None,
+            }
+        },
+    )
     kw.update(changes)
     return NexusRun(**kw)
 
@@ -150,10 +174,15 @@ def test_constant_force_images_validate(tmp_path):
     """A constant-force run's NeXus file: the height as the signal, the error image among the auxiliary signals."""
     x = np.linspace(-3.0, 3.0, 24)
     img = np.add.outer(x, x)
-    run = _run(n=2000, images=[NexusImage("height", img, x, x, "nm", "Height (planned positions)"),
-                               NexusImage("height_measured_positions", img, x, x, "nm", "Height (measured positions)"),
-                               NexusImage("height_truth", img, x, x, "nm", "Truth"),
-                               NexusImage("error", 0.01 * img, x, x, "nm", "Error (deflection - set-point)")])
+    run = _run(
+        n=2000,
+        images=[
+            NexusImage("height", img, x, x, "nm", "Height (planned positions)"),
+            NexusImage("height_measured_positions", img, x, x, "nm", "Height (measured positions)"),
+            NexusImage("height_truth", img, x, x, "nm", "Truth"),
+            NexusImage("error", 0.01 * img, x, x, "nm", "Error (deflection - set-point)"),
+        ],
+    )
     p = write_nexus(tmp_path / "image.nxs", run)
     ok, problems = validate(p)
     assert problems == KNOWN_FALSE, problems - KNOWN_FALSE

@@ -33,8 +33,14 @@ def _image():
 @pytest.fixture
 def gwy(tmp_path):
     img = _image()
-    p = write_gwy(tmp_path / "image.gwy", img, PIXEL_UM, title="Deflection", channels={"Truth": 2 * img},
-                  meta={"mode": "cav", "closed_loop": True})
+    p = write_gwy(
+        tmp_path / "image.gwy",
+        img,
+        PIXEL_UM,
+        title="Deflection",
+        channels={"Truth": 2 * img},
+        meta={"mode": "cav", "closed_loop": True},
+    )
     return p, img
 
 
@@ -48,9 +54,11 @@ def _expected_stored(img):
 def test_afmreader_reads_the_gwy(gwy):
     """AFMReader 0.0.7 looped forever on a boolean component; run it in a subprocess with a timeout."""
     p, img = gwy
-    code = ("import json, sys; from AFMReader import gwy; "
-            "a, px = gwy.load_gwy(sys.argv[1], 'Deflection'); "
-            "print(json.dumps({'img': a.tolist(), 'px': float(px)}))")
+    code = (
+        "import json, sys; from AFMReader import gwy; "
+        "a, px = gwy.load_gwy(sys.argv[1], 'Deflection'); "
+        "print(json.dumps({'img': a.tolist(), 'px': float(px)}))"
+    )
     r = subprocess.run([sys.executable, "-c", code, str(p)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
@@ -79,10 +87,13 @@ def test_scifireaders_reads_the_gwy(gwy):
 
 
 @pytest.mark.skipif(importlib.util.find_spec("SciFiReaders") is None, reason="SciFiReaders not installed")
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="SciFiReaders 0.12.7's .gsf reader sets `units = metadata['XYUnits'],` (a tuple: the "
-                          "trailing comma) and sidpy refuses it, for every .gsf; Gwyddion's own --check accepts "
-                          "the file (tests/io/test_export.py). Strict: passes the day the reader is fixed")
+@pytest.mark.xfail(
+    strict=True,
+    raises=TypeError,
+    reason="SciFiReaders 0.12.7's .gsf reader sets `units = metadata['XYUnits'],` (a tuple: the "
+    "trailing comma) and sidpy refuses it, for every .gsf; Gwyddion's own --check accepts "
+    "the file (tests/io/test_export.py). Strict: passes the day the reader is fixed",
+)
 def test_scifireaders_reads_the_gsf(tmp_path):
     import warnings
 

@@ -19,15 +19,23 @@ import numpy as np
 import pytest
 
 import twin.io.rerun.recording as recording
-from twin.io.rerun.recording import (ENTITY_PATHS, Recorder, blueprint_views, entity_rows, read_recording, repair,
-                            verify)
+from twin.io.rerun.recording import ENTITY_PATHS, Recorder, blueprint_views, entity_rows, read_recording, repair, verify
 
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
 
 FS_HZ = 20_000.0
-SCALARS = ["scanner/reference/x", "scanner/reference/y", "scanner/sensor/x", "scanner/sensor/y",
-           "scanner/true/x", "scanner/true/y", "scanner/voltage/x", "scanner/voltage/y",
-           "scanner/error/radial", "probe/deflection"]
+SCALARS = [
+    "scanner/reference/x",
+    "scanner/reference/y",
+    "scanner/sensor/x",
+    "scanner/sensor/y",
+    "scanner/true/x",
+    "scanner/true/y",
+    "scanner/voltage/x",
+    "scanner/voltage/y",
+    "scanner/error/radial",
+    "probe/deflection",
+]
 
 
 def _signals(n: int, seed: int = 0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -56,8 +64,7 @@ def _stream(rec: Recorder, t: np.ndarray, ch: dict[str, np.ndarray], blocks: lis
     for k, size in enumerate(blocks):
         b = min(len(t), a + size)
         xy = np.c_[ch["scanner/sensor/x"][a:b], ch["scanner/sensor/y"][a:b]]
-        rec.stream_block(t[a:b], np.arange(a, b), {p: v[a:b] for p, v in ch.items()},
-                         paths={"trajectory/measured": xy})
+        rec.stream_block(t[a:b], np.arange(a, b), {p: v[a:b] for p, v in ch.items()}, paths={"trajectory/measured": xy})
         n_blocks += 1
         if k % image_every == 0:
             img[: 1 + (32 * b) // len(t)] = float(k)
@@ -109,9 +116,17 @@ def test_streamed_run_reads_back_exactly(tmp_path):
 
     views = blueprint_views(path)
     names = {v["name"] for v in views}
-    assert {"x: reference vs sensor (µm)", "y: reference vs sensor (µm)", "tracking error (µm)",
-            "probe deflection (nm)", "drive voltage (V)", "reconstructed image (nm)", "true topography (nm)",
-            "trajectory x-y (µm, y down)", "run/config"} <= names
+    assert {
+        "x: reference vs sensor (µm)",
+        "y: reference vs sensor (µm)",
+        "tracking error (µm)",
+        "probe deflection (nm)",
+        "drive voltage (V)",
+        "reconstructed image (nm)",
+        "true topography (nm)",
+        "trajectory x-y (µm, y down)",
+        "run/config",
+    } <= names
     assert not any(v["origin"] and v["origin"].startswith("frf") for v in views)
 
 
@@ -130,8 +145,11 @@ def test_bulk_scalars_multi_column_and_chunking(tmp_path):
     assert (d["custom/pair"]["sample"] == -1).all(), "no sample timeline when none was given"
     import rerun.chunk as rrc
 
-    chunks = [c for c in rrc.RrdReader(tmp_path / "r.rrd").stream() if c.entity_path == "/scanner/sensor/x"
-              and not c.is_static]
+    chunks = [
+        c
+        for c in rrc.RrdReader(tmp_path / "r.rrd").stream()
+        if c.entity_path == "/scanner/sensor/x" and not c.is_static
+    ]
     assert max(c.num_rows for c in chunks) <= 4096 and sum(c.num_rows for c in chunks) == n
     # an unknown group still gets a view
     assert any(v["name"] == "custom" for v in blueprint_views(tmp_path / "r.rrd"))
@@ -160,11 +178,16 @@ def test_bode_data_and_blueprint(tmp_path):
     np.testing.assert_allclose(mag[:, 0], 20 * np.log10(np.abs(G)), atol=1e-9)
     np.testing.assert_allclose(mag[:, 1] - mag[:, 0], 20 * np.log10(0.9), atol=1e-9)
     assert mag[np.argmin(abs(f - 570)), 0] > 30  # the resonance peak, 1/(2 zeta) = 50 -> 34 dB
-    names = [c.to_record_batch() for c in rrc.RrdReader(tmp_path / "r.rrd").stream()
-             if c.entity_path == "/frf/x/magnitude_db" and c.is_static]
+    names = [
+        c.to_record_batch()
+        for c in rrc.RrdReader(tmp_path / "r.rrd").stream()
+        if c.entity_path == "/frf/x/magnitude_db" and c.is_static
+    ]
     assert names and names[-1].column("SeriesLines:names").to_pylist()[-1] == ["twin |G| (dB)", "reference |G| (dB)"]
     views = blueprint_views(tmp_path / "r.rrd")
-    assert {"frf/x/bode", "frf/x/magnitude_db vs frequency (mHz)", "frf/x/phase_deg vs frequency (mHz)"} <= {v["name"] for v in views}
+    assert {"frf/x/bode", "frf/x/magnitude_db vs frequency (mHz)", "frf/x/phase_deg vs frequency (mHz)"} <= {
+        v["name"] for v in views
+    }
     assert not any(v["origin"] == "trajectory" for v in views)
 
 
@@ -175,7 +198,9 @@ def test_prefixed_runs_get_a_tab_each(tmp_path):
         for prefix in ("cav/", "clv/"):
             for p in ("scanner/reference/x", "scanner/sensor/x", "scanner/error/radial"):
                 rec.log_scalars(prefix + p, t, ch[p])
-            rec.log_trajectory(prefix + "trajectory/planned", np.c_[ch["scanner/reference/x"], ch["scanner/reference/y"]])
+            rec.log_trajectory(
+                prefix + "trajectory/planned", np.c_[ch["scanner/reference/x"], ch["scanner/reference/y"]]
+            )
         rec.log_config({"a": 1})
     views = blueprint_views(tmp_path / "r.rrd")
     assert [v["name"] for v in views].count("x: reference vs sensor (µm)") == 2
@@ -231,14 +256,17 @@ _CHILD = textwrap.dedent("""
 def _child(tmp_path: Path, mode: str) -> subprocess.CompletedProcess:
     script = tmp_path / "child.py"
     script.write_text(_CHILD)
-    return subprocess.run([sys.executable, str(script), str(tmp_path / "run"), mode], capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "run"), mode], capture_output=True, text=True, timeout=60
+    )
 
 
 @pytest.mark.parametrize("mode", ["keyboard", "noclose"])
 def test_interrupted_run_leaves_a_valid_recording(tmp_path, mode):
     p = _child(tmp_path, mode)
-    assert (p.returncode != 0 and "KeyboardInterrupt" in p.stderr) if mode == "keyboard" else p.returncode == 0, p.stderr
+    assert (p.returncode != 0 and "KeyboardInterrupt" in p.stderr) if mode == "keyboard" else p.returncode == 0, (
+        p.stderr
+    )
     path = tmp_path / "run" / "recording.rrd"
     assert path.exists(), list((tmp_path / "run").iterdir())
     ok, text = verify(path)
@@ -261,15 +289,17 @@ def test_hard_killed_run_is_readable_and_repairable(tmp_path):
     assert fixed == tmp_path / "run" / "recording.rrd"
     ok, text = verify(fixed)
     assert ok, text
-    np.testing.assert_array_equal(read_recording(fixed)["scanner/sensor/x"]["values"],
-                                  np.sin(np.arange(10_000) / 20000.0))
+    np.testing.assert_array_equal(
+        read_recording(fixed)["scanner/sensor/x"]["values"], np.sin(np.arange(10_000) / 20000.0)
+    )
     # the same from the command line, as the README shows it
     import subprocess
     import sys
 
     again = tmp_path / "again.rrd"
-    cli = subprocess.run([sys.executable, "-m", "twin.io.rerun", "repair", str(tmp), str(again)],
-                         capture_output=True, text=True)
+    cli = subprocess.run(
+        [sys.executable, "-m", "twin.io.rerun", "repair", str(tmp), str(again)], capture_output=True, text=True
+    )
     assert cli.returncode == 0 and again.exists(), cli.stderr
     cli = subprocess.run([sys.executable, "-m", "twin.io.rerun", "verify", str(again)], capture_output=True, text=True)
     assert cli.returncode == 0, cli.stdout + cli.stderr
@@ -344,23 +374,37 @@ def test_connect_streams_live_and_saves(tmp_path, monkeypatch):
     live = tmp_path / "live.rrd"
     # its own process group: `python -m rerun` may run the `rerun` binary as a child, and the
     # stop below must reach both
-    srv = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-relay", "--bind", "127.0.0.1", "--port", str(port),
-                            "--save", str(live)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           start_new_session=True)
+    srv = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rerun",
+            "--serve-relay",
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--save",
+            str(live),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 15
         while not recording._reachable(f"rerun+http://127.0.0.1:{port}/relay", 0.2):
             assert srv.poll() is None and time.monotonic() < deadline, "rerun server did not start"
             time.sleep(0.1)
         t, ch = _signals(8000)
-        rec = Recorder.for_run("afm-twin/test", tmp_path / "run", connect=f"rerun+http://127.0.0.1:{port}/relay",
-                               recording_id="connect")
+        rec = Recorder.for_run(
+            "afm-twin/test", tmp_path / "run", connect=f"rerun+http://127.0.0.1:{port}/relay", recording_id="connect"
+        )
         assert rec.live
         _stream(rec, t, ch, [1000] * 8)
         rec.close()
         monkeypatch.setenv("DISPLAY", ":999")
-        rec = Recorder.for_run("afm-twin/test", tmp_path / "spawn", spawn=True, spawn_port=port,
-                               recording_id="spawn")
+        rec = Recorder.for_run("afm-twin/test", tmp_path / "spawn", spawn=True, spawn_port=port, recording_id="spawn")
         assert rec.live
         rec.stream_block(t[:500], None, {"probe/deflection": ch["probe/deflection"][:500]})
         rec.close()
@@ -384,8 +428,11 @@ def test_connect_streams_live_and_saves(tmp_path, monkeypatch):
         if not c.is_static:
             rows[c.entity_path.strip("/")] = rows.get(c.entity_path.strip("/"), 0) + c.num_rows
     assert all(rows[p] == 8000 for p in SCALARS), rows
-    spawned = sum(c.num_rows for c in reader.stream(store=stores["spawn"])
-                  if c.entity_path == "/probe/deflection" and not c.is_static)
+    spawned = sum(
+        c.num_rows
+        for c in reader.stream(store=stores["spawn"])
+        if c.entity_path == "/probe/deflection" and not c.is_static
+    )
     assert spawned == 500
     assert reader.blueprints(), "the live viewer receives the blueprint"
 
@@ -393,7 +440,7 @@ def test_connect_streams_live_and_saves(tmp_path, monkeypatch):
 def test_unreachable_connect_and_headless_spawn_fall_back_to_file(tmp_path, monkeypatch, capsys):
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
         monkeypatch.delenv(var, raising=False)
-    port = _free_port()   # nothing listens there
+    port = _free_port()  # nothing listens there
     rec = Recorder.for_run("afm-twin/test", tmp_path, spawn=True, connect=f"rerun+http://127.0.0.1:{port}/relay")
     err = capsys.readouterr().err
     assert "--spawn: no display" in err and "--connect: nothing listens" in err
@@ -403,6 +450,7 @@ def test_unreachable_connect_and_headless_spawn_fall_back_to_file(tmp_path, monk
     rec.close()
     assert entity_rows(tmp_path / "recording.rrd")["scanner/sensor/x"] == 1000
     # no file and no live target: disabled
-    rec = Recorder.for_run("afm-twin/test", tmp_path / "none", save=False,
-                           connect=f"rerun+http://127.0.0.1:{port}/relay")
+    rec = Recorder.for_run(
+        "afm-twin/test", tmp_path / "none", save=False, connect=f"rerun+http://127.0.0.1:{port}/relay"
+    )
     assert not rec.enabled

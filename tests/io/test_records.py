@@ -15,14 +15,24 @@ pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set 
 
 def _arrays(n=200, fs=1000.0):
     rng = np.random.default_rng(0)
-    return {"t_s": np.arange(n) / fs, "drive_x_v": rng.standard_normal(n), "drive_y_v": np.zeros(n),
-            "sensor_x_um": 0.1 * rng.standard_normal(n), "sensor_y_um": 0.01 * rng.standard_normal(n)}
+    return {
+        "t_s": np.arange(n) / fs,
+        "drive_x_v": rng.standard_normal(n),
+        "drive_y_v": np.zeros(n),
+        "sensor_x_um": 0.1 * rng.standard_normal(n),
+        "sensor_y_um": 0.01 * rng.standard_normal(n),
+    }
 
 
 def test_csv_round_trip(tmp_path):
     a = _arrays()
-    p = write_record_csv(tmp_path / "r.csv", a["t_s"], np.column_stack([a["drive_x_v"], a["drive_y_v"]]),
-                         np.column_stack([a["sensor_x_um"], a["sensor_y_um"]]), digits=12)
+    p = write_record_csv(
+        tmp_path / "r.csv",
+        a["t_s"],
+        np.column_stack([a["drive_x_v"], a["drive_y_v"]]),
+        np.column_stack([a["sensor_x_um"], a["sensor_y_um"]]),
+        digits=12,
+    )
     assert p.read_text().splitlines()[0] == ",".join(RECORD_COLUMNS)
     r = read_record(p)
     assert r.n_samples == 200 and r.fs_hz == pytest.approx(1000.0) and r.duration_s == pytest.approx(0.2)
@@ -32,8 +42,9 @@ def test_csv_round_trip(tmp_path):
 def test_csv_columns_in_any_order(tmp_path):
     a = _arrays()
     names = list(reversed(RECORD_COLUMNS))
-    np.savetxt(tmp_path / "r.csv", np.column_stack([a[c] for c in names]), delimiter=",",
-               header=",".join(names), comments="")
+    np.savetxt(
+        tmp_path / "r.csv", np.column_stack([a[c] for c in names]), delimiter=",", header=",".join(names), comments=""
+    )
     assert np.allclose(read_record(tmp_path / "r.csv").t_s, a["t_s"])
 
 
@@ -51,18 +62,31 @@ def test_npz_and_hdf5(tmp_path):
     assert r.n_samples == 200 and np.allclose(r.sensor_um[:, 0], a["sensor_x_um"])
 
 
-@pytest.mark.parametrize("change, match", [
-    (lambda a: a.__setitem__("sensor_x_um", np.where(np.arange(200) == 17, np.nan, a["sensor_x_um"])),
-     "sensor_x_um has 1 non-finite values.*sample 17"),
-    (lambda a: a.__setitem__("t_s", np.r_[a["t_s"][:100], a["t_s"][100:] + 0.0005]), "t_s is not uniformly sampled: interval 99"),
-    (lambda a: a.__setitem__("sensor_y_um", a["sensor_y_um"] * 1e5), "sensor_y_um reaches.*is it in nm"),
-    (lambda a: a.__setitem__("t_s", a["t_s"][::-1].copy()), "t_s does not increase"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (
+            lambda a: a.__setitem__("sensor_x_um", np.where(np.arange(200) == 17, np.nan, a["sensor_x_um"])),
+            "sensor_x_um has 1 non-finite values.*sample 17",
+        ),
+        (
+            lambda a: a.__setitem__("t_s", np.r_[a["t_s"][:100], a["t_s"][100:] + 0.0005]),
+            "t_s is not uniformly sampled: interval 99",
+        ),
+        (lambda a: a.__setitem__("sensor_y_um", a["sensor_y_um"] * 1e5), "sensor_y_um reaches.*is it in nm"),
+        (lambda a: a.__setitem__("t_s", a["t_s"][::-1].copy()), "t_s does not increase"),
+    ],
+)
 def test_bad_csv_values(tmp_path, change, match):
     a = _arrays()
     change(a)
-    np.savetxt(tmp_path / "r.csv", np.column_stack([a[c] for c in RECORD_COLUMNS]), delimiter=",",
-               header=",".join(RECORD_COLUMNS), comments="")
+    np.savetxt(
+        tmp_path / "r.csv",
+        np.column_stack([a[c] for c in RECORD_COLUMNS]),
+        delimiter=",",
+        header=",".join(RECORD_COLUMNS),
+        comments="",
+    )
     with pytest.raises(ConfigError, match=f"record .*r.csv: {match}"):
         read_record(tmp_path / "r.csv")
 

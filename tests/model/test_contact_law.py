@@ -9,9 +9,16 @@ import pytest
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.core.parameters import ContactConfig, StageConfig
-from twin.model.contact import (fitted_exponent, hertz_force_nN, hertz_indentation_nm, hertz_solimp,
-                                hertz_stiffness_n_per_m, measure_force_indentation, reduced_modulus_gpa,
-                                static_force_nN)
+from twin.model.contact import (
+    fitted_exponent,
+    hertz_force_nN,
+    hertz_indentation_nm,
+    hertz_solimp,
+    hertz_stiffness_n_per_m,
+    measure_force_indentation,
+    reduced_modulus_gpa,
+    static_force_nN,
+)
 from twin.model.stage import Stage
 
 #: forces over the Hertz fit's default range (contact.hertz_min_nN-hertz_max_nN)
@@ -43,8 +50,9 @@ def test_static_relation_is_what_mujoco_does(measured):
     """The design's reading of MuJoCo's soft constraint (F = m d^2 r / ((1 - d) dmax^2 tau^2 zeta^2)) against
     MuJoCo's own rest penetrations, for the soft law: within 1 %."""
     cfg, st, f, d = measured["soft"]
-    model = static_force_nN(d * 1e-3, [0.9, 0.95, 0.001, 0.5, 2.0], cfg.physics.contact_timeconst_us * 1e-3, 1.0,
-                            st.lever_mass_ug)
+    model = static_force_nN(
+        d * 1e-3, [0.9, 0.95, 0.001, 0.5, 2.0], cfg.physics.contact_timeconst_us * 1e-3, 1.0, st.lever_mass_ug
+    )
     np.testing.assert_allclose(model, f, rtol=0.01)
 
 
@@ -95,8 +103,9 @@ def test_restitution_of_a_single_impact(law, e):
 
 def test_static_law_is_unchanged_by_the_damping():
     """tau x zeta is kept, so where the contact comes to rest its indentation at 4 nN is the same."""
-    f, d = measure_force_indentation(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3}),
-                                           tier="full"), [4.0])
+    f, d = measure_force_indentation(
+        Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3}), tier="full"), [4.0]
+    )
     f0, d0 = measure_force_indentation(Stage(StageConfig(), tier="full"), [4.0])
     assert d[0] == pytest.approx(d0[0], rel=1e-3)
 
@@ -108,10 +117,13 @@ def test_underdamped_contact_chatter_is_measured_and_warned():
 
     # a configuration of its own (the calibration and its warning happen once per configuration)
     with pytest.warns(RuntimeWarning, match="chatters by"):
-        st = Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101, **DRY}),
-                   tier="full")
+        st = Stage(
+            apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101, **DRY}), tier="full"
+        )
     assert rest_chatter_nm(st) > 0.1
-    assert rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3, **DRY}), tier="full")) < 1e-6
+    assert (
+        rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3, **DRY}), tier="full")) < 1e-6
+    )
 
 
 def test_critically_damped_contact_does_not_rebound():

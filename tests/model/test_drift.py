@@ -41,8 +41,10 @@ def test_the_steady_part_has_the_rate_and_direction_and_the_walk_is_seeded():
 
 
 def test_the_tubes_drift_is_seen_and_the_closed_loop_takes_it_out():
-    cfg = apply_overrides(StageConfig(), {"scanner.drift_nm_per_min": RATE, "scanner.drift_walk_fraction": 0.0,
-                                          "scanner.drift_sensed_fraction": 1.0})
+    cfg = apply_overrides(
+        StageConfig(),
+        {"scanner.drift_nm_per_min": RATE, "scanner.drift_walk_fraction": 0.0, "scanner.drift_sensed_fraction": 1.0},
+    )
     expected_nm = RATE / 60 * HOLD_S * math.cos(math.radians(cfg.scanner.drift_angle_deg))
     open_ = _hold(cfg, "open")
     closed = _hold(cfg, "closed")
@@ -54,8 +56,10 @@ def test_the_tubes_drift_is_seen_and_the_closed_loop_takes_it_out():
 def test_the_samples_drift_shifts_the_mapped_positions_and_the_mount_the_deflection():
     from twin.imaging.stages import acquisition_from_run
 
-    cfg = apply_overrides(StageConfig(), {"scanner.drift_nm_per_min": RATE, "scanner.drift_walk_fraction": 0.0,
-                                          "scanner.drift_sensed_fraction": 0.0})
+    cfg = apply_overrides(
+        StageConfig(),
+        {"scanner.drift_nm_per_min": RATE, "scanner.drift_walk_fraction": 0.0, "scanner.drift_sensed_fraction": 0.0},
+    )
     run = _hold(apply_overrides(cfg, {"scanner.drift_nm_per_min": 0.0}), "closed")
 
     class SetPoints:  # held at the origin
@@ -72,8 +76,9 @@ def test_the_samples_drift_shifts_the_mapped_positions_and_the_mount_the_deflect
     # constant force: the z loop follows the mount, so the height read from z carries its drift
     # and the deflection (the loop's error) does not
     z_nm = np.linspace(0.0, -5.0, len(t))
-    cf = acquisition_from_run(run, SetPoints, cfg, t, np.zeros((len(t), 2)), np.zeros(len(t)), FS / 100,
-                              z_nm=z_nm, setpoint_nm=0.0)
+    cf = acquisition_from_run(
+        run, SetPoints, cfg, t, np.zeros((len(t), 2)), np.zeros(len(t)), FS / 100, z_nm=z_nm, setpoint_nm=0.0
+    )
     np.testing.assert_allclose(cf.height_nm, -z_nm + shift[:, 2], atol=1e-9)
     np.testing.assert_allclose(cf.deflection_nm, 0.0, atol=1e-9)
     assert abs(shift[-1, 2]) > 4.0

@@ -25,7 +25,9 @@ def _chain(**overrides) -> DriveChain:
 def _noisy_drive(n=4000, seed=0):
     rng = np.random.default_rng(seed)
     t = np.arange(n) / FS_HZ
-    return np.column_stack([6 * np.sin(2 * np.pi * 30 * t), 6 * np.cos(2 * np.pi * 30 * t)]) + rng.normal(0, 0.01, (n, 2))
+    return np.column_stack([6 * np.sin(2 * np.pi * 30 * t), 6 * np.cos(2 * np.pi * 30 * t)]) + rng.normal(
+        0, 0.01, (n, 2)
+    )
 
 
 @pytest.mark.parametrize("drive", ["voltage", "charge"])
@@ -85,13 +87,16 @@ def test_creep_after_a_step_follows_the_log_law():
     assert t[-1] > 10
 
 
-@pytest.mark.parametrize("name,value,fragment", [
-    ("scanner.drive", "chrage", "did you mean 'charge'"),
-    ("scanner.hysteresis_voltage_percent", 80.0, "(0, 40] %"),
-    ("scanner.hysteresis_charge_fraction", -0.1, "[0, 1]"),
-    ("scanner.creep_gamma_per_decade", 0.5, "[0, 0.1] per decade"),
-    ("scanner.creep_t0_s", 0.0, "[0.001, 10] s"),
-])
+@pytest.mark.parametrize(
+    "name,value,fragment",
+    [
+        ("scanner.drive", "chrage", "did you mean 'charge'"),
+        ("scanner.hysteresis_voltage_percent", 80.0, "(0, 40] %"),
+        ("scanner.hysteresis_charge_fraction", -0.1, "[0, 1]"),
+        ("scanner.creep_gamma_per_decade", 0.5, "[0, 0.1] per decade"),
+        ("scanner.creep_t0_s", 0.0, "[0.001, 10] s"),
+    ],
+)
 def test_bad_values_are_refused_with_the_range(name, value, fragment):
     with pytest.raises(ConfigError, match=name.replace(".", r"\.")) as e:
         apply_overrides(StageConfig(), {name: value})
@@ -107,8 +112,15 @@ def test_open_loop_runs_go_through_the_chain():
     t = np.arange(int(fs)) / fs
     tri = 20.0 * (2 * np.abs(2 * ((t + 0.25) % 1.0) - 1) - 1)
     u = np.column_stack([np.r_[tri, tri], np.zeros(2 * t.size)])
-    cfg = apply_overrides(StageConfig(), {"scanner.drive": "voltage", "scanner.hysteresis": True,
-                                          "sensor.noise_nm_rms": 0.0, "scanner.coupling_db": -200.0})
+    cfg = apply_overrides(
+        StageConfig(),
+        {
+            "scanner.drive": "voltage",
+            "scanner.hysteresis": True,
+            "sensor.noise_nm_rms": 0.0,
+            "scanner.coupling_db": -200.0,
+        },
+    )
     stage = Stage(cfg, tier="scanner")
     res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0))
     chain = stage.drive.apply(u, np.zeros(2))
@@ -118,5 +130,6 @@ def test_open_loop_runs_go_through_the_chain():
     assert width_chain > 2.0  # 40 % of the range under voltage drive
     assert width_sensor == pytest.approx(width_chain, rel=0.02)
     linear = Stage(apply_overrides(cfg, {"scanner.hysteresis": False}), tier="scanner").simulate_open_loop(
-        u, start_xy_um=(0.0, 0.0))
+        u, start_xy_um=(0.0, 0.0)
+    )
     assert loop_width_percent(u[last, 0], np.asarray(linear.sensor_um)[last, 0]) < 0.1 * width_chain

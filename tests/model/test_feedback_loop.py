@@ -21,15 +21,22 @@ def _interconnect(P, K, ny, noise, reference, plant_input):
 
     Pn = control.ss(P.A, P.B, P.C, P.D, dt=P.dt, inputs=sig("up", nu), outputs=sig("y", ny) + sig("z", nz))
     Kn = control.ss(K.A, K.B, K.C, K.D, dt=K.dt, inputs=sig("r", ny) + sig("m", ny), outputs=sig("u", nu))
-    parts = [Pn, Kn, control.summing_junction(["y", "n"] if noise else ["y"], "m", dimension=ny),
-             control.summing_junction(["u", "d"] if plant_input else ["u"], "up", dimension=nu)]
+    parts = [
+        Pn,
+        Kn,
+        control.summing_junction(["y", "n"] if noise else ["y"], "m", dimension=ny),
+        control.summing_junction(["u", "d"] if plant_input else ["u"], "up", dimension=nu),
+    ]
     ins = (sig("r", ny) if reference else []) + (sig("n", ny) if noise else []) + (sig("d", nu) if plant_input else [])
-    return control.interconnect(parts, inplist=ins, outlist=sig("m", ny) + sig("z", nz) + sig("up", nu),
-                                check_unused=False)
+    return control.interconnect(
+        parts, inplist=ins, outlist=sig("m", ny) + sig("z", nz) + sig("up", nu), check_unused=False
+    )
 
 
-@pytest.mark.parametrize("noise, reference, plant_input", [(False, True, False), (True, True, False),
-                                                           (False, False, True), (True, True, True)])
+@pytest.mark.parametrize(
+    "noise, reference, plant_input",
+    [(False, True, False), (True, True, False), (False, False, True), (True, True, True)],
+)
 def test_feedback_loop_is_python_controls_interconnection(noise, reference, plant_input):
     cfg = StageConfig()
     fs = cfg.physics.fs_hz

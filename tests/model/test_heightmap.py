@@ -38,8 +38,12 @@ def test_every_format_gives_the_same_map(tmp_path):
     from PIL import Image
 
     Image.fromarray(np.round(h[::-1] / 20.0 * 65535).astype(np.uint16)).save(tmp_path / "m.png")  # top row first
-    samples = {"npy": _sample(tmp_path / "m.npy", size_um=6.0), "gsf": _sample(tmp_path / "m.gsf"),
-               "gwy": _sample(tmp_path / "m.gwy"), "png": _sample(tmp_path / "m.png", size_um=6.0, height_range_nm=20.0)}
+    samples = {
+        "npy": _sample(tmp_path / "m.npy", size_um=6.0),
+        "gsf": _sample(tmp_path / "m.gsf"),
+        "gwy": _sample(tmp_path / "m.gwy"),
+        "png": _sample(tmp_path / "m.png", size_um=6.0, height_range_nm=20.0),
+    }
     for name, s in samples.items():
         assert s.height.shape == h.shape, name
         assert s.pitch_um == pytest.approx(PITCH_UM), name
@@ -64,7 +68,7 @@ def test_truth_is_the_tip_dilation():
     R = 30.0
     r_nm = np.array([0.0, 10.0, 20.0, 25.0])
     got = s2.tip_height_nm(r_nm * 1e-3, np.zeros(4), R)
-    assert np.allclose(got, 100.0 + np.sqrt(R * R - r_nm ** 2) - R)
+    assert np.allclose(got, 100.0 + np.sqrt(R * R - r_nm**2) - R)
 
 
 def test_stage_builds_the_height_field(tmp_path):
@@ -83,15 +87,25 @@ def test_stage_builds_the_height_field(tmp_path):
     assert st.sample_geoms == ["sample_hfield"] and st.pillars is None
 
 
-@pytest.mark.parametrize("make, kw, match", [
-    (lambda p: None, {}, "file not found"),
-    (lambda p: np.save(p, np.full((8, 8), np.nan)), {"size_um": 1.0}, "64 of its 64 heights are not finite.*row 0, column 0"),
-    (lambda p: np.save(p, np.zeros(10)), {"size_um": 1.0}, "must be a 2-D array of heights, got shape \\(10,\\)"),
-    (lambda p: np.save(p, np.zeros((2, 50))), {"size_um": 1.0}, "shape \\(2, 50\\): at least 4 pixels a side"),
-    (lambda p: np.save(p, np.zeros((8, 8))), {}, "the file carries no size: give sample.size_um"),
-    (lambda p: np.save(p, np.array([[object()] * 4] * 4, dtype=object), allow_pickle=True), {"size_um": 1.0},
-     "holds Python objects \\(a pickle\\).*not read"),
-])
+@pytest.mark.parametrize(
+    "make, kw, match",
+    [
+        (lambda p: None, {}, "file not found"),
+        (
+            lambda p: np.save(p, np.full((8, 8), np.nan)),
+            {"size_um": 1.0},
+            "64 of its 64 heights are not finite.*row 0, column 0",
+        ),
+        (lambda p: np.save(p, np.zeros(10)), {"size_um": 1.0}, "must be a 2-D array of heights, got shape \\(10,\\)"),
+        (lambda p: np.save(p, np.zeros((2, 50))), {"size_um": 1.0}, "shape \\(2, 50\\): at least 4 pixels a side"),
+        (lambda p: np.save(p, np.zeros((8, 8))), {}, "the file carries no size: give sample.size_um"),
+        (
+            lambda p: np.save(p, np.array([[object()] * 4] * 4, dtype=object), allow_pickle=True),
+            {"size_um": 1.0},
+            "holds Python objects \\(a pickle\\).*not read",
+        ),
+    ],
+)
 def test_bad_npy_files_are_refused(tmp_path, make, kw, match):
     p = tmp_path / "m.npy"
     make(p)
@@ -138,8 +152,9 @@ def test_height_field_orientation_matches_the_truth(tmp_path):
     h = np.zeros((40, 60))
     h[30:, 45:] = 20.0  # rows = y (row 0 lowest), columns = x: raised at high x and high y
     np.save(tmp_path / "quad.npy", h)
-    st = Stage(with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "quad.npy"), "size_um": 6.0}),
-               tier="full")
+    st = Stage(
+        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "quad.npy"), "size_um": 6.0}), tier="full"
+    )
     m, d = st.model, st.data
     mujoco.mj_forward(m, d)
     gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "sample_hfield")
@@ -163,8 +178,9 @@ def _rest_contacts(stage, points_um) -> list[int]:
         stage.reset(-np.asarray(pt))
         s0 = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, stage.data, s0, spec)
-        states, _ = rollout.rollout(m, d, s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)),
-                                    control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        states, _ = rollout.rollout(
+            m, d, s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)), control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+        )
         mujoco.mj_setState(m, d, states[0, -1], spec)
         mujoco.mj_forward(m, d)
         counts.append(int(d.ncon))
@@ -182,8 +198,9 @@ def test_a_tip_resting_on_the_maps_faces_meets_one_contact(tmp_path):
 
     h, _ = _tgq1_map(half_um=3.0, pitch_um=0.01)
     np.save(tmp_path / "m.npy", h)
-    stage = Stage(with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0}),
-                  tier="full")
+    stage = Stage(
+        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0}), tier="full"
+    )
     rng = np.random.default_rng(0)
     floor = _rest_contacts(stage, np.array([1.5, 1.5]) + rng.uniform(-0.4, 0.4, (20, 2)))
     assert floor == [1] * 20, floor

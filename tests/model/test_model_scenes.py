@@ -17,7 +17,9 @@ SCENES = sorted(p.name for p in models_dir().glob("*scene.xml"))
 
 
 def _assert_no_warnings(data):
-    bad = {mujoco.mjtWarning(i).name: data.warning[i].number for i in range(len(data.warning)) if data.warning[i].number}
+    bad = {
+        mujoco.mjtWarning(i).name: data.warning[i].number for i in range(len(data.warning)) if data.warning[i].number
+    }
     assert not bad, f"MuJoCo warnings: {bad}"
 
 

@@ -17,13 +17,7 @@ import pytest
 
 import twin.model.piezo as piezo
 from twin.core.errors import ConfigError
-from twin.model.piezo import (
-    CREEP_LAW_TOLERANCE,
-    Creep,
-    PrandtlIshlinskii,
-    loop_width_percent,
-    play,
-)
+from twin.model.piezo import CREEP_LAW_TOLERANCE, Creep, PrandtlIshlinskii, loop_width_percent, play
 
 
 # -- references -------------------------------------------------------------------------------
@@ -117,8 +111,10 @@ def test_play_basic_shapes():
 def _operators():
     return {
         "calibrated": PrandtlIshlinskii.from_loop_width(10, 100.0),
-        "random_positive": PrandtlIshlinskii(np.r_[0, np.cumsum(np.random.default_rng(1).uniform(0.2, 5, 7))],
-                                             np.r_[0.6, np.random.default_rng(2).uniform(0.01, 0.2, 7)]),
+        "random_positive": PrandtlIshlinskii(
+            np.r_[0, np.cumsum(np.random.default_rng(1).uniform(0.2, 5, 7))],
+            np.r_[0.6, np.random.default_rng(2).uniform(0.01, 0.2, 7)],
+        ),
         "mixed_signs": PrandtlIshlinskii([0, 1, 2.5, 4, 8], [1.0, 0.3, -0.2, 0.1, -0.4]),
         "linear_only": PrandtlIshlinskii([0.0], [1.3]),
     }
@@ -181,7 +177,7 @@ def test_pi_inverse_formula_matches_krejci_kuhnen():
         assert inv.thresholds_v[j] == pytest.approx(sum(w[i] * (r[j] - r[i]) for i in range(j + 1)), abs=1e-14)
     assert inv.weights[0] == pytest.approx(1 / w[0])
     for j in range(1, op.n):
-        expected = -w[j] / ((w[0] + sum(w[1:j])) * (w[0] + sum(w[1:j + 1])))
+        expected = -w[j] / ((w[0] + sum(w[1:j])) * (w[0] + sum(w[1 : j + 1])))
         assert inv.weights[j] == pytest.approx(expected, rel=1e-14)
     back = inv.inverse()
     np.testing.assert_allclose(back.thresholds_v, r, atol=1e-13)
@@ -195,8 +191,11 @@ def test_pi_inverse_undoes_the_operator(op_name, seed):
     rng = np.random.default_rng(seed)
     op = _operators()[op_name]
     n = 30_000
-    u = (np.clip(np.cumsum(rng.standard_normal(n)), -45, 45) + 8 * np.sin(np.arange(n) / rng.uniform(20, 400))
-         + 0.2 * rng.standard_normal(n))
+    u = (
+        np.clip(np.cumsum(rng.standard_normal(n)), -45, 45)
+        + 8 * np.sin(np.arange(n) / rng.uniform(20, 400))
+        + 0.2 * rng.standard_normal(n)
+    )
     y, state = op.apply(u)
     inv = op.inverse()
     u_back, inv_state = inv.apply(y)
@@ -289,17 +288,20 @@ def test_from_loop_width_zero_is_linear_and_the_upper_bound_is_refused():
 
 
 # -- input checks -------------------------------------------------------------------------------
-@pytest.mark.parametrize(("args", "message"), [
-    (([0, 2, 1], [1, 0.1, 0.1]), r"thresholds_v must be >= 0 V and strictly increasing, got \[0.0, 2.0, 1.0\]"),
-    (([0, -1], [1, 0.1]), r"thresholds_v must be >= 0 V and strictly increasing, got \[0.0, -1.0\]"),
-    (([1, 2], [1, 0.1]), r"thresholds_v\[0\] must be 0 V \(the linear part\), got 1.0"),
-    (([0, 1, 1], [1, 0.1, 0.1]), r"strictly increasing"),
-    (([0, np.inf], [1, 0.1]), r"thresholds_v must be finite"),
-    (([0, 1], [1, np.nan]), r"weights must be finite"),
-    (([0, 1], [1, 0.1, 0.1]), r"weights must have 2 values \(one per threshold\), got 3"),
-    (([0, 1], [0.0, 0.1]), r"weights\[0\] \(the linear part\) must be > 0, got 0.0"),
-    (([0, 1, 2], [0.5, -0.2, -0.4]), r"partial sum .* must be > 0 \(invertibility\), got -0.1.* at j = 2"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (([0, 2, 1], [1, 0.1, 0.1]), r"thresholds_v must be >= 0 V and strictly increasing, got \[0.0, 2.0, 1.0\]"),
+        (([0, -1], [1, 0.1]), r"thresholds_v must be >= 0 V and strictly increasing, got \[0.0, -1.0\]"),
+        (([1, 2], [1, 0.1]), r"thresholds_v\[0\] must be 0 V \(the linear part\), got 1.0"),
+        (([0, 1, 1], [1, 0.1, 0.1]), r"strictly increasing"),
+        (([0, np.inf], [1, 0.1]), r"thresholds_v must be finite"),
+        (([0, 1], [1, np.nan]), r"weights must be finite"),
+        (([0, 1], [1, 0.1, 0.1]), r"weights must have 2 values \(one per threshold\), got 3"),
+        (([0, 1], [0.0, 0.1]), r"weights\[0\] \(the linear part\) must be > 0, got 0.0"),
+        (([0, 1, 2], [0.5, -0.2, -0.4]), r"partial sum .* must be > 0 \(invertibility\), got -0.1.* at j = 2"),
+    ],
+)
 def test_pi_refuses_bad_parameters(args, message):
     with pytest.raises(ConfigError, match=message):
         PrandtlIshlinskii(*args)
@@ -325,15 +327,18 @@ def test_other_bad_inputs_are_refused():
         loop_width_percent(np.ones(10), np.arange(10.0))
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"gamma_per_decade": 0.2}, r"gamma_per_decade must be in \[0, 0.1\], got 0.2"),
-    ({"gamma_per_decade": -0.01}, r"gamma_per_decade must be in \[0, 0.1\], got -0.01"),
-    ({"t0_s": 0.0}, r"t0_s must be finite and > 0 s, got 0.0"),
-    ({"t0_s": -1.0}, r"t0_s must be finite and > 0 s, got -1.0"),
-    ({"t_max_s": 5.0}, r"t_max_s must be >= 10 t0_s = 10.0 s, got 5.0"),
-    ({"per_decade": 0}, r"per_decade must be an integer >= 1, got 0"),
-    ({"per_decade": 11}, r"per_decade must be in \[1, 10\], got 11"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"gamma_per_decade": 0.2}, r"gamma_per_decade must be in \[0, 0.1\], got 0.2"),
+        ({"gamma_per_decade": -0.01}, r"gamma_per_decade must be in \[0, 0.1\], got -0.01"),
+        ({"t0_s": 0.0}, r"t0_s must be finite and > 0 s, got 0.0"),
+        ({"t0_s": -1.0}, r"t0_s must be finite and > 0 s, got -1.0"),
+        ({"t_max_s": 5.0}, r"t_max_s must be >= 10 t0_s = 10.0 s, got 5.0"),
+        ({"per_decade": 0}, r"per_decade must be an integer >= 1, got 0"),
+        ({"per_decade": 11}, r"per_decade must be in \[1, 10\], got 11"),
+    ],
+)
 def test_creep_refuses_bad_parameters(kwargs, message):
     args = {"gamma_per_decade": 0.02, "t0_s": 1.0, "t_max_s": 1e4} | kwargs
     with pytest.raises(ConfigError, match=message):
@@ -349,9 +354,10 @@ def test_creep_refuses_bad_inputs():
 
 
 # -- creep --------------------------------------------------------------------------------------
-@pytest.mark.parametrize(("gamma", "t0", "t_max", "per_decade"), [
-    (0.02, 0.1, 1e4, 2), (0.05, 1e-3, 1e4, 1), (0.1, 1.0, 1e3, 3), (0.01, 1e-2, 10.0, 2),
-])
+@pytest.mark.parametrize(
+    ("gamma", "t0", "t_max", "per_decade"),
+    [(0.02, 0.1, 1e4, 2), (0.05, 1e-3, 1e4, 1), (0.1, 1.0, 1e3, 3), (0.01, 1e-2, 10.0, 2)],
+)
 def test_creep_step_follows_the_log_law(gamma, t0, t_max, per_decade):
     c = Creep(gamma, t0, t_max, per_decade)
     t = np.logspace(math.log10(3 * t0), math.log10(t_max / 3), 3000)

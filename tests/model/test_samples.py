@@ -95,7 +95,7 @@ def test_the_stage_builds_the_samples_geometry_from_the_sample():
             d = mujoco.MjData(m)
             mujoco.mj_forward(m, d)
             g = ids[0]
-            v = m.mesh_vert[m.mesh_vertadr[0]: m.mesh_vertadr[0] + m.mesh_vertnum[0]]
+            v = m.mesh_vert[m.mesh_vertadr[0] : m.mesh_vertadr[0] + m.mesh_vertnum[0]]
             world = v @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
             local = world - world.mean(axis=0) * np.array([1, 1, 0])
             assert np.allclose(np.sort(np.unique(np.round(local[:, 2], 9))), [0.0, 0.020], atol=1e-9)
@@ -166,12 +166,16 @@ def test_samples_of_installed_packages_come_from_entry_points(tmp_path, monkeypa
         "    pass\n"
         "class FineGrating(TGQ1Grating):\n"
         "    name = 'fine'\n"
-        "    Config = Fine\n")
+        "    Config = Fine\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     ep = importlib.metadata.EntryPoint("fine", "my_samples:FineGrating", samples.ENTRY_POINT_GROUP)
     real = importlib.metadata.entry_points
-    monkeypatch.setattr(importlib.metadata, "entry_points",
-                        lambda **kw: [ep] if kw.get("group") == samples.ENTRY_POINT_GROUP else real(**kw))
+    monkeypatch.setattr(
+        importlib.metadata,
+        "entry_points",
+        lambda **kw: [ep] if kw.get("group") == samples.ENTRY_POINT_GROUP else real(**kw),
+    )
     monkeypatch.setattr(samples, "_entry_points_loaded", False)
     try:
         assert "fine" in samples.sample_names()

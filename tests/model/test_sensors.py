@@ -26,7 +26,8 @@ def test_delay_and_bandwidth_from_a_slow_ramp():
     y = c.block(ramp, initial_um=ramp[0])
     lag_s = (ramp[-1] - y[-1]) / 1e3
     expected = np.array([cfg.scanner.x.io_delay_us, cfg.scanner.y.io_delay_us]) * 1e-6 + 1 / (
-        2 * np.pi * cfg.sensor.bandwidth_hz)
+        2 * np.pi * cfg.sensor.bandwidth_hz
+    )
     np.testing.assert_allclose(lag_s, expected, rtol=1e-3)
 
 

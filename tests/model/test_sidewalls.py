@@ -36,7 +36,7 @@ def test_truth_is_the_sphere_dilation_of_the_frustum(angle):
     got = g.tip_height_nm(q[:, 0] * 1e-3, q[:, 1] * 1e-3, R)
     s = np.linspace(-R, R, 601)
     GX, GY = np.meshgrid(s, s)
-    d2 = GX ** 2 + GY ** 2
+    d2 = GX**2 + GY**2
     cap = np.where(d2 <= R * R, np.sqrt(np.maximum(R * R - d2, 0.0)) - R, -np.inf)
     tol = math.tan(math.radians(angle)) * (s[1] - s[0])
     for (qx, qy), z in zip(q, got):
@@ -71,8 +71,9 @@ def test_mujoco_rests_the_tip_on_the_sloped_face(angle):
     """MuJoCo's static equilibrium on the face is the rigid sphere-on-plane height sunk along the
     tilted normal, q = (P + z) / (1 + c / cos^2 angle) (c from the floor, as for the box edges)."""
     # without adhesion: the law below has the preload alone sinking the tip
-    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle,
-                                                     "contact.surface_energy_j_per_m2": 0.0}), 4.0)
+    st = reduced_contact_stage(
+        apply_overrides(CFG, {"sample.wall_angle_deg": angle, "contact.surface_energy_j_per_m2": 0.0}), 4.0
+    )
     d_nm, q_nm = equilibrium_table(st)
     g, P = st.pillars, CFG.lever.preload_nm
     c = P / q_nm[-1] - 1.0
@@ -105,8 +106,9 @@ def test_the_slope_is_visible_in_the_edge_width():
         a_b = Stage(cfg, "full").pillars.base_side_um / 2
         xs = np.linspace(a_b - 0.08, a_b + 0.08, 4000)  # the sample point under the tip, µm
         xy = np.column_stack([-xs, np.zeros_like(xs)])
-        res = lever_pass(cfg, np.array([st.static_voltage(p) for p in xy]),
-                         start_xy_um=xy[0], stepping="events", threads=2)
+        res = lever_pass(
+            cfg, np.array([st.static_voltage(p) for p in xy]), start_xy_um=xy[0], stepping="events", threads=2
+        )
         x = -res.true_um[200:, 0]
         truth = st.sample.tip_height_nm(x, -res.true_um[200:, 1], R)
         widths[angle] = (_edge_width_nm(x, res.deflection_nm[200:]), _edge_width_nm(x, truth))

@@ -25,7 +25,7 @@ def _dev(F, axis):
 
 @pytest.mark.parametrize("axis", ["x", "y"])
 def test_resonance_and_damping_match_reference(scanner_frf, axis):
-    f, H, *_ , ref = _dev(scanner_frf, axis)
+    f, H, *_, ref = _dev(scanner_frf, axis)
     fit = fit_mode(f, H, ref.f_n_hz)
     assert abs(fit.f_n_hz / ref.f_n_hz - 1) < 0.005
     assert abs(fit.zeta / ref.zeta - 1) < 0.15

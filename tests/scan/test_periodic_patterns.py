@@ -12,8 +12,13 @@ from scipy.spatial import cKDTree
 from twin.core.errors import ConfigError
 from twin.scan import registry
 from twin.scan.cycloid import cycloid, cycloid_frequency_hz, path_length_cycloid
-from twin.scan.lissajous import (lissajous, lissajous_frequencies_hz, lissajous_periods, path_length_lissajous,
-                                 scan_time_lissajous)
+from twin.scan.lissajous import (
+    lissajous,
+    lissajous_frequencies_hz,
+    lissajous_periods,
+    path_length_lissajous,
+    scan_time_lissajous,
+)
 from twin.scan.rosette import path_length_rosette, rosette, rosette_frequencies_hz, rosette_petals
 
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
@@ -100,8 +105,9 @@ def test_rosette_law_petals_and_tips():
     f1, f2 = rosette_frequencies_hz(n, t_frame)
     assert (f1 + f2) * t_frame == pytest.approx(m) and (f1 - f2) * t_frame == pytest.approx(1.0)
     z = tr.x_um + 1j * tr.y_um
-    np.testing.assert_allclose(z, r * np.cos(math.pi * (f1 + f2) * tr.t_s) * np.exp(1j * math.pi * (f1 - f2) * tr.t_s),
-                               atol=1e-12)  # a turning diameter
+    np.testing.assert_allclose(
+        z, r * np.cos(math.pi * (f1 + f2) * tr.t_s) * np.exp(1j * math.pi * (f1 - f2) * tr.t_s), atol=1e-12
+    )  # a turning diameter
     tips = np.angle(r * np.exp(1j * math.pi * np.arange(m) * (m + 1) / m))
     gaps = np.diff(np.sort(np.mod(tips, 2 * math.pi)))
     np.testing.assert_allclose(gaps, 2 * math.pi / m, rtol=1e-9)  # the M tips are evenly spread
@@ -122,17 +128,20 @@ def test_lead_in_starts_at_rest_and_leaves_the_frame_unchanged(name):
     assert v0 < 1e-4 * v_frame  # from rest (the first chord, 50 µs into the 10 ms lead-in)
 
 
-@pytest.mark.parametrize("name,kw,match", [
-    ("lissajous", {"frame_time_s": 0.0}, "pattern.frame_time_s must be"),
-    ("lissajous", {"frame_time_s": 1.0, "phase_rad": float("nan")}, "pattern.phase_rad must be"),
-    ("lissajous", {"frame_time_s": 1.0, "lead_in_s": -1.0}, "pattern.lead_in_s must be"),
-    ("cycloid", {"frame_time_s": 1.0, "lines": 3}, "pattern.lines must be an even integer"),
-    ("rosette", {"frame_time_s": float("inf")}, "pattern.frame_time_s must be"),
-    ("lissajous", {"frame_time_s": 0.01}, r"fs_hz must be >= .* f_x of the Lissajous figure"),
-    ("cycloid", {"frame_time_s": 0.01}, r"fs_hz must be >= .* f_c of the cycloid"),
-    ("rosette", {"frame_time_s": 0.03}, r"fs_hz must be >= .* f_1 of the rosette"),
-    ("rosette", {"frame_time_s": 1.0, "turns": 2}, "pattern 'rosette' has no parameter turns"),
-])
+@pytest.mark.parametrize(
+    "name,kw,match",
+    [
+        ("lissajous", {"frame_time_s": 0.0}, "pattern.frame_time_s must be"),
+        ("lissajous", {"frame_time_s": 1.0, "phase_rad": float("nan")}, "pattern.phase_rad must be"),
+        ("lissajous", {"frame_time_s": 1.0, "lead_in_s": -1.0}, "pattern.lead_in_s must be"),
+        ("cycloid", {"frame_time_s": 1.0, "lines": 3}, "pattern.lines must be an even integer"),
+        ("rosette", {"frame_time_s": float("inf")}, "pattern.frame_time_s must be"),
+        ("lissajous", {"frame_time_s": 0.01}, r"fs_hz must be >= .* f_x of the Lissajous figure"),
+        ("cycloid", {"frame_time_s": 0.01}, r"fs_hz must be >= .* f_c of the cycloid"),
+        ("rosette", {"frame_time_s": 0.03}, r"fs_hz must be >= .* f_1 of the rosette"),
+        ("rosette", {"frame_time_s": 1.0, "turns": 2}, "pattern 'rosette' has no parameter turns"),
+    ],
+)
 def test_bad_parameters_are_refused_naming_them(name, kw, match):
     with pytest.raises(ConfigError, match=match):
         registry.make_pattern(name, radius_um=3.0, curves=64, fs_hz=20_000.0, **kw)

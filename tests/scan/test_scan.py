@@ -48,8 +48,9 @@ def test_table1_clv_total_time(omega_end, printed):
     assert _matches_printed(scan.scan_time_clv(R_END, P, v), printed)
     assert scan.scan_time_clv(R_END, P, v) == pytest.approx(scan.scan_time_clv_omega_end(R_END, P, omega_end))
     # eq. (16): half the CAV time at omega_end = omega
-    assert scan.scan_time_cav(R_END, P, omega_end) / scan.scan_time_clv_omega_end(R_END, P, omega_end) == \
-        pytest.approx(2.0)
+    assert scan.scan_time_cav(R_END, P, omega_end) / scan.scan_time_clv_omega_end(R_END, P, omega_end) == pytest.approx(
+        2.0
+    )
     tr = scan.clv_spiral(R_END, N, v, 50_000.0)
     assert tr.t_total_s == pytest.approx(scan.scan_time_clv(R_END, P, v), rel=1e-12)
     assert tr.r_um[0] == pytest.approx(R_END, rel=1e-12)  # reversed: starts at r_end
@@ -125,8 +126,9 @@ def test_clv_speed_constant(v_um_s, fs_hz):
 
 def test_ratios_sqrt_pi_and_two():
     f = 30.0
-    assert scan.scan_time_raster(R_END, P, f, flyback=False) / scan.scan_time_cav_hz(R_END, P, f) == \
-        pytest.approx(math.sqrt(math.pi), rel=1e-12)
+    assert scan.scan_time_raster(R_END, P, f, flyback=False) / scan.scan_time_cav_hz(R_END, P, f) == pytest.approx(
+        math.sqrt(math.pi), rel=1e-12
+    )
     assert scan.scan_time_cav_hz(R_END, P, f) == pytest.approx(scan.scan_time_cav(R_END, P, 2 * math.pi * f))
     v = 565.5
     assert scan.scan_time_raster_speed(R_END, P, v) / scan.scan_time_clv(R_END, P, v) == pytest.approx(2.0)
@@ -181,7 +183,7 @@ def test_raster_geometry(slow):
         assert np.all(np.diff(tr.y_um) >= -1e-15)
         np.testing.assert_allclose(means[1:-1], stair[1:-1], atol=p / per_line)
     # triangle: speed 2 L f on the fast axis
-    np.testing.assert_allclose(np.abs(np.diff(tr.x_um[:per_line // 2])) * fs, 2 * side * f, rtol=1e-9)
+    np.testing.assert_allclose(np.abs(np.diff(tr.x_um[: per_line // 2])) * fs, 2 * side * f, rtol=1e-9)
 
 
 def test_builtin_patterns_come_through_the_registry():
@@ -191,9 +193,14 @@ def test_builtin_patterns_come_through_the_registry():
     np.testing.assert_allclose(tr.x_um, scan.cav_spiral(1.0, 8, 100.0, 5_000.0).x_um, rtol=0, atol=1e-12)
     assert set(registry.pattern_names()) >= {"cav", "clv", "raster"}
     assert registry.get_pattern("cav").auto_shaping == "phase+amplitude"
-    assert registry.get_pattern("clv").params == {"v_mm_s": inspect.Parameter.empty,
-                                                  "min_first_revolution_samples": 1.0}
-    with pytest.raises(ConfigError, match="unknown scan pattern 'lissajous9'; registered: cav, clv, cycloid, lissajous, raster, rosette"):
+    assert registry.get_pattern("clv").params == {
+        "v_mm_s": inspect.Parameter.empty,
+        "min_first_revolution_samples": 1.0,
+    }
+    with pytest.raises(
+        ConfigError,
+        match="unknown scan pattern 'lissajous9'; registered: cav, clv, cycloid, lissajous, raster, rosette",
+    ):
         registry.get_pattern("lissajous9")
     with pytest.raises(ConfigError, match="pattern 'cav' has no parameter turns"):
         registry.make_pattern("cav", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=5.0, turns=3)
@@ -210,9 +217,19 @@ def test_a_new_pattern_registers_through_the_door():
         """A circle at the scan radius (a test pattern)."""
         t_s, tau = scan.sample_times(1.0 / f_hz, fs_hz)
         th = 2 * math.pi * f_hz * tau
-        return scan.make_trajectory("test-circle", t_s, radius_um * np.cos(th), radius_um * np.sin(th),
-                                    pitch_um=radius_um, t_total_s=1.0 / f_hz, curves=curves, radius_um=radius_um,
-                                    fs_hz=fs_hz, f_hz=f_hz, lobes=1)
+        return scan.make_trajectory(
+            "test-circle",
+            t_s,
+            radius_um * np.cos(th),
+            radius_um * np.sin(th),
+            pitch_um=radius_um,
+            t_total_s=1.0 / f_hz,
+            curves=curves,
+            radius_um=radius_um,
+            fs_hz=fs_hz,
+            f_hz=f_hz,
+            lobes=1,
+        )
 
     entry = registry.register_pattern("test-circle", circle)
     try:
@@ -241,12 +258,16 @@ def test_patterns_of_installed_packages_come_from_entry_points(tmp_path, monkeyp
     (tmp_path / "my_patterns.py").write_text(
         "from twin.scan.registry import raster\n"
         "def wide_raster(*, radius_um, curves, fs_hz, freq_hz=5.0):\n"
-        "    return raster(radius_um=radius_um, curves=curves, fs_hz=fs_hz, freq_hz=freq_hz)\n")
+        "    return raster(radius_um=radius_um, curves=curves, fs_hz=fs_hz, freq_hz=freq_hz)\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     ep = importlib.metadata.EntryPoint("wide-raster", "my_patterns:wide_raster", registry.ENTRY_POINT_GROUP)
     real = importlib.metadata.entry_points
-    monkeypatch.setattr(importlib.metadata, "entry_points",
-                        lambda **kw: [ep] if kw.get("group") == registry.ENTRY_POINT_GROUP else real(**kw))
+    monkeypatch.setattr(
+        importlib.metadata,
+        "entry_points",
+        lambda **kw: [ep] if kw.get("group") == registry.ENTRY_POINT_GROUP else real(**kw),
+    )
     monkeypatch.setattr(registry, "_entry_points_loaded", False)
     try:
         assert "wide-raster" in registry.pattern_names()
@@ -270,21 +291,24 @@ def test_a_factory_that_returns_no_trajectory_is_refused():
 # ---------------------------------------------------------------------------------------
 # bad input
 # ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(radius_um=0.0), "radius_um"),
-    (dict(radius_um=-1.0), "radius_um"),
-    (dict(radius_um=float("nan")), "radius_um"),
-    (dict(radius_um=float("inf")), "radius_um"),
-    (dict(curves=1), "curves"),
-    (dict(curves=2.5), "curves"),
-    (dict(curves=True), "curves"),
-    (dict(curves=float("nan")), "curves"),
-    (dict(omega_rad_s=0.0), "omega_rad_s"),
-    (dict(omega_rad_s=float("nan")), "omega_rad_s"),
-    (dict(fs_hz=float("inf")), "fs_hz"),
-    (dict(fs_hz=700.0), "fs_hz"),  # 7 samples per revolution at 100 Hz
-    (dict(fs_hz=100_000.0, max_samples=1000), "fs_hz"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(radius_um=0.0), "radius_um"),
+        (dict(radius_um=-1.0), "radius_um"),
+        (dict(radius_um=float("nan")), "radius_um"),
+        (dict(radius_um=float("inf")), "radius_um"),
+        (dict(curves=1), "curves"),
+        (dict(curves=2.5), "curves"),
+        (dict(curves=True), "curves"),
+        (dict(curves=float("nan")), "curves"),
+        (dict(omega_rad_s=0.0), "omega_rad_s"),
+        (dict(omega_rad_s=float("nan")), "omega_rad_s"),
+        (dict(fs_hz=float("inf")), "fs_hz"),
+        (dict(fs_hz=700.0), "fs_hz"),  # 7 samples per revolution at 100 Hz
+        (dict(fs_hz=100_000.0, max_samples=1000), "fs_hz"),
+    ],
+)
 def test_cav_bad_input(kwargs, name):
     base = dict(radius_um=1.0, curves=8, omega_rad_s=2 * math.pi * 100, fs_hz=20_000.0)
     base.update(kwargs)
@@ -299,14 +323,17 @@ def test_cav_fs_limit_is_eight_samples_per_revolution():
         scan.cav_spiral(1.0, 8, 2 * math.pi * 100, 799.0)
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(radius_um=-2.0), "radius_um"),
-    (dict(curves=0), "curves"),
-    (dict(v_um_s=-1.0), "v_um_s"),
-    (dict(v_um_s=float("nan")), "v_um_s"),
-    (dict(fs_hz=0.0), "fs_hz"),
-    (dict(min_first_revolution_samples=0.0), "min_first_revolution_samples"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(radius_um=-2.0), "radius_um"),
+        (dict(curves=0), "curves"),
+        (dict(v_um_s=-1.0), "v_um_s"),
+        (dict(v_um_s=float("nan")), "v_um_s"),
+        (dict(fs_hz=0.0), "fs_hz"),
+        (dict(min_first_revolution_samples=0.0), "min_first_revolution_samples"),
+    ],
+)
 def test_clv_bad_input(kwargs, name):
     base = dict(radius_um=1.0, curves=16, v_um_s=100.0, fs_hz=20_000.0)
     base.update(kwargs)
@@ -325,10 +352,16 @@ def test_clv_first_revolution_limit():
         scan.clv_spiral(1.0, 2, 2 * math.pi * 1.0 * 1000.0 / 7, 1000.0)
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(side_um=0.0), "side_um"), (dict(lines=1), "lines"), (dict(f_hz=-3.0), "f_hz"),
-    (dict(fs_hz=70.0), "fs_hz"), (dict(slow="zigzag"), "slow"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(side_um=0.0), "side_um"),
+        (dict(lines=1), "lines"),
+        (dict(f_hz=-3.0), "f_hz"),
+        (dict(fs_hz=70.0), "fs_hz"),
+        (dict(slow="zigzag"), "slow"),
+    ],
+)
 def test_raster_bad_input(kwargs, name):
     base = dict(side_um=1.0, lines=8, f_hz=10.0, fs_hz=1000.0)
     base.update(kwargs)
@@ -347,8 +380,7 @@ def test_raster_equivalent_needs_one_rate():
 # properties over random valid parameters
 # ---------------------------------------------------------------------------------------
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(radius=st.floats(0.05, 20.0), curves=st.integers(2, 600), f_hz=st.floats(1.0, 500.0),
-       spr=st.floats(8.0, 400.0))
+@given(radius=st.floats(0.05, 20.0), curves=st.integers(2, 600), f_hz=st.floats(1.0, 500.0), spr=st.floats(8.0, 400.0))
 def test_cav_properties(radius, curves, f_hz, spr):
     omega = 2 * math.pi * f_hz
     fs = spr * f_hz
@@ -367,8 +399,13 @@ def test_cav_properties(radius, curves, f_hz, spr):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(radius=st.floats(0.05, 20.0), curves=st.integers(2, 600), frac=st.floats(0.01, 1.0),
-       fs=st.floats(2_000.0, 100_000.0), reverse=st.booleans())
+@given(
+    radius=st.floats(0.05, 20.0),
+    curves=st.integers(2, 600),
+    frac=st.floats(0.01, 1.0),
+    fs=st.floats(2_000.0, 100_000.0),
+    reverse=st.booleans(),
+)
 def test_clv_properties(radius, curves, frac, fs, reverse):
     v = frac * scan.clv_limits(radius, curves, fs)["v_max_um_s"]
     p = 2 * radius / (curves - 1)

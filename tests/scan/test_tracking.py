@@ -24,8 +24,12 @@ def _run(tmp_path, *args):
 
 def _row(s, mode, shaping, model="twin", **match):
     for r in s["rows"]:
-        if r["mode"] == mode and r["shaping"] == shaping and (shaping == "none" or r["model"] == model) and all(
-                r.get(k) == v for k, v in match.items()):
+        if (
+            r["mode"] == mode
+            and r["shaping"] == shaping
+            and (shaping == "none" or r["model"] == model)
+            and all(r.get(k) == v for k, v in match.items())
+        ):
             return r
     raise KeyError((mode, shaping, model, match))
 
@@ -51,7 +55,9 @@ def test_quick_run_writes_the_table(quick):
 def test_cav_error_grows_with_speed(quick):
     s, _ = quick
     for shaping in ("none", "phase", "phase+amplitude"):
-        rows = sorted((r["omega_rad_s"], r["e_rms_nm"]) for r in s["rows"] if r["mode"] == "cav" and r["shaping"] == shaping)
+        rows = sorted(
+            (r["omega_rad_s"], r["e_rms_nm"]) for r in s["rows"] if r["mode"] == "cav" and r["shaping"] == shaping
+        )
         e = [v for _, v in rows]
         assert len(e) >= 3 and all(b > a for a, b in zip(e, e[1:])), (shaping, rows)
     # unshaped error follows the closed-loop gain error |T| - 1 at the scan frequency
@@ -71,13 +77,16 @@ def test_clv_loses_tracking_near_the_centre_and_inversion_halves_it(quick):
 
 def test_phase_amplitude_shaping_at_1131_rad_s_within_0p3_percent(tmp_path):
     """Table I, full 512 curves at the fastest CAV speed (1.42 s of scan)."""
-    s = _run(tmp_path, "--modes", "cav", "--omegas", "1131", "--shapings", "phase,phase+amplitude",
-             "--no-reference-rows")
+    s = _run(
+        tmp_path, "--modes", "cav", "--omegas", "1131", "--shapings", "phase,phase+amplitude", "--no-reference-rows"
+    )
     pa = _row(s, "cav", "phase+amplitude", omega_rad_s=1131.0)
     ph = _row(s, "cav", "phase", omega_rad_s=1131.0)
-    print(f"\nCAV 1131 rad/s, 512 curves: phase+amplitude {pa['e_rms_nm']:.2f} nm, phase only {ph['e_rms_nm']:.1f} nm "
-          f"(closed-form {ph['predicted_phase_only_nm']:.1f} nm from |T_x|, |T_y| = {ph['gain_x']:.3f}, "
-          f"{ph['gain_y']:.3f})")
+    print(
+        f"\nCAV 1131 rad/s, 512 curves: phase+amplitude {pa['e_rms_nm']:.2f} nm, phase only {ph['e_rms_nm']:.1f} nm "
+        f"(closed-form {ph['predicted_phase_only_nm']:.1f} nm from |T_x|, |T_y| = {ph['gain_x']:.3f}, "
+        f"{ph['gain_y']:.3f})"
+    )
     assert pa["e_rms_nm"] <= 0.003 * 2 * RADIUS_UM * 1e3  # <= 36 nm
     assert pa["e_rms_percent_of_diameter"] <= 0.3
     # phase shaping alone leaves the closed loop's gain error: explained by |T(j 2 pi 180 Hz)|
@@ -119,8 +128,9 @@ def test_e_rms_and_run_up_closed_forms():
 @pytest.mark.slow
 def test_full_512_curve_5hz_cav_run(tmp_path):
     """The longest Table I row: CAV at 31.4 rad/s, 51.1 s of scan (1.02 M ticks) on MuJoCo."""
-    s = _run(tmp_path, "--modes", "cav", "--omegas", "31.4", "--shapings", "none,phase+amplitude",
-             "--no-reference-rows")
+    s = _run(
+        tmp_path, "--modes", "cav", "--omegas", "31.4", "--shapings", "none,phase+amplitude", "--no-reference-rows"
+    )
     none = _row(s, "cav", "none", omega_rad_s=31.4)
     pa = _row(s, "cav", "phase+amplitude", omega_rad_s=31.4)
     assert none["t_total_s"] == pytest.approx(51.1, abs=0.05) and none["ticks"] > 1_000_000

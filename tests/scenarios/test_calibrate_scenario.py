@@ -54,10 +54,24 @@ def test_example_record_is_calibrated(example_run):
 
 def test_calibrated_toml_runs_a_scenario(example_run, tmp_path):
     out, _ = example_run
-    r = subprocess.run([sys.executable, str(ROOT / "scenarios" / "identify.py"), "--quick", "--no-record",
-                        "--no-progress", "--config", str(out / "calibrated.toml"), "--set", "ident.band_hi_hz=2000",
-                        "--out", str(tmp_path / "id")],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scenarios" / "identify.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--config",
+            str(out / "calibrated.toml"),
+            "--set",
+            "ident.band_hi_hz=2000",
+            "--out",
+            str(tmp_path / "id"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "id" / "summary.json").read_text())
     assert s["config"]["physics"]["fs_hz"] == 5000.0
@@ -90,8 +104,20 @@ def test_quasi_static_example_gives_the_loop_and_the_creep(tmp_path):
 
     qs = make_quasi_static_record.main(tmp_path / "qs.csv")
     out = tmp_path / "cal"
-    r = _run("--record", str(RECORD), "--record", str(qs), "--set", "ident.resolution_hz=1",
-             "--set", "scanner.drive=voltage", "--out", str(out), "--no-progress", "--no-record")
+    r = _run(
+        "--record",
+        str(RECORD),
+        "--record",
+        str(qs),
+        "--set",
+        "ident.resolution_hz=1",
+        "--set",
+        "scanner.drive=voltage",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-record",
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True and s["not_identified"] == {} and s["quasi_static_records"] == [str(qs)]
@@ -108,8 +134,16 @@ def test_quasi_static_example_gives_the_loop_and_the_creep(tmp_path):
 
 
 def test_asking_for_hysteresis_without_a_quasi_static_record_is_refused(tmp_path):
-    r = _run("--record", str(RECORD), "--set", "calib.quasi_static=required", "--out", str(tmp_path / "o"),
-             "--no-progress", "--no-record")
+    r = _run(
+        "--record",
+        str(RECORD),
+        "--set",
+        "calib.quasi_static=required",
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+        "--no-record",
+    )
     assert r.returncode == 2
     assert "calib.quasi_static = required, but hysteresis cannot be identified: no quasi-static record" in r.stderr
     assert not (tmp_path / "o" / "calibrated.toml").exists()

@@ -15,8 +15,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _scenario(name, out, *args):
-    p = subprocess.run([sys.executable, str(ROOT / "scenarios" / f"{name}.py"), "--quick", "--no-progress",
-                        "--out", str(out), *args], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "scenarios" / f"{name}.py"), "--quick", "--no-progress", "--out", str(out), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())
 
@@ -45,8 +50,12 @@ def test_constant_force_exports_and_recording(cf_run):
 
     obj = gwyfile.load(str(out / "image.gwy"))
     titles = {obj[k] for k in obj if k.endswith("/data/title")}
-    assert {"Height (planned positions)", "Height (measured positions)", "Error (deflection - set-point)",
-            "Truth (tip-convolved)"} <= titles
+    assert {
+        "Height (planned positions)",
+        "Height (measured positions)",
+        "Error (deflection - set-point)",
+        "Truth (tip-convolved)",
+    } <= titles
     from twin.io.rerun.recording import entity_rows, read_recording
 
     scalars = read_recording(out / "recording.rrd")
@@ -60,16 +69,44 @@ def test_constant_force_exports_and_recording(cf_run):
 
 
 def test_constant_force_needs_its_flag_for_a_z_controller(tmp_path):
-    p = subprocess.run([sys.executable, str(ROOT / "scenarios" / "imaging.py"), "--quick", "--no-record",
-                        "--out", str(tmp_path / "x"), "--z-controller", "examples/z_controller.py:make"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scenarios" / "imaging.py"),
+            "--quick",
+            "--no-record",
+            "--out",
+            str(tmp_path / "x"),
+            "--z-controller",
+            "examples/z_controller.py:make",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert p.returncode != 0 and "--feedback constant-force" in p.stderr
 
 
 def test_refused_bandwidth_stops_before_any_scan(tmp_path):
-    p = subprocess.run([sys.executable, str(ROOT / "scenarios" / "imaging.py"), "--quick", "--no-record",
-                        "--out", str(tmp_path / "x"), "--feedback", "constant-force", "--set", "z.bandwidth_hz=9000"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scenarios" / "imaging.py"),
+            "--quick",
+            "--no-record",
+            "--out",
+            str(tmp_path / "x"),
+            "--feedback",
+            "constant-force",
+            "--set",
+            "z.bandwidth_hz=9000",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert p.returncode != 0 and "z.bandwidth_hz = 9000 Hz breaks" in p.stderr
     assert not (tmp_path / "x" / "image.gwy").exists()
 
@@ -108,20 +145,40 @@ def test_fast_and_full_tiers_agree_at_constant_force():
         out[tier] = acq
     a, b = out["fast"], out["full"]
     assert len(a.t_s) == len(b.t_s)
-    assert np.sqrt(np.mean((a.height_nm - b.height_nm) ** 2)) < 0.05  # nm: RK4 x/y vs implicitfast, as at constant height
+    assert (
+        np.sqrt(np.mean((a.height_nm - b.height_nm) ** 2)) < 0.05
+    )  # nm: RK4 x/y vs implicitfast, as at constant height
 
 
 def test_failing_z_controller_leaves_flagged_partial_outputs(tmp_path):
     """A door controller that returns NaN after 2000 ticks: exit 3, summary complete false, the image of the prefix."""
     zc = tmp_path / "zbad.py"
-    zc.write_text("class Bad:\n    def reset_steady(self, u):\n        self.u, self.k = u, 0\n"
-                  "    def step(self, e):\n        self.k += 1\n        self.u -= 0.05 * e\n"
-                  "        return float('nan') if self.k > 2000 else self.u\n"
-                  "def make(cfg, z, fs):\n    return Bad()\n")
+    zc.write_text(
+        "class Bad:\n    def reset_steady(self, u):\n        self.u, self.k = u, 0\n"
+        "    def step(self, e):\n        self.k += 1\n        self.u -= 0.05 * e\n"
+        "        return float('nan') if self.k > 2000 else self.u\n"
+        "def make(cfg, z, fs):\n    return Bad()\n"
+    )
     out = tmp_path / "run"
-    p = subprocess.run([sys.executable, str(ROOT / "scenarios" / "imaging.py"), "--quick", "--no-record", "--no-progress",
-                        "--out", str(out), "--feedback", "constant-force", "--z-controller", f"{zc}:make"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scenarios" / "imaging.py"),
+            "--quick",
+            "--no-record",
+            "--no-progress",
+            "--out",
+            str(out),
+            "--feedback",
+            "constant-force",
+            "--z-controller",
+            f"{zc}:make",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert p.returncode == 3, p.stderr[-2000:]
     assert "non-finite voltage" in p.stderr
     s = json.loads((out / "summary.json").read_text())

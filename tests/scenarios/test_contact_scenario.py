@@ -14,9 +14,28 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_contact_scenario(tmp_path):
     out = tmp_path / "contact"
-    p = subprocess.run([sys.executable, str(ROOT / "scenarios" / "contact.py"), "--no-progress", "--no-record",
-                        "--out", str(out), "--restitutions", "0,0.5", "--surface-energies", "0.03", "--wall-angles", "90,45",
-                        "--freqs-hz", "5,120"], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scenarios" / "contact.py"),
+            "--no-progress",
+            "--no-record",
+            "--out",
+            str(out),
+            "--restitutions",
+            "0,0.5",
+            "--surface-energies",
+            "0.03",
+            "--wall-angles",
+            "90,45",
+            "--freqs-hz",
+            "5,120",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True

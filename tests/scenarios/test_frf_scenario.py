@@ -71,7 +71,10 @@ def test_a_refused_run_leaves_an_earlier_runs_folder_untouched(tmp_path):
     out.mkdir()
     (out / "summary.json").write_text('{"complete": true}')
     import os
+
     os.utime(out / "summary.json", (1e9, 1e9))  # written long before
     r = _run("--quick", "--out", str(out), "--set", "physics.fs_hz=1000")
     assert r.returncode == 2
-    assert (out / "summary.json").read_text() == '{"complete": true}' and sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert (out / "summary.json").read_text() == '{"complete": true}' and sorted(p.name for p in out.iterdir()) == [
+        "summary.json"
+    ]

@@ -18,8 +18,12 @@ SCRIPT = ROOT / "scenarios" / "imaging.py"
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-record", "--no-progress", *args],
-                          capture_output=True, text=True, timeout=900)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--no-record", "--no-progress", *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +34,18 @@ def box_and_map(tmp_path_factory):
     X, Y = np.meshgrid(x, x)
     np.save(tmp / "tgq1.npy", TGQ1Grating().height_nm(X, Y))
     r_box = _run("--out", str(tmp / "box"))
-    r_map = _run("--sample", str(tmp / "tgq1.npy"), "--set", f"sample.size_um={2 * half}", "--out", str(tmp / "map"),
-                 "--set", "sample.lattice=2d", "--set", "sample.two_level=true")  # the user says it is TGQ1
+    r_map = _run(
+        "--sample",
+        str(tmp / "tgq1.npy"),
+        "--set",
+        f"sample.size_um={2 * half}",
+        "--out",
+        str(tmp / "map"),
+        "--set",
+        "sample.lattice=2d",
+        "--set",
+        "sample.two_level=true",
+    )  # the user says it is TGQ1
     assert r_box.returncode == 0, r_box.stderr
     assert r_map.returncode == 0, r_map.stderr
     return tmp
@@ -55,8 +69,13 @@ def _one_contact_indentation_nm() -> float:
     nstep = int(round(2.0 / m.opt.timestep))  # 2 ms: the lever settles
     s0 = np.empty(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, stage.data, s0, spec)
-    states, _ = rollout.rollout(m, mujoco.MjData(m), s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)),
-                                control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+    states, _ = rollout.rollout(
+        m,
+        mujoco.MjData(m),
+        s0[None],
+        np.tile(stage.data.ctrl, (1, nstep, 1)),
+        control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
+    )
     mujoco.mj_setState(m, stage.data, states[0, -1], spec)
     mujoco.mj_forward(m, stage.data)
     assert stage.data.ncon == 1
@@ -126,8 +145,10 @@ def _write_gsf(path: Path, z_m: np.ndarray, size_m: float) -> Path:
     """A Gwyddion Simple Field file written here, not by the twin: text header, NUL padding to a
     multiple of 4 bytes, little-endian float32 heights (Gwyddion's GSF specification)."""
     ny, nx = z_m.shape
-    head = (f"Gwyddion Simple Field 1.0\nXRes = {nx}\nYRes = {ny}\nXReal = {size_m}\nYReal = {size_m}\n"
-            f"XYUnits = m\nZUnits = m\nTitle = lines\n").encode()
+    head = (
+        f"Gwyddion Simple Field 1.0\nXRes = {nx}\nYRes = {ny}\nXReal = {size_m}\nYReal = {size_m}\n"
+        f"XYUnits = m\nZUnits = m\nTitle = lines\n"
+    ).encode()
     path.write_bytes(head + b"\0" * (4 - len(head) % 4) + z_m.astype("<f4").tobytes())
     return path
 

@@ -38,8 +38,15 @@ def test_without_a_terminal_every_phase_is_a_plain_line(quick_run):
     _, r = quick_run
     assert "\r" not in r.stderr
     lines = r.stderr.splitlines()
-    for phase in ("planning the scan", "lever + contact pass (auto)", "mapping the samples to images",
-                  "image metrics", "exports", "figures", "recording: logging the run"):
+    for phase in (
+        "planning the scan",
+        "lever + contact pass (auto)",
+        "mapping the samples to images",
+        "image metrics",
+        "exports",
+        "figures",
+        "recording: logging the run",
+    ):
         assert any(ln.startswith(f"{phase}: started") for ln in lines), (phase, r.stderr)
         assert any(ln.startswith(f"{phase}: done in ") for ln in lines), (phase, r.stderr)
     started = [ln.split(": started")[0] for ln in lines if ": started" in ln]
@@ -54,8 +61,21 @@ def test_quick_run_summary_and_one_line(quick_run):
     assert len(lines) == 1 and str(out) in lines[0]
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True
-    for key in ("mode", "omega_rad_s", "curves", "radius_um", "tier", "closed_loop", "step_height_nm", "period_um",
-                "height_rms_error_nm", "psnr_db", "ssim", "t_total_s", "wall_s"):
+    for key in (
+        "mode",
+        "omega_rad_s",
+        "curves",
+        "radius_um",
+        "tier",
+        "closed_loop",
+        "step_height_nm",
+        "period_um",
+        "height_rms_error_nm",
+        "psnr_db",
+        "ssim",
+        "t_total_s",
+        "wall_s",
+    ):
         assert key in s, key
     assert s["mode"] == "cav" and s["tier"] == "fast" and s["closed_loop"] is True
     # the grating is imaged: 20 nm steps (tolerance 20 +- 1 nm)
@@ -97,8 +117,13 @@ def test_recording_has_scan_and_image(quick_run):
 
     out, _ = quick_run
     rows = entity_rows(out / "recording.rrd")
-    for path in ("scanner/reference/x", "scanner/sensor/y", "scanner/voltage/x", "probe/deflection",
-                 "image/reconstructed"):
+    for path in (
+        "scanner/reference/x",
+        "scanner/sensor/y",
+        "scanner/voltage/x",
+        "probe/deflection",
+        "image/reconstructed",
+    ):
         assert any(p.startswith(path) for p in rows), (path, sorted(rows))
     s = json.loads((out / "summary.json").read_text())
     ref = [v for p, v in rows.items() if p.startswith("scanner/reference/x")][0]
@@ -114,7 +139,10 @@ def test_recording_has_scan_and_image(quick_run):
     [
         (["--set", "lever.preload_nm=0"], "lever.preload_nm"),
         (["--radius-um", "12"], "larger than the sample"),
-        (["--mode", "spiral"], "imaging.mode must be a registered scan pattern (cav, clv, cycloid, lissajous, raster, rosette), got 'spiral'"),
+        (
+            ["--mode", "spiral"],
+            "imaging.mode must be a registered scan pattern (cav, clv, cycloid, lissajous, raster, rosette), got 'spiral'",
+        ),
         (["--set", "pattern.turns=3"], "pattern 'cav' has no parameter turns"),
         (["--plugin", "no/such/plugin.py"], "--plugin no/such/plugin.py: file not found"),
         (["--plugin", "no_such_plugin_module_xyz"], "--plugin no_such_plugin_module_xyz: ModuleNotFoundError"),
@@ -144,9 +172,23 @@ def _default_sigint():
 def test_a_stop_mid_scan_leaves_valid_outputs(tmp_path, stop):
     out = tmp_path / "int"
     # the dense lever pass keeps this run busy for ~30 s (the default event-driven one ends in a few)
-    p = subprocess.Popen([sys.executable, str(SCRIPT), "--curves", "256", "--out", str(out), "--no-progress",
-                          "--set", "imaging.lever_stepping=dense"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--curves",
+            "256",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--set",
+            "imaging.lever_stepping=dense",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
+    )
     # stop it once it is simulating: the recording is opened just before the scan starts
     deadline = time.monotonic() + 120
     while not (out / ".recording.rrd.tmp").exists():
@@ -185,8 +227,9 @@ def test_lever_pass_slices_on_a_dask_scheduler_give_the_same_image(tmp_path):
     distributed = pytest.importorskip("distributed")
     from twin.io.gwyddion import read_gsf
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
-                                  protocol="tcp://", host="127.0.0.1") as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None, protocol="tcp://", host="127.0.0.1"
+    ) as cluster:
         args = ["--quick", "--no-progress", "--no-record", "--set", "imaging.slices=2"]
         a = _run(*args, "--out", str(tmp_path / "threads"))
         b = _run(*args, "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address)
@@ -203,8 +246,9 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 def test_quasi_static_lever_is_reported(tmp_path):
     out = tmp_path / "qs"
-    r = _run("--quick", "--out", str(out), "--no-progress", "--no-record",
-             "--set", "imaging.lever_stepping=quasi-static")
+    r = _run(
+        "--quick", "--out", str(out), "--no-progress", "--no-record", "--set", "imaging.lever_stepping=quasi-static"
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     info = s["run_info"]
@@ -235,8 +279,21 @@ def test_a_later_pattern_with_linear_reconstruction(tmp_path):
     summary says so, every pixel of its square has a sample within half a pixel, and the image
     has the grating's step."""
     out = tmp_path / "lin"
-    r = _run("--quick", "--mode", "lissajous", "--reconstruction", "linear", "--set", "pattern.frame_time_s=1",
-             "--set", "pattern.lead_in_s=0.02", "--out", str(out), "--no-progress", "--no-record")
+    r = _run(
+        "--quick",
+        "--mode",
+        "lissajous",
+        "--reconstruction",
+        "linear",
+        "--set",
+        "pattern.frame_time_s=1",
+        "--set",
+        "pattern.lead_in_s=0.02",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-record",
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads((out / "summary.json").read_text())
     assert d["complete"] and d["mode"] == "lissajous" and d["reconstruction"] == "linear"
@@ -247,8 +304,17 @@ def test_a_later_pattern_with_linear_reconstruction(tmp_path):
 
 def test_export_selects_the_files(tmp_path):
     out = tmp_path / "nx"
-    r = _run("--quick", "--no-record", "--no-progress", "--export", "nexus", "--set", "export.user_name=A. Researcher",
-             "--out", str(out))
+    r = _run(
+        "--quick",
+        "--no-record",
+        "--no-progress",
+        "--export",
+        "nexus",
+        "--set",
+        "export.user_name=A. Researcher",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     assert (out / "image.nxs").is_file()
     assert not any((out / n).exists() for n in ("image.gsf", "image.gwy", "samples.gxyzf"))

@@ -19,8 +19,12 @@ SCRIPT = ROOT / "scenarios" / "piezo.py"
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory):
     out = tmp_path_factory.mktemp("piezo")
-    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--curves", "16", "--no-record", "--no-progress",
-                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--curves", "16", "--no-record", "--no-progress", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert (out / "loops.png").stat().st_size > 10_000
     return json.loads((out / "summary.json").read_text())
@@ -76,11 +80,18 @@ def test_drift_row_and_key(summary):
     assert len(_rows(summary, "f")) == 2
 
 
-@pytest.mark.parametrize("args,fragment", [
-    (["--set", "scanner.drive=volts"], "did you mean 'voltage'"),
-    (["--set", "scanner.creep_gamma_per_decade=0.5"], "scanner.creep_gamma_per_decade must be in [0, 0.1]"),
-])
+@pytest.mark.parametrize(
+    "args,fragment",
+    [
+        (["--set", "scanner.drive=volts"], "did you mean 'voltage'"),
+        (["--set", "scanner.creep_gamma_per_decade=0.5"], "scanner.creep_gamma_per_decade must be in [0, 0.1]"),
+    ],
+)
 def test_bad_input_is_refused_before_anything_runs(tmp_path, args, fragment):
-    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-record", "--out", str(tmp_path / "o"), *args],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--no-record", "--out", str(tmp_path / "o"), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and fragment in the_error_line(r.stderr), r.stderr

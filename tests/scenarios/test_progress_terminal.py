@@ -58,9 +58,20 @@ def test_every_phase_is_labelled_totals_fixed_bars_cleared_before_the_summary(tm
     rc, chunks = run_in_terminal("--quick", "--out", str(tmp_path / "q"))
     assert rc == 0, "".join(t for _, t in chunks)
     seen, totals = phases_and_totals(chunks)
-    expected = ["checking the configuration", "loading rerun-sdk", "loading python-control", "planning the scan",
-                "building the MuJoCo stage", "lever + contact pass (auto)", "mapping the samples to images",
-                "image metrics", "exports", "recording: logging the run", "figures", "recording: writing the last data"]
+    expected = [
+        "checking the configuration",
+        "loading rerun-sdk",
+        "loading python-control",
+        "planning the scan",
+        "building the MuJoCo stage",
+        "lever + contact pass (auto)",
+        "mapping the samples to images",
+        "image metrics",
+        "exports",
+        "recording: logging the run",
+        "figures",
+        "recording: writing the last data",
+    ]
     assert [p for p in seen if p in expected] == expected, seen
     for label, ts in totals.items():
         assert len(ts) == 1, f"{label}: its total changed: {sorted(ts)}"

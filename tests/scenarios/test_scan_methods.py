@@ -83,9 +83,23 @@ def test_internal_model_cav_target_on_the_mujoco_twin():
 
 def test_scenario_quick(tmp_path):
     out = tmp_path / "q"
-    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--methods", "cav,lissajous,raster",
-                        "--cav-freqs-hz", "5,180", "--out", str(out), "--no-progress"],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--quick",
+            "--methods",
+            "cav,lissajous,raster",
+            "--cav-freqs-hz",
+            "5,180",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads((out / "summary.json").read_text())
     assert d["complete"] is True and d["square_lines"] == 45
@@ -107,15 +121,22 @@ def test_scenario_quick(tmp_path):
         assert {f"{pre}/scanner/reference/x", f"{pre}/scanner/sensor/y", f"{pre}/probe/deflection"} <= set(rec)
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["--methods", "spiral"], "bench.methods must be taken from"),
-    (["--cav-freqs-hz", "5,x"], "--cav-freqs-hz must be comma-separated numbers"),
-    (["--set", "bench.lead_in_s=-1"], "bench.lead_in_s must be in [0, 5] s"),
-    (["--reconstruction", "cubic"], "bench.reconstruction must be one of nearest, linear"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--methods", "spiral"], "bench.methods must be taken from"),
+        (["--cav-freqs-hz", "5,x"], "--cav-freqs-hz must be comma-separated numbers"),
+        (["--set", "bench.lead_in_s=-1"], "bench.lead_in_s must be in [0, 5] s"),
+        (["--reconstruction", "cubic"], "bench.reconstruction must be one of nearest, linear"),
+    ],
+)
 def test_bad_input(tmp_path, args, fragment):
-    r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "bad"), *args],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "bad"), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert fragment in the_error_line(r.stderr), r.stderr
 

@@ -96,13 +96,16 @@ def test_mapping_quick(tmp_path):
         assert (out / name).stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("script, args, fragment", [
-    (MAPPING, ["--f-samp-khz", "abc"], "--f-samp-khz"),
-    (MAPPING, ["--curves", "1"], "curves"),
-    (MAPPING, ["--set", "scanner.x.zeta=0.1"], "unknown parameter"),
-    (SVR, ["--radius-um", "-1"], "--radius-um"),
-    (SVR, ["--set", "nosuch.x=1"], "unknown parameter"),
-])
+@pytest.mark.parametrize(
+    "script, args, fragment",
+    [
+        (MAPPING, ["--f-samp-khz", "abc"], "--f-samp-khz"),
+        (MAPPING, ["--curves", "1"], "curves"),
+        (MAPPING, ["--set", "scanner.x.zeta=0.1"], "unknown parameter"),
+        (SVR, ["--radius-um", "-1"], "--radius-um"),
+        (SVR, ["--set", "nosuch.x=1"], "unknown parameter"),
+    ],
+)
 def test_bad_input_exit_2(tmp_path, script, args, fragment):
     r = _run(script, "--quick", "--no-record", "--out", str(tmp_path / "bad"), *args)
     assert r.returncode == 2, r.stderr

@@ -25,8 +25,6 @@ def both(spiral_drive):
     return cfg, _run(cfg, u, "dense"), _run(cfg, u, "events")
 
 
-
-
 def test_loop_holds_the_setpoint_and_z_follows_the_grating(both):
     cfg, dense, _ = both
     err = dense.deflection_nm - ZLoopConfig().setpoint_nm
@@ -72,7 +70,8 @@ def test_events_refused_where_it_does_not_apply(spiral_drive):
     with pytest.raises(ConfigError, match="Python object"):
         constant_force_pass(cfg, u, ctl, 20.0, u[0], stepping="events")
     with pytest.raises(ConfigError, match="acquisition rate"):
-        constant_force_pass(cfg, u, load_z_controller(cfg, ZLoopConfig(), 2e4)[0], 20.0, u[0], sample_hz=1e5,
-                            stepping="events")
+        constant_force_pass(
+            cfg, u, load_z_controller(cfg, ZLoopConfig(), 2e4)[0], 20.0, u[0], sample_hz=1e5, stepping="events"
+        )
     res = constant_force_pass(cfg, u, ctl, 20.0, u[0], stepping="auto")  # auto falls back to dense
     assert res.stepping == "constant-force dense"

@@ -21,8 +21,9 @@ def _run(cfg, u, stepping):
         return lever_pass(cfg, u, start_xy_um=start, stepping=stepping)
 
 
-@pytest.mark.parametrize("changes", [{"contact.restitution": 0.3}, {"contact.surface_energy_j_per_m2": 0.072},
-                                     {"contact.law": "hertz"}])
+@pytest.mark.parametrize(
+    "changes", [{"contact.restitution": 0.3}, {"contact.surface_energy_j_per_m2": 0.072}, {"contact.law": "hertz"}]
+)
 def test_events_equal_dense_under_the_contact_options(spiral_drive, changes):
     """Less damping: the windows run until the lever rests (longer); adhesion: the rest states hold it."""
     cfg = apply_overrides(StageConfig(), changes)
@@ -54,8 +55,11 @@ def _auto_with_warning(changes, u, match):
 
 
 def test_auto_steps_a_chattering_contact_densely(spiral_drive):
-    res = _auto_with_warning({"contact.restitution": 0.9}, spiral_drive(0.02, 30.0, 1.0, 1.2),
-                             r"stepping every physics step \(1 µs\) instead")
+    res = _auto_with_warning(
+        {"contact.restitution": 0.9},
+        spiral_drive(0.02, 30.0, 1.0, 1.2),
+        r"stepping every physics step \(1 µs\) instead",
+    )
     assert res.stepping == "dense" and res.complete
 
 
@@ -64,7 +68,9 @@ def test_auto_steps_a_rarely_resting_lever_densely(spiral_drive):
     between edges, but after up-steps it rings for tens of arcs, so the event windows extend and merge until they
     would step the scan several times over (3.8x on this drive); auto gives up on them and steps every step."""
     u = spiral_drive(0.02, 120.0, 4.0, 6.0)
-    res = _auto_with_warning({"contact.restitution": 0.95, "physics.contact_dt_us": 0.25,
-                              "contact.surface_energy_j_per_m2": 0.072}, u,
-                             r"rests too rarely.*stepping every physics step \(0.25 µs\)")
+    res = _auto_with_warning(
+        {"contact.restitution": 0.95, "physics.contact_dt_us": 0.25, "contact.surface_energy_j_per_m2": 0.072},
+        u,
+        r"rests too rarely.*stepping every physics step \(0.25 µs\)",
+    )
     assert res.stepping == "dense" and res.complete and len(res.deflection_nm) == len(u)

@@ -64,7 +64,7 @@ def test_auto_picks_quasi_static_on_a_slow_scan_and_images_as_it():
     ev = run_lever_pass(plan, run, stepping="events")
     d = lp.deflection_nm - ev.deflection_nm
     assert np.abs(d).max() <= plan.settings.quasi_static_max_nm
-    assert np.sqrt(np.mean(d ** 2)) <= plan.settings.quasi_static_rms_nm
+    assert np.sqrt(np.mean(d**2)) <= plan.settings.quasi_static_rms_nm
 
 
 def test_auto_keeps_events_where_the_lever_does_not_follow():

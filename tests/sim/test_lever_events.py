@@ -34,10 +34,15 @@ def test_footprint_distance_of_known_points(angle):
     half = g.base_side_um / 2  # 0.75 µm for boxes; + half the wall's run (20 nm / tan 70 deg = 7.28 nm) at 70 deg
     assert half == pytest.approx(0.75 + (0.0 if angle == 90 else 0.020 / math.tan(math.radians(70)) / 2), abs=1e-12)
     p = CFG.sample.period_um
-    d = g.footprint_distance_um(np.array([0.0, half - 0.05, half + 0.05, p / 2, half + 0.05, 3.0]),
-                                np.array([0.0, 0.0, 0.0, p / 2, half + 0.05, 0.1]))
-    np.testing.assert_allclose(d, [-half, -0.05, 0.05, math.hypot(p / 2 - half, p / 2 - half), math.hypot(0.05, 0.05),
-                                   -(half - 0.1)], atol=1e-12)
+    d = g.footprint_distance_um(
+        np.array([0.0, half - 0.05, half + 0.05, p / 2, half + 0.05, 3.0]),
+        np.array([0.0, 0.0, 0.0, p / 2, half + 0.05, 0.1]),
+    )
+    np.testing.assert_allclose(
+        d,
+        [-half, -0.05, 0.05, math.hypot(p / 2 - half, p / 2 - half), math.hypot(0.05, 0.05), -(half - 0.1)],
+        atol=1e-12,
+    )
     # beyond the patterned extent there is no pillar: the floor, no edge
     assert np.isinf(g.footprint_distance_um(np.array([CFG.sample.extent_um + 1.0]), np.array([0.0])))[0]
 
@@ -76,8 +81,10 @@ def test_events_equal_the_dense_pass(f_hz, spiral_drive):
     dense, ev = _pair(u, threads=2)
     plan = ev.events
     d = np.abs(ev.deflection_nm - dense.deflection_nm)
-    print(f"\n{f_hz:g} Hz: {len(plan.windows)} windows, {plan.stepped_fraction * 100:.1f} % of the steps stepped, "
-          f"max |deflection diff| {d.max():.2g} nm, rms {np.sqrt(np.mean(d**2)):.2g} nm")
+    print(
+        f"\n{f_hz:g} Hz: {len(plan.windows)} windows, {plan.stepped_fraction * 100:.1f} % of the steps stepped, "
+        f"max |deflection diff| {d.max():.2g} nm, rms {np.sqrt(np.mean(d**2)):.2g} nm"
+    )
     assert len(ev.t_s) == len(dense.t_s) and np.array_equal(ev.t_s, dense.t_s)
     assert plan.stepped_fraction < 0.3
     assert d.max() < 0.005 and np.sqrt(np.mean(d**2)) < 1e-4

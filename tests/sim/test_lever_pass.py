@@ -59,6 +59,7 @@ def test_bad_sample_rate_and_input():
     with pytest.raises(ConfigError, match="u_v"):
         lever_pass(cfg, np.zeros((10, 3)))
 
+
 def test_reduced_contact_model_is_bit_identical_to_the_stock_stage():
     """Pruned pillars + explicit contact pairs (default contact="reduced") change no number."""
     cfg = StageConfig()
@@ -118,6 +119,17 @@ def test_explicit_pairs_give_the_contacts_mujoco_gives_the_geom_pair():
             st.data.qpos[st.lever_qadr] -= 1e-3  # 1 nm into the surface: a contact exists
             mujoco.mj_forward(st.model, st.data)
             assert st.data.ncon >= 1
-            contacts.append([(int(k.dim), k.solref.tolist(), k.solimp.tolist(), k.friction.tolist(),
-                              float(k.includemargin), round(float(k.dist), 15)) for k in st.data.contact])
+            contacts.append(
+                [
+                    (
+                        int(k.dim),
+                        k.solref.tolist(),
+                        k.solimp.tolist(),
+                        k.friction.tolist(),
+                        float(k.includemargin),
+                        round(float(k.dist), 15),
+                    )
+                    for k in st.data.contact
+                ]
+            )
         assert contacts[0] == contacts[1]

@@ -23,8 +23,9 @@ CFG = StageConfig()
 @pytest.mark.parametrize("angle", [90.0, 70.0])
 def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_edge(angle):
     # without adhesion: the law below has the preload alone sinking the tip (adhesion: test_contact_passes.py)
-    st = reduced_contact_stage(apply_overrides(CFG, {"sample.wall_angle_deg": angle,
-                                                     "contact.surface_energy_j_per_m2": 0.0}), 4.0)
+    st = reduced_contact_stage(
+        apply_overrides(CFG, {"sample.wall_angle_deg": angle, "contact.surface_energy_j_per_m2": 0.0}), 4.0
+    )
     d_nm, q_nm = equilibrium_table(st)
     rest, drift = rest_states(st)
     # static solve (mj_forward, qacc = 0) and 2 ms of stepping agree on both faces
@@ -42,7 +43,7 @@ def test_equilibrium_table_ends_are_the_stepped_rest_states_and_it_follows_the_e
     assert 1e-3 < c < 1e-2
     for d in (1.0, 5.0, 10.0, 20.0, 25.0, 27.0):  # (near the reach the floor touches as well)
         nz = math.sqrt(R * R - d * d) / R
-        assert abs(np.interp(d - w, d_nm, q_nm) - (P + h - R + R * nz) / (1 + c / nz ** 2)) < 0.01, d
+        assert abs(np.interp(d - w, d_nm, q_nm) - (P + h - R + R * nz) / (1 + c / nz**2)) < 0.01, d
     reach = reach_nm(st) + contact_margin_nm(st.model)
     assert np.interp(reach + 0.5, d_nm, q_nm) == pytest.approx(q_nm[-1], abs=1e-9)
     with pytest.raises(ConfigError, match="points"):
@@ -71,7 +72,7 @@ def test_slow_scan_quasi_static_equals_the_dense_pass(spiral_drive):
     assert qs.events.stepped_steps < 0.8 * ev.events.stepped_steps  # most windows come from the table
     assert dense.deflection_nm.max() - dense.deflection_nm.min() > 15.0  # it crosses pillars
     d = np.abs(qs.deflection_nm - dense.deflection_nm)
-    assert np.sqrt(np.mean(d ** 2)) < 0.01 and d.max() < 0.5
+    assert np.sqrt(np.mean(d**2)) < 0.01 and d.max() < 0.5
     np.testing.assert_allclose(qs.true_um, dense.true_um, atol=1e-5)  # µm: same replay (contact push < 0.01 nm)
     # the check's own estimate: below its bars, and of the order of the measured deviation (it steps the
     # fastest windows, whose samples are then exact, so its max may exceed the output's: 0.050 against
@@ -94,8 +95,10 @@ def test_fast_scan_is_refused_and_falls_back_to_events(spiral_drive):
 
 def test_quasi_static_options_are_checked_before_running(spiral_drive):
     u = spiral_drive(0.01, 10.0, 1.0, 1.1)
-    for kw, frag in (({"quasi_static_rms_nm": 0.0}, "quasi_static_rms_nm"),
-                     ({"quasi_static_max_nm": float("nan")}, "quasi_static_max_nm")):
+    for kw, frag in (
+        ({"quasi_static_rms_nm": 0.0}, "quasi_static_rms_nm"),
+        ({"quasi_static_max_nm": float("nan")}, "quasi_static_max_nm"),
+    ):
         with pytest.raises(ConfigError, match=frag):
             lever_pass(CFG, u, stepping="quasi-static", **kw)
     with pytest.raises(ConfigError, match="stepping must be one of auto, dense, events, quasi-static"):
@@ -116,7 +119,7 @@ def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks(spi
     np.testing.assert_array_equal(qs.t_s, ev.t_s)
     np.testing.assert_allclose(qs.true_um, ev.true_um, atol=1e-5)
     d = np.abs(qs.deflection_nm - ev.deflection_nm)
-    assert ev.deflection_nm.max() - ev.deflection_nm.min() > 15.0 and np.sqrt(np.mean(d ** 2)) < 0.01 and d.max() < 0.5
+    assert ev.deflection_nm.max() - ev.deflection_nm.min() > 15.0 and np.sqrt(np.mean(d**2)) < 0.01 and d.max() < 0.5
 
 
 def test_no_equilibrium_falls_back_to_events(monkeypatch, spiral_drive):

@@ -56,8 +56,10 @@ def _assert_same(lin, tick, loop, cmd, start, cfg):
     d_sens = np.abs(lin.sensor_um - tick.sensor_um).max() * 1e3
     stage = Stage(cfg)
     d_u = np.abs(_u64(loop, cmd, lin.sensor_um, start, stage) - _u64(loop, cmd, tick.sensor_um, start, stage)).max()
-    print(f"\nlinear vs tick: true {d_true:.3g} nm, sensor {d_sens:.3g} nm, voltage {d_u:.3g} V; "
-          f"residuals {lin.residual_v:.3g} V, replay {lin.replay_diff_nm:.3g} nm")
+    print(
+        f"\nlinear vs tick: true {d_true:.3g} nm, sensor {d_sens:.3g} nm, voltage {d_u:.3g} V; "
+        f"residuals {lin.residual_v:.3g} V, replay {lin.replay_diff_nm:.3g} nm"
+    )
     assert d_true < TOL_NM and d_sens < TOL_NM
     assert d_u < TOL_V
     # the float32 records: equal to one float32 step of the largest voltage
@@ -90,8 +92,10 @@ def test_linear_equals_tick_loop_with_sensor_noise(spiral):
     lin, tick = _both(cfg, loop, ref)
     _assert_same(lin, tick, loop, ref, ref[0], cfg)
     # the noise is really on (sensor - true: the 0.5 nm rms plus the chain's lag)
-    noise = (lin.sensor_um - Stage(apply_overrides(cfg, {"sensor.noise_nm_rms": 0.0})).sensors.block(
-        lin.true_um, initial_um=ref[0])) * 1e3
+    noise = (
+        lin.sensor_um
+        - Stage(apply_overrides(cfg, {"sensor.noise_nm_rms": 0.0})).sensors.block(lin.true_um, initial_um=ref[0])
+    ) * 1e3
     assert 0.4 < noise.std() < 0.6
 
 
@@ -270,7 +274,10 @@ def test_the_drive_chain_off_is_bit_identical(spiral):
     off = {"scanner.hysteresis": False, "scanner.creep": False}
     ref = spiral.xy_um[:2000]
     a = Runner(Stage(StageConfig()), DiscreteController(LoopConfig(), FS), show_progress=False).run(ref)
-    b = Runner(Stage(apply_overrides(StageConfig(), {**CHAIN, **off})), DiscreteController(LoopConfig(), FS),
-               show_progress=False).run(ref)
+    b = Runner(
+        Stage(apply_overrides(StageConfig(), {**CHAIN, **off})),
+        DiscreteController(LoopConfig(), FS),
+        show_progress=False,
+    ).run(ref)
     assert np.array_equal(a.true_um, b.true_um) and np.array_equal(a.u_v, b.u_v)
     assert b.drive_v is b.u_v and b.drive_iterations == 0

@@ -43,8 +43,10 @@ def test_mujoco_closed_loop_agrees_with_lti(mujoco_vs_lti, spiral_90hz):
     d_true = np.hypot(*(res.true_um - lti.true_um).T).max()
     d_sensor = np.hypot(*(res.sensor_um - lti.sensor_um).T).max()
     d_u = np.abs(res.u_v - lti.u_v).max()
-    print(f"\nMuJoCo vs LTI on a 90 Hz spiral (r = 6 µm): max |true diff| = {d_true * 1e3:.4f} nm "
-          f"({d_true / RADIUS_UM * 100:.2e} % of the radius), sensor {d_sensor * 1e3:.4f} nm, voltage {d_u:.2e} V")
+    print(
+        f"\nMuJoCo vs LTI on a 90 Hz spiral (r = 6 µm): max |true diff| = {d_true * 1e3:.4f} nm "
+        f"({d_true / RADIUS_UM * 100:.2e} % of the radius), sensor {d_sensor * 1e3:.4f} nm, voltage {d_u:.2e} V"
+    )
     assert d_true < 1e-4 * RADIUS_UM  # "well under 1 %": under 0.01 % (0.6 nm)
     assert d_sensor < 1e-4 * RADIUS_UM
     # and the loop does track (sanity: the comparison is not between two idle runs)

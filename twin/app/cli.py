@@ -31,9 +31,11 @@ def usage() -> str:
     names = scenario_names()
     w = max(len(n) for n in names)
     rows = "\n".join(f"  {n.ljust(w)}  {_summary_line(n)}" for n in names)
-    return (f"usage: afm-twin <scenario> [options]   (afm-twin <scenario> --help for its options)\n"
-            f"       afm-twin params [--config FILE] [--set NAME=VALUE] [--format table|toml|json|markdown]\n\n"
-            f"scenarios:\n{rows}\n")
+    return (
+        f"usage: afm-twin <scenario> [options]   (afm-twin <scenario> --help for its options)\n"
+        f"       afm-twin params [--config FILE] [--set NAME=VALUE] [--format table|toml|json|markdown]\n\n"
+        f"scenarios:\n{rows}\n"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

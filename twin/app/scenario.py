@@ -108,6 +108,7 @@ def sizes_text(sizes: dict[str, int], at_least_mb: float = 1.0) -> str:
     at_least_mb : float
         Files smaller than this (MB, 10^6 bytes) are counted together.
     """
+
     def mb(b: float) -> str:
         return f"{b / 1e6:.2g}" if b < 1e7 else f"{b / 1e6:.0f}"
 
@@ -167,35 +168,62 @@ class Scenario:
         # run as ``afm-twin NAME`` (twin.app.cli names the command in argv[0]) or as the script
         invoked = sys.argv[0] if sys.argv and sys.argv[0].startswith("afm-twin ") else f"{name}.py"
         self.parser = _OneLineErrorParser(
-            prog=invoked,
-            description=description,
-            formatter_class=argparse.RawDescriptionHelpFormatter,
+            prog=invoked, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
         )
         g = self.parser.add_argument_group("common options (all scenarios)")
-        g.add_argument("--out", metavar="DIR", type=Path, default=None,
-                       help=f"output folder (default runs/{name}/<timestamp>/)")
+        g.add_argument(
+            "--out", metavar="DIR", type=Path, default=None, help=f"output folder (default runs/{name}/<timestamp>/)"
+        )
         g.add_argument("--quick", action="store_true", help="small version that finishes in seconds")
         g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         g.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
-        g.add_argument("--record-rate", metavar="HZ", type=float, default=RECORD_RATE_HZ,
-                       help="the recording keeps each scalar series' lowest and highest sample per 1/HZ of simulated "
-                            f"time, peaks included (default {RECORD_RATE_HZ:g}; 0: every sample; bounds its size)")
+        g.add_argument(
+            "--record-rate",
+            metavar="HZ",
+            type=float,
+            default=RECORD_RATE_HZ,
+            help="the recording keeps each scalar series' lowest and highest sample per 1/HZ of simulated "
+            f"time, peaks included (default {RECORD_RATE_HZ:g}; 0: every sample; bounds its size)",
+        )
         g.add_argument("--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer")
-        g.add_argument("--connect", metavar="URL", default=None,
-                       help="also stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/relay)")
-        g.add_argument("--config", metavar="FILE", type=Path, default=None,
-                       help="TOML file of parameter overrides, e.g. [scanner.x] f_n_hz = 575")
-        g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                       help="override one parameter, e.g. --set scanner.x.zeta=0.005 (repeatable)")
+        g.add_argument(
+            "--connect",
+            metavar="URL",
+            default=None,
+            help="also stream live to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/relay)",
+        )
+        g.add_argument(
+            "--config",
+            metavar="FILE",
+            type=Path,
+            default=None,
+            help="TOML file of parameter overrides, e.g. [scanner.x] f_n_hz = 575",
+        )
+        g.add_argument(
+            "--set",
+            metavar="NAME=VALUE",
+            action="append",
+            default=[],
+            help="override one parameter, e.g. --set scanner.x.zeta=0.005 (repeatable)",
+        )
         g.add_argument("--no-progress", action="store_true", help="hide progress bars")
-        g.add_argument("--plugin", metavar="MODULE", action="append", default=[],
-                       help="import a module (dotted name, or a .py file) before the arguments are checked, e.g. "
-                            "one that registers a scan pattern, a sample or a controller (repeatable)")
-        g.add_argument("--sample", metavar="NAME|FILE", default=None,
-                       help="the sample: a registered name (tgq1 built in, the default; others from --plugin modules "
-                            "or installed packages), or a height-map file (.gwy, .gsf, .npy, 8- or 16-bit greyscale .png; "
-                            "--set sample.size_um=... where the file has no size); its parameters with "
-                            "--set sample.NAME=value")
+        g.add_argument(
+            "--plugin",
+            metavar="MODULE",
+            action="append",
+            default=[],
+            help="import a module (dotted name, or a .py file) before the arguments are checked, e.g. "
+            "one that registers a scan pattern, a sample or a controller (repeatable)",
+        )
+        g.add_argument(
+            "--sample",
+            metavar="NAME|FILE",
+            default=None,
+            help="the sample: a registered name (tgq1 built in, the default; others from --plugin modules "
+            "or installed packages), or a height-map file (.gwy, .gsf, .npy, 8- or 16-bit greyscale .png; "
+            "--set sample.size_um=... where the file has no size); its parameters with "
+            "--set sample.NAME=value",
+        )
 
     def start(self, argv: list[str] | None = None) -> "Run":
         """Parse the command line, import the ``--plugin`` modules and return the :class:`Run`
@@ -209,7 +237,9 @@ class Scenario:
         """
         args = self.parser.parse_args(argv)
         if not (math.isfinite(args.record_rate) and args.record_rate >= 0):
-            self.parser.error(f"--record-rate must be a finite number of Hz >= 0 (0: every sample), got {args.record_rate:g}")
+            self.parser.error(
+                f"--record-rate must be a finite number of Hz >= 0 (0: every sample), got {args.record_rate:g}"
+            )
         for name in args.plugin:
             try:
                 import_plugin(name)
@@ -239,8 +269,11 @@ class Run:
         self.scenario = scenario
         self.args = args
         self.out = Path(args.out) if args.out is not None else default_out_dir(scenario.name)
-        self.summary: dict[str, Any] = {"schema_version": SUMMARY_SCHEMA_VERSION, "scenario": scenario.name,
-                                        "complete": False}
+        self.summary: dict[str, Any] = {
+            "schema_version": SUMMARY_SCHEMA_VERSION,
+            "scenario": scenario.name,
+            "complete": False,
+        }
         self.t0 = time.perf_counter()
         self._recorder = None
         self._handlers_before: dict[str, Any] = {}
@@ -326,7 +359,7 @@ class Run:
             The section's name (the first part of the dotted override names).
         """
         head = name + "."
-        return {k[len(head):]: v for k, v in self.overrides.items() if k.startswith(head)}
+        return {k[len(head) :]: v for k, v in self.overrides.items() if k.startswith(head)}
 
     def check_overrides_used(self, *configs, free_sections: tuple[str, ...] = ()) -> None:
         """Raise :class:`ConfigError` for overrides that match none of ``configs`` (nor a
@@ -554,8 +587,10 @@ class Run:
         self.summary["figures"] = list(self.figures)
         if self._recorder is not None and self._recorder.path is not None:
             self.summary["recording"] = self._recorder.path.name
-            self.summary["recording_decimation"] = {"record_rate_hz": self._recorder.record_rate_hz,
-                                                    "series": dict(self._recorder.decimated)}
+            self.summary["recording_decimation"] = {
+                "record_rate_hz": self._recorder.record_rate_hz,
+                "series": dict(self._recorder.decimated),
+            }
         self.summary["output_bytes"] = self.output_bytes()
         return atomic_write_json(self.path("summary.json"), self.summary)
 
@@ -624,9 +659,12 @@ class Run:
         self.summary["error"] = reason
         try:
             if record and self._recorder is None:
-                self.recorder.log_config({"interrupted": reason, **{k: self.summary[k] for k in
-                                                                     ("scenario", "seed", "quick", "argv")
-                                                                     if k in self.summary}})
+                self.recorder.log_config(
+                    {
+                        "interrupted": reason,
+                        **{k: self.summary[k] for k in ("scenario", "seed", "quick", "argv") if k in self.summary},
+                    }
+                )
             if self._recorder is not None:
                 self._recorder.close()
         finally:

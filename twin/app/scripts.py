@@ -36,8 +36,10 @@ def scenario_script(name_or_path: str) -> Path:
     s = scenarios_dir() / f"{name_or_path}.py"
     if not s.is_file() or name_or_path.startswith("_"):
         names = scenario_names()
-        raise ConfigError(f"unknown scenario {name_or_path!r}{suggestion(name_or_path, names)}; known: "
-                          f"{', '.join(names)} (or give a script path)")
+        raise ConfigError(
+            f"unknown scenario {name_or_path!r}{suggestion(name_or_path, names)}; known: "
+            f"{', '.join(names)} (or give a script path)"
+        )
     return s
 
 

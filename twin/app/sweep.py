@@ -58,8 +58,17 @@ from twin.io.atomic import atomic_write_bytes, atomic_write_json
 #: summary.json fields left out of the table (bulky or meaningless per row)
 SKIP_FIELDS = {"argv", "figures", "recording", "scenario"}
 #: preferred metrics for the summary figure, in order (whatever the table has)
-FIGURE_METRICS = ("step_height_nm", "height_rms_error_nm", "ssim", "psnr_db", "tracking_e_rms_nm", "e_rms_nm",
-                  "period_um", "mapping_error_rms_nm", "wall_s")
+FIGURE_METRICS = (
+    "step_height_nm",
+    "height_rms_error_nm",
+    "ssim",
+    "psnr_db",
+    "tracking_e_rms_nm",
+    "e_rms_nm",
+    "period_um",
+    "mapping_error_rms_nm",
+    "wall_s",
+)
 #: exit status meaning "bad input" in every scenario (twin.app.scenario)
 EXIT_BAD_INPUT = 2
 
@@ -101,8 +110,10 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
 def _check_name(name: str) -> str:
     if not _NAME.match(name):
-        raise ConfigError(f"grid parameter name {name!r} must be an identifier (letters, digits, _) or a dotted "
-                          "configuration name such as controller.x.integrator.ki_per_s")
+        raise ConfigError(
+            f"grid parameter name {name!r} must be an identifier (letters, digits, _) or a dotted "
+            "configuration name such as controller.x.integrator.ki_per_s"
+        )
     return name
 
 
@@ -206,8 +217,9 @@ def load_spec_file(path: str | os.PathLike) -> SweepSpec:
         raise ConfigError(f"sweep file {p} is not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {exc}")
     unknown = set(data) - {"scenario", "grid", "runs", "args"}
     if unknown:
-        raise ConfigError(f"sweep file {p}: unknown key(s) {', '.join(sorted(unknown))} "
-                          "(allowed: scenario, grid, runs, args)")
+        raise ConfigError(
+            f"sweep file {p}: unknown key(s) {', '.join(sorted(unknown))} (allowed: scenario, grid, runs, args)"
+        )
     grid = {}
     for k, v in (data.get("grid") or {}).items():
         values = v if isinstance(v, list) else [v]
@@ -315,8 +327,13 @@ class Task:
         return [sys.executable, self.script, *self.argv, "--out", self.out]
 
 
-def make_tasks(spec: SweepSpec, out_dir: str | os.PathLike, common: Sequence[str] = (),
-               timeout_s: float | None = None, in_process: bool = False) -> list[Task]:
+def make_tasks(
+    spec: SweepSpec,
+    out_dir: str | os.PathLike,
+    common: Sequence[str] = (),
+    timeout_s: float | None = None,
+    in_process: bool = False,
+) -> list[Task]:
     """One :class:`Task` per point, run folders under ``<out_dir>/runs/``.
 
     Parameters
@@ -369,8 +386,10 @@ def validate_options(tasks: Sequence[Task], help_text: str | None = None) -> Non
     for t in tasks:
         for a in t.argv:
             if a.startswith("--") and a.split("=", 1)[0] not in known:
-                raise ConfigError(f"run {t.name}: {Path(t.script).name} has no option {a.split('=', 1)[0]} "
-                                  f"(see python {Path(t.script).name} --help)")
+                raise ConfigError(
+                    f"run {t.name}: {Path(t.script).name} has no option {a.split('=', 1)[0]} "
+                    f"(see python {Path(t.script).name} --help)"
+                )
 
 
 def _read_summary(out: str | os.PathLike) -> dict | None:
@@ -426,8 +445,15 @@ def run_task(task: Task) -> dict:
         ``task_wall_s`` (s), ``error`` (last lines of the error output) and ``summary``.
     """
     t0 = time.perf_counter()
-    res = {"run": task.name, "point": dict(task.point), "out": task.out, "status": "failed", "returncode": None,
-           "task_wall_s": None, "error": ""}
+    res = {
+        "run": task.name,
+        "point": dict(task.point),
+        "out": task.out,
+        "status": "failed",
+        "returncode": None,
+        "task_wall_s": None,
+        "error": "",
+    }
     if is_complete(task):
         res.update(status="skipped", returncode=0, task_wall_s=0.0, summary=_read_summary(task.out))
         return res
@@ -439,8 +465,14 @@ def run_task(task: Task) -> dict:
         else:
             env = dict(os.environ)
             env.setdefault("MPLBACKEND", "Agg")
-            p = subprocess.run(task.command(), capture_output=True, text=True, timeout=task.timeout_s, env=env,
-                               stdin=subprocess.DEVNULL)
+            p = subprocess.run(
+                task.command(),
+                capture_output=True,
+                text=True,
+                timeout=task.timeout_s,
+                env=env,
+                stdin=subprocess.DEVNULL,
+            )
             code, stdout, stderr = p.returncode, p.stdout, p.stderr
         res["returncode"] = code
         if code == 0:
@@ -455,8 +487,10 @@ def run_task(task: Task) -> dict:
         res["error"] = f"{type(exc).__name__}: {exc}"
     res["task_wall_s"] = round(time.perf_counter() - t0, 3)
     try:
-        atomic_write_bytes(Path(task.out) / "sweep_task.log",
-                           (f"$ {' '.join(task.command())}\n--- stdout\n{stdout}\n--- stderr\n{stderr}").encode())
+        atomic_write_bytes(
+            Path(task.out) / "sweep_task.log",
+            (f"$ {' '.join(task.command())}\n--- stdout\n{stdout}\n--- stderr\n{stderr}").encode(),
+        )
     except OSError:
         pass
     res["summary"] = _read_summary(task.out)
@@ -500,8 +534,7 @@ def _run_in_process(task: Task) -> tuple[int, str, str]:
 
 
 # -- executors --------------------------------------------------------------------------------
-def open_client(scheduler: str | None = None, workers: int = 2, threads_per_worker: int = 1,
-                processes: bool = True):
+def open_client(scheduler: str | None = None, workers: int = 2, threads_per_worker: int = 1, processes: bool = True):
     """A Dask client: on ``scheduler`` (address) or on a new LocalCluster; returns (client, cluster).
 
     Parameters
@@ -518,8 +551,10 @@ def open_client(scheduler: str | None = None, workers: int = 2, threads_per_work
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
-        raise ConfigError("Dask distributed is not installed: pip install 'afm-twin[sweep]' "
-                          "(or 'dask[distributed]'), or run serially with --workers 0") from None
+        raise ConfigError(
+            "Dask distributed is not installed: pip install 'afm-twin[sweep]' "
+            "(or 'dask[distributed]'), or run serially with --workers 0"
+        ) from None
     import logging
 
     if scheduler:
@@ -527,8 +562,13 @@ def open_client(scheduler: str | None = None, workers: int = 2, threads_per_work
             return Client(scheduler, timeout="20s"), None
         except OSError as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=threads_per_worker, processes=processes,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=threads_per_worker,
+        processes=processes,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
     return Client(cluster), cluster
 
 
@@ -551,8 +591,16 @@ def run_tasks(tasks: Sequence[Task], client=None, on_result: Callable[[dict], No
     todo = []
     for t in tasks:
         if is_complete(t):
-            r = {"run": t.name, "point": dict(t.point), "out": t.out, "status": "skipped", "returncode": 0,
-                 "task_wall_s": 0.0, "error": "", "summary": _read_summary(t.out)}
+            r = {
+                "run": t.name,
+                "point": dict(t.point),
+                "out": t.out,
+                "status": "skipped",
+                "returncode": 0,
+                "task_wall_s": 0.0,
+                "error": "",
+                "summary": _read_summary(t.out),
+            }
             results[t.name] = r
             if on_result:
                 on_result(r)
@@ -577,9 +625,16 @@ def run_tasks(tasks: Sequence[Task], client=None, on_result: Callable[[dict], No
                 try:
                     r = f.result()
                 except Exception as exc:  # KilledWorker, cancelled, ...
-                    r = {"run": t.name, "point": dict(t.point), "out": t.out, "status": "failed",
-                         "returncode": None, "task_wall_s": None, "error": f"{type(exc).__name__}: {exc}",
-                         "summary": _read_summary(t.out)}
+                    r = {
+                        "run": t.name,
+                        "point": dict(t.point),
+                        "out": t.out,
+                        "status": "failed",
+                        "returncode": None,
+                        "task_wall_s": None,
+                        "error": f"{type(exc).__name__}: {exc}",
+                        "summary": _read_summary(t.out),
+                    }
                 results[t.name] = r
                 if on_result:
                     on_result(r)
@@ -701,8 +756,7 @@ def write_parquet(rows: Sequence[dict], path: str | os.PathLike) -> Path | None:
     return atomic_write_bytes(path, buf.getvalue().to_pybytes())
 
 
-def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequence[str] | None = None,
-                   title: str = ""):
+def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequence[str] | None = None, title: str = ""):
     """Metrics vs the first varying parameter, one line per combination of the others.
 
     Parameters
@@ -720,18 +774,26 @@ def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequen
     import matplotlib.pyplot as plt
 
     ok = [r for r in rows if r["status"] in ("ok", "skipped")]
+
     def numeric(c):
         vals = [r.get(c) for r in ok]
         return any(v is not None for v in vals) and all(
-            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in vals)
+            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in vals
+        )
 
     if metrics:
         mets = [m for m in metrics if numeric(m)]
     else:
         mets = [m for m in FIGURE_METRICS if m != "wall_s" and numeric(m)]
         if not mets:  # any other numeric result that varies over the runs
-            mets = [c for c in columns(ok) if c not in varying and c not in ("task_wall_s", "seed", "wall_s")
-                    and numeric(c) and len({r.get(c) for r in ok}) > 1][:5]
+            mets = [
+                c
+                for c in columns(ok)
+                if c not in varying
+                and c not in ("task_wall_s", "seed", "wall_s")
+                and numeric(c)
+                and len({r.get(c) for r in ok}) > 1
+            ][:5]
         mets = mets[:5] + (["wall_s"] if numeric("wall_s") else [])
     n = max(1, len(mets))
     ncol = min(3, n)
@@ -771,15 +833,17 @@ def summary_figure(rows: Sequence[dict], varying: Sequence[str], metrics: Sequen
         axes[0][0].text(0.5, 0.5, "no numeric results to plot", ha="center", va="center")
         axes[0][0].axis("off")
     failed = [r["run"] for r in rows if r["status"] == "failed"]
-    t = title + (f"\n{len(failed)} failed: {', '.join(failed[:4])}{' ...' if len(failed) > 4 else ''}"
-                 if failed else "")
+    t = title + (
+        f"\n{len(failed)} failed: {', '.join(failed[:4])}{' ...' if len(failed) > 4 else ''}" if failed else ""
+    )
     fig.suptitle(t, fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def write_results(results: Sequence[dict], out_dir: str | os.PathLike, spec: SweepSpec,
-                  fields: Sequence[str] | None = None) -> dict:
+def write_results(
+    results: Sequence[dict], out_dir: str | os.PathLike, spec: SweepSpec, fields: Sequence[str] | None = None
+) -> dict:
     """sweep.csv, sweep.parquet (if possible) and sweep.json in ``out_dir``; returns their paths.
 
     Parameters
@@ -805,7 +869,9 @@ def write_results(results: Sequence[dict], out_dir: str | os.PathLike, spec: Swe
     pq = write_parquet(rows, out / "sweep.parquet")
     if pq is not None:
         paths["parquet"] = pq.name
-    atomic_write_json(out / "sweep.json", {"scenario": spec.scenario, "grid": spec.grid, "runs": spec.runs,
-                                           "args": spec.args, "results": list(results)})
+    atomic_write_json(
+        out / "sweep.json",
+        {"scenario": spec.scenario, "grid": spec.grid, "runs": spec.runs, "args": spec.args, "results": list(results)},
+    )
     paths["json"] = "sweep.json"
     return {"paths": paths, "rows": rows}

@@ -226,8 +226,9 @@ def apply_overrides(cfg, overrides: dict[str, Any], origins: dict[str, str] | No
     return cfg
 
 
-def check_sections(overrides: dict[str, Any], configs, origins: dict[str, str] | None = None,
-                   free_sections: tuple[str, ...] = ()) -> None:
+def check_sections(
+    overrides: dict[str, Any], configs, origins: dict[str, str] | None = None, free_sections: tuple[str, ...] = ()
+) -> None:
     """Raise :class:`ConfigError` for overrides whose first name is a section of none of ``configs``
     (nor one of ``free_sections``): with where each came from, the closest section, or the new
     name of a renamed one (a configuration's ``RENAMED`` map).
@@ -251,12 +252,15 @@ def check_sections(overrides: dict[str, Any], configs, origins: dict[str, str] |
         renamed.update(getattr(c, "RENAMED", {}))
     unknown = [k for k in overrides if k.split(".")[0] not in known]
     if unknown:
-        hints = sorted({f"{old}.* is now {new}.*" for old, new in renamed.items()
-                        if any(k.split(".")[0] == old for k in unknown)})
+        hints = sorted(
+            {f"{old}.* is now {new}.*" for old, new in renamed.items() if any(k.split(".")[0] == old for k in unknown)}
+        )
         guess = suggestion(unknown[0].split(".")[0], sorted(known)) if not hints else ""
         named = ", ".join(f"{k} ({origins[k]})" if k in origins else k for k in unknown)
-        raise ConfigError(f"unknown parameter(s) {named}{guess}; sections are "
-                          f"{', '.join(sorted(known))}" + (f" ({'; '.join(hints)})" if hints else ""))
+        raise ConfigError(
+            f"unknown parameter(s) {named}{guess}; sections are "
+            f"{', '.join(sorted(known))}" + (f" ({'; '.join(hints)})" if hints else "")
+        )
 
 
 def _apply_one(cfg, dotted: str, value) -> None:
@@ -268,7 +272,7 @@ def _apply_one(cfg, dotted: str, value) -> None:
             new = getattr(obj, "RENAMED", {}).get(p)
             sections = [f.name for f in dataclasses.fields(obj)] if dataclasses.is_dataclass(obj) else []
             hint = f" (renamed to {new!r})" if new else suggestion(p, sections)
-            raise ConfigError(f"unknown configuration section {'.'.join(parts[:k + 1])!r} in {dotted!r}{hint}")
+            raise ConfigError(f"unknown configuration section {'.'.join(parts[: k + 1])!r} in {dotted!r}{hint}")
         obj = getattr(obj, p)
     leaf = parts[-1]
     fields = {f.name: f for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
@@ -276,8 +280,10 @@ def _apply_one(cfg, dotted: str, value) -> None:
         names = [r["name"] for r in describe(cfg)]
         section = ".".join(parts[:-1])
         here = ", ".join(sorted(fields)) if fields else "none"
-        raise ConfigError(f"unknown configuration parameter {dotted!r}{suggestion(dotted, names)}; the "
-                          f"parameters of {section or 'the top level'} are {here}")
+        raise ConfigError(
+            f"unknown configuration parameter {dotted!r}{suggestion(dotted, names)}; the "
+            f"parameters of {section or 'the top level'} are {here}"
+        )
     hints = typing.get_type_hints(type(obj))
     if isinstance(value, dict) and dataclasses.is_dataclass(getattr(obj, leaf)):
         setattr(obj, leaf, apply_overrides(getattr(obj, leaf), value))
@@ -309,15 +315,17 @@ def toml_key_lines(path: str | Path) -> dict[str, int]:
     import re
 
     table, out = "", {}
-    key = re.compile(r'^\s*((?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\'))*)\s*=')
+    key = re.compile(
+        r'^\s*((?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\'))*)\s*='
+    )
     for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
         head = re.match(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$", line)
         if head:
-            table = ".".join(p.strip().strip('"\'') for p in head.group(1).split("."))
+            table = ".".join(p.strip().strip("\"'") for p in head.group(1).split("."))
             continue
         m = key.match(line)
         if m:
-            name = ".".join(p.strip().strip('"\'') for p in m.group(1).split("."))
+            name = ".".join(p.strip().strip("\"'") for p in m.group(1).split("."))
             out[f"{table}.{name}" if table else name] = n
     return out
 

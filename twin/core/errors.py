@@ -176,4 +176,6 @@ def require_choice(name: str, value, choices) -> None:
         The valid values.
     """
     if value not in choices:
-        raise ConfigError(f"{name} must be one of {', '.join(choices)}, got {value!r}" + suggestion(str(value), choices))
+        raise ConfigError(
+            f"{name} must be one of {', '.join(choices)}, got {value!r}" + suggestion(str(value), choices)
+        )

@@ -91,8 +91,7 @@ class YAxisConfig(AxisConfig):
     """
 
     f_n_hz: float = param(578.0, "Hz", "paper Sec. IV: y resonance 578 Hz", "sure")
-    zeta: float = param(0.0085, "1", "paper Sec. IV: y damping ratio 0.008-0.0086; GM 36.1 dB = 2*zeta*wn",
-                        "likely")
+    zeta: float = param(0.0085, "1", "paper Sec. IV: y damping ratio 0.008-0.0086; GM 36.1 dB = 2*zeta*wn", "likely")
     gain_um_per_v: float = param(
         1.0, "µm/V", "paper Sec. IV: y DC gain normalised to 0 dB (sensor output per input volt)", "sure"
     )
@@ -129,16 +128,28 @@ class ZAxisConfig:
     """
 
     f_n_hz: float = param(
-        8000.0, "Hz", "axial mode of a 60 mm PZT-5H tube (E 60 GPa, rho 7500 kg/m^3, 19 mm^2 wall) with a 5 g holder: "
-        "sqrt(EA/L / (M + m_tube/3)) / 2 pi = 8 kHz (docs/physics.md#the-z-axis); the paper gives none", "guess")
-    zeta: float = param(0.01, "1", "lightly damped like the tube's lateral modes (paper Sec. IV: 0.0045-0.0085)",
-                        "guess")
+        8000.0,
+        "Hz",
+        "axial mode of a 60 mm PZT-5H tube (E 60 GPa, rho 7500 kg/m^3, 19 mm^2 wall) with a 5 g holder: "
+        "sqrt(EA/L / (M + m_tube/3)) / 2 pi = 8 kHz (docs/physics.md#the-z-axis); the paper gives none",
+        "guess",
+    )
+    zeta: float = param(
+        0.01, "1", "lightly damped like the tube's lateral modes (paper Sec. IV: 0.0045-0.0085)", "guess"
+    )
     gain_nm_per_v: float = param(
-        33.0, "nm/V", "tube extension d31 V L / t = 274 pm/V x 60 mm / 0.5 mm (docs/physics.md#the-z-axis)", "guess")
-    range_um: float = param(10.0, "µm", "NT-MDT Z50309cl: 100 x 100 x 10 µm scanner (paper Sec. III: ~100 µm "
-                            "lateral)", "likely")
-    mass_g: float = param(0.25, "g", "half of the lateral half-mass (scanner.mass_g); does not change the FRF, only "
-                          "how far the nN tip force compresses z (1e-6 nm)", "guess")
+        33.0, "nm/V", "tube extension d31 V L / t = 274 pm/V x 60 mm / 0.5 mm (docs/physics.md#the-z-axis)", "guess"
+    )
+    range_um: float = param(
+        10.0, "µm", "NT-MDT Z50309cl: 100 x 100 x 10 µm scanner (paper Sec. III: ~100 µm lateral)", "likely"
+    )
+    mass_g: float = param(
+        0.25,
+        "g",
+        "half of the lateral half-mass (scanner.mass_g); does not change the FRF, only "
+        "how far the nN tip force compresses z (1e-6 nm)",
+        "guess",
+    )
 
     def validate(self, lateral_half_mass_g: float) -> None:
         """Raise :class:`ConfigError` when a field is out of range.
@@ -154,8 +165,11 @@ class ZAxisConfig:
         require_finite_positive("scanner.z.gain_nm_per_v", self.gain_nm_per_v, "nm/V")
         require_finite_positive("scanner.z.range_um", self.range_um, "µm")
         require_finite_positive("scanner.z.mass_g", self.mass_g, "g")
-        require(self.mass_g < lateral_half_mass_g, f"scanner.z.mass_g must be < scanner.mass_g / 2 = "
-                f"{lateral_half_mass_g:g} g (the z mode rides on the y axis), got {self.mass_g}")
+        require(
+            self.mass_g < lateral_half_mass_g,
+            f"scanner.z.mass_g must be < scanner.mass_g / 2 = "
+            f"{lateral_half_mass_g:g} g (the z mode rides on the y axis), got {self.mass_g}",
+        )
 
     @property
     def max_voltage_v(self) -> float:
@@ -217,42 +231,86 @@ class ScannerConfig:
         -30.0, "dB", "paper Sec. IV: open-loop x<->y cross-coupling about -30 dB (DC ratio)", "guess"
     )
     mass_g: float = param(
-        1.0, "g", "modal mass of the tube + sample holder; afm-twin prototype, docs/physics.md#the-lever-and-the-scanner; does not change the FRF", "guess"
+        1.0,
+        "g",
+        "modal mass of the tube + sample holder; afm-twin prototype, docs/physics.md#the-lever-and-the-scanner; does not change the FRF",
+        "guess",
     )
     range_um: float = param(100.0, "µm", "paper Sec. III: ~100 µm lateral range; runs use ~12 %", "likely")
-    drive: str = param("charge", "-", "paper Sec. III: the +x and +y electrodes are driven by charge amplifiers, "
-                       "which cut hysteresis by more than 90 % against voltage drive", "sure")
-    hysteresis: bool = param(False, "1", "off: the linear tube with which every README number was measured; on, "
-                             "a Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-"
-                             "drive-chain)", "choice")
+    drive: str = param(
+        "charge",
+        "-",
+        "paper Sec. III: the +x and +y electrodes are driven by charge amplifiers, "
+        "which cut hysteresis by more than 90 % against voltage drive",
+        "sure",
+    )
+    hysteresis: bool = param(
+        False,
+        "1",
+        "off: the linear tube with which every README number was measured; on, "
+        "a Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-"
+        "drive-chain)",
+        "choice",
+    )
     hysteresis_voltage_percent: float = param(
-        12.0, "%", "voltage-driven piezo: loop gap 10-15 % of the travel at large signal (Physik Instrumente, Piezo "
+        12.0,
+        "%",
+        "voltage-driven piezo: loop gap 10-15 % of the travel at large signal (Physik Instrumente, Piezo "
         "Tutorial, 'Hysteresis'); up to 14 % on a tube's z axis (Fleming, Rev. Sci. Instrum. 81, 103701, 2010)",
-        "likely")
+        "likely",
+    )
     hysteresis_charge_fraction: float = param(
-        0.05, "1", "charge drive: 14 % -> 0.65 % of the travel, a fraction 0.046 (Fleming, Rev. Sci. Instrum. 81, "
-        "103701, 2010, abstract); paper Sec. III: more than 90 % less than voltage drive", "likely")
-    creep: bool = param(False, "1", "off: no creep, as every README number was measured; on, the log law below "
-                        "(docs/physics.md#the-piezo-drive-chain)", "choice")
+        0.05,
+        "1",
+        "charge drive: 14 % -> 0.65 % of the travel, a fraction 0.046 (Fleming, Rev. Sci. Instrum. 81, "
+        "103701, 2010, abstract); paper Sec. III: more than 90 % less than voltage drive",
+        "likely",
+    )
+    creep: bool = param(
+        False,
+        "1",
+        "off: no creep, as every README number was measured; on, the log law below "
+        "(docs/physics.md#the-piezo-drive-chain)",
+        "choice",
+    )
     creep_gamma_per_decade: float = param(
-        0.01, "1/decade", "x(t) = x0 (1 + gamma log10(t / t0)), gamma 0.01-0.02, about 1 % of the last motion per "
+        0.01,
+        "1/decade",
+        "x(t) = x0 (1 + gamma log10(t / t0)), gamma 0.01-0.02, about 1 % of the last motion per "
         "decade of time (Physik Instrumente, Piezo Tutorial, 'Creep', eq. 2); the same under both drives (no "
-        "published factor for charge drive found)", "likely")
-    creep_t0_s: float = param(0.1, "s", "the creep law's reference time (Physik Instrumente, Piezo Tutorial, "
-                              "'Creep', eq. 2: 0.1 s after the step)", "likely")
+        "published factor for charge drive found)",
+        "likely",
+    )
+    creep_t0_s: float = param(
+        0.1,
+        "s",
+        "the creep law's reference time (Physik Instrumente, Piezo Tutorial, 'Creep', eq. 2: 0.1 s after the step)",
+        "likely",
+    )
     drift_nm_per_min: float = param(
-        0.0, "nm/min", "0: no drift, as every README number was measured. Ambient AFMs drift by ~1-5 nm/min, "
+        0.0,
+        "nm/min",
+        "0: no drift, as every README number was measured. Ambient AFMs drift by ~1-5 nm/min, "
         "thermal drift being the main error of AFMs in air (Mokaberi & Requicha, IEEE Trans. Autom. Sci. Eng. "
-        "3(3), 199, 2006); scenarios/piezo.py uses 2", "guess")
+        "3(3), 199, 2006); scenarios/piezo.py uses 2",
+        "guess",
+    )
     drift_angle_deg: float = param(30.0, "deg", "direction of the steady drift: any; not along a scan axis", "choice")
     drift_walk_fraction: float = param(
-        0.3, "1", "the rate wanders (drift estimated as a random process: Mokaberi & Requicha 2006); its size is "
-        "a guess", "guess")
-    drift_z_ratio: float = param(1.0, "1", "vertical drift of the same order as the lateral (ambient AFM, "
-                                 "Mokaberi & Requicha 2006)", "guess")
+        0.3,
+        "1",
+        "the rate wanders (drift estimated as a random process: Mokaberi & Requicha 2006); its size is a guess",
+        "guess",
+    )
+    drift_z_ratio: float = param(
+        1.0, "1", "vertical drift of the same order as the lateral (ambient AFM, Mokaberi & Requicha 2006)", "guess"
+    )
     drift_sensed_fraction: float = param(
-        0.5, "1", "half in the tube (seen by its capacitive sensors), half in the sample, holder and lever "
-        "mount (not seen)", "guess")
+        0.5,
+        "1",
+        "half in the tube (seen by its capacitive sensors), half in the sample, holder and lever mount (not seen)",
+        "guess",
+    )
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` when an axis, ``coupling_db``, ``mass_g``, ``range_um`` or a drive-chain
@@ -267,23 +325,41 @@ class ScannerConfig:
         )
         require_finite_positive("scanner.range_um", self.range_um, "µm")
         require_choice("scanner.drive", self.drive, DRIVES)
-        require(math.isfinite(self.hysteresis_voltage_percent) and 0 < self.hysteresis_voltage_percent <= 40,
-                f"scanner.hysteresis_voltage_percent must be in (0, 40] %, got {self.hysteresis_voltage_percent}")
-        require(math.isfinite(self.hysteresis_charge_fraction) and 0 <= self.hysteresis_charge_fraction <= 1,
-                f"scanner.hysteresis_charge_fraction must be in [0, 1], got {self.hysteresis_charge_fraction}")
-        require(math.isfinite(self.creep_gamma_per_decade) and 0 <= self.creep_gamma_per_decade <= 0.1,
-                f"scanner.creep_gamma_per_decade must be in [0, 0.1] per decade, got {self.creep_gamma_per_decade}")
-        require(math.isfinite(self.creep_t0_s) and 1e-3 <= self.creep_t0_s <= 10,
-                f"scanner.creep_t0_s must be in [0.001, 10] s, got {self.creep_t0_s}")
-        require(math.isfinite(self.drift_nm_per_min) and 0 <= self.drift_nm_per_min <= 1000,
-                f"scanner.drift_nm_per_min must be in [0, 1000] nm/min, got {self.drift_nm_per_min}")
-        require(math.isfinite(self.drift_angle_deg), f"scanner.drift_angle_deg must be finite, got {self.drift_angle_deg}")
-        require(math.isfinite(self.drift_walk_fraction) and 0 <= self.drift_walk_fraction <= 10,
-                f"scanner.drift_walk_fraction must be in [0, 10], got {self.drift_walk_fraction}")
-        require(math.isfinite(self.drift_z_ratio) and -10 <= self.drift_z_ratio <= 10,
-                f"scanner.drift_z_ratio must be in [-10, 10], got {self.drift_z_ratio}")
-        require(math.isfinite(self.drift_sensed_fraction) and 0 <= self.drift_sensed_fraction <= 1,
-                f"scanner.drift_sensed_fraction must be in [0, 1], got {self.drift_sensed_fraction}")
+        require(
+            math.isfinite(self.hysteresis_voltage_percent) and 0 < self.hysteresis_voltage_percent <= 40,
+            f"scanner.hysteresis_voltage_percent must be in (0, 40] %, got {self.hysteresis_voltage_percent}",
+        )
+        require(
+            math.isfinite(self.hysteresis_charge_fraction) and 0 <= self.hysteresis_charge_fraction <= 1,
+            f"scanner.hysteresis_charge_fraction must be in [0, 1], got {self.hysteresis_charge_fraction}",
+        )
+        require(
+            math.isfinite(self.creep_gamma_per_decade) and 0 <= self.creep_gamma_per_decade <= 0.1,
+            f"scanner.creep_gamma_per_decade must be in [0, 0.1] per decade, got {self.creep_gamma_per_decade}",
+        )
+        require(
+            math.isfinite(self.creep_t0_s) and 1e-3 <= self.creep_t0_s <= 10,
+            f"scanner.creep_t0_s must be in [0.001, 10] s, got {self.creep_t0_s}",
+        )
+        require(
+            math.isfinite(self.drift_nm_per_min) and 0 <= self.drift_nm_per_min <= 1000,
+            f"scanner.drift_nm_per_min must be in [0, 1000] nm/min, got {self.drift_nm_per_min}",
+        )
+        require(
+            math.isfinite(self.drift_angle_deg), f"scanner.drift_angle_deg must be finite, got {self.drift_angle_deg}"
+        )
+        require(
+            math.isfinite(self.drift_walk_fraction) and 0 <= self.drift_walk_fraction <= 10,
+            f"scanner.drift_walk_fraction must be in [0, 10], got {self.drift_walk_fraction}",
+        )
+        require(
+            math.isfinite(self.drift_z_ratio) and -10 <= self.drift_z_ratio <= 10,
+            f"scanner.drift_z_ratio must be in [-10, 10], got {self.drift_z_ratio}",
+        )
+        require(
+            math.isfinite(self.drift_sensed_fraction) and 0 <= self.drift_sensed_fraction <= 1,
+            f"scanner.drift_sensed_fraction must be in [0, 1], got {self.drift_sensed_fraction}",
+        )
 
     @property
     def loop_width_percent(self) -> float:
@@ -354,23 +430,39 @@ class LeverConfig:
     """
 
     k_n_per_m: float = param(0.2, "N/m", "paper Sec. VI-B: nominal spring constant 0.2 N/m", "sure")
-    f0_hz: float = param(13_000.0, "Hz", "paper Sec. VI-B: nominal resonance 13 kHz (seen ringing at ~12 kHz)", "likely")
+    f0_hz: float = param(
+        13_000.0, "Hz", "paper Sec. VI-B: nominal resonance 13 kHz (seen ringing at ~12 kHz)", "likely"
+    )
     zeta: float = param(0.01, "1", "light air damping, Q = 50 (not in the paper)", "guess")
     tip_radius_nm: float = param(
-        30.0, "nm", "sphere radius >= step height so the tip climbs the 20 nm wall (docs/physics.md#contact-at-nm-scale)", "choice"
+        30.0,
+        "nm",
+        "sphere radius >= step height so the tip climbs the 20 nm wall (docs/physics.md#contact-at-nm-scale)",
+        "choice",
     )
     preload_nm: float = param(
         20.0, "nm", "setpoint deflection over the grating floor at engage (not in the paper; 4 nN at 0.2 N/m)", "guess"
     )
     start_gap_nm: float = param(0.0, "nm", "gap between tip and surface at t = 0 (0 = resting on it)", "choice")
-    second_mode: bool = param(False, "1", "off: the lumped first mode, with which every README number was measured. "
-                              "On, a physics step costs 1.08x, but the lever keeps ringing in contact at 58 kHz after "
-                              "every edge, so every µs is stepped: the paper's 12 images take 37x "
-                              "(docs/physics.md#the-levers-second-mode)", "choice")
-    f2_over_f1: float = param(6.2669, "1", "clamped-free Euler-Bernoulli beam: (beta2 L / beta1 L)^2 = (4.6941 / "
-                              "1.8751)^2 (e.g. Rao, Vibration of Continuous Systems, 2007, Table 11.1)", "likely")
-    k2_over_k1: float = param(39.274, "1", "the same beam, tip-normalised modal masses m/4 for every mode, so "
-                              "k2 / k1 = (f2 / f1)^2", "likely")
+    second_mode: bool = param(
+        False,
+        "1",
+        "off: the lumped first mode, with which every README number was measured. "
+        "On, a physics step costs 1.08x, but the lever keeps ringing in contact at 58 kHz after "
+        "every edge, so every µs is stepped: the paper's 12 images take 37x "
+        "(docs/physics.md#the-levers-second-mode)",
+        "choice",
+    )
+    f2_over_f1: float = param(
+        6.2669,
+        "1",
+        "clamped-free Euler-Bernoulli beam: (beta2 L / beta1 L)^2 = (4.6941 / "
+        "1.8751)^2 (e.g. Rao, Vibration of Continuous Systems, 2007, Table 11.1)",
+        "likely",
+    )
+    k2_over_k1: float = param(
+        39.274, "1", "the same beam, tip-normalised modal masses m/4 for every mode, so k2 / k1 = (f2 / f1)^2", "likely"
+    )
     zeta2: float = param(0.01, "1", "the second mode's air damping, like the first's (not in the paper)", "guess")
 
     def validate(self) -> None:
@@ -380,11 +472,17 @@ class LeverConfig:
         require_finite_positive("lever.zeta", self.zeta, "(damping ratio)")
         require_finite_positive("lever.tip_radius_nm", self.tip_radius_nm, "nm")
         require_finite_positive("lever.preload_nm", self.preload_nm, "nm (the tip must press on the sample)")
-        require(isinstance(self.second_mode, bool), f"lever.second_mode must be true or false, got {self.second_mode!r}")
-        require(math.isfinite(self.f2_over_f1) and 1.5 <= self.f2_over_f1 <= 20,
-                f"lever.f2_over_f1 must be in [1.5, 20], got {self.f2_over_f1}")
-        require(math.isfinite(self.k2_over_k1) and 1.0 <= self.k2_over_k1 <= 400,
-                f"lever.k2_over_k1 must be in [1, 400], got {self.k2_over_k1}")
+        require(
+            isinstance(self.second_mode, bool), f"lever.second_mode must be true or false, got {self.second_mode!r}"
+        )
+        require(
+            math.isfinite(self.f2_over_f1) and 1.5 <= self.f2_over_f1 <= 20,
+            f"lever.f2_over_f1 must be in [1.5, 20], got {self.f2_over_f1}",
+        )
+        require(
+            math.isfinite(self.k2_over_k1) and 1.0 <= self.k2_over_k1 <= 400,
+            f"lever.k2_over_k1 must be in [1, 400], got {self.k2_over_k1}",
+        )
         require(math.isfinite(self.zeta2) and 0 < self.zeta2 < 1, f"lever.zeta2 must be in (0, 1), got {self.zeta2}")
         require(
             math.isfinite(self.start_gap_nm) and self.start_gap_nm >= 0,
@@ -424,35 +522,61 @@ class ContactConfig:
         (:func:`twin.model.contact.calibrate_dampratio`).
     """
 
-    law: str = param("soft", "-", "soft = MuJoCo's soft contact as calibrated (physics.contact_timeconst_us, damping "
-                     "ratio 1); hertz = solimp shaped to Hertz's F ~ delta^1.5 (docs/physics.md#contact-mechanics)",
-                     "choice")
-    tip_youngs_gpa: float = param(163.0, "GPa", "Si, the isotropic (Hill) average of its stiffness tensor C11 165.7, "
-                                  "C12 63.9, C44 79.6 GPa (Hopcroft, Nix & Kenny, J. MEMS 19, 229, 2010); 130 along "
-                                  "<100>, 188 along <111>", "likely")
+    law: str = param(
+        "soft",
+        "-",
+        "soft = MuJoCo's soft contact as calibrated (physics.contact_timeconst_us, damping "
+        "ratio 1); hertz = solimp shaped to Hertz's F ~ delta^1.5 (docs/physics.md#contact-mechanics)",
+        "choice",
+    )
+    tip_youngs_gpa: float = param(
+        163.0,
+        "GPa",
+        "Si, the isotropic (Hill) average of its stiffness tensor C11 165.7, "
+        "C12 63.9, C44 79.6 GPa (Hopcroft, Nix & Kenny, J. MEMS 19, 229, 2010); 130 along "
+        "<100>, 188 along <111>",
+        "likely",
+    )
     tip_poisson: float = param(0.22, "1", "Si, Hill average from the same tensor (0.28 along <100>)", "likely")
-    sample_youngs_gpa: float = param(72.0, "GPa", "amorphous SiO2: fused silica 73 GPa (Spinner, J. Am. Ceram. Soc. "
-                                     "1962); thermal oxide ~66-75 GPa", "likely")
+    sample_youngs_gpa: float = param(
+        72.0,
+        "GPa",
+        "amorphous SiO2: fused silica 73 GPa (Spinner, J. Am. Ceram. Soc. 1962); thermal oxide ~66-75 GPa",
+        "likely",
+    )
     sample_poisson: float = param(0.17, "1", "amorphous SiO2 ('about 1/6', Spinner 1962)", "likely")
     hertz_min_nN: float = param(0.5, "nN", "lowest force of the Hertz fit: an eighth of the 4 nN preload", "choice")
-    hertz_max_nN: float = param(60.0, "nN", "highest force of the Hertz fit: above what the contact carries with "
-                                "the adhesion of air, 31 / 35 nN at rest on the floor / top (preload + 27 nN) and "
-                                "~45 nN in the landings of a 90 Hz scan (17 nN of lever force, README constant-force "
-                                "rows, + 27 nN); MuJoCo's impedance curve follows Hertz within 15 % up to 60 nN, "
-                                "not to 80", "choice")
+    hertz_max_nN: float = param(
+        60.0,
+        "nN",
+        "highest force of the Hertz fit: above what the contact carries with "
+        "the adhesion of air, 31 / 35 nN at rest on the floor / top (preload + 27 nN) and "
+        "~45 nN in the landings of a 90 Hz scan (17 nN of lever force, README constant-force "
+        "rows, + 27 nN); MuJoCo's impedance curve follows Hertz within 15 % up to 60 nN, "
+        "not to 80",
+        "choice",
+    )
     surface_energy_j_per_m2: float = param(
-        0.072, "J/m^2", "ambient air, as the paper images (Sec. VI-B: contact mode in air): a water meniscus between "
+        0.072,
+        "J/m^2",
+        "ambient air, as the paper images (Sec. VI-B: contact mode in air): a water meniscus between "
         "the hydrophilic Si tip and SiO2, gamma_water cos(theta) with gamma_water = 0.072 J/m^2 and theta ~ 0 (27 nN "
         "at R = 30 nm); ~20 nN measured for R ~ 20 nm Si tips in air (Jones et al., Langmuir 18, 8045, 2002: gamma "
         "~ 0.08). Dry N2: SiO2 van der Waals A / (24 pi D0^2) ~ 0.03 (11 nN); 0 = no adhesion "
-        "(docs/physics.md#contact-mechanics)", "likely")
+        "(docs/physics.md#contact-mechanics)",
+        "likely",
+    )
     restitution: float = param(
-        0.0, "1", "0 = critically damped: a numerical stand-in, not the physical value. Hard nano-impacts lose "
+        0.0,
+        "1",
+        "0 = critically damped: a numerical stand-in, not the physical value. Hard nano-impacts lose "
         "little (tapping mode on Si: 0.1-50 eV per tap, Garcia et al. PRL 97, 016103, 2006; Cleveland et al. APL "
         "72, 2613, 1998, against ~500 eV of the landing lever), so e ~0.95-0.99 is the physical range; 1 us steps "
         "reach at most 0.944 (with air's adhesion), physics.contact_dt_us = 0.25 reaches 0.988, but the lever "
         "then rings too long for the event-driven pass: the paper's 12 images ~25-40 min instead of 35 s "
-        "(docs/physics.md#contact-mechanics)", "choice")
+        "(docs/physics.md#contact-mechanics)",
+        "choice",
+    )
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for an unknown law or a material constant out of range."""
@@ -462,14 +586,20 @@ class ContactConfig:
         for name in ("tip_poisson", "sample_poisson"):
             v = getattr(self, name)
             require(math.isfinite(v) and -1 < v < 0.5, f"contact.{name} must be in (-1, 0.5), got {v}")
-        require(math.isfinite(self.surface_energy_j_per_m2) and 0 <= self.surface_energy_j_per_m2 <= 2.0,
-                f"contact.surface_energy_j_per_m2 must be in [0, 2] J/m^2, got {self.surface_energy_j_per_m2}")
-        require(math.isfinite(self.restitution) and 0 <= self.restitution <= 0.99,
-                f"contact.restitution must be in [0, 0.99], got {self.restitution}")
+        require(
+            math.isfinite(self.surface_energy_j_per_m2) and 0 <= self.surface_energy_j_per_m2 <= 2.0,
+            f"contact.surface_energy_j_per_m2 must be in [0, 2] J/m^2, got {self.surface_energy_j_per_m2}",
+        )
+        require(
+            math.isfinite(self.restitution) and 0 <= self.restitution <= 0.99,
+            f"contact.restitution must be in [0, 0.99], got {self.restitution}",
+        )
         require_finite_positive("contact.hertz_min_nN", self.hertz_min_nN, "nN")
-        require(math.isfinite(self.hertz_max_nN) and self.hertz_max_nN > 2 * self.hertz_min_nN,
-                f"contact.hertz_max_nN must be > 2 contact.hertz_min_nN ({2 * self.hertz_min_nN:g} nN), got "
-                f"{self.hertz_max_nN}")
+        require(
+            math.isfinite(self.hertz_max_nN) and self.hertz_max_nN > 2 * self.hertz_min_nN,
+            f"contact.hertz_max_nN must be > 2 contact.hertz_min_nN ({2 * self.hertz_min_nN:g} nN), got "
+            f"{self.hertz_max_nN}",
+        )
 
 
 @dataclass
@@ -501,11 +631,15 @@ class TGQ1Config:
     offset_x_um: float = param(0.0, "µm", "x of a square centre in the sample frame", "choice")
     offset_y_um: float = param(0.0, "µm", "y of a square centre in the sample frame", "choice")
     wall_angle_deg: float = param(
-        90.0, "deg", "NT-MDT states no sidewall angle for TGQ1 (its TGG1 grating: 70 deg, Si {111} facets; dry-etched "
+        90.0,
+        "deg",
+        "NT-MDT states no sidewall angle for TGQ1 (its TGG1 grating: 70 deg, Si {111} facets; dry-etched "
         "SiO2 steps 70-90 deg, wet-etched ~45 deg). A 30 nm tip on a 20 nm step never touches a wall steeper than "
         "acos(1 - h/R) = 70.5 deg (it reaches the floor first): every angle from there to 90 images as the box pillar "
         "(edge width 16.6 nm at 70 and 90 deg, measured), which MuJoCo collides exactly (sphere-box) and 13 % faster "
-        "than the frustum mesh at an edge (benchmarks/bench_step_cost.py) (docs/physics.md#sloped-sidewalls)", "guess")
+        "than the frustum mesh at an edge (benchmarks/bench_step_cost.py) (docs/physics.md#sloped-sidewalls)",
+        "guess",
+    )
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` when the period, height, duty, extent (in [8, 200] µm) or wall angle
@@ -521,14 +655,18 @@ class TGQ1Config:
         require(math.isfinite(a) and 0 < a <= 90, f"sample.wall_angle_deg must be in (0, 90] degrees, got {a}")
         run_um = 0.0 if a == 90 else self.height_nm * 1e-3 / math.tan(math.radians(a))
         lowest = math.degrees(math.atan(self.height_nm * 1e-3 / (self.duty * self.period_um)))
-        require(run_um < self.duty * self.period_um,
-                f"sample.wall_angle_deg = {a:g} lets the walls meet below the top (each runs {run_um:.4g} µm, the side "
-                f"at half height is {self.duty * self.period_um:g} µm): it must be in ({lowest:.3g}, 90] degrees")
+        require(
+            run_um < self.duty * self.period_um,
+            f"sample.wall_angle_deg = {a:g} lets the walls meet below the top (each runs {run_um:.4g} µm, the side "
+            f"at half height is {self.duty * self.period_um:g} µm): it must be in ({lowest:.3g}, 90] degrees",
+        )
         gap_um = (1 - self.duty) * self.period_um  # between the pillars at half height
         merge = math.degrees(math.atan(self.height_nm * 1e-3 / gap_um))
-        require(run_um < gap_um,
-                f"sample.wall_angle_deg = {a:g} widens the pillars' footprints into their neighbours' (each wall runs "
-                f"{run_um:.4g} µm, the gap at half height is {gap_um:.4g} µm): it must be in ({merge:.3g}, 90] degrees")
+        require(
+            run_um < gap_um,
+            f"sample.wall_angle_deg = {a:g} widens the pillars' footprints into their neighbours' (each wall runs "
+            f"{run_um:.4g} µm, the gap at half height is {gap_um:.4g} µm): it must be in ({merge:.3g}, 90] degrees",
+        )
 
 
 @dataclass
@@ -549,13 +687,23 @@ class PhysicsConfig:
         RK4 steps per controller tick in the scanner-only tier (1 matches exact ZOH).
     """
 
-    fs_hz: float = param(20_000.0, "Hz", "paper Sec. III: dSPACE rate not recoverable; ~20 kHz fits the figures", "guess")
-    contact_dt_us: float = param(
-        1.0, "µs", "docs/physics.md#contact-at-nm-scale: nm-accurate stiff contact needs a ~2 µs time constant, so dt <= 1 µs", "choice"
+    fs_hz: float = param(
+        20_000.0, "Hz", "paper Sec. III: dSPACE rate not recoverable; ~20 kHz fits the figures", "guess"
     )
-    contact_timeconst_us: float = param(2.0, "µs", "docs/physics.md#contact-at-nm-scale: contact solref time constant (>= 2 dt)", "choice")
+    contact_dt_us: float = param(
+        1.0,
+        "µs",
+        "docs/physics.md#contact-at-nm-scale: nm-accurate stiff contact needs a ~2 µs time constant, so dt <= 1 µs",
+        "choice",
+    )
+    contact_timeconst_us: float = param(
+        2.0, "µs", "docs/physics.md#contact-at-nm-scale: contact solref time constant (>= 2 dt)", "choice"
+    )
     scanner_substeps: int = param(
-        1, "1", "RK4 steps per controller tick in the scanner-only tier (docs/physics.md#integrators: 1 matches exact ZOH)", "choice"
+        1,
+        "1",
+        "RK4 steps per controller tick in the scanner-only tier (docs/physics.md#integrators: 1 matches exact ZOH)",
+        "choice",
     )
 
     def validate(self, min_fs_hz: float) -> None:

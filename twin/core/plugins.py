@@ -89,8 +89,9 @@ def check_plugin_name(kind: str, name) -> str:
     name : str
         The name to register.
     """
-    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()
-            and name == name.lower()):
+    if not (
+        isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum() and name == name.lower()
+    ):
         raise ConfigError(f"{kind} name must be a lower-case identifier, got {name!r}")
     return name
 
@@ -117,8 +118,9 @@ def entry_point_objects(group: str, kind: str, skip=()):
         try:
             obj = ep.load()
         except Exception as exc:  # a broken plug-in names itself, it does not break the twin
-            raise ConfigError(f"{kind} {ep.name!r} from entry point {ep.value!r} could not be loaded: "
-                              f"{type(exc).__name__}: {exc}") from None
+            raise ConfigError(
+                f"{kind} {ep.name!r} from entry point {ep.value!r} could not be loaded: {type(exc).__name__}: {exc}"
+            ) from None
         yield ep, obj
 
 

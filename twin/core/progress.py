@@ -237,8 +237,16 @@ def progress(total: float | None, desc: str, unit: str = "", enabled: bool = Tru
         return LogBar(total, desc, unit)
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
-                dynamic_ncols=True, mininterval=0.2, bar_format=bar_format)
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit=unit,
+        file=sys.stderr,
+        leave=False,
+        dynamic_ncols=True,
+        mininterval=0.2,
+        bar_format=bar_format,
+    )
 
 
 def close_bar(bar, failed: bool = False) -> None:
@@ -286,8 +294,13 @@ class Phase:
     def __enter__(self) -> "Phase":
         self.t0 = time.perf_counter()
         single = self.total == 1 and self.unit == "step"  # no count to show: the label and the time
-        self.bar = progress(None if single else self.total, self.desc, self.unit, enabled=self.enabled,
-                            bar_format="{desc} ({elapsed})" if single else None)
+        self.bar = progress(
+            None if single else self.total,
+            self.desc,
+            self.unit,
+            enabled=self.enabled,
+            bar_format="{desc} ({elapsed})" if single else None,
+        )
         return self
 
     def step(self, label: str | None = None) -> None:

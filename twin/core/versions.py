@@ -134,12 +134,15 @@ def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
     if bad and not _WARNED:
         _WARNED = True
         names = "; ".join(f"{pkg} {have} (tested: {pkg}{spec})" for pkg, have, spec in bad)
-        warnings.warn(f"afm-twin is not tested with the installed {names}; results and APIs may differ. "
-                      f"Install the tested set with `pip install -c constraints/tested.txt .` "
-                      f"(README: Supported versions).", UnsupportedVersionWarning, stacklevel=3)
+        warnings.warn(
+            f"afm-twin is not tested with the installed {names}; results and APIs may differ. "
+            f"Install the tested set with `pip install -c constraints/tested.txt .` "
+            f"(README: Supported versions).",
+            UnsupportedVersionWarning,
+            stacklevel=3,
+        )
     return bad
 
 
 #: whether this process has warned already (one warning per process)
 _WARNED = False
-

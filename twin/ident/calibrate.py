@@ -89,48 +89,89 @@ class CalibrationConfig:
         Shortest held step that identifies creep (s).
     """
 
-    min_averages: int = param(3, "1", "fewest Welch segments for a coherence estimate worth the name (the "
-                                      "identify scenario's --quick uses 3)", "choice")
-    coherence_min: float = param(0.9, "1", "coherence line of the identify scenario's Bode figure: above it the "
-                                           "H1 estimate's random error is < 8 % at 3 averages (Bendat & Piersol, "
-                                           "eps = sqrt(1-g2)/(|g| sqrt(2 n_d)))", "choice")
+    min_averages: int = param(
+        3,
+        "1",
+        "fewest Welch segments for a coherence estimate worth the name (the identify scenario's --quick uses 3)",
+        "choice",
+    )
+    coherence_min: float = param(
+        0.9,
+        "1",
+        "coherence line of the identify scenario's Bode figure: above it the "
+        "H1 estimate's random error is < 8 % at 3 averages (Bendat & Piersol, "
+        "eps = sqrt(1-g2)/(|g| sqrt(2 n_d)))",
+        "choice",
+    )
     coherent_fraction_min: float = param(0.5, "1", "at least half the fitted band must be coherent", "choice")
     excited_fraction: float = param(0.01, "1", "a drive 40 dB below the other counts as held", "choice")
     correlation_max: float = param(0.1, "1", "H1 with two inputs needs them uncorrelated (estimate_frf)", "choice")
-    saturation_fraction: float = param(1e-3, "1", "Gaussian noise clipped at 3.3 sigma puts 0.1 % of samples at "
-                                                  "its rails", "choice")
+    saturation_fraction: float = param(
+        1e-3, "1", "Gaussian noise clipped at 3.3 sigma puts 0.1 % of samples at its rails", "choice"
+    )
     saturation_run: int = param(3, "1", "three equal extreme samples in a row: a flat top, not a peak", "choice")
-    check_hi_factor: float = param(1.5, "1", "the calibrated twin's FRF is checked up to 1.5 f_n: through the "
-                                             "resonance, where a wrong f_n or zeta shows most", "choice")
+    check_hi_factor: float = param(
+        1.5,
+        "1",
+        "the calibrated twin's FRF is checked up to 1.5 f_n: through the "
+        "resonance, where a wrong f_n or zeta shows most",
+        "choice",
+    )
     refine_physical: bool = param(True, "1", "refine in the twin's own parameters after the subspace fit", "choice")
-    quasi_static: str = param("auto", "-", "auto: hysteresis and creep are identified from the quasi-static records "
-                                          "given and reported as not identified without one; required: refused "
-                                          "without them; off: not identified", "choice")
-    quasi_static_hz: float = param(10.0, "Hz", "a drive below 10 Hz is quasi-static for a ~570 Hz tube: the mode's "
-                                               "gain departs from its static value by (f / f_n)^2 = 0.03 %", "choice")
+    quasi_static: str = param(
+        "auto",
+        "-",
+        "auto: hysteresis and creep are identified from the quasi-static records "
+        "given and reported as not identified without one; required: refused "
+        "without them; off: not identified",
+        "choice",
+    )
+    quasi_static_hz: float = param(
+        10.0,
+        "Hz",
+        "a drive below 10 Hz is quasi-static for a ~570 Hz tube: the mode's "
+        "gain departs from its static value by (f / f_n)^2 = 0.03 %",
+        "choice",
+    )
     quasi_static_power_fraction: float = param(
-        0.9, "1", "between the two kinds of record: below 10 Hz a 1 Hz triangle keeps 99.98 % of its power, with "
-                  "a 5 s hold 99.3 %, a bare step held 20 s 98.9 %; band-limited identification noise (1 Hz - "
-                  "2 kHz) 3.4 % (measured, tests/ident/test_quasi_static.py)", "choice")
-    creep_hold_min_s: float = param(1.0, "s", "creep is identified from a step held at least one decade beyond the "
-                                              "law's t0 (0.1 s)", "choice")
+        0.9,
+        "1",
+        "between the two kinds of record: below 10 Hz a 1 Hz triangle keeps 99.98 % of its power, with "
+        "a 5 s hold 99.3 %, a bare step held 20 s 98.9 %; band-limited identification noise (1 Hz - "
+        "2 kHz) 3.4 % (measured, tests/ident/test_quasi_static.py)",
+        "choice",
+    )
+    creep_hold_min_s: float = param(
+        1.0, "s", "creep is identified from a step held at least one decade beyond the law's t0 (0.1 s)", "choice"
+    )
 
     def validate(self) -> "CalibrationConfig":
         """Check the ranges; returns ``self`` (raises :class:`ConfigError`)."""
-        require(isinstance(self.min_averages, int) and self.min_averages >= 2,
-                f"calib.min_averages must be an integer >= 2, got {self.min_averages!r}")
-        for name in ("coherence_min", "coherent_fraction_min", "excited_fraction", "correlation_max",
-                     "saturation_fraction"):
+        require(
+            isinstance(self.min_averages, int) and self.min_averages >= 2,
+            f"calib.min_averages must be an integer >= 2, got {self.min_averages!r}",
+        )
+        for name in (
+            "coherence_min",
+            "coherent_fraction_min",
+            "excited_fraction",
+            "correlation_max",
+            "saturation_fraction",
+        ):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and 0 < v < 1, f"calib.{name} must be in (0, 1), got {v!r}")
-        require(isinstance(self.saturation_run, int) and self.saturation_run >= 2,
-                f"calib.saturation_run must be an integer >= 2, got {self.saturation_run!r}")
+        require(
+            isinstance(self.saturation_run, int) and self.saturation_run >= 2,
+            f"calib.saturation_run must be an integer >= 2, got {self.saturation_run!r}",
+        )
         require_finite_positive("calib.check_hi_factor", self.check_hi_factor)
         require(self.check_hi_factor > 1, f"calib.check_hi_factor must be > 1, got {self.check_hi_factor}")
         require_choice("calib.quasi_static", self.quasi_static, QUASI_STATIC_MODES)
         require_finite_positive("calib.quasi_static_hz", self.quasi_static_hz, "Hz")
-        require(0 < self.quasi_static_power_fraction < 1,
-                f"calib.quasi_static_power_fraction must be in (0, 1), got {self.quasi_static_power_fraction!r}")
+        require(
+            0 < self.quasi_static_power_fraction < 1,
+            f"calib.quasi_static_power_fraction must be in (0, 1), got {self.quasi_static_power_fraction!r}",
+        )
         require_finite_positive("calib.creep_hold_min_s", self.creep_hold_min_s, "s")
         return self
 
@@ -239,7 +280,8 @@ def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
         raise ConfigError(
             f"record {src}: too short: {record.duration_s:.3g} s holds {segs} Welch segments at "
             f"ident.resolution_hz = {ident.resolution_hz:g} Hz after ident.settle_s = {ident.settle_s:g} s; "
-            f"calib.min_averages = {cal.min_averages} need {need:.3g} s (or a coarser ident.resolution_hz)")
+            f"calib.min_averages = {cal.min_averages} need {need:.3g} s (or a coarser ident.resolution_hz)"
+        )
     names = ("drive_x_v", "drive_y_v", "sensor_x_um", "sensor_y_um")
     cols = np.hstack([record.drive_v, record.sensor_um])
     axes = excited_axes(record, cal)
@@ -251,14 +293,16 @@ def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
             raise ConfigError(
                 f"record {src}: {name} is saturated: {100 * frac:.2g} % of its samples sit flat at its extreme "
                 f"values (at most calib.saturation_fraction = {100 * cal.saturation_fraction:g} %); "
-                f"lower the drive amplitude or widen the sensor's range")
+                f"lower the drive amplitude or widen the sensor's range"
+            )
     if len(axes) == 2:
         r = float(np.corrcoef(record.drive_v[skip:, 0], record.drive_v[skip:, 1])[0, 1])
         if abs(r) > cal.correlation_max:
             raise ConfigError(
                 f"record {src}: both drives are excited but correlated (r = {r:.2f}, at most "
                 f"calib.correlation_max = {cal.correlation_max:g}); H1 cannot tell their effects apart: "
-                f"use independent signals or one drive at a time")
+                f"use independent signals or one drive at a time"
+            )
     return axes
 
 
@@ -277,9 +321,14 @@ def record_frf(record, axes: tuple[str, ...], ident: IdentConfig) -> FRFData:
     fs = record.fs_hz
     skip, _, _ = welch_layout(record.n_samples, fs, ident)
     cols = [AXES.index(a) for a in axes]
-    return estimate_frf(record.drive_v[skip:, cols], record.sensor_um[skip:], fs,
-                        resolution_hz=ident.resolution_hz, overlap=ident.overlap,
-                        band_hz=(min(ident.fit_lo_hz, 1.0), 0.5 * fs * (1 - 1e-9)))
+    return estimate_frf(
+        record.drive_v[skip:, cols],
+        record.sensor_um[skip:],
+        fs,
+        resolution_hz=ident.resolution_hz,
+        overlap=ident.overlap,
+        band_hz=(min(ident.fit_lo_hz, 1.0), 0.5 * fs * (1 - 1e-9)),
+    )
 
 
 def fit_band(ident: IdentConfig, fs_hz: float) -> tuple[float, float]:
@@ -334,14 +383,17 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSettings) -> N
     measured = np.convolve(run5.astype(float), np.ones(5), mode="same") > 0
     above = (d.f_hz >= ident.fit_lo_hz) & measured & (coh > 0)
     if not np.any(above):
-        raise ConfigError(f"record {record.source}: coherence too low for {axis}: no bin above "
-                          f"{ident.fit_lo_hz:g} Hz has coherence >= calib.coherence_min = {cal.coherence_min:g}")
+        raise ConfigError(
+            f"record {record.source}: coherence too low for {axis}: no bin above "
+            f"{ident.fit_lo_hz:g} Hz has coherence >= calib.coherence_min = {cal.coherence_min:g}"
+        )
     f_peak = float(d.f_hz[above][np.argmax(np.abs(d.H[above, 0, 0]))])
     if f_peak > 0.25 * fs:
         raise ConfigError(
             f"record {record.source}: sample rate {fs:g} Hz is too low for the {axis} resonance: the response "
             f"peaks at {f_peak:.0f} Hz, above fs/4 = {0.25 * fs:.0f} Hz (the twin needs fs >= 4 f_n, "
-            f"physics.fs_hz); record at >= {4 * f_peak:.0f} Hz")
+            f"physics.fs_hz); record at >= {4 * f_peak:.0f} Hz"
+        )
     band = fit_band(ident, fs)
     sel = (d.f_hz >= band[0]) & (d.f_hz <= band[1])
     ok = coherent_mask(d, band, cal)
@@ -351,7 +403,8 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSettings) -> N
             f"record {record.source}: coherence too low for {axis}: {100 * frac:.0f} % of the bins in "
             f"{band[0]:g}-{band[1]:g} Hz have coherence >= calib.coherence_min = {cal.coherence_min:g} "
             f"(at least calib.coherent_fraction_min = {100 * cal.coherent_fraction_min:g} % needed); "
-            f"raise the drive, lengthen the record or reduce the noise")
+            f"raise the drive, lengthen the record or reduce the noise"
+        )
 
 
 # -- the mapping onto the twin's parameters -------------------------------------------------------
@@ -393,8 +446,12 @@ class AxisCalibration:
 
     def parameters(self) -> dict:
         """``{name: value}`` of the twin's ``scanner.<axis>`` parameters."""
-        return {"f_n_hz": self.f_n_hz, "zeta": self.zeta, "gain_um_per_v": self.gain_um_per_v,
-                "io_delay_us": self.io_delay_us}
+        return {
+            "f_n_hz": self.f_n_hz,
+            "zeta": self.zeta,
+            "gain_um_per_v": self.gain_um_per_v,
+            "io_delay_us": self.io_delay_us,
+        }
 
 
 def plant_of(f_n_hz, zeta, gain_um_per_v, io_delay_us, base_config):
@@ -409,8 +466,13 @@ def plant_of(f_n_hz, zeta, gain_um_per_v, io_delay_us, base_config):
     """
     from twin.model.lti import AxisPlant
 
-    return AxisPlant(float(f_n_hz), float(zeta), float(gain_um_per_v), base_config.sensor.bandwidth_hz,
-                     max(0.0, float(io_delay_us)) * 1e-6)
+    return AxisPlant(
+        float(f_n_hz),
+        float(zeta),
+        float(gain_um_per_v),
+        base_config.sensor.bandwidth_hz,
+        max(0.0, float(io_delay_us)) * 1e-6,
+    )
 
 
 def twin_chain_frf(plant, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
@@ -430,8 +492,9 @@ def twin_chain_frf(plant, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
     return np.asarray(freqresp(plant.discrete(fs_hz, "twin"), f_hz)).reshape(-1)
 
 
-def refine_physical(d: FRFData, mask: np.ndarray, start: dict, fs_hz: float, base_config,
-                    fix_gain: bool = True) -> dict:
+def refine_physical(
+    d: FRFData, mask: np.ndarray, start: dict, fs_hz: float, base_config, fix_gain: bool = True
+) -> dict:
     """Least squares of the twin's sampled chain against the record's FRF over ``mask``.
 
     Residuals are the complex errors relative to the data, ``(G(θ) - H) / |H|`` (dB and phase
@@ -487,12 +550,19 @@ def refine_physical(d: FRFData, mask: np.ndarray, start: dict, fs_hz: float, bas
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
     sol = least_squares(resid, x0[keep], bounds=(lo[keep], hi[keep]), x_scale=scale[keep], max_nfev=400)
     fn, lz, g, dl = full(sol.x)
-    return {"f_n_hz": float(fn), "zeta": float(math.exp(lz)), "gain_um_per_v": float(g),
-            "io_delay_us": float(dl), "cost": float(sol.cost), "nfev": int(sol.nfev)}
+    return {
+        "f_n_hz": float(fn),
+        "zeta": float(math.exp(lz)),
+        "gain_um_per_v": float(g),
+        "io_delay_us": float(dl),
+        "cost": float(sol.cost),
+        "nfev": int(sol.nfev),
+    }
 
 
-def calibrate_axis(record, axis: str, frf: FRFData, inputs: tuple[str, ...], settings: CalibrationSettings,
-                   base_config) -> AxisCalibration:
+def calibrate_axis(
+    record, axis: str, frf: FRFData, inputs: tuple[str, ...], settings: CalibrationSettings, base_config
+) -> AxisCalibration:
     """Fit and map one axis of a checked record (:func:`check_record`, :func:`record_frf`, :func:`check_frf`).
 
     Parameters
@@ -516,22 +586,43 @@ def calibrate_axis(record, axis: str, frf: FRFData, inputs: tuple[str, ...], set
     d = frf.channel(i, j)
     band = fit_band(ident, fs)
     dc = low_frequency_gain(d, ident.fit_lo_hz)
-    fit = fit_model(d, ident.order, band_hz=band, refine=ident.refine, weighting=ident.weighting,
-                    dc_gain=dc if ident.fix_dc_gain else None)
+    fit = fit_model(
+        d,
+        ident.order,
+        band_hz=band,
+        refine=ident.refine,
+        weighting=ident.weighting,
+        dc_gain=dc if ident.fix_dc_gain else None,
+    )
     if fit.f_n_hz.size == 0:
         raise ConfigError(f"record {record.source}: the {axis} fit found no resonance in {band[0]:g}-{band[1]:g} Hz")
     k = int(np.argmax(np.abs(fit.frequency_response(fit.f_n_hz)[:, 0, 0])))  # the dominant mode
     delay_us = fit.numerator_delay_s * 1e6
     chain_us = plant_of(fit.f_n_hz[k], fit.zeta[k], dc, 0.0, base_config).effective_delay_s(fs) * 1e6  # ZOH + sensor
-    sub = {"f_n_hz": float(fit.f_n_hz[k]), "zeta": float(fit.zeta[k]), "gain_um_per_v": float(dc),
-           "io_delay_us": float(delay_us - chain_us) if math.isfinite(delay_us) else 0.0}
+    sub = {
+        "f_n_hz": float(fit.f_n_hz[k]),
+        "zeta": float(fit.zeta[k]),
+        "gain_um_per_v": float(dc),
+        "io_delay_us": float(delay_us - chain_us) if math.isfinite(delay_us) else 0.0,
+    }
     mask = coherent_mask(d, band, cal)
     chosen = dict(sub)
     if cal.refine_physical:
         chosen = refine_physical(d, mask, sub, fs, base_config, fix_gain=ident.fix_dc_gain)
     sel = (d.f_hz >= band[0]) & (d.f_hz <= band[1])
-    return AxisCalibration(axis, record.source, d, fit, chosen["f_n_hz"], chosen["zeta"], chosen["gain_um_per_v"],
-                           max(0.0, chosen["io_delay_us"]), sub, delay_us, float(np.sum(mask) / np.sum(sel)))
+    return AxisCalibration(
+        axis,
+        record.source,
+        d,
+        fit,
+        chosen["f_n_hz"],
+        chosen["zeta"],
+        chosen["gain_um_per_v"],
+        max(0.0, chosen["io_delay_us"]),
+        sub,
+        delay_us,
+        float(np.sum(mask) / np.sum(sel)),
+    )
 
 
 @dataclass
@@ -618,8 +709,15 @@ def sensor_noise_nm_rms(records, frfs, ident: IdentConfig) -> float:
         fs = rec.fs_hz
         skip, nperseg, _ = welch_layout(rec.n_samples, fs, ident)
         frf = frfs[rec.source]
-        f, Syy = signal.welch(rec.sensor_um[skip:], fs, window="hann", nperseg=nperseg,
-                              noverlap=int(math.floor(ident.overlap * nperseg)), axis=0, detrend="constant")
+        f, Syy = signal.welch(
+            rec.sensor_um[skip:],
+            fs,
+            window="hann",
+            nperseg=nperseg,
+            noverlap=int(math.floor(ident.overlap * nperseg)),
+            axis=0,
+            detrend="constant",
+        )
         n, q = frf.n_averages, frf.H.shape[2]
         if n <= q:
             continue
@@ -668,8 +766,12 @@ def is_quasi_static_record(record, cal: CalibrationConfig) -> bool:
     """
     from twin.ident.quasi_static import is_quasi_static
 
-    return all(is_quasi_static(record.drive_v[:, AXES.index(ax)], record.fs_hz, cal.quasi_static_hz,
-                               cal.quasi_static_power_fraction) for ax in excited_axes(record, cal))
+    return all(
+        is_quasi_static(
+            record.drive_v[:, AXES.index(ax)], record.fs_hz, cal.quasi_static_hz, cal.quasi_static_power_fraction
+        )
+        for ax in excited_axes(record, cal)
+    )
 
 
 def check_quasi_static(records, cal: CalibrationConfig) -> dict:
@@ -695,32 +797,42 @@ def check_quasi_static(records, cal: CalibrationConfig) -> dict:
         return {q: "calib.quasi_static = off" for q in ("hysteresis", "creep")}
     missing = {}
     if not records:
-        missing = {q: f"no quasi-static record (drives with >= {100 * cal.quasi_static_power_fraction:g} % of "
-                      f"their power below calib.quasi_static_hz = {cal.quasi_static_hz:g} Hz, e.g. a 1 Hz "
-                      f"triangle and a held step)" for q in ("hysteresis", "creep")}
+        missing = {
+            q: f"no quasi-static record (drives with >= {100 * cal.quasi_static_power_fraction:g} % of "
+            f"their power below calib.quasi_static_hz = {cal.quasi_static_hz:g} Hz, e.g. a 1 Hz "
+            f"triangle and a held step)"
+            for q in ("hysteresis", "creep")
+        }
     cycles, holds = [], []
     for rec in records:
         for k, name in enumerate(("sensor_x_um", "sensor_y_um")):
             frac = flat_top_fraction(rec.sensor_um[:, k], cal.saturation_run)
             if frac > cal.saturation_fraction:
-                raise ConfigError(f"record {rec.source}: {name} is saturated: {100 * frac:.2g} % of its samples "
-                                  f"sit flat at its extreme values (at most calib.saturation_fraction = "
-                                  f"{100 * cal.saturation_fraction:g} %)")
+                raise ConfigError(
+                    f"record {rec.source}: {name} is saturated: {100 * frac:.2g} % of its samples "
+                    f"sit flat at its extreme values (at most calib.saturation_fraction = "
+                    f"{100 * cal.saturation_fraction:g} %)"
+                )
         for ax in excited_axes(rec, cal):
             u = rec.drive_v[:, AXES.index(ax)]
             hold = longest_hold(u)
             cycles.append(loop_part(u, hold) is not None)
             holds.append(hold is not None and (hold.stop - hold.start) / rec.fs_hz >= cal.creep_hold_min_s)
     if records and not any(cycles):
-        missing["hysteresis"] = "no full drive cycle (from a reversal back to one of the same kind) in the " \
-                                "quasi-static records"
+        missing["hysteresis"] = (
+            "no full drive cycle (from a reversal back to one of the same kind) in the quasi-static records"
+        )
     if records and not any(holds):
-        missing["creep"] = (f"no drive step held for calib.creep_hold_min_s = {cal.creep_hold_min_s:g} s or longer "
-                            f"in the quasi-static records")
+        missing["creep"] = (
+            f"no drive step held for calib.creep_hold_min_s = {cal.creep_hold_min_s:g} s or longer "
+            f"in the quasi-static records"
+        )
     if missing and cal.quasi_static == "required":
-        raise ConfigError("calib.quasi_static = required, but " + "; ".join(
-            f"{q} cannot be identified: {why}" for q, why in missing.items())
-            + " (calib.quasi_static = auto calibrates the linear parameters and reports them as not identified)")
+        raise ConfigError(
+            "calib.quasi_static = required, but "
+            + "; ".join(f"{q} cannot be identified: {why}" for q, why in missing.items())
+            + " (calib.quasi_static = auto calibrates the linear parameters and reports them as not identified)"
+        )
     return missing
 
 
@@ -772,20 +884,27 @@ def identify_quasi_static(records, config, cal: CalibrationConfig, not_identifie
     for rec in records:
         for ax in excited_axes(rec, cal):
             if ax in axes:
-                raise ConfigError(f"axis {ax} is excited in two quasi-static records ({axes[ax].source} and "
-                                  f"{rec.source}); give one")
-            axes[ax] = identify_axis(rec, ax, full_range_v, sc.creep_t0_s, cal.creep_hold_min_s,
-                                     low_frequency_lag_s(config, ax))
+                raise ConfigError(
+                    f"axis {ax} is excited in two quasi-static records ({axes[ax].source} and {rec.source}); give one"
+                )
+            axes[ax] = identify_axis(
+                rec, ax, full_range_v, sc.creep_t0_s, cal.creep_hold_min_s, low_frequency_lag_s(config, ax)
+            )
     sources = ", ".join(dict.fromkeys(a.source for a in axes.values()))
     widths = {ax: a.fit.loop_width_percent for ax, a in axes.items() if a.fit.loop_width_percent is not None}
     if widths and "hysteresis" not in not_identified:
         width = float(np.mean(list(widths.values())))
         overrides["scanner.drive"] = sc.drive
-        prov["scanner.drive"] = (f"the drive {sources} was recorded with (the base configuration's: --set "
-                                 f"scanner.drive=charge|voltage); the loop width below is this drive's")
-        how = (f"calibrated from {sources} (the twin's Prandtl-Ishlinskii loop matched to the record's last "
-               f"full cycle, " + ", ".join(f"{ax} {w:.3g} %" for ax, w in widths.items())
-               + " at full range; the twin has one operator for x and y: their mean)")
+        prov["scanner.drive"] = (
+            f"the drive {sources} was recorded with (the base configuration's: --set "
+            f"scanner.drive=charge|voltage); the loop width below is this drive's"
+        )
+        how = (
+            f"calibrated from {sources} (the twin's Prandtl-Ishlinskii loop matched to the record's last "
+            f"full cycle, "
+            + ", ".join(f"{ax} {w:.3g} %" for ax, w in widths.items())
+            + " at full range; the twin has one operator for x and y: their mean)"
+        )
         for name, v in width_to_parameters(width, sc).items():
             overrides[name] = v
             prov[name] = how
@@ -793,15 +912,19 @@ def identify_quasi_static(records, config, cal: CalibrationConfig, not_identifie
     if gammas and "creep" not in not_identified:
         overrides["scanner.creep"] = True
         overrides["scanner.creep_gamma_per_decade"] = float(np.mean(list(gammas.values())))
-        how = (f"calibrated from {sources} (the twin's creep bank fitted to the held step, t0 = "
-               f"{sc.creep_t0_s:g} s kept, " + ", ".join(f"{ax} {g:.4g}" for ax, g in gammas.items())
-               + " per decade; one coefficient for x and y: their mean)")
+        how = (
+            f"calibrated from {sources} (the twin's creep bank fitted to the held step, t0 = "
+            f"{sc.creep_t0_s:g} s kept, "
+            + ", ".join(f"{ax} {g:.4g}" for ax, g in gammas.items())
+            + " per decade; one coefficient for x and y: their mean)"
+        )
         prov["scanner.creep"] = prov["scanner.creep_gamma_per_decade"] = how
     return axes, overrides, prov
 
 
-def calibrate(records, base_config=None, settings: CalibrationSettings | None = None,
-              estimate_noise: bool = True) -> Calibration:
+def calibrate(
+    records, base_config=None, settings: CalibrationSettings | None = None, estimate_noise: bool = True
+) -> Calibration:
     """Calibrate the twin's stage configuration from one or more identification records.
 
     Parameters
@@ -839,13 +962,20 @@ def calibrate(records, base_config=None, settings: CalibrationSettings | None = 
     require(len(records) >= 1, "calibrate needs at least one record")
     fs_all = {round(r.fs_hz, 6) for r in records}
     if len(fs_all) > 1:
-        raise ConfigError("the records differ in sample rate (" + ", ".join(f"{r.source}: {r.fs_hz:g} Hz"
-                                                                           for r in records) + "); the twin has one")
+        raise ConfigError(
+            "the records differ in sample rate ("
+            + ", ".join(f"{r.source}: {r.fs_hz:g} Hz" for r in records)
+            + "); the twin has one"
+        )
     quasi = [r for r in records if is_quasi_static_record(r, settings.calib)]
     records = [r for r in records if not any(r is q for q in quasi)]
-    require(len(records) >= 1, "calibrate needs a dynamic record (the identification's band-limited noise drive) "
-                               "for the linear parameters; the records given are all quasi-static ("
-            + ", ".join(r.source for r in quasi) + ")")
+    require(
+        len(records) >= 1,
+        "calibrate needs a dynamic record (the identification's band-limited noise drive) "
+        "for the linear parameters; the records given are all quasi-static ("
+        + ", ".join(r.source for r in quasi)
+        + ")",
+    )
     not_identified = check_quasi_static(quasi, settings.calib)
     inputs, owner = {}, {}
     for rec in records:  # every check before any fitting
@@ -861,9 +991,11 @@ def calibrate(records, base_config=None, settings: CalibrationSettings | None = 
         for ax in inputs[rec.source]:
             j, i = inputs[rec.source].index(ax), AXES.index(ax)
             check_frf(rec, ax, frfs[rec.source].channel(i, j), settings)
-    how = (f"H1 (Welch, {ident.resolution_hz:g} Hz), order-{ident.order} subspace fit"
-           + (" + NLS" if ident.refine else "")
-           + (" + least squares of the twin's chain" if settings.calib.refine_physical else ""))
+    how = (
+        f"H1 (Welch, {ident.resolution_hz:g} Hz), order-{ident.order} subspace fit"
+        + (" + NLS" if ident.refine else "")
+        + (" + least squares of the twin's chain" if settings.calib.refine_physical else "")
+    )
     axes, overrides, prov = {}, {"physics.fs_hz": fs}, {}
     rec_of = {rec.source: rec for rec in records}
     prov["physics.fs_hz"] = f"calibrated from {records[0].source} (its sample rate)"
@@ -879,20 +1011,26 @@ def calibrate(records, base_config=None, settings: CalibrationSettings | None = 
             other = AXES[1 - AXES.index(ax)]
             j, i, o = inputs[rec.source].index(ax), AXES.index(ax), AXES.index(other)
             coupling[f"{other}_from_{ax}"] = cross_coupling_db(
-                frfs[rec.source], o, j, (ident.fit_lo_hz, ident.coupling_hi_hz), direct=i)
+                frfs[rec.source], o, j, (ident.fit_lo_hz, ident.coupling_hi_hz), direct=i
+            )
     if coupling:
         overrides["scanner.coupling_db"] = float(min(0.0, np.mean(list(coupling.values()))))
-        prov["scanner.coupling_db"] = (f"calibrated from {', '.join(dict.fromkeys(owner.values()))} (median "
-                                       f"|cross|/|direct| over "
-                                       f"{ident.fit_lo_hz:g}-{ident.coupling_hi_hz:g} Hz, "
-                                       + ", ".join(f"{k} {v:.1f} dB" for k, v in coupling.items())
-                                       + "; the twin's coupling is one symmetric ratio: their mean)")
+        prov["scanner.coupling_db"] = (
+            f"calibrated from {', '.join(dict.fromkeys(owner.values()))} (median "
+            f"|cross|/|direct| over "
+            f"{ident.fit_lo_hz:g}-{ident.coupling_hi_hz:g} Hz, "
+            + ", ".join(f"{k} {v:.1f} dB" for k, v in coupling.items())
+            + "; the twin's coupling is one symmetric ratio: their mean)"
+        )
     if axes:
         overrides["physics.scanner_substeps"] = max(
-            [base_config.physics.scanner_substeps] + [rk4_substeps(a.f_n_hz, a.zeta, fs) for a in axes.values()])
-        prov["physics.scanner_substeps"] = ("chosen for the calibrated modes: RK4's numerical damping "
-                                            "(w h)^5/144 < 1 % of zeta and its frequency error (w h)^4/120 < 1e-4 "
-                                            "(twin.ident.calibrate.rk4_substeps)")
+            [base_config.physics.scanner_substeps] + [rk4_substeps(a.f_n_hz, a.zeta, fs) for a in axes.values()]
+        )
+        prov["physics.scanner_substeps"] = (
+            "chosen for the calibrated modes: RK4's numerical damping "
+            "(w h)^5/144 < 1 % of zeta and its frequency error (w h)^4/120 < 1e-4 "
+            "(twin.ident.calibrate.rk4_substeps)"
+        )
     try:
         config = apply_overrides(base_config, {**overrides, "sensor.noise_nm_rms": 0.0})
     except ConfigError as exc:
@@ -908,10 +1046,24 @@ def calibrate(records, base_config=None, settings: CalibrationSettings | None = 
     if estimate_noise:
         noise = sensor_noise_nm_rms(records, frfs, ident)
         config = apply_overrides(config, {"sensor.noise_nm_rms": noise})
-        prov["sensor.noise_nm_rms"] = (f"calibrated from {', '.join(r.source for r in records)} (the sensors' "
-                                       f"spectrum that the drives do not explain, S_yy (1 - coherence), as white noise)")
-    return Calibration(config, axes, coupling, noise, prov, records, inputs, frfs, settings,
-                       quasi_static_records=quasi, quasi_static=qs_axes, not_identified=not_identified)
+        prov["sensor.noise_nm_rms"] = (
+            f"calibrated from {', '.join(r.source for r in records)} (the sensors' "
+            f"spectrum that the drives do not explain, S_yy (1 - coherence), as white noise)"
+        )
+    return Calibration(
+        config,
+        axes,
+        coupling,
+        noise,
+        prov,
+        records,
+        inputs,
+        frfs,
+        settings,
+        quasi_static_records=quasi,
+        quasi_static=qs_axes,
+        not_identified=not_identified,
+    )
 
 
 # -- verification: the same experiment on the calibrated twin -------------------------------------
@@ -954,11 +1106,15 @@ class AxisVerification:
 
     def to_summary(self) -> dict:
         """The summary.json block."""
-        return {"max_mag_db": self.max_mag_db, "max_phase_deg": self.max_phase_deg,
-                "max_mag_db_to_check": self.max_mag_db_to_check,
-                "max_phase_deg_to_check": self.max_phase_deg_to_check, "check_hi_hz": self.check_hi_hz,
-                "low_frequency_gain_error_percent": self.low_frequency_gain_error_percent,
-                "coherent_bins": int(np.sum(self.coherent))}
+        return {
+            "max_mag_db": self.max_mag_db,
+            "max_phase_deg": self.max_phase_deg,
+            "max_mag_db_to_check": self.max_mag_db_to_check,
+            "max_phase_deg_to_check": self.max_phase_deg_to_check,
+            "check_hi_hz": self.check_hi_hz,
+            "low_frequency_gain_error_percent": self.low_frequency_gain_error_percent,
+            "coherent_bins": int(np.sum(self.coherent)),
+        }
 
 
 def _max_dev(f_hz, Ha, Hb, sel) -> tuple[float, float]:
@@ -1011,8 +1167,9 @@ def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progr
     out = {}
     for rec in calibration.records:
         axes = calibration.inputs[rec.source]
-        twin_rec = IdentRecord(f"twin of {rec.source}", rec.t_s, rec.drive_v,
-                               _replay(stage, rec, progress_factory, start_xy_um=(0.0, 0.0)))
+        twin_rec = IdentRecord(
+            f"twin of {rec.source}", rec.t_s, rec.drive_v, _replay(stage, rec, progress_factory, start_xy_um=(0.0, 0.0))
+        )
         tf = record_frf(twin_rec, axes, ident)
         rf = calibration.frfs[rec.source]
         for ax in axes:
@@ -1024,8 +1181,9 @@ def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progr
             m, p = _max_dev(d.f_hz, t.H[:, 0, 0], d.H[:, 0, 0], mask)
             m2, p2 = _max_dev(d.f_hz, t.H[:, 0, 0], d.H[:, 0, 0], mask & (d.f_hz <= hi))
             g_rec, g_twin = low_frequency_gain(d, ident.fit_lo_hz), low_frequency_gain(t, ident.fit_lo_hz)
-            out[ax] = AxisVerification(ax, d.f_hz, d.H[:, 0, 0], t.H[:, 0, 0], mask, m, p, m2, p2, hi,
-                                       100.0 * (g_twin / g_rec - 1.0))
+            out[ax] = AxisVerification(
+                ax, d.f_hz, d.H[:, 0, 0], t.H[:, 0, 0], mask, m, p, m2, p2, hi, 100.0 * (g_twin / g_rec - 1.0)
+            )
     return out
 
 
@@ -1097,8 +1255,9 @@ def verify_loops(calibration: Calibration, tier: str = "scanner", seed: int = 0,
         for a in axes:
             j, part = AXES.index(a.axis), a.loops_in
             u, y_rec, y_twin = rec.drive_v[part, j], rec.sensor_um[part, j], sensor[part, j]
-            out[a.axis] = LoopVerification(a.axis, rec.source, u, y_rec, y_twin, a.record_loop_width_percent,
-                                           record_loop_width_percent(u, y_twin))
+            out[a.axis] = LoopVerification(
+                a.axis, rec.source, u, y_rec, y_twin, a.record_loop_width_percent, record_loop_width_percent(u, y_twin)
+            )
     return out
 
 
@@ -1120,12 +1279,21 @@ def calibration_toml(calibration: Calibration) -> str:
     sections: dict[str, list[str]] = {}
     for name, v in values.items():
         sec, _, leaf = name.rpartition(".")
-        val = (("true" if v else "false") if isinstance(v, bool) else repr(float(v)) if isinstance(v, float)
-               else str(v) if isinstance(v, int) else json.dumps(str(v)))
-        sections.setdefault(sec, []).append(
-            f"{leaf} = {val}  # {units.get(name, '')}; {calibration.provenance[name]}")
-    lines = ["# afm-twin stage calibrated from " + ", ".join(r.source for r in calibration.records),
-             "# use with: python scenarios/<scenario>.py --config THIS_FILE", ""]
+        val = (
+            ("true" if v else "false")
+            if isinstance(v, bool)
+            else repr(float(v))
+            if isinstance(v, float)
+            else str(v)
+            if isinstance(v, int)
+            else json.dumps(str(v))
+        )
+        sections.setdefault(sec, []).append(f"{leaf} = {val}  # {units.get(name, '')}; {calibration.provenance[name]}")
+    lines = [
+        "# afm-twin stage calibrated from " + ", ".join(r.source for r in calibration.records),
+        "# use with: python scenarios/<scenario>.py --config THIS_FILE",
+        "",
+    ]
     for sec in sorted(sections):
         lines.append(f"[{sec}]")
         lines.extend(sections[sec])
@@ -1134,8 +1302,14 @@ def calibration_toml(calibration: Calibration) -> str:
 
 
 # -- records made by the twin (examples, tests) ------------------------------------------------------
-def twin_record(stage, axes=("x", "y"), duration_s: float = 5.0, ident: IdentConfig | None = None,
-                seed: int = 0, source: str = "twin"):
+def twin_record(
+    stage,
+    axes=("x", "y"),
+    duration_s: float = 5.0,
+    ident: IdentConfig | None = None,
+    seed: int = 0,
+    source: str = "twin",
+):
     """An identification record made by the twin: the paper's band-limited noise on ``axes``.
 
     Each excited drive gets its own noise (seed ``seed + 101 j`` for axis j, so two drives are

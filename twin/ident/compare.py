@@ -21,8 +21,10 @@ from twin.ident.frf import FRFData
 def _siso_response(model, f_hz: np.ndarray) -> np.ndarray:
     """Complex response of a SISO python-control model or IdentifiedModel at ``f_hz``."""
     sys = getattr(model, "model", model)
-    require(getattr(sys, "ninputs", 1) == 1 and getattr(sys, "noutputs", 1) == 1,
-            f"comparison needs SISO models, got {getattr(sys, 'noutputs', '?')}x{getattr(sys, 'ninputs', '?')}")
+    require(
+        getattr(sys, "ninputs", 1) == 1 and getattr(sys, "noutputs", 1) == 1,
+        f"comparison needs SISO models, got {getattr(sys, 'noutputs', '?')}x{getattr(sys, 'ninputs', '?')}",
+    )
     return np.asarray(sys.frequency_response(2 * np.pi * f_hz).complex).reshape(-1)
 
 
@@ -110,8 +112,9 @@ class Deviation:
     resonance_hz: float | None
     resonance_window: float
 
-    def within(self, mag_db: float, phase_deg: float, mag_res_db: float | None = None,
-               phase_res_deg: float | None = None) -> bool:
+    def within(
+        self, mag_db: float, phase_deg: float, mag_res_db: float | None = None, phase_res_deg: float | None = None
+    ) -> bool:
         """True when every deviation is inside the given tolerances.
 
         Parameters
@@ -240,22 +243,31 @@ class ModelComparison:
     def to_dict(self) -> dict:
         """The deviation's fields, the modes, their relative errors, the poles and zeros (as
         ``[real, imag]`` pairs, rad/s) and the DC gains (dB) as a plain dict; ``extra`` is left out."""
+
         def cplx(a):
             return [[float(v.real), float(v.imag)] for v in np.asarray(a, dtype=complex)]
 
         d = self.deviation.to_dict()
         d.update(
-            f_n_hz=self.f_n_hz, zeta=self.zeta, ref_f_n_hz=self.ref_f_n_hz, ref_zeta=self.ref_zeta,
-            f_n_rel_err=self.f_n_rel_err, zeta_rel_err=self.zeta_rel_err,
-            poles_rad_s=cplx(self.poles_rad_s), ref_poles_rad_s=cplx(self.ref_poles_rad_s),
-            zeros_rad_s=cplx(self.zeros_rad_s), ref_zeros_rad_s=cplx(self.ref_zeros_rad_s),
-            dc_gain_db=self.dc_gain_db, ref_dc_gain_db=self.ref_dc_gain_db,
+            f_n_hz=self.f_n_hz,
+            zeta=self.zeta,
+            ref_f_n_hz=self.ref_f_n_hz,
+            ref_zeta=self.ref_zeta,
+            f_n_rel_err=self.f_n_rel_err,
+            zeta_rel_err=self.zeta_rel_err,
+            poles_rad_s=cplx(self.poles_rad_s),
+            ref_poles_rad_s=cplx(self.ref_poles_rad_s),
+            zeros_rad_s=cplx(self.zeros_rad_s),
+            ref_zeros_rad_s=cplx(self.ref_zeros_rad_s),
+            dc_gain_db=self.dc_gain_db,
+            ref_dc_gain_db=self.ref_dc_gain_db,
         )
         return d
 
 
-def compare_models(model, reference, band_hz=(10.0, 2000.0), resonance_window: float = 0.05,
-                   n_log: int = 1500) -> ModelComparison:
+def compare_models(
+    model, reference, band_hz=(10.0, 2000.0), resonance_window: float = 0.05, n_log: int = 1500
+) -> ModelComparison:
     """Compare an identified SISO model with a reference SISO model.
 
     Parameters
@@ -289,8 +301,7 @@ def compare_models(model, reference, band_hz=(10.0, 2000.0), resonance_window: f
     fm, zm = min(mm, key=lambda t: abs(t[0] - f_res))
     dc = float(np.abs(_siso_response(model, np.array([1e-6]))[0]))
     dcr = float(np.abs(_siso_response(reference, np.array([1e-6]))[0]))
-    return ModelComparison(dev, fm, zm, mr[0][0], mr[0][1], p, pr, z, zr,
-                           20 * np.log10(dc), 20 * np.log10(dcr))
+    return ModelComparison(dev, fm, zm, mr[0][0], mr[0][1], p, pr, z, zr, 20 * np.log10(dc), 20 * np.log10(dcr))
 
 
 def compare_frf(frf: FRFData, model, band_hz=None, resonance_hz=None, resonance_window: float = 0.05) -> Deviation:
@@ -313,8 +324,9 @@ def compare_frf(frf: FRFData, model, band_hz=None, resonance_hz=None, resonance_
     return deviation(frf.f_hz, frf.siso(), _siso_response(model, frf.f_hz), band_hz, resonance_hz, resonance_window)
 
 
-def cross_coupling_db(frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), relative: bool = True,
-                      direct: int | None = None) -> float:
+def cross_coupling_db(
+    frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), relative: bool = True, direct: int | None = None
+) -> float:
     """Median cross-coupling level of output ``out`` per input ``inp`` over ``band_hz`` (dB).
 
     With ``relative=True`` the level is ``|H[out, inp]| / |H[direct, inp]|`` (the cross
@@ -339,14 +351,18 @@ def cross_coupling_db(frf: FRFData, out: int, inp: int, band_hz=(10.0, 100.0), r
     """
     p, m = frf.shape
     d = inp if direct is None else direct
-    require(0 <= out < p and 0 <= inp < m,
-            f"cross_coupling_db needs out in [0, {p - 1}] and inp in [0, {m - 1}], got ({out}, {inp})")
+    require(
+        0 <= out < p and 0 <= inp < m,
+        f"cross_coupling_db needs out in [0, {p - 1}] and inp in [0, {m - 1}], got ({out}, {inp})",
+    )
     lo, hi = band_hz
     sel = (frf.f_hz >= lo) & (frf.f_hz <= hi) & np.isfinite(frf.H[:, out, inp])
     require(np.any(sel), f"no frequency of the data lies in band_hz {band_hz!r}")
     c = np.abs(frf.H[sel, out, inp])
     if relative:
-        require(0 <= d < p and d != out,
-                f"relative cross-coupling needs a direct output channel different from out={out}, got direct={d}")
+        require(
+            0 <= d < p and d != out,
+            f"relative cross-coupling needs a direct output channel different from out={out}, got direct={d}",
+        )
         c = c / np.abs(frf.H[sel, d, inp])
     return float(np.median(20 * np.log10(c)))

@@ -102,8 +102,11 @@ def check_band(band_hz, fs_hz: float, name: str = "band_hz") -> tuple[float, flo
         math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi,
         f"{name} must satisfy 0 <= f_lo < f_hi (Hz), got {band_hz!r}",
     )
-    require(hi <= nyq, f"{name} upper edge {hi:g} Hz is above the Nyquist frequency fs/2 = {nyq:g} Hz; "
-                       f"allowed 0 <= f_lo < f_hi <= {nyq:g} Hz")
+    require(
+        hi <= nyq,
+        f"{name} upper edge {hi:g} Hz is above the Nyquist frequency fs/2 = {nyq:g} Hz; "
+        f"allowed 0 <= f_lo < f_hi <= {nyq:g} Hz",
+    )
     return lo, hi
 
 
@@ -111,8 +114,10 @@ def _check_common(fs_hz, amplitude_vpk, n_samples: int | None = None):
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     amp = require_finite_positive("amplitude_vpk", amplitude_vpk, "V")
     if n_samples is not None:
-        require(isinstance(n_samples, (int, np.integer)) and n_samples >= 2,
-                f"n_samples must be an integer >= 2, got {n_samples!r}")
+        require(
+            isinstance(n_samples, (int, np.integer)) and n_samples >= 2,
+            f"n_samples must be an integer >= 2, got {n_samples!r}",
+        )
     return fs, amp
 
 
@@ -154,8 +159,11 @@ def random_noise(
     W = np.fft.rfft(w)
     f = np.fft.rfftfreq(n, 1.0 / fs)
     W[(f < lo) | (f > hi)] = 0.0
-    require(np.any(W != 0), f"band_hz {band_hz!r} contains no FFT bin of a {n}-sample record "
-                            f"(bin spacing {fs / n:g} Hz); widen the band or lengthen duration_s")
+    require(
+        np.any(W != 0),
+        f"band_hz {band_hz!r} contains no FFT bin of a {n}-sample record "
+        f"(bin spacing {fs / n:g} Hz); widen the band or lengthen duration_s",
+    )
     u = np.fft.irfft(W, n)
     u *= amp / np.max(np.abs(u))
     return Excitation(u, fs, (lo, hi), "noise", seed=seed)
@@ -224,17 +232,24 @@ def multisine(
     per = require_finite_positive("period_s", period_s, "s")
     N = int(round(per * fs))
     require(N >= 4, f"period_s * fs_hz must give at least 4 samples per period, got {N}")
-    require(isinstance(n_periods, (int, np.integer)) and n_periods >= 1,
-            f"n_periods must be an integer >= 1, got {n_periods!r}")
-    require(isinstance(line_step, (int, np.integer)) and line_step >= 1,
-            f"line_step must be an integer >= 1, got {line_step!r}")
+    require(
+        isinstance(n_periods, (int, np.integer)) and n_periods >= 1,
+        f"n_periods must be an integer >= 1, got {n_periods!r}",
+    )
+    require(
+        isinstance(line_step, (int, np.integer)) and line_step >= 1,
+        f"line_step must be an integer >= 1, got {line_step!r}",
+    )
     lo, hi = check_band(band_hz, fs)
     df = fs / N
     k_lo = max(1, int(math.ceil(lo / df - 1e-9)))
     k_hi = min(int(math.floor(hi / df + 1e-9)), (N - 1) // 2)
     lines = np.arange(k_lo, k_hi + 1, line_step)
-    require(lines.size >= 1, f"band_hz {band_hz!r} contains no line of a period of {N} samples "
-                             f"(resolution {df:g} Hz); widen the band or lengthen period_s")
+    require(
+        lines.size >= 1,
+        f"band_hz {band_hz!r} contains no line of a period of {N} samples "
+        f"(resolution {df:g} Hz); widen the band or lengthen period_s",
+    )
     if phases == "schroeder":
         phi = schroeder_phases(lines.size)
     elif phases == "random":

@@ -68,30 +68,49 @@ class IdentConfig:
         is judged.
     """
 
-    excitation: str = param("noise", "1", "paper Sec. IV: band-limited random noise; 'multisine' is leakage-free",
-                            "choice")
+    excitation: str = param(
+        "noise", "1", "paper Sec. IV: band-limited random noise; 'multisine' is leakage-free", "choice"
+    )
     amplitude_vpk: float = param(0.5, "V", "paper Sec. IV: ~0.5 Vpk band-limited noise into each axis", "sure")
     band_lo_hz: float = param(1.0, "Hz", "lower edge of the excitation band (below the fitted band)", "choice")
-    band_hi_hz: float = param(5000.0, "Hz", "upper edge of the excitation band (covers the 2 kHz fit band, "
-                                            "towards the 10 kHz sensor pole)", "choice")
-    resolution_hz: float = param(0.25, "Hz", "<= 2 zeta f_n / 20 for x (5.1 Hz half-power bandwidth): "
-                                             "Hann leakage adds < 1 % damping", "choice")
+    band_hi_hz: float = param(
+        5000.0,
+        "Hz",
+        "upper edge of the excitation band (covers the 2 kHz fit band, towards the 10 kHz sensor pole)",
+        "choice",
+    )
+    resolution_hz: float = param(
+        0.25, "Hz", "<= 2 zeta f_n / 20 for x (5.1 Hz half-power bandwidth): Hann leakage adds < 1 % damping", "choice"
+    )
     n_averages: int = param(8, "1", "Welch segments (noise) or steady-state periods (multisine)", "choice")
     overlap: float = param(0.5, "1", "Welch segment overlap (Hann)", "choice")
     settle_s: float = param(0.5, "s", "dropped start of the record: 8 decay times 1/(zeta wn) of x", "choice")
-    fit_lo_hz: float = param(10.0, "Hz", "lower edge of the fitted/compared band: 1.7 decades below the 570 Hz "
-                             "mode, where its response is flat (the DC gain)", "choice")
-    fit_hi_hz: float = param(2000.0, "Hz", "upper edge of the fitted/compared band: 3.5x the 578 Hz mode, below "
-                             "the 20 kHz controller's Nyquist band", "choice")
+    fit_lo_hz: float = param(
+        10.0,
+        "Hz",
+        "lower edge of the fitted/compared band: 1.7 decades below the 570 Hz "
+        "mode, where its response is flat (the DC gain)",
+        "choice",
+    )
+    fit_hi_hz: float = param(
+        2000.0,
+        "Hz",
+        "upper edge of the fitted/compared band: 3.5x the 578 Hz mode, below the 20 kHz controller's Nyquist band",
+        "choice",
+    )
     order: int = param(2, "1", "paper Sec. IV: second-order model per axis", "sure")
     refine: bool = param(True, "1", "refine the subspace fit by nonlinear least squares", "choice")
     weighting: str = param("none", "1", "NLS residual weights: none | relative | std (see twin.ident.fit)", "choice")
-    fix_dc_gain: bool = param(True, "1", "paper Sec. IV: models normalised to DC gain 0 dB (b0 = a0); here G(0) is "
-                                         "fixed to the gain measured over fit_lo_hz..2 fit_lo_hz (unconstrained, "
-                                         "the x fit's DC gain wandered by ~0.1 dB)", "choice")
+    fix_dc_gain: bool = param(
+        True,
+        "1",
+        "paper Sec. IV: models normalised to DC gain 0 dB (b0 = a0); here G(0) is "
+        "fixed to the gain measured over fit_lo_hz..2 fit_lo_hz (unconstrained, "
+        "the x fit's DC gain wandered by ~0.1 dB)",
+        "choice",
+    )
     resonance_window: float = param(0.05, "1", "±5 % of f_n: the foundation's looser resonance tolerances", "choice")
-    coupling_hi_hz: float = param(100.0, "Hz", "cross-coupling judged 10 Hz..this (foundation: below 100 Hz)",
-                                  "choice")
+    coupling_hi_hz: float = param(100.0, "Hz", "cross-coupling judged 10 Hz..this (foundation: below 100 Hz)", "choice")
 
     def validate(self, fs_hz: float | None = None) -> "IdentConfig":
         """Check the settings and their consistency (the fitted band inside the excitation band, …);
@@ -103,27 +122,48 @@ class IdentConfig:
             Sample rate of the experiment (Hz); when given, the excitation band must also end at or
             below its Nyquist frequency ``fs_hz / 2``.
         """
-        require(self.excitation in ("noise", "multisine"),
-                f"ident.excitation must be 'noise' or 'multisine', got {self.excitation!r}")
-        for name in ("amplitude_vpk", "resolution_hz", "band_hi_hz", "fit_hi_hz", "fit_lo_hz", "coupling_hi_hz",
-                     "resonance_window"):
+        require(
+            self.excitation in ("noise", "multisine"),
+            f"ident.excitation must be 'noise' or 'multisine', got {self.excitation!r}",
+        )
+        for name in (
+            "amplitude_vpk",
+            "resolution_hz",
+            "band_hi_hz",
+            "fit_hi_hz",
+            "fit_lo_hz",
+            "coupling_hi_hz",
+            "resonance_window",
+        ):
             require_finite_positive(f"ident.{name}", getattr(self, name))
-        require(math.isfinite(self.settle_s) and self.settle_s >= 0, f"ident.settle_s must be >= 0 s, got {self.settle_s}")
+        require(
+            math.isfinite(self.settle_s) and self.settle_s >= 0, f"ident.settle_s must be >= 0 s, got {self.settle_s}"
+        )
         require(0 <= self.overlap < 1, f"ident.overlap must be in [0, 1), got {self.overlap}")
         lo_avg = 2 if self.excitation == "noise" else 1
-        require(isinstance(self.n_averages, int) and self.n_averages >= lo_avg,
-                f"ident.n_averages must be an integer >= {lo_avg} for {self.excitation} excitation, got {self.n_averages!r}")
+        require(
+            isinstance(self.n_averages, int) and self.n_averages >= lo_avg,
+            f"ident.n_averages must be an integer >= {lo_avg} for {self.excitation} excitation, got {self.n_averages!r}",
+        )
         if isinstance(self.order, bool) or not isinstance(self.order, int) or self.order < 1:
             raise ConfigError(f"ident.order must be an integer >= 1 (number of states), got {self.order!r}")
-        require(self.weighting in ("none", "relative", "std"),
-                f"ident.weighting must be 'none', 'relative' or 'std', got {self.weighting!r}")
-        require(self.band_lo_hz >= 0 and self.band_lo_hz < self.band_hi_hz,
-                f"ident.band_lo_hz must be in [0, band_hi_hz), got {self.band_lo_hz}")
-        require(self.band_lo_hz <= self.fit_lo_hz < self.fit_hi_hz <= self.band_hi_hz,
-                f"the fitted band ident.fit_lo_hz..fit_hi_hz ({self.fit_lo_hz:g}..{self.fit_hi_hz:g} Hz) must lie "
-                f"inside the excitation band ident.band_lo_hz..band_hi_hz ({self.band_lo_hz:g}..{self.band_hi_hz:g} Hz)")
-        require(self.resolution_hz < self.fit_hi_hz - self.fit_lo_hz,
-                f"ident.resolution_hz must be well below the fitted band width, got {self.resolution_hz}")
+        require(
+            self.weighting in ("none", "relative", "std"),
+            f"ident.weighting must be 'none', 'relative' or 'std', got {self.weighting!r}",
+        )
+        require(
+            self.band_lo_hz >= 0 and self.band_lo_hz < self.band_hi_hz,
+            f"ident.band_lo_hz must be in [0, band_hi_hz), got {self.band_lo_hz}",
+        )
+        require(
+            self.band_lo_hz <= self.fit_lo_hz < self.fit_hi_hz <= self.band_hi_hz,
+            f"the fitted band ident.fit_lo_hz..fit_hi_hz ({self.fit_lo_hz:g}..{self.fit_hi_hz:g} Hz) must lie "
+            f"inside the excitation band ident.band_lo_hz..band_hi_hz ({self.band_lo_hz:g}..{self.band_hi_hz:g} Hz)",
+        )
+        require(
+            self.resolution_hz < self.fit_hi_hz - self.fit_lo_hz,
+            f"ident.resolution_hz must be well below the fitted band width, got {self.resolution_hz}",
+        )
         if fs_hz is not None:
             check_band((self.band_lo_hz, self.band_hi_hz), fs_hz, "ident.band_lo_hz..band_hi_hz")
         return self
@@ -135,8 +175,12 @@ class IdentConfig:
         0.2 dB and ζ by up to 8 % over seeds.)"""
         import dataclasses
 
-        return dataclasses.replace(self, resolution_hz=max(self.resolution_hz, 0.5),
-                                   n_averages=min(self.n_averages, 3), settle_s=min(self.settle_s, 0.4))
+        return dataclasses.replace(
+            self,
+            resolution_hz=max(self.resolution_hz, 0.5),
+            n_averages=min(self.n_averages, 3),
+            settle_s=min(self.settle_s, 0.4),
+        )
 
 
 @dataclass
@@ -170,8 +214,11 @@ def expected_delay_us(stage_config, axis: str) -> float:
         ``"x"`` or ``"y"``.
     """
     fs = stage_config.physics.fs_hz
-    return 0.5e6 / fs + 1e6 / (2 * math.pi * stage_config.sensor.bandwidth_hz) + getattr(
-        stage_config.scanner, axis).io_delay_us
+    return (
+        0.5e6 / fs
+        + 1e6 / (2 * math.pi * stage_config.sensor.bandwidth_hz)
+        + getattr(stage_config.scanner, axis).io_delay_us
+    )
 
 
 @dataclass
@@ -277,8 +324,8 @@ def estimate_axis_frf(rec: AxisRecord, cfg: IdentConfig) -> FRFData:
         The settings it was run with (estimator, resolution, overlap, excitation band).
     """
     j = AXES.index(rec.axis)
-    u = rec.u_v[rec.skip:, j]
-    y = rec.sensor_um[rec.skip:]
+    u = rec.u_v[rec.skip :, j]
+    y = rec.sensor_um[rec.skip :]
     fs = rec.excitation.fs_hz
     band = (cfg.band_lo_hz, cfg.band_hi_hz)
     if cfg.excitation == "noise":
@@ -391,7 +438,8 @@ class StageIdentification:
         if stage_config is not None:
             a = getattr(stage_config.scanner, axis)
             out.update(
-                configured_f_n_hz=a.f_n_hz, configured_zeta=a.zeta,
+                configured_f_n_hz=a.f_n_hz,
+                configured_zeta=a.zeta,
                 f_n_error_pct=100 * (out["f_n_hz"] / a.f_n_hz - 1),
                 zeta_error_pct=100 * (out["zeta"] / a.zeta - 1),
                 expected_delay_us=expected_delay_us(stage_config, axis),
@@ -405,15 +453,22 @@ def _fit_axis(frf, j: int, ax: str, cfg, band, references, fits, cmps, refs, dc)
 
     d = frf.channel(j, j)
     dc[ax] = low_frequency_gain(d, cfg.fit_lo_hz)
-    fits[ax] = fit_model(d, cfg.order, band_hz=band, refine=cfg.refine, weighting=cfg.weighting,
-                         dc_gain=dc[ax] if cfg.fix_dc_gain else None)
+    fits[ax] = fit_model(
+        d,
+        cfg.order,
+        band_hz=band,
+        refine=cfg.refine,
+        weighting=cfg.weighting,
+        dc_gain=dc[ax] if cfg.fix_dc_gain else None,
+    )
     fits[ax].info["dc_gain_measured"] = dc[ax]
     ref = refs[ax] = (references or {}).get(ax) or reference_model(ax)
     cmps[ax] = compare_models(fits[ax], ref, band_hz=band, resonance_window=cfg.resonance_window)
 
 
-def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progress_factory=None,
-                   references: dict | None = None) -> StageIdentification:
+def identify_stage(
+    stage, cfg: IdentConfig | None = None, seed: int = 0, progress_factory=None, references: dict | None = None
+) -> StageIdentification:
     """Run the experiment on both axes of ``stage``, estimate the 2x2 FRF, fit, compare.
 
     Parameters
@@ -452,8 +507,5 @@ def identify_stage(stage, cfg: IdentConfig | None = None, seed: int = 0, progres
             if b is not None:
                 b.update(1)
     cband = (cfg.fit_lo_hz, cfg.coupling_hi_hz)
-    cross = {
-        "y_from_x": cross_coupling_db(frf, 1, 0, cband),
-        "x_from_y": cross_coupling_db(frf, 0, 1, cband),
-    }
+    cross = {"y_from_x": cross_coupling_db(frf, 1, 0, cband), "x_from_y": cross_coupling_db(frf, 0, 1, cband)}
     return StageIdentification(frf, fits, cmps, cross, records, cfg, refs)

@@ -205,9 +205,11 @@ def _select(frf: FRFData, band_hz):
         except (TypeError, ValueError):
             raise ConfigError(f"band_hz must be a pair (f_lo, f_hi) in Hz, got {band_hz!r}") from None
         require(0 <= lo < hi, f"band_hz must satisfy 0 <= f_lo < f_hi (Hz), got {band_hz!r}")
-        require(hi <= float(np.max(f)) * (1 + 1e-9) and lo >= 0,
-                f"band_hz {band_hz!r} reaches beyond the data ({f.min():g}..{f.max():g} Hz); "
-                f"allowed f_hi <= {f.max():g} Hz")
+        require(
+            hi <= float(np.max(f)) * (1 + 1e-9) and lo >= 0,
+            f"band_hz {band_hz!r} reaches beyond the data ({f.min():g}..{f.max():g} Hz); "
+            f"allowed f_hi <= {f.max():g} Hz",
+        )
         ok &= (f >= lo) & (f <= hi)
     else:
         lo, hi = float(f[ok].min()) if np.any(ok) else 0.0, float(f[ok].max()) if np.any(ok) else 0.0
@@ -224,17 +226,21 @@ def _weights(frf: FRFData, ok, weighting) -> np.ndarray:
             w = np.ones(H.shape)
         elif weighting == "std":
             s = frf.H_std[ok]
-            require(np.all(np.isfinite(s)) and np.all(s > 0),
-                    "weighting='std' needs finite, positive H_std at every fitted frequency "
-                    "(noise-free or single-average data has none); use 'relative'")
+            require(
+                np.all(np.isfinite(s)) and np.all(s > 0),
+                "weighting='std' needs finite, positive H_std at every fitted frequency "
+                "(noise-free or single-average data has none); use 'relative'",
+            )
             w = 1.0 / s
         else:
             raise ConfigError(f"weighting must be 'relative', 'none', 'std' or an array, got {weighting!r}")
     else:
         w = np.asarray(weighting, dtype=float)
         if w.ndim == 1:
-            require(w.shape[0] == frf.f_hz.shape[0],
-                    f"weighting array must have one value per frequency ({frf.f_hz.shape[0]}), got {w.shape}")
+            require(
+                w.shape[0] == frf.f_hz.shape[0],
+                f"weighting array must have one value per frequency ({frf.f_hz.shape[0]}), got {w.shape}",
+            )
             w = np.broadcast_to(w[ok][:, None, None], H.shape)
         else:
             require(w.shape == frf.H.shape, f"weighting array must have shape {frf.H.shape} or (nf,), got {w.shape}")
@@ -298,13 +304,17 @@ def subspace_fit(
     ok, band = _select(frf, band_hz)
     p, m = frf.shape
     q = max(2 * n, n + 2) if block_rows is None else block_rows
-    require(isinstance(q, (int, np.integer)) and q * p > n,
-            f"block_rows must be an integer with block_rows * outputs > order ({n}), got {block_rows!r}")
+    require(
+        isinstance(q, (int, np.integer)) and q * p > n,
+        f"block_rows must be an integer with block_rows * outputs > order ({n}), got {block_rows!r}",
+    )
     f = frf.f_hz[ok]
     M = f.size
-    require(2 * M * m >= q * (m + p) + n,
-            f"too few frequencies in the band: {M} frequencies with block_rows = {q} for order {n}; "
-            f"need at least {math.ceil((q * (m + p) + n) / (2 * m))}")
+    require(
+        2 * M * m >= q * (m + p) + n,
+        f"too few frequencies in the band: {M} frequencies with block_rows = {q} for order {n}; "
+        f"need at least {math.ceil((q * (m + p) + n) / (2 * m))}",
+    )
     G = frf.H[ok]  # (M, p, m)
     w = 2 * np.pi * f
     if alpha_rad_s is None:
@@ -323,7 +333,7 @@ def subspace_fit(
     stack = np.vstack([Wr, Gr])
     R = np.linalg.qr(stack.T, mode="r")
     L = R.T
-    L22 = L[q * m:, q * m:q * m + q * p]
+    L22 = L[q * m :, q * m : q * m + q * p]
     U, sv, _ = np.linalg.svd(L22)
     Us = U[:, :n]
     Cd = Us[:p, :]
@@ -410,7 +420,11 @@ class _Modal:
         s = 1j * w[:, None, None, None]
         H = np.broadcast_to(self.D, (w.size,) + self.D.shape).astype(complex)
         if self.wn.size:
-            den = s**2 + 2 * self.zeta[None, :, None, None] * self.wn[None, :, None, None] * s + self.wn[None, :, None, None] ** 2
+            den = (
+                s**2
+                + 2 * self.zeta[None, :, None, None] * self.wn[None, :, None, None] * s
+                + self.wn[None, :, None, None] ** 2
+            )
             H = H + np.sum((self.R1[None] * s + self.R0[None]) / den, axis=1)
         if self.pr.size:
             H = H + np.sum(self.Rr[None] / (s - self.pr[None, :, None, None]), axis=1)
@@ -443,8 +457,15 @@ def _ss_to_modal(A, B, C, D) -> _Modal:
             pr.append(lk.real)
             Rr.append(Rk.real)
     e = np.zeros((0, p, m))
-    return _Modal(np.array(wn), np.array(ze), np.array(R1) if R1 else e, np.array(R0) if R0 else e,
-                  np.array(pr), np.array(Rr) if Rr else e, D.copy())
+    return _Modal(
+        np.array(wn),
+        np.array(ze),
+        np.array(R1) if R1 else e,
+        np.array(R0) if R0 else e,
+        np.array(pr),
+        np.array(Rr) if Rr else e,
+        D.copy(),
+    )
 
 
 def _dc_feedthrough(md: _Modal, G0: np.ndarray) -> np.ndarray:
@@ -458,20 +479,27 @@ def _dc_feedthrough(md: _Modal, G0: np.ndarray) -> np.ndarray:
 
 
 def _pack(md: _Modal, wref: float, feedthrough: bool) -> np.ndarray:
-    parts = [np.log(md.wn / wref), md.zeta, (md.R1 / wref).ravel(), (md.R0 / wref**2).ravel(),
-             md.pr / wref, (md.Rr / wref).ravel()]
+    parts = [
+        np.log(md.wn / wref),
+        md.zeta,
+        (md.R1 / wref).ravel(),
+        (md.R0 / wref**2).ravel(),
+        md.pr / wref,
+        (md.Rr / wref).ravel(),
+    ]
     if feedthrough:
         parts.append(md.D.ravel())
     return np.concatenate([np.ravel(x) for x in parts])
 
 
-def _unpack(x: np.ndarray, npair: int, nreal: int, p: int, m: int, wref: float, feedthrough: bool,
-            G0: np.ndarray | None = None) -> _Modal:
+def _unpack(
+    x: np.ndarray, npair: int, nreal: int, p: int, m: int, wref: float, feedthrough: bool, G0: np.ndarray | None = None
+) -> _Modal:
     i = 0
 
     def take(k):
         nonlocal i
-        v = x[i:i + k]
+        v = x[i : i + k]
         i += k
         return v
 
@@ -609,8 +637,17 @@ def fit_model(
         ``order < 1``, a band outside the data, too few frequencies, bad weights.
     """
     n = _check_order(order)
-    A, B, C, D, info = subspace_fit(frf, n, band_hz=band_hz, block_rows=block_rows, alpha_rad_s=alpha_rad_s,
-                                    feedthrough=feedthrough, stable=stable, weighting=weighting, dc_gain=dc_gain)
+    A, B, C, D, info = subspace_fit(
+        frf,
+        n,
+        band_hz=band_hz,
+        block_rows=block_rows,
+        alpha_rad_s=alpha_rad_s,
+        feedthrough=feedthrough,
+        stable=stable,
+        weighting=weighting,
+        dc_gain=dc_gain,
+    )
     ok, band = _select(frf, band_hz)
     f = frf.f_hz[ok]
     w = 2 * np.pi * f
@@ -629,14 +666,20 @@ def fit_model(
             e = (_unpack(x, npair, nreal, p, m, wref, feedthrough, G0).response(w) - G) * wts
             return np.concatenate([e.real.ravel(), e.imag.ravel()])
 
-        sol = optimize.least_squares(resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev,
-                                           xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        sol = optimize.least_squares(
+            resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12
+        )
         r0 = float(np.sum(resid(x0) ** 2))
         if np.all(np.isfinite(sol.x)) and sol.cost * 2 <= r0:
             md = _unpack(sol.x, npair, nreal, p, m, wref, feedthrough, G0)
             method = "subspace+nls"
-        info.update(nls_success=bool(sol.success), nls_nfev=int(sol.nfev), nls_cost=float(sol.cost),
-                    subspace_cost=0.5 * r0, nls_status=int(sol.status))
+        info.update(
+            nls_success=bool(sol.success),
+            nls_nfev=int(sol.nfev),
+            nls_cost=float(sol.cost),
+            subspace_cost=0.5 * r0,
+            nls_status=int(sol.status),
+        )
     tf, ss = _modal_to_models(md)
     f_n, zeta, poles, real_poles = _describe(md)
     Hm = md.response(w)
@@ -650,8 +693,19 @@ def fit_model(
     if zeros.size:
         zeros = zeros[np.argsort(zeros.imag)]
     return IdentifiedModel(
-        model=tf, ss=ss, poles_rad_s=poles, f_n_hz=f_n, zeta=zeta, real_poles_rad_s=real_poles,
-        zeros_rad_s=zeros, nmp=zeros.real > 0, fit_error=fit_error,
-        max_mag_err_db=float(np.nanmax(mag)), max_phase_err_deg=float(np.max(ph)),
-        order=n, band_hz=band, method=method, info=info,
+        model=tf,
+        ss=ss,
+        poles_rad_s=poles,
+        f_n_hz=f_n,
+        zeta=zeta,
+        real_poles_rad_s=real_poles,
+        zeros_rad_s=zeros,
+        nmp=zeros.real > 0,
+        fit_error=fit_error,
+        max_mag_err_db=float(np.nanmax(mag)),
+        max_phase_err_deg=float(np.max(ph)),
+        order=n,
+        band_hz=band,
+        method=method,
+        info=info,
     )

@@ -140,14 +140,21 @@ class FRFData:
             largest ordinary coherence over the inputs.
         """
         frfs = list(frfs)
-        require(len(frfs) >= 1 and all(f.shape[1] == 1 for f in frfs),
-                "stack_inputs needs single-input FRFs (one experiment per input)")
+        require(
+            len(frfs) >= 1 and all(f.shape[1] == 1 for f in frfs),
+            "stack_inputs needs single-input FRFs (one experiment per input)",
+        )
         f0 = frfs[0].f_hz
-        require(all(f.f_hz.shape == f0.shape and np.allclose(f.f_hz, f0) for f in frfs),
-                "stack_inputs needs the same frequencies in every FRF")
+        require(
+            all(f.f_hz.shape == f0.shape and np.allclose(f.f_hz, f0) for f in frfs),
+            "stack_inputs needs the same frequencies in every FRF",
+        )
         cat = lambda name: np.concatenate([getattr(f, name) for f in frfs], axis=2)  # noqa: E731
         return replace(
-            frfs[0], H=cat("H"), coherence=cat("coherence"), H_std=cat("H_std"),
+            frfs[0],
+            H=cat("H"),
+            coherence=cat("coherence"),
+            H_std=cat("H_std"),
             multiple_coherence=np.max(cat("coherence"), axis=2),
             n_averages=min(f.n_averages for f in frfs),
         )
@@ -181,8 +188,17 @@ def frf_of_model(sys, f_hz) -> FRFData:
         H = H[None, None, :]
     H = np.moveaxis(H.reshape(sys.noutputs, sys.ninputs, f.size), -1, 0)
     one = np.ones(H.shape)
-    return FRFData(f, H, one, np.ones(H.shape[:2]), np.zeros(H.shape), float("nan"),
-                   float(np.min(np.diff(f))) if f.size > 1 else float("nan"), 0, "model")
+    return FRFData(
+        f,
+        H,
+        one,
+        np.ones(H.shape[:2]),
+        np.zeros(H.shape),
+        float("nan"),
+        float(np.min(np.diff(f))) if f.size > 1 else float("nan"),
+        0,
+        "model",
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -203,8 +219,10 @@ def _check_uy(u, y, fs_hz):
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     u = _as_2d("u", u)
     y = _as_2d("y", y)
-    require(u.shape[0] == y.shape[0],
-            f"u and y must have the same number of samples (rows); got u: {u.shape[0]}, y: {y.shape[0]}")
+    require(
+        u.shape[0] == y.shape[0],
+        f"u and y must have the same number of samples (rows); got u: {u.shape[0]}, y: {y.shape[0]}",
+    )
     return u, y, fs
 
 
@@ -289,10 +307,11 @@ def estimate_frf(
     u, y, fs = _check_uy(u, y, fs_hz)
     n, m = u.shape
     p = y.shape[1]
-    require(isinstance(min_averages, (int, np.integer)) and min_averages >= 1,
-            f"min_averages must be an integer >= 1, got {min_averages!r}")
-    require(isinstance(overlap, (int, float)) and 0.0 <= overlap < 1.0,
-            f"overlap must be in [0, 1), got {overlap!r}")
+    require(
+        isinstance(min_averages, (int, np.integer)) and min_averages >= 1,
+        f"min_averages must be an integer >= 1, got {min_averages!r}",
+    )
+    require(isinstance(overlap, (int, float)) and 0.0 <= overlap < 1.0, f"overlap must be in [0, 1), got {overlap!r}")
     if resolution_hz is not None and nperseg is not None:
         raise ConfigError("give either resolution_hz or nperseg, not both")
     if resolution_hz is not None:
@@ -300,8 +319,9 @@ def estimate_frf(
         nperseg = int(math.ceil(fs / res - 1e-9))
     elif nperseg is None:
         nperseg = max(2, (n // 4) // 2 * 2)
-    require(isinstance(nperseg, (int, np.integer)) and nperseg >= 2,
-            f"nperseg must be an integer >= 2, got {nperseg!r}")
+    require(
+        isinstance(nperseg, (int, np.integer)) and nperseg >= 2, f"nperseg must be an integer >= 2, got {nperseg!r}"
+    )
     need = nperseg + (min_averages - 1) * (nperseg - int(math.floor(overlap * nperseg)))
     if n < need:
         best = fs * (1 + (min_averages - 1) * (1 - overlap)) / n
@@ -431,17 +451,24 @@ def estimate_frf_periodic(
     u, y, fs = _check_uy(u, y, fs_hz)
     n, m = u.shape
     p = y.shape[1]
-    require(isinstance(period_samples, (int, np.integer)) and period_samples >= 4,
-            f"period_samples must be an integer >= 4, got {period_samples!r}")
-    require(isinstance(skip_periods, (int, np.integer)) and skip_periods >= 0,
-            f"skip_periods must be an integer >= 0, got {skip_periods!r}")
+    require(
+        isinstance(period_samples, (int, np.integer)) and period_samples >= 4,
+        f"period_samples must be an integer >= 4, got {period_samples!r}",
+    )
+    require(
+        isinstance(skip_periods, (int, np.integer)) and skip_periods >= 0,
+        f"skip_periods must be an integer >= 0, got {skip_periods!r}",
+    )
     N = int(period_samples)
     P = n // N - skip_periods
-    require(P >= 1, f"too few samples: period_samples = {N} with skip_periods = {skip_periods} needs at least "
-                    f"{(skip_periods + 1) * N} samples, the record has {n}")
+    require(
+        P >= 1,
+        f"too few samples: period_samples = {N} with skip_periods = {skip_periods} needs at least "
+        f"{(skip_periods + 1) * N} samples, the record has {n}",
+    )
     start = skip_periods * N
-    seg_u = u[start:start + P * N].reshape(P, N, m)
-    seg_y = y[start:start + P * N].reshape(P, N, p)
+    seg_u = u[start : start + P * N].reshape(P, N, m)
+    seg_y = y[start : start + P * N].reshape(P, N, p)
     U = np.fft.rfft(seg_u, axis=1)  # (P, nb, m)
     Y = np.fft.rfft(seg_y, axis=1)
     Um = U.mean(axis=0)  # (nb, m)
@@ -453,8 +480,10 @@ def estimate_frf_periodic(
         k = k[k > 0]
     else:
         k = np.asarray(lines, dtype=int)
-        require(k.ndim == 1 and k.size >= 1 and k.min() >= 1 and k.max() < N / 2,
-                f"lines must be FFT bins in [1, {N // 2 - 1 if N % 2 == 0 else N // 2}] of a {N}-sample period")
+        require(
+            k.ndim == 1 and k.size >= 1 and k.min() >= 1 and k.max() < N / 2,
+            f"lines must be FFT bins in [1, {N // 2 - 1 if N % 2 == 0 else N // 2}] of a {N}-sample period",
+        )
     f = k * fs / N
     if band_hz is not None:
         lo, hi = check_band(band_hz, fs)
@@ -465,9 +494,11 @@ def estimate_frf_periodic(
     dominant = pw >= 1e-6 * pw.max(axis=1, keepdims=True)
     if m > 1:
         shared = dominant.sum(axis=1) > 1
-        require(not np.any(shared),
-                f"{int(shared.sum())} lines are excited by more than one input; the periodic estimator needs "
-                f"each line excited by one input only (separate experiments or interleaved lines)")
+        require(
+            not np.any(shared),
+            f"{int(shared.sum())} lines are excited by more than one input; the periodic estimator needs "
+            f"each line excited by one input only (separate experiments or interleaved lines)",
+        )
     nf = k.size
     H = np.full((nf, p, m), np.nan + 0j)
     coh = np.zeros((nf, p, m))

@@ -172,7 +172,7 @@ def record_loop_width_percent(u, y, bins: int = LOOP_BINS) -> float | None:
     lo, hi = int(np.argmin(u)), int(np.argmax(u))
     first, second = sorted((lo, hi))
     middle = slice(first, second + 1)
-    outer = np.r_[second:u.size, 1:first + 1]  # the cycle closes on itself (its ends are the same reversal)
+    outer = np.r_[second : u.size, 1 : first + 1]  # the cycle closes on itself (its ends are the same reversal)
     up, down = (middle, outer) if lo < hi else (outer, middle)
     edges = np.linspace(u.min(), u.max(), bins + 1)
     up_u, up_y = _binned_branch(u[up], y[up], edges)
@@ -307,8 +307,16 @@ def _weight_width(a: float) -> float:
     return PrandtlIshlinskii.uniform_loop_width_percent(c, HYSTERESIS_PLAYS)
 
 
-def fit_drive_chain(u, y_um, fs_hz: float, full_range_v: float, t0_s: float,
-                    creep_from: slice | None, loops_in: slice | None, lag_s: float = 0.0) -> QuasiStaticFit:
+def fit_drive_chain(
+    u,
+    y_um,
+    fs_hz: float,
+    full_range_v: float,
+    t0_s: float,
+    creep_from: slice | None,
+    loops_in: slice | None,
+    lag_s: float = 0.0,
+) -> QuasiStaticFit:
     """Fit the twin's drive chain (module docstring) to one axis of a quasi-static record.
 
     1. ``gamma`` (when ``creep_from`` is given): the bounded scalar search that best explains
@@ -360,13 +368,15 @@ def fit_drive_chain(u, y_um, fs_hz: float, full_range_v: float, t0_s: float,
     basis = _ChainBasis(u_in, fs_hz, full_range_v, t0_s, with_creep=creep_from is not None)
     gamma = None
     if creep_from is not None:
+
         def held_residual(g_):
             gain, a_ = basis.least_squares(y, g_)
             r = y[creep_from] - gain * basis.chain(a_, g_)[creep_from]
             return float(np.std(r))
 
-        gamma = float(minimize_scalar(held_residual, bounds=(0.0, GAMMA_MAX), method="bounded",
-                                      options={"xatol": 1e-6}).x)
+        gamma = float(
+            minimize_scalar(held_residual, bounds=(0.0, GAMMA_MAX), method="bounded", options={"xatol": 1e-6}).x
+        )
     g_ls, a = basis.least_squares(y, gamma or 0.0)
     if not g_ls > 0:
         raise ConfigError(f"the quasi-static record's sensor does not follow its drive (gain {g_ls:.4g} µm/V)")
@@ -376,13 +386,17 @@ def fit_drive_chain(u, y_um, fs_hz: float, full_range_v: float, t0_s: float,
         top = PrandtlIshlinskii.max_loop_width_percent(HYSTERESIS_PLAYS)
 
         def excess(w):
-            return record_loop_width_percent(u[loops_in], basis.chain(_width_weight(w), gamma or 0.0)[loops_in]) - target
+            return (
+                record_loop_width_percent(u[loops_in], basis.chain(_width_weight(w), gamma or 0.0)[loops_in]) - target
+            )
 
         if excess(0.0) >= 0:
             width = 0.0  # creep alone opens the loop as far as the record's
         elif excess(0.999 * top) <= 0:
-            raise ConfigError(f"the quasi-static record's loop ({target:.3g} % of its travel) is wider than "
-                              f"the twin's hysteresis operator can make ({top:.3g} % at full range)")
+            raise ConfigError(
+                f"the quasi-static record's loop ({target:.3g} % of its travel) is wider than "
+                f"the twin's hysteresis operator can make ({top:.3g} % at full range)"
+            )
         else:
             width = float(brentq(excess, 0.0, 0.999 * top, xtol=1e-6))
         a = _width_weight(width)
@@ -405,8 +419,10 @@ def width_to_parameters(width_percent: float, scanner) -> dict:
     """
     if scanner.drive == "voltage":
         return {"scanner.hysteresis": True, "scanner.hysteresis_voltage_percent": width_percent}
-    return {"scanner.hysteresis": True,
-            "scanner.hysteresis_charge_fraction": width_percent / scanner.hysteresis_voltage_percent}
+    return {
+        "scanner.hysteresis": True,
+        "scanner.hysteresis_charge_fraction": width_percent / scanner.hysteresis_voltage_percent,
+    }
 
 
 @dataclass
@@ -437,8 +453,9 @@ class QuasiStaticAxis:
     hold_s: float
 
 
-def identify_axis(record, axis: str, full_range_v: float, t0_s: float, hold_min_s: float,
-                  lag_s: float = 0.0) -> QuasiStaticAxis:
+def identify_axis(
+    record, axis: str, full_range_v: float, t0_s: float, hold_min_s: float, lag_s: float = 0.0
+) -> QuasiStaticAxis:
     """Fit the drive chain to one excited axis of a quasi-static record (:func:`fit_drive_chain`).
 
     Creep is fitted when the axis' drive holds a step for ``hold_min_s`` or longer, over the

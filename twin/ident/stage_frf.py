@@ -70,8 +70,15 @@ class StageFRF:
         return self.H[:, i, 1 - i]
 
 
-def measure_stage_frf(stage, f_lo_hz: float = 10.0, f_hi_hz: float = 2000.0, period_s: float = 1.0,
-                      settle_s: float = 1.0, amplitude_vpk: float = 0.2, progress=None) -> StageFRF:
+def measure_stage_frf(
+    stage,
+    f_lo_hz: float = 10.0,
+    f_hi_hz: float = 2000.0,
+    period_s: float = 1.0,
+    settle_s: float = 1.0,
+    amplitude_vpk: float = 0.2,
+    progress=None,
+) -> StageFRF:
     """Measure the open-loop 2x2 FRF of a :class:`~twin.model.stage.Stage` with multisines.
 
     Each axis is excited in turn (the other held at 0 V) by the Schroeder multisine of
@@ -106,8 +113,9 @@ def measure_stage_frf(stage, f_lo_hz: float = 10.0, f_hi_hz: float = 2000.0, per
         u = np.zeros((len(ex.u_v), 2))
         u[:, j] = ex.u_v
         res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0), progress=progress)
-        d = estimate_frf_periodic(ex.u_v, res.sensor_um, fs, ex.period_samples, skip_periods=settle_periods,
-                                  lines=ex.lines)
+        d = estimate_frf_periodic(
+            ex.u_v, res.sensor_um, fs, ex.period_samples, skip_periods=settle_periods, lines=ex.lines
+        )
         if H is None:
             f_hz = d.f_hz
             H = np.empty((len(f_hz), 2, 2), dtype=complex)

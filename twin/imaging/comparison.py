@@ -53,8 +53,17 @@ IMC_METHODS = ("cav", "lissajous", "rosette")
 #: lead-in lasts at least (its start transient is then exp(-5) = 0.7 % of its first error)
 LEAD_IN_TIME_CONSTANTS = 5.0
 #: the summary keys every row has, in order
-ROW_KEYS = ("method", "controller", "frame_time_s", "e_rms_nm", "image_rms_error_nm", "ssim", "coverage",
-            "step_height_nm", "period_um")
+ROW_KEYS = (
+    "method",
+    "controller",
+    "frame_time_s",
+    "e_rms_nm",
+    "image_rms_error_nm",
+    "ssim",
+    "coverage",
+    "step_height_nm",
+    "period_um",
+)
 
 
 @dataclass
@@ -82,50 +91,93 @@ class MethodBenchSettings:
         Acquisition rate of the image data (Hz); 0 = the controller rate (the paper's 20 kHz).
     """
 
-    radius_um: float = param(field_default(ImagingSettings, "radius_um"), "µm",
-                             "imaging.radius_um's default, the paper's scan radius (Table I); common square side "
-                             "sqrt(2) R", "likely")
-    curves: int = param(field_default(ImagingSettings, "curves"), "1", "imaging.curves' default, the paper's 512 "
-                        "curves: spiral pitch 2R/511 = 23.5 nm sets the resolution", "sure")
-    cav_freqs_hz: list = param([5.0, 30.0, 90.0, 180.0, 360.0], "Hz",
-                               "frame times of the CAV spiral at these rates: the paper's slowest and fastest "
-                               "(Fig. 15: 5-180 Hz) and one beyond", "choice")
+    radius_um: float = param(
+        field_default(ImagingSettings, "radius_um"),
+        "µm",
+        "imaging.radius_um's default, the paper's scan radius (Table I); common square side sqrt(2) R",
+        "likely",
+    )
+    curves: int = param(
+        field_default(ImagingSettings, "curves"),
+        "1",
+        "imaging.curves' default, the paper's 512 curves: spiral pitch 2R/511 = 23.5 nm sets the resolution",
+        "sure",
+    )
+    cav_freqs_hz: list = param(
+        [5.0, 30.0, 90.0, 180.0, 360.0],
+        "Hz",
+        "frame times of the CAV spiral at these rates: the paper's slowest and fastest "
+        "(Fig. 15: 5-180 Hz) and one beyond",
+        "choice",
+    )
     methods: list = param(list(METHODS), "-", "methods compared", "choice")
-    controllers: list = param(list(CONTROLLERS), "-", "ppf+i = PPF + integral with each pattern's shaping; imc = "
-                              "internal-model control, feedback only", "choice")
-    lead_in_s: float = param(0.05, "s", "lead-in of the periodic patterns (not imaged): under the internal model at "
-                             "least LEAD_IN_TIME_CONSTANTS time constants of its slowest resonator pole (1/sigma = "
-                             "1.1-37 ms measured for CAV and Lissajous)", "choice")
-    reconstruction: str = param(field_default(ImagingSettings, "reconstruction"), "-", "image reconstruction "
-                                "(imaging.reconstruction's default): nearest (paper Sec. II-F) or linear (Delaunay)",
-                                "choice")
-    sample_hz: float = param(field_default(ImagingSettings, "sample_hz"), "Hz", "acquisition rate "
-                             "(imaging.sample_hz's default); 0 = the controller rate (paper ~20 kHz). At a frame "
-                             "time T the samples are (path length) / (sample_hz T) apart: above the pixel pitch, "
-                             "pixels go without a sample of their own (coverage < 1)", "choice")
+    controllers: list = param(
+        list(CONTROLLERS),
+        "-",
+        "ppf+i = PPF + integral with each pattern's shaping; imc = internal-model control, feedback only",
+        "choice",
+    )
+    lead_in_s: float = param(
+        0.05,
+        "s",
+        "lead-in of the periodic patterns (not imaged): under the internal model at "
+        "least LEAD_IN_TIME_CONSTANTS time constants of its slowest resonator pole (1/sigma = "
+        "1.1-37 ms measured for CAV and Lissajous)",
+        "choice",
+    )
+    reconstruction: str = param(
+        field_default(ImagingSettings, "reconstruction"),
+        "-",
+        "image reconstruction (imaging.reconstruction's default): nearest (paper Sec. II-F) or linear (Delaunay)",
+        "choice",
+    )
+    sample_hz: float = param(
+        field_default(ImagingSettings, "sample_hz"),
+        "Hz",
+        "acquisition rate "
+        "(imaging.sample_hz's default); 0 = the controller rate (paper ~20 kHz). At a frame "
+        "time T the samples are (path length) / (sample_hz T) apart: above the pixel pitch, "
+        "pixels go without a sample of their own (coverage < 1)",
+        "choice",
+    )
 
     def validate(self) -> "MethodBenchSettings":
         """Check the ranges (raises :class:`ConfigError`); returns ``self``."""
         from twin.imaging.mapping import RECONSTRUCTIONS
 
-        require(isinstance(self.radius_um, (int, float)) and math.isfinite(self.radius_um) and self.radius_um > 0,
-                f"bench.radius_um must be > 0 µm, got {self.radius_um!r}")
-        require(isinstance(self.curves, int) and 8 <= self.curves <= 4096,
-                f"bench.curves must be an integer in [8, 4096], got {self.curves!r}")
-        require(isinstance(self.cav_freqs_hz, list) and len(self.cav_freqs_hz) >= 1
-                and all(isinstance(f, (int, float)) and math.isfinite(f) and f > 0 for f in self.cav_freqs_hz),
-                f"bench.cav_freqs_hz must be a list of frequencies > 0 Hz, got {self.cav_freqs_hz!r}")
+        require(
+            isinstance(self.radius_um, (int, float)) and math.isfinite(self.radius_um) and self.radius_um > 0,
+            f"bench.radius_um must be > 0 µm, got {self.radius_um!r}",
+        )
+        require(
+            isinstance(self.curves, int) and 8 <= self.curves <= 4096,
+            f"bench.curves must be an integer in [8, 4096], got {self.curves!r}",
+        )
+        require(
+            isinstance(self.cav_freqs_hz, list)
+            and len(self.cav_freqs_hz) >= 1
+            and all(isinstance(f, (int, float)) and math.isfinite(f) and f > 0 for f in self.cav_freqs_hz),
+            f"bench.cav_freqs_hz must be a list of frequencies > 0 Hz, got {self.cav_freqs_hz!r}",
+        )
         bad = [m for m in self.methods if m not in METHODS]
-        require(not bad and len(self.methods) >= 1, f"bench.methods must be taken from {', '.join(METHODS)}, got "
-                f"{self.methods!r}")
+        require(
+            not bad and len(self.methods) >= 1,
+            f"bench.methods must be taken from {', '.join(METHODS)}, got {self.methods!r}",
+        )
         bad = [c for c in self.controllers if c not in CONTROLLERS]
-        require(not bad and len(self.controllers) >= 1, f"bench.controllers must be taken from "
-                f"{', '.join(CONTROLLERS)}, got {self.controllers!r}")
-        require(isinstance(self.lead_in_s, (int, float)) and math.isfinite(self.lead_in_s) and 0 <= self.lead_in_s <= 5,
-                f"bench.lead_in_s must be in [0, 5] s, got {self.lead_in_s!r}")
+        require(
+            not bad and len(self.controllers) >= 1,
+            f"bench.controllers must be taken from {', '.join(CONTROLLERS)}, got {self.controllers!r}",
+        )
+        require(
+            isinstance(self.lead_in_s, (int, float)) and math.isfinite(self.lead_in_s) and 0 <= self.lead_in_s <= 5,
+            f"bench.lead_in_s must be in [0, 5] s, got {self.lead_in_s!r}",
+        )
         require_choice("bench.reconstruction", self.reconstruction, RECONSTRUCTIONS)
-        require(isinstance(self.sample_hz, (int, float)) and math.isfinite(self.sample_hz) and self.sample_hz >= 0,
-                f"bench.sample_hz must be >= 0 Hz (0 = the controller rate), got {self.sample_hz!r}")
+        require(
+            isinstance(self.sample_hz, (int, float)) and math.isfinite(self.sample_hz) and self.sample_hz >= 0,
+            f"bench.sample_hz must be >= 0 Hz (0 = the controller rate), got {self.sample_hz!r}",
+        )
         return self
 
     @property
@@ -243,8 +295,16 @@ def _skip(row: dict, reason: str) -> MethodResult:
     return MethodResult(row)
 
 
-def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, controller: str,
-               frame_time_s: float, show_progress: bool = False, imc=None) -> MethodResult:
+def run_method(
+    cfg: StageConfig,
+    loop,
+    bench: MethodBenchSettings,
+    method: str,
+    controller: str,
+    frame_time_s: float,
+    show_progress: bool = False,
+    imc=None,
+) -> MethodResult:
     """Run one method with one controller at one frame time and measure it (module docstring).
 
     Parameters
@@ -293,15 +353,24 @@ def run_method(cfg: StageConfig, loop, bench: MethodBenchSettings, method: str, 
     k0 = traj.frame_start
     path_um = float(np.hypot(np.diff(traj.x_um[k0:]), np.diff(traj.y_um[k0:])).sum())
     sample_hz = s.sample_hz or fs
-    row.update({"curves": s.curves, "radius_um": s.radius_um, "scan_size_um": 2 * s.radius_um,
-                "highest_reference_hz": traj.highest_reference_hz, "lead_in_s": traj.lead_in_s,
-                "pattern_pitch_nm": traj.pitch_um * 1e3, "path_length_um": path_um,
-                "sample_spacing_nm": path_um / (traj.t_total_s * sample_hz) * 1e3})
+    row.update(
+        {
+            "curves": s.curves,
+            "radius_um": s.radius_um,
+            "scan_size_um": 2 * s.radius_um,
+            "highest_reference_hz": traj.highest_reference_hz,
+            "lead_in_s": traj.lead_in_s,
+            "pattern_pitch_nm": traj.pitch_um * 1e3,
+            "path_length_um": path_um,
+            "sample_spacing_nm": path_um / (traj.t_total_s * sample_hz) * 1e3,
+        }
+    )
     custom = None
     if controller == "imc":
         if method not in IMC_METHODS:
-            return _skip(row, f"not run: the internal model serves {', '.join(IMC_METHODS)} (constant reference "
-                         f"frequencies)")
+            return _skip(
+                row, f"not run: the internal model serves {', '.join(IMC_METHODS)} (constant reference frequencies)"
+            )
         s.shaping = "none"  # feedback only
         try:
             d = design_internal_model(StagePlant.from_stage_config(cfg), loop, traj.reference_hz, fs, imc)

@@ -13,9 +13,23 @@ from twin.imaging.result import ScanResult
 from twin.imaging.settings import QUICK, ImagingSettings
 
 
-def image(*, stage=None, loop=None, pattern: str | None = None, sample=None, settings: ImagingSettings | None = None,
-          quick: bool = False, show_progress: bool = False, controller=None, z=None, trajectory=None,
-          on_image=None, image_every_s: float = 2.0, client=None, **imaging) -> ScanResult:
+def image(
+    *,
+    stage=None,
+    loop=None,
+    pattern: str | None = None,
+    sample=None,
+    settings: ImagingSettings | None = None,
+    quick: bool = False,
+    show_progress: bool = False,
+    controller=None,
+    z=None,
+    trajectory=None,
+    on_image=None,
+    image_every_s: float = 2.0,
+    client=None,
+    **imaging,
+) -> ScanResult:
     """Run one AFM image on the twin: the scan's plan, the scanner loop, the lever and contact, the
     acquisition; the images and metrics follow from the result when asked for.
 
@@ -87,9 +101,18 @@ def image(*, stage=None, loop=None, pattern: str | None = None, sample=None, set
     loop = ControllerSettings().controller if loop is None else loop
     s = _settings(settings, pattern, quick, imaging)
     check_against_stage(s, cfg)
-    traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress, on_image=on_image,
-                                    image_every_s=image_every_s, client=client, controller=controller, z=z,
-                                    trajectory=trajectory)
+    traj, run, acq, info = run_scan(
+        cfg,
+        loop,
+        s,
+        show_progress=show_progress,
+        on_image=on_image,
+        image_every_s=image_every_s,
+        client=client,
+        controller=controller,
+        z=z,
+        trajectory=trajectory,
+    )
     return ScanResult(traj, run, acq, info, cfg, loop, s)
 
 
@@ -100,8 +123,10 @@ def _settings(settings, pattern, quick: bool, imaging: dict) -> ImagingSettings:
     names = [f.name for f in dataclasses.fields(ImagingSettings)]
     for name in imaging:
         if name not in names:
-            raise ConfigError(f"twin.image: unknown argument {name!r}{suggestion(name, names)} (the imaging "
-                              f"settings: {', '.join(names)})")
+            raise ConfigError(
+                f"twin.image: unknown argument {name!r}{suggestion(name, names)} (the imaging "
+                f"settings: {', '.join(names)})"
+            )
     changes = {**(QUICK if quick else {}), **({"mode": pattern} if pattern is not None else {}), **imaging}
     for name, value in changes.items():
         setattr(s, name, value)

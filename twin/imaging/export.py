@@ -39,8 +39,10 @@ def parse_formats(text: str) -> tuple[str, ...]:
         return ()
     bad = [n for n in names if n not in EXPORT_FORMATS]
     if bad or not names:
-        raise ConfigError(f"--export / export.formats must be a comma-separated list of {', '.join(EXPORT_FORMATS)} "
-                          f"(or none), got {text!r}")
+        raise ConfigError(
+            f"--export / export.formats must be a comma-separated list of {', '.join(EXPORT_FORMATS)} "
+            f"(or none), got {text!r}"
+        )
     return tuple(dict.fromkeys(names))
 
 
@@ -58,20 +60,35 @@ class ExportSettings:
         gzip level (1-9) of the NeXus file's arrays; 0 writes them uncompressed.
     """
 
-    formats: str = param("gwyddion,nexus", "1", "both by default: Gwyddion files for the image (the tool AFM users view it in) and NeXus NXafm "
-                        "for the whole run (instrument, scan, raw samples, images, truth)", "choice")
-    user_name: str = param("unknown (afm-twin simulation)", "1", "NXafm requires entry/user/name: set your own",
-                           "choice")
-    nexus_gzip: int = param(0, "1", "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB in "
-                                    "0.06 s uncompressed, 26 MB in 0.9 s at level 1 (twin.io.nexus)", "choice")
+    formats: str = param(
+        "gwyddion,nexus",
+        "1",
+        "both by default: Gwyddion files for the image (the tool AFM users view it in) and NeXus NXafm "
+        "for the whole run (instrument, scan, raw samples, images, truth)",
+        "choice",
+    )
+    user_name: str = param(
+        "unknown (afm-twin simulation)", "1", "NXafm requires entry/user/name: set your own", "choice"
+    )
+    nexus_gzip: int = param(
+        0,
+        "1",
+        "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB in "
+        "0.06 s uncompressed, 26 MB in 0.9 s at level 1 (twin.io.nexus)",
+        "choice",
+    )
 
     def validate(self) -> "ExportSettings":
         """Check the format list; returns ``self``."""
         parse_formats(self.formats)
         if not str(self.user_name).strip():
             raise ConfigError("export.user_name must not be empty (NXafm requires a user name)")
-        if not (isinstance(self.nexus_gzip, int) and not isinstance(self.nexus_gzip, bool) and 0 <= self.nexus_gzip <= 9):
-            raise ConfigError(f"export.nexus_gzip must be an integer in 0..9 (0 = no compression), got {self.nexus_gzip!r}")
+        if not (
+            isinstance(self.nexus_gzip, int) and not isinstance(self.nexus_gzip, bool) and 0 <= self.nexus_gzip <= 9
+        ):
+            raise ConfigError(
+                f"export.nexus_gzip must be an integer in 0..9 (0 = no compression), got {self.nexus_gzip!r}"
+            )
         return self
 
     @property
@@ -129,9 +146,24 @@ def _pattern_parameters(s, traj) -> dict:
     return out
 
 
-def nexus_run(cfg, loop, settings, traj, acq, rmap, images: dict, truth, *, identifier: str, start_time, end_time,
-              user_name: str, quality: dict | None = None, partial: bool = False,
-              error_image: np.ndarray | None = None) -> NexusRun:
+def nexus_run(
+    cfg,
+    loop,
+    settings,
+    traj,
+    acq,
+    rmap,
+    images: dict,
+    truth,
+    *,
+    identifier: str,
+    start_time,
+    end_time,
+    user_name: str,
+    quality: dict | None = None,
+    partial: bool = False,
+    error_image: np.ndarray | None = None,
+) -> NexusRun:
     """The NeXus content (:class:`twin.io.nexus.NexusRun`) of one imaging run.
 
     Parameters
@@ -177,43 +209,82 @@ def nexus_run(cfg, loop, settings, traj, acq, rmap, images: dict, truth, *, iden
     feedback = settings.feedback.replace("-", " ")
     mode = settings.mode
     sig = "height" if force else "deflection"
-    what = ("height (minus the z extension, nm) that the z loop needed to hold the lever deflection at its set-point; "
-            "the error image is the deflection minus the set-point" if force else "lever deflection (nm)")
-    desc = (f"Simulated {feedback} contact-mode AFM image of the {name} sample by afm-twin (a MuJoCo digital twin of "
-            f"a piezoelectric tube scanner): {mode} scan, {settings.curves} curves, r = {settings.radius_um:g} µm, "
-            f"{'closed' if settings.closed_loop else 'open'} loop, {settings.tier} tier. The signal is the {what}; "
-            f"the images map the samples onto a {rmap.index.shape[1]} x {rmap.index.shape[0]} grid by "
-            f"{settings.reconstruction} reconstruction, from the planned and from the measured positions.")
+    what = (
+        "height (minus the z extension, nm) that the z loop needed to hold the lever deflection at its set-point; "
+        "the error image is the deflection minus the set-point"
+        if force
+        else "lever deflection (nm)"
+    )
+    desc = (
+        f"Simulated {feedback} contact-mode AFM image of the {name} sample by afm-twin (a MuJoCo digital twin of "
+        f"a piezoelectric tube scanner): {mode} scan, {settings.curves} curves, r = {settings.radius_um:g} µm, "
+        f"{'closed' if settings.closed_loop else 'open'} loop, {settings.tier} tier. The signal is the {what}; "
+        f"the images map the samples onto a {rmap.index.shape[1]} x {rmap.index.shape[0]} grid by "
+        f"{settings.reconstruction} reconstruction, from the planned and from the measured positions."
+    )
     label = sig.capitalize()
-    imgs = [NexusImage(sig, images["planned"], rmap.x_um, rmap.y_um, "nm", f"{label} (planned positions)"),
-            NexusImage(f"{sig}_measured_positions", images["measured"], rmap.x_um, rmap.y_um, "nm",
-                       f"{label} (measured positions)"),
-            NexusImage("height_truth", truth, rmap.x_um, rmap.y_um, "nm", "Truth (tip-convolved height)")]
+    imgs = [
+        NexusImage(sig, images["planned"], rmap.x_um, rmap.y_um, "nm", f"{label} (planned positions)"),
+        NexusImage(
+            f"{sig}_measured_positions", images["measured"], rmap.x_um, rmap.y_um, "nm", f"{label} (measured positions)"
+        ),
+        NexusImage("height_truth", truth, rmap.x_um, rmap.y_um, "nm", "Truth (tip-convolved height)"),
+    ]
     if "linear" in images:
-        imgs.append(NexusImage(f"{sig}_linear", images["linear"], rmap.x_um, rmap.y_um, "nm",
-                               f"{label} (planned positions, linear interpolation)"))
+        imgs.append(
+            NexusImage(
+                f"{sig}_linear",
+                images["linear"],
+                rmap.x_um,
+                rmap.y_um,
+                "nm",
+                f"{label} (planned positions, linear interpolation)",
+            )
+        )
     if error_image is not None:
-        imgs.append(NexusImage("error", error_image, rmap.x_um, rmap.y_um, "nm",
-                               "Error (deflection - set-point, planned positions)"))
+        imgs.append(
+            NexusImage(
+                "error", error_image, rmap.x_um, rmap.y_um, "nm", "Error (deflection - set-point, planned positions)"
+            )
+        )
     collections = {"twin_stage": to_dict(cfg), "twin_controller": to_dict(loop), "twin_scan": to_dict(settings)}
     if quality:
         collections["twin_image_quality"] = quality
     return NexusRun(
-        title=f"afm-twin {mode} scan of {name}", identifier=identifier, start_time=start_time, end_time=end_time,
-        user_name=user_name, scan_mode="contact mode", description=desc,
-        scan_type=NEXUS_SCAN_TYPES.get(mode, "trajectory"), pattern=mode,
+        title=f"afm-twin {mode} scan of {name}",
+        identifier=identifier,
+        start_time=start_time,
+        end_time=end_time,
+        user_name=user_name,
+        scan_mode="contact mode",
+        description=desc,
+        scan_type=NEXUS_SCAN_TYPES.get(mode, "trajectory"),
+        pattern=mode,
         pattern_parameters=_pattern_parameters(settings, traj),
-        region_um=tuple(rmap.extent_um), trajectory_um=np.asarray(acq.planned_um, dtype=float),
-        t_s=np.asarray(acq.t_s, dtype=float), measured_um=np.asarray(acq.measured_um, dtype=float),
-        signal=np.asarray(acq.deflection_nm, dtype=float), signal_name="deflection", images=imgs,
-        cantilever={"spring_constant_n_per_m": cfg.lever.k_n_per_m, "resonance_frequency_hz": cfg.lever.f0_hz,
-                    "tip_radius_nm": cfg.lever.tip_radius_nm},
+        region_um=tuple(rmap.extent_um),
+        trajectory_um=np.asarray(acq.planned_um, dtype=float),
+        t_s=np.asarray(acq.t_s, dtype=float),
+        measured_um=np.asarray(acq.measured_um, dtype=float),
+        signal=np.asarray(acq.deflection_nm, dtype=float),
+        signal_name="deflection",
+        images=imgs,
+        cantilever={
+            "spring_constant_n_per_m": cfg.lever.k_n_per_m,
+            "resonance_frequency_hz": cfg.lever.f0_hz,
+            "tip_radius_nm": cfg.lever.tip_radius_nm,
+        },
         sample_name=name,
-        hardware={"vendor": "afm-twin (simulated instrument)",
-                  "name": "fast AFM: piezoelectric tube scanner (NT-MDT Z50309cl model), capacitive x/y sensors, "
-                          "contact-mode lever; Mahmood, Moheimani & Bhikkaji (2011)",
-                  "model": "afm-twin digital twin"},
-        software_version=own, software_model=model, collections=collections, partial=partial)
+        hardware={
+            "vendor": "afm-twin (simulated instrument)",
+            "name": "fast AFM: piezoelectric tube scanner (NT-MDT Z50309cl model), capacitive x/y sensors, "
+            "contact-mode lever; Mahmood, Moheimani & Bhikkaji (2011)",
+            "model": "afm-twin digital twin",
+        },
+        software_version=own,
+        software_model=model,
+        collections=collections,
+        partial=partial,
+    )
 
 
 def utc_now() -> _dt.datetime:

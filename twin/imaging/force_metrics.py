@@ -87,9 +87,16 @@ def tip_record(acq, cfg, sample=None) -> TipRecord:
     defl = np.asarray(acq.tip_nm, dtype=float)  # the tip's own deflection (the reading's with one lever mode)
     signal = acq.height_nm if acq.height_nm is not None else np.asarray(acq.deflection_nm, dtype=float)
     v = np.gradient(xy, acq.t_s, axis=0) if len(acq.t_s) > 1 else np.zeros_like(xy)
-    return TipRecord(t_s=np.asarray(acq.t_s, dtype=float), height_nm=h, z_nm=z, apex_nm=-cfg.lever.preload_nm + defl,
-                     signal_nm=np.asarray(signal, dtype=float), force_nN=cfg.lever.k_n_per_m * defl,
-                     speed_um_s=np.hypot(v[:, 0], v[:, 1]), step_nm=float(np.ptp(h)) if len(h) else 0.0)
+    return TipRecord(
+        t_s=np.asarray(acq.t_s, dtype=float),
+        height_nm=h,
+        z_nm=z,
+        apex_nm=-cfg.lever.preload_nm + defl,
+        signal_nm=np.asarray(signal, dtype=float),
+        force_nN=cfg.lever.k_n_per_m * defl,
+        speed_um_s=np.hypot(v[:, 0], v[:, 1]),
+        step_nm=float(np.ptp(h)) if len(h) else 0.0,
+    )
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -118,13 +125,19 @@ def contact_loss(rec: TipRecord, look_back: int = 20) -> dict:
     gap = rec.gap_nm
     off = gap > OFF_SURFACE_NM
     runs = _runs(off)
-    after_down = sum(1 for a, _ in runs if a > 0 and
-                     np.max(rec.height_nm[max(0, a - look_back):a + 1]) - rec.height_nm[a] > 0.5 * rec.step_nm)
+    after_down = sum(
+        1
+        for a, _ in runs
+        if a > 0 and np.max(rec.height_nm[max(0, a - look_back) : a + 1]) - rec.height_nm[a] > 0.5 * rec.step_nm
+    )
     dt = float(np.median(np.diff(rec.t_s))) if len(rec.t_s) > 1 else 0.0
-    return {"off_surface_fraction": float(np.mean(off)) if len(off) else 0.0, "lift_offs": len(runs),
-            "lift_offs_after_down_steps": int(after_down),
-            "longest_off_us": max((b - a for a, b in runs), default=0) * dt * 1e6,
-            "max_gap_nm": float(np.max(gap)) if len(gap) else 0.0}
+    return {
+        "off_surface_fraction": float(np.mean(off)) if len(off) else 0.0,
+        "lift_offs": len(runs),
+        "lift_offs_after_down_steps": int(after_down),
+        "longest_off_us": max((b - a for a, b in runs), default=0) * dt * 1e6,
+        "max_gap_nm": float(np.max(gap)) if len(gap) else 0.0,
+    }
 
 
 def up_steps(height_nm) -> np.ndarray:
@@ -187,8 +200,15 @@ def edge_rise(rec: TipRecord, pixel_pitch_um: float, window: int = 400, before: 
     """
     h, y, step = rec.height_nm, rec.signal_nm, rec.step_nm
     nan = float("nan")
-    out = {"edges": 0, "edges_not_reached": nan, "rise_time_us": nan, "rise_distance_nm": nan,
-           "truth_rise_distance_nm": nan, "rise_pixels": nan, "edges_slower_than_a_pixel": nan}
+    out = {
+        "edges": 0,
+        "edges_not_reached": nan,
+        "rise_time_us": nan,
+        "rise_distance_nm": nan,
+        "truth_rise_distance_nm": nan,
+        "rise_pixels": nan,
+        "edges_slower_than_a_pixel": nan,
+    }
     if step <= 0 or len(h) < before + 10:
         return out
     half = np.min(h) + step / 2
@@ -199,7 +219,7 @@ def edge_rise(rec: TipRecord, pixel_pitch_um: float, window: int = 400, before: 
         a0, a1 = i - 5 - before, i - 5
         if a0 < 0:
             continue
-        below = np.flatnonzero(h[i:min(len(h), i + window)] < half)
+        below = np.flatnonzero(h[i : min(len(h), i + window)] < half)
         stop = i + int(below[0]) if len(below) else min(len(h), i + window)  # the tip leaves the top here
         rise = {}
         for key, series in (("signal", y), ("truth", h)):
@@ -221,9 +241,16 @@ def edge_rise(rec: TipRecord, pixel_pitch_um: float, window: int = 400, before: 
         return out
     pixel_nm = pixel_pitch_um * 1e3
     slower = (int(np.count_nonzero(np.array(dists) > pixel_nm)) + missed) / n
-    out.update(edges=n, edges_not_reached=missed / n, truth_rise_distance_nm=float(np.median(truth)),
-               edges_slower_than_a_pixel=slower)
+    out.update(
+        edges=n,
+        edges_not_reached=missed / n,
+        truth_rise_distance_nm=float(np.median(truth)),
+        edges_slower_than_a_pixel=slower,
+    )
     if times:
-        out.update(rise_time_us=float(np.median(times)) * 1e6, rise_distance_nm=float(np.median(dists)),
-                   rise_pixels=float(np.median(dists)) / pixel_nm)
+        out.update(
+            rise_time_us=float(np.median(times)) * 1e6,
+            rise_distance_nm=float(np.median(dists)),
+            rise_pixels=float(np.median(dists)) / pixel_nm,
+        )
     return out

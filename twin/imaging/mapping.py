@@ -207,7 +207,9 @@ class StreamImage:
             raise ConfigError(f"block must be 1-D (one channel), got shape {v.shape}")
         a, b = self.n, self.n + len(v)
         if b > self.n_samples:
-            raise ConfigError(f"the stream would hold {b} samples but the map was built from {self.n_samples} positions")
+            raise ConfigError(
+                f"the stream would hold {b} samples but the map was built from {self.n_samples} positions"
+            )
         i0, i1 = np.searchsorted(self._sample, [a, b])
         self._image[self._pixels[i0:i1]] = v[self._sample[i0:i1] - a]
         self.n = b
@@ -292,8 +294,12 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "dis
     if region not in REGIONS:
         raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {region!r}")
     for name, v in (("radius_um", radius_um), ("pitch_um", pitch_um)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) \
-                or v <= 0:
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float, np.floating, np.integer))
+            or not math.isfinite(v)
+            or v <= 0
+        ):
             raise ConfigError(f"{name} must be a finite number > 0 µm, got {v!r}")
     x = np.asarray(x_um, dtype=np.float64)
     y = np.asarray(y_um, dtype=np.float64)
@@ -341,8 +347,9 @@ def linear_image(x_um, y_um, values, rmap: RasterMap) -> np.ndarray:
     y = np.asarray(y_um, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     if x.ndim != 1 or x.shape != y.shape or v.shape != x.shape or x.size < 3:
-        raise ConfigError(f"x_um, y_um and values must be 1-D arrays of equal length >= 3, got {x.shape}, {y.shape}, "
-                          f"{v.shape}")
+        raise ConfigError(
+            f"x_um, y_um and values must be 1-D arrays of equal length >= 3, got {x.shape}, {y.shape}, {v.shape}"
+        )
     ok = rmap.inside
     X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
     if rmap.n_samples != x.size:

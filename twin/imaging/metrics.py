@@ -358,8 +358,9 @@ def grating_period(
     zoom : int
         Zoomed-DTFT points per coarse bin on each side of the peak (≥ 2).
     """
-    px, (f, P, KX, KY, K, R, N), band = _period_spectrum(image_nm, pixel_um, mask, period_range_um, pad, zoom,
-                                                          "grating_period")
+    px, (f, P, KX, KY, K, R, N), band = _period_spectrum(
+        image_nm, pixel_um, mask, period_range_um, pad, zoom, "grating_period"
+    )
     results = []
     for xlike in (True, False):
         sel = band & ((np.abs(KY) <= np.abs(KX)) if xlike else (np.abs(KX) < np.abs(KY)))
@@ -412,8 +413,9 @@ class DominantPeriod:
     periods_in_field: float
 
 
-def dominant_period(image_nm, pixel_um: float, mask=None, period_range_um: tuple | None = None, pad: int = 2,
-                    zoom: int = 16) -> DominantPeriod:
+def dominant_period(
+    image_nm, pixel_um: float, mask=None, period_range_um: tuple | None = None, pad: int = 2, zoom: int = 16
+) -> DominantPeriod:
     """The strongest periodicity of an image (a 1-D grating's period; any image's best candidate).
 
     Parameters
@@ -431,8 +433,9 @@ def dominant_period(image_nm, pixel_um: float, mask=None, period_range_um: tuple
     zoom : int
         Zoomed-DTFT points per coarse bin on each side of the peak (≥ 2).
     """
-    px, (f, P, KX, KY, K, R, N), band = _period_spectrum(image_nm, pixel_um, mask, period_range_um, pad, zoom,
-                                                          "dominant_period")
+    px, (f, P, KX, KY, K, R, N), band = _period_spectrum(
+        image_nm, pixel_um, mask, period_range_um, pad, zoom, "dominant_period"
+    )
     if not band.any():
         raise ConfigError("dominant_period: period_range_um leaves no spectrum to search")
     kx, ky, i = _refined_peak(f, P, KX, KY, band, N, zoom)
@@ -504,7 +507,9 @@ def _pair(image_nm, truth_nm, mask, min_pixels, what):
         raise ConfigError(f"truth_nm must have the image's shape {img.shape}, got {tru.shape}")
     ok = _valid(img, mask, 1, what) & np.isfinite(tru)
     if int(ok.sum()) < min_pixels:
-        raise ConfigError(f"{what} needs at least {min_pixels} pixels valid in both image and truth, got {int(ok.sum())}")
+        raise ConfigError(
+            f"{what} needs at least {min_pixels} pixels valid in both image and truth, got {int(ok.sum())}"
+        )
     return img, tru, ok
 
 
@@ -584,7 +589,9 @@ class Similarity:
     offset_removed_nm: float
 
 
-def psnr_ssim(image_nm, truth_nm, mask=None, remove_offset: bool = True, data_range_nm: float | None = None, win_size: int = 7) -> Similarity:
+def psnr_ssim(
+    image_nm, truth_nm, mask=None, remove_offset: bool = True, data_range_nm: float | None = None, win_size: int = 7
+) -> Similarity:
     """PSNR (dB) and SSIM of an image against its truth with scikit-image (valid pixels only).
 
     Parameters
@@ -740,18 +747,23 @@ def measured_period(img, pixel_um: float, mask=None, lattice: str | None = "2d",
     if lattice == "1d":
         return d, None
     if d.periods_in_field < MIN_PERIODS_IN_FIELD:
-        return None, (f"the strongest periodicity ({d.period_um:.3g} µm) fits only {d.periods_in_field:.1f} "
-                      f"times in the field (at least {MIN_PERIODS_IN_FIELD}); a sample that declares its "
-                      f"lattice keeps its period")
+        return None, (
+            f"the strongest periodicity ({d.period_um:.3g} µm) fits only {d.periods_in_field:.1f} "
+            f"times in the field (at least {MIN_PERIODS_IN_FIELD}); a sample that declares its "
+            f"lattice keeps its period"
+        )
     if d.contrast_db < MIN_PEAK_CONTRAST_DB:
-        return None, (f"no period stands out: the strongest spectral peak ({d.period_um:.3g} µm) is "
-                      f"{d.contrast_db:.1f} dB above the lower spatial frequencies (at least "
-                      f"{MIN_PEAK_CONTRAST_DB:g} dB)")
+        return None, (
+            f"no period stands out: the strongest spectral peak ({d.period_um:.3g} µm) is "
+            f"{d.contrast_db:.1f} dB above the lower spatial frequencies (at least "
+            f"{MIN_PEAK_CONTRAST_DB:g} dB)"
+        )
     return d, None
 
 
-def image_quality(image_nm, pixel_um: float, truth_nm=None, mask=None, lattice: str | None = "2d",
-                  two_level: bool = True, **period_kw) -> ImageQuality:
+def image_quality(
+    image_nm, pixel_um: float, truth_nm=None, mask=None, lattice: str | None = "2d", two_level: bool = True, **period_kw
+) -> ImageQuality:
     """Step height, period, and (given the truth) height error, PSNR and SSIM of one image.
 
     Bad arguments (shapes, pixel size) raise :class:`ConfigError`. An image that has no

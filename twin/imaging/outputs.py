@@ -53,13 +53,18 @@ def figure_title(result) -> str:
     """
     s, traj = result.settings, result.traj
     kw = s.pattern_kwargs()
-    speed = (f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else "")
-    region = (f"{s.curves} lines over a {2 * s.radius_um:g} µm square" if traj.region == "square"
-              else f"{s.curves} curves, r = {s.radius_um:g} µm")
+    speed = f" {kw['freq_hz']:.4g} Hz" if "freq_hz" in kw else f" {kw['v_mm_s']:.3g} mm/s" if "v_mm_s" in kw else ""
+    region = (
+        f"{s.curves} lines over a {2 * s.radius_um:g} µm square"
+        if traj.region == "square"
+        else f"{s.curves} curves, r = {s.radius_um:g} µm"
+    )
     force = s.feedback == "constant-force"
-    return (f"{sample_label(result)}, {s.mode.upper()}{speed}, {region}, {s.tier} tier, "
-            f"{'closed' if s.closed_loop else 'open'} loop{f', {s.feedback}' if force else ''}"
-            f"{' (PARTIAL)' if result.partial else ''}")
+    return (
+        f"{sample_label(result)}, {s.mode.upper()}{speed}, {region}, {s.tier} tier, "
+        f"{'closed' if s.closed_loop else 'open'} loop{f', {s.feedback}' if force else ''}"
+        f"{' (PARTIAL)' if result.partial else ''}"
+    )
 
 
 def figure_jobs(result) -> list[FigureJob]:
@@ -78,14 +83,32 @@ def figure_jobs(result) -> list[FigureJob]:
     extent, title, error = result.extent_um, figure_title(result), result.error_image_nm
     floor = quality.get("planned", {}).get("height_offset_nm") if signal == "deflection" else None
     truth_label = f"tip-convolved {sample_label(result)}"
-    return [FigureJob("image.png", lambda: imaging_figure(images, truth, extent, title, quality, signal=signal,
-                                                          error_nm=error, truth_label=truth_label), tight=False),
-            FigureJob("image_planned.png", lambda: single_image_figure(images["planned"], extent, title,
-                                                                       floor_offset_nm=floor), tight=False)]
+    return [
+        FigureJob(
+            "image.png",
+            lambda: imaging_figure(
+                images, truth, extent, title, quality, signal=signal, error_nm=error, truth_label=truth_label
+            ),
+            tight=False,
+        ),
+        FigureJob(
+            "image_planned.png",
+            lambda: single_image_figure(images["planned"], extent, title, floor_offset_nm=floor),
+            tight=False,
+        ),
+    ]
 
 
-def write_exports(result, folder, formats, step=None, identifier: str | None = None, user_name: str = "",
-                  start_time: datetime.datetime | None = None, nexus_gzip: int = 0) -> list[Path]:
+def write_exports(
+    result,
+    folder,
+    formats,
+    step=None,
+    identifier: str | None = None,
+    user_name: str = "",
+    start_time: datetime.datetime | None = None,
+    nexus_gzip: int = 0,
+) -> list[Path]:
     """Write the files of the export ``formats`` (:data:`EXPORT_FILES`) into ``folder``, each atomically.
 
     Parameters
@@ -126,11 +149,29 @@ def write_exports(result, folder, formats, step=None, identifier: str | None = N
         end = utc_now()
         s, traj = result.settings, result.traj
         frame = frame_samples(result.acq, traj.lead_in_s)
-        written.append(write_nexus(folder / "image.nxs", nexus_run(
-            result.config, result.loop, s, traj, frame, result.maps["planned"], result.images, result.truth_nm,
-            identifier=str(folder) if identifier is None else identifier, user_name=user_name,
-            start_time=end if start_time is None else start_time, end_time=end, quality=result.quality(),
-            partial=result.partial, error_image=result.error_image_nm), gzip=nexus_gzip))
+        written.append(
+            write_nexus(
+                folder / "image.nxs",
+                nexus_run(
+                    result.config,
+                    result.loop,
+                    s,
+                    traj,
+                    frame,
+                    result.maps["planned"],
+                    result.images,
+                    result.truth_nm,
+                    identifier=str(folder) if identifier is None else identifier,
+                    user_name=user_name,
+                    start_time=end if start_time is None else start_time,
+                    end_time=end,
+                    quality=result.quality(),
+                    partial=result.partial,
+                    error_image=result.error_image_nm,
+                ),
+                gzip=nexus_gzip,
+            )
+        )
     return written
 
 
@@ -141,23 +182,43 @@ def _write_gwyddion(result, folder: Path, step) -> list[Path]:
     s, images, signal = result.settings, result.images, result.signal
     pixel_um = result.traj.pixel_pitch_um
     mask = result.maps["planned"].index < 0
-    meta = {"sample": sample_name(result.config), "mode": s.mode, "curves": s.curves, "radius_um": s.radius_um,
-            "tier": s.tier, "closed_loop": s.closed_loop, "partial": result.partial, "feedback": s.feedback}
+    meta = {
+        "sample": sample_name(result.config),
+        "mode": s.mode,
+        "curves": s.curves,
+        "radius_um": s.radius_um,
+        "tier": s.tier,
+        "closed_loop": s.closed_loop,
+        "partial": result.partial,
+        "feedback": s.feedback,
+    }
     label = signal.capitalize()
     channels = {f"{label} (measured positions)": images["measured"]}
     if signal == "height":
         channels["Error (deflection - set-point)"] = result.error_image_nm
     channels["Truth (tip-convolved)"] = result.truth_nm
     step("image.gsf")
-    write_gsf(folder / "image.gsf", images["planned"], pixel_um, title=f"{label} (planned positions)",
-              extra_meta=meta, mask=mask)
+    write_gsf(
+        folder / "image.gsf",
+        images["planned"],
+        pixel_um,
+        title=f"{label} (planned positions)",
+        extra_meta=meta,
+        mask=mask,
+    )
     step("image.gwy")
-    write_gwy(folder / "image.gwy", images["planned"], pixel_um, title=f"{label} (planned positions)",
-              mask=mask, channels=channels, meta=meta)
+    write_gwy(
+        folder / "image.gwy",
+        images["planned"],
+        pixel_um,
+        title=f"{label} (planned positions)",
+        mask=mask,
+        channels=channels,
+        meta=meta,
+    )
     step("samples.gxyzf")
     acq = result.acq
-    write_gxyzf(folder / "samples.gxyzf", acq.planned_um[:, 0], acq.planned_um[:, 1], acq.signal(signal),
-                titles=label)
+    write_gxyzf(folder / "samples.gxyzf", acq.planned_um[:, 0], acq.planned_um[:, 1], acq.signal(signal), titles=label)
     return [folder / name for name in ("image.gsf", "image.gwy", "samples.gxyzf")]
 
 
@@ -199,7 +260,8 @@ def record_scan(result, rec, live_drawn: bool) -> None:
         m = len(frame.t_s)
         for j in range(1, frames + 1):
             k = int(round(m * j / frames))
-            rec.log_image("image/height" if force else "image/reconstructed", rm.apply(values[:k]),
-                          t_s=float(frame.t_s[k - 1]))
+            rec.log_image(
+                "image/height" if force else "image/reconstructed", rm.apply(values[:k]), t_s=float(frame.t_s[k - 1])
+            )
     if force:  # the finished height image also as a static image
         rec.log_image("image/height", result.images["planned"])

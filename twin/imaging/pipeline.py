@@ -35,13 +35,33 @@ import numpy as np
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings
-from twin.imaging.stages import (Acquisition, acquire, lever_info, partial_acquisition, measured_pixels, plan_scan,
-                                 planned_pixels, run_lever_pass, run_scanner_loop, scanner_runner,
-                                 truth_on_pixels)
+from twin.imaging.stages import (
+    Acquisition,
+    acquire,
+    lever_info,
+    partial_acquisition,
+    measured_pixels,
+    plan_scan,
+    planned_pixels,
+    run_lever_pass,
+    run_scanner_loop,
+    scanner_runner,
+    truth_on_pixels,
+)
 
 
-def run_scan(cfg: StageConfig, loop, settings: ImagingSettings, show_progress: bool = True, on_image=None,
-             image_every_s: float = 1.0, client=None, controller=None, z=None, trajectory=None):
+def run_scan(
+    cfg: StageConfig,
+    loop,
+    settings: ImagingSettings,
+    show_progress: bool = True,
+    on_image=None,
+    image_every_s: float = 1.0,
+    client=None,
+    controller=None,
+    z=None,
+    trajectory=None,
+):
     """Run the scan on the chosen tier; returns ``(traj, RunResult, Acquisition, info)``.
 
     Composes the public stages of :mod:`twin.imaging.stages`: :func:`plan_scan`,
@@ -117,8 +137,12 @@ def _simulate(plan, show_progress, on_image, image_every_s, client, pixels, pool
     from twin.core.progress import Phase
 
     traj, s = plan.traj, plan.settings
-    info = {"shaping": plan.shape_info, "sample_hz": plan.sample_hz, "n_ticks": len(traj.t_s),
-            "controller": plan.controller.describe()}
+    info = {
+        "shaping": plan.shape_info,
+        "sample_hz": plan.sample_hz,
+        "n_ticks": len(traj.t_s),
+        "controller": plan.controller.describe(),
+    }
     t0 = time.perf_counter()
     with Phase("building the MuJoCo stage", enabled=show_progress):
         runner = scanner_runner(plan, show_progress=show_progress)
@@ -145,22 +169,40 @@ def _simulate(plan, show_progress, on_image, image_every_s, client, pixels, pool
         pixels.append(pool.submit(lambda: measured_pixels(plan, run, pixels[0].result())))
         t1 = time.perf_counter()
         try:
-            lp = run_lever_pass(plan, run, show_progress=show_progress, on_image=on_image,
-                                image_every_s=image_every_s, client=client, pixels=planned)
+            lp = run_lever_pass(
+                plan,
+                run,
+                show_progress=show_progress,
+                on_image=on_image,
+                image_every_s=image_every_s,
+                client=client,
+                pixels=planned,
+            )
         except SimulationError as exc:
-            raise SimulationError(f"lever + contact pass: {exc}", exc.time_s,
-                                  partial=(traj, run, partial_acquisition(plan, run, exc.partial))) from None
+            raise SimulationError(
+                f"lever + contact pass: {exc}",
+                exc.time_s,
+                partial=(traj, run, partial_acquisition(plan, run, exc.partial)),
+            ) from None
         t_a, xy_a, d_a, z_a, tip_a = lp.t_s, lp.true_um, lp.deflection_nm, lp.z_nm, lp.tip_deflection_nm
         info["lever_wall_s"] = time.perf_counter() - t1
         info["lever_stepping"] = s.lever_stepping
         info.update(lever_info(lp))  # lever_stepping_used: auto's choice; quasi-static falls back to events
-    info["loop"] = {"method": run.method, "residual_v": run.residual_v, "replay_diff_nm": run.replay_diff_nm,
-                    "replay_fraction": run.replay_fraction, "note": run.method_note}  # twin.sim.runner: tick | linear
+    info["loop"] = {
+        "method": run.method,
+        "residual_v": run.residual_v,
+        "replay_diff_nm": run.replay_diff_nm,
+        "replay_fraction": run.replay_fraction,
+        "note": run.method_note,
+    }  # twin.sim.runner: tick | linear
     acq = acquire(plan, run, t_a, xy_a, d_a, z_a, tip_deflection_nm=tip_a)
     info["feedback"] = s.feedback
     if plan.constant_force:
-        info["z_loop"] = {"setpoint_nm": plan.z.setpoint_nm, "controller": plan.z.controller or "built-in",
-                          **(plan.z_design.summary() if plan.z_design is not None else {})}
+        info["z_loop"] = {
+            "setpoint_nm": plan.z.setpoint_nm,
+            "controller": plan.z.controller or "built-in",
+            **(plan.z_design.summary() if plan.z_design is not None else {}),
+        }
     info["wall_s"] = time.perf_counter() - t0
     return traj, run, acq, info
 
@@ -180,8 +222,15 @@ def frame_samples(acq: Acquisition, lead_in_s: float) -> Acquisition:
     return acq.select(acq.t_s >= lead_in_s - 0.5 / acq.sample_hz)
 
 
-def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False, reconstruction: str = "nearest",
-                grid=None, signal: str = "deflection"):
+def form_images(
+    acq: Acquisition,
+    traj,
+    cfg: StageConfig,
+    linear: bool = False,
+    reconstruction: str = "nearest",
+    grid=None,
+    signal: str = "deflection",
+):
     """Images (nm) from the planned and the measured positions of the frame's samples.
 
     Returns ``(images, rmaps, truth_nm)``. ``images`` has ``planned`` and ``measured``, made by
@@ -229,8 +278,9 @@ def form_images(acq: Acquisition, traj, cfg: StageConfig, linear: bool = False, 
     truth = made.truth_for(cfg, rm) if made is not None else None
     truth = truth_on_pixels(cfg, rm) if truth is None else truth
     if linear:
-        images["linear"] = (images["planned"] if reconstruction == "linear" else
-                            _reconstruct(values, acq.planned_um, rm, "linear"))
+        images["linear"] = (
+            images["planned"] if reconstruction == "linear" else _reconstruct(values, acq.planned_um, rm, "linear")
+        )
     return images, rmaps, truth
 
 

@@ -32,10 +32,24 @@ def scale_bar(ax, extent, length_um: float | None = None):
     xc = 0.5 * (x0 + x1)
     ya = y0 + 0.12 * (y1 - y0)
     outline = [patheffects.withStroke(linewidth=5, foreground="black")]
-    ax.plot([xc - length_um / 2, xc + length_um / 2], [ya, ya], color="white", lw=3, solid_capstyle="butt",
-            path_effects=outline)
-    ax.text(xc, ya + 0.03 * (y1 - y0), f"{length_um:g} µm", color="white", ha="center", va="bottom", fontsize=8,
-            path_effects=[patheffects.withStroke(linewidth=2.5, foreground="black")])
+    ax.plot(
+        [xc - length_um / 2, xc + length_um / 2],
+        [ya, ya],
+        color="white",
+        lw=3,
+        solid_capstyle="butt",
+        path_effects=outline,
+    )
+    ax.text(
+        xc,
+        ya + 0.03 * (y1 - y0),
+        f"{length_um:g} µm",
+        color="white",
+        ha="center",
+        va="bottom",
+        fontsize=8,
+        path_effects=[patheffects.withStroke(linewidth=2.5, foreground="black")],
+    )
 
 
 def fixed_layout(fig, rows: int, columns: int) -> None:
@@ -51,8 +65,14 @@ def fixed_layout(fig, rows: int, columns: int) -> None:
         The grid.
     """
     w, h = fig.get_size_inches()
-    fig.subplots_adjust(left=0.55 / w, right=1 - 1.0 / w, bottom=0.5 / h, top=1 - (0.75 if rows > 1 else 0.45) / h,
-                        wspace=1.6 * columns / w, hspace=0.85 * rows / h)
+    fig.subplots_adjust(
+        left=0.55 / w,
+        right=1 - 1.0 / w,
+        bottom=0.5 / h,
+        top=1 - (0.75 if rows > 1 else 0.45) / h,
+        wspace=1.6 * columns / w,
+        hspace=0.85 * rows / h,
+    )
 
 
 #: colours of values above / below a shared colour scale (clipped overshoots are marked, not hidden)
@@ -79,8 +99,17 @@ def truth_range_nm(truth_nm, offset_nm: float, margin: float = 0.1) -> tuple[flo
     return offset_nm + lo - pad, offset_nm + hi + pad
 
 
-def image_axes(ax, img_nm, extent, title: str, cmap: str = "afmhot", vmin=None, vmax=None,
-               label: str = "deflection (nm)", mark_clipped: bool = False):
+def image_axes(
+    ax,
+    img_nm,
+    extent,
+    title: str,
+    cmap: str = "afmhot",
+    vmin=None,
+    vmax=None,
+    label: str = "deflection (nm)",
+    mark_clipped: bool = False,
+):
     """Draw one image (nm) with µm axes, a colour bar and a scale bar.
 
     With ``mark_clipped`` (and ``vmin``/``vmax``), values outside the range are drawn in
@@ -129,8 +158,16 @@ def _text(q: dict, key: str, spec: str) -> str:
     return "n/a" if v is None else format(float(v), spec)
 
 
-def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict, signal: str = "deflection",
-                   error_nm=None, truth_label: str = "the tip-convolved sample"):
+def imaging_figure(
+    images: dict,
+    truth_nm,
+    extent,
+    title: str,
+    quality: dict,
+    signal: str = "deflection",
+    error_nm=None,
+    truth_label: str = "the tip-convolved sample",
+):
     """Planned-position image, measured-position image, truth and error map (and, in
     constant-force mode, the error image: deflection - set-point).
 
@@ -179,22 +216,58 @@ def imaging_figure(images: dict, truth_nm, extent, title: str, quality: dict, si
     if error_nm is not None:
         e_rms = float(np.sqrt(np.nanmean(np.asarray(error_nm) ** 2)))
         ee = np.nanpercentile(np.abs(error_nm), 99.5) or 1.0
-        image_axes(axes[0, 2], error_nm, extent, f"error image (deflection - set-point): rms {e_rms:.2f} nm",
-                   cmap="coolwarm", vmin=-ee, vmax=ee, label="error (nm)")
+        image_axes(
+            axes[0, 2],
+            error_nm,
+            extent,
+            f"error image (deflection - set-point): rms {e_rms:.2f} nm",
+            cmap="coolwarm",
+            vmin=-ee,
+            vmax=ee,
+            label="error (nm)",
+        )
         axes[1, 2].axis("off")
-    image_axes(axes[0, 0], planned, extent,
-               f"{shown} from planned positions: step {_text(q, 'step_height_nm', '.2f')} nm, "
-               f"period {_text(q, 'period_um', '.3f')} µm", vmin=lo, vmax=hi, label=label)
+    image_axes(
+        axes[0, 0],
+        planned,
+        extent,
+        f"{shown} from planned positions: step {_text(q, 'step_height_nm', '.2f')} nm, "
+        f"period {_text(q, 'period_um', '.3f')} µm",
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
     qm = quality.get("measured", {})
-    image_axes(axes[0, 1], images["measured"], extent,
-               f"{shown} from measured (sensor) positions: rms err {_text(qm, 'height_rms_error_nm', '.2f')} nm",
-               vmin=lo, vmax=hi, label=label)
-    image_axes(axes[1, 0], truth_nm + offset, extent, f"truth ({truth_label}" + (" + offset)" if offset else ")"),
-               vmin=lo, vmax=hi, label=label)
+    image_axes(
+        axes[0, 1],
+        images["measured"],
+        extent,
+        f"{shown} from measured (sensor) positions: rms err {_text(qm, 'height_rms_error_nm', '.2f')} nm",
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
+    image_axes(
+        axes[1, 0],
+        truth_nm + offset,
+        extent,
+        f"truth ({truth_label}" + (" + offset)" if offset else ")"),
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
     err = planned - truth_nm - offset
     e = np.nanpercentile(np.abs(err), 99) or 1.0
-    image_axes(axes[1, 1], err, extent, f"error (planned - truth): rms {_text(q, 'height_rms_error_nm', '.2f')} nm",
-               cmap="coolwarm", vmin=-e, vmax=e, label="error (nm)")
+    image_axes(
+        axes[1, 1],
+        err,
+        extent,
+        f"error (planned - truth): rms {_text(q, 'height_rms_error_nm', '.2f')} nm",
+        cmap="coolwarm",
+        vmin=-e,
+        vmax=e,
+        label="error (nm)",
+    )
     fig.suptitle(title)
     fixed_layout(fig, 2, axes.shape[1])
     return fig

@@ -74,11 +74,19 @@ class ScanResult:
         if "formed" not in self._cache:
             from twin.imaging.pipeline import form_images, signal_image
 
-            images, rmaps, truth = form_images(self.acq, self.traj, self.config,
-                                               linear=self.with_linear and not self.partial,
-                                               reconstruction=self.settings.reconstruction, signal=self.signal)
-            error = (signal_image(self.acq, self.traj, rmaps["planned"], "error", self.settings.reconstruction)
-                     if self.signal == "height" else None)
+            images, rmaps, truth = form_images(
+                self.acq,
+                self.traj,
+                self.config,
+                linear=self.with_linear and not self.partial,
+                reconstruction=self.settings.reconstruction,
+                signal=self.signal,
+            )
+            error = (
+                signal_image(self.acq, self.traj, rmaps["planned"], "error", self.settings.reconstruction)
+                if self.signal == "height"
+                else None
+            )
             self._cache["formed"] = images, rmaps, truth, error
         return self._cache["formed"]
 
@@ -120,9 +128,11 @@ class ScanResult:
         if "quality" not in self._cache:
             from twin.imaging.pipeline import image_quality_summary
 
-            self._cache["quality"] = ({} if self.partial else
-                                      image_quality_summary(self.images, self.truth_nm, self.traj.pixel_pitch_um,
-                                                            self.config))
+            self._cache["quality"] = (
+                {}
+                if self.partial
+                else image_quality_summary(self.images, self.truth_nm, self.traj.pixel_pitch_um, self.config)
+            )
         return self._cache["quality"]
 
     # -- figures and files -------------------------------------------------------------
@@ -199,11 +209,13 @@ class ScanResult:
         from twin.io.rerun.recording import Recorder
 
         path = Path(path)
-        rec = Recorder("afm-twin-imaging", path=path,
-                       record_rate_hz=RECORD_RATE_HZ if record_rate_hz is None else record_rate_hz)
+        rec = Recorder(
+            "afm-twin-imaging", path=path, record_rate_hz=RECORD_RATE_HZ if record_rate_hz is None else record_rate_hz
+        )
         try:
-            rec.log_config({"stage": to_dict(self.config), "controller": to_dict(self.loop),
-                            "imaging": to_dict(self.settings)})
+            rec.log_config(
+                {"stage": to_dict(self.config), "controller": to_dict(self.loop), "imaging": to_dict(self.settings)}
+            )
             record_scan(self, rec, live_drawn=False)
         finally:
             rec.close()
@@ -211,5 +223,7 @@ class ScanResult:
 
     def __repr__(self) -> str:
         s = self.settings
-        return (f"ScanResult({s.mode}, {s.curves} curves, r = {s.radius_um:g} µm, {self.traj.t_total_s:.3g} s "
-                f"simulated{', partial' if self.partial else ''})")
+        return (
+            f"ScanResult({s.mode}, {s.curves} curves, r = {s.radius_um:g} µm, {self.traj.t_total_s:.3g} s "
+            f"simulated{', partial' if self.partial else ''})"
+        )

@@ -104,8 +104,9 @@ def free_flight_frequency_hz(defl_nm, topo_nm, preload_nm: float, sample_hz: flo
     return float(np.sqrt(w2) / (2 * np.pi)) if w2 > 0 else float("nan"), float(off.mean())
 
 
-def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, show_progress: bool,
-                  lever_stepping: str = "auto") -> dict:
+def ringing_trace(
+    cfg, loop, f_hz: float, radius_um: float, sample_hz: float, show_progress: bool, lever_stepping: str = "auto"
+) -> dict:
     """1 MHz deflection of a short CAV spiral with the paper's outer-edge speed.
 
     An 8-curve CAV spiral is imaged (:func:`twin.imaging.pipeline.run_scan`, one slice) and
@@ -130,8 +131,15 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
     lever_stepping : str
         ``imaging.lever_stepping`` (``"dense"``: every 1 µs stepped, for contacts that never rest).
     """
-    s = ImagingSettings(mode="cav", freq_hz=f_hz, curves=8, radius_um=radius_um, sample_hz=sample_hz, slices=1,
-                        lever_stepping=lever_stepping)
+    s = ImagingSettings(
+        mode="cav",
+        freq_hz=f_hz,
+        curves=8,
+        radius_um=radius_um,
+        sample_hz=sample_hz,
+        slices=1,
+        lever_stepping=lever_stepping,
+    )
     traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress)
     topo = height_under_tip_nm(build_sample(cfg), acq.true_um[:, 0], acq.true_um[:, 1], cfg.lever.tip_radius_nm)
     resid = acq.deflection_nm - topo
@@ -141,17 +149,25 @@ def ringing_trace(cfg, loop, f_hz: float, radius_um: float, sample_hz: float, sh
     est = ringing_spectrum(resid[outer], sample_hz, band_hz=(2_000.0, 60_000.0))
     tip = acq.tip_nm  # the tip's own flight (the second mode's optical reading adds the lever's slope)
     f_flight, off = free_flight_frequency_hz(tip[outer], topo[outer], cfg.lever.preload_nm, sample_hz)
-    return {"f_hz": f_hz, "t_s": acq.t_s, "defl_nm": acq.deflection_nm, "tip_nm": tip, "topo_nm": topo, "outer": outer,
-            "ringing_hz": f_flight, "flight_fraction": off, "spectral_peak_hz": est.frequency_hz,
-            "peak_to_median_db": est.peak_to_median_db,
-            "residual_rms_nm": float(np.sqrt(np.mean(resid[outer] ** 2))),
-            "edge_speed_mm_s": 2 * math.pi * f_hz * radius_um * 1e-3}
+    return {
+        "f_hz": f_hz,
+        "t_s": acq.t_s,
+        "defl_nm": acq.deflection_nm,
+        "tip_nm": tip,
+        "topo_nm": topo,
+        "outer": outer,
+        "ringing_hz": f_flight,
+        "flight_fraction": off,
+        "spectral_peak_hz": est.frequency_hz,
+        "peak_to_median_db": est.peak_to_median_db,
+        "residual_rms_nm": float(np.sqrt(np.mean(resid[outer] ** 2))),
+        "edge_speed_mm_s": 2 * math.pi * f_hz * radius_um * 1e-3,
+    }
 
 
-
-
-def ringing_after_up_steps(defl_nm, topo_nm, preload_nm: float, sample_hz: float, window_s: float = 1e-3,
-                           threshold_nm: float = 1.0) -> dict:
+def ringing_after_up_steps(
+    defl_nm, topo_nm, preload_nm: float, sample_hz: float, window_s: float = 1e-3, threshold_nm: float = 1.0
+) -> dict:
     """The lever's motion after each up-step of the surface under the tip: how long it rings.
 
     The apex's height above the surface is the deflection minus (height + preload). After each
@@ -186,13 +202,12 @@ def ringing_after_up_steps(defl_nm, topo_nm, preload_nm: float, sample_hz: float
     n = len(q)
     nan = float("nan")
     if n < 5 or np.ptp(h) <= 0:
-        return {"up_steps": 0, "cycles_above_threshold": nan, "max_cycles": 0, "decay_time_us": nan,
-                "peak_gap_nm": nan}
+        return {"up_steps": 0, "cycles_above_threshold": nan, "max_cycles": 0, "decay_time_us": nan, "peak_gap_nm": nan}
     ups = up_steps(h)
     w = max(3, int(round(window_s * sample_hz)))
     counts, decays, first = [], [], []
     for i in ups:
-        seg = gap[i:min(n, i + w)]
+        seg = gap[i : min(n, i + w)]
         if len(seg) < 3:
             continue
         pk = np.flatnonzero((seg[1:-1] > seg[:-2]) & (seg[1:-1] >= seg[2:]) & (seg[1:-1] > threshold_nm)) + 1
@@ -203,7 +218,10 @@ def ringing_after_up_steps(defl_nm, topo_nm, preload_nm: float, sample_hz: float
             slope = np.polyfit(pk / sample_hz, np.log(seg[pk]), 1)[0]
             if slope < 0:
                 decays.append(-1.0 / slope)
-    return {"up_steps": len(counts), "cycles_above_threshold": float(np.median(counts)) if counts else nan,
-            "max_cycles": int(max(counts)) if counts else 0,
-            "decay_time_us": float(np.median(decays)) * 1e6 if decays else nan,
-            "peak_gap_nm": float(np.median(first)) if first else nan}
+    return {
+        "up_steps": len(counts),
+        "cycles_above_threshold": float(np.median(counts)) if counts else nan,
+        "max_cycles": int(max(counts)) if counts else 0,
+        "decay_time_us": float(np.median(decays)) * 1e6 if decays else nan,
+        "peak_gap_nm": float(np.median(first)) if first else nan,
+    }

@@ -86,53 +86,96 @@ class ImagingSettings:
         :attr:`v_mm_s` unless given here.
     """
 
-    mode: str = param("cav", "-", "scan pattern: a registered name; cav | clv | raster built in (paper Sec. II), more "
-                      "through twin.scan.register_pattern and --plugin", "choice")
+    mode: str = param(
+        "cav",
+        "-",
+        "scan pattern: a registered name; cav | clv | raster built in (paper Sec. II), more "
+        "through twin.scan.register_pattern and --plugin",
+        "choice",
+    )
     freq_hz: float = param(30.0, "Hz", "CAV / raster scan frequency; paper Fig. 15: 5-180 Hz", "sure")
     v_mm_s: float = param(0.57, "mm/s", "CLV linear speed; paper Fig. 15 (g)-(i): 0.19 / 0.57 / 1.13", "sure")
     curves: int = param(512, "1", "number of curves N = image lines (paper: 512)", "sure")
     radius_um: float = param(
-        6.0, "µm", "scan radius; paper Table I: 6 µm (its imaging radius '.5 µm' is 3.5 or 6.5: guess)", "likely")
+        6.0, "µm", "scan radius; paper Table I: 6 µm (its imaging radius '.5 µm' is 3.5 or 6.5: guess)", "likely"
+    )
     tier: str = param("fast", "-", "fast = scanner loop then lever pass; full = all stepped together", "choice")
-    closed_loop: bool = param(True, "-", "PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17)",
-                              "sure")
-    feedback: str = param("constant-height", "-", "constant-height = z fixed, the image is the deflection (the "
-                          "paper's, Sec. III: its z feedback was too slow); constant-force = the z loop holds the "
-                          "deflection at z.setpoint_nm, the image is the height (controllers.z_loop)", "sure")
+    closed_loop: bool = param(True, "-", "PPF + integral loop (paper Fig. 10); False = feed-forward (Fig. 17)", "sure")
+    feedback: str = param(
+        "constant-height",
+        "-",
+        "constant-height = z fixed, the image is the deflection (the "
+        "paper's, Sec. III: its z feedback was too slow); constant-force = the z loop holds the "
+        "deflection at z.setpoint_nm, the image is the height (controllers.z_loop)",
+        "sure",
+    )
     shaping: str = param(
-        "auto", "-", "auto = the pattern's own choice in closed loop (phase+amplitude for CAV, inversion for CLV, "
-        "none for raster and new patterns unless registered otherwise), none in open loop", "choice")
+        "auto",
+        "-",
+        "auto = the pattern's own choice in closed loop (phase+amplitude for CAV, inversion for CLV, "
+        "none for raster and new patterns unless registered otherwise), none in open loop",
+        "choice",
+    )
     compensation: str = param(
-        "none", "-", "open loop: hysteresis = pre-distort the feed-forward drive with the inverse of the tube's "
-        "hysteresis operator (paper Sec. VI's remedy for voltage drive; controllers.compensation)", "choice")
+        "none",
+        "-",
+        "open loop: hysteresis = pre-distort the feed-forward drive with the inverse of the tube's "
+        "hysteresis operator (paper Sec. VI's remedy for voltage drive; controllers.compensation)",
+        "choice",
+    )
     sample_hz: float = param(0.0, "Hz", "acquisition rate; 0 = the controller rate (paper ~20 kHz)", "choice")
     threads: int = param(2, "1", "threads for the lever pass (fast tier)", "choice")
     loop_verify: str = param(
-        "sample", "-", "fast tier: the scanner loop is solved through MuJoCo's verified-linear tick map "
-        "(twin.sim.loop_solve); sample = replay ~2 % of the ticks through MuJoCo as a check, full = replay all", "choice")
+        "sample",
+        "-",
+        "fast tier: the scanner loop is solved through MuJoCo's verified-linear tick map "
+        "(twin.sim.loop_solve); sample = replay ~2 % of the ticks through MuJoCo as a check, full = replay all",
+        "choice",
+    )
     lever_stepping: str = param(
-        "auto", "-", "lever pass: auto = quasi-static where its check is predicted to pass and it is cheaper, events "
+        "auto",
+        "-",
+        "lever pass: auto = quasi-static where its check is predicted to pass and it is cheaper, events "
         "otherwise, decided from the scan before any stepping (twin.sim.lever.quasistatic.choose_stepping; dense "
         "for a sample without square pillars); events = contact stepped at 1 µs only near pillar edges, rest states on the "
         "flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact "
         "equilibrium at every sample, checked on ~5 % of the edge windows stepped at 1 µs, falling back to events "
-        "when the lever does not follow (twin.sim.lever.quasistatic)", "choice")
-    settle_nm: float = param(SETTLE_NM, "nm", "events: a window ends when the lever is this close to rest "
-                             "(twin.sim.lever.events.SETTLE_NM)", "choice")
+        "when the lever does not follow (twin.sim.lever.quasistatic)",
+        "choice",
+    )
+    settle_nm: float = param(
+        SETTLE_NM,
+        "nm",
+        "events: a window ends when the lever is this close to rest (twin.sim.lever.events.SETTLE_NM)",
+        "choice",
+    )
     quasi_static_rms_nm: float = param(
-        0.05, "nm", "quasi-static: largest scan rms deviation from the stepped windows accepted: the bar of an image "
-        "equal to the serial every-step pass, 0.05 nm rms, a fortieth of the 2-3 nm rms error of the default image", "choice")
+        0.05,
+        "nm",
+        "quasi-static: largest scan rms deviation from the stepped windows accepted: the bar of an image "
+        "equal to the serial every-step pass, 0.05 nm rms, a fortieth of the 2-3 nm rms error of the default image",
+        "choice",
+    )
     quasi_static_max_nm: float = param(
-        1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice")
+        1.0, "nm", "quasi-static: largest single-sample deviation accepted (5 % of the 20 nm step)", "choice"
+    )
     slices: int = param(0, "1", "dense lever-pass time slices; 0 = 2 per thread for runs > 0.5 s", "choice")
     overlap_ms: float = param(5.0, "ms", "warm-up per slice, > 4 lever ring-down times (1.2 ms)", "choice")
     reconstruction: str = param(
-        "nearest", "-", "image reconstruction: nearest = each pixel takes its nearest sample (paper Sec. II-F); linear = "
-        "linear interpolation on the Delaunay triangulation of the samples (scipy), for any pattern", "choice")
+        "nearest",
+        "-",
+        "image reconstruction: nearest = each pixel takes its nearest sample (paper Sec. II-F); linear = "
+        "linear interpolation on the Delaunay triangulation of the samples (scipy), for any pattern",
+        "choice",
+    )
     frames: int = param(24, "1", "progressive image frames in the recording", "choice")
     pattern_params: dict = param(
-        {}, "-", "the pattern's own parameters (--set pattern.NAME=value or a [pattern] TOML table); a pattern that "
-        "takes freq_hz or v_mm_s gets imaging.freq_hz / imaging.v_mm_s unless given here", "choice")
+        {},
+        "-",
+        "the pattern's own parameters (--set pattern.NAME=value or a [pattern] TOML table); a pattern that "
+        "takes freq_hz or v_mm_s gets imaging.freq_hz / imaging.v_mm_s unless given here",
+        "choice",
+    )
 
     def pattern_kwargs(self) -> dict:
         """Keyword parameters for the pattern factory: ``freq_hz`` / ``v_mm_s`` where it takes
@@ -144,9 +187,11 @@ class ImagingSettings:
 
     def validate(self) -> "ImagingSettings":
         """Raise :class:`ConfigError` for an unknown mode, tier or shaping or a value out of range; returns self."""
-        require(isinstance(self.mode, str) and self.mode in pattern_names(),
-                f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}"
-                + suggestion(str(self.mode), pattern_names()))
+        require(
+            isinstance(self.mode, str) and self.mode in pattern_names(),
+            f"imaging.mode must be a registered scan pattern ({', '.join(pattern_names())}), got {self.mode!r}"
+            + suggestion(str(self.mode), pattern_names()),
+        )
         require(isinstance(self.pattern_params, dict), "imaging.pattern_params must be a table of name = value")
         get_pattern(self.mode).check_params(self.pattern_kwargs())
         require_choice("imaging.tier", self.tier, TIER_NAMES)
@@ -154,27 +199,37 @@ class ImagingSettings:
         require_choice("imaging.feedback", self.feedback, FEEDBACKS)
         for name, unit in (("freq_hz", "Hz"), ("v_mm_s", "mm/s"), ("radius_um", "µm")):
             require_finite_positive(f"imaging.{name}", getattr(self, name), unit)
-        require(isinstance(self.curves, int) and self.curves >= 2, f"imaging.curves must be an integer >= 2, got "
-                f"{self.curves!r}")
-        require(math.isfinite(self.sample_hz) and self.sample_hz >= 0, f"imaging.sample_hz must be >= 0 Hz, got "
-                f"{self.sample_hz}")
+        require(
+            isinstance(self.curves, int) and self.curves >= 2,
+            f"imaging.curves must be an integer >= 2, got {self.curves!r}",
+        )
+        require(
+            math.isfinite(self.sample_hz) and self.sample_hz >= 0,
+            f"imaging.sample_hz must be >= 0 Hz, got {self.sample_hz}",
+        )
         require(isinstance(self.threads, int) and 1 <= self.threads <= 64, "imaging.threads must be in [1, 64]")
         require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
         require_choice("imaging.loop_verify", self.loop_verify, ("sample", "full"))
         require_choice("imaging.lever_stepping", self.lever_stepping, LEVER_STEPPINGS)
-        require(isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
-                f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}")
+        require(
+            isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
+            f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}",
+        )
         for name in ("quasi_static_rms_nm", "quasi_static_max_nm"):
             v = getattr(self, name)
-            require(isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 100,
-                    f"imaging.{name} must be in (0, 100] nm, got {v!r}")
+            require(
+                isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 100,
+                f"imaging.{name} must be in (0, 100] nm, got {v!r}",
+            )
         require(math.isfinite(self.overlap_ms) and self.overlap_ms >= 0, "imaging.overlap_ms must be >= 0 ms")
         require(isinstance(self.frames, int) and 1 <= self.frames <= 500, "imaging.frames must be in [1, 500]")
         require_choice("imaging.reconstruction", self.reconstruction, RECONSTRUCTIONS)
         require_choice("imaging.compensation", self.compensation, COMPENSATIONS)
         if not self.closed_loop:
-            require(self.shaping in ("auto", "none"),
-                    f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)")
+            require(
+                self.shaping in ("auto", "none"),
+                f"imaging.shaping={self.shaping!r} needs the closed loop (open loop runs unshaped)",
+            )
         return self
 
     @property
@@ -234,8 +289,9 @@ def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
 
     missing = [IMAGING_EXTRAS[m] for m in modules if importlib.util.find_spec(m) is None]
     if missing:
-        raise ConfigError(f"{' and '.join(missing)} not installed (image metrics and Gwyddion export): "
-                          f"pip install \".[imaging]\"")
+        raise ConfigError(
+            f'{" and ".join(missing)} not installed (image metrics and Gwyddion export): pip install ".[imaging]"'
+        )
 
 
 def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
@@ -255,10 +311,15 @@ def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
 
     sample = build_sample(cfg)
     r_lim = sample.extent_um - cfg.lever.tip_radius_nm * 1e-3
-    require(settings.radius_um <= r_lim, f"imaging.radius_um = {settings.radius_um:g} µm is larger than the sample "
-            f"{sample.name!r} (extent {sample.extent_um:g} µm minus the tip radius): must be <= {r_lim:.3f} µm")
-    require(settings.radius_um <= cfg.scanner.range_um / 2, f"imaging.radius_um must be <= half the scanner range "
-            f"({cfg.scanner.range_um / 2:g} µm)")
+    require(
+        settings.radius_um <= r_lim,
+        f"imaging.radius_um = {settings.radius_um:g} µm is larger than the sample "
+        f"{sample.name!r} (extent {sample.extent_um:g} µm minus the tip radius): must be <= {r_lim:.3f} µm",
+    )
+    require(
+        settings.radius_um <= cfg.scanner.range_um / 2,
+        f"imaging.radius_um must be <= half the scanner range ({cfg.scanner.range_um / 2:g} µm)",
+    )
     acquisition_steps(cfg.physics.fs_hz, settings.sample_hz or cfg.physics.fs_hz, cfg.physics.contact_dt_us)
 
 
@@ -276,7 +337,9 @@ def acquisition_steps(fs_hz: float, sample_hz: float, contact_dt_us: float) -> t
     """
     ns = int(round(1e6 / (fs_hz * contact_dt_us)))
     every = 1e6 / (sample_hz * contact_dt_us)
-    require(math.isfinite(every) and abs(every - round(every)) < 1e-6 and round(every) >= 1,
-            f"--sample-hz / imaging.sample_hz = {sample_hz:g} Hz must divide the contact physics rate "
-            f"{1e6 / contact_dt_us:g} Hz exactly (e.g. {fs_hz / 2:g}, {fs_hz:g}, {2 * fs_hz:g}, {5 * fs_hz:g})")
+    require(
+        math.isfinite(every) and abs(every - round(every)) < 1e-6 and round(every) >= 1,
+        f"--sample-hz / imaging.sample_hz = {sample_hz:g} Hz must divide the contact physics rate "
+        f"{1e6 / contact_dt_us:g} Hz exactly (e.g. {fs_hz / 2:g}, {fs_hz:g}, {2 * fs_hz:g}, {5 * fs_hz:g})",
+    )
     return ns, int(round(every))

@@ -78,19 +78,26 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
         return xy, {"shaping": "none"}
     limit = cfg.scanner.range_um / 2
     if controller is not None and not callable(getattr(controller, "ss", None)):
-        raise ConfigError(f"imaging.shaping = {shaping!r} needs a linear controller (the built-in one or a "
-                          f"StateSpace); a Python-object controller runs unshaped (imaging.shaping = \"none\")")
+        raise ConfigError(
+            f"imaging.shaping = {shaping!r} needs a linear controller (the built-in one or a "
+            f'StateSpace); a Python-object controller runs unshaped (imaging.shaping = "none")'
+        )
     model = ClosedLoopModel(StagePlant.from_stage_config(cfg), loop, cfg.physics.fs_hz, controller=controller)
     if shaping in ("phase", "phase+amplitude"):
         require(traj.mode == "cav", f"shaping {shaping!r} needs a CAV spiral (one scan frequency)")
         tx, ty = model.cav_equivalents(traj.omega_rad_s, mimo=True)
         sh = shape_cav(traj, tx, ty, method=shaping)
-        return np.clip(sh.xy_um, -limit, limit), {"shaping": shaping, **{k: v for k, v in sh.info.items()
-                                                                          if np.isscalar(v)}}
+        return np.clip(sh.xy_um, -limit, limit), {
+            "shaping": shaping,
+            **{k: v for k, v in sh.info.items() if np.isscalar(v)},
+        }
     if shaping == "inversion":
         inv = model.invert(traj.x_um, traj.y_um, limit, mimo=True)
-        return inv.cmd_um, {"shaping": "inversion", "clipped_samples": inv.clipped,
-                            "coupling_iterations": inv.iterations}
+        return inv.cmd_um, {
+            "shaping": "inversion",
+            "clipped_samples": inv.clipped,
+            "coupling_iterations": inv.iterations,
+        }
     raise ConfigError(f"unknown shaping {shaping!r}")
 
 
@@ -175,9 +182,17 @@ class Acquisition:
             Boolean mask or indices of the samples to keep.
         """
         opt = lambda a: None if a is None else a[keep]  # noqa: E731
-        return Acquisition(self.t_s[keep], self.deflection_nm[keep], self.planned_um[keep], self.measured_um[keep],
-                           self.true_um[keep], self.sample_hz, opt(self.height_nm), opt(self.error_nm),
-                           opt(self.tip_deflection_nm))
+        return Acquisition(
+            self.t_s[keep],
+            self.deflection_nm[keep],
+            self.planned_um[keep],
+            self.measured_um[keep],
+            self.true_um[keep],
+            self.sample_hz,
+            opt(self.height_nm),
+            opt(self.error_nm),
+            opt(self.tip_deflection_nm),
+        )
 
     @property
     def tip_nm(self) -> np.ndarray:
@@ -240,8 +255,18 @@ def measured_positions_um(run, cfg: StageConfig, t_s) -> np.ndarray:
     return np.column_stack([np.interp(t_s + delay[i], tk, sens[:, i]) for i in range(2)])
 
 
-def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_nm, sample_hz, z_nm=None,
-                         setpoint_nm: float | None = None, tip_deflection_nm=None) -> Acquisition:
+def acquisition_from_run(
+    run,
+    traj,
+    cfg: StageConfig,
+    t_s,
+    true_um,
+    deflection_nm,
+    sample_hz,
+    z_nm=None,
+    setpoint_nm: float | None = None,
+    tip_deflection_nm=None,
+) -> Acquisition:
     """Positions at the acquisition times from the controller-rate records.
 
     Parameters
@@ -277,18 +302,26 @@ def acquisition_from_run(run, traj, cfg: StageConfig, t_s, true_um, deflection_n
     drift = Drift.from_config(cfg)
     mount_z_nm = 0.0
     if drift is not None:  # the sample, holder and lever mount moving where no sensor looks
-        planned, measured, reading, mount_z_nm = _with_unsensed_drift(drift, t_s, planned, measured, reading,
-                                                                      z_nm is None)
+        planned, measured, reading, mount_z_nm = _with_unsensed_drift(
+            drift, t_s, planned, measured, reading, z_nm is None
+        )
     height = error = None
     if z_nm is not None:
         # the z loop follows the mount's slow z drift (nm/min, far inside its bandwidth): the sample
         # retracts as far as the mount sinks, and the height read from z carries it
         height = -np.asarray(z_nm, dtype=np.float64) + mount_z_nm
         error = reading - setpoint_nm
-    return Acquisition(t_s=t_s, deflection_nm=reading, planned_um=planned, measured_um=measured,
-                       true_um=np.asarray(true_um, dtype=np.float64), sample_hz=sample_hz, height_nm=height,
-                       error_nm=error,
-                       tip_deflection_nm=None if tip_deflection_nm is None else np.asarray(tip_deflection_nm, float))
+    return Acquisition(
+        t_s=t_s,
+        deflection_nm=reading,
+        planned_um=planned,
+        measured_um=measured,
+        true_um=np.asarray(true_um, dtype=np.float64),
+        sample_hz=sample_hz,
+        height_nm=height,
+        error_nm=error,
+        tip_deflection_nm=None if tip_deflection_nm is None else np.asarray(tip_deflection_nm, float),
+    )
 
 
 def _with_unsensed_drift(drift, t_s, planned_um, measured_um, reading_nm, constant_height: bool):
@@ -425,8 +458,11 @@ class FramePixels:
         """
         made = getattr(self, f"{name}_um")
         positions_um = np.asarray(positions_um)
-        same = (made is not None and made.shape == positions_um.shape
-                and bool(np.all(np.abs(made - positions_um) <= SAME_POSITION_UM)))
+        same = (
+            made is not None
+            and made.shape == positions_um.shape
+            and bool(np.all(np.abs(made - positions_um) <= SAME_POSITION_UM))
+        )
         return getattr(self, name) if same else None
 
 
@@ -493,10 +529,12 @@ def planned_pixels(plan: "ScanPlan", workers: int = 1) -> FramePixels:
         Threads of the nearest-sample search (1 beside a running simulation; -1 every CPU).
     """
     sp, n = plan.set_points(), plan.n
-    t_s, m0, xy, rmap = _frame_map(plan, lambda t: _interp(t, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]])),
-                                   workers)
-    return FramePixels(xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(plan.cfg, rmap),
-                       truth_key(plan.cfg))
+    t_s, m0, xy, rmap = _frame_map(
+        plan, lambda t: _interp(t, sp.t_s[:n], np.column_stack([sp.x_um[:n], sp.y_um[:n]])), workers
+    )
+    return FramePixels(
+        xy, m0, len(t_s), float(plan.sample_hz), rmap, truth_on_pixels(plan.cfg, rmap), truth_key(plan.cfg)
+    )
 
 
 def measured_pixels(plan: "ScanPlan", run, pixels: FramePixels, workers: int = 1) -> FramePixels:
@@ -595,12 +633,12 @@ class ScanPlan:
     def ref_um(self) -> np.ndarray:
         """(n, 2) set-points of the simulated part (µm)."""
         t = self.traj
-        return np.column_stack([t.x_um[self.k0:self.k0 + self.n], t.y_um[self.k0:self.k0 + self.n]])
+        return np.column_stack([t.x_um[self.k0 : self.k0 + self.n], t.y_um[self.k0 : self.k0 + self.n]])
 
     @property
     def commands_um(self) -> np.ndarray:
         """(n, 2) commands of the simulated part (µm)."""
-        return np.asarray(self.cmd_um)[self.k0:self.k0 + self.n]
+        return np.asarray(self.cmd_um)[self.k0 : self.k0 + self.n]
 
     @property
     def seconds(self) -> float:
@@ -640,8 +678,15 @@ class ScanPlan:
         sl = slice(self.k0, self.k0 + self.n)
         tr = self.traj
         t = np.asarray(tr.t_s[sl])
-        return _SetPoints(t - t[0], tr.x_um[sl], tr.y_um[sl], tr.radius_um, tr.pixel_pitch_um, tr.region,
-                          max(0.0, tr.lead_in_s - float(t[0])))
+        return _SetPoints(
+            t - t[0],
+            tr.x_um[sl],
+            tr.y_um[sl],
+            tr.radius_um,
+            tr.pixel_pitch_um,
+            tr.region,
+            max(0.0, tr.lead_in_s - float(t[0])),
+        )
 
 
 @dataclass
@@ -671,14 +716,20 @@ def require_within_reach(traj, cfg: StageConfig) -> None:
     from twin.model.samples import build_sample
 
     reach = float(max(np.abs(traj.x_um).max(), np.abs(traj.y_um).max()))
-    require(reach <= cfg.scanner.range_um / 2, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, "
-            f"beyond half the scanner range (scanner.range_um / 2 = {cfg.scanner.range_um / 2:g} µm): lower "
-            f"imaging.radius_um")
+    require(
+        reach <= cfg.scanner.range_um / 2,
+        f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, "
+        f"beyond half the scanner range (scanner.range_um / 2 = {cfg.scanner.range_um / 2:g} µm): lower "
+        f"imaging.radius_um",
+    )
     sample = build_sample(cfg)
     edge = sample.extent_um - cfg.lever.tip_radius_nm * 1e-3
-    require(reach <= edge, f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, beyond the sample "
-            f"{sample.name!r} (half-width {sample.extent_um:g} µm minus the tip radius: {edge:.3f} µm): lower "
-            f"imaging.radius_um")
+    require(
+        reach <= edge,
+        f"the {traj.mode} pattern reaches {reach:.3f} µm from the centre, beyond the sample "
+        f"{sample.name!r} (half-width {sample.extent_um:g} µm minus the tip radius: {edge:.3f} µm): lower "
+        f"imaging.radius_um",
+    )
 
 
 def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None, z=None, trajectory=None) -> ScanPlan:
@@ -720,11 +771,16 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     if controller is None:
         running, custom = DiscreteController(loop, fs), None
     else:
-        require(settings.closed_loop, "a controller of your own (--controller) runs the closed loop: drop "
-                "--open-loop (imaging.closed_loop = false)")
+        require(
+            settings.closed_loop,
+            "a controller of your own (--controller) runs the closed loop: drop "
+            "--open-loop (imaging.closed_loop = false)",
+        )
         running = custom = as_controller(controller, fs)
-        require(abs(running.fs_hz - fs) <= 1e-9 * fs, f"the controller runs at {running.fs_hz:g} Hz, the stage "
-                f"at physics.fs_hz = {fs:g} Hz: they must be equal")
+        require(
+            abs(running.fs_hz - fs) <= 1e-9 * fs,
+            f"the controller runs at {running.fs_hz:g} Hz, the stage at physics.fs_hz = {fs:g} Hz: they must be equal",
+        )
     z_design = None
     if settings.feedback == "constant-force":
         from controllers.z_loop import ZLoopConfig, load_z_controller
@@ -737,8 +793,11 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     if settings.compensation == "hysteresis":
         from controllers.compensation import compensate_hysteresis
 
-        require(not settings.closed_loop, "imaging.compensation = hysteresis is a feed-forward for the open loop "
-                "(--open-loop, imaging.closed_loop = false); the closed loop corrects hysteresis itself")
+        require(
+            not settings.closed_loop,
+            "imaging.compensation = hysteresis is a feed-forward for the open loop "
+            "(--open-loop, imaging.closed_loop = false); the closed loop corrects hysteresis itself",
+        )
         from twin.model.stage import Stage
 
         start = np.asarray(cmd)[0]
@@ -748,8 +807,15 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     return ScanPlan(cfg, loop, settings, traj, np.asarray(cmd), running, custom, shape_info, z=z, z_design=z_design)
 
 
-def scanner_runner(plan: ScanPlan, *, tier: str | None = None, show_progress: bool = False, method: str = "auto",
-                   verify: str | None = None, threads: int | None = None):
+def scanner_runner(
+    plan: ScanPlan,
+    *,
+    tier: str | None = None,
+    show_progress: bool = False,
+    method: str = "auto",
+    verify: str | None = None,
+    threads: int | None = None,
+):
     """A ready :class:`twin.sim.runner.Runner` for the plan's closed loop.
 
     Parameters
@@ -780,9 +846,14 @@ def scanner_runner(plan: ScanPlan, *, tier: str | None = None, show_progress: bo
         if plan.constant_force:
             stage.set_z_loop(plan.z_controller(), plan.z.setpoint_nm)
         return Runner(stage, plan.controller, show_progress=show_progress, method=method)
-    return Runner(Stage(plan.cfg, tier="scanner"), plan.controller, show_progress=show_progress, method=method,
-                  verify=verify or plan.settings.loop_verify,
-                  threads=threads if threads is not None else plan.settings.threads)
+    return Runner(
+        Stage(plan.cfg, tier="scanner"),
+        plan.controller,
+        show_progress=show_progress,
+        method=method,
+        verify=verify or plan.settings.loop_verify,
+        threads=threads if threads is not None else plan.settings.threads,
+    )
 
 
 def run_scanner_loop(plan: ScanPlan, runner):
@@ -820,9 +891,21 @@ def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
     return max(1, min(slices, (n_ticks - 1) // 2))
 
 
-def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image=None, image_every_s: float = 1.0,
-                   client=None, stepping: str | None = None, slices: int | None = None, threads: int | None = None,
-                   overlap_s: float | None = None, pixels: FramePixels | None = None, **kw):
+def run_lever_pass(
+    plan: ScanPlan,
+    run,
+    *,
+    show_progress: bool = False,
+    on_image=None,
+    image_every_s: float = 1.0,
+    client=None,
+    stepping: str | None = None,
+    slices: int | None = None,
+    threads: int | None = None,
+    overlap_s: float | None = None,
+    pixels: FramePixels | None = None,
+    **kw,
+):
     """The fast tier's lever + contact pass over the scanner loop's record
     (:func:`twin.sim.lever.passes.lever_pass`, or its Dask version with a ``client``).
 
@@ -883,17 +966,40 @@ def run_lever_pass(plan: ScanPlan, run, *, show_progress: bool = False, on_image
     if client is not None and stepping in ("dense", "events"):
         from twin.sim.lever.distributed import lever_pass_distributed
 
-        return lever_pass_distributed(client, cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz,
-                                      scanner_xy_um=true, scanner_vel_um_s=vel, slices=s.slices or None,
-                                      overlap_s=overlap_s, stepping=stepping, settle_nm=s.settle_nm)
+        return lever_pass_distributed(
+            client,
+            cfg,
+            u,
+            start_xy_um=true[0],
+            sample_hz=plan.sample_hz,
+            scanner_xy_um=true,
+            scanner_vel_um_s=vel,
+            slices=s.slices or None,
+            overlap_s=overlap_s,
+            stepping=stepping,
+            settle_nm=s.settle_nm,
+        )
     bar = progress(n, f"lever + contact pass ({stepping})", unit="tick", enabled=show_progress)  # the scan's ticks
     live = _LiveImage(pixels or planned_pixels(plan, workers=-1), on_image, image_every_s) if on_image else None
     with bar:
-        lp = lever_pass(cfg, u, start_xy_um=true[0], sample_hz=plan.sample_hz, scanner_xy_um=true,
-                        scanner_vel_um_s=vel, slices=slices, threads=threads, overlap_s=overlap_s,
-                        progress=FractionProgress(bar), on_block=live,
-                        stepping=stepping, settle_nm=s.settle_nm, quasi_static_rms_nm=s.quasi_static_rms_nm,
-                        quasi_static_max_nm=s.quasi_static_max_nm, **kw)
+        lp = lever_pass(
+            cfg,
+            u,
+            start_xy_um=true[0],
+            sample_hz=plan.sample_hz,
+            scanner_xy_um=true,
+            scanner_vel_um_s=vel,
+            slices=slices,
+            threads=threads,
+            overlap_s=overlap_s,
+            progress=FractionProgress(bar),
+            on_block=live,
+            stepping=stepping,
+            settle_nm=s.settle_nm,
+            quasi_static_rms_nm=s.quasi_static_rms_nm,
+            quasi_static_max_nm=s.quasi_static_max_nm,
+            **kw,
+        )
     if live is not None:
         live.flush()
     return lp
@@ -905,8 +1011,11 @@ def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_eve
     from twin.core.progress import progress
     from twin.sim.lever.constant_force import constant_force_pass
 
-    require(client is None, "constant-force mode runs its lever pass as one serial loop (the z loop closes "
-            "through the contact at every tick): drop --scheduler")
+    require(
+        client is None,
+        "constant-force mode runs its lever pass as one serial loop (the z loop closes "
+        "through the contact at every tick): drop --scheduler",
+    )
     cfg, fs = given_the_drive(plan.cfg), plan.fs_hz  # its stage is handed run.drive_v
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.drive_v, dtype=np.float64)  # what the actuator got (after the drive chain)
@@ -914,8 +1023,18 @@ def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_eve
     n = len(run.t_s)
     live = _LiveImage(pixels or planned_pixels(plan, workers=-1), on_image, image_every_s) if on_image else None
     with progress(n - 1, "lever + contact + z loop", unit="tick", enabled=show_progress) as bar:
-        lp = constant_force_pass(cfg, u, plan.z_controller(), plan.z.setpoint_nm, true[0], vel[0],
-                                 plan.sample_hz, progress=bar, on_block=live, stepping=stepping)
+        lp = constant_force_pass(
+            cfg,
+            u,
+            plan.z_controller(),
+            plan.z.setpoint_nm,
+            true[0],
+            vel[0],
+            plan.sample_hz,
+            progress=bar,
+            on_block=live,
+            stepping=stepping,
+        )
     if live is not None:
         live.flush()
     return lp
@@ -938,9 +1057,14 @@ def lever_info(lp) -> dict:
         info["lever_events"] = dict(lp.events)
     elif lp.events is not None:
         ev = lp.events
-        info["lever_events"] = {"windows": len(ev.windows), "stepped_fraction": ev.stepped_fraction,
-                                "extensions": ev.extensions, "merges": ev.merges,
-                                "settle_residual_nm": ev.settle_residual_nm, "rest_nm": list(ev.rest_nm)}
+        info["lever_events"] = {
+            "windows": len(ev.windows),
+            "stepped_fraction": ev.stepped_fraction,
+            "extensions": ev.extensions,
+            "merges": ev.merges,
+            "settle_residual_nm": ev.settle_residual_nm,
+            "rest_nm": list(ev.rest_nm),
+        }
     return info
 
 
@@ -960,7 +1084,15 @@ def acquire(plan: ScanPlan, run, t_s, true_um, deflection_nm, z_nm=None, tip_def
     tip_deflection_nm : array, optional
         The tip's own deflection (nm, :attr:`Acquisition.tip_deflection_nm`).
     """
-    return acquisition_from_run(run, plan.set_points(), plan.cfg, np.asarray(t_s), np.asarray(true_um),
-                                np.asarray(deflection_nm), plan.sample_hz, z_nm=z_nm,
-                                setpoint_nm=plan.z.setpoint_nm if plan.constant_force else None,
-                                tip_deflection_nm=tip_deflection_nm)
+    return acquisition_from_run(
+        run,
+        plan.set_points(),
+        plan.cfg,
+        np.asarray(t_s),
+        np.asarray(true_um),
+        np.asarray(deflection_nm),
+        plan.sample_hz,
+        z_nm=z_nm,
+        setpoint_nm=plan.z.setpoint_nm if plan.constant_force else None,
+        tip_deflection_nm=tip_deflection_nm,
+    )

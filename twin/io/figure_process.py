@@ -100,7 +100,7 @@ class FigureProcess:
 
     def start(self) -> "FigureProcess":
         """Fork the child that draws the figures (nothing happens without ``fork``)."""
-        in_child = self.jobs[:len(self.jobs) - self.in_parent]
+        in_child = self.jobs[: len(self.jobs) - self.in_parent]
         if not self.fork or not in_child:
             return self
         for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice

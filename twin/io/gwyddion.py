@@ -70,7 +70,9 @@ def _meta_lines(extra_meta: Mapping | None, reserved: Sequence[str]) -> list[str
     for k, v in (extra_meta or {}).items():
         k = str(k)
         if not _KEY_RE.match(k):
-            raise ConfigError(f"extra_meta key {k!r} must be an identifier (letters, digits, _; not starting with a digit)")
+            raise ConfigError(
+                f"extra_meta key {k!r} must be an identifier (letters, digits, _; not starting with a digit)"
+            )
         if k in reserved or re.match(r"^(ZUnits|Title)\d+$", k):
             raise ConfigError(f"extra_meta key {k!r} is reserved for the format itself ({', '.join(reserved)})")
         if isinstance(v, float):
@@ -305,12 +307,7 @@ def gwy_container(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection"
     meta_lines = _meta_lines(meta, ())  # same key rules as the .gsf header
 
     ny, nx = img.shape
-    geom = dict(
-        xreal=nx * px * _UM,
-        yreal=ny * px * _UM,
-        xoff=x0 * _UM,
-        yoff=-(y0 + ny * px) * _UM,
-    )
+    geom = dict(xreal=nx * px * _UM, yreal=ny * px * _UM, xoff=x0 * _UM, yoff=-(y0 + ny * px) * _UM)
     c = GwyContainer()
     for i, (name, a) in enumerate(all_channels):
         bad = base_mask | ~np.isfinite(a)
@@ -334,7 +331,9 @@ def gwy_container(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection"
     return c
 
 
-def write_gwy(path, image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection", mask=None, channels=None, meta=None) -> Path:
+def write_gwy(
+    path, image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection", mask=None, channels=None, meta=None
+) -> Path:
     """Write a Gwyddion native (.gwy) file with the image, a mask and metadata, atomically.
 
     Parameters
@@ -528,4 +527,3 @@ __all__ = [
     "XyzData",
     "gwyddion_executable",
 ]
-

@@ -87,8 +87,11 @@ def _read_gsf(path: Path) -> HeightMap:
     from twin.io.gwyddion import read_gsf
 
     if path.stat().st_size > 4 * MAX_PIXELS + 65536:
-        _refuse(path, f"the file is {path.stat().st_size / 1e6:.0f} MB, more than a height map of {MAX_PIXELS} "
-                      f"pixels can be (not read)")
+        _refuse(
+            path,
+            f"the file is {path.stat().st_size / 1e6:.0f} MB, more than a height map of {MAX_PIXELS} "
+            f"pixels can be (not read)",
+        )
     g = read_gsf(path)
     ny, nx = g.image_nm.shape
     _check_pixels(path, (ny, nx))
@@ -100,7 +103,7 @@ def _read_gwy(path: Path, channel: str | None) -> HeightMap:
         import gwyfile
         import gwyfile.util
     except ImportError:
-        _refuse(path, "reading .gwy needs gwyfile (pip install \".[imaging]\")")
+        _refuse(path, 'reading .gwy needs gwyfile (pip install ".[imaging]")')
     if path.stat().st_size > 8 * MAX_PIXELS * 8:
         _refuse(path, f"the file is {path.stat().st_size / 1e6:.0f} MB, too large for a height map (not read)")
     try:
@@ -134,8 +137,7 @@ def _read_png(path: Path, height_range_nm: float) -> HeightMap:
     from PIL import Image
 
     if not (height_range_nm and height_range_nm > 0 and np.isfinite(height_range_nm)):
-        _refuse(path, "a PNG holds grey levels, not heights: give sample.height_range_nm (the height of full "
-                      "grey, nm)")
+        _refuse(path, "a PNG holds grey levels, not heights: give sample.height_range_nm (the height of full grey, nm)")
     try:
         with Image.open(path) as im:
             nx, ny = im.size
@@ -148,7 +150,7 @@ def _read_png(path: Path, height_range_nm: float) -> HeightMap:
         raise
     except Exception as exc:  # PIL's own errors (truncated file, decompression bomb, ...)
         _refuse(path, f"not a readable PNG ({type(exc).__name__}: {exc})")
-    return HeightMap(str(path), a[::-1] / (2 ** bits - 1) * float(height_range_nm), None)
+    return HeightMap(str(path), a[::-1] / (2**bits - 1) * float(height_range_nm), None)
 
 
 def read_height_map(path, height_range_nm: float = 0.0, channel: str | None = None) -> HeightMap:
@@ -189,6 +191,9 @@ def read_height_map(path, height_range_nm: float = 0.0, channel: str | None = No
     bad = np.flatnonzero(~np.isfinite(hm.height_nm))
     if bad.size:
         ny, nx = hm.height_nm.shape
-        _refuse(path, f"{bad.size} of its {ny * nx} heights are not finite (NaN or inf), the first at row "
-                      f"{bad[0] // nx}, column {bad[0] % nx}")
+        _refuse(
+            path,
+            f"{bad.size} of its {ny * nx} heights are not finite (NaN or inf), the first at row "
+            f"{bad[0] // nx}, column {bad[0] % nx}",
+        )
     return hm

@@ -180,8 +180,11 @@ def _field(g, name: str, value, units: str | None = None, compress: int = 0):
         d = g.create_dataset(name, data=value)
     else:
         arr = np.asarray(value)
-        kw = ({"compression": "gzip", "compression_opts": int(compress), "shuffle": True}
-              if compress and arr.size > 1024 else {})
+        kw = (
+            {"compression": "gzip", "compression_opts": int(compress), "shuffle": True}
+            if compress and arr.size > 1024
+            else {}
+        )
         d = g.create_dataset(name, data=arr, **kw)
     if units is not None:
         d.attrs["units"] = units
@@ -227,8 +230,10 @@ def _images_group(entry, images: list, gzip: int) -> None:
     for img in images:
         a = np.asarray(img.image, dtype=float)
         if a.ndim != 2 or a.shape != (len(first.y_um), len(first.x_um)):
-            raise ConfigError(f"NeXus image {img.signal!r}: shape {a.shape} does not match the axes "
-                              f"({len(first.y_um)}, {len(first.x_um)})")
+            raise ConfigError(
+                f"NeXus image {img.signal!r}: shape {a.shape} does not match the axes "
+                f"({len(first.y_um)}, {len(first.x_um)})"
+            )
         if img.signal in names or img.signal in ("x", "y"):
             raise ConfigError(f"NeXus image names must be unique and not x or y, got {img.signal!r} twice")
         names.add(img.signal)
@@ -267,8 +272,11 @@ def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
     if not run.images:
         raise ConfigError("a NeXus run needs at least one image")
     n = len(run.t_s)
-    for name, arr, shape in (("trajectory_um", run.trajectory_um, (n, 2)), ("measured_um", run.measured_um, (n, 2)),
-                             ("signal", run.signal, (n,))):
+    for name, arr, shape in (
+        ("trajectory_um", run.trajectory_um, (n, 2)),
+        ("measured_um", run.measured_um, (n, 2)),
+        ("signal", run.signal, (n,)),
+    ):
         if np.shape(arr) != shape:
             raise ConfigError(f"NeXus run: {name} has shape {np.shape(arr)}, expected {shape}")
     with h5py.File(fileobj, "w") as f:
@@ -286,7 +294,9 @@ def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
         _field(e, "experiment_technique", "AFM")
         _field(e, "scan_mode", run.scan_mode)
         _field(e, "scan_type", f"{run.pattern} ({run.scan_type}), trace only")
-        _field(e, "experiment_description", run.description + (" PARTIAL: the run stopped early." if run.partial else ""))
+        _field(
+            e, "experiment_description", run.description + (" PARTIAL: the run stopped early." if run.partial else "")
+        )
         _field(e, "identifier_experiment", run.identifier)
         _field(e, "start_time", _iso(run.start_time))
         _field(e, "end_time", _iso(run.end_time))
@@ -324,9 +334,16 @@ def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
         _field(sc, "scan_control_type", "continuous")
         x0, x1, y0, y1 = (float(v) for v in run.region_um)
         reg = _group(sc, "scan_region", "NXspm_scan_region")
-        for k, v in (("scan_range_x", x1 - x0), ("scan_range_y", y1 - y0),
-                     ("scan_offset_value_x", 0.5 * (x0 + x1)), ("scan_offset_value_y", 0.5 * (y0 + y1)),
-                     ("scan_start_x", x0), ("scan_start_y", y0), ("scan_end_x", x1), ("scan_end_y", y1)):
+        for k, v in (
+            ("scan_range_x", x1 - x0),
+            ("scan_range_y", y1 - y0),
+            ("scan_offset_value_x", 0.5 * (x0 + x1)),
+            ("scan_offset_value_y", 0.5 * (y0 + y1)),
+            ("scan_start_x", x0),
+            ("scan_start_y", y0),
+            ("scan_end_x", x1),
+            ("scan_end_y", y1),
+        ):
             _field(reg, k, v, "um")
         for k in ("scan_angle_x", "scan_angle_y"):
             _field(reg, k, 0.0, "deg")

@@ -37,9 +37,13 @@ from twin.io.npy import read_npy_header
 #: the names of a record's arrays, in the CSV header's canonical order
 RECORD_COLUMNS = ("t_s", "drive_x_v", "drive_y_v", "sensor_x_um", "sensor_y_um")
 #: the unit of each column, as its name states it (HDF5 ``units`` attributes are checked against it)
-COLUMN_UNITS = {"t_s": ("s",), "drive_x_v": ("V",), "drive_y_v": ("V",),
-                "sensor_x_um": ("um", "µm", "micrometre", "micrometer"),
-                "sensor_y_um": ("um", "µm", "micrometre", "micrometer")}
+COLUMN_UNITS = {
+    "t_s": ("s",),
+    "drive_x_v": ("V",),
+    "drive_y_v": ("V",),
+    "sensor_x_um": ("um", "µm", "micrometre", "micrometer"),
+    "sensor_y_um": ("um", "µm", "micrometre", "micrometer"),
+}
 #: largest record read, in samples per column (10 min at 100 kHz); larger files are refused unread
 MAX_SAMPLES = 60_000_000
 #: largest |sensor reading| accepted as µm: ten times a tube scanner's ~100 µm range
@@ -101,15 +105,21 @@ def _check_size(path, name: str, shape) -> None:
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
     # bound the size from the file's length before reading it: a row is at least 10 bytes
     if path.stat().st_size > 64 * MAX_SAMPLES:
-        _refuse(path, f"the file is {path.stat().st_size / 1e9:.1f} GB, more than a record of "
-                      f"{MAX_SAMPLES} samples can be (not read)")
+        _refuse(
+            path,
+            f"the file is {path.stat().st_size / 1e9:.1f} GB, more than a record of "
+            f"{MAX_SAMPLES} samples can be (not read)",
+        )
     with path.open("r", encoding="utf-8", errors="replace") as fh:
         header = fh.readline().strip().lstrip("\ufeff")
     names = [h.strip() for h in header.split(",")]
     missing = [c for c in RECORD_COLUMNS if c not in names]
     if missing or len(set(names)) != len(names):
-        _refuse(path, f"the header row must name the columns {', '.join(RECORD_COLUMNS)}; got {header!r}"
-                      + (f" (missing {', '.join(missing)})" if missing else " (a name repeats)"))
+        _refuse(
+            path,
+            f"the header row must name the columns {', '.join(RECORD_COLUMNS)}; got {header!r}"
+            + (f" (missing {', '.join(missing)})" if missing else " (a name repeats)"),
+        )
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
     except ValueError as exc:
@@ -236,15 +246,25 @@ def read_record(path) -> IdentRecord:
     jitter = float(np.max(np.abs(dt - med)) / med)
     if jitter > UNIFORM_TOLERANCE:
         k = int(np.argmax(np.abs(dt - med)))
-        _refuse(text, f"t_s is not uniformly sampled: interval {k} is {dt[k]:.6g} s against the median "
-                      f"{med:.6g} s ({100 * jitter:.2g} %; at most {100 * UNIFORM_TOLERANCE:g} %)")
+        _refuse(
+            text,
+            f"t_s is not uniformly sampled: interval {k} is {dt[k]:.6g} s against the median "
+            f"{med:.6g} s ({100 * jitter:.2g} %; at most {100 * UNIFORM_TOLERANCE:g} %)",
+        )
     for c in ("sensor_x_um", "sensor_y_um"):
         peak = float(np.max(np.abs(cols[c])))
         if peak > MAX_SENSOR_UM:
-            _refuse(text, f"{c} reaches {peak:.4g}, beyond {MAX_SENSOR_UM:g} µm (ten times a tube scanner's "
-                          f"range): is it in nm or m rather than µm?")
-    return IdentRecord(text, cols["t_s"], np.column_stack([cols["drive_x_v"], cols["drive_y_v"]]),
-                       np.column_stack([cols["sensor_x_um"], cols["sensor_y_um"]]))
+            _refuse(
+                text,
+                f"{c} reaches {peak:.4g}, beyond {MAX_SENSOR_UM:g} µm (ten times a tube scanner's "
+                f"range): is it in nm or m rather than µm?",
+            )
+    return IdentRecord(
+        text,
+        cols["t_s"],
+        np.column_stack([cols["drive_x_v"], cols["drive_y_v"]]),
+        np.column_stack([cols["sensor_x_um"], cols["sensor_y_um"]]),
+    )
 
 
 def write_record_csv(path, t_s, drive_v, sensor_um, digits: int = 7) -> Path:
@@ -264,8 +284,9 @@ def write_record_csv(path, t_s, drive_v, sensor_um, digits: int = 7) -> Path:
     from twin.io.atomic import atomic_write_bytes
 
     t = np.asarray(t_s, dtype=float).reshape(-1, 1)
-    data = np.hstack([t, np.asarray(drive_v, dtype=float).reshape(-1, 2),
-                      np.asarray(sensor_um, dtype=float).reshape(-1, 2)])
+    data = np.hstack(
+        [t, np.asarray(drive_v, dtype=float).reshape(-1, 2), np.asarray(sensor_um, dtype=float).reshape(-1, 2)]
+    )
     import io
 
     buf = io.StringIO()

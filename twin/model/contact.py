@@ -219,10 +219,12 @@ def hertz_solimp(contact, radius_nm: float, mass_ug: float, dt_ms: float, n: int
     solimp = unpack(best.x)
     err = float(np.max(np.abs(np.expm1(residual(best.x)))))
     if err > MAX_FIT_ERROR:
-        raise ConfigError(f"contact.law = 'hertz': MuJoCo's impedance curve cannot follow Hertz within "
-                          f"{MAX_FIT_ERROR * 100:g} % over "
-                          f"[{contact.hertz_min_nN:g}, {contact.hertz_max_nN:g}] nN with a {tau * 1e3:g} µs time "
-                          f"constant (largest error {err * 100:.1f} %): narrow the range")
+        raise ConfigError(
+            f"contact.law = 'hertz': MuJoCo's impedance curve cannot follow Hertz within "
+            f"{MAX_FIT_ERROR * 100:g} % over "
+            f"[{contact.hertz_min_nN:g}, {contact.hertz_max_nN:g}] nN with a {tau * 1e3:g} µs time "
+            f"constant (largest error {err * 100:.1f} %): narrow the range"
+        )
     return HertzContact(solref=[tau, zeta], solimp=solimp, max_error=err, forces_nN=forces)
 
 
@@ -243,8 +245,17 @@ def contact_parameters(config, dt_ms: float, mass_ug: float) -> tuple[list, list
     if config.contact.law == "soft":
         return [config.physics.contact_timeconst_us * 1e-3, 1.0], None
     c = config.contact
-    h = _hertz_cached(c.tip_youngs_gpa, c.tip_poisson, c.sample_youngs_gpa, c.sample_poisson, c.hertz_min_nN,
-                      c.hertz_max_nN, config.lever.tip_radius_nm, round(mass_ug, 15), dt_ms)
+    h = _hertz_cached(
+        c.tip_youngs_gpa,
+        c.tip_poisson,
+        c.sample_youngs_gpa,
+        c.sample_poisson,
+        c.hertz_min_nN,
+        c.hertz_max_nN,
+        config.lever.tip_radius_nm,
+        round(mass_ug, 15),
+        dt_ms,
+    )
     return list(h.solref), list(h.solimp)
 
 
@@ -252,8 +263,15 @@ def contact_parameters(config, dt_ms: float, mass_ug: float) -> tuple[list, list
 def _hertz_cached(e_tip, nu_tip, e_sample, nu_sample, f_min, f_max, radius_nm, mass_ug, dt_ms) -> HertzContact:
     from twin.core.parameters import ContactConfig
 
-    c = ContactConfig(law="hertz", tip_youngs_gpa=e_tip, tip_poisson=nu_tip, sample_youngs_gpa=e_sample,
-                      sample_poisson=nu_sample, hertz_min_nN=f_min, hertz_max_nN=f_max)
+    c = ContactConfig(
+        law="hertz",
+        tip_youngs_gpa=e_tip,
+        tip_poisson=nu_tip,
+        sample_youngs_gpa=e_sample,
+        sample_poisson=nu_sample,
+        hertz_min_nN=f_min,
+        hertz_max_nN=f_max,
+    )
     return hertz_solimp(c, radius_nm, mass_ug, dt_ms)
 
 
@@ -390,8 +408,10 @@ def calibrate_dampratio(stage, restitution: float, tol: float = 1e-3) -> float:
     try:
         e_max = e_at(lo)
         if e_max < restitution:
-            raise ConfigError(f"contact.restitution = {restitution:g} is above what the contact reaches at "
-                              f"{m.opt.timestep * 1e3:g} µs steps ({e_max:.3f} at damping ratio {lo:g})")
+            raise ConfigError(
+                f"contact.restitution = {restitution:g} is above what the contact reaches at "
+                f"{m.opt.timestep * 1e3:g} µs steps ({e_max:.3f} at damping ratio {lo:g})"
+            )
         for _ in range(60):
             mid = math.sqrt(lo * hi)
             e = e_at(mid)
@@ -459,8 +479,9 @@ def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> fl
     ctrl[:, stage.lever_act] = u
     s0 = np.empty(mujoco.mj_stateSize(m, stage.state_spec))
     mujoco.mj_getState(m, d, s0, stage.state_spec)
-    states, _ = rollout.rollout(m, mujoco.MjData(m), s0[None], ctrl[None],
-                                control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+    states, _ = rollout.rollout(
+        m, mujoco.MjData(m), s0[None], ctrl[None], control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+    )
     q = stage.tip_deflection_from_states_um(states[0])
     off = np.flatnonzero(q[n_settle:] > stage.config.lever.preload_nm * 1e-3)
     if len(off) == 0:

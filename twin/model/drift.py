@@ -55,8 +55,15 @@ class Drift:
         Seed of the walk.
     """
 
-    def __init__(self, rate_nm_per_min: float, angle_deg: float, walk_fraction: float, z_ratio: float,
-                 sensed_fraction: float, seed: int):
+    def __init__(
+        self,
+        rate_nm_per_min: float,
+        angle_deg: float,
+        walk_fraction: float,
+        z_ratio: float,
+        sensed_fraction: float,
+        seed: int,
+    ):
         self.rate_nm_per_s = float(rate_nm_per_min) / 60.0
         a = math.radians(angle_deg)
         self.direction = np.array([math.cos(a), math.sin(a)])
@@ -79,8 +86,14 @@ class Drift:
         sc = config.scanner
         if sc.drift_nm_per_min == 0:
             return None
-        return cls(sc.drift_nm_per_min, sc.drift_angle_deg, sc.drift_walk_fraction, sc.drift_z_ratio,
-                   sc.drift_sensed_fraction, config.sensor.seed)
+        return cls(
+            sc.drift_nm_per_min,
+            sc.drift_angle_deg,
+            sc.drift_walk_fraction,
+            sc.drift_z_ratio,
+            sc.drift_sensed_fraction,
+            config.sensor.seed,
+        )
 
     def _walk(self, t_s: np.ndarray) -> np.ndarray:
         """The random walk at ``t_s`` (n, 3) in nm: x, y and z (z scaled by ``z_ratio``)."""

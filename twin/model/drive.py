@@ -63,8 +63,9 @@ def given_the_drive(config):
     if not (sc.hysteresis or sc.creep or sc.drift_nm_per_min):
         return config
     # the tube's drift is in the drive; the rest (sample, holder, mount) is applied at the acquisition
-    return apply_overrides(config, {"scanner.hysteresis": False, "scanner.creep": False,
-                                    "scanner.drift_sensed_fraction": 0.0})
+    return apply_overrides(
+        config, {"scanner.hysteresis": False, "scanner.creep": False, "scanner.drift_sensed_fraction": 0.0}
+    )
 
 
 class DriveChain:
@@ -84,8 +85,14 @@ class DriveChain:
         The tube's static voltages per µm (turns its drift into drive); default the identity.
     """
 
-    def __init__(self, hysteresis: PrandtlIshlinskii | None, creep: Creep | None, dt_s: float,
-                 drift: Drift | None = None, v_per_um=None):
+    def __init__(
+        self,
+        hysteresis: PrandtlIshlinskii | None,
+        creep: Creep | None,
+        dt_s: float,
+        drift: Drift | None = None,
+        v_per_um=None,
+    ):
         self.hysteresis = hysteresis
         self.creep = creep
         self.dt_s = float(dt_s)

@@ -71,13 +71,17 @@ class PillarLattice:
         if not (math.isfinite(a) and 0 < a <= 90):
             raise ConfigError(f"wall_angle_deg must be in (0, 90] degrees, got {a}")
         if self.wall_run_um >= self.side_um:
-            raise ConfigError(f"sidewalls at {a:g} deg run {self.wall_run_um * 1e3:.4g} nm, not less than the "
-                              f"{self.side_um:g} µm side at half height: raise wall_angle_deg above "
-                              f"{math.degrees(math.atan(self.height_nm * 1e-3 / self.side_um)):.3g} deg")
+            raise ConfigError(
+                f"sidewalls at {a:g} deg run {self.wall_run_um * 1e3:.4g} nm, not less than the "
+                f"{self.side_um:g} µm side at half height: raise wall_angle_deg above "
+                f"{math.degrees(math.atan(self.height_nm * 1e-3 / self.side_um)):.3g} deg"
+            )
         if self.base_side_um >= self.period_um:
-            raise ConfigError(f"sidewalls at {a:g} deg widen the {self.side_um:g} µm pillars to a "
-                              f"{self.base_side_um:.4g} µm footprint, not less than the {self.period_um:g} µm period: "
-                              f"neighbouring pillars would merge")
+            raise ConfigError(
+                f"sidewalls at {a:g} deg widen the {self.side_um:g} µm pillars to a "
+                f"{self.base_side_um:.4g} µm footprint, not less than the {self.period_um:g} µm period: "
+                f"neighbouring pillars would merge"
+            )
 
     @property
     def sloped(self) -> bool:
@@ -269,7 +273,6 @@ class PillarLattice:
             d[(np.abs(x - rx) > lim) | (np.abs(y - ry) > lim)] = np.inf
         return d
 
-
     def edge_distance_nm(self, x_um, y_um, tip_radius_nm: float, footprint_nm=None) -> np.ndarray:
         """The tip's distance (nm) from a straight pillar edge at which a sphere tip of radius
         ``tip_radius_nm`` rests as high as it rests at sample points (x, y): the signed footprint
@@ -319,6 +322,7 @@ class PillarLattice:
             keep = np.concatenate([[True], np.diff(z) < 0])  # strictly decreasing for the inverse
             cache[tip_radius_nm] = (d[keep], z[keep])
         return cache[tip_radius_nm]
+
 
 def _sphere_on_frustum_nm(u, v, a_t: float, a_b: float, h: float, R: float) -> np.ndarray:
     """Apex height (nm) of a sphere of radius R (nm) resting over the point (u, v) (nm, u >= v >= 0,
@@ -372,9 +376,15 @@ class TGQ1Grating:
     def __init__(self, config: TGQ1Config | None = None):
         self.config = config if config is not None else TGQ1Config()
         c = self.config
-        self.pillars = PillarLattice(period_um=c.period_um, side_um=c.duty * c.period_um, height_nm=c.height_nm,
-                                     extent_um=c.extent_um, offset_x_um=c.offset_x_um, offset_y_um=c.offset_y_um,
-                                     wall_angle_deg=c.wall_angle_deg)
+        self.pillars = PillarLattice(
+            period_um=c.period_um,
+            side_um=c.duty * c.period_um,
+            height_nm=c.height_nm,
+            extent_um=c.extent_um,
+            offset_x_um=c.offset_x_um,
+            offset_y_um=c.offset_y_um,
+            wall_angle_deg=c.wall_angle_deg,
+        )
 
     @property
     def extent_um(self) -> float:

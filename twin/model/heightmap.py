@@ -69,17 +69,22 @@ class HeightMapConfig:
     height_range_nm: float = param(0.0, "nm", "PNG grey levels carry no unit: the height of full grey", "choice")
     channel: str = param("", "1", ".gwy: the channel's title; empty = channel 0", "choice")
     lattice: str = param("none", "-", "a height map is any surface until its user says it is a grating", "choice")
-    two_level: bool = param(False, "1", "a height map is any surface until its user says it has two levels",
-                            "choice")
+    two_level: bool = param(False, "1", "a height map is any surface until its user says it has two levels", "choice")
 
     def validate(self) -> None:
         """Check the values that need no file (the file is read, and checked, when the sample is built)."""
-        require(isinstance(self.path, str) and self.path.strip() != "",
-                "sample.path must name the height map file (--sample FILE or --set sample.path=FILE)")
-        require(math.isfinite(self.size_um) and self.size_um >= 0,
-                f"sample.size_um must be >= 0 µm (0 = the file's own size), got {self.size_um}")
-        require(math.isfinite(self.height_range_nm) and self.height_range_nm >= 0,
-                f"sample.height_range_nm must be >= 0 nm, got {self.height_range_nm}")
+        require(
+            isinstance(self.path, str) and self.path.strip() != "",
+            "sample.path must name the height map file (--sample FILE or --set sample.path=FILE)",
+        )
+        require(
+            math.isfinite(self.size_um) and self.size_um >= 0,
+            f"sample.size_um must be >= 0 µm (0 = the file's own size), got {self.size_um}",
+        )
+        require(
+            math.isfinite(self.height_range_nm) and self.height_range_nm >= 0,
+            f"sample.height_range_nm must be >= 0 nm, got {self.height_range_nm}",
+        )
         require_choice("sample.lattice", self.lattice, HEIGHT_MAP_LATTICES)
 
 

@@ -31,7 +31,7 @@ BETA_L = (1.8751040687119611, 4.694091132974175)
 #: f2 / f1 of a clamped-free beam, (beta_2 / beta_1)^2
 F2_OVER_F1 = (BETA_L[1] / BETA_L[0]) ** 2
 #: k2 / k1, the modal stiffnesses at the tip (equal modal masses m / 4): (f2 / f1)^2
-K2_OVER_K1 = F2_OVER_F1 ** 2
+K2_OVER_K1 = F2_OVER_F1**2
 
 
 def tip_slope_ratio(beta_l: float) -> float:
@@ -100,8 +100,14 @@ def _modes(M, C, K):
     return w, -np.real(lam) / w
 
 
-def two_mode_chain(k: float, omega1: float, zeta1: float, f2_over_f1: float = F2_OVER_F1,
-                   k2_over_k1: float = K2_OVER_K1, zeta2: float | None = None) -> TwoModeChain:
+def two_mode_chain(
+    k: float,
+    omega1: float,
+    zeta1: float,
+    f2_over_f1: float = F2_OVER_F1,
+    k2_over_k1: float = K2_OVER_K1,
+    zeta2: float | None = None,
+) -> TwoModeChain:
     """The chain whose tip has the lever's two modes and its static stiffness.
 
     Parameters
@@ -153,8 +159,9 @@ def two_mode_chain(k: float, omega1: float, zeta1: float, f2_over_f1: float = F2
     c0 = np.log([2 * zeta1 * w1 * m1, 2 * zeta2 * w2 * m_b])
     c, info, ok, msg = fsolve(damped, c0, full_output=True, xtol=1e-13)
     if ok != 1 or np.max(np.abs(damped(c))) > 1e-9:
-        raise ConfigError(f"no joint damping of the chain gives the modes' damping ratios {zeta1:g} and "
-                          f"{zeta2:g} ({msg})")
+        raise ConfigError(
+            f"no joint damping of the chain gives the modes' damping ratios {zeta1:g} and {zeta2:g} ({msg})"
+        )
     c_a, c_b = np.exp(c)
     # undamped mode shapes in (q1, q2), scaled to a unit tip deflection (q1 + q2 = 1)
     lam, vec = np.linalg.eig(np.linalg.solve(M, K))
@@ -164,5 +171,14 @@ def two_mode_chain(k: float, omega1: float, zeta1: float, f2_over_f1: float = F2
     slopes = np.array([tip_slope_ratio(BETA_L[0]), tip_slope_ratio(BETA_L[1])])
     raw = slopes @ np.linalg.inv(vec)  # slope reading per (q1, q2)
     scale = 1.0 / float(raw @ split)  # a static tip load reads as the tip's deflection
-    return TwoModeChain(m_a=float(m_a), k_a=float(k_a), c_a=float(c_a), m_b=float(m_b), k_b=float(k_b),
-                        c_b=float(c_b), static_split=split, readout=raw * scale, modal_readout=slopes * scale)
+    return TwoModeChain(
+        m_a=float(m_a),
+        k_a=float(k_a),
+        c_a=float(c_a),
+        m_b=float(m_b),
+        k_b=float(k_b),
+        c_b=float(c_b),
+        static_split=split,
+        readout=raw * scale,
+        modal_readout=slopes * scale,
+    )

@@ -68,10 +68,14 @@ class AxisPlant:
     def __post_init__(self):
         require(self.f_n_hz > 0 and math.isfinite(self.f_n_hz), f"plant f_n_hz must be > 0 Hz, got {self.f_n_hz}")
         require(0 < self.zeta < 1, f"plant zeta must be in (0, 1), got {self.zeta}")
-        require(math.isfinite(self.gain_um_per_v) and self.gain_um_per_v != 0,
-                f"plant gain_um_per_v must be finite and non-zero, got {self.gain_um_per_v}")
-        require(self.sensor_bw_hz is None or self.sensor_bw_hz > 0,
-                f"plant sensor_bw_hz must be > 0 Hz or None, got {self.sensor_bw_hz}")
+        require(
+            math.isfinite(self.gain_um_per_v) and self.gain_um_per_v != 0,
+            f"plant gain_um_per_v must be finite and non-zero, got {self.gain_um_per_v}",
+        )
+        require(
+            self.sensor_bw_hz is None or self.sensor_bw_hz > 0,
+            f"plant sensor_bw_hz must be > 0 Hz or None, got {self.sensor_bw_hz}",
+        )
         require(math.isfinite(self.delay_s) and self.delay_s >= 0, f"plant delay_s must be >= 0 s, got {self.delay_s}")
 
     @property
@@ -136,8 +140,10 @@ class AxisPlant:
         tau_s = 0.0 if sensor_bw_hz is None else 1.0 / (2 * math.pi * sensor_bw_hz)
         delay = ref.delay_s - 0.5 / fs_hz - tau_s
         if delay < 0:
-            raise ConfigError(f"reference model {axis}: its delay {ref.delay_s * 1e6:.1f} µs is shorter than the ZOH "
-                              f"half sample + sensor pole at fs = {fs_hz:g} Hz; lower sensor_bw_hz or raise fs")
+            raise ConfigError(
+                f"reference model {axis}: its delay {ref.delay_s * 1e6:.1f} µs is shorter than the ZOH "
+                f"half sample + sensor pole at fs = {fs_hz:g} Hz; lower sensor_bw_hz or raise fs"
+            )
         return cls(ref.f_n_hz, ref.zeta, 1.0, sensor_bw_hz, delay)
 
     def with_(self, **changes) -> "AxisPlant":
@@ -363,12 +369,16 @@ class StagePlant:
         config : StageConfig
             The stage configuration (see :meth:`AxisPlant.from_stage_config`).
         """
-        return cls(AxisPlant.from_stage_config(config, "x"), AxisPlant.from_stage_config(config, "y"),
-                   config.scanner.coupling_db)
+        return cls(
+            AxisPlant.from_stage_config(config, "x"),
+            AxisPlant.from_stage_config(config, "y"),
+            config.scanner.coupling_db,
+        )
 
     @classmethod
-    def from_reference(cls, fs_hz: float = 20_000.0, sensor_bw_hz: float | None = 10_000.0,
-                       coupling_db: float | None = None) -> "StagePlant":
+    def from_reference(
+        cls, fs_hz: float = 20_000.0, sensor_bw_hz: float | None = 10_000.0, coupling_db: float | None = None
+    ) -> "StagePlant":
         """The paper's two SISO models (no coupling unless ``coupling_db`` is given).
 
         Parameters
@@ -380,8 +390,11 @@ class StagePlant:
         coupling_db : float or None
             Coupling of each axis' drive into the other (dB); ``None`` for no coupling.
         """
-        return cls(AxisPlant.from_reference("x", fs_hz, sensor_bw_hz), AxisPlant.from_reference("y", fs_hz, sensor_bw_hz),
-                   coupling_db)
+        return cls(
+            AxisPlant.from_reference("x", fs_hz, sensor_bw_hz),
+            AxisPlant.from_reference("y", fs_hz, sensor_bw_hz),
+            coupling_db,
+        )
 
     def axis(self, name: str) -> AxisPlant:
         """The plant of one axis.
@@ -482,8 +495,15 @@ class LTIResult:
     true_um: np.ndarray
 
 
-def feedback_loop(plant: control.StateSpace, controller: control.StateSpace, n_sensed: int, *,
-                  sensor_noise: bool = False, reference: bool = True, plant_input: bool = False) -> control.StateSpace:
+def feedback_loop(
+    plant: control.StateSpace,
+    controller: control.StateSpace,
+    n_sensed: int,
+    *,
+    sensor_noise: bool = False,
+    reference: bool = True,
+    plant_input: bool = False,
+) -> control.StateSpace:
     """A plant and a controller closed in a loop: the one implementation of the twin's loop closure.
 
     The plant maps the drives u to outputs ``[y; z]`` (D = 0): the first ``n_sensed`` are the
@@ -522,16 +542,19 @@ def feedback_loop(plant: control.StateSpace, controller: control.StateSpace, n_s
         the reported outputs and the drive at the plant's input.
     """
     ny, nu = int(n_sensed), plant.ninputs
-    require(controller.ninputs == 2 * ny and controller.noutputs == nu,
-            f"the controller must map {2 * ny} inputs [r; m] to the plant's {nu} drives")
+    require(
+        controller.ninputs == 2 * ny and controller.noutputs == nu,
+        f"the controller must map {2 * ny} inputs [r; m] to the plant's {nu} drives",
+    )
     Ap, Bp, Cp = (np.asarray(M, dtype=float) for M in (plant.A, plant.B, plant.C))
     Cy, Cz = Cp[:ny], Cp[ny:]
     Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (controller.A, controller.B, controller.C, controller.D))
     nc = Ac.shape[0]
     Bcr, Bcy, Dcr, Dcy = Bc[:, :ny], Bc[:, ny:], Dc[:, :ny], Dc[:, ny:]
     A = np.block([[Ap + Bp @ Dcy @ Cy, Bp @ Cc], [Bcy @ Cy, Ac]])
-    C = np.vstack([np.hstack([Cy, np.zeros((ny, nc))]), np.hstack([Cz, np.zeros((len(Cz), nc))]),
-                   np.hstack([Dcy @ Cy, Cc])])
+    C = np.vstack(
+        [np.hstack([Cy, np.zeros((ny, nc))]), np.hstack([Cz, np.zeros((len(Cz), nc))]), np.hstack([Dcy @ Cy, Cc])]
+    )
     nyz = ny + len(Cz)
     Bs, Ds = [], []
     if reference:
@@ -594,9 +617,11 @@ def check_stable(sys: control.StateSpace, what: str = "closed loop", force: bool
     """
     rho = spectral_radius(sys)
     if rho >= 1.0 and not force:
-        raise ConfigError(f"the {what} is unstable (spectral radius {rho:.6f} >= 1); "
-                          "choose controller gains inside the stability margins (controller.* parameters, e.g. --set "
-                          "controller.x.integrator.ki_per_s=...; scenarios/controller_design.py reports the margins)")
+        raise ConfigError(
+            f"the {what} is unstable (spectral radius {rho:.6f} >= 1); "
+            "choose controller gains inside the stability margins (controller.* parameters, e.g. --set "
+            "controller.x.integrator.ki_per_s=...; scenarios/controller_design.py reports the margins)"
+        )
     return rho
 
 
@@ -612,7 +637,7 @@ def _lifted(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, N: int):
     H = np.zeros((N * p, N * m))
     for i in range(N):
         for j in range(i + 1):
-            H[i * p:(i + 1) * p, j * m:(j + 1) * m] = markov[i - j]
+            H[i * p : (i + 1) * p, j * m : (j + 1) * m] = markov[i - j]
     GN = np.hstack([Apow[N - 1 - j] @ B for j in range(N)])  # (n, N m)
     return Apow[N], GN, Ob, H
 
@@ -623,8 +648,9 @@ _NESTED_BLOCKS = 1024
 _NESTED_BLOCK = 32
 
 
-def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = None, block: int = 200
-             ) -> tuple[np.ndarray, np.ndarray]:
+def simulate(
+    sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = None, block: int = 200
+) -> tuple[np.ndarray, np.ndarray]:
     """Outputs (n, p) and final state of a discrete system for inputs ``u`` (n, m).
 
     Vectorised by lifting: blocks of ``block`` steps become one matrix product over all
@@ -672,8 +698,9 @@ def simulate(sys: control.StateSpace, u: np.ndarray, x0: np.ndarray | None = Non
     return Y, x
 
 
-def simulate_closed_loop(plant: StagePlant, controller, ref_um: np.ndarray, start_xy_um=None,
-                         chain: str = "twin", force: bool = False) -> LTIResult:
+def simulate_closed_loop(
+    plant: StagePlant, controller, ref_um: np.ndarray, start_xy_um=None, chain: str = "twin", force: bool = False
+) -> LTIResult:
     """The closed loop as an LTI simulation, same signals and timing as :class:`twin.sim.runner.Runner`.
 
     The plant starts at rest at ``start_xy_um`` (default: the first reference), the
@@ -713,13 +740,14 @@ def simulate_closed_loop(plant: StagePlant, controller, ref_um: np.ndarray, star
     xc0 = controller.state.ravel() if controller.mode == "closed" else np.zeros(0)
     Y, xend = simulate(cl, ref, np.concatenate([xp0, xc0]))
     if controller.mode == "closed":
-        controller.reset(xend[P.nstates:])
+        controller.reset(xend[P.nstates :])
     t = np.arange(len(ref)) / controller.fs_hz
     return LTIResult(t, ref.copy(), Y[:, 4:6].copy(), Y[:, 0:2].copy(), Y[:, 2:4].copy())
 
 
-def closed_loop_frequency_response(plant: StagePlant, controller, f_hz: np.ndarray, chain: str = "twin",
-                                   output: str = "sensor") -> np.ndarray:
+def closed_loop_frequency_response(
+    plant: StagePlant, controller, f_hz: np.ndarray, chain: str = "twin", output: str = "sensor"
+) -> np.ndarray:
     """Complex 2x2 response (2, 2, nf) from references to ``output`` ('sensor' or 'true').
 
     Parameters

@@ -277,8 +277,10 @@ class PrandtlIshlinskii:
         bad = np.flatnonzero(sums <= 0)
         if bad.size:
             j = int(bad[0])
-            raise ConfigError(f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
-                              f"got {sums[j]} at j = {j} (weights {w.tolist()})")
+            raise ConfigError(
+                f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
+                f"got {sums[j]} at j = {j} (weights {w.tolist()})"
+            )
         self._r, self._w = r, w
         self._r.setflags(write=False)
         self._w.setflags(write=False)
@@ -605,8 +607,10 @@ class Creep:
         self._g.setflags(write=False)
 
     def __repr__(self) -> str:
-        return (f"Creep(gamma_per_decade={self._gamma}, t0_s={self._t0}, t_max_s={self._t_max}, "
-                f"per_decade={self._per_decade})")
+        return (
+            f"Creep(gamma_per_decade={self._gamma}, t0_s={self._t0}, t_max_s={self._t_max}, "
+            f"per_decade={self._per_decade})"
+        )
 
     @property
     def gamma_per_decade(self) -> float:

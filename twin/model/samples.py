@@ -120,8 +120,9 @@ _REGISTRY: dict[str, SampleEntry] = {}
 _entry_points_loaded = False
 
 
-def register_sample(name: str, factory: Callable[[Any], Any], config_class: type, *,
-                    replace: bool = False) -> SampleEntry:
+def register_sample(
+    name: str, factory: Callable[[Any], Any], config_class: type, *, replace: bool = False
+) -> SampleEntry:
     """Register a sample under ``name``.
 
     Parameters
@@ -183,8 +184,10 @@ def _load_entry_points() -> None:
     for ep, cls in entry_point_objects(ENTRY_POINT_GROUP, "sample", skip=_REGISTRY):
         config_class = getattr(cls, "Config", None)
         if config_class is None:
-            raise ConfigError(f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute "
-                              f"(its configuration dataclass)")
+            raise ConfigError(
+                f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute "
+                f"(its configuration dataclass)"
+            )
         register_sample(ep.name, cls, config_class)
 
 
@@ -211,8 +214,10 @@ def get_sample(name: str) -> SampleEntry:
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise ConfigError(f"unknown sample {name!r}; registered: {', '.join(sample_names())} "
-                          f"(add one with twin.model.samples.register_sample in a module given to --plugin)") from None
+        raise ConfigError(
+            f"unknown sample {name!r}; registered: {', '.join(sample_names())} "
+            f"(add one with twin.model.samples.register_sample in a module given to --plugin)"
+        ) from None
 
 
 def entry_for_config(config) -> SampleEntry:
@@ -227,8 +232,10 @@ def entry_for_config(config) -> SampleEntry:
     for e in _REGISTRY.values():
         if type(config) is e.config_class:
             return e
-    raise ConfigError(f"sample configuration {type(config).__name__} belongs to no registered sample "
-                      f"(register it with twin.model.samples.register_sample)")
+    raise ConfigError(
+        f"sample configuration {type(config).__name__} belongs to no registered sample "
+        f"(register it with twin.model.samples.register_sample)"
+    )
 
 
 def sample_name(cfg: StageConfig) -> str:
@@ -258,8 +265,10 @@ def build_sample(cfg: StageConfig):
     sample = entry.factory(cfg.sample)
     missing = [a for a in ("name", "extent_um", "add_to_spec", "tip_height_nm") if not hasattr(sample, a)]
     if missing:
-        raise ConfigError(f"sample {entry.name!r}: its factory returned {type(sample).__name__}, which lacks "
-                          f"{', '.join(missing)} (see twin.model.samples)")
+        raise ConfigError(
+            f"sample {entry.name!r}: its factory returned {type(sample).__name__}, which lacks "
+            f"{', '.join(missing)} (see twin.model.samples)"
+        )
     return sample
 
 
@@ -324,8 +333,9 @@ def declared_metrics(sample) -> tuple[str | None, bool]:
         return "2d", True
     lattice = getattr(sample, "lattice", None)
     if lattice not in ("1d", "2d", None):
-        raise ConfigError(f"sample {getattr(sample, 'name', '?')!r}: lattice must be '1d', '2d' or None, "
-                          f"got {lattice!r}")
+        raise ConfigError(
+            f"sample {getattr(sample, 'name', '?')!r}: lattice must be '1d', '2d' or None, got {lattice!r}"
+        )
     return lattice, bool(getattr(sample, "two_level", False))
 
 
@@ -358,7 +368,9 @@ def height_under_tip_nm(sample, scanner_x_um, scanner_y_um, tip_radius_nm: float
 
 
 #: the built-in samples, registered like any other: the paper's grating, and any height map
-BUILTIN = {"tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config),
-           "heightmap": register_sample("heightmap", HeightMapSample, HeightMapConfig)}
+BUILTIN = {
+    "tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config),
+    "heightmap": register_sample("heightmap", HeightMapSample, HeightMapConfig),
+}
 #: file types ``--sample FILE`` takes as a height map (:data:`twin.io.heightmaps.SUFFIXES`)
 HEIGHT_MAP_SUFFIXES = HEIGHTMAP_FILE_SUFFIXES

@@ -131,7 +131,7 @@ class SensorChain:
             padded = np.concatenate([np.full(self.depth, p0[i]), filt[:, i]])
             j = self.depth - int(self.n_whole[i])  # reading k = filtered sample k - n0 (and one older)
             f = self.frac[i]
-            out[:, i] = (1 - f) * padded[j:j + n] + f * padded[j - 1:j - 1 + n]
+            out[:, i] = (1 - f) * padded[j : j + n] + f * padded[j - 1 : j - 1 + n]
         if self.noise_um > 0:
             rng = np.random.default_rng(self.config.sensor.seed)
             out += rng.normal(0.0, self.noise_um, out.shape)

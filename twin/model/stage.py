@@ -163,14 +163,17 @@ class Stage:
         is fixed and the model is the lateral-only stage. :meth:`set_z_loop` closes its loop.
     """
 
-    def __init__(self, config: StageConfig | None = None, tier: str = "scanner", scene: str | None = None,
-                 z_axis: bool = False):
+    def __init__(
+        self, config: StageConfig | None = None, tier: str = "scanner", scene: str | None = None, z_axis: bool = False
+    ):
         if tier not in TIERS:
             raise ConfigError(f"tier must be one of {', '.join(TIERS)}, got {tier!r}")
         self.config = (config or StageConfig()).validate()
         self.tier = tier
         if z_axis and tier != "full":
-            raise ConfigError("the z axis (constant-force mode) needs the full tier: the tip and the lever close its loop")
+            raise ConfigError(
+                "the z axis (constant-force mode) needs the full tier: the tip and the lever close its loop"
+            )
         #: whether the tube's z mode is a degree of freedom (constant-force mode; see :meth:`set_z_loop`)
         self.z_axis = bool(z_axis)
         self.z_loop = None
@@ -236,8 +239,10 @@ class Stage:
             The method that needs a sample of square pillars, e.g. ``"the event-driven lever pass"``.
         """
         if self.pillars is None:
-            raise ConfigError(f"{what} needs a sample of square pillars on a flat floor (sample.pillars); sample "
-                              f"{self.sample.name!r} has none: use imaging.lever_stepping = \"dense\" (or \"auto\")")
+            raise ConfigError(
+                f"{what} needs a sample of square pillars on a flat floor (sample.pillars); sample "
+                f'{self.sample.name!r} has none: use imaging.lever_stepping = "dense" (or "auto")'
+            )
         return self.pillars
 
     @property
@@ -773,8 +778,12 @@ class Stage:
             self._steps_done += n
             remaining -= n
             if self._steps_done % acq == 0:
-                self._acq.add(self._steps_done * self.model.opt.timestep * 1e-3, self.true_position_um(),
-                              self.deflection_nm(), self.z_nm())
+                self._acq.add(
+                    self._steps_done * self.model.opt.timestep * 1e-3,
+                    self.true_position_um(),
+                    self.deflection_nm(),
+                    self.z_nm(),
+                )
         self.u_hold[0], self.u_hold[1] = u_x_v, u_y_v
         if u_z is not None:
             self.u_z_hold = u_z
@@ -785,8 +794,9 @@ class Stage:
         self.last_reading = self.sensors.update(self.true_position_um())
         return self.last_reading
 
-    def simulate_open_loop(self, u_v: np.ndarray, start_xy_um=None, block_ticks: int = 4000,
-                           progress=None) -> OpenLoopResult:
+    def simulate_open_loop(
+        self, u_v: np.ndarray, start_xy_um=None, block_ticks: int = 4000, progress=None
+    ) -> OpenLoopResult:
         """Apply a voltage sequence (n, 2), one row per controller tick, from rest.
 
         Runs in C through ``mujoco.rollout`` in blocks (bit-identical to a Python loop).
@@ -937,8 +947,9 @@ def restitution_dampratio(config: StageConfig) -> float:
         return 1.0
     key = repr((config.contact, config.lever, config.physics.contact_dt_us, config.physics.contact_timeconst_us))
     if key not in _DAMPRATIO_CACHE:
-        probe = Stage(replace(config, sample=TGQ1Config(), contact=replace(config.contact, restitution=0.0)),
-                      tier="full")
+        probe = Stage(
+            replace(config, sample=TGQ1Config(), contact=replace(config.contact, restitution=0.0)), tier="full"
+        )
         zeta = calibrate_dampratio(probe, e)
         _DAMPRATIO_CACHE[key] = zeta
         checked = Stage(replace(config, sample=TGQ1Config()), tier="full")  # now cached: no recursion
@@ -946,9 +957,12 @@ def restitution_dampratio(config: StageConfig) -> float:
         if chatter > CHATTER_WARN_NM:
             import warnings
 
-            warnings.warn(f"contact.restitution = {e:g}: the tip resting on the floor chatters by {chatter:.2g} nm "
-                          f"peak to peak at {config.physics.contact_dt_us:g} µs steps (a limit cycle of the "
-                          f"underdamped soft contact; it shrinks with physics.contact_dt_us, "
-                          f"docs/physics.md#contact-mechanics)", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"contact.restitution = {e:g}: the tip resting on the floor chatters by {chatter:.2g} nm "
+                f"peak to peak at {config.physics.contact_dt_us:g} µs steps (a limit cycle of the "
+                f"underdamped soft contact; it shrinks with physics.contact_dt_us, "
+                f"docs/physics.md#contact-mechanics)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     return _DAMPRATIO_CACHE[key]
-

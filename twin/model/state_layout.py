@@ -17,8 +17,9 @@ import numpy as np
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
-def component_columns(model: mujoco.MjModel, component: mujoco.mjtState,
-                      signature: mujoco.mjtState = FULLPHYSICS) -> np.ndarray:
+def component_columns(
+    model: mujoco.MjModel, component: mujoco.mjtState, signature: mujoco.mjtState = FULLPHYSICS
+) -> np.ndarray:
     """Columns of ``component`` (e.g. ``mjSTATE_QPOS``) in a state vector of ``signature``.
 
     Parameters

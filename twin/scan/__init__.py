@@ -8,8 +8,25 @@ new pattern needs), :func:`register_pattern`, :func:`make_pattern`, :func:`patte
 """
 
 from twin.scan.patterns import Trajectory, make_trajectory, sample_times
-from twin.scan.registry import (ENTRY_POINT_GROUP, Pattern, get_pattern, make_pattern, pattern_names,
-                                register_pattern, unregister_pattern)
+from twin.scan.registry import (
+    ENTRY_POINT_GROUP,
+    Pattern,
+    get_pattern,
+    make_pattern,
+    pattern_names,
+    register_pattern,
+    unregister_pattern,
+)
 
-__all__ = ["Trajectory", "make_trajectory", "sample_times", "register_pattern", "unregister_pattern", "make_pattern",
-           "pattern_names", "get_pattern", "Pattern", "ENTRY_POINT_GROUP"]
+__all__ = [
+    "Trajectory",
+    "make_trajectory",
+    "sample_times",
+    "register_pattern",
+    "unregister_pattern",
+    "make_pattern",
+    "pattern_names",
+    "get_pattern",
+    "Pattern",
+    "ENTRY_POINT_GROUP",
+]

@@ -30,8 +30,16 @@ import math
 import numpy as np
 
 from twin.core.errors import ConfigError, require_count, require_finite_positive
-from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
+from twin.scan.patterns import (
+    DEFAULT_MAX_SAMPLES,
+    Trajectory,
+    law_path_length_um,
+    lead_in_envelope,
+    lead_in_times,
+    make_trajectory,
+    require_lead_in,
+    require_sampling,
+)
 from twin.scan.tracking import smoothstep
 
 #: default number of lines (one line pair; a choice, see the module docstring)
@@ -79,8 +87,15 @@ def _centre(tau: np.ndarray, a: float, r_c: float, lines: int, t_line: float, t_
     return xc, yc, vx, vy
 
 
-def cycloid(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, lines: int = DEFAULT_LINES,
-            lead_in_s: float = 0.0, max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def cycloid(
+    radius_um: float,
+    curves: int,
+    frame_time_s: float,
+    fs_hz: float,
+    lines: int = DEFAULT_LINES,
+    lead_in_s: float = 0.0,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+) -> Trajectory:
     """A cycloid frame over the square of half-side ``radius_um`` (see the module docstring).
 
     Parameters
@@ -117,10 +132,26 @@ def cycloid(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, li
     env = lead_in_envelope(tau, lead)
     x = xc + r_c * env * np.cos(wc * tau)
     y = yc + r_c * env * np.sin(wc * tau)
-    return make_trajectory("cycloid", t_s, x, y, pitch_um=2 * a / (n - 1), t_total_s=t_frame, curves=n,
-                           radius_um=a, fs_hz=fs, omega_rad_s=wc, v_um_s=2 * a / t_line, f_hz=fc, region="square",
-                           lead_in_s=lead, reference_hz={"x": (fc,), "y": (fc,)}, lines=lines, circle_radius_um=r_c,
-                           extent_um=a + r_c)
+    return make_trajectory(
+        "cycloid",
+        t_s,
+        x,
+        y,
+        pitch_um=2 * a / (n - 1),
+        t_total_s=t_frame,
+        curves=n,
+        radius_um=a,
+        fs_hz=fs,
+        omega_rad_s=wc,
+        v_um_s=2 * a / t_line,
+        f_hz=fc,
+        region="square",
+        lead_in_s=lead,
+        reference_hz={"x": (fc,), "y": (fc,)},
+        lines=lines,
+        circle_radius_um=r_c,
+        extent_um=a + r_c,
+    )
 
 
 def path_length_cycloid(radius_um: float, curves: int, frame_time_s: float, lines: int = DEFAULT_LINES) -> float:

@@ -29,8 +29,16 @@ import math
 import numpy as np
 
 from twin.core.errors import ConfigError, require_count, require_finite_positive
-from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
+from twin.scan.patterns import (
+    DEFAULT_MAX_SAMPLES,
+    Trajectory,
+    law_path_length_um,
+    lead_in_envelope,
+    lead_in_times,
+    make_trajectory,
+    require_lead_in,
+    require_sampling,
+)
 
 #: default relative phase φ of y (rad): the figure of the literature (Bazaei et al. 2012)
 DEFAULT_PHASE_RAD = math.pi / 2
@@ -91,8 +99,15 @@ def scan_time_lissajous(f_x_hz: float, f_y_hz: float) -> float:
     return fr.numerator / f_x_hz
 
 
-def lissajous(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, phase_rad: float = DEFAULT_PHASE_RAD,
-              lead_in_s: float = 0.0, max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def lissajous(
+    radius_um: float,
+    curves: int,
+    frame_time_s: float,
+    fs_hz: float,
+    phase_rad: float = DEFAULT_PHASE_RAD,
+    lead_in_s: float = 0.0,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+) -> Trajectory:
     """A Lissajous frame over the square of side 2 ``radius_um`` (see the module docstring).
 
     Parameters
@@ -129,10 +144,26 @@ def lissajous(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, 
     wx, wy = 2 * math.pi * fx, 2 * math.pi * fy
     x = a * env * np.sin(wx * tau)
     y = a * env * np.sin(wy * tau + phase_rad)
-    return make_trajectory("lissajous", t_s, x, y, pitch_um=lissajous_pitch_um(a, n), t_total_s=t_frame,
-                           curves=n_lines, radius_um=a, fs_hz=fs, omega_rad_s=wx, f_hz=fx, region="square",
-                           lead_in_s=lead, reference_hz={"x": (fx,), "y": (fy,)}, f_x_hz=fx, f_y_hz=fy, periods=n,
-                           phase_rad=float(phase_rad))
+    return make_trajectory(
+        "lissajous",
+        t_s,
+        x,
+        y,
+        pitch_um=lissajous_pitch_um(a, n),
+        t_total_s=t_frame,
+        curves=n_lines,
+        radius_um=a,
+        fs_hz=fs,
+        omega_rad_s=wx,
+        f_hz=fx,
+        region="square",
+        lead_in_s=lead,
+        reference_hz={"x": (fx,), "y": (fy,)},
+        f_x_hz=fx,
+        f_y_hz=fy,
+        periods=n,
+        phase_rad=float(phase_rad),
+    )
 
 
 def path_length_lissajous(radius_um: float, f_x_hz: float, f_y_hz: float, phase_rad: float, t_total_s: float) -> float:

@@ -194,8 +194,9 @@ class Trajectory:
 # ---------------------------------------------------------------------------------------
 # sampling
 # ---------------------------------------------------------------------------------------
-def sample_times(t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def sample_times(
+    t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
+) -> tuple[np.ndarray, np.ndarray]:
     """Sample times of a scan law of duration ``t_total_s`` at ``fs_hz``.
 
     Parameters
@@ -226,8 +227,21 @@ def sample_times(t_total_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_
     return t_s, np.minimum(t_s, t_total_s)
 
 
-def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: float, curves: int,
-                    radius_um: float, fs_hz: float, r_um=None, theta_rad=None, **extra) -> Trajectory:
+def make_trajectory(
+    mode: str,
+    t_s,
+    x_um,
+    y_um,
+    *,
+    pitch_um: float,
+    t_total_s: float,
+    curves: int,
+    radius_um: float,
+    fs_hz: float,
+    r_um=None,
+    theta_rad=None,
+    **extra,
+) -> Trajectory:
     """Build a :class:`Trajectory` from sampled set-points (the one call a new pattern needs).
 
     ``r_um`` / ``theta_rad`` default to the polar coordinates of the set-points; keyword
@@ -270,13 +284,26 @@ def make_trajectory(mode: str, t_s, x_um, y_um, *, pitch_um: float, t_total_s: f
     if kw.get("region", "disc") not in REGIONS:
         raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {kw['region']!r}")
     params = {k: v for k, v in extra.items() if k not in known}
-    return Trajectory(np.asarray(t_s, dtype=np.float64), x_um, y_um, np.asarray(r_um, dtype=np.float64),
-                      np.asarray(theta_rad, dtype=np.float64), float(pitch_um), float(t_total_s), int(curves),
-                      float(radius_um), float(fs_hz), mode, params=params, **kw)
+    return Trajectory(
+        np.asarray(t_s, dtype=np.float64),
+        x_um,
+        y_um,
+        np.asarray(r_um, dtype=np.float64),
+        np.asarray(theta_rad, dtype=np.float64),
+        float(pitch_um),
+        float(t_total_s),
+        int(curves),
+        float(radius_um),
+        float(fs_hz),
+        mode,
+        params=params,
+        **kw,
+    )
 
 
-def lead_in_times(frame_time_s: float, lead_in_s: float, fs_hz: float,
-                  max_samples: int = DEFAULT_MAX_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+def lead_in_times(
+    frame_time_s: float, lead_in_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
+) -> tuple[np.ndarray, np.ndarray]:
     """Sample times of a frame played after a lead-in, and the law times to evaluate.
 
     Parameters
@@ -328,8 +355,12 @@ def require_lead_in(lead_in_s: float) -> float:
     lead_in_s : float
         Lead-in before the frame (s).
     """
-    if isinstance(lead_in_s, bool) or not isinstance(lead_in_s, (int, float)) or not math.isfinite(lead_in_s) \
-            or lead_in_s < 0:
+    if (
+        isinstance(lead_in_s, bool)
+        or not isinstance(lead_in_s, (int, float))
+        or not math.isfinite(lead_in_s)
+        or lead_in_s < 0
+    ):
         raise ConfigError(f"pattern.lead_in_s must be a finite number >= 0 s, got {lead_in_s!r}")
     return float(lead_in_s)
 
@@ -349,9 +380,11 @@ def require_sampling(fs_hz: float, f_max_hz: float, what: str) -> None:
     """
     f_min = MIN_SAMPLES_PER_REVOLUTION * f_max_hz
     if fs_hz < f_min * (1 - 1e-12):
-        raise ConfigError(f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per period of "
-                          f"{what} = {f_max_hz:.6g} Hz), got {fs_hz:g}: lengthen pattern.frame_time_s, lower curves "
-                          f"or raise physics.fs_hz")
+        raise ConfigError(
+            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per period of "
+            f"{what} = {f_max_hz:.6g} Hz), got {fs_hz:g}: lengthen pattern.frame_time_s, lower curves "
+            f"or raise physics.fs_hz"
+        )
 
 
 def law_path_length_um(velocity_um_s, t0_s: float, t1_s: float, f_max_hz: float, points_per_period: int = 64) -> float:
@@ -559,8 +592,9 @@ def path_length_raster(radius_um: float, pitch_um: float) -> float:
 # ---------------------------------------------------------------------------------------
 # generators
 # ---------------------------------------------------------------------------------------
-def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
-               max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def cav_spiral(
+    radius_um: float, curves: int, omega_rad_s: float, fs_hz: float, max_samples: int = DEFAULT_MAX_SAMPLES
+) -> Trajectory:
     """Constant-angular-velocity Archimedean spiral, eqs. (1)–(8), from the centre outwards.
 
     Parameters
@@ -596,14 +630,29 @@ def cav_spiral(radius_um: float, curves: int, omega_rad_s: float, fs_hz: float,
     t_s, tau = sample_times(t_total, fs, max_samples)
     theta = omega * tau
     r = p * theta / (2 * math.pi)
-    return make_trajectory("cav", t_s, r * np.cos(theta), r * np.sin(theta), r_um=r, theta_rad=theta,
-                           pitch_um=p, t_total_s=t_total, curves=n, radius_um=r_end, fs_hz=fs,
-                           omega_rad_s=omega, v_um_s=None, f_hz=omega / (2 * math.pi), reverse=False,
-                           reference_hz={"x": (omega / (2 * math.pi),), "y": (omega / (2 * math.pi),)})
+    return make_trajectory(
+        "cav",
+        t_s,
+        r * np.cos(theta),
+        r * np.sin(theta),
+        r_um=r,
+        theta_rad=theta,
+        pitch_um=p,
+        t_total_s=t_total,
+        curves=n,
+        radius_um=r_end,
+        fs_hz=fs,
+        omega_rad_s=omega,
+        v_um_s=None,
+        f_hz=omega / (2 * math.pi),
+        reverse=False,
+        reference_hz={"x": (omega / (2 * math.pi),), "y": (omega / (2 * math.pi),)},
+    )
 
 
-def clv_limits(radius_um: float, curves: int, fs_hz: float,
-               min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION) -> dict:
+def clv_limits(
+    radius_um: float, curves: int, fs_hz: float, min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION
+) -> dict:
     """Largest CLV speed a spiral sampled at ``fs_hz`` allows (µm/s).
 
     The first (innermost) revolution takes π P / v seconds and must hold
@@ -631,9 +680,15 @@ def clv_limits(radius_um: float, curves: int, fs_hz: float,
     return {"v_max_um_s": min(v_first, v_outer), "v_first_rev_max_um_s": v_first, "v_outer_rev_max_um_s": v_outer}
 
 
-def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, reverse: bool = True,
-               max_samples: int = DEFAULT_MAX_SAMPLES,
-               min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION) -> Trajectory:
+def clv_spiral(
+    radius_um: float,
+    curves: int,
+    v_um_s: float,
+    fs_hz: float,
+    reverse: bool = True,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+    min_first_revolution_samples: float = MIN_SAMPLES_FIRST_CLV_REVOLUTION,
+) -> Trajectory:
     """Constant-linear-velocity Archimedean spiral, eqs. (11)–(19).
 
     The law is evaluated at ``τ_k = k / fs`` with τ_0 replaced by one sampling period (ω is
@@ -691,13 +746,33 @@ def clv_spiral(radius_um: float, curves: int, v_um_s: float, fs_hz: float, rever
         r = r[::-1].copy()
         theta = theta[::-1].copy()
     omega_end = v / r_end
-    return make_trajectory("clv", t_s, r * np.cos(theta), r * np.sin(theta), r_um=r, theta_rad=theta,
-                           pitch_um=p, t_total_s=t_total, curves=n, radius_um=r_end, fs_hz=fs,
-                           omega_rad_s=omega_end, v_um_s=v, f_hz=omega_end / (2 * math.pi), reverse=bool(reverse))
+    return make_trajectory(
+        "clv",
+        t_s,
+        r * np.cos(theta),
+        r * np.sin(theta),
+        r_um=r,
+        theta_rad=theta,
+        pitch_um=p,
+        t_total_s=t_total,
+        curves=n,
+        radius_um=r_end,
+        fs_hz=fs,
+        omega_rad_s=omega_end,
+        v_um_s=v,
+        f_hz=omega_end / (2 * math.pi),
+        reverse=bool(reverse),
+    )
 
 
-def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "staircase",
-           max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def raster(
+    side_um: float,
+    lines: int,
+    f_hz: float,
+    fs_hz: float,
+    slow: str = "staircase",
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+) -> Trajectory:
     """Raster scan of a square of side L centred on the origin.
 
     Fast axis x: triangle between −L/2 and +L/2, one line = one period 1/f (trace and
@@ -745,14 +820,35 @@ def raster(side_um: float, lines: int, f_hz: float, fs_hz: float, slow: str = "s
         y = -side / 2 + j * p
     else:
         y = np.clip(-side / 2 + p * (phase - 0.5), -side / 2, side / 2)
-    return make_trajectory("raster", t_s, x, y, pitch_um=p, t_total_s=t_total, curves=n, radius_um=side / 2,
-                           fs_hz=fs, omega_rad_s=2 * math.pi * f, v_um_s=2 * side * f, f_hz=f, reverse=False,
-                           region="square", side_um=side, slow=slow)
+    return make_trajectory(
+        "raster",
+        t_s,
+        x,
+        y,
+        pitch_um=p,
+        t_total_s=t_total,
+        curves=n,
+        radius_um=side / 2,
+        fs_hz=fs,
+        omega_rad_s=2 * math.pi * f,
+        v_um_s=2 * side * f,
+        f_hz=f,
+        reverse=False,
+        region="square",
+        side_um=side,
+        slow=slow,
+    )
 
 
-def raster_equivalent(radius_um: float, curves: int, fs_hz: float, f_hz: float | None = None,
-                      v_um_s: float | None = None, slow: str = "staircase",
-                      max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def raster_equivalent(
+    radius_um: float,
+    curves: int,
+    fs_hz: float,
+    f_hz: float | None = None,
+    v_um_s: float | None = None,
+    slow: str = "staircase",
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+) -> Trajectory:
     """Raster with the area and pitch of a spiral (r_end, N), eqs. (25)–(28).
 
     The pitch is kept exactly equal to the spiral's P = 2 r_end / (N − 1); the number of lines

@@ -83,8 +83,10 @@ class Pattern:
         unknown = sorted(k for k in params if k not in self.params) if not self.accepts_any else []
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
-            raise ConfigError(f"pattern {self.name!r} has no parameter {', '.join(unknown)} "
-                              f"(--set pattern.NAME=value); its parameters: {known}")
+            raise ConfigError(
+                f"pattern {self.name!r} has no parameter {', '.join(unknown)} "
+                f"(--set pattern.NAME=value); its parameters: {known}"
+            )
         missing = sorted(k for k, v in self.params.items() if v is inspect.Parameter.empty and k not in params)
         if missing:
             raise ConfigError(f"pattern {self.name!r} needs {', '.join(f'pattern.{k}' for k in missing)}")
@@ -110,8 +112,10 @@ class Pattern:
         self.check_params(params)
         traj = self.factory(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
         if not isinstance(traj, Trajectory):
-            raise ConfigError(f"pattern {self.name!r} returned {type(traj).__name__}, not a twin.scan.Trajectory "
-                              f"(build it with twin.scan.make_trajectory)")
+            raise ConfigError(
+                f"pattern {self.name!r} returned {type(traj).__name__}, not a twin.scan.Trajectory "
+                f"(build it with twin.scan.make_trajectory)"
+            )
         return traj
 
 
@@ -119,8 +123,9 @@ _REGISTRY: dict[str, Pattern] = {}
 _entry_points_loaded = False
 
 
-def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shaping: str = "none",
-                     replace: bool = False) -> Pattern:
+def register_pattern(
+    name: str, factory: Callable[..., Trajectory], *, auto_shaping: str = "none", replace: bool = False
+) -> Pattern:
     """Register a scan pattern under ``name``.
 
     Parameters
@@ -152,12 +157,18 @@ def register_pattern(name: str, factory: Callable[..., Trajectory], *, auto_shap
     ps = sig.parameters
     missing = [a for a in COMMON_ARGS if a not in ps and not any(p.kind is p.VAR_KEYWORD for p in ps.values())]
     if missing:
-        raise ConfigError(f"pattern {name!r}: the factory must take the keyword arguments "
-                          f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})")
-    own = {k: p.default for k, p in ps.items() if k not in COMMON_ARGS
-           and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-    entry = Pattern(name, factory, own, any(p.kind is p.VAR_KEYWORD for p in ps.values()), auto_shaping,
-                    first_doc_line(factory))
+        raise ConfigError(
+            f"pattern {name!r}: the factory must take the keyword arguments "
+            f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})"
+        )
+    own = {
+        k: p.default
+        for k, p in ps.items()
+        if k not in COMMON_ARGS and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+    }
+    entry = Pattern(
+        name, factory, own, any(p.kind is p.VAR_KEYWORD for p in ps.values()), auto_shaping, first_doc_line(factory)
+    )
     _REGISTRY[name] = entry
     return entry
 
@@ -201,8 +212,10 @@ def get_pattern(name: str) -> Pattern:
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise ConfigError(f"unknown scan pattern {name!r}; registered: {', '.join(pattern_names())} "
-                          f"(add one with twin.scan.register_pattern in a module given to --plugin)") from None
+        raise ConfigError(
+            f"unknown scan pattern {name!r}; registered: {', '.join(pattern_names())} "
+            f"(add one with twin.scan.register_pattern in a module given to --plugin)"
+        ) from None
 
 
 def pattern_names() -> list[str]:
@@ -249,11 +262,14 @@ def cav(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Traje
     freq_hz : float
         Revolutions per second (Hz).
     """
-    return laws.cav_spiral(radius_um, curves, 2 * math.pi * require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz)
+    return laws.cav_spiral(
+        radius_um, curves, 2 * math.pi * require_finite_positive("pattern.freq_hz", freq_hz, "Hz"), fs_hz
+    )
 
 
-def clv(*, radius_um: float, curves: int, fs_hz: float, v_mm_s: float,
-        min_first_revolution_samples: float = 1.0) -> Trajectory:
+def clv(
+    *, radius_um: float, curves: int, fs_hz: float, v_mm_s: float, min_first_revolution_samples: float = 1.0
+) -> Trajectory:
     """Constant-linear-velocity spiral at ``v_mm_s``, played from the outside in (eqs. 11-19).
 
     The paper's 1.13 mm/s CLV at 20 kHz leaves 1.3 samples in the innermost revolution
@@ -273,8 +289,14 @@ def clv(*, radius_um: float, curves: int, fs_hz: float, v_mm_s: float,
     min_first_revolution_samples : float
         Fewest samples allowed in the innermost revolution.
     """
-    return laws.clv_spiral(radius_um, curves, require_finite_positive("pattern.v_mm_s", v_mm_s, "mm/s") * 1e3, fs_hz, reverse=True,
-                           min_first_revolution_samples=min_first_revolution_samples)
+    return laws.clv_spiral(
+        radius_um,
+        curves,
+        require_finite_positive("pattern.v_mm_s", v_mm_s, "mm/s") * 1e3,
+        fs_hz,
+        reverse=True,
+        min_first_revolution_samples=min_first_revolution_samples,
+    )
 
 
 def raster(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
@@ -299,8 +321,15 @@ def raster(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Tr
 DEFAULT_FRAME_TIME_S = 10.0
 
 
-def lissajous(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
-              phase_rad: float = DEFAULT_PHASE_RAD, lead_in_s: float = 0.0) -> Trajectory:
+def lissajous(
+    *,
+    radius_um: float,
+    curves: int,
+    fs_hz: float,
+    frame_time_s: float = DEFAULT_FRAME_TIME_S,
+    phase_rad: float = DEFAULT_PHASE_RAD,
+    lead_in_s: float = 0.0,
+) -> Trajectory:
     """Lissajous figure over the square of half-side ``radius_um``, repeating every ``frame_time_s`` (Tuma 2012; Bazaei 2012).
 
     Parameters
@@ -322,8 +351,15 @@ def lissajous(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: floa
     return lissajous_law(radius_um, curves, frame_time_s, fs_hz, phase_rad=phase_rad, lead_in_s=lead_in_s)
 
 
-def cycloid(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
-            lines: int = DEFAULT_LINES, lead_in_s: float = 0.0) -> Trajectory:
+def cycloid(
+    *,
+    radius_um: float,
+    curves: int,
+    fs_hz: float,
+    frame_time_s: float = DEFAULT_FRAME_TIME_S,
+    lines: int = DEFAULT_LINES,
+    lead_in_s: float = 0.0,
+) -> Trajectory:
     """Cycloid over the square of half-side ``radius_um``: a circle moving along x in line pairs (Yong 2010).
 
     Parameters
@@ -344,8 +380,9 @@ def cycloid(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float 
     return cycloid_law(radius_um, curves, frame_time_s, fs_hz, lines=lines, lead_in_s=lead_in_s)
 
 
-def rosette(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S,
-            lead_in_s: float = 0.0) -> Trajectory:
+def rosette(
+    *, radius_um: float, curves: int, fs_hz: float, frame_time_s: float = DEFAULT_FRAME_TIME_S, lead_in_s: float = 0.0
+) -> Trajectory:
     """Rosette over the disc of radius ``radius_um``: two counter-rotating circles (Nikooienejad 2019).
 
     Parameters
@@ -369,9 +406,11 @@ def rosette(*, radius_um: float, curves: int, fs_hz: float, frame_time_s: float 
 #: Closed-loop auto shaping: phase + amplitude for CAV's one frequency, the closed loop's
 #: inverse for the others that it can follow (CLV, Lissajous, cycloid, rosette), none for
 #: the raster, whose triangle's corners an inverse turns into voltage spikes.
-BUILTIN = {"cav": register_pattern("cav", cav, auto_shaping="phase+amplitude"),
-           "clv": register_pattern("clv", clv, auto_shaping="inversion"),
-           "raster": register_pattern("raster", raster),
-           "lissajous": register_pattern("lissajous", lissajous, auto_shaping="inversion"),
-           "cycloid": register_pattern("cycloid", cycloid, auto_shaping="inversion"),
-           "rosette": register_pattern("rosette", rosette, auto_shaping="inversion")}
+BUILTIN = {
+    "cav": register_pattern("cav", cav, auto_shaping="phase+amplitude"),
+    "clv": register_pattern("clv", clv, auto_shaping="inversion"),
+    "raster": register_pattern("raster", raster),
+    "lissajous": register_pattern("lissajous", lissajous, auto_shaping="inversion"),
+    "cycloid": register_pattern("cycloid", cycloid, auto_shaping="inversion"),
+    "rosette": register_pattern("rosette", rosette, auto_shaping="inversion"),
+}

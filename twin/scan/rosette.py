@@ -27,8 +27,16 @@ import math
 import numpy as np
 
 from twin.core.errors import require_count, require_finite_positive
-from twin.scan.patterns import (DEFAULT_MAX_SAMPLES, Trajectory, law_path_length_um, lead_in_envelope,
-                                lead_in_times, make_trajectory, require_lead_in, require_sampling)
+from twin.scan.patterns import (
+    DEFAULT_MAX_SAMPLES,
+    Trajectory,
+    law_path_length_um,
+    lead_in_envelope,
+    lead_in_times,
+    make_trajectory,
+    require_lead_in,
+    require_sampling,
+)
 
 
 def rosette_petals(curves: int) -> int:
@@ -59,8 +67,14 @@ def rosette_frequencies_hz(curves: int, frame_time_s: float) -> tuple[float, flo
     return (m + 1) / (2 * t), (m - 1) / (2 * t)
 
 
-def rosette(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, lead_in_s: float = 0.0,
-            max_samples: int = DEFAULT_MAX_SAMPLES) -> Trajectory:
+def rosette(
+    radius_um: float,
+    curves: int,
+    frame_time_s: float,
+    fs_hz: float,
+    lead_in_s: float = 0.0,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+) -> Trajectory:
     """A rosette frame over the disc of radius ``radius_um`` (see the module docstring).
 
     Parameters
@@ -91,9 +105,25 @@ def rosette(radius_um: float, curves: int, frame_time_s: float, fs_hz: float, le
     w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
     x = env * (np.cos(w1 * tau) + np.cos(w2 * tau))
     y = env * (np.sin(w1 * tau) - np.sin(w2 * tau))
-    return make_trajectory("rosette", t_s, x, y, pitch_um=2 * math.pi * r / m, t_total_s=t_frame, curves=n, radius_um=r,
-                           fs_hz=fs, omega_rad_s=w1, f_hz=f1, region="disc", lead_in_s=lead,
-                           reference_hz={"x": (f1, f2), "y": (f1, f2)}, f_1_hz=f1, f_2_hz=f2, petals=m)
+    return make_trajectory(
+        "rosette",
+        t_s,
+        x,
+        y,
+        pitch_um=2 * math.pi * r / m,
+        t_total_s=t_frame,
+        curves=n,
+        radius_um=r,
+        fs_hz=fs,
+        omega_rad_s=w1,
+        f_hz=f1,
+        region="disc",
+        lead_in_s=lead,
+        reference_hz={"x": (f1, f2), "y": (f1, f2)},
+        f_1_hz=f1,
+        f_2_hz=f2,
+        petals=m,
+    )
 
 
 def path_length_rosette(radius_um: float, f_1_hz: float, f_2_hz: float, t_total_s: float) -> float:
@@ -112,7 +142,6 @@ def path_length_rosette(radius_um: float, f_1_hz: float, f_2_hz: float, t_total_
     h = radius_um / 2
 
     def vel(t):
-        return (-h * (w1 * np.sin(w1 * t) + w2 * np.sin(w2 * t)),
-                h * (w1 * np.cos(w1 * t) - w2 * np.cos(w2 * t)))
+        return (-h * (w1 * np.sin(w1 * t) + w2 * np.sin(w2 * t)), h * (w1 * np.cos(w1 * t) - w2 * np.cos(w2 * t)))
 
     return law_path_length_um(vel, 0.0, t_total_s, f_1_hz)

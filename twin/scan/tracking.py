@@ -27,8 +27,10 @@ def radial_error_um(r_desired_um: np.ndarray, xy_um: np.ndarray) -> np.ndarray:
     """
     r = np.asarray(r_desired_um, dtype=np.float64)
     xy = np.asarray(xy_um, dtype=np.float64)
-    require(xy.ndim == 2 and xy.shape[1] == 2 and xy.shape[0] == r.shape[0],
-            f"xy_um must have shape ({r.shape[0]}, 2), got {xy.shape}")
+    require(
+        xy.ndim == 2 and xy.shape[1] == 2 and xy.shape[0] == r.shape[0],
+        f"xy_um must have shape ({r.shape[0]}, 2), got {xy.shape}",
+    )
     return r - np.hypot(xy[:, 0], xy[:, 1])
 
 
@@ -62,8 +64,10 @@ def tracking_error_rms_nm(reference_xy_um, measured_xy_um) -> float:
     """
     r = np.asarray(reference_xy_um, dtype=np.float64)
     c = np.asarray(measured_xy_um, dtype=np.float64)
-    require(r.ndim == 2 and r.shape[1] == 2 and c.shape == r.shape and len(r) > 0,
-            f"reference_xy_um and measured_xy_um must both have shape (n >= 1, 2), got {r.shape} and {c.shape}")
+    require(
+        r.ndim == 2 and r.shape[1] == 2 and c.shape == r.shape and len(r) > 0,
+        f"reference_xy_um and measured_xy_um must both have shape (n >= 1, 2), got {r.shape} and {c.shape}",
+    )
     d = r - c
     return float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)) * 1e3)
 
@@ -90,8 +94,14 @@ def e_rms_by_radius(r_desired_um: np.ndarray, xy_um: np.ndarray, edges_um) -> li
     for lo, hi in zip(edges[:-1], edges[1:]):
         m = (r >= lo) & (r < hi)
         n = int(m.sum())
-        out.append({"r_lo_um": float(lo), "r_hi_um": float(hi), "samples": n,
-                    "e_rms_nm": float(np.sqrt(np.mean(e[m] ** 2)) * 1e3) if n else float("nan")})
+        out.append(
+            {
+                "r_lo_um": float(lo),
+                "r_hi_um": float(hi),
+                "samples": n,
+                "e_rms_nm": float(np.sqrt(np.mean(e[m] ** 2)) * 1e3) if n else float("nan"),
+            }
+        )
     return out
 
 

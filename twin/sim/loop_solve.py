@@ -150,8 +150,12 @@ def scanner_tick_map(stage) -> TickMap:
     if stage.blend_first_substep:
         return TickMap(*nan, False, "the stage blends the first substep's voltage (tick map not of the ZOH form)")
     if m.nq != 2 or m.nv != 2 or m.na != 0 or m.nu != 2:
-        return TickMap(*nan, False, f"the scanner model has nq={m.nq}, nv={m.nv}, na={m.na}, nu={m.nu}; the solver "
-                                    "needs exactly the two scanner joints and two motors")
+        return TickMap(
+            *nan,
+            False,
+            f"the scanner model has nq={m.nq}, nv={m.nv}, na={m.na}, nu={m.nu}; the solver "
+            "needs exactly the two scanner joints and two motors",
+        )
     f = scanner_stepper(stage, nstep=stage.substeps)
     A, B, f0 = finite_difference_map(f)
     scale = max(np.abs(A).max(), np.abs(B).max())
@@ -216,8 +220,9 @@ class ClosedLoopSystem:
     blocks: list
 
 
-def closed_loop_system(tick_map: TickMap, config, controller, noise: bool = False,
-                       drive: bool = False) -> ClosedLoopSystem:
+def closed_loop_system(
+    tick_map: TickMap, config, controller, noise: bool = False, drive: bool = False
+) -> ClosedLoopSystem:
     """The discrete closed loop of the MuJoCo tick map, the sensor chain and the controller.
 
     States: [q_x, q_y, v_x, v_y (MuJoCo, µm, µm/ms), sensor-chain states of x, of y
@@ -335,8 +340,9 @@ def _sample_segments(n: int, count: int = SAMPLE_SEGMENTS, length: int = SAMPLE_
     return [(int(a), int(a) + length) for a in starts]
 
 
-def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int, int]], threads: int = 2,
-           progress=None) -> tuple[np.ndarray, bool]:
+def replay(
+    stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int, int]], threads: int = 2, progress=None
+) -> tuple[np.ndarray, bool]:
     """True positions (n, 2) from replaying ``u_v`` through the stage's MuJoCo model.
 
     Segment (a, b) starts at tick a from ``states[a]`` = [q_x, q_y, v_x, v_y] (µm, µm/ms)
@@ -397,15 +403,16 @@ def replay(stage, u_v: np.ndarray, states: np.ndarray, segments: list[tuple[int,
             ticks = np.minimum(a + done + np.arange(kb), b - 1)
             for i in range(2):
                 ctrl[s, :, stage.act[i]] = np.repeat(u_v[ticks, i], ns)
-        st, _ = rollout.rollout(m, datas if len(datas) > 1 else datas[0], state, ctrl,
-                                control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        st, _ = rollout.rollout(
+            m, datas if len(datas) > 1 else datas[0], state, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+        )
         advanced = 0
         for s, (a, b) in enumerate(segments):
             k = min(kb, b - a - done)
             if k > 0:
-                rows = st[s, ns - 1::ns][:k]
-                out[a + done + 1:a + done + 1 + k, 0] = rows[:, qx]
-                out[a + done + 1:a + done + 1 + k, 1] = rows[:, qy]
+                rows = st[s, ns - 1 :: ns][:k]
+                out[a + done + 1 : a + done + 1 + k, 0] = rows[:, qx]
+                out[a + done + 1 : a + done + 1 + k, 1] = rows[:, qy]
                 advanced += k
         state = st[:, -1].copy()
         done += kb
@@ -483,14 +490,27 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
         if change <= tol:
             Y[:, 6:8] = u
             return Y, drive, u + d, rounds
-    raise SimulationError(f"the loop with the drive chain's hysteresis and creep did not converge in "
-                          f"{DRIVE_MAX_ROUNDS} solves (last change {change:.3g} V); run it tick by tick "
-                          f"(imaging.tier = full, or Runner(method='tick'))", 0.0)
+    raise SimulationError(
+        f"the loop with the drive chain's hysteresis and creep did not converge in "
+        f"{DRIVE_MAX_ROUNDS} solves (last change {change:.3g} V); run it tick by tick "
+        f"(imaging.tier = full, or Runner(method='tick'))",
+        0.0,
+    )
 
 
-def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_map: TickMap | None = None,
-                      threads: int = 2, force: bool = False, progress=None, block: int = BLOCK_TICKS,
-                      verify: str = "full", on_solved=None) -> LinearSolution:
+def solve_closed_loop(
+    stage,
+    controller,
+    cmd_um: np.ndarray,
+    start_xy_um,
+    tick_map: TickMap | None = None,
+    threads: int = 2,
+    force: bool = False,
+    progress=None,
+    block: int = BLOCK_TICKS,
+    verify: str = "full",
+    on_solved=None,
+) -> LinearSolution:
     """Solve the closed loop of :meth:`twin.sim.runner.Runner.run` on a scanner-tier stage, and
     verify it against a MuJoCo replay.
 
@@ -541,9 +561,11 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     sys_ = closed_loop_system(tm, stage.config, controller, noise=noise is not None)
     rho = spectral_radius(sys_.sys)
     if controller.mode == "closed" and rho >= 1.0 and not force:
-        raise ConfigError(f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
-                          "choose controller gains inside the stability margins (controller.* parameters; "
-                          "scenarios/controller_design.py reports the margins)")
+        raise ConfigError(
+            f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
+            "choose controller gains inside the stability margins (controller.* parameters; "
+            "scenarios/controller_design.py reports the margins)"
+        )
     x0 = initial_state(sys_, start, xc0)
     inputs = cmd if noise is None else np.hstack([cmd, noise])
     if stage.drive.identity:
@@ -552,8 +574,9 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
         drive_s = chained_s = None
         drive_iterations = 0
     else:
-        Y, drive_s, chained_s, drive_iterations = _solve_with_drive(stage, tm, controller, inputs, x0, u_hold,
-                                                                    noise is not None, block)
+        Y, drive_s, chained_s, drive_iterations = _solve_with_drive(
+            stage, tm, controller, inputs, x0, u_hold, noise is not None, block
+        )
     y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
     # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
     limit = stage.divergence_limit_um
@@ -561,8 +584,12 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     if float(colmax[2:4].max()) < limit and np.isfinite(colmax[[0, 1, 6, 7]]).all():
         kp = ku = n  # (NaN fails the first test)
     else:
-        bad_p = ~((np.abs(qv_s[:, 0]) < limit) & (np.abs(qv_s[:, 1]) < limit)
-                  & np.isfinite(y_s[:, 0]) & np.isfinite(y_s[:, 1]))
+        bad_p = ~(
+            (np.abs(qv_s[:, 0]) < limit)
+            & (np.abs(qv_s[:, 1]) < limit)
+            & np.isfinite(y_s[:, 0])
+            & np.isfinite(y_s[:, 1])
+        )
         bad_u = ~(np.isfinite(u_s[:, 0]) & np.isfinite(u_s[:, 1]))
         kp = int(np.argmax(bad_p)) if bad_p.any() else n
         ku = int(np.argmax(bad_u)) if bad_u.any() else n
@@ -571,8 +598,10 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     if kp < n and kp <= ku:
         n_done = kp + 1
         p = qv_s[kp, :2]
-        message = (f"scanner diverged at t = {kp / fs:.6f} s: position {p.tolist()} µm (limit ±{limit:g} µm, "
-                   f"10x the range) or non-finite sensor reading")
+        message = (
+            f"scanner diverged at t = {kp / fs:.6f} s: position {p.tolist()} µm (limit ±{limit:g} µm, "
+            f"10x the range) or non-finite sensor reading"
+        )
     elif ku < n:
         n_done = ku + 1
         message = f"non-finite controller voltage at t = {ku / fs:.6f} s"
@@ -601,7 +630,7 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
     covered = np.zeros(n_done, bool)
     covered[0] = True
     for a, b in segs:
-        covered[a + 1:b + 1] = True
+        covered[a + 1 : b + 1] = True
     replayed = sum(b - a for a, b in segs)
     if verify == "full":
         true_out = true_rep
@@ -627,12 +656,22 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
             chained_s = stage.drive.apply(u_s[:n_u], u_hold)
         d_v = np.maximum(d_v, _row_max_abs(chained_s[:n_u] - drive_s[:n_u]))
     sol = LinearSolution(
-        u_v=u_s, drive_v=u_s if drive_s is None else drive_s, drive_iterations=drive_iterations,
-        sensor_um=sensor_rep, true_um=true_out, true_solved_um=qv_s[:, :2], u_check_v=u_chk,
-        n_done=n_done, message=message,
-        residual_v=float(d_v.max()) if n_u else 0.0, replay_diff_nm=float(np.max(np.nan_to_num(d_um, nan=np.inf))) * 1e3 if n_done else 0.0,
-        spectral_radius=rho, wall_solve_s=wall_solve, wall_verify_s=wall_verify,
-        replay_fraction=replayed / (n_done - 1) if n_done > 1 else 1.0)
+        u_v=u_s,
+        drive_v=u_s if drive_s is None else drive_s,
+        drive_iterations=drive_iterations,
+        sensor_um=sensor_rep,
+        true_um=true_out,
+        true_solved_um=qv_s[:, :2],
+        u_check_v=u_chk,
+        n_done=n_done,
+        message=message,
+        residual_v=float(d_v.max()) if n_u else 0.0,
+        replay_diff_nm=float(np.max(np.nan_to_num(d_um, nan=np.inf))) * 1e3 if n_done else 0.0,
+        spectral_radius=rho,
+        wall_solve_s=wall_solve,
+        wall_verify_s=wall_verify,
+        replay_fraction=replayed / (n_done - 1) if n_done > 1 else 1.0,
+    )
     bad = ~(d_um <= tol_um)  # NaN counts as bad
     bad_v = ~(d_v <= tol_v)
     if warned or bad.any() or bad_v.any():
@@ -641,5 +680,8 @@ def solve_closed_loop(stage, controller, cmd_um: np.ndarray, start_xy_um, tick_m
         raise VerificationError(
             f"{what}the MuJoCo replay of the solved loop disagrees: max |true replayed - solved| = "
             f"{sol.replay_diff_nm:.3g} nm (tolerance {tol_um * 1e3:.3g} nm), max |u recomputed - solved| = "
-            f"{sol.residual_v:.3g} V (tolerance {tol_v:.3g} V); first bad tick {k} (t = {k / fs:.6f} s)", k, sol)
+            f"{sol.residual_v:.3g} V (tolerance {tol_v:.3g} V); first bad tick {k} (t = {k / fs:.6f} s)",
+            k,
+            sol,
+        )
     return sol

@@ -179,8 +179,9 @@ class RunResult:
     def nbytes(self) -> int:
         """Memory held by the signal arrays (bytes)."""
         extra = 0 if self.drive_v is self.u_v else self.drive_v.nbytes
-        return extra + sum(getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um",
-                                                             "true_um", "deflection_nm"))
+        return extra + sum(
+            getattr(self, k).nbytes for k in ("t_s", "ref_um", "cmd_um", "u_v", "sensor_um", "true_um", "deflection_nm")
+        )
 
 
 class _SolveThenCheck:
@@ -228,13 +229,21 @@ class Runner:
         the result holds the solved positions). :func:`twin.sim.loop_solve.solve_closed_loop`.
     """
 
-    def __init__(self, stage, controller, show_progress: bool = True, method: str = "auto",
-                 threads: int | None = None, verify: str = "full"):
+    def __init__(
+        self,
+        stage,
+        controller,
+        show_progress: bool = True,
+        method: str = "auto",
+        threads: int | None = None,
+        verify: str = "full",
+    ):
         from twin.sim.loop_solve import VERIFY_MODES
 
         if abs(stage.fs_hz - controller.fs_hz) > 1e-9 * stage.fs_hz:
-            raise ConfigError(f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz "
-                              f"= {stage.fs_hz:g} Hz")
+            raise ConfigError(
+                f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz = {stage.fs_hz:g} Hz"
+            )
         if method not in METHODS:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         threads = min(4, os.cpu_count() or 1) if threads is None else threads
@@ -284,8 +293,15 @@ class Runner:
         plant = StagePlant.from_stage_config(self.stage.config)
         return check_stable(closed_loop(plant, self.controller), "closed loop (LTI model of the stage)", force)
 
-    def run(self, ref_um: np.ndarray, cmd_um: np.ndarray | None = None, start_xy_um=None,
-            force: bool = False, desc: str = "closed loop", method: str | None = None) -> RunResult:
+    def run(
+        self,
+        ref_um: np.ndarray,
+        cmd_um: np.ndarray | None = None,
+        start_xy_um=None,
+        force: bool = False,
+        desc: str = "closed loop",
+        method: str | None = None,
+    ) -> RunResult:
         """Run the closed loop over a reference (n, 2) in µm, one row per tick.
 
         Parameters
@@ -310,8 +326,10 @@ class Runner:
             first tick that disagrees).
         """
         ref = np.asarray(ref_um, dtype=np.float64)
-        require(ref.ndim == 2 and ref.shape[1] == 2 and len(ref) >= 1,
-                f"ref_um must have shape (n, 2) with n >= 1, got {ref.shape}")
+        require(
+            ref.ndim == 2 and ref.shape[1] == 2 and len(ref) >= 1,
+            f"ref_um must have shape (n, 2) with n >= 1, got {ref.shape}",
+        )
         cmd = ref if cmd_um is None else np.asarray(cmd_um, dtype=np.float64)
         require(cmd.shape == ref.shape, f"cmd_um must have the shape of ref_um {ref.shape}, got {cmd.shape}")
         require(bool(np.all(np.isfinite(ref)) and np.all(np.isfinite(cmd))), "ref_um/cmd_um contain non-finite values")
@@ -323,11 +341,15 @@ class Runner:
         note = ""
         if not self.linear_controller:
             if method == "linear":
-                raise ConfigError("method='linear' needs a linear controller (the built-in one or a StateSpace); "
-                                  f"{getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
-                                  "object")
-            note = (f"controller {getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
-                    "object: the loop ran tick by tick through MuJoCo (no LTI fast path)")
+                raise ConfigError(
+                    "method='linear' needs a linear controller (the built-in one or a StateSpace); "
+                    f"{getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
+                    "object"
+                )
+            note = (
+                f"controller {getattr(self.controller, 'name', type(self.controller).__name__)} is a Python "
+                "object: the loop ran tick by tick through MuJoCo (no LTI fast path)"
+            )
             method = "tick"
         if method != "tick":
             tm = self.tick_map()
@@ -383,16 +405,28 @@ class Runner:
         t0 = time.perf_counter()
         replayed = n - 1 if self.verify == "full" else min(n - 1, SAMPLE_SEGMENTS * SAMPLE_TICKS)
         with _SolveThenCheck(n, replayed, desc, self.show_progress and n >= PROGRESS_MIN_TICKS) as bar:
-            sol = solve_closed_loop(self.stage, self.controller, cmd, start, tick_map=tick_map,
-                                    threads=self.threads, force=force, progress=bar, verify=self.verify,
-                                    on_solved=bar.solved)
+            sol = solve_closed_loop(
+                self.stage,
+                self.controller,
+                cmd,
+                start,
+                tick_map=tick_map,
+                threads=self.threads,
+                force=force,
+                progress=bar,
+                verify=self.verify,
+                on_solved=bar.solved,
+            )
         res = self._result_from_solution(sol, ref, cmd, n)
         res.wall_s = time.perf_counter() - t0
         if sol.message:
             k = sol.n_done - 1
             res.truncate(sol.n_done, sol.message)
-            raise SimulationError(f"{sol.message} (partial result of {sol.n_done} ticks kept, complete=False)",
-                                  k / self.stage.fs_hz, partial=res)
+            raise SimulationError(
+                f"{sol.message} (partial result of {sol.n_done} ticks kept, complete=False)",
+                k / self.stage.fs_hz,
+                partial=res,
+            )
         return res
 
     def _verification_failure(self, exc, ref, cmd) -> SimulationError:
@@ -400,8 +434,11 @@ class Runner:
         k = max(1, exc.first_bad_tick)
         res = self._result_from_solution(sol, ref, cmd, k)
         res.truncate(k, str(exc))
-        return SimulationError(f"{exc} (partial result of {k} ticks kept, complete=False)",
-                               exc.first_bad_tick / self.stage.fs_hz, partial=res)
+        return SimulationError(
+            f"{exc} (partial result of {k} ticks kept, complete=False)",
+            exc.first_bad_tick / self.stage.fs_hz,
+            partial=res,
+        )
 
     # -- "tick": the stage stepped once per controller tick ---------------------------------------
     def _run_tick(self, ref, cmd, start, desc) -> RunResult:
@@ -432,13 +469,17 @@ class Runner:
                     if lever:
                         defl[k] = stage.deflection_nm()
                     if not (abs(p[0]) < limit and abs(p[1]) < limit and math.isfinite(y[0]) and math.isfinite(y[1])):
-                        raise SimulationError(f"scanner diverged at t = {k / stage.fs_hz:.6f} s: position "
-                                              f"{p.tolist()} µm (limit ±{limit:g} µm, 10x the range) or "
-                                              f"non-finite sensor reading", k / stage.fs_hz)
+                        raise SimulationError(
+                            f"scanner diverged at t = {k / stage.fs_hz:.6f} s: position "
+                            f"{p.tolist()} µm (limit ±{limit:g} µm, 10x the range) or "
+                            f"non-finite sensor reading",
+                            k / stage.fs_hz,
+                        )
                     u = step(cmd[k], y)
                     if not (math.isfinite(u[0]) and math.isfinite(u[1])):
-                        raise SimulationError(f"non-finite controller voltage at t = {k / stage.fs_hz:.6f} s",
-                                              k / stage.fs_hz)
+                        raise SimulationError(
+                            f"non-finite controller voltage at t = {k / stage.fs_hz:.6f} s", k / stage.fs_hz
+                        )
                     u_rec[k] = u
                     if k < n - 1:
                         y = tick(u[0], u[1], check=(k % CHECK_EVERY == 0))
@@ -447,8 +488,9 @@ class Runner:
         except SimulationError as exc:
             res.wall_s = time.perf_counter() - t0
             res.truncate(k + 1, str(exc))
-            raise SimulationError(f"{exc} (partial result of {k + 1} ticks kept, complete=False)",
-                                  exc.time_s, partial=res) from None
+            raise SimulationError(
+                f"{exc} (partial result of {k + 1} ticks kept, complete=False)", exc.time_s, partial=res
+            ) from None
         res.wall_s = time.perf_counter() - t0
         self._record_drive(res, u_start)
         return res

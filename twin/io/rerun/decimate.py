@@ -64,5 +64,7 @@ def _bucket_extremes(x: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.
     rows = np.arange(n)
     is_low = (x == low_v) | (nan & np.isnan(low_v))
     is_high = (x == high_v) | (nan & np.isnan(high_v))
-    return (np.minimum.reduceat(np.where(is_low, rows, n), starts),
-            np.maximum.reduceat(np.where(is_high, rows, -1), starts))
+    return (
+        np.minimum.reduceat(np.where(is_low, rows, n), starts),
+        np.maximum.reduceat(np.where(is_high, rows, -1), starts),
+    )

@@ -120,9 +120,9 @@ class EntityDoc:
         RGB colour (0-255) of the series in the viewer; None lets the viewer choose.
     """
 
-    kind: str          #: "scalar", "strips2d", "tensor", "image", "text"
-    unit: str          #: physical unit ("µm", "nm", "V", "dB", "deg", "" for none)
-    label: str         #: series / layer label shown in the viewer, with the unit
+    kind: str  #: "scalar", "strips2d", "tensor", "image", "text"
+    unit: str  #: physical unit ("µm", "nm", "V", "dB", "deg", "" for none)
+    label: str  #: series / layer label shown in the viewer, with the unit
     description: str
     color: tuple[int, int, int] | None = None
 
@@ -141,23 +141,27 @@ ENTITY_PATHS: dict[str, EntityDoc] = {
     "scanner/true/y": EntityDoc("scalar", "µm", "true y (µm)", "true y position at the tick", _TRUE),
     "scanner/voltage/x": EntityDoc("scalar", "V", "voltage x (V)", "x piezo drive voltage", _VOLT),
     "scanner/voltage/y": EntityDoc("scalar", "V", "voltage y (V)", "y piezo drive voltage", (227, 119, 194)),
-    "scanner/error/radial": EntityDoc("scalar", "µm", "radial error (µm)", "distance from the reference in the x-y plane",
-                                      (214, 39, 40)),
+    "scanner/error/radial": EntityDoc(
+        "scalar", "µm", "radial error (µm)", "distance from the reference in the x-y plane", (214, 39, 40)
+    ),
     "scanner/error/x": EntityDoc("scalar", "µm", "error x (µm)", "reference - sensor, x", (255, 127, 14)),
     "scanner/error/y": EntityDoc("scalar", "µm", "error y (µm)", "reference - sensor, y", (188, 189, 34)),
-    "scanner/true/z": EntityDoc("scalar", "nm", "true z (nm)", "z extension, + = sample lifted (constant force)",
-                                _TRUE),
-    "scanner/voltage/z": EntityDoc("scalar", "V", "voltage z (V)", "z piezo drive voltage (constant force)",
-                                   (148, 103, 189)),
-    "probe/error": EntityDoc("scalar", "nm", "error (nm)", "deflection - set-point (constant force)",
-                             (214, 39, 40)),
+    "scanner/true/z": EntityDoc(
+        "scalar", "nm", "true z (nm)", "z extension, + = sample lifted (constant force)", _TRUE
+    ),
+    "scanner/voltage/z": EntityDoc(
+        "scalar", "V", "voltage z (V)", "z piezo drive voltage (constant force)", (148, 103, 189)
+    ),
+    "probe/error": EntityDoc("scalar", "nm", "error (nm)", "deflection - set-point (constant force)", (214, 39, 40)),
     "probe/deflection": EntityDoc("scalar", "nm", "deflection (nm)", "cantilever deflection", (23, 190, 207)),
     "probe/height": EntityDoc("scalar", "nm", "height (nm)", "sample height under the tip", (140, 86, 75)),
     "trajectory/planned": EntityDoc("strips2d", "µm", "planned path (µm)", "planned x-y path (static)", _REF),
-    "trajectory/measured": EntityDoc("strips2d", "µm", "measured path (µm)",
-                                     "measured x-y path, one segment per block", _SENS),
-    "image/reconstructed": EntityDoc("tensor", "nm", "reconstructed height (nm)",
-                                     "image reconstructed so far (progressive)"),
+    "trajectory/measured": EntityDoc(
+        "strips2d", "µm", "measured path (µm)", "measured x-y path, one segment per block", _SENS
+    ),
+    "image/reconstructed": EntityDoc(
+        "tensor", "nm", "reconstructed height (nm)", "image reconstructed so far (progressive)"
+    ),
     "image/truth": EntityDoc("tensor", "nm", "true height (nm)", "true sample topography (static)"),
     "image/height": EntityDoc("tensor", "nm", "height (nm)", "constant-force height image (progressive)"),
     "image/error": EntityDoc("tensor", "nm", "error (nm)", "constant-force error image"),
@@ -240,16 +244,24 @@ def _run_views(kinds: Mapping[str, str], prefix: str, covered: set[str]):
         if hits:
             series.append(rrb.TimeSeriesView(name=title, origin="/", contents=sorted(hits)))
     spatial = []
-    hist = [rrb.VisibleTimeRange(SIM_TIME, start=rrb.TimeRangeBoundary.infinite(),
-                                 end=rrb.TimeRangeBoundary.cursor_relative())]
+    hist = [
+        rrb.VisibleTimeRange(
+            SIM_TIME, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+        )
+    ]
     if present(["trajectory/**"]):
-        spatial.append(rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin=prefix + "trajectory",
-                                         time_ranges=hist))
+        spatial.append(
+            rrb.Spatial2DView(name="trajectory x-y (µm, y down)", origin=prefix + "trajectory", time_ranges=hist)
+        )
 
     def image_view(name: str, p: str):
         if kinds[p] == "tensor":
-            return rrb.TensorView(name=name, origin=p, scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
-                                  visual_bounds=rrb.VisualBounds2D(fit="letterbox"))
+            return rrb.TensorView(
+                name=name,
+                origin=p,
+                scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
+                visual_bounds=rrb.VisualBounds2D(fit="letterbox"),
+            )
         return rrb.Spatial2DView(name=name, origin=p)
 
     images = []
@@ -277,8 +289,11 @@ def _columns(series: list, spatial: list, extra: list):
     if series:
         columns.append(rrb.Vertical(*series))
     if right:
-        columns.append(rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
-                       if len(right) > 1 else right[0])
+        columns.append(
+            rrb.Vertical(*right, row_shares=[2] * len(spatial) + [1] * min(len(extra), 1))
+            if len(right) > 1
+            else right[0]
+        )
     return columns[0] if len(columns) == 1 else rrb.Horizontal(*columns, column_shares=[3, 2])
 
 
@@ -321,11 +336,16 @@ def default_blueprint(kinds: Mapping[str, str]):
         sub = [p for p in frf if p.split("/")[1] == name]
         for p in sorted(p for p in sub if kinds[p] in ("image", "tensor", "strips2d")):
             extra.append(rrb.Spatial2DView(name=p, origin=p))
-        for p in sorted((p for p in sub if kinds[p] in ("frequency", "scalar")),
-                        key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p)):
+        for p in sorted(
+            (p for p in sub if kinds[p] in ("frequency", "scalar")),
+            key=lambda p: (order.get(p.rsplit("/", 1)[-1], 9), p),
+        ):
             # one plot per quantity: dB and degrees do not share an axis
-            extra.append(rrb.TimeSeriesView(name=f"{p} vs frequency (mHz)", origin="/", contents=[p],
-                                            axis_x=rrb.TimeAxis(view_range=whole)))
+            extra.append(
+                rrb.TimeSeriesView(
+                    name=f"{p} vs frequency (mHz)", origin="/", contents=[p], axis_x=rrb.TimeAxis(view_range=whole)
+                )
+            )
     # Anything else: a generic view per top-level group and kind.
     groups: dict[tuple[str, str], list[str]] = {}
     for p in sorted(paths - covered):
@@ -357,8 +377,14 @@ def default_blueprint(kinds: Mapping[str, str]):
         root = rrb.Grid(*extra) if len(extra) > 1 else (extra[0] if extra else rrb.Vertical())
     only_frf = not runs and not generic_series and bool(frf_names)
     timeline = FREQUENCY if only_frf and any(kinds[p] == "frequency" for p in paths) else SIM_TIME
-    return rrb.Blueprint(root, _time_panel(timeline), rrb.SelectionPanel(state="collapsed"), auto_views=False,
-                         auto_layout=False, collapse_panels=False)
+    return rrb.Blueprint(
+        root,
+        _time_panel(timeline),
+        rrb.SelectionPanel(state="collapsed"),
+        auto_views=False,
+        auto_layout=False,
+        collapse_panels=False,
+    )
 
 
 def _time_panel(timeline: str):
@@ -382,7 +408,9 @@ def _has_display() -> bool:
 
 def _reachable(url: str, timeout_s: float = 1.0) -> bool:
     """Whether a TCP connection to the host:port of a ``rerun+http://`` URL succeeds."""
-    u = urlparse(url.replace("rerun+http", "http", 1).replace("rerun+https", "https", 1).replace("rerun://", "http://", 1))
+    u = urlparse(
+        url.replace("rerun+http", "http", 1).replace("rerun+https", "https", 1).replace("rerun://", "http://", 1)
+    )
     host = u.hostname or "127.0.0.1"
     port = u.port or (443 if u.scheme == "https" else 9876)
     try:
@@ -402,9 +430,13 @@ def _spawn_viewer(port: int, timeout_s: float = 15.0) -> str | None:
     url = f"rerun+http://127.0.0.1:{port}/relay"
     if _reachable(url, 0.2):
         return url
-    subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--bind", "127.0.0.1",
-                      "--expect-data-soon"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                     stderr=subprocess.DEVNULL, start_new_session=True)
+    subprocess.Popen(
+        [sys.executable, "-m", "rerun", "--port", str(port), "--bind", "127.0.0.1", "--expect-data-soon"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if _reachable(url, 0.2):
@@ -468,20 +500,31 @@ class Recorder:
         :data:`twin.io.rerun.decimate.RECORD_RATE_HZ`). What was decimated is in :attr:`decimated`.
     """
 
-    def __init__(self, app_id: str, path: Path | None = None, spawn: bool = False,
-                 connect: str | None = None, enabled: bool = True, recording_id: str | None = None,
-                 chunk_rows: int = 16384, flush_interval_s: float = 2.0, flush_rows: int = 500_000,
-                 live_interval_s: float = 0.25, spawn_port: int = 9876, record_rate_hz: float = 0.0):
+    def __init__(
+        self,
+        app_id: str,
+        path: Path | None = None,
+        spawn: bool = False,
+        connect: str | None = None,
+        enabled: bool = True,
+        recording_id: str | None = None,
+        chunk_rows: int = 16384,
+        flush_interval_s: float = 2.0,
+        flush_rows: int = 500_000,
+        live_interval_s: float = 0.25,
+        spawn_port: int = 9876,
+        record_rate_hz: float = 0.0,
+    ):
         global _ATEXIT_REGISTERED
-        self.app_id = app_id.replace("/", "-")   # rerun 0.41 warns about '/' in application ids
+        self.app_id = app_id.replace("/", "-")  # rerun 0.41 warns about '/' in application ids
         self.path = Path(path) if path is not None else None
         self.chunk_rows = int(chunk_rows)
         self.flush_interval_s = float(flush_interval_s)
         self.flush_rows = int(flush_rows)
         self._rows_since_flush = 0
         self.live_interval_s = float(live_interval_s)
-        self.kinds: dict[str, str] = {}          # logged entity path -> kind (drives the blueprint)
-        self.rows: dict[str, int] = {}           # rows sent per entity path (timeful data)
+        self.kinds: dict[str, str] = {}  # logged entity path -> kind (drives the blueprint)
+        self.rows: dict[str, int] = {}  # rows sent per entity path (timeful data)
         self.record_rate_hz = float(record_rate_hz)
         self.decimated: dict[str, list[int]] = {}  # scalar path -> [rows given, rows kept] where decimated
         self.live = False
@@ -495,7 +538,7 @@ class Recorder:
         self._blueprint_dirty = False
         self._last_blueprint = 0.0
         self._last_xy: dict[str, np.ndarray] = {}
-        self._styled: set[str] = set()            # scalar paths with explicit series names
+        self._styled: set[str] = set()  # scalar paths with explicit series names
         self._image_range: dict[str, tuple[float, float]] = {}
         self.rec = None
         self.enabled = bool(enabled) and (path is not None or spawn or connect is not None)
@@ -504,12 +547,16 @@ class Recorder:
         import rerun as rr
 
         if spawn and not _has_display():
-            _warn("--spawn: no display (DISPLAY/WAYLAND_DISPLAY unset), not starting a viewer"
-                  + (f"; the recording is saved to {self.path}" if self.path else ""))
+            _warn(
+                "--spawn: no display (DISPLAY/WAYLAND_DISPLAY unset), not starting a viewer"
+                + (f"; the recording is saved to {self.path}" if self.path else "")
+            )
             spawn = False
         if connect is not None and not _reachable(connect):
-            _warn(f"--connect: nothing listens at {connect}; not streaming live"
-                  + (f"; the recording is saved to {self.path}" if self.path else ""))
+            _warn(
+                f"--connect: nothing listens at {connect}; not streaming live"
+                + (f"; the recording is saved to {self.path}" if self.path else "")
+            )
             connect = None
         if self.path is None and not spawn and connect is None:
             self.enabled = False
@@ -538,8 +585,9 @@ class Recorder:
             _ATEXIT_REGISTERED = True
 
     @classmethod
-    def for_run(cls, app_id: str, out_dir: Path, save: bool = True, spawn: bool = False,
-                connect: str | None = None, **kwargs) -> "Recorder":
+    def for_run(
+        cls, app_id: str, out_dir: Path, save: bool = True, spawn: bool = False, connect: str | None = None, **kwargs
+    ) -> "Recorder":
         """The recorder of a scenario run: ``out_dir/recording.rrd`` unless ``save`` is false.
 
         Disabled (every method a no-op) when nothing is saved, spawned or connected.
@@ -560,8 +608,9 @@ class Recorder:
             Further arguments of :class:`Recorder` (e.g. ``chunk_rows``, ``flush_interval_s``).
         """
         path = Path(out_dir) / RECORDING_NAME if save else None
-        return cls(app_id, path=path, spawn=spawn, connect=connect,
-                   enabled=save or spawn or connect is not None, **kwargs)
+        return cls(
+            app_id, path=path, spawn=spawn, connect=connect, enabled=save or spawn or connect is not None, **kwargs
+        )
 
     # -- internals ---------------------------------------------------------------------------
     def _note(self, path: str, kind: str, rows: int | None = None) -> None:
@@ -573,12 +622,17 @@ class Recorder:
             self._rows_since_flush += int(rows)
         if new:
             doc = entity_doc(path)
-            if (kind in ("scalar", "frequency") and doc is not None and doc.kind == "scalar"
-                    and path not in self._styled):
+            if (
+                kind in ("scalar", "frequency")
+                and doc is not None
+                and doc.kind == "scalar"
+                and path not in self._styled
+            ):
                 import rerun as rr
 
-                self.rec.log(path, rr.SeriesLines(names=[doc.label], colors=[doc.color] if doc.color else None),
-                             static=True)
+                self.rec.log(
+                    path, rr.SeriesLines(names=[doc.label], colors=[doc.color] if doc.color else None), static=True
+                )
             if self.live:
                 # live: the first layout at once, later changes at most once a second (each
                 # send adds a blueprint store to the file), the final one at close
@@ -599,8 +653,11 @@ class Recorder:
     def _time_columns(self, t_s: np.ndarray, sample: np.ndarray | None) -> list:
         import rerun as rr
 
-        idx = [rr.TimeColumn(SIM_TIME, duration=np.round(np.asarray(t_s, dtype=np.float64) * _NS_PER_S)
-                             .astype("timedelta64[ns]"))]
+        idx = [
+            rr.TimeColumn(
+                SIM_TIME, duration=np.round(np.asarray(t_s, dtype=np.float64) * _NS_PER_S).astype("timedelta64[ns]")
+            )
+        ]
         if sample is not None:
             idx.append(rr.TimeColumn(SAMPLE, sequence=np.asarray(sample, dtype=np.int64)))
         return idx
@@ -618,8 +675,11 @@ class Recorder:
         n = len(t_s)
         for a in range(0, n, self.chunk_rows):
             b = min(n, a + self.chunk_rows)
-            self.rec.send_columns(path, indexes=self._time_columns(t_s[a:b], None if sample is None else sample[a:b]),
-                                  columns=rr.Scalars.columns(scalars=values[a:b]))
+            self.rec.send_columns(
+                path,
+                indexes=self._time_columns(t_s[a:b], None if sample is None else sample[a:b]),
+                columns=rr.Scalars.columns(scalars=values[a:b]),
+            )
         self._note(path, "scalar", n)
 
     def _maybe_flush(self, force: bool = False) -> None:
@@ -686,8 +746,13 @@ class Recorder:
         self._send_scalars(path.strip("/"), t_s, None if sample is None else np.asarray(sample, np.int64), values)
         self._maybe_flush()
 
-    def stream_block(self, t_s: np.ndarray, sample: np.ndarray | None, channels: Mapping[str, np.ndarray],
-                     paths: Mapping[str, np.ndarray] | None = None) -> None:
+    def stream_block(
+        self,
+        t_s: np.ndarray,
+        sample: np.ndarray | None,
+        channels: Mapping[str, np.ndarray],
+        paths: Mapping[str, np.ndarray] | None = None,
+    ) -> None:
         """Record one block of a long run (call once per block; memory stays bounded).
 
         Parameters
@@ -725,8 +790,9 @@ class Recorder:
                 self.stream_path(path, float(t_s[-1]), xy, sample=int(sample[-1]))
         self._maybe_flush()
 
-    def stream_path(self, path: str, t_s: float, xy: np.ndarray, sample: int | None = None,
-                    max_points: int = 2000) -> None:
+    def stream_path(
+        self, path: str, t_s: float, xy: np.ndarray, sample: int | None = None, max_points: int = 2000
+    ) -> None:
         """One segment of a growing 2-D path (µm) at ``sim_time`` = ``t_s``.
 
         The segment starts at the previous segment's last point so the drawn path is
@@ -765,8 +831,10 @@ class Recorder:
         self.rec.set_time(SIM_TIME, duration=float(t_s))
         if sample is not None:
             self.rec.set_time(SAMPLE, sequence=int(sample))
-        self.rec.log(path, rr.LineStrips2D([seg], colors=[doc.color] if doc and doc.color else None,
-                                           radii=rr.Radius.ui_points(1.0)))
+        self.rec.log(
+            path,
+            rr.LineStrips2D([seg], colors=[doc.color] if doc and doc.color else None, radii=rr.Radius.ui_points(1.0)),
+        )
         self.rec.reset_time()
         self._note(path, "strips2d", 1)
 
@@ -789,8 +857,9 @@ class Recorder:
         self.rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
         self._styled.add(path.strip("/"))
 
-    def log_line_strips2d(self, path: str, strips: list[np.ndarray], labels: list[str] | None = None,
-                          colors: list | None = None) -> None:
+    def log_line_strips2d(
+        self, path: str, strips: list[np.ndarray], labels: list[str] | None = None, colors: list | None = None
+    ) -> None:
         """Static 2-D line strips (e.g. a planned trajectory, µm).
 
         Parameters
@@ -812,10 +881,17 @@ class Recorder:
         doc = entity_doc(path)
         if colors is None and doc is not None and doc.color is not None:
             colors = [doc.color] * len(strips)
-        self.rec.log(path, rr.LineStrips2D([np.asarray(s, dtype=np.float32) for s in strips], labels=labels,
-                                           colors=colors, radii=rr.Radius.ui_points(1.0),
-                                           show_labels=False if labels is not None and len(strips) == 1 else None),
-                     static=True)
+        self.rec.log(
+            path,
+            rr.LineStrips2D(
+                [np.asarray(s, dtype=np.float32) for s in strips],
+                labels=labels,
+                colors=colors,
+                radii=rr.Radius.ui_points(1.0),
+                show_labels=False if labels is not None and len(strips) == 1 else None,
+            ),
+            static=True,
+        )
         self._note(path, "strips2d")
 
     def log_trajectory(self, path: str, xy_um: np.ndarray, label: str | None = None, max_points: int = 200_000) -> None:
@@ -861,8 +937,12 @@ class Recorder:
         step = max(1, -(-n // max_rows))
         t = run.t_s[::step]
         k = np.arange(0, n, step)
-        for name, arr in (("reference", run.ref_um), ("sensor", run.sensor_um), ("true", run.true_um),
-                          ("voltage", run.u_v)):
+        for name, arr in (
+            ("reference", run.ref_um),
+            ("sensor", run.sensor_um),
+            ("true", run.true_um),
+            ("voltage", run.u_v),
+        ):
             for i, ax in enumerate("xy"):
                 self.log_scalars(f"{prefix}scanner/{name}/{ax}", t, arr[::step, i], sample=k)
         err = np.hypot(*(run.ref_um[::step].astype(np.float64) - run.sensor_um[::step]).T)
@@ -872,8 +952,14 @@ class Recorder:
         self.log_trajectory(f"{prefix}trajectory/planned", run.ref_um, max_points=max_rows)
         self.log_trajectory(f"{prefix}trajectory/measured", run.sensor_um, max_points=max_rows)
 
-    def log_image(self, path: str, img: np.ndarray, t_s: float | None = None, sample: int | None = None,
-                  value_range: tuple[float, float] | None = None) -> None:
+    def log_image(
+        self,
+        path: str,
+        img: np.ndarray,
+        t_s: float | None = None,
+        sample: int | None = None,
+        value_range: tuple[float, float] | None = None,
+    ) -> None:
         """A height image (nm) at ``sim_time`` = ``t_s`` (static when ``t_s`` is None).
 
         Stored as a 2-D tensor (dims ``y``, ``x``) so the viewer shows the heights with a
@@ -928,8 +1014,7 @@ class Recorder:
         self._note(path, "tensor", 1)
         self._maybe_flush()
 
-    def log_bode(self, name: str, f_hz: np.ndarray, response, label: str | None = None,
-                 figure: bool = True) -> None:
+    def log_bode(self, name: str, f_hz: np.ndarray, response, label: str | None = None, figure: bool = True) -> None:
         """FRF(s) as Bode data under ``frf/<name>/``.
 
         Logs ``frf/<name>/magnitude_db`` (dB) and ``frf/<name>/phase_deg`` (deg, unwrapped)
@@ -969,15 +1054,20 @@ class Recorder:
         for part, values, unit in (("magnitude_db", mag_db, "dB"), ("phase_deg", phase_deg, "deg")):
             path = f"frf/{name}/{part}"
             what = "|G|" if part == "magnitude_db" else "phase"
-            self.log_frequency_series(path, f_hz, values if len(labels) > 1 else values[:, 0],
-                                      names=[f"{lab} {what} ({unit})" for lab in labels])
+            self.log_frequency_series(
+                path,
+                f_hz,
+                values if len(labels) > 1 else values[:, 0],
+                names=[f"{lab} {what} ({unit})" for lab in labels],
+            )
         if figure:
             png = _bode_png(f_hz, mag_db, phase_deg, labels, title=f"frf/{name}")
             self.rec.log(f"frf/{name}/bode", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
             self._note(f"frf/{name}/bode", "image")
 
-    def log_frequency_series(self, path: str, f_hz: np.ndarray, values: np.ndarray,
-                             names: list[str] | None = None) -> None:
+    def log_frequency_series(
+        self, path: str, f_hz: np.ndarray, values: np.ndarray, names: list[str] | None = None
+    ) -> None:
         """Scalars against frequency (e.g. coherence) on the ``frequency_mhz`` timeline.
 
         Parameters
@@ -998,12 +1088,15 @@ class Recorder:
         f_mhz = np.round(np.asarray(f_hz, dtype=np.float64) * 1e3).astype(np.int64)
         values = np.asarray(values, dtype=np.float64)
         if values.shape[0] != f_mhz.shape[0]:
-            raise ValueError(f"log_frequency_series({path!r}): {values.shape[0]} values for {f_mhz.shape[0]} frequencies")
+            raise ValueError(
+                f"log_frequency_series({path!r}): {values.shape[0]} values for {f_mhz.shape[0]} frequencies"
+            )
         if names is not None:
             colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(names))] if len(names) > 1 else None
             self.log_series_style(path, names, colors=colors)
-        self.rec.send_columns(path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)],
-                              columns=rr.Scalars.columns(scalars=values))
+        self.rec.send_columns(
+            path, indexes=[rr.TimeColumn(FREQUENCY, sequence=f_mhz)], columns=rr.Scalars.columns(scalars=values)
+        )
         self._note(path, "frequency", len(f_mhz))
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -1101,8 +1194,11 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
         d = out.setdefault(ch.entity_path.strip("/"), {"sim_time_s": [], "sample": [], "values": []})
         t = rb.column(SIM_TIME).cast(pa.int64()).to_numpy(zero_copy_only=False) / _NS_PER_S
         d["sim_time_s"].append(t)
-        d["sample"].append(rb.column(SAMPLE).to_numpy(zero_copy_only=False) if SAMPLE in ch.timeline_names
-                           else np.full(len(t), -1, np.int64))
+        d["sample"].append(
+            rb.column(SAMPLE).to_numpy(zero_copy_only=False)
+            if SAMPLE in ch.timeline_names
+            else np.full(len(t), -1, np.int64)
+        )
         col = rb.column(scalars.component)
         flat = pa.concat_arrays(col.chunks) if isinstance(col, pa.ChunkedArray) else col
         v = np.asarray(flat.flatten().to_numpy(zero_copy_only=False)).reshape(len(t), -1)
@@ -1111,8 +1207,11 @@ def read_recording(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     for p, d in out.items():
         t = np.concatenate(d["sim_time_s"])
         order = np.argsort(t, kind="stable")
-        res[p] = {"sim_time_s": t[order], "sample": np.concatenate(d["sample"])[order],
-                  "values": np.concatenate(d["values"])[order]}
+        res[p] = {
+            "sim_time_s": t[order],
+            "sample": np.concatenate(d["sample"])[order],
+            "values": np.concatenate(d["values"])[order],
+        }
     return res
 
 
@@ -1155,14 +1254,19 @@ def blueprint_views(path: str | os.PathLike) -> list[dict[str, str]]:
         return []
 
     def last_log_time(store) -> int:
-        t = [max(c.to_record_batch().column(LOG_TIME).cast("int64").to_pylist() or [0])
-             for c in reader.stream(store=store).filter(has_timeline=LOG_TIME)]
+        t = [
+            max(c.to_record_batch().column(LOG_TIME).cast("int64").to_pylist() or [0])
+            for c in reader.stream(store=store).filter(has_timeline=LOG_TIME)
+        ]
         return max(t or [0])
 
     store = max(bps, key=last_log_time) if len(bps) > 1 else bps[0]
     vb = rrb.archetypes.ViewBlueprint
-    fields = {"class": vb.descriptor_class_identifier(), "name": vb.descriptor_display_name(),
-              "origin": vb.descriptor_space_origin()}
+    fields = {
+        "class": vb.descriptor_class_identifier(),
+        "name": vb.descriptor_display_name(),
+        "origin": vb.descriptor_space_origin(),
+    }
     views = []
     for ch in reader.stream(store=store):
         rb = ch.to_record_batch()
@@ -1186,8 +1290,7 @@ def verify(path: str | os.PathLike) -> tuple[bool, str]:
     path : path-like
         The ``.rrd`` file to check.
     """
-    p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
-                       capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True)
     return p.returncode == 0, (p.stdout + p.stderr).strip()
 
 
@@ -1223,8 +1326,11 @@ def repair(tmp_path: str | os.PathLike, out_path: str | os.PathLike | None = Non
         out_path = tmp_path.with_name(name)
     out_path = Path(out_path)
     part = out_path.with_name(f".{out_path.name}.repair.tmp")
-    p = subprocess.run([sys.executable, "-m", "rerun", "rrd", "optimize", str(tmp_path), "-o", str(part)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "optimize", str(tmp_path), "-o", str(part)],
+        capture_output=True,
+        text=True,
+    )
     if p.returncode != 0:
         part.unlink(missing_ok=True)
         raise RuntimeError(f"rerun rrd optimize failed: {p.stderr.strip()[-500:]}")

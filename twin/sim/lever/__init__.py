@@ -14,5 +14,13 @@ from twin.sim.lever.distributed import lever_pass_distributed
 from twin.sim.lever.passes import STEPPINGS, LeverPassResult, lever_pass
 from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan
 
-__all__ = ["lever_pass", "lever_pass_distributed", "LeverPassResult", "STEPPINGS", "reduced_contact_stage",
-           "replay_scanner_states", "slice_plan", "REACH_MARGIN_UM"]
+__all__ = [
+    "lever_pass",
+    "lever_pass_distributed",
+    "LeverPassResult",
+    "STEPPINGS",
+    "reduced_contact_stage",
+    "replay_scanner_states",
+    "slice_plan",
+    "REACH_MARGIN_UM",
+]

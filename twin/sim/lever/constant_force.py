@@ -179,8 +179,11 @@ def _face_loop(st, io, pt, h_um, settle_ticks, level) -> FaceLoop:
     b = (tick_from(rest, 1e-3) - tick_from(rest, -1e-3)) / 2e-3
     drift = tick_from(rest) - rest
     if np.max(np.abs(drift[:4])) > 1e-7:  # µm: the rest must map onto itself
-        raise SimulationError(f"constant-force pass: the loop is not at rest on the {'top' if level else 'floor'} "
-                              f"after {settle_ticks} ticks (drift {np.max(np.abs(drift[:4])) * 1e3:.2g} nm)", 0.0)
+        raise SimulationError(
+            f"constant-force pass: the loop is not at rest on the {'top' if level else 'floor'} "
+            f"after {settle_ticks} ticks (drift {np.max(np.abs(drift[:4])) * 1e3:.2g} nm)",
+            0.0,
+        )
     return FaceLoop(rest=rest, M=M, b=b, height_um=h_um)
 
 
@@ -221,9 +224,20 @@ def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> s
     return stepping
 
 
-def constant_force_pass(config: StageConfig, u_v: np.ndarray, z_controller, setpoint_nm: float,
-                        start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0), sample_hz: float | None = None, *,
-                        progress=None, on_block=None, stepping: str = "auto", margin_nm: float = 2.0):
+def constant_force_pass(
+    config: StageConfig,
+    u_v: np.ndarray,
+    z_controller,
+    setpoint_nm: float,
+    start_xy_um=(0.0, 0.0),
+    start_vel_um_s=(0.0, 0.0),
+    sample_hz: float | None = None,
+    *,
+    progress=None,
+    on_block=None,
+    stepping: str = "auto",
+    margin_nm: float = 2.0,
+):
     """Replay drive voltages ``u_v`` (n, 2) through the full stage with its z mode and z loop.
 
     Parameters
@@ -311,8 +325,16 @@ def _dense_pass(st, u, start_xy_um, start_vel_um_s, progress, on_block):
             on_block(np.arange(sent, len(z_a)), -z_a[sent:])
             sent = len(z_a)
     t_a, xy_a, d_a = st.acquired()
-    res = LeverPassResult(t_s=t_a, true_um=xy_a, deflection_nm=d_a, sample_hz=st.sample_hz, complete=complete,
-                          message=message, stepping="constant-force dense", z_nm=st.acquired_z_nm())
+    res = LeverPassResult(
+        t_s=t_a,
+        true_um=xy_a,
+        deflection_nm=d_a,
+        sample_hz=st.sample_hz,
+        complete=complete,
+        message=message,
+        stepping="constant-force dense",
+        z_nm=st.acquired_z_nm(),
+    )
     if not complete:
         raise SimulationError(message, t_fail, partial=res)
     return res
@@ -355,11 +377,14 @@ def _events_pass(st, ctl, u, xy, vel, progress, on_block, margin_nm):
                         if io.gap_um(X_all[j], loops[int(level[j])].height_um) < 0:
                             break  # back on a face, away from the edges
                         if j - b > MAX_EXTENSION_TICKS:
-                            raise SimulationError(f"the tip stayed off the surface for {MAX_EXTENSION_TICKS} ticks "
-                                                  f"after t = {b / fs:.6f} s", j / fs)
+                            raise SimulationError(
+                                f"the tip stayed off the surface for {MAX_EXTENSION_TICKS} ticks "
+                                f"after t = {b / fs:.6f} s",
+                                j / fs,
+                            )
                 st.check_state()
             except SimulationError as exc:  # the ticks up to j are computed: a valid prefix of the scan
-                part = _result(st, xy[:j + 1], X_all[:j + 1], n_windows, stepped + j - k, extended, fs)
+                part = _result(st, xy[: j + 1], X_all[: j + 1], n_windows, stepped + j - k, extended, fs)
                 part.complete, part.message = False, str(exc)
                 raise SimulationError(f"constant-force pass: {exc}", j / fs, partial=part) from None
             extended += max(0, j - b)
@@ -375,7 +400,7 @@ def _events_pass(st, ctl, u, xy, vel, progress, on_block, margin_nm):
             progress.update(k - shown)
             shown = k
         if on_block is not None and (k - sent >= LIVE_TICKS or k >= n - 1):
-            on_block(np.arange(sent + 1, k + 1), -X_all[sent + 1:k + 1, 0] * 1e3)
+            on_block(np.arange(sent + 1, k + 1), -X_all[sent + 1 : k + 1, 0] * 1e3)
             sent = k
     return _result(st, xy, X_all, n_windows, stepped, extended, fs)
 
@@ -385,8 +410,15 @@ def _result(st, xy, X, n_windows, stepped, extended, fs):
     from twin.sim.lever.passes import LeverPassResult
 
     n = len(X)
-    res = LeverPassResult(t_s=np.arange(n) / fs, true_um=np.array(xy[:n]), deflection_nm=X[:, 2] * 1e3,
-                          sample_hz=fs, slices=n_windows, stepping="constant-force events", z_nm=X[:, 0] * 1e3)
+    res = LeverPassResult(
+        t_s=np.arange(n) / fs,
+        true_um=np.array(xy[:n]),
+        deflection_nm=X[:, 2] * 1e3,
+        sample_hz=fs,
+        slices=n_windows,
+        stepping="constant-force events",
+        z_nm=X[:, 0] * 1e3,
+    )
     res.events = {"windows": n_windows, "stepped_fraction": stepped / max(1, n - 1), "extended_ticks": extended}
     return res
 
@@ -404,7 +436,7 @@ def _propagate(face: FaceLoop, io: _LoopState, X_all, noise, k: int, a: int) -> 
     off = np.flatnonzero(gap >= 0)
     if len(off):  # the tip would leave the face: stop one tick before, MuJoCo steps from there
         last = int(off[0])  # index into ticks k+1..a
-        X_all[k + 1:k + 1 + last] = states[:last]
+        X_all[k + 1 : k + 1 + last] = states[:last]
         return k + last
-    X_all[k + 1:a + 1] = states
+    X_all[k + 1 : a + 1] = states
     return a

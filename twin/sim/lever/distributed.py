@@ -17,8 +17,18 @@ from twin.sim.lever.passes import LeverPassResult, lever_pass
 from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan
 
 
-def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, contact: str,
-                 stepping: str = "dense", settle_nm: float = SETTLE_NM):
+def _lever_slice(
+    config,
+    u_v,
+    xy_um,
+    vel_um_s,
+    sample_hz,
+    u_before_v,
+    reach_um,
+    contact: str,
+    stepping: str = "dense",
+    settle_nm: float = SETTLE_NM,
+):
     """One slice on a worker: a serial lever pass from the scanner state at its first tick.
 
     ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
@@ -34,15 +44,36 @@ def _lever_slice(config, u_v, xy_um, vel_um_s, sample_hz, u_before_v, reach_um, 
             return y
 
         st.reset = reset
-    lp = lever_pass(config, u_v, start_xy_um=xy_um, start_vel_um_s=vel_um_s, sample_hz=sample_hz, stage=st,
-                    stepping=stepping, settle_nm=settle_nm)
+    lp = lever_pass(
+        config,
+        u_v,
+        start_xy_um=xy_um,
+        start_vel_um_s=vel_um_s,
+        sample_hz=sample_hz,
+        stage=st,
+        stepping=stepping,
+        settle_nm=settle_nm,
+    )
     return lp.t_s, lp.true_um, lp.deflection_nm, lp.sample_hz
 
 
-def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
-                           sample_hz: float | None = None, *, scanner_xy_um=None, scanner_vel_um_s=None,
-                           slices: int | None = None, overlap_s: float = 5e-3, starts: str = "replay",
-                           contact: str = "reduced", stepping: str = "dense", settle_nm: float = SETTLE_NM):
+def lever_pass_distributed(
+    client,
+    config,
+    u_v,
+    start_xy_um=(0.0, 0.0),
+    start_vel_um_s=(0.0, 0.0),
+    sample_hz: float | None = None,
+    *,
+    scanner_xy_um=None,
+    scanner_vel_um_s=None,
+    slices: int | None = None,
+    overlap_s: float = 5e-3,
+    starts: str = "replay",
+    contact: str = "reduced",
+    stepping: str = "dense",
+    settle_nm: float = SETTLE_NM,
+):
     """:func:`twin.sim.lever.passes.lever_pass` with its time slices run as Dask tasks on ``client``.
 
     The same cut and the same slice starts as the threaded version, so the result is the same
@@ -94,8 +125,9 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     if stepping not in ("dense", "events"):
         raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
     if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
-        raise ConfigError(f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, "
-                          f"{contact!r}")
+        raise ConfigError(
+            f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, {contact!r}"
+        )
     for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
         if arr is not None and np.asarray(arr).shape != (n, 2):
             raise ConfigError(f"{name} must have shape ({n}, 2)")
@@ -108,8 +140,9 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     if not (math.isfinite(overlap_s) and overlap_s >= 0):
         raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
     start_xy = np.asarray(scanner_xy_um, dtype=float)[0] if scanner_xy_um is not None else np.asarray(start_xy_um)
-    start_vel = (np.asarray(scanner_vel_um_s, dtype=float)[0] if scanner_vel_um_s is not None
-                 else np.asarray(start_vel_um_s))
+    start_vel = (
+        np.asarray(scanner_vel_um_s, dtype=float)[0] if scanner_vel_um_s is not None else np.asarray(start_vel_um_s)
+    )
     if starts == "replay":
         xy, vel = replay_scanner_states(Stage(config, tier="full"), u, start_xy, start_vel)
     else:
@@ -118,9 +151,23 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
     fs = config.physics.fs_hz
     ns = config.physics.contact_substeps
     plan = slice_plan(n, slices, int(round(overlap_s * fs)) if slices > 1 else 0)
-    futures = [client.submit(_lever_slice, config, u[s0:b + 1], start_xy if s0 == 0 else xy[s0],
-                             start_vel if s0 == 0 else vel[s0], sample_hz, u[s0 - 1] if s0 > 0 else None, reach,
-                             contact, stepping, settle_nm, pure=False) for (s0, _, b) in plan]
+    futures = [
+        client.submit(
+            _lever_slice,
+            config,
+            u[s0 : b + 1],
+            start_xy if s0 == 0 else xy[s0],
+            start_vel if s0 == 0 else vel[s0],
+            sample_hz,
+            u[s0 - 1] if s0 > 0 else None,
+            reach,
+            contact,
+            stepping,
+            settle_nm,
+            pure=False,
+        )
+        for (s0, _, b) in plan
+    ]
     parts = client.gather(futures)
     t_all, xy_all, d_all = [], [], []
     for k, ((s0, a, b), (t, pxy, d, _)) in enumerate(zip(plan, parts)):
@@ -131,5 +178,11 @@ def lever_pass_distributed(client, config, u_v, start_xy_um=(0.0, 0.0), start_ve
         t_all.append(step[keep] * (1.0 / (fs * ns)))  # as twin.sim.lever.passes computes its times
         xy_all.append(pxy[keep])
         d_all.append(d[keep])
-    return LeverPassResult(np.concatenate(t_all), np.concatenate(xy_all), np.concatenate(d_all), parts[0][3],
-                           slices=slices, stepping=stepping)
+    return LeverPassResult(
+        np.concatenate(t_all),
+        np.concatenate(xy_all),
+        np.concatenate(d_all),
+        parts[0][3],
+        slices=slices,
+        stepping=stepping,
+    )

@@ -115,8 +115,9 @@ class EventPlan:
         return self.stepped_steps / self.total_steps if self.total_steps else 0.0
 
 
-def active_ticks(stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def active_ticks(
+    stage, xy_um: np.ndarray, margin_nm: float, sd_nm: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(active (n,) bool, level (n,) int) per tick from the scanner displacement (µm).
 
     Tick k is active when, during [t_k, t_k+1], the tip centre can come within
@@ -242,8 +243,9 @@ def plan_windows(active: np.ndarray, pre: int, post: int, merge_gap: int, limit:
     return windows or [[0, min(1, limit)]]
 
 
-def planned_windows(stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps: int = 10,
-                    merge_gap_cells: int = 5) -> tuple[list[list[int]], np.ndarray, np.ndarray]:
+def planned_windows(
+    stage, xy_um: np.ndarray, margin_nm: float = 2.0, cell_steps: int = 10, merge_gap_cells: int = 5
+) -> tuple[list[list[int]], np.ndarray, np.ndarray]:
     """The windows the event-driven pass plans from the scanner motion, before any stepping.
 
     Parameters
@@ -303,11 +305,15 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
         mujoco.mj_getState(m, stage.data, s0, spec)
         ctrl = np.tile(stage.data.ctrl, (1, nstep, 1))
         states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-        tail = states[0, -(nstep // 10):][:, ql]
+        tail = states[0, -(nstep // 10) :][:, ql]
         drift = max(drift, float(np.max(np.ptp(tail, axis=0))) * 1e3)
         last = states[0, -1]
-        out[level] = RestState(float(stage.deflection_from_states_nm(last)) * 1e-3,
-                               float(np.sum(last[vl])), last[ql].copy(), last[vl].copy())
+        out[level] = RestState(
+            float(stage.deflection_from_states_nm(last)) * 1e-3,
+            float(np.sum(last[vl])),
+            last[ql].copy(),
+            last[vl].copy(),
+        )
     return out, drift
 
 
@@ -334,8 +340,9 @@ class RestState:
         return (self.deflection_um, self.velocity_um_ms)[i]
 
 
-def active_cells(stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def active_cells(
+    stage, xy_um: np.ndarray, margin_nm: float, cell_steps: int, sd_nm: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(active, level) per *cell* of ``cell_steps`` physics steps (``ns / cell_steps`` per tick).
 
     The ticks :func:`active_ticks` flags are refined: the tip position at every cell boundary
@@ -450,8 +457,23 @@ class WindowStepper:
         ``on_block(sample_index, deflection_nm)`` after every collected batch.
     """
 
-    def __init__(self, stage, u, u_prev, xy_um, vel_um_s, first_state, maps, rest, level, cell_steps,
-                 window_models, plan, progress=None, on_block=None):
+    def __init__(
+        self,
+        stage,
+        u,
+        u_prev,
+        xy_um,
+        vel_um_s,
+        first_state,
+        maps,
+        rest,
+        level,
+        cell_steps,
+        window_models,
+        plan,
+        progress=None,
+        on_block=None,
+    ):
         self.stage, self.model = stage, stage.model
         self.u, self.u_prev, self.xy_um, self.vel_um_s = u, u_prev, xy_um, vel_um_s
         self.first_state, self.maps, self.rest, self.level = first_state, maps, rest, level
@@ -520,8 +542,10 @@ class WindowStepper:
             return init, ctrl, m
         # the pillars each row can touch: the nearest pillar at both ends of every tick it spans
         n = len(u)
-        sets = [wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns:min(n - 1, (s1 - 1) // ns + 1) + 1]))
-                for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))]
+        sets = [
+            wm.pillar_set(wm.nearest_pillar(xy_um[s0 // ns : min(n - 1, (s1 - 1) // ns + 1) + 1]))
+            for s0, s1 in zip(g0, np.minimum(g0 + L, last + 1))
+        ]
         k = max(1, max(len(p) for p in sets))
         return init, ctrl, [wm.model(p, k) for p in sets]
 
@@ -570,8 +594,14 @@ class WindowStepper:
             if len(keep):
                 g = first_g + keep
                 kept = states[gi, keep]
-                vals = np.column_stack([kept[:, qx], kept[:, qy], self.stage.deflection_from_states_nm(kept) * 1e-3,
-                                        self.stage.tip_deflection_from_states_um(kept)])  # x, y, reading, tip (µm)
+                vals = np.column_stack(
+                    [
+                        kept[:, qx],
+                        kept[:, qy],
+                        self.stage.deflection_from_states_nm(kept) * 1e-3,
+                        self.stage.tip_deflection_from_states_um(kept),
+                    ]
+                )  # x, y, reading, tip (µm)
                 w.rows.append(np.column_stack([g, vals]))
                 if self.on_block is not None:
                     self.on_block(g // every, vals[:, 2] * 1e3)
@@ -582,8 +612,19 @@ class WindowStepper:
         if self.progress is not None:  # the fraction done of the work known now (extensions add to it)
             self.progress.fraction(self.plan.stepped_steps, self.plan.stepped_steps + max(0, self.remaining))
 
-    def run(self, seg, *, threads: int, batch: int, chunk_steps: int, settle_nm: float, extend_steps: int,
-            merge_gap_steps: int, end_step: int, max_stepped_steps: int | None = None) -> None:
+    def run(
+        self,
+        seg,
+        *,
+        threads: int,
+        batch: int,
+        chunk_steps: int,
+        settle_nm: float,
+        extend_steps: int,
+        merge_gap_steps: int,
+        end_step: int,
+        max_stepped_steps: int | None = None,
+    ) -> None:
         """Step every window until its lever is back at rest, extending and merging windows.
 
         Batches run as tasks on ``threads`` worker threads, each with its own MjData; the main
@@ -616,7 +657,7 @@ class WindowStepper:
                 runs = sorted((min(seg[i].b - seg[i].a - seg[i].done, chunk_steps), i) for i in pending)
                 queue = deque()
                 for j0 in range(0, len(runs), batch):
-                    group = runs[j0:j0 + batch]
+                    group = runs[j0 : j0 + batch]
                     plan.padded_steps += max(r for r, _ in group) * len(group)
                     init, ctrl, models = self.prepare(seg, group)
                     if pool is None:
@@ -631,10 +672,12 @@ class WindowStepper:
                     self.collect(seg, g, fut.result())
                 if max_stepped_steps is not None and plan.stepped_steps > max_stepped_steps:
                     reached = max(w.a + w.done for w in seg if w.alive)
-                    raise NoRest(f"the lever rests too rarely: its windows have stepped {plan.stepped_steps} physics "
-                                 f"steps ({plan.extensions} extensions, {plan.merges} merges), more than the "
-                                 f"{max_stepped_steps} of stepping every step",
-                                 reached * self.model.opt.timestep * 1e-3)  # ms -> s
+                    raise NoRest(
+                        f"the lever rests too rarely: its windows have stepped {plan.stepped_steps} physics "
+                        f"steps ({plan.extensions} extensions, {plan.merges} merges), more than the "
+                        f"{max_stepped_steps} of stepping every step",
+                        reached * self.model.opt.timestep * 1e-3,
+                    )  # ms -> s
                 pending = []
                 for i, w in enumerate(seg):
                     if not w.alive or w.settled:
@@ -665,12 +708,29 @@ class WindowStepper:
                 pool.shutdown(wait=True, cancel_futures=True)
 
 
-def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray,
-                     first_state: np.ndarray, threads: int = 1, margin_nm: float = 2.0, cell_steps: int = 10,
-                     merge_gap_cells: int = 5, settle_nm: float = SETTLE_NM, extend_cells: int = 5,
-                     chunk_steps: int = 200_000, batch: int | None = None, progress=None, on_block=None,
-                     window_models: bool = True, window_filter=None, fill=None, planned=None,
-                     max_stepped_fraction: float | None = None):
+def event_lever_pass(
+    stage,
+    u: np.ndarray,
+    u_prev: np.ndarray,
+    xy_um: np.ndarray,
+    vel_um_s: np.ndarray,
+    first_state: np.ndarray,
+    threads: int = 1,
+    margin_nm: float = 2.0,
+    cell_steps: int = 10,
+    merge_gap_cells: int = 5,
+    settle_nm: float = SETTLE_NM,
+    extend_cells: int = 5,
+    chunk_steps: int = 200_000,
+    batch: int | None = None,
+    progress=None,
+    on_block=None,
+    window_models: bool = True,
+    window_filter=None,
+    fill=None,
+    planned=None,
+    max_stepped_fraction: float | None = None,
+):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
     Parameters
@@ -747,10 +807,14 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     end_step = (n - 1) * ns
     rest, drift_nm = rest_states(stage)
     if drift_nm > settle_nm:
-        raise NoRest(f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
-                     f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply", 0.0)
-    wins, level, sd_tick_nm = planned if planned is not None else planned_windows(stage, xy_um, margin_nm, cs,
-                                                                                  merge_gap_cells)
+        raise NoRest(
+            f"the tip does not come to rest on a flat face (drift {drift_nm:.3g} nm > "
+            f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply",
+            0.0,
+        )
+    wins, level, sd_tick_nm = (
+        planned if planned is not None else planned_windows(stage, xy_um, margin_nm, cs, merge_gap_cells)
+    )
     wins = [list(w) for w in wins]
     if window_filter is not None:
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
@@ -768,15 +832,37 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
         wm = WindowModels(stage, band)
         if not (wm.applies and wm.n_pillars):
             wm = None
-    stepper = WindowStepper(stage, u, u_prev, xy_um, vel_um_s, first_state, maps, rest, level, cs, wm, plan,
-                            progress=progress, on_block=on_block)
+    stepper = WindowStepper(
+        stage,
+        u,
+        u_prev,
+        xy_um,
+        vel_um_s,
+        first_state,
+        maps,
+        rest,
+        level,
+        cs,
+        wm,
+        plan,
+        progress=progress,
+        on_block=on_block,
+    )
     seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
     if max_stepped_fraction is not None and not (math.isfinite(max_stepped_fraction) and max_stepped_fraction > 0):
         raise ConfigError(f"max_stepped_fraction must be > 0, got {max_stepped_fraction}")
     budget = None if max_stepped_fraction is None else int(max_stepped_fraction * end_step)
-    stepper.run(seg, threads=threads, batch=batch, chunk_steps=chunk_steps, settle_nm=settle_nm,
-                extend_steps=extend_cells * cs, merge_gap_steps=merge_gap_cells * cs, end_step=end_step,
-                max_stepped_steps=budget)
+    stepper.run(
+        seg,
+        threads=threads,
+        batch=batch,
+        chunk_steps=chunk_steps,
+        settle_nm=settle_nm,
+        extend_steps=extend_cells * cs,
+        merge_gap_steps=merge_gap_cells * cs,
+        end_step=end_step,
+        max_stepped_steps=budget,
+    )
     qx, qy = stage.state_q["x"], stage.state_q["y"]
 
     # -- assemble all acquisition samples -------------------------------------------------
@@ -799,6 +885,7 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
 
         def fill(true_um, sd):
             return np.where(sd < 0, top_nm, floor_nm)
+
     defl = np.asarray(fill(true, sd_nm), dtype=float)
     tip = defl.copy()  # outside the windows the lever is static: the reading is the tip (its calibration)
     covered = np.zeros(m_samples, dtype=bool)
@@ -825,8 +912,9 @@ def event_lever_pass(stage, u: np.ndarray, u_prev: np.ndarray, xy_um: np.ndarray
     return gsteps, true, defl, plan
 
 
-def replay_positions(stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray, u: np.ndarray,
-                     u_prev: np.ndarray) -> np.ndarray:
+def replay_positions(
+    stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray, u: np.ndarray, u_prev: np.ndarray
+) -> np.ndarray:
     """Scanner displacement (µm, (k, 2)) of the serial replay at global physics steps ``gsteps``.
 
     On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps

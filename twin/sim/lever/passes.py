@@ -41,8 +41,7 @@ from twin.core.parameters import StageConfig
 from twin.model.stage import Stage, held_voltages
 from twin.sim.lever.events import SETTLE_NM, NoRest, event_lever_pass
 from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, choose_stepping, quasi_static_pass
-from twin.sim.lever.replay import (REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan,
-                                   units_dt_s)
+from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan, units_dt_s
 
 #: how the lever pass computes the samples (see :func:`lever_pass`)
 STEPPINGS = ("auto", "dense", "events", "quasi-static")
@@ -120,31 +119,90 @@ class LeverPassResult:
     tip_deflection_nm: np.ndarray | None = None
 
 
-def _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-            planned=None, max_stepped_fraction=None):
+def _events(
+    st,
+    u,
+    u_prev,
+    xy_um,
+    vel_um_s,
+    first_state,
+    threads,
+    progress,
+    on_block,
+    settle_nm,
+    margin_nm,
+    planned=None,
+    max_stepped_fraction=None,
+):
     """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
     try:
-        g, true, defl, plan = event_lever_pass(st, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
-                                               margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
-                                               on_block=on_block, planned=planned,
-                                               max_stepped_fraction=max_stepped_fraction)
+        g, true, defl, plan = event_lever_pass(
+            st,
+            u,
+            u_prev,
+            xy_um,
+            vel_um_s,
+            first_state,
+            threads=threads,
+            margin_nm=margin_nm,
+            settle_nm=settle_nm,
+            progress=progress,
+            on_block=on_block,
+            planned=planned,
+            max_stepped_fraction=max_stepped_fraction,
+        )
     except NoRest:
         raise
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
-    return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                           slices=len(plan.windows), events=plan, stepping="events", tip_deflection_nm=plan.tip_nm)
+    return LeverPassResult(
+        t_s=g * units_dt_s(st),
+        true_um=true,
+        deflection_nm=defl,
+        sample_hz=st.sample_hz,
+        slices=len(plan.windows),
+        events=plan,
+        stepping="events",
+        tip_deflection_nm=plan.tip_nm,
+    )
 
 
-def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-                  rms_tol_nm, max_tol_nm, planned=None, max_stepped_fraction=None):
+def _quasi_static(
+    st,
+    u,
+    u_prev,
+    xy_um,
+    vel_um_s,
+    first_state,
+    threads,
+    progress,
+    on_block,
+    settle_nm,
+    margin_nm,
+    rms_tol_nm,
+    max_tol_nm,
+    planned=None,
+    max_stepped_fraction=None,
+):
     """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails
     (with ``max_stepped_fraction``, as :func:`_events`)."""
     try:
-        g, true, defl, plan, check = quasi_static_pass(st, u, u_prev, xy_um, vel_um_s, first_state,
-                                                       threads=threads, margin_nm=margin_nm, settle_nm=settle_nm,
-                                                       rms_tol_nm=rms_tol_nm, max_tol_nm=max_tol_nm,
-                                                       progress=progress, on_block=on_block, windows_plan=planned)
+        g, true, defl, plan, check = quasi_static_pass(
+            st,
+            u,
+            u_prev,
+            xy_um,
+            vel_um_s,
+            first_state,
+            threads=threads,
+            margin_nm=margin_nm,
+            settle_nm=settle_nm,
+            rms_tol_nm=rms_tol_nm,
+            max_tol_nm=max_tol_nm,
+            progress=progress,
+            on_block=on_block,
+            windows_plan=planned,
+        )
     except NoEquilibrium as exc:
         check, why = None, f"quasi-static lever: {exc}"
     except NoRest:
@@ -153,28 +211,66 @@ def _quasi_static(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     else:
         if check.accepted:
-            return LeverPassResult(t_s=g * units_dt_s(st), true_um=true, deflection_nm=defl, sample_hz=st.sample_hz,
-                                   slices=len(plan.windows), events=plan, quasi_static=check, stepping="quasi-static",
-                                   tip_deflection_nm=plan.tip_nm)
+            return LeverPassResult(
+                t_s=g * units_dt_s(st),
+                true_um=true,
+                deflection_nm=defl,
+                sample_hz=st.sample_hz,
+                slices=len(plan.windows),
+                events=plan,
+                quasi_static=check,
+                stepping="quasi-static",
+                tip_deflection_nm=plan.tip_nm,
+            )
         why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
-    warnings.warn(f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning,
-                  stacklevel=3)
+    warnings.warn(
+        f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning, stacklevel=3
+    )
     if progress is not None:
         progress.restart("lever + contact pass (events)")  # the check's windows were a part of the work
-    res = _events(st, u, u_prev, xy_um, vel_um_s, first_state, threads, progress, on_block, settle_nm, margin_nm,
-                  planned, max_stepped_fraction)
+    res = _events(
+        st,
+        u,
+        u_prev,
+        xy_um,
+        vel_um_s,
+        first_state,
+        threads,
+        progress,
+        on_block,
+        settle_nm,
+        margin_nm,
+        planned,
+        max_stepped_fraction,
+    )
     res.quasi_static = check
     return res
 
 
-def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), start_vel_um_s=(0.0, 0.0),
-               sample_hz: float | None = None, *, scanner_xy_um: np.ndarray | None = None,
-               scanner_vel_um_s: np.ndarray | None = None, slices: int = 1, overlap_s: float = 5e-3,
-               threads: int = 1, block_steps: int = 100_000, progress=None,
-               stage: Stage | None = None, on_block=None, starts: str = "replay",
-               contact: str = "reduced", stepping: str = "dense", settle_nm: float = SETTLE_NM,
-               event_margin_nm: float = 2.0, quasi_static_rms_nm: float = 0.05,
-               quasi_static_max_nm: float = 1.0) -> LeverPassResult:
+def lever_pass(
+    config: StageConfig,
+    u_v: np.ndarray,
+    start_xy_um=(0.0, 0.0),
+    start_vel_um_s=(0.0, 0.0),
+    sample_hz: float | None = None,
+    *,
+    scanner_xy_um: np.ndarray | None = None,
+    scanner_vel_um_s: np.ndarray | None = None,
+    slices: int = 1,
+    overlap_s: float = 5e-3,
+    threads: int = 1,
+    block_steps: int = 100_000,
+    progress=None,
+    stage: Stage | None = None,
+    on_block=None,
+    starts: str = "replay",
+    contact: str = "reduced",
+    stepping: str = "dense",
+    settle_nm: float = SETTLE_NM,
+    event_margin_nm: float = 2.0,
+    quasi_static_rms_nm: float = 0.05,
+    quasi_static_max_nm: float = 1.0,
+) -> LeverPassResult:
     """Replay drive voltages ``u_v`` (n, 2), one row per controller tick, through the full stage.
 
     Parameters
@@ -257,8 +353,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {event_margin_nm}")
         slices, starts = 1, "replay"
     if slices > 1 and starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
-        raise ConfigError("starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at "
-                          "every tick")
+        raise ConfigError(
+            "starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at every tick"
+        )
     for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
         if arr is not None and np.asarray(arr).shape != (n, 2):
             raise ConfigError(f"{name} must have shape ({n}, 2)")
@@ -305,29 +402,66 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
     choice = None
     if stepping == "auto":
-        choice = choose_stepping(st, scanner_xy_um, scanner_vel_um_s, max_tol_nm=quasi_static_max_nm,
-                                 margin_nm=event_margin_nm, threads=threads)
+        choice = choose_stepping(
+            st,
+            scanner_xy_um,
+            scanner_vel_um_s,
+            max_tol_nm=quasi_static_max_nm,
+            margin_nm=event_margin_nm,
+            threads=threads,
+        )
         stepping = choice.stepping
     planned = choice.planned if choice is not None else None  # auto planned the windows to decide
     # under auto, a lever that rests too rarely (its windows stepping more than the whole pass) goes dense
     budget = None if choice is None else 1.0
     try:
         if stepping == "events":
-            res = _events(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress, on_block,
-                          settle_nm, event_margin_nm, planned, max_stepped_fraction=budget)
+            res = _events(
+                st,
+                u,
+                u_prev,
+                scanner_xy_um,
+                scanner_vel_um_s,
+                init[0],
+                threads,
+                progress,
+                on_block,
+                settle_nm,
+                event_margin_nm,
+                planned,
+                max_stepped_fraction=budget,
+            )
             res.auto = choice
             return res
         if stepping == "quasi-static":
-            res = _quasi_static(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0], threads, progress,
-                                on_block, settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm, planned,
-                                budget)
+            res = _quasi_static(
+                st,
+                u,
+                u_prev,
+                scanner_xy_um,
+                scanner_vel_um_s,
+                init[0],
+                threads,
+                progress,
+                on_block,
+                settle_nm,
+                event_margin_nm,
+                quasi_static_rms_nm,
+                quasi_static_max_nm,
+                planned,
+                budget,
+            )
             res.auto = choice
             return res
     except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs instead
         if choice is None:
             raise SimulationError(str(exc), exc.time_s, partial=None) from None
-        warnings.warn(f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead "
-                      f"(lever_stepping='dense')", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead "
+            f"(lever_stepping='dense')",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         stepping, fell_back = "dense", True
     else:
         fell_back = False
@@ -351,8 +485,9 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             v = held_voltages(u, u_prev, tick, steps % ns == 0 if st.blend_first_substep else None)
             ctrl[k, :, st.act[0]] = v[:, 0]
             ctrl[k, :, st.act[1]] = v[:, 1]
-        states, _ = rollout.rollout(m, datas if threads > 1 else datas[0], state, ctrl,
-                                    control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+        states, _ = rollout.rollout(
+            m, datas if threads > 1 else datas[0], state, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+        )
         for k, (s0, _, b) in enumerate(plan):
             local = np.arange(done + 1, done + nb + 1)  # step count after each row
             glob = local + s0 * ns
@@ -374,8 +509,17 @@ def lever_pass(config: StageConfig, u_v: np.ndarray, start_xy_um=(0.0, 0.0), sta
             break
 
     # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
-    first_row = np.array([[0, init[0, qx], init[0, qy], st.deflection_from_states_nm(init[0]) * 1e-3,
-                           st.tip_deflection_from_states_um(init[0])]])
+    first_row = np.array(
+        [
+            [
+                0,
+                init[0, qx],
+                init[0, qy],
+                st.deflection_from_states_nm(init[0]) * 1e-3,
+                st.tip_deflection_from_states_um(init[0]),
+            ]
+        ]
+    )
     pieces = [first_row]
     for k, (s0, a, b) in enumerate(plan):
         rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 5))

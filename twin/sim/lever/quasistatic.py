@@ -107,9 +107,11 @@ class QuasiStaticCheck:
 
     def describe(self) -> str:
         """One line of text: windows checked, max and scan rms difference (nm) with their tolerances."""
-        return (f"quasi-static lever checked on {self.windows_checked} of {self.windows_total} windows: "
-                f"max {self.max_nm:.3g} nm (tolerance {self.max_tol_nm:g}), scan rms {self.rms_scan_nm:.3g} nm "
-                f"(tolerance {self.rms_tol_nm:g})")
+        return (
+            f"quasi-static lever checked on {self.windows_checked} of {self.windows_total} windows: "
+            f"max {self.max_nm:.3g} nm (tolerance {self.max_tol_nm:g}), scan rms {self.rms_scan_nm:.3g} nm "
+            f"(tolerance {self.rms_tol_nm:g})"
+        )
 
 
 def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]:
@@ -133,7 +135,6 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     """
     from scipy.optimize import brentq
 
-
     if not (isinstance(points, (int, np.integer)) and 10 <= points <= 100_000):
         raise ConfigError(f"points must be an integer in [10, 100000], got {points!r}")
     g = stage.require_pillars("the quasi-static lever pass")
@@ -146,8 +147,9 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     th = np.linspace(0.0, math.pi / 2, int(points))
     run = g.wall_run_um * 1e3  # a sloped wall: the tip is on it from -run to 0
     wall = -run * (1.0 - np.linspace(0.0, 1.0, int(points) // 2, endpoint=False)) if run > 0 else np.empty(0)
-    d_nm = np.unique(np.concatenate([np.array(_INSIDE_NM) - run, wall, reach * np.sin(th),
-                                     reach + np.array(_OUTSIDE_NM)]))
+    d_nm = np.unique(
+        np.concatenate([np.array(_INSIDE_NM) - run, wall, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)])
+    )
     ix, iy = stage.qadr["x"], stage.qadr["y"]
     stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
     d = mujoco.MjData(m)
@@ -168,8 +170,11 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
         try:
             out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
         except ValueError:  # no sign change: no equilibrium within a step height of the set-down tip
-            raise NoEquilibrium(f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip at "
-                                f"{dn:.4g} nm from a pillar edge", 0.0) from None
+            raise NoEquilibrium(
+                f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip at "
+                f"{dn:.4g} nm from a pillar edge",
+                0.0,
+            ) from None
     return d_nm, out * 1e3
 
 
@@ -270,9 +275,18 @@ class AutoChoice:
         return {k: v for k, v in self.__dict__.items() if k != "planned"}
 
 
-def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_nm: float = 1.0,
-                    margin_nm: float = 2.0, verify_every: int = 20, verify_fastest: int = 8,
-                    table_points: int = 300, threads: int = 1) -> AutoChoice:
+def choose_stepping(
+    stage,
+    xy_um: np.ndarray,
+    vel_um_s: np.ndarray,
+    *,
+    max_tol_nm: float = 1.0,
+    margin_nm: float = 2.0,
+    verify_every: int = 20,
+    verify_fastest: int = 8,
+    table_points: int = 300,
+    threads: int = 1,
+) -> AutoChoice:
     """Choose between the quasi-static and the event-driven lever pass from the scan alone.
 
     Quasi-static is chosen when the check is predicted to pass with room to spare
@@ -305,9 +319,12 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
     if stage.pillars is None:
         return AutoChoice("dense", f"sample {stage.sample.name!r} has no square pillars: every step is stepped")
     if stage.config.lever.second_mode:
-        return AutoChoice("dense", "lever.second_mode: the lever's in-contact mode rings for ms after every edge, so "
-                                   "the event windows would not close before the next edge (docs/physics.md"
-                                   "#the-levers-second-mode): every step is stepped")
+        return AutoChoice(
+            "dense",
+            "lever.second_mode: the lever's in-contact mode rings for ms after every edge, so "
+            "the event windows would not close before the next edge (docs/physics.md"
+            "#the-levers-second-mode): every step is stepped",
+        )
     planned = planned_windows(stage, xy_um, margin_nm)
     wins = planned[0]
     ns = stage.substeps
@@ -319,22 +336,55 @@ def choose_stepping(stage, xy_um: np.ndarray, vel_um_s: np.ndarray, *, max_tol_n
     chk = verification_windows(wins, speed, verify_every, verify_fastest)
     qs_steps = int(steps[chk].sum()) + int(table_points) * TABLE_EVALS_PER_POINT * TABLE_EVAL_COST_STEPS * int(threads)
     ev_steps = int(steps.sum())
-    kw = dict(predicted_max_nm=pred, edge_speed_mm_s=v_max * 1e-3, events_steps=ev_steps, quasi_static_steps=qs_steps,
-              planned=planned)
+    kw = dict(
+        predicted_max_nm=pred,
+        edge_speed_mm_s=v_max * 1e-3,
+        events_steps=ev_steps,
+        quasi_static_steps=qs_steps,
+        planned=planned,
+    )
     if pred > AUTO_SAFETY * max_tol_nm:
-        return AutoChoice("events", f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
-                          f"predicted off by {pred:.2g} nm (> {AUTO_SAFETY:g} x {max_tol_nm:g} nm)", **kw)
+        return AutoChoice(
+            "events",
+            f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
+            f"predicted off by {pred:.2g} nm (> {AUTO_SAFETY:g} x {max_tol_nm:g} nm)",
+            **kw,
+        )
     if qs_steps >= ev_steps:
-        return AutoChoice("events", f"a short scan: the quasi-static table and check ({qs_steps} step equivalents) "
-                          f"cost more than stepping every window ({ev_steps} steps)", **kw)
-    return AutoChoice("quasi-static", f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
-                      f"predicted within {pred:.2g} nm; {qs_steps} step equivalents instead of {ev_steps}", **kw)
+        return AutoChoice(
+            "events",
+            f"a short scan: the quasi-static table and check ({qs_steps} step equivalents) "
+            f"cost more than stepping every window ({ev_steps} steps)",
+            **kw,
+        )
+    return AutoChoice(
+        "quasi-static",
+        f"tip speed {v_max * 1e-3:.3g} mm/s at the edges: the quasi-static lever is "
+        f"predicted within {pred:.2g} nm; {qs_steps} step equivalents instead of {ev_steps}",
+        **kw,
+    )
 
 
-def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads: int = 1, margin_nm: float = 2.0,
-                      settle_nm: float = SETTLE_NM, verify_every: int = 20, verify_fastest: int = 8,
-                      rms_tol_nm: float = 0.05, max_tol_nm: float = 1.0, table_points: int = 300, progress=None,
-                      on_block=None, windows_plan=None):
+def quasi_static_pass(
+    stage,
+    u,
+    u_prev,
+    xy_um,
+    vel_um_s,
+    first_state,
+    *,
+    threads: int = 1,
+    margin_nm: float = 2.0,
+    settle_nm: float = SETTLE_NM,
+    verify_every: int = 20,
+    verify_fastest: int = 8,
+    rms_tol_nm: float = 0.05,
+    max_tol_nm: float = 1.0,
+    table_points: int = 300,
+    progress=None,
+    on_block=None,
+    windows_plan=None,
+):
     """The lever pass from the equilibrium table, with the verification windows stepped.
 
     Arguments as :func:`twin.sim.lever.events.event_lever_pass`; returns ``(global_step, true_um,
@@ -402,9 +452,22 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
             sd_nm = stage.pillars.edge_distance_nm(-true_um[:, 0], -true_um[:, 1], R, footprint_nm=sd_nm)
         return np.interp(sd_nm, d_tab, q_tab)
 
-    g, true, defl, plan = event_lever_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, threads=threads,
-                                           margin_nm=margin_nm, settle_nm=settle_nm, progress=progress,
-                                           on_block=on_block, window_filter=pick, fill=fill, planned=windows_plan)
+    g, true, defl, plan = event_lever_pass(
+        stage,
+        u,
+        u_prev,
+        xy_um,
+        vel_um_s,
+        first_state,
+        threads=threads,
+        margin_nm=margin_nm,
+        settle_nm=settle_nm,
+        progress=progress,
+        on_block=on_block,
+        window_filter=pick,
+        fill=fill,
+        planned=windows_plan,
+    )
     cov = plan.covered.copy()
     every = stage.acq_steps
     if plan.windows and plan.windows[0][0] == 0:  # the landing from the reset state: no equilibrium
@@ -413,13 +476,20 @@ def quasi_static_pass(stage, u, u_prev, xy_um, vel_um_s, first_state, *, threads
     diff = defl[cov] - np.interp(sd, d_tab, q_tab)
     n_chk = int(cov.sum())
     max_nm = float(np.max(np.abs(diff))) if n_chk else 0.0
-    rms_w = float(np.sqrt(np.mean(diff ** 2))) if n_chk else 0.0
+    rms_w = float(np.sqrt(np.mean(diff**2))) if n_chk else 0.0
     # share of the scan's samples inside windows: the planned windows' steps over all steps
     share = float(planned["steps"].sum()) / max(plan.total_steps, 1)
     rms_scan = rms_w * math.sqrt(min(1.0, share))
-    check = QuasiStaticCheck(windows_checked=len(plan.windows), windows_total=int(planned["n"]),
-                             samples_checked=n_chk, max_nm=max_nm, rms_window_nm=rms_w, rms_scan_nm=rms_scan,
-                             rms_tol_nm=float(rms_tol_nm), max_tol_nm=float(max_tol_nm),
-                             accepted=bool(max_nm <= max_tol_nm and rms_scan <= rms_tol_nm),
-                             table_points=len(d_tab))
+    check = QuasiStaticCheck(
+        windows_checked=len(plan.windows),
+        windows_total=int(planned["n"]),
+        samples_checked=n_chk,
+        max_nm=max_nm,
+        rms_window_nm=rms_w,
+        rms_scan_nm=rms_scan,
+        rms_tol_nm=float(rms_tol_nm),
+        max_tol_nm=float(max_tol_nm),
+        accepted=bool(max_nm <= max_tol_nm and rms_scan <= rms_tol_nm),
+        table_points=len(d_tab),
+    )
     return g, true, defl, plan, check
