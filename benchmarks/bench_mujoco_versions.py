@@ -56,7 +56,7 @@ def child(curves: int, image_out: str) -> dict:
     out = {"mujoco": mujoco.__version__, "load1": load1()}
     lever = reduced_contact_stage(cfg, reach_um=6.1)
     lever.reset((1.0, 0.5))  # tip on the floor beside the centre pillar: one contact
-    scanner = Stage(cfg, tier="scanner")
+    scanner = Stage(cfg, scene="scanner")
     scanner.reset((1.0, 0.5))
     for key, st, n in (("lever_step_us", lever, 50_000), ("scanner_step_us", scanner, 50_000)):
         mujoco.mj_step(st.model, st.data, nstep=1000)  # warm-up

@@ -49,7 +49,7 @@ POS_UM = (1.0, 0.5)  # tip over the floor next to the centre pillar: one contact
 
 def _pruned_stage(cfg: StageConfig, reach_um: float) -> Stage:
     """The stock full stage without the pillars the tip cannot reach (broad phase kept)."""
-    st = Stage(cfg, tier="full")
+    st = Stage(cfg, scene="lever")
     spec = st.spec.copy()
     half, tip_r = st.pillars.base_side_um / 2, cfg.lever.tip_radius_nm * 1e-3
     for g in [g for g in spec.geoms if g.name.startswith("pillar_")]:
@@ -83,7 +83,7 @@ def _flags(*bits):
 
 def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     cfg = StageConfig()
-    st = Stage(cfg, tier="full")
+    st = Stage(cfg, scene="lever")
     st.reset(POS_UM)
     red = reduced_contact_stage(cfg, reach_um=6.1)  # the paper's r = 6 µm scan
     red.reset(POS_UM)
@@ -91,7 +91,7 @@ def step_variants(b: Bench, repeat: int, burst: int = 4000) -> dict:
     pairs.reset(POS_UM)
     pruned = _pruned_stage(cfg, reach_um=6.1)
     pruned.reset(POS_UM)
-    sc = Stage(cfg, tier="scanner")
+    sc = Stage(cfg, scene="scanner")
     sc.reset(POS_UM)
     sc_spec = sc.spec.copy()
     for g in [g for g in sc_spec.geoms if g.name.startswith("pillar_")]:
@@ -187,7 +187,7 @@ def timer_breakdown(b: Bench, n: int = 20000) -> dict:
     try:
         cfg = StageConfig()
         for label, st in (
-            ("full stage as built", Stage(cfg, tier="full")),
+            ("full stage as built", Stage(cfg, scene="lever")),
             ("lever_pass default model (pruned + pairs)", reduced_contact_stage(cfg, reach_um=6.1)),
         ):
             st.reset(POS_UM)
@@ -234,7 +234,7 @@ def timer_breakdown(b: Bench, n: int = 20000) -> dict:
 
 
 def rollout_overheads(b: Bench, repeat: int) -> dict:
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     st.reset(POS_UM)
     m = st.model
     s0 = np.empty(mujoco.mj_stateSize(m, st.state_spec))
@@ -294,7 +294,7 @@ def dt_study(b: Bench, seconds: float = 0.2) -> dict:
     b.say(f"longer physics steps (solref time constant 2 dt), {seconds:g} s lever pass, vs dt = 1 µs:")
     for dt in (1.0, 2.0, 2.5, 5.0):
         cfg = apply_overrides(StageConfig(), {"physics.contact_dt_us": dt, "physics.contact_timeconst_us": 2 * dt})
-        st = Stage(cfg, tier="full")
+        st = Stage(cfg, scene="lever")
         start = Stage(cfg, "scanner")._static_position(u[0])
         t0 = time.perf_counter()
         lp = lever_pass(cfg, u, start_xy_um=start, sample_hz=fs, stage=st)

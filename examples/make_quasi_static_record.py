@@ -53,7 +53,7 @@ def main(path: Path = OUT) -> Path:
     from twin.io.records import write_record_csv
     from twin.model.stage import Stage
 
-    stage = Stage(apply_overrides(StageConfig(), {**LAB_STAGE, **LAB_PIEZO}), tier="scanner")
+    stage = Stage(apply_overrides(StageConfig(), {**LAB_STAGE, **LAB_PIEZO}), scene="scanner")
     u = drive(stage.fs_hz)
     res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0))
     path.parent.mkdir(parents=True, exist_ok=True)

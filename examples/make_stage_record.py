@@ -45,7 +45,7 @@ def main(path: Path = OUT) -> Path:
     from twin.io.records import write_record_csv
     from twin.model.stage import Stage
 
-    stage = Stage(apply_overrides(StageConfig(), LAB_STAGE), tier="scanner")
+    stage = Stage(apply_overrides(StageConfig(), LAB_STAGE), scene="scanner")
     rec = twin_record(stage, ("x", "y"), DURATION_S, IdentConfig(band_hi_hz=2000.0), seed=5)
     return write_record_csv(path, rec.t_s, rec.drive_v, rec.sensor_um, digits=6)
 

@@ -151,10 +151,10 @@ def main(argv=None) -> int:
         help="identification record (.csv, .npz, .h5[:/group]); give it twice for one record per axis",
     )
     sc.parser.add_argument(
-        "--tier",
-        choices=["scanner", "full"],
+        "--scene",
+        choices=["scanner", "lever"],
         default="scanner",
-        help="stage tier the calibrated twin is checked on (default scanner)",
+        help="the stage's MJCF scene the calibrated twin is checked on (default scanner)",
     )
     sc.parser.add_argument(
         "--record-s", type=float, default=2.0, help="seconds of each record written to the recording (default 2)"
@@ -176,8 +176,8 @@ def main(argv=None) -> int:
         def bar(total, desc, unit="tick"):
             return run.progress(total, desc, unit)
 
-        checks = verify(cal, tier=args.tier, seed=args.seed, progress_factory=bar)
-        loops = verify_loops(cal, tier=args.tier, seed=args.seed, progress_factory=bar)
+        checks = verify(cal, scene=args.scene, seed=args.seed, progress_factory=bar)
+        loops = verify_loops(cal, scene=args.scene, seed=args.seed, progress_factory=bar)
         toml_path = run.path("calibrated.toml")
         atomic_write_bytes(toml_path, calibration_toml(cal).encode())
         for ax, a in cal.axes.items():
@@ -192,7 +192,7 @@ def main(argv=None) -> int:
             }
         run.summary.update(
             {
-                "tier": args.tier,
+                "scene": args.scene,
                 "calibrated": cal.values,
                 "provenance": cal.provenance,
                 "not_calibrated": [f"scanner.{ax}" for ax in ("x", "y") if ax not in cal.axes],

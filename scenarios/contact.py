@@ -84,7 +84,7 @@ def force_indentation(cfg) -> dict:
     for law in ("soft", "hertz"):
         c = with_contact(cfg, law=law, restitution=0.0, surface_energy_j_per_m2=0.0)
         forces_nN = tuple(np.geomspace(c.contact.hertz_min_nN, c.contact.hertz_max_nN, FORCE_POINTS))
-        f, d = measure_force_indentation(Stage(c, tier="full"), forces_nN)
+        f, d = measure_force_indentation(Stage(c, scene="lever"), forces_nN)
         out[law] = {
             "force_nN": f.tolist(),
             "indentation_nm": d.tolist(),
@@ -274,7 +274,7 @@ def main(argv=None) -> int:
         )
         pulls = []
         for g in gammas:
-            st = Stage(with_contact(cfg, surface_energy_j_per_m2=g), tier="full")
+            st = Stage(with_contact(cfg, surface_energy_j_per_m2=g), scene="lever")
             pulls.append(
                 {
                     "surface_energy_j_per_m2": g,
@@ -284,7 +284,7 @@ def main(argv=None) -> int:
             )
         impacts = []
         for e in rests:
-            st = Stage(with_contact(cfg, restitution=e), tier="full")
+            st = Stage(with_contact(cfg, restitution=e), scene="lever")
             impacts.append(
                 {
                     "restitution_parameter": e,
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
                 }
             )
         if fine:
-            st = Stage(with_contact(cfg, **fine), tier="full")
+            st = Stage(with_contact(cfg, **fine), scene="lever")
             impacts.append(
                 {
                     "restitution_parameter": fine["restitution"],

@@ -1,7 +1,7 @@
 """x<->y cross-coupling, paper Fig. 13: a 5 Hz sine over a 12 µm range on one axis, the
 measured motion of the other, open loop (feed-forward) vs closed loop (PPF + integral).
 
-Runs the MuJoCo stage (scanner tier) with the configured controller. The driven axis gets
+Runs the MuJoCo stage (scanner scene) with the configured controller. The driven axis gets
 r = A sin(2 pi f t) (A = range/2); the other axis' reference is 0. The rms coupling ratio is
 rms(other) / rms(driven) of the sensor readings over the last ``--periods - 1`` periods (the
 first period, with the start transient, is skipped).
@@ -63,7 +63,7 @@ def main(argv=None):
         closed_loop = settings.controller
         closed_loop.mode = "closed"
         open_loop = LoopConfig(mode="open", x=closed_loop.x, y=closed_loop.y)
-        stage = Stage(cfg, tier="scanner")
+        stage = Stage(cfg, scene="scanner")
         rec = run.recorder
         rec.log_config(
             {"f_hz": a.f_hz, "range_um": a.range_um, "periods": periods, "coupling_db": cfg.scanner.coupling_db}

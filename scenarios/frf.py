@@ -9,8 +9,8 @@ margin of a unity integrator around each undamped axis (paper: 30.2 dB x, 36.1 d
 Writes bode.png, summary.json and recording.rrd (frf/... entities) into --out.
 
 Examples:
-    python scenarios/frf.py                    # scanner tier, 0.5 Hz lines, 10 Hz-2 kHz
-    python scenarios/frf.py --tier full        # with lever + contact (slower)
+    python scenarios/frf.py                    # scanner scene, 0.5 Hz lines, 10 Hz-2 kHz
+    python scenarios/frf.py --scene lever      # with lever + contact (slower)
     python scenarios/frf.py --set scanner.x.zeta=0.006 --out runs/frf-damped
 """
 
@@ -94,7 +94,10 @@ def bode_figure(F):
 def main(argv=None) -> int:
     sc = Scenario("frf", __doc__)
     sc.parser.add_argument(
-        "--tier", choices=["scanner", "full"], default="scanner", help="stage tier to measure (default %(default)s)"
+        "--scene",
+        choices=["scanner", "lever"],
+        default="scanner",
+        help="the stage's MJCF scene: scanner, or lever (with the cantilever and contact; slower) (default %(default)s)",
     )
     sc.parser.add_argument("--f-lo-hz", type=float, default=10.0, help="lowest excited line (Hz)")
     sc.parser.add_argument("--f-hi-hz", type=float, default=2000.0, help="highest excited line (Hz)")
@@ -110,7 +113,7 @@ def main(argv=None) -> int:
         run.check_overrides_used(cfg)
         resolution = 2.0 if args.quick else args.resolution_hz
         settle = 0.6 if args.quick else 1.0
-        stage = Stage(cfg, tier=args.tier)
+        stage = Stage(cfg, scene=args.scene)
         period = 1.0 / resolution
         n_ticks = int(2 * (np.ceil(settle / period) + 1) * period * cfg.physics.fs_hz)
         with run.progress(n_ticks, "simulating multisine", "tick") as bar:
@@ -118,7 +121,7 @@ def main(argv=None) -> int:
         run.stage("comparing the FRFs with the paper's models")
         run.summary.update(
             {
-                "tier": args.tier,
+                "scene": args.scene,
                 "fs_hz": cfg.physics.fs_hz,
                 "resolution_hz": resolution,
                 "band_hz": [args.f_lo_hz, args.f_hi_hz],

@@ -140,10 +140,10 @@ def record(rec, ident, record_s: float):
 def main(argv=None) -> int:
     sc = Scenario("identify", __doc__)
     sc.parser.add_argument(
-        "--tier",
-        choices=["scanner", "full"],
+        "--scene",
+        choices=["scanner", "lever"],
         default="scanner",
-        help="stage tier to identify (default scanner; the lever does not load the tube)",
+        help="the stage's MJCF scene to identify (default scanner; the lever does not load the tube)",
     )
     sc.parser.add_argument(
         "--record-s",
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
         icfg.validate(cfg.physics.fs_hz)
         if not (args.record_s >= 0):
             raise ConfigError(f"--record-s must be >= 0 s, got {args.record_s}")
-        stage = Stage(cfg, tier=args.tier)
+        stage = Stage(cfg, scene=args.scene)
 
         def bar(total, desc, unit="tick"):
             return run.progress(total, desc, unit)
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         ident = identify_stage(stage, icfg, seed=args.seed, progress_factory=bar)
         run.summary.update(
             {
-                "tier": args.tier,
+                "scene": args.scene,
                 "fs_hz": cfg.physics.fs_hz,
                 "excitation": icfg.excitation,
                 "amplitude_vpk": icfg.amplitude_vpk,

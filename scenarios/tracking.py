@@ -1,5 +1,5 @@
 """Spiral tracking, paper Table I and Fig. 14: CAV and CLV scans in closed loop, with and
-without input shaping, measured on the MuJoCo twin (scanner tier) with the configured
+without input shaping, measured on the MuJoCo twin (scanner scene) with the configured
 PPF + integral controller.
 
 Rows: r_end = 6 µm, 512 curves; CAV at omega = 31.4, 94.2, 188.5, 565.5, 754.0, 1131.0
@@ -86,7 +86,7 @@ class Engine:
         if kind == "mujoco":
             from twin.model.stage import Stage
 
-            self.stage = Stage(cfg, tier="scanner")
+            self.stage = Stage(cfg, scene="scanner")
         self.plant = StagePlant.from_stage_config(cfg)
 
     def run(self, ref_um, cmd_um, desc: str):

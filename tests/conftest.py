@@ -11,7 +11,7 @@ from twin.core.parameters import StageConfig
 def scanner_stage():
     from twin.model.stage import Stage
 
-    return Stage(StageConfig(), tier="scanner")
+    return Stage(StageConfig(), scene="scanner")
 
 
 @pytest.fixture(scope="session")

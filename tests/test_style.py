@@ -21,3 +21,16 @@ def test_ruff_check_passes():
         timeout=120,
     )
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+
+
+def test_ruff_format_is_clean():
+    """The tree is as ``ruff format`` leaves it ([tool.ruff.format] in pyproject.toml)."""
+    pytest.importorskip("ruff")
+    out = subprocess.run(
+        [sys.executable, "-m", "ruff", "format", "--check", "--no-cache", "."],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]

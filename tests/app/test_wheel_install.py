@@ -50,7 +50,7 @@ def test_wheel_installs_and_loads_stage_outside_source_tree(tmp_path):
         "p = twin.model.paths.models_dir()\n"
         f"assert str(p).startswith({str(env_dir)!r}), p\n"
         f"assert twin.__file__.startswith({str(env_dir)!r}), twin.__file__\n"
-        "st = twin.model.stage.Stage(tier='full')\n"
+        "st = twin.model.stage.Stage(scene='lever')\n"
         "print(st.model.ngeom, p)\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}

@@ -21,7 +21,7 @@ from twin.model.stage import Stage, zoh_blend
 def lifted_stage():
     """A z-axis stage whose tip hangs 2 µm above the sample: the z mode alone."""
     cfg = apply_overrides(StageConfig(), {"lever.start_gap_nm": 2000.0})
-    return Stage(cfg, tier="full", z_axis=True)
+    return Stage(cfg, scene="lever", z_axis=True)
 
 
 def _drive_z(st, u_ticks_v):
@@ -43,10 +43,10 @@ def _drive_z(st, u_ticks_v):
 
 
 def test_constant_height_model_has_no_z_axis():
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     assert st.model.nq == 3 and "z" not in st.qadr  # x, y, the lever: z fixed (the paper's mode)
-    with pytest.raises(ConfigError, match="full tier"):
-        Stage(StageConfig(), tier="scanner", z_axis=True)
+    with pytest.raises(ConfigError, match="scene=.lever."):
+        Stage(StageConfig(), scene="scanner", z_axis=True)
 
 
 def test_z_mode_ring_down_matches_its_parameters(lifted_stage):

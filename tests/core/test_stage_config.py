@@ -42,12 +42,12 @@ def test_stage_validates_before_building():
 
 def test_missing_model_file():
     with pytest.raises(ConfigError, match="model file not found"):
-        Stage(StageConfig(), scene="no_such_scene.xml")
+        Stage(StageConfig(), scene_file="no_such_scene.xml")
 
 
-def test_unknown_tier_and_parameter():
-    with pytest.raises(ConfigError, match="tier"):
-        Stage(StageConfig(), tier="medium")
+def test_unknown_scene_and_parameter():
+    with pytest.raises(ConfigError, match="scene must be one of scanner, lever"):
+        Stage(StageConfig(), scene="medium")
     with pytest.raises(ConfigError, match="unknown configuration parameter"):
         apply_overrides(StageConfig(), {"scanner.x.bogus": 1})
 
@@ -70,7 +70,7 @@ def test_every_parameter_has_unit_and_provenance():
 
 
 def test_start_outside_grating_is_refused():
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     with pytest.raises(ConfigError, match="outside the sample"):
         st.reset((50.0, 0.0))
 

@@ -54,7 +54,7 @@ def lab():
 @pytest.fixture(scope="module")
 def single_axis(lab):
     """One record per axis (one drive at a time), 9 s each at 20 kHz."""
-    st = Stage(lab, tier="scanner")
+    st = Stage(lab, scene="scanner")
     recs = [twin_record(st, ("x",), 9.0, seed=3, source="x.csv"), twin_record(st, ("y",), 9.0, seed=4, source="y.csv")]
     cal = calibrate(recs, settings=settings())
     return recs, cal, verify(cal)
@@ -116,7 +116,7 @@ def test_toml_is_a_config_with_provenance(single_axis, tmp_path):
 
 
 def test_both_drives_at_once(lab):
-    st = Stage(lab, tier="scanner")
+    st = Stage(lab, scene="scanner")
     rec = twin_record(st, ("x", "y"), 9.0, seed=5, source="both.csv")
     assert check_record(rec, settings()) == ("x", "y")
     cal = calibrate([rec], settings=settings())
@@ -128,7 +128,7 @@ def test_both_drives_at_once(lab):
 
 
 def test_one_axis_only_keeps_the_other(lab):
-    st = Stage(lab, tier="scanner")
+    st = Stage(lab, scene="scanner")
     rec = twin_record(st, ("y",), 6.0, seed=1, source="y-only.csv")
     cal = calibrate([rec], settings=settings())
     assert set(cal.axes) == {"y"}

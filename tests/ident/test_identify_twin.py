@@ -28,14 +28,14 @@ FAST = IdentConfig(resolution_hz=0.5, n_averages=4, settle_s=0.5)
 def twin():
     """The default twin (ideal sensors), identified with the paper's noise experiment."""
     cfg = StageConfig()
-    return cfg, identify_stage(Stage(cfg, tier="scanner"), FAST, seed=1)
+    return cfg, identify_stage(Stage(cfg, scene="scanner"), FAST, seed=1)
 
 
 @pytest.fixture(scope="module")
 def noisy_twin():
     """The default twin with 2 nm rms white noise on each position sensor."""
     cfg = apply_overrides(StageConfig(), {"sensor.noise_nm_rms": 2.0, "sensor.seed": 5})
-    return cfg, identify_stage(Stage(cfg, tier="scanner"), FAST, seed=1)
+    return cfg, identify_stage(Stage(cfg, scene="scanner"), FAST, seed=1)
 
 
 @pytest.mark.parametrize("axis", ["x", "y"])
@@ -117,7 +117,7 @@ def test_identification_with_sensor_noise(noisy_twin, axis):
 
 
 def _x_fit(cfg, icfg, seed=0):
-    stage = Stage(cfg, tier="scanner")
+    stage = Stage(cfg, scene="scanner")
     rec = excite_axis(stage, "x", icfg, seed=seed)
     frf = estimate_axis_frf(rec, icfg).channel(0, 0)
     return fit_model(frf, 2, band_hz=(icfg.fit_lo_hz, icfg.fit_hi_hz))

@@ -32,7 +32,7 @@ def measured():
     out = {}
     for law in ("soft", "hertz"):
         cfg = apply_overrides(StageConfig(), {"contact.law": law, **DRY})
-        st = Stage(cfg, tier="full")
+        st = Stage(cfg, scene="lever")
         out[law] = (cfg, st, *measure_force_indentation(st, FORCES))
     return out
 
@@ -96,7 +96,7 @@ def test_restitution_of_a_single_impact(law, e):
     cfg = apply_overrides(StageConfig(), {"contact.law": law, "contact.restitution": e})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the rest chatter of some e (tested below)
-        st = Stage(cfg, tier="full")
+        st = Stage(cfg, scene="lever")
     assert impact_speed_um_s(st) == pytest.approx(2310.0, rel=0.01)
     assert measure_restitution(st) == pytest.approx(e, rel=0.05)
 
@@ -104,9 +104,9 @@ def test_restitution_of_a_single_impact(law, e):
 def test_static_law_is_unchanged_by_the_damping():
     """tau x zeta is kept, so where the contact comes to rest its indentation at 4 nN is the same."""
     f, d = measure_force_indentation(
-        Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3}), tier="full"), [4.0]
+        Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3}), scene="lever"), [4.0]
     )
-    f0, d0 = measure_force_indentation(Stage(StageConfig(), tier="full"), [4.0])
+    f0, d0 = measure_force_indentation(Stage(StageConfig(), scene="lever"), [4.0])
     assert d[0] == pytest.approx(d0[0], rel=1e-3)
 
 
@@ -118,24 +118,25 @@ def test_underdamped_contact_chatter_is_measured_and_warned():
     # a configuration of its own (the calibration and its warning happen once per configuration)
     with pytest.warns(RuntimeWarning, match="chatters by"):
         st = Stage(
-            apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101, **DRY}), tier="full"
+            apply_overrides(StageConfig(), {"contact.restitution": 0.9, "lever.zeta": 0.0101, **DRY}), scene="lever"
         )
     assert rest_chatter_nm(st) > 0.1
     assert (
-        rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3, **DRY}), tier="full")) < 1e-6
+        rest_chatter_nm(Stage(apply_overrides(StageConfig(), {"contact.restitution": 0.3, **DRY}), scene="lever"))
+        < 1e-6
     )
 
 
 def test_critically_damped_contact_does_not_rebound():
     from twin.model.contact import measure_restitution
 
-    assert measure_restitution(Stage(StageConfig(), tier="full")) == 0.0
+    assert measure_restitution(Stage(StageConfig(), scene="lever")) == 0.0
 
 
 def test_unreachable_restitution_is_refused():
     cfg = apply_overrides(StageConfig(), {"contact.restitution": 0.97})
     with pytest.raises(ConfigError, match="contact.restitution = 0.97 is above what the contact reaches"):
-        Stage(cfg, tier="full")
+        Stage(cfg, scene="lever")
 
 
 @pytest.mark.parametrize("gamma", [0.03, 0.072])
@@ -143,7 +144,7 @@ def test_pull_off_is_dmt(gamma):
     """Approach, rest, retract: the tip leaves the floor at 4 pi R gamma (within 5 %; dry N2 and a water meniscus)."""
     from twin.model.contact import measure_pull_off
 
-    st = Stage(apply_overrides(StageConfig(), {"contact.surface_energy_j_per_m2": gamma}), tier="full")
+    st = Stage(apply_overrides(StageConfig(), {"contact.surface_energy_j_per_m2": gamma}), scene="lever")
     dmt = 4 * np.pi * 30.0 * gamma
     assert st.pull_off_dmt_nN == pytest.approx(dmt)
     assert measure_pull_off(st) == pytest.approx(dmt, rel=0.05)
@@ -152,7 +153,7 @@ def test_pull_off_is_dmt(gamma):
 def test_no_adhesion_no_pull_off():
     from twin.model.contact import measure_pull_off
 
-    assert abs(measure_pull_off(Stage(apply_overrides(StageConfig(), DRY), tier="full"))) < 0.05  # nN
+    assert abs(measure_pull_off(Stage(apply_overrides(StageConfig(), DRY), scene="lever"))) < 0.05  # nN
 
 
 def test_impedance_reading_is_mujocos_own(measured):

@@ -121,7 +121,7 @@ def test_open_loop_runs_go_through_the_chain():
             "scanner.coupling_db": -200.0,
         },
     )
-    stage = Stage(cfg, tier="scanner")
+    stage = Stage(cfg, scene="scanner")
     res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0))
     chain = stage.drive.apply(u, np.zeros(2))
     last = slice(t.size, 2 * t.size)
@@ -129,7 +129,7 @@ def test_open_loop_runs_go_through_the_chain():
     width_chain = loop_width_percent(u[last, 0], chain[last, 0])
     assert width_chain > 2.0  # 40 % of the range under voltage drive
     assert width_sensor == pytest.approx(width_chain, rel=0.02)
-    linear = Stage(apply_overrides(cfg, {"scanner.hysteresis": False}), tier="scanner").simulate_open_loop(
+    linear = Stage(apply_overrides(cfg, {"scanner.hysteresis": False}), scene="scanner").simulate_open_loop(
         u, start_xy_um=(0.0, 0.0)
     )
     assert loop_width_percent(u[last, 0], np.asarray(linear.sensor_um)[last, 0]) < 0.1 * width_chain

@@ -77,7 +77,7 @@ def test_stage_builds_the_height_field(tmp_path):
     h, _ = _tgq1_map()
     np.save(tmp_path / "m.npy", h)
     cfg = with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0})
-    st = Stage(cfg, tier="full")
+    st = Stage(cfg, scene="lever")
     m = st.model
     assert m.nhfield == 1 and m.hfield_nrow[0] == h.shape[0] and m.hfield_ncol[0] == h.shape[1]
     # µm: half-widths, the 20 nm range above the base's clearance, and the geom lowered by it
@@ -153,7 +153,7 @@ def test_height_field_orientation_matches_the_truth(tmp_path):
     h[30:, 45:] = 20.0  # rows = y (row 0 lowest), columns = x: raised at high x and high y
     np.save(tmp_path / "quad.npy", h)
     st = Stage(
-        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "quad.npy"), "size_um": 6.0}), tier="full"
+        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "quad.npy"), "size_um": 6.0}), scene="lever"
     )
     m, d = st.model, st.data
     mujoco.mj_forward(m, d)
@@ -199,7 +199,7 @@ def test_a_tip_resting_on_the_maps_faces_meets_one_contact(tmp_path):
     h, _ = _tgq1_map(half_um=3.0, pitch_um=0.01)
     np.save(tmp_path / "m.npy", h)
     stage = Stage(
-        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0}), tier="full"
+        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0}), scene="lever"
     )
     rng = np.random.default_rng(0)
     floor = _rest_contacts(stage, np.array([1.5, 1.5]) + rng.uniform(-0.4, 0.4, (20, 2)))

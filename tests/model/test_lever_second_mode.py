@@ -53,18 +53,18 @@ def test_the_chain_has_the_two_modes_and_the_static_stiffness():
 
 
 def test_the_default_stage_has_one_lever_joint():
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     assert st.lever_chain is None and len(st.lever_qadrs) == 1 and st.model.sensor("deflection") is not None
     with pytest.raises(KeyError):
         st.model.joint("deflection2")
-    two = Stage(CFG, tier="full")
+    two = Stage(CFG, scene="lever")
     assert len(two.lever_qadrs) == 2 and two.model.geom("tip").bodyid == two.model.body("lever_tip").id
     with pytest.raises(KeyError):  # q1 alone is not the deflection: no sensor claims it
         two.model.sensor("deflection")
 
 
 def test_mujoco_steps_the_chain_as_the_linear_model_and_reads_a_static_load_as_the_tip():
-    st = Stage(CFG, tier="full")
+    st = Stage(CFG, scene="lever")
     st.reset((1.0, 0.5))
     m, d = st.model, st.data
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -105,7 +105,7 @@ def test_mujoco_steps_the_chain_as_the_linear_model_and_reads_a_static_load_as_t
 def test_in_contact_the_lever_rings_at_its_pinned_mode():
     """The tip held by the contact: the chain's base rings against both springs at
     sqrt((k_a + k_b) / m_a) / 2 pi = 58 kHz, the lever's contact resonance."""
-    st = Stage(CFG, tier="full")
+    st = Stage(CFG, scene="lever")
     st.reset(-st.pillars.rest_points_um()[1])
     m, d = st.model, st.data
     mujoco.mj_step(m, d, nstep=3000)

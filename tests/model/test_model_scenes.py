@@ -39,10 +39,10 @@ def test_raw_scene_compiles_and_steps(scene):
     assert np.all(np.isfinite(d.qpos))
 
 
-@pytest.mark.parametrize("tier", ["scanner", "full"])
-def test_configured_stage_runs_one_second_of_random_input(tier):
+@pytest.mark.parametrize("scene", ["scanner", "lever"])
+def test_configured_stage_runs_one_second_of_random_input(scene):
     """1 s of ±1 V random voltages (ZOH at 20 kHz): bounded, finite, no warning."""
-    stage = Stage(StageConfig(), tier=tier)
+    stage = Stage(StageConfig(), scene=scene)
     n = int(stage.fs_hz)  # 1 s
     rng = np.random.default_rng(1)
     u = rng.uniform(-1.0, 1.0, (n, 2))
@@ -52,7 +52,7 @@ def test_configured_stage_runs_one_second_of_random_input(tier):
     assert np.all(np.isfinite(res.true_um))
     # a random ±1 V drive through a Q ~ 100 mode stays within a few µm, far inside the range
     assert np.max(np.abs(res.true_um)) < 20.0
-    if tier == "full":
+    if scene == "lever":
         # white ±1 V rings the tube at mm/s speeds: the tip is launched off pillar edges
         # (hundreds of nm) and dents the soft contact on landing (~v * 2 µs), but it never
         # falls through the floor (apex below floor by the preload = deflection 0)
@@ -60,17 +60,17 @@ def test_configured_stage_runs_one_second_of_random_input(tier):
         assert 0.0 < res.deflection_nm.min() and res.deflection_nm.max() < 2000.0
 
 
-def test_full_and_scanner_tiers_move_the_scanner_alike():
-    """Same voltage sequence, two tiers (RK4 @ 50 µs vs implicitfast @ 1 µs + lever): the
+def test_lever_and_scanner_scenes_move_the_scanner_alike():
+    """Same voltage sequence, two scenes (RK4 @ 50 µs vs implicitfast @ 1 µs + lever): the
     tube is not moved by nN tip forces, so the trajectories agree to well under 1 nm."""
     fs = StageConfig().physics.fs_hz
     t = np.arange(int(0.05 * fs)) / fs
     u = np.column_stack([2 * np.sin(2 * np.pi * 90 * t), 2 * np.cos(2 * np.pi * 90 * t)])
-    a = Stage(StageConfig(), tier="scanner").simulate_open_loop(u, start_xy_um=(0, 0))
-    b = Stage(StageConfig(), tier="full").simulate_open_loop(u, start_xy_um=(0, 0))
+    a = Stage(StageConfig(), scene="scanner").simulate_open_loop(u, start_xy_um=(0, 0))
+    b = Stage(StageConfig(), scene="lever").simulate_open_loop(u, start_xy_um=(0, 0))
     diff_nm = np.max(np.abs(a.true_um - b.true_um)) * 1e3
     # implicitfast responds dt/2 = 0.5 µs early to a control change (docs/physics.md#integrators): 3.9 nm
-    # here without correction. The full tier holds the mean of old and new voltage over the
+    # here without correction. The lever scene holds the mean of old and new voltage over the
     # first substep of each tick, which brings it to ~0.5 nm (the cosine's 2 V step at
     # t = 0 rings the tube at 2 µm amplitude; 0.5 nm is 2.5e-4 of that).
     assert diff_nm < 1.0, diff_nm
@@ -79,7 +79,7 @@ def test_full_and_scanner_tiers_move_the_scanner_alike():
 def test_generated_pillars_carry_the_surface_class():
     """The pillars generated in code get the sample_surface class (frictionless condim 1,
     the contact time constant, collision bits) exactly like the substrate from the XML."""
-    m = Stage(StageConfig(), tier="full").model
+    m = Stage(StageConfig(), scene="lever").model
     sub = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "substrate")
     for g in range(m.ngeom):
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
@@ -91,7 +91,7 @@ def test_generated_pillars_carry_the_surface_class():
 def test_contact_time_constant_reaches_every_contacting_geom():
     cfg = StageConfig()
     cfg.physics.contact_timeconst_us = 4.0
-    m = Stage(cfg, tier="full").model
+    m = Stage(cfg, scene="lever").model
     touching = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
     assert len(touching) > 10
     np.testing.assert_allclose(m.geom_solref[touching, 0], 0.004)
@@ -100,7 +100,7 @@ def test_contact_time_constant_reaches_every_contacting_geom():
 def test_exported_xml_is_the_configured_model(tmp_path):
     """Stage.export_xml writes the configured model (stiffness, coupling, pillars, lever), to
     the 6 significant digits MuJoCo's XML writer keeps (a 570 Hz mode moves by < 0.01 Hz)."""
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     path = tmp_path / "configured.xml"
     st.export_xml(path)
     m = mujoco.MjModel.from_xml_path(str(path))

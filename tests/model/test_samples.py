@@ -83,7 +83,7 @@ def test_tgq1_is_the_default_sample_and_registered_like_any_other():
 def test_the_stage_builds_the_samples_geometry_from_the_sample():
     # box pillars at 90 deg; square frustums (one shared convex mesh) below
     for angle in (90.0, 70.0):
-        st = Stage(apply_overrides(StageConfig(), {"sample.wall_angle_deg": angle}), tier="full")
+        st = Stage(apply_overrides(StageConfig(), {"sample.wall_angle_deg": angle}), scene="lever")
         assert st.sample_geoms and all(n.startswith("pillar_") for n in st.sample_geoms)
         ids = [st.model.geom(n).id for n in st.sample_geoms]
         m = st.model
@@ -189,7 +189,7 @@ def test_a_sample_without_pillars_is_stepped_densely(one_block):
     from twin.sim.lever.passes import lever_pass, resolve_stepping
 
     cfg = samples.with_sample(StageConfig(), "one-block")
-    st = Stage(cfg, tier="full")
+    st = Stage(cfg, scene="lever")
     assert st.pillars is None and st.sample_geoms == ["block"]
     assert resolve_stepping(cfg, "auto") == "dense" and resolve_stepping(StageConfig(), "auto") == "auto"
     u = np.tile(st.static_voltage((-0.9, 0.0)), (40, 1))  # scanner held: the tip over the block's edge region

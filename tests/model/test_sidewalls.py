@@ -103,7 +103,7 @@ def test_the_slope_is_visible_in_the_edge_width():
     for angle in (90.0, 70.0, 45.0, 30.0):
         cfg = apply_overrides(CFG, {"sample.wall_angle_deg": angle})
         st = Stage(cfg, "scanner")
-        a_b = Stage(cfg, "full").pillars.base_side_um / 2
+        a_b = Stage(cfg, "lever").pillars.base_side_um / 2
         xs = np.linspace(a_b - 0.08, a_b + 0.08, 4000)  # the sample point under the tip, µm
         xy = np.column_stack([-xs, np.zeros_like(xs)])
         res = lever_pass(

@@ -14,7 +14,7 @@ from twin.model.stage import Stage
 @pytest.fixture(scope="module")
 def free_lever():
     """Full stage with contact disabled: the lever is free."""
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     st.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     return st
 
@@ -68,7 +68,7 @@ def test_lever_damping_gives_light_ringdown(free_lever):
 
 
 def _rest_deflection(xy_um):
-    st = Stage(StageConfig(), tier="full")
+    st = Stage(StageConfig(), scene="lever")
     u = np.tile(st.static_voltage(xy_um), (60, 1))  # 3 ms at rest
     res = st.simulate_open_loop(u, start_xy_um=xy_um)
     return res.deflection_nm[-1], st

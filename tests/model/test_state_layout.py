@@ -13,9 +13,9 @@ from twin.model.state_layout import StateLayout
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
 
 
-@pytest.mark.parametrize("tier", ["scanner", "full"])
-def test_columns_hold_the_named_joint_coordinates(tier):
-    st = Stage(StageConfig(), tier=tier)
+@pytest.mark.parametrize("scene", ["scanner", "lever"])
+def test_columns_hold_the_named_joint_coordinates(scene):
+    st = Stage(StageConfig(), scene=scene)
     m, d = st.model, st.data
     layout = StateLayout(m)
     joints = ["scan_x", "scan_y"] + (["deflection"] if st.has_lever else [])
@@ -39,7 +39,7 @@ def test_rollout_rows_use_the_same_layout():
     """A rollout of the scanner from a displaced state keeps x in the column the layout names."""
     from mujoco import rollout
 
-    st = Stage(StageConfig(), tier="scanner")
+    st = Stage(StageConfig(), scene="scanner")
     st.reset((1.5, -0.5))
     s0 = st.layout.empty()
     mujoco.mj_getState(st.model, st.data, s0, st.state_spec)

@@ -62,7 +62,7 @@ def test_bad_input_is_one_line_error_exit_2(tmp_path, args, fragment):
 def test_help():
     r = _run("--help")
     assert r.returncode == 0
-    for flag in ("--out", "--quick", "--seed", "--no-record", "--config", "--set", "--tier"):
+    for flag in ("--out", "--quick", "--seed", "--no-record", "--config", "--set", "--scene"):
         assert flag in r.stdout
 
 

@@ -62,7 +62,7 @@ def _one_contact_indentation_nm() -> float:
     from twin.core.parameters import StageConfig
     from twin.model.stage import Stage
 
-    stage = Stage(StageConfig(), tier="full")
+    stage = Stage(StageConfig(), scene="lever")
     m, spec = stage.model, stage.state_spec
     top, _ = stage.require_pillars("the check").rest_points_um()
     stage.reset(-top)

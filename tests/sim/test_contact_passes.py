@@ -48,7 +48,7 @@ def _auto_with_warning(changes, u, match):
     cfg = apply_overrides(StageConfig(), changes)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the chatter warning of the stage itself
-        Stage(cfg, tier="full")
+        Stage(cfg, scene="lever")
     start = Stage(cfg, "scanner")._static_position(u[0])
     with pytest.warns(RuntimeWarning, match=match):
         return lever_pass(cfg, u, start_xy_um=start, stepping="auto")

@@ -23,7 +23,7 @@ def _spiral_drive(fs, duration_s, f_hz, r_um):
 def test_replay_equals_ticking_the_full_stage():
     cfg = StageConfig()
     u = _spiral_drive(cfg.physics.fs_hz, 0.02, 90.0, 2.0)
-    st = Stage(cfg, tier="full")
+    st = Stage(cfg, scene="lever")
     st.set_acquisition(100_000)
     st.reset((0.0, 0.0))
     for k in range(len(u) - 1):
@@ -82,7 +82,7 @@ def test_replay_scanner_states_equal_the_serial_replay():
     fs = cfg.physics.fs_hz
     u = _spiral_drive(fs, 0.03, 90.0, 2.0)
     lp = lever_pass(cfg, u, contact="stock")  # sample_hz = fs: one sample per tick
-    xy, _ = replay_scanner_states(Stage(cfg, tier="full"), u, (0.0, 0.0), (0.0, 0.0))
+    xy, _ = replay_scanner_states(Stage(cfg, scene="lever"), u, (0.0, 0.0), (0.0, 0.0))
     assert np.max(np.abs(xy - lp.true_um)) * 1e3 < 0.01  # nm: the linear step map is exact to rounding
 
 
@@ -104,7 +104,7 @@ def test_explicit_pairs_give_the_contacts_mujoco_gives_the_geom_pair():
     from twin.sim.lever import reduced_contact_stage
 
     cfg = StageConfig()
-    stock = Stage(cfg, tier="full")
+    stock = Stage(cfg, scene="lever")
     reduced = reduced_contact_stage(cfg, reach_um=4.0)
     assert reduced.model.npair > 0
     assert np.allclose(reduced.model.pair_solref[:, 0], cfg.physics.contact_timeconst_us * 1e-3)

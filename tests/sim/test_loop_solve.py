@@ -161,7 +161,7 @@ def test_nonlinear_model_is_detected_and_falls_back(edit, spiral):
 
 
 def test_full_tier_is_never_linear():
-    stage = Stage(StageConfig(), tier="full")
+    stage = Stage(StageConfig(), scene="lever")
     tm = loop_solve.scanner_tick_map(stage)
     assert not tm.linear and "full tier" in tm.reason
     ref = np.zeros((20, 2))

@@ -32,7 +32,7 @@ def spiral_90hz():
 def mujoco_vs_lti(spiral_90hz):
     cfg = StageConfig()
     ref = spiral_90hz.xy_um
-    res = Runner(Stage(cfg, tier="scanner"), DiscreteController(fs_hz=cfg.physics.fs_hz), show_progress=False).run(ref)
+    res = Runner(Stage(cfg, scene="scanner"), DiscreteController(fs_hz=cfg.physics.fs_hz), show_progress=False).run(ref)
     lti = simulate_closed_loop(StagePlant.from_stage_config(cfg), DiscreteController(fs_hz=cfg.physics.fs_hz), ref)
     return res, lti
 
@@ -184,7 +184,7 @@ def test_full_tier_records_the_deflection():
     cfg = StageConfig()
     ref = np.zeros((300, 2))
     ref[:, 0] = np.linspace(0.0, 0.3, 300)  # stays on the pillar at the origin
-    res = Runner(Stage(cfg, tier="full"), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
+    res = Runner(Stage(cfg, scene="lever"), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
     assert res.complete and np.all(np.isfinite(res.deflection_nm))
     # resting on the pillar top: preload + step height
     assert res.deflection_nm[-1] == pytest.approx(cfg.lever.preload_nm + cfg.sample.height_nm, abs=1.0)

@@ -679,12 +679,12 @@ class PhysicsConfig:
         Controller (sampling) rate, Hz (the paper's dSPACE rate is not recoverable; ~20 kHz
         fits its figures); must be >= 4x the scanner's first resonance.
     contact_dt_us : float
-        Physics time step of the contact tier, µs (nm-accurate stiff contact needs dt <= 1 µs);
+        Physics time step of the lever scene (contact), µs (nm-accurate stiff contact needs dt <= 1 µs);
         the controller period must be a whole multiple of it.
     contact_timeconst_us : float
         Time constant of the contact's solref, µs (>= 2 ``contact_dt_us``).
     scanner_substeps : int
-        RK4 steps per controller tick in the scanner-only tier (1 matches exact ZOH).
+        RK4 steps per controller tick in the scanner scene (1 matches exact ZOH).
     """
 
     fs_hz: float = param(
@@ -702,7 +702,7 @@ class PhysicsConfig:
     scanner_substeps: int = param(
         1,
         "1",
-        "RK4 steps per controller tick in the scanner-only tier (docs/physics.md#integrators: 1 matches exact ZOH)",
+        "RK4 steps per controller tick in the scanner scene (docs/physics.md#integrators: 1 matches exact ZOH)",
         "choice",
     )
 
@@ -742,7 +742,7 @@ class PhysicsConfig:
 
     @property
     def contact_substeps(self) -> int:
-        """Physics steps per controller tick in the contact (full) tier."""
+        """Physics steps per controller tick in the lever scene (contact)."""
         return int(round(1e6 / (self.fs_hz * self.contact_dt_us)))
 
 

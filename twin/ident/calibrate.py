@@ -733,7 +733,7 @@ def sensor_noise_nm_rms(records, frfs, ident: IdentConfig) -> float:
 
 
 def rk4_substeps(f_n_hz: float, zeta: float, fs_hz: float) -> int:
-    """RK4 steps per controller tick that keep the scanner tier's mode true to ``f_n_hz`` and ``zeta``.
+    """RK4 steps per controller tick that keep the scanner scene's mode true to ``f_n_hz`` and ``zeta``.
 
     One classical RK4 step of length h on a lightly damped mode multiplies its amplitude by
     ``|R(i w h)| = 1 - (w h)^6 / 144`` and its phase falls behind by ``(w h)^5 / 120``: a numerical
@@ -1135,7 +1135,7 @@ def _replay(stage, rec, progress_factory, start_xy_um=None) -> np.ndarray:
     return np.asarray(res.sensor_um)
 
 
-def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
+def verify(calibration: Calibration, scene: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
     """Play each record's drives into the calibrated MuJoCo twin and compare the FRFs.
 
     The twin (:class:`twin.model.stage.Stage` of the calibrated configuration, sensor noise
@@ -1146,8 +1146,8 @@ def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progr
     ----------
     calibration : Calibration
         The calibration.
-    tier : {"scanner", "full"}
-        The stage tier.
+    scene : {"scanner", "lever"}
+        The stage's MJCF scene (:class:`twin.model.stage.Stage`).
     seed : int
         Seed of the twin's sensor noise.
     progress_factory : callable, optional
@@ -1162,7 +1162,7 @@ def verify(calibration: Calibration, tier: str = "scanner", seed: int = 0, progr
     from twin.model.stage import Stage
 
     cfg = apply_overrides(calibration.config, {"sensor.seed": int(seed)})
-    stage = Stage(cfg, tier=tier)
+    stage = Stage(cfg, scene=scene)
     ident, cal = calibration.settings.ident, calibration.settings.calib
     out = {}
     for rec in calibration.records:
@@ -1216,7 +1216,7 @@ class LoopVerification:
         return {"record": self.record_loop_width_percent, "twin": self.twin_loop_width_percent}
 
 
-def verify_loops(calibration: Calibration, tier: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
+def verify_loops(calibration: Calibration, scene: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
     """Play each quasi-static record's drives into the calibrated MuJoCo twin and compare the loops.
 
     The twin runs open loop from rest with the record's drive samples, through its drive chain
@@ -1227,8 +1227,8 @@ def verify_loops(calibration: Calibration, tier: str = "scanner", seed: int = 0,
     ----------
     calibration : Calibration
         The calibration.
-    tier : {"scanner", "full"}
-        The stage tier.
+    scene : {"scanner", "lever"}
+        The stage's MJCF scene (:class:`twin.model.stage.Stage`).
     seed : int
         Seed of the twin's sensor noise.
     progress_factory : callable, optional
@@ -1245,7 +1245,7 @@ def verify_loops(calibration: Calibration, tier: str = "scanner", seed: int = 0,
 
     if not calibration.quasi_static:
         return {}
-    stage = Stage(apply_overrides(calibration.config, {"sensor.seed": int(seed)}), tier=tier)
+    stage = Stage(apply_overrides(calibration.config, {"sensor.seed": int(seed)}), scene=scene)
     out = {}
     for rec in calibration.quasi_static_records:
         axes = [a for a in calibration.quasi_static.values() if a.source == rec.source and a.loops_in is not None]

@@ -841,13 +841,13 @@ def scanner_runner(
     tier = tier or plan.settings.tier
     require(tier in ("fast", "full"), f"tier must be fast or full, got {tier!r}")
     if tier == "full":
-        stage = Stage(plan.cfg, tier="full", z_axis=plan.constant_force)
+        stage = Stage(plan.cfg, scene="lever", z_axis=plan.constant_force)
         stage.set_acquisition(plan.sample_hz)
         if plan.constant_force:
             stage.set_z_loop(plan.z_controller(), plan.z.setpoint_nm)
         return Runner(stage, plan.controller, show_progress=show_progress, method=method)
     return Runner(
-        Stage(plan.cfg, tier="scanner"),
+        Stage(plan.cfg, scene="scanner"),
         plan.controller,
         show_progress=show_progress,
         method=method,

@@ -285,7 +285,7 @@ def measure_force_indentation(stage, forces_nN, settle_steps: int = 4000):
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of square pillars (the tip is set on the floor between them).
+        A stage with the lever with a sample of square pillars (the tip is set on the floor between them).
     forces_nN : array_like
         Total contact forces to apply (nN, > 0).
     settle_steps : int
@@ -334,7 +334,7 @@ def impact_speed_um_s(stage) -> float:
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage (``lever.preload_nm``, ``lever.f0_hz``).
+        A stage with the lever (``lever.preload_nm``, ``lever.f0_hz``).
     """
     lv = stage.config.lever
     return lv.preload_nm * 1e-3 * 2 * math.pi * lv.f0_hz * math.sqrt(2.0)
@@ -350,7 +350,7 @@ def measure_restitution(stage, speed_um_s: float | None = None, max_steps: int =
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of square pillars (the tip lands between them).
+        A stage with the lever with a sample of square pillars (the tip lands between them).
     speed_um_s : float, optional
         Impact speed (µm/s); default :func:`impact_speed_um_s`.
     max_steps : int
@@ -387,7 +387,7 @@ def calibrate_dampratio(stage, restitution: float, tol: float = 1e-3) -> float:
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage whose contacts have damping ratio 1.
+        A stage with the lever whose contacts have damping ratio 1.
     restitution : float
         The target, in (0, 1).
     tol : float
@@ -431,7 +431,7 @@ def rest_chatter_nm(stage, settle_ms: float = 6.0) -> float:
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of square pillars.
+        A stage with the lever with a sample of square pillars.
     settle_ms : float
         Simulated time (ms).
     """
@@ -461,7 +461,7 @@ def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> fl
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A full-tier stage with a sample of square pillars.
+        A stage with the lever with a sample of square pillars.
     ramp_ms, settle_ms : float
         The retract ramp's and the settling's durations (ms).
     """

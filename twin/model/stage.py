@@ -1,6 +1,6 @@
 """The stage: build the MJCF model from a :class:`~twin.core.parameters.StageConfig` and step it.
 
-Two tiers share the same MJCF parts:
+Two scenes share the same MJCF parts (``Stage(scene=...)``):
 
 ``"scanner"``
     ``scanner_scene.xml``: the tube's two lateral modes only, integrated with RK4 at
@@ -9,7 +9,7 @@ Two tiers share the same MJCF parts:
     one step per tick); RK4 with one step per tick matches an exact ZOH model to 0.01 nm.
     Contact detection is off (the scene has no tip; the pillars are only drawn). The model
     is linear, so :mod:`twin.sim.loop_solve` can solve its closed loop through its tick map.
-``"full"``
+``"lever"``
     ``stage_scene.xml``: scanner + grating + cantilever with tip-sample contact, stepped
     at ``physics.contact_dt_us`` (1 µs) with ``implicitfast``: stiff nm-scale contact needs
     a ~2 µs solref time constant and MuJoCo clamps it to >= 2 dt; at 1 µs the dt/2 lead of
@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from twin.core import units
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_choice
 from twin.model.lever_modes import two_mode_chain
 from twin.model.contact import contact_parameters
 from twin.model.drive import DriveChain
@@ -42,7 +42,8 @@ from twin.model.paths import model_path
 from twin.model.sensors import SensorChain
 from twin.model.state_layout import StateLayout
 
-TIERS = {"scanner": "scanner_scene.xml", "full": "stage_scene.xml"}
+#: the MJCF scenes a stage is built from (module docstring)
+SCENES = {"scanner": "scanner_scene.xml", "lever": "stage_scene.xml"}
 #: a run has diverged once the scanner is this many times its range (scanner.range_um) away
 DIVERGENCE_RANGES = 10.0
 #: MJCF default class (models/common.xml) of explicit tip-surface contact pairs
@@ -129,7 +130,7 @@ class OpenLoopResult:
     true_um : ndarray, shape (n, 2)
         True scanner displacement at each tick (µm).
     deflection_nm : ndarray, shape (n,)
-        Lever deflection at each tick (nm), NaN for the scanner tier.
+        Lever deflection at each tick (nm), NaN for the scanner scene.
     complete : bool
         False when the run stopped early (see ``message``).
     message : str
@@ -153,32 +154,37 @@ class Stage:
     ----------
     config : StageConfig, optional
         Validated on construction (errors raised before anything is stepped).
-    tier : {"scanner", "full"}
-        Which assembly to build (see module docstring).
-    scene : str, optional
-        Override the scene file (name in ``models/`` or an absolute path).
+    scene : {"scanner", "lever"}
+        Which MJCF scene to build (module docstring): the scanner alone, or with the
+        cantilever, tip and sample in contact.
+    scene_file : str, optional
+        Override the scene's file (a name in ``models/`` or an absolute path).
     z_axis : bool
         Build the tube's z mode (``scanner.z``: joint ``scan_z``, motor ``u_z``, sensor ``true_z``)
-        for constant-force mode; ``full`` tier only. Without it (the default, constant height) z
+        for constant-force mode; ``scene="lever"`` only. Without it (the default, constant height) z
         is fixed and the model is the lateral-only stage. :meth:`set_z_loop` closes its loop.
     """
 
     def __init__(
-        self, config: StageConfig | None = None, tier: str = "scanner", scene: str | None = None, z_axis: bool = False
+        self,
+        config: StageConfig | None = None,
+        scene: str = "scanner",
+        scene_file: str | None = None,
+        z_axis: bool = False,
     ):
-        if tier not in TIERS:
-            raise ConfigError(f"tier must be one of {', '.join(TIERS)}, got {tier!r}")
+        require_choice("scene", scene, tuple(SCENES))
         self.config = (config or StageConfig()).validate()
-        self.tier = tier
-        if z_axis and tier != "full":
+        #: the MJCF scene: "scanner" or "lever" (:data:`SCENES`)
+        self.scene = scene
+        if z_axis and scene != "lever":
             raise ConfigError(
-                "the z axis (constant-force mode) needs the full tier: the tip and the lever close its loop"
+                "the z axis (constant-force mode) needs scene='lever': the tip and the lever close its loop"
             )
         #: whether the tube's z mode is a degree of freedom (constant-force mode; see :meth:`set_z_loop`)
         self.z_axis = bool(z_axis)
         self.z_loop = None
         self.sample = build_sample(self.config)
-        self.scene_path = model_path(scene or TIERS[tier])
+        self.scene_path = model_path(scene_file or SCENES[scene])
         self.spec = mujoco.MjSpec.from_file(str(self.scene_path))
         self._configure(self.spec)
         try:
@@ -204,7 +210,7 @@ class Stage:
     @property
     def substeps(self) -> int:
         """Physics steps per controller tick."""
-        if self.tier == "full":
+        if self.has_lever:
             return self.config.physics.contact_substeps
         return self.config.physics.scanner_substeps
 
@@ -212,13 +218,13 @@ class Stage:
     def blend_first_substep(self) -> bool:
         """Whether the first physics step of a tick holds the mean of old and new voltage.
 
-        True for the ``full`` tier (implicitfast with many substeps per tick): a
+        True for the lever scene (implicitfast with many substeps per tick): a
         semi-implicit Euler step reacts to a control change as if it came dt/2 early;
         averaging over the first substep makes the integration of the zero-order hold
         second-order accurate (measured: 3.9 nm -> 0.5 nm against RK4 on a 2 µm, 90 Hz
-        drive). RK4 (``scanner`` tier) integrates the ZOH exactly and needs no blend.
+        drive). RK4 (the scanner scene) integrates the ZOH exactly and needs no blend.
         """
-        return self.tier == "full" and self.substeps > 1
+        return self.has_lever and self.substeps > 1
 
     @property
     def divergence_limit_um(self) -> float:
@@ -253,14 +259,14 @@ class Stage:
 
     @property
     def has_lever(self) -> bool:
-        """Whether the model has the cantilever (the ``full`` tier)."""
-        return self.tier == "full"
+        """Whether the model has the cantilever (``scene="lever"``)."""
+        return self.scene == "lever"
 
     def _configure(self, spec: mujoco.MjSpec) -> None:
         cfg = self.config
         sc = cfg.scanner
         tick_ms = units.s_to_mj(1.0 / cfg.physics.fs_hz)
-        if self.tier == "full":
+        if self.has_lever:
             spec.option.timestep = cfg.physics.contact_dt_us * 1e-3
             spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         else:
@@ -312,7 +318,7 @@ class Stage:
             self.sample.add_assets(spec)
         self.sample_geoms = list(self.sample.add_to_spec(body, spec.find_default("sample_surface")))
 
-        if self.tier == "full":
+        if self.has_lever:
             lv = cfg.lever
             k = units.n_per_m_to_mj(lv.k_n_per_m)
             w0 = units.hz_to_rad_per_mj(lv.f0_hz)
@@ -348,7 +354,7 @@ class Stage:
         # default class, from which twin.sim.lever.passes creates tip-surface pairs
         # contact.law: the soft law's solref, or the Hertz law's solref and solimp (twin.model.contact)
         solref, solimp = [cfg.physics.contact_timeconst_us * 1e-3, 1.0], None
-        if self.tier == "full":
+        if self.has_lever:
             solref, solimp = contact_parameters(cfg, cfg.physics.contact_dt_us * 1e-3, self.lever_mass_ug)
             zeta = restitution_dampratio(cfg)  # tau x zeta kept: the same reference spring, less damping
             solref = [solref[0] * solref[1] / zeta, zeta]
@@ -561,7 +567,7 @@ class Stage:
     def set_acquisition(self, sample_hz: float | None) -> None:
         """Record true position and deflection every 1/sample_hz s during :meth:`tick`.
 
-        ``None`` or the controller rate samples once per tick. Only the ``full`` tier can
+        ``None`` or the controller rate samples once per tick. Only the lever scene can
         sample between ticks (its physics step is 1 µs); the rate must divide the physics
         rate exactly. Call before :meth:`reset` (which clears the buffer).
 
@@ -573,7 +579,7 @@ class Stage:
         Raises
         ------
         ConfigError
-            ``sample_hz`` does not divide the physics rate of the tier.
+            ``sample_hz`` does not divide the physics rate of the scene.
         """
         fs = self.fs_hz
         sample_hz = fs if sample_hz is None else float(sample_hz)
@@ -581,7 +587,7 @@ class Stage:
         steps = 1.0 / (sample_hz * dt_s)
         if not (math.isfinite(sample_hz) and sample_hz > 0) or abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
             raise ConfigError(
-                f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.tier} tier exactly "
+                f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.scene} scene exactly "
                 f"(e.g. {fs:g}, {2 * fs:g}, {5 * fs:g}), got {sample_hz:g}"
             )
         self.acq_steps = int(round(steps))
@@ -948,11 +954,11 @@ def restitution_dampratio(config: StageConfig) -> float:
     key = repr((config.contact, config.lever, config.physics.contact_dt_us, config.physics.contact_timeconst_us))
     if key not in _DAMPRATIO_CACHE:
         probe = Stage(
-            replace(config, sample=TGQ1Config(), contact=replace(config.contact, restitution=0.0)), tier="full"
+            replace(config, sample=TGQ1Config(), contact=replace(config.contact, restitution=0.0)), scene="lever"
         )
         zeta = calibrate_dampratio(probe, e)
         _DAMPRATIO_CACHE[key] = zeta
-        checked = Stage(replace(config, sample=TGQ1Config()), tier="full")  # now cached: no recursion
+        checked = Stage(replace(config, sample=TGQ1Config()), scene="lever")  # now cached: no recursion
         chatter = rest_chatter_nm(checked)
         if chatter > CHATTER_WARN_NM:
             import warnings

@@ -6,7 +6,7 @@ x = [q_x, q_y, v_x, v_y] (µm, µm/ms) and the held voltages u = [u_x, u_y] (V) 
 x' = Phi x + Gamma u. :func:`finite_difference_map` reads (Phi, Gamma) from MuJoCo itself
 (unit steps of :func:`scanner_stepper`); nothing of MuJoCo's integrator is re-derived.
 
-One controller tick is ``substeps`` physics steps. The full tier holds the mean of the
+One controller tick is ``substeps`` physics steps. A stage with the lever holds the mean of the
 previous and the new voltage during the first substep of each tick
 (:attr:`twin.model.stage.Stage.blend_first_substep`, the zero-order-hold blend), so the map
 j substeps into a tick is ``x_j = Phi^j x + M_prev u_prev + M_new u`` with
@@ -80,7 +80,7 @@ def scanner_step_map(stage) -> tuple[np.ndarray, np.ndarray]:
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        Any tier.
+        Either scene.
     """
     m = stage.spec.compile()
     m.wrap_prm[:] = stage.model.wrap_prm

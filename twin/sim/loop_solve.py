@@ -1,4 +1,4 @@
-"""The scanner-tier closed loop solved exactly through MuJoCo's own one-tick map.
+"""The scanner-scene closed loop solved exactly through MuJoCo's own one-tick map.
 
 The scanner-only MJCF model is linear (two slide joints, springs, dampers, fixed tendons,
 motors, no constraint), and RK4 (or any of MuJoCo's integrators) applied to a linear ODE
@@ -108,7 +108,7 @@ class VerificationError(RuntimeError):
 
 @dataclass
 class TickMap:
-    """One controller tick of the scanner-tier model: x' = A x + B u.
+    """One controller tick of the scanner-scene model: x' = A x + B u.
 
     Attributes
     ----------
@@ -127,7 +127,7 @@ class TickMap:
 
 
 def scanner_tick_map(stage) -> TickMap:
-    """Exact one-tick map of a scanner-tier stage from finite differences of ``mj_step``.
+    """Exact one-tick map of a scanner-scene stage from finite differences of ``mj_step``.
 
     The map is estimated at the origin with unit steps and checked: (1) no offset
     (f(0, 0) = 0), (2) a second estimate at another base point with another step size
@@ -145,8 +145,8 @@ def scanner_tick_map(stage) -> TickMap:
     """
     m = stage.model
     nan = np.full((4, 4), np.nan), np.full((4, 2), np.nan)
-    if stage.tier != "scanner":
-        return TickMap(*nan, False, f"the {stage.tier} tier has lever/contact physics (not a linear model)")
+    if stage.scene != "scanner":
+        return TickMap(*nan, False, f"the {stage.scene} scene has lever/contact physics (not a linear model)")
     if stage.blend_first_substep:
         return TickMap(*nan, False, "the stage blends the first substep's voltage (tick map not of the ZOH form)")
     if m.nq != 2 or m.nv != 2 or m.na != 0 or m.nu != 2:
@@ -353,7 +353,7 @@ def replay(
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        Scanner tier.
+        The scanner scene.
     u_v : ndarray, shape (n, 2)
         Voltage held from each tick to the next (V).
     states : ndarray, shape (n, 4)
@@ -511,13 +511,13 @@ def solve_closed_loop(
     verify: str = "full",
     on_solved=None,
 ) -> LinearSolution:
-    """Solve the closed loop of :meth:`twin.sim.runner.Runner.run` on a scanner-tier stage, and
+    """Solve the closed loop of :meth:`twin.sim.runner.Runner.run` on a scanner-scene stage, and
     verify it against a MuJoCo replay.
 
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        Scanner tier; it is reset to ``start_xy_um`` (and not stepped).
+        The scanner scene; it is reset to ``start_xy_um`` (and not stepped).
     controller : controllers.discrete.DiscreteController
         Reset to its steady state at the start; left at its state after the run.
     cmd_um : (n, 2) commands (µm)

@@ -21,9 +21,9 @@ Two ways to run the same loop (``method``):
 
 ``"tick"``
     The loop above in Python, one ``Stage.tick`` per controller tick (~24 µs per tick).
-    Any tier.
+    Either scene.
 ``"linear"``
-    Scanner tier only: the loop solved exactly through MuJoCo's own one-tick map and then
+    The scanner scene only: the loop solved exactly through MuJoCo's own one-tick map and then
     replayed through the stage's model in C (:mod:`twin.sim.loop_solve`); the result carries
     the replayed (MuJoCo) positions and the residuals of that check. Measured on the
     paper-size scan (1.02 M ticks, 2 cores): 6 s instead of 21 s, the MuJoCo replay being
@@ -31,7 +31,7 @@ Two ways to run the same loop (``method``):
     The stage object itself is only reset, not stepped (its data stays at the start); the
     controller ends in its state after the run, as with ``"tick"``.
 ``"auto"`` (default)
-    ``"linear"`` where it applies (scanner tier, model verified linear), else ``"tick"``;
+    ``"linear"`` where it applies (scanner scene, model verified linear), else ``"tick"``;
     a failed linearity or replay check falls back to ``"tick"`` with a warning and the
     reason in :attr:`RunResult.method_note`.
 """
@@ -81,7 +81,7 @@ class RunResult:
     true_um : ndarray, shape (n, 2)
         float64, true scanner position at t_k (µm).
     deflection_nm : ndarray, shape (n,)
-        float32, lever deflection at t_k (nm; NaN in the scanner tier).
+        float32, lever deflection at t_k (nm; NaN in the scanner scene).
     fs_hz : float
         Controller tick rate (Hz), the stage's ``physics.fs_hz``.
     complete : bool
@@ -214,12 +214,12 @@ class Runner:
     Parameters
     ----------
     stage : Stage
-        Any tier; its ``fs_hz`` must equal the controller's.
+        Either scene; its ``fs_hz`` must equal the controller's.
     controller : DiscreteController
     show_progress : bool
         Progress bar for long runs (shown after 2 s of work).
     method : {"auto", "tick", "linear"}
-        How the loop is run (module docstring); ``"linear"`` needs a scanner-tier stage
+        How the loop is run (module docstring); ``"linear"`` needs a scanner-scene stage
         whose model is linear, ``"auto"`` picks it when it applies.
     threads : int, optional
         Threads of the ``"linear"`` method's MuJoCo replay (default: CPUs, at most 4).
@@ -365,7 +365,7 @@ class Runner:
                     warnings.warn(note, RuntimeWarning, stacklevel=2)
             elif method == "linear":
                 raise ConfigError(f"method='linear' does not apply to this stage: {tm.reason}")
-            elif self.stage.tier == "scanner":  # a scanner model that should have been linear
+            elif self.stage.scene == "scanner":  # a scanner model that should have been linear
                 note = f"linear solve not applicable, ran tick by tick: {tm.reason}"
                 warnings.warn(note, RuntimeWarning, stacklevel=2)
         try:

@@ -128,7 +128,7 @@ def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
     Parameters
     ----------
     st : Stage
-        A z-axis, full-tier stage with a sample of square pillars and the z loop set.
+        A z-axis, stage with the lever with a sample of square pillars and the z loop set.
     ctl : object
         Its linear z controller.
     settle_ticks : int

@@ -34,7 +34,7 @@ def _lever_slice(
     ``u_before_v`` is the voltage held before that tick: the first physics step of the slice
     holds the mean of it and ``u_v[0]``, as in the serial pass (:attr:`Stage.blend_first_substep`).
     """
-    st = reduced_contact_stage(config, reach_um) if contact == "reduced" else Stage(config, tier="full")
+    st = reduced_contact_stage(config, reach_um) if contact == "reduced" else Stage(config, scene="lever")
     if u_before_v is not None:
         plain_reset = st.reset
 
@@ -112,7 +112,7 @@ def lever_pass_distributed(
         (default) or the first pass's record.
     contact : {"reduced", "stock"}
         Model each task builds: :func:`twin.sim.lever.replay.reduced_contact_stage` (default)
-        or the stock full-tier stage.
+        or the stock stage with the lever.
     stepping : {"dense", "events"}
         How each slice is stepped (see above).
     settle_nm : float
@@ -144,7 +144,7 @@ def lever_pass_distributed(
         np.asarray(scanner_vel_um_s, dtype=float)[0] if scanner_vel_um_s is not None else np.asarray(start_vel_um_s)
     )
     if starts == "replay":
-        xy, vel = replay_scanner_states(Stage(config, tier="full"), u, start_xy, start_vel)
+        xy, vel = replay_scanner_states(Stage(config, scene="lever"), u, start_xy, start_vel)
     else:
         xy, vel = np.asarray(scanner_xy_um, dtype=float), np.asarray(scanner_vel_um_s, dtype=float)
     reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM

@@ -129,7 +129,7 @@ def active_ticks(
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of square pillars.
+        stage with the lever (``scene="lever"``) with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -251,7 +251,7 @@ def planned_windows(
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of square pillars.
+        stage with the lever (``scene="lever"``) with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -287,7 +287,7 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of square pillars; it is reset.
+        stage with the lever (``scene="lever"``) with a sample of square pillars; it is reset.
     settle_ms : float
         Time stepped on each face (ms).
     """
@@ -354,7 +354,7 @@ def active_cells(
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with a sample of square pillars.
+        stage with the lever (``scene="lever"``) with a sample of square pillars.
     xy_um : (n, 2) array
         Scanner displacement (µm) of the serial replay at every tick.
     margin_nm : float
@@ -432,7 +432,7 @@ class WindowStepper:
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage with the acquisition set.
+        stage with the lever (``scene="lever"``) with the acquisition set.
     u, u_prev : (n, 2) arrays
         Voltage of every tick and the voltage held before it (V).
     xy_um, vel_um_s : (n, 2) arrays
@@ -736,7 +736,7 @@ def event_lever_pass(
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage (normally the reduced contact model) with the acquisition set.
+        stage with the lever (``scene="lever"``) (normally the reduced contact model) with the acquisition set.
     u, u_prev : (n, 2)
         Voltage of every tick and the voltage held before it (V).
     xy_um, vel_um_s : (n, 2)

@@ -299,7 +299,7 @@ def lever_pass(
         Told the fraction of the pass done (``fraction(done, of)``; ``restart`` when a pass gives
         way to dense stepping).
     stage : Stage, optional
-        A ``full``-tier stage to reuse (saves compiling the model).
+        A stage with the lever (``scene="lever"``) to reuse (saves compiling the model).
     starts : {"replay", "record"}
         Scanner state of each slice: the exact state of the serial replay at its start tick
         (:func:`replay_scanner_states`, default) or the first pass's record.
@@ -365,9 +365,9 @@ def lever_pass(
     if scanner_vel_um_s is not None:
         scanner_vel_um_s = np.asarray(scanner_vel_um_s, dtype=float)
         start_vel_um_s = scanner_vel_um_s[0]
-    st = stage if stage is not None else Stage(config, tier="full")
-    if st.tier != "full":
-        raise ConfigError("lever_pass needs a full-tier stage")
+    st = stage if stage is not None else Stage(config, scene="lever")
+    if not st.has_lever:
+        raise ConfigError("lever_pass needs a stage with the lever")
     if starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced")):
         scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
     if stage is None and contact == "reduced":

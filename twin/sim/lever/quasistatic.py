@@ -128,7 +128,7 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     Parameters
     ----------
     stage : Stage
-        The lever pass's full-tier stage (a sample of square pillars); it is reset.
+        The lever pass's stage with the lever (a sample of square pillars); it is reset.
     points : int
         Distances spaced in the angle between the edge and the reach (10 to 100000); a few
         fixed distances on the top and beyond the reach are added.
@@ -298,7 +298,7 @@ def choose_stepping(
     Parameters
     ----------
     stage : Stage
-        The lever pass's full-tier stage.
+        The lever pass's stage with the lever.
     xy_um, vel_um_s : (n, 2) arrays
         Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
     max_tol_nm : float
@@ -395,7 +395,7 @@ def quasi_static_pass(
     Parameters
     ----------
     stage : Stage
-        ``full``-tier stage (normally the reduced contact model) with the acquisition set and a
+        stage with the lever (``scene="lever"``) (normally the reduced contact model) with the acquisition set and a
         sample of square pillars.
     u, u_prev : (n, 2)
         Voltage of every tick and the voltage held before it (V).

@@ -93,7 +93,7 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
 
 
 def reduced_contact_stage(config: StageConfig, reach_um: float | None, z_axis: bool = False) -> Stage:
-    """Full-tier stage whose model collides the tip only with the surfaces it can reach.
+    """A stage with the lever whose model collides the tip only with the surfaces it can reach.
 
     Pillars whose box is farther than ``reach_um`` + tip radius from the sample origin are
     removed (never touched while |scanner displacement| <= reach_um; ``None`` keeps all) and
@@ -112,7 +112,7 @@ def reduced_contact_stage(config: StageConfig, reach_um: float | None, z_axis: b
     z_axis : bool
         Build the tube's z mode (constant-force mode, :class:`twin.model.stage.Stage`).
     """
-    st = Stage(config, tier="full", z_axis=z_axis)
+    st = Stage(config, scene="lever", z_axis=z_axis)
     spec = st.spec.copy()
     tip_r_um = config.lever.tip_radius_nm * 1e-3
     lattice = st.pillars

@@ -41,7 +41,7 @@ class WindowModels:
     Parameters
     ----------
     stage : Stage
-        The lever pass's full-tier stage, built by :func:`twin.sim.lever.passes.reduced_contact_stage`
+        The lever pass's stage with the lever, built by :func:`twin.sim.lever.passes.reduced_contact_stage`
         (explicit tip <-> surface contact pairs, no broad phase).
     band_nm : float
         Distance from a footprint (nm) within which the tip can touch a pillar during a tick:
