@@ -18,7 +18,18 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["step_cost", "mapping", "full_tier", "constant_force", "fast_tier", "scaling", "memory", "sweep", "wait"]
+ORDER = [
+    "step_cost",
+    "mapping",
+    "full_tier",
+    "constant_force",
+    "fast_tier",
+    "scaling",
+    "memory",
+    "sweep",
+    "piezo",
+    "wait",
+]
 
 
 def main(argv=None) -> int:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate the constraints (lock) files from pyproject.toml's ranges:
 #   constraints/tested.txt  the newest releases the ranges allow, exactly as CI's main job installs
-#                           them: pip's resolver in a fresh venv (`pip install ".[test]"`), then
+#                           them: pip's resolver in a fresh venv (`pip install ".[test,docs]"`), then
 #                           `pip freeze`. pip and uv can pick different, equally valid sets (with
 #                           AFMReader: pip keeps psutil 7 and takes pySPM 0.2.23, uv takes pySPM
 #                           0.6.3 with psutil 5.9), and CI compares against pip's. Commit it after
@@ -16,9 +16,9 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 python3 -m venv "$tmp/venv"
 "$tmp/venv/bin/python" -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-"$tmp/venv/bin/python" -m pip install --quiet ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
+"$tmp/venv/bin/python" -m pip install --quiet ".[test,docs]" 2>&1 | grep -v "^WARNING: Location" || true
 {
-  echo "# The newest set pyproject.toml's ranges allow, as pip installs it for \`pip install \".[test]\"\`"
+  echo "# The newest set pyproject.toml's ranges allow, as pip installs it for \`pip install \".[test,docs]\"\`"
   echo "# (Python $("$tmp/venv/bin/python" -c 'import platform; print(platform.python_version())')); written by: bash constraints/compile.sh"
   "$tmp/venv/bin/python" -m pip freeze --exclude afm-twin | grep -v "^-e " | LC_ALL=C sort -f
 } > constraints/tested.txt

@@ -1,4 +1,7 @@
-"""Example: your own scan pattern — a spiral that switches from constant angular to constant
+"""Your own scan pattern: a spiral from CAV to CLV
+===============================================
+
+Example: your own scan pattern — a spiral that switches from constant angular to constant
 linear velocity (CAV inside, CLV outside).
 
 A CAV spiral's linear speed grows with the radius (v = ω r), so its outer curves set the

@@ -1,4 +1,7 @@
-"""Example: your own sample — a line grating (parallel SiO2 ridges), imaged like TGQ1.
+"""Your own sample: a line grating
+===============================
+
+Example: your own sample — a line grating (parallel SiO2 ridges), imaged like TGQ1.
 
 Calibration gratings come as square pillars (TGQ1, the twin's default sample) or as lines
 (NT-MDT's TGZ series: parallel steps on a 3 µm period, heights from ~20 nm up). This

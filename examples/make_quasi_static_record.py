@@ -1,11 +1,14 @@
-"""Make a quasi-static record of the made-up lab stage: its hysteresis loops and its creep.
+"""A quasi-static lab record: hysteresis loops and creep
+=====================================================
+
+Make a quasi-static record of the made-up lab stage: its hysteresis loops and its creep.
 
 The lab stage of ``make_stage_record.py`` (the same modes, gains and sample rate), driven by
 voltage amplifiers, with the piezo's hysteresis and creep below: two cycles of a 1 Hz
 triangle of +-20 V (about half the tube's range), then a step to +20 V held for 4 s. Played
 into the twin's MuJoCo stage open loop, through its drive chain. ``scenarios/calibrate.py``
 should find the loop and the creep again, together with the linear parameters from the noise
-record:
+record::
 
     python examples/make_quasi_static_record.py runs/quasi_static_record.csv
     python scenarios/calibrate.py --record examples/stage_record.csv \\

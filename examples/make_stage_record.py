@@ -1,8 +1,11 @@
-"""Make ``examples/stage_record.csv``: an identification record of a made-up lab stage.
+"""An identification record of a made-up lab stage
+===============================================
+
+Make ``examples/stage_record.csv``: an identification record of a made-up lab stage.
 
 The "lab stage" is the twin with the values below (not the paper's): both drives excited at
 once with independent band-limited noise (0.5 Vpk, 1 Hz-2 kHz), sampled at 5 kHz for 2.6 s,
-with 2 nm rms of sensor noise. ``scenarios/calibrate.py`` should find these values again:
+with 2 nm rms of sensor noise. ``scenarios/calibrate.py`` should find these values again::
 
     python examples/make_stage_record.py                  # rewrites examples/stage_record.csv
     python scenarios/calibrate.py --record examples/stage_record.csv --set ident.resolution_hz=1

@@ -1,4 +1,7 @@
-"""Example: your own controller as a Python object — PPF + integral behind voltage rails.
+"""Your own controller as a Python object: PPF + integral behind rails
+===================================================================
+
+Example: your own controller as a Python object — PPF + integral behind voltage rails.
 
 A real drive chain saturates: the DAC and the charge amplifier have rails. This controller is
 the paper's PPF + integral loop (the twin's built-in :class:`controllers.discrete.DiscreteController`,

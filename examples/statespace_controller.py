@@ -1,4 +1,7 @@
-"""Example: your own linear controller as a python-control StateSpace — notch + integral.
+"""Your own linear controller as a StateSpace: notch + integral
+============================================================
+
+Example: your own linear controller as a python-control StateSpace — notch + integral.
 
 Instead of the paper's PPF damping loop, this controller cancels the tube's first mode with a
 notch filter (zeros on the identified resonance, poles at damping 0.7) and tracks with an

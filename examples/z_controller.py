@@ -1,4 +1,7 @@
-"""Example: your own z controller for constant-force mode — integral + low-pass roll-off.
+"""Your own z controller for constant force: integral + low-pass
+=============================================================
+
+Example: your own z controller for constant-force mode — integral + low-pass roll-off.
 
 The built-in z loop (``controllers.z_loop``) cancels the tube's axial mode with a notch. A
 simpler classic keeps the mode and rolls the loop gain off before it: an integrator followed

@@ -16,7 +16,7 @@ The ringing frequency is measured at 5, 90, 120 and 180 Hz from 1 MHz deflection
 of short spirals with the same radius and speed (the outer-edge speed 2 pi f r sets the
 ringing, not the pitch), after removing the tip-convolved topography under the tip.
 
-Writes fig15.png, fig16.png, fig17.png, metrics.md (the table for the README),
+Writes fig15.png, fig16.png, fig17.png, metrics.md (the metrics table),
 one .gsf per panel, summary.json and recording.rrd into --out.
 
 Paper size (512 curves, r = 6 µm, ~180 s simulated; ~35 s on 2 cores):

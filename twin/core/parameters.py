@@ -247,7 +247,7 @@ class ScannerConfig:
     hysteresis: bool = param(
         False,
         "1",
-        "off: the linear tube with which every README number was measured; on, "
+        "off: the linear tube, with which the validation results (docs/validation.md) are measured; on, "
         "a Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-"
         "drive-chain)",
         "choice",
@@ -269,7 +269,7 @@ class ScannerConfig:
     creep: bool = param(
         False,
         "1",
-        "off: no creep, as every README number was measured; on, the log law below "
+        "off: no creep, as the validation results are measured; on, the log law below "
         "(docs/physics.md#the-piezo-drive-chain)",
         "choice",
     )
@@ -290,7 +290,7 @@ class ScannerConfig:
     drift_nm_per_min: float = param(
         0.0,
         "nm/min",
-        "0: no drift, as every README number was measured. Ambient AFMs drift by ~1-5 nm/min, "
+        "0: no drift, as the validation results are measured. Ambient AFMs drift by ~1-5 nm/min, "
         "thermal drift being the main error of AFMs in air (Mokaberi & Requicha, IEEE Trans. Autom. Sci. Eng. "
         "3(3), 199, 2006); scenarios/piezo.py uses 2",
         "guess",
@@ -447,7 +447,7 @@ class LeverConfig:
     second_mode: bool = param(
         False,
         "1",
-        "off: the lumped first mode, with which every README number was measured. "
+        "off: the lumped first mode, with which the validation results are measured. "
         "On, a physics step costs 1.08x, but the lever keeps ringing in contact at 58 kHz after "
         "every edge, so every µs is stepped: the paper's 12 images take 37x "
         "(docs/physics.md#the-levers-second-mode)",
@@ -551,7 +551,7 @@ class ContactConfig:
         "nN",
         "highest force of the Hertz fit: above what the contact carries with "
         "the adhesion of air, 31 / 35 nN at rest on the floor / top (preload + 27 nN) and "
-        "~45 nN in the landings of a 90 Hz scan (17 nN of lever force, README constant-force "
+        "~45 nN in the landings of a 90 Hz scan (17 nN of lever force, docs/guide/constant-force.md, "
         "rows, + 27 nN); MuJoCo's impedance curve follows Hertz within 15 % up to 60 nN, "
         "not to 80",
         "choice",

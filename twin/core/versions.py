@@ -6,7 +6,7 @@ declares a tested range for each dependency and caps the fast-moving ones below 
 untested minor version. That declaration is the only one: this module reads it from the
 installed package's metadata (or from ``pyproject.toml`` in a source checkout), and
 ``import twin`` warns once per process, in one warning that names every package of
-:data:`WATCHED` whose installed version is outside it. README "Supported versions" says how
+:data:`WATCHED` whose installed version is outside it. docs/guide/install.md ("Supported versions") says how
 to install the tested set.
 """
 
@@ -137,7 +137,7 @@ def warn_unsupported(packages=WATCHED) -> list[tuple[str, str, str]]:
         warnings.warn(
             f"afm-twin is not tested with the installed {names}; results and APIs may differ. "
             f"Install the tested set with `pip install -c constraints/tested.txt .` "
-            f"(README: Supported versions).",
+            f"(docs/guide/install.md: Supported versions).",
             UnsupportedVersionWarning,
             stacklevel=3,
         )
