@@ -41,6 +41,36 @@ control = lazy_import("control")  # python-control, imported at first use (twin.
 
 #: zeros within this distance of |z| = 1 in the left half plane are not inverted
 SAMPLING_ZERO_BAND = 0.05
+#: a Markov parameter below this fraction of the largest one is a rounding residue, not a path
+MARKOV_REL_TOL = 1e-9
+
+
+def markov_relative_degree(T: control.StateSpace, rel_tol: float = MARKOV_REL_TOL) -> int:
+    """Samples of delay from input to output of a discrete SISO state space, from its Markov
+    parameters: the index of the first of D, CB, CAB, ... that is not zero.
+
+    The transfer function's polynomials cannot tell this reliably: ``ss2tf`` leaves a rounding
+    residue of order eps x max|den| (1e-14 on a 15-state loop) where the coefficient is exactly
+    zero, which makes the model one sample faster than it is, with a zero near infinity whose
+    inverse has a wrong static gain (8e-4 on the x loop, 2 nm on a CLV spiral; how large depends
+    on the BLAS kernel the machine uses).
+
+    Parameters
+    ----------
+    T : control.StateSpace
+        Discrete SISO model.
+    rel_tol : float
+        A Markov parameter below ``rel_tol`` times the largest of the first ``n + 1`` counts as
+        zero (dimensionless).
+    """
+    A, B, C, D = (np.asarray(m, float) for m in (T.A, T.B, T.C, T.D))
+    markov = [float(D[0, 0])]
+    x = B
+    for _ in range(A.shape[0]):
+        markov.append(float((C @ x)[0, 0]))
+        x = A @ x
+    scale = max(abs(m) for m in markov)
+    return next((k for k, m in enumerate(markov) if abs(m) > rel_tol * scale), len(markov))
 
 
 def inversion_polynomials(T: control.StateSpace, band: float = SAMPLING_ZERO_BAND):
@@ -66,7 +96,9 @@ def inversion_polynomials(T: control.StateSpace, band: float = SAMPLING_ZERO_BAN
     from .inversion import polynomials
 
     p = polynomials(control.tf(T))
-    d = p.relative_degree
+    # the polynomial's leading coefficients below the state space's relative degree are rounding
+    # residues (markov_relative_degree); drop them
+    d = max(p.relative_degree, markov_relative_degree(T))
     bz = p.b[d:]
     z = np.roots(bz) if bz.size > 1 else np.zeros(0, complex)
     drop = np.array([v for v in z if v.real < 0 and abs(abs(v) - 1) < band])
