@@ -7,7 +7,7 @@ saturated, correlated drives, coherence too low, a sample rate too low for the r
 then runs the paper's experiment on it: the H1 estimate with Welch averaging and coherence,
 a second-order subspace fit refined by nonlinear least squares, mapped onto the twin's
 parameters (f_n, zeta, gain, IO delay per axis, the x<->y coupling, the sensor noise) and
-refined in them (twin/ident/calibrate.py).
+refined in them (twin/ident/refinement.py).
 
 The calibrated twin is then built and the record's own drives are played into it (MuJoCo,
 open loop); its FRF is compared with the record's over the coherent band.
@@ -42,7 +42,11 @@ import numpy as np
 from twin.app.scenario import Scenario
 from twin.core.config import to_dict
 from twin.ident.plots import label_bode_column
-from twin.ident.calibrate import CalibrationSettings, calibrate, calibration_toml, fit_band, verify, verify_loops
+from twin.ident.calibrate import calibrate
+from twin.ident.calibrated_toml import calibration_toml
+from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.record_checks import fit_band
+from twin.ident.verification import verify, verify_loops
 from twin.io.atomic import atomic_write_bytes
 from twin.io.records import read_record
 

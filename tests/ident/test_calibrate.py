@@ -1,5 +1,6 @@
-"""Calibration from lab records (twin/ident/calibrate.py): records made by the twin with another
-stage and sensor noise are calibrated back, the calibrated twin replays them, bad records are refused."""
+"""Calibration from lab records (twin/ident/calibrate.py and the modules it composes): records made
+by the twin with another stage and sensor noise are calibrated back, the calibrated twin replays
+them, bad records are refused."""
 
 from __future__ import annotations
 
@@ -11,16 +12,12 @@ import pytest
 from twin.core.config import apply_overrides, load_toml
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.ident.calibrate import (
-    CalibrationSettings,
-    calibrate,
-    calibration_toml,
-    check_record,
-    flat_top_fraction,
-    rk4_substeps,
-    twin_record,
-    verify,
-)
+from twin.ident.calibrate import calibrate, rk4_substeps
+from twin.ident.calibrated_toml import calibration_toml
+from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.experiment import twin_record
+from twin.ident.record_checks import check_record, flat_top_fraction
+from twin.ident.verification import verify
 from twin.io.records import IdentRecord
 from twin.model.stage import Stage
 

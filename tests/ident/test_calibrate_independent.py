@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from twin.ident.calibrate import CalibrationSettings, calibrate, verify
+from twin.ident.calibrate import calibrate
+from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.verification import verify
 from twin.io.records import IdentRecord
 
 #: the stage of the records: not the paper's, not the twin's structure

@@ -19,7 +19,9 @@ from scipy import signal
 
 from test_calibrate_independent import STAGE, independent_record
 from twin.core.errors import ConfigError
-from twin.ident.calibrate import CalibrationSettings, calibrate, verify_loops
+from twin.ident.calibrate import calibrate
+from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.verification import verify_loops
 from twin.ident.quasi_static import drive_reversals, last_cycle, record_loop_width_percent
 from twin.io.records import IdentRecord
 from twin.model.piezo import PrandtlIshlinskii, loop_width_percent
@@ -159,7 +161,8 @@ def test_binned_loop_width_is_the_exact_one_on_a_clean_loop():
 
 
 def test_slow_records_and_noise_records_fall_on_either_side_of_the_threshold(noise_record):
-    from twin.ident.calibrate import CalibrationConfig, is_quasi_static_record
+    from twin.ident.calibration_settings import CalibrationConfig
+    from twin.ident.record_checks import is_quasi_static_record
 
     cal = CalibrationConfig()
     step = np.r_[np.zeros(int(FS_HZ)), np.full(int(20 * FS_HZ), 5.0)]

@@ -509,3 +509,50 @@ def identify_stage(
     cband = (cfg.fit_lo_hz, cfg.coupling_hi_hz)
     cross = {"y_from_x": cross_coupling_db(frf, 1, 0, cband), "x_from_y": cross_coupling_db(frf, 0, 1, cband)}
     return StageIdentification(frf, fits, cmps, cross, records, cfg, refs)
+
+
+def twin_record(
+    stage,
+    axes=("x", "y"),
+    duration_s: float = 5.0,
+    ident: IdentConfig | None = None,
+    seed: int = 0,
+    source: str = "twin",
+):
+    """An identification record made by the twin: the paper's band-limited noise on ``axes``.
+
+    Each excited drive gets its own noise (seed ``seed + 101 j`` for axis j, so two drives are
+    uncorrelated); the other is held at 0 V. The stage starts at rest at the centre.
+
+    Parameters
+    ----------
+    stage : twin.model.stage.Stage
+        The stage (its configuration, sensor noise included, is the "lab stage").
+    axes : tuple of str
+        The excited axes.
+    duration_s : float
+        Length of the record (s).
+    ident : IdentConfig, optional
+        Band and amplitude of the noise (``band_lo_hz``, ``band_hi_hz``, ``amplitude_vpk``).
+    seed : int
+        Seed of the excitation.
+    source : str
+        The name the record carries.
+
+    Returns
+    -------
+    twin.io.records.IdentRecord
+    """
+    from twin.io.records import IdentRecord
+
+    ident = ident or IdentConfig()
+    fs = stage.fs_hz
+    require(len(axes) >= 1 and all(a in AXES for a in axes), f"axes must be a subset of {AXES}, got {axes!r}")
+    band = (ident.band_lo_hz, min(ident.band_hi_hz, 0.5 * fs))
+    n = int(round(require_finite_positive("duration_s", duration_s, "s") * fs))
+    u = np.zeros((n, 2))
+    for ax in axes:
+        j = AXES.index(ax)
+        u[:, j] = random_noise(fs, n / fs, band, ident.amplitude_vpk, seed=seed + 101 * j).u_v
+    res = stage.simulate_open_loop(u, start_xy_um=(0.0, 0.0))
+    return IdentRecord(source, np.arange(n) / fs, u, np.asarray(res.sensor_um))
