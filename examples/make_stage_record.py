@@ -40,8 +40,7 @@ OUT = Path(__file__).with_name("stage_record.csv")
 def main(path: Path = OUT) -> Path:
     from twin.core.config import apply_overrides
     from twin.core.parameters import StageConfig
-    from twin.ident.experiment import twin_record
-    from twin.ident.experiment import IdentConfig
+    from twin.ident.experiment import IdentConfig, twin_record
     from twin.io.records import write_record_csv
     from twin.model.stage import Stage
 

@@ -649,37 +649,54 @@ def fit_model(
         dc_gain=dc_gain,
     )
     ok, band = _select(frf, band_hz)
-    f = frf.f_hz[ok]
-    w = 2 * np.pi * f
+    w = 2 * np.pi * frf.f_hz[ok]
     G = frf.H[ok]
     wts = _weights(frf, ok, weighting)
     md = _ss_to_modal(A, B, C, D)
-    p, m = frf.shape
-    G0 = _check_dc(dc_gain, p, m, feedthrough)
+    G0 = _check_dc(dc_gain, *frf.shape, feedthrough)
     method = "subspace"
     if refine:
-        npair, nreal = md.wn.size, md.pr.size
-        wref = float(np.exp(np.mean(np.log(md.wn)))) if npair else 2 * np.pi * math.sqrt(band[0] * band[1] or band[1])
-        x0 = _pack(md, wref, feedthrough and G0 is None)
-
-        def resid(x):
-            e = (_unpack(x, npair, nreal, p, m, wref, feedthrough, G0).response(w) - G) * wts
-            return np.concatenate([e.real.ravel(), e.imag.ravel()])
-
-        sol = optimize.least_squares(
-            resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12
-        )
-        r0 = float(np.sum(resid(x0) ** 2))
-        if np.all(np.isfinite(sol.x)) and sol.cost * 2 <= r0:
-            md = _unpack(sol.x, npair, nreal, p, m, wref, feedthrough, G0)
+        md, improved, nls_info = _nls_refine(md, w, G, wts, band, feedthrough, G0, max_nfev)
+        info.update(nls_info)
+        if improved:
             method = "subspace+nls"
-        info.update(
-            nls_success=bool(sol.success),
-            nls_nfev=int(sol.nfev),
-            nls_cost=float(sol.cost),
-            subspace_cost=0.5 * r0,
-            nls_status=int(sol.status),
-        )
+    return _identified_model(md, w, G, n, band, method, info)
+
+
+def _nls_refine(md: _Modal, w, G, wts, band, feedthrough: bool, G0, max_nfev: int):
+    """The modal model refined by weighted nonlinear least squares from ``md``.
+
+    Returns the refined model and True when the refinement at least halves the subspace
+    model's cost (else ``md`` and False), and the refinement's ``nls_*`` entries of ``info``.
+    """
+    p, m = G.shape[1], G.shape[2]
+    npair, nreal = md.wn.size, md.pr.size
+    wref = float(np.exp(np.mean(np.log(md.wn)))) if npair else 2 * np.pi * math.sqrt(band[0] * band[1] or band[1])
+    x0 = _pack(md, wref, feedthrough and G0 is None)
+
+    def resid(x):
+        e = (_unpack(x, npair, nreal, p, m, wref, feedthrough, G0).response(w) - G) * wts
+        return np.concatenate([e.real.ravel(), e.imag.ravel()])
+
+    sol = optimize.least_squares(
+        resid, x0, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12
+    )
+    r0 = float(np.sum(resid(x0) ** 2))
+    improved = bool(np.all(np.isfinite(sol.x)) and sol.cost * 2 <= r0)
+    if improved:
+        md = _unpack(sol.x, npair, nreal, p, m, wref, feedthrough, G0)
+    info = dict(
+        nls_success=bool(sol.success),
+        nls_nfev=int(sol.nfev),
+        nls_cost=float(sol.cost),
+        subspace_cost=0.5 * r0,
+        nls_status=int(sol.status),
+    )
+    return md, improved, info
+
+
+def _identified_model(md: _Modal, w, G, order: int, band, method: str, info: dict) -> IdentifiedModel:
+    """The :class:`IdentifiedModel` of the modal model ``md``, with its errors against ``G`` at ``w``."""
     tf, ss = _modal_to_models(md)
     f_n, zeta, poles, real_poles = _describe(md)
     Hm = md.response(w)
@@ -704,7 +721,7 @@ def fit_model(
         fit_error=fit_error,
         max_mag_err_db=float(np.nanmax(mag)),
         max_phase_err_deg=float(np.max(ph)),
-        order=n,
+        order=order,
         band_hz=band,
         method=method,
         info=info,

@@ -305,8 +305,22 @@ def estimate_frf(
         too short for, or linearly dependent inputs (MIMO).
     """
     u, y, fs = _check_uy(u, y, fs_hz)
-    n, m = u.shape
-    p = y.shape[1]
+    n = u.shape[0]
+    nperseg = _welch_nperseg(n, fs, resolution_hz, nperseg, overlap, min_averages)
+    band = check_band(band_hz, fs) if band_hz is not None else (0.0, fs / 2)
+    f, Suu, Suy, Syy = _welch_spectra(u, y, fs, nperseg, overlap, window, detrend, band, band_hz)
+    K = welch_segments(n, nperseg, overlap)
+    suu_diag = np.real(np.einsum("faa->fa", Suu))  # (nf, m)
+    H = _h1(f, Suu, Suy, suu_diag, dependent_inputs_refused=band_hz is not None)
+    coh = _ordinary_coherence(Suy, Syy, suu_diag)
+    mcoh = _multiple_coherence(coh, H, Suu, Suy, Syy)
+    H_std = _h1_std(H, coh, mcoh, K)
+    return FRFData(f, H, coh, mcoh, H_std, fs, fs / nperseg, K, "h1-welch")
+
+
+def _welch_nperseg(n: int, fs: float, resolution_hz, nperseg, overlap, min_averages) -> int:
+    """Samples per Welch segment (from ``resolution_hz``, ``nperseg`` or the default ``n // 4``),
+    refused when the record of ``n`` samples holds fewer than ``min_averages`` segments."""
     require(
         isinstance(min_averages, (int, np.integer)) and min_averages >= 1,
         f"min_averages must be an integer >= 1, got {min_averages!r}",
@@ -331,10 +345,13 @@ def estimate_frf(
             f"{min_averages} averages at overlap {overlap:g}, but the record has {n}; "
             f"allowed resolution_hz >= {best:.4g} Hz for this record (or record at least {need} samples)"
         )
-    if band_hz is not None:
-        band = check_band(band_hz, fs)
-    else:
-        band = (0.0, fs / 2)
+    return nperseg
+
+
+def _welch_spectra(u, y, fs, nperseg, overlap, window, detrend, band, band_hz):
+    """The averaged spectra on the bins > 0 inside ``band``: ``f`` (nf,), ``S_uu`` (nf, m, m),
+    ``S_uy`` (nf, m, p) and the real ``S_yy`` (nf, p) (:func:`scipy.signal.csd`)."""
+    m, p = u.shape[1], y.shape[1]
     noverlap = int(math.floor(overlap * nperseg))
     kw = dict(fs=fs, window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend)
 
@@ -359,9 +376,13 @@ def estimate_frf(
             Suy[:, a, i] = csd(u[:, a], y[:, i])[1][keep]
     for i in range(p):
         Syy[:, i] = np.real(csd(y[:, i], y[:, i])[1][keep])
-    K = welch_segments(n, nperseg, overlap)
+    return f, Suu, Suy, Syy
 
-    suu_diag = np.real(np.einsum("faa->fa", Suu))  # (nf, m)
+
+def _h1(f, Suu, Suy, suu_diag, dependent_inputs_refused: bool) -> np.ndarray:
+    """H1 = S_yu S_uu^-1 (nf, p, m) at the excited bins, NaN elsewhere. With m > 1 inputs, bins
+    where they are (nearly) linearly dependent are NaN, or refused with ``dependent_inputs_refused``."""
+    nf, m, p = Suy.shape
     tiny = 1e-12 * max(float(np.max(suu_diag)), np.finfo(float).tiny)
     excited = np.all(suu_diag > tiny, axis=1)  # (nf,)
     H = np.full((nf, p, m), np.nan + 0j)
@@ -373,7 +394,7 @@ def estimate_frf(
             ev = np.linalg.eigvalsh(Suu[excited])
             rc = ev[:, 0] / ev[:, -1]
             bad = rc < 1e-8
-            if np.any(bad) and band_hz is not None:
+            if np.any(bad) and dependent_inputs_refused:
                 fb = f[excited][bad]
                 raise ConfigError(
                     f"the inputs are (nearly) linearly dependent at {fb.size} frequencies "
@@ -384,26 +405,40 @@ def estimate_frf(
             ok[np.flatnonzero(excited)[~bad]] = True
             Ht = np.linalg.solve(Suu[ok], Suy[ok])  # (nf, m, p): S_uu H^T = S_uy
             H[ok] = np.swapaxes(Ht, 1, 2)
-    # ordinary coherence |S_uj yi|^2 / (S_ujuj S_yiyi)
+    return H
+
+
+def _ordinary_coherence(Suy, Syy, suu_diag) -> np.ndarray:
+    """Ordinary coherence (nf, p, m) of every channel, ``|S_uj yi|^2 / (S_ujuj S_yiyi)``."""
     denom = suu_diag[:, None, :] * Syy[:, :, None]  # (nf, p, m)
     num = np.abs(np.swapaxes(Suy, 1, 2)) ** 2  # (nf, p, m)
     coh = np.divide(num, denom, out=np.zeros_like(num), where=denom > 0)
-    coh = np.clip(coh, 0.0, 1.0)
+    return np.clip(coh, 0.0, 1.0)
+
+
+def _multiple_coherence(coh, H, Suu, Suy, Syy) -> np.ndarray:
+    """Multiple coherence (nf, p) of every output with all inputs (the ordinary one for m = 1)."""
+    nf, p, m = coh.shape
     if m == 1:
-        mcoh = coh[:, :, 0].copy()
-    else:
-        mcoh = np.zeros((nf, p))
-        rows = np.all(np.isfinite(H[:, 0, :]), axis=1)
-        if np.any(rows):
-            x = np.linalg.solve(Suu[rows], Suy[rows])  # (k, m, p)
-            q = np.real(np.einsum("kap,kap->kp", np.conj(Suy[rows]), x))
-            d = Syy[rows]
-            mcoh[rows] = np.clip(np.divide(q, d, out=np.zeros_like(q), where=d > 0), 0.0, 1.0)
+        return coh[:, :, 0].copy()
+    mcoh = np.zeros((nf, p))
+    rows = np.all(np.isfinite(H[:, 0, :]), axis=1)
+    if np.any(rows):
+        x = np.linalg.solve(Suu[rows], Suy[rows])  # (k, m, p)
+        q = np.real(np.einsum("kap,kap->kp", np.conj(Suy[rows]), x))
+        d = Syy[rows]
+        mcoh[rows] = np.clip(np.divide(q, d, out=np.zeros_like(q), where=d > 0), 0.0, 1.0)
+    return mcoh
+
+
+def _h1_std(H, coh, mcoh, K: int) -> np.ndarray:
+    """Standard deviation (nf, p, m) of H1 from the coherence over ``K`` segments (Bendat & Piersol)."""
+    m = H.shape[2]
     g = mcoh[:, :, None] if m > 1 else coh
     ratio = np.divide(1.0 - g, g, out=np.full(g.shape, np.inf), where=g > 0)
     with np.errstate(invalid="ignore"):  # an output that never moved: H = 0, coherence 0, no spread
         H_std = np.where(np.isinf(ratio), np.inf, np.abs(H) * np.sqrt(ratio / (2.0 * K)))
-    return FRFData(f, H, coh, mcoh, np.broadcast_to(H_std, H.shape).copy(), fs, fs / nperseg, K, "h1-welch")
+    return np.broadcast_to(H_std, H.shape).copy()
 
 
 def estimate_frf_periodic(
