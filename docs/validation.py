@@ -312,7 +312,7 @@ def piezo_section() -> str:
         ],
         [
             f"(b) step held {fmt(creep['hold_s'])} s: creep, open / closed loop",
-            f"{fmt(creep['open_loop_creep_nm'], 3)} nm ({fmt(creep['creep_percent_per_decade'], 3)} %/decade) / "
+            f"{fmt(creep['open_loop_creep_nm'], 3)} nm ({fmt(creep['creep_percent_per_decade'], -2)} %/decade) / "
             f"{fmt(creep['closed_loop_creep_nm'], 2)} nm",
             "(the same creep)",
             "0",
@@ -555,9 +555,9 @@ def contact_section() -> str:
                 r["setting"],
                 f"{fmt(r['freq_hz'])} Hz",
                 f"{fmt(r['edge_speed_mm_s'], 3)}",
-                f"{fmt(r['ringing_hz'] / 1e3, 4)} kHz",
+                f"{fmt(r['ringing_hz'] / 1e3, 4)} kHz" if r.get("ringing_hz") else "–",
                 f"{fmt(r['cycles_above_threshold'], 3)} / {r['max_cycles']}",
-                f"{fmt(r['decay_time_us'], 3)} µs",
+                f"{fmt(r['decay_time_us'], 3)} µs" if r.get("decay_time_us") is not None else "–",
                 f"{fmt(100 * r['off_surface_fraction'], 2)} %",
             ]
         )
