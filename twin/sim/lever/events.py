@@ -49,6 +49,7 @@ from mujoco import rollout
 from twin.core.errors import ConfigError, SimulationError, require_finite_positive
 from twin.model.stage import held_voltages
 from twin.model.step_maps import scanner_step_map, substep_map
+from twin.sim.lever.replay import LeverReplay
 from twin.sim.lever.window_models import WindowModels
 
 #: levels of the rest states
@@ -431,14 +432,9 @@ class WindowStepper:
 
     Parameters
     ----------
-    stage : Stage
-        stage with the lever (``scene="lever"``) with the acquisition set.
-    u, u_prev : (n, 2) arrays
-        Voltage of every tick and the voltage held before it (V).
-    xy_um, vel_um_s : (n, 2) arrays
-        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
-    first_state : (nstate,) array
-        MuJoCo state at tick 0.
+    replay : LeverReplay
+        The serial replay: its stage with the lever (acquisition set), voltages, scanner states
+        at every tick and MuJoCo state at tick 0.
     maps : dict
         In-tick offset j -> :func:`twin.model.step_maps.substep_map` of the scanner.
     rest : dict
@@ -458,25 +454,11 @@ class WindowStepper:
     """
 
     def __init__(
-        self,
-        stage,
-        u,
-        u_prev,
-        xy_um,
-        vel_um_s,
-        first_state,
-        maps,
-        rest,
-        level,
-        cell_steps,
-        window_models,
-        plan,
-        progress=None,
-        on_block=None,
+        self, replay: LeverReplay, maps, rest, level, cell_steps, window_models, plan, progress=None, on_block=None
     ):
-        self.stage, self.model = stage, stage.model
-        self.u, self.u_prev, self.xy_um, self.vel_um_s = u, u_prev, xy_um, vel_um_s
-        self.first_state, self.maps, self.rest, self.level = first_state, maps, rest, level
+        stage = replay.stage
+        self.replay, self.stage, self.model = replay, stage, stage.model
+        self.maps, self.rest, self.level = maps, rest, level
         self.cell_steps = int(cell_steps)
         self.wm, self.plan, self.progress, self.on_block = window_models, plan, progress, on_block
         self.ns, self.every = stage.substeps, stage.acq_steps
@@ -494,10 +476,11 @@ class WindowStepper:
         step : int
             Global physics step.
         """
+        r = self.replay
         k, j = divmod(int(step), self.ns)
         pj, mp, mn = self.maps[j]
-        x = np.concatenate([self.xy_um[k], self.vel_um_s[k] * 1e-3])
-        return pj @ x + mp @ self.u_prev[k] + mn @ self.u[k]
+        x = np.concatenate([r.xy_um[k], r.vel_um_s[k] * 1e-3])
+        return pj @ x + mp @ r.u_prev_v[k] + mn @ r.u_v[k]
 
     def start_state(self, a: int) -> np.ndarray:
         """MuJoCo state at the start of a window: the replay's scanner state, the lever at rest.
@@ -507,7 +490,7 @@ class WindowStepper:
         a : int
             The window's first physics step (0: the reset state itself).
         """
-        s = np.array(self.first_state, dtype=float)
+        s = np.array(self.replay.first_state, dtype=float)
         if a == 0:
             return s
         s[0] = a * self.model.opt.timestep
@@ -526,7 +509,8 @@ class WindowStepper:
         group : list of (int, int)
             (steps to take, window index) of the batch.
         """
-        m, ns, u, u_prev, xy_um, wm = self.model, self.ns, self.u, self.u_prev, self.xy_um, self.wm
+        m, ns, wm = self.model, self.ns, self.wm
+        u, u_prev, xy_um = self.replay.u_v, self.replay.u_prev_v, self.replay.xy_um
         L = max(r for r, _ in group)
         g0 = np.array([seg[i].a + seg[i].done for _, i in group])
         steps = g0[:, None] + np.arange(L)[None, :]  # global index of each row's step
@@ -709,12 +693,7 @@ class WindowStepper:
 
 
 def event_lever_pass(
-    stage,
-    u: np.ndarray,
-    u_prev: np.ndarray,
-    xy_um: np.ndarray,
-    vel_um_s: np.ndarray,
-    first_state: np.ndarray,
+    replay: LeverReplay,
     threads: int = 1,
     margin_nm: float = 2.0,
     cell_steps: int = 10,
@@ -735,14 +714,11 @@ def event_lever_pass(
 
     Parameters
     ----------
-    stage : Stage
-        stage with the lever (``scene="lever"``) (normally the reduced contact model) with the acquisition set.
-    u, u_prev : (n, 2)
-        Voltage of every tick and the voltage held before it (V).
-    xy_um, vel_um_s : (n, 2)
-        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
-    first_state : (nstate,)
-        MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    replay : LeverReplay
+        The serial replay: its stage with the lever (normally the reduced contact model) with the
+        acquisition set, the voltages of every tick and before it (V), the scanner displacement (µm)
+        and velocity (µm/s) at every tick and the MuJoCo state at tick 0 (the reset stage: the tip
+        set down on the surface).
     threads : int
         Worker threads that step the batches of windows (each with its own MjData); the result
         does not depend on it.
@@ -791,8 +767,9 @@ def event_lever_pass(
         steps: a lever that rests that rarely is stepped more cheaply everywhere
         (``lever_stepping = "auto"`` passes 1). None: no limit.
     """
+    stage, xy_um, vel_um_s, first_state = replay.stage, replay.xy_um, replay.vel_um_s, replay.first_state
     m = stage.model
-    n = len(u)
+    n = replay.n_ticks
     ns, every = stage.substeps, stage.acq_steps
     require_finite_positive("settle_nm", settle_nm, "nm")
     if not (math.isfinite(margin_nm) and margin_nm >= 0):
@@ -832,22 +809,7 @@ def event_lever_pass(
         wm = WindowModels(stage, band)
         if not (wm.applies and wm.n_pillars):
             wm = None
-    stepper = WindowStepper(
-        stage,
-        u,
-        u_prev,
-        xy_um,
-        vel_um_s,
-        first_state,
-        maps,
-        rest,
-        level,
-        cs,
-        wm,
-        plan,
-        progress=progress,
-        on_block=on_block,
-    )
+    stepper = WindowStepper(replay, maps, rest, level, cs, wm, plan, progress=progress, on_block=on_block)
     seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
     if max_stepped_fraction is not None and not (math.isfinite(max_stepped_fraction) and max_stepped_fraction > 0):
         raise ConfigError(f"max_stepped_fraction must be > 0, got {max_stepped_fraction}")
@@ -873,7 +835,7 @@ def event_lever_pass(
     if every % ns == 0:  # acquisition on ticks (the default): the replayed states themselves
         true = xy_um[:: every // ns][:m_samples].copy()
     else:
-        true = replay_positions(stage, gsteps, xy_um, vel_um_s, u, u_prev)
+        true = replay_positions(replay, gsteps)
     k, off = np.divmod(gsteps, ns)
     on_tick = off == 0
     sd_nm = np.empty(m_samples)
@@ -912,9 +874,7 @@ def event_lever_pass(
     return gsteps, true, defl, plan
 
 
-def replay_positions(
-    stage, gsteps: np.ndarray, xy_um: np.ndarray, vel_um_s: np.ndarray, u: np.ndarray, u_prev: np.ndarray
-) -> np.ndarray:
+def replay_positions(replay: LeverReplay, gsteps: np.ndarray) -> np.ndarray:
     """Scanner displacement (µm, (k, 2)) of the serial replay at global physics steps ``gsteps``.
 
     On a tick it is the replayed state itself; inside a tick, the exact in-tick step maps
@@ -922,15 +882,14 @@ def replay_positions(
 
     Parameters
     ----------
-    stage : Stage
-        The replay's stage (``substeps`` physics steps per tick, its scanner step map).
+    replay : LeverReplay
+        The serial replay: its stage (``substeps`` physics steps per tick, its scanner step map),
+        the voltages of every tick and before it (V), the scanner displacement (µm) and velocity
+        (µm/s) at every tick.
     gsteps : (k,) int array
         Global physics-step indices.
-    xy_um, vel_um_s : (n, 2)
-        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
-    u, u_prev : (n, 2)
-        Voltage of every tick and the voltage held before it (V).
     """
+    stage, xy_um, vel_um_s, u, u_prev = replay.stage, replay.xy_um, replay.vel_um_s, replay.u_v, replay.u_prev_v
     ns = stage.substeps
     k, off = np.divmod(np.asarray(gsteps, dtype=np.int64), ns)
     out = np.empty((len(k), 2))

@@ -41,7 +41,14 @@ from twin.core.parameters import StageConfig
 from twin.model.stage import Stage, held_voltages
 from twin.sim.lever.events import SETTLE_NM, NoRest, event_lever_pass
 from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, choose_stepping, quasi_static_pass
-from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states, slice_plan, units_dt_s
+from twin.sim.lever.replay import (
+    REACH_MARGIN_UM,
+    LeverReplay,
+    reduced_contact_stage,
+    replay_scanner_states,
+    slice_plan,
+    units_dt_s,
+)
 
 #: how the lever pass computes the samples (see :func:`lever_pass`)
 STEPPINGS = ("auto", "dense", "events", "quasi-static")
@@ -119,30 +126,11 @@ class LeverPassResult:
     tip_deflection_nm: np.ndarray | None = None
 
 
-def _events(
-    st,
-    u,
-    u_prev,
-    xy_um,
-    vel_um_s,
-    first_state,
-    threads,
-    progress,
-    on_block,
-    settle_nm,
-    margin_nm,
-    planned=None,
-    max_stepped_fraction=None,
-):
+def _events(replay, threads, progress, on_block, settle_nm, margin_nm, planned=None, max_stepped_fraction=None):
     """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
     try:
         g, true, defl, plan = event_lever_pass(
-            st,
-            u,
-            u_prev,
-            xy_um,
-            vel_um_s,
-            first_state,
+            replay,
             threads=threads,
             margin_nm=margin_nm,
             settle_nm=settle_nm,
@@ -155,6 +143,7 @@ def _events(
         raise
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    st = replay.stage
     return LeverPassResult(
         t_s=g * units_dt_s(st),
         true_um=true,
@@ -168,12 +157,7 @@ def _events(
 
 
 def _quasi_static(
-    st,
-    u,
-    u_prev,
-    xy_um,
-    vel_um_s,
-    first_state,
+    replay,
     threads,
     progress,
     on_block,
@@ -188,12 +172,7 @@ def _quasi_static(
     (with ``max_stepped_fraction``, as :func:`_events`)."""
     try:
         g, true, defl, plan, check = quasi_static_pass(
-            st,
-            u,
-            u_prev,
-            xy_um,
-            vel_um_s,
-            first_state,
+            replay,
             threads=threads,
             margin_nm=margin_nm,
             settle_nm=settle_nm,
@@ -211,6 +190,7 @@ def _quasi_static(
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     else:
         if check.accepted:
+            st = replay.stage
             return LeverPassResult(
                 t_s=g * units_dt_s(st),
                 true_um=true,
@@ -228,21 +208,7 @@ def _quasi_static(
     )
     if progress is not None:
         progress.restart("lever + contact pass (events)")  # the check's windows were a part of the work
-    res = _events(
-        st,
-        u,
-        u_prev,
-        xy_um,
-        vel_um_s,
-        first_state,
-        threads,
-        progress,
-        on_block,
-        settle_nm,
-        margin_nm,
-        planned,
-        max_stepped_fraction,
-    )
+    res = _events(replay, threads, progress, on_block, settle_nm, margin_nm, planned, max_stepped_fraction)
     res.quasi_static = check
     return res
 
@@ -400,16 +366,11 @@ def lever_pass(
     # voltage held before each tick (tick 0: the static voltage the stage was reset with)
     st.reset(start_xy_um)
     u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+    # the windowed passes step the serial replay (its scanner states are computed for them)
+    replay = LeverReplay(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0]) if stepping != "dense" else None
     choice = None
     if stepping == "auto":
-        choice = choose_stepping(
-            st,
-            scanner_xy_um,
-            scanner_vel_um_s,
-            max_tol_nm=quasi_static_max_nm,
-            margin_nm=event_margin_nm,
-            threads=threads,
-        )
+        choice = choose_stepping(replay, max_tol_nm=quasi_static_max_nm, margin_nm=event_margin_nm, threads=threads)
         stepping = choice.stepping
     planned = choice.planned if choice is not None else None  # auto planned the windows to decide
     # under auto, a lever that rests too rarely (its windows stepping more than the whole pass) goes dense
@@ -417,30 +378,13 @@ def lever_pass(
     try:
         if stepping == "events":
             res = _events(
-                st,
-                u,
-                u_prev,
-                scanner_xy_um,
-                scanner_vel_um_s,
-                init[0],
-                threads,
-                progress,
-                on_block,
-                settle_nm,
-                event_margin_nm,
-                planned,
-                max_stepped_fraction=budget,
+                replay, threads, progress, on_block, settle_nm, event_margin_nm, planned, max_stepped_fraction=budget
             )
             res.auto = choice
             return res
         if stepping == "quasi-static":
             res = _quasi_static(
-                st,
-                u,
-                u_prev,
-                scanner_xy_um,
-                scanner_vel_um_s,
-                init[0],
+                replay,
                 threads,
                 progress,
                 on_block,

@@ -38,6 +38,7 @@ import numpy as np
 
 from twin.core.errors import ConfigError, SimulationError, require_finite_positive
 from twin.sim.lever.events import SETTLE_NM, contact_margin_nm, event_lever_pass, reach_nm
+from twin.sim.lever.replay import LeverReplay
 
 #: distances (nm) inside the footprint where the table is evaluated (the top face)
 _INSIDE_NM = (-5.0, -1.0)
@@ -276,9 +277,7 @@ class AutoChoice:
 
 
 def choose_stepping(
-    stage,
-    xy_um: np.ndarray,
-    vel_um_s: np.ndarray,
+    replay: LeverReplay,
     *,
     max_tol_nm: float = 1.0,
     margin_nm: float = 2.0,
@@ -297,10 +296,9 @@ def choose_stepping(
 
     Parameters
     ----------
-    stage : Stage
-        The lever pass's stage with the lever.
-    xy_um, vel_um_s : (n, 2) arrays
-        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
+    replay : LeverReplay
+        The serial replay: the lever pass's stage with the lever, the scanner displacement (µm)
+        and velocity (µm/s) at every tick.
     max_tol_nm : float
         The check's single-sample tolerance (nm).
     margin_nm : float
@@ -316,6 +314,7 @@ def choose_stepping(
     """
     from twin.sim.lever.events import planned_windows
 
+    stage = replay.stage
     if stage.pillars is None:
         return AutoChoice("dense", f"sample {stage.sample.name!r} has no square pillars: every step is stepped")
     if stage.config.lever.second_mode:
@@ -325,10 +324,10 @@ def choose_stepping(
             "the event windows would not close before the next edge (docs/physics.md"
             "#the-levers-second-mode): every step is stepped",
         )
-    planned = planned_windows(stage, xy_um, margin_nm)
+    planned = planned_windows(stage, replay.xy_um, margin_nm)
     wins = planned[0]
     ns = stage.substeps
-    v = np.asarray(vel_um_s, dtype=float)[[a // ns for a, _ in wins]]
+    v = np.asarray(replay.vel_um_s, dtype=float)[[a // ns for a, _ in wins]]
     speed = np.hypot(v[:, 0], v[:, 1])  # µm/s
     v_max = float(speed.max()) if len(speed) else 0.0
     pred = predicted_deviation_nm(stage, v_max * 1e3)
@@ -366,12 +365,7 @@ def choose_stepping(
 
 
 def quasi_static_pass(
-    stage,
-    u,
-    u_prev,
-    xy_um,
-    vel_um_s,
-    first_state,
+    replay: LeverReplay,
     *,
     threads: int = 1,
     margin_nm: float = 2.0,
@@ -394,15 +388,10 @@ def quasi_static_pass(
 
     Parameters
     ----------
-    stage : Stage
-        stage with the lever (``scene="lever"``) (normally the reduced contact model) with the acquisition set and a
-        sample of square pillars.
-    u, u_prev : (n, 2)
-        Voltage of every tick and the voltage held before it (V).
-    xy_um, vel_um_s : (n, 2)
-        Scanner displacement (µm) and velocity (µm/s) of the serial replay at every tick.
-    first_state : (nstate,)
-        MuJoCo state at tick 0 (the reset stage: the tip set down on the surface).
+    replay : LeverReplay
+        The serial replay (as :func:`twin.sim.lever.events.event_lever_pass`); its stage with the
+        lever (normally the reduced contact model) has the acquisition set and a sample of square
+        pillars.
     threads : int
         Threads that step the verification windows.
     margin_nm : float
@@ -435,6 +424,7 @@ def quasi_static_pass(
     for name, v, lo in (("verify_every", verify_every, 1), ("verify_fastest", verify_fastest, 0)):
         if not (isinstance(v, (int, np.integer)) and v >= lo):
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+    stage, vel_um_s = replay.stage, replay.vel_um_s
     d_tab, q_tab = equilibrium_table(stage, table_points)
     ns = stage.substeps
     planned = {}
@@ -453,12 +443,7 @@ def quasi_static_pass(
         return np.interp(sd_nm, d_tab, q_tab)
 
     g, true, defl, plan = event_lever_pass(
-        stage,
-        u,
-        u_prev,
-        xy_um,
-        vel_um_s,
-        first_state,
+        replay,
         threads=threads,
         margin_nm=margin_nm,
         settle_nm=settle_nm,

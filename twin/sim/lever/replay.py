@@ -4,13 +4,14 @@ The lever + contact pass replays the scanner loop's drive voltages through the f
 This module holds what every way of stepping it (dense, event-driven, quasi-static,
 distributed) shares: the replay model with only the reachable pillars and explicit contact
 pairs (:func:`reduced_contact_stage`), the scanner's linear step map and its exact states at
-every tick (:func:`replay_scanner_states`), and the cut of a scan into time slices
-(:func:`slice_plan`).
+every tick (:func:`replay_scanner_states`), the replay handed to the windowed passes
+(:class:`LeverReplay`), and the cut of a scan into time slices (:func:`slice_plan`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -26,6 +27,47 @@ control = lazy_import("control")  # python-control, imported at first use (twin.
 
 #: margin added to the largest replayed scanner displacement when pruning pillars (µm)
 REACH_MARGIN_UM = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class LeverReplay:
+    """The serial replay that the windowed lever passes step: its stage, voltages and scanner states.
+
+    :func:`twin.sim.lever.passes.lever_pass` builds it once and hands it to the auto choice
+    (:func:`twin.sim.lever.quasistatic.choose_stepping`), the event-driven pass
+    (:func:`twin.sim.lever.events.event_lever_pass`, its :class:`~twin.sim.lever.events.WindowStepper`)
+    and the quasi-static pass (:func:`twin.sim.lever.quasistatic.quasi_static_pass`).
+
+    Attributes
+    ----------
+    stage : Stage
+        The replay's stage with the lever (``scene="lever"``; normally :func:`reduced_contact_stage`),
+        its acquisition set (:meth:`twin.model.stage.Stage.set_acquisition`).
+    u_v : ndarray, shape (n, 2)
+        Voltage held from tick k to k+1 (V): what the controller sent.
+    u_prev_v : ndarray, shape (n, 2)
+        Voltage held before tick k (V): ``u_v[k - 1]``, and before tick 0 the static voltage the
+        stage was reset with.
+    xy_um : ndarray, shape (n, 2)
+        Scanner displacement (µm) of the serial replay at every tick (:func:`replay_scanner_states`).
+    vel_um_s : ndarray, shape (n, 2)
+        Scanner velocity (µm/s) of the serial replay at every tick.
+    first_state : ndarray, shape (nstate,)
+        MuJoCo state at tick 0 (``stage.state_spec`` layout, MuJoCo units: ms, µm, µm/ms): the
+        reset stage, the tip set down on the surface.
+    """
+
+    stage: Stage
+    u_v: np.ndarray
+    u_prev_v: np.ndarray
+    xy_um: np.ndarray
+    vel_um_s: np.ndarray
+    first_state: np.ndarray
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks of the replay (n)."""
+        return len(self.u_v)
 
 
 def units_dt_s(st: Stage) -> float:
