@@ -126,61 +126,96 @@ class LeverPassResult:
     tip_deflection_nm: np.ndarray | None = None
 
 
-def _events(replay, threads, progress, on_block, settle_nm, margin_nm, planned=None, max_stepped_fraction=None):
-    """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult."""
+@dataclass(frozen=True)
+class WindowTolerances:
+    """The tolerances of the event-driven and quasi-static passes (:func:`lever_pass`'s keywords).
+
+    Attributes
+    ----------
+    settle_nm : float
+        Rest tolerance (nm) that ends a window (``settle_nm``).
+    margin_nm : float
+        Distance beyond the tip radius at which a window opens (nm, ``event_margin_nm``).
+    rms_tol_nm, max_tol_nm : float
+        The largest scan rms and single-sample deviation (nm) of the quasi-static table from the
+        stepped windows that its check accepts (``quasi_static_rms_nm``, ``quasi_static_max_nm``).
+    """
+
+    settle_nm: float
+    margin_nm: float
+    rms_tol_nm: float
+    max_tol_nm: float
+
+    def check(self, stepping: str) -> None:
+        """Raise :class:`ConfigError` for a tolerance out of range that ``stepping`` uses.
+
+        Parameters
+        ----------
+        stepping : str
+            The resolved stepping (:func:`resolve_stepping`); ``"dense"`` uses none.
+        """
+        if stepping in ("quasi-static", "auto"):
+            check_tolerance_nm("quasi_static_rms_nm", self.rms_tol_nm)
+            check_tolerance_nm("quasi_static_max_nm", self.max_tol_nm)
+        if stepping in ("events", "quasi-static", "auto"):
+            require_finite_positive("settle_nm", self.settle_nm, "nm")
+            if not (math.isfinite(self.margin_nm) and 0 <= self.margin_nm <= 1000):
+                raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {self.margin_nm}")
+
+
+def _windowed_result(replay: LeverReplay, g, true, defl, plan, stepping: str, choice=None) -> LeverPassResult:
+    """The samples of an event-driven or quasi-static pass as a LeverPassResult."""
+    return LeverPassResult(
+        t_s=g * units_dt_s(replay.stage),
+        true_um=true,
+        deflection_nm=defl,
+        sample_hz=replay.stage.sample_hz,
+        slices=len(plan.windows),
+        events=plan,
+        stepping=stepping,
+        auto=choice,
+        tip_deflection_nm=plan.tip_nm,
+    )
+
+
+def _events(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_block, choice=None):
+    """The event-driven pass (:func:`twin.sim.lever.events.event_lever_pass`) as a LeverPassResult.
+
+    With auto's ``choice`` it steps the windows auto planned, and a lever that rests so rarely that
+    its windows step more than a dense pass raises :class:`NoRest`.
+    """
     try:
         g, true, defl, plan = event_lever_pass(
             replay,
             threads=threads,
-            margin_nm=margin_nm,
-            settle_nm=settle_nm,
+            margin_nm=tol.margin_nm,
+            settle_nm=tol.settle_nm,
             progress=progress,
             on_block=on_block,
-            planned=planned,
-            max_stepped_fraction=max_stepped_fraction,
+            planned=choice.planned if choice is not None else None,
+            max_stepped_fraction=None if choice is None else 1.0,
         )
     except NoRest:
         raise
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
-    st = replay.stage
-    return LeverPassResult(
-        t_s=g * units_dt_s(st),
-        true_um=true,
-        deflection_nm=defl,
-        sample_hz=st.sample_hz,
-        slices=len(plan.windows),
-        events=plan,
-        stepping="events",
-        tip_deflection_nm=plan.tip_nm,
-    )
+    return _windowed_result(replay, g, true, defl, plan, "events", choice)
 
 
-def _quasi_static(
-    replay,
-    threads,
-    progress,
-    on_block,
-    settle_nm,
-    margin_nm,
-    rms_tol_nm,
-    max_tol_nm,
-    planned=None,
-    max_stepped_fraction=None,
-):
+def _quasi_static(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_block, choice=None):
     """The quasi-static pass (:mod:`twin.sim.lever.quasistatic`), or the event pass if its check fails
-    (with ``max_stepped_fraction``, as :func:`_events`)."""
+    (with auto's ``choice``, as :func:`_events`)."""
     try:
         g, true, defl, plan, check = quasi_static_pass(
             replay,
             threads=threads,
-            margin_nm=margin_nm,
-            settle_nm=settle_nm,
-            rms_tol_nm=rms_tol_nm,
-            max_tol_nm=max_tol_nm,
+            margin_nm=tol.margin_nm,
+            settle_nm=tol.settle_nm,
+            rms_tol_nm=tol.rms_tol_nm,
+            max_tol_nm=tol.max_tol_nm,
             progress=progress,
             on_block=on_block,
-            windows_plan=planned,
+            windows_plan=choice.planned if choice is not None else None,
         )
     except NoEquilibrium as exc:
         check, why = None, f"quasi-static lever: {exc}"
@@ -190,25 +225,16 @@ def _quasi_static(
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
     else:
         if check.accepted:
-            st = replay.stage
-            return LeverPassResult(
-                t_s=g * units_dt_s(st),
-                true_um=true,
-                deflection_nm=defl,
-                sample_hz=st.sample_hz,
-                slices=len(plan.windows),
-                events=plan,
-                quasi_static=check,
-                stepping="quasi-static",
-                tip_deflection_nm=plan.tip_nm,
-            )
+            res = _windowed_result(replay, g, true, defl, plan, "quasi-static", choice)
+            res.quasi_static = check
+            return res
         why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
     warnings.warn(
         f"{why}; stepping every window in MuJoCo instead (lever_stepping='events')", RuntimeWarning, stacklevel=3
     )
     if progress is not None:
         progress.restart("lever + contact pass (events)")  # the check's windows were a part of the work
-    res = _events(replay, threads, progress, on_block, settle_nm, margin_nm, planned, max_stepped_fraction)
+    res = _events(replay, tol, threads, progress, on_block, choice)
     res.quasi_static = check
     return res
 
@@ -294,6 +320,43 @@ def lever_pass(
         the table from the stepped windows that the check accepts.
     """
     u = np.asarray(u_v, dtype=float)
+    stepping = _checked_stepping(
+        config if stage is None else stage.config, u, slices, threads, overlap_s, starts, contact, stepping
+    )
+    tol = WindowTolerances(settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
+    tol.check(stepping)
+    if stepping != "dense":  # every window starts from the serial replay's scanner state
+        slices, starts = 1, "replay"
+    start, record = _scanner_record(
+        len(u), slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s
+    )
+    replayed = starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced"))
+    st, xy, vel = _replay_stage(config, stage, contact, u, start, record, replayed)
+    st.set_acquisition(sample_hz)
+    plan = slice_plan(len(u), slices, int(round(overlap_s * st.fs_hz)) if slices > 1 else 0)
+    init = _slice_starts(st, u, plan, start, xy, vel)
+    u_prev = _held_before(st, u, start[0])
+    choice = None
+    if stepping != "dense":
+        replay = LeverReplay(st, u, u_prev, xy, vel, init[0])
+        if stepping == "auto":
+            choice = choose_stepping(replay, max_tol_nm=tol.max_tol_nm, margin_nm=tol.margin_nm, threads=threads)
+            stepping = choice.stepping
+        if stepping in ("events", "quasi-static"):
+            windowed = _events if stepping == "events" else _quasi_static
+            try:
+                return windowed(replay, tol, threads, progress, on_block, choice)
+            except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs
+                _dense_instead(exc, choice, st, progress)
+    res = _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block)
+    res.auto = choice  # what auto chose (dense, or events before a tip that never rested)
+    if not res.complete:
+        raise SimulationError(res.message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
+    return res
+
+
+def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, stepping) -> str:
+    """``stepping`` resolved (:func:`resolve_stepping`) once the drive and the pass's options are checked."""
     if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
         raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
     n = len(u)
@@ -309,15 +372,12 @@ def lever_pass(
         raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
     if stepping not in STEPPINGS:
         raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
-    stepping = resolve_stepping(config if stage is None else stage.config, stepping)
-    if stepping in ("quasi-static", "auto"):
-        check_tolerance_nm("quasi_static_rms_nm", quasi_static_rms_nm)
-        check_tolerance_nm("quasi_static_max_nm", quasi_static_max_nm)
-    if stepping in ("events", "quasi-static", "auto"):
-        require_finite_positive("settle_nm", settle_nm, "nm")
-        if not (math.isfinite(event_margin_nm) and 0 <= event_margin_nm <= 1000):
-            raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {event_margin_nm}")
-        slices, starts = 1, "replay"
+    return resolve_stepping(config, stepping)
+
+
+def _scanner_record(n, slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s):
+    """``((start_xy_um, start_vel_um_s), (scanner_xy_um, scanner_vel_um_s))``, checked: the start is
+    the record's first row where a record is given; a record not given is None."""
     if slices > 1 and starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
         raise ConfigError(
             "starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at every tick"
@@ -331,119 +391,83 @@ def lever_pass(
     if scanner_vel_um_s is not None:
         scanner_vel_um_s = np.asarray(scanner_vel_um_s, dtype=float)
         start_vel_um_s = scanner_vel_um_s[0]
+    return (start_xy_um, start_vel_um_s), (scanner_xy_um, scanner_vel_um_s)
+
+
+def _replay_stage(config, stage, contact, u, start, record, replayed):
+    """The replay's stage (``stage``, else the reduced contact model or the stock stage) and the scanner
+    states at every tick: the serial replay's when ``replayed``, else the ``record`` (or None)."""
     st = stage if stage is not None else Stage(config, scene="lever")
     if not st.has_lever:
         raise ConfigError("lever_pass needs a stage with the lever")
-    if starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced")):
-        scanner_xy_um, scanner_vel_um_s = replay_scanner_states(st, u, start_xy_um, start_vel_um_s)
+    xy, vel = replay_scanner_states(st, u, *start) if replayed else record
     if stage is None and contact == "reduced":
         reach = None
-        if scanner_xy_um is not None:
-            reach = float(np.max(np.hypot(scanner_xy_um[:, 0], scanner_xy_um[:, 1]))) + REACH_MARGIN_UM
+        if xy is not None:
+            reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM
         st = reduced_contact_stage(config, reach)
-    st.set_acquisition(sample_hz)
-    m = st.model
-    ns, every = st.substeps, st.acq_steps
-    fs = st.fs_hz
-    overlap_ticks = int(round(overlap_s * fs)) if slices > 1 else 0
-    plan = slice_plan(n, slices, overlap_ticks)
+    return st, xy, vel
 
-    # initial state of every slice: scanner from the replay states (or the record), lever resting
-    spec = st.state_spec
-    nstate = mujoco.mj_stateSize(m, spec)
-    init = np.empty((slices, nstate))
+
+def _slice_starts(st, u, plan, start, xy_um, vel_um_s) -> np.ndarray:
+    """MuJoCo state at the start of every slice: the scanner from the replay states (or the record,
+    or ``start`` at tick 0), the lever resting; each slice counts its own time."""
+    m, spec = st.model, st.state_spec
+    init = np.empty((len(plan), mujoco.mj_stateSize(m, spec)))
     for k, (s0, _, _) in enumerate(plan):
-        xy = start_xy_um if s0 == 0 or scanner_xy_um is None else scanner_xy_um[s0]
-        vel = start_vel_um_s if s0 == 0 or scanner_vel_um_s is None else scanner_vel_um_s[s0]
+        xy = start[0] if s0 == 0 or xy_um is None else xy_um[s0]
+        vel = start[1] if s0 == 0 or vel_um_s is None else vel_um_s[s0]
         st.reset(xy)
         st.data.ctrl[st.act[0]], st.data.ctrl[st.act[1]] = u[s0]
         st.data.qvel[st.dadr["x"]] = vel[0] * 1e-3  # µm/s -> µm/ms
         st.data.qvel[st.dadr["y"]] = vel[1] * 1e-3
         mujoco.mj_forward(m, st.data)
         mujoco.mj_getState(m, st.data, init[k], spec)
-        init[k, 0] = 0.0  # each slice counts its own time
+        init[k, 0] = 0.0
+    return init
 
-    # voltage held before each tick (tick 0: the static voltage the stage was reset with)
+
+def _held_before(st, u, start_xy_um) -> np.ndarray:
+    """Voltage held before each tick (V); tick 0: the static voltage the stage is reset with (it is reset)."""
     st.reset(start_xy_um)
-    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
-    # the windowed passes step the serial replay (its scanner states are computed for them)
-    replay = LeverReplay(st, u, u_prev, scanner_xy_um, scanner_vel_um_s, init[0]) if stepping != "dense" else None
-    choice = None
-    if stepping == "auto":
-        choice = choose_stepping(replay, max_tol_nm=quasi_static_max_nm, margin_nm=event_margin_nm, threads=threads)
-        stepping = choice.stepping
-    planned = choice.planned if choice is not None else None  # auto planned the windows to decide
-    # under auto, a lever that rests too rarely (its windows stepping more than the whole pass) goes dense
-    budget = None if choice is None else 1.0
-    try:
-        if stepping == "events":
-            res = _events(
-                replay, threads, progress, on_block, settle_nm, event_margin_nm, planned, max_stepped_fraction=budget
-            )
-            res.auto = choice
-            return res
-        if stepping == "quasi-static":
-            res = _quasi_static(
-                replay,
-                threads,
-                progress,
-                on_block,
-                settle_nm,
-                event_margin_nm,
-                quasi_static_rms_nm,
-                quasi_static_max_nm,
-                planned,
-                budget,
-            )
-            res.auto = choice
-            return res
-    except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs instead
-        if choice is None:
-            raise SimulationError(str(exc), exc.time_s, partial=None) from None
-        warnings.warn(
-            f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead "
-            f"(lever_stepping='dense')",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        stepping, fell_back = "dense", True
-    else:
-        fell_back = False
-    n_steps = [(b - s0) * ns for (s0, _, b) in plan]
-    max_steps = max(n_steps)
-    if fell_back and progress is not None:
+    return np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+
+
+def _dense_instead(exc: NoRest, choice, st, progress) -> None:
+    """Auto's fallback from a windowed pass whose lever does not rest: warn, restart the progress
+    (raise SimulationError when the stepping was not auto's choice)."""
+    if choice is None:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    warnings.warn(
+        f"{exc}; stepping every physics step ({st.config.physics.contact_dt_us:g} µs) instead (lever_stepping='dense')",
+        RuntimeWarning,
+        stacklevel=3,  # lever_pass's caller
+    )
+    if progress is not None:
         progress.restart("lever + contact pass (dense)")  # the given-up pass may have stepped (and shown) windows
-    qx, qy = st.state_q["x"], st.state_q["y"]
-    datas = [mujoco.MjData(m) for _ in range(threads)]
-    # per-slice output at the acquisition steps (global step index multiple of `every`)
-    outs = [[] for _ in range(slices)]
+
+
+def _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block) -> LeverPassResult:
+    """Every physics step of every slice through ``mujoco.rollout`` in blocks, stitched into one result
+    (``complete`` False and ``message`` set when a state went non-finite)."""
+    n_steps = [(b - s0) * st.substeps for (s0, _, b) in plan]
+    max_steps = max(n_steps)
+    datas = [mujoco.MjData(st.model) for _ in range(threads)]
+    outs = [[] for _ in plan]  # per-slice rows at the acquisition steps (global step index multiple of `every`)
     state = init.copy()
     done = 0
     complete, message = True, ""
     while done < max_steps:
         nb = min(block_steps, max_steps - done)
-        ctrl = np.zeros((slices, nb, m.nu))
-        for k, (s0, _, b) in enumerate(plan):
-            steps = np.arange(done, done + nb)
-            tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
-            v = held_voltages(u, u_prev, tick, steps % ns == 0 if st.blend_first_substep else None)
-            ctrl[k, :, st.act[0]] = v[:, 0]
-            ctrl[k, :, st.act[1]] = v[:, 1]
         states, _ = rollout.rollout(
-            m, datas if threads > 1 else datas[0], state, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+            st.model,
+            datas if threads > 1 else datas[0],
+            state,
+            _block_controls(st, u, u_prev, plan, done, nb),
+            control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
         )
-        for k, (s0, _, b) in enumerate(plan):
-            local = np.arange(done + 1, done + nb + 1)  # step count after each row
-            glob = local + s0 * ns
-            keep = (glob % every == 0) & (local <= n_steps[k])
-            rows = states[k, keep]
-            defl_um = st.deflection_from_states_nm(rows) * 1e-3  # the optical lever's reading
-            tip_um = st.tip_deflection_from_states_um(rows)
-            outs[k].append(np.column_stack([glob[keep], rows[:, qx], rows[:, qy], defl_um, tip_um]))
-            if on_block is not None and len(rows):
-                sel = (glob[keep] > plan[k][1] * ns) & (glob[keep] <= plan[k][2] * ns)
-                on_block(glob[keep][sel] // every, defl_um[sel] * 1e3)
-            if not np.all(np.isfinite(rows)):
+        for k, sl in enumerate(plan):
+            if not _keep_block_rows(st, sl, states[k], done, n_steps[k], outs[k], on_block):
                 complete, message = False, f"non-finite lever-pass state in slice {k}"
         state = states[:, -1].copy()
         done += nb
@@ -451,16 +475,61 @@ def lever_pass(
             progress.fraction(done, max_steps)
         if not complete:
             break
+    rows = _stitch_slices(st, init[0], plan, outs)
+    return LeverPassResult(
+        t_s=rows[:, 0] * (1.0 / (st.fs_hz * st.substeps)),
+        true_um=rows[:, 1:3].copy(),
+        deflection_nm=rows[:, 3] * 1e3,
+        sample_hz=st.sample_hz,
+        slices=len(plan),
+        complete=complete,
+        message=message,
+        tip_deflection_nm=rows[:, 4] * 1e3 if st.lever_chain is not None else None,
+    )
 
-    # stitch: sample 0 from slice 0's initial state, then each slice's kept ticks
+
+def _block_controls(st, u, u_prev, plan, done: int, nb: int) -> np.ndarray:
+    """Controls (slices, nb, nu) of every slice for physics steps [done, done + nb) of its own count."""
+    ns = st.substeps
+    ctrl = np.zeros((len(plan), nb, st.model.nu))
+    for k, (s0, _, b) in enumerate(plan):
+        steps = np.arange(done, done + nb)
+        tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
+        v = held_voltages(u, u_prev, tick, steps % ns == 0 if st.blend_first_substep else None)
+        ctrl[k, :, st.act[0]] = v[:, 0]
+        ctrl[k, :, st.act[1]] = v[:, 1]
+    return ctrl
+
+
+def _keep_block_rows(st, sl, states, done: int, n_steps: int, out: list, on_block) -> bool:
+    """Append one slice's rows ``[global step, q_x, q_y, reading, tip]`` (µm) at the acquisition steps of a
+    block to ``out``, tell ``on_block`` its kept samples; False when a state is non-finite."""
+    s0, a, b = sl
+    ns, every = st.substeps, st.acq_steps
+    local = np.arange(done + 1, done + len(states) + 1)  # step count after each row
+    glob = local + s0 * ns
+    keep = (glob % every == 0) & (local <= n_steps)
+    rows = states[keep]
+    defl_um = st.deflection_from_states_nm(rows) * 1e-3  # the optical lever's reading
+    tip_um = st.tip_deflection_from_states_um(rows)
+    out.append(np.column_stack([glob[keep], rows[:, st.state_q["x"]], rows[:, st.state_q["y"]], defl_um, tip_um]))
+    if on_block is not None and len(rows):
+        sel = (glob[keep] > a * ns) & (glob[keep] <= b * ns)
+        on_block(glob[keep][sel] // every, defl_um[sel] * 1e3)
+    return bool(np.all(np.isfinite(rows)))
+
+
+def _stitch_slices(st, first_state, plan, outs) -> np.ndarray:
+    """Sample 0 from slice 0's initial state, then each slice's kept ticks: rows as :func:`_keep_block_rows`."""
+    ns, qx, qy = st.substeps, st.state_q["x"], st.state_q["y"]
     first_row = np.array(
         [
             [
                 0,
-                init[0, qx],
-                init[0, qy],
-                st.deflection_from_states_nm(init[0]) * 1e-3,
-                st.tip_deflection_from_states_um(init[0]),
+                first_state[qx],
+                first_state[qy],
+                st.deflection_from_states_nm(first_state) * 1e-3,
+                st.tip_deflection_from_states_um(first_state),
             ]
         ]
     )
@@ -469,18 +538,4 @@ def lever_pass(
         rows = np.concatenate(outs[k]) if outs[k] else np.empty((0, 5))
         sel = (rows[:, 0] > a * ns) & (rows[:, 0] <= b * ns)
         pieces.append(rows[sel])
-    allrows = np.concatenate(pieces)
-    res = LeverPassResult(
-        t_s=allrows[:, 0] * (1.0 / (fs * ns)),
-        true_um=allrows[:, 1:3].copy(),
-        deflection_nm=allrows[:, 3] * 1e3,
-        sample_hz=st.sample_hz,
-        slices=slices,
-        complete=complete,
-        message=message,
-        tip_deflection_nm=allrows[:, 4] * 1e3 if st.lever_chain is not None else None,
-    )
-    res.auto = choice  # what auto chose (dense, or events before a tip that never rested)
-    if not complete:
-        raise SimulationError(message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
-    return res
+    return np.concatenate(pieces)
