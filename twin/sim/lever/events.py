@@ -767,10 +767,48 @@ def event_lever_pass(
         steps: a lever that rests that rarely is stepped more cheaply everywhere
         (``lever_stepping = "auto"`` passes 1). None: no limit.
     """
-    stage, xy_um, vel_um_s, first_state = replay.stage, replay.xy_um, replay.vel_um_s, replay.first_state
-    m = stage.model
-    n = replay.n_ticks
-    ns, every = stage.substeps, stage.acq_steps
+    stage = replay.stage
+    ns = stage.substeps
+    _check_window_options(ns, settle_nm, margin_nm, cell_steps, merge_gap_cells, extend_cells)
+    cs = int(cell_steps)
+    end_step = (replay.n_ticks - 1) * ns
+    rest = _settled_rest_states(stage, settle_nm)
+    wins, level, sd_tick_nm = (
+        planned if planned is not None else planned_windows(stage, replay.xy_um, margin_nm, cs, merge_gap_cells)
+    )
+    wins = _windows_to_step(wins, window_filter)
+    plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
+    plan.planned_steps = sum(b - a for a, b in wins)
+    maps = _in_tick_maps(stage, cs)
+    wm = _pruned_window_models(replay, margin_nm) if window_models else None
+    stepper = WindowStepper(replay, maps, rest, level, cs, wm, plan, progress=progress, on_block=on_block)
+    seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
+    stepper.run(
+        seg,
+        threads=threads,
+        batch=batch or 4,
+        chunk_steps=chunk_steps,
+        settle_nm=settle_nm,
+        extend_steps=extend_cells * cs,
+        merge_gap_steps=merge_gap_cells * cs,
+        end_step=end_step,
+        max_stepped_steps=_stepped_steps_budget(max_stepped_fraction, end_step),
+    )
+    return _assemble_samples(replay, seg, plan, sd_tick_nm, fill if fill is not None else _rest_fill(rest), on_block)
+
+
+def _check_window_options(ns: int, settle_nm, margin_nm, cell_steps, merge_gap_cells, extend_cells) -> None:
+    """Raise :class:`ConfigError` for an option of :func:`event_lever_pass` out of range.
+
+    Parameters
+    ----------
+    ns : int
+        Physics steps per tick (``cell_steps`` must divide them).
+    settle_nm, margin_nm : float
+        Rest tolerance (> 0 nm) and window margin (>= 0 nm).
+    cell_steps, merge_gap_cells, extend_cells : int
+        As :func:`event_lever_pass` (>= 1, >= 0, >= 1).
+    """
     require_finite_positive("settle_nm", settle_nm, "nm")
     if not (math.isfinite(margin_nm) and margin_nm >= 0):
         raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
@@ -779,9 +817,18 @@ def event_lever_pass(
     for name, v in (("merge_gap_cells", merge_gap_cells), ("extend_cells", extend_cells)):
         if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_cells" else 0)):
             raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_cells' else 0}, got {v!r}")
-    batch = batch or 4
-    cs = int(cell_steps)
-    end_step = (n - 1) * ns
+
+
+def _settled_rest_states(stage, settle_nm: float) -> dict:
+    """:func:`rest_states` of the stage; raises :class:`NoRest` when the tip drifts more than ``settle_nm``.
+
+    Parameters
+    ----------
+    stage : Stage
+        stage with the lever (``scene="lever"``) with a sample of square pillars; it is reset.
+    settle_nm : float
+        The rest tolerance (nm) of the pass.
+    """
     rest, drift_nm = rest_states(stage)
     if drift_nm > settle_nm:
         raise NoRest(
@@ -789,81 +836,128 @@ def event_lever_pass(
             f"settle_nm = {settle_nm:g} nm): the event-driven pass does not apply",
             0.0,
         )
-    wins, level, sd_tick_nm = (
-        planned if planned is not None else planned_windows(stage, xy_um, margin_nm, cs, merge_gap_cells)
-    )
+    return rest
+
+
+def _windows_to_step(wins, window_filter=None) -> list[list[int]]:
+    """Copies of the planned windows [a, b] (physics steps) that ``window_filter`` keeps (default all).
+
+    Parameters
+    ----------
+    wins : list of [a, b]
+        The planned windows (:func:`planned_windows`).
+    window_filter : callable, optional
+        As :func:`event_lever_pass`.
+    """
     wins = [list(w) for w in wins]
     if window_filter is not None:
         wins = [wins[i] for i in sorted({int(i) for i in window_filter(wins)})]
-    plan = EventPlan(total_steps=end_step, rest_nm=(rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3))
-    plan.planned_steps = sum(b - a for a, b in wins)
+    return wins
 
+
+def _in_tick_maps(stage, cell_steps: int) -> dict:
+    """In-tick offset j -> :func:`twin.model.step_maps.substep_map` of the scanner, at every cell boundary.
+
+    Parameters
+    ----------
+    stage : Stage
+        The replay's stage (``substeps`` physics steps per tick).
+    cell_steps : int
+        Physics steps per cell (divides the steps per tick).
+    """
     phi, gam = scanner_step_map(stage)
-    maps = {j: substep_map(phi, gam, j, stage.blend_first_substep) for j in range(0, ns, cs)}
-    wm = None
-    if window_models:
-        # motion over one tick, bounded from the ticks' speeds (|vx| + |vy|, +25 %: the speed
-        # changes little within a 50 µs tick)
-        tick_nm = 1.25 * float(np.max(np.abs(vel_um_s[:, 0]) + np.abs(vel_um_s[:, 1]))) / stage.fs_hz * 1e3
-        band = reach_nm(stage) + contact_margin_nm(m) + margin_nm + tick_nm
-        wm = WindowModels(stage, band)
-        if not (wm.applies and wm.n_pillars):
-            wm = None
-    stepper = WindowStepper(replay, maps, rest, level, cs, wm, plan, progress=progress, on_block=on_block)
-    seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
+    return {j: substep_map(phi, gam, j, stage.blend_first_substep) for j in range(0, stage.substeps, cell_steps)}
+
+
+def _pruned_window_models(replay: LeverReplay, margin_nm: float) -> WindowModels | None:
+    """Per-window models with the pillars a window can touch, or None where they do not apply.
+
+    The band is the edge-contact reach, the contact margin, ``margin_nm`` and the motion over
+    one tick, bounded from the ticks' speeds (|vx| + |vy|, +25 %: the speed changes little within
+    a 50 µs tick).
+
+    Parameters
+    ----------
+    replay : LeverReplay
+        The serial replay (its stage and scanner velocities).
+    margin_nm : float
+        As :func:`event_lever_pass` (nm).
+    """
+    stage, vel = replay.stage, replay.vel_um_s
+    tick_nm = 1.25 * float(np.max(np.abs(vel[:, 0]) + np.abs(vel[:, 1]))) / stage.fs_hz * 1e3
+    band = reach_nm(stage) + contact_margin_nm(stage.model) + margin_nm + tick_nm
+    wm = WindowModels(stage, band)
+    return wm if wm.applies and wm.n_pillars else None
+
+
+def _stepped_steps_budget(max_stepped_fraction: float | None, end_step: int) -> int | None:
+    """The most physics steps the windows may take (None: no limit), checked.
+
+    Parameters
+    ----------
+    max_stepped_fraction : float or None
+        As :func:`event_lever_pass` (> 0).
+    end_step : int
+        The physics steps of the whole pass.
+    """
     if max_stepped_fraction is not None and not (math.isfinite(max_stepped_fraction) and max_stepped_fraction > 0):
         raise ConfigError(f"max_stepped_fraction must be > 0, got {max_stepped_fraction}")
-    budget = None if max_stepped_fraction is None else int(max_stepped_fraction * end_step)
-    stepper.run(
-        seg,
-        threads=threads,
-        batch=batch,
-        chunk_steps=chunk_steps,
-        settle_nm=settle_nm,
-        extend_steps=extend_cells * cs,
-        merge_gap_steps=merge_gap_cells * cs,
-        end_step=end_step,
-        max_stepped_steps=budget,
-    )
-    qx, qy = stage.state_q["x"], stage.state_q["y"]
+    return None if max_stepped_fraction is None else int(max_stepped_fraction * end_step)
 
-    # -- assemble all acquisition samples -------------------------------------------------
-    m_samples = end_step // every + 1
-    gsteps = np.arange(m_samples) * every
-    # every sample first from the replay and the face under the tip (rest state, or ``fill``);
-    # the samples of the stepped windows then overwrite theirs
-    if every % ns == 0:  # acquisition on ticks (the default): the replayed states themselves
-        true = xy_um[:: every // ns][:m_samples].copy()
-    else:
-        true = replay_positions(replay, gsteps)
-    k, off = np.divmod(gsteps, ns)
-    on_tick = off == 0
-    sd_nm = np.empty(m_samples)
-    sd_nm[on_tick] = sd_tick_nm[k[on_tick]]  # computed for the plan
-    if not on_tick.all():
-        sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true[~on_tick])
-    if fill is None:  # the rest state of the face under the tip
-        floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
 
-        def fill(true_um, sd):
-            return np.where(sd < 0, top_nm, floor_nm)
+def _rest_fill(rest: dict):
+    """The default ``fill`` of :func:`event_lever_pass`: the rest deflection (nm) of the face under the tip.
 
-    defl = np.asarray(fill(true, sd_nm), dtype=float)
+    Parameters
+    ----------
+    rest : dict
+        :data:`FLOOR` / :data:`TOP` -> :class:`RestState` (:func:`rest_states`).
+    """
+    floor_nm, top_nm = rest[FLOOR][0] * 1e3, rest[TOP][0] * 1e3
+
+    def fill(true_um, sd):
+        return np.where(sd < 0, top_nm, floor_nm)
+
+    return fill
+
+
+def _assemble_samples(replay: LeverReplay, seg, plan: EventPlan, sd_tick_nm: np.ndarray, fill, on_block=None):
+    """All acquisition samples of the pass; returns ``(global_step, true_um, deflection_nm, plan)``.
+
+    Every sample first from the replay and ``fill`` (the face under the tip); the samples of
+    the stepped windows then overwrite theirs, and sample 0 is the first state's. Sets the
+    plan's ``windows``, ``covered`` and ``tip_nm``; ``on_block`` is told the samples outside
+    the windows.
+
+    Parameters
+    ----------
+    replay : LeverReplay
+        The serial replay.
+    seg : list of Window
+        The stepped windows (:meth:`WindowStepper.run`).
+    plan : EventPlan
+        The pass's plan (``total_steps`` set).
+    sd_tick_nm : (n,) array
+        Signed footprint distance of the tip at every tick (nm, :func:`planned_windows`).
+    fill : callable
+        ``fill(true_um (k, 2), sd_nm (k,))`` -> deflection (nm) outside the windows.
+    on_block : callable, optional
+        As :func:`event_lever_pass`.
+    """
+    stage = replay.stage
+    gsteps = np.arange(plan.total_steps // stage.acq_steps + 1) * stage.acq_steps
+    true = _sample_positions(replay, gsteps)
+    defl = np.asarray(fill(true, _sample_footprint_distance_nm(stage, gsteps, true, sd_tick_nm)), dtype=float)
     tip = defl.copy()  # outside the windows the lever is static: the reading is the tip (its calibration)
-    covered = np.zeros(m_samples, dtype=bool)
+    covered = np.zeros(len(gsteps), dtype=bool)
     for w in seg:
-        if not w.alive:
-            continue
-        rows = np.concatenate(w.rows) if w.rows else np.empty((0, 5))
-        j = (rows[:, 0] // every).astype(np.int64)
-        true[j] = rows[:, 1:3]
-        defl[j] = rows[:, 3] * 1e3
-        tip[j] = rows[:, 4] * 1e3
-        covered[j] = True
-        plan.windows.append([w.a / ns, w.b / ns])
-    true[0] = first_state[[qx, qy]]
-    defl[0] = float(stage.deflection_from_states_nm(first_state))
-    tip[0] = float(stage.tip_deflection_from_states_um(first_state)) * 1e3
+        if w.alive:
+            _keep_window_samples(stage, w, true, defl, tip, covered)
+            plan.windows.append([w.a / stage.substeps, w.b / stage.substeps])
+    first = replay.first_state
+    true[0] = first[[stage.state_q["x"], stage.state_q["y"]]]
+    defl[0] = float(stage.deflection_from_states_nm(first))
+    tip[0] = float(stage.tip_deflection_from_states_um(first)) * 1e3
     covered[0] = True
     plan.covered = covered
     plan.tip_nm = tip if stage.lever_chain is not None else None
@@ -872,6 +966,67 @@ def event_lever_pass(
         if len(quiet):
             on_block(quiet, defl[quiet])
     return gsteps, true, defl, plan
+
+
+def _sample_positions(replay: LeverReplay, gsteps: np.ndarray) -> np.ndarray:
+    """Scanner displacement (µm, (m, 2)) of the serial replay at the acquisition steps ``gsteps``.
+
+    Parameters
+    ----------
+    replay : LeverReplay
+        The serial replay.
+    gsteps : (m,) int array
+        Global physics steps of the samples (multiples of ``stage.acq_steps``, from 0).
+    """
+    every, ns = replay.stage.acq_steps, replay.stage.substeps
+    if every % ns == 0:  # acquisition on ticks (the default): the replayed states themselves
+        return replay.xy_um[:: every // ns][: len(gsteps)].copy()
+    return replay_positions(replay, gsteps)
+
+
+def _sample_footprint_distance_nm(stage, gsteps: np.ndarray, true_um: np.ndarray, sd_tick_nm: np.ndarray) -> np.ndarray:
+    """Signed footprint distance (nm) of the tip at the samples: the ticks' (computed for the plan) on ticks.
+
+    Parameters
+    ----------
+    stage : Stage
+        The replay's stage.
+    gsteps : (m,) int array
+        Global physics steps of the samples.
+    true_um : (m, 2) array
+        Scanner displacement at the samples (µm).
+    sd_tick_nm : (n,) array
+        The distance at every tick (nm).
+    """
+    k, off = np.divmod(gsteps, stage.substeps)
+    on_tick = off == 0
+    sd_nm = np.empty(len(gsteps))
+    sd_nm[on_tick] = sd_tick_nm[k[on_tick]]
+    if not on_tick.all():
+        sd_nm[~on_tick] = tick_footprint_distance_nm(stage, true_um[~on_tick])
+    return sd_nm
+
+
+def _keep_window_samples(stage, w, true_um, defl_nm, tip_nm, covered) -> None:
+    """Overwrite the samples of one stepped window with its rows (in place) and flag them covered.
+
+    Parameters
+    ----------
+    stage : Stage
+        The replay's stage (``acq_steps``).
+    w : Window
+        The window, stepped.
+    true_um, defl_nm, tip_nm : arrays, shape (m, 2), (m,), (m,)
+        Scanner displacement (µm), reading and tip deflection (nm) of all samples.
+    covered : (m,) bool array
+        Samples computed by MuJoCo in a window.
+    """
+    rows = np.concatenate(w.rows) if w.rows else np.empty((0, 5))
+    j = (rows[:, 0] // stage.acq_steps).astype(np.int64)
+    true_um[j] = rows[:, 1:3]
+    defl_nm[j] = rows[:, 3] * 1e3
+    tip_nm[j] = rows[:, 4] * 1e3
+    covered[j] = True
 
 
 def replay_positions(replay: LeverReplay, gsteps: np.ndarray) -> np.ndarray:
