@@ -120,25 +120,10 @@ def lever_pass_distributed(
     """
     u = np.asarray(u_v, dtype=float)
     n = len(u)
-    if u.ndim != 2 or u.shape[1] != 2 or n < 3 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}")
-    if stepping not in ("dense", "events"):
-        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
-    if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
-        raise ConfigError(
-            f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, {contact!r}"
-        )
-    for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
-        if arr is not None and np.asarray(arr).shape != (n, 2):
-            raise ConfigError(f"{name} must have shape ({n}, 2)")
-    if starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
-        raise ConfigError("starts='record' needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
+    _check_options(u, stepping, starts, contact, scanner_xy_um, scanner_vel_um_s)
     if slices is None:
         slices = 2 * max(1, len(client.scheduler_info().get("workers", {})))
-    if not (isinstance(slices, int) and 1 <= slices <= (n - 1) // 2):
-        raise ConfigError(f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}")
-    if not (math.isfinite(overlap_s) and overlap_s >= 0):
-        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    _check_slicing(n, slices, overlap_s)
     start_xy = np.asarray(scanner_xy_um, dtype=float)[0] if scanner_xy_um is not None else np.asarray(start_xy_um)
     start_vel = (
         np.asarray(scanner_vel_um_s, dtype=float)[0] if scanner_vel_um_s is not None else np.asarray(start_vel_um_s)
@@ -168,7 +153,38 @@ def lever_pass_distributed(
         )
         for (s0, _, b) in plan
     ]
-    parts = client.gather(futures)
+    return _stitch_slices(plan, client.gather(futures), fs, ns, stepping)
+
+
+def _check_options(u, stepping, starts, contact, scanner_xy_um, scanner_vel_um_s) -> None:
+    """Raise :class:`ConfigError` for a drive, an option or a scanner record out of range."""
+    n = len(u)
+    if u.ndim != 2 or u.shape[1] != 2 or n < 3 or not np.all(np.isfinite(u)):
+        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}")
+    if stepping not in ("dense", "events"):
+        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
+    if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
+        raise ConfigError(
+            f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, {contact!r}"
+        )
+    for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
+        if arr is not None and np.asarray(arr).shape != (n, 2):
+            raise ConfigError(f"{name} must have shape ({n}, 2)")
+    if starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
+        raise ConfigError("starts='record' needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
+
+
+def _check_slicing(n: int, slices, overlap_s: float) -> None:
+    """Raise :class:`ConfigError` for a slice count or an overlap (s) out of range for ``n`` ticks."""
+    if not (isinstance(slices, int) and 1 <= slices <= (n - 1) // 2):
+        raise ConfigError(f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}")
+    if not (math.isfinite(overlap_s) and overlap_s >= 0):
+        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+
+
+def _stitch_slices(plan, parts, fs: float, ns: int, stepping: str) -> LeverPassResult:
+    """The slices' kept samples (ticks (a, b] of each, and t = 0 of the first) as one LeverPassResult
+    (``fs``: the controller rate, Hz; ``ns``: physics steps per tick)."""
     t_all, xy_all, d_all = [], [], []
     for k, ((s0, a, b), (t, pxy, d, _)) in enumerate(zip(plan, parts)):
         step = np.round(t * (fs * ns)).astype(np.int64) + s0 * ns  # global physics-step index
@@ -183,6 +199,6 @@ def lever_pass_distributed(
         np.concatenate(xy_all),
         np.concatenate(d_all),
         parts[0][3],
-        slices=slices,
+        slices=len(plan),
         stepping=stepping,
     )
