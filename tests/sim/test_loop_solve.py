@@ -160,10 +160,10 @@ def test_nonlinear_model_is_detected_and_falls_back(edit, spiral):
         runner.run(ref, method="linear")
 
 
-def test_full_tier_is_never_linear():
+def test_the_lever_scene_is_never_linear():
     stage = Stage(StageConfig(), scene="lever")
     tm = loop_solve.scanner_tick_map(stage)
-    assert not tm.linear and "full tier" in tm.reason
+    assert not tm.linear and "lever scene" in tm.reason
     ref = np.zeros((20, 2))
     runner = Runner(stage, DiscreteController(fs_hz=FS), show_progress=False)
     with warnings.catch_warnings():
