@@ -30,7 +30,7 @@ import numpy as np
 
 from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, require, require_finite_positive
-from twin.core.plugins import load_factory
+from twin.core.user_code import load_factory
 from twin.model.lti import simulate
 
 from .discrete import DiscreteController

@@ -40,7 +40,7 @@ import numpy as np
 from twin.core.lazy import lazy_import
 from twin.core.config import param, section
 from twin.core.errors import ConfigError, SimulationError, require, require_finite_positive
-from twin.core.plugins import load_factory
+from twin.core.user_code import load_factory
 
 from .design import bandwidth_hz, margins
 

@@ -176,7 +176,7 @@ def test_samples_of_installed_packages_come_from_entry_points(tmp_path, monkeypa
         "entry_points",
         lambda **kw: [ep] if kw.get("group") == samples.ENTRY_POINT_GROUP else real(**kw),
     )
-    monkeypatch.setattr(samples, "_entry_points_loaded", False)
+    monkeypatch.setattr(samples.SAMPLES, "entry_points_loaded", False)
     try:
         assert "fine" in samples.sample_names()
         cfg = samples.with_sample(StageConfig(), "fine", {"period_um": 2.0})

@@ -268,7 +268,7 @@ def test_patterns_of_installed_packages_come_from_entry_points(tmp_path, monkeyp
         "entry_points",
         lambda **kw: [ep] if kw.get("group") == registry.ENTRY_POINT_GROUP else real(**kw),
     )
-    monkeypatch.setattr(registry, "_entry_points_loaded", False)
+    monkeypatch.setattr(registry.PATTERNS, "entry_points_loaded", False)
     try:
         assert "wide-raster" in registry.pattern_names()
         tr = registry.make_pattern("wide-raster", radius_um=1.0, curves=4, fs_hz=2000.0)

@@ -54,7 +54,7 @@ from typing import Any
 
 from twin.core import config as _config
 from twin.core import collector
-from twin.core.plugins import import_module_or_file
+from twin.core.user_code import import_module_or_file
 from twin.core.errors import ConfigError, SimulationError
 from twin.core.versions import run_versions
 from twin.io.rerun.decimate import RECORD_RATE_HZ
@@ -134,7 +134,7 @@ def default_out_dir(name: str) -> Path:
 def import_plugin(name: str):
     """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
     folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
-    cannot be imported (:func:`twin.core.plugins.import_module_or_file`).
+    cannot be imported (:func:`twin.core.user_code.import_module_or_file`).
 
     Parameters
     ----------

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from twin.core.errors import ConfigError, suggestion
-from twin.core.plugins import is_file_name, load_file
+from twin.core.user_code import is_file_name, load_file
 from twin.core.resources import data_dir
 
 

@@ -1,4 +1,4 @@
-"""The sample door: what a sample is, and a registry of named samples.
+"""The sample registry: what a sample is, and the registry of named samples (a :class:`twin.core.registry.Registry`).
 
 A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object with
 
@@ -48,8 +48,8 @@ import numpy as np
 
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
-from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
 from twin.core.parameters import StageConfig, TGQ1Config
+from twin.core.registry import Registry, first_doc_line
 from twin.io.heightmaps import SUFFIXES as HEIGHTMAP_FILE_SUFFIXES
 from twin.model.grating import TGQ1Grating
 from twin.model.heightmap import HeightMapConfig, HeightMapSample
@@ -116,14 +116,10 @@ class SampleEntry:
     description: str
 
 
-_REGISTRY: dict[str, SampleEntry] = {}
-_entry_points_loaded = False
-
-
 def register_sample(
     name: str, factory: Callable[[Any], Any], config_class: type, *, replace: bool = False
 ) -> SampleEntry:
-    """Register a sample under ``name``.
+    """Register a sample under ``name`` (in :data:`SAMPLES`).
 
     Parameters
     ----------
@@ -142,7 +138,7 @@ def register_sample(
     SampleEntry
         The registered entry.
     """
-    check_plugin_name("sample", name)
+    SAMPLES.check_free(name, factory, replace=replace)
     if not (isinstance(config_class, type) and dataclasses.is_dataclass(config_class)):
         raise ConfigError(f"sample {name!r}: config_class must be a dataclass")
     if not callable(getattr(config_class, "validate", None)):
@@ -153,14 +149,34 @@ def register_sample(
         raise ConfigError(f"sample {name!r}: every field of {config_class.__name__} needs a default ({exc})") from None
     if not callable(factory):
         raise ConfigError(f"sample {name!r}: the factory must be callable")
-    taken = [e.name for e in _REGISTRY.values() if e.config_class is config_class and e.name != name]
+    taken = [e.name for e in SAMPLES.registered() if e.config_class is config_class and e.name != name]
     if taken:
         raise ConfigError(f"sample {name!r}: {config_class.__name__} is already the configuration of {taken[0]!r}")
-    if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
-        raise ConfigError(f"a sample {name!r} is already registered (pass replace=True to replace it)")
-    entry = SampleEntry(name, factory, config_class, first_doc_line(factory))
-    _REGISTRY[name] = entry
-    return entry
+    return SAMPLES.register(name, SampleEntry(name, factory, config_class, first_doc_line(factory)), replace=replace)
+
+
+def _register_entry_point(ep, cls) -> None:
+    """Register the sample class of an entry point of :data:`ENTRY_POINT_GROUP` with its ``Config``.
+
+    Parameters
+    ----------
+    ep : importlib.metadata.EntryPoint
+        The entry point.
+    cls : type
+        The object it names: a sample class with a ``Config`` attribute (its configuration dataclass).
+    """
+    config_class = getattr(cls, "Config", None)
+    if config_class is None:
+        raise ConfigError(
+            f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute (its configuration dataclass)"
+        )
+    register_sample(ep.name, cls, config_class)
+
+
+#: the registry of samples: built-in, ``--plugin`` modules', and entry points' (on first need)
+SAMPLES: Registry[SampleEntry] = Registry(
+    "sample", ENTRY_POINT_GROUP, _register_entry_point, "twin.model.samples.register_sample"
+)
 
 
 def unregister_sample(name: str) -> None:
@@ -171,34 +187,16 @@ def unregister_sample(name: str) -> None:
     name : str
         The registered name.
     """
-    if name in BUILTIN:
-        raise ConfigError(f"the built-in sample {name!r} cannot be unregistered")
-    _REGISTRY.pop(name, None)
-
-
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    for ep, cls in entry_point_objects(ENTRY_POINT_GROUP, "sample", skip=_REGISTRY):
-        config_class = getattr(cls, "Config", None)
-        if config_class is None:
-            raise ConfigError(
-                f"sample {ep.name!r} from entry point {ep.value!r} has no Config attribute "
-                f"(its configuration dataclass)"
-            )
-        register_sample(ep.name, cls, config_class)
+    SAMPLES.unregister(name)
 
 
 def sample_names() -> list[str]:
     """Names of all registered samples (built-in, ``--plugin`` modules, entry points), sorted."""
-    _load_entry_points()
-    return sorted(_REGISTRY)
+    return SAMPLES.names()
 
 
 def get_sample(name: str) -> SampleEntry:
-    """The registered sample ``name``.
+    """The registered sample ``name`` (entry points are looked up on first use).
 
     Parameters
     ----------
@@ -209,15 +207,7 @@ def get_sample(name: str) -> SampleEntry:
     -------
     SampleEntry
     """
-    if name not in _REGISTRY:
-        _load_entry_points()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise ConfigError(
-            f"unknown sample {name!r}; registered: {', '.join(sample_names())} "
-            f"(add one with twin.model.samples.register_sample in a module given to --plugin)"
-        ) from None
+    return SAMPLES.get(name)
 
 
 def entry_for_config(config) -> SampleEntry:
@@ -228,8 +218,7 @@ def entry_for_config(config) -> SampleEntry:
     config : dataclass
         A sample configuration (``StageConfig.sample``).
     """
-    _load_entry_points()
-    for e in _REGISTRY.values():
+    for e in SAMPLES.entries():
         if type(config) is e.config_class:
             return e
     raise ConfigError(
@@ -327,7 +316,7 @@ def declared_metrics(sample) -> tuple[str | None, bool]:
     Parameters
     ----------
     sample : Sample
-        A sample of the door.
+        A sample (:class:`Sample`).
     """
     if pillars_of(sample) is not None:
         return "2d", True
@@ -345,7 +334,7 @@ def pillars_of(sample):
     Parameters
     ----------
     sample : Sample
-        A sample of the door.
+        A sample (:class:`Sample`).
     """
     return getattr(sample, "pillars", None)
 
@@ -358,7 +347,7 @@ def height_under_tip_nm(sample, scanner_x_um, scanner_y_um, tip_radius_nm: float
     Parameters
     ----------
     sample : Sample
-        A sample of the door.
+        A sample (:class:`Sample`).
     scanner_x_um, scanner_y_um : array_like
         Scanner displacements (µm).
     tip_radius_nm : float
@@ -372,5 +361,6 @@ BUILTIN = {
     "tgq1": register_sample("tgq1", TGQ1Grating, TGQ1Config),
     "heightmap": register_sample("heightmap", HeightMapSample, HeightMapConfig),
 }
+SAMPLES.mark_builtin(BUILTIN)
 #: file types ``--sample FILE`` takes as a height map (:data:`twin.io.heightmaps.SUFFIXES`)
 HEIGHT_MAP_SUFFIXES = HEIGHTMAP_FILE_SUFFIXES

@@ -1,4 +1,4 @@
-"""The scan-pattern door: a registry of named trajectory factories.
+"""The scan-pattern registry: named trajectory factories (a :class:`twin.core.registry.Registry`).
 
 A pattern is a factory ``(*, radius_um, curves, fs_hz, **params) -> Trajectory``: the scan
 radius (µm; half the side for a raster), the number of curves or lines N (the image's
@@ -25,8 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from twin.core.errors import ConfigError, require_finite_positive
-from twin.core.plugins import check_plugin_name, entry_point_objects, first_doc_line
+from twin.core.errors import ConfigError, require_choice, require_finite_positive
+from twin.core.registry import Registry, first_doc_line
 from twin.scan import patterns as laws
 from twin.scan.cycloid import DEFAULT_LINES, cycloid as cycloid_law
 from twin.scan.lissajous import DEFAULT_PHASE_RAD, lissajous as lissajous_law
@@ -119,14 +119,10 @@ class Pattern:
         return traj
 
 
-_REGISTRY: dict[str, Pattern] = {}
-_entry_points_loaded = False
-
-
 def register_pattern(
     name: str, factory: Callable[..., Trajectory], *, auto_shaping: str = "none", replace: bool = False
 ) -> Pattern:
-    """Register a scan pattern under ``name``.
+    """Register a scan pattern under ``name`` (in :data:`PATTERNS`).
 
     Parameters
     ----------
@@ -145,11 +141,8 @@ def register_pattern(
     Pattern
         The registered entry.
     """
-    check_plugin_name("pattern", name)
-    if auto_shaping not in AUTO_SHAPINGS:
-        raise ConfigError(f"auto_shaping must be one of {', '.join(AUTO_SHAPINGS)}, got {auto_shaping!r}")
-    if name in _REGISTRY and not replace and _REGISTRY[name].factory is not factory:
-        raise ConfigError(f"a scan pattern {name!r} is already registered (pass replace=True to replace it)")
+    PATTERNS.check_free(name, factory, replace=replace)
+    require_choice("auto_shaping", auto_shaping, AUTO_SHAPINGS)
     try:
         sig = inspect.signature(factory)
     except (TypeError, ValueError):
@@ -169,8 +162,26 @@ def register_pattern(
     entry = Pattern(
         name, factory, own, any(p.kind is p.VAR_KEYWORD for p in ps.values()), auto_shaping, first_doc_line(factory)
     )
-    _REGISTRY[name] = entry
-    return entry
+    return PATTERNS.register(name, entry, replace=replace)
+
+
+def _register_entry_point(ep, factory) -> None:
+    """Register the factory of an entry point of :data:`ENTRY_POINT_GROUP` under the entry point's name.
+
+    Parameters
+    ----------
+    ep : importlib.metadata.EntryPoint
+        The entry point.
+    factory : callable
+        The object it names: a pattern factory.
+    """
+    register_pattern(ep.name, factory)
+
+
+#: the registry of scan patterns: built-in, ``--plugin`` modules', and entry points' (on first need)
+PATTERNS: Registry[Pattern] = Registry(
+    "scan pattern", ENTRY_POINT_GROUP, _register_entry_point, "twin.scan.register_pattern"
+)
 
 
 def unregister_pattern(name: str) -> None:
@@ -181,18 +192,7 @@ def unregister_pattern(name: str) -> None:
     name : str
         The registered name.
     """
-    if name in BUILTIN:
-        raise ConfigError(f"the built-in pattern {name!r} cannot be unregistered")
-    _REGISTRY.pop(name, None)
-
-
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    for ep, factory in entry_point_objects(ENTRY_POINT_GROUP, "scan pattern", skip=_REGISTRY):
-        register_pattern(ep.name, factory)
+    PATTERNS.unregister(name)
 
 
 def get_pattern(name: str) -> Pattern:
@@ -207,21 +207,12 @@ def get_pattern(name: str) -> Pattern:
     -------
     Pattern
     """
-    if name not in _REGISTRY:
-        _load_entry_points()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise ConfigError(
-            f"unknown scan pattern {name!r}; registered: {', '.join(pattern_names())} "
-            f"(add one with twin.scan.register_pattern in a module given to --plugin)"
-        ) from None
+    return PATTERNS.get(name)
 
 
 def pattern_names() -> list[str]:
     """Names of all registered patterns (built-in, ``--plugin`` modules, entry points), sorted."""
-    _load_entry_points()
-    return sorted(_REGISTRY)
+    return PATTERNS.names()
 
 
 def make_pattern(name: str, *, radius_um: float, curves: int, fs_hz: float, **params) -> Trajectory:
@@ -247,7 +238,7 @@ def make_pattern(name: str, *, radius_um: float, curves: int, fs_hz: float, **pa
     return get_pattern(name).make(radius_um=radius_um, curves=curves, fs_hz=fs_hz, **params)
 
 
-# -- the built-in patterns, registered through the same door ---------------------------------
+# -- the built-in patterns, registered in the same registry ---------------------------------
 def cav(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float) -> Trajectory:
     """Constant-angular-velocity spiral at ``freq_hz`` revolutions per second (paper eqs. 1-8).
 
@@ -414,3 +405,4 @@ BUILTIN = {
     "cycloid": register_pattern("cycloid", cycloid, auto_shaping="inversion"),
     "rosette": register_pattern("rosette", rosette, auto_shaping="inversion"),
 }
+PATTERNS.mark_builtin(BUILTIN)

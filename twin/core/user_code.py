@@ -1,5 +1,5 @@
 """Importing code a user names on the command line: a dotted module or a ``.py`` file
-(``--plugin``, ``--controller``), and the scenario scripts."""
+(``--plugin``, ``--controller``, ``z.controller``), and the scenario scripts."""
 
 from __future__ import annotations
 
@@ -76,66 +76,6 @@ def import_module_or_file(name: str, label: str, prefix: str = "afm_twin_plugin"
         raise
     except Exception as exc:  # the module's own error, named
         raise ConfigError(f"{label}: {type(exc).__name__}: {exc}") from None
-
-
-# -- what every registry of a door shares (twin.scan.registry, twin.model.samples) ----------------
-def check_plugin_name(kind: str, name) -> str:
-    """``name`` if it is a lower-case identifier (letters, digits, ``_``, ``-``), else :class:`ConfigError`.
-
-    Parameters
-    ----------
-    kind : str
-        What is named, for the message (``"pattern"``, ``"sample"``).
-    name : str
-        The name to register.
-    """
-    if not (
-        isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum() and name == name.lower()
-    ):
-        raise ConfigError(f"{kind} name must be a lower-case identifier, got {name!r}")
-    return name
-
-
-def entry_point_objects(group: str, kind: str, skip=()):
-    """Load the objects of the installed packages' entry points of ``group``; yields ``(ep, obj)``.
-
-    A plug-in that fails to load names itself in a :class:`ConfigError` instead of breaking the twin.
-
-    Parameters
-    ----------
-    group : str
-        The entry-point group, e.g. ``"afm_twin.patterns"``.
-    kind : str
-        What the group holds, for the message (``"scan pattern"``, ``"sample"``).
-    skip : container of str
-        Names already registered (not loaded again).
-    """
-    import importlib.metadata
-
-    for ep in importlib.metadata.entry_points(group=group):
-        if ep.name in skip:
-            continue
-        try:
-            obj = ep.load()
-        except Exception as exc:  # a broken plug-in names itself, it does not break the twin
-            raise ConfigError(
-                f"{kind} {ep.name!r} from entry point {ep.value!r} could not be loaded: {type(exc).__name__}: {exc}"
-            ) from None
-        yield ep, obj
-
-
-def first_doc_line(obj) -> str:
-    """The first line of ``obj``'s docstring ('' without one).
-
-    Parameters
-    ----------
-    obj : object
-        A function or class.
-    """
-    import inspect
-
-    doc = (inspect.getdoc(obj) or "").strip().splitlines()
-    return doc[0] if doc else ""
 
 
 def load_factory(spec: str, option: str, prefix: str, required: tuple[str, ...]):
