@@ -125,7 +125,7 @@ class ClosedLoopModel:
         self.plant = plant
         self.loop = loop
         self.fs_hz = float(fs_hz)
-        # a linear controller of the controller door (controllers.custom) replaces the built-in one
+        # a linear user controller (controllers.custom) replaces the built-in one
         self.controller = DiscreteController(loop, fs_hz) if controller is None else controller
         self.builtin = controller is None
         cl = closed_loop(plant, self.controller)

@@ -1,4 +1,4 @@
-"""The controller door: a user's own x/y position controller in the twin's loop.
+"""User controllers: a user's own x/y position controller in the twin's loop.
 
 A controller runs at the controller rate ``fs_hz`` and maps, at every tick, the reference
 and the sensor reading (µm, two axes each) to the two drive voltages (V). It can be
@@ -324,7 +324,7 @@ def as_controller(obj, fs_hz: float, name: str | None = None):
     return ObjectController(obj, fs_hz, name)
 
 
-#: built-in controllers of the door, by the name ``--controller`` takes
+#: built-in user-controller factories, by the name ``--controller`` takes
 BUILTIN_CONTROLLERS = {"internal-model": "controllers.internal_model:make"}
 
 

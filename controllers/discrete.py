@@ -245,7 +245,7 @@ class DiscreteController:
 
 def two_axis_ss(sx: control.StateSpace, sy: control.StateSpace) -> control.StateSpace:
     """Two per-axis controllers ([r, y] -> u each) as one: inputs [r_x, r_y, y_x, y_y] (µm),
-    outputs [u_x, u_y] (V), states of x then y (the controller door's form).
+    outputs [u_x, u_y] (V), states of x then y (a user controller's form, :mod:`controllers.custom`).
 
     Parameters
     ----------

@@ -24,7 +24,7 @@ the one that puts the loop's crossover at ``z.bandwidth_hz`` (refused, naming th
 allowed, when it breaks the margins). The same margin rule designs the x/y integrators
 (:mod:`controllers.design`).
 
-The **z door**: ``z.controller = "MODULE:FACTORY"`` (``--z-controller``), ``FACTORY(stage_config,
+A **user z controller**: ``z.controller = "MODULE:FACTORY"`` (``--z-controller``), ``FACTORY(stage_config,
 z_config, fs_hz)`` returns a discrete ``StateSpace`` (input e in nm, output u_z in V, the
 sign included: u_z = K e) or an object with ``reset_steady(u_hold_v)`` and
 ``step(error_nm) -> voltage_v`` (:func:`load_z_controller`). ``examples/z_controller.py`` is one.
@@ -69,7 +69,7 @@ class ZLoopConfig:
     min_gain_margin_db, min_phase_margin_deg : float
         The margins the design keeps (dB, deg).
     controller : str
-        ``MODULE:FACTORY`` of the z door; empty for the built-in PI.
+        ``MODULE:FACTORY`` of a user z controller; empty for the built-in PI.
     """
 
     setpoint_nm: float = param(
@@ -107,7 +107,7 @@ class ZLoopConfig:
         6.0, "dB", "the x/y design's gain margin (control-feasibility: GM >= 6 dB)", "choice"
     )
     min_phase_margin_deg: float = param(45.0, "deg", "the x/y design's phase margin (PM >= 45 deg)", "choice")
-    controller: str = param("", "", "MODULE:FACTORY of a z controller of the z door; empty = the built-in PI", "choice")
+    controller: str = param("", "", "MODULE:FACTORY of a user z controller; empty = the built-in PI", "choice")
 
     def validate(self) -> "ZLoopConfig":
         """Raise :class:`ConfigError` when a field is out of range; returns ``self``.
@@ -459,7 +459,7 @@ class ZController:
 
 
 class ObjectZController:
-    """A Python object of the z door (``reset_steady`` and ``step``), checked for finite voltages.
+    """A user z controller that is a Python object (``reset_steady`` and ``step``), checked for finite voltages.
 
     Parameters
     ----------
@@ -505,7 +505,7 @@ class ObjectZController:
 
 
 def load_z_controller(stage_config, z: ZLoopConfig, fs_hz: float):
-    """The z loop's controller: the built-in design, or ``z.controller``'s factory (the z door).
+    """The z loop's controller: the built-in design, or ``z.controller``'s factory (a user z controller).
 
     Parameters
     ----------
@@ -520,7 +520,7 @@ def load_z_controller(stage_config, z: ZLoopConfig, fs_hz: float):
     -------
     (controller, ZLoopDesign or None)
         The runnable controller (:class:`ZController` or :class:`ObjectZController`) and the
-        built-in design (None for a door controller).
+        built-in design (None for a user controller).
     """
     if not z.controller:
         d = design_z_loop(stage_config, z, fs_hz)

@@ -85,7 +85,7 @@ def cav_clv(*, radius_um: float, curves: int, fs_hz: float, freq_hz: float, v_ma
     )
 
 
-# one door: a varying scan frequency is shaped by inverting the closed loop (as CLV)
+# registered like the built-in patterns: a varying scan frequency is shaped by inverting the closed loop (as CLV)
 register_pattern("cav-clv", cav_clv, auto_shaping="inversion")
 
 

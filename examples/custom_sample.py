@@ -56,7 +56,7 @@ class LineGratingConfig:
 
 
 class LineGrating:
-    """Ridges along y on a flat floor (the sample door's protocol, :mod:`twin.model.samples`).
+    """Ridges along y on a flat floor (the sample protocol, :mod:`twin.model.samples`).
 
     Parameters
     ----------

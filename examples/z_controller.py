@@ -11,7 +11,7 @@ with 6 dB and 84°: less overshoot at the edges.
 It is designed with python-control on the twin's own z plant (``controllers.z_loop.z_plant``:
 the axial mode with the zero-order hold), with the integral gain the largest that keeps a
 6 dB gain margin and a 45° phase margin, and returned as a discrete ``StateSpace`` from the
-deflection error (nm) to the z drive (V), the sign included: the z door's form. The twin sees
+deflection error (nm) to the z drive (V), the sign included: the form of a user z controller (``z.controller``). The twin sees
 a linear controller, so the event-driven constant-force pass applies.
 
 Run it (any imaging option works; this is ``afm-twin imaging --feedback constant-force
@@ -67,7 +67,7 @@ def design(stage_config, fs_hz: float) -> tuple[control.StateSpace, dict]:
 
 
 def make(stage_config, z_config, fs_hz: float) -> control.StateSpace:
-    """The factory the z door calls: ``(stage_config, z_config, fs_hz) -> StateSpace``."""
+    """The factory ``z.controller`` names: ``(stage_config, z_config, fs_hz) -> StateSpace``."""
     return design(stage_config, fs_hz)[0]
 
 

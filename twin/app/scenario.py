@@ -132,7 +132,7 @@ def default_out_dir(name: str) -> Path:
 
 
 def import_plugin(name: str):
-    """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
+    """Import a module given to ``--plugin``: a dotted module name (found on ``sys.path`` or in the current
     folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
     cannot be imported (:func:`twin.core.user_code.import_module_or_file`).
 
@@ -227,7 +227,7 @@ class Scenario:
 
     def start(self, argv: list[str] | None = None) -> "Run":
         """Parse the command line, import the ``--plugin`` modules and return the :class:`Run`
-        (use it as a context manager). A plug-in that cannot be imported ends the process with
+        (use it as a context manager). A ``--plugin`` module that cannot be imported ends the process with
         ``error: ...`` and exit status 2.
 
         Parameters
@@ -351,7 +351,7 @@ class Run:
 
     def section_overrides(self, name: str) -> dict[str, Any]:
         """The overrides of a free-form section, e.g. ``pattern`` (``--set pattern.turns=3``
-        gives ``{"turns": 3}``): parameters that a plug-in declares, not this project.
+        gives ``{"turns": 3}``): parameters that a registered pattern declares, not this project.
 
         Parameters
         ----------

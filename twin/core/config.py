@@ -242,7 +242,7 @@ def check_sections(
     origins : dict of str to str, optional
         Where each name came from (:func:`load_overrides`).
     free_sections : tuple of str
-        Free-form sections accepted without a matching field (a plug-in's own parameters).
+        Free-form sections accepted without a matching field (e.g. ``pattern``: a scan pattern's own parameters).
     """
     origins = origins or {}
     known = set(free_sections)

@@ -761,7 +761,7 @@ class StageConfig:
     contact : ContactConfig
         The tip-sample contact law.
     sample : dataclass instance
-        The sample's own configuration, a dataclass of the sample door (``--sample NAME``
+        The sample's own configuration, a dataclass of the sample registry (``--sample NAME``
         picks it from :mod:`twin.model.samples`); :class:`TGQ1Config` by default.
     physics : PhysicsConfig
         Sampling and integration settings.
@@ -771,7 +771,7 @@ class StageConfig:
     sensor: SensorConfig = section(SensorConfig)
     lever: LeverConfig = section(LeverConfig)
     contact: ContactConfig = section(ContactConfig)
-    #: the sample's own configuration: a dataclass of the sample door (``--sample NAME`` picks
+    #: the sample's own configuration: a dataclass of the sample registry (``--sample NAME`` picks
     #: it from :mod:`twin.model.samples`, ``--set sample.*`` changes it); TGQ1 by default
     sample: object = section(TGQ1Config)
     physics: PhysicsConfig = section(PhysicsConfig)

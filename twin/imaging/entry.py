@@ -55,7 +55,7 @@ def image(
     show_progress : bool
         Progress bars on stderr.
     controller : object, optional
-        A door controller instead of the built-in loop (:func:`controllers.custom.load_controller`).
+        A user controller instead of the built-in loop (:func:`controllers.custom.load_controller`).
     z : controllers.z_loop.ZLoopConfig, optional
         Constant force: the z loop (default the built-in PI's settings).
     trajectory : twin.scan.Trajectory, optional

@@ -91,7 +91,7 @@ def run_scan(
         (:func:`twin.sim.lever.distributed.lever_pass_distributed`, the same result as the
         threaded slices) instead of threads; no live image then.
     controller : object, optional
-        A controller of the controller door (:mod:`controllers.custom`: a discrete
+        A user controller (:mod:`controllers.custom`: a discrete
         python-control ``StateSpace``, an object with ``reset``/``step``, or one of them
         already wrapped) instead of the built-in loop. A linear one keeps the fast loop solve
         and the shaping; a Python object runs tick by tick and unshaped

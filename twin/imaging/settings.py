@@ -240,7 +240,7 @@ class ImagingSettings:
     def shaping_for(self, controller) -> str:
         """The shaping the run uses: ``shaping``, or for ``"auto"`` the pattern's own choice in
         closed loop and none in open loop, or with a controller that is not linear (a Python
-        object of the controller door: its loop is unknown, so nothing can be shaped with it).
+        object as the user controller: its loop is unknown, so nothing can be shaped with it).
 
         Parameters
         ----------

@@ -65,7 +65,7 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
         The shaping, resolved (:meth:`ImagingSettings.shaping_for`); ``"phase"`` and
         ``"phase+amplitude"`` need a CAV spiral.
     controller : object, optional
-        A linear controller of the controller door (with ``ss()``) whose loop is shaped
+        A linear user controller (``--controller``, with ``ss()``) whose loop is shaped
         instead of the built-in one.
     """
     from controllers.closed_loop import ClosedLoopModel
@@ -574,10 +574,10 @@ class ScanPlan:
     cmd_um : (N, 2) array
         The whole scan's commands (µm): the set-points, shaped.
     controller : object
-        The controller that runs (:class:`controllers.discrete.DiscreteController`, or one of
-        the controller door, wrapped).
+        The controller that runs (:class:`controllers.discrete.DiscreteController`, or a user
+        controller, wrapped).
     custom : object or None
-        The controller of the door (None: the built-in one).
+        The user controller (``--controller``; None: the built-in one).
     shape_info : dict
         What the shaping did (``{"shaping": name, ...}``).
     k0, n : int
@@ -585,7 +585,7 @@ class ScanPlan:
     z : ZLoopConfig or None
         Constant-force mode: the z loop's settings (None at constant height).
     z_design : ZLoopDesign or None
-        The built-in z loop's design (None at constant height or with the z door's controller).
+        The built-in z loop's design (None at constant height or with a user z controller).
     """
 
     cfg: StageConfig
@@ -608,7 +608,7 @@ class ScanPlan:
 
     def z_controller(self):
         """A fresh z controller for one run: of the plan's design (designed once, in :func:`plan_scan`), or
-        the z door's factory called again (:func:`controllers.z_loop.load_z_controller`)."""
+        the ``z.controller`` factory called again (:func:`controllers.z_loop.load_z_controller`)."""
         if self.z_design is not None:
             return self.z_design.runnable(self.fs_hz)
         from controllers.z_loop import load_z_controller
@@ -745,11 +745,11 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
     settings : ImagingSettings
         What to scan and how.
     controller : object, optional
-        A controller of the controller door (:mod:`controllers.custom`) instead of the
+        A user controller (:mod:`controllers.custom`) instead of the
         built-in PPF + integral loop.
     z : ZLoopConfig, optional
         The z loop's settings in constant-force mode (default :class:`controllers.z_loop.ZLoopConfig`);
-        its controller is designed (or loaded from the z door) here, before anything runs.
+        its controller is designed (or loaded from ``z.controller``) here, before anything runs.
     trajectory : twin.scan.Trajectory, optional
         The scan's set-points, planned already by :func:`plan_trajectory` from these settings at
         ``cfg.physics.fs_hz`` (e.g. when the configuration was checked); default planned here.

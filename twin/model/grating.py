@@ -13,10 +13,10 @@ Because the sample moves under a fixed tip, the sample point under the tip when 
 scanner is displaced by (x, y) is (-x, -y): :func:`twin.model.samples.height_under_tip_nm` does that.
 
 :class:`PillarLattice` is the geometry alone (square box pillars of one height on a flat
-floor, on a square lattice). It is the optional capability of the sample door
+floor, on a square lattice). It is the optional capability of a sample of the registry
 (:mod:`twin.model.samples`) that the event-driven and quasi-static lever passes need: a
 sample that has one (``sample.pillars``) gets them, any other sample is stepped densely.
-:class:`TGQ1Grating` is the first sample of the door: the paper's TGQ1 (paper Sec. VI-B).
+:class:`TGQ1Grating` is the first sample of the registry: the paper's TGQ1 (paper Sec. VI-B).
 """
 
 from __future__ import annotations
@@ -358,7 +358,7 @@ def _sphere_on_frustum_nm(u, v, a_t: float, a_b: float, h: float, R: float) -> n
 
 
 class TGQ1Grating:
-    """The TGQ1 calibration grating (NT-MDT): the first sample of the sample door.
+    """The TGQ1 calibration grating (NT-MDT): the first sample of the sample registry.
 
     Square SiO2 pillars, 20 nm high, 1.5 µm wide on a 3 µm period (paper Sec. VI-B), as
     frustum meshes with sidewalls at ``wall_angle_deg`` (box geoms at 90 deg; :class:`PillarLattice`).
@@ -370,7 +370,7 @@ class TGQ1Grating:
     """
 
     name = "tgq1"
-    #: its configuration dataclass (the sample door's entry-point convention)
+    #: its configuration dataclass (the sample registry's entry-point convention)
     Config = TGQ1Config
 
     def __init__(self, config: TGQ1Config | None = None):

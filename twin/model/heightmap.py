@@ -89,7 +89,7 @@ class HeightMapConfig:
 
 
 class HeightMapSample:
-    """The sample door's protocol (:mod:`twin.model.samples`) for a height map.
+    """The sample protocol (:mod:`twin.model.samples`) for a height map.
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 """Scan patterns: the paper's laws (CAV, CLV, raster), scan times, path lengths, the pattern
-registry (the door for new patterns), and tracking metrics.
+registry (where new patterns are added), and tracking metrics.
 
 Public names: :class:`Trajectory`, :func:`make_trajectory` and :func:`sample_times` (what a
 new pattern needs), :func:`register_pattern`, :func:`make_pattern`, :func:`pattern_names`,
