@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, require
+from twin.core.errors import require
 
 from .integral import integrator_discrete_coeffs
 from .loops import LoopConfig
@@ -102,8 +102,10 @@ class DiscreteController:
             self.state = np.zeros((2, self.n_state_per_axis))
         else:
             s = np.asarray(state, dtype=float)
-            if s.size != 2 * self.n_state_per_axis or s.ndim not in (1, 2):
-                raise ConfigError(f"controller state must have shape (2, 3) or (6,), got {s.shape}")
+            require(
+                s.size == 2 * self.n_state_per_axis and s.ndim in (1, 2),
+                f"controller state must have shape (2, 3) or (6,), got {s.shape}",
+            )
             self.state = s.reshape(2, self.n_state_per_axis).copy()
 
     def reset_steady(self, position_um, u_hold_v=None) -> None:

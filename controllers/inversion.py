@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, require_finite_positive
+from twin.core.errors import ConfigError, require, require_choice, require_finite_positive, require_vector
 
 signal = lazy_import("scipy.signal")  # imported at first use (twin.core.lazy)
 
@@ -77,8 +77,7 @@ def discretise(model, fs_hz: float, method: str = "bilinear", prewarp_frequency_
 
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     sys = control.tf(model)
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ConfigError(f"the model must be SISO, got {sys.noutputs}x{sys.ninputs}")
+    require(sys.ninputs == 1 and sys.noutputs == 1, f"the model must be SISO, got {sys.noutputs}x{sys.ninputs}")
     if sys.isdtime(strict=True):
         raise ConfigError("the model is already discrete; pass it directly")
     num = np.trim_zeros(np.atleast_1d(np.asarray(sys.num[0][0], dtype=float)), "f")
@@ -147,19 +146,21 @@ def polynomials(Gz, rel_tol: float = 1e-12) -> Polynomials:
     else:
         import control
 
-        if not isinstance(Gz, control.LTI):
-            raise ConfigError(f"model must be a discrete python-control system or (num, den), got {type(Gz).__name__}")
+        require(
+            isinstance(Gz, control.LTI),
+            f"model must be a discrete python-control system or (num, den), got {type(Gz).__name__}",
+        )
         sys = control.tf(Gz)
-        if sys.ninputs != 1 or sys.noutputs != 1:
-            raise ConfigError(f"the model must be SISO, got {sys.noutputs}x{sys.ninputs}")
-        if not sys.isdtime(strict=True):
-            raise ConfigError("the model must be discrete; discretise it first (discretise(model, fs_hz))")
+        require(sys.ninputs == 1 and sys.noutputs == 1, f"the model must be SISO, got {sys.noutputs}x{sys.ninputs}")
+        require(sys.isdtime(strict=True), "the model must be discrete; discretise it first (discretise(model, fs_hz))")
         num, den = np.asarray(sys.num[0][0], float), np.asarray(sys.den[0][0], float)
         dt = None if sys.dt is True else float(sys.dt)
     num = np.atleast_1d(num)
     den = np.trim_zeros(np.atleast_1d(den), "f")
-    if den.size == 0 or not np.all(np.isfinite(den)) or not np.all(np.isfinite(num)):
-        raise ConfigError("model coefficients must be finite with a non-zero denominator")
+    require(
+        den.size > 0 and bool(np.all(np.isfinite(den))) and bool(np.all(np.isfinite(num))),
+        "model coefficients must be finite with a non-zero denominator",
+    )
     num = num.copy()
     if np.any(num):
         num[np.abs(num) < rel_tol * np.abs(num).max()] = 0.0
@@ -251,12 +252,8 @@ def _require_off_circle(zl: ZeroLocations) -> None:
 
 
 def _signal(name: str, x) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim != 1 or x.size < 1:
-        raise ConfigError(f"{name} must be a non-empty 1-D array, got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ConfigError(f"{name} must be finite")
-    return x
+    """``x`` as a finite non-empty 1-D float64 array (a reference to invert)."""
+    return require_vector(name, x)
 
 
 def _backward_solve(c: np.ndarray, v: np.ndarray, u_end: np.ndarray) -> np.ndarray:
@@ -332,8 +329,7 @@ def paper_recursion(
     if u_end is None:
         u_end = np.full(m, x[-1] / p.dc_gain if p.dc_gain != 0 else 0.0)
     u_end = np.asarray(u_end, dtype=float)
-    if u_end.shape != (m,):
-        raise ConfigError(f"u_end must hold m = {m} values, got shape {u_end.shape}")
+    require(u_end.shape == (m,), f"u_end must hold m = {m} values, got shape {u_end.shape}")
     n = x.size
     if n <= m:
         return u_end[-n:].copy()
@@ -455,8 +451,7 @@ def invert(
     """
     import control
 
-    if method not in ("auto", "paper", "stable"):
-        raise ConfigError(f"method must be 'auto', 'paper' or 'stable', got {method!r}")
+    require_choice("method", method, ("auto", "paper", "stable"))
     if isinstance(model, control.LTI) and not control.tf(model).isdtime(strict=True):
         if fs_hz is None:
             raise ConfigError("fs_hz is required to discretise a continuous model")

@@ -26,7 +26,7 @@ import numpy as np
 
 from twin.core.lazy import lazy_import
 from twin.core.config import param
-from twin.core.errors import ConfigError, require
+from twin.core.errors import require
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
@@ -110,10 +110,10 @@ def ppf_discrete_coeffs(cfg: PPFConfig, fs_hz: float) -> tuple[np.ndarray, np.nd
     """
     T = 1.0 / fs_hz
     w, z, g = cfg.omega_f_rad_s, cfg.zeta_f, cfg.gamma
-    if not w * T < math.pi:
-        raise ConfigError(
-            f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate pi*fs = {math.pi * fs_hz:g} rad/s"
-        )
+    require(
+        w * T < math.pi,
+        f"ppf.omega_f_rad_s = {w:g} rad/s must be below the Nyquist rate pi*fs = {math.pi * fs_hz:g} rad/s",
+    )
     # s -> c (z - 1)/(z + 1) with c = w / tan(w T / 2) (pre-warp at w)
     c = w / math.tan(w * T / 2)
     a0 = c * c + 2 * z * w * c + w * w

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require, require_choice
 from twin.scan.patterns import Trajectory
 
 
@@ -94,8 +94,10 @@ def frequency_response_at(T, omega_rad_s: float) -> complex:
         import control
 
         if isinstance(T, control.LTI):
-            if T.ninputs != 1 or T.noutputs != 1:
-                raise ConfigError(f"closed-loop response must be SISO per axis, got {T.noutputs}x{T.ninputs}")
+            require(
+                T.ninputs == 1 and T.noutputs == 1,
+                f"closed-loop response must be SISO per axis, got {T.noutputs}x{T.ninputs}",
+            )
             try:
                 if isinstance(T, control.FrequencyResponseData):
                     val = complex(np.asarray(T.eval(w)).ravel()[0])
@@ -109,8 +111,10 @@ def frequency_response_at(T, omega_rad_s: float) -> complex:
             raise ConfigError(
                 f"closed-loop response must be a complex number, python-control system or callable, got {type(T).__name__}"
             )
-    if not (math.isfinite(val.real) and math.isfinite(val.imag)) or val == 0:
-        raise ConfigError(f"closed-loop response at {w:g} rad/s must be finite and non-zero, got {val}")
+    require(
+        math.isfinite(val.real) and math.isfinite(val.imag) and val != 0,
+        f"closed-loop response at {w:g} rad/s must be finite and non-zero, got {val}",
+    )
     return val
 
 
@@ -176,8 +180,7 @@ def shape_cav(traj: Trajectory, T_x, T_y=None, method: str = "phase+amplitude") 
         ``info`` holds ``alpha_x_rad``, ``alpha_y_rad`` (α = −angle T), ``gain_x``,
         ``gain_y`` (|T|) and the scan frequency.
     """
-    if method not in _METHODS:
-        raise ConfigError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+    require_choice("method", method, _METHODS)
     if traj.mode != "cav" or traj.omega_rad_s is None:
         raise ConfigError(f"shape_cav needs a CAV spiral (single scan frequency), got mode {traj.mode!r}")
     T_y = T_x if T_y is None else T_y

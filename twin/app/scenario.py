@@ -55,7 +55,7 @@ from typing import Any
 from twin.core import config as _config
 from twin.core import collector
 from twin.core.user_code import import_module_or_file
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require
 from twin.core.versions import run_versions
 from twin.io.rerun.decimate import RECORD_RATE_HZ
 from twin.io.atomic import atomic_save_figure, atomic_write_json
@@ -91,9 +91,11 @@ def number_list(name: str, text: str, low: float, high: float = math.inf) -> lis
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ConfigError(f"{name} must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(not (math.isfinite(v) and low <= v <= high) for v in vals):
-        rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
-        raise ConfigError(f"{name} must be numbers {rng}, got {text!r}")
+    rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
+    require(
+        bool(vals) and all(math.isfinite(v) and low <= v <= high for v in vals),
+        f"{name} must be numbers {rng}, got {text!r}",
+    )
     return vals
 
 

@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from twin.app import scripts
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require
 from twin.io.atomic import atomic_write_bytes, atomic_write_json
 
 #: summary.json fields left out of the table (bulky or meaningless per row)
@@ -109,11 +109,11 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 def _check_name(name: str) -> str:
-    if not _NAME.match(name):
-        raise ConfigError(
-            f"grid parameter name {name!r} must be an identifier (letters, digits, _) or a dotted "
-            "configuration name such as controller.x.integrator.ki_per_s"
-        )
+    require(
+        _NAME.match(name) is not None,
+        f"grid parameter name {name!r} must be an identifier (letters, digits, _) or a dotted "
+        "configuration name such as controller.x.integrator.ki_per_s",
+    )
     return name
 
 
@@ -227,14 +227,15 @@ def load_spec_file(path: str | os.PathLike) -> SweepSpec:
             raise ConfigError(f"sweep file {p}: grid.{k} has no values")
         grid[_check_name(str(k))] = values
     runs = data.get("runs") or []
-    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
-        raise ConfigError(f"sweep file {p}: runs must be a list of tables")
+    require(
+        isinstance(runs, list) and all(isinstance(r, dict) for r in runs),
+        f"sweep file {p}: runs must be a list of tables",
+    )
     for r in runs:
         for k in r:
             _check_name(str(k))
     args = data.get("args") or []
-    if not isinstance(args, list):
-        raise ConfigError(f"sweep file {p}: args must be a list of strings")
+    require(isinstance(args, list), f"sweep file {p}: args must be a list of strings")
     return SweepSpec(str(data.get("scenario") or ""), grid, runs, [str(a) for a in args])
 
 

@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require
 
 
 def load_file(path: str | os.PathLike, module_name: str):
@@ -117,6 +117,5 @@ def load_factory(spec: str, option: str, prefix: str, required: tuple[str, ...])
         accepted = set(inspect.signature(factory).parameters)
     except (TypeError, ValueError):
         return factory, set()
-    if len(accepted) < len(required):
-        raise ConfigError(f"{option} {spec}: the factory must take ({', '.join(required)})")
+    require(len(accepted) >= len(required), f"{option} {spec}: the factory must take ({', '.join(required)})")
     return factory, accepted

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require, require_choice, require_finite_positive
 
 #: largest grid side (pixels) accepted by :func:`raster_map` (memory guard)
 MAX_LINES = 8192
@@ -145,8 +145,7 @@ class RasterMap:
             Value of the pixels not yet reached and of those outside the disc; NaN by default.
         """
         s = np.asarray(samples)
-        if s.ndim not in (1, 2):
-            raise ConfigError(f"samples must be (n,) or (n, k), got shape {s.shape}")
+        require(s.ndim in (1, 2), f"samples must be (n,) or (n, k), got shape {s.shape}")
         n = s.shape[0]
         if n > self.n_samples:
             raise ConfigError(f"samples has {n} values but the map was built from {self.n_samples} positions")
@@ -203,8 +202,7 @@ class StreamImage:
             ``n_samples``.
         """
         v = np.asarray(block, dtype=np.float64)
-        if v.ndim != 1:
-            raise ConfigError(f"block must be 1-D (one channel), got shape {v.shape}")
+        require(v.ndim == 1, f"block must be 1-D (one channel), got shape {v.shape}")
         a, b = self.n, self.n + len(v)
         if b > self.n_samples:
             raise ConfigError(
@@ -227,10 +225,11 @@ class StreamImage:
         """
         k = np.asarray(sample_index, dtype=np.int64).ravel()
         v = np.asarray(values, dtype=np.float64).ravel()
-        if k.shape != v.shape:
-            raise ConfigError(f"sample_index and values must have the same length, got {k.shape} and {v.shape}")
-        if k.size and (k.min() < 0 or k.max() >= self.n_samples):
-            raise ConfigError(f"sample_index must be in [0, {self.n_samples}), got {k.min()}..{k.max()}")
+        require(k.shape == v.shape, f"sample_index and values must have the same length, got {k.shape} and {v.shape}")
+        first, last = (int(k.min()), int(k.max())) if k.size else (0, -1)
+        require(
+            first >= 0 and last < self.n_samples, f"sample_index must be in [0, {self.n_samples}), got {first}..{last}"
+        )
         lo = np.searchsorted(self._sample, k, side="left")
         hi = np.searchsorted(self._sample, k, side="right")
         cnt = hi - lo  # pixels whose nearest sample is k (mostly 0, sometimes several)
@@ -291,22 +290,19 @@ def raster_map(x_um, y_um, radius_um: float, pitch_um: float, region: str = "dis
     """
     from scipy.spatial import cKDTree
 
-    if region not in REGIONS:
-        raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {region!r}")
-    for name, v in (("radius_um", radius_um), ("pitch_um", pitch_um)):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float, np.floating, np.integer))
-            or not math.isfinite(v)
-            or v <= 0
-        ):
-            raise ConfigError(f"{name} must be a finite number > 0 µm, got {v!r}")
+    require_choice("region", region, REGIONS)
+    require_finite_positive("radius_um", radius_um, "µm")
+    require_finite_positive("pitch_um", pitch_um, "µm")
     x = np.asarray(x_um, dtype=np.float64)
     y = np.asarray(y_um, dtype=np.float64)
-    if x.ndim != 1 or x.shape != y.shape or x.size == 0:
-        raise ConfigError(f"x_um and y_um must be non-empty 1-D arrays of equal length, got {x.shape} and {y.shape}")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise ConfigError("x_um and y_um must be finite (drop or fill missing measured positions first)")
+    require(
+        x.ndim == 1 and x.shape == y.shape and x.size > 0,
+        f"x_um and y_um must be non-empty 1-D arrays of equal length, got {x.shape} and {y.shape}",
+    )
+    require(
+        bool(np.all(np.isfinite(x)) and np.all(np.isfinite(y))),
+        "x_um and y_um must be finite (drop or fill missing measured positions first)",
+    )
     g = pixel_grid(float(radius_um), float(pitch_um))
     gx, gy = np.meshgrid(g, g)  # gx[i, j] = g[j], gy[i, j] = g[i]
     inside = np.hypot(gx, gy) <= float(radius_um) * (1 + 1e-9) if region == "disc" else np.ones(gx.shape, bool)
@@ -346,10 +342,10 @@ def linear_image(x_um, y_um, values, rmap: RasterMap) -> np.ndarray:
     x = np.asarray(x_um, dtype=np.float64)
     y = np.asarray(y_um, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
-    if x.ndim != 1 or x.shape != y.shape or v.shape != x.shape or x.size < 3:
-        raise ConfigError(
-            f"x_um, y_um and values must be 1-D arrays of equal length >= 3, got {x.shape}, {y.shape}, {v.shape}"
-        )
+    require(
+        x.ndim == 1 and x.shape == y.shape and v.shape == x.shape and x.size >= 3,
+        f"x_um, y_um and values must be 1-D arrays of equal length >= 3, got {x.shape}, {y.shape}, {v.shape}",
+    )
     ok = rmap.inside
     X, Y = np.meshgrid(rmap.x_um, rmap.y_um)
     if rmap.n_samples != x.size:
@@ -376,6 +372,5 @@ def trajectory_map(traj, measured_xy_um=None) -> RasterMap:
     if measured_xy_um is None:
         return raster_map(traj.x_um, traj.y_um, traj.radius_um, traj.pixel_pitch_um, region)
     m = np.asarray(measured_xy_um, dtype=np.float64)
-    if m.ndim != 2 or m.shape[1] != 2:
-        raise ConfigError(f"measured_xy_um must be (n, 2), got shape {m.shape}")
+    require(m.ndim == 2 and m.shape[1] == 2, f"measured_xy_um must be (n, 2), got shape {m.shape}")
     return raster_map(m[:, 0], m[:, 1], traj.radius_um, traj.pixel_pitch_um, region)

@@ -41,7 +41,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_finite_positive, require_image
+from twin.core.errors import (
+    ConfigError,
+    require,
+    require_choice,
+    require_finite_positive,
+    require_image,
+    require_shape,
+    require_vector,
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -56,8 +64,7 @@ def _valid(img: np.ndarray, mask, min_pixels: int, what: str) -> np.ndarray:
     ok = np.isfinite(img)
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
-        if m.shape != img.shape:
-            raise ConfigError(f"mask must have the image's shape {img.shape}, got {m.shape}")
+        require_shape("mask", m.shape, img.shape)
         ok &= ~m
     n = int(ok.sum())
     if n < min_pixels:
@@ -298,8 +305,10 @@ def _search_band(K, R: float, px: float, period_range_um) -> np.ndarray:
         kmin, kmax = 1.5 / (2.0 * R), 0.5
     else:
         pmin, pmax = (float(v) for v in period_range_um)
-        if not (math.isfinite(pmin) and math.isfinite(pmax) and 0 < pmin < pmax):
-            raise ConfigError(f"period_range_um must be (min, max) with 0 < min < max µm, got {period_range_um!r}")
+        require(
+            math.isfinite(pmin) and math.isfinite(pmax) and 0 < pmin < pmax,
+            f"period_range_um must be (min, max) with 0 < min < max µm, got {period_range_um!r}",
+        )
         kmin, kmax = px / pmax, min(0.5, px / pmin)
     return (K >= kmin) & (K <= kmax)
 
@@ -308,8 +317,7 @@ def _period_spectrum(image_nm, pixel_um, mask, period_range_um, pad, zoom, what:
     """The checked arguments' pixel pitch, windowed spectrum (:func:`_windowed_spectrum`) and band."""
     img = _image("image_nm", image_nm)
     px = require_finite_positive("pixel_um", pixel_um, "µm")
-    if int(pad) < 1 or int(zoom) < 2:
-        raise ConfigError(f"pad must be >= 1 and zoom >= 2, got {pad}, {zoom}")
+    require(int(pad) >= 1 and int(zoom) >= 2, f"pad must be >= 1 and zoom >= 2, got {pad}, {zoom}")
     ok = _valid(img, mask, 64, what)
     spectrum = _windowed_spectrum(img, ok, pad)
     return px, spectrum, _search_band(spectrum[4], spectrum[5], px, period_range_um)
@@ -503,8 +511,7 @@ class HeightError:
 def _pair(image_nm, truth_nm, mask, min_pixels, what):
     img = _image("image_nm", image_nm)
     tru = _image("truth_nm", truth_nm)
-    if tru.shape != img.shape:
-        raise ConfigError(f"truth_nm must have the image's shape {img.shape}, got {tru.shape}")
+    require_shape("truth_nm", tru.shape, img.shape)
     ok = _valid(img, mask, 1, what) & np.isfinite(tru)
     if int(ok.sum()) < min_pixels:
         raise ConfigError(
@@ -611,8 +618,7 @@ def psnr_ssim(
     from skimage.metrics import mean_squared_error, peak_signal_noise_ratio, structural_similarity
 
     img, tru, ok = _pair(image_nm, truth_nm, mask, 4, "psnr_ssim")
-    if int(win_size) < 3 or int(win_size) % 2 == 0:
-        raise ConfigError(f"win_size must be odd and >= 3, got {win_size}")
+    require(int(win_size) >= 3 and int(win_size) % 2 == 1, f"win_size must be odd and >= 3, got {win_size}")
     win = int(win_size)
     off = float(np.mean(img[ok] - tru[ok])) if remove_offset else 0.0
     if data_range_nm is None:
@@ -736,8 +742,7 @@ def measured_period(img, pixel_um: float, mask=None, lattice: str | None = "2d",
     reason : str or None
         Why the period is None.
     """
-    if lattice not in LATTICES:
-        raise ConfigError(f"lattice must be one of {LATTICES}, got {lattice!r}")
+    require_choice("lattice", lattice, LATTICES)
     try:
         if lattice == "2d":
             return grating_period(img, pixel_um, mask, **period_kw), None
@@ -792,10 +797,9 @@ def image_quality(
     """
     img = _image("image_nm", image_nm)
     require_finite_positive("pixel_um", pixel_um, "µm")
-    if truth_nm is not None and np.shape(truth_nm) != img.shape:
-        raise ConfigError(f"truth_nm must have the image's shape {img.shape}, got {np.shape(truth_nm)}")
-    if mask is not None and np.shape(mask) != img.shape:
-        raise ConfigError(f"mask must have the image's shape {img.shape}, got {np.shape(mask)}")
+    for name, value in (("truth_nm", truth_nm), ("mask", mask)):
+        if value is not None:
+            require_shape(name, np.shape(value), img.shape)
     step, step_reason = None, "the sample does not declare two levels (a step height needs them)"
     if two_level:
         try:
@@ -946,18 +950,10 @@ def ringing_spectrum(
     """
     from scipy.signal import welch
 
-    try:
-        x = np.asarray(deflection_nm, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError("deflection_nm must be a 1-D array of numbers (nm)") from None
-    if x.ndim != 1 or x.size < 64:
-        raise ConfigError(f"deflection_nm must be 1-D with at least 64 samples, got shape {x.shape}")
-    if not np.isfinite(x).all():
-        raise ConfigError("deflection_nm has non-finite samples")
+    x = require_vector("deflection_nm", deflection_nm, "nm", min_size=64)
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     res = require_finite_positive("resolution_hz", resolution_hz, "Hz")
-    if int(pad) < 1:
-        raise ConfigError(f"pad must be >= 1, got {pad}")
+    require(int(pad) >= 1, f"pad must be >= 1, got {pad}")
     if band_hz is None:
         lo, hi = min(1e3, 0.25 * fs), 0.5 * fs
     else:
@@ -965,8 +961,10 @@ def ringing_spectrum(
             lo, hi = (float(v) for v in band_hz)
         except (TypeError, ValueError):
             raise ConfigError(f"band_hz must be (lo, hi) in Hz, got {band_hz!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= 0.5 * fs * (1 + 1e-12)):
-        raise ConfigError(f"band_hz must be (lo, hi) with 0 <= lo < hi <= fs/2 = {0.5 * fs:g} Hz, got {band_hz!r}")
+    require(
+        math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= 0.5 * fs * (1 + 1e-12),
+        f"band_hz must be (lo, hi) with 0 <= lo < hi <= fs/2 = {0.5 * fs:g} Hz, got {band_hz!r}",
+    )
     st, n_edges, step = staircase_nm(x)
     r = x - st
     nper = int(min(r.size, max(16, round(fs / res))))

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_choice
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings
 from twin.imaging.stages import (
@@ -262,8 +262,7 @@ def form_images(
     """
     from twin.imaging.mapping import RECONSTRUCTIONS, raster_map
 
-    if reconstruction not in RECONSTRUCTIONS:
-        raise ConfigError(f"imaging.reconstruction must be one of {', '.join(RECONSTRUCTIONS)}, got {reconstruction!r}")
+    require_choice("imaging.reconstruction", reconstruction, RECONSTRUCTIONS)
     made = acq.pixels if grid is None else None  # the maps and the truth made while the scan ran
     acq = frame_samples(acq, traj.lead_in_s)
     values = acq.signal(signal)

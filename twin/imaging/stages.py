@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require
+from twin.core.errors import ConfigError, require, require_choice
 from twin.core.parameters import StageConfig
 from twin.model.drift import Drift
 from twin.model.drive import given_the_drive
@@ -213,8 +213,7 @@ class Acquisition:
         ConfigError
             The signal is unknown, or ``height`` / ``error`` of a constant-height run.
         """
-        if name not in SIGNALS:
-            raise ConfigError(f"the image signal must be one of {', '.join(SIGNALS)}, got {name!r}")
+        require_choice("the image signal", name, SIGNALS)
         v = getattr(self, f"{name}_nm")
         if v is None:
             raise ConfigError(f"the {name} signal exists only in constant-force mode (imaging.feedback)")

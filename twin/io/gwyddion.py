@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_finite, require_finite_positive, require_image
+from twin.core.errors import ConfigError, require, require_finite, require_finite_positive, require_image, require_shape
 from twin.io.atomic import atomic_write_bytes
 
 GSF_MAGIC = b"Gwyddion Simple Field 1.0\n"
@@ -60,8 +60,7 @@ def _image(name: str, image_nm) -> np.ndarray:
 
 def _text(name: str, value) -> str:
     s = str(value)
-    if any(c in s for c in "\n\r\0"):
-        raise ConfigError(f"{name} must be one line of text without NUL, got {s!r}")
+    require(not any(c in s for c in "\n\r\0"), f"{name} must be one line of text without NUL, got {s!r}")
     return s.strip()
 
 
@@ -69,10 +68,10 @@ def _meta_lines(extra_meta: Mapping | None, reserved: Sequence[str]) -> list[str
     lines = []
     for k, v in (extra_meta or {}).items():
         k = str(k)
-        if not _KEY_RE.match(k):
-            raise ConfigError(
-                f"extra_meta key {k!r} must be an identifier (letters, digits, _; not starting with a digit)"
-            )
+        require(
+            _KEY_RE.match(k) is not None,
+            f"extra_meta key {k!r} must be an identifier (letters, digits, _; not starting with a digit)",
+        )
         if k in reserved or re.match(r"^(ZUnits|Title)\d+$", k):
             raise ConfigError(f"extra_meta key {k!r} is reserved for the format itself ({', '.join(reserved)})")
         if isinstance(v, float):
@@ -134,8 +133,7 @@ def gsf_bytes(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection", ex
     px = require_finite_positive("pixel_um", pixel_um, "µm")
     if mask is not None:
         m = np.asarray(mask, dtype=bool)
-        if m.shape != img.shape:
-            raise ConfigError(f"mask must have the image's shape {img.shape}, got {m.shape}")
+        require_shape("mask", m.shape, img.shape)
         img = np.where(m, np.nan, img)
     x0, y0 = _origin(x0_um, y0_um, img.shape, px)
     ny, nx = img.shape
@@ -294,15 +292,13 @@ def gwy_container(image_nm, pixel_um, x0_um=None, y0_um=None, title="Deflection"
     x0, y0 = _origin(x0_um, y0_um, img.shape, px)
     if mask is not None:
         base_mask = np.asarray(mask, dtype=bool)
-        if base_mask.shape != img.shape:
-            raise ConfigError(f"mask must have the image's shape {img.shape}, got {base_mask.shape}")
+        require_shape("mask", base_mask.shape, img.shape)
     else:
         base_mask = np.zeros(img.shape, dtype=bool)
     all_channels = [(title, img)]
     for name, arr in (channels or {}).items():
         a = _image(f"channels[{name!r}]", arr)
-        if a.shape != img.shape:
-            raise ConfigError(f"channels[{name!r}] must have the image's shape {img.shape}, got {a.shape}")
+        require_shape(f"channels[{name!r}]", a.shape, img.shape)
         all_channels.append((name, a))
     meta_lines = _meta_lines(meta, ())  # same key rules as the .gsf header
 
@@ -393,21 +389,20 @@ def gxyzf_bytes(x_um, y_um, z_nm, titles="Deflection", extra_meta=None) -> bytes
         raise ConfigError("x_um, y_um and z_nm must be arrays of numbers") from None
     if z.ndim == 1:
         z = z[:, None]
-    if z.ndim != 2:
-        raise ConfigError(f"z_nm must be (n,) or (n, k) (k channels), got shape {z.shape}")
+    require(z.ndim == 2, f"z_nm must be (n,) or (n, k) (k channels), got shape {z.shape}")
     n, k = z.shape
     if n == 0:
         raise ConfigError("x_um, y_um, z_nm are empty: nothing to export")
-    if x.size != n or y.size != n:
-        raise ConfigError(f"x_um, y_um and z_nm must have the same number of points, got {x.size}, {y.size}, {n}")
-    if k < 1 or k > 1024:
-        raise ConfigError(f"z_nm must have 1..1024 channels, got {k}")
+    require(
+        x.size == n and y.size == n,
+        f"x_um, y_um and z_nm must have the same number of points, got {x.size}, {y.size}, {n}",
+    )
+    require(1 <= k <= 1024, f"z_nm must have 1..1024 channels, got {k}")
     for name, a in (("x_um", x), ("y_um", y), ("z_nm", z)):
         if not np.isfinite(a).all():
             raise ConfigError(f"{name} has non-finite values: export only the samples that were recorded")
     names = [titles] if isinstance(titles, str) else list(titles)
-    if len(names) != k:
-        raise ConfigError(f"titles must name each of the {k} z channels, got {len(names)}")
+    require(len(names) == k, f"titles must name each of the {k} z channels, got {len(names)}")
     lines = [f"NChannels = {k}", f"NPoints = {n}", "XYUnits = m"]
     lines += [f"ZUnits{i + 1} = m" for i in range(k)]
     lines += [f"Title{i + 1} = {_text('title', t)}" for i, t in enumerate(names)]

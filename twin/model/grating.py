@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require_range
 from twin.core.parameters import TGQ1Config
 
 #: prefix of the pillar geoms' names in the MJCF model
@@ -68,8 +68,7 @@ class PillarLattice:
 
     def __post_init__(self):
         a = self.wall_angle_deg
-        if not (math.isfinite(a) and 0 < a <= 90):
-            raise ConfigError(f"wall_angle_deg must be in (0, 90] degrees, got {a}")
+        require_range("wall_angle_deg", a, 0, 90, "degrees", low_open=True)
         if self.wall_run_um >= self.side_um:
             raise ConfigError(
                 f"sidewalls at {a:g} deg run {self.wall_run_um * 1e3:.4g} nm, not less than the "

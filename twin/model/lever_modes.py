@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require
 
 #: beta_n L of a clamped-free beam's first two modes: the roots of cos(x) cosh(x) = -1
 BETA_L = (1.8751040687119611, 4.694091132974175)
@@ -130,8 +130,10 @@ def two_mode_chain(
     from scipy.optimize import fsolve
 
     zeta2 = zeta1 if zeta2 is None else zeta2
-    if not (f2_over_f1 > 1 and k2_over_k1 > 0):
-        raise ConfigError(f"the second mode must lie above the first (f2/f1 = {f2_over_f1:g}, k2/k1 = {k2_over_k1:g})")
+    require(
+        f2_over_f1 > 1 and k2_over_k1 > 0,
+        f"the second mode must lie above the first (f2/f1 = {f2_over_f1:g}, k2/k1 = {k2_over_k1:g})",
+    )
     k1 = k * (1.0 + 1.0 / k2_over_k1)
     k2 = k2_over_k1 * k1
     w1, w2 = omega1, omega1 * f2_over_f1

@@ -52,7 +52,15 @@ import math
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_count, require_finite, require_finite_positive
+from twin.core.errors import (
+    ConfigError,
+    require,
+    require_count,
+    require_finite,
+    require_finite_positive,
+    require_range,
+    require_vector,
+)
 
 __all__ = [
     "CREEP_LAW_TOLERANCE",
@@ -79,31 +87,8 @@ _EULER_GAMMA = 0.5772156649015329
 
 # -- input checks ------------------------------------------------------------------------------
 def _signal(name: str, u) -> np.ndarray:
-    """``u`` as a finite 1-D float64 array, or :class:`ConfigError` naming ``name``."""
-    try:
-        a = np.asarray(u, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a 1-D array of finite numbers (V), got {type(u).__name__}") from None
-    if a.ndim != 1:
-        raise ConfigError(f"{name} must be a 1-D array (one value per tick, V), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError(f"{name} must be finite (V), got {int(np.count_nonzero(~np.isfinite(a)))} non-finite values")
-    return a
-
-
-def _vector(name: str, values, size: int | None = None) -> np.ndarray:
-    """``values`` as a finite non-empty 1-D float64 array (of ``size`` items if given)."""
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a 1-D array of finite numbers, got {values!r}") from None
-    if a.ndim != 1 or a.size == 0:
-        raise ConfigError(f"{name} must be a non-empty 1-D array, got shape {a.shape}")
-    if size is not None and a.size != size:
-        raise ConfigError(f"{name} must have {size} values (one per threshold), got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError(f"{name} must be finite, got {a.tolist()}")
-    return a
+    """``u`` as a finite 1-D float64 array of drive samples (V, one per tick; may be empty)."""
+    return require_vector(name, u, "V", min_size=0)
 
 
 # -- the blocked scan of clamps ----------------------------------------------------------------
@@ -231,9 +216,7 @@ def play(u, r, z0=0.0) -> np.ndarray:
         The play output ``z`` (V), same length as ``u``.
     """
     u = _signal("play u", u)
-    r = require_finite("play r", r, "V")
-    if r < 0:
-        raise ConfigError(f"play r must be >= 0 V, got {r}")
+    r = require_range("play r", r, 0, None, "V")
     z0 = require_finite("play z0", z0, "V")
     if u.size == 0 or r == 0:
         return u.copy()
@@ -265,14 +248,15 @@ class PrandtlIshlinskii:
     """
 
     def __init__(self, thresholds_v, weights):
-        r = _vector("PI thresholds_v", thresholds_v)
-        if r[0] != 0:
-            raise ConfigError(f"PI thresholds_v[0] must be 0 V (the linear part), got {r[0]}")
-        if r.size > 1 and not np.all(np.diff(r) > 0):
-            raise ConfigError(f"PI thresholds_v must be >= 0 V and strictly increasing, got {r.tolist()}")
-        w = _vector("PI weights", weights, size=r.size)
-        if not w[0] > 0:
-            raise ConfigError(f"PI weights[0] (the linear part) must be > 0, got {w[0]}")
+        r = require_vector("PI thresholds_v", thresholds_v)
+        require(r[0] == 0, f"PI thresholds_v[0] must be 0 V (the linear part), got {r[0]}")
+        require(
+            r.size == 1 or bool(np.all(np.diff(r) > 0)),
+            f"PI thresholds_v must be >= 0 V and strictly increasing, got {r.tolist()}",
+        )
+        w = require_vector("PI weights", weights)
+        require(w.size == r.size, f"PI weights must have {r.size} values (one per threshold), got {w.size}")
+        require_range("PI weights[0] (the linear part)", w[0], 0, None, low_open=True)
         sums = np.cumsum(w)
         bad = np.flatnonzero(sums <= 0)
         if bad.size:
@@ -316,7 +300,7 @@ class PrandtlIshlinskii:
     def _state(self, state) -> np.ndarray:
         if state is None:
             return self.zero_state()
-        return _vector("PI state", state, size=self.n).copy()
+        return require_vector("PI state", state, size=self.n).copy()
 
     def apply(self, u, state=None) -> tuple[np.ndarray, np.ndarray]:
         """Run the drive ``u`` through the operator.
@@ -489,10 +473,10 @@ class PrandtlIshlinskii:
         """
         n = require_count("PI n", n, minimum=2)
         full = require_finite_positive("PI full_range_v", full_range_v, "V")
-        width = require_finite("PI width_percent", width_percent, "%")
         top = cls.max_loop_width_percent(n)
-        if not 0 <= width < top:
-            raise ConfigError(f"PI width_percent must be in [0, {top:.4g}) % for n = {n} plays, got {width}")
+        width = require_range(
+            "PI width_percent", width_percent, 0, top, "%", high_open=True, note=f" for n = {n} plays", fmt=".4g"
+        )
         c = width / 100.0 / _width_per_weight(n)
         weights = np.full(n, c)
         weights[0] = 1.0 - c * (n - 1) / 2.0
@@ -528,13 +512,10 @@ def loop_width_percent(u, y) -> float:
     """
     u = _signal("loop u", u)
     y = _signal("loop y", y)
-    if u.size != y.size or u.size < 4:
-        raise ConfigError(f"loop u and y must have the same length >= 4, got {u.size} and {y.size}")
-    if not np.ptp(u) > 0:
-        raise ConfigError("loop u must vary over the cycle (its peak-to-peak is 0 V)")
+    require(u.size == y.size and u.size >= 4, f"loop u and y must have the same length >= 4, got {u.size} and {y.size}")
+    require(np.ptp(u) > 0, "loop u must vary over the cycle (its peak-to-peak is 0 V)")
     travel = float(np.ptp(y))
-    if not travel > 0:
-        raise ConfigError("loop y must vary over the cycle (its peak-to-peak is 0)")
+    require(travel > 0, "loop y must vary over the cycle (its peak-to-peak is 0)")
     start = int(np.argmin(u))
     u, y = np.roll(u, -start), np.roll(y, -start)
     top = int(np.argmax(u))
@@ -586,16 +567,12 @@ class Creep:
     """
 
     def __init__(self, gamma_per_decade, t0_s, t_max_s, per_decade=2):
-        gamma = require_finite("creep gamma_per_decade", gamma_per_decade)
-        if not 0 <= gamma <= GAMMA_MAX:
-            raise ConfigError(f"creep gamma_per_decade must be in [0, {GAMMA_MAX}], got {gamma}")
+        gamma = require_range("creep gamma_per_decade", gamma_per_decade, 0, GAMMA_MAX)
         t0 = require_finite_positive("creep t0_s", t0_s, "s")
         t_max = require_finite("creep t_max_s", t_max_s, "s")
-        if not t_max >= 10 * t0:
-            raise ConfigError(f"creep t_max_s must be >= 10 t0_s = {10 * t0} s, got {t_max}")
+        require(t_max >= 10 * t0, f"creep t_max_s must be >= 10 t0_s = {10 * t0} s, got {t_max}")
         per_decade = require_count("creep per_decade", per_decade, minimum=1)
-        if per_decade > 10:
-            raise ConfigError(f"creep per_decade must be in [1, 10], got {per_decade}")
+        require(per_decade <= 10, f"creep per_decade must be in [1, 10], got {per_decade}")
         lo = math.log10(t0) + _EULER_GAMMA / math.log(10)
         hi = math.log10(3 * t_max)
         count = math.ceil(per_decade * (hi - lo) - 1e-9)
@@ -741,7 +718,7 @@ class Creep:
 
         u = _signal("creep u", u)
         a, b = self._discrete(dt_s)
-        x0 = self.zero_state() if state is None else _vector("creep state", state, size=self._tau.size)
+        x0 = self.zero_state() if state is None else require_vector("creep state", state, size=self._tau.size)
         if u.size == 0:
             return u.copy(), x0.copy()
         y = u.copy()

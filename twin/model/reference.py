@@ -19,7 +19,7 @@ from importlib import resources
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError
+from twin.core.errors import require_choice
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
@@ -97,8 +97,7 @@ def reference_axis(axis: str) -> ReferenceAxis:
     axis : str
         ``'x'`` or ``'y'``.
     """
-    if axis not in ("x", "y"):
-        raise ConfigError(f"axis must be 'x' or 'y', got {axis!r}")
+    require_choice("axis", axis, ("x", "y"))
     row = _table()[axis]
     return ReferenceAxis(axis, row["f_n_hz"], row["zeta"], row["b2"], row["b1"], dict(row["provenance"]))
 

@@ -47,7 +47,7 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import numpy as np
 
 from twin.core.config import apply_overrides
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require, require_choice
 from twin.core.parameters import StageConfig, TGQ1Config
 from twin.core.registry import Registry, first_doc_line
 from twin.io.heightmaps import SUFFIXES as HEIGHTMAP_FILE_SUFFIXES
@@ -139,16 +139,17 @@ def register_sample(
         The registered entry.
     """
     SAMPLES.check_free(name, factory, replace=replace)
-    if not (isinstance(config_class, type) and dataclasses.is_dataclass(config_class)):
-        raise ConfigError(f"sample {name!r}: config_class must be a dataclass")
+    require(
+        isinstance(config_class, type) and dataclasses.is_dataclass(config_class),
+        f"sample {name!r}: config_class must be a dataclass",
+    )
     if not callable(getattr(config_class, "validate", None)):
         raise ConfigError(f"sample {name!r}: {config_class.__name__} needs a validate() method")
     try:
         config_class()
     except TypeError as exc:
         raise ConfigError(f"sample {name!r}: every field of {config_class.__name__} needs a default ({exc})") from None
-    if not callable(factory):
-        raise ConfigError(f"sample {name!r}: the factory must be callable")
+    require(callable(factory), f"sample {name!r}: the factory must be callable")
     taken = [e.name for e in SAMPLES.registered() if e.config_class is config_class and e.name != name]
     if taken:
         raise ConfigError(f"sample {name!r}: {config_class.__name__} is already the configuration of {taken[0]!r}")
@@ -321,10 +322,7 @@ def declared_metrics(sample) -> tuple[str | None, bool]:
     if pillars_of(sample) is not None:
         return "2d", True
     lattice = getattr(sample, "lattice", None)
-    if lattice not in ("1d", "2d", None):
-        raise ConfigError(
-            f"sample {getattr(sample, 'name', '?')!r}: lattice must be '1d', '2d' or None, got {lattice!r}"
-        )
+    require_choice(f"sample {getattr(sample, 'name', '?')!r}: lattice", lattice, ("1d", "2d", None))
     return lattice, bool(getattr(sample, "two_level", False))
 
 

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_count, require_finite_positive
+from twin.core.errors import require, require_count, require_finite_positive
 from twin.scan.patterns import (
     DEFAULT_MAX_SAMPLES,
     Trajectory,
@@ -47,8 +47,11 @@ DEFAULT_LINES = 2
 
 
 def _lines(lines) -> int:
-    if isinstance(lines, bool) or not isinstance(lines, int) or lines < 2 or lines % 2:
-        raise ConfigError(f"pattern.lines must be an even integer >= 2 (line pairs), got {lines!r}")
+    """``lines`` checked: an even integer >= 2 (line pairs of circles)."""
+    require(
+        not isinstance(lines, bool) and isinstance(lines, int) and lines >= 2 and lines % 2 == 0,
+        f"pattern.lines must be an even integer >= 2 (line pairs), got {lines!r}",
+    )
     return lines
 
 

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_count, require_finite_positive
+from twin.core.errors import require_count, require_finite, require_finite_positive
 from twin.scan.patterns import (
     DEFAULT_MAX_SAMPLES,
     Trajectory,
@@ -133,8 +133,7 @@ def lissajous(
     n_lines = require_count("curves", curves)
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     lead = require_lead_in(lead_in_s)
-    if isinstance(phase_rad, bool) or not isinstance(phase_rad, (int, float)) or not math.isfinite(phase_rad):
-        raise ConfigError(f"pattern.phase_rad must be a finite number (rad), got {phase_rad!r}")
+    require_finite("pattern.phase_rad", phase_rad, "rad")
     n = lissajous_periods(n_lines)
     fx, fy = lissajous_frequencies_hz(n_lines, frame_time_s)
     require_sampling(fs, fx, "f_x of the Lissajous figure")

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require_count, require_finite_positive
+from twin.core.errors import ConfigError, require, require_choice, require_count, require_finite_positive, require_range
 from twin.scan.tracking import smoothstep
 
 #: fewest samples per revolution (CAV; the slowest, outermost revolution of a CLV spiral)
@@ -281,8 +281,7 @@ def make_trajectory(
         theta_rad = np.arctan2(y_um, x_um)
     known = {"omega_rad_s", "v_um_s", "f_hz", "reverse", "region", "lead_in_s", "reference_hz"}
     kw = {k: v for k, v in extra.items() if k in known}
-    if kw.get("region", "disc") not in REGIONS:
-        raise ConfigError(f"region must be one of {', '.join(REGIONS)}, got {kw['region']!r}")
+    require_choice("region", kw.get("region", "disc"), REGIONS)
     params = {k: v for k, v in extra.items() if k not in known}
     return Trajectory(
         np.asarray(t_s, dtype=np.float64),
@@ -355,14 +354,7 @@ def require_lead_in(lead_in_s: float) -> float:
     lead_in_s : float
         Lead-in before the frame (s).
     """
-    if (
-        isinstance(lead_in_s, bool)
-        or not isinstance(lead_in_s, (int, float))
-        or not math.isfinite(lead_in_s)
-        or lead_in_s < 0
-    ):
-        raise ConfigError(f"pattern.lead_in_s must be a finite number >= 0 s, got {lead_in_s!r}")
-    return float(lead_in_s)
+    return require_range("pattern.lead_in_s", lead_in_s, 0, None, "s")
 
 
 def require_sampling(fs_hz: float, f_max_hz: float, what: str) -> None:
@@ -379,12 +371,12 @@ def require_sampling(fs_hz: float, f_max_hz: float, what: str) -> None:
         How the message names that frequency (e.g. ``"f_x of the Lissajous figure"``).
     """
     f_min = MIN_SAMPLES_PER_REVOLUTION * f_max_hz
-    if fs_hz < f_min * (1 - 1e-12):
-        raise ConfigError(
-            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per period of "
-            f"{what} = {f_max_hz:.6g} Hz), got {fs_hz:g}: lengthen pattern.frame_time_s, lower curves "
-            f"or raise physics.fs_hz"
-        )
+    require(
+        fs_hz >= f_min * (1 - 1e-12),
+        f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per period of "
+        f"{what} = {f_max_hz:.6g} Hz), got {fs_hz:g}: lengthen pattern.frame_time_s, lower curves "
+        f"or raise physics.fs_hz",
+    )
 
 
 def law_path_length_um(velocity_um_s, t0_s: float, t1_s: float, f_max_hz: float, points_per_period: int = 64) -> float:
@@ -620,11 +612,11 @@ def cav_spiral(
     omega = require_finite_positive("omega_rad_s", omega_rad_s, "rad/s")
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
     f_min = MIN_SAMPLES_PER_REVOLUTION * omega / (2 * math.pi)
-    if fs < f_min * (1 - 1e-12):
-        raise ConfigError(
-            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per revolution at "
-            f"omega_rad_s = {omega:g}), got {fs:g}"
-        )
+    require(
+        fs >= f_min * (1 - 1e-12),
+        f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per revolution at "
+        f"omega_rad_s = {omega:g}), got {fs:g}",
+    )
     p = 2.0 * r_end / (n - 1)
     t_total = scan_time_cav(r_end, p, omega)
     t_s, tau = sample_times(t_total, fs, max_samples)
@@ -724,18 +716,18 @@ def clv_spiral(
     m1 = require_finite_positive("min_first_revolution_samples", min_first_revolution_samples, "samples")
     p = 2.0 * r_end / (n - 1)
     lim = clv_limits(r_end, n, fs, m1)
-    if v > lim["v_first_rev_max_um_s"] * (1 + 1e-12):
-        raise ConfigError(
-            f"v_um_s must be <= pi*P*fs/{m1:g} = {lim['v_first_rev_max_um_s']:.6g} µm/s "
-            f"(the first revolution of the CLV spiral, lasting pi*P/v = {math.pi * p / v * 1e6:.3g} µs, needs >= "
-            f"{m1:g} samples at fs_hz = {fs:g}; raise fs_hz to >= {m1 * v / (math.pi * p):.6g} Hz), got {v:g}"
-        )
-    if v > lim["v_outer_rev_max_um_s"] * (1 + 1e-12):
-        f_min = MIN_SAMPLES_PER_REVOLUTION * v / (2 * math.pi * r_end)
-        raise ConfigError(
-            f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per outer revolution at "
-            f"v_um_s = {v:g}, radius_um = {r_end:g}), got {fs:g}"
-        )
+    require(
+        v <= lim["v_first_rev_max_um_s"] * (1 + 1e-12),
+        f"v_um_s must be <= pi*P*fs/{m1:g} = {lim['v_first_rev_max_um_s']:.6g} µm/s "
+        f"(the first revolution of the CLV spiral, lasting pi*P/v = {math.pi * p / v * 1e6:.3g} µs, needs >= "
+        f"{m1:g} samples at fs_hz = {fs:g}; raise fs_hz to >= {m1 * v / (math.pi * p):.6g} Hz), got {v:g}",
+    )
+    f_min = MIN_SAMPLES_PER_REVOLUTION * v / (2 * math.pi * r_end)
+    require(
+        v <= lim["v_outer_rev_max_um_s"] * (1 + 1e-12),
+        f"fs_hz must be >= {f_min:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples per outer revolution at "
+        f"v_um_s = {v:g}, radius_um = {r_end:g}), got {fs:g}",
+    )
     t_total = scan_time_clv(r_end, p, v)
     t_s, tau = sample_times(t_total, fs, max_samples)
     tau = tau.copy()
@@ -801,13 +793,12 @@ def raster(
     n = require_count("lines", lines)
     f = require_finite_positive("f_hz", f_hz, "Hz")
     fs = require_finite_positive("fs_hz", fs_hz, "Hz")
-    if slow not in ("staircase", "ramp"):
-        raise ConfigError(f"slow must be 'staircase' or 'ramp', got {slow!r}")
-    if fs < MIN_SAMPLES_PER_REVOLUTION * f * (1 - 1e-12):
-        raise ConfigError(
-            f"fs_hz must be >= {MIN_SAMPLES_PER_REVOLUTION * f:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples "
-            f"per line period at f_hz = {f:g}), got {fs:g}"
-        )
+    require_choice("slow", slow, ("staircase", "ramp"))
+    require(
+        fs >= MIN_SAMPLES_PER_REVOLUTION * f * (1 - 1e-12),
+        f"fs_hz must be >= {MIN_SAMPLES_PER_REVOLUTION * f:.6g} Hz (>= {MIN_SAMPLES_PER_REVOLUTION} samples "
+        f"per line period at f_hz = {f:g}), got {fs:g}",
+    )
     p = side / (n - 1)
     t_total = n / f
     t_s, tau = sample_times(t_total, fs, max_samples)

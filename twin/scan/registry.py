@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from twin.core.errors import ConfigError, require_choice, require_finite_positive
+from twin.core.errors import ConfigError, require, require_choice, require_finite_positive
 from twin.core.registry import Registry, first_doc_line
 from twin.scan import patterns as laws
 from twin.scan.cycloid import DEFAULT_LINES, cycloid as cycloid_law
@@ -149,11 +149,11 @@ def register_pattern(
         raise ConfigError(f"pattern {name!r}: the factory must be a callable with a signature") from None
     ps = sig.parameters
     missing = [a for a in COMMON_ARGS if a not in ps and not any(p.kind is p.VAR_KEYWORD for p in ps.values())]
-    if missing:
-        raise ConfigError(
-            f"pattern {name!r}: the factory must take the keyword arguments "
-            f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})"
-        )
+    require(
+        not missing,
+        f"pattern {name!r}: the factory must take the keyword arguments "
+        f"{', '.join(COMMON_ARGS)} (missing {', '.join(missing)})",
+    )
     own = {
         k: p.default
         for k, p in ps.items()

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError, require
+from twin.core.errors import ConfigError, SimulationError, require, require_choice, require_count
 from twin.core.progress import close_bar, progress
 
 #: ticks between full stage checks (MuJoCo warnings); positions are checked every tick
@@ -240,17 +240,14 @@ class Runner:
     ):
         from twin.sim.loop_solve import VERIFY_MODES
 
-        if abs(stage.fs_hz - controller.fs_hz) > 1e-9 * stage.fs_hz:
-            raise ConfigError(
-                f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz = {stage.fs_hz:g} Hz"
-            )
-        if method not in METHODS:
-            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        require(
+            abs(stage.fs_hz - controller.fs_hz) <= 1e-9 * stage.fs_hz,
+            f"controller rate {controller.fs_hz:g} Hz must equal the stage's physics.fs_hz = {stage.fs_hz:g} Hz",
+        )
+        require_choice("method", method, METHODS)
         threads = min(4, os.cpu_count() or 1) if threads is None else threads
-        if not (isinstance(threads, int) and 1 <= threads <= 64):
-            raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
-        if verify not in VERIFY_MODES:
-            raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
+        threads = require_count("threads", threads, minimum=1, maximum=64)
+        require_choice("verify", verify, VERIFY_MODES)
         self.verify = verify
         self.stage = stage
         self.controller = controller
@@ -335,8 +332,7 @@ class Runner:
         require(bool(np.all(np.isfinite(ref)) and np.all(np.isfinite(cmd))), "ref_um/cmd_um contain non-finite values")
         self.check_stable(force)
         method = self.method if method is None else method
-        if method not in METHODS:
-            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        require_choice("method", method, METHODS)
         start = cmd[0] if start_xy_um is None else np.asarray(start_xy_um, dtype=float).reshape(2)
         note = ""
         if not self.linear_controller:
