@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, require
+from twin.core.errors import require
 
 from .integral import integrator_discrete_coeffs
 from .loops import LoopConfig
@@ -102,8 +102,10 @@ class DiscreteController:
             self.state = np.zeros((2, self.n_state_per_axis))
         else:
             s = np.asarray(state, dtype=float)
-            if s.size != 2 * self.n_state_per_axis or s.ndim not in (1, 2):
-                raise ConfigError(f"controller state must have shape (2, 3) or (6,), got {s.shape}")
+            require(
+                s.size == 2 * self.n_state_per_axis and s.ndim in (1, 2),
+                f"controller state must have shape (2, 3) or (6,), got {s.shape}",
+            )
             self.state = s.reshape(2, self.n_state_per_axis).copy()
 
     def reset_steady(self, position_um, u_hold_v=None) -> None:
@@ -245,7 +247,7 @@ class DiscreteController:
 
 def two_axis_ss(sx: control.StateSpace, sy: control.StateSpace) -> control.StateSpace:
     """Two per-axis controllers ([r, y] -> u each) as one: inputs [r_x, r_y, y_x, y_y] (µm),
-    outputs [u_x, u_y] (V), states of x then y (the controller door's form).
+    outputs [u_x, u_y] (V), states of x then y (a user controller's form, :mod:`controllers.custom`).
 
     Parameters
     ----------

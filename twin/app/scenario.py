@@ -54,8 +54,8 @@ from typing import Any
 
 from twin.core import config as _config
 from twin.core import collector
-from twin.core.plugins import import_module_or_file
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.user_code import import_module_or_file
+from twin.core.errors import ConfigError, SimulationError, require
 from twin.core.versions import run_versions
 from twin.io.rerun.decimate import RECORD_RATE_HZ
 from twin.io.atomic import atomic_save_figure, atomic_write_json
@@ -91,9 +91,11 @@ def number_list(name: str, text: str, low: float, high: float = math.inf) -> lis
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ConfigError(f"{name} must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(not (math.isfinite(v) and low <= v <= high) for v in vals):
-        rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
-        raise ConfigError(f"{name} must be numbers {rng}, got {text!r}")
+    rng = f">= {low:g}" if math.isinf(high) else f"in [{low:g}, {high:g}]"
+    require(
+        bool(vals) and all(math.isfinite(v) and low <= v <= high for v in vals),
+        f"{name} must be numbers {rng}, got {text!r}",
+    )
     return vals
 
 
@@ -132,9 +134,9 @@ def default_out_dir(name: str) -> Path:
 
 
 def import_plugin(name: str):
-    """Import a plug-in module: a dotted module name (found on ``sys.path`` or in the current
+    """Import a module given to ``--plugin``: a dotted module name (found on ``sys.path`` or in the current
     folder) or the path of a ``.py`` file. Returns the module; :class:`ConfigError` if it
-    cannot be imported (:func:`twin.core.plugins.import_module_or_file`).
+    cannot be imported (:func:`twin.core.user_code.import_module_or_file`).
 
     Parameters
     ----------
@@ -227,7 +229,7 @@ class Scenario:
 
     def start(self, argv: list[str] | None = None) -> "Run":
         """Parse the command line, import the ``--plugin`` modules and return the :class:`Run`
-        (use it as a context manager). A plug-in that cannot be imported ends the process with
+        (use it as a context manager). A ``--plugin`` module that cannot be imported ends the process with
         ``error: ...`` and exit status 2.
 
         Parameters
@@ -351,7 +353,7 @@ class Run:
 
     def section_overrides(self, name: str) -> dict[str, Any]:
         """The overrides of a free-form section, e.g. ``pattern`` (``--set pattern.turns=3``
-        gives ``{"turns": 3}``): parameters that a plug-in declares, not this project.
+        gives ``{"turns": 3}``): parameters that a registered pattern declares, not this project.
 
         Parameters
         ----------

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_choice
 from twin.core.parameters import StageConfig
 from twin.imaging.settings import ImagingSettings
 from twin.imaging.stages import (
@@ -91,7 +91,7 @@ def run_scan(
         (:func:`twin.sim.lever.distributed.lever_pass_distributed`, the same result as the
         threaded slices) instead of threads; no live image then.
     controller : object, optional
-        A controller of the controller door (:mod:`controllers.custom`: a discrete
+        A user controller (:mod:`controllers.custom`: a discrete
         python-control ``StateSpace``, an object with ``reset``/``step``, or one of them
         already wrapped) instead of the built-in loop. A linear one keeps the fast loop solve
         and the shaping; a Python object runs tick by tick and unshaped
@@ -262,8 +262,7 @@ def form_images(
     """
     from twin.imaging.mapping import RECONSTRUCTIONS, raster_map
 
-    if reconstruction not in RECONSTRUCTIONS:
-        raise ConfigError(f"imaging.reconstruction must be one of {', '.join(RECONSTRUCTIONS)}, got {reconstruction!r}")
+    require_choice("imaging.reconstruction", reconstruction, RECONSTRUCTIONS)
     made = acq.pixels if grid is None else None  # the maps and the truth made while the scan ran
     acq = frame_samples(acq, traj.lead_in_s)
     values = acq.signal(signal)
