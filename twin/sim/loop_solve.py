@@ -498,6 +498,214 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     )
 
 
+@dataclass
+class _SolvedLoop:
+    """The lifted solve of the loop, before its verification (one row per tick).
+
+    Attributes
+    ----------
+    qv_um : (n, 4) solved scanner states [q_x, q_y, v_x, v_y] (µm, µm/ms)
+    u_v : (n, 2) solved voltages (V; NaN from ``n_u`` on)
+    drive_v : (n, 2) or None, the drive the solve used (None: linear drive chain)
+    chained_v : (n, 2) or None, the drive chain of the solved voltages (None: linear, or diverged)
+    drive_iterations : int, solves of the drive chain's fixed point (0: linear chain)
+    spectral_radius : float, of the closed loop
+    colmax : ndarray, max |output| per output column (NaN / inf propagate)
+    u_hold_v : (2,) the static voltage at the start (V)
+    n_done : int, valid rows (n unless diverged)
+    n_u : int, rows with a voltage (the bad tick has none)
+    message : str, divergence message ('' when none)
+    """
+
+    qv_um: np.ndarray
+    u_v: np.ndarray
+    drive_v: np.ndarray | None
+    chained_v: np.ndarray | None
+    drive_iterations: int
+    spectral_radius: float
+    colmax: np.ndarray
+    u_hold_v: np.ndarray
+    n_done: int
+    n_u: int
+    message: str
+
+
+def _check_applicable(stage, tick_map: TickMap | None, verify: str) -> TickMap:
+    """The tick map to solve with; ConfigError for an unknown ``verify`` or a map that is not linear."""
+    if verify not in VERIFY_MODES:
+        raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
+    tm = scanner_tick_map(stage) if tick_map is None else tick_map
+    if not tm.linear:
+        raise ConfigError(f"the linear loop solver does not apply: {tm.reason}")
+    return tm
+
+
+def _reset_at_rest(stage, controller, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reset the stage and the controller at rest at ``start`` (as the tick loop); returns the static
+    voltage (V) and the controller's state (empty in mode "open")."""
+    stage.reset(start)
+    u_hold = stage.static_voltage(start)
+    controller.reset_steady(start, u_hold_v=u_hold)
+    xc0 = controller.state.ravel().copy() if controller.mode == "closed" else np.zeros(0)
+    return u_hold, xc0
+
+
+def _stable_system(tick_map: TickMap, stage, controller, noise: bool, force: bool):
+    """The closed loop and its spectral radius; ConfigError when it is unstable (unless ``force``)."""
+    sys_ = closed_loop_system(tick_map, stage.config, controller, noise=noise)
+    rho = spectral_radius(sys_.sys)
+    if controller.mode == "closed" and rho >= 1.0 and not force:
+        raise ConfigError(
+            f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
+            "choose controller gains inside the stability margins (controller.* parameters; "
+            "scenarios/controller_design.py reports the margins)"
+        )
+    return sys_, rho
+
+
+def _lifted_outputs(stage, tick_map, controller, sys_, inputs, x0, u_hold, noise: bool, block: int):
+    """The loop's outputs over the run: one lifted solve under a linear drive chain, else the chain's
+    fixed point (:func:`_solve_with_drive`); returns (outputs, drive, chained drive, solves)."""
+    if stage.drive.identity:
+        with np.errstate(over="ignore", invalid="ignore"):
+            Y, _ = simulate(sys_.sys, inputs, x0, block=block)
+        return Y, None, None, 0
+    return _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise, block)
+
+
+def _first_bad_ticks(Y: np.ndarray, limit_um: float) -> tuple[int, int, np.ndarray]:
+    """As the tick loop: the first tick whose position is beyond ``limit_um`` or whose reading is not
+    finite, the first with a non-finite voltage (``len(Y)`` when none), and max |output| per column."""
+    n = len(Y)
+    y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
+    colmax = np.abs(Y).max(axis=0)  # one pass over the contiguous output; NaN / inf propagate
+    if float(colmax[2:4].max()) < limit_um and np.isfinite(colmax[[0, 1, 6, 7]]).all():
+        return n, n, colmax  # (NaN fails the first test)
+    bad_p = ~(
+        (np.abs(qv_s[:, 0]) < limit_um)
+        & (np.abs(qv_s[:, 1]) < limit_um)
+        & np.isfinite(y_s[:, 0])
+        & np.isfinite(y_s[:, 1])
+    )
+    bad_u = ~(np.isfinite(u_s[:, 0]) & np.isfinite(u_s[:, 1]))
+    kp = int(np.argmax(bad_p)) if bad_p.any() else n
+    ku = int(np.argmax(bad_u)) if bad_u.any() else n
+    return kp, ku, colmax
+
+
+def _divergence(kp: int, ku: int, n: int, qv_s: np.ndarray, limit_um: float, fs_hz: float) -> tuple[int, str]:
+    """Valid rows and the divergence message ('' when none) from the first bad ticks."""
+    if kp < n and kp <= ku:
+        p = qv_s[kp, :2]
+        return kp + 1, (
+            f"scanner diverged at t = {kp / fs_hz:.6f} s: position {p.tolist()} µm (limit ±{limit_um:g} µm, "
+            f"10x the range) or non-finite sensor reading"
+        )
+    if ku < n:
+        return ku + 1, f"non-finite controller voltage at t = {ku / fs_hz:.6f} s"
+    return n, ""
+
+
+def _solve(stage, controller, tick_map: TickMap, cmd: np.ndarray, start: np.ndarray, force: bool, block: int):
+    """The lifted solve from rest at ``start`` under ``cmd``, cut where it diverges (:class:`_SolvedLoop`)."""
+    n = len(cmd)
+    u_hold, xc0 = _reset_at_rest(stage, controller, start)
+    noise = sensor_noise_um(stage, n)
+    sys_, rho = _stable_system(tick_map, stage, controller, noise is not None, force)
+    x0 = initial_state(sys_, start, xc0)
+    inputs = cmd if noise is None else np.hstack([cmd, noise])
+    Y, drive_s, chained_s, drive_iterations = _lifted_outputs(
+        stage, tick_map, controller, sys_, inputs, x0, u_hold, noise is not None, block
+    )
+    qv_s, u_s = Y[:, 2:6], Y[:, 6:8]
+    limit = stage.divergence_limit_um
+    kp, ku, colmax = _first_bad_ticks(Y, limit)
+    n_done, message = _divergence(kp, ku, n, qv_s, limit, controller.fs_hz)
+    n_u = n_done if not message else n_done - 1  # the bad tick has no voltage
+    if n_u < n:
+        u_s = u_s.copy()
+        u_s[n_u:] = np.nan
+    return _SolvedLoop(qv_s, u_s, drive_s, chained_s, drive_iterations, rho, colmax, u_hold, n_done, n_u, message)
+
+
+def _replay_segments(n_done: int, verify: str, threads: int) -> list[tuple[int, int]]:
+    """The tick segments the verification replays: all ticks (``"full"``) or a sample of them."""
+    if n_done <= 1:
+        return []
+    if verify == "full":
+        return _segments(n_done, max(1, threads))
+    return _sample_segments(n_done)
+
+
+def _covered_ticks(n_done: int, segs: list[tuple[int, int]]) -> np.ndarray:
+    """Whether each tick's position was replayed (tick 0, the reset state, always is)."""
+    covered = np.zeros(n_done, bool)
+    covered[0] = True
+    for a, b in segs:
+        covered[a + 1 : b + 1] = True
+    return covered
+
+
+def _reported_positions(verify: str, true_rep: np.ndarray, sv: _SolvedLoop, start: np.ndarray) -> np.ndarray:
+    """The positions the solution reports: the replayed ones (``"full"``), else the solved ones."""
+    if verify == "full":
+        return true_rep
+    true_out = sv.qv_um[: sv.n_done, :2].copy()
+    true_out[0] = start
+    return true_out
+
+
+def _recompute_loop(stage, controller, cmd, true_um, start, sv: _SolvedLoop) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor readings of ``true_um`` and the controller's voltages for them (from rest at ``start``)."""
+    sensor_rep = stage.sensors.block(true_um, initial_um=start)
+    controller.reset_steady(start, u_hold_v=sv.u_hold_v)
+    n_u = sv.n_u
+    u_chk = controller.simulate(cmd[:n_u], sensor_rep[:n_u]) if n_u > 0 else np.empty((0, 2))
+    return sensor_rep, u_chk
+
+
+def _peaks(sv: _SolvedLoop, n: int) -> tuple[float, float]:
+    """Peak |position| (µm) and |voltage| (V) of the solve, at least 1, that scale the tolerances."""
+    n_done, n_u = sv.n_done, sv.n_u
+    if n_done == n and n_u == n:  # nothing diverged: the column maxima are finite
+        return max(1.0, float(sv.colmax[2:4].max())), max(1.0, float(sv.colmax[6:8].max()))
+    peak_um = max(1.0, float(np.nanmax(np.abs(sv.qv_um[:n_done, :2])))) if n_done else 1.0
+    peak_v = max(1.0, float(np.nanmax(np.abs(sv.u_v[:n_u])))) if n_u else 1.0
+    return peak_um, peak_v
+
+
+def _voltage_residual(stage, sv: _SolvedLoop, u_chk: np.ndarray, peak_v: float) -> tuple[np.ndarray, float]:
+    """|u recomputed - u solved| per tick (and, under the drive chain, |chain(u) - drive used|) with
+    its tolerance (V)."""
+    n_u = sv.n_u
+    d_v = _row_max_abs(u_chk - sv.u_v[:n_u])
+    tol_v = VOLTAGE_TOL_V * peak_v
+    if sv.drive_v is not None:  # the drive the solve used must be the chain's of the solved voltages
+        tol_v = DRIVE_TOL_V * peak_v  # to the fixed point's own tolerance
+        chained_s = sv.chained_v
+        if chained_s is None:  # diverged: the chain of what was solved before the bad tick
+            chained_s = stage.drive.apply(sv.u_v[:n_u], sv.u_hold_v)
+        d_v = np.maximum(d_v, _row_max_abs(chained_s[:n_u] - sv.drive_v[:n_u]))
+    return d_v, tol_v
+
+
+def _raise_on_disagreement(sol: LinearSolution, d_um, d_v, tol_um, tol_v, warned: bool, fs_hz: float) -> None:
+    """:class:`VerificationError` at the first tick where the replay or the recomputed voltage disagrees."""
+    n_done = sol.n_done
+    bad = ~(d_um <= tol_um)  # NaN counts as bad
+    bad_v = ~(d_v <= tol_v)
+    if warned or bad.any() or bad_v.any():
+        k = min(int(np.argmax(bad)) if bad.any() else n_done, int(np.argmax(bad_v)) if bad_v.any() else n_done)
+        what = "MuJoCo warnings during the replay; " if warned else ""
+        raise VerificationError(
+            f"{what}the MuJoCo replay of the solved loop disagrees: max |true replayed - solved| = "
+            f"{sol.replay_diff_nm:.3g} nm (tolerance {tol_um * 1e3:.3g} nm), max |u recomputed - solved| = "
+            f"{sol.residual_v:.3g} V (tolerance {tol_v:.3g} V); first bad tick {k} (t = {k / fs_hz:.6f} s)",
+            k,
+            sol,
+        )
+
+
 def solve_closed_loop(
     stage,
     controller,
@@ -544,144 +752,46 @@ def solve_closed_loop(
         The replay disagrees beyond tolerance (``partial`` = this solution, cut before
         the first bad tick).
     """
-    if verify not in VERIFY_MODES:
-        raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
-    tm = scanner_tick_map(stage) if tick_map is None else tick_map
-    if not tm.linear:
-        raise ConfigError(f"the linear loop solver does not apply: {tm.reason}")
+    tm = _check_applicable(stage, tick_map, verify)
     cmd = np.asarray(cmd_um, dtype=float)
     n = len(cmd)
     start = np.asarray(start_xy_um, dtype=float).reshape(2)
     t0 = time.perf_counter()
-    stage.reset(start)
-    u_hold = stage.static_voltage(start)
-    controller.reset_steady(start, u_hold_v=u_hold)
-    xc0 = controller.state.ravel().copy() if controller.mode == "closed" else np.zeros(0)
-    noise = sensor_noise_um(stage, n)
-    sys_ = closed_loop_system(tm, stage.config, controller, noise=noise is not None)
-    rho = spectral_radius(sys_.sys)
-    if controller.mode == "closed" and rho >= 1.0 and not force:
-        raise ConfigError(
-            f"the closed loop (MuJoCo tick map) is unstable (spectral radius {rho:.6f} >= 1); "
-            "choose controller gains inside the stability margins (controller.* parameters; "
-            "scenarios/controller_design.py reports the margins)"
-        )
-    x0 = initial_state(sys_, start, xc0)
-    inputs = cmd if noise is None else np.hstack([cmd, noise])
-    if stage.drive.identity:
-        with np.errstate(over="ignore", invalid="ignore"):
-            Y, _ = simulate(sys_.sys, inputs, x0, block=block)
-        drive_s = chained_s = None
-        drive_iterations = 0
-    else:
-        Y, drive_s, chained_s, drive_iterations = _solve_with_drive(
-            stage, tm, controller, inputs, x0, u_hold, noise is not None, block
-        )
-    y_s, qv_s, u_s = Y[:, 0:2], Y[:, 2:6], Y[:, 6:8]
-    # divergence: as Runner.run (position beyond 10x the range or non-finite reading, then voltage)
-    limit = stage.divergence_limit_um
-    colmax = np.abs(Y).max(axis=0)  # one pass over the contiguous output; NaN / inf propagate
-    if float(colmax[2:4].max()) < limit and np.isfinite(colmax[[0, 1, 6, 7]]).all():
-        kp = ku = n  # (NaN fails the first test)
-    else:
-        bad_p = ~(
-            (np.abs(qv_s[:, 0]) < limit)
-            & (np.abs(qv_s[:, 1]) < limit)
-            & np.isfinite(y_s[:, 0])
-            & np.isfinite(y_s[:, 1])
-        )
-        bad_u = ~(np.isfinite(u_s[:, 0]) & np.isfinite(u_s[:, 1]))
-        kp = int(np.argmax(bad_p)) if bad_p.any() else n
-        ku = int(np.argmax(bad_u)) if bad_u.any() else n
-    message = ""
-    fs = controller.fs_hz
-    if kp < n and kp <= ku:
-        n_done = kp + 1
-        p = qv_s[kp, :2]
-        message = (
-            f"scanner diverged at t = {kp / fs:.6f} s: position {p.tolist()} µm (limit ±{limit:g} µm, "
-            f"10x the range) or non-finite sensor reading"
-        )
-    elif ku < n:
-        n_done = ku + 1
-        message = f"non-finite controller voltage at t = {ku / fs:.6f} s"
-    else:
-        n_done = n
-    n_u = n_done if not message else n_done - 1  # the bad tick has no voltage
-    if n_u < n:
-        u_s = u_s.copy()
-        u_s[n_u:] = np.nan
+    sv = _solve(stage, controller, tm, cmd, start, force, block)
     wall_solve = time.perf_counter() - t0
     if on_solved is not None:
         on_solved()
 
     # verification: replay through MuJoCo, recompute the sensor and the controller
     t1 = time.perf_counter()
-    if n_done <= 1:
-        segs = []
-    elif verify == "full":
-        segs = _segments(n_done, max(1, threads))
-    else:
-        segs = _sample_segments(n_done)
+    n_done, n_u = sv.n_done, sv.n_u
+    segs = _replay_segments(n_done, verify, threads)
     # segment (a, b) needs the voltages u[a..b-1]: all valid (b <= n_done - 1 <= n_u)
-    held = u_s if drive_s is None else drive_s  # what the actuator got
-    true_rep, warned = replay(stage, held[:n_done], qv_s[:n_done], segs, threads, progress)
+    held = sv.u_v if sv.drive_v is None else sv.drive_v  # what the actuator got
+    true_rep, warned = replay(stage, held[:n_done], sv.qv_um[:n_done], segs, threads, progress)
     true_rep[0] = start  # the reset state (exactly what the tick loop records at tick 0)
-    covered = np.zeros(n_done, bool)
-    covered[0] = True
-    for a, b in segs:
-        covered[a + 1 : b + 1] = True
-    replayed = sum(b - a for a, b in segs)
-    if verify == "full":
-        true_out = true_rep
-    else:
-        true_out = qv_s[:n_done, :2].copy()
-        true_out[0] = start
-    sensor_rep = stage.sensors.block(true_out, initial_um=start)
-    controller.reset_steady(start, u_hold_v=u_hold)
-    u_chk = controller.simulate(cmd[:n_u], sensor_rep[:n_u]) if n_u > 0 else np.empty((0, 2))
+    true_out = _reported_positions(verify, true_rep, sv, start)
+    sensor_rep, u_chk = _recompute_loop(stage, controller, cmd, true_out, start, sv)
     wall_verify = time.perf_counter() - t1
-    d_um = np.where(covered, _row_max_abs(true_rep - qv_s[:n_done, :2]), 0.0)
-    d_v = _row_max_abs(u_chk - u_s[:n_u])
-    if n_done == n and n_u == n:  # nothing diverged: the column maxima above are finite
-        peak_um, peak_v = max(1.0, float(colmax[2:4].max())), max(1.0, float(colmax[6:8].max()))
-    else:
-        peak_um = max(1.0, float(np.nanmax(np.abs(qv_s[:n_done, :2])))) if n_done else 1.0
-        peak_v = max(1.0, float(np.nanmax(np.abs(u_s[:n_u])))) if n_u else 1.0
-    tol_um = REPLAY_TOL_NM * 1e-3 * peak_um
-    tol_v = VOLTAGE_TOL_V * peak_v
-    if drive_s is not None:  # the drive the solve used must be the chain's of the solved voltages
-        tol_v = DRIVE_TOL_V * peak_v  # to the fixed point's own tolerance
-        if chained_s is None:  # diverged: the chain of what was solved before the bad tick
-            chained_s = stage.drive.apply(u_s[:n_u], u_hold)
-        d_v = np.maximum(d_v, _row_max_abs(chained_s[:n_u] - drive_s[:n_u]))
+    d_um = np.where(_covered_ticks(n_done, segs), _row_max_abs(true_rep - sv.qv_um[:n_done, :2]), 0.0)
+    peak_um, peak_v = _peaks(sv, n)
+    d_v, tol_v = _voltage_residual(stage, sv, u_chk, peak_v)
     sol = LinearSolution(
-        u_v=u_s,
-        drive_v=u_s if drive_s is None else drive_s,
-        drive_iterations=drive_iterations,
+        u_v=sv.u_v,
+        drive_v=sv.u_v if sv.drive_v is None else sv.drive_v,
+        drive_iterations=sv.drive_iterations,
         sensor_um=sensor_rep,
         true_um=true_out,
-        true_solved_um=qv_s[:, :2],
+        true_solved_um=sv.qv_um[:, :2],
         u_check_v=u_chk,
         n_done=n_done,
-        message=message,
+        message=sv.message,
         residual_v=float(d_v.max()) if n_u else 0.0,
         replay_diff_nm=float(np.max(np.nan_to_num(d_um, nan=np.inf))) * 1e3 if n_done else 0.0,
-        spectral_radius=rho,
+        spectral_radius=sv.spectral_radius,
         wall_solve_s=wall_solve,
         wall_verify_s=wall_verify,
-        replay_fraction=replayed / (n_done - 1) if n_done > 1 else 1.0,
+        replay_fraction=sum(b - a for a, b in segs) / (n_done - 1) if n_done > 1 else 1.0,
     )
-    bad = ~(d_um <= tol_um)  # NaN counts as bad
-    bad_v = ~(d_v <= tol_v)
-    if warned or bad.any() or bad_v.any():
-        k = min(int(np.argmax(bad)) if bad.any() else n_done, int(np.argmax(bad_v)) if bad_v.any() else n_done)
-        what = "MuJoCo warnings during the replay; " if warned else ""
-        raise VerificationError(
-            f"{what}the MuJoCo replay of the solved loop disagrees: max |true replayed - solved| = "
-            f"{sol.replay_diff_nm:.3g} nm (tolerance {tol_um * 1e3:.3g} nm), max |u recomputed - solved| = "
-            f"{sol.residual_v:.3g} V (tolerance {tol_v:.3g} V); first bad tick {k} (t = {k / fs:.6f} s)",
-            k,
-            sol,
-        )
+    _raise_on_disagreement(sol, d_um, d_v, REPLAY_TOL_NM * 1e-3 * peak_um, tol_v, warned, controller.fs_hz)
     return sol
