@@ -51,7 +51,9 @@ from twin.model.lti import StagePlant, freqresp, spectral_radius
 
 from .design import DesignSpec, close_loop, design_grid, loop_response, margins
 from .discrete import two_axis_ss
+from .integral import integrator_discrete_coeffs
 from .loops import LoopConfig
+from .ppf import ppf_discrete_coeffs
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
 
@@ -322,6 +324,170 @@ def _nearest_decay(cl: control.StateSpace, omega_rad_s: float, fs_hz: float) -> 
     return float(-math.log(max(abs(p), 1e-300)) * fs_hz)
 
 
+def _check_frequencies(frequencies_hz, fs_hz: float, axis: str) -> tuple:
+    """The distinct resonator frequencies in increasing order (Hz); each must lie in (0, fs/2)."""
+    freqs = tuple(sorted({float(f) for f in frequencies_hz}))
+    require(
+        len(freqs) >= 1 and all(math.isfinite(f) and 0 < f < fs_hz / 2 for f in freqs),
+        f"the internal model of axis {axis} needs frequencies in (0, {fs_hz / 2:g}) Hz, got {tuple(frequencies_hz)}",
+    )
+    return freqs
+
+
+@dataclass
+class _ResonatorProblem:
+    """What every trial design of one axis shares: the plant, the kept PPF and the responses on the grid.
+
+    Attributes
+    ----------
+    plant : control.StateSpace, the axis' discrete plant (V -> µm)
+    freqs : tuple, resonator frequencies (Hz)
+    fs_hz : float, controller rate (Hz)
+    integrator_method : str, the integrator's discretisation
+    ppf : control.TransferFunction, the kept PPF
+    f : ndarray, the frequency grid (Hz)
+    Td : ndarray, the damped plant on the grid
+    I1 : ndarray, the unit integrator on the grid
+    lr_r : the loop response at the resonator frequencies (:func:`controllers.design.loop_response`)
+    basis : list, per resonator (ω, responses of its two unit parts on the grid, and at the others' frequencies)
+    """
+
+    plant: control.StateSpace
+    freqs: tuple
+    fs_hz: float
+    integrator_method: str
+    ppf: control.TransferFunction
+    f: np.ndarray
+    Td: np.ndarray
+    I1: np.ndarray
+    lr_r: object
+    basis: list
+
+
+def _resonator_basis(freqs: tuple, f: np.ndarray, fs_hz: float) -> list:
+    """Responses of each resonator's two unit parts on the grid ``f`` and at the other resonators' frequencies.
+
+    R(φ) = cos φ R_c + sin φ R_s with R_c = s / (s² + ω²), R_s = ω / (s² + ω²), and Tustin is linear:
+    the responses of the two unit parts, computed once, give every resonator's.
+    """
+    basis = []
+    for i, fr in enumerate(freqs):
+        w = 2 * math.pi * fr
+        rc, rs = resonator(w, 0.0, fs_hz), resonator(w, math.pi / 2, fs_hz)
+        others = np.array([g if j != i else 0.5 * fr for j, g in enumerate(freqs)])  # own pole: not evaluated
+        basis.append((w, (freqresp(rc, f), freqresp(rs, f)), (freqresp(rc, others), freqresp(rs, others))))
+    return basis
+
+
+def _resonator_problem(plant, loop: LoopConfig, axis: str, freqs: tuple, fs_hz: float) -> _ResonatorProblem:
+    """The axis' PPF kept, its damped plant and integrator on a grid refined at ``freqs``, the resonator basis."""
+    al = loop.axis(axis)
+    bP, aP = ppf_discrete_coeffs(al.ppf, fs_hz)
+    ppf = control.tf(bP, aP, 1.0 / fs_hz)
+    f = _refined_grid(plant, freqs)
+    G = freqresp(plant, f)
+    lr = loop_response(G, f, al.ppf, 1.0, fs_hz, loop.integrator_method)
+    at_r = freqresp(plant, np.array(freqs))
+    lr_r = loop_response(at_r, np.array(freqs), al.ppf, 1.0, fs_hz, loop.integrator_method)
+    basis = _resonator_basis(freqs, f, fs_hz)
+    return _ResonatorProblem(plant, freqs, fs_hz, loop.integrator_method, ppf, f, lr.Td, lr.I1, lr_r, basis)
+
+
+def _place_resonators(pb: _ResonatorProblem, ki: float, sigma: float):
+    """The integrator and the resonators placed in turn for decay rate ``sigma`` (rad/s): the error
+    parts of the controller, its response on the grid, the resonators' gains and phases."""
+    fs_hz = pb.fs_hz
+    bI, aI = integrator_discrete_coeffs(ki, fs_hz, pb.integrator_method)
+    ce = [control.tf(bI, aI, 1.0 / fs_hz)]
+    c_grid = ki * pb.I1
+    c_r = ki * pb.lr_r.I1
+    gains, phases = [], []
+    for i, (w, (gc, gs), (oc, os_)) in enumerate(pb.basis):
+        p_eff = pb.lr_r.Td[i] / (1 + c_r[i] * pb.lr_r.Td[i])
+        phi = float(np.angle(p_eff))
+        k = 2 * sigma / abs(p_eff)
+        ce.append(k * resonator(w, phi, fs_hz))
+        c_grid = c_grid + k * (math.cos(phi) * gc + math.sin(phi) * gs)
+        c_r = c_r + k * (math.cos(phi) * oc + math.sin(phi) * os_)
+        gains.append(float(k))
+        phases.append(phi)
+    return ce, c_grid, gains, phases
+
+
+def _evaluate(pb: _ResonatorProblem, spec: DesignSpec, ki: float, sigma: float):
+    """One trial design: whether it meets the margins with a stable loop, and what it is."""
+    ce, c_grid, gains, phases = _place_resonators(pb, ki, sigma)
+    m = loop_margins(c_grid * pb.Td, pb.f, pb.freqs)
+    ctrl = _axis_controller(ce, pb.ppf)
+    cl = close_loop(pb.plant, ctrl)
+    rho = spectral_radius(cl)
+    ok = rho < 1 - 1e-12 and m["gm_db"] >= spec.gm_min_db and m["pm_deg"] >= spec.pm_min_deg
+    return ok, dict(ctrl=ctrl, cl=cl, rho=rho, m=m, gains=gains, phases=phases)
+
+
+def _slowest_decay(pb: _ResonatorProblem, res: dict) -> float:
+    """Decay rate (rad/s) of the slowest closed-loop pole near a resonator."""
+    return min(_nearest_decay(res["cl"], 2 * math.pi * fr, pb.fs_hz) for fr in pb.freqs)
+
+
+def _largest_feasible_sigma(pb: _ResonatorProblem, spec: DesignSpec, cfg: InternalModelConfig, ki: float) -> float:
+    """The largest σ in the configured range that meets the margins at ``ki`` (bisection in log σ)."""
+    lo, hi = cfg.sigma_min_rad_s, cfg.sigma_max_rad_s
+    if _evaluate(pb, spec, ki, hi)[0]:
+        return hi
+    for _ in range(14):
+        mid = math.sqrt(lo * hi)
+        if _evaluate(pb, spec, ki, mid)[0]:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def _best_design(pb: _ResonatorProblem, spec: DesignSpec, cfg: InternalModelConfig, ki_max: float):
+    """Over :data:`KI_FRACTIONS` of ``ki_max`` and σ up to the largest feasible, the design whose slowest
+    resonator pole decays fastest: (its decay rate, ki, sigma, result), or None when none is feasible."""
+    best = None
+    for frac in KI_FRACTIONS:
+        ki = frac * ki_max
+        if not _evaluate(pb, spec, ki, cfg.sigma_min_rad_s)[0]:
+            continue
+        lo = _largest_feasible_sigma(pb, spec, cfg, ki)
+        # the placement rule is first order in sigma / omega: the fastest actual decay may lie below
+        # the largest feasible sigma, so the candidates are compared by their eigenvalues
+        for sigma in np.geomspace(cfg.sigma_min_rad_s, lo, SIGMA_CANDIDATES) if lo > cfg.sigma_min_rad_s else [lo]:
+            ok, res = _evaluate(pb, spec, ki, float(sigma))
+            if not ok:
+                continue
+            slowest = _slowest_decay(pb, res)
+            if best is None or slowest > best[0] * (1 + 1e-3):
+                best = (slowest, ki, float(sigma), res)
+    return best
+
+
+def _require_design(best, axis: str, freqs: tuple, spec: DesignSpec, cfg: InternalModelConfig) -> None:
+    """ConfigError when no design meets the margins, or the best decays slower than ``cfg.sigma_min_rad_s``."""
+    if best is None:
+        raise ConfigError(
+            f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
+            f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
+            f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
+            f"reference frequencies or the margins required"
+        )
+    if best[0] < cfg.sigma_min_rad_s:
+        raise ConfigError(
+            f"axis {axis}: the internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz meets the "
+            f"margins only with its slowest pole decaying at {best[0]:.3g} rad/s < imc.sigma_min_rad_s = "
+            f"{cfg.sigma_min_rad_s:g} rad/s (an error time constant of {1 / max(best[0], 1e-9):.3g} s)"
+            + (
+                f": resonators {min(np.diff(freqs)):.3g} Hz apart act as one double pole, whose root "
+                f"locus leaves into the right half-plane"
+                if len(freqs) > 1
+                else ""
+            )
+        )
+
+
 def design_axis_internal_model(
     plant: control.StateSpace,
     loop: LoopConfig,
@@ -350,115 +516,23 @@ def design_axis_internal_model(
     spec : DesignSpec, optional
         Margins required (default :class:`DesignSpec`: GM >= 6 dB, PM >= 45°).
 
+    Returns
+    -------
+    AxisInternalModel
+        The resonators' gains and phases, the K_I kept, the decay rates and margins, the controller.
+
     Raises
     ------
     ConfigError
         When no resonator gain meets the margins with a stable loop, or the best one leaves a
         pole decaying slower than ``cfg.sigma_min_rad_s``.
     """
-    from .integral import integrator_discrete_coeffs
-    from .ppf import ppf_discrete_coeffs
-
     cfg = (cfg or InternalModelConfig()).validate()
     spec = (spec or DesignSpec(fs_hz=fs_hz)).validate()
-    freqs = tuple(sorted({float(f) for f in frequencies_hz}))
-    require(
-        len(freqs) >= 1 and all(math.isfinite(f) and 0 < f < fs_hz / 2 for f in freqs),
-        f"the internal model of axis {axis} needs frequencies in (0, {fs_hz / 2:g}) Hz, got {tuple(frequencies_hz)}",
-    )
-    al = loop.axis(axis)
-    dt = 1.0 / fs_hz
-    bP, aP = ppf_discrete_coeffs(al.ppf, fs_hz)
-    ppf = control.tf(bP, aP, dt)
-    f = _refined_grid(plant, freqs)
-    G = freqresp(plant, f)
-    lr = loop_response(G, f, al.ppf, 1.0, fs_hz, loop.integrator_method)
-    Td, I1 = lr.Td, lr.I1
-    at_r = freqresp(plant, np.array(freqs))
-    lr_r = loop_response(at_r, np.array(freqs), al.ppf, 1.0, fs_hz, loop.integrator_method)
-
-    # R(φ) = cos φ R_c + sin φ R_s with R_c = s / (s² + ω²), R_s = ω / (s² + ω²), and Tustin is
-    # linear: the responses of the two unit parts, computed once, give every resonator's
-    basis = []
-    for i, fr in enumerate(freqs):
-        w = 2 * math.pi * fr
-        rc, rs = resonator(w, 0.0, fs_hz), resonator(w, math.pi / 2, fs_hz)
-        others = np.array([g if j != i else 0.5 * fr for j, g in enumerate(freqs)])  # own pole: not evaluated
-        basis.append((w, (freqresp(rc, f), freqresp(rs, f)), (freqresp(rc, others), freqresp(rs, others))))
-
-    def build(ki: float, sigma: float):
-        bI, aI = integrator_discrete_coeffs(ki, fs_hz, loop.integrator_method)
-        ce = [control.tf(bI, aI, dt)]
-        c_grid = ki * I1
-        c_r = ki * lr_r.I1
-        gains, phases = [], []
-        for i, (w, (gc, gs), (oc, os_)) in enumerate(basis):
-            p_eff = lr_r.Td[i] / (1 + c_r[i] * lr_r.Td[i])
-            phi = float(np.angle(p_eff))
-            k = 2 * sigma / abs(p_eff)
-            ce.append(k * resonator(w, phi, fs_hz))
-            c_grid = c_grid + k * (math.cos(phi) * gc + math.sin(phi) * gs)
-            c_r = c_r + k * (math.cos(phi) * oc + math.sin(phi) * os_)
-            gains.append(float(k))
-            phases.append(phi)
-        return ce, c_grid, gains, phases
-
-    def evaluate(ki: float, sigma: float):
-        ce, c_grid, gains, phases = build(ki, sigma)
-        m = loop_margins(c_grid * Td, f, freqs)
-        ctrl = _axis_controller(ce, ppf)
-        cl = close_loop(plant, ctrl)
-        rho = spectral_radius(cl)
-        ok = rho < 1 - 1e-12 and m["gm_db"] >= spec.gm_min_db and m["pm_deg"] >= spec.pm_min_deg
-        return ok, dict(ctrl=ctrl, cl=cl, rho=rho, m=m, gains=gains, phases=phases)
-
-    def decay(res) -> float:
-        return min(_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs)
-
-    best = None  # (slowest resonator decay, ki, sigma, result)
-    for frac in KI_FRACTIONS:
-        ki = frac * al.integrator.ki_per_s
-        lo, hi = cfg.sigma_min_rad_s, cfg.sigma_max_rad_s
-        ok, res = evaluate(ki, lo)
-        if not ok:
-            continue
-        if evaluate(ki, hi)[0]:
-            lo = hi
-        else:
-            for _ in range(14):  # the largest feasible sigma: bisection in log(sigma)
-                mid = math.sqrt(lo * hi)
-                if evaluate(ki, mid)[0]:
-                    lo = mid
-                else:
-                    hi = mid
-        # the placement rule is first order in sigma / omega: the fastest actual decay may lie below
-        # the largest feasible sigma, so the candidates are compared by their eigenvalues
-        for sigma in np.geomspace(cfg.sigma_min_rad_s, lo, SIGMA_CANDIDATES) if lo > cfg.sigma_min_rad_s else [lo]:
-            ok, res = evaluate(ki, float(sigma))
-            if not ok:
-                continue
-            slowest = decay(res)
-            if best is None or slowest > best[0] * (1 + 1e-3):
-                best = (slowest, ki, float(sigma), res)
-    if best is None:
-        raise ConfigError(
-            f"axis {axis}: no internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz keeps "
-            f"GM >= {spec.gm_min_db:g} dB and PM >= {spec.pm_min_deg:g} deg with a stable loop (even "
-            f"at sigma = {cfg.sigma_min_rad_s:g} rad/s and {KI_FRACTIONS[-1]:g} x K_I): lower the "
-            f"reference frequencies or the margins required"
-        )
-    if best[0] < cfg.sigma_min_rad_s:
-        raise ConfigError(
-            f"axis {axis}: the internal model at {', '.join(f'{fr:.4g}' for fr in freqs)} Hz meets the "
-            f"margins only with its slowest pole decaying at {best[0]:.3g} rad/s < imc.sigma_min_rad_s = "
-            f"{cfg.sigma_min_rad_s:g} rad/s (an error time constant of {1 / max(best[0], 1e-9):.3g} s)"
-            + (
-                f": resonators {min(np.diff(freqs)):.3g} Hz apart act as one double pole, whose root "
-                f"locus leaves into the right half-plane"
-                if len(freqs) > 1
-                else ""
-            )
-        )
+    freqs = _check_frequencies(frequencies_hz, fs_hz, axis)
+    pb = _resonator_problem(plant, loop, axis, freqs, fs_hz)
+    best = _best_design(pb, spec, cfg, loop.axis(axis).integrator.ki_per_s)
+    _require_design(best, axis, freqs, spec, cfg)
     _, ki, sigma, res = best
     decays = [_nearest_decay(res["cl"], 2 * math.pi * fr, fs_hz) for fr in freqs]
     return AxisInternalModel(
