@@ -263,8 +263,19 @@ class Stage:
         return self.scene == "lever"
 
     def _configure(self, spec: mujoco.MjSpec) -> None:
+        """Write the configured physics into ``spec`` before it is compiled (the XML holds placeholders)."""
+        self._configure_integrator(spec)
+        half_mass_ug = self.config.scanner.mass_g * units.UG_PER_G / 2
+        self._configure_scanner_modes(spec, half_mass_ug)
+        self._configure_drive_tendons(spec)
+        self._configure_sample(spec)
+        if self.has_lever:
+            self._configure_lever(spec)
+        self._configure_contact_softness(spec)
+
+    def _configure_integrator(self, spec: mujoco.MjSpec) -> None:
+        """Time step and integrator of the scene (module docstring); contact detection off without a tip."""
         cfg = self.config
-        sc = cfg.scanner
         tick_ms = units.s_to_mj(1.0 / cfg.physics.fs_hz)
         if self.has_lever:
             spec.option.timestep = cfg.physics.contact_dt_us * 1e-3
@@ -276,11 +287,12 @@ class Stage:
             # pipeline still costs ~1.3 µs per RK4 step (same trajectory, bit for bit)
             spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
-        half_mass_ug = sc.mass_g * units.UG_PER_G / 2
-        body_x = spec.body("scanner_x")
-        body_y = spec.body("scanner_y")
-        body_x.mass = half_mass_ug
-        body_y.mass = half_mass_ug
+    def _configure_scanner_modes(self, spec: mujoco.MjSpec, half_mass_ug: float) -> None:
+        """The scanner's masses (and z mode), and each lateral slide's stiffness and damping from its
+        resonance (``scanner.{x,y}.f_n_hz``, ``zeta``); sets :attr:`joint_stiffness`."""
+        sc = self.config.scanner
+        spec.body("scanner_x").mass = half_mass_ug
+        spec.body("scanner_y").mass = half_mass_ug
         self._configure_z(spec, half_mass_ug)
         # mass carried by each slide joint (orthogonal slides in series: diagonal mass matrix)
         m_joint = {"x": 2 * half_mass_ug, "y": half_mass_ug}
@@ -293,6 +305,11 @@ class Stage:
             j.stiffness = [k, 0.0, 0.0]
             j.damping = [c, 0.0, 0.0]
             self.joint_stiffness[ax] = k
+
+    def _configure_drive_tendons(self, spec: mujoco.MjSpec) -> None:
+        """Each motor's gear (``gain_um_per_v`` at DC) and its fixed tendon with the cross-coupling
+        (``scanner.coupling_db``); sets ``_tendon_coef``."""
+        sc = self.config.scanner
         rho = 10.0 ** (sc.coupling_db / 20.0)
         kx, ky = self.joint_stiffness["x"], self.joint_stiffness["y"]
         gear = {"x": kx * sc.x.gain_um_per_v, "y": ky * sc.y.gain_um_per_v}
@@ -308,51 +325,57 @@ class Stage:
             t.wrap_joint(f"scan_{other}", coef[ax])
         self._tendon_coef = coef
 
-        # the sample's geoms on the sample body (the sample door, twin.model.samples), over the floor
+    def _configure_sample(self, spec: mujoco.MjSpec) -> None:
+        """The sample's geoms on the sample body (the sample door, twin.model.samples), over the floor;
+        sets :attr:`sample_geoms`."""
         body = spec.body("sample")
         sub = spec.geom("substrate")
         ext = self.sample.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
-        #: names of the sample's geoms (the substrate, the floor, is the stage's own)
         if callable(getattr(self.sample, "add_assets", None)):  # e.g. a height map's hfield
             self.sample.add_assets(spec)
+        #: names of the sample's geoms (the substrate, the floor, is the stage's own)
         self.sample_geoms = list(self.sample.add_to_spec(body, spec.find_default("sample_surface")))
 
-        if self.has_lever:
-            lv = cfg.lever
-            k = units.n_per_m_to_mj(lv.k_n_per_m)
-            w0 = units.hz_to_rad_per_mj(lv.f0_hz)
-            m = k / w0**2
-            lever = spec.body("lever")
-            lever.mass = m
-            j = spec.joint("deflection")
-            j.stiffness = [k, 0.0, 0.0]
-            j.damping = [2 * lv.zeta * math.sqrt(k * m), 0.0, 0.0]
-            R = lv.tip_radius_nm * 1e-3
-            tip = spec.geom("tip")
-            tip.size = [R, 0, 0]
-            tip.pos = [0, 0, R]
-            # undeflected apex at -preload above the floor: the preload is the deflection
-            # over the floor at engage (constant height: the head never moves in z)
-            spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
-            self.lever_mass_ug = m
-            self.lever_stiffness = k
-            self.lever_chain = None
-            self.lever_static_split = np.ones(1)
-            self.lever_readout = np.ones(1)
-            if lv.second_mode:
-                self._configure_second_mode(spec, k, w0)
-            # DMT adhesion: the pull-off force 4 pi R gamma as the adhesion actuator's constant bias
-            # (nN = 4 pi R[nm] gamma[J/m^2]); zero force without adhesion
-            adh = spec.actuator("tip_adhesion")
-            adh.gainprm = [0.0] * 10
-            adh.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-            adh.biasprm = [self.pull_off_dmt_nN] + [0.0] * 9
+    def _configure_lever(self, spec: mujoco.MjSpec) -> None:
+        """The cantilever (``lever.*``): its mass, spring and damping, the tip, the head's preload, the
+        second mode when configured and the DMT adhesion."""
+        lv = self.config.lever
+        k = units.n_per_m_to_mj(lv.k_n_per_m)
+        w0 = units.hz_to_rad_per_mj(lv.f0_hz)
+        m = k / w0**2
+        lever = spec.body("lever")
+        lever.mass = m
+        j = spec.joint("deflection")
+        j.stiffness = [k, 0.0, 0.0]
+        j.damping = [2 * lv.zeta * math.sqrt(k * m), 0.0, 0.0]
+        R = lv.tip_radius_nm * 1e-3
+        tip = spec.geom("tip")
+        tip.size = [R, 0, 0]
+        tip.pos = [0, 0, R]
+        # undeflected apex at -preload above the floor: the preload is the deflection
+        # over the floor at engage (constant height: the head never moves in z)
+        spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
+        self.lever_mass_ug = m
+        self.lever_stiffness = k
+        self.lever_chain = None
+        self.lever_static_split = np.ones(1)
+        self.lever_readout = np.ones(1)
+        if lv.second_mode:
+            self._configure_second_mode(spec, k, w0)
+        # DMT adhesion: the pull-off force 4 pi R gamma as the adhesion actuator's constant bias
+        # (nN = 4 pi R[nm] gamma[J/m^2]); zero force without adhesion
+        adh = spec.actuator("tip_adhesion")
+        adh.gainprm = [0.0] * 10
+        adh.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        adh.biasprm = [self.pull_off_dmt_nN] + [0.0] * 9
 
-        # contact softness of every contacting geom (defaults are copied at creation, so the
-        # geoms already parsed from the XML are set one by one), and of the explicit pairs'
-        # default class, from which twin.sim.lever.passes creates tip-surface pairs
+    def _configure_contact_softness(self, spec: mujoco.MjSpec) -> None:
+        """Contact softness of every contacting geom and of the explicit pairs' default class."""
+        # defaults are copied at creation, so the geoms already parsed from the XML are set one by
+        # one, and the pairs' default class, from which twin.sim.lever.passes creates tip-surface pairs
         # contact.law: the soft law's solref, or the Hertz law's solref and solimp (twin.model.contact)
+        cfg = self.config
         solref, solimp = [cfg.physics.contact_timeconst_us * 1e-3, 1.0], None
         if self.has_lever:
             solref, solimp = contact_parameters(cfg, cfg.physics.contact_dt_us * 1e-3, self.lever_mass_ug)
