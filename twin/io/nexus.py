@@ -170,12 +170,14 @@ class NexusRun:
 
 
 def _group(parent, name: str, nx_class: str):
+    """A new HDF5 group ``name`` of NeXus class ``nx_class``."""
     g = parent.create_group(name)
     g.attrs["NX_class"] = nx_class
     return g
 
 
 def _field(g, name: str, value, units: str | None = None, compress: int = 0):
+    """A dataset ``name`` with its ``units``; arrays over 1024 values gzip-compressed at level ``compress``."""
     if isinstance(value, str):
         d = g.create_dataset(name, data=value)
     else:
@@ -192,6 +194,7 @@ def _field(g, name: str, value, units: str | None = None, compress: int = 0):
 
 
 def _collection(parent, name: str, content: Mapping[str, Any]) -> None:
+    """A nested mapping as an NXcollection group (unset and non-finite values left out)."""
     g = _group(parent, name, "NXcollection")
     for k, v in content.items():
         if v is None or (isinstance(v, float) and not np.isfinite(v)):  # unset or not measured: left out
@@ -211,6 +214,7 @@ def _collection(parent, name: str, content: Mapping[str, Any]) -> None:
 
 
 def _iso(t: _dt.datetime) -> str:
+    """ISO 8601 text of a timezone-aware time (ConfigError for a naive one)."""
     if t.tzinfo is None:
         raise ConfigError("NeXus times must be timezone-aware (ISO 8601 with offset)")
     return t.isoformat()
@@ -261,10 +265,8 @@ def nexus_bytes(run: NexusRun, file_name: str = "image.nxs", gzip: int = 0) -> b
     return buf.getvalue()
 
 
-def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
-    """The NXafm file of ``run`` written into the binary file object ``fileobj`` (:func:`nexus_bytes`)."""
-    import h5py
-
+def _check_run(run: NexusRun, gzip: int) -> None:
+    """ConfigError for a gzip level, scan type, image list or array shape the writer cannot take."""
     if not (isinstance(gzip, int) and 0 <= gzip <= 9):
         raise ConfigError(f"NeXus gzip level must be an integer in 0..9, got {gzip!r}")
     if run.scan_type not in SCAN_TYPES:
@@ -279,86 +281,133 @@ def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
     ):
         if np.shape(arr) != shape:
             raise ConfigError(f"NeXus run: {name} has shape {np.shape(arr)}, expected {shape}")
+
+
+def _root_attributes(f, run: NexusRun, file_name: str) -> None:
+    """The file's root attributes: the default entry, the creator, the file's name and time, the HDF5 versions."""
+    import h5py
+
+    f.attrs["default"] = "entry"
+    f.attrs["creator"] = "afm-twin"
+    f.attrs["creator_version"] = run.software_version
+    f.attrs["file_name"] = file_name
+    f.attrs["file_time"] = _iso(run.end_time)
+    f.attrs["HDF5_Version"] = h5py.version.hdf5_version
+    f.attrs["h5py_version"] = h5py.version.version
+
+
+def _entry_group(f, run: NexusRun):
+    """``entry`` (NXentry) with the definition, the run's description and times, and its ``user``."""
+    e = _group(f, "entry", "NXentry")
+    e.attrs["default"] = "data"
+    _field(e, "definition", "NXafm").attrs["version"] = NXAFM_VERSION
+    _field(e, "title", run.title)
+    _field(e, "experiment_technique", "AFM")
+    _field(e, "scan_mode", run.scan_mode)
+    _field(e, "scan_type", f"{run.pattern} ({run.scan_type}), trace only")
+    _field(e, "experiment_description", run.description + (" PARTIAL: the run stopped early." if run.partial else ""))
+    _field(e, "identifier_experiment", run.identifier)
+    _field(e, "start_time", _iso(run.start_time))
+    _field(e, "end_time", _iso(run.end_time))
+    u = _group(e, "user", "NXuser")
+    _field(u, "name", run.user_name)
+    return e
+
+
+def _fabrication_groups(ins, run: NexusRun) -> None:
+    """``hardware`` (the simulated instrument) and ``software`` (afm-twin, MuJoCo), NXfabrication."""
+    hw = _group(ins, "hardware", "NXfabrication")
+    for k in ("vendor", "name", "model"):
+        _field(hw, k, str(run.hardware.get(k, "")))
+    sw = _group(ins, "software", "NXfabrication")
+    _field(sw, "vendor", "afm-twin")
+    _field(sw, "name", "afm-twin")
+    _field(sw, "model", run.software_model)
+
+
+def _cantilever_group(ins, run: NexusRun) -> None:
+    """``cantilever/cantilever_config``: spring constant (N/m), resonance (Hz), tip radius (nm)."""
+    can = _group(ins, "cantilever", "NXspm_cantilever")
+    cc = _group(can, "cantilever_config", "NXspm_cantilever_config")
+    _field(cc, "cantilever_type", "contact")
+    _field(cc, "spring_constant", float(run.cantilever["spring_constant_n_per_m"]), "N/m")
+    _field(cc, "resonance_frequency", float(run.cantilever["resonance_frequency_hz"]), "Hz")
+    _field(cc, "curvature_radius_tip", float(run.cantilever["tip_radius_nm"]), "nm")
+
+
+def _sensor_groups(ins, run: NexusRun, gzip: int) -> None:
+    """``photo_detector`` (the acquired signal of every sample and its time, s) and ``piezo_sensor``
+    (the measured x, y of every sample, µm)."""
+    det = _group(ins, "photo_detector", "NXdetector")
+    sen = _group(det, f"{run.signal_name}_sensor", "NXsensor")
+    _field(sen, "name", f"lever {run.signal_name}")
+    _field(sen, "measurement", run.signal_name).attrs["custom"] = np.bool_(True)  # not in NXsensor's list
+    log = _group(sen, "value_log", "NXlog")
+    _field(log, "time", np.asarray(run.t_s, dtype=float), "s", compress=gzip)
+    _field(log, "value", np.asarray(run.signal, dtype=float), run.signal_units, compress=gzip)
+    ps = _group(ins, "piezo_sensor", "NXspm_piezo_sensor")
+    _field(ps, "x", run.measured_um[:, 0], "um", compress=gzip)
+    _field(ps, "y", run.measured_um[:, 1], "um", compress=gzip)
+
+
+def _scan_region_group(sc, region_um) -> None:
+    """``scan_region`` (NXspm_scan_region): ranges, offsets, start and end of the region x0, x1, y0, y1 (µm)."""
+    x0, x1, y0, y1 = (float(v) for v in region_um)
+    reg = _group(sc, "scan_region", "NXspm_scan_region")
+    for k, v in (
+        ("scan_range_x", x1 - x0),
+        ("scan_range_y", y1 - y0),
+        ("scan_offset_value_x", 0.5 * (x0 + x1)),
+        ("scan_offset_value_y", 0.5 * (y0 + y1)),
+        ("scan_start_x", x0),
+        ("scan_start_y", y0),
+        ("scan_end_x", x1),
+        ("scan_end_y", y1),
+    ):
+        _field(reg, k, v, "um")
+    for k in ("scan_angle_x", "scan_angle_y"):
+        _field(reg, k, 0.0, "deg")
+
+
+def _scan_control_group(ins, run: NexusRun, gzip: int) -> None:
+    """``scan_environment/spm_scan_control``: the scan type, the region and the pattern group (its
+    parameters and the planned positions of every sample)."""
+    env = _group(ins, "scan_environment", "NXenvironment")
+    sc = _group(env, "spm_scan_control", "NXspm_scan_control")
+    _field(sc, "scan_type", run.scan_type)
+    _field(sc, "scan_control_type", "continuous")
+    _scan_region_group(sc, run.region_um)
+    pat = _group(sc, SCAN_TYPES[run.scan_type], "NXspm_scan_pattern")
+    for k, (v, unit) in run.pattern_parameters.items():  # e.g. scan_speed_angular (rad/s)
+        _field(pat, k, v, unit)
+    _field(pat, "number_of_trajectory_points", np.int64(len(run.t_s)))
+    # NXspm_scan_pattern gives trajectory_points no unit: they are the planned x, y in µm (as scan_region)
+    _field(pat, "trajectory_points", np.asarray(run.trajectory_um, dtype=float), compress=gzip)
+
+
+def _instrument_group(e, run: NexusRun, gzip: int) -> None:
+    """``entry/instrument`` (NXinstrument): fabrication, cantilever, sensors, scan control and the
+    twin's configuration as NXcollection groups."""
+    ins = _group(e, "instrument", "NXinstrument")
+    _fabrication_groups(ins, run)
+    _cantilever_group(ins, run)
+    _sensor_groups(ins, run, gzip)
+    _scan_control_group(ins, run, gzip)
+    for name, content in run.collections.items():
+        _collection(ins, name, content)
+
+
+def _write(fileobj, run: NexusRun, file_name: str, gzip: int) -> None:
+    """The NXafm file of ``run`` written into the binary file object ``fileobj`` (:func:`nexus_bytes`)."""
+    import h5py
+
+    _check_run(run, gzip)
     with h5py.File(fileobj, "w") as f:
-        f.attrs["default"] = "entry"
-        f.attrs["creator"] = "afm-twin"
-        f.attrs["creator_version"] = run.software_version
-        f.attrs["file_name"] = file_name
-        f.attrs["file_time"] = _iso(run.end_time)
-        f.attrs["HDF5_Version"] = h5py.version.hdf5_version
-        f.attrs["h5py_version"] = h5py.version.version
-        e = _group(f, "entry", "NXentry")
-        e.attrs["default"] = "data"
-        _field(e, "definition", "NXafm").attrs["version"] = NXAFM_VERSION
-        _field(e, "title", run.title)
-        _field(e, "experiment_technique", "AFM")
-        _field(e, "scan_mode", run.scan_mode)
-        _field(e, "scan_type", f"{run.pattern} ({run.scan_type}), trace only")
-        _field(
-            e, "experiment_description", run.description + (" PARTIAL: the run stopped early." if run.partial else "")
-        )
-        _field(e, "identifier_experiment", run.identifier)
-        _field(e, "start_time", _iso(run.start_time))
-        _field(e, "end_time", _iso(run.end_time))
-        u = _group(e, "user", "NXuser")
-        _field(u, "name", run.user_name)
-
-        ins = _group(e, "instrument", "NXinstrument")
-        hw = _group(ins, "hardware", "NXfabrication")
-        for k in ("vendor", "name", "model"):
-            _field(hw, k, str(run.hardware.get(k, "")))
-        sw = _group(ins, "software", "NXfabrication")
-        _field(sw, "vendor", "afm-twin")
-        _field(sw, "name", "afm-twin")
-        _field(sw, "model", run.software_model)
-        can = _group(ins, "cantilever", "NXspm_cantilever")
-        cc = _group(can, "cantilever_config", "NXspm_cantilever_config")
-        _field(cc, "cantilever_type", "contact")
-        _field(cc, "spring_constant", float(run.cantilever["spring_constant_n_per_m"]), "N/m")
-        _field(cc, "resonance_frequency", float(run.cantilever["resonance_frequency_hz"]), "Hz")
-        _field(cc, "curvature_radius_tip", float(run.cantilever["tip_radius_nm"]), "nm")
-        det = _group(ins, "photo_detector", "NXdetector")
-        sen = _group(det, f"{run.signal_name}_sensor", "NXsensor")
-        _field(sen, "name", f"lever {run.signal_name}")
-        _field(sen, "measurement", run.signal_name).attrs["custom"] = np.bool_(True)  # not in NXsensor's list
-        log = _group(sen, "value_log", "NXlog")
-        _field(log, "time", np.asarray(run.t_s, dtype=float), "s", compress=gzip)
-        _field(log, "value", np.asarray(run.signal, dtype=float), run.signal_units, compress=gzip)
-        ps = _group(ins, "piezo_sensor", "NXspm_piezo_sensor")
-        _field(ps, "x", run.measured_um[:, 0], "um", compress=gzip)
-        _field(ps, "y", run.measured_um[:, 1], "um", compress=gzip)
-
-        env = _group(ins, "scan_environment", "NXenvironment")
-        sc = _group(env, "spm_scan_control", "NXspm_scan_control")
-        _field(sc, "scan_type", run.scan_type)
-        _field(sc, "scan_control_type", "continuous")
-        x0, x1, y0, y1 = (float(v) for v in run.region_um)
-        reg = _group(sc, "scan_region", "NXspm_scan_region")
-        for k, v in (
-            ("scan_range_x", x1 - x0),
-            ("scan_range_y", y1 - y0),
-            ("scan_offset_value_x", 0.5 * (x0 + x1)),
-            ("scan_offset_value_y", 0.5 * (y0 + y1)),
-            ("scan_start_x", x0),
-            ("scan_start_y", y0),
-            ("scan_end_x", x1),
-            ("scan_end_y", y1),
-        ):
-            _field(reg, k, v, "um")
-        for k in ("scan_angle_x", "scan_angle_y"):
-            _field(reg, k, 0.0, "deg")
-        pat = _group(sc, SCAN_TYPES[run.scan_type], "NXspm_scan_pattern")
-        for k, (v, unit) in run.pattern_parameters.items():  # e.g. scan_speed_angular (rad/s)
-            _field(pat, k, v, unit)
-        _field(pat, "number_of_trajectory_points", np.int64(n))
-        # NXspm_scan_pattern gives trajectory_points no unit: they are the planned x, y in µm (as scan_region)
-        _field(pat, "trajectory_points", np.asarray(run.trajectory_um, dtype=float), compress=gzip)
-        for name, content in run.collections.items():
-            _collection(ins, name, content)
-
+        _root_attributes(f, run, file_name)
+        e = _entry_group(f, run)
+        _instrument_group(e, run, gzip)
         smp = _group(e, "sample", "NXsample")
         _field(smp, "name", run.sample_name)
-
         _images_group(e, run.images, gzip)
 
 
