@@ -129,6 +129,7 @@ def software_versions() -> tuple[str, str]:
 
 
 def _pattern_parameters(s, traj) -> dict:
+    """The pattern group's parameters ``{name: (value, unit)}`` (names as NXspm_scan_pattern spells them)."""
     kw = s.pattern_kwargs()
     out = {}
     if "freq_hz" in kw:
@@ -144,6 +145,76 @@ def _pattern_parameters(s, traj) -> dict:
     out["continuous_xy"] = (np.bool_(True), None)
     out["oscillating"] = (np.bool_(False), None)
     return out
+
+
+#: the (simulated) instrument, NXafm's instrument/hardware
+_HARDWARE = {
+    "vendor": "afm-twin (simulated instrument)",
+    "name": "fast AFM: piezoelectric tube scanner (NT-MDT Z50309cl model), capacitive x/y sensors, "
+    "contact-mode lever; Mahmood, Moheimani & Bhikkaji (2011)",
+    "model": "afm-twin digital twin",
+}
+
+
+def _description(settings, rmap, name: str) -> str:
+    """The free-text description of the run: feedback, sample, scan, loop, tier, signal and grid."""
+    force = settings.feedback == "constant-force"
+    feedback = settings.feedback.replace("-", " ")
+    what = (
+        "height (minus the z extension, nm) that the z loop needed to hold the lever deflection at its set-point; "
+        "the error image is the deflection minus the set-point"
+        if force
+        else "lever deflection (nm)"
+    )
+    return (
+        f"Simulated {feedback} contact-mode AFM image of the {name} sample by afm-twin (a MuJoCo digital twin of "
+        f"a piezoelectric tube scanner): {settings.mode} scan, {settings.curves} curves, "
+        f"r = {settings.radius_um:g} µm, "
+        f"{'closed' if settings.closed_loop else 'open'} loop, {settings.tier} tier. The signal is the {what}; "
+        f"the images map the samples onto a {rmap.index.shape[1]} x {rmap.index.shape[0]} grid by "
+        f"{settings.reconstruction} reconstruction, from the planned and from the measured positions."
+    )
+
+
+def _nexus_images(sig: str, images: dict, truth, rmap, error_image) -> list:
+    """The run's images for ``entry/data`` (nm): planned positions (the primary), measured positions,
+    the truth, and the linear-interpolation and error images when there are."""
+    label = sig.capitalize()
+    imgs = [
+        NexusImage(sig, images["planned"], rmap.x_um, rmap.y_um, "nm", f"{label} (planned positions)"),
+        NexusImage(
+            f"{sig}_measured_positions", images["measured"], rmap.x_um, rmap.y_um, "nm", f"{label} (measured positions)"
+        ),
+        NexusImage("height_truth", truth, rmap.x_um, rmap.y_um, "nm", "Truth (tip-convolved height)"),
+    ]
+    if "linear" in images:
+        imgs.append(
+            NexusImage(
+                f"{sig}_linear",
+                images["linear"],
+                rmap.x_um,
+                rmap.y_um,
+                "nm",
+                f"{label} (planned positions, linear interpolation)",
+            )
+        )
+    if error_image is not None:
+        imgs.append(
+            NexusImage(
+                "error", error_image, rmap.x_um, rmap.y_um, "nm", "Error (deflection - set-point, planned positions)"
+            )
+        )
+    return imgs
+
+
+def _collections(cfg, loop, settings, quality: dict | None) -> dict:
+    """The twin's configuration (stage, controller, scan) and the image metrics, as NXcollection content."""
+    from twin.core.config import to_dict
+
+    collections = {"twin_stage": to_dict(cfg), "twin_controller": to_dict(loop), "twin_scan": to_dict(settings)}
+    if quality:
+        collections["twin_image_quality"] = quality
+    return collections
 
 
 def nexus_run(
@@ -198,68 +269,23 @@ def nexus_run(
     error_image : np.ndarray, optional
         Constant-force mode: the error image (deflection - set-point, nm, planned positions).
     """
-    from twin.core.config import to_dict
     from twin.model.samples import sample_name
 
     if start_time.tzinfo is None or end_time.tzinfo is None:
         raise ConfigError("nexus_run needs timezone-aware start and end times")
     own, model = software_versions()
     name = sample_name(cfg)
-    force = settings.feedback == "constant-force"
-    feedback = settings.feedback.replace("-", " ")
-    mode = settings.mode
-    sig = "height" if force else "deflection"
-    what = (
-        "height (minus the z extension, nm) that the z loop needed to hold the lever deflection at its set-point; "
-        "the error image is the deflection minus the set-point"
-        if force
-        else "lever deflection (nm)"
-    )
-    desc = (
-        f"Simulated {feedback} contact-mode AFM image of the {name} sample by afm-twin (a MuJoCo digital twin of "
-        f"a piezoelectric tube scanner): {mode} scan, {settings.curves} curves, r = {settings.radius_um:g} µm, "
-        f"{'closed' if settings.closed_loop else 'open'} loop, {settings.tier} tier. The signal is the {what}; "
-        f"the images map the samples onto a {rmap.index.shape[1]} x {rmap.index.shape[0]} grid by "
-        f"{settings.reconstruction} reconstruction, from the planned and from the measured positions."
-    )
-    label = sig.capitalize()
-    imgs = [
-        NexusImage(sig, images["planned"], rmap.x_um, rmap.y_um, "nm", f"{label} (planned positions)"),
-        NexusImage(
-            f"{sig}_measured_positions", images["measured"], rmap.x_um, rmap.y_um, "nm", f"{label} (measured positions)"
-        ),
-        NexusImage("height_truth", truth, rmap.x_um, rmap.y_um, "nm", "Truth (tip-convolved height)"),
-    ]
-    if "linear" in images:
-        imgs.append(
-            NexusImage(
-                f"{sig}_linear",
-                images["linear"],
-                rmap.x_um,
-                rmap.y_um,
-                "nm",
-                f"{label} (planned positions, linear interpolation)",
-            )
-        )
-    if error_image is not None:
-        imgs.append(
-            NexusImage(
-                "error", error_image, rmap.x_um, rmap.y_um, "nm", "Error (deflection - set-point, planned positions)"
-            )
-        )
-    collections = {"twin_stage": to_dict(cfg), "twin_controller": to_dict(loop), "twin_scan": to_dict(settings)}
-    if quality:
-        collections["twin_image_quality"] = quality
+    sig = "height" if settings.feedback == "constant-force" else "deflection"
     return NexusRun(
-        title=f"afm-twin {mode} scan of {name}",
+        title=f"afm-twin {settings.mode} scan of {name}",
         identifier=identifier,
         start_time=start_time,
         end_time=end_time,
         user_name=user_name,
         scan_mode="contact mode",
-        description=desc,
-        scan_type=NEXUS_SCAN_TYPES.get(mode, "trajectory"),
-        pattern=mode,
+        description=_description(settings, rmap, name),
+        scan_type=NEXUS_SCAN_TYPES.get(settings.mode, "trajectory"),
+        pattern=settings.mode,
         pattern_parameters=_pattern_parameters(settings, traj),
         region_um=tuple(rmap.extent_um),
         trajectory_um=np.asarray(acq.planned_um, dtype=float),
@@ -267,22 +293,17 @@ def nexus_run(
         measured_um=np.asarray(acq.measured_um, dtype=float),
         signal=np.asarray(acq.deflection_nm, dtype=float),
         signal_name="deflection",
-        images=imgs,
+        images=_nexus_images(sig, images, truth, rmap, error_image),
         cantilever={
             "spring_constant_n_per_m": cfg.lever.k_n_per_m,
             "resonance_frequency_hz": cfg.lever.f0_hz,
             "tip_radius_nm": cfg.lever.tip_radius_nm,
         },
         sample_name=name,
-        hardware={
-            "vendor": "afm-twin (simulated instrument)",
-            "name": "fast AFM: piezoelectric tube scanner (NT-MDT Z50309cl model), capacitive x/y sensors, "
-            "contact-mode lever; Mahmood, Moheimani & Bhikkaji (2011)",
-            "model": "afm-twin digital twin",
-        },
+        hardware=dict(_HARDWARE),
         software_version=own,
         software_model=model,
-        collections=collections,
+        collections=_collections(cfg, loop, settings, quality),
         partial=partial,
     )
 
