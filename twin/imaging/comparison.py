@@ -289,10 +289,98 @@ class MethodResult:
 
 
 def _skip(row: dict, reason: str) -> MethodResult:
+    """A row that was not run or not completed, with ``status`` saying why (the other keys None)."""
     row.update({"status": reason, "complete": False})
     for k in ROW_KEYS[3:]:
         row.setdefault(k, None)
     return MethodResult(row)
+
+
+def _matched_settings(method: str, bench: MethodBenchSettings, frame_time_s: float) -> ImagingSettings:
+    """:func:`matched_scan` with the comparison's reconstruction and sample rate."""
+    s = matched_scan(method, bench, frame_time_s)
+    s.reconstruction = bench.reconstruction
+    s.sample_hz = float(bench.sample_hz)
+    return s
+
+
+def _checked_plan(s: ImagingSettings, cfg: StageConfig, fs_hz: float):
+    """The planned trajectory of ``s`` once the settings and the stage accept it (ConfigError otherwise)."""
+    from twin.imaging.stages import plan_trajectory
+
+    s.validate()
+    check_against_stage(s, cfg)
+    return plan_trajectory(s, fs_hz)
+
+
+def _scan_geometry(s: ImagingSettings, traj, fs_hz: float) -> dict:
+    """The row's description of the scan: size, reference frequency, lead-in, pitch, path and sample spacing."""
+    k0 = traj.frame_start
+    path_um = float(np.hypot(np.diff(traj.x_um[k0:]), np.diff(traj.y_um[k0:])).sum())
+    sample_hz = s.sample_hz or fs_hz
+    return {
+        "curves": s.curves,
+        "radius_um": s.radius_um,
+        "scan_size_um": 2 * s.radius_um,
+        "highest_reference_hz": traj.highest_reference_hz,
+        "lead_in_s": traj.lead_in_s,
+        "pattern_pitch_nm": traj.pitch_um * 1e3,
+        "path_length_um": path_um,
+        "sample_spacing_nm": path_um / (traj.t_total_s * sample_hz) * 1e3,
+    }
+
+
+def _internal_model_controller(cfg: StageConfig, loop, bench: MethodBenchSettings, s, traj, imc, row: dict):
+    """The internal-model controller for ``traj``'s frequencies (feedback only: ``s.shaping`` none), its
+    design in ``row["imc"]``, and a periodic pattern's lead-in lengthened for its slowest pole to settle.
+    ConfigError when no design meets the margins."""
+    from controllers.custom import StateSpaceController
+    from controllers.internal_model import design_internal_model
+    from twin.model.lti import StagePlant
+
+    fs = cfg.physics.fs_hz
+    s.shaping = "none"  # feedback only
+    d = design_internal_model(StagePlant.from_stage_config(cfg), loop, traj.reference_hz, fs, imc)
+    row["imc"] = d.summary()
+    custom = StateSpaceController(d.ss, fs, "internal-model")
+    if "lead_in_s" in s.pattern_params:  # long enough for the slowest resonator pole to settle
+        slowest = min(d.x.sigma_rad_s + d.y.sigma_rad_s)
+        s.pattern_params["lead_in_s"] = max(float(bench.lead_in_s), LEAD_IN_TIME_CONSTANTS / slowest)
+        row["lead_in_s"] = s.pattern_params["lead_in_s"]
+    return custom
+
+
+def _tracking_metrics(run, traj, s: ImagingSettings) -> dict:
+    """Tracking errors over the frame (nm; against the sensor and the true position) and the peak drive (V)."""
+    from twin.scan.tracking import tracking_error_rms_nm
+
+    k0 = traj.frame_start
+    ref = np.asarray(run.ref_um[k0:], dtype=float)
+    e = tracking_error_rms_nm(ref, np.asarray(run.sensor_um[k0:], dtype=float))
+    return {
+        "e_rms_nm": e,  # what the loop sees (the paper's E_rms uses the sensor)
+        "e_rms_percent": 100 * e * 1e-3 / (2 * s.radius_um),
+        # what the image feels: the tip is where the true position is, ahead of the sensor by its delay
+        "e_true_rms_nm": tracking_error_rms_nm(ref, np.asarray(run.true_um[k0:], dtype=float)),
+        "peak_drive_v": float(np.abs(np.asarray(run.u_v[k0:], dtype=float)).max()),
+    }
+
+
+def _image_metrics(acq, traj, cfg: StageConfig, bench: MethodBenchSettings):
+    """The images on the common square and their quality: (images, raster maps, truth, row entries)."""
+    from twin.imaging.pipeline import form_images, image_quality_summary
+
+    grid = (bench.square_side_um / 2, bench.pixel_pitch_um, "square")
+    images, rmaps, truth = form_images(acq, traj, cfg, reconstruction=bench.reconstruction, grid=grid)
+    qs = image_quality_summary(images, truth, bench.pixel_pitch_um, cfg)
+    q, qm = qs["planned"], qs["measured"]
+    row = {"coverage": rmaps["planned"].coverage, "image_rms_error_nm": q.get("height_rms_error_nm")}
+    for k in ("ssim", "psnr_db", "step_height_nm", "period_um", "height_offset_nm"):
+        row[k] = q.get(k)
+    # the image placed at the measured positions (sensor shifted by the known io delay)
+    row["image_rms_error_measured_nm"] = qm.get("height_rms_error_nm")
+    row["ssim_measured"] = qm.get("ssim")
+    return images, rmaps, truth, row
 
 
 def run_method(
@@ -331,57 +419,27 @@ def run_method(
     MethodResult
         ``row["status"]`` is ``"ok"``, or why the run was refused or stopped.
     """
-    from controllers.custom import StateSpaceController
-    from controllers.internal_model import design_internal_model
-    from twin.imaging.pipeline import form_images, image_quality_summary, run_scan
-    from twin.imaging.stages import plan_trajectory
-    from twin.model.lti import StagePlant
-    from twin.scan.tracking import tracking_error_rms_nm
+    from twin.imaging.pipeline import run_scan
 
     require_choice("controller", controller, CONTROLLERS)
     row = {"method": method, "controller": controller, "frame_time_s": float(frame_time_s)}
-    s = matched_scan(method, bench, frame_time_s)
-    s.reconstruction = bench.reconstruction
-    s.sample_hz = float(bench.sample_hz)
+    s = _matched_settings(method, bench, frame_time_s)
     fs = cfg.physics.fs_hz
     try:
-        s.validate()
-        check_against_stage(s, cfg)
-        traj = plan_trajectory(s, fs)
+        traj = _checked_plan(s, cfg, fs)
     except ConfigError as exc:
         return _skip(row, f"refused: {exc}")
-    k0 = traj.frame_start
-    path_um = float(np.hypot(np.diff(traj.x_um[k0:]), np.diff(traj.y_um[k0:])).sum())
-    sample_hz = s.sample_hz or fs
-    row.update(
-        {
-            "curves": s.curves,
-            "radius_um": s.radius_um,
-            "scan_size_um": 2 * s.radius_um,
-            "highest_reference_hz": traj.highest_reference_hz,
-            "lead_in_s": traj.lead_in_s,
-            "pattern_pitch_nm": traj.pitch_um * 1e3,
-            "path_length_um": path_um,
-            "sample_spacing_nm": path_um / (traj.t_total_s * sample_hz) * 1e3,
-        }
-    )
+    row.update(_scan_geometry(s, traj, fs))
     custom = None
     if controller == "imc":
         if method not in IMC_METHODS:
             return _skip(
                 row, f"not run: the internal model serves {', '.join(IMC_METHODS)} (constant reference frequencies)"
             )
-        s.shaping = "none"  # feedback only
         try:
-            d = design_internal_model(StagePlant.from_stage_config(cfg), loop, traj.reference_hz, fs, imc)
+            custom = _internal_model_controller(cfg, loop, bench, s, traj, imc, row)
         except ConfigError as exc:
             return _skip(row, f"refused: {exc}")
-        row["imc"] = d.summary()
-        custom = StateSpaceController(d.ss, fs, "internal-model")
-        if "lead_in_s" in s.pattern_params:  # long enough for the slowest resonator pole to settle
-            slowest = min(d.x.sigma_rad_s + d.y.sigma_rad_s)
-            s.pattern_params["lead_in_s"] = max(float(bench.lead_in_s), LEAD_IN_TIME_CONSTANTS / slowest)
-            row["lead_in_s"] = s.pattern_params["lead_in_s"]
     t0 = time.perf_counter()
     try:
         traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress, controller=custom)
@@ -392,24 +450,8 @@ def run_method(
     row["shaping"] = info["shaping"]["shaping"]
     row["wall_s"] = time.perf_counter() - t0
     row["lever_stepping_used"] = info.get("lever_stepping_used")
-    k0 = traj.frame_start
-    ref = np.asarray(run.ref_um[k0:], dtype=float)
-    e = tracking_error_rms_nm(ref, np.asarray(run.sensor_um[k0:], dtype=float))
-    row["e_rms_nm"] = e  # what the loop sees (the paper's E_rms uses the sensor)
-    row["e_rms_percent"] = 100 * e * 1e-3 / (2 * s.radius_um)
-    # what the image feels: the tip is where the true position is, ahead of the sensor by its delay
-    row["e_true_rms_nm"] = tracking_error_rms_nm(ref, np.asarray(run.true_um[k0:], dtype=float))
-    row["peak_drive_v"] = float(np.abs(np.asarray(run.u_v[k0:], dtype=float)).max())
-    grid = (bench.square_side_um / 2, bench.pixel_pitch_um, "square")
-    images, rmaps, truth = form_images(acq, traj, cfg, reconstruction=bench.reconstruction, grid=grid)
-    qs = image_quality_summary(images, truth, bench.pixel_pitch_um, cfg)
-    q, qm = qs["planned"], qs["measured"]
-    row["coverage"] = rmaps["planned"].coverage
-    row["image_rms_error_nm"] = q.get("height_rms_error_nm")
-    for k in ("ssim", "psnr_db", "step_height_nm", "period_um", "height_offset_nm"):
-        row[k] = q.get(k)
-    # the image placed at the measured positions (sensor shifted by the known io delay)
-    row["image_rms_error_measured_nm"] = qm.get("height_rms_error_nm")
-    row["ssim_measured"] = qm.get("ssim")
+    row.update(_tracking_metrics(run, traj, s))
+    images, rmaps, truth, quality = _image_metrics(acq, traj, cfg, bench)
+    row.update(quality)
     row["status"], row["complete"] = "ok", True
     return MethodResult(row, images["planned"], truth, run, acq, traj, rmaps["planned"].extent_um, rmaps["planned"])
