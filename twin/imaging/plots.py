@@ -158,6 +158,87 @@ def _text(q: dict, key: str, spec: str) -> str:
     return "n/a" if v is None else format(float(v), spec)
 
 
+def _as_height(images: dict, truth_nm, quality: dict, signal: str):
+    """A deflection image drawn as height above the floor (imaging_figure's Notes): the images less the
+    floor offset, the truth's remaining offset (nm), the colour bar label and what the panels show."""
+    offset = quality.get("planned", {}).get("height_offset_nm")
+    if offset is None:
+        offset = float(np.nanmedian(images["planned"] - truth_nm))
+    shift = offset if signal == "deflection" else 0.0  # deflection -> height above the floor
+    images = {k: v - shift for k, v in images.items()}
+    offset -= shift
+    label = f"height (nm; deflection - {shift:.2f} nm)" if shift else f"{signal} (nm)"
+    shown = "height" if shift else signal
+    return images, offset, label, shown
+
+
+def _error_image_panel(axes, error_nm, extent) -> None:
+    """Constant-force mode's error image (deflection - set-point, nm) in the third column."""
+    e_rms = float(np.sqrt(np.nanmean(np.asarray(error_nm) ** 2)))
+    ee = np.nanpercentile(np.abs(error_nm), 99.5) or 1.0
+    image_axes(
+        axes[0, 2],
+        error_nm,
+        extent,
+        f"error image (deflection - set-point): rms {e_rms:.2f} nm",
+        cmap="coolwarm",
+        vmin=-ee,
+        vmax=ee,
+        label="error (nm)",
+    )
+    axes[1, 2].axis("off")
+
+
+def _position_panels(axes, images: dict, extent, quality: dict, shown: str, label: str, lo, hi) -> None:
+    """The images from the planned and from the measured (sensor) positions, on one colour range."""
+    q = quality.get("planned", {})
+    image_axes(
+        axes[0, 0],
+        images["planned"],
+        extent,
+        f"{shown} from planned positions: step {_text(q, 'step_height_nm', '.2f')} nm, "
+        f"period {_text(q, 'period_um', '.3f')} µm",
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
+    qm = quality.get("measured", {})
+    image_axes(
+        axes[0, 1],
+        images["measured"],
+        extent,
+        f"{shown} from measured (sensor) positions: rms err {_text(qm, 'height_rms_error_nm', '.2f')} nm",
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
+
+
+def _truth_panels(axes, planned, truth_nm, offset, extent, quality: dict, label: str, lo, hi, truth_label) -> None:
+    """The truth (plus the image's offset) and the error map planned - truth (nm)."""
+    image_axes(
+        axes[1, 0],
+        truth_nm + offset,
+        extent,
+        f"truth ({truth_label}" + (" + offset)" if offset else ")"),
+        vmin=lo,
+        vmax=hi,
+        label=label,
+    )
+    err = planned - truth_nm - offset
+    e = np.nanpercentile(np.abs(err), 99) or 1.0
+    image_axes(
+        axes[1, 1],
+        err,
+        extent,
+        f"error (planned - truth): rms {_text(quality.get('planned', {}), 'height_rms_error_nm', '.2f')} nm",
+        cmap="coolwarm",
+        vmin=-e,
+        vmax=e,
+        label="error (nm)",
+    )
+
+
 def imaging_figure(
     images: dict,
     truth_nm,
@@ -201,73 +282,14 @@ def imaging_figure(
     """
     import matplotlib.pyplot as plt
 
-    offset = quality.get("planned", {}).get("height_offset_nm")
-    if offset is None:
-        offset = float(np.nanmedian(images["planned"] - truth_nm))
-    shift = offset if signal == "deflection" else 0.0  # deflection -> height above the floor
-    images = {k: v - shift for k, v in images.items()}
-    offset -= shift
-    label = f"height (nm; deflection - {shift:.2f} nm)" if shift else f"{signal} (nm)"
-    shown = "height" if shift else signal
+    images, offset, label, shown = _as_height(images, truth_nm, quality, signal)
     planned = images["planned"]
     lo, hi = np.nanpercentile(planned, [0.5, 99.5])
     fig, axes = plt.subplots(2, 3 if error_nm is not None else 2, figsize=(16 if error_nm is not None else 11, 9.5))
-    q = quality.get("planned", {})
     if error_nm is not None:
-        e_rms = float(np.sqrt(np.nanmean(np.asarray(error_nm) ** 2)))
-        ee = np.nanpercentile(np.abs(error_nm), 99.5) or 1.0
-        image_axes(
-            axes[0, 2],
-            error_nm,
-            extent,
-            f"error image (deflection - set-point): rms {e_rms:.2f} nm",
-            cmap="coolwarm",
-            vmin=-ee,
-            vmax=ee,
-            label="error (nm)",
-        )
-        axes[1, 2].axis("off")
-    image_axes(
-        axes[0, 0],
-        planned,
-        extent,
-        f"{shown} from planned positions: step {_text(q, 'step_height_nm', '.2f')} nm, "
-        f"period {_text(q, 'period_um', '.3f')} µm",
-        vmin=lo,
-        vmax=hi,
-        label=label,
-    )
-    qm = quality.get("measured", {})
-    image_axes(
-        axes[0, 1],
-        images["measured"],
-        extent,
-        f"{shown} from measured (sensor) positions: rms err {_text(qm, 'height_rms_error_nm', '.2f')} nm",
-        vmin=lo,
-        vmax=hi,
-        label=label,
-    )
-    image_axes(
-        axes[1, 0],
-        truth_nm + offset,
-        extent,
-        f"truth ({truth_label}" + (" + offset)" if offset else ")"),
-        vmin=lo,
-        vmax=hi,
-        label=label,
-    )
-    err = planned - truth_nm - offset
-    e = np.nanpercentile(np.abs(err), 99) or 1.0
-    image_axes(
-        axes[1, 1],
-        err,
-        extent,
-        f"error (planned - truth): rms {_text(q, 'height_rms_error_nm', '.2f')} nm",
-        cmap="coolwarm",
-        vmin=-e,
-        vmax=e,
-        label="error (nm)",
-    )
+        _error_image_panel(axes, error_nm, extent)
+    _position_panels(axes, images, extent, quality, shown, label, lo, hi)
+    _truth_panels(axes, planned, truth_nm, offset, extent, quality, label, lo, hi, truth_label)
     fig.suptitle(title)
     fixed_layout(fig, 2, axes.shape[1])
     return fig
