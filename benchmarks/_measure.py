@@ -20,7 +20,7 @@ from controllers.discrete import DiscreteController
 from controllers.loops import LoopConfig
 from twin.core.config import apply_overrides
 from twin.core.parameters import StageConfig
-from twin.imaging import ImagingSettings, ScanPlan, acquire, form_images, plan_scan
+from twin.imaging import ImagingConfig, ScanPlan, acquire, form_images, plan_scan
 
 #: scanner closed-loop methods (twin.sim.runner.Runner's ``method``)
 LOOP_METHODS = ("auto", "tick", "linear")
@@ -43,7 +43,7 @@ def cav_plan(
     cfg = StageConfig()
     if fs_hz != cfg.physics.fs_hz:
         cfg = apply_overrides(cfg, {"physics.fs_hz": fs_hz})
-    s = ImagingSettings(
+    s = ImagingConfig(
         mode="cav",
         freq_hz=freq_hz,
         curves=curves,

@@ -46,8 +46,8 @@ def child(curves: int, image_out: str) -> dict:
     import mujoco
     import numpy as np
 
-    from controllers.loops import ControllerSettings
-    from twin.imaging import ImagingSettings, form_images, run_scan
+    from controllers.loops import ControllerSection
+    from twin.imaging import ImagingConfig, form_images, run_scan
     from twin.sim.lever import reduced_contact_stage
     from twin.core.parameters import StageConfig
     from twin.model.stage import Stage
@@ -66,9 +66,9 @@ def child(curves: int, image_out: str) -> dict:
             mujoco.mj_step(st.model, st.data, nstep=n)
             best = min(best, (time.perf_counter() - t0) / n * 1e6)
         out[key] = best
-    s = ImagingSettings(mode="cav", freq_hz=5.0, curves=curves, lever_stepping="events")
+    s = ImagingConfig(mode="cav", freq_hz=5.0, curves=curves, lever_stepping="events")
     t0 = time.perf_counter()
-    traj, run, acq, info = run_scan(cfg, ControllerSettings().controller, s, show_progress=False)
+    traj, run, acq, info = run_scan(cfg, ControllerSection().controller, s, show_progress=False)
     out["run_scan_s"] = time.perf_counter() - t0
     out["scanner_loop_s"], out["lever_pass_s"] = info["scanner_wall_s"], info["lever_wall_s"]
     out["simulated_s"] = float(traj.t_total_s)

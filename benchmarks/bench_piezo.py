@@ -32,19 +32,19 @@ CHAIN_ON = {
 
 
 def main(argv=None) -> int:
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from twin.core.config import apply_overrides
     from twin.core.parameters import StageConfig
-    from twin.imaging import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingConfig, form_images, run_scan
 
     b = Bench("bench_piezo", __doc__)
     b.parser.add_argument("--quick", action="store_true", help="64 curves instead of the paper's 512")
     a = b.parse(argv)
-    s = ImagingSettings(freq_hz=5.0, curves=64 if a.quick else 512)
+    s = ImagingConfig(freq_hz=5.0, curves=64 if a.quick else 512)
     cfgs = {"linear tube": StageConfig(), "drive chain": apply_overrides(StageConfig(), CHAIN_ON)}
 
     def scan(cfg):
-        return lambda: run_scan(cfg, ControllerSettings().controller, s, show_progress=False)
+        return lambda: run_scan(cfg, ControllerSection().controller, s, show_progress=False)
 
     m = interleaved({k: scan(c) for k, c in cfgs.items()}, a.repeat)
     for meas in m.values():

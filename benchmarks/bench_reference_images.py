@@ -30,17 +30,17 @@ from _common import Bench, load1, two_interpreters
 
 
 def reference_scans(curves: int) -> dict:
-    """``{name: ImagingSettings}`` of the 13 reference scans, as the scenarios configure them."""
+    """``{name: ImagingConfig}`` of the 13 reference scans, as the scenarios configure them."""
     from scenarios.paper_figures import FIG15_CAV_HZ, FIG15_CLV_MM_S, FIG17_OPEN_HZ
-    from twin.imaging import ImagingSettings
+    from twin.imaging import ImagingConfig
 
-    scans = {"default": ImagingSettings(curves=curves)}
+    scans = {"default": ImagingConfig(curves=curves)}
     for i, f in enumerate(FIG15_CAV_HZ):
-        scans[f"fig15{'abcdef'[i]}"] = ImagingSettings(mode="cav", freq_hz=f, curves=curves)
+        scans[f"fig15{'abcdef'[i]}"] = ImagingConfig(mode="cav", freq_hz=f, curves=curves)
     for i, v in enumerate(FIG15_CLV_MM_S):
-        scans[f"fig15{'ghi'[i]}"] = ImagingSettings(mode="clv", v_mm_s=v, shaping="none", curves=curves)
+        scans[f"fig15{'ghi'[i]}"] = ImagingConfig(mode="clv", v_mm_s=v, shaping="none", curves=curves)
     for i, f in enumerate(FIG17_OPEN_HZ):
-        scans[f"fig17{'abc'[i]}"] = ImagingSettings(mode="cav", freq_hz=f, closed_loop=False, curves=curves)
+        scans[f"fig17{'abc'[i]}"] = ImagingConfig(mode="cav", freq_hz=f, closed_loop=False, curves=curves)
     return scans
 
 
@@ -51,7 +51,7 @@ def child(curves: int, out_dir: str) -> dict:
 
     import numpy as np
 
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
     from twin.imaging import form_images, run_scan
 
@@ -63,7 +63,7 @@ def child(curves: int, out_dir: str) -> dict:
     }
     for name, s in reference_scans(curves).items():
         t0 = time.perf_counter()
-        traj, _, acq, _ = run_scan(cfg, ControllerSettings().controller, s, show_progress=False)
+        traj, _, acq, _ = run_scan(cfg, ControllerSection().controller, s, show_progress=False)
         res["wall_s"][name] = time.perf_counter() - t0
         images, _, _ = form_images(acq, traj, cfg)
         np.savez(

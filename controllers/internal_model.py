@@ -1,4 +1,4 @@
-"""Internal-model (resonant) control for periodic references, through the controller door.
+"""Internal-model (resonant) control for periodic references, as a user controller (``--controller internal-model``).
 
 A loop follows a sinusoid of frequency ω_r with zero steady-state error when its controller
 contains the sinusoid's model, a pair of poles at ±jω_r (the internal model principle,
@@ -178,7 +178,7 @@ class InternalModelDesign:
     x, y : AxisInternalModel
         The axes.
     ss : control.StateSpace
-        The two-axis controller for the controller door: discrete, inputs [r_x, r_y, y_x, y_y]
+        The two-axis user controller: discrete, inputs [r_x, r_y, y_x, y_y]
         (µm), outputs [u_x, u_y] (V).
     fs_hz : float
         Controller rate (Hz).
@@ -599,7 +599,7 @@ def design_internal_model(
 def make(
     stage_config, fs_hz: float, trajectory=None, loop: LoopConfig | None = None, cfg: InternalModelConfig | None = None
 ):
-    """Controller-door factory (``--controller internal-model``): the internal-model design
+    """User-controller factory (``--controller internal-model``): the internal-model design
     for ``trajectory``'s frequencies on the configured stage, as a python-control ``StateSpace``.
 
     Parameters

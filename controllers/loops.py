@@ -184,7 +184,7 @@ class LoopConfig:
 
 
 @dataclass
-class ControllerSettings:
+class ControllerSection:
     """Wrapper so scenario overrides read ``controller.<...>`` (see :meth:`twin.app.scenario.Run.config_for`).
 
     Attributes
@@ -195,7 +195,7 @@ class ControllerSettings:
 
     controller: LoopConfig = section(LoopConfig)
 
-    def validate(self) -> "ControllerSettings":
+    def validate(self) -> "ControllerSection":
         """Check the wrapped :class:`LoopConfig`; returns ``self``."""
         self.controller.validate()
         return self

@@ -44,11 +44,11 @@ class RailLimitedController:
 
     def __init__(self, fs_hz: float, rail_v: float = DEFAULT_RAIL_V, loop=None):
         from controllers.discrete import DiscreteController
-        from controllers.loops import ControllerSettings
+        from controllers.loops import ControllerSection
 
         if not (np.isfinite(rail_v) and rail_v > 0):
             raise ValueError(f"rail_v must be > 0 V, got {rail_v!r}")
-        self.inner = DiscreteController(ControllerSettings().controller if loop is None else loop, fs_hz)
+        self.inner = DiscreteController(ControllerSection().controller if loop is None else loop, fs_hz)
         self.rail_v = float(rail_v)
         self.clipped_ticks = 0
 

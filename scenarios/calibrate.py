@@ -44,7 +44,7 @@ from twin.core.config import to_dict
 from twin.ident.plots import label_bode_column
 from twin.ident.calibrate import calibrate
 from twin.ident.calibrated_toml import calibration_toml
-from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.calibration_settings import CalibrationSection
 from twin.ident.record_checks import fit_band
 from twin.ident.verification import verify, verify_loops
 from twin.io.atomic import atomic_write_bytes
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     with sc.start(argv) as run:
         args = run.args
         base = run.stage_config()
-        settings = run.config_for(CalibrationSettings())
+        settings = run.config_for(CalibrationSection())
         run.check_overrides_used(base, settings)
         if args.quick:
             settings.ident = settings.ident.quick()

@@ -33,13 +33,13 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np
 
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from controllers.z_loop import ZLoopConfig, ZLoopSection, design_z_loop
 from twin.app.scenario import Scenario, number_list
 from twin.core.config import help_text, to_dict
 from twin.imaging import (
     ImagingSection,
-    ImagingSettings,
+    ImagingConfig,
     form_images,
     frame_samples,
     image_quality_summary,
@@ -52,7 +52,7 @@ from twin.imaging.force_metrics import contact_loss, edge_rise, tip_record
 RISE_PER_BANDWIDTH = math.log(9) / (2 * math.pi)
 
 
-def one_row(cfg, loop, s: ImagingSettings, z, progress_enabled: bool) -> tuple[dict, dict]:
+def one_row(cfg, loop, s: ImagingConfig, z, progress_enabled: bool) -> tuple[dict, dict]:
     """One scan: its row for the table and what the figure needs."""
     traj, res, acq, info = run_scan(cfg, loop, s, show_progress=progress_enabled, z=z)
     force = s.feedback == "constant-force"
@@ -190,16 +190,14 @@ def main(argv=None) -> int:
         help="z loop crossovers to run (Hz, comma separated; 0 = the highest the margins allow; "
         "default %(default)s; " + help_text(ZLoopConfig, "bandwidth_hz", "--set z.bandwidth_hz alone") + ")",
     )
-    p.add_argument("--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "curves per scan"))
-    p.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingSettings, "radius_um", "scan radius"))
+    p.add_argument("--curves", type=int, default=None, help=help_text(ImagingConfig, "curves", "curves per scan"))
+    p.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingConfig, "radius_um", "scan radius"))
     p.add_argument("--no-constant-height", action="store_true", help="skip the constant-height rows")
     with sc.start(argv) as run:
         a = run.args
         cfg = run.stage_config()
-        loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(
-            cfg, ControllerSettings(), ImagingSection(), ZLoopSection(), free_sections=("pattern",)
-        )
+        loop = run.config_for(ControllerSection()).controller
+        run.check_overrides_used(cfg, ControllerSection(), ImagingSection(), ZLoopSection(), free_sections=("pattern",))
         base = run.config_for(ImagingSection()).imaging
         z0 = run.config_for(ZLoopSection()).z.validate()
         base.mode = "cav"

@@ -44,7 +44,7 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np
 
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from twin.app.scenario import Scenario, number_list
 from twin.core.config import to_dict
 from twin.core.errors import ConfigError
@@ -220,8 +220,8 @@ def main(argv=None) -> int:
     with sc.start(argv) as run:
         a = run.args
         cfg = run.stage_config()
-        loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings())
+        loop = run.config_for(ControllerSection()).controller
+        run.check_overrides_used(cfg, ControllerSection())
         rests = number_list("--restitutions", a.restitutions, 0.0, 0.99)
         gammas = number_list("--surface-energies", a.surface_energies, 0.0, 2.0)
         freqs = number_list("--freqs-hz", "120" if a.quick and a.freqs_hz == "90,120,180" else a.freqs_hz, 1e-3, 1e4)

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from controllers.design import DesignSpec, analyse_axis, design, design_grid, loop_response  # noqa: E402
 from controllers.discrete import DiscreteController  # noqa: E402
-from controllers.loops import ControllerSettings, LoopConfig  # noqa: E402
+from controllers.loops import ControllerSection, LoopConfig  # noqa: E402
 from twin.core import config as tconfig  # noqa: E402
 from twin.model.lti import AxisPlant, StagePlant, closed_loop_frequency_response, freqresp  # noqa: E402
 from twin.app.scenario import Scenario  # noqa: E402
@@ -81,7 +81,7 @@ def main(argv=None):
     sc.parser.add_argument("--force", action="store_true", help="report an unstable design instead of refusing it")
     with sc.start(argv) as run:
         cfg = run.stage_config()
-        settings = run.config_for(ControllerSettings())
+        settings = run.config_for(ControllerSection())
         run.check_overrides_used(cfg, settings)
         fs = cfg.physics.fs_hz
         spec = DesignSpec(

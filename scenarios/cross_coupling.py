@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controllers.discrete import DiscreteController  # noqa: E402
-from controllers.loops import ControllerSettings, LoopConfig  # noqa: E402
+from controllers.loops import ControllerSection, LoopConfig  # noqa: E402
 from twin.core.errors import require  # noqa: E402
 from twin.sim.runner import Runner  # noqa: E402
 from twin.model.stage import Stage  # noqa: E402
@@ -42,7 +42,7 @@ def main(argv=None):
     sc.parser.add_argument("--periods", type=int, default=6, help="periods simulated (default %(default)s; --quick: 2)")
     with sc.start(argv) as run:
         cfg = run.stage_config()
-        settings = run.config_for(ControllerSettings())
+        settings = run.config_for(ControllerSection())
         run.check_overrides_used(cfg, settings)
         a = run.args
         require(

@@ -38,7 +38,7 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np
 
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from controllers.z_loop import FEEDBACKS, ZLoopSection
 from twin.core.config import field_default, help_text, to_dict
 from twin.core.parameters import PhysicsConfig
@@ -46,7 +46,7 @@ from twin.core.errors import ConfigError, SimulationError
 from twin.imaging import (
     SHAPINGS,
     ImagingSection,
-    ImagingSettings,
+    ImagingConfig,
     check_against_stage,
     check_imaging_extras,
     frame_samples,
@@ -54,7 +54,7 @@ from twin.imaging import (
 )
 from twin.app.scenario import Scenario
 from twin.imaging.entry import image
-from twin.imaging.export import ExportSection, ExportSettings, utc_now
+from twin.imaging.export import ExportSection, ExportConfig, utc_now
 from twin.imaging.outputs import export_files, figure_jobs, record_scan, write_exports
 from twin.imaging.result import ScanResult
 from twin.imaging.settings import QUICK
@@ -72,20 +72,20 @@ def add_arguments(p) -> None:
         metavar="NAME",
         help=f"scan pattern: a registered name ({', '.join(pattern_names())}; others from --plugin "
         "modules or installed packages; their own options with --set pattern.NAME=value; default "
-        f"{field_default(ImagingSettings, 'mode')})",
+        f"{field_default(ImagingConfig, 'mode')})",
     )
     f = g.add_mutually_exclusive_group()
     f.add_argument(
-        "--freq-hz", type=float, default=None, help=help_text(ImagingSettings, "freq_hz", "CAV / raster scan frequency")
+        "--freq-hz", type=float, default=None, help=help_text(ImagingConfig, "freq_hz", "CAV / raster scan frequency")
     )
     f.add_argument("--omega-rad-s", type=float, default=None, help="CAV angular velocity (rad/s), instead of --freq-hz")
-    g.add_argument("--v-mm-s", type=float, default=None, help=help_text(ImagingSettings, "v_mm_s", "CLV linear speed"))
+    g.add_argument("--v-mm-s", type=float, default=None, help=help_text(ImagingConfig, "v_mm_s", "CLV linear speed"))
     g.add_argument(
-        "--curves", type=int, default=None, help=help_text(ImagingSettings, "curves", "number of curves = image lines")
+        "--curves", type=int, default=None, help=help_text(ImagingConfig, "curves", "number of curves = image lines")
     )
-    g.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingSettings, "radius_um", "scan radius"))
+    g.add_argument("--radius-um", type=float, default=None, help=help_text(ImagingConfig, "radius_um", "scan radius"))
     g.add_argument(
-        "--tier", default=None, help=help_text(ImagingSettings, "tier", "fast (scanner loop, then lever pass) or full")
+        "--tier", default=None, help=help_text(ImagingConfig, "tier", "fast (scanner loop, then lever pass) or full")
     )
     g.add_argument("--open-loop", action="store_true", help="feed-forward only, no feedback (paper Fig. 17)")
     g.add_argument(
@@ -93,7 +93,7 @@ def add_arguments(p) -> None:
         default=None,
         choices=FEEDBACKS,
         help=help_text(
-            ImagingSettings,
+            ImagingConfig,
             "feedback",
             "z feedback; constant-force takes --set z.* (setpoint_nm, bandwidth_hz, kp_v_per_nm, notch)",
         ),
@@ -107,7 +107,7 @@ def add_arguments(p) -> None:
         "nm, output the z drive in V, sign included) or an object with reset_steady(u_hold_v) and "
         "step(error_nm) -> voltage_v (same as --set z.controller=...)",
     )
-    g.add_argument("--shaping", default=None, help=help_text(ImagingSettings, "shaping", " | ".join(SHAPINGS)))
+    g.add_argument("--shaping", default=None, help=help_text(ImagingConfig, "shaping", " | ".join(SHAPINGS)))
     g.add_argument("--fs-hz", type=float, default=None, help=help_text(PhysicsConfig, "fs_hz", "controller rate"))
     g.add_argument(
         "--sample-hz",
@@ -115,12 +115,10 @@ def add_arguments(p) -> None:
         default=None,
         help="acquisition rate of the image data (Hz, default the controller rate)",
     )
-    g.add_argument(
-        "--threads", type=int, default=None, help=help_text(ImagingSettings, "threads", "lever-pass threads")
-    )
+    g.add_argument("--threads", type=int, default=None, help=help_text(ImagingConfig, "threads", "lever-pass threads"))
     g.add_argument("--linear", action="store_true", help="also reconstruct by linear interpolation (scipy)")
     g.add_argument(
-        "--reconstruction", default=None, help=help_text(ImagingSettings, "reconstruction", "nearest | linear")
+        "--reconstruction", default=None, help=help_text(ImagingConfig, "reconstruction", "nearest | linear")
     )
     g.add_argument(
         "--controller",
@@ -137,7 +135,7 @@ def add_arguments(p) -> None:
         default=None,
         metavar="FORMATS",
         help=help_text(
-            ExportSettings,
+            ExportConfig,
             "formats",
             "files to write: gwyddion (image.gsf, image.gwy, "
             "samples.gxyzf), nexus (image.nxs, NXafm), comma separated, or none",
@@ -152,7 +150,7 @@ def add_arguments(p) -> None:
     )
 
 
-def settings_from_args(run) -> ImagingSettings:
+def settings_from_args(run) -> ImagingConfig:
     a = run.args
     s = run.config_for(ImagingSection()).imaging
     if a.quick:
@@ -180,9 +178,9 @@ def _setup(run):
     check_imaging_extras()
     a = run.args
     cfg = run.stage_config()
-    loop = run.config_for(ControllerSettings()).controller
+    loop = run.config_for(ControllerSection()).controller
     run.check_overrides_used(
-        cfg, ControllerSettings(), ImagingSection(), ExportSection(), ZLoopSection(), free_sections=("pattern",)
+        cfg, ControllerSection(), ImagingSection(), ExportSection(), ZLoopSection(), free_sections=("pattern",)
     )
     z = run.config_for(ZLoopSection()).z
     if a.z_controller:

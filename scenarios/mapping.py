@@ -37,7 +37,7 @@ from twin.core.errors import ConfigError
 from twin.imaging.mapping import trajectory_map
 from twin.app.scenario import Scenario
 from twin.core.config import field_default, help_text
-from twin.imaging import ImagingSettings
+from twin.imaging import ImagingConfig
 
 PAPER_CAV_OMEGAS = "31.4,94.2,188.5,565.5,754.0,1131.0"
 PAPER_CLV_OMEGA_END = "31.4,94.2,188.5"
@@ -187,14 +187,14 @@ def main(argv=None) -> int:
     sc.parser.add_argument(
         "--radius-um",
         type=float,
-        default=field_default(ImagingSettings, "radius_um"),
-        help=help_text(ImagingSettings, "radius_um", "spiral end radius"),
+        default=field_default(ImagingConfig, "radius_um"),
+        help=help_text(ImagingConfig, "radius_um", "spiral end radius"),
     )
     sc.parser.add_argument(
         "--curves",
         type=int,
-        default=field_default(ImagingSettings, "curves"),
-        help=help_text(ImagingSettings, "curves", "number of curves"),
+        default=field_default(ImagingConfig, "curves"),
+        help=help_text(ImagingConfig, "curves", "number of curves"),
     )
     sc.parser.add_argument(
         "--cav-omega-rad-s",

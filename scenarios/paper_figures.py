@@ -35,11 +35,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from twin.core.config import to_dict
 from twin.imaging.metrics import alias_frequency_hz
 from twin.imaging.plots import image_axes, truth_range_nm
-from twin.imaging import ImagingSettings, check_imaging_extras, form_images, image_quality_summary, run_scan
+from twin.imaging import ImagingConfig, check_imaging_extras, form_images, image_quality_summary, run_scan
 from twin.imaging.ringing import centre_error_nm, centre_position_error_nm, ringing_trace
 from twin.app.scenario import Scenario
 from twin.core.config import field_default, help_text
@@ -52,7 +52,7 @@ FIG16_HZ = (5.0, 120.0)  # paper: 31.4 and 754 rad/s
 FIGURES = ("fig15", "fig16", "fig17")
 
 
-def image_panel(cfg, loop, s: ImagingSettings, show_progress: bool):
+def image_panel(cfg, loop, s: ImagingConfig, show_progress: bool):
     traj, run, acq, info = run_scan(cfg, loop, s, show_progress=show_progress)
     images, rmaps, truth = form_images(acq, traj, cfg)
     q = image_quality_summary({"planned": images["planned"]}, truth, traj.pitch_um, cfg)["planned"]
@@ -84,8 +84,8 @@ def main(argv=None) -> int:
     sc.parser.add_argument(
         "--radius-um",
         type=float,
-        default=field_default(ImagingSettings, "radius_um"),
-        help=help_text(ImagingSettings, "radius_um", "scan radius"),
+        default=field_default(ImagingConfig, "radius_um"),
+        help=help_text(ImagingConfig, "radius_um", "scan radius"),
     )
     sc.parser.add_argument(
         "--tier", choices=["fast", "full"], default="fast", help="physics tier (default %(default)s)"
@@ -94,8 +94,8 @@ def main(argv=None) -> int:
         check_imaging_extras(("skimage",))  # SSIM / PSNR of every image
         a = run.args
         cfg = run.stage_config()
-        loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings())
+        loop = run.config_for(ControllerSection()).controller
+        run.check_overrides_used(cfg, ControllerSection())
         wanted = [f.strip() for f in a.figures.split(",") if f.strip()]
         bad = [f for f in wanted if f not in FIGURES]
         if bad:
@@ -170,19 +170,19 @@ def main(argv=None) -> int:
 
         if "fig15" in wanted:
             specs = [
-                (chr(ord("a") + i), ImagingSettings(mode="cav", freq_hz=f, **base)) for i, f in enumerate(FIG15_CAV_HZ)
+                (chr(ord("a") + i), ImagingConfig(mode="cav", freq_hz=f, **base)) for i, f in enumerate(FIG15_CAV_HZ)
             ]
             # the paper's CLV images show the centre defect of lost tracking, i.e. they were not
             # corrected by an (effective) inversion: reproduce them unshaped (the twin's
             # inversion removes the defect; see scenarios/tracking.py)
             specs += [
-                (chr(ord("g") + i), ImagingSettings(mode="clv", v_mm_s=v, shaping="none", **base))
+                (chr(ord("g") + i), ImagingConfig(mode="clv", v_mm_s=v, shaping="none", **base))
                 for i, v in enumerate(FIG15_CLV_MM_S)
             ]
             panels(specs, "fig15", f"Fig. 15: TGQ1, closed loop, {curves} curves, r = {a.radius_um:g} µm")
         if "fig17" in wanted:
             specs = [
-                (chr(ord("a") + i), ImagingSettings(mode="cav", freq_hz=f, closed_loop=False, **base))
+                (chr(ord("a") + i), ImagingConfig(mode="cav", freq_hz=f, closed_loop=False, **base))
                 for i, f in enumerate(FIG17_OPEN_HZ)
             ]
             panels(specs, "fig17", f"Fig. 17: TGQ1, CAV in open loop, {curves} curves")

@@ -33,10 +33,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from twin.app.scenario import Scenario
 from twin.core.config import apply_overrides, to_dict
-from twin.imaging import ImagingSettings, form_images, image_quality_summary, run_scan
+from twin.imaging import ImagingConfig, form_images, image_quality_summary, run_scan
 from twin.model.piezo import loop_width_percent
 
 #: what this scenario switches on before the user's --set (the stage's defaults may be linear)
@@ -107,7 +107,7 @@ def creep_step(cfg, hold_s: float, show: bool):
     c = apply_overrides(cfg, {"scanner.hysteresis": False})
     res = {}
     for mode in ("open", "closed"):
-        loop = ControllerSettings().controller if mode == "closed" else open_loop(c)
+        loop = ControllerSection().controller if mode == "closed" else open_loop(c)
         res[mode] = scanner_run(c, loop, ref, f"(b) creep step, {mode} loop", show).true_um[:, 0]
     t = (np.arange(n) - 1) / fs
     t0 = 1.0  # fit the log law between 1 s and the end of the hold
@@ -122,10 +122,10 @@ def creep_step(cfg, hold_s: float, show: bool):
     return 100 * gamma, open_drift_nm, closed_drift_nm, (t, res)
 
 
-def image_row(cfg, s: ImagingSettings, show: bool, experiment: str, **labels) -> dict:
+def image_row(cfg, s: ImagingConfig, show: bool, experiment: str, **labels) -> dict:
     """One image: rms error and SSIM of the planned-position image after plane levelling (the
     imaging metrics), and its rms error unlevelled."""
-    traj, run, acq, info = run_scan(cfg, ControllerSettings().controller, s, show_progress=show)
+    traj, run, acq, info = run_scan(cfg, ControllerSection().controller, s, show_progress=show)
     images, _, truth = form_images(acq, traj, cfg)
     q = image_quality_summary({"planned": images["planned"]}, truth, traj.pitch_um, cfg)["planned"]
     return {
@@ -147,8 +147,8 @@ def trace_retrace_offset_nm(cfg, closed: bool, curves: int, show: bool) -> float
     lines minus that on retrace lines, over the lines' middle half (nm)."""
     from twin.imaging.stages import plan_scan
 
-    s = ImagingSettings(mode="raster", freq_hz=5.0, curves=curves, closed_loop=closed)
-    plan = plan_scan(cfg, ControllerSettings().controller, s)
+    s = ImagingConfig(mode="raster", freq_hz=5.0, curves=curves, closed_loop=closed)
+    plan = plan_scan(cfg, ControllerSection().controller, s)
     ref = np.asarray(plan.cmd_um)
     res = scanner_run(cfg, plan.loop, ref, f"(d) raster, {'closed' if closed else 'open'} loop", show)
     planned = np.column_stack([plan.traj.x_um, plan.traj.y_um])[: len(res.true_um)]
@@ -207,7 +207,7 @@ def main(argv=None) -> int:
                 run.stage(
                     f"(c) open-loop image, {f:g} Hz, {drive} drive" + (", inverse hysteresis" if comp != "none" else "")
                 )
-                s = ImagingSettings(mode="cav", freq_hz=f, curves=curves, closed_loop=False, compensation=comp)
+                s = ImagingConfig(mode="cav", freq_hz=f, curves=curves, closed_loop=False, compensation=comp)
                 rows.append(image_row(c, s, show, "c", drive=drive, compensation=comp))
         for closed in (False, True):
             run.stage(f"(d) trace and retrace, {'closed' if closed else 'open'} loop")
@@ -223,14 +223,14 @@ def main(argv=None) -> int:
             )
         for f in FIG15_HZ:
             run.stage(f"(e) closed-loop images, {f:g} Hz: linear tube and voltage drive")
-            s = ImagingSettings(mode="cav", freq_hz=f, curves=curves)
+            s = ImagingConfig(mode="cav", freq_hz=f, curves=curves)
             lin = apply_overrides(cfg, {"scanner.hysteresis": False, "scanner.creep": False})
             rows.append(image_row(lin, s, show, "e", drive="linear"))
             rows.append(image_row(apply_overrides(cfg, {"scanner.drive": "voltage"}), s, show, "e", drive="voltage"))
         run.summary["rows"] = rows
         run.write_summary()
 
-        s = ImagingSettings(mode="cav", freq_hz=5.0, curves=curves)
+        s = ImagingConfig(mode="cav", freq_hz=5.0, curves=curves)
         run.summary["drift_nm_per_min"] = DRIFT_TRIED_NM_PER_MIN
         for rate in (0.0, DRIFT_TRIED_NM_PER_MIN):
             run.stage(f"(f) a 5 Hz image, thermal drift {rate:g} nm/min")

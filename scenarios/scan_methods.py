@@ -37,22 +37,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from controllers.internal_model import InternalModelSection
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from twin.app.scenario import Scenario
 from twin.core.config import help_text, to_dict
 from twin.core.errors import ConfigError
 from twin.model.samples import sample_name
 from twin.imaging import check_imaging_extras, frame_samples
 from twin.imaging.plots import scale_bar, truth_range_nm
-from twin.imaging.comparison import (
-    CONTROLLERS,
-    IMC_METHODS,
-    METHODS,
-    BenchSection,
-    MethodBenchSettings,
-    ROW_KEYS,
-    run_method,
-)
+from twin.imaging.comparison import CONTROLLERS, IMC_METHODS, METHODS, BenchSection, BenchConfig, ROW_KEYS, run_method
 
 #: rows per recorded series of one run (decimated: dozens of runs share one recording)
 RECORD_ROWS = 5000
@@ -66,19 +58,13 @@ def _list(text: str, kind=str) -> list:
 
 def add_arguments(p) -> None:
     g = p.add_argument_group("comparison")
-    g.add_argument("--methods", default=None, help=help_text(MethodBenchSettings, "methods", ", ".join(METHODS)))
-    g.add_argument(
-        "--controllers", default=None, help=help_text(MethodBenchSettings, "controllers", ", ".join(CONTROLLERS))
-    )
-    g.add_argument(
-        "--cav-freqs-hz", default=None, help=help_text(MethodBenchSettings, "cav_freqs_hz", "comma-separated")
-    )
-    g.add_argument(
-        "--reconstruction", default=None, help=help_text(MethodBenchSettings, "reconstruction", "nearest | linear")
-    )
+    g.add_argument("--methods", default=None, help=help_text(BenchConfig, "methods", ", ".join(METHODS)))
+    g.add_argument("--controllers", default=None, help=help_text(BenchConfig, "controllers", ", ".join(CONTROLLERS)))
+    g.add_argument("--cav-freqs-hz", default=None, help=help_text(BenchConfig, "cav_freqs_hz", "comma-separated"))
+    g.add_argument("--reconstruction", default=None, help=help_text(BenchConfig, "reconstruction", "nearest | linear"))
 
 
-def bench_from_args(run) -> MethodBenchSettings:
+def bench_from_args(run) -> BenchConfig:
     a = run.args
     b = run.config_for(BenchSection()).bench
     if a.quick:
@@ -121,7 +107,7 @@ def _record(rec, res, frames: int = 6) -> None:
         rec.log_image(f"{pre}image/reconstructed", res.rmap.apply(frame.deflection_nm[:k]), t_s=float(frame.t_s[k - 1]))
 
 
-def _figures(run, rows: list, results: dict, bench: MethodBenchSettings) -> None:
+def _figures(run, rows: list, results: dict, bench: BenchConfig) -> None:
     ok = [r for r in rows if r.get("status") == "ok"]
     colors = dict(zip(METHODS, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
@@ -183,8 +169,8 @@ def main(argv=None) -> int:
     with sc.start(argv) as run:
         check_imaging_extras()
         cfg = run.stage_config()
-        loop = run.config_for(ControllerSettings()).controller
-        run.check_overrides_used(cfg, ControllerSettings(), BenchSection(), InternalModelSection())
+        loop = run.config_for(ControllerSection()).controller
+        run.check_overrides_used(cfg, ControllerSection(), BenchSection(), InternalModelSection())
         imc = run.config_for(InternalModelSection()).validate().imc
         bench = bench_from_args(run)
         times = bench.frame_times_s()

@@ -32,7 +32,7 @@ from twin.scan import patterns as scan
 from twin.core.config import to_dict
 from twin.app.scenario import Scenario
 from twin.core.config import field_default, help_text
-from twin.imaging import ImagingSettings
+from twin.imaging import ImagingConfig
 
 
 def closed_forms(r_end: float, curves: int, f_hz: float, v_um_s: float) -> dict:
@@ -159,14 +159,14 @@ def main(argv=None) -> int:
     sc.parser.add_argument(
         "--radius-um",
         type=float,
-        default=field_default(ImagingSettings, "radius_um"),
-        help=help_text(ImagingSettings, "radius_um", "spiral end radius r_end"),
+        default=field_default(ImagingConfig, "radius_um"),
+        help=help_text(ImagingConfig, "radius_um", "spiral end radius r_end"),
     )
     sc.parser.add_argument(
         "--curves",
         type=int,
-        default=field_default(ImagingSettings, "curves"),
-        help=help_text(ImagingSettings, "curves", "number of curves N"),
+        default=field_default(ImagingConfig, "curves"),
+        help=help_text(ImagingConfig, "curves", "number of curves N"),
     )
     sc.parser.add_argument(
         "--f-hz",

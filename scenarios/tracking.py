@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 
 from controllers.closed_loop import ClosedLoopModel  # noqa: E402
 from controllers.discrete import DiscreteController  # noqa: E402
-from controllers.loops import ControllerSettings  # noqa: E402
+from controllers.loops import ControllerSection  # noqa: E402
 from controllers.shaping import shape_cav  # noqa: E402
 from twin.scan import patterns as scan  # noqa: E402
 from twin.core.errors import ConfigError, require  # noqa: E402
@@ -47,7 +47,7 @@ from twin.app.scenario import Scenario  # noqa: E402
 from twin.scan.tracking import e_rms_by_radius, e_rms_nm, radial_error_um, run_up  # noqa: E402
 from twin.sim.runner import RunResult  # noqa: E402
 from twin.core.config import field_default, help_text  # noqa: E402
-from twin.imaging import ImagingSettings  # noqa: E402
+from twin.imaging import ImagingConfig  # noqa: E402
 
 PAPER_OMEGAS = (31.4, 94.2, 188.5, 565.5, 754.0, 1131.0)
 PAPER_CLV_OMEGA_END = (31.4, 94.2, 188.5)  # v = omega_end * r_end = 0.19, 0.57, 1.13 mm/s
@@ -109,8 +109,8 @@ def main(argv=None):
     p.add_argument(
         "--radius-um",
         type=float,
-        default=field_default(ImagingSettings, "radius_um"),
-        help=help_text(ImagingSettings, "radius_um", "end radius r_end"),
+        default=field_default(ImagingConfig, "radius_um"),
+        help=help_text(ImagingConfig, "radius_um", "end radius r_end"),
     )
     p.add_argument("--curves", type=int, default=None, help="number of curves (default 512; --quick 32)")
     p.add_argument("--omegas", default=None, help="CAV angular velocities, rad/s, comma-separated (default: Table I)")
@@ -135,7 +135,7 @@ def main(argv=None):
     with sc.start(argv) as run:
         a = run.args
         cfg = run.stage_config()
-        settings = run.config_for(ControllerSettings())
+        settings = run.config_for(ControllerSection())
         run.check_overrides_used(cfg, settings)
         loop = settings.controller
         loop.mode = "closed"

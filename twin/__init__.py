@@ -23,7 +23,7 @@ _warn_unsupported()
 _EXPORTS = {
     "image": "twin.imaging.entry",
     "ScanResult": "twin.imaging.result",
-    "ImagingSettings": "twin.imaging.settings",
+    "ImagingConfig": "twin.imaging.settings",
     "StageConfig": "twin.core.parameters",
     "ConfigError": "twin.core.errors",
     "SimulationError": "twin.core.errors",

@@ -49,13 +49,13 @@ def test_without_hysteresis_there_is_nothing_to_compensate():
 
 
 def test_the_closed_loop_is_refused_a_feed_forward_before_anything_runs():
-    from controllers.loops import ControllerSettings
-    from twin.imaging import ImagingSettings
+    from controllers.loops import ControllerSection
+    from twin.imaging import ImagingConfig
     from twin.imaging.stages import plan_scan
 
     with pytest.raises(ConfigError, match="feed-forward for the open loop"):
         plan_scan(
             apply_overrides(StageConfig(), VOLTAGE),
-            ControllerSettings().controller,
-            ImagingSettings(curves=8, compensation="hysteresis"),
+            ControllerSection().controller,
+            ImagingConfig(curves=8, compensation="hysteresis"),
         )

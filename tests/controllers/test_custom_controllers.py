@@ -1,4 +1,4 @@
-"""The controller door: StateSpace and Python-object controllers, the built-in design as a StateSpace."""
+"""User controllers: StateSpace and Python-object controllers, the built-in design as a StateSpace."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from controllers.custom import (
     load_controller,
 )
 from controllers.discrete import DiscreteController
-from controllers.loops import ControllerSettings
+from controllers.loops import ControllerSection
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
 
@@ -22,7 +22,7 @@ FS = 20_000.0
 
 
 def test_builtin_design_as_a_statespace_steps_like_the_builtin_controller():
-    loop = ControllerSettings().controller
+    loop = ControllerSection().controller
     ss = builtin_statespace(loop, FS)
     assert isinstance(ss, control.StateSpace) and ss.dt == pytest.approx(1 / FS)
     assert (ss.ninputs, ss.noutputs, ss.nstates) == (4, 2, 6)
@@ -117,12 +117,12 @@ def test_load_controller_names_what_is_wrong(tmp_path):
 
 
 def test_a_statespace_controller_gives_the_builtin_image():
-    """The built-in design handed in through the door as a StateSpace: the same loop, the same
+    """The built-in design handed in as a user controller's StateSpace: the same loop, the same
     image (the linear fast path both times)."""
-    from twin.imaging import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingConfig, form_images, run_scan
 
-    cfg, loop = StageConfig(), ControllerSettings().controller
-    s = ImagingSettings(curves=16, radius_um=2.0)
+    cfg, loop = StageConfig(), ControllerSection().controller
+    s = ImagingConfig(curves=16, radius_um=2.0)
     ref = run_scan(cfg, loop, s, show_progress=False)
     got = run_scan(cfg, loop, s, show_progress=False, controller=builtin_statespace(loop, cfg.physics.fs_hz))
     assert got[3]["loop"]["method"] == "linear" and got[3]["controller"]["kind"] == "statespace"

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from controllers.design import loop_response
 from controllers.discrete import DiscreteController
 from controllers.integral import integrator_discrete_coeffs
-from controllers.loops import ControllerSettings, LoopConfig
+from controllers.loops import ControllerSection, LoopConfig
 from controllers.ppf import PPFConfig, ppf_discrete_coeffs, ppf_tf
 from twin.core import config as tconfig
 from twin.core.errors import ConfigError
@@ -149,11 +149,11 @@ def test_bad_parameters_raise_config_error():
 
 def test_settings_accept_overrides_with_units_and_provenance():
     s = tconfig.apply_overrides(
-        ControllerSettings(), {"controller.x.integrator.ki_per_s": 500.0, "controller.mode": "open"}
+        ControllerSection(), {"controller.x.integrator.ki_per_s": 500.0, "controller.mode": "open"}
     )
     assert s.controller.x.integrator.ki_per_s == 500.0 and s.controller.mode == "open"
-    rows = {r["name"]: r for r in tconfig.describe(ControllerSettings())}
+    rows = {r["name"]: r for r in tconfig.describe(ControllerSection())}
     r = rows["controller.x.ppf.gamma"]
     assert r["unit"] and "design" in r["provenance"] and r["confidence"] == "choice"
     with pytest.raises(ConfigError):
-        tconfig.apply_overrides(ControllerSettings(), {"controller.x.integrator.ki_per_s": -3.0})
+        tconfig.apply_overrides(ControllerSection(), {"controller.x.integrator.ki_per_s": -3.0})

@@ -1,5 +1,5 @@
 """Internal-model control: zero steady-state error at its frequency on the LTI twin, the CAV
-target at 1131 rad/s with the margins, refusals, and the controller door."""
+target at 1131 rad/s with the margins, refusals, and the user-controller factory."""
 
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def test_rotation_form_realises_the_resonator():
     np.testing.assert_allclose(freqresp(ss, f), freqresp(t, f), rtol=1e-8)
 
 
-def test_the_door_builds_it_for_a_trajectory():
+def test_the_factory_builds_it_for_a_trajectory():
     cfg = StageConfig()
     tr = cav_spiral(1.0, 16, 2 * math.pi * 50.0, FS)
     c = load_controller("internal-model", cfg, FS, trajectory=tr)

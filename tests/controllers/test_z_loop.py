@@ -147,7 +147,7 @@ def test_bad_z_axis_parameters_are_refused():
         apply_overrides(StageConfig(), {"scanner.z.zeta": 1.5}).validate()
 
 
-def test_z_door_refuses_what_it_cannot_run(tmp_path):
+def test_a_user_z_controller_is_refused_when_it_cannot_run(tmp_path):
     bad = tmp_path / "zbad.py"
     bad.write_text(
         "import control\ndef tf(cfg, z, fs):\n    return control.tf([1], [1, 1], 1 / fs)\n"

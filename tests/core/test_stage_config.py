@@ -76,20 +76,18 @@ def test_start_outside_grating_is_refused():
 
 
 def test_cli_help_comes_from_the_param_declarations():
-    """Defaults are declared once: the imaging --help shows what ImagingSettings declares."""
+    """Defaults are declared once: the imaging --help shows what ImagingConfig declares."""
     import dataclasses
 
     from twin.core.config import field_default, help_text
-    from twin.imaging import ImagingSettings
+    from twin.imaging import ImagingConfig
 
     changed = dataclasses.make_dataclass(
         "Changed", [("freq_hz", float, dataclasses.field(default=42.0, metadata={"unit": "Hz"}))]
     )
     assert help_text(changed, "freq_hz", "scan frequency") == "scan frequency (Hz, default 42)"
-    assert (
-        help_text(ImagingSettings, "curves", "curves") == f"curves (default {field_default(ImagingSettings, 'curves')})"
-    )
-    assert field_default(ImagingSettings, "pattern_params") == {}
+    assert help_text(ImagingConfig, "curves", "curves") == f"curves (default {field_default(ImagingConfig, 'curves')})"
+    assert field_default(ImagingConfig, "pattern_params") == {}
 
 
 def test_a_misspelt_parameter_gets_the_closest_valid_name():

@@ -1,4 +1,4 @@
-"""The three examples of the doors run and image TGQ1: a custom pattern, a python-control
+"""The examples of the registries and user controllers run and image TGQ1: a custom pattern, a python-control
 StateSpace controller and a Python-object controller."""
 
 from __future__ import annotations
@@ -126,13 +126,13 @@ def test_object_controller_runs_tick_by_tick(tmp_path):
 def test_object_controller_equals_the_builtin_loop_off_its_rails():
     """Off its rails the rail-limited object is the built-in loop: same image as the built-in
     controller's linear fast path (both unshaped), to the tick loop's agreement with it."""
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
-    from twin.imaging import ImagingSettings, form_images, run_scan
+    from twin.imaging import ImagingConfig, form_images, run_scan
 
     m = _import("object_controller")
-    cfg, loop = StageConfig(), ControllerSettings().controller
-    s = ImagingSettings(curves=16, radius_um=2.0, shaping="none")
+    cfg, loop = StageConfig(), ControllerSection().controller
+    s = ImagingConfig(curves=16, radius_um=2.0, shaping="none")
     ref = run_scan(cfg, loop, s, show_progress=False)
     obj = m.RailLimitedController(cfg.physics.fs_hz, rail_v=50.0)
     got = run_scan(cfg, loop, s, show_progress=False, controller=obj)
@@ -150,7 +150,7 @@ def test_object_controller_equals_the_builtin_loop_off_its_rails():
 
 
 def test_custom_sample_example_images_its_lines(tmp_path):
-    """examples/custom_sample.py: a line grating through the sample door (no box pillars, so the
+    """examples/custom_sample.py: a line grating through the sample registry (no box pillars, so the
     lever pass steps every 1 µs), with its own tip-convolved truth."""
     out = tmp_path / "lines"
     p = subprocess.run(

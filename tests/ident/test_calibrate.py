@@ -14,7 +14,7 @@ from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
 from twin.ident.calibrate import calibrate, rk4_substeps
 from twin.ident.calibrated_toml import calibration_toml
-from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.calibration_settings import CalibrationSection
 from twin.ident.experiment import twin_record
 from twin.ident.record_checks import check_record, flat_top_fraction
 from twin.ident.verification import verify
@@ -38,7 +38,7 @@ LAB = {
 
 
 def settings(resolution_hz=0.5):
-    s = CalibrationSettings()
+    s = CalibrationSection()
     s.ident.resolution_hz = resolution_hz
     return s
 

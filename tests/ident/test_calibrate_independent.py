@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from twin.ident.calibrate import calibrate
-from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.calibration_settings import CalibrationSection
 from twin.ident.verification import verify
 from twin.io.records import IdentRecord
 
@@ -46,7 +46,7 @@ def independent_record(fs_hz: float, duration_s: float = 8.0, seed: int = 1, noi
 
 @pytest.mark.parametrize("fs_hz", [20_000.0, 10_000.0])
 def test_independent_records_calibrate_back(fs_hz):
-    s = CalibrationSettings()
+    s = CalibrationSection()
     s.ident.resolution_hz = 1.0
     cal = calibrate([independent_record(fs_hz)], settings=s, estimate_noise=False)
     for i, ax in enumerate("xy"):

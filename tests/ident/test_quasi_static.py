@@ -20,7 +20,7 @@ from scipy import signal
 from test_calibrate_independent import STAGE, independent_record
 from twin.core.errors import ConfigError
 from twin.ident.calibrate import calibrate
-from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.calibration_settings import CalibrationSection
 from twin.ident.verification import verify_loops
 from twin.ident.quasi_static import drive_reversals, last_cycle, record_loop_width_percent
 from twin.io.records import IdentRecord
@@ -78,8 +78,8 @@ def quasi_static_record(amplitude_v: float, bw: tuple, hold: bool = True, seed: 
     return IdentRecord(f"bouc-wen {amplitude_v:g} V", np.arange(u.size) / FS_HZ, drives, y)
 
 
-def _settings(**calib) -> CalibrationSettings:
-    s = CalibrationSettings()
+def _settings(**calib) -> CalibrationSection:
+    s = CalibrationSection()
     s.ident.resolution_hz = 1.0
     for k, v in calib.items():
         setattr(s.calib, k, v)

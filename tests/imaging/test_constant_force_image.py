@@ -11,12 +11,12 @@ import pytest
 
 from controllers.loops import LoopConfig
 from twin.core.parameters import StageConfig
-from twin.imaging import ImagingSettings, form_images, image_quality_summary, run_scan
+from twin.imaging import ImagingConfig, form_images, image_quality_summary, run_scan
 
 
 def _image(curves, radius_um, feedback):
     cfg = StageConfig()
-    s = ImagingSettings(curves=curves, radius_um=radius_um, freq_hz=5.0, feedback=feedback)
+    s = ImagingConfig(curves=curves, radius_um=radius_um, freq_hz=5.0, feedback=feedback)
     traj, _, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False)
     signal = "height" if feedback == "constant-force" else "deflection"
     images, _, truth = form_images(acq, traj, cfg, signal=signal)

@@ -20,12 +20,12 @@ def quick():
 def test_image_is_the_pipeline_run_by_hand(quick):
     """The same trajectory, acquisition, images and metrics as run_scan + form_images +
     image_quality_summary called with the scenario's quick settings."""
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
-    from twin.imaging import ImagingSettings, form_images, image_quality_summary, run_scan
+    from twin.imaging import ImagingConfig, form_images, image_quality_summary, run_scan
 
-    s = ImagingSettings(curves=24, radius_um=3.0, frames=6).validate()
-    traj, run, acq, info = run_scan(StageConfig(), ControllerSettings().controller, s, show_progress=False)
+    s = ImagingConfig(curves=24, radius_um=3.0, frames=6).validate()
+    traj, run, acq, info = run_scan(StageConfig(), ControllerSection().controller, s, show_progress=False)
     images, _, truth = form_images(acq, traj, StageConfig())
     t2, r2, a2, i2 = quick  # unpacks as run_scan's 4-tuple
     assert len(quick) == 4 and quick[0] is t2
@@ -84,7 +84,7 @@ def test_bad_arguments_are_refused_before_anything_runs():
 
 
 def test_twin_exports_its_names_lazily():
-    assert set(twin.__all__) >= {"image", "ScanResult", "ImagingSettings", "StageConfig"}
+    assert set(twin.__all__) >= {"image", "ScanResult", "ImagingConfig", "StageConfig"}
     assert twin.ScanResult is __import__("twin.imaging.result", fromlist=["ScanResult"]).ScanResult
     with pytest.raises(AttributeError):
         twin.no_such_name  # noqa: B018

@@ -12,14 +12,14 @@ import pytest
 
 from controllers.loops import LoopConfig
 from twin.imaging.metrics import image_quality
-from twin.imaging import ImagingSettings, form_images, run_scan
+from twin.imaging import ImagingConfig, form_images, run_scan
 from twin.imaging.ringing import centre_error_nm, ringing_trace
 from twin.core.parameters import StageConfig
 
 
 def _image(**kw):
     cfg = StageConfig()
-    s = ImagingSettings(**kw)
+    s = ImagingConfig(**kw)
     traj, run, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False)
     images, rmaps, truth = form_images(acq, traj, cfg)
     return images["planned"], truth, rmaps["planned"], traj
@@ -69,7 +69,7 @@ def test_live_image_ends_as_the_planned_image(stepping):
     order, quiet stretches last) ends equal to the planned-position image of the run."""
     frames = []
     cfg = StageConfig()
-    s = ImagingSettings(mode="cav", freq_hz=30.0, curves=24, radius_um=3.0, lever_stepping=stepping)
+    s = ImagingConfig(mode="cav", freq_hz=30.0, curves=24, radius_um=3.0, lever_stepping=stepping)
     traj, run, acq, info = run_scan(
         cfg, LoopConfig(), s, show_progress=False, on_image=lambda t, img: frames.append((t, img)), image_every_s=0.0
     )
@@ -112,7 +112,7 @@ def test_lever_pass_failure_keeps_the_scanner_run_and_a_prefix(monkeypatch, pref
         raise SimulationError(part.message, float(t[-1]), partial=part)
 
     monkeypatch.setattr(lp_mod, "lever_pass", failing)
-    s = ImagingSettings(mode="cav", freq_hz=90.0, curves=16, radius_um=2.0, lever_stepping="dense")
+    s = ImagingConfig(mode="cav", freq_hz=90.0, curves=16, radius_um=2.0, lever_stepping="dense")
     with pytest.raises(SimulationError, match="lever \\+ contact pass: non-finite") as ei:
         run_scan(StageConfig(), LoopConfig(), s, show_progress=False)
     traj, run, acq = ei.value.partial
@@ -138,7 +138,7 @@ def test_event_driven_pass_equals_the_dense_pass_in_every_scan_mode(kw):
     res = {}
     for stepping in ("dense", "events"):
         traj, run, acq, info = run_scan(
-            cfg, LoopConfig(), ImagingSettings(lever_stepping=stepping, **kw), show_progress=False
+            cfg, LoopConfig(), ImagingConfig(lever_stepping=stepping, **kw), show_progress=False
         )
         res[stepping] = acq.deflection_nm, form_images(acq, traj, cfg)[0]["planned"], info
     d = np.abs(res["dense"][0] - res["events"][0])

@@ -11,13 +11,13 @@ import pytest
 from controllers.loops import LoopConfig
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.imaging import ImagingSettings, acquire, plan_scan, run_lever_pass, run_scan, run_scanner_loop, scanner_runner
+from twin.imaging import ImagingConfig, acquire, plan_scan, run_lever_pass, run_scan, run_scanner_loop, scanner_runner
 
 CFG = StageConfig()
 
 
 def _settings(**kw):
-    return ImagingSettings(**{"mode": "cav", "curves": 16, "radius_um": 2.0, "freq_hz": 30.0, **kw})
+    return ImagingConfig(**{"mode": "cav", "curves": 16, "radius_um": 2.0, "freq_hz": 30.0, **kw})
 
 
 def test_run_scan_is_the_composition_of_the_stages():

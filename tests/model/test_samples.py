@@ -1,4 +1,4 @@
-"""The sample door (twin.model.samples): the registry, the TGQ1 sample, configuration and
+"""The sample registry (twin.model.samples): the TGQ1 sample, configuration and
 what a sample without box pillars gets from the lever pass."""
 
 from __future__ import annotations

@@ -210,7 +210,7 @@ def test_builtin_patterns_come_through_the_registry():
         registry.make_pattern("raster", radius_um=1.0, curves=8, fs_hz=5_000.0, freq_hz=-1)
 
 
-def test_a_new_pattern_registers_through_the_door():
+def test_a_new_pattern_registers_in_the_registry():
     from twin.scan import registry
 
     def circle(*, radius_um, curves, fs_hz, f_hz=10.0):

@@ -135,12 +135,12 @@ def test_constant_force_scenario_rows(tmp_path):
 def test_fast_and_full_tiers_agree_at_constant_force():
     from controllers.loops import LoopConfig
     from twin.core.parameters import StageConfig
-    from twin.imaging import ImagingSettings, run_scan
+    from twin.imaging import ImagingConfig, run_scan
 
     cfg = StageConfig()
     out = {}
     for tier in ("fast", "full"):
-        s = ImagingSettings(curves=8, radius_um=1.5, freq_hz=30.0, feedback="constant-force", tier=tier)
+        s = ImagingConfig(curves=8, radius_um=1.5, freq_hz=30.0, feedback="constant-force", tier=tier)
         _, _, acq, _ = run_scan(cfg, LoopConfig(), s, show_progress=False)
         out[tier] = acq
     a, b = out["fast"], out["full"]
@@ -151,7 +151,7 @@ def test_fast_and_full_tiers_agree_at_constant_force():
 
 
 def test_failing_z_controller_leaves_flagged_partial_outputs(tmp_path):
-    """A door controller that returns NaN after 2000 ticks: exit 3, summary complete false, the image of the prefix."""
+    """A user z controller that returns NaN after 2000 ticks: exit 3, summary complete false, the image of the prefix."""
     zc = tmp_path / "zbad.py"
     zc.write_text(
         "class Bad:\n    def reset_steady(self, u):\n        self.u, self.k = u, 0\n"

@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_contact_scenario(tmp_path):
-    out = tmp_path / "contact"
+def run_contact(out, freqs_hz):
+    """The scenario with two restitutions, one adhesion, two wall angles, at the given CAV speeds."""
     p = subprocess.run(
         [
             sys.executable,
@@ -29,7 +29,7 @@ def test_contact_scenario(tmp_path):
             "--wall-angles",
             "90,45",
             "--freqs-hz",
-            "5,120",
+            freqs_hz,
         ],
         capture_output=True,
         text=True,
@@ -37,7 +37,21 @@ def test_contact_scenario(tmp_path):
         timeout=900,
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    s = json.loads((out / "summary.json").read_text())
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_no_ringing_at_5_hz(tmp_path):
+    """At 5 Hz the tip never leaves the surface, whatever the contact (1.6 s of every-µs stepping per setting)."""
+    s = run_contact(tmp_path / "contact", "5")
+    assert s["complete"] is True and len(s["rows"]) == 6
+    for r in s["rows"]:
+        assert r["off_surface_fraction"] == 0.0 and r["max_cycles"] == 0, r["setting"]
+
+
+def test_contact_scenario(tmp_path):
+    out = tmp_path / "contact"
+    s = run_contact(out, "120")
     assert s["complete"] is True
     assert s["hertz_exponent"] == pytest.approx(1.5, abs=0.1)
     assert s["pull_off_nN"] == pytest.approx(s["pull_off_dmt_nN"], rel=0.05)
@@ -45,12 +59,9 @@ def test_contact_scenario(tmp_path):
     assert s["restitution_measured"] == pytest.approx(s["restitution_parameter"], rel=0.05)
     rows = {(r["setting"], r["freq_hz"]): r for r in s["rows"]}
     # e = 0, e = 0.5, gamma = 0.03, a 45 deg wall (90 is the configured one), the second mode, e = 0.95 at
-    # 0.25 us steps; at 5 and 120 Hz
-    assert len(rows) == 12
+    # 0.25 us steps; at 120 Hz (5 Hz: test_no_ringing_at_5_hz, slow)
+    assert len(rows) == 6
     assert rows[("wall 45 deg", 120.0)]["wall_angle_deg"] == 45.0 and rows[("e = 0", 120.0)]["wall_angle_deg"] == 90.0
-    for (label, f), r in rows.items():
-        if f == 5.0:  # no ringing at 5 Hz: the tip never leaves the surface
-            assert r["off_surface_fraction"] == 0.0 and r["max_cycles"] == 0, label
     fast0, fast5 = rows[("e = 0", 120.0)], rows[("e = 0.5", 120.0)]
     assert fast0["off_surface_fraction"] > 0 and fast0["ringing_hz"] == pytest.approx(13_000, rel=0.05)
     assert fast5["cycles_above_threshold"] > fast0["cycles_above_threshold"]  # less energy lost, more arcs

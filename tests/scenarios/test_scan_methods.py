@@ -15,7 +15,7 @@ import pytest
 from controllers.loops import LoopConfig
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.imaging.comparison import METHODS, ROW_KEYS, MethodBenchSettings, matched_scan, run_method
+from twin.imaging.comparison import METHODS, ROW_KEYS, BenchConfig, matched_scan, run_method
 from twin.imaging.stages import plan_trajectory
 
 from conftest import the_error_line
@@ -26,7 +26,7 @@ FS = 20_000.0
 
 
 def test_matched_scans_share_the_frame_time_and_the_common_square():
-    b = MethodBenchSettings()
+    b = BenchConfig()
     assert b.square_side_um == pytest.approx(6 * math.sqrt(2))
     assert b.square_lines == 362 and b.pixel_pitch_um >= 12 / 511  # no coarser than the paper's spiral pitch
     t = b.frame_times_s()
@@ -39,13 +39,13 @@ def test_matched_scans_share_the_frame_time_and_the_common_square():
         assert tr.radius_um == pytest.approx(half if tr.region == "square" else b.radius_um), m
         assert tr.pixel_pitch_um <= b.pixel_pitch_um * (1 + 1e-9), m  # at least the common resolution
     with pytest.raises(ConfigError, match="bench.methods must be taken from"):
-        MethodBenchSettings(methods=["spiral"]).validate()
+        BenchConfig(methods=["spiral"]).validate()
 
 
 @pytest.fixture(scope="module")
 def slow_rows():
     """Every method with PPF + integral at the CAV 5 Hz frame time, 6 µm, 128 curves (12.7 s)."""
-    b = MethodBenchSettings(curves=128, cav_freqs_hz=[5.0])
+    b = BenchConfig(curves=128, cav_freqs_hz=[5.0])
     cfg, loop = StageConfig(), LoopConfig()
     return {m: run_method(cfg, loop, b, m, "ppf+i", b.frame_times_s()[0]).row for m in METHODS}
 
@@ -65,12 +65,12 @@ def test_internal_model_cav_target_on_the_mujoco_twin():
     GM >= 6 dB and PM >= 45 deg (the scanner loop through MuJoCo; no lever pass needed)."""
     from controllers.custom import StateSpaceController
     from controllers.internal_model import design_internal_model
-    from twin.imaging import ImagingSettings, plan_scan, run_scanner_loop, scanner_runner
+    from twin.imaging import ImagingConfig, plan_scan, run_scanner_loop, scanner_runner
     from twin.model.lti import StagePlant
     from twin.scan.tracking import tracking_error_rms_nm
 
     cfg, loop = StageConfig(), LoopConfig()
-    s = ImagingSettings(mode="cav", freq_hz=1131.0 / (2 * math.pi), shaping="none")
+    s = ImagingConfig(mode="cav", freq_hz=1131.0 / (2 * math.pi), shaping="none")
     tr = plan_trajectory(s, FS)
     d = design_internal_model(StagePlant.from_stage_config(cfg), loop, tr.reference_hz, FS)
     assert min(d.x.gm_db, d.y.gm_db) >= 6.0 and min(d.x.pm_deg, d.y.pm_deg) >= 45.0
@@ -144,8 +144,8 @@ def test_bad_input(tmp_path, args, fragment):
 def test_a_pattern_that_leaves_the_sample_is_refused_before_it_runs():
     """A cycloid's circle reaches r_c beyond its square: radius 8 µm reaches 12 µm, past TGQ1's
     10.5 µm half-width (imaging.radius_um alone would pass)."""
-    from twin.imaging import ImagingSettings, plan_scan
+    from twin.imaging import ImagingConfig, plan_scan
 
-    s = ImagingSettings(mode="cycloid", radius_um=8.0, pattern_params={"frame_time_s": 10.0})
+    s = ImagingConfig(mode="cycloid", radius_um=8.0, pattern_params={"frame_time_s": 10.0})
     with pytest.raises(ConfigError, match=r"the cycloid pattern reaches 12.000 µm from the centre, beyond the sample"):
         plan_scan(StageConfig(), LoopConfig(), s)

@@ -11,7 +11,7 @@ import pytest
 
 from controllers.loops import LoopConfig
 from twin.core.parameters import StageConfig
-from twin.imaging import ImagingSettings, plan_scan, run_lever_pass, run_scanner_loop, scanner_runner
+from twin.imaging import ImagingConfig, plan_scan, run_lever_pass, run_scanner_loop, scanner_runner
 from twin.sim.lever import quasistatic as qs
 from twin.sim.lever.events import reach_nm
 from twin.sim.lever.replay import reduced_contact_stage
@@ -20,7 +20,7 @@ CFG = StageConfig()
 
 
 def _scan(**kw):
-    s = ImagingSettings(**{"mode": "cav", "curves": 24, "radius_um": 3.0, **kw})
+    s = ImagingConfig(**{"mode": "cav", "curves": 24, "radius_um": 3.0, **kw})
     plan = plan_scan(CFG, LoopConfig(), s)
     return plan, run_scanner_loop(plan, scanner_runner(plan))
 
@@ -87,4 +87,4 @@ def test_auto_keeps_events_on_a_scan_too_short_to_repay_the_table():
 def test_auto_is_the_imaging_default():
     from twin.core.config import field_default
 
-    assert field_default(ImagingSettings, "lever_stepping") == "auto"
+    assert field_default(ImagingConfig, "lever_stepping") == "auto"

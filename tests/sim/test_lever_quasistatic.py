@@ -10,7 +10,7 @@ import pytest
 
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
-from twin.imaging import ImagingSettings
+from twin.imaging import ImagingConfig
 from twin.sim.lever.events import FLOOR, TOP, contact_margin_nm, reach_nm, rest_states
 from twin.sim.lever import lever_pass, reduced_contact_stage
 from twin.sim.lever.quasistatic import equilibrium_table, verification_windows
@@ -104,8 +104,8 @@ def test_quasi_static_options_are_checked_before_running(spiral_drive):
     with pytest.raises(ConfigError, match="stepping must be one of auto, dense, events, quasi-static"):
         lever_pass(CFG, u, stepping="static")
     with pytest.raises(ConfigError, match="imaging.quasi_static_max_nm"):
-        ImagingSettings(lever_stepping="quasi-static", quasi_static_max_nm=-1.0).validate()
-    ImagingSettings(lever_stepping="quasi-static").validate()
+        ImagingConfig(lever_stepping="quasi-static", quasi_static_max_nm=-1.0).validate()
+    ImagingConfig(lever_stepping="quasi-static").validate()
 
 
 def test_acquisition_faster_than_the_controller_reads_the_table_inside_ticks(spiral_drive):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from controllers.loops import LoopConfig
-from twin.imaging import ImagingSettings, form_images, run_scan
+from twin.imaging import ImagingConfig, form_images, run_scan
 from twin.core.parameters import StageConfig
 
 
@@ -21,7 +21,7 @@ def tier_runs():
     cfg = StageConfig()
     out = {}
     for tier, slices in (("fast", 1), ("full", 0), ("fast-sliced", 4)):
-        s = ImagingSettings(curves=64, freq_hz=30.0, radius_um=3.0, tier=tier.split("-")[0], slices=slices, threads=2)
+        s = ImagingConfig(curves=64, freq_hz=30.0, radius_um=3.0, tier=tier.split("-")[0], slices=slices, threads=2)
         traj, run, acq, info = run_scan(cfg, LoopConfig(), s, show_progress=False)
         images, _, truth = form_images(acq, traj, cfg)
         out[tier] = (images["planned"], acq, truth)

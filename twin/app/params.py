@@ -42,7 +42,7 @@ def sections(sample: str | None = None) -> list:
     -------
     list of dataclass instances
     """
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from controllers.z_loop import ZLoopSection
     from twin.core.parameters import StageConfig
     from twin.imaging import ImagingSection
@@ -50,7 +50,7 @@ def sections(sample: str | None = None) -> list:
     from twin.model.samples import with_sample
 
     stage = StageConfig() if sample is None else with_sample(StageConfig(), sample)
-    return [stage, ControllerSettings(), ZLoopSection(), ImagingSection(), ExportSection()]
+    return [stage, ControllerSection(), ZLoopSection(), ImagingSection(), ExportSection()]
 
 
 def parameter_rows(overrides: dict | None = None, origins: dict | None = None) -> list[dict]:

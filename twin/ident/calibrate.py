@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 from twin.core.errors import ConfigError
-from twin.ident.calibration_settings import CalibrationSettings
+from twin.ident.calibration_settings import CalibrationSection
 from twin.ident.record_checks import check_quasi_static, check_records, checked_frfs, split_quasi_static
 from twin.ident.refinement import (
     Calibration,
@@ -36,7 +36,7 @@ from twin.ident.refinement import (
 
 
 def calibrate(
-    records, base_config=None, settings: CalibrationSettings | None = None, estimate_noise: bool = True
+    records, base_config=None, settings: CalibrationSection | None = None, estimate_noise: bool = True
 ) -> Calibration:
     """Calibrate the twin's stage configuration from one or more identification records.
 
@@ -55,7 +55,7 @@ def calibrate(
     base_config : StageConfig, optional
         The configuration to start from (default ``StageConfig()``); what the records do not
         identify (the other axis, the sensor bandwidth, the lever, the sample) stays as it is.
-    settings : CalibrationSettings, optional
+    settings : CalibrationSection, optional
         Estimate, fit, check and mapping settings.
     estimate_noise : bool
         Also set ``sensor.noise_nm_rms`` from the coherence
@@ -77,7 +77,7 @@ def calibrate(
     from twin.core.parameters import StageConfig
 
     base_config = StageConfig() if base_config is None else base_config
-    settings = (settings or CalibrationSettings()).validate()
+    settings = (settings or CalibrationSection()).validate()
     records, quasi = split_quasi_static(records, settings.calib)
     not_identified = check_quasi_static(quasi, settings.calib)
     inputs, owner = check_records(records, settings)  # every check before any fitting

@@ -3,7 +3,7 @@
 :class:`CalibrationConfig` (``--set calib.<name>=value``) holds the thresholds of the record
 checks (:mod:`twin.ident.record_checks`), the refinement's switch and the verification band
 (:mod:`twin.ident.refinement`, :mod:`twin.ident.verification`) and what makes a record
-quasi-static; :class:`CalibrationSettings` puts it beside the FRF estimate's and the fit's
+quasi-static; :class:`CalibrationSection` puts it beside the FRF estimate's and the fit's
 ``ident.`` section (:class:`twin.ident.experiment.IdentConfig`).
 """
 
@@ -142,7 +142,7 @@ class CalibrationConfig:
 
 
 @dataclass
-class CalibrationSettings:
+class CalibrationSection:
     """Top level for :meth:`twin.app.scenario.Run.config_for`: the ``ident.`` and ``calib.`` sections.
 
     Attributes
@@ -156,7 +156,7 @@ class CalibrationSettings:
     ident: IdentConfig = field(default_factory=IdentConfig, metadata={"section": True})
     calib: CalibrationConfig = field(default_factory=CalibrationConfig, metadata={"section": True})
 
-    def validate(self) -> "CalibrationSettings":
+    def validate(self) -> "CalibrationSection":
         """Check both sections; returns ``self``."""
         self.ident.validate()
         self.calib.validate()

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from twin.core.errors import ConfigError, require
-from twin.ident.calibration_settings import CalibrationConfig, CalibrationSettings
+from twin.ident.calibration_settings import CalibrationConfig, CalibrationSection
 from twin.ident.experiment import AXES, IdentConfig, record_length
 from twin.ident.frf import FRFData, estimate_frf, welch_segments
 
@@ -82,7 +82,7 @@ def welch_layout(n_samples: int, fs_hz: float, ident: IdentConfig) -> tuple[int,
     return skip, nperseg, welch_segments(n_samples - skip, nperseg, ident.overlap)
 
 
-def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
+def check_record(record, settings: CalibrationSection) -> tuple[str, ...]:
     """Refuse a record that cannot be calibrated from, before any estimate; return its excited axes.
 
     Parameters
@@ -90,7 +90,7 @@ def check_record(record, settings: CalibrationSettings) -> tuple[str, ...]:
     record : twin.io.records.IdentRecord
         The record (already checked for finite, uniform, plausible data by
         :func:`twin.io.records.read_record`).
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The thresholds.
 
     Raises
@@ -187,7 +187,7 @@ def coherent_mask(d: FRFData, band_hz, cfg: CalibrationConfig) -> np.ndarray:
     return sel & (d.coherence[:, 0, 0] >= cfg.coherence_min)
 
 
-def check_frf(record, axis: str, d: FRFData, settings: CalibrationSettings) -> None:
+def check_frf(record, axis: str, d: FRFData, settings: CalibrationSection) -> None:
     """Refuse a direct-channel FRF that cannot be fitted: resonance above fs/4 or too little coherence.
 
     Parameters
@@ -198,7 +198,7 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSettings) -> N
         The axis of the direct channel ``d``.
     d : FRFData
         The SISO FRF of the axis' sensor per its drive.
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The thresholds and the fitted band.
     """
     fs = record.fs_hz
@@ -357,14 +357,14 @@ def split_quasi_static(records, cal: CalibrationConfig) -> tuple[list, list]:
     return dynamic, quasi
 
 
-def check_records(records, settings: CalibrationSettings) -> tuple[dict, dict]:
+def check_records(records, settings: CalibrationSection) -> tuple[dict, dict]:
     """Check every dynamic record (:func:`check_record`) and that each axis is excited in one only.
 
     Parameters
     ----------
     records : list of twin.io.records.IdentRecord
         The dynamic records.
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The thresholds.
 
     Returns
@@ -389,7 +389,7 @@ def check_records(records, settings: CalibrationSettings) -> tuple[dict, dict]:
     return inputs, owner
 
 
-def checked_frfs(records, inputs: dict, settings: CalibrationSettings) -> dict:
+def checked_frfs(records, inputs: dict, settings: CalibrationSection) -> dict:
     """The FRF of each record (:func:`record_frf`), with each excited axis' direct channel checked
     (:func:`check_frf`).
 
@@ -399,7 +399,7 @@ def checked_frfs(records, inputs: dict, settings: CalibrationSettings) -> dict:
         The checked dynamic records (:func:`check_records`).
     inputs : dict of str to tuple of str
         The excited axes of each record, by source.
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The estimate's settings and the thresholds.
 
     Returns

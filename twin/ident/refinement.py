@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.core.errors import ConfigError
-from twin.ident.calibration_settings import CalibrationConfig, CalibrationSettings
+from twin.ident.calibration_settings import CalibrationConfig, CalibrationSection
 from twin.ident.compare import cross_coupling_db
 from twin.ident.experiment import AXES, IdentConfig, low_frequency_gain
 from twin.ident.fit import IdentifiedModel, fit_model
@@ -203,7 +203,7 @@ def refine_physical(
 
 
 def calibrate_axis(
-    record, axis: str, frf: FRFData, inputs: tuple[str, ...], settings: CalibrationSettings, base_config
+    record, axis: str, frf: FRFData, inputs: tuple[str, ...], settings: CalibrationSection, base_config
 ) -> AxisCalibration:
     """Fit and map one axis of a checked record (:func:`twin.ident.record_checks.check_record`,
     :func:`twin.ident.record_checks.record_frf`, :func:`twin.ident.record_checks.check_frf`).
@@ -218,7 +218,7 @@ def calibrate_axis(
         The record's FRF, both sensors per each of ``inputs``.
     inputs : tuple of str
         The excited axes, the columns of ``frf``.
-    settings : CalibrationSettings
+    settings : CalibrationSection
         Estimate, fit and mapping settings.
     base_config : StageConfig
         The configuration the calibration starts from (sensor bandwidth).
@@ -268,12 +268,12 @@ def calibrate_axis(
     )
 
 
-def fit_description(settings: CalibrationSettings) -> str:
+def fit_description(settings: CalibrationSection) -> str:
     """How the axes are calibrated, in words: the estimate, the fit and the refinement (for the provenance).
 
     Parameters
     ----------
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The estimate's resolution, the fit's order, the refinements enabled.
     """
     ident = settings.ident
@@ -284,7 +284,7 @@ def fit_description(settings: CalibrationSettings) -> str:
     )
 
 
-def calibrate_axes(records, owner: dict, inputs: dict, frfs: dict, settings: CalibrationSettings, base_config):
+def calibrate_axes(records, owner: dict, inputs: dict, frfs: dict, settings: CalibrationSection, base_config):
     """Calibrate every excited axis from its record (:func:`calibrate_axis`).
 
     Parameters
@@ -297,7 +297,7 @@ def calibrate_axes(records, owner: dict, inputs: dict, frfs: dict, settings: Cal
         The excited axes of each record, by source.
     frfs : dict of str to FRFData
         The FRF of each record, by source (:func:`twin.ident.record_checks.checked_frfs`).
-    settings : CalibrationSettings
+    settings : CalibrationSection
         Estimate, fit and mapping settings.
     base_config : StageConfig
         The configuration the calibration starts from (sensor bandwidth).
@@ -387,7 +387,7 @@ class Calibration:
         The excited axes of each record (by source).
     frfs : dict of str to FRFData
         The full FRF of each record (by source).
-    settings : CalibrationSettings
+    settings : CalibrationSection
         The settings used.
     quasi_static_records : list
         The quasi-static records (hysteresis and creep).
@@ -405,7 +405,7 @@ class Calibration:
     records: list
     inputs: dict
     frfs: dict
-    settings: CalibrationSettings
+    settings: CalibrationSection
     quasi_static_records: list = field(default_factory=list)
     quasi_static: dict = field(default_factory=dict)
     not_identified: dict = field(default_factory=dict)

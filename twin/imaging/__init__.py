@@ -1,6 +1,6 @@
 """Imaging: one AFM imaging run from scan plan to images and metrics.
 
-The public API: :class:`ImagingSettings`, :func:`run_scan` (the whole run), its stages
+The public API: :class:`ImagingConfig`, :func:`run_scan` (the whole run), its stages
 (:func:`plan_scan` -> :class:`ScanPlan`, :func:`scanner_runner`, :func:`run_scanner_loop`,
 :func:`run_lever_pass`, :func:`acquire`; :mod:`twin.imaging.stages`), :func:`form_images` and
 :func:`image_quality_summary`; :func:`frame_samples` drops a pattern's lead-in.
@@ -12,7 +12,7 @@ from twin.imaging.settings import (
     SHAPINGS,
     TIER_NAMES,
     ImagingSection,
-    ImagingSettings,
+    ImagingConfig,
     check_against_stage,
     check_imaging_extras,
 )
@@ -32,7 +32,7 @@ from twin.imaging.stages import (
 )
 
 __all__ = [
-    "ImagingSettings",
+    "ImagingConfig",
     "ImagingSection",
     "SHAPINGS",
     "LEVER_STEPPINGS",

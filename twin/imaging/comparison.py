@@ -43,7 +43,7 @@ import numpy as np
 from twin.core.config import field_default, param, section
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
-from twin.imaging.settings import ImagingSettings, check_against_stage
+from twin.imaging.settings import ImagingConfig, check_against_stage
 
 METHODS = ("raster", "cav", "clv", "lissajous", "cycloid", "rosette")
 CONTROLLERS = ("ppf+i", "imc")
@@ -67,7 +67,7 @@ ROW_KEYS = (
 
 
 @dataclass
-class MethodBenchSettings:
+class BenchConfig:
     """What the comparison runs (``--set bench.*``).
 
     Attributes
@@ -92,13 +92,13 @@ class MethodBenchSettings:
     """
 
     radius_um: float = param(
-        field_default(ImagingSettings, "radius_um"),
+        field_default(ImagingConfig, "radius_um"),
         "µm",
         "imaging.radius_um's default, the paper's scan radius (Table I); common square side sqrt(2) R",
         "likely",
     )
     curves: int = param(
-        field_default(ImagingSettings, "curves"),
+        field_default(ImagingConfig, "curves"),
         "1",
         "imaging.curves' default, the paper's 512 curves: spiral pitch 2R/511 = 23.5 nm sets the resolution",
         "sure",
@@ -126,13 +126,13 @@ class MethodBenchSettings:
         "choice",
     )
     reconstruction: str = param(
-        field_default(ImagingSettings, "reconstruction"),
+        field_default(ImagingConfig, "reconstruction"),
         "-",
         "image reconstruction (imaging.reconstruction's default): nearest (paper Sec. II-F) or linear (Delaunay)",
         "choice",
     )
     sample_hz: float = param(
-        field_default(ImagingSettings, "sample_hz"),
+        field_default(ImagingConfig, "sample_hz"),
         "Hz",
         "acquisition rate "
         "(imaging.sample_hz's default); 0 = the controller rate (paper ~20 kHz). At a frame "
@@ -141,7 +141,7 @@ class MethodBenchSettings:
         "choice",
     )
 
-    def validate(self) -> "MethodBenchSettings":
+    def validate(self) -> "BenchConfig":
         """Check the ranges (raises :class:`ConfigError`); returns ``self``."""
         from twin.imaging.mapping import RECONSTRUCTIONS
 
@@ -207,11 +207,11 @@ class BenchSection:
 
     Attributes
     ----------
-    bench : MethodBenchSettings
+    bench : BenchConfig
         The comparison's settings.
     """
 
-    bench: MethodBenchSettings = section(MethodBenchSettings)
+    bench: BenchConfig = section(BenchConfig)
 
     def validate(self) -> "BenchSection":
         """Validate the bench settings; returns ``self``."""
@@ -219,21 +219,21 @@ class BenchSection:
         return self
 
 
-def matched_scan(method: str, bench: MethodBenchSettings, frame_time_s: float) -> ImagingSettings:
+def matched_scan(method: str, bench: BenchConfig, frame_time_s: float) -> ImagingConfig:
     """The imaging settings of ``method`` matched to the common square, resolution and frame time.
 
     Parameters
     ----------
     method : str
         One of :data:`METHODS`.
-    bench : MethodBenchSettings
+    bench : BenchConfig
         The comparison's settings.
     frame_time_s : float
         Frame time T (s).
 
     Returns
     -------
-    ImagingSettings
+    ImagingConfig
         Mode, radius, curves and the pattern's parameters (other settings at their defaults).
     """
     require_choice("method", method, METHODS)
@@ -242,15 +242,15 @@ def matched_scan(method: str, bench: MethodBenchSettings, frame_time_s: float) -
     r, n_sp = bench.radius_um, bench.curves
     p_sp = 2 * r / (n_sp - 1)
     if method == "raster":
-        return ImagingSettings(mode="raster", radius_um=half, curves=n_sq, freq_hz=n_sq / t)
+        return ImagingConfig(mode="raster", radius_um=half, curves=n_sq, freq_hz=n_sq / t)
     if method == "cav":
-        return ImagingSettings(mode="cav", radius_um=r, curves=n_sp, freq_hz=(n_sp - 1) / (2 * t))
+        return ImagingConfig(mode="cav", radius_um=r, curves=n_sp, freq_hz=(n_sp - 1) / (2 * t))
     if method == "clv":
-        return ImagingSettings(mode="clv", radius_um=r, curves=n_sp, v_mm_s=math.pi * r * r / (p_sp * t) * 1e-3)
+        return ImagingConfig(mode="clv", radius_um=r, curves=n_sp, v_mm_s=math.pi * r * r / (p_sp * t) * 1e-3)
     params = {"frame_time_s": t, "lead_in_s": float(bench.lead_in_s)}
     if method == "rosette":
-        return ImagingSettings(mode="rosette", radius_um=r, curves=n_sp, pattern_params=params)
-    return ImagingSettings(mode=method, radius_um=half, curves=n_sq, pattern_params=params)
+        return ImagingConfig(mode="rosette", radius_um=r, curves=n_sp, pattern_params=params)
+    return ImagingConfig(mode=method, radius_um=half, curves=n_sq, pattern_params=params)
 
 
 @dataclass
@@ -296,7 +296,7 @@ def _skip(row: dict, reason: str) -> MethodResult:
     return MethodResult(row)
 
 
-def _matched_settings(method: str, bench: MethodBenchSettings, frame_time_s: float) -> ImagingSettings:
+def _matched_settings(method: str, bench: BenchConfig, frame_time_s: float) -> ImagingConfig:
     """:func:`matched_scan` with the comparison's reconstruction and sample rate."""
     s = matched_scan(method, bench, frame_time_s)
     s.reconstruction = bench.reconstruction
@@ -304,7 +304,7 @@ def _matched_settings(method: str, bench: MethodBenchSettings, frame_time_s: flo
     return s
 
 
-def _checked_plan(s: ImagingSettings, cfg: StageConfig, fs_hz: float):
+def _checked_plan(s: ImagingConfig, cfg: StageConfig, fs_hz: float):
     """The planned trajectory of ``s`` once the settings and the stage accept it (ConfigError otherwise)."""
     from twin.imaging.stages import plan_trajectory
 
@@ -313,7 +313,7 @@ def _checked_plan(s: ImagingSettings, cfg: StageConfig, fs_hz: float):
     return plan_trajectory(s, fs_hz)
 
 
-def _scan_geometry(s: ImagingSettings, traj, fs_hz: float) -> dict:
+def _scan_geometry(s: ImagingConfig, traj, fs_hz: float) -> dict:
     """The row's description of the scan: size, reference frequency, lead-in, pitch, path and sample spacing."""
     k0 = traj.frame_start
     path_um = float(np.hypot(np.diff(traj.x_um[k0:]), np.diff(traj.y_um[k0:])).sum())
@@ -330,7 +330,7 @@ def _scan_geometry(s: ImagingSettings, traj, fs_hz: float) -> dict:
     }
 
 
-def _internal_model_controller(cfg: StageConfig, loop, bench: MethodBenchSettings, s, traj, imc, row: dict):
+def _internal_model_controller(cfg: StageConfig, loop, bench: BenchConfig, s, traj, imc, row: dict):
     """The internal-model controller for ``traj``'s frequencies (feedback only: ``s.shaping`` none), its
     design in ``row["imc"]``, and a periodic pattern's lead-in lengthened for its slowest pole to settle.
     ConfigError when no design meets the margins."""
@@ -350,7 +350,7 @@ def _internal_model_controller(cfg: StageConfig, loop, bench: MethodBenchSetting
     return custom
 
 
-def _tracking_metrics(run, traj, s: ImagingSettings) -> dict:
+def _tracking_metrics(run, traj, s: ImagingConfig) -> dict:
     """Tracking errors over the frame (nm; against the sensor and the true position) and the peak drive (V)."""
     from twin.scan.tracking import tracking_error_rms_nm
 
@@ -366,7 +366,7 @@ def _tracking_metrics(run, traj, s: ImagingSettings) -> dict:
     }
 
 
-def _image_metrics(acq, traj, cfg: StageConfig, bench: MethodBenchSettings):
+def _image_metrics(acq, traj, cfg: StageConfig, bench: BenchConfig):
     """The images on the common square and their quality: (images, raster maps, truth, row entries)."""
     from twin.imaging.pipeline import form_images, image_quality_summary
 
@@ -386,7 +386,7 @@ def _image_metrics(acq, traj, cfg: StageConfig, bench: MethodBenchSettings):
 def run_method(
     cfg: StageConfig,
     loop,
-    bench: MethodBenchSettings,
+    bench: BenchConfig,
     method: str,
     controller: str,
     frame_time_s: float,
@@ -401,7 +401,7 @@ def run_method(
         The stage.
     loop : LoopConfig
         The PPF + integral loop (also the one under the internal model).
-    bench : MethodBenchSettings
+    bench : BenchConfig
         The comparison's settings.
     method : str
         One of :data:`METHODS`.

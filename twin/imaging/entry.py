@@ -10,7 +10,7 @@ import dataclasses
 
 from twin.core.errors import ConfigError, suggestion
 from twin.imaging.result import ScanResult
-from twin.imaging.settings import QUICK, ImagingSettings
+from twin.imaging.settings import QUICK, ImagingConfig
 
 
 def image(
@@ -19,7 +19,7 @@ def image(
     loop=None,
     pattern: str | None = None,
     sample=None,
-    settings: ImagingSettings | None = None,
+    settings: ImagingConfig | None = None,
     quick: bool = False,
     show_progress: bool = False,
     controller=None,
@@ -41,15 +41,15 @@ def image(
     stage : twin.core.parameters.StageConfig, optional
         The stage (default ``StageConfig()``: the paper's tube, sensors, lever and TGQ1).
     loop : controllers.loops.LoopConfig, optional
-        The x/y loop's settings (default ``ControllerSettings().controller``: the paper's).
+        The x/y loop's settings (default ``ControllerSection().controller``: the paper's).
     pattern : str, optional
         The scan pattern, a registered name (``cav``, ``clv``, ``raster``, ``lissajous``, ...;
         :func:`twin.scan.registry.pattern_names`); ``imaging.mode``.
     sample : str or path-like, optional
         A registered sample (``tgq1``, ...) or a height-map file (``.gwy``, ``.gsf``, ``.npy``, ...),
         as ``--sample``; default the stage's.
-    settings : twin.imaging.settings.ImagingSettings, optional
-        The scan's settings (default ``ImagingSettings()``); ``imaging`` keywords change them.
+    settings : twin.imaging.settings.ImagingConfig, optional
+        The scan's settings (default ``ImagingConfig()``); ``imaging`` keywords change them.
     quick : bool
         A quick scan (:data:`twin.imaging.settings.QUICK`: 24 curves over r = 3 µm), as ``--quick``.
     show_progress : bool
@@ -67,7 +67,7 @@ def image(
     client : dask.distributed.Client, optional
         Distributes the lever pass's windows (:mod:`twin.sim.lever.distributed`).
     **imaging
-        Any field of :class:`~twin.imaging.settings.ImagingSettings`: ``freq_hz`` (Hz), ``v_mm_s``
+        Any field of :class:`~twin.imaging.settings.ImagingConfig`: ``freq_hz`` (Hz), ``v_mm_s``
         (mm/s), ``curves``, ``radius_um`` (µm), ``tier``, ``closed_loop``, ``feedback``, ...
 
     Returns
@@ -89,7 +89,7 @@ def image(
     >>> result.quality()["planned"]["step_height_nm"]  # doctest: +SKIP
     19.9...
     """
-    from controllers.loops import ControllerSettings
+    from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
     from twin.imaging.pipeline import run_scan
     from twin.imaging.settings import check_against_stage
@@ -98,7 +98,7 @@ def image(
     cfg = StageConfig() if stage is None else stage
     if sample is not None:
         cfg = with_sample_choice(cfg, sample)
-    loop = ControllerSettings().controller if loop is None else loop
+    loop = ControllerSection().controller if loop is None else loop
     s = _settings(settings, pattern, quick, imaging)
     check_against_stage(s, cfg)
     traj, run, acq, info = run_scan(
@@ -116,11 +116,11 @@ def image(
     return ScanResult(traj, run, acq, info, cfg, loop, s)
 
 
-def _settings(settings, pattern, quick: bool, imaging: dict) -> ImagingSettings:
+def _settings(settings, pattern, quick: bool, imaging: dict) -> ImagingConfig:
     """The scan's settings: ``settings`` (or the defaults), then ``quick``, ``pattern`` and the
     keywords, validated."""
-    s = dataclasses.replace(settings) if settings is not None else ImagingSettings()
-    names = [f.name for f in dataclasses.fields(ImagingSettings)]
+    s = dataclasses.replace(settings) if settings is not None else ImagingConfig()
+    names = [f.name for f in dataclasses.fields(ImagingConfig)]
     for name in imaging:
         if name not in names:
             raise ConfigError(

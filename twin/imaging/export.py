@@ -47,7 +47,7 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 
 @dataclass
-class ExportSettings:
+class ExportConfig:
     """What an imaging run writes besides summary.json, the PNGs and the recording (``--set export.*``).
 
     Attributes
@@ -78,7 +78,7 @@ class ExportSettings:
         "choice",
     )
 
-    def validate(self) -> "ExportSettings":
+    def validate(self) -> "ExportConfig":
         """Check the format list; returns ``self``."""
         parse_formats(self.formats)
         if not str(self.user_name).strip():
@@ -103,11 +103,11 @@ class ExportSection:
 
     Attributes
     ----------
-    export : ExportSettings
+    export : ExportConfig
         The export settings.
     """
 
-    export: ExportSettings = section(ExportSettings)
+    export: ExportConfig = section(ExportConfig)
 
     def validate(self) -> "ExportSection":
         """Validate the export settings; returns ``self``."""
@@ -243,7 +243,7 @@ def nexus_run(
         The stage.
     loop : LoopConfig
         The x/y controller's settings.
-    settings : ImagingSettings
+    settings : ImagingConfig
         The scan.
     traj : twin.scan.patterns.Trajectory
         The planned trajectory.

@@ -2,7 +2,7 @@
 
 Data flow (one way; each stage is a public function of :mod:`twin.imaging.stages`)::
 
-    ImagingSettings + StageConfig + LoopConfig      (scenario configuration)
+    ImagingConfig + StageConfig + LoopConfig      (scenario configuration)
       -> plan_scan()                               checks; twin.scan.registry pattern set-points;
                                                    the controller; shaped commands (controllers.*)
       -> scanner_runner() + run_scanner_loop()     tier "full": MuJoCo stage + lever + contact
@@ -34,7 +34,7 @@ import numpy as np
 
 from twin.core.errors import ConfigError, SimulationError, require_choice
 from twin.core.parameters import StageConfig
-from twin.imaging.settings import ImagingSettings
+from twin.imaging.settings import ImagingConfig
 from twin.imaging.stages import (
     Acquisition,
     acquire,
@@ -53,7 +53,7 @@ from twin.imaging.stages import (
 def run_scan(
     cfg: StageConfig,
     loop,
-    settings: ImagingSettings,
+    settings: ImagingConfig,
     show_progress: bool = True,
     on_image=None,
     image_every_s: float = 1.0,
@@ -75,7 +75,7 @@ def run_scan(
         The stage configuration.
     loop : LoopConfig
         The built-in PPF + integral loop's configuration (copied, not changed).
-    settings : ImagingSettings
+    settings : ImagingConfig
         What to scan and how.
     show_progress : bool
         Progress bars.

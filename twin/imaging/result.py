@@ -33,7 +33,7 @@ class ScanResult:
         The stage it ran on.
     loop : controllers.loops.LoopConfig
         The x/y loop's settings.
-    settings : twin.imaging.settings.ImagingSettings
+    settings : twin.imaging.settings.ImagingConfig
         The scan's settings.
     partial : bool
         The run stopped before the end (a diverged run's outputs so far).

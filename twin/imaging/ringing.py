@@ -13,7 +13,7 @@ from twin.model.samples import build_sample, height_under_tip_nm
 from twin.imaging.force_metrics import up_steps
 from twin.imaging.metrics import ringing_spectrum
 from twin.imaging.pipeline import run_scan
-from twin.imaging.settings import ImagingSettings
+from twin.imaging.settings import ImagingConfig
 
 
 def centre_error_nm(img, truth, rmap, r_um: float = 1.0) -> float:
@@ -131,7 +131,7 @@ def ringing_trace(
     lever_stepping : str
         ``imaging.lever_stepping`` (``"dense"``: every 1 µs stepped, for contacts that never rest).
     """
-    s = ImagingSettings(
+    s = ImagingConfig(
         mode="cav",
         freq_hz=f_hz,
         curves=8,

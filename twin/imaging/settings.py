@@ -13,19 +13,21 @@ from twin.core.parameters import StageConfig
 from twin.imaging.mapping import RECONSTRUCTIONS
 from twin.scan.registry import get_pattern, pattern_names
 from twin.sim.lever.events import SETTLE_NM
+from twin.sim.lever.passes import STEPPINGS
 
 TIER_NAMES = ("fast", "full")
 SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
-#: open-loop feed-forward compensations (:attr:`ImagingSettings.compensation`)
+#: open-loop feed-forward compensations (:attr:`ImagingConfig.compensation`)
 COMPENSATIONS = ("none", "hysteresis")
-LEVER_STEPPINGS = ("auto", "events", "dense", "quasi-static")
+#: the lever pass's stepping choices, declared once by the lever package
+LEVER_STEPPINGS = STEPPINGS
 #: a quick scan (the scenarios' ``--quick``, ``twin.image(quick=True)``): fewer curves over a smaller
 #: disc, fewer recorded frames
 QUICK = {"curves": 24, "radius_um": 3.0, "frames": 6}
 
 
 @dataclass
-class ImagingSettings:
+class ImagingConfig:
     """What to scan and how (the imaging scenario's own parameters, ``--set imaging.*``).
 
     Attributes
@@ -62,7 +64,7 @@ class ImagingSettings:
     loop_verify : {"sample", "full"}
         Fast tier: how much of the solved scanner loop is replayed through MuJoCo as a check
         (:mod:`twin.sim.loop_solve`): ~2 % of the ticks, or all.
-    lever_stepping : {"auto", "events", "dense", "quasi-static"}
+    lever_stepping : {"auto", "dense", "events", "quasi-static"}
         How the lever pass steps the contact (:func:`twin.sim.lever.passes.lever_pass`).
     settle_nm : float
         Events: a window ends when the lever is this close to rest, nm
@@ -185,7 +187,7 @@ class ImagingSettings:
         kw.update(self.pattern_params)
         return kw
 
-    def validate(self) -> "ImagingSettings":
+    def validate(self) -> "ImagingConfig":
         """Raise :class:`ConfigError` for an unknown mode, tier or shaping or a value out of range; returns self."""
         require(
             isinstance(self.mode, str) and self.mode in pattern_names(),
@@ -260,14 +262,14 @@ class ImagingSection:
 
     Attributes
     ----------
-    imaging : ImagingSettings
+    imaging : ImagingConfig
         The imaging settings.
     """
 
-    imaging: ImagingSettings = section(ImagingSettings)
+    imaging: ImagingConfig = section(ImagingConfig)
 
     def validate(self) -> "ImagingSection":
-        """Validate the imaging settings (:meth:`ImagingSettings.validate`); returns ``self``."""
+        """Validate the imaging settings (:meth:`ImagingConfig.validate`); returns ``self``."""
         self.imaging.validate()
         return self
 
@@ -294,7 +296,7 @@ def check_imaging_extras(modules=tuple(IMAGING_EXTRAS)) -> None:
         )
 
 
-def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
+def check_against_stage(settings: ImagingConfig, cfg: StageConfig) -> None:
     """Errors that need both configurations (raised before any simulation).
 
     The scan radius must fit the sample (minus the tip radius) and half the scanner range,
@@ -302,7 +304,7 @@ def check_against_stage(settings: ImagingSettings, cfg: StageConfig) -> None:
 
     Parameters
     ----------
-    settings : ImagingSettings
+    settings : ImagingConfig
         The imaging settings.
     cfg : StageConfig
         The stage configuration.

@@ -25,17 +25,17 @@ from twin.core.errors import ConfigError, require, require_choice
 from twin.core.parameters import StageConfig
 from twin.model.drift import Drift
 from twin.model.drive import given_the_drive
-from twin.imaging.settings import ImagingSettings, acquisition_steps, check_against_stage
+from twin.imaging.settings import ImagingConfig, acquisition_steps, check_against_stage
 from twin.scan.registry import get_pattern
 
 
-def plan_trajectory(settings: ImagingSettings, fs_hz: float):
+def plan_trajectory(settings: ImagingConfig, fs_hz: float):
     """The set-points at the controller rate: the registered pattern ``settings.mode``
-    (:mod:`twin.scan.registry`) with :meth:`ImagingSettings.pattern_kwargs`.
+    (:mod:`twin.scan.registry`) with :meth:`ImagingConfig.pattern_kwargs`.
 
     Parameters
     ----------
-    settings : ImagingSettings
+    settings : ImagingConfig
         The pattern (``mode``), ``radius_um``, ``curves`` and the pattern's own parameters.
     fs_hz : float
         Controller rate (Hz): one set-point per tick.
@@ -62,7 +62,7 @@ def scan_commands(traj, cfg: StageConfig, loop, shaping: str, controller=None):
     loop : LoopConfig
         The built-in loop's configuration (the closed-loop model when ``controller`` is None).
     shaping : {"none", "phase", "phase+amplitude", "inversion"}
-        The shaping, resolved (:meth:`ImagingSettings.shaping_for`); ``"phase"`` and
+        The shaping, resolved (:meth:`ImagingConfig.shaping_for`); ``"phase"`` and
         ``"phase+amplitude"`` need a CAV spiral.
     controller : object, optional
         A linear user controller (``--controller``, with ``ss()``) whose loop is shaped
@@ -566,7 +566,7 @@ class ScanPlan:
         The stage configuration.
     loop : LoopConfig
         The built-in loop's configuration (its ``mode`` set from ``settings.closed_loop``).
-    settings : ImagingSettings
+    settings : ImagingConfig
         The imaging settings (validated).
     traj : twin.scan.Trajectory
         The whole scan's set-points at the controller rate.
@@ -589,7 +589,7 @@ class ScanPlan:
 
     cfg: StageConfig
     loop: object
-    settings: ImagingSettings
+    settings: ImagingConfig
     traj: object
     cmd_um: np.ndarray
     controller: object
@@ -731,7 +731,7 @@ def require_within_reach(traj, cfg: StageConfig) -> None:
     )
 
 
-def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None, z=None, trajectory=None) -> ScanPlan:
+def plan_scan(cfg: StageConfig, loop, settings: ImagingConfig, controller=None, z=None, trajectory=None) -> ScanPlan:
     """Check everything and plan the run (nothing is stepped): the set-points of the
     registered pattern, the controller and the shaped commands.
 
@@ -741,7 +741,7 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingSettings, controller=None
         The stage configuration.
     loop : LoopConfig
         The built-in loop's configuration (copied; the caller's stays as it was).
-    settings : ImagingSettings
+    settings : ImagingConfig
         What to scan and how.
     controller : object, optional
         A user controller (:mod:`controllers.custom`) instead of the

@@ -326,7 +326,7 @@ class Stage:
         self._tendon_coef = coef
 
     def _configure_sample(self, spec: mujoco.MjSpec) -> None:
-        """The sample's geoms on the sample body (the sample door, twin.model.samples), over the floor;
+        """The sample's geoms on the sample body (the sample registry, twin.model.samples), over the floor;
         sets :attr:`sample_geoms`."""
         body = spec.body("sample")
         sub = spec.geom("substrate")
@@ -660,7 +660,7 @@ class Stage:
         ----------
         controller : object
             ``reset_steady(u_hold_v)`` (start at rest holding that voltage) and
-            ``step(error_nm) -> voltage_v``; :class:`controllers.z_loop.ZController` or one of the z door.
+            ``step(error_nm) -> voltage_v``; :class:`controllers.z_loop.ZController` or a user z controller (``z.controller``).
         setpoint_nm : float
             Deflection set-point (nm); the stage is reset so that the lever starts at it.
         """

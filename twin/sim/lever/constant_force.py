@@ -28,7 +28,7 @@ Two ways of stepping (``stepping``):
     acquisition at the controller rate; ``"auto"`` picks it when these hold, dense otherwise.
 
 The z controller is any object with ``reset_steady(u_hold_v)`` and ``step(error_nm) ->
-voltage_v`` (:mod:`controllers.z_loop` builds the built-in PI and loads the z door's); the
+voltage_v`` (:mod:`controllers.z_loop` builds the built-in PI and loads the user z controller's); the
 events pass also reads and sets its state vector ``x`` and needs its matrices ``A, B, C, D``.
 """
 
@@ -44,6 +44,7 @@ from twin.core.errors import ConfigError, SimulationError
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
+from twin.sim.lever.passes import STEPPINGS
 from twin.sim.lever.replay import REACH_MARGIN_UM, reduced_contact_stage, replay_scanner_states
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
@@ -51,7 +52,9 @@ control = lazy_import("control")  # python-control, imported at first use (twin.
 #: ticks between the divergence checks and progress updates of the dense tick loop
 CHECK_TICKS = 2000
 #: how the constant-force pass steps (see the module docstring)
-CF_STEPPINGS = ("auto", "dense", "events")
+#: the constant-force pass's stepping choices: the lever pass's, but quasi-static (the z loop moves the
+#: sample, so no table of rest states holds)
+CF_STEPPINGS = tuple(s for s in STEPPINGS if s != "quasi-static")
 #: the longest a window may be extended while the tip is off the surface (ticks)
 MAX_EXTENSION_TICKS = 20_000
 #: ticks between the events pass's live-image callbacks
