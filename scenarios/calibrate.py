@@ -41,7 +41,7 @@ import numpy as np
 
 from twin.app.scenario import Scenario
 from twin.core.config import to_dict
-from twin.ident.plots import label_bode_column
+from twin.ident.plots import bode_png, label_bode_column
 from twin.ident.calibrate import CalibrationSettings, calibrate, calibration_toml, fit_band, verify, verify_loops
 from twin.io.atomic import atomic_write_bytes
 from twin.io.records import read_record
@@ -137,6 +137,7 @@ def record_to_rerun(rec, calibration, checks, record_s: float):
                 "fit": a.fit.frequency_response(f)[:, 0, 0],
                 "calibrated twin": checks[ax].twin_H,
             },
+            figure=bode_png,
         )
         rec.log_frequency_series(f"frf/{ax}/coherence", f, a.frf.coherence[:, 0, 0])
 

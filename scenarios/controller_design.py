@@ -30,6 +30,7 @@ from controllers.design import DesignSpec, analyse_axis, design, design_grid, lo
 from controllers.discrete import DiscreteController  # noqa: E402
 from controllers.loops import ControllerSettings, LoopConfig  # noqa: E402
 from twin.core import config as tconfig  # noqa: E402
+from twin.ident.plots import bode_png  # noqa: E402
 from twin.model.lti import AxisPlant, StagePlant, closed_loop_frequency_response, freqresp  # noqa: E402
 from twin.app.scenario import Scenario  # noqa: E402
 
@@ -230,8 +231,8 @@ def main(argv=None):
         rec.log_config({"summary": {k: run.summary[k] for k in ("plant", "fs_hz", "spec", "plants", "controller")}})
         for ax in ("x", "y"):
             r = resp[ax]
-            rec.log_bode(f"{ax}/damping", r["f"], {"open loop G": r["G"], "damped T_d": r["Td"]})
-            rec.log_bode(f"{ax}/closed_loop", r["f"], {"open loop G": r["G"], "closed loop T": r["T"]})
+            rec.log_bode(f"{ax}/damping", r["f"], {"open loop G": r["G"], "damped T_d": r["Td"]}, figure=bode_png)
+            rec.log_bode(f"{ax}/closed_loop", r["f"], {"open loop G": r["G"], "closed loop T": r["T"]}, figure=bode_png)
         rec.log_bode(
             "cross_coupling",
             fc,
@@ -241,6 +242,7 @@ def main(argv=None):
                 "open x/r_y": cc["open"][0, 1],
                 "closed x/r_y": cc["closed"][0, 1],
             },
+            figure=bode_png,
         )
         rx, ry = reports["x"], reports["y"]
         run.finish(

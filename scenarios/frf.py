@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from twin.core.config import to_dict
+from twin.ident.plots import bode_png
 from twin.ident.stage_frf import fit_mode, integrator_gain_margin_db, measure_stage_frf
 from twin.model.reference import reference_axis, reference_margins_db
 from twin.app.scenario import Scenario
@@ -135,8 +136,8 @@ def main(argv=None) -> int:
         rec.log_config(to_dict(cfg))
         for axis in "xy":
             Gr = np.asarray(reference_axis(axis).tf()(2j * np.pi * F.f_hz))
-            rec.log_bode(axis, F.f_hz, {"twin": F.direct(axis), "reference": Gr})
-            rec.log_bode(f"{axis}_cross", F.f_hz, {"twin": F.cross(axis)}, figure=False)
+            rec.log_bode(axis, F.f_hz, {"twin": F.direct(axis), "reference": Gr}, figure=bode_png)
+            rec.log_bode(f"{axis}_cross", F.f_hz, {"twin": F.cross(axis)})
         x, y = run.summary["x"], run.summary["y"]
         run.finish(
             f"x {x['f_n_hz']:.2f} Hz zeta {x['zeta']:.4f} GM {x['integrator_gm_db']:.1f} dB; "

@@ -31,7 +31,7 @@ import numpy as np
 from twin.core.config import to_dict
 from twin.core.errors import ConfigError
 from twin.ident.experiment import AXES, IdentScenarioConfig, identify_stage
-from twin.ident.plots import label_bode_column
+from twin.ident.plots import bode_png, label_bode_column
 from twin.app.scenario import Scenario
 from twin.model.stage import Stage
 
@@ -132,9 +132,10 @@ def record(rec, ident, record_s: float):
                 "identified": fit.frequency_response(d.f_hz)[:, 0, 0],
                 "reference": np.asarray(ref.frequency_response(2 * np.pi * d.f_hz).complex).reshape(-1),
             },
+            figure=bode_png,
         )
         rec.log_frequency_series(f"frf/{ax}/coherence", d.f_hz, d.coherence[:, 0, 0])
-    rec.log_bode("cross", frf.f_hz, {"y per u_x": frf.H[:, 1, 0], "x per u_y": frf.H[:, 0, 1]})
+    rec.log_bode("cross", frf.f_hz, {"y per u_x": frf.H[:, 1, 0], "x per u_y": frf.H[:, 0, 1]}, figure=bode_png)
 
 
 def main(argv=None) -> int:

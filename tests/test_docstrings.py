@@ -114,7 +114,7 @@ def test_every_module_is_checked():
         "twin.imaging.stages",
         "twin.sim.lever.events",
         "controllers.design",
-        "twin.io.rerun.recording",
+        "twin.io.rerun.recorder",
     } <= set(CHECKED)
     assert len(CHECKED) > 50
 

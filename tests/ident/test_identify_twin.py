@@ -168,7 +168,8 @@ def test_identify_scenario_quick(tmp_path):
         assert a["within_foundation_tolerances"] is True
     assert s["cross_coupling_db"] == pytest.approx(-30.0, abs=2.0)
     assert (out / "bode.png").stat().st_size > 10_000 and (out / "cross_coupling.png").exists()
-    from twin.io.rerun.recording import read_recording, verify
+    from twin.io.rerun.readback import read_recording
+    from twin.io.rerun.repair import verify
 
     ok, msg = verify(out / "recording.rrd")
     assert ok, msg

@@ -40,7 +40,8 @@ def test_image_is_the_pipeline_run_by_hand(quick):
 
 def test_save_writes_the_scenarios_files_and_record_a_readable_recording(quick, tmp_path):
     from twin.io.gwyddion import read_gsf
-    from twin.io.rerun.recording import entity_rows, read_recording, verify
+    from twin.io.rerun.readback import entity_rows, read_recording
+    from twin.io.rerun.repair import verify
 
     written = quick.save(tmp_path / "out")
     assert sorted(p.name for p in written) == [

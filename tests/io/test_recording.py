@@ -1,7 +1,7 @@
-"""Recordings written by twin.io.rerun.recording read back correctly, carry a blueprint, survive interruption.
+"""Recordings written by twin.io.rerun.recorder read back correctly, carry a blueprint, survive interruption.
 
 Every test reads the .rrd back (``rerun.chunk.RrdReader`` via the helpers of
-:mod:`twin.io.rerun.recording`, and ``rerun rrd verify``) and compares against the in-memory arrays.
+:mod:`twin.io.rerun.readback`, and ``rerun rrd verify``) and compares against the in-memory arrays.
 """
 
 from __future__ import annotations
@@ -18,8 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import twin.io.rerun.recording as recording
-from twin.io.rerun.recording import ENTITY_PATHS, Recorder, blueprint_views, entity_rows, read_recording, repair, verify
+import twin.io.rerun.catalog as catalog
+from twin.ident.plots import bode_png
+from twin.io.rerun.catalog import ENTITY_PATHS
+from twin.io.rerun.readback import blueprint_views, entity_rows, read_recording
+from twin.io.rerun.recorder import Recorder
+from twin.io.rerun.repair import repair, verify
+from twin.io.rerun.viewer import reachable
 
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
 
@@ -161,8 +166,12 @@ def test_bode_data_and_blueprint(tmp_path):
     wn = 2 * np.pi * 570
     G = wn**2 / (s**2 + 2 * 0.01 * wn * s + wn**2)
     with Recorder("afm-twin/frf", path=tmp_path / "r.rrd") as rec:
-        rec.log_bode("x", f, {"twin": G, "reference": 0.9 * G})
+        rec.log_bode("x", f, {"twin": G, "reference": 0.9 * G}, figure=bode_png)
+        rec.log_bode("x_alone", f, G)  # no figure: the Bode data only
     rows = entity_rows(tmp_path / "r.rrd")
+    assert rows["frf/x_alone/magnitude_db"] == 300
+    static = entity_rows(tmp_path / "r.rrd", static=True)
+    assert "frf/x/bode" in static and "frf/x_alone/bode" not in static
     assert rows["frf/x/magnitude_db"] == 300 and rows["frf/x/phase_deg"] == 300
     import pyarrow as pa
     import rerun.chunk as rrc
@@ -216,7 +225,7 @@ def test_disabled_recorder_is_a_noop(tmp_path):
     rec.stream_block(t, None, ch)
     rec.log_scalars("probe/deflection", t, ch["probe/deflection"])
     rec.log_image("image/reconstructed", np.zeros((4, 4)), 0.0)
-    rec.log_bode("x", np.array([1.0, 2.0]), np.array([1 + 0j, 1 + 0j]))
+    rec.log_bode("x", np.array([1.0, 2.0]), np.array([1 + 0j, 1 + 0j]), figure=bode_png)
     rec.close()
     assert list(tmp_path.iterdir()) == []
 
@@ -224,14 +233,14 @@ def test_disabled_recorder_is_a_noop(tmp_path):
 def test_documented_paths_are_in_the_docstring():
     for p in ENTITY_PATHS:
         stem = p.rsplit("/", 1)[0]
-        assert p in recording.__doc__ or f"{stem}/x|y" in recording.__doc__, p
+        assert p in catalog.__doc__ or f"{stem}/x|y" in catalog.__doc__, p
 
 
 # -- interrupted runs --------------------------------------------------------------------------
 _CHILD = textwrap.dedent("""
     import os, sys
     import numpy as np
-    from twin.io.rerun.recording import Recorder
+    from twin.io.rerun.recorder import Recorder
     out, mode = sys.argv[1], sys.argv[2]
     rec = Recorder.for_run("afm-twin/test", out, flush_interval_s=0.0)
     rec.log_config({"mode": mode})
@@ -393,7 +402,7 @@ def test_connect_streams_live_and_saves(tmp_path, monkeypatch):
     )
     try:
         deadline = time.monotonic() + 15
-        while not recording._reachable(f"rerun+http://127.0.0.1:{port}/relay", 0.2):
+        while not reachable(f"rerun+http://127.0.0.1:{port}/relay", 0.2):
             assert srv.poll() is None and time.monotonic() < deadline, "rerun server did not start"
             time.sleep(0.1)
         t, ch = _signals(8000)

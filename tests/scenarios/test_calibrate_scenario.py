@@ -90,7 +90,7 @@ def test_bad_record_is_refused_before_anything(tmp_path):
 
 
 def test_recording_has_the_record_and_the_bode_data(example_run):
-    from twin.io.rerun.recording import entity_rows
+    from twin.io.rerun.readback import entity_rows
 
     out, _ = example_run
     rows = entity_rows(out / "recording.rrd")

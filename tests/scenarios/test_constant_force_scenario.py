@@ -56,7 +56,7 @@ def test_constant_force_exports_and_recording(cf_run):
         "Error (deflection - set-point)",
         "Truth (tip-convolved)",
     } <= titles
-    from twin.io.rerun.recording import entity_rows, read_recording
+    from twin.io.rerun.readback import entity_rows, read_recording
 
     scalars = read_recording(out / "recording.rrd")
     for path in ("scanner/true/z", "probe/error"):

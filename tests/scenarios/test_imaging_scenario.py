@@ -113,7 +113,7 @@ def test_exports_are_readable(quick_run):
 
 
 def test_recording_has_scan_and_image(quick_run):
-    from twin.io.rerun.recording import entity_rows
+    from twin.io.rerun.readback import entity_rows
 
     out, _ = quick_run
     rows = entity_rows(out / "recording.rrd")
@@ -202,7 +202,7 @@ def test_a_stop_mid_scan_leaves_valid_outputs(tmp_path, stop):
     assert "Traceback" not in err
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is False
-    from twin.io.rerun.recording import verify
+    from twin.io.rerun.repair import verify
 
     ok, msg = verify(out / "recording.rrd")
     assert ok, msg

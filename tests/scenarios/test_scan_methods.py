@@ -112,7 +112,7 @@ def test_scenario_quick(tmp_path):
         assert (out / name).stat().st_size > 1000
     assert "best image" in r.stdout and d["best_per_frame_time"]
     # one run per prefix, in the imaging scenario's layout (its own tab in the viewer)
-    from twin.io.rerun.recording import read_recording
+    from twin.io.rerun.readback import read_recording
 
     rec = read_recording(out / "recording.rrd")
     prefixes = {p.split("/scanner/")[0] for p in rec if "/scanner/" in p}

@@ -56,7 +56,7 @@ def test_spiral_vs_raster_quick(tmp_path):
 
 
 def test_spiral_vs_raster_records(tmp_path):
-    from twin.io.rerun.recording import verify
+    from twin.io.rerun.repair import verify
 
     out = tmp_path / "svr_rec"
     r = _run(SVR, "--quick", "--out", str(out), "--no-progress", "--curves", "16")

@@ -376,9 +376,9 @@ class Run:
     # -- outputs -----------------------------------------------------------------------
     @property
     def recorder(self):
-        """The run's :class:`twin.io.rerun.recording.Recorder` (a no-op one with ``--no-record``)."""
+        """The run's :class:`twin.io.rerun.recorder.Recorder` (a no-op one with ``--no-record``)."""
         if self._recorder is None:
-            from twin.io.rerun.recording import Recorder
+            from twin.io.rerun.recorder import Recorder
 
             if not self.args.no_record or self.args.spawn or self.args.connect:
                 # its own phase: the import is most of a recorder's start, and the first archetype

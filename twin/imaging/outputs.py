@@ -223,14 +223,14 @@ def _write_gwyddion(result, folder: Path, step) -> list[Path]:
 
 
 def record_scan(result, rec, live_drawn: bool) -> None:
-    """Log the run into a :class:`twin.io.rerun.recording.Recorder`: the scanner's record, the
+    """Log the run into a :class:`twin.io.rerun.recorder.Recorder`: the scanner's record, the
     deflection (and, in constant-force mode, z and the error), the truth and the images.
 
     Parameters
     ----------
     result : twin.imaging.result.ScanResult
         The run.
-    rec : twin.io.rerun.recording.Recorder
+    rec : twin.io.rerun.recorder.Recorder
         The recording (nothing happens when it is disabled).
     live_drawn : bool
         The image was logged live while the lever pass ran (the fast tier's scenario run): it is

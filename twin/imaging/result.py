@@ -206,7 +206,7 @@ class ScanResult:
         from twin.core.config import to_dict
         from twin.imaging.outputs import record_scan
         from twin.io.rerun.decimate import RECORD_RATE_HZ
-        from twin.io.rerun.recording import Recorder
+        from twin.io.rerun.recorder import Recorder
 
         path = Path(path)
         rec = Recorder(
