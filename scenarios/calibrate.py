@@ -142,6 +142,67 @@ def record_to_rerun(rec, calibration, checks, record_s: float):
         rec.log_frequency_series(f"frf/{ax}/coherence", f, a.frf.coherence[:, 0, 0])
 
 
+def calibration_summary(cal, checks, loops, settings, scene: str, toml_name: str) -> dict:
+    """The summary.json entries of the calibration: per axis, then the whole."""
+    out = {
+        ax: {
+            **a.parameters(),
+            "from_subspace_fit": a.subspace,
+            "delay_us": a.delay_us,
+            "source": a.source,
+            "coherent_fraction": a.coherent_fraction,
+            "fit_error": a.fit.fit_error,
+            "verification": checks[ax].to_summary(),
+        }
+        for ax, a in cal.axes.items()
+    }
+    out.update(
+        {
+            "scene": scene,
+            "calibrated": cal.values,
+            "provenance": cal.provenance,
+            "not_calibrated": [f"scanner.{ax}" for ax in ("x", "y") if ax not in cal.axes],
+            "coupling_db_by_direction": cal.coupling_db,
+            "sensor_noise_nm_rms": cal.noise_nm_rms,
+            "config_file": toml_name,
+            "settings": to_dict(settings),
+            "quasi_static_records": [r.source for r in cal.quasi_static_records],
+            "hysteresis_loop_width_percent": {ax: v.to_summary() for ax, v in sorted(loops.items())},
+            "creep_gamma_per_decade": {ax: a.fit.creep_gamma_per_decade for ax, a in sorted(cal.quasi_static.items())},
+            "quasi_static_fit": {
+                ax: {
+                    "gain_um_per_v": a.fit.gain_um_per_v,
+                    "loop_width_percent_at_full_range": a.fit.loop_width_percent,
+                    "residual_nm_rms": a.fit.residual_nm_rms,
+                    "hold_s": a.hold_s,
+                    "source": a.source,
+                }
+                for ax, a in sorted(cal.quasi_static.items())
+            },
+            "not_identified": cal.not_identified,
+        }
+    )
+    return out
+
+
+def final_line(cal, checks, loops, toml_name: str) -> str:
+    """The run's last line: each axis' values and checks, each loop, what was not identified."""
+    parts = [
+        f"{ax} {a.f_n_hz:.2f} Hz ζ {a.zeta:.5f} {a.gain_um_per_v:.4f} µm/V "
+        f"(twin vs record ≤ {checks[ax].max_mag_db_to_check:.2f} dB / "
+        f"{checks[ax].max_phase_deg_to_check:.1f}° to {checks[ax].check_hi_hz:.0f} Hz, static gain "
+        f"{checks[ax].low_frequency_gain_error_percent:+.2f} %)"
+        for ax, a in sorted(cal.axes.items())
+    ]
+    parts += [
+        f"{ax} loop {v.record_loop_width_percent:.2f} % (twin {v.twin_loop_width_percent:.2f} %)"
+        for ax, v in sorted(loops.items())
+    ]
+    if cal.not_identified:
+        parts.append("not identified: " + ", ".join(cal.not_identified))
+    return "; ".join(parts) + f"; written {toml_name}"
+
+
 def main(argv=None) -> int:
     sc = Scenario("calibrate", __doc__)
     sc.parser.add_argument(
@@ -181,44 +242,7 @@ def main(argv=None) -> int:
         loops = verify_loops(cal, scene=args.scene, seed=args.seed, progress_factory=bar)
         toml_path = run.path("calibrated.toml")
         atomic_write_bytes(toml_path, calibration_toml(cal).encode())
-        for ax, a in cal.axes.items():
-            run.summary[ax] = {
-                **a.parameters(),
-                "from_subspace_fit": a.subspace,
-                "delay_us": a.delay_us,
-                "source": a.source,
-                "coherent_fraction": a.coherent_fraction,
-                "fit_error": a.fit.fit_error,
-                "verification": checks[ax].to_summary(),
-            }
-        run.summary.update(
-            {
-                "scene": args.scene,
-                "calibrated": cal.values,
-                "provenance": cal.provenance,
-                "not_calibrated": [f"scanner.{ax}" for ax in ("x", "y") if ax not in cal.axes],
-                "coupling_db_by_direction": cal.coupling_db,
-                "sensor_noise_nm_rms": cal.noise_nm_rms,
-                "config_file": toml_path.name,
-                "settings": to_dict(settings),
-                "quasi_static_records": [r.source for r in cal.quasi_static_records],
-                "hysteresis_loop_width_percent": {ax: v.to_summary() for ax, v in sorted(loops.items())},
-                "creep_gamma_per_decade": {
-                    ax: a.fit.creep_gamma_per_decade for ax, a in sorted(cal.quasi_static.items())
-                },
-                "quasi_static_fit": {
-                    ax: {
-                        "gain_um_per_v": a.fit.gain_um_per_v,
-                        "loop_width_percent_at_full_range": a.fit.loop_width_percent,
-                        "residual_nm_rms": a.fit.residual_nm_rms,
-                        "hold_s": a.hold_s,
-                        "source": a.source,
-                    }
-                    for ax, a in sorted(cal.quasi_static.items())
-                },
-                "not_identified": cal.not_identified,
-            }
-        )
+        run.summary.update(calibration_summary(cal, checks, loops, settings, args.scene, toml_path.name))
         run.stage("figures and recording")
         run.save_figure(bode_figure(cal, checks), "bode.png")
         if loops:
@@ -226,20 +250,7 @@ def main(argv=None) -> int:
         rec = run.recorder
         rec.log_config({"calibrated": to_dict(cal.config), "settings": to_dict(settings)})
         record_to_rerun(rec, cal, checks, args.record_s)
-        parts = [
-            f"{ax} {a.f_n_hz:.2f} Hz ζ {a.zeta:.5f} {a.gain_um_per_v:.4f} µm/V "
-            f"(twin vs record ≤ {checks[ax].max_mag_db_to_check:.2f} dB / "
-            f"{checks[ax].max_phase_deg_to_check:.1f}° to {checks[ax].check_hi_hz:.0f} Hz, static gain "
-            f"{checks[ax].low_frequency_gain_error_percent:+.2f} %)"
-            for ax, a in sorted(cal.axes.items())
-        ]
-        parts += [
-            f"{ax} loop {v.record_loop_width_percent:.2f} % (twin {v.twin_loop_width_percent:.2f} %)"
-            for ax, v in sorted(loops.items())
-        ]
-        if cal.not_identified:
-            parts.append("not identified: " + ", ".join(cal.not_identified))
-        run.finish("; ".join(parts) + f"; written {toml_path.name}")
+        run.finish(final_line(cal, checks, loops, toml_path.name))
     return 0
 
 
