@@ -41,7 +41,7 @@ import numpy as np
 
 from twin.app.scenario import Scenario
 from twin.core.config import to_dict
-from twin.ident.plots import label_bode_column
+from twin.ident.plots import bode_png, label_bode_column
 from twin.ident.calibrate import calibrate
 from twin.ident.calibrated_toml import calibration_toml
 from twin.ident.calibration_settings import CalibrationSection
@@ -141,6 +141,7 @@ def record_to_rerun(rec, calibration, checks, record_s: float):
                 "fit": a.fit.frequency_response(f)[:, 0, 0],
                 "calibrated twin": checks[ax].twin_H,
             },
+            figure=bode_png,
         )
         rec.log_frequency_series(f"frf/{ax}/coherence", f, a.frf.coherence[:, 0, 0])
 
