@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     m_tick = None
     if a.tick_seconds > 0:
         short = M.cav_plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, where="end", feedback=cf)
-        full_runner = scanner_runner(short, scene="lever")
+        full_runner = scanner_runner(short, tier="full")
         m_tick = b.add(
             best_of(
                 "  reference: full tier tick by tick (both loops in Python, 1 µs)",

@@ -221,7 +221,7 @@ def main(argv=None) -> int:
         b.numbers["stock_vs_reduced_max_nm"] = float(np.max(np.abs(m_stock.value.deflection_nm - lp_par.deflection_nm)))
         if a.tick_seconds > 0:
             short = M.cav_plan(a.freq_hz, a.curves, a.radius_um, seconds=a.tick_seconds, where=a.segment)
-            full_runner = scanner_runner(short, scene="lever")
+            full_runner = scanner_runner(short, tier="full")
             m_tick = b.add(
                 best_of(
                     "  reference: full tier tick by tick (stage+lever+contact, controller in the loop)",

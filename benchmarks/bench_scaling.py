@@ -106,7 +106,7 @@ def main(argv=None) -> int:
 
                     reps = a.repeat
                 else:
-                    runner = scanner_runner(scan, scene="lever")
+                    runner = scanner_runner(scan, tier="full")
 
                     def work():
                         return run_scanner_loop(scan, runner)
