@@ -1,4 +1,4 @@
-"""Benchmark 5: wall time vs number of curves and controller rate, both tiers (README table).
+"""Benchmark 5: wall time vs number of curves and controller rate, both tiers (the validation page's table).
 
 Target: a table of wall time vs curves (128, 256, 512) and vs controller rate (20, 50
 kHz) for both tiers, with the machine stated.
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
         from twin.io.atomic import atomic_write_bytes
 
         atomic_write_bytes(a.markdown, (md + "\n").encode())
-    b.target("scaling table (curves x rate x tier)", "in the README", f"{len(rows)} rows", True)
+    b.target("scaling table (curves x rate x tier)", "on the validation page", f"{len(rows)} rows", True)
     for tier in tiers:
         for fs in rates:
             sel = [r for r in rows if r["tier"] == tier and r["fs_hz"] == fs]

@@ -5,7 +5,7 @@
 
 Each benchmark's own output (target vs measured) is shown as it runs; the digest at the end
 repeats every target row with its benchmark. The scaling table is also written as Markdown
-(``scaling.md``) for the README.
+(``scaling.md``); docs/make_results.py keeps the JSON for the validation page.
 """
 
 from __future__ import annotations
