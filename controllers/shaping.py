@@ -105,12 +105,12 @@ def frequency_response_at(T, omega_rad_s: float) -> complex:
                     val = complex(np.asarray(control.frequency_response(T, [w]).complex).ravel()[0])
             except (ValueError, TypeError) as exc:
                 raise ConfigError(f"cannot evaluate the closed-loop response at {w:g} rad/s: {exc}") from None
-        elif callable(T):
-            val = complex(T(w))
         else:
-            raise ConfigError(
-                f"closed-loop response must be a complex number, python-control system or callable, got {type(T).__name__}"
+            require(
+                callable(T),
+                f"closed-loop response must be a complex number, python-control system or callable, got {type(T).__name__}",
             )
+            val = complex(T(w))
     require(
         math.isfinite(val.real) and math.isfinite(val.imag) and val != 0,
         f"closed-loop response at {w:g} rad/s must be finite and non-zero, got {val}",

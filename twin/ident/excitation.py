@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.core.errors import ConfigError, require, require_finite_positive
+from twin.core.errors import ConfigError, require, require_choice, require_finite_positive
 
 
 @dataclass(frozen=True)
@@ -250,12 +250,11 @@ def multisine(
         f"band_hz {band_hz!r} contains no line of a period of {N} samples "
         f"(resolution {df:g} Hz); widen the band or lengthen period_s",
     )
+    require_choice("phases", phases, ("schroeder", "random"))
     if phases == "schroeder":
         phi = schroeder_phases(lines.size)
-    elif phases == "random":
+    else:  # "random"
         phi = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, lines.size)
-    else:
-        raise ConfigError(f"phases must be 'schroeder' or 'random', got {phases!r}")
     U = np.zeros(N // 2 + 1, dtype=complex)
     U[lines] = np.exp(1j * phi)
     one = np.fft.irfft(U, N)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.core.config import param
-from twin.core.errors import ConfigError, require, require_finite_positive
+from twin.core.errors import require, require_finite_positive
 from twin.ident.compare import ModelComparison, compare_models, cross_coupling_db
 from twin.ident.excitation import Excitation, check_band, multisine, random_noise
 from twin.ident.fit import IdentifiedModel, fit_model
@@ -145,8 +145,10 @@ class IdentConfig:
             isinstance(self.n_averages, int) and self.n_averages >= lo_avg,
             f"ident.n_averages must be an integer >= {lo_avg} for {self.excitation} excitation, got {self.n_averages!r}",
         )
-        if isinstance(self.order, bool) or not isinstance(self.order, int) or self.order < 1:
-            raise ConfigError(f"ident.order must be an integer >= 1 (number of states), got {self.order!r}")
+        require(
+            not isinstance(self.order, bool) and isinstance(self.order, int) and self.order >= 1,
+            f"ident.order must be an integer >= 1 (number of states), got {self.order!r}",
+        )
         require(
             self.weighting in ("none", "relative", "std"),
             f"ident.weighting must be 'none', 'relative' or 'std', got {self.weighting!r}",

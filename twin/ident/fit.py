@@ -219,12 +219,16 @@ def _select(frf: FRFData, band_hz):
 def _weights(frf: FRFData, ok, weighting) -> np.ndarray:
     H = frf.H[ok]
     if isinstance(weighting, str):
+        require(
+            weighting in ("relative", "none", "std"),
+            f"weighting must be 'relative', 'none', 'std' or an array, got {weighting!r}",
+        )
         if weighting == "relative":
             a = np.abs(H)
             w = np.divide(1.0, a, out=np.zeros_like(a), where=a > 0)
         elif weighting == "none":
             w = np.ones(H.shape)
-        elif weighting == "std":
+        else:  # "std"
             s = frf.H_std[ok]
             require(
                 np.all(np.isfinite(s)) and np.all(s > 0),
@@ -232,8 +236,6 @@ def _weights(frf: FRFData, ok, weighting) -> np.ndarray:
                 "(noise-free or single-average data has none); use 'relative'",
             )
             w = 1.0 / s
-        else:
-            raise ConfigError(f"weighting must be 'relative', 'none', 'std' or an array, got {weighting!r}")
     else:
         w = np.asarray(weighting, dtype=float)
         if w.ndim == 1:
@@ -250,8 +252,10 @@ def _weights(frf: FRFData, ok, weighting) -> np.ndarray:
 
 
 def _check_order(order) -> int:
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
-        raise ConfigError(f"order must be an integer >= 1 (number of states), got {order!r}")
+    require(
+        not isinstance(order, bool) and isinstance(order, (int, np.integer)) and order >= 1,
+        f"order must be an integer >= 1 (number of states), got {order!r}",
+    )
     return int(order)
 
 

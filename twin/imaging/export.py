@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.core.config import param, section
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require
 from twin.io.nexus import NexusImage, NexusRun
 
 EXPORT_FORMATS = ("gwyddion", "nexus")
@@ -38,11 +38,11 @@ def parse_formats(text: str) -> tuple[str, ...]:
     if names == ["none"]:
         return ()
     bad = [n for n in names if n not in EXPORT_FORMATS]
-    if bad or not names:
-        raise ConfigError(
-            f"--export / export.formats must be a comma-separated list of {', '.join(EXPORT_FORMATS)} "
-            f"(or none), got {text!r}"
-        )
+    require(
+        bool(names) and not bad,
+        f"--export / export.formats must be a comma-separated list of {', '.join(EXPORT_FORMATS)} "
+        f"(or none), got {text!r}",
+    )
     return tuple(dict.fromkeys(names))
 
 
@@ -81,14 +81,11 @@ class ExportConfig:
     def validate(self) -> "ExportConfig":
         """Check the format list; returns ``self``."""
         parse_formats(self.formats)
-        if not str(self.user_name).strip():
-            raise ConfigError("export.user_name must not be empty (NXafm requires a user name)")
-        if not (
-            isinstance(self.nexus_gzip, int) and not isinstance(self.nexus_gzip, bool) and 0 <= self.nexus_gzip <= 9
-        ):
-            raise ConfigError(
-                f"export.nexus_gzip must be an integer in 0..9 (0 = no compression), got {self.nexus_gzip!r}"
-            )
+        require(bool(str(self.user_name).strip()), "export.user_name must not be empty (NXafm requires a user name)")
+        require(
+            isinstance(self.nexus_gzip, int) and not isinstance(self.nexus_gzip, bool) and 0 <= self.nexus_gzip <= 9,
+            f"export.nexus_gzip must be an integer in 0..9 (0 = no compression), got {self.nexus_gzip!r}",
+        )
         return self
 
     @property

@@ -49,7 +49,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require, require_choice
 from twin.io.atomic import atomic_file
 
 #: the NeXus definitions release whose NXafm (contributed) the files follow, as pynxtools 0.17 bundles it
@@ -215,8 +215,7 @@ def _collection(parent, name: str, content: Mapping[str, Any]) -> None:
 
 def _iso(t: _dt.datetime) -> str:
     """ISO 8601 text of a timezone-aware time (ConfigError for a naive one)."""
-    if t.tzinfo is None:
-        raise ConfigError("NeXus times must be timezone-aware (ISO 8601 with offset)")
+    require(t.tzinfo is not None, "NeXus times must be timezone-aware (ISO 8601 with offset)")
     return t.isoformat()
 
 
@@ -238,8 +237,10 @@ def _images_group(entry, images: list, gzip: int) -> None:
                 f"NeXus image {img.signal!r}: shape {a.shape} does not match the axes "
                 f"({len(first.y_um)}, {len(first.x_um)})"
             )
-        if img.signal in names or img.signal in ("x", "y"):
-            raise ConfigError(f"NeXus image names must be unique and not x or y, got {img.signal!r} twice")
+        require(
+            img.signal not in names and img.signal not in ("x", "y"),
+            f"NeXus image names must be unique and not x or y, got {img.signal!r} twice",
+        )
         names.add(img.signal)
         f = _field(d, img.signal, a, img.units, compress=gzip)
         if img.title:
@@ -267,10 +268,8 @@ def nexus_bytes(run: NexusRun, file_name: str = "image.nxs", gzip: int = 0) -> b
 
 def _check_run(run: NexusRun, gzip: int) -> None:
     """ConfigError for a gzip level, scan type, image list or array shape the writer cannot take."""
-    if not (isinstance(gzip, int) and 0 <= gzip <= 9):
-        raise ConfigError(f"NeXus gzip level must be an integer in 0..9, got {gzip!r}")
-    if run.scan_type not in SCAN_TYPES:
-        raise ConfigError(f"NeXus scan_type must be one of {', '.join(SCAN_TYPES)}, got {run.scan_type!r}")
+    require(isinstance(gzip, int) and 0 <= gzip <= 9, f"NeXus gzip level must be an integer in 0..9, got {gzip!r}")
+    require_choice("NeXus scan_type", run.scan_type, SCAN_TYPES)
     if not run.images:
         raise ConfigError("a NeXus run needs at least one image")
     n = len(run.t_s)

@@ -53,7 +53,6 @@ import math
 import numpy as np
 
 from twin.core.errors import (
-    ConfigError,
     require,
     require_count,
     require_finite,
@@ -258,13 +257,12 @@ class PrandtlIshlinskii:
         require(w.size == r.size, f"PI weights must have {r.size} values (one per threshold), got {w.size}")
         require_range("PI weights[0] (the linear part)", w[0], 0, None, low_open=True)
         sums = np.cumsum(w)
-        bad = np.flatnonzero(sums <= 0)
-        if bad.size:
-            j = int(bad[0])
-            raise ConfigError(
-                f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
-                f"got {sums[j]} at j = {j} (weights {w.tolist()})"
-            )
+        j = int(np.argmax(sums <= 0))  # the first partial sum <= 0 (0 when there is none)
+        require(
+            not np.any(sums <= 0),
+            f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
+            f"got {sums[j]} at j = {j} (weights {w.tolist()})",
+        )
         self._r, self._w = r, w
         self._r.setflags(write=False)
         self._w.setflags(write=False)
@@ -628,8 +626,8 @@ class Creep:
             The law's output (volts-equivalent per volt of step).
         """
         t = np.asarray(t_s, dtype=np.float64)
-        if not np.all(t > 0):
-            raise ConfigError(f"creep log_law t_s must be > 0 s, got a minimum of {np.min(t)} s")
+        lowest = np.min(t) if t.size else np.inf
+        require(bool(np.all(t > 0)), f"creep log_law t_s must be > 0 s, got a minimum of {lowest} s")
         return 1.0 + self._gamma * np.log10(t / self._t0)
 
     def step_response(self, t_s) -> np.ndarray:

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from twin.core import units
-from twin.core.errors import ConfigError, SimulationError, require_choice
+from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.model.lever_modes import two_mode_chain
 from twin.model.contact import contact_parameters
 from twin.model.drive import DriveChain
@@ -608,11 +608,11 @@ class Stage:
         sample_hz = fs if sample_hz is None else float(sample_hz)
         dt_s = units.mj_to_s(self.model.opt.timestep)
         steps = 1.0 / (sample_hz * dt_s)
-        if not (math.isfinite(sample_hz) and sample_hz > 0) or abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
-            raise ConfigError(
-                f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.scene} scene exactly "
-                f"(e.g. {fs:g}, {2 * fs:g}, {5 * fs:g}), got {sample_hz:g}"
-            )
+        require(
+            math.isfinite(sample_hz) and sample_hz > 0 and abs(steps - round(steps)) <= 1e-6 and round(steps) >= 1,
+            f"sample_hz must divide the physics rate {1 / dt_s:g} Hz of the {self.scene} scene exactly "
+            f"(e.g. {fs:g}, {2 * fs:g}, {5 * fs:g}), got {sample_hz:g}",
+        )
         self.acq_steps = int(round(steps))
         self.sample_hz = sample_hz
 
@@ -856,10 +856,10 @@ class Stage:
         from mujoco import rollout
 
         u = np.asarray(u_v, dtype=float)
-        if u.ndim != 2 or u.shape[1] != 2 or len(u) < 1:
-            raise ConfigError(f"u_v must have shape (n, 2) with n >= 1, got {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ConfigError("u_v contains non-finite voltages")
+        require(
+            u.ndim == 2 and u.shape[1] == 2 and len(u) >= 1, f"u_v must have shape (n, 2) with n >= 1, got {u.shape}"
+        )
+        require(bool(np.all(np.isfinite(u))), "u_v contains non-finite voltages")
         n = len(u)
         if start_xy_um is None:
             start_xy_um = self._static_position(u[0])

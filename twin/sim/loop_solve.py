@@ -51,7 +51,7 @@ import numpy as np
 from mujoco import rollout
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require_choice
 from twin.model.lti import AxisPlant, feedback_loop, simulate, spectral_radius, twin_chain
 from twin.model.step_maps import finite_difference_map, scanner_stepper
 
@@ -532,8 +532,7 @@ class _SolvedLoop:
 
 def _check_applicable(stage, tick_map: TickMap | None, verify: str) -> TickMap:
     """The tick map to solve with; ConfigError for an unknown ``verify`` or a map that is not linear."""
-    if verify not in VERIFY_MODES:
-        raise ConfigError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
+    require_choice("verify", verify, VERIFY_MODES)
     tm = scanner_tick_map(stage) if tick_map is None else tick_map
     if not tm.linear:
         raise ConfigError(f"the linear loop solver does not apply: {tm.reason}")

@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
@@ -209,8 +209,7 @@ def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> s
     ConfigError
         ``"events"`` where it does not apply (the message says why).
     """
-    if stepping not in CF_STEPPINGS:
-        raise ConfigError(f"the constant-force stepping must be one of {', '.join(CF_STEPPINGS)}, got {stepping!r}")
+    require_choice("the constant-force stepping", stepping, CF_STEPPINGS)
     why = []
     if stage.pillars is None:
         why.append(f"sample {stage.sample.name!r} has no square pillars")
@@ -282,8 +281,10 @@ def constant_force_pass(
         ``complete = False``).
     """
     u = np.asarray(u_v, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
+    require(
+        u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
+        f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
+    )
     probe = reduced_contact_stage(config, None, z_axis=True)
     xy, vel = replay_scanner_states(probe, u, start_xy_um, start_vel_um_s)
     reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM

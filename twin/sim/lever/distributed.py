@@ -6,11 +6,10 @@ makes one); each slice is a serial :func:`twin.sim.lever.passes.lever_pass` on a
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from twin.core.errors import ConfigError
+from twin.core.errors import ConfigError, require, require_choice, require_range
 from twin.model.stage import Stage
 from twin.sim.lever.events import SETTLE_NM
 from twin.sim.lever.passes import LeverPassResult, lever_pass
@@ -159,27 +158,28 @@ def lever_pass_distributed(
 def _check_options(u, stepping, starts, contact, scanner_xy_um, scanner_vel_um_s) -> None:
     """Raise :class:`ConfigError` for a drive, an option or a scanner record out of range."""
     n = len(u)
-    if u.ndim != 2 or u.shape[1] != 2 or n < 3 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}")
-    if stepping not in ("dense", "events"):
-        raise ConfigError(f"stepping must be 'dense' or 'events', got {stepping!r}")
-    if starts not in ("replay", "record") or contact not in ("reduced", "stock"):
-        raise ConfigError(
-            f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, {contact!r}"
-        )
+    require(
+        u.ndim == 2 and u.shape[1] == 2 and n >= 3 and bool(np.all(np.isfinite(u))),
+        f"u_v must be a finite (n, 2) array with n >= 3, got shape {u.shape}",
+    )
+    require_choice("stepping", stepping, ("dense", "events"))
+    require(
+        starts in ("replay", "record") and contact in ("reduced", "stock"),
+        f"starts must be 'replay' or 'record' and contact 'reduced' or 'stock', got {starts!r}, {contact!r}",
+    )
     for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
-        if arr is not None and np.asarray(arr).shape != (n, 2):
-            raise ConfigError(f"{name} must have shape ({n}, 2)")
+        require(arr is None or np.asarray(arr).shape == (n, 2), f"{name} must have shape ({n}, 2)")
     if starts == "record" and (scanner_xy_um is None or scanner_vel_um_s is None):
         raise ConfigError("starts='record' needs scanner_xy_um and scanner_vel_um_s recorded at every tick")
 
 
 def _check_slicing(n: int, slices, overlap_s: float) -> None:
     """Raise :class:`ConfigError` for a slice count or an overlap (s) out of range for ``n`` ticks."""
-    if not (isinstance(slices, int) and 1 <= slices <= (n - 1) // 2):
-        raise ConfigError(f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}")
-    if not (math.isfinite(overlap_s) and overlap_s >= 0):
-        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
+    require(
+        isinstance(slices, int) and 1 <= slices <= (n - 1) // 2,
+        f"slices must be an integer in [1, {(n - 1) // 2}], got {slices!r}",
+    )
+    require_range("overlap_s", overlap_s, 0, None, "s")
 
 
 def _stitch_slices(plan, parts, fs: float, ns: int, stepping: str) -> LeverPassResult:

@@ -46,7 +46,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from twin.core.errors import ConfigError, SimulationError, require_finite_positive
+from twin.core.errors import SimulationError, require, require_finite_positive, require_range
 from twin.model.stage import held_voltages
 from twin.model.step_maps import scanner_step_map, substep_map
 from twin.sim.lever.replay import LeverReplay
@@ -810,13 +810,13 @@ def _check_window_options(ns: int, settle_nm, margin_nm, cell_steps, merge_gap_c
         As :func:`event_lever_pass` (>= 1, >= 0, >= 1).
     """
     require_finite_positive("settle_nm", settle_nm, "nm")
-    if not (math.isfinite(margin_nm) and margin_nm >= 0):
-        raise ConfigError(f"margin_nm must be >= 0 nm, got {margin_nm}")
-    if not (isinstance(cell_steps, (int, np.integer)) and cell_steps >= 1 and ns % cell_steps == 0):
-        raise ConfigError(f"cell_steps must be an integer dividing the {ns} physics steps per tick, got {cell_steps!r}")
-    for name, v in (("merge_gap_cells", merge_gap_cells), ("extend_cells", extend_cells)):
-        if not (isinstance(v, (int, np.integer)) and v >= (1 if name == "extend_cells" else 0)):
-            raise ConfigError(f"{name} must be an integer >= {1 if name == 'extend_cells' else 0}, got {v!r}")
+    require_range("margin_nm", margin_nm, 0, None, "nm")
+    require(
+        isinstance(cell_steps, (int, np.integer)) and cell_steps >= 1 and ns % cell_steps == 0,
+        f"cell_steps must be an integer dividing the {ns} physics steps per tick, got {cell_steps!r}",
+    )
+    for name, v, lo in (("merge_gap_cells", merge_gap_cells, 0), ("extend_cells", extend_cells, 1)):
+        require(isinstance(v, (int, np.integer)) and v >= lo, f"{name} must be an integer >= {lo}, got {v!r}")
 
 
 def _settled_rest_states(stage, settle_nm: float) -> dict:
@@ -900,8 +900,8 @@ def _stepped_steps_budget(max_stepped_fraction: float | None, end_step: int) -> 
     end_step : int
         The physics steps of the whole pass.
     """
-    if max_stepped_fraction is not None and not (math.isfinite(max_stepped_fraction) and max_stepped_fraction > 0):
-        raise ConfigError(f"max_stepped_fraction must be > 0, got {max_stepped_fraction}")
+    if max_stepped_fraction is not None:
+        require_range("max_stepped_fraction", max_stepped_fraction, 0, None, low_open=True)
     return None if max_stepped_fraction is None else int(max_stepped_fraction * end_step)
 
 

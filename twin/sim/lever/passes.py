@@ -28,7 +28,6 @@ fewer µs per step (``benchmarks/bench_step_cost.py``).
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
 
@@ -36,7 +35,14 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from twin.core.errors import ConfigError, SimulationError, require_finite_positive
+from twin.core.errors import (
+    ConfigError,
+    SimulationError,
+    require,
+    require_choice,
+    require_finite_positive,
+    require_range,
+)
 from twin.core.parameters import StageConfig
 from twin.model.stage import Stage, held_voltages
 from twin.sim.lever.events import SETTLE_NM, NoRest, event_lever_pass
@@ -159,8 +165,7 @@ class WindowTolerances:
             check_tolerance_nm("quasi_static_max_nm", self.max_tol_nm)
         if stepping in ("events", "quasi-static", "auto"):
             require_finite_positive("settle_nm", self.settle_nm, "nm")
-            if not (math.isfinite(self.margin_nm) and 0 <= self.margin_nm <= 1000):
-                raise ConfigError(f"event_margin_nm must be in [0, 1000] nm, got {self.margin_nm}")
+            require_range("event_margin_nm", self.margin_nm, 0, 1000, "nm")
 
 
 def _windowed_result(replay: LeverReplay, g, true, defl, plan, stepping: str, choice=None) -> LeverPassResult:
@@ -357,21 +362,19 @@ def lever_pass(
 
 def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, stepping) -> str:
     """``stepping`` resolved (:func:`resolve_stepping`) once the drive and the pass's options are checked."""
-    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
-    n = len(u)
-    if not (isinstance(slices, int) and 1 <= slices <= max(1, (n - 1) // 2)):
-        raise ConfigError(f"slices must be an integer in [1, {max(1, (n - 1) // 2)}], got {slices!r}")
-    if not (isinstance(threads, int) and 1 <= threads <= 64):
-        raise ConfigError(f"threads must be an integer in [1, 64], got {threads!r}")
-    if not (math.isfinite(overlap_s) and overlap_s >= 0):
-        raise ConfigError(f"overlap_s must be >= 0 s, got {overlap_s}")
-    if starts not in ("replay", "record"):
-        raise ConfigError(f"starts must be 'replay' or 'record', got {starts!r}")
-    if contact not in ("reduced", "stock"):
-        raise ConfigError(f"contact must be 'reduced' or 'stock', got {contact!r}")
-    if stepping not in STEPPINGS:
-        raise ConfigError(f"stepping must be one of {', '.join(STEPPINGS)}, got {stepping!r}")
+    require(
+        u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
+        f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
+    )
+    most = max(1, (len(u) - 1) // 2)
+    require(
+        isinstance(slices, int) and 1 <= slices <= most, f"slices must be an integer in [1, {most}], got {slices!r}"
+    )
+    require(isinstance(threads, int) and 1 <= threads <= 64, f"threads must be an integer in [1, 64], got {threads!r}")
+    require_range("overlap_s", overlap_s, 0, None, "s")
+    require_choice("starts", starts, ("replay", "record"))
+    require_choice("contact", contact, ("reduced", "stock"))
+    require_choice("stepping", stepping, STEPPINGS)
     return resolve_stepping(config, stepping)
 
 
@@ -383,8 +386,7 @@ def _scanner_record(n, slices, starts, start_xy_um, start_vel_um_s, scanner_xy_u
             "starts='record' with slices > 1 needs scanner_xy_um and scanner_vel_um_s recorded at every tick"
         )
     for name, arr in (("scanner_xy_um", scanner_xy_um), ("scanner_vel_um_s", scanner_vel_um_s)):
-        if arr is not None and np.asarray(arr).shape != (n, 2):
-            raise ConfigError(f"{name} must have shape ({n}, 2)")
+        require(arr is None or np.asarray(arr).shape == (n, 2), f"{name} must have shape ({n}, 2)")
     if scanner_xy_um is not None:
         scanner_xy_um = np.asarray(scanner_xy_um, dtype=float)
         start_xy_um = scanner_xy_um[0]

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError, require_finite_positive
+from twin.core.errors import ConfigError, SimulationError, require, require_finite_positive
 from twin.sim.lever.events import SETTLE_NM, contact_margin_nm, event_lever_pass, reach_nm
 from twin.sim.lever.replay import LeverReplay
 
@@ -136,8 +136,10 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     """
     from scipy.optimize import brentq
 
-    if not (isinstance(points, (int, np.integer)) and 10 <= points <= 100_000):
-        raise ConfigError(f"points must be an integer in [10, 100000], got {points!r}")
+    require(
+        isinstance(points, (int, np.integer)) and 10 <= points <= 100_000,
+        f"points must be an integer in [10, 100000], got {points!r}",
+    )
     g = stage.require_pillars("the quasi-static lever pass")
     m = stage.model
     if not len(g.centres_um()):
@@ -422,8 +424,7 @@ def quasi_static_pass(
     check_tolerance_nm("rms_tol_nm", rms_tol_nm)
     check_tolerance_nm("max_tol_nm", max_tol_nm)
     for name, v, lo in (("verify_every", verify_every, 1), ("verify_fastest", verify_fastest, 0)):
-        if not (isinstance(v, (int, np.integer)) and v >= lo):
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+        require(isinstance(v, (int, np.integer)) and v >= lo, f"{name} must be an integer >= {lo}, got {v!r}")
     stage, vel_um_s = replay.stage, replay.vel_um_s
     d_tab, q_tab = equilibrium_table(stage, table_points)
     ns = stage.substeps
