@@ -315,7 +315,7 @@ def test_other_bad_inputs_are_refused():
         op.apply(np.zeros((4, 2)))
     with pytest.raises(ConfigError, match=r"PI u must be finite"):
         op.apply([1.0, np.nan])
-    with pytest.raises(ConfigError, match=r"play r must be >= 0 V, got -1.0"):
+    with pytest.raises(ConfigError, match=r"play threshold_v must be >= 0 V, got -1.0"):
         play([1.0], -1.0)
     with pytest.raises(ConfigError, match=r"full_range_v must be finite and > 0 V, got -3"):
         PrandtlIshlinskii.from_loop_width(10, -3)

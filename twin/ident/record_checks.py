@@ -171,23 +171,23 @@ def fit_band(ident: IdentConfig, fs_hz: float) -> tuple[float, float]:
     return ident.fit_lo_hz, min(ident.fit_hi_hz, 0.4 * fs_hz)
 
 
-def coherent_mask(d: FRFData, band_hz, cfg: CalibrationConfig) -> np.ndarray:
-    """Bins of the SISO FRF ``d`` inside ``band_hz`` with coherence >= ``coherence_min``.
+def coherent_mask(frf: FRFData, band_hz, cfg: CalibrationConfig) -> np.ndarray:
+    """Bins of the SISO FRF ``frf`` inside ``band_hz`` with coherence >= ``coherence_min``.
 
     Parameters
     ----------
-    d : FRFData
+    frf : FRFData
         A SISO FRF.
     band_hz : (float, float)
         The band (Hz).
     cfg : CalibrationConfig
         ``coherence_min``.
     """
-    sel = (d.f_hz >= band_hz[0]) & (d.f_hz <= band_hz[1])
-    return sel & (d.coherence[:, 0, 0] >= cfg.coherence_min)
+    sel = (frf.f_hz >= band_hz[0]) & (frf.f_hz <= band_hz[1])
+    return sel & (frf.coherence[:, 0, 0] >= cfg.coherence_min)
 
 
-def check_frf(record, axis: str, d: FRFData, settings: CalibrationSection) -> None:
+def check_frf(record, axis: str, frf: FRFData, settings: CalibrationSection) -> None:
     """Refuse a direct-channel FRF that cannot be fitted: resonance above fs/4 or too little coherence.
 
     Parameters
@@ -195,8 +195,8 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSection) -> No
     record : twin.io.records.IdentRecord
         The record (for the messages and its sample rate).
     axis : str
-        The axis of the direct channel ``d``.
-    d : FRFData
+        The axis of the direct channel ``frf``.
+    frf : FRFData
         The SISO FRF of the axis' sensor per its drive.
     settings : CalibrationSection
         The thresholds and the fitted band.
@@ -205,16 +205,16 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSection) -> No
     ident, cal = settings.ident, settings.calib
     # where the response is measured: runs of >= 5 coherent bins (with n averages, a bin of pure noise
     # reaches coherence c with probability (1 - c)^(n - 1): 1 % for 0.9 at 3 averages; five in a row, 1e-10)
-    coh = (d.coherence[:, 0, 0] >= cal.coherence_min).astype(float)
+    coh = (frf.coherence[:, 0, 0] >= cal.coherence_min).astype(float)
     run5 = np.convolve(coh, np.ones(5), mode="same") >= 5
     measured = np.convolve(run5.astype(float), np.ones(5), mode="same") > 0
-    above = (d.f_hz >= ident.fit_lo_hz) & measured & (coh > 0)
+    above = (frf.f_hz >= ident.fit_lo_hz) & measured & (coh > 0)
     if not np.any(above):
         raise ConfigError(
             f"record {record.source}: coherence too low for {axis}: no bin above "
             f"{ident.fit_lo_hz:g} Hz has coherence >= calib.coherence_min = {cal.coherence_min:g}"
         )
-    f_peak = float(d.f_hz[above][np.argmax(np.abs(d.H[above, 0, 0]))])
+    f_peak = float(frf.f_hz[above][np.argmax(np.abs(frf.H[above, 0, 0]))])
     if f_peak > 0.25 * fs:
         raise ConfigError(
             f"record {record.source}: sample rate {fs:g} Hz is too low for the {axis} resonance: the response "
@@ -222,8 +222,8 @@ def check_frf(record, axis: str, d: FRFData, settings: CalibrationSection) -> No
             f"physics.fs_hz); record at >= {4 * f_peak:.0f} Hz"
         )
     band = fit_band(ident, fs)
-    sel = (d.f_hz >= band[0]) & (d.f_hz <= band[1])
-    ok = coherent_mask(d, band, cal)
+    sel = (frf.f_hz >= band[0]) & (frf.f_hz <= band[1])
+    ok = coherent_mask(frf, band, cal)
     frac = float(np.sum(ok) / max(1, np.sum(sel)))
     if frac < cal.coherent_fraction_min:
         raise ConfigError(

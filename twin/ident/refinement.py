@@ -135,7 +135,7 @@ def twin_chain_frf(plant, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
 
 
 def refine_physical(
-    d: FRFData, mask: np.ndarray, start: dict, fs_hz: float, base_config, fix_gain: bool = True
+    frf: FRFData, mask: np.ndarray, start: dict, fs_hz: float, base_config, fix_gain: bool = True
 ) -> dict:
     """Least squares of the twin's sampled chain against the record's FRF over ``mask``.
 
@@ -152,7 +152,7 @@ def refine_physical(
 
     Parameters
     ----------
-    d : FRFData
+    frf : FRFData
         SISO FRF of the record.
     mask : np.ndarray
         Bins to fit (the coherent band).
@@ -172,7 +172,7 @@ def refine_physical(
     """
     from scipy.optimize import least_squares
 
-    f, H = d.f_hz[mask], d.H[mask, 0, 0]
+    f, H = frf.f_hz[mask], frf.H[mask, 0, 0]
     gain0 = start["gain_um_per_v"]
 
     def full(theta):  # (f_n, ln zeta, gain, delay) from the free parameters

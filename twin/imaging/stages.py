@@ -335,7 +335,7 @@ def _with_unsensed_drift(drift, t_s, planned_um, measured_um, reading_nm, consta
     return planned_um + shift, measured_um + shift, reading, (0.0 if constant_height else d[:, 2])
 
 
-def partial_acquisition(plan: "ScanPlan", run, lp):
+def partial_acquisition(plan: "ScanPlan", run, lever_pass):
     """The acquisition of a lever pass that stopped, when what it computed is a prefix of the scan.
 
     A serial dense pass that stops leaves its first samples; sliced or event-driven passes
@@ -347,15 +347,23 @@ def partial_acquisition(plan: "ScanPlan", run, lp):
         The plan.
     run : twin.sim.runner.RunResult
         The scanner loop's record.
-    lp : twin.sim.lever.passes.LeverPassResult or None
+    lever_pass : twin.sim.lever.passes.LeverPassResult or None
         What the stopped lever pass left (``SimulationError.partial``).
     """
-    if lp is None or len(getattr(lp, "t_s", ())) < 2:
+    if lever_pass is None or len(getattr(lever_pass, "t_s", ())) < 2:
         return None
-    t = np.asarray(lp.t_s)
+    t = np.asarray(lever_pass.t_s)
     if not np.allclose(t, np.arange(len(t)) / plan.sample_hz, rtol=0, atol=0.25 / plan.sample_hz):
         return None
-    return acquire(plan, run, t, lp.true_um, lp.deflection_nm, z_nm=lp.z_nm, tip_deflection_nm=lp.tip_deflection_nm)
+    return acquire(
+        plan,
+        run,
+        t,
+        lever_pass.true_um,
+        lever_pass.deflection_nm,
+        z_nm=lever_pass.z_nm,
+        tip_deflection_nm=lever_pass.tip_deflection_nm,
+    )
 
 
 class _LiveImage:
@@ -1039,23 +1047,23 @@ def _constant_force_pass(plan: ScanPlan, run, show_progress, on_image, image_eve
     return lp
 
 
-def lever_info(lp) -> dict:
+def lever_info(lever_pass) -> dict:
     """What a lever pass did, as plain data for ``summary.json`` (``run_info``).
 
     Parameters
     ----------
-    lp : twin.sim.lever.passes.LeverPassResult
+    lever_pass : twin.sim.lever.passes.LeverPassResult
         The lever pass's result.
     """
-    info = {"slices": lp.slices, "lever_stepping_used": lp.stepping}
-    if lp.auto is not None:
-        info["lever_auto"] = lp.auto.summary()
-    if lp.quasi_static is not None:
-        info["quasi_static"] = lp.quasi_static.summary()
-    if isinstance(lp.events, dict):  # the constant-force events pass: plain data already
-        info["lever_events"] = dict(lp.events)
-    elif lp.events is not None:
-        ev = lp.events
+    info = {"slices": lever_pass.slices, "lever_stepping_used": lever_pass.stepping}
+    if lever_pass.auto is not None:
+        info["lever_auto"] = lever_pass.auto.summary()
+    if lever_pass.quasi_static is not None:
+        info["quasi_static"] = lever_pass.quasi_static.summary()
+    if isinstance(lever_pass.events, dict):  # the constant-force events pass: plain data already
+        info["lever_events"] = dict(lever_pass.events)
+    elif lever_pass.events is not None:
+        ev = lever_pass.events
         info["lever_events"] = {
             "windows": len(ev.windows),
             "stepped_fraction": ev.stepped_fraction,

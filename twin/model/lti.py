@@ -230,29 +230,29 @@ def sensor_filter_coeffs(bandwidth_hz: float, fs_hz: float) -> tuple[np.ndarray,
     return np.atleast_1d(np.squeeze(num)).astype(float), np.asarray(den, dtype=float)
 
 
-def twin_chain(p: AxisPlant, T: float):
+def twin_chain(plant: AxisPlant, T: float):
     """Mode (ZOH) -> sampled p_k -> FOH low-pass -> whole + linearly interpolated delay.
 
     The ``"twin"`` chain of :meth:`AxisPlant.discrete`; returns its ``(A, B, C)``.
 
     Parameters
     ----------
-    p : AxisPlant
+    plant : AxisPlant
         The axis (mode, sensor bandwidth, IO delay).
     T : float
         Sample period (s), ``1 / fs``.
     """
-    m = p.mode_ss()
+    m = plant.mode_ss()
     Phi, Gam = _zoh(np.asarray(m.A), np.asarray(m.B), T)
-    d = p.delay_s / T
+    d = plant.delay_s / T
     n_whole = int(math.floor(d + 1e-12))
     frac = d - n_whole
     if frac < 1e-12:
         frac = 0.0
-    if p.sensor_bw_hz is None:
+    if plant.sensor_bw_hz is None:
         b, a = np.array([1.0, 0.0]), np.array([1.0, 0.0])
     else:
-        b, a = sensor_filter_coeffs(p.sensor_bw_hz, 1.0 / T)
+        b, a = sensor_filter_coeffs(plant.sensor_bw_hz, 1.0 / T)
     b = np.concatenate([b, np.zeros(2 - len(b))]) / a[0]
     a1 = a[1] / a[0] if len(a) > 1 else 0.0
     # states: [p, v, zf, s_{k-1}, ..., s_{k-H}] with H = n_whole + 1 history samples

@@ -193,19 +193,19 @@ def _play_bank(u: np.ndarray, r: np.ndarray, z0: np.ndarray, weights: np.ndarray
     return result, z[:, -1].copy()
 
 
-def play(u, r, z0=0.0) -> np.ndarray:
+def play(u, threshold_v, z0=0.0) -> np.ndarray:
     """The play (backlash) operator on a sampled drive.
 
-    ``z_k = max(u_k - r, min(u_k + r, z_{k-1}))`` with ``z_{-1} = z0``; for ``r = 0`` the
-    identity. Computed by the exact blocked scan of clamps described in the module docstring
+    ``z_k = max(u_k - r, min(u_k + r, z_{k-1}))`` with ``r = threshold_v`` and ``z_{-1} = z0``;
+    for ``r = 0`` the identity. Computed by the exact blocked scan of clamps described in the module docstring
     (bit-for-bit the per-sample loop, with no Python loop over samples).
 
     Parameters
     ----------
     u : array_like
         Drive, one value per tick (V), 1-D and finite.
-    r : float
-        Threshold (half the backlash width, V), finite and >= 0.
+    threshold_v : float
+        Threshold r (half the backlash width, V), finite and >= 0.
     z0 : float
         Output before the first sample (V).
 
@@ -215,11 +215,11 @@ def play(u, r, z0=0.0) -> np.ndarray:
         The play output ``z`` (V), same length as ``u``.
     """
     u = _signal("play u", u)
-    r = require_range("play r", r, 0, None, "V")
+    threshold_v = require_range("play threshold_v", threshold_v, 0, None, "V")
     z0 = require_finite("play z0", z0, "V")
-    if u.size == 0 or r == 0:
+    if u.size == 0 or threshold_v == 0:
         return u.copy()
-    z, _ = _play_bank(u, np.array([r]), np.array([z0]))
+    z, _ = _play_bank(u, np.array([threshold_v]), np.array([z0]))
     return z[0]
 
 

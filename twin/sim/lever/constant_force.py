@@ -122,7 +122,7 @@ class _LoopState:
         return (self.st.head_z_um + X[..., 2]) - (face_um + X[..., 0])
 
 
-def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
+def face_loops(stage, ctl, settle_ticks: int = 600) -> dict:
     """The :class:`FaceLoop` of the floor and of a pillar top, from MuJoCo's tick and the controller.
 
     The tip is set down far from any edge, the loop run ``settle_ticks`` to its rest, and the
@@ -130,25 +130,25 @@ def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
 
     Parameters
     ----------
-    st : Stage
+    stage : Stage
         A z-axis, stage with the lever with a sample of square pillars and the z loop set.
     ctl : object
         Its linear z controller.
     settle_ticks : int
         Ticks run to the rest (30 ms: > 40 time constants of a 1 kHz loop).
     """
-    g = st.require_pillars("the event-driven constant-force pass")
+    g = stage.require_pillars("the event-driven constant-force pass")
     top, floor = g.rest_points_um()
     points = {TOP: (top, g.height_nm * 1e-3), FLOOR: (floor, 0.0)}
-    io = _LoopState(st, ctl)
+    io = _LoopState(stage, ctl)
     out = {}
-    saved_noise = st.z_noise_nm
-    st.z_noise_nm = np.zeros(settle_ticks + 2)  # the maps are taken without the deflection noise
+    saved_noise = stage.z_noise_nm
+    stage.z_noise_nm = np.zeros(settle_ticks + 2)  # the maps are taken without the deflection noise
     try:
         for level, (pt, h_um) in points.items():
-            out[level] = _face_loop(st, io, pt, h_um, settle_ticks, level)
+            out[level] = _face_loop(stage, io, pt, h_um, settle_ticks, level)
     finally:
-        st.z_noise_nm = saved_noise
+        stage.z_noise_nm = saved_noise
     return out
 
 

@@ -198,19 +198,19 @@ def reach_nm(stage) -> float:
     return math.sqrt(R * R - (R - h) ** 2) if h < R else R
 
 
-def contact_margin_nm(m: mujoco.MjModel) -> float:
+def contact_margin_nm(model: mujoco.MjModel) -> float:
     """Largest contact margin of the model's geoms and pairs (nm).
 
     Parameters
     ----------
-    m : mujoco.MjModel
+    model : mujoco.MjModel
         The model (lengths in µm).
     """
     vals = [0.0]
-    if m.ngeom:
-        vals.append(float(np.max(m.geom_margin)))
-    if m.npair:
-        vals.append(float(np.max(m.pair_margin)))
+    if model.ngeom:
+        vals.append(float(np.max(model.geom_margin)))
+    if model.npair:
+        vals.append(float(np.max(model.pair_margin)))
     return max(vals) * 1e3
 
 

@@ -70,15 +70,15 @@ class LeverReplay:
         return len(self.u_v)
 
 
-def units_dt_s(st: Stage) -> float:
+def units_dt_s(stage: Stage) -> float:
     """Physics step of the stage (s).
 
     Parameters
     ----------
-    st : Stage
+    stage : Stage
         The stage (``fs_hz`` and ``substeps`` physics steps per tick).
     """
-    return 1.0 / (st.fs_hz * st.substeps)
+    return 1.0 / (stage.fs_hz * stage.substeps)
 
 
 def slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int, int, int]]:
@@ -101,7 +101,7 @@ def slice_plan(n_ticks: int, slices: int, overlap_ticks: int) -> list[tuple[int,
     return plan
 
 
-def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_s):
+def replay_scanner_states(stage: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_s):
     """Scanner displacement (µm) and velocity (µm/s) at every tick of the serial replay.
 
     The exact tick-to-tick map of the replay (``substeps`` physics steps, the first holding
@@ -110,7 +110,7 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
 
     Parameters
     ----------
-    st : Stage
+    stage : Stage
         The replay's stage (reset to ``start_xy_um``: its held voltage is the one before tick 0).
     u_v : array_like, shape (n, 2)
         Voltages held from tick k to k+1 (V).
@@ -123,12 +123,12 @@ def replay_scanner_states(st: Stage, u_v: np.ndarray, start_xy_um, start_vel_um_
         Displacement (µm) and velocity (µm/s) at every tick.
     """
     u = np.asarray(u_v, dtype=float)
-    phi, gam = scanner_step_map(st)
-    a_tick, m_prev, m_new = substep_map(phi, gam, st.substeps, st.blend_first_substep)
+    phi, gam = scanner_step_map(stage)
+    a_tick, m_prev, m_new = substep_map(phi, gam, stage.substeps, stage.blend_first_substep)
     b = np.hstack([m_prev, m_new])  # inputs [u_prev, u]
-    st.reset(np.asarray(start_xy_um, dtype=float))
-    u_prev = np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
-    sys_ = control.ss(a_tick, b, np.eye(4), np.zeros((4, 4)), dt=1.0 / st.fs_hz)
+    stage.reset(np.asarray(start_xy_um, dtype=float))
+    u_prev = np.vstack([stage.u_hold.reshape(1, 2), u[:-1]])
+    sys_ = control.ss(a_tick, b, np.eye(4), np.zeros((4, 4)), dt=1.0 / stage.fs_hz)
     x0 = np.concatenate([np.asarray(start_xy_um, dtype=float), np.asarray(start_vel_um_s, dtype=float) * 1e-3])
     y, _ = simulate(sys_, np.hstack([u_prev, u]), x0, block=16)  # 16: fastest lifting for 4 states
     return y[:, :2].copy(), y[:, 2:] * 1e3
