@@ -9,7 +9,7 @@ and the sensor reading (µm, two axes each) to the two drive voltages (V). It ca
   path) and can shape the scan with the closed loop it forms (:class:`StateSpaceController`);
 * any **Python object** with ``reset()`` and ``step(reference_um, sensor_um) -> voltage_v``
   (arrays of 2). The twin cannot see inside it, so the loop runs tick by tick through MuJoCo
-  (:class:`ObjectController`; ~24 µs per tick) and the run's summary says so. An optional
+  (:class:`ObjectController`, the slow path) and the run's summary says so. An optional
   ``reset_steady(position_um, u_hold_v)`` lets it start at rest away from the centre;
 
 The built-in PPF + integral design (paper Sec. V) is :class:`controllers.discrete.DiscreteController`;

@@ -73,6 +73,18 @@ def test_no_issue_numbers_or_session_dates_in_the_code():
     assert not hits, "\n".join(hits[:20])
 
 
+def test_no_measurement_logs_of_this_machine_in_the_code():
+    """Timings belong to the benchmarks that measure them, not to docstrings or comments."""
+    out = subprocess.run(
+        ["grep", "-rniE", r"this machine|[0-9]-core machine|[0-9] cores\)|on this project's", "--include=*.py"]
+        + ["twin", "controllers"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert not out.stdout, out.stdout[:2000]
+
+
 def test_no_session_dates_or_load_averages_in_the_guide():
     pages = sorted((ROOT / "docs" / "guide").glob("*.md")) + [ROOT / "README.md"]
     bad = []

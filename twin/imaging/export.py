@@ -73,8 +73,8 @@ class ExportConfig:
     nexus_gzip: int = param(
         0,
         "1",
-        "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB in "
-        "0.06 s uncompressed, 26 MB in 0.9 s at level 1 (twin.io.nexus)",
+        "gzip level of image.nxs's arrays, 0 = none: on the paper-size image 49 MB "
+        "uncompressed, 26 MB at level 1, written many times more slowly (twin.io.nexus)",
         "choice",
     )
 

@@ -16,8 +16,8 @@ pixels outside the samples' convex hull stay NaN. :meth:`RasterMap.stream` gives
 :class:`StreamImage` that updates only the pixels whose sample arrived (O(block) per refresh).
 
 Positions may be the planned set-points or *measured* sensor positions (anything with one
-x, y per sample). The nearest-sample search uses ``scipy.spatial.cKDTree``: a 512-curve
-spiral at 50 kHz (2.6 M samples) maps in about 0.4 s on the project's 2-core machine.
+x, y per sample). The nearest-sample search uses ``scipy.spatial.cKDTree``; the time to map
+a 512-curve spiral at 50 kHz (2.6 M samples) is measured by ``benchmarks/bench_mapping.py``.
 
 Array convention: ``image[i, j]`` is the pixel at ``x_um[j]``, ``y_um[i]`` with y ascending,
 so show it with ``imshow(image, origin="lower", extent=rmap.extent_um)``.

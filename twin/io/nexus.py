@@ -33,8 +33,8 @@ deflections. What NXafm has no field for (the controller's gains, the scanner's 
 kept in NXcollection groups, which NeXus leaves free.
 
 Arrays may be gzip-compressed (HDF5's built-in filter, readable everywhere; ``gzip`` level).
-Measured on the paper-size image (1.02 M samples): uncompressed 49 MB in 0.06 s, gzip 1 with
-shuffle 26 MB in 0.9 s, gzip 4 26 MB in 1.0 s; the default is none. The file is
+The paper-size image (1.02 M samples) takes 49 MB uncompressed and 26 MB at gzip 1 with
+shuffle (gzip 4 is no smaller), written many times more slowly; the default is none. The file is
 written atomically, straight into its temporary file (:func:`twin.io.atomic.atomic_file`).
 The definitions version targeted is :data:`NXAFM_VERSION`; ``tests/io/test_nexus.py``
 validates the files with pynxtools' own validator.

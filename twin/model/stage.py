@@ -284,7 +284,8 @@ class Stage:
             spec.option.timestep = tick_ms / cfg.physics.scanner_substeps
             spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
             # no tip in this scene: the 49 pillar geoms can touch nothing, but the collision
-            # pipeline still costs ~1.3 µs per RK4 step (same trajectory, bit for bit)
+            # pipeline would still run at every RK4 step; off, the trajectory is the same bit for
+            # bit (benchmarks/bench_step_cost.py times the scanner tier with and without it)
             spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
     def _configure_scanner_modes(self, spec: mujoco.MjSpec, half_mass_ug: float) -> None:

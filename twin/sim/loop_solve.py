@@ -33,11 +33,12 @@ paper-size scan); above the tolerances (:data:`REPLAY_TOL_NM`, :data:`VOLTAGE_TO
 scaled with the signal size) the solve is rejected with :class:`VerificationError`
 (a 1e-9 relative error in one entry of the map is caught, tests/sim/test_loop_solve.py).
 
-Cost on this 2-core machine, paper-size scan (1.02 M ticks): the solve ~0.3 s; the full
-replay ~7 µs per tick per core (RK4 = four forward passes of MuJoCo, the floor for any
-model here is ~1.3 µs per pass), i.e. ~4.5-6 s on 2 threads, against ~20 s for the
-Python tick loop. ``verify="sample"`` replays 8 segments of 0.1 s (1.6 % of the ticks)
-and keeps the solved positions: ~0.5-0.7 s in all, 1.7-2.7x the pure LTI loop.
+Cost: the solve is a lifted linear recursion, cheap next to any MuJoCo stepping; the full
+replay steps every tick in MuJoCo (RK4: four forward passes per tick), split over the
+threads, and is most of the cost of ``verify="full"``. ``verify="sample"`` replays 8
+segments of 0.1 s (1.6 % of the paper-size scan's ticks) and keeps the solved positions.
+The solve, both verifications, the Python tick loop and the pure LTI loop are timed on the
+paper-size scan by ``benchmarks/bench_fast_tier.py``.
 """
 
 from __future__ import annotations
@@ -72,8 +73,8 @@ VOLTAGE_TOL_V = 1e-9
 #: 1.8e-3, 8.2e-6, 1.2e-7, 2.7e-9 under charge drive; 2.4e-2 ... 2.0e-9 in 7 rounds under voltage)
 DRIVE_TOL_V = 1e-8
 DRIVE_MAX_ROUNDS = 60
-#: lifted block length for :func:`twin.model.lti.simulate` (1 M ticks of this 16-state loop: 0.07 s
-#: at 64, 0.10 s at 200, 0.17 s at 400)
+#: lifted block length for :func:`twin.model.lti.simulate` (of the lengths 64, 200 and 400 tried on
+#: this 16-state loop, the fastest; the result does not depend on it)
 BLOCK_TICKS = 64
 #: ticks per rollout call and segment (bounds the replay's memory to ~ segments x 20 MB)
 REPLAY_BLOCK_TICKS = 100_000

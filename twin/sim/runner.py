@@ -20,14 +20,13 @@ range) raises :class:`twin.core.errors.SimulationError` whose ``partial`` is the
 Two ways to run the same loop (``method``):
 
 ``"tick"``
-    The loop above in Python, one ``Stage.tick`` per controller tick (~24 µs per tick).
-    Either scene.
+    The loop above in Python, one ``Stage.tick`` per controller tick. Either scene.
 ``"linear"``
     The scanner scene only: the loop solved exactly through MuJoCo's own one-tick map and then
     replayed through the stage's model in C (:mod:`twin.sim.loop_solve`); the result carries
-    the replayed (MuJoCo) positions and the residuals of that check. Measured on the
-    paper-size scan (1.02 M ticks, 2 cores): 6 s instead of 21 s, the MuJoCo replay being
-    most of it (RK4 costs ~7 µs per tick per core); 0.6 s with ``verify="sample"``.
+    the replayed (MuJoCo) positions and the residuals of that check. The MuJoCo replay (RK4,
+    every tick) is most of its cost, a small part of it with ``verify="sample"`` (a sample of
+    segments replayed); ``benchmarks/bench_fast_tier.py`` times both against the tick loop.
     The stage object itself is only reset, not stepped (its data stays at the start); the
     controller ends in its state after the run, as with ``"tick"``.
 ``"auto"`` (default)

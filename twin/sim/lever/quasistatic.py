@@ -212,10 +212,9 @@ AUTO_SAFETY = 0.5
 #: default stage, tests/sim/test_lever_quasistatic.py bounds it)
 TABLE_EVALS_PER_POINT = 16
 #: wall cost of one table evaluation (a Python callback around mj_forward, serial) in physics
-#: steps of one mujoco.rollout thread: 2.6-4.1 measured on this project's 2-core machine in one
-#: run; the upper end, rounded up, so auto errs towards events. The windows of both passes run on
-#: ``threads`` threads, so the table counts ``threads`` times this (benchmarks/bench_fast_tier.py
-#: prints the measured ratio)
+#: steps of one mujoco.rollout thread, as auto's cost model counts it: set above the measured
+#: ratio (benchmarks/bench_fast_tier.py prints it), rounded up, so auto errs towards events. The
+#: windows of both passes run on ``threads`` threads, so the table counts ``threads`` times this
 TABLE_EVAL_COST_STEPS = 5
 
 

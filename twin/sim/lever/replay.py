@@ -106,7 +106,7 @@ def replay_scanner_states(stage: Stage, u_v: np.ndarray, start_xy_um, start_vel_
 
     The exact tick-to-tick map of the replay (``substeps`` physics steps, the first holding
     the mean of the previous and the new voltage, as :meth:`Stage.tick`), run as a lifted
-    linear recursion (:func:`twin.model.lti.simulate`): ~0.1 s for a million ticks.
+    linear recursion (:func:`twin.model.lti.simulate`), with no MuJoCo stepping.
 
     Parameters
     ----------
