@@ -53,7 +53,6 @@ import math
 import numpy as np
 
 from twin.core.errors import (
-    ConfigError,
     require,
     require_count,
     require_finite,
@@ -194,19 +193,19 @@ def _play_bank(u: np.ndarray, r: np.ndarray, z0: np.ndarray, weights: np.ndarray
     return result, z[:, -1].copy()
 
 
-def play(u, r, z0=0.0) -> np.ndarray:
+def play(u, threshold_v, z0=0.0) -> np.ndarray:
     """The play (backlash) operator on a sampled drive.
 
-    ``z_k = max(u_k - r, min(u_k + r, z_{k-1}))`` with ``z_{-1} = z0``; for ``r = 0`` the
-    identity. Computed by the exact blocked scan of clamps described in the module docstring
+    ``z_k = max(u_k - r, min(u_k + r, z_{k-1}))`` with ``r = threshold_v`` and ``z_{-1} = z0``;
+    for ``r = 0`` the identity. Computed by the exact blocked scan of clamps described in the module docstring
     (bit-for-bit the per-sample loop, with no Python loop over samples).
 
     Parameters
     ----------
     u : array_like
         Drive, one value per tick (V), 1-D and finite.
-    r : float
-        Threshold (half the backlash width, V), finite and >= 0.
+    threshold_v : float
+        Threshold r (half the backlash width, V), finite and >= 0.
     z0 : float
         Output before the first sample (V).
 
@@ -216,11 +215,11 @@ def play(u, r, z0=0.0) -> np.ndarray:
         The play output ``z`` (V), same length as ``u``.
     """
     u = _signal("play u", u)
-    r = require_range("play r", r, 0, None, "V")
+    threshold_v = require_range("play threshold_v", threshold_v, 0, None, "V")
     z0 = require_finite("play z0", z0, "V")
-    if u.size == 0 or r == 0:
+    if u.size == 0 or threshold_v == 0:
         return u.copy()
-    z, _ = _play_bank(u, np.array([r]), np.array([z0]))
+    z, _ = _play_bank(u, np.array([threshold_v]), np.array([z0]))
     return z[0]
 
 
@@ -258,13 +257,12 @@ class PrandtlIshlinskii:
         require(w.size == r.size, f"PI weights must have {r.size} values (one per threshold), got {w.size}")
         require_range("PI weights[0] (the linear part)", w[0], 0, None, low_open=True)
         sums = np.cumsum(w)
-        bad = np.flatnonzero(sums <= 0)
-        if bad.size:
-            j = int(bad[0])
-            raise ConfigError(
-                f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
-                f"got {sums[j]} at j = {j} (weights {w.tolist()})"
-            )
+        j = int(np.argmax(sums <= 0))  # the first partial sum <= 0 (0 when there is none)
+        require(
+            not np.any(sums <= 0),
+            f"PI weights: every partial sum w_0 + ... + w_j must be > 0 (invertibility), "
+            f"got {sums[j]} at j = {j} (weights {w.tolist()})",
+        )
         self._r, self._w = r, w
         self._r.setflags(write=False)
         self._w.setflags(write=False)
@@ -628,8 +626,8 @@ class Creep:
             The law's output (volts-equivalent per volt of step).
         """
         t = np.asarray(t_s, dtype=np.float64)
-        if not np.all(t > 0):
-            raise ConfigError(f"creep log_law t_s must be > 0 s, got a minimum of {np.min(t)} s")
+        lowest = np.min(t) if t.size else np.inf
+        require(bool(np.all(t > 0)), f"creep log_law t_s must be > 0 s, got a minimum of {lowest} s")
         return 1.0 + self._gamma * np.log10(t / self._t0)
 
     def step_response(self, t_s) -> np.ndarray:

@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from twin.core.lazy import lazy_import
-from twin.core.errors import ConfigError, SimulationError
+from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
@@ -122,7 +122,7 @@ class _LoopState:
         return (self.st.head_z_um + X[..., 2]) - (face_um + X[..., 0])
 
 
-def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
+def face_loops(stage, ctl, settle_ticks: int = 600) -> dict:
     """The :class:`FaceLoop` of the floor and of a pillar top, from MuJoCo's tick and the controller.
 
     The tip is set down far from any edge, the loop run ``settle_ticks`` to its rest, and the
@@ -130,25 +130,25 @@ def face_loops(st, ctl, settle_ticks: int = 600) -> dict:
 
     Parameters
     ----------
-    st : Stage
+    stage : Stage
         A z-axis, stage with the lever with a sample of square pillars and the z loop set.
     ctl : object
         Its linear z controller.
     settle_ticks : int
         Ticks run to the rest (30 ms: > 40 time constants of a 1 kHz loop).
     """
-    g = st.require_pillars("the event-driven constant-force pass")
+    g = stage.require_pillars("the event-driven constant-force pass")
     top, floor = g.rest_points_um()
     points = {TOP: (top, g.height_nm * 1e-3), FLOOR: (floor, 0.0)}
-    io = _LoopState(st, ctl)
+    io = _LoopState(stage, ctl)
     out = {}
-    saved_noise = st.z_noise_nm
-    st.z_noise_nm = np.zeros(settle_ticks + 2)  # the maps are taken without the deflection noise
+    saved_noise = stage.z_noise_nm
+    stage.z_noise_nm = np.zeros(settle_ticks + 2)  # the maps are taken without the deflection noise
     try:
         for level, (pt, h_um) in points.items():
-            out[level] = _face_loop(st, io, pt, h_um, settle_ticks, level)
+            out[level] = _face_loop(stage, io, pt, h_um, settle_ticks, level)
     finally:
-        st.z_noise_nm = saved_noise
+        stage.z_noise_nm = saved_noise
     return out
 
 
@@ -209,8 +209,7 @@ def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> s
     ConfigError
         ``"events"`` where it does not apply (the message says why).
     """
-    if stepping not in CF_STEPPINGS:
-        raise ConfigError(f"the constant-force stepping must be one of {', '.join(CF_STEPPINGS)}, got {stepping!r}")
+    require_choice("the constant-force stepping", stepping, CF_STEPPINGS)
     why = []
     if stage.pillars is None:
         why.append(f"sample {stage.sample.name!r} has no square pillars")
@@ -282,8 +281,10 @@ def constant_force_pass(
         ``complete = False``).
     """
     u = np.asarray(u_v, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 2 or len(u) < 2 or not np.all(np.isfinite(u)):
-        raise ConfigError(f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}")
+    require(
+        u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
+        f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
+    )
     probe = reduced_contact_stage(config, None, z_axis=True)
     xy, vel = replay_scanner_states(probe, u, start_xy_um, start_vel_um_s)
     reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM

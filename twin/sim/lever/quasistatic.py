@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.core.errors import ConfigError, SimulationError, require_finite_positive
+from twin.core.errors import ConfigError, SimulationError, require, require_finite_positive
 from twin.sim.lever.events import SETTLE_NM, contact_margin_nm, event_lever_pass, reach_nm
 from twin.sim.lever.replay import LeverReplay
 
@@ -136,8 +136,10 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     """
     from scipy.optimize import brentq
 
-    if not (isinstance(points, (int, np.integer)) and 10 <= points <= 100_000):
-        raise ConfigError(f"points must be an integer in [10, 100000], got {points!r}")
+    require(
+        isinstance(points, (int, np.integer)) and 10 <= points <= 100_000,
+        f"points must be an integer in [10, 100000], got {points!r}",
+    )
     g = stage.require_pillars("the quasi-static lever pass")
     m = stage.model
     if not len(g.centres_um()):
@@ -210,10 +212,9 @@ AUTO_SAFETY = 0.5
 #: default stage, tests/sim/test_lever_quasistatic.py bounds it)
 TABLE_EVALS_PER_POINT = 16
 #: wall cost of one table evaluation (a Python callback around mj_forward, serial) in physics
-#: steps of one mujoco.rollout thread: 2.6-4.1 measured on this project's 2-core machine in one
-#: run; the upper end, rounded up, so auto errs towards events. The windows of both passes run on
-#: ``threads`` threads, so the table counts ``threads`` times this (benchmarks/bench_fast_tier.py
-#: prints the measured ratio)
+#: steps of one mujoco.rollout thread, as auto's cost model counts it: set above the measured
+#: ratio (benchmarks/bench_fast_tier.py prints it), rounded up, so auto errs towards events. The
+#: windows of both passes run on ``threads`` threads, so the table counts ``threads`` times this
 TABLE_EVAL_COST_STEPS = 5
 
 
@@ -422,8 +423,7 @@ def quasi_static_pass(
     check_tolerance_nm("rms_tol_nm", rms_tol_nm)
     check_tolerance_nm("max_tol_nm", max_tol_nm)
     for name, v, lo in (("verify_every", verify_every, 1), ("verify_fastest", verify_fastest, 0)):
-        if not (isinstance(v, (int, np.integer)) and v >= lo):
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+        require(isinstance(v, (int, np.integer)) and v >= lo, f"{name} must be an integer >= {lo}, got {v!r}")
     stage, vel_um_s = replay.stage, replay.vel_um_s
     d_tab, q_tab = equilibrium_table(stage, table_points)
     ns = stage.substeps
