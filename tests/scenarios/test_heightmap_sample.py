@@ -153,6 +153,8 @@ def _write_gsf(path: Path, z_m: np.ndarray, size_m: float) -> Path:
     return path
 
 
+@pytest.mark.slow  # 3 imaging runs of a height map, stepped densely (~20 s); the estimator's logic is
+# tested in the default suite on images (tests/imaging/test_image_metrics.py::test_a_line_grating_reports_its_own_period)
 def test_a_users_line_grating_reports_its_period_or_says_why_not(tmp_path):
     """45 nm lines of 2.5 µm period as a .gsf: over a 12 µm field (4.8 periods) the period within 2 %;
     over 6 µm (2.4 periods) null with the reason; declared a two-level 1-D grating, its period and its
