@@ -338,6 +338,23 @@ def test_scenario_ctrl_c_keeps_recording_valid(tmp_path):
     assert entity_rows(tmp_path / "recording.rrd")["probe/deflection"] == 5000
 
 
+def test_a_stop_inside_an_import_is_a_stop(tmp_path):
+    """A stop that lands in a compiled module's import surfaces as ImportError("initialization
+    failed") caused by the KeyboardInterrupt: still exit 130 with flagged outputs, not exit 1."""
+    import json
+
+    from twin.app.scenario import Scenario
+
+    with pytest.raises(SystemExit) as e:
+        with Scenario("rectest", "test").start(["--out", str(tmp_path / "run")]):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as stop:
+                raise ImportError("initialization failed") from stop
+    assert e.value.code == 130
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["complete"] is False
+
+
 def test_a_stop_before_anything_is_logged_still_leaves_a_readable_recording(tmp_path):
     """However early a run is stopped (here before it touched its recorder), recording.rrd holds
     the run's settings and the default layout; a refused run (bad input) records nothing."""

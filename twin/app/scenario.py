@@ -154,6 +154,25 @@ class _OneLineErrorParser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def caused_by_a_stop(exc: BaseException | None) -> bool:
+    """Whether ``exc`` came from a stop (Ctrl-C, or SIGTERM / SIGHUP raised as KeyboardInterrupt) met
+    while another exception was made: a stop that lands in a compiled module's import comes back as
+    ``ImportError: initialization failed`` whose cause is the KeyboardInterrupt.
+
+    Parameters
+    ----------
+    exc : BaseException or None
+        The exception a run ended with.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 class Scenario:
     """Argument parser and run context shared by all scenario scripts.
 
@@ -730,7 +749,7 @@ class Run:
         if issubclass(exc_type, SimulationError):
             self._close_partial(str(exc))
             self._fail(3, f"{exc} (partial outputs kept in {self.out}/)")
-        if issubclass(exc_type, KeyboardInterrupt):
+        if issubclass(exc_type, KeyboardInterrupt) or caused_by_a_stop(exc):
             self._close_partial("interrupted")
             self._fail(130, f"interrupted; outputs so far are in {self.out}/ (complete: false)")
         # An unexpected bug: keep the partial summary, show the traceback (it is our fault).
