@@ -91,7 +91,7 @@ def test_scenario_quick(tmp_path):
             "--methods",
             "cav,lissajous,raster",
             "--cav-freqs-hz",
-            "5,180",
+            "180",
             "--out",
             str(out),
             "--no-progress",
@@ -104,7 +104,7 @@ def test_scenario_quick(tmp_path):
     d = json.loads((out / "summary.json").read_text())
     assert d["complete"] is True and d["square_lines"] == 45
     rows = d["rows"]
-    assert len(rows) == 2 * (3 + 2)  # ppf+i for 3 methods, imc for cav and lissajous, at 2 frame times
+    assert len(rows) == 3 + 2  # ppf+i for 3 methods, imc for cav and lissajous (the slow frame: the next test)
     for row in rows:
         assert set(ROW_KEYS) <= set(row) and row["status"] == "ok", row
     assert {(r["method"], r["controller"]) for r in rows} >= {("cav", "imc"), ("lissajous", "imc")}
