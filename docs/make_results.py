@@ -23,7 +23,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from importlib import metadata
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -49,7 +48,6 @@ SCENARIOS = {
 }
 #: benchmark results (benchmarks/run_all.py --only ...)
 BENCHMARKS = ["step_cost", "mapping", "full_tier", "constant_force", "fast_tier", "scaling", "memory", "piezo", "wait"]
-VERSIONED = ("afm-twin", "mujoco", "rerun-sdk", "numpy", "scipy", "control", "matplotlib", "scikit-image")
 
 
 def run_scenario(name: str) -> None:
@@ -74,32 +72,21 @@ def run_benchmarks(names: list[str]) -> None:
                 shutil.copyfile(f, RESULTS / f"bench_{name}.json")
 
 
-def cpu_name() -> str:
-    """The CPU's model name (Linux), else the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def write_machine() -> None:
-    """``docs/results/machine.json``: the date, the machine and the versions of this measurement."""
-    versions = {}
-    for package in VERSIONED:
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            pass
+    """``docs/results/machine.json``: the date, the machine and the versions of this measurement
+    (the CPU as the benchmarks name it, ``_common.cpu_model``; the versions a run's summary records,
+    :func:`twin.core.versions.run_versions`)."""
+    from twin.core.versions import run_versions
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # not a package: the benchmarks import it the same way
+    from _common import cpu_model
+
     machine = {
         "date": _dt.date.today().isoformat(),
         "cpus": os.cpu_count(),
-        "cpu": cpu_name(),
+        "cpu": cpu_model(),
         "platform": platform.platform(terse=True),
-        "python": platform.python_version(),
-        "versions": versions,
+        "versions": run_versions(),
     }
     (RESULTS / "machine.json").write_text(json.dumps(machine, indent=2) + "\n")
 

@@ -843,7 +843,7 @@ def header() -> str:
         lines += [
             "",
             f"Measured on {m.get('date', '?')}: {m.get('cpus', '?')} CPUs ({m.get('cpu', '?')}), "
-            f"{m.get('platform', '?')}, Python {m.get('python', '?')}; "
+            f"{m.get('platform', '?')}; "
             + ", ".join(f"{k} {v}" for k, v in m.get("versions", {}).items())
             + ". Times are this machine's and drift by up to ~2x within an hour: compare the ratios "
             "measured in one run, not absolute times across runs.",
