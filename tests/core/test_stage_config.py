@@ -9,6 +9,8 @@ from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
 from twin.model.stage import Stage
 
+from conftest import run_script
+
 
 @pytest.mark.parametrize(
     "override, fragment",
@@ -101,8 +103,6 @@ def test_a_misspelt_parameter_gets_the_closest_valid_name():
 
 def test_a_misspelt_name_says_where_it_came_from(tmp_path):
     """--config FILE, line N or --set, after the closest valid name; a bad value too."""
-    import subprocess
-    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
@@ -110,20 +110,7 @@ def test_a_misspelt_name_says_where_it_came_from(tmp_path):
     toml.write_text("# my stage\n[scanner.x]\nzeta = 0.005\nfn_hz = 600.0\n")
 
     def err(*args):
-        r = subprocess.run(
-            [
-                sys.executable,
-                str(root / "scenarios" / "frf.py"),
-                "--quick",
-                "--no-record",
-                "--out",
-                str(tmp_path / "o"),
-                *args,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        r = run_script(root / "scenarios" / "frf.py", "--quick", "--no-record", "--out", tmp_path / "o", *args)
         assert r.returncode == 2
         return r.stderr.strip().splitlines()[-1]
 
@@ -149,30 +136,22 @@ def test_toml_key_lines_follow_tables_and_inline_tables(tmp_path):
 
 def test_a_config_run_records_the_values_used(tmp_path):
     import json
-    import subprocess
-    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     toml = tmp_path / "stage.toml"
     toml.write_text("[scanner.x]\nf_n_hz = 600.0\n")
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(root / "scenarios" / "frf.py"),
-            "--quick",
-            "--no-record",
-            "--no-progress",
-            "--config",
-            str(toml),
-            "--set",
-            "scanner.y.zeta=0.009",
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    r = run_script(
+        root / "scenarios" / "frf.py",
+        "--quick",
+        "--no-record",
+        "--no-progress",
+        "--config",
+        toml,
+        "--set",
+        "scanner.y.zeta=0.009",
+        "--out",
+        tmp_path / "o",
     )
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "o" / "summary.json").read_text())

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from conftest import run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "calibrate.py"
@@ -18,7 +19,7 @@ from make_stage_record import LAB_STAGE  # noqa: E402  the example's true values
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=600)
+    return run_script(SCRIPT, *args)
 
 
 @pytest.fixture(scope="module")
@@ -54,23 +55,17 @@ def test_example_record_is_calibrated(example_run):
 
 def test_calibrated_toml_runs_a_scenario(example_run, tmp_path):
     out, _ = example_run
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scenarios" / "identify.py"),
-            "--quick",
-            "--no-record",
-            "--no-progress",
-            "--config",
-            str(out / "calibrated.toml"),
-            "--set",
-            "ident.band_hi_hz=2000",
-            "--out",
-            str(tmp_path / "id"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    r = run_script(
+        ROOT / "scenarios" / "identify.py",
+        "--quick",
+        "--no-record",
+        "--no-progress",
+        "--config",
+        out / "calibrated.toml",
+        "--set",
+        "ident.band_hi_hz=2000",
+        "--out",
+        tmp_path / "id",
     )
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "id" / "summary.json").read_text())

@@ -4,24 +4,18 @@ the scenario that compares it with constant height; both tiers agree."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import run_script
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _scenario(name, out, *args):
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "scenarios" / f"{name}.py"), "--quick", "--no-progress", "--out", str(out), *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=900,
-    )
+    p = run_script(ROOT / "scenarios" / f"{name}.py", "--quick", "--no-progress", "--out", out, *args, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())
 
@@ -69,43 +63,31 @@ def test_constant_force_exports_and_recording(cf_run):
 
 
 def test_constant_force_needs_its_flag_for_a_z_controller(tmp_path):
-    p = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scenarios" / "imaging.py"),
-            "--quick",
-            "--no-record",
-            "--out",
-            str(tmp_path / "x"),
-            "--z-controller",
-            "examples/z_controller.py:make",
-        ],
-        capture_output=True,
-        text=True,
+    p = run_script(
+        ROOT / "scenarios" / "imaging.py",
+        "--quick",
+        "--no-record",
+        "--out",
+        tmp_path / "x",
+        "--z-controller",
+        "examples/z_controller.py:make",
         cwd=ROOT,
-        timeout=300,
     )
     assert p.returncode != 0 and "--feedback constant-force" in p.stderr
 
 
 def test_refused_bandwidth_stops_before_any_scan(tmp_path):
-    p = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scenarios" / "imaging.py"),
-            "--quick",
-            "--no-record",
-            "--out",
-            str(tmp_path / "x"),
-            "--feedback",
-            "constant-force",
-            "--set",
-            "z.bandwidth_hz=9000",
-        ],
-        capture_output=True,
-        text=True,
+    p = run_script(
+        ROOT / "scenarios" / "imaging.py",
+        "--quick",
+        "--no-record",
+        "--out",
+        tmp_path / "x",
+        "--feedback",
+        "constant-force",
+        "--set",
+        "z.bandwidth_hz=9000",
         cwd=ROOT,
-        timeout=300,
     )
     assert p.returncode != 0 and "z.bandwidth_hz = 9000 Hz breaks" in p.stderr
     assert not (tmp_path / "x" / "image.gwy").exists()
@@ -160,24 +142,18 @@ def test_failing_z_controller_leaves_flagged_partial_outputs(tmp_path):
         "def make(cfg, z, fs):\n    return Bad()\n"
     )
     out = tmp_path / "run"
-    p = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scenarios" / "imaging.py"),
-            "--quick",
-            "--no-record",
-            "--no-progress",
-            "--out",
-            str(out),
-            "--feedback",
-            "constant-force",
-            "--z-controller",
-            f"{zc}:make",
-        ],
-        capture_output=True,
-        text=True,
+    p = run_script(
+        ROOT / "scenarios" / "imaging.py",
+        "--quick",
+        "--no-record",
+        "--no-progress",
+        "--out",
+        out,
+        "--feedback",
+        "constant-force",
+        "--z-controller",
+        f"{zc}:make",
         cwd=ROOT,
-        timeout=600,
     )
     assert p.returncode == 3, p.stderr[-2000:]
     assert "non-finite voltage" in p.stderr

@@ -3,38 +3,32 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from conftest import run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_contact(out, freqs_hz):
     """The scenario with two restitutions, one adhesion, two wall angles, at the given CAV speeds."""
-    p = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scenarios" / "contact.py"),
-            "--no-progress",
-            "--no-record",
-            "--out",
-            str(out),
-            "--restitutions",
-            "0,0.5",
-            "--surface-energies",
-            "0.03",
-            "--wall-angles",
-            "90,45",
-            "--freqs-hz",
-            freqs_hz,
-        ],
-        capture_output=True,
-        text=True,
+    p = run_script(
+        ROOT / "scenarios" / "contact.py",
+        "--no-progress",
+        "--no-record",
+        "--out",
+        out,
+        "--restitutions",
+        "0,0.5",
+        "--surface-energies",
+        "0.03",
+        "--wall-angles",
+        "90,45",
+        "--freqs-hz",
+        freqs_hz,
         cwd=ROOT,
-        timeout=900,
     )
     assert p.returncode == 0, p.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import the_error_line
+from conftest import run_script, the_error_line
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "frf.py"
 
 
 def _run(*args, cwd=None):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return run_script(SCRIPT, *args, cwd=cwd)
 
 
 def test_frf_quick_writes_summary_figure_recording(tmp_path):

@@ -4,8 +4,6 @@ twin's own image.gwy read back as a sample, a map too small for the scan refused
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,17 +11,14 @@ import pytest
 
 from twin.model.grating import TGQ1Grating
 
+from conftest import run_script
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "imaging.py"
 
 
 def _run(*args):
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--no-record", "--no-progress", *args],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    return run_script(SCRIPT, "--quick", "--no-record", "--no-progress", *args)
 
 
 @pytest.fixture(scope="module")

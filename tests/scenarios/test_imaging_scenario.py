@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import the_error_line
+from conftest import run_script, the_error_line
 
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
 
@@ -22,7 +22,7 @@ SCRIPT = ROOT / "scenarios" / "imaging.py"
 
 
 def _run(*args, timeout=600):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout)
+    return run_script(SCRIPT, *args)
 
 
 @pytest.fixture(scope="module")

@@ -4,13 +4,11 @@ charge drive, the compensation and the drift, against the sources' numbers."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import the_error_line
+from conftest import run_script, the_error_line
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "piezo.py"
@@ -19,12 +17,7 @@ SCRIPT = ROOT / "scenarios" / "piezo.py"
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory):
     out = tmp_path_factory.mktemp("piezo")
-    r = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--curves", "16", "--no-record", "--no-progress", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    r = run_script(SCRIPT, "--quick", "--curves", "16", "--no-record", "--no-progress", "--out", out)
     assert r.returncode == 0, r.stderr[-3000:]
     assert (out / "loops.png").stat().st_size > 10_000
     return json.loads((out / "summary.json").read_text())
@@ -88,10 +81,5 @@ def test_drift_row_and_key(summary):
     ],
 )
 def test_bad_input_is_refused_before_anything_runs(tmp_path, args, fragment):
-    r = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--no-record", "--out", str(tmp_path / "o"), *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = run_script(SCRIPT, "--quick", "--no-record", "--out", tmp_path / "o", *args)
     assert r.returncode == 2 and fragment in the_error_line(r.stderr), r.stderr

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,7 @@ from twin.core.parameters import StageConfig
 from twin.imaging.comparison import METHODS, ROW_KEYS, BenchConfig, matched_scan, run_method
 from twin.imaging.stages import plan_trajectory
 
-from conftest import the_error_line
+from conftest import run_script, the_error_line
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scenarios" / "scan_methods.py"
@@ -83,22 +81,8 @@ def test_internal_model_cav_target_on_the_mujoco_twin():
 
 def test_scenario_quick(tmp_path):
     out = tmp_path / "q"
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(SCRIPT),
-            "--quick",
-            "--methods",
-            "cav,lissajous,raster",
-            "--cav-freqs-hz",
-            "180",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    r = run_script(
+        SCRIPT, "--quick", "--methods", "cav,lissajous,raster", "--cav-freqs-hz", "180", "--out", out, "--no-progress"
     )
     assert r.returncode == 0, r.stderr
     d = json.loads((out / "summary.json").read_text())
@@ -131,12 +115,7 @@ def test_scenario_quick(tmp_path):
     ],
 )
 def test_bad_input(tmp_path, args, fragment):
-    r = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "bad"), *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = run_script(SCRIPT, "--quick", "--out", tmp_path / "bad", *args)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert fragment in the_error_line(r.stderr), r.stderr
 

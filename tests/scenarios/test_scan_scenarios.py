@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import the_error_line
+from conftest import run_script, the_error_line
 
 ROOT = Path(__file__).resolve().parents[2]
 SVR = ROOT / "scenarios" / "spiral_vs_raster.py"
@@ -18,7 +16,7 @@ MAPPING = ROOT / "scenarios" / "mapping.py"
 
 
 def _run(script, *args, cwd=None):
-    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+    return run_script(script, *args, cwd=cwd)
 
 
 def test_spiral_vs_raster_quick(tmp_path):
