@@ -345,9 +345,11 @@ def _outputs(run, result: ScanResult, export) -> None:
     files = export_files(export.selected)
     if "nexus" in export.selected:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
-    # the planned image alone is drawn here once the files are written: the two processes' shares
-    # are about equal so (the child's figure takes about as long as the exports and the recording)
-    with FigureProcess(figure_jobs(result), run.out, fork=bool(files) or run.recorder.enabled, in_parent=1) as figures:
+    run.load("matplotlib.pyplot", "matplotlib")  # imported once, here: the figures' child shares it
+    # the planned image alone is drawn here once the files are written (or at once, when there are
+    # none): the two processes' shares are about equal so (the child's figure takes about as long
+    # as the exports and the recording, or as the planned image alone)
+    with FigureProcess(figure_jobs(result), run.out, in_parent=1) as figures:
         figures.start()
         with synced_in_background():  # each file's wait for the disk in a thread, while the run is recorded
             if files:

@@ -95,15 +95,16 @@ class Drift:
             config.sensor.seed,
         )
 
-    def _walk(self, t_s: np.ndarray) -> np.ndarray:
-        """The random walk at ``t_s`` (n, 3) in nm: x, y and z (z scaled by ``z_ratio``)."""
+    def _walk(self, t_s: np.ndarray, columns: int = 3) -> np.ndarray:
+        """The random walk at ``t_s`` (n, ``columns``) in nm: x, y and z (z scaled by ``z_ratio``),
+        the first ``columns`` of them."""
         need = int(math.ceil(float(np.max(t_s, initial=0.0)) / WALK_KNOT_S)) + 2
         while len(self._knots) < need:
             k = (len(self._knots) - 1) // _CHUNK
             steps = np.random.default_rng([self.seed, _STREAM, k]).normal(0.0, self.walk_step_nm, (_CHUNK, 3))
             self._knots = np.vstack([self._knots, self._knots[-1] + np.cumsum(steps, axis=0)])
         grid = np.arange(len(self._knots)) * WALK_KNOT_S
-        return np.column_stack([np.interp(t_s, grid, self._knots[:, i]) for i in range(3)])
+        return np.column_stack([np.interp(t_s, grid, self._knots[:, i]) for i in range(columns)])
 
     def total_nm(self, t_s) -> np.ndarray:
         """The whole drift: (n, 3) nm, lateral x, y and vertical z.
@@ -120,6 +121,18 @@ class Drift:
         z = self.z_ratio * (self.rate_nm_per_s * t + w[:, 2])
         return np.column_stack([lateral, z])
 
+    def lateral_nm(self, t_s) -> np.ndarray:
+        """The lateral drift alone: (n, 2) nm, x and y (the first two columns of :meth:`total_nm`,
+        without computing z).
+
+        Parameters
+        ----------
+        t_s : array_like
+            Times since t = 0 (s).
+        """
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        return self.rate_nm_per_s * t[:, None] * self.direction + self._walk(t, 2)
+
     def sensed_um(self, t_s) -> np.ndarray:
         """The tube's own drift (inside the sensed path): (n, 2) µm.
 
@@ -128,7 +141,7 @@ class Drift:
         t_s : array_like
             Times since t = 0 (s).
         """
-        return self.sensed_fraction * self.total_nm(t_s)[:, :2] * 1e-3
+        return self.sensed_fraction * self.lateral_nm(t_s) * 1e-3
 
     def unsensed_nm(self, t_s) -> np.ndarray:
         """The drift the sensors do not see: (n, 3) nm (lateral x, y; z).

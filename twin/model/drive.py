@@ -183,16 +183,18 @@ class DriveChain:
         """
         if self.identity:
             return u_v
-        u = np.asarray(u_v, dtype=np.float64)
-        out = np.empty_like(u)
-        for axis in range(u.shape[1]):
+        by_axis = np.ascontiguousarray(np.asarray(u_v, dtype=np.float64).T)  # one contiguous row per axis
+        out = np.empty_like(by_axis)
+        for axis, u in enumerate(by_axis):
             state, y0 = self._rest(u0_v[axis])
-            h = (self.hysteresis.apply(u[:, axis], state)[0] if self.hysteresis is not None else u[:, axis]) - y0
+            h = self.hysteresis.apply(u, state)[0] if self.hysteresis is not None else u.copy()
+            h -= y0
             if self.creep is not None:
                 h = self.creep.apply(h, self.dt_s)[0]
-            out[:, axis] = u0_v[axis] + h
+            np.add(h, u0_v[axis], out=out[axis])
+        out = np.ascontiguousarray(out.T)
         if self.drift is not None:
-            out += self._drift_run_v(len(u))
+            out += self._drift_run_v(len(out))
         return out
 
     def stepper(self, u0_v) -> "DriveStepper":

@@ -49,6 +49,7 @@ every input.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -533,6 +534,21 @@ def _branch(u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- creep --------------------------------------------------------------------------------------
+#: lifted block length of :meth:`Creep.apply` (of 32, 64, 128 and 256 ticks tried on a 1 M-tick
+#: drive, the fastest; the result does not depend on it)
+CREEP_BLOCK_TICKS = 64
+
+
+@dataclass(frozen=True)
+class _StateSpace:
+    """A discrete system's matrices, as :func:`twin.model.lti.simulate` reads them."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+
+
 class Creep:
     """Logarithmic creep as a linear operator: a bank of first-order elements.
 
@@ -689,11 +705,12 @@ class Creep:
     def apply(self, u, dt_s, state=None) -> tuple[np.ndarray, np.ndarray]:
         """Run the drive ``u`` (held over each tick) through the creep operator.
 
-        Each element is filtered exactly (ZOH) by :func:`scipy.signal.lfilter`; the output at
-        tick ``k`` depends on the drive up to ``k`` through the feedthrough and up to ``k-1``
-        through the elements. A unit step sampled at ``dt`` gives exactly
-        :meth:`step_response` at ``k dt``. Block-wise calls passing the state on give the
-        one-call result (to rounding).
+        The bank's exact (ZOH) state space (:meth:`state_space`) is simulated by
+        :func:`twin.model.lti.simulate` (lifted blocks: a few matrix products over the run instead
+        of a recursion per sample); the output at tick ``k`` depends on the drive up to ``k``
+        through the feedthrough and up to ``k-1`` through the elements. A unit step sampled at
+        ``dt`` gives :meth:`step_response` at ``k dt`` (to rounding). Block-wise calls passing the
+        state on give the one-call result (to rounding).
 
         Parameters
         ----------
@@ -712,17 +729,12 @@ class Creep:
         state : numpy.ndarray
             The elements' outputs at the tick after the last one (V).
         """
-        from scipy.signal import lfilter  # scipy.signal takes ~1 s to import: only when creep runs
+        from twin.model.lti import simulate
 
         u = _signal("creep u", u)
-        a, b = self._discrete(dt_s)
+        A, B, C, D = self.state_space(dt_s)
         x0 = self.zero_state() if state is None else require_vector("creep state", state, size=self._tau.size)
         if u.size == 0:
             return u.copy(), x0.copy()
-        y = u.copy()
-        out = np.empty_like(x0)
-        for k in range(self._tau.size):  # one C-level filter per element (K ~ 10), never per sample
-            x, zf = lfilter([0.0, b[k]], [1.0, -a[k]], u, zi=[x0[k]])
-            y += self._g[k] * x
-            out[k] = zf[0]
-        return y, out
+        y, out = simulate(_StateSpace(A, B, C, D), u[:, None], x0, block=CREEP_BLOCK_TICKS)
+        return y[:, 0], out

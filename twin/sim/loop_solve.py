@@ -469,34 +469,54 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     ``d`` (``d = 0`` first), ``d`` recomputed from the solved ``u``, and so on until ``d`` changes by
     less than :data:`DRIVE_TOL_V` per V of peak voltage. The chain's slope differs from 1 by the
     hysteresis' few % and the creep's ~5 %, so each round shrinks the change ~20x (charge drive)
-    to ~5x (voltage drive). Returns the outputs (their u = the drive u + d), the drive the solve
-    used, the chain of the solved voltages (``u + d`` of the last round; None when the loop
-    diverged) and the number of solves.
+    to ~5x (voltage drive).
+
+    The rounds need the controller's voltages ``u`` only: the loop is linear, so ``u`` is that of
+    the command alone plus that of ``d`` alone, each solved for its two outputs (a fraction of the
+    whole loop's cost). Once ``d`` has converged, the whole loop is solved once, with it. Returns
+    the outputs (their u = the drive u + d), the drive the solve used, the chain of the solved
+    voltages (``u + d`` of the last round; None when the loop diverged) and the number of rounds.
     """
-    sys_ = closed_loop_system(tick_map, stage.config, controller, noise=noise, drive=True)
-    d = np.zeros((len(inputs), 2))
-    change = math.inf
-    for rounds in range(1, DRIVE_MAX_ROUNDS + 1):
+    full = closed_loop_system(tick_map, stage.config, controller, noise=noise, drive=True).sys
+    n_cmd = full.ninputs - 2  # the inputs before d: the command (and the sensor noise)
+
+    def u_of(system_inputs: slice, u_in: np.ndarray, x_start) -> np.ndarray:  # the u + d outputs alone
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (full.A, full.B, full.C, full.D))
+        part = control.ss(A, B[:, system_inputs], C[6:8], D[6:8, system_inputs], dt=full.dt)
         with np.errstate(over="ignore", invalid="ignore"):
-            Y, _ = simulate(sys_.sys, np.hstack([inputs, d]), x0, block=block)
-        drive = Y[:, 6:8].copy()
-        u = drive - d
-        if not np.isfinite(u).all():
-            Y[:, 6:8] = u
-            return Y, drive, None, rounds  # diverged: the caller reports where
+            return simulate(part, u_in, x_start, block=block)[0]
+
+    u_command = u_of(slice(0, n_cmd), inputs, x0)
+    d = np.zeros((len(inputs), 2))
+    u, change = u_command, math.inf
+    for rounds in range(1, DRIVE_MAX_ROUNDS + 1):
+        if rounds > 1:
+            u = u_command + u_of(slice(n_cmd, None), d, None) - d
+        if not np.isfinite(u).all():  # diverged: the caller reports where, from the outputs
+            return (*_solved_outputs(full, inputs, d, x0, block), None, rounds)
         d_new = stage.drive.apply(u, u_hold) - u
         change = float(np.max(np.abs(d_new - d)))
         tol = DRIVE_TOL_V * max(1.0, float(np.max(np.abs(u))))
+        if change <= tol:  # the whole loop, with the d this round's u was solved with
+            Y, drive = _solved_outputs(full, inputs, d, x0, block)
+            return Y, drive, drive - d + d_new, rounds
         d = d_new
-        if change <= tol:
-            Y[:, 6:8] = u
-            return Y, drive, u + d, rounds
     raise SimulationError(
         f"the loop with the drive chain's hysteresis and creep did not converge in "
-        f"{DRIVE_MAX_ROUNDS} solves (last change {change:.3g} V); run it tick by tick "
+        f"{DRIVE_MAX_ROUNDS} rounds (last change {change:.3g} V); run it tick by tick "
         f"(imaging.tier = full, or Runner(method='tick'))",
         0.0,
     )
+
+
+def _solved_outputs(full, inputs: np.ndarray, d: np.ndarray, x0, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """The whole loop solved with the command and the drive input ``d``: its outputs, the u
+    columns the controller's voltages, and the drive ``u + d`` at the plant."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        Y, _ = simulate(full, np.hstack([inputs, d]), x0, block=block)
+    drive = Y[:, 6:8].copy()
+    Y[:, 6:8] -= d
+    return Y, drive
 
 
 @dataclass
