@@ -39,7 +39,7 @@ from twin.core.config import apply_overrides, to_dict
 from twin.imaging import ImagingConfig, form_images, image_quality_summary, run_scan
 from twin.model.piezo import loop_width_percent
 
-#: what this scenario switches on before the user's --set (the stage's defaults may be linear)
+#: what this scenario switches on before the user's --config and --set (the stage's defaults have them on too)
 PIEZO_ON = {"scanner.hysteresis": True, "scanner.creep": True}
 #: (c) the open-loop CAV speeds of the paper's Fig. 17
 FIG17_HZ = (5.0, 30.0, 90.0)

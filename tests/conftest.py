@@ -49,6 +49,18 @@ def spiral_drive():
     return make
 
 
+#: the twin with a linear tube (``--set`` names): no hysteresis, no creep, no drift -- for checks of
+#: what only a linear chain has (bit-identical replays, LTI references, identity chains)
+LINEAR_TUBE = {"scanner.hysteresis": False, "scanner.creep": False, "scanner.drift_nm_per_min": 0.0}
+
+
+def linear_tube(**overrides) -> StageConfig:
+    """The default stage with the linear tube (:data:`LINEAR_TUBE`) and ``overrides`` (``--set`` names)."""
+    from twin.core.config import apply_overrides
+
+    return apply_overrides(StageConfig(), {**LINEAR_TUBE, **overrides})
+
+
 def run_script(script, *args, cwd=None, timeout=None):
     """Run a scenario or example script's ``main(argv)`` in this process, as ``python SCRIPT ARGS``
     would run it in a new one, and return what :func:`subprocess.run` would

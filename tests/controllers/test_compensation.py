@@ -13,9 +13,12 @@ from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
 from twin.model.drive import DriveChain
 
+from conftest import linear_tube
+
 pytestmark = pytest.mark.smoke
 
-VOLTAGE = {"scanner.hysteresis": True, "scanner.drive": "voltage"}
+#: hysteresis alone: what the compensation removes (creep is not compensated)
+VOLTAGE = {"scanner.hysteresis": True, "scanner.creep": False, "scanner.drive": "voltage"}
 
 
 def _spiral(n=6000, r_um=6.0):
@@ -45,7 +48,7 @@ def test_beyond_the_amplifiers_limit_is_refused_with_the_limit_named():
 
 def test_without_hysteresis_there_is_nothing_to_compensate():
     with pytest.raises(ConfigError, match="scanner.hysteresis=on"):
-        compensate_hysteresis(_spiral(), StageConfig(), LoopConfig(), np.zeros(2))
+        compensate_hysteresis(_spiral(), linear_tube(), LoopConfig(), np.zeros(2))
 
 
 def test_the_closed_loop_is_refused_a_feed_forward_before_anything_runs():

@@ -140,7 +140,9 @@ def test_object_controller_equals_the_builtin_loop_off_its_rails():
     assert obj.clipped_ticks == 0
     img_ref = form_images(ref[2], ref[0], cfg)[0]["planned"]
     img_obj = form_images(got[2], got[0], cfg)[0]["planned"]
-    assert np.nanmax(np.abs(img_ref - img_obj)) < 1e-6
+    # the tick loop and the linear solve agree to the drive chain's fixed point (1e-4 nm:
+    # tests/sim/test_loop_solve.py; 1e-6 nm on the linear tube, the rounding of two summations)
+    assert np.nanmax(np.abs(img_ref - img_obj)) < 1e-4
     # on tight rails it clips, holds its integrators, and tracks worse
     tight = m.RailLimitedController(cfg.physics.fs_hz, rail_v=1.5)
     clipped = run_scan(cfg, loop, s, show_progress=False, controller=tight)

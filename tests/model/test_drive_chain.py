@@ -12,6 +12,8 @@ from twin.core.parameters import StageConfig
 from twin.model.drive import DriveChain
 from twin.model.piezo import loop_width_percent
 
+from conftest import LINEAR_TUBE
+
 pytestmark = pytest.mark.smoke
 
 FS_HZ = 20_000.0
@@ -43,7 +45,7 @@ def test_whole_run_and_tick_by_tick_agree(drive):
 
 
 def test_off_is_the_identity_and_returns_the_same_array():
-    chain = _chain()
+    chain = _chain(**LINEAR_TUBE)
     assert chain.identity
     u = _noisy_drive()
     assert chain.apply(u, np.zeros(2)) is u
@@ -58,7 +60,7 @@ def test_rest_state_is_kept_at_t0():
 
 @pytest.mark.parametrize("drive,width", [("voltage", 12.0), ("charge", 12.0 * 0.05)])
 def test_major_loop_at_full_range_has_the_configured_width(drive, width):
-    chain = _chain(**{"scanner.hysteresis": True, "scanner.drive": drive})
+    chain = _chain(**{"scanner.hysteresis": True, "scanner.creep": False, "scanner.drive": drive})
     u = 50.0 * np.concatenate([np.linspace(0, 1, 2001), np.linspace(1, -1, 4001), np.linspace(-1, 1, 4001)])
     v = chain.apply(np.column_stack([u, u]), np.zeros(2))[:, 0]
     cycle = slice(2000, None)  # one whole cycle after the first rise

@@ -10,6 +10,8 @@ from twin.sim.lever import lever_pass
 from twin.core.parameters import StageConfig
 from twin.model.stage import Stage
 
+from conftest import linear_tube
+
 pytestmark = pytest.mark.smoke  # also run on the oldest allowed dependency set (CI)
 
 
@@ -21,7 +23,7 @@ def _spiral_drive(fs, duration_s, f_hz, r_um):
 
 
 def test_replay_equals_ticking_the_full_stage():
-    cfg = StageConfig()
+    cfg = linear_tube()  # the replay is handed the drive after the chain; ticking applies the chain
     u = _spiral_drive(cfg.physics.fs_hz, 0.02, 90.0, 2.0)
     st = Stage(cfg, scene="lever")
     st.set_acquisition(100_000)

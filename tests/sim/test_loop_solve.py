@@ -1,4 +1,7 @@
-"""The scanner closed loop solved through MuJoCo's tick map (twin.sim.loop_solve) vs the tick loop."""
+"""The scanner closed loop solved through MuJoCo's tick map (twin.sim.loop_solve) vs the tick loop.
+
+The linear solve's own checks run on the linear tube (their bounds are rounding's); the drive
+chain's fixed point has its own section and bounds below."""
 
 from __future__ import annotations
 
@@ -19,6 +22,8 @@ from twin.core.parameters import StageConfig
 from twin.sim.runner import Runner
 from twin.scan.patterns import cav_spiral
 from twin.model.stage import Stage
+
+from conftest import linear_tube
 
 FS = 20_000.0
 #: linear vs tick loop, max |position difference|: measured 1.6e-11 .. 2.4e-11 nm on the
@@ -70,14 +75,14 @@ def _assert_same(lin, tick, loop, cmd, start, cfg):
 
 
 def test_linear_equals_tick_loop_on_90hz_spiral(spiral):
-    cfg, loop = StageConfig(), LoopConfig()
+    cfg, loop = linear_tube(), LoopConfig()
     ref = spiral.xy_um
     lin, tick = _both(cfg, loop, ref)
     _assert_same(lin, tick, loop, ref, ref[0], cfg)
 
 
 def test_linear_equals_tick_loop_with_shaped_command(spiral):
-    cfg, loop = StageConfig(), LoopConfig()
+    cfg, loop = linear_tube(), LoopConfig()
     ref = spiral.xy_um
     cmd, info = scan_commands(spiral, cfg, loop, "phase+amplitude")
     assert np.abs(cmd - ref).max() > 0.1  # shaping changed the command
@@ -86,7 +91,7 @@ def test_linear_equals_tick_loop_with_shaped_command(spiral):
 
 
 def test_linear_equals_tick_loop_with_sensor_noise(spiral):
-    cfg = apply_overrides(StageConfig(), {"sensor.noise_nm_rms": 0.5})
+    cfg = apply_overrides(linear_tube(), {"sensor.noise_nm_rms": 0.5})
     loop = LoopConfig()
     ref = spiral.xy_um[:1500]
     lin, tick = _both(cfg, loop, ref)
@@ -100,7 +105,7 @@ def test_linear_equals_tick_loop_with_sensor_noise(spiral):
 
 
 def test_open_loop_mode(spiral):
-    cfg, loop = StageConfig(), LoopConfig(mode="open")
+    cfg, loop = linear_tube(), LoopConfig(mode="open")
     ref = 0.5 * spiral.xy_um[:2000]
     lin, tick = _both(cfg, loop, ref, start=[0.0, 0.0])
     _assert_same(lin, tick, loop, ref, np.zeros(2), cfg)
@@ -108,18 +113,18 @@ def test_open_loop_mode(spiral):
 
 
 def test_substeps_are_respected(spiral):
-    cfg = apply_overrides(StageConfig(), {"physics.scanner_substeps": 3})
+    cfg = apply_overrides(linear_tube(), {"physics.scanner_substeps": 3})
     loop = LoopConfig()
     ref = spiral.xy_um[:800]
     lin, tick = _both(cfg, loop, ref)
     _assert_same(lin, tick, loop, ref, ref[0], cfg)
     # the map is of the whole tick (3 RK4 steps), not of one step
-    one = Stage(StageConfig())
+    one = Stage(linear_tube())
     assert np.abs(loop_solve.scanner_tick_map(Stage(cfg)).A - loop_solve.scanner_tick_map(one).A).max() > 1e-9
 
 
 def test_sampled_verification(spiral):
-    cfg, loop = StageConfig(), LoopConfig()
+    cfg, loop = linear_tube(), LoopConfig()
     ref = np.tile(spiral.xy_um, (3, 1))[:6000]
     r = Runner(Stage(cfg), DiscreteController(loop, FS), show_progress=False, verify="sample")
     s = r.run(ref)
@@ -144,7 +149,7 @@ def _clamped_voltage(stage):
 
 @pytest.mark.parametrize("edit", [_limited_joint, _clamped_voltage], ids=["joint limit", "clamped voltage"])
 def test_nonlinear_model_is_detected_and_falls_back(edit, spiral):
-    stage = Stage(StageConfig())
+    stage = Stage(linear_tube())
     edit(stage)
     stage.model = stage.spec.compile()
     stage.data = mujoco.MjData(stage.model)
@@ -161,7 +166,7 @@ def test_nonlinear_model_is_detected_and_falls_back(edit, spiral):
 
 
 def test_the_lever_scene_is_never_linear():
-    stage = Stage(StageConfig(), scene="lever")
+    stage = Stage(linear_tube(), scene="lever")
     tm = loop_solve.scanner_tick_map(stage)
     assert not tm.linear and "lever scene" in tm.reason
     ref = np.zeros((20, 2))
@@ -180,7 +185,7 @@ def _unstable_loop():
 
 
 def test_unstable_loop_is_refused_before_the_run():
-    stage = Stage(StageConfig())
+    stage = Stage(linear_tube())
     ref = np.zeros((200, 2))
     with pytest.raises(ConfigError, match="unstable"):
         Runner(stage, DiscreteController(_unstable_loop(), FS), show_progress=False).run(ref, method="linear")
@@ -190,7 +195,7 @@ def test_unstable_loop_is_refused_before_the_run():
 
 
 def test_diverging_run_stops_with_partial_result_at_the_tick_loops_tick():
-    cfg = StageConfig()
+    cfg = linear_tube()
     ref = np.zeros((20_000, 2))
     ref[:, 0] = 1.0
     parts = {}
@@ -211,7 +216,7 @@ def test_diverging_run_stops_with_partial_result_at_the_tick_loops_tick():
 
 
 def test_replay_check_catches_a_wrong_map(spiral):
-    stage = Stage(StageConfig())
+    stage = Stage(linear_tube())
     tm = loop_solve.scanner_tick_map(stage)
     A = tm.A.copy()
     A[2, 0] *= 1 + 1e-7  # a 1e-7 relative error in one spring term of the map
@@ -230,12 +235,12 @@ def test_replay_check_catches_a_wrong_map(spiral):
     with pytest.warns(RuntimeWarning, match="rejected"):
         res = runner.run(ref)
     assert res.method == "tick" and res.complete and "disagrees" in res.method_note
-    good = Runner(Stage(StageConfig()), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
+    good = Runner(Stage(linear_tube()), DiscreteController(fs_hz=FS), show_progress=False).run(ref)
     assert np.abs(res.true_um - good.true_um).max() * 1e3 < TOL_NM
 
 
 def test_scanner_tier_contact_off_changes_nothing(spiral):
-    stage = Stage(StageConfig())
+    stage = Stage(linear_tube())
     assert stage.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     u = Runner(stage, DiscreteController(fs_hz=FS), show_progress=False).run(spiral.xy_um[:2000]).u_v
     on = copy.copy(stage)
@@ -273,7 +278,7 @@ def test_linear_equals_tick_loop_with_the_drive_chain(spiral, mode):
 def test_the_drive_chain_off_is_bit_identical(spiral):
     off = {"scanner.hysteresis": False, "scanner.creep": False}
     ref = spiral.xy_um[:2000]
-    a = Runner(Stage(StageConfig()), DiscreteController(LoopConfig(), FS), show_progress=False).run(ref)
+    a = Runner(Stage(linear_tube()), DiscreteController(LoopConfig(), FS), show_progress=False).run(ref)
     b = Runner(
         Stage(apply_overrides(StageConfig(), {**CHAIN, **off})),
         DiscreteController(LoopConfig(), FS),

@@ -18,6 +18,8 @@ from twin.scan.patterns import cav_spiral
 from twin.model.sensors import SensorChain
 from twin.model.stage import Stage
 
+from conftest import linear_tube
+
 FS = 20_000.0
 RADIUS_UM = 6.0
 
@@ -30,7 +32,7 @@ def spiral_90hz():
 
 @pytest.fixture(scope="module")
 def mujoco_vs_lti(spiral_90hz):
-    cfg = StageConfig()
+    cfg = linear_tube()  # the LTI reference has no drive chain
     ref = spiral_90hz.xy_um
     res = Runner(Stage(cfg, scene="scanner"), DiscreteController(fs_hz=cfg.physics.fs_hz), show_progress=False).run(ref)
     lti = simulate_closed_loop(StagePlant.from_stage_config(cfg), DiscreteController(fs_hz=cfg.physics.fs_hz), ref)
@@ -129,7 +131,7 @@ def test_nested_lifting_of_many_blocks_equals_recursion():
 
 
 def test_open_loop_mode_matches_stage_open_loop():
-    cfg = StageConfig()
+    cfg = linear_tube()  # u = r / G(0) exactly
     t = np.arange(2000) / FS
     ref = np.column_stack([2.0 * np.sin(2 * np.pi * 90 * t), 1.0 * np.cos(2 * np.pi * 90 * t)])
     loop = LoopConfig(mode="open")

@@ -245,11 +245,11 @@ class ScannerConfig:
         "sure",
     )
     hysteresis: bool = param(
-        False,
+        True,
         "1",
-        "off: the linear tube, with which the validation results (docs/validation.md) are measured; on, "
-        "a Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-"
-        "drive-chain)",
+        "on: a piezo has it (paper Sec. I; Sec. III: the charge drive cuts it by more than 90 %), a "
+        "Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-drive-chain); "
+        "off, with creep off and no drift: the linear tube",
         "choice",
     )
     hysteresis_voltage_percent: float = param(
@@ -267,10 +267,10 @@ class ScannerConfig:
         "likely",
     )
     creep: bool = param(
-        False,
+        True,
         "1",
-        "off: no creep, as the validation results are measured; on, the log law below "
-        "(docs/physics.md#the-piezo-drive-chain)",
+        "on: a piezo creeps after a change of drive (paper Sec. I; Sec. VI waits it out before the "
+        "open-loop images), by the log law below (docs/physics.md#the-piezo-drive-chain); off: no creep",
         "choice",
     )
     creep_gamma_per_decade: float = param(
@@ -290,9 +290,9 @@ class ScannerConfig:
     drift_nm_per_min: float = param(
         0.0,
         "nm/min",
-        "0: no drift, as the validation results are measured. Ambient AFMs drift by ~1-5 nm/min, "
-        "thermal drift being the main error of AFMs in air (Mokaberi & Requicha, IEEE Trans. Autom. Sci. Eng. "
-        "3(3), 199, 2006); scenarios/piezo.py uses 2",
+        "0: off by default (docs/guide/piezo.md, thermal drift, says why); ambient AFMs drift by ~1-5 "
+        "nm/min, thermal drift being the main error of AFMs in air (Mokaberi & Requicha, IEEE Trans. Autom. "
+        "Sci. Eng. 3(3), 199, 2006); scenarios/piezo.py uses 2",
         "guess",
     )
     drift_angle_deg: float = param(30.0, "deg", "direction of the steady drift: any; not along a scan axis", "choice")

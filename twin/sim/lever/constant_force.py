@@ -42,6 +42,7 @@ import numpy as np
 from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
+from twin.model.drive import given_the_drive
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
 from twin.sim.lever.passes import STEPPINGS
@@ -245,9 +246,11 @@ def constant_force_pass(
     Parameters
     ----------
     config : StageConfig
-        The configuration the scanner pass used (``scanner.z`` for the z mode).
+        The configuration the scanner pass used (``scanner.z`` for the z mode; its x/y drive
+        chain is not applied again: :func:`twin.model.drive.given_the_drive`).
     u_v : (n, 2) array
-        Voltages held from tick k to k+1 (V), the scanner loop's record.
+        The x/y drive held from tick k to k+1 (V): what the actuator got, after the drive chain
+        (the scanner loop's ``RunResult.drive_v``).
     z_controller : object
         ``reset_steady(u_hold_v)`` and ``step(error_nm) -> voltage_v``.
     setpoint_nm : float
@@ -285,6 +288,7 @@ def constant_force_pass(
         u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
         f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
     )
+    config = given_the_drive(config)  # u_v is the drive after the chain
     probe = reduced_contact_stage(config, None, z_axis=True)
     xy, vel = replay_scanner_states(probe, u, start_xy_um, start_vel_um_s)
     reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM

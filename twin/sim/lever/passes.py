@@ -44,6 +44,7 @@ from twin.core.errors import (
     require_range,
 )
 from twin.core.parameters import StageConfig
+from twin.model.drive import given_the_drive
 from twin.model.stage import Stage, held_voltages
 from twin.sim.lever.events import SETTLE_NM, NoRest, event_lever_pass
 from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, choose_stepping, quasi_static_pass
@@ -273,9 +274,11 @@ def lever_pass(
     Parameters
     ----------
     config : StageConfig
-        The configuration the scanner pass used.
+        The configuration the scanner pass used (its drive chain is not applied again:
+        :func:`twin.model.drive.given_the_drive`).
     u_v : (n, 2) array
-        Voltages held from tick k to k+1 (what the controller sent).
+        The drive held from tick k to k+1 (V): what the actuator got, after the drive chain
+        (``RunResult.drive_v``; the controller's voltages when the chain is linear).
     start_xy_um, start_vel_um_s : (2,)
         Scanner displacement (µm) and velocity (µm/s) at the first tick (serial pass).
     sample_hz : float, optional
@@ -325,6 +328,7 @@ def lever_pass(
         the table from the stepped windows that the check accepts.
     """
     u = np.asarray(u_v, dtype=float)
+    config = given_the_drive(config)  # u_v is the drive after the chain
     stepping = _checked_stepping(
         config if stage is None else stage.config, u, slices, threads, overlap_s, starts, contact, stepping
     )
