@@ -21,6 +21,7 @@ from controllers.loops import LoopConfig
 from twin.core.config import apply_overrides
 from twin.core.parameters import StageConfig
 from twin.imaging import ImagingConfig, ScanPlan, acquire, form_images, plan_scan
+from twin.model.drive import LINEAR_TUBE
 
 #: scanner closed-loop methods (twin.sim.runner.Runner's ``method``)
 LOOP_METHODS = ("auto", "tick", "linear")
@@ -36,11 +37,13 @@ def cav_plan(
     closed_loop: bool = True,
     shaping: str = "auto",
     feedback: str = "constant-height",
+    linear_tube: bool = False,
 ) -> ScanPlan:
     """A CAV scan (paper Fig. 15 (a) by default) with the imaging scenario's defaults, whole or
     its first / last ``seconds`` (:meth:`ScanPlan.segment`); ``feedback="constant-force"`` runs
-    the z loop with its defaults."""
-    cfg = StageConfig()
+    the z loop with its defaults; ``linear_tube``: the piezo without its drive chain (no hysteresis,
+    creep or drift), the model an LTI reference simulates."""
+    cfg = apply_overrides(StageConfig(), LINEAR_TUBE) if linear_tube else StageConfig()
     if fs_hz != cfg.physics.fs_hz:
         cfg = apply_overrides(cfg, {"physics.fs_hz": fs_hz})
     s = ImagingConfig(

@@ -3,7 +3,9 @@
 Target: the fast tier on the paper-size scan (CAV 5 Hz, 512 curves, r = 6 µm:
 scanner closed loop in MuJoCo + lever pass with contact at 1 µs) runs at a real-time factor
 >= 20, and within 3x of a pure LTI simulation of the same closed loop
-(twin.model.lti.simulate_closed_loop), measured in the same run.
+(twin.model.lti.simulate_closed_loop), measured in the same run. Everything here runs the linear
+tube (``--set scanner.hysteresis=off --set scanner.creep=off``), the model the LTI reference
+simulates; what the piezo's drive chain adds is ``bench_piezo.py``'s ratio.
 
 The fast tier as ``scenarios/imaging.py`` runs it by default, stage by stage, on the whole
 scan (measured, not extrapolated; ``--seconds S`` runs the last S s and extrapolates):
@@ -74,7 +76,9 @@ def main(argv=None) -> int:
     if a.seconds < 0 or a.reference_seconds <= 0:
         b.parser.error("--seconds must be >= 0 and --reference-seconds > 0")
 
-    t, scan = timed(lambda: M.cav_plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, a.seconds or None, "end"))
+    t, scan = timed(
+        lambda: M.cav_plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, a.seconds or None, "end", linear_tube=True)
+    )
     plan_s = t.wall_s
     S, S_full = scan.seconds, scan.full_seconds
     extrapolated = S < S_full - 1e-9
@@ -195,7 +199,9 @@ def main(argv=None) -> int:
         )
 
     # -- references on a segment at the end of the scan ---------------------------------------------
-    seg = M.cav_plan(a.freq_hz, a.curves, a.radius_um, a.fs_hz, min(a.reference_seconds, S_full), "end")
+    seg = M.cav_plan(
+        a.freq_hz, a.curves, a.radius_um, a.fs_hz, min(a.reference_seconds, S_full), "end", linear_tube=True
+    )
     Sr = seg.seconds
     r_tick = scanner_runner(seg, tier="fast", method="tick")
     m_tick = b.add(

@@ -41,7 +41,10 @@ def main(argv=None) -> int:
     b.parser.add_argument("--quick", action="store_true", help="64 curves instead of the paper's 512")
     a = b.parse(argv)
     s = ImagingConfig(freq_hz=5.0, curves=64 if a.quick else 512)
-    cfgs = {"linear tube": StageConfig(), "drive chain": apply_overrides(StageConfig(), CHAIN_ON)}
+    from twin.model.drive import LINEAR_TUBE
+
+    linear = apply_overrides(StageConfig(), LINEAR_TUBE)
+    cfgs = {"linear tube": linear, "drive chain": apply_overrides(StageConfig(), CHAIN_ON)}
 
     def scan(cfg):
         return lambda: run_scan(cfg, ControllerSection().controller, s, show_progress=False)

@@ -730,9 +730,23 @@ def imaging_section() -> str:
             source(s, "python scenarios/imaging.py"),
             f"{s['mode'].upper()} {fmt(s['freq_hz'])} Hz, {s['curves']} curves over r = {fmt(s['radius_um'])} µm, "
             f"{'closed' if s['closed_loop'] else 'open'} loop, {s['tier']} tier, {fmt(s['t_total_s'], 3)} s simulated "
-            f"in {fmt(s['wall_s_simulation'], 3)} s of simulation wall time ({fmt(s['wall_s'], 3)} s for the whole run with its outputs).",
+            f"in {fmt(s['wall_s_simulation'], 3)} s of simulation wall time ({fmt(s['wall_s'], 3)} s for the whole run with its outputs). "
+            + piezo_settings(s),
             table(["image from", "step height (nm)", "period (µm)", "rms error (nm)", "SSIM"], rows),
         ]
+    )
+
+
+def piezo_settings(summary: dict) -> str:
+    """The run's piezo, from its effective configuration: drive, hysteresis, creep, drift."""
+    sc = summary.get("config", {}).get("scanner", {})
+    if not sc:
+        return ""
+    on = {True: "on", False: "off"}
+    return (
+        f"The piezo: {sc.get('drive', '?')} drive, hysteresis {on[bool(sc.get('hysteresis'))]}, "
+        f"creep {on[bool(sc.get('creep'))]}, "
+        f"thermal drift {fmt(sc.get('drift_nm_per_min', 0))} nm/min ([the piezo](guide/piezo.md))."
     )
 
 

@@ -49,14 +49,12 @@ def spiral_drive():
     return make
 
 
-#: the twin with a linear tube (``--set`` names): no hysteresis, no creep, no drift -- for checks of
-#: what only a linear chain has (bit-identical replays, LTI references, identity chains)
-LINEAR_TUBE = {"scanner.hysteresis": False, "scanner.creep": False, "scanner.drift_nm_per_min": 0.0}
-
-
 def linear_tube(**overrides) -> StageConfig:
-    """The default stage with the linear tube (:data:`LINEAR_TUBE`) and ``overrides`` (``--set`` names)."""
+    """The default stage with the linear tube (:data:`twin.model.drive.LINEAR_TUBE`: for checks of
+    what only a linear chain has, bit-identical replays, LTI references) and ``overrides``
+    (``--set`` names)."""
     from twin.core.config import apply_overrides
+    from twin.model.drive import LINEAR_TUBE
 
     return apply_overrides(StageConfig(), {**LINEAR_TUBE, **overrides})
 

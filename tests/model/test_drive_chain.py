@@ -9,10 +9,8 @@ import pytest
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.model.drive import DriveChain
+from twin.model.drive import LINEAR_TUBE, DriveChain
 from twin.model.piezo import loop_width_percent
-
-from conftest import LINEAR_TUBE
 
 pytestmark = pytest.mark.smoke
 

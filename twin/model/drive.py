@@ -34,6 +34,9 @@ import numpy as np
 from twin.model.drift import Drift
 from twin.model.piezo import Creep, PrandtlIshlinskii
 
+#: the ``--set`` overrides that give the linear tube: no hysteresis, no creep, no drift (the chain is
+#: then the identity and every run is bit-identical to one without it)
+LINEAR_TUBE = {"scanner.hysteresis": False, "scanner.creep": False, "scanner.drift_nm_per_min": 0.0}
 #: plays of the hysteresis operator (equal weights over equally spaced thresholds to half the
 #: range: Rayleigh's uniform density). 20 puts the first threshold at 5 % of the half range, so
 #: the paper's 12 % excursion still crosses two plays; plays that a run never moves cost nothing.
