@@ -432,7 +432,7 @@ class LinearSolution:
     ----------
     u_v : (n, 2) solved voltages (V)
     drive_v : (n, 2) the drive the actuator got (V; after the drive chain, ``u_v`` itself when it is linear)
-    drive_iterations : int, solves of the loop that the drive chain's fixed point took (0: linear chain)
+    drive_iterations : int, rounds of the drive chain's fixed point (0: linear chain)
     sensor_um : (n, 2) sensor readings recomputed from the replayed positions (µm)
     true_um : (n, 2) replayed (MuJoCo) positions (µm)
     true_solved_um : (n, 2) the solver's positions (µm)
@@ -529,7 +529,7 @@ class _SolvedLoop:
     u_v : (n, 2) solved voltages (V; NaN from ``n_u`` on)
     drive_v : (n, 2) or None, the drive the solve used (None: linear drive chain)
     chained_v : (n, 2) or None, the drive chain of the solved voltages (None: linear, or diverged)
-    drive_iterations : int, solves of the drive chain's fixed point (0: linear chain)
+    drive_iterations : int, rounds of the drive chain's fixed point (0: linear chain)
     spectral_radius : float, of the closed loop
     colmax : ndarray, max |output| per output column (NaN / inf propagate)
     u_hold_v : (2,) the static voltage at the start (V)

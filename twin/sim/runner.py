@@ -74,7 +74,7 @@ class RunResult:
         (hysteresis, creep; :mod:`twin.model.drive`), in V-equivalent; ``u_v`` itself (the
         same array) when the chain is linear.
     drive_iterations : int
-        "linear" with a nonlinear drive chain: solves of the loop its fixed point took.
+        "linear" with a nonlinear drive chain: rounds of its fixed point (each solves the voltages once).
     sensor_um : ndarray, shape (n, 2)
         float64, sensor reading at tick k, used to compute u_k (µm).
     true_um : ndarray, shape (n, 2)
