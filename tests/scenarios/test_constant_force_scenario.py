@@ -62,33 +62,18 @@ def test_constant_force_exports_and_recording(cf_run):
     assert static.get("image/error", 0) >= 1 and static.get("image/height", 0) >= 1
 
 
+def _quick_image(out, *args):
+    """The quick imaging scenario without a recording, into ``out``, with ``args``."""
+    return run_script(ROOT / "scenarios" / "imaging.py", "--quick", "--no-record", "--out", out, *args, cwd=ROOT)
+
+
 def test_constant_force_needs_its_flag_for_a_z_controller(tmp_path):
-    p = run_script(
-        ROOT / "scenarios" / "imaging.py",
-        "--quick",
-        "--no-record",
-        "--out",
-        tmp_path / "x",
-        "--z-controller",
-        "examples/z_controller.py:make",
-        cwd=ROOT,
-    )
+    p = _quick_image(tmp_path / "x", "--z-controller", "examples/z_controller.py:make")
     assert p.returncode != 0 and "--feedback constant-force" in p.stderr
 
 
 def test_refused_bandwidth_stops_before_any_scan(tmp_path):
-    p = run_script(
-        ROOT / "scenarios" / "imaging.py",
-        "--quick",
-        "--no-record",
-        "--out",
-        tmp_path / "x",
-        "--feedback",
-        "constant-force",
-        "--set",
-        "z.bandwidth_hz=9000",
-        cwd=ROOT,
-    )
+    p = _quick_image(tmp_path / "x", "--feedback", "constant-force", "--set", "z.bandwidth_hz=9000")
     assert p.returncode != 0 and "z.bandwidth_hz = 9000 Hz breaks" in p.stderr
     assert not (tmp_path / "x" / "image.gwy").exists()
 
@@ -142,19 +127,7 @@ def test_failing_z_controller_leaves_flagged_partial_outputs(tmp_path):
         "def make(cfg, z, fs):\n    return Bad()\n"
     )
     out = tmp_path / "run"
-    p = run_script(
-        ROOT / "scenarios" / "imaging.py",
-        "--quick",
-        "--no-record",
-        "--no-progress",
-        "--out",
-        out,
-        "--feedback",
-        "constant-force",
-        "--z-controller",
-        f"{zc}:make",
-        cwd=ROOT,
-    )
+    p = _quick_image(out, "--no-progress", "--feedback", "constant-force", "--z-controller", f"{zc}:make")
     assert p.returncode == 3, p.stderr[-2000:]
     assert "non-finite voltage" in p.stderr
     s = json.loads((out / "summary.json").read_text())
