@@ -345,7 +345,6 @@ def _outputs(run, result: ScanResult, export) -> None:
     files = export_files(export.selected)
     if "nexus" in export.selected:
         run.load("h5py")  # the NeXus file's HDF5 (twin.io.nexus)
-    run.load("matplotlib.pyplot", "matplotlib")  # imported once, here: the figures' child shares it
     # the planned image alone is drawn here once the files are written (or at once, when there are
     # none): the two processes' shares are about equal so (the child's figure takes about as long
     # as the exports and the recording, or as the planned image alone)

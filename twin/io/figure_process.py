@@ -80,9 +80,8 @@ class FigureProcess:
     folder : path-like
         The run folder they are saved into.
     fork : bool
-        Draw them in a child process where :func:`can_fork`; ``False`` (e.g. when the parent has
-        nothing else to do meanwhile: a fork costs more than it overlaps): the parent draws them
-        all in :meth:`wait`.
+        Draw them in a child process where :func:`can_fork`; ``False``: the parent draws them all
+        in :meth:`wait`, with no second process.
     in_parent : int
         The last ``in_parent`` figures are drawn by the parent in :meth:`wait`, after its own
         work, to balance the two processes (a small figure, when the child's share would

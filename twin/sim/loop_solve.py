@@ -479,19 +479,19 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     """
     full = closed_loop_system(tick_map, stage.config, controller, noise=noise, drive=True).sys
     n_cmd = full.ninputs - 2  # the inputs before d: the command (and the sensor noise)
-
-    def u_of(system_inputs: slice, u_in: np.ndarray, x_start) -> np.ndarray:  # the u + d outputs alone
-        A, B, C, D = (np.asarray(M, dtype=float) for M in (full.A, full.B, full.C, full.D))
-        part = control.ss(A, B[:, system_inputs], C[6:8], D[6:8, system_inputs], dt=full.dt)
-        with np.errstate(over="ignore", invalid="ignore"):
-            return simulate(part, u_in, x_start, block=block)[0]
-
-    u_command = u_of(slice(0, n_cmd), inputs, x0)
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (full.A, full.B, full.C, full.D))
+    # the u + d outputs alone, of the command's inputs and of d's
+    of_command, of_d = (
+        control.ss(A, B[:, cols], C[6:8], D[6:8, cols], dt=full.dt) for cols in (slice(0, n_cmd), slice(n_cmd, None))
+    )
+    with np.errstate(over="ignore", invalid="ignore"):
+        u_command = simulate(of_command, inputs, x0, block=block)[0]
     d = np.zeros((len(inputs), 2))
     u, change = u_command, math.inf
     for rounds in range(1, DRIVE_MAX_ROUNDS + 1):
         if rounds > 1:
-            u = u_command + u_of(slice(n_cmd, None), d, None) - d
+            with np.errstate(over="ignore", invalid="ignore"):
+                u = u_command + simulate(of_d, d, None, block=block)[0] - d
         if not np.isfinite(u).all():  # diverged: the caller reports where, from the outputs
             return (*_solved_outputs(full, inputs, d, x0, block), None, rounds)
         d_new = stage.drive.apply(u, u_hold) - u
