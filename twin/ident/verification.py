@@ -86,6 +86,14 @@ def _replay(stage, rec, progress_factory, start_xy_um=None) -> np.ndarray:
     return np.asarray(res.sensor_um)
 
 
+def _calibrated_stage(calibration: Calibration, scene: str, seed: int):
+    """The MuJoCo stage of the calibrated configuration, its sensor noise seeded with ``seed``."""
+    from twin.core.config import apply_overrides
+    from twin.model.stage import Stage
+
+    return Stage(apply_overrides(calibration.config, {"sensor.seed": int(seed)}), scene=scene)
+
+
 def verify(calibration: Calibration, scene: str = "scanner", seed: int = 0, progress_factory=None) -> dict:
     """Play each record's drives into the calibrated MuJoCo twin and compare the FRFs.
 
@@ -108,12 +116,9 @@ def verify(calibration: Calibration, scene: str = "scanner", seed: int = 0, prog
     -------
     dict of str to AxisVerification
     """
-    from twin.core.config import apply_overrides
     from twin.io.records import IdentRecord
-    from twin.model.stage import Stage
 
-    cfg = apply_overrides(calibration.config, {"sensor.seed": int(seed)})
-    stage = Stage(cfg, scene=scene)
+    stage = _calibrated_stage(calibration, scene, seed)
     ident, cal = calibration.settings.ident, calibration.settings.calib
     out = {}
     for rec in calibration.records:
@@ -123,10 +128,10 @@ def verify(calibration: Calibration, scene: str = "scanner", seed: int = 0, prog
         )
         tf = record_frf(twin_rec, axes, ident)
         rf = calibration.frfs[rec.source]
+        band = fit_band(ident, rec.fs_hz)
         for ax in axes:
             j, i = axes.index(ax), AXES.index(ax)
             d, t = rf.channel(i, j), tf.channel(i, j)
-            band = fit_band(ident, rec.fs_hz)
             mask = coherent_mask(d, band, cal)
             hi = cal.check_hi_factor * calibration.axes[ax].f_n_hz
             m, p = _max_dev(d.f_hz, t.H[:, 0, 0], d.H[:, 0, 0], mask)
@@ -190,13 +195,11 @@ def verify_loops(calibration: Calibration, scene: str = "scanner", seed: int = 0
     dict of str to LoopVerification
         By axis, for the axes with a loop.
     """
-    from twin.core.config import apply_overrides
     from twin.ident.quasi_static import record_loop_width_percent
-    from twin.model.stage import Stage
 
     if not calibration.quasi_static:
         return {}
-    stage = Stage(apply_overrides(calibration.config, {"sensor.seed": int(seed)}), scene=scene)
+    stage = _calibrated_stage(calibration, scene, seed)
     out = {}
     for rec in calibration.quasi_static_records:
         axes = [a for a in calibration.quasi_static.values() if a.source == rec.source and a.loops_in is not None]
