@@ -9,7 +9,7 @@ import pytest
 from twin.core.config import apply_overrides
 from twin.core.errors import ConfigError
 from twin.core.parameters import StageConfig
-from twin.model.drive import LINEAR_TUBE, DriveChain
+from twin.model.drive import LINEAR_TUBE, AxisHysteresis, DriveChain, z_hysteresis
 from twin.model.piezo import loop_width_percent
 
 pytestmark = pytest.mark.smoke
@@ -133,3 +133,35 @@ def test_open_loop_runs_go_through_the_chain():
         u, start_xy_um=(0.0, 0.0)
     )
     assert loop_width_percent(u[last, 0], np.asarray(linear.sensor_um)[last, 0]) < 0.1 * width_chain
+
+
+def test_z_hysteresis_is_the_voltage_drives_loop_over_the_z_range():
+    """z keeps a voltage drive (the paper's stock z controller): its major loop over the z range is
+    ``scanner.hysteresis_voltage_percent`` wide, whatever the x/y drive; off with the hysteresis."""
+    cfg = apply_overrides(StageConfig(), {"scanner.drive": "charge"})
+    op = z_hysteresis(cfg)
+    a = cfg.scanner.z.max_voltage_v
+    u = a * np.concatenate([np.linspace(0, 1, 2001), np.linspace(1, -1, 4001), np.linspace(-1, 1, 4001)])
+    v = op.apply(u)[0]
+    assert loop_width_percent(u[2000:], v[2000:]) == pytest.approx(cfg.scanner.hysteresis_voltage_percent, rel=0.01)
+    assert z_hysteresis(apply_overrides(cfg, {"scanner.hysteresis": False})) is None
+
+
+def test_axis_hysteresis_tick_by_tick_equals_the_operator_and_is_linear_inside_its_band():
+    op = z_hysteresis(StageConfig())
+    u0 = 20.0
+    rng = np.random.default_rng(3)
+    u = u0 + np.cumsum(rng.normal(0, 0.8, 3000))  # a random walk: reversals of every size
+    axis = AxisHysteresis(op, u0)
+    ticks = np.array([axis.step(x) for x in u])
+    rest_y, rest_state = op.apply(np.array([0.0, u0]))
+    whole = u0 + op.apply(u, rest_state)[0] - rest_y[-1]
+    np.testing.assert_allclose(ticks, whole, atol=1e-9)
+    lo, hi = axis.band_v()
+    assert lo <= u[-1] <= hi
+    inside = np.linspace(lo, hi, 50)
+    c = axis.offset_v()
+    np.testing.assert_allclose([axis.step(x) - x for x in inside], c, atol=1e-9)  # v = u + c: only the linear play
+    assert axis.band_v() == pytest.approx((lo, hi))  # and no other play moved
+    with pytest.raises(ConfigError, match="outside the linear band"):
+        axis.hold(hi + 1.0)

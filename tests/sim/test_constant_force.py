@@ -75,3 +75,25 @@ def test_events_refused_where_it_does_not_apply(spiral_drive):
         )
     res = constant_force_pass(cfg, u, ctl, 20.0, u[0], stepping="auto")  # auto falls back to dense
     assert res.stepping == "constant-force dense"
+
+
+def test_z_hysteresis_in_the_events_pass_equals_dense(spiral_drive):
+    """On a 0.3 µm z range the 20 nm steps move the z hysteresis' plays (its first play opens at 5 %
+    of the half range: 7.5 nm of z): the events pass cuts its linear stretches where a play would move
+    and carries the plays' offset, and still equals dense; the hysteresis changes the z extension."""
+    u = spiral_drive(0.4, 30.0, 1.0, 2.6)
+    cfg = apply_overrides(StageConfig(), {"scanner.z.range_um": 0.3})
+    dense, events = _run(cfg, u, "dense"), _run(cfg, u, "events")
+    assert np.max(np.abs(events.z_nm - dense.z_nm)) < 0.01
+    assert np.max(np.abs(events.deflection_nm - dense.deflection_nm)) < 0.01
+    linear = _run(apply_overrides(cfg, {"scanner.hysteresis": False}), u, "dense")
+    assert np.max(np.abs(dense.z_nm - linear.z_nm)) > 0.05
+
+
+def test_z_hysteresis_stays_linear_on_the_grating_at_the_default_z_range(both, spiral_drive):
+    """20 nm of z is 0.2 % of the 10 µm z range, inside the first play: the z loop is the linear one."""
+    cfg, with_hysteresis, _ = both
+    assert cfg.scanner.hysteresis
+    u = spiral_drive(0.4, 30.0, 1.0, 2.6)
+    linear = _run(apply_overrides(cfg, {"scanner.hysteresis": False}), u, "dense")
+    np.testing.assert_allclose(with_hysteresis.z_nm, linear.z_nm, atol=1e-9)

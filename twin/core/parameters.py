@@ -248,8 +248,9 @@ class ScannerConfig:
         True,
         "1",
         "on: a piezo has it (paper Sec. I; Sec. III: the charge drive cuts it by more than 90 %), a "
-        "Prandtl-Ishlinskii operator of the loop widths below (docs/physics.md#the-piezo-drive-chain); "
-        "off, with creep off and no drift: the linear tube",
+        "Prandtl-Ishlinskii operator of the loop widths below on x and y, and of the voltage drive's on z "
+        "in constant-force mode (docs/physics.md#the-piezo-drive-chain); off, with creep off and no drift: "
+        "the linear tube",
         "choice",
     )
     hysteresis_voltage_percent: float = param(

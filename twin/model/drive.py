@@ -22,6 +22,10 @@ long enough that earlier creep has died out (the paper waited out creep before i
 all three are off, and every caller then uses the controller's voltages themselves
 (bit-identical runs).
 
+In constant-force mode the z axis has the same hysteresis under its voltage drive
+(:func:`z_hysteresis`), stepped tick by tick by :class:`AxisHysteresis` between the z loop's voltage
+and the z actuator.
+
 Two evaluations, tested equal (``tests/model/test_drive_chain.py``): :meth:`DriveChain.apply`
 on a whole run (vectorised: the operators' block algorithms) and :meth:`DriveChain.stepper`,
 one tick at a time for the tick-by-tick loop.
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from twin.core.errors import require
 from twin.model.drift import Drift
 from twin.model.piezo import Creep, PrandtlIshlinskii
 
@@ -41,6 +46,9 @@ LINEAR_TUBE = {"scanner.hysteresis": False, "scanner.creep": False, "scanner.dri
 #: range: Rayleigh's uniform density). 20 puts the first threshold at 5 % of the half range, so
 #: the paper's 12 % excursion still crosses two plays; plays that a run never moves cost nothing.
 HYSTERESIS_PLAYS = 20
+#: how far (V) a drive may pass an edge of :meth:`AxisHysteresis.band_v` and still count as inside: the
+#: rounding of a play's state ``u - r`` (its plays would move by as little)
+BAND_ROUNDING_V = 1e-12
 #: the longest creep time constant (s): past a session of frames (10^4 s, ~3 h)
 CREEP_T_MAX_S = 1e4
 #: creep elements per decade of time constants: one keeps the bank within 0.032 gamma of the log
@@ -69,6 +77,99 @@ def given_the_drive(config):
     return apply_overrides(
         config, {"scanner.hysteresis": False, "scanner.creep": False, "scanner.drift_sensed_fraction": 0.0}
     )
+
+
+def small_signal_operator(width_percent: float, full_range_v: float) -> PrandtlIshlinskii:
+    """The tube's hysteresis operator: a major loop ``width_percent`` wide over ``full_range_v``, at
+    the identified small-signal gain.
+
+    The small-signal gain stays the identified one (``scanner.*.gain_um_per_v``, from a 0.5 Vpk
+    noise drive, paper Sec. IV): the linear play's weight is 1 and the others add on top, so a large
+    excursion strains more per volt (Rayleigh) and the loop width is unchanged.
+
+    Parameters
+    ----------
+    width_percent : float
+        Major-loop width (%) at the full range.
+    full_range_v : float
+        The drive's full range, peak-to-peak (V).
+    """
+    major = PrandtlIshlinskii.from_loop_width(width_percent, full_range_v, n=HYSTERESIS_PLAYS)
+    return PrandtlIshlinskii(major.thresholds_v, major.weights / major.weights[0])
+
+
+def z_hysteresis(config) -> PrandtlIshlinskii | None:
+    """The z axis's hysteresis operator (constant-force mode), None without hysteresis.
+
+    The z axis keeps a voltage drive, as the paper's stock NT-MDT z controller does (Sec. III: charge
+    amplifiers on x and y only), so its major loop is ``scanner.hysteresis_voltage_percent`` wide over
+    z's full range (``scanner.z.range_um`` at ``scanner.z.gain_nm_per_v``). Creep is not modelled on z.
+
+    Parameters
+    ----------
+    config : StageConfig
+        ``scanner.hysteresis``, ``scanner.hysteresis_voltage_percent`` and ``scanner.z`` are read.
+    """
+    scanner = config.scanner
+    if not scanner.hysteresis or scanner.hysteresis_voltage_percent <= 0:
+        return None
+    return small_signal_operator(scanner.hysteresis_voltage_percent, 2.0 * scanner.z.max_voltage_v)
+
+
+class AxisHysteresis:
+    """One axis's hysteresis, one tick at a time, from the rest drive ``u0_v``:
+    ``v = u0 + H(u) - H(u0)`` (the rest convention of :class:`DriveChain`: ``u0`` reached from 0 V by
+    a monotone ramp, held until earlier motion has died out, so ``v(0) = u0``).
+
+    While the drive stays inside :meth:`band_v` only the linear play moves and ``v = u +``
+    :meth:`offset_v`, a constant: the z loop is then the linear loop it is without hysteresis, which
+    the event-driven constant-force pass uses.
+
+    Parameters
+    ----------
+    operator : PrandtlIshlinskii
+        The operator, its linear weight 1 (:func:`small_signal_operator`).
+    u0_v : float
+        The rest drive (V).
+    """
+
+    def __init__(self, operator: PrandtlIshlinskii, u0_v: float):
+        require(operator.weights[0] == 1.0, "AxisHysteresis needs an operator of small-signal gain 1")
+        self._r, self._w = operator.thresholds_v, operator.weights
+        y, self._z = operator.apply(np.array([0.0, float(u0_v)]))
+        self._y0 = float(y[-1])
+        self.u0_v = float(u0_v)
+        #: the drive the actuator got last (V-equivalent)
+        self.v = self.u0_v
+
+    def step(self, u_v: float) -> float:
+        """The drive held over this tick (V-equivalent) for the controller's voltage ``u_v`` (V)."""
+        np.clip(self._z, u_v - self._r, u_v + self._r, out=self._z)
+        self.v = self.u0_v + float(self._z @ self._w) - self._y0
+        return self.v
+
+    def band_v(self) -> tuple[float, float]:
+        """The drives (V) between which no play but the linear one moves, from the present state."""
+        z, r = self._z[1:], self._r[1:]
+        if z.size == 0:
+            return -np.inf, np.inf
+        return float(np.max(z - r)), float(np.min(z + r))
+
+    def offset_v(self) -> float:
+        """``v - u`` for a drive inside :meth:`band_v` (V)."""
+        return self.u0_v + float(self._z[1:] @ self._w[1:]) - self._y0
+
+    def hold(self, u_v: float) -> float:
+        """Set the held drive to ``u_v`` (V), inside :meth:`band_v` (a state the linear loop reached),
+        and return the actuator's drive."""
+        lo, hi = self.band_v()
+        require(
+            lo - BAND_ROUNDING_V <= u_v <= hi + BAND_ROUNDING_V,
+            f"AxisHysteresis.hold: {u_v} V is outside the linear band [{lo}, {hi}] V",
+        )
+        self._z[0] = u_v
+        self.v = u_v + self.offset_v()
+        return self.v
 
 
 class DriveChain:
@@ -124,12 +225,7 @@ class DriveChain:
             v_per_um = np.diag([1.0 / scanner.x.gain_um_per_v, 1.0 / scanner.y.gain_um_per_v])
         hyst = None
         if scanner.hysteresis and scanner.loop_width_percent > 0:
-            full_range_v = scanner.range_um / abs(scanner.x.gain_um_per_v)
-            major = PrandtlIshlinskii.from_loop_width(scanner.loop_width_percent, full_range_v, n=HYSTERESIS_PLAYS)
-            # the small-signal gain stays the identified one (scanner.*.gain_um_per_v, from a 0.5 Vpk
-            # noise drive, paper Sec. IV): the linear play's weight is 1 and the others add on top,
-            # so a large excursion strains more per volt (Rayleigh) and the loop width is unchanged
-            hyst = PrandtlIshlinskii(major.thresholds_v, major.weights / major.weights[0])
+            hyst = small_signal_operator(scanner.loop_width_percent, scanner.range_um / abs(scanner.x.gain_um_per_v))
         creep = None
         if scanner.creep and scanner.creep_gamma_per_decade > 0:
             creep = Creep(scanner.creep_gamma_per_decade, scanner.creep_t0_s, CREEP_T_MAX_S, CREEP_PER_DECADE)

@@ -35,7 +35,7 @@ from twin.core import units
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.model.lever_modes import two_mode_chain
 from twin.model.contact import contact_parameters
-from twin.model.drive import DriveChain
+from twin.model.drive import AxisHysteresis, DriveChain, z_hysteresis
 from twin.model.samples import build_sample, height_under_tip_nm, pillars_of
 from twin.core.parameters import StageConfig
 from twin.model.paths import model_path
@@ -198,6 +198,10 @@ class Stage:
         #: and the actuator (twin.model.drive)
         K, B = self._static_map()
         self.drive = DriveChain.from_config(self.config, self.fs_hz, v_per_um=np.linalg.solve(B, K))
+        #: the z drive's hysteresis operator (constant-force mode; twin.model.drive.z_hysteresis), or None
+        self.z_hysteresis = z_hysteresis(self.config) if self.z_axis else None
+        #: the z hysteresis tick by tick from the rest (:class:`twin.model.drive.AxisHysteresis`), or None
+        self.z_drive = None
         self.set_acquisition(None)
         self.reset()
 
@@ -555,6 +559,7 @@ class Stage:
         start = np.asarray(start_xy_um, dtype=float).reshape(2)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        self.z_drive = None
         d.qpos[self.qadr["x"]] = start[0]
         d.qpos[self.qadr["y"]] = start[1]
         u0 = self.static_voltage(start)
@@ -570,6 +575,8 @@ class Stage:
                 d.qpos[self.qadr["z"]] = z0_nm * 1e-3
                 self.u_z_hold = z0_nm / self.config.scanner.z.gain_nm_per_v
                 d.ctrl[self.z_act] = self.u_z_hold
+                if self.z_hysteresis is not None:
+                    self.z_drive = AxisHysteresis(self.z_hysteresis, self.u_z_hold)
                 apex_um += z0_nm * 1e-3
                 if self.z_loop is not None:
                     self.z_loop.reset_steady(self.u_z_hold)
@@ -778,7 +785,7 @@ class Stage:
         remaining = self.substeps
         acq = self.acq_steps
         first = self.blend_first_substep
-        u_z = None
+        v_z = None  # the z drive the actuator gets (the z loop's voltage after the z hysteresis)
         if self.z_loop is not None:  # the z loop reads the deflection signal now, its voltage holds over the tick
             reading = self.deflection_nm()
             if self.z_noise_nm is not None:
@@ -786,16 +793,22 @@ class Stage:
             elif self.config.sensor.deflection_noise_nm_rms > 0:
                 reading += self._z_noise.normal(0.0, self.config.sensor.deflection_noise_nm_rms)
             u_z = float(self.z_loop.step(reading - self.z_setpoint_nm))
+            if self.z_drive is None:
+                v_z_prev, v_z = self.u_z_hold, u_z
+            else:
+                v_z_prev = self.z_drive.v
+                v_z = self.z_drive.step(u_z)
+            self.u_z_hold = u_z
         if first:  # the first substep holds the ZOH blend (as held_voltages), scalars: this is the tick loop
             d.ctrl[self.act[0]] = zoh_blend(self.u_hold[0], u_x_v)
             d.ctrl[self.act[1]] = zoh_blend(self.u_hold[1], u_y_v)
-            if u_z is not None:
-                d.ctrl[self.z_act] = zoh_blend(self.u_z_hold, u_z)
+            if v_z is not None:
+                d.ctrl[self.z_act] = zoh_blend(v_z_prev, v_z)
         else:
             d.ctrl[self.act[0]] = u_x_v
             d.ctrl[self.act[1]] = u_y_v
-            if u_z is not None:
-                d.ctrl[self.z_act] = u_z
+            if v_z is not None:
+                d.ctrl[self.z_act] = v_z
         while remaining:
             n = min(remaining, acq - self._steps_done % acq, 1 if first else remaining)
             mujoco.mj_step(self.model, d, nstep=n)
@@ -803,8 +816,8 @@ class Stage:
                 first = False
                 d.ctrl[self.act[0]] = u_x_v
                 d.ctrl[self.act[1]] = u_y_v
-                if u_z is not None:
-                    d.ctrl[self.z_act] = u_z
+                if v_z is not None:
+                    d.ctrl[self.z_act] = v_z
             self._steps_done += n
             remaining -= n
             if self._steps_done % acq == 0:
@@ -815,8 +828,6 @@ class Stage:
                     self.z_nm(),
                 )
         self.u_hold[0], self.u_hold[1] = u_x_v, u_y_v
-        if u_z is not None:
-            self.u_z_hold = u_z
         self.tick_index += 1
         self.t_s = self.tick_index / self.fs_hz
         if check:

@@ -23,7 +23,10 @@ Two ways of stepping (``stepping``):
     steps only the windows where the tip can touch an edge (the windows of
     :mod:`twin.sim.lever.events`), from the propagated state, and each window continues until
     the tip is back on a face; a linear stretch in which the tip would leave the surface
-    (the contact would pull) is cut there and stepped too. Needs a sample of square pillars, a
+    (the contact would pull) is cut there and stepped too, and so is one in which the z voltage
+    would move a play of the z hysteresis (:class:`twin.model.drive.AxisHysteresis`: inside its
+    band the z drive is the loop's voltage plus a constant offset, which shifts the face loop's
+    rest by :attr:`FaceLoop.offset_shift`). Needs a sample of square pillars, a
     z controller that is a ``StateSpace`` (:class:`controllers.z_loop.ZController`) and the
     acquisition at the controller rate; ``"auto"`` picks it when these hold, dense otherwise.
 
@@ -42,7 +45,7 @@ import numpy as np
 from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
-from twin.model.drive import given_the_drive
+from twin.model.drive import BAND_ROUNDING_V, given_the_drive, z_hysteresis
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
 from twin.sim.lever.passes import STEPPINGS
@@ -77,6 +80,10 @@ class FaceLoop:
         The closed-loop tick map.
     b : ndarray
         The noise input column.
+    offset_shift : ndarray
+        How far X* moves per volt of a constant offset between the z loop's voltage and the z
+        actuator's drive (the z hysteresis inside its linear band,
+        :meth:`twin.model.drive.AxisHysteresis.offset_v`): ``X*(c) = X* + c offset_shift``.
     height_um : float
         The face's height (µm, 0 = the floor).
     """
@@ -84,6 +91,7 @@ class FaceLoop:
     rest: np.ndarray
     M: np.ndarray
     b: np.ndarray
+    offset_shift: np.ndarray
     height_um: float
 
 
@@ -109,7 +117,7 @@ class _LoopState:
         d.qvel[st.dadr["x"]], d.qvel[st.dadr["y"]] = np.asarray(vel_um_s) * 1e-3
         d.qpos[self.iz], d.qvel[self.vz], d.qpos[self.il], d.qvel[self.vl] = X[:4]
         st.u_z_hold = float(X[4])
-        d.ctrl[st.z_act] = X[4]
+        d.ctrl[st.z_act] = X[4] if st.z_drive is None else st.z_drive.hold(float(X[4]))
         d.ctrl[st.act[0]], d.ctrl[st.act[1]] = u_hold_v
         st.u_hold = np.asarray(u_hold_v, dtype=float).copy()
         self.ctl.x = np.array(X[5:], dtype=float)
@@ -143,14 +151,30 @@ def face_loops(stage, ctl, settle_ticks: int = 600) -> dict:
     points = {TOP: (top, g.height_nm * 1e-3), FLOOR: (floor, 0.0)}
     io = _LoopState(stage, ctl)
     out = {}
-    saved_noise = stage.z_noise_nm
+    saved_noise, saved_hysteresis = stage.z_noise_nm, stage.z_hysteresis
     stage.z_noise_nm = np.zeros(settle_ticks + 2)  # the maps are taken without the deflection noise
+    stage.z_hysteresis = None  # and of the linear z drive (the hysteresis inside its band, offset apart)
     try:
         for level, (pt, h_um) in points.items():
             out[level] = _face_loop(stage, io, pt, h_um, settle_ticks, level)
     finally:
-        stage.z_noise_nm = saved_noise
+        stage.z_noise_nm, stage.z_hysteresis = saved_noise, saved_hysteresis
     return out
+
+
+class _ActuatorOffset:
+    """The z actuator's drive offset by ``offset_v`` from the z loop's voltage: stands in for
+    :class:`twin.model.drive.AxisHysteresis` inside its band, to take the face loop's
+    :attr:`FaceLoop.offset_shift`."""
+
+    def __init__(self, offset_v: float):
+        self.offset_v, self.v = float(offset_v), 0.0
+
+    def hold(self, u_v: float) -> float:
+        self.v = u_v + self.offset_v
+        return self.v
+
+    step = hold
 
 
 def _face_loop(st, io, pt, h_um, settle_ticks, level) -> FaceLoop:
@@ -181,6 +205,12 @@ def _face_loop(st, io, pt, h_um, settle_ticks, level) -> FaceLoop:
         e[i] = scale[i]
         M[:, i] = (tick_from(rest + e) - tick_from(rest - e)) / (2 * scale[i])
     b = (tick_from(rest, 1e-3) - tick_from(rest, -1e-3)) / 2e-3
+    g = []
+    for offset_v in (1e-3, -1e-3):
+        st.z_drive = _ActuatorOffset(offset_v)
+        g.append(tick_from(rest))
+    st.z_drive = None
+    offset_shift = np.linalg.solve(np.eye(n) - M, (g[0] - g[1]) / 2e-3)
     drift = tick_from(rest) - rest
     if np.max(np.abs(drift[:4])) > 1e-7:  # µm: the rest must map onto itself
         raise SimulationError(
@@ -188,7 +218,7 @@ def _face_loop(st, io, pt, h_um, settle_ticks, level) -> FaceLoop:
             f"after {settle_ticks} ticks (drift {np.max(np.abs(drift[:4])) * 1e3:.2g} nm)",
             0.0,
         )
-    return FaceLoop(rest=rest, M=M, b=b, height_um=h_um)
+    return FaceLoop(rest=rest, M=M, b=b, offset_shift=offset_shift, height_um=h_um)
 
 
 def resolve_cf_stepping(stage, ctl, sample_hz: float | None, stepping: str) -> str:
@@ -246,8 +276,9 @@ def constant_force_pass(
     Parameters
     ----------
     config : StageConfig
-        The configuration the scanner pass used (``scanner.z`` for the z mode; its x/y drive
-        chain is not applied again: :func:`twin.model.drive.given_the_drive`).
+        The configuration the scanner pass used (``scanner.z`` for the z mode, with the z drive's
+        hysteresis, :func:`twin.model.drive.z_hysteresis`; its x/y drive chain is not applied
+        again: :func:`twin.model.drive.given_the_drive`).
     u_v : (n, 2) array
         The x/y drive held from tick k to k+1 (V): what the actuator got, after the drive chain
         (the scanner loop's ``RunResult.drive_v``).
@@ -288,11 +319,13 @@ def constant_force_pass(
         u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
         f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
     )
+    z_operator = z_hysteresis(config)  # the z drive's own, which the x/y chain's replay does not carry
     config = given_the_drive(config)  # u_v is the drive after the chain
     probe = reduced_contact_stage(config, None, z_axis=True)
     xy, vel = replay_scanner_states(probe, u, start_xy_um, start_vel_um_s)
     reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM
     st = reduced_contact_stage(config, reach, z_axis=True)
+    st.z_hysteresis = z_operator
     st.set_acquisition(sample_hz)
     st.set_z_loop(z_controller, setpoint_nm)
     stepping = resolve_cf_stepping(st, z_controller, sample_hz, stepping)
@@ -433,15 +466,22 @@ def _result(st, xy, X, n_windows, stepped, extended, fs):
 
 def _propagate(face: FaceLoop, io: _LoopState, X_all, noise, k: int, a: int) -> int:
     """Advance X_all from tick k to tick a with the face's linear map; returns the tick up to which
-    the tip stays on the face (a, or earlier where it would leave it: the window starts there)."""
+    the tip stays on the face (a, or earlier where it would leave it, or where the z drive would leave
+    its hysteresis' linear band: the window starts there)."""
     M, r = face.M, face.rest
+    z_drive = io.st.z_drive
+    if z_drive is not None:
+        r = r + z_drive.offset_v() * face.offset_shift  # the rest with the hysteresis' present offset
     sys_ = control.ss(M, face.b.reshape(-1, 1), np.eye(len(r)), np.zeros((len(r), 1)), dt=True)
     y, _ = simulate(sys_, noise[k:a].reshape(-1, 1), X_all[k] - r, block=16)
     # y[i] is the state at tick k + i (outputs are the states); the state at a is one step further
     nxt = M @ y[-1] + face.b * noise[a - 1]
     states = np.vstack([y[1:], nxt[None]]) + r  # ticks k+1 .. a
-    gap = io.gap_um(states, face.height_um)
-    off = np.flatnonzero(gap >= 0)
+    leaves = io.gap_um(states, face.height_um) >= 0
+    if z_drive is not None:  # a play of the z hysteresis would move: the loop is not linear there
+        lo, hi = z_drive.band_v()
+        leaves |= (states[:, 4] < lo - BAND_ROUNDING_V) | (states[:, 4] > hi + BAND_ROUNDING_V)
+    off = np.flatnonzero(leaves)
     if len(off):  # the tip would leave the face: stop one tick before, MuJoCo steps from there
         last = int(off[0])  # index into ticks k+1..a
         X_all[k + 1 : k + 1 + last] = states[:last]
