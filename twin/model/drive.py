@@ -33,6 +33,8 @@ one tick at a time for the tick-by-tick loop.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from twin.core.errors import require
@@ -265,7 +267,7 @@ class DriveChain:
         y, state = self.hysteresis.apply(np.array([0.0, float(u0)]))
         return state, float(y[-1])
 
-    def apply(self, u_v: np.ndarray, u0_v) -> np.ndarray:
+    def apply(self, u_v: np.ndarray, u0_v, threads: int = 1) -> np.ndarray:
         """The drive of a whole run.
 
         Parameters
@@ -274,6 +276,8 @@ class DriveChain:
             Controller voltages, one row per tick (V); row 0 is held from t = 0.
         u0_v : array_like, shape (2,)
             The rest (static) voltage before t = 0 (V).
+        threads : int
+            2: the two axes on two threads (the operators' array operations release the GIL).
 
         Returns
         -------
@@ -282,16 +286,24 @@ class DriveChain:
         """
         if self.identity:
             return u_v
-        by_axis = np.ascontiguousarray(np.asarray(u_v, dtype=np.float64).T)  # one contiguous row per axis
-        out = np.empty_like(by_axis)
-        for axis, u in enumerate(by_axis):
-            state, y0 = self._rest(u0_v[axis])
-            h = self.hysteresis.apply(u, state)[0] if self.hysteresis is not None else u.copy()
+        u = np.asarray(u_v, dtype=np.float64)
+
+        def axis(i: int) -> np.ndarray:  # v = u0 + creep(H(u) - H(u0))
+            ui = np.array(u[:, i])  # a contiguous copy
+            state, y0 = self._rest(u0_v[i])
+            h = self.hysteresis.apply(ui, state)[0] if self.hysteresis is not None else ui
             h -= y0
             if self.creep is not None:
                 h = self.creep.apply(h, self.dt_s)[0]
-            np.add(h, u0_v[axis], out=out[axis])
-        out = np.ascontiguousarray(out.T)
+            h += u0_v[i]
+            return h
+
+        if threads > 1:
+            with ThreadPoolExecutor(2, thread_name_prefix="afm-twin-drive") as pool:
+                columns = list(pool.map(axis, (0, 1)))
+        else:
+            columns = [axis(0), axis(1)]
+        out = np.column_stack(columns)
         if self.drift is not None:
             out += self._drift_run_v(len(out))
         return out

@@ -462,7 +462,7 @@ class LinearSolution:
     replay_fraction: float = 1.0
 
 
-def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bool, block: int):
+def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bool, block: int, threads: int = 1):
     """The lifted loop solved with the nonlinear drive chain: a fixed point on the chain's deviation.
 
     ``d = chain(u) - u`` enters the linear loop as an input at the plant; the loop is solved for
@@ -471,34 +471,36 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     hysteresis' few % and the creep's ~5 %, so each round shrinks the change ~20x (charge drive)
     to ~5x (voltage drive).
 
-    The rounds need the controller's voltages ``u`` only: the loop is linear, so ``u`` is that of
-    the command alone plus that of ``d`` alone, each solved for its two outputs (a fraction of the
-    whole loop's cost). Once ``d`` has converged, the whole loop is solved once, with it. Returns
-    the outputs (their u = the drive u + d), the drive the solve used, the chain of the solved
-    voltages (``u + d`` of the last round; None when the loop diverged) and the number of rounds.
+    The loop is linear, so its outputs are those of the command (solved once, whole, as under a
+    linear chain) plus those of ``d``. The rounds need only the controller's voltages ``u`` of
+    ``d`` (two outputs: a fraction of the whole loop's cost); once ``d`` has converged, all of its
+    outputs are solved once. Returns the outputs (their u = the drive u + d), the drive the solve
+    used, the chain of the solved voltages (``u + d`` of the last round; None when the loop
+    diverged) and the number of rounds. ``threads`` = 2 evaluates the chain's two axes on two threads.
     """
     full = closed_loop_system(tick_map, stage.config, controller, noise=noise, drive=True).sys
     n_cmd = full.ninputs - 2  # the inputs before d: the command (and the sensor noise)
     A, B, C, D = (np.asarray(M, dtype=float) for M in (full.A, full.B, full.C, full.D))
-    # the u + d outputs alone, of the command's inputs and of d's
     of_command, of_d = (
-        control.ss(A, B[:, cols], C[6:8], D[6:8, cols], dt=full.dt) for cols in (slice(0, n_cmd), slice(n_cmd, None))
+        control.ss(A, B[:, cols], C, D[:, cols], dt=full.dt) for cols in (slice(0, n_cmd), slice(n_cmd, None))
     )
+    u_of_d = control.ss(A, B[:, n_cmd:], C[6:8], D[6:8, n_cmd:], dt=full.dt)  # the u + d outputs alone
     with np.errstate(over="ignore", invalid="ignore"):
-        u_command = simulate(of_command, inputs, x0, block=block)[0]
+        Y = simulate(of_command, inputs, x0, block=block)[0]
+    u_command = Y[:, 6:8].copy()
     d = np.zeros((len(inputs), 2))
     u, change = u_command, math.inf
     for rounds in range(1, DRIVE_MAX_ROUNDS + 1):
         if rounds > 1:
             with np.errstate(over="ignore", invalid="ignore"):
-                u = u_command + simulate(of_d, d, None, block=block)[0] - d
+                u = u_command + simulate(u_of_d, d, None, block=block)[0] - d
         if not np.isfinite(u).all():  # diverged: the caller reports where, from the outputs
-            return (*_solved_outputs(full, inputs, d, x0, block), None, rounds)
-        d_new = stage.drive.apply(u, u_hold) - u
+            return (*_with_drive_outputs(Y, of_d, d, block), None, rounds)
+        d_new = stage.drive.apply(u, u_hold, threads=threads) - u
         change = float(np.max(np.abs(d_new - d)))
         tol = DRIVE_TOL_V * max(1.0, float(np.max(np.abs(u))))
         if change <= tol:  # the whole loop, with the d this round's u was solved with
-            Y, drive = _solved_outputs(full, inputs, d, x0, block)
+            Y, drive = _with_drive_outputs(Y, of_d, d, block)
             return Y, drive, drive - d + d_new, rounds
         d = d_new
     raise SimulationError(
@@ -509,14 +511,15 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     )
 
 
-def _solved_outputs(full, inputs: np.ndarray, d: np.ndarray, x0, block: int) -> tuple[np.ndarray, np.ndarray]:
-    """The whole loop solved with the command and the drive input ``d``: its outputs, the u
-    columns the controller's voltages, and the drive ``u + d`` at the plant."""
+def _with_drive_outputs(Y_command: np.ndarray, of_d, d: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """The whole loop's outputs with the drive input ``d`` (those of the command ``Y_command``, changed
+    in place, plus those of ``d`` from rest): the u columns the controller's voltages, and the drive
+    ``u + d`` at the plant."""
     with np.errstate(over="ignore", invalid="ignore"):
-        Y, _ = simulate(full, np.hstack([inputs, d]), x0, block=block)
-    drive = Y[:, 6:8].copy()
-    Y[:, 6:8] -= d
-    return Y, drive
+        Y_command += simulate(of_d, d, None, block=block)[0]
+    drive = Y_command[:, 6:8].copy()
+    Y_command[:, 6:8] -= d
+    return Y_command, drive
 
 
 @dataclass
@@ -583,14 +586,14 @@ def _stable_system(tick_map: TickMap, stage, controller, noise: bool, force: boo
     return sys_, rho
 
 
-def _lifted_outputs(stage, tick_map, controller, sys_, inputs, x0, u_hold, noise: bool, block: int):
+def _lifted_outputs(stage, tick_map, controller, sys_, inputs, x0, u_hold, noise: bool, block: int, threads: int):
     """The loop's outputs over the run: one lifted solve under a linear drive chain, else the chain's
     fixed point (:func:`_solve_with_drive`); returns (outputs, drive, chained drive, solves)."""
     if stage.drive.identity:
         with np.errstate(over="ignore", invalid="ignore"):
             Y, _ = simulate(sys_.sys, inputs, x0, block=block)
         return Y, None, None, 0
-    return _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise, block)
+    return _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise, block, threads)
 
 
 def _first_bad_ticks(Y: np.ndarray, limit_um: float) -> tuple[int, int, np.ndarray]:
@@ -626,7 +629,9 @@ def _divergence(kp: int, ku: int, n: int, qv_s: np.ndarray, limit_um: float, fs_
     return n, ""
 
 
-def _solve(stage, controller, tick_map: TickMap, cmd: np.ndarray, start: np.ndarray, force: bool, block: int):
+def _solve(
+    stage, controller, tick_map: TickMap, cmd: np.ndarray, start: np.ndarray, force: bool, block: int, threads: int
+):
     """The lifted solve from rest at ``start`` under ``cmd``, cut where it diverges (:class:`_SolvedLoop`)."""
     n = len(cmd)
     u_hold, xc0 = _reset_at_rest(stage, controller, start)
@@ -635,7 +640,7 @@ def _solve(stage, controller, tick_map: TickMap, cmd: np.ndarray, start: np.ndar
     x0 = initial_state(sys_, start, xc0)
     inputs = cmd if noise is None else np.hstack([cmd, noise])
     Y, drive_s, chained_s, drive_iterations = _lifted_outputs(
-        stage, tick_map, controller, sys_, inputs, x0, u_hold, noise is not None, block
+        stage, tick_map, controller, sys_, inputs, x0, u_hold, noise is not None, block, threads
     )
     qv_s, u_s = Y[:, 2:6], Y[:, 6:8]
     limit = stage.divergence_limit_um
@@ -777,7 +782,7 @@ def solve_closed_loop(
     n = len(cmd)
     start = np.asarray(start_xy_um, dtype=float).reshape(2)
     t0 = time.perf_counter()
-    sv = _solve(stage, controller, tm, cmd, start, force, block)
+    sv = _solve(stage, controller, tm, cmd, start, force, block, threads)
     wall_solve = time.perf_counter() - t0
     if on_solved is not None:
         on_solved()
