@@ -95,16 +95,26 @@ class Drift:
             config.sensor.seed,
         )
 
-    def _walk(self, t_s: np.ndarray, columns: int = 3) -> np.ndarray:
-        """The random walk at ``t_s`` (n, ``columns``) in nm: x, y and z (z scaled by ``z_ratio``),
-        the first ``columns`` of them."""
+    def _walk(self, t_s: np.ndarray, columns: int = 3) -> list[np.ndarray]:
+        """The random walk at ``t_s`` in nm, one contiguous array per column: x, y and z (before
+        ``z_ratio``), the first ``columns`` of them."""
         need = int(math.ceil(float(np.max(t_s, initial=0.0)) / WALK_KNOT_S)) + 2
         while len(self._knots) < need:
             k = (len(self._knots) - 1) // _CHUNK
             steps = np.random.default_rng([self.seed, _STREAM, k]).normal(0.0, self.walk_step_nm, (_CHUNK, 3))
             self._knots = np.vstack([self._knots, self._knots[-1] + np.cumsum(steps, axis=0)])
         grid = np.arange(len(self._knots)) * WALK_KNOT_S
-        return np.column_stack([np.interp(t_s, grid, self._knots[:, i]) for i in range(columns)])
+        return [np.interp(t_s, grid, self._knots[:, i]) for i in range(columns)]
+
+    def _with_rate(self, t: np.ndarray, columns: int) -> list[np.ndarray]:
+        """The walk plus the steady rate at ``t`` (s), column by column (nm; z before ``z_ratio``)."""
+        walk = self._walk(t, columns)
+        rate_t = self.rate_nm_per_s * t
+        for i in range(min(columns, 2)):
+            walk[i] += self.direction[i] * rate_t
+        if columns > 2:
+            walk[2] += rate_t
+        return walk
 
     def total_nm(self, t_s) -> np.ndarray:
         """The whole drift: (n, 3) nm, lateral x, y and vertical z.
@@ -114,12 +124,9 @@ class Drift:
         t_s : array_like
             Times since t = 0 (s).
         """
-        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
-        w = self._walk(t)
-        steady = self.rate_nm_per_s * t[:, None] * self.direction
-        lateral = steady + w[:, :2]
-        z = self.z_ratio * (self.rate_nm_per_s * t + w[:, 2])
-        return np.column_stack([lateral, z])
+        x, y, z = self._with_rate(np.atleast_1d(np.asarray(t_s, dtype=np.float64)), 3)
+        z *= self.z_ratio
+        return np.column_stack([x, y, z])
 
     def lateral_nm(self, t_s) -> np.ndarray:
         """The lateral drift alone: (n, 2) nm, x and y (the first two columns of :meth:`total_nm`,
@@ -130,8 +137,7 @@ class Drift:
         t_s : array_like
             Times since t = 0 (s).
         """
-        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
-        return self.rate_nm_per_s * t[:, None] * self.direction + self._walk(t, 2)
+        return np.column_stack(self._with_rate(np.atleast_1d(np.asarray(t_s, dtype=np.float64)), 2))
 
     def sensed_um(self, t_s) -> np.ndarray:
         """The tube's own drift (inside the sensed path): (n, 2) µm.
