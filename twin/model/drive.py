@@ -258,7 +258,9 @@ class DriveChain:
         """
         if self.drift is None:
             return np.zeros((len(ticks), 2))
-        return self.drift.sensed_um(np.asarray(ticks) * self.dt_s) @ self.v_per_um.T
+        um = self.drift.sensed_um(np.asarray(ticks) * self.dt_s)
+        m = self.v_per_um  # um @ m.T, column by column (a (n, 2) @ (2, 2) matmul is ~10x slower)
+        return np.column_stack([um[:, 0] * m[0, 0] + um[:, 1] * m[0, 1], um[:, 0] * m[1, 0] + um[:, 1] * m[1, 1]])
 
     def _rest(self, u0: float) -> tuple[np.ndarray | None, float]:
         """The plays' state and the operator's output at the rest drive ``u0`` (V), reached from 0 V."""

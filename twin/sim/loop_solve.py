@@ -493,12 +493,15 @@ def _solve_with_drive(stage, tick_map, controller, inputs, x0, u_hold, noise: bo
     for rounds in range(1, DRIVE_MAX_ROUNDS + 1):
         if rounds > 1:
             with np.errstate(over="ignore", invalid="ignore"):
-                u = u_command + simulate(u_of_d, d, None, block=block)[0] - d
+                u = simulate(u_of_d, d, None, block=block)[0]
+                u += u_command
+                u -= d
         if not np.isfinite(u).all():  # diverged: the caller reports where, from the outputs
             return (*_with_drive_outputs(Y, of_d, d, block), None, rounds)
         d_new = stage.drive.apply(u, u_hold, threads=threads) - u
-        change = float(np.max(np.abs(d_new - d)))
-        tol = DRIVE_TOL_V * max(1.0, float(np.max(np.abs(u))))
+        step = d_new - d
+        change = max(float(step.max()), -float(step.min()))
+        tol = DRIVE_TOL_V * max(1.0, float(u.max()), -float(u.min()))
         if change <= tol:  # the whole loop, with the d this round's u was solved with
             Y, drive = _with_drive_outputs(Y, of_d, d, block)
             return Y, drive, drive - d + d_new, rounds
