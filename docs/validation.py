@@ -319,10 +319,22 @@ def piezo_section() -> str:
         ],
     ]
     freqs = sorted({r["freq_hz"] for r in pick(experiment="c")})
+    coupling = {r["coupling_db"] for r in pick(experiment="c")}
+    default_db, off_db = max(coupling), min(coupling)
 
-    def series(key, **want):
-        by = {r["freq_hz"]: r for r in pick(experiment="c", **want)}
+    def series(key, coupling_db=default_db, **want):
+        by = {r["freq_hz"]: r for r in pick(experiment="c", coupling_db=coupling_db, **want)}
         return " / ".join(fmt(by[f][key], 3) if f in by else "–" for f in freqs)
+
+    def ratio(coupling_db):
+        v = {
+            r["freq_hz"]: r for r in pick(experiment="c", coupling_db=coupling_db, drive="voltage", compensation="none")
+        }
+        c = {r["freq_hz"]: r for r in pick(experiment="c", coupling_db=coupling_db, drive="charge")}
+        return " / ".join(
+            fmt(v[f]["height_rms_error_nm"] / c[f]["height_rms_error_nm"], 3) + "x" if f in v and f in c else "–"
+            for f in freqs
+        )
 
     label = " / ".join(fmt(f) for f in freqs)
     out += [
@@ -346,7 +358,18 @@ def piezo_section() -> str:
             "",
             "",
         ],
+        [f"(c) … rms error, voltage / charge drive (x-y coupling {fmt(default_db)} dB)", ratio(default_db), "", ""],
     ]
+    if off_db != default_db:
+        out += [
+            [
+                f"(c) … without the x-y coupling (`scanner.coupling_db = {fmt(off_db)}`): rms error (nm)",
+                series("height_rms_error_nm", off_db, drive="voltage"),
+                series("height_rms_error_nm", off_db, drive="charge"),
+                "–",
+            ],
+            ["(c) … without the x-y coupling: rms error, voltage / charge drive", ratio(off_db), "", ""],
+        ]
     d_open, d_closed = pick(experiment="d", closed_loop=False)[0], pick(experiment="d", closed_loop=True)[0]
     out.append(
         [

@@ -11,7 +11,9 @@ every experiment compares the drives or the loops on the same stage:
 (b) creep: a 6 µm drive step held 100 s (--quick 10 s), open loop against closed loop (the
     integrator removes it);
 (c) Fig. 17 again: open-loop CAV at 5 / 30 / 90 Hz under charge drive, voltage drive and voltage
-    drive with the inverse-hysteresis feed-forward (imaging.compensation = hysteresis);
+    drive with the inverse-hysteresis feed-forward (imaging.compensation = hysteresis); and both
+    drives again without the x-y coupling (scanner.coupling_db = -200 dB), which in open loop
+    distorts the image as much as the voltage drive's hysteresis does;
 (d) the raster's trace/retrace offset, open vs closed loop, voltage drive against the linear tube;
 (e) Fig. 15 (a), (c): closed loop (PPF + integral) at 5 and 30 Hz under voltage drive against the
     linear tube;
@@ -43,6 +45,8 @@ from twin.model.piezo import loop_width_percent
 PIEZO_ON = {"scanner.hysteresis": True, "scanner.creep": True}
 #: (c) the open-loop CAV speeds of the paper's Fig. 17
 FIG17_HZ = (5.0, 30.0, 90.0)
+#: (c) "without the x-y coupling": the lowest scanner.coupling_db allowed (a ratio of 1e-10)
+NO_COUPLING_DB = -200.0
 #: (e) the closed-loop CAV speeds of the paper's Fig. 15 (a), (c)
 FIG15_HZ = (5.0, 30.0)
 #: (f) the drift rate tried (nm/min): inside the 1-5 nm/min of ambient AFMs (scanner.drift_nm_per_min)
@@ -201,14 +205,21 @@ def main(argv=None) -> int:
         run.summary["rows"] = rows
         run.write_summary()
 
+        variants = (("charge", "none", None), ("voltage", "none", None), ("voltage", "hysteresis", None))
+        variants += (("charge", "none", NO_COUPLING_DB), ("voltage", "none", NO_COUPLING_DB))
         for f in FIG17_HZ:
-            for drive, comp in (("charge", "none"), ("voltage", "none"), ("voltage", "hysteresis")):
+            for drive, comp, coupling in variants:
                 c = apply_overrides(cfg, {"scanner.drive": drive})
+                if coupling is not None:
+                    c = apply_overrides(c, {"scanner.coupling_db": coupling})
                 run.stage(
-                    f"(c) open-loop image, {f:g} Hz, {drive} drive" + (", inverse hysteresis" if comp != "none" else "")
+                    f"(c) open-loop image, {f:g} Hz, {drive} drive"
+                    + (", inverse hysteresis" if comp != "none" else "")
+                    + (", no x-y coupling" if coupling is not None else "")
                 )
                 s = ImagingConfig(mode="cav", freq_hz=f, curves=curves, closed_loop=False, compensation=comp)
-                rows.append(image_row(c, s, show, "c", drive=drive, compensation=comp))
+                labels = {"drive": drive, "compensation": comp, "coupling_db": c.scanner.coupling_db}
+                rows.append(image_row(c, s, show, "c", **labels))
         for closed in (False, True):
             run.stage(f"(d) trace and retrace, {'closed' if closed else 'open'} loop")
             lin = apply_overrides(cfg, {"scanner.hysteresis": False, "scanner.creep": False})

@@ -47,11 +47,41 @@ def test_creep_follows_the_log_law_open_loop_and_the_integrator_removes_it(summa
 def test_open_loop_images_voltage_worse_than_charge_and_the_compensation_recovers(summary):
     """At 5 and 30 Hz, where the open loop's error is the hysteresis' more than the tube's dynamics
     (at 90 Hz on a 16-curve image the dynamics' error dominates and the order varies)."""
-    rows = _rows(summary, "c")
+    rows = [r for r in _rows(summary, "c") if r["coupling_db"] == -30.0]  # the default coupling
     for f in (5.0, 30.0):
         by = {(r["drive"], r["compensation"]): r["height_rms_error_nm"] for r in rows if r["freq_hz"] == f}
         assert by[("voltage", "none")] > by[("charge", "none")], (f, by)
         assert by[("voltage", "hysteresis")] <= 1.25 * by[("charge", "none")], (f, by)
+
+
+@pytest.mark.parametrize("freq_hz", [5.0, 30.0])
+def test_open_loop_hysteresis_alone_makes_the_voltage_drives_image_30_percent_worse(freq_hz):
+    """Without the x-y coupling (a static shear of the open-loop image as large as the hysteresis'
+    distortion, which at -30 dB partly adds to it and partly cancels it) the voltage drive's image
+    error is at least 1.3x the charge drive's (128-curve images: 1.7-1.9x measured; 16 curves, as
+    the quick run, are too coarse: their pixels' own error is most of it)."""
+    import importlib.util
+
+    from twin.core.config import apply_overrides
+    from twin.core.parameters import StageConfig
+    from twin.imaging import ImagingConfig
+
+    spec = importlib.util.spec_from_file_location("piezo_scenario", SCRIPT)
+    scenario = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(scenario)
+    s = ImagingConfig(mode="cav", freq_hz=freq_hz, curves=128, closed_loop=False)
+    rms = {}
+    for drive in ("charge", "voltage"):
+        cfg = apply_overrides(StageConfig(), {"scanner.drive": drive, "scanner.coupling_db": scenario.NO_COUPLING_DB})
+        rms[drive] = scenario.image_row(cfg, s, False, "c")["height_rms_error_nm"]
+    assert rms["voltage"] >= 1.3 * rms["charge"], rms
+
+
+def test_the_no_coupling_rows_are_there(summary):
+    rows = [r for r in _rows(summary, "c") if r["coupling_db"] == -200.0]
+    assert {(r["freq_hz"], r["drive"]) for r in rows} == {
+        (f, d) for f in (5.0, 30.0, 90.0) for d in ("charge", "voltage")
+    }
 
 
 def test_raster_trace_retrace_offset_open_loop_is_the_hysteresis_closed_loop_removes_it(summary):
