@@ -79,11 +79,23 @@ def test_stage_builds_the_height_field(tmp_path):
     cfg = with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "m.npy"), "size_um": 6.0})
     st = Stage(cfg, scene="lever")
     m = st.model
-    assert m.nhfield == 1 and m.hfield_nrow[0] == h.shape[0] and m.hfield_ncol[0] == h.shape[1]
-    # µm: half-widths, the 20 nm range above the base's clearance, and the geom lowered by it
-    assert np.allclose(m.hfield_size[0][:3], [3.0, 3.0, (20.0 + BASE_CLEARANCE_NM) * 1e-3])
+    # the map's pixels and a ring of base-level vertices around them (MuJoCo rescales a field's
+    # elevations to [0, 1]: the ring is the field's 0, so the map keeps its heights)
+    assert m.nhfield == 1 and m.hfield_nrow[0] == h.shape[0] + 2 and m.hfield_ncol[0] == h.shape[1] + 2
+    pitch = 6.0 / h.shape[1]
+    # µm: half-widths that put the vertices on the pixel centres, the 20 nm range above the base's
+    # clearance, and the geom lowered by it
+    half = [pitch * (h.shape[1] + 1) / 2, pitch * (h.shape[0] + 1) / 2]
+    assert np.allclose(m.hfield_size[0][:3], [*half, (20.0 + BASE_CLEARANCE_NM) * 1e-3])
     gid = m.geom("sample_hfield").id
     assert m.geom_pos[gid][2] == pytest.approx(-BASE_CLEARANCE_NM * 1e-3)
+    # the stored elevations are the map's, at its scale: (h + clearance) / (range + clearance)
+    data = m.hfield_data[: m.hfield_nrow[0] * m.hfield_ncol[0]].reshape(m.hfield_nrow[0], m.hfield_ncol[0])
+    z_nm = data[1:-1, 1:-1] * (20.0 + BASE_CLEARANCE_NM) - BASE_CLEARANCE_NM
+    assert np.allclose(z_nm, h, atol=1e-5)
+    assert np.all(data[0] == 0) and np.all(data[:, -1] == 0)
+    sub = m.geom("substrate").id  # the floor beyond the map, level with the field's base
+    assert m.geom_pos[sub][2] + m.geom_size[sub][2] == pytest.approx(-BASE_CLEARANCE_NM * 1e-3)
     assert st.sample_geoms == ["sample_hfield"] and st.pillars is None
 
 
@@ -188,10 +200,11 @@ def _rest_contacts(stage, points_um) -> list[int]:
 
 
 def test_a_tip_resting_on_the_maps_faces_meets_one_contact(tmp_path):
-    """As on the box grating: one contact, so the load is not shared and the face reads as the box's.
-    On the floor always (the map's lowest point clears the height field's base slab, whose top face
-    would add a second contact); on a top but where the tip sits on a triangle edge of the field
-    (MuJoCo >= 4.2; 4.1's height-field collision adds phantom contacts there, 2-7)."""
+    """As on the box grating: one contact, so the load is not shared and the face reads as the box's,
+    on the floor and on a top, but where the tip sits on a triangle edge of the field, where two
+    share it (the map's lowest point clears the height field's base slab, whose top face would add
+    a contact everywhere on the floor; MuJoCo >= 4.2: 4.1's height-field collision adds phantom
+    contacts, 2-7)."""
     import mujoco
 
     from twin.model.stage import Stage
@@ -203,7 +216,50 @@ def test_a_tip_resting_on_the_maps_faces_meets_one_contact(tmp_path):
     )
     rng = np.random.default_rng(0)
     floor = _rest_contacts(stage, np.array([1.5, 1.5]) + rng.uniform(-0.4, 0.4, (20, 2)))
-    assert floor == [1] * 20, floor
+    assert floor.count(1) >= 16 and max(floor) <= 2, floor
     if tuple(int(v) for v in mujoco.__version__.split(".")[:2]) >= (4, 2):
         top = _rest_contacts(stage, rng.uniform(-0.4, 0.4, (20, 2)))
         assert top.count(1) >= 16 and max(top) <= 2, top
+
+
+def _rest_readings_nm(stage, points_um) -> np.ndarray:
+    """The lever's reading (nm) with the tip at rest (1 ms settled) over each sample point."""
+    import mujoco
+    from mujoco import rollout
+
+    m, spec = stage.model, stage.state_spec
+    nstep = int(round(1.0 / m.opt.timestep))
+    d = mujoco.MjData(m)
+    out = []
+    for pt in points_um:
+        stage.reset(-np.asarray(pt))
+        s0 = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, stage.data, s0, spec)
+        states, _ = rollout.rollout(
+            m, d, s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)), control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+        )
+        out.append(float(stage.deflection_from_states_nm(states[0, -1])))
+    return np.array(out)
+
+
+def test_a_smooth_map_keeps_its_heights_under_the_resting_tip(tmp_path):
+    """A map that is not two-level: a 3 nm Gaussian ridge (made here, 2 nm pixels). A tip resting on
+    its flanks reads the tip-convolved truth above the floor's reading, high by less than one
+    contact's indentation where MuJoCo's field gives it several contacts that share the load. (MuJoCo
+    rescales a field's elevations to [0, 1]: without a vertex of its own at elevation 0 the map's
+    lowest point would sink to the base and its heights stretch by (range + clearance) / range, and
+    these points read up to 0.75 nm low.)"""
+    from twin.model.stage import Stage
+
+    x = (np.arange(200) + 0.5) * 0.002 - 0.2  # µm
+    X, Y = np.meshgrid(x, x)
+    np.save(tmp_path / "ridge.npy", 3.0 * np.exp(-0.5 * ((X - 0.3 * Y) / 0.012) ** 2))
+    stage = Stage(
+        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "ridge.npy"), "size_um": 0.4}), scene="lever"
+    )
+    floor = _rest_readings_nm(stage, [np.array([0.12, 0.0])])[0]
+    pts = [np.array([0.3 * yy + dx, yy]) for yy in (-0.05, 0.0, 0.05) for dx in (-0.02, -0.01, 0.0, 0.01, 0.02)]
+    truth = np.array([float(stage.sample.tip_height_nm(p[0], p[1], stage.config.lever.tip_radius_nm)) for p in pts])
+    assert truth.max() > 2.9 and truth.min() < 1.5  # crest and flanks
+    err = _rest_readings_nm(stage, pts) - floor - truth
+    assert np.all(err > -0.05) and np.all(err < 0.415), np.round(err, 3)

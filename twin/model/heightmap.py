@@ -104,6 +104,10 @@ class HeightMapSample:
 
     name = "heightmap"
     Config = HeightMapConfig
+    #: how far (nm) the stage's substrate, the floor beyond the map, lies below the map's lowest
+    #: point: level with the field's base, so that the map's floor and the substrate never hold a
+    #: resting tip together (two contacts would share the load, and the face read high)
+    substrate_depth_nm = BASE_CLEARANCE_NM
 
     @property
     def lattice(self) -> str | None:
@@ -179,11 +183,19 @@ class HeightMapSample:
         """
         ny, nx = self.height.shape
         span_nm = max(self.range_nm, 1e-3) + BASE_CLEARANCE_NM  # elevation 0 lies the clearance below the floor
+        # MuJoCo rescales a field's elevations to [0, 1] (measured, MuJoCo 4.2.0: userdata [0.5, 0.75,
+        # 1, 0.5] is stored as [0, 0.5, 1, 0]): the field holds its own 0, a ring of base-level
+        # vertices around the map (beyond its edge, where no scan reaches), so that the map's heights
+        # keep their scale and its floor its clearance
+        elevation = np.zeros((ny + 2, nx + 2), dtype=np.float32)
+        elevation[1:-1, 1:-1] = (self.height + BASE_CLEARANCE_NM) / span_nm
         hf = spec.add_hfield(name="sample_hfield")
-        # MuJoCo's size: (x half-width, y half-width, elevation of 1.0, base depth) and rows along y
-        hf.size = [self.size_um[0] / 2, self.size_um[1] / 2, span_nm * 1e-3, 0.5]
-        hf.nrow, hf.ncol = ny, nx
-        hf.userdata = ((self.height + BASE_CLEARANCE_NM) / span_nm).astype(np.float32).ravel().tolist()
+        # MuJoCo's size: (x half-width, y half-width, elevation of 1.0, base depth), rows along y; its
+        # nrow x ncol vertices span [-size, size] evenly: the map's vertices sit on its pixel centres
+        p = self.pitch_um
+        hf.size = [p * (nx + 1) / 2, p * (ny + 1) / 2, span_nm * 1e-3, 0.5]
+        hf.nrow, hf.ncol = ny + 2, nx + 2
+        hf.userdata = elevation.ravel().tolist()
 
     def add_to_spec(self, body, default_class) -> list[str]:
         """Add the height-field geom to the sample body; return its name.

@@ -21,6 +21,9 @@ A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object 
     ``tip_radius_nm`` resting on the surface at sample-frame points (µm).
 ``add_assets(spec)`` (optional)
     Adds the assets its geoms use (e.g. a height field) to the MjSpec, before ``add_to_spec``.
+``substrate_depth_nm`` : float (optional)
+    How far (nm) below the sample's floor the substrate's top is to lie (default 0): a surface
+    that has its own floor keeps the substrate from touching the tip there too.
 
 optionally ``lattice`` ("1d", "2d" or None) and ``two_level`` (bool): what the image metrics
 may report of it (:func:`declared_metrics`: a lattice's period, a step height; a sample that

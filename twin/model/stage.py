@@ -337,6 +337,7 @@ class Stage:
         sub = spec.geom("substrate")
         ext = self.sample.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
+        sub.pos = [0.0, 0.0, -0.5 - getattr(self.sample, "substrate_depth_nm", 0.0) * 1e-3]  # its top: the floor
         if callable(getattr(self.sample, "add_assets", None)):  # e.g. a height map's hfield
             self.sample.add_assets(spec)
         #: names of the sample's geoms (the substrate, the floor, is the stage's own)
