@@ -145,7 +145,13 @@ class AxisHysteresis:
         self.v = self.u0_v
 
     def step(self, u_v: float) -> float:
-        """The drive held over this tick (V-equivalent) for the controller's voltage ``u_v`` (V)."""
+        """The drive held over this tick (V-equivalent).
+
+        Parameters
+        ----------
+        u_v : float
+            The controller's voltage of this tick (V).
+        """
         np.clip(self._z, u_v - self._r, u_v + self._r, out=self._z)
         self.v = self.u0_v + float(self._z @ self._w) - self._y0
         return self.v
@@ -162,8 +168,19 @@ class AxisHysteresis:
         return self.u0_v + float(self._z[1:] @ self._w[1:]) - self._y0
 
     def hold(self, u_v: float) -> float:
-        """Set the held drive to ``u_v`` (V), inside :meth:`band_v` (a state the linear loop reached),
-        and return the actuator's drive."""
+        """Set the held drive, inside :meth:`band_v` (a state the linear loop reached), and return the
+        actuator's drive (V-equivalent).
+
+        Parameters
+        ----------
+        u_v : float
+            The controller's voltage held (V).
+
+        Raises
+        ------
+        ConfigError
+            ``u_v`` outside the band.
+        """
         lo, hi = self.band_v()
         require(
             lo - BAND_ROUNDING_V <= u_v <= hi + BAND_ROUNDING_V,
