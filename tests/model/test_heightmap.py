@@ -177,15 +177,15 @@ def test_height_field_orientation_matches_the_truth(tmp_path):
         assert surface_nm == pytest.approx(float(st.sample.tip_height_nm(x, y, 0.0)), abs=1e-6), (x, y)
 
 
-def _rest_contacts(stage, points_um) -> list[int]:
-    """MuJoCo's contact count with the tip at rest (1 ms settled) over each sample point."""
+def _rest_states(stage, points_um) -> list[np.ndarray]:
+    """MuJoCo's state with the tip at rest (1 ms settled from its set-down) over each sample point."""
     import mujoco
     from mujoco import rollout
 
     m, spec = stage.model, stage.state_spec
     nstep = int(round(1.0 / m.opt.timestep))
     d = mujoco.MjData(m)
-    counts = []
+    out = []
     for pt in points_um:
         stage.reset(-np.asarray(pt))
         s0 = np.empty(mujoco.mj_stateSize(m, spec))
@@ -193,7 +193,18 @@ def _rest_contacts(stage, points_um) -> list[int]:
         states, _ = rollout.rollout(
             m, d, s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)), control_spec=mujoco.mjtState.mjSTATE_CTRL.value
         )
-        mujoco.mj_setState(m, d, states[0, -1], spec)
+        out.append(states[0, -1])
+    return out
+
+
+def _rest_contacts(stage, points_um) -> list[int]:
+    """MuJoCo's contact count with the tip at rest over each sample point."""
+    import mujoco
+
+    m, d = stage.model, mujoco.MjData(stage.model)
+    counts = []
+    for state in _rest_states(stage, points_um):
+        mujoco.mj_setState(m, d, state, stage.state_spec)
         mujoco.mj_forward(m, d)
         counts.append(int(d.ncon))
     return counts
@@ -223,23 +234,8 @@ def test_a_tip_resting_on_the_maps_faces_meets_one_contact(tmp_path):
 
 
 def _rest_readings_nm(stage, points_um) -> np.ndarray:
-    """The lever's reading (nm) with the tip at rest (1 ms settled) over each sample point."""
-    import mujoco
-    from mujoco import rollout
-
-    m, spec = stage.model, stage.state_spec
-    nstep = int(round(1.0 / m.opt.timestep))
-    d = mujoco.MjData(m)
-    out = []
-    for pt in points_um:
-        stage.reset(-np.asarray(pt))
-        s0 = np.empty(mujoco.mj_stateSize(m, spec))
-        mujoco.mj_getState(m, stage.data, s0, spec)
-        states, _ = rollout.rollout(
-            m, d, s0[None], np.tile(stage.data.ctrl, (1, nstep, 1)), control_spec=mujoco.mjtState.mjSTATE_CTRL.value
-        )
-        out.append(float(stage.deflection_from_states_nm(states[0, -1])))
-    return np.array(out)
+    """The lever's reading (nm) with the tip at rest over each sample point."""
+    return np.array([float(stage.deflection_from_states_nm(s)) for s in _rest_states(stage, points_um)])
 
 
 def test_a_smooth_map_keeps_its_heights_under_the_resting_tip(tmp_path):
