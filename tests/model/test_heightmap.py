@@ -238,24 +238,55 @@ def _rest_readings_nm(stage, points_um) -> np.ndarray:
     return np.array([float(stage.deflection_from_states_nm(s)) for s in _rest_states(stage, points_um)])
 
 
-def test_a_smooth_map_keeps_its_heights_under_the_resting_tip(tmp_path):
-    """A map that is not two-level: a 3 nm Gaussian ridge (made here, 2 nm pixels). A tip resting on
-    its flanks reads the tip-convolved truth above the floor's reading, high by less than one
-    contact's indentation where MuJoCo's field gives it several contacts that share the load. (MuJoCo
-    rescales a field's elevations to [0, 1]: without a vertex of its own at elevation 0 the map's
-    lowest point would sink to the base and its heights stretch by (range + clearance) / range, and
-    these points read up to 0.75 nm low.)"""
+@pytest.fixture(scope="module")
+def ridge_readings(tmp_path_factory):
+    """A map that is not two-level: a 3 nm Gaussian ridge (made here, 2 nm pixels: the 30 nm tip spans
+    15). Per collision: the readings at rest on its crest and flanks above the floor's, and the truth."""
     from twin.model.stage import Stage
 
+    tmp = tmp_path_factory.mktemp("ridge")
     x = (np.arange(200) + 0.5) * 0.002 - 0.2  # µm
     X, Y = np.meshgrid(x, x)
-    np.save(tmp_path / "ridge.npy", 3.0 * np.exp(-0.5 * ((X - 0.3 * Y) / 0.012) ** 2))
-    stage = Stage(
-        with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "ridge.npy"), "size_um": 0.4}), scene="lever"
-    )
-    floor = _rest_readings_nm(stage, [np.array([0.12, 0.0])])[0]
+    np.save(tmp / "ridge.npy", 3.0 * np.exp(-0.5 * ((X - 0.3 * Y) / 0.012) ** 2))
     pts = [np.array([0.3 * yy + dx, yy]) for yy in (-0.05, 0.0, 0.05) for dx in (-0.02, -0.01, 0.0, 0.01, 0.02)]
-    truth = np.array([float(stage.sample.tip_height_nm(p[0], p[1], stage.config.lever.tip_radius_nm)) for p in pts])
+    out = {}
+    for collision in ("probe", "sphere"):
+        cfg = with_sample(
+            StageConfig(), "heightmap", {"path": str(tmp / "ridge.npy"), "size_um": 0.4, "collision": collision}
+        )
+        stage = Stage(cfg, scene="lever")
+        floor = _rest_readings_nm(stage, [np.array([0.12, 0.0])])[0]
+        truth = np.array([float(stage.sample.tip_height_nm(p[0], p[1], cfg.lever.tip_radius_nm)) for p in pts])
+        out[collision] = (_rest_readings_nm(stage, pts) - floor, truth, stage)
+    return out
+
+
+@pytest.mark.parametrize("collision", ["probe", "sphere"])
+def test_a_smooth_map_keeps_its_heights_under_the_resting_tip(ridge_readings, collision):
+    """A tip resting on the ridge's flanks reads the tip-convolved truth above the floor's reading,
+    high by less than one contact's indentation where MuJoCo's field gives it several contacts that
+    share the load. (MuJoCo rescales a field's elevations to [0, 1]: without a vertex of its own at
+    elevation 0 the map's lowest point would sink to the base and its heights stretch by
+    (range + clearance) / range, and these points read up to 0.64 nm low.)"""
+    reading, truth, _ = ridge_readings[collision]
     assert truth.max() > 2.9 and truth.min() < 1.5  # crest and flanks
-    err = _rest_readings_nm(stage, pts) - floor - truth
+    err = reading - truth
     assert np.all(err > -0.05) and np.all(err < 0.415), np.round(err, 3)
+
+
+def test_the_probe_rests_where_the_tip_does_and_shares_less_load(ridge_readings):
+    """The one-pixel probe on the dilated map reads the ridge as the sphere does, nearer the truth:
+    it meets fewer prisms at once (measured: +0.15 nm against the sphere's +0.32 nm on average)."""
+    probe, truth, stage = ridge_readings["probe"]
+    sphere = ridge_readings["sphere"][0]
+    assert stage.probe_radius_nm == pytest.approx(2.0)  # one pixel
+    assert ridge_readings["sphere"][2].probe_radius_nm is None
+    assert np.mean(probe - truth) < np.mean(sphere - truth)
+    assert np.max(np.abs(probe - sphere)) < 0.415
+
+
+def test_auto_collision_takes_the_probe_where_the_tip_spans_many_pixels():
+    fine = HeightMapSample.from_array(np.zeros((8, 8)), 0.001)  # 1 nm pixels: the 30 nm tip spans 30
+    coarse = HeightMapSample.from_array(np.zeros((8, 8)), 0.01)  # 10 nm pixels: 3
+    assert fine.probe_radius_nm(30.0) == pytest.approx(1.0)
+    assert coarse.probe_radius_nm(30.0) is None

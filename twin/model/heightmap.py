@@ -39,6 +39,16 @@ BASE_CLEARANCE_NM = 2.0
 
 #: what :attr:`HeightMapConfig.lattice` accepts
 HEIGHT_MAP_LATTICES = ("none", "1d", "2d")
+#: what :attr:`HeightMapConfig.collision` accepts
+HEIGHT_MAP_COLLISIONS = ("auto", "probe", "sphere")
+#: the probe's radius in pixels of the map (``sample.collision = "probe"``), at most the tip's
+PROBE_RADIUS_PIXELS = 1.0
+#: ``sample.collision = "auto"`` takes the probe when the tip's radius spans at least this many of
+#: the map's pixels: then the sphere meets hundreds of prisms a step and the dilation on the pixel
+#: grid is fine; on a coarser map the sphere meets a few and the dilation by a tip of a few pixels
+#: is coarse (TGQ1 at 10 nm pixels, R = 3 pixels: the probe's edges 1.04 nm rms off the boxes', the
+#: sphere's 0.55 nm; docs/guide/samples.md)
+PROBE_MIN_TIP_PIXELS = 8.0
 
 
 @dataclass
@@ -62,6 +72,12 @@ class HeightMapConfig:
         the spectrum shows a clear one (:func:`twin.imaging.metrics.measured_period`).
     two_level : bool
         Whether the surface has two levels (a step height then applies).
+    collision : {"auto", "probe", "sphere"}
+        How MuJoCo collides the tip with the map: ``"probe"``, a sphere of one pixel's radius (at
+        most the tip's) with the map dilated by the rest of the tip's radius, whose apex then rests
+        where the tip's apex rests on the map itself; ``"sphere"``, the tip's sphere with the map's
+        own prisms; ``"auto"``, the probe where the tip spans :data:`PROBE_MIN_TIP_PIXELS` pixels
+        or more, else the sphere.
     """
 
     path: str = param("", "1", "the user's file (--sample FILE)", "choice")
@@ -70,6 +86,14 @@ class HeightMapConfig:
     channel: str = param("", "1", ".gwy: the channel's title; empty = channel 0", "choice")
     lattice: str = param("none", "-", "a height map is any surface until its user says it is a grating", "choice")
     two_level: bool = param(False, "1", "a height map is any surface until its user says it has two levels", "choice")
+    collision: str = param(
+        "auto",
+        "-",
+        "a tip tens of pixels wide against a height field's prisms costs MuJoCo the prisms under it at "
+        "every step; a one-pixel probe on the map dilated by the rest of the tip rests where the tip does "
+        "and meets a few (docs/guide/samples.md compares them); auto: the probe where the tip spans 8 pixels",
+        "choice",
+    )
 
     def validate(self) -> None:
         """Check the values that need no file (the file is read, and checked, when the sample is built)."""
@@ -86,6 +110,7 @@ class HeightMapConfig:
             f"sample.height_range_nm must be >= 0 nm, got {self.height_range_nm}",
         )
         require_choice("sample.lattice", self.lattice, HEIGHT_MAP_LATTICES)
+        require_choice("sample.collision", self.collision, HEIGHT_MAP_COLLISIONS)
 
 
 class HeightMapSample:
@@ -173,22 +198,43 @@ class HeightMapSample:
         """Height range of the map (nm)."""
         return float(np.max(self.height))
 
-    def add_assets(self, spec) -> None:
+    def probe_radius_nm(self, tip_radius_nm: float) -> float | None:
+        """The radius (nm) of the probe that collides in the tip's place with the map dilated by the
+        rest of the tip (``sample.collision``: ``"probe"``, or ``"auto"`` on a map whose pixels the
+        tip spans many of; one pixel, at most the tip), or None when the tip's sphere collides with
+        the map itself.
+
+        Parameters
+        ----------
+        tip_radius_nm : float
+            Radius of the sphere tip (nm).
+        """
+        choice = "auto" if self.config is None else self.config.collision
+        pixel_nm = self.pitch_um * 1e3
+        if choice == "sphere" or (choice == "auto" and tip_radius_nm < PROBE_MIN_TIP_PIXELS * pixel_nm):
+            return None
+        return min(float(tip_radius_nm), PROBE_RADIUS_PIXELS * pixel_nm)
+
+    def add_assets(self, spec, dilation_nm: float = 0.0) -> None:
         """Add the ``sample_hfield`` asset to the MjSpec (before :meth:`add_to_spec`).
 
         Parameters
         ----------
         spec : mujoco.MjSpec
             The stage's spec (lengths in µm).
+        dilation_nm : float
+            The field is the map's grey dilation by a sphere of this radius (nm; 0: the map): a
+            probe of radius R - ``dilation_nm`` then rests where a tip of radius R rests on the map.
         """
-        ny, nx = self.height.shape
-        span_nm = max(self.range_nm, 1e-3) + BASE_CLEARANCE_NM  # elevation 0 lies the clearance below the floor
+        surface = self.tip_surface_nm(dilation_nm) if dilation_nm > 0 else self.height
+        ny, nx = surface.shape
+        span_nm = max(float(np.max(surface)), 1e-3) + BASE_CLEARANCE_NM  # elevation 0: the clearance below the floor
         # MuJoCo rescales a field's elevations to [0, 1] (measured, MuJoCo 4.2.0: userdata [0.5, 0.75,
         # 1, 0.5] is stored as [0, 0.5, 1, 0]): the field holds its own 0, a ring of base-level
         # vertices around the map (beyond its edge, where no scan reaches), so that the map's heights
         # keep their scale and its floor its clearance
         elevation = np.zeros((ny + 2, nx + 2), dtype=np.float32)
-        elevation[1:-1, 1:-1] = (self.height + BASE_CLEARANCE_NM) / span_nm
+        elevation[1:-1, 1:-1] = (surface + BASE_CLEARANCE_NM) / span_nm
         hf = spec.add_hfield(name="sample_hfield")
         # MuJoCo's size: (x half-width, y half-width, elevation of 1.0, base depth), rows along y; its
         # nrow x ncol vertices span [-size, size] evenly: the map's vertices sit on its pixel centres

@@ -338,7 +338,14 @@ class Stage:
         ext = self.sample.extent_um + 1.0
         sub.size = [ext, ext, 0.5]
         sub.pos = [0.0, 0.0, -0.5 - getattr(self.sample, "substrate_depth_nm", 0.0) * 1e-3]  # its top: the floor
-        if callable(getattr(self.sample, "add_assets", None)):  # e.g. a height map's hfield
+        probe = getattr(self.sample, "probe_radius_nm", None)
+        R_nm = self.config.lever.tip_radius_nm
+        #: the radius (nm) of the probe colliding in the tip's place with the sample dilated by the rest
+        #: of the tip (a height map's ``sample.collision = "probe"``); None: the tip's sphere collides
+        self.probe_radius_nm = probe(R_nm) if callable(probe) and self.has_lever else None
+        if self.probe_radius_nm is not None:
+            self.sample.add_assets(spec, dilation_nm=R_nm - self.probe_radius_nm)
+        elif callable(getattr(self.sample, "add_assets", None)):  # e.g. a height map's hfield
             self.sample.add_assets(spec)
         #: names of the sample's geoms (the substrate, the floor, is the stage's own)
         self.sample_geoms = list(self.sample.add_to_spec(body, spec.find_default("sample_surface")))
@@ -355,10 +362,10 @@ class Stage:
         j = spec.joint("deflection")
         j.stiffness = [k, 0.0, 0.0]
         j.damping = [2 * lv.zeta * math.sqrt(k * m), 0.0, 0.0]
-        R = lv.tip_radius_nm * 1e-3
+        R = (lv.tip_radius_nm if self.probe_radius_nm is None else self.probe_radius_nm) * 1e-3
         tip = spec.geom("tip")
         tip.size = [R, 0, 0]
-        tip.pos = [0, 0, R]
+        tip.pos = [0, 0, R]  # the apex where the tip's is: a probe rests on the dilated sample there
         # undeflected apex at -preload above the floor: the preload is the deflection
         # over the floor at engage (constant height: the head never moves in z)
         spec.body("head").pos = [0, 0, -lv.preload_nm * 1e-3]
