@@ -29,6 +29,7 @@ ORDER = [
     "sweep",
     "piezo",
     "wait",
+    "heightmap",
 ]
 
 

@@ -47,7 +47,18 @@ SCENARIOS = {
     "calibrate": ["scenarios/calibrate.py", "--record", "examples/stage_record.csv", "--set", "ident.resolution_hz=1"],
 }
 #: benchmark results (benchmarks/run_all.py --only ...)
-BENCHMARKS = ["step_cost", "mapping", "full_tier", "constant_force", "fast_tier", "scaling", "memory", "piezo", "wait"]
+BENCHMARKS = [
+    "step_cost",
+    "mapping",
+    "full_tier",
+    "constant_force",
+    "fast_tier",
+    "scaling",
+    "memory",
+    "piezo",
+    "wait",
+    "heightmap",
+]
 
 
 def run_scenario(name: str) -> None:

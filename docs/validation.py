@@ -784,6 +784,7 @@ BENCH_TITLES = {
     "step_cost": "what one physics step costs",
     "piezo": "the piezo's drive chain against the linear tube",
     "wait": "where the paper-size job's wait goes",
+    "heightmap": "a fine height map against the box grating, the probe collision against the sphere",
 }
 
 

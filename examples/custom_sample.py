@@ -15,8 +15,10 @@ fields with a ``validate()`` method), ``extent_um``, ``add_to_spec(body, default
 truth), registered with :func:`twin.model.samples.register_sample`. It declares what the image
 metrics may report of it (``lattice = "1d"``: the period of the lines; ``two_level``: a step
 height), so ``period_um`` is the lines' period rather than a 2-D lattice's. It has no box-pillar
-lattice (``pillars``), so the lever pass steps every 1 µs (``imaging.lever_stepping = "auto"``
-picks ``dense``). Use it with any imaging option::
+lattice (``pillars``), so ``imaging.lever_stepping = "auto"`` takes the quasi-static pass on its
+tip-convolved surface (:mod:`twin.sim.lever.surface`: the lever's equilibrium from its
+``tip_height_nm``, checked by stepping windows in MuJoCo), or steps every 1 µs where the lever
+would lag the surface or the check refuses it. Use it with any imaging option::
 
     python examples/custom_sample.py --quick
     afm-twin imaging --plugin examples/custom_sample.py --sample lines --set sample.period_um=2

@@ -173,7 +173,8 @@ def test_custom_sample_example_images_its_lines(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is True and s["sample"] == "lines"
-    assert s["run_info"]["lever_stepping"] == "auto" and s["run_info"]["lever_stepping_used"] == "dense"
+    assert s["run_info"]["lever_stepping"] == "auto" and s["run_info"]["lever_stepping_used"] == "quasi-static"
+    assert s["run_info"]["quasi_static"]["accepted"]  # on its tip_height_nm, checked in MuJoCo
     assert abs(s["step_height_nm"] - 20.0) < 1.0  # the 20 nm ridges
     assert abs(s["period_um"] / 3.0 - 1) < 0.02 and s["period_reason"] is None  # the lines' own period
     assert s["height_rms_error_nm"] < 5.0 and s["ssim"] > 0.9  # against the lines' own truth

@@ -78,10 +78,11 @@ def _one_contact_indentation_nm() -> float:
 
 
 def test_tgq1_height_map_images_like_the_box_grating(box_and_map):
-    """The same grating as a 10 nm-pixel height map and as boxes: a face (floor or top) higher by
-    less than one contact's indentation (MuJoCo 4.2: one contact on a face but where the tip sits
-    on a triangle edge of the height field, where two share the load; measured 0.012 / 0.013 nm on
-    average, 0.11 / 0.17 nm at most; 4.1's phantom contacts: 0.22 nm), the edges by the pixel pitch."""
+    """The same grating as a 10 nm-pixel height map and as boxes: the faces (floor and tops) read the
+    same to 1e-3 nm (measured 4e-6 nm): the map's quasi-static pass rests the lever at the one-contact
+    equilibrium that the box's faces give (a dense pass on the map reads high by up to 0.17 nm where
+    the tip sits on a triangle edge of the height field and two contacts share the load), the edges
+    by the pixel pitch."""
     from scipy.ndimage import maximum_filter, minimum_filter
 
     from twin.io.nexus import read_nexus_image
@@ -97,17 +98,18 @@ def test_tgq1_height_map_images_like_the_box_grating(box_and_map):
     floor, top = faces & (truth < 10), faces & (truth > 10)
     delta_nm = _one_contact_indentation_nm()  # 0.415 nm under the adhesion of air
     assert 0.2 < delta_nm < 1.0, delta_nm
-    for face in (floor, top):  # the same single contact, but where the tip sits on a triangle edge
-        assert 0 <= np.mean((a - b)[face]) < delta_nm
-        assert np.max(np.abs(a - b)[face]) < delta_nm
+    for face in (floor, top):  # the one-contact rest of either (the surface pass's table, the box's face)
+        assert np.max(np.abs(a - b)[face]) < 1e-3
     # at the edges the map's pixel pitch: an edge lies between two pixel centres, 5 nm from either,
-    # and the height field's prisms slope across that pixel where the box is vertical (0.54 nm rms)
+    # and the map's dilation slopes across that pixel where the box is vertical (0.63 nm rms)
     rms_all = float(np.sqrt(np.mean((a - b)[ok] ** 2)))
     assert rms_all < 1.0, rms_all
     s_map = json.loads((tmp / "map" / "summary.json").read_text())
     s_box = json.loads((tmp / "box" / "summary.json").read_text())
-    assert s_map["sample"] == "heightmap" and s_map["run_info"]["lever_stepping_used"] == "dense"
-    assert abs(s_map["step_height_nm"] - s_box["step_height_nm"]) < delta_nm  # measured 0.006 nm (MuJoCo 4.2)
+    # auto: the quasi-static pass on the map's surface, its check accepted (the box: events)
+    assert s_map["sample"] == "heightmap" and s_map["run_info"]["lever_stepping_used"] == "quasi-static"
+    assert s_map["run_info"]["quasi_static"]["accepted"]
+    assert abs(s_map["step_height_nm"] - s_box["step_height_nm"]) < delta_nm  # measured 0.001 nm (MuJoCo 4.2)
     assert abs(s_map["period_um"] - s_box["period_um"]) < 0.01
 
 

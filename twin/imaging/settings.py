@@ -138,11 +138,12 @@ class ImagingConfig:
         "auto",
         "-",
         "lever pass: auto = quasi-static where its check is predicted to pass and it is cheaper, events "
-        "otherwise, decided from the scan before any stepping (twin.sim.lever.quasistatic.choose_stepping; dense "
-        "for a sample without square pillars); events = contact stepped at 1 µs only near pillar edges, rest states on the "
-        "flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact "
-        "equilibrium at every sample, checked on ~5 % of the edge windows stepped at 1 µs, falling back to events "
-        "when the lever does not follow (twin.sim.lever.quasistatic)",
+        "otherwise, decided from the scan before any stepping (twin.sim.lever.quasistatic.choose_stepping; on a "
+        "sample without square pillars quasi-static on its tip-convolved surface, or dense where the lever would "
+        "lag it or the scan is short: twin.sim.lever.surface); events = contact stepped at 1 µs only near pillar "
+        "edges, rest states on the flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; "
+        "quasi-static = MuJoCo's static contact equilibrium at every sample, checked on stepped windows, falling "
+        "back to events (pillars) or dense (any other sample) when the lever does not follow",
         "choice",
     )
     settle_nm: float = param(

@@ -880,7 +880,8 @@ def run_scanner_loop(plan: ScanPlan, runner):
 
 def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
     """Time slices of a dense lever pass: ``imaging.slices``, or 2 per thread for runs longer than
-    0.5 s; 1 for the event-driven and quasi-static passes (they step windows, not slices).
+    0.5 s; 1 for the event-driven and quasi-static passes on square pillars (they step windows, not
+    slices; on other samples the quasi-static pass gives way to dense when its check fails).
 
     Parameters
     ----------
@@ -891,8 +892,10 @@ def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
     stepping : str
         The lever stepping, resolved (:func:`twin.sim.lever.passes.resolve_stepping`).
     """
+    from twin.sim.lever.passes import steps_slices
+
     s = plan.settings
-    if stepping != "dense":
+    if not steps_slices(plan.cfg, stepping):
         return 1
     slices = s.slices or (2 * s.threads if n_ticks / plan.fs_hz > 0.5 else 1)
     return max(1, min(slices, (n_ticks - 1) // 2))
@@ -1056,6 +1059,8 @@ def lever_info(lever_pass) -> dict:
         The lever pass's result.
     """
     info = {"slices": lever_pass.slices, "lever_stepping_used": lever_pass.stepping}
+    if getattr(lever_pass, "predicted_wall_s", None) is not None:
+        info["lever_predicted_wall_s"] = lever_pass.predicted_wall_s
     if lever_pass.auto is not None:
         info["lever_auto"] = lever_pass.auto.summary()
     if lever_pass.quasi_static is not None:

@@ -20,6 +20,7 @@ A height map has no box-pillar lattice, so the lever pass steps every microsecon
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -36,6 +37,12 @@ from twin.core.errors import ConfigError, require, require_choice
 #: deepest indentation in its Hertz range (~0.8 nm at 60 nN), so the slab is never reached.
 BASE_CLEARANCE_NM = 2.0
 
+
+#: the maps' dilations kept between the samples of one process (a run builds a sample for each of
+#: its stages): by the map's bytes, pixel and radius, the last few
+_DILATIONS: dict = {}
+#: how many of them
+DILATIONS_KEPT = 4
 
 #: what :attr:`HeightMapConfig.lattice` accepts
 HEIGHT_MAP_LATTICES = ("none", "1d", "2d")
@@ -274,19 +281,35 @@ class HeightMapSample:
         key = float(tip_radius_nm)
         cache = self._dilated_nm
         if key not in cache:
-            from scipy.ndimage import grey_dilation
-
-            p_nm = self.pitch_um * 1e3
-            k = int(math.floor(key / p_nm))
-            if key <= 0 or k == 0:
-                cache[key] = self.height.copy()
-            else:
-                i = np.arange(-k, k + 1) * p_nm
-                r2 = i[None, :] ** 2 + i[:, None] ** 2
-                foot = r2 <= key * key
-                s = np.where(foot, np.sqrt(np.maximum(key * key - r2, 0.0)) - key, 0.0)
-                cache[key] = grey_dilation(self.height, footprint=foot, structure=s, mode="nearest")
+            digest = (
+                hashlib.blake2b(np.ascontiguousarray(self.height).tobytes(), digest_size=16).digest(),
+                self.pitch_um,
+                key,
+            )
+            cache[key] = _DILATIONS.get(digest)
+            if cache[key] is None:
+                cache[key] = _DILATIONS[digest] = self._dilate(key)
+                while len(_DILATIONS) > DILATIONS_KEPT:
+                    _DILATIONS.pop(next(iter(_DILATIONS)))
         return cache[key]
+
+    def _dilate(self, radius_nm: float) -> np.ndarray:
+        """The map's grey dilation with a sphere of ``radius_nm`` (nm), on the pixel grid."""
+        from scipy.ndimage import grey_dilation
+
+        p_nm = self.pitch_um * 1e3
+        # a pixel farther than the reach r_max, where the sphere has fallen by the map's whole height
+        # range (R - sqrt(R^2 - r_max^2) = range), can never hold the apex: the footprint stops there
+        rng = self.range_nm
+        reach = radius_nm if rng >= radius_nm else math.sqrt(2 * radius_nm * rng - rng * rng)
+        k = int(math.floor(min(radius_nm, reach + p_nm) / p_nm))
+        if radius_nm <= 0 or k == 0:
+            return self.height.copy()
+        i = np.arange(-k, k + 1) * p_nm
+        r2 = i[None, :] ** 2 + i[:, None] ** 2
+        foot = r2 <= radius_nm * radius_nm
+        s = np.where(foot, np.sqrt(np.maximum(radius_nm * radius_nm - r2, 0.0)) - radius_nm, 0.0)
+        return grey_dilation(self.height, footprint=foot, structure=s, mode="nearest")
 
     def tip_height_nm(self, x_um, y_um, tip_radius_nm: float) -> np.ndarray:
         """Tip-convolved truth (nm) at sample-frame points (µm): :meth:`tip_surface_nm`, bilinear.

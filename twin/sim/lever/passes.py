@@ -57,13 +57,19 @@ from twin.sim.lever.replay import (
     units_dt_s,
 )
 
+#: pieces, and physics steps a piece, timed to predict a dense pass's wall time (:func:`predicted_dense_wall_s`)
+PREDICT_PIECES, PREDICT_STEPS = 8, 250
+#: a dense pass predicted to take longer than this (s) is warned about, with what cuts it
+DENSE_WARN_S = 120.0
 #: how the lever pass computes the samples (see :func:`lever_pass`)
 STEPPINGS = ("auto", "dense", "events", "quasi-static")
 
 
 def resolve_stepping(config: StageConfig, stepping: str) -> str:
-    """``stepping``, except that ``"auto"`` on a sample without square pillars is ``"dense"``
-    (the event-driven and quasi-static passes need them; :mod:`twin.model.samples`).
+    """``stepping`` (one of :data:`STEPPINGS`): kept as it is. On a sample without square pillars
+    ``"quasi-static"`` is the surface pass (:mod:`twin.sim.lever.surface`), ``"auto"`` chooses
+    it or dense from the surface under the scan, and ``"events"`` is refused (its windows open at
+    pillar edges); :func:`steps_slices` says whether a pass may step time slices.
 
     Parameters
     ----------
@@ -71,12 +77,38 @@ def resolve_stepping(config: StageConfig, stepping: str) -> str:
         The stage configuration (its sample).
     stepping : str
         One of :data:`STEPPINGS`.
+
+    Raises
+    ------
+    ConfigError
+        ``"events"`` on a sample without square pillars.
     """
     from twin.model.samples import build_sample, pillars_of
 
-    if stepping == "auto" and pillars_of(build_sample(config)) is None:
-        return "dense"
+    if stepping == "events":
+        sample = build_sample(config)
+        if pillars_of(sample) is None:
+            raise ConfigError(
+                f"lever_stepping 'events' needs a sample of square pillars (its windows open at their edges), "
+                f"and sample {getattr(sample, 'name', '?')!r} has none; use 'quasi-static', 'auto' or 'dense'"
+            )
     return stepping
+
+
+def steps_slices(config: StageConfig, stepping: str) -> bool:
+    """Whether a lever pass of ``stepping`` (resolved) may step time slices: the dense pass, and on a
+    sample without square pillars the surface pass, which gives way to dense when its check fails.
+
+    Parameters
+    ----------
+    config : StageConfig
+        The stage configuration (its sample).
+    stepping : str
+        The resolved stepping (:func:`resolve_stepping`).
+    """
+    from twin.model.samples import build_sample, pillars_of
+
+    return stepping == "dense" or pillars_of(build_sample(config)) is None
 
 
 @dataclass
@@ -116,6 +148,9 @@ class LeverPassResult:
     z_nm : ndarray, shape (m,), or None
         The z extension at the samples (nm, + = sample lifted), of a constant-force pass
         (:mod:`twin.sim.lever.constant_force`); None at constant height.
+    predicted_wall_s : float or None
+        A dense pass on a sample without square pillars: its wall time predicted before it ran
+        (:func:`predicted_dense_wall_s`, s); None otherwise.
     """
 
     t_s: np.ndarray
@@ -131,6 +166,7 @@ class LeverPassResult:
     auto: object = None
     z_nm: np.ndarray | None = None
     tip_deflection_nm: np.ndarray | None = None
+    predicted_wall_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -334,7 +370,8 @@ def lever_pass(
     )
     tol = WindowTolerances(settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
     tol.check(stepping)
-    if stepping != "dense":  # every window starts from the serial replay's scanner state
+    windowed = stepping != "dense" and not steps_slices(config if stage is None else stage.config, stepping)
+    if windowed:  # every window starts from the serial replay's scanner state
         slices, starts = 1, "replay"
     start, record = _scanner_record(
         len(u), slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s
@@ -345,8 +382,13 @@ def lever_pass(
     plan = slice_plan(len(u), slices, int(round(overlap_s * st.fs_hz)) if slices > 1 else 0)
     init = _slice_starts(st, u, plan, start, xy, vel)
     u_prev = _held_before(st, u, start[0])
-    choice = None
-    if stepping != "dense":
+    choice = surface_check = None
+    if stepping != "dense" and st.pillars is None:  # any other sample: the surface pass
+        replay = LeverReplay(st, u, u_prev, xy, vel, init[0])
+        res, choice, surface_check = _surface(replay, tol, threads, progress, on_block, stepping == "auto")
+        if res is not None:
+            return res
+    elif stepping != "dense":
         replay = LeverReplay(st, u, u_prev, xy, vel, init[0])
         if stepping == "auto":
             choice = choose_stepping(replay, max_tol_nm=tol.max_tol_nm, margin_nm=tol.margin_nm, threads=threads)
@@ -357,8 +399,14 @@ def lever_pass(
                 return windowed(replay, tol, threads, progress, on_block, choice)
             except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs
                 _dense_instead(exc, choice, st, progress)
+    predicted = None
+    if st.pillars is None:  # a sample without pillars: its dense pass can be long; say how long first
+        predicted = predicted_dense_wall_s(st, u, u_prev, xy, init[0], min(threads, len(plan)))
+        _announce_dense(predicted, st, progress)
     res = _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block)
+    res.predicted_wall_s = predicted
     res.auto = choice  # what auto chose (dense, or events before a tip that never rested)
+    res.quasi_static = surface_check  # a surface pass's check that refused its table
     if not res.complete:
         raise SimulationError(res.message, float(res.t_s[-1]) if len(res.t_s) else 0.0, partial=res)
     return res
@@ -437,6 +485,139 @@ def _held_before(st, u, start_xy_um) -> np.ndarray:
     """Voltage held before each tick (V); tick 0: the static voltage the stage is reset with (it is reset)."""
     st.reset(start_xy_um)
     return np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
+
+
+def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_block, auto: bool):
+    """The surface pass (:mod:`twin.sim.lever.surface`) on a sample without square pillars, as
+    ``(result, choice, check)``; ``result`` None when dense stepping is to run instead (auto's choice,
+    or a check that refused the table: warned), ``choice`` auto's :class:`AutoChoice` (None when not
+    auto), ``check`` the pass's :class:`~twin.sim.lever.surface.SurfaceCheck` (None when not run)."""
+    from twin.sim.lever.quasistatic import AUTO_SAFETY, AutoChoice
+    from twin.sim.lever.surface import plan_surface, surface_applies, surface_cost_steps, surface_pass
+
+    why = "; ".join(surface_applies(replay.stage))
+    if why and not auto:
+        raise ConfigError(f"the quasi-static lever pass does not apply here: {why} (use dense)")
+    if why:
+        return None, AutoChoice("dense", f"the quasi-static surface pass does not apply: {why}"), None
+    dense_steps = (replay.n_ticks - 1) * replay.stage.substeps
+    cost = surface_cost_steps(replay.stage)
+    if auto and dense_steps < 2 * cost:
+        reason = f"a short scan: stepping its {dense_steps} steps costs less than the check's ~{cost}"
+        return None, AutoChoice("dense", reason, events_steps=0, quasi_static_steps=cost), None
+    plan = plan_surface(replay)
+    choice = None
+    if auto:
+        limit = AUTO_SAFETY * tol.max_tol_nm
+        lag = plan.predicted_max_nm
+        if plan.lift_off_margin > 1.0:
+            reason = (
+                f"the tip would leave the surface: the surface under it falls at up to {plan.lift_off_margin:.2g}x "
+                "what the preload can follow"
+            )
+            return None, AutoChoice("dense", reason, predicted_max_nm=lag), None
+        if lag > limit:
+            reason = f"the lever would lag the surface by up to {lag:.2g} nm, above {limit:g} nm"
+            return None, AutoChoice("dense", reason, predicted_max_nm=lag), None
+        choice = AutoChoice(
+            "quasi-static",
+            f"the lever lags the surface by at most {lag:.2g} nm (predicted)",
+            predicted_max_nm=lag,
+            quasi_static_steps=cost,
+        )
+    try:
+        true, defl, check = surface_pass(
+            replay,
+            plan=plan,
+            threads=threads,
+            rms_tol_nm=tol.rms_tol_nm,
+            max_tol_nm=tol.max_tol_nm,
+            progress=progress,
+            on_block=on_block,
+        )
+    except NoEquilibrium as exc:
+        why, check = f"quasi-static lever: {exc}", None
+    except SimulationError as exc:
+        raise SimulationError(str(exc), exc.time_s, partial=None) from None
+    else:
+        if check.accepted:
+            st = replay.stage
+            res = LeverPassResult(
+                t_s=np.arange(len(defl)) / st.sample_hz,
+                true_um=true,
+                deflection_nm=defl,
+                sample_hz=st.sample_hz,
+                slices=check.windows_checked,
+                stepping="quasi-static",
+                quasi_static=check,
+                auto=choice,
+            )
+            return res, choice, check
+        why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
+    warnings.warn(f"{why}; stepping every µs in MuJoCo instead (lever_stepping='dense')", RuntimeWarning, stacklevel=3)
+    if progress is not None:
+        progress.restart("lever + contact pass (dense)")
+    return None, choice, check
+
+
+def predicted_dense_wall_s(st, u, u_prev, xy_um, first_state, parallel: int) -> float:
+    """The wall time (s) a dense pass of the replay is predicted to take: :data:`PREDICT_PIECES`
+    pieces of :data:`PREDICT_STEPS` physics steps spread over the scan (the tip set down on the
+    surface at the replay's scanner position; its collision's cost varies over the sample), timed
+    through ``mujoco.rollout`` and scaled to the scan's steps over ``parallel`` concurrent slices.
+
+    Parameters
+    ----------
+    st : Stage
+        The replay's stage.
+    u, u_prev : ndarray, shape (n, 2)
+        The voltages held from each tick, and before it (V).
+    xy_um : ndarray, shape (n, 2), or None
+        The replay's scanner displacement at every tick (µm); None: the first state only.
+    first_state : ndarray
+        The MuJoCo state at tick 0.
+    parallel : int
+        Slices stepped at once.
+    """
+    import time
+
+    n, ns = len(u), st.substeps
+    total = (n - 1) * ns
+    k = min(PREDICT_STEPS, total)
+    starts = [0] if xy_um is None else np.linspace(0, max(0, n - 1 - k // ns - 1), PREDICT_PIECES).astype(int)
+    init = np.empty((len(starts), len(first_state)))
+    for i, tick in enumerate(starts):
+        if tick == 0 or xy_um is None:
+            init[i] = first_state
+        else:
+            st.reset(xy_um[tick])  # the tip set down on the surface there
+            mujoco.mj_getState(st.model, st.data, init[i], st.state_spec)
+    step = np.asarray(starts)[:, None] * ns + np.arange(k)[None, :]
+    first = (step % ns == 0) if st.blend_first_substep else None
+    v = held_voltages(u, u_prev, step // ns, first)
+    ctrl = np.zeros((len(starts), k, st.model.nu))
+    ctrl[:, :, st.act[0]], ctrl[:, :, st.act[1]] = v[..., 0], v[..., 1]
+    data = mujoco.MjData(st.model)
+    t0 = time.perf_counter()
+    rollout.rollout(st.model, data, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
+    per_step = (time.perf_counter() - t0) / (len(starts) * max(k, 1))
+    return per_step * total / max(1, parallel)
+
+
+def _announce_dense(predicted_s: float, st, progress) -> None:
+    """Put the dense pass's predicted wall time in its progress label; warn, naming what cuts it,
+    when it exceeds :data:`DENSE_WARN_S`."""
+    if progress is not None:
+        progress.restart(f"lever + contact pass (dense, ~{predicted_s:.0f} s predicted)")
+    if predicted_s > DENSE_WARN_S:
+        warnings.warn(
+            f"the lever pass steps every {st.config.physics.contact_dt_us:g} µs of this scan in MuJoCo: predicted "
+            f"{predicted_s / 60:.1f} min. Cut it with fewer curves or a shorter scan (--quick, --curves), a "
+            "height map's sample.collision=probe (a one-pixel probe in the tip's place), or "
+            "imaging.lever_stepping=quasi-static where the lever follows the surface",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def _dense_instead(exc: NoRest, choice, st, progress) -> None:

@@ -1,0 +1,148 @@
+"""Benchmark: a user's own fine height map against the box grating, and the probe collision against the sphere.
+
+The map is made here, by code independent of the twin: 14 worm-like chains (a persistence of ~50
+nm, Gaussian cross-section) 2 nm high on a flat floor, 512 x 512 pixels of 0.85 nm (435 nm), as
+an AFM image of DNA on mica. Measured in one run:
+
+- the paper-size scan of it (CAV 5 Hz, 512 curves, r = 0.18 µm: 51.1 s simulated) with the
+  default lever pass (``auto``: the quasi-static pass on the map's surface, checked in MuJoCo)
+  against the box grating's paper-size image (CAV 5 Hz, 512 curves, r = 6 µm), as real-time
+  factors (simulated s per wall s);
+- a short scan of it (CAV 10 Hz, 3 curves: 0.1 s) with every microsecond stepped, the tip's
+  sphere on the map's prisms (``sample.collision = "sphere"``, run once: it is the slow one)
+  against the one-pixel probe on the dilated map (``"probe"``), and the quasi-static pass on the
+  same scan against the probe's dense one.
+
+    python benchmarks/bench_heightmap.py
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np
+
+import _common  # noqa: F401  (puts the source checkout on sys.path)
+from _common import Bench, best_of, interleaved
+
+#: the map: pixels a side, pixel (nm), chains, steps per chain, height (nm)
+PIXELS, PIXEL_NM, CHAINS, STEPS, HEIGHT_NM = 512, 0.85, 14, 900, 2.0
+
+
+def dna_like_map(seed: int = 7) -> np.ndarray:
+    """Worm-like chains on a flat floor (nm), row 0 at the lowest y: random walks of 0.5-pixel steps
+    whose direction diffuses, drawn into the grid and blurred to a ~2.4 nm wide cross-section."""
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(seed)
+    img = np.zeros((PIXELS, PIXELS))
+    for _ in range(CHAINS):
+        p = rng.uniform(0, PIXELS, 2)
+        a = rng.uniform(0, 2 * np.pi)
+        for _ in range(STEPS):
+            a += rng.normal(0, 0.08)
+            p = p + 0.5 * np.array([np.cos(a), np.sin(a)])
+            img[int(p[1]) % PIXELS, int(p[0]) % PIXELS] = 1.0
+    img = gaussian_filter(img, 1.2)
+    return HEIGHT_NM * img / img.max()
+
+
+def main(argv=None) -> int:
+    from controllers.loops import ControllerSection
+    from twin.core.parameters import StageConfig
+    from twin.imaging import ImagingConfig, run_scan
+    from twin.model.samples import with_sample
+
+    b = Bench("bench_heightmap", __doc__)
+    a = b.parse(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "chains.npy"
+        np.save(path, dna_like_map())
+        size_um = PIXELS * PIXEL_NM * 1e-3
+
+        def map_cfg(collision):
+            return with_sample(
+                StageConfig(), "heightmap", {"path": str(path), "size_um": size_um, "collision": collision}
+            )
+
+        s_short = ImagingConfig(freq_hz=10.0, curves=3, radius_um=0.18)
+        s_paper = ImagingConfig(freq_hz=5.0, curves=512, radius_um=0.18)
+        s_box = ImagingConfig(freq_hz=5.0, curves=512)
+        dense = dataclasses.replace(s_short, lever_stepping="dense")
+
+        def scan(cfg, s):
+            return lambda: run_scan(cfg, ControllerSection().controller, s, show_progress=False)
+
+        m = interleaved(
+            {
+                "map, paper-size, auto": scan(map_cfg("auto"), s_paper),
+                "box grating, paper-size": scan(StageConfig(), s_box),
+                "map, short, probe, dense": scan(map_cfg("probe"), dense),
+                "map, short, auto": scan(map_cfg("probe"), s_short),
+            },
+            a.repeat,
+        )
+        m["map, short, sphere, dense"] = best_of("map, short, sphere, dense", scan(map_cfg("sphere"), dense), 1)
+    for meas in m.values():
+        b.add(meas)
+
+    def rtf(name):
+        return float(m[name].value[0].t_total_s) / m[name].wall_s
+
+    physics = StageConfig().physics
+    per_tick = round(1e6 / (physics.fs_hz * physics.contact_dt_us))  # the lever pass's physics steps a tick
+
+    def lever_us_per_step(name):
+        traj, _, _, info = m[name].value
+        return info["lever_wall_s"] / (len(traj.t_s) * per_tick) * 1e6
+
+    used = m["map, paper-size, auto"].value[3]
+    ratio = rtf("map, paper-size, auto") / rtf("box grating, paper-size")
+    b.target(
+        "real-time factor, map (paper-size) / box grating (paper-size)",
+        ">= 1/3",
+        f"{ratio:.3g}",
+        ratio >= 1 / 3,
+        f"{rtf('map, paper-size, auto'):.3g} / {rtf('box grating, paper-size'):.3g}; the map's pass: "
+        f"{used.get('lever_stepping_used')}",
+    )
+    probe, sphere = lever_us_per_step("map, short, probe, dense"), lever_us_per_step("map, short, sphere, dense")
+    b.target(
+        "dense lever pass per physics step, sphere / probe",
+        "information",
+        f"{sphere / probe:.1f}x",
+        None,
+        f"{sphere:.0f} / {probe:.0f} µs",
+    )
+
+    def diff(x, y):
+        dx, dy = m[x].value[2].deflection_nm, m[y].value[2].deflection_nm
+        d = (dx - dy)[len(dx) // 10 :]  # after the landing
+        return f"{d.mean():.3g} / {np.sqrt(np.mean(d**2)):.3g} nm"
+
+    b.target(
+        "image, probe - sphere (dense): mean / rms",
+        "information",
+        diff("map, short, probe, dense", "map, short, sphere, dense"),
+        None,
+    )
+    short = m["map, short, auto"].value[3]
+    b.target(
+        "image, dense - quasi-static (probe): mean / rms",
+        "information",
+        diff("map, short, probe, dense", "map, short, auto"),
+        None,
+        f"the pass: {short.get('lever_stepping_used')}; its check's contact sharing "
+        f"{(short.get('quasi_static') or {}).get('contact_sharing_nm', float('nan')):.3g} nm",
+    )
+    b.numbers = {"sphere_over_probe": sphere / probe, "rtf_ratio": ratio}
+    return b.finish()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

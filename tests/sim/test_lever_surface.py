@@ -1,0 +1,119 @@
+"""The quasi-static lever pass on any sample (twin.sim.lever.surface): its table against MuJoCo's
+faces, its prediction against a signal made here, and its image against every step stepped, on a
+sample made by independent code."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from twin.core.config import apply_overrides
+from twin.core.errors import ConfigError
+from twin.core.parameters import StageConfig
+from twin.model.samples import with_sample
+from twin.sim.lever.passes import lever_pass
+from twin.sim.lever.replay import reduced_contact_stage
+from twin.sim.lever.surface import surface_motion, surface_table
+
+PIXEL_UM = 0.00085  # 0.85 nm
+
+
+def _chains(n=160, seed=3):
+    """Worm-like chains 2 nm high on a flat floor (random walks blurred: not the twin's code)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((n, n))
+    for _ in range(5):
+        p, a = rng.uniform(0, n, 2), rng.uniform(0, 2 * math.pi)
+        for _ in range(400):
+            a += rng.normal(0, 0.08)
+            p = p + 0.5 * np.array([math.cos(a), math.sin(a)])
+            img[int(p[1]) % n, int(p[0]) % n] = 1.0
+    img = gaussian_filter(img, 1.2)
+    return 2.0 * img / img.max()
+
+
+@pytest.fixture(scope="module")
+def chain_cfg(tmp_path_factory):
+    path = tmp_path_factory.mktemp("chains") / "chains.npy"
+    np.save(path, _chains())
+    return with_sample(StageConfig(), "heightmap", {"path": str(path), "size_um": 160 * PIXEL_UM})
+
+
+def test_table_is_the_rest_on_the_grating_s_faces():
+    """The table's flat face (the substrate, raised) against MuJoCo's rests on TGQ1's floor and top,
+    which the pillar passes' own equilibrium table gives (a sample's faces, one contact each)."""
+    from twin.sim.lever.quasistatic import equilibrium_table
+
+    stage = reduced_contact_stage(StageConfig(), None)
+    h, q = surface_table(stage, [0.0, 10.0, 20.0])
+    d, q_pillars = equilibrium_table(stage, points=20)
+    assert q[0] == pytest.approx(q_pillars[-1], abs=1e-6)  # the floor (beyond the reach)
+    assert q[2] == pytest.approx(q_pillars[0], abs=1e-6)  # a top (inside the footprint)
+    assert 0.99 < (q[2] - q[0]) / 20.0 < 1.0  # the lever follows the face, less the contact's compliance
+    assert q[1] == pytest.approx(0.5 * (q[0] + q[2]), abs=1e-3)  # nearly linear
+
+
+def test_predicted_lag_and_lift_off_of_a_sine():
+    """h = A sin(w t): the lag |h''| / w0^2 peaks at A (w / w0)^2; the tip would leave the surface
+    where h'' < -w0^2 p, i.e. once A w^2 > w0^2 p."""
+    stage = reduced_contact_stage(StageConfig(), None)
+    w0 = 2 * math.pi * stage.config.lever.f0_hz
+    fs, f, A = 1e6, 2000.0, 5.0
+    t = np.arange(20_000) / fs
+    lag, peak, lift = surface_motion(stage, A * np.sin(2 * math.pi * f * t), fs)
+    w = 2 * math.pi * f
+    assert peak == pytest.approx(A * (w / w0) ** 2, rel=1e-3)
+    assert lift == pytest.approx(A * w * w / (w0 * w0 * stage.config.lever.preload_nm), rel=1e-3)
+
+
+@pytest.fixture(scope="module")
+def chain_passes(chain_cfg, spiral_drive):
+    u = spiral_drive(0.15, 10.0, 0.005, 0.03)
+    auto = lever_pass(chain_cfg, u, u[0], stepping="auto")
+    dense = lever_pass(chain_cfg, u, u[0], stepping="dense")
+    return auto, dense
+
+
+def test_auto_takes_the_checked_quasi_static_pass_on_a_smooth_sample(chain_passes):
+    auto, _ = chain_passes
+    assert auto.stepping == "quasi-static" and auto.auto.stepping == "quasi-static"
+    qs = auto.quasi_static
+    assert qs.accepted and qs.windows_checked > 0 and qs.predicted_max_nm < 0.05
+    assert qs.rms_scan_nm < qs.rms_tol_nm and qs.max_nm < qs.max_tol_nm
+
+
+def test_the_quasi_static_image_is_the_dense_one_less_mujocos_contact_sharing(chain_passes):
+    """Every step stepped (the probe on the dilated map) reads the chains high by MuJoCo's load
+    sharing over prisms, which the pass's check measured on its own windows: the two images differ
+    by that (floor: not at all), within one contact's indentation (0.415 nm)."""
+    auto, dense = chain_passes
+    diff = (dense.deflection_nm - auto.deflection_nm)[200:]  # after the landing
+    share = auto.quasi_static.contact_sharing_nm
+    assert 0 < share < 0.415
+    assert abs(float(np.mean(diff)) - share) < 0.1
+    assert np.max(np.abs(diff)) < 0.415
+
+
+def test_steppings_that_do_not_apply_are_refused(chain_cfg, spiral_drive):
+    u = spiral_drive(0.01, 10.0, 0.005, 0.01)
+    with pytest.raises(ConfigError, match="'events' needs a sample of square pillars"):
+        lever_pass(chain_cfg, u, u[0], stepping="events")
+    second = apply_overrides(chain_cfg, {"lever.second_mode": True})
+    with pytest.raises(ConfigError, match="lever.second_mode"):
+        lever_pass(second, u, u[0], stepping="quasi-static")
+    res = lever_pass(second, u, u[0], stepping="auto")  # auto steps every µs instead, and says why
+    assert res.stepping == "dense" and "second_mode" in res.auto.reason
+
+
+def test_auto_steps_a_short_scan_densely(chain_cfg, spiral_drive):
+    """A scan shorter than twice what the check costs is cheaper stepped than checked."""
+    from twin.sim.lever.surface import surface_cost_steps
+
+    u = spiral_drive(0.02, 10.0, 0.005, 0.01)
+    res = lever_pass(chain_cfg, u, u[0], stepping="auto")
+    stage = reduced_contact_stage(chain_cfg, None)
+    assert (len(u) - 1) * stage.substeps < 2 * surface_cost_steps(stage)
+    assert res.stepping == "dense" and "short scan" in res.auto.reason
