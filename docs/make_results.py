@@ -47,18 +47,7 @@ SCENARIOS = {
     "calibrate": ["scenarios/calibrate.py", "--record", "examples/stage_record.csv", "--set", "ident.resolution_hz=1"],
 }
 #: benchmark results (benchmarks/run_all.py --only ...)
-BENCHMARKS = [
-    "step_cost",
-    "mapping",
-    "full_tier",
-    "constant_force",
-    "fast_tier",
-    "scaling",
-    "memory",
-    "piezo",
-    "wait",
-    "heightmap",
-]
+BENCHMARKS = "step_cost mapping full_tier constant_force fast_tier scaling memory piezo wait heightmap".split()
 
 
 def run_scenario(name: str) -> None:

@@ -74,8 +74,16 @@ class NoEquilibrium(SimulationError):
     """
 
 
+class PassCheck:
+    """What a lever pass's check found, kept in a run's metadata: :meth:`summary` gives its fields."""
+
+    def summary(self) -> dict:
+        """The attributes as a plain ``dict`` (name -> value), e.g. for a run's metadata."""
+        return dict(self.__dict__)
+
+
 @dataclass
-class QuasiStaticCheck:
+class QuasiStaticCheck(PassCheck):
     """How the quasi-static table compared with the MuJoCo-stepped windows of one pass.
 
     Attributes
@@ -101,10 +109,6 @@ class QuasiStaticCheck:
     max_tol_nm: float
     accepted: bool
     table_points: int
-
-    def summary(self) -> dict:
-        """The attributes as a plain ``dict`` (name -> value), e.g. for a run's metadata."""
-        return dict(self.__dict__)
 
     def describe(self) -> str:
         """One line of text: windows checked, max and scan rms difference (nm) with their tolerances."""

@@ -42,7 +42,7 @@ from mujoco import rollout
 from twin.core.errors import SimulationError, require
 from twin.model.samples import height_under_tip_nm
 from twin.model.stage import held_voltages
-from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm
+from twin.sim.lever.quasistatic import NoEquilibrium, PassCheck, check_tolerance_nm
 from twin.sim.lever.replay import LeverReplay
 
 #: windows stepped where |h''| is largest (the lever's lag is largest there)
@@ -67,7 +67,7 @@ STATIC_BRACKETS_UM = (1e-3, 2e-3, 5e-3)
 
 
 @dataclass
-class SurfaceCheck:
+class SurfaceCheck(PassCheck):
     """How the quasi-static table compared with the MuJoCo-stepped check windows of one pass.
 
     Attributes
@@ -109,10 +109,6 @@ class SurfaceCheck:
     max_tol_nm: float
     accepted: bool
     table_points: int
-
-    def summary(self) -> dict:
-        """The attributes as a plain ``dict`` (name -> value), e.g. for a run's metadata."""
-        return dict(self.__dict__)
 
     def describe(self) -> str:
         """One line of text: windows checked, max and scan rms difference (nm) with their tolerances."""
