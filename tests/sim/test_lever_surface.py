@@ -117,3 +117,16 @@ def test_auto_steps_a_short_scan_densely(chain_cfg, spiral_drive):
     stage = reduced_contact_stage(chain_cfg, None)
     assert (len(u) - 1) * stage.substeps < 2 * surface_cost_steps(stage)
     assert res.stepping == "dense" and "short scan" in res.auto.reason
+
+
+def test_a_dense_pass_on_such_a_sample_predicts_its_wall_time_and_warns_when_long(chain_cfg, spiral_drive, monkeypatch):
+    import twin.sim.lever.passes as passes
+
+    u = spiral_drive(0.02, 10.0, 0.005, 0.01)
+    res = lever_pass(chain_cfg, u, u[0], stepping="dense")
+    assert res.predicted_wall_s is not None and res.predicted_wall_s > 0
+    monkeypatch.setattr(passes, "DENSE_WARN_S", 0.0)
+    with pytest.warns(RuntimeWarning, match="predicted .* min. Cut it with fewer curves"):
+        lever_pass(chain_cfg, u, u[0], stepping="dense")
+    box = lever_pass(StageConfig(), u, u[0], stepping="dense")
+    assert box.predicted_wall_s is None  # the pillars' dense pass is not predicted
