@@ -134,9 +134,10 @@ class LeverPassResult:
     events : EventPlan, dict or None
         :class:`twin.sim.lever.events.EventPlan` of an event-driven pass (None when dense); for
         the constant-force events pass a dict (``windows``, ``stepped_fraction``, ``extended_ticks``).
-    quasi_static : QuasiStaticCheck or None
-        :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass (also kept
-        when the check refused the table and the pass fell back to events).
+    quasi_static : QuasiStaticCheck, SurfaceCheck or None
+        :class:`twin.sim.lever.quasistatic.QuasiStaticCheck` of a quasi-static pass on square pillars,
+        :class:`twin.sim.lever.surface.SurfaceCheck` of one on any other sample (also kept when the
+        check refused the table and the pass fell back to events, or to dense).
     stepping : str
         How the samples were computed ("dense", "events" or "quasi-static").
     auto : AutoChoice or None
@@ -370,8 +371,8 @@ def lever_pass(
     )
     tol = WindowTolerances(settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
     tol.check(stepping)
-    windowed = stepping != "dense" and not steps_slices(config if stage is None else stage.config, stepping)
-    if windowed:  # every window starts from the serial replay's scanner state
+    if not steps_slices(config if stage is None else stage.config, stepping):
+        # the pillars' windowed passes: every window starts from the serial replay's scanner state
         slices, starts = 1, "replay"
     start, record = _scanner_record(
         len(u), slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s
