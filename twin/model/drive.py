@@ -100,6 +100,21 @@ def small_signal_operator(width_percent: float, full_range_v: float) -> PrandtlI
     return PrandtlIshlinskii(major.thresholds_v, major.weights / major.weights[0])
 
 
+def rest_state(operator: PrandtlIshlinskii, u0_v: float) -> tuple[np.ndarray, float]:
+    """The plays' state and the operator's output at the rest drive ``u0_v`` (V), reached from 0 V by a
+    monotone ramp (the rest convention of the module docstring).
+
+    Parameters
+    ----------
+    operator : PrandtlIshlinskii
+        The operator.
+    u0_v : float
+        The rest drive (V).
+    """
+    y, state = operator.apply(np.array([0.0, float(u0_v)]))
+    return state, float(y[-1])
+
+
 def z_hysteresis(config) -> PrandtlIshlinskii | None:
     """The z axis's hysteresis operator (constant-force mode), None without hysteresis.
 
@@ -138,8 +153,7 @@ class AxisHysteresis:
     def __init__(self, operator: PrandtlIshlinskii, u0_v: float):
         require(operator.weights[0] == 1.0, "AxisHysteresis needs an operator of small-signal gain 1")
         self._r, self._w = operator.thresholds_v, operator.weights
-        y, self._z = operator.apply(np.array([0.0, float(u0_v)]))
-        self._y0 = float(y[-1])
+        self._z, self._y0 = rest_state(operator, u0_v)
         self.u0_v = float(u0_v)
         #: the drive the actuator got last (V-equivalent)
         self.v = self.u0_v
@@ -163,6 +177,13 @@ class AxisHysteresis:
             return -np.inf, np.inf
         return float(np.max(z - r)), float(np.min(z + r))
 
+    def inside_band(self, u_v):
+        """Whether drives ``u_v`` (V, scalar or array) lie inside :meth:`band_v`, to the rounding of a
+        play's state (:data:`BAND_ROUNDING_V`)."""
+        lo, hi = self.band_v()
+        u = np.asarray(u_v)
+        return (u >= lo - BAND_ROUNDING_V) & (u <= hi + BAND_ROUNDING_V)
+
     def offset_v(self) -> float:
         """``v - u`` for a drive inside :meth:`band_v` (V)."""
         return self.u0_v + float(self._z[1:] @ self._w[1:]) - self._y0
@@ -181,10 +202,8 @@ class AxisHysteresis:
         ConfigError
             ``u_v`` outside the band.
         """
-        lo, hi = self.band_v()
         require(
-            lo - BAND_ROUNDING_V <= u_v <= hi + BAND_ROUNDING_V,
-            f"AxisHysteresis.hold: {u_v} V is outside the linear band [{lo}, {hi}] V",
+            bool(self.inside_band(u_v)), f"AxisHysteresis.hold: {u_v} V is outside the linear band {self.band_v()} V"
         )
         self._z[0] = u_v
         self.v = u_v + self.offset_v()
@@ -283,8 +302,7 @@ class DriveChain:
         """The plays' state and the operator's output at the rest drive ``u0`` (V), reached from 0 V."""
         if self.hysteresis is None:
             return None, float(u0)
-        y, state = self.hysteresis.apply(np.array([0.0, float(u0)]))
-        return state, float(y[-1])
+        return rest_state(self.hysteresis, u0)
 
     def apply(self, u_v: np.ndarray, u0_v, threads: int = 1) -> np.ndarray:
         """The drive of a whole run.

@@ -45,7 +45,7 @@ import numpy as np
 from twin.core.lazy import lazy_import
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.core.parameters import StageConfig
-from twin.model.drive import BAND_ROUNDING_V, given_the_drive, z_hysteresis
+from twin.model.drive import given_the_drive, z_hysteresis
 from twin.model.lti import simulate
 from twin.sim.lever.events import FLOOR, TOP, active_ticks, plan_windows
 from twin.sim.lever.passes import STEPPINGS
@@ -479,8 +479,7 @@ def _propagate(face: FaceLoop, io: _LoopState, X_all, noise, k: int, a: int) -> 
     states = np.vstack([y[1:], nxt[None]]) + r  # ticks k+1 .. a
     leaves = io.gap_um(states, face.height_um) >= 0
     if z_drive is not None:  # a play of the z hysteresis would move: the loop is not linear there
-        lo, hi = z_drive.band_v()
-        leaves |= (states[:, 4] < lo - BAND_ROUNDING_V) | (states[:, 4] > hi + BAND_ROUNDING_V)
+        leaves |= ~z_drive.inside_band(states[:, 4])
     off = np.flatnonzero(leaves)
     if len(off):  # the tip would leave the face: stop one tick before, MuJoCo steps from there
         last = int(off[0])  # index into ticks k+1..a

@@ -54,6 +54,7 @@ from twin.sim.lever.replay import (
     reduced_contact_stage,
     replay_scanner_states,
     slice_plan,
+    step_controls,
     units_dt_s,
 )
 
@@ -593,11 +594,7 @@ def predicted_dense_wall_s(st, u, u_prev, xy_um, first_state, parallel: int) -> 
         else:
             st.reset(xy_um[tick])  # the tip set down on the surface there
             mujoco.mj_getState(st.model, st.data, init[i], st.state_spec)
-    step = np.asarray(starts)[:, None] * ns + np.arange(k)[None, :]
-    first = (step % ns == 0) if st.blend_first_substep else None
-    v = held_voltages(u, u_prev, step // ns, first)
-    ctrl = np.zeros((len(starts), k, st.model.nu))
-    ctrl[:, :, st.act[0]], ctrl[:, :, st.act[1]] = v[..., 0], v[..., 1]
+    ctrl = step_controls(st, u, u_prev, np.asarray(starts)[:, None] * ns + np.arange(k)[None, :])
     data = mujoco.MjData(st.model)
     t0 = time.perf_counter()
     rollout.rollout(st.model, data, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)

@@ -119,6 +119,47 @@ class QuasiStaticCheck(PassCheck):
         )
 
 
+class StaticLever:
+    """MuJoCo's static lever on a stage: the scanner held still at a displacement (by its static
+    voltage), and the tip deflection at which the lever's acceleration vanishes at zero velocity
+    (``mj_forward``, Brent's method), so that the contact's compliance is MuJoCo's.
+
+    Parameters
+    ----------
+    stage : Stage
+        The stage with the lever, reset to the state whose positions and controls are held (its
+        data is not changed: the solves use a second ``MjData``).
+    """
+
+    def __init__(self, stage):
+        self.stage = stage
+        self.data = mujoco.MjData(stage.model)
+        self.data.qpos[:], self.data.qvel[:], self.data.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
+
+    def hold(self, xy_um) -> None:
+        """Hold the scanner at the displacement ``xy_um`` (µm), at rest."""
+        st, d = self.stage, self.data
+        d.qpos[st.qadr["x"]], d.qpos[st.qadr["y"]] = xy_um
+        d.ctrl[st.act[0]], d.ctrl[st.act[1]] = st.static_voltage(xy_um)
+
+    def qacc(self, q_um: float) -> float:
+        """The tip's acceleration (µm/ms²) with the lever bent to tip deflection ``q_um`` as a static load bends it."""
+        st, d = self.stage, self.data
+        st.set_tip_deflection(d, q_um)
+        mujoco.mj_forward(st.model, d)
+        return st.tip_velocity_um_ms(d.qacc)
+
+    def solve_um(self, lo_um: float, hi_um: float) -> float | None:
+        """The tip deflection (µm) of the static equilibrium in ``[lo_um, hi_um]``, or None when the
+        acceleration does not change sign there."""
+        from scipy.optimize import brentq
+
+        try:
+            return brentq(self.qacc, lo_um, hi_um, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        except ValueError:
+            return None
+
+
 def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]:
     """Static lever deflection (nm) against the tip's signed footprint distance d (nm), along a
     straight pillar edge.
@@ -138,7 +179,6 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
         Distances spaced in the angle between the edge and the reach (10 to 100000); a few
         fixed distances on the top and beyond the reach are added.
     """
-    from scipy.optimize import brentq
 
     require(
         isinstance(points, (int, np.integer)) and 10 <= points <= 100_000,
@@ -157,31 +197,21 @@ def equilibrium_table(stage, points: int = 300) -> tuple[np.ndarray, np.ndarray]
     d_nm = np.unique(
         np.concatenate([np.array(_INSIDE_NM) - run, wall, reach * np.sin(th), reach + np.array(_OUTSIDE_NM)])
     )
-    ix, iy = stage.qadr["x"], stage.qadr["y"]
     stage.reset(-c)  # the tip set down on the top: the bracket below spans top and floor
-    d = mujoco.MjData(m)
-    d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
+    lever = StaticLever(stage)
     q0 = stage.tip_deflection_um(stage.data.qpos)
     span = (g.height_nm + 10.0) * 1e-3  # µm
-
-    def qacc(q):  # the tip's acceleration with the lever bent to tip deflection q as a static load bends it
-        stage.set_tip_deflection(d, q)
-        mujoco.mj_forward(m, d)
-        return stage.tip_velocity_um_ms(d.qacc)
-
     out = np.empty(len(d_nm))
     for i, dn in enumerate(d_nm):
-        xy = -(c + np.array([half + dn * 1e-3, 0.0]))  # scanner held still with the tip at d from the edge
-        d.qpos[ix], d.qpos[iy] = xy
-        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
-        try:
-            out[i] = brentq(qacc, q0 - span, q0 + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
-        except ValueError:  # no sign change: no equilibrium within a step height of the set-down tip
+        lever.hold(-(c + np.array([half + dn * 1e-3, 0.0])))  # scanner held still with the tip at d from the edge
+        q = lever.solve_um(q0 - span, q0 + span)
+        if q is None:  # no sign change: no equilibrium within a step height of the set-down tip
             raise NoEquilibrium(
                 f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip at "
                 f"{dn:.4g} nm from a pillar edge",
                 0.0,
-            ) from None
+            )
+        out[i] = q
     return d_nm, out * 1e3
 
 

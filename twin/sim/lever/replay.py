@@ -20,7 +20,7 @@ from twin.core.lazy import lazy_import
 from twin.core.parameters import StageConfig
 from twin.model.lti import simulate
 from twin.model.grating import PILLAR_PREFIX
-from twin.model.stage import PAIR_CLASS, Stage
+from twin.model.stage import PAIR_CLASS, Stage, held_voltages
 from twin.model.step_maps import scanner_step_map, substep_map
 
 control = lazy_import("control")  # python-control, imported at first use (twin.core.lazy)
@@ -68,6 +68,28 @@ class LeverReplay:
     def n_ticks(self) -> int:
         """Ticks of the replay (n)."""
         return len(self.u_v)
+
+
+def step_controls(stage: Stage, u_v: np.ndarray, u_prev_v: np.ndarray, steps) -> np.ndarray:
+    """MuJoCo's controls (``steps.shape + (nu,)``) at global physics steps of a replay: each tick's
+    voltage held over its substeps, the first blended where the stage blends it
+    (:func:`twin.model.stage.held_voltages`).
+
+    Parameters
+    ----------
+    stage : Stage
+        The replay's stage (``substeps``, ``blend_first_substep``, its actuators).
+    u_v, u_prev_v : ndarray, shape (n, 2)
+        The voltages held from each tick, and before it (V).
+    steps : array_like of int
+        Global physics steps (any shape).
+    """
+    steps = np.asarray(steps)
+    ns = stage.substeps
+    v = held_voltages(u_v, u_prev_v, steps // ns, (steps % ns == 0) if stage.blend_first_substep else None)
+    ctrl = np.zeros((*steps.shape, stage.model.nu))
+    ctrl[..., stage.act[0]], ctrl[..., stage.act[1]] = v[..., 0], v[..., 1]
+    return ctrl
 
 
 def units_dt_s(stage: Stage) -> float:

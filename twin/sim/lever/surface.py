@@ -41,9 +41,8 @@ from mujoco import rollout
 
 from twin.core.errors import SimulationError, require
 from twin.model.samples import height_under_tip_nm
-from twin.model.stage import held_voltages
-from twin.sim.lever.quasistatic import NoEquilibrium, PassCheck, check_tolerance_nm
-from twin.sim.lever.replay import LeverReplay
+from twin.sim.lever.quasistatic import NoEquilibrium, PassCheck, StaticLever, check_tolerance_nm
+from twin.sim.lever.replay import LeverReplay, step_controls
 
 #: windows stepped where |h''| is largest (the lever's lag is largest there)
 CHECK_FASTEST = 8
@@ -160,43 +159,32 @@ def surface_table(stage, heights_nm) -> tuple[np.ndarray, np.ndarray]:
     NoEquilibrium
         No static equilibrium within the bracket at some height.
     """
-    from scipy.optimize import brentq
-
     h = np.asarray(heights_nm, dtype=float)
     require(h.ndim == 1 and len(h) >= 2 and bool(np.all(np.diff(h) > 0)), "heights_nm must increase")
     m = stage.model
     R_um = stage.config.lever.tip_radius_nm * 1e-3
-    xy = -np.array([stage.sample.extent_um + R_um + FLAT_OFFSET_UM, 0.0])  # the tip over the bare substrate
     body = m.body("sample").id
     z0 = float(m.body_pos[body, 2])
     sub = m.geom("substrate").id
     face_um = float(m.geom_pos[sub, 2] + m.geom_size[sub, 2])  # the substrate's top in the sample's frame
     stage.reset(np.zeros(2))
-    d = mujoco.MjData(m)
-    d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
-    d.qpos[stage.qadr["x"]], d.qpos[stage.qadr["y"]] = xy
-    d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
+    lever = StaticLever(stage)
+    lever.hold(-np.array([stage.sample.extent_um + R_um + FLAT_OFFSET_UM, 0.0]))  # the tip over the bare substrate
     q_set = stage.tip_deflection_um(stage.data.qpos) - height_under_tip_nm(stage.sample, 0.0, 0.0, R_um * 1e3) * 1e-3
-
-    def qacc(q):  # the tip's acceleration with the lever bent to tip deflection q as a static load bends it
-        stage.set_tip_deflection(d, q)
-        mujoco.mj_forward(m, d)
-        return stage.tip_velocity_um_ms(d.qacc)
-
     out = np.empty(len(h))
     span = 5e-3  # µm around the set-down deflection plus the height
     try:
         for i, hi in enumerate(h):
             m.body_pos[body, 2] = z0 + hi * 1e-3 - face_um  # the face at height hi
             guess = q_set + hi * 1e-3
-            try:
-                out[i] = brentq(qacc, guess - span, guess + span, xtol=1e-13, rtol=4 * np.finfo(float).eps)
-            except ValueError:
+            q = lever.solve_um(guess - span, guess + span)
+            if q is None:
                 raise NoEquilibrium(
                     f"no static lever equilibrium within {span * 1e3:g} nm of the set-down tip on a face "
                     f"{hi:.4g} nm high",
                     0.0,
-                ) from None
+                )
+            out[i] = q
     finally:
         m.body_pos[body, 2] = z0
     return h, out * 1e3
@@ -216,28 +204,17 @@ def static_deflection_nm(stage, xy_um: np.ndarray, guess_nm: np.ndarray) -> np.n
         Deflections near the solutions (nm): the bracket is :data:`STATIC_BRACKETS_UM` around each,
         the narrowest that holds a sign change.
     """
-    from scipy.optimize import brentq
-
-    m = stage.model
-    d = mujoco.MjData(m)
     stage.reset(np.zeros(2))
-    d.qpos[:], d.qvel[:], d.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
-
-    def qacc(q):
-        stage.set_tip_deflection(d, q)
-        mujoco.mj_forward(m, d)
-        return stage.tip_velocity_um_ms(d.qacc)
-
+    lever = StaticLever(stage)
     out = np.empty(len(xy_um))
     for i, (xy, g) in enumerate(zip(np.asarray(xy_um, dtype=float), np.asarray(guess_nm, dtype=float) * 1e-3)):
-        d.qpos[stage.qadr["x"]], d.qpos[stage.qadr["y"]] = xy
-        d.ctrl[stage.act[0]], d.ctrl[stage.act[1]] = stage.static_voltage(xy)
+        lever.hold(xy)
         # the bracket widens from 1 nm: a tip pressed nm deep into a height field's prisms meets their
         # far faces, where MuJoCo's penetration (and the sign of qacc) is no longer the contact's
         for span in STATIC_BRACKETS_UM:
-            lo, hi = g - span, g + span
-            if qacc(lo) * qacc(hi) < 0:
-                out[i] = brentq(qacc, lo, hi, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+            q = lever.solve_um(g - span, g + span)
+            if q is not None:
+                out[i] = q
                 break
         else:
             raise NoEquilibrium(
@@ -451,13 +428,8 @@ def _step_landing(replay: LeverReplay, steps: int, every: int) -> np.ndarray:
     """The reading (nm) at samples 0, 1, ... of the first ``steps`` physics steps, stepped by MuJoCo
     from the reset state (the tip set down: the lever lands and settles there)."""
     stage = replay.stage
-    m, ns = stage.model, stage.substeps
-    step = np.arange(steps)
-    tick = step // ns
-    first = (step % ns == 0) if stage.blend_first_substep else None
-    v_held = held_voltages(replay.u_v, replay.u_prev_v, tick, first)
-    ctrl = np.zeros((1, steps, m.nu))
-    ctrl[0, :, stage.act[0]], ctrl[0, :, stage.act[1]] = v_held[:, 0], v_held[:, 1]
+    m = stage.model
+    ctrl = step_controls(stage, replay.u_v, replay.u_prev_v, np.arange(steps)[None, :])
     states, _ = rollout.rollout(
         m, mujoco.MjData(m), replay.first_state[None, :], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value
     )
@@ -498,13 +470,7 @@ def _step_windows(replay: LeverReplay, starts, h_tab, q_tab, h_nm, every: int, t
         stage.set_tip_deflection(d, q * 1e-3, v * 1e-3)
         mujoco.mj_forward(m, d)
         mujoco.mj_getState(m, d, init[i], stage.state_spec)
-    steps = np.asarray(starts)[:, None] + np.arange(L)[None, :]
-    tick = steps // ns
-    first = (steps % ns == 0) if stage.blend_first_substep else None
-    v_held = held_voltages(replay.u_v, replay.u_prev_v, tick, first)
-    ctrl = np.zeros((len(starts), L, m.nu))
-    ax, ay = stage.act
-    ctrl[:, :, ax], ctrl[:, :, ay] = v_held[..., 0], v_held[..., 1]
+    ctrl = step_controls(stage, replay.u_v, replay.u_prev_v, np.asarray(starts)[:, None] + np.arange(L)[None, :])
     datas = [mujoco.MjData(m) for _ in range(max(1, min(threads, len(starts))))]
     states, _ = rollout.rollout(m, datas, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
     if not np.isfinite(states).all():
