@@ -178,8 +178,14 @@ class AxisHysteresis:
         return float(np.max(z - r)), float(np.min(z + r))
 
     def inside_band(self, u_v):
-        """Whether drives ``u_v`` (V, scalar or array) lie inside :meth:`band_v`, to the rounding of a
-        play's state (:data:`BAND_ROUNDING_V`)."""
+        """Whether drives lie inside :meth:`band_v`, to the rounding of a play's state
+        (:data:`BAND_ROUNDING_V`).
+
+        Parameters
+        ----------
+        u_v : float or array_like
+            Drives (V).
+        """
         lo, hi = self.band_v()
         u = np.asarray(u_v)
         return (u >= lo - BAND_ROUNDING_V) & (u <= hi + BAND_ROUNDING_V)

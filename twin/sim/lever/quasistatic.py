@@ -137,21 +137,39 @@ class StaticLever:
         self.data.qpos[:], self.data.qvel[:], self.data.ctrl[:] = stage.data.qpos, 0.0, stage.data.ctrl
 
     def hold(self, xy_um) -> None:
-        """Hold the scanner at the displacement ``xy_um`` (µm), at rest."""
+        """Hold the scanner still at a displacement.
+
+        Parameters
+        ----------
+        xy_um : array_like, shape (2,)
+            Scanner displacement (µm).
+        """
         st, d = self.stage, self.data
         d.qpos[st.qadr["x"]], d.qpos[st.qadr["y"]] = xy_um
         d.ctrl[st.act[0]], d.ctrl[st.act[1]] = st.static_voltage(xy_um)
 
     def qacc(self, q_um: float) -> float:
-        """The tip's acceleration (µm/ms²) with the lever bent to tip deflection ``q_um`` as a static load bends it."""
+        """The tip's acceleration (µm/ms²) with the lever bent as a static load bends it.
+
+        Parameters
+        ----------
+        q_um : float
+            Tip deflection (µm).
+        """
         st, d = self.stage, self.data
         st.set_tip_deflection(d, q_um)
         mujoco.mj_forward(st.model, d)
         return st.tip_velocity_um_ms(d.qacc)
 
     def solve_um(self, lo_um: float, hi_um: float) -> float | None:
-        """The tip deflection (µm) of the static equilibrium in ``[lo_um, hi_um]``, or None when the
-        acceleration does not change sign there."""
+        """The tip deflection (µm) of the static equilibrium in a bracket, or None when the
+        acceleration does not change sign across it.
+
+        Parameters
+        ----------
+        lo_um, hi_um : float
+            The bracket's ends (µm).
+        """
         from scipy.optimize import brentq
 
         try:
