@@ -7,11 +7,16 @@ an AFM image of DNA on mica. Measured in one run:
 - the paper-size scan of it (CAV 5 Hz, 512 curves, r = 0.18 µm: 51.1 s simulated) with the
   default lever pass (``auto``: the quasi-static pass on the map's surface, checked in MuJoCo)
   against the box grating's paper-size image (CAV 5 Hz, 512 curves, r = 6 µm), as real-time
-  factors (simulated s per wall s);
+  factors (simulated s per wall s), and the same for a shorter scan of each (CAV 10 Hz, 64
+  curves: 6.4 s simulated);
 - a short scan of it (CAV 10 Hz, 3 curves: 0.1 s) with every microsecond stepped, the tip's
   sphere on the map's prisms (``sample.collision = "sphere"``, run once: it is the slow one)
   against the one-pixel probe on the dilated map (``"probe"``), and the quasi-static pass on the
-  same scan against the probe's dense one.
+  same scan against the probe's dense one;
+- the guide's quick height-map example (``docs/guide/samples.md``: ``bumps.npy``, 10 nm bumps at
+  11.7 nm pixels, ``--quick``) as it ran before the collision and the pass for any sample (the
+  sphere on the map's prisms, every microsecond stepped) against the default (``auto``), and
+  their images against each other.
 
     python benchmarks/bench_heightmap.py
 """
@@ -56,6 +61,7 @@ def main(argv=None) -> int:
     from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
     from twin.imaging import ImagingConfig, run_scan
+    from twin.imaging.settings import QUICK
     from twin.model.samples import with_sample
 
     b = Bench("bench_heightmap", __doc__)
@@ -63,6 +69,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "chains.npy"
         np.save(path, dna_like_map())
+        bumps = Path(tmp) / "bumps.npy"
+        y, x = np.mgrid[0:600, 0:600]  # the guide's own line (docs/guide/samples.md)
+        np.save(bumps, 10 * (np.sin(x / 30) * np.sin(y / 30) > 0.5))
         size_um = PIXELS * PIXEL_NM * 1e-3
 
         def map_cfg(collision):
@@ -73,7 +82,14 @@ def main(argv=None) -> int:
         s_short = ImagingConfig(freq_hz=10.0, curves=3, radius_um=0.18)
         s_paper = ImagingConfig(freq_hz=5.0, curves=512, radius_um=0.18)
         s_box = ImagingConfig(freq_hz=5.0, curves=512)
+        s_map_10 = ImagingConfig(freq_hz=10.0, curves=64, radius_um=0.18)
+        s_box_10 = ImagingConfig(freq_hz=10.0, curves=64)
         dense = dataclasses.replace(s_short, lever_stepping="dense")
+        s_quick = dataclasses.replace(ImagingConfig(), **QUICK)
+        bumps_cfg = with_sample(StageConfig(), "heightmap", {"path": str(bumps), "size_um": 7.0})
+        bumps_before = with_sample(
+            StageConfig(), "heightmap", {"path": str(bumps), "size_um": 7.0, "collision": "sphere"}
+        )
 
         def scan(cfg, s):
             return lambda: run_scan(cfg, ControllerSection().controller, s, show_progress=False)
@@ -82,8 +98,14 @@ def main(argv=None) -> int:
             {
                 "map, paper-size, auto": scan(map_cfg("auto"), s_paper),
                 "box grating, paper-size": scan(StageConfig(), s_box),
+                "map, 10 Hz 64 curves, auto": scan(map_cfg("auto"), s_map_10),
+                "box grating, 10 Hz 64 curves": scan(StageConfig(), s_box_10),
                 "map, short, probe, dense": scan(map_cfg("probe"), dense),
                 "map, short, auto": scan(map_cfg("probe"), s_short),
+                "guide's bumps, quick, auto": scan(bumps_cfg, s_quick),
+                "guide's bumps, quick, sphere, dense": scan(
+                    bumps_before, dataclasses.replace(s_quick, lever_stepping="dense")
+                ),
             },
             a.repeat,
         )
@@ -111,6 +133,15 @@ def main(argv=None) -> int:
         f"{rtf('map, paper-size, auto'):.3g} / {rtf('box grating, paper-size'):.3g}; the map's pass: "
         f"{used.get('lever_stepping_used')}",
     )
+    short_ratio = rtf("map, 10 Hz 64 curves, auto") / rtf("box grating, 10 Hz 64 curves")
+    b.target(
+        "real-time factor, map / box grating, CAV 10 Hz, 64 curves",
+        ">= 1/3",
+        f"{short_ratio:.3g}",
+        short_ratio >= 1 / 3,
+        f"{rtf('map, 10 Hz 64 curves, auto'):.3g} / {rtf('box grating, 10 Hz 64 curves'):.3g}; the map's pass: "
+        f"{m['map, 10 Hz 64 curves, auto'].value[3].get('lever_stepping_used')}",
+    )
     probe, sphere = lever_us_per_step("map, short, probe, dense"), lever_us_per_step("map, short, sphere, dense")
     b.target(
         "dense lever pass per physics step, sphere / probe",
@@ -120,10 +151,13 @@ def main(argv=None) -> int:
         f"{sphere:.0f} / {probe:.0f} µs",
     )
 
-    def diff(x, y):
+    def diff_nm(x, y):
         dx, dy = m[x].value[2].deflection_nm, m[y].value[2].deflection_nm
         d = (dx - dy)[len(dx) // 10 :]  # after the landing
-        return f"{d.mean():.3g} / {np.sqrt(np.mean(d**2)):.3g} nm"
+        return float(d.mean()), float(np.sqrt(np.mean(d**2)))
+
+    def diff(x, y):
+        return "{:.3g} / {:.3g} nm".format(*diff_nm(x, y))
 
     b.target(
         "image, probe - sphere (dense): mean / rms",
@@ -140,7 +174,31 @@ def main(argv=None) -> int:
         f"the pass: {short.get('lever_stepping_used')}; its check's contact sharing "
         f"{(short.get('quasi_static') or {}).get('contact_sharing_nm', float('nan')):.3g} nm",
     )
-    b.numbers = {"sphere_over_probe": sphere / probe, "rtf_ratio": ratio}
+    quick_now, quick_before = m["guide's bumps, quick, auto"], m["guide's bumps, quick, sphere, dense"]
+    quick_speedup = quick_before.wall_s / quick_now.wall_s
+    b.target(
+        "the guide's quick height-map scan, before / now (wall)",
+        ">= 5x",
+        f"{quick_speedup:.2g}x",
+        quick_speedup >= 5,
+        f"the scan itself (run_scan), imports excluded; now: {quick_now.value[3].get('lever_stepping_used')}",
+    )
+    quick_rms = diff_nm("guide's bumps, quick, auto", "guide's bumps, quick, sphere, dense")[1]
+    b.target(
+        "the guide's quick height-map image, now - before: mean / rms",
+        "rms <= 0.05 nm",
+        diff("guide's bumps, quick, auto", "guide's bumps, quick, sphere, dense"),
+        quick_rms <= 0.05,
+        "the samples after the landing; the quasi-static pass's check: "
+        f"{(quick_now.value[3].get('quasi_static') or {}).get('contact_sharing_max_nm', float('nan')):.3g} nm "
+        "largest contact sharing",
+    )
+    b.numbers = {
+        "sphere_over_probe": sphere / probe,
+        "rtf_ratio": ratio,
+        "rtf_ratio_short": short_ratio,
+        "quick_speedup": quick_speedup,
+    }
     return b.finish()
 
 

@@ -297,3 +297,57 @@ def test_auto_collision_takes_the_probe_where_the_tip_spans_many_pixels():
     coarse = HeightMapSample.from_array(np.zeros((8, 8)), 0.01)  # 10 nm pixels: 3
     assert fine.probe_radius_nm(30.0) == pytest.approx(1.0)
     assert coarse.probe_radius_nm(30.0) is None
+
+
+def test_resample_nm_samples_the_surface_at_the_new_pixel(tmp_path):
+    # an analytic surface drawn at 1 nm pixels by plain numpy, resampled to 2.5 nm: the new pixel
+    # centres carry the surface's value there, to its bilinear error (h'' p^2 / 8 of the 1 nm grid)
+    n, p_nm = 400, 1.0
+    x = (np.arange(n) + 0.5) * p_nm
+    h = 3.0 + 2.0 * np.sin(2 * np.pi * x[None, :] / 80.0) * np.cos(2 * np.pi * x[:, None] / 120.0)
+    np.save(tmp_path / "wave.npy", h)
+    s = _sample(tmp_path / "wave.npy", size_um=n * p_nm * 1e-3, resample_nm=2.5)
+    assert s.height.shape == (160, 160)
+    assert s.pitch_um == pytest.approx(2.5e-3)
+    assert s.size_um == pytest.approx((0.4, 0.4))
+    xc = (np.arange(160) + 0.5) * 2.5
+    want = 2.0 * np.sin(2 * np.pi * xc[None, :] / 80.0) * np.cos(2 * np.pi * xc[:, None] / 120.0)
+    got = s.height - s.height.mean() + (want.mean())
+    bound = 2.0 * (2 * np.pi / 80.0) ** 2 * p_nm**2 / 8 * 2  # both directions' curvature
+    assert np.max(np.abs(got - want)) < bound + 1e-3
+    with pytest.raises(ConfigError, match="sample.resample_nm"):
+        _sample(tmp_path / "wave.npy", size_um=0.4, resample_nm=-1.0)
+
+
+def test_a_map_too_large_for_the_memory_is_refused_naming_the_pixel_that_fits(tmp_path):
+    np.save(tmp_path / "flat.npy", np.random.default_rng(0).random((300, 300)))
+    s = _sample(tmp_path / "flat.npy", size_um=0.3)
+    s.require_memory(available_bytes=2**40)  # fits
+    with pytest.raises(ConfigError) as err:
+        s.require_memory(available_bytes=8 * 2**20)  # 8 MiB
+    msg = str(err.value)
+    assert "300 x 300 pixels" in msg and "MiB" in msg and "sample.resample_nm=" in msg
+    fit_nm = float(msg.split("sample.resample_nm=")[1].split()[0])
+    assert fit_nm > 1.0  # coarser than the file's 1 nm
+    coarse = _sample(tmp_path / "flat.npy", size_um=0.3, resample_nm=fit_nm)
+    coarse.require_memory(available_bytes=8 * 2**20)  # the pixel it names fits
+
+
+def test_a_planned_scan_is_refused_before_anything_is_built(tmp_path, monkeypatch):
+    from controllers.loops import LoopConfig
+    from twin.core import resources
+    from twin.imaging import ImagingConfig
+    from twin.imaging.stages import plan_scan
+
+    np.save(tmp_path / "flat.npy", np.zeros((200, 200)))
+    cfg = with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "flat.npy"), "size_um": 1.0})
+    monkeypatch.setattr(resources, "available_memory_bytes", lambda: 2**20)
+    with pytest.raises(ConfigError, match="sample.resample_nm"):
+        plan_scan(cfg, LoopConfig(), ImagingConfig(freq_hz=10.0, curves=8, radius_um=0.3))
+
+
+def test_available_memory_is_read_on_this_machine():
+    from twin.core.resources import available_memory_bytes
+
+    got = available_memory_bytes()
+    assert got is None or got > 0

@@ -707,8 +707,9 @@ class _SetPoints:
     lead_in_s: float
 
 
-def require_within_reach(traj, cfg: StageConfig) -> None:
-    """:class:`ConfigError` when the set-points leave half the scanner range or the sample.
+def require_within_reach(traj, cfg: StageConfig):
+    """:class:`ConfigError` when the set-points leave half the scanner range or the sample; returns
+    the sample (:func:`twin.model.samples.build_sample`).
 
     ``imaging.radius_um`` bounds a spiral, but some patterns go further (a cycloid's circle
     reaches r_c beyond its square), so the largest |x| and |y| of the set-points are checked.
@@ -737,6 +738,7 @@ def require_within_reach(traj, cfg: StageConfig) -> None:
         f"{sample.name!r} (half-width {sample.extent_um:g} µm minus the tip radius: {edge:.3f} µm): lower "
         f"imaging.radius_um",
     )
+    return sample
 
 
 def plan_scan(cfg: StageConfig, loop, settings: ImagingConfig, controller=None, z=None, trajectory=None) -> ScanPlan:
@@ -772,7 +774,9 @@ def plan_scan(cfg: StageConfig, loop, settings: ImagingConfig, controller=None, 
     check_against_stage(settings, cfg)
     fs = cfg.physics.fs_hz
     traj = plan_trajectory(settings, fs) if trajectory is None else trajectory
-    require_within_reach(traj, cfg)
+    sample = require_within_reach(traj, cfg)
+    if callable(getattr(sample, "require_memory", None)):
+        sample.require_memory()  # a map too large for the machine, before anything is built
     loop = copy.deepcopy(loop)  # the caller's configuration stays as it was
     loop.mode = "closed" if settings.closed_loop else "open"
     if controller is None:

@@ -14,8 +14,14 @@ sits on the floor (z = 0).
   (``scipy.ndimage.grey_dilation`` with the structuring element sqrt(R² − r²) − R over the
   tip's footprint), sampled bilinearly between pixel centres.
 
-A height map has no box-pillar lattice, so the lever pass steps every microsecond
-(``imaging.lever_stepping = "auto"`` picks ``dense``).
+* **Collision at the tip's resolution** (``sample.collision``): where the tip spans many pixels,
+  a one-pixel probe on the map dilated by the rest of the tip (:meth:`HeightMapSample.probe_radius_nm`).
+* **Resampling and memory**: ``sample.resample_nm`` resamples the map to a coarser (or finer)
+  pixel when it is read; a map whose run would need more memory than the machine has is refused
+  before anything is built (:meth:`HeightMapSample.require_memory`), naming the pixel that fits.
+
+A height map has no box-pillar lattice: the lever pass takes the quasi-static pass on its surface
+where the lever follows it (:mod:`twin.sim.lever.surface`), else it steps every microsecond.
 """
 
 from __future__ import annotations
@@ -56,6 +62,38 @@ PROBE_RADIUS_PIXELS = 1.0
 #: is coarse (TGQ1 at 10 nm pixels, R = 3 pixels: the probe's edges 1.04 nm rms off the boxes', the
 #: sphere's 0.55 nm; docs/guide/samples.md)
 PROBE_MIN_TIP_PIXELS = 8.0
+#: peak memory (bytes) a run takes per pixel of its height map, an upper bound: the map, its tip
+#: dilations, MuJoCo's height field in each stage the run compiles and their transient copies
+#: (measured, MuJoCo 4.2.0: the peak resident set of a run less that before it, 158 B a pixel on a
+#: 1024 x 1024 map and 140 B on 2048 x 2048, the probe's and the sphere's collision alike)
+RUN_BYTES_PER_PIXEL = 200
+#: the share of the available memory a run's height map may take (the rest: the run's own arrays,
+#: the recording, the other processes)
+MEMORY_SHARE = 0.6
+
+
+def resampled(height_nm: np.ndarray, pitch_um: float, new_pitch_um: float) -> tuple[np.ndarray, float]:
+    """The map resampled to about ``new_pitch_um`` (µm) over the same extent, bilinearly between
+    pixel centres (``scipy.ndimage.zoom``, ``order=1``, pixels as areas): the map and its pitch (µm),
+    the same along x and y (the x side keeps its length; the y side to within a pixel).
+
+    Parameters
+    ----------
+    height_nm : ndarray, shape (ny, nx)
+        The map (nm).
+    pitch_um : float
+        Its pixel (µm).
+    new_pitch_um : float
+        The pixel wanted (µm).
+    """
+    from scipy.ndimage import zoom
+
+    ny, nx = height_nm.shape
+    nx_new = max(2, round(nx * pitch_um / new_pitch_um))
+    pitch = nx * pitch_um / nx_new
+    ny_new = max(2, round(ny * pitch_um / pitch))
+    out = zoom(height_nm, (ny_new / ny, nx_new / nx), order=1, grid_mode=True, mode="nearest")
+    return out, pitch
 
 
 @dataclass
@@ -79,6 +117,10 @@ class HeightMapConfig:
         the spectrum shows a clear one (:func:`twin.imaging.metrics.measured_period`).
     two_level : bool
         Whether the surface has two levels (a step height then applies).
+    resample_nm : float
+        The pixel (nm) the map is resampled to when it is read (bilinear, over the map's extent,
+        as Gwyddion's *Scale*); 0 keeps the file's pixels. A coarser pixel cuts the run's
+        memory and cost; the tip cannot feel detail much below its own radius.
     collision : {"auto", "probe", "sphere"}
         How MuJoCo collides the tip with the map: ``"probe"``, a sphere of one pixel's radius (at
         most the tip's) with the map dilated by the rest of the tip's radius, whose apex then rests
@@ -93,6 +135,12 @@ class HeightMapConfig:
     channel: str = param("", "1", ".gwy: the channel's title; empty = channel 0", "choice")
     lattice: str = param("none", "-", "a height map is any surface until its user says it is a grating", "choice")
     two_level: bool = param(False, "1", "a height map is any surface until its user says it has two levels", "choice")
+    resample_nm: float = param(
+        0.0,
+        "nm",
+        "0 = the file's pixels; a map too large for the memory is refused naming the pixel that fits",
+        "choice",
+    )
     collision: str = param(
         "auto",
         "-",
@@ -115,6 +163,10 @@ class HeightMapConfig:
         require(
             math.isfinite(self.height_range_nm) and self.height_range_nm >= 0,
             f"sample.height_range_nm must be >= 0 nm, got {self.height_range_nm}",
+        )
+        require(
+            math.isfinite(self.resample_nm) and self.resample_nm >= 0,
+            f"sample.resample_nm must be >= 0 nm (0 = the file's pixels), got {self.resample_nm}",
         )
         require_choice("sample.lattice", self.lattice, HEIGHT_MAP_LATTICES)
         require_choice("sample.collision", self.collision, HEIGHT_MAP_COLLISIONS)
@@ -166,7 +218,10 @@ class HeightMapSample:
             sx = hm.size_um[0]
         else:
             raise ConfigError(f"height map {c.path}: the file carries no size: give sample.size_um (µm)")
-        self._set_map(h, sx / nx)
+        pitch_um = sx / nx
+        if c.resample_nm > 0:
+            h, pitch_um = resampled(h, pitch_um, c.resample_nm * 1e-3)
+        self._set_map(h, pitch_um)
 
     @classmethod
     def from_array(cls, height_nm, pitch_um: float) -> "HeightMapSample":
@@ -221,6 +276,41 @@ class HeightMapSample:
         if choice == "sphere" or (choice == "auto" and tip_radius_nm < PROBE_MIN_TIP_PIXELS * pixel_nm):
             return None
         return min(float(tip_radius_nm), PROBE_RADIUS_PIXELS * pixel_nm)
+
+    def require_memory(self, available_bytes: int | None = None) -> None:
+        """:class:`ConfigError` when a run on this map would need more memory than it may take.
+
+        The need is :data:`RUN_BYTES_PER_PIXEL` a pixel; a run may take :data:`MEMORY_SHARE` of
+        the memory available. The error names the pixel (``sample.resample_nm``) at which the map
+        fits.
+
+        Parameters
+        ----------
+        available_bytes : int, optional
+            The memory available (bytes); default the machine's
+            (:func:`twin.core.resources.available_memory_bytes`; nothing is checked where it cannot
+            be read).
+        """
+        from twin.core.resources import available_memory_bytes
+
+        avail = available_memory_bytes() if available_bytes is None else int(available_bytes)
+        if avail is None:
+            return
+        ny, nx = self.height.shape
+        need = RUN_BYTES_PER_PIXEL * nx * ny
+        allowed = MEMORY_SHARE * avail
+        if need <= allowed:
+            return
+        fit_nm = self.pitch_um * 1e3 * math.sqrt(need / allowed)
+        fit_nm = (
+            math.ceil(fit_nm * 100 / 10 ** math.floor(math.log10(fit_nm))) * 10 ** math.floor(math.log10(fit_nm)) / 100
+        )
+        raise ConfigError(
+            f"the height map's {nx} x {ny} pixels ({self.pitch_um * 1e3:.3g} nm each) need about "
+            f"{need / 2**20:,.0f} MiB for this run ({RUN_BYTES_PER_PIXEL} bytes a pixel), more than the "
+            f"{allowed / 2**20:,.0f} MiB it may take ({MEMORY_SHARE:.0%} of the {avail / 2**20:,.0f} MiB "
+            f"available): set sample.resample_nm={fit_nm:g} (a pixel at which it fits) or crop the map"
+        )
 
     def add_assets(self, spec, dilation_nm: float = 0.0) -> None:
         """Add the ``sample_hfield`` asset to the MjSpec (before :meth:`add_to_spec`).

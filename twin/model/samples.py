@@ -24,15 +24,22 @@ A sample owns its MuJoCo geometry and its tip-convolved truth. It is any object 
 ``substrate_depth_nm`` : float (optional)
     How far (nm) below the sample's floor the substrate's top is to lie (default 0): a surface
     that has its own floor keeps the substrate from touching the tip there too.
+``probe_radius_nm(tip_radius_nm) -> float | None`` (optional)
+    The radius (nm) of a probe that collides in the tip's place with the sample dilated by the
+    rest of the tip (``add_assets(spec, dilation_nm=...)`` then builds that surface), or None for
+    the tip's own sphere (a height map's ``sample.collision``).
+``require_memory()`` (optional)
+    Raises :class:`twin.core.errors.ConfigError` when a run on the sample would need more memory
+    than the machine has; called when the scan is planned, before anything is built.
 
 optionally ``lattice`` ("1d", "2d" or None) and ``two_level`` (bool): what the image metrics
 may report of it (:func:`declared_metrics`: a lattice's period, a step height; a sample that
 declares nothing gets a period only where its spectrum shows a clear one, and no step),
 and optionally ``pillars``: a :class:`twin.model.grating.PillarLattice` when the sample is
-square pillars (boxes or sloped frustums) of one height on a flat floor. The event-driven and quasi-static lever
-passes (:mod:`twin.sim.lever`) need it (they rest the lever on the two flat levels between
-edges); a sample without it is stepped densely (``imaging.lever_stepping = "auto"`` then
-picks ``dense``).
+square pillars (boxes or sloped frustums) of one height on a flat floor. The event-driven pass and the pillars'
+quasi-static pass (:mod:`twin.sim.lever`) need it (they rest the lever on the two flat levels between
+edges); on a sample without it ``imaging.lever_stepping = "auto"`` takes the quasi-static pass on
+its surface (:mod:`twin.sim.lever.surface`) where the lever follows it, else steps densely.
 
 Register a sample with :func:`register_sample` (in a module that ``--plugin MODULE``
 imports) or publish it as an entry point of the group ``afm_twin.samples``; the entry
