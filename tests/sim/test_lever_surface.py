@@ -74,11 +74,12 @@ def chain_passes(chain_cfg, spiral_drive):
     u = spiral_drive(0.15, 10.0, 0.005, 0.03)
     auto = lever_pass(chain_cfg, u, u[0], stepping="auto")
     dense = lever_pass(chain_cfg, u, u[0], stepping="dense")
-    return auto, dense
+    one = lever_pass(chain_cfg, u, u[0], stepping="dense", contact="one")
+    return auto, dense, one
 
 
 def test_auto_takes_the_checked_quasi_static_pass_on_a_smooth_sample(chain_passes):
-    auto, _ = chain_passes
+    auto, _, _ = chain_passes
     assert auto.stepping == "quasi-static" and auto.auto.stepping == "quasi-static"
     qs = auto.quasi_static
     assert qs.accepted and qs.windows_checked > 0 and qs.predicted_max_nm < 0.05
@@ -89,12 +90,46 @@ def test_the_quasi_static_image_is_the_dense_one_less_mujocos_contact_sharing(ch
     """Every step stepped (the probe on the dilated map) reads the chains high by MuJoCo's load
     sharing over prisms, which the pass's check measured on its own windows: the two images differ
     by that (floor: not at all), within one contact's indentation (0.415 nm)."""
-    auto, dense = chain_passes
+    auto, dense, _ = chain_passes
     diff = (dense.deflection_nm - auto.deflection_nm)[200:]  # after the landing
     share = auto.quasi_static.contact_sharing_nm
     assert 0 < share < 0.415
     assert abs(float(np.mean(diff)) - share) < 0.1
     assert np.max(np.abs(diff)) < 0.415
+
+
+def test_the_quasi_static_image_is_every_step_stepped_on_one_contact(chain_passes):
+    """MuJoCo stepping every µs with the tip on one face, the tangent plane of the tip-convolved
+    surface (contact='one'), against the quasi-static pass: what the pass leaves out is the
+    lever's dynamics and the surface's tilt, within the pass's own rms tolerance (0.05 nm); the
+    height field's prisms read high against it by the load they share."""
+    auto, dense, one = chain_passes
+    assert one.stepping == "dense" and one.complete
+    diff = (one.deflection_nm - auto.deflection_nm)[200:]  # after the landing
+    assert np.sqrt(np.mean(diff**2)) < 0.02 and np.max(np.abs(diff)) < 0.1
+    prisms = (dense.deflection_nm - one.deflection_nm)[200:]
+    assert float(np.mean(prisms)) == pytest.approx(auto.quasi_static.contact_sharing_nm, abs=0.1)
+
+
+def test_one_contact_rests_where_the_table_does_on_a_flat_face(spiral_drive, tmp_path):
+    """On a flat map the face is the floor itself: every step stepped on it reads the table's rest."""
+    from twin.sim.lever.surface import surface_table
+
+    np.save(tmp_path / "flat.npy", np.zeros((60, 60)))
+    cfg = with_sample(StageConfig(), "heightmap", {"path": str(tmp_path / "flat.npy"), "size_um": 0.5})
+    u = spiral_drive(0.02, 10.0, 0.005, 0.01)
+    one = lever_pass(cfg, u, u[0], stepping="dense", contact="one")
+    _, q = surface_table(reduced_contact_stage(cfg, None), [0.0, 1.0])
+    rest = one.deflection_nm[len(one.deflection_nm) // 2 :]
+    assert np.max(np.abs(rest - q[0])) < 2e-3
+
+
+def test_one_contact_is_refused_where_it_does_not_step(chain_cfg, spiral_drive):
+    u = spiral_drive(0.01, 10.0, 0.005, 0.01)
+    with pytest.raises(ConfigError, match="contact='one' steps every µs"):
+        lever_pass(chain_cfg, u, u[0], stepping="quasi-static", contact="one")
+    with pytest.raises(ConfigError, match="contact must be one of"):
+        lever_pass(chain_cfg, u, u[0], contact="single")
 
 
 def test_steppings_that_do_not_apply_are_refused(chain_cfg, spiral_drive):

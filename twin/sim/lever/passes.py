@@ -64,6 +64,8 @@ PREDICT_PIECES, PREDICT_STEPS = 8, 250
 DENSE_WARN_S = 120.0
 #: how the lever pass computes the samples (see :func:`lever_pass`)
 STEPPINGS = ("auto", "dense", "events", "quasi-static")
+#: what ``lever_pass(contact=...)`` accepts
+CONTACTS = ("reduced", "stock", "one")
 
 
 def resolve_stepping(config: StageConfig, stepping: str) -> str:
@@ -341,9 +343,13 @@ def lever_pass(
     starts : {"replay", "record"}
         Scanner state of each slice: the exact state of the serial replay at its start tick
         (:func:`replay_scanner_states`, default) or the first pass's record.
-    contact : {"reduced", "stock"}
+    contact : {"reduced", "stock", "one"}
         Model built when ``stage`` is not given: :func:`reduced_contact_stage` (default;
-        pillars pruned to the replayed reach, explicit contact pairs) or the stock stage.
+        pillars pruned to the replayed reach, explicit contact pairs) or the stock stage;
+        ``"one"``: the reduced stage with its tip meeting one face, the tangent plane of the
+        tip-convolved surface under it, posed at every step (:mod:`twin.sim.lever.one_contact`:
+        no height-field prisms sharing the load; dense stepping from the serial replay only,
+        stepped in Python, one slice after another).
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` after every block with the acquisition
         samples just computed (their indices j, at t = j / sample_hz, and values), so an
@@ -378,7 +384,9 @@ def lever_pass(
     start, record = _scanner_record(
         len(u), slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s
     )
-    replayed = starts == "replay" and (slices > 1 or stepping != "dense" or (stage is None and contact == "reduced"))
+    replayed = starts == "replay" and (
+        slices > 1 or stepping != "dense" or contact == "one" or (stage is None and contact == "reduced")
+    )
     st, xy, vel = _replay_stage(config, stage, contact, u, start, record, replayed)
     st.set_acquisition(sample_hz)
     plan = slice_plan(len(u), slices, int(round(overlap_s * st.fs_hz)) if slices > 1 else 0)
@@ -401,11 +409,15 @@ def lever_pass(
                 return windowed(replay, tol, threads, progress, on_block, choice)
             except NoRest as exc:  # an underdamped contact that never or too rarely rests: auto steps every µs
                 _dense_instead(exc, choice, st, progress)
-    predicted = None
-    if st.pillars is None:  # a sample without pillars: its dense pass can be long; say how long first
+    predicted, stepper = None, None
+    if contact == "one":
+        from twin.sim.lever.one_contact import OneContact
+
+        stepper = OneContact(st, xy, init[0]).rollout
+    elif st.pillars is None:  # a sample without pillars: its dense pass can be long; say how long first
         predicted = predicted_dense_wall_s(st, u, u_prev, xy, init[0], min(threads, len(plan)))
         _announce_dense(predicted, st, progress)
-    res = _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block)
+    res = _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block, stepper)
     res.predicted_wall_s = predicted
     res.auto = choice  # what auto chose (dense, or events before a tip that never rested)
     res.quasi_static = surface_check  # a surface pass's check that refused its table
@@ -427,8 +439,13 @@ def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, st
     require(isinstance(threads, int) and 1 <= threads <= 64, f"threads must be an integer in [1, 64], got {threads!r}")
     require_range("overlap_s", overlap_s, 0, None, "s")
     require_choice("starts", starts, ("replay", "record"))
-    require_choice("contact", contact, ("reduced", "stock"))
+    require_choice("contact", contact, CONTACTS)
     require_choice("stepping", stepping, STEPPINGS)
+    require(
+        contact != "one" or (stepping == "dense" and starts == "replay"),
+        f"contact='one' steps every µs from the serial replay: stepping='dense' and starts='replay' "
+        f"(got stepping={stepping!r}, starts={starts!r})",
+    )
     return resolve_stepping(config, stepping)
 
 
@@ -457,7 +474,7 @@ def _replay_stage(config, stage, contact, u, start, record, replayed):
     if not st.has_lever:
         raise ConfigError("lever_pass needs a stage with the lever")
     xy, vel = replay_scanner_states(st, u, *start) if replayed else record
-    if stage is None and contact == "reduced":
+    if stage is None and contact in ("reduced", "one"):
         reach = None
         if xy is not None:
             reach = float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) + REACH_MARGIN_UM
@@ -632,9 +649,10 @@ def _dense_instead(exc: NoRest, choice, st, progress) -> None:
         progress.restart("lever + contact pass (dense)")  # the given-up pass may have stepped (and shown) windows
 
 
-def _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block) -> LeverPassResult:
-    """Every physics step of every slice through ``mujoco.rollout`` in blocks, stitched into one result
-    (``complete`` False and ``message`` set when a state went non-finite)."""
+def _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_block, stepper=None) -> LeverPassResult:
+    """Every physics step of every slice through ``mujoco.rollout`` in blocks (or ``stepper(init,
+    ctrl, first_steps)``, :meth:`twin.sim.lever.one_contact.OneContact.rollout`), stitched into one
+    result (``complete`` False and ``message`` set when a state went non-finite)."""
     n_steps = [(b - s0) * st.substeps for (s0, _, b) in plan]
     max_steps = max(n_steps)
     datas = [mujoco.MjData(st.model) for _ in range(threads)]
@@ -644,13 +662,17 @@ def _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_bl
     complete, message = True, ""
     while done < max_steps:
         nb = min(block_steps, max_steps - done)
-        states, _ = rollout.rollout(
-            st.model,
-            datas if threads > 1 else datas[0],
-            state,
-            _block_controls(st, u, u_prev, plan, done, nb),
-            control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
-        )
+        ctrl = _block_controls(st, u, u_prev, plan, done, nb)
+        if stepper is not None:
+            states = stepper(state, ctrl, [s0 * st.substeps + done for (s0, _, _) in plan])
+        else:
+            states, _ = rollout.rollout(
+                st.model,
+                datas if threads > 1 else datas[0],
+                state,
+                ctrl,
+                control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
+            )
         for k, sl in enumerate(plan):
             if not _keep_block_rows(st, sl, states[k], done, n_steps[k], outs[k], on_block):
                 complete, message = False, f"non-finite lever-pass state in slice {k}"
