@@ -13,6 +13,9 @@ an AFM image of DNA on mica. Measured in one run:
   sphere on the map's prisms (``sample.collision = "sphere"``, run once: it is the slow one)
   against the one-pixel probe on the dilated map (``"probe"``), and the quasi-static pass on the
   same scan against the probe's dense one;
+- the same short scan and the guide's quick example (below) with every microsecond stepped and
+  the tip on one face, the tangent plane of the tip-convolved surface (``imaging.lever_contact =
+  "one"``: no prisms sharing the load), against the quasi-static pass: images and SSIM;
 - the guide's quick height-map example (``docs/guide/samples.md``: ``bumps.npy``, 10 nm bumps at
   11.7 nm pixels, ``--quick``) as it ran before the collision and the pass for any sample (the
   sphere on the map's prisms, every microsecond stepped) against the default (``auto``), and
@@ -58,9 +61,9 @@ def dna_like_map(seed: int = 7) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    from controllers.loops import ControllerSection
     from twin.core.parameters import StageConfig
-    from twin.imaging import ImagingConfig, run_scan
+    from twin.imaging import ImagingConfig
+    from twin.imaging.entry import image
     from twin.imaging.settings import QUICK
     from twin.model.samples import with_sample
 
@@ -92,7 +95,7 @@ def main(argv=None) -> int:
         )
 
         def scan(cfg, s):
-            return lambda: run_scan(cfg, ControllerSection().controller, s, show_progress=False)
+            return lambda: image(stage=cfg, settings=s)
 
         m = interleaved(
             {
@@ -110,6 +113,22 @@ def main(argv=None) -> int:
             a.repeat,
         )
         m["map, short, sphere, dense"] = best_of("map, short, sphere, dense", scan(map_cfg("sphere"), dense), 1)
+        one = {"lever_stepping": "dense", "lever_contact": "one"}
+        m["map, short, one contact, dense"] = best_of(
+            "map, short, one contact, dense", scan(map_cfg("probe"), dataclasses.replace(s_short, **one)), 1
+        )
+        m["guide's bumps, quick, one contact, dense"] = best_of(
+            "guide's bumps, quick, one contact, dense", scan(bumps_cfg, dataclasses.replace(s_quick, **one)), 1
+        )
+        # the images' SSIM against the truth, while the map's file is there
+        ssims = {
+            name: float(m[name].value.quality()["planned"]["ssim"])
+            for name in (
+                "guide's bumps, quick, auto",
+                "guide's bumps, quick, one contact, dense",
+                "guide's bumps, quick, sphere, dense",
+            )
+        }
     for meas in m.values():
         b.add(meas)
 
@@ -148,7 +167,8 @@ def main(argv=None) -> int:
         "information",
         f"{sphere / probe:.1f}x",
         None,
-        f"{sphere:.0f} / {probe:.0f} µs",
+        f"{sphere:.0f} / {probe:.0f} µs; one contact: {lever_us_per_step('map, short, one contact, dense'):.0f} µs "
+        "(one thread, in Python)",
     )
 
     def diff_nm(x, y):
@@ -181,7 +201,28 @@ def main(argv=None) -> int:
         ">= 5x",
         f"{quick_speedup:.2g}x",
         quick_speedup >= 5,
-        f"the scan itself (run_scan), imports excluded; now: {quick_now.value[3].get('lever_stepping_used')}",
+        f"the scan itself (twin.image), imports excluded; now: {quick_now.value[3].get('lever_stepping_used')}",
+    )
+    one_rms = diff_nm("map, short, one contact, dense", "map, short, auto")[1]
+    b.target(
+        "image, one contact (dense) - quasi-static: mean / rms",
+        "rms <= 0.05 nm",
+        diff("map, short, one contact, dense", "map, short, auto"),
+        one_rms <= 0.05,
+        "the short scan; the height field's prisms (probe, dense) against one contact: "
+        + diff("map, short, probe, dense", "map, short, one contact, dense"),
+    )
+
+    ssim_before = ssims["guide's bumps, quick, sphere, dense"]
+    ssim_now, ssim_one = ssims["guide's bumps, quick, auto"], ssims["guide's bumps, quick, one contact, dense"]
+    b.target(
+        "the guide's quick image: SSIM, quasi-static - one contact (dense)",
+        "|difference| <= 0.01",
+        f"{ssim_now - ssim_one:+.2g}",
+        abs(ssim_now - ssim_one) <= 0.01,
+        f"{ssim_now:.4f} / {ssim_one:.4f}; before (the sphere on the prisms, dense): "
+        f"{ssim_before:.4f}; images, quasi-static - one contact: "
+        + diff("guide's bumps, quick, auto", "guide's bumps, quick, one contact, dense"),
     )
     quick_rms = diff_nm("guide's bumps, quick, auto", "guide's bumps, quick, sphere, dense")[1]
     b.target(
@@ -198,6 +239,7 @@ def main(argv=None) -> int:
         "rtf_ratio": ratio,
         "rtf_ratio_short": short_ratio,
         "quick_speedup": quick_speedup,
+        "one_contact_minus_quasi_static_rms_nm": one_rms,
     }
     return b.finish()
 

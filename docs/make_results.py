@@ -65,11 +65,16 @@ def run_benchmarks(names: list[str]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "benchmarks/run_all.py", "--out", tmp, "--only", ",".join(names)]
         print("$", " ".join(cmd[1:]), flush=True)
-        subprocess.run(cmd, cwd=ROOT, check=False)
+        subprocess.run(cmd, cwd=ROOT, check=False)  # a missed target still writes its JSON
+        missing = []
         for name in names:
             f = Path(tmp) / f"{name}.json"
             if f.exists():
                 shutil.copyfile(f, RESULTS / f"bench_{name}.json")
+            else:
+                missing.append(name)
+        if missing:  # a benchmark that stopped: its old results stay, and the run says so
+            raise SystemExit(f"make_results: no results from {', '.join(missing)} (its output is above)")
 
 
 def write_machine() -> None:

@@ -59,6 +59,12 @@ def test_plan_scan_checks_everything_before_any_simulation():
         plan_scan(CFG, LoopConfig(), _settings(lever_stepping="sometimes"))
     with pytest.raises(ConfigError, match="imaging.freq_hz must be finite and > 0 Hz"):
         plan_scan(CFG, LoopConfig(), _settings(freq_hz=-1.0))
+    with pytest.raises(ConfigError, match="imaging.lever_contact must be one of sample, one"):
+        plan_scan(CFG, LoopConfig(), _settings(lever_contact="single"))
+    with pytest.raises(ConfigError, match="imaging.lever_contact = one steps every µs"):
+        plan_scan(CFG, LoopConfig(), _settings(lever_contact="one"))  # with auto stepping
+    with pytest.raises(ConfigError, match="imaging.lever_contact = one steps every µs"):
+        plan_scan(CFG, LoopConfig(), _settings(lever_contact="one", lever_stepping="dense", tier="full"))
 
 
 def test_the_pixel_maps_made_during_the_scan_are_the_images_own():
@@ -91,3 +97,23 @@ def test_the_pixel_maps_made_during_the_scan_are_the_images_own():
     )
     assert px.truth_for(other_tip, px.planned) is None  # another tip's truth is made again
     assert acq.select(np.arange(1, len(acq.t_s))).pixels is None  # a selection of samples has no maps of its own
+
+
+def test_lever_contact_one_steps_the_lever_pass_on_one_face(tmp_path):
+    """imaging.lever_contact = one reaches the lever pass: the dense pass, one slice, on one contact;
+    on a TGQ1 top it rests where MuJoCo's box top holds the tip (one contact either way)."""
+    from twin.sim.lever.passes import lever_pass
+
+    s = _settings(curves=4, radius_um=0.3, lever_stepping="dense", lever_contact="one")
+    plan = plan_scan(CFG, LoopConfig(), s)
+    run = run_scanner_loop(plan, scanner_runner(plan))
+    lp = run_lever_pass(plan, run)
+    assert lp.stepping == "dense" and lp.slices == 1 and lp.complete
+    ref = lever_pass(
+        plan.cfg, run.drive_v, run.true_um[0], sample_hz=plan.sample_hz, stepping="dense", contact="one"
+    )
+    np.testing.assert_array_equal(lp.deflection_nm, ref.deflection_nm)
+    boxes = lever_pass(plan.cfg, run.drive_v, run.true_um[0], sample_hz=plan.sample_hz, stepping="dense")
+    # r = 0.3 µm at the origin: the tip stays on one face of TGQ1, far from its edges
+    assert np.ptp(boxes.deflection_nm[200:]) < 0.05
+    np.testing.assert_allclose(lp.deflection_nm[200:], boxes.deflection_nm[200:], atol=2e-3)

@@ -8,6 +8,7 @@ The public API: :class:`ImagingConfig`, :func:`run_scan` (the whole run), its st
 
 from twin.imaging.pipeline import form_images, frame_samples, image_quality_summary, run_scan, signal_image
 from twin.imaging.settings import (
+    LEVER_CONTACTS,
     LEVER_STEPPINGS,
     SHAPINGS,
     TIER_NAMES,
@@ -35,6 +36,7 @@ __all__ = [
     "ImagingConfig",
     "ImagingSection",
     "SHAPINGS",
+    "LEVER_CONTACTS",
     "LEVER_STEPPINGS",
     "TIER_NAMES",
     "check_against_stage",

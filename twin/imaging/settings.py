@@ -21,6 +21,8 @@ SHAPINGS = ("auto", "none", "phase", "phase+amplitude", "inversion")
 COMPENSATIONS = ("none", "hysteresis")
 #: the lever pass's stepping choices, declared once by the lever package
 LEVER_STEPPINGS = STEPPINGS
+#: how MuJoCo collides the tip in the lever pass (:attr:`ImagingConfig.lever_contact`)
+LEVER_CONTACTS = ("sample", "one")
 #: a quick scan (the scenarios' ``--quick``, ``twin.image(quick=True)``): fewer curves over a smaller
 #: disc, fewer recorded frames
 QUICK = {"curves": 24, "radius_um": 3.0, "frames": 6}
@@ -66,6 +68,10 @@ class ImagingConfig:
         (:mod:`twin.sim.loop_solve`): ~2 % of the ticks, or all.
     lever_stepping : {"auto", "dense", "events", "quasi-static"}
         How the lever pass steps the contact (:func:`twin.sim.lever.passes.lever_pass`).
+    lever_contact : {"sample", "one"}
+        What the tip meets in the lever pass: the sample's own geoms (boxes, a height field), or
+        one face, the tangent plane of the tip-convolved surface under the tip, posed at every
+        step (:mod:`twin.sim.lever.one_contact`; ``lever_stepping = "dense"`` only).
     settle_nm : float
         Events: a window ends when the lever is this close to rest, nm
         (:data:`twin.sim.lever.events.SETTLE_NM`).
@@ -146,6 +152,15 @@ class ImagingConfig:
         "back to events (pillars) or dense (any other sample) when the lever does not follow",
         "choice",
     )
+    lever_contact: str = param(
+        "sample",
+        "-",
+        "sample = MuJoCo collides the tip with the sample's own geoms; one = with one face, the tangent plane "
+        "of the tip-convolved surface under the tip, posed at every step (twin.sim.lever.one_contact): a height "
+        "field's prisms share a resting tip's load on curved parts and read high by up to one contact's "
+        "indentation (docs/guide/samples.md); dense stepping only, in Python",
+        "choice",
+    )
     settle_nm: float = param(
         SETTLE_NM,
         "nm",
@@ -214,6 +229,14 @@ class ImagingConfig:
         require(isinstance(self.slices, int) and self.slices >= 0, "imaging.slices must be an integer >= 0")
         require_choice("imaging.loop_verify", self.loop_verify, ("sample", "full"))
         require_choice("imaging.lever_stepping", self.lever_stepping, LEVER_STEPPINGS)
+        require_choice("imaging.lever_contact", self.lever_contact, LEVER_CONTACTS)
+        if self.lever_contact == "one":
+            require(
+                self.lever_stepping == "dense" and self.tier == "fast" and self.feedback == "constant-height",
+                "imaging.lever_contact = one steps every µs of the fast tier's constant-height lever pass: set "
+                f"imaging.lever_stepping = dense (got tier={self.tier!r}, feedback={self.feedback!r}, "
+                f"lever_stepping={self.lever_stepping!r})",
+            )
         require(
             isinstance(self.settle_nm, (int, float)) and math.isfinite(self.settle_nm) and 0 < self.settle_nm <= 1,
             f"imaging.settle_nm must be in (0, 1] nm, got {self.settle_nm!r}",

@@ -972,6 +972,9 @@ def run_lever_pass(
     overlap_s = s.overlap_ms * 1e-3 if overlap_s is None else float(overlap_s)
     n = len(run.t_s)
     slices = lever_slices(plan, n, stepping) if slices is None else max(1, min(int(slices), (n - 1) // 2))
+    if s.lever_contact == "one":  # one face, stepped in Python from the serial replay: one slice
+        require(client is None, "imaging.lever_contact = one steps in this process (no Dask client)")
+        kw, slices = {**kw, "contact": "one"}, 1
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.drive_v, dtype=np.float64)  # what the actuator got (after the drive chain)
     vel = velocity_um_s(true, fs)
