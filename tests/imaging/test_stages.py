@@ -109,9 +109,7 @@ def test_lever_contact_one_steps_the_lever_pass_on_one_face(tmp_path):
     run = run_scanner_loop(plan, scanner_runner(plan))
     lp = run_lever_pass(plan, run)
     assert lp.stepping == "dense" and lp.slices == 1 and lp.complete
-    ref = lever_pass(
-        plan.cfg, run.drive_v, run.true_um[0], sample_hz=plan.sample_hz, stepping="dense", contact="one"
-    )
+    ref = lever_pass(plan.cfg, run.drive_v, run.true_um[0], sample_hz=plan.sample_hz, stepping="dense", contact="one")
     np.testing.assert_array_equal(lp.deflection_nm, ref.deflection_nm)
     boxes = lever_pass(plan.cfg, run.drive_v, run.true_um[0], sample_hz=plan.sample_hz, stepping="dense")
     # r = 0.3 µm at the origin: the tip stays on one face of TGQ1, far from its edges
