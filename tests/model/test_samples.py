@@ -185,16 +185,17 @@ def test_samples_of_installed_packages_come_from_entry_points(tmp_path, monkeypa
         samples.unregister_sample("fine")
 
 
-def test_a_sample_without_pillars_gets_no_events_and_a_short_scan_is_stepped_densely(one_block):
-    from twin.sim.lever.passes import lever_pass, resolve_stepping
+def test_a_sample_without_pillars_gets_the_surface_s_events_and_a_short_scan_is_stepped_densely(one_block):
+    from twin.sim.lever.passes import lever_pass
 
     cfg = samples.with_sample(StageConfig(), "one-block")
     st = Stage(cfg, scene="lever")
     assert st.pillars is None and st.sample_geoms == ["block"]
-    assert resolve_stepping(cfg, "auto") == "auto" and resolve_stepping(StageConfig(), "auto") == "auto"
     u = np.tile(st.static_voltage((-0.9, 0.0)), (40, 1))  # scanner held: the tip over the block's edge region
-    with pytest.raises(ConfigError, match="needs a sample of square pillars.*'one-block'.*dense"):
-        lever_pass(cfg, u, start_xy_um=(-0.9, 0.0), stepping="events")
+    ev = lever_pass(cfg, u, start_xy_um=(-0.9, 0.0), stepping="events")
+    # held still, the surface under the tip never moves: no event window, the table after the landing
+    assert ev.stepping == "events" and ev.quasi_static.event_windows == 0
+    assert ev.deflection_nm[-1] == pytest.approx(cfg.lever.preload_nm + 15.0, abs=0.5)
     lp = lever_pass(cfg, u, start_xy_um=(-0.9, 0.0), stepping="auto")
     assert lp.stepping == "dense" and lp.complete and "short scan" in lp.auto.reason  # cheaper than a check
     # the tip rests on the block (15 nm) plus the preload: a dense MuJoCo contact pass

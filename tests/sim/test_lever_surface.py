@@ -134,11 +134,11 @@ def test_one_contact_is_refused_where_it_does_not_step(chain_cfg, spiral_drive):
 
 def test_steppings_that_do_not_apply_are_refused(chain_cfg, spiral_drive):
     u = spiral_drive(0.01, 10.0, 0.005, 0.01)
-    with pytest.raises(ConfigError, match="'events' needs a sample of square pillars"):
-        lever_pass(chain_cfg, u, u[0], stepping="events")
     second = apply_overrides(chain_cfg, {"lever.second_mode": True})
-    with pytest.raises(ConfigError, match="lever.second_mode"):
+    with pytest.raises(ConfigError, match="quasi-static lever pass does not apply here: lever.second_mode"):
         lever_pass(second, u, u[0], stepping="quasi-static")
+    with pytest.raises(ConfigError, match="events lever pass does not apply here: lever.second_mode"):
+        lever_pass(second, u, u[0], stepping="events")
     res = lever_pass(second, u, u[0], stepping="auto")  # auto steps every µs instead, and says why
     assert res.stepping == "dense" and "second_mode" in res.auto.reason
 
@@ -165,3 +165,63 @@ def test_a_dense_pass_on_such_a_sample_predicts_its_wall_time_and_warns_when_lon
         lever_pass(chain_cfg, u, u[0], stepping="dense")
     box = lever_pass(StageConfig(), u, u[0], stepping="dense")
     assert box.predicted_wall_s is None  # the pillars' dense pass is not predicted
+
+
+def test_event_windows_cover_each_run_of_lagging_samples():
+    from twin.sim.lever.surface import LANDING_STEPS
+    from twin.sim.lever.surface_events import EVENT_LAG_NM, EVENT_LEAD_STEPS, EVENT_TAIL_STEPS, event_windows
+
+    every, n = 50, 400
+    lag = np.zeros(n)
+    lag[100:110] = 2 * EVENT_LAG_NM  # one run
+    lag[200] = lag[205] = 2 * EVENT_LAG_NM  # two samples close enough to merge
+    lag[10] = 2 * EVENT_LAG_NM  # in the landing: stepped there already
+    w = event_windows(lag, every, n * every)
+    assert w[0] == (100 * every - EVENT_LEAD_STEPS, 109 * every + EVENT_TAIL_STEPS)
+    assert w[1] == (200 * every - EVENT_LEAD_STEPS, 205 * every + EVENT_TAIL_STEPS)
+    assert len(w) == 2 and all(a % every == 0 and a >= LANDING_STEPS for a, _ in w)
+    assert event_windows(np.zeros(n), every, n * every) == []
+
+
+@pytest.fixture(scope="module")
+def sharp_cfg(tmp_path_factory):
+    """Sparse 10 nm squares on 2 nm pixels (plain numpy): edges the lever lags at 400 Hz."""
+    y, x = np.mgrid[0:600, 0:600]
+    path = tmp_path_factory.mktemp("sharp") / "squares.npy"
+    np.save(path, 10.0 * ((np.sin(x / 25.0) * np.sin(y / 25.0)) > 0.9))
+    return with_sample(StageConfig(), "heightmap", {"path": str(path), "size_um": 1.2})
+
+
+def test_event_windows_step_the_lever_where_it_lags_on_one_contact(sharp_cfg, spiral_drive):
+    """The surface's event pass against every step stepped on one contact: the windows are that
+    pass where the lever lags, so the two agree to round-off there and to the quasi-static pass's
+    own error elsewhere; the quasi-static pass alone misses the lever's dynamics at the edges."""
+    u = spiral_drive(0.1, 400.0, 0.1, 0.25)
+    ev = lever_pass(sharp_cfg, u, u[0], stepping="events")
+    qs = lever_pass(sharp_cfg, u, u[0], stepping="quasi-static")
+    one = lever_pass(sharp_cfg, u, u[0], stepping="dense", contact="one")
+    chk = ev.quasi_static
+    assert ev.stepping == "events" and chk.accepted and chk.event_windows > 0
+    assert 0 < chk.event_steps < (len(u) - 1) * 50  # not every step
+    d_ev = (ev.deflection_nm - one.deflection_nm)[200:]
+    d_qs = (qs.deflection_nm - one.deflection_nm)[200:]
+    assert np.sqrt(np.mean(d_ev**2)) < 0.005 and np.max(np.abs(d_ev)) < 0.02
+    assert np.max(np.abs(d_qs)) > 0.2  # the dynamics the windows step
+    assert chk.seam_max_nm < 0.01
+
+
+def test_auto_on_a_surface_chooses_by_the_predicted_lag_and_the_windows_cost():
+    from twin.sim.lever.events import SETTLE_NM
+    from twin.sim.lever.passes import WindowTolerances, surface_choice
+    from twin.sim.lever.surface import SurfacePlan
+
+    tol = WindowTolerances(SETTLE_NM, 2.0, 0.05, 1.0)
+
+    def plan(lag, lift=0.0):
+        return SurfacePlan(np.zeros((3, 2)), np.zeros(3), np.full(3, lag), lag, lift)
+
+    assert surface_choice(plan(0.3), tol, 1000, 50_000, 1_000_000).stepping == "quasi-static"
+    assert surface_choice(plan(2.0), tol, 1000, 50_000, 1_000_000).stepping == "events"
+    assert surface_choice(plan(2.0), tol, 1000, 600_000, 1_000_000).stepping == "dense"
+    lift = surface_choice(plan(0.1, lift=3.0), tol, 1000, 50_000, 1_000_000)
+    assert lift.stepping == "events" and "leave the surface" in lift.reason

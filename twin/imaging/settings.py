@@ -145,11 +145,13 @@ class ImagingConfig:
         "-",
         "lever pass: auto = quasi-static where its check is predicted to pass and it is cheaper, events "
         "otherwise, decided from the scan before any stepping (twin.sim.lever.quasistatic.choose_stepping; on a "
-        "sample without square pillars quasi-static on its tip-convolved surface, or dense where the lever would "
-        "lag it or the scan is short: twin.sim.lever.surface); events = contact stepped at 1 µs only near pillar "
-        "edges, rest states on the flat faces (twin.sim.lever.events); dense = every 1 µs step, sliced; "
-        "quasi-static = MuJoCo's static contact equilibrium at every sample, checked on stepped windows, falling "
-        "back to events (pillars) or dense (any other sample) when the lever does not follow",
+        "sample without square pillars quasi-static on its tip-convolved surface, its event windows where the "
+        "lever would lag it, or dense where they cost more or the scan is short: twin.sim.lever.surface); events = "
+        "contact stepped at 1 µs only near pillar edges, rest states on the flat faces (twin.sim.lever.events), or "
+        "on any other sample only where the lever lags its surface, on one contact (twin.sim.lever.surface_events); "
+        "dense = every 1 µs step, sliced; quasi-static = MuJoCo's static contact equilibrium at every sample, "
+        "checked on stepped windows, falling back to events (pillars), or events or dense (any other sample) when "
+        "the lever does not follow",
         "choice",
     )
     lever_contact: str = param(

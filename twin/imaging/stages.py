@@ -894,7 +894,7 @@ def lever_slices(plan: ScanPlan, n_ticks: int, stepping: str) -> int:
     n_ticks : int
         Ticks replayed.
     stepping : str
-        The lever stepping, resolved (:func:`twin.sim.lever.passes.resolve_stepping`).
+        The lever stepping (``imaging.lever_stepping`` or the caller's).
     """
     from twin.sim.lever.passes import steps_slices
 
@@ -960,14 +960,14 @@ def run_lever_pass(
         With ``slices`` the slices (or windows) used.
     """
     from twin.core.progress import FractionProgress, progress
-    from twin.sim.lever.passes import lever_pass, resolve_stepping
+    from twin.sim.lever.passes import lever_pass
 
     s, fs = plan.settings, plan.fs_hz
     cfg = given_the_drive(plan.cfg)  # the passes replay run.drive_v, the chain already applied
     if plan.constant_force:  # "dense" and "events" pick the constant-force pass's own steppings; else auto
         cf = stepping if stepping in ("dense", "events") else "auto"
         return _constant_force_pass(plan, run, show_progress, on_image, image_every_s, client, cf, pixels)
-    stepping = resolve_stepping(cfg, stepping or s.lever_stepping)
+    stepping = stepping or s.lever_stepping
     threads = s.threads if threads is None else threads
     overlap_s = s.overlap_ms * 1e-3 if overlap_s is None else float(overlap_s)
     n = len(run.t_s)
@@ -978,6 +978,11 @@ def run_lever_pass(
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.drive_v, dtype=np.float64)  # what the actuator got (after the drive chain)
     vel = velocity_um_s(true, fs)
+    if client is not None and stepping != "dense":
+        from twin.model.samples import build_sample, pillars_of
+
+        if pillars_of(build_sample(cfg)) is None:
+            client = None  # the surface passes run here: their windows are not Dask tasks
     if client is not None and stepping == "auto":
         stepping = "events"  # on Dask: the windows are the tasks (the quasi-static pass, ~1 s, is not distributed)
     if client is not None and stepping in ("dense", "events"):

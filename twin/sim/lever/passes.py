@@ -68,36 +68,6 @@ STEPPINGS = ("auto", "dense", "events", "quasi-static")
 CONTACTS = ("reduced", "stock", "one")
 
 
-def resolve_stepping(config: StageConfig, stepping: str) -> str:
-    """``stepping`` (one of :data:`STEPPINGS`): kept as it is. On a sample without square pillars
-    ``"quasi-static"`` is the surface pass (:mod:`twin.sim.lever.surface`), ``"auto"`` chooses
-    it or dense from the surface under the scan, and ``"events"`` is refused (its windows open at
-    pillar edges); :func:`steps_slices` says whether a pass may step time slices.
-
-    Parameters
-    ----------
-    config : StageConfig
-        The stage configuration (its sample).
-    stepping : str
-        One of :data:`STEPPINGS`.
-
-    Raises
-    ------
-    ConfigError
-        ``"events"`` on a sample without square pillars.
-    """
-    from twin.model.samples import build_sample, pillars_of
-
-    if stepping == "events":
-        sample = build_sample(config)
-        if pillars_of(sample) is None:
-            raise ConfigError(
-                f"lever_stepping 'events' needs a sample of square pillars (its windows open at their edges), "
-                f"and sample {getattr(sample, 'name', '?')!r} has none; use 'quasi-static', 'auto' or 'dense'"
-            )
-    return stepping
-
-
 def steps_slices(config: StageConfig, stepping: str) -> bool:
     """Whether a lever pass of ``stepping`` (resolved) may step time slices: the dense pass, and on a
     sample without square pillars the surface pass, which gives way to dense when its check fails.
@@ -107,7 +77,7 @@ def steps_slices(config: StageConfig, stepping: str) -> bool:
     config : StageConfig
         The stage configuration (its sample).
     stepping : str
-        The resolved stepping (:func:`resolve_stepping`).
+        The stepping (one of :data:`STEPPINGS`).
     """
     from twin.model.samples import build_sample, pillars_of
 
@@ -199,7 +169,7 @@ class WindowTolerances:
         Parameters
         ----------
         stepping : str
-            The resolved stepping (:func:`resolve_stepping`); ``"dense"`` uses none.
+            The stepping; ``"dense"`` uses none.
         """
         if stepping in ("quasi-static", "auto"):
             check_tolerance_nm("quasi_static_rms_nm", self.rms_tol_nm)
@@ -395,7 +365,7 @@ def lever_pass(
     choice = surface_check = None
     if stepping != "dense" and st.pillars is None:  # any other sample: the surface pass
         replay = LeverReplay(st, u, u_prev, xy, vel, init[0])
-        res, choice, surface_check = _surface(replay, tol, threads, progress, on_block, stepping == "auto")
+        res, choice, surface_check = _surface(replay, tol, threads, progress, on_block, stepping)
         if res is not None:
             return res
     elif stepping != "dense":
@@ -427,7 +397,7 @@ def lever_pass(
 
 
 def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, stepping) -> str:
-    """``stepping`` resolved (:func:`resolve_stepping`) once the drive and the pass's options are checked."""
+    """``stepping``, once the drive and the pass's options are checked."""
     require(
         u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),
         f"u_v must be a finite (n, 2) array with n >= 2, got shape {u.shape}",
@@ -446,7 +416,7 @@ def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, st
         f"contact='one' steps every µs from the serial replay: stepping='dense' and starts='replay' "
         f"(got stepping={stepping!r}, starts={starts!r})",
     )
-    return resolve_stepping(config, stepping)
+    return stepping
 
 
 def _scanner_record(n, slices, starts, start_xy_um, start_vel_um_s, scanner_xy_um, scanner_vel_um_s):
@@ -506,46 +476,112 @@ def _held_before(st, u, start_xy_um) -> np.ndarray:
     return np.vstack([st.u_hold.reshape(1, 2), u[:-1]])
 
 
-def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_block, auto: bool):
-    """The surface pass (:mod:`twin.sim.lever.surface`) on a sample without square pillars, as
-    ``(result, choice, check)``; ``result`` None when dense stepping is to run instead (auto's choice,
-    or a check that refused the table: warned), ``choice`` auto's :class:`AutoChoice` (None when not
-    auto), ``check`` the pass's :class:`~twin.sim.lever.surface.SurfaceCheck` (None when not run)."""
-    from twin.sim.lever.quasistatic import AUTO_SAFETY, AutoChoice
-    from twin.sim.lever.surface import plan_surface, surface_applies, surface_cost_steps, surface_pass
+def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_block, stepping: str):
+    """The surface passes (:mod:`twin.sim.lever.surface`, :mod:`twin.sim.lever.surface_events`) on a
+    sample without square pillars, as ``(result, choice, check)``; ``result`` None when dense stepping
+    is to run instead (auto's choice, or a check that refused the table: warned), ``choice`` auto's
+    :class:`AutoChoice` (None when not auto), ``check`` the pass's
+    :class:`~twin.sim.lever.surface.SurfaceCheck` (None when not run)."""
+    from twin.sim.lever.quasistatic import AutoChoice
+    from twin.sim.lever.surface import plan_surface, surface_applies, surface_cost_steps
+    from twin.sim.lever.surface_events import event_windows, planned_event_steps
 
+    auto = stepping == "auto"
     why = "; ".join(surface_applies(replay.stage))
     if why and not auto:
-        raise ConfigError(f"the quasi-static lever pass does not apply here: {why} (use dense)")
+        raise ConfigError(f"the {stepping} lever pass does not apply here: {why} (use dense)")
     if why:
         return None, AutoChoice("dense", f"the quasi-static surface pass does not apply: {why}"), None
-    dense_steps = (replay.n_ticks - 1) * replay.stage.substeps
-    cost = surface_cost_steps(replay.stage)
+    st = replay.stage
+    dense_steps = (replay.n_ticks - 1) * st.substeps
+    cost = surface_cost_steps(st)
     if auto and dense_steps < 2 * cost:
         reason = f"a short scan: stepping its {dense_steps} steps costs less than the check's ~{cost}"
         return None, AutoChoice("dense", reason, events_steps=0, quasi_static_steps=cost), None
     plan = plan_surface(replay)
+    windows = [] if stepping == "quasi-static" else event_windows(plan.lag_nm, st.acq_steps, dense_steps)
     choice = None
     if auto:
-        limit = AUTO_SAFETY * tol.max_tol_nm
-        lag = plan.predicted_max_nm
-        if plan.lift_off_margin > 1.0:
-            reason = (
-                f"the tip would leave the surface: the surface under it falls at up to {plan.lift_off_margin:.2g}x "
-                "what the preload can follow"
-            )
-            return None, AutoChoice("dense", reason, predicted_max_nm=lag), None
-        if lag > limit:
-            reason = f"the lever would lag the surface by up to {lag:.2g} nm, above {limit:g} nm"
-            return None, AutoChoice("dense", reason, predicted_max_nm=lag), None
-        choice = AutoChoice(
-            "quasi-static",
-            f"the lever lags the surface by at most {lag:.2g} nm (predicted)",
+        choice = surface_choice(plan, tol, cost, planned_event_steps(windows), dense_steps)
+        if choice.stepping == "dense":
+            return None, choice, None
+        stepping = choice.stepping
+    res, check, why = _surface_run(replay, plan, windows, tol, threads, progress, on_block, stepping, choice)
+    if res is None and auto and stepping == "quasi-static" and check is not None:
+        # the check refused the table: the event windows where the lever lags, if they cost less
+        events = planned_event_steps(windows)
+        if windows and events + cost <= EVENTS_DENSE_SHARE * dense_steps:
+            warnings.warn(f"{why}; stepping its event windows instead", RuntimeWarning, stacklevel=3)
+            choice = AutoChoice("events", f"{why}; its event windows instead", events_steps=events)
+            res, check, why = _surface_run(replay, plan, windows, tol, threads, progress, on_block, "events", choice)
+    if res is not None:
+        return res, choice, check
+    warnings.warn(f"{why}; stepping every µs in MuJoCo instead (lever_stepping='dense')", RuntimeWarning, stacklevel=3)
+    if progress is not None:
+        progress.restart("lever + contact pass (dense)")
+    return None, choice, check
+
+
+#: auto steps a surface's event windows rather than every step when they (and the check) step at
+#: most this share of the scan's steps (a window's step, one contact in Python, costs about what a
+#: dense step of MuJoCo's height field costs on two threads: the validation page's height-map
+#: benchmark)
+EVENTS_DENSE_SHARE = 0.5
+
+
+def surface_choice(plan, tol: WindowTolerances, cost: int, events: int, dense_steps: int):
+    """Auto's :class:`AutoChoice` on a surface: quasi-static where the lever is predicted to follow it,
+    else its event windows where they cost less than every step, else dense.
+
+    Parameters
+    ----------
+    plan : twin.sim.lever.surface.SurfacePlan
+        The surface under the scan (its predicted lag and lift-off margin).
+    tol : WindowTolerances
+        The pass's tolerances (``max_tol_nm``).
+    cost : int
+        The quasi-static pass's cost in physics steps (its check).
+    events : int
+        Physics steps the planned event windows step.
+    dense_steps : int
+        Physics steps of the scan.
+    """
+    from twin.sim.lever.quasistatic import AUTO_SAFETY, AutoChoice
+
+    limit = AUTO_SAFETY * tol.max_tol_nm
+    lag = plan.predicted_max_nm
+    if plan.lift_off_margin <= 1.0 and lag <= limit:
+        reason = f"the lever lags the surface by at most {lag:.2g} nm (predicted)"
+        return AutoChoice("quasi-static", reason, predicted_max_nm=lag, quasi_static_steps=cost)
+    if plan.lift_off_margin > 1.0:
+        reason = (
+            f"the tip would leave the surface: the surface under it falls at up to {plan.lift_off_margin:.2g}x "
+            "what the preload can follow"
+        )
+    else:
+        reason = f"the lever would lag the surface by up to {lag:.2g} nm, above {limit:g} nm"
+    if events + cost <= EVENTS_DENSE_SHARE * dense_steps:
+        return AutoChoice(
+            "events",
+            f"{reason}: MuJoCo steps the {events} steps where it lags (of {dense_steps})",
             predicted_max_nm=lag,
+            events_steps=events,
             quasi_static_steps=cost,
         )
+    reason = f"{reason}, and its event windows would step {events} of its {dense_steps} steps"
+    return AutoChoice("dense", reason, predicted_max_nm=lag, events_steps=events)
+
+
+def _surface_run(replay, plan, windows, tol, threads, progress, on_block, stepping: str, choice):
+    """``(result, check, why)`` of the quasi-static or the event pass on a surface; ``result`` None
+    (and ``why`` said) when its check refused it or its table could not be built."""
+    from twin.sim.lever.surface import surface_pass
+    from twin.sim.lever.surface_events import surface_events_pass
+
+    run = surface_events_pass if stepping == "events" else surface_pass
+    extra = {"windows": windows} if stepping == "events" else {}
     try:
-        true, defl, check = surface_pass(
+        true, defl, check = run(
             replay,
             plan=plan,
             threads=threads,
@@ -553,30 +589,26 @@ def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_b
             max_tol_nm=tol.max_tol_nm,
             progress=progress,
             on_block=on_block,
+            **extra,
         )
     except NoEquilibrium as exc:
-        why, check = f"quasi-static lever: {exc}", None
+        return None, None, f"quasi-static lever: {exc}"
     except SimulationError as exc:
         raise SimulationError(str(exc), exc.time_s, partial=None) from None
-    else:
-        if check.accepted:
-            st = replay.stage
-            res = LeverPassResult(
-                t_s=np.arange(len(defl)) / st.sample_hz,
-                true_um=true,
-                deflection_nm=defl,
-                sample_hz=st.sample_hz,
-                slices=check.windows_checked,
-                stepping="quasi-static",
-                quasi_static=check,
-                auto=choice,
-            )
-            return res, choice, check
-        why = f"{check.describe()}: the lever does not follow the surface quasi-statically here"
-    warnings.warn(f"{why}; stepping every µs in MuJoCo instead (lever_stepping='dense')", RuntimeWarning, stacklevel=3)
-    if progress is not None:
-        progress.restart("lever + contact pass (dense)")
-    return None, choice, check
+    if not check.accepted:
+        return None, check, f"{check.describe()}: the lever does not follow the surface quasi-statically here"
+    st = replay.stage
+    res = LeverPassResult(
+        t_s=np.arange(len(defl)) / st.sample_hz,
+        true_um=true,
+        deflection_nm=defl,
+        sample_hz=st.sample_hz,
+        slices=check.windows_checked + check.event_windows,
+        stepping=stepping,
+        quasi_static=check,
+        auto=choice,
+    )
+    return res, check, ""
 
 
 def predicted_dense_wall_s(st, u, u_prev, xy_um, first_state, parallel: int) -> float:

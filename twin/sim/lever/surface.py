@@ -94,6 +94,13 @@ class SurfaceCheck(PassCheck):
         Both within their tolerance, and no lift-off predicted.
     table_points : int
         Heights of the table.
+    event_windows : int
+        Windows stepped on one contact where the predicted lag exceeded
+        :data:`twin.sim.lever.surface_events.EVENT_LAG_NM` (0: the quasi-static pass alone).
+    event_steps : int
+        Physics steps they stepped.
+    seam_max_nm : float
+        Largest |stepped - table| at a window's last sample (nm).
     """
 
     windows_checked: int
@@ -108,6 +115,9 @@ class SurfaceCheck(PassCheck):
     max_tol_nm: float
     accepted: bool
     table_points: int
+    event_windows: int = 0
+    event_steps: int = 0
+    seam_max_nm: float = 0.0
 
     def describe(self) -> str:
         """One line of text: windows checked, max and scan rms difference (nm) with their tolerances."""
@@ -116,10 +126,16 @@ class SurfaceCheck(PassCheck):
             if self.lift_off_margin > 1
             else ""
         )
+        events = (
+            f"; {self.event_windows} event windows stepped on one contact ({self.event_steps} steps, seams "
+            f"{self.seam_max_nm:.2g} nm)"
+            if self.event_windows
+            else ""
+        )
         return (
             f"quasi-static lever on the surface checked on {self.windows_checked} windows: its dynamics max "
             f"{self.max_nm:.3g} nm (tolerance {self.max_tol_nm:g}), scan rms {self.rms_scan_nm:.3g} nm (tolerance "
-            f"{self.rms_tol_nm:g}); MuJoCo's contact sharing {self.contact_sharing_nm:+.3g} nm{lift}"
+            f"{self.rms_tol_nm:g}); MuJoCo's contact sharing {self.contact_sharing_nm:+.3g} nm{lift}{events}"
         )
 
 
@@ -245,9 +261,12 @@ def surface_motion(stage, h_nm: np.ndarray, sample_hz: float) -> tuple[np.ndarra
     return lag, float(np.max(lag, initial=0.0)), lift
 
 
-def check_windows(lag_nm: np.ndarray, every: int, n_steps: int, fastest: int, spread: int) -> tuple[list, list]:
+def check_windows(
+    lag_nm: np.ndarray, every: int, n_steps: int, fastest: int, spread: int, avoid=()
+) -> tuple[list, list]:
     """Start steps of the check windows: ``fastest`` at the largest lag (apart from each other) and
-    ``spread`` evenly over the scan; the first window after the landing at t = 0.
+    ``spread`` evenly over the scan; the first window after the landing at t = 0, none overlapping
+    a step range of ``avoid``.
 
     Parameters
     ----------
@@ -259,17 +278,27 @@ def check_windows(lag_nm: np.ndarray, every: int, n_steps: int, fastest: int, sp
         Physics steps of the scan.
     fastest, spread : int
         Window counts.
+    avoid : sequence of (int, int)
+        Step ranges ``[a, b)`` the windows keep out of (those another pass steps).
     """
     L = CHECK_WINDOW_STEPS
     first, last = 2 * L, n_steps - L - 1  # not in the landing from the reset state
     if last <= first:
         return [], []
-    spread_starts = [int(s) for s in np.linspace(first, last, spread).round()] if spread else []
+    free = np.ones(last - first + 1, dtype=bool)  # window starts first..last that meet no avoided range
+    for a, b in avoid:
+        free[max(0, a - L - first) : max(0, min(b, last + 1) - first)] = False
+    starts = np.flatnonzero(free) + first
+    if len(starts) == 0:
+        return [], []
+    spread_starts = (
+        [int(starts[i]) for i in np.linspace(0, len(starts) - 1, spread).round().astype(int)] if spread else []
+    )
     order = np.argsort(-lag_nm)
     fast: list[int] = []
     for j in order:
         s = int(j) * every - L // 2
-        if first <= s <= last and all(abs(s - f) >= L for f in fast):
+        if first <= s <= last and free[s - first] and all(abs(s - f) >= L for f in fast):
             fast.append(s)
             if len(fast) == fastest:
                 break
@@ -347,6 +376,7 @@ def surface_pass(
     max_tol_nm: float = 1.0,
     progress=None,
     on_block=None,
+    avoid=(),
 ):
     """The lever pass from the surface table, with the check windows stepped.
 
@@ -369,6 +399,9 @@ def surface_pass(
         Told the fraction done.
     on_block : callable, optional
         ``on_block(sample_index, deflection_nm)`` once, with every sample.
+    avoid : sequence of (int, int)
+        Step ranges ``[a, b)`` the check windows keep out of: those the event windows step
+        (:mod:`twin.sim.lever.surface_events`).
     """
     check_tolerance_nm("rms_tol_nm", rms_tol_nm)
     check_tolerance_nm("max_tol_nm", max_tol_nm)
@@ -384,7 +417,7 @@ def surface_pass(
     if progress is not None:
         progress.fraction(1, 10)
     defl = np.interp(h, h_tab, q_tab)
-    fast, spread = check_windows(plan.lag_nm, every, n_steps, CHECK_FASTEST, CHECK_SPREAD)
+    fast, spread = check_windows(plan.lag_nm, every, n_steps, CHECK_FASTEST, CHECK_SPREAD, avoid)
     starts = [every * int(round(s / every)) for s in fast + spread]
     stepped = _step_windows(replay, starts, h_tab, q_tab, h, every, threads)
     if progress is not None:
