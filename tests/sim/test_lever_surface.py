@@ -202,7 +202,7 @@ def test_event_windows_step_the_lever_where_it_lags_on_one_contact(sharp_cfg, sp
     one = lever_pass(sharp_cfg, u, u[0], stepping="dense", contact="one")
     chk = ev.quasi_static
     assert ev.stepping == "events" and chk.accepted and chk.event_windows > 0
-    assert 0 < chk.event_steps < (len(u) - 1) * 50  # not every step
+    assert 0 < chk.event_steps < (len(u) - 1) * reduced_contact_stage(sharp_cfg, None).substeps  # not every step
     d_ev = (ev.deflection_nm - one.deflection_nm)[200:]
     d_qs = (qs.deflection_nm - one.deflection_nm)[200:]
     assert np.sqrt(np.mean(d_ev**2)) < 0.005 and np.max(np.abs(d_ev)) < 0.02
@@ -225,3 +225,23 @@ def test_auto_on_a_surface_chooses_by_the_predicted_lag_and_the_windows_cost():
     assert surface_choice(plan(2.0), tol, 1000, 600_000, 1_000_000).stepping == "dense"
     lift = surface_choice(plan(0.1, lift=3.0), tol, 1000, 50_000, 1_000_000)
     assert lift.stepping == "events" and "leave the surface" in lift.reason
+
+
+def test_the_surface_pass_names_itself_and_its_steps_before_it_steps(chain_cfg, spiral_drive):
+    class Labels:
+        def __init__(self):
+            self.labels = []
+
+        def restart(self, desc=None):
+            self.labels.append(desc)
+
+        def fraction(self, done, of):
+            pass
+
+    seen = Labels()
+    u = spiral_drive(0.15, 10.0, 0.005, 0.03)
+    res = lever_pass(chain_cfg, u, u[0], stepping="auto", progress=seen)
+    assert res.stepping == "quasi-static"
+    assert seen.labels and seen.labels[0].startswith("lever + contact pass (quasi-static on the surface: ~")
+    steps = (len(u) - 1) * reduced_contact_stage(chain_cfg, None).substeps
+    assert f"of the scan's {steps:,} steps" in seen.labels[0]

@@ -421,6 +421,6 @@ class FractionProgress:
             A new label (e.g. the pass that took over).
         """
         self.shown = 0
-        self.bar.reset(total=self.total)
-        if desc is not None:
+        if desc is not None:  # first: a plain progress line of the restart names the new work
             self.bar.set_description(desc)
+        self.bar.reset(total=self.total)

@@ -506,6 +506,9 @@ def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_b
         if choice.stepping == "dense":
             return None, choice, None
         stepping = choice.stepping
+    _announce_surface(
+        progress, stepping, planned_event_steps(windows) if stepping == "events" else 0, cost, dense_steps
+    )
     res, check, why = _surface_run(replay, plan, windows, tol, threads, progress, on_block, stepping, choice)
     if res is None and auto and stepping == "quasi-static" and check is not None:
         # the check refused the table: the event windows where the lever lags, if they cost less
@@ -513,6 +516,7 @@ def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_b
         if windows and events + cost <= EVENTS_DENSE_SHARE * dense_steps:
             warnings.warn(f"{why}; stepping its event windows instead", RuntimeWarning, stacklevel=3)
             choice = AutoChoice("events", f"{why}; its event windows instead", events_steps=events)
+            _announce_surface(progress, "events", events, cost, dense_steps)
             res, check, why = _surface_run(replay, plan, windows, tol, threads, progress, on_block, "events", choice)
     if res is not None:
         return res, choice, check
@@ -520,6 +524,15 @@ def _surface(replay: LeverReplay, tol: WindowTolerances, threads, progress, on_b
     if progress is not None:
         progress.restart("lever + contact pass (dense)")
     return None, choice, check
+
+
+def _announce_surface(progress, stepping: str, events: int, cost: int, dense_steps: int) -> None:
+    """Put the surface pass chosen, and the steps it plans to step, in its progress label."""
+    if progress is not None:
+        progress.restart(
+            f"lever + contact pass ({stepping} on the surface: ~{events + cost:,} of the scan's {dense_steps:,} "
+            "steps stepped)"
+        )
 
 
 #: auto steps a surface's event windows rather than every step when they (and the check) step at
