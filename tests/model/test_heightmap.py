@@ -351,3 +351,46 @@ def test_available_memory_is_read_on_this_machine():
 
     got = available_memory_bytes()
     assert got is None or got > 0
+
+
+def test_the_force_indentation_law_on_the_field_and_on_one_contact(ridge_readings):
+    """MuJoCo's force-indentation law pressed at rest (contact force against the deepest penetration)
+    with each collision: on the floor (one prism) the sphere, the probe and one contact are the same
+    law; on the ridge the field's prisms share the load, so at the same force the deepest indents
+    less (the sphere meets the most), while one contact keeps the floor's law (MuJoCo >= 4.2)."""
+    import mujoco
+
+    from twin.model.contact import measure_force_indentation
+    from twin.sim.lever.one_contact import OneContact
+
+    if tuple(int(v) for v in mujoco.__version__.split(".")[:2]) < (4, 2):
+        pytest.skip("MuJoCo < 4.2: the height field's phantom contacts set the load sharing")
+    forces = [2.0, 8.0]
+
+    def pressed(stage, pt):
+        xy = -np.asarray(pt)
+        field = measure_force_indentation(stage, forces, xy_um=xy)
+        stage.reset(xy)
+        state = np.empty(mujoco.mj_stateSize(stage.model, stage.state_spec))
+        mujoco.mj_getState(stage.model, stage.data, state, stage.state_spec)
+        one = OneContact(stage, np.array([xy, xy]), state)
+        pos, quat = one.face_poses(np.array([0]))
+
+        def pose(m):
+            m.geom_pos[one.face], m.geom_quat[one.face] = pos[0], quat[0]
+
+        return field, measure_force_indentation(stage, forces, xy_um=xy, model=one.model, before_step=pose)
+
+    laws = {
+        c: {p: pressed(ridge_readings[c][2], pt) for p, pt in (("floor", (0.12, 0.0)), ("crest", (0.0, 0.0)))}
+        for c in ("sphere", "probe")
+    }
+    (f_floor, d_floor), one_floor = laws["sphere"]["floor"]
+    for c in ("sphere", "probe"):
+        (f, d), (f1, d1) = laws[c]["floor"]
+        np.testing.assert_allclose(d, d_floor, atol=1e-3)  # one prism: the same law
+        np.testing.assert_allclose(d1, d_floor, atol=1e-3)
+        (f, d), (f1, d1) = laws[c]["crest"]
+        np.testing.assert_allclose(d1, np.interp(f1, f_floor, d_floor), atol=0.01)  # one contact: the floor's law
+        assert np.all(d < d1 - 0.03)  # the prisms share: less indentation at the same force
+    assert np.all(laws["sphere"]["crest"][0][1] < laws["probe"]["crest"][0][1])  # the sphere meets more

@@ -275,21 +275,29 @@ def _hertz_cached(e_tip, nu_tip, e_sample, nu_sample, f_min, f_max, radius_nm, m
     return hertz_solimp(c, radius_nm, mass_ug, dt_ms)
 
 
-def measure_force_indentation(stage, forces_nN, settle_steps: int = 4000):
-    """Press the tip on the floor with each force and read MuJoCo's penetration at rest.
+def measure_force_indentation(stage, forces_nN, settle_steps: int = 4000, xy_um=None, model=None, before_step=None):
+    """Press the tip on the surface with each force and read MuJoCo's penetration at rest.
 
     The lever's preload presses with k x ``lever.preload_nm``; the ``lever_force`` motor adds
     the rest (or takes it away). The indentation is MuJoCo's own contact distance
-    (``MjData.contact.dist``), the force its contact force (``mj_contactForce``).
+    (``MjData.contact.dist``, the deepest where the tip meets several), the force the sum of its
+    contacts' normal forces (``mj_contactForce``).
 
     Parameters
     ----------
     stage : twin.model.stage.Stage
-        A stage with the lever with a sample of square pillars (the tip is set on the floor between them).
+        A stage with the lever.
     forces_nN : array_like
         Total contact forces to apply (nN, > 0).
     settle_steps : int
         Physics steps to rest (the lever's ring-down in contact is < 1 ms).
+    xy_um : array_like, optional
+        The scanner's displacement (µm; the tip over sample point -xy); default the floor between
+        the pillars of a sample of square pillars.
+    model : mujoco.MjModel, optional
+        Another model of the same stage to press in (e.g. :class:`twin.sim.lever.one_contact.OneContact`'s).
+    before_step : callable, optional
+        ``before_step(model)`` once before the steps (e.g. posing a geom).
 
     Returns
     -------
@@ -298,21 +306,33 @@ def measure_force_indentation(stage, forces_nN, settle_steps: int = 4000):
     """
     import mujoco
 
-    xy = -stage.require_pillars("the force-indentation measurement").rest_points_um()[1]
+    if xy_um is None:
+        xy_um = -stage.require_pillars("the force-indentation measurement").rest_points_um()[1]
+    m = stage.model if model is None else model
     preload_nN = stage.lever_stiffness * stage.config.lever.preload_nm * 1e-3
     out_f, out_d = [], []
     f6 = np.zeros(6)
     for F in np.asarray(forces_nN, dtype=float):
-        stage.reset(xy)
-        stage.data.ctrl[stage.lever_act] = -(F - preload_nN)  # + = up: pressing harder is negative
-        mujoco.mj_step(stage.model, stage.data, nstep=settle_steps)
-        d = stage.data
+        stage.reset(np.asarray(xy_um, dtype=float))
+        d = stage.data  # left pressed, at rest
+        if model is not None:  # the same state in the other model
+            d = mujoco.MjData(m)
+            state = np.empty(mujoco.mj_stateSize(m, stage.state_spec))
+            mujoco.mj_getState(stage.model, stage.data, state, stage.state_spec)
+            mujoco.mj_setState(m, d, state, stage.state_spec)
+            d.ctrl[:] = stage.data.ctrl
+        d.ctrl[stage.lever_act] = -(F - preload_nN)  # + = up: pressing harder is negative
+        if before_step is not None:
+            before_step(m)
+        mujoco.mj_step(m, d, nstep=settle_steps)
         if d.ncon == 0:
-            raise ConfigError(f"no contact at {F:g} nN (the tip left the floor)")
-        i = int(np.argmin([d.contact[k].dist for k in range(d.ncon)]))
-        mujoco.mj_contactForce(stage.model, d, i, f6)
-        out_f.append(f6[0])
-        out_d.append(-d.contact[i].dist * 1e3)
+            raise ConfigError(f"no contact at {F:g} nN (the tip left the surface)")
+        total = 0.0
+        for k in range(d.ncon):
+            mujoco.mj_contactForce(m, d, k, f6)
+            total += f6[0]
+        out_f.append(total)
+        out_d.append(-min(d.contact[k].dist for k in range(d.ncon)) * 1e3)
     return np.array(out_f), np.array(out_d)
 
 
