@@ -161,6 +161,15 @@ def main(argv=None) -> int:
         f"{rtf('map, 10 Hz 64 curves, auto'):.3g} / {rtf('box grating, 10 Hz 64 curves'):.3g}; the map's pass: "
         f"{m['map, 10 Hz 64 curves, auto'].value[3].get('lever_stepping_used')}",
     )
+    before = rtf("map, short, sphere, dense") / rtf("box grating, 10 Hz 64 curves")
+    b.target(
+        "real-time factor before: the map, the sphere on the field, every step / box grating (10 Hz, 64 curves)",
+        "information",
+        f"{before:.2g}",
+        None,
+        f"{rtf('map, short, sphere, dense'):.3g} / {rtf('box grating, 10 Hz 64 curves'):.3g}: the map's short scan "
+        "(CAV 10 Hz, 3 curves) as it ran before the probe and the surface passes",
+    )
     probe, sphere = lever_us_per_step("map, short, probe, dense"), lever_us_per_step("map, short, sphere, dense")
     b.target(
         "dense lever pass per physics step, sphere / probe",
@@ -238,6 +247,7 @@ def main(argv=None) -> int:
         "sphere_over_probe": sphere / probe,
         "rtf_ratio": ratio,
         "rtf_ratio_short": short_ratio,
+        "rtf_ratio_before": before,
         "quick_speedup": quick_speedup,
         "one_contact_minus_quasi_static_rms_nm": one_rms,
     }

@@ -152,8 +152,8 @@ def test_object_controller_equals_the_builtin_loop_off_its_rails():
 
 
 def test_custom_sample_example_images_its_lines(tmp_path):
-    """examples/custom_sample.py: a line grating through the sample registry (no box pillars, so the
-    lever pass steps every 1 µs), with its own tip-convolved truth."""
+    """examples/custom_sample.py: a line grating through the sample registry (no box pillars: the
+    quasi-static pass on its tip-convolved surface), with its own tip-convolved truth."""
     out = tmp_path / "lines"
     p = subprocess.run(
         [

@@ -15,7 +15,9 @@ scanner is displaced by (x, y) is (-x, -y): :func:`twin.model.samples.height_und
 :class:`PillarLattice` is the geometry alone (square box pillars of one height on a flat
 floor, on a square lattice). It is the optional capability of a sample of the registry
 (:mod:`twin.model.samples`) that the event-driven and quasi-static lever passes need: a
-sample that has one (``sample.pillars``) gets them, any other sample is stepped densely.
+sample that has one (``sample.pillars``) gets them; any other sample gets the passes on its
+tip-convolved surface (:mod:`twin.sim.lever.surface`, :mod:`twin.sim.lever.surface_events`) or
+is stepped densely.
 :class:`TGQ1Grating` is the first sample of the registry: the paper's TGQ1 (paper Sec. VI-B).
 """
 
