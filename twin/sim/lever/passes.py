@@ -326,14 +326,16 @@ def lever_pass(
         image can be drawn while the pass runs (slices fill in several places at once).
     stepping : {"dense", "events", "quasi-static", "auto"}
         ``"auto"`` chooses quasi-static or events from the scan before any stepping
-        (:func:`twin.sim.lever.quasistatic.choose_stepping`), dense for a sample without box
-        pillars; ``"dense"`` (default) steps every 1 µs of the scan; ``"events"`` steps only the
-        windows around pillar edges until the lever is back at rest
+        (:func:`twin.sim.lever.quasistatic.choose_stepping`; on a sample without box pillars
+        :func:`surface_choice`, or dense); ``"dense"`` (default) steps every 1 µs of the scan;
+        ``"events"`` steps only the windows around pillar edges until the lever is back at rest
         (:mod:`twin.sim.lever.events`; ``slices``, ``overlap_s`` and ``starts`` do not apply:
-        every window starts from the serial replay's scanner state); ``"quasi-static"``
-        takes the deflection from MuJoCo's static contact equilibrium and steps only a sample
-        of the windows, to check it (:mod:`twin.sim.lever.quasistatic`); if the check fails it
-        warns and runs ``"events"``.
+        every window starts from the serial replay's scanner state), on any other sample the
+        windows where the lever lags its surface, on one contact
+        (:mod:`twin.sim.lever.surface_events`); ``"quasi-static"`` takes the deflection from
+        MuJoCo's static contact equilibrium and steps only a sample of the windows, to check it
+        (:mod:`twin.sim.lever.quasistatic`, :mod:`twin.sim.lever.surface`); if the check fails
+        it warns and runs ``"events"`` (pillars) or dense.
     settle_nm, event_margin_nm : float
         ``stepping="events"`` / ``"quasi-static"``: rest tolerance (nm) that ends a window, and
         the distance beyond the tip radius at which a window opens (nm).
@@ -343,9 +345,7 @@ def lever_pass(
     """
     u = np.asarray(u_v, dtype=float)
     config = given_the_drive(config)  # u_v is the drive after the chain
-    stepping = _checked_stepping(
-        config if stage is None else stage.config, u, slices, threads, overlap_s, starts, contact, stepping
-    )
+    stepping = _checked_stepping(u, slices, threads, overlap_s, starts, contact, stepping)
     tol = WindowTolerances(settle_nm, event_margin_nm, quasi_static_rms_nm, quasi_static_max_nm)
     tol.check(stepping)
     if not steps_slices(config if stage is None else stage.config, stepping):
@@ -396,7 +396,7 @@ def lever_pass(
     return res
 
 
-def _checked_stepping(config, u, slices, threads, overlap_s, starts, contact, stepping) -> str:
+def _checked_stepping(u, slices, threads, overlap_s, starts, contact, stepping) -> str:
     """``stepping``, once the drive and the pass's options are checked."""
     require(
         u.ndim == 2 and u.shape[1] == 2 and len(u) >= 2 and bool(np.all(np.isfinite(u))),

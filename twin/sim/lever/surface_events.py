@@ -156,7 +156,7 @@ def _step_window(replay, contact: OneContact, table: np.ndarray, a: int, b: int,
     mujoco.mj_forward(m, d)
     state = np.empty(mujoco.mj_stateSize(m, stage.state_spec))
     mujoco.mj_getState(m, d, state, stage.state_spec)
-    period = max(2, int(round(2 / (stage.config.lever.f0_hz * m.opt.timestep * 1e-3))))  # two lever periods
+    period = max(2, int(round(1 / (stage.config.lever.f0_hz * m.opt.timestep * 1e-3))))  # a lever period (steps)
     pieces, start, end = [], a, b
     while True:
         ctrl = step_controls(stage, replay.u_v, replay.u_prev_v, np.arange(start, end)[None, :])
@@ -165,10 +165,7 @@ def _step_window(replay, contact: OneContact, table: np.ndarray, a: int, b: int,
             raise SimulationError("non-finite lever state in an event window of the surface pass", start * 1e-6)
         pieces.append(states)
         state = states[-1]
-        tail = stage.deflection_from_states_nm(states[-min(period, len(states)) :])
-        x = np.arange(len(tail))
-        ringing = tail - np.polyval(np.polyfit(x, tail, 1), x) if len(tail) > 2 else np.zeros(1)
-        settled = float(np.ptp(ringing)) < EVENT_LAG_NM
+        settled = _ringing_nm(stage.deflection_from_states_nm(states[-3 * period :]), period) < EVENT_LAG_NM
         if settled or end >= n_steps or end - b >= EVENT_MAX_TAIL_STEPS:
             break
         start, end = end, min(n_steps, end + EVENT_TAIL_STEPS)
@@ -176,6 +173,18 @@ def _step_window(replay, contact: OneContact, table: np.ndarray, a: int, b: int,
     steps = a + 1 + np.arange(len(states))  # the step count after each row
     rows = np.flatnonzero(steps % every == 0)
     return j + 1, stage.deflection_from_states_nm(states[rows]), len(states)
+
+
+def _ringing_nm(reading_nm: np.ndarray, period: int) -> float:
+    """The lever's ringing (nm) over the last two of its periods: the largest |reading - its mean over
+    one period around it| (the running mean over a period passes the surface's slow motion and
+    takes out the ringing at the lever's frequency and above)."""
+    if len(reading_nm) < 3 * period:
+        return np.inf
+    mean = np.convolve(reading_nm, np.ones(period) / period, mode="valid")  # centred at i + period/2
+    lo = period // 2
+    ring = reading_nm[lo : lo + len(mean)] - mean
+    return float(np.max(np.abs(ring[-2 * period :])))
 
 
 def planned_event_steps(windows: list[tuple[int, int]]) -> int:
