@@ -285,25 +285,52 @@ def check_windows(
     first, last = 2 * L, n_steps - L - 1  # not in the landing from the reset state
     if last <= first:
         return [], []
-    free = np.ones(last - first + 1, dtype=bool)  # window starts first..last that meet no avoided range
-    for a, b in avoid:
-        free[max(0, a - L - first) : max(0, min(b, last + 1) - first)] = False
-    starts = np.flatnonzero(free) + first
-    if len(starts) == 0:
+    free = _free_starts(first, last + 1, [(a - L, b) for a, b in avoid])  # starts meeting no avoided range
+    if not free:
         return [], []
-    spread_starts = (
-        [int(starts[i]) for i in np.linspace(0, len(starts) - 1, spread).round().astype(int)] if spread else []
-    )
+    spread_starts = _spread_over(free, spread)
     order = np.argsort(-lag_nm)
     fast: list[int] = []
     for j in order:
         s = int(j) * every - L // 2
-        if first <= s <= last and free[s - first] and all(abs(s - f) >= L for f in fast):
+        if first <= s <= last and _inside(free, s) and all(abs(s - f) >= L for f in fast):
             fast.append(s)
             if len(fast) == fastest:
                 break
     # windows start on ticks (the scanner's state is the replay's there)
     return sorted(fast), spread_starts
+
+
+def _free_starts(lo: int, hi: int, taken) -> list[tuple[int, int]]:
+    """``[lo, hi)`` less the ranges ``taken`` (each ``[a, b)``), as sorted disjoint ranges."""
+    free, at = [], lo
+    for a, b in sorted(taken):
+        if a > at:
+            free.append((at, min(a, hi)))
+        at = max(at, b)
+        if at >= hi:
+            break
+    if at < hi:
+        free.append((at, hi))
+    return [(a, b) for a, b in free if b > a]
+
+
+def _spread_over(free, count: int) -> list[int]:
+    """``count`` starts spread evenly over the ranges ``free`` (their lengths laid end to end)."""
+    if count <= 0:
+        return []
+    lengths = np.array([b - a for a, b in free], dtype=float)
+    ends = np.cumsum(lengths)
+    out = []
+    for u in np.linspace(0.0, ends[-1] - 1, count).round():
+        k = int(np.searchsorted(ends, u, side="right"))
+        out.append(int(free[k][0] + u - (ends[k] - lengths[k])))
+    return out
+
+
+def _inside(free, s: int) -> bool:
+    """Whether ``s`` lies in one of the ranges ``free``."""
+    return any(a <= s < b for a, b in free)
 
 
 def surface_cost_steps(stage) -> int:
