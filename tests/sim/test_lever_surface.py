@@ -245,3 +245,19 @@ def test_the_surface_pass_names_itself_and_its_steps_before_it_steps(chain_cfg, 
     assert seen.labels and seen.labels[0].startswith("lever + contact pass (quasi-static on the surface: ~")
     steps = (len(u) - 1) * reduced_contact_stage(chain_cfg, None).substeps
     assert f"of the scan's {steps:,} steps" in seen.labels[0]
+
+
+def test_a_window_that_reaches_the_next_steps_on_through_it(sharp_cfg, spiral_drive, monkeypatch):
+    """Two windows that meet are one stepped window: the second does not restart from the table."""
+    import twin.sim.lever.surface_events as events
+
+    u = spiral_drive(0.02, 400.0, 0.1, 0.12)
+
+    def run(windows):
+        monkeypatch.setattr(events, "event_windows", lambda *a: windows)
+        return lever_pass(sharp_cfg, u, u[0], stepping="events")
+
+    two, one = run([(3000, 4000), (3500, 5000)]), run([(3000, 5000)])
+    np.testing.assert_array_equal(two.deflection_nm, one.deflection_nm)
+    assert two.quasi_static.event_steps == one.quasi_static.event_steps >= 2000
+    assert two.quasi_static.event_windows == 2

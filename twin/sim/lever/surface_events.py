@@ -122,8 +122,9 @@ def surface_events_pass(
     contact = OneContact(stage, replay.xy_um, replay.first_state)
     seam, stepped = 0.0, 0
     total = sum(b - a for a, b in windows) or 1
-    for a, b in windows:
-        j, reading, steps = _step_window(replay, contact, table, a, b, n_steps)
+    i = 0
+    while i < len(windows):
+        j, reading, steps, i = _step_window(replay, contact, table, windows, i, n_steps)
         defl[j : j + len(reading)] = reading
         if len(reading):
             seam = max(seam, abs(float(reading[-1] - table[j + len(reading) - 1])))
@@ -138,10 +139,13 @@ def surface_events_pass(
     return true, defl, check
 
 
-def _step_window(replay, contact: OneContact, table: np.ndarray, a: int, b: int, n_steps: int):
-    """``(j, readings, steps)``: the reading (nm) at samples j, j+1, ... of a window stepped from the
-    table's state at step ``a`` (sample j - 1) to ``b`` and on, piece by piece, until the ringing has
-    decayed, and the physics steps stepped."""
+def _step_window(replay, contact: OneContact, table: np.ndarray, windows, i: int, n_steps: int):
+    """``(j, readings, steps, next)``: the reading (nm) at samples j, j+1, ... of window ``i`` stepped
+    from the table's state at its start ``a`` (sample j - 1) to its end and on, piece by piece,
+    until the ringing has decayed (on through any later window it reaches), the physics steps
+    stepped, and the index of the next window not stepped."""
+    a, b = windows[i]
+    i += 1
     stage = replay.stage
     m, every, ns = contact.model, stage.acq_steps, stage.substeps
     j, k = a // every, a // ns
@@ -165,14 +169,17 @@ def _step_window(replay, contact: OneContact, table: np.ndarray, a: int, b: int,
             raise SimulationError("non-finite lever state in an event window of the surface pass", start * 1e-6)
         pieces.append(states)
         state = states[-1]
+        while i < len(windows) and windows[i][0] <= end:  # a later window reached: stepped on through it
+            b = max(b, windows[i][1])
+            i += 1
         settled = _ringing_nm(stage.deflection_from_states_nm(states[-3 * period :]), period) < EVENT_LAG_NM
-        if settled or end >= n_steps or end - b >= EVENT_MAX_TAIL_STEPS:
+        if end >= n_steps or (end >= b and (settled or end - b >= EVENT_MAX_TAIL_STEPS)):
             break
-        start, end = end, min(n_steps, end + EVENT_TAIL_STEPS)
+        start, end = end, min(n_steps, max(b, end + EVENT_TAIL_STEPS) if end < b else end + EVENT_TAIL_STEPS)
     states = np.concatenate(pieces)
     steps = a + 1 + np.arange(len(states))  # the step count after each row
     rows = np.flatnonzero(steps % every == 0)
-    return j + 1, stage.deflection_from_states_nm(states[rows]), len(states)
+    return j + 1, stage.deflection_from_states_nm(states[rows]), len(states), i
 
 
 def _ringing_nm(reading_nm: np.ndarray, period: int) -> float:
