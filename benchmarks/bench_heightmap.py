@@ -13,9 +13,10 @@ an AFM image of DNA on mica. Measured in one run:
   sphere on the map's prisms (``sample.collision = "sphere"``, run once: it is the slow one)
   against the one-pixel probe on the dilated map (``"probe"``), and the quasi-static pass on the
   same scan against the probe's dense one;
-- the same short scan and the guide's quick example (below) with every microsecond stepped and
-  the tip on one face, the tangent plane of the tip-convolved surface (``imaging.lever_contact =
-  "one"``: no prisms sharing the load), against the quasi-static pass: images and SSIM;
+- the same short scan, the 10 Hz 64-curve scan and the guide's quick example (below) with every
+  microsecond stepped and the tip on one face, the tangent plane of the tip-convolved surface
+  (``imaging.lever_contact = "one"``: no prisms sharing the load), against the default pass:
+  images and SSIM;
 - the guide's quick height-map example (``docs/guide/samples.md``: ``bumps.npy``, 10 nm bumps at
   11.7 nm pixels, ``--quick``) as it ran before the collision and the pass for any sample (the
   sphere on the map's prisms, every microsecond stepped) against the default (``auto``), and
@@ -120,13 +121,18 @@ def main(argv=None) -> int:
         m["guide's bumps, quick, one contact, dense"] = best_of(
             "guide's bumps, quick, one contact, dense", scan(bumps_cfg, dataclasses.replace(s_quick, **one)), 1
         )
-        # the images' SSIM against the truth, while the map's file is there
+        m["map, 10 Hz 64 curves, one contact, dense"] = best_of(
+            "map, 10 Hz 64 curves, one contact, dense", scan(map_cfg("auto"), dataclasses.replace(s_map_10, **one)), 1
+        )
+        # the images' SSIM against the truth, while the maps' files are there
         ssims = {
             name: float(m[name].value.quality()["planned"]["ssim"])
             for name in (
                 "guide's bumps, quick, auto",
                 "guide's bumps, quick, one contact, dense",
                 "guide's bumps, quick, sphere, dense",
+                "map, 10 Hz 64 curves, auto",
+                "map, 10 Hz 64 curves, one contact, dense",
             )
         }
     for meas in m.values():
@@ -222,6 +228,22 @@ def main(argv=None) -> int:
         + diff("map, short, probe, dense", "map, short, one contact, dense"),
     )
 
+    map_ssim, map_ssim_one = ssims["map, 10 Hz 64 curves, auto"], ssims["map, 10 Hz 64 curves, one contact, dense"]
+    map_rms = diff_nm("map, 10 Hz 64 curves, one contact, dense", "map, 10 Hz 64 curves, auto")[1]
+    b.target(
+        "the chain map, CAV 10 Hz 64 curves: image, one contact (dense) - the default pass: rms",
+        "rms <= 0.05 nm",
+        diff("map, 10 Hz 64 curves, one contact, dense", "map, 10 Hz 64 curves, auto"),
+        map_rms <= 0.05,
+        f"the default: {m['map, 10 Hz 64 curves, auto'].value[3].get('lever_stepping_used')}; the whole scan",
+    )
+    b.target(
+        "the chain map, CAV 10 Hz 64 curves: SSIM, the default pass - one contact (dense)",
+        "|difference| <= 0.01",
+        f"{map_ssim - map_ssim_one:+.2g}",
+        abs(map_ssim - map_ssim_one) <= 0.01,
+        f"{map_ssim:.4f} / {map_ssim_one:.4f} against the truth",
+    )
     ssim_before = ssims["guide's bumps, quick, sphere, dense"]
     ssim_now, ssim_one = ssims["guide's bumps, quick, auto"], ssims["guide's bumps, quick, one contact, dense"]
     b.target(
@@ -250,6 +272,7 @@ def main(argv=None) -> int:
         "rtf_ratio_before": before,
         "quick_speedup": quick_speedup,
         "one_contact_minus_quasi_static_rms_nm": one_rms,
+        "map_one_contact_minus_default_rms_nm": map_rms,
     }
     return b.finish()
 
