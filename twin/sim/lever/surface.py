@@ -484,6 +484,38 @@ def surface_pass(
     return plan.true_um.copy(), defl, check
 
 
+def window_start_state(replay: LeverReplay, model, step: int, deflection_nm: float, velocity_nm_ms: float):
+    """MuJoCo's state (``stage.state_spec``) a window starts from at physics step ``step`` (on a
+    tick) of the replay: the scanner in the serial replay's exact state there, the lever bent to a
+    tip deflection moving at a velocity, the rest as at tick 0.
+
+    Parameters
+    ----------
+    replay : LeverReplay
+        The serial replay.
+    model : mujoco.MjModel
+        The model the window steps (the replay stage's, or another model of it with the same state).
+    step : int
+        Physics steps from tick 0, a multiple of the stage's substeps.
+    deflection_nm : float
+        The tip deflection (nm).
+    velocity_nm_ms : float
+        Its velocity (nm/ms).
+    """
+    stage = replay.stage
+    k = step // stage.substeps
+    d = mujoco.MjData(model)
+    mujoco.mj_setState(model, d, replay.first_state, stage.state_spec)
+    d.time = step * model.opt.timestep
+    d.qpos[stage.qadr["x"]], d.qpos[stage.qadr["y"]] = replay.xy_um[k]
+    d.qvel[stage.dadr["x"]], d.qvel[stage.dadr["y"]] = replay.vel_um_s[k] * 1e-3
+    stage.set_tip_deflection(d, deflection_nm * 1e-3, velocity_nm_ms * 1e-3)
+    mujoco.mj_forward(model, d)
+    state = np.empty(mujoco.mj_stateSize(model, stage.state_spec))
+    mujoco.mj_getState(model, d, state, stage.state_spec)
+    return state
+
+
 def _step_landing(replay: LeverReplay, steps: int, every: int) -> np.ndarray:
     """The reading (nm) at samples 0, 1, ... of the first ``steps`` physics steps, stepped by MuJoCo
     from the reset state (the tip set down: the lever lands and settles there)."""
@@ -511,25 +543,16 @@ def _step_windows(replay: LeverReplay, starts, h_tab, q_tab, h_nm, every: int, t
     stage = replay.stage
     m, ns, L = stage.model, stage.substeps, CHECK_WINDOW_STEPS
     dt_ms = m.opt.timestep
-    d = mujoco.MjData(m)
-    size = mujoco.mj_stateSize(m, stage.state_spec)
-    init = np.empty((len(starts), size))
     slope = np.gradient(q_tab, h_tab)
     js = np.asarray(starts) // every
     q_static = static_deflection_nm(stage, replay.xy_um[np.asarray(starts) // ns], np.interp(h_nm[js], h_tab, q_tab))
+    init = np.empty((len(starts), mujoco.mj_stateSize(m, stage.state_spec)))
     for i, a in enumerate(starts):
-        k = a // ns
-        mujoco.mj_setState(m, d, replay.first_state, stage.state_spec)
-        d.time = a * dt_ms
-        d.qpos[stage.qadr["x"]], d.qpos[stage.qadr["y"]] = replay.xy_um[k]
-        d.qvel[stage.dadr["x"]], d.qvel[stage.dadr["y"]] = replay.vel_um_s[k] * 1e-3
         j = a // every
         dh_dt = (h_nm[min(j + 1, len(h_nm) - 1)] - h_nm[max(j - 1, 0)]) / (2 * every * dt_ms)  # nm/ms
-        q = float(q_static[i])  # MuJoCo's own rest there, with the table's velocity
         v = float(np.interp(h_nm[j], h_tab, slope)) * dh_dt
-        stage.set_tip_deflection(d, q * 1e-3, v * 1e-3)
-        mujoco.mj_forward(m, d)
-        mujoco.mj_getState(m, d, init[i], stage.state_spec)
+        # MuJoCo's own rest there, with the table's velocity
+        init[i] = window_start_state(replay, m, a, float(q_static[i]), v)
     ctrl = step_controls(stage, replay.u_v, replay.u_prev_v, np.asarray(starts)[:, None] + np.arange(L)[None, :])
     datas = [mujoco.MjData(m) for _ in range(max(1, min(threads, len(starts))))]
     states, _ = rollout.rollout(m, datas, init, ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)

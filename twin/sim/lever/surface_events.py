@@ -22,13 +22,12 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import mujoco
 import numpy as np
 
 from twin.core.errors import SimulationError
 from twin.sim.lever.one_contact import OneContact
 from twin.sim.lever.replay import LeverReplay, step_controls
-from twin.sim.lever.surface import LANDING_STEPS, SurfacePlan, plan_surface, surface_pass
+from twin.sim.lever.surface import LANDING_STEPS, SurfacePlan, plan_surface, surface_pass, window_start_state
 
 #: predicted lag (nm) above which a sample is stepped in MuJoCo: a fifth of the quasi-static pass's
 #: default rms tolerance (0.05 nm), so that what the table leaves out elsewhere stays well within it
@@ -147,19 +146,11 @@ def _step_window(replay, contact: OneContact, table: np.ndarray, windows, i: int
     a, b = windows[i]
     i += 1
     stage = replay.stage
-    m, every, ns = contact.model, stage.acq_steps, stage.substeps
-    j, k = a // every, a // ns
-    d = mujoco.MjData(m)
-    mujoco.mj_setState(m, d, replay.first_state, stage.state_spec)
-    d.time = a * m.opt.timestep
-    d.qpos[stage.qadr["x"]], d.qpos[stage.qadr["y"]] = replay.xy_um[k]
-    d.qvel[stage.dadr["x"]], d.qvel[stage.dadr["y"]] = replay.vel_um_s[k] * 1e-3
+    m, every = contact.model, stage.acq_steps
+    j = a // every
     dt_ms = every * m.opt.timestep
     v = (table[min(j + 1, len(table) - 1)] - table[max(j - 1, 0)]) / (2 * dt_ms)  # nm/ms: the table's
-    stage.set_tip_deflection(d, table[j] * 1e-3, v * 1e-3)
-    mujoco.mj_forward(m, d)
-    state = np.empty(mujoco.mj_stateSize(m, stage.state_spec))
-    mujoco.mj_getState(m, d, state, stage.state_spec)
+    state = window_start_state(replay, m, a, float(table[j]), float(v))
     period = max(2, int(round(1 / (stage.config.lever.f0_hz * m.opt.timestep * 1e-3))))  # a lever period (steps)
     pieces, start, end = [], a, b
     while True:
