@@ -960,7 +960,7 @@ def run_lever_pass(
         With ``slices`` the slices (or windows) used.
     """
     from twin.core.progress import FractionProgress, progress
-    from twin.sim.lever.passes import lever_pass
+    from twin.sim.lever.passes import lever_pass, steps_slices
 
     s, fs = plan.settings, plan.fs_hz
     cfg = given_the_drive(plan.cfg)  # the passes replay run.drive_v, the chain already applied
@@ -978,11 +978,8 @@ def run_lever_pass(
     true = np.asarray(run.true_um, dtype=np.float64)
     u = np.asarray(run.drive_v, dtype=np.float64)  # what the actuator got (after the drive chain)
     vel = velocity_um_s(true, fs)
-    if client is not None and stepping != "dense":
-        from twin.model.samples import build_sample, pillars_of
-
-        if pillars_of(build_sample(cfg)) is None:
-            client = None  # the surface passes run here: their windows are not Dask tasks
+    if client is not None and stepping != "dense" and steps_slices(cfg, stepping):
+        client = None  # a sample without square pillars: the surface passes run here, not as Dask tasks
     if client is not None and stepping == "auto":
         stepping = "events"  # on Dask: the windows are the tasks (the quasi-static pass, ~1 s, is not distributed)
     if client is not None and stepping in ("dense", "events"):

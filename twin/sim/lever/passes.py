@@ -69,8 +69,8 @@ CONTACTS = ("reduced", "stock", "one")
 
 
 def steps_slices(config: StageConfig, stepping: str) -> bool:
-    """Whether a lever pass of ``stepping`` (resolved) may step time slices: the dense pass, and on a
-    sample without square pillars the surface pass, which gives way to dense when its check fails.
+    """Whether a lever pass of ``stepping`` may step time slices: the dense pass, and on a sample
+    without square pillars the surface passes, which give way to dense when their check fails.
 
     Parameters
     ----------
