@@ -45,7 +45,7 @@ from twin.core.errors import (
 )
 from twin.core.parameters import StageConfig
 from twin.model.drive import given_the_drive
-from twin.model.stage import Stage, held_voltages
+from twin.model.stage import Stage
 from twin.sim.lever.events import SETTLE_NM, NoRest, event_lever_pass
 from twin.sim.lever.quasistatic import NoEquilibrium, check_tolerance_nm, choose_stepping, quasi_static_pass
 from twin.sim.lever.replay import (
@@ -741,15 +741,15 @@ def _dense_pass(st, u, u_prev, init, plan, threads, block_steps, progress, on_bl
 
 
 def _block_controls(st, u, u_prev, plan, done: int, nb: int) -> np.ndarray:
-    """Controls (slices, nb, nu) of every slice for physics steps [done, done + nb) of its own count."""
+    """Controls (slices, nb, nu) of every slice for physics steps [done, done + nb) of its own count
+    (:func:`step_controls`; past a slice's last tick, that tick's voltage held)."""
     ns = st.substeps
-    ctrl = np.zeros((len(plan), nb, st.model.nu))
+    local = np.arange(done, done + nb)
+    ctrl = np.empty((len(plan), nb, st.model.nu))
     for k, (s0, _, b) in enumerate(plan):
-        steps = np.arange(done, done + nb)
-        tick = np.minimum(s0 + steps // ns, b - 1 if b > s0 else s0)
-        v = held_voltages(u, u_prev, tick, steps % ns == 0 if st.blend_first_substep else None)
-        ctrl[k, :, st.act[0]] = v[:, 0]
-        ctrl[k, :, st.act[1]] = v[:, 1]
+        last = b - 1 if b > s0 else s0
+        steps = s0 * ns + local
+        ctrl[k] = step_controls(st, u, u_prev, np.where(steps // ns > last, last * ns + local % ns, steps))
     return ctrl
 
 
