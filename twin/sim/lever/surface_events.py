@@ -120,7 +120,7 @@ def surface_events_pass(
     table = defl.copy()
     contact = OneContact(stage, replay.xy_um, replay.first_state)
     seam, stepped = 0.0, 0
-    total = sum(b - a for a, b in windows) or 1
+    total = planned_event_steps(windows) or 1
     i = 0
     while i < len(windows):
         j, reading, steps, i = _step_window(replay, contact, table, windows, i, n_steps)
