@@ -15,8 +15,10 @@ state. The contact can change only
 This module finds those *windows* from the replayed scanner motion and the grating
 geometry, steps every window through the full MJCF stage with ``mujoco.rollout`` (all
 windows are independent, so they run in batches on threads, like time slices) and extends a
-window until the lever is back at rest to ``settle_nm``; outside the windows the samples are
-the rest states, computed once by MuJoCo itself (a settled tip on the floor and on a top),
+window until the lever is back at rest to ``settle_nm`` (past its edges a window's lever goes on in
+closed form where it is linear, in flight or ringing near its rest on the face:
+:mod:`twin.sim.lever.linear_lever`, :meth:`WindowStepper.propagate`); outside the windows the samples are
+the rest states, computed once by MuJoCo itself (the fixed point of its step on the floor and on a top),
 with the scanner position from the replay's exact linear step map. The windows start at
 rest on a face: what a dense (every-step) replay has there to ``settle_nm``.
 
@@ -49,6 +51,7 @@ from mujoco import rollout
 from twin.core.errors import SimulationError, require, require_finite_positive, require_range
 from twin.model.stage import held_voltages
 from twin.model.step_maps import scanner_step_map, substep_map
+from twin.sim.lever.linear_lever import LINEAR_NM, Face, face_of
 from twin.sim.lever.replay import LeverReplay
 from twin.sim.lever.window_models import WindowModels
 
@@ -91,6 +94,8 @@ class EventPlan:
     merges : windows absorbed by an extended neighbour
     settle_residual_nm : largest |deflection - rest| at a window end that was accepted
     padded_steps : steps MuJoCo computed, including the padding of batched rollouts
+    propagated_steps : physics steps carried on in closed form after a window's edges (the lever
+        ringing on a face or flying over it, :meth:`WindowStepper.propagate`)
     rest_nm : rest deflection on the floor and on a top (nm)
     covered : (m,) bool per acquisition sample: computed by MuJoCo in a window (None until assembled)
     tip_nm : (m,) the tip's own deflection (nm) per acquisition sample when the lever has its second
@@ -107,6 +112,7 @@ class EventPlan:
     settle_residual_nm: float = 0.0
     rest_nm: tuple = (math.nan, math.nan)
     padded_steps: int = 0
+    propagated_steps: int = 0
     covered: np.ndarray | None = None
     tip_nm: np.ndarray | None = None
 
@@ -279,10 +285,14 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     """Lever rest state on the floor and on a top, from MuJoCo itself.
 
     The tip is set down on a flat face far from any edge with the scanner held still and
-    the full model stepped ``settle_ms``; returns ``({FLOOR: RestState, TOP: RestState}, drift)``
-    (:class:`RestState`: the reading and tip velocity, ``rest[FLOOR][0]`` and ``[1]``, in MuJoCo
-    units, µm and µm/ms, and every lever joint's position and velocity) and the largest change of a
-    lever joint over the last 10 % (nm), which must be ~0 for a rest state.
+    the full model stepped ``settle_ms``; from there Newton's method on MuJoCo's step finds the
+    rest, the step's fixed point (:func:`twin.sim.lever.linear_lever.face_of`: an underdamped,
+    physical contact still rings after 2 ms), and the rest is stepped on for a tenth of
+    ``settle_ms``. Returns ``({FLOOR: RestState, TOP: RestState}, drift)`` (:class:`RestState`: the
+    reading and tip velocity, ``rest[FLOOR][0]`` and ``[1]``, in MuJoCo units, µm and µm/ms, every
+    lever joint's position and velocity, and the face's linear maps) and the largest change of a
+    lever joint over that tenth (nm), which must be ~0 for a rest state, or the chatter of a tip
+    dropped onto the face (:func:`_chatter_nm`) where it never comes to rest.
 
     Parameters
     ----------
@@ -299,22 +309,54 @@ def rest_states(stage, settle_ms: float = 2.0) -> tuple[dict, float]:
     out, drift = {}, 0.0
     d = mujoco.MjData(m)
     ql, vl = stage.lever_state_q, stage.lever_state_v  # every lever joint (the second mode's too)
+    cspec = mujoco.mjtState.mjSTATE_CTRL.value
     for level, pt in points.items():
         stage.reset(-pt)  # scanner displacement that puts the tip over pt
         s0 = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, stage.data, s0, spec)
         ctrl = np.tile(stage.data.ctrl, (1, nstep, 1))
-        states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value)
-        tail = states[0, -(nstep // 10) :][:, ql]
-        drift = max(drift, float(np.max(np.ptp(tail, axis=0))) * 1e3)
-        last = states[0, -1]
+        states, _ = rollout.rollout(m, d, s0[None], ctrl, control_spec=cspec)
+        settling = states[0, -max(1, nstep // 10) :]  # its mean: near the rest even while it still rings
+        face = face_of(stage, s0, np.concatenate([settling[:, ql].mean(axis=0), np.zeros(len(vl))]))
+        s1 = states[0, -1].copy()
+        s1[ql], s1[vl] = face.rest[: len(ql)], face.rest[len(ql) :]
+        tail, _ = rollout.rollout(m, d, s1[None], ctrl[:, : max(1, nstep // 10)], control_spec=cspec)
+        drift = max(drift, float(np.max(np.ptp(tail[0][:, ql], axis=0))) * 1e3, _chatter_nm(stage, face, s1, ctrl))
         out[level] = RestState(
-            float(stage.deflection_from_states_nm(last)) * 1e-3,
-            float(np.sum(last[vl])),
-            last[ql].copy(),
-            last[vl].copy(),
+            float(stage.deflection_from_states_nm(s1)) * 1e-3, float(np.sum(s1[vl])), s1[ql].copy(), s1[vl].copy(), face
         )
     return out, drift
+
+
+def _chatter_nm(stage, face: Face, rest_state: np.ndarray, ctrl: np.ndarray) -> float:
+    """The tip dropped onto the face from just above it (its rest penetration + 0.5 nm higher),
+    stepped as long as ``ctrl`` runs: the peak-to-peak deflection (nm) over the last tenth if the
+    tip still leaves the face there (a discretised contact's limit cycle: an underdamped soft
+    contact at too coarse a step loses and regains the face every few steps; a rest that is a
+    fixed point of the step but never reached), else 0. A map that grows is infinite chatter.
+
+    Parameters
+    ----------
+    stage : Stage
+        The stage.
+    face : twin.sim.lever.linear_lever.Face
+        The face's rest and maps.
+    rest_state : ndarray
+        The full state at rest on the face.
+    ctrl : ndarray, shape (1, n, nu)
+        The held controls of the drop.
+    """
+    if face.contact.decay_per_step >= 1.0:
+        return math.inf
+    ql, vl = stage.lever_state_q, stage.lever_state_v
+    s = rest_state.copy()
+    s[ql] = face.rest[: len(ql)] + stage.lever_static_split * (abs(face.rest_gap_um) + 5e-4)
+    states, _ = rollout.rollout(
+        stage.model, mujoco.MjData(stage.model), s[None], ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL.value
+    )
+    last = states[0, -max(1, ctrl.shape[1] // 10) :]
+    x = np.concatenate([last[:, ql], last[:, vl]], axis=1)
+    return float(np.max(np.ptp(last[:, ql], axis=0))) * 1e3 if np.any(face.gap_um(x) > 0) else 0.0
 
 
 @dataclass(frozen=True)
@@ -329,12 +371,15 @@ class RestState:
         The tip's vertical velocity (µm/ms; ~0 at rest).
     q, v : ndarray
         Positions (µm) and velocities (µm/ms) of every lever joint.
+    face : twin.sim.lever.linear_lever.Face
+        The lever's linear maps on the face (in contact and in flight).
     """
 
     deflection_um: float
     velocity_um_ms: float
     q: np.ndarray
     v: np.ndarray
+    face: Face
 
     def __getitem__(self, i):
         return (self.deflection_um, self.velocity_um_ms)[i]
@@ -466,6 +511,8 @@ class WindowStepper:
         self.cspec = mujoco.mjtState.mjSTATE_CTRL.value
         self.local = threading.local()
         self.remaining = 0  # physics steps left in the windows of the current round
+        self.linear = True  # carry rings and flights on in closed form (:meth:`propagate`)
+        self.ring_steps = 0  # steps a ring too far from rest takes to decay within LINEAR_NM (:meth:`propagate`)
 
     def scanner_at(self, step: int) -> np.ndarray:
         """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step.
@@ -595,6 +642,119 @@ class WindowStepper:
         if self.progress is not None:  # the fraction done of the work known now (extensions add to it)
             self.progress.fraction(self.plan.stepped_steps, self.plan.stepped_steps + max(0, self.remaining))
 
+    def propagate(self, w: Window, face: Face, limit: int, settle_nm: float, w0: float) -> bool:
+        """Carry a window's lever on in closed form over its face (:mod:`twin.sim.lever.linear_lever`)
+        where that is exact: in flight (until two steps before the tip would reach the face) or in
+        contact within :data:`twin.sim.lever.linear_lever.LINEAR_NM` of the rest (until it is at rest
+        to ``settle_nm``). The propagated samples join the window's rows, its end moves on, and
+        its state is MuJoCo's at the new end. Returns True when the lever came to rest; False when
+        MuJoCo must step on (an impact ahead, a contact too far from rest, or ``limit`` reached).
+
+        Parameters
+        ----------
+        w : Window
+            A window stepped to its end ``b``, its lever not at rest.
+        face : twin.sim.lever.linear_lever.Face
+            The face under the tip there.
+        limit : int
+            The global step the propagation may reach at most (the next window's start).
+        settle_nm : float
+            The rest tolerance (nm), velocities over ``w0``.
+        w0 : float
+            The lever's angular resonance (rad/ms).
+        """
+        nq = len(self.ql)
+        x0 = np.concatenate([w.state[self.ql], w.state[self.vl]])
+        gap = float(face.gap_um(x0))
+        self.ring_steps = 0
+        dev_nm = float(face.deviation_nm(x0, face.contact_rad_ms))
+        if gap < 0 and dev_nm > LINEAR_NM:  # too far from rest to be linear: MuJoCo steps it as long as
+            # the contact's own decay takes to bring it within LINEAR_NM
+            self.ring_steps = int(math.ceil(math.log(dev_nm / LINEAR_NM) / -math.log(face.contact.decay_per_step)))
+            return False
+        lever = face.contact if gap < 0 else face.flight
+        n_max = limit - w.b
+        if n_max < 1:
+            return False
+        n, rested, x_end = 0, False, x0
+        while n < n_max:  # in pieces: a ringing is long, an arc of flight short
+            k = np.arange(n + 1, min(n_max, n + self.PIECE_STEPS) + 1)
+            xs = lever.states(x0, k)
+            gaps = face.gap_um(xs)
+            crossed = np.flatnonzero(gaps >= 0) if gap < 0 else np.flatnonzero(gaps < 0)
+            if gap < 0:
+                quiet = np.flatnonzero((face.deviation_nm(xs, w0) <= settle_nm)[: crossed[0] if len(crossed) else None])
+                if len(quiet):
+                    n, rested = int(k[quiet[0]]), True
+                    break
+            if len(crossed):  # the contact would open, or the tip reach the face: MuJoCo from 2 steps before
+                n = max(0, int(k[crossed[0]]) - 2)
+                break
+            n = int(k[-1])
+        cs = self.cell_steps  # windows end on cell boundaries (where the scanner's maps are)
+        n = min(-(-n // cs) * cs, n_max) if rested else (n // cs) * cs
+        if n == 0:
+            return False
+        x_end = lever.states(x0, [n])[0]
+        self._keep_propagated(w, lever, x0, n)
+        w.state = self.mujoco_state(w.b + n, x_end[:nq], x_end[nq:], w.state)
+        w.done += n
+        w.b += n
+        self.plan.propagated_steps += n
+        if rested:
+            w.settled = True
+            dq_nm = float(np.max(np.abs(x_end[:nq] - face.rest[:nq]))) * 1e3  # as the stepped windows report it
+            self.plan.settle_residual_nm = max(self.plan.settle_residual_nm, dq_nm)
+        return rested
+
+    #: steps of closed-form propagation evaluated at once
+    PIECE_STEPS = 4096
+
+    def _keep_propagated(self, w: Window, lever, x0: np.ndarray, n: int) -> None:
+        """The acquisition rows of ``n`` propagated steps after the window's end (``w.b``).
+
+        Parameters
+        ----------
+        w : Window
+            The window.
+        lever : twin.sim.lever.linear_lever.LinearLever
+            The map propagated.
+        x0 : ndarray
+            The lever state at ``w.b``.
+        n : int
+            Steps propagated.
+        """
+        every = self.every
+        g = np.arange(-(-(w.b + 1) // every) * every, w.b + n + 1, every)
+        if not len(g):
+            return
+        xs = lever.states(x0, g - w.b)
+        nq = len(self.ql)
+        q = xs[:, :nq]
+        xy = replay_positions(self.replay, g)
+        vals = np.column_stack([xy, q @ self.stage.lever_readout, q.sum(axis=1)])
+        w.rows.append(np.column_stack([g, vals]))
+        if self.on_block is not None:
+            self.on_block(g // every, vals[:, 2] * 1e3)
+
+    def mujoco_state(self, step: int, q: np.ndarray, v: np.ndarray, like: np.ndarray) -> np.ndarray:
+        """A MuJoCo state at a global physics step: the replay's scanner there, the lever at (q, v).
+
+        Parameters
+        ----------
+        step : int
+            Global physics step.
+        q, v : ndarray
+            The lever's joints (µm, µm/ms).
+        like : ndarray
+            A state of the same layout (its other entries are kept).
+        """
+        s = np.array(like, dtype=float)
+        s[0] = step * self.model.opt.timestep
+        s[self.qx], s[self.qy], s[self.vx], s[self.vy] = self.scanner_at(step)
+        s[self.ql], s[self.vl] = q, v
+        return s
+
     def run(
         self,
         seg,
@@ -676,10 +836,17 @@ class WindowStepper:
                         if w.b < end_step:
                             plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
                         continue
-                    # not at rest yet: extend, absorbing the next window if it is reached
-                    plan.extensions += 1
-                    new_b = min(end_step, w.b + extend_steps)
                     nxt = next((k for k in range(i + 1, len(seg)) if seg[k].alive), None)
+                    limit = end_step if nxt is None else max(w.b, seg[nxt].a - merge_gap_steps)
+                    if self.linear and self.propagate(w, r.face, limit, settle_nm, w0):
+                        continue  # it came to rest in closed form
+                    if w.b >= end_step:  # propagated to the end of the pass
+                        w.settled = True
+                        continue
+                    # not at rest yet: extend (by the ring's decay time at least), absorbing the next window if reached
+                    plan.extensions += 1
+                    ring = -(-self.ring_steps // self.cell_steps) * self.cell_steps if self.linear else 0
+                    new_b = min(end_step, w.b + max(extend_steps, ring))
                     if nxt is not None and new_b >= seg[nxt].a - merge_gap_steps:
                         new_b = max(new_b, seg[nxt].b)
                         seg[nxt].alive = False
@@ -708,6 +875,7 @@ def event_lever_pass(
     fill=None,
     planned=None,
     max_stepped_fraction: float | None = None,
+    propagate: bool = True,
 ):
     """Run the lever pass in windows; returns ``(global_step (m,), true_um (m, 2), deflection_nm (m,), plan)``.
 
@@ -765,6 +933,9 @@ def event_lever_pass(
         merged into a neighbour) have stepped more than this fraction of the pass's physics
         steps: a lever that rests that rarely is stepped more cheaply everywhere
         (``lever_stepping = "auto"`` passes 1). None: no limit.
+    propagate : bool
+        Carry a window's lever on in closed form once it is past its edges, in flight or ringing
+        on its face (:meth:`WindowStepper.propagate`); False steps MuJoCo until it rests.
     """
     stage = replay.stage
     ns = stage.substeps
@@ -786,6 +957,7 @@ def event_lever_pass(
     maps = _in_tick_maps(stage, cs)
     wm = _pruned_window_models(replay, margin_nm) if window_models else None
     stepper = WindowStepper(replay, maps, rest, level, cs, wm, plan, progress=progress, on_block=on_block)
+    stepper.linear = bool(propagate)
     seg = [Window(a, b, stepper.start_state(a)) for a, b in wins]
     stepper.run(
         seg,
