@@ -32,6 +32,7 @@ ORDER = [
     "heightmap",
     "instrument",
     "tips",
+    "physical_contact",
 ]
 
 

@@ -135,7 +135,10 @@ def test_critically_damped_contact_does_not_rebound():
 
 def test_unreachable_restitution_is_refused():
     cfg = apply_overrides(StageConfig(), {"contact.restitution": 0.97})
-    with pytest.raises(ConfigError, match="contact.restitution = 0.97 is above what the contact reaches"):
+    with pytest.raises(
+        ConfigError,
+        match=r"contact.restitution = 0.97 is outside what the contact reaches at physics.contact_dt_us = 1 µs: 0 to 0.9",
+    ):
         Stage(cfg, scene="lever")
 
 

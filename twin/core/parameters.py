@@ -830,9 +830,9 @@ class ContactConfig:
         "0 = critically damped: a numerical stand-in, not the physical value. Hard nano-impacts lose "
         "little (tapping mode on Si: 0.1-50 eV per tap, Garcia et al. PRL 97, 016103, 2006; Cleveland et al. APL "
         "72, 2613, 1998, against ~500 eV of the landing lever), so e ~0.95-0.99 is the physical range; 1 us steps "
-        "reach at most 0.944 (with air's adhesion), physics.contact_dt_us = 0.25 reaches 0.988, but the lever "
-        "then rings too long for the event-driven pass: the paper's 12 images ~25-40 min instead of 35 s "
-        "(docs/physics.md#contact-mechanics)",
+        "reach at most 0.944 (with air's adhesion), 0.5 us 0.956 (but a dropped tip bounces on a top for ever), "
+        "physics.contact_dt_us = 0.25 reaches it and rests, at 13.5x the cost of the default 30 Hz image "
+        "(benchmarks/bench_physical_contact.py, docs/physics.md#contact-mechanics)",
         "choice",
     )
 

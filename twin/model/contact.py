@@ -473,8 +473,9 @@ def calibrate_dampratio(stage, restitution: float, tol: float = 1e-3) -> float:
         e_max = e_at(lo)
         if e_max < restitution:
             raise ConfigError(
-                f"contact.restitution = {restitution:g} is above what the contact reaches at "
-                f"{m.opt.timestep * 1e3:g} µs steps ({e_max:.3f} at damping ratio {lo:g})"
+                f"contact.restitution = {restitution:g} is outside what the contact reaches at "
+                f"physics.contact_dt_us = {m.opt.timestep * 1e3:g} µs: 0 to {e_max:.3f} (damping ratio "
+                f"{lo:g}; the step's own loss in an impact bounds it, a finer step reaches more)"
             )
         for _ in range(60):
             mid = math.sqrt(lo * hi)
