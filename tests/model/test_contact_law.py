@@ -127,6 +127,20 @@ def test_underdamped_contact_chatter_is_measured_and_warned():
     )
 
 
+def test_a_tip_dropped_on_a_top_that_bounces_for_ever_is_warned():
+    """With air's adhesion, e = 0.95 at 0.5 µs steps: a tip let go 0.9 nm above a top bounces at ~1.9 nm p-p
+    for ever (a limit cycle of the step); at 0.25 µs it comes to rest on both faces."""
+    from twin.model.contact import rest_chatter_nm
+
+    # a configuration of its own (the calibration and its warning happen once per configuration)
+    own = {"contact.restitution": 0.95, "physics.contact_dt_us": 0.5, "lever.zeta": 0.0099}
+    with pytest.warns(RuntimeWarning, match="chatters by"):
+        st = Stage(apply_overrides(StageConfig(), own), scene="lever")
+    assert rest_chatter_nm(st) > 1.0
+    fine = {"contact.restitution": 0.95, "physics.contact_dt_us": 0.25}
+    assert rest_chatter_nm(Stage(apply_overrides(StageConfig(), fine), scene="lever")) < 1e-6
+
+
 def test_critically_damped_contact_does_not_rebound():
     from twin.model.contact import measure_restitution
 

@@ -488,10 +488,12 @@ def calibrate_dampratio(stage, restitution: float, tol: float = 1e-3) -> float:
         m.geom_solref[:], m.pair_solref[:] = saved
 
 
-def rest_chatter_nm(stage, settle_ms: float = 6.0) -> float:
-    """Peak-to-peak deflection (nm) of the tip left resting on the floor, over the last fifth of
-    ``settle_ms``: ~1e-10 nm for a contact at rest; an underdamped soft contact stepped at 1 µs
-    can instead hold a limit cycle of tenths of a nm (it loses and regains contact every ~10 steps).
+def rest_chatter_nm(stage, settle_ms: float = 6.0, drop_nm: float = 0.9) -> float:
+    """Peak-to-peak deflection (nm) of the tip dropped from ``drop_nm`` above its rest onto the floor
+    and onto a top, over the last fifth of ``settle_ms``, the larger of the two: ~1e-10 nm for a
+    contact that comes to rest; an underdamped soft contact at too coarse a step can instead hold a
+    limit cycle, losing and regaining the face every few steps (0.39 nm on the floor at e = 0.9
+    without adhesion at 1 µs; ~1.9 nm of bouncing on a top at e = 0.95 with air's adhesion at 0.5 µs).
 
     Parameters
     ----------
@@ -499,18 +501,26 @@ def rest_chatter_nm(stage, settle_ms: float = 6.0) -> float:
         A stage with the lever with a sample of square pillars.
     settle_ms : float
         Simulated time (ms).
+    drop_nm : float
+        How far above its rest (nm) the tip is let go.
     """
     import mujoco
 
-    stage.reset(-stage.require_pillars("the rest check").rest_points_um()[1])
     n = int(round(settle_ms / stage.model.opt.timestep))
     tail = n // 5
-    q = np.empty(tail)
-    mujoco.mj_step(stage.model, stage.data, nstep=n - tail)
-    for i in range(tail):
-        mujoco.mj_step(stage.model, stage.data)
-        q[i] = stage.tip_deflection_um(stage.data.qpos)
-    return float(np.ptp(q)) * 1e3
+    out = 0.0
+    for point in stage.require_pillars("the rest check").rest_points_um():
+        stage.reset(-point)
+        mujoco.mj_step(stage.model, stage.data, nstep=max(1, n // 3))  # at rest, or in its limit cycle
+        d = stage.data
+        stage.set_tip_deflection(d, stage.tip_deflection_um(d.qpos) + drop_nm * 1e-3, 0.0)
+        mujoco.mj_step(stage.model, d, nstep=n - tail)
+        q = np.empty(tail)
+        for i in range(tail):
+            mujoco.mj_step(stage.model, d)
+            q[i] = stage.tip_deflection_um(d.qpos)
+        out = max(out, float(np.ptp(q)) * 1e3)
+    return out
 
 
 def measure_pull_off(stage, ramp_ms: float = 20.0, settle_ms: float = 1.0) -> float:

@@ -1008,10 +1008,10 @@ def restitution_dampratio(config: StageConfig) -> float:
             import warnings
 
             warnings.warn(
-                f"contact.restitution = {e:g}: the tip resting on the floor chatters by {chatter:.2g} nm "
-                f"peak to peak at {config.physics.contact_dt_us:g} µs steps (a limit cycle of the "
-                f"underdamped soft contact; it shrinks with physics.contact_dt_us, "
-                f"docs/physics.md#contact-mechanics)",
+                f"contact.restitution = {e:g}: the tip dropped onto a face chatters by {chatter:.2g} nm "
+                f"peak to peak at {config.physics.contact_dt_us:g} µs steps, for ever (a limit cycle of the "
+                f"underdamped soft contact, a numerical ringing in every image; it goes with a finer "
+                f"physics.contact_dt_us: 0.25 µs rests at e = 0.95, docs/physics.md#contact-mechanics)",
                 RuntimeWarning,
                 stacklevel=2,
             )

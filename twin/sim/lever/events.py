@@ -668,9 +668,8 @@ class WindowStepper:
         gap = float(face.gap_um(x0))
         self.ring_steps = 0
         dev_nm = float(face.deviation_nm(x0, face.contact_rad_ms))
-        if gap < 0 and dev_nm > LINEAR_NM:  # too far from rest to be linear: MuJoCo steps it as long as
-            # the contact's own decay takes to bring it within LINEAR_NM
-            self.ring_steps = int(math.ceil(math.log(dev_nm / LINEAR_NM) / -math.log(face.contact.decay_per_step)))
+        if gap < 0 and dev_nm > LINEAR_NM:  # too far from rest to be linear: MuJoCo steps it
+            self.ring_steps = self._ring_steps(face, x0, dev_nm)
             return False
         lever = face.contact if gap < 0 else face.flight
         n_max = limit - w.b
@@ -706,6 +705,27 @@ class WindowStepper:
             dq_nm = float(np.max(np.abs(x_end[:nq] - face.rest[:nq]))) * 1e3  # as the stepped windows report it
             self.plan.settle_residual_nm = max(self.plan.settle_residual_nm, dq_nm)
         return rested
+
+    def _ring_steps(self, face: Face, x0: np.ndarray, dev_nm: float) -> int:
+        """Physics steps MuJoCo should step a lever in contact, too far from rest to be linear: 0 for a
+        bounce (the contact's map, roughly, opens the contact within two of its periods: the next
+        extension steps the impact), else the time its own decay takes to bring it within
+        :data:`twin.sim.lever.linear_lever.LINEAR_NM` (a ring the face holds).
+
+        Parameters
+        ----------
+        face : twin.sim.lever.linear_lever.Face
+            The face.
+        x0 : ndarray
+            The lever state (in contact).
+        dev_nm : float
+            Its deviation from the rest (nm).
+        """
+        period = 2 * math.pi / max(face.contact.natural_frequency_per_step, 1e-9)
+        k = np.arange(1, int(2 * period) + 2)
+        if np.any(face.gap_um(face.contact.states(x0, k)) >= 0):
+            return 0
+        return int(math.ceil(math.log(dev_nm / LINEAR_NM) / -math.log(face.contact.decay_per_step)))
 
     #: steps of closed-form propagation evaluated at once
     PIECE_STEPS = 4096
