@@ -512,7 +512,6 @@ class WindowStepper:
         self.local = threading.local()
         self.remaining = 0  # physics steps left in the windows of the current round
         self.linear = True  # carry rings and flights on in closed form (:meth:`propagate`)
-        self.ring_steps = 0  # steps a ring too far from rest takes to decay within LINEAR_NM (:meth:`propagate`)
 
     def scanner_at(self, step: int) -> np.ndarray:
         """Scanner state [q_x, q_y, v_x, v_y] (µm, µm/ms) of the serial replay at a physics step.
@@ -642,13 +641,15 @@ class WindowStepper:
         if self.progress is not None:  # the fraction done of the work known now (extensions add to it)
             self.progress.fraction(self.plan.stepped_steps, self.plan.stepped_steps + max(0, self.remaining))
 
-    def propagate(self, w: Window, face: Face, limit: int, settle_nm: float, w0: float) -> bool:
+    def propagate(self, w: Window, face: Face, limit: int, settle_nm: float, w0: float) -> tuple[bool, int]:
         """Carry a window's lever on in closed form over its face (:mod:`twin.sim.lever.linear_lever`)
         where that is exact: in flight (until two steps before the tip would reach the face) or in
         contact within :data:`twin.sim.lever.linear_lever.LINEAR_NM` of the rest (until it is at rest
         to ``settle_nm``). The propagated samples join the window's rows, its end moves on, and
-        its state is MuJoCo's at the new end. Returns True when the lever came to rest; False when
-        MuJoCo must step on (an impact ahead, a contact too far from rest, or ``limit`` reached).
+        its state is MuJoCo's at the new end. Returns ``(rested, ring_steps)``: whether the lever came
+        to rest (else MuJoCo must step on: an impact ahead, a contact too far from rest, or ``limit``
+        reached), and the physics steps (whole cells) MuJoCo should step at least for a ring the face
+        holds too far from rest (:meth:`_ring_steps`; 0 otherwise).
 
         Parameters
         ----------
@@ -664,18 +665,17 @@ class WindowStepper:
             The lever's angular resonance (rad/ms).
         """
         nq = len(self.ql)
-        x0 = np.concatenate([w.state[self.ql], w.state[self.vl]])
+        x0 = self.lever_state(w)
         gap = float(face.gap_um(x0))
-        self.ring_steps = 0
         dev_nm = float(face.deviation_nm(x0, face.contact_rad_ms))
+        cs = self.cell_steps  # windows end on cell boundaries (where the scanner's maps are)
         if gap < 0 and dev_nm > LINEAR_NM:  # too far from rest to be linear: MuJoCo steps it
-            self.ring_steps = self._ring_steps(face, x0, dev_nm)
-            return False
+            return False, -(-self._ring_steps(face, x0, dev_nm) // cs) * cs
         lever = face.contact if gap < 0 else face.flight
         n_max = limit - w.b
         if n_max < 1:
-            return False
-        n, rested, x_end = 0, False, x0
+            return False, 0
+        n, rested = 0, False
         while n < n_max:  # in pieces: a ringing is long, an arc of flight short
             k = np.arange(n + 1, min(n_max, n + self.PIECE_STEPS) + 1)
             xs = lever.states(x0, k)
@@ -690,10 +690,9 @@ class WindowStepper:
                 n = max(0, int(k[crossed[0]]) - 2)
                 break
             n = int(k[-1])
-        cs = self.cell_steps  # windows end on cell boundaries (where the scanner's maps are)
         n = min(-(-n // cs) * cs, n_max) if rested else (n // cs) * cs
         if n == 0:
-            return False
+            return False, 0
         x_end = lever.states(x0, [n])[0]
         self._keep_propagated(w, lever, x0, n)
         w.state = self.mujoco_state(w.b + n, x_end[:nq], x_end[nq:], w.state)
@@ -702,9 +701,18 @@ class WindowStepper:
         self.plan.propagated_steps += n
         if rested:
             w.settled = True
-            dq_nm = float(np.max(np.abs(x_end[:nq] - face.rest[:nq]))) * 1e3  # as the stepped windows report it
-            self.plan.settle_residual_nm = max(self.plan.settle_residual_nm, dq_nm)
-        return rested
+            self.plan.settle_residual_nm = max(self.plan.settle_residual_nm, float(face.offset_nm(x_end)))
+        return rested, 0
+
+    def lever_state(self, w: Window) -> np.ndarray:
+        """The lever's joints [q, v] (µm, µm/ms) in a window's current state.
+
+        Parameters
+        ----------
+        w : Window
+            The window.
+        """
+        return np.concatenate([w.state[self.ql], w.state[self.vl]])
 
     def _ring_steps(self, face: Face, x0: np.ndarray, dev_nm: float) -> int:
         """Physics steps MuJoCo should step a lever in contact, too far from rest to be linear: 0 for a
@@ -809,7 +817,7 @@ class WindowStepper:
         max_stepped_steps : int, optional
             Raise :class:`NoRest` once the windows have stepped more physics steps than this.
         """
-        plan, rest, level, ql, vl = self.plan, self.rest, self.level, self.ql, self.vl
+        plan, rest, level = self.plan, self.rest, self.level
         w0 = 2 * math.pi * self.stage.config.lever.f0_hz * 1e-3  # rad/ms: velocity tolerance = settle / w0
         pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lever-events") if threads > 1 else None
         in_flight = 2 * threads
@@ -848,24 +856,23 @@ class WindowStepper:
                     if w.done < w.b - w.a:
                         pending.append(i)
                         continue
-                    r = rest[int(level[w.b // self.cell_steps])]
-                    dq = float(np.max(np.abs(w.state[ql] - r.q))) * 1e3
-                    dv = float(np.max(np.abs(w.state[vl] - r.v))) * 1e3 / w0
-                    if (dq <= settle_nm and dv <= settle_nm) or w.b >= end_step:
+                    face = rest[int(level[w.b // self.cell_steps])].face
+                    x = self.lever_state(w)
+                    if face.deviation_nm(x, w0) <= settle_nm or w.b >= end_step:
                         w.settled = True
                         if w.b < end_step:
-                            plan.settle_residual_nm = max(plan.settle_residual_nm, dq)
+                            plan.settle_residual_nm = max(plan.settle_residual_nm, float(face.offset_nm(x)))
                         continue
                     nxt = next((k for k in range(i + 1, len(seg)) if seg[k].alive), None)
                     limit = end_step if nxt is None else max(w.b, seg[nxt].a - merge_gap_steps)
-                    if self.linear and self.propagate(w, r.face, limit, settle_nm, w0):
+                    rested, ring = self.propagate(w, face, limit, settle_nm, w0) if self.linear else (False, 0)
+                    if rested:
                         continue  # it came to rest in closed form
                     if w.b >= end_step:  # propagated to the end of the pass
                         w.settled = True
                         continue
                     # not at rest yet: extend (by the ring's decay time at least), absorbing the next window if reached
                     plan.extensions += 1
-                    ring = -(-self.ring_steps // self.cell_steps) * self.cell_steps if self.linear else 0
                     new_b = min(end_step, w.b + max(extend_steps, ring))
                     if nxt is not None and new_b >= seg[nxt].a - merge_gap_steps:
                         new_b = max(new_b, seg[nxt].b)

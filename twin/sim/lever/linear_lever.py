@@ -228,6 +228,17 @@ class Face:
         x = np.asarray(x)
         return self.rest_gap_um + (x[..., :nq].sum(axis=-1) - self.rest[:nq].sum())
 
+    def offset_nm(self, x: np.ndarray) -> np.ndarray:
+        """The largest distance (nm) of the lever's joints in states ``x`` (..., 2L) from their rest positions.
+
+        Parameters
+        ----------
+        x : ndarray
+            Lever states (µm, µm/ms).
+        """
+        nq = len(self.rest) // 2
+        return np.abs(np.asarray(x)[..., :nq] - self.rest[:nq]).max(axis=-1) * 1e3
+
     def deviation_nm(self, x: np.ndarray, w_rad_ms: float) -> np.ndarray:
         """How far lever states ``x`` (..., 2L) are from the rest (nm): the largest of the joints'
         positions and of their velocities over ``w_rad_ms``.
@@ -240,8 +251,8 @@ class Face:
             The angular frequency (rad/ms) that turns a velocity into a length.
         """
         nq = len(self.rest) // 2
-        dx = np.abs(np.asarray(x) - self.rest) * 1e3
-        return np.maximum(dx[..., :nq].max(axis=-1), dx[..., nq:].max(axis=-1) / w_rad_ms)
+        dv = np.abs(np.asarray(x)[..., nq:] - self.rest[nq:]).max(axis=-1) * 1e3
+        return np.maximum(self.offset_nm(x), dv / w_rad_ms)
 
 
 def face_of(stage, base_state: np.ndarray, x_guess: np.ndarray) -> Face:
