@@ -125,8 +125,8 @@ def tip_wear(acq, cfg, sample=None) -> tuple[np.ndarray, dict]:
         ``growth_nm``, ``sliding_distance_um``, ``load_work_nN_um``, ``mean_load_nN``,
         ``worn_volume_nm3``, ``wear_coefficient``, ``hardness_gpa``, ``frames_per_nm``.
     """
-    import math
 
+    from twin.model.contact import dmt_pull_off_nN
     from twin.model.tips import build_tip
     from twin.model.wear import archard_volume_nm3, radius_along_scan
 
@@ -134,7 +134,7 @@ def tip_wear(acq, cfg, sample=None) -> tuple[np.ndarray, dict]:
     tip = build_tip(cfg.tip)
     c = cfg.tip.resolved()
     contact = rec.gap_nm <= OFF_SURFACE_NM
-    adhesion = 4 * math.pi * tip.apex_radius_nm * cfg.contact.surface_energy_j_per_m2  # nN
+    adhesion = dmt_pull_off_nN(tip.apex_radius_nm, cfg.contact.surface_energy_j_per_m2)
     radius, slid, work = radius_along_scan(
         tip.apex_radius_nm,
         tip.half_angle_deg,

@@ -41,6 +41,20 @@ MAX_FIT_ERROR = 0.15
 RESTARTS = 24
 
 
+def dmt_pull_off_nN(radius_nm: float, surface_energy_j_per_m2: float) -> float:
+    """DMT's pull-off force 4 pi R gamma (nN) of a sphere of radius ``radius_nm`` (nm): with R in nm
+    and gamma in J/m^2 the unit factors cancel (Derjaguin, Muller & Toporov, 1975).
+
+    Parameters
+    ----------
+    radius_nm : float
+        The apex radius (nm).
+    surface_energy_j_per_m2 : float
+        gamma (J/m^2; 0: no adhesion).
+    """
+    return 4 * math.pi * float(radius_nm) * float(surface_energy_j_per_m2)
+
+
 def reduced_modulus_gpa(contact) -> float:
     """E* (GPa) of the tip-sample pair.
 

@@ -34,7 +34,7 @@ import numpy as np
 from twin.core import units
 from twin.core.errors import ConfigError, SimulationError, require, require_choice
 from twin.model.lever_modes import two_mode_chain
-from twin.model.contact import contact_parameters
+from twin.model.contact import contact_parameters, dmt_pull_off_nN
 from twin.model.drive import AxisHysteresis, DriveChain, z_hysteresis
 from twin.model.samples import build_sample, height_under_tip_nm, pillars_of
 from twin.core.parameters import StageConfig
@@ -262,7 +262,7 @@ class Stage:
     def pull_off_dmt_nN(self) -> float:
         """DMT pull-off force 4 pi R gamma (nN) of the tip's apex (``tip.radius_nm``,
         ``contact.surface_energy_j_per_m2``); 0 without adhesion."""
-        return 4 * math.pi * self.tip.apex_radius_nm * self.config.contact.surface_energy_j_per_m2
+        return dmt_pull_off_nN(self.tip.apex_radius_nm, self.config.contact.surface_energy_j_per_m2)
 
     @property
     def has_lever(self) -> bool:
