@@ -1,9 +1,9 @@
-"""Benchmark: what the physical contact (restitution 0.95) costs against today's default contact.
+"""Benchmark: what the physical contact (restitution 0.95) costs against the default contact.
 
 Measured in one run, round-robin (a load change hits every variant alike), on the default 30 Hz
 CAV image (``twin.image()``; ``--quick``: 24 curves over r = 3 µm):
 
-* today's contact: ``contact.restitution = 0`` at ``physics.contact_dt_us = 1``;
+* the default contact: ``contact.restitution = 0`` at ``physics.contact_dt_us = 1``;
 * the physical candidate: ``contact.restitution = 0.95`` (Garcia et al., PRL 97, 016103, 2006: at
   most 50 eV of a ~500 eV landing) at ``physics.contact_dt_us = 0.25``, the coarsest step at which a
   tip dropped onto either face comes to rest (at 0.5 µs it bounces on a top for ever, a limit cycle
@@ -11,8 +11,8 @@ CAV image (``twin.image()``; ``--quick``: 24 curves over r = 3 µm):
 
 each with the lever pass ``auto`` chooses (the event windows, their rings and flights carried on in
 closed form, ``twin.sim.lever.linear_lever``). With ``--quick`` the candidate is also stepped
-densely, and the event-driven image is compared with it (rms, nm). The issue's targets: the
-candidate at most 1.5x today's on the default image, and events within 0.01 nm rms of dense.
+densely, and the event-driven image is compared with it (rms, nm). The targets: the
+candidate at most 1.5x the default's on the default image, and events within 0.01 nm rms of dense.
 
     python benchmarks/bench_physical_contact.py --quick
     python benchmarks/bench_physical_contact.py
@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: F401  (puts the source checkout on sys.path)
 from _common import Bench, interleaved
 
-TODAY = {"contact.restitution": 0.0, "physics.contact_dt_us": 1.0}
+DEFAULT = {"contact.restitution": 0.0, "physics.contact_dt_us": 1.0}
 PHYSICAL = {"contact.restitution": 0.95, "physics.contact_dt_us": 0.25}
 
 
@@ -55,23 +55,23 @@ def main(argv=None) -> int:
 
     size = "quick" if a.quick else "default"
     runs = {
-        f"{size} image, today's contact (e = 0, 1 µs)": lambda: image("today", TODAY),
+        f"{size} image, default contact (e = 0, 1 µs)": lambda: image("default", DEFAULT),
         f"{size} image, physical contact (e = 0.95, 0.25 µs)": lambda: image("physical", PHYSICAL),
     }
     m = interleaved(runs, a.repeat)
     for meas in m.values():
         b.add(meas)
-    today, physical = (meas.wall_s for meas in m.values())
+    default, physical = (meas.wall_s for meas in m.values())
     ev = results["physical"].info.get("lever_events") or {}
     b.target(
-        f"physical / today, {size} 30 Hz image",
+        f"physical / default, {size} 30 Hz image",
         "<= 1.5",
-        f"{physical / today:.1f}",
-        physical / today <= 1.5,
+        f"{physical / default:.1f}",
+        physical / default <= 1.5,
         f"lever pass {results['physical'].info.get('lever_stepping_used')}, "
         f"{ev.get('stepped_fraction', float('nan')):.3f} of the steps stepped in MuJoCo",
     )
-    b.numbers.update({"physical_over_today": physical / today, "physical_events": ev})
+    b.numbers.update({"physical_over_default": physical / default, "physical_events": ev})
     if a.quick:
         dense = interleaved(
             {"quick image, physical contact, dense": lambda: image("dense", PHYSICAL, lever_stepping="dense")}, 1
